@@ -1,0 +1,673 @@
+"""The canonical tracks table: schema, validation, resampling, velocities, Parquet/CSV I/O.
+
+Everything downstream consumes one table (SPEC §1), one row per (episode, frame, agent):
+
+    episode_id str · frame int32 · t float64 [s] · agent_id str · x, y float64 [m]
+    vx, vy float64 [m/s] (nullable) · agent_type str (nullable) · lane int16 (nullable)
+
+Sources deliver asynchronous stamps. ``resample`` puts each track on the episode's fixed grid
+(default 10 Hz) by linear interpolation, never across a gap longer than ``max_gap`` (default
+0.5 s) and never extrapolating. ``lane`` and ``agent_type`` are not interpolated: a grid point
+takes the value of the nearer of its two bracketing stamps.
+
+Episode metadata (rate, source file, topic, content hash) travels in the Parquet file's
+key-value metadata under ``stylepredict.episodes`` as JSON (see ``write_tracks``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import polars as pl
+
+from stylepredict.errors import TracksError
+
+DEFAULT_RATE_HZ = 10.0  # [Hz] the episode grid (SPEC §1)
+DEFAULT_MAX_GAP_S = 0.5  # [s] never interpolate across a longer gap (SPEC §1)
+METADATA_KEY = "stylepredict.episodes"
+
+TRACKS_SCHEMA: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "frame": pl.Int32(),
+    "t": pl.Float64(),
+    "agent_id": pl.String(),
+    "x": pl.Float64(),
+    "y": pl.Float64(),
+    "vx": pl.Float64(),
+    "vy": pl.Float64(),
+    "agent_type": pl.String(),
+    "lane": pl.Int16(),
+}
+TRACK_COLUMNS: tuple[str, ...] = tuple(TRACKS_SCHEMA)
+REQUIRED_COLUMNS: tuple[str, ...] = ("episode_id", "frame", "t", "agent_id", "x", "y")
+OPTIONAL_COLUMNS: tuple[str, ...] = ("vx", "vy", "agent_type", "lane")
+AGENT_TYPES = ("car", "truck", "bus", "motorcycle", "bicycle", "pedestrian", "unknown")
+
+#: Raw (asynchronous) observations: the input of ``resample``. ``t`` is any clock in seconds.
+RAW_SCHEMA: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "agent_id": pl.String(),
+    "t": pl.Float64(),
+    "x": pl.Float64(),
+    "y": pl.Float64(),
+    "vx": pl.Float64(),
+    "vy": pl.Float64(),
+    "agent_type": pl.String(),
+    "lane": pl.Int16(),
+}
+
+OnInvalid = Literal["raise", "drop"]
+
+
+@dataclass
+class EpisodeMeta:
+    """What travels with an episode besides its rows.
+
+    Attributes:
+        episode_id: the episode.
+        rate_hz: the grid rate [Hz].
+        source_file: the file it was read from ("" when generated in memory).
+        topic: the topic or table it came from ("" when not applicable).
+        content_hash: sha256 of the source file's bytes (or of the raw table).
+        extra: anything else a reader wants to keep (JSON-serialisable).
+    """
+
+    episode_id: str
+    rate_hz: float = DEFAULT_RATE_HZ
+    source_file: str = ""
+    topic: str = ""
+    content_hash: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class DropReport:
+    """What validation or resampling removed, counted by reason (nothing is dropped silently)."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    details: list[str] = field(default_factory=list)
+
+    def add(self, reason: str, n: int, detail: str | None = None) -> None:
+        if n <= 0:
+            return
+        self.counts[reason] = self.counts.get(reason, 0) + n
+        if detail:
+            self.details.append(detail)
+
+    def merge(self, other: DropReport) -> None:
+        for reason, n in other.counts.items():
+            self.add(reason, n)
+        self.details.extend(other.details)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def summary(self) -> str:
+        if not self.counts:
+            return "nothing dropped"
+        return ", ".join(f"{n} {reason}" for reason, n in sorted(self.counts.items()))
+
+
+def empty_tracks() -> pl.DataFrame:
+    """An empty table with the tracks schema."""
+    return pl.DataFrame(schema=TRACKS_SCHEMA)
+
+
+def _conform(
+    df: pl.DataFrame, schema: Mapping[str, pl.DataType], source: str | None
+) -> pl.DataFrame:
+    """Cast to ``schema``, adding missing nullable columns; columns outside it are dropped."""
+    exprs = []
+    for name, dtype in schema.items():
+        if name in df.columns:
+            try:
+                exprs.append(pl.col(name).cast(dtype, strict=True))
+            except Exception as exc:  # pragma: no cover - cast errors surface at collect
+                raise TracksError(
+                    f"cannot cast to {dtype}: {exc}", source=source, field=name
+                ) from exc
+        else:
+            exprs.append(pl.lit(None, dtype=dtype).alias(name))
+    try:
+        return df.select(exprs)
+    except pl.exceptions.PolarsError as exc:
+        raise TracksError(
+            f"column types do not fit the schema: {_first_line(exc)}", source=source
+        ) from exc
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def conform_tracks(df: pl.DataFrame, source: str | None = None) -> pl.DataFrame:
+    """Cast a table to the tracks schema (missing optional columns become null).
+
+    Raises:
+        TracksError: a required column is missing or a column cannot be cast.
+    """
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise TracksError(f"missing required column(s) {missing}", source=source, field=missing[0])
+    return _conform(df, TRACKS_SCHEMA, source)
+
+
+def _check_finite(
+    df: pl.DataFrame,
+    columns: Iterable[str],
+    source: str | None,
+    on_invalid: OnInvalid,
+    report: DropReport,
+) -> pl.DataFrame:
+    for col in columns:
+        if col not in df.columns:
+            continue
+        bad = df.filter(~pl.col(col).is_finite() | pl.col(col).is_null())
+        if col in ("vx", "vy"):  # nullable: null means "unknown", only NaN/inf are bad
+            bad = df.filter(pl.col(col).is_not_null() & ~pl.col(col).is_finite())
+        if bad.height == 0:
+            continue
+        first = bad.row(0, named=True)
+        if on_invalid == "raise":
+            raise TracksError(
+                f"{bad.height} row(s) with NaN, inf or missing value (first: t={first.get('t')}, "
+                f"frame={first.get('frame')})",
+                source=source,
+                episode_id=first.get("episode_id"),
+                agent_id=first.get("agent_id"),
+                field=col,
+            )
+        report.add(f"rows with non-finite {col}", bad.height)
+        if col in ("vx", "vy"):
+            df = df.with_columns(
+                pl.when(pl.col(col).is_finite()).then(pl.col(col)).otherwise(None).alias(col)
+            )
+        else:
+            df = df.filter(pl.col(col).is_finite() & pl.col(col).is_not_null())
+    return df
+
+
+def validate_raw(
+    raw: pl.DataFrame,
+    source: str | None = None,
+    on_invalid: OnInvalid = "raise",
+) -> tuple[pl.DataFrame, DropReport]:
+    """Check raw, asynchronous observations before resampling.
+
+    Detects missing columns, NaN/inf positions or stamps, duplicate (agent, stamp) rows and time
+    going backwards within an agent's rows (in the order given). With ``on_invalid="drop"`` the
+    offending rows are removed and counted instead of raising.
+
+    Args:
+        raw: a table with at least ``episode_id, agent_id, t, x, y``.
+        source: file name for error messages.
+        on_invalid: ``"raise"`` (default) or ``"drop"``.
+
+    Returns:
+        The cleaned table (raw schema) and what was dropped.
+
+    Raises:
+        TracksError: on the first problem, when ``on_invalid="raise"``.
+    """
+    report = DropReport()
+    missing = [c for c in ("episode_id", "agent_id", "t", "x", "y") if c not in raw.columns]
+    if missing:
+        raise TracksError(f"missing required column(s) {missing}", source=source, field=missing[0])
+    df = _conform(raw, RAW_SCHEMA, source)
+    if df.height == 0:
+        raise TracksError("no observations (empty table)", source=source)
+    df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
+    df = df.with_row_index("_row")
+
+    backwards = df.with_columns(_dt=pl.col("t").diff().over("episode_id", "agent_id")).filter(
+        pl.col("_dt") < 0
+    )
+    if backwards.height:
+        first = backwards.row(0, named=True)
+        if on_invalid == "raise":
+            raise TracksError(
+                f"time goes backwards at row {first['_row']} (t={first['t']}, "
+                f"{-first['_dt']:.6g} s before the previous stamp of the same agent)",
+                source=source,
+                episode_id=first["episode_id"],
+                agent_id=first["agent_id"],
+                field="t",
+            )
+        # Keep the table usable: sort by time; the backwards stamps are reported.
+        report.add("stamps out of order (re-sorted)", backwards.height)
+    df = df.sort("episode_id", "agent_id", "t", "_row")
+
+    dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
+    if dup_mask.any():
+        dups = df.filter(dup_mask)
+        first = dups.row(0, named=True)
+        if on_invalid == "raise":
+            raise TracksError(
+                f"{dups.height} rows share an (agent, time) pair (first at t={first['t']})",
+                source=source,
+                episode_id=first["episode_id"],
+                agent_id=first["agent_id"],
+                field="t",
+            )
+        before = df.height
+        df = df.unique(subset=["episode_id", "agent_id", "t"], keep="first", maintain_order=True)
+        report.add("duplicate (agent, time) rows", before - df.height)
+    return df.drop("_row"), report
+
+
+def resample(
+    raw: pl.DataFrame,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    source: str | None = None,
+    on_invalid: OnInvalid = "raise",
+    t0: Mapping[str, float] | None = None,
+) -> tuple[pl.DataFrame, DropReport]:
+    """Put asynchronous observations on each episode's fixed grid.
+
+    Frame k of an episode is at ``t0 + k / rate`` where t0 is the episode's first stamp (or the
+    value in ``t0``). Positions and velocities are interpolated linearly between the two
+    bracketing stamps, only if they are at most ``max_gap`` apart (a stamp on the grid point
+    needs no partner); nothing is extrapolated past an agent's first or last stamp.
+
+    Args:
+        raw: observations with ``episode_id, agent_id, t, x, y`` and optional ``vx, vy,
+            agent_type, lane``.
+        rate: grid rate [Hz].
+        max_gap: longest gap [s] to interpolate across.
+        source: file name for error messages.
+        on_invalid: passed to ``validate_raw``.
+        t0: optional per-episode origin [s]; default the episode's first stamp.
+
+    Returns:
+        The tracks table (sorted by episode, frame, agent) and what was dropped.
+
+    Raises:
+        TracksError: bad input (see ``validate_raw``) or a non-positive rate or gap.
+    """
+    if not (rate > 0 and math.isfinite(rate)):
+        raise TracksError(f"rate must be a positive number of Hz, got {rate}", source=source)
+    if not (max_gap > 0):
+        raise TracksError(f"max_gap must be positive, got {max_gap}", source=source)
+    df, report = validate_raw(raw, source=source, on_invalid=on_invalid)
+    eps = 1e-6  # [frames] stamps within this of a grid point count as on it
+    pieces: list[pl.DataFrame] = []
+    origins = (
+        dict(t0)
+        if t0 is not None
+        else dict(df.group_by("episode_id").agg(pl.col("t").min()).iter_rows())
+    )
+    n_outside_grid = 0
+    for (episode_id, agent_id), g in df.group_by(["episode_id", "agent_id"], maintain_order=True):
+        ts = g["t"].to_numpy()
+        origin = origins[episode_id]
+        pos = (ts - origin) * rate  # stamps in frames
+        k_lo = math.ceil(pos[0] - eps)
+        k_hi = math.floor(pos[-1] + eps)
+        if k_hi < k_lo:
+            n_outside_grid += g.height
+            continue
+        ks = np.arange(k_lo, k_hi + 1)
+        idx = np.searchsorted(pos, ks - eps, side="left")  # first stamp >= k (within eps)
+        idx = np.clip(idx, 0, len(pos) - 1)
+        on_stamp = np.abs(pos[idx] - ks) <= eps
+        right = idx
+        left = np.maximum(idx - 1, 0)
+        gap = ts[right] - ts[left]
+        keep = on_stamp | (gap <= max_gap + 1e-9)
+        ks, left, right, on_stamp = ks[keep], left[keep], right[keep], on_stamp[keep]
+        if len(ks) == 0:
+            continue
+        span = pos[right] - pos[left]
+        w = np.where(on_stamp | (span <= 0), 1.0, (ks - pos[left]) / np.where(span > 0, span, 1.0))
+        left = np.where(on_stamp, right, left)
+        cols: dict[str, Any] = {
+            "episode_id": [episode_id] * len(ks),
+            "frame": ks.astype(np.int32),
+            "t": ks / rate,
+            "agent_id": [agent_id] * len(ks),
+        }
+        for c in ("x", "y", "vx", "vy"):
+            v = g[c].to_numpy(allow_copy=True).astype(float)  # null -> nan
+            cols[c] = (1 - w) * v[left] + w * v[right]
+        nearer = np.where(w <= 0.5, left, right)
+        cols["agent_type"] = g["agent_type"].gather(nearer).to_list()
+        cols["lane"] = g["lane"].gather(nearer).to_list()
+        pieces.append(pl.DataFrame(cols))
+    report.add("observations between grid points with no grid point in reach", n_outside_grid)
+    if not pieces:
+        raise TracksError(
+            "no observation falls on the grid (all tracks shorter than one frame)", source=source
+        )
+    out = pl.concat(pieces, how="vertical_relaxed")
+    out = out.with_columns(pl.col("vx").fill_nan(None), pl.col("vy").fill_nan(None))
+    out = conform_tracks(out, source).sort("episode_id", "frame", "agent_id")
+    if (out["frame"] < 0).any():
+        raise TracksError(
+            "an episode origin t0 lies after an observation", source=source, field="t"
+        )
+    return out, report
+
+
+def validate_tracks(
+    tracks: pl.DataFrame,
+    source: str | None = None,
+    min_agents: int = 2,
+    on_invalid: OnInvalid = "raise",
+) -> tuple[pl.DataFrame, DropReport]:
+    """Check a tracks table (already on its grid) against the schema and the method's needs.
+
+    Detects: missing columns, NaN/inf positions, duplicate (episode, frame, agent) rows,
+    ``t`` inconsistent with ``frame`` (time going backwards), empty table, and episodes with
+    fewer than ``min_agents`` agents (the graph needs two). With ``on_invalid="drop"``,
+    offending rows/episodes are removed and counted.
+
+    Returns:
+        The table (tracks schema, sorted by episode, frame, agent) and what was dropped.
+
+    Raises:
+        TracksError: on the first problem when ``on_invalid="raise"``.
+    """
+    report = DropReport()
+    df = conform_tracks(tracks, source)
+    if df.height == 0:
+        raise TracksError("the tracks table is empty", source=source)
+    df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
+    dup_mask = df.select(pl.struct("episode_id", "frame", "agent_id").is_duplicated()).to_series()
+    if dup_mask.any():
+        first = df.filter(dup_mask).row(0, named=True)
+        if on_invalid == "raise":
+            raise TracksError(
+                f"{int(dup_mask.sum())} rows share an (episode, frame, agent) triple "
+                f"(first at frame {first['frame']})",
+                source=source,
+                episode_id=first["episode_id"],
+                agent_id=first["agent_id"],
+                field="frame",
+            )
+        before = df.height
+        df = df.unique(
+            subset=["episode_id", "frame", "agent_id"], keep="first", maintain_order=True
+        )
+        report.add("duplicate (episode, frame, agent) rows", before - df.height)
+    # t must increase with frame inside an episode: one rate per episode, t = frame / rate.
+    backwards = (
+        df.sort("episode_id", "agent_id", "frame")
+        .with_columns(
+            _dt=pl.col("t").diff().over("episode_id", "agent_id"),
+            _df=pl.col("frame").diff().over("episode_id", "agent_id"),
+        )
+        .filter((pl.col("_dt") <= 0) & (pl.col("_df") > 0))
+    )
+    if backwards.height:
+        first = backwards.row(0, named=True)
+        raise TracksError(
+            f"time goes backwards or stands still while the frame advances "
+            f"(frame {first['frame']}, "
+            f"t={first['t']})",
+            source=source,
+            episode_id=first["episode_id"],
+            agent_id=first["agent_id"],
+            field="t",
+        )
+    counts = df.group_by("episode_id").agg(pl.col("agent_id").n_unique().alias("n"))
+    small = counts.filter(pl.col("n") < min_agents)
+    if small.height:
+        if on_invalid == "raise":
+            ep, n = small.row(0)
+            raise TracksError(
+                f"episode has {n} agent(s); the traffic graph needs at least {min_agents}",
+                source=source,
+                episode_id=ep,
+                field="agent_id",
+            )
+        dropped = df.filter(pl.col("episode_id").is_in(small["episode_id"].implode()))
+        report.add(f"rows of episodes with fewer than {min_agents} agents", dropped.height)
+        report.add(f"episodes with fewer than {min_agents} agents", small.height)
+        df = df.filter(~pl.col("episode_id").is_in(small["episode_id"].implode()))
+        if df.height == 0:
+            raise TracksError(
+                f"no episode has at least {min_agents} agents", source=source, field="agent_id"
+            )
+    return df.sort("episode_id", "frame", "agent_id"), report
+
+
+def episode_rates(tracks: pl.DataFrame) -> dict[str, float]:
+    """The grid rate [Hz] of each episode, read off ``frame / t`` (t = frame / rate)."""
+    out: dict[str, float] = {}
+    stats = (
+        tracks.filter(pl.col("frame") > 0)
+        .group_by("episode_id")
+        .agg((pl.col("frame").cast(pl.Float64) / pl.col("t")).median().alias("rate"))
+    )
+    for ep, rate in stats.iter_rows():
+        out[ep] = float(rate) if rate is not None and math.isfinite(rate) else DEFAULT_RATE_HZ
+    for ep in tracks["episode_id"].unique().to_list():
+        out.setdefault(ep, DEFAULT_RATE_HZ)
+    return out
+
+
+def derive_velocities(tracks: pl.DataFrame) -> pl.DataFrame:
+    """Fill null ``vx, vy`` by finite differences along each agent's track.
+
+    Central differences inside a run of consecutive frames, one-sided at its ends (numpy's
+    ``gradient``); an agent seen in a single isolated frame gets 0. Values the source gave are
+    kept as they are.
+    """
+    if tracks.height == 0:
+        return tracks
+    rates = episode_rates(tracks)
+    df = tracks.sort("episode_id", "agent_id", "frame")
+    ep = df["episode_id"].to_numpy()
+    ag = df["agent_id"].to_numpy()
+    fr = df["frame"].to_numpy().astype(np.int64)
+    x = df["x"].to_numpy()
+    y = df["y"].to_numpy()
+    # run boundaries: a new run where the agent changes or a frame is skipped
+    new_run = np.ones(len(df), dtype=bool)
+    new_run[1:] = (ep[1:] != ep[:-1]) | (ag[1:] != ag[:-1]) | (fr[1:] != fr[:-1] + 1)
+    starts = np.flatnonzero(new_run)
+    ends = np.append(starts[1:], len(df))
+    dx = np.zeros(len(df))
+    dy = np.zeros(len(df))
+    for s, e in zip(starts, ends, strict=True):
+        if e - s >= 2:
+            dt = 1.0 / rates[ep[s]]
+            dx[s:e] = np.gradient(x[s:e], dt)
+            dy[s:e] = np.gradient(y[s:e], dt)
+    df = df.with_columns(
+        pl.when(pl.col("vx").is_null()).then(pl.Series(dx)).otherwise(pl.col("vx")).alias("vx"),
+        pl.when(pl.col("vy").is_null()).then(pl.Series(dy)).otherwise(pl.col("vy")).alias("vy"),
+    )
+    return df.sort("episode_id", "frame", "agent_id")
+
+
+def content_hash(data: bytes | Path | str) -> str:
+    """sha256 of bytes, or of a file's bytes (streamed)."""
+    h = hashlib.sha256()
+    if isinstance(data, bytes):
+        h.update(data)
+        return h.hexdigest()
+    with open(data, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def frame_hash(tracks: pl.DataFrame) -> str:
+    """A stable content hash of a tracks table (schema order, sorted rows)."""
+    df = conform_tracks(tracks).sort("episode_id", "frame", "agent_id")
+    h = hashlib.sha256()
+    for col in TRACK_COLUMNS:
+        h.update(col.encode())
+        h.update(df[col].hash(seed=0, seed_1=1, seed_2=2, seed_3=3).to_numpy().tobytes())
+    return h.hexdigest()
+
+
+def write_tracks(
+    tracks: pl.DataFrame, path: str | Path, episodes: Iterable[EpisodeMeta] | None = None
+) -> Path:
+    """Write a tracks table as Parquet with its episode metadata (JSON in the footer)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = [asdict(e) for e in (episodes or [])]
+    known = {m["episode_id"] for m in meta}
+    rates = episode_rates(tracks) if tracks.height else {}
+    for ep, rate in rates.items():
+        if ep not in known:
+            meta.append(asdict(EpisodeMeta(episode_id=ep, rate_hz=rate)))
+    conform_tracks(tracks).write_parquet(path, metadata={METADATA_KEY: json.dumps(meta)})
+    return path
+
+
+def read_episode_metadata(path: str | Path) -> list[EpisodeMeta]:
+    """The episode metadata stored by ``write_tracks`` ([] for Parquet written elsewhere)."""
+    meta = pl.read_parquet_metadata(path)
+    raw = meta.get(METADATA_KEY)
+    if not raw:
+        return []
+    return [EpisodeMeta(**m) for m in json.loads(raw)]
+
+
+#: Column aliases accepted by the generic CSV reader (first match wins), lower-cased.
+CSV_ALIASES: dict[str, tuple[str, ...]] = {
+    "episode_id": (
+        "episode_id",
+        "episode",
+        "scene_id",
+        "scene",
+        "case_id",
+        "sequence_id",
+        "recording_id",
+    ),
+    "agent_id": ("agent_id", "track_id", "trackid", "id", "object_id", "vehicle_id", "actor_id"),
+    "t": ("t", "time", "timestamp", "time_s", "timestamp_s"),
+    "frame": ("frame", "frame_id", "frame_idx", "frameid"),
+    "x": ("x", "pos_x", "position_x", "local_x"),
+    "y": ("y", "pos_y", "position_y", "local_y"),
+    "vx": ("vx", "v_x", "velocity_x", "xvelocity", "speed_x"),
+    "vy": ("vy", "v_y", "velocity_y", "yvelocity", "speed_y"),
+    "agent_type": ("agent_type", "type", "class", "object_type", "agent_class", "category"),
+    "lane": ("lane", "lane_id", "lane_index", "laneid"),
+}
+
+
+def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
+    """Read the generic CSV into raw observations (columns renamed by ``CSV_ALIASES``).
+
+    The CSV needs an agent id column, ``x``, ``y`` and ``t`` (seconds) and/or ``frame``; when
+    only ``frame`` is given, ``t = frame / rate``. ``episode_id`` defaults to the file's stem.
+
+    Raises:
+        TracksError: unreadable file or missing columns.
+    """
+    path = Path(path)
+    try:
+        df = pl.read_csv(path, infer_schema_length=10000)
+    except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
+        raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
+    lower = {c.lower().strip(): c for c in df.columns}
+    renames: dict[str, str] = {}
+    for canon, aliases in CSV_ALIASES.items():
+        for alias in aliases:
+            if alias in lower and lower[alias] not in renames:
+                renames[lower[alias]] = canon
+                break
+    df = df.rename(renames).select(sorted(set(renames.values())))
+    if "agent_id" not in df.columns:
+        raise TracksError(
+            f"no agent id column (one of {list(CSV_ALIASES['agent_id'])})",
+            source=str(path),
+            field="agent_id",
+        )
+    for col in ("x", "y"):
+        if col not in df.columns:
+            raise TracksError(f"no {col!r} column", source=str(path), field=col)
+    if "t" not in df.columns:
+        if "frame" not in df.columns:
+            raise TracksError(
+                "needs a time column 't' (seconds) or a 'frame' column", source=str(path), field="t"
+            )
+        df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+    if "episode_id" not in df.columns:
+        df = df.with_columns(pl.lit(path.stem).alias("episode_id"))
+    df = df.with_columns(pl.col("agent_id").cast(pl.String), pl.col("episode_id").cast(pl.String))
+    return df
+
+
+def _t_is_frame_over_rate(raw: pl.DataFrame, rate: float) -> bool:
+    t = raw.get_column("t").to_numpy()
+    f = raw.get_column("frame").to_numpy().astype(float)
+    return bool(np.allclose(t, f / rate, rtol=0, atol=1e-9))
+
+
+def read_tracks(
+    path: str | Path,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    on_invalid: OnInvalid = "raise",
+    min_agents: int = 2,
+) -> tuple[pl.DataFrame, DropReport]:
+    """Read tracks from Parquet (tracks schema) or the generic CSV (resampled onto the grid).
+
+    Args:
+        path: ``.parquet`` or ``.csv``.
+        rate: grid rate for CSV input [Hz].
+        max_gap: interpolation gap limit for CSV input [s].
+        on_invalid: ``"raise"`` or ``"drop"`` (count and remove bad rows/episodes).
+        min_agents: episodes with fewer agents are an error (or dropped).
+
+    Returns:
+        The validated tracks table and what was dropped.
+
+    Raises:
+        TracksError: unreadable, malformed or unusable input.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise TracksError("no such file", source=str(path))
+    suffix = path.suffix.lower()
+    report = DropReport()
+    if suffix in (".parquet", ".pq"):
+        try:
+            df = pl.read_parquet(path)
+        except (pl.exceptions.PolarsError, OSError) as exc:
+            raise TracksError(f"cannot read Parquet: {_first_line(exc)}", source=str(path)) from exc
+        if "t" not in df.columns and "frame" in df.columns:
+            df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+        if "frame" not in df.columns:
+            df, report = resample(
+                df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
+            )
+    elif suffix == ".csv":
+        raw = read_csv_raw(path, rate=rate)
+        if (
+            raw.get_column("t").dtype == pl.Float64
+            and "frame" in raw.columns
+            and raw.get_column("frame").dtype.is_integer()
+            and _t_is_frame_over_rate(raw, rate)
+        ):
+            # only a frame column was given: keep the source grid, re-based to start at 0
+            df = raw.with_columns(
+                (pl.col("frame") - pl.col("frame").min().over("episode_id")).alias("frame")
+            ).with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+        else:
+            df, report = resample(
+                raw, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
+            )
+    else:
+        raise TracksError(
+            f"unknown tracks format {suffix!r} (expected .parquet or .csv)", source=str(path)
+        )
+    df, more = validate_tracks(df, source=str(path), min_agents=min_agents, on_invalid=on_invalid)
+    report.merge(more)
+    return df, report
