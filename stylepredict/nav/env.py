@@ -1,0 +1,150 @@
+"""The navigation environment: highway-v0, 4 lanes, a DQN ego among three kinds of traffic.
+
+Traffic settings (SPEC §10, the paper's Table V):
+
+- ``default``: highway-env's stock highway-v0 and its stock ``IDMVehicle`` traffic, unchanged
+  (lane speed limit 30 m/s; stock desired speeds are below it anyway).
+- ``conservative``: every other vehicle a ``ConservativeDriver`` (SPEC §9 parameters).
+- ``aggressive``: mixed traffic, a share :data:`DEFAULT_AGGRESSIVE_SHARE` of the other vehicles
+  ``AggressiveDriver`` and the rest ``ConservativeDriver``.
+
+The two non-default settings use the simulation area's ``TrafficEnv``
+(:mod:`stylepredict.sim.drivers`) with ``ego_driver="rl"``: it owns the driver parameters, the
+seeded class draw and the lifted lane speed limit (without which the aggressive 40 m/s would
+silently become 30 m/s). The ego is highway-env's ``MDPVehicle`` with the stock target speeds
+(20, 25, 30 m/s) in every setting, so the ego's own top speed is 30 m/s, as in the paper's
+Table V where no ego exceeds 29.2 m/s.
+
+Actions are ``DiscreteMetaAction`` (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER); the observation
+is ``Kinematics`` with the features and ranges of :mod:`stylepredict.nav.networks`; the reward is
+highway-v0's stock reward (speed in [20, 30] m/s, right lane, collision).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from highway_env.envs.highway_env import HighwayEnv
+
+from stylepredict.nav.errors import NavConfigError
+from stylepredict.nav.networks import FEATURES_RANGE, OBS_FEATURES
+
+TRAFFIC_SETTINGS: tuple[str, ...] = ("default", "conservative", "aggressive")
+DEFAULT_AGGRESSIVE_SHARE = 0.5  # share of AggressiveDriver among the other vehicles in "aggressive"
+LANES = 4
+DEFAULT_OBSERVED_VEHICLES = 10  # V: the ego plus its 9 nearest vehicles
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """Everything that defines one navigation environment.
+
+    Attributes:
+        traffic: ``default``, ``conservative`` or ``aggressive`` (mixed).
+        vehicles: number of other vehicles n.
+        simulation_frequency: simulation steps per second [Hz].
+        policy_frequency: ego decisions per second [Hz]; must divide ``simulation_frequency``.
+        duration: episode length [s] (truncation).
+        observed_vehicles: rows V of the observation (ego included).
+        aggressive_share: share of aggressive drivers in the ``aggressive`` setting.
+        lanes: number of lanes.
+    """
+
+    traffic: str = "default"
+    vehicles: int = 20
+    simulation_frequency: int = 15
+    policy_frequency: int = 1
+    duration: float = 40.0
+    observed_vehicles: int = DEFAULT_OBSERVED_VEHICLES
+    aggressive_share: float = DEFAULT_AGGRESSIVE_SHARE
+    lanes: int = LANES
+
+    def validate(self) -> EnvSettings:
+        """Check the settings and return them.
+
+        Raises:
+            NavConfigError: a value is out of range or inconsistent.
+        """
+        if self.traffic not in TRAFFIC_SETTINGS:
+            raise NavConfigError(f"traffic must be one of {TRAFFIC_SETTINGS}, got {self.traffic!r}")
+        if self.vehicles < 1:
+            raise NavConfigError(f"vehicles must be >= 1, got {self.vehicles}")
+        if self.lanes < 2:
+            raise NavConfigError(f"lanes must be >= 2, got {self.lanes}")
+        if self.policy_frequency < 1 or self.simulation_frequency % self.policy_frequency:
+            raise NavConfigError(
+                f"policy_frequency ({self.policy_frequency} Hz) must be >= 1 and divide "
+                f"simulation_frequency ({self.simulation_frequency} Hz)"
+            )
+        if not self.duration > 0:
+            raise NavConfigError(f"duration must be > 0 s, got {self.duration}")
+        if self.observed_vehicles < 2:
+            raise NavConfigError(f"observed_vehicles must be >= 2, got {self.observed_vehicles}")
+        if not 0.0 <= self.aggressive_share <= 1.0:
+            raise NavConfigError(f"aggressive_share must be in [0, 1], got {self.aggressive_share}")
+        return self
+
+    def highway_config(self) -> dict[str, Any]:
+        """Return the highway-env config dict for these settings."""
+        return {
+            "lanes_count": self.lanes,
+            "vehicles_count": self.vehicles,
+            "simulation_frequency": self.simulation_frequency,
+            "policy_frequency": self.policy_frequency,
+            "duration": self.duration,
+            "observation": {
+                "type": "Kinematics",
+                "vehicles_count": self.observed_vehicles,
+                "features": list(OBS_FEATURES),
+                "features_range": {k: list(v) for k, v in FEATURES_RANGE.items()},
+                "absolute": False,
+                "normalize": True,
+                "clip": True,
+                "order": "sorted",
+            },
+            "action": {"type": "DiscreteMetaAction"},
+            "offscreen_rendering": True,
+        }
+
+
+def make_env(settings: EnvSettings, *, seed: int | None = None) -> HighwayEnv:
+    """Build (and optionally seed) one navigation environment.
+
+    Args:
+        settings: the environment settings.
+        seed: if given, the env is reset once with it so that later resets are reproducible.
+
+    Returns:
+        The environment (headless).
+
+    Raises:
+        NavConfigError: the settings are invalid.
+    """
+    settings.validate()
+    env: HighwayEnv
+    if settings.traffic == "default":
+        env = HighwayEnv(config=settings.highway_config())
+    else:
+        from stylepredict.sim.drivers import TrafficEnv
+
+        share = settings.aggressive_share if settings.traffic == "aggressive" else 0.0
+        config = settings.highway_config()
+        config.update({"ego_driver": "rl", "aggressive_share": share, "lane_speed_limit": None})
+        env = TrafficEnv(config=config)
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def ego_lane(env: HighwayEnv) -> int:
+    """Return the ego's current lane index (the lane its centre is in)."""
+    return int(env.unwrapped.vehicle.lane_index[2])
+
+
+def ego_state(env: HighwayEnv) -> tuple[float, float, bool]:
+    """Return ``(speed [m/s], x [m], crashed)`` of the ego vehicle."""
+    vehicle = env.unwrapped.vehicle
+    return float(vehicle.speed), float(np.asarray(vehicle.position)[0]), bool(vehicle.crashed)
