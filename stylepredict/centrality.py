@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 
+from stylepredict._callable import make_callable
 from stylepredict.graph import (
     DEFAULT_RADIUS_M,
     FrameLayout,
@@ -90,3 +91,6 @@ def centrality(tracks: pl.DataFrame, radius: float = DEFAULT_RADIUS_M) -> pl.Dat
         pl.Series("degree", degree, dtype=pl.Int32),
     )
     return out.sort("_row").drop("_row")
+
+
+make_callable(__name__, "centrality")

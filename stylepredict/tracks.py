@@ -509,7 +509,7 @@ def frame_hash(tracks: pl.DataFrame) -> str:
     h = hashlib.sha256()
     for col in TRACK_COLUMNS:
         h.update(col.encode())
-        h.update(df[col].hash(seed=0, seed_1=1, seed_2=2, seed_3=3).to_numpy().tobytes())
+        h.update(df[col].hash(seed=0).to_numpy().tobytes())
     return h.hexdigest()
 
 
