@@ -1,10 +1,208 @@
-"""CLI commands of the engine area (registered into ``stylepredict.cli.app``)."""
+"""CLI commands of the engine: ``centrality`` and ``features``."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import typer
+
+if TYPE_CHECKING:
+    import polars as pl
+
+    from stylepredict.features import EngineParams, EngineResult
+
+TracksArg = typer.Argument(
+    ...,
+    help="Tracks as Parquet (tracks schema) or the generic CSV (agent_id|track_id, x, y, t|frame).",
+)
+
+
+def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
+    from rich.console import Console
+
+    from stylepredict.tracks import read_tracks
+
+    tracks, report = read_tracks(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
+    if report.total:
+        Console(stderr=True).print(f"[yellow]dropped:[/] {report.summary()}")
+    return tracks
+
+
+def _parse_alpha(alpha: str) -> float | str:
+    from stylepredict.errors import ConfigError
+
+    if alpha in ("auto", "gcv", "condition"):
+        return alpha
+    try:
+        value = float(alpha)
+    except ValueError:
+        raise ConfigError(f"--alpha must be a number, 'auto' or 'gcv', got {alpha!r}") from None
+    if value < 0:
+        raise ConfigError(f"--alpha must be ≥ 0, got {value}")
+    return value
+
+
+def run_by_episode(tracks: pl.DataFrame, params: EngineParams, label: str) -> EngineResult:
+    """Run the engine one episode at a time with a progress bar; results concatenated."""
+    import polars as pl
+    from rich.progress import track
+
+    from stylepredict.features import EngineResult, run_engine
+
+    episodes = tracks.partition_by("episode_id", maintain_order=True)
+    results = [
+        run_engine(ep, params)
+        for ep in track(episodes, description=label, disable=len(episodes) < 2, transient=True)
+    ]
+    first = results[0]
+    return EngineResult(
+        params=params,
+        centrality=pl.concat([r.centrality for r in results]),
+        polynomials=pl.concat([r.polynomials for r in results]),
+        styles=pl.concat([r.styles for r in results]),
+        summary=pl.concat([r.summary for r in results]),
+        features=pl.concat([r.features for r in results]),
+        alpha=first.alpha,
+        rates={k: v for r in results for k, v in r.rates.items()},
+    )
+
+
+def print_style_table(
+    result: EngineResult, labels: pl.DataFrame | None = None, limit: int = 40
+) -> None:
+    """Print one row per agent: SLE_max (and t_SLE) per style, as a rich table."""
+    import polars as pl
+    from rich.console import Console
+    from rich.table import Table
+
+    from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
+
+    wide = result.features.select(
+        "episode_id",
+        "agent_id",
+        "degree_rate",
+        *(f"sle_max_{s}" for s in STYLES),
+        "weaving_count",
+    )
+    t_sle = result.summary.filter(pl.col("style") == "sudden_lane_change").select(
+        "episode_id", "agent_id", pl.col("t_sle_s").alias("t_slc")
+    )
+    wide = wide.join(t_sle, on=["episode_id", "agent_id"], how="left")
+    if labels is not None:
+        wide = wide.join(
+            labels.select("episode_id", "agent_id", "behavior"),
+            on=["episode_id", "agent_id"],
+            how="left",
+        )
+    wide = wide.sort("sle_max_overspeeding", "sle_max_sudden_lane_change", descending=True)
+    table = Table(title="Driving styles per agent (SLE_max; higher = more likely)")
+    table.add_column("episode")
+    table.add_column("agent")
+    if labels is not None:
+        table.add_column("label")
+    table.add_column("degree/s", justify="right")
+    for s in STYLES:
+        table.add_column(STYLE_ABBREVIATIONS[s], justify="right")
+    table.add_column("t_SLC [s]", justify="right")
+    for row in wide.head(limit).iter_rows(named=True):
+        cells = [row["episode_id"], row["agent_id"]]
+        if labels is not None:
+            cells.append(str(row.get("behavior") or ""))
+        cells.append(f"{row['degree_rate']:.3f}")
+        cells += [f"{row[f'sle_max_{s}']:.3g}" for s in STYLES]
+        cells.append(f"{row['t_slc']:.1f}" if row["t_slc"] is not None else "")
+        table.add_row(*cells)
+    console = Console()
+    console.print(table)
+    if wide.height > limit:
+        console.print(f"... {wide.height - limit} more agents")
+    a = result.alpha
+    console.print(
+        f"polynomial window T={a.window}, d={a.degree}, basis={a.basis}, "
+        f"alpha={a.alpha:g} ({a.rule}); "
+        f"kappa raw={a.kappa_raw:.3g}, scaled={a.kappa_scaled:.3g}, regularised={a.kappa_reg:.3g}"
+    )
 
 
 def register(app: typer.Typer) -> None:
-    """Add this area's commands to the app."""
-    del app
+    """Add the engine's commands to the app."""
+
+    @app.command("centrality")
+    def centrality_cmd(
+        tracks: Path = TracksArg,
+        output: Path = typer.Option(..., "-o", "--output", help="Output Parquet file."),
+        radius: float = typer.Option(20.0, "--radius", "-r", help="Graph radius r [m] (μ = r²)."),
+        rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV input [Hz]."),
+        drop_invalid: bool = typer.Option(
+            False, "--drop-invalid", help="Drop (and count) bad rows instead of failing."
+        ),
+    ) -> None:
+        """Degree and closeness centrality per agent and frame → Parquet."""
+        from stylepredict.centrality import centrality
+        from stylepredict.graph import check_radius
+
+        check_radius(radius)
+        df = _read(tracks, rate, drop_invalid)
+        out = centrality(df, radius=radius)
+        output.parent.mkdir(parents=True, exist_ok=True)
+        out.write_parquet(output)
+        typer.echo(f"wrote {out.height} rows ({out['agent_id'].n_unique()} agents) to {output}")
+
+    @app.command("features")
+    def features_cmd(
+        tracks: Path = TracksArg,
+        output: Path = typer.Option(
+            ..., "-o", "--output", help="Output Parquet (one row per agent)."
+        ),
+        radius: float = typer.Option(20.0, "--radius", "-r", help="Graph radius r [m]."),
+        window: int = typer.Option(15, "--window", "-T", help="Polynomial window T [frames], odd."),
+        degree: int = typer.Option(2, "--degree", "-d", help="Polynomial degree d."),
+        alpha: str = typer.Option(
+            "auto", "--alpha", help="Tikhonov α: a number, 'auto' (target κ) or 'gcv'."
+        ),
+        basis: str = typer.Option(
+            "scaled", "--basis", help="Time basis: 'scaled' ([-1, 1]) or 'raw' (paper)."
+        ),
+        noise: float = typer.Option(
+            0.0, "--noise", help="ε: Gaussian noise added to the centrality series."
+        ),
+        position_noise: float = typer.Option(
+            0.0, "--position-noise", help="σ [m] added to positions."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed of the noise."),
+        rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV input [Hz]."),
+        styles_out: Path | None = typer.Option(
+            None, "--styles", help="Also write per-frame SLE/SIE Parquet."
+        ),
+        drop_invalid: bool = typer.Option(
+            False, "--drop-invalid", help="Drop (and count) bad rows."
+        ),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="Do not print the table."),
+    ) -> None:
+        """Per-agent centrality-polynomial features (SLE/SIE per style) → Parquet."""
+        from stylepredict.features import EngineParams, write_features
+        from stylepredict.graph import check_radius
+
+        check_radius(radius)
+        params = EngineParams(
+            radius=radius,
+            window=window,
+            degree=degree,
+            alpha=_parse_alpha(alpha),
+            basis=basis,  # type: ignore[arg-type]
+            centrality_noise=noise,
+            position_noise=position_noise,
+            seed=seed,
+        )
+        params.weaving()
+        params.alpha_rule()
+        df = _read(tracks, rate, drop_invalid)
+        result = run_by_episode(df, params, "features")
+        write_features(result, output)
+        if styles_out is not None:
+            styles_out.parent.mkdir(parents=True, exist_ok=True)
+            result.styles.write_parquet(styles_out)
+        if not quiet:
+            print_style_table(result)
+        typer.echo(f"wrote {result.features.height} agents to {output}")
