@@ -1,10 +1,119 @@
-"""CLI commands of the nav area (registered into ``stylepredict.cli.app``)."""
+"""CLI commands of the nav area: ``stylepredict nav train|evaluate|table``.
+
+Heavy imports (torch, stable-baselines3, highway-env, mlflow) happen inside the command bodies.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
+
+nav_app = typer.Typer(
+    name="nav",
+    help="Behaviour-guided navigation: DQN ego (MLP or GCN Q-network) among driver classes.",
+    no_args_is_help=True,
+)
+
+
+@nav_app.command("train")
+def train(
+    policy: str = typer.Option("mlp", help="Q-network: mlp or gcn."),
+    traffic: str = typer.Option("default", help="default, conservative or aggressive (mixed)."),
+    vehicles: int = typer.Option(20, help="Number of other vehicles n (paper: 10 or 20)."),
+    preset: str = typer.Option("quick", help="quick (minutes) or full (paper-sized)."),
+    seed: int = typer.Option(0, help="Seed of env, exploration and weights."),
+    out: Path = typer.Option(Path("nav-policy"), help="Folder for policy.json + policy.pt."),
+    device: str = typer.Option("cpu", help="torch device: cpu, cuda, auto..."),
+    timesteps: int | None = typer.Option(None, help="Override the preset's training steps."),
+    aggressive_share: float = typer.Option(0.5, help="Aggressive share in 'aggressive' traffic."),
+    track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
+    experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
+    threads: int = typer.Option(1, help="torch threads (small nets: 1 is fastest)."),
+) -> None:
+    """Train a DQN ego policy in one traffic setting and save it (no pickle)."""
+    from stylepredict.nav.train import train_policy
+
+    result = train_policy(
+        policy,
+        traffic,
+        vehicles,
+        preset,
+        seed,
+        out_dir=out,
+        device=device,
+        total_timesteps=timesteps,
+        aggressive_share=aggressive_share,
+        track=track,
+        experiment=experiment,
+        torch_threads=threads,
+    )
+    returns = result.episode_returns
+    last = returns[-20:]
+    mean_last = sum(last) / len(last) if last else float("nan")
+    typer.echo(
+        f"trained {policy} in {traffic} traffic, n={vehicles}: {result.timesteps} steps in "
+        f"{result.seconds:.1f} s, {len(returns)} episodes, mean return of last {len(last)} "
+        f"= {mean_last:.2f}; saved to {result.path}"
+        + (f"; MLflow run {result.run_id}" if result.run_id else "")
+    )
+
+
+@nav_app.command("evaluate")
+def evaluate(
+    policy: str = typer.Argument(..., help="A saved policy folder, or 'random'."),
+    traffic: str | None = typer.Option(None, help="Traffic setting (default: trained one)."),
+    vehicles: int | None = typer.Option(None, help="Other vehicles n (default: trained one)."),
+    episodes: int | None = typer.Option(None, help="Episodes (default: the preset's)."),
+    preset: str | None = typer.Option(None, help="quick or full (default: trained one)."),
+    seed: int = typer.Option(10_000, help="Episode k is reset with seed + k."),
+    aggressive_share: float = typer.Option(0.5, help="Aggressive share in 'aggressive' traffic."),
+    out: Path | None = typer.Option(None, help="Write episodes.parquet and table_v.parquet."),
+    device: str = typer.Option("cpu", help="torch device."),
+    track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
+    experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
+) -> None:
+    """Evaluate a policy over seeded episodes and print its Table V row."""
+    from stylepredict.nav.evaluate import evaluate_policy, format_table_v, table_v
+
+    result = evaluate_policy(
+        policy,
+        traffic,
+        vehicles,
+        episodes=episodes,
+        preset=preset,
+        seed=seed,
+        aggressive_share=aggressive_share,
+        device=device,
+        track=track,
+        experiment=experiment,
+        out_dir=out,
+    )
+    frame = table_v([result])
+    if out is not None:
+        frame.write_parquet(out / "table_v.parquet")
+    typer.echo(format_table_v(frame))
+
+
+@nav_app.command("table")
+def table(
+    files: list[Path] = typer.Argument(..., help="table_v.parquet files written by evaluate."),
+) -> None:
+    """Combine evaluation results into the paper's Table V (ours beside the paper's)."""
+    import polars as pl
+
+    from stylepredict.nav.errors import NavConfigError
+    from stylepredict.nav.evaluate import format_table_v, table_v
+
+    frames = []
+    for path in files:
+        try:
+            frames.append(pl.read_parquet(path))
+        except (OSError, pl.exceptions.PolarsError) as exc:
+            raise NavConfigError(f"{path}: cannot read table_v parquet: {exc}") from None
+    typer.echo(format_table_v(table_v(pl.concat(frames, how="diagonal_relaxed"))))
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    del app
+    app.add_typer(nav_app, name="nav")

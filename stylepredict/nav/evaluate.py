@@ -326,7 +326,7 @@ def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTING
     header = ["n", "policy"]
     for name in traffic:
         header += [f"{name} speed", f"{name} LC"]
-    header += ["collisions/ep (" + "/".join(t[:4] for t in traffic) + ")"]
+    header += ["collision rate (" + "/".join(t[:4] for t in traffic) + ")"]
     lines = [header]
     keys = frame.select("vehicles", "policy").unique(maintain_order=True).iter_rows()
     for vehicles, policy in keys:
