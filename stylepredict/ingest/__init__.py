@@ -1,0 +1,67 @@
+"""Log and dataset ingestion: MCAP (ROS 2 CDR, protobuf, JSON), ROS 1/ROS 2 bags and public
+trajectory datasets → the tracks table of ``stylepredict.tracks`` (see docs/INGEST.md).
+
+Public API:
+
+* ``ingest_file(path, *, topic=None, mapping=None, rate=10.0, max_gap=0.5,
+  accept_partial=False, on_invalid="raise") -> IngestResult``
+* ``ingest_files(paths, **same) -> BatchResult`` (failures collected, never raised)
+* ``inspect_log(path) -> list[TopicInfo]``
+* ``write_tracks_mcap`` (the project's own ``TrackedAgentArray`` MCAP writer)
+* the ``IngestError`` subclasses below.
+"""
+
+from __future__ import annotations
+
+from stylepredict.errors import IngestError
+from stylepredict.ingest.core import (
+    BatchResult,
+    IngestResult,
+    ingest_file,
+    ingest_files,
+    inspect_log,
+)
+from stylepredict.ingest.errors import (
+    AmbiguousTopicError,
+    CorruptLogError,
+    CrcMismatchError,
+    DatasetFormatError,
+    IdTypeChangedError,
+    InvalidTracksError,
+    MappingError,
+    MissingEgoPoseError,
+    MissingFieldError,
+    NoTopicError,
+    TruncatedLogError,
+    UnknownFormatError,
+    UnknownSchemaError,
+)
+from stylepredict.ingest.sources import TopicInfo
+from stylepredict.ingest.writer import write_tracks_mcap
+
+CRCError = CrcMismatchError  # alias used in the issue text
+
+__all__ = [
+    "AmbiguousTopicError",
+    "BatchResult",
+    "CRCError",
+    "CorruptLogError",
+    "CrcMismatchError",
+    "DatasetFormatError",
+    "IdTypeChangedError",
+    "IngestError",
+    "IngestResult",
+    "InvalidTracksError",
+    "MappingError",
+    "MissingEgoPoseError",
+    "MissingFieldError",
+    "NoTopicError",
+    "TopicInfo",
+    "TruncatedLogError",
+    "UnknownFormatError",
+    "UnknownSchemaError",
+    "ingest_file",
+    "ingest_files",
+    "inspect_log",
+    "write_tracks_mcap",
+]

@@ -1,0 +1,290 @@
+"""Log readers behind one small interface: MCAP files (our own container reader) and ROS 1 /
+ROS 2 bags (rosbags' ``AnyReader``). Each lists its topics and yields raw payloads of the
+selected topics with a decoder per topic, so the ingest loop is the same for every container.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from stylepredict.ingest.cdr import FastTrackedAgentArray, RosTypes, normalise_type_name
+from stylepredict.ingest.errors import CorruptLogError, UnknownSchemaError
+from stylepredict.ingest.mcap_container import McapFile
+
+TRACKED_AGENT_ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
+ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+
+
+@dataclass
+class TopicInfo:
+    """One topic of a log, as ``inspect_log`` reports it.
+
+    Attributes:
+        topic: the topic name.
+        type: the message type (schema name), "" when the channel has no schema.
+        encoding: ``<schema encoding>/<message encoding>``, e.g. ``ros2msg/cdr``.
+        message_count: messages on the topic.
+        adapter: the name of the adapter that reads it, or None.
+    """
+
+    topic: str
+    type: str
+    encoding: str
+    message_count: int
+    adapter: str | None
+
+
+@dataclass
+class Decoder:
+    """How to turn one payload of a topic into a message object.
+
+    ``fast`` is True when the payload is a ``TrackedAgentArray`` in the exact layout the
+    fixed-layout CDR decoder reads (then ``decode`` is not used by the ingest loop).
+    """
+
+    decode: Callable[[bytes], Any]
+    fast: bool = False
+
+
+class LogReader:
+    """Interface of a log container (see ``McapLog`` and ``BagLog``)."""
+
+    path: Path
+    warnings: list[str]
+    metadata: dict[str, dict[str, str]]
+    truncated_at: int | None = None
+
+    def topic_types(self) -> dict[str, tuple[str, str]]:
+        """topic → (type name, encoding), without reading messages."""
+        raise NotImplementedError
+
+    def message_counts(self) -> dict[str, int]:
+        """topic → message count (may scan the log)."""
+        raise NotImplementedError
+
+    def decoder(self, topic: str) -> Decoder:
+        """The decoder for a topic's payloads."""
+        raise NotImplementedError
+
+    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
+        """Yield (topic, log_time_ns, payload) of the selected topics in file order."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the file(s)."""
+
+
+def _protobuf_decoder(name: str, data: bytes) -> Callable[[bytes], Any]:
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from google.protobuf.message import DecodeError
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(data)
+    pool = descriptor_pool.DescriptorPool()
+    for fd in fds.file:
+        pool.Add(fd)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+    def decode(payload: bytes) -> Any:
+        try:
+            return cls.FromString(payload)
+        except (DecodeError, RuntimeWarning, ValueError) as exc:
+            raise ValueError(f"protobuf {name} does not parse: {exc}") from exc
+
+    return decode
+
+
+def _json_decode(payload: bytes) -> Any:
+    try:
+        return json.loads(payload)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"not valid JSON: {exc}") from exc
+    except RecursionError as exc:
+        raise ValueError("JSON nested too deeply") from exc
+
+
+class McapLog(LogReader):
+    """An MCAP file: ``ros2msg``/``cdr``, ``ros1msg``/``ros1``, ``protobuf`` and JSON channels."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.file = McapFile(path)
+        self.warnings = self.file.warnings
+        self._decoders: dict[str, Decoder] = {}
+        if not self.file.indexed:
+            self.file.scan_channels()  # channels of a file without a summary: one pass
+        self.metadata = self.file.metadata
+
+    @property  # type: ignore[override]
+    def truncated_at(self) -> int | None:  # type: ignore[override]
+        return self.file.truncated_at
+
+    def topic_types(self) -> dict[str, tuple[str, str]]:
+        out: dict[str, tuple[str, str]] = {}
+        for ch in self.file.channels.values():
+            schema = self.file.schemas.get(ch.schema_id)
+            name = schema.name if schema else ""
+            enc = f"{schema.encoding if schema else 'none'}/{ch.message_encoding}"
+            out.setdefault(ch.topic, (name, enc))
+        return out
+
+    def message_counts(self) -> dict[str, int]:
+        by_id = self.file.message_counts()
+        out: dict[str, int] = {}
+        for cid, n in by_id.items():
+            ch = self.file.channels.get(cid)
+            if ch is not None:
+                out[ch.topic] = out.get(ch.topic, 0) + n
+        return out
+
+    def decoder(self, topic: str) -> Decoder:
+        if topic in self._decoders:
+            return self._decoders[topic]
+        chans = [c for c in self.file.channels.values() if c.topic == topic]
+        if not chans:
+            raise UnknownSchemaError("no such topic", file=str(self.path), topic=topic)
+        ch = chans[0]
+        schema = self.file.schemas.get(ch.schema_id)
+        menc = ch.message_encoding
+        where: dict[str, Any] = {"file": str(self.path), "topic": topic}
+        try:
+            if schema is None:
+                if menc == "json":
+                    dec = Decoder(_json_decode)
+                else:
+                    raise UnknownSchemaError(
+                        f"channel has no schema and message encoding {menc!r}", **where
+                    )
+            elif schema.encoding == "ros2msg" and menc == "cdr":
+                text = schema.data.decode("utf-8")
+                fast = normalise_type_name(
+                    schema.name
+                ) == TRACKED_AGENT_ARRAY and FastTrackedAgentArray.matches(text)
+                dec = Decoder(RosTypes(schema.name, text).decode_cdr, fast=fast)
+            elif schema.encoding == "ros1msg" and menc == "ros1":
+                dec = Decoder(RosTypes(schema.name, schema.data.decode("utf-8")).decode_ros1)
+            elif schema.encoding == "protobuf" and menc == "protobuf":
+                dec = Decoder(_protobuf_decoder(schema.name, schema.data))
+            elif schema.encoding in ("jsonschema", "") and menc == "json":
+                dec = Decoder(_json_decode)
+            else:
+                raise UnknownSchemaError(
+                    f"cannot decode schema encoding {schema.encoding!r} with message "
+                    f"encoding {menc!r}",
+                    **where,
+                )
+        except UnknownSchemaError:
+            raise
+        except Exception as exc:  # protobuf/rosbags raise many kinds on a bad schema
+            name = schema.name if schema else "?"
+            raise UnknownSchemaError(
+                f"cannot build a decoder for schema {name!r}: {type(exc).__name__}: {exc}",
+                **where,
+            ) from exc
+        self._decoders[topic] = dec
+        return dec
+
+    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
+        channels = self.file.channels
+        for cid, log_time, data in self.file.iter_messages(topics):
+            yield channels[cid].topic, log_time, data
+
+    def close(self) -> None:
+        self.file.close()
+
+
+class BagLog(LogReader):
+    """A ROS 1 ``.bag`` file or a ROS 2 bag (folder, bare ``.db3``) through rosbags' AnyReader.
+
+    Bags that carry no message definitions (older sqlite3 bags) are decoded with rosbags'
+    latest ROS 2 type store.
+    """
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = path
+        self.warnings = []
+        self.metadata = {}
+        try:
+            self.reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
+            self.reader.open()
+        except Exception as exc:  # rosbags raises AnyReaderError, ReaderError, KeyError...
+            raise CorruptLogError(
+                f"cannot open the bag: {type(exc).__name__}: {exc}", file=str(path)
+            ) from exc
+        self._conns = {c.id: c for c in self.reader.connections}
+
+    def topic_types(self) -> dict[str, tuple[str, str]]:
+        out: dict[str, tuple[str, str]] = {}
+        for c in self._conns.values():
+            fmt = "ros1" if self.reader.is2 is False else "cdr"
+            out.setdefault(c.topic, (normalise_type_name(c.msgtype), f"rosbag/{fmt}"))
+        return out
+
+    def message_counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for c in self._conns.values():
+            out[c.topic] = out.get(c.topic, 0) + c.msgcount
+        return out
+
+    def decoder(self, topic: str) -> Decoder:
+        conns = [c for c in self._conns.values() if c.topic == topic]
+        if not conns:
+            raise UnknownSchemaError("no such topic", file=str(self.path), topic=topic)
+        typ = conns[0].msgtype
+        reader = self.reader
+
+        def decode(payload: bytes) -> Any:
+            try:
+                return reader.deserialize(payload, typ)
+            except Exception as exc:  # SerdeError, struct.error, AnyReaderError
+                raise ValueError(f"bytes do not fit {typ}: {type(exc).__name__}: {exc}") from exc
+
+        text = getattr(conns[0].msgdef, "data", "") or ""
+        fast = (
+            bool(self.reader.is2)
+            and normalise_type_name(typ) == TRACKED_AGENT_ARRAY
+            and FastTrackedAgentArray.matches(text)
+        )
+        return Decoder(decode, fast=fast)
+
+    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
+        conns = [c for c in self._conns.values() if c.topic in topics]
+        if not conns:
+            return
+        try:
+            for conn, timestamp, raw in self.reader.messages(connections=conns):
+                yield conn.topic, int(timestamp), bytes(raw)
+        except Exception as exc:
+            raise CorruptLogError(
+                f"cannot read the bag's messages: {type(exc).__name__}: {exc}",
+                file=str(self.path),
+            ) from exc
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):  # closing a half-open reader
+            self.reader.close()
+
+
+def open_log(path: Path) -> LogReader:
+    """Open an MCAP file, a ROS 1 bag or a ROS 2 bag by its suffix or magic bytes.
+
+    Raises:
+        CorruptLogError: the file is damaged.
+        UnknownSchemaError: never here (decoders are built per topic).
+    """
+    if path.is_dir() or path.suffix.lower() == ".db3":
+        return BagLog(path)
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if head.startswith(b"\x89MCAP"):
+        return McapLog(path)
+    if head.startswith(ROSBAG1_MAGIC[:9]) or path.suffix.lower() == ".bag":
+        return BagLog(path)
+    return McapLog(path)  # raises CorruptLogError naming the bad magic

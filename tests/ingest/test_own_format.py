@@ -1,0 +1,148 @@
+"""Reading the project's own TrackedAgentArray MCAP files (what the simulator writes)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import polars as pl
+import pytest
+from polars.testing import assert_frame_equal
+
+from stylepredict.ingest import ingest_file, inspect_log, write_tracks_mcap
+from stylepredict.ingest.cdr import FastTrackedAgentArray
+from stylepredict.tracks import read_episode_metadata, write_tracks
+
+from .ingest_helpers import synthetic_tracks
+
+
+def _sorted(df: pl.DataFrame) -> pl.DataFrame:
+    return df.sort("episode_id", "frame", "agent_id")
+
+
+def test_round_trip_equals_written_tracks(tmp_path: Path) -> None:
+    tracks = synthetic_tracks()
+    path = write_tracks_mcap(tracks, tmp_path / "ep.mcap")
+    res = ingest_file(path)
+    assert_frame_equal(_sorted(res.tracks), _sorted(tracks), check_exact=False, abs_tol=1e-9)
+    assert res.report.total == 0
+    (ep,) = res.episodes
+    assert ep.episode_id == "ep_test"  # from the MCAP metadata record
+    assert ep.topic == "/stylepredict/agents"
+    assert ep.rate_hz == 10.0
+    import hashlib
+
+    assert ep.content_hash == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_episode_id_falls_back_to_stem(tmp_path: Path) -> None:
+    """Without the metadata record and with an empty episode_id field: the file stem."""
+    from mcap_ros2.writer import Writer
+
+    from stylepredict.ingest.writer import tracked_agent_array_schema
+
+    path = tmp_path / "my_drive.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        s = w.register_msgdef(
+            "stylepredict_msgs/msg/TrackedAgentArray", tracked_agent_array_schema()
+        )
+        for f in range(3):
+            agents = [
+                {
+                    "id": str(a),
+                    "x": float(a + f),
+                    "y": 0.0,
+                    "vx": math.nan,
+                    "vy": math.nan,
+                    "heading": 0.0,
+                    "lane": -1,
+                    "agent_type": "car",
+                    "label": "",
+                }
+                for a in range(2)
+            ]
+            t = 5_000_000_000 + f * 100_000_000
+            msg = {
+                "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "map"},
+                "episode_id": "",
+                "agents": agents,
+            }
+            w.write_message("/agents", s, msg, log_time=t, publish_time=t)
+        w.finish()
+    res = ingest_file(path)
+    assert set(res.tracks["episode_id"]) == {"my_drive"}
+    assert res.tracks["t"].to_list() == pytest.approx([0.0, 0.0, 0.1, 0.1, 0.2, 0.2])
+    assert res.tracks["vx"].null_count() == res.tracks.height  # NaN → null
+    assert res.tracks["lane"].null_count() == res.tracks.height  # -1 → null
+
+
+def test_fast_decoder_agrees_with_mcap_ros2(tmp_path: Path) -> None:
+    """Independent reference: mcap_ros2's own decoder on the same file."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from stylepredict.ingest.observations import Observations
+
+    tracks = synthetic_tracks(n_frames=5, n_agents=3)
+    path = write_tracks_mcap(tracks, tmp_path / "ep.mcap")
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for i, (_s, _c, m, dec) in enumerate(reader.iter_decoded_messages()):
+            out = Observations()
+            stamp, frame, ep = FastTrackedAgentArray.decode_into(m.data, out, i)
+            assert stamp == dec.header.stamp.sec * 10**9 + dec.header.stamp.nanosec
+            assert frame == dec.header.frame_id
+            assert ep == dec.episode_id
+            assert out.agent_id == [a.id for a in dec.agents]
+            assert out.x == [a.x for a in dec.agents]
+            assert out.y == [a.y for a in dec.agents]
+            assert out.lane == [a.lane for a in dec.agents]
+            assert out.agent_type == [a.agent_type for a in dec.agents]
+            for got, a in zip(out.vx, dec.agents, strict=True):
+                assert (math.isnan(got) and math.isnan(a.vx)) or got == a.vx
+
+
+def test_generic_path_gives_the_same_tracks(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """rosbags' typesys path (what every other type uses) == the fixed-layout fast path."""
+    tracks = synthetic_tracks(seed=3)
+    path = write_tracks_mcap(tracks, tmp_path / "ep.mcap")
+    fast = ingest_file(path).tracks
+    monkeypatch.setattr(FastTrackedAgentArray, "matches", classmethod(lambda cls, text: False))
+    slow = ingest_file(path).tracks
+    assert_frame_equal(fast, slow)
+
+
+def test_asynchronous_stamps_are_resampled(tmp_path: Path) -> None:
+    """Stamps off the grid: linear interpolation onto 10 Hz, checked against numpy.interp."""
+    import numpy as np
+
+    tracks = synthetic_tracks(n_frames=20, n_agents=2)
+    # move stamps by +37 ms (a constant offset keeps the first stamp the origin)
+    jitter = tracks.with_columns((pl.col("t") + 0.037 * (pl.col("frame") > 0)).alias("t"))
+    path = write_tracks_mcap(jitter, tmp_path / "j.mcap")
+    res = ingest_file(path)
+    a = jitter.filter(pl.col("agent_id") == "10").sort("t")
+    got = res.tracks.filter(pl.col("agent_id") == "10").sort("frame")
+    expect = np.interp(got["t"].to_numpy(), a["t"].to_numpy(), a["x"].to_numpy())
+    np.testing.assert_allclose(got["x"].to_numpy(), expect, atol=1e-9)
+
+
+def test_inspect_reports_topic_and_adapter(tmp_path: Path) -> None:
+    path = write_tracks_mcap(synthetic_tracks(n_frames=7), tmp_path / "ep.mcap")
+    (info,) = inspect_log(path)
+    assert info.topic == "/stylepredict/agents"
+    assert info.type == "stylepredict_msgs/msg/TrackedAgentArray"
+    assert info.message_count == 7
+    assert info.adapter == "tracked_agent_array"
+
+
+def test_written_parquet_keeps_episode_metadata(tmp_path: Path) -> None:
+    path = write_tracks_mcap(synthetic_tracks(), tmp_path / "ep.mcap")
+    res = ingest_file(path)
+    out = write_tracks(res.tracks, tmp_path / "t.parquet", res.episodes)
+    (meta,) = read_episode_metadata(out)
+    assert meta.source_file == str(path)
+    assert meta.content_hash == res.episodes[0].content_hash
