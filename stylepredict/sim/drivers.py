@@ -33,7 +33,8 @@ Decisions (SPEC §9 pitfalls, measured on highway-env 1.12.1):
   paper ran it.
 - Each vehicle's IDM exponent δ is drawn from ``DELTA_RANGE`` with the env's seeded generator,
   so the same seed gives the same traffic, bit for bit.
-- The drivers take no external action: ``act(action)`` ignores ``action`` (IDM/MOBIL decide).
+- The drivers take no external action: ``act(action)`` returns at once (IDM/MOBIL decide in
+  ``road.act()``).
   A pure-traffic ego driven through ``env.step`` therefore moves exactly as when the road is
   stepped directly, which is what the benchmark compares.
 """
@@ -65,6 +66,8 @@ BEHAVIORS: tuple[str, ...] = ("aggressive", "conservative")
 
 VEHICLE_LENGTH = 5.0  # [m] highway-env's ``Vehicle.LENGTH``; gaps are measured centre to centre
 VEHICLE_ACC_LIMIT = 9.0  # [m/s²] the car's |acceleration| limit (highway-env ACC_MAX), SPEC §9
+ROAD_LENGTH_DEFAULT = 10_000.0  # [m] highway-env's straight road; lane indices fail past its end
+ROAD_LENGTH_MARGIN = 2_000.0  # [m] room for the spawn stretch beyond MAX_SPEED × duration
 AGGRESSIVE_MIN_ACC_GAIN_ZERO = 1e-3  # [m/s²] the paper's "0": exactly 0 makes MOBIL flip lanes
 
 
@@ -203,8 +206,13 @@ class StyleDriver(IDMVehicle):
         self.params = params
 
     def act(self, action: dict[str, Any] | str | None = None) -> None:
-        """Decide with IDM/MOBIL; an external ``action`` is ignored (see the module docstring)."""
-        del action
+        """Decide with IDM/MOBIL; a call with an external ``action`` returns at once.
+
+        ``env.step`` hands the gym action to the controlled vehicle before ``road.act()``; a
+        pure-traffic ego ignores it, so both loops make exactly the same calls.
+        """
+        if action is not None:
+            return
         super().act()
 
     def randomize_behavior(self) -> None:
@@ -260,6 +268,9 @@ class TrafficEnv(HighwayEnv):
       is drawn like the others; gym actions are ignored) or ``"rl"`` (the ego is highway-env's
       action-type vehicle, e.g. ``MDPVehicle`` for ``DiscreteMetaAction``).
     - ``lane_speed_limit`` [m/s] or None (default None: no cap on desired speeds).
+    - ``road_length`` [m]: length of the straight road (``make_traffic_env`` sizes it).
+    - ``fast_road``: use ``stylepredict.sim.fast_road.FastRoad`` (same results, faster; default
+      True) instead of highway-env's stock ``Road``.
     - ``driver_params``: optional ``{"aggressive": DriverParams, "conservative": DriverParams}``
       overriding the class defaults (the calibration loop uses it).
 
@@ -277,6 +288,8 @@ class TrafficEnv(HighwayEnv):
                 "aggressive_share": 0.5,
                 "ego_driver": "idm",
                 "lane_speed_limit": None,
+                "road_length": ROAD_LENGTH_DEFAULT,
+                "fast_road": True,
                 "driver_params": None,
                 "simulation_frequency": 20,
                 "policy_frequency": 10,
@@ -285,9 +298,16 @@ class TrafficEnv(HighwayEnv):
         return config
 
     def _create_road(self) -> None:
-        self.road = Road(
+        road_class = Road
+        if self.config["fast_road"]:
+            from stylepredict.sim.fast_road import FastRoad
+
+            road_class = FastRoad
+        self.road = road_class(
             network=RoadNetwork.straight_road_network(
-                self.config["lanes_count"], speed_limit=self.config["lane_speed_limit"]
+                self.config["lanes_count"],
+                speed_limit=self.config["lane_speed_limit"],
+                length=float(self.config["road_length"]),
             ),
             np_random=self.np_random,
             record_history=self.config["show_trajectories"],
@@ -365,6 +385,7 @@ def make_traffic_env(
     vehicles_density: float = 1.0,
     driver_params: dict[str, DriverParams] | None = None,
     lane_speed_limit: float | None = None,
+    fast_road: bool = True,
     extra_config: dict[str, Any] | None = None,
 ) -> TrafficEnv:
     """Build and reset (with ``seed``) a highway env of the paper's drivers.
@@ -381,6 +402,7 @@ def make_traffic_env(
         vehicles_density: highway-env's spawn density factor.
         driver_params: optional per-class parameter overrides.
         lane_speed_limit: lane speed cap [m/s]; None (default) lifts highway-v0's 30 m/s.
+        fast_road: step with ``FastRoad`` (bit-identical to the stock ``Road``, faster).
         extra_config: more highway-env config keys (observation, action, rewards, ...).
 
     Returns:
@@ -403,7 +425,10 @@ def make_traffic_env(
         if name not in DRIVER_CLASSES:
             raise DriversError(f"unknown driver class {name!r} (expected {sorted(DRIVER_CLASSES)})")
         params.validate()
+    # Past the road's end lane indices are unreliable: make it long enough for the episode.
+    road_length = max(ROAD_LENGTH_DEFAULT, Vehicle.MAX_SPEED * duration + ROAD_LENGTH_MARGIN)
     config: dict[str, Any] = {
+        "road_length": road_length,
         "vehicles_count": int(vehicles),
         "lanes_count": int(lanes),
         "aggressive_share": float(aggressive_share),
@@ -414,6 +439,7 @@ def make_traffic_env(
         "vehicles_density": float(vehicles_density),
         "driver_params": dict(driver_params) if driver_params else None,
         "lane_speed_limit": lane_speed_limit,
+        "fast_road": bool(fast_road),
     }
     config.update(extra_config or {})
     with warnings.catch_warnings():

@@ -1,0 +1,61 @@
+"""FastRoad gives exactly what highway-env's stock Road gives (neighbours, whole episodes)."""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.behavior import IDMVehicle
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stylepredict.sim.fast_road import FastRoad
+from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+LANE_WIDTH = 4.0
+
+
+def _roads(xs: list[float], lanes: list[int], offsets: list[float], n_lanes: int):
+    net = RoadNetwork.straight_road_network(n_lanes, speed_limit=None)
+    stock = Road(network=net)
+    fast = FastRoad(network=net)
+    for road in (stock, fast):
+        for x, lane, off in zip(xs, lanes, offsets, strict=True):
+            road.vehicles.append(IDMVehicle(road, np.array([x, lane * LANE_WIDTH + off]), 0.0, 20))
+    return stock, fast
+
+
+# Positions on a coarse grid so that exact ties (several vehicles at the same s) happen often.
+@settings(max_examples=60, deadline=None)
+@given(
+    data=st.data(),
+    n=st.integers(min_value=1, max_value=12),
+    n_lanes=st.integers(min_value=1, max_value=4),
+)
+def test_neighbours_match_stock_road_with_ties(data: st.DataObject, n: int, n_lanes: int) -> None:
+    xs = data.draw(st.lists(st.sampled_from([0.0, 5.0, 5.0, 10.0, 12.5]), min_size=n, max_size=n))
+    lanes = data.draw(st.lists(st.integers(0, n_lanes - 1), min_size=n, max_size=n))
+    offsets = data.draw(st.lists(st.sampled_from([0.0, 1.5, -2.9, 2.99]), min_size=n, max_size=n))
+    stock, fast = _roads(xs, lanes, offsets, n_lanes)
+    for i in range(n):
+        for lane_id in range(n_lanes):
+            idx = ("0", "1", lane_id)
+            f_s, r_s = stock.neighbour_vehicles(stock.vehicles[i], idx)
+            f_f, r_f = fast.neighbour_vehicles(fast.vehicles[i], idx)
+            pos = {id(v): k for k, v in enumerate(stock.vehicles)}
+            pos_f = {id(v): k for k, v in enumerate(fast.vehicles)}
+            assert (f_s is None) == (f_f is None) and (r_s is None) == (r_f is None)
+            if f_s is not None:
+                assert pos[id(f_s)] == pos_f[id(f_f)]
+            if r_s is not None:
+                assert pos[id(r_s)] == pos_f[id(r_f)]
+
+
+def test_episode_identical_with_stock_road_and_stock_env_loop() -> None:
+    config = ScenarioConfig(vehicles=8, lanes=3, aggressive_share=0.5, duration=8.0)
+    fast = simulate_episode(config, seed=5)
+    stock = simulate_episode(config, seed=5, fast_road=False)
+    env_loop = simulate_episode(config, seed=5, stepping="env", fast_road=False)
+    assert fast.tracks.equals(stock.tracks)
+    assert fast.tracks.equals(env_loop.tracks)
+    assert fast.maneuvers.equals(env_loop.maneuvers)
+    assert fast.labels.equals(env_loop.labels)
