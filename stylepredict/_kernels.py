@@ -36,7 +36,8 @@ def _closeness_one_frame(x: np.ndarray, y: np.ndarray, r2: float, out: np.ndarra
             dy = y[i] - y[j]
             d2 = dx * dx + dy * dy
             if d2 < r2:
-                d = np.sqrt(d2)
+                # below ~1e-154 m the squares underflow: hypot keeps such distances exact
+                d = np.sqrt(d2) if d2 > 1e-300 else np.hypot(dx, dy)
                 n_edges += 1
                 # union by path halving
                 a = i
