@@ -1,10 +1,121 @@
-"""CLI commands of the ingest area (registered into ``stylepredict.cli.app``)."""
+"""CLI commands of the ingest area: ``ingest`` (logs/datasets → tracks Parquet) and ``inspect``."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
 
+def _ingest(
+    inputs: list[Path] = typer.Argument(
+        ...,
+        help="MCAP files, ROS 1 .bag files, ROS 2 bag folders, dataset CSVs (Argoverse 1, "
+        "INTERACTION, highD, NGSIM) or the generic tracks CSV.",
+    ),
+    output: Path = typer.Option(..., "-o", "--output", help="The tracks Parquet file to write."),
+    topic: str | None = typer.Option(
+        None, "--topic", help="Topic(s) to read, comma-separated (default: the one that fits)."
+    ),
+    mapping: Path | None = typer.Option(
+        None, "--mapping", help="YAML/TOML file naming the fields of an unknown message type."
+    ),
+    rate: float = typer.Option(10.0, "--rate", help="Grid rate of the tracks [Hz]."),
+    max_gap: float = typer.Option(0.5, "--max-gap", help="Longest gap to interpolate across [s]."),
+    accept_partial: bool = typer.Option(
+        False, "--accept-partial", help="Keep what truncated logs hold instead of failing them."
+    ),
+    drop_invalid: bool = typer.Option(
+        False, "--drop-invalid", help="Drop (and count) bad rows instead of failing the file."
+    ),
+) -> None:
+    """Ingest logs and dataset files into one tracks Parquet file (with episode metadata)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.table import Table
+
+    from stylepredict.errors import ConfigError, IngestError
+    from stylepredict.ingest import ingest_files
+    from stylepredict.ingest.mapping import load_mapping
+    from stylepredict.tracks import write_tracks
+
+    if not (rate > 0):
+        raise ConfigError(f"--rate must be positive, got {rate}")
+    err = Console(stderr=True)
+    loaded = load_mapping(mapping) if mapping is not None else None
+    with Progress(
+        TextColumn("[bold]ingest[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.description}"),
+        console=err,
+        transient=True,
+    ) as progress:
+        task = progress.add_task("", total=len(inputs))
+
+        def step(path: Path, _outcome: object) -> None:
+            progress.update(task, advance=1, description=path.name)
+
+        batch = ingest_files(
+            inputs,
+            topic=topic,
+            mapping=loaded,
+            rate=rate,
+            max_gap=max_gap,
+            accept_partial=accept_partial,
+            on_invalid="drop" if drop_invalid else "raise",
+            progress=step,
+        )
+    for w in batch.warnings:
+        err.print(f"[bold yellow]{w}[/]", highlight=False, soft_wrap=True)
+    tracks = batch.tracks
+    if tracks.height:
+        write_tracks(tracks, output, batch.episodes)
+    summary = Table(title="ingest summary", show_header=False)
+    summary.add_row(
+        "files", f"{len(inputs) - len(batch.failures)} read, {len(batch.failures)} failed"
+    )
+    summary.add_row("episodes", str(len(batch.episodes)))
+    n_agents = tracks.select("episode_id", "agent_id").unique().height if tracks.height else 0
+    n_frames = tracks.select("episode_id", "frame").unique().height if tracks.height else 0
+    summary.add_row("agents", str(n_agents))
+    summary.add_row("frames", str(n_frames))
+    summary.add_row("rows", str(tracks.height))
+    summary.add_row("dropped", batch.report.summary())
+    summary.add_row("output", str(output) if tracks.height else "(nothing written)")
+    Console().print(summary)
+    if batch.failures:
+        err.print(f"[bold red]{len(batch.failures)} file(s) failed:[/]")
+        for _path, exc in batch.failures:
+            err.print(
+                f"  {type(exc).__name__}: {' '.join(str(exc).split())}",
+                highlight=False,
+                soft_wrap=True,
+            )
+        # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
+        raise IngestError(f"{len(batch.failures)} of {len(inputs)} input(s) failed (listed above)")
+
+
+def _inspect(
+    log: Path = typer.Argument(..., help="An MCAP file, .bag file or ROS 2 bag folder."),
+) -> None:
+    """List a log's topics, types, message counts and the adapter that reads each."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from stylepredict.ingest import inspect_log
+
+    table = Table(title=str(log))
+    for col in ("topic", "type", "encoding", "messages", "adapter"):
+        table.add_column(col)
+    for info in inspect_log(log):
+        table.add_row(
+            info.topic, info.type, info.encoding, str(info.message_count), info.adapter or "-"
+        )
+    Console().print(table)
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    del app
+    app.command("ingest")(_ingest)
+    app.command("inspect")(_inspect)

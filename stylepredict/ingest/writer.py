@@ -128,7 +128,10 @@ def write_tracks_mcap(
                 )
             msg = {
                 "header": {
-                    "stamp": {"sec": stamp_ns // 1_000_000_000, "nanosec": stamp_ns % 1_000_000_000},
+                    "stamp": {
+                        "sec": stamp_ns // 1_000_000_000,
+                        "nanosec": stamp_ns % 1_000_000_000,
+                    },
                     "frame_id": frame_id,
                 },
                 "episode_id": str(episode_id),
@@ -136,4 +139,78 @@ def write_tracks_mcap(
             }
             writer.write_message(topic, schema, msg, log_time=stamp_ns, publish_time=stamp_ns)
         writer.finish()
+    return path
+
+
+JSONSCHEMA_PATH = SCHEMA_DIR / "jsonschema" / "TrackedAgentArray.json"
+
+
+def write_tracks_mcap_json(
+    tracks: pl.DataFrame,
+    path: str | Path,
+    *,
+    topic: str = DEFAULT_TOPIC,
+    frame_id: str = DEFAULT_FRAME_ID,
+    start_time_ns: int = 1_700_000_000_000_000_000,
+    metadata: Mapping[str, str] | None = None,
+) -> Path:
+    """Write one episode as JSON ``TrackedAgentArray`` messages (schema ``jsonschema``).
+
+    The JSON Schema is ``schemas/jsonschema/TrackedAgentArray.json``; unknown velocities are
+    ``null`` and an unknown lane is ``-1``, as in the ROS 2 message.
+
+    Returns:
+        The path written.
+    """
+    import json
+
+    from mcap.writer import Writer
+
+    df = conform_tracks(tracks).sort("frame", "agent_id")
+    episodes = df["episode_id"].unique().to_list()
+    if len(episodes) != 1:
+        raise ValueError(f"write_tracks_mcap_json writes one episode per file, got {len(episodes)}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="stylepredict")
+        sid = w.register_schema(
+            name=TRACKED_AGENT_ARRAY, encoding="jsonschema", data=JSONSCHEMA_PATH.read_bytes()
+        )
+        cid = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        meta = {"episode_id": str(episodes[0])}
+        meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        w.add_metadata("stylepredict", meta)
+        for (_frame,), g in df.group_by(["frame"], maintain_order=True):
+            stamp_ns = start_time_ns + round(float(g["t"][0]) * 1e9)
+            agents = [
+                {
+                    "id": r["agent_id"],
+                    "x": r["x"],
+                    "y": r["y"],
+                    "vx": r["vx"],
+                    "vy": r["vy"],
+                    "heading": None,
+                    "lane": -1 if r["lane"] is None else int(r["lane"]),
+                    "agent_type": r["agent_type"] or "unknown",
+                    "label": "",
+                }
+                for r in g.iter_rows(named=True)
+            ]
+            msg = {
+                "header": {
+                    "stamp": {
+                        "sec": stamp_ns // 1_000_000_000,
+                        "nanosec": stamp_ns % 1_000_000_000,
+                    },
+                    "frame_id": frame_id,
+                },
+                "episode_id": str(episodes[0]),
+                "agents": agents,
+            }
+            w.add_message(
+                cid, log_time=stamp_ns, publish_time=stamp_ns, data=json.dumps(msg).encode()
+            )
+        w.finish()
     return path

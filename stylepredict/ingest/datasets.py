@@ -1,0 +1,421 @@
+"""Readers for public trajectory datasets → raw observations → the tracks table.
+
+Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it expects):
+
+* **Argoverse 1 motion forecasting** (``<seq>.csv``): ``TIMESTAMP`` [s], ``TRACK_ID``,
+  ``OBJECT_TYPE`` (AV / AGENT / OTHERS), ``X``, ``Y`` [m, city frame], ``CITY_NAME``.
+  Episode: the file stem (the sequence id). Types: AV and AGENT are vehicles (``car``),
+  OTHERS ``unknown`` (the forecasting set has no classes).
+* **Argoverse 1 tracking, as CSV** (one row per annotated object per sweep, city frame):
+  ``TIMESTAMP`` [ns], ``TRACK_UUID`` (or ``TRACK_ID``), ``X``, ``Y`` [m], optional
+  ``LABEL_CLASS``/``OBJECT_CLASS``. Episode: the file stem.
+* **INTERACTION** (``vehicle_tracks_NNN.csv``, ``pedestrian_tracks_NNN.csv``): ``track_id``,
+  ``frame_id``, ``timestamp_ms``, ``agent_type``, ``x``, ``y`` [m], optional ``vx``, ``vy``
+  [m/s]. Episode: ``<scenario folder>_<stem>`` (every scenario has a ``vehicle_tracks_000``).
+* **highD** (``NN_tracks.csv`` with ``NN_tracksMeta.csv`` and ``NN_recordingMeta.csv`` beside
+  it): ``frame``, ``id``, ``x``, ``y`` (the bounding box's upper-left corner [m]), ``width``,
+  ``height`` [m], ``xVelocity``, ``yVelocity`` [m/s], ``laneId``. Positions become the box
+  centre (x + width/2, y + height/2); t = frame / ``frameRate`` of the recording meta
+  (25 Hz when the meta file is absent, with a warning); class from ``tracksMeta.class``.
+  Episode: ``highD_NN``.
+* **NGSIM** (US-101, I-80, Lankershim, Peachtree trajectory tables; CSV with a header, or the
+  original whitespace-separated ``.txt`` without one): ``Vehicle_ID``, ``Frame_ID``,
+  ``Global_Time`` [ms], ``Local_X``, ``Local_Y`` [ft], ``v_Class`` (1 motorcycle, 2 auto,
+  3 truck), ``Lane_ID``. Feet become metres (× 0.3048); ``v_Vel`` is a speed without
+  direction, so velocities are left to be derived from positions. Episode: the stem, one per
+  ``Location`` when the table has that column.
+* anything else: the generic tracks CSV of ``stylepredict.tracks.read_csv_raw``.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import polars as pl
+
+from stylepredict.errors import TracksError
+from stylepredict.ingest.errors import DatasetFormatError, InvalidTracksError
+from stylepredict.tracks import (
+    DEFAULT_MAX_GAP_S,
+    DEFAULT_RATE_HZ,
+    DropReport,
+    EpisodeMeta,
+    OnInvalid,
+    content_hash,
+    read_csv_raw,
+    resample,
+    validate_tracks,
+)
+
+if TYPE_CHECKING:
+    from stylepredict.ingest.core import IngestResult
+
+FEET = 0.3048  # [m/ft]
+HIGHD_DEFAULT_RATE = 25.0  # [Hz] highD's recording rate (its paper, Krajewski et al. 2018)
+NGSIM_COLUMNS = (
+    "Vehicle_ID",
+    "Frame_ID",
+    "Total_Frames",
+    "Global_Time",
+    "Local_X",
+    "Local_Y",
+    "Global_X",
+    "Global_Y",
+    "v_Length",
+    "v_Width",
+    "v_Class",
+    "v_Vel",
+    "v_Acc",
+    "Lane_ID",
+    "Preceding",
+    "Following",
+    "Space_Headway",
+    "Time_Headway",
+)
+NGSIM_CLASSES = {1: "motorcycle", 2: "car", 3: "truck"}
+
+
+@dataclass
+class DatasetTable:
+    """Raw observations of one dataset file: RAW_SCHEMA columns, one or more episodes."""
+
+    raw: pl.DataFrame
+    kind: str
+    warnings: list[str]
+
+
+def _header(path: Path) -> list[str]:
+    with open(path, "rb") as fh:
+        first = fh.readline(1 << 16)
+    try:
+        line = first.decode("utf-8-sig").strip()
+    except UnicodeDecodeError as exc:
+        raise DatasetFormatError("not a text table (bad UTF-8 in line 1)", file=str(path)) from exc
+    if "," in line:
+        return [c.strip() for c in line.split(",")]
+    return line.split()
+
+
+def _read(path: Path, **kw: object) -> pl.DataFrame:
+    try:
+        return pl.read_csv(path, infer_schema_length=10000, **kw)  # type: ignore[arg-type]
+    except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
+
+
+def _numeric(df: pl.DataFrame, cols: Mapping[str, pl.DataType], path: Path) -> pl.DataFrame:
+    """Cast columns, naming the first row and column that is not a number."""
+    for col, dtype in cols.items():
+        if col not in df.columns:
+            raise DatasetFormatError(f"missing column {col!r}", file=str(path), field=col)
+        cast = df[col].cast(dtype, strict=False)
+        bad = cast.is_null() & df[col].is_not_null()
+        if bad.any():
+            row = int(bad.arg_max() or 0)
+            raise DatasetFormatError(
+                f"value {df[col][row]!r} is not a number",
+                file=str(path),
+                message_index=row,
+                field=col,
+            )
+        df = df.with_columns(cast.alias(col))
+    return df
+
+
+def _require(df: pl.DataFrame, cols: tuple[str, ...], path: Path) -> None:
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise DatasetFormatError(f"missing column(s) {missing}", file=str(path), field=missing[0])
+
+
+def read_argoverse_forecasting(path: Path) -> DatasetTable:
+    """Argoverse 1 motion-forecasting sequence CSV (see the module docstring)."""
+    df = _read(path, schema_overrides={"TRACK_ID": pl.String})
+    _require(df, ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y"), path)
+    df = _numeric(df, {"TIMESTAMP": pl.Float64(), "X": pl.Float64(), "Y": pl.Float64()}, path)
+    raw = df.select(
+        pl.lit(path.stem).alias("episode_id"),
+        pl.col("TRACK_ID").alias("agent_id"),
+        pl.col("TIMESTAMP").alias("t"),
+        pl.col("X").alias("x"),
+        pl.col("Y").alias("y"),
+        pl.when(pl.col("OBJECT_TYPE").is_in(["AV", "AGENT"]))
+        .then(pl.lit("car"))
+        .otherwise(pl.lit("unknown"))
+        .alias("agent_type"),
+    )
+    return DatasetTable(raw, "argoverse1_forecasting", [])
+
+
+def read_argoverse_tracking(path: Path) -> DatasetTable:
+    """Argoverse 1 tracking annotations exported as CSV (see the module docstring)."""
+    from stylepredict.ingest.adapters import normalise_agent_type
+
+    df = _read(path, schema_overrides={"TRACK_UUID": pl.String, "TRACK_ID": pl.String})
+    id_col = "TRACK_UUID" if "TRACK_UUID" in df.columns else "TRACK_ID"
+    _require(df, ("TIMESTAMP", id_col, "X", "Y"), path)
+    df = _numeric(df, {"TIMESTAMP": pl.Int64(), "X": pl.Float64(), "Y": pl.Float64()}, path)
+    cls = next((c for c in ("LABEL_CLASS", "OBJECT_CLASS") if c in df.columns), None)
+    types = (
+        pl.col(cls).map_elements(normalise_agent_type, return_dtype=pl.String)
+        if cls
+        else pl.lit("unknown")
+    )
+    raw = df.select(
+        pl.lit(path.stem).alias("episode_id"),
+        pl.col(id_col).alias("agent_id"),
+        ((pl.col("TIMESTAMP") - pl.col("TIMESTAMP").min()).cast(pl.Float64) / 1e9).alias("t"),
+        pl.col("X").alias("x"),
+        pl.col("Y").alias("y"),
+        types.alias("agent_type"),
+    )
+    return DatasetTable(raw, "argoverse1_tracking", [])
+
+
+def read_interaction(path: Path) -> DatasetTable:
+    """INTERACTION ``vehicle_tracks_*.csv`` / ``pedestrian_tracks_*.csv``."""
+    from stylepredict.ingest.adapters import normalise_agent_type
+
+    df = _read(path, schema_overrides={"track_id": pl.String})
+    _require(df, ("track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y"), path)
+    num: dict[str, pl.DataType] = {"timestamp_ms": pl.Int64(), "x": pl.Float64(), "y": pl.Float64()}
+    for c in ("vx", "vy"):
+        if c in df.columns:
+            num[c] = pl.Float64()
+    df = _numeric(df, num, path)
+    episode = f"{path.parent.name}_{path.stem}" if path.parent.name else path.stem
+    raw = df.select(
+        pl.lit(episode).alias("episode_id"),
+        pl.col("track_id").alias("agent_id"),
+        (pl.col("timestamp_ms").cast(pl.Float64) / 1000.0).alias("t"),
+        pl.col("x"),
+        pl.col("y"),
+        *(pl.col(c) for c in ("vx", "vy") if c in df.columns),
+        pl.col("agent_type")
+        .cast(pl.String)
+        .map_elements(normalise_agent_type, return_dtype=pl.String)
+        .alias("agent_type"),
+    )
+    return DatasetTable(raw, "interaction", [])
+
+
+_HIGHD_STEM = re.compile(r"^(\d+)_tracks$")
+
+
+def read_highd(path: Path) -> DatasetTable:
+    """highD ``NN_tracks.csv`` with its meta files (see the module docstring)."""
+    m = _HIGHD_STEM.match(path.stem)
+    prefix = m.group(1) if m else path.stem.split("_")[0]
+    warnings: list[str] = []
+    df = _read(path)
+    _require(df, ("frame", "id", "x", "y", "width", "height", "laneId"), path)
+    num: dict[str, pl.DataType] = {c: pl.Float64() for c in ("x", "y", "width", "height")}
+    num.update({"frame": pl.Int64(), "id": pl.Int64(), "laneId": pl.Int64()})
+    for c in ("xVelocity", "yVelocity"):
+        if c in df.columns:
+            num[c] = pl.Float64()
+    df = _numeric(df, num, path)
+    rate = HIGHD_DEFAULT_RATE
+    rec = path.with_name(f"{prefix}_recordingMeta.csv")
+    if rec.exists():
+        meta = _numeric(_read(rec), {"frameRate": pl.Float64()}, rec)
+        rate = float(meta["frameRate"][0])
+        if not rate > 0:
+            raise DatasetFormatError(
+                f"frameRate {rate} is not positive", file=str(rec), field="frameRate"
+            )
+    else:
+        warnings.append(f"{path}: no {rec.name} beside it; assuming {HIGHD_DEFAULT_RATE} Hz")
+    classes = None
+    tmeta = path.with_name(f"{prefix}_tracksMeta.csv")
+    if tmeta.exists():
+        tm = _read(tmeta)
+        _require(tm, ("id", "class"), tmeta)
+        tm = _numeric(tm, {"id": pl.Int64()}, tmeta)
+        classes = tm.select(
+            pl.col("id"),
+            pl.col("class").cast(pl.String).str.to_lowercase().alias("agent_type"),
+        )
+    out = df.select(
+        pl.lit(f"highD_{prefix}").alias("episode_id"),
+        pl.col("id"),
+        (pl.col("frame").cast(pl.Float64) / rate).alias("t"),
+        (pl.col("x") + pl.col("width") / 2).alias("x"),
+        (pl.col("y") + pl.col("height") / 2).alias("y"),
+        *(
+            pl.col(src).alias(dst)
+            for src, dst in (("xVelocity", "vx"), ("yVelocity", "vy"))
+            if src in df.columns
+        ),
+        pl.col("laneId").cast(pl.Int16).alias("lane"),
+    )
+    if classes is not None:
+        out = out.join(classes, on="id", how="left").with_columns(
+            pl.when(pl.col("agent_type").is_in(["car", "truck", "bus"]))
+            .then(pl.col("agent_type"))
+            .otherwise(pl.lit("unknown"))
+            .alias("agent_type")
+        )
+    out = out.with_columns(pl.col("id").cast(pl.String).alias("agent_id")).drop("id")
+    return DatasetTable(out, "highd", warnings)
+
+
+def read_ngsim(path: Path) -> DatasetTable:
+    """NGSIM trajectory table, CSV with header or the original headerless ``.txt``."""
+    head = _header(path)
+    if "Vehicle_ID" in head:
+        df = _read(path)
+    else:
+        try:
+            df = pl.read_csv(
+                path,
+                has_header=False,
+                separator=" ",
+                infer_schema_length=10000,
+                truncate_ragged_lines=True,
+            )
+        except (pl.exceptions.PolarsError, OSError) as exc:
+            raise DatasetFormatError(f"cannot read the NGSIM table: {exc}", file=str(path)) from exc
+        # the original files pad with runs of spaces: drop the empty columns they create
+        df = df.select([c for c in df.columns if df[c].null_count() < df.height])
+        if df.width < len(NGSIM_COLUMNS):
+            raise DatasetFormatError(
+                f"{df.width} columns; the NGSIM table has {len(NGSIM_COLUMNS)}", file=str(path)
+            )
+        df = df.select(df.columns[: len(NGSIM_COLUMNS)]).rename(
+            dict(zip(df.columns[: len(NGSIM_COLUMNS)], NGSIM_COLUMNS, strict=True))
+        )
+    _require(df, ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y"), path)
+    num: dict[str, pl.DataType] = {
+        "Vehicle_ID": pl.Int64(),
+        "Global_Time": pl.Int64(),
+        "Local_X": pl.Float64(),
+        "Local_Y": pl.Float64(),
+    }
+    for c in ("v_Class", "Lane_ID"):
+        if c in df.columns:
+            num[c] = pl.Int64()
+    df = _numeric(df, num, path)
+    episode = (
+        pl.concat_str([pl.lit(path.stem + "_"), pl.col("Location").cast(pl.String)])
+        if "Location" in df.columns
+        else pl.lit(path.stem)
+    )
+    cls = (
+        pl.col("v_Class").replace_strict(NGSIM_CLASSES, default="unknown", return_dtype=pl.String)
+        if "v_Class" in df.columns
+        else pl.lit("unknown")
+    )
+    lane = (
+        pl.when(pl.col("Lane_ID") > 0).then(pl.col("Lane_ID")).otherwise(None).cast(pl.Int16)
+        if "Lane_ID" in df.columns
+        else pl.lit(None, dtype=pl.Int16)
+    )
+    raw = df.select(
+        episode.alias("episode_id"),
+        pl.col("Vehicle_ID").cast(pl.String).alias("agent_id"),
+        ((pl.col("Global_Time") - pl.col("Global_Time").min()).cast(pl.Float64) / 1000.0).alias(
+            "t"
+        ),
+        (pl.col("Local_X") * FEET).alias("x"),
+        (pl.col("Local_Y") * FEET).alias("y"),
+        cls.alias("agent_type"),
+        lane.alias("lane"),
+    )
+    return DatasetTable(raw, "ngsim", [])
+
+
+def detect(path: Path) -> str:
+    """Which reader fits the file's header: a kind name, ``generic`` for anything else."""
+    cols = set(_header(path))
+    if {"TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y"} <= cols:
+        return "argoverse1_forecasting"
+    if {"TIMESTAMP", "X", "Y"} <= cols and ({"TRACK_UUID"} & cols or {"LABEL_CLASS"} & cols):
+        return "argoverse1_tracking"
+    if {"track_id", "frame_id", "timestamp_ms", "x", "y"} <= cols:
+        return "interaction"
+    if {"frame", "id", "x", "y", "width", "height", "laneId"} <= cols:
+        return "highd"
+    if {"frameRate", "numVehicles"} & cols or ({"initialFrame", "finalFrame"} <= cols):
+        return "highd_meta"
+    if {"Vehicle_ID", "Frame_ID", "Global_Time"} <= cols:
+        return "ngsim"
+    if path.suffix.lower() == ".txt":
+        parts = sorted(cols)
+        if len(parts) >= len(NGSIM_COLUMNS) and all(_is_number(p) for p in parts):
+            return "ngsim"
+    return "generic"
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+READERS = {
+    "argoverse1_forecasting": read_argoverse_forecasting,
+    "argoverse1_tracking": read_argoverse_tracking,
+    "interaction": read_interaction,
+    "highd": read_highd,
+    "ngsim": read_ngsim,
+}
+
+
+def ingest_dataset(
+    path: Path,
+    *,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    on_invalid: OnInvalid = "raise",
+) -> IngestResult:
+    """Read a dataset file into an ``IngestResult`` (see ``ingest_file``).
+
+    Raises:
+        DatasetFormatError: missing columns or non-numeric values (row and column named).
+        InvalidTracksError: the observations break the tracks rules.
+    """
+    from stylepredict.ingest.core import IngestResult
+
+    kind = detect(path)
+    file = str(path)
+    if kind == "highd_meta":
+        raise DatasetFormatError(
+            "this is a highD meta file; ingest the NN_tracks.csv beside it", file=file
+        )
+    report = DropReport()
+    warnings: list[str] = []
+    try:
+        if kind == "generic":
+            raw = read_csv_raw(path, rate=rate)
+        else:
+            table = READERS[kind](path)
+            raw, warnings = table.raw, table.warnings
+        if raw.height == 0:
+            raise DatasetFormatError("the table has no rows", file=file)
+        tracks, rep = resample(raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid)
+        report.merge(rep)
+        tracks, rep = validate_tracks(tracks, source=file, on_invalid=on_invalid)
+        report.merge(rep)
+    except TracksError as exc:
+        raise InvalidTracksError(str(exc)) from exc
+    digest = content_hash(path)
+    episodes = [
+        EpisodeMeta(
+            episode_id=ep,
+            rate_hz=rate,
+            source_file=file,
+            topic=kind,
+            content_hash=digest,
+            extra={"dataset": kind},
+        )
+        for ep in tracks["episode_id"].unique(maintain_order=True).to_list()
+    ]
+    return IngestResult(tracks, episodes, report, warnings)
