@@ -1,10 +1,97 @@
-"""CLI commands of the sim area (registered into ``stylepredict.cli.app``)."""
+"""CLI commands of the sim area: ``stylepredict simulate`` and ``stylepredict simulate-sweep``.
+
+highway-env is imported inside the command bodies so that ``stylepredict --help`` stays fast.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
 
+def _int_list(text: str, option: str) -> list[int]:
+    from stylepredict.sim.recorder import SimulationError
+
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError as exc:
+        raise SimulationError(f"{option} must be comma-separated integers, got {text!r}") from exc
+    if not values:
+        raise SimulationError(f"{option} needs at least one value")
+    return values
+
+
+def _summary(index: object, out: Path) -> str:
+    import polars as pl
+
+    assert isinstance(index, pl.DataFrame)
+    steps = int(index["sim_steps"].sum())
+    agents = int(index["n_agents"].sum())
+    return (
+        f"wrote {index.height} episode(s) to {out} ({agents} agents, "
+        f"{int(index['n_maneuvers'].sum())} maneuvers, {int(index['n_crashed'].sum())} crashed, "
+        f"{steps} simulation steps); index: {out / 'episodes.parquet'}"
+    )
+
+
+def simulate(
+    vehicles: int = typer.Option(20, "--vehicles", "-n", help="Vehicles besides the ego (N)."),
+    lanes: int = typer.Option(4, "--lanes", "-l", help="Lanes (L)."),
+    episodes: int = typer.Option(1, "--episodes", "-k", help="Episodes (seeds seed..seed+K-1)."),
+    aggressive_share: float = typer.Option(0.3, help="Share of aggressive drivers [0, 1]."),
+    seed: int = typer.Option(0, help="Seed of the first episode."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder."),
+    duration: float = typer.Option(40.0, help="Episode length [s]."),
+    sim_frequency: int = typer.Option(20, help="Integration rate [Hz], a multiple of 10."),
+    workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Simulate K pure-traffic episodes; write <id>.mcap plus labels/maneuvers sidecars."""
+    from stylepredict.sim.batch import scenario_jobs, simulate_batch
+    from stylepredict.sim.recorder import ScenarioConfig
+
+    config = ScenarioConfig(
+        vehicles=vehicles,
+        lanes=lanes,
+        aggressive_share=aggressive_share,
+        duration=duration,
+        simulation_frequency=sim_frequency,
+    )
+    index = simulate_batch(
+        scenario_jobs(config, episodes, seed), out, workers=workers, progress=progress
+    )
+    typer.echo(_summary(index, out))
+
+
+def simulate_sweep(
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder."),
+    vehicles: str = typer.Option("5,13,20,25", help="Density axis N (comma-separated)."),
+    lanes: str = typer.Option("2,4,6,8", help="Lanes axis L (comma-separated)."),
+    episodes: int = typer.Option(5, "--episodes", "-k", help="Episodes per (N, L) cell."),
+    aggressive_share: float = typer.Option(0.3, help="Share of aggressive drivers [0, 1]."),
+    seed: int = typer.Option(0, help="Seed of each cell's first episode."),
+    duration: float = typer.Option(40.0, help="Episode length [s]."),
+    workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Simulate the paper's Table II grid (N x L cells, K episodes each) into one folder."""
+    from stylepredict.sim.batch import grid_jobs, simulate_batch
+    from stylepredict.sim.recorder import ScenarioConfig
+
+    base = ScenarioConfig(aggressive_share=aggressive_share, duration=duration)
+    jobs = grid_jobs(
+        base,
+        episodes,
+        seed,
+        vehicles=_int_list(vehicles, "--vehicles"),
+        lanes=_int_list(lanes, "--lanes"),
+    )
+    index = simulate_batch(jobs, out, workers=workers, progress=progress)
+    typer.echo(_summary(index, out))
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    del app
+    app.command("simulate")(simulate)
+    app.command("simulate-sweep")(simulate_sweep)

@@ -1,0 +1,218 @@
+"""Many episodes on both cores: one scenario × K seeds, or the paper's Table II grid.
+
+Episodes run in worker processes (``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
+start method, so nothing depends on fork-inherited state; the worker function is a top-level
+function that re-imports highway-env). Each worker simulates one episode and writes its MCAP and
+sidecars itself, so only a small summary crosses the process boundary. Episode k of a scenario
+uses seed ``seed + k``; the result does not depend on the number of workers.
+
+The parent writes ``<out>/episodes.parquet`` (one row per episode: id, seed, scenario, paths,
+counts, wall time), the index a sweep's evaluation starts from.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from stylepredict.sim.recorder import ScenarioConfig, SimulationError, simulate_episode
+
+TABLE2_VEHICLES: tuple[int, ...] = (5, 13, 20, 25)  # the paper's Table II density axis N
+TABLE2_LANES: tuple[int, ...] = (2, 4, 6, 8)  # the paper's Table II lanes axis L
+INDEX_FILE = "episodes.parquet"
+
+INDEX_SCHEMA: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "seed": pl.Int64(),
+    "vehicles": pl.Int32(),
+    "lanes": pl.Int32(),
+    "aggressive_share": pl.Float64(),
+    "duration": pl.Float64(),
+    "n_agents": pl.Int32(),
+    "n_aggressive": pl.Int32(),
+    "n_maneuvers": pl.Int32(),
+    "n_crashed": pl.Int32(),
+    "sim_steps": pl.Int64(),
+    "wall_s": pl.Float64(),
+    "mcap": pl.String(),
+    "labels": pl.String(),
+    "maneuvers": pl.String(),
+}
+
+Job = tuple[ScenarioConfig, int]
+
+
+def default_workers() -> int:
+    """Both cores of the project's machine: ``min(2, cpu_count)``."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def scenario_jobs(config: ScenarioConfig, episodes: int, seed: int) -> list[Job]:
+    """K episodes of one scenario: seeds ``seed, seed + 1, ...``.
+
+    Raises:
+        SimulationError: ``episodes`` < 1.
+    """
+    if episodes < 1:
+        raise SimulationError(f"episodes must be >= 1, got {episodes}")
+    config.validate()
+    return [(config, seed + k) for k in range(episodes)]
+
+
+def grid_jobs(
+    base: ScenarioConfig,
+    episodes: int,
+    seed: int,
+    vehicles: Sequence[int] = TABLE2_VEHICLES,
+    lanes: Sequence[int] = TABLE2_LANES,
+) -> list[Job]:
+    """The Table II grid: every (N, L) cell with ``episodes`` seeds each.
+
+    Each cell uses seeds ``seed, seed + 1, ...``; ids differ by N and L.
+
+    Raises:
+        SimulationError: an empty axis or a bad value.
+    """
+    if not vehicles or not lanes:
+        raise SimulationError("the sweep needs at least one vehicles value and one lanes value")
+    jobs: list[Job] = []
+    for n in vehicles:
+        for n_lanes in lanes:
+            jobs.extend(
+                scenario_jobs(replace(base, vehicles=int(n), lanes=int(n_lanes)), episodes, seed)
+            )
+    return jobs
+
+
+def run_job(job: Job, out_dir: str) -> dict[str, Any]:
+    """Simulate and write one episode (the worker function; top level so ``spawn`` finds it).
+
+    Returns:
+        One row of the index table.
+    """
+    config, seed = job
+    start = time.perf_counter()
+    episode = simulate_episode(config, seed)
+    paths = episode.write(out_dir)
+    labels = episode.labels
+    return {
+        "episode_id": episode.episode_id,
+        "seed": int(seed),
+        "vehicles": config.vehicles,
+        "lanes": config.lanes,
+        "aggressive_share": config.aggressive_share,
+        "duration": config.duration,
+        "n_agents": labels.height,
+        "n_aggressive": int((labels["behavior"] == "aggressive").sum()),
+        "n_maneuvers": episode.maneuvers.height,
+        "n_crashed": int(labels["crashed"].sum()),
+        "sim_steps": episode.sim_steps,
+        "wall_s": time.perf_counter() - start,
+        "mcap": str(paths["mcap"]),
+        "labels": str(paths["labels"]),
+        "maneuvers": str(paths["maneuvers"]),
+    }
+
+
+def simulate_batch(
+    jobs: Iterable[Job],
+    out_dir: str | Path,
+    *,
+    workers: int | None = None,
+    progress: bool | Callable[[dict[str, Any]], None] = True,
+) -> pl.DataFrame:
+    """Simulate and write every job; return (and write) the episode index.
+
+    Args:
+        jobs: (scenario, seed) pairs (``scenario_jobs`` / ``grid_jobs``).
+        out_dir: the folder for ``<id>.mcap``, sidecars and ``episodes.parquet``.
+        workers: processes (default ``default_workers()``); 1 runs in this process.
+        progress: True for a rich progress bar on stderr, False for none, or a callback called
+            with each finished episode's index row.
+
+    Returns:
+        The index table (``INDEX_SCHEMA``), sorted by episode id.
+
+    Raises:
+        SimulationError: no jobs, duplicate episode ids, or an episode failed.
+    """
+    job_list = list(jobs)
+    if not job_list:
+        raise SimulationError("nothing to simulate (no jobs)")
+    ids = [cfg.episode_id(seed) for cfg, seed in job_list]
+    if len(set(ids)) != len(ids):
+        raise SimulationError("two jobs would write the same episode id (same scenario and seed)")
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SimulationError(f"cannot create output folder {out}: {exc}") from exc
+    n_workers = default_workers() if workers is None else int(workers)
+    if n_workers < 1:
+        raise SimulationError(f"workers must be >= 1, got {workers}")
+
+    rows: list[dict[str, Any]] = []
+    callback = progress if callable(progress) else None
+    bar: Any = None
+    task: Any = None
+    if progress is True:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        bar = Progress(
+            TextColumn("simulate"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        bar.start()
+        task = bar.add_task("episodes", total=len(job_list))
+
+    def done(row: dict[str, Any]) -> None:
+        rows.append(row)
+        if bar is not None:
+            bar.advance(task)
+        if callback is not None:
+            callback(row)
+
+    try:
+        if n_workers == 1 or len(job_list) == 1:
+            for job in job_list:
+                done(run_job(job, str(out)))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=n_workers, mp_context=context) as pool:
+                pending: set[Future[dict[str, Any]]] = {
+                    pool.submit(run_job, job, str(out)) for job in job_list
+                }
+                try:
+                    while pending:
+                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                        for fut in finished:
+                            done(fut.result())
+                except BaseException:
+                    for fut in pending:  # one failed episode stops the batch without waiting
+                        fut.cancel()
+                    raise
+    finally:
+        if bar is not None:
+            bar.stop()
+    index = pl.DataFrame(rows, schema=INDEX_SCHEMA).sort("episode_id")
+    index.write_parquet(out / INDEX_FILE)
+    return index
