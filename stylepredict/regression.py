@@ -45,7 +45,8 @@ def _times(n_left: int, n_right: int, basis: Basis) -> tuple[np.ndarray, float, 
     k = np.arange(-n_left, n_right + 1, dtype=np.float64)
     if basis == "raw":
         return k + n_left + 1.0, float(n_left + 1), 1.0
-    half = max((n_left + n_right) / 2.0, 1.0)
+    # a one-frame window has no extent: any scale will do (only the value is used there)
+    half = (n_left + n_right) / 2.0 if n_left + n_right > 0 else 1.0
     mid = (n_right - n_left) / 2.0
     return (k - mid) / half, -mid / half, 1.0 / half
 
@@ -134,7 +135,8 @@ def alpha_by_gcv(
         tr, rss = _hat_trace_and_residual(m, float(alpha), windows)
         denom = (n - len(windows) * tr) ** 2
         score = n * rss / denom if denom > 0 else np.inf
-        if score < best_score - 1e-15 * abs(best_score):
+        # the first finite score always wins (inf - 1e-15·inf is NaN, which nothing beats)
+        if not np.isfinite(best_score) or score < best_score - 1e-15 * abs(best_score):
             best, best_score = float(alpha), score
     return best
 
