@@ -1,10 +1,144 @@
-"""CLI commands of the flows area (registered into ``stylepredict.cli.app``)."""
+"""CLI commands of the orchestration: ``demo``, ``pipeline``, ``sweep``, ``serve``, ``deploy``.
+
+They run the Prefect flows of the repository's ``flows`` package. With no ``PREFECT_API_URL``
+Prefect starts its temporary local server; with no ``MLFLOW_TRACKING_URI`` runs go to SQLite
+``mlflow.db`` in the working folder.
+"""
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
 
 import typer
 
 
+def _prepare(data_dir: Path) -> None:
+    """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``)."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from flows import settings
+
+    settings.apply_defaults(data_dir)
+
+
+def _print_outcome(out: dict[str, Any]) -> None:
+    import polars as pl
+    from rich.console import Console
+
+    from flows.tracking import markdown_table, tracking_uri
+
+    console = Console()
+    for name, path in out.get("tables", {}).items():
+        console.rule(name.replace("_", " "))
+        console.print(markdown_table(pl.read_parquet(path)), markup=False)
+    for source, error in out.get("failed", []):
+        console.print(f"[red]failed:[/] {source}: {error}")
+    run = out.get("mlflow") or {}
+    uri = tracking_uri()
+    console.rule("where to look")
+    console.print(
+        f"MLflow run {run.get('run_id', '?')} in experiment stylepredict-pipeline ({uri})"
+    )
+    if uri.startswith("sqlite:"):
+        console.print(f"  browse: mlflow ui --backend-store-uri {uri}", markup=False)
+    console.print(f"  data (tracks, features, tables): {Path(os.environ['STYLEPREDICT_DATA_DIR'])}")
+
+
 def register(app: typer.Typer) -> None:
-    """Add this area's commands to the app."""
-    del app
+    """Add the orchestration commands to the app."""
+
+    @app.command("demo")
+    def demo_cmd(
+        data_dir: Path = typer.Option(
+            Path("stylepredict-demo"), "--data-dir", help="Where outputs go."
+        ),
+        episodes: int = typer.Option(6, "--episodes", help="Simulated episodes."),
+        vehicles: int = typer.Option(12, "--vehicles", help="Vehicles per episode."),
+        lanes: int = typer.Option(4, "--lanes", help="Lanes."),
+        duration: float = typer.Option(30.0, "--duration", help="Episode length [s]."),
+        aggressive_share: float = typer.Option(
+            0.3, "--aggressive-share", help="Share of aggressive drivers."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed of the simulation and the models."),
+        folds: int = typer.Option(3, "--folds", help="Cross-validation folds."),
+    ) -> None:
+        """The main job on the embedded defaults: simulate labelled traffic as MCAP, replay it
+        through the flows, train and compare the classifiers, print the tables and where MLflow
+        put them."""
+        _prepare(data_dir)
+        from flows.pipeline import pipeline_flow
+
+        out = pipeline_flow(
+            root=str(data_dir.resolve()),
+            simulate_episodes=episodes,
+            vehicles=vehicles,
+            lanes=lanes,
+            duration=duration,
+            aggressive_share=aggressive_share,
+            seed=seed,
+            folds=folds,
+        )
+        _print_outcome(out)
+
+    @app.command("pipeline")
+    def pipeline_cmd(
+        logs: list[Path] = typer.Argument(
+            ..., help="Logs or dataset files to run the pipeline on."
+        ),
+        data_dir: Path = typer.Option(
+            Path("stylepredict-data"), "--data-dir", help="Where outputs go."
+        ),
+        radius: float = typer.Option(20.0, "--radius", "-r", help="Graph radius r [m]."),
+        window: int = typer.Option(15, "--window", "-T", help="Polynomial window [frames]."),
+        dask_address: str | None = typer.Option(
+            None, "--dask-address", help="tcp://scheduler:8786"
+        ),
+        dask_local: bool = typer.Option(
+            False, "--dask-local", help="Fan out on a local Dask cluster."
+        ),
+    ) -> None:
+        """Ingest logs and compute features through the flows (tracked in MLflow)."""
+        _prepare(data_dir)
+        from flows.pipeline import pipeline_flow, task_runner
+
+        flow = pipeline_flow.with_options(task_runner=task_runner(dask_address, dask_local))
+        out = flow(
+            root=str(data_dir.resolve()),
+            logs=[str(p) for p in logs],
+            params={"radius": radius, "window": window},
+        )
+        _print_outcome(out)
+        if out.get("failed"):
+            raise typer.Exit(2)
+
+    @app.command("serve")
+    def serve_cmd(
+        folder: Path = typer.Argument(..., help="Folder where new logs arrive."),
+        data_dir: Path = typer.Option(
+            Path("stylepredict-data"), "--data-dir", help="Where outputs go."
+        ),
+        cron: str = typer.Option("0 2 * * *", "--cron", help="Schedule (cron, UTC)."),
+    ) -> None:
+        """Serve the nightly schedule (ingest new logs once, features, scores) until Ctrl-C."""
+        _prepare(data_dir)
+        from flows.deployments import serve
+
+        serve(str(folder.resolve()), str(data_dir.resolve()), cron)
+
+    @app.command("deploy")
+    def deploy_cmd(
+        folder: Path = typer.Argument(..., help="Folder where new logs arrive."),
+        data_dir: Path = typer.Option(
+            Path("stylepredict-data"), "--data-dir", help="Where outputs go."
+        ),
+        cron: str = typer.Option("0 2 * * *", "--cron", help="Schedule (cron, UTC)."),
+    ) -> None:
+        """Register the nightly deployment with the Prefect API in $PREFECT_API_URL."""
+        _prepare(data_dir)
+        from flows.deployments import register
+
+        deployment_id = register(str(folder.resolve()), str(data_dir.resolve()), cron)
+        typer.echo(
+            f"registered deployment nightly/nightly-logs ({deployment_id}) with cron {cron!r}"
+        )

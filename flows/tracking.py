@@ -1,0 +1,155 @@
+"""MLflow tracking for the flows: one experiment per flow, metric names that say what they are.
+
+Embedded default: with no ``MLFLOW_TRACKING_URI``, a SQLite store ``mlflow.db`` in the working
+folder (artifacts under ``./mlruns``); a real server is selected by setting the variable.
+Failures to reach the server become ``TrackingError`` with one clear line — the flow fails,
+and what it computed stays on disk for a re-run to log without recomputing.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from stylepredict.errors import StylePredictError
+
+EXPERIMENT_PREFIX = "stylepredict"
+MAX_PARAM_CHARS = 500
+
+
+class TrackingError(StylePredictError):
+    """MLflow could not be reached or refused what was logged."""
+
+
+def tracking_uri() -> str:
+    """``$MLFLOW_TRACKING_URI``, else SQLite ``mlflow.db`` in the working folder."""
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
+
+
+def experiment_name(flow_name: str) -> str:
+    """The experiment of a flow, e.g. ``stylepredict-pipeline``."""
+    return f"{EXPERIMENT_PREFIX}-{flow_name}"
+
+
+def git_commit() -> str:
+    """The git commit of the working tree, or "unknown"."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+            check=False,
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _flat(prefix: str, value: Any, out: dict[str, str]) -> None:
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            _flat(f"{prefix}.{k}" if prefix else str(k), v, out)
+    else:
+        out[prefix] = str(value)[:MAX_PARAM_CHARS]
+
+
+def flatten_params(params: Mapping[str, Any]) -> dict[str, str]:
+    """Nested parameters as ``a.b.c`` keys with string values (MLflow's 500-char limit)."""
+    out: dict[str, str] = {}
+    _flat("", params, out)
+    return out
+
+
+def log_run(
+    flow_name: str,
+    run_name: str,
+    params: Mapping[str, Any],
+    metrics: Mapping[str, float],
+    tables: Mapping[str, Any] | None = None,
+    files: Mapping[str, str | Path] | None = None,
+    tags: Mapping[str, str] | None = None,
+) -> dict[str, str]:
+    """Log one finished flow run: params, metrics, tables (Markdown + CSV) and files.
+
+    Args:
+        flow_name: the flow (its experiment is ``stylepredict-<flow_name>``).
+        run_name: the MLflow run name.
+        params: nested parameters (flattened to ``a.b`` keys).
+        metrics: name → value; NaN/None values are skipped.
+        tables: name → polars DataFrame, logged as ``tables/<name>.md`` and ``.csv``.
+        files: artifact sub-folder → file path (plots, schemas, models).
+        tags: extra tags (the git commit and package version are always added).
+
+    Returns:
+        ``run_id``, ``experiment_id`` and ``tracking_uri``.
+
+    Raises:
+        TrackingError: the tracking server is unreachable or refused the run.
+    """
+    import mlflow
+    from mlflow.exceptions import MlflowException
+
+    from stylepredict import __version__
+
+    uri = tracking_uri()
+    try:
+        mlflow.set_tracking_uri(uri)
+        mlflow.set_experiment(experiment_name(flow_name))
+        with mlflow.start_run(run_name=run_name) as run:
+            mlflow.set_tags(
+                {"stylepredict.version": __version__, "git_commit": git_commit(), **(tags or {})}
+            )
+            mlflow.log_params(flatten_params(params))
+            clean = {
+                k: float(v) for k, v in metrics.items() if v is not None and math.isfinite(float(v))
+            }
+            if clean:
+                mlflow.log_metrics(clean)
+            with tempfile.TemporaryDirectory() as tmp:
+                for name, table in (tables or {}).items():
+                    md = Path(tmp) / f"{name}.md"
+                    csv = Path(tmp) / f"{name}.csv"
+                    md.write_text(markdown_table(table))
+                    table.write_csv(csv)
+                    mlflow.log_artifact(str(md), artifact_path="tables")
+                    mlflow.log_artifact(str(csv), artifact_path="tables")
+            for folder, path in (files or {}).items():
+                mlflow.log_artifact(str(path), artifact_path=folder)
+            return {
+                "run_id": run.info.run_id,
+                "experiment_id": run.info.experiment_id,
+                "tracking_uri": uri,
+            }
+    except MlflowException as exc:
+        raise TrackingError(f"MLflow at {uri}: {_one_line(exc)}") from exc
+    except OSError as exc:
+        raise TrackingError(f"MLflow at {uri}: {_one_line(exc)}") from exc
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:300] + ("…" if len(text) > 300 else "")
+
+
+def markdown_table(table: Any, digits: int = 4) -> str:
+    """A polars DataFrame as a GitHub Markdown table."""
+    cols = list(table.columns)
+
+    def cell(v: Any) -> str:
+        if v is None:
+            return ""
+        if isinstance(v, float):
+            return f"{v:.{digits}g}" if math.isfinite(v) else str(v)
+        return str(v)
+
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for row in table.iter_rows():
+        lines.append("| " + " | ".join(cell(v) for v in row) + " |")
+    return "\n".join(lines) + "\n"

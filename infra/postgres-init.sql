@@ -1,0 +1,1 @@
+CREATE DATABASE prefect OWNER stylepredict;

@@ -1,0 +1,209 @@
+"""The pipeline's steps as plain functions on files: what the Prefect flows call, one per task.
+
+Each step reads its inputs from files, writes Parquet (or MCAP) outputs under a data folder at
+a path derived from a *cache key* — the content hash of its inputs, its parameters and the
+package version — and returns a small JSON-ready dict (paths and counts). A step whose output
+already exists for the same key returns at once, so re-running recomputes only what changed
+and a run killed half-way resumes without redoing finished steps, with or without Prefect.
+
+No Prefect and no MLflow here: a notebook can call these directly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from stylepredict import __version__
+from stylepredict.features import EngineParams, run_engine, write_features
+from stylepredict.tracks import content_hash
+
+DATA_DIR_ENV = "STYLEPREDICT_DATA_DIR"
+DEFAULT_DATA_DIR = "stylepredict-data"
+
+
+def data_dir(path: str | Path | None = None) -> Path:
+    """The data folder: ``path``, else ``$STYLEPREDICT_DATA_DIR``, else ``./stylepredict-data``."""
+    out = Path(path or os.environ.get(DATA_DIR_ENV) or DEFAULT_DATA_DIR).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in sorted(value.items())}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "__dataclass_fields__"):
+        return _jsonable(asdict(value))
+    return value
+
+
+def cache_key(step: str, inputs: Iterable[str | Path] = (), **params: Any) -> str:
+    """sha256 of the step name, the inputs' contents, the parameters and the package version."""
+    h = hashlib.sha256()
+    h.update(f"{step}|{__version__}|".encode())
+    for path in sorted(str(p) for p in inputs):
+        p = Path(path)
+        h.update(content_hash(p).encode() if p.is_file() else _dir_hash(p).encode())
+    h.update(json.dumps(_jsonable(params), sort_keys=True, default=str).encode())
+    return h.hexdigest()[:24]
+
+
+def _dir_hash(path: Path) -> str:
+    h = hashlib.sha256()
+    for f in sorted(path.rglob("*")):
+        if f.is_file():
+            h.update(str(f.relative_to(path)).encode())
+            h.update(content_hash(f).encode())
+    return h.hexdigest()
+
+
+def _done(marker: Path) -> dict[str, Any] | None:
+    if marker.is_file():
+        return dict(json.loads(marker.read_text()))
+    return None
+
+
+def _finish(marker: Path, result: dict[str, Any]) -> dict[str, Any]:
+    tmp = marker.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1, default=str))
+    tmp.replace(marker)  # atomic: a half-written step never looks finished
+    return result
+
+
+def simulate_step(
+    out_dir: str | Path,
+    seed: int,
+    vehicles: int,
+    lanes: int,
+    aggressive_share: float,
+    duration: float,
+) -> dict[str, Any]:
+    """Simulate one labelled episode into ``out_dir`` (MCAP + labels + maneuvers sidecars)."""
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    config = ScenarioConfig(
+        vehicles=vehicles, lanes=lanes, aggressive_share=aggressive_share, duration=duration
+    )
+    out = Path(out_dir)
+    marker = out / f".{config.episode_id(seed)}.done.json"
+    if (done := _done(marker)) is not None:
+        return done
+    episode = simulate_episode(config, seed)
+    paths = episode.write(out)
+    return _finish(
+        marker,
+        {
+            "episode_id": episode.episode_id,
+            "mcap": str(paths["mcap"]),
+            "labels": str(paths["labels"]),
+            "maneuvers": str(paths["maneuvers"]),
+            "agents": episode.labels.height,
+            "aggressive": int((episode.labels["behavior"] == "aggressive").sum()),
+        },
+    )
+
+
+def ingest_step(
+    log: str | Path, root: str | Path, rate: float = 10.0, topic: str | None = None
+) -> dict[str, Any]:
+    """Ingest one log or dataset file into ``root/tracks/<key>.parquet``.
+
+    Raises:
+        IngestError: the file cannot be read (the flow records it and goes on with the others).
+    """
+    from stylepredict.ingest import ingest_file
+    from stylepredict.tracks import write_tracks
+
+    key = cache_key("ingest", [log], rate=rate, topic=topic)
+    out = Path(root) / "tracks" / f"{Path(log).stem}-{key}.parquet"
+    marker = out.with_suffix(".done.json")
+    if (done := _done(marker)) is not None:
+        return done
+    result = ingest_file(log, topic=topic, rate=rate)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_tracks(result.tracks, out, result.episodes)
+    return _finish(
+        marker,
+        {
+            "source": str(log),
+            "tracks": str(out),
+            "episodes": result.tracks["episode_id"].n_unique(),
+            "agents": result.tracks.select("episode_id", "agent_id").n_unique(),
+            "rows": result.tracks.height,
+            "dropped": result.report.counts,
+            "warnings": list(result.warnings),
+        },
+    )
+
+
+def features_step(
+    tracks_path: str | Path, root: str | Path, params: EngineParams
+) -> dict[str, Any]:
+    """Run the engine on one tracks file: features, per-frame styles and polynomials (Parquet)."""
+    from stylepredict.tracks import read_tracks
+
+    key = cache_key("features", [tracks_path], params=params)
+    base = Path(root) / "features" / f"{Path(tracks_path).stem.split('-')[0]}-{key}"
+    marker = base.with_suffix(".done.json")
+    if (done := _done(marker)) is not None:
+        return done
+    tracks, _ = read_tracks(tracks_path)
+    result = run_engine(tracks, params)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "features": str(write_features(result, base.with_suffix(".features.parquet"))),
+        "styles": str(base.with_suffix(".styles.parquet")),
+        "polynomials": str(base.with_suffix(".polynomials.parquet")),
+    }
+    result.styles.write_parquet(paths["styles"])
+    result.polynomials.write_parquet(paths["polynomials"])
+    return _finish(
+        marker,
+        {
+            **paths,
+            "tracks": str(tracks_path),
+            "agents": result.features.height,
+            "alpha": asdict(result.alpha),
+            "rates": result.rates,
+        },
+    )
+
+
+def concat_parquet(paths: Iterable[str | Path]) -> pl.DataFrame:
+    """Read and stack Parquet files (relaxed types)."""
+    frames = [pl.read_parquet(p) for p in paths]
+    return pl.concat(frames, how="vertical_relaxed") if frames else pl.DataFrame()
+
+
+def maneuvers_as_annotations(maneuvers: pl.DataFrame) -> pl.DataFrame:
+    """The simulator's ground-truth intervals in the annotation schema (annotator = simulator)."""
+    return maneuvers.select(
+        pl.lit("simulator").alias("annotator"),
+        "episode_id",
+        "agent_id",
+        "style",
+        "start_frame",
+        "end_frame",
+    )
+
+
+def tde_step(
+    styles_paths: Iterable[str | Path], annotations: pl.DataFrame, rates: Mapping[str, float]
+) -> dict[str, pl.DataFrame]:
+    """TDE per maneuver and per style against reference intervals."""
+    from stylepredict.metrics import tde_per_maneuver, tde_summary, validate_annotations
+
+    series = concat_parquet(styles_paths)
+    per = tde_per_maneuver(series, validate_annotations(annotations), dict(rates))
+    return {"per_maneuver": per, "summary": tde_summary(per)}
