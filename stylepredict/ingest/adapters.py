@@ -153,7 +153,12 @@ def normalise_agent_type(value: Any) -> str:
         return "unknown"
     word = str(value).strip().lower().replace(" ", "_").replace("-", "_")
     word = word.rsplit(".", 1)[-1].rsplit("/", 1)[-1]
-    return _TYPE_WORDS.get(word, "unknown")
+    if word in _TYPE_WORDS:
+        return _TYPE_WORDS[word]
+    for plural in ("es", "s"):  # "vehicles", "buses"
+        if word.endswith(plural) and word[: -len(plural)] in _TYPE_WORDS:
+            return _TYPE_WORDS[word[: -len(plural)]]
+    return "unknown"
 
 
 # derived_object_msgs/msg/Object CLASSIFICATION_* constants
