@@ -250,3 +250,86 @@ def pipeline_flow(
     run = track_task("pipeline", f"pipeline-seed{seed}", params_logged, metrics, tables)
     out.update({"tables": tables, "metrics": metrics, "mlflow": run})
     return out
+
+
+@flow(name="robustness_sweep")
+def robustness_sweep_flow(
+    root: str,
+    epsilons: list[float] | None = None,
+    radii: list[float] | None = None,
+    windows: list[int] | None = None,
+    simulate_episodes: int = 4,
+    vehicles: int = 12,
+    lanes: int = 4,
+    duration: float = 30.0,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """TDE against the simulator's ground truth over a grid of noise ε × radius × window.
+
+    One features task per (tracks file, grid point), fanned out; the table (one row per grid
+    point and style) is written as Parquet and logged to MLflow (``stylepredict-robustness_sweep``).
+    """
+    from stylepredict.noise import PAPER_EPSILONS
+
+    root_path = Path(root)
+    eps_grid = epsilons if epsilons is not None else [0.0, *PAPER_EPSILONS]
+    radius_grid = radii or [20.0]
+    window_grid = windows or [15]
+    sims = simulate_flow(
+        str(root_path / "sim"), simulate_episodes, vehicles, lanes, 0.3, duration, seed
+    )
+    ingested = ingest_flow([s["mcap"] for s in sims], str(root_path))
+    tracks_paths = [r["tracks"] for r in ingested["ingested"]]
+    annotations = pipeline.maneuvers_as_annotations(
+        pipeline.concat_parquet([s["maneuvers"] for s in sims])
+    )
+    grid = [(e, r, w) for e in eps_grid for r in radius_grid for w in window_grid]
+    futures = {
+        point: [
+            features_task.submit(
+                path,
+                str(root_path),
+                asdict(
+                    EngineParams(
+                        radius=point[1], window=point[2], centrality_noise=point[0], seed=seed
+                    )
+                ),
+            )
+            for path in tracks_paths
+        ]
+        for point in grid
+    }
+    rows = []
+    metrics: dict[str, float] = {}
+    for (eps, radius, window), futs in futures.items():
+        feats, failed = _results(futs)
+        if failed:
+            raise RuntimeError(
+                f"features failed at eps={eps}, r={radius}, T={window}: {failed[0][1]}"
+            )
+        rates = {k: v for f in feats for k, v in f["rates"].items()}
+        tde = pipeline.tde_step([f["styles"] for f in feats], annotations, rates)["summary"]
+        for row in tde.iter_rows(named=True):
+            rows.append({"epsilon": eps, "radius": radius, "window": window, **row})
+            if row["mean_tde_s"] is not None:
+                metrics[f"tde_{row['abbreviation'].lower()}_s_eps{eps:g}_r{radius:g}_T{window}"] = (
+                    row["mean_tde_s"]
+                )
+    table = pl.DataFrame(rows)
+    path = root_path / "tables" / "robustness.parquet"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table.write_parquet(path)
+    params = {
+        "epsilons": eps_grid,
+        "radii": radius_grid,
+        "windows": window_grid,
+        "episodes": simulate_episodes,
+        "vehicles": vehicles,
+        "lanes": lanes,
+        "duration_s": duration,
+        "seed": seed,
+    }
+    run = track_task(
+        "robustness_sweep", f"sweep-seed{seed}", params, metrics, {"robustness": str(path)}
+    )
+    return {"table": str(path), "mlflow": run, "tables": {"robustness": str(path)}}

@@ -63,9 +63,12 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of the simulation and the models."),
         folds: int = typer.Option(3, "--folds", help="Cross-validation folds."),
     ) -> None:
-        """The main job on the embedded defaults: simulate labelled traffic as MCAP, replay it
-        through the flows, train and compare the classifiers, print the tables and where MLflow
-        put them."""
+        """Main job, embedded defaults: simulate → MCAP → flows → classifiers → tables + MLflow.
+
+        Simulates labelled traffic with highway-env, writes it as MCAP, replays it through the
+        Prefect flows (temporary local server), trains and compares the classifiers, prints the
+        tables and where MLflow (SQLite in the working folder) put them.
+        """
         _prepare(data_dir)
         from flows.pipeline import pipeline_flow
 
@@ -111,6 +114,44 @@ def register(app: typer.Typer) -> None:
         _print_outcome(out)
         if out.get("failed"):
             raise typer.Exit(2)
+
+    @app.command("sweep")
+    def sweep_cmd(
+        data_dir: Path = typer.Option(
+            Path("stylepredict-sweep"), "--data-dir", help="Where outputs go."
+        ),
+        epsilon: list[float] = typer.Option(
+            [0.0, 1e-4, 1e-3, 1e-2, 1e-1],
+            "--epsilon",
+            "-e",
+            help="Noise ε on centrality (repeatable).",
+        ),
+        radius: list[float] = typer.Option(
+            [20.0], "--radius", "-r", help="Graph radius [m] (repeatable)."
+        ),
+        window: list[int] = typer.Option(
+            [15], "--window", "-T", help="Window [frames] (repeatable)."
+        ),
+        episodes: int = typer.Option(4, "--episodes", help="Simulated episodes."),
+        vehicles: int = typer.Option(12, "--vehicles", help="Vehicles per episode."),
+        duration: float = typer.Option(30.0, "--duration", help="Episode length [s]."),
+        seed: int = typer.Option(0, "--seed", help="Seed."),
+    ) -> None:
+        """Robustness sweep: TDE against simulator ground truth over noise ε × radius × window."""
+        _prepare(data_dir)
+        from flows.pipeline import robustness_sweep_flow
+
+        out = robustness_sweep_flow(
+            root=str(data_dir.resolve()),
+            epsilons=epsilon,
+            radii=radius,
+            windows=window,
+            simulate_episodes=episodes,
+            vehicles=vehicles,
+            duration=duration,
+            seed=seed,
+        )
+        _print_outcome(out)
 
     @app.command("serve")
     def serve_cmd(
