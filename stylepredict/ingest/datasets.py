@@ -332,7 +332,8 @@ def read_ngsim(path: Path) -> DatasetTable:
 
 def detect(path: Path) -> str:
     """Which reader fits the file's header: a kind name, ``generic`` for anything else."""
-    cols = set(_header(path))
+    head = _header(path)
+    cols = set(head)
     if {"TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y"} <= cols:
         return "argoverse1_forecasting"
     if {"TIMESTAMP", "X", "Y"} <= cols and ({"TRACK_UUID"} & cols or {"LABEL_CLASS"} & cols):
@@ -345,10 +346,12 @@ def detect(path: Path) -> str:
         return "highd_meta"
     if {"Vehicle_ID", "Frame_ID", "Global_Time"} <= cols:
         return "ngsim"
-    if path.suffix.lower() == ".txt":
-        parts = sorted(cols)
-        if len(parts) >= len(NGSIM_COLUMNS) and all(_is_number(p) for p in parts):
-            return "ngsim"
+    if (
+        path.suffix.lower() == ".txt"
+        and len(head) >= len(NGSIM_COLUMNS)
+        and all(_is_number(p) for p in head)
+    ):
+        return "ngsim"
     return "generic"
 
 

@@ -1,0 +1,185 @@
+"""Dataset readers on small fixtures written here, in each dataset's own column layout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.ingest import DatasetFormatError, ingest_file
+
+
+def _track(df: pl.DataFrame, aid: str) -> pl.DataFrame:
+    return df.filter(pl.col("agent_id") == aid).sort("frame")
+
+
+def test_argoverse1_forecasting(tmp_path: Path) -> None:
+    rows = ["TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME"]
+    t0 = 315968386.1
+    for f in range(20):
+        t = t0 + f * 0.1
+        rows.append(f"{t:.6f},00000000-0000-0000-0000-000000000001,AV,{100 + 2 * f},{50},PIT")
+        rows.append(f"{t:.6f},00000000-0000-0000-0000-000000000002,AGENT,{90 + 3 * f},{53.5},PIT")
+        if f % 2 == 0:
+            rows.append(f"{t:.6f},00000000-0000-0000-0000-000000000003,OTHERS,{80.0},{47.0},PIT")
+    path = tmp_path / "12345.csv"
+    path.write_text("\n".join(rows) + "\n")
+    res = ingest_file(path)
+    tr = res.tracks
+    assert set(tr["episode_id"]) == {"12345"}
+    a = _track(tr, "00000000-0000-0000-0000-000000000002")
+    np.testing.assert_allclose(a["x"].to_numpy(), 90 + 3 * a["frame"].to_numpy(), atol=1e-6)
+    types = dict(tr.select("agent_id", "agent_type").unique().iter_rows())
+    assert types["00000000-0000-0000-0000-000000000003"] == "unknown"
+    assert types["00000000-0000-0000-0000-000000000001"] == "car"
+    assert res.episodes[0].extra["dataset"] == "argoverse1_forecasting"
+
+
+def test_argoverse1_tracking_csv(tmp_path: Path) -> None:
+    rows = ["TIMESTAMP,TRACK_UUID,LABEL_CLASS,X,Y"]
+    for f in range(10):
+        ns = 315968386000000000 + f * 100_000_000
+        rows.append(f"{ns},u1,VEHICLE,{f * 1.5},0.0")
+        rows.append(f"{ns},u2,PEDESTRIAN,3.0,{f * 0.5}")
+    path = tmp_path / "log_a.csv"
+    path.write_text("\n".join(rows) + "\n")
+    tr = ingest_file(path).tracks
+    np.testing.assert_allclose(_track(tr, "u1")["x"].to_numpy(), np.arange(10) * 1.5, atol=1e-9)
+    assert dict(tr.select("agent_id", "agent_type").unique().iter_rows()) == {
+        "u1": "car",
+        "u2": "pedestrian",
+    }
+
+
+def test_interaction(tmp_path: Path) -> None:
+    folder = tmp_path / "DR_USA_Roundabout_FT"
+    folder.mkdir()
+    rows = ["track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"]
+    for f in range(1, 21):
+        ms = f * 100
+        rows.append(f"1,{f},{ms},car,{1000 + 0.8 * f},{980.0},8.0,0.0,0.0,4.5,1.8")
+        rows.append(f"2,{f},{ms},truck,{1010 + 0.5 * f},{985.0},5.0,0.0,0.0,9,2.5")
+    path = folder / "vehicle_tracks_000.csv"
+    path.write_text("\n".join(rows) + "\n")
+    tr = ingest_file(path).tracks
+    assert set(tr["episode_id"]) == {"DR_USA_Roundabout_FT_vehicle_tracks_000"}
+    one = _track(tr, "1")
+    # t starts at the first stamp (100 ms): frame k ↔ source frame k + 1
+    np.testing.assert_allclose(
+        one["x"].to_numpy(), 1000 + 0.8 * (one["frame"].to_numpy() + 1), atol=1e-9
+    )
+    np.testing.assert_allclose(one["vx"].to_numpy(), 8.0)
+    assert dict(tr.select("agent_id", "agent_type").unique().iter_rows()) == {
+        "1": "car",
+        "2": "truck",
+    }
+
+
+def _highd(tmp_path: Path, with_meta: bool = True) -> Path:
+    rows = ["frame,id,x,y,width,height,xVelocity,yVelocity,xAcceleration,yAcceleration,laneId"]
+    for fr in range(1, 51):  # 25 Hz, 2 s
+        rows.append(f"{fr},1,{10 + 1.2 * fr},{20.0},4.0,2.0,30.0,0.0,0,0,2")
+        rows.append(f"{fr},2,{5 + 1.0 * fr},{23.5},12.0,2.5,25.0,0.0,0,0,3")
+    path = tmp_path / "01_tracks.csv"
+    path.write_text("\n".join(rows) + "\n")
+    if with_meta:
+        (tmp_path / "01_recordingMeta.csv").write_text(
+            "id,frameRate,locationId,speedLimit,numVehicles\n1,25,2,-1,2\n"
+        )
+        (tmp_path / "01_tracksMeta.csv").write_text(
+            "id,width,height,initialFrame,finalFrame,numFrames,class,drivingDirection\n"
+            "1,4.0,2.0,1,50,50,Car,2\n2,12.0,2.5,1,50,50,Truck,2\n"
+        )
+    return path
+
+
+def test_highd_box_centre_lane_and_rate(tmp_path: Path) -> None:
+    path = _highd(tmp_path)
+    res = ingest_file(path)
+    tr = res.tracks
+    assert set(tr["episode_id"]) == {"highD_01"}
+    one = _track(tr, "1")
+    # source frame fr at t = fr / 25; grid frame k at t = 1/25 + k / 10 → fr = 1 + 2.5 k
+    fr = 1 + 2.5 * one["frame"].to_numpy()
+    np.testing.assert_allclose(one["x"].to_numpy(), 10 + 1.2 * fr + 4.0 / 2, atol=1e-9)
+    np.testing.assert_allclose(one["y"].to_numpy(), 20.0 + 2.0 / 2, atol=1e-9)
+    assert set(one["lane"]) == {2}
+    assert dict(tr.select("agent_id", "agent_type").unique().iter_rows()) == {
+        "1": "car",
+        "2": "truck",
+    }
+
+
+def test_highd_meta_file_given_by_mistake(tmp_path: Path) -> None:
+    _highd(tmp_path)
+    with pytest.raises(DatasetFormatError, match="meta"):
+        ingest_file(tmp_path / "01_recordingMeta.csv")
+
+
+def test_highd_without_meta_warns(tmp_path: Path) -> None:
+    res = ingest_file(_highd(tmp_path, with_meta=False))
+    assert any("25.0 Hz" in w for w in res.warnings)
+
+
+def _ngsim_rows() -> list[list[float]]:
+    rows = []
+    for f in range(1, 21):
+        gt = 1113433135300 + f * 100
+        rows.append([5, f, 20, gt, 6.0, 100 + 4.0 * f, 0, 0, 14.5, 6.0, 2, 40.0, 0, 1, 0, 0, 0, 0])
+        rows.append([7, f, 20, gt, 18.0, 80 + 5.0 * f, 0, 0, 30.0, 8.0, 3, 50.0, 0, 2, 0, 0, 0, 0])
+    return rows
+
+
+def _check_ngsim(tr: pl.DataFrame) -> None:
+    a = _track(tr, "5")
+    ft = 0.3048
+    np.testing.assert_allclose(a["x"].to_numpy(), 6.0 * ft, atol=1e-9)
+    np.testing.assert_allclose(
+        a["y"].to_numpy(), (100 + 4.0 * (a["frame"].to_numpy() + 1)) * ft, atol=1e-9
+    )
+    assert set(a["lane"]) == {1}
+    assert dict(tr.select("agent_id", "agent_type").unique().iter_rows()) == {
+        "5": "car",
+        "7": "truck",
+    }
+
+
+def test_ngsim_csv_with_header(tmp_path: Path) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    path = tmp_path / "us101.csv"
+    path.write_text(
+        ",".join(NGSIM_COLUMNS)
+        + "\n"
+        + "\n".join(",".join(str(v) for v in r) for r in _ngsim_rows())
+        + "\n"
+    )
+    _check_ngsim(ingest_file(path).tracks)
+
+
+def test_ngsim_original_txt(tmp_path: Path) -> None:
+    path = tmp_path / "trajectories-0750am-0805am.txt"
+    path.write_text("\n".join("   ".join(str(v) for v in r) for r in _ngsim_rows()) + "\n")
+    _check_ngsim(ingest_file(path).tracks)
+
+
+def test_generic_csv(tmp_path: Path) -> None:
+    path = tmp_path / "generic.csv"
+    rows = ["track_id,t,x,y"] + [
+        f"{a},{f / 10},{a * 10 + f},{a}" for f in range(10) for a in (1, 2)
+    ]
+    path.write_text("\n".join(rows) + "\n")
+    tr = ingest_file(path).tracks
+    np.testing.assert_allclose(_track(tr, "2")["x"].to_numpy(), 20 + np.arange(10), atol=1e-9)
+
+
+def test_dataset_bad_value_names_row_and_column(tmp_path: Path) -> None:
+    path = tmp_path / "vehicle_tracks_001.csv"
+    path.write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y\n1,1,100,car,1.0,2.0\n1,2,200,car,oops,2.0\n"
+    )
+    with pytest.raises(DatasetFormatError) as info:
+        ingest_file(path)
+    assert info.value.field == "x" and info.value.message_index == 1
