@@ -109,6 +109,26 @@ class EnvSettings:
         }
 
 
+class StockTrafficEnv(HighwayEnv):
+    """highway-v0 unchanged (stock ``IDMVehicle`` traffic, 30 m/s lanes) on ``FastRoad``.
+
+    ``FastRoad`` (:mod:`stylepredict.sim.fast_road`) is bit-identical to highway-env's ``Road``
+    (tested by the simulation area) and spends less Python per step; nothing else changes.
+    """
+
+    def _create_road(self) -> None:
+        from highway_env.road.road import RoadNetwork
+
+        from stylepredict.sim.fast_road import FastRoad
+
+        self.road = FastRoad(
+            network=RoadNetwork.straight_road_network(self.config["lanes_count"], speed_limit=30),
+            np_random=self.np_random,
+            record_history=self.config["show_trajectories"],
+            neighbour_vehicles_connected_lanes=self.config["neighbour_vehicles_connected_lanes"],
+        )
+
+
 def make_env(settings: EnvSettings, *, seed: int | None = None) -> HighwayEnv:
     """Build (and optionally seed) one navigation environment.
 
@@ -125,7 +145,7 @@ def make_env(settings: EnvSettings, *, seed: int | None = None) -> HighwayEnv:
     settings.validate()
     env: HighwayEnv
     if settings.traffic == "default":
-        env = HighwayEnv(config=settings.highway_config())
+        env = StockTrafficEnv(config=settings.highway_config())
     else:
         from stylepredict.sim.drivers import TrafficEnv
 

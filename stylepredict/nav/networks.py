@@ -32,13 +32,16 @@ from torch import nn
 OBS_FEATURES: tuple[str, ...] = ("presence", "x", "y", "vx", "vy")
 
 #: Normalisation ranges [m] and [m/s], set explicitly so that positions can be denormalised.
-#: x: ±5 · MAX_SPEED (highway-env's perception distance, 200 m); y: ±4 lanes × 4 m;
-#: velocities: ±2 · MAX_SPEED. These are highway-env's own defaults for a 4-lane road.
+#: x: ±100 m (highway-env's documented example range; vehicles farther ahead or behind clip to
+#: ±1, which still says "far"); y: ±4 lanes × 4 m; velocities ±40 m/s (= Vehicle.MAX_SPEED, so
+#: the ego's own absolute speed, 20–30 m/s, is not clipped). highway-env's defaults (±200 m,
+#: ±80 m/s) squeeze typical gaps and speed differences into a few hundredths, which slowed DQN
+#: learning markedly in the quick preset.
 FEATURES_RANGE: dict[str, list[float]] = {
-    "x": [-200.0, 200.0],
+    "x": [-100.0, 100.0],
     "y": [-16.0, 16.0],
-    "vx": [-80.0, 80.0],
-    "vy": [-80.0, 80.0],
+    "vx": [-40.0, 40.0],
+    "vy": [-40.0, 40.0],
 }
 
 #: Default radius of the traffic graph [m] (SPEC §2).

@@ -152,3 +152,21 @@ def test_cli_evaluate_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[st
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: traffic must be one of")
+
+
+def test_default_traffic_is_stock_highway_v0() -> None:
+    from highway_env.envs.highway_env import HighwayEnv
+
+    settings = EnvSettings(traffic="default", vehicles=20, simulation_frequency=5, duration=12)
+    ours = make_env(settings)
+    stock = HighwayEnv(config=settings.highway_config())
+    ours.reset(seed=3)
+    stock.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        action = int(rng.integers(5))
+        a, b = ours.step(action), stock.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:4] == b[1:4]
+        if a[2] or a[3]:
+            break

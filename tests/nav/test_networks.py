@@ -154,8 +154,10 @@ def test_denormalised_positions_match_the_simulator() -> None:
     ego = env.unwrapped.vehicle
     positions = positions_from_observation(torch.tensor(obs[None], dtype=torch.float64))[0].numpy()
     relative = np.array([v.position - ego.position for v in road.vehicles if v is not ego])
-    present = obs[:, 0] > 0.5
-    assert present.sum() >= 3
-    for row in np.flatnonzero(present)[1:]:
+    # present and not clipped at the edge of the normalisation range
+    inside = (obs[:, 0] > 0.5) & (np.abs(obs[:, 1]) < 1.0) & (np.abs(obs[:, 2]) < 1.0)
+    inside[0] = False
+    assert inside.sum() >= 3
+    for row in np.flatnonzero(inside):
         gaps = np.hypot(*(relative - positions[row]).T)
         assert gaps.min() < 1e-3, (row, positions[row])
