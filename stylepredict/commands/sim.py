@@ -1,4 +1,4 @@
-"""CLI commands of the sim area: ``stylepredict simulate`` and ``stylepredict simulate-sweep``.
+"""CLI commands of the sim area: ``simulate``, ``simulate-sweep`` and ``simulate-calibrate``.
 
 highway-env is imported inside the command bodies so that ``stylepredict --help`` stays fast.
 """
@@ -91,7 +91,49 @@ def simulate_sweep(
     typer.echo(_summary(index, out))
 
 
+def simulate_calibrate(
+    target: str = typer.Option("aggressive", help="Target class: aggressive or conservative."),
+    iterations: int = typer.Option(30, help="Proposals after the random start."),
+    episodes: int = typer.Option(2, help="Episodes per evaluation."),
+    tolerance: float = typer.Option(0.25, help="Loss that counts as matching the class."),
+    seed: int = typer.Option(0, help="Seed of the start, the proposals and the episodes."),
+    vehicles: int = typer.Option(10, "--vehicles", "-n", help="Vehicles besides the ego."),
+    lanes: int = typer.Option(3, "--lanes", "-l", help="Lanes."),
+    duration: float = typer.Option(20.0, help="Episode length [s]."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Write the iterations (Parquet)."),
+) -> None:
+    """The paper's §VI-A loop: random driver parameters until SLE/SIE match the target class."""
+    from stylepredict.sim.calibration import calibrate
+    from stylepredict.sim.recorder import ScenarioConfig
+
+    share = 0.4 if target == "aggressive" else 0.6
+    config = ScenarioConfig(
+        vehicles=vehicles, lanes=lanes, duration=duration, aggressive_share=share
+    )
+    result = calibrate(
+        target,
+        config,
+        episodes=episodes,
+        iterations=iterations,
+        tolerance=tolerance,
+        seed=seed,
+    )
+    table = result.iterations
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        table.write_parquet(out)
+    for row in table.iter_rows(named=True):
+        typer.echo(
+            f"iteration {row['iteration']:3d}  loss {row['loss']:.3f}  best {row['best_loss']:.3f}"
+            f"  {'accepted' if row['accepted'] else 'rejected'}"
+        )
+    state = "converged" if result.converged else "not converged"
+    params = ", ".join(f"{k}={v:.3g}" for k, v in result.best_params.as_dict().items())
+    typer.echo(f"{state} to {target}: loss {result.best_loss:.3f}; best parameters: {params}")
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     app.command("simulate")(simulate)
     app.command("simulate-sweep")(simulate_sweep)
+    app.command("simulate-calibrate")(simulate_calibrate)
