@@ -1,0 +1,138 @@
+"""Training machinery shared by the torch classifiers (MLP, RNN): losses, seeding, devices, I/O.
+
+Seeding: every fit runs inside ``torch.random.fork_rng`` seeded with ``random_state``, so the
+weights' initialisation and the batch order are functions of the seed alone and the caller's
+global torch RNG is left as it was (no hidden global state).
+
+Saving: a model is a folder holding ``config.json`` (kind, hyper-parameters, classes, sizes) and
+``weights.pt`` (a ``state_dict`` of tensors only, read back with
+``torch.load(..., weights_only=True)``, which refuses pickled objects). Nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from stylepredict.models.base import ModelError
+
+LOSSES = ("squared_error", "cross_entropy")
+CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "weights.pt"
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"`` or ``"auto"`` (CUDA when available).
+
+    Raises:
+        ModelError: an unknown device, or CUDA asked for but absent.
+    """
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ModelError(f"unknown torch device {device!r}: {exc}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ModelError(f"device {device!r} asked for but CUDA is not available")
+    return dev
+
+
+def behaviour_loss(
+    logits: torch.Tensor, targets: torch.Tensor, weights: torch.Tensor, loss: str
+) -> torch.Tensor:
+    """Class-weighted loss of a batch.
+
+    ``squared_error`` is the paper's Σ_i ||y_i − Φ(ζ_i)||² with y one-hot and Φ the softmax
+    output (SPEC §7); ``cross_entropy`` is the usual negative log-likelihood. Each sample's term
+    is multiplied by its class weight; the batch loss is the weighted mean.
+
+    Raises:
+        ModelError: an unknown loss name.
+    """
+    if loss == "squared_error":
+        probs = torch.softmax(logits, dim=1)
+        onehot = F.one_hot(targets, num_classes=logits.shape[1]).to(probs.dtype)
+        per_sample = ((probs - onehot) ** 2).sum(dim=1)
+    elif loss == "cross_entropy":
+        per_sample = F.cross_entropy(logits, targets, reduction="none")
+    else:
+        raise ModelError(f"unknown loss {loss!r} (expected one of {LOSSES})")
+    return (per_sample * weights).sum() / weights.sum().clamp_min(1e-12)
+
+
+def check_training_params(
+    loss: str, epochs: int, batch_size: int, learning_rate: float, weight_decay: float
+) -> None:
+    """Validate the hyper-parameters every torch classifier shares.
+
+    Raises:
+        ModelError: a value out of range.
+    """
+    if loss not in LOSSES:
+        raise ModelError(f"unknown loss {loss!r} (expected one of {LOSSES})")
+    if int(epochs) < 1:
+        raise ModelError(f"epochs must be at least 1, got {epochs}")
+    if int(batch_size) < 1:
+        raise ModelError(f"batch_size must be at least 1, got {batch_size}")
+    if not (learning_rate > 0 and math.isfinite(learning_rate)):
+        raise ModelError(f"learning_rate must be positive, got {learning_rate}")
+    if weight_decay < 0:
+        raise ModelError(f"weight_decay must be non-negative, got {weight_decay}")
+
+
+def classes_to_json(classes: np.ndarray) -> list[Any]:
+    """Classes as JSON values (str or int)."""
+    return [c.item() if hasattr(c, "item") else c for c in classes]
+
+
+def write_model_folder(
+    path: str | Path, kind: str, params: dict[str, Any], extra: dict[str, Any], state: dict
+) -> Path:
+    """Write ``config.json`` and ``weights.pt`` into folder ``path`` (created if needed).
+
+    Raises:
+        ModelError: the folder cannot be written.
+    """
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        config = {"kind": kind, "params": _jsonable(params), **extra}
+        (folder / CONFIG_FILE).write_text(json.dumps(config, indent=2))
+        torch.save({k: v.detach().cpu() for k, v in state.items()}, folder / WEIGHTS_FILE)
+    except OSError as exc:
+        raise ModelError(f"{folder}: cannot write model: {exc}") from exc
+    return folder
+
+
+def read_model_folder(path: str | Path, kind: str) -> tuple[dict[str, Any], dict]:
+    """Read a folder written by ``write_model_folder``; tensors only (``weights_only=True``).
+
+    Raises:
+        ModelError: missing or unreadable files, or a model of another kind.
+    """
+    folder = Path(path)
+    try:
+        config = json.loads((folder / CONFIG_FILE).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ModelError(f"{folder / CONFIG_FILE}: cannot read model config: {exc}") from None
+    if config.get("kind") != kind:
+        raise ModelError(f"{folder}: holds a {config.get('kind')!r} model, not {kind!r}")
+    try:
+        state = torch.load(folder / WEIGHTS_FILE, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises UnpicklingError, RuntimeError, OSError...
+        raise ModelError(f"{folder / WEIGHTS_FILE}: cannot read weights: {exc}") from None
+    return config, state
+
+
+def _jsonable(params: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in params.items():
+        out[k] = list(v) if isinstance(v, tuple) else v
+    return out

@@ -1,0 +1,131 @@
+"""The DANE baseline: spectral embedding of the attributed traffic graph, then a classifier.
+
+The paper's DANE baseline (Gao & Huang, "Deep attributed network embedding", IJCAI 2018)
+embeds each vehicle from the graph's structure and its node attributes, then classifies the
+embedding. **Decision** (SPEC §7 reads DANE as a spectral method): the affinity matrix is
+
+    W = A + λ · S
+
+with A the accumulated traffic graph (``graph.accumulated_edges``: agents that were ever within
+the radius of each other, per episode) and S the symmetric k-nearest-neighbour graph of the
+standardised node attributes (by default the Cheung trajectory features). The embedding is the
+first ``n_components`` non-trivial eigenvectors of the normalised Laplacian of W
+(``sklearn.manifold.spectral_embedding``), and the classifier is a class-weighted logistic
+regression on it. S links agents across episodes, so the Laplacian has one component instead
+of one per episode (whose indicator vectors would otherwise fill the embedding).
+
+The embedding is **transductive and unsupervised**: it is computed once over every agent to be
+classified (training and test), using no label, as DANE does; only the classifier sees labels,
+and only those of its training fold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import scipy.sparse as sp
+from sklearn.manifold import spectral_embedding
+from sklearn.neighbors import kneighbors_graph
+from sklearn.pipeline import Pipeline
+
+from stylepredict.models.base import ModelError, as_feature_matrix
+from stylepredict.models.linear import make_logistic_regression
+
+
+def traffic_adjacency(keys: pl.DataFrame, edges: pl.DataFrame) -> sp.csr_matrix:
+    """Symmetric 0/1 adjacency of the accumulated traffic graph over the agents in ``keys``.
+
+    Args:
+        keys: rows (episode_id, agent_id) in node order.
+        edges: (episode_id, agent_i, agent_j, ...) pairs; pairs with an agent outside ``keys``
+            are ignored.
+
+    Returns:
+        An n × n CSR matrix.
+
+    Raises:
+        ModelError: missing columns.
+    """
+    for col in ("episode_id", "agent_i", "agent_j"):
+        if col not in edges.columns:
+            raise ModelError(f"edges lack column {col!r}")
+    n = keys.height
+    index = keys.select(
+        pl.col("episode_id").cast(pl.String),
+        pl.col("agent_id").cast(pl.String),
+        pl.int_range(pl.len(), dtype=pl.Int64).alias("_node"),
+    )
+    e = edges.select(
+        pl.col("episode_id").cast(pl.String),
+        pl.col("agent_i").cast(pl.String),
+        pl.col("agent_j").cast(pl.String),
+    )
+    e = e.join(
+        index.rename({"agent_id": "agent_i", "_node": "_i"}), on=["episode_id", "agent_i"]
+    ).join(index.rename({"agent_id": "agent_j", "_node": "_j"}), on=["episode_id", "agent_j"])
+    i = e["_i"].to_numpy()
+    j = e["_j"].to_numpy()
+    keep = i != j
+    i, j = i[keep], j[keep]
+    data = np.ones(2 * i.size)
+    adj = sp.coo_matrix((data, (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
+    adj.data[:] = 1.0  # duplicates summed by COO -> CSR; an edge is an edge
+    return adj
+
+
+def dane_embedding(
+    keys: pl.DataFrame,
+    edges: pl.DataFrame,
+    attributes: np.ndarray,
+    n_components: int = 16,
+    n_neighbors: int = 10,
+    attribute_weight: float = 1.0,
+    random_state: int = 0,
+) -> np.ndarray:
+    """Spectral embedding of the attributed traffic graph, one row per agent of ``keys``.
+
+    Args:
+        keys: (episode_id, agent_id) in node order.
+        edges: the accumulated traffic graph's edges.
+        attributes: n × F node attributes aligned with ``keys``.
+        n_components: embedding dimension.
+        n_neighbors: k of the attribute kNN graph.
+        attribute_weight: λ, the weight of attribute affinity against graph edges.
+        random_state: seed of the eigensolver's start vector.
+
+    Returns:
+        An n × n_components float matrix.
+
+    Raises:
+        ModelError: mismatched sizes, too few agents, or bad parameters.
+    """
+    X = as_feature_matrix(attributes)
+    n = keys.height
+    if X.shape[0] != n:
+        raise ModelError(f"{X.shape[0]} attribute rows for {n} agents")
+    if n_components < 1 or n_neighbors < 1 or attribute_weight < 0:
+        raise ModelError("n_components and n_neighbors must be >= 1, attribute_weight >= 0")
+    if n <= n_components + 1:
+        raise ModelError(f"{n} agents are too few for a {n_components}-dimensional embedding")
+    std = X.std(axis=0)
+    std[std < 1e-12] = 1.0
+    Xs = (X - X.mean(axis=0)) / std
+    knn = kneighbors_graph(Xs, n_neighbors=min(n_neighbors, n - 1), include_self=False)
+    S = knn.maximum(knn.T)
+    W = (traffic_adjacency(keys, edges) + attribute_weight * S).tocsr()
+    try:
+        emb = spectral_embedding(
+            W,
+            n_components=n_components,
+            norm_laplacian=True,
+            drop_first=True,
+            random_state=random_state,
+        )
+    except (ValueError, RuntimeError) as exc:
+        raise ModelError(f"spectral embedding failed: {exc}") from None
+    return np.asarray(emb, dtype=np.float64)
+
+
+def make_dane_classifier(C: float = 1.0, random_state: int = 0) -> Pipeline:
+    """The classifier DANE's embedding feeds: standardise, class-weighted logistic regression."""
+    return make_logistic_regression(C=C, random_state=random_state)
