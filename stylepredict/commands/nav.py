@@ -1,4 +1,4 @@
-"""CLI commands of the nav area: ``stylepredict nav train|evaluate|table``.
+"""CLI commands of the nav area: ``stylepredict nav train|evaluate|table|grid``.
 
 Heavy imports (torch, stable-baselines3, highway-env, mlflow) happen inside the command bodies.
 """
@@ -112,6 +112,44 @@ def table(
         except (OSError, pl.exceptions.PolarsError) as exc:
             raise NavConfigError(f"{path}: cannot read table_v parquet: {exc}") from None
     typer.echo(format_table_v(table_v(pl.concat(frames, how="diagonal_relaxed"))))
+
+
+@nav_app.command("grid")
+def grid(
+    out: Path = typer.Option(Path("nav-table-v"), help="Folder for policies and results."),
+    preset: str = typer.Option("quick", help="quick or full."),
+    policies: str = typer.Option("mlp,gcn", help="Comma-separated Q-network kinds."),
+    vehicles: str = typer.Option("20,10", help="Comma-separated values of n."),
+    traffic: str = typer.Option("default,conservative,aggressive", help="Traffic settings."),
+    seed: int = typer.Option(0, help="Training seed."),
+    episodes: int | None = typer.Option(None, help="Evaluation episodes (default: preset's)."),
+    device: str = typer.Option("cpu", help="torch device."),
+    track: bool = typer.Option(True, "--track/--no-track", help="Log the runs to MLflow."),
+) -> None:
+    """Train and evaluate the whole Table V grid (resumes: finished settings are kept)."""
+    from stylepredict.nav.errors import NavConfigError
+    from stylepredict.nav.evaluate import format_table_v
+    from stylepredict.nav.grid import run_table_v
+
+    try:
+        ns = [int(v) for v in vehicles.split(",") if v.strip()]
+    except ValueError:
+        raise NavConfigError(
+            f"--vehicles must be comma-separated integers, got {vehicles!r}"
+        ) from None
+    frame = run_table_v(
+        out,
+        preset=preset,
+        policies=[p.strip() for p in policies.split(",") if p.strip()],
+        vehicles=ns,
+        traffic=[t.strip() for t in traffic.split(",") if t.strip()],
+        seed=seed,
+        episodes=episodes,
+        device=device,
+        track=track,
+        progress=lambda message: typer.echo(f"... {message}", err=True),
+    )
+    typer.echo(format_table_v(frame))
 
 
 def register(app: typer.Typer) -> None:

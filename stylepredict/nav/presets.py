@@ -5,7 +5,8 @@ highway-env's 15 Hz), 20 s episodes and a few thousand DQN steps, a few minutes 
 ``full`` is the paper-sized run: highway-env's stock 15 Hz simulation, 40 s episodes, 20 000 DQN
 steps per policy (highway-env's own DQN example uses 2·10⁴) and 100 evaluation episodes per
 setting. The DQN hyper-parameters follow highway-env's published DQN example for highway-v0
-(lr 5e-4, buffer 15 000, 200 learning starts, batch 32, γ = 0.8, target update every 50 steps).
+(lr 5e-4, buffer 15 000, 200 learning starts, batch 32, γ = 0.8, target update every 50 steps,
+ε decaying over the first 10 % of training, SB3's default).
 Measured durations are in docs/NAVIGATION.md.
 """
 
@@ -54,7 +55,7 @@ class NavPreset:
     train_freq: int = 1
     gradient_steps: int = 1
     target_update_interval: int = 50
-    exploration_fraction: float = 0.5
+    exploration_fraction: float = 0.1
     exploration_final_eps: float = 0.05
 
     def as_params(self) -> dict[str, Any]:
