@@ -58,7 +58,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
     try:
-        app(args=argv, standalone_mode=False)
+        code = app(args=argv, standalone_mode=False)
     except StylePredictError as exc:
         typer.echo(f"error: {' '.join(str(exc).split())}", err=True)
         return 2
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
             exc.show()
             return exc.exit_code
         raise
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":
