@@ -76,8 +76,8 @@ class ManeuverConfig:
 
     speed_limit: float = 30.0
     overspeed_min_s: float = 0.5
-    settle_lateral_m: float = 0.2
-    settle_heading_rad: float = 0.02
+    settle_lateral_m: float = 0.1
+    settle_heading_rad: float = 0.01
     overtake_margin_m: float = 5.0
     weave_window_s: float = 8.0
     weave_min_changes: int = 2
