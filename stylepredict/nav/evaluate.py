@@ -183,7 +183,7 @@ def evaluate_policy(
         PolicyFileError: a policy folder cannot be loaded.
         NavTrackingError: MLflow cannot be reached (with ``track``).
     """
-    from stylepredict.nav.train import env_settings_for
+    from stylepredict.nav.train import env_settings_for, resolve_device
 
     if isinstance(policy, str) and policy == "random":
         nav_policy: NavPolicy | None = None
@@ -191,7 +191,9 @@ def evaluate_policy(
         trained: dict[str, Any] = {}
         observed = None
     else:
-        nav_policy = policy if isinstance(policy, NavPolicy) else load_policy(policy, device)
+        nav_policy = (
+            policy if isinstance(policy, NavPolicy) else load_policy(policy, resolve_device(device))
+        )
         name = nav_policy.spec.policy
         trained = nav_policy.spec.train
         observed = nav_policy.spec.observed_vehicles

@@ -72,6 +72,25 @@ def env_settings_for(
     ).validate()
 
 
+def resolve_device(device: str) -> Any:
+    """Return the ``torch.device`` for ``device`` (``auto``: CUDA when available, else CPU).
+
+    Raises:
+        NavConfigError: the name is not a torch device, or names CUDA where none is available.
+    """
+    import torch
+
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        chosen = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise NavConfigError(f"bad device {device!r}: {exc}") from None
+    if chosen.type == "cuda" and not torch.cuda.is_available():
+        raise NavConfigError(f"device {device!r} requested but CUDA is not available here")
+    return chosen
+
+
 def _make_callback(logger: RunLogger | None, result: TrainResult, log_every: int) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -195,12 +214,7 @@ def train_policy(
             "duration": chosen.duration,
         },
     ).validate()
-    try:
-        torch_device = torch.device(device if device != "auto" else "cpu")
-        if device == "auto" and torch.cuda.is_available():
-            torch_device = torch.device("cuda")
-    except RuntimeError as exc:
-        raise NavConfigError(f"bad device {device!r}: {exc}") from None
+    torch_device = resolve_device(device)
     if torch_threads is not None:
         torch.set_num_threads(int(torch_threads))
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="nav-policy-"))

@@ -64,6 +64,7 @@ def test_tiny_training_run_is_tracked_and_reloadable(
         ({"preset": "huge"}, "preset must be one of"),
         ({"total_timesteps": 0}, "total_timesteps"),
         ({"aggressive_share": 1.5}, "aggressive_share"),
+        ({"device": "tpu9"}, "bad device"),
     ],
 )
 def test_bad_options_fail_before_training(kwargs: dict, message: str) -> None:
