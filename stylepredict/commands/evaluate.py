@@ -1,10 +1,184 @@
-"""CLI commands of the evaluate area (registered into ``stylepredict.cli.app``)."""
+"""CLI command ``evaluate``: the paper's Table IV (and Table III TDE when annotations are given).
+
+``stylepredict evaluate --tracks T --labels L [--test-tracks T2 --test-labels L2]
+[--annotations A] [--json OUT]`` runs the engine on the tracks, scores every classifier and
+baseline with one protocol (``stylepredict.models.evaluation``), prints the table and writes it
+as JSON.
+"""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
 import typer
+
+if TYPE_CHECKING:
+    import polars as pl
+
+    from stylepredict.models.evaluation import ComparisonResult
+
+DISPLAY_NAMES = {
+    "dane": "DANE",
+    "cheung": "Cheung et al.",
+    "lr": "StylePredict + LR",
+    "rnn": "StylePredict + RNN",
+    "svm": "StylePredict + SVM",
+    "mlp": "StylePredict + MLP",
+    "majority": "majority class",
+}
+TABLE_ORDER = ("dane", "cheung", "lr", "rnn", "svm", "mlp", "majority")
+
+
+def _engine_inputs(tracks: pl.DataFrame, radius: float) -> dict[str, Any]:
+    from stylepredict.features import run_engine, sequences_from_result
+    from stylepredict.graph import accumulated_edges
+
+    result = run_engine(tracks, radius=radius)
+    return {
+        "features_df": result.features,
+        "sequences": sequences_from_result(result),
+        "edges_df": accumulated_edges(tracks, radius),
+        "tracks": tracks,
+        "_result": result,
+    }
+
+
+def print_comparison(result: ComparisonResult) -> None:
+    """Print the Table IV layout (percentages) with the protocol and permutation test."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    table = Table(title="Behaviour prediction (weighted accuracy = balanced accuracy)")
+    for col in ("method", "weighted acc. %", "± fold std", "accuracy %", "macro-F1 %", "n"):
+        table.add_column(col, justify="left" if col == "method" else "right")
+    rows = {r["model"]: r for r in result.table.iter_rows(named=True)}
+    for name in TABLE_ORDER:
+        if name not in rows:
+            continue
+        r = rows[name]
+        std = r["weighted_accuracy_std"]
+        table.add_row(
+            DISPLAY_NAMES[name],
+            f"{100 * r['weighted_accuracy']:.2f}",
+            "" if std is None else f"{100 * std:.2f}",
+            f"{100 * r['accuracy']:.2f}",
+            f"{100 * r['macro_f1']:.2f}",
+            str(r["n"]),
+        )
+    for name, why in result.skipped.items():
+        table.add_row(DISPLAY_NAMES[name], "skipped", "", "", "", why)
+    console.print(table)
+    counts = ", ".join(f"{k}: {v}" for k, v in result.class_counts.items())
+    console.print(f"labelled agents: {counts}; protocol: {result.protocol}")
+    if result.permutation_test:
+        p = result.permutation_test
+        console.print(
+            f"label-permutation test ({p['model']}, {p['n_permutations']} permutations): "
+            f"score {100 * p['score']:.2f} %, p = {p['p_value']:.3g}"
+            + ("  [yellow](labels carry little signal)[/]" if p["p_value"] > 0.05 else "")
+        )
+
+
+def _print_tde(summary: pl.DataFrame) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="Time deviation error (s)")
+    for col in ("style", "mean TDE", "median TDE", "scored", "unscored"):
+        table.add_column(col)
+    for r in summary.iter_rows(named=True):
+        mean = "–" if r["mean_tde_s"] is None else f"{r['mean_tde_s']:.3f}"
+        med = "–" if r["median_tde_s"] is None else f"{r['median_tde_s']:.3f}"
+        table.add_row(r["abbreviation"], mean, med, str(r["n_scored"]), str(r["n_unscored"]))
+    Console().print(table)
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    del app
+
+    @app.command("evaluate")
+    def evaluate(
+        tracks: Path = typer.Option(..., "--tracks", help="Training tracks (Parquet or CSV)."),
+        labels: Path = typer.Option(
+            ...,
+            "--labels",
+            help="Labels CSV: agent/track id, behaviour (aggressive|conservative), "
+            "optional episode_id.",
+        ),
+        test_tracks: Path | None = typer.Option(None, "--test-tracks", help="Held-out tracks."),
+        test_labels: Path | None = typer.Option(None, "--test-labels", help="Held-out labels."),
+        annotations: Path | None = typer.Option(
+            None, "--annotations", help="Maneuver annotations (CSV/Parquet) for TDE."
+        ),
+        json_out: Path | None = typer.Option(None, "--json", help="Write the results as JSON."),
+        models: str = typer.Option(
+            "lr,svm,rnn,mlp,dane,cheung", "--models", help="Comma-separated model names."
+        ),
+        folds: int = typer.Option(5, "--folds", help="Outer cross-validation folds."),
+        tune: bool = typer.Option(True, "--tune/--no-tune", help="Nested hyper-parameter search."),
+        permutations: int = typer.Option(
+            100, "--permutations", help="Label permutations of the permutation test (0: skip)."
+        ),
+        radius: float = typer.Option(20.0, "--radius", help="Graph radius [m]."),
+        rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV tracks [Hz]."),
+        pad_s: float = typer.Option(2.0, "--pad", help="TDE window padding per maneuver [s]."),
+        seed: int = typer.Option(0, "--seed", help="Seed of splits, models and permutations."),
+        device: str = typer.Option("cpu", "--device", help="torch device (cpu, cuda, auto)."),
+        drop_invalid: bool = typer.Option(
+            False, "--drop-invalid", help="Drop and count bad rows instead of failing."
+        ),
+    ) -> None:
+        """Compare LR, SVM, RNN, MLP, DANE and Cheung et al. against the majority class."""
+        from stylepredict.errors import ConfigError
+        from stylepredict.metrics import read_annotations, tde_per_maneuver, tde_summary
+        from stylepredict.models.evaluation import compare_models, read_labels
+        from stylepredict.tracks import read_tracks
+
+        if (test_tracks is None) != (test_labels is None):
+            raise ConfigError("--test-tracks and --test-labels go together")
+        names = [m.strip() for m in models.split(",") if m.strip()]
+        on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
+        train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
+        train = _engine_inputs(train_tracks, radius)
+        label_df = read_labels(labels)
+        test = None
+        if test_tracks is not None and test_labels is not None:
+            t_tracks, _ = read_tracks(test_tracks, rate=rate, on_invalid=on_invalid)
+            test = _engine_inputs(t_tracks, radius)
+            test["labels_df"] = read_labels(test_labels)
+        result = compare_models(
+            train["features_df"],
+            label_df,
+            sequences=train["sequences"],
+            edges_df=train["edges_df"],
+            tracks=train["tracks"],
+            models=names,
+            n_splits=folds,
+            tune=tune,
+            permutation_rounds=permutations,
+            random_state=seed,
+            device=device,
+            test=test,
+        )
+        print_comparison(result)
+        payload = result.as_json()
+        if annotations is not None:
+            engine = (test or train)["_result"]
+            per = tde_per_maneuver(
+                engine.styles, read_annotations(annotations), engine.rates, pad_s=pad_s
+            )
+            summary = tde_summary(per)
+            _print_tde(summary)
+            payload["tde"] = {
+                "summary": summary.to_dicts(),
+                "maneuvers": per.to_dicts(),
+                "pad_s": pad_s,
+            }
+        if json_out is not None:
+            try:
+                json_out.write_text(json.dumps(payload, indent=2, default=str))
+            except OSError as exc:
+                raise ConfigError(f"cannot write {json_out}: {exc}") from None
