@@ -1,0 +1,22 @@
+"""The paper's tables and figures, the report page, and behaviour-annotated MCAP (issue 7).
+
+- ``stylepredict.report.tables``: presets, the simulated data behind the tables, Tables I–V
+  with the paper's numbers beside ours (``paper_tables``).
+- ``stylepredict.report.figures``: Figs. 3, 4 and 5 as PNG (matplotlib, Agg backend).
+- ``stylepredict.report.page``: one static HTML page gathering a run's tables and figures.
+- ``stylepredict.report.annotate``: a log plus behaviour topics for Foxglove Studio.
+
+Heavy libraries (matplotlib, torch, highway-env) are imported inside the functions that need
+them.
+"""
+
+from __future__ import annotations
+
+from stylepredict.errors import StylePredictError
+
+
+class ReportError(StylePredictError):
+    """A table, figure, page or annotated log cannot be produced from the given inputs."""
+
+
+__all__ = ["ReportError"]
