@@ -23,8 +23,8 @@ from stylepredict.graph import (
     FrameLayout,
     check_radius,
     first_meetings,
-    frame_edges,
     frame_layout,
+    frame_pass,
 )
 
 CENTRALITY_SCHEMA = {
@@ -37,9 +37,15 @@ CENTRALITY_SCHEMA = {
 
 
 def degree_increments(layout: FrameLayout, rows_i: np.ndarray, rows_j: np.ndarray) -> np.ndarray:
-    """Per row, how many new slower neighbours the row's agent gains at that frame."""
+    """Per sorted row, how many new slower neighbours the row's agent gains at that frame.
+
+    Args:
+        layout: the frame layout.
+        rows_i, rows_j: edges in frame order that include every first meeting
+            (``graph.candidate_edges`` or ``graph.frame_edges``).
+    """
     fi, fj = first_meetings(layout, rows_i, rows_j)
-    inc = np.zeros(layout.table.height, dtype=np.int32)
+    inc = np.zeros(layout.x.shape[0], dtype=np.int64)
     si = layout.speed[fi]
     sj = layout.speed[fj]
     np.add.at(inc, fi[si > sj], 1)
@@ -48,23 +54,25 @@ def degree_increments(layout: FrameLayout, rows_i: np.ndarray, rows_j: np.ndarra
 
 
 def centrality_arrays(layout: FrameLayout, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Closeness and degree for every row of ``layout.table`` (in its order)."""
+    """Closeness and degree for every row of ``layout.table`` (in the caller's row order).
+
+    Raises:
+        ConfigError: a non-positive radius.
+    """
     from stylepredict import _kernels
 
-    r2 = check_radius(radius) ** 2
-    if layout.table.height == 0:
+    check_radius(radius)
+    n = layout.x.shape[0]
+    if n == 0:
         return np.zeros(0), np.zeros(0, dtype=np.int32)
-    closeness, counts = _kernels.closeness_frames(layout.offsets, layout.x, layout.y, r2)
-    rows_i, rows_j = frame_edges(layout, radius, counts=counts)
-    inc = degree_increments(layout, rows_i, rows_j)
-    # cumulative per agent along its frames (rows are in frame order inside an episode)
-    degree = (
-        pl.DataFrame({"agent": layout.agent_index, "inc": inc})
-        .select(pl.col("inc").cum_sum().over("agent"))
-        .to_series()
-        .to_numpy()
-        .astype(np.int32)
-    )
+    closeness_sorted, rows_i, rows_j, candidate = frame_pass(layout, radius)
+    inc = degree_increments(layout, rows_i[candidate], rows_j[candidate])
+    # rows are in frame order inside an episode: a running sum per agent
+    degree_sorted = _kernels.cumulative_per_agent(layout.agent_index, inc, layout.n_agents)
+    closeness = np.empty(n)
+    degree = np.empty(n, dtype=np.int32)
+    closeness[layout.order] = closeness_sorted
+    degree[layout.order] = degree_sorted
     return closeness, degree
 
 
@@ -84,13 +92,13 @@ def centrality(tracks: pl.DataFrame, radius: float = DEFAULT_RADIUS_M) -> pl.Dat
         ConfigError: a non-positive radius.
         TracksError: a table that does not fit the tracks schema.
     """
+    check_radius(radius)
     layout = frame_layout(tracks)
     closeness, degree = centrality_arrays(layout, radius)
-    out = layout.table.select("episode_id", "frame", "agent_id", "_row").with_columns(
+    return layout.table.select("episode_id", "frame", "agent_id").with_columns(
         pl.Series("closeness", closeness, dtype=pl.Float64),
         pl.Series("degree", degree, dtype=pl.Int32),
     )
-    return out.sort("_row").drop("_row")
 
 
 make_callable(__name__, "centrality")

@@ -13,6 +13,9 @@ Nothing here builds a graph object per frame: rows are laid out frame by frame
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +25,43 @@ from stylepredict.errors import ConfigError
 from stylepredict.tracks import conform_tracks, derive_velocities
 
 DEFAULT_RADIUS_M = 20.0  # [m] SPEC §2: start at 20 m; the robustness study refines it
+THREADS_ENV = "STYLEPREDICT_THREADS"  # threads of the numba kernels (see ``kernel_threads``)
+
+
+def kernel_threads() -> int:
+    """How many threads the numba kernels use.
+
+    ``$STYLEPREDICT_THREADS`` if set; else 1 on a machine with at most 2 cores — measured on a
+    busy 2-core machine, a second worker thread made the kernels 1.1–2.5× *slower* (the
+    parallel region waits for a thread the scheduler has lent elsewhere) — else numba's
+    default (one per core).
+    """
+    import numba
+
+    most = int(getattr(numba.config, "NUMBA_NUM_THREADS", 1))
+    raw = os.environ.get(THREADS_ENV)
+    if raw:
+        try:
+            wanted = int(raw)
+        except ValueError as exc:
+            raise ConfigError(f"{THREADS_ENV} must be a whole number, got {raw!r}") from exc
+        return max(1, min(wanted, most))
+    if (os.cpu_count() or 1) <= 2:
+        return 1
+    return most
+
+
+@contextmanager
+def kernel_threading() -> Iterator[None]:
+    """Run the enclosed numba kernels with ``kernel_threads()`` threads, then restore."""
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(kernel_threads())
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 @dataclass(frozen=True)
@@ -29,16 +69,20 @@ class FrameLayout:
     """Tracks rows sorted by (episode, frame, agent) with frame boundaries and integer ids.
 
     Attributes:
-        table: the sorted tracks (with velocities filled) and a ``_row`` column holding each
-            row's index in the caller's table.
-        offsets: ``offsets[f]:offsets[f+1]`` are the rows of frame group f (int64).
-        agent_index: per row, a dense integer id of its (episode, agent) pair.
+        table: the caller's tracks, conformed to the schema, in the caller's row order.
+        order: ``order[k]`` is the caller's row at sorted position k (int64).
+        offsets: ``offsets[f]:offsets[f+1]`` are the sorted rows of frame group f (int64).
+        prev_group: the previous frame group of the same episode, -1 for an episode's first.
+        agent_index: per sorted row, a dense integer id of its (episode, agent) pair; it
+            ascends inside every frame group.
         n_agents: number of distinct (episode, agent) pairs.
-        x, y, speed: per-row arrays [m], [m], [m/s].
+        x, y, speed: per sorted row [m], [m], [m/s].
     """
 
     table: pl.DataFrame
+    order: np.ndarray
     offsets: np.ndarray
+    prev_group: np.ndarray
     agent_index: np.ndarray
     n_agents: int
     x: np.ndarray
@@ -47,65 +91,166 @@ class FrameLayout:
 
 
 def check_radius(radius: float) -> float:
-    """Validate the graph radius [m]."""
+    """Validate the graph radius [m].
+
+    Raises:
+        ConfigError: not a finite positive number.
+    """
     if not (np.isfinite(radius) and radius > 0):
         raise ConfigError(f"radius must be a positive number of metres, got {radius}")
     return float(radius)
+
+
+def _agent_codes(df: pl.DataFrame) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per row: a dense id of its (episode, agent) pair, in order of first appearance, and a
+    dense id of its episode (in string order); and the number of pairs. One hash group-by, no
+    string sort, deterministic for a given table."""
+    n = df.height
+    groups = (
+        df.select("episode_id", "agent_id")
+        .with_row_index("_r")
+        .group_by("episode_id", "agent_id", maintain_order=True)
+        .agg("_r")
+        .with_columns(pl.col("episode_id").rank("dense").cast(pl.Int64).alias("_e"))
+        .with_row_index("_a")
+    )
+    rows = groups.select("_a", "_e", "_r").explode("_r")
+    r = rows["_r"].to_numpy()
+    agent = np.empty(n, dtype=np.int64)
+    episode = np.empty(n, dtype=np.int64)
+    agent[r] = rows["_a"].to_numpy()
+    episode[r] = rows["_e"].to_numpy()
+    return agent, episode, groups.height
+
+
+def _speeds(df: pl.DataFrame) -> np.ndarray:
+    """||v|| per row of ``df`` (in its order); null velocities derived from positions."""
+    if df["vx"].null_count() or df["vy"].null_count():
+        filled = derive_velocities(df.with_row_index("_row")).sort("_row")
+        vx, vy = filled["vx"].to_numpy(), filled["vy"].to_numpy()
+    else:
+        vx, vy = df["vx"].to_numpy(), df["vy"].to_numpy()
+    return np.hypot(vx, vy)
 
 
 def frame_layout(tracks: pl.DataFrame) -> FrameLayout:
     """Sort tracks frame by frame and index the frames and agents.
 
     Velocities missing in the input are derived by finite differences
-    (``stylepredict.tracks.derive_velocities``).
+    (``stylepredict.tracks.derive_velocities``). Sorting uses integer codes of the string
+    columns, so the agents inside a frame are in order of first appearance, not string order
+    (no result depends on that order beyond the last bit of a floating-point sum).
+
+    Raises:
+        TracksError: a table that does not fit the tracks schema.
     """
-    df = conform_tracks(tracks).with_row_index("_row")
-    row = df["_row"]
-    df = derive_velocities(df.drop("_row").with_columns(row)).sort(
-        "episode_id", "frame", "agent_id"
-    )
-    ep_codes = df["episode_id"].cast(pl.Categorical).to_physical().to_numpy().astype(np.int64)
-    frames = df["frame"].to_numpy().astype(np.int64)
+    df = conform_tracks(tracks)
     n = df.height
+    frames = df["frame"].to_numpy().astype(np.int64)
+    if n:
+        agent_of_row, ep, n_agents = _agent_codes(df)
+    else:
+        agent_of_row = ep = np.zeros(0, dtype=np.int64)
+        n_agents = 0
+    order = np.lexsort((agent_of_row, frames, ep)).astype(np.int64)
+    ep_s, fr_s = ep[order], frames[order]
     if n:
         change = np.ones(n, dtype=bool)
-        change[1:] = (ep_codes[1:] != ep_codes[:-1]) | (frames[1:] != frames[:-1])
-        offsets = np.append(np.flatnonzero(change), n).astype(np.int64)
+        change[1:] = (ep_s[1:] != ep_s[:-1]) | (fr_s[1:] != fr_s[:-1])
+        starts = np.flatnonzero(change)
+        offsets = np.append(starts, n).astype(np.int64)
+        prev_group = np.arange(len(starts), dtype=np.int64) - 1
+        first_of_episode = np.ones(len(starts), dtype=bool)
+        first_of_episode[1:] = ep_s[starts[1:]] != ep_s[starts[:-1]]
+        prev_group[first_of_episode] = -1
     else:
         offsets = np.zeros(1, dtype=np.int64)
-    agent_index = (
-        df.select(pl.struct("episode_id", "agent_id").rank("dense") - 1).to_series().to_numpy()
-    ).astype(np.int64)
-    vx = df["vx"].fill_null(0.0).to_numpy()
-    vy = df["vy"].fill_null(0.0).to_numpy()
+        prev_group = np.zeros(0, dtype=np.int64)
     return FrameLayout(
         table=df,
+        order=order,
         offsets=offsets,
-        agent_index=agent_index,
-        n_agents=int(agent_index.max() + 1) if n else 0,
-        x=np.ascontiguousarray(df["x"].to_numpy(), dtype=np.float64),
-        y=np.ascontiguousarray(df["y"].to_numpy(), dtype=np.float64),
-        speed=np.hypot(vx, vy),
+        prev_group=prev_group,
+        agent_index=np.ascontiguousarray(agent_of_row[order], dtype=np.int64),
+        n_agents=n_agents,
+        x=np.ascontiguousarray(df["x"].to_numpy()[order], dtype=np.float64),
+        y=np.ascontiguousarray(df["y"].to_numpy()[order], dtype=np.float64),
+        speed=_speeds(df)[order] if n else np.zeros(0),
     )
 
 
 def frame_edges(
     layout: FrameLayout, radius: float, counts: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Row-index pairs (i < j) of every edge of every frame's graph, in frame order.
+    """Sorted-row pairs (i < j) of every edge of every frame's graph, in frame order.
 
     Args:
         layout: the frame layout.
         radius: the graph radius r [m].
         counts: the edge count of every frame if already known (saves a pass).
+
+    Returns:
+        Two int64 arrays of row positions in the layout's sorted order.
+
+    Raises:
+        ConfigError: a non-positive radius.
     """
     from stylepredict import _kernels
 
     r2 = check_radius(radius) ** 2
-    if counts is None:
+    with kernel_threading():
+        if counts is None:
+            counts = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
+        edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return _kernels.edges_frames(layout.offsets, layout.x, layout.y, r2, edge_offsets)
+
+
+def frame_pass(
+    layout: FrameLayout, radius: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One pass of the kernels over every frame: closeness, edges and candidate first meetings.
+
+    Args:
+        layout: the frame layout.
+        radius: the graph radius r [m].
+
+    Returns:
+        Closeness per sorted row; the edges as sorted-row pairs (i < j) in frame order; and a
+        boolean per edge, False where the two agents were already joined in the episode's
+        previous frame group (then it cannot be their first meeting).
+
+    Raises:
+        ConfigError: a non-positive radius.
+    """
+    from stylepredict import _kernels
+
+    r2 = check_radius(radius) ** 2
+    with kernel_threading():
         counts = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
-    edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return _kernels.edges_frames(layout.offsets, layout.x, layout.y, r2, edge_offsets)
+        edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return _kernels.closeness_and_candidates(
+            layout.offsets,
+            layout.prev_group,
+            layout.agent_index,
+            layout.x,
+            layout.y,
+            r2,
+            edge_offsets,
+        )
+
+
+def candidate_edges(layout: FrameLayout, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The edges that may be first meetings, in frame order (a superset of first meetings).
+
+    An edge whose agents were joined in the episode's previous frame group is left out: it
+    cannot be their first meeting. What remains (new pairs and re-meetings) is usually a small
+    fraction of all edges.
+
+    Raises:
+        ConfigError: a non-positive radius.
+    """
+    _, rows_i, rows_j, candidate = frame_pass(layout, radius)
+    return rows_i[candidate], rows_j[candidate]
 
 
 def first_meetings(
@@ -115,10 +260,10 @@ def first_meetings(
 
     Args:
         layout: the frame layout the rows index into.
-        rows_i, rows_j: edges in frame order (``frame_edges``).
+        rows_i, rows_j: edges in frame order (``frame_edges`` or ``candidate_edges``).
 
     Returns:
-        Two row-index arrays, one entry per distinct pair, in order of first meeting.
+        Two sorted-row arrays, one entry per distinct pair, in order of first meeting.
     """
     if len(rows_i) == 0:
         empty = np.zeros(0, dtype=np.int64)
@@ -142,17 +287,18 @@ def accumulated_edges(tracks: pl.DataFrame, radius: float = DEFAULT_RADIUS_M) ->
         and ``distance`` [m] at the first meeting.
     """
     layout = frame_layout(tracks)
-    rows_i, rows_j = frame_edges(layout, radius)
+    rows_i, rows_j = candidate_edges(layout, radius)
     fi, fj = first_meetings(layout, rows_i, rows_j)
     table = layout.table
-    a = table["agent_id"].gather(fi)
-    b = table["agent_id"].gather(fj)
+    ti, tj = layout.order[fi], layout.order[fj]
+    a = table["agent_id"].gather(ti)
+    b = table["agent_id"].gather(tj)
     out = pl.DataFrame(
         {
-            "episode_id": table["episode_id"].gather(fi),
+            "episode_id": table["episode_id"].gather(ti),
             "agent_i": pl.select(pl.min_horizontal(a, b)).to_series(),
             "agent_j": pl.select(pl.max_horizontal(a, b)).to_series(),
-            "first_frame": table["frame"].gather(fi),
+            "first_frame": table["frame"].gather(ti),
             "distance": np.hypot(layout.x[fi] - layout.x[fj], layout.y[fi] - layout.y[fj]),
         }
     )

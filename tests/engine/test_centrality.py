@@ -126,3 +126,33 @@ def test_empty_table_gives_empty_result() -> None:
     out = centrality(tracks, radius=20.0)
     assert out.height == 0
     assert out.columns == ["episode_id", "frame", "agent_id", "closeness", "degree"]
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tracks=episodes(max_agents=12, max_frames=30))
+def test_threads_do_not_change_the_result(tracks: pl.DataFrame) -> None:
+    import os
+
+    from stylepredict.graph import THREADS_ENV
+
+    before = os.environ.get(THREADS_ENV)
+    try:
+        os.environ[THREADS_ENV] = "1"
+        one = centrality(tracks, radius=20.0)
+        os.environ[THREADS_ENV] = "2"
+        two = centrality(tracks, radius=20.0)
+    finally:
+        if before is None:
+            os.environ.pop(THREADS_ENV, None)
+        else:
+            os.environ[THREADS_ENV] = before
+    assert one.equals(two)
+
+
+def test_bad_thread_setting_is_a_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    from stylepredict.graph import THREADS_ENV
+
+    monkeypatch.setenv(THREADS_ENV, "many")
+    tracks = moving_scene({"a": (np.zeros(2), np.zeros(2)), "b": (np.ones(2), np.zeros(2))})
+    with pytest.raises(ConfigError, match=THREADS_ENV):
+        centrality(tracks, radius=20.0)
