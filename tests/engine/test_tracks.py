@@ -1,0 +1,250 @@
+"""The tracks table: resampling, validation, readers, metadata (SPEC §1)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stylepredict.errors import TracksError
+from stylepredict.graph import frame_layout
+from stylepredict.tracks import (
+    EpisodeMeta,
+    derive_velocities,
+    read_episode_metadata,
+    read_tracks,
+    resample,
+    validate_raw,
+    validate_tracks,
+    write_tracks,
+)
+
+
+def raw(rows: list[tuple[str, float, float, float]], episode: str = "e") -> pl.DataFrame:
+    """Raw observations from (agent, t, x, y)."""
+    agent, t, x, y = zip(*rows, strict=True)
+    return pl.DataFrame(
+        {"episode_id": [episode] * len(rows), "agent_id": agent, "t": t, "x": x, "y": y}
+    )
+
+
+def tracks(n_frames: int = 3, agents: tuple[str, ...] = ("a", "b")) -> pl.DataFrame:
+    rows = [
+        {"episode_id": "e", "frame": f, "t": f / 10.0, "agent_id": a, "x": float(f + k), "y": 0.0}
+        for f in range(n_frames)
+        for k, a in enumerate(agents)
+    ]
+    return pl.DataFrame(rows)
+
+
+def test_resample_is_linear_interpolation_hand_computed() -> None:
+    # stamps at 0, 0.25, 0.5 s with x = 0, 10, 0: a tent
+    out, report = resample(
+        raw([("a", 0.0, 0.0, 1.0), ("a", 0.25, 10.0, 1.0), ("a", 0.5, 0.0, 1.0)])
+    )
+    assert out["frame"].to_list() == [0, 1, 2, 3, 4, 5]
+    np.testing.assert_allclose(out["t"].to_numpy(), [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    np.testing.assert_allclose(out["x"].to_numpy(), [0.0, 4.0, 8.0, 8.0, 4.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(out["y"].to_numpy(), 1.0)
+    assert report.total == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    gaps=st.lists(st.floats(0.01, 0.3), min_size=2, max_size=30),
+    seed=st.integers(0, 1000),
+    start=st.floats(0.0, 5.0),
+)
+def test_resample_matches_numpy_interp(gaps: list[float], seed: int, start: float) -> None:
+    """Every gap ≤ max_gap: the grid values are np.interp of the stamps, only inside the span."""
+    t = start + np.concatenate([[0.0], np.cumsum(gaps)])
+    x = np.random.default_rng(seed).normal(size=len(t))
+    out, _ = resample(raw([("a", float(ti), float(xi), 0.0) for ti, xi in zip(t, x, strict=True)]))
+    grid_t = t[0] + out["frame"].to_numpy() / 10.0
+    assert grid_t.min() >= t[0] - 1e-9 and grid_t.max() <= t[-1] + 1e-9  # no extrapolation
+    want_frames = np.arange(0, int(np.floor((t[-1] - t[0]) * 10 + 1e-6)) + 1)
+    assert out["frame"].to_list() == want_frames.tolist()
+    np.testing.assert_allclose(out["x"].to_numpy(), np.interp(grid_t, t, x), atol=1e-9)
+
+
+def test_resample_never_crosses_a_long_gap_nor_extrapolates() -> None:
+    rows = [("a", 0.0, 0.0, 0.0), ("a", 0.1, 1.0, 0.0), ("a", 0.9, 9.0, 0.0), ("a", 1.0, 10.0, 0.0)]
+    rows += [("b", 0.35, 3.5, 0.0), ("b", 0.62, 6.2, 0.0)]
+    out, _ = resample(raw(rows), max_gap=0.5)
+    a = out.filter(pl.col("agent_id") == "a")
+    assert a["frame"].to_list() == [0, 1, 9, 10]  # 0.1 → 0.9 is 0.8 s > 0.5 s
+    np.testing.assert_allclose(a["x"].to_numpy(), [0.0, 1.0, 9.0, 10.0], atol=1e-12)
+    b = out.filter(pl.col("agent_id") == "b")
+    assert b["frame"].to_list() == [4, 5, 6]  # 0.4, 0.5, 0.6 s: inside 0.35..0.62 only
+    np.testing.assert_allclose(b["x"].to_numpy(), [4.0, 5.0, 6.0], atol=1e-9)
+    # with a longer allowed gap agent a is filled in
+    out2, _ = resample(raw(rows), max_gap=1.0)
+    assert out2.filter(pl.col("agent_id") == "a")["frame"].to_list() == list(range(11))
+
+
+@pytest.mark.parametrize(
+    ("column", "value"), [("x", float("nan")), ("y", float("inf")), ("x", float("-inf"))]
+)
+def test_non_finite_positions_raise_naming_the_field(column: str, value: float) -> None:
+    df = tracks().with_columns(
+        pl.when((pl.col("frame") == 1) & (pl.col("agent_id") == "b"))
+        .then(value)
+        .otherwise(pl.col(column))
+        .alias(column)
+    )
+    with pytest.raises(TracksError, match=f"field '{column}'") as info:
+        validate_tracks(df, source="f.parquet")
+    assert info.value.field == column and info.value.agent_id == "b"
+    assert "f.parquet" in str(info.value) and "\n" not in str(info.value)
+    cleaned, report = validate_tracks(df, on_invalid="drop")
+    assert cleaned.height == df.height - 1
+    assert report.total == 1
+
+
+def test_duplicate_rows_raise_and_are_counted_when_dropped() -> None:
+    df = tracks()
+    dup = pl.concat([df, df.head(2)])
+    with pytest.raises(TracksError, match="field 'frame'"):
+        validate_tracks(dup)
+    cleaned, report = validate_tracks(dup, on_invalid="drop")
+    assert cleaned.height == df.height
+    assert report.total == 2
+
+
+def test_time_going_backwards_raises() -> None:
+    df = tracks(4).with_columns(
+        pl.when(pl.col("frame") == 2).then(0.05).otherwise(pl.col("t")).alias("t")
+    )
+    with pytest.raises(TracksError, match="field 't'"):
+        validate_tracks(df)
+    # raw stamps out of order: an error, or re-sorted and counted with on_invalid="drop"
+    r = raw([("a", 0.0, 0.0, 0.0), ("a", 0.2, 2.0, 0.0), ("a", 0.1, 1.0, 0.0), ("b", 0.0, 5, 0)])
+    with pytest.raises(TracksError, match="field 't'"):
+        validate_raw(r)
+    cleaned, report = validate_raw(r, on_invalid="drop")
+    assert cleaned.filter(pl.col("agent_id") == "a")["t"].to_list() == [0.0, 0.1, 0.2]
+    assert report.total == 1
+
+
+def test_empty_table_and_single_agent_episode() -> None:
+    with pytest.raises(TracksError, match="empty"):
+        validate_tracks(tracks().clear())
+    two_episodes = pl.concat(
+        [tracks(), tracks(agents=("solo",)).with_columns(pl.lit("lonely").alias("episode_id"))]
+    )
+    with pytest.raises(TracksError, match="field 'agent_id'") as info:
+        validate_tracks(two_episodes)
+    assert info.value.episode_id == "lonely"
+    cleaned, report = validate_tracks(two_episodes, on_invalid="drop")
+    assert cleaned["episode_id"].unique().to_list() == ["e"]
+    assert report.counts["rows of episodes with fewer than 2 agents"] == 3
+    assert report.counts["episodes with fewer than 2 agents"] == 1
+
+
+def test_missing_column_names_it() -> None:
+    with pytest.raises(TracksError, match="field 'x'"):
+        validate_tracks(tracks().drop("x"))
+
+
+def test_csv_reader_with_aliases_time_column(tmp_path: Path) -> None:
+    path = tmp_path / "drive7.csv"
+    pl.DataFrame(
+        {
+            "Track_ID": [1, 2, 1, 2, 1, 2],
+            "time": [0.0, 0.0, 0.1, 0.1, 0.2, 0.2],
+            "pos_x": [0.0, 5.0, 1.0, 6.0, 2.0, 7.0],
+            "pos_y": [0.0] * 6,
+            "type": ["car", "truck"] * 3,
+        }
+    ).write_csv(path)
+    df, report = read_tracks(path)
+    assert df["episode_id"].unique().to_list() == ["drive7"]  # the file's stem
+    assert sorted(df["agent_id"].unique().to_list()) == ["1", "2"]
+    assert df.filter(pl.col("agent_id") == "1")["x"].to_list() == pytest.approx([0.0, 1.0, 2.0])
+    assert df["frame"].to_list() == [0, 0, 1, 1, 2, 2]
+    assert set(df["agent_type"].to_list()) == {"car", "truck"}
+    assert report.total == 0
+
+
+def test_csv_reader_frame_only_input(tmp_path: Path) -> None:
+    path = tmp_path / "frames.csv"
+    pl.DataFrame(
+        {
+            "frame_id": [100, 100, 102, 102],
+            "vehicle_id": ["x", "y", "x", "y"],
+            "x": [0.0, 3.0, 2.0, 5.0],
+            "y": [0.0, 0.0, 0.0, 0.0],
+        }
+    ).write_csv(path)
+    df, _ = read_tracks(path, rate=25.0)
+    assert df["frame"].to_list() == [0, 0, 2, 2]  # re-based, source spacing kept
+    np.testing.assert_allclose(df["t"].to_numpy(), [0.0, 0.0, 2 / 25.0, 2 / 25.0])
+
+
+def test_csv_without_an_id_column_names_the_field(tmp_path: Path) -> None:
+    path = tmp_path / "noid.csv"
+    pl.DataFrame({"t": [0.0], "x": [0.0], "y": [0.0]}).write_csv(path)
+    with pytest.raises(TracksError, match="field 'agent_id'") as info:
+        read_tracks(path)
+    assert str(path) in str(info.value)
+
+
+def test_parquet_round_trip_with_metadata(tmp_path: Path) -> None:
+    df = tracks(5, ("a", "b", "c"))
+    meta = [EpisodeMeta("e", rate_hz=10.0, source_file="log.mcap", topic="/objs", extra={"k": 1})]
+    path = write_tracks(df, tmp_path / "t.parquet", meta)
+    assert read_episode_metadata(path) == meta
+    back, _ = read_tracks(path)
+    assert back.select("episode_id", "frame", "agent_id", "x", "y").equals(
+        df.sort("episode_id", "frame", "agent_id").select(
+            "episode_id", "frame", "agent_id", "x", "y"
+        )
+    )
+    # metadata for an episode nobody described is filled in with its rate
+    path2 = write_tracks(df, tmp_path / "u.parquet")
+    (only,) = read_episode_metadata(path2)
+    assert only.episode_id == "e" and only.rate_hz == pytest.approx(10.0)
+
+
+def test_read_tracks_missing_file_and_unknown_format(tmp_path: Path) -> None:
+    with pytest.raises(TracksError, match="no such file"):
+        read_tracks(tmp_path / "absent.parquet")
+    bad = tmp_path / "t.json"
+    bad.write_text("{}")
+    with pytest.raises(TracksError, match="unknown tracks format"):
+        read_tracks(bad)
+
+
+def test_derived_velocities_are_finite_differences() -> None:
+    t = np.arange(6) / 10.0
+    xs = t**2 * 5.0
+    df = pl.DataFrame(
+        {
+            "episode_id": "e",
+            "frame": np.arange(6, dtype=np.int32),
+            "t": t,
+            "agent_id": "a",
+            "x": xs,
+            "y": 0.0,
+        }
+    )
+    out = derive_velocities(
+        df.with_columns(pl.lit(None, pl.Float64).alias("vx"), pl.lit(None, pl.Float64).alias("vy"))
+    )
+    np.testing.assert_allclose(out["vx"].to_numpy(), np.gradient(xs, 0.1), atol=1e-12)
+    np.testing.assert_allclose(out["vy"].to_numpy(), 0.0)
+
+
+def test_layout_speeds_use_derived_velocities_only_where_null() -> None:
+    df = tracks(4).with_columns(
+        pl.when(pl.col("agent_id") == "a").then(3.0).otherwise(None).alias("vx"),
+        pl.when(pl.col("agent_id") == "a").then(4.0).otherwise(None).alias("vy"),
+    )
+    layout = frame_layout(df)
+    by_agent = dict(zip(layout.agent_index.tolist(), layout.speed.tolist(), strict=True))
+    speeds = sorted(set(np.round(list(by_agent.values()), 9)))
+    assert speeds == [5.0, 10.0]  # a: |(3, 4)|; b: 1 m per frame at 10 Hz
