@@ -9,6 +9,8 @@ recording at 10 Hz. Measured in the same run:
 - ours, both cores: the same in a 2-process ``spawn`` pool (pool start-up included).
 
 The recorded tracks, labels and maneuvers of every episode must be identical across the three.
+Wall-clock ratios suffer on a shared machine; the CPU-time ratio of the single-process variants
+is printed as well.
 
 Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_sim.py``
 or ``.venv/bin/python benchmarks/bench_sim.py [episodes]``.
@@ -37,14 +39,14 @@ def _vehicle_steps(episodes: list[SimEpisode]) -> int:
 def run(episodes: int = EPISODES) -> dict[str, float]:
     """Run the three variants on ``episodes`` seeds; print and return the figures."""
     seeds = list(range(episodes))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     reference = [simulate_episode(CONFIG, s, stepping="env", fast_road=False) for s in seeds]
-    t_ref = time.perf_counter() - t0
+    t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     fast = partial(simulate_episode, CONFIG)  # picklable for spawn workers
     one_core = [fast(s) for s in seeds]
-    t_one = time.perf_counter() - t0
+    t_one, c_one = time.perf_counter() - t0, time.process_time() - c0
 
     t0 = time.perf_counter()
     ctx = multiprocessing.get_context("spawn")
@@ -67,6 +69,7 @@ def run(episodes: int = EPISODES) -> dict[str, float]:
         "ours_2core_vs_per_s": vs / t_two,
         "ratio_1core": t_ref / t_one,
         "ratio_2core": t_ref / t_two,
+        "ratio_1core_cpu": c_ref / c_one,
     }
     print(
         f"\nsim N=20 L=4 40 s, {episodes} episodes, {vs} vehicle-steps (20 Hz), output identical\n"
@@ -74,7 +77,9 @@ def run(episodes: int = EPISODES) -> dict[str, float]:
         f"  road.step + FastRoad (1 process):    {figures['ours_1core_vs_per_s']:9.0f} veh-steps/s"
         f"  ({figures['ratio_1core']:.2f}x)\n"
         f"  road.step + FastRoad (2 processes):  {figures['ours_2core_vs_per_s']:9.0f} veh-steps/s"
-        f"  ({figures['ratio_2core']:.2f}x, pool start-up included)"
+        f"  ({figures['ratio_2core']:.2f}x, pool start-up included)\n"
+        f"  CPU time per process (load-independent): reference {c_ref:.1f} s, ours {c_one:.1f} s"
+        f"  ({figures['ratio_1core_cpu']:.2f}x)"
     )
     return figures
 

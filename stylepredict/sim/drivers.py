@@ -299,15 +299,18 @@ class TrafficEnv(HighwayEnv):
 
     def _create_road(self) -> None:
         road_class = Road
+        network = RoadNetwork()
         if self.config["fast_road"]:
-            from stylepredict.sim.fast_road import FastRoad
+            from stylepredict.sim.fast_road import FastNetwork, FastRoad
 
             road_class = FastRoad
+            network = FastNetwork()
         self.road = road_class(
             network=RoadNetwork.straight_road_network(
                 self.config["lanes_count"],
                 speed_limit=self.config["lane_speed_limit"],
                 length=float(self.config["road_length"]),
+                net=network,
             ),
             np_random=self.np_random,
             record_history=self.config["show_trajectories"],

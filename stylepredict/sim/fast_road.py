@@ -27,10 +27,78 @@ from bisect import bisect_left
 from typing import Any
 
 import numpy as np
-from highway_env.road.road import LaneIndex, Road
+from highway_env.road.lane import StraightLane
+from highway_env.road.road import LaneIndex, Road, RoadNetwork
+from highway_env.utils import wrap_to_pi
 from highway_env.vehicle.objects import Landmark
 
 COLLISION_SLACK_M = 1e-6  # [m] margin on highway-env's spherical pre-check bound
+
+
+def is_axis_aligned(lane: Any) -> bool:
+    """A ``StraightLane`` along +x: its projections are plain subtractions, bit for bit.
+
+    With direction (1, 0) and lateral direction (−0, 1), ``np.dot(delta, direction)`` is
+    dx·1 + dy·0 = dx exactly (products by 0 and 1 are exact; an FMA gives the same), so
+    ``local_coordinates`` is (x − x0, y − y0) and ``heading_at`` is ``lane.heading`` = 0.
+    """
+    return (
+        type(lane) is StraightLane
+        and float(lane.direction[0]) == 1.0
+        and float(lane.direction[1]) == 0.0
+        and float(lane.direction_lateral[0]) == 0.0
+        and float(lane.direction_lateral[1]) == 1.0
+    )
+
+
+class FastNetwork(RoadNetwork):
+    """``RoadNetwork`` whose ``get_closest_lane_index`` inlines the stock arithmetic.
+
+    For a network of axis-aligned straight lanes it evaluates, per lane and in the stock order,
+    exactly the stock expression ``|r| + max(s − length, 0) + max(0 − s, 0) + 1.0·|wrap(ψ − ψ_l)|``
+    and keeps the first minimum (``np.argmin``'s rule); any other network uses the stock code.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._flat: list[tuple[LaneIndex, Any]] | None = None
+        self._aligned = False
+
+    def add_lane(self, _from: str, _to: str, lane: Any) -> None:
+        self._flat = None
+        super().add_lane(_from, _to, lane)
+
+    def _lanes(self) -> list[tuple[LaneIndex, Any]]:
+        if self._flat is None:
+            self._flat = [
+                ((_from, _to, _id), lane)
+                for _from, to_dict in self.graph.items()
+                for _to, lanes in to_dict.items()
+                for _id, lane in enumerate(lanes)
+            ]
+            self._aligned = all(is_axis_aligned(lane) for _, lane in self._flat)
+        return self._flat
+
+    def get_closest_lane_index(
+        self, position: np.ndarray, heading: float | None = None
+    ) -> LaneIndex:
+        """The stock closest-lane rule (position and heading distance), inlined."""
+        lanes = self._lanes()
+        if heading is None or not self._aligned or not lanes:
+            return super().get_closest_lane_index(position, heading)
+        px = position[0]
+        py = position[1]
+        best_index = lanes[0][0]
+        best = None
+        for index, lane in lanes:
+            s = float(px - lane.start[0])
+            r = float(py - lane.start[1])
+            angle = np.abs(wrap_to_pi(heading - lane.heading))
+            d = abs(r) + max(s - lane.length, 0) + max(0 - s, 0) + 1.0 * angle
+            if best is None or d < best:
+                best = d
+                best_index = index
+        return best_index
 
 
 class FastRoad(Road):
@@ -47,11 +115,21 @@ class FastRoad(Road):
         if cached is not None:
             return cached
         entries = []
+        aligned = is_axis_aligned(lane)
+        x0, y0 = lane.start[0], lane.start[1]
+        half_width = lane.width / 2 + 1  # on_lane(..., margin=1) of a StraightLane
+        s_min, s_max = -lane.VEHICLE_LENGTH, lane.length + lane.VEHICLE_LENGTH
         for order, v in enumerate(self.vehicles + self.objects):
             if isinstance(v, Landmark):
                 continue
-            s_v, lat_v = lane.local_coordinates(v.position)
-            if lane.on_lane(v.position, s_v, lat_v, margin=1):
+            if aligned:
+                s_v = float(v.position[0] - x0)
+                lat_v = float(v.position[1] - y0)
+                on = np.abs(lat_v) <= half_width and s_min <= s_v < s_max
+            else:
+                s_v, lat_v = lane.local_coordinates(v.position)
+                on = lane.on_lane(v.position, s_v, lat_v, margin=1)
+            if on:
                 entries.append((s_v, order, v))
         entries.sort(key=lambda e: (e[0], e[1]))
         result = ([e[0] for e in entries], entries)

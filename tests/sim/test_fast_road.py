@@ -8,19 +8,26 @@ from highway_env.vehicle.behavior import IDMVehicle
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stylepredict.sim.fast_road import FastRoad
+from stylepredict.sim.fast_road import FastNetwork, FastRoad
 from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
 LANE_WIDTH = 4.0
 
 
-def _roads(xs: list[float], lanes: list[int], offsets: list[float], n_lanes: int):
-    net = RoadNetwork.straight_road_network(n_lanes, speed_limit=None)
+def _roads(
+    xs: list[float], lanes: list[int], offsets: list[float], n_lanes: int, angle: float = 0.0
+):
+    net = RoadNetwork.straight_road_network(n_lanes, speed_limit=None, angle=angle)
+    fast_net = RoadNetwork.straight_road_network(
+        n_lanes, speed_limit=None, angle=angle, net=FastNetwork()
+    )
     stock = Road(network=net)
-    fast = FastRoad(network=net)
+    fast = FastRoad(network=fast_net)
+    rot = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
     for road in (stock, fast):
         for x, lane, off in zip(xs, lanes, offsets, strict=True):
-            road.vehicles.append(IDMVehicle(road, np.array([x, lane * LANE_WIDTH + off]), 0.0, 20))
+            pos = rot @ np.array([x, lane * LANE_WIDTH + off])
+            road.vehicles.append(IDMVehicle(road, pos, 0.0, 20))
     return stock, fast
 
 
@@ -30,13 +37,24 @@ def _roads(xs: list[float], lanes: list[int], offsets: list[float], n_lanes: int
     data=st.data(),
     n=st.integers(min_value=1, max_value=12),
     n_lanes=st.integers(min_value=1, max_value=4),
+    angle=st.sampled_from([0.0, 0.0, 0.3]),  # 0.3 rad: not axis-aligned, the generic path
 )
-def test_neighbours_match_stock_road_with_ties(data: st.DataObject, n: int, n_lanes: int) -> None:
+def test_neighbours_match_stock_road_with_ties(
+    data: st.DataObject, n: int, n_lanes: int, angle: float
+) -> None:
     xs = data.draw(st.lists(st.sampled_from([0.0, 5.0, 5.0, 10.0, 12.5]), min_size=n, max_size=n))
     lanes = data.draw(st.lists(st.integers(0, n_lanes - 1), min_size=n, max_size=n))
-    offsets = data.draw(st.lists(st.sampled_from([0.0, 1.5, -2.9, 2.99]), min_size=n, max_size=n))
-    stock, fast = _roads(xs, lanes, offsets, n_lanes)
+    offsets = data.draw(
+        st.lists(st.sampled_from([0.0, 1.5, -2.9, 2.99, 2.0]), min_size=n, max_size=n)
+    )
+    stock, fast = _roads(xs, lanes, offsets, n_lanes, angle)
+    headings = data.draw(st.lists(st.sampled_from([0.0, 0.1, -3.0]), min_size=n, max_size=n))
     for i in range(n):
+        pos, heading = stock.vehicles[i].position, headings[i]
+        assert fast.network.get_closest_lane_index(pos, heading) == (
+            stock.network.get_closest_lane_index(pos, heading)
+        )
+        assert stock.vehicles[i].lane_index == fast.vehicles[i].lane_index
         for lane_id in range(n_lanes):
             idx = ("0", "1", lane_id)
             f_s, r_s = stock.neighbour_vehicles(stock.vehicles[i], idx)
@@ -59,3 +77,16 @@ def test_episode_identical_with_stock_road_and_stock_env_loop() -> None:
     assert fast.tracks.equals(env_loop.tracks)
     assert fast.maneuvers.equals(env_loop.maneuvers)
     assert fast.labels.equals(env_loop.labels)
+
+
+def test_identical_through_crashes() -> None:
+    # Spawned 6x denser than highway-env's default: vehicles collide, so the collision
+    # pre-filter and the crash dynamics are exercised.
+    config = ScenarioConfig(
+        vehicles=12, lanes=2, aggressive_share=0.8, duration=6.0, vehicles_density=6.0
+    )
+    fast = simulate_episode(config, seed=0)
+    stock = simulate_episode(config, seed=0, stepping="env", fast_road=False)
+    assert fast.labels["crashed"].sum() > 0
+    assert fast.tracks.equals(stock.tracks)
+    assert fast.labels.equals(stock.labels)
