@@ -13,10 +13,12 @@ Definitions (per agent, along its frames, t in seconds):
   differencing, because differences of differences amplify position noise;
 - acceleration ``a = dv/dt`` and jerk ``j = da/dt`` by first differences over ``t``;
 - lane changes: where the ``lane`` column is known, the number of changes of lane index.
-  **Decision:** where it is not (most real datasets), a lane change is counted each time the
-  lateral offset — the integral of the velocity component normal to the agent's smoothed
-  heading (3 s moving mean of the velocity) — moves ``LANE_WIDTH_M`` away from where the last
-  counted change (or the track) started.
+  **Decision:** where it is not (most real datasets), the lateral offset is the integral of the
+  velocity component normal to the agent's heading, taken as the 10 s moving median of the
+  velocity's direction (the median ignores a 2–4 s lane change and still follows road
+  curvature); a lane change is counted each time the offset moves
+  ``LANE_CHANGE_FRACTION · LANE_WIDTH_M`` (2.1 m) away from its last extreme. The fraction
+  leaves room for narrower lanes and for changes that end off a lane's centre.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ from stylepredict.tracks import derive_velocities, episode_rates
 
 LANE_WIDTH_M = 3.5  # [m] a typical highway lane (US interstate 3.66 m, EU 3.5 m)
 SPEED_SMOOTHING_FRAMES = 5  # [frames] centred moving mean before differencing
-HEADING_SMOOTHING_S = 3.0  # [s] window of the heading used for the lateral direction
+HEADING_SMOOTHING_S = 10.0  # [s] window of the heading used for the lateral direction
+LANE_CHANGE_FRACTION = 0.6  # share of a lane width of lateral offset that counts as a change
 
 CHEUNG_FEATURES: tuple[str, ...] = (
     "speed_mean",
@@ -54,20 +57,29 @@ def _lateral_lane_changes(
 ) -> int:
     if vx.size < 3:
         return 0
-    kernel = np.ones(window) / window
-    hx = np.convolve(vx, kernel, mode="same")
-    hy = np.convolve(vy, kernel, mode="same")
-    norm = np.hypot(hx, hy)
-    moving = norm > 0.5  # [m/s] a standing vehicle has no heading
-    nx = np.where(moving, -hy / np.where(moving, norm, 1.0), 0.0)
-    ny = np.where(moving, hx / np.where(moving, norm, 1.0), 0.0)
-    v_lat = vx * nx + vy * ny
+    from scipy.ndimage import median_filter
+
+    window = max(1, min(window, vx.size))
+    moving = np.hypot(vx, vy) > 0.5  # [m/s] a standing vehicle has no heading
+    if not moving.any():
+        return 0
+    angle = np.unwrap(np.arctan2(vy, vx))
+    angle = np.interp(np.arange(vx.size), np.flatnonzero(moving), angle[moving])
+    # the median ignores the few seconds of a lane change inside a longer window
+    heading = median_filter(angle, size=window, mode="nearest")
+    v_lat = -vx * np.sin(heading) + vy * np.cos(heading)
     dt = np.diff(t, prepend=t[0])
     offset = np.cumsum(v_lat * dt)
-    count, ref = 0, 0.0
+    threshold = LANE_CHANGE_FRACTION * lane_width
+    # Hysteresis: after a counted change the reference follows the offset while it keeps going
+    # the same way, and the next change is counted on a move back (or on) of one threshold.
+    count, ref, direction = 0, 0.0, 0.0
     for value in offset:
-        if abs(value - ref) >= lane_width:
+        if direction and (value - ref) * direction > 0:
+            ref = value
+        elif abs(value - ref) >= threshold:
             count += 1
+            direction = float(np.sign(value - ref))
             ref = value
     return count
 

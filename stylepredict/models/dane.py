@@ -73,6 +73,29 @@ def traffic_adjacency(keys: pl.DataFrame, edges: pl.DataFrame) -> sp.csr_matrix:
     return adj
 
 
+WEAK_LINK = 1e-3  # affinity of the links that join otherwise separate components
+
+
+def _join_components(W: sp.csr_matrix) -> sp.csr_matrix:
+    """Chain separate components with weak links, so the Laplacian's kernel is one-dimensional.
+
+    Without it each component contributes an indicator eigenvector and the embedding says only
+    which component an agent is in; with weak links the low eigenvectors still separate the
+    components, and also describe their inside.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    n_comp, label = connected_components(W, directed=False)
+    if n_comp <= 1:
+        return W
+    first = np.array([np.flatnonzero(label == c)[0] for c in range(n_comp)])
+    i, j = first[:-1], first[1:]
+    links = sp.coo_matrix(
+        (np.full(2 * i.size, WEAK_LINK), (np.r_[i, j], np.r_[j, i])), shape=W.shape
+    )
+    return (W + links).tocsr()
+
+
 def dane_embedding(
     keys: pl.DataFrame,
     edges: pl.DataFrame,
@@ -113,6 +136,7 @@ def dane_embedding(
     knn = kneighbors_graph(Xs, n_neighbors=min(n_neighbors, n - 1), include_self=False)
     S = knn.maximum(knn.T)
     W = (traffic_adjacency(keys, edges) + attribute_weight * S).tocsr()
+    W = _join_components(W)
     try:
         emb = spectral_embedding(
             W,

@@ -168,7 +168,8 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
             NotFittedModelError: before ``fit``.
             ModelError: bad features.
         """
-        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+        proba = self.predict_proba(X)
+        return self.classes_[np.argmax(proba, axis=1)]
 
     def save(self, path: str | Path) -> Path:
         """Write the fitted model to folder ``path`` (config.json + weights.pt, no pickle).

@@ -249,7 +249,8 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
             NotFittedModelError: before ``fit``.
             ModelError: bad sequences.
         """
-        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+        proba = self.predict_proba(X)
+        return self.classes_[np.argmax(proba, axis=1)]
 
     def save(self, path: str | Path) -> Path:
         """Write the fitted model to folder ``path`` (config.json + weights.pt, no pickle).
