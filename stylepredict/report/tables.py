@@ -630,6 +630,9 @@ class TableSet:
         params: everything the run depended on (JSON-ready).
         seconds: wall time per stage and in total.
         extra: comparison protocols and the like.
+        sim_result: the engine result on all noise-free simulated episodes (for figures).
+        sim_tde: its TDE tables (``per_maneuver``, ``summary``).
+        sim_annotations: the simulator's intervals in the annotation schema.
     """
 
     tables: dict[str, pl.DataFrame]
@@ -638,6 +641,9 @@ class TableSet:
     params: dict[str, Any]
     seconds: dict[str, float]
     extra: dict[str, Any] = field(default_factory=dict)
+    sim_result: EngineResult | None = None
+    sim_tde: dict[str, pl.DataFrame] = field(default_factory=dict)
+    sim_annotations: pl.DataFrame | None = None
 
     def metrics(self) -> dict[str, float]:
         """Flat metrics for MLflow: TDE per Table II cell and style, accuracy per model."""
@@ -717,7 +723,8 @@ def paper_tables(
     sim_result = run_engine(all_tracks, params)
     t1 = table_i(sim_result.features, all_labels)
     t2 = table_ii(data, p)
-    sim_tde = tde_step_frames(sim_result, maneuvers_as_annotations(data.all_maneuvers()))
+    sim_annotations = maneuvers_as_annotations(data.all_maneuvers())
+    sim_tde = tde_step_frames(sim_result, sim_annotations)
     t3 = [table_iii_rows("simulation", sim_tde["summary"])]
     notes["table_i"] = (
         f"{all_labels.height} simulated agents over {data.index.height} episodes; AUC = "
@@ -789,7 +796,9 @@ def paper_tables(
         },
         "nav_dir": str(nav_run_dir or ""),
     }
-    return TableSet(tables, notes, data, run_params, seconds, extra)
+    return TableSet(
+        tables, notes, data, run_params, seconds, extra, sim_result, sim_tde, sim_annotations
+    )
 
 
 # --------------------------------------------------------------------------------------------
