@@ -299,56 +299,12 @@ def resample(
     if not (max_gap > 0):
         raise TracksError(f"max_gap must be positive, got {max_gap}", source=source)
     df, report = validate_raw(raw, source=source, on_invalid=on_invalid)
-    eps = 1e-6  # [frames] stamps within this of a grid point count as on it
-    pieces: list[pl.DataFrame] = []
-    origins = (
-        dict(t0)
-        if t0 is not None
-        else dict(df.group_by("episode_id").agg(pl.col("t").min()).iter_rows())
-    )
-    n_outside_grid = 0
-    for (episode_id, agent_id), g in df.group_by(["episode_id", "agent_id"], maintain_order=True):
-        ts = g["t"].to_numpy()
-        origin = origins[episode_id]
-        pos = (ts - origin) * rate  # stamps in frames
-        k_lo = math.ceil(pos[0] - eps)
-        k_hi = math.floor(pos[-1] + eps)
-        if k_hi < k_lo:
-            n_outside_grid += g.height
-            continue
-        ks = np.arange(k_lo, k_hi + 1)
-        idx = np.searchsorted(pos, ks - eps, side="left")  # first stamp >= k (within eps)
-        idx = np.clip(idx, 0, len(pos) - 1)
-        on_stamp = np.abs(pos[idx] - ks) <= eps
-        right = idx
-        left = np.maximum(idx - 1, 0)
-        gap = ts[right] - ts[left]
-        keep = on_stamp | (gap <= max_gap + 1e-9)
-        ks, left, right, on_stamp = ks[keep], left[keep], right[keep], on_stamp[keep]
-        if len(ks) == 0:
-            continue
-        span = pos[right] - pos[left]
-        w = np.where(on_stamp | (span <= 0), 1.0, (ks - pos[left]) / np.where(span > 0, span, 1.0))
-        left = np.where(on_stamp, right, left)
-        cols: dict[str, Any] = {
-            "episode_id": [episode_id] * len(ks),
-            "frame": ks.astype(np.int32),
-            "t": ks / rate,
-            "agent_id": [agent_id] * len(ks),
-        }
-        for c in ("x", "y", "vx", "vy"):
-            v = g[c].to_numpy(allow_copy=True).astype(float)  # null -> nan
-            cols[c] = (1 - w) * v[left] + w * v[right]
-        nearer = np.where(w <= 0.5, left, right)
-        cols["agent_type"] = g["agent_type"].gather(nearer).to_list()
-        cols["lane"] = g["lane"].gather(nearer).to_list()
-        pieces.append(pl.DataFrame(cols))
+    out, n_outside_grid = _resample_sorted(df, rate, max_gap, t0, source)
     report.add("observations between grid points with no grid point in reach", n_outside_grid)
-    if not pieces:
+    if out.height == 0:
         raise TracksError(
             "no observation falls on the grid (all tracks shorter than one frame)", source=source
         )
-    out = pl.concat(pieces, how="vertical_relaxed")
     out = out.with_columns(pl.col("vx").fill_nan(None), pl.col("vy").fill_nan(None))
     out = conform_tracks(out, source).sort("episode_id", "frame", "agent_id")
     if (out["frame"] < 0).any():
@@ -356,6 +312,85 @@ def resample(
             "an episode origin t0 lies after an observation", source=source, field="t"
         )
     return out, report
+
+
+def _resample_sorted(
+    df: pl.DataFrame,
+    rate: float,
+    max_gap: float,
+    t0: Mapping[str, float] | None,
+    source: str | None,
+) -> tuple[pl.DataFrame, int]:
+    """The grid rows of raw observations sorted by (episode, agent, t), all agents at once.
+
+    One pass of numpy over every agent: for each grid point k of a track (from the first to
+    the last stamp, no extrapolation) the bracketing stamps come from one ``searchsorted`` over
+    all tracks, with (track number, stamp in frames) packed as a complex number, which numpy
+    orders lexicographically (real part, then imaginary part). The arithmetic is that of the
+    per-track loop it replaces, element for element, so the results are identical.
+
+    Returns:
+        The grid rows (not yet conformed or sorted) and the number of observations of tracks
+        that span no grid point.
+    """
+    eps = 1e-6  # [frames] stamps within this of a grid point count as on it
+    n = df.height
+    if n == 0:
+        return empty_tracks(), 0
+    if t0 is not None:
+        origins = dict(t0)
+        missing = set(df["episode_id"].unique().to_list()) - set(origins)
+        if missing:
+            raise TracksError(
+                f"no origin t0 given for episode {sorted(missing)[0]!r}", source=source
+            )
+    else:
+        origins = dict(df.group_by("episode_id").agg(pl.col("t").min()).iter_rows())
+    keys = df.select(
+        pl.struct("episode_id", "agent_id").rle_id().alias("track"),
+        pl.col("episode_id").replace_strict(origins, return_dtype=pl.Float64).alias("origin"),
+    )
+    track = keys["track"].to_numpy().astype(np.int64)
+    ts = df["t"].to_numpy()
+    pos = (ts - keys["origin"].to_numpy()) * rate  # stamps in frames
+    n_tracks = int(track[-1]) + 1
+    first = np.flatnonzero(np.r_[True, track[1:] != track[:-1]])
+    last = np.r_[first[1:], n] - 1
+    k_lo = np.ceil(pos[first] - eps).astype(np.int64)
+    k_hi = np.floor(pos[last] + eps).astype(np.int64)
+    count = np.maximum(k_hi - k_lo + 1, 0)
+    n_outside_grid = int((last - first + 1)[count == 0].sum())
+    total = int(count.sum())
+    g = np.repeat(np.arange(n_tracks), count)  # track of each grid point
+    ks = np.repeat(k_lo, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
+    stamps_c = np.empty(n, dtype=np.complex128)
+    stamps_c.real, stamps_c.imag = track, pos
+    query_c = np.empty(total, dtype=np.complex128)
+    query_c.real, query_c.imag = g, ks - eps
+    idx = np.searchsorted(stamps_c, query_c, side="left")  # first stamp >= k (within eps)
+    idx = np.clip(idx, first[g], last[g])
+    on_stamp = np.abs(pos[idx] - ks) <= eps
+    right = idx
+    left = np.maximum(idx - 1, first[g])
+    gap = ts[right] - ts[left]
+    keep = on_stamp | (gap <= max_gap + 1e-9)
+    ks, left, right, on_stamp = ks[keep], left[keep], right[keep], on_stamp[keep]
+    span = pos[right] - pos[left]
+    w = np.where(on_stamp | (span <= 0), 1.0, (ks - pos[left]) / np.where(span > 0, span, 1.0))
+    left = np.where(on_stamp, right, left)
+    nearer = pl.Series(np.where(w <= 0.5, left, right))
+    cols: dict[str, Any] = {
+        "episode_id": df["episode_id"].gather(pl.Series(right)),
+        "frame": ks.astype(np.int32),
+        "t": ks / rate,
+        "agent_id": df["agent_id"].gather(pl.Series(right)),
+    }
+    for c in ("x", "y", "vx", "vy"):
+        v = df[c].to_numpy(allow_copy=True).astype(float)  # null -> nan
+        cols[c] = (1 - w) * v[left] + w * v[right]
+    cols["agent_type"] = df["agent_type"].gather(nearer)
+    cols["lane"] = df["lane"].gather(nearer)
+    return pl.DataFrame(cols), n_outside_grid
 
 
 def validate_tracks(

@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import re
 import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+import pyarrow as pa
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
@@ -226,3 +230,176 @@ class FastTrackedAgentArray:
 def _truncate(out: Observations, n: int) -> None:
     for name in ("agent_id", "x", "y", "vx", "vy", "lane", "agent_type"):
         del getattr(out, name)[n:]
+
+
+class BatchDecodeError(ValueError):
+    """A payload of a batch does not fit the ``TrackedAgentArray`` layout.
+
+    Attributes:
+        position: the payload's index within the batch.
+    """
+
+    def __init__(self, position: int, text: str) -> None:
+        super().__init__(text)
+        self.position = position
+
+
+@dataclass
+class AgentColumns:
+    """The agents of a batch of ``TrackedAgentArray`` payloads, as columns.
+
+    Attributes:
+        n_agents: per message, how many agents it holds (int64).
+        stamp_ns: per message, the header stamp [ns] (int64; 0 when unset).
+        frame_id, episode_id: per message, the header frame and the episode field.
+        agent_id, agent_type: per agent, Arrow large-string arrays (UTF-8 checked).
+        x, y, vx, vy: per agent (float64; NaN velocity means unknown).
+        lane: per agent (int16; -1 means unknown).
+    """
+
+    n_agents: np.ndarray
+    stamp_ns: np.ndarray
+    frame_id: list[str]
+    episode_id: list[str]
+    agent_id: pa.Array
+    agent_type: pa.Array
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    lane: np.ndarray
+
+
+def _aligned_buffer(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The payloads end to end, each starting at an offset ≡ 4 (mod 8) of an 8-aligned buffer."""
+    lengths = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=len(payloads))
+    padded = lengths + (-lengths % 8)
+    starts = np.empty(len(payloads), dtype=np.int64)
+    if len(payloads):
+        starts[0] = 4
+        np.cumsum(padded[:-1], out=starts[1:])
+        starts[1:] += 4
+    total = int(4 + padded.sum())
+    buf = np.zeros(total + (-total % 8), dtype=np.uint8)  # numpy data is 16-byte aligned
+    pad = b"\x00" * 8
+    joined = b"".join((p + pad[: -len(p) % 8]) if len(p) % 8 else p for p in payloads)
+    buf[4 : 4 + len(joined)] = np.frombuffer(joined, dtype=np.uint8)
+    return buf, starts, lengths
+
+
+def _strings(buf: np.ndarray, spans: np.ndarray, n: int) -> pa.Array:
+    from stylepredict.ingest._cdr_kernels import gather_strings
+
+    size = int(spans[:n, 1].sum())
+    data = np.empty(size, dtype=np.uint8)
+    offsets = np.empty(n + 1, dtype=np.int64)
+    gather_strings(buf, spans, n, data, offsets)
+    arr = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data))
+    arr.validate(full=True)  # UTF-8
+    return arr
+
+
+def decode_tracked_agent_batch(payloads: Sequence[bytes]) -> AgentColumns:
+    """Decode many ``TrackedAgentArray`` CDR payloads at once into columns (numba kernel).
+
+    Same layout and checks as ``FastTrackedAgentArray.decode_into``, which stays the
+    per-message reference; big-endian payloads and payloads that fail a check are decoded
+    with it, so the error text is the same on either path.
+
+    Args:
+        payloads: CDR payloads (encapsulation header included).
+
+    Returns:
+        The agents as columns.
+
+    Raises:
+        BatchDecodeError: a payload does not fit (``position`` says which; the text names the
+            field, e.g. ``field agents[2].x: ...``).
+    """
+    if not all(p[:2] in CDR_LITTLE for p in payloads):
+        return _decode_batch_reference(payloads)
+    from stylepredict.ingest._cdr_kernels import AGENT_MIN_BYTES, decode_tracked_agent_arrays
+
+    buf, starts, lengths = _aligned_buffer(payloads)
+    n_msgs = len(payloads)
+    cap = int(lengths.sum()) // AGENT_MIN_BYTES + 1
+    n_agents = np.zeros(n_msgs, dtype=np.int64)
+    stamps = np.zeros(n_msgs, dtype=np.int64)
+    meta = np.zeros((n_msgs, 4), dtype=np.int64)
+    x, y, vx, vy = (np.empty(cap, dtype=np.float64) for _ in range(4))
+    lane = np.empty(cap, dtype=np.int16)
+    id_spans = np.empty((cap, 2), dtype=np.int64)
+    type_spans = np.empty((cap, 2), dtype=np.int64)
+    status = np.zeros(3, dtype=np.int64)
+    k = decode_tracked_agent_arrays(
+        buf,
+        buf.view(np.float64),
+        starts,
+        lengths,
+        n_agents,
+        stamps,
+        meta,
+        x,
+        y,
+        vx,
+        vy,
+        lane,
+        id_spans,
+        type_spans,
+        status,
+    )
+    if status[1] != 0:
+        _raise_reference(payloads, int(status[0]))
+    raw = buf.tobytes()
+    try:
+        frame_id = [raw[s : s + n].decode() for s, n in zip(meta[:, 0], meta[:, 1], strict=True)]
+        episode_id = [raw[s : s + n].decode() for s, n in zip(meta[:, 2], meta[:, 3], strict=True)]
+        ids = _strings(buf, id_spans, k)
+        types = _strings(buf, type_spans, k)
+    except (UnicodeDecodeError, pa.ArrowInvalid):
+        for m in range(n_msgs):  # find the message, for the reference's error text
+            _raise_reference(payloads, m)
+        raise
+    return AgentColumns(
+        n_agents, stamps, frame_id, episode_id, ids, types, x[:k], y[:k], vx[:k], vy[:k], lane[:k]
+    )
+
+
+def _raise_reference(payloads: Sequence[bytes], m: int) -> None:
+    """Decode payload ``m`` with the reference decoder; raise its error as a BatchDecodeError."""
+    try:
+        FastTrackedAgentArray.decode_into(bytes(payloads[m]), Observations(), m)
+    except ValueError as exc:
+        raise BatchDecodeError(m, str(exc)) from exc
+
+
+def _decode_batch_reference(payloads: Sequence[bytes]) -> AgentColumns:
+    """The per-message reference decoder, gathered into columns (big-endian payloads)."""
+    out = Observations()
+    n_agents = np.zeros(len(payloads), dtype=np.int64)
+    stamps = np.zeros(len(payloads), dtype=np.int64)
+    frames: list[str] = []
+    episodes: list[str] = []
+    for m, p in enumerate(payloads):
+        before = len(out)
+        try:
+            stamp, frame, ep = FastTrackedAgentArray.decode_into(bytes(p), out, m)
+        except ValueError as exc:
+            raise BatchDecodeError(m, str(exc)) from exc
+        n_agents[m] = len(out) - before
+        stamps[m] = stamp
+        frames.append(frame)
+        episodes.append(ep)
+    return AgentColumns(
+        n_agents,
+        stamps,
+        frames,
+        episodes,
+        pa.array(out.agent_id, type=pa.large_string()),
+        pa.array(out.agent_type, type=pa.large_string()),
+        np.asarray(out.x, dtype=np.float64),
+        np.asarray(out.y, dtype=np.float64),
+        np.asarray(out.vx, dtype=np.float64),
+        np.asarray(out.vy, dtype=np.float64),
+        np.asarray(out.lane, dtype=np.int16),
+    )

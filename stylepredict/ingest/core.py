@@ -21,7 +21,11 @@ import polars as pl
 
 from stylepredict.errors import IngestError, TracksError
 from stylepredict.ingest import adapters as ad
-from stylepredict.ingest.cdr import FastTrackedAgentArray, normalise_type_name
+from stylepredict.ingest.cdr import (
+    BatchDecodeError,
+    decode_tracked_agent_batch,
+    normalise_type_name,
+)
 from stylepredict.ingest.errors import (
     AmbiguousTopicError,
     CorruptLogError,
@@ -198,15 +202,125 @@ def _add_tf(tree: FrameTree, msg: Any, static: bool) -> None:
         )
 
 
+class _FastTopic:
+    """Payloads of one ``TrackedAgentArray`` topic, decoded in batches straight into columns.
+
+    Payloads are kept until ``BATCH_BYTES`` or ``BATCH_MESSAGES`` accumulate, then decoded by
+    the numba batch kernel (``cdr.decode_tracked_agent_batch``) into a small polars frame; no
+    Python object per agent is made. Memory stays bounded by the tracks produced.
+    """
+
+    BATCH_BYTES = 32 << 20  # [bytes] payloads held before a batch is decoded
+    BATCH_MESSAGES = 16384
+
+    def __init__(self, file: str, topic: str) -> None:
+        self.file = file
+        self.topic = topic
+        self.payloads: list[bytes] = []
+        self.msg_index: list[int] = []
+        self.log_time: list[int] = []
+        self.held = 0
+        self.parts: list[pl.DataFrame] = []
+        self.episode_ids: dict[str, None] = {}
+        self.n_messages = 0
+        self.n_agents = 0
+
+    def add(self, msg_index: int, log_time: int, data: bytes) -> None:
+        self.payloads.append(data)
+        self.msg_index.append(msg_index)
+        self.log_time.append(log_time)
+        self.held += len(data)
+        self.n_messages += 1
+        if self.held >= self.BATCH_BYTES or len(self.payloads) >= self.BATCH_MESSAGES:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.payloads:
+            return
+        try:
+            cols = decode_tracked_agent_batch(self.payloads)
+        except BatchDecodeError as exc:
+            text = str(exc)
+            fld = None
+            if text.startswith("field "):
+                fld, _, text = text[6:].partition(": ")
+            raise CorruptLogError(
+                f"message does not decode: {text}",
+                file=self.file,
+                topic=self.topic,
+                message_index=self.msg_index[exc.position],
+                field=fld,
+            ) from exc
+        for ep in cols.episode_id:
+            if ep:
+                self.episode_ids.setdefault(ep)
+        # a zero header stamp means "unset": the log time stands in (as on the generic path)
+        stamps = np.where(cols.stamp_ns != 0, cols.stamp_ns, np.asarray(self.log_time))
+        agent_type = pl.from_arrow(cols.agent_type)
+        assert isinstance(agent_type, pl.Series)
+        self.parts.append(
+            pl.DataFrame(
+                {
+                    "agent_id": pl.from_arrow(cols.agent_id),
+                    "stamp_ns": np.repeat(stamps, cols.n_agents),
+                    "x": cols.x,
+                    "y": cols.y,
+                    "vx": cols.vx,
+                    "vy": cols.vy,
+                    "agent_type": agent_type.replace("", "unknown"),
+                    "lane": cols.lane,
+                }
+            ).with_columns(pl.col("agent_id").cast(pl.String), pl.col("agent_type").cast(pl.String))
+        )
+        self.n_agents += int(cols.n_agents.sum())
+        self.payloads, self.msg_index, self.log_time, self.held = [], [], [], 0
+
+    def __len__(self) -> int:
+        return self.n_agents
+
+    def frame(self) -> pl.DataFrame:
+        """The raw table (``agent_id, stamp_ns, x, y, vx, vy, agent_type, lane``)."""
+        self.flush()
+        return _normalise_raw(pl.concat(self.parts) if self.parts else _EMPTY_RAW.clear())
+
+
+_EMPTY_RAW = pl.DataFrame(
+    schema={
+        "agent_id": pl.String,
+        "stamp_ns": pl.Int64,
+        "x": pl.Float64,
+        "y": pl.Float64,
+        "vx": pl.Float64,
+        "vy": pl.Float64,
+        "agent_type": pl.String,
+        "lane": pl.Int16,
+    }
+)
+
+
+def _normalise_raw(df: pl.DataFrame) -> pl.DataFrame:
+    """lane -1 → null (Int16); NaN velocity → null."""
+    return df.with_columns(
+        pl.when(pl.col("lane") >= 0)
+        .then(pl.col("lane"))
+        .otherwise(None)
+        .cast(pl.Int16, strict=False),
+        pl.when(pl.col("vx").is_nan()).then(None).otherwise(pl.col("vx")).alias("vx"),
+        pl.when(pl.col("vy").is_nan()).then(None).otherwise(pl.col("vy")).alias("vy"),
+    )
+
+
 def _decode_all(
     log: LogReader, sel: _Selection, file: str
-) -> tuple[dict[str, Observations], FrameTree, dict[str, str], int]:
+) -> tuple[dict[str, Observations | _FastTopic], FrameTree, dict[str, str], int]:
     """Decode the selected topics. Returns (observations per topic, frame tree, episode ids
     found in the messages, number of messages decoded)."""
-    obs = {t: Observations() for t, _f, _n in sel.objects}
     fns = {t: f for t, f, _n in sel.objects}
     pose_kind = dict(sel.poses)
     decoders = {t: log.decoder(t) for t in list(fns) + list(pose_kind)}
+    obs: dict[str, Observations | _FastTopic] = {
+        t: _FastTopic(file, t) if decoders[t].fast else Observations() for t, _f, _n in sel.objects
+    }
     tree = FrameTree()
     counters = dict.fromkeys(decoders, 0)
     episode_ids: dict[str, str] = {}
@@ -219,12 +333,10 @@ def _decode_all(
         try:
             if topic in fns:
                 out = obs[topic]
-                out.log_time_ns[i] = log_time
-                if dec.fast:
-                    _stamp, _frame, ep = FastTrackedAgentArray.decode_into(bytes(data), out, i)
-                    if ep:
-                        episode_ids.setdefault(ep, topic)
+                if isinstance(out, _FastTopic):
+                    out.add(i, log_time, data)
                 else:
+                    out.log_time_ns[i] = log_time
                     msg = dec.decode(data)
                     before = len(out)
                     try:
@@ -262,6 +374,11 @@ def _decode_all(
                 message_index=i,
                 field=fld,
             ) from exc
+    for t, o in obs.items():
+        if isinstance(o, _FastTopic):
+            o.flush()
+            for ep in o.episode_ids:
+                episode_ids.setdefault(ep, t)
     return obs, tree, episode_ids, n_msgs
 
 
@@ -370,15 +487,7 @@ def observations_frame(
             "lane": lane,
         }
     )
-    df = df.with_columns(
-        pl.when(pl.col("lane") >= 0)
-        .then(pl.col("lane"))
-        .otherwise(None)
-        .cast(pl.Int16, strict=False),
-        pl.when(pl.col("vx").is_nan()).then(None).otherwise(pl.col("vx")).alias("vx"),
-        pl.when(pl.col("vy").is_nan()).then(None).otherwise(pl.col("vy")).alias("vy"),
-    )
-    return df.filter(pl.Series(keep))
+    return _normalise_raw(df).filter(pl.Series(keep))
 
 
 def _finish(
@@ -448,7 +557,10 @@ def ingest_log(
         warnings = list(log.warnings)
         if log.truncated_at is not None:
             recovered = sum(len(o) for o in obs.values())
-            n_obj = sum(len(o.log_time_ns) for o in obs.values())
+            n_obj = sum(
+                o.n_messages if isinstance(o, _FastTopic) else len(o.log_time_ns)
+                for o in obs.values()
+            )
             text = (
                 f"file is truncated at byte {log.truncated_at}: recovered {n_obj} complete "
                 f"message(s) ({recovered} observations) of topic(s) "
@@ -468,7 +580,11 @@ def ingest_log(
             next(iter(msg_episode_ids)) if len(msg_episode_ids) == 1 else ""
         )
         episode_id = episode_id or (path.name if path.is_dir() else path.stem)
-        pieces = [observations_frame(o, tree, file, t, report) for t, o in obs.items() if len(o)]
+        pieces = [
+            o.frame() if isinstance(o, _FastTopic) else observations_frame(o, tree, file, t, report)
+            for t, o in obs.items()
+            if len(o)
+        ]
         if not pieces:
             raise InvalidTracksError(
                 f"the selected topic(s) hold no observations ({n_msgs} message(s) read)",

@@ -1,0 +1,300 @@
+"""The fast paths of ingest against independent references.
+
+* ``tracks.resample`` (one numpy pass over all agents) against the per-agent loop it replaced,
+  kept here verbatim as the reference, on random asynchronous tracks (hypothesis).
+* The numba batch ``TrackedAgentArray`` decoder against mcap_ros2's own decoder, and its
+  errors against the per-message reference decoder.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from polars.testing import assert_frame_equal
+
+from stylepredict.ingest.cdr import (
+    BatchDecodeError,
+    FastTrackedAgentArray,
+    decode_tracked_agent_batch,
+)
+from stylepredict.ingest.observations import Observations
+from stylepredict.tracks import DropReport, conform_tracks, resample, validate_raw
+
+# -- resample: the per-agent loop of the first version, as the reference ------------------------
+
+
+def reference_resample(
+    raw: pl.DataFrame,
+    rate: float,
+    max_gap: float,
+    t0: dict[str, float] | None = None,
+) -> tuple[pl.DataFrame | None, DropReport]:
+    df, report = validate_raw(raw, on_invalid="drop")
+    eps = 1e-6
+    pieces: list[pl.DataFrame] = []
+    origins = (
+        dict(t0)
+        if t0 is not None
+        else dict(df.group_by("episode_id").agg(pl.col("t").min()).iter_rows())
+    )
+    n_outside_grid = 0
+    for (episode_id, agent_id), g in df.group_by(["episode_id", "agent_id"], maintain_order=True):
+        ts = g["t"].to_numpy()
+        origin = origins[episode_id]
+        pos = (ts - origin) * rate
+        k_lo = math.ceil(pos[0] - eps)
+        k_hi = math.floor(pos[-1] + eps)
+        if k_hi < k_lo:
+            n_outside_grid += g.height
+            continue
+        ks = np.arange(k_lo, k_hi + 1)
+        idx = np.searchsorted(pos, ks - eps, side="left")
+        idx = np.clip(idx, 0, len(pos) - 1)
+        on_stamp = np.abs(pos[idx] - ks) <= eps
+        right = idx
+        left = np.maximum(idx - 1, 0)
+        gap = ts[right] - ts[left]
+        keep = on_stamp | (gap <= max_gap + 1e-9)
+        ks, left, right, on_stamp = ks[keep], left[keep], right[keep], on_stamp[keep]
+        if len(ks) == 0:
+            continue
+        span = pos[right] - pos[left]
+        w = np.where(on_stamp | (span <= 0), 1.0, (ks - pos[left]) / np.where(span > 0, span, 1.0))
+        left = np.where(on_stamp, right, left)
+        cols: dict[str, Any] = {
+            "episode_id": [episode_id] * len(ks),
+            "frame": ks.astype(np.int32),
+            "t": ks / rate,
+            "agent_id": [agent_id] * len(ks),
+        }
+        for c in ("x", "y", "vx", "vy"):
+            v = g[c].to_numpy(allow_copy=True).astype(float)
+            cols[c] = (1 - w) * v[left] + w * v[right]
+        nearer = np.where(w <= 0.5, left, right)
+        cols["agent_type"] = g["agent_type"].gather(nearer).to_list()
+        cols["lane"] = g["lane"].gather(nearer).to_list()
+        pieces.append(pl.DataFrame(cols))
+    report.add("observations between grid points with no grid point in reach", n_outside_grid)
+    if not pieces:
+        return None, report
+    out = pl.concat(pieces, how="vertical_relaxed")
+    out = out.with_columns(pl.col("vx").fill_nan(None), pl.col("vy").fill_nan(None))
+    return conform_tracks(out).sort("episode_id", "frame", "agent_id"), report
+
+
+@st.composite
+def raw_tables(draw: st.DrawFn) -> pl.DataFrame:
+    """Random asynchronous tracks: several episodes and agents, jittered stamps, gaps, stamps
+    exactly on the grid, single-stamp tracks, null velocities and lanes."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    rows: list[dict[str, Any]] = []
+    for e in range(draw(st.integers(1, 3))):
+        ep_start = float(rng.uniform(0, 5))
+        for a in range(draw(st.integers(1, 6))):
+            n = int(rng.integers(1, 40))
+            mode = rng.integers(0, 3)
+            if mode == 0:  # on the grid
+                t = ep_start + rng.integers(0, 5) / 10 + np.arange(n) / 10
+            elif mode == 1:  # jittered, sometimes long gaps
+                dt = rng.choice([0.03, 0.07, 0.1, 0.13, 0.6], size=n)
+                t = ep_start + rng.uniform(0, 1) + np.cumsum(dt)
+            else:  # dense, asynchronous
+                t = ep_start + np.sort(rng.uniform(0, 3, n))
+            t = np.unique(np.round(t, 9))
+            for k, tk in enumerate(t):
+                rows.append(
+                    {
+                        "episode_id": f"ep{e}",
+                        "agent_id": f"a{a:02d}",
+                        "t": float(tk),
+                        "x": float(rng.normal(0, 50)),
+                        "y": float(rng.normal(0, 5)),
+                        "vx": None if rng.random() < 0.2 else float(rng.normal(20, 5)),
+                        "vy": float(rng.normal(0, 1)),
+                        "agent_type": ["car", "truck", None][k % 3],
+                        "lane": None if rng.random() < 0.3 else int(rng.integers(0, 4)),
+                    }
+                )
+    order = rng.permutation(len(rows))  # resample must not depend on the row order
+    return pl.DataFrame([rows[i] for i in order], schema_overrides={"lane": pl.Int16})
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(raw=raw_tables(), rate=st.sampled_from([10.0, 25.0, 7.5]), gap=st.sampled_from([0.5, 0.2]))
+def test_vectorised_resample_equals_the_per_agent_loop(
+    raw: pl.DataFrame, rate: float, gap: float
+) -> None:
+    expect, expect_report = reference_resample(raw, rate, gap)
+    if expect is None:
+        with pytest.raises(Exception, match="no observation falls on the grid"):
+            resample(raw, rate=rate, max_gap=gap, on_invalid="drop")
+        return
+    got, report = resample(raw, rate=rate, max_gap=gap, on_invalid="drop")
+    assert_frame_equal(got, expect, check_exact=True)
+    assert report.counts == expect_report.counts
+
+
+def test_vectorised_resample_with_origins() -> None:
+    """A given t0 per episode (what ingest passes) gives the same grid as the loop."""
+    rng = np.random.default_rng(5)
+    raw = pl.DataFrame(
+        {
+            "episode_id": ["e"] * 60,
+            "agent_id": [f"{k % 3}" for k in range(60)],
+            "t": np.repeat(np.arange(20) * 0.1 + 0.013, 3) + 1.0,
+            "x": rng.normal(size=60),
+            "y": rng.normal(size=60),
+        }
+    )
+    expect, _ = reference_resample(raw, 10.0, 0.5, t0={"e": 0.5})
+    got, _ = resample(raw, t0={"e": 0.5})
+    assert expect is not None
+    assert_frame_equal(got, expect, check_exact=True)
+
+
+def test_resample_names_an_episode_without_origin() -> None:
+    from stylepredict.errors import TracksError
+
+    raw = pl.DataFrame({"episode_id": ["a", "b"], "agent_id": ["1", "1"], "t": [0.0, 0.0]})
+    raw = raw.with_columns(x=pl.lit(0.0), y=pl.lit(0.0))
+    with pytest.raises(TracksError, match="no origin t0 given for episode 'b'"):
+        resample(raw, t0={"a": 0.0})
+
+
+# -- the batch CDR decoder ----------------------------------------------------------------------
+
+TYPE = "stylepredict_msgs/msg/TrackedAgentArray"
+
+
+def _write_log(path: Path, n_msgs: int, seed: int) -> Path:
+    from mcap_ros2.writer import Writer
+
+    from stylepredict.ingest.writer import tracked_agent_array_schema
+
+    rng = np.random.default_rng(seed)
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        s = w.register_msgdef(TYPE, tracked_agent_array_schema())
+        for f in range(n_msgs):
+            t = 10**18 + f * 10**8
+            agents = [
+                {
+                    "id": "v" * int(rng.integers(0, 9)) + f"{k}é",  # odd lengths, non-ASCII
+                    "x": float(rng.normal(0, 100)),
+                    "y": float(rng.normal(0, 10)),
+                    "vx": math.nan if k % 4 == 1 else float(rng.normal()),
+                    "vy": float(rng.normal()),
+                    "heading": float(rng.normal()),
+                    "lane": -30000 if k == 7 else int(rng.integers(-1, 5)),
+                    "agent_type": ["car", "", "pedestrian", "truck"][k % 4],
+                    "label": "x" * int(rng.integers(0, 5)),
+                }
+                for k in range(int(rng.integers(0, 12)))
+            ]
+            msg = {
+                "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "map"},
+                "episode_id": f"ep{f % 2}",
+                "agents": agents,
+            }
+            w.write_message("/objects", s, msg, log_time=t, publish_time=t)
+        w.finish()
+    return path
+
+
+def test_batch_decoder_agrees_with_mcap_ros2(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = _write_log(tmp_path / "o.mcap", 200, seed=1)
+    payloads, decoded = [], []
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _s, _c, m, dec in reader.iter_decoded_messages(log_time_order=False):
+            payloads.append(m.data)
+            decoded.append(dec)
+    cols = decode_tracked_agent_batch(payloads)
+    agents = [a for d in decoded for a in d.agents]
+    assert cols.n_agents.tolist() == [len(d.agents) for d in decoded]
+    assert cols.stamp_ns.tolist() == [
+        d.header.stamp.sec * 10**9 + d.header.stamp.nanosec for d in decoded
+    ]
+    assert cols.frame_id == [d.header.frame_id for d in decoded]
+    assert cols.episode_id == [d.episode_id for d in decoded]
+    assert cols.agent_id.to_pylist() == [a.id for a in agents]
+    assert cols.agent_type.to_pylist() == [a.agent_type for a in agents]
+    for name in ("x", "y", "vx", "vy", "lane"):
+        np.testing.assert_array_equal(getattr(cols, name), [getattr(a, name) for a in agents])
+
+
+def _payloads(tmp_path: Path) -> list[bytes]:
+    from stylepredict.ingest.mcap_container import McapFile
+
+    path = _write_log(tmp_path / "o.mcap", 30, seed=2)
+    with McapFile(path) as f:
+        return [bytes(d) for _c, _t, d in f.iter_messages({"/objects"})]
+
+
+@pytest.mark.parametrize("cut", [3, 11, 17, 30, 64, 101, -1])
+def test_batch_decoder_errors_match_the_reference(tmp_path: Path, cut: int) -> None:
+    """A truncated payload in the middle of a batch: same message and text as the reference."""
+    payloads = _payloads(tmp_path)
+    m = next(i for i, p in enumerate(payloads) if len(p) > 150)
+    payloads[m] = payloads[m][:cut]
+    with pytest.raises(ValueError) as ref:
+        FastTrackedAgentArray.decode_into(payloads[m], Observations(), m)
+    with pytest.raises(BatchDecodeError) as got:
+        decode_tracked_agent_batch(payloads)
+    assert got.value.position == m
+    assert str(got.value) == str(ref.value)
+
+
+def test_batch_decoder_rejects_bad_utf8(tmp_path: Path) -> None:
+    payloads = _payloads(tmp_path)
+    m = next(i for i, p in enumerate(payloads) if b"v0" in p or b"0\xc3\xa9" in p)
+    k = payloads[m].index("é".encode())
+    payloads[m] = payloads[m][:k] + b"\xff\xfe" + payloads[m][k + 2 :]
+    with pytest.raises(BatchDecodeError, match="UnicodeDecodeError") as got:
+        decode_tracked_agent_batch(payloads)
+    assert got.value.position == m
+
+
+def test_batch_decoder_big_endian_payload() -> None:
+    """Big-endian CDR (the reference path) gives the same columns as the hand-built values."""
+
+    def s(text: str, pos: int) -> tuple[bytes, int]:
+        raw = text.encode() + b"\x00"
+        out = struct.pack(">I", len(raw)) + raw
+        pos += len(out)
+        pad = -(pos - 4) % 4
+        return out + b"\x00" * pad, pos + pad
+
+    body = b"\x00\x00\x00\x00" + struct.pack(">iI", 7, 5)
+    pos = len(body)
+    for text in ("map", "ep"):
+        b, pos = s(text, pos)
+        body += b
+    body += struct.pack(">I", 1)
+    pos += 4
+    b, pos = s("a1", pos)
+    body += b
+    pad = -(pos - 4) % 8
+    body += b"\x00" * pad + struct.pack(">5d", 1.5, -2.0, 3.0, 0.25, 0.0) + struct.pack(">h", 2)
+    pos += pad + 42
+    pad = -(pos - 4) % 4
+    body += b"\x00" * pad
+    pos += pad
+    for text in ("bus", ""):
+        b, pos = s(text, pos)
+        body += b
+    cols = decode_tracked_agent_batch([body])
+    assert cols.stamp_ns.tolist() == [7_000_000_005]
+    assert cols.agent_id.to_pylist() == ["a1"] and cols.agent_type.to_pylist() == ["bus"]
+    assert (cols.x[0], cols.y[0], cols.vx[0], cols.vy[0], cols.lane[0]) == (1.5, -2.0, 3.0, 0.25, 2)
