@@ -50,7 +50,7 @@ def maybe_fail_once(name: str) -> None:
 
 def _key(step: str, input_params: tuple[str, ...]) -> Any:
     def key_fn(context: TaskRunContext, parameters: dict[str, Any]) -> str:
-        inputs: list[str] = []
+        inputs: list[str | Path] = []
         rest = {}
         for name, value in parameters.items():
             if name in input_params:

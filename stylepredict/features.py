@@ -344,12 +344,20 @@ def agent_sequences(
 
 def sequences_from_result(result: EngineResult) -> tuple[pl.DataFrame, list[np.ndarray]]:
     """``agent_sequences`` from an already computed ``EngineResult``."""
-    poly = result.polynomials.with_columns(
+    return sequences_from_polynomials(
+        result.polynomials, result.features.select("episode_id", "agent_id")
+    )
+
+
+def sequences_from_polynomials(
+    polynomials: pl.DataFrame, keys: pl.DataFrame
+) -> tuple[pl.DataFrame, list[np.ndarray]]:
+    """Per-agent sequences (``SEQUENCE_COLUMNS``) from a polynomials table, in ``keys`` order."""
+    poly = polynomials.sort("episode_id", "agent_id", "frame").with_columns(
         (pl.col("degree_fit") - pl.col("degree_fit").first().over("episode_id", "agent_id")).alias(
             "degree_rel"
         )
     )
-    keys = result.features.select("episode_id", "agent_id")
     parts = poly.partition_by(["episode_id", "agent_id"], as_dict=True, maintain_order=True)
     seqs = []
     for ep, ag in keys.iter_rows():

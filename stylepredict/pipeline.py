@@ -207,3 +207,82 @@ def tde_step(
     series = concat_parquet(styles_paths)
     per = tde_per_maneuver(series, validate_annotations(annotations), dict(rates))
     return {"per_maneuver": per, "summary": tde_summary(per)}
+
+
+def train_compare_step(
+    feature_paths: list[str],
+    label_paths: list[str],
+    tracks_paths: list[str],
+    root: str | Path,
+    params: EngineParams,
+    folds: int = 5,
+    seed: int = 0,
+    models: tuple[str, ...] | None = None,
+    permutation_rounds: int = 20,
+) -> dict[str, Any]:
+    """Train and compare the classifiers and baselines (nested CV grouped by episode).
+
+    Returns:
+        ``table`` (the Table IV Parquet), ``details`` (JSON with confusion matrices and the
+        permutation test) and ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
+        ``macro_f1_<model>``, ``permutation_p_value``).
+    """
+    from stylepredict.features import sequences_from_polynomials
+    from stylepredict.graph import accumulated_edges
+    from stylepredict.models import MODEL_NAMES
+    from stylepredict.models.evaluation import compare_models, validate_labels
+
+    key = cache_key(
+        "train_compare",
+        [*feature_paths, *label_paths],
+        params=params,
+        folds=folds,
+        seed=seed,
+        models=models,
+        permutation_rounds=permutation_rounds,
+    )
+    out_dir = Path(root) / "tables"
+    marker = out_dir / f"table_iv-{key}.done.json"
+    if (done := _done(marker)) is not None:
+        return done
+    features = concat_parquet(feature_paths)
+    labels = validate_labels(concat_parquet(label_paths))
+    tracks = concat_parquet(tracks_paths)
+    polys = concat_parquet(
+        [str(p).replace(".features.parquet", ".polynomials.parquet") for p in feature_paths]
+    )
+    sequences = sequences_from_polynomials(polys, features.select("episode_id", "agent_id"))
+    edges = accumulated_edges(tracks, params.radius)
+    result = compare_models(
+        features,
+        labels,
+        sequences=sequences,
+        edges_df=edges,
+        tracks=tracks,
+        models=models or MODEL_NAMES,
+        n_splits=folds,
+        permutation_rounds=permutation_rounds,
+        random_state=seed,
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table_path = out_dir / f"table_iv-{key}.parquet"
+    result.table.write_parquet(table_path)
+    details_path = out_dir / f"table_iv-{key}.json"
+    details_path.write_text(json.dumps(_jsonable(result.as_json()), indent=1, default=str))
+    metrics: dict[str, float] = {}
+    for row in result.table.iter_rows(named=True):
+        for name in ("weighted_accuracy", "accuracy", "macro_f1"):
+            if row.get(name) is not None:
+                metrics[f"{name}_{row['model']}"] = float(row[name])
+    if result.permutation_test and result.permutation_test.get("p_value") is not None:
+        metrics["permutation_p_value"] = float(result.permutation_test["p_value"])
+    return _finish(
+        marker,
+        {
+            "table": str(table_path),
+            "details": str(details_path),
+            "metrics": metrics,
+            "skipped": result.skipped,
+            "class_counts": result.class_counts,
+        },
+    )

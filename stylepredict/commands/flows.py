@@ -13,6 +13,8 @@ from typing import Any
 
 import typer
 
+LONG_TABLES = ("tde_per_maneuver",)  # saved and logged, not printed
+
 
 def _prepare(data_dir: Path) -> None:
     """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``)."""
@@ -30,6 +32,9 @@ def _print_outcome(out: dict[str, Any]) -> None:
 
     console = Console()
     for name, path in out.get("tables", {}).items():
+        if name in LONG_TABLES:
+            console.print(f"{name.replace('_', ' ')}: {path}")
+            continue
         console.rule(name.replace("_", " "))
         console.print(markdown_table(pl.read_parquet(path)), markup=False)
     for source, error in out.get("failed", []):
