@@ -9,10 +9,10 @@ The reference builds one networkx graph per frame (edges from a vectorised pairw
 test), calls ``nx.closeness_centrality(G, distance="weight", wf_improved=True)`` and applies the
 "new, slower neighbour" degree rule with a set of met pairs. The engine
 (``stylepredict.centrality.centrality``) is called once to warm up (numba JIT compile or cache
-load, reported separately) and then timed as the best of a few runs. Printed: times, ratio,
-agreement (max |Δ closeness| vs networkx, degree mismatches) and peak memory (tracemalloc
-peak of the call, which sees numpy but not numba's own allocations, and the process's peak
-RSS).
+load, reported separately) and then timed as the best of a few runs, networkx too. Printed:
+times, ratio, agreement (max |Δ closeness| vs networkx, degree mismatches) and peak memory
+(tracemalloc peak of the call, which sees numpy but not numba's own allocations, and the
+process's peak RSS).
 
 Run: ``.venv/bin/pytest -m benchmark -s benchmarks/bench_engine.py`` or
 ``.venv/bin/python benchmarks/bench_engine.py``.
@@ -148,7 +148,7 @@ class CaseResult:
         met = self.ratio >= target and (self.name != "highway" or self.engine_s < HIGHWAY_MAX_S)
         return [
             f"[{self.name}] {self.n_frames} frames x {self.n_vehicles} vehicles, r = {RADIUS_M} m",
-            f"  networkx per frame : {self.networkx_s:8.3f} s",
+            f"  networkx per frame : {self.networkx_s:8.3f} s   (best of N)",
             f"  engine (best of N) : {self.engine_s:8.4f} s   (first call incl. JIT/cache load: "
             f"{self.warmup_s:.3f} s)",
             f"  ratio              : {self.ratio:8.1f} x   (target >= {target:.0f} x"
@@ -161,17 +161,19 @@ class CaseResult:
         ]
 
 
-def run_case(name: str, tracks: pl.DataFrame, repeats: int = 5) -> CaseResult:
-    """Time networkx and the engine on one scene and compare their outputs."""
+def run_case(name: str, tracks: pl.DataFrame, repeats: int = 5, nx_repeats: int = 1) -> CaseResult:
+    """Time networkx and the engine on one scene (best of a few runs each) and compare."""
     from stylepredict.centrality import centrality
 
     t0 = time.perf_counter()
     centrality(tracks.head(200), RADIUS_M)
     warmup = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    ref_c, ref_d = networkx_reference(tracks, RADIUS_M)
-    nx_s = time.perf_counter() - t0
+    nx_s = np.inf
+    for _ in range(nx_repeats):
+        t0 = time.perf_counter()
+        ref_c, ref_d = networkx_reference(tracks, RADIUS_M)
+        nx_s = min(nx_s, time.perf_counter() - t0)
 
     best = np.inf
     out = None
@@ -210,18 +212,18 @@ def _report(result: CaseResult) -> CaseResult:
 
 @pytest.mark.benchmark
 def test_bench_urban() -> None:
-    _report(run_case("urban", urban_scene()))
+    _report(run_case("urban", urban_scene(), repeats=20, nx_repeats=2))
 
 
 @pytest.mark.benchmark
 def test_bench_highway() -> None:
-    _report(run_case("highway", highway_scene(), repeats=3))
+    _report(run_case("highway", highway_scene(), repeats=5))
 
 
 def main() -> None:
     """Run both scenes and print the figures."""
-    for name, scene, repeats in (("urban", urban_scene(), 5), ("highway", highway_scene(), 3)):
-        _report(run_case(name, scene, repeats))
+    _report(run_case("urban", urban_scene(), repeats=20, nx_repeats=2))
+    _report(run_case("highway", highway_scene(), repeats=5))
 
 
 if __name__ == "__main__":

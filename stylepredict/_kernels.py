@@ -217,6 +217,42 @@ def _is_candidate(
     return not (dx * dx + dy * dy < r2)
 
 
+@njit(cache=True, nogil=True)
+def _main_one(
+    f: int,
+    offsets: np.ndarray,
+    prev_group: np.ndarray,
+    agent: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r2: float,
+    edge_offsets: np.ndarray,
+    closeness: np.ndarray,
+    rows_i: np.ndarray,
+    rows_j: np.ndarray,
+    cost: np.ndarray,
+    candidate: np.ndarray,
+) -> None:
+    """Frame group f of ``closeness_and_candidates``."""
+    s = offsets[f]
+    e = offsets[f + 1]
+    k0 = edge_offsets[f]
+    k1 = edge_offsets[f + 1]
+    ei = rows_i[k0:k1]
+    ej = rows_j[k0:k1]
+    ew = cost[k0:k1]
+    _sweep_fill(x[s:e], y[s:e], r2, np.argsort(x[s:e]), ei, ej, ew)
+    _closeness_from_edges(e - s, ei, ej, ew, closeness[s:e])
+    pg = prev_group[f]
+    ps = offsets[pg] if pg >= 0 else -1
+    pe = offsets[pg + 1] if pg >= 0 else -1
+    prev = _prev_rows(agent, s, e, ps, pe)
+    for q in range(k1 - k0):
+        candidate[k0 + q] = _is_candidate(ei[q], ej[q], prev, x, y, r2)
+        ei[q] += s
+        ej[q] += s
+
+
 @njit(parallel=True, cache=True)
 def closeness_and_candidates(
     offsets: np.ndarray,
@@ -228,7 +264,7 @@ def closeness_and_candidates(
     edge_offsets: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Closeness of every row; every edge (rows i < j, frame group by group in order) and
-    whether it is a candidate first meeting.
+    whether it is a candidate first meeting. Frame groups in parallel.
 
     ``edge_offsets`` is the cumulative edge count (``count_edges_frames``); ``prev_group[f]``
     the previous frame group of the same episode, or -1.
@@ -241,32 +277,60 @@ def closeness_and_candidates(
     cost = np.empty(total)
     candidate = np.zeros(total, dtype=np.bool_)
     for f in prange(n_frames):
-        s = offsets[f]
-        e = offsets[f + 1]
-        k0 = edge_offsets[f]
-        k1 = edge_offsets[f + 1]
-        ei = rows_i[k0:k1]
-        ej = rows_j[k0:k1]
-        ew = cost[k0:k1]
-        _sweep_fill(x[s:e], y[s:e], r2, np.argsort(x[s:e]), ei, ej, ew)
-        _closeness_from_edges(e - s, ei, ej, ew, closeness[s:e])
-        pg = prev_group[f]
-        ps = offsets[pg] if pg >= 0 else -1
-        pe = offsets[pg + 1] if pg >= 0 else -1
-        prev = _prev_rows(agent, s, e, ps, pe)
-        for q in range(k1 - k0):
-            candidate[k0 + q] = _is_candidate(ei[q], ej[q], prev, x, y, r2)
-            ei[q] += s
-            ej[q] += s
+        _main_one(
+            f, offsets, prev_group, agent, x, y, r2, edge_offsets,
+            closeness, rows_i, rows_j, cost, candidate,
+        )  # fmt: skip
+    return closeness, rows_i, rows_j, candidate
+
+
+@njit(cache=True)
+def closeness_and_candidates_serial(
+    offsets: np.ndarray,
+    prev_group: np.ndarray,
+    agent: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r2: float,
+    edge_offsets: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``closeness_and_candidates`` on the calling thread (no parallel launch: on a busy
+    2-core machine the launch and its barrier cost more than a second thread gains)."""
+    n_frames = offsets.shape[0] - 1
+    total = edge_offsets[n_frames]
+    closeness = np.zeros(x.shape[0])
+    rows_i = np.empty(total, dtype=np.int64)
+    rows_j = np.empty(total, dtype=np.int64)
+    cost = np.empty(total)
+    candidate = np.zeros(total, dtype=np.bool_)
+    for f in range(n_frames):
+        _main_one(
+            f, offsets, prev_group, agent, x, y, r2, edge_offsets,
+            closeness, rows_i, rows_j, cost, candidate,
+        )  # fmt: skip
     return closeness, rows_i, rows_j, candidate
 
 
 @njit(parallel=True, cache=True)
 def count_edges_frames(offsets: np.ndarray, x: np.ndarray, y: np.ndarray, r2: float) -> np.ndarray:
-    """The number of edges of every frame group's graph."""
+    """The number of edges of every frame group's graph (frame groups in parallel)."""
     n_frames = offsets.shape[0] - 1
     counts = np.zeros(n_frames, dtype=np.int64)
     for f in prange(n_frames):
+        s = offsets[f]
+        e = offsets[f + 1]
+        counts[f] = _sweep_count(x[s:e], y[s:e], r2, np.argsort(x[s:e]))
+    return counts
+
+
+@njit(cache=True)
+def count_edges_frames_serial(
+    offsets: np.ndarray, x: np.ndarray, y: np.ndarray, r2: float
+) -> np.ndarray:
+    """``count_edges_frames`` on the calling thread."""
+    n_frames = offsets.shape[0] - 1
+    counts = np.zeros(n_frames, dtype=np.int64)
+    for f in range(n_frames):
         s = offsets[f]
         e = offsets[f + 1]
         counts[f] = _sweep_count(x[s:e], y[s:e], r2, np.argsort(x[s:e]))

@@ -33,8 +33,9 @@ def kernel_threads() -> int:
 
     ``$STYLEPREDICT_THREADS`` if set; else 1 on a machine with at most 2 cores — measured on a
     busy 2-core machine, a second worker thread made the kernels 1.1–2.5× *slower* (the
-    parallel region waits for a thread the scheduler has lent elsewhere) — else numba's
-    default (one per core).
+    parallel region waits for a thread the scheduler has lent elsewhere) and even a 1-thread
+    parallel launch costs ~50 µs, so 1 means the serial kernels — else numba's default (one
+    per core).
     """
     import numba
 
@@ -225,18 +226,15 @@ def frame_pass(
     from stylepredict import _kernels
 
     r2 = check_radius(radius) ** 2
+    args = (layout.offsets, layout.prev_group, layout.agent_index, layout.x, layout.y, r2)
+    if kernel_threads() == 1:
+        counts = _kernels.count_edges_frames_serial(layout.offsets, layout.x, layout.y, r2)
+        edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        return _kernels.closeness_and_candidates_serial(*args, edge_offsets)
     with kernel_threading():
         counts = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
         edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return _kernels.closeness_and_candidates(
-            layout.offsets,
-            layout.prev_group,
-            layout.agent_index,
-            layout.x,
-            layout.y,
-            r2,
-            edge_offsets,
-        )
+        return _kernels.closeness_and_candidates(*args, edge_offsets)
 
 
 def candidate_edges(layout: FrameLayout, radius: float) -> tuple[np.ndarray, np.ndarray]:
