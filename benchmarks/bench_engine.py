@@ -138,6 +138,7 @@ class CaseResult:
     degree_mismatches: int
     tracemalloc_peak_mib: float
     maxrss_mib: float
+    derived_velocity_s: float
 
     @property
     def ratio(self) -> float:
@@ -156,6 +157,8 @@ class CaseResult:
             + f": {'met' if met else 'MISSED'})",
             f"  agreement          : max |closeness diff| = {self.max_abs_diff:.2e}, "
             f"degree mismatches = {self.degree_mismatches}",
+            f"  engine, vx/vy null : {self.derived_velocity_s:8.4f} s   (velocities derived from "
+            "positions; not a target)",
             f"  memory             : tracemalloc peak {self.tracemalloc_peak_mib:.1f} MiB, "
             f"process peak RSS {self.maxrss_mib:.0f} MiB",
         ]
@@ -187,6 +190,12 @@ def run_case(name: str, tracks: pl.DataFrame, repeats: int = 5, nx_repeats: int 
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     maxrss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    no_velocity = tracks.with_columns(pl.lit(None, pl.Float64).alias(c) for c in ("vx", "vy"))
+    derived = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        centrality(no_velocity, RADIUS_M)
+        derived = min(derived, time.perf_counter() - t0)
     n_frames = tracks["frame"].n_unique()
     return CaseResult(
         name=name,
@@ -199,6 +208,7 @@ def run_case(name: str, tracks: pl.DataFrame, repeats: int = 5, nx_repeats: int 
         degree_mismatches=int(np.sum(out["degree"].to_numpy() != ref_d)),
         tracemalloc_peak_mib=peak / 2**20,
         maxrss_mib=maxrss_kib / 1024,
+        derived_velocity_s=derived,
     )
 
 

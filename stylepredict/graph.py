@@ -22,7 +22,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.errors import ConfigError
-from stylepredict.tracks import conform_tracks, derive_velocities
+from stylepredict.tracks import DEFAULT_RATE_HZ, conform_tracks
 
 DEFAULT_RADIUS_M = 20.0  # [m] SPEC §2: start at 20 m; the robustness study refines it
 THREADS_ENV = "STYLEPREDICT_THREADS"  # threads of the numba kernels (see ``kernel_threads``)
@@ -124,21 +124,67 @@ def _agent_codes(df: pl.DataFrame) -> tuple[np.ndarray, np.ndarray, int]:
     return agent, episode, groups.height
 
 
-def _speeds(df: pl.DataFrame) -> np.ndarray:
-    """||v|| per row of ``df`` (in its order); null velocities derived from positions."""
-    if df["vx"].null_count() or df["vy"].null_count():
-        filled = derive_velocities(df.with_row_index("_row")).sort("_row")
-        vx, vy = filled["vx"].to_numpy(), filled["vy"].to_numpy()
-    else:
-        vx, vy = df["vx"].to_numpy(), df["vy"].to_numpy()
-    return np.hypot(vx, vy)
+def _episode_rates(episode: np.ndarray, frames: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Per row, its episode's grid rate [Hz] — ``tracks.episode_rates`` on integer codes:
+    the median of frame / t over rows with frame > 0, the default rate where that is missing
+    or not finite."""
+    keep = frames > 0
+    stats = (
+        pl.DataFrame({"e": episode[keep], "r": frames[keep] / t[keep]})
+        .group_by("e")
+        .agg(pl.col("r").median())
+    )
+    per_episode = np.full(int(episode.max()) + 1, DEFAULT_RATE_HZ)
+    e = stats["e"].to_numpy()
+    r = stats["r"].to_numpy()
+    ok = np.isfinite(r)
+    per_episode[e[ok]] = r[ok]
+    return per_episode[episode]
+
+
+def _speeds(df: pl.DataFrame, agent: np.ndarray, episode: np.ndarray) -> np.ndarray:
+    """||v|| per row of ``df`` (in its order).
+
+    Null ``vx, vy`` are filled exactly as ``stylepredict.tracks.derive_velocities`` fills them
+    (numpy ``gradient`` along each run of consecutive frames of an agent: central inside,
+    one-sided at the ends, 0 for an isolated frame), vectorised over integer codes.
+    """
+    vx = df["vx"].to_numpy()
+    vy = df["vy"].to_numpy()
+    null_x = df["vx"].is_null().to_numpy()
+    null_y = df["vy"].is_null().to_numpy()
+    if not (null_x.any() or null_y.any()):
+        return np.hypot(vx, vy)
+    frames = df["frame"].to_numpy().astype(np.int64)
+    dt = 1.0 / _episode_rates(episode, frames, df["t"].to_numpy())
+    order = np.lexsort((frames, agent))
+    a, f, step = agent[order], frames[order], dt[order]
+    n = len(order)
+    has_prev = np.zeros(n, dtype=bool)
+    has_prev[1:] = (a[1:] == a[:-1]) & (f[1:] == f[:-1] + 1)
+    has_next = np.zeros(n, dtype=bool)
+    has_next[:-1] = has_prev[1:]
+    both, only_next, only_prev = has_prev & has_next, has_next & ~has_prev, has_prev & ~has_next
+    out = []
+    for column, given, null in (("x", vx, null_x), ("y", vy, null_y)):
+        p = df[column].to_numpy()[order]
+        d = np.zeros(n)
+        nxt = np.append(p[1:], 0.0)
+        prv = np.insert(p[:-1], 0, 0.0)
+        d[both] = (nxt[both] - prv[both]) / (2.0 * step[both])
+        d[only_next] = (nxt[only_next] - p[only_next]) / step[only_next]
+        d[only_prev] = (p[only_prev] - prv[only_prev]) / step[only_prev]
+        derived = np.empty(n)
+        derived[order] = d
+        out.append(np.where(null, derived, given))
+    return np.hypot(out[0], out[1])
 
 
 def frame_layout(tracks: pl.DataFrame) -> FrameLayout:
     """Sort tracks frame by frame and index the frames and agents.
 
-    Velocities missing in the input are derived by finite differences
-    (``stylepredict.tracks.derive_velocities``). Sorting uses integer codes of the string
+    Velocities missing in the input are derived by finite differences, as
+    ``stylepredict.tracks.derive_velocities`` derives them. Sorting uses integer codes of the string
     columns, so the agents inside a frame are in order of first appearance, not string order
     (no result depends on that order beyond the last bit of a floating-point sum).
 
@@ -176,7 +222,7 @@ def frame_layout(tracks: pl.DataFrame) -> FrameLayout:
         n_agents=n_agents,
         x=np.ascontiguousarray(df["x"].to_numpy()[order], dtype=np.float64),
         y=np.ascontiguousarray(df["y"].to_numpy()[order], dtype=np.float64),
-        speed=_speeds(df)[order] if n else np.zeros(0),
+        speed=_speeds(df, agent_of_row, ep)[order] if n else np.zeros(0),
     )
 
 

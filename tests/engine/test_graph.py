@@ -49,3 +49,37 @@ def test_frame_edges_are_the_pairs_within_radius(tracks: pl.DataFrame, radius: f
     # frame order: the frame group index of every edge never decreases
     group = np.searchsorted(layout.offsets, rows_i, side="right")
     assert np.all(np.diff(group) >= 0)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tracks=episodes(max_frames=12), data=st.data())
+def test_layout_speeds_equal_derive_velocities(tracks: pl.DataFrame, data: st.DataObject) -> None:
+    """The layout's vectorised velocity fill is ``tracks.derive_velocities``, bit for bit."""
+    from stylepredict.tracks import conform_tracks, derive_velocities
+
+    if tracks.height:  # null out a random subset of the given velocities, per component
+        for col in ("vx", "vy"):
+            mask = data.draw(
+                st.lists(st.booleans(), min_size=tracks.height, max_size=tracks.height)
+            )
+            tracks = tracks.with_columns(
+                pl.when(pl.Series(mask)).then(None).otherwise(pl.col(col)).alias(col)
+            )
+    layout = frame_layout(tracks)
+    want = derive_velocities(conform_tracks(tracks))
+    want_speed = {
+        (e, f, a): float(np.hypot(vx, vy))
+        for e, f, a, vx, vy in want.select(
+            "episode_id", "frame", "agent_id", "vx", "vy"
+        ).iter_rows()
+    }
+    table = layout.table
+    keys = list(
+        zip(
+            table["episode_id"].gather(layout.order).to_list(),
+            table["frame"].gather(layout.order).to_list(),
+            table["agent_id"].gather(layout.order).to_list(),
+            strict=True,
+        )
+    )
+    np.testing.assert_array_equal(layout.speed, np.array([want_speed[k] for k in keys]))
