@@ -546,11 +546,12 @@ def ingest_log(
     max_gap: float = DEFAULT_MAX_GAP_S,
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
+    verify_crc: bool = False,
 ) -> IngestResult:
     """Ingest one log (MCAP, ROS 1 bag, ROS 2 bag); see ``ingest_file``."""
     file = str(path)
     report = DropReport()
-    log = open_log(path)
+    log = open_log(path, verify_crcs=verify_crc)
     try:
         sel = _select(log, topic, mapping, file)
         obs, tree, msg_episode_ids, n_msgs = _decode_all(log, sel, file)
@@ -601,6 +602,8 @@ def ingest_log(
             on_invalid=on_invalid,
             report=report,
         )
+        fingerprint = log.fingerprint()
+        read_stats = log.read_stats()
     finally:
         log.close()
     topics = ",".join(t for t, _f, _n in sel.objects)
@@ -609,10 +612,12 @@ def ingest_log(
         rate_hz=rate,
         source_file=file,
         topic=topics,
-        content_hash=_hash_path(path),
+        content_hash=fingerprint or _hash_path(path),
         extra={
             "adapter": ",".join(sorted({n for _t, _f, n in sel.objects})),
             "truncated": log.truncated_at is not None,
+            "content_hash_kind": "mcap-framing-sha256" if fingerprint else "sha256",
+            **read_stats,
             **({"metadata": dict(meta)} if meta else {}),
         },
     )
@@ -628,6 +633,7 @@ def ingest_file(
     max_gap: float = DEFAULT_MAX_GAP_S,
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
+    verify_crc: bool = False,
 ) -> IngestResult:
     """Read one log or dataset file into the tracks table.
 
@@ -641,6 +647,11 @@ def ingest_file(
         max_gap: longest gap [s] to interpolate across.
         accept_partial: keep what a truncated log holds (with a warning) instead of failing.
         on_invalid: ``"raise"`` on bad rows, or ``"drop"`` them and count them in the report.
+        verify_crc: read every MCAP chunk that holds a selected message whole, so that its
+            CRC is checked. By default a big chunk whose selected messages all lie in its
+            first half (small messages sharing a chunk with e.g. a point cloud) is read only
+            up to them, and its CRC, which covers every byte, is not checked; the episode's
+            ``extra["chunks_read_in_part"]`` counts such chunks.
 
     Returns:
         An ``IngestResult`` (tracks, episodes, report, warnings).
@@ -666,6 +677,7 @@ def ingest_file(
                 max_gap=max_gap,
                 accept_partial=accept_partial,
                 on_invalid=on_invalid,
+                verify_crc=verify_crc,
             )
         if path.suffix.lower() in DATASET_SUFFIXES:
             from stylepredict.ingest.datasets import ingest_dataset
@@ -682,6 +694,7 @@ def ingest_file(
                 max_gap=max_gap,
                 accept_partial=accept_partial,
                 on_invalid=on_invalid,
+                verify_crc=verify_crc,
             )
     except IngestError:
         raise
@@ -706,6 +719,7 @@ def ingest_files(
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
     progress: Callable[[Path, IngestResult | IngestError], None] | None = None,
+    verify_crc: bool = False,
 ) -> BatchResult:
     """Ingest many files; one bad file never stops the others.
 
@@ -741,6 +755,7 @@ def ingest_files(
                 max_gap=max_gap,
                 accept_partial=accept_partial,
                 on_invalid=on_invalid,
+                verify_crc=verify_crc,
             )
             clash = [e.episode_id for e in res.episodes if e.episode_id in seen]
             if clash:

@@ -45,6 +45,9 @@ OP_METADATA_INDEX = 0x0D
 OP_DATA_END = 0x0F
 FOOTER_RECORD_SIZE = 1 + 8 + 20  # opcode, length, summary_start, summary_offset_start, crc
 MAX_RECORD_BYTES = 4 << 30  # [bytes] refuse records claiming more (a flipped length byte)
+PARTIAL_MIN_BYTES = 256 << 10  # [bytes] smaller chunks are always read whole (CRC checked)
+PARTIAL_MAX_FRACTION = 0.5  # read in part only if the selected records end in this prefix
+PARTIAL_STEP = 64 << 10  # [bytes] default first read of a compressed chunk prefix
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -76,13 +79,21 @@ class ChannelRecord:
 
 @dataclass(frozen=True)
 class ChunkIndexRecord:
-    """The parts of an MCAP ChunkIndex record this reader uses."""
+    """The parts of an MCAP ChunkIndex record this reader uses.
+
+    ``message_index_offsets`` maps a channel id to the file offset of that channel's
+    MessageIndex record for the chunk (the records follow the chunk, ``message_index_length``
+    bytes in all).
+    """
 
     chunk_start_offset: int
     chunk_length: int
     channel_ids: frozenset[int]
     compression: str
     uncompressed_size: int
+    message_index_offsets: dict[int, int] = field(default_factory=dict, compare=False)
+    message_index_length: int = 0
+    compressed_size: int = 0
 
 
 @dataclass
@@ -170,15 +181,24 @@ def _parse_chunk_index(c: _Cursor) -> ChunkIndexRecord:
     n = c.u32()
     c._need(n)
     stop = c.pos + n
-    ids = set()
+    offsets: dict[int, int] = {}
     while c.pos < stop:
-        ids.add(c.u16())
-        c.u64()
-    c.u64()  # message_index_length
+        cid = c.u16()
+        offsets[cid] = c.u64()
+    index_length = c.u64()
     compression = c.string()
-    c.u64()  # compressed_size
+    compressed = c.u64()
     uncompressed = c.u64()
-    return ChunkIndexRecord(start, length, frozenset(ids), compression, uncompressed)
+    return ChunkIndexRecord(
+        start,
+        length,
+        frozenset(offsets),
+        compression,
+        uncompressed,
+        offsets,
+        index_length,
+        compressed,
+    )
 
 
 def _parse_statistics(c: _Cursor) -> dict[int, int]:
@@ -214,6 +234,75 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
+class _ChunkPrefix:
+    """Bytes of one chunk's records, taken from the file only as far as they are asked for.
+
+    Uncompressed chunks are read range by range (seek + read); zstd and lz4 chunks are
+    decompressed incrementally from their start: first as many compressed bytes as the
+    records wanted (``needed``, a good guess for data that hardly compresses), then twice as
+    many each time until the records are out.
+    """
+
+    def __init__(
+        self,
+        fh: BinaryIO,
+        data_offset: int,
+        n_comp: int,
+        compression: str,
+        size: int,
+        needed: int = PARTIAL_STEP,
+    ) -> None:
+        self.fh = fh
+        self.start = data_offset
+        self.end = data_offset + n_comp
+        self.compression = compression
+        self.size = size
+        self.out = bytearray()
+        self.read_pos = data_offset
+        self.compressed_read = 0
+        self.step = max(needed + 1024, 4096)
+        self._inflate: Callable[[bytes], bytes] | None = None
+        if compression == "zstd":
+            import zstandard
+
+            self._inflate = zstandard.ZstdDecompressor().decompressobj().decompress
+        elif compression == "lz4":
+            import lz4.frame
+
+            self._inflate = lz4.frame.LZ4FrameDecompressor().decompress
+
+    def get(self, pos: int, n: int) -> bytes:
+        """The record bytes ``[pos, pos + n)`` of the uncompressed chunk.
+
+        Raises:
+            ValueError: the range lies outside the chunk.
+        """
+        if pos < 0 or pos + n > self.size:
+            raise ValueError(f"range {pos}+{n} outside the chunk's {self.size} bytes")
+        if self._inflate is None:
+            self.fh.seek(self.start + pos)
+            data = self.fh.read(n)
+            self.compressed_read += len(data)
+            if len(data) != n:
+                raise ValueError("chunk runs past the end of the file")
+            return data
+        while len(self.out) < pos + n:
+            if self.read_pos >= self.end:
+                raise ValueError("compressed chunk ends before its indexed records")
+            k = min(self.step, self.end - self.read_pos)
+            self.step *= 2
+            self.fh.seek(self.read_pos)
+            data = self.fh.read(k)
+            if len(data) != k:
+                raise ValueError("chunk runs past the end of the file")
+            self.read_pos += k
+            self.compressed_read += k
+            self.out += self._inflate(data)
+            if len(self.out) > self.size:
+                raise ValueError("chunk decompresses to more bytes than its header says")
+        return bytes(self.out[pos : pos + n])
+
+
 class McapFile:
     """One MCAP file opened for reading (see the module docstring).
 
@@ -231,8 +320,12 @@ class McapFile:
         CrcMismatchError: a CRC stored in the file does not match.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, verify_crcs: bool = False) -> None:
         self.path = Path(path)
+        self.verify_crcs = verify_crcs
+        self.chunks_read = 0  # chunks decompressed whole, their CRC checked
+        self.chunks_read_in_part = 0  # chunks of which only a prefix/ranges were read
+        self.bytes_read = 0  # [bytes] chunk bytes taken from the file
         self._fh: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         self.size = self.path.stat().st_size
         self.schemas: dict[int, SchemaRecord] = {}
@@ -431,16 +524,129 @@ class McapFile:
                 offset = ci.chunk_start_offset
                 if not (len(MAGIC) <= offset < self.size):
                     raise self._corrupt("chunk index points outside the file", offset)
+                if ids is not None and not self.verify_crcs:
+                    plan = self._selected_offsets(ci, ids)
+                    if plan is not None:
+                        yield from self._partial_chunk(ci, plan[0], plan[1], ids)
+                        continue
                 head = self._read_at(offset, 9)
                 op, length = _OPLEN.unpack_from(head, 0)
                 if op != OP_CHUNK or length > self.size - offset - 9:
                     raise self._corrupt(f"chunk index points to opcode {op:#04x}", offset)
                 body = self._read_at(offset + 9, length)
+                self.chunks_read += 1
+                self.bytes_read += 9 + length
                 yield from self._chunk_records(
                     body, offset, (lambda cid: True) if ids is None else ids.__contains__
                 )
             return
         yield from self._linear(topics)
+
+    # -- reading part of a chunk -----------------------------------------------------------
+
+    def _selected_offsets(
+        self, ci: ChunkIndexRecord, ids: set[int]
+    ) -> tuple[list[int], int] | None:
+        """Offsets (in the uncompressed chunk) of the selected messages, when reading only
+        those pays: the chunk is big and its selected records end early. Returns the sorted
+        offsets and where the last selected record ends at the latest; None → read it whole.
+
+        The offsets come from the chunk's MessageIndex records (located by the chunk index).
+        Anything that does not look right returns None, and the whole chunk is read and
+        CRC-checked instead.
+        """
+        if ci.uncompressed_size < PARTIAL_MIN_BYTES or not ci.message_index_offsets:
+            return None
+        if ci.compression not in ("", "zstd", "lz4"):
+            return None
+        index_start = ci.chunk_start_offset + ci.chunk_length
+        if ci.message_index_length <= 0 or index_start + ci.message_index_length > self.size:
+            return None
+        region = self._read_at(index_start, ci.message_index_length)
+        offsets: list[int] = []
+        others: list[int] = []
+        try:
+            for cid, at in ci.message_index_offsets.items():
+                rel = at - index_start
+                if not (0 <= rel <= len(region) - 15):
+                    return None
+                op, length = _OPLEN.unpack_from(region, rel)
+                c = _Cursor(region, rel + 9, rel + 9 + length)
+                if op != OP_MESSAGE_INDEX or c.u16() != cid:
+                    return None
+                n = c.u32()
+                c._need(n)
+                stop = c.pos + n
+                into = offsets if cid in ids else others
+                while c.pos < stop:
+                    c.u64()  # log_time
+                    into.append(c.u64())
+        except (ValueError, struct.error):
+            return None
+        if not offsets:
+            return None
+        offsets.sort()
+        # the last selected record ends where the next indexed record starts (or the chunk)
+        after = [o for o in others if o > offsets[-1]]
+        needed = min(after) if after else ci.uncompressed_size
+        if needed > PARTIAL_MAX_FRACTION * ci.uncompressed_size:
+            return None
+        return offsets, needed
+
+    def _partial_chunk(
+        self, ci: ChunkIndexRecord, offsets: list[int], needed: int, ids: set[int]
+    ) -> Iterator[tuple[int, int, bytes]]:
+        """Yield the selected messages of a chunk by reading only up to the last of them.
+
+        An uncompressed chunk is read record by record at the indexed offsets; a zstd or lz4
+        chunk is decompressed incrementally and decompression stops after the last selected
+        record. The chunk's CRC covers all of its bytes, so it cannot be checked here; the
+        records read are bounds-checked, and ``chunks_read_in_part`` counts such chunks.
+        """
+        offset = ci.chunk_start_offset
+        comp = ci.compression.encode()
+        head_len = 9 + 8 + 8 + 8 + 4 + 4 + len(comp) + 8
+        try:
+            head = self._read_at(offset, head_len)
+            op, length = _OPLEN.unpack_from(head, 0)
+            c = _Cursor(head, 9)
+            c.u64()
+            c.u64()
+            size = c.u64()
+            c.u32()  # the CRC: not checkable without every byte
+            compression = c.string()
+            n_comp = c.u64()
+            if (
+                op != OP_CHUNK
+                or compression != ci.compression
+                or size != ci.uncompressed_size
+                or head_len + n_comp > 9 + length
+                or offset + 9 + length > self.size
+            ):
+                raise ValueError("chunk header disagrees with its chunk index")
+        except ValueError as exc:
+            raise self._corrupt(f"damaged chunk: {exc}", offset) from exc
+        source = _ChunkPrefix(self._fh, offset + head_len, n_comp, compression, size, needed)
+        self.chunks_read_in_part += 1
+        try:
+            for rel in offsets:
+                rec_head = source.get(rel, 9)
+                op, length = _OPLEN.unpack_from(rec_head, 0)
+                if op != OP_MESSAGE or length < _MSG_HEAD.size or rel + 9 + length > size:
+                    raise ValueError(f"message index points to opcode {op:#04x} at {rel}")
+                body = source.get(rel + 9, length)
+                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(body, 0)
+                if cid not in ids or cid not in self.channels:
+                    raise ValueError(f"message index lists channel {cid} at offset {rel}")
+                yield cid, log_time, body[_MSG_HEAD.size :]
+        except CorruptLogError:
+            raise
+        except Exception as exc:  # zstd/lz4 raise their own classes; all mean damage here
+            raise self._corrupt(
+                f"damaged chunk (read in part): {type(exc).__name__}: {exc}", offset
+            ) from exc
+        finally:
+            self.bytes_read += head_len + source.compressed_read
 
     def _linear(self, topics: set[str] | None) -> Iterator[tuple[int, int, bytes]]:
         """Scan the file record by record, checking the data-section CRC when it is stored."""
@@ -500,6 +706,45 @@ class McapFile:
             elif op == OP_FOOTER:
                 return
             pos += 9 + length
+
+    def fingerprint(self) -> str | None:
+        """A content hash that does not read the chunk payloads: sha256 over every byte of
+        the file except the compressed records of each chunk, which are stood for by the
+        chunk's header (sizes and the CRC32 of its uncompressed records, hashed with it).
+
+        A change anywhere outside the chunk payloads changes it; a change inside a payload
+        changes it through the CRC (unless made to keep the CRC32, i.e. on purpose).
+
+        Returns:
+            The hex digest, or None when the file has no chunk index or a chunk has no CRC
+            (then only a full-file hash identifies the content).
+        """
+        if not (self.indexed and self._summary is not None):
+            return None
+        import hashlib
+
+        h = hashlib.sha256(b"stylepredict mcap framing v1\0")
+        h.update(self.size.to_bytes(8, "little"))
+        pos = 0
+
+        def take(start: int, stop: int) -> None:
+            while start < stop:
+                k = min(1 << 20, stop - start)
+                h.update(self._read_at(start, k))
+                start += k
+
+        for ci in self._summary.chunk_indexes:
+            comp = ci.compression.encode()
+            data_start = ci.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(comp) + 8
+            if data_start < pos or data_start + ci.compressed_size > self.size:
+                return None  # overlapping or odd chunk indexes: no shortcut
+            take(pos, data_start)
+            crc = _U32.unpack_from(self._read_at(ci.chunk_start_offset + 9 + 24, 4), 0)[0]
+            if crc == 0:
+                return None
+            pos = data_start + ci.compressed_size
+        take(pos, self.size)
+        return h.hexdigest()
 
     def _mark_truncated(self, pos: int) -> None:
         self.truncated_at = pos

@@ -75,6 +75,14 @@ class LogReader:
         """Yield (topic, log_time_ns, payload) of the selected topics in file order."""
         raise NotImplementedError
 
+    def fingerprint(self) -> str | None:
+        """A content hash cheaper than hashing every byte, or None (then hash the file)."""
+        return None
+
+    def read_stats(self) -> dict[str, int]:
+        """What the reader did (chunks read whole or in part, bytes read); {} if not known."""
+        return {}
+
     def close(self) -> None:
         """Release the file(s)."""
 
@@ -110,9 +118,9 @@ def _json_decode(payload: bytes) -> Any:
 class McapLog(LogReader):
     """An MCAP file: ``ros2msg``/``cdr``, ``ros1msg``/``ros1``, ``protobuf`` and JSON channels."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, verify_crcs: bool = False) -> None:
         self.path = path
-        self.file = McapFile(path)
+        self.file = McapFile(path, verify_crcs=verify_crcs)
         self.warnings = self.file.warnings
         self._decoders: dict[str, Decoder] = {}
         if not self.file.indexed:
@@ -193,6 +201,17 @@ class McapLog(LogReader):
         for cid, log_time, data in self.file.iter_messages(topics):
             yield channels[cid].topic, log_time, data
 
+    def fingerprint(self) -> str | None:
+        return self.file.fingerprint()
+
+    def read_stats(self) -> dict[str, int]:
+        f = self.file
+        return {
+            "chunks_read": f.chunks_read,
+            "chunks_read_in_part": f.chunks_read_in_part,
+            "chunk_bytes_read": f.bytes_read,
+        }
+
     def close(self) -> None:
         self.file.close()
 
@@ -272,8 +291,11 @@ class BagLog(LogReader):
             self.reader.close()
 
 
-def open_log(path: Path) -> LogReader:
+def open_log(path: Path, verify_crcs: bool = False) -> LogReader:
     """Open an MCAP file, a ROS 1 bag or a ROS 2 bag by its suffix or magic bytes.
+
+    ``verify_crcs`` makes an MCAP reader read every selected chunk whole, so that its CRC is
+    checked, instead of only the part that holds the selected messages.
 
     Raises:
         CorruptLogError: the file is damaged.
@@ -284,7 +306,7 @@ def open_log(path: Path) -> LogReader:
     with open(path, "rb") as fh:
         head = fh.read(16)
     if head.startswith(b"\x89MCAP"):
-        return McapLog(path)
+        return McapLog(path, verify_crcs)
     if head.startswith(ROSBAG1_MAGIC[:9]) or path.suffix.lower() == ".bag":
         return BagLog(path)
-    return McapLog(path)  # raises CorruptLogError naming the bad magic
+    return McapLog(path, verify_crcs)  # raises CorruptLogError naming the bad magic

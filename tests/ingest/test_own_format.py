@@ -30,9 +30,58 @@ def test_round_trip_equals_written_tracks(tmp_path: Path) -> None:
     assert ep.episode_id == "ep_test"  # from the MCAP metadata record
     assert ep.topic == "/stylepredict/agents"
     assert ep.rate_hz == 10.0
+    assert ep.extra["content_hash_kind"] == "mcap-framing-sha256"
+    assert ep.content_hash == framing_hash_reference(path)
+
+
+def framing_hash_reference(path: Path) -> str:
+    """The framing hash computed independently: chunk layout from the ``mcap`` library's own
+    summary reader; sha256 over every byte except each chunk's compressed records."""
     import hashlib
 
-    assert ep.content_hash == hashlib.sha256(path.read_bytes()).hexdigest()
+    from mcap.reader import make_reader
+
+    data = path.read_bytes()
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None and summary.chunk_indexes
+    h = hashlib.sha256(b"stylepredict mcap framing v1\0")
+    h.update(len(data).to_bytes(8, "little"))
+    pos = 0
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        # chunk record: opcode, length, start, end, uncompressed size, crc, compression, size
+        start = ci.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(ci.compression) + 8
+        h.update(data[pos:start])
+        pos = start + ci.compressed_size
+    h.update(data[pos:])
+    return h.hexdigest()
+
+
+def test_framing_hash_sees_a_changed_payload_byte(tmp_path: Path) -> None:
+    """The chunk CRC stands for the payload in the hash: a changed CRC changes the hash.
+    (A changed payload byte with the old CRC is a corrupt file: reading it fails on the CRC.)"""
+    import struct as st
+
+    from mcap.reader import make_reader
+
+    tracks = synthetic_tracks()
+    path = write_tracks_mcap(tracks, tmp_path / "ep.mcap")
+    base = ingest_file(path).episodes[0].content_hash
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    ci = summary.chunk_indexes[0]
+    data = bytearray(path.read_bytes())
+    crc_at = ci.chunk_start_offset + 9 + 24
+    assert st.unpack_from("<I", data, crc_at)[0] != 0  # the writer stored a CRC
+    data[crc_at] ^= 0x01
+    other = tmp_path / "other.mcap"
+    other.write_bytes(bytes(data))
+    from stylepredict.ingest.mcap_container import McapFile
+
+    with McapFile(other) as f:
+        changed = f.fingerprint()
+    assert changed is not None and changed != base
 
 
 def test_episode_id_falls_back_to_stem(tmp_path: Path) -> None:

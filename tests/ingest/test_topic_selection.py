@@ -1,0 +1,180 @@
+"""Topic selection in MCAP files where small object messages share chunks with big blobs.
+
+mcap's writers (Python and C++) add a message to the open chunk and close the chunk once it
+reaches the chunk size, so a big point cloud ends the chunk that holds the object arrays
+written before it. The reader then takes only the chunk's prefix up to the last selected
+record, located by the chunk's MessageIndex records. References: mcap's own reader (the
+payloads), and the same file read with ``verify_crc=True`` (every chunk whole, CRC checked).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from polars.testing import assert_frame_equal
+
+from stylepredict.ingest import ingest_file
+from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
+from stylepredict.ingest.mcap_container import PARTIAL_MIN_BYTES, McapFile
+
+TYPE = "stylepredict_msgs/msg/TrackedAgentArray"
+BLOB_DEF = "uint32 height\nuint32 width\nuint8[] data\n"
+BLOB_BYTES = 2 * PARTIAL_MIN_BYTES  # [bytes] bigger than the chunk size below
+
+
+def write_mixed(path: Path, compression: str, n: int = 12) -> Path:
+    """Objects (4 agents) and a blob per frame, object first, chunk size below the blob."""
+    from mcap.writer import CompressionType
+    from mcap_ros2.writer import Writer
+
+    from stylepredict.ingest.writer import tracked_agent_array_schema
+
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}
+    rng = np.random.default_rng(0)
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=PARTIAL_MIN_BYTES, compression=comp[compression])
+        s_obj = w.register_msgdef(TYPE, tracked_agent_array_schema())
+        s_blob = w.register_msgdef("bench_msgs/msg/Blob", BLOB_DEF)
+        for f in range(n):
+            t = 10**18 + f * 10**8
+            agents = [
+                {
+                    "id": f"v{k}",
+                    "x": 10.0 * k + f,
+                    "y": 3.5 * k,
+                    "vx": 10.0,
+                    "vy": 0.0,
+                    "heading": 0.0,
+                    "lane": k,
+                    "agent_type": "car",
+                    "label": "",
+                }
+                for k in range(4)
+            ]
+            msg = {
+                "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "map"},
+                "episode_id": "mixed",
+                "agents": agents,
+            }
+            w.write_message("/objects", s_obj, msg, log_time=t, publish_time=t)
+            blob = rng.integers(0, 255, BLOB_BYTES, dtype=np.uint8).tobytes()
+            w.write_message(
+                "/lidar", s_blob, {"height": 1, "width": BLOB_BYTES, "data": blob}, t + 1, t + 1
+            )
+        w.finish()
+    return path
+
+
+def mcap_payloads(path: Path, topic: str) -> list[bytes]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        return [m.data for _s, _c, m in make_reader(fh).iter_messages(topics=[topic])]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_selected_payloads_equal_mcap_readers(tmp_path: Path, compression: str) -> None:
+    path = write_mixed(tmp_path / "m.mcap", compression)
+    with McapFile(path) as f:
+        got = [d for _c, _t, d in f.iter_messages({"/objects"})]
+        assert f.chunks_read_in_part == 12 and f.chunks_read == 0
+        assert f.bytes_read < 0.05 * path.stat().st_size
+    assert got == mcap_payloads(path, "/objects")
+    with McapFile(path, verify_crcs=True) as f:
+        assert [d for _c, _t, d in f.iter_messages({"/objects"})] == got
+        assert f.chunks_read == 12 and f.chunks_read_in_part == 0
+    with McapFile(path) as f:  # the big topic itself: whole chunks, CRC checked
+        blobs = [d for _c, _t, d in f.iter_messages({"/lidar"})]
+        assert f.chunks_read_in_part == 0
+    assert blobs == mcap_payloads(path, "/lidar")
+
+
+def test_ingest_reads_part_of_each_chunk_and_says_so(tmp_path: Path) -> None:
+    path = write_mixed(tmp_path / "m.mcap", "zstd")
+    fast = ingest_file(path, topic="/objects")
+    full = ingest_file(path, topic="/objects", verify_crc=True)
+    assert_frame_equal(fast.tracks, full.tracks)
+    assert fast.tracks.height == 12 * 4
+    assert fast.episodes[0].extra["chunks_read_in_part"] == 12
+    assert full.episodes[0].extra["chunks_read_in_part"] == 0
+    assert full.episodes[0].extra["chunks_read"] == 12
+
+
+def _chunk_layout(path: Path) -> list[tuple[int, int, int]]:
+    """(data start, compressed size, uncompressed CRC offset) per chunk, from mcap's summary."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    out = []
+    for ci in summary.chunk_indexes:
+        start = ci.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(ci.compression) + 8
+        out.append((start, ci.compressed_size, ci.chunk_start_offset + 9 + 24))
+    return out
+
+
+def test_damage_in_the_unread_part_needs_verify_crc(tmp_path: Path) -> None:
+    """A flipped byte in a blob: not read by default (tracks fine), caught with verify_crc."""
+    path = write_mixed(tmp_path / "m.mcap", "")
+    start, size, _crc = _chunk_layout(path)[0]
+    data = bytearray(path.read_bytes())
+    data[start + size - 1000] ^= 0x10
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    assert ingest_file(bad, topic="/objects").tracks.height == 48
+    with pytest.raises(CrcMismatchError, match="chunk CRC mismatch"):
+        ingest_file(bad, topic="/objects", verify_crc=True)
+
+
+def test_damaged_prefix_of_a_zstd_chunk_is_an_ingest_error(tmp_path: Path) -> None:
+    path = write_mixed(tmp_path / "m.mcap", "zstd")
+    start, _size, _crc = _chunk_layout(path)[3]
+    data = bytearray(path.read_bytes())
+    data[start + 1 : start + 40] = b"\xff" * 39  # the zstd frame header and first block
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CorruptLogError, match="read in part"):
+        ingest_file(bad, topic="/objects")
+
+
+def test_damaged_message_index_falls_back_to_the_whole_chunk(tmp_path: Path) -> None:
+    """A MessageIndex record that does not parse: that chunk is read whole (CRC checked)."""
+    from mcap.reader import make_reader
+
+    path = write_mixed(tmp_path / "m.mcap", "zstd")
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    ci = summary.chunk_indexes[2]
+    at = min(ci.message_index_offsets.values())
+    data = bytearray(path.read_bytes())
+    assert data[at] == 0x07
+    data[at] = 0x55
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with McapFile(bad) as f:
+        got = [d for _c, _t, d in f.iter_messages({"/objects"})]
+        assert (f.chunks_read, f.chunks_read_in_part) == (1, 11)
+    assert got == mcap_payloads(path, "/objects")
+
+
+def test_framing_hash_is_read_without_the_payloads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The content hash of an indexed MCAP reads a small part of the file."""
+    path = write_mixed(tmp_path / "m.mcap", "")
+    read: list[int] = []
+    real_read_at = McapFile._read_at
+
+    def counting(self: McapFile, offset: int, n: int) -> bytes:
+        read.append(n)
+        return real_read_at(self, offset, n)
+
+    with McapFile(path) as f:
+        monkeypatch.setattr(McapFile, "_read_at", counting)
+        digest = f.fingerprint()
+    assert digest is not None
+    assert 0 < sum(read) < 0.05 * path.stat().st_size
