@@ -1,7 +1,9 @@
 """Training and evaluation presets of the navigation area (``quick`` and ``full``).
 
 ``quick`` is sized for CI and smoke runs on a busy 2-core machine: a 5 Hz simulation (instead of
-highway-env's 15 Hz), 20 s episodes and a few thousand DQN steps, a few minutes at most.
+highway-env's 15 Hz), 20 s episodes and 8 000 DQN steps — the fewest with which learning showed
+clearly here (3 000 and 4 000 steps did not beat the random policy reliably; 8 000 did by ~34 %
+on return at n = 10, docs/NAVIGATION.md), a few minutes on a quiet 2-core machine.
 ``full`` is the paper-sized run: highway-env's stock 15 Hz simulation, 40 s episodes, 20 000 DQN
 steps per policy (highway-env's own DQN example uses 2·10⁴) and 100 evaluation episodes per
 setting. The DQN hyper-parameters follow highway-env's published DQN example for highway-v0
@@ -66,7 +68,7 @@ class NavPreset:
 PRESETS: dict[str, NavPreset] = {
     "quick": NavPreset(
         name="quick",
-        total_timesteps=3_000,
+        total_timesteps=8_000,
         simulation_frequency=5,
         policy_frequency=1,
         duration=20.0,
