@@ -103,25 +103,51 @@ def check_radius(radius: float) -> float:
 
 
 def _agent_codes(df: pl.DataFrame) -> tuple[np.ndarray, np.ndarray, int]:
-    """Per row: a dense id of its (episode, agent) pair, in order of first appearance, and a
-    dense id of its episode (in string order); and the number of pairs. One hash group-by, no
-    string sort, deterministic for a given table."""
+    """Per row: a dense id of its (episode, agent) pair, numbered in order of first appearance
+    (so deterministic for a given table), a dense id of its episode (string order), and the
+    number of pairs.
+
+    The strings are hashed once (a categorical cast); no string sort, no Python loop.
+    """
     n = df.height
-    groups = (
-        df.select("episode_id", "agent_id")
-        .with_row_index("_r")
-        .group_by("episode_id", "agent_id", maintain_order=True)
-        .agg("_r")
-        .with_columns(pl.col("episode_id").rank("dense").cast(pl.Int64).alias("_e"))
-        .with_row_index("_a")
-    )
-    rows = groups.select("_a", "_e", "_r").explode("_r")
-    r = rows["_r"].to_numpy()
-    agent = np.empty(n, dtype=np.int64)
-    episode = np.empty(n, dtype=np.int64)
-    agent[r] = rows["_a"].to_numpy()
-    episode[r] = rows["_e"].to_numpy()
-    return agent, episode, groups.height
+    ag = df["agent_id"].cast(pl.Categorical).to_physical().to_numpy().astype(np.int64)
+    if df["episode_id"].n_unique() == 1:
+        ep = np.zeros(n, dtype=np.int64)
+        pair = ag
+    else:
+        ep = df["episode_id"].rank("dense").to_numpy().astype(np.int64) - 1
+        pair = ep * (int(ag.max()) + 1) + ag
+    top = int(pair.max()) + 1
+    rows = np.arange(n, dtype=np.int64)
+    if top <= 4 * n + (1 << 20):  # a lookup table is small enough
+        first = np.full(top, n, dtype=np.int64)
+        np.minimum.at(first, pair, rows)
+        used = np.flatnonzero(first < n)
+        dense = np.empty(top, dtype=np.int64)
+        dense[used[np.argsort(first[used], kind="stable")]] = np.arange(len(used))
+        return dense[pair], ep, len(used)
+    _, first_row, inverse = np.unique(pair, return_index=True, return_inverse=True)
+    rank = np.empty(len(first_row), dtype=np.int64)
+    rank[np.argsort(first_row, kind="stable")] = np.arange(len(first_row))
+    return rank[inverse.ravel()], ep, len(first_row)
+
+
+def _frame_order(episode: np.ndarray, frames: np.ndarray, agent: np.ndarray) -> np.ndarray:
+    """The permutation sorting rows by (episode, frame, agent).
+
+    One stable argsort of a combined integer key (timsort: near O(n) on tables already in
+    frame order, the usual case) when the key fits in 62 bits, else ``np.lexsort``.
+    """
+    if len(frames) == 0:
+        return np.zeros(0, dtype=np.int64)
+    f = frames - frames.min()
+    n_frames = int(f.max()) + 1
+    n_agents = int(agent.max()) + 1
+    n_episodes = int(episode.max()) + 1
+    if n_episodes * n_frames * n_agents < (1 << 62):
+        key = (episode * n_frames + f) * n_agents + agent
+        return np.argsort(key, kind="stable").astype(np.int64)
+    return np.lexsort((agent, frames, episode)).astype(np.int64)
 
 
 def _episode_rates(episode: np.ndarray, frames: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -199,7 +225,7 @@ def frame_layout(tracks: pl.DataFrame) -> FrameLayout:
     else:
         agent_of_row = ep = np.zeros(0, dtype=np.int64)
         n_agents = 0
-    order = np.lexsort((agent_of_row, frames, ep)).astype(np.int64)
+    order = _frame_order(ep, frames, agent_of_row)
     ep_s, fr_s = ep[order], frames[order]
     if n:
         change = np.ones(n, dtype=bool)
