@@ -53,7 +53,7 @@ def print_comparison(result: ComparisonResult) -> None:
     console = Console()
     table = Table(title="Behaviour prediction (weighted accuracy = balanced accuracy)")
     for col in ("method", "weighted acc. %", "± fold std", "accuracy %", "macro-F1 %", "n"):
-        table.add_column(col, justify="left" if col == "method" else "right")
+        table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
     rows = {r["model"]: r for r in result.table.iter_rows(named=True)}
     for name in TABLE_ORDER:
         if name not in rows:

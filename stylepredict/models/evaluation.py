@@ -26,6 +26,7 @@ whose input is missing is skipped and listed as such, never scored as zero.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -339,7 +340,10 @@ def _fit_one(
         return model.fit(X_tr, y_tr), {}
     splits = list(inner.split(np.zeros(len(y_tr)), y_tr, g_tr))
     search = GridSearchCV(model, grid, cv=splits, scoring="balanced_accuracy", refit=True)
-    search.fit(X_tr, y_tr)
+    with warnings.catch_warnings():
+        # small inner folds: a fold's predictions may hold a class its truth lacks
+        warnings.filterwarnings("ignore", category=UserWarning, module="sklearn.metrics")
+        search.fit(X_tr, y_tr)
     return search.best_estimator_, dict(search.best_params_)
 
 

@@ -59,6 +59,9 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         class_weight: ``"balanced"`` (inverse class frequency, default) or None.
         random_state: seed of initialisation and batch order.
         device: torch device (``"cpu"``, ``"cuda"``, ``"auto"``).
+        min_updates: at least this many Adam steps, whatever ``epochs`` says. **Decision:** a
+            small training set (tens of agents, one batch per epoch) would otherwise get only
+            ``epochs`` steps and stop far from convergence; large sets are unaffected.
     """
 
     def __init__(
@@ -73,6 +76,7 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         class_weight: str | None = "balanced",
         random_state: int = 0,
         device: str = "cpu",
+        min_updates: int = 400,
     ) -> None:
         self.hidden_sizes = hidden_sizes
         self.loss = loss
@@ -84,6 +88,7 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         self.class_weight = class_weight
         self.random_state = random_state
         self.device = device
+        self.min_updates = min_updates
 
     def fit(self, X: Any, y: Any) -> MLPClassifier:
         """Train on features ``X`` (n × F) and labels ``y``.
@@ -126,7 +131,9 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
             n = Xs.shape[0]
             bs = min(int(self.batch_size), n)
             net.train()
-            for _ in range(int(self.epochs)):
+            per_epoch = -(-n // bs)
+            epochs = max(int(self.epochs), -(-int(self.min_updates) // per_epoch))
+            for _ in range(epochs):
                 order = torch.randperm(n, generator=generator).to(dev)
                 for start in range(0, n, bs):
                     idx = order[start : start + bs]

@@ -20,7 +20,7 @@ from stylepredict.models.dane import dane_embedding, traffic_adjacency
 from stylepredict.models.mlp import MLPClassifier
 from stylepredict.models.rnn import SequenceRNNClassifier
 
-FAST = {"mlp": {"epochs": 30}, "rnn": {"epochs": 8, "hidden_size": 8}}
+FAST = {"mlp": {"epochs": 30, "min_updates": 60}, "rnn": {"epochs": 8, "hidden_size": 8}}
 
 
 def _plain_params(model: object) -> dict:
@@ -114,7 +114,7 @@ def test_load_refuses_untrusted_types_and_pickles(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="untrusted"):
         load_model(folder)
     X, y = _blobs(50)
-    mlp_dir = save_model(MLPClassifier(epochs=1).fit(X, y), tmp_path / "mlp")
+    mlp_dir = save_model(MLPClassifier(epochs=1, min_updates=0).fit(X, y), tmp_path / "mlp")
     torch.save({"weights": Foreign()}, mlp_dir / "weights.pt")  # a pickled object, not tensors
     with pytest.raises(ModelError, match="cannot read weights"):
         load_model(mlp_dir)
@@ -138,9 +138,9 @@ def test_same_seed_same_model_and_global_rng_untouched() -> None:
     torch.manual_seed(123)
     before = torch.rand(1)
     torch.manual_seed(123)
-    a = MLPClassifier(epochs=5, random_state=7).fit(X, y).predict_proba(X)
+    a = MLPClassifier(epochs=5, random_state=7, min_updates=0).fit(X, y).predict_proba(X)
     after = torch.rand(1)
-    b = MLPClassifier(epochs=5, random_state=7).fit(X, y).predict_proba(X)
+    b = MLPClassifier(epochs=5, random_state=7, min_updates=0).fit(X, y).predict_proba(X)
     np.testing.assert_array_equal(a, b)
     assert torch.equal(before, after)  # the fit ran in a forked RNG
 
@@ -173,7 +173,7 @@ def test_mlp_both_losses_learn_imbalanced_problem() -> None:
     from stylepredict.metrics import weighted_accuracy
 
     for loss in ("squared_error", "cross_entropy"):
-        model = MLPClassifier(loss=loss, epochs=30).fit(X, y)
+        model = MLPClassifier(loss=loss, epochs=30, min_updates=60).fit(X, y)
         assert weighted_accuracy(yt, model.predict(Xt)) > 0.9
         assert model.predict_proba(Xt).sum(axis=1) == pytest.approx(np.ones(len(Xt)))
 

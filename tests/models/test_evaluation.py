@@ -1,0 +1,192 @@
+"""The comparison protocol, the labels format and the ``evaluate`` command."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.cli import main
+from stylepredict.metrics import classification_scores
+from stylepredict.models.cheung import trajectory_features
+from stylepredict.models.evaluation import (
+    LabelsError,
+    compare_models,
+    join_labels,
+    read_labels,
+)
+
+from .synthetic import synthetic_traffic
+
+
+def _edges_brute_force(tracks: pl.DataFrame, radius: float) -> pl.DataFrame:
+    """Every pair of agents ever closer than ``radius`` (quadratic loop, for tests only)."""
+    rows = set()
+    for (ep, _), g in tracks.group_by(["episode_id", "frame"]):
+        ids = g["agent_id"].to_list()
+        xy = g.select("x", "y").to_numpy()
+        d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        for i, j in zip(*np.nonzero(d < radius), strict=True):
+            if i < j:
+                rows.add((ep, min(ids[i], ids[j]), max(ids[i], ids[j])))
+    return pl.DataFrame(sorted(rows), schema=["episode_id", "agent_i", "agent_j"], orient="row")
+
+
+def test_read_labels_aliases_and_errors(tmp_path: Path) -> None:
+    f = tmp_path / "l.csv"
+    f.write_text("Track_ID,Behaviour\n7, Aggressive\n8,conservative\n")
+    df = read_labels(f)
+    assert df.to_dicts() == [
+        {"episode_id": None, "agent_id": "7", "behavior": "aggressive"},
+        {"episode_id": None, "agent_id": "8", "behavior": "conservative"},
+    ]
+    bad = tmp_path / "bad.csv"
+    bad.write_text("agent_id,behavior\n1,aggressive\n2,reckless\n")
+    with pytest.raises(LabelsError, match=r"row 1: field 'behavior'"):
+        read_labels(bad)
+    dup = tmp_path / "dup.csv"
+    dup.write_text("agent_id,behavior\n1,aggressive\n1,conservative\n")
+    with pytest.raises(LabelsError, match="more than once"):
+        read_labels(dup)
+    noid = tmp_path / "noid.csv"
+    noid.write_text("who,behavior\n1,aggressive\n")
+    with pytest.raises(LabelsError, match="no agent id column"):
+        read_labels(noid)
+
+
+def test_join_labels_needs_episode_when_ids_repeat() -> None:
+    keys = pl.DataFrame({"episode_id": ["e1", "e2"], "agent_id": ["1", "1"]})
+    labels = pl.DataFrame(
+        {"episode_id": [None], "agent_id": ["1"], "behavior": ["aggressive"]},
+        schema={"episode_id": pl.String, "agent_id": pl.String, "behavior": pl.String},
+    )
+    with pytest.raises(LabelsError, match="several episodes"):
+        join_labels(keys, labels)
+    with_ep = labels.with_columns(pl.lit("e2").alias("episode_id"))
+    assert join_labels(keys, with_ep)["_pos"].to_list() == [1]
+
+
+@pytest.fixture(scope="module")
+def traffic() -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+    tracks, labels = synthetic_traffic(n_episodes=5, n_conservative=8, n_aggressive=3, seed=2)
+    return tracks, labels, _edges_brute_force(tracks, 20.0)
+
+
+def test_compare_models_cross_validation(traffic: tuple) -> None:
+    tracks, labels, edges = traffic
+    features = trajectory_features(tracks)  # stands in for the engine's features here
+    result = compare_models(
+        features,
+        labels,
+        edges_df=edges,
+        tracks=tracks,
+        models=["lr", "mlp", "rnn", "dane", "cheung"],
+        permutation_rounds=19,
+        model_params={"mlp": {"epochs": 10, "min_updates": 50}},
+    )
+    table = {r["model"]: r for r in result.table.iter_rows(named=True)}
+    assert set(table) == {"lr", "mlp", "dane", "cheung", "majority"}
+    assert result.skipped == {"rnn": "no per-frame sequences given"}
+    assert table["majority"]["weighted_accuracy"] == pytest.approx(0.5)
+    assert table["majority"]["accuracy"] == pytest.approx(40 / 55)
+    for name in ("lr", "cheung"):
+        assert table[name]["weighted_accuracy"] > 0.9  # speed separates the classes
+    assert "grouped by episode" in result.protocol["splits"]
+    # the pooled scores are consistent with the confusion matrix the result reports
+    conf = np.array(result.details["lr"]["confusion"])
+    recall = np.diag(conf) / conf.sum(axis=1)
+    assert table["lr"]["weighted_accuracy"] == pytest.approx(recall.mean())
+    perm = result.permutation_test
+    assert perm is not None and perm["p_value"] == pytest.approx(1 / 20)
+    payload = result.as_json()
+    assert {m["model"] for m in payload["models"]} == set(table)
+    json.dumps(payload)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_compare_models_permuted_labels_carry_no_signal(traffic: tuple) -> None:
+    tracks, labels, _ = traffic
+    rng = np.random.default_rng(0)
+    shuffled = labels.with_columns(pl.Series("behavior", rng.permutation(labels["behavior"])))
+    result = compare_models(
+        trajectory_features(tracks), shuffled, models=["lr"], permutation_rounds=19, tune=False
+    )
+    assert result.permutation_test is not None
+    assert result.permutation_test["p_value"] > 0.05
+
+
+def test_compare_models_holdout(traffic: tuple) -> None:
+    tracks, labels, edges = traffic
+    test_tracks, test_labels = synthetic_traffic(
+        n_episodes=2, n_conservative=8, n_aggressive=3, seed=9
+    )
+    test = {
+        "features_df": trajectory_features(test_tracks),
+        "labels_df": test_labels,
+        "tracks": test_tracks,
+        "edges_df": _edges_brute_force(test_tracks, 20.0),
+    }
+    result = compare_models(
+        trajectory_features(tracks),
+        labels,
+        edges_df=edges,
+        tracks=tracks,
+        models=["lr", "dane", "cheung"],
+        test=test,
+    )
+    table = {r["model"]: r for r in result.table.iter_rows(named=True)}
+    assert result.protocol["mode"] == "holdout"
+    assert set(table) == {"lr", "dane", "cheung", "majority"}
+    assert all(r["n"] == test_labels.height for r in table.values())
+    base = classification_scores(test_labels["behavior"], ["conservative"] * test_labels.height)
+    assert table["majority"]["weighted_accuracy"] == pytest.approx(base.weighted_accuracy)
+
+
+def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.CaptureFixture) -> None:
+    tracks, labels, _ = traffic
+    tracks.write_parquet(tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    (tmp_path / "ann.csv").write_text(
+        "annotator,episode_id,agent_id,style,start_frame,end_frame\n"
+        "a,ep0,a8,SLC,20,60\nb,ep0,a8,SLC,25,65\na,ep1,a9,W,500,600\n"
+    )
+    out = tmp_path / "out.json"
+    code = main(
+        [
+            "evaluate",
+            "--tracks", str(tmp_path / "tracks.parquet"),
+            "--labels", str(tmp_path / "labels.csv"),
+            "--annotations", str(tmp_path / "ann.csv"),
+            "--json", str(out),
+            "--models", "lr,cheung",
+            "--permutations", "5",
+        ]
+    )  # fmt: skip
+    assert code == 0
+    payload = json.loads(out.read_text())
+    names = [m["model"] for m in payload["models"]]
+    assert names == ["lr", "cheung", "majority"]
+    for m in payload["models"]:
+        assert {"weighted_accuracy", "accuracy", "macro_f1"} <= set(m)
+    tde = {r["abbreviation"]: r for r in payload["tde"]["summary"]}
+    assert tde["SLC"]["n_scored"] == 1
+    assert tde["W"]["n_unscored"] == 1 and tde["W"]["mean_tde_s"] is None
+    assert "majority class" in capsys.readouterr().out
+
+
+def test_evaluate_command_bad_labels_one_line_error(
+    tmp_path: Path, traffic: tuple, capsys: pytest.CaptureFixture
+) -> None:
+    tracks, _, _ = traffic
+    tracks.write_parquet(tmp_path / "tracks.parquet")
+    (tmp_path / "labels.csv").write_text("agent_id,behavior\na0,sleepy\n")
+    code = main(
+        ["evaluate", "--tracks", str(tmp_path / "tracks.parquet"),
+         "--labels", str(tmp_path / "labels.csv")]
+    )  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert err.startswith("error: ") and "row 0" in err and len(err.splitlines()) == 1
