@@ -354,7 +354,9 @@ def make_figures(tables: Any, out_dir: str | Path) -> dict[str, Path]:
     maneuver = pick_maneuver(tables.sim_tde["per_maneuver"])
     fig4 = figure_tde(result, tables.sim_annotations, maneuver, out / "fig4_tde.png")
     p = result.params
-    kappa = condition_table(FIG5_WINDOWS, p.degree, "scaled", p.alpha_rule(), p.target_kappa)
-    target = p.target_kappa if p.alpha_rule() == "condition" else None
+    rule = p.alpha_rule()
+    rule = "condition" if rule == "gcv" else rule  # GCV needs series; Fig. 5 is about κ alone
+    kappa = condition_table(FIG5_WINDOWS, p.degree, "scaled", rule, p.target_kappa)
+    target = p.target_kappa if rule == "condition" else None
     fig5 = figure_condition(kappa, out / "fig5_condition.png", target)
     return {"fig3": fig3, "fig4": fig4, "fig5": fig5}

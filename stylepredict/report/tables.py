@@ -148,7 +148,17 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     # CI-sized: every row of every table, one short episode per cell, no inner search.
-    "test": Preset("test", episodes=1, duration=12.0, folds=2, tune=False, workers=1),
+    # The torch models (rnn, mlp) are left out here (Table IV's note says so): they cost most of
+    # the run; the reproducibility test covers them on a smaller scene.
+    "test": Preset(
+        "test",
+        episodes=1,
+        duration=10.0,
+        folds=2,
+        tune=False,
+        workers=1,
+        models=("lr", "svm", "dane", "cheung", "majority"),
+    ),
     # a few minutes on the 2-core machine
     "quick": Preset("quick", episodes=3, duration=25.0, folds=3, tune=False),
     # the paper's sizes: 100 episodes per setting, 40 s each, the full navigation grid
@@ -765,9 +775,11 @@ def paper_tables(
         )
         t4.append(t4_real)
         extra[f"table_iv.{name}"] = info_real
+    left_out = [m for m in PAPER_TABLE_IV if m not in p.models]
     notes["table_iv"] = (
         f"{info['protocol'].get('splitter', 'cross-validation')}, "
         f"{p.folds} folds, nested search {'on' if p.tune else 'off'}; paper: Argoverse"
+        + (f"; not run in preset {p.name!r}: {', '.join(left_out)}" if left_out else "")
     )
     seconds["table_iv"] = time.perf_counter() - start
 

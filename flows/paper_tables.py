@@ -1,0 +1,63 @@
+"""The ``paper_tables`` flow: the paper's Tables I–V, Figs. 3–5 and the report page as one run.
+
+Thin: one task calls ``stylepredict.report.run.build_report`` (tables → CSV/Markdown →
+figures → HTML → MLflow experiment ``stylepredict-paper_tables``), the same function the
+``stylepredict tables`` command calls. The simulation inside is seeded, so a re-run with the
+same seed gives the same tables.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from prefect import flow, task
+
+from flows import settings as _settings  # noqa: F401  (Prefect defaults for embedded runs)
+
+
+@task(name="paper_tables", retries=0)
+def paper_tables_task(
+    out_dir: str,
+    preset: str,
+    seed: int,
+    params: dict[str, Any] | None = None,
+    track: bool = True,
+    real: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Build the whole report (``build_report``); return paths, timings and the MLflow run."""
+    from stylepredict.features import EngineParams
+    from stylepredict.report.run import build_report
+
+    run = build_report(
+        out_dir, preset, seed, EngineParams(**(params or {})), track=track, **(real or {})
+    )
+    return {
+        "paths": {k: str(v) for k, v in run.paths.items()},
+        "seconds": run.tables.seconds,
+        "notes": run.tables.notes,
+        "mlflow": run.mlflow,
+    }
+
+
+@flow(name="paper_tables")
+def paper_tables_flow(
+    out_dir: str,
+    preset: str = "quick",
+    seed: int = 0,
+    params: dict[str, Any] | None = None,
+    track: bool = True,
+    tracks: str | None = None,
+    annotations: str | None = None,
+    labels: str | None = None,
+    name: str | None = None,
+    nav_dir: str | None = None,
+) -> dict[str, Any]:
+    """Regenerate the paper's tables and figures under ``out_dir`` and log them to MLflow."""
+    real = {
+        "real_tracks": tracks,
+        "real_annotations": annotations,
+        "real_labels": labels,
+        "real_name": name,
+        "nav_dir": nav_dir,
+    }
+    return paper_tables_task(out_dir, preset, seed, params, track, real)
