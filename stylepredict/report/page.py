@@ -70,8 +70,8 @@ def table_html(table: pl.DataFrame) -> str:
             cells.append(f'<td class="{cls}">{_cell(v)}</td>' if cls else f"<td>{_cell(v)}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
     body = "".join(rows)
-    table = f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-    return f'<div class="wide">{table}</div>'
+    markup = f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    return f'<div class="wide">{markup}</div>'
 
 
 def render_page(
