@@ -1,0 +1,198 @@
+"""``annotate``: the original messages byte-identical, the new topics decodable and right."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+from stylepredict.cli import main
+from stylepredict.features import run_engine
+from stylepredict.ingest import ingest_file
+from stylepredict.report.annotate import (
+    BEHAVIOR_ARRAY,
+    BEHAVIOR_TOPIC,
+    SCENE_TOPIC,
+    AnnotateError,
+    annotate_log,
+)
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    out = tmp_path_factory.mktemp("annotate")
+    episode = simulate_episode(ScenarioConfig(vehicles=6, lanes=3, duration=8.0), 5)
+    path = Path(episode.write(out)["mcap"])
+    # an attachment to carry over, written by appending through a second file
+    from mcap.writer import Writer
+
+    with_attachment = out / "with_attachment.mcap"
+    with open(path, "rb") as src, open(with_attachment, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        writer.start(profile=reader.get_header().profile, library="test")
+        summary = reader.get_summary()
+        assert summary is not None
+        sids = {
+            k: writer.register_schema(s.name, s.encoding, s.data)
+            for k, s in summary.schemas.items()
+        }
+        cids = {
+            k: writer.register_channel(
+                c.topic, c.message_encoding, sids[c.schema_id], dict(c.metadata)
+            )
+            for k, c in summary.channels.items()
+        }
+        for _, ch, m in reader.iter_messages():
+            writer.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
+        for md in reader.iter_metadata():
+            writer.add_metadata(md.name, dict(md.metadata))
+        writer.add_attachment(1, 2, "calib.yaml", "text/yaml", b"k: 1\n")
+        writer.finish()
+    return with_attachment
+
+
+def _records(path: Path) -> dict[str, object]:
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None
+        messages = [
+            (ch.topic, m.log_time, m.publish_time, m.sequence, m.data)
+            for _, ch, m in reader.iter_messages(log_time_order=False)
+        ]
+        return {
+            "messages": messages,
+            "schemas": {(s.name, s.encoding, s.data) for s in summary.schemas.values()},
+            "channels": {
+                (c.topic, c.message_encoding, tuple(sorted(c.metadata.items())))
+                for c in summary.channels.values()
+            },
+            "metadata": [(m.name, dict(m.metadata)) for m in reader.iter_metadata()],
+            "attachments": [
+                (a.name, a.media_type, a.data, a.log_time) for a in reader.iter_attachments()
+            ],
+        }
+
+
+def test_annotated_log_keeps_originals_and_adds_topics(log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out.mcap"
+    result = annotate_log(log, out)
+    before, after = _records(log), _records(out)
+    new_topics = {BEHAVIOR_TOPIC, SCENE_TOPIC}
+    originals = sorted(m for m in after["messages"] if m[0] not in new_topics)  # type: ignore[attr-defined]
+    assert originals == sorted(before["messages"])  # type: ignore[call-overload]
+    assert before["schemas"] <= after["schemas"]  # type: ignore[operator]
+    assert before["channels"] <= after["channels"]  # type: ignore[operator]
+    for record in before["metadata"]:  # type: ignore[attr-defined]
+        assert record in after["metadata"]  # type: ignore[operator]
+    assert after["attachments"] == before["attachments"]
+    assert result.copied == len(before["messages"])  # type: ignore[arg-type]
+
+    tracks = ingest_file(log).tracks
+    engine = run_engine(tracks)
+    frames = tracks["frame"].n_unique()
+    assert result.behavior_messages == frames == result.scene_messages
+    closeness = {
+        (r["frame"], r["agent_id"]): r["closeness"]
+        for r in engine.polynomials.select("frame", "agent_id", "closeness").iter_rows(named=True)
+    }
+    first_time = min(m[1] for m in before["messages"])  # type: ignore[attr-defined]
+
+    with open(out, "rb") as fh:
+        reader = make_reader(
+            fh,
+            validate_crcs=True,
+            decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()],
+        )
+        seen = {BEHAVIOR_TOPIC: 0, SCENE_TOPIC: 0}
+        running: dict[str, float] = {}
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+            topics=sorted(new_topics), log_time_order=True
+        ):
+            seen[channel.topic] += 1
+            if channel.topic == BEHAVIOR_TOPIC:
+                assert schema is not None and schema.name == BEHAVIOR_ARRAY
+                stamp = decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
+                assert stamp == message.log_time
+                frame = round((message.log_time - first_time) / 1e8)
+                for agent in decoded.agents:
+                    assert agent.closeness == pytest.approx(closeness[(frame, agent.id)])
+                    assert 0.0 <= agent.p_aggressive <= 1.0
+                    assert agent.p_conservative == pytest.approx(1.0 - agent.p_aggressive)
+                    assert agent.behavior == (
+                        "aggressive" if agent.p_aggressive >= 0.5 else "conservative"
+                    )
+                    # the rule is causal: a running maximum never decreases
+                    assert agent.p_aggressive >= running.get(agent.id, 0.0) - 1e-12
+                    running[agent.id] = agent.p_aggressive
+            else:
+                assert schema is not None and schema.name == "foxglove.SceneUpdate"
+                assert schema.encoding == "protobuf"
+                assert len(decoded.entities) > 0
+                for entity in decoded.entities:
+                    assert len(entity.cubes) == 1 and entity.frame_id == "map"
+                    kind = entity.metadata[0].value
+                    cube = entity.cubes[0]
+                    assert (cube.color.r > cube.color.b) == (kind == "aggressive")
+        assert seen == {BEHAVIOR_TOPIC: frames, SCENE_TOPIC: frames}
+
+
+def test_annotate_with_a_saved_model(log: Path, tmp_path: Path) -> None:
+    from stylepredict.features import feature_columns
+    from stylepredict.models import make_model, save_model
+
+    tracks = ingest_file(log).tracks
+    feats = run_engine(tracks).features
+    X = feats.select(feature_columns()).to_numpy()
+    y = np.where(
+        feats["sle_max_overspeeding"].to_numpy() > feats["sle_max_overspeeding"].median(),
+        "aggressive",
+        "conservative",
+    )
+    model = make_model("lr").fit(X, y)
+    folder = save_model(model, tmp_path / "lr")
+    out = tmp_path / "model.mcap"
+    result = annotate_log(log, out, model=folder)
+    assert result.predictor.startswith("model:")
+    expected = dict(
+        zip(
+            feats["agent_id"],
+            model.predict_proba(X)[:, list(model.classes_).index("aggressive")],
+            strict=True,
+        )
+    )
+    with open(out, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True, decoder_factories=[Ros2DecoderFactory()])
+        for _, _, _, decoded in reader.iter_decoded_messages(topics=[BEHAVIOR_TOPIC]):
+            for agent in decoded.agents:
+                assert agent.p_aggressive == pytest.approx(expected[agent.id])
+
+
+def test_annotate_refuses_bad_input(
+    tmp_path: Path, log: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = tmp_path / "not.mcap"
+    text.write_text("hello")
+    with pytest.raises(AnnotateError, match="not an MCAP"):
+        annotate_log(text, tmp_path / "o.mcap")
+    with pytest.raises(AnnotateError, match="overwrite"):
+        annotate_log(log, log)
+    assert main(["annotate", str(text), "-o", str(tmp_path / "o.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "not.mcap" in err[0]
+
+
+def test_cli_annotate(log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cli.mcap"
+    assert main(["annotate", str(log), "-o", str(out), "--radius", "30"]) == 0
+    assert "BehaviorArray" in capsys.readouterr().out
+    with open(out, "rb") as fh:
+        meta = {m.name: dict(m.metadata) for m in make_reader(fh).iter_metadata()}
+    assert meta["stylepredict.annotate"]["radius_m"] == "30.0"
