@@ -18,6 +18,7 @@ EPISODES = 20
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # two 8000-step trainings; ~12 min each on a loaded 2-core machine
 @pytest.mark.parametrize("policy", ["mlp", "gcn"])
 def test_quick_preset_beats_random(policy: str, tmp_path: Path) -> None:
     result = train_policy(
