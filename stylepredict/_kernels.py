@@ -232,6 +232,7 @@ def _main_one(
     rows_j: np.ndarray,
     cost: np.ndarray,
     candidate: np.ndarray,
+    x_order: np.ndarray,
 ) -> None:
     """Frame group f of ``closeness_and_candidates``."""
     s = offsets[f]
@@ -241,7 +242,7 @@ def _main_one(
     ei = rows_i[k0:k1]
     ej = rows_j[k0:k1]
     ew = cost[k0:k1]
-    _sweep_fill(x[s:e], y[s:e], r2, np.argsort(x[s:e]), ei, ej, ew)
+    _sweep_fill(x[s:e], y[s:e], r2, x_order[s:e], ei, ej, ew)
     _closeness_from_edges(e - s, ei, ej, ew, closeness[s:e])
     pg = prev_group[f]
     ps = offsets[pg] if pg >= 0 else -1
@@ -262,12 +263,14 @@ def closeness_and_candidates(
     y: np.ndarray,
     r2: float,
     edge_offsets: np.ndarray,
+    x_order: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Closeness of every row; every edge (rows i < j, frame group by group in order) and
     whether it is a candidate first meeting. Frame groups in parallel.
 
-    ``edge_offsets`` is the cumulative edge count (``count_edges_frames``); ``prev_group[f]``
-    the previous frame group of the same episode, or -1.
+    ``edge_offsets`` is the cumulative edge count and ``x_order`` the per-frame x order, both
+    from ``count_edges_frames``; ``prev_group[f]`` the previous frame group of the same
+    episode, or -1.
     """
     n_frames = offsets.shape[0] - 1
     total = edge_offsets[n_frames]
@@ -279,7 +282,7 @@ def closeness_and_candidates(
     for f in prange(n_frames):
         _main_one(
             f, offsets, prev_group, agent, x, y, r2, edge_offsets,
-            closeness, rows_i, rows_j, cost, candidate,
+            closeness, rows_i, rows_j, cost, candidate, x_order,
         )  # fmt: skip
     return closeness, rows_i, rows_j, candidate
 
@@ -293,6 +296,7 @@ def closeness_and_candidates_serial(
     y: np.ndarray,
     r2: float,
     edge_offsets: np.ndarray,
+    x_order: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``closeness_and_candidates`` on the calling thread (no parallel launch: on a busy
     2-core machine the launch and its barrier cost more than a second thread gains)."""
@@ -306,35 +310,44 @@ def closeness_and_candidates_serial(
     for f in range(n_frames):
         _main_one(
             f, offsets, prev_group, agent, x, y, r2, edge_offsets,
-            closeness, rows_i, rows_j, cost, candidate,
+            closeness, rows_i, rows_j, cost, candidate, x_order,
         )  # fmt: skip
     return closeness, rows_i, rows_j, candidate
 
 
 @njit(parallel=True, cache=True)
-def count_edges_frames(offsets: np.ndarray, x: np.ndarray, y: np.ndarray, r2: float) -> np.ndarray:
-    """The number of edges of every frame group's graph (frame groups in parallel)."""
+def count_edges_frames(
+    offsets: np.ndarray, x: np.ndarray, y: np.ndarray, r2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The number of edges of every frame group's graph, and per row its frame's x order
+    (local indices), kept for the main pass. Frame groups in parallel."""
     n_frames = offsets.shape[0] - 1
     counts = np.zeros(n_frames, dtype=np.int64)
+    x_order = np.empty(x.shape[0], dtype=np.int64)
     for f in prange(n_frames):
         s = offsets[f]
         e = offsets[f + 1]
-        counts[f] = _sweep_count(x[s:e], y[s:e], r2, np.argsort(x[s:e]))
-    return counts
+        order = np.argsort(x[s:e])
+        x_order[s:e] = order
+        counts[f] = _sweep_count(x[s:e], y[s:e], r2, order)
+    return counts, x_order
 
 
 @njit(cache=True)
 def count_edges_frames_serial(
     offsets: np.ndarray, x: np.ndarray, y: np.ndarray, r2: float
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """``count_edges_frames`` on the calling thread."""
     n_frames = offsets.shape[0] - 1
     counts = np.zeros(n_frames, dtype=np.int64)
+    x_order = np.empty(x.shape[0], dtype=np.int64)
     for f in range(n_frames):
         s = offsets[f]
         e = offsets[f + 1]
-        counts[f] = _sweep_count(x[s:e], y[s:e], r2, np.argsort(x[s:e]))
-    return counts
+        order = np.argsort(x[s:e])
+        x_order[s:e] = order
+        counts[f] = _sweep_count(x[s:e], y[s:e], r2, order)
+    return counts, x_order
 
 
 @njit(parallel=True, cache=True)

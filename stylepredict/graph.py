@@ -273,7 +273,7 @@ def frame_edges(
     r2 = check_radius(radius) ** 2
     with kernel_threading():
         if counts is None:
-            counts = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
+            counts, _ = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
         edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         return _kernels.edges_frames(layout.offsets, layout.x, layout.y, r2, edge_offsets)
 
@@ -300,13 +300,13 @@ def frame_pass(
     r2 = check_radius(radius) ** 2
     args = (layout.offsets, layout.prev_group, layout.agent_index, layout.x, layout.y, r2)
     if kernel_threads() == 1:
-        counts = _kernels.count_edges_frames_serial(layout.offsets, layout.x, layout.y, r2)
+        counts, order = _kernels.count_edges_frames_serial(layout.offsets, layout.x, layout.y, r2)
         edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return _kernels.closeness_and_candidates_serial(*args, edge_offsets)
+        return _kernels.closeness_and_candidates_serial(*args, edge_offsets, order)
     with kernel_threading():
-        counts = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
+        counts, order = _kernels.count_edges_frames(layout.offsets, layout.x, layout.y, r2)
         edge_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return _kernels.closeness_and_candidates(*args, edge_offsets)
+        return _kernels.closeness_and_candidates(*args, edge_offsets, order)
 
 
 def candidate_edges(layout: FrameLayout, radius: float) -> tuple[np.ndarray, np.ndarray]:
