@@ -352,9 +352,20 @@ def first_meetings(
 def accumulated_edges(tracks: pl.DataFrame, radius: float = DEFAULT_RADIUS_M) -> pl.DataFrame:
     """The accumulated neighbour relation: every pair ever joined and the frame it first was.
 
+    Edges once formed are kept (the meaning of the paper's Eq. 1, SPEC §2); memory grows with
+    the pairs actually met.
+
+    Args:
+        tracks: a tracks table.
+        radius: the graph radius r [m].
+
     Returns:
         ``episode_id, agent_i, agent_j, first_frame`` with ``agent_i < agent_j`` (as strings),
-        and ``distance`` [m] at the first meeting.
+        and ``distance`` [m] at the first meeting, sorted by episode, first frame and pair.
+
+    Raises:
+        ConfigError: a non-positive radius.
+        TracksError: a table that does not fit the tracks schema.
     """
     layout = frame_layout(tracks)
     rows_i, rows_j = candidate_edges(layout, radius)
