@@ -244,7 +244,9 @@ def validate_raw(
             )
         # Keep the table usable: sort by time; the backwards stamps are reported.
         report.add("stamps out of order (re-sorted)", backwards.height)
-    df = df.sort("episode_id", "agent_id", "t", "_row")
+    # == sort("episode_id", "agent_id", "t", "_row"): two stable sorts, several times faster
+    # in polars than one sort on mixed string and float keys
+    df = df.sort("t", maintain_order=True).sort("episode_id", "agent_id", maintain_order=True)
 
     dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
     if dup_mask.any():
@@ -306,7 +308,9 @@ def resample(
             "no observation falls on the grid (all tracks shorter than one frame)", source=source
         )
     out = out.with_columns(pl.col("vx").fill_nan(None), pl.col("vy").fill_nan(None))
-    out = conform_tracks(out, source).sort("episode_id", "frame", "agent_id")
+    # rows come ordered by (episode, agent, frame): a stable sort by (episode, frame) orders
+    # them by (episode, frame, agent), the same as sorting on all three, several times faster
+    out = conform_tracks(out, source).sort("episode_id", "frame", maintain_order=True)
     if (out["frame"] < 0).any():
         raise TracksError(
             "an episode origin t0 lies after an observation", source=source, field="t"
@@ -436,7 +440,8 @@ def validate_tracks(
         report.add("duplicate (episode, frame, agent) rows", before - df.height)
     # t must increase with frame inside an episode: one rate per episode, t = frame / rate.
     backwards = (
-        df.sort("episode_id", "agent_id", "frame")
+        df.sort("frame", maintain_order=True)  # == sort("episode_id", "agent_id", "frame")
+        .sort("episode_id", "agent_id", maintain_order=True)
         .with_columns(
             _dt=pl.col("t").diff().over("episode_id", "agent_id"),
             _df=pl.col("frame").diff().over("episode_id", "agent_id"),

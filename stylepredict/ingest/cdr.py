@@ -272,7 +272,7 @@ class AgentColumns:
 
 def _aligned_buffer(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The payloads end to end, each starting at an offset ≡ 4 (mod 8) of an 8-aligned buffer."""
-    lengths = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=len(payloads))
+    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
     padded = lengths + (-lengths % 8)
     starts = np.empty(len(payloads), dtype=np.int64)
     if len(payloads):
@@ -281,9 +281,9 @@ def _aligned_buffer(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, 
         starts[1:] += 4
     total = int(4 + padded.sum())
     buf = np.zeros(total + (-total % 8), dtype=np.uint8)  # numpy data is 16-byte aligned
-    pad = b"\x00" * 8
-    joined = b"".join((p + pad[: -len(p) % 8]) if len(p) % 8 else p for p in payloads)
-    buf[4 : 4 + len(joined)] = np.frombuffer(joined, dtype=np.uint8)
+    view = memoryview(buf)  # type: ignore[arg-type]
+    for s, p in zip(starts.tolist(), payloads, strict=True):
+        view[s : s + len(p)] = p
     return buf, starts, lengths
 
 

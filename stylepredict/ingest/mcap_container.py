@@ -26,7 +26,7 @@ import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
 
@@ -48,6 +48,7 @@ MAX_RECORD_BYTES = 4 << 30  # [bytes] refuse records claiming more (a flipped le
 PARTIAL_MIN_BYTES = 256 << 10  # [bytes] smaller chunks are always read whole (CRC checked)
 PARTIAL_MAX_FRACTION = 0.5  # read in part only if the selected records end in this prefix
 PARTIAL_STEP = 64 << 10  # [bytes] default first read of a compressed chunk prefix
+ZSTD_BLOCK_MAX = 128 << 10  # [bytes] zstd's largest block (ZSTD_BLOCKSIZE_MAX)
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -239,8 +240,9 @@ class _ChunkPrefix:
 
     Uncompressed chunks are read range by range (seek + read); zstd and lz4 chunks are
     decompressed incrementally from their start: first as many compressed bytes as the
-    records wanted (``needed``, a good guess for data that hardly compresses), then twice as
-    many each time until the records are out.
+    records wanted (``needed``, a good guess for data that hardly compresses; for zstd at
+    least one whole block, the unit zstd decodes), then twice as many each time until the
+    records are out.
     """
 
     def __init__(
@@ -251,6 +253,7 @@ class _ChunkPrefix:
         compression: str,
         size: int,
         needed: int = PARTIAL_STEP,
+        zstd: Any = None,
     ) -> None:
         self.fh = fh
         self.start = data_offset
@@ -263,9 +266,12 @@ class _ChunkPrefix:
         self.step = max(needed + 1024, 4096)
         self._inflate: Callable[[bytes], bytes] | None = None
         if compression == "zstd":
-            import zstandard
+            if zstd is None:
+                import zstandard
 
-            self._inflate = zstandard.ZstdDecompressor().decompressobj().decompress
+                zstd = zstandard.ZstdDecompressor()
+            self._inflate = zstd.decompressobj().decompress
+            self.step = max(self.step, ZSTD_BLOCK_MAX + 1024)
         elif compression == "lz4":
             import lz4.frame
 
@@ -326,6 +332,7 @@ class McapFile:
         self.chunks_read = 0  # chunks decompressed whole, their CRC checked
         self.chunks_read_in_part = 0  # chunks of which only a prefix/ranges were read
         self.bytes_read = 0  # [bytes] chunk bytes taken from the file
+        self._zstd: Any = None  # one zstd decompression context, reused
         self._fh: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         self.size = self.path.stat().st_size
         self.schemas: dict[int, SchemaRecord] = {}
@@ -576,11 +583,11 @@ class McapFile:
                     return None
                 n = c.u32()
                 c._need(n)
-                stop = c.pos + n
-                into = offsets if cid in ids else others
-                while c.pos < stop:
-                    c.u64()  # log_time
-                    into.append(c.u64())
+                if n % 16:
+                    return None
+                # (log_time, offset) pairs of uint64
+                pairs = struct.unpack_from(f"<{n // 8}Q", region, c.pos)
+                (offsets if cid in ids else others).extend(pairs[1::2])
         except (ValueError, struct.error):
             return None
         if not offsets:
@@ -626,7 +633,13 @@ class McapFile:
                 raise ValueError("chunk header disagrees with its chunk index")
         except ValueError as exc:
             raise self._corrupt(f"damaged chunk: {exc}", offset) from exc
-        source = _ChunkPrefix(self._fh, offset + head_len, n_comp, compression, size, needed)
+        if compression == "zstd" and self._zstd is None:
+            import zstandard
+
+            self._zstd = zstandard.ZstdDecompressor()
+        source = _ChunkPrefix(
+            self._fh, offset + head_len, n_comp, compression, size, needed, self._zstd
+        )
         self.chunks_read_in_part += 1
         try:
             for rel in offsets:

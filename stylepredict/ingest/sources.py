@@ -106,6 +106,18 @@ def _protobuf_decoder(name: str, data: bytes) -> Callable[[bytes], Any]:
     return decode
 
 
+def _lazy_cdr_decoder(name: str, text: str) -> Callable[[bytes], Any]:
+    """``RosTypes(name, text).decode_cdr``, with the typestore built at the first call."""
+    built: list[RosTypes] = []
+
+    def decode(payload: bytes) -> Any:
+        if not built:
+            built.append(RosTypes(name, text))
+        return built[0].decode_cdr(payload)
+
+    return decode
+
+
 def _json_decode(payload: bytes) -> Any:
     try:
         return json.loads(payload)
@@ -172,7 +184,10 @@ class McapLog(LogReader):
                 fast = normalise_type_name(
                     schema.name
                 ) == TRACKED_AGENT_ARRAY and FastTrackedAgentArray.matches(text)
-                dec = Decoder(RosTypes(schema.name, text).decode_cdr, fast=fast)
+                if fast:  # the layout is checked; rosbags' typestore only if ever asked for
+                    dec = Decoder(_lazy_cdr_decoder(schema.name, text), fast=True)
+                else:
+                    dec = Decoder(RosTypes(schema.name, text).decode_cdr)
             elif schema.encoding == "ros1msg" and menc == "ros1":
                 dec = Decoder(RosTypes(schema.name, schema.data.decode("utf-8")).decode_ros1)
             elif schema.encoding == "protobuf" and menc == "protobuf":

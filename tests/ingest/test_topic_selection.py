@@ -17,7 +17,7 @@ from polars.testing import assert_frame_equal
 
 from stylepredict.ingest import ingest_file
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
-from stylepredict.ingest.mcap_container import PARTIAL_MIN_BYTES, McapFile
+from stylepredict.ingest.mcap_container import PARTIAL_MIN_BYTES, ZSTD_BLOCK_MAX, McapFile
 
 TYPE = "stylepredict_msgs/msg/TrackedAgentArray"
 BLOB_DEF = "uint32 height\nuint32 width\nuint8[] data\n"
@@ -80,7 +80,8 @@ def test_selected_payloads_equal_mcap_readers(tmp_path: Path, compression: str) 
     with McapFile(path) as f:
         got = [d for _c, _t, d in f.iter_messages({"/objects"})]
         assert f.chunks_read_in_part == 12 and f.chunks_read == 0
-        assert f.bytes_read < 0.05 * path.stat().st_size
+        # at most one zstd block (the unit zstd decodes) and headers per chunk, of 12 × 512 kB
+        assert f.bytes_read <= 12 * (ZSTD_BLOCK_MAX + 4096)
     assert got == mcap_payloads(path, "/objects")
     with McapFile(path, verify_crcs=True) as f:
         assert [d for _c, _t, d in f.iter_messages({"/objects"})] == got
