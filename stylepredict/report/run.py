@@ -82,6 +82,7 @@ def build_report(
     )
     run: dict[str, str] = {}
     if track:
-        files: dict[str, str | Path] = {"figures": out / "figures", "report": paths["page"]}
+        # a folder logged at the root keeps its name: figures/fig3_centrality.png, ...
+        files: dict[str, str | Path] = {"": out / "figures", "report": paths["page"]}
         run = log_tables(result, files=files)
     return ReportRun(result, paths, run)

@@ -533,7 +533,11 @@ def table_iv_rows(
         result.features,
         validate_labels(labels.select("episode_id", "agent_id", "behavior")),
         sequences=sequences_from_result(result),
-        edges_df=accumulated_edges(tracks, radius=result.params.radius),
+        edges_df=(
+            accumulated_edges(tracks, radius=result.params.radius)
+            if "dane" in preset.models
+            else None
+        ),
         tracks=tracks,
         models=preset.models,
         n_splits=preset.folds,

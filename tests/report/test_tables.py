@@ -1,0 +1,127 @@
+"""``stylepredict tables`` end to end on the test preset, and same seed → same tables."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from stylepredict.cli import main
+from stylepredict.report.tables import Preset, frames_equal, paper_tables
+
+from .chromium import screenshot
+
+# SPEC §11, typed in independently of the code's constants
+SPEC_TABLE_II = {
+    "density": [0.08, 0.15, 0.56, 0.79],
+    "noise": [0.001, 0.001, 0.013, 0.050],
+    "lanes": [0.10, 0.27, 0.53, 0.98],
+}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("tables")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{out / 'mlflow.db'}")
+    mp.chdir(out)
+    try:
+        assert main(["tables", "--preset", "test", "-o", str(out / "run"), "--seed", "3"]) == 0
+    finally:
+        mp.undo()
+    return out
+
+
+def test_tables_written_with_paper_values(run_dir: Path) -> None:
+    tables = run_dir / "run" / "tables"
+    for name in ("table_i", "table_ii", "table_iii", "table_iv"):
+        assert (tables / f"{name}.csv").is_file() and (tables / f"{name}.md").is_file()
+    assert "not run" in (tables / "table_v.md").read_text()  # never invented numbers
+    t2 = pl.read_csv(tables / "table_ii.csv")
+    for axis, paper in SPEC_TABLE_II.items():
+        rows = t2.filter(pl.col("axis") == axis)
+        assert rows["paper_tde_s"].to_list() == pytest.approx(paper)
+        assert rows["n_scored"].min() > 0
+        assert all(v >= 0 and math.isfinite(v) for v in rows["tde_s"].to_list())
+    t3 = pl.read_csv(tables / "table_iii.csv")
+    assert t3["share"].sum() == pytest.approx(1.0)
+    t4 = pl.read_csv(tables / "table_iv.csv")
+    majority = t4.filter(pl.col("model") == "majority")
+    assert majority["weighted_accuracy_pct"][0] == pytest.approx(50.0)
+    assert set(t4["model"]) >= {"lr", "svm", "dane", "cheung", "majority"}
+    assert "not run in preset 'test': rnn, mlp" in (tables / "table_iv.md").read_text()
+    t1 = pl.read_csv(tables / "table_i.csv")
+    assert t1.height == 6 and t1["auc"].drop_nulls().len() == 6
+    combined = (tables / "tables.md").read_text()
+    assert combined.count("## Table") == 5
+
+
+def test_tables_logged_to_mlflow(run_dir: Path) -> None:
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{run_dir / 'mlflow.db'}")
+    exp = client.get_experiment_by_name("stylepredict-paper_tables")
+    assert exp is not None
+    runs = client.search_runs([exp.experiment_id])
+    assert len(runs) == 1
+    run = runs[0]
+    assert run.data.params["seed"] == "3"
+    assert any(k.startswith("table_ii.density") for k in run.data.metrics)
+    arts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"tables", "figures", "report"} <= arts
+    figs = {a.path for a in client.list_artifacts(run.info.run_id, "figures")}
+    assert any(p.endswith("fig3_centrality.png") for p in figs)
+
+
+def test_figures_and_page(run_dir: Path) -> None:
+    import matplotlib.image as mpimg
+
+    figures = run_dir / "run" / "figures"
+    for name in ("fig3_centrality.png", "fig4_tde.png", "fig5_condition.png"):
+        img = mpimg.imread(figures / name)
+        assert img.shape[0] > 300 and img.shape[1] > 500 and float(img.std()) > 0.05
+    page = run_dir / "run" / "report.html"
+    text = page.read_text()
+    assert text.count("<table>") == 4 and text.count("<img ") == 3
+    shot = screenshot(page, run_dir / "page.png", run_dir / "profile", size="1280,3000")
+    img = mpimg.imread(shot)[..., :3]
+    assert float(img.std()) > 0.05
+    blue_heading = (img[..., 2] > 0.35) & (img[..., 0] < 0.2) & (img[..., 1] < 0.3)
+    assert blue_heading.sum() > 200  # the table headings rendered
+
+
+def _tiny(models: tuple[str, ...]) -> Preset:
+    return Preset(
+        "tiny",
+        episodes=1,
+        duration=8.0,
+        densities=(8,),
+        lanes=(3,),
+        epsilons=(1e-2,),
+        default_vehicles=8,
+        default_lanes=3,
+        folds=2,
+        tune=False,
+        workers=1,
+        models=models,
+    )
+
+
+def test_same_seed_same_tables(tmp_path: Path) -> None:
+    tiny = _tiny(("lr", "mlp", "majority"))
+    first = paper_tables(tmp_path / "a", tiny, seed=11)
+    second = paper_tables(tmp_path / "b", tiny, seed=11)
+    assert frames_equal(first.tables, second.tables) == []
+    assert set(first.tables["table_iv"]["model"]) == {"lr", "mlp", "majority"}
+
+
+@pytest.mark.slow
+def test_same_seed_same_tables_every_model_and_seed_matters(tmp_path: Path) -> None:
+    tiny = _tiny(("lr", "rnn", "svm", "mlp", "cheung", "majority"))
+    first = paper_tables(tmp_path / "a", tiny, seed=11)
+    second = paper_tables(tmp_path / "b", tiny, seed=11)
+    assert frames_equal(first.tables, second.tables) == []
+    third = paper_tables(tmp_path / "c", tiny, seed=12)
+    assert "table_ii" in frames_equal(first.tables, third.tables)
