@@ -196,6 +196,40 @@ def _check_finite(
     return df
 
 
+def _lex_codes(s: pl.Series) -> np.ndarray:
+    """Integer codes of a column that sort as polars sorts the column (nulls first).
+
+    Ids repeat: the few distinct values are sorted by polars, each row gets its value's rank,
+    and numpy then sorts integers instead of strings.
+    """
+    uniq = s.drop_nulls().unique().sort()
+    codes = s.replace_strict(
+        uniq, pl.int_range(len(uniq), eager=True, dtype=pl.Int64), return_dtype=pl.Int64
+    )
+    return codes.fill_null(-1).to_numpy()
+
+
+def _any_backwards(df: pl.DataFrame) -> bool:
+    """Whether any agent's ``t`` stands still or goes back while its frame advances.
+
+    The same predicate as the polars check in ``validate_tracks`` (rows of an agent ordered by
+    frame), computed with numpy on integer codes; that check then runs only to describe a
+    violation.
+    """
+    if df.height < 2:
+        return False
+    ep = _lex_codes(df["episode_id"])
+    ag = _lex_codes(df["agent_id"])
+    frame = df["frame"].to_numpy().astype(np.float64)  # null -> nan: never "advances"
+    t = df["t"].to_numpy().astype(np.float64)
+    order = np.lexsort((frame, ag, ep))
+    ep, ag, frame, t = ep[order], ag[order], frame[order], t[order]
+    same = (ep[1:] == ep[:-1]) & (ag[1:] == ag[:-1])
+    with np.errstate(invalid="ignore"):
+        bad = same & (np.diff(t) <= 0) & (np.diff(frame) > 0)
+    return bool(bad.any())
+
+
 def validate_raw(
     raw: pl.DataFrame,
     source: str | None = None,
@@ -244,9 +278,17 @@ def validate_raw(
             )
         # Keep the table usable: sort by time; the backwards stamps are reported.
         report.add("stamps out of order (re-sorted)", backwards.height)
-    # == sort("episode_id", "agent_id", "t", "_row"): two stable sorts, several times faster
-    # in polars than one sort on mixed string and float keys
-    df = df.sort("t", maintain_order=True).sort("episode_id", "agent_id", maintain_order=True)
+    # == sort("episode_id", "agent_id", "t", "_row"), by numpy on integer codes: polars is
+    # slow on multi-key sorts that mix strings and floats
+    order = np.lexsort(
+        (
+            np.arange(df.height),
+            df["t"].to_numpy(),
+            _lex_codes(df["agent_id"]),
+            _lex_codes(df["episode_id"]),
+        )
+    )
+    df = df[pl.Series(order)]
 
     dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
     if dup_mask.any():
@@ -440,8 +482,7 @@ def validate_tracks(
         report.add("duplicate (episode, frame, agent) rows", before - df.height)
     # t must increase with frame inside an episode: one rate per episode, t = frame / rate.
     backwards = (
-        df.sort("frame", maintain_order=True)  # == sort("episode_id", "agent_id", "frame")
-        .sort("episode_id", "agent_id", maintain_order=True)
+        (df.head(0) if not _any_backwards(df) else df.sort("episode_id", "agent_id", "frame"))
         .with_columns(
             _dt=pl.col("t").diff().over("episode_id", "agent_id"),
             _df=pl.col("frame").diff().over("episode_id", "agent_id"),

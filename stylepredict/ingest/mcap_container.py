@@ -264,13 +264,15 @@ class _ChunkPrefix:
         self.read_pos = data_offset
         self.compressed_read = 0
         self.step = max(needed + 1024, 4096)
+        self.needed = needed
         self._inflate: Callable[[bytes], bytes] | None = None
+        self._zstd = None
         if compression == "zstd":
             if zstd is None:
                 import zstandard
 
                 zstd = zstandard.ZstdDecompressor()
-            self._inflate = zstd.decompressobj().decompress
+            self._zstd = zstd
             self.step = max(self.step, ZSTD_BLOCK_MAX + 1024)
         elif compression == "lz4":
             import lz4.frame
@@ -285,6 +287,10 @@ class _ChunkPrefix:
         """
         if pos < 0 or pos + n > self.size:
             raise ValueError(f"range {pos}+{n} outside the chunk's {self.size} bytes")
+        if self._zstd is not None:
+            if len(self.out) < pos + n:
+                self._zstd_prefix(max(pos + n, self.needed))
+            return bytes(self.out[pos : pos + n])
         if self._inflate is None:
             self.fh.seek(self.start + pos)
             data = self.fh.read(n)
@@ -307,6 +313,32 @@ class _ChunkPrefix:
             if len(self.out) > self.size:
                 raise ValueError("chunk decompresses to more bytes than its header says")
         return bytes(self.out[pos : pos + n])
+
+    def _zstd_prefix(self, upto: int) -> None:
+        """Decompress the first ``upto`` bytes: zstd's stream reader stops once they are out
+        (it still decodes whole blocks); a compressed prefix too short to hold them yields
+        fewer bytes, and then a prefix twice as long is tried."""
+        upto = min(upto, self.size)
+        k = min(self.step, self.end - self.start)
+        while True:
+            self.fh.seek(self.start)
+            data = self.fh.read(k)
+            if len(data) != k:
+                raise ValueError("chunk runs past the end of the file")
+            self.compressed_read += k
+            reader = self._zstd.stream_reader(data, read_across_frames=False)  # type: ignore[union-attr]
+            out = bytearray()
+            while len(out) < upto:
+                got = reader.read(upto - len(out))
+                if not got:
+                    break
+                out += got
+            if len(out) >= upto:
+                self.out = out
+                return
+            if k >= self.end - self.start:
+                raise ValueError("compressed chunk ends before its indexed records")
+            k = min(2 * k, self.end - self.start)
 
 
 class McapFile:

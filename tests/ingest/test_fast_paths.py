@@ -298,3 +298,71 @@ def test_batch_decoder_big_endian_payload() -> None:
     assert cols.stamp_ns.tolist() == [7_000_000_005]
     assert cols.agent_id.to_pylist() == ["a1"] and cols.agent_type.to_pylist() == ["bus"]
     assert (cols.x[0], cols.y[0], cols.vx[0], cols.vy[0], cols.lane[0]) == (1.5, -2.0, 3.0, 0.25, 2)
+
+
+# -- the numpy checks inside validate_raw / validate_tracks ---------------------------------------
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    rows=st.lists(
+        st.tuples(
+            st.sampled_from(["e1", "e2"]),
+            st.one_of(st.none(), st.sampled_from(["a", "b", "B", "aa", "é"])),
+            st.integers(0, 6),
+            st.floats(0, 1, allow_nan=False),
+        ),
+        min_size=0,
+        max_size=30,
+        unique_by=lambda r: (r[0], r[1], r[2]),
+    )
+)
+def test_any_backwards_matches_the_polars_predicate(rows: list[tuple]) -> None:
+    from stylepredict.tracks import _any_backwards
+
+    df = pl.DataFrame(
+        rows,
+        schema={"episode_id": pl.String, "agent_id": pl.String, "frame": pl.Int32, "t": pl.Float64},
+        orient="row",
+    )
+    expect = (
+        df.sort("episode_id", "agent_id", "frame")
+        .with_columns(
+            _dt=pl.col("t").diff().over("episode_id", "agent_id"),
+            _df=pl.col("frame").diff().over("episode_id", "agent_id"),
+        )
+        .filter((pl.col("_dt") <= 0) & (pl.col("_df") > 0))
+        .height
+        > 0
+    )
+    assert _any_backwards(df) == expect
+
+
+@given(st.lists(st.one_of(st.none(), st.text(max_size=3)), max_size=20))
+def test_lex_codes_sort_like_polars(values: list[str | None]) -> None:
+    from stylepredict.tracks import _lex_codes
+
+    s = pl.Series(values, dtype=pl.String)
+    codes = _lex_codes(s)
+    by_codes = [values[i] for i in np.argsort(codes, kind="stable")]
+    assert by_codes == s.sort().to_list()
+
+
+def test_validate_tracks_still_names_time_going_backwards() -> None:
+    from stylepredict.errors import TracksError
+    from stylepredict.tracks import validate_tracks
+
+    df = pl.DataFrame(
+        {
+            "episode_id": ["e"] * 6,
+            "frame": [0, 1, 2, 0, 1, 2],
+            "t": [0.0, 0.1, 0.2, 0.0, 0.1, 0.05],
+            "agent_id": ["a", "a", "a", "b", "b", "b"],
+            "x": [0.0] * 6,
+            "y": [0.0] * 6,
+        }
+    )
+    with pytest.raises(TracksError, match=r"time goes backwards.*frame 2, t=0.05"):
+        validate_tracks(df)
+    ok = df.with_columns(pl.col("frame").cast(pl.Float64).truediv(10).alias("t"))
+    assert validate_tracks(ok)[0].height == 6
