@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +27,29 @@ from stylepredict.models.base import ModelError
 LOSSES = ("squared_error", "cross_entropy")
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "weights.pt"
+
+
+@contextmanager
+def torch_threads(n_threads: int | None) -> Iterator[None]:
+    """Run a block with ``n_threads`` intra-op CPU threads, restoring the previous count.
+
+    **Decision:** the torch classifiers default to one thread. Their networks are small (tens of
+    units), so a step is dominated by per-operation overhead, and with more threads than idle
+    cores the threads spin against each other: on the shared 2-core machine one thread trained
+    the MLP 9× and the RNN ~50× faster than two (measured 2026-12-13, load ≈ 14).
+    ``None`` leaves torch's setting alone.
+    """
+    if n_threads is None:
+        yield
+        return
+    if int(n_threads) < 1:
+        raise ModelError(f"n_threads must be at least 1 or None, got {n_threads}")
+    previous = torch.get_num_threads()
+    torch.set_num_threads(int(n_threads))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def resolve_device(device: str) -> torch.device:

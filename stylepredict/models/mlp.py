@@ -22,6 +22,7 @@ from stylepredict.models._torch import (
     classes_to_json,
     read_model_folder,
     resolve_device,
+    torch_threads,
     write_model_folder,
 )
 from stylepredict.models.base import (
@@ -58,6 +59,8 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         dropout: dropout probability after each hidden layer.
         class_weight: ``"balanced"`` (inverse class frequency, default) or None.
         random_state: seed of initialisation and batch order.
+        n_threads: intra-op CPU threads during fit and predict (``_torch.torch_threads``;
+            default 1, None: torch's own setting).
         device: torch device (``"cpu"``, ``"cuda"``, ``"auto"``).
         min_updates: at least this many Adam steps, whatever ``epochs`` says. **Decision:** a
             small training set (tens of agents, one batch per epoch) would otherwise get only
@@ -76,6 +79,7 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         class_weight: str | None = "balanced",
         random_state: int = 0,
         device: str = "cpu",
+        n_threads: int | None = 1,
         min_updates: int = 400,
     ) -> None:
         self.hidden_sizes = hidden_sizes
@@ -88,9 +92,32 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         self.class_weight = class_weight
         self.random_state = random_state
         self.device = device
+        self.n_threads = n_threads
         self.min_updates = min_updates
 
     def fit(self, X: Any, y: Any) -> MLPClassifier:
+        """Train on features ``X`` (n × F) and labels ``y`` (with ``n_threads`` CPU threads).
+
+        Returns:
+            self.
+
+        Raises:
+            ModelError: bad inputs, one class only, bad parameters.
+        """
+        with torch_threads(self.n_threads):
+            return self._fit(X, y)
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """Class probabilities (n × K), columns in the order of ``classes_``.
+
+        Raises:
+            NotFittedModelError: before ``fit``.
+            ModelError: bad inputs.
+        """
+        with torch_threads(self.n_threads):
+            return self._predict_proba(X)
+
+    def _fit(self, X: Any, y: Any) -> MLPClassifier:
         """Train on features ``X`` (n × F) and labels ``y``.
 
         Returns:
@@ -155,7 +182,7 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         if not hasattr(self, "network_"):
             raise NotFittedModelError("MLPClassifier is not fitted; call fit first")
 
-    def predict_proba(self, X: Any) -> np.ndarray:
+    def _predict_proba(self, X: Any) -> np.ndarray:
         """Class probabilities (n × K), columns in the order of ``classes_``.
 
         Raises:

@@ -31,6 +31,7 @@ from stylepredict.models._torch import (
     classes_to_json,
     read_model_folder,
     resolve_device,
+    torch_threads,
     write_model_folder,
 )
 from stylepredict.models.base import (
@@ -110,6 +111,8 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         weight_decay: L2 penalty.
         class_weight: ``"balanced"`` (default) or None.
         random_state: seed of initialisation and batch order.
+        n_threads: intra-op CPU threads during fit and predict (``_torch.torch_threads``;
+            default 1, None: torch's own setting).
         device: torch device.
     """
 
@@ -127,6 +130,7 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         class_weight: str | None = "balanced",
         random_state: int = 0,
         device: str = "cpu",
+        n_threads: int | None = 1,
     ) -> None:
         self.cell = cell
         self.hidden_size = hidden_size
@@ -140,6 +144,7 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         self.class_weight = class_weight
         self.random_state = random_state
         self.device = device
+        self.n_threads = n_threads
 
     def _pad(self, seqs: list[np.ndarray], dev: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
         seqs = [(_subsample(s, self.max_steps) - self.mean_) / self.scale_ for s in seqs]
@@ -150,6 +155,28 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         return torch.as_tensor(padded, device=dev), torch.as_tensor(lengths)
 
     def fit(self, X: Any, y: Any) -> SequenceRNNClassifier:
+        """Train on sequences ``X`` (list of (T_i, F) arrays) and labels ``y``.
+
+        Returns:
+            self.
+
+        Raises:
+            ModelError: bad inputs, one class only, bad parameters.
+        """
+        with torch_threads(self.n_threads):
+            return self._fit(X, y)
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """Class probabilities (n × K), columns in the order of ``classes_``.
+
+        Raises:
+            NotFittedModelError: before ``fit``.
+            ModelError: bad inputs.
+        """
+        with torch_threads(self.n_threads):
+            return self._predict_proba(X)
+
+    def _fit(self, X: Any, y: Any) -> SequenceRNNClassifier:
         """Train on sequences ``X`` (list of (T_i, F) arrays) and labels ``y``.
 
         Returns:
@@ -226,7 +253,7 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         if not hasattr(self, "network_"):
             raise NotFittedModelError("SequenceRNNClassifier is not fitted; call fit first")
 
-    def predict_proba(self, X: Any) -> np.ndarray:
+    def _predict_proba(self, X: Any) -> np.ndarray:
         """Class probabilities (n × K), columns in the order of ``classes_``.
 
         Raises:
