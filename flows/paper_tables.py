@@ -18,7 +18,7 @@ from flows import settings as _settings  # noqa: F401  (Prefect defaults for emb
 @task(name="paper_tables", retries=0)
 def paper_tables_task(
     out_dir: str,
-    preset: str,
+    preset: str | dict[str, Any],
     seed: int,
     params: dict[str, Any] | None = None,
     track: bool = True,
@@ -27,9 +27,15 @@ def paper_tables_task(
     """Build the whole report (``build_report``); return paths, timings and the MLflow run."""
     from stylepredict.features import EngineParams
     from stylepredict.report.run import build_report
+    from stylepredict.report.tables import Preset
 
+    chosen: str | Preset = (
+        preset
+        if isinstance(preset, str)
+        else Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in preset.items()})
+    )
     run = build_report(
-        out_dir, preset, seed, EngineParams(**(params or {})), track=track, **(real or {})
+        out_dir, chosen, seed, EngineParams(**(params or {})), track=track, **(real or {})
     )
     return {
         "paths": {k: str(v) for k, v in run.paths.items()},
@@ -42,7 +48,7 @@ def paper_tables_task(
 @flow(name="paper_tables")
 def paper_tables_flow(
     out_dir: str,
-    preset: str = "quick",
+    preset: str | dict[str, Any] = "quick",
     seed: int = 0,
     params: dict[str, Any] | None = None,
     track: bool = True,
@@ -52,7 +58,11 @@ def paper_tables_flow(
     name: str | None = None,
     nav_dir: str | None = None,
 ) -> dict[str, Any]:
-    """Regenerate the paper's tables and figures under ``out_dir`` and log them to MLflow."""
+    """Regenerate the paper's tables and figures under ``out_dir`` and log them to MLflow.
+
+    ``preset`` is a preset name (``test``, ``quick``, ``full``) or the fields of a
+    ``stylepredict.report.tables.Preset`` as a dict (lists become tuples).
+    """
     real = {
         "real_tracks": tracks,
         "real_annotations": annotations,

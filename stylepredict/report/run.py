@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from stylepredict.features import EngineParams
-from stylepredict.report.tables import TableSet
+from stylepredict.report.tables import Preset, TableSet
 
 
 @dataclass
@@ -31,7 +31,7 @@ class ReportRun:
 
 def build_report(
     out_dir: str | Path,
-    preset: str = "quick",
+    preset: str | Preset = "quick",
     seed: int = 0,
     params: EngineParams | None = None,
     track: bool = True,
@@ -46,7 +46,7 @@ def build_report(
 
     Args:
         out_dir: the output folder.
-        preset: ``test``, ``quick`` or ``full``.
+        preset: ``test``, ``quick`` or ``full`` (or a ``Preset``).
         seed: the run's seed.
         params: engine parameters.
         track: log to MLflow (experiment ``stylepredict-paper_tables``).
