@@ -29,11 +29,9 @@ def paper_tables_task(
     from stylepredict.report.run import build_report
     from stylepredict.report.tables import Preset
 
-    chosen: str | Preset = (
-        preset
-        if isinstance(preset, str)
-        else Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in preset.items()})
-    )
+    fields: dict[str, Any] = {} if isinstance(preset, str) else dict(preset)
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}
+    chosen: str | Preset = preset if isinstance(preset, str) else Preset(**fields)
     run = build_report(
         out_dir, chosen, seed, EngineParams(**(params or {})), track=track, **(real or {})
     )
