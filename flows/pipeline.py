@@ -163,6 +163,8 @@ def pipeline_flow(
     params: dict[str, Any] | None = None,
     folds: int = 3,
     kappa_windows: list[int] | None = None,
+    models: list[str] | None = None,
+    permutation_rounds: int = 20,
 ) -> dict[str, Any]:
     """The whole pipeline: simulate (unless logs are given) → ingest → features → train/compare
     → TDE → MLflow.
@@ -207,6 +209,8 @@ def pipeline_flow(
             asdict(engine),
             folds=folds,
             seed=seed,
+            models=models,
+            permutation_rounds=permutation_rounds,
         )
         tables["table_iv"] = cmp["table"]
         metrics.update(cmp["metrics"])
@@ -245,6 +249,8 @@ def pipeline_flow(
             "seed": seed,
         },
         "folds": folds,
+        "models": models or "all",
+        "permutation_rounds": permutation_rounds,
         "inputs": {Path(p).name: pipeline.cache_key("input", [p]) for p in logs},
     }
     run = track_task("pipeline", f"pipeline-seed{seed}", params_logged, metrics, tables)

@@ -109,6 +109,8 @@ def train_compare_task(
     params: dict[str, Any],
     folds: int = 5,
     seed: int = 0,
+    models: list[str] | None = None,
+    permutation_rounds: int = 20,
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (cross-validated) → comparison Parquet."""
     maybe_fail_once("train_compare")
@@ -120,4 +122,6 @@ def train_compare_task(
         EngineParams(**params),
         folds=folds,
         seed=seed,
+        models=tuple(models) if models else None,
+        permutation_rounds=permutation_rounds,
     )

@@ -54,12 +54,16 @@ def _wait_healthy(server: Server, health: str, timeout: float = 120.0) -> None:
         except OSError:
             pass
         time.sleep(0.5)
-    raise RuntimeError(f"{server.name} not healthy after {timeout} s: {server.log.read_text()[-2000:]}")
+    raise RuntimeError(
+        f"{server.name} not healthy after {timeout} s: {server.log.read_text()[-2000:]}"
+    )
 
 
 def _start(name: str, cmd: list[str], url: str, log: Path, env: dict[str, str]) -> Server:
     fh = open(log, "wb")  # noqa: SIM115 - the server owns it until it stops
-    proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
     return Server(name, url, proc, log)
 
 
@@ -67,15 +71,31 @@ def _start(name: str, cmd: list[str], url: str, log: Path, env: dict[str, str]) 
 def servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Server]]:
     """Both servers, healthy; stopped at the end of the session."""
     root = tmp_path_factory.mktemp("servers")
-    env = {**os.environ, "PREFECT_HOME": str(root / "prefect-home"), "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
+    env = {
+        **os.environ,
+        "PREFECT_HOME": str(root / "prefect-home"),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    }
     env.pop("PREFECT_API_URL", None)
     mport, pport = free_port(), free_port()
     started: list[Server] = []
     try:
         mlflow_server = _start(
             "mlflow",
-            [str(BIN / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(mport), "--workers", "1",
-             "--backend-store-uri", f"sqlite:///{root / 'mlflow.db'}", "--artifacts-destination", str(root / "artifacts")],
+            [
+                str(BIN / "mlflow"),
+                "server",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(mport),
+                "--workers",
+                "1",
+                "--backend-store-uri",
+                f"sqlite:///{root / 'mlflow.db'}",
+                "--artifacts-destination",
+                str(root / "artifacts"),
+            ],
             f"http://127.0.0.1:{mport}",
             root / "mlflow.log",
             env,
@@ -98,7 +118,9 @@ def servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Serv
 
 
 @pytest.fixture()
-def on_servers(servers: dict[str, Server], monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[dict[str, Server]]:
+def on_servers(
+    servers: dict[str, Server], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> Iterator[dict[str, Server]]:
     """Point Prefect and MLflow at the real servers and the data folder at ``tmp_path``."""
     from prefect.settings import PREFECT_API_URL, PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 
@@ -106,6 +128,9 @@ def on_servers(servers: dict[str, Server], monkeypatch: pytest.MonkeyPatch, tmp_
     monkeypatch.setenv("PREFECT_API_URL", servers["prefect"].url)
     monkeypatch.setenv("STYLEPREDICT_DATA_DIR", str(tmp_path / "data"))
     with temporary_settings(
-        updates={PREFECT_API_URL: servers["prefect"].url, PREFECT_LOCAL_STORAGE_PATH: str(tmp_path / "results")}
+        updates={
+            PREFECT_API_URL: servers["prefect"].url,
+            PREFECT_LOCAL_STORAGE_PATH: str(tmp_path / "results"),
+        }
     ):
         yield servers

@@ -15,13 +15,28 @@ import pytest
 
 pytestmark = pytest.mark.integration
 
-TINY = {"simulate_episodes": 2, "vehicles": 7, "lanes": 3, "duration": 12.0, "folds": 2, "seed": 3}
+TINY: dict[str, Any] = {
+    "simulate_episodes": 3,
+    "vehicles": 8,
+    "lanes": 3,
+    "duration": 12.0,
+    "folds": 2,
+    "seed": 3,
+    "models": ["lr", "mlp", "cheung"],
+    "permutation_rounds": 0,
+}
 
 
 def _task_states(flow_run_id: Any, timeout: float = 20.0, expect: int = 1) -> list[Any]:
-    """Task runs of a flow run and of its subflows, polled until ``expect`` of them are final."""
+    """Task runs of a flow run and of its subflows, polled until ``expect`` of them are final.
+
+    The stand-in task runs that represent subflow calls in their parent are left out.
+    """
     from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterParentFlowRunId, TaskRunFilter
+    from prefect.client.schemas.filters import (
+        FlowRunFilter,
+        FlowRunFilterParentFlowRunId,
+    )
 
     deadline = time.monotonic() + timeout
     runs: list[Any] = []
@@ -29,12 +44,16 @@ def _task_states(flow_run_id: Any, timeout: float = 20.0, expect: int = 1) -> li
         with get_client(sync_client=True) as client:
             ids = [flow_run_id]
             children = client.read_flow_runs(
-                flow_run_filter=FlowRunFilter(parent_flow_run_id=FlowRunFilterParentFlowRunId(any_=[flow_run_id]))
+                flow_run_filter=FlowRunFilter(
+                    parent_flow_run_id=FlowRunFilterParentFlowRunId(any_=[flow_run_id])
+                )
             )
             ids += [c.id for c in children]
+            stand_ins = {c.parent_task_run_id for c in children}
             runs = []
             for fid in ids:
                 runs += client.read_task_runs(flow_run_filter=FlowRunFilter(id={"any_": [fid]}))
+            runs = [r for r in runs if r.id not in stand_ins]
         final = [r for r in runs if r.state is not None and r.state.is_final()]
         if len(final) >= expect and len(final) == len(runs):
             return runs
@@ -56,7 +75,9 @@ def first_run(on_servers: dict[str, Any], tmp_path: Path) -> tuple[Any, dict[str
     return state, out, tmp_path / "data"
 
 
-def test_pipeline_on_real_servers(first_run: tuple[Any, dict[str, Any], Path], on_servers: dict[str, Any]) -> None:
+def test_pipeline_on_real_servers(
+    first_run: tuple[Any, dict[str, Any], Path], on_servers: dict[str, Any]
+) -> None:
     import mlflow
     from mlflow.tracking import MlflowClient
     from prefect.client.orchestration import get_client
@@ -77,8 +98,15 @@ def test_pipeline_on_real_servers(first_run: tuple[Any, dict[str, Any], Path], o
     assert "tde_all_n" in metrics
     assert params["engine.radius"] == "20.0"
     assert params["simulation.vehicles"] == str(TINY["vehicles"])
-    artifacts = {a.path for a in MlflowClient(on_servers["mlflow"].url).list_artifacts(run.info.run_id, "tables")}
-    assert {"tables/condition_numbers.md", "tables/condition_numbers.csv", "tables/tde_summary.md"} <= artifacts
+    artifacts = {
+        a.path
+        for a in MlflowClient(on_servers["mlflow"].url).list_artifacts(run.info.run_id, "tables")
+    }
+    assert {
+        "tables/condition_numbers.md",
+        "tables/condition_numbers.csv",
+        "tables/tde_summary.md",
+    } <= artifacts
 
 
 def test_second_run_hits_the_cache(first_run: tuple[Any, dict[str, Any], Path]) -> None:
@@ -93,12 +121,16 @@ def test_second_run_hits_the_cache(first_run: tuple[Any, dict[str, Any], Path]) 
     assert out1["features"] == out2["features"]
 
 
-def test_task_failing_once_is_retried(on_servers: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_task_failing_once_is_retried(
+    on_servers: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     marker = tmp_path / "failed-once"
     monkeypatch.setenv("STYLEPREDICT_FAIL_ONCE", f"features:{marker}")
     from flows.pipeline import features_flow, ingest_flow, simulate_flow
 
-    sims = simulate_flow(str(tmp_path / "sim"), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=1)
+    sims = simulate_flow(
+        str(tmp_path / "sim"), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=1
+    )
     ingested = ingest_flow([sims[0]["mcap"]], str(tmp_path))
     state = features_flow([ingested["ingested"][0]["tracks"]], str(tmp_path), return_state=True)
     assert marker.exists(), "the injected failure did not fire"
@@ -119,7 +151,9 @@ def test_tracking_outage_keeps_outputs_and_rerun_logs_without_recomputing(
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"http://127.0.0.1:{closed_port}")  # nobody there
     state, _ = _run_pipeline(root)
     assert state.is_failed()
-    assert "MLflow at http://127.0.0.1" in (state.message or "") or "MLflow" in str(state.result(raise_on_failure=False))
+    assert "MLflow at http://127.0.0.1" in (state.message or "") or "MLflow" in str(
+        state.result(raise_on_failure=False)
+    )
     assert list((root / "features").glob("*.features.parquet")), "computed features were lost"
     assert list((root / "tracks").glob("*.parquet"))
 
@@ -128,13 +162,18 @@ def test_tracking_outage_keeps_outputs_and_rerun_logs_without_recomputing(
     assert state.is_completed(), state.message
     assert out["mlflow"]["run_id"]
     runs = _task_states(state.state_details.flow_run_id, expect=5)
-    recomputed = [r.name for r in runs if r.state.name == "Completed" and not r.name.startswith("track")]
+    recomputed = [
+        r.name for r in runs if r.state.name == "Completed" and not r.name.startswith("track")
+    ]
     assert not recomputed
 
 
-def test_nightly_deployment_schedule_is_registered(on_servers: dict[str, Any], tmp_path: Path) -> None:
-    from flows.deployments import NIGHTLY_NAME, register
+def test_nightly_deployment_schedule_is_registered(
+    on_servers: dict[str, Any], tmp_path: Path
+) -> None:
     from prefect.client.orchestration import get_client
+
+    from flows.deployments import NIGHTLY_NAME, register
 
     register(str(tmp_path / "incoming"), str(tmp_path / "data"), cron="30 3 * * *")
     with get_client(sync_client=True) as client:
@@ -144,23 +183,33 @@ def test_nightly_deployment_schedule_is_registered(on_servers: dict[str, Any], t
     assert deployment.parameters["folder"] == str(tmp_path / "incoming")
 
 
-def test_dask_local_cluster_gives_the_same_features(on_servers: dict[str, Any], tmp_path: Path) -> None:
+def test_dask_local_cluster_gives_the_same_features(
+    on_servers: dict[str, Any], tmp_path: Path
+) -> None:
     from flows.pipeline import features_flow, ingest_flow, simulate_flow, task_runner
 
-    sims = simulate_flow(str(tmp_path / "sim"), episodes=2, vehicles=6, lanes=2, duration=8.0, seed=5)
+    sims = simulate_flow(
+        str(tmp_path / "sim"), episodes=2, vehicles=6, lanes=2, duration=8.0, seed=5
+    )
     ingested = ingest_flow([s["mcap"] for s in sims], str(tmp_path))
     tracks = sorted(r["tracks"] for r in ingested["ingested"])
     threads = features_flow(tracks, str(tmp_path / "threads"))
     dask_flow = features_flow.with_options(task_runner=task_runner(dask_local=True))
     dask = dask_flow(tracks, str(tmp_path / "dask"))
     assert len(threads) == len(dask) == 2
-    for a, b in zip(sorted(threads, key=lambda r: r["tracks"]), sorted(dask, key=lambda r: r["tracks"]), strict=True):
+    for a, b in zip(
+        sorted(threads, key=lambda r: r["tracks"]),
+        sorted(dask, key=lambda r: r["tracks"]),
+        strict=True,
+    ):
         fa, fb = pl.read_parquet(a["features"]), pl.read_parquet(b["features"])
         assert fa.equals(fb)
         assert pl.read_parquet(a["styles"]).equals(pl.read_parquet(b["styles"]))
 
 
-def test_nightly_processes_each_log_once_and_lists_failures(on_servers: dict[str, Any], tmp_path: Path) -> None:
+def test_nightly_processes_each_log_once_and_lists_failures(
+    on_servers: dict[str, Any], tmp_path: Path
+) -> None:
     from flows.nightly import nightly_flow, read_manifest
     from flows.pipeline import simulate_flow
 
