@@ -168,9 +168,19 @@ def _check_finite(
     on_invalid: OnInvalid,
     report: DropReport,
 ) -> pl.DataFrame:
-    for col in columns:
-        if col not in df.columns:
-            continue
+    present = [c for c in columns if c in df.columns]
+    if not present:
+        return df
+
+    def bad_expr(c: str) -> pl.Expr:
+        if c in ("vx", "vy"):  # nullable: null means "unknown", only NaN/inf are bad
+            return pl.col(c).is_not_null() & ~pl.col(c).is_finite()
+        return ~pl.col(c).is_finite() | pl.col(c).is_null()
+
+    # one pass for the usual case, all finite; the per-column pass below describes the rest
+    if not df.select(pl.any_horizontal([bad_expr(c).any() for c in present])).item():
+        return df
+    for col in present:
         bad = df.filter(~pl.col(col).is_finite() | pl.col(col).is_null())
         if col in ("vx", "vy"):  # nullable: null means "unknown", only NaN/inf are bad
             bad = df.filter(pl.col(col).is_not_null() & ~pl.col(col).is_finite())
@@ -207,6 +217,23 @@ def _lex_codes(s: pl.Series) -> np.ndarray:
         uniq, pl.int_range(len(uniq), eager=True, dtype=pl.Int64), return_dtype=pl.Int64
     )
     return codes.fill_null(-1).to_numpy()
+
+
+def _sorted_keys(
+    df: pl.DataFrame, ids: tuple[str, str], value: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Codes of two id columns and a numeric column, sorted by (id 1, id 2, value)."""
+    a, b = _lex_codes(df[ids[0]]), _lex_codes(df[ids[1]])
+    v = df[value].to_numpy().astype(np.float64)
+    order = np.lexsort((v, b, a))
+    return a[order], b[order], v[order]
+
+
+def _adjacent_equal(a: np.ndarray, b: np.ndarray, v: np.ndarray) -> bool:
+    """Whether two neighbouring rows of sorted keys are equal in all three."""
+    if len(a) < 2:
+        return False
+    return bool(((a[1:] == a[:-1]) & (b[1:] == b[:-1]) & (v[1:] == v[:-1])).any())
 
 
 def _any_backwards(df: pl.DataFrame) -> bool:
@@ -280,17 +307,19 @@ def validate_raw(
         report.add("stamps out of order (re-sorted)", backwards.height)
     # == sort("episode_id", "agent_id", "t", "_row"), by numpy on integer codes: polars is
     # slow on multi-key sorts that mix strings and floats
-    order = np.lexsort(
-        (
-            np.arange(df.height),
-            df["t"].to_numpy(),
-            _lex_codes(df["agent_id"]),
-            _lex_codes(df["episode_id"]),
-        )
+    ep_codes, ag_codes, ts = (
+        _lex_codes(df["episode_id"]),
+        _lex_codes(df["agent_id"]),
+        df["t"].to_numpy(),
     )
+    order = np.lexsort((np.arange(df.height), ts, ag_codes, ep_codes))
     df = df[pl.Series(order)]
 
-    dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
+    # sorted, equal (agent, time) rows are neighbours: a cheap test for the usual case (none)
+    if _adjacent_equal(ep_codes[order], ag_codes[order], ts[order]):
+        dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
+    else:
+        dup_mask = pl.Series([False])
     if dup_mask.any():
         dups = df.filter(dup_mask)
         first = dups.row(0, named=True)
@@ -463,7 +492,14 @@ def validate_tracks(
     if df.height == 0:
         raise TracksError("the tracks table is empty", source=source)
     df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
-    dup_mask = df.select(pl.struct("episode_id", "frame", "agent_id").is_duplicated()).to_series()
+    if df["frame"].null_count() or _adjacent_equal(
+        *_sorted_keys(df, ("episode_id", "agent_id"), "frame")
+    ):
+        dup_mask = df.select(
+            pl.struct("episode_id", "frame", "agent_id").is_duplicated()
+        ).to_series()
+    else:  # no two rows share (episode, agent, frame): the usual case, found without hashing
+        dup_mask = pl.Series([False])
     if dup_mask.any():
         first = df.filter(dup_mask).row(0, named=True)
         if on_invalid == "raise":

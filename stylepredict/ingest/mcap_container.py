@@ -55,6 +55,7 @@ _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _OPLEN = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, times, size, CRC, name length
 
 
 @dataclass(frozen=True)
@@ -174,18 +175,19 @@ def _parse_channel(c: _Cursor) -> ChannelRecord:
     return ChannelRecord(cid, schema_id, topic, encoding, c.str_map())
 
 
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")  # start/end time, chunk offset, length, map size
+_CHANNEL_OFFSET = struct.Struct("<HQ")
+
+
 def _parse_chunk_index(c: _Cursor) -> ChunkIndexRecord:
-    c.u64()  # message_start_time
-    c.u64()  # message_end_time
-    start = c.u64()
-    length = c.u64()
-    n = c.u32()
+    c._need(_CHUNK_INDEX_HEAD.size)
+    _t0, _t1, start, length, n = _CHUNK_INDEX_HEAD.unpack_from(c.buf, c.pos)
+    c.pos += _CHUNK_INDEX_HEAD.size
     c._need(n)
-    stop = c.pos + n
-    offsets: dict[int, int] = {}
-    while c.pos < stop:
-        cid = c.u16()
-        offsets[cid] = c.u64()
+    if n % _CHANNEL_OFFSET.size:
+        raise ValueError("chunk index offsets map is not a whole number of entries")
+    offsets = dict(_CHANNEL_OFFSET.iter_unpack(memoryview(c.buf)[c.pos : c.pos + n]))
+    c.pos += n
     index_length = c.u64()
     compression = c.string()
     compressed = c.u64()
@@ -233,112 +235,6 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
         return bytes(lz4.frame.decompress(data))
     raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-class _ChunkPrefix:
-    """Bytes of one chunk's records, taken from the file only as far as they are asked for.
-
-    Uncompressed chunks are read range by range (seek + read); zstd and lz4 chunks are
-    decompressed incrementally from their start: first as many compressed bytes as the
-    records wanted (``needed``, a good guess for data that hardly compresses; for zstd at
-    least one whole block, the unit zstd decodes), then twice as many each time until the
-    records are out.
-    """
-
-    def __init__(
-        self,
-        fh: BinaryIO,
-        data_offset: int,
-        n_comp: int,
-        compression: str,
-        size: int,
-        needed: int = PARTIAL_STEP,
-        zstd: Any = None,
-    ) -> None:
-        self.fh = fh
-        self.start = data_offset
-        self.end = data_offset + n_comp
-        self.compression = compression
-        self.size = size
-        self.out = bytearray()
-        self.read_pos = data_offset
-        self.compressed_read = 0
-        self.step = max(needed + 1024, 4096)
-        self.needed = needed
-        self._inflate: Callable[[bytes], bytes] | None = None
-        self._zstd = None
-        if compression == "zstd":
-            if zstd is None:
-                import zstandard
-
-                zstd = zstandard.ZstdDecompressor()
-            self._zstd = zstd
-            self.step = max(self.step, ZSTD_BLOCK_MAX + 1024)
-        elif compression == "lz4":
-            import lz4.frame
-
-            self._inflate = lz4.frame.LZ4FrameDecompressor().decompress
-
-    def get(self, pos: int, n: int) -> bytes:
-        """The record bytes ``[pos, pos + n)`` of the uncompressed chunk.
-
-        Raises:
-            ValueError: the range lies outside the chunk.
-        """
-        if pos < 0 or pos + n > self.size:
-            raise ValueError(f"range {pos}+{n} outside the chunk's {self.size} bytes")
-        if self._zstd is not None:
-            if len(self.out) < pos + n:
-                self._zstd_prefix(max(pos + n, self.needed))
-            return bytes(self.out[pos : pos + n])
-        if self._inflate is None:
-            self.fh.seek(self.start + pos)
-            data = self.fh.read(n)
-            self.compressed_read += len(data)
-            if len(data) != n:
-                raise ValueError("chunk runs past the end of the file")
-            return data
-        while len(self.out) < pos + n:
-            if self.read_pos >= self.end:
-                raise ValueError("compressed chunk ends before its indexed records")
-            k = min(self.step, self.end - self.read_pos)
-            self.step *= 2
-            self.fh.seek(self.read_pos)
-            data = self.fh.read(k)
-            if len(data) != k:
-                raise ValueError("chunk runs past the end of the file")
-            self.read_pos += k
-            self.compressed_read += k
-            self.out += self._inflate(data)
-            if len(self.out) > self.size:
-                raise ValueError("chunk decompresses to more bytes than its header says")
-        return bytes(self.out[pos : pos + n])
-
-    def _zstd_prefix(self, upto: int) -> None:
-        """Decompress the first ``upto`` bytes: zstd's stream reader stops once they are out
-        (it still decodes whole blocks); a compressed prefix too short to hold them yields
-        fewer bytes, and then a prefix twice as long is tried."""
-        upto = min(upto, self.size)
-        k = min(self.step, self.end - self.start)
-        while True:
-            self.fh.seek(self.start)
-            data = self.fh.read(k)
-            if len(data) != k:
-                raise ValueError("chunk runs past the end of the file")
-            self.compressed_read += k
-            reader = self._zstd.stream_reader(data, read_across_frames=False)  # type: ignore[union-attr]
-            out = bytearray()
-            while len(out) < upto:
-                got = reader.read(upto - len(out))
-                if not got:
-                    break
-                out += got
-            if len(out) >= upto:
-                self.out = out
-                return
-            if k >= self.end - self.start:
-                raise ValueError("compressed chunk ends before its indexed records")
-            k = min(2 * k, self.end - self.start)
 
 
 class McapFile:
@@ -637,61 +533,90 @@ class McapFile:
     ) -> Iterator[tuple[int, int, bytes]]:
         """Yield the selected messages of a chunk by reading only up to the last of them.
 
-        An uncompressed chunk is read record by record at the indexed offsets; a zstd or lz4
-        chunk is decompressed incrementally and decompression stops after the last selected
-        record. The chunk's CRC covers all of its bytes, so it cannot be checked here; the
-        records read are bounds-checked, and ``chunks_read_in_part`` counts such chunks.
+        One read takes the chunk header and the first bytes of its records: for an
+        uncompressed chunk exactly the records up to ``needed``; for zstd and lz4 a compressed
+        prefix, decompressed only as far as ``needed`` (if that prefix proves too short, a
+        prefix twice as long is read). The chunk's CRC covers all of its bytes, so it cannot
+        be checked here; the records read are bounds-checked, and ``chunks_read_in_part``
+        counts such chunks.
         """
         offset = ci.chunk_start_offset
         comp = ci.compression.encode()
-        head_len = 9 + 8 + 8 + 8 + 4 + 4 + len(comp) + 8
-        try:
-            head = self._read_at(offset, head_len)
-            op, length = _OPLEN.unpack_from(head, 0)
-            c = _Cursor(head, 9)
-            c.u64()
-            c.u64()
-            size = c.u64()
-            c.u32()  # the CRC: not checkable without every byte
-            compression = c.string()
-            n_comp = c.u64()
-            if (
-                op != OP_CHUNK
-                or compression != ci.compression
-                or size != ci.uncompressed_size
-                or head_len + n_comp > 9 + length
-                or offset + 9 + length > self.size
-            ):
-                raise ValueError("chunk header disagrees with its chunk index")
-        except ValueError as exc:
-            raise self._corrupt(f"damaged chunk: {exc}", offset) from exc
-        if compression == "zstd" and self._zstd is None:
-            import zstandard
-
-            self._zstd = zstandard.ZstdDecompressor()
-        source = _ChunkPrefix(
-            self._fh, offset + head_len, n_comp, compression, size, needed, self._zstd
-        )
+        head_len = _CHUNK_HEAD.size + len(comp) + 8
+        n_comp = ci.compressed_size
+        if ci.compression == "":
+            k = needed
+        elif ci.compression == "zstd":
+            k = max(needed + 1024, ZSTD_BLOCK_MAX + 1024)
+        else:
+            k = needed + 1024
         self.chunks_read_in_part += 1
         try:
+            while True:
+                k = min(k, n_comp)
+                data = self._read_at(offset, head_len + k)
+                self.bytes_read += head_len + k
+                # opcode, length, start/end time, size, CRC (not checkable without every byte)
+                op, length, _t0, _t1, size, _crc, n_name = _CHUNK_HEAD.unpack_from(data, 0)
+                (n_stored,) = _U64.unpack_from(data, head_len - 8)
+                if (
+                    op != OP_CHUNK
+                    or data[_CHUNK_HEAD.size : head_len - 8] != comp
+                    or n_name != len(comp)
+                    or size != ci.uncompressed_size
+                    or n_stored != n_comp
+                    or head_len + n_comp > 9 + length
+                    or offset + 9 + length > self.size
+                ):
+                    raise CorruptLogError(
+                        f"damaged chunk: header disagrees with its chunk index (record at byte "
+                        f"{offset})",
+                        file=str(self.path),
+                    )
+                records = self._inflate_prefix(ci.compression, memoryview(data)[head_len:], needed)
+                if records is not None:
+                    break
+                if k >= n_comp:
+                    raise ValueError("compressed chunk ends before its indexed records")
+                k *= 2
             for rel in offsets:
-                rec_head = source.get(rel, 9)
-                op, length = _OPLEN.unpack_from(rec_head, 0)
-                if op != OP_MESSAGE or length < _MSG_HEAD.size or rel + 9 + length > size:
+                op, length = _OPLEN.unpack_from(records, rel)
+                end = rel + 9 + length
+                if op != OP_MESSAGE or length < _MSG_HEAD.size or end > len(records):
                     raise ValueError(f"message index points to opcode {op:#04x} at {rel}")
-                body = source.get(rel + 9, length)
-                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(body, 0)
+                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(records, rel + 9)
                 if cid not in ids or cid not in self.channels:
                     raise ValueError(f"message index lists channel {cid} at offset {rel}")
-                yield cid, log_time, body[_MSG_HEAD.size :]
+                yield cid, log_time, bytes(records[rel + 9 + _MSG_HEAD.size : end])
         except CorruptLogError:
             raise
         except Exception as exc:  # zstd/lz4 raise their own classes; all mean damage here
             raise self._corrupt(
                 f"damaged chunk (read in part): {type(exc).__name__}: {exc}", offset
             ) from exc
-        finally:
-            self.bytes_read += head_len + source.compressed_read
+
+    def _inflate_prefix(self, compression: str, data: memoryview, needed: int) -> bytes | None:
+        """The first ``needed`` bytes of a chunk's records from a prefix of its data, or None
+        when the prefix is too short to hold them."""
+        if compression == "":
+            return bytes(data) if len(data) >= needed else None
+        if compression == "zstd":
+            if self._zstd is None:
+                import zstandard
+
+                self._zstd = zstandard.ZstdDecompressor()
+            reader = self._zstd.stream_reader(data, read_across_frames=False)
+            out = bytearray()
+            while len(out) < needed:
+                got = reader.read(needed - len(out))
+                if not got:
+                    return None
+                out += got
+            return bytes(out)
+        import lz4.frame
+
+        got = lz4.frame.LZ4FrameDecompressor().decompress(bytes(data), max_length=needed)
+        return bytes(got) if len(got) >= needed else None
 
     def _linear(self, topics: set[str] | None) -> Iterator[tuple[int, int, bytes]]:
         """Scan the file record by record, checking the data-section CRC when it is stored."""
