@@ -721,6 +721,13 @@ def paper_tables(
         raise ConfigError("--annotations and --labels need --tracks (the dataset they annotate)")
     if real_tracks and not (real_annotations or real_labels):
         raise ConfigError("--tracks needs --annotations (Table III) and/or --labels (Table IV)")
+    for option, given in (
+        ("--tracks", real_tracks),
+        ("--annotations", real_annotations),
+        ("--labels", real_labels),
+    ):
+        if given is not None and not Path(given).exists():
+            raise ConfigError(f"{option} {given}: no such file")  # before minutes of simulation
     say = progress or (lambda _msg: None)
     params = params or EngineParams()
     started = time.perf_counter()

@@ -1,0 +1,138 @@
+"""Tables III and IV on a user's dataset (tracks + annotations + labels), and bad options."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.cli import main
+from stylepredict.errors import ConfigError
+from stylepredict.features import run_engine
+from stylepredict.metrics import expected_annotation_time
+from stylepredict.report.tables import Preset, paper_tables
+from stylepredict.tracks import write_tracks
+
+TINY = Preset(
+    "tiny",
+    episodes=1,
+    duration=8.0,
+    densities=(8,),
+    lanes=(3,),
+    epsilons=(1e-2,),
+    default_vehicles=8,
+    default_lanes=3,
+    folds=2,
+    tune=False,
+    workers=1,
+    models=("lr", "majority"),
+)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    out = tmp_path_factory.mktemp("real")
+    episode = simulate_episode(ScenarioConfig(vehicles=14, lanes=4, duration=15.0, name="city"), 9)
+    tracks = episode.tracks.drop("heading")
+    paths = {"tracks": write_tracks(tracks, out / "city.parquet")}
+    rng = np.random.default_rng(0)
+    rows = []
+    for m in episode.maneuvers.iter_rows(named=True):  # two "human" annotators, jittered
+        for annotator in ("ann1", "ann2"):
+            s = max(0, int(m["start_frame"]) + int(rng.integers(-3, 4)))
+            e = max(s, int(m["end_frame"]) + int(rng.integers(-3, 4)))
+            rows.append(
+                {
+                    "annotator": annotator,
+                    "episode_id": m["episode_id"],
+                    "agent_id": m["agent_id"],
+                    "style": m["style"],
+                    "start_frame": s,
+                    "end_frame": e,
+                }
+            )
+    pl.DataFrame(rows).write_csv(out / "annotations.csv")
+    episode.labels.select("episode_id", "agent_id", "behavior").write_csv(out / "labels.csv")
+    paths["annotations"] = out / "annotations.csv"
+    paths["labels"] = out / "labels.csv"
+    return paths
+
+
+def test_real_dataset_rows(dataset: dict[str, Path], tmp_path: Path) -> None:
+    result = paper_tables(
+        tmp_path,
+        TINY,
+        seed=1,
+        real_tracks=dataset["tracks"],
+        real_annotations=dataset["annotations"],
+        real_labels=dataset["labels"],
+        real_name="city",
+    )
+    t3 = result.tables["table_iii"].filter(pl.col("dataset") == "city")
+    assert t3.height == 4
+    assert t3["share"].sum() == pytest.approx(1.0)
+    # an independent TDE for one style: per agent and style, overlapping intervals form one
+    # maneuver; t_SLE = argmax of |ζ_c′| within the padded span; E[T] from the intervals
+    ann = pl.read_csv(dataset["annotations"], schema_overrides={"agent_id": pl.String})
+    from stylepredict.tracks import read_tracks
+
+    tracks, _ = read_tracks(dataset["tracks"])
+    styles = run_engine(tracks).styles
+    errors = []
+    for (agent,), g in ann.filter(pl.col("style") == "overtaking").group_by(["agent_id"]):
+        spans = sorted(zip(g["start_frame"], g["end_frame"], strict=True))
+        groups: list[list[tuple[int, int]]] = []
+        for s, e in spans:
+            if groups and s <= max(x[1] for x in groups[-1]) + 1:
+                groups[-1].append((s, e))
+            else:
+                groups.append([(s, e)])
+        series = styles.filter(pl.col("agent_id") == str(agent)).sort("frame")
+        for group in groups:
+            lo, hi = min(s for s, _ in group) - 20, max(e for _, e in group) + 20
+            window = series.filter(pl.col("frame").is_between(lo, hi))
+            if window.height == 0:
+                continue
+            t_sle = window["frame"][int(np.argmax(window["sle_overtaking"].to_numpy()))]
+            errors.append(abs(t_sle - expected_annotation_time(group)) / 10.0)
+    row = t3.filter(pl.col("style") == "overtaking").row(0, named=True)
+    assert errors, "the scene holds no overtaking to check"
+    assert row["n_scored"] == len(errors)
+    assert row["tde_s"] == pytest.approx(float(np.mean(errors)))
+    t4 = result.tables["table_iv"].filter(pl.col("dataset") == "city")
+    assert set(t4["model"]) == {"lr", "majority"}
+    assert t4.filter(pl.col("model") == "majority")["weighted_accuracy_pct"][0] == pytest.approx(
+        50.0
+    )
+
+
+def test_bad_options(
+    tmp_path: Path, dataset: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(ConfigError, match="need --tracks"):
+        paper_tables(tmp_path, TINY, real_annotations=dataset["annotations"])
+    code = main(["tables", "--preset", "nope", "-o", str(tmp_path / "x"), "--no-mlflow"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "preset must be one of" in err[0]
+    code = main(
+        [
+            "tables",
+            "--preset",
+            "test",
+            "-o",
+            str(tmp_path / "y"),
+            "--no-mlflow",
+            "--tracks",
+            str(tmp_path / "missing.parquet"),
+            "--labels",
+            str(dataset["labels"]),
+        ]
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "missing.parquet" in err and "no such file" in err
