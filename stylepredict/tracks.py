@@ -220,13 +220,15 @@ def _lex_codes(s: pl.Series) -> np.ndarray:
 
 
 def _sorted_keys(
-    df: pl.DataFrame, ids: tuple[str, str], value: str
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Codes of two id columns and a numeric column, sorted by (id 1, id 2, value)."""
+    df: pl.DataFrame, ids: tuple[str, str], value: str, *more: str
+) -> tuple[np.ndarray, ...]:
+    """Codes of two id columns, a numeric column (null → NaN) and any ``more`` numeric
+    columns, all sorted by (id 1, id 2, value)."""
     a, b = _lex_codes(df[ids[0]]), _lex_codes(df[ids[1]])
     v = df[value].to_numpy().astype(np.float64)
     order = np.lexsort((v, b, a))
-    return a[order], b[order], v[order]
+    rest = tuple(df[c].to_numpy().astype(np.float64)[order] for c in more)
+    return (a[order], b[order], v[order], *rest)
 
 
 def _adjacent_equal(a: np.ndarray, b: np.ndarray, v: np.ndarray) -> bool:
@@ -245,12 +247,13 @@ def _any_backwards(df: pl.DataFrame) -> bool:
     """
     if df.height < 2:
         return False
-    ep = _lex_codes(df["episode_id"])
-    ag = _lex_codes(df["agent_id"])
-    frame = df["frame"].to_numpy().astype(np.float64)  # null -> nan: never "advances"
-    t = df["t"].to_numpy().astype(np.float64)
-    order = np.lexsort((frame, ag, ep))
-    ep, ag, frame, t = ep[order], ag[order], frame[order], t[order]
+    return _backwards_in(*_sorted_keys(df, ("episode_id", "agent_id"), "frame", "t"))
+
+
+def _backwards_in(ep: np.ndarray, ag: np.ndarray, frame: np.ndarray, t: np.ndarray) -> bool:
+    """``_any_backwards`` on keys already sorted by (episode, agent, frame)."""
+    if len(ep) < 2:
+        return False
     same = (ep[1:] == ep[:-1]) & (ag[1:] == ag[:-1])
     with np.errstate(invalid="ignore"):
         bad = same & (np.diff(t) <= 0) & (np.diff(frame) > 0)
@@ -492,9 +495,8 @@ def validate_tracks(
     if df.height == 0:
         raise TracksError("the tracks table is empty", source=source)
     df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
-    if df["frame"].null_count() or _adjacent_equal(
-        *_sorted_keys(df, ("episode_id", "agent_id"), "frame")
-    ):
+    keys = _sorted_keys(df, ("episode_id", "agent_id"), "frame", "t")
+    if df["frame"].null_count() or _adjacent_equal(*keys[:3]):
         dup_mask = df.select(
             pl.struct("episode_id", "frame", "agent_id").is_duplicated()
         ).to_series()
@@ -516,9 +518,10 @@ def validate_tracks(
             subset=["episode_id", "frame", "agent_id"], keep="first", maintain_order=True
         )
         report.add("duplicate (episode, frame, agent) rows", before - df.height)
+        keys = _sorted_keys(df, ("episode_id", "agent_id"), "frame", "t")
     # t must increase with frame inside an episode: one rate per episode, t = frame / rate.
     backwards = (
-        (df.head(0) if not _any_backwards(df) else df.sort("episode_id", "agent_id", "frame"))
+        (df.head(0) if not _backwards_in(*keys) else df.sort("episode_id", "agent_id", "frame"))
         .with_columns(
             _dt=pl.col("t").diff().over("episode_id", "agent_id"),
             _df=pl.col("frame").diff().over("episode_id", "agent_id"),
