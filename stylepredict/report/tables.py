@@ -349,8 +349,8 @@ def table_i(features: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:
 
     Returns:
         One row per row of the paper's Table I: ``class, style, abbreviation, centrality, sle,
-        sie, paper_sle, series, sle_mean_aggressive, sle_mean_conservative, cohens_d, auc,
-        n_aggressive, n_conservative``. ``series`` names the feature measured; the conservative
+        sie, paper_sle, sle_mean_aggressive, sle_mean_conservative, cohens_d, auc,
+        n_aggressive, n_conservative, series``. ``series`` names the feature measured; the conservative
         rows read the low end of an aggressive style's series, so their numbers repeat it.
 
     Raises:
@@ -378,13 +378,13 @@ def table_i(features: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:
                 "sle": sle,
                 "sie": sie,
                 "paper_sle": claim,
-                "series": col,
                 "sle_mean_aggressive": float(a.mean()) if a.size else None,
                 "sle_mean_conservative": float(c.mean()) if c.size else None,
                 "cohens_d": _none_if_nan(cohens_d(a, c)),
                 "auc": _none_if_nan(auc(a, c)),
                 "n_aggressive": int(a.size),
                 "n_conservative": int(c.size),
+                "series": col,  # last: long, and the measured numbers matter more on screen
             }
         )
     return pl.DataFrame(rows)
