@@ -350,8 +350,9 @@ def table_i(features: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:
     Returns:
         One row per row of the paper's Table I: ``class, style, abbreviation, centrality, sle,
         sie, paper_sle, sle_mean_aggressive, sle_mean_conservative, cohens_d, auc,
-        n_aggressive, n_conservative, series``. ``series`` names the feature measured; the conservative
-        rows read the low end of an aggressive style's series, so their numbers repeat it.
+        n_aggressive, n_conservative, series``. ``series`` names the feature measured; the
+        conservative rows read the low end of an aggressive style's series, so their numbers
+        repeat it.
 
     Raises:
         ReportError: no agent has both features and a label.
