@@ -136,20 +136,28 @@ def model_predictions(result: EngineResult, model_dir: str | Path) -> tuple[pl.D
     Raises:
         AnnotateError: the model cannot be loaded or does not read summary features.
     """
-    from stylepredict.models import MODEL_INPUTS, load_model
+    from stylepredict.models import load_model
 
     try:
         model = load_model(model_dir)
     except Exception as exc:  # ModelError and what loaders raise on foreign folders
         raise AnnotateError(f"--model {model_dir}: {' '.join(str(exc).split())}") from exc
+    from stylepredict.models.rnn import SequenceRNNClassifier
+
     name = Path(model_dir).name
-    kind = next((k for k in MODEL_INPUTS if k == getattr(model, "model_name", None)), None)
-    if kind is not None and MODEL_INPUTS[kind] != "features":
+    if isinstance(model, SequenceRNNClassifier):
         raise AnnotateError(
-            f"--model {model_dir}: a {kind!r} model reads {MODEL_INPUTS[kind]}, "
-            "annotate feeds summary features (use lr, svm, mlp or majority)"
+            f"--model {model_dir}: an RNN reads per-frame sequences, annotate feeds summary "
+            "features (use lr, svm, mlp or majority)"
         )
-    cols = list(getattr(model, "feature_columns_", None) or feature_columns(result.params))
+    cols = list(feature_columns(result.params))
+    expected = getattr(model, "n_features_in_", None)
+    if expected is not None and int(expected) != len(cols):
+        raise AnnotateError(
+            f"--model {model_dir}: the model reads {expected} features, the engine gives "
+            f"{len(cols)} ({'with' if result.params.kinematic_features else 'without'} "
+            "kinematic features)"
+        )
     X = result.features.select(cols).to_numpy().astype(np.float64)
     try:
         proba = np.asarray(model.predict_proba(X), dtype=np.float64)

@@ -196,3 +196,16 @@ def test_cli_annotate(log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[s
     with open(out, "rb") as fh:
         meta = {m.name: dict(m.metadata) for m in make_reader(fh).iter_metadata()}
     assert meta["stylepredict.annotate"]["radius_m"] == "30.0"
+
+
+def test_annotate_refuses_a_model_of_the_wrong_width(log: Path, tmp_path: Path) -> None:
+    from stylepredict.models import make_model, save_model
+
+    model = make_model("lr").fit(
+        np.random.default_rng(0).random((20, 3)), ["aggressive", "conservative"] * 10
+    )
+    folder = save_model(model, tmp_path / "narrow")
+    with pytest.raises(AnnotateError, match="reads 3 features"):
+        annotate_log(log, tmp_path / "o.mcap", model=folder)
+    with pytest.raises(AnnotateError, match="--model"):
+        annotate_log(log, tmp_path / "o.mcap", model=tmp_path / "no-model")
