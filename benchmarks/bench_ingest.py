@@ -106,15 +106,17 @@ def write_objects_log(path: Path, n_msgs: int, n_objects: int) -> Path:
     return path
 
 
-def _timed(fn: Callable[[], Any], repeat: int = 1) -> tuple[float, Any]:
-    """Best of ``repeat`` wall-clock runs (the machine is shared: the minimum is the signal)."""
-    best = float("inf")
+def _timed(fn: Callable[[], Any], repeat: int = 1) -> tuple[float, float, Any]:
+    """(wall s, CPU s, result) of the best of ``repeat`` runs by wall clock (the machine is
+    shared: the minimum is the signal; CPU time counts every thread of the process)."""
+    best = (float("inf"), 0.0)
     out = None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        run = (time.perf_counter() - t0, time.process_time() - c0)
+        best = min(best, run)
+    return best[0], best[1], out
 
 
 def _mcap_ros2_objects(path: Path) -> int:
@@ -170,27 +172,33 @@ def test_bench_decode_tracked_objects(tmp_path: Path) -> None:
     n_msgs, n_obj = int(10_000 * SCALE), 50
     path = write_objects_log(tmp_path / "objects.mcap", n_msgs, n_obj)
     total = n_msgs * n_obj
-    t_ref, n_ref = _timed(lambda: _mcap_ros2_objects(path))
-    t_batch, n_batch = _timed(lambda: _ours_batch(path), repeat=3)
-    t_msg, n_msg = _timed(lambda: _ours_per_message(path))
-    t_full, res = _timed(lambda: ingest_file(path), repeat=3)
+    t_ref, c_ref, n_ref = _timed(lambda: _mcap_ros2_objects(path))
+    t_batch, c_batch, n_batch = _timed(lambda: _ours_batch(path), repeat=3)
+    t_msg, c_msg, n_msg = _timed(lambda: _ours_per_message(path))
+    t_full, c_full, res = _timed(lambda: ingest_file(path), repeat=3)
     assert n_ref == n_batch == n_msg == total
     assert res.tracks.height == total
     print(f"\n[decode] {n_msgs} messages x {n_obj} objects, {path.stat().st_size / 1e6:.1f} MB")
     print(f"  one-time numba kernel load (first ingest_file of the process): {t_warm:.2f} s")
-    for name, t in (
-        ("mcap_ros2 DecoderFactory (reference)", t_ref),
-        ("ours: container + batch CDR kernel (decode only)", t_batch),
-        ("ours: container + per-message struct decoder", t_msg),
-        ("ours: full ingest_file (resample+validate+hash)", t_full),
+    for name, t, cpu in (
+        ("mcap_ros2 DecoderFactory (reference)", t_ref, c_ref),
+        ("ours: container + batch CDR kernel (decode only)", t_batch, c_batch),
+        ("ours: container + per-message struct decoder", t_msg, c_msg),
+        ("ours: full ingest_file (resample+validate+hash)", t_full, c_full),
     ):
-        print(f"  {name:50s} {t:7.2f} s  {total / t / 1e3:8.0f} k objects/s  {t_ref / t:5.1f}x")
+        print(
+            f"  {name:50s} {t:7.2f} s  {total / t / 1e3:8.0f} k objects/s  {t_ref / t:5.1f}x"
+            f"  (CPU {cpu:6.2f} s, {c_ref / cpu:5.1f}x)"
+        )
     assert t_ref / t_full >= 2.0, "ingest_file must reach 2x mcap_ros2's decoder"
 
 
-def write_lidar_log(path: Path, n_frames: int, n_objects: int, cloud_bytes: int) -> Path:
-    """Point clouds and tracked objects at 10 Hz, with mcap's writer and its defaults for
-    the chunking (1 MiB, zstd); objects are written before the cloud of the same frame."""
+def write_lidar_log(
+    path: Path, n_frames: int, n_objects: int, cloud_bytes: int, compression: str = "zstd"
+) -> Path:
+    """Point clouds and tracked objects at 10 Hz, with mcap's writer and its default chunk
+    size (1 MiB); objects are written before the cloud of the same frame."""
+    from mcap.writer import CompressionType
     from mcap_ros2.writer import Writer
 
     from stylepredict.ingest.writer import tracked_agent_array_schema
@@ -202,7 +210,8 @@ def write_lidar_log(path: Path, n_frames: int, n_objects: int, cloud_bytes: int)
         for k, n in enumerate(("x", "y", "z", "intensity"))
     ]
     with open(path, "wb") as fh:
-        w = Writer(fh, chunk_size=1024 * 1024)
+        comp = {"zstd": CompressionType.ZSTD, "": CompressionType.NONE}[compression]
+        w = Writer(fh, chunk_size=1024 * 1024, compression=comp)
         s_obj = w.register_msgdef(TYPE, tracked_agent_array_schema())
         s_pc = w.register_msgdef("sensor_msgs/msg/PointCloud2", POINTCLOUD2_DEF)
         for f in range(n_frames):
@@ -246,13 +255,13 @@ def chunk_layout(path: Path, topic: str) -> dict[str, float]:
         "chunks": len(chunks),
         "chunks_without_topic": len(without),
         "mean_chunk_mb": float(np.mean([c.uncompressed_size for c in chunks])) / 1e6,
-        "compression": sum(c.uncompressed_size for c in chunks)
-        / sum(c.compressed_size for c in chunks),
+        "ratio": sum(c.uncompressed_size for c in chunks) / sum(c.compressed_size for c in chunks),
     }
 
 
 @pytest.mark.benchmark
-def test_bench_topic_selection(tmp_path: Path) -> None:
+@pytest.mark.parametrize("compression", ["zstd", ""])
+def test_bench_topic_selection(tmp_path: Path, compression: str) -> None:
     from mcap.reader import make_reader
 
     from stylepredict.ingest import ingest_file
@@ -261,7 +270,7 @@ def test_bench_topic_selection(tmp_path: Path) -> None:
 
     _warm_up(tmp_path)
     n_frames, n_obj, cloud = int(300 * SCALE), 250, 2_000_000
-    path = write_lidar_log(tmp_path / "lidar.mcap", n_frames, n_obj, cloud)
+    path = write_lidar_log(tmp_path / "lidar.mcap", n_frames, n_obj, cloud, compression)
 
     def decode_everything_mcap_ros2() -> int:
         from mcap_ros2.decoder import DecoderFactory
@@ -288,10 +297,10 @@ def test_bench_topic_selection(tmp_path: Path) -> None:
             sizes[ch.topic] += len(m.data)
     share = sizes["/objects"] / sum(sizes.values())
     layout = chunk_layout(path, "/objects")
-    t_ref, n_ref = _timed(decode_everything_mcap_ros2)
-    t_all, n_all = _timed(decode_everything_rosbags)
-    t_sel, res = _timed(lambda: ingest_file(path, topic="/objects"), repeat=3)
-    t_ver, res_v = _timed(lambda: ingest_file(path, topic="/objects", verify_crc=True))
+    t_ref, c_ref, n_ref = _timed(decode_everything_mcap_ros2)
+    t_all, c_all, n_all = _timed(decode_everything_rosbags)
+    t_sel, c_sel, res = _timed(lambda: ingest_file(path, topic="/objects"), repeat=3)
+    t_ver, c_ver, res_v = _timed(lambda: ingest_file(path, topic="/objects", verify_crc=True))
     assert n_ref == n_all == 2 * n_frames
     assert res.tracks.height == res_v.tracks.height == n_obj * n_frames
     assert res.tracks.equals(res_v.tracks)
@@ -300,7 +309,7 @@ def test_bench_topic_selection(tmp_path: Path) -> None:
     print(
         f"\n[topic selection] {mb:.0f} MB, {n_frames} frames, objects = {100 * share:.2f} % of "
         f"message bytes; chunks: {layout['chunks']:.0f} of {layout['mean_chunk_mb']:.2f} MB "
-        f"(zstd ratio {layout['compression']:.2f}), "
+        f"(compression {compression or 'none'}, ratio {layout['ratio']:.2f}), "
         f"{layout['chunks_without_topic']:.0f} without /objects (mcap summary)"
     )
     print(
@@ -308,11 +317,14 @@ def test_bench_topic_selection(tmp_path: Path) -> None:
         f"whole: {extra['chunk_bytes_read'] / 1e6:.1f} MB of chunk bytes "
         f"({100 * extra['chunk_bytes_read'] / path.stat().st_size:.2f} % of the file)"
     )
-    for name, t in (
-        ("decode every message, mcap_ros2 (reference)", t_ref),
-        ("decode every message, our reader + rosbags", t_all),
-        ("ingest_file(topic=/objects), all included", t_sel),
-        ("ingest_file(topic=/objects, verify_crc=True)", t_ver),
+    for name, t, cpu in (
+        ("decode every message, mcap_ros2 (reference)", t_ref, c_ref),
+        ("decode every message, our reader + rosbags", t_all, c_all),
+        ("ingest_file(topic=/objects), all included", t_sel, c_sel),
+        ("ingest_file(topic=/objects, verify_crc=True)", t_ver, c_ver),
     ):
-        print(f"  {name:46s} {t:7.3f} s  {100 * t / t_ref:6.1f} % of the reference")
+        print(
+            f"  {name:46s} {t:7.3f} s  {100 * t / t_ref:6.1f} % of the reference "
+            f"(CPU {cpu:6.3f} s, {100 * cpu / c_ref:5.1f} %)"
+        )
     assert t_sel / t_ref <= 0.05, "topic selection must take <= 5 % of decoding everything"
