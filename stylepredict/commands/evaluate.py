@@ -31,11 +31,11 @@ DISPLAY_NAMES = {
 TABLE_ORDER = ("dane", "cheung", "lr", "rnn", "svm", "mlp", "majority")
 
 
-def _engine_inputs(tracks: pl.DataFrame, radius: float) -> dict[str, Any]:
+def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict[str, Any]:
     from stylepredict.features import run_engine, sequences_from_result
     from stylepredict.graph import accumulated_edges
 
-    result = run_engine(tracks, radius=radius)
+    result = run_engine(tracks, radius=radius, kinematic_features=kinematic)
     return {
         "features_df": result.features,
         "sequences": sequences_from_result(result),
@@ -52,7 +52,7 @@ def print_comparison(result: ComparisonResult) -> None:
 
     console = Console()
     table = Table(title="Behaviour prediction (weighted accuracy = balanced accuracy)")
-    for col in ("method", "weighted acc. %", "± fold std", "accuracy %", "macro-F1 %", "n"):
+    for col in ("method", "weighted acc %", "± std", "acc %", "F1 %", "n"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
     rows = {r["model"]: r for r in result.table.iter_rows(named=True)}
     for name in TABLE_ORDER:
@@ -123,6 +123,11 @@ def register(app: typer.Typer) -> None:
             100, "--permutations", help="Label permutations of the permutation test (0: skip)."
         ),
         radius: float = typer.Option(20.0, "--radius", help="Graph radius [m]."),
+        kinematic: bool = typer.Option(
+            False,
+            "--kinematic/--centrality-only",
+            help="Add the engine's speed/acceleration statistics to the centrality features.",
+        ),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV tracks [Hz]."),
         pad_s: float = typer.Option(2.0, "--pad", help="TDE window padding per maneuver [s]."),
         seed: int = typer.Option(0, "--seed", help="Seed of splits, models and permutations."),
@@ -142,12 +147,12 @@ def register(app: typer.Typer) -> None:
         names = [m.strip() for m in models.split(",") if m.strip()]
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
         train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
-        train = _engine_inputs(train_tracks, radius)
+        train = _engine_inputs(train_tracks, radius, kinematic)
         label_df = read_labels(labels)
         test = None
         if test_tracks is not None and test_labels is not None:
             t_tracks, _ = read_tracks(test_tracks, rate=rate, on_invalid=on_invalid)
-            test = _engine_inputs(t_tracks, radius)
+            test = _engine_inputs(t_tracks, radius, kinematic)
             test["labels_df"] = read_labels(test_labels)
         result = compare_models(
             train["features_df"],

@@ -10,9 +10,10 @@ with A the accumulated traffic graph (``graph.accumulated_edges``: agents that w
 the radius of each other, per episode) and S the symmetric k-nearest-neighbour graph of the
 standardised node attributes (by default the Cheung trajectory features). The embedding is the
 first ``n_components`` non-trivial eigenvectors of the normalised Laplacian of W
-(``sklearn.manifold.spectral_embedding``), and the classifier is a class-weighted logistic
-regression on it. S links agents across episodes, so the Laplacian has one component instead
-of one per episode (whose indicator vectors would otherwise fill the embedding).
+(Lanczos on D^-1/2 W D^-1/2, see ``_normalised_spectral_embedding``), and the classifier
+is a class-weighted logistic regression on it. S links agents across episodes, so the
+Laplacian has one component instead of one per episode (whose indicator vectors would
+otherwise fill the embedding).
 
 The embedding is **transductive and unsupervised**: it is computed once over every agent to be
 classified (training and test), using no label, as DANE does; only the classifier sees labels,
@@ -24,7 +25,6 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 import scipy.sparse as sp
-from sklearn.manifold import spectral_embedding
 from sklearn.neighbors import kneighbors_graph
 from sklearn.pipeline import Pipeline
 
@@ -96,6 +96,36 @@ def _join_components(W: sp.csr_matrix) -> sp.csr_matrix:
     return (W + links).tocsr()
 
 
+def _normalised_spectral_embedding(
+    W: sp.csr_matrix, n_components: int, random_state: int
+) -> np.ndarray:
+    """Eigenvectors of the normalised Laplacian for its smallest non-zero eigenvalues.
+
+    The smallest eigenvalues of L = I − D^-1/2 W D^-1/2 are the largest of D^-1/2 W D^-1/2, which
+    Lanczos (``eigsh``, ``which="LA"``) finds directly without the shift-invert factorisation
+    ``sklearn.manifold.spectral_embedding`` uses (that took ~490 s for 10,000 agents on the
+    shared machine; this takes seconds). As in scikit-learn, the vectors are scaled by
+    D^-1/2, the trivial one is dropped, and each is sign-flipped so its largest entry is
+    positive (deterministic output).
+    """
+    from scipy.sparse.linalg import ArpackError, eigsh
+
+    degree = np.asarray(W.sum(axis=1)).ravel()
+    inv_sqrt = 1.0 / np.sqrt(np.maximum(degree, 1e-12))
+    D = sp.diags(inv_sqrt)
+    M = (D @ W @ D).tocsr()
+    v0 = np.random.default_rng(random_state).uniform(-1, 1, W.shape[0])
+    try:
+        values, vectors = eigsh(M, k=n_components + 1, which="LA", v0=v0, tol=1e-8)
+    except (ArpackError, ValueError) as exc:
+        raise ModelError(f"spectral embedding failed: {exc}") from None
+    order = np.argsort(values)[::-1]
+    vectors = vectors[:, order] * inv_sqrt[:, None]
+    emb = vectors[:, 1:]
+    flip = np.sign(emb[np.argmax(np.abs(emb), axis=0), np.arange(emb.shape[1])])
+    return np.asarray(emb * flip, dtype=np.float64)
+
+
 def dane_embedding(
     keys: pl.DataFrame,
     edges: pl.DataFrame,
@@ -137,17 +167,8 @@ def dane_embedding(
     S = knn.maximum(knn.T)
     W = (traffic_adjacency(keys, edges) + attribute_weight * S).tocsr()
     W = _join_components(W)
-    try:
-        emb = spectral_embedding(
-            W,
-            n_components=n_components,
-            norm_laplacian=True,
-            drop_first=True,
-            random_state=random_state,
-        )
-    except (ValueError, RuntimeError) as exc:
-        raise ModelError(f"spectral embedding failed: {exc}") from None
-    return np.asarray(emb, dtype=np.float64)
+    emb = _normalised_spectral_embedding(W, n_components, random_state)
+    return emb
 
 
 def make_dane_classifier(C: float = 1.0, random_state: int = 0) -> Pipeline:

@@ -245,3 +245,22 @@ def test_traffic_adjacency_and_dane_embedding() -> None:
     sign = np.sign(emb[:, 0])
     assert abs(sign[:40].sum()) == 40 and abs(sign[40:].sum()) == 40
     assert sign[0] != sign[-1]
+
+
+def test_spectral_embedding_matches_sklearn() -> None:
+    import scipy.sparse as sp
+    from sklearn.manifold import spectral_embedding
+
+    from stylepredict.models.dane import _normalised_spectral_embedding
+
+    rng = np.random.default_rng(4)
+    n = 300
+    dense = (rng.random((n, n)) < 0.03).astype(float)
+    dense = np.maximum(dense, dense.T)
+    np.fill_diagonal(dense, 0)
+    dense[np.arange(n - 1), np.arange(1, n)] = dense[np.arange(1, n), np.arange(n - 1)] = 1.0
+    W = sp.csr_matrix(dense)
+    ours = _normalised_spectral_embedding(W, 3, random_state=0)
+    ref = spectral_embedding(W, n_components=3, drop_first=True, random_state=0)
+    for k in range(3):
+        assert abs(np.corrcoef(ours[:, k], ref[:, k])[0, 1]) > 0.999
