@@ -382,9 +382,7 @@ def resample(
             "no observation falls on the grid (all tracks shorter than one frame)", source=source
         )
     out = out.with_columns(pl.col("vx").fill_nan(None), pl.col("vy").fill_nan(None))
-    # rows come ordered by (episode, agent, frame): a stable sort by (episode, frame) orders
-    # them by (episode, frame, agent), the same as sorting on all three, several times faster
-    out = conform_tracks(out, source).sort("episode_id", "frame", maintain_order=True)
+    out = conform_tracks(out, source)  # rows come sorted by (episode, frame, agent)
     if (out["frame"] < 0).any():
         raise TracksError(
             "an episode origin t0 lies after an observation", source=source, field="t"
@@ -408,8 +406,8 @@ def _resample_sorted(
     per-track loop it replaces, element for element, so the results are identical.
 
     Returns:
-        The grid rows (not yet conformed or sorted) and the number of observations of tracks
-        that span no grid point.
+        The grid rows sorted by (episode, frame, agent), not yet conformed, and the number of
+        observations of tracks that span no grid point.
     """
     eps = 1e-6  # [frames] stamps within this of a grid point count as on it
     n = df.height
@@ -426,6 +424,7 @@ def _resample_sorted(
         origins = dict(df.group_by("episode_id").agg(pl.col("t").min()).iter_rows())
     keys = df.select(
         pl.struct("episode_id", "agent_id").rle_id().alias("track"),
+        pl.col("episode_id").rle_id().alias("episode"),
         pl.col("episode_id").replace_strict(origins, return_dtype=pl.Float64).alias("origin"),
     )
     track = keys["track"].to_numpy().astype(np.int64)
@@ -452,6 +451,11 @@ def _resample_sorted(
     left = np.maximum(idx - 1, first[g])
     gap = ts[right] - ts[left]
     keep = on_stamp | (gap <= max_gap + 1e-9)
+    # output order (episode, frame, agent): tracks are numbered in (episode, agent) order
+    episode = keys["episode"].to_numpy().astype(np.int64)
+    g = g[keep]
+    order = np.lexsort((g, ks[keep], episode[first[g]]))
+    keep = np.flatnonzero(keep)[order]
     ks, left, right, on_stamp = ks[keep], left[keep], right[keep], on_stamp[keep]
     span = pos[right] - pos[left]
     w = np.where(on_stamp | (span <= 0), 1.0, (ks - pos[left]) / np.where(span > 0, span, 1.0))
