@@ -179,3 +179,33 @@ def test_framing_hash_is_read_without_the_payloads(
         digest = f.fingerprint()
     assert digest is not None
     assert 0 < sum(read) < 0.05 * path.stat().st_size
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("compression", ["zstd", ""])
+def test_mutated_mixed_logs_give_tracks_or_an_ingest_error(
+    tmp_path: Path, compression: str
+) -> None:
+    """Byte flips and cuts anywhere in a log read in part: valid tracks or an IngestError."""
+    from stylepredict.errors import IngestError
+
+    path = write_mixed(tmp_path / "m.mcap", compression, n=4)
+    data = path.read_bytes()
+    rng = np.random.default_rng(7)
+    layout = _chunk_layout(path)
+    # flips in the read prefixes (where partial reads look), anywhere else, and cuts
+    spots = [int(start + rng.integers(0, 2000)) for start, _s, _c in layout for _ in range(4)]
+    spots += [int(x) for x in rng.integers(8, len(data), 16)]
+    outcomes = {"ok": 0, "error": 0}
+    for k, at in enumerate(spots):
+        bad = bytearray(data)
+        bad[at] ^= 1 << int(rng.integers(0, 8))
+        case = tmp_path / f"case{k}.mcap"
+        case.write_bytes(bytes(bad) if k % 5 else bytes(bad[: at + 1]))
+        try:
+            res = ingest_file(case, topic="/objects")
+            assert res.tracks.height > 0
+            outcomes["ok"] += 1
+        except IngestError:
+            outcomes["error"] += 1
+    assert outcomes["error"] > 0 and sum(outcomes.values()) == len(spots)
