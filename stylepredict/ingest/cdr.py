@@ -350,10 +350,11 @@ def decode_tracked_agent_batch(payloads: Sequence[bytes]) -> AgentColumns:
     )
     if status[1] != 0:
         _raise_reference(payloads, int(status[0]))
-    raw = buf.tobytes()
+    view = memoryview(buf)  # type: ignore[arg-type]
+    spans = meta.tolist()
     try:
-        frame_id = [raw[s : s + n].decode() for s, n in zip(meta[:, 0], meta[:, 1], strict=True)]
-        episode_id = [raw[s : s + n].decode() for s, n in zip(meta[:, 2], meta[:, 3], strict=True)]
+        frame_id = [str(view[s : s + n], "utf-8") for s, n, _s2, _n2 in spans]
+        episode_id = [str(view[s : s + n], "utf-8") for _s1, _n1, s, n in spans]
         ids = _strings(buf, id_spans, k)
         types = _strings(buf, type_spans, k)
     except (UnicodeDecodeError, pa.ArrowInvalid):
