@@ -617,3 +617,64 @@ def _prefixed_edges(edges: pl.DataFrame | None, prefix: str) -> pl.DataFrame:
         pl.col("agent_i").cast(pl.String),
         pl.col("agent_j").cast(pl.String),
     )
+
+
+def classification_robustness(
+    tracks: pl.DataFrame,
+    labels_df: pl.DataFrame,
+    levels: Sequence[float] = (0.0, 1e-4, 1e-3, 1e-2, 1e-1),
+    kind: str = "centrality",
+    models: Sequence[str] = ("lr", "mlp"),
+    n_splits: int = 5,
+    random_state: int = 0,
+    engine_params: dict[str, Any] | None = None,
+) -> Any:
+    """Weighted accuracy of ``models`` under increasing noise (SPEC §6), as a curve.
+
+    At each level the engine reruns with ``centrality_noise`` (ε added to ζ_c, ζ_d; the
+    paper's Eq. 6) or ``position_noise`` (σ in metres on x, y), seeded with ``random_state``,
+    and the models are scored by the same cross-validation (no nested search, no permutation
+    test, for cost).
+
+    Args:
+        tracks: the tracks table.
+        labels_df: ``read_labels`` output.
+        levels: noise levels.
+        kind: ``"centrality"`` or ``"positions"``.
+        models: feature models to score (``lr``, ``svm``, ``mlp``).
+        n_splits: outer folds.
+        random_state: seed of the noise, splits and models.
+        engine_params: further ``EngineParams`` overrides (radius, window, ...).
+
+    Returns:
+        A ``metrics.RobustnessCurve`` with columns ``noise_level`` and
+        ``<model>_weighted_accuracy``.
+
+    Raises:
+        ModelError: an unknown kind.
+    """
+    from stylepredict.features import run_engine
+    from stylepredict.metrics import robustness_curve
+
+    field = {"centrality": "centrality_noise", "positions": "position_noise"}.get(kind)
+    if field is None:
+        raise ModelError(f"noise kind must be 'centrality' or 'positions', got {kind!r}")
+
+    def evaluate(level: float) -> dict[str, float]:
+        overrides = {**(engine_params or {}), field: level, "seed": random_state}
+        features = run_engine(tracks, **overrides).features
+        result = compare_models(
+            features,
+            labels_df,
+            models=list(models),
+            n_splits=n_splits,
+            tune=False,
+            permutation_rounds=0,
+            random_state=random_state,
+        )
+        return {
+            f"{row['model']}_weighted_accuracy": float(row["weighted_accuracy"])
+            for row in result.table.iter_rows(named=True)
+        }
+
+    return robustness_curve(evaluate, levels, kind=kind)

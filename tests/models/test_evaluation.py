@@ -11,6 +11,7 @@ import pytest
 
 from stylepredict.cli import main
 from stylepredict.metrics import classification_scores
+from stylepredict.models import ModelError
 from stylepredict.models.cheung import trajectory_features
 from stylepredict.models.evaluation import (
     LabelsError,
@@ -190,3 +191,23 @@ def test_evaluate_command_bad_labels_one_line_error(
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert err.startswith("error: ") and "row 0" in err and len(err.splitlines()) == 1
+
+
+def test_classification_robustness_curve(traffic: tuple) -> None:
+    from stylepredict.models.evaluation import classification_robustness
+
+    tracks, labels, _ = traffic
+    curve = classification_robustness(tracks, labels, levels=[0.0, 10.0], models=["lr"])
+    table = curve.table
+    assert table["noise_level"].to_list() == [0.0, 10.0]
+    assert set(table.columns) == {
+        "noise_level",
+        "lr_weighted_accuracy",
+        "majority_weighted_accuracy",
+    }
+    np.testing.assert_allclose(table["majority_weighted_accuracy"].to_numpy(), 0.5)
+    # noise ten times the size of a closeness value cannot help
+    clean, noisy = table["lr_weighted_accuracy"].to_list()
+    assert noisy <= clean + 1e-9
+    with pytest.raises(ModelError):
+        classification_robustness(tracks, labels, levels=[0.0], kind="weather")
