@@ -75,7 +75,9 @@ class EpisodeMeta:
         rate_hz: the grid rate [Hz].
         source_file: the file it was read from ("" when generated in memory).
         topic: the topic or table it came from ("" when not applicable).
-        content_hash: sha256 of the source file's bytes (or of the raw table).
+        content_hash: sha256 of the source file's bytes (or of the raw table); for an
+            indexed MCAP, ingest's framing hash that skips the chunk payloads (kind in
+            ``extra["content_hash_kind"]``, see docs/INGEST.md).
         extra: anything else a reader wants to keep (JSON-serialisable).
     """
 
