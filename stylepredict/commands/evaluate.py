@@ -73,6 +73,9 @@ def print_comparison(result: ComparisonResult) -> None:
     console.print(table)
     counts = ", ".join(f"{k}: {v}" for k, v in result.class_counts.items())
     console.print(f"labelled agents: {counts}; protocol: {result.protocol}")
+    missing = result.protocol.get("labels_not_in_tracks", 0)
+    if missing:
+        console.print(f"[yellow]{missing} label(s) name no agent of the tracks (left out)[/]")
     if result.permutation_test:
         p = result.permutation_test
         console.print(

@@ -408,6 +408,7 @@ def compare_models(
     y = joined["behavior"].to_numpy().astype(str)
     groups = joined["episode_id"].to_numpy().astype(str)
     classes, counts = np.unique(y, return_counts=True)
+    unmatched = labels_df.height - joined.height
     result = ComparisonResult(
         table=pl.DataFrame(),
         class_counts={str(c): int(n) for c, n in zip(classes, counts, strict=True)},
@@ -506,6 +507,7 @@ def compare_models(
             result.permutation_test = _permutation_test(
                 data.features, y, groups, splits, permutation_rounds, random_state
             )
+    result.protocol["labels_not_in_tracks"] = unmatched
     result.table = pl.DataFrame(
         rows,
         schema={

@@ -96,6 +96,7 @@ def test_compare_models_cross_validation(traffic: tuple) -> None:
     for name in ("lr", "cheung"):
         assert table[name]["weighted_accuracy"] > 0.9  # speed separates the classes
     assert "grouped by episode" in result.protocol["splits"]
+    assert result.protocol["labels_not_in_tracks"] == 0
     # the pooled scores are consistent with the confusion matrix the result reports
     conf = np.array(result.details["lr"]["confusion"])
     recall = np.diag(conf) / conf.sum(axis=1)
@@ -112,9 +113,14 @@ def test_compare_models_permuted_labels_carry_no_signal(traffic: tuple) -> None:
     tracks, labels, _ = traffic
     rng = np.random.default_rng(0)
     shuffled = labels.with_columns(pl.Series("behavior", rng.permutation(labels["behavior"])))
+    extra = pl.DataFrame(
+        {"episode_id": ["nowhere"], "agent_id": ["ghost"], "behavior": ["aggressive"]}
+    )
+    shuffled = pl.concat([shuffled, extra])
     result = compare_models(
         trajectory_features(tracks), shuffled, models=["lr"], permutation_rounds=19, tune=False
     )
+    assert result.protocol["labels_not_in_tracks"] == 1
     assert result.permutation_test is not None
     assert result.permutation_test["p_value"] > 0.05
 
