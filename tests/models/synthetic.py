@@ -42,7 +42,9 @@ def synthetic_traffic(
                 for start in np.sort(rng.uniform(2, duration_s - 3, size=2)):
                     target = lane + 1 if lane + 1 < n_lanes else lane - 1
                     s = np.clip((t - start) / 2.0, 0, 1)
-                    y = np.where(t >= start, (lane + (target - lane) * s * s * (3 - 2 * s)) * LANE_WIDTH_M, y)
+                    y = np.where(
+                        t >= start, (lane + (target - lane) * s * s * (3 - 2 * s)) * LANE_WIDTH_M, y
+                    )
                     lane = target
             x = x0 + speed * t + rng.normal(0, 0.02, t.size)
             parts.append(
