@@ -299,8 +299,10 @@ def test_bench_topic_selection(tmp_path: Path, compression: str) -> None:
     layout = chunk_layout(path, "/objects")
     t_ref, c_ref, n_ref = _timed(decode_everything_mcap_ros2)
     t_all, c_all, n_all = _timed(decode_everything_rosbags)
-    t_sel, c_sel, res = _timed(lambda: ingest_file(path, topic="/objects"), repeat=3)
-    t_ver, c_ver, res_v = _timed(lambda: ingest_file(path, topic="/objects", verify_crc=True))
+    t_sel, c_sel, res = _timed(
+        lambda: ingest_file(path, topic="/objects", verify_crc=False), repeat=3
+    )
+    t_ver, c_ver, res_v = _timed(lambda: ingest_file(path, topic="/objects"))
     assert n_ref == n_all == 2 * n_frames
     assert res.tracks.height == res_v.tracks.height == n_obj * n_frames
     assert res.tracks.equals(res_v.tracks)
@@ -320,8 +322,8 @@ def test_bench_topic_selection(tmp_path: Path, compression: str) -> None:
     for name, t, cpu in (
         ("decode every message, mcap_ros2 (reference)", t_ref, c_ref),
         ("decode every message, our reader + rosbags", t_all, c_all),
-        ("ingest_file(topic=/objects), all included", t_sel, c_sel),
-        ("ingest_file(topic=/objects, verify_crc=True)", t_ver, c_ver),
+        ("ingest_file(topic, verify_crc=False)", t_sel, c_sel),
+        ("ingest_file(topic), default: every CRC checked", t_ver, c_ver),
     ):
         print(
             f"  {name:46s} {t:7.3f} s  {100 * t / t_ref:6.1f} % of the reference "

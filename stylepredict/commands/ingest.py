@@ -28,6 +28,12 @@ def _ingest(
     drop_invalid: bool = typer.Option(
         False, "--drop-invalid", help="Drop (and count) bad rows instead of failing the file."
     ),
+    verify_crc: bool = typer.Option(
+        True,
+        "--verify-crc/--no-verify-crc",
+        help="Check every MCAP chunk's CRC (default). --no-verify-crc reads only the needed "
+        "part of big chunks: faster topic selection, but corruption may go unnoticed.",
+    ),
 ) -> None:
     """Ingest logs and dataset files into one tracks Parquet file (with episode metadata)."""
     from rich.console import Console
@@ -65,6 +71,7 @@ def _ingest(
             accept_partial=accept_partial,
             on_invalid="drop" if drop_invalid else "raise",
             progress=step,
+            verify_crc=verify_crc,
         )
     for w in batch.warnings:
         err.print(f"[bold yellow]{w}[/]", highlight=False, soft_wrap=True)

@@ -546,7 +546,7 @@ def ingest_log(
     max_gap: float = DEFAULT_MAX_GAP_S,
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
-    verify_crc: bool = False,
+    verify_crc: bool = True,
 ) -> IngestResult:
     """Ingest one log (MCAP, ROS 1 bag, ROS 2 bag); see ``ingest_file``."""
     file = str(path)
@@ -633,7 +633,7 @@ def ingest_file(
     max_gap: float = DEFAULT_MAX_GAP_S,
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
-    verify_crc: bool = False,
+    verify_crc: bool = True,
 ) -> IngestResult:
     """Read one log or dataset file into the tracks table.
 
@@ -648,9 +648,11 @@ def ingest_file(
         accept_partial: keep what a truncated log holds (with a warning) instead of failing.
         on_invalid: ``"raise"`` on bad rows, or ``"drop"`` them and count them in the report.
         verify_crc: read every MCAP chunk that holds a selected message whole, so that its
-            CRC is checked. By default a big chunk whose selected messages all lie in its
-            first half (small messages sharing a chunk with e.g. a point cloud) is read only
-            up to them, and its CRC, which covers every byte, is not checked; the episode's
+            CRC is checked (default: without it, single-byte flips inside compressed chunks
+            mostly decode silently into wrong values). ``False`` trades that check for speed:
+            a big chunk whose selected messages all lie in its first part (small messages
+            sharing a chunk with e.g. a point cloud) is read only up to them, and its CRC,
+            which covers every byte, is not checked; the episode's
             ``extra["chunks_read_in_part"]`` counts such chunks.
 
     Returns:
@@ -719,7 +721,7 @@ def ingest_files(
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
     progress: Callable[[Path, IngestResult | IngestError], None] | None = None,
-    verify_crc: bool = False,
+    verify_crc: bool = True,
 ) -> BatchResult:
     """Ingest many files; one bad file never stops the others.
 

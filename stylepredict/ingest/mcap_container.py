@@ -254,7 +254,7 @@ class McapFile:
         CrcMismatchError: a CRC stored in the file does not match.
     """
 
-    def __init__(self, path: str | Path, verify_crcs: bool = False) -> None:
+    def __init__(self, path: str | Path, verify_crcs: bool = True) -> None:
         self.path = Path(path)
         self.verify_crcs = verify_crcs
         self.chunks_read = 0  # chunks decompressed whole, their CRC checked

@@ -130,7 +130,7 @@ def _json_decode(payload: bytes) -> Any:
 class McapLog(LogReader):
     """An MCAP file: ``ros2msg``/``cdr``, ``ros1msg``/``ros1``, ``protobuf`` and JSON channels."""
 
-    def __init__(self, path: Path, verify_crcs: bool = False) -> None:
+    def __init__(self, path: Path, verify_crcs: bool = True) -> None:
         self.path = path
         self.file = McapFile(path, verify_crcs=verify_crcs)
         self.warnings = self.file.warnings
@@ -306,7 +306,7 @@ class BagLog(LogReader):
             self.reader.close()
 
 
-def open_log(path: Path, verify_crcs: bool = False) -> LogReader:
+def open_log(path: Path, verify_crcs: bool = True) -> LogReader:
     """Open an MCAP file, a ROS 1 bag or a ROS 2 bag by its suffix or magic bytes.
 
     ``verify_crcs`` makes an MCAP reader read every selected chunk whole, so that its CRC is

@@ -4,7 +4,8 @@ mcap's writers (Python and C++) add a message to the open chunk and close the ch
 reaches the chunk size, so a big point cloud ends the chunk that holds the object arrays
 written before it. The reader then takes only the chunk's prefix up to the last selected
 record, located by the chunk's MessageIndex records. References: mcap's own reader (the
-payloads), and the same file read with ``verify_crc=True`` (every chunk whole, CRC checked).
+payloads), read with ``verify_crc=False``, and with the default ``verify_crc=True`` (every
+chunk whole, CRC checked).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def mcap_payloads(path: Path, topic: str) -> list[bytes]:
 @pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
 def test_selected_payloads_equal_mcap_readers(tmp_path: Path, compression: str) -> None:
     path = write_mixed(tmp_path / "m.mcap", compression)
-    with McapFile(path) as f:
+    with McapFile(path, verify_crcs=False) as f:
         got = [d for _c, _t, d in f.iter_messages({"/objects"})]
         assert f.chunks_read_in_part == 12 and f.chunks_read == 0
         # at most one zstd block (the unit zstd decodes) and headers per chunk, of 12 × 512 kB
@@ -94,8 +95,8 @@ def test_selected_payloads_equal_mcap_readers(tmp_path: Path, compression: str) 
 
 def test_ingest_reads_part_of_each_chunk_and_says_so(tmp_path: Path) -> None:
     path = write_mixed(tmp_path / "m.mcap", "zstd")
-    fast = ingest_file(path, topic="/objects")
-    full = ingest_file(path, topic="/objects", verify_crc=True)
+    fast = ingest_file(path, topic="/objects", verify_crc=False)
+    full = ingest_file(path, topic="/objects")  # the default checks every CRC
     assert_frame_equal(fast.tracks, full.tracks)
     assert fast.tracks.height == 12 * 4
     assert fast.episodes[0].extra["chunks_read_in_part"] == 12
@@ -118,16 +119,17 @@ def _chunk_layout(path: Path) -> list[tuple[int, int, int]]:
 
 
 def test_damage_in_the_unread_part_needs_verify_crc(tmp_path: Path) -> None:
-    """A flipped byte in a blob: not read by default (tracks fine), caught with verify_crc."""
+    """A flipped byte in a blob: not read with verify_crc=False (tracks fine); the default
+    (verify_crc=True) catches it."""
     path = write_mixed(tmp_path / "m.mcap", "")
     start, size, _crc = _chunk_layout(path)[0]
     data = bytearray(path.read_bytes())
     data[start + size - 1000] ^= 0x10
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    assert ingest_file(bad, topic="/objects").tracks.height == 48
+    assert ingest_file(bad, topic="/objects", verify_crc=False).tracks.height == 48
     with pytest.raises(CrcMismatchError, match="chunk CRC mismatch"):
-        ingest_file(bad, topic="/objects", verify_crc=True)
+        ingest_file(bad, topic="/objects")
 
 
 def test_damaged_prefix_of_a_zstd_chunk_is_an_ingest_error(tmp_path: Path) -> None:
@@ -138,7 +140,7 @@ def test_damaged_prefix_of_a_zstd_chunk_is_an_ingest_error(tmp_path: Path) -> No
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     with pytest.raises(CorruptLogError, match="read in part"):
-        ingest_file(bad, topic="/objects")
+        ingest_file(bad, topic="/objects", verify_crc=False)
 
 
 def test_damaged_message_index_falls_back_to_the_whole_chunk(tmp_path: Path) -> None:
@@ -156,7 +158,7 @@ def test_damaged_message_index_falls_back_to_the_whole_chunk(tmp_path: Path) -> 
     data[at] = 0x55
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    with McapFile(bad) as f:
+    with McapFile(bad, verify_crcs=False) as f:
         got = [d for _c, _t, d in f.iter_messages({"/objects"})]
         assert (f.chunks_read, f.chunks_read_in_part) == (1, 11)
     assert got == mcap_payloads(path, "/objects")
@@ -203,7 +205,7 @@ def test_mutated_mixed_logs_give_tracks_or_an_ingest_error(
         case = tmp_path / f"case{k}.mcap"
         case.write_bytes(bytes(bad) if k % 5 else bytes(bad[: at + 1]))
         try:
-            res = ingest_file(case, topic="/objects")
+            res = ingest_file(case, topic="/objects", verify_crc=False)
             assert res.tracks.height > 0
             outcomes["ok"] += 1
         except IngestError:
