@@ -26,6 +26,12 @@ from stylepredict import pipeline
 from stylepredict.features import EngineParams
 from stylepredict.regression import condition_table
 
+#: Engine parameters the pipeline uses unless told otherwise. Decision: the classifiers read the
+#: centrality features *and* four speed/acceleration statistics (as ``stylepredict evaluate``
+#: does by default): on simulated traffic centrality-only features leave the MLP at 83–90 %
+#: weighted accuracy, with them it reaches 94–97 % (docs/MODELS.md). ``features`` and the
+#: paper tables keep the paper's centrality-only set.
+CLASSIFIER_DEFAULTS: dict[str, Any] = {"kinematic_features": True}
 DEFAULT_WORKERS = 2  # the machine's cores; decoding and the engine are mostly GIL-bound numpy
 
 
@@ -173,7 +179,7 @@ def pipeline_flow(
         Paths of the tables, the comparison and TDE tables' locations, and the MLflow run.
     """
     root_path = Path(root)
-    engine = EngineParams(**(params or {}))
+    engine = EngineParams(**{**CLASSIFIER_DEFAULTS, **(params or {})})
     label_paths: list[str] = []
     maneuver_paths: list[str] = []
     if logs is None:

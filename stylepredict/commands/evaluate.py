@@ -127,9 +127,10 @@ def register(app: typer.Typer) -> None:
         ),
         radius: float = typer.Option(20.0, "--radius", help="Graph radius [m]."),
         kinematic: bool = typer.Option(
-            False,
+            True,
             "--kinematic/--centrality-only",
-            help="Add the engine's speed/acceleration statistics to the centrality features.",
+            help="Centrality features plus 4 speed/acceleration statistics (default), or the "
+            "paper's centrality-only features.",
         ),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV tracks [Hz]."),
         pad_s: float = typer.Option(2.0, "--pad", help="TDE window padding per maneuver [s]."),
