@@ -593,6 +593,7 @@ def ingest_log(
                 topic=",".join(obs),
             )
         raw = pl.concat(pieces)
+        first_stamp_ns = int(raw["stamp_ns"].min())  # type: ignore[arg-type]
         tracks = _finish(
             raw,
             episode_id,
@@ -617,6 +618,8 @@ def ingest_log(
             "adapter": ",".join(sorted({n for _t, _f, n in sel.objects})),
             "truncated": log.truncated_at is not None,
             "content_hash_kind": "mcap-framing-sha256" if fingerprint else "sha256",
+            # t = 0 of the tracks is this stamp [ns]: lets annotations line up with the log
+            "t0_ns": first_stamp_ns,
             **read_stats,
             **({"metadata": dict(meta)} if meta else {}),
         },
