@@ -16,7 +16,7 @@ import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -161,3 +161,83 @@ def _jsonable(params: dict[str, Any]) -> dict[str, Any]:
     for k, v in params.items():
         out[k] = list(v) if isinstance(v, tuple) else v
     return out
+
+
+class TorchClassifierMixin:
+    """What the torch classifiers share: thread-limited ``fit``/``predict_proba`` around their
+    ``_fit``/``_predict_proba``, ``predict``, the fitted check and ``save``.
+
+    A subclass sets ``_KIND`` (its name in ``config.json``) and implements ``_fit``,
+    ``_predict_proba`` and ``load``; it stores ``network_``, ``classes_``, ``mean_``,
+    ``scale_`` and ``n_features_in_`` when fitted.
+    """
+
+    _KIND = ""
+    n_threads: int | None
+    network_: torch.nn.Module
+    classes_: np.ndarray
+    mean_: np.ndarray
+    scale_: np.ndarray
+    n_features_in_: int
+
+    def _fit(self, X: Any, y: Any) -> Any:
+        raise NotImplementedError
+
+    def _predict_proba(self, X: Any) -> np.ndarray:
+        raise NotImplementedError
+
+    if TYPE_CHECKING:  # provided by sklearn's BaseEstimator, after this mixin in the MRO
+
+        def get_params(self, deep: bool = True) -> dict[str, Any]: ...
+
+    def fit(self, X: Any, y: Any) -> Any:
+        """Train on ``X`` and labels ``y`` (with ``n_threads`` CPU threads).
+
+        Returns:
+            self.
+
+        Raises:
+            ModelError: bad inputs, one class only, bad parameters.
+        """
+        with torch_threads(self.n_threads):
+            return self._fit(X, y)
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """Class probabilities (n × K), columns in the order of ``classes_``.
+
+        Raises:
+            NotFittedModelError: before ``fit``.
+            ModelError: bad inputs.
+        """
+        with torch_threads(self.n_threads):
+            return self._predict_proba(X)
+
+    def predict(self, X: Any) -> np.ndarray:
+        """The most probable class per row (or sequence).
+
+        Raises:
+            NotFittedModelError: before ``fit``.
+            ModelError: bad inputs.
+        """
+        proba = self.predict_proba(X)
+        return self.classes_[np.argmax(proba, axis=1)]
+
+    def _check_fitted(self) -> None:
+        from stylepredict.models.base import NotFittedModelError
+
+        if not hasattr(self, "network_"):
+            raise NotFittedModelError(f"{type(self).__name__} is not fitted; call fit first")
+
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted model to folder ``path`` (config.json + weights.pt, no pickle).
+
+        Raises:
+            NotFittedModelError: before ``fit``.
+            ModelError: the folder cannot be written.
+        """
+        self._check_fitted()
+        state = dict(self.network_.state_dict())
+        state["_mean"] = torch.as_tensor(self.mean_)
+        state["_scale"] = torch.as_tensor(self.scale_)
+        extra = {"classes": classes_to_json(self.classes_), "n_features": self.n_features_in_}
+        return write_model_folder(path, self._KIND, self.get_params(), extra, state)

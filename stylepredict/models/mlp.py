@@ -17,17 +17,14 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from torch import nn
 
 from stylepredict.models._torch import (
+    TorchClassifierMixin,
     behaviour_loss,
     check_training_params,
-    classes_to_json,
     read_model_folder,
     resolve_device,
-    torch_threads,
-    write_model_folder,
 )
 from stylepredict.models.base import (
     ModelError,
-    NotFittedModelError,
     as_feature_matrix,
     balanced_class_weights,
     encode_labels,
@@ -46,7 +43,7 @@ def _build_mlp(n_in: int, hidden: tuple[int, ...], n_out: int, dropout: float) -
     return nn.Sequential(*layers)
 
 
-class MLPClassifier(ClassifierMixin, BaseEstimator):
+class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
     """Feed-forward network on feature vectors, scikit-learn estimator API.
 
     Args:
@@ -66,6 +63,8 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
             small training set (tens of agents, one batch per epoch) would otherwise get only
             ``epochs`` steps and stop far from convergence; large sets are unaffected.
     """
+
+    _KIND = "mlp"
 
     def __init__(
         self,
@@ -94,28 +93,6 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         self.device = device
         self.n_threads = n_threads
         self.min_updates = min_updates
-
-    def fit(self, X: Any, y: Any) -> MLPClassifier:
-        """Train on features ``X`` (n × F) and labels ``y`` (with ``n_threads`` CPU threads).
-
-        Returns:
-            self.
-
-        Raises:
-            ModelError: bad inputs, one class only, bad parameters.
-        """
-        with torch_threads(self.n_threads):
-            return self._fit(X, y)
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        """Class probabilities (n × K), columns in the order of ``classes_``.
-
-        Raises:
-            NotFittedModelError: before ``fit``.
-            ModelError: bad inputs.
-        """
-        with torch_threads(self.n_threads):
-            return self._predict_proba(X)
 
     def _fit(self, X: Any, y: Any) -> MLPClassifier:
         """Train on features ``X`` (n × F) and labels ``y``.
@@ -178,10 +155,6 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         self.scale_ = scale
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "network_"):
-            raise NotFittedModelError("MLPClassifier is not fitted; call fit first")
-
     def _predict_proba(self, X: Any) -> np.ndarray:
         """Class probabilities (n × K), columns in the order of ``classes_``.
 
@@ -194,30 +167,6 @@ class MLPClassifier(ClassifierMixin, BaseEstimator):
         Xs = torch.as_tensor((X_arr - self.mean_) / self.scale_, dtype=torch.float32)
         with torch.inference_mode():
             return torch.softmax(self.network_(Xs), dim=1).numpy().astype(np.float64)
-
-    def predict(self, X: Any) -> np.ndarray:
-        """The most probable class per row.
-
-        Raises:
-            NotFittedModelError: before ``fit``.
-            ModelError: bad features.
-        """
-        proba = self.predict_proba(X)
-        return self.classes_[np.argmax(proba, axis=1)]
-
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted model to folder ``path`` (config.json + weights.pt, no pickle).
-
-        Raises:
-            NotFittedModelError: before ``fit``.
-            ModelError: the folder cannot be written.
-        """
-        self._check_fitted()
-        state = dict(self.network_.state_dict())
-        state["_mean"] = torch.as_tensor(self.mean_)
-        state["_scale"] = torch.as_tensor(self.scale_)
-        extra = {"classes": classes_to_json(self.classes_), "n_features": self.n_features_in_}
-        return write_model_folder(path, "mlp", self.get_params(), extra, state)
 
     @classmethod
     def load(cls, path: str | Path) -> MLPClassifier:

@@ -26,17 +26,14 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from torch import nn
 
 from stylepredict.models._torch import (
+    TorchClassifierMixin,
     behaviour_loss,
     check_training_params,
-    classes_to_json,
     read_model_folder,
     resolve_device,
-    torch_threads,
-    write_model_folder,
 )
 from stylepredict.models.base import (
     ModelError,
-    NotFittedModelError,
     balanced_class_weights,
     encode_labels,
 )
@@ -96,7 +93,7 @@ def _subsample(seq: np.ndarray, max_steps: int | None) -> np.ndarray:
     return seq[idx]
 
 
-class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
+class SequenceRNNClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
     """GRU/LSTM over per-frame sequences, scikit-learn estimator API.
 
     Args:
@@ -115,6 +112,8 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
             default 1, None: torch's own setting).
         device: torch device.
     """
+
+    _KIND = "rnn"
 
     def __init__(
         self,
@@ -153,28 +152,6 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         for i, s in enumerate(seqs):
             padded[i, : s.shape[0]] = s
         return torch.as_tensor(padded, device=dev), torch.as_tensor(lengths)
-
-    def fit(self, X: Any, y: Any) -> SequenceRNNClassifier:
-        """Train on sequences ``X`` (list of (T_i, F) arrays) and labels ``y``.
-
-        Returns:
-            self.
-
-        Raises:
-            ModelError: bad inputs, one class only, bad parameters.
-        """
-        with torch_threads(self.n_threads):
-            return self._fit(X, y)
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        """Class probabilities (n × K), columns in the order of ``classes_``.
-
-        Raises:
-            NotFittedModelError: before ``fit``.
-            ModelError: bad inputs.
-        """
-        with torch_threads(self.n_threads):
-            return self._predict_proba(X)
 
     def _fit(self, X: Any, y: Any) -> SequenceRNNClassifier:
         """Train on sequences ``X`` (list of (T_i, F) arrays) and labels ``y``.
@@ -249,10 +226,6 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
         self.network_ = net.cpu()
         return self
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "network_"):
-            raise NotFittedModelError("SequenceRNNClassifier is not fitted; call fit first")
-
     def _predict_proba(self, X: Any) -> np.ndarray:
         """Class probabilities (n × K), columns in the order of ``classes_``.
 
@@ -268,30 +241,6 @@ class SequenceRNNClassifier(ClassifierMixin, BaseEstimator):
                 padded, lengths = self._pad(seqs[start : start + 1024], torch.device("cpu"))
                 out.append(torch.softmax(self.network_(padded, lengths), dim=1).numpy())
         return np.concatenate(out).astype(np.float64)
-
-    def predict(self, X: Any) -> np.ndarray:
-        """The most probable class per sequence.
-
-        Raises:
-            NotFittedModelError: before ``fit``.
-            ModelError: bad sequences.
-        """
-        proba = self.predict_proba(X)
-        return self.classes_[np.argmax(proba, axis=1)]
-
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted model to folder ``path`` (config.json + weights.pt, no pickle).
-
-        Raises:
-            NotFittedModelError: before ``fit``.
-            ModelError: the folder cannot be written.
-        """
-        self._check_fitted()
-        state = dict(self.network_.state_dict())
-        state["_mean"] = torch.as_tensor(self.mean_)
-        state["_scale"] = torch.as_tensor(self.scale_)
-        extra = {"classes": classes_to_json(self.classes_), "n_features": self.n_features_in_}
-        return write_model_folder(path, "rnn", self.get_params(), extra, state)
 
     @classmethod
     def load(cls, path: str | Path) -> SequenceRNNClassifier:
