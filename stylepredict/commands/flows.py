@@ -8,12 +8,31 @@ Prefect starts its temporary local server; with no ``MLFLOW_TRACKING_URI`` runs 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import typer
 
 LONG_TABLES = ("tde_per_maneuver",)  # saved and logged, not printed
+
+
+@contextmanager
+def _working(what: str) -> Iterator[None]:
+    """A rich spinner with the elapsed time while a flow runs (stderr, so tables stay clean)."""
+    from rich.console import Console
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        SpinnerColumn(),
+        TextColumn(what),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as progress:
+        progress.add_task(what, total=None)
+        yield
 
 
 def _prepare(data_dir: Path) -> None:
@@ -77,16 +96,17 @@ def register(app: typer.Typer) -> None:
         _prepare(data_dir)
         from flows.pipeline import pipeline_flow
 
-        out = pipeline_flow(
-            root=str(data_dir.resolve()),
-            simulate_episodes=episodes,
-            vehicles=vehicles,
-            lanes=lanes,
-            duration=duration,
-            aggressive_share=aggressive_share,
-            seed=seed,
-            folds=folds,
-        )
+        with _working("pipeline: simulate → ingest → features → train/compare → TDE → MLflow"):
+            out = pipeline_flow(
+                root=str(data_dir.resolve()),
+                simulate_episodes=episodes,
+                vehicles=vehicles,
+                lanes=lanes,
+                duration=duration,
+                aggressive_share=aggressive_share,
+                seed=seed,
+                folds=folds,
+            )
         _print_outcome(out)
 
     @app.command("pipeline")
@@ -111,11 +131,12 @@ def register(app: typer.Typer) -> None:
         from flows.pipeline import pipeline_flow, task_runner
 
         flow = pipeline_flow.with_options(task_runner=task_runner(dask_address, dask_local))
-        out = flow(
-            root=str(data_dir.resolve()),
-            logs=[str(p) for p in logs],
-            params={"radius": radius, "window": window},
-        )
+        with _working("pipeline: ingest → features → MLflow"):
+            out = flow(
+                root=str(data_dir.resolve()),
+                logs=[str(p) for p in logs],
+                params={"radius": radius, "window": window},
+            )
         _print_outcome(out)
         if out.get("failed"):
             raise typer.Exit(2)
@@ -146,16 +167,17 @@ def register(app: typer.Typer) -> None:
         _prepare(data_dir)
         from flows.pipeline import robustness_sweep_flow
 
-        out = robustness_sweep_flow(
-            root=str(data_dir.resolve()),
-            epsilons=epsilon,
-            radii=radius,
-            windows=window,
-            simulate_episodes=episodes,
-            vehicles=vehicles,
-            duration=duration,
-            seed=seed,
-        )
+        with _working("robustness sweep: features × (ε, r, T) → TDE → MLflow"):
+            out = robustness_sweep_flow(
+                root=str(data_dir.resolve()),
+                epsilons=epsilon,
+                radii=radius,
+                windows=window,
+                simulate_episodes=episodes,
+                vehicles=vehicles,
+                duration=duration,
+                seed=seed,
+            )
         _print_outcome(out)
 
     @app.command("serve")
