@@ -162,6 +162,7 @@ class ModelInputs:
         sequences: per-agent (T_i, C) arrays, or None.
         cheung: trajectory-feature matrix, or None.
         dane: DANE embedding, or None.
+        missing_reason: why an input kind could not be built (e.g. too few agents for DANE).
     """
 
     keys: pl.DataFrame
@@ -169,6 +170,7 @@ class ModelInputs:
     sequences: list[np.ndarray] | None = None
     cheung: np.ndarray | None = None
     dane: np.ndarray | None = None
+    missing_reason: dict[str, str] = field(default_factory=dict)
 
     def get(self, kind: str) -> Any:
         return {
@@ -186,6 +188,7 @@ class ModelInputs:
             sequences=[self.sequences[i] for i in rows] if self.sequences is not None else None,
             cheung=self.cheung[rows] if self.cheung is not None else None,
             dane=self.dane[rows] if self.dane is not None else None,
+            missing_reason=dict(self.missing_reason),
         )
 
 
@@ -256,13 +259,16 @@ def build_inputs(
         idx = _aligned(keys, traj.select("episode_id", "agent_id"), "trajectory features")
         inputs.cheung = traj.select(CHEUNG_FEATURES).to_numpy()[idx]
         if edges_df is not None:
-            inputs.dane = dane_embedding(
-                keys,
-                edges_df,
-                inputs.cheung,
-                n_components=dane_components,
-                random_state=random_state,
-            )
+            try:
+                inputs.dane = dane_embedding(
+                    keys,
+                    edges_df,
+                    inputs.cheung,
+                    n_components=dane_components,
+                    random_state=random_state,
+                )
+            except ModelError as exc:  # e.g. fewer agents than embedding dimensions
+                inputs.missing_reason["dane"] = str(exc)
     return inputs
 
 
@@ -421,7 +427,7 @@ def compare_models(
         if name == "majority":
             continue
         if data.get(MODEL_INPUTS[name]) is None:
-            result.skipped[name] = {
+            result.skipped[name] = data.missing_reason.get(MODEL_INPUTS[name]) or {
                 "sequences": "no per-frame sequences given",
                 "cheung": "no tracks given",
                 "dane": "no tracks or edges given",

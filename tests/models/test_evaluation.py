@@ -217,3 +217,22 @@ def test_classification_robustness_curve(traffic: tuple) -> None:
     assert noisy <= clean + 1e-9
     with pytest.raises(ModelError):
         classification_robustness(tracks, labels, levels=[0.0], kind="weather")
+
+
+def test_dane_is_skipped_with_its_reason_when_agents_are_too_few() -> None:
+    from stylepredict.graph import accumulated_edges
+
+    tracks, labels = synthetic_traffic(n_episodes=2, n_conservative=4, n_aggressive=3, seed=4)
+    features = trajectory_features(tracks)
+    result = compare_models(
+        features,
+        labels,
+        edges_df=accumulated_edges(tracks),
+        tracks=tracks,
+        models=["lr", "dane"],
+        n_splits=2,
+        tune=False,
+        permutation_rounds=0,
+    )
+    assert set(result.table["model"]) == {"lr", "majority"}
+    assert "too few" in result.skipped["dane"]
