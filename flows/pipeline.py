@@ -128,10 +128,55 @@ def track_task(
     metrics: dict[str, float],
     table_paths: dict[str, str],
     files: dict[str, str] | None = None,
+    models: dict[str, str] | None = None,
+    example_features: str | None = None,
 ) -> dict[str, str]:
     """Log a finished flow to MLflow (never cached: a re-run after an outage logs again)."""
     tables = {name: pl.read_parquet(path) for name, path in table_paths.items()}
-    return tracking.log_run(flow_name, run_name, params, metrics, tables, files)
+    return tracking.log_run(
+        flow_name,
+        run_name,
+        params,
+        metrics,
+        tables,
+        files,
+        models=models,
+        example_features=example_features,
+    )
+
+
+def _figures_and_schema(
+    root: Path, kappa_table: pl.DataFrame, params: EngineParams, feature_paths: list[str]
+) -> dict[str, str]:
+    """Fig. 5 (condition numbers against window length) and the feature schema, as files."""
+    from stylepredict.report.figures import figure_condition
+
+    files = {
+        "figures": str(
+            figure_condition(
+                kappa_table, root / "figures" / "fig5_condition.png", params.target_kappa
+            )
+        )
+    }
+    if feature_paths:
+        files["schema"] = str(
+            feature_schema(feature_paths[0], params, root / "features_schema.json")
+        )
+    return files
+
+
+def feature_schema(feature_path: str, params: EngineParams, out: Path) -> Path:
+    """The feature table's columns and types, with the engine parameters, as JSON."""
+    import json
+
+    schema = pl.read_parquet_schema(feature_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(
+        json.dumps(
+            {"columns": {k: str(v) for k, v in schema.items()}, "engine": asdict(params)}, indent=1
+        )
+    )
+    return out
 
 
 def kappa_metrics(
@@ -244,6 +289,9 @@ def pipeline_flow(
     kpath.parent.mkdir(parents=True, exist_ok=True)
     kappa_table.write_parquet(kpath)
     tables["condition_numbers"] = str(kpath)
+    files = _figures_and_schema(root_path, kappa_table, engine, feature_paths)
+    if "comparison" in out:
+        files["tables"] = out["comparison"]["details"]
     params_logged = {
         "engine": asdict(engine),
         "simulation": {
@@ -259,7 +307,16 @@ def pipeline_flow(
         "permutation_rounds": permutation_rounds,
         "inputs": {Path(p).name: pipeline.cache_key("input", [p]) for p in logs},
     }
-    run = track_task("pipeline", f"pipeline-seed{seed}", params_logged, metrics, tables)
+    run = track_task(
+        "pipeline",
+        f"pipeline-seed{seed}",
+        params_logged,
+        metrics,
+        tables,
+        files,
+        models=out["comparison"]["models"] if "comparison" in out else None,
+        example_features=feature_paths[0] if feature_paths else None,
+    )
     out.update({"tables": tables, "metrics": metrics, "mlflow": run})
     return out
 

@@ -75,6 +75,8 @@ def log_run(
     tables: Mapping[str, Any] | None = None,
     files: Mapping[str, str | Path] | None = None,
     tags: Mapping[str, str] | None = None,
+    models: Mapping[str, str | Path] | None = None,
+    example_features: str | Path | None = None,
 ) -> dict[str, str]:
     """Log one finished flow run: params, metrics, tables (Markdown + CSV) and files.
 
@@ -84,8 +86,12 @@ def log_run(
         params: nested parameters (flattened to ``a.b`` keys).
         metrics: name → value; NaN/None values are skipped.
         tables: name → polars DataFrame, logged as ``tables/<name>.md`` and ``.csv``.
-        files: artifact sub-folder → file path (plots, schemas, models).
+        files: artifact sub-folder → file path (plots, schemas, details).
         tags: extra tags (the git commit and package version are always added).
+        models: model name → folder written by ``stylepredict.models.save_model``; logged
+            under ``models/<name>`` as they are (no pickle), and scikit-learn ones also as an
+            MLflow model with a signature inferred from ``example_features``.
+        example_features: a feature Parquet whose first rows give the signature's input.
 
     Returns:
         ``run_id``, ``experiment_id`` and ``tracking_uri``.
@@ -120,8 +126,12 @@ def log_run(
                     table.write_csv(csv)
                     mlflow.log_artifact(str(md), artifact_path="tables")
                     mlflow.log_artifact(str(csv), artifact_path="tables")
-            for folder, path in (files or {}).items():
-                mlflow.log_artifact(str(path), artifact_path=folder)
+            for sub, path in (files or {}).items():
+                mlflow.log_artifact(str(path), artifact_path=sub)
+            for name, model_dir in (models or {}).items():
+                mlflow.log_artifacts(str(model_dir), artifact_path=f"models/{name}")
+                if example_features is not None:
+                    _log_sklearn_model(name, Path(model_dir), Path(example_features))
             return {
                 "run_id": run.info.run_id,
                 "experiment_id": run.info.experiment_id,
@@ -131,6 +141,32 @@ def log_run(
         raise TrackingError(f"MLflow at {uri}: {_one_line(exc)}") from exc
     except OSError as exc:
         raise TrackingError(f"MLflow at {uri}: {_one_line(exc)}") from exc
+
+
+def _log_sklearn_model(name: str, folder: Path, example_features: Path) -> None:
+    """Log a saved scikit-learn model as an MLflow model with its signature (torch ones are
+    kept as their weights-only folders)."""
+    import json
+
+    import mlflow
+    import polars as pl
+    from mlflow.models import infer_signature
+    from sklearn.base import BaseEstimator
+
+    from stylepredict.models import load_model
+
+    model = load_model(folder)
+    if not isinstance(model, BaseEstimator) or hasattr(model, "network_"):
+        return
+    columns = json.loads((folder / "features.json").read_text())["columns"]
+    example = pl.read_parquet(example_features).select(columns).head(5).to_pandas()
+    signature = infer_signature(example, model.predict_proba(example.to_numpy()))
+    mlflow.sklearn.log_model(
+        model,
+        name=f"{name}-sklearn",
+        signature=signature,
+        pip_requirements=["scikit-learn==1.9.1", "skops==0.16.0"],
+    )
 
 
 def _one_line(exc: BaseException) -> str:

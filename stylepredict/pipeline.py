@@ -276,6 +276,7 @@ def train_compare_step(
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:
         metrics["permutation_p_value"] = float(result.permutation_test["p_value"])
+    final = fit_final_models(features, labels, Path(root) / "models" / key, seed=seed)
     return _finish(
         marker,
         {
@@ -284,5 +285,47 @@ def train_compare_step(
             "metrics": metrics,
             "skipped": result.skipped,
             "class_counts": result.class_counts,
+            "models": final,
         },
     )
+
+
+#: Models fitted on every labelled agent after the comparison, to ship with a run.
+FINAL_MODELS = ("lr", "mlp")
+
+
+def fit_final_models(
+    features: pl.DataFrame,
+    labels: pl.DataFrame,
+    out_dir: str | Path,
+    seed: int = 0,
+    names: tuple[str, ...] = FINAL_MODELS,
+) -> dict[str, str]:
+    """Fit ``names`` on every labelled agent and save them (no pickle) under ``out_dir``.
+
+    The models read the numeric feature columns of ``features`` (as the comparison did); each
+    folder also holds ``features.json`` naming those columns in order.
+
+    Returns:
+        model name → saved folder.
+    """
+    from stylepredict.models import make_model, save_model
+    from stylepredict.models.evaluation import build_inputs, join_labels
+
+    inputs = build_inputs(features)
+    joined = join_labels(inputs.keys, labels)
+    X = inputs.features[joined["_pos"].to_numpy()]
+    y = joined["behavior"].to_numpy().astype(str)
+    columns = [
+        c
+        for c, dt in features.schema.items()
+        if c not in ("episode_id", "agent_id") and dt.is_numeric()
+    ]
+    out: dict[str, str] = {}
+    for name in names:
+        folder = Path(out_dir) / name
+        model = make_model(name, random_state=seed).fit(X, y)
+        save_model(model, folder)
+        (folder / "features.json").write_text(json.dumps({"columns": columns}))
+        out[name] = str(folder)
+    return out

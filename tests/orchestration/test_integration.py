@@ -107,6 +107,21 @@ def test_pipeline_on_real_servers(
         "tables/condition_numbers.csv",
         "tables/tde_summary.md",
     } <= artifacts
+    client = MlflowClient(on_servers["mlflow"].url)
+    top = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"figures", "models", "schema", "tables"} <= top
+    figures = {a.path for a in client.list_artifacts(run.info.run_id, "figures")}
+    assert figures == {"figures/fig5_condition.png"}
+    for name, weights in (("lr", "model.skops"), ("mlp", "weights.pt")):
+        files = {a.path for a in client.list_artifacts(run.info.run_id, f"models/{name}")}
+        assert f"models/{name}/{weights}" in files
+    logged = mlflow.search_logged_models(
+        experiment_ids=[run.info.experiment_id], output_format="list"
+    )
+    lr = [m for m in logged if m.name == "lr-sklearn" and m.source_run_id == run.info.run_id]
+    assert lr, [m.name for m in logged]
+    signature = mlflow.models.get_model_info(lr[0].model_uri).signature
+    assert "degree_rate" in signature.inputs.input_names()
 
 
 def test_second_run_hits_the_cache(first_run: tuple[Any, dict[str, Any], Path]) -> None:
