@@ -159,7 +159,12 @@ def _log_sklearn_model(name: str, folder: Path, example_features: Path) -> None:
     if not isinstance(model, BaseEstimator) or hasattr(model, "network_"):
         return
     columns = json.loads((folder / "features.json").read_text())["columns"]
-    example = pl.read_parquet(example_features).select(columns).head(5).to_pandas()
+    example = (
+        pl.read_parquet(example_features)
+        .select(pl.col(columns).cast(pl.Float64))
+        .head(5)
+        .to_pandas()
+    )
     signature = infer_signature(example, model.predict_proba(example.to_numpy()))
     mlflow.sklearn.log_model(
         model,
