@@ -673,24 +673,15 @@ def ingest_file(
 
         mapping = load_mapping(mapping)
     try:
-        if path.is_dir() or path.suffix.lower() in LOG_SUFFIXES:
-            return ingest_log(
-                path,
-                topic=topic,
-                mapping=mapping,
-                rate=rate,
-                max_gap=max_gap,
-                accept_partial=accept_partial,
-                on_invalid=on_invalid,
-                verify_crc=verify_crc,
-            )
-        if path.suffix.lower() in DATASET_SUFFIXES:
+        is_log = path.is_dir() or path.suffix.lower() in LOG_SUFFIXES
+        if not is_log and path.suffix.lower() in DATASET_SUFFIXES:
             from stylepredict.ingest.datasets import ingest_dataset
 
             return ingest_dataset(path, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
-        with open(path, "rb") as fh:
-            head = fh.read(16)
-        if head.startswith((b"\x89MCAP", b"#ROSBAG")):
+        if not is_log:
+            with open(path, "rb") as fh:
+                is_log = fh.read(16).startswith((b"\x89MCAP", b"#ROSBAG"))
+        if is_log:
             return ingest_log(
                 path,
                 topic=topic,
