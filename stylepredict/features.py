@@ -81,6 +81,33 @@ class EngineParams:
     seed: int = 0
     kinematic_features: bool = False
 
+    def validate(self) -> EngineParams:
+        """Check every parameter now (before any work is done).
+
+        Returns:
+            self.
+
+        Raises:
+            ConfigError: the first parameter out of range.
+        """
+        from stylepredict.graph import check_radius
+
+        check_radius(self.radius)
+        PolynomialFilter(self.window, self.degree, 0.0, self.basis)
+        self.alpha_rule()
+        if isinstance(self.alpha, int | float) and not (
+            self.alpha >= 0 and np.isfinite(self.alpha)
+        ):
+            raise ConfigError(f"alpha must be a finite number ≥ 0, got {self.alpha}")
+        if not self.target_kappa >= 1:
+            raise ConfigError(f"target condition number must be ≥ 1, got {self.target_kappa}")
+        self.weaving()
+        for name in ("centrality_noise", "position_noise"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be a finite number ≥ 0, got {value}")
+        return self
+
     def weaving(self) -> WeavingParams:
         return WeavingParams(self.sharpness_eps_s, self.sharpness_tol, self.weave_window_s)
 
@@ -303,7 +330,7 @@ def run_engine(
         ConfigError: bad parameters.
         TracksError: a table that breaks the tracks schema.
     """
-    params = replace(params or EngineParams(), **overrides)
+    params = replace(params or EngineParams(), **overrides).validate()
     tracks = conform_tracks(tracks)
     rates = episode_rates(tracks)
     if params.position_noise:

@@ -35,6 +35,26 @@ def _working(what: str) -> Iterator[None]:
         yield
 
 
+def _check_simulation(
+    episodes: int, vehicles: int, lanes: int, duration: float, share: float, folds: int
+) -> None:
+    """Fail fast, before any server starts, on options that cannot make a labelled batch."""
+    from stylepredict.errors import ConfigError
+    from stylepredict.sim.recorder import ScenarioConfig
+
+    if episodes < 2:
+        raise ConfigError(
+            f"--episodes must be at least 2 (cross-validation by episode), got {episodes}"
+        )
+    if folds < 2:
+        raise ConfigError(f"--folds must be at least 2, got {folds}")
+    if not 0.0 < share < 1.0:
+        raise ConfigError(f"--aggressive-share must be between 0 and 1 (both classes), got {share}")
+    ScenarioConfig(
+        vehicles=vehicles, lanes=lanes, aggressive_share=share, duration=duration
+    ).validate()
+
+
 def _prepare(data_dir: Path) -> None:
     """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -57,7 +77,8 @@ def _print_outcome(out: dict[str, Any]) -> None:
         console.rule(name.replace("_", " "))
         console.print(markdown_table(pl.read_parquet(path)), markup=False)
     for source, error in out.get("failed", []):
-        console.print(f"[red]failed:[/] {source}: {error}")
+        message = error if error.startswith(source) else f"{source}: {error}"
+        console.print(f"[red]failed:[/] {message}", highlight=False)
     run = out.get("mlflow") or {}
     uri = tracking_uri()
     console.rule("where to look")
@@ -93,6 +114,7 @@ def register(app: typer.Typer) -> None:
         Prefect flows (temporary local server), trains and compares the classifiers, prints the
         tables and where MLflow (SQLite in the working folder) put them.
         """
+        _check_simulation(episodes, vehicles, lanes, duration, aggressive_share, folds)
         _prepare(data_dir)
         from flows.pipeline import pipeline_flow
 
@@ -127,6 +149,9 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Ingest logs and compute features through the flows (tracked in MLflow)."""
+        from stylepredict.features import EngineParams
+
+        EngineParams(radius=radius, window=window).validate()
         _prepare(data_dir)
         from flows.pipeline import pipeline_flow, task_runner
 
@@ -164,6 +189,13 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed."),
     ) -> None:
         """Robustness sweep: TDE against simulator ground truth over noise ε × radius × window."""
+        from stylepredict.features import EngineParams
+
+        for e in epsilon:
+            for r in radius:
+                for w in window:
+                    EngineParams(radius=r, window=w, centrality_noise=e).validate()
+        _check_simulation(episodes, vehicles, 4, duration, 0.3, 2)
         _prepare(data_dir)
         from flows.pipeline import robustness_sweep_flow
 
