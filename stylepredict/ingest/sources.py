@@ -306,6 +306,29 @@ class BagLog(LogReader):
             self.reader.close()
 
 
+def _single_mcap_of_bag(folder: Path) -> Path | None:
+    """The one MCAP file of a ROS 2 bag folder with mcap storage, else None.
+
+    Such a bag is read by the project's MCAP reader, so its chunk CRCs are checked as for any
+    MCAP file (rosbags' reader does not check them); split bags and sqlite3 bags go through
+    rosbags.
+    """
+    import yaml
+
+    meta = folder / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    try:
+        info = yaml.safe_load(meta.read_text()).get("rosbag2_bagfile_information", {})
+    except (yaml.YAMLError, AttributeError, OSError, UnicodeDecodeError):
+        return None  # rosbags reports the damaged metadata
+    files = info.get("relative_file_paths") or []
+    if info.get("storage_identifier") != "mcap" or len(files) != 1:
+        return None
+    inner = folder / str(files[0])
+    return inner if inner.is_file() else None
+
+
 def open_log(path: Path, verify_crcs: bool = True) -> LogReader:
     """Open an MCAP file, a ROS 1 bag or a ROS 2 bag by its suffix or magic bytes.
 
@@ -316,7 +339,10 @@ def open_log(path: Path, verify_crcs: bool = True) -> LogReader:
         CorruptLogError: the file is damaged.
         UnknownSchemaError: never here (decoders are built per topic).
     """
-    if path.is_dir() or path.suffix.lower() == ".db3":
+    if path.is_dir():
+        inner = _single_mcap_of_bag(path)
+        return McapLog(inner, verify_crcs) if inner is not None else BagLog(path)
+    if path.suffix.lower() == ".db3":
         return BagLog(path)
     with open(path, "rb") as fh:
         head = fh.read(16)

@@ -112,3 +112,47 @@ def test_damaged_bag_is_an_ingest_error(tmp_path: Path) -> None:
     empty_dir.mkdir()
     with pytest.raises(CorruptLogError):
         ingest_file(empty_dir)
+
+
+def test_ros2_mcap_bag_is_read_with_crc_checks(tmp_path: Path) -> None:
+    """A ROS 2 bag with mcap storage goes through the project's MCAP reader, so chunk CRCs
+    are checked (rosbags' own reader does not): a flipped byte in a compressed chunk is a CRC
+    error, not silently wrong values. (rosbags' writer leaves chunk CRCs at 0, so the bag's
+    MCAP here is written by mcap's writer, as rosbag2's mcap plugin does.)"""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from stylepredict.ingest import CrcMismatchError
+    from stylepredict.ingest.sources import McapLog, open_log
+    from stylepredict.ingest.writer import write_tracks_mcap
+
+    tracks = synthetic_tracks(n_frames=25, seed=6)
+    store = _store(ros1=False)
+    path = tmp_path / "bag_mcap"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection(
+            "/agents", "stylepredict_msgs/msg/TrackedAgentArray", typestore=store
+        )
+        for t, msg in _messages(store, tracks, ros1=False):
+            w.write(conn, t, store.serialize_cdr(msg, "stylepredict_msgs/msg/TrackedAgentArray"))
+    (inner,) = path.glob("*.mcap")
+    write_tracks_mcap(tracks.with_columns(pl.lit(path.name).alias("episode_id")), inner)
+    log = open_log(path)
+    try:
+        assert isinstance(log, McapLog)
+    finally:
+        log.close()
+    good = ingest_file(path)
+    assert good.episodes[0].episode_id == path.name
+    assert good.tracks.height == tracks.height
+
+    from mcap.reader import make_reader
+
+    with open(inner, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None and summary.chunk_indexes
+    chunk = summary.chunk_indexes[0]
+    data = bytearray(inner.read_bytes())
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x01
+    inner.write_bytes(bytes(data))
+    with pytest.raises(CrcMismatchError):
+        ingest_file(path)
