@@ -77,6 +77,7 @@ def log_run(
     tags: Mapping[str, str] | None = None,
     models: Mapping[str, str | Path] | None = None,
     example_features: str | Path | None = None,
+    series: Mapping[str, list[float]] | None = None,
 ) -> dict[str, str]:
     """Log one finished flow run: params, metrics, tables (Markdown + CSV) and files.
 
@@ -92,6 +93,7 @@ def log_run(
             under ``models/<name>`` as they are (no pickle), and scikit-learn ones also as an
             MLflow model with a signature inferred from ``example_features``.
         example_features: a feature Parquet whose first rows give the signature's input.
+        series: metric name → values logged with steps 0, 1, … (e.g. a loss per iteration).
 
     Returns:
         ``run_id``, ``experiment_id`` and ``tracking_uri``.
@@ -118,6 +120,10 @@ def log_run(
             }
             if clean:
                 mlflow.log_metrics(clean)
+            for name, values in (series or {}).items():
+                for step, value in enumerate(values):
+                    if value is not None and math.isfinite(float(value)):
+                        mlflow.log_metric(name, float(value), step=step)
             with tempfile.TemporaryDirectory() as tmp:
                 for name, table in (tables or {}).items():
                     md = Path(tmp) / f"{name}.md"

@@ -101,6 +101,9 @@ def simulate_calibrate(
     lanes: int = typer.Option(3, "--lanes", "-l", help="Lanes."),
     duration: float = typer.Option(20.0, help="Episode length [s]."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Write the iterations (Parquet)."),
+    track: bool = typer.Option(
+        True, "--track/--no-track", help="Log the iterations to MLflow (stylepredict-calibration)."
+    ),
 ) -> None:
     """The paper's §VI-A loop: random driver parameters until SLE/SIE match the target class."""
     from stylepredict.sim.calibration import calibrate
@@ -130,6 +133,26 @@ def simulate_calibrate(
     state = "converged" if result.converged else "not converged"
     params = ", ".join(f"{k}={v:.3g}" for k, v in result.best_params.as_dict().items())
     typer.echo(f"{state} to {target}: loss {result.best_loss:.3f}; best parameters: {params}")
+    if track:
+        from flows.tracking import log_run
+
+        run = log_run(
+            "calibration",
+            f"calibrate-{target}-seed{seed}",
+            {
+                "target": target,
+                "iterations": iterations,
+                "episodes": episodes,
+                "tolerance": tolerance,
+                "seed": seed,
+                "scenario": config.as_dict(),
+                "best_params": result.best_params.as_dict(),
+            },
+            {"best_loss": result.best_loss, "converged": float(result.converged)},
+            tables={"iterations": table},
+            series={"loss": table["loss"].to_list(), "best_loss": table["best_loss"].to_list()},
+        )
+        typer.echo(f"tracked as MLflow run {run['run_id']} ({run['tracking_uri']})")
 
 
 def register(app: typer.Typer) -> None:

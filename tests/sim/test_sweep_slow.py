@@ -29,7 +29,7 @@ def test_table_two_sweep_cli(tmp_path: Path) -> None:
 def test_calibrate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "calib.parquet"
     argv = ["simulate-calibrate", "--iterations", "2", "--episodes", "1", "-n", "4", "-l", "2"]
-    argv += ["--duration", "6", "-o", str(out)]
+    argv += ["--duration", "6", "-o", str(out), "--no-track"]
     assert main(argv) == 0
     table = pl.read_parquet(out)
     assert table["iteration"].to_list() == list(range(table.height))
