@@ -31,12 +31,17 @@ THREADS_ENV = "STYLEPREDICT_THREADS"  # threads of the numba kernels (see ``kern
 def kernel_threads() -> int:
     """How many threads the numba kernels use.
 
-    ``$STYLEPREDICT_THREADS`` if set; else 1 on a machine with at most 2 cores — measured on a
-    busy 2-core machine, a second worker thread made the kernels 1.1–2.5× *slower* (the
-    parallel region waits for a thread the scheduler has lent elsewhere) and even a 1-thread
-    parallel launch costs ~50 µs, so 1 means the serial kernels — else numba's default (one
-    per core).
+    ``$STYLEPREDICT_THREADS`` if set. Else: numba's default (one per core) when called from
+    the main thread, and 1 — the serial kernels — from any other thread. Measured on this
+    2-core machine when idle, two threads made the kernels 1.6–2× faster (urban benchmark
+    8.6 → 4.3 ms); a worker thread (a flow's task runner, a thread pool) already runs beside
+    others that keep the cores busy, and numba's default ``workqueue`` threading layer does
+    not support parallel kernels launched from several threads at once. On a machine whose
+    cores are busy with other jobs, a second kernel thread was measured 1.1–2.5× *slower*:
+    set ``STYLEPREDICT_THREADS=1`` there.
     """
+    import threading
+
     import numba
 
     most = int(getattr(numba.config, "NUMBA_NUM_THREADS", 1))
@@ -47,7 +52,7 @@ def kernel_threads() -> int:
         except ValueError as exc:
             raise ConfigError(f"{THREADS_ENV} must be a whole number, got {raw!r}") from exc
         return max(1, min(wanted, most))
-    if (os.cpu_count() or 1) <= 2:
+    if threading.current_thread() is not threading.main_thread():
         return 1
     return most
 

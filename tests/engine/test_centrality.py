@@ -156,3 +156,35 @@ def test_bad_thread_setting_is_a_config_error(monkeypatch: pytest.MonkeyPatch) -
     tracks = moving_scene({"a": (np.zeros(2), np.zeros(2)), "b": (np.ones(2), np.zeros(2))})
     with pytest.raises(ConfigError, match=THREADS_ENV):
         centrality(tracks, radius=20.0)
+
+
+def test_worker_threads_run_the_serial_kernels_and_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """From the main thread the kernels may use every core; from worker threads (task runners)
+    they run serially — concurrent calls give the main thread's result."""
+    import threading
+
+    import numba
+
+    from stylepredict.graph import THREADS_ENV, kernel_threads
+
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    assert kernel_threads() == numba.config.NUMBA_NUM_THREADS
+    rng = np.random.default_rng(3)
+    tracks = moving_scene(
+        {str(k): (rng.uniform(0, 60, 20), rng.uniform(0, 20, 20)) for k in range(15)}
+    )
+    reference = centrality(tracks, radius=20.0)
+    seen: dict[int, tuple[int, pl.DataFrame]] = {}
+
+    def work(k: int) -> None:
+        seen[k] = (kernel_threads(), centrality(tracks, radius=20.0))
+
+    workers = [threading.Thread(target=work, args=(k,)) for k in range(3)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert sorted(seen) == [0, 1, 2]
+    for threads, out in seen.values():
+        assert threads == 1
+        assert out.equals(reference)
