@@ -39,14 +39,6 @@ def find_logs(folder: str | Path) -> list[Path]:
     return found
 
 
-def _hash(path: Path) -> str:
-    if path.is_dir():
-        from stylepredict.pipeline import cache_key
-
-        return cache_key("bag", [path])
-    return content_hash(path)
-
-
 def read_manifest(root: str | Path) -> dict[str, Any]:
     """The manifest ({} if none)."""
     path = Path(root) / MANIFEST
@@ -67,7 +59,7 @@ def nightly_flow(folder: str, root: str, params: dict[str, Any] | None = None) -
     manifest = read_manifest(root)
     new: list[tuple[Path, str]] = []
     for path in find_logs(folder):
-        digest = _hash(path)
+        digest = content_hash(path)
         if digest not in manifest:
             new.append((path, digest))
     if not new:

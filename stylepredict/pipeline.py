@@ -53,19 +53,10 @@ def cache_key(step: str, inputs: Iterable[str | Path] = (), **params: Any) -> st
     h = hashlib.sha256()
     h.update(f"{step}|{__version__}|".encode())
     for path in sorted(str(p) for p in inputs):
-        p = Path(path)
-        h.update(content_hash(p).encode() if p.is_file() else _dir_hash(p).encode())
+        # a missing input still gets a key: the step itself reports it
+        h.update(content_hash(path).encode() if Path(path).exists() else b"missing")
     h.update(json.dumps(_jsonable(params), sort_keys=True, default=str).encode())
     return h.hexdigest()[:24]
-
-
-def _dir_hash(path: Path) -> str:
-    h = hashlib.sha256()
-    for f in sorted(path.rglob("*")):
-        if f.is_file():
-            h.update(str(f.relative_to(path)).encode())
-            h.update(content_hash(f).encode())
-    return h.hexdigest()
 
 
 def _done(marker: Path) -> dict[str, Any] | None:

@@ -618,10 +618,17 @@ def derive_velocities(tracks: pl.DataFrame) -> pl.DataFrame:
 
 
 def content_hash(data: bytes | Path | str) -> str:
-    """sha256 of bytes, or of a file's bytes (streamed)."""
+    """sha256 of bytes, of a file's bytes (streamed), or of a folder (a ROS 2 bag): every file
+    below it, by relative path and content, in sorted order."""
     h = hashlib.sha256()
     if isinstance(data, bytes):
         h.update(data)
+        return h.hexdigest()
+    if Path(data).is_dir():
+        root = Path(data)
+        for f in sorted(q for q in root.rglob("*") if q.is_file()):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(bytes.fromhex(content_hash(f)))
         return h.hexdigest()
     with open(data, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):

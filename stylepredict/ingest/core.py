@@ -525,18 +525,6 @@ def _finish(
     return tracks
 
 
-def _hash_path(path: Path) -> str:
-    if path.is_dir():
-        import hashlib
-
-        h = hashlib.sha256()
-        for p in sorted(q for q in path.rglob("*") if q.is_file()):
-            h.update(str(p.relative_to(path)).encode())
-            h.update(bytes.fromhex(content_hash(p)))
-        return h.hexdigest()
-    return content_hash(path)
-
-
 def ingest_log(
     path: Path,
     *,
@@ -613,7 +601,7 @@ def ingest_log(
         rate_hz=rate,
         source_file=file,
         topic=topics,
-        content_hash=fingerprint or _hash_path(path),
+        content_hash=fingerprint or content_hash(path),
         extra={
             "adapter": ",".join(sorted({n for _t, _f, n in sel.objects})),
             "truncated": log.truncated_at is not None,
