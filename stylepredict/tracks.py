@@ -179,8 +179,14 @@ def _check_finite(
             return pl.col(c).is_not_null() & ~pl.col(c).is_finite()
         return ~pl.col(c).is_finite() | pl.col(c).is_null()
 
-    # one pass for the usual case, all finite; the per-column pass below describes the rest
-    if not df.select(pl.any_horizontal([bad_expr(c).any() for c in present])).item():
+    def all_good(c: str) -> bool:
+        s = df[c]
+        if c in ("vx", "vy"):  # any() skips the nulls
+            return not (~s.is_finite()).any()
+        return s.null_count() == 0 and bool(np.isfinite(s.to_numpy()).all())
+
+    # the usual case, all finite, column by column; the pass below describes the rest
+    if all(all_good(c) for c in present):
         return df
     for col in present:
         bad = df.filter(~pl.col(col).is_finite() | pl.col(col).is_null())
@@ -209,16 +215,18 @@ def _check_finite(
 
 
 def _lex_codes(s: pl.Series) -> np.ndarray:
-    """Integer codes of a column that sort as polars sorts the column (nulls first).
+    """Integer codes of a column that sort as polars sorts the column (nulls first, -1).
 
-    Ids repeat: the few distinct values are sorted by polars, each row gets its value's rank,
-    and numpy then sorts integers instead of strings.
+    Ids repeat: the few distinct values are sorted by polars and become the categories of an
+    ``Enum``, whose physical codes are then each row's rank; numpy sorts integers instead of
+    strings. A column of one value (an episode id) takes a shortcut.
     """
-    uniq = s.drop_nulls().unique().sort()
-    codes = s.replace_strict(
-        uniq, pl.int_range(len(uniq), eager=True, dtype=pl.Int64), return_dtype=pl.Int64
-    )
-    return codes.fill_null(-1).to_numpy()
+    uniq = s.drop_nulls().unique()
+    if len(uniq) <= 1 and s.null_count() == 0:
+        return np.zeros(s.len(), dtype=np.int64)
+    uniq = uniq.sort()
+    codes = s.cast(pl.Enum(uniq.cast(pl.String))).to_physical()
+    return codes.fill_null(-1).to_numpy().astype(np.int64, copy=False)
 
 
 def _sorted_keys(
@@ -284,6 +292,15 @@ def validate_raw(
     Raises:
         TracksError: on the first problem, when ``on_invalid="raise"``.
     """
+    df, report, _ep, _ag = _validate_raw_coded(raw, source, on_invalid)
+    return df, report
+
+
+def _validate_raw_coded(
+    raw: pl.DataFrame, source: str | None, on_invalid: OnInvalid
+) -> tuple[pl.DataFrame, DropReport, np.ndarray, np.ndarray]:
+    """``validate_raw``, also returning the episode and agent codes of the rows it returns
+    (``_lex_codes``: they ascend with the rows, sorted by episode, then agent)."""
     report = DropReport()
     missing = [c for c in ("episode_id", "agent_id", "t", "x", "y") if c not in raw.columns]
     if missing:
@@ -292,36 +309,26 @@ def validate_raw(
     if df.height == 0:
         raise TracksError("no observations (empty table)", source=source)
     df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
-    df = df.with_row_index("_row")
-
-    backwards = df.with_columns(_dt=pl.col("t").diff().over("episode_id", "agent_id")).filter(
-        pl.col("_dt") < 0
-    )
-    if backwards.height:
-        first = backwards.row(0, named=True)
-        if on_invalid == "raise":
-            raise TracksError(
-                f"time goes backwards at row {first['_row']} (t={first['t']}, "
-                f"{-first['_dt']:.6g} s before the previous stamp of the same agent)",
-                source=source,
-                episode_id=first["episode_id"],
-                agent_id=first["agent_id"],
-                field="t",
-            )
-        # Keep the table usable: sort by time; the backwards stamps are reported.
-        report.add("stamps out of order (re-sorted)", backwards.height)
-    # == sort("episode_id", "agent_id", "t", "_row"), by numpy on integer codes: polars is
-    # slow on multi-key sorts that mix strings and floats
+    # The rows of each agent in the order given (numpy's lexsort is stable), on integer codes:
+    # polars is slow on window functions and multi-key sorts over strings.
     ep_codes, ag_codes, ts = (
         _lex_codes(df["episode_id"]),
         _lex_codes(df["agent_id"]),
         df["t"].to_numpy(),
     )
-    order = np.lexsort((np.arange(df.height), ts, ag_codes, ep_codes))
-    df = df[pl.Series(order)]
+    order = np.lexsort((ag_codes, ep_codes))
+    e, a = ep_codes[order], ag_codes[order]
+    if bool(((e[1:] == e[:-1]) & (a[1:] == a[:-1]) & (np.diff(ts[order]) < 0)).any()):
+        _report_backwards(df, source, on_invalid, report)
+        # == sort("episode_id", "agent_id", "t", row)
+        order = np.lexsort((np.arange(df.height), ts, ag_codes, ep_codes))
+    # else each agent's stamps already ascend: ``order`` is that sort
+    if len(order) > 1 and not bool((np.diff(order) == 1).all()):
+        df = df[pl.Series(order)]
+    ep_codes, ag_codes, ts = ep_codes[order], ag_codes[order], ts[order]
 
     # sorted, equal (agent, time) rows are neighbours: a cheap test for the usual case (none)
-    if _adjacent_equal(ep_codes[order], ag_codes[order], ts[order]):
+    if _adjacent_equal(ep_codes, ag_codes, ts):
         dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
     else:
         dup_mask = pl.Series([False])
@@ -339,7 +346,31 @@ def validate_raw(
         before = df.height
         df = df.unique(subset=["episode_id", "agent_id", "t"], keep="first", maintain_order=True)
         report.add("duplicate (agent, time) rows", before - df.height)
-    return df.drop("_row"), report
+        ep_codes, ag_codes = _lex_codes(df["episode_id"]), _lex_codes(df["agent_id"])
+    return df, report, ep_codes, ag_codes
+
+
+def _report_backwards(
+    df: pl.DataFrame, source: str | None, on_invalid: OnInvalid, report: DropReport
+) -> None:
+    """Raise on (or count) the stamps that go back from the previous one of their agent."""
+    backwards = (
+        df.with_row_index("_row")
+        .with_columns(_dt=pl.col("t").diff().over("episode_id", "agent_id"))
+        .filter(pl.col("_dt") < 0)
+    )
+    first = backwards.row(0, named=True)
+    if on_invalid == "raise":
+        raise TracksError(
+            f"time goes backwards at row {first['_row']} (t={first['t']}, "
+            f"{-first['_dt']:.6g} s before the previous stamp of the same agent)",
+            source=source,
+            episode_id=first["episode_id"],
+            agent_id=first["agent_id"],
+            field="t",
+        )
+    # Keep the table usable: sort by time; the backwards stamps are reported.
+    report.add("stamps out of order (re-sorted)", backwards.height)
 
 
 def resample(
@@ -376,8 +407,8 @@ def resample(
         raise TracksError(f"rate must be a positive number of Hz, got {rate}", source=source)
     if not (max_gap > 0):
         raise TracksError(f"max_gap must be positive, got {max_gap}", source=source)
-    df, report = validate_raw(raw, source=source, on_invalid=on_invalid)
-    out, n_outside_grid = _resample_sorted(df, rate, max_gap, t0, source)
+    df, report, ep_codes, ag_codes = _validate_raw_coded(raw, source, on_invalid)
+    out, n_outside_grid = _resample_sorted(df, ep_codes, ag_codes, rate, max_gap, t0, source)
     report.add("observations between grid points with no grid point in reach", n_outside_grid)
     if out.height == 0:
         raise TracksError(
@@ -394,6 +425,8 @@ def resample(
 
 def _resample_sorted(
     df: pl.DataFrame,
+    ep_codes: np.ndarray,
+    ag_codes: np.ndarray,
     rate: float,
     max_gap: float,
     t0: Mapping[str, float] | None,
@@ -401,80 +434,121 @@ def _resample_sorted(
 ) -> tuple[pl.DataFrame, int]:
     """The grid rows of raw observations sorted by (episode, agent, t), all agents at once.
 
-    One pass of numpy over every agent: for each grid point k of a track (from the first to
-    the last stamp, no extrapolation) the bracketing stamps come from one ``searchsorted`` over
-    all tracks, with (track number, stamp in frames) packed as a complex number, which numpy
-    orders lexicographically (real part, then imaginary part). The arithmetic is that of the
+    For each grid point k of a track (from the first to the last stamp, no extrapolation)
+    the bracketing stamps and the interpolated values come from one numba pass over all
+    tracks (``stylepredict._tracks_kernels.grid_points``); its arithmetic is that of the
     per-track loop it replaces, element for element, so the results are identical.
+
+    Args:
+        df: rows sorted by (episode, agent, t), as ``_validate_raw_coded`` returns them.
+        ep_codes, ag_codes: the episode and agent codes of those rows.
+        rate, max_gap, t0, source: as for ``resample``.
 
     Returns:
         The grid rows sorted by (episode, frame, agent), not yet conformed, and the number of
         observations of tracks that span no grid point.
     """
+    from stylepredict._tracks_kernels import grid_points
+
     eps = 1e-6  # [frames] stamps within this of a grid point count as on it
     n = df.height
     if n == 0:
         return empty_tracks(), 0
+    ts = df["t"].to_numpy()
+    # rows are sorted by (episode, agent): runs of one episode, and of one track, in them
+    new_ep = np.r_[True, ep_codes[1:] != ep_codes[:-1]]
+    first = np.flatnonzero(new_ep | np.r_[True, ag_codes[1:] != ag_codes[:-1]])
+    last = np.r_[first[1:], n] - 1
+    ep_first = np.flatnonzero(new_ep)
+    episode = np.cumsum(new_ep) - 1
+    ep_names = df["episode_id"].gather(pl.Series(ep_first)).to_list()
     if t0 is not None:
         origins = dict(t0)
-        missing = set(df["episode_id"].unique().to_list()) - set(origins)
+        missing = set(ep_names) - set(origins)
         if missing:
             raise TracksError(
                 f"no origin t0 given for episode {sorted(missing)[0]!r}", source=source
             )
     else:
-        origins = dict(df.group_by("episode_id").agg(pl.col("t").min()).iter_rows())
-    keys = df.select(
-        pl.struct("episode_id", "agent_id").rle_id().alias("track"),
-        pl.col("episode_id").rle_id().alias("episode"),
-        pl.col("episode_id").replace_strict(origins, return_dtype=pl.Float64).alias("origin"),
-    )
-    track = keys["track"].to_numpy().astype(np.int64)
-    ts = df["t"].to_numpy()
-    pos = (ts - keys["origin"].to_numpy()) * rate  # stamps in frames
-    n_tracks = int(track[-1]) + 1
-    first = np.flatnonzero(np.r_[True, track[1:] != track[:-1]])
-    last = np.r_[first[1:], n] - 1
+        origins = dict(zip(ep_names, np.minimum.reduceat(ts, ep_first).tolist(), strict=True))
+    origin = np.array([origins[e] for e in ep_names], dtype=np.float64)[episode]
+    pos = (ts - origin) * rate  # stamps in frames
     k_lo = np.ceil(pos[first] - eps).astype(np.int64)
     k_hi = np.floor(pos[last] + eps).astype(np.int64)
     count = np.maximum(k_hi - k_lo + 1, 0)
     n_outside_grid = int((last - first + 1)[count == 0].sum())
     total = int(count.sum())
-    g = np.repeat(np.arange(n_tracks), count)  # track of each grid point
-    ks = np.repeat(k_lo, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
-    stamps_c = np.empty(n, dtype=np.complex128)
-    stamps_c.real, stamps_c.imag = track, pos
-    query_c = np.empty(total, dtype=np.complex128)
-    query_c.real, query_c.imag = g, ks - eps
-    idx = np.searchsorted(stamps_c, query_c, side="left")  # first stamp >= k (within eps)
-    idx = np.clip(idx, first[g], last[g])
-    on_stamp = np.abs(pos[idx] - ks) <= eps
-    right = idx
-    left = np.maximum(idx - 1, first[g])
-    gap = ts[right] - ts[left]
-    keep = on_stamp | (gap <= max_gap + 1e-9)
+    values = np.empty((4, n), dtype=np.float64)
+    for i, c in enumerate(("x", "y", "vx", "vy")):
+        values[i] = df[c].to_numpy(allow_copy=True)  # null -> nan
+    keep = np.empty(total, dtype=np.bool_)
+    ks = np.empty(total, dtype=np.int64)
+    nearer = np.empty(total, dtype=np.int64)
+    right = np.empty(total, dtype=np.int64)
+    out = np.empty((4, total), dtype=np.float64)
+    grid_points(
+        first, last, k_lo, count, pos, ts, values, eps, max_gap, keep, ks, nearer, right, out
+    )
     # output order (episode, frame, agent): tracks are numbered in (episode, agent) order
-    episode = keys["episode"].to_numpy().astype(np.int64)
-    g = g[keep]
-    order = np.lexsort((g, ks[keep], episode[first[g]]))
-    keep = np.flatnonzero(keep)[order]
-    ks, left, right, on_stamp = ks[keep], left[keep], right[keep], on_stamp[keep]
-    span = pos[right] - pos[left]
-    w = np.where(on_stamp | (span <= 0), 1.0, (ks - pos[left]) / np.where(span > 0, span, 1.0))
-    left = np.where(on_stamp, right, left)
-    nearer = pl.Series(np.where(w <= 0.5, left, right))
+    g = np.repeat(np.arange(len(first)), count)
+    kept = np.flatnonzero(keep)
+    sel = kept[np.lexsort((g[kept], ks[kept], episode[first[g[kept]]]))]
+    ks, at, near = ks[sel], pl.Series(right[sel]), pl.Series(nearer[sel])
     cols: dict[str, Any] = {
-        "episode_id": df["episode_id"].gather(pl.Series(right)),
+        "episode_id": (
+            pl.repeat(ep_names[0], len(sel), eager=True, dtype=pl.String)
+            if len(ep_names) == 1
+            else df["episode_id"].gather(at)
+        ),
         "frame": ks.astype(np.int32),
         "t": ks / rate,
-        "agent_id": df["agent_id"].gather(pl.Series(right)),
+        "agent_id": df["agent_id"].gather(at),
     }
-    for c in ("x", "y", "vx", "vy"):
-        v = df[c].to_numpy(allow_copy=True).astype(float)  # null -> nan
-        cols[c] = (1 - w) * v[left] + w * v[right]
-    cols["agent_type"] = df["agent_type"].gather(nearer)
-    cols["lane"] = df["lane"].gather(nearer)
+    for i, c in enumerate(("x", "y", "vx", "vy")):
+        cols[c] = out[i, sel]
+    cols["agent_type"] = df["agent_type"].gather(near)
+    cols["lane"] = df["lane"].gather(near)
     return pl.DataFrame(cols), n_outside_grid
+
+
+def _valid_in_order(df: pl.DataFrame, min_agents: int) -> bool:
+    """A sufficient test, by one pass over neighbouring rows, that a table (finite values)
+    passes the checks of ``validate_tracks`` as it stands: no nulls in the keys; rows strictly
+    ascending in (episode, frame, agent), so no duplicates and already in output order; ``t``
+    not falling along an episode's rows and rising wherever the frame does, so no agent's
+    ``t`` goes back; and in every episode one frame with at least ``min_agents`` rows.
+
+    What tracks come from ``resample`` and Parquet files of this project pass it. False only
+    means "not shown here": ``validate_tracks`` then runs its full checks.
+    """
+    keys = ("episode_id", "frame", "agent_id", "t")
+    if df.height < 2 or any(df[c].null_count() for c in keys):
+        return False
+    ep, fr, ag, t = (pl.col(c) for c in keys)
+    same_ep = ep == ep.shift(1)
+    same_fr = same_ep & (fr == fr.shift(1))
+    step = df.select(
+        ordered=(
+            (ep > ep.shift(1)) | (same_ep & (fr > fr.shift(1))) | (same_fr & (ag > ag.shift(1)))
+        )
+        .slice(1)
+        .all(),
+        rising=(~same_ep | (same_fr & (t >= t.shift(1))) | (~same_fr & (t > t.shift(1))))
+        .slice(1)
+        .all(),
+        same_fr=same_fr.fill_null(False),
+        same_ep=same_ep.fill_null(False),
+    )
+    if not (step["ordered"][0] and step["rising"][0]):
+        return False
+    # rows of one frame: runs of same_fr; the biggest frame of each episode must hold enough
+    same_fr_a, same_ep_a = step["same_fr"].to_numpy(), step["same_ep"].to_numpy()
+    frame_no = np.cumsum(~same_fr_a) - 1
+    frame_rows = np.bincount(frame_no)
+    episode_of_frame = (np.cumsum(~same_ep_a) - 1)[np.flatnonzero(~same_fr_a)]
+    biggest = np.zeros(int(episode_of_frame[-1]) + 1, dtype=np.int64)
+    np.maximum.at(biggest, episode_of_frame, frame_rows)
+    return bool((biggest >= min_agents).all())
 
 
 def validate_tracks(
@@ -501,6 +575,8 @@ def validate_tracks(
     if df.height == 0:
         raise TracksError("the tracks table is empty", source=source)
     df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
+    if _valid_in_order(df, min_agents):
+        return df, report
     keys = _sorted_keys(df, ("episode_id", "agent_id"), "frame", "t")
     if df["frame"].null_count() or _adjacent_equal(*keys[:3]):
         dup_mask = df.select(

@@ -21,6 +21,7 @@ The ``mcap`` package stays the writer and the independent reference in the tests
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -56,6 +57,7 @@ _U64 = struct.Struct("<Q")
 _OPLEN = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
 _CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, times, size, CRC, name length
+_MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel_id, byte length of entries
 
 
 @dataclass(frozen=True)
@@ -293,8 +295,7 @@ class McapFile:
         return CorruptLogError(f"{what} (record at byte {offset})", file=str(self.path))
 
     def _read_at(self, offset: int, n: int) -> bytes:
-        self._fh.seek(offset)
-        data = self._fh.read(n)
+        data = os.pread(self._fh.fileno(), n, offset)  # one system call, no seek
         if len(data) != n:
             raise self._corrupt("record runs past the end of the file", offset)
         return data
@@ -503,20 +504,20 @@ class McapFile:
         try:
             for cid, at in ci.message_index_offsets.items():
                 rel = at - index_start
-                if not (0 <= rel <= len(region) - 15):
+                if rel < 0:  # unpack_from would count from the end
                     return None
-                op, length = _OPLEN.unpack_from(region, rel)
-                c = _Cursor(region, rel + 9, rel + 9 + length)
-                if op != OP_MESSAGE_INDEX or c.u16() != cid:
-                    return None
-                n = c.u32()
-                c._need(n)
-                if n % 16:
+                op, length, cid_stored, n = _MSG_INDEX_HEAD.unpack_from(region, rel)
+                if (
+                    op != OP_MESSAGE_INDEX
+                    or cid_stored != cid
+                    or n % 16
+                    or rel + _MSG_INDEX_HEAD.size + n > min(len(region), rel + 9 + length)
+                ):
                     return None
                 # (log_time, offset) pairs of uint64
-                pairs = struct.unpack_from(f"<{n // 8}Q", region, c.pos)
+                pairs = struct.unpack_from(f"<{n // 8}Q", region, rel + _MSG_INDEX_HEAD.size)
                 (offsets if cid in ids else others).extend(pairs[1::2])
-        except (ValueError, struct.error):
+        except struct.error:  # a record that runs past the region
             return None
         if not offsets:
             return None
@@ -595,11 +596,13 @@ class McapFile:
                 f"damaged chunk (read in part): {type(exc).__name__}: {exc}", offset
             ) from exc
 
-    def _inflate_prefix(self, compression: str, data: memoryview, needed: int) -> bytes | None:
+    def _inflate_prefix(
+        self, compression: str, data: memoryview, needed: int
+    ) -> bytes | memoryview | None:
         """The first ``needed`` bytes of a chunk's records from a prefix of its data, or None
         when the prefix is too short to hold them."""
         if compression == "":
-            return bytes(data) if len(data) >= needed else None
+            return data if len(data) >= needed else None
         if compression == "zstd":
             if self._zstd is None:
                 import zstandard
