@@ -217,16 +217,25 @@ def _check_finite(
 def _lex_codes(s: pl.Series) -> np.ndarray:
     """Integer codes of a column that sort as polars sorts the column (nulls first, -1).
 
-    Ids repeat: the few distinct values are sorted by polars and become the categories of an
-    ``Enum``, whose physical codes are then each row's rank; numpy sorts integers instead of
-    strings. A column of one value (an episode id) takes a shortcut.
+    Ids repeat: Arrow dictionary-encodes the column, the few distinct values are sorted
+    (byte order, as polars sorts strings), and each row gets its value's rank; numpy then
+    sorts integers instead of strings. A column of one value (an episode id) takes a shortcut.
     """
-    uniq = s.drop_nulls().unique()
-    if len(uniq) <= 1 and s.null_count() == 0:
-        return np.zeros(s.len(), dtype=np.int64)
-    uniq = uniq.sort()
-    codes = s.cast(pl.Enum(uniq.cast(pl.String))).to_physical()
-    return codes.fill_null(-1).to_numpy().astype(np.int64, copy=False)
+    import pyarrow.compute as pc
+
+    n = s.len()
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    if s.null_count() == 0 and bool((s == s[0]).all()):
+        return np.zeros(n, dtype=np.int64)
+    enc = pc.dictionary_encode(s.to_arrow())
+    words = enc.dictionary
+    rank = np.empty(len(words), dtype=np.int64)
+    rank[pc.array_sort_indices(words).to_numpy()] = np.arange(len(words))
+    index = enc.indices
+    if index.null_count:  # nulls point at an extra slot
+        return np.append(rank, -1)[index.fill_null(len(words)).to_numpy()]
+    return rank[index.to_numpy()]
 
 
 def _sorted_keys(
@@ -481,22 +490,35 @@ def _resample_sorted(
     values = np.empty((4, n), dtype=np.float64)
     for i, c in enumerate(("x", "y", "vx", "vy")):
         values[i] = df[c].to_numpy(allow_copy=True)  # null -> nan
-    keep = np.empty(total, dtype=np.bool_)
-    ks = np.empty(total, dtype=np.int64)
-    nearer = np.empty(total, dtype=np.int64)
-    right = np.empty(total, dtype=np.int64)
-    out = np.empty((4, total), dtype=np.float64)
-    grid_points(
-        first, last, k_lo, count, pos, ts, values, eps, max_gap, keep, ks, nearer, right, out
+    # (episode, frame) buckets of the counting sort: each episode's frames from its first
+    # grid point to its last
+    has = count > 0
+    ep_of_track = episode[first]
+    n_ep = len(ep_first)
+    k_min = np.full(n_ep, np.iinfo(np.int64).max)
+    k_max = np.full(n_ep, np.iinfo(np.int64).min)
+    np.minimum.at(k_min, ep_of_track[has], k_lo[has])
+    np.maximum.at(k_max, ep_of_track[has], k_hi[has])
+    span = np.where(k_max >= k_min, k_max - k_min + 1, 0)
+    n_buckets = int(span.sum())
+    dense = n_buckets <= 4 * total + 4096
+    if dense:
+        base = np.cumsum(span) - span
+        bucket0 = (base - np.where(span > 0, k_min, 0))[ep_of_track]
+    else:  # a few far-apart stamps: one bucket per grid point, then sort (below)
+        n_buckets = total
+        bucket0 = np.cumsum(count) - count - k_lo
+    ks, right, nearer, out = grid_points(
+        first, last, k_lo, count, pos, ts, values, eps, max_gap, bucket0, n_buckets
     )
-    # output order (episode, frame, agent): tracks are numbered in (episode, agent) order
-    g = np.repeat(np.arange(len(first)), count)
-    kept = np.flatnonzero(keep)
-    sel = kept[np.lexsort((g[kept], ks[kept], episode[first[g[kept]]]))]
-    ks, at, near = ks[sel], pl.Series(right[sel]), pl.Series(nearer[sel])
+    if not dense:  # points come in track order: sort them by (episode, frame, track)
+        g = np.searchsorted(first, right, side="right") - 1
+        order = np.lexsort((g, ks, ep_of_track[g]))
+        ks, right, nearer, out = ks[order], right[order], nearer[order], out[:, order]
+    at, near = pl.Series(right), pl.Series(nearer)
     cols: dict[str, Any] = {
         "episode_id": (
-            pl.repeat(ep_names[0], len(sel), eager=True, dtype=pl.String)
+            pl.repeat(ep_names[0], len(ks), eager=True, dtype=pl.String)
             if len(ep_names) == 1
             else df["episode_id"].gather(at)
         ),
@@ -505,7 +527,7 @@ def _resample_sorted(
         "agent_id": df["agent_id"].gather(at),
     }
     for i, c in enumerate(("x", "y", "vx", "vy")):
-        cols[c] = out[i, sel]
+        cols[c] = out[i]
     cols["agent_type"] = df["agent_type"].gather(near)
     cols["lane"] = df["lane"].gather(near)
     return pl.DataFrame(cols), n_outside_grid
@@ -621,7 +643,39 @@ def validate_tracks(
             agent_id=first["agent_id"],
             field="t",
         )
-    counts = df.group_by("episode_id").agg(pl.col("agent_id").n_unique().alias("n"))
+    df = check_agent_counts(df, min_agents, source, on_invalid, report)
+    return df.sort("episode_id", "frame", "agent_id"), report
+
+
+def check_agent_counts(
+    df: pl.DataFrame,
+    min_agents: int,
+    source: str | None = None,
+    on_invalid: OnInvalid = "raise",
+    report: DropReport | None = None,
+) -> pl.DataFrame:
+    """The last check of ``validate_tracks``: every episode has at least ``min_agents`` agents.
+
+    On its own, for tables valid in every other respect (no two rows share an episode, frame
+    and agent), such as those ``resample`` returns.
+
+    Returns:
+        The table; with ``on_invalid="drop"`` without the episodes that have too few agents
+        (counted in ``report``).
+
+    Raises:
+        TracksError: an episode has too few agents (``on_invalid="raise"``), or none is left.
+    """
+    report = report if report is not None else DropReport()
+    if df.height and df["episode_id"].null_count() == 0 and df["frame"].null_count() == 0:
+        ep = df["episode_id"]
+        if bool((ep == ep[0]).all()):  # one episode: a frame with enough rows settles it
+            fr = df["frame"].to_numpy()
+            if fr.min() >= 0 and fr.max() <= 4 * len(fr) and np.bincount(fr).max() >= min_agents:
+                return df
+    counts = (
+        df.group_by("episode_id").agg(pl.col("agent_id").n_unique().alias("n")).sort("episode_id")
+    )
     small = counts.filter(pl.col("n") < min_agents)
     if small.height:
         if on_invalid == "raise":
@@ -640,7 +694,7 @@ def validate_tracks(
             raise TracksError(
                 f"no episode has at least {min_agents} agents", source=source, field="agent_id"
             )
-    return df.sort("episode_id", "frame", "agent_id"), report
+    return df
 
 
 def episode_rates(tracks: pl.DataFrame) -> dict[str, float]:

@@ -174,19 +174,32 @@ def decode_tracked_agent_arrays(
 
 @njit(cache=True, nogil=True)
 def gather_strings(
-    buf: np.ndarray, spans: np.ndarray, n: int, out: np.ndarray, offsets: np.ndarray
+    buf: np.ndarray,
+    spans: np.ndarray,
+    n: int,
+    out: np.ndarray,
+    offsets: np.ndarray,
+    default: np.ndarray,
 ) -> int:
-    """Copy ``n`` strings ``buf[s : s + len]`` end to end into ``out``; Arrow offsets.
+    """Copy ``n`` strings ``buf[s : s + len]`` end to end into ``out``; Arrow offsets. An
+    empty string is replaced by ``default`` (which may itself be empty).
 
     Returns:
         The number of bytes written.
     """
     o = 0
     offsets[0] = 0
+    nd = default.shape[0]
     for i in range(n):
         s = spans[i, 0]
         ln = spans[i, 1]
-        out[o : o + ln] = buf[s : s + ln]
-        o += ln
+        if ln == 0:
+            for b in range(nd):
+                out[o + b] = default[b]
+            o += nd
+        else:
+            for b in range(ln):
+                out[o + b] = buf[s + b]
+            o += ln
         offsets[i + 1] = o
     return o

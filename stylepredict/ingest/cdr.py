@@ -287,19 +287,22 @@ def _aligned_buffer(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, 
     return buf, starts, lengths
 
 
-def _strings(buf: np.ndarray, spans: np.ndarray, n: int) -> pa.Array:
+def _strings(buf: np.ndarray, spans: np.ndarray, n: int, empty: bytes = b"") -> pa.Array:
+    """The ``n`` strings at ``spans`` of ``buf`` as an Arrow array; ``empty`` stands in for an
+    empty string."""
     from stylepredict.ingest._cdr_kernels import gather_strings
 
-    size = int(spans[:n, 1].sum())
+    lengths = spans[:n, 1]
+    size = int(lengths.sum()) + len(empty) * int(np.count_nonzero(lengths == 0))
     data = np.empty(size, dtype=np.uint8)
     offsets = np.empty(n + 1, dtype=np.int64)
-    gather_strings(buf, spans, n, data, offsets)
+    gather_strings(buf, spans, n, data, offsets, np.frombuffer(empty, dtype=np.uint8))
     arr = pa.LargeStringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data))
     arr.validate(full=True)  # UTF-8
     return arr
 
 
-def decode_tracked_agent_batch(payloads: Sequence[bytes]) -> AgentColumns:
+def decode_tracked_agent_batch(payloads: Sequence[bytes], empty_type: str = "") -> AgentColumns:
     """Decode many ``TrackedAgentArray`` CDR payloads at once into columns (numba kernel).
 
     Same layout and checks as ``FastTrackedAgentArray.decode_into``, which stays the
@@ -308,6 +311,7 @@ def decode_tracked_agent_batch(payloads: Sequence[bytes]) -> AgentColumns:
 
     Args:
         payloads: CDR payloads (encapsulation header included).
+        empty_type: what an empty ``agent_type`` becomes.
 
     Returns:
         The agents as columns.
@@ -317,7 +321,7 @@ def decode_tracked_agent_batch(payloads: Sequence[bytes]) -> AgentColumns:
             field, e.g. ``field agents[2].x: ...``).
     """
     if not all(p[:2] in CDR_LITTLE for p in payloads):
-        return _decode_batch_reference(payloads)
+        return _decode_batch_reference(payloads, empty_type)
     from stylepredict.ingest._cdr_kernels import AGENT_MIN_BYTES, decode_tracked_agent_arrays
 
     buf, starts, lengths = _aligned_buffer(payloads)
@@ -356,7 +360,7 @@ def decode_tracked_agent_batch(payloads: Sequence[bytes]) -> AgentColumns:
         frame_id = [str(view[s : s + n], "utf-8") for s, n, _s2, _n2 in spans]
         episode_id = [str(view[s : s + n], "utf-8") for _s1, _n1, s, n in spans]
         ids = _strings(buf, id_spans, k)
-        types = _strings(buf, type_spans, k)
+        types = _strings(buf, type_spans, k, empty_type.encode())
     except (UnicodeDecodeError, pa.ArrowInvalid):
         for m in range(n_msgs):  # find the message, for the reference's error text
             _raise_reference(payloads, m)
@@ -374,7 +378,7 @@ def _raise_reference(payloads: Sequence[bytes], m: int) -> None:
         raise BatchDecodeError(m, str(exc)) from exc
 
 
-def _decode_batch_reference(payloads: Sequence[bytes]) -> AgentColumns:
+def _decode_batch_reference(payloads: Sequence[bytes], empty_type: str = "") -> AgentColumns:
     """The per-message reference decoder, gathered into columns (big-endian payloads)."""
     out = Observations()
     n_agents = np.zeros(len(payloads), dtype=np.int64)
@@ -397,7 +401,7 @@ def _decode_batch_reference(payloads: Sequence[bytes]) -> AgentColumns:
         frames,
         episodes,
         pa.array(out.agent_id, type=pa.large_string()),
-        pa.array(out.agent_type, type=pa.large_string()),
+        pa.array([t or empty_type for t in out.agent_type], type=pa.large_string()),
         np.asarray(out.x, dtype=np.float64),
         np.asarray(out.y, dtype=np.float64),
         np.asarray(out.vx, dtype=np.float64),

@@ -2,10 +2,10 @@
 
 ``ingest_file`` opens a log (MCAP, ROS 1 bag, ROS 2 bag) or a dataset CSV, picks the topic and
 adapter, decodes the selected topics only, moves observations from moving frames into the fixed
-frame, and hands the asynchronous observations to ``stylepredict.tracks.resample`` and
-``validate_tracks``. ``ingest_files`` does that for many files, collecting failures instead of
-stopping. Every failure is an ``IngestError`` subclass naming file, topic, message index and
-field.
+frame, and hands the asynchronous observations to ``stylepredict.tracks.resample``; of the
+checks of ``validate_tracks`` its output needs only ``check_agent_counts``. ``ingest_files``
+does that for many files, collecting failures instead of stopping. Every failure is an
+``IngestError`` subclass naming file, topic, message index and field.
 """
 
 from __future__ import annotations
@@ -47,10 +47,10 @@ from stylepredict.tracks import (
     DropReport,
     EpisodeMeta,
     OnInvalid,
+    check_agent_counts,
     content_hash,
     empty_tracks,
     resample,
-    validate_tracks,
 )
 
 METADATA_NAME = "stylepredict"  # MCAP metadata record written by write_tracks_mcap
@@ -238,7 +238,7 @@ class _FastTopic:
         if not self.payloads:
             return
         try:
-            cols = decode_tracked_agent_batch(self.payloads)
+            cols = decode_tracked_agent_batch(self.payloads, empty_type="unknown")
         except BatchDecodeError as exc:
             text = str(exc)
             fld = None
@@ -256,8 +256,6 @@ class _FastTopic:
                 self.episode_ids.setdefault(ep)
         # a zero header stamp means "unset": the log time stands in (as on the generic path)
         stamps = np.where(cols.stamp_ns != 0, cols.stamp_ns, np.asarray(self.log_time))
-        agent_type = pl.from_arrow(cols.agent_type)
-        assert isinstance(agent_type, pl.Series)
         self.parts.append(
             pl.DataFrame(
                 {
@@ -267,10 +265,11 @@ class _FastTopic:
                     "y": cols.y,
                     "vx": cols.vx,
                     "vy": cols.vy,
-                    "agent_type": agent_type.replace("", "unknown"),
+                    "agent_type": pl.from_arrow(cols.agent_type),
                     "lane": cols.lane,
-                }
-            ).with_columns(pl.col("agent_id").cast(pl.String), pl.col("agent_type").cast(pl.String))
+                },
+                schema_overrides={"agent_id": pl.String, "agent_type": pl.String},
+            )
         )
         self.n_agents += int(cols.n_agents.sum())
         self.payloads, self.msg_index, self.log_time, self.held = [], [], [], 0
@@ -518,8 +517,10 @@ def _finish(
             t0={episode_id: 0.0},
         )
         report.merge(rep)
-        tracks, rep = validate_tracks(tracks, source=file, on_invalid=on_invalid)
-        report.merge(rep)
+        # resample's output is on its grid, sorted and without duplicates by construction
+        # (tests/ingest/test_fast_paths.py: it passes validate_tracks unchanged); what is left
+        # to check is the number of agents
+        tracks = check_agent_counts(tracks, 2, source=file, on_invalid=on_invalid, report=report)
     except TracksError as exc:
         raise InvalidTracksError(str(exc), file=None) from exc
     return tracks

@@ -23,6 +23,7 @@ from polars.testing import assert_frame_equal
 from stylepredict.ingest.cdr import (
     BatchDecodeError,
     FastTrackedAgentArray,
+    _decode_batch_reference,
     decode_tracked_agent_batch,
 )
 from stylepredict.ingest.observations import Observations
@@ -232,6 +233,13 @@ def test_batch_decoder_agrees_with_mcap_ros2(tmp_path: Path) -> None:
     assert cols.agent_type.to_pylist() == [a.agent_type for a in agents]
     for name in ("x", "y", "vx", "vy", "lane"):
         np.testing.assert_array_equal(getattr(cols, name), [getattr(a, name) for a in agents])
+    # an empty type becomes the stand-in; the other strings are untouched
+    cols = decode_tracked_agent_batch(payloads, empty_type="unknown")
+    assert cols.agent_type.to_pylist() == [a.agent_type or "unknown" for a in agents]
+    assert cols.agent_id.to_pylist() == [a.id for a in agents]
+    # the per-message reference path makes the same substitution
+    ref = _decode_batch_reference(payloads, empty_type="unknown")
+    assert ref.agent_type.to_pylist() == cols.agent_type.to_pylist()
 
 
 def _payloads(tmp_path: Path) -> list[bytes]:
@@ -366,3 +374,116 @@ def test_validate_tracks_still_names_time_going_backwards() -> None:
         validate_tracks(df)
     ok = df.with_columns(pl.col("frame").cast(pl.Float64).truediv(10).alias("t"))
     assert validate_tracks(ok)[0].height == 6
+
+
+# -- validate_tracks: the in-order shortcut against the full checks -----------------------------
+
+
+@st.composite
+def grid_tables(draw: st.DrawFn) -> pl.DataFrame:
+    """Tracks tables, mostly valid and in order, sometimes not: shuffled rows, a duplicate,
+    a stamp going back, an episode with one agent, t not frame / rate, null ids."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    rows: list[dict[str, Any]] = []
+    for e in range(draw(st.integers(1, 3))):
+        n_agents = draw(st.integers(1, 4))
+        for f in range(int(rng.integers(1, 6))):
+            for a in range(n_agents):
+                if rng.random() < 0.2:
+                    continue
+                rows.append(
+                    {
+                        "episode_id": f"ep{e}",
+                        "frame": f,
+                        "t": f / 10 + (float(rng.normal(0, 0.03)) if rng.random() < 0.1 else 0),
+                        "agent_id": f"a{a}" if rng.random() > 0.02 else None,
+                        "x": float(rng.normal()),
+                        "y": float(rng.normal()),
+                    }
+                )
+    if rows and draw(st.booleans()):
+        rows.append(dict(rows[int(rng.integers(0, len(rows)))]))  # a duplicate
+    if draw(st.booleans()):
+        rows = [rows[i] for i in rng.permutation(len(rows))]
+    return pl.DataFrame(
+        rows,
+        schema={
+            "episode_id": pl.String,
+            "frame": pl.Int32,
+            "t": pl.Float64,
+            "agent_id": pl.String,
+            "x": pl.Float64,
+            "y": pl.Float64,
+        },
+    )
+
+
+def _outcome(fn: Any, df: pl.DataFrame, **kw: Any) -> tuple[str, Any]:
+    from stylepredict.errors import TracksError
+
+    try:
+        out, report = fn(df, **kw)
+    except TracksError as exc:
+        return "error", str(exc)
+    return "ok", (out, report.counts)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    df=grid_tables(),
+    on_invalid=st.sampled_from(["raise", "drop"]),
+    min_agents=st.sampled_from([1, 2, 3]),
+)
+def test_validate_tracks_shortcut_equals_the_full_checks(
+    df: pl.DataFrame, on_invalid: str, min_agents: int
+) -> None:
+    from stylepredict import tracks
+
+    got = _outcome(tracks.validate_tracks, df, on_invalid=on_invalid, min_agents=min_agents)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(tracks, "_valid_in_order", lambda _df, _n: False)
+        expect = _outcome(tracks.validate_tracks, df, on_invalid=on_invalid, min_agents=min_agents)
+    assert got[0] == expect[0]
+    if got[0] == "error":
+        assert got[1] == expect[1]
+    else:
+        assert_frame_equal(got[1][0], expect[1][0], check_exact=True)
+        assert got[1][1] == expect[1][1]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(raw=raw_tables(), rate=st.sampled_from([10.0, 7.5]))
+def test_resample_output_is_valid_as_it_stands(raw: pl.DataFrame, rate: float) -> None:
+    """What resample returns passes validate_tracks unchanged (with min_agents=1): it is on its
+    grid, sorted, without duplicates, and the shortcut of validate_tracks recognises it."""
+    from stylepredict import tracks
+
+    try:
+        out, _ = resample(raw, rate=rate, on_invalid="drop")
+    except Exception as exc:
+        assert "no observation falls on the grid" in str(exc)
+        return
+    assert tracks._valid_in_order(out, 1)
+    again, report = tracks.validate_tracks(out, min_agents=1)
+    assert_frame_equal(again, out, check_exact=True)
+    assert not report.counts
+
+
+def test_resample_far_apart_stamps_take_the_sorting_path() -> None:
+    """Two tracks of one episode a day apart: too many (episode, frame) buckets for the
+    counting sort, so the grid points are sorted instead; same result as the reference."""
+    rng = np.random.default_rng(3)
+    t = np.r_[np.arange(30) * 0.1 + 0.02, 86_400 + np.arange(30) * 0.1 + 0.05]
+    raw = pl.DataFrame(
+        {
+            "episode_id": ["f"] * 60 + ["e"] * 60,
+            "agent_id": (["a"] * 30 + ["b"] * 30) * 2,
+            "t": np.r_[t, t + 0.01],
+            "x": rng.normal(size=120),
+            "y": rng.normal(size=120),
+        }
+    )
+    expect, _ = reference_resample(raw, 10.0, 0.5)
+    got, _ = resample(raw)
+    assert expect is not None
+    assert_frame_equal(got, expect, check_exact=True)
