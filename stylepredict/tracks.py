@@ -544,8 +544,10 @@ def _valid_in_order(df: pl.DataFrame, min_agents: int) -> bool:
     means "not shown here": ``validate_tracks`` then runs its full checks.
     """
     keys = ("episode_id", "frame", "agent_id", "t")
-    if df.height < 2 or any(df[c].null_count() for c in keys):
+    if df.height == 0 or any(df[c].null_count() for c in keys):
         return False
+    if df.height == 1:
+        return min_agents <= 1
     ep, fr, ag, t = (pl.col(c) for c in keys)
     same_ep = ep == ep.shift(1)
     same_fr = same_ep & (fr == fr.shift(1))

@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import os
 import struct
+import threading
 import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
 
@@ -262,7 +263,8 @@ class McapFile:
         self.chunks_read = 0  # chunks decompressed whole, their CRC checked
         self.chunks_read_in_part = 0  # chunks of which only a prefix/ranges were read
         self.bytes_read = 0  # [bytes] chunk bytes taken from the file
-        self._zstd: Any = None  # one zstd decompression context, reused
+        self._local = threading.local()  # per thread: a zstd decompression context
+        self._count_lock = threading.Lock()  # the counters above, from prefix-reading threads
         self._fh: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         self.size = self.path.stat().st_size
         self.schemas: dict[int, SchemaRecord] = {}
@@ -454,29 +456,40 @@ class McapFile:
         """
         if self.indexed and self._summary is not None:
             ids = self.channel_ids(topics)
-            for ci in self._summary.chunk_indexes:
-                if ids is not None and ci.channel_ids and not (ci.channel_ids & ids):
-                    continue
-                offset = ci.chunk_start_offset
-                if not (len(MAGIC) <= offset < self.size):
-                    raise self._corrupt("chunk index points outside the file", offset)
-                if ids is not None and not self.verify_crcs:
-                    plan = self._selected_offsets(ci, ids)
-                    if plan is not None:
-                        yield from self._partial_chunk(ci, plan[0], plan[1], ids)
-                        continue
-                head = self._read_at(offset, 9)
-                op, length = _OPLEN.unpack_from(head, 0)
-                if op != OP_CHUNK or length > self.size - offset - 9:
-                    raise self._corrupt(f"chunk index points to opcode {op:#04x}", offset)
-                body = self._read_at(offset + 9, length)
-                self.chunks_read += 1
-                self.bytes_read += 9 + length
-                yield from self._chunk_records(
-                    body, offset, (lambda cid: True) if ids is None else ids.__contains__
-                )
+            chunks = [
+                ci
+                for ci in self._summary.chunk_indexes
+                if ids is None or not ci.channel_ids or ci.channel_ids & ids
+            ]
+            if ids is not None and not self.verify_crcs:
+                yield from self._iter_partial(chunks, ids)
+                return
+            for ci in chunks:
+                yield from self._whole_chunk(ci, ids)
             return
         yield from self._linear(topics)
+
+    def _whole_chunk(
+        self, ci: ChunkIndexRecord, ids: set[int] | None
+    ) -> Iterator[tuple[int, int, bytes]]:
+        """The selected messages of a chunk read whole (decompressed, its CRC checked)."""
+        offset = self._chunk_offset(ci)
+        head = self._read_at(offset, 9)
+        op, length = _OPLEN.unpack_from(head, 0)
+        if op != OP_CHUNK or length > self.size - offset - 9:
+            raise self._corrupt(f"chunk index points to opcode {op:#04x}", offset)
+        body = self._read_at(offset + 9, length)
+        self.chunks_read += 1
+        self.bytes_read += 9 + length
+        yield from self._chunk_records(
+            body, offset, (lambda cid: True) if ids is None else ids.__contains__
+        )
+
+    def _chunk_offset(self, ci: ChunkIndexRecord) -> int:
+        offset = ci.chunk_start_offset
+        if not (len(MAGIC) <= offset < self.size):
+            raise self._corrupt("chunk index points outside the file", offset)
+        return offset
 
     # -- reading part of a chunk -----------------------------------------------------------
 
@@ -529,10 +542,61 @@ class McapFile:
             return None
         return offsets, needed
 
-    def _partial_chunk(
-        self, ci: ChunkIndexRecord, offsets: list[int], needed: int, ids: set[int]
+    def _iter_partial(
+        self, chunks: list[ChunkIndexRecord], ids: set[int]
     ) -> Iterator[tuple[int, int, bytes]]:
-        """Yield the selected messages of a chunk by reading only up to the last of them.
+        """The selected messages of ``chunks``, each chunk read only as far as it must be
+        when that pays (``_selected_offsets``), else whole.
+
+        Decompressing a prefix (at least one zstd block) is the bulk of the work; with more
+        than one kernel thread (``stylepredict.graph.kernel_threads``) the prefixes of the next
+        few chunks are decompressed by a small thread pool while this thread parses the
+        current one. Order, errors and results are those of the serial loop.
+        """
+        plans = [(ci, self._selected_offsets(ci, ids)) for ci in chunks]
+        n_compressed = sum(1 for ci, plan in plans if plan is not None and ci.compression)
+        workers = 1
+        if n_compressed >= 8:
+            from stylepredict.graph import kernel_threads
+
+            workers = min(kernel_threads(), 4)
+        if workers <= 1:
+            for ci, plan in plans:
+                if plan is None:
+                    yield from self._whole_chunk(ci, ids)
+                else:
+                    records = self._chunk_prefix(ci, plan[1])
+                    yield from self._prefix_records(ci, records, plan[0], ids)
+            return
+        from collections import deque
+        from concurrent.futures import Future, ThreadPoolExecutor
+
+        ahead: deque[Future[bytes | memoryview]] = deque()
+        todo = iter([(ci, plan) for ci, plan in plans if plan is not None])
+        with ThreadPoolExecutor(workers, thread_name_prefix="mcap-prefix") as pool:
+
+            def submit() -> None:
+                nxt = next(todo, None)
+                if nxt is not None:
+                    ahead.append(pool.submit(self._chunk_prefix, nxt[0], nxt[1][1]))
+
+            try:
+                for _ in range(2 * workers):
+                    submit()
+                for ci, plan in plans:
+                    if plan is None:
+                        yield from self._whole_chunk(ci, ids)
+                        continue
+                    records = ahead.popleft().result()
+                    submit()
+                    yield from self._prefix_records(ci, records, plan[0], ids)
+            finally:
+                for fut in ahead:
+                    fut.cancel()
+
+    def _chunk_prefix(self, ci: ChunkIndexRecord, needed: int) -> bytes | memoryview:
+        """The first ``needed`` bytes of a chunk's records, read and decompressed from a
+        prefix of its data (thread-safe: positioned reads, a decompressor per thread).
 
         One read takes the chunk header and the first bytes of its records: for an
         uncompressed chunk exactly the records up to ``needed``; for zstd and lz4 a compressed
@@ -541,7 +605,7 @@ class McapFile:
         be checked here; the records read are bounds-checked, and ``chunks_read_in_part``
         counts such chunks.
         """
-        offset = ci.chunk_start_offset
+        offset = self._chunk_offset(ci)
         comp = ci.compression.encode()
         head_len = _CHUNK_HEAD.size + len(comp) + 8
         n_comp = ci.compressed_size
@@ -551,12 +615,14 @@ class McapFile:
             k = max(needed + 1024, ZSTD_BLOCK_MAX + 1024)
         else:
             k = needed + 1024
-        self.chunks_read_in_part += 1
+        with self._count_lock:
+            self.chunks_read_in_part += 1
         try:
             while True:
                 k = min(k, n_comp)
                 data = self._read_at(offset, head_len + k)
-                self.bytes_read += head_len + k
+                with self._count_lock:
+                    self.bytes_read += head_len + k
                 # opcode, length, start/end time, size, CRC (not checkable without every byte)
                 op, length, _t0, _t1, size, _crc, n_name = _CHUNK_HEAD.unpack_from(data, 0)
                 (n_stored,) = _U64.unpack_from(data, head_len - 8)
@@ -576,10 +642,22 @@ class McapFile:
                     )
                 records = self._inflate_prefix(ci.compression, memoryview(data)[head_len:], needed)
                 if records is not None:
-                    break
+                    return records
                 if k >= n_comp:
                     raise ValueError("compressed chunk ends before its indexed records")
                 k *= 2
+        except CorruptLogError:
+            raise
+        except Exception as exc:  # zstd/lz4 raise their own classes; all mean damage here
+            raise self._corrupt(
+                f"damaged chunk (read in part): {type(exc).__name__}: {exc}", offset
+            ) from exc
+
+    def _prefix_records(
+        self, ci: ChunkIndexRecord, records: bytes | memoryview, offsets: list[int], ids: set[int]
+    ) -> Iterator[tuple[int, int, bytes]]:
+        """Yield the selected messages at ``offsets`` of a chunk's records prefix."""
+        try:
             for rel in offsets:
                 op, length = _OPLEN.unpack_from(records, rel)
                 end = rel + 9 + length
@@ -589,11 +667,10 @@ class McapFile:
                 if cid not in ids or cid not in self.channels:
                     raise ValueError(f"message index lists channel {cid} at offset {rel}")
                 yield cid, log_time, bytes(records[rel + 9 + _MSG_HEAD.size : end])
-        except CorruptLogError:
-            raise
-        except Exception as exc:  # zstd/lz4 raise their own classes; all mean damage here
+        except (ValueError, struct.error) as exc:
             raise self._corrupt(
-                f"damaged chunk (read in part): {type(exc).__name__}: {exc}", offset
+                f"damaged chunk (read in part): {type(exc).__name__}: {exc}",
+                ci.chunk_start_offset,
             ) from exc
 
     def _inflate_prefix(
@@ -604,11 +681,12 @@ class McapFile:
         if compression == "":
             return data if len(data) >= needed else None
         if compression == "zstd":
-            if self._zstd is None:
+            dctx = getattr(self._local, "zstd", None)
+            if dctx is None:  # zstd contexts are not thread-safe: one per thread
                 import zstandard
 
-                self._zstd = zstandard.ZstdDecompressor()
-            reader = self._zstd.stream_reader(data, read_across_frames=False)
+                dctx = self._local.zstd = zstandard.ZstdDecompressor()
+            reader = dctx.stream_reader(data, read_across_frames=False)
             out = bytearray()
             while len(out) < needed:
                 got = reader.read(needed - len(out))

@@ -211,3 +211,31 @@ def test_mutated_mixed_logs_give_tracks_or_an_ingest_error(
         except IngestError:
             outcomes["error"] += 1
     assert outcomes["error"] > 0 and sum(outcomes.values()) == len(spots)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+def test_prefetching_threads_change_nothing(
+    tmp_path: Path, compression: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Compressed prefixes decompressed by a thread pool (two threads) or in this thread (one):
+    the same messages in the same order, the same counters, and the same error for a chunk
+    whose header is damaged (found by a prefetching thread)."""
+    path = write_mixed(tmp_path / "m.mcap", compression, n=12)
+    _start, _size, crc_at = _chunk_layout(path)[5]
+    data = bytearray(path.read_bytes())
+    data[crc_at - 8] ^= 0x10  # the chunk's uncompressed size
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    seen = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("STYLEPREDICT_THREADS", threads)
+        with McapFile(path, verify_crcs=False) as f:
+            got = list(f.iter_messages({"/objects"}))
+            counters = (f.chunks_read, f.chunks_read_in_part, f.bytes_read)
+        with McapFile(bad, verify_crcs=False) as f, pytest.raises(CorruptLogError) as err:
+            for _ in f.iter_messages({"/objects"}):
+                pass
+        seen.append((got, counters, str(err.value)))
+    assert seen[0] == seen[1]
+    assert len(seen[0][0]) == 12 and seen[0][1][1] == 12
+    assert "header disagrees with its chunk index" in seen[0][2]
