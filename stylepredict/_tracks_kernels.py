@@ -48,7 +48,7 @@ def grid_points(
 
     Returns:
         ``(frame, right, nearer, out)`` per kept grid point: its frame, its right bracketing
-        row, the row nearer to it (for lane and type), and (4, kept) interpolated x, y, vx, vy.
+        row, the row nearer to it (for lane and type), and (kept, 4) interpolated x, y, vx, vy.
         A grid point is kept when it is on a stamp or its bracketing stamps are at most
         ``max_gap`` apart.
     """
@@ -84,7 +84,7 @@ def grid_points(
     frame = np.empty(n_kept, dtype=np.int64)
     right = np.empty(n_kept, dtype=np.int64)
     nearer = np.empty(n_kept, dtype=np.int64)
-    out = np.empty((4, n_kept), dtype=np.float64)
+    out = np.empty((n_kept, 4), dtype=np.float64)
     # pass 2: interpolate, each kept point written at its place in the output order
     p = 0
     for g in range(first.shape[0]):
@@ -106,6 +106,6 @@ def grid_points(
                 right[o] = r
                 nearer[o] = left if w <= 0.5 else r
                 for c in range(4):
-                    out[c, o] = (1 - w) * values[c, left] + w * values[c, r]
+                    out[o, c] = (1 - w) * values[c, left] + w * values[c, r]
             p += 1
     return frame, right, nearer, out

@@ -514,7 +514,7 @@ def _resample_sorted(
     if not dense:  # points come in track order: sort them by (episode, frame, track)
         g = np.searchsorted(first, right, side="right") - 1
         order = np.lexsort((g, ks, ep_of_track[g]))
-        ks, right, nearer, out = ks[order], right[order], nearer[order], out[:, order]
+        ks, right, nearer, out = ks[order], right[order], nearer[order], out[order]
     at, near = pl.Series(right), pl.Series(nearer)
     cols: dict[str, Any] = {
         "episode_id": (
@@ -527,7 +527,7 @@ def _resample_sorted(
         "agent_id": df["agent_id"].gather(at),
     }
     for i, c in enumerate(("x", "y", "vx", "vy")):
-        cols[c] = out[i]
+        cols[c] = np.ascontiguousarray(out[:, i])
     cols["agent_type"] = df["agent_type"].gather(near)
     cols["lane"] = df["lane"].gather(near)
     return pl.DataFrame(cols), n_outside_grid

@@ -51,6 +51,7 @@ PARTIAL_MIN_BYTES = 256 << 10  # [bytes] smaller chunks are always read whole (C
 PARTIAL_MAX_FRACTION = 0.5  # read in part only if the selected records end in this prefix
 PARTIAL_STEP = 64 << 10  # [bytes] default first read of a compressed chunk prefix
 ZSTD_BLOCK_MAX = 128 << 10  # [bytes] zstd's largest block (ZSTD_BLOCKSIZE_MAX)
+PREFETCH_GROUP = 16  # compressed chunk prefixes per task of the prefetching threads
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -571,28 +572,51 @@ class McapFile:
         from collections import deque
         from concurrent.futures import Future, ThreadPoolExecutor
 
-        ahead: deque[Future[bytes | memoryview]] = deque()
-        todo = iter([(ci, plan) for ci, plan in plans if plan is not None])
+        # groups of consecutive prefixes per task: little Python per chunk in the workers,
+        # which would compete for the GIL with this thread
+        partial = [(ci, plan[1]) for ci, plan in plans if plan is not None]
+        size = max(1, min(PREFETCH_GROUP, len(partial) // (2 * workers)))
+        groups = iter([partial[i : i + size] for i in range(0, len(partial), size)])
+        ahead: deque[Future[list[bytes | memoryview | CorruptLogError]]] = deque()
         with ThreadPoolExecutor(workers, thread_name_prefix="mcap-prefix") as pool:
 
             def submit() -> None:
-                nxt = next(todo, None)
-                if nxt is not None:
-                    ahead.append(pool.submit(self._chunk_prefix, nxt[0], nxt[1][1]))
+                group = next(groups, None)
+                if group is not None:
+                    ahead.append(pool.submit(self._prefixes, group))
 
             try:
                 for _ in range(2 * workers):
                     submit()
+                done: deque[bytes | memoryview | CorruptLogError] = deque()
                 for ci, plan in plans:
                     if plan is None:
                         yield from self._whole_chunk(ci, ids)
                         continue
-                    records = ahead.popleft().result()
-                    submit()
-                    yield from self._prefix_records(ci, records, plan[0], ids)
+                    if not done:
+                        done.extend(ahead.popleft().result())
+                        submit()
+                    got = done.popleft()
+                    if isinstance(got, CorruptLogError):
+                        raise got
+                    yield from self._prefix_records(ci, got, plan[0], ids)
             finally:
                 for fut in ahead:
                     fut.cancel()
+
+    def _prefixes(
+        self, group: list[tuple[ChunkIndexRecord, int]]
+    ) -> list[bytes | memoryview | CorruptLogError]:
+        """``_chunk_prefix`` of each chunk of a group, up to the first that fails (its error
+        in its place, raised when the reader reaches that chunk)."""
+        out: list[bytes | memoryview | CorruptLogError] = []
+        for ci, needed in group:
+            try:
+                out.append(self._chunk_prefix(ci, needed))
+            except CorruptLogError as exc:
+                out.append(exc)
+                break
+        return out
 
     def _chunk_prefix(self, ci: ChunkIndexRecord, needed: int) -> bytes | memoryview:
         """The first ``needed`` bytes of a chunk's records, read and decompressed from a
