@@ -27,6 +27,7 @@ def grid_points(
     pos: np.ndarray,
     ts: np.ndarray,
     values: np.ndarray,
+    rows: np.ndarray,
     eps: float,
     max_gap: float,
     bucket0: np.ndarray,
@@ -39,7 +40,8 @@ def grid_points(
         k_lo, count: each track's first grid point and number of grid points.
         pos: each row's stamp in frames from the episode origin.
         ts: each row's stamp [s] (the gap test uses seconds, as the reference does).
-        values: (4, rows) x, y, vx, vy (NaN for null).
+        values: (4, rows) x, y, vx, vy (NaN for null), of the rows in their original order.
+        rows: the original row of each sorted row (what sorted row i is in ``values``).
         eps: [frames] a stamp this close to a grid point is on it.
         max_gap: [s] longest gap to interpolate across.
         bucket0: per track, the bucket of its grid point 0 (episode's bucket base minus the
@@ -48,7 +50,8 @@ def grid_points(
 
     Returns:
         ``(frame, right, nearer, out)`` per kept grid point: its frame, its right bracketing
-        row, the row nearer to it (for lane and type), and (kept, 4) interpolated x, y, vx, vy.
+        row and the row nearer to it (for lane and type), both original rows, and (kept, 4)
+        interpolated x, y, vx, vy.
         A grid point is kept when it is on a stamp or its bracketing stamps are at most
         ``max_gap`` apart.
     """
@@ -103,9 +106,11 @@ def grid_points(
                 o = fill[b]
                 fill[b] = o + 1
                 frame[o] = k
-                right[o] = r
-                nearer[o] = left if w <= 0.5 else r
+                lr = rows[left]
+                rr = rows[r]
+                right[o] = rr
+                nearer[o] = lr if w <= 0.5 else rr
                 for c in range(4):
-                    out[o, c] = (1 - w) * values[c, left] + w * values[c, r]
+                    out[o, c] = (1 - w) * values[c, lr] + w * values[c, rr]
             p += 1
     return frame, right, nearer, out

@@ -301,15 +301,21 @@ def validate_raw(
     Raises:
         TracksError: on the first problem, when ``on_invalid="raise"``.
     """
-    df, report, _ep, _ag = _validate_raw_coded(raw, source, on_invalid)
-    return df, report
+    df, order, _ep, _ag, report = _validate_raw_coded(raw, source, on_invalid)
+    return (df if order is None else df[pl.Series(order)]), report
 
 
 def _validate_raw_coded(
     raw: pl.DataFrame, source: str | None, on_invalid: OnInvalid
-) -> tuple[pl.DataFrame, DropReport, np.ndarray, np.ndarray]:
-    """``validate_raw``, also returning the episode and agent codes of the rows it returns
-    (``_lex_codes``: they ascend with the rows, sorted by episode, then agent)."""
+) -> tuple[pl.DataFrame, np.ndarray | None, np.ndarray, np.ndarray, DropReport]:
+    """``validate_raw`` without its last step, the gather into sorted order.
+
+    Returns:
+        ``(df, order, ep_codes, ag_codes, report)``: the cleaned rows in their order (or
+        already sorted, when ``order`` is None), the permutation that sorts them by
+        (episode, agent, t), and the episode and agent codes (``_lex_codes``) of the sorted
+        rows, which ascend with them.
+    """
     report = DropReport()
     missing = [c for c in ("episode_id", "agent_id", "t", "x", "y") if c not in raw.columns]
     if missing:
@@ -318,30 +324,30 @@ def _validate_raw_coded(
     if df.height == 0:
         raise TracksError("no observations (empty table)", source=source)
     df = _check_finite(df, ("t", "x", "y", "vx", "vy"), source, on_invalid, report)
-    # The rows of each agent in the order given (numpy's lexsort is stable), on integer codes:
-    # polars is slow on window functions and multi-key sorts over strings.
+    # The rows of each agent in the order given (a stable sort), on integer codes: polars is
+    # slow on window functions and multi-key sorts over strings.
     ep_codes, ag_codes, ts = (
         _lex_codes(df["episode_id"]),
         _lex_codes(df["agent_id"]),
         df["t"].to_numpy(),
     )
-    order = np.lexsort((ag_codes, ep_codes))
+    order: np.ndarray | None = _stable_order(ep_codes, ag_codes)
+    assert order is not None
     e, a = ep_codes[order], ag_codes[order]
     if bool(((e[1:] == e[:-1]) & (a[1:] == a[:-1]) & (np.diff(ts[order]) < 0)).any()):
         _report_backwards(df, source, on_invalid, report)
         # == sort("episode_id", "agent_id", "t", row)
         order = np.lexsort((np.arange(df.height), ts, ag_codes, ep_codes))
     # else each agent's stamps already ascend: ``order`` is that sort
-    if len(order) > 1 and not bool((np.diff(order) == 1).all()):
-        df = df[pl.Series(order)]
     ep_codes, ag_codes, ts = ep_codes[order], ag_codes[order], ts[order]
+    if len(order) < 2 or bool((np.diff(order) == 1).all()):
+        order = None
 
     # sorted, equal (agent, time) rows are neighbours: a cheap test for the usual case (none)
     if _adjacent_equal(ep_codes, ag_codes, ts):
+        if order is not None:
+            df, order = df[pl.Series(order)], None
         dup_mask = df.select(pl.struct("episode_id", "agent_id", "t").is_duplicated()).to_series()
-    else:
-        dup_mask = pl.Series([False])
-    if dup_mask.any():
         dups = df.filter(dup_mask)
         first = dups.row(0, named=True)
         if on_invalid == "raise":
@@ -356,7 +362,18 @@ def _validate_raw_coded(
         df = df.unique(subset=["episode_id", "agent_id", "t"], keep="first", maintain_order=True)
         report.add("duplicate (agent, time) rows", before - df.height)
         ep_codes, ag_codes = _lex_codes(df["episode_id"]), _lex_codes(df["agent_id"])
-    return df, report, ep_codes, ag_codes
+    return df, order, ep_codes, ag_codes, report
+
+
+def _stable_order(major: np.ndarray, minor: np.ndarray) -> np.ndarray:
+    """``np.lexsort((minor, major))`` for non-negative-or--1 integer codes; by one radix sort
+    of a packed 16-bit key when the codes are small enough (10× faster than ``lexsort``)."""
+    if len(major) and major.min() >= -1 and minor.min() >= -1:
+        span = int(minor.max()) + 2
+        if (int(major.max()) + 2) * span <= 1 << 16:
+            key = ((major + 1) * span + (minor + 1)).astype(np.uint16)
+            return np.argsort(key, kind="stable")
+    return np.lexsort((minor, major))
 
 
 def _report_backwards(
@@ -416,8 +433,8 @@ def resample(
         raise TracksError(f"rate must be a positive number of Hz, got {rate}", source=source)
     if not (max_gap > 0):
         raise TracksError(f"max_gap must be positive, got {max_gap}", source=source)
-    df, report, ep_codes, ag_codes = _validate_raw_coded(raw, source, on_invalid)
-    out, n_outside_grid = _resample_sorted(df, ep_codes, ag_codes, rate, max_gap, t0, source)
+    df, order, ep_codes, ag_codes, report = _validate_raw_coded(raw, source, on_invalid)
+    out, n_outside_grid = _resample_sorted(df, order, ep_codes, ag_codes, rate, max_gap, t0, source)
     report.add("observations between grid points with no grid point in reach", n_outside_grid)
     if out.height == 0:
         raise TracksError(
@@ -434,6 +451,7 @@ def resample(
 
 def _resample_sorted(
     df: pl.DataFrame,
+    order: np.ndarray | None,
     ep_codes: np.ndarray,
     ag_codes: np.ndarray,
     rate: float,
@@ -449,8 +467,9 @@ def _resample_sorted(
     per-track loop it replaces, element for element, so the results are identical.
 
     Args:
-        df: rows sorted by (episode, agent, t), as ``_validate_raw_coded`` returns them.
-        ep_codes, ag_codes: the episode and agent codes of those rows.
+        df, order: rows and the permutation that sorts them by (episode, agent, t) (None:
+            already sorted), as ``_validate_raw_coded`` returns them.
+        ep_codes, ag_codes: the episode and agent codes of the sorted rows.
         rate, max_gap, t0, source: as for ``resample``.
 
     Returns:
@@ -463,14 +482,16 @@ def _resample_sorted(
     n = df.height
     if n == 0:
         return empty_tracks(), 0
-    ts = df["t"].to_numpy()
+
+    rows = np.arange(n) if order is None else order  # sorted row i is row rows[i] of df
+    ts = df["t"].to_numpy()[rows]
     # rows are sorted by (episode, agent): runs of one episode, and of one track, in them
     new_ep = np.r_[True, ep_codes[1:] != ep_codes[:-1]]
     first = np.flatnonzero(new_ep | np.r_[True, ag_codes[1:] != ag_codes[:-1]])
     last = np.r_[first[1:], n] - 1
     ep_first = np.flatnonzero(new_ep)
     episode = np.cumsum(new_ep) - 1
-    ep_names = df["episode_id"].gather(pl.Series(ep_first)).to_list()
+    ep_names = df["episode_id"].gather(pl.Series(rows[ep_first])).to_list()
     if t0 is not None:
         origins = dict(t0)
         missing = set(ep_names) - set(origins)
@@ -509,12 +530,14 @@ def _resample_sorted(
         n_buckets = total
         bucket0 = np.cumsum(count) - count - k_lo
     ks, right, nearer, out = grid_points(
-        first, last, k_lo, count, pos, ts, values, eps, max_gap, bucket0, n_buckets
+        first, last, k_lo, count, pos, ts, values, rows, eps, max_gap, bucket0, n_buckets
     )
     if not dense:  # points come in track order: sort them by (episode, frame, track)
-        g = np.searchsorted(first, right, side="right") - 1
-        order = np.lexsort((g, ks, ep_of_track[g]))
-        ks, right, nearer, out = ks[order], right[order], nearer[order], out[order]
+        sorted_row = np.empty(n, dtype=np.int64)
+        sorted_row[rows] = np.arange(n)
+        g = np.searchsorted(first, sorted_row[right], side="right") - 1
+        by_key = np.lexsort((g, ks, ep_of_track[g]))
+        ks, right, nearer, out = ks[by_key], right[by_key], nearer[by_key], out[by_key]
     at, near = pl.Series(right), pl.Series(nearer)
     cols: dict[str, Any] = {
         "episode_id": (
