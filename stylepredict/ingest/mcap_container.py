@@ -147,6 +147,13 @@ class _Cursor:
         self.pos += n
         return out
 
+    def view(self, n: int) -> memoryview:
+        """The next ``n`` bytes, not copied."""
+        self._need(n)
+        out = memoryview(self.buf)[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
     def string(self) -> str:
         return self.raw(self.u32()).decode("utf-8")
 
@@ -161,6 +168,36 @@ class _Cursor:
         if self.pos != stop:
             raise ValueError("map overruns its declared length")
         return out
+
+
+class _Buffers:
+    """Two growable byte buffers reused from chunk to chunk by one reader loop (one iterator,
+    or one prefetching task): reading a 2 MB chunk into fresh memory costs ~7× as much as into
+    memory already touched (page faults; measured on the benchmark's lidar log). What is
+    handed out from them is a view, valid until the next read; messages leave as copies."""
+
+    __slots__ = ("fd", "inp", "out")
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.inp = bytearray()
+        self.out = bytearray()
+
+    @staticmethod
+    def _grown(buf: bytearray, n: int) -> bytearray:
+        # a new buffer, not resized in place: views of the old one may still be alive
+        return buf if len(buf) >= n else bytearray(max(n, 2 * len(buf)))
+
+    def read(self, offset: int, n: int) -> memoryview:
+        """``n`` bytes of the file at ``offset`` (fewer at its end)."""
+        self.inp = self._grown(self.inp, n)
+        view = memoryview(self.inp)[:n]
+        got = os.preadv(self.fd, [view], offset)
+        return view[:got]
+
+    def output(self, n: int) -> memoryview:
+        self.out = self._grown(self.out, n)
+        return memoryview(self.out)[:n]
 
 
 def _parse_schema(c: _Cursor) -> SchemaRecord:
@@ -227,13 +264,30 @@ def _parse_statistics(c: _Cursor) -> dict[int, int]:
     return counts
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
+def _decompress(
+    compression: str, data: bytes | memoryview, size: int, bufs: _Buffers | None = None
+) -> bytes | memoryview:
+    """A chunk's records: ``size`` bytes, into ``bufs``' output buffer where given (zstd)."""
     if compression == "":
         return data
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        if bufs is None or zstandard.frame_content_size(data) != size:
+            # (a frame that does not state its size, or states another: zstandard's own
+            # checks and messages)
+            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        out = bufs.output(size)
+        reader = zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=False)
+        n = 0
+        while n < size:
+            k = reader.readinto(out[n:])
+            if not k:
+                break
+            n += k
+        if reader.read(1):
+            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
+        return out[:n]
     if compression == "lz4":
         import lz4.frame
 
@@ -375,7 +429,11 @@ class McapFile:
     # -- chunks -----------------------------------------------------------------------------
 
     def _chunk_records(
-        self, body: bytes, offset: int, wanted: Callable[[int], bool]
+        self,
+        body: bytes | memoryview,
+        offset: int,
+        wanted: Callable[[int], bool],
+        bufs: _Buffers | None = None,
     ) -> Iterator[tuple[int, int, bytes]]:
         """Check a chunk's CRC and yield (channel_id, log_time, data) of the wanted messages."""
         try:
@@ -386,10 +444,10 @@ class McapFile:
             crc = c.u32()
             compression = c.string()
             n = c.u64()
-            compressed = c.raw(n)
+            compressed = c.view(n)
             if size > MAX_RECORD_BYTES:
                 raise ValueError(f"chunk claims {size} uncompressed bytes")
-            records = _decompress(compression, compressed, size)
+            records = _decompress(compression, compressed, size, bufs)
         except CorruptLogError:
             raise
         except Exception as exc:  # zstd/lz4 raise their own classes; all mean damage here
@@ -409,7 +467,7 @@ class McapFile:
         yield from self._iter_records(records, offset, wanted)
 
     def _iter_records(
-        self, records: bytes, chunk_offset: int, wanted: Callable[[int], bool]
+        self, records: bytes | memoryview, chunk_offset: int, wanted: Callable[[int], bool]
     ) -> Iterator[tuple[int, int, bytes]]:
         pos = 0
         end_all = len(records)
@@ -427,7 +485,7 @@ class McapFile:
                     if wanted(cid):
                         if cid not in self.channels:
                             raise ValueError(f"message on unknown channel {cid}")
-                        yield cid, log_time, records[start + _MSG_HEAD.size : end]
+                        yield cid, log_time, bytes(records[start + _MSG_HEAD.size : end])
                 elif op == OP_SCHEMA:
                     s = _parse_schema(_Cursor(records, start, end))
                     self.schemas.setdefault(s.id, s)
@@ -462,28 +520,31 @@ class McapFile:
                 for ci in self._summary.chunk_indexes
                 if ids is None or not ci.channel_ids or ci.channel_ids & ids
             ]
+            bufs = _Buffers(self._fh.fileno())
             if ids is not None and not self.verify_crcs:
-                yield from self._iter_partial(chunks, ids)
+                yield from self._iter_partial(chunks, ids, bufs)
                 return
             for ci in chunks:
-                yield from self._whole_chunk(ci, ids)
+                yield from self._whole_chunk(ci, ids, bufs)
             return
         yield from self._linear(topics)
 
     def _whole_chunk(
-        self, ci: ChunkIndexRecord, ids: set[int] | None
+        self, ci: ChunkIndexRecord, ids: set[int] | None, bufs: _Buffers
     ) -> Iterator[tuple[int, int, bytes]]:
         """The selected messages of a chunk read whole (decompressed, its CRC checked)."""
         offset = self._chunk_offset(ci)
         head = self._read_at(offset, 9)
         op, length = _OPLEN.unpack_from(head, 0)
-        if op != OP_CHUNK or length > self.size - offset - 9:
+        if op != OP_CHUNK or length > self.size - offset - 9 or length > MAX_RECORD_BYTES:
             raise self._corrupt(f"chunk index points to opcode {op:#04x}", offset)
-        body = self._read_at(offset + 9, length)
+        body = bufs.read(offset + 9, length)
+        if len(body) != length:
+            raise self._corrupt("record runs past the end of the file", offset)
         self.chunks_read += 1
         self.bytes_read += 9 + length
         yield from self._chunk_records(
-            body, offset, (lambda cid: True) if ids is None else ids.__contains__
+            body, offset, (lambda cid: True) if ids is None else ids.__contains__, bufs
         )
 
     def _chunk_offset(self, ci: ChunkIndexRecord) -> int:
@@ -544,7 +605,7 @@ class McapFile:
         return offsets, needed
 
     def _iter_partial(
-        self, chunks: list[ChunkIndexRecord], ids: set[int]
+        self, chunks: list[ChunkIndexRecord], ids: set[int], bufs: _Buffers
     ) -> Iterator[tuple[int, int, bytes]]:
         """The selected messages of ``chunks``, each chunk read only as far as it must be
         when that pays (``_selected_offsets``), else whole.
@@ -564,9 +625,9 @@ class McapFile:
         if workers <= 1:
             for ci, plan in plans:
                 if plan is None:
-                    yield from self._whole_chunk(ci, ids)
+                    yield from self._whole_chunk(ci, ids, bufs)
                 else:
-                    records = self._chunk_prefix(ci, plan[1])
+                    records = self._chunk_prefix(ci, plan[1], bufs)
                     yield from self._prefix_records(ci, records, plan[0], ids)
             return
         from collections import deque
@@ -591,7 +652,7 @@ class McapFile:
                 done: deque[bytes | memoryview | CorruptLogError] = deque()
                 for ci, plan in plans:
                     if plan is None:
-                        yield from self._whole_chunk(ci, ids)
+                        yield from self._whole_chunk(ci, ids, bufs)
                         continue
                     if not done:
                         done.extend(ahead.popleft().result())
@@ -608,19 +669,25 @@ class McapFile:
         self, group: list[tuple[ChunkIndexRecord, int]]
     ) -> list[bytes | memoryview | CorruptLogError]:
         """``_chunk_prefix`` of each chunk of a group, up to the first that fails (its error
-        in its place, raised when the reader reaches that chunk)."""
+        in its place, raised when the reader reaches that chunk). Run by a prefetching
+        thread: its own buffers, and what it returns is copied out of them."""
+        bufs = _Buffers(self._fh.fileno())
         out: list[bytes | memoryview | CorruptLogError] = []
         for ci, needed in group:
             try:
-                out.append(self._chunk_prefix(ci, needed))
+                records = self._chunk_prefix(ci, needed, bufs)
+                out.append(bytes(records) if isinstance(records, memoryview) else records)
             except CorruptLogError as exc:
                 out.append(exc)
                 break
         return out
 
-    def _chunk_prefix(self, ci: ChunkIndexRecord, needed: int) -> bytes | memoryview:
+    def _chunk_prefix(
+        self, ci: ChunkIndexRecord, needed: int, bufs: _Buffers
+    ) -> bytes | memoryview:
         """The first ``needed`` bytes of a chunk's records, read and decompressed from a
-        prefix of its data (thread-safe: positioned reads, a decompressor per thread).
+        prefix of its data (thread-safe: positioned reads into ``bufs``, a decompressor per
+        thread; an uncompressed prefix is a view into ``bufs``, valid until its next read).
 
         One read takes the chunk header and the first bytes of its records: for an
         uncompressed chunk exactly the records up to ``needed``; for zstd and lz4 a compressed
@@ -644,7 +711,9 @@ class McapFile:
         try:
             while True:
                 k = min(k, n_comp)
-                data = self._read_at(offset, head_len + k)
+                data = bufs.read(offset, head_len + k)
+                if len(data) != head_len + k:
+                    raise self._corrupt("record runs past the end of the file", offset)
                 with self._count_lock:
                     self.bytes_read += head_len + k
                 # opcode, length, start/end time, size, CRC (not checkable without every byte)
@@ -664,7 +733,7 @@ class McapFile:
                         f"{offset})",
                         file=str(self.path),
                     )
-                records = self._inflate_prefix(ci.compression, memoryview(data)[head_len:], needed)
+                records = self._inflate_prefix(ci.compression, data[head_len:], needed)
                 if records is not None:
                     return records
                 if k >= n_comp:
