@@ -28,7 +28,7 @@ import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
 
@@ -170,18 +170,32 @@ class _Cursor:
         return out
 
 
+# what a prefetching task hands over per chunk: (plan, records), (None, None) for "read it
+# whole", or (None, the error) for a chunk that failed
+_Prefetched = tuple[tuple[list[int], int] | None, "bytes | CorruptLogError | None"]
+
+
 class _Buffers:
     """Two growable byte buffers reused from chunk to chunk by one reader loop (one iterator,
     or one prefetching task): reading a 2 MB chunk into fresh memory costs ~7× as much as into
     memory already touched (page faults; measured on the benchmark's lidar log). What is
     handed out from them is a view, valid until the next read; messages leave as copies."""
 
-    __slots__ = ("fd", "inp", "out")
+    __slots__ = ("_zstd", "fd", "inp", "out")
 
     def __init__(self, fd: int) -> None:
         self.fd = fd
         self.inp = bytearray()
         self.out = bytearray()
+        self._zstd: Any = None
+
+    def zstd(self) -> Any:
+        """A zstd decompression context of this loop's own (contexts are not thread-safe)."""
+        if self._zstd is None:
+            import zstandard
+
+            self._zstd = zstandard.ZstdDecompressor()
+        return self._zstd
 
     @staticmethod
     def _grown(buf: bytearray, n: int) -> bytearray:
@@ -278,7 +292,7 @@ def _decompress(
             # checks and messages)
             return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
         out = bufs.output(size)
-        reader = zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=False)
+        reader = bufs.zstd().stream_reader(data, read_across_frames=False)
         n = 0
         while n < size:
             k = reader.readinto(out[n:])
@@ -318,7 +332,6 @@ class McapFile:
         self.chunks_read = 0  # chunks decompressed whole, their CRC checked
         self.chunks_read_in_part = 0  # chunks of which only a prefix/ranges were read
         self.bytes_read = 0  # [bytes] chunk bytes taken from the file
-        self._local = threading.local()  # per thread: a zstd decompression context
         self._count_lock = threading.Lock()  # the counters above, from prefix-reading threads
         self._fh: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         self.size = self.path.stat().st_size
@@ -615,15 +628,17 @@ class McapFile:
         few chunks are decompressed by a small thread pool while this thread parses the
         current one. Order, errors and results are those of the serial loop.
         """
-        plans = [(ci, self._selected_offsets(ci, ids)) for ci in chunks]
-        n_compressed = sum(1 for ci, plan in plans if plan is not None and ci.compression)
+        n_compressed = sum(
+            1 for ci in chunks if ci.compression and ci.uncompressed_size >= PARTIAL_MIN_BYTES
+        )
         workers = 1
         if n_compressed >= 8:
             from stylepredict.graph import kernel_threads
 
             workers = min(kernel_threads(), 4)
         if workers <= 1:
-            for ci, plan in plans:
+            for ci in chunks:
+                plan = self._selected_offsets(ci, ids)
                 if plan is None:
                     yield from self._whole_chunk(ci, ids, bufs)
                 else:
@@ -633,52 +648,54 @@ class McapFile:
         from collections import deque
         from concurrent.futures import Future, ThreadPoolExecutor
 
-        # groups of consecutive prefixes per task: little Python per chunk in the workers,
-        # which would compete for the GIL with this thread
-        partial = [(ci, plan[1]) for ci, plan in plans if plan is not None]
-        size = max(1, min(PREFETCH_GROUP, len(partial) // (2 * workers)))
-        groups = iter([partial[i : i + size] for i in range(0, len(partial), size)])
-        ahead: deque[Future[list[bytes | memoryview | CorruptLogError]]] = deque()
+        # groups of consecutive chunks per task (plan and prefix of each): little Python per
+        # chunk in the workers, which would compete for the GIL with this thread
+        size = max(1, min(PREFETCH_GROUP, len(chunks) // (2 * workers)))
+        groups = iter([chunks[i : i + size] for i in range(0, len(chunks), size)])
+        ahead: deque[Future[list[_Prefetched]]] = deque()
         with ThreadPoolExecutor(workers, thread_name_prefix="mcap-prefix") as pool:
 
             def submit() -> None:
                 group = next(groups, None)
                 if group is not None:
-                    ahead.append(pool.submit(self._prefixes, group))
+                    ahead.append(pool.submit(self._prefixes, group, ids))
 
             try:
                 for _ in range(2 * workers):
                     submit()
-                done: deque[bytes | memoryview | CorruptLogError] = deque()
-                for ci, plan in plans:
-                    if plan is None:
-                        yield from self._whole_chunk(ci, ids, bufs)
-                        continue
+                done: deque[_Prefetched] = deque()
+                for ci in chunks:
                     if not done:
                         done.extend(ahead.popleft().result())
                         submit()
-                    got = done.popleft()
+                    plan, got = done.popleft()
                     if isinstance(got, CorruptLogError):
                         raise got
-                    yield from self._prefix_records(ci, got, plan[0], ids)
+                    if plan is None or got is None:
+                        yield from self._whole_chunk(ci, ids, bufs)
+                    else:
+                        yield from self._prefix_records(ci, got, plan[0], ids)
             finally:
                 for fut in ahead:
                     fut.cancel()
 
-    def _prefixes(
-        self, group: list[tuple[ChunkIndexRecord, int]]
-    ) -> list[bytes | memoryview | CorruptLogError]:
-        """``_chunk_prefix`` of each chunk of a group, up to the first that fails (its error
-        in its place, raised when the reader reaches that chunk). Run by a prefetching
-        thread: its own buffers, and what it returns is copied out of them."""
+    def _prefixes(self, group: list[ChunkIndexRecord], ids: set[int]) -> list[_Prefetched]:
+        """Plan (``_selected_offsets``) and prefix (``_chunk_prefix``) of each chunk of a
+        group, up to the first that fails (its error in its place, raised when the reader
+        reaches that chunk); a chunk without a plan is left to the reader to read whole. Run
+        by a prefetching thread: its own buffers, and what it returns is copied out of them."""
         bufs = _Buffers(self._fh.fileno())
-        out: list[bytes | memoryview | CorruptLogError] = []
-        for ci, needed in group:
+        out: list[_Prefetched] = []
+        for ci in group:
             try:
-                records = self._chunk_prefix(ci, needed, bufs)
-                out.append(bytes(records) if isinstance(records, memoryview) else records)
+                plan = self._selected_offsets(ci, ids)
+                if plan is None:
+                    out.append((None, None))
+                    continue
+                records = self._chunk_prefix(ci, plan[1], bufs)
+                out.append((plan, bytes(records) if isinstance(records, memoryview) else records))
             except CorruptLogError as exc:
-                out.append(exc)
+                out.append((None, exc))
                 break
         return out
 
@@ -733,7 +750,7 @@ class McapFile:
                         f"{offset})",
                         file=str(self.path),
                     )
-                records = self._inflate_prefix(ci.compression, data[head_len:], needed)
+                records = self._inflate_prefix(ci.compression, data[head_len:], needed, bufs)
                 if records is not None:
                     return records
                 if k >= n_comp:
@@ -767,19 +784,14 @@ class McapFile:
             ) from exc
 
     def _inflate_prefix(
-        self, compression: str, data: memoryview, needed: int
+        self, compression: str, data: memoryview, needed: int, bufs: _Buffers
     ) -> bytes | memoryview | None:
         """The first ``needed`` bytes of a chunk's records from a prefix of its data, or None
         when the prefix is too short to hold them."""
         if compression == "":
             return data if len(data) >= needed else None
         if compression == "zstd":
-            dctx = getattr(self._local, "zstd", None)
-            if dctx is None:  # zstd contexts are not thread-safe: one per thread
-                import zstandard
-
-                dctx = self._local.zstd = zstandard.ZstdDecompressor()
-            reader = dctx.stream_reader(data, read_across_frames=False)
+            reader = bufs.zstd().stream_reader(data, read_across_frames=False)
             out = bytearray()
             while len(out) < needed:
                 got = reader.read(needed - len(out))
@@ -882,8 +894,14 @@ class McapFile:
             data_start = ci.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(comp) + 8
             if data_start < pos or data_start + ci.compressed_size > self.size:
                 return None  # overlapping or odd chunk indexes: no shortcut
-            take(pos, data_start)
-            crc = _U32.unpack_from(self._read_at(ci.chunk_start_offset + 9 + 24, 4), 0)[0]
+            crc_at = ci.chunk_start_offset + 9 + 24  # inside [pos, data_start)
+            if data_start - pos <= 1 << 20 and pos <= crc_at:  # one read: hash it, take the CRC
+                region = self._read_at(pos, data_start - pos)
+                h.update(region)
+                (crc,) = _U32.unpack_from(region, crc_at - pos)
+            else:
+                take(pos, data_start)
+                crc = _U32.unpack_from(self._read_at(crc_at, 4), 0)[0]
             if crc == 0:
                 return None
             pos = data_start + ci.compressed_size
