@@ -19,6 +19,7 @@ compiled on the very first run); that one-time cost is measured and printed sepa
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 from collections.abc import Callable
@@ -112,6 +113,7 @@ def _timed(fn: Callable[[], Any], repeat: int = 1) -> tuple[float, float, Any]:
     best = (float("inf"), 0.0)
     out = None
     for _ in range(repeat):
+        gc.collect()  # every run starts without the garbage of the one before (untimed)
         c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
         run = (time.perf_counter() - t0, time.process_time() - c0)
@@ -297,12 +299,13 @@ def test_bench_topic_selection(tmp_path: Path, compression: str) -> None:
             sizes[ch.topic] += len(m.data)
     share = sizes["/objects"] / sum(sizes.values())
     layout = chunk_layout(path, "/objects")
-    t_ref, c_ref, n_ref = _timed(decode_everything_mcap_ros2)
-    t_all, c_all, n_all = _timed(decode_everything_rosbags)
+    # best of five for every path, the reference included
+    t_ref, c_ref, n_ref = _timed(decode_everything_mcap_ros2, repeat=5)
+    t_all, c_all, n_all = _timed(decode_everything_rosbags, repeat=5)
     t_sel, c_sel, res = _timed(
-        lambda: ingest_file(path, topic="/objects", verify_crc=False), repeat=3
+        lambda: ingest_file(path, topic="/objects", verify_crc=False), repeat=5
     )
-    t_ver, c_ver, res_v = _timed(lambda: ingest_file(path, topic="/objects"))
+    t_ver, c_ver, res_v = _timed(lambda: ingest_file(path, topic="/objects"), repeat=5)
     assert n_ref == n_all == 2 * n_frames
     assert res.tracks.height == res_v.tracks.height == n_obj * n_frames
     assert res.tracks.equals(res_v.tracks)

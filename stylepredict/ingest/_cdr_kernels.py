@@ -45,8 +45,9 @@ def _u32(buf: np.ndarray, pos: int) -> int:
 
 @njit(cache=True, nogil=True)
 def _align(pos: int, start: int, size: int) -> int:
+    # ``pos + (-rel) % size`` for the power-of-two sizes of CDR (a mask, not a division)
     rel = pos - start - 4
-    return pos + (-rel) % size
+    return pos + ((-rel) & (size - 1))
 
 
 @njit(cache=True, nogil=True)
