@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from stylepredict.errors import IngestError
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -170,9 +171,13 @@ class _Cursor:
         return out
 
 
-# what a prefetching task hands over per chunk: (plan, records), (None, None) for "read it
-# whole", or (None, the error) for a chunk that failed
-_Prefetched = tuple[tuple[list[int], int] | None, "bytes | CorruptLogError | None"]
+class _NeedsReader(Exception):
+    """A prefetching thread met a chunk that the reader must read itself, in file order."""
+
+
+# what a prefetching task hands over per chunk: its selected messages, the error it raised,
+# or None when the reader must read it itself
+_Prefetched = list[tuple[int, int, bytes]] | IngestError | None
 
 
 class _Buffers:
@@ -447,8 +452,10 @@ class McapFile:
         offset: int,
         wanted: Callable[[int], bool],
         bufs: _Buffers | None = None,
+        worker: bool = False,
     ) -> Iterator[tuple[int, int, bytes]]:
-        """Check a chunk's CRC and yield (channel_id, log_time, data) of the wanted messages."""
+        """Check a chunk's CRC and yield (channel_id, log_time, data) of the wanted messages
+        (``worker``: see ``_iter_records``)."""
         try:
             c = _Cursor(body)
             c.u64()  # message_start_time
@@ -477,11 +484,22 @@ class McapFile:
                     f"computed {actual:#010x})",
                     file=str(self.path),
                 )
-        yield from self._iter_records(records, offset, wanted)
+        yield from self._iter_records(records, offset, wanted, worker)
 
     def _iter_records(
-        self, records: bytes | memoryview, chunk_offset: int, wanted: Callable[[int], bool]
+        self,
+        records: bytes | memoryview,
+        chunk_offset: int,
+        wanted: Callable[[int], bool],
+        worker: bool = False,
     ) -> Iterator[tuple[int, int, bytes]]:
+        """The wanted messages of a chunk's records; Schema and Channel records are noted.
+
+        ``worker``: run ahead of the reader by a prefetching thread, which must not note
+        records out of file order nor judge a channel unknown that an earlier chunk defines:
+        a Schema or Channel record, or a message on a channel not known yet, raises
+        ``_NeedsReader`` and the reader reads that chunk itself, in order.
+        """
         pos = 0
         end_all = len(records)
         try:
@@ -497,8 +515,12 @@ class McapFile:
                     cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(records, start)
                     if wanted(cid):
                         if cid not in self.channels:
+                            if worker:
+                                raise _NeedsReader
                             raise ValueError(f"message on unknown channel {cid}")
                         yield cid, log_time, bytes(records[start + _MSG_HEAD.size : end])
+                elif worker and op in (OP_SCHEMA, OP_CHANNEL):
+                    raise _NeedsReader
                 elif op == OP_SCHEMA:
                     s = _parse_schema(_Cursor(records, start, end))
                     self.schemas.setdefault(s.id, s)
@@ -533,18 +555,13 @@ class McapFile:
                 for ci in self._summary.chunk_indexes
                 if ids is None or not ci.channel_ids or ci.channel_ids & ids
             ]
-            bufs = _Buffers(self._fh.fileno())
-            if ids is not None and not self.verify_crcs:
-                yield from self._iter_partial(chunks, ids, bufs)
-                return
-            for ci in chunks:
-                yield from self._whole_chunk(ci, ids, bufs)
+            yield from self._iter_chunks(chunks, ids)
             return
         yield from self._linear(topics)
 
     def _whole_chunk(
-        self, ci: ChunkIndexRecord, ids: set[int] | None, bufs: _Buffers
-    ) -> Iterator[tuple[int, int, bytes]]:
+        self, ci: ChunkIndexRecord, ids: set[int] | None, bufs: _Buffers, worker: bool = False
+    ) -> list[tuple[int, int, bytes]]:
         """The selected messages of a chunk read whole (decompressed, its CRC checked)."""
         offset = self._chunk_offset(ci)
         head = self._read_at(offset, 9)
@@ -554,11 +571,24 @@ class McapFile:
         body = bufs.read(offset + 9, length)
         if len(body) != length:
             raise self._corrupt("record runs past the end of the file", offset)
-        self.chunks_read += 1
-        self.bytes_read += 9 + length
-        yield from self._chunk_records(
-            body, offset, (lambda cid: True) if ids is None else ids.__contains__, bufs
-        )
+        wanted = (lambda cid: True) if ids is None else ids.__contains__
+        out = list(self._chunk_records(body, offset, wanted, bufs, worker))
+        with self._count_lock:
+            self.chunks_read += 1
+            self.bytes_read += 9 + length
+        return out
+
+    def _chunk_messages(
+        self, ci: ChunkIndexRecord, ids: set[int] | None, bufs: _Buffers, worker: bool = False
+    ) -> list[tuple[int, int, bytes]]:
+        """The selected messages of one chunk: read only as far as they go when CRCs are not
+        verified and that pays (``_selected_offsets``), else whole."""
+        if ids is not None and not self.verify_crcs:
+            plan = self._selected_offsets(ci, ids)
+            if plan is not None:
+                records = self._chunk_prefix(ci, plan[1], bufs)
+                return list(self._prefix_records(ci, records, plan[0], ids))
+        return self._whole_chunk(ci, ids, bufs, worker)
 
     def _chunk_offset(self, ci: ChunkIndexRecord) -> int:
         offset = ci.chunk_start_offset
@@ -617,48 +647,52 @@ class McapFile:
             return None
         return offsets, needed
 
-    def _iter_partial(
-        self, chunks: list[ChunkIndexRecord], ids: set[int], bufs: _Buffers
+    def _iter_chunks(
+        self, chunks: list[ChunkIndexRecord], ids: set[int] | None
     ) -> Iterator[tuple[int, int, bytes]]:
-        """The selected messages of ``chunks``, each chunk read only as far as it must be
-        when that pays (``_selected_offsets``), else whole.
+        """The selected messages of ``chunks``, chunk by chunk in file order
+        (``_chunk_messages``).
 
-        Decompressing a prefix (at least one zstd block) is the bulk of the work; with more
-        than one kernel thread (``stylepredict.graph.kernel_threads``) the prefixes of the next
-        few chunks are decompressed by a small thread pool while this thread parses the
-        current one. Order, errors and results are those of the serial loop.
+        Reading, decompressing and checking the CRC of a chunk is the bulk of the work. With
+        more than one kernel thread (``stylepredict.graph.kernel_threads``), a selection of
+        topics and at least 8 big chunks to decompress or check whole, a small thread pool
+        does that for the next chunks
+        while this thread hands out the current one's messages. Order, errors and results are
+        those of the serial loop: a worker's error is raised when the reader reaches its chunk,
+        and a chunk that defines channels or schemas is left to the reader (``_NeedsReader``).
         """
-        n_compressed = sum(
-            1 for ci in chunks if ci.compression and ci.uncompressed_size >= PARTIAL_MIN_BYTES
-        )
+        bufs = _Buffers(self._fh.fileno())
         workers = 1
-        if n_compressed >= 8:
+        # worth a thread: big chunks to decompress or to check whole (an uncompressed prefix
+        # is mostly Python, which threads would only slow down)
+        heavy = sum(
+            1
+            for ci in chunks
+            if ci.uncompressed_size >= PARTIAL_MIN_BYTES and (self.verify_crcs or ci.compression)
+        )
+        if ids is not None and heavy >= 8:
             from stylepredict.graph import kernel_threads
 
             workers = min(kernel_threads(), 4)
         if workers <= 1:
             for ci in chunks:
-                plan = self._selected_offsets(ci, ids)
-                if plan is None:
-                    yield from self._whole_chunk(ci, ids, bufs)
-                else:
-                    records = self._chunk_prefix(ci, plan[1], bufs)
-                    yield from self._prefix_records(ci, records, plan[0], ids)
+                yield from self._chunk_messages(ci, ids, bufs)
             return
         from collections import deque
         from concurrent.futures import Future, ThreadPoolExecutor
 
-        # groups of consecutive chunks per task (plan and prefix of each): little Python per
-        # chunk in the workers, which would compete for the GIL with this thread
-        size = max(1, min(PREFETCH_GROUP, len(chunks) // (2 * workers)))
+        # groups of consecutive chunks per task: little Python per chunk in the workers,
+        # which would compete for the GIL with this thread; about 64 MB of chunks at most
+        mean = sum(ci.uncompressed_size for ci in chunks) / len(chunks)
+        size = max(1, min(PREFETCH_GROUP, len(chunks) // (2 * workers), int(64e6 // mean)))
         groups = iter([chunks[i : i + size] for i in range(0, len(chunks), size)])
         ahead: deque[Future[list[_Prefetched]]] = deque()
-        with ThreadPoolExecutor(workers, thread_name_prefix="mcap-prefix") as pool:
+        with ThreadPoolExecutor(workers, thread_name_prefix="mcap-prefetch") as pool:
 
             def submit() -> None:
                 group = next(groups, None)
                 if group is not None:
-                    ahead.append(pool.submit(self._prefixes, group, ids))
+                    ahead.append(pool.submit(self._prefetch, group, ids))
 
             try:
                 for _ in range(2 * workers):
@@ -668,34 +702,29 @@ class McapFile:
                     if not done:
                         done.extend(ahead.popleft().result())
                         submit()
-                    plan, got = done.popleft()
-                    if isinstance(got, CorruptLogError):
+                    got = done.popleft()
+                    if isinstance(got, IngestError):
                         raise got
-                    if plan is None or got is None:
-                        yield from self._whole_chunk(ci, ids, bufs)
-                    else:
-                        yield from self._prefix_records(ci, got, plan[0], ids)
+                    if got is None:  # the reader's own: in order, with its buffers
+                        got = self._chunk_messages(ci, ids, bufs)
+                    yield from got
             finally:
                 for fut in ahead:
                     fut.cancel()
 
-    def _prefixes(self, group: list[ChunkIndexRecord], ids: set[int]) -> list[_Prefetched]:
-        """Plan (``_selected_offsets``) and prefix (``_chunk_prefix``) of each chunk of a
-        group, up to the first that fails (its error in its place, raised when the reader
-        reaches that chunk); a chunk without a plan is left to the reader to read whole. Run
-        by a prefetching thread: its own buffers, and what it returns is copied out of them."""
+    def _prefetch(self, group: list[ChunkIndexRecord], ids: set[int] | None) -> list[_Prefetched]:
+        """``_chunk_messages`` of each chunk of a group, run by a prefetching thread with its
+        own buffers (the messages leave as copies): up to the first chunk that fails, its error
+        in its place; None for a chunk left to the reader."""
         bufs = _Buffers(self._fh.fileno())
         out: list[_Prefetched] = []
         for ci in group:
             try:
-                plan = self._selected_offsets(ci, ids)
-                if plan is None:
-                    out.append((None, None))
-                    continue
-                records = self._chunk_prefix(ci, plan[1], bufs)
-                out.append((plan, bytes(records) if isinstance(records, memoryview) else records))
-            except CorruptLogError as exc:
-                out.append((None, exc))
+                out.append(self._chunk_messages(ci, ids, bufs, worker=True))
+            except _NeedsReader:
+                out.append(None)
+            except IngestError as exc:
+                out.append(exc)
                 break
         return out
 

@@ -213,29 +213,41 @@ def test_mutated_mixed_logs_give_tracks_or_an_ingest_error(
     assert outcomes["error"] > 0 and sum(outcomes.values()) == len(spots)
 
 
-@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+@pytest.mark.parametrize("verify", [False, True])
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
 def test_prefetching_threads_change_nothing(
-    tmp_path: Path, compression: str, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, compression: str, verify: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Compressed prefixes decompressed by a thread pool (two threads) or in this thread (one):
-    the same messages in the same order, the same counters, and the same error for a chunk
-    whose header is damaged (found by a prefetching thread)."""
+    """Chunks (or their prefixes) read by a thread pool (two threads) or by the reader alone
+    (one): the same messages in the same order, the same counters, and the same error for a
+    damaged chunk in the middle (found by a prefetching thread): a damaged header, and with
+    CRCs verified a flipped byte in the chunk's data."""
     path = write_mixed(tmp_path / "m.mcap", compression, n=12)
-    _start, _size, crc_at = _chunk_layout(path)[5]
-    data = bytearray(path.read_bytes())
-    data[crc_at - 8] ^= 0x10  # the chunk's uncompressed size
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(bytes(data))
+    start, _size, crc_at = _chunk_layout(path)[5]
+    damaged = []
+    for k, at in enumerate([crc_at - 8] + ([start + 1000] if verify else [])):
+        data = bytearray(path.read_bytes())
+        data[at] ^= 0x10  # the chunk's uncompressed size; a byte of its data
+        damaged.append(tmp_path / f"bad{k}.mcap")
+        damaged[-1].write_bytes(bytes(data))
     seen = []
     for threads in ("1", "2"):
         monkeypatch.setenv("STYLEPREDICT_THREADS", threads)
-        with McapFile(path, verify_crcs=False) as f:
+        with McapFile(path, verify_crcs=verify) as f:
             got = list(f.iter_messages({"/objects"}))
             counters = (f.chunks_read, f.chunks_read_in_part, f.bytes_read)
-        with McapFile(bad, verify_crcs=False) as f, pytest.raises(CorruptLogError) as err:
-            for _ in f.iter_messages({"/objects"}):
-                pass
-        seen.append((got, counters, str(err.value)))
+        errors = []
+        for bad in damaged:
+            before = []
+            with McapFile(bad, verify_crcs=verify) as f, pytest.raises(CorruptLogError) as err:
+                for m in f.iter_messages({"/objects"}):
+                    before.append(m)
+            errors.append((type(err.value).__name__, str(err.value), len(before)))
+        seen.append((got, counters, errors))
     assert seen[0] == seen[1]
-    assert len(seen[0][0]) == 12 and seen[0][1][1] == 12
-    assert "header disagrees with its chunk index" in seen[0][2]
+    got, counters, errors = seen[0]
+    assert [d for _c, _t, d in got] == mcap_payloads(path, "/objects")
+    assert counters[:2] == ((0, 12) if verify is False else (12, 0))
+    assert all(n_before == 5 for _kind, _text, n_before in errors)  # chunks 0-4 came out
+    if verify:
+        assert errors[1][0] in ("CrcMismatchError", "CorruptLogError")
