@@ -487,3 +487,65 @@ def test_resample_far_apart_stamps_take_the_sorting_path() -> None:
     got, _ = resample(raw)
     assert expect is not None
     assert_frame_equal(got, expect, check_exact=True)
+
+
+def _big_endian_array(sec: int, nsec: int, agents: list[tuple[str, float, int, str]]) -> bytes:
+    """A big-endian CDR ``TrackedAgentArray``: agents (id, x, lane, agent_type), y = -x."""
+
+    def s(text: str, pos: int) -> tuple[bytes, int]:
+        raw = text.encode() + b"\x00"
+        out = struct.pack(">I", len(raw)) + raw
+        pos += len(out)
+        pad = -(pos - 4) % 4
+        return out + b"\x00" * pad, pos + pad
+
+    body = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nsec)
+    pos = len(body)
+    for text in ("map", "be"):
+        b, pos = s(text, pos)
+        body += b
+    body += struct.pack(">I", len(agents))
+    pos += 4
+    for name, x, lane, kind in agents:
+        b, pos = s(name, pos)
+        body += b
+        pad = -(pos - 4) % 8
+        body += b"\x00" * pad + struct.pack(">5d", x, -x, 1.0, 0.0, 0.0) + struct.pack(">h", lane)
+        pos += pad + 42
+        pad = -(pos - 4) % 4
+        body += b"\x00" * pad
+        pos += pad
+        for text in (kind, ""):
+            b, pos = s(text, pos)
+            body += b
+    return body
+
+
+def test_ingest_of_big_endian_messages(tmp_path: Path) -> None:
+    """An MCAP of big-endian CDR arrays goes through the reference decoder inside the fast
+    path: the tracks hold the hand-built values (an empty type becomes "unknown")."""
+    from mcap.writer import Writer
+
+    from stylepredict.ingest import ingest_file
+    from stylepredict.ingest.writer import tracked_agent_array_schema
+
+    path = tmp_path / "be.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema(TYPE, "ros2msg", tracked_agent_array_schema().encode())
+        cid = w.register_channel("/objects", "cdr", sid)
+        for f in range(3):
+            body = _big_endian_array(
+                5, f * 100_000_000, [("a1", 1.0 + f, 0, "bus"), ("b2", 9.0, 1, "")]
+            )
+            t = 5 * 10**9 + f * 10**8
+            w.add_message(cid, log_time=t, data=body, publish_time=t)
+        w.finish()
+    tracks = ingest_file(path).tracks
+    assert tracks["frame"].to_list() == [0, 0, 1, 1, 2, 2]
+    assert tracks["agent_id"].to_list() == ["a1", "b2"] * 3
+    assert tracks["x"].to_list() == [1.0, 9.0, 2.0, 9.0, 3.0, 9.0]
+    assert tracks["y"].to_list() == [-1.0, -9.0, -2.0, -9.0, -3.0, -9.0]
+    assert tracks["agent_type"].to_list() == ["bus", "unknown"] * 3
+    assert tracks["lane"].to_list() == [0, 1] * 3
