@@ -274,8 +274,11 @@ def test_batch_decoder_rejects_bad_utf8(tmp_path: Path) -> None:
     assert got.value.position == m
 
 
-def test_batch_decoder_big_endian_payload() -> None:
-    """Big-endian CDR (the reference path) gives the same columns as the hand-built values."""
+def _big_endian_array(
+    sec: int, nsec: int, agents: list[tuple[str, float, float, float, float, int, str]]
+) -> bytes:
+    """A big-endian CDR ``TrackedAgentArray`` (frame "map", episode "be") of agents
+    (id, x, y, vx, vy, lane, agent_type), built by hand; heading 0, label empty."""
 
     def s(text: str, pos: int) -> tuple[bytes, int]:
         raw = text.encode() + b"\x00"
@@ -284,24 +287,31 @@ def test_batch_decoder_big_endian_payload() -> None:
         pad = -(pos - 4) % 4
         return out + b"\x00" * pad, pos + pad
 
-    body = b"\x00\x00\x00\x00" + struct.pack(">iI", 7, 5)
+    body = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nsec)
     pos = len(body)
-    for text in ("map", "ep"):
+    for text in ("map", "be"):
         b, pos = s(text, pos)
         body += b
-    body += struct.pack(">I", 1)
+    body += struct.pack(">I", len(agents))
     pos += 4
-    b, pos = s("a1", pos)
-    body += b
-    pad = -(pos - 4) % 8
-    body += b"\x00" * pad + struct.pack(">5d", 1.5, -2.0, 3.0, 0.25, 0.0) + struct.pack(">h", 2)
-    pos += pad + 42
-    pad = -(pos - 4) % 4
-    body += b"\x00" * pad
-    pos += pad
-    for text in ("bus", ""):
-        b, pos = s(text, pos)
+    for name, x, y, vx, vy, lane, kind in agents:
+        b, pos = s(name, pos)
         body += b
+        pad = -(pos - 4) % 8
+        body += b"\x00" * pad + struct.pack(">5d", x, y, vx, vy, 0.0) + struct.pack(">h", lane)
+        pos += pad + 42
+        pad = -(pos - 4) % 4
+        body += b"\x00" * pad
+        pos += pad
+        for text in (kind, ""):
+            b, pos = s(text, pos)
+            body += b
+    return body
+
+
+def test_batch_decoder_big_endian_payload() -> None:
+    """Big-endian CDR (the reference path) gives the same columns as the hand-built values."""
+    body = _big_endian_array(7, 5, [("a1", 1.5, -2.0, 3.0, 0.25, 2, "bus")])
     cols = decode_tracked_agent_batch([body])
     assert cols.stamp_ns.tolist() == [7_000_000_005]
     assert cols.agent_id.to_pylist() == ["a1"] and cols.agent_type.to_pylist() == ["bus"]
@@ -489,38 +499,6 @@ def test_resample_far_apart_stamps_take_the_sorting_path() -> None:
     assert_frame_equal(got, expect, check_exact=True)
 
 
-def _big_endian_array(sec: int, nsec: int, agents: list[tuple[str, float, int, str]]) -> bytes:
-    """A big-endian CDR ``TrackedAgentArray``: agents (id, x, lane, agent_type), y = -x."""
-
-    def s(text: str, pos: int) -> tuple[bytes, int]:
-        raw = text.encode() + b"\x00"
-        out = struct.pack(">I", len(raw)) + raw
-        pos += len(out)
-        pad = -(pos - 4) % 4
-        return out + b"\x00" * pad, pos + pad
-
-    body = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nsec)
-    pos = len(body)
-    for text in ("map", "be"):
-        b, pos = s(text, pos)
-        body += b
-    body += struct.pack(">I", len(agents))
-    pos += 4
-    for name, x, lane, kind in agents:
-        b, pos = s(name, pos)
-        body += b
-        pad = -(pos - 4) % 8
-        body += b"\x00" * pad + struct.pack(">5d", x, -x, 1.0, 0.0, 0.0) + struct.pack(">h", lane)
-        pos += pad + 42
-        pad = -(pos - 4) % 4
-        body += b"\x00" * pad
-        pos += pad
-        for text in (kind, ""):
-            b, pos = s(text, pos)
-            body += b
-    return body
-
-
 def test_ingest_of_big_endian_messages(tmp_path: Path) -> None:
     """An MCAP of big-endian CDR arrays goes through the reference decoder inside the fast
     path: the tracks hold the hand-built values (an empty type becomes "unknown")."""
@@ -537,7 +515,9 @@ def test_ingest_of_big_endian_messages(tmp_path: Path) -> None:
         cid = w.register_channel("/objects", "cdr", sid)
         for f in range(3):
             body = _big_endian_array(
-                5, f * 100_000_000, [("a1", 1.0 + f, 0, "bus"), ("b2", 9.0, 1, "")]
+                5,
+                f * 100_000_000,
+                [("a1", 1.0 + f, -1.0 - f, 1.0, 0.0, 0, "bus"), ("b2", 9.0, -9.0, 1.0, 0.0, 1, "")],
             )
             t = 5 * 10**9 + f * 10**8
             w.add_message(cid, log_time=t, data=body, publish_time=t)
