@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from stylepredict.errors import IngestError
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -175,9 +174,10 @@ class _NeedsReader(Exception):
     """A prefetching thread met a chunk that the reader must read itself, in file order."""
 
 
-# what a prefetching task hands over per chunk: its selected messages, the error it raised,
-# or None when the reader must read it itself
-_Prefetched = list[tuple[int, int, bytes]] | IngestError | None
+# what a prefetching task hands over per chunk: its selected messages, the error it raised
+# (any exception: raised when the reader reaches that chunk), or None when the reader must
+# read it itself
+_Prefetched = list[tuple[int, int, bytes]] | Exception | None
 
 
 class _Buffers:
@@ -211,7 +211,12 @@ class _Buffers:
         """``n`` bytes of the file at ``offset`` (fewer at its end)."""
         self.inp = self._grown(self.inp, n)
         view = memoryview(self.inp)[:n]
-        got = os.preadv(self.fd, [view], offset)
+        got = 0
+        while got < n:  # one call returns at most ~2 GiB (Linux)
+            k = os.preadv(self.fd, [view[got:]], offset + got)
+            if k == 0:
+                break
+            got += k
         return view[:got]
 
     def output(self, n: int) -> memoryview:
@@ -304,9 +309,7 @@ def _decompress(
             if not k:
                 break
             n += k
-        if reader.read(1):
-            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
-        return out[:n]
+        return out[:n]  # (what follows the frame is ignored, as by zstandard's decompress)
     if compression == "lz4":
         import lz4.frame
 
@@ -337,7 +340,10 @@ class McapFile:
         self.chunks_read = 0  # chunks decompressed whole, their CRC checked
         self.chunks_read_in_part = 0  # chunks of which only a prefix/ranges were read
         self.bytes_read = 0  # [bytes] chunk bytes taken from the file
-        self._count_lock = threading.Lock()  # the counters above, from prefix-reading threads
+        # (the counters count what was read: with prefetching threads, an iterator stopped
+        # early may have read a few chunks more than it handed out)
+        self._count_lock = threading.Lock()  # the counters above, from prefetching threads
+        self._pools: set[Any] = set()  # thread pools of iterators still running
         self._fh: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         self.size = self.path.stat().st_size
         self.schemas: dict[int, SchemaRecord] = {}
@@ -357,7 +363,9 @@ class McapFile:
     # -- plumbing ---------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Close the file."""
+        """Close the file (after stopping the prefetching threads of unfinished iterators)."""
+        for pool in list(self._pools):
+            pool.shutdown(wait=True, cancel_futures=True)
         self._fh.close()
 
     def __enter__(self) -> McapFile:
@@ -370,9 +378,15 @@ class McapFile:
         return CorruptLogError(f"{what} (record at byte {offset})", file=str(self.path))
 
     def _read_at(self, offset: int, n: int) -> bytes:
-        data = os.pread(self._fh.fileno(), n, offset)  # one system call, no seek
-        if len(data) != n:
-            raise self._corrupt("record runs past the end of the file", offset)
+        if offset < 0 or n < 0 or offset + n > self.size:
+            raise self._corrupt("record runs past the end of the file", max(offset, 0))
+        fd = self._fh.fileno()
+        data = os.pread(fd, n, offset)  # positioned: no seek
+        while len(data) < n:  # one call returns at most ~2 GiB (Linux)
+            more = os.pread(fd, n - len(data), offset + len(data))
+            if not more:
+                raise self._corrupt("record runs past the end of the file", offset)
+            data += more
         return data
 
     @property
@@ -622,8 +636,8 @@ class McapFile:
         try:
             for cid, at in ci.message_index_offsets.items():
                 rel = at - index_start
-                if rel < 0:  # unpack_from would count from the end
-                    return None
+                if not (0 <= rel <= len(region) - _MSG_INDEX_HEAD.size):
+                    return None  # (unpack_from would count a negative offset from the end)
                 op, length, cid_stored, n = _MSG_INDEX_HEAD.unpack_from(region, rel)
                 if (
                     op != OP_MESSAGE_INDEX
@@ -688,6 +702,7 @@ class McapFile:
         groups = iter([chunks[i : i + size] for i in range(0, len(chunks), size)])
         ahead: deque[Future[list[_Prefetched]]] = deque()
         with ThreadPoolExecutor(workers, thread_name_prefix="mcap-prefetch") as pool:
+            self._pools.add(pool)  # close() stops it before closing the file
 
             def submit() -> None:
                 group = next(groups, None)
@@ -703,7 +718,7 @@ class McapFile:
                         done.extend(ahead.popleft().result())
                         submit()
                     got = done.popleft()
-                    if isinstance(got, IngestError):
+                    if isinstance(got, Exception):
                         raise got
                     if got is None:  # the reader's own: in order, with its buffers
                         got = self._chunk_messages(ci, ids, bufs)
@@ -711,11 +726,14 @@ class McapFile:
             finally:
                 for fut in ahead:
                     fut.cancel()
+                self._pools.discard(pool)
 
     def _prefetch(self, group: list[ChunkIndexRecord], ids: set[int] | None) -> list[_Prefetched]:
         """``_chunk_messages`` of each chunk of a group, run by a prefetching thread with its
         own buffers (the messages leave as copies): up to the first chunk that fails, its error
         in its place; None for a chunk left to the reader."""
+        import traceback
+
         bufs = _Buffers(self._fh.fileno())
         out: list[_Prefetched] = []
         for ci in group:
@@ -723,9 +741,11 @@ class McapFile:
                 out.append(self._chunk_messages(ci, ids, bufs, worker=True))
             except _NeedsReader:
                 out.append(None)
-            except IngestError as exc:
+            except Exception as exc:  # any: handed to the reader, raised in file order
+                traceback.clear_frames(exc.__traceback__)
                 out.append(exc)
                 break
+        del bufs  # the error's traceback keeps this frame: not its buffers
         return out
 
     def _chunk_prefix(

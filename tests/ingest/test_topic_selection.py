@@ -11,6 +11,7 @@ chunk whole, CRC checked).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -251,3 +252,85 @@ def test_prefetching_threads_change_nothing(
     assert all(n_before == 5 for _kind, _text, n_before in errors)  # chunks 0-4 came out
     if verify:
         assert errors[1][0] in ("CrcMismatchError", "CorruptLogError")
+
+
+def _rewrite_summary(src: Path, dst: Path, opcode: int, which: int, at: int, value: int) -> None:
+    """Copy ``src`` with a u64 at byte ``at`` of the ``which``-th summary record of ``opcode``
+    set to ``value``, and the summary CRC recomputed (damage that the CRC cannot see)."""
+    import struct
+    import zlib
+
+    from stylepredict.ingest.mcap_container import FOOTER_RECORD_SIZE, MAGIC
+
+    data = bytearray(src.read_bytes())
+    foot = len(data) - len(MAGIC) - FOOTER_RECORD_SIZE
+    (start,) = struct.unpack_from("<Q", data, foot + 9)
+    pos, k = start, 0
+    while pos < foot:
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == opcode:
+            if k == which:
+                struct.pack_into("<Q", data, pos + 9 + at, value)
+            k += 1
+        pos += 9 + length
+    crc = zlib.crc32(bytes(data[foot : foot + 25]), zlib.crc32(bytes(data[start:foot])))
+    struct.pack_into("<I", data, foot + 25, crc)
+    dst.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_absurd_offsets_in_a_summary_that_passes_its_crc(
+    tmp_path: Path, threads: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A MessageIndex offset of 2**64 - 1 in a ChunkIndex: that chunk is read whole instead;
+    a MetadataIndex offset of 2**64 - 1: a CorruptLogError (never OverflowError)."""
+    from mcap.writer import Writer
+
+    monkeypatch.setenv("STYLEPREDICT_THREADS", threads)
+    path = write_mixed(tmp_path / "m.mcap", "zstd", n=12)
+    bad = tmp_path / "bad_index.mcap"
+    # ChunkIndex (0x08): times, chunk start, chunk length (32 bytes), map length (4), then
+    # the first (channel u16, offset u64) entry
+    _rewrite_summary(path, bad, 0x08, 5, 32 + 4 + 2, 2**64 - 1)
+    with McapFile(bad, verify_crcs=False) as f:
+        got = [d for _c, _t, d in f.iter_messages({"/objects"})]
+        assert (f.chunks_read, f.chunks_read_in_part) == (1, 11)
+    assert got == mcap_payloads(path, "/objects")
+
+    meta = tmp_path / "meta.mcap"
+    with open(meta, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema("s", "raw", b"")
+        cid = w.register_channel("/a", "raw", sid)
+        w.add_message(cid, log_time=1, data=b"x", publish_time=1)
+        w.add_metadata("stylepredict", {"k": "v"})
+        w.finish()
+    bad_meta = tmp_path / "bad_meta.mcap"
+    _rewrite_summary(meta, bad_meta, 0x0D, 0, 0, 2**64 - 1)  # MetadataIndex: offset first
+    with pytest.raises(CorruptLogError, match="runs past the end"):
+        McapFile(bad_meta)
+
+
+def test_any_error_of_a_prefetching_thread_comes_in_file_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An unexpected exception in a worker (here a RuntimeError on chunk 5) is raised when the
+    reader reaches chunk 5, after the messages of chunks 0-4, as in the serial loop."""
+    path = write_mixed(tmp_path / "m.mcap", "zstd", n=12)
+    real = McapFile._chunk_messages
+
+    def failing(self: McapFile, ci: Any, *args: Any, **kw: Any) -> Any:
+        assert self._summary is not None
+        if ci.chunk_start_offset == self._summary.chunk_indexes[5].chunk_start_offset:
+            raise RuntimeError("disk on fire")
+        return real(self, ci, *args, **kw)
+
+    monkeypatch.setattr(McapFile, "_chunk_messages", failing)
+    for threads in ("1", "2"):
+        monkeypatch.setenv("STYLEPREDICT_THREADS", threads)
+        before = []
+        with McapFile(path) as f, pytest.raises(RuntimeError, match="disk on fire"):
+            for m in f.iter_messages({"/objects"}):
+                before.append(m)
+        assert len(before) == 5, threads
