@@ -715,7 +715,10 @@ class McapFile:
                 done: deque[_Prefetched] = deque()
                 for ci in chunks:
                     if not done:
-                        done.extend(ahead.popleft().result())
+                        fut = ahead.popleft()
+                        if fut.cancelled():  # close() stopped the pool
+                            raise ValueError(f"{self.path}: the file was closed while being read")
+                        done.extend(fut.result())
                         submit()
                     got = done.popleft()
                     if isinstance(got, Exception):
