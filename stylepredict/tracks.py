@@ -189,9 +189,7 @@ def _check_finite(
     if all(all_good(c) for c in present):
         return df
     for col in present:
-        bad = df.filter(~pl.col(col).is_finite() | pl.col(col).is_null())
-        if col in ("vx", "vy"):  # nullable: null means "unknown", only NaN/inf are bad
-            bad = df.filter(pl.col(col).is_not_null() & ~pl.col(col).is_finite())
+        bad = df.filter(bad_expr(col))
         if bad.height == 0:
             continue
         first = bad.row(0, named=True)
@@ -331,17 +329,15 @@ def _validate_raw_coded(
         _lex_codes(df["agent_id"]),
         df["t"].to_numpy(),
     )
-    order: np.ndarray | None = _stable_order(ep_codes, ag_codes)
-    assert order is not None
-    e, a = ep_codes[order], ag_codes[order]
-    if bool(((e[1:] == e[:-1]) & (a[1:] == a[:-1]) & (np.diff(ts[order]) < 0)).any()):
+    perm = _stable_order(ep_codes, ag_codes)
+    e, a = ep_codes[perm], ag_codes[perm]
+    if bool(((e[1:] == e[:-1]) & (a[1:] == a[:-1]) & (np.diff(ts[perm]) < 0)).any()):
         _report_backwards(df, source, on_invalid, report)
         # == sort("episode_id", "agent_id", "t", row)
-        order = np.lexsort((np.arange(df.height), ts, ag_codes, ep_codes))
-    # else each agent's stamps already ascend: ``order`` is that sort
-    ep_codes, ag_codes, ts = ep_codes[order], ag_codes[order], ts[order]
-    if len(order) < 2 or bool((np.diff(order) == 1).all()):
-        order = None
+        perm = np.lexsort((np.arange(df.height), ts, ag_codes, ep_codes))
+    # else each agent's stamps already ascend: ``perm`` is that sort
+    ep_codes, ag_codes, ts = ep_codes[perm], ag_codes[perm], ts[perm]
+    order = None if len(perm) < 2 or bool((np.diff(perm) == 1).all()) else perm
 
     # sorted, equal (agent, time) rows are neighbours: a cheap test for the usual case (none)
     if _adjacent_equal(ep_codes, ag_codes, ts):
