@@ -51,7 +51,7 @@ PARTIAL_MIN_BYTES = 256 << 10  # [bytes] smaller chunks are always read whole (C
 PARTIAL_MAX_FRACTION = 0.5  # read in part only if the selected records end in this prefix
 PARTIAL_STEP = 64 << 10  # [bytes] default first read of a compressed chunk prefix
 ZSTD_BLOCK_MAX = 128 << 10  # [bytes] zstd's largest block (ZSTD_BLOCKSIZE_MAX)
-PREFETCH_GROUP = 16  # compressed chunk prefixes per task of the prefetching threads
+PREFETCH_GROUP = 16  # chunks per task of the prefetching threads (at most)
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -670,10 +670,10 @@ class McapFile:
         Reading, decompressing and checking the CRC of a chunk is the bulk of the work. With
         more than one kernel thread (``stylepredict.graph.kernel_threads``), a selection of
         topics and at least 8 big chunks to decompress or check whole, a small thread pool
-        does that for the next chunks
-        while this thread hands out the current one's messages. Order, errors and results are
-        those of the serial loop: a worker's error is raised when the reader reaches its chunk,
-        and a chunk that defines channels or schemas is left to the reader (``_NeedsReader``).
+        does that for the next chunks while this thread hands out the current one's messages.
+        Order, errors and results are those of the serial loop: a worker's error is raised
+        when the reader reaches its chunk, and a chunk that defines channels or schemas is
+        left to the reader (``_NeedsReader``).
         """
         bufs = _Buffers(self._fh.fileno())
         workers = 1
@@ -755,8 +755,9 @@ class McapFile:
         self, ci: ChunkIndexRecord, needed: int, bufs: _Buffers
     ) -> bytes | memoryview:
         """The first ``needed`` bytes of a chunk's records, read and decompressed from a
-        prefix of its data (thread-safe: positioned reads into ``bufs``, a decompressor per
-        thread; an uncompressed prefix is a view into ``bufs``, valid until its next read).
+        prefix of its data (thread-safe given a ``bufs`` of the calling loop's own: positioned
+        reads and its decompressor; an uncompressed prefix is a view into ``bufs``, valid until
+        its next read).
 
         One read takes the chunk header and the first bytes of its records: for an
         uncompressed chunk exactly the records up to ``needed``; for zstd and lz4 a compressed
