@@ -336,7 +336,7 @@ def test_batch_decoder_big_endian_payload() -> None:
     )
 )
 def test_any_backwards_matches_the_polars_predicate(rows: list[tuple]) -> None:
-    from stylepredict.tracks import _any_backwards
+    from stylepredict.tracks.validate import _any_backwards
 
     df = pl.DataFrame(
         rows,
@@ -358,7 +358,7 @@ def test_any_backwards_matches_the_polars_predicate(rows: list[tuple]) -> None:
 
 @given(st.lists(st.one_of(st.none(), st.text(max_size=3)), max_size=20))
 def test_lex_codes_sort_like_polars(values: list[str | None]) -> None:
-    from stylepredict.tracks import _lex_codes
+    from stylepredict.tracks.validate import _lex_codes
 
     s = pl.Series(values, dtype=pl.String)
     codes = _lex_codes(s)
@@ -447,7 +447,7 @@ def _outcome(fn: Any, df: pl.DataFrame, **kw: Any) -> tuple[str, Any]:
 def test_validate_tracks_shortcut_equals_the_full_checks(
     df: pl.DataFrame, on_invalid: str, min_agents: int
 ) -> None:
-    from stylepredict import tracks
+    from stylepredict.tracks import validate as tracks
 
     got = _outcome(tracks.validate_tracks, df, on_invalid=on_invalid, min_agents=min_agents)
     with pytest.MonkeyPatch.context() as m:
@@ -466,7 +466,7 @@ def test_validate_tracks_shortcut_equals_the_full_checks(
 def test_resample_output_is_valid_as_it_stands(raw: pl.DataFrame, rate: float) -> None:
     """What resample returns passes validate_tracks unchanged (with min_agents=1): it is on its
     grid, sorted, without duplicates, and the shortcut of validate_tracks recognises it."""
-    from stylepredict import tracks
+    from stylepredict.tracks import validate as tracks
 
     try:
         out, _ = resample(raw, rate=rate, on_invalid="drop")

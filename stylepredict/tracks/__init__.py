@@ -1,0 +1,71 @@
+"""The canonical tracks table (SPEC §1), one row per (episode, frame, agent).
+
+    episode_id str · frame int32 · t float64 [s] · agent_id str · x, y float64 [m]
+    vx, vy float64 [m/s] (nullable) · agent_type str (nullable) · lane int16 (nullable)
+
+- ``schema``: columns, types, episode metadata, the drop report, casting to the schema.
+- ``validate``: checks of raw observations and of gridded tracks.
+- ``resample``: asynchronous stamps onto each episode's fixed grid (default 10 Hz) by linear
+  interpolation, never across a gap longer than ``max_gap`` (default 0.5 s), never
+  extrapolating; velocities by finite differences where the source has none.
+- ``io``: Parquet with the episode metadata (rate, source file, topic, content hash) in the
+  file's key-value metadata under ``stylepredict.episodes``; the generic CSV; content hashes.
+"""
+
+from __future__ import annotations
+
+from stylepredict.tracks.io import (
+    content_hash,
+    frame_hash,
+    read_csv_raw,
+    read_episode_metadata,
+    read_tracks,
+    write_tracks,
+)
+from stylepredict.tracks.resample import derive_velocities, episode_rates, resample
+from stylepredict.tracks.schema import (
+    AGENT_TYPES,
+    DEFAULT_MAX_GAP_S,
+    DEFAULT_RATE_HZ,
+    METADATA_KEY,
+    OPTIONAL_COLUMNS,
+    RAW_SCHEMA,
+    REQUIRED_COLUMNS,
+    TRACK_COLUMNS,
+    TRACKS_SCHEMA,
+    DropReport,
+    EpisodeMeta,
+    OnInvalid,
+    conform_tracks,
+    empty_tracks,
+)
+from stylepredict.tracks.validate import check_agent_counts, validate_raw, validate_tracks
+
+__all__ = [
+    "AGENT_TYPES",
+    "DEFAULT_MAX_GAP_S",
+    "DEFAULT_RATE_HZ",
+    "METADATA_KEY",
+    "OPTIONAL_COLUMNS",
+    "RAW_SCHEMA",
+    "REQUIRED_COLUMNS",
+    "TRACKS_SCHEMA",
+    "TRACK_COLUMNS",
+    "DropReport",
+    "EpisodeMeta",
+    "OnInvalid",
+    "check_agent_counts",
+    "conform_tracks",
+    "content_hash",
+    "derive_velocities",
+    "empty_tracks",
+    "episode_rates",
+    "frame_hash",
+    "read_csv_raw",
+    "read_episode_metadata",
+    "read_tracks",
+    "resample",
+    "validate_raw",
+    "validate_tracks",
+    "write_tracks",
+]

@@ -1,0 +1,216 @@
+"""Tracks on disk: Parquet with episode metadata, the generic CSV, content hashes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from stylepredict.errors import TracksError
+from stylepredict.tracks.resample import episode_rates, resample
+from stylepredict.tracks.schema import (
+    DEFAULT_MAX_GAP_S,
+    DEFAULT_RATE_HZ,
+    METADATA_KEY,
+    TRACK_COLUMNS,
+    DropReport,
+    EpisodeMeta,
+    OnInvalid,
+    _first_line,
+    conform_tracks,
+)
+from stylepredict.tracks.validate import validate_tracks
+
+
+def content_hash(data: bytes | Path | str) -> str:
+    """sha256 of bytes, of a file's bytes (streamed), or of a folder (a ROS 2 bag): every file
+    below it, by relative path and content, in sorted order."""
+    h = hashlib.sha256()
+    if isinstance(data, bytes):
+        h.update(data)
+        return h.hexdigest()
+    if Path(data).is_dir():
+        root = Path(data)
+        for f in sorted(q for q in root.rglob("*") if q.is_file()):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(bytes.fromhex(content_hash(f)))
+        return h.hexdigest()
+    with open(data, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def frame_hash(tracks: pl.DataFrame) -> str:
+    """A stable content hash of a tracks table (schema order, sorted rows)."""
+    df = conform_tracks(tracks).sort("episode_id", "frame", "agent_id")
+    h = hashlib.sha256()
+    for col in TRACK_COLUMNS:
+        h.update(col.encode())
+        h.update(df[col].hash(seed=0).to_numpy().tobytes())
+    return h.hexdigest()
+
+
+def write_tracks(
+    tracks: pl.DataFrame, path: str | Path, episodes: Iterable[EpisodeMeta] | None = None
+) -> Path:
+    """Write a tracks table as Parquet with its episode metadata (JSON in the footer)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = [asdict(e) for e in (episodes or [])]
+    known = {m["episode_id"] for m in meta}
+    rates = episode_rates(tracks) if tracks.height else {}
+    for ep, rate in rates.items():
+        if ep not in known:
+            meta.append(asdict(EpisodeMeta(episode_id=ep, rate_hz=rate)))
+    conform_tracks(tracks).write_parquet(path, metadata={METADATA_KEY: json.dumps(meta)})
+    return path
+
+
+def read_episode_metadata(path: str | Path) -> list[EpisodeMeta]:
+    """The episode metadata stored by ``write_tracks`` ([] for Parquet written elsewhere)."""
+    meta = pl.read_parquet_metadata(path)
+    raw = meta.get(METADATA_KEY)
+    if not raw:
+        return []
+    return [EpisodeMeta(**m) for m in json.loads(raw)]
+
+
+#: Column aliases accepted by the generic CSV reader (first match wins), lower-cased.
+CSV_ALIASES: dict[str, tuple[str, ...]] = {
+    "episode_id": (
+        "episode_id",
+        "episode",
+        "scene_id",
+        "scene",
+        "case_id",
+        "sequence_id",
+        "recording_id",
+    ),
+    "agent_id": ("agent_id", "track_id", "trackid", "id", "object_id", "vehicle_id", "actor_id"),
+    "t": ("t", "time", "timestamp", "time_s", "timestamp_s"),
+    "frame": ("frame", "frame_id", "frame_idx", "frameid"),
+    "x": ("x", "pos_x", "position_x", "local_x"),
+    "y": ("y", "pos_y", "position_y", "local_y"),
+    "vx": ("vx", "v_x", "velocity_x", "xvelocity", "speed_x"),
+    "vy": ("vy", "v_y", "velocity_y", "yvelocity", "speed_y"),
+    "agent_type": ("agent_type", "type", "class", "object_type", "agent_class", "category"),
+    "lane": ("lane", "lane_id", "lane_index", "laneid"),
+}
+
+
+def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
+    """Read the generic CSV into raw observations (columns renamed by ``CSV_ALIASES``).
+
+    The CSV needs an agent id column, ``x``, ``y`` and ``t`` (seconds) and/or ``frame``; when
+    only ``frame`` is given, ``t = frame / rate``. ``episode_id`` defaults to the file's stem.
+
+    Raises:
+        TracksError: unreadable file or missing columns.
+    """
+    path = Path(path)
+    try:
+        df = pl.read_csv(path, infer_schema_length=10000)
+    except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
+        raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
+    lower = {c.lower().strip(): c for c in df.columns}
+    renames: dict[str, str] = {}
+    for canon, aliases in CSV_ALIASES.items():
+        for alias in aliases:
+            if alias in lower and lower[alias] not in renames:
+                renames[lower[alias]] = canon
+                break
+    df = df.rename(renames).select(sorted(set(renames.values())))
+    if "agent_id" not in df.columns:
+        raise TracksError(
+            f"no agent id column (one of {list(CSV_ALIASES['agent_id'])})",
+            source=str(path),
+            field="agent_id",
+        )
+    for col in ("x", "y"):
+        if col not in df.columns:
+            raise TracksError(f"no {col!r} column", source=str(path), field=col)
+    if "t" not in df.columns:
+        if "frame" not in df.columns:
+            raise TracksError(
+                "needs a time column 't' (seconds) or a 'frame' column", source=str(path), field="t"
+            )
+        df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+    if "episode_id" not in df.columns:
+        df = df.with_columns(pl.lit(path.stem).alias("episode_id"))
+    df = df.with_columns(pl.col("agent_id").cast(pl.String), pl.col("episode_id").cast(pl.String))
+    return df
+
+
+def _t_is_frame_over_rate(raw: pl.DataFrame, rate: float) -> bool:
+    t = raw.get_column("t").to_numpy()
+    f = raw.get_column("frame").to_numpy().astype(float)
+    return bool(np.allclose(t, f / rate, rtol=0, atol=1e-9))
+
+
+def read_tracks(
+    path: str | Path,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    on_invalid: OnInvalid = "raise",
+    min_agents: int = 2,
+) -> tuple[pl.DataFrame, DropReport]:
+    """Read tracks from Parquet (tracks schema) or the generic CSV (resampled onto the grid).
+
+    Args:
+        path: ``.parquet`` or ``.csv``.
+        rate: grid rate for CSV input [Hz].
+        max_gap: interpolation gap limit for CSV input [s].
+        on_invalid: ``"raise"`` or ``"drop"`` (count and remove bad rows/episodes).
+        min_agents: episodes with fewer agents are an error (or dropped).
+
+    Returns:
+        The validated tracks table and what was dropped.
+
+    Raises:
+        TracksError: unreadable, malformed or unusable input.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise TracksError("no such file", source=str(path))
+    suffix = path.suffix.lower()
+    report = DropReport()
+    if suffix in (".parquet", ".pq"):
+        try:
+            df = pl.read_parquet(path)
+        except (pl.exceptions.PolarsError, OSError) as exc:
+            raise TracksError(f"cannot read Parquet: {_first_line(exc)}", source=str(path)) from exc
+        if "t" not in df.columns and "frame" in df.columns:
+            df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+        if "frame" not in df.columns:
+            df, report = resample(
+                df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
+            )
+    elif suffix == ".csv":
+        raw = read_csv_raw(path, rate=rate)
+        if (
+            raw.get_column("t").dtype == pl.Float64
+            and "frame" in raw.columns
+            and raw.get_column("frame").dtype.is_integer()
+            and _t_is_frame_over_rate(raw, rate)
+        ):
+            # only a frame column was given: keep the source grid, re-based to start at 0
+            df = raw.with_columns(
+                (pl.col("frame") - pl.col("frame").min().over("episode_id")).alias("frame")
+            ).with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+        else:
+            df, report = resample(
+                raw, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
+            )
+    else:
+        raise TracksError(
+            f"unknown tracks format {suffix!r} (expected .parquet or .csv)", source=str(path)
+        )
+    df, more = validate_tracks(df, source=str(path), min_agents=min_agents, on_invalid=on_invalid)
+    report.merge(more)
+    return df, report
