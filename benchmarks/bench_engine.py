@@ -8,7 +8,7 @@ Two scenes (issue 2, "Proof"):
 The reference builds one networkx graph per frame (edges from a vectorised pairwise-distance
 test), calls ``nx.closeness_centrality(G, distance="weight", wf_improved=True)`` and applies the
 "new, slower neighbour" degree rule with a set of met pairs. The engine
-(``stylepredict.centrality.centrality``) is called once to warm up (numba JIT compile or cache
+(``stylepredict.engine.centrality.centrality``) is called once to warm up (numba JIT compile or
 load, reported separately) and then timed as the best of a few runs, networkx too. Printed:
 times, ratio, agreement (max |Δ closeness| vs networkx, degree mismatches) and peak memory
 (tracemalloc peak of the call, which sees numpy but not numba's own allocations, and the
@@ -166,7 +166,7 @@ class CaseResult:
 
 def run_case(name: str, tracks: pl.DataFrame, repeats: int = 5, nx_repeats: int = 1) -> CaseResult:
     """Time networkx and the engine on one scene (best of a few runs each) and compare."""
-    from stylepredict.centrality import centrality
+    from stylepredict.engine.centrality import centrality
 
     t0 = time.perf_counter()
     centrality(tracks.head(200), RADIUS_M)

@@ -18,7 +18,7 @@ import polars as pl
 from prefect import flow
 
 from flows.pipeline import features_flow, ingest_flow
-from stylepredict.features import EngineParams
+from stylepredict.engine.features import EngineParams
 from stylepredict.tracks import content_hash
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3", ".csv")

@@ -25,7 +25,7 @@ def paper_tables_task(
     real: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Build the whole report (``build_report``); return paths, timings and the MLflow run."""
-    from stylepredict.features import EngineParams
+    from stylepredict.engine.features import EngineParams
     from stylepredict.report.run import build_report
     from stylepredict.report.tables import Preset
 

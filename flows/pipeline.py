@@ -23,8 +23,8 @@ from prefect.task_runners import ThreadPoolTaskRunner
 from flows import tracking
 from flows.tasks import features_task, ingest_task, simulate_task, train_compare_task
 from stylepredict import pipeline
-from stylepredict.features import EngineParams
-from stylepredict.regression import condition_table
+from stylepredict.engine.features import EngineParams
+from stylepredict.engine.regression import condition_table
 
 #: Engine parameters the pipeline uses unless told otherwise. Decision: the classifiers read the
 #: centrality features *and* four speed/acceleration statistics (as ``stylepredict evaluate``
@@ -338,7 +338,7 @@ def robustness_sweep_flow(
     One features task per (tracks file, grid point), fanned out; the table (one row per grid
     point and style) is written as Parquet and logged to MLflow (``stylepredict-robustness_sweep``).
     """
-    from stylepredict.noise import PAPER_EPSILONS
+    from stylepredict.engine.noise import PAPER_EPSILONS
 
     root_path = Path(root)
     eps_grid = epsilons if epsilons is not None else [0.0, *PAPER_EPSILONS]

@@ -17,8 +17,8 @@ from prefect import task
 from prefect.context import TaskRunContext
 
 from stylepredict import pipeline
+from stylepredict.engine.features import EngineParams
 from stylepredict.errors import ConfigError, IngestError, TracksError
-from stylepredict.features import EngineParams
 
 FAIL_ONCE_ENV = "STYLEPREDICT_FAIL_ONCE"
 

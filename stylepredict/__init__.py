@@ -7,17 +7,17 @@ Python API (no server, no flow, no tracking needed)::
     cent = stylepredict.centrality(tracks, radius=20.0)  # closeness, degree per agent-frame
     feats = stylepredict.features(tracks)  # one row per agent
 
-``stylepredict.centrality`` and ``stylepredict.features`` are the engine's modules, made
-callable (see ``stylepredict._callable``): calling them runs ``centrality.centrality`` and
-``features.compute_features``.
+The functions here are the engine's entry points (``stylepredict.engine``) and the tracks
+table's I/O (``stylepredict.tracks``).
 """
 
 from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from stylepredict import centrality, features
-from stylepredict.features import EngineParams, run_engine
+from stylepredict.engine.centrality import centrality
+from stylepredict.engine.features import EngineParams, run_engine
+from stylepredict.engine.features import compute_features as features
 from stylepredict.tracks import read_tracks, resample, write_tracks
 
 __all__ = [

@@ -22,7 +22,7 @@ from typing import Any
 import polars as pl
 
 from stylepredict import __version__
-from stylepredict.features import EngineParams, run_engine, write_features
+from stylepredict.engine.features import EngineParams, run_engine, write_features
 from stylepredict.tracks import content_hash
 
 DATA_DIR_ENV = "STYLEPREDICT_DATA_DIR"
@@ -218,8 +218,8 @@ def train_compare_step(
         permutation test) and ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
         ``macro_f1_<model>``, ``permutation_p_value``).
     """
-    from stylepredict.features import sequences_from_polynomials
-    from stylepredict.graph import accumulated_edges
+    from stylepredict.engine.features import sequences_from_polynomials
+    from stylepredict.engine.graph import accumulated_edges
     from stylepredict.models import MODEL_NAMES
     from stylepredict.models.evaluation import compare_models, validate_labels
 

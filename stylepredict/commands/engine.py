@@ -10,7 +10,7 @@ import typer
 if TYPE_CHECKING:
     import polars as pl
 
-    from stylepredict.features import EngineParams, EngineResult
+    from stylepredict.engine.features import EngineParams, EngineResult
 
 TracksArg = typer.Argument(
     ...,
@@ -48,7 +48,7 @@ def run_by_episode(tracks: pl.DataFrame, params: EngineParams, label: str) -> En
     import polars as pl
     from rich.progress import track
 
-    from stylepredict.features import EngineResult, run_engine
+    from stylepredict.engine.features import EngineResult, run_engine
 
     episodes = tracks.partition_by("episode_id", maintain_order=True)
     results = [
@@ -76,7 +76,7 @@ def print_style_table(
     from rich.console import Console
     from rich.table import Table
 
-    from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
+    from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
 
     wide = result.features.select(
         "episode_id",
@@ -139,8 +139,8 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Degree and closeness centrality per agent and frame → Parquet."""
-        from stylepredict.centrality import centrality
-        from stylepredict.graph import check_radius
+        from stylepredict.engine.centrality import centrality
+        from stylepredict.engine.graph import check_radius
 
         check_radius(radius)
         df = _read(tracks, rate, drop_invalid)
@@ -181,8 +181,8 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", help="Do not print the table."),
     ) -> None:
         """Per-agent centrality-polynomial features (SLE/SIE per style) → Parquet."""
-        from stylepredict.features import EngineParams, write_features
-        from stylepredict.graph import check_radius
+        from stylepredict.engine.features import EngineParams, write_features
+        from stylepredict.engine.graph import check_radius
 
         check_radius(radius)
         params = EngineParams(

@@ -32,8 +32,8 @@ TABLE_ORDER = ("dane", "cheung", "lr", "rnn", "svm", "mlp", "majority")
 
 
 def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict[str, Any]:
-    from stylepredict.features import run_engine, sequences_from_result
-    from stylepredict.graph import accumulated_edges
+    from stylepredict.engine.features import run_engine, sequences_from_result
+    from stylepredict.engine.graph import accumulated_edges
 
     result = run_engine(tracks, radius=radius, kinematic_features=kinematic)
     return {

@@ -149,7 +149,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Ingest logs and compute features through the flows (tracked in MLflow)."""
-        from stylepredict.features import EngineParams
+        from stylepredict.engine.features import EngineParams
 
         EngineParams(radius=radius, window=window).validate()
         _prepare(data_dir)
@@ -189,7 +189,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed."),
     ) -> None:
         """Robustness sweep: TDE against simulator ground truth over noise ε × radius × window."""
-        from stylepredict.features import EngineParams
+        from stylepredict.engine.features import EngineParams
 
         for e in epsilon:
             for r in radius:

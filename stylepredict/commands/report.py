@@ -36,7 +36,7 @@ def tables(
     """
     from dataclasses import replace
 
-    from stylepredict.features import EngineParams
+    from stylepredict.engine.features import EngineParams
     from stylepredict.report.run import build_report
     from stylepredict.report.tables import TITLES, table_markdown
 
@@ -85,7 +85,7 @@ def annotate(
     Foxglove SceneUpdate coloured by class) for Foxglove Studio."""
     from dataclasses import replace
 
-    from stylepredict.features import EngineParams
+    from stylepredict.engine.features import EngineParams
     from stylepredict.report.annotate import annotate_log
 
     params = EngineParams()

@@ -14,13 +14,7 @@ Public API:
 from __future__ import annotations
 
 from stylepredict.errors import IngestError
-from stylepredict.ingest.core import (
-    BatchResult,
-    IngestResult,
-    ingest_file,
-    ingest_files,
-    inspect_log,
-)
+from stylepredict.ingest.core import ingest_file, ingest_files, inspect_log
 from stylepredict.ingest.errors import (
     AmbiguousTopicError,
     CorruptLogError,
@@ -36,10 +30,11 @@ from stylepredict.ingest.errors import (
     UnknownFormatError,
     UnknownSchemaError,
 )
+from stylepredict.ingest.results import BatchResult, IngestResult
 from stylepredict.ingest.sources import TopicInfo
 from stylepredict.ingest.writer import write_tracks_mcap
 
-CRCError = CrcMismatchError  # alias used in the issue text
+CRCError = CrcMismatchError  # the short name: a chunk or file CRC did not match
 
 __all__ = [
     "AmbiguousTopicError",

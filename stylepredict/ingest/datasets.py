@@ -33,12 +33,12 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import polars as pl
 
 from stylepredict.errors import TracksError
 from stylepredict.ingest.errors import DatasetFormatError, InvalidTracksError
+from stylepredict.ingest.results import IngestResult
 from stylepredict.tracks import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_RATE_HZ,
@@ -50,9 +50,6 @@ from stylepredict.tracks import (
     resample,
     validate_tracks,
 )
-
-if TYPE_CHECKING:
-    from stylepredict.ingest.core import IngestResult
 
 FEET = 0.3048  # [m/ft]
 HIGHD_DEFAULT_RATE = 25.0  # [Hz] highD's recording rate (its paper, Krajewski et al. 2018)
@@ -385,8 +382,6 @@ def ingest_dataset(
         DatasetFormatError: missing columns or non-numeric values (row and column named).
         InvalidTracksError: the observations break the tracks rules.
     """
-    from stylepredict.ingest.core import IngestResult
-
     kind = detect(path)
     file = str(path)
     if kind == "highd_meta":

@@ -661,7 +661,7 @@ def classification_robustness(
     Raises:
         ModelError: an unknown kind.
     """
-    from stylepredict.features import run_engine
+    from stylepredict.engine.features import run_engine
     from stylepredict.metrics import robustness_curve
 
     field = {"centrality": "centrality_noise", "positions": "position_noise"}.get(kind)

@@ -49,9 +49,9 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.features import EngineParams, EngineResult, feature_columns, run_engine
+from stylepredict.engine.features import EngineParams, EngineResult, feature_columns, run_engine
+from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
 from stylepredict.report import ReportError
-from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
 
 BEHAVIOR_ARRAY = "stylepredict_msgs/msg/BehaviorArray"
 BEHAVIOR_TOPIC = "/stylepredict/behavior"

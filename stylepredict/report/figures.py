@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.features import EngineResult
+from stylepredict.engine.features import EngineResult
 from stylepredict.report import ReportError
 
 DPI = 120
@@ -342,7 +342,7 @@ def make_figures(tables: Any, out_dir: str | Path) -> dict[str, Path]:
     Raises:
         ReportError: the run holds nothing to draw, or a file cannot be written.
     """
-    from stylepredict.regression import condition_table
+    from stylepredict.engine.regression import condition_table
 
     result = tables.sim_result
     if result is None or tables.sim_annotations is None:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from stylepredict.features import EngineParams
+from stylepredict.engine.features import EngineParams
 from stylepredict.report.tables import Preset, TableSet
 
 

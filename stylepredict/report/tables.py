@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.engine.features import EngineParams, EngineResult, run_engine
+from stylepredict.engine.noise import PAPER_EPSILONS
+from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
 from stylepredict.errors import ConfigError
-from stylepredict.features import EngineParams, EngineResult, run_engine
-from stylepredict.noise import PAPER_EPSILONS
 from stylepredict.report import ReportError
-from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
 
 # --------------------------------------------------------------------------------------------
 # The paper's numbers (SPEC §11)
@@ -526,8 +526,8 @@ def table_iv_rows(
     Raises:
         ModelError: too few labelled agents, misaligned inputs.
     """
-    from stylepredict.features import sequences_from_result
-    from stylepredict.graph import accumulated_edges
+    from stylepredict.engine.features import sequences_from_result
+    from stylepredict.engine.graph import accumulated_edges
     from stylepredict.models.evaluation import compare_models, validate_labels
 
     cmp = compare_models(

@@ -5,7 +5,7 @@ update the parameters, repeat until the measured likelihoods/intensities match t
 class". **Decisions** taken here:
 
 - *What is measured.* The Table I measures read off the engine's features
-  (``stylepredict.features.compute_features``), averaged over the agents driving with the
+  (``stylepredict.engine.features.compute_features``), averaged over the agents driving with the
   calibrated parameters: SLE_max and SIE_max of overspeeding (degree centrality) and of sudden
   lane change (closeness centrality) — ``CALIBRATION_STATS``.
 - *The target.* The same measures in the same scenario and seeds with the paper's parameters of
@@ -100,7 +100,7 @@ def measure(
     Raises:
         SimulationError: no agent of that class in the scenario.
     """
-    from stylepredict.features import compute_features
+    from stylepredict.engine.features import compute_features
 
     overrides = dict(config.driver_params or {})
     overrides[calibrated_class] = params

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 import stylepredict
 from engine.reference import dense_eq1_degree, networkx_closeness
 from engine.strategies import episodes, moving_scene
-from stylepredict.centrality import centrality
+from stylepredict.engine.centrality import centrality
 from stylepredict.errors import ConfigError
 
 PROPERTY = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -133,7 +133,7 @@ def test_empty_table_gives_empty_result() -> None:
 def test_threads_do_not_change_the_result(tracks: pl.DataFrame) -> None:
     import os
 
-    from stylepredict.graph import THREADS_ENV
+    from stylepredict.engine.graph import THREADS_ENV
 
     before = os.environ.get(THREADS_ENV)
     try:
@@ -150,7 +150,7 @@ def test_threads_do_not_change_the_result(tracks: pl.DataFrame) -> None:
 
 
 def test_bad_thread_setting_is_a_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    from stylepredict.graph import THREADS_ENV
+    from stylepredict.engine.graph import THREADS_ENV
 
     monkeypatch.setenv(THREADS_ENV, "many")
     tracks = moving_scene({"a": (np.zeros(2), np.zeros(2)), "b": (np.ones(2), np.zeros(2))})
@@ -165,7 +165,7 @@ def test_worker_threads_run_the_serial_kernels_and_agree(monkeypatch: pytest.Mon
 
     import numba
 
-    from stylepredict.graph import THREADS_ENV, kernel_threads
+    from stylepredict.engine.graph import THREADS_ENV, kernel_threads
 
     monkeypatch.delenv(THREADS_ENV, raising=False)
     assert kernel_threads() == numba.config.NUMBA_NUM_THREADS

@@ -16,7 +16,7 @@ import polars as pl
 import pytest
 
 from engine.strategies import moving_scene
-from stylepredict.centrality import centrality
+from stylepredict.engine.centrality import centrality
 from stylepredict.tracks import write_tracks
 
 SCRIPT = Path(sys.executable).parent / "stylepredict"

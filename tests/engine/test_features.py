@@ -12,8 +12,7 @@ import pytest
 
 import stylepredict
 from engine.strategies import RATE_HZ, moving_scene
-from stylepredict.errors import ConfigError
-from stylepredict.features import (
+from stylepredict.engine.features import (
     SEQUENCE_COLUMNS,
     EngineParams,
     agent_sequences,
@@ -23,6 +22,7 @@ from stylepredict.features import (
     run_engine,
     write_features,
 )
+from stylepredict.errors import ConfigError
 
 
 def scene(n: int = 80, episode: str = "s") -> pl.DataFrame:

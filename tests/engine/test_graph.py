@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from engine.reference import brute_force_accumulated_edges
 from engine.strategies import episodes
-from stylepredict.graph import accumulated_edges, frame_edges, frame_layout
+from stylepredict.engine.graph import accumulated_edges, frame_edges, frame_layout
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

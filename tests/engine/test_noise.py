@@ -6,8 +6,8 @@ import numpy as np
 import polars as pl
 import pytest
 
+from stylepredict.engine.noise import add_centrality_noise, add_position_noise
 from stylepredict.errors import ConfigError
-from stylepredict.noise import add_centrality_noise, add_position_noise
 
 N = 200_000
 

@@ -1,6 +1,6 @@
 """Tikhonov polynomial filters, α rules and condition numbers (SPEC §4).
 
-References are built here from the definitions in ``stylepredict.regression``'s docstring:
+References are built here from the definitions in ``stylepredict.engine.regression``'s docstring:
 the window's own Vandermonde matrix (raw: frames numbered 1..L; scaled: the window's frames
 mapped onto [−1, 1]) and a direct solve of (MᵀM + α²I)β = Mᵀζ per window.
 """
@@ -12,8 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stylepredict.errors import ConfigError
-from stylepredict.regression import (
+from stylepredict.engine.regression import (
     ALPHA_GRID,
     PolynomialFilter,
     alpha_by_condition,
@@ -22,6 +21,7 @@ from stylepredict.regression import (
     condition_table,
     design_matrix,
 )
+from stylepredict.errors import ConfigError
 
 FAST = settings(max_examples=80, deadline=None)
 coef = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)

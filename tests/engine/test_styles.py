@@ -7,14 +7,9 @@ import polars as pl
 import pytest
 
 from engine.strategies import RATE_HZ, moving_scene
+from stylepredict.engine.features import style_series
+from stylepredict.engine.styles import WeavingParams, critical_points, sharpness, style_summary
 from stylepredict.errors import ConfigError
-from stylepredict.styles import (
-    WeavingParams,
-    critical_points,
-    sharpness,
-    style_series,
-    style_summary,
-)
 
 LANE_M = 3.5  # [m] lane width
 SPEED = 20.0  # [m/s] everyone's speed in the steady scenes
@@ -72,7 +67,7 @@ def test_overspeeding_vehicle_degree_climbs_and_its_sle_exceeds_steady_ones() ->
     steady = [v for k, v in sle.items() if k != "fast"]
     assert sle["fast"] > 0
     assert sle["fast"] > max(steady)
-    from stylepredict.centrality import centrality
+    from stylepredict.engine.centrality import centrality
 
     cent = centrality(tracks).sort("agent_id", "frame")
     fast_degree = cent.filter(pl.col("agent_id") == "fast")["degree"].to_numpy()

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from stylepredict.engine.graph import frame_layout
 from stylepredict.errors import TracksError
-from stylepredict.graph import frame_layout
 from stylepredict.tracks import (
     EpisodeMeta,
     derive_velocities,

@@ -220,7 +220,7 @@ def test_classification_robustness_curve(traffic: tuple) -> None:
 
 
 def test_dane_is_skipped_with_its_reason_when_agents_are_too_few() -> None:
-    from stylepredict.graph import accumulated_edges
+    from stylepredict.engine.graph import accumulated_edges
 
     tracks, labels = synthetic_traffic(n_episodes=2, n_conservative=4, n_aggressive=3, seed=4)
     features = trajectory_features(tracks)

@@ -11,7 +11,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from stylepredict.cli import main
-from stylepredict.features import run_engine
+from stylepredict.engine.features import run_engine
 from stylepredict.ingest import ingest_file
 from stylepredict.report.annotate import (
     BEHAVIOR_ARRAY,
@@ -145,7 +145,7 @@ def test_annotated_log_keeps_originals_and_adds_topics(log: Path, tmp_path: Path
 
 
 def test_annotate_with_a_saved_model(log: Path, tmp_path: Path) -> None:
-    from stylepredict.features import feature_columns
+    from stylepredict.engine.features import feature_columns
     from stylepredict.models import make_model, save_model
 
     tracks = ingest_file(log).tracks

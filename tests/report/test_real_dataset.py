@@ -9,8 +9,8 @@ import polars as pl
 import pytest
 
 from stylepredict.cli import main
+from stylepredict.engine.features import run_engine
 from stylepredict.errors import ConfigError
-from stylepredict.features import run_engine
 from stylepredict.metrics import expected_annotation_time
 from stylepredict.report.tables import Preset, paper_tables
 from stylepredict.tracks import write_tracks

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import roc_auc_score
 
+from stylepredict.engine.styles import STYLES
 from stylepredict.report.tables import (
     PAPER_TABLE_III,
     auc,
@@ -18,7 +19,6 @@ from stylepredict.report.tables import (
     table_i,
     table_iii_rows,
 )
-from stylepredict.styles import STYLES
 
 values = st.lists(st.integers(-5, 5).map(float), min_size=1, max_size=30)
 

@@ -8,7 +8,7 @@ memory grows with the pairs actually met, not N². (The dense construction lives
 tests, as a reference.)
 
 Nothing here builds a graph object per frame: rows are laid out frame by frame
-(``FrameLayout``) and the numba kernels in ``stylepredict._kernels`` work on the flat arrays.
+(``FrameLayout``) and the numba kernels in ``stylepredict.engine._kernels`` work on the flat arrays.
 """
 
 from __future__ import annotations
@@ -273,7 +273,7 @@ def frame_edges(
     Raises:
         ConfigError: a non-positive radius.
     """
-    from stylepredict import _kernels
+    from stylepredict.engine import _kernels
 
     r2 = check_radius(radius) ** 2
     with kernel_threading():
@@ -300,7 +300,7 @@ def frame_pass(
     Raises:
         ConfigError: a non-positive radius.
     """
-    from stylepredict import _kernels
+    from stylepredict.engine import _kernels
 
     r2 = check_radius(radius) ** 2
     args = (layout.offsets, layout.prev_group, layout.agent_index, layout.x, layout.y, r2)

@@ -18,12 +18,10 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict._callable import make_callable
-from stylepredict.centrality import centrality as compute_centrality
-from stylepredict.errors import ConfigError
-from stylepredict.graph import DEFAULT_RADIUS_M
-from stylepredict.noise import add_centrality_noise, add_position_noise
-from stylepredict.regression import (
+from stylepredict.engine.centrality import centrality as compute_centrality
+from stylepredict.engine.graph import DEFAULT_RADIUS_M
+from stylepredict.engine.noise import add_centrality_noise, add_position_noise
+from stylepredict.engine.regression import (
     DEFAULT_DEGREE,
     DEFAULT_TARGET_KAPPA,
     DEFAULT_WINDOW,
@@ -32,10 +30,11 @@ from stylepredict.regression import (
     PolynomialFilter,
     choose_alpha,
 )
-from stylepredict.styles import STYLES, WeavingParams, style_summary, styles_from_polynomials
+from stylepredict.engine.styles import STYLES, WeavingParams, style_summary, styles_from_polynomials
+from stylepredict.errors import ConfigError
 from stylepredict.tracks import conform_tracks, episode_rates
 
-FEATURES_METADATA_KEY = "stylepredict.features"
+FEATURES_METADATA_KEY = "stylepredict.engine.features"
 
 #: Per-frame channels of the RNN sequences, in order.
 SEQUENCE_COLUMNS: tuple[str, ...] = (
@@ -90,7 +89,7 @@ class EngineParams:
         Raises:
             ConfigError: the first parameter out of range.
         """
-        from stylepredict.graph import check_radius
+        from stylepredict.engine.graph import check_radius
 
         check_radius(self.radius)
         PolynomialFilter(self.window, self.degree, 0.0, self.basis)
@@ -347,6 +346,15 @@ def run_engine(
     return EngineResult(params, cent, poly, styles, summary, feats, choice, rates)
 
 
+def style_series(tracks: pl.DataFrame, params: Any = None, **overrides: Any) -> pl.DataFrame:
+    """Per-frame SLE/SIE of every style: ``episode_id, agent_id, frame, t, sle_<s>, sie_<s>``.
+
+    Runs the engine (``run_engine``); ``params`` is an ``EngineParams`` and keyword arguments
+    override its fields.
+    """
+    return run_engine(tracks, params, **overrides).styles
+
+
 def compute_features(
     tracks: pl.DataFrame, params: EngineParams | None = None, **overrides: Any
 ) -> pl.DataFrame:
@@ -407,6 +415,3 @@ def read_features_metadata(path: str | Path) -> dict[str, Any]:
     """The parameters stored by ``write_features`` ({} if none)."""
     raw = pl.read_parquet_metadata(path).get(FEATURES_METADATA_KEY)
     return json.loads(raw) if raw else {}
-
-
-make_callable(__name__, "compute_features")

@@ -25,7 +25,6 @@ SLE_max is the maximum over the analysis period and t_SLE its argmax (the first 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import polars as pl
@@ -146,7 +145,7 @@ def styles_from_polynomials(
 
     Args:
         poly: ``episode_id, agent_id, frame, t, segment`` and ``closeness_fit, closeness_d1,
-            closeness_d2, degree_d1, degree_d2`` (see ``stylepredict.features``), sorted by
+            closeness_d2, degree_d1, degree_d2`` (see ``stylepredict.engine.features``), sorted by
             episode, agent, frame.
         rates: frame rate [Hz] per episode.
         params: weaving detector parameters.
@@ -184,17 +183,6 @@ def styles_from_polynomials(
         pl.Series("sle_weaving", sle_w),
         pl.Series("sie_weaving", sie_w),
     )
-
-
-def style_series(tracks: pl.DataFrame, params: Any = None, **overrides: Any) -> pl.DataFrame:
-    """Per-frame SLE/SIE of every style: ``episode_id, agent_id, frame, t, sle_<s>, sie_<s>``.
-
-    Runs the engine (``stylepredict.features.run_engine``); ``params`` is an ``EngineParams``
-    and keyword arguments override its fields.
-    """
-    from stylepredict.features import run_engine
-
-    return run_engine(tracks, params, **overrides).styles
 
 
 def style_summary(series: pl.DataFrame) -> pl.DataFrame:

@@ -16,7 +16,7 @@ frame's graph joins i and j iff ``||p_i - p_j||² < r²`` with edge cost ``||p_i
   (``min``) so LLVM vectorises it.
 - **Degree** needs every pair's first meeting. An edge whose two agents were already joined in
   the episode's previous frame group cannot be a first meeting, so each edge is flagged as a
-  *candidate* (new pairs and re-meetings) or not; ``stylepredict.graph`` keeps the first
+  *candidate* (new pairs and re-meetings) or not; ``stylepredict.engine.graph`` keeps the first
   occurrence of each pair among the candidates. A first cheap pass counts the edges of every
   frame so that the main pass writes them into one preallocated array.
 - Rows of a frame are matched to the previous frame group by merging their ascending agent

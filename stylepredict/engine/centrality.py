@@ -17,8 +17,7 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 
-from stylepredict._callable import make_callable
-from stylepredict.graph import (
+from stylepredict.engine.graph import (
     DEFAULT_RADIUS_M,
     FrameLayout,
     check_radius,
@@ -59,7 +58,7 @@ def centrality_arrays(layout: FrameLayout, radius: float) -> tuple[np.ndarray, n
     Raises:
         ConfigError: a non-positive radius.
     """
-    from stylepredict import _kernels
+    from stylepredict.engine import _kernels
 
     check_radius(radius)
     n = layout.x.shape[0]
@@ -99,6 +98,3 @@ def centrality(tracks: pl.DataFrame, radius: float = DEFAULT_RADIUS_M) -> pl.Dat
         pl.Series("closeness", closeness, dtype=pl.Float64),
         pl.Series("degree", degree, dtype=pl.Int32),
     )
-
-
-make_callable(__name__, "centrality")

@@ -1,0 +1,336 @@
+"""The decoding loop: selected topics → observations (a batched fast path for
+tracked-agent arrays; TF and odometry into a frame tree) → a raw table in the fixed frame."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stylepredict.ingest import adapters as ad
+from stylepredict.ingest.cdr import (
+    BatchDecodeError,
+    decode_tracked_agent_batch,
+)
+from stylepredict.ingest.errors import (
+    CorruptLogError,
+    IdTypeChangedError,
+    MissingEgoPoseError,
+    MissingFieldError,
+)
+from stylepredict.ingest.frames import FrameTree, frames_needing_pose
+from stylepredict.ingest.observations import Observations
+from stylepredict.ingest.selection import _Selection
+from stylepredict.ingest.sources import LogReader
+from stylepredict.tracks import (
+    DropReport,
+)
+
+
+def _add_tf(tree: FrameTree, msg: Any, static: bool) -> None:
+    for k, tr in enumerate(ad.sequence(msg, "transforms", "transforms")):
+        p = f"transforms[{k}]"
+        stamp, parent = ad.header(tr, f"{p}.")
+        child = ad.text(tr, "child_frame_id", f"{p}.child_frame_id")
+        trf = ad.field(tr, "transform", f"{p}.transform")
+        tl = ad.field(trf, "translation", f"{p}.transform.translation")
+        yaw = ad.yaw_of(
+            ad.field(trf, "rotation", f"{p}.transform.rotation"), f"{p}.transform.rotation"
+        )
+        tree.add(
+            child,
+            parent,
+            stamp or 0,
+            ad.number(tl, "x", f"{p}.transform.translation.x"),
+            ad.number(tl, "y", f"{p}.transform.translation.y"),
+            yaw,
+            static=static,
+        )
+
+
+class _FastTopic:
+    """Payloads of one ``TrackedAgentArray`` topic, decoded in batches straight into columns.
+
+    Payloads are kept until ``BATCH_BYTES`` or ``BATCH_MESSAGES`` accumulate, then decoded by
+    the numba batch kernel (``cdr.decode_tracked_agent_batch``) into a small polars frame; no
+    Python object per agent is made. Memory stays bounded by the tracks produced.
+    """
+
+    BATCH_BYTES = 32 << 20  # [bytes] payloads held before a batch is decoded
+    BATCH_MESSAGES = 16384
+
+    def __init__(self, file: str, topic: str) -> None:
+        self.file = file
+        self.topic = topic
+        self.payloads: list[bytes] = []
+        self.msg_index: list[int] = []
+        self.log_time: list[int] = []
+        self.held = 0
+        self.parts: list[pl.DataFrame] = []
+        self.episode_ids: dict[str, None] = {}
+        self.n_messages = 0
+        self.n_agents = 0
+
+    def add(self, msg_index: int, log_time: int, data: bytes) -> None:
+        self.payloads.append(data)
+        self.msg_index.append(msg_index)
+        self.log_time.append(log_time)
+        self.held += len(data)
+        self.n_messages += 1
+        if self.held >= self.BATCH_BYTES or len(self.payloads) >= self.BATCH_MESSAGES:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.payloads:
+            return
+        try:
+            cols = decode_tracked_agent_batch(self.payloads, empty_type="unknown")
+        except BatchDecodeError as exc:
+            text = str(exc)
+            fld = None
+            if text.startswith("field "):
+                fld, _, text = text[6:].partition(": ")
+            raise CorruptLogError(
+                f"message does not decode: {text}",
+                file=self.file,
+                topic=self.topic,
+                message_index=self.msg_index[exc.position],
+                field=fld,
+            ) from exc
+        for ep in cols.episode_id:
+            if ep:
+                self.episode_ids.setdefault(ep)
+        # a zero header stamp means "unset": the log time stands in (as on the generic path)
+        stamps = np.where(cols.stamp_ns != 0, cols.stamp_ns, np.asarray(self.log_time))
+        self.parts.append(
+            pl.DataFrame(
+                {
+                    "agent_id": pl.from_arrow(cols.agent_id),
+                    "stamp_ns": np.repeat(stamps, cols.n_agents),
+                    "x": cols.x,
+                    "y": cols.y,
+                    "vx": cols.vx,
+                    "vy": cols.vy,
+                    "agent_type": pl.from_arrow(cols.agent_type),
+                    "lane": cols.lane,
+                },
+                schema_overrides={"agent_id": pl.String, "agent_type": pl.String},
+            )
+        )
+        self.n_agents += int(cols.n_agents.sum())
+        self.payloads, self.msg_index, self.log_time, self.held = [], [], [], 0
+
+    def __len__(self) -> int:
+        return self.n_agents
+
+    def frame(self) -> pl.DataFrame:
+        """The raw table (``agent_id, stamp_ns, x, y, vx, vy, agent_type, lane``)."""
+        self.flush()
+        return _normalise_raw(pl.concat(self.parts) if self.parts else _EMPTY_RAW.clear())
+
+
+_EMPTY_RAW = pl.DataFrame(
+    schema={
+        "agent_id": pl.String,
+        "stamp_ns": pl.Int64,
+        "x": pl.Float64,
+        "y": pl.Float64,
+        "vx": pl.Float64,
+        "vy": pl.Float64,
+        "agent_type": pl.String,
+        "lane": pl.Int16,
+    }
+)
+
+
+def _normalise_raw(df: pl.DataFrame) -> pl.DataFrame:
+    """lane -1 → null (Int16); NaN velocity → null."""
+    return df.with_columns(
+        pl.when(pl.col("lane") >= 0)
+        .then(pl.col("lane"))
+        .otherwise(None)
+        .cast(pl.Int16, strict=False),
+        pl.when(pl.col("vx").is_nan()).then(None).otherwise(pl.col("vx")).alias("vx"),
+        pl.when(pl.col("vy").is_nan()).then(None).otherwise(pl.col("vy")).alias("vy"),
+    )
+
+
+def _decode_all(
+    log: LogReader, sel: _Selection, file: str
+) -> tuple[dict[str, Observations | _FastTopic], FrameTree, dict[str, str], int]:
+    """Decode the selected topics. Returns (observations per topic, frame tree, episode ids
+    found in the messages, number of messages decoded)."""
+    fns = {t: f for t, f, _n in sel.objects}
+    pose_kind = dict(sel.poses)
+    decoders = {t: log.decoder(t) for t in list(fns) + list(pose_kind)}
+    obs: dict[str, Observations | _FastTopic] = {
+        t: _FastTopic(file, t) if decoders[t].fast else Observations() for t, _f, _n in sel.objects
+    }
+    tree = FrameTree()
+    counters = dict.fromkeys(decoders, 0)
+    episode_ids: dict[str, str] = {}
+    n_msgs = 0
+    for topic, log_time, data in log.iter(set(decoders)):
+        i = counters[topic]
+        counters[topic] = i + 1
+        n_msgs += 1
+        dec = decoders[topic]
+        try:
+            if topic in fns:
+                out = obs[topic]
+                if isinstance(out, _FastTopic):
+                    out.add(i, log_time, data)
+                else:
+                    out.log_time_ns[i] = log_time
+                    msg = dec.decode(data)
+                    before = len(out)
+                    try:
+                        fns[topic](msg, out, i)
+                    except BaseException:
+                        _rollback(out, before)
+                        raise
+                    mep: Any = (
+                        getattr(msg, "episode_id", None)
+                        if not isinstance(msg, dict)
+                        else msg.get("episode_id")
+                    )
+                    if isinstance(mep, str) and mep:
+                        episode_ids.setdefault(mep, topic)
+            else:
+                msg = dec.decode(data)
+                if pose_kind[topic] == "tf":
+                    _add_tf(tree, msg, static="static" in topic)
+                else:
+                    stamp, frame, child, x, y, yaw, _vx, _vy = ad.odometry_pose(msg)
+                    tree.add(child or topic, frame, stamp or log_time, x, y, yaw)
+        except ad.FieldMissing as exc:
+            raise MissingFieldError(
+                exc.why, file=file, topic=topic, message_index=i, field=exc.path
+            ) from exc
+        except (ValueError, TypeError, OverflowError, AttributeError, KeyError, IndexError) as exc:
+            text = str(exc)
+            fld = None
+            if text.startswith("field "):
+                fld, _, text = text[6:].partition(": ")
+            raise CorruptLogError(
+                f"message does not decode: {text}",
+                file=file,
+                topic=topic,
+                message_index=i,
+                field=fld,
+            ) from exc
+    for t, o in obs.items():
+        if isinstance(o, _FastTopic):
+            o.flush()
+            for ep in o.episode_ids:
+                episode_ids.setdefault(ep, t)
+    return obs, tree, episode_ids, n_msgs
+
+
+def _rollback(out: Observations, n: int) -> None:
+    for name in (
+        "msg_index",
+        "stamp_ns",
+        "agent_id",
+        "x",
+        "y",
+        "vx",
+        "vy",
+        "agent_type",
+        "lane",
+        "frame_id",
+    ):
+        del getattr(out, name)[n:]
+
+
+def _ids_to_str(ids: list[Any], msg_index: list[int], file: str, topic: str) -> list[str]:
+    kinds = {type(v) for v in ids}
+    ok_int = kinds <= {int}
+    ok_str = kinds <= {str}
+    if not (ok_int or ok_str):
+        if kinds <= {int, str}:
+            first = type(ids[0])
+            k = next(j for j, v in enumerate(ids) if type(v) is not first)
+            raise IdTypeChangedError(
+                f"agent id changes type from {first.__name__} to {type(ids[k]).__name__} "
+                f"(value {ids[k]!r})",
+                file=file,
+                topic=topic,
+                message_index=msg_index[k],
+                field="id",
+            )
+        k = next(j for j, v in enumerate(ids) if type(v) not in (int, str))
+        raise MissingFieldError(
+            f"agent id must be a string or an integer, got {type(ids[k]).__name__}",
+            file=file,
+            topic=topic,
+            message_index=msg_index[k],
+            field="id",
+        )
+    return ids if ok_str else [str(v) for v in ids]
+
+
+def observations_frame(
+    obs: Observations, tree: FrameTree, file: str, topic: str, report: DropReport
+) -> pl.DataFrame:
+    """Observations → a raw table (``agent_id, stamp_ns, x, y, vx, vy, agent_type, lane``),
+    moved into the fixed frame where they were reported in a moving one."""
+    n = len(obs)
+    ids = _ids_to_str(obs.agent_id, obs.msg_index, file, topic)
+    stamps = np.fromiter(
+        (
+            s if s is not None else obs.log_time_ns[m]
+            for s, m in zip(obs.stamp_ns, obs.msg_index, strict=True)
+        ),
+        dtype=np.int64,
+        count=n,
+    )
+    x = np.asarray(obs.x, dtype=float)
+    y = np.asarray(obs.y, dtype=float)
+    vx = np.asarray(obs.vx, dtype=float)
+    vy = np.asarray(obs.vy, dtype=float)
+    keep = np.ones(n, dtype=bool)
+    frames = set(obs.frame_id)
+    missing = frames_needing_pose(frames, tree)
+    if missing:
+        k = obs.frame_id.index(missing[0])
+        raise MissingEgoPoseError(
+            f"objects are in the moving frame {missing[0]!r} and the log has no pose for it "
+            "(no /tf transform or odometry with that child frame)",
+            file=file,
+            topic=topic,
+            message_index=obs.msg_index[k],
+            field="header.frame_id",
+        )
+    for f in frames:
+        if not f or not tree.has(f):
+            continue
+        mask = np.fromiter((fr == f for fr in obs.frame_id), dtype=bool, count=n)
+        xr, yr, _yaw, ok = tree.to_root(f, stamps[mask], x[mask], y[mask])
+        x[mask], y[mask] = xr, yr
+        # velocities in a moving frame are relative to it: dropped, derived from positions later
+        vx[mask], vy[mask] = np.nan, np.nan
+        bad = np.flatnonzero(mask)[~ok]
+        keep[bad] = False
+        if bad.size:
+            report.add(
+                "observations without an ego pose at their stamp",
+                int(bad.size),
+                f"{file}: topic {topic}: {bad.size} observations in frame {f!r} outside the "
+                "pose's time span",
+            )
+    lane = pl.Series("lane", obs.lane, dtype=pl.Int64, strict=False)
+    df = pl.DataFrame(
+        {
+            "agent_id": pl.Series(ids, dtype=pl.String),
+            "stamp_ns": stamps,
+            "x": x,
+            "y": y,
+            "vx": vx,
+            "vy": vy,
+            "agent_type": pl.Series(obs.agent_type, dtype=pl.String),
+            "lane": lane,
+        }
+    )
+    return _normalise_raw(df).filter(pl.Series(keep))

@@ -1,0 +1,112 @@
+"""Topic selection: which topics of a log hold tracked agents, odometry and transforms,
+and their adapters."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from stylepredict.ingest import adapters as ad
+from stylepredict.ingest.cdr import (
+    normalise_type_name,
+)
+from stylepredict.ingest.errors import (
+    AmbiguousTopicError,
+    NoTopicError,
+    UnknownSchemaError,
+)
+from stylepredict.ingest.observations import Observations
+from stylepredict.ingest.sources import LogReader
+
+
+@dataclass
+class _Selection:
+    objects: list[tuple[str, Callable[[Any, Observations, int], None], str]]  # topic, fn, name
+    poses: list[tuple[str, str]]  # topic, "tf" | "odom"
+
+
+def _adapter_name(type_name: str) -> str | None:
+    a = ad.find_adapter(type_name)
+    if a is not None:
+        return a.name
+    if normalise_type_name(type_name) in ad.ODOMETRY_TYPES:
+        return "odometry"
+    if normalise_type_name(type_name) in ad.TF_TYPES:
+        return "tf (ego pose)"
+    return None
+
+
+def _select(
+    log: LogReader, topic: str | Sequence[str] | None, mapping: Any | None, file: str
+) -> _Selection:
+    types = log.topic_types()
+    odom = [t for t, (n, _e) in types.items() if normalise_type_name(n) in ad.ODOMETRY_TYPES]
+    tf = [t for t, (n, _e) in types.items() if normalise_type_name(n) in ad.TF_TYPES]
+    wanted: list[str]
+    if isinstance(topic, str):
+        wanted = [t.strip() for t in topic.split(",") if t.strip()]
+    elif topic is not None:
+        wanted = list(topic)
+    else:
+        wanted = []
+    if mapping is not None:
+        from stylepredict.ingest.mapping import select_mapping_topic
+
+        mtopic = select_mapping_topic(mapping, types, wanted, file)
+        return _Selection(
+            [(mtopic, mapping.adapter, "mapping")],
+            [(t, "tf") for t in tf] + [(t, "odom") for t in odom if t != mtopic],
+        )
+    if wanted:
+        missing = [t for t in wanted if t not in types]
+        if missing:
+            raise NoTopicError(
+                f"topic {missing[0]!r} is not in the log (topics: {sorted(types)})",
+                file=file,
+                topic=missing[0],
+            )
+        objects: list[tuple[str, Callable[[Any, Observations, int], None], str]] = []
+        for t in wanted:
+            name = types[t][0]
+            a = ad.find_adapter(name)
+            if a is not None:
+                objects.append((t, a.fn, a.name))
+            elif t in odom:
+                objects.append((t, ad.make_odometry_adapter(t), "odometry"))
+            else:
+                raise UnknownSchemaError(
+                    f"no adapter for message type {name!r}; describe it with --mapping",
+                    file=file,
+                    topic=t,
+                )
+        poses = [(t, "tf") for t in tf if t not in wanted]
+        poses += [(t, "odom") for t in odom if t not in wanted]
+        return _Selection(objects, poses)
+    fits = [(t, ad.find_adapter(n)) for t, (n, _e) in sorted(types.items())]
+    arrays = [(t, a) for t, a in fits if a is not None]
+    if len(arrays) > 1:
+        raise AmbiguousTopicError(
+            f"several topics fit an adapter: {[t for t, _ in arrays]}; choose one with --topic",
+            file=file,
+        )
+    if len(arrays) == 1:
+        t, a = arrays[0]
+        assert a is not None
+        return _Selection(
+            [(t, a.fn, a.name)], [(x, "tf") for x in tf] + [(x, "odom") for x in odom]
+        )
+    if odom:
+        # no object-array topic: every odometry topic is one agent
+        return _Selection(
+            [(t, ad.make_odometry_adapter(t), "odometry") for t in odom], [(x, "tf") for x in tf]
+        )
+    raise NoTopicError(
+        "no topic fits an adapter (types: "
+        + ", ".join(sorted({n or "<no schema>" for n, _ in types.values()}))
+        + "); choose a topic and describe it with --mapping",
+        file=file,
+    )
+
+
+# -- decoding loop ----------------------------------------------------------------------------
