@@ -19,7 +19,8 @@ from polars.testing import assert_frame_equal
 
 from stylepredict.ingest import ingest_file
 from stylepredict.ingest.errors import CorruptLogError, CrcMismatchError
-from stylepredict.ingest.mcap_container import PARTIAL_MIN_BYTES, ZSTD_BLOCK_MAX, McapFile
+from stylepredict.ingest.mcap_container import McapFile
+from stylepredict.ingest.mcap_records import PARTIAL_MIN_BYTES, ZSTD_BLOCK_MAX
 
 TYPE = "stylepredict_msgs/msg/TrackedAgentArray"
 BLOB_DEF = "uint32 height\nuint32 width\nuint8[] data\n"
@@ -260,7 +261,7 @@ def _rewrite_summary(src: Path, dst: Path, opcode: int, which: int, at: int, val
     import struct
     import zlib
 
-    from stylepredict.ingest.mcap_container import FOOTER_RECORD_SIZE, MAGIC
+    from stylepredict.ingest.mcap_records import FOOTER_RECORD_SIZE, MAGIC
 
     data = bytearray(src.read_bytes())
     foot = len(data) - len(MAGIC) - FOOTER_RECORD_SIZE
