@@ -24,7 +24,7 @@ class Prefetching(ChunkReading):
         (``_chunk_messages``).
 
         Reading, decompressing and checking the CRC of a chunk is the bulk of the work. With
-        more than one kernel thread (``stylepredict.engine.graph.kernel_threads``), a selection of
+        more than one kernel thread (``stylepredict.threads.kernel_threads``), a selection of
         topics and at least 8 big chunks to decompress or check whole, a small thread pool
         does that for the next chunks while this thread hands out the current one's messages.
         Order, errors and results are those of the serial loop: a worker's error is raised
@@ -41,7 +41,7 @@ class Prefetching(ChunkReading):
             if ci.uncompressed_size >= PARTIAL_MIN_BYTES and (self.verify_crcs or ci.compression)
         )
         if ids is not None and heavy >= 8:
-            from stylepredict.engine.graph import kernel_threads
+            from stylepredict.threads import kernel_threads
 
             workers = min(kernel_threads(), 4)
         if workers <= 1:

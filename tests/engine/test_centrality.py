@@ -165,7 +165,7 @@ def test_worker_threads_run_the_serial_kernels_and_agree(monkeypatch: pytest.Mon
 
     import numba
 
-    from stylepredict.engine.graph import THREADS_ENV, kernel_threads
+    from stylepredict.threads import THREADS_ENV, kernel_threads
 
     monkeypatch.delenv(THREADS_ENV, raising=False)
     assert kernel_threads() == numba.config.NUMBA_NUM_THREADS
