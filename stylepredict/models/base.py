@@ -16,6 +16,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from sklearn.exceptions import NotFittedError
+from sklearn.utils import check_array, column_or_1d
+from sklearn.utils.multiclass import check_classification_targets
 
 from stylepredict.errors import StylePredictError
 
@@ -27,28 +30,42 @@ class ModelError(StylePredictError, ValueError):
     """A classifier got unusable input or parameters, or a saved model cannot be read."""
 
 
-class NotFittedModelError(ModelError):
-    """``predict``/``predict_proba``/``save`` called before ``fit``."""
+class NotFittedModelError(ModelError, NotFittedError):
+    """``predict``/``predict_proba``/``save`` called before ``fit`` (also scikit-learn's
+    ``NotFittedError``, so its tools recognise it)."""
 
 
-def encode_labels(y: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Classes and integer codes of a label vector.
+class ModelInputTypeError(ModelError, TypeError):
+    """Features of a type a classifier cannot read (sparse matrices, objects)."""
+
+
+def encode_labels(y: Any, estimator: str = "the classifier") -> tuple[np.ndarray, np.ndarray]:
+    """Classes and integer codes of a label vector (scikit-learn's target checks).
 
     Args:
-        y: 1-D labels (strings or integers).
+        y: 1-D labels (strings or integers); a single column is flattened with a warning.
+        estimator: the caller's name, for the messages.
 
     Returns:
         (sorted unique classes, codes with ``classes[codes] == y``).
 
     Raises:
-        ModelError: not 1-D, empty, or fewer than two classes.
+        ModelError: no labels, not 1-D, empty, continuous, or fewer than two classes.
     """
-    arr = np.asarray(y)
-    if arr.ndim != 1 or arr.size == 0:
-        raise ModelError(f"labels must be a non-empty 1-D vector, got shape {arr.shape}")
+    if y is None:
+        raise ModelError(f"{estimator} requires y to be passed, but the target y is None")
+    try:
+        arr = column_or_1d(y, warn=True)
+        check_classification_targets(arr)
+    except ValueError as exc:
+        raise ModelError(f"labels: {exc}") from None
+    if arr.size == 0:
+        raise ModelError("labels must be a non-empty 1-D vector, got none")
     classes, codes = np.unique(arr, return_inverse=True)
     if classes.size < 2:
-        raise ModelError(f"need at least two classes to train, got {classes.tolist()}")
+        raise ModelError(
+            f"need at least two classes to train, got 1 class ({classes.tolist()[0]!r})"
+        )
     return classes, codes.astype(np.int64)
 
 
@@ -61,21 +78,29 @@ def balanced_class_weights(codes: np.ndarray, n_classes: int) -> np.ndarray:
     return weights
 
 
-def as_feature_matrix(X: Any, n_features: int | None = None) -> np.ndarray:
-    """A finite 2-D float64 matrix, checked against the fitted width.
+def as_feature_matrix(
+    X: Any, n_features: int | None = None, estimator: str = "the classifier"
+) -> np.ndarray:
+    """A finite, dense 2-D float64 matrix with at least one row, checked against the fitted
+    width (scikit-learn's ``check_array`` and its messages, so its tools recognise them).
 
     Raises:
-        ModelError: not 2-D, non-finite values, or the wrong number of columns.
+        ModelError: not 2-D, empty, complex, non-finite values (row and column named), or the
+            wrong number of columns.
+        ModelInputTypeError: a sparse matrix or values that are not numbers.
     """
     try:
-        arr = np.asarray(X, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"features must be numeric: {exc}") from None
-    if arr.ndim != 2:
-        raise ModelError(f"features must be a 2-D matrix, got shape {arr.shape}")
+        arr = check_array(X, dtype=np.float64, ensure_all_finite=False, accept_sparse=False)
+    except TypeError as exc:
+        raise ModelInputTypeError(f"features: {exc}") from None
+    except ValueError as exc:
+        raise ModelError(f"features: {exc}") from None
     if not np.isfinite(arr).all():
         r, c = np.argwhere(~np.isfinite(arr))[0]
-        raise ModelError(f"non-finite feature value at row {r}, column {c}")
+        raise ModelError(f"non-finite feature value (NaN or inf) at row {r}, column {c}")
     if n_features is not None and arr.shape[1] != n_features:
-        raise ModelError(f"expected {n_features} feature columns, got {arr.shape[1]}")
+        raise ModelError(
+            f"X has {arr.shape[1]} features, but {estimator} is expecting {n_features} "
+            "features as input"
+        )
     return arr

@@ -6,7 +6,8 @@ Both standardise features first (``StandardScaler``) and weight classes by inver
 **Decision (SVM probabilities):** the SVM is an RBF ``SVC`` trained *without* scikit-learn's
 ``probability=True``, which runs an internal 5-fold cross-validation and multiplies the fit time
 by ~5. ``predict`` is the sign of the decision function; ``predict_proba`` is a Platt sigmoid
-fitted on the training decision values (slightly over-confident, used only for ranking and
+fitted on the training decision values without an intercept, so that P = 1/2 on the margin and
+the most probable class is the predicted one (slightly over-confident, used only for ranking and
 for reporting; no metric of the project depends on it).
 """
 
@@ -85,8 +86,8 @@ class SVMClassifier(ClassifierMixin, BaseEstimator):
         Raises:
             ModelError: bad features or one class only.
         """
-        X_arr = as_feature_matrix(X)
-        classes, codes = encode_labels(y)
+        X_arr = as_feature_matrix(X, estimator=type(self).__name__)
+        classes, codes = encode_labels(y, type(self).__name__)
         self.pipeline_ = Pipeline(
             [
                 ("scale", StandardScaler()),
@@ -104,7 +105,10 @@ class SVMClassifier(ClassifierMixin, BaseEstimator):
             ]
         ).fit(X_arr, codes)
         decision = self._decision(X_arr)
-        self.platt_ = LogisticRegression(C=1e6, max_iter=1000).fit(decision, codes)
+        # no intercept: P = 1/2 exactly on the margin, so argmax of predict_proba is predict
+        self.platt_ = LogisticRegression(C=1e6, max_iter=1000, fit_intercept=False).fit(
+            decision, codes
+        )
         self.classes_ = classes
         self.n_features_in_ = X_arr.shape[1]
         return self
@@ -113,6 +117,9 @@ class SVMClassifier(ClassifierMixin, BaseEstimator):
         d = self.pipeline_.decision_function(X_arr)
         return np.asarray(d).reshape(X_arr.shape[0], -1)
 
+    def _features(self, X: Any) -> np.ndarray:
+        return as_feature_matrix(X, self.n_features_in_, type(self).__name__)
+
     def _check_fitted(self) -> None:
         if not hasattr(self, "pipeline_"):
             raise NotFittedModelError("SVMClassifier is not fitted; call fit first")
@@ -120,18 +127,15 @@ class SVMClassifier(ClassifierMixin, BaseEstimator):
     def decision_function(self, X: Any) -> np.ndarray:
         """Signed distance to the margin (binary) or one column per class."""
         self._check_fitted()
-        return np.asarray(
-            self.pipeline_.decision_function(as_feature_matrix(X, self.n_features_in_))
-        )
+        return np.asarray(self.pipeline_.decision_function(self._features(X)))
 
     def predict(self, X: Any) -> np.ndarray:
         """The SVM's class per row (decision function, not the Platt probabilities)."""
         self._check_fitted()
-        codes = self.pipeline_.predict(as_feature_matrix(X, self.n_features_in_))
+        codes = self.pipeline_.predict(self._features(X))
         return self.classes_[np.asarray(codes, dtype=np.int64)]
 
     def predict_proba(self, X: Any) -> np.ndarray:
         """Platt-scaled probabilities (n × K), columns in the order of ``classes_``."""
         self._check_fitted()
-        X_arr = as_feature_matrix(X, self.n_features_in_)
-        return np.asarray(self.platt_.predict_proba(self._decision(X_arr)))
+        return np.asarray(self.platt_.predict_proba(self._decision(self._features(X))))

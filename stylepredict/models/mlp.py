@@ -54,7 +54,8 @@ class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
         learning_rate: Adam step size.
         weight_decay: L2 penalty (Adam ``weight_decay``).
         dropout: dropout probability after each hidden layer.
-        class_weight: ``"balanced"`` (inverse class frequency, default) or None.
+        class_weight: ``"balanced"`` (inverse class frequency, default), a mapping from class
+            to weight, or None.
         random_state: seed of initialisation and batch order.
         n_threads: intra-op CPU threads during fit and predict (``_torch.torch_threads``;
             default 1, None: torch's own setting).
@@ -75,7 +76,7 @@ class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
         learning_rate: float = 3e-3,
         weight_decay: float = 1e-4,
         dropout: float = 0.0,
-        class_weight: str | None = "balanced",
+        class_weight: str | dict[Any, float] | None = "balanced",
         random_state: int = 0,
         device: str = "cpu",
         n_threads: int | None = 1,
@@ -106,10 +107,13 @@ class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
         check_training_params(
             self.loss, self.epochs, self.batch_size, self.learning_rate, self.weight_decay
         )
-        if self.class_weight not in ("balanced", None):
-            raise ModelError(f"class_weight must be 'balanced' or None, got {self.class_weight!r}")
-        X_arr = as_feature_matrix(X)
-        classes, codes = encode_labels(y)
+        if not (self.class_weight in ("balanced", None) or isinstance(self.class_weight, dict)):
+            raise ModelError(
+                "class_weight must be 'balanced', a {class: weight} mapping or None, "
+                f"got {self.class_weight!r}"
+            )
+        X_arr = as_feature_matrix(X, estimator=type(self).__name__)
+        classes, codes = encode_labels(y, type(self).__name__)
         if X_arr.shape[0] != codes.size:
             raise ModelError(f"{X_arr.shape[0]} feature rows but {codes.size} labels")
         dev = resolve_device(self.device)
@@ -118,11 +122,12 @@ class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
         scale[scale < 1e-12] = 1.0
         Xs = torch.as_tensor((X_arr - mean) / scale, dtype=torch.float32, device=dev)
         targets = torch.as_tensor(codes, device=dev)
-        cw = (
-            balanced_class_weights(codes, classes.size)
-            if self.class_weight == "balanced"
-            else np.ones(classes.size)
-        )
+        if isinstance(self.class_weight, dict):
+            cw = np.array([float(self.class_weight.get(c, 1.0)) for c in classes.tolist()])
+        elif self.class_weight == "balanced":
+            cw = balanced_class_weights(codes, classes.size)
+        else:
+            cw = np.ones(classes.size)
         sample_w = torch.as_tensor(cw[codes], dtype=torch.float32, device=dev)
         hidden = tuple(int(h) for h in self.hidden_sizes)
         with torch.random.fork_rng(devices=[]):
@@ -163,7 +168,7 @@ class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
             ModelError: bad features.
         """
         self._check_fitted()
-        X_arr = as_feature_matrix(X, self.n_features_in_)
+        X_arr = as_feature_matrix(X, self.n_features_in_, type(self).__name__)
         Xs = torch.as_tensor((X_arr - self.mean_) / self.scale_, dtype=torch.float32)
         with torch.inference_mode():
             return torch.softmax(self.network_(Xs), dim=1).numpy().astype(np.float64)

@@ -170,7 +170,7 @@ class SequenceRNNClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator
         if self.max_steps is not None and int(self.max_steps) < 1:
             raise ModelError(f"max_steps must be at least 1 or None, got {self.max_steps}")
         seqs = _as_sequences(X, None)
-        classes, codes = encode_labels(y)
+        classes, codes = encode_labels(y, type(self).__name__)
         if len(seqs) != codes.size:
             raise ModelError(f"{len(seqs)} sequences but {codes.size} labels")
         dev = resolve_device(self.device)
