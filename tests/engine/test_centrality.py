@@ -7,6 +7,7 @@ import polars as pl
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from polars.testing import assert_frame_equal
 
 import stylepredict
 from engine.reference import dense_eq1_degree, networkx_closeness
@@ -115,7 +116,7 @@ def test_package_root_api_and_bad_radius() -> None:
     tracks = moving_scene({"a": (np.zeros(3), np.zeros(3)), "b": (np.full(3, 5.0), np.zeros(3))})
     via_root = stylepredict.centrality(tracks, radius=20.0)
     assert via_root.columns == ["episode_id", "frame", "agent_id", "closeness", "degree"]
-    assert via_root.equals(centrality(tracks, radius=20.0))
+    assert_frame_equal(via_root, centrality(tracks, radius=20.0))
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ConfigError, match="radius"):
             centrality(tracks, radius=bad)
@@ -133,7 +134,7 @@ def test_empty_table_gives_empty_result() -> None:
 def test_threads_do_not_change_the_result(tracks: pl.DataFrame) -> None:
     import os
 
-    from stylepredict.engine.graph import THREADS_ENV
+    from stylepredict.threads import THREADS_ENV
 
     before = os.environ.get(THREADS_ENV)
     try:
@@ -146,11 +147,11 @@ def test_threads_do_not_change_the_result(tracks: pl.DataFrame) -> None:
             os.environ.pop(THREADS_ENV, None)
         else:
             os.environ[THREADS_ENV] = before
-    assert one.equals(two)
+    assert_frame_equal(one, two)
 
 
 def test_bad_thread_setting_is_a_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    from stylepredict.engine.graph import THREADS_ENV
+    from stylepredict.threads import THREADS_ENV
 
     monkeypatch.setenv(THREADS_ENV, "many")
     tracks = moving_scene({"a": (np.zeros(2), np.zeros(2)), "b": (np.ones(2), np.zeros(2))})
@@ -187,4 +188,4 @@ def test_worker_threads_run_the_serial_kernels_and_agree(monkeypatch: pytest.Mon
     assert sorted(seen) == [0, 1, 2]
     for threads, out in seen.values():
         assert threads == 1
-        assert out.equals(reference)
+        assert_frame_equal(out, reference)

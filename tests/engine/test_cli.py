@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal
 
 from engine.strategies import moving_scene
 from stylepredict.engine.centrality import centrality
@@ -61,7 +62,7 @@ def test_centrality_writes_parquet(tracks_file: Path, tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     got = pl.read_parquet(out)
     want = centrality(pl.read_parquet(tracks_file), radius=15.0)
-    assert got.sort("frame", "agent_id").equals(want.sort("frame", "agent_id"))
+    assert_frame_equal(got.sort("frame", "agent_id"), want.sort("frame", "agent_id"))
 
 
 def test_features_from_csv_writes_parquet(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal, assert_frame_not_equal
 
 import stylepredict
 from engine.strategies import RATE_HZ, moving_scene
@@ -60,7 +61,10 @@ def test_one_row_per_agent_with_the_feature_columns(kinematic: bool) -> None:
 
 def test_package_root_features_is_compute_features() -> None:
     tracks = scene()
-    assert stylepredict.features(tracks, radius=15.0).equals(compute_features(tracks, radius=15.0))
+    assert_frame_equal(
+        stylepredict.features(tracks, radius=15.0),
+        compute_features(tracks, radius=15.0),
+    )
 
 
 def test_parameters_round_trip_through_the_parquet_footer(tmp_path: Path) -> None:
@@ -72,14 +76,14 @@ def test_parameters_round_trip_through_the_parquet_footer(tmp_path: Path) -> Non
     assert EngineParams(**meta["params"]) == params
     assert meta["alpha"]["window"] == 11 and meta["alpha"]["rule"] == "gcv"
     assert meta["alpha"]["alpha"] == result.alpha.alpha
-    assert pl.read_parquet(path).equals(result.features)
+    assert_frame_equal(pl.read_parquet(path), result.features)
 
 
 def test_agent_sequences_shapes() -> None:
     tracks = scene()
     keys, seqs = agent_sequences(tracks)
     feats = compute_features(tracks)
-    assert keys.equals(feats.select("episode_id", "agent_id"))
+    assert_frame_equal(keys, feats.select("episode_id", "agent_id"))
     n_frames = dict(tracks.group_by("agent_id").len().iter_rows())
     assert len(seqs) == keys.height
     for (_, agent), seq in zip(keys.iter_rows(), seqs, strict=True):
@@ -92,9 +96,9 @@ def test_agent_sequences_shapes() -> None:
 def test_noise_parameters_change_features_deterministically() -> None:
     tracks = scene()
     a = compute_features(tracks, centrality_noise=1e-2, seed=1)
-    assert a.equals(compute_features(tracks, centrality_noise=1e-2, seed=1))
-    assert not a.equals(compute_features(tracks, centrality_noise=1e-2, seed=2))
-    assert not a.equals(compute_features(tracks))
+    assert_frame_equal(a, compute_features(tracks, centrality_noise=1e-2, seed=1))
+    assert_frame_not_equal(a, compute_features(tracks, centrality_noise=1e-2, seed=2))
+    assert_frame_not_equal(a, compute_features(tracks))
 
 
 def test_bad_alpha_rule_raises() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal, assert_frame_not_equal, assert_series_equal
 
 from stylepredict.engine.noise import add_centrality_noise, add_position_noise
 from stylepredict.errors import ConfigError
@@ -25,8 +26,8 @@ def test_centrality_noise_is_seeded_zero_mean_with_the_right_scale(eps: float) -
     a = add_centrality_noise(cent, eps, seed=5)
     b = add_centrality_noise(cent, eps, seed=5)
     c = add_centrality_noise(cent, eps, seed=6)
-    assert a.equals(b)
-    assert not a.equals(c)
+    assert_frame_equal(a, b)
+    assert_frame_not_equal(a, c)
     for col in ("closeness", "degree"):
         diff = a[col].to_numpy() - cent[col].cast(pl.Float64).to_numpy()
         assert abs(diff.mean()) < 5 * eps / np.sqrt(N)
@@ -40,18 +41,18 @@ def test_centrality_noise_is_seeded_zero_mean_with_the_right_scale(eps: float) -
 def test_position_noise_is_seeded_zero_mean_with_the_right_scale() -> None:
     tracks = pl.DataFrame({"x": np.zeros(N), "y": np.full(N, 3.0), "vx": np.ones(N)})
     a = add_position_noise(tracks, 0.5, seed=1)
-    assert a.equals(add_position_noise(tracks, 0.5, seed=1))
-    assert not a.equals(add_position_noise(tracks, 0.5, seed=2))
+    assert_frame_equal(a, add_position_noise(tracks, 0.5, seed=1))
+    assert_frame_not_equal(a, add_position_noise(tracks, 0.5, seed=2))
     for col, base in (("x", 0.0), ("y", 3.0)):
         d = a[col].to_numpy() - base
         assert abs(d.mean()) < 5 * 0.5 / np.sqrt(N)
         assert d.std() == pytest.approx(0.5, rel=0.01)
-    assert a["vx"].equals(tracks["vx"])  # given velocities untouched
+    assert_series_equal(a["vx"], tracks["vx"])  # given velocities untouched
 
 
 def test_zero_noise_is_identity_and_bad_scales_raise() -> None:
     cent = _cent()
-    assert add_centrality_noise(cent, 0.0).equals(cent)
+    assert_frame_equal(add_centrality_noise(cent, 0.0), cent)
     for bad in (-1e-3, float("nan"), float("inf")):
         with pytest.raises(ConfigError):
             add_centrality_noise(cent, bad)

@@ -9,6 +9,7 @@ import polars as pl
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from polars.testing import assert_frame_equal
 
 from stylepredict.engine.graph import frame_layout
 from stylepredict.errors import TracksError
@@ -199,10 +200,12 @@ def test_parquet_round_trip_with_metadata(tmp_path: Path) -> None:
     path = write_tracks(df, tmp_path / "t.parquet", meta)
     assert read_episode_metadata(path) == meta
     back, _ = read_tracks(path)
-    assert back.select("episode_id", "frame", "agent_id", "x", "y").equals(
+    assert_frame_equal(
+        back.select("episode_id", "frame", "agent_id", "x", "y"),
         df.sort("episode_id", "frame", "agent_id").select(
             "episode_id", "frame", "agent_id", "x", "y"
-        )
+        ),
+        check_dtypes=False,  # the input's frame is Int64; the file holds the schema's Int32
     )
     # metadata for an episode nobody described is filled in with its rate
     path2 = write_tracks(df, tmp_path / "u.parquet")

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal
 
 from stylepredict.cli import main
 from stylepredict.nav.env import EnvSettings, make_env
@@ -71,7 +72,7 @@ def test_traffic_settings_build_the_right_drivers() -> None:
 def test_random_policy_evaluation_is_seeded() -> None:
     a = evaluate_policy("random", "conservative", 5, episodes=2, preset="quick", track=False)
     b = evaluate_policy("random", "conservative", 5, episodes=2, preset="quick", track=False)
-    assert a.episodes.equals(b.episodes)
+    assert_frame_equal(a.episodes, b.episodes)
     assert a.episodes["seed"].to_list() == [10_000, 10_001]
     summary = a.summary()
     assert summary["avg_speed"] == pytest.approx(float(np.mean(a.episodes["avg_speed"].to_numpy())))
@@ -117,7 +118,7 @@ def test_table_v_puts_the_papers_numbers_beside_ours() -> None:
     ]
     assert frame.row(2, named=True)["avg_speed_paper"] is None
     # a round trip through Parquet keeps the table
-    assert table_v(frame).equals(frame)
+    assert_frame_equal(table_v(frame), frame)
     text = format_table_v(frame)
     assert "23.00 (22.65)" in text and "27.00 (28.9)" in text
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from polars.testing import assert_frame_equal
+
 from stylepredict.nav.grid import run_table_v
 
 
@@ -24,5 +26,5 @@ def test_tiny_grid_and_resume(tmp_path: Path) -> None:
     assert (tmp_path / "table_v.parquet").is_file()
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("policy.pt")}
     again = run_table_v(tmp_path, **kwargs)  # type: ignore[arg-type]
-    assert again.equals(table)
+    assert_frame_equal(again, table)
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("policy.pt")} == before

@@ -12,6 +12,7 @@ from typing import Any
 
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal
 
 pytestmark = pytest.mark.integration
 
@@ -218,8 +219,8 @@ def test_dask_local_cluster_gives_the_same_features(
         strict=True,
     ):
         fa, fb = pl.read_parquet(a["features"]), pl.read_parquet(b["features"])
-        assert fa.equals(fb)
-        assert pl.read_parquet(a["styles"]).equals(pl.read_parquet(b["styles"]))
+        assert_frame_equal(fa, fb)
+        assert_frame_equal(pl.read_parquet(a["styles"]), pl.read_parquet(b["styles"]))
 
 
 def test_nightly_processes_each_log_once_and_lists_failures(

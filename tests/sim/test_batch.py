@@ -6,6 +6,7 @@ from pathlib import Path
 
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal
 
 from stylepredict.cli import main
 from stylepredict.sim.batch import (
@@ -25,13 +26,13 @@ def test_two_workers_equal_in_process(tmp_path: Path) -> None:
     jobs = scenario_jobs(SMALL, episodes=2, seed=10)
     index = simulate_batch(jobs, tmp_path / "par", workers=2, progress=False)
     assert index["seed"].to_list() == [10, 11]
-    assert pl.read_parquet(tmp_path / "par" / INDEX_FILE).equals(index)
+    assert_frame_equal(pl.read_parquet(tmp_path / "par" / INDEX_FILE), index)
     for row in index.iter_rows(named=True):
         direct = simulate_episode(SMALL, row["seed"])  # independent in-process run
         labels = pl.read_parquet(row["labels"])
         maneuvers = pl.read_parquet(row["maneuvers"])
-        assert labels.equals(direct.labels)
-        assert maneuvers.equals(direct.maneuvers)
+        assert_frame_equal(labels, direct.labels)
+        assert_frame_equal(maneuvers, direct.maneuvers)
         assert Path(row["mcap"]).stat().st_size > 0
 
 

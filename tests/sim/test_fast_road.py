@@ -7,6 +7,7 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from polars.testing import assert_frame_equal
 
 from stylepredict.sim.fast_road import FastNetwork, FastRoad
 from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
@@ -73,10 +74,10 @@ def test_episode_identical_with_stock_road_and_stock_env_loop() -> None:
     fast = simulate_episode(config, seed=5)
     stock = simulate_episode(config, seed=5, fast_road=False)
     env_loop = simulate_episode(config, seed=5, stepping="env", fast_road=False)
-    assert fast.tracks.equals(stock.tracks)
-    assert fast.tracks.equals(env_loop.tracks)
-    assert fast.maneuvers.equals(env_loop.maneuvers)
-    assert fast.labels.equals(env_loop.labels)
+    assert_frame_equal(fast.tracks, stock.tracks)
+    assert_frame_equal(fast.tracks, env_loop.tracks)
+    assert_frame_equal(fast.maneuvers, env_loop.maneuvers)
+    assert_frame_equal(fast.labels, env_loop.labels)
 
 
 def test_identical_through_crashes() -> None:
@@ -88,5 +89,5 @@ def test_identical_through_crashes() -> None:
     fast = simulate_episode(config, seed=0)
     stock = simulate_episode(config, seed=0, stepping="env", fast_road=False)
     assert fast.labels["crashed"].sum() > 0
-    assert fast.tracks.equals(stock.tracks)
-    assert fast.labels.equals(stock.labels)
+    assert_frame_equal(fast.tracks, stock.tracks)
+    assert_frame_equal(fast.labels, stock.labels)

@@ -9,6 +9,7 @@ import polars as pl
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from polars.testing import assert_frame_equal
 
 from stylepredict.sim.maneuvers import MANEUVER_STYLES, MANEUVERS_SCHEMA
 from stylepredict.sim.recorder import (
@@ -48,8 +49,8 @@ def test_same_seed_same_tracks_bit_for_bit(episode) -> None:
         a = episode.tracks[col].to_numpy()
         b = again.tracks[col].to_numpy()
         assert a.tobytes() == b.tobytes(), col
-    assert episode.labels.equals(again.labels)
-    assert episode.maneuvers.equals(again.maneuvers)
+    assert_frame_equal(episode.labels, again.labels)
+    assert_frame_equal(episode.maneuvers, again.maneuvers)
     other = simulate_episode(CONFIG, seed=5)
     assert not np.array_equal(other.tracks["x"].to_numpy(), episode.tracks["x"].to_numpy())
 
@@ -98,7 +99,8 @@ def test_written_files_decode_and_ingest(episode, tmp_path: Path) -> None:
     assert paths["mcap"].name == f"{episode.episode_id}.mcap"
     labels = pl.read_parquet(paths["labels"])
     maneuvers = pl.read_parquet(paths["maneuvers"])
-    assert labels.equals(episode.labels) and maneuvers.equals(episode.maneuvers)
+    assert_frame_equal(labels, episode.labels)
+    assert_frame_equal(maneuvers, episode.maneuvers)
 
     # 1) a library's own decoder (mcap_ros2)
     decoded = _decode_mcap(paths["mcap"]).sort("frame", "agent_id")
