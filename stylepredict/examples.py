@@ -8,6 +8,8 @@ keeps meeting slower vehicles (degree centrality climbs), and changes lanes back
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import polars as pl
 
@@ -49,7 +51,9 @@ def example_episode(
     rng = np.random.default_rng(seed)
     frames = np.arange(round(duration_s * rate) + 1)
     t = frames / rate
-    rows: dict[str, list] = {k: [] for k in ("frame", "agent_id", "x", "y", "vx", "vy", "lane")}
+    rows: dict[str, list[Any]] = {
+        k: [] for k in ("frame", "agent_id", "x", "y", "vx", "vy", "lane")
+    }
     labels: dict[str, list[str]] = {"agent_id": [], "behavior": []}
 
     def add(agent: str, x: np.ndarray, y: np.ndarray, lane: np.ndarray, behavior: str) -> None:

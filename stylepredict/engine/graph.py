@@ -125,7 +125,7 @@ def _episode_rates(episode: np.ndarray, frames: np.ndarray, t: np.ndarray) -> np
     r = stats["r"].to_numpy()
     ok = np.isfinite(r)
     per_episode[e[ok]] = r[ok]
-    return per_episode[episode]
+    return np.asarray(per_episode[episode])
 
 
 def _speeds(df: pl.DataFrame, agent: np.ndarray, episode: np.ndarray) -> np.ndarray:
@@ -140,7 +140,7 @@ def _speeds(df: pl.DataFrame, agent: np.ndarray, episode: np.ndarray) -> np.ndar
     null_x = df["vx"].is_null().to_numpy()
     null_y = df["vy"].is_null().to_numpy()
     if not (null_x.any() or null_y.any()):
-        return np.hypot(vx, vy)
+        return np.asarray(np.hypot(vx, vy))
     frames = df["frame"].to_numpy().astype(np.int64)
     dt = 1.0 / _episode_rates(episode, frames, df["t"].to_numpy())
     order = np.lexsort((frames, agent))

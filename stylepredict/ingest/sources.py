@@ -139,7 +139,7 @@ class McapLog(LogReader):
             self.file.scan_channels()  # channels of a file without a summary: one pass
         self.metadata = self.file.metadata
 
-    @property  # type: ignore[override]
+    @property
     def truncated_at(self) -> int | None:  # type: ignore[override]
         return self.file.truncated_at
 

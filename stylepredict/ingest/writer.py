@@ -111,7 +111,7 @@ def write_tracks_mcap(
             for row in g.iter_rows(named=True):
                 yaw = row.get("heading") if has_heading else None
                 if yaw is None and heading is not None:
-                    yaw = heading.get((int(frame), row["agent_id"]))  # type: ignore[call-overload]
+                    yaw = heading.get((int(frame), row["agent_id"]))
                 lane = row["lane"]
                 agents.append(
                     {
@@ -138,7 +138,7 @@ def write_tracks_mcap(
                 "agents": agents,
             }
             writer.write_message(topic, schema, msg, log_time=stamp_ns, publish_time=stamp_ns)
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
     return path
 
 
@@ -212,5 +212,5 @@ def write_tracks_mcap_json(
             w.add_message(
                 cid, log_time=stamp_ns, publish_time=stamp_ns, data=json.dumps(msg).encode()
             )
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
     return path

@@ -118,7 +118,11 @@ def classes_to_json(classes: np.ndarray) -> list[Any]:
 
 
 def write_model_folder(
-    path: str | Path, kind: str, params: dict[str, Any], extra: dict[str, Any], state: dict
+    path: str | Path,
+    kind: str,
+    params: dict[str, Any],
+    extra: dict[str, Any],
+    state: dict[str, Any],
 ) -> Path:
     """Write ``config.json`` and ``weights.pt`` into folder ``path`` (created if needed).
 
@@ -136,7 +140,7 @@ def write_model_folder(
     return folder
 
 
-def read_model_folder(path: str | Path, kind: str) -> tuple[dict[str, Any], dict]:
+def read_model_folder(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, Any]]:
     """Read a folder written by ``write_model_folder``; tensors only (``weights_only=True``).
 
     Raises:
@@ -220,7 +224,7 @@ class TorchClassifierMixin:
             ModelError: bad inputs.
         """
         proba = self.predict_proba(X)
-        return self.classes_[np.argmax(proba, axis=1)]
+        return np.asarray(self.classes_[np.argmax(proba, axis=1)])
 
     def _check_fitted(self) -> None:
         from stylepredict.models.base import NotFittedModelError

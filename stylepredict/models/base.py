@@ -103,4 +103,4 @@ def as_feature_matrix(
             f"X has {arr.shape[1]} features, but {estimator} is expecting {n_features} "
             "features as input"
         )
-    return arr
+    return np.asarray(arr, dtype=np.float64)

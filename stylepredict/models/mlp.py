@@ -150,7 +150,7 @@ class MLPClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator):
                     batch_loss = behaviour_loss(
                         net(Xs[idx]), targets[idx], sample_w[idx], self.loss
                     )
-                    batch_loss.backward()
+                    batch_loss.backward()  # type: ignore[no-untyped-call]
                     opt.step()
         net.eval()
         self.classes_ = classes

@@ -53,7 +53,8 @@ class _SequenceNet(nn.Module):
         # at frame length-1 has never seen padding: reading it there is the mask.
         out, _ = self.rnn(x)
         last = (lengths - 1).to(out.device)
-        return self.head(out[torch.arange(out.shape[0], device=out.device), last])
+        logits: torch.Tensor = self.head(out[torch.arange(out.shape[0], device=out.device), last])
+        return logits
 
 
 def _as_sequences(X: Any, n_features: int | None) -> list[np.ndarray]:
@@ -217,7 +218,7 @@ class SequenceRNNClassifier(TorchClassifierMixin, ClassifierMixin, BaseEstimator
                     batch_loss = behaviour_loss(
                         logits, targets[idx.to(dev)], sample_w[idx.to(dev)], self.loss
                     )
-                    batch_loss.backward()
+                    batch_loss.backward()  # type: ignore[no-untyped-call]
                     nn.utils.clip_grad_norm_(net.parameters(), 5.0)
                     opt.step()
         net.eval()

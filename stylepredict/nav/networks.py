@@ -22,6 +22,7 @@ own Q head (``net_arch``) on top.
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
 import gymnasium as gym
 import torch
@@ -142,7 +143,7 @@ class GraphConvolution(nn.Module):
         return out * mask[:, :, None]
 
 
-def _check_space(observation_space: gym.Space) -> tuple[int, int]:
+def _check_space(observation_space: gym.Space[Any]) -> tuple[int, int]:
     from stylepredict.nav.errors import NavConfigError
 
     shape = getattr(observation_space, "shape", None)
@@ -162,7 +163,7 @@ class MLPExtractor(BaseFeaturesExtractor):
         hidden: width of both layers (= ``features_dim``).
     """
 
-    def __init__(self, observation_space: gym.Space, hidden: int = 128) -> None:
+    def __init__(self, observation_space: gym.Space[Any], hidden: int = 128) -> None:
         vehicles, features = _check_space(observation_space)
         super().__init__(observation_space, features_dim=hidden)
         self.net = nn.Sequential(
@@ -175,7 +176,8 @@ class MLPExtractor(BaseFeaturesExtractor):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         """Return ``(B, hidden)`` features."""
-        return self.net(observations)
+        out: torch.Tensor = self.net(observations)
+        return out
 
 
 class GCNExtractor(BaseFeaturesExtractor):
@@ -190,7 +192,7 @@ class GCNExtractor(BaseFeaturesExtractor):
 
     def __init__(
         self,
-        observation_space: gym.Space,
+        observation_space: gym.Space[Any],
         hidden: int = 64,
         radius: float = DEFAULT_RADIUS,
         layers: int = 2,

@@ -146,7 +146,8 @@ class FastRoad(Road):
         s_v < s; the sorted index reproduces both tie rules.
         """
         if self.neighbour_vehicles_connected_lanes:
-            return super().neighbour_vehicles(vehicle, lane_index)
+            front, rear = super().neighbour_vehicles(vehicle, lane_index)
+            return front, rear
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, None

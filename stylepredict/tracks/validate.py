@@ -80,8 +80,8 @@ def _lex_codes(s: pl.Series) -> np.ndarray:
     rank[pc.array_sort_indices(words).to_numpy()] = np.arange(len(words))
     index = enc.indices
     if index.null_count:  # nulls point at an extra slot
-        return np.append(rank, -1)[index.fill_null(len(words)).to_numpy()]
-    return rank[index.to_numpy()]
+        return np.asarray(np.append(rank, -1)[index.fill_null(len(words)).to_numpy()])
+    return np.asarray(rank[index.to_numpy()])
 
 
 def _sorted_keys(
