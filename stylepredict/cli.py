@@ -126,9 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     from typer._click import exceptions as typer_click
 
     try:
-        code = build_command().main(
-            args=argv, prog_name="stylepredict", standalone_mode=False
-        )
+        code = build_command().main(args=argv, prog_name="stylepredict", standalone_mode=False)
     except StylePredictError as exc:
         typer.echo(f"error: {_one_line(str(exc))}", err=True)
         return USAGE_EXIT

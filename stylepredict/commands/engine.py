@@ -12,9 +12,17 @@ if TYPE_CHECKING:
 
     from stylepredict.features import EngineParams, EngineResult
 
+from stylepredict.commands._output import JSON_OPTION
+
 TracksArg = typer.Argument(
     ...,
     help="Tracks as Parquet (tracks schema) or the generic CSV (agent_id|track_id, x, y, t|frame).",
+    exists=True,
+    dir_okay=False,
+)
+CENTRALITY_EXAMPLE = "Example: stylepredict centrality tracks.parquet -o centrality.parquet -r 20"
+FEATURES_EXAMPLE = (
+    "Example: stylepredict features tracks.parquet -o features.parquet --radius 20 --window 15"
 )
 
 
@@ -71,11 +79,11 @@ def run_by_episode(tracks: pl.DataFrame, params: EngineParams, label: str) -> En
 def print_style_table(
     result: EngineResult, labels: pl.DataFrame | None = None, limit: int = 40
 ) -> None:
-    """Print one row per agent: SLE_max (and t_SLE) per style, as a rich table."""
+    """Print one row per agent: SLE_max (and t_SLE) per style (a rich or Markdown table)."""
     import polars as pl
-    from rich.console import Console
     from rich.table import Table
 
+    from stylepredict.commands._output import info, print_table
     from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
 
     wide = result.features.select(
@@ -113,12 +121,11 @@ def print_style_table(
         cells += [f"{row[f'sle_max_{s}']:.3g}" for s in STYLES]
         cells.append(f"{row['t_slc']:.1f}" if row["t_slc"] is not None else "")
         table.add_row(*cells)
-    console = Console()
-    console.print(table)
+    print_table(table)
     if wide.height > limit:
-        console.print(f"... {wide.height - limit} more agents")
+        info(f"... {wide.height - limit} more agents")
     a = result.alpha
-    console.print(
+    info(
         f"polynomial window T={a.window}, d={a.degree}, basis={a.basis}, "
         f"alpha={a.alpha:g} ({a.rule}); "
         f"kappa raw={a.kappa_raw:.3g}, scaled={a.kappa_scaled:.3g}, regularised={a.kappa_reg:.3g}"
@@ -128,11 +135,11 @@ def print_style_table(
 def register(app: typer.Typer) -> None:
     """Add the engine's commands to the app."""
 
-    @app.command("centrality")
+    @app.command("centrality", epilog=CENTRALITY_EXAMPLE)
     def centrality_cmd(
         tracks: Path = TracksArg,
         output: Path = typer.Option(..., "-o", "--output", help="Output Parquet file."),
-        radius: float = typer.Option(20.0, "--radius", "-r", help="Graph radius r [m] (μ = r²)."),
+        radius: float = typer.Option(20.0, "--radius", "-r", help="Graph radius r [m]; μ = r²."),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV input [Hz]."),
         drop_invalid: bool = typer.Option(
             False, "--drop-invalid", help="Drop (and count) bad rows instead of failing."
@@ -149,7 +156,7 @@ def register(app: typer.Typer) -> None:
         out.write_parquet(output)
         typer.echo(f"wrote {out.height} rows ({out['agent_id'].n_unique()} agents) to {output}")
 
-    @app.command("features")
+    @app.command("features", epilog=FEATURES_EXAMPLE)
     def features_cmd(
         tracks: Path = TracksArg,
         output: Path = typer.Option(
@@ -165,7 +172,10 @@ def register(app: typer.Typer) -> None:
             "scaled", "--basis", help="Time basis: 'scaled' ([-1, 1]) or 'raw' (paper)."
         ),
         noise: float = typer.Option(
-            0.0, "--noise", help="ε: Gaussian noise added to the centrality series."
+            0.0,
+            "--noise",
+            help="ε: standard deviation of the Gaussian noise added to the centrality series "
+            "(centrality units, dimensionless).",
         ),
         position_noise: float = typer.Option(
             0.0, "--position-noise", help="σ [m] added to positions."
@@ -179,6 +189,7 @@ def register(app: typer.Typer) -> None:
             False, "--drop-invalid", help="Drop (and count) bad rows."
         ),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="Do not print the table."),
+        as_json: bool = JSON_OPTION,
     ) -> None:
         """Per-agent centrality-polynomial features (SLE/SIE per style) → Parquet."""
         from stylepredict.features import EngineParams, write_features
@@ -203,6 +214,31 @@ def register(app: typer.Typer) -> None:
         if styles_out is not None:
             styles_out.parent.mkdir(parents=True, exist_ok=True)
             result.styles.write_parquet(styles_out)
+        if as_json:
+            from stylepredict.commands._output import print_json
+
+            a = result.alpha
+            print_json(
+                {
+                    "output": output,
+                    "styles": styles_out,
+                    "agents": result.features.height,
+                    "episodes": result.features["episode_id"].n_unique(),
+                    "params": params,
+                    "alpha": {
+                        "window": a.window,
+                        "degree": a.degree,
+                        "basis": a.basis,
+                        "alpha": a.alpha,
+                        "rule": a.rule,
+                        "kappa_raw": a.kappa_raw,
+                        "kappa_scaled": a.kappa_scaled,
+                        "kappa_regularised": a.kappa_reg,
+                    },
+                    "features": result.features,
+                }
+            )
+            return
         if not quiet:
             print_style_table(result)
         typer.echo(f"wrote {result.features.height} agents to {output}")

@@ -1,9 +1,10 @@
 """CLI command ``evaluate``: the paper's Table IV (and Table III TDE when annotations are given).
 
-``stylepredict evaluate --tracks T --labels L [--test-tracks T2 --test-labels L2]
-[--annotations A] [--json OUT]`` runs the engine on the tracks, scores every classifier and
+``stylepredict evaluate --tracks T --labels L... [--test-tracks T2 --test-labels L2...]
+[--annotations A...] [--json OUT]`` runs the engine on the tracks, scores every classifier and
 baseline with one protocol (``stylepredict.models.evaluation``), prints the table and writes it
-as JSON.
+as JSON. Labels and annotations may be several files, folders or globs
+(``stylepredict.commands._inputs``), so a ``stylepredict simulate`` folder is read as it is.
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ DISPLAY_NAMES = {
     "majority": "majority class",
 }
 TABLE_ORDER = ("dane", "cheung", "lr", "rnn", "svm", "mlp", "majority")
+EVALUATE_EXAMPLE = (
+    "Example: stylepredict evaluate --tracks tracks.parquet --labels sim/ "
+    "--annotations sim/ --json table_iv.json"
+)
 
 
 def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict[str, Any]:
@@ -47,10 +52,11 @@ def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict
 
 def print_comparison(result: ComparisonResult) -> None:
     """Print the Table IV layout (percentages) with the protocol and permutation test."""
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    from stylepredict.commands._output import print_table, stderr_console
+
+    console = stderr_console()
     table = Table(title="Behaviour prediction (weighted accuracy = balanced accuracy)")
     for col in ("method", "weighted acc %", "± std", "acc %", "F1 %", "n"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
@@ -70,7 +76,7 @@ def print_comparison(result: ComparisonResult) -> None:
         )
     for name, why in result.skipped.items():
         table.add_row(DISPLAY_NAMES[name], "skipped", "", "", "", why)
-    console.print(table)
+    print_table(table)
     counts = ", ".join(f"{k}: {v}" for k, v in result.class_counts.items())
     console.print(f"labelled agents: {counts}; protocol: {result.protocol}")
     missing = result.protocol.get("labels_not_in_tracks", 0)
@@ -86,41 +92,58 @@ def print_comparison(result: ComparisonResult) -> None:
 
 
 def _print_tde(summary: pl.DataFrame) -> None:
-    from rich.console import Console
     from rich.table import Table
 
-    table = Table(title="Time deviation error (s)")
+    from stylepredict.commands._output import print_table
+
+    table = Table(title="Time deviation error [s]")
     for col in ("style", "mean TDE", "median TDE", "scored", "unscored"):
         table.add_column(col)
     for r in summary.iter_rows(named=True):
         mean = "–" if r["mean_tde_s"] is None else f"{r['mean_tde_s']:.3f}"
         med = "–" if r["median_tde_s"] is None else f"{r['median_tde_s']:.3f}"
         table.add_row(r["abbreviation"], mean, med, str(r["n_scored"]), str(r["n_unscored"]))
-    Console().print(table)
+    print_table(table)
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
 
-    @app.command("evaluate")
+    @app.command("evaluate", epilog=EVALUATE_EXAMPLE)
     def evaluate(
-        tracks: Path = typer.Option(..., "--tracks", help="Training tracks (Parquet or CSV)."),
-        labels: Path = typer.Option(
+        tracks: Path = typer.Option(
+            ...,
+            "--tracks",
+            help="Training tracks (Parquet or CSV).",
+            exists=True,
+            dir_okay=False,
+        ),
+        labels: list[str] = typer.Option(
             ...,
             "--labels",
-            help="Labels CSV: agent/track id, behaviour (aggressive|conservative), "
-            "optional episode_id.",
+            help="Labels (CSV/Parquet: agent/track id, behaviour aggressive|conservative, "
+            "optional episode_id); repeatable, each a file, a folder (its *.labels.parquet "
+            "and labels*.csv files) or a glob.",
         ),
-        test_tracks: Path | None = typer.Option(None, "--test-tracks", help="Held-out tracks."),
-        test_labels: Path | None = typer.Option(None, "--test-labels", help="Held-out labels."),
-        annotations: Path | None = typer.Option(
-            None, "--annotations", help="Maneuver annotations (CSV/Parquet) for TDE."
+        test_tracks: Path | None = typer.Option(
+            None, "--test-tracks", help="Held-out tracks.", exists=True, dir_okay=False
         ),
-        json_out: Path | None = typer.Option(None, "--json", help="Write the results as JSON."),
+        test_labels: list[str] | None = typer.Option(
+            None, "--test-labels", help="Held-out labels (files, folders or globs, repeatable)."
+        ),
+        annotations: list[str] | None = typer.Option(
+            None,
+            "--annotations",
+            help="Maneuver annotations (CSV/Parquet) for TDE; repeatable, each a file, a "
+            "folder (its *.maneuvers.parquet files) or a glob.",
+        ),
+        json_out: Path | None = typer.Option(
+            None, "--json", help="Write the results as JSON to this file."
+        ),
         models: str = typer.Option(
             "lr,svm,rnn,mlp,dane,cheung", "--models", help="Comma-separated model names."
         ),
-        folds: int = typer.Option(5, "--folds", help="Outer cross-validation folds."),
+        folds: int = typer.Option(5, "--folds", help="Outer cross-validation folds [count]."),
         tune: bool = typer.Option(True, "--tune/--no-tune", help="Nested hyper-parameter search."),
         permutations: int = typer.Option(
             100, "--permutations", help="Label permutations of the permutation test (0: skip)."
@@ -141,44 +164,54 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Compare LR, SVM, RNN, MLP, DANE and Cheung et al. against the majority class."""
+        from stylepredict.commands._inputs import read_annotation_sources, read_labels_sources
+        from stylepredict.commands._output import info, progress_bar
         from stylepredict.errors import ConfigError
-        from stylepredict.metrics import read_annotations, tde_per_maneuver, tde_summary
-        from stylepredict.models.evaluation import compare_models, read_labels
+        from stylepredict.metrics import tde_per_maneuver, tde_summary
+        from stylepredict.models.evaluation import compare_models
         from stylepredict.tracks import read_tracks
 
+        test_labels = test_labels or None
         if (test_tracks is None) != (test_labels is None):
             raise ConfigError("--test-tracks and --test-labels go together")
         names = [m.strip() for m in models.split(",") if m.strip()]
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
+        label_df = read_labels_sources(labels)
+        test_label_df = (
+            read_labels_sources(test_labels, "--test-labels") if test_labels is not None else None
+        )
+        annotation_df = read_annotation_sources(annotations) if annotations else None
+        if json_out is not None and json_out.is_dir():
+            raise ConfigError(f"--json {json_out}: is a folder, give a file name")
+        info("engine: centrality → polynomials → SLE/SIE features")
         train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
         train = _engine_inputs(train_tracks, radius, kinematic)
-        label_df = read_labels(labels)
         test = None
-        if test_tracks is not None and test_labels is not None:
+        if test_tracks is not None and test_label_df is not None:
             t_tracks, _ = read_tracks(test_tracks, rate=rate, on_invalid=on_invalid)
             test = _engine_inputs(t_tracks, radius, kinematic)
-            test["labels_df"] = read_labels(test_labels)
-        result = compare_models(
-            train["features_df"],
-            label_df,
-            sequences=train["sequences"],
-            edges_df=train["edges_df"],
-            tracks=train["tracks"],
-            models=names,
-            n_splits=folds,
-            tune=tune,
-            permutation_rounds=permutations,
-            random_state=seed,
-            device=device,
-            test=test,
-        )
+            test["labels_df"] = test_label_df
+        with progress_bar("evaluate", None) as update:
+            result = compare_models(
+                train["features_df"],
+                label_df,
+                sequences=train["sequences"],
+                edges_df=train["edges_df"],
+                tracks=train["tracks"],
+                models=names,
+                n_splits=folds,
+                tune=tune,
+                permutation_rounds=permutations,
+                random_state=seed,
+                device=device,
+                test=test,
+                progress=lambda done, total: update(done, total=total),
+            )
         print_comparison(result)
         payload = result.as_json()
-        if annotations is not None:
+        if annotation_df is not None:
             engine = (test or train)["_result"]
-            per = tde_per_maneuver(
-                engine.styles, read_annotations(annotations), engine.rates, pad_s=pad_s
-            )
+            per = tde_per_maneuver(engine.styles, annotation_df, engine.rates, pad_s=pad_s)
             summary = tde_summary(per)
             _print_tde(summary)
             payload["tde"] = {

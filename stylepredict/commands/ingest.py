@@ -6,19 +6,29 @@ from pathlib import Path
 
 import typer
 
+from stylepredict.commands._output import JSON_OPTION
+
+INGEST_EXAMPLE = "Example: stylepredict ingest run.mcap drive.bag rosbag2_dir/ -o tracks.parquet"
+INSPECT_EXAMPLE = "Example: stylepredict inspect run.mcap --json"
+
 
 def _ingest(
     inputs: list[Path] = typer.Argument(
         ...,
         help="MCAP files, ROS 1 .bag files, ROS 2 bag folders, dataset CSVs (Argoverse 1, "
         "INTERACTION, highD, NGSIM) or the generic tracks CSV.",
+        exists=True,
     ),
     output: Path = typer.Option(..., "-o", "--output", help="The tracks Parquet file to write."),
     topic: str | None = typer.Option(
         None, "--topic", help="Topic(s) to read, comma-separated (default: the one that fits)."
     ),
     mapping: Path | None = typer.Option(
-        None, "--mapping", help="YAML/TOML file naming the fields of an unknown message type."
+        None,
+        "--mapping",
+        help="YAML/TOML file naming the fields of an unknown message type.",
+        exists=True,
+        dir_okay=False,
     ),
     rate: float = typer.Option(10.0, "--rate", help="Grid rate of the tracks [Hz]."),
     max_gap: float = typer.Option(0.5, "--max-gap", help="Longest gap to interpolate across [s]."),
@@ -34,12 +44,13 @@ def _ingest(
         help="Check every MCAP chunk's CRC (default). --no-verify-crc reads only the needed "
         "part of big chunks: faster topic selection, but corruption may go unnoticed.",
     ),
+    as_json: bool = JSON_OPTION,
 ) -> None:
     """Ingest logs and dataset files into one tracks Parquet file (with episode metadata)."""
-    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
     from rich.table import Table
 
+    from stylepredict.commands._output import print_json, print_table, stderr_console
     from stylepredict.errors import ConfigError, IngestError
     from stylepredict.ingest import ingest_files
     from stylepredict.ingest.mapping import load_mapping
@@ -47,7 +58,7 @@ def _ingest(
 
     if not (rate > 0):
         raise ConfigError(f"--rate must be positive, got {rate}")
-    err = Console(stderr=True)
+    err = stderr_console()
     loaded = load_mapping(mapping) if mapping is not None else None
     with Progress(
         TextColumn("[bold]ingest[/]"),
@@ -90,7 +101,26 @@ def _ingest(
     summary.add_row("rows", str(tracks.height))
     summary.add_row("dropped", batch.report.summary())
     summary.add_row("output", str(output) if tracks.height else "(nothing written)")
-    Console().print(summary)
+    if as_json:
+        print_json(
+            {
+                "output": output if tracks.height else None,
+                "files_read": len(inputs) - len(batch.failures),
+                "files_failed": len(batch.failures),
+                "episodes": batch.episodes,
+                "agents": n_agents,
+                "frames": n_frames,
+                "rows": tracks.height,
+                "dropped": batch.report.summary(),
+                "warnings": list(batch.warnings),
+                "failures": [
+                    {"file": path, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+                    for path, exc in batch.failures
+                ],
+            }
+        )
+    else:
+        print_table(summary)
     if batch.failures:
         err.print(f"[bold red]{len(batch.failures)} file(s) failed:[/]")
         for _path, exc in batch.failures:
@@ -104,25 +134,44 @@ def _ingest(
 
 
 def _inspect(
-    log: Path = typer.Argument(..., help="An MCAP file, .bag file or ROS 2 bag folder."),
+    log: Path = typer.Argument(
+        ..., help="An MCAP file, .bag file or ROS 2 bag folder.", exists=True
+    ),
+    as_json: bool = JSON_OPTION,
 ) -> None:
     """List a log's topics, types, message counts and the adapter that reads each."""
-    from rich.console import Console
     from rich.table import Table
 
+    from stylepredict.commands._output import print_json, print_table
     from stylepredict.ingest import inspect_log
 
+    topics = inspect_log(log)
+    if as_json:
+        print_json(
+            {
+                "log": log,
+                "topics": [
+                    {
+                        "topic": t.topic,
+                        "type": t.type,
+                        "encoding": t.encoding,
+                        "messages": t.message_count,
+                        "adapter": t.adapter,
+                    }
+                    for t in topics
+                ],
+            }
+        )
+        return
     table = Table(title=str(log))
     for col in ("topic", "type", "encoding", "messages", "adapter"):
-        table.add_column(col)
-    for info in inspect_log(log):
-        table.add_row(
-            info.topic, info.type, info.encoding, str(info.message_count), info.adapter or "-"
-        )
-    Console().print(table)
+        table.add_column(col, justify="right" if col == "messages" else "left")
+    for t in topics:
+        table.add_row(t.topic, t.type, t.encoding, str(t.message_count), t.adapter or "-")
+    print_table(table)
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    app.command("ingest")(_ingest)
-    app.command("inspect")(_inspect)
+    app.command("ingest", epilog=INGEST_EXAMPLE)(_ingest)
+    app.command("inspect", epilog=INSPECT_EXAMPLE)(_inspect)

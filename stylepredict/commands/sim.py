@@ -9,6 +9,15 @@ from pathlib import Path
 
 import typer
 
+SIMULATE_EXAMPLE = (
+    "Example: stylepredict simulate --vehicles 20 --lanes 4 --episodes 10 "
+    "--aggressive-share 0.3 -o sim/"
+)
+SWEEP_EXAMPLE = "Example: stylepredict simulate-sweep -o grid/ --vehicles 5,20 --lanes 2,4 -k 2"
+CALIBRATE_EXAMPLE = (
+    "Example: stylepredict simulate-calibrate --target aggressive --iterations 10 --no-track"
+)
+
 
 def _int_list(text: str, option: str) -> list[int]:
     from stylepredict.sim.recorder import SimulationError
@@ -36,15 +45,17 @@ def _summary(index: object, out: Path) -> str:
 
 
 def simulate(
-    vehicles: int = typer.Option(20, "--vehicles", "-n", help="Vehicles besides the ego (N)."),
-    lanes: int = typer.Option(4, "--lanes", "-l", help="Lanes (L)."),
+    vehicles: int = typer.Option(20, "--vehicles", "-n", help="Other vehicles N [count]."),
+    lanes: int = typer.Option(4, "--lanes", "-l", help="Lanes (L) [count]."),
     episodes: int = typer.Option(1, "--episodes", "-k", help="Episodes (seeds seed..seed+K-1)."),
-    aggressive_share: float = typer.Option(0.3, help="Share of aggressive drivers [0, 1]."),
+    aggressive_share: float = typer.Option(
+        0.3, help="Share of aggressive drivers, a fraction in [0, 1]."
+    ),
     seed: int = typer.Option(0, help="Seed of the first episode."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder."),
     duration: float = typer.Option(40.0, help="Episode length [s]."),
     sim_frequency: int = typer.Option(20, help="Integration rate [Hz], a multiple of 10."),
-    workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
+    workers: int | None = typer.Option(None, help="Worker processes (default: one per core)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Simulate K pure-traffic episodes; write <id>.mcap plus labels/maneuvers sidecars."""
@@ -66,13 +77,15 @@ def simulate(
 
 def simulate_sweep(
     out: Path = typer.Option(..., "--out", "-o", help="Output folder."),
-    vehicles: str = typer.Option("5,13,20,25", help="Density axis N (comma-separated)."),
-    lanes: str = typer.Option("2,4,6,8", help="Lanes axis L (comma-separated)."),
+    vehicles: str = typer.Option("5,13,20,25", help="Density axis N [vehicles] (comma-separated)."),
+    lanes: str = typer.Option("2,4,6,8", help="Lanes axis L [count] (comma-separated)."),
     episodes: int = typer.Option(5, "--episodes", "-k", help="Episodes per (N, L) cell."),
-    aggressive_share: float = typer.Option(0.3, help="Share of aggressive drivers [0, 1]."),
+    aggressive_share: float = typer.Option(
+        0.3, help="Share of aggressive drivers, a fraction in [0, 1]."
+    ),
     seed: int = typer.Option(0, help="Seed of each cell's first episode."),
     duration: float = typer.Option(40.0, help="Episode length [s]."),
-    workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
+    workers: int | None = typer.Option(None, help="Worker processes (default: one per core)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Simulate the paper's Table II grid (N x L cells, K episodes each) into one folder."""
@@ -93,12 +106,14 @@ def simulate_sweep(
 
 def simulate_calibrate(
     target: str = typer.Option("aggressive", help="Target class: aggressive or conservative."),
-    iterations: int = typer.Option(30, help="Proposals after the random start."),
-    episodes: int = typer.Option(2, help="Episodes per evaluation."),
-    tolerance: float = typer.Option(0.25, help="Loss that counts as matching the class."),
+    iterations: int = typer.Option(30, help="Proposals after the random start [count]."),
+    episodes: int = typer.Option(2, help="Episodes per evaluation [count]."),
+    tolerance: float = typer.Option(
+        0.25, help="Loss (dimensionless) that counts as matching the class."
+    ),
     seed: int = typer.Option(0, help="Seed of the start, the proposals and the episodes."),
-    vehicles: int = typer.Option(10, "--vehicles", "-n", help="Vehicles besides the ego."),
-    lanes: int = typer.Option(3, "--lanes", "-l", help="Lanes."),
+    vehicles: int = typer.Option(10, "--vehicles", "-n", help="Vehicles besides the ego [count]."),
+    lanes: int = typer.Option(3, "--lanes", "-l", help="Lanes [count]."),
     duration: float = typer.Option(20.0, help="Episode length [s]."),
     out: Path | None = typer.Option(None, "--out", "-o", help="Write the iterations (Parquet)."),
     track: bool = typer.Option(
@@ -157,6 +172,6 @@ def simulate_calibrate(
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    app.command("simulate")(simulate)
-    app.command("simulate-sweep")(simulate_sweep)
-    app.command("simulate-calibrate")(simulate_calibrate)
+    app.command("simulate", epilog=SIMULATE_EXAMPLE)(simulate)
+    app.command("simulate-sweep", epilog=SWEEP_EXAMPLE)(simulate_sweep)
+    app.command("simulate-calibrate", epilog=CALIBRATE_EXAMPLE)(simulate_calibrate)

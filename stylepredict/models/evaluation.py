@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -374,6 +374,7 @@ def compare_models(
     test: dict[str, Any] | None = None,
     inputs: ModelInputs | None = None,
     model_params: dict[str, dict[str, Any]] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ComparisonResult:
     """Score every model and baseline with one protocol (see the module docstring).
 
@@ -394,6 +395,8 @@ def compare_models(
         inputs: pre-built training inputs (skips ``build_inputs``; used by benchmarks).
         model_params: per model name, fixed hyper-parameters passed to ``make_model``
             (e.g. ``{"rnn": {"epochs": 5}}``).
+        progress: called as ``progress(done, total)`` after each model fit (one per model
+            and outer fold) and after the permutation test, which counts as one step.
 
     Returns:
         The comparison.
@@ -434,6 +437,14 @@ def compare_models(
             }.get(MODEL_INPUTS[name], "input missing")
     scored = [n for n in names if n not in result.skipped]
     rows = []
+    done = 0
+
+    def step(total: int) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
     if test_data is not None and y_test is not None:
         result.protocol = {
             "mode": "holdout",
@@ -452,6 +463,7 @@ def compare_models(
                 extra.get(name),
             )
             pred = model.predict(test_data.get(MODEL_INPUTS[name]))
+            step(len(scored))
             elapsed = time.perf_counter() - t0
             s = classification_scores(y_test, pred, labels=list(BEHAVIOURS), y_train=y)
             rows.append(_row(name, s.weighted_accuracy, s.accuracy, s.macro_f1, None, s.n, elapsed))
@@ -464,6 +476,7 @@ def compare_models(
     else:
         splitter, description = _outer_splitter(y, groups, n_splits, random_state)
         splits = list(splitter.split(np.zeros(y.size), y, groups))
+        n_steps = len(scored) * len(splits) + (1 if permutation_rounds > 0 else 0)
         result.protocol = {
             "mode": "cross-validation",
             "splits": description,
@@ -487,6 +500,7 @@ def compare_models(
                     extra.get(name),
                 )
                 pred[held] = model.predict(_take(X, held))
+                step(n_steps)
                 fold_wa.append(
                     classification_scores(y[held], pred[held].astype(str)).weighted_accuracy
                 )
@@ -513,6 +527,7 @@ def compare_models(
             result.permutation_test = _permutation_test(
                 data.features, y, groups, splits, permutation_rounds, random_state
             )
+            step(n_steps)
     result.protocol["labels_not_in_tracks"] = unmatched
     result.table = pl.DataFrame(
         rows,
