@@ -13,41 +13,56 @@ nav_app = typer.Typer(
     name="nav",
     help="Behaviour-guided navigation: DQN ego (MLP or GCN Q-network) among driver classes.",
     no_args_is_help=True,
+    epilog="Example: stylepredict nav train --policy gcn --traffic aggressive --vehicles 20",
 )
+TRAIN_EXAMPLE = (
+    "Example: stylepredict nav train --policy gcn --traffic aggressive --vehicles 20 "
+    "--out nav-policy"
+)
+EVALUATE_EXAMPLE = "Example: stylepredict nav evaluate nav-policy --episodes 10 --out nav-eval"
+TABLE_EXAMPLE = "Example: stylepredict nav table nav-eval/table_v.parquet random/table_v.parquet"
+GRID_EXAMPLE = "Example: stylepredict nav grid --preset quick --out nav-table-v"
 
 
-@nav_app.command("train")
+@nav_app.command("train", epilog=TRAIN_EXAMPLE)
 def train(
     policy: str = typer.Option("mlp", help="Q-network: mlp or gcn."),
     traffic: str = typer.Option("default", help="default, conservative or aggressive (mixed)."),
-    vehicles: int = typer.Option(20, help="Number of other vehicles n (paper: 10 or 20)."),
+    vehicles: int = typer.Option(20, help="Number of other vehicles n [count] (paper: 10 or 20)."),
     preset: str = typer.Option("quick", help="quick (minutes) or full (paper-sized)."),
     seed: int = typer.Option(0, help="Seed of env, exploration and weights."),
     out: Path = typer.Option(Path("nav-policy"), help="Folder for policy.json + policy.pt."),
     device: str = typer.Option("cpu", help="torch device: cpu, cuda, auto..."),
-    timesteps: int | None = typer.Option(None, help="Override the preset's training steps."),
-    aggressive_share: float = typer.Option(0.5, help="Aggressive share in 'aggressive' traffic."),
+    timesteps: int | None = typer.Option(
+        None, help="Override the preset's training steps [environment steps]."
+    ),
+    aggressive_share: float = typer.Option(
+        0.5, help="Aggressive share in 'aggressive' traffic, a fraction in [0, 1]."
+    ),
     track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
     experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
     threads: int = typer.Option(1, help="torch threads (small nets: 1 is fastest)."),
 ) -> None:
     """Train a DQN ego policy in one traffic setting and save it (no pickle)."""
+    from stylepredict.commands._output import progress_bar
     from stylepredict.nav.train import train_policy
 
-    result = train_policy(
-        policy,
-        traffic,
-        vehicles,
-        preset,
-        seed,
-        out_dir=out,
-        device=device,
-        total_timesteps=timesteps,
-        aggressive_share=aggressive_share,
-        track=track,
-        experiment=experiment,
-        torch_threads=threads,
-    )
+    with progress_bar("nav train", None) as update:
+        result = train_policy(
+            policy,
+            traffic,
+            vehicles,
+            preset,
+            seed,
+            out_dir=out,
+            device=device,
+            total_timesteps=timesteps,
+            aggressive_share=aggressive_share,
+            track=track,
+            experiment=experiment,
+            torch_threads=threads,
+            progress=lambda done, total: update(done, total=total),
+        )
     returns = result.episode_returns
     last = returns[-20:]
     mean_last = sum(last) / len(last) if last else float("nan")
@@ -59,22 +74,30 @@ def train(
     )
 
 
-@nav_app.command("evaluate")
+@nav_app.command("evaluate", epilog=EVALUATE_EXAMPLE)
 def evaluate(
     policy: str = typer.Argument(..., help="A saved policy folder, or 'random'."),
     traffic: str | None = typer.Option(None, help="Traffic setting (default: trained one)."),
-    vehicles: int | None = typer.Option(None, help="Other vehicles n (default: trained one)."),
-    episodes: int | None = typer.Option(None, help="Episodes (default: the preset's)."),
+    vehicles: int | None = typer.Option(
+        None, help="Other vehicles n [count] (default: the trained one)."
+    ),
+    episodes: int | None = typer.Option(None, help="Episodes [count] (default: the preset's)."),
     preset: str | None = typer.Option(None, help="quick or full (default: trained one)."),
     seed: int = typer.Option(10_000, help="Episode k is reset with seed + k."),
-    aggressive_share: float = typer.Option(0.5, help="Aggressive share in 'aggressive' traffic."),
+    aggressive_share: float = typer.Option(
+        0.5, help="Aggressive share in 'aggressive' traffic, a fraction in [0, 1]."
+    ),
     out: Path | None = typer.Option(None, help="Write episodes.parquet and table_v.parquet."),
     device: str = typer.Option("cpu", help="torch device."),
     track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
     experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
 ) -> None:
     """Evaluate a policy over seeded episodes and print its Table V row."""
+    from stylepredict.errors import ConfigError
     from stylepredict.nav.evaluate import evaluate_policy, format_table_v, table_v
+
+    if policy != "random" and not Path(policy).exists():
+        raise ConfigError(f"{policy}: no such policy folder (train one with `nav train`)")
 
     result = evaluate_policy(
         policy,
@@ -95,9 +118,11 @@ def evaluate(
     typer.echo(format_table_v(frame))
 
 
-@nav_app.command("table")
+@nav_app.command("table", epilog=TABLE_EXAMPLE)
 def table(
-    files: list[Path] = typer.Argument(..., help="table_v.parquet files written by evaluate."),
+    files: list[Path] = typer.Argument(
+        ..., help="table_v.parquet files written by evaluate.", exists=True, dir_okay=False
+    ),
 ) -> None:
     """Combine evaluation results into the paper's Table V (ours beside the paper's)."""
     import polars as pl
@@ -114,15 +139,17 @@ def table(
     typer.echo(format_table_v(table_v(pl.concat(frames, how="diagonal_relaxed"))))
 
 
-@nav_app.command("grid")
+@nav_app.command("grid", epilog=GRID_EXAMPLE)
 def grid(
     out: Path = typer.Option(Path("nav-table-v"), help="Folder for policies and results."),
     preset: str = typer.Option("quick", help="quick or full."),
     policies: str = typer.Option("mlp,gcn", help="Comma-separated Q-network kinds."),
-    vehicles: str = typer.Option("20,10", help="Comma-separated values of n."),
+    vehicles: str = typer.Option("20,10", help="Comma-separated values of n [count]."),
     traffic: str = typer.Option("default,conservative,aggressive", help="Traffic settings."),
     seed: int = typer.Option(0, help="Training seed."),
-    episodes: int | None = typer.Option(None, help="Evaluation episodes (default: preset's)."),
+    episodes: int | None = typer.Option(
+        None, help="Evaluation episodes [count] (default: the preset's)."
+    ),
     device: str = typer.Option("cpu", help="torch device."),
     track: bool = typer.Option(True, "--track/--no-track", help="Log the runs to MLflow."),
 ) -> None:

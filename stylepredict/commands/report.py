@@ -1,5 +1,5 @@
-"""CLI commands of the report area: ``tables`` (the paper's tables, figures and page) and
-``annotate`` (a log plus behaviour topics for Foxglove).
+"""CLI commands of the report area: ``tables`` (the paper's tables, figures and page),
+``annotate`` (a log plus behaviour topics for Foxglove) and ``foxglove-layout``.
 
 Heavy imports (matplotlib, torch, highway-env, mlflow) happen inside the command bodies.
 """
@@ -10,21 +10,47 @@ from pathlib import Path
 
 import typer
 
+TABLES_EXAMPLE = "Example: stylepredict tables --preset quick -o tables/"
+ANNOTATE_EXAMPLE = (
+    "Example: stylepredict annotate run.mcap -o run.styles.mcap "
+    "(then open run.styles.mcap in Foxglove and import run.styles.layout.json)"
+)
+LAYOUT_EXAMPLE = "Example: stylepredict foxglove-layout run.styles.mcap > layout.json"
+TABLE_STAGES = 5  # progress messages of build_report: simulate, engine, I–III, IV, figures
+
 
 def tables(
-    preset: str = typer.Option("quick", "--preset", help="test | quick | full (paper sizes)."),
+    preset: str = typer.Option(
+        "quick", "--preset", help="test (seconds) | quick (minutes) | full (paper sizes, hours)."
+    ),
     out: Path = typer.Option(Path("paper-tables"), "--out", "-o", help="Output folder."),
     seed: int = typer.Option(0, "--seed", help="Seed of simulation, noise and models."),
     tracks: Path | None = typer.Option(
-        None, "--tracks", help="A real dataset's tracks (Parquet or CSV)."
+        None,
+        "--tracks",
+        help="A real dataset's tracks (Parquet or CSV).",
+        exists=True,
+        dir_okay=False,
     ),
     annotations: Path | None = typer.Option(
-        None, "--annotations", help="Its annotation file (Table III)."
+        None,
+        "--annotations",
+        help="Its annotation file (Table III).",
+        exists=True,
+        dir_okay=False,
     ),
-    labels: Path | None = typer.Option(None, "--labels", help="Its labels file (Table IV)."),
+    labels: list[str] | None = typer.Option(
+        None,
+        "--labels",
+        help="Its labels (Table IV): files, folders or globs, repeatable.",
+    ),
     name: str | None = typer.Option(None, "--name", help="The dataset's name in the tables."),
     nav: Path | None = typer.Option(
-        None, "--nav", help="A finished `stylepredict nav grid` folder for Table V."
+        None,
+        "--nav",
+        help="A finished `stylepredict nav grid` folder for Table V.",
+        exists=True,
+        file_okay=False,
     ),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
     mlflow: bool = typer.Option(True, "--mlflow/--no-mlflow", help="Log the run to MLflow."),
@@ -36,26 +62,44 @@ def tables(
     """
     from dataclasses import replace
 
+    from stylepredict.commands._output import print_markdown, progress_bar
     from stylepredict.features import EngineParams
     from stylepredict.report.run import build_report
     from stylepredict.report.tables import TITLES, table_markdown
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
-    run = build_report(
-        out,
-        preset,
-        seed,
-        params,
-        track=mlflow,
-        progress=lambda msg: typer.echo(f"· {msg}", err=True),
-        real_tracks=tracks,
-        real_annotations=annotations,
-        real_labels=labels,
-        real_name=name,
-        nav_dir=nav,
-    )
+    real_labels = None
+    if labels:
+        from stylepredict.commands._inputs import read_labels_sources
+
+        merged = read_labels_sources(labels)
+        real_labels = out / "work" / "labels.parquet"
+        real_labels.parent.mkdir(parents=True, exist_ok=True)
+        merged.write_parquet(real_labels)
+    with progress_bar("tables", TABLE_STAGES) as update:
+        stage = 0
+
+        def step(message: str) -> None:
+            nonlocal stage
+            update(min(stage, TABLE_STAGES), description=message)
+            stage += 1
+
+        run = build_report(
+            out,
+            preset,
+            seed,
+            params,
+            track=mlflow,
+            progress=step,
+            real_tracks=tracks,
+            real_annotations=annotations,
+            real_labels=real_labels,
+            real_name=name,
+            nav_dir=nav,
+        )
+        update(TABLE_STAGES)
     for table_name in TITLES:
-        typer.echo(
+        print_markdown(
             table_markdown(
                 table_name,
                 run.tables.tables.get(table_name),
@@ -71,18 +115,34 @@ def tables(
 
 
 def annotate(
-    log: Path = typer.Argument(..., help="The MCAP log to annotate."),
+    log: Path = typer.Argument(..., help="The MCAP log to annotate.", exists=True, dir_okay=False),
     out: Path = typer.Option(..., "--out", "-o", help="The annotated MCAP to write."),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
     window: int | None = typer.Option(None, "--window", help="Polynomial window T [frames]."),
     model: Path | None = typer.Option(
-        None, "--model", help="A saved model folder (lr/svm/mlp); default: the running-SLE rule."
+        None,
+        "--model",
+        help="A saved model folder (lr/svm/mlp); default: the running-SLE rule.",
+        exists=True,
+        file_okay=False,
     ),
     topic: str | None = typer.Option(None, "--topic", help="Topic(s) to read the tracks from."),
     frame_id: str = typer.Option("map", "--frame-id", help="Frame of the positions."),
+    layout: Path | None = typer.Option(
+        None,
+        "--layout",
+        help="Where to write the Foxglove layout (default: OUT with .layout.json).",
+    ),
+    write_layout: bool = typer.Option(
+        True, "--with-layout/--no-layout", help="Write the Foxglove layout beside OUT."
+    ),
 ) -> None:
-    """Copy LOG's messages unchanged and add behaviour topics (ROS 2 BehaviorArray and a
-    Foxglove SceneUpdate coloured by class) for Foxglove Studio."""
+    """Copy LOG's messages unchanged and add behaviour topics for Foxglove.
+
+    Adds a ROS 2 BehaviorArray (ζ_c, ζ_d, SLE/SIE, class per agent and frame), a SceneUpdate
+    coloured by class, a frame following the traffic (/tf), lane lines where the tracks have
+    lanes and style-event markers, and writes a Foxglove layout that shows them.
+    """
     from dataclasses import replace
 
     from stylepredict.features import EngineParams
@@ -93,15 +153,94 @@ def annotate(
         params = replace(params, radius=radius)
     if window is not None:
         params = replace(params, window=window)
-    result = annotate_log(log, out, params=params, model=model, topic=topic, frame_id=frame_id)
+    if write_layout and layout is None:
+        layout = out.with_name(f"{out.stem}.layout.json")
+    result = annotate_log(
+        log,
+        out,
+        params=params,
+        model=model,
+        topic=topic,
+        frame_id=frame_id,
+        layout=layout if write_layout else None,
+    )
     typer.echo(
         f"wrote {result.path}: {result.copied} original messages copied, "
         f"{result.behavior_messages} BehaviorArray + {result.scene_messages} SceneUpdate "
-        f"messages for {result.agents} agents ({result.predictor}, {result.seconds:.1f} s)"
+        f"messages for {result.agents} agents ({result.predictor}, {result.seconds:.1f} s); "
+        f"{result.event_markers} style events, {result.lane_lines} lane lines"
     )
+    if result.layout is not None:
+        typer.echo(
+            f"Foxglove layout: {result.layout} (Layouts → Import from file; plots show agent "
+            f"{result.agent!r}, click a car to change)"
+        )
+
+
+def foxglove_layout(
+    annotated: Path | None = typer.Argument(
+        None,
+        help="An MCAP written by `stylepredict annotate` (its frame and most aggressive agent "
+        "are used); default: the defaults below.",
+        exists=True,
+        dir_okay=False,
+    ),
+    agent: str | None = typer.Option(None, "--agent", help="The agent the plots show first."),
+    frame_id: str | None = typer.Option(
+        None, "--frame-id", help="The tracks' fixed frame (default: the file's, else map)."
+    ),
+    output: Path | None = typer.Option(
+        None, "--out", "-o", help="Write the layout here instead of stdout."
+    ),
+) -> None:
+    """Print the Foxglove layout of annotated logs (3D panel following the traffic, plots of
+    ζ_c, ζ_d and SLE of a selected agent, style events) as JSON."""
+    from stylepredict.errors import ConfigError
+    from stylepredict.report import foxglove as fx
+
+    meta: dict[str, str] = {}
+    if annotated is not None:
+        meta = _annotate_metadata(annotated)
+    spec = fx.layout(
+        agent=agent if agent is not None else meta.get("agent", ""),
+        frame_id=frame_id or meta.get("frame_id", "map"),
+        traffic_frame=meta.get("traffic_frame", fx.TRAFFIC_FRAME),
+    )
+    text = spec.to_json() + "\n"
+    if output is None:
+        typer.echo(text, nl=False)
+        return
+    try:
+        output.parent.mkdir(parents=True, exist_ok=True)
+        output.write_text(text)
+    except OSError as exc:
+        raise ConfigError(f"cannot write {output}: {exc}") from None
+    typer.echo(f"wrote {output}", err=True)
+
+
+def _annotate_metadata(path: Path) -> dict[str, str]:
+    """The ``stylepredict.annotate`` metadata record of an annotated MCAP.
+
+    Raises:
+        AnnotateError: not an MCAP file, or one ``stylepredict annotate`` did not write.
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    from stylepredict.report.annotate import AnnotateError
+
+    try:
+        with open(path, "rb") as fh:
+            for record in make_reader(fh).iter_metadata():
+                if record.name == "stylepredict.annotate":
+                    return dict(record.metadata)
+    except (McapError, OSError, ValueError) as exc:
+        raise AnnotateError(f"{path}: cannot read as MCAP: {' '.join(str(exc).split())}") from None
+    raise AnnotateError(f"{path}: no stylepredict.annotate metadata (annotate it first)")
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    app.command("tables")(tables)
-    app.command("annotate")(annotate)
+    app.command("tables", epilog=TABLES_EXAMPLE)(tables)
+    app.command("annotate", epilog=ANNOTATE_EXAMPLE)(annotate)
+    app.command("foxglove-layout", epilog=LAYOUT_EXAMPLE)(foxglove_layout)

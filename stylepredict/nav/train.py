@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -91,7 +92,13 @@ def resolve_device(device: str) -> Any:
     return chosen
 
 
-def _make_callback(logger: RunLogger | None, result: TrainResult, log_every: int) -> Any:
+def _make_callback(
+    logger: RunLogger | None,
+    result: TrainResult,
+    log_every: int,
+    progress: Callable[[int, int], None] | None = None,
+    total: int = 0,
+) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _EpisodeCurve(BaseCallback):
@@ -120,6 +127,8 @@ def _make_callback(logger: RunLogger | None, result: TrainResult, log_every: int
                     self._pending.append((self.num_timesteps, ret, length))
             if len(self._pending) >= log_every:
                 self._flush()
+            if progress is not None:
+                progress(int(self.num_timesteps), total)
             return True
 
         def _on_training_end(self) -> None:
@@ -148,6 +157,7 @@ def train_policy(
     experiment: str = DEFAULT_EXPERIMENT,
     torch_threads: int | None = None,
     log_every: int = 10,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TrainResult:
     """Train a DQN ego policy in one traffic setting and save it.
 
@@ -170,6 +180,8 @@ def train_policy(
         experiment: MLflow experiment name.
         torch_threads: if given, ``torch.set_num_threads`` (process-wide) before training.
         log_every: episodes buffered between MLflow metric writes.
+        progress: called as ``progress(timesteps_done, total_timesteps)`` after every
+            environment step (for a progress bar).
 
     Returns:
         The :class:`TrainResult`.
@@ -263,7 +275,9 @@ def train_policy(
         start = time.perf_counter()
         model.learn(
             total_timesteps=chosen.total_timesteps,
-            callback=_make_callback(logger, result, log_every),
+            callback=_make_callback(
+                logger, result, log_every, progress, int(chosen.total_timesteps)
+            ),
         )
         result.seconds = time.perf_counter() - start
         result.timesteps = int(model.num_timesteps)

@@ -12,8 +12,14 @@
   every style, the predicted class with its probabilities and the dominant style;
 - ``/stylepredict/scene`` (``foxglove.SceneUpdate``, protobuf): a cube per agent coloured by
   the predicted class (red aggressive, blue conservative, the opacity following the
-  probability) with a text label ``<id> <class> <p> <style>`` — open the file in Foxglove
-  Studio, add a 3D panel on frame ``map`` (the tracks' fixed frame) and scrub.
+  probability) with a text label ``<id> <class> <p> <style>``; the entity id is the agent id,
+  so selecting a car sets the layout variable the plots read;
+- ``/tf``, ``/stylepredict/lanes`` and ``/stylepredict/events`` (``stylepredict.report.foxglove``):
+  a frame that moves with the traffic (and one per agent), lane centre lines where the tracks
+  carry lanes, and markers of the style events;
+- beside the file, a Foxglove layout (``<out>.layout.json``, ``foxglove.layout``): a 3D panel
+  following the traffic frame, plots of ζ_c, ζ_d and the SLEs of a selected agent, the events.
+  Open the MCAP in Foxglove, import the layout (*Layouts → Import from file*) and play.
 
 **Time base.** The tracks' ``t`` is relative to the first observation of the ingested topic
 (``ingest._finish_episode``). **Decision:** the annotation of frame f is stamped
@@ -51,11 +57,13 @@ import polars as pl
 
 from stylepredict.features import EngineParams, EngineResult, feature_columns, run_engine
 from stylepredict.report import ReportError
+from stylepredict.report import foxglove as fx
 from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
 
 BEHAVIOR_ARRAY = "stylepredict_msgs/msg/BehaviorArray"
 BEHAVIOR_TOPIC = "/stylepredict/behavior"
 SCENE_TOPIC = "/stylepredict/scene"
+ADDED_TOPICS = (BEHAVIOR_TOPIC, SCENE_TOPIC, fx.TF_TOPIC, fx.LANES_TOPIC, fx.EVENTS_TOPIC)
 RULE_NAME = "rule:running-sle-v1"
 RULE_QUANTILE = 0.75  # per-agent SLE_max quantile that scores 1
 RULE_CAP = 3.0  # cap of a style's normalised score
@@ -191,7 +199,7 @@ def _scene_update(rows: list[dict[str, Any]], stamp_ns: int, frame_id: str, life
         entity = update.entities.add()
         entity.timestamp.FromNanoseconds(stamp_ns)
         entity.frame_id = frame_id
-        entity.id = f"agent/{row['id']}"
+        entity.id = str(row["id"])  # the agent id: selecting it sets the layout variable
         entity.lifetime.FromNanoseconds(life_ns)
         entity.frame_locked = False
         meta = entity.metadata.add()
@@ -231,6 +239,11 @@ class AnnotateResult:
         predictor: the rule or model used.
         agents: agents annotated.
         seconds: wall time.
+        transform_messages: ``FrameTransforms`` messages added (one per frame).
+        event_markers: style events marked.
+        lane_lines: lane centre lines drawn (0 when the input has no lanes).
+        layout: the Foxglove layout written, if one.
+        agent: the agent the layout's plots show first (the most aggressive one).
     """
 
     path: Path
@@ -240,6 +253,11 @@ class AnnotateResult:
     predictor: str
     agents: int
     seconds: float
+    transform_messages: int = 0
+    event_markers: int = 0
+    lane_lines: int = 0
+    layout: Path | None = None
+    agent: str = ""
 
 
 def _frames(
@@ -281,6 +299,7 @@ def annotate_log(
     model: str | Path | None = None,
     topic: str | None = None,
     frame_id: str = "map",
+    layout: str | Path | None = None,
 ) -> AnnotateResult:
     """Copy ``log`` into ``out`` and add the behaviour topics (module docstring).
 
@@ -291,12 +310,14 @@ def annotate_log(
         model: a saved model folder; default the running-SLE rule.
         topic: the topic(s) to ingest (default: the one an adapter fits).
         frame_id: the frame the positions are in (written into headers and scene entities).
+        layout: where to write the Foxglove layout (JSON); ``None``: no layout.
 
     Returns:
         What was written.
 
     Raises:
-        AnnotateError: not an MCAP file, ``out`` equals ``log``, unusable model.
+        AnnotateError: not an MCAP file, ``out`` equals ``log``, unusable model, unwritable
+            output or layout.
         IngestError: the log cannot be read into tracks.
     """
     from mcap.reader import make_reader
@@ -346,9 +367,31 @@ def annotate_log(
     encoder = serialize_dynamic(BEHAVIOR_ARRAY, behavior_array_schema())[BEHAVIOR_ARRAY]
     new_messages: list[tuple[int, int, str, bytes]] = []  # (log_time, order, kind, data)
     order = 0
+    episode_ids = sorted(topics)
+    centres = {
+        (r["episode_id"], r["frame"]): (float(r["cx"]), float(r["cy"]))
+        for r in fx.traffic_centroids(table, rates).iter_rows(named=True)
+    }
+    lanes = fx.lane_lines(tracks)
+    events = fx.style_events(result).join(
+        table.select("episode_id", "agent_id", "frame", "x", "y"),
+        on=["episode_id", "agent_id", "frame"],
+        how="inner",
+    )
+    events_at: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for row in events.iter_rows(named=True):
+        events_at.setdefault((row["episode_id"], row["frame"]), []).append(row)
+    counts = {"tf": 0, "events": 0}
+    first_frame: set[str] = set()
     for (ep, frame), g in table.group_by(["episode_id", "frame"], maintain_order=True):
         rate = rates[str(ep)]
         stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
+        if str(ep) not in first_frame:  # lanes once per episode, at its first frame
+            first_frame.add(str(ep))
+            if str(ep) in lanes:
+                update = fx.lanes_update(lanes[str(ep)], stamp_ns, frame_id)
+                new_messages.append((stamp_ns, order, "lanes", update.SerializeToString()))
+                order += 1
         agents, scene_rows = [], []
         for row in g.iter_rows(named=True):
             p = float(row["p_aggressive"])
@@ -400,10 +443,30 @@ def annotate_log(
         life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
         scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
         new_messages.append((stamp_ns, order + 1, "scene", scene.SerializeToString()))
-        order += 2
+        traffic = fx.traffic_frame_name(str(ep), episode_ids)
+        centre = centres[(str(ep), int(frame))]  # type: ignore[call-overload]
+        transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
+        new_messages.append((stamp_ns, order + 2, "tf", transforms.SerializeToString()))
+        counts["tf"] += 1
+        order += 3
+        marked = events_at.get((str(ep), int(frame)))  # type: ignore[call-overload]
+        if marked:
+            life = round(fx.EVENT_LIFETIME_S * 1e9)
+            update = fx.events_update(marked, stamp_ns, frame_id, life)
+            new_messages.append((stamp_ns, order, "events", update.SerializeToString()))
+            counts["events"] += len(marked)
+            order += 1
 
     new_messages.sort(key=lambda m: (m[0], m[1]))  # episodes' frames interleave by time
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    top = (
+        table.group_by("agent_id")
+        .agg(pl.col("p_aggressive").max())
+        .sort("p_aggressive", "agent_id", descending=[True, False])
+    )
+    agent = str(top["agent_id"][0]) if top.height else ""
 
     copied = 0
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -439,8 +502,19 @@ def annotate_log(
                 build_file_descriptor_set(SceneUpdate).SerializeToString(),
             )
             scene_channel = writer.register_channel(SCENE_TOPIC, "protobuf", scene_schema)
-            new_channel = {"behavior": behavior_channel, "scene": scene_channel}
-            seq = {"behavior": 0, "scene": 0}
+            tf_schema = writer.register_schema(
+                FrameTransforms.DESCRIPTOR.full_name,
+                "protobuf",
+                build_file_descriptor_set(FrameTransforms).SerializeToString(),
+            )
+            new_channel = {
+                "behavior": behavior_channel,
+                "scene": scene_channel,
+                "tf": writer.register_channel(fx.TF_TOPIC, "protobuf", tf_schema),
+                "lanes": writer.register_channel(fx.LANES_TOPIC, "protobuf", scene_schema),
+                "events": writer.register_channel(fx.EVENTS_TOPIC, "protobuf", scene_schema),
+            }
+            seq = dict.fromkeys(new_channel, 0)
 
             def originals() -> Iterator[tuple[int, int, Any, Any]]:
                 for k, (schema, channel, message) in enumerate(
@@ -498,6 +572,8 @@ def annotate_log(
                     "radius_m": str(params.radius),
                     "window_frames": str(params.window),
                     "frame_id": frame_id,
+                    "traffic_frame": fx.traffic_frame_name(episode_ids[0], episode_ids),
+                    "agent": agent,
                 },
             )
             writer.finish()
@@ -505,6 +581,21 @@ def annotate_log(
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise AnnotateError(f"cannot write {out}: {exc}") from exc
+    layout_path = None
+    if layout is not None:
+        layout_path = Path(layout)
+        spec = fx.layout(
+            agent=agent,
+            frame_id=frame_id,
+            traffic_frame=fx.traffic_frame_name(episode_ids[0], episode_ids),
+            behavior_topic=BEHAVIOR_TOPIC,
+            scene_topic=SCENE_TOPIC,
+        )
+        try:
+            layout_path.parent.mkdir(parents=True, exist_ok=True)
+            layout_path.write_text(spec.to_json() + "\n")
+        except OSError as exc:
+            raise AnnotateError(f"cannot write the layout {layout_path}: {exc}") from exc
     return AnnotateResult(
         path=out,
         copied=copied,
@@ -513,4 +604,9 @@ def annotate_log(
         predictor=predictor,
         agents=int(tracks.select("episode_id", "agent_id").n_unique()),
         seconds=time.perf_counter() - start,
+        transform_messages=seq["tf"],
+        event_markers=counts["events"],
+        lane_lines=sum(len(v) for v in lanes.values()),
+        layout=layout_path,
+        agent=agent,
     )

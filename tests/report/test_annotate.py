@@ -14,6 +14,7 @@ from stylepredict.cli import main
 from stylepredict.features import run_engine
 from stylepredict.ingest import ingest_file
 from stylepredict.report.annotate import (
+    ADDED_TOPICS,
     BEHAVIOR_ARRAY,
     BEHAVIOR_TOPIC,
     SCENE_TOPIC,
@@ -86,7 +87,7 @@ def test_annotated_log_keeps_originals_and_adds_topics(log: Path, tmp_path: Path
     result = annotate_log(log, out)
     before, after = _records(log), _records(out)
     new_topics = {BEHAVIOR_TOPIC, SCENE_TOPIC}
-    originals = sorted(m for m in after["messages"] if m[0] not in new_topics)  # type: ignore[attr-defined]
+    originals = sorted(m for m in after["messages"] if m[0] not in ADDED_TOPICS)  # type: ignore[attr-defined]
     assert originals == sorted(before["messages"])  # type: ignore[call-overload]
     assert before["schemas"] <= after["schemas"]  # type: ignore[operator]
     assert before["channels"] <= after["channels"]  # type: ignore[operator]
