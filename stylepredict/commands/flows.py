@@ -16,6 +16,13 @@ from typing import Any
 import typer
 
 LONG_TABLES = ("tde_per_maneuver",)  # saved and logged, not printed
+EXAMPLES = {
+    "demo": "Example: stylepredict demo --episodes 4 --duration 15 --json",
+    "pipeline": "Example: stylepredict pipeline sim/*.mcap --data-dir out/ --radius 20",
+    "sweep": "Example: stylepredict sweep --epsilon 0 --epsilon 0.01 --radius 10 --radius 20",
+    "serve": "Example: stylepredict serve /data/incoming-logs --cron '0 2 * * *'",
+    "deploy": "Example: stylepredict deploy /data/incoming-logs --cron '0 2 * * *'",
+}
 
 
 @contextmanager
@@ -68,6 +75,7 @@ def _print_outcome(out: dict[str, Any]) -> None:
     from rich.console import Console
 
     from flows.tracking import markdown_table, tracking_uri
+    from stylepredict.commands._output import print_markdown
 
     console = Console()
     for name, path in out.get("tables", {}).items():
@@ -75,7 +83,7 @@ def _print_outcome(out: dict[str, Any]) -> None:
             console.print(f"{name.replace('_', ' ')}: {path}")
             continue
         console.rule(name.replace("_", " "))
-        console.print(markdown_table(pl.read_parquet(path)), markup=False)
+        print_markdown(markdown_table(pl.read_parquet(path)))
     for source, error in out.get("failed", []):
         message = error if error.startswith(source) else f"{source}: {error}"
         console.print(f"[red]failed:[/] {message}", highlight=False)
@@ -90,10 +98,28 @@ def _print_outcome(out: dict[str, Any]) -> None:
     console.print(f"  data (tracks, features, tables): {Path(os.environ['STYLEPREDICT_DATA_DIR'])}")
 
 
+def _outcome_json(out: dict[str, Any]) -> dict[str, Any]:
+    """A flow's outcome as JSON: every table's rows, the failures and where things are."""
+    import polars as pl
+
+    from flows.tracking import tracking_uri
+
+    return {
+        "tables": {
+            name: {"path": path, "rows": pl.read_parquet(path).to_dicts()}
+            for name, path in out.get("tables", {}).items()
+        },
+        "failed": [{"source": s, "error": e} for s, e in out.get("failed", [])],
+        "mlflow": {**(out.get("mlflow") or {}), "tracking_uri": tracking_uri()},
+        "data_dir": os.environ.get("STYLEPREDICT_DATA_DIR"),
+    }
+
+
 def register(app: typer.Typer) -> None:
     """Add the orchestration commands to the app."""
+    from stylepredict.commands._output import JSON_OPTION
 
-    @app.command("demo")
+    @app.command("demo", epilog=EXAMPLES["demo"])
     def demo_cmd(
         data_dir: Path = typer.Option(
             Path("stylepredict-demo"), "--data-dir", help="Where outputs go."
@@ -107,6 +133,7 @@ def register(app: typer.Typer) -> None:
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of the simulation and the models."),
         folds: int = typer.Option(3, "--folds", help="Cross-validation folds."),
+        as_json: bool = JSON_OPTION,
     ) -> None:
         """Main job, embedded defaults: simulate → MCAP → flows → classifiers → tables + MLflow.
 
@@ -129,12 +156,17 @@ def register(app: typer.Typer) -> None:
                 seed=seed,
                 folds=folds,
             )
+        if as_json:
+            from stylepredict.commands._output import print_json
+
+            print_json(_outcome_json(out))
+            return
         _print_outcome(out)
 
-    @app.command("pipeline")
+    @app.command("pipeline", epilog=EXAMPLES["pipeline"])
     def pipeline_cmd(
         logs: list[Path] = typer.Argument(
-            ..., help="Logs or dataset files to run the pipeline on."
+            ..., help="Logs or dataset files to run the pipeline on.", exists=True
         ),
         data_dir: Path = typer.Option(
             Path("stylepredict-data"), "--data-dir", help="Where outputs go."
@@ -166,7 +198,7 @@ def register(app: typer.Typer) -> None:
         if out.get("failed"):
             raise typer.Exit(2)
 
-    @app.command("sweep")
+    @app.command("sweep", epilog=EXAMPLES["sweep"])
     def sweep_cmd(
         data_dir: Path = typer.Option(
             Path("stylepredict-sweep"), "--data-dir", help="Where outputs go."
@@ -212,7 +244,7 @@ def register(app: typer.Typer) -> None:
             )
         _print_outcome(out)
 
-    @app.command("serve")
+    @app.command("serve", epilog=EXAMPLES["serve"])
     def serve_cmd(
         folder: Path = typer.Argument(..., help="Folder where new logs arrive."),
         data_dir: Path = typer.Option(
@@ -226,7 +258,7 @@ def register(app: typer.Typer) -> None:
 
         serve(str(folder.resolve()), str(data_dir.resolve()), cron)
 
-    @app.command("deploy")
+    @app.command("deploy", epilog=EXAMPLES["deploy"])
     def deploy_cmd(
         folder: Path = typer.Argument(..., help="Folder where new logs arrive."),
         data_dir: Path = typer.Option(
