@@ -112,7 +112,7 @@ def print_style_table(
     table.add_column("degree/s", justify="right")
     for s in STYLES:
         table.add_column(STYLE_ABBREVIATIONS[s], justify="right")
-    table.add_column("t_SLC [s]", justify="right")
+    table.add_column(r"t_SLC \[s]", justify="right")  # escaped: [s] is Rich markup
     for row in wide.head(limit).iter_rows(named=True):
         cells = [row["episode_id"], row["agent_id"]]
         if labels is not None:

@@ -96,7 +96,7 @@ def _print_tde(summary: pl.DataFrame) -> None:
 
     from stylepredict.commands._output import print_table
 
-    table = Table(title="Time deviation error [s]")
+    table = Table(title=r"Time deviation error \[s]")  # escaped: [s] is Rich markup
     for col in ("style", "mean TDE", "median TDE", "scored", "unscored"):
         table.add_column(col)
     for r in summary.iter_rows(named=True):
