@@ -65,7 +65,7 @@ def test_repeats_are_read_once(sim_folder: Path) -> None:
 def test_errors_name_the_option_and_the_spec(sim_folder: Path, tmp_path: Path) -> None:
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(ConfigError, match="--labels .*empty: the folder holds no"):
+    with pytest.raises(ConfigError, match=r"--labels .*empty: the folder holds no"):
         read_labels_sources([empty])
     with pytest.raises(ConfigError, match="matches no file"):
         read_labels_sources([str(tmp_path / "*.csv")])
