@@ -151,7 +151,7 @@ def test_annotate_writes_the_traffic_frame(annotated: tuple[Path, Path, pl.DataF
             stamps.append(message.log_time)
             agents = {t.child_frame_id for t in decoded.transforms} - {"traffic"}
             assert agents == {f"agent_car{i}" for i in range(6)}
-        for _, channel, message in reader.iter_messages(topics=[BEHAVIOR_TOPIC]):
+        for _, _channel, message in reader.iter_messages(topics=[BEHAVIOR_TOPIC]):
             behavior_stamps.append(message.log_time)
     assert np.allclose(got, expected)
     assert stamps == behavior_stamps  # one transform per annotated frame, same time
