@@ -106,7 +106,7 @@ def table_markdown(table: Table) -> str:
         table: the table (its columns' cells are read as they were added).
 
     Returns:
-        The Markdown text, one line per row, ending in a newline.
+        The Markdown text, one line per row, ending in a blank line.
     """
     from rich.text import Text
 
@@ -127,7 +127,7 @@ def table_markdown(table: Table) -> str:
             value = column[r] if r < len(column) else ""
             row.append(_cell(Text.from_markup(value) if isinstance(value, str) else value))
         lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n"
 
 
 def print_table(table: Table) -> None:

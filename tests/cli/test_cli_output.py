@@ -34,7 +34,7 @@ def _table() -> Table:
 def test_table_is_unwrapped_markdown_when_piped(capsys: pytest.CaptureFixture[str]) -> None:
     _output.print_table(_table())
     assert capsys.readouterr().out == (
-        f"### styles\n\n| agent | SLE [m/s] |\n|---|---:|\n| {LONG_ID} | 1.5 |\n| b\\|c | 2 |\n"
+        f"### styles\n\n| agent | SLE [m/s] |\n|---|---:|\n| {LONG_ID} | 1.5 |\n| b\\|c | 2 |\n\n"
     )
 
 
