@@ -166,7 +166,7 @@ def register(app: typer.Typer) -> None:
     @app.command("pipeline", epilog=EXAMPLES["pipeline"])
     def pipeline_cmd(
         logs: list[Path] = typer.Argument(
-            ..., help="Logs or dataset files to run the pipeline on.", exists=True
+            ..., help="Logs or dataset files to run the pipeline on."
         ),
         data_dir: Path = typer.Option(
             Path("stylepredict-data"), "--data-dir", help="Where outputs go."

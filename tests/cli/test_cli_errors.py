@@ -93,7 +93,6 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["tables", "--nav", str(tmp / "no-nav")], "no-nav"),
         (["nav", "table", missing], "missing.parquet"),
         (["nav", "evaluate", str(tmp / "no-policy")], "no-policy"),
-        (["pipeline", nope], "nope.mcap"),
         (["ingest", str(log), "-o", str(tmp / "t.parquet"), "--mapping", missing], "missing"),
     ]
 
