@@ -29,15 +29,11 @@ def tables(
         None,
         "--tracks",
         help="A real dataset's tracks (Parquet or CSV).",
-        exists=True,
-        dir_okay=False,
     ),
     annotations: Path | None = typer.Option(
         None,
         "--annotations",
         help="Its annotation file (Table III).",
-        exists=True,
-        dir_okay=False,
     ),
     labels: list[str] | None = typer.Option(
         None,

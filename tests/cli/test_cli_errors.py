@@ -89,7 +89,7 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["annotate", str(log), "-o", str(tmp / "a.mcap"), "--model", str(tmp / "m")], "m'"),
         (["foxglove-layout", nope], "nope.mcap"),
         (["foxglove-layout", str(log)], "no stylepredict.annotate metadata"),
-        (["tables", "--tracks", missing], "missing.parquet"),
+        (["tables", "--tracks", missing, "--labels", str(labels)], "missing.parquet"),
         (["tables", "--nav", str(tmp / "no-nav")], "no-nav"),
         (["nav", "table", missing], "missing.parquet"),
         (["nav", "evaluate", str(tmp / "no-policy")], "no-policy"),
