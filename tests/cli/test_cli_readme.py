@@ -15,7 +15,7 @@ from stylepredict.cli import build_command
 
 ROOT = Path(__file__).parents[2]
 README = ROOT / "README.md"
-README_TIMEOUT_S = 900  # [s] the whole block; about three minutes on two cores
+README_TIMEOUT_S = 900  # [s] the whole block; about five minutes on two busy cores
 
 
 def _blocks() -> list[str]:
