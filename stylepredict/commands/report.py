@@ -56,6 +56,7 @@ def tables(
     Writes DIR/tables/*.csv|md, DIR/figures/*.png and DIR/report.html, prints every table as
     Markdown and logs the run to MLflow (experiment stylepredict-paper_tables).
     """
+    import tempfile
     from dataclasses import replace
 
     from stylepredict.commands._output import print_markdown, progress_bar
@@ -64,36 +65,35 @@ def tables(
     from stylepredict.report.tables import TITLES, table_markdown
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
-    real_labels = None
-    if labels:
-        from stylepredict.commands._inputs import read_labels_sources
+    with tempfile.TemporaryDirectory(prefix="stylepredict-labels-") as scratch:
+        real_labels = None
+        if labels:  # several files, folders or globs: merged into one file for the report
+            from stylepredict.commands._inputs import read_labels_sources
 
-        merged = read_labels_sources(labels)
-        real_labels = out / "work" / "labels.parquet"
-        real_labels.parent.mkdir(parents=True, exist_ok=True)
-        merged.write_parquet(real_labels)
-    with progress_bar("tables", TABLE_STAGES) as update:
-        stage = 0
+            real_labels = Path(scratch) / "labels.parquet"
+            read_labels_sources(labels).write_parquet(real_labels)
+        with progress_bar("tables", TABLE_STAGES) as update:
+            stage = 0
 
-        def step(message: str) -> None:
-            nonlocal stage
-            update(min(stage, TABLE_STAGES), description=message)
-            stage += 1
+            def step(message: str) -> None:
+                nonlocal stage
+                update(min(stage, TABLE_STAGES), description=message)
+                stage += 1
 
-        run = build_report(
-            out,
-            preset,
-            seed,
-            params,
-            track=mlflow,
-            progress=step,
-            real_tracks=tracks,
-            real_annotations=annotations,
-            real_labels=real_labels,
-            real_name=name,
-            nav_dir=nav,
-        )
-        update(TABLE_STAGES)
+            run = build_report(
+                out,
+                preset,
+                seed,
+                params,
+                track=mlflow,
+                progress=step,
+                real_tracks=tracks,
+                real_annotations=annotations,
+                real_labels=real_labels,
+                real_name=name,
+                nav_dir=nav,
+            )
+            update(TABLE_STAGES)
     for table_name in TITLES:
         print_markdown(
             table_markdown(

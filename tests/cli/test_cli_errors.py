@@ -70,6 +70,7 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
     write_tracks(highway_tracks(), tracks)
     nope = str(tmp / "nope.mcap")
     missing = str(tmp / "missing.parquet")
+    out = str(tmp / "tables-out")
     return [
         (["inspect", nope], "nope.mcap"),
         (["ingest", str(log), nope, "-o", str(tmp / "t.parquet")], "nope.mcap"),
@@ -89,8 +90,8 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["annotate", str(log), "-o", str(tmp / "a.mcap"), "--model", str(tmp / "m")], "m'"),
         (["foxglove-layout", nope], "nope.mcap"),
         (["foxglove-layout", str(log)], "no stylepredict.annotate metadata"),
-        (["tables", "--tracks", missing, "--labels", str(labels)], "missing.parquet"),
-        (["tables", "--nav", str(tmp / "no-nav")], "no-nav"),
+        (["tables", "--tracks", missing, "--labels", str(labels), "-o", out], "missing.parquet"),
+        (["tables", "--nav", str(tmp / "no-nav"), "-o", out], "no-nav"),
         (["nav", "table", missing], "missing.parquet"),
         (["nav", "evaluate", str(tmp / "no-policy")], "no-policy"),
         (["ingest", str(log), "-o", str(tmp / "t.parquet"), "--mapping", missing], "missing"),
@@ -100,8 +101,10 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
 def test_missing_input_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    before = set(Path.cwd().iterdir())
     for argv, name in _missing_cases(tmp_path):
         capsys.readouterr()
         assert main(argv) == 2, argv
         line = _one_error_line(capsys.readouterr().err)
         assert name in line, (argv, line)
+    assert set(Path.cwd().iterdir()) == before  # a failed command leaves nothing behind
