@@ -189,8 +189,11 @@ def foxglove_layout(
         None, "--out", "-o", help="Write the layout here instead of stdout."
     ),
 ) -> None:
-    """Print the Foxglove layout of annotated logs (3D panel following the traffic, plots of
-    ζ_c, ζ_d and SLE of a selected agent, style events) as JSON."""
+    """Print the Foxglove layout of annotated logs as JSON.
+
+    A 3D panel following the traffic frame, plots of ζ_c, ζ_d and the SLEs of a selected agent
+    (click a car), and the style events; import it in Foxglove with Layouts → Import from file.
+    """
     from stylepredict.errors import ConfigError
     from stylepredict.report import foxglove as fx
 
