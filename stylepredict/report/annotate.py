@@ -381,13 +381,13 @@ def annotate_log(
     events_at: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for row in events.iter_rows(named=True):
         events_at.setdefault((row["episode_id"], row["frame"]), []).append(row)
-    counts = {"tf": 0, "events": 0}
-    first_frame: set[str] = set()
+    counts = {"events": 0}
+    lanes_written: set[str] = set()
     for (ep, frame), g in table.group_by(["episode_id", "frame"], maintain_order=True):
         rate = rates[str(ep)]
         stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
-        if str(ep) not in first_frame:  # lanes once per episode, at its first frame
-            first_frame.add(str(ep))
+        if str(ep) not in lanes_written:  # lanes once per episode, at its first frame
+            lanes_written.add(str(ep))
             if str(ep) in lanes:
                 update = fx.lanes_update(lanes[str(ep)], stamp_ns, frame_id)
                 new_messages.append((stamp_ns, order, "lanes", update.SerializeToString()))
@@ -447,7 +447,6 @@ def annotate_log(
         centre = centres[(str(ep), int(frame))]  # type: ignore[call-overload]
         transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
         new_messages.append((stamp_ns, order + 2, "tf", transforms.SerializeToString()))
-        counts["tf"] += 1
         order += 3
         marked = events_at.get((str(ep), int(frame)))  # type: ignore[call-overload]
         if marked:
