@@ -19,6 +19,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict._callable import make_callable
+from stylepredict.causal import causal_weaving_columns, fill_velocities_causal
 from stylepredict.centrality import centrality as compute_centrality
 from stylepredict.errors import ConfigError
 from stylepredict.graph import DEFAULT_RADIUS_M
@@ -65,6 +66,8 @@ class EngineParams:
         seed: seed of both noises.
         kinematic_features: also add speed/acceleration statistics (off: the paper's features
             are centrality-only).
+        causal: use frames up to each frame only (``stylepredict.causal``): what the live
+            engine computes one frame at a time.
     """
 
     radius: float = DEFAULT_RADIUS_M
@@ -80,6 +83,7 @@ class EngineParams:
     position_noise: float = 0.0
     seed: int = 0
     kinematic_features: bool = False
+    causal: bool = False
 
     def validate(self) -> EngineParams:
         """Check every parameter now (before any work is done).
@@ -188,7 +192,7 @@ def fit_polynomials(
             filt = filters.get(rate)
             if filt is None:
                 filt = PolynomialFilter(
-                    params.window, params.degree, choice.alpha, params.basis, rate
+                    params.window, params.degree, choice.alpha, params.basis, rate, params.causal
                 )
                 filters[rate] = filt
             out["cf"][s:e], out["c1"][s:e], out["c2"][s:e] = filt.apply(zc[s:e])
@@ -335,6 +339,8 @@ def run_engine(
     rates = episode_rates(tracks)
     if params.position_noise:
         tracks = add_position_noise(tracks, params.position_noise, params.seed)
+    if params.causal:
+        tracks = fill_velocities_causal(tracks, rates)
     cent = compute_centrality(tracks, radius=params.radius)
     t_of = tracks.select("episode_id", "frame", "agent_id", "t")
     cent = cent.join(t_of, on=["episode_id", "frame", "agent_id"], how="left")
@@ -342,6 +348,11 @@ def run_engine(
         cent = add_centrality_noise(cent, params.centrality_noise, params.seed + 1)
     poly, choice = fit_polynomials(cent, rates, params)
     styles = styles_from_polynomials(poly, rates, params.weaving())
+    if params.causal:
+        sle_w, sie_w = causal_weaving_columns(poly, rates, params.weaving())
+        styles = styles.with_columns(
+            pl.Series("sle_weaving", sle_w), pl.Series("sie_weaving", sie_w)
+        )
     summary = style_summary(styles)
     feats = _agent_features(poly, styles, summary, tracks, params)
     return EngineResult(params, cent, poly, styles, summary, feats, choice, rates)

@@ -19,6 +19,11 @@ regularised condition number ``κ(MᵀM + α²I) = (σ_max² + α²)/(σ_min² +
 target δ (default 100); ``"gcv"`` — generalised cross-validation over the given series; or a
 fixed number. κ(M), κ for the scaled basis, κ(MᵀM + α²I) and α are returned as data for every
 T used (the paper's Fig. 5).
+
+**Causal mode** (``causal=True``): the window ends at the current frame (T − 1 frames before
+it, none after; fewer at the start of a run) and the fit is evaluated at its last frame, so a
+value never depends on later frames. The window's Vandermonde matrix is the centred one (the
+scaled basis maps any window onto [−1, 1]), so the α rules pick the same α.
 """
 
 from __future__ import annotations
@@ -178,6 +183,7 @@ class PolynomialFilter:
         alpha: α (Tikhonov).
         basis: ``"scaled"`` or ``"raw"`` (see the module docstring).
         rate: frame rate [Hz]; derivatives are returned per second.
+        causal: one-sided windows ending at each frame (see the module docstring).
     """
 
     window: int = DEFAULT_WINDOW
@@ -185,6 +191,7 @@ class PolynomialFilter:
     alpha: float = 0.0
     basis: Basis = "scaled"
     rate: float = 10.0
+    causal: bool = False
 
     def __post_init__(self) -> None:
         _check(self.window, self.degree)
@@ -207,6 +214,8 @@ class PolynomialFilter:
         out = np.zeros((3, n))
         if n == 0:
             return out[0], out[1], out[2]
+        if self.causal:
+            return self._apply_causal(z, out)
         half = (self.window - 1) // 2
         if n >= self.window:
             hs = self.kernels(half, half)
@@ -220,6 +229,22 @@ class PolynomialFilter:
             nr = min(half, n - 1 - i)
             hs = self.kernels(nl, nr)
             seg = z[i - nl : i + nr + 1]
+            for m in range(3):
+                out[m, i] = hs[m] @ seg
+        return out[0], out[1], out[2]
+
+    def _apply_causal(
+        self, z: np.ndarray, out: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = len(z)
+        back = self.window - 1
+        if n > back:
+            hs = self.kernels(back, 0)
+            for m in range(3):
+                out[m, back:] = np.correlate(z, hs[m], mode="valid")
+        for i in range(min(back, n)):
+            hs = self.kernels(i, 0)
+            seg = z[: i + 1]
             for m in range(3):
                 out[m, i] = hs[m] @ seg
         return out[0], out[1], out[2]
