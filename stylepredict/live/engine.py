@@ -47,6 +47,7 @@ DEFAULT_LATE_TOLERANCE_S = 1.0  # [s] an older frame within this is late; furthe
 RULE_QUANTILE = 0.75  # the running-SLE rule: quantile of SLE_max over agents in view scoring 1
 RULE_CAP = 3.0  # the rule's score is capped at this many quantiles
 RULE_SLOPE = 4.0  # steepness of the rule's logistic
+RULE_ZERO = 1e-9  # an SLE below this is rounding noise of the filters (a constant series)
 
 
 @dataclass(frozen=True)
@@ -323,9 +324,12 @@ class Session:
         of SLE_max_s over the agents in view; p_aggressive = logistic(slope · (max_s
         min(r_s, cap) − 1)); the dominant style is the argmax of r_s."""
         table = np.array([[s.sle_max[st] for st in STYLES] for s in self._agents.values()])
-        q = np.quantile(table, RULE_QUANTILE, axis=0)
+        q = np.quantile(np.where(table < RULE_ZERO, 0.0, table), RULE_QUANTILE, axis=0)
         for b in out:
-            r = [b.sle_max[st] / qs if qs > 0 else 0.0 for st, qs in zip(STYLES, q, strict=True)]
+            r = [
+                b.sle_max[st] / qs if qs > 0 and b.sle_max[st] >= RULE_ZERO else 0.0
+                for st, qs in zip(STYLES, q, strict=True)
+            ]
             best = int(np.argmax(r))
             score = min(max(r), RULE_CAP)
             b.p_aggressive = 1.0 / (1.0 + math.exp(-RULE_SLOPE * (score - 1.0)))

@@ -1,0 +1,163 @@
+"""Message encodings of the live outputs.
+
+- ``/stylepredict/behavior``: ``stylepredict_msgs/msg/BehaviorArray`` (ROS 2 CDR, the definition
+  in ``schemas/msg``, the same type ``stylepredict annotate`` writes), one per frame with every
+  agent of the frame.
+- ``/stylepredict/agents``: the input's tracked objects as ``stylepredict_msgs/msg/
+  TrackedAgentArray`` (ROS 2 CDR), the type ``ingest`` reads back.
+- ``/stylepredict/events``: the detectors' events of the frame (JSON).
+- ``/stylepredict/scene``: a ``foxglove.SceneUpdate`` (built in ``live.outputs``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from collections.abc import Sequence
+
+from stylepredict.live.behavior import AgentBehavior, Event
+from stylepredict.live.frames import Frame
+from stylepredict.styles import STYLES
+
+BEHAVIOR_ARRAY = "stylepredict_msgs/msg/BehaviorArray"
+TRACKED_AGENT_ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
+BEHAVIOR_TOPIC = "/stylepredict/behavior"
+AGENTS_TOPIC = "/stylepredict/agents"
+EVENTS_TOPIC = "/stylepredict/events"
+SCENE_TOPIC = "/stylepredict/scene"
+PREDICTOR = "rule:live-running-sle-v1"
+SEPARATOR = "=" * 80
+EVENTS_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "t": {"type": "number"},
+        "events": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    k: {"type": "number" if k in ("t", "t_fired", "score") else "string"}
+                    for k in ("agent_id", "style", "t", "t_fired", "score", "direction",
+                              "detector")
+                },
+            },
+        },
+    },
+}  # fmt: skip
+
+
+def behavior_array_schema() -> str:
+    """The ROS 2 schema text of ``BehaviorArray`` with its dependencies embedded."""
+    from stylepredict.ingest.writer import _HEADER_MSG, _TIME_MSG, read_msg_definition
+
+    sections = [
+        read_msg_definition("BehaviorArray"),
+        f"{SEPARATOR}\nMSG: std_msgs/Header\n{_HEADER_MSG}",
+        f"{SEPARATOR}\nMSG: builtin_interfaces/Time\n{_TIME_MSG}",
+        f"{SEPARATOR}\nMSG: stylepredict_msgs/AgentBehavior\n"
+        + read_msg_definition("AgentBehavior"),
+    ]
+    return "\n".join(sections) + "\n"
+
+
+def tracked_agent_array_schema() -> str:
+    """The ROS 2 schema text of ``TrackedAgentArray`` (as ``ingest`` writes it)."""
+    from stylepredict.ingest.writer import tracked_agent_array_schema as schema
+
+    return schema()
+
+
+class _Cdr:
+    """A little-endian plain CDR writer (XCDR1): every primitive aligned to its size relative
+    to the end of the 4-byte encapsulation header; a string is a uint32 length counting the
+    terminating NUL, then the bytes."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")
+
+    def align(self, size: int) -> None:
+        pad = -(len(self.buf) - 4) % size
+        if pad:
+            self.buf += bytes(pad)
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.buf += _U32.pack(value)
+
+    def string(self, text: str) -> None:
+        raw = text.encode()
+        self.align(4)
+        self.buf += _U32.pack(len(raw) + 1)
+        self.buf += raw
+        self.buf += b"\x00"
+
+    def doubles(self, fmt: struct.Struct, *values: float) -> None:
+        self.align(8)
+        self.buf += fmt.pack(*values)
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        self.align(4)
+        self.buf += _TIME.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        self.string(frame_id)
+
+
+_U32 = struct.Struct("<I")
+_I16 = struct.Struct("<h")
+_TIME = struct.Struct("<iI")
+_BEHAVIOR_NUMBERS = struct.Struct("<14d")  # x … sie_weaving, in AgentBehavior.msg order
+_TWO = struct.Struct("<2d")
+_FIVE = struct.Struct("<5d")
+
+
+class Encoders:
+    """CDR encoders of the output messages, written field by field for the exact definitions
+    in ``schemas/msg`` (tests/live/test_messages.py checks them against rosbags' decoder and
+    mcap_ros2's encoder).
+
+    Args:
+        frame_id: the fixed frame the positions are in.
+    """
+
+    def __init__(self, frame_id: str = "map") -> None:
+        self.frame_id = frame_id
+
+    def behavior(self, behaviors: Sequence[AgentBehavior], episode_id: str, stamp_ns: int) -> bytes:
+        """One ``BehaviorArray``."""
+        w = _Cdr()
+        w.header(stamp_ns, self.frame_id)
+        w.string(episode_id)
+        w.string(PREDICTOR)
+        w.u32(len(behaviors))
+        for b in behaviors:
+            w.string(b.agent_id)
+            sle, sie = b.sle, b.sie
+            w.doubles(
+                _BEHAVIOR_NUMBERS, b.x, b.y, b.closeness, b.degree, b.closeness_fit,
+                b.degree_fit, *(v for s in STYLES for v in (sle[s], sie[s])),
+            )  # fmt: skip
+            w.string(b.behavior)
+            p = b.p_aggressive if math.isfinite(b.p_aggressive) else 0.0
+            w.doubles(_TWO, p, 1.0 - p)
+            w.string(b.dominant_style)
+        return bytes(w.buf)
+
+    def agents(self, frame: Frame, stamp_ns: int) -> bytes:
+        """The frame's tracked objects as one ``TrackedAgentArray``."""
+        w = _Cdr()
+        w.header(stamp_ns, self.frame_id)
+        w.string(frame.episode_id)
+        w.u32(len(frame.agent_id))
+        x, y, vx, vy = (a.tolist() for a in (frame.x, frame.y, frame.vx, frame.vy))
+        for k, a in enumerate(frame.agent_id):
+            w.string(a)
+            w.doubles(_FIVE, x[k], y[k], vx[k], vy[k], math.nan)
+            w.buf += _I16.pack(-1)  # lane unknown (aligned: follows 8-byte doubles)
+            w.string("unknown")
+            w.string("")
+        return bytes(w.buf)
+
+
+def events_json(events: Sequence[Event], t: float) -> bytes:
+    """The events of one frame as JSON."""
+    return json.dumps({"t": t, "events": [e.__dict__ for e in events]}).encode()
