@@ -336,6 +336,19 @@ class Session:
             b.dominant_style = STYLE_ABBREVIATIONS[STYLES[best]] if r[best] > 0 else ""
 
 
+def warm_up(params: LiveParams | None = None) -> None:
+    """Run a throwaway session on a few tiny frames, so that loading the compiled kernels
+    (tenths of a second on the first call) does not land on the first real frame."""
+    s = Session(params)
+    for k in range(3):
+        s.push(
+            Frame(
+                k, k / s.params.rate, ["a", "b", "c"], np.array([0.0, 5.0, 9.0]) + k,
+                np.array([0.0, 1.0, 30.0]), np.full(3, np.nan), np.full(3, np.nan), "warm-up",
+            )
+        )  # fmt: skip
+
+
 def events_of(behaviors: Sequence[AgentBehavior]) -> list[Event]:
     """Every event of a list of behaviours."""
     return [e for b in behaviors for e in b.events]

@@ -31,7 +31,7 @@ class Runner:
         foxglove: the Foxglove server/recording (``live.outputs.FoxgloveOutput``) or None.
         zenoh_out: a ``live.zenoh_io.ZenohPublisher`` or None.
         warn: where one-line warnings go.
-        stamp_offset_ns: added to ``round(t · 1e9)`` for the outputs' time stamps.
+        stamp_offset_ns: added to ``round(t · 1e9)`` for the outputs' default time stamps.
     """
 
     session: Session
@@ -50,15 +50,23 @@ class Runner:
         if self.warnings <= MAX_WARNINGS:
             self.warn(text)
 
-    def handle(self, frame: Frame, arrival: float) -> list[AgentBehavior]:
-        """Push one frame and publish the result; [] for a refused or late frame."""
+    def handle(
+        self, frame: Frame, arrival: float, stamp_ns: int | None = None
+    ) -> list[AgentBehavior]:
+        """Push one frame and publish the result; [] for a refused or late frame.
+
+        Args:
+            frame: the frame.
+            arrival: ``time.perf_counter()`` when it arrived (the latency starts there).
+            stamp_ns: the outputs' time stamp (default ``stamp_offset_ns + t``).
+        """
         try:
             out = self.session.push(frame)
         except LiveError as exc:
             self.warn_once(f"warning: skipped: {exc}")
             return []
         if out:
-            stamp = self.stamp_offset_ns + round(frame.t * 1e9)
+            stamp = self.stamp_offset_ns + round(frame.t * 1e9) if stamp_ns is None else stamp_ns
             if self.foxglove is not None:
                 self.foxglove.publish(frame, out, stamp)
             if self.zenoh_out is not None:
