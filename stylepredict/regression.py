@@ -233,20 +233,18 @@ class PolynomialFilter:
                 out[m, i] = hs[m] @ seg
         return out[0], out[1], out[2]
 
+    def causal_table(self) -> np.ndarray:
+        """The one-sided kernels of windows of 1..T frames as a (3, T, T) table (see
+        ``stylepredict._causal_kernels.kernel_table``)."""
+        return _causal_table(self)
+
     def _apply_causal(
         self, z: np.ndarray, out: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = len(z)
-        back = self.window - 1
-        if n > back:
-            hs = self.kernels(back, 0)
-            for m in range(3):
-                out[m, back:] = np.correlate(z, hs[m], mode="valid")
-        for i in range(min(back, n)):
-            hs = self.kernels(i, 0)
-            seg = z[: i + 1]
-            for m in range(3):
-                out[m, i] = hs[m] @ seg
+        # the live engine's dot-product loop (stylepredict._causal_kernels): bit-identical fits
+        from stylepredict._causal_kernels import causal_fit_series
+
+        out[:] = causal_fit_series(np.ascontiguousarray(z), self.causal_table())
         return out[0], out[1], out[2]
 
     def apply_segments(
@@ -258,6 +256,15 @@ class PolynomialFilter:
             v, d1, d2 = self.apply(values[s:e])
             out[0, s:e], out[1, s:e], out[2, s:e] = v, d1, d2
         return out[0], out[1], out[2]
+
+
+@lru_cache(maxsize=256)
+def _causal_table(filt: PolynomialFilter) -> np.ndarray:
+    from stylepredict._causal_kernels import kernel_table
+
+    table = kernel_table([filt.kernels(m - 1, 0) for m in range(1, filt.window + 1)])
+    table.setflags(write=False)
+    return table
 
 
 @dataclass(frozen=True)

@@ -30,12 +30,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import polars as pl
 
-from stylepredict.causal import weaving_half_frames
+from stylepredict.causal import weaving_half_frames, weaving_history_frames
 from stylepredict.errors import ConfigError
 from stylepredict.features import EngineParams
 from stylepredict.live.behavior import AgentBehavior, Detector, Event, FrameView
 from stylepredict.live.frames import Frame, LiveError
-from stylepredict.live.state import AgentState, WeavingState
 from stylepredict.regression import PolynomialFilter, choose_alpha
 from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
 from stylepredict.tracks import DEFAULT_RATE_HZ
@@ -102,6 +101,82 @@ class Counters:
     last_error: str = ""
 
 
+INITIAL_SLOTS = 64  # agent slots allocated at start; doubled when full
+
+
+class _Slots:
+    """Per-agent state in flat arrays indexed by slot (slots of forgotten agents are reused)."""
+
+    zc: np.ndarray  # (slots, T) ζ_c of the run's last T frames, oldest first
+    zd: np.ndarray  # (slots, T) ζ_d
+    run: np.ndarray  # frames of the current contiguous run
+    fit_hist: np.ndarray  # (slots, H) fitted ζ_c of the weaving history
+    w_sign: np.ndarray  # weaving: sign of the last nonzero ζ_c′
+    w_index: np.ndarray  # weaving: its run index
+    w_d1: np.ndarray  # weaving: its value
+    w_emit: np.ndarray  # (slots, span) run indices of the last kept points
+    last_frame: np.ndarray
+    last_t: np.ndarray  # [s]
+    last_x: np.ndarray  # [m]
+    last_y: np.ndarray  # [m]
+    degree: np.ndarray  # ζ_d (a count, as float)
+    index: np.ndarray  # session index (order of first appearance), −1 when free
+    sle_max: np.ndarray  # (slots, styles) running maximum of each SLE
+    t_sle: np.ndarray  # (slots, styles) when it was reached [s]
+
+    def __init__(self, window: int, hist: int, span: int, n_styles: int) -> None:
+        self.window, self.hist, self.span, self.n_styles = window, hist, span, n_styles
+        self.capacity = 0
+        self.free: list[int] = []
+        self._grow(INITIAL_SLOTS)
+
+    def _grow(self, capacity: int) -> None:
+        old = self.capacity
+
+        def grow(name: str, shape: tuple[int, ...], dtype: type, fill: float) -> None:
+            a: np.ndarray = np.full((capacity, *shape), fill, dtype=dtype)
+            if old:
+                a[:old] = getattr(self, name)
+            setattr(self, name, a)
+
+        grow("zc", (self.window,), np.float64, 0.0)
+        grow("zd", (self.window,), np.float64, 0.0)
+        grow("run", (), np.int64, 0)
+        grow("fit_hist", (self.hist,), np.float64, 0.0)
+        grow("w_sign", (), np.float64, 0.0)
+        grow("w_index", (), np.int64, -1)
+        grow("w_d1", (), np.float64, 0.0)
+        grow("w_emit", (self.span,), np.int64, -(1 << 62))
+        grow("last_frame", (), np.int64, -(1 << 62))
+        grow("last_t", (), np.float64, -np.inf)
+        grow("last_x", (), np.float64, 0.0)
+        grow("last_y", (), np.float64, 0.0)
+        grow("degree", (), np.float64, 0.0)
+        grow("index", (), np.int64, -1)
+        grow("sle_max", (self.n_styles,), np.float64, 0.0)
+        grow("t_sle", (self.n_styles,), np.float64, np.nan)
+        self.free.extend(range(capacity - 1, old - 1, -1))
+        self.capacity = capacity
+
+    def take(self, index: int) -> int:
+        """A slot for a new agent with session index ``index``."""
+        if not self.free:
+            self._grow(2 * self.capacity)
+        s = self.free.pop()
+        self.last_frame[s] = -(1 << 62)
+        self.last_t[s] = -np.inf
+        self.degree[s] = 0.0
+        self.index[s] = index
+        self.sle_max[s] = 0.0
+        self.t_sle[s] = np.nan
+        self.run[s] = 0
+        return s
+
+    def give_back(self, slot: int) -> None:
+        self.index[slot] = -1
+        self.free.append(slot)
+
+
 class Session:
     """A live behaviour session over one stream of frames.
 
@@ -127,14 +202,19 @@ class Session:
         rule = e.alpha_rule()
         self.alpha = choose_alpha(e.window, e.degree, e.basis, rule, e.target_kappa).alpha
         filt = PolynomialFilter(e.window, e.degree, self.alpha, e.basis, self.params.rate, True)
-        self._kernels = [filt.kernels(m - 1, 0) for m in range(1, e.window + 1)]
+        self._table = filt.causal_table()
         self._r2 = e.radius**2
-        self._weave = weaving_half_frames(e.weaving(), self.params.rate)
+        self._eps, half = weaving_half_frames(e.weaving(), self.params.rate)
+        self._hist = weaving_history_frames(self._eps, half)
+        self._span = 2 * half + 1
+        self._tol = e.weaving().tol
         self.counters = Counters()
         self._clear()
 
     def _clear(self) -> None:
-        self._agents: dict[str, AgentState] = {}
+        self._slot_of: dict[str, int] = {}
+        self._partners: dict[int, set[int]] = {}  # slot → session indices met
+        self._slots = _Slots(self.params.engine.window, self._hist, self._span, len(STYLES))
         self._next_index = 0
         self._last_frame: int | None = None
         self._last_t = -math.inf
@@ -143,7 +223,11 @@ class Session:
     @property
     def agents_in_view(self) -> int:
         """Agents currently tracked (seen within ``forget_after_s``)."""
-        return len(self._agents)
+        return len(self._slot_of)
+
+    def partners_of(self, agent: str) -> int:
+        """How many agents ``agent`` has met (and that are still in view)."""
+        return len(self._partners[self._slot_of[agent]])
 
     def reset(self, reason: str = "") -> None:
         """Forget everything (counters are kept); warn with ``reason`` if given."""
@@ -198,142 +282,145 @@ class Session:
         return out
 
     def _forget(self, t: float) -> None:
+        sl = self._slots
         limit = self.params.forget_after_s
-        gone = [k for k, s in self._agents.items() if t - s.last_t > limit]
+        gone = [k for k, s in self._slot_of.items() if t - sl.last_t[s] > limit]
         if not gone:
             return
-        indices = {self._agents[k].index for k in gone}
+        indices = set()
         for k in gone:
-            del self._agents[k]
-        for s in self._agents.values():
-            s.partners -= indices
+            s = self._slot_of.pop(k)
+            indices.add(int(sl.index[s]))
+            del self._partners[s]
+            sl.give_back(s)
+        for met in self._partners.values():
+            met -= indices
         for d in self.detectors:
             d.forget(gone)
         self.counters.forgotten += len(gone)
 
-    def _state(self, agent: str) -> AgentState:
-        st = self._agents.get(agent)
-        if st is None:
-            e = self.params.engine
-            eps, half = self._weave
-            st = AgentState(self._next_index, e.window, WeavingState(eps, half, e.weaving().tol))
+    def _slot(self, agent: str) -> int:
+        s = self._slot_of.get(agent)
+        if s is None:
+            s = self._slots.take(self._next_index)
             self._next_index += 1
-            self._agents[agent] = st
+            self._slot_of[agent] = s
+            self._partners[s] = set()
             self.counters.agents_seen += 1
-        return st
+        return s
 
     def _step(self, frame: Frame) -> list[AgentBehavior]:
         from stylepredict import _kernels
+        from stylepredict._causal_kernels import live_step
 
         n = len(frame.agent_id)
         if n == 0:
             return []
-        states = [self._state(a) for a in frame.agent_id]
-        index = np.fromiter((s.index for s in states), dtype=np.int64, count=n)
-        order = np.argsort(index, kind="stable")
+        sl = self._slots
+        slots_in = np.fromiter((self._slot(a) for a in frame.agent_id), dtype=np.int64, count=n)
+        order = np.argsort(sl.index[slots_in], kind="stable")
+        slots = slots_in[order]
         ids = [frame.agent_id[k] for k in order]
-        sts = [states[k] for k in order]
-        x = np.ascontiguousarray(frame.x[order])
-        y = np.ascontiguousarray(frame.y[order])
-        vx = frame.vx[order].copy()
-        vy = frame.vy[order].copy()
+        x = np.ascontiguousarray(frame.x[order], dtype=np.float64)
+        y = np.ascontiguousarray(frame.y[order], dtype=np.float64)
         rate = self.params.rate
-        for k, s in enumerate(sts):
-            cont = s.last_frame == frame.frame - 1
-            if not math.isfinite(vx[k]):
-                vx[k] = (x[k] - s.last_x) * rate if cont else 0.0
-            if not math.isfinite(vy[k]):
-                vy[k] = (y[k] - s.last_y) * rate if cont else 0.0
-            if not cont:
-                s.new_run()
+        cont = sl.last_frame[slots] == frame.frame - 1
+        vx = frame.vx[order].astype(np.float64)
+        vy = frame.vy[order].astype(np.float64)
+        fill = ~np.isfinite(vx)
+        vx[fill] = np.where(cont[fill], (x[fill] - sl.last_x[slots[fill]]) * rate, 0.0)
+        fill = ~np.isfinite(vy)
+        vy[fill] = np.where(cont[fill], (y[fill] - sl.last_y[slots[fill]]) * rate, 0.0)
         speed = np.hypot(vx, vy)
         offsets = np.array([0, n], dtype=np.int64)
+        index = np.ascontiguousarray(sl.index[slots])
         counts, x_order = _kernels.count_edges_frames_serial(offsets, x, y, self._r2)
         edge_offsets = np.array([0, counts[0]], dtype=np.int64)
         closeness, ei, ej, _ = _kernels.closeness_and_candidates_serial(
-            offsets, np.array([-1], dtype=np.int64), index[order], x, y, self._r2,
+            offsets, np.array([-1], dtype=np.int64), index, x, y, self._r2,
             edge_offsets, x_order,
         )  # fmt: skip
+        partners = self._partners
+        idx = index.tolist()
+        sl_list = slots.tolist()
         for i, j in zip(ei.tolist(), ej.tolist(), strict=True):
-            a, b = sts[i], sts[j]
-            if b.index in a.partners:
+            met = partners[sl_list[i]]
+            if idx[j] in met:
                 continue
-            a.partners.add(b.index)
-            b.partners.add(a.index)
+            met.add(idx[j])
+            partners[sl_list[j]].add(idx[i])
             if speed[i] > speed[j]:
-                a.degree += 1
+                sl.degree[sl_list[i]] += 1.0
             elif speed[j] > speed[i]:
-                b.degree += 1
+                sl.degree[sl_list[j]] += 1.0
         fits = np.empty((n, 6))
-        runs = np.empty(n, dtype=np.int64)
-        out: list[AgentBehavior] = []
+        weave = np.empty((n, 2))
+        live_step(
+            slots, closeness, np.ascontiguousarray(sl.degree[slots]), ~cont, sl.zc, sl.zd,
+            sl.run, self._table, sl.fit_hist, sl.w_sign, sl.w_index, sl.w_d1, sl.w_emit,
+            self._eps, self._tol, fits, weave,
+        )  # fmt: skip
         t = frame.t
-        for k, s in enumerate(sts):
-            m = s.push(float(closeness[k]), float(s.degree))
-            runs[k] = s.run
-            h0, h1, h2 = self._kernels[m - 1]
-            wc = s.zc[len(s.zc) - m :]
-            wd = s.zd[len(s.zd) - m :]
-            cf, c1, c2 = float(h0 @ wc), float(h1 @ wc), float(h2 @ wc)
-            df, d1, d2 = float(h0 @ wd), float(h1 @ wd), float(h2 @ wd)
-            fits[k] = (cf, c1, c2, df, d1, d2)
-            sle_w, sie_w = s.weaving.step(cf, c1)
-            sle = {
-                "overspeeding": abs(d1),
-                "overtaking": abs(c1),
-                "sudden_lane_change": abs(c1),
-                "weaving": sle_w,
-            }
-            sie = {
-                "overspeeding": abs(d2),
-                "overtaking": abs(c2),
-                "sudden_lane_change": abs(c2),
-                "weaving": sie_w,
-            }
-            for style in STYLES:
-                if sle[style] > s.sle_max[style] or not math.isfinite(s.t_sle[style]):
-                    s.sle_max[style] = sle[style]
-                    s.t_sle[style] = t
-            s.last_frame, s.last_t = frame.frame, t
-            s.last_x, s.last_y = float(x[k]), float(y[k])
-            out.append(
-                AgentBehavior(
-                    episode_id=frame.episode_id, agent_id=ids[k], frame=frame.frame, t=t,
-                    x=float(x[k]), y=float(y[k]), closeness=float(closeness[k]),
-                    degree=float(s.degree), closeness_fit=cf, closeness_d1=c1,
-                    closeness_d2=c2, degree_fit=df, degree_d1=d1, degree_d2=d2,
-                    sle=sle, sie=sie, sle_max=dict(s.sle_max), t_sle=dict(s.t_sle),
-                )
-            )  # fmt: skip
+        sle = np.column_stack(
+            [np.abs(fits[:, 4]), np.abs(fits[:, 1]), np.abs(fits[:, 1]), weave[:, 0]]
+        )
+        sie = np.column_stack(
+            [np.abs(fits[:, 5]), np.abs(fits[:, 2]), np.abs(fits[:, 2]), weave[:, 1]]
+        )
+        best = sl.sle_max[slots]
+        t_best = sl.t_sle[slots]
+        up = (sle > best) | ~np.isfinite(t_best)
+        best = np.where(up, sle, best)
+        t_best = np.where(up, t, t_best)
+        sl.sle_max[slots] = best
+        sl.t_sle[slots] = t_best
+        sl.last_frame[slots] = frame.frame
+        sl.last_t[slots] = t
+        sl.last_x[slots] = x
+        sl.last_y[slots] = y
+        p, dominant = self._rule(best)
+        degree = sl.degree[slots]
+        rows = np.column_stack([x, y, closeness, degree, fits]).tolist()
+        sle_l, sie_l, best_l, tb_l = sle.tolist(), sie.tolist(), best.tolist(), t_best.tolist()
+        out = []
+        for k in range(n):
+            bx, by, c0, d0, cf, c1, c2, df, d1, d2 = rows[k]
+            out.append(AgentBehavior(
+                frame.episode_id, ids[k], frame.frame, t, bx, by, c0, d0, cf, c1, c2, df, d1, d2,
+                dict(zip(STYLES, sle_l[k], strict=True)),
+                dict(zip(STYLES, sie_l[k], strict=True)),
+                dict(zip(STYLES, best_l[k], strict=True)),
+                dict(zip(STYLES, tb_l[k], strict=True)),
+                p[k], dominant[k],
+            ))  # fmt: skip
         if self.detectors:
             view = FrameView(
-                t, frame.frame, rate, ids, x, y, vx, vy, closeness,
-                np.array([s.degree for s in sts], dtype=np.float64), fits, runs, ei, ej,
+                t, frame.frame, rate, ids, x, y, vx, vy, closeness, degree, fits,
+                sl.run[slots].copy(), ei, ej,
             )  # fmt: skip
             at = {b.agent_id: b for b in out}
             for d in self.detectors:
                 for ev in d.update(view):
                     at[ev.agent_id].events.append(ev)
-        self._rule(out)
         back = np.empty(n, dtype=np.int64)
         back[order] = np.arange(n)
-        return [out[k] for k in back]
+        return [out[k] for k in back.tolist()]
 
-    def _rule(self, out: list[AgentBehavior]) -> None:
+    def _rule(self, sle_max: np.ndarray) -> tuple[list[float], list[str]]:
         """The causal running-SLE rule: r_s = SLE_max_s / q_s with q_s the ``RULE_QUANTILE``
         of SLE_max_s over the agents in view; p_aggressive = logistic(slope · (max_s
         min(r_s, cap) − 1)); the dominant style is the argmax of r_s."""
-        table = np.array([[s.sle_max[st] for st in STYLES] for s in self._agents.values()])
+        active = np.fromiter(self._slot_of.values(), dtype=np.int64)
+        table = self._slots.sle_max[active]
         q = np.quantile(np.where(table < RULE_ZERO, 0.0, table), RULE_QUANTILE, axis=0)
-        for b in out:
-            r = [
-                b.sle_max[st] / qs if qs > 0 and b.sle_max[st] >= RULE_ZERO else 0.0
-                for st, qs in zip(STYLES, q, strict=True)
-            ]
-            best = int(np.argmax(r))
-            score = min(max(r), RULE_CAP)
-            b.p_aggressive = 1.0 / (1.0 + math.exp(-RULE_SLOPE * (score - 1.0)))
-            b.dominant_style = STYLE_ABBREVIATIONS[STYLES[best]] if r[best] > 0 else ""
+        ok = (sle_max >= RULE_ZERO) & (q > 0)
+        r = np.where(ok, sle_max / np.where(q > 0, q, 1.0), 0.0)
+        best = np.argmax(r, axis=1)
+        score = np.minimum(r.max(axis=1), RULE_CAP)
+        p = 1.0 / (1.0 + np.exp(-RULE_SLOPE * (score - 1.0)))
+        abbrev = [STYLE_ABBREVIATIONS[s] for s in STYLES]
+        dominant = [abbrev[b] if r[k, b] > 0 else "" for k, b in enumerate(best.tolist())]
+        return p.tolist(), dominant
 
 
 def warm_up(params: LiveParams | None = None) -> None:

@@ -69,8 +69,9 @@ def test_agents_vanish_are_forgotten_and_memory_follows_agents_in_view() -> None
         in_view.append(s.agents_in_view)
     assert s.counters.agents_seen == 505
     assert max(in_view) <= 5 + 5 + 6  # in the frame, plus those not yet timed out
+    assert s._slots.capacity <= 64  # slots of forgotten agents are reused
     assert s.counters.forgotten >= 490
-    partners = max(len(st.partners) for st in s._agents.values())
+    partners = max(s.partners_of(a) for a in s._slot_of)
     assert partners <= 5 + 5 + 6  # met pairs of forgotten agents are dropped too
 
 
