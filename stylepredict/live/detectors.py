@@ -41,6 +41,7 @@ class _Lateral:
     t: deque[float]
     flow: tuple[float, float]
     quiet_until: float = -np.inf
+    total: float = 0.0  # running sum of ``lat`` (recomputed exactly before firing)
 
 
 @dataclass
@@ -99,9 +100,13 @@ class LateralShift:
             if flow[k, 0] or flow[k, 1]:
                 st.flow = (float(flow[k, 0]), float(flow[k, 1]))
             fx, fy = st.flow
-            st.lat.append(fx * float(view.vy[k]) - fy * float(view.vx[k]))  # left positive
+            lat = fx * float(view.vy[k]) - fy * float(view.vx[k])  # left of the flow positive
+            if len(st.lat) == st.lat.maxlen:
+                st.total -= st.lat[0]
+            st.lat.append(lat)
             st.t.append(view.t)
-            if view.t < st.quiet_until:
+            st.total += lat
+            if view.t < st.quiet_until or abs(st.total) / view.rate < 0.9 * self.shift_m:
                 continue
             moved = np.cumsum(st.lat) / view.rate
             total = float(moved[-1])
@@ -115,6 +120,7 @@ class LateralShift:
             st.quiet_until = view.t + self.window_s
             st.lat.clear()
             st.t.clear()
+            st.total = 0.0
         return out
 
     def forget(self, agent_ids: list[str]) -> None:
