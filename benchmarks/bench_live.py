@@ -139,7 +139,9 @@ def memory_run(n_agents: int = 100) -> dict[str, float]:
 
 
 def report() -> list[str]:
-    lines = []
+    load = os.getloadavg()
+    lines = [f"load average at start: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
+             f"({os.cpu_count()} cores)"]  # fmt: skip
     for n in (100, 20):
         r = latency_scene(n)
         lines.append(
@@ -153,6 +155,8 @@ def report() -> list[str]:
             f"(= {r['batch_trailing'] / r['all_p50']:.0f}× live p50)"
         )
     m = memory_run()
+    load = os.getloadavg()
+    lines.append(f"load average at the end: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}")
     lines.append(
         f"long replay: {m['stream_s']:.0f} s of stream at 10 Hz, 100 agents, ids renewing every "
         f"{RENEW_S:g} s ({m['forgotten']} forgotten), {m['wall_s']:.0f} s wall: RSS "

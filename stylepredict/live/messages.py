@@ -86,11 +86,8 @@ class _Cdr:
         self.buf += _U32.pack(value)
 
     def string(self, text: str) -> None:
-        raw = text.encode()
         self.align(4)
-        self.buf += _U32.pack(len(raw) + 1)
-        self.buf += raw
-        self.buf += b"\x00"
+        self.buf += _encoded(text)
 
     def doubles(self, fmt: struct.Struct, *values: float) -> None:
         self.align(8)
@@ -103,6 +100,21 @@ class _Cdr:
 
 
 _U32 = struct.Struct("<I")
+_STRINGS: dict[str, bytes] = {}  # length-prefixed encodings of recent strings (agent ids)
+MAX_CACHED_STRINGS = 10_000  # the cache is emptied past this many
+
+
+def _encoded(text: str) -> bytes:
+    out = _STRINGS.get(text)
+    if out is None:
+        raw = text.encode()
+        out = _U32.pack(len(raw) + 1) + raw + b"\x00"
+        if len(_STRINGS) >= MAX_CACHED_STRINGS:
+            _STRINGS.clear()
+        _STRINGS[text] = out
+    return out
+
+
 _I16 = struct.Struct("<h")
 _TIME = struct.Struct("<iI")
 _BEHAVIOR_NUMBERS = struct.Struct("<14d")  # x … sie_weaving, in AgentBehavior.msg order

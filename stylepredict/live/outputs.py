@@ -37,6 +37,7 @@ DEFAULT_PORT = 8765
 DEFAULT_BACKLOG = 40_000  # messages per client: four per frame, 10,000 frames
 VEHICLE_SIZE = (4.5, 1.8, 1.5)  # [m] cube drawn per agent
 COLOURS = {"aggressive": (0.84, 0.15, 0.16), "conservative": (0.12, 0.47, 0.71), "": (0.6,) * 3}
+ALPHA_STEPS = 20  # opacity levels of the cubes (colours are built once per level)
 SCENE_LIFETIME_S = 0.5  # [s] an entity not refreshed disappears (an agent gone from view)
 
 
@@ -127,6 +128,13 @@ class FoxgloveOutput:
                 self.close()
                 raise LiveError(f"cannot serve on {host}:{port}: {exc}") from exc
         self.messages = 0
+        m = foxglove.messages
+        self._constants = (
+            m.Duration.from_secs(SCENE_LIFETIME_S),
+            m.Vector3(x=VEHICLE_SIZE[0], y=VEHICLE_SIZE[1], z=VEHICLE_SIZE[2]),
+            m.Color(r=1.0, g=1.0, b=1.0, a=1.0),
+        )
+        self._colours: dict[tuple[str, int], Any] = {}
 
     @property
     def port(self) -> int | None:
@@ -145,35 +153,47 @@ class FoxgloveOutput:
         self.messages += 4
 
     def scene_update(self, behaviors: Sequence[AgentBehavior], stamp_ns: int) -> Any:
-        """A cube and a label per agent, coloured by the predicted class."""
+        """A cube and a label per agent, coloured by the predicted class (opacity: its
+        probability, in steps of ``1 / ALPHA_STEPS``)."""
         m = self._fg.messages
         stamp = m.Timestamp(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
-        life = m.Duration.from_secs(SCENE_LIFETIME_S)
-        size = m.Vector3(x=VEHICLE_SIZE[0], y=VEHICLE_SIZE[1], z=VEHICLE_SIZE[2])
-        white = m.Color(r=1.0, g=1.0, b=1.0, a=1.0)
+        life, size, white = self._constants
+        half_height = VEHICLE_SIZE[2] / 2
+        label_height = VEHICLE_SIZE[2] + 1.0
         entities = []
         for b in behaviors:
-            r, g, bl = COLOURS[b.behavior]
             p = b.p_aggressive if math.isfinite(b.p_aggressive) else 0.5
-            alpha = 0.35 + 0.65 * (p if b.behavior == "aggressive" else 1.0 - p)
-            pos = m.Vector3(x=b.x, y=b.y, z=VEHICLE_SIZE[2] / 2)
-            label = m.Vector3(x=b.x, y=b.y, z=VEHICLE_SIZE[2] + 1.0)
-            tags = " ".join(e.style for e in b.events)
+            kind = b.behavior
+            sure = p if kind == "aggressive" else 1.0 - p
+            colour = self._colour(kind, round(sure * ALPHA_STEPS))
+            text = f"{b.agent_id} {kind[:4]} {p:.2f} {b.dominant_style}"
+            if b.events:
+                text += " " + " ".join(e.style for e in b.events)
             entities.append(
                 m.SceneEntity(
-                    timestamp=stamp, frame_id=self.frame_id, id=f"agent/{b.agent_id}",
-                    lifetime=life,
-                    cubes=[m.CubePrimitive(pose=m.Pose(position=pos), size=size,
-                                           color=m.Color(r=r, g=g, b=bl, a=alpha))],
+                    timestamp=stamp, frame_id=self.frame_id, id=b.agent_id, lifetime=life,
+                    cubes=[m.CubePrimitive(
+                        pose=m.Pose(position=m.Vector3(x=b.x, y=b.y, z=half_height)),
+                        size=size, color=colour,
+                    )],
                     texts=[m.TextPrimitive(
-                        pose=m.Pose(position=label), billboard=True, font_size=14.0,
-                        scale_invariant=True, color=white,
-                        text=f"{b.agent_id} {b.behavior[:4]} {p:.2f} {b.dominant_style} {tags}"
-                        .rstrip(),
+                        pose=m.Pose(position=m.Vector3(x=b.x, y=b.y, z=label_height)),
+                        billboard=True, font_size=14.0, scale_invariant=True, color=white,
+                        text=text,
                     )],
                 )
             )  # fmt: skip
         return m.SceneUpdate(entities=entities)
+
+    def _colour(self, kind: str, step: int) -> Any:
+        key = (kind, step)
+        colour = self._colours.get(key)
+        if colour is None:
+            r, g, b = COLOURS[kind]
+            alpha = 0.35 + 0.65 * step / ALPHA_STEPS
+            colour = self._fg.messages.Color(r=r, g=g, b=b, a=alpha)
+            self._colours[key] = colour
+        return colour
 
     def close(self) -> None:
         """Stop the server and finish the recording (idempotent)."""
