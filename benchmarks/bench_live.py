@@ -31,6 +31,7 @@ import time
 from collections.abc import Iterator
 
 import numpy as np
+import polars as pl
 import pytest
 
 from stylepredict.features import EngineParams, run_engine
@@ -49,6 +50,7 @@ TARGET_P99_MS = {100: 10.0, 20: 2.0}  # issue targets, all stages
 LONG_S = float(os.environ.get("STYLEPREDICT_BENCH_LIVE_LONG_S", "600"))  # [s] of stream
 RENEW_S = 30.0  # [s] a vehicle's id lasts this long in the long stream
 TARGET_RSS_GROWTH = 0.05  # < 5 % after the first minute
+MATCH_S = 1.0  # [s] an event within this of a lane-index flip of the same agent is a hit
 
 
 def percentiles(ms: list[float]) -> tuple[float, float, float]:
@@ -138,6 +140,61 @@ def memory_run(n_agents: int = 100) -> dict[str, float]:
     }  # fmt: skip
 
 
+def lag_report(seeds: int = 5) -> list[str]:
+    """How much later the causal paper detector's t_SLE is than the offline (centred) one, per
+    agent and style, and the lateral-shift cue's firing delay (t_fired − t)."""
+    lags: dict[str, list[float]] = {}
+    delays = []
+    hits = found = n_true = n_events = 0
+    for seed in range(seeds):
+        tracks = ring_traffic(n_agents=100, duration_s=60.0, seed=100 + seed, churn=0.0)
+        flips = (
+            tracks.sort("agent_id", "frame")
+            .with_columns(pl.col("lane").diff().over("agent_id").alias("_d"))
+            .filter(pl.col("_d").fill_null(0) != 0)
+            .select("agent_id", "t")
+        )
+        truth: dict[str, list[float]] = {}
+        for a, t in flips.iter_rows():
+            truth.setdefault(a, []).append(t)
+        off = run_engine(tracks, EngineParams()).summary
+        on = run_engine(tracks, EngineParams(), causal=True).summary
+        both = off.join(on, on=["episode_id", "agent_id", "style"], suffix="_causal")
+        for style, lag in zip(
+            both["style"].to_list(),
+            (both["t_sle_s_causal"] - both["t_sle_s"]).to_list(),
+            strict=True,
+        ):
+            lags.setdefault(style, []).append(lag)
+        session = Session(detectors=default_detectors())
+        events: dict[str, list[float]] = {}
+        for f in tracks_frames(tracks):
+            for b in session.push(f):
+                for e in b.events:
+                    if e.detector == "lateral_shift":
+                        delays.append(e.t_fired - e.t)
+                        events.setdefault(e.agent_id, []).append(e.t)
+        n_true += sum(len(v) for v in truth.values())
+        n_events += sum(len(v) for v in events.values())
+        for a, ts in truth.items():
+            found += sum(any(abs(e - t) <= MATCH_S for e in events.get(a, [])) for t in ts)
+        for a, es in events.items():
+            hits += sum(any(abs(e - t) <= MATCH_S for t in truth.get(a, [])) for e in es)
+    lines = [
+        f"t_SLE causal − offline, {style}: median {np.median(v):+.2f} s, "
+        f"|lag| ≤ 0.5 s for {100 * np.mean(np.abs(v) <= 0.5):.0f} % of {len(v)} agents"
+        for style, v in lags.items()
+    ]
+    lines.append(
+        f"lateral-shift cue on {seeds} ring scenes (100 vehicles, ring radius 80 m): "
+        f"{n_true} lane changes (lane-index flips), {n_events} events; recall "
+        f"{100 * found / max(n_true, 1):.0f} %, precision {100 * hits / max(n_events, 1):.0f} % "
+        f"(±{MATCH_S:g} s); fired a median {np.median(delays):.2f} s after the crossing it "
+        f"reports (max {np.max(delays):.2f} s)"
+    )
+    return lines
+
+
 def report() -> list[str]:
     load = os.getloadavg()
     lines = [f"load average at start: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
@@ -154,6 +211,7 @@ def report() -> list[str]:
             f"the trailing window {r['batch_trailing']:.1f} ms/frame "
             f"(= {r['batch_trailing'] / r['all_p50']:.0f}× live p50)"
         )
+    lines += lag_report()
     m = memory_run()
     load = os.getloadavg()
     lines.append(f"load average at the end: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}")

@@ -4,8 +4,9 @@
   form: for each style it watches, a frame whose SLE is the maximum of the trailing window
   ``[k − W, k]`` and above ``min_sle`` fires one frame later (the next frame confirms the
   peak), placed at the peak.
-- ``LateralShift`` — a map-free lane-change cue: the local flow direction is the mean heading
-  of the agent's neighbours in the frame's traffic graph; the agent's lateral speed against
+- ``LateralShift`` — a map-free lane-change cue: the local flow direction comes from the
+  headings of the agent's neighbours in the frame's traffic graph (corrected for curvature,
+  see ``LateralShift.flow_directions``); the agent's lateral speed against
   that direction, summed over the last ``window_s``, is its lateral displacement (with no
   moving neighbour the last direction its neighbours gave is kept; at first sight, its own
   heading). When the displacement reaches ``shift_m`` (most of a lane width) a
@@ -31,6 +32,7 @@ DEFAULT_SHIFT_M = 2.5  # [m] lateral displacement that makes a lane change (lane
 DEFAULT_CROSS_M = 1.75  # [m] half a 3.5 m lane: the boundary crossing
 DEFAULT_SHIFT_WINDOW_S = 4.0  # [s] window the displacement is summed over
 MIN_FLOW_SPEED = 1.0  # [m/s] neighbours slower than this give no heading
+SPREAD_M2 = 4.0  # [m²] variance of the neighbours' offsets s below which no slope is fitted
 DEFAULT_PEAK_WINDOW_S = 4.0  # [s] trailing window of the peak detector
 DEFAULT_MIN_SLE = 0.02  # [1/s] smallest |ζ_c′| peak reported by the peak detector
 
@@ -61,25 +63,41 @@ class LateralShift:
     _state: dict[str, _Lateral] = field(default_factory=dict, repr=False)
 
     def flow_directions(self, view: FrameView) -> np.ndarray:
-        """Unit vector of the neighbours' mean heading per agent ((0, 0) without one)."""
+        """Unit vector of the local flow at each agent ((0, 0) without a moving neighbour).
+
+        Each moving neighbour j gives its heading relative to the agent's own, θ_j, at its
+        longitudinal offset s_j along the agent's heading. On a curve θ grows with s, so the
+        flow at the agent is the intercept of a least-squares line θ = a + b·s over its
+        neighbours (the mean of θ_j when they give no spread in s).
+        """
         n = len(view.agent_id)
         speed = np.hypot(view.vx, view.vy)
         moving = speed > MIN_FLOW_SPEED
         ux = np.where(moving, view.vx / np.where(moving, speed, 1.0), 0.0)
         uy = np.where(moving, view.vy / np.where(moving, speed, 1.0), 0.0)
-        sx = np.zeros(n)
-        sy = np.zeros(n)
-        np.add.at(sx, view.edges_i, ux[view.edges_j])
-        np.add.at(sx, view.edges_j, ux[view.edges_i])
-        np.add.at(sy, view.edges_i, uy[view.edges_j])
-        np.add.at(sy, view.edges_j, uy[view.edges_i])
-        norm = np.hypot(sx, sy)
-        ok = norm > 0
+        src = np.concatenate([view.edges_i, view.edges_j])  # the agent
+        nbr = np.concatenate([view.edges_j, view.edges_i])  # its neighbour
+        use = moving[src] & moving[nbr]
+        src, nbr = src[use], nbr[use]
+        theta = np.arctan2(
+            ux[src] * uy[nbr] - uy[src] * ux[nbr], ux[src] * ux[nbr] + uy[src] * uy[nbr]
+        )
+        s = ux[src] * (view.x[nbr] - view.x[src]) + uy[src] * (view.y[nbr] - view.y[src])
+        sums = np.zeros((5, n))
+        for row, values in enumerate((np.ones(len(src)), s, s * s, theta, s * theta)):
+            np.add.at(sums[row], src, values)
+        w, ss, sss, st, sst = sums
+        safe = np.where(w > 0, w, 1.0)
+        mean_s, mean_t = ss / safe, st / safe
+        var = sss / safe - mean_s**2
+        slope = np.where(var > SPREAD_M2, (sst / safe - mean_s * mean_t) / np.where(
+            var > SPREAD_M2, var, 1.0), 0.0)  # fmt: skip
+        a = mean_t - slope * mean_s
+        ok = w > 0
+        c, sn = np.cos(a), np.sin(a)
         return np.stack(
-            [np.where(ok, sx / np.where(ok, norm, 1.0), 0.0),
-             np.where(ok, sy / np.where(ok, norm, 1.0), 0.0)],
-            axis=1,
-        )  # fmt: skip
+            [np.where(ok, ux * c - uy * sn, 0.0), np.where(ok, ux * sn + uy * c, 0.0)], axis=1
+        )
 
     def update(self, view: FrameView) -> list[Event]:
         """Events of this frame."""
