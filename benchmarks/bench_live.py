@@ -8,7 +8,8 @@ without velocities. Measured per frame, in the same run:
 - ``engine``: ``Session.push`` with the default detectors (graph, closeness, degree, causal
   polynomials, SLE/SIE, lateral-shift and paper-peak detectors, the running-SLE rule);
 - ``all stages``: ``Runner.handle`` — push, then CDR encoding and logging of the four topics
-  on a running Foxglove server (no client connected);
+  on a running Foxglove server (no client connected); wall time, and the CPU time of the
+  calling thread (``time.thread_time``), which a busy machine's scheduling does not inflate;
 - ``batch``: ``run_engine(tracks, causal=True)`` over the whole table, divided by the frames
   (the batch engine's cost per frame, amortised) and the batch engine re-run on the trailing
   T frames at every frame (what a batch-only system would do live).
@@ -72,8 +73,11 @@ def latency_scene(n_agents: int) -> dict[str, float]:
     output = FoxgloveOutput(port=0)
     try:
         runner = Runner(Session(detectors=default_detectors()), foxglove=output)
+        cpu_ms = []
         for f in frames:
+            c = time.thread_time()
             runner.handle(f, time.perf_counter())
+            cpu_ms.append((time.thread_time() - c) * 1e3)
         all_ms = [runner.latency.percentile(q) for q in (50, 99)] + [runner.latency.max_ms]
     finally:
         output.close()
@@ -89,7 +93,9 @@ def latency_scene(n_agents: int) -> dict[str, float]:
                    EngineParams(), causal=True)  # fmt: skip
     trailing_ms = (time.perf_counter() - t) * 1e3 / len(sample)
     e50, e99, emax = percentiles(engine_ms)
+    c50, c99, _ = percentiles(cpu_ms)
     return {
+        "cpu_p50": c50, "cpu_p99": c99,
         "agents": n_agents, "in_view": float(in_view), "frames": len(frames),
         "engine_p50": e50, "engine_p99": e99, "engine_max": emax,
         "all_p50": all_ms[0], "all_p99": all_ms[1], "all_max": all_ms[2],
@@ -206,7 +212,9 @@ def report() -> list[str]:
             f"engine p50 {r['engine_p50']:.2f} / p99 {r['engine_p99']:.2f} / max "
             f"{r['engine_max']:.2f} ms; all stages p50 {r['all_p50']:.2f} / p99 "
             f"{r['all_p99']:.2f} / max {r['all_max']:.2f} ms (target p99 < "
-            f"{TARGET_P99_MS[n]:g} ms); batch causal {r['batch_per_frame']:.2f} ms/frame "
+            f"{TARGET_P99_MS[n]:g} ms); all stages, CPU time of the thread: p50 "
+            f"{r['cpu_p50']:.2f} / p99 {r['cpu_p99']:.2f} ms; "
+            f"batch causal {r['batch_per_frame']:.2f} ms/frame "
             f"amortised (live p50/batch = {r['all_p50'] / r['batch_per_frame']:.1f}×), batch on "
             f"the trailing window {r['batch_trailing']:.1f} ms/frame "
             f"(= {r['batch_trailing'] / r['all_p50']:.0f}× live p50)"
