@@ -125,3 +125,17 @@ def test_cli_errors_are_one_line_exit_2(tmp_path) -> None:
     assert bad_rate.returncode == 2 and "--rate" in bad_rate.stderr
     neither = run_cli("--no-serve")
     assert neither.returncode == 2 and "LOG" in neither.stderr
+
+
+def test_busy_port_is_a_one_line_error(small_log) -> None:
+    from stylepredict.live.outputs import FoxgloveOutput
+
+    log, _ = small_log
+    taken = FoxgloveOutput(port=0)
+    port = taken.port
+    try:
+        r = run_cli(str(log), "--port", str(port), "--rate", "max")
+    finally:
+        taken.close()
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and f"127.0.0.1:{port}" in r.stderr
