@@ -18,7 +18,6 @@ from collections.abc import Sequence
 
 from stylepredict.live.behavior import AgentBehavior, Event
 from stylepredict.live.frames import Frame
-from stylepredict.styles import STYLES
 
 BEHAVIOR_ARRAY = "stylepredict_msgs/msg/BehaviorArray"
 TRACKED_AGENT_ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
@@ -119,6 +118,7 @@ _I16 = struct.Struct("<h")
 _TIME = struct.Struct("<iI")
 _BEHAVIOR_NUMBERS = struct.Struct("<14d")  # x … sie_weaving, in AgentBehavior.msg order
 _TWO = struct.Struct("<2d")
+_ZEROS = [bytes(k) for k in range(8)]
 _FIVE = struct.Struct("<5d")
 
 
@@ -141,17 +141,34 @@ class Encoders:
         w.string(episode_id)
         w.string(PREDICTOR)
         w.u32(len(behaviors))
+        buf = w.buf
+        zeros = _ZEROS
+        pack14, pack2 = _BEHAVIOR_NUMBERS.pack, _TWO.pack
         for b in behaviors:
-            w.string(b.agent_id)
+            # the alignment rules of _Cdr, inlined (this loop runs for every agent and frame)
+            pad = -len(buf) % 4  # the header is 4 bytes: offsets mod 4 and mod 8 shift by it
+            if pad:
+                buf += zeros[pad]
+            buf += _encoded(b.agent_id)
+            pad = (4 - len(buf)) % 8
+            if pad:
+                buf += zeros[pad]
             sle, sie = b.sle, b.sie
-            w.doubles(
-                _BEHAVIOR_NUMBERS, b.x, b.y, b.closeness, b.degree, b.closeness_fit,
-                b.degree_fit, *(v for s in STYLES for v in (sle[s], sie[s])),
+            buf += pack14(
+                b.x, b.y, b.closeness, b.degree, b.closeness_fit, b.degree_fit,
+                sle["overspeeding"], sie["overspeeding"], sle["overtaking"], sie["overtaking"],
+                sle["sudden_lane_change"], sie["sudden_lane_change"], sle["weaving"],
+                sie["weaving"],
             )  # fmt: skip
-            w.string(b.behavior)
-            p = b.p_aggressive if math.isfinite(b.p_aggressive) else 0.0
-            w.doubles(_TWO, p, 1.0 - p)
-            w.string(b.dominant_style)
+            p = b.p_aggressive
+            kind = ("aggressive" if p >= 0.5 else "conservative") if math.isfinite(p) else ""
+            buf += _encoded(kind)  # 4-aligned after the doubles
+            pad = (4 - len(buf)) % 8
+            if pad:
+                buf += zeros[pad]
+            p = p if math.isfinite(p) else 0.0
+            buf += pack2(p, 1.0 - p)
+            buf += _encoded(b.dominant_style)
         return bytes(w.buf)
 
     def agents(self, frame: Frame, stamp_ns: int) -> bytes:
@@ -161,12 +178,22 @@ class Encoders:
         w.string(frame.episode_id)
         w.u32(len(frame.agent_id))
         x, y, vx, vy = (a.tolist() for a in (frame.x, frame.y, frame.vx, frame.vy))
+        buf = w.buf
+        zeros = _ZEROS
+        pack5, lane = _FIVE.pack, _I16.pack(-1)
+        tail = _encoded("unknown") + _encoded("")  # agent_type (2-aligned lane → pad 2), label
         for k, a in enumerate(frame.agent_id):
-            w.string(a)
-            w.doubles(_FIVE, x[k], y[k], vx[k], vy[k], math.nan)
-            w.buf += _I16.pack(-1)  # lane unknown (aligned: follows 8-byte doubles)
-            w.string("unknown")
-            w.string("")
+            pad = -len(buf) % 4
+            if pad:
+                buf += zeros[pad]
+            buf += _encoded(a)
+            pad = (4 - len(buf)) % 8
+            if pad:
+                buf += zeros[pad]
+            buf += pack5(x[k], y[k], vx[k], vy[k], math.nan)
+            buf += lane  # lane unknown; the next string's length is 4-aligned after 2 bytes
+            buf += zeros[2]
+            buf += tail
         return bytes(w.buf)
 
 

@@ -76,3 +76,20 @@ def test_tracked_agent_array_decodes_with_the_ingest_decoder() -> None:
         ("y22", 2.0, 4.0, msg.agents[1].vx, -1),
     ]
     assert math.isnan(msg.agents[1].vy)
+
+
+def test_tracked_agent_array_bytes_match_the_reference_encoder() -> None:
+    frame = Frame(
+        3, 0.3, ["a", "bb", "ccc", "dddd"], np.arange(4.0), np.arange(4.0) * 2,
+        np.arange(4.0) * 3, np.full(4, np.nan), "ep",
+    )  # fmt: skip
+    enc = serialize_dynamic(TRACKED_AGENT_ARRAY, tracked_agent_array_schema())[TRACKED_AGENT_ARRAY]
+    stamp = {"sec": STAMP // 10**9, "nanosec": STAMP % 10**9}
+    agents = [
+        {"id": a, "x": float(frame.x[k]), "y": float(frame.y[k]), "vx": float(frame.vx[k]),
+         "vy": float(frame.vy[k]), "heading": math.nan, "lane": -1, "agent_type": "unknown",
+         "label": ""}
+        for k, a in enumerate(frame.agent_id)
+    ]  # fmt: skip
+    ref = enc({"header": {"stamp": stamp, "frame_id": "map"}, "episode_id": "ep", "agents": agents})
+    assert Encoders().agents(frame, STAMP) == ref
