@@ -19,6 +19,11 @@ regularised condition number ``κ(MᵀM + α²I) = (σ_max² + α²)/(σ_min² +
 target δ (default 100); ``"gcv"`` — generalised cross-validation over the given series; or a
 fixed number. κ(M), κ for the scaled basis, κ(MᵀM + α²I) and α are returned as data for every
 T used (the paper's Fig. 5).
+
+**Causal mode** (``causal=True``): the window ends at the current frame (T − 1 frames before
+it, none after; fewer at the start of a run) and the fit is evaluated at its last frame, so a
+value never depends on later frames. The window's Vandermonde matrix is the centred one (the
+scaled basis maps any window onto [−1, 1]), so the α rules pick the same α.
 """
 
 from __future__ import annotations
@@ -178,6 +183,7 @@ class PolynomialFilter:
         alpha: α (Tikhonov).
         basis: ``"scaled"`` or ``"raw"`` (see the module docstring).
         rate: frame rate [Hz]; derivatives are returned per second.
+        causal: one-sided windows ending at each frame (see the module docstring).
     """
 
     window: int = DEFAULT_WINDOW
@@ -185,6 +191,7 @@ class PolynomialFilter:
     alpha: float = 0.0
     basis: Basis = "scaled"
     rate: float = 10.0
+    causal: bool = False
 
     def __post_init__(self) -> None:
         _check(self.window, self.degree)
@@ -207,6 +214,8 @@ class PolynomialFilter:
         out = np.zeros((3, n))
         if n == 0:
             return out[0], out[1], out[2]
+        if self.causal:
+            return self._apply_causal(z, out)
         half = (self.window - 1) // 2
         if n >= self.window:
             hs = self.kernels(half, half)
@@ -224,6 +233,20 @@ class PolynomialFilter:
                 out[m, i] = hs[m] @ seg
         return out[0], out[1], out[2]
 
+    def causal_table(self) -> np.ndarray:
+        """The one-sided kernels of windows of 1..T frames as a (3, T, T) table (see
+        ``stylepredict.engine._causal_kernels.kernel_table``)."""
+        return _causal_table(self)
+
+    def _apply_causal(
+        self, z: np.ndarray, out: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # the live engine's dot-product loop (engine._causal_kernels): bit-identical fits
+        from stylepredict.engine._causal_kernels import causal_fit_series
+
+        out[:] = causal_fit_series(np.ascontiguousarray(z), self.causal_table())
+        return out[0], out[1], out[2]
+
     def apply_segments(
         self, values: np.ndarray, starts: np.ndarray, ends: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -233,6 +256,15 @@ class PolynomialFilter:
             v, d1, d2 = self.apply(values[s:e])
             out[0, s:e], out[1, s:e], out[2, s:e] = v, d1, d2
         return out[0], out[1], out[2]
+
+
+@lru_cache(maxsize=256)
+def _causal_table(filt: PolynomialFilter) -> np.ndarray:
+    from stylepredict.engine._causal_kernels import kernel_table
+
+    table = kernel_table([filt.kernels(m - 1, 0) for m in range(1, filt.window + 1)])
+    table.setflags(write=False)
+    return table
 
 
 @dataclass(frozen=True)
