@@ -6,12 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from ingest import msgdefs as md
+from ingest.ingest_helpers import stamp
 from mcap_ros2._dynamic import serialize_dynamic
 
 from stylepredict.live import LiveError
 from stylepredict.live.zenoh_io import MessageDecoder, read_msgdef
-from tests.ingest import msgdefs as md
-from tests.ingest.ingest_helpers import stamp
 
 OBJECT_ARRAY = "derived_object_msgs/msg/ObjectArray"
 KEY = "0/objects/derived_object_msgs::msg::dds_::ObjectArray_/RIHS01_00"
