@@ -1,0 +1,161 @@
+"""Behaviour classifiers as MLflow models: log a scoring bundle, register the champion, fetch it.
+
+Every model is logged as a pyfunc from code (``behavior_pyfunc.py``) whose artifact is the
+pickle-free scoring bundle; its signature is the bundle's feature columns (doubles) in, and
+``behavior`` (string) and ``p_aggressive`` (double) out — what ``predict`` returns. The chosen
+model is registered as ``stylepredict-behavior`` with alias ``champion``.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from stylepredict.tracking.config import TrackingError, configure, one_line, tracking_uri
+from stylepredict.tracking.runs import RunLogger
+
+REGISTERED_MODEL = "stylepredict-behavior"
+CHAMPION_ALIAS = "champion"
+DEFAULT_MODEL_URI = f"models:/{REGISTERED_MODEL}@{CHAMPION_ALIAS}"
+EXAMPLE_ROWS = 5  # rows of the input example stored with each model
+PIP_REQUIREMENTS = ["scikit-learn==1.9.1", "skops==0.16.0", "torch==2.13.0", "polars"]
+PYFUNC_FILE = Path(__file__).with_name("behavior_pyfunc.py")
+TRAIN_HINT = (
+    "train one with `stylepredict demo` (or `stylepredict pipeline LOGS --labels …`), "
+    "or pass --model DIR"
+)
+
+
+def _signature(columns: list[str]) -> Any:
+    from mlflow.models import ModelSignature
+    from mlflow.types import ColSpec, Schema
+
+    return ModelSignature(
+        inputs=Schema([ColSpec("double", c) for c in columns]),
+        outputs=Schema([ColSpec("string", "behavior"), ColSpec("double", "p_aggressive")]),
+    )
+
+
+def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any) -> str:
+    """Log a scoring bundle as an MLflow model of ``run``.
+
+    Args:
+        run: the run the model belongs to (a child run per model).
+        bundle_dir: a folder written by ``stylepredict.models.bundle.save_scoring_model``.
+        example: a polars DataFrame holding (at least) the bundle's feature columns.
+
+    Returns:
+        The logged model's URI (``models:/m-…``).
+
+    Raises:
+        TrackingError: MLflow refused the model.
+    """
+    import mlflow.pyfunc
+    import polars as pl
+    from mlflow.models import Model
+
+    from stylepredict.models.bundle import read_scoring_spec
+
+    spec = read_scoring_spec(bundle_dir)
+    columns = [str(c) for c in spec["columns"]]
+    sample = (
+        example.select(pl.col(columns).cast(pl.Float64).fill_null(0.0).fill_nan(0.0))
+        .head(EXAMPLE_ROWS)
+        .to_pandas()
+    )
+    info = run._call(
+        "log_model",
+        Model.log,
+        None,
+        name=str(spec["name"]),
+        flavor=mlflow.pyfunc,
+        run_id=run.run_id,
+        python_model=str(PYFUNC_FILE),
+        artifacts={"bundle": str(Path(bundle_dir).resolve())},
+        signature=_signature(columns),
+        input_example=sample,
+        pip_requirements=PIP_REQUIREMENTS,
+        tags={"stylepredict.model": str(spec["name"])},
+    )
+    return str(info.model_uri)
+
+
+def register_champion(
+    model_uri: str, run: RunLogger, description: str, tags: dict[str, Any] | None = None
+) -> dict[str, str]:
+    """Register ``model_uri`` as a new version of ``stylepredict-behavior``, alias ``champion``.
+
+    Returns:
+        ``name``, ``version``, ``alias`` and ``uri`` (``models:/stylepredict-behavior/<v>``).
+
+    Raises:
+        TrackingError: the registry refused.
+    """
+    from mlflow.exceptions import MlflowException
+
+    mlflow = configure()
+    client = mlflow.MlflowClient(tracking_uri())
+    try:
+        try:
+            client.get_registered_model(REGISTERED_MODEL)
+        except MlflowException:
+            client.create_registered_model(
+                REGISTERED_MODEL,
+                description="Per-agent driver behaviour (aggressive / conservative) from the "
+                "engine's features; alias 'champion' is the model `stylepredict score` uses.",
+            )
+        version = client.create_model_version(
+            REGISTERED_MODEL,
+            source=model_uri,
+            run_id=run.run_id,
+            description=description,
+            tags={k: str(v) for k, v in (tags or {}).items()},
+        )
+        client.set_registered_model_alias(REGISTERED_MODEL, CHAMPION_ALIAS, version.version)
+    except (MlflowException, OSError) as exc:
+        raise TrackingError(
+            f"MLflow at {tracking_uri()}: cannot register {REGISTERED_MODEL}: {one_line(exc)}"
+        ) from exc
+    return {
+        "name": REGISTERED_MODEL,
+        "version": str(version.version),
+        "alias": CHAMPION_ALIAS,
+        "uri": f"models:/{REGISTERED_MODEL}/{version.version}",
+    }
+
+
+def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) -> Path:
+    """Fetch a logged or registered behaviour model and return its local scoring bundle folder.
+
+    Args:
+        uri: ``models:/stylepredict-behavior@champion``, ``models:/<name>/<version>``,
+            ``models:/m-…`` or ``runs:/<id>/<name>``.
+        dst: where to put it (default: a new temporary folder).
+
+    Raises:
+        TrackingError: no such model (with how to train one), or MLflow unreachable.
+    """
+    import mlflow.artifacts
+    from mlflow.exceptions import MlflowException
+    from mlflow.models import Model
+
+    configure()
+    out = Path(dst) if dst is not None else Path(tempfile.mkdtemp(prefix="stylepredict-model-"))
+    try:
+        local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=str(out)))
+    except MlflowException as exc:
+        if exc.error_code in ("RESOURCE_DOES_NOT_EXIST", "NOT_FOUND", "INVALID_PARAMETER_VALUE"):
+            raise TrackingError(
+                f"no model {uri} in MLflow at {tracking_uri()}: {TRAIN_HINT}"
+            ) from None
+        raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
+    except OSError as exc:
+        raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
+    try:
+        flavor = Model.load(str(local / "MLmodel")).flavors["python_function"]
+        bundle = flavor["artifacts"]["bundle"]["path"]
+    except (OSError, KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise TrackingError(f"{uri}: not a stylepredict behaviour model ({exc})") from None
+    return local / bundle
