@@ -1,100 +1,104 @@
-"""The scheduled flow: ingest every new log in a folder (once), compute features, score styles.
+"""The scheduled flow: score every new log of a folder (once) with the registered model.
 
-A manifest (``<root>/manifest.json``) records every file seen, by content hash, with its
-status (``done`` or ``failed`` and the error): a file is processed once; a changed file (new
-hash) is processed again; a failed one is not retried until it changes (the error stays
-readable in the manifest and in the flow's return value).
+New logs (``stylepredict.pipeline.nightly``: by content hash, against the manifest) are
+ingested, their features computed **with the model's own engine parameters**, and each agent
+scored: ``<root>/scores/<log>-<key>.parquet`` with ``episode_id, agent_id, behavior,
+p_aggressive, dominant_style, source``. One MLflow run per flow run (``stylepredict-nightly``),
+FAILED when every new log failed.
 """
 
 from __future__ import annotations
 
-import json
-import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import polars as pl
 from prefect import flow
 
-from flows.pipeline import features_flow, ingest_flow
-from stylepredict.features import EngineParams
-from stylepredict.tracks import content_hash
+from stylepredict import tracking
+from stylepredict.errors import ConfigError
+from stylepredict.models.bundle import engine_params_from, read_scoring_spec
+from stylepredict.pipeline import nightly
 
-LOG_SUFFIXES = (".mcap", ".bag", ".db3", ".csv")
-MANIFEST = "manifest.json"
-
-
-def find_logs(folder: str | Path) -> list[Path]:
-    """Logs under ``folder``: MCAP, ROS 1 bags, ROS 2 bag folders (metadata.yaml), CSV datasets."""
-    root = Path(folder)
-    found: list[Path] = []
-    for path in sorted(root.rglob("*")):
-        if path.is_dir() and (path / "metadata.yaml").is_file():
-            found.append(path)
-        elif path.is_file() and path.suffix.lower() in LOG_SUFFIXES:
-            if any(parent in found for parent in path.parents):
-                continue  # files inside a ROS 2 bag folder belong to the bag
-            found.append(path)
-    return found
+from . import settings as _settings  # noqa: F401  (Prefect defaults before any run)
+from .pipeline import ingest_all
+from .runners import results
+from .tasks import features_task, score_task
 
 
-def read_manifest(root: str | Path) -> dict[str, Any]:
-    """The manifest ({} if none)."""
-    path = Path(root) / MANIFEST
-    return dict(json.loads(path.read_text())) if path.is_file() else {}
+def resolve_model(model: str, root: str) -> Path:
+    """A scoring bundle folder: ``model`` itself when it is one, else fetched from MLflow.
 
-
-def write_manifest(root: str | Path, manifest: dict[str, Any]) -> None:
-    path = Path(root) / MANIFEST
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-    tmp.replace(path)
+    Raises:
+        TrackingError: no such model in MLflow (with how to train one).
+    """
+    path = Path(model)
+    if path.is_dir():
+        return path.resolve()
+    return tracking.download_model(model, Path(root) / "model-cache")
 
 
 @flow(name="nightly")
-def nightly_flow(folder: str, root: str, params: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Process the logs of ``folder`` not yet in the manifest; write per-agent style scores."""
-    manifest = read_manifest(root)
-    new: list[tuple[Path, str]] = []
-    for path in find_logs(folder):
-        digest = content_hash(path)
-        if digest not in manifest:
-            new.append((path, digest))
+def nightly_flow(folder: str, root: str, model: str = tracking.DEFAULT_MODEL_URI) -> dict[str, Any]:
+    """Score the logs of ``folder`` not yet in the manifest.
+
+    Args:
+        folder: where new logs arrive.
+        root: the data folder (manifest, tracks, features, scores).
+        model: a model URI (default ``models:/stylepredict-behavior@champion``) or bundle folder.
+
+    Returns:
+        ``new`` (count), ``done`` and ``failed`` (path, error) logs, ``scores`` (path per log).
+
+    Raises:
+        ConfigError: ``folder`` missing, or every new log failed.
+        TrackingError: no model registered, or MLflow unreachable.
+    """
+    new = nightly.new_logs(folder, root)
     if not new:
-        return {"new": 0, "done": [], "failed": []}
-    ingested = ingest_flow([str(p) for p, _ in new], root)
-    by_source = {r["source"]: r for r in ingested["ingested"]}
-    failed = dict(ingested["failed"])
-    feats = (
-        features_flow(
-            [r["tracks"] for r in ingested["ingested"]],
-            root,
-            asdict(EngineParams(**(params or {}))),
+        return {"new": 0, "done": [], "failed": [], "scores": {}}
+    with tracking.start_run("nightly", f"nightly {Path(folder).name}: {len(new)} new") as run:
+        assert run is not None
+        bundle = resolve_model(model, root)
+        spec = read_scoring_spec(bundle)
+        engine = engine_params_from(spec, str(bundle))
+        run.params({"folder": folder, "model": model, "model_name": spec["name"]})
+        ingested = ingest_all([p for p, _ in new], root)
+        by_source = {r["source"]: r for r in ingested["ingested"]}
+        failed = dict(ingested["failed"])
+        sources = list(by_source)
+        params = asdict(engine)
+        futures = [features_task.submit(by_source[s]["tracks"], root, params) for s in sources]
+        feats, feat_failed = results(futures, sources)
+        failed.update(dict(feat_failed))
+        sources = [s for s in sources if s not in failed]
+        futures = [
+            score_task.submit(f["features"], str(bundle), root)
+            for s, f in zip(sources, feats, strict=True)
+        ]
+        ok, score_failed = results(futures, sources)
+        failed.update(dict(score_failed))
+        scored = dict(zip([s for s in sources if s not in failed], ok, strict=True))
+        done = nightly.record(root, new, by_source, failed, scored)
+        agents = sum(r["agents"] for r in scored.values())
+        aggressive = sum(r["aggressive"] for r in scored.values())
+        run.metrics(
+            {
+                "logs_new": len(new),
+                "logs_done": len(done),
+                "logs_failed": len(new) - len(done),
+                "agents_scored": agents,
+                "aggressive_fraction": aggressive / agents if agents else None,
+            }
         )
-        if by_source
-        else []
-    )
-    scores_dir = Path(root) / "scores"
-    scores_dir.mkdir(parents=True, exist_ok=True)
-    by_tracks = {f["tracks"]: f for f in feats}
-    now = time.strftime("%Y-%m-%dT%H:%M:%S")
-    done = []
-    for path, digest in new:
-        entry: dict[str, Any] = {"path": str(path), "seen": now}
-        if str(path) in by_source:
-            rec = by_source[str(path)]
-            f = by_tracks.get(rec["tracks"])
-            entry.update(status="done", tracks=rec["tracks"])
-            if f is not None:
-                scores = pl.read_parquet(f["features"])
-                score_path = scores_dir / f"{path.stem}-{digest[:12]}.parquet"
-                scores.write_parquet(score_path)
-                entry["scores"] = str(score_path)
-            done.append(str(path))
-        else:
-            entry.update(status="failed", error=failed.get(str(path), "unknown error"))
-        manifest[digest] = entry
-    write_manifest(root, manifest)
-    return {"new": len(new), "done": done, "failed": sorted(failed.items())}
+        if not done:
+            raise ConfigError(
+                f"every new log of {folder} failed ({len(new)}): {next(iter(failed.values()))}"
+            )
+        return {
+            "new": len(new),
+            "done": done,
+            "failed": sorted(failed.items()),
+            "scores": {s: r["scores"] for s, r in scored.items()},
+            "mlflow": run.info,
+        }

@@ -12,7 +12,7 @@ from typing import Any
 
 from prefect import flow, task
 
-from flows import settings as _settings  # noqa: F401  (Prefect defaults for embedded runs)
+from . import settings as _settings  # noqa: F401  (Prefect defaults for embedded runs)
 
 
 @task(name="paper_tables", retries=0)

@@ -1,10 +1,10 @@
 """Prefect tasks: each wraps one plain function of ``stylepredict.pipeline``.
 
-Caching: every task's cache key is ``stylepredict.pipeline.cache_key`` — the content hash of its
-input files, its parameters and the package version — with results persisted (JSON, under
-``$PREFECT_LOCAL_STORAGE_PATH``). A second run with unchanged inputs finds each task
-``Cached``; a run killed half-way resumes without redoing finished tasks. Retries: 2, except
-for errors that a retry cannot fix (bad input, bad parameters).
+Caching: every task's cache key is ``stylepredict.pipeline.cache_key`` — the source
+fingerprint, the content hash of its input files and its parameters — with results persisted
+(JSON, under ``$PREFECT_LOCAL_STORAGE_PATH``). A second run with unchanged inputs finds each
+task ``Cached``; a run killed half-way resumes without redoing finished tasks. Retries: 2,
+except for errors that a retry cannot fix (bad input, bad parameters, an unusable model).
 """
 
 from __future__ import annotations
@@ -19,15 +19,18 @@ from prefect.context import TaskRunContext
 from stylepredict import pipeline
 from stylepredict.errors import ConfigError, IngestError, TracksError
 from stylepredict.features import EngineParams
+from stylepredict.models.base import ModelError
 
 FAIL_ONCE_ENV = "STYLEPREDICT_FAIL_ONCE"
+RETRIES = 2
+RETRY_DELAY_S = 1
 
 
 def _retry_unless_bad_input(task: Any, task_run: Any, state: Any) -> bool:
-    """Retry transient failures; bad input or parameters fail at once."""
+    """Retry transient failures; bad input, parameters or models fail at once."""
     try:
         state.result()
-    except (IngestError, TracksError, ConfigError):
+    except (IngestError, TracksError, ConfigError, ModelError):
         return False
     except Exception:
         return True
@@ -63,8 +66,8 @@ def _key(step: str, input_params: tuple[str, ...]) -> Any:
 
 
 COMMON: dict[str, Any] = {
-    "retries": 2,
-    "retry_delay_seconds": 1,
+    "retries": RETRIES,
+    "retry_delay_seconds": RETRY_DELAY_S,
     "retry_condition_fn": _retry_unless_bad_input,
     "persist_result": True,
     "result_serializer": "json",
@@ -125,3 +128,12 @@ def train_compare_task(
         models=tuple(models) if models else None,
         permutation_rounds=permutation_rounds,
     )
+
+
+@task(name="score", cache_key_fn=_key("score", ("features_path", "bundle_dir")), **COMMON)
+def score_task(features_path: str, bundle_dir: str, root: str) -> dict[str, Any]:
+    """One feature table → per-agent predictions of the model (scores Parquet)."""
+    from stylepredict.pipeline.nightly import score_step
+
+    maybe_fail_once("score")
+    return score_step(features_path, bundle_dir, root)

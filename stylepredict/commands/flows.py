@@ -1,21 +1,103 @@
 """CLI commands of the orchestration: ``demo``, ``pipeline``, ``sweep``, ``serve``, ``deploy``.
 
-They run the Prefect flows of the repository's ``flows`` package. With no ``PREFECT_API_URL``
-Prefect starts its temporary local server; with no ``MLFLOW_TRACKING_URI`` runs go to SQLite
-``mlflow.db`` in the working folder.
+They run the Prefect flows of the repository's ``flows/`` folder, which is not installed: it is
+loaded by path under the name ``stylepredict_flows`` (``load_flows``), so it cannot collide
+with another ``flows`` package. With no ``PREFECT_API_URL`` the one-shot commands use Prefect's
+temporary local server (``serve`` and ``deploy`` refuse it: it has no scheduler); with no
+``MLFLOW_TRACKING_URI`` runs go to SQLite ``mlflow.db`` in the working folder.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import typer
 
 LONG_TABLES = ("tde_per_maneuver",)  # saved and logged, not printed
+FLOWS_PACKAGE = "stylepredict_flows"
+FLOWS_DIR = Path(__file__).resolve().parents[2] / "flows"
+NO_SCHEDULER = (
+    "needs a Prefect server with a scheduler, and PREFECT_API_URL is not set (Prefect's "
+    "temporary server cannot schedule): run infra/start-local.sh and export the "
+    "PREFECT_API_URL it prints, or set PREFECT_API_URL to your server"
+)
+
+
+def load_flows(module: str) -> ModuleType:
+    """``stylepredict_flows.<module>``: the repository's ``flows/`` folder, loaded by path.
+
+    The package is registered with cloudpickle to travel by value, so Dask workers need only
+    ``stylepredict`` installed, not the repository.
+
+    Raises:
+        ConfigError: the package is run from an install without the repository's ``flows/``.
+    """
+    from stylepredict.errors import ConfigError
+
+    if FLOWS_PACKAGE not in sys.modules:
+        init = FLOWS_DIR / "__init__.py"
+        if not init.is_file():
+            raise ConfigError(
+                f"{FLOWS_DIR}: the Prefect flows are not here; the orchestration commands run "
+                "from a source checkout (git clone + pip install -e .)"
+            )
+        spec = importlib.util.spec_from_file_location(
+            FLOWS_PACKAGE, init, submodule_search_locations=[str(FLOWS_DIR)]
+        )
+        assert spec is not None and spec.loader is not None
+        package = importlib.util.module_from_spec(spec)
+        sys.modules[FLOWS_PACKAGE] = package
+        spec.loader.exec_module(package)
+        import cloudpickle
+
+        cloudpickle.register_pickle_by_value(package)
+    return importlib.import_module(f"{FLOWS_PACKAGE}.{module}")
+
+
+def require_server(command: str) -> str:
+    """The Prefect API URL, checked reachable; refuses the temporary server.
+
+    Raises:
+        ConfigError: no PREFECT_API_URL, or the server does not answer.
+    """
+    from prefect.settings import get_current_settings
+
+    from stylepredict.errors import ConfigError
+
+    url = get_current_settings().api.url
+    if not url:
+        raise ConfigError(f"{command} {NO_SCHEDULER}")
+    from prefect.client.orchestration import get_client
+
+    with get_client(sync_client=True) as client:
+        error = client.api_healthcheck()
+    if error is not None:
+        raise ConfigError(
+            f"{command}: the Prefect server at {url} does not answer "
+            f"({' '.join(str(error).split())[:200]}); start it (infra/start-local.sh)"
+        )
+    return str(url)
+
+
+def _check_folder(folder: Path) -> Path:
+    """The folder where new logs arrive, resolved.
+
+    Raises:
+        ConfigError: missing or not a folder.
+    """
+    from stylepredict.errors import ConfigError
+
+    if not folder.is_dir():
+        raise ConfigError(f"{folder}: no such folder (the folder where new logs arrive)")
+    return folder.resolve()
 
 
 @contextmanager
@@ -58,16 +140,14 @@ def _check_simulation(
 def _prepare(data_dir: Path) -> None:
     """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from flows import settings
-
-    settings.apply_defaults(data_dir)
+    load_flows("settings").apply_defaults(data_dir)
 
 
 def _print_outcome(out: dict[str, Any]) -> None:
     import polars as pl
     from rich.console import Console
 
-    from flows.tracking import markdown_table, tracking_uri
+    from stylepredict.tracking import browse_hint, markdown_table, tracking_uri
 
     console = Console()
     for name, path in out.get("tables", {}).items():
@@ -80,13 +160,27 @@ def _print_outcome(out: dict[str, Any]) -> None:
         message = error if error.startswith(source) else f"{source}: {error}"
         console.print(f"[red]failed:[/] {message}", highlight=False)
     run = out.get("mlflow") or {}
-    uri = tracking_uri()
+    uri = run.get("tracking_uri") or tracking_uri()
     console.rule("where to look")
     console.print(
-        f"MLflow run {run.get('run_id', '?')} in experiment stylepredict-pipeline ({uri})"
+        f"MLflow run {run.get('run_id', '?')} in experiment {run.get('experiment', '?')} ({uri})",
+        markup=False,
     )
-    if uri.startswith("sqlite:"):
-        console.print(f"  browse: mlflow ui --backend-store-uri {uri}", markup=False)
+    registered = out.get("registered")
+    if registered:
+        champion = out.get("champion") or {}
+        console.print(
+            f"  registered {registered['name']} v{registered['version']} "
+            f"(alias {registered['alias']}): {champion.get('model')}, weighted accuracy "
+            f"{champion.get('weighted_accuracy', float('nan')):.3f}"
+            + (
+                ""
+                if champion.get("beats_majority", True)
+                else " — does NOT beat the majority class"
+            ),
+            markup=False,
+        )
+    console.print(f"  browse: {browse_hint(uri)}", markup=False)
     console.print(f"  data (tracks, features, tables): {Path(os.environ['STYLEPREDICT_DATA_DIR'])}")
 
 
@@ -116,7 +210,7 @@ def register(app: typer.Typer) -> None:
         """
         _check_simulation(episodes, vehicles, lanes, duration, aggressive_share, folds)
         _prepare(data_dir)
-        from flows.pipeline import pipeline_flow
+        pipeline_flow = load_flows("pipeline").pipeline_flow
 
         with _working("pipeline: simulate → ingest → features → train/compare → TDE → MLflow"):
             out = pipeline_flow(
@@ -153,7 +247,8 @@ def register(app: typer.Typer) -> None:
 
         EngineParams(radius=radius, window=window).validate()
         _prepare(data_dir)
-        from flows.pipeline import pipeline_flow, task_runner
+        pipeline_flow = load_flows("pipeline").pipeline_flow
+        task_runner = load_flows("runners").task_runner
 
         flow = pipeline_flow.with_options(task_runner=task_runner(dask_address, dask_local))
         with _working("pipeline: ingest → features → MLflow"):
@@ -197,7 +292,7 @@ def register(app: typer.Typer) -> None:
                     EngineParams(radius=r, window=w, centrality_noise=e).validate()
         _check_simulation(episodes, vehicles, 4, duration, 0.3, 2)
         _prepare(data_dir)
-        from flows.pipeline import robustness_sweep_flow
+        robustness_sweep_flow = load_flows("sweep").robustness_sweep_flow
 
         with _working("robustness sweep: features × (ε, r, T) → TDE → MLflow"):
             out = robustness_sweep_flow(
@@ -219,12 +314,24 @@ def register(app: typer.Typer) -> None:
             Path("stylepredict-data"), "--data-dir", help="Where outputs go."
         ),
         cron: str = typer.Option("0 2 * * *", "--cron", help="Schedule (cron, UTC)."),
+        model: str = typer.Option(
+            "models:/stylepredict-behavior@champion",
+            "--model",
+            help="The model that scores (MLflow URI or saved folder).",
+        ),
     ) -> None:
-        """Serve the nightly schedule (ingest new logs once, features, scores) until Ctrl-C."""
-        _prepare(data_dir)
-        from flows.deployments import serve
+        """Serve the nightly schedule (score new logs once) from this process until Ctrl-C.
 
-        serve(str(folder.resolve()), str(data_dir.resolve()), cron)
+        Needs a Prefect server (infra/start-local.sh, then export PREFECT_API_URL).
+        """
+        logs = _check_folder(folder)
+        _prepare(data_dir)
+        url = require_server("serve")
+        deployments = load_flows("deployments")
+        typer.echo(
+            f"serving nightly/{deployments.SERVE_NAME} on {url}: {logs} every {cron!r} (Ctrl-C)"
+        )
+        deployments.serve(str(logs), str(data_dir.resolve()), cron, model)
 
     @app.command("deploy")
     def deploy_cmd(
@@ -233,12 +340,25 @@ def register(app: typer.Typer) -> None:
             Path("stylepredict-data"), "--data-dir", help="Where outputs go."
         ),
         cron: str = typer.Option("0 2 * * *", "--cron", help="Schedule (cron, UTC)."),
+        model: str = typer.Option(
+            "models:/stylepredict-behavior@champion",
+            "--model",
+            help="The model that scores (MLflow URI or saved folder).",
+        ),
+        work_pool: str = typer.Option(
+            "stylepredict", "--work-pool", help="Process work pool whose worker runs it."
+        ),
     ) -> None:
-        """Register the nightly deployment with the Prefect API in $PREFECT_API_URL."""
+        """Register the nightly deployment on a work pool of the server in $PREFECT_API_URL."""
+        logs = _check_folder(folder)
         _prepare(data_dir)
-        from flows.deployments import register
-
-        deployment_id = register(str(folder.resolve()), str(data_dir.resolve()), cron)
+        url = require_server("deploy")
+        deployments = load_flows("deployments")
+        deployment_id = deployments.register(
+            str(logs), str(data_dir.resolve()), cron, model, work_pool
+        )
         typer.echo(
-            f"registered deployment nightly/nightly-logs ({deployment_id}) with cron {cron!r}"
+            f"registered nightly/{deployments.POOL_NAME} ({deployment_id}) on {url}, work pool "
+            f"{work_pool!r}, cron {cron!r}; a worker runs it: prefect worker start --pool "
+            f"{work_pool}"
         )

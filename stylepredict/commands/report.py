@@ -75,8 +75,11 @@ def annotate(
     out: Path = typer.Option(..., "--out", "-o", help="The annotated MCAP to write."),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
     window: int | None = typer.Option(None, "--window", help="Polynomial window T [frames]."),
-    model: Path | None = typer.Option(
-        None, "--model", help="A saved model folder (lr/svm/mlp); default: the running-SLE rule."
+    model: str | None = typer.Option(
+        None,
+        "--model",
+        help="A model: a saved folder (lr/svm/mlp) or an MLflow URI such as "
+        "models:/stylepredict-behavior@champion; default: the running-SLE rule.",
     ),
     topic: str | None = typer.Option(None, "--topic", help="Topic(s) to read the tracks from."),
     frame_id: str = typer.Option("map", "--frame-id", help="Frame of the positions."),
@@ -93,7 +96,12 @@ def annotate(
         params = replace(params, radius=radius)
     if window is not None:
         params = replace(params, window=window)
-    result = annotate_log(log, out, params=params, model=model, topic=topic, frame_id=frame_id)
+    model_dir: Path | None = None
+    if model is not None:
+        from stylepredict.commands.score import resolve_model
+
+        model_dir = resolve_model(model)
+    result = annotate_log(log, out, params=params, model=model_dir, topic=topic, frame_id=frame_id)
     typer.echo(
         f"wrote {result.path}: {result.copied} original messages copied, "
         f"{result.behavior_messages} BehaviorArray + {result.scene_messages} SceneUpdate "

@@ -134,7 +134,7 @@ def simulate_calibrate(
     params = ", ".join(f"{k}={v:.3g}" for k, v in result.best_params.as_dict().items())
     typer.echo(f"{state} to {target}: loss {result.best_loss:.3f}; best parameters: {params}")
     if track:
-        from flows.tracking import log_run
+        from stylepredict.tracking import log_run
 
         run = log_run(
             "calibration",

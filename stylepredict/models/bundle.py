@@ -1,4 +1,4 @@
-"""A scoring bundle: a saved classifier together with the feature list and engine parameters it reads.
+"""A scoring bundle: a saved classifier with the feature list and engine parameters it reads.
 
 A bundle is a ``save_model`` folder plus ``scoring.json``::
 

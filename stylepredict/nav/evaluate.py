@@ -36,7 +36,9 @@ from stylepredict.nav.env import (
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.policy import N_ACTIONS, NavPolicy, load_policy
 from stylepredict.nav.presets import NavPreset, get_preset
-from stylepredict.nav.tracking import DEFAULT_EXPERIMENT, mlflow_run
+from stylepredict.tracking import start_run
+
+NAV_EXPERIMENT = "stylepredict-nav"  # MLflow experiment of navigation runs
 
 #: The paper's Table V: (policy, n, traffic) -> (average speed [m/s], lane changes).
 PAPER_TABLE_V: dict[tuple[str, int, str], tuple[float, float]] = {
@@ -157,7 +159,7 @@ def evaluate_policy(
     aggressive_share: float = DEFAULT_AGGRESSIVE_SHARE,
     device: str = "cpu",
     track: bool = True,
-    experiment: str = DEFAULT_EXPERIMENT,
+    experiment: str = NAV_EXPERIMENT,
     out_dir: str | Path | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy (or the uniformly random policy) over seeded episodes of one setting.
@@ -181,7 +183,7 @@ def evaluate_policy(
     Raises:
         NavConfigError: an option is missing or out of range.
         PolicyFileError: a policy folder cannot be loaded.
-        NavTrackingError: MLflow cannot be reached (with ``track``).
+        TrackingError: MLflow cannot be reached (with ``track``).
     """
     from stylepredict.nav.train import env_settings_for, resolve_device
 
@@ -232,7 +234,7 @@ def evaluate_policy(
         frame.write_parquet(Path(out_dir) / "episodes.parquet")
 
     run_name = f"eval-{name}-{traffic}-n{vehicles}-{chosen_preset.name}"
-    with mlflow_run(run_name, experiment=experiment, enabled=track) as logger:
+    with start_run(experiment, run_name, enabled=track) as logger:
         if logger is not None:
             result.run_id = logger.run_id
             logger.tags({"stylepredict.area": "nav", "stylepredict.stage": "evaluate"})
@@ -250,7 +252,7 @@ def evaluate_policy(
             logger.metrics({f"eval/{k}": v for k, v in result.summary().items()})
             with tempfile.TemporaryDirectory() as tmp:
                 frame.write_parquet(Path(tmp) / "episodes.parquet")
-                logger.artifacts(tmp, "evaluation")
+                logger.folder(tmp, "evaluation")
     return result
 
 

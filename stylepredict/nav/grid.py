@@ -58,7 +58,7 @@ def run_table_v(
 
     Raises:
         NavConfigError: an option is out of range.
-        NavTrackingError: MLflow cannot be reached (with ``track``).
+        TrackingError: MLflow cannot be reached (with ``track``).
     """
     root = Path(out_dir)
     results: list[EvaluationResult] = []

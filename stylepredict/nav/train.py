@@ -20,7 +20,9 @@ from stylepredict.nav.env import DEFAULT_AGGRESSIVE_SHARE, DEFAULT_OBSERVED_VEHI
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.policy import NavPolicy, PolicySpec
 from stylepredict.nav.presets import NavPreset, get_preset
-from stylepredict.nav.tracking import DEFAULT_EXPERIMENT, RunLogger, mlflow_run
+from stylepredict.tracking import RunLogger, start_run
+
+NAV_EXPERIMENT = "stylepredict-nav"  # MLflow experiment of navigation runs
 
 DEFAULT_HIDDEN = {"mlp": 128, "gcn": 64}
 
@@ -145,7 +147,7 @@ def train_policy(
     radius: float = 20.0,
     gcn_layers: int = 2,
     track: bool = True,
-    experiment: str = DEFAULT_EXPERIMENT,
+    experiment: str = NAV_EXPERIMENT,
     torch_threads: int | None = None,
     log_every: int = 10,
 ) -> TrainResult:
@@ -176,7 +178,7 @@ def train_policy(
 
     Raises:
         NavConfigError: an option is out of range.
-        NavTrackingError: MLflow cannot be reached (with ``track``).
+        TrackingError: MLflow cannot be reached (with ``track``).
     """
     import torch
     from stable_baselines3 import DQN
@@ -220,7 +222,7 @@ def train_policy(
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="nav-policy-"))
 
     run_name = f"train-{policy}-{traffic}-n{vehicles}-{chosen.name}-s{seed}"
-    with mlflow_run(run_name, experiment=experiment, enabled=track) as logger:
+    with start_run(experiment, run_name, enabled=track) as logger:
         result = TrainResult(policy=None, path=folder)  # type: ignore[arg-type]
         if logger is not None:
             result.run_id = logger.run_id
@@ -279,5 +281,5 @@ def train_policy(
                     "train/episodes": float(len(result.episode_returns)),
                 }
             )
-            logger.artifacts(folder, "policy")
+            logger.folder(folder, "policy")
     return result

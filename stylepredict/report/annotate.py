@@ -127,6 +127,22 @@ def rule_predictions(result: EngineResult) -> pl.DataFrame:
     )
 
 
+def _scoring_bundle(model: str | Path | None) -> Any:
+    """The scoring bundle (``stylepredict.models.bundle``) at ``model``, or None if it is none.
+
+    Raises:
+        AnnotateError: a bundle that cannot be loaded.
+    """
+    from stylepredict.models.bundle import SCORING_FILE, load_scoring_model
+
+    if model is None or not (Path(model) / SCORING_FILE).is_file():
+        return None
+    try:
+        return load_scoring_model(model)
+    except Exception as exc:  # ModelError and what loaders raise on foreign folders
+        raise AnnotateError(f"--model {model}: {' '.join(str(exc).split())}") from exc
+
+
 def model_predictions(result: EngineResult, model_dir: str | Path) -> tuple[pl.DataFrame, str]:
     """Per-agent probabilities from a saved model (constant along each agent's track).
 
@@ -316,8 +332,17 @@ def annotate_log(
     ingested = ingest_file(log, topic=topic)
     tracks = ingested.tracks
     params = params or EngineParams()
+    bundle = _scoring_bundle(model)
+    if bundle is not None:
+        params = bundle.engine  # the features the model was trained on
     result = run_engine(tracks, params)
-    if model is not None:
+    if bundle is not None:
+        preds = bundle.predict_table(result.features, str(log)).select(
+            "episode_id", "agent_id", "p_aggressive"
+        )
+        predictor = f"model:{bundle.name}"
+        per_frame = False
+    elif model is not None:
         preds, predictor = model_predictions(result, model)
         per_frame = False
     else:

@@ -840,7 +840,7 @@ TITLES: dict[str, str] = {
 
 def table_markdown(name: str, table: pl.DataFrame | None, note: str = "") -> str:
     """One table as a Markdown section: title, note, and the table (or the note alone)."""
-    from flows.tracking import markdown_table
+    from stylepredict.tracking import markdown_table
 
     lines = [f"## {TITLES.get(name, name)}", ""]
     if note:
@@ -899,7 +899,7 @@ def log_tables(
     Raises:
         TrackingError: MLflow unreachable.
     """
-    from flows.tracking import log_run
+    from stylepredict.tracking import log_run
 
     name = run_name or f"tables-{result.params['preset']['name']}-seed{result.params['seed']}"
     return log_run(

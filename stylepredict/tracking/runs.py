@@ -1,4 +1,4 @@
-"""One run logger over ``MlflowClient``: params, stepped metrics, tables, figures, datasets, children.
+"""One run logger over ``MlflowClient``: params, stepped metrics, tables, figures, datasets.
 
 A run is opened when the work starts (``start_run`` or ``open_run``) and ended FINISHED on
 success, FAILED on error. The logger addresses its run by id through a client, never through
@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -191,8 +191,8 @@ class RunLogger:
             digest: its content hash when already known (else MLflow computes one).
             context: the dataset's role (``input``, ``training``, ``scoring``).
         """
-        import mlflow.data
         import polars as pl
+        from mlflow.data.polars_dataset import from_polars
         from mlflow.entities import DatasetInput, InputTag
         from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
 
@@ -200,7 +200,7 @@ class RunLogger:
             frame = pl.read_parquet(path)
         except (OSError, pl.exceptions.PolarsError) as exc:
             raise TrackingError(f"{path}: cannot read dataset to log: {one_line(exc)}") from exc
-        ds = mlflow.data.from_polars(
+        ds = from_polars(
             frame, source=str(Path(path).resolve()), name=name, digest=(digest or None)
         )
         entry = DatasetInput(
@@ -210,9 +210,7 @@ class RunLogger:
 
     def child(self, run_name: str, tags: Mapping[str, Any] | None = None) -> RunLogger:
         """Open a child run (nested under this one in the MLflow UI); end it with ``end``."""
-        return open_run(
-            self.experiment, run_name, tags={**(tags or {}), PARENT_TAG: self.run_id}
-        )
+        return open_run(self.experiment, run_name, tags={**(tags or {}), PARENT_TAG: self.run_id})
 
     def end(self, status: str = "FINISHED") -> None:
         """End the run as ``FINISHED``, ``FAILED`` or ``KILLED``."""
@@ -289,10 +287,8 @@ def start_run(
     try:
         yield run
     except BaseException:
-        try:
+        with suppress(TrackingError):  # the original error is the one to report
             run.end("FAILED")
-        except TrackingError:
-            pass  # the original error is the one to report
         raise
     run.end("FINISHED")
 

@@ -1,19 +1,17 @@
 """The pipeline's steps as plain functions on files: what the Prefect flows call, one per task.
 
 Each step reads its inputs from files, writes Parquet (or MCAP) outputs under a data folder at
-a path derived from a *cache key* — the content hash of its inputs, its parameters and the
-package version — and returns a small JSON-ready dict (paths and counts). A step whose output
-already exists for the same key returns at once, so re-running recomputes only what changed
-and a run killed half-way resumes without redoing finished steps, with or without Prefect.
+a path derived from a cache key (``stylepredict.pipeline.cache``) and returns a small JSON-ready
+dict (paths and counts). A step whose output already exists for the same key returns at once,
+so re-running recomputes only what changed and a run killed half-way resumes without redoing
+finished steps, with or without Prefect.
 
 No Prefect and no MLflow here: a notebook can call these directly.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict
 from pathlib import Path
@@ -21,55 +19,10 @@ from typing import Any
 
 import polars as pl
 
-from stylepredict import __version__
 from stylepredict.features import EngineParams, run_engine, write_features
-from stylepredict.tracks import content_hash
-
-DATA_DIR_ENV = "STYLEPREDICT_DATA_DIR"
-DEFAULT_DATA_DIR = "stylepredict-data"
-
-
-def data_dir(path: str | Path | None = None) -> Path:
-    """The data folder: ``path``, else ``$STYLEPREDICT_DATA_DIR``, else ``./stylepredict-data``."""
-    out = Path(path or os.environ.get(DATA_DIR_ENV) or DEFAULT_DATA_DIR).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    return out
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in sorted(value.items())}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if hasattr(value, "__dataclass_fields__"):
-        return _jsonable(asdict(value))
-    return value
-
-
-def cache_key(step: str, inputs: Iterable[str | Path] = (), **params: Any) -> str:
-    """sha256 of the step name, the inputs' contents, the parameters and the package version."""
-    h = hashlib.sha256()
-    h.update(f"{step}|{__version__}|".encode())
-    for path in sorted(str(p) for p in inputs):
-        # a missing input still gets a key: the step itself reports it
-        h.update(content_hash(path).encode() if Path(path).exists() else b"missing")
-    h.update(json.dumps(_jsonable(params), sort_keys=True, default=str).encode())
-    return h.hexdigest()[:24]
-
-
-def _done(marker: Path) -> dict[str, Any] | None:
-    if marker.is_file():
-        return dict(json.loads(marker.read_text()))
-    return None
-
-
-def _finish(marker: Path, result: dict[str, Any]) -> dict[str, Any]:
-    tmp = marker.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=1, default=str))
-    tmp.replace(marker)  # atomic: a half-written step never looks finished
-    return result
+from stylepredict.pipeline.cache import cache_key, jsonable
+from stylepredict.pipeline.cache import done as _done
+from stylepredict.pipeline.cache import finish as _finish
 
 
 def simulate_step(
@@ -171,6 +124,32 @@ def features_step(
     )
 
 
+def classifier_inputs(
+    feature_paths: list[str], tracks_paths: list[str], params: EngineParams
+) -> dict[str, Any]:
+    """Engine output on disk → every classifier's inputs (the one place this is assembled).
+
+    Returns:
+        ``features_df`` (per-agent summary features), ``sequences`` (per-frame RNN channels,
+        ``(keys, arrays)``), ``edges_df`` (accumulated graph edges, for DANE) and ``tracks``
+        (for the Cheung features), row-aligned by (episode_id, agent_id).
+    """
+    from stylepredict.features import sequences_from_polynomials
+    from stylepredict.graph import accumulated_edges
+
+    features = concat_parquet(feature_paths)
+    tracks = concat_parquet(tracks_paths)
+    polys = concat_parquet(
+        [str(p).replace(".features.parquet", ".polynomials.parquet") for p in feature_paths]
+    )
+    return {
+        "features_df": features,
+        "sequences": sequences_from_polynomials(polys, features.select("episode_id", "agent_id")),
+        "edges_df": accumulated_edges(tracks, params.radius),
+        "tracks": tracks,
+    }
+
+
 def concat_parquet(paths: Iterable[str | Path]) -> pl.DataFrame:
     """Read and stack Parquet files (relaxed types)."""
     frames = [pl.read_parquet(p) for p in paths]
@@ -218,10 +197,9 @@ def train_compare_step(
         permutation test) and ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
         ``macro_f1_<model>``, ``permutation_p_value``).
     """
-    from stylepredict.features import sequences_from_polynomials
-    from stylepredict.graph import accumulated_edges
     from stylepredict.models import MODEL_NAMES
     from stylepredict.models.evaluation import compare_models, validate_labels
+    from stylepredict.pipeline.models import fit_final_models
 
     key = cache_key(
         "train_compare",
@@ -238,18 +216,13 @@ def train_compare_step(
         return done
     features = concat_parquet(feature_paths)
     labels = validate_labels(concat_parquet(label_paths))
-    tracks = concat_parquet(tracks_paths)
-    polys = concat_parquet(
-        [str(p).replace(".features.parquet", ".polynomials.parquet") for p in feature_paths]
-    )
-    sequences = sequences_from_polynomials(polys, features.select("episode_id", "agent_id"))
-    edges = accumulated_edges(tracks, params.radius)
+    inputs = classifier_inputs(feature_paths, tracks_paths, params)
     result = compare_models(
         features,
         labels,
-        sequences=sequences,
-        edges_df=edges,
-        tracks=tracks,
+        sequences=inputs["sequences"],
+        edges_df=inputs["edges_df"],
+        tracks=inputs["tracks"],
         models=models or MODEL_NAMES,
         n_splits=folds,
         permutation_rounds=permutation_rounds,
@@ -259,7 +232,7 @@ def train_compare_step(
     table_path = out_dir / f"table_iv-{key}.parquet"
     result.table.write_parquet(table_path)
     details_path = out_dir / f"table_iv-{key}.json"
-    details_path.write_text(json.dumps(_jsonable(result.as_json()), indent=1, default=str))
+    details_path.write_text(json.dumps(jsonable(result.as_json()), indent=1, default=str))
     metrics: dict[str, float] = {}
     for row in result.table.iter_rows(named=True):
         for name in ("weighted_accuracy", "accuracy", "macro_f1"):
@@ -267,7 +240,7 @@ def train_compare_step(
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:
         metrics["permutation_p_value"] = float(result.permutation_test["p_value"])
-    final = fit_final_models(features, labels, Path(root) / "models" / key, seed=seed)
+    final = fit_final_models(features, labels, Path(root) / "models" / key, params, seed=seed)
     return _finish(
         marker,
         {
@@ -279,44 +252,3 @@ def train_compare_step(
             "models": final,
         },
     )
-
-
-#: Models fitted on every labelled agent after the comparison, to ship with a run.
-FINAL_MODELS = ("lr", "mlp")
-
-
-def fit_final_models(
-    features: pl.DataFrame,
-    labels: pl.DataFrame,
-    out_dir: str | Path,
-    seed: int = 0,
-    names: tuple[str, ...] = FINAL_MODELS,
-) -> dict[str, str]:
-    """Fit ``names`` on every labelled agent and save them (no pickle) under ``out_dir``.
-
-    The models read the numeric feature columns of ``features`` (as the comparison did); each
-    folder also holds ``features.json`` naming those columns in order.
-
-    Returns:
-        model name → saved folder.
-    """
-    from stylepredict.models import make_model, save_model
-    from stylepredict.models.evaluation import build_inputs, join_labels
-
-    inputs = build_inputs(features)
-    joined = join_labels(inputs.keys, labels)
-    X = inputs.features[joined["_pos"].to_numpy()]
-    y = joined["behavior"].to_numpy().astype(str)
-    columns = [
-        c
-        for c, dt in features.schema.items()
-        if c not in ("episode_id", "agent_id") and dt.is_numeric()
-    ]
-    out: dict[str, str] = {}
-    for name in names:
-        folder = Path(out_dir) / name
-        model = make_model(name, random_state=seed).fit(X, y)
-        save_model(model, folder)
-        (folder / "features.json").write_text(json.dumps({"columns": columns}))
-        out[name] = str(folder)
-    return out

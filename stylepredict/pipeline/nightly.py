@@ -1,0 +1,149 @@
+"""Nightly scoring over a folder: which logs are new, the manifest, and the per-log score step.
+
+A manifest (``<root>/manifest.json``) records every file seen, by content hash, with its
+status (``done`` or ``failed`` and the error): a file is processed once; a changed file (new
+hash) is processed again; a failed one is not retried until it changes (the error stays
+readable in the manifest and in the flow's return value).
+
+``list_ready_logs`` is the one place that decides which files of the folder are logs ready to
+read; a check that a file is complete (not still being copied) belongs there.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from stylepredict.pipeline.cache import cache_key, input_hash
+from stylepredict.pipeline.cache import done as _done
+from stylepredict.pipeline.cache import finish as _finish
+
+LOG_SUFFIXES = (".mcap", ".bag", ".db3", ".csv")
+MANIFEST = "manifest.json"
+TIME_FORMAT = "%Y-%m-%dT%H:%M:%S"
+
+
+def find_logs(folder: str | Path) -> list[Path]:
+    """Logs under ``folder``: MCAP, ROS 1 bags, ROS 2 bag folders (metadata.yaml), CSV datasets."""
+    root = Path(folder)
+    found: list[Path] = []
+    for path in sorted(root.rglob("*")):
+        if path.is_dir() and (path / "metadata.yaml").is_file():
+            found.append(path)
+        elif path.is_file() and path.suffix.lower() in LOG_SUFFIXES:
+            if any(parent in found for parent in path.parents):
+                continue  # files inside a ROS 2 bag folder belong to the bag
+            found.append(path)
+    return found
+
+
+def list_ready_logs(folder: str | Path) -> list[Path]:
+    """The logs of ``folder`` that are ready to process.
+
+    Raises:
+        ConfigError: ``folder`` is not a readable folder.
+    """
+    from stylepredict.errors import ConfigError
+
+    root = Path(folder)
+    if not root.is_dir():
+        raise ConfigError(f"{root}: no such folder (the folder where new logs arrive)")
+    return find_logs(root)
+
+
+def read_manifest(root: str | Path) -> dict[str, Any]:
+    """The manifest ({} if none)."""
+    path = Path(root) / MANIFEST
+    return dict(json.loads(path.read_text())) if path.is_file() else {}
+
+
+def write_manifest(root: str | Path, manifest: dict[str, Any]) -> None:
+    """Write the manifest atomically."""
+    path = Path(root) / MANIFEST
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+    tmp.replace(path)
+
+
+def new_logs(folder: str | Path, root: str | Path) -> list[tuple[str, str]]:
+    """``(path, content hash)`` of every ready log of ``folder`` not yet in the manifest."""
+    manifest = read_manifest(root)
+    out = []
+    for path in list_ready_logs(folder):
+        digest = input_hash(path)
+        if digest not in manifest:
+            out.append((str(path), digest))
+    return out
+
+
+def score_step(
+    features_path: str | Path, bundle_dir: str | Path, root: str | Path
+) -> dict[str, Any]:
+    """Score the agents of one feature table with a scoring bundle → ``root/scores/*.parquet``.
+
+    The features must have been computed with the bundle's engine parameters (the nightly flow
+    runs the features step with them).
+
+    Raises:
+        ModelError: the table lacks a column the model reads, or the bundle is unusable.
+    """
+    from stylepredict.models.bundle import load_scoring_model
+    from stylepredict.pipeline.score import score_features
+
+    key = cache_key("score", [features_path, bundle_dir])
+    out = Path(root) / "scores" / f"{Path(features_path).name.split('-')[0]}-{key}.parquet"
+    marker = out.with_suffix(".done.json")
+    if (done := _done(marker)) is not None:
+        return done
+    model = load_scoring_model(bundle_dir)
+    scores = score_features(pl.read_parquet(features_path), model, str(features_path))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scores.write_parquet(out)
+    return _finish(
+        marker,
+        {
+            "scores": str(out),
+            "features": str(features_path),
+            "model": model.name,
+            "agents": scores.height,
+            "aggressive": int((scores["behavior"] == "aggressive").sum()),
+        },
+    )
+
+
+def record(
+    root: str | Path,
+    new: list[tuple[str, str]],
+    ingested: dict[str, dict[str, Any]],
+    failed: dict[str, str],
+    scored: dict[str, dict[str, Any]],
+) -> list[str]:
+    """Add the outcome of each new log to the manifest; return the logs that were done.
+
+    Args:
+        root: the data folder.
+        new: ``(path, digest)`` of the logs this run processed.
+        ingested: source path → ingest result.
+        failed: source path → error.
+        scored: source path → score result.
+    """
+    manifest = read_manifest(root)
+    now = time.strftime(TIME_FORMAT)
+    done = []
+    for path, digest in new:
+        entry: dict[str, Any] = {"path": path, "seen": now}
+        if path in ingested and path in scored:
+            entry.update(
+                status="done", tracks=ingested[path]["tracks"], scores=scored[path]["scores"]
+            )
+            done.append(path)
+        else:
+            entry.update(status="failed", error=failed.get(path, "unknown error"))
+        manifest[digest] = entry
+    write_manifest(root, manifest)
+    return done

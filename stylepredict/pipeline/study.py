@@ -1,0 +1,95 @@
+"""What a pipeline run reports beside the comparison: κ per window, the feature schema, TDE tables.
+
+Metric names are the same in every run (fractions for accuracies, seconds for TDE):
+
+- ``kappa_raw``, ``kappa_scaled``, ``kappa_reg``, ``alpha`` — one value per window length T,
+  logged as MLflow steps (step = T);
+- ``tde_mean_s/<STYLE>``, ``tde_n/<STYLE>`` — mean TDE [s] and number of scored maneuvers per
+  style abbreviation (``ALL`` for every style together).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from stylepredict.features import EngineParams
+from stylepredict.regression import condition_table
+
+DEFAULT_KAPPA_WINDOWS = (5, 9, 15, 21, 31, 45, 61)  # [frames]
+KAPPA_COLUMNS = ("kappa_raw", "kappa_scaled", "kappa_reg", "alpha")
+
+
+def kappa_table(windows: list[int] | None, params: EngineParams) -> pl.DataFrame:
+    """κ raw, scaled and regularised (and α) per window length (the engine's window included)."""
+    chosen = sorted({*(windows or DEFAULT_KAPPA_WINDOWS), params.window})
+    rule = params.alpha_rule()
+    return condition_table(
+        chosen,
+        params.degree,
+        params.basis,
+        "condition" if rule == "gcv" else rule,
+        params.target_kappa,
+    )
+
+
+def kappa_series(table: pl.DataFrame) -> dict[int, dict[str, float]]:
+    """Window T → ``{kappa_raw, kappa_scaled, kappa_reg, alpha}`` (to log with step = T)."""
+    return {
+        int(row["window"]): {k: float(row[k]) for k in KAPPA_COLUMNS if row[k] is not None}
+        for row in table.iter_rows(named=True)
+    }
+
+
+def tde_metrics(summary: pl.DataFrame) -> dict[str, float]:
+    """``tde_mean_s/<ABBR>`` and ``tde_n/<ABBR>`` from a ``tde_summary`` table."""
+    out: dict[str, float] = {}
+    for row in summary.iter_rows(named=True):
+        abbr = str(row["abbreviation"]).upper()
+        if row["mean_tde_s"] is not None:
+            out[f"tde_mean_s/{abbr}"] = float(row["mean_tde_s"])
+        out[f"tde_n/{abbr}"] = float(row["n_scored"])
+    return out
+
+
+def feature_schema(feature_path: str | Path, params: EngineParams, out: Path) -> Path:
+    """The feature table's columns and types, with the engine parameters, as JSON."""
+    schema = pl.read_parquet_schema(feature_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(
+        json.dumps(
+            {"columns": {k: str(v) for k, v in schema.items()}, "engine": asdict(params)}, indent=1
+        )
+    )
+    return out
+
+
+def write_table(table: pl.DataFrame, root: str | Path, name: str) -> str:
+    """Write ``root/tables/<name>.parquet``; return its path."""
+    path = Path(root) / "tables" / f"{name}.parquet"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table.write_parquet(path)
+    return str(path)
+
+
+def study_files(
+    root: str | Path, table: pl.DataFrame, params: EngineParams, feature_paths: list[str]
+) -> dict[str, str]:
+    """Fig. 5 (κ against window length) and the feature schema, as artifact folder → file."""
+    from stylepredict.report.figures import figure_condition
+
+    root = Path(root)
+    files: dict[str, Any] = {
+        "figures": str(
+            figure_condition(table, root / "figures" / "fig5_condition.png", params.target_kappa)
+        )
+    }
+    if feature_paths:
+        files["schema"] = str(
+            feature_schema(feature_paths[0], params, root / "features_schema.json")
+        )
+    return files
