@@ -25,7 +25,8 @@ class BehaviorModel(PythonModel):
 
         self._model = load_scoring_model(context.artifacts[BUNDLE_ARTIFACT])
 
-    def predict(self, context: Any, model_input: Any, params: Any = None) -> Any:
+    # no type hints: MLflow would read them as a second, conflicting signature
+    def predict(self, context, model_input, params=None):  # type: ignore[no-untyped-def]
         """``behavior`` and ``p_aggressive`` per row of a DataFrame holding the feature columns."""
         import numpy as np
         import pandas as pd

@@ -23,9 +23,10 @@ EXAMPLE_ROWS = 5  # rows of the input example stored with each model
 PIP_REQUIREMENTS = ["scikit-learn==1.9.1", "skops==0.16.0", "torch==2.13.0", "polars"]
 PYFUNC_FILE = Path(__file__).with_name("behavior_pyfunc.py")
 TRAIN_HINT = (
-    "train one with `stylepredict demo` (or `stylepredict pipeline LOGS --labels …`), "
-    "or pass --model DIR"
+    "train and register one with `stylepredict demo` (or the `pipeline` flow on labelled "
+    "logs), point MLFLOW_TRACKING_URI at the store that has it, or pass --model DIR"
 )
+SQLITE_PREFIX = "sqlite:///"
 
 
 def _signature(columns: list[str]) -> Any:
@@ -141,6 +142,9 @@ def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) 
     from mlflow.exceptions import MlflowException
     from mlflow.models import Model
 
+    store = tracking_uri()
+    if store.startswith(SQLITE_PREFIX) and not Path(store[len(SQLITE_PREFIX) :]).is_file():
+        raise TrackingError(f"no model {uri}: no MLflow store at {store}; {TRAIN_HINT}")
     configure()
     out = Path(dst) if dst is not None else Path(tempfile.mkdtemp(prefix="stylepredict-model-"))
     try:
@@ -148,7 +152,7 @@ def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) 
     except MlflowException as exc:
         if exc.error_code in ("RESOURCE_DOES_NOT_EXIST", "NOT_FOUND", "INVALID_PARAMETER_VALUE"):
             raise TrackingError(
-                f"no model {uri} in MLflow at {tracking_uri()}: {TRAIN_HINT}"
+                f"no model {uri} in MLflow at {tracking_uri()}; {TRAIN_HINT}"
             ) from None
         raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
     except OSError as exc:

@@ -1,0 +1,199 @@
+"""Registry and scoring: a model registered in MLflow scores new traffic exactly as the same
+model's own ``predict_proba`` does on independently computed features."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.examples import example_episode
+from stylepredict.features import EngineParams, compute_features
+from stylepredict.tracks import write_tracks
+
+CLI = str(Path(sys.executable).parent / "stylepredict")
+ENGINE = EngineParams(kinematic_features=True, window=11)  # not the default window
+
+
+def _episodes(n: int, first_seed: int) -> tuple[pl.DataFrame, pl.DataFrame]:
+    tracks, labels = [], []
+    for k in range(first_seed, first_seed + n):
+        t, lab = example_episode(
+            duration_s=20.0,
+            vehicles_per_lane=3,
+            aggressive_speed=30.0 + 2 * k,
+            seed=k,
+            episode_id=f"ep{k}",
+        )
+        tracks.append(t)
+        labels.append(lab)
+    return pl.concat(tracks), pl.concat(labels)
+
+
+@pytest.fixture(scope="module")
+def registered(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """LR and MLP fitted on four episodes, logged to a SQLite MLflow, LR registered champion."""
+    from stylepredict import tracking
+    from stylepredict.pipeline import fit_final_models
+    from stylepredict.pipeline.record import log_comparison
+
+    root = tmp_path_factory.mktemp("registry")
+    uri = f"sqlite:///{root / 'mlflow.db'}"
+    old = os.environ.get("MLFLOW_TRACKING_URI")
+    os.environ["MLFLOW_TRACKING_URI"] = uri
+    try:
+        tracks, labels = _episodes(4, 0)
+        feats = compute_features(tracks, ENGINE)
+        feats_path = root / "features.parquet"
+        feats.write_parquet(feats_path)
+        bundles = fit_final_models(feats, labels, root / "models", ENGINE, names=("lr", "mlp"))
+        table = pl.DataFrame(
+            {
+                "model": ["lr", "mlp", "majority"],
+                "weighted_accuracy": [0.9, 0.9, 0.5],  # a tie: the simpler model wins
+                "accuracy": [0.9, 0.9, 0.6],
+            }
+        )
+        table_path = root / "table.parquet"
+        table.write_parquet(table_path)
+        details = root / "details.json"
+        details.write_text("{}")
+        cmp = {"table": str(table_path), "details": str(details), "models": bundles}
+        with tracking.start_run("test-registry", "registry test") as run:
+            assert run is not None
+            logged = log_comparison(run, "registry test", cmp, str(feats_path))
+            info = run.info
+    finally:
+        if old is None:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = old
+    return {"uri": uri, "root": root, "bundles": bundles, "logged": logged, "run": info}
+
+
+def test_champion_is_registered_with_signature_and_children(registered: dict[str, Any]) -> None:
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(registered["uri"])
+    version = client.get_model_version_by_alias("stylepredict-behavior", "champion")
+    assert version.tags["model"] == "lr"  # the tie went to the simpler model
+    assert registered["logged"]["registered"]["version"] == str(version.version)
+    mlflow.set_tracking_uri(registered["uri"])
+    info = mlflow.models.get_model_info("models:/stylepredict-behavior@champion")
+    spec = json.loads((Path(registered["bundles"]["lr"]) / "scoring.json").read_text())
+    assert info.signature.inputs.input_names() == spec["columns"]
+    assert spec["engine"]["window"] == ENGINE.window and spec["engine"]["kinematic_features"]
+    assert info.signature.outputs.input_names() == ["behavior", "p_aggressive"]
+    children = client.search_runs(
+        [registered["run"]["experiment_id"]],
+        f"tags.mlflow.parentRunId = '{registered['run']['run_id']}'",
+    )
+    assert sorted(r.data.tags["stylepredict.model"] for r in children) == ["lr", "majority", "mlp"]
+    assert all(r.info.status == "FINISHED" for r in children)
+    assert {r.data.metrics["weighted_accuracy"] for r in children} == {0.9, 0.5}
+
+
+def test_score_with_registered_model_equals_predict_proba(
+    registered: dict[str, Any], tmp_path: Path
+) -> None:
+    from stylepredict.models import load_model
+
+    tracks, _ = _episodes(2, 10)  # traffic the model has not seen
+    path = write_tracks(tracks, tmp_path / "new.parquet")
+    out = tmp_path / "scores.parquet"
+    proc = subprocess.run(
+        [CLI, "score", str(path), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "MLFLOW_TRACKING_URI": registered["uri"]},
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    scores = pl.read_parquet(out)
+    assert scores.columns[:5] == [
+        "episode_id",
+        "agent_id",
+        "behavior",
+        "p_aggressive",
+        "dominant_style",
+    ]
+    # the reference: the same fitted LR, features computed here with the training parameters
+    model = load_model(registered["bundles"]["lr"])
+    feats = compute_features(tracks, ENGINE)
+    cols = [c for c in feats.columns if c not in ("episode_id", "agent_id")]
+    expected = model.predict_proba(feats.select(cols).to_numpy().astype(np.float64))
+    p_ref = expected[:, list(model.classes_).index("aggressive")]
+    joined = feats.select(
+        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
+    ).with_columns(pl.Series("p_ref", p_ref))
+    both = joined.join(scores, on=["episode_id", "agent_id"], how="inner")
+    assert both.height == feats.height == scores.height
+    np.testing.assert_allclose(both["p_aggressive"], both["p_ref"], rtol=0, atol=1e-12)
+    want = np.where(both["p_ref"].to_numpy() >= 0.5, "aggressive", "conservative")
+    assert both["behavior"].to_list() == want.tolist()
+
+
+def test_pyfunc_predict_matches_the_bundle(registered: dict[str, Any]) -> None:
+    import mlflow
+
+    from stylepredict.models.bundle import load_scoring_model
+
+    mlflow.set_tracking_uri(registered["uri"])
+    pyfunc = mlflow.pyfunc.load_model("models:/stylepredict-behavior@champion")
+    bundle = load_scoring_model(registered["bundles"]["lr"])
+    feats = compute_features(_episodes(1, 20)[0], bundle.engine)
+    got = pyfunc.predict(feats.select(bundle.columns).to_pandas())
+    want = bundle.predict_table(feats)
+    np.testing.assert_allclose(got["p_aggressive"].to_numpy(), want["p_aggressive"].to_numpy())
+    assert got["behavior"].tolist() == want["behavior"].to_list()
+
+
+def test_score_without_a_registered_model_is_one_line(tmp_path: Path) -> None:
+    tracks, _ = _episodes(1, 0)
+    path = write_tracks(tracks, tmp_path / "t.parquet")
+    proc = subprocess.run(
+        [CLI, "score", str(path), "-o", str(tmp_path / "s.parquet")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env={k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"},
+        check=False,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "stylepredict-behavior@champion" in lines[0], lines
+    assert "stylepredict demo" in lines[0]
+    assert not (tmp_path / "mlflow.db").exists(), "probing for a model created a store"
+
+
+def test_a_model_folder_scores_with_its_own_engine_parameters(
+    registered: dict[str, Any], tmp_path: Path
+) -> None:
+    """The bundle's window (11) is not the engine default: features follow the model."""
+    from stylepredict.models.bundle import load_scoring_model
+    from stylepredict.pipeline.score import score_inputs
+
+    tracks, _ = _episodes(1, 30)
+    path = write_tracks(tracks, tmp_path / "t.parquet")
+    bundle = load_scoring_model(registered["bundles"]["mlp"])
+    assert bundle.engine == ENGINE
+    got = score_inputs([path], bundle)
+    default = compute_features(tracks, replace(ENGINE, window=15))
+    same = compute_features(tracks, ENGINE)
+    X_same = same.select(bundle.columns).to_numpy().astype(np.float64)
+    X_default = default.select(bundle.columns).to_numpy().astype(np.float64)
+    assert not np.allclose(X_same, X_default)
+    p = bundle.predict_proba(X_same)[:, bundle.classes.index("aggressive")]
+    np.testing.assert_allclose(got["p_aggressive"].to_numpy(), p)
