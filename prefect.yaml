@@ -1,19 +1,19 @@
-# Work-pool deployment of StylePredict's scheduled flow (the alternative to `stylepredict serve`).
-#   prefect work-pool create stylepredict --type process
-#   prefect deploy --all          # from the repository root
-#   prefect worker start --pool stylepredict
-# Paths below are examples: point `folder` at the directory where new logs arrive.
+# Work-pool deployment of StylePredict's scheduled flow, `prefect deploy` route
+# (the others: `stylepredict serve FOLDER` and `stylepredict deploy FOLDER`; each route has its
+# own deployment name, so none overwrites another). From the repository root of a clone:
+#   infra/start-local.sh                      # MLflow + Prefect servers + a worker on pool "stylepredict"
+#   export PREFECT_API_URL=http://127.0.0.1:4200/api
+#   prefect deploy --all                      # registers nightly/nightly-yaml
+# No pull step is written here: `prefect deploy` records the folder it runs from as the flow
+# runs' working directory, so the worker finds flows/nightly.py in this clone (no extra
+# variable needed). Edit `folder` (where new logs arrive) and `root` (the data folder) first.
 name: stylepredict
 prefect-version: 3.9.4
 
-pull:
-  - prefect.deployments.steps.set_working_directory:
-      directory: "{{ $STYLEPREDICT_HOME }}"
-
 deployments:
-  - name: nightly-logs
+  - name: nightly-yaml
     entrypoint: flows/nightly.py:nightly_flow
-    description: Ingest new logs (each file once, by content hash), compute features, score styles.
+    description: Score new logs (each file once, by content hash) with the registered model.
     tags: [stylepredict, nightly]
     parameters:
       folder: /data/incoming-logs

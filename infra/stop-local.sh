@@ -1,12 +1,38 @@
 #!/usr/bin/env bash
-# Stop what infra/start-local.sh started (by PID).
+# Stop what infra/start-local.sh started: each process group gets SIGINT, then up to
+# $GRACE seconds (default 15) to exit, then SIGKILL; says what it stopped and how.
 set -u
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 STATE="${STATE:-$ROOT/.servers}"
+GRACE="${GRACE:-15}"
+status=0
+alive() { kill -0 -- "-$1" 2>/dev/null; }
 for name in worker prefect mlflow; do
-  if [ -f "$STATE/$name.pid" ]; then
-    pid=$(cat "$STATE/$name.pid")
-    kill "$pid" 2>/dev/null && echo "stopped $name ($pid)"
-    rm -f "$STATE/$name.pid"
+  file="$STATE/$name.pid"
+  [ -f "$file" ] || continue
+  pid=$(cat "$file")
+  if ! alive "$pid"; then
+    echo "$name ($pid) was not running"
+    rm -f "$file"
+    continue
   fi
+  kill -INT -- "-$pid" 2>/dev/null
+  for _ in $(seq 1 $((GRACE * 10))); do
+    alive "$pid" || break
+    sleep 0.1
+  done
+  if alive "$pid"; then
+    kill -KILL -- "-$pid" 2>/dev/null
+    sleep 0.5
+    if alive "$pid"; then
+      echo "$name ($pid) still running after SIGKILL" >&2
+      status=1
+      continue
+    fi
+    echo "stopped $name ($pid, process group): SIGKILL after ${GRACE} s"
+  else
+    echo "stopped $name ($pid, process group): SIGINT"
+  fi
+  rm -f "$file"
 done
+exit $status

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 import pytest
+from orchestration_helpers import example_traffic, register_example_champion
 
-from stylepredict.examples import example_episode
 from stylepredict.features import EngineParams, compute_features
 from stylepredict.tracks import write_tracks
 
@@ -24,59 +24,24 @@ ENGINE = EngineParams(kinematic_features=True, window=11)  # not the default win
 
 
 def _episodes(n: int, first_seed: int) -> tuple[pl.DataFrame, pl.DataFrame]:
-    tracks, labels = [], []
-    for k in range(first_seed, first_seed + n):
-        t, lab = example_episode(
-            duration_s=20.0,
-            vehicles_per_lane=3,
-            aggressive_speed=30.0 + 2 * k,
-            seed=k,
-            episode_id=f"ep{k}",
-        )
-        tracks.append(t)
-        labels.append(lab)
-    return pl.concat(tracks), pl.concat(labels)
+    return example_traffic(n, first_seed)  # type: ignore[no-any-return]
 
 
 @pytest.fixture(scope="module")
 def registered(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """LR and MLP fitted on four episodes, logged to a SQLite MLflow, LR registered champion."""
-    from stylepredict import tracking
-    from stylepredict.pipeline import fit_final_models
-    from stylepredict.pipeline.record import log_comparison
-
     root = tmp_path_factory.mktemp("registry")
     uri = f"sqlite:///{root / 'mlflow.db'}"
     old = os.environ.get("MLFLOW_TRACKING_URI")
     os.environ["MLFLOW_TRACKING_URI"] = uri
     try:
-        tracks, labels = _episodes(4, 0)
-        feats = compute_features(tracks, ENGINE)
-        feats_path = root / "features.parquet"
-        feats.write_parquet(feats_path)
-        bundles = fit_final_models(feats, labels, root / "models", ENGINE, names=("lr", "mlp"))
-        table = pl.DataFrame(
-            {
-                "model": ["lr", "mlp", "majority"],
-                "weighted_accuracy": [0.9, 0.9, 0.5],  # a tie: the simpler model wins
-                "accuracy": [0.9, 0.9, 0.6],
-            }
-        )
-        table_path = root / "table.parquet"
-        table.write_parquet(table_path)
-        details = root / "details.json"
-        details.write_text("{}")
-        cmp = {"table": str(table_path), "details": str(details), "models": bundles}
-        with tracking.start_run("test-registry", "registry test") as run:
-            assert run is not None
-            logged = log_comparison(run, "registry test", cmp, str(feats_path))
-            info = run.info
+        made = register_example_champion(root, ENGINE)
     finally:
         if old is None:
             os.environ.pop("MLFLOW_TRACKING_URI", None)
         else:
             os.environ["MLFLOW_TRACKING_URI"] = old
-    return {"uri": uri, "root": root, "bundles": bundles, "logged": logged, "run": info}
+    return {"uri": uri, "root": root, **made}
 
 
 def test_champion_is_registered_with_signature_and_children(registered: dict[str, Any]) -> None:
