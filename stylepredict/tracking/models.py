@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -66,12 +67,28 @@ def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any) -> 
         .head(EXAMPLE_ROWS)
         .to_pandas()
     )
-    info = run._call(
+    with warnings.catch_warnings():
+        # MLflow asks for type hints on predict; the signature is given explicitly instead
+        warnings.simplefilter("ignore", UserWarning)
+        info = _log(run, Model, mlflow.pyfunc, spec, bundle_dir, columns, sample)
+    return str(info.model_uri)
+
+
+def _log(
+    run: RunLogger,
+    model_cls: Any,
+    flavor: Any,
+    spec: dict[str, Any],
+    bundle_dir: str | Path,
+    columns: list[str],
+    sample: Any,
+) -> Any:
+    return run._call(
         "log_model",
-        Model.log,
+        model_cls.log,
         None,
         name=str(spec["name"]),
-        flavor=mlflow.pyfunc,
+        flavor=flavor,
         run_id=run.run_id,
         python_model=str(PYFUNC_FILE),
         artifacts={"bundle": str(Path(bundle_dir).resolve())},
@@ -80,7 +97,6 @@ def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any) -> 
         pip_requirements=PIP_REQUIREMENTS,
         tags={"stylepredict.model": str(spec["name"])},
     )
-    return str(info.model_uri)
 
 
 def register_champion(
@@ -107,13 +123,13 @@ def register_champion(
                 description="Per-agent driver behaviour (aggressive / conservative) from the "
                 "engine's features; alias 'champion' is the model `stylepredict score` uses.",
             )
-        version = client.create_model_version(
+        version = mlflow.register_model(
+            model_uri,
             REGISTERED_MODEL,
-            source=model_uri,
-            run_id=run.run_id,
-            description=description,
+            await_registration_for=0,
             tags={k: str(v) for k, v in (tags or {}).items()},
         )
+        client.update_model_version(REGISTERED_MODEL, version.version, description=description)
         client.set_registered_model_alias(REGISTERED_MODEL, CHAMPION_ALIAS, version.version)
     except (MlflowException, OSError) as exc:
         raise TrackingError(

@@ -12,6 +12,9 @@ from typing import Any
 
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal
+
+from stylepredict.commands.flows import load_flows
 
 pytestmark = pytest.mark.integration
 
@@ -62,8 +65,7 @@ def _task_states(flow_run_id: Any, timeout: float = 20.0, expect: int = 1) -> li
 
 
 def _run_pipeline(root: Path, **overrides: Any) -> tuple[Any, dict[str, Any]]:
-    from flows.pipeline import pipeline_flow
-
+    pipeline_flow = load_flows("pipeline").pipeline_flow
     state = pipeline_flow(root=str(root), return_state=True, **{**TINY, **overrides})
     return state, state.result(raise_on_failure=False)
 
@@ -88,40 +90,60 @@ def test_pipeline_on_real_servers(
     assert flow_run.state is not None and flow_run.state.type.value == "COMPLETED"
 
     mlflow.set_tracking_uri(on_servers["mlflow"].url)
-    run = MlflowClient(on_servers["mlflow"].url).get_run(out["mlflow"]["run_id"])
-    metrics = run.data.metrics
-    params = run.data.params
+    client = MlflowClient(on_servers["mlflow"].url)
+    run = client.get_run(out["mlflow"]["run_id"])
+    assert run.info.status == "FINISHED"
+    assert run.info.run_name == "pipeline sim 3×8 vehicles seed3"
+    assert out["mlflow"]["experiment"] == "stylepredict-pipeline"
+    assert run.data.tags.get("mlflow.source.git.commit")
+    # the run opened when the flow started: before its first task ran
+    tasks = _task_states(state.state_details.flow_run_id, expect=5)
+    first_task = min(r.start_time for r in tasks if r.start_time is not None)
+    assert run.info.start_time / 1000 <= first_task.timestamp()
+    # κ per window as stepped metrics, one name for every window
+    raw = {m.step: m.value for m in client.get_metric_history(run.info.run_id, "kappa_raw")}
+    scaled = {m.step: m.value for m in client.get_metric_history(run.info.run_id, "kappa_scaled")}
     for t in (5, 15, 31):
-        assert metrics[f"kappa_raw_T{t}"] > metrics[f"kappa_scaled_T{t}"] >= 1.0
-        assert f"kappa_reg_T{t}" in metrics
-    assert any(k.startswith("weighted_accuracy_") for k in metrics), sorted(metrics)
-    assert "tde_all_n" in metrics
+        assert raw[t] > scaled[t] >= 1.0
+    metrics = run.data.metrics
+    assert "tde_n/ALL" in metrics and "kappa_reg" in metrics
+    assert 0.0 <= metrics["weighted_accuracy"] <= 1.0  # the champion's, a fraction
+    params = run.data.params
     assert params["engine.radius"] == "20.0"
     assert params["simulation.vehicles"] == str(TINY["vehicles"])
-    artifacts = {
-        a.path
-        for a in MlflowClient(on_servers["mlflow"].url).list_artifacts(run.info.run_id, "tables")
-    }
+    datasets = run.inputs.dataset_inputs
+    assert len(datasets) == TINY["simulate_episodes"]
+    assert all(d.dataset.name.endswith(".mcap") for d in datasets)
+    assert {t.value for d in datasets for t in d.tags} == {"input"}
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id, "tables")}
     assert {
         "tables/condition_numbers.md",
         "tables/condition_numbers.csv",
         "tables/tde_summary.md",
+        "tables/table_iv.csv",
     } <= artifacts
-    client = MlflowClient(on_servers["mlflow"].url)
-    top = {a.path for a in client.list_artifacts(run.info.run_id)}
-    assert {"figures", "models", "schema", "tables"} <= top
     figures = {a.path for a in client.list_artifacts(run.info.run_id, "figures")}
     assert figures == {"figures/fig5_condition.png"}
-    for name, weights in (("lr", "model.skops"), ("mlp", "weights.pt")):
-        files = {a.path for a in client.list_artifacts(run.info.run_id, f"models/{name}")}
-        assert f"models/{name}/{weights}" in files
+    # one child run per compared model, same metric names, fractions
+    children = client.search_runs(
+        [run.info.experiment_id], f"tags.mlflow.parentRunId = '{run.info.run_id}'"
+    )
+    by_model = {c.data.tags["stylepredict.model"]: c for c in children}
+    assert set(by_model) == {*TINY["models"], "majority"}
+    for child in children:
+        assert child.info.status == "FINISHED"
+        assert 0.0 <= child.data.metrics["weighted_accuracy"] <= 1.0
+    # the scoreable models are MLflow models with the predict signature; one is the champion
     logged = mlflow.search_logged_models(
         experiment_ids=[run.info.experiment_id], output_format="list"
     )
-    lr = [m for m in logged if m.name == "lr-sklearn" and m.source_run_id == run.info.run_id]
-    assert lr, [m.name for m in logged]
-    signature = mlflow.models.get_model_info(lr[0].model_uri).signature
-    assert "degree_rate" in signature.inputs.input_names()
+    names = {m.name for m in logged if m.source_run_id in {c.info.run_id for c in children}}
+    assert {"lr", "mlp"} <= names, names
+    info = mlflow.models.get_model_info("models:/stylepredict-behavior@champion")
+    assert "degree_rate" in info.signature.inputs.input_names()
+    assert info.signature.outputs.input_names() == ["behavior", "p_aggressive"]
+    assert out["champion"]["model"] in ("lr", "mlp")
+    assert out["registered"]["alias"] == "champion"
 
 
 def test_second_run_hits_the_cache(first_run: tuple[Any, dict[str, Any], Path]) -> None:
@@ -130,7 +152,7 @@ def test_second_run_hits_the_cache(first_run: tuple[Any, dict[str, Any], Path]) 
     assert state.is_completed()
     runs = _task_states(state.state_details.flow_run_id, expect=5)
     cached = [r for r in runs if r.state.name == "Cached"]
-    computed = [r for r in runs if r.state.name == "Completed" and not r.name.startswith("track")]
+    computed = [r for r in runs if r.state.name == "Completed"]
     assert cached, [(r.name, r.state.name) for r in runs]
     assert not computed, [(r.name, r.state.name) for r in computed]
     assert out1["features"] == out2["features"]
@@ -141,20 +163,21 @@ def test_task_failing_once_is_retried(
 ) -> None:
     marker = tmp_path / "failed-once"
     monkeypatch.setenv("STYLEPREDICT_FAIL_ONCE", f"features:{marker}")
-    from flows.pipeline import features_flow, ingest_flow, simulate_flow
-
-    sims = simulate_flow(
+    flows = load_flows("pipeline")
+    sims = flows.simulate_flow(
         str(tmp_path / "sim"), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=1
     )
-    ingested = ingest_flow([sims[0]["mcap"]], str(tmp_path))
-    state = features_flow([ingested["ingested"][0]["tracks"]], str(tmp_path), return_state=True)
+    ingested = flows.ingest_flow([sims[0]["mcap"]], str(tmp_path))
+    state = flows.features_flow(
+        [ingested["ingested"][0]["tracks"]], str(tmp_path), return_state=True
+    )
     assert marker.exists(), "the injected failure did not fire"
     assert state.is_completed(), state.message
     runs = _task_states(state.state_details.flow_run_id)
     assert [r.run_count for r in runs] == [2]
 
 
-def test_tracking_outage_keeps_outputs_and_rerun_logs_without_recomputing(
+def test_tracking_outage_fails_fast_naming_server_and_experiment(
     on_servers: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import socket
@@ -166,50 +189,48 @@ def test_tracking_outage_keeps_outputs_and_rerun_logs_without_recomputing(
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"http://127.0.0.1:{closed_port}")  # nobody there
     state, _ = _run_pipeline(root)
     assert state.is_failed()
-    assert "MLflow at http://127.0.0.1" in (state.message or "") or "MLflow" in str(
-        state.result(raise_on_failure=False)
-    )
-    assert list((root / "features").glob("*.features.parquet")), "computed features were lost"
-    assert list((root / "tracks").glob("*.parquet"))
+    message = str(state.result(raise_on_failure=False))
+    assert f"127.0.0.1:{closed_port}" in message and "stylepredict-pipeline" in message
+    assert not list(root.glob("tracks/*.parquet")), "work started although nothing is tracked"
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", on_servers["mlflow"].url)
     state, out = _run_pipeline(root)
     assert state.is_completed(), state.message
     assert out["mlflow"]["run_id"]
-    runs = _task_states(state.state_details.flow_run_id, expect=5)
-    recomputed = [
-        r.name for r in runs if r.state.name == "Completed" and not r.name.startswith("track")
-    ]
-    assert not recomputed
 
 
-def test_nightly_deployment_schedule_is_registered(
-    on_servers: dict[str, Any], tmp_path: Path
-) -> None:
+def test_nightly_deployment_binds_the_work_pool(on_servers: dict[str, Any], tmp_path: Path) -> None:
     from prefect.client.orchestration import get_client
 
-    from flows.deployments import NIGHTLY_NAME, register
-
-    register(str(tmp_path / "incoming"), str(tmp_path / "data"), cron="30 3 * * *")
+    deployments = load_flows("deployments")
+    deployments.register(str(tmp_path / "incoming"), str(tmp_path / "data"), cron="30 3 * * *")
     with get_client(sync_client=True) as client:
-        deployment = client.read_deployment_by_name(f"nightly/{NIGHTLY_NAME}")
-    crons = [s.schedule.cron for s in deployment.schedules]
-    assert crons == ["30 3 * * *"]
+        deployment = client.read_deployment_by_name(f"nightly/{deployments.POOL_NAME}")
+    assert [s.schedule.cron for s in deployment.schedules] == ["30 3 * * *"]
     assert deployment.parameters["folder"] == str(tmp_path / "incoming")
+    assert deployment.work_pool_name == "stylepredict"
+    assert deployment.entrypoint == "flows/nightly.py:nightly_flow"
+    steps = deployment.pull_steps or []
+    workdir = steps[0]["prefect.deployments.steps.set_working_directory"]["directory"]
+    assert (
+        Path(workdir).is_absolute()
+        and (Path(workdir) / deployment.entrypoint.split(":")[0]).is_file()
+    )
+    assert deployments.SERVE_NAME != deployments.POOL_NAME != "nightly-yaml"
 
 
 def test_dask_local_cluster_gives_the_same_features(
     on_servers: dict[str, Any], tmp_path: Path
 ) -> None:
-    from flows.pipeline import features_flow, ingest_flow, simulate_flow, task_runner
-
-    sims = simulate_flow(
+    flows = load_flows("pipeline")
+    task_runner = load_flows("runners").task_runner
+    sims = flows.simulate_flow(
         str(tmp_path / "sim"), episodes=2, vehicles=6, lanes=2, duration=8.0, seed=5
     )
-    ingested = ingest_flow([s["mcap"] for s in sims], str(tmp_path))
+    ingested = flows.ingest_flow([s["mcap"] for s in sims], str(tmp_path))
     tracks = sorted(r["tracks"] for r in ingested["ingested"])
-    threads = features_flow(tracks, str(tmp_path / "threads"))
-    dask_flow = features_flow.with_options(task_runner=task_runner(dask_local=True))
+    threads = flows.features_flow(tracks, str(tmp_path / "threads"))
+    dask_flow = flows.features_flow.with_options(task_runner=task_runner(dask_local=True))
     dask = dask_flow(tracks, str(tmp_path / "dask"))
     assert len(threads) == len(dask) == 2
     for a, b in zip(
@@ -217,25 +238,37 @@ def test_dask_local_cluster_gives_the_same_features(
         sorted(dask, key=lambda r: r["tracks"]),
         strict=True,
     ):
-        fa, fb = pl.read_parquet(a["features"]), pl.read_parquet(b["features"])
-        assert fa.equals(fb)
-        assert pl.read_parquet(a["styles"]).equals(pl.read_parquet(b["styles"]))
+        assert_frame_equal(pl.read_parquet(a["features"]), pl.read_parquet(b["features"]))
+        assert_frame_equal(pl.read_parquet(a["styles"]), pl.read_parquet(b["styles"]))
 
 
-def test_nightly_processes_each_log_once_and_lists_failures(
+def test_nightly_scores_each_log_once_and_lists_failures(
     on_servers: dict[str, Any], tmp_path: Path
 ) -> None:
-    from flows.nightly import nightly_flow, read_manifest
-    from flows.pipeline import simulate_flow
+    from orchestration_helpers import example_traffic
 
+    from stylepredict.features import EngineParams, compute_features
+    from stylepredict.pipeline import fit_final_models
+    from stylepredict.pipeline.nightly import read_manifest
+
+    engine = EngineParams(kinematic_features=True)
+    tracks, labels = example_traffic(3, 0)
+    bundle = fit_final_models(
+        compute_features(tracks, engine), labels, tmp_path / "models", engine, names=("lr",)
+    )["lr"]
     incoming = tmp_path / "incoming"
-    simulate_flow(str(incoming), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=2)
+    load_flows("pipeline").simulate_flow(
+        str(incoming), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=2
+    )
     (incoming / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 20)
-    first = nightly_flow(str(incoming), str(tmp_path / "data"))
+    nightly_flow = load_flows("nightly").nightly_flow
+    first = nightly_flow(str(incoming), str(tmp_path / "data"), model=bundle)
     assert first["new"] == 2
     assert len(first["done"]) == 1 and first["done"][0].endswith("s2.mcap")
     assert [Path(p).name for p, _ in first["failed"]] == ["broken.mcap"]
+    scores = pl.read_parquet(first["scores"][first["done"][0]])
+    assert scores["behavior"].null_count() == 0 and scores.height > 0
     manifest = read_manifest(tmp_path / "data")
     assert sorted(e["status"] for e in manifest.values()) == ["done", "failed"]
-    again = nightly_flow(str(incoming), str(tmp_path / "data"))
+    again = nightly_flow(str(incoming), str(tmp_path / "data"), model=bundle)
     assert again["new"] == 0

@@ -122,7 +122,7 @@ def test_start_deploy_run_score_stop(tmp_path: Path, monkeypatch: pytest.MonkeyP
         scores = list((tmp_path / "data" / "scores").glob("*.parquet"))
         assert len(scores) == 1, worker_log
         table = pl.read_parquet(scores[0])
-        assert table.height == 6
+        assert table.height == episode.labels.height  # every agent of the log
         assert table["behavior"].null_count() == 0
         assert set(table["behavior"]) <= {"aggressive", "conservative"}
         assert table["p_aggressive"].is_between(0.0, 1.0).all()
