@@ -32,7 +32,9 @@ def test_paper_tables_flow(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
     monkeypatch.setenv("PREFECT_LOCAL_STORAGE_PATH", str(tmp_path / "prefect" / "results"))
     from prefect.testing.utilities import prefect_test_harness
 
-    from flows.paper_tables import paper_tables_flow
+    from stylepredict.commands.flows import load_flows
+
+    paper_tables_flow = load_flows("paper_tables").paper_tables_flow
 
     with prefect_test_harness(server_startup_timeout=120):
         state = paper_tables_flow(str(tmp_path / "out"), preset=TINY, seed=4, return_state=True)
