@@ -83,11 +83,22 @@ def _log(
     columns: list[str],
     sample: Any,
 ) -> Any:
+    name = str(spec["name"])
+    # created here so the model belongs to the run's experiment (not MLflow's active one)
+    logged = run._call(
+        "create_logged_model",
+        run.client.create_logged_model,
+        run.experiment_id,
+        name=name,
+        source_run_id=run.run_id,
+        tags={"stylepredict.model": name},
+    )
     return run._call(
         "log_model",
         model_cls.log,
         None,
-        name=str(spec["name"]),
+        model_id=logged.model_id,
+        name=name,
         flavor=flavor,
         run_id=run.run_id,
         python_model=str(PYFUNC_FILE),
@@ -95,7 +106,6 @@ def _log(
         signature=_signature(columns),
         input_example=sample,
         pip_requirements=PIP_REQUIREMENTS,
-        tags={"stylepredict.model": str(spec["name"])},
     )
 
 

@@ -79,6 +79,17 @@ class RunLogger:
         self.uri = uri
 
     @property
+    def client(self) -> Any:
+        """The ``MlflowClient`` this logger writes through."""
+        return self._client
+
+    @property
+    def experiment_id(self) -> str:
+        """The id of the run's experiment."""
+        run = self._call("get_run", self._client.get_run, self.run_id)
+        return str(run.info.experiment_id)
+
+    @property
     def info(self) -> dict[str, str]:
         """``run_id``, ``experiment_id``, ``experiment`` and ``tracking_uri`` (JSON-ready)."""
         run = self._call("get_run", self._client.get_run, self.run_id)

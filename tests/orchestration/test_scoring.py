@@ -65,6 +65,11 @@ def test_champion_is_registered_with_signature_and_children(registered: dict[str
     assert sorted(r.data.tags["stylepredict.model"] for r in children) == ["lr", "majority", "mlp"]
     assert all(r.info.status == "FINISHED" for r in children)
     assert {r.data.metrics["weighted_accuracy"] for r in children} == {0.9, 0.5}
+    logged = mlflow.search_logged_models(
+        experiment_ids=[registered["run"]["experiment_id"]], output_format="list"
+    )
+    assert sorted(m.name for m in logged) == ["lr", "mlp"]  # in the run's own experiment
+    assert {m.source_run_id for m in logged} <= {r.info.run_id for r in children}
 
 
 def test_score_with_registered_model_equals_predict_proba(
