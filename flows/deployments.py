@@ -39,14 +39,19 @@ def _parameters(folder: str, root: str, model: str | None) -> dict[str, Any]:
 def serve_deployment(
     folder: str, root: str, cron: str = NIGHTLY_CRON, model: str | None = None
 ) -> Any:
-    """The served deployment (a ``RunnerDeployment``) of the nightly flow over ``folder``."""
-    return nightly_flow.to_deployment(
+    """The served deployment (a ``RunnerDeployment``) of the nightly flow over ``folder``.
+
+    Its entrypoint is the absolute path of ``flows/nightly.py``, whatever the working folder.
+    """
+    deployment: Any = nightly_flow.to_deployment(
         name=SERVE_NAME,
         schedules=[Cron(cron, timezone="UTC")],
         parameters=_parameters(folder, root, model),
         description=DESCRIPTION,
         tags=TAGS,
     )
+    deployment.entrypoint = f"{REPO_ROOT / ENTRYPOINT}"
+    return deployment
 
 
 def register(

@@ -120,7 +120,7 @@ def pipeline_flow(
     kappa_windows: list[int] | None = None,
     models: list[str] | None = None,
     permutation_rounds: int = 20,
-    register: bool = True,
+    register_model: bool = True,
 ) -> dict[str, Any]:
     """Simulate (unless logs are given) → ingest → features → train/compare → TDE → κ, tracked.
 
@@ -194,7 +194,9 @@ def pipeline_flow(
             )
             out["comparison"] = cmp
             out["tables"]["table_iv"] = cmp["table"]
-            out.update(record.log_comparison(run, run_name, cmp, out["features"][0], register))
+            out.update(
+                record.log_comparison(run, run_name, cmp, out["features"][0], register_model)
+            )
         if maneuvers:
             rates = {k: v for f in feats for k, v in f["rates"].items()}
             annotations = pipeline.maneuvers_as_annotations(pipeline.concat_parquet(maneuvers))

@@ -198,3 +198,24 @@ def test_only_tracking_imports_mlflow_and_only_the_cli_loads_flows(tmp_path: Pat
         "pipeline/bad.py imports flows.tasks",
         "pipeline/bad.py imports mlflow",
     ]
+
+
+def test_each_route_has_its_own_deployment_and_a_loadable_entrypoint() -> None:
+    import yaml
+    from prefect.flows import load_flow_from_entrypoint
+
+    from stylepredict.commands.flows import load_flows
+
+    deployments = load_flows("deployments")
+    served = deployments.serve_deployment("/data/in", "/data/root", cron="* * * * *")
+    path = served.entrypoint.split(":")[0]
+    assert Path(path).is_absolute() and Path(path).is_file()
+    assert load_flow_from_entrypoint(served.entrypoint).name == "nightly"
+    repo = PACKAGE.parent
+    spec = yaml.safe_load((repo / "prefect.yaml").read_text())
+    (yaml_deployment,) = spec["deployments"]
+    assert "pull" not in spec  # prefect deploy records the clone's folder itself
+    assert (repo / yaml_deployment["entrypoint"].split(":")[0]).is_file()
+    assert yaml_deployment["work_pool"]["name"] == deployments.WORK_POOL
+    names = {served.name, deployments.POOL_NAME, yaml_deployment["name"]}
+    assert len(names) == 3
