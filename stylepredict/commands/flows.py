@@ -138,7 +138,7 @@ def _check_simulation(
 
 
 def _prepare(data_dir: Path) -> None:
-    """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``)."""
+    """Environment defaults before Prefect/MLflow are imported (see ``flows/settings.py``)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     load_flows("settings").apply_defaults(data_dir)
 
