@@ -16,7 +16,8 @@ import pytest
 from conftest import free_port
 from orchestration_helpers import register_example_champion
 
-pytestmark = pytest.mark.integration
+# minutes of real processes on a shared machine: run with `pytest -m slow tests/orchestration`
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
