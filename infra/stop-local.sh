@@ -6,7 +6,9 @@ ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 STATE="${STATE:-$ROOT/.servers}"
 GRACE="${GRACE:-15}"
 status=0
-alive() { kill -0 -- "-$1" 2>/dev/null; }
+KILL_WAIT=10  # [s] for the kernel to remove SIGKILLed processes
+# a group is alive while it has a process that is not a zombie (exited, not yet reaped)
+alive() { ps -eo pgid=,stat= | awk -v g="$1" '$1 == g && $2 !~ /^Z/ {found = 1} END {exit !found}'; }
 for name in worker prefect mlflow; do
   file="$STATE/$name.pid"
   [ -f "$file" ] || continue
@@ -23,7 +25,10 @@ for name in worker prefect mlflow; do
   done
   if alive "$pid"; then
     kill -KILL -- "-$pid" 2>/dev/null
-    sleep 0.5
+    for _ in $(seq 1 $((KILL_WAIT * 10))); do
+      alive "$pid" || break
+      sleep 0.1
+    done
     if alive "$pid"; then
       echo "$name ($pid) still running after SIGKILL" >&2
       status=1

@@ -25,13 +25,15 @@ RUN_TIMEOUT_S = 420  # the worker starts a fresh Python per flow run on a shared
 
 
 def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    """Whether process group ``pgid`` has a process that is not a zombie."""
+    out = subprocess.run(
+        ["ps", "-eo", "pgid=,stat="], capture_output=True, text=True, check=True
+    ).stdout
+    return any(
+        int(fields[0]) == pgid and not fields[1].startswith("Z")
+        for fields in (line.split() for line in out.splitlines())
+        if len(fields) == 2
+    )
 
 
 def _wait_final(flow_run_id: Any, timeout: float) -> Any:
