@@ -167,3 +167,30 @@ def test_a_model_folder_scores_with_its_own_engine_parameters(
     assert not np.allclose(X_same, X_default)
     p = bundle.predict_proba(X_same)[:, bundle.classes.index("aggressive")]
     np.testing.assert_allclose(got["p_aggressive"].to_numpy(), p)
+
+
+def test_annotate_uses_the_registered_models_features(
+    registered: dict[str, Any], tmp_path: Path
+) -> None:
+    """A model trained with kinematic features annotates a log (the engine follows the model)."""
+    from mcap.reader import make_reader
+
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    episode = simulate_episode(ScenarioConfig(vehicles=6, lanes=2, duration=8.0), 4)
+    log = episode.write(tmp_path)["mcap"]
+    out = tmp_path / "annotated.mcap"
+    proc = subprocess.run(
+        [CLI, "annotate", str(log), "-o", str(out), "--model", "models:/stylepredict-behavior/1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "MLFLOW_TRACKING_URI": registered["uri"]},
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "model:lr" in proc.stdout
+    with open(out, "rb") as fh:
+        topics = {c.topic for c in make_reader(fh).get_summary().channels.values()}
+    assert "/stylepredict/behavior" in topics
