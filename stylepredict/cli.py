@@ -26,7 +26,7 @@ from stylepredict import __version__
 from stylepredict.commands._output import configure_verbosity
 from stylepredict.errors import StylePredictError
 
-AREAS = ("engine", "ingest", "sim", "evaluate", "flows", "report", "nav", "live")
+AREAS = ("engine", "ingest", "sim", "evaluate", "flows", "score", "report", "nav", "live")
 USAGE_EXIT = 2  # exit status of a usage error or a StylePredictError
 INTERRUPT_EXIT = 130  # exit status after Ctrl-C (128 + SIGINT)
 

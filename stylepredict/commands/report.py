@@ -115,12 +115,11 @@ def annotate(
     out: Path = typer.Option(..., "--out", "-o", help="The annotated MCAP to write."),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
     window: int | None = typer.Option(None, "--window", help="Polynomial window T [frames]."),
-    model: Path | None = typer.Option(
+    model: str | None = typer.Option(
         None,
         "--model",
-        help="A saved model folder (lr/svm/mlp); default: the running-SLE rule.",
-        exists=True,
-        file_okay=False,
+        help="A model: a saved folder (lr/svm/mlp) or an MLflow URI such as "
+        "models:/stylepredict-behavior@champion; default: the running-SLE rule.",
     ),
     topic: str | None = typer.Option(None, "--topic", help="Topic(s) to read the tracks from."),
     frame_id: str = typer.Option("map", "--frame-id", help="Frame of the positions."),
@@ -151,11 +150,16 @@ def annotate(
         params = replace(params, window=window)
     if write_layout and layout is None:
         layout = out.with_name(f"{out.stem}.layout.json")
+    model_dir: Path | None = None
+    if model is not None:
+        from stylepredict.commands.score import resolve_model
+
+        model_dir = resolve_model(model)
     result = annotate_log(
         log,
         out,
         params=params,
-        model=model,
+        model=model_dir,
         topic=topic,
         frame_id=frame_id,
         layout=layout if write_layout else None,

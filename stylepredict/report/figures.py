@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.engine.features import EngineResult
+from stylepredict.engine.features import EngineParams, EngineResult
 from stylepredict.report import ReportError
 
 DPI = 120
@@ -360,3 +360,22 @@ def make_figures(tables: Any, out_dir: str | Path) -> dict[str, Path]:
     target = p.target_kappa if rule == "condition" else None
     fig5 = figure_condition(kappa, out / "fig5_condition.png", target)
     return {"fig3": fig3, "fig4": fig4, "fig5": fig5}
+
+
+def study_files(
+    root: str | Path, table: pl.DataFrame, params: EngineParams, feature_paths: list[str]
+) -> dict[str, str]:
+    """Fig. 5 (κ against window length) and the feature schema, as artifact folder → file."""
+    from stylepredict.pipeline.study import feature_schema
+
+    root = Path(root)
+    files: dict[str, Any] = {
+        "figures": str(
+            figure_condition(table, root / "figures" / "fig5_condition.png", params.target_kappa)
+        )
+    }
+    if feature_paths:
+        files["schema"] = str(
+            feature_schema(feature_paths[0], params, root / "features_schema.json")
+        )
+    return files
