@@ -210,4 +210,7 @@ def _replay(runner: Any, frames: list[Any], speed: float | None, loop: bool, ove
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    app.command("live")(live)
+    app.command(
+        "live",
+        epilog="Example: stylepredict live run.mcap --rate 10 --port 8765 --stats-json live.json",
+    )(live)

@@ -39,7 +39,11 @@ def resolve_model(model: str) -> Path:
 def register(app: typer.Typer) -> None:
     """Add the ``score`` command to the app."""
 
-    @app.command("score")
+    @app.command(
+        "score",
+        epilog="Example: stylepredict score run.mcap -o scores.parquet "
+        "--model models:/stylepredict-behavior@champion",
+    )
     def score_cmd(
         inputs: list[Path] = typer.Argument(
             ..., help="Logs (MCAP, bag, dataset CSV) or tracks Parquet files to score."

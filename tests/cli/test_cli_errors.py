@@ -87,7 +87,10 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
             "nope.mcap",
         ),
         (["annotate", nope, "-o", str(tmp / "a.mcap")], "nope.mcap"),
-        (["annotate", str(log), "-o", str(tmp / "a.mcap"), "--model", str(tmp / "m")], "m'"),
+        (
+            ["annotate", str(log), "-o", str(tmp / "a.mcap"), "--model", str(tmp / "m")],
+            f"{tmp / 'm'}: no such folder",
+        ),
         (["foxglove-layout", nope], "nope.mcap"),
         (["foxglove-layout", str(log)], "no stylepredict.annotate metadata"),
         (["tables", "--tracks", missing, "--labels", str(labels), "-o", out], "missing.parquet"),
