@@ -11,6 +11,7 @@ store and track them; ``compute_features`` and ``agent_sequences`` are the short
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -393,12 +394,21 @@ def sequences_from_polynomials(
     return keys, seqs
 
 
-def write_features(result: EngineResult, path: str | Path) -> Path:
-    """Write the feature table as Parquet with the engine parameters and α choice in its footer."""
+def write_features(
+    result: EngineResult, path: str | Path, inputs: Iterable[str | Path] = ()
+) -> Path:
+    """Write the feature table as Parquet with the engine parameters and α choice in its footer.
+
+    Written through ``stylepredict.safeio`` (never over one of ``inputs``, never half-written).
+    """
+    from stylepredict.safeio import write_parquet
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    result.features.write_parquet(
-        path, metadata={FEATURES_METADATA_KEY: json.dumps(result.metadata())}
+    write_parquet(
+        result.features,
+        path,
+        inputs,
+        metadata={FEATURES_METADATA_KEY: json.dumps(result.metadata())},
     )
     return path
 

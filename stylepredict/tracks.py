@@ -798,18 +798,26 @@ def frame_hash(tracks: pl.DataFrame) -> str:
 
 
 def write_tracks(
-    tracks: pl.DataFrame, path: str | Path, episodes: Iterable[EpisodeMeta] | None = None
+    tracks: pl.DataFrame,
+    path: str | Path,
+    episodes: Iterable[EpisodeMeta] | None = None,
+    inputs: Iterable[str | Path] = (),
 ) -> Path:
-    """Write a tracks table as Parquet with its episode metadata (JSON in the footer)."""
+    """Write a tracks table as Parquet with its episode metadata (JSON in the footer).
+
+    The file is written through ``stylepredict.safeio`` (never over one of ``inputs``, never
+    left half-written; OS errors raise ``OutputError``).
+    """
+    from stylepredict.safeio import write_parquet
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = [asdict(e) for e in (episodes or [])]
     known = {m["episode_id"] for m in meta}
     rates = episode_rates(tracks) if tracks.height else {}
     for ep, rate in rates.items():
         if ep not in known:
             meta.append(asdict(EpisodeMeta(episode_id=ep, rate_hz=rate)))
-    conform_tracks(tracks).write_parquet(path, metadata={METADATA_KEY: json.dumps(meta)})
+    write_parquet(conform_tracks(tracks), path, inputs, metadata={METADATA_KEY: json.dumps(meta)})
     return path
 
 

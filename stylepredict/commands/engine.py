@@ -141,12 +141,13 @@ def register(app: typer.Typer) -> None:
         """Degree and closeness centrality per agent and frame → Parquet."""
         from stylepredict.centrality import centrality
         from stylepredict.graph import check_radius
+        from stylepredict.safeio import check_output, write_parquet
 
         check_radius(radius)
+        check_output(output, [tracks])
         df = _read(tracks, rate, drop_invalid)
         out = centrality(df, radius=radius)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        out.write_parquet(output)
+        write_parquet(out, output, [tracks])
         typer.echo(f"wrote {out.height} rows ({out['agent_id'].n_unique()} agents) to {output}")
 
     @app.command("features")
@@ -195,14 +196,20 @@ def register(app: typer.Typer) -> None:
             position_noise=position_noise,
             seed=seed,
         )
+        from stylepredict.safeio import OutputError, check_output, write_parquet
+
         params.weaving()
         params.alpha_rule()
+        check_output(output, [tracks])
+        if styles_out is not None:
+            check_output(styles_out, [tracks])
+            if check_output(styles_out) == check_output(output):
+                raise OutputError(f"{styles_out}: --styles and -o name the same file")
         df = _read(tracks, rate, drop_invalid)
         result = run_by_episode(df, params, "features")
-        write_features(result, output)
+        write_features(result, output, [tracks])
         if styles_out is not None:
-            styles_out.parent.mkdir(parents=True, exist_ok=True)
-            result.styles.write_parquet(styles_out)
+            write_parquet(result.styles, styles_out, [tracks])
         if not quiet:
             print_style_table(result)
         typer.echo(f"wrote {result.features.height} agents to {output}")

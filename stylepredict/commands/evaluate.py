@@ -144,10 +144,14 @@ def register(app: typer.Typer) -> None:
         from stylepredict.errors import ConfigError
         from stylepredict.metrics import read_annotations, tde_per_maneuver, tde_summary
         from stylepredict.models.evaluation import compare_models, read_labels
+        from stylepredict.safeio import check_output, write_text
         from stylepredict.tracks import read_tracks
 
         if (test_tracks is None) != (test_labels is None):
             raise ConfigError("--test-tracks and --test-labels go together")
+        read_paths = [p for p in (tracks, labels, test_tracks, test_labels, annotations) if p]
+        if json_out is not None:
+            check_output(json_out, read_paths)
         names = [m.strip() for m in models.split(",") if m.strip()]
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
         train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
@@ -187,7 +191,4 @@ def register(app: typer.Typer) -> None:
                 "pad_s": pad_s,
             }
         if json_out is not None:
-            try:
-                json_out.write_text(json.dumps(payload, indent=2, default=str))
-            except OSError as exc:
-                raise ConfigError(f"cannot write {json_out}: {exc}") from None
+            write_text(json.dumps(payload, indent=2, default=str), json_out, read_paths)

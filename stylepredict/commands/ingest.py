@@ -43,10 +43,12 @@ def _ingest(
     from stylepredict.errors import ConfigError, IngestError
     from stylepredict.ingest import ingest_files
     from stylepredict.ingest.mapping import load_mapping
+    from stylepredict.safeio import check_output
     from stylepredict.tracks import write_tracks
 
     if not (rate > 0):
         raise ConfigError(f"--rate must be positive, got {rate}")
+    check_output(output, [*inputs, *([mapping] if mapping is not None else [])])
     err = Console(stderr=True)
     loaded = load_mapping(mapping) if mapping is not None else None
     with Progress(
@@ -77,7 +79,7 @@ def _ingest(
         err.print(f"[bold yellow]{w}[/]", highlight=False, soft_wrap=True)
     tracks = batch.tracks
     if tracks.height:
-        write_tracks(tracks, output, batch.episodes)
+        write_tracks(tracks, output, batch.episodes, inputs=inputs)
     summary = Table(title="ingest summary", show_header=False)
     summary.add_row(
         "files", f"{len(inputs) - len(batch.failures)} read, {len(batch.failures)} failed"

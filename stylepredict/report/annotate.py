@@ -311,8 +311,12 @@ def annotate_log(
     with open(log, "rb") as fh:
         if fh.read(8) != b"\x89MCAP0\r\n":
             raise AnnotateError(f"{log}: not an MCAP file (annotate copies MCAP logs)")
-    if out.resolve() == log.resolve():
-        raise AnnotateError(f"{out}: the output must not overwrite the input log")
+    from stylepredict.safeio import OutputError, check_output
+
+    try:
+        check_output(out, [log])
+    except OutputError as exc:
+        raise AnnotateError(str(exc)) from None
     ingested = ingest_file(log, topic=topic)
     tracks = ingested.tracks
     params = params or EngineParams()
