@@ -149,10 +149,17 @@ def read_model_folder(path: str | Path, kind: str) -> tuple[dict[str, Any], dict
         raise ModelError(f"{folder / CONFIG_FILE}: cannot read model config: {exc}") from None
     if config.get("kind") != kind:
         raise ModelError(f"{folder}: holds a {config.get('kind')!r} model, not {kind!r}")
+    from stylepredict.safeload import UntrustedFileError, audit_torch_weights, check_state_dict
+
+    weights = folder / WEIGHTS_FILE
     try:
-        state = torch.load(folder / WEIGHTS_FILE, map_location="cpu", weights_only=True)
+        audit_torch_weights(weights)
+        state = torch.load(weights, map_location="cpu", weights_only=True)
+        state = check_state_dict(state, weights)
+    except UntrustedFileError as exc:
+        raise ModelError(f"cannot read weights: {exc}") from None
     except Exception as exc:  # torch raises UnpicklingError, RuntimeError, OSError...
-        raise ModelError(f"{folder / WEIGHTS_FILE}: cannot read weights: {exc}") from None
+        raise ModelError(f"{weights}: cannot read weights: {exc}") from None
     return config, state
 
 

@@ -8,9 +8,10 @@ Saving (SPEC: no pickle of untrusted data):
 
 - torch models (``mlp``, ``rnn``): a folder with ``config.json`` and ``weights.pt`` (a
   ``state_dict`` of tensors, read with ``torch.load(..., weights_only=True)``);
-- scikit-learn models: a folder with ``config.json`` and ``model.skops``. Loading asks skops
-  which types the file holds and refuses the file unless every one comes from scikit-learn,
-  numpy, scipy or this package (an allow-list, not "trust everything").
+- scikit-learn models: a folder with ``config.json`` and ``model.skops``. Loading first reads
+  the file's schema itself (``stylepredict.safeload.audit_skops``) and refuses it unless every
+  node is one of the exact (loader, type) pairs the project's models contain; only then is
+  skops asked to build the objects, trusting exactly those types.
 """
 
 from __future__ import annotations
@@ -40,7 +41,6 @@ PARAM_GRIDS: dict[str, dict[str, list[Any]]] = {
     "dane": {"clf__C": [0.1, 1.0, 10.0]},
     "cheung": {"clf__C": [0.1, 1.0, 10.0]},
 }
-SKLEARN_TRUSTED_PREFIXES = ("sklearn.", "numpy.", "scipy.", "stylepredict.models.", "builtins.")
 CONFIG_FILE = "config.json"
 SKOPS_FILE = "model.skops"
 
@@ -149,15 +149,21 @@ def load_model(path: str | Path) -> Any:
         raise ModelError(f"{folder}: unknown model kind {kind!r}")
     import skops.io as sio
 
+    from stylepredict.safeload import UntrustedFileError, audit_skops
+
     file = folder / SKOPS_FILE
+    try:
+        allowed = audit_skops(file)
+    except UntrustedFileError as exc:
+        raise ModelError(f"untrusted model file: {exc}") from None
     try:
         untrusted = sio.get_untrusted_types(file=file)
     except Exception as exc:  # skops raises assorted errors on corrupt zips
         raise ModelError(f"{file}: cannot read: {exc}") from None
-    refused = [t for t in untrusted if not t.startswith(SKLEARN_TRUSTED_PREFIXES)]
+    refused = sorted(set(untrusted) - set(allowed))
     if refused:
         raise ModelError(f"{file}: refuses to load untrusted type(s) {refused}")
     try:
-        return sio.load(file, trusted=untrusted)
+        return sio.load(file, trusted=allowed)
     except Exception as exc:
         raise ModelError(f"{file}: cannot load: {exc}") from None

@@ -232,12 +232,27 @@ def load_policy(folder: str | Path, device: str | torch.device = "cpu") -> NavPo
             field="format_version",
         )
     spec = PolicySpec.from_json(data, path=str(spec_path))
+    from stylepredict.safeload import UntrustedFileError, audit_torch_weights, check_state_dict
+
+    try:
+        audit_torch_weights(weights_path)
+    except UntrustedFileError as exc:
+        raise PolicyFileError(
+            f"not a weights-only torch file, refused: {' '.join(str(exc).split())[:300]}",
+            path=str(weights_path),
+        ) from None
     try:
         state = torch.load(weights_path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises assorted errors (UnpicklingError, RuntimeError...)
         raise PolicyFileError(
             f"not a weights-only torch file: {' '.join(str(exc).split())[:200]}",
             path=str(weights_path),
+        ) from None
+    try:
+        state = check_state_dict(state, weights_path)
+    except UntrustedFileError as exc:
+        raise PolicyFileError(
+            f"refused: {' '.join(str(exc).split())[:300]}", path=str(weights_path)
         ) from None
     if not isinstance(state, dict):
         raise PolicyFileError("expected a state_dict", path=str(weights_path))
