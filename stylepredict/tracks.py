@@ -893,6 +893,9 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     if "episode_id" not in df.columns:
         df = df.with_columns(pl.lit(path.stem).alias("episode_id"))
     df = df.with_columns(pl.col("agent_id").cast(pl.String), pl.col("episode_id").cast(pl.String))
+    from stylepredict.plausibility import check_time_unit
+
+    check_time_unit(df, file=str(path))
     return df
 
 
@@ -900,6 +903,15 @@ def _t_is_frame_over_rate(raw: pl.DataFrame, rate: float) -> bool:
     t = raw.get_column("t").to_numpy()
     f = raw.get_column("frame").to_numpy().astype(float)
     return bool(np.allclose(t, f / rate, rtol=0, atol=1e-9))
+
+
+def _plausible(df: pl.DataFrame, source: str, report: DropReport) -> pl.DataFrame:
+    """Drop (and report) physically implausible samples; see ``stylepredict.plausibility``."""
+    from stylepredict.plausibility import check_observations
+
+    checked = check_observations(df, file=source)
+    report.add("implausible samples", checked.dropped, checked.warning or None)
+    return checked.frame
 
 
 def read_tracks(
@@ -936,12 +948,13 @@ def read_tracks(
             raise TracksError(f"cannot read Parquet: {_first_line(exc)}", source=str(path)) from exc
         if "t" not in df.columns and "frame" in df.columns:
             df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+        df = _plausible(df, str(path), report)
         if "frame" not in df.columns:
             df, report = resample(
                 df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
             )
     elif suffix == ".csv":
-        raw = read_csv_raw(path, rate=rate)
+        raw = _plausible(read_csv_raw(path, rate=rate), str(path), report)
         if (
             raw.get_column("t").dtype == pl.Float64
             and "frame" in raw.columns

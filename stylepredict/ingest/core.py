@@ -582,6 +582,14 @@ def ingest_log(
                 topic=",".join(obs),
             )
         raw = pl.concat(pieces)
+        from stylepredict.plausibility import check_observations
+
+        checked = check_observations(
+            raw, file=file, topic=",".join(t for t, _f, _n in sel.objects), time_col="stamp_ns"
+        )
+        raw = checked.frame
+        report.add("implausible samples", checked.dropped, checked.warning or None)
+        warnings += [checked.warning] if checked.warning else []
         first_stamp_ns = int(raw["stamp_ns"].min())  # type: ignore[arg-type]
         tracks = _finish(
             raw,

@@ -403,6 +403,12 @@ def ingest_dataset(
             raw, warnings = table.raw, table.warnings
         if raw.height == 0:
             raise DatasetFormatError("the table has no rows", file=file)
+        from stylepredict.plausibility import check_observations
+
+        checked = check_observations(raw, file=file, topic=kind)
+        raw = checked.frame
+        report.add("implausible samples", checked.dropped, checked.warning or None)
+        warnings = [*warnings, checked.warning] if checked.warning else warnings
         tracks, rep = resample(raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid)
         report.merge(rep)
         tracks, rep = validate_tracks(tracks, source=file, on_invalid=on_invalid)

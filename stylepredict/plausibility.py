@@ -1,0 +1,437 @@
+"""Physical plausibility of observations at the tracks boundary.
+
+A log format without checksums (ROS 1 bags, ROS 2 sqlite3 bags, MCAP written without chunk
+CRCs) turns one flipped bit into a position off by 1e21 m or a speed of 1e39 m/s that still
+decodes; a CSV can hold 1e308 or an empty id. :func:`check_observations` looks at every raw
+sample before resampling and flags:
+
+- a null or empty agent id;
+- ``|x|`` or ``|y|`` above :attr:`Limits.position_max_m`;
+- a reported speed ``hypot(vx, vy)`` above :attr:`Limits.speed_max_mps`;
+- a jump between consecutive samples of one agent longer than
+  ``speed_max_mps * dt + jump_slack_m``;
+- a change of reported velocity larger than ``accel_max_mps2 * dt + velocity_slack_mps``;
+- a sample off the path its two neighbours imply (linear interpolation between them, or
+  extrapolation at a track's ends) by more than a vehicle within ``accel_max_mps2`` can
+  deviate plus ``position_slack_m`` (``velocity_slack_mps`` for reported velocities): one bad
+  sample among good ones at 10 Hz shows from about 1 m (0.5 m/s² × 0.01 s² is what braking
+  hard allows).
+
+A jump or velocity step is blamed on the sample that disagrees with both neighbours (a spike);
+at the ends of a track, on the end sample when its neighbour agrees with the rest; a lone step
+inside a track on the sample after it. A deviation is blamed on the sample whose deviation is
+the largest among its neighbours'. Values that are NaN, infinite or missing are left to
+the tracks validation (``stylepredict.tracks.validate_raw``), which already refuses them.
+
+By default flagged samples are dropped and named in one warning per file (file, topic,
+agent, field, value); past :attr:`Limits.max_bad_fraction` of the rows the file fails;
+with ``strict`` the first flagged sample fails it. The limits are stated in
+``stylepredict/schemas/README.md`` and can be overridden per call or, for a whole command, with
+:func:`using_limits`.
+
+:func:`check_time_unit` refuses a seconds column that holds milliseconds, microseconds or
+nanoseconds, judged by the median step between an agent's consecutive samples.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+from collections.abc import Iterator
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stylepredict.errors import ConfigError, TracksError
+
+__all__ = [
+    "DEFAULT_LIMITS",
+    "ImplausibleDataError",
+    "Limits",
+    "PlausibilityResult",
+    "TimeUnitError",
+    "check_observations",
+    "check_time_unit",
+    "current_limits",
+    "parse_limits",
+    "using_limits",
+]
+
+
+class ImplausibleDataError(TracksError):
+    """Observations break the physical limits (past the threshold, or any with ``strict``)."""
+
+
+class TimeUnitError(TracksError):
+    """A time column said to be in seconds holds another unit."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Physical bounds for road vehicles (all overridable).
+
+    Attributes:
+        position_max_m: largest ``|x|`` or ``|y|`` [m]; 1e7 m admits UTM northings.
+        speed_max_mps: largest speed, reported or implied by a jump [m/s] (100 m/s = 360 km/h).
+        accel_max_mps2: largest change of reported velocity per second [m/s²] (3 g).
+        jump_slack_m: position noise allowed on top of ``speed_max_mps * dt`` [m].
+        position_slack_m: position noise allowed in the deviation from the neighbours' path [m].
+        velocity_slack_mps: velocity noise allowed on top of ``accel_max_mps2 * dt`` [m/s].
+        max_bad_fraction: fraction of a file's rows that may be dropped before it fails.
+        strict: fail on the first flagged sample instead of dropping.
+        max_time_step_s: a median step between consecutive samples above this [s] means the
+            time column is not in seconds.
+    """
+
+    position_max_m: float = 1.0e7
+    speed_max_mps: float = 100.0
+    accel_max_mps2: float = 30.0
+    jump_slack_m: float = 2.0
+    position_slack_m: float = 1.0
+    velocity_slack_mps: float = 2.0
+    max_bad_fraction: float = 0.01
+    strict: bool = False
+    max_time_step_s: float = 10.0
+
+
+DEFAULT_LIMITS = Limits()
+_CURRENT: contextvars.ContextVar[Limits] = contextvars.ContextVar(
+    "stylepredict_plausibility_limits", default=DEFAULT_LIMITS
+)
+#: Passes of spike removal: a second pass catches a spike hidden next to another one.
+_PASSES = 3
+#: Flagged samples named in the warning (the rest are counted).
+_NAMED = 3
+
+
+def current_limits() -> Limits:
+    """The limits in force (those of the innermost :func:`using_limits`, else the defaults)."""
+    return _CURRENT.get()
+
+
+@contextlib.contextmanager
+def using_limits(limits: Limits) -> Iterator[Limits]:
+    """Make ``limits`` the ones every check in this context uses."""
+    token = _CURRENT.set(limits)
+    try:
+        yield limits
+    finally:
+        _CURRENT.reset(token)
+
+
+def parse_limits(items: list[str], base: Limits | None = None, strict: bool = False) -> Limits:
+    """Limits from ``name=value`` strings (the CLI's ``--limit``), on top of ``base``.
+
+    Raises:
+        ConfigError: an unknown name or a value that is not a positive number.
+    """
+    out = base or DEFAULT_LIMITS
+    names = {f.name for f in fields(Limits)} - {"strict"}
+    for item in items:
+        name, _, value = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if name not in names:
+            raise ConfigError(f"--limit {item!r}: unknown limit (one of {sorted(names)})")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ConfigError(f"--limit {item!r}: {value!r} is not a number") from None
+        if not number > 0:
+            raise ConfigError(f"--limit {item!r}: must be positive")
+        changes: dict[str, Any] = {name: number}
+        out = replace(out, **changes)
+    return replace(out, strict=True) if strict else out
+
+
+@dataclass
+class PlausibilityResult:
+    """What :func:`check_observations` kept and what it said.
+
+    Attributes:
+        frame: the observations without the flagged samples (input order kept).
+        dropped: how many samples were dropped.
+        warning: one line naming file, topic, agents, fields and values ("" if none).
+    """
+
+    frame: pl.DataFrame
+    dropped: int
+    warning: str
+
+
+def _where(file: str | None, topic: str | None) -> str:
+    parts = [f"file {file}" if file else "", f"topic {topic}" if topic else ""]
+    return ", ".join(p for p in parts if p) or "input"
+
+
+def _seconds(df: pl.DataFrame, time_col: str) -> np.ndarray:
+    if time_col == "stamp_ns":
+        ns = df[time_col].cast(pl.Int64).to_numpy()
+        return (ns - ns.min()).astype(np.float64) / 1e9 if ns.size else ns.astype(np.float64)
+    return df[time_col].cast(pl.Float64).to_numpy()
+
+
+def _opt(df: pl.DataFrame, col: str) -> np.ndarray:
+    if col not in df.columns:
+        return np.full(df.height, np.nan)
+    return df[col].cast(pl.Float64).fill_null(np.nan).to_numpy()
+
+
+def _spikes(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Samples to blame for the bad pairs (pair k joins samples k and k+1 of one agent)."""
+    n = bad_pair.size + 1
+    d_in = np.zeros(n, bool)
+    d_out = np.zeros(n, bool)
+    d_in[1:] = bad_pair & same
+    d_out[:-1] = bad_pair & same
+    first = np.ones(n, bool)
+    first[1:] = ~same
+    spike = d_in & d_out
+    # a track's first sample is the odd one out if its neighbour agrees with the next sample
+    next_ok = np.ones(n, bool)
+    next_ok[:-1] = ~d_out[1:]
+    start = first & d_out & next_ok
+    blamed_before = np.zeros(n, bool)
+    blamed_before[1:] = (spike | start)[:-1]
+    step = d_in & ~d_out & ~blamed_before
+    return spike | start | step
+
+
+def _deviation(
+    t: np.ndarray, v: list[np.ndarray], same: np.ndarray, accel: float, slack: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per sorted sample: distance from the neighbours' path, and whether to blame it.
+
+    ``v`` holds the coordinates (x, y or vx, vy) in sorted order; ``same[k]`` says samples
+    k and k+1 belong to one agent.
+    """
+    n = t.size
+    dev = np.zeros(n)
+    bound = np.full(n, np.inf)
+    if n < 3:
+        return dev, np.zeros(n, bool)
+    mid = same[:-1] & same[1:]  # sample k+1 has both neighbours
+    t0, t1, t2 = t[:-2], t[1:-1], t[2:]
+    span = t2 - t0
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        w = np.where(span > 0, (t1 - t0) / span, 0.5)
+        sq = sum((c[1:-1] - (c[:-2] + (c[2:] - c[:-2]) * w)) ** 2 for c in v)
+        e_mid = np.sqrt(sq)
+        b_mid = accel * (t1 - t0) * (t2 - t1) / 2 + slack
+        # ends: extrapolate from the two samples inside the track
+        ext = np.where(t2 - t1 > 0, (t1 - t0) / np.where(t2 > t1, t2 - t1, 1.0), 1.0)
+        e_first = np.sqrt(sum((c[:-2] - (c[1:-1] - (c[2:] - c[1:-1]) * ext)) ** 2 for c in v))
+        b_first = accel * (t1 - t0) * (t2 - t0) / 2 + slack
+        ext_l = np.where(t1 - t0 > 0, (t2 - t1) / np.where(t1 > t0, t1 - t0, 1.0), 1.0)
+        e_last = np.sqrt(sum((c[2:] - (c[1:-1] + (c[1:-1] - c[:-2]) * ext_l)) ** 2 for c in v))
+        b_last = accel * (t2 - t1) * (t2 - t0) / 2 + slack
+    dev[1:-1] = np.where(mid, e_mid, 0.0)
+    bound[1:-1] = np.where(mid, b_mid, np.inf)
+    starts = np.zeros(n, bool)
+    starts[0] = True
+    starts[1:] = ~same
+    ends = np.zeros(n, bool)
+    ends[-1] = True
+    ends[:-1] = ~same
+    first_ok = starts[:-2] & mid  # a track start followed by two samples of its agent
+    last_ok = ends[2:] & mid
+    dev[:-2] = np.where(first_ok, e_first, dev[:-2])
+    bound[:-2] = np.where(first_ok, b_first, bound[:-2])
+    dev[2:] = np.where(last_ok, e_last, dev[2:])
+    bound[2:] = np.where(last_ok, b_last, bound[2:])
+    dev = np.nan_to_num(dev, nan=0.0, posinf=np.finfo(float).max)
+    over = dev > bound
+    left = np.zeros(n)
+    right = np.zeros(n)
+    left[1:] = np.where(same, dev[:-1], 0.0)
+    right[:-1] = np.where(same, dev[1:], 0.0)
+    return dev, over & (dev >= left) & (dev >= right)
+
+
+def check_observations(
+    df: pl.DataFrame,
+    *,
+    file: str | None = None,
+    topic: str | None = None,
+    time_col: str = "t",
+    limits: Limits | None = None,
+) -> PlausibilityResult:
+    """Flag physically impossible samples; drop them, or fail (see the module docstring).
+
+    Args:
+        df: raw observations with ``agent_id``, ``x``, ``y``, the time column and optionally
+            ``vx``, ``vy`` and ``episode_id``.
+        file: the source file, for messages.
+        topic: the topic (or table), for messages.
+        time_col: ``"t"`` [s] or ``"stamp_ns"`` [ns].
+        limits: the bounds (default: :func:`current_limits`).
+
+    Returns:
+        The kept rows, the number dropped and the warning.
+
+    Raises:
+        ImplausibleDataError: ``strict`` and a sample is flagged, or more than
+            ``max_bad_fraction`` of the rows are.
+    """
+    lim = limits or current_limits()
+    n = df.height
+    if n == 0:
+        return PlausibilityResult(df, 0, "")
+    ids = df["agent_id"].cast(pl.String)
+    null_id = (ids.is_null() | (ids.str.strip_chars() == "")).to_numpy()
+    x, y = _opt(df, "x"), _opt(df, "y")
+    vx, vy = _opt(df, "vx"), _opt(df, "vy")
+    t = _seconds(df, time_col) if time_col in df.columns else np.zeros(n)
+    with np.errstate(invalid="ignore", over="ignore"):
+        far = (np.abs(x) > lim.position_max_m) | (np.abs(y) > lim.position_max_m)
+        speed = np.hypot(vx, vy)
+        fast = speed > lim.speed_max_mps
+    reason = np.full(n, "", dtype=object)
+    field_name = np.full(n, "", dtype=object)
+    value = np.full(n, np.nan)
+    flagged = null_id | far | fast
+    reason[null_id] = "null agent id"
+    field_name[null_id] = "agent_id"
+    far_x = far & (np.abs(x) > lim.position_max_m)
+    far_y = far & ~far_x
+    reason[far] = f"|position| > {lim.position_max_m:g} m"
+    field_name[far_x], value[far_x] = "x", x[far_x]
+    field_name[far_y], value[far_y] = "y", y[far_y]
+    only_fast = fast & ~far & ~null_id
+    reason[only_fast], field_name[only_fast] = f"speed > {lim.speed_max_mps:g} m/s", "vx,vy"
+    value[only_fast] = speed[only_fast]
+    # jumps and velocity steps between consecutive samples of one agent
+    episode = df["episode_id"].cast(pl.String).fill_null("") if "episode_id" in df.columns else None
+    key = ids.fill_null("") if episode is None else episode + "\x00" + ids.fill_null("")
+    codes = key.cast(pl.Categorical).to_physical().to_numpy()
+    for _ in range(_PASSES):
+        idx = np.flatnonzero(~flagged & np.isfinite(x) & np.isfinite(y) & np.isfinite(t))
+        if idx.size < 2:
+            break
+        order = idx[np.lexsort((t[idx], codes[idx]))]
+        same = codes[order[1:]] == codes[order[:-1]]
+        dt = np.abs(np.diff(t[order]))
+        with np.errstate(invalid="ignore", over="ignore"):
+            jump = np.hypot(np.diff(x[order]), np.diff(y[order]))
+            bad_jump = jump > lim.speed_max_mps * dt + lim.jump_slack_m
+            dv = np.hypot(np.diff(vx[order]), np.diff(vy[order]))
+            bad_dv = dv > lim.accel_max_mps2 * dt + lim.velocity_slack_mps
+        blamed_jump = _spikes(bad_jump, same)
+        blamed_dv = _spikes(bad_dv, same) & ~blamed_jump
+        ts = t[order]
+        dev_p, off_p = _deviation(
+            ts, [x[order], y[order]], same, lim.accel_max_mps2, lim.position_slack_m
+        )
+        has_v = np.isfinite(vx[order]) & np.isfinite(vy[order])
+        vel_same = same & has_v[1:] & has_v[:-1]
+        dev_v, off_v = _deviation(
+            ts,
+            [np.nan_to_num(vx[order]), np.nan_to_num(vy[order])],
+            vel_same,
+            lim.accel_max_mps2,
+            lim.velocity_slack_mps,
+        )
+        off_p &= ~blamed_jump & ~blamed_dv
+        off_v &= has_v & ~blamed_jump & ~blamed_dv & ~off_p
+        if not (blamed_jump.any() or blamed_dv.any() or off_p.any() or off_v.any()):
+            break
+        for blamed, dev, why, col in (
+            (off_p, dev_p, "off its neighbours' path", "x,y"),
+            (off_v, dev_v, "velocity off its neighbours'", "vx,vy"),
+        ):
+            rows = order[blamed]
+            flagged[rows] = True
+            reason[rows], field_name[rows] = why, col
+            value[rows] = dev[blamed]
+        # the value named is the larger of the two jumps around the sample
+        pair_jump = np.concatenate([[0.0], np.where(same, jump, 0.0), [0.0]])
+        pair_dv = np.concatenate([[0.0], np.where(same, np.nan_to_num(dv), 0.0), [0.0]])
+        for blamed, pair, why, col in (
+            (blamed_jump, pair_jump, f"jump > {lim.speed_max_mps:g} m/s × dt", "x,y"),
+            (blamed_dv, pair_dv, f"velocity step > {lim.accel_max_mps2:g} m/s² × dt", "vx,vy"),
+        ):
+            pos = np.flatnonzero(blamed)
+            rows = order[pos]
+            flagged[rows] = True
+            reason[rows], field_name[rows] = why, col
+            value[rows] = np.maximum(pair[pos], pair[pos + 1])
+    n_bad = int(flagged.sum())
+    if n_bad == 0:
+        return PlausibilityResult(df, 0, "")
+    bad_rows = np.flatnonzero(flagged)
+    examples = []
+    for r in bad_rows[:_NAMED]:
+        agent = ids[int(r)]
+        examples.append(
+            f"agent {agent!r} t={t[r]:.6g} s field {field_name[r]}"
+            + ("" if np.isnan(value[r]) else f" = {value[r]:.4g}")
+            + f" ({reason[r]})"
+        )
+    more = f" (+{n_bad - _NAMED} more)" if n_bad > _NAMED else ""
+    named = "; ".join(examples) + more
+    where = _where(file, topic)
+    fraction = n_bad / n
+    if lim.strict:
+        raise ImplausibleDataError(f"{where}: implausible sample (--strict): {examples[0]}")
+    if fraction > lim.max_bad_fraction:
+        raise ImplausibleDataError(
+            f"{where}: {n_bad} of {n} samples ({fraction:.2%}) are implausible, more than "
+            f"{lim.max_bad_fraction:.2%}: {named}"
+        )
+    warning = (
+        f"WARNING {where}: dropped {n_bad} implausible sample(s) of {n} ({fraction:.3%}): {named}"
+    )
+    return PlausibilityResult(df.filter(pl.Series(~flagged)), n_bad, warning)
+
+
+#: Units a mistaken "seconds" column is checked against: name, seconds per unit.
+_UNITS: tuple[tuple[str, float], ...] = (("ms", 1e-3), ("µs", 1e-6), ("ns", 1e-9))
+
+
+def check_time_unit(
+    df: pl.DataFrame,
+    *,
+    file: str | None = None,
+    time_col: str = "t",
+    limits: Limits | None = None,
+) -> None:
+    """Refuse a seconds column whose median step between an agent's samples is too long.
+
+    Args:
+        df: observations with ``agent_id`` and the time column.
+        file: the source, for the message.
+        time_col: the column said to hold seconds.
+        limits: the bounds (``max_time_step_s``).
+
+    Raises:
+        TimeUnitError: the median step exceeds ``max_time_step_s``; the message names the unit
+            the step fits (ms, µs or ns) and how to convert.
+    """
+    lim = limits or current_limits()
+    if time_col not in df.columns or df.height < 2 or not df[time_col].dtype.is_numeric():
+        return
+    by = ["agent_id"] + (["episode_id"] if "episode_id" in df.columns else [])
+    steps = (
+        df.select(*by, pl.col(time_col).cast(pl.Float64))
+        .drop_nulls()
+        .sort(*by, time_col)
+        .select(pl.col(time_col).diff().over(by).alias("dt"))
+        .filter(pl.col("dt") > 0)["dt"]
+    )
+    if steps.len() == 0:
+        return
+    median = float(steps.median())  # type: ignore[arg-type]
+    if median <= lim.max_time_step_s:
+        return
+    guess = next(
+        (name for name, scale in _UNITS if median * scale <= lim.max_time_step_s), _UNITS[-1][0]
+    )
+    scale = dict(_UNITS)[guess]
+    raise TimeUnitError(
+        f"the time column {time_col!r} should hold seconds, but its median step between an "
+        f"agent's samples is {median:.6g}; it looks like {guess} (step {median * scale:.3g} s): "
+        f"divide it by {1 / scale:.0e} (or give a 'frame' column instead)",
+        source=file,
+        field=time_col,
+    )
