@@ -34,6 +34,15 @@ def _ingest(
         help="Check every MCAP chunk's CRC (default). --no-verify-crc reads only the needed "
         "part of big chunks: faster topic selection, but corruption may go unnoticed.",
     ),
+    strict: bool = typer.Option(
+        False, "--strict", help="Fail a file on its first physically implausible sample."
+    ),
+    limit: list[str] = typer.Option(
+        [],
+        "--limit",
+        help="Override a plausibility limit, NAME=VALUE (e.g. speed_max_mps=120); repeatable. "
+        "Limits: stylepredict/schemas/README.md.",
+    ),
 ) -> None:
     """Ingest logs and dataset files into one tracks Parquet file (with episode metadata)."""
     from rich.console import Console
@@ -43,6 +52,7 @@ def _ingest(
     from stylepredict.errors import ConfigError, IngestError
     from stylepredict.ingest import ingest_files
     from stylepredict.ingest.mapping import load_mapping
+    from stylepredict.plausibility import parse_limits, using_limits
     from stylepredict.safeio import check_output
     from stylepredict.tracks import write_tracks
 
@@ -51,7 +61,8 @@ def _ingest(
     check_output(output, [*inputs, *([mapping] if mapping is not None else [])])
     err = Console(stderr=True)
     loaded = load_mapping(mapping) if mapping is not None else None
-    with Progress(
+    limits = parse_limits(limit, strict=strict)
+    with using_limits(limits), Progress(
         TextColumn("[bold]ingest[/]"),
         BarColumn(),
         MofNCompleteColumn(),

@@ -47,7 +47,7 @@ def road_tracks(
 
     rows = []
     for a in range(n_agents):
-        v = 15.0 + 5.0 * a
+        v = 15.0 + 5.0 * (a % 4)  # 15-30 m/s
         for f in range(n_frames):
             rows.append(
                 {
