@@ -194,13 +194,13 @@ def _mount_tiny_tmpfs(where: Path) -> bool:
         return False
     where.mkdir()
     done = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(where)], capture_output=True
+        ["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(where)], capture_output=True
     )
     return done.returncode == 0
 
 
 def test_real_full_disk_on_tmpfs(inputs: dict[str, Path], tmp_path: Path) -> None:
-    """ENOSPC from a real 64 KiB tmpfs (needs mount rights; the RLIMIT test covers the rest)."""
+    """ENOSPC from a real 16 KiB tmpfs (needs mount rights; the RLIMIT test covers the rest)."""
     mnt = tmp_path / "tiny"
     if not _mount_tiny_tmpfs(mnt):
         pytest.skip("cannot mount a tmpfs here (not root or no mount rights)")
