@@ -1,5 +1,9 @@
 """The scheduled flow: ingest every new log in a folder (once), compute features, score styles.
 
+Only complete logs are taken (``stylepredict.claims.ready_logs``: an MCAP footer, a ``.done``
+marker, or no change for ``settle_s`` seconds), and each log is claimed in the data folder
+first, so two flows watching one folder never process one log twice.
+
 A manifest (``<root>/manifest.json``) records every file seen, by content hash, with its
 status (``done`` or ``failed`` and the error): a file is processed once; a changed file (new
 hash) is processed again; a failed one is not retried until it changes (the error stays
@@ -18,6 +22,7 @@ import polars as pl
 from prefect import flow
 
 from flows.pipeline import features_flow, ingest_flow
+from stylepredict.claims import DEFAULT_SETTLE_S, claim, finish, ready_logs
 from stylepredict.features import EngineParams
 from stylepredict.tracks import content_hash
 
@@ -54,13 +59,19 @@ def write_manifest(root: str | Path, manifest: dict[str, Any]) -> None:
 
 
 @flow(name="nightly")
-def nightly_flow(folder: str, root: str, params: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Process the logs of ``folder`` not yet in the manifest; write per-agent style scores."""
+def nightly_flow(
+    folder: str,
+    root: str,
+    params: dict[str, Any] | None = None,
+    settle_s: float = DEFAULT_SETTLE_S,
+) -> dict[str, Any]:
+    """Process the complete logs of ``folder`` not yet in the manifest nor claimed elsewhere;
+    write per-agent style scores."""
     manifest = read_manifest(root)
     new: list[tuple[Path, str]] = []
-    for path in find_logs(folder):
+    for path in ready_logs(find_logs(folder), settle_s=settle_s):
         digest = content_hash(path)
-        if digest not in manifest:
+        if digest not in manifest and claim(folder, digest, log=path):
             new.append((path, digest))
     if not new:
         return {"new": 0, "done": [], "failed": []}
@@ -96,5 +107,6 @@ def nightly_flow(folder: str, root: str, params: dict[str, Any] | None = None) -
         else:
             entry.update(status="failed", error=failed.get(str(path), "unknown error"))
         manifest[digest] = entry
+        finish(folder, digest, entry["status"])
     write_manifest(root, manifest)
     return {"new": len(new), "done": done, "failed": sorted(failed.items())}

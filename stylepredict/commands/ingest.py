@@ -62,14 +62,17 @@ def _ingest(
     err = Console(stderr=True)
     loaded = load_mapping(mapping) if mapping is not None else None
     limits = parse_limits(limit, strict=strict)
-    with using_limits(limits), Progress(
-        TextColumn("[bold]ingest[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.description}"),
-        console=err,
-        transient=True,
-    ) as progress:
+    with (
+        using_limits(limits),
+        Progress(
+            TextColumn("[bold]ingest[/]"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.description}"),
+            console=err,
+            transient=True,
+        ) as progress,
+    ):
         task = progress.add_task("", total=len(inputs))
 
         def step(path: Path, _outcome: object) -> None:

@@ -231,6 +231,7 @@ def test_nightly_processes_each_log_once_and_lists_failures(
     incoming = tmp_path / "incoming"
     simulate_flow(str(incoming), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=2)
     (incoming / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 20)
+    (incoming / "broken.mcap.done").touch()  # no footer: the producer's marker says complete
     first = nightly_flow(str(incoming), str(tmp_path / "data"))
     assert first["new"] == 2
     assert len(first["done"]) == 1 and first["done"][0].endswith("s2.mcap")
