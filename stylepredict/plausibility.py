@@ -29,6 +29,8 @@ with ``strict`` the first flagged sample fails it. The limits are stated in
 ``stylepredict/schemas/README.md`` and can be overridden per call or, for a whole command, with
 :func:`using_limits`.
 
+The same pass normalises ``agent_type`` (``stylepredict.agent_types``).
+
 :func:`check_time_unit` refuses a seconds column that holds milliseconds, microseconds or
 nanoseconds, judged by the median step between an agent's consecutive samples.
 """
@@ -274,7 +276,10 @@ def check_observations(
         ImplausibleDataError: ``strict`` and a sample is flagged, or more than
             ``max_bad_fraction`` of the rows are.
     """
+    from stylepredict.agent_types import normalise_agent_types
+
     lim = limits or current_limits()
+    df = normalise_agent_types(df)
     n = df.height
     if n == 0:
         return PlausibilityResult(df, 0, "")

@@ -30,10 +30,12 @@ if TYPE_CHECKING:
     import polars as pl
 
 __all__ = [
+    "InputError",
     "OutputError",
     "atomic_output",
     "check_output",
     "describe_os_error",
+    "require_regular_file",
     "write_parquet",
     "write_text",
 ]
@@ -46,6 +48,35 @@ TMP_SUFFIX = ".partial"
 
 class OutputError(StylePredictError):
     """An output cannot be written: it is an input, a folder, or the OS refused the write."""
+
+
+class InputError(StylePredictError):
+    """An input is not a regular file (a FIFO, device or socket would block or mislead)."""
+
+
+_KINDS = (
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISDIR, "a folder"),
+)
+
+
+def require_regular_file(path: PathLike) -> None:
+    """Refuse anything but a regular file (symlinks followed), without opening it.
+
+    Raises:
+        InputError: the path is a FIFO, device, socket or folder, or cannot be examined.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {describe_os_error(exc)}") from None
+    if stat.S_ISREG(mode):
+        return
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    raise InputError(f"{path}: is {kind}, not a regular file; refusing to read it")
 
 
 PathLike = str | os.PathLike[str]

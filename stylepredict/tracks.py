@@ -896,7 +896,8 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     from stylepredict.plausibility import check_time_unit
 
     check_time_unit(df, file=str(path))
-    return df
+    # a table's row order carries no meaning (unlike a log's message order): sort it, stably
+    return df.sort("episode_id", "agent_id", "t", maintain_order=True, nulls_last=True)
 
 
 def _t_is_frame_over_rate(raw: pl.DataFrame, rate: float) -> bool:
@@ -939,6 +940,9 @@ def read_tracks(
     path = Path(path)
     if not path.exists():
         raise TracksError("no such file", source=str(path))
+    from stylepredict.safeio import require_regular_file
+
+    require_regular_file(path)
     suffix = path.suffix.lower()
     report = DropReport()
     if suffix in (".parquet", ".pq"):

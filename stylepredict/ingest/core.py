@@ -542,7 +542,17 @@ def ingest_log(
     report = DropReport()
     log = open_log(path, verify_crcs=verify_crc)
     try:
-        sel = _select(log, topic, mapping, file)
+        try:
+            sel = _select(log, topic, mapping, file)
+        except NoTopicError:
+            if log.truncated_at is None:
+                raise
+            raise TruncatedLogError(
+                f"file is truncated at byte {log.truncated_at}, before any complete message "
+                "(or schema) of a topic an adapter reads; nothing to recover",
+                offset=log.truncated_at,
+                file=file,
+            ) from None
         obs, tree, msg_episode_ids, n_msgs = _decode_all(log, sel, file)
         warnings = list(log.warnings)
         if log.truncated_at is not None:
@@ -665,6 +675,9 @@ def ingest_file(
     file = str(path)
     if not path.exists():
         raise UnknownFormatError("no such file or folder", file=file)
+    from stylepredict.ingest.preflight import preflight_input
+
+    preflight_input(path)
     if mapping is not None and not hasattr(mapping, "adapter"):
         from stylepredict.ingest.mapping import load_mapping
 
@@ -780,6 +793,9 @@ def inspect_log(path: str | Path) -> list[TopicInfo]:
     path = Path(path)
     if not path.exists():
         raise UnknownFormatError("no such file or folder", file=str(path))
+    from stylepredict.ingest.preflight import preflight_input
+
+    preflight_input(path)
     log = open_log(path)
     try:
         types = log.topic_types()

@@ -414,6 +414,12 @@ def compare_models(
     y = joined["behavior"].to_numpy().astype(str)
     groups = joined["episode_id"].to_numpy().astype(str)
     classes, counts = np.unique(y, return_counts=True)
+    if classes.size < 2:
+        found = f"only {classes[0]!r} ({counts[0]} agents)" if classes.size else "none"
+        raise LabelsError(
+            f"the labels matched to agents hold one class, {found}; a classifier needs "
+            "both 'aggressive' and 'conservative' agents"
+        )
     unmatched = labels_df.height - joined.height
     result = ComparisonResult(
         table=pl.DataFrame(),

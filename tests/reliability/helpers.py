@@ -31,12 +31,15 @@ def in_process(capsys: object, *args: str | Path) -> tuple[int, str, str]:
 
 
 def assert_one_line_error(stderr: str, *needles: str) -> None:
-    """stderr holds one ``error: ...`` line naming every needle, and no traceback."""
+    """stderr holds no traceback and one ``error: ...`` line; every needle is in that line or,
+    for ``ingest`` (which lists each failed input above its one error line), in the list."""
     assert "Traceback" not in stderr, stderr
-    errors = [line for line in stderr.splitlines() if line.startswith("error: ")]
+    lines = stderr.splitlines()
+    errors = [line for line in lines if line.startswith("error: ")]
     assert len(errors) == 1, stderr
+    listed = [line for line in lines if line.startswith("  ")]
     for needle in needles:
-        assert needle in errors[0], (needle, errors[0])
+        assert any(needle in line for line in [errors[0], *listed]), (needle, stderr)
 
 
 def road_tracks(
