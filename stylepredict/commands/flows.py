@@ -55,11 +55,17 @@ def _check_simulation(
     ).validate()
 
 
-def _prepare(data_dir: Path) -> None:
-    """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``)."""
+def _prepare(data_dir: Path, serve: bool = False) -> None:
+    """Environment defaults before Prefect/MLflow are imported (see ``flows.settings``); child
+    processes stopped with the command, Prefect's log lines to a file
+    (``stylepredict.process_guard``)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     from flows import settings
+    from stylepredict.process_guard import guard, route_prefect_logs
 
+    guard(stop_on_first_signal=serve)
+    log = route_prefect_logs(data_dir)
+    typer.echo(f"prefect log: {log}", err=True)
     settings.apply_defaults(data_dir)
 
 
@@ -221,7 +227,7 @@ def register(app: typer.Typer) -> None:
         cron: str = typer.Option("0 2 * * *", "--cron", help="Schedule (cron, UTC)."),
     ) -> None:
         """Serve the nightly schedule (ingest new logs once, features, scores) until Ctrl-C."""
-        _prepare(data_dir)
+        _prepare(data_dir, serve=True)
         from flows.deployments import serve
 
         serve(str(folder.resolve()), str(data_dir.resolve()), cron)
