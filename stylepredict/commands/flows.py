@@ -67,6 +67,11 @@ def _prepare(data_dir: Path, serve: bool = False) -> None:
     log = route_prefect_logs(data_dir)
     typer.echo(f"prefect log: {log}", err=True)
     settings.apply_defaults(data_dir)
+    from flows.reaper import reap, take_lease
+
+    for run_id in reap(data_dir):
+        typer.echo(f"MLflow run {run_id} of a killed command marked KILLED", err=True)
+    take_lease(data_dir)
 
 
 def _print_outcome(out: dict[str, Any]) -> None:
