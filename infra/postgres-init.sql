@@ -1,1 +1,2 @@
 CREATE DATABASE prefect OWNER stylepredict;
+CREATE DATABASE mlflow_auth OWNER stylepredict;
