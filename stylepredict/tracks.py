@@ -945,6 +945,7 @@ def read_tracks(
     require_regular_file(path)
     suffix = path.suffix.lower()
     report = DropReport()
+    implausible = DropReport()
     if suffix in (".parquet", ".pq"):
         try:
             df = pl.read_parquet(path)
@@ -952,13 +953,13 @@ def read_tracks(
             raise TracksError(f"cannot read Parquet: {_first_line(exc)}", source=str(path)) from exc
         if "t" not in df.columns and "frame" in df.columns:
             df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
-        df = _plausible(df, str(path), report)
+        df = _plausible(df, str(path), implausible)
         if "frame" not in df.columns:
             df, report = resample(
                 df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
             )
     elif suffix == ".csv":
-        raw = _plausible(read_csv_raw(path, rate=rate), str(path), report)
+        raw = _plausible(read_csv_raw(path, rate=rate), str(path), implausible)
         if (
             raw.get_column("t").dtype == pl.Float64
             and "frame" in raw.columns
@@ -977,6 +978,7 @@ def read_tracks(
         raise TracksError(
             f"unknown tracks format {suffix!r} (expected .parquet or .csv)", source=str(path)
         )
+    report.merge(implausible)
     df, more = validate_tracks(df, source=str(path), min_agents=min_agents, on_invalid=on_invalid)
     report.merge(more)
     return df, report

@@ -25,7 +25,10 @@ def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
 
     tracks, report = read_tracks(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
     if report.total:
-        Console(stderr=True).print(f"[yellow]dropped:[/] {report.summary()}")
+        console = Console(stderr=True)
+        for detail in report.details:
+            console.print(detail, style="yellow", highlight=False, markup=False, soft_wrap=True)
+        console.print(f"[yellow]dropped:[/] {report.summary()}")
     return tracks
 
 
