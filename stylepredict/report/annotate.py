@@ -58,6 +58,8 @@ BEHAVIOR_TOPIC = "/stylepredict/behavior"
 SCENE_TOPIC = "/stylepredict/scene"
 RULE_NAME = "rule:running-sle-v1"
 RULE_QUANTILE = 0.75  # per-agent SLE_max quantile that scores 1
+#: Bits of the per-episode sequence number in an added message's order (frames × 2 < 2**40).
+EPISODE_ORDER_BITS = 40
 RULE_CAP = 3.0  # cap of a style's normalised score
 RULE_GAIN = 4.0  # slope of the logistic at score 1
 VEHICLE_SIZE = (4.5, 1.8, 1.5)  # [m] cube length, width, height drawn per agent
@@ -348,65 +350,76 @@ def annotate_log(
         raise AnnotateError(f"{log}: no message on the ingested topic(s) of episode {missing[0]!r}")
 
     encoder = serialize_dynamic(BEHAVIOR_ARRAY, behavior_array_schema())[BEHAVIOR_ARRAY]
-    new_messages: list[tuple[int, int, str, bytes]] = []  # (log_time, order, kind, data)
-    order = 0
-    for (ep, frame), g in table.group_by(["episode_id", "frame"], maintain_order=True):
-        rate = rates[str(ep)]
-        stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
-        agents, scene_rows = [], []
-        for row in g.iter_rows(named=True):
-            p = float(row["p_aggressive"])
-            behavior = "aggressive" if p >= 0.5 else "conservative"
-            agents.append(
-                {
-                    "id": str(row["agent_id"]),
-                    "x": float(row["x"]),
-                    "y": float(row["y"]),
-                    "closeness": _f(row["closeness"]),
-                    "degree": _f(row["degree"]),
-                    "closeness_fit": _f(row["closeness_fit"]),
-                    "degree_fit": _f(row["degree_fit"]),
-                    **{
-                        f"{kind}_{s}": _f(row[f"{kind}_{s}"])
-                        for s in STYLES
-                        for kind in ("sle", "sie")
-                    },
-                    "behavior": behavior,
-                    "p_aggressive": p,
-                    "p_conservative": 1.0 - p,
-                    "dominant_style": str(row["dominant_style"]),
-                }
-            )
-            vx, vy = _f(row["vx"]), _f(row["vy"])
-            yaw = (
-                math.atan2(vy, vx)
-                if math.isfinite(vx) and math.isfinite(vy) and (vx or vy)
-                else 0.0
-            )
-            scene_rows.append(
-                {
-                    "id": str(row["agent_id"]),
-                    "x": float(row["x"]),
-                    "y": float(row["y"]),
-                    "yaw": yaw,
-                    "behavior": behavior,
-                    "p_aggressive": p,
-                    "dominant_style": str(row["dominant_style"]),
-                }
-            )
-        msg = {
-            "header": {"stamp": _stamp(stamp_ns), "frame_id": frame_id},
-            "episode_id": str(ep),
-            "predictor": predictor,
-            "agents": agents,
-        }
-        new_messages.append((stamp_ns, order, "behavior", encoder(msg)))
-        life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
-        scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
-        new_messages.append((stamp_ns, order + 1, "scene", scene.SerializeToString()))
-        order += 2
 
-    new_messages.sort(key=lambda m: (m[0], m[1]))  # episodes' frames interleave by time
+    def episode_messages(index: int, part: pl.DataFrame) -> Iterator[tuple[int, int, str, bytes]]:
+        """One episode's added messages (log_time, order, kind, data), a frame at a time."""
+        order = index << EPISODE_ORDER_BITS
+        for (ep, frame), g in part.group_by(["episode_id", "frame"], maintain_order=True):
+            rate = rates[str(ep)]
+            stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
+            agents, scene_rows = [], []
+            for row in g.iter_rows(named=True):
+                p = float(row["p_aggressive"])
+                behavior = "aggressive" if p >= 0.5 else "conservative"
+                agents.append(
+                    {
+                        "id": str(row["agent_id"]),
+                        "x": float(row["x"]),
+                        "y": float(row["y"]),
+                        "closeness": _f(row["closeness"]),
+                        "degree": _f(row["degree"]),
+                        "closeness_fit": _f(row["closeness_fit"]),
+                        "degree_fit": _f(row["degree_fit"]),
+                        **{
+                            f"{kind}_{s}": _f(row[f"{kind}_{s}"])
+                            for s in STYLES
+                            for kind in ("sle", "sie")
+                        },
+                        "behavior": behavior,
+                        "p_aggressive": p,
+                        "p_conservative": 1.0 - p,
+                        "dominant_style": str(row["dominant_style"]),
+                    }
+                )
+                vx, vy = _f(row["vx"]), _f(row["vy"])
+                yaw = (
+                    math.atan2(vy, vx)
+                    if math.isfinite(vx) and math.isfinite(vy) and (vx or vy)
+                    else 0.0
+                )
+                scene_rows.append(
+                    {
+                        "id": str(row["agent_id"]),
+                        "x": float(row["x"]),
+                        "y": float(row["y"]),
+                        "yaw": yaw,
+                        "behavior": behavior,
+                        "p_aggressive": p,
+                        "dominant_style": str(row["dominant_style"]),
+                    }
+                )
+            msg = {
+                "header": {"stamp": _stamp(stamp_ns), "frame_id": frame_id},
+                "episode_id": str(ep),
+                "predictor": predictor,
+                "agents": agents,
+            }
+            yield (stamp_ns, order, "behavior", encoder(msg))
+            life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
+            scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
+            yield (stamp_ns, order + 1, "scene", scene.SerializeToString())
+            order += 2
+
+    # episodes' frames interleave by time: merge the per-episode streams instead of building
+    # and sorting every added message (memory bounded by a frame per episode, not the log)
+    parts = table.partition_by("episode_id", maintain_order=True)
+    new_messages = heapq.merge(
+        *(
+            episode_messages(i, part.sort("frame", maintain_order=True))
+            for i, part in enumerate(parts)
+        ),
+        key=lambda m: (m[0], m[1]),
+    )
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
     copied = 0
@@ -463,7 +476,7 @@ def annotate_log(
                         )
                     yield (message.log_time, -1, k, message)
 
-            added = ((t, o, kind, data) for t, o, kind, data in new_messages)
+            added = new_messages
             # originals first at equal log times (-1 sorts before every added message's order)
             merged = heapq.merge(
                 originals(), added, key=lambda m: (m[0], m[1], m[2] if m[1] < 0 else 0)
@@ -509,6 +522,9 @@ def annotate_log(
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise AnnotateError(f"cannot write {out}: {exc}") from exc
+    except BaseException:  # the added messages are built while writing: leave no partial file
+        tmp.unlink(missing_ok=True)
+        raise
     return AnnotateResult(
         path=out,
         copied=copied,
