@@ -955,6 +955,9 @@ def read_tracks(
             df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
         df = _plausible(df, str(path), implausible)
         if "frame" not in df.columns:
+            from stylepredict.plausibility import check_time_unit
+
+            check_time_unit(df, file=str(path))  # raw stamps: seconds, not ms/µs/ns
             df, report = resample(
                 df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
             )

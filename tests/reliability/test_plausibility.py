@@ -180,3 +180,15 @@ def test_time_in_the_wrong_unit_is_refused_with_a_hint(
     with pytest.raises(TimeUnitError):
         check_time_unit(stamped, file="x")
     check_time_unit(raw)  # seconds pass
+
+
+def test_raw_parquet_in_nanoseconds_is_refused(tmp_path: Path) -> None:
+    from stylepredict.tracks import read_tracks
+
+    raw = _raw().select("episode_id", "agent_id", "t", "x", "y")
+    path = tmp_path / "raw.parquet"
+    raw.with_columns((pl.col("t") * 1e9).alias("t")).write_parquet(path)
+    with pytest.raises(TimeUnitError, match="looks like ns"):
+        read_tracks(path)
+    raw.write_parquet(path)
+    assert read_tracks(path)[0].height == raw.height
