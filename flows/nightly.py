@@ -1,9 +1,11 @@
 """The scheduled flow: score every new log of a folder (once) with the registered model.
 
-New logs (``stylepredict.pipeline.nightly``: by content hash, against the manifest) are
-ingested, their features computed **with the model's own engine parameters**, and each agent
-scored: ``<root>/scores/<log>-<key>.parquet`` with ``episode_id, agent_id, behavior,
-p_aggressive, dominant_style, source``. One MLflow run per flow run (``stylepredict-nightly``),
+New logs (``stylepredict.pipeline.nightly``: by content hash, against the manifest) are taken
+only when complete (``stylepredict.claims.ready_logs``: an MCAP footer, a ``.done`` marker, or no
+change for ``settle_s`` seconds) and claimed in the watched folder first, so two flows watching
+one folder never process one log twice. They are ingested, their features computed **with the
+model's own engine parameters**, and each agent scored: ``<root>/scores/<log>-<key>.parquet``
+with ``episode_id, agent_id, behavior, p_aggressive, dominant_style, source``. One MLflow run per flow run (``stylepredict-nightly``),
 FAILED when every new log failed.
 """
 
@@ -16,6 +18,7 @@ from typing import Any
 from prefect import flow
 
 from stylepredict import tracking
+from stylepredict.claims import DEFAULT_SETTLE_S
 from stylepredict.errors import ConfigError
 from stylepredict.models.bundle import engine_params_from, read_scoring_spec
 from stylepredict.pipeline import nightly
@@ -39,13 +42,19 @@ def resolve_model(model: str, root: str) -> Path:
 
 
 @flow(name="nightly")
-def nightly_flow(folder: str, root: str, model: str = tracking.DEFAULT_MODEL_URI) -> dict[str, Any]:
-    """Score the logs of ``folder`` not yet in the manifest.
+def nightly_flow(
+    folder: str,
+    root: str,
+    model: str = tracking.DEFAULT_MODEL_URI,
+    settle_s: float = DEFAULT_SETTLE_S,
+) -> dict[str, Any]:
+    """Score the complete logs of ``folder`` not yet in the manifest nor claimed elsewhere.
 
     Args:
         folder: where new logs arrive.
         root: the data folder (manifest, tracks, features, scores).
         model: a model URI (default ``models:/stylepredict-behavior@champion``) or bundle folder.
+        settle_s: a log without a footer or ``.done`` marker is taken once unchanged this long [s].
 
     Returns:
         ``new`` (count), ``done`` and ``failed`` (path, error) logs, ``scores`` (path per log).
@@ -54,7 +63,7 @@ def nightly_flow(folder: str, root: str, model: str = tracking.DEFAULT_MODEL_URI
         ConfigError: ``folder`` missing, or every new log failed.
         TrackingError: no model registered, or MLflow unreachable.
     """
-    new = nightly.new_logs(folder, root)
+    new = nightly.new_logs(folder, root, settle_s=settle_s)
     if not new:
         return {"new": 0, "done": [], "failed": [], "scores": {}}
     with tracking.start_run("nightly", f"nightly {Path(folder).name}: {len(new)} new") as run:
@@ -79,7 +88,7 @@ def nightly_flow(folder: str, root: str, model: str = tracking.DEFAULT_MODEL_URI
         ok, score_failed = results(futures, sources)
         failed.update(dict(score_failed))
         scored = dict(zip([s for s in sources if s not in failed], ok, strict=True))
-        done = nightly.record(root, new, by_source, failed, scored)
+        done = nightly.record(root, new, by_source, failed, scored, folder=folder)
         agents = sum(r["agents"] for r in scored.values())
         aggressive = sum(r["aggressive"] for r in scored.values())
         run.metrics(

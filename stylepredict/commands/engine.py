@@ -33,7 +33,10 @@ def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
 
     tracks, report = read_tracks(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
     if report.total:
-        Console(stderr=True).print(f"[yellow]dropped:[/] {report.summary()}")
+        console = Console(stderr=True)
+        for detail in report.details:
+            console.print(detail, style="yellow", highlight=False, markup=False, soft_wrap=True)
+        console.print(f"[yellow]dropped:[/] {report.summary()}")
     return tracks
 
 
@@ -148,12 +151,13 @@ def register(app: typer.Typer) -> None:
         """Degree and closeness centrality per agent and frame → Parquet."""
         from stylepredict.engine.centrality import centrality
         from stylepredict.engine.graph import check_radius
+        from stylepredict.safeio import check_output, write_parquet
 
         check_radius(radius)
+        check_output(output, [tracks])
         df = _read(tracks, rate, drop_invalid)
         out = centrality(df, radius=radius)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        out.write_parquet(output)
+        write_parquet(out, output, [tracks])
         typer.echo(f"wrote {out.height} rows ({out['agent_id'].n_unique()} agents) to {output}")
 
     @app.command("features", epilog=FEATURES_EXAMPLE)
@@ -206,14 +210,20 @@ def register(app: typer.Typer) -> None:
             position_noise=position_noise,
             seed=seed,
         )
+        from stylepredict.safeio import OutputError, check_output, write_parquet
+
         params.weaving()
         params.alpha_rule()
+        check_output(output, [tracks])
+        if styles_out is not None:
+            check_output(styles_out, [tracks])
+            if check_output(styles_out) == check_output(output):
+                raise OutputError(f"{styles_out}: --styles and -o name the same file")
         df = _read(tracks, rate, drop_invalid)
         result = run_by_episode(df, params, "features")
-        write_features(result, output)
+        write_features(result, output, [tracks])
         if styles_out is not None:
-            styles_out.parent.mkdir(parents=True, exist_ok=True)
-            result.styles.write_parquet(styles_out)
+            write_parquet(result.styles, styles_out, [tracks])
         if as_json:
             from stylepredict.commands._output import print_json
 

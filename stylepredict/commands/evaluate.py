@@ -169,11 +169,17 @@ def register(app: typer.Typer) -> None:
         from stylepredict.errors import ConfigError
         from stylepredict.metrics import tde_per_maneuver, tde_summary
         from stylepredict.models.evaluation import compare_models
+        from stylepredict.safeio import check_output, write_text
         from stylepredict.tracks import read_tracks
 
         test_labels = test_labels or None
         if (test_tracks is None) != (test_labels is None):
             raise ConfigError("--test-tracks and --test-labels go together")
+        read_paths: list[str | Path] = [tracks, *labels, *(test_labels or []), *(annotations or [])]
+        if test_tracks is not None:
+            read_paths.append(test_tracks)
+        if json_out is not None:
+            check_output(json_out, read_paths)
         names = [m.strip() for m in models.split(",") if m.strip()]
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
         label_df = read_labels_sources(labels)
@@ -220,7 +226,4 @@ def register(app: typer.Typer) -> None:
                 "pad_s": pad_s,
             }
         if json_out is not None:
-            try:
-                json_out.write_text(json.dumps(payload, indent=2, default=str))
-            except OSError as exc:
-                raise ConfigError(f"cannot write {json_out}: {exc}") from None
+            write_text(json.dumps(payload, indent=2, default=str), json_out, read_paths)

@@ -116,10 +116,22 @@ def _check_simulation(
     ).validate()
 
 
-def _prepare(data_dir: Path) -> None:
-    """Environment defaults before Prefect/MLflow are imported (see ``flows/settings.py``)."""
+def _prepare(data_dir: Path, serve: bool = False) -> None:
+    """Environment defaults before Prefect/MLflow are imported (see ``flows/settings.py``); child
+    processes stopped with the command, Prefect's log lines to a file
+    (``stylepredict.process_guard``); runs of killed commands marked KILLED."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from stylepredict.process_guard import guard, route_prefect_logs
+
+    guard(stop_on_first_signal=serve)
+    log = route_prefect_logs(data_dir)
+    typer.echo(f"prefect log: {log}", err=True)
     load_flows("settings").apply_defaults(data_dir)
+    from stylepredict.tracking.reaper import reap, take_lease
+
+    for run_id in reap(data_dir):
+        typer.echo(f"MLflow run {run_id} of a killed command marked KILLED", err=True)
+    take_lease(data_dir)
 
 
 def _print_outcome(out: dict[str, Any]) -> None:
@@ -329,7 +341,7 @@ def register(app: typer.Typer) -> None:
         Needs a Prefect server (infra/start-local.sh, then export PREFECT_API_URL).
         """
         logs = _check_folder(folder)
-        _prepare(data_dir)
+        _prepare(data_dir, serve=True)
         url = load_flows("server").require_server("serve")
         deployments = load_flows("deployments")
         typer.echo(

@@ -45,6 +45,15 @@ def _ingest(
         "part of big chunks: faster topic selection, but corruption may go unnoticed.",
     ),
     as_json: bool = JSON_OPTION,
+    strict: bool = typer.Option(
+        False, "--strict", help="Fail a file on its first physically implausible sample."
+    ),
+    limit: list[str] = typer.Option(
+        [],
+        "--limit",
+        help="Override a plausibility limit, NAME=VALUE (e.g. speed_max_mps=120); repeatable. "
+        "Limits: stylepredict/schemas/README.md.",
+    ),
 ) -> None:
     """Ingest logs and dataset files into one tracks Parquet file (with episode metadata)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -54,20 +63,27 @@ def _ingest(
     from stylepredict.errors import ConfigError, IngestError
     from stylepredict.ingest import ingest_files
     from stylepredict.ingest.mapping import load_mapping
+    from stylepredict.safeio import check_output
     from stylepredict.tracks import write_tracks
+    from stylepredict.tracks.plausibility import parse_limits, using_limits
 
     if not (rate > 0):
         raise ConfigError(f"--rate must be positive, got {rate}")
+    check_output(output, [*inputs, *([mapping] if mapping is not None else [])])
     err = stderr_console()
     loaded = load_mapping(mapping) if mapping is not None else None
-    with Progress(
-        TextColumn("[bold]ingest[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.description}"),
-        console=err,
-        transient=True,
-    ) as progress:
+    limits = parse_limits(limit, strict=strict)
+    with (
+        using_limits(limits),
+        Progress(
+            TextColumn("[bold]ingest[/]"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.description}"),
+            console=err,
+            transient=True,
+        ) as progress,
+    ):
         task = progress.add_task("", total=len(inputs))
 
         def step(path: Path, _outcome: object) -> None:
@@ -88,7 +104,7 @@ def _ingest(
         err.print(f"[bold yellow]{w}[/]", highlight=False, soft_wrap=True)
     tracks = batch.tracks
     if tracks.height:
-        write_tracks(tracks, output, batch.episodes)
+        write_tracks(tracks, output, batch.episodes, inputs=inputs)
     summary = Table(title="ingest summary", show_header=False)
     summary.add_row(
         "files", f"{len(inputs) - len(batch.failures)} read, {len(batch.failures)} failed"

@@ -6,7 +6,10 @@ hash) is processed again; a failed one is not retried until it changes (the erro
 readable in the manifest and in the flow's return value).
 
 ``list_ready_logs`` is the one place that decides which files of the folder are logs ready to
-read; a check that a file is complete (not still being copied) belongs there.
+read: complete (``stylepredict.claims.ready_logs``: an MCAP footer, a ``.done`` marker, or no
+change for ``settle_s`` seconds). ``new_logs`` claims each new log in the watched folder
+(``stylepredict.claims.claim``, an exclusive file create) and ``record`` releases the claim
+with the outcome, so two flows never process one log twice.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import Any
 
 import polars as pl
 
+from stylepredict.claims import DEFAULT_SETTLE_S, claim, finish, ready_logs
 from stylepredict.pipeline.cache import cache_key, input_hash
 from stylepredict.pipeline.cache import done as _done
 from stylepredict.pipeline.cache import finish as _finish
@@ -41,8 +45,8 @@ def find_logs(folder: str | Path) -> list[Path]:
     return found
 
 
-def list_ready_logs(folder: str | Path) -> list[Path]:
-    """The logs of ``folder`` that are ready to process.
+def list_ready_logs(folder: str | Path, settle_s: float = DEFAULT_SETTLE_S) -> list[Path]:
+    """The logs of ``folder`` that are complete and ready to process.
 
     Raises:
         ConfigError: ``folder`` is not a readable folder.
@@ -52,7 +56,7 @@ def list_ready_logs(folder: str | Path) -> list[Path]:
     root = Path(folder)
     if not root.is_dir():
         raise ConfigError(f"{root}: no such folder (the folder where new logs arrive)")
-    return find_logs(root)
+    return ready_logs(find_logs(root), settle_s=settle_s)
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:
@@ -70,13 +74,16 @@ def write_manifest(root: str | Path, manifest: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def new_logs(folder: str | Path, root: str | Path) -> list[tuple[str, str]]:
-    """``(path, content hash)`` of every ready log of ``folder`` not yet in the manifest."""
+def new_logs(
+    folder: str | Path, root: str | Path, settle_s: float = DEFAULT_SETTLE_S
+) -> list[tuple[str, str]]:
+    """``(path, content hash)`` of every ready log of ``folder`` not yet in the manifest, each
+    claimed by this process (a log claimed by another is left to it)."""
     manifest = read_manifest(root)
     out = []
-    for path in list_ready_logs(folder):
+    for path in list_ready_logs(folder, settle_s):
         digest = input_hash(path)
-        if digest not in manifest:
+        if digest not in manifest and claim(folder, digest, log=path):
             out.append((str(path), digest))
     return out
 
@@ -122,8 +129,10 @@ def record(
     ingested: dict[str, dict[str, Any]],
     failed: dict[str, str],
     scored: dict[str, dict[str, Any]],
+    folder: str | Path | None = None,
 ) -> list[str]:
-    """Add the outcome of each new log to the manifest; return the logs that were done.
+    """Add the outcome of each new log to the manifest (and release its claim in ``folder``);
+    return the logs that were done.
 
     Args:
         root: the data folder.
@@ -146,4 +155,7 @@ def record(
             entry.update(status="failed", error=failed.get(path, "unknown error"))
         manifest[digest] = entry
     write_manifest(root, manifest)
+    if folder is not None:
+        for _path, digest in new:
+            finish(folder, digest, manifest[digest]["status"])
     return done

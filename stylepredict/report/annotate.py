@@ -66,6 +66,8 @@ SCENE_TOPIC = "/stylepredict/scene"
 ADDED_TOPICS = (BEHAVIOR_TOPIC, SCENE_TOPIC, fx.TF_TOPIC, fx.LANES_TOPIC, fx.EVENTS_TOPIC)
 RULE_NAME = "rule:running-sle-v1"
 RULE_QUANTILE = 0.75  # per-agent SLE_max quantile that scores 1
+#: Bits of the per-episode sequence number in an added message's order (a few per frame < 2**40).
+EPISODE_ORDER_BITS = 40
 RULE_CAP = 3.0  # cap of a style's normalised score
 RULE_GAIN = 4.0  # slope of the logistic at score 1
 VEHICLE_SIZE = (4.5, 1.8, 1.5)  # [m] cube length, width, height drawn per agent
@@ -348,8 +350,12 @@ def annotate_log(
     with open(log, "rb") as fh:
         if fh.read(8) != b"\x89MCAP0\r\n":
             raise AnnotateError(f"{log}: not an MCAP file (annotate copies MCAP logs)")
-    if out.resolve() == log.resolve():
-        raise AnnotateError(f"{out}: the output must not overwrite the input log")
+    from stylepredict.safeio import OutputError, check_output
+
+    try:
+        check_output(out, [log])
+    except OutputError as exc:
+        raise AnnotateError(str(exc)) from None
     ingested = ingest_file(log, topic=topic)
     tracks = ingested.tracks
     params = params or EngineParams()
@@ -390,8 +396,6 @@ def annotate_log(
         raise AnnotateError(f"{log}: no message on the ingested topic(s) of episode {missing[0]!r}")
 
     encoder = serialize_dynamic(BEHAVIOR_ARRAY, behavior_array_schema())[BEHAVIOR_ARRAY]
-    new_messages: list[tuple[int, int, str, bytes]] = []  # (log_time, order, kind, data)
-    order = 0
     episode_ids = sorted(topics)
     centres = {
         (r["episode_id"], r["frame"]): (float(r["cx"]), float(r["cy"]))
@@ -408,80 +412,93 @@ def annotate_log(
         events_at.setdefault((row["episode_id"], row["frame"]), []).append(row)
     counts = {"events": 0}
     lanes_written: set[str] = set()
-    for (ep, frame), g in table.group_by(["episode_id", "frame"], maintain_order=True):
-        rate = rates[str(ep)]
-        stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
-        if str(ep) not in lanes_written:  # lanes once per episode, at its first frame
-            lanes_written.add(str(ep))
-            if str(ep) in lanes:
-                update = fx.lanes_update(lanes[str(ep)], stamp_ns, frame_id)
-                new_messages.append((stamp_ns, order, "lanes", update.SerializeToString()))
-                order += 1
-        agents, scene_rows = [], []
-        for row in g.iter_rows(named=True):
-            p = float(row["p_aggressive"])
-            behavior = "aggressive" if p >= 0.5 else "conservative"
-            agents.append(
-                {
-                    "id": str(row["agent_id"]),
-                    "x": float(row["x"]),
-                    "y": float(row["y"]),
-                    "closeness": _f(row["closeness"]),
-                    "degree": _f(row["degree"]),
-                    "closeness_fit": _f(row["closeness_fit"]),
-                    "degree_fit": _f(row["degree_fit"]),
-                    **{
-                        f"{kind}_{s}": _f(row[f"{kind}_{s}"])
-                        for s in STYLES
-                        for kind in ("sle", "sie")
-                    },
-                    "behavior": behavior,
-                    "p_aggressive": p,
-                    "p_conservative": 1.0 - p,
-                    "dominant_style": str(row["dominant_style"]),
-                }
-            )
-            vx, vy = _f(row["vx"]), _f(row["vy"])
-            yaw = (
-                math.atan2(vy, vx)
-                if math.isfinite(vx) and math.isfinite(vy) and (vx or vy)
-                else 0.0
-            )
-            scene_rows.append(
-                {
-                    "id": str(row["agent_id"]),
-                    "x": float(row["x"]),
-                    "y": float(row["y"]),
-                    "yaw": yaw,
-                    "behavior": behavior,
-                    "p_aggressive": p,
-                    "dominant_style": str(row["dominant_style"]),
-                }
-            )
-        msg = {
-            "header": {"stamp": _stamp(stamp_ns), "frame_id": frame_id},
-            "episode_id": str(ep),
-            "predictor": predictor,
-            "agents": agents,
-        }
-        new_messages.append((stamp_ns, order, "behavior", encoder(msg)))
-        life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
-        scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
-        new_messages.append((stamp_ns, order + 1, "scene", scene.SerializeToString()))
-        traffic = fx.traffic_frame_name(str(ep), episode_ids)
-        centre = centres[(str(ep), int(frame))]  # type: ignore[call-overload]
-        transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
-        new_messages.append((stamp_ns, order + 2, "tf", transforms.SerializeToString()))
-        order += 3
-        marked = events_at.get((str(ep), int(frame)))  # type: ignore[call-overload]
-        if marked:
-            life = round(fx.EVENT_LIFETIME_S * 1e9)
-            update = fx.events_update(marked, stamp_ns, frame_id, life)
-            new_messages.append((stamp_ns, order, "events", update.SerializeToString()))
-            counts["events"] += len(marked)
-            order += 1
 
-    new_messages.sort(key=lambda m: (m[0], m[1]))  # episodes' frames interleave by time
+    def episode_messages(index: int, part: pl.DataFrame) -> Iterator[tuple[int, int, str, bytes]]:
+        """One episode's added messages (log_time, order, kind, data), a frame at a time."""
+        order = index << EPISODE_ORDER_BITS
+        for (ep, frame), g in part.group_by(["episode_id", "frame"], maintain_order=True):
+            rate = rates[str(ep)]
+            stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
+            if str(ep) not in lanes_written:  # lanes once per episode, at its first frame
+                lanes_written.add(str(ep))
+                if str(ep) in lanes:
+                    update = fx.lanes_update(lanes[str(ep)], stamp_ns, frame_id)
+                    yield (stamp_ns, order, "lanes", update.SerializeToString())
+                    order += 1
+            agents, scene_rows = [], []
+            for row in g.iter_rows(named=True):
+                p = float(row["p_aggressive"])
+                behavior = "aggressive" if p >= 0.5 else "conservative"
+                agents.append(
+                    {
+                        "id": str(row["agent_id"]),
+                        "x": float(row["x"]),
+                        "y": float(row["y"]),
+                        "closeness": _f(row["closeness"]),
+                        "degree": _f(row["degree"]),
+                        "closeness_fit": _f(row["closeness_fit"]),
+                        "degree_fit": _f(row["degree_fit"]),
+                        **{
+                            f"{kind}_{s}": _f(row[f"{kind}_{s}"])
+                            for s in STYLES
+                            for kind in ("sle", "sie")
+                        },
+                        "behavior": behavior,
+                        "p_aggressive": p,
+                        "p_conservative": 1.0 - p,
+                        "dominant_style": str(row["dominant_style"]),
+                    }
+                )
+                vx, vy = _f(row["vx"]), _f(row["vy"])
+                yaw = (
+                    math.atan2(vy, vx)
+                    if math.isfinite(vx) and math.isfinite(vy) and (vx or vy)
+                    else 0.0
+                )
+                scene_rows.append(
+                    {
+                        "id": str(row["agent_id"]),
+                        "x": float(row["x"]),
+                        "y": float(row["y"]),
+                        "yaw": yaw,
+                        "behavior": behavior,
+                        "p_aggressive": p,
+                        "dominant_style": str(row["dominant_style"]),
+                    }
+                )
+            msg = {
+                "header": {"stamp": _stamp(stamp_ns), "frame_id": frame_id},
+                "episode_id": str(ep),
+                "predictor": predictor,
+                "agents": agents,
+            }
+            yield (stamp_ns, order, "behavior", encoder(msg))
+            life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
+            scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
+            yield (stamp_ns, order + 1, "scene", scene.SerializeToString())
+            traffic = fx.traffic_frame_name(str(ep), episode_ids)
+            centre = centres[(str(ep), int(frame))]  # type: ignore[call-overload]
+            transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
+            yield (stamp_ns, order + 2, "tf", transforms.SerializeToString())
+            order += 3
+            marked = events_at.get((str(ep), int(frame)))  # type: ignore[call-overload]
+            if marked:
+                life = round(fx.EVENT_LIFETIME_S * 1e9)
+                update = fx.events_update(marked, stamp_ns, frame_id, life)
+                yield (stamp_ns, order, "events", update.SerializeToString())
+                counts["events"] += len(marked)
+                order += 1
+
+    # episodes' frames interleave by time: merge the per-episode streams instead of building
+    # and sorting every added message (memory bounded by a frame per episode, not the log)
+    parts = table.partition_by("episode_id", maintain_order=True)
+    new_messages = heapq.merge(
+        *(
+            episode_messages(i, part.sort("frame", maintain_order=True))
+            for i, part in enumerate(parts)
+        ),
+        key=lambda m: (m[0], m[1]),
+    )
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
@@ -557,7 +574,7 @@ def annotate_log(
                         )
                     yield (message.log_time, -1, k, message)
 
-            added = ((t, o, kind, data) for t, o, kind, data in new_messages)
+            added = new_messages
             # originals first at equal log times (-1 sorts before every added message's order)
             merged = heapq.merge(
                 originals(), added, key=lambda m: (m[0], m[1], m[2] if m[1] < 0 else 0)
@@ -605,6 +622,9 @@ def annotate_log(
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise AnnotateError(f"cannot write {out}: {exc}") from exc
+    except BaseException:  # the added messages are built while writing: leave no partial file
+        tmp.unlink(missing_ok=True)
+        raise
     layout_path = None
     if layout is not None:
         layout_path = Path(layout)

@@ -57,18 +57,26 @@ def frame_hash(tracks: pl.DataFrame) -> str:
 
 
 def write_tracks(
-    tracks: pl.DataFrame, path: str | Path, episodes: Iterable[EpisodeMeta] | None = None
+    tracks: pl.DataFrame,
+    path: str | Path,
+    episodes: Iterable[EpisodeMeta] | None = None,
+    inputs: Iterable[str | Path] = (),
 ) -> Path:
-    """Write a tracks table as Parquet with its episode metadata (JSON in the footer)."""
+    """Write a tracks table as Parquet with its episode metadata (JSON in the footer).
+
+    The file is written through ``stylepredict.safeio`` (never over one of ``inputs``, never
+    left half-written; OS errors raise ``OutputError``).
+    """
+    from stylepredict.safeio import write_parquet
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = [asdict(e) for e in (episodes or [])]
     known = {m["episode_id"] for m in meta}
     rates = episode_rates(tracks) if tracks.height else {}
     for ep, rate in rates.items():
         if ep not in known:
             meta.append(asdict(EpisodeMeta(episode_id=ep, rate_hz=rate)))
-    conform_tracks(tracks).write_parquet(path, metadata={METADATA_KEY: json.dumps(meta)})
+    write_parquet(conform_tracks(tracks), path, inputs, metadata={METADATA_KEY: json.dumps(meta)})
     return path
 
 
@@ -144,13 +152,26 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     if "episode_id" not in df.columns:
         df = df.with_columns(pl.lit(path.stem).alias("episode_id"))
     df = df.with_columns(pl.col("agent_id").cast(pl.String), pl.col("episode_id").cast(pl.String))
-    return df
+    from stylepredict.tracks.plausibility import check_time_unit
+
+    check_time_unit(df, file=str(path))
+    # a table's row order carries no meaning (unlike a log's message order): sort it, stably
+    return df.sort("episode_id", "agent_id", "t", maintain_order=True, nulls_last=True)
 
 
 def _t_is_frame_over_rate(raw: pl.DataFrame, rate: float) -> bool:
     t = raw.get_column("t").to_numpy()
     f = raw.get_column("frame").to_numpy().astype(float)
     return bool(np.allclose(t, f / rate, rtol=0, atol=1e-9))
+
+
+def _plausible(df: pl.DataFrame, source: str, report: DropReport) -> pl.DataFrame:
+    """Drop (and report) physically implausible samples (``tracks.plausibility``)."""
+    from stylepredict.tracks.plausibility import check_observations
+
+    checked = check_observations(df, file=source)
+    report.add("implausible samples", checked.dropped, checked.warning or None)
+    return checked.frame
 
 
 def read_tracks(
@@ -178,8 +199,12 @@ def read_tracks(
     path = Path(path)
     if not path.exists():
         raise TracksError("no such file", source=str(path))
+    from stylepredict.safeio import require_regular_file
+
+    require_regular_file(path)
     suffix = path.suffix.lower()
     report = DropReport()
+    implausible = DropReport()
     if suffix in (".parquet", ".pq"):
         try:
             df = pl.read_parquet(path)
@@ -187,12 +212,16 @@ def read_tracks(
             raise TracksError(f"cannot read Parquet: {_first_line(exc)}", source=str(path)) from exc
         if "t" not in df.columns and "frame" in df.columns:
             df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
+        df = _plausible(df, str(path), implausible)
         if "frame" not in df.columns:
+            from stylepredict.tracks.plausibility import check_time_unit
+
+            check_time_unit(df, file=str(path))  # raw stamps: seconds, not ms/µs/ns
             df, report = resample(
                 df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
             )
     elif suffix == ".csv":
-        raw = read_csv_raw(path, rate=rate)
+        raw = _plausible(read_csv_raw(path, rate=rate), str(path), implausible)
         if (
             raw.get_column("t").dtype == pl.Float64
             and "frame" in raw.columns
@@ -211,6 +240,7 @@ def read_tracks(
         raise TracksError(
             f"unknown tracks format {suffix!r} (expected .parquet or .csv)", source=str(path)
         )
+    report.merge(implausible)
     df, more = validate_tracks(df, source=str(path), min_agents=min_agents, on_invalid=on_invalid)
     report.merge(more)
     return df, report

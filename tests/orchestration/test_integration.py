@@ -261,6 +261,7 @@ def test_nightly_scores_each_log_once_and_lists_failures(
         str(incoming), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=2
     )
     (incoming / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 20)
+    (incoming / "broken.mcap.done").touch()  # no footer: the producer's marker says complete
     nightly_flow = load_flows("nightly").nightly_flow
     first = nightly_flow(str(incoming), str(tmp_path / "data"), model=bundle)
     assert first["new"] == 2
