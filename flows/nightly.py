@@ -5,8 +5,8 @@ only when complete (``stylepredict.claims.ready_logs``: an MCAP footer, a ``.don
 change for ``settle_s`` seconds) and claimed in the watched folder first, so two flows watching
 one folder never process one log twice. They are ingested, their features computed **with the
 model's own engine parameters**, and each agent scored: ``<root>/scores/<log>-<key>.parquet``
-with ``episode_id, agent_id, behavior, p_aggressive, dominant_style, source``. One MLflow run per flow run (``stylepredict-nightly``),
-FAILED when every new log failed.
+with ``episode_id, agent_id, behavior, p_aggressive, dominant_style, source``. One MLflow run
+per flow run (``stylepredict-nightly``), FAILED when every new log failed.
 """
 
 from __future__ import annotations
