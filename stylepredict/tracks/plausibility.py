@@ -339,6 +339,14 @@ def check_observations(
         )
         off_p &= ~blamed_jump & ~blamed_dv
         off_v &= has_v & ~blamed_jump & ~blamed_dv & ~off_p
+        # a track's first and last velocity are judged by extrapolation alone, where a track
+        # that starts (a tracker's or simulator's initialisation) breaks the smooth-path
+        # model without any fault: only the steps (``bad_dv``) judge them
+        edge = np.zeros(order.size, bool)
+        edge[0] = edge[-1] = True
+        edge[1:] |= ~same
+        edge[:-1] |= ~same
+        off_v &= ~edge
         if not (blamed_jump.any() or blamed_dv.any() or off_p.any() or off_v.any()):
             break
         for blamed, dev, why, col in (

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import free_port
+from real_servers import free_port
 
 from stylepredict.commands.flows import load_flows
 

@@ -13,8 +13,8 @@ from typing import Any
 
 import polars as pl
 import pytest
-from conftest import free_port
 from orchestration_helpers import register_example_champion
+from real_servers import free_port
 
 # minutes of real processes on a shared machine: run with `pytest -m slow tests/orchestration`
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

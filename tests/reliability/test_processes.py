@@ -18,6 +18,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from real_servers import Server
 
 from reliability.helpers import SCRIPT
 from stylepredict.process_guard import GRACE_S, route_prefect_logs, stop_processes
@@ -62,14 +63,15 @@ def launched(tmp_path: Path) -> Iterator[dict[str, object]]:
             p.kill()
 
 
-def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
+def _start(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
+    base = {k: v for k, v in os.environ.items() if k not in ("PREFECT_API_URL",)}
     return subprocess.Popen(
         [str(SCRIPT), *args],
         cwd=cwd,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        env={**base, "PYTHONPATH": os.pathsep.join(sys.path), **(env or {})},
     )
 
 
@@ -89,10 +91,19 @@ def test_killed_demo_leaves_no_process(
     assert _all_gone(tree) == [], "orphaned processes"
 
 
-def test_serve_stops_on_the_first_ctrl_c(tmp_path: Path, launched: dict[str, object]) -> None:
+def test_serve_stops_on_the_first_ctrl_c(
+    tmp_path: Path, launched: dict[str, object], servers: dict[str, Server]
+) -> None:
+    """``serve`` on a real Prefect server (it refuses the temporary one) stops on one SIGINT."""
     (tmp_path / "inbox").mkdir()
-    cli = _start(["serve", "inbox", "--data-dir", "s", "--cron", "* * * * *"], tmp_path)
-    tree = _server_started(psutil.Process(cli.pid))
+    env = {
+        "PREFECT_API_URL": servers["prefect"].url,
+        "MLFLOW_TRACKING_URI": servers["mlflow"].url,
+    }
+    cli = _start(["serve", "inbox", "--data-dir", "s", "--cron", "0 3 * * *"], tmp_path, env)
+    proc = psutil.Process(cli.pid)
+    _deployment_registered(servers["prefect"].url, cli)
+    tree = [proc, *proc.children(recursive=True)]
     launched["tree"] = tree
     time.sleep(2.0)  # let the runner's loop take over the signal handlers, if it would
     os.kill(cli.pid, signal.SIGINT)  # once
@@ -100,6 +111,28 @@ def test_serve_stops_on_the_first_ctrl_c(tmp_path: Path, launched: dict[str, obj
     assert code == 128 + signal.SIGINT
     assert _all_gone(tree) == []
     assert "stopping on SIGINT" in (cli.stderr.read() if cli.stderr else "")
+
+
+def _deployment_registered(api_url: str, cli: subprocess.Popen[str]) -> None:
+    """Wait until ``serve`` has registered its deployment on the server."""
+    import json
+    import urllib.request
+
+    deadline = time.monotonic() + SERVER_WAIT_S
+    while time.monotonic() < deadline:
+        if cli.poll() is not None:
+            pytest.fail(f"serve ended early: {cli.stderr.read() if cli.stderr else ''}")
+        request = urllib.request.Request(
+            f"{api_url}/deployments/filter",
+            data=b"{}",
+            headers={"Content-Type": "application/json"},
+            method="POST",
+        )
+        with contextlib.suppress(OSError), urllib.request.urlopen(request, timeout=5) as resp:
+            if any(d.get("name") == "nightly-serve" for d in json.loads(resp.read())):
+                return
+        time.sleep(0.5)
+    pytest.fail("serve registered no deployment")
 
 
 STUBBORN = "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)"
