@@ -20,7 +20,8 @@ import pytest
 
 from stylepredict.models import make_model
 from stylepredict.models.dane import dane_embedding
-from stylepredict.models.evaluation import ModelInputs, compare_models
+from stylepredict.models.evaluation import compare_models
+from stylepredict.models.inputs import ModelInputs
 
 N_AGENTS = int(os.environ.get("BENCH_MODELS_N", "10000"))
 TUNE = os.environ.get("BENCH_MODELS_TUNE", "0") == "1"
@@ -56,7 +57,9 @@ def _synthetic(n: int, seed: int = 0) -> tuple[ModelInputs, pl.DataFrame]:
     t0 = time.perf_counter()
     dane = dane_embedding(keys, edges, cheung)
     print(f"DANE spectral embedding of {n} agents: {time.perf_counter() - t0:.2f} s")
-    inputs = ModelInputs(keys=keys, features=X, sequences=seqs, cheung=cheung, dane=dane)
+    inputs = ModelInputs(
+        keys=keys, features=X, sequences=seqs, matrices={"cheung": cheung, "dane": dane}
+    )
     labels = keys.with_columns(pl.Series("behavior", y))
     return inputs, labels
 

@@ -215,7 +215,7 @@ def pipeline_flow(
     folds: int = 3,
     kappa_windows: list[int] | None = None,
     models: list[str] | None = None,
-    permutation_rounds: int = 20,
+    permutation_rounds: int = 200,
 ) -> dict[str, Any]:
     """The whole pipeline: simulate (unless logs are given) → ingest → features → train/compare
     → TDE → MLflow.

@@ -110,7 +110,7 @@ def train_compare_task(
     folds: int = 5,
     seed: int = 0,
     models: list[str] | None = None,
-    permutation_rounds: int = 20,
+    permutation_rounds: int = 200,
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (cross-validated) → comparison Parquet."""
     maybe_fail_once("train_compare")

@@ -259,26 +259,7 @@ def _agent_features(
         ).alias("weaving_per_min")
     )
     if params.kinematic_features:
-        kin = (
-            tracks.sort("episode_id", "agent_id", "frame")
-            .with_columns(
-                (pl.col("vx").fill_null(0.0) ** 2 + pl.col("vy").fill_null(0.0) ** 2)
-                .sqrt()
-                .alias("_speed")
-            )
-            .group_by(keys, maintain_order=True)
-            .agg(
-                pl.col("_speed").mean().alias("speed_mean"),
-                pl.col("_speed").std(ddof=0).fill_null(0.0).alias("speed_std"),
-                pl.col("_speed").max().alias("speed_max"),
-                (pl.col("_speed").diff() / pl.col("t").diff())
-                .abs()
-                .max()
-                .fill_null(0.0)
-                .alias("accel_abs_max"),
-            )
-        )
-        feats = feats.join(kin, on=keys, how="left", maintain_order="left")
+        feats = feats.join(kinematic_summary(tracks), on=keys, how="left", maintain_order="left")
     return feats.with_columns(pl.col(pl.Float64).fill_nan(0.0).fill_null(0.0))
 
 
@@ -304,6 +285,21 @@ FEATURE_COLUMNS: tuple[str, ...] = (
     "weaving_per_min",
 )
 KINEMATIC_COLUMNS: tuple[str, ...] = ("speed_mean", "speed_std", "speed_max", "accel_abs_max")
+#: Columns that are functions of how long an agent was observed (its length, or counts and
+#: ranges that grow with it). They stay in the feature table as bookkeeping but are never a
+#: classifier input by default: on real data, observation length alone separates
+#: lane-changers from lane-keepers (lane-changers are observed longer).
+OBSERVATION_LENGTH_COLUMNS: tuple[str, ...] = (
+    "n_frames",
+    "duration_s",
+    "degree_gain",
+    "weaving_count",
+    "lane_changes",
+)
+#: The "observation length only" reference input.
+OBSERVATION_COLUMNS: tuple[str, ...] = ("n_frames", "duration_s")
+#: The "speed only" reference input.
+SPEED_COLUMNS: tuple[str, ...] = ("speed_mean", "speed_max")
 
 
 def feature_columns(params: EngineParams | None = None) -> list[str]:
@@ -312,6 +308,51 @@ def feature_columns(params: EngineParams | None = None) -> list[str]:
     if params is not None and params.kinematic_features:
         cols += list(KINEMATIC_COLUMNS)
     return cols
+
+
+def model_feature_columns(columns: list[str] | tuple[str, ...]) -> tuple[list[str], list[str]]:
+    """Split feature columns into classifier inputs and the observation-length ones dropped.
+
+    Args:
+        columns: candidate feature columns.
+
+    Returns:
+        (kept columns, dropped columns), both in the given order.
+    """
+    kept = [c for c in columns if c not in OBSERVATION_LENGTH_COLUMNS]
+    return kept, [c for c in columns if c in OBSERVATION_LENGTH_COLUMNS]
+
+
+def kinematic_summary(tracks: pl.DataFrame) -> pl.DataFrame:
+    """Per agent: mean, standard deviation and maximum speed, and the largest |acceleration|.
+
+    Args:
+        tracks: the tracks table (``vx``, ``vy`` in m/s; missing velocities count as 0).
+
+    Returns:
+        ``episode_id, agent_id`` and ``KINEMATIC_COLUMNS``, in the order agents first appear
+        after sorting by (episode_id, agent_id, frame).
+    """
+    return (
+        tracks.sort("episode_id", "agent_id", "frame")
+        .with_columns(
+            (pl.col("vx").fill_null(0.0) ** 2 + pl.col("vy").fill_null(0.0) ** 2)
+            .sqrt()
+            .alias("_speed")
+        )
+        .group_by(["episode_id", "agent_id"], maintain_order=True)
+        .agg(
+            pl.col("_speed").mean().alias("speed_mean"),
+            pl.col("_speed").std(ddof=0).fill_null(0.0).alias("speed_std"),
+            pl.col("_speed").max().alias("speed_max"),
+            (pl.col("_speed").diff() / pl.col("t").diff())
+            .abs()
+            .max()
+            .fill_null(0.0)
+            .alias("accel_abs_max"),
+        )
+        .with_columns(pl.col(pl.Float64).fill_nan(0.0).fill_null(0.0))
+    )
 
 
 def run_engine(

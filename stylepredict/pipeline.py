@@ -193,7 +193,8 @@ def tde_step(
     styles_paths: Iterable[str | Path], annotations: pl.DataFrame, rates: Mapping[str, float]
 ) -> dict[str, pl.DataFrame]:
     """TDE per maneuver and per style against reference intervals."""
-    from stylepredict.metrics import tde_per_maneuver, tde_summary, validate_annotations
+    from stylepredict.evaluation.annotations import validate_annotations
+    from stylepredict.evaluation.tde import tde_per_maneuver, tde_summary
 
     series = concat_parquet(styles_paths)
     per = tde_per_maneuver(series, validate_annotations(annotations), dict(rates))
@@ -209,7 +210,7 @@ def train_compare_step(
     folds: int = 5,
     seed: int = 0,
     models: tuple[str, ...] | None = None,
-    permutation_rounds: int = 20,
+    permutation_rounds: int = 200,
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (nested CV grouped by episode).
 
@@ -221,7 +222,8 @@ def train_compare_step(
     from stylepredict.features import sequences_from_polynomials
     from stylepredict.graph import accumulated_edges
     from stylepredict.models import MODEL_NAMES
-    from stylepredict.models.evaluation import compare_models, validate_labels
+    from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.labels import validate_labels
 
     key = cache_key(
         "train_compare",
@@ -262,7 +264,7 @@ def train_compare_step(
     details_path.write_text(json.dumps(_jsonable(result.as_json()), indent=1, default=str))
     metrics: dict[str, float] = {}
     for row in result.table.iter_rows(named=True):
-        for name in ("weighted_accuracy", "accuracy", "macro_f1"):
+        for name in ("weighted_accuracy", "accuracy", "macro_f1", "ci_low", "ci_high", "p_value"):
             if row.get(name) is not None:
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:
@@ -294,24 +296,21 @@ def fit_final_models(
 ) -> dict[str, str]:
     """Fit ``names`` on every labelled agent and save them (no pickle) under ``out_dir``.
 
-    The models read the numeric feature columns of ``features`` (as the comparison did); each
+    The models read the feature columns the comparison reads (observation-length ones dropped); each
     folder also holds ``features.json`` naming those columns in order.
 
     Returns:
         model name → saved folder.
     """
     from stylepredict.models import make_model, save_model
-    from stylepredict.models.evaluation import build_inputs, join_labels
+    from stylepredict.models.inputs import build_inputs
+    from stylepredict.models.labels import join_labels
 
     inputs = build_inputs(features)
     joined = join_labels(inputs.keys, labels)
     X = inputs.features[joined["_pos"].to_numpy()]
     y = joined["behavior"].to_numpy().astype(str)
-    columns = [
-        c
-        for c, dt in features.schema.items()
-        if c not in ("episode_id", "agent_id") and dt.is_numeric()
-    ]
+    columns = list(inputs.feature_names)
     out: dict[str, str] = {}
     for name in names:
         folder = Path(out_dir) / name

@@ -1,26 +1,32 @@
-"""The paper's Table IV comparison: every model and baseline, one protocol, one table.
+"""The paper's Table IV comparison: every model, baseline and reference row, one protocol.
 
-Protocol (SPEC §7, issue 5):
+Protocol (SPEC §7):
 
-- Without a test set: stratified k-fold cross-validation (``StratifiedGroupKFold`` by episode
-  when the labels span at least k episodes, so no episode feeds both sides of a split; plain
-  ``StratifiedKFold`` otherwise). Scores are computed on the pooled out-of-fold predictions; the
-  spread over folds is reported beside them.
+- Without a test set: the outer splits of ``stylepredict.evaluation.cv.outer_splits``
+  (stratified k-fold grouped by episode; leave-one-episode-out with fewer episodes than folds;
+  an error with one episode — never a silent ungrouped split). Scores are computed on the
+  pooled out-of-fold predictions; the spread over folds is reported beside them.
 - Hyper-parameters (``PARAM_GRIDS``) are chosen by an inner cross-validation on each outer
-  training fold only (nested CV) — never on the split that is reported. Torch models use fixed
-  defaults.
-- With a test set: every model is fitted (with the inner search) on the whole training set and
+  training fold only (nested CV), grouped by the same rule. Torch models use fixed defaults.
+- With a test set: every row is fitted (with the inner search) on the whole training set and
   scored once on the test set.
-- The majority-class baseline is fitted like every model (majority of the training fold), so
-  its weighted accuracy is 0.5 whenever both classes are in the test fold.
-- A label-permutation test (``sklearn.model_selection.permutation_test_score``, on logistic
-  regression with the same outer splits, balanced-accuracy scoring) says whether the labels carry
-  any signal the features can see: its p-value is (1 + #permuted scores ≥ true score) / (1 + R).
+- Uncertainty on every row: an episode-bootstrap 95 % interval of weighted accuracy
+  (``n_bootstrap`` resamples), a paired episode bootstrap against the best baseline
+  (``BASELINES``), and a label-permutation p-value from refitting the row on ``permutation_rounds``
+  permuted label vectors (across all agents by default). The permuted refits reuse the
+  hyper-parameters each fold chose on the true labels. Torch rows (mlp, rnn) are refitted only
+  when ``permute_torch`` is set (their p-value is otherwise null, with the reason).
+- No confound by default: the observation-length columns
+  (``features.OBSERVATION_LENGTH_COLUMNS``) are dropped from every input and listed in the
+  protocol; the reference rows "observation length only" and "speed only" show what such
+  trivial inputs reach.
 
-Inputs per model (``MODEL_INPUTS``): the engine's per-agent features (lr, svm, mlp, majority),
-per-frame sequences (rnn), the DANE embedding (dane, from the accumulated edges and the Cheung
-trajectory features as node attributes), and the Cheung trajectory features (cheung). A model
-whose input is missing is skipped and listed as such, never scored as zero.
+Rows (``ROW_SPECS``: estimator and input): the engine's per-agent features (lr, svm, mlp,
+majority), per-frame sequences (rnn), the spectral embedding of the attributed traffic graph
+(dane) and of the graph alone (dane_graph), the Cheung trajectory features (cheung), and the
+reference rows on kinematic summaries (``lr_kinematics``, ``lr_centrality_kinematics``),
+observation length (``ref_length``) and speed (``ref_speed``). A row whose input is missing is
+skipped and listed as such, never scored as zero.
 """
 
 from __future__ import annotations
@@ -29,247 +35,108 @@ import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import polars as pl
 
-from stylepredict.metrics import classification_scores
+from stylepredict.evaluation.cv import SplitError, outer_splits
+from stylepredict.evaluation.scores import classification_scores
+from stylepredict.evaluation.stats import (
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_PERMUTATIONS,
+    PermutationScheme,
+    bootstrap_ci,
+    paired_bootstrap,
+    permutation_test,
+)
 from stylepredict.models.base import BEHAVIOURS, ModelError
+from stylepredict.models.inputs import ModelInputs, aligned, build_inputs
+from stylepredict.models.labels import join_labels
 from stylepredict.models.registry import MODEL_INPUTS, MODEL_NAMES, PARAM_GRIDS, make_model
 
-LABEL_ID_ALIASES = ("agent_id", "track_id", "trackid", "id", "vehicle_id", "object_id")
-LABEL_CLASS_ALIASES = ("behavior", "behaviour", "label", "class", "style")
-LABEL_EPISODE_ALIASES = ("episode_id", "episode", "log_id", "scenario_id", "sequence_id")
+#: Table IV rows: row name → (estimator of ``registry.make_model``, input kind of
+#: ``ModelInputs.get``). The registry's names are rows of their own.
+ROW_SPECS: dict[str, tuple[str, str]] = {
+    **{name: (name, MODEL_INPUTS[name]) for name in MODEL_NAMES},
+    "dane_graph": ("dane", "dane_graph"),
+    "lr_centrality_kinematics": ("lr", "centrality_kinematics"),
+    "lr_kinematics": ("lr", "kinematics"),
+    "ref_length": ("lr", "observation"),
+    "ref_speed": ("lr", "speed"),
+}
+#: Reference rows added when ``references`` is on (they need the tracks).
+REFERENCE_ROWS: tuple[str, ...] = (
+    "dane_graph",
+    "lr_centrality_kinematics",
+    "lr_kinematics",
+    "ref_length",
+    "ref_speed",
+)
+#: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
+BASELINES: tuple[str, ...] = ("cheung", "dane", "dane_graph", "ref_length", "ref_speed", "majority")
+#: Estimators whose permuted refits are skipped unless asked for (minutes per 200 refits).
+TORCH_ESTIMATORS = ("mlp", "rnn")
+ROW_ORDER: tuple[str, ...] = (
+    "lr",
+    "svm",
+    "rnn",
+    "mlp",
+    "lr_centrality_kinematics",
+    "lr_kinematics",
+    "cheung",
+    "dane",
+    "dane_graph",
+    "ref_length",
+    "ref_speed",
+    "majority",
+)
+#: What each row is, in words (tables and the CLI print these).
+ROW_LABELS: dict[str, str] = {
+    "lr": "StylePredict (centrality) + LR",
+    "svm": "StylePredict (centrality) + SVM",
+    "rnn": "StylePredict (centrality) + RNN",
+    "mlp": "StylePredict (centrality) + MLP",
+    "lr_centrality_kinematics": "centrality + kinematics (LR)",
+    "lr_kinematics": "kinematics only (LR)",
+    "cheung": "Cheung et al. (kinematic lasso)",
+    "dane": "spectral embedding + attributes (DANE stand-in)",
+    "dane_graph": "spectral embedding, graph only",
+    "ref_length": "observation length only (LR)",
+    "ref_speed": "speed only (LR)",
+    "majority": "majority class",
+}
+TABLE_SCHEMA: dict[str, pl.DataType] = {
+    "model": pl.String(),
+    "label": pl.String(),
+    "weighted_accuracy": pl.Float64(),
+    "ci_low": pl.Float64(),
+    "ci_high": pl.Float64(),
+    "accuracy": pl.Float64(),
+    "macro_f1": pl.Float64(),
+    "weighted_accuracy_std": pl.Float64(),
+    "p_value": pl.Float64(),
+    "n_permutations": pl.Int64(),
+    "baseline": pl.String(),
+    "diff_vs_baseline": pl.Float64(),
+    "diff_ci_low": pl.Float64(),
+    "diff_ci_high": pl.Float64(),
+    "p_vs_baseline": pl.Float64(),
+    "n": pl.Int64(),
+    "fit_seconds": pl.Float64(),
+}
 
 
-class LabelsError(ModelError):
-    """A labels file breaks its format; the message names the file, row and field."""
+def row_label(name: str, feature_names: Sequence[str] = ()) -> str:
+    """The words for a row; StylePredict rows say when their features include kinematics."""
+    from stylepredict.features import KINEMATIC_COLUMNS
 
-
-def read_labels(path: str | Path) -> pl.DataFrame:
-    """Read a labels file (CSV or Parquet): ``episode_id`` (nullable), ``agent_id``, ``behavior``.
-
-    Columns are found by name, case-insensitively: the id (``agent_id``, ``track_id``, ``id``…),
-    the class (``behavior``, ``behaviour``, ``label``…) and optionally the episode
-    (``episode_id``, ``log_id``…). Classes are ``aggressive`` or ``conservative`` in any case.
-
-    Raises:
-        LabelsError: unreadable file, missing column, empty or unknown value, duplicate agent.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise LabelsError(f"{path}: no such file")
-    try:
-        if path.suffix.lower() in (".parquet", ".pq"):
-            raw = pl.read_parquet(path)
-        else:
-            raw = pl.read_csv(path, infer_schema_length=0)  # every column as text
-    except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
-        first = str(exc).strip().splitlines()
-        raise LabelsError(f"{path}: cannot read labels: {first[0] if first else exc}") from None
-    return validate_labels(raw, source=str(path))
-
-
-def _find(columns: Sequence[str], aliases: Sequence[str]) -> str | None:
-    lower = {c.lower().strip(): c for c in columns}
-    for alias in aliases:
-        if alias in lower:
-            return lower[alias]
-    return None
-
-
-def validate_labels(raw: pl.DataFrame, source: str = "labels") -> pl.DataFrame:
-    """Normalise a labels table (see ``read_labels``).
-
-    Raises:
-        LabelsError: see ``read_labels``.
-    """
-    id_col = _find(raw.columns, LABEL_ID_ALIASES)
-    cls_col = _find(raw.columns, LABEL_CLASS_ALIASES)
-    ep_col = _find(raw.columns, LABEL_EPISODE_ALIASES)
-    if id_col is None:
-        raise LabelsError(f"{source}: no agent id column (one of {list(LABEL_ID_ALIASES)})")
-    if cls_col is None:
-        raise LabelsError(f"{source}: no behaviour column (one of {list(LABEL_CLASS_ALIASES)})")
-    if raw.height == 0:
-        raise LabelsError(f"{source}: no labels")
-    df = raw.select(
-        (pl.col(ep_col).cast(pl.String) if ep_col else pl.lit(None, dtype=pl.String)).alias(
-            "episode_id"
-        ),
-        pl.col(id_col).cast(pl.String).str.strip_chars().alias("agent_id"),
-        pl.col(cls_col).cast(pl.String).str.strip_chars().str.to_lowercase().alias("behavior"),
-    ).with_row_index("_row")
-    for col, name in (("agent_id", id_col), ("behavior", cls_col)):
-        empty = df.filter(pl.col(col).is_null() | (pl.col(col) == ""))
-        if empty.height:
-            raise LabelsError(f"{source}: row {empty['_row'][0]}: field {name!r} is empty")
-    bad = df.filter(~pl.col("behavior").is_in(list(BEHAVIOURS)))
-    if bad.height:
-        raise LabelsError(
-            f"{source}: row {bad['_row'][0]}: field {cls_col!r}: unknown behaviour "
-            f"{bad['behavior'][0]!r} (expected one of {list(BEHAVIOURS)})"
-        )
-    dup = df.filter(pl.struct("episode_id", "agent_id").is_duplicated())
-    if dup.height:
-        raise LabelsError(
-            f"{source}: row {dup['_row'][0]}: field {id_col!r}: agent "
-            f"{dup['agent_id'][0]!r} is labelled more than once"
-        )
-    return df.drop("_row")
-
-
-def join_labels(keys: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:
-    """Attach each agent's behaviour to ``keys`` (episode_id, agent_id), keeping key order.
-
-    Joined on ``agent_id`` and also on ``episode_id`` when the labels carry one. Agents without
-    a label are dropped (they are not part of the evaluation).
-
-    Returns:
-        ``episode_id, agent_id, behavior, _pos`` (``_pos``: the row in ``keys``).
-
-    Raises:
-        LabelsError: no labelled agent is in the tracks, or an id matches several episodes.
-    """
-    k = keys.select(
-        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
-    ).with_row_index("_pos")
-    has_episode = labels["episode_id"].is_not_null().all()
-    if has_episode:
-        joined = k.join(labels, on=["episode_id", "agent_id"], how="inner")
-    else:
-        joined = k.join(labels.drop("episode_id"), on="agent_id", how="inner")
-        multi = joined.filter(pl.col("agent_id").is_duplicated())
-        if multi.height:
-            raise LabelsError(
-                f"agent id {multi['agent_id'][0]!r} occurs in several episodes; "
-                "give the labels an episode_id column"
-            )
-    if joined.height == 0:
-        raise LabelsError("no labelled agent is in the tracks (check agent and episode ids)")
-    return joined.sort("_pos").select("episode_id", "agent_id", "behavior", "_pos")
-
-
-@dataclass
-class ModelInputs:
-    """Every input a model may read, row-aligned with ``keys``.
-
-    Attributes:
-        keys: (episode_id, agent_id) per agent.
-        features: engine feature matrix (n × F).
-        sequences: per-agent (T_i, C) arrays, or None.
-        cheung: trajectory-feature matrix, or None.
-        dane: DANE embedding, or None.
-        missing_reason: why an input kind could not be built (e.g. too few agents for DANE).
-    """
-
-    keys: pl.DataFrame
-    features: np.ndarray
-    sequences: list[np.ndarray] | None = None
-    cheung: np.ndarray | None = None
-    dane: np.ndarray | None = None
-    missing_reason: dict[str, str] = field(default_factory=dict)
-
-    def get(self, kind: str) -> Any:
-        return {
-            "features": self.features,
-            "sequences": self.sequences,
-            "cheung": self.cheung,
-            "dane": self.dane,
-        }[kind]
-
-    def take(self, rows: np.ndarray) -> ModelInputs:
-        """The inputs of the given rows."""
-        return ModelInputs(
-            keys=self.keys[rows],
-            features=self.features[rows],
-            sequences=[self.sequences[i] for i in rows] if self.sequences is not None else None,
-            cheung=self.cheung[rows] if self.cheung is not None else None,
-            dane=self.dane[rows] if self.dane is not None else None,
-            missing_reason=dict(self.missing_reason),
-        )
-
-
-def _aligned(keys: pl.DataFrame, other_keys: pl.DataFrame, what: str) -> np.ndarray:
-    """Row index into ``other_keys`` for every row of ``keys``."""
-    k = keys.select(pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String))
-    o = other_keys.select(
-        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
-    ).with_row_index("_other")
-    j = k.join(o, on=["episode_id", "agent_id"], how="left", maintain_order="left")
-    if j["_other"].null_count():
-        first = j.filter(pl.col("_other").is_null()).row(0)
-        raise ModelError(f"{what} lack agent {first[1]!r} of episode {first[0]!r}")
-    return j["_other"].to_numpy()
-
-
-def build_inputs(
-    features_df: pl.DataFrame,
-    sequences: tuple[pl.DataFrame, list[np.ndarray]] | None = None,
-    edges_df: pl.DataFrame | None = None,
-    tracks: pl.DataFrame | None = None,
-    feature_columns: Sequence[str] | None = None,
-    dane_components: int = 16,
-    random_state: int = 0,
-) -> ModelInputs:
-    """Assemble every model's input for the agents of ``features_df``.
-
-    Args:
-        features_df: one row per (episode_id, agent_id) with float feature columns.
-        sequences: ``(keys, arrays)`` from ``features.agent_sequences`` (for the RNN).
-        edges_df: ``graph.accumulated_edges`` (for DANE; needs ``tracks`` too).
-        tracks: the tracks table (for the Cheung features and DANE's node attributes).
-        feature_columns: which columns of ``features_df`` to use (default: every numeric one).
-        dane_components: DANE embedding dimension.
-        random_state: seed of the DANE eigensolver.
-
-    Returns:
-        The inputs, aligned with ``features_df``'s rows.
-
-    Raises:
-        ModelError: misaligned inputs.
-    """
-    from stylepredict.models.cheung import CHEUNG_FEATURES, trajectory_features
-    from stylepredict.models.dane import dane_embedding
-
-    keys = features_df.select(
-        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
-    )
-    cols = (
-        list(feature_columns)
-        if feature_columns is not None
-        else [
-            c
-            for c, dt in features_df.schema.items()
-            if c not in ("episode_id", "agent_id") and dt.is_numeric()
-        ]
-    )
-    if not cols:
-        raise ModelError("the feature table has no numeric feature column")
-    X = features_df.select(pl.col(cols).cast(pl.Float64).fill_null(0.0).fill_nan(0.0)).to_numpy()
-    inputs = ModelInputs(keys=keys, features=X)
-    if sequences is not None:
-        seq_keys, arrays = sequences
-        idx = _aligned(keys, seq_keys, "sequences")
-        inputs.sequences = [np.asarray(arrays[i], dtype=np.float64) for i in idx]
-    if tracks is not None:
-        traj = trajectory_features(tracks)
-        idx = _aligned(keys, traj.select("episode_id", "agent_id"), "trajectory features")
-        inputs.cheung = traj.select(CHEUNG_FEATURES).to_numpy()[idx]
-        if edges_df is not None:
-            try:
-                inputs.dane = dane_embedding(
-                    keys,
-                    edges_df,
-                    inputs.cheung,
-                    n_components=dane_components,
-                    random_state=random_state,
-                )
-            except ModelError as exc:  # e.g. fewer agents than embedding dimensions
-                inputs.missing_reason["dane"] = str(exc)
-    return inputs
+    label = ROW_LABELS.get(name, name)
+    if label.startswith("StylePredict (centrality)") and set(KINEMATIC_COLUMNS) & set(
+        feature_names
+    ):
+        label = label.replace("(centrality)", "(centrality + kinematics)")
+    return label
 
 
 @dataclass
@@ -277,24 +144,27 @@ class ComparisonResult:
     """The comparison table and everything needed to trust it.
 
     Attributes:
-        table: one row per model (``model, weighted_accuracy, accuracy, macro_f1,
-            weighted_accuracy_std, n, fit_seconds``), majority last.
-        details: per model: confusion matrix, labels, best parameters per fold.
-        permutation_test: ``score, p_value, n_permutations, model`` (or None when not run).
-        protocol: how the numbers were obtained (splits, grouping, nested search).
-        skipped: model -> why it was not scored.
+        table: one row per scored row (``TABLE_SCHEMA``), in ``ROW_ORDER``.
+        details: per row: confusion matrix, labels, best parameters per fold, permutation.
+        predictions: per row, the pooled out-of-fold (or test) predictions.
+        permutation_test: the permutation test of the first StylePredict row (or None).
+        protocol: how the numbers were obtained (splitter, grouping, nested search, dropped
+            columns, bootstrap and permutation settings).
+        skipped: row -> why it was not scored.
         class_counts: behaviour -> number of labelled agents.
     """
 
     table: pl.DataFrame
     details: dict[str, dict[str, Any]] = field(default_factory=dict)
+    predictions: dict[str, np.ndarray] = field(default_factory=dict)
     permutation_test: dict[str, Any] | None = None
     protocol: dict[str, Any] = field(default_factory=dict)
     skipped: dict[str, str] = field(default_factory=dict)
     class_counts: dict[str, int] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
-        """``{"models": [...], "permutation_test": ..., "protocol": ..., ...}`` (issue 5)."""
+        """``{"models": [{"model", "weighted_accuracy", "ci_low", "ci_high", "p_value",
+        "n_permutations", ...}], "permutation_test", "protocol", "skipped", "class_counts"}``."""
         models = []
         for row in self.table.iter_rows(named=True):
             models.append({**row, **self.details.get(row["model"], {})})
@@ -307,25 +177,15 @@ class ComparisonResult:
         }
 
 
-def _outer_splitter(y: np.ndarray, groups: np.ndarray, n_splits: int, seed: int) -> tuple[Any, str]:
-    from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
-
-    _, counts = np.unique(y, return_counts=True)
-    k = int(min(n_splits, counts.min()))
-    if k < 2:
-        raise ModelError(
-            "each behaviour needs at least 2 labelled agents for cross-validation, "
-            f"got {counts.tolist()}"
-        )
-    if np.unique(groups).size >= k:
-        return StratifiedGroupKFold(
-            n_splits=k, shuffle=True, random_state=seed
-        ), f"{k}-fold stratified, grouped by episode"
-    return StratifiedKFold(n_splits=k, shuffle=True, random_state=seed), f"{k}-fold stratified"
+def _inner_splits(y: np.ndarray, groups: np.ndarray, seed: int) -> list[Any] | None:
+    try:
+        return outer_splits(y, groups, 3, seed)[0]
+    except SplitError:
+        return None
 
 
 def _fit_one(
-    name: str,
+    estimator: str,
     X_tr: Any,
     y_tr: np.ndarray,
     g_tr: np.ndarray,
@@ -336,15 +196,11 @@ def _fit_one(
 ) -> tuple[Any, dict[str, Any]]:
     from sklearn.model_selection import GridSearchCV
 
-    model = make_model(name, random_state=seed, device=device, **(params or {}))
-    grid = PARAM_GRIDS.get(name) if tune else None
-    if not grid:
+    model = make_model(estimator, random_state=seed, device=device, **(params or {}))
+    grid = PARAM_GRIDS.get(estimator) if tune else None
+    splits = _inner_splits(y_tr, g_tr, seed + 1) if grid else None
+    if not grid or splits is None:
         return model.fit(X_tr, y_tr), {}
-    try:
-        inner, _ = _outer_splitter(y_tr, g_tr, 3, seed + 1)
-    except ModelError:
-        return model.fit(X_tr, y_tr), {}
-    splits = list(inner.split(np.zeros(len(y_tr)), y_tr, g_tr))
     search = GridSearchCV(model, grid, cv=splits, scoring="balanced_accuracy", refit=True)
     with warnings.catch_warnings():
         # small inner folds: a fold's predictions may hold a class its truth lacks
@@ -359,6 +215,10 @@ def _take(X: Any, rows: np.ndarray) -> Any:
     return X[rows]
 
 
+def _balanced(y_true: np.ndarray, pred: np.ndarray) -> float:
+    return classification_scores(y_true, pred, labels=list(BEHAVIOURS)).weighted_accuracy
+
+
 def compare_models(
     features_df: pl.DataFrame,
     labels_df: pl.DataFrame,
@@ -368,44 +228,56 @@ def compare_models(
     models: Sequence[str] = MODEL_NAMES,
     n_splits: int = 5,
     tune: bool = True,
-    permutation_rounds: int = 100,
+    permutation_rounds: int = DEFAULT_PERMUTATIONS,
     random_state: int = 0,
     device: str = "cpu",
     test: dict[str, Any] | None = None,
     inputs: ModelInputs | None = None,
     model_params: dict[str, dict[str, Any]] | None = None,
+    references: bool = True,
+    n_bootstrap: int = DEFAULT_BOOTSTRAP,
+    permutation_scheme: PermutationScheme = "all",
+    permute_torch: bool = False,
+    grouped: bool = True,
 ) -> ComparisonResult:
-    """Score every model and baseline with one protocol (see the module docstring).
+    """Score every row with one protocol (see the module docstring).
 
     Args:
         features_df: per-agent features (``features.compute_features``).
         labels_df: ``validate_labels``/``read_labels`` output.
         sequences: ``features.agent_sequences`` output, for the RNN.
-        edges_df: ``graph.accumulated_edges`` output, for DANE.
-        tracks: the tracks table, for Cheung and DANE.
-        models: names to score (``MODEL_NAMES``); ``majority`` is always added.
+        edges_df: ``graph.accumulated_edges`` output, for the spectral embeddings.
+        tracks: the tracks table, for Cheung, the embeddings and the reference rows.
+        models: row names to score (``ROW_SPECS``); ``majority`` is always added.
         n_splits: outer folds (reduced to the smallest class count when needed).
         tune: run the inner hyper-parameter search.
-        permutation_rounds: label permutations of the permutation test (0: skip it).
-        random_state: seed of splits, models and permutations.
+        permutation_rounds: label permutations per row (0: no p-values).
+        random_state: seed of splits, models, bootstrap and permutations.
         device: torch device of the MLP and RNN.
         test: optional held-out set, a dict with the same keys (``features_df``,
             ``labels_df``, ``sequences``, ``edges_df``, ``tracks``); then no CV is run.
         inputs: pre-built training inputs (skips ``build_inputs``; used by benchmarks).
-        model_params: per model name, fixed hyper-parameters passed to ``make_model``
+        model_params: per estimator name, fixed hyper-parameters passed to ``make_model``
             (e.g. ``{"rnn": {"epochs": 5}}``).
+        references: add ``REFERENCE_ROWS`` (when their inputs exist).
+        n_bootstrap: episode-bootstrap resamples of the intervals (0: none).
+        permutation_scheme: ``"all"`` (labels permuted across all agents) or
+            ``"within-episode"``.
+        permute_torch: also refit the torch rows on permuted labels.
+        grouped: keep episodes on one side of every split (False: ungrouped, said so).
 
     Returns:
         The comparison.
 
     Raises:
-        ModelError: unknown model, misaligned inputs, too few labels.
+        ModelError: unknown row, misaligned inputs, too few labels or episodes.
         LabelsError: labels that match no agent.
     """
-    unknown = [m for m in models if m not in MODEL_NAMES]
+    unknown = [m for m in models if m not in ROW_SPECS]
     if unknown:
-        raise ModelError(f"unknown model(s) {unknown} (expected some of {MODEL_NAMES})")
-    names = [m for m in MODEL_NAMES if m in models and m != "majority"] + ["majority"]
+        raise ModelError(f"unknown model(s) {unknown} (expected some of {tuple(ROW_SPECS)})")
+    wanted = set(models) | {"majority"} | (set(REFERENCE_ROWS) if references else set())
+    names = [m for m in ROW_ORDER if m in wanted]
     extra = model_params or {}
     if inputs is None:
         inputs = build_inputs(features_df, sequences, edges_df, tracks, random_state=random_state)
@@ -414,155 +286,193 @@ def compare_models(
     y = joined["behavior"].to_numpy().astype(str)
     groups = joined["episode_id"].to_numpy().astype(str)
     classes, counts = np.unique(y, return_counts=True)
-    unmatched = labels_df.height - joined.height
     result = ComparisonResult(
-        table=pl.DataFrame(),
+        table=pl.DataFrame(schema=TABLE_SCHEMA),
         class_counts={str(c): int(n) for c, n in zip(classes, counts, strict=True)},
     )
     test_data: ModelInputs | None = None
     y_test: np.ndarray | None = None
+    g_test: np.ndarray | None = None
     if test is not None:
-        test_data, y_test = _test_inputs(test, data, inputs, random_state, edges_df)
+        test_data, y_test, g_test = _test_inputs(test, data, inputs, random_state, edges_df)
     for name in names:
-        if name == "majority":
-            continue
-        if data.get(MODEL_INPUTS[name]) is None:
-            result.skipped[name] = data.missing_reason.get(MODEL_INPUTS[name]) or {
+        kind = ROW_SPECS[name][1]
+        source = test_data if test_data is not None else data
+        if data.get(kind) is None or source.get(kind) is None:
+            result.skipped[name] = data.missing_reason.get(kind) or {
                 "sequences": "no per-frame sequences given",
-                "cheung": "no tracks given",
                 "dane": "no tracks or edges given",
-            }.get(MODEL_INPUTS[name], "input missing")
+                "dane_graph": "no tracks or edges given",
+            }.get(kind, "no tracks given")
     scored = [n for n in names if n not in result.skipped]
-    rows = []
-    if test_data is not None and y_test is not None:
-        result.protocol = {
-            "mode": "holdout",
-            "tuning": "inner 3-fold CV on the training set" if tune else "none",
-        }
-        for name in scored:
-            t0 = time.perf_counter()
+    if test_data is not None and y_test is not None and g_test is not None:
+        splits = [(np.arange(y.size), np.arange(y_test.size))]
+        description = "held-out test set"
+        truth, truth_groups = y_test, g_test
+    else:
+        try:
+            splits, description = outer_splits(y, groups, n_splits, random_state, grouped)
+        except SplitError as exc:
+            raise ModelError(str(exc)) from None
+        truth, truth_groups = y, groups
+    result.protocol = {
+        "mode": "holdout" if test_data is not None else "cross-validation",
+        "splitter": description,
+        "tuning": (
+            "nested: inner 3-fold CV grouped by episode on each training fold" if tune else "none"
+        ),
+        "scores": "pooled out-of-fold predictions; std over folds",
+        "dropped_columns": list(data.dropped),
+        "feature_columns": list(data.feature_names),
+        "bootstrap": f"{n_bootstrap} episode resamples, 95 % percentile interval",
+        "permutation": (
+            f"{permutation_rounds} label permutations ({permutation_scheme}), each row refitted; "
+            "permuted refits reuse each fold's chosen hyper-parameters"
+            + ("" if permute_torch else "; torch rows not permuted")
+            if permutation_rounds > 0
+            else "off"
+        ),
+        "labels_not_in_tracks": labels_df.height - joined.height,
+    }
+
+    def run(
+        name: str, labels: np.ndarray, fixed: list[dict[str, Any]] | None
+    ) -> tuple[np.ndarray, list[float], list[dict[str, Any]]]:
+        estimator, kind = ROW_SPECS[name]
+        X = data.get(kind)
+        X_eval = test_data.get(kind) if test_data is not None else X
+        pred = np.empty(truth.size, dtype=object)
+        fold_wa, best_params = [], []
+        for i, (train, held) in enumerate(splits):
+            params = {**extra.get(estimator, {}), **(fixed[i] if fixed else {})}
+            if np.unique(labels[train]).size < 2:  # a permuted fold may lose a class
+                pred[held] = labels[train][0]
+                fold_wa.append(_balanced(truth[held], pred[held].astype(str)))
+                best_params.append({})
+                continue
             model, best = _fit_one(
-                name,
-                data.get(MODEL_INPUTS[name]),
-                y,
-                groups,
-                tune,
+                estimator,
+                _take(X, train),
+                labels[train],
+                groups[train],
+                tune and fixed is None,
                 random_state,
                 device,
-                extra.get(name),
+                params,
             )
-            pred = model.predict(test_data.get(MODEL_INPUTS[name]))
-            elapsed = time.perf_counter() - t0
-            s = classification_scores(y_test, pred, labels=list(BEHAVIOURS), y_train=y)
-            rows.append(_row(name, s.weighted_accuracy, s.accuracy, s.macro_f1, None, s.n, elapsed))
-            result.details[name] = {
-                "confusion": s.confusion.tolist(),
-                "labels": list(BEHAVIOURS),
-                "best_params": [best],
+            pred[held] = model.predict(_take(X_eval, held))
+            fold_wa.append(_balanced(truth[held], pred[held].astype(str)))
+            best_params.append(best)
+        return pred.astype(str), fold_wa, best_params
+
+    rows = []
+    for name in scored:
+        t0 = time.perf_counter()
+        pred, fold_wa, best_params = run(name, y, None)
+        elapsed = time.perf_counter() - t0
+        s = classification_scores(truth, pred, labels=list(BEHAVIOURS), y_train=y)
+        low, high = (
+            bootstrap_ci(
+                truth, pred, truth_groups, list(BEHAVIOURS), n_bootstrap, seed=random_state
+            )
+            if n_bootstrap > 0
+            else (None, None)
+        )
+        perm: dict[str, Any] | None = None
+        why_not = None
+        if permutation_rounds > 0 and (permute_torch or ROW_SPECS[name][0] not in TORCH_ESTIMATORS):
+            perm = permutation_test(
+                lambda labels, n=name, f=best_params: _permuted_score(
+                    run, n, labels, f, truth, test_data is not None
+                ),
+                y,
+                permutation_rounds,
+                seed=random_state,
+                groups=groups,
+                scheme=permutation_scheme,
+                observed=s.weighted_accuracy,
+            )
+        elif permutation_rounds > 0:
+            why_not = "torch row: permuted refits not run (permute_torch off)"
+        result.predictions[name] = pred
+        rows.append(
+            {
+                "model": name,
+                "label": row_label(name, data.feature_names),
+                "weighted_accuracy": s.weighted_accuracy,
+                "ci_low": low,
+                "ci_high": high,
+                "accuracy": s.accuracy,
+                "macro_f1": s.macro_f1,
+                "weighted_accuracy_std": float(np.std(fold_wa)) if len(fold_wa) > 1 else None,
+                "p_value": perm["p_value"] if perm else None,
+                "n_permutations": perm["n_permutations"] if perm else 0,
+                "n": s.n,
+                "fit_seconds": elapsed,
             }
-        splitter = None
-    else:
-        splitter, description = _outer_splitter(y, groups, n_splits, random_state)
-        splits = list(splitter.split(np.zeros(y.size), y, groups))
-        result.protocol = {
-            "mode": "cross-validation",
-            "splits": description,
-            "tuning": "nested: inner 3-fold CV on each outer training fold" if tune else "none",
-            "scores": "pooled out-of-fold predictions; std over folds",
+        )
+        result.details[name] = {
+            "confusion": s.confusion.tolist(),
+            "labels": list(BEHAVIOURS),
+            "best_params": best_params,
+            "permutation": perm or {"not_run": why_not or "permutation_rounds = 0"},
         }
-        for name in scored:
-            X = data.get(MODEL_INPUTS[name])
-            pred = np.empty(y.size, dtype=object)
-            fold_wa, best_params = [], []
-            t0 = time.perf_counter()
-            for train, held in splits:
-                model, best = _fit_one(
-                    name,
-                    _take(X, train),
-                    y[train],
-                    groups[train],
-                    tune,
-                    random_state,
-                    device,
-                    extra.get(name),
-                )
-                pred[held] = model.predict(_take(X, held))
-                fold_wa.append(
-                    classification_scores(y[held], pred[held].astype(str)).weighted_accuracy
-                )
-                best_params.append(best)
-            elapsed = time.perf_counter() - t0
-            s = classification_scores(y, pred.astype(str), labels=list(BEHAVIOURS))
-            rows.append(
-                _row(
-                    name,
-                    s.weighted_accuracy,
-                    s.accuracy,
-                    s.macro_f1,
-                    float(np.std(fold_wa)),
-                    s.n,
-                    elapsed,
-                )
-            )
-            result.details[name] = {
-                "confusion": s.confusion.tolist(),
-                "labels": list(BEHAVIOURS),
-                "best_params": best_params,
-            }
-        if permutation_rounds > 0:
-            result.permutation_test = _permutation_test(
-                data.features, y, groups, splits, permutation_rounds, random_state
-            )
-    result.protocol["labels_not_in_tracks"] = unmatched
-    result.table = pl.DataFrame(
-        rows,
-        schema={
-            "model": pl.String(),
-            "weighted_accuracy": pl.Float64(),
-            "accuracy": pl.Float64(),
-            "macro_f1": pl.Float64(),
-            "weighted_accuracy_std": pl.Float64(),
-            "n": pl.Int64(),
-            "fit_seconds": pl.Float64(),
-        },
-    )
+        if perm and result.permutation_test is None and name in ("lr", "svm", "mlp", "rnn"):
+            result.permutation_test = {"model": name, **perm}
+    _add_paired(rows, result.predictions, truth, truth_groups, n_bootstrap, random_state)
+    result.table = pl.DataFrame(rows, schema=TABLE_SCHEMA)
     return result
 
 
-def _row(
-    name: str, wa: float, acc: float, f1: float, std: float | None, n: int, secs: float
-) -> dict[str, Any]:
-    return {
-        "model": name,
-        "weighted_accuracy": wa,
-        "accuracy": acc,
-        "macro_f1": f1,
-        "weighted_accuracy_std": std,
-        "n": n,
-        "fit_seconds": secs,
-    }
+def _permuted_score(
+    run: Any,
+    name: str,
+    labels: np.ndarray,
+    fixed: list[dict[str, Any]],
+    truth: np.ndarray,
+    holdout: bool,
+) -> float:
+    """Weighted accuracy of a row refitted on permuted training labels.
+
+    In cross-validation the permuted labels are also the truth the predictions are scored
+    against (the classic permutation test); on a held-out set the test labels stay true.
+    """
+    pred, _, _ = run(name, labels, fixed)
+    return _balanced(truth if holdout else labels, pred)
 
 
-def _permutation_test(
-    X: np.ndarray, y: np.ndarray, groups: np.ndarray, splits: list, rounds: int, seed: int
-) -> dict[str, Any]:
-    from sklearn.model_selection import permutation_test_score
-
-    score, _, p_value = permutation_test_score(
-        make_model("lr", random_state=seed),
-        X,
-        y,
-        cv=splits,
-        n_permutations=rounds,
-        scoring="balanced_accuracy",
-        random_state=seed,
-    )
-    return {
-        "model": "lr",
-        "score": float(score),
-        "p_value": float(p_value),
-        "n_permutations": rounds,
-    }
+def _add_paired(
+    rows: list[dict[str, Any]],
+    predictions: dict[str, np.ndarray],
+    truth: np.ndarray,
+    groups: np.ndarray,
+    n_bootstrap: int,
+    seed: int,
+) -> None:
+    """Fill each row's paired comparison with the best-scoring baseline row."""
+    baselines = [r for r in rows if r["model"] in BASELINES]
+    if not baselines or n_bootstrap <= 0:
+        return
+    best = max(baselines, key=lambda r: r["weighted_accuracy"])["model"]
+    for r in rows:
+        if r["model"] == best:
+            continue
+        cmp = paired_bootstrap(
+            truth,
+            predictions[r["model"]],
+            predictions[best],
+            groups,
+            list(BEHAVIOURS),
+            n_bootstrap,
+            seed=seed,
+        )
+        r.update(
+            baseline=best,
+            diff_vs_baseline=cmp["diff"],
+            diff_ci_low=cmp["ci_low"],
+            diff_ci_high=cmp["ci_high"],
+            p_vs_baseline=cmp["p_value"],
+        )
 
 
 def _test_inputs(
@@ -571,21 +481,26 @@ def _test_inputs(
     train_all: ModelInputs,
     seed: int,
     train_edges: pl.DataFrame | None,
-) -> tuple[ModelInputs, np.ndarray]:
-    """Inputs and labels of the held-out set; DANE is re-embedded over train + test agents."""
+) -> tuple[ModelInputs, np.ndarray, np.ndarray]:
+    """Inputs, labels and episodes of the held-out set; the spectral embeddings are recomputed
+    over train + test agents (one transductive embedding, as DANE does)."""
     from stylepredict.models.dane import dane_embedding
 
     t_inputs = build_inputs(
         test["features_df"], test.get("sequences"), None, test.get("tracks"), random_state=seed
     )
     joined = join_labels(t_inputs.keys, test["labels_df"])
-    if (
-        train_all.cheung is not None
-        and t_inputs.cheung is not None
-        and test.get("edges_df") is not None
-        and train_data.dane is not None
-    ):
-        # one transductive embedding over both sets; episode ids are prefixed so they cannot clash
+    for kind, weight in (("dane", 1.0), ("dane_graph", 0.0)):
+        train_emb = train_data.matrices.pop(kind, None)
+        train_all.matrices.pop(kind, None)
+        if (
+            train_all.cheung is None
+            or t_inputs.cheung is None
+            or test.get("edges_df") is None
+            or train_emb is None
+        ):
+            continue
+        # episode ids are prefixed so the two sets cannot clash
         train_keys = train_all.keys.with_columns(
             ("train:" + pl.col("episode_id")).alias("episode_id")
         )
@@ -601,18 +516,22 @@ def _test_inputs(
             pl.concat([train_keys, test_keys]),
             edges,
             np.vstack([train_all.cheung, t_inputs.cheung]),
-            n_components=train_data.dane.shape[1],
+            n_components=train_emb.shape[1],
+            attribute_weight=weight,
             random_state=seed,
         )
         n_train = train_all.keys.height
-        train_all.dane = emb[:n_train]
-        train_data.dane = emb[:n_train][_aligned(train_data.keys, train_all.keys, "DANE embedding")]
-        t_inputs.dane = emb[n_train:]
-    else:
-        t_inputs.dane = None
-        train_data.dane = None
+        train_all.matrices[kind] = emb[:n_train]
+        train_data.matrices[kind] = emb[:n_train][
+            aligned(train_data.keys, train_all.keys, "spectral embedding")
+        ]
+        t_inputs.matrices[kind] = emb[n_train:]
     data = t_inputs.take(joined["_pos"].to_numpy())
-    return data, joined["behavior"].to_numpy().astype(str)
+    return (
+        data,
+        joined["behavior"].to_numpy().astype(str),
+        joined["episode_id"].to_numpy().astype(str),
+    )
 
 
 def _prefixed_edges(edges: pl.DataFrame | None, prefix: str) -> pl.DataFrame:
@@ -655,14 +574,14 @@ def classification_robustness(
         engine_params: further ``EngineParams`` overrides (radius, window, ...).
 
     Returns:
-        A ``metrics.RobustnessCurve`` with columns ``noise_level`` and
+        A ``evaluation.scores.RobustnessCurve`` with columns ``noise_level`` and
         ``<model>_weighted_accuracy``.
 
     Raises:
         ModelError: an unknown kind.
     """
+    from stylepredict.evaluation.scores import robustness_curve
     from stylepredict.features import run_engine
-    from stylepredict.metrics import robustness_curve
 
     field = {"centrality": "centrality_noise", "positions": "position_noise"}.get(kind)
     if field is None:
@@ -679,6 +598,8 @@ def classification_robustness(
             tune=False,
             permutation_rounds=0,
             random_state=random_state,
+            references=False,
+            n_bootstrap=0,
         )
         return {
             f"{row['model']}_weighted_accuracy": float(row["weighted_accuracy"])

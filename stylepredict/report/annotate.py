@@ -49,7 +49,13 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.features import EngineParams, EngineResult, feature_columns, run_engine
+from stylepredict.features import (
+    EngineParams,
+    EngineResult,
+    feature_columns,
+    model_feature_columns,
+    run_engine,
+)
 from stylepredict.report import ReportError
 from stylepredict.styles import STYLE_ABBREVIATIONS, STYLES
 
@@ -150,7 +156,7 @@ def model_predictions(result: EngineResult, model_dir: str | Path) -> tuple[pl.D
             f"--model {model_dir}: an RNN reads per-frame sequences, annotate feeds summary "
             "features (use lr, svm, mlp or majority)"
         )
-    cols = list(feature_columns(result.params))
+    cols = model_feature_columns(feature_columns(result.params))[0]
     expected = getattr(model, "n_features_in_", None)
     if expected is not None and int(expected) != len(cols):
         raise AnnotateError(

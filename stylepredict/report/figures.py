@@ -209,7 +209,7 @@ def figure_tde(
     Raises:
         ReportError: the agent is not in the result, or the file cannot be written.
     """
-    from stylepredict.metrics import annotation_distribution
+    from stylepredict.evaluation.annotations import annotation_distribution
 
     plt = _pyplot()
     ep, agent, style = maneuver["episode_id"], maneuver["agent_id"], maneuver["style"]

@@ -528,7 +528,8 @@ def table_iv_rows(
     """
     from stylepredict.features import sequences_from_result
     from stylepredict.graph import accumulated_edges
-    from stylepredict.models.evaluation import compare_models, validate_labels
+    from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.labels import validate_labels
 
     cmp = compare_models(
         result.features,
@@ -780,7 +781,7 @@ def paper_tables(
     t4 = [t4_sim]
     extra["table_iv.simulation"] = info
     if real_result is not None and real_tracks_df is not None and real_labels:
-        from stylepredict.models.evaluation import read_labels
+        from stylepredict.models.labels import read_labels
 
         t4_real, info_real = table_iv_rows(
             name, real_result, real_tracks_df, read_labels(real_labels), p, seed

@@ -10,15 +10,11 @@ import polars as pl
 import pytest
 
 from stylepredict.cli import main
-from stylepredict.metrics import classification_scores
+from stylepredict.evaluation.scores import classification_scores
 from stylepredict.models import ModelError
 from stylepredict.models.cheung import trajectory_features
-from stylepredict.models.evaluation import (
-    LabelsError,
-    compare_models,
-    join_labels,
-    read_labels,
-)
+from stylepredict.models.evaluation import compare_models
+from stylepredict.models.labels import LabelsError, join_labels, read_labels
 
 from .synthetic import synthetic_traffic
 

@@ -11,20 +11,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn import metrics as skm
 
-from stylepredict.metrics import (
+from stylepredict.evaluation.annotations import (
     AnnotationError,
-    MetricsError,
     annotation_distribution,
-    classification_scores,
     expected_annotation_time,
     read_annotations,
-    robustness_curve,
-    tde_per_maneuver,
-    tde_summary,
-    time_deviation_error,
     validate_annotations,
+)
+from stylepredict.evaluation.scores import (
+    MetricsError,
+    classification_scores,
+    robustness_curve,
     weighted_accuracy,
 )
+from stylepredict.evaluation.tde import tde_per_maneuver, tde_summary, time_deviation_error
 
 labels_strategy = st.lists(st.sampled_from(["aggressive", "conservative"]), min_size=2, max_size=60)
 
@@ -184,6 +184,7 @@ def test_read_annotations_csv_and_errors(tmp_path: Path) -> None:
         "style": "overtaking",
         "start_frame": 3,
         "end_frame": 9,
+        "event_frame": None,
     }
     bad = tmp_path / "b.csv"
     bad.write_text(

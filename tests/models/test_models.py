@@ -170,7 +170,7 @@ def test_balanced_weights_match_sklearn() -> None:
 def test_mlp_both_losses_learn_imbalanced_problem() -> None:
     X, y = _blobs(400, seed=5)
     Xt, yt = _blobs(400, seed=6)
-    from stylepredict.metrics import weighted_accuracy
+    from stylepredict.evaluation.scores import weighted_accuracy
 
     for loss in ("squared_error", "cross_entropy"):
         model = MLPClassifier(loss=loss, epochs=30, min_updates=60).fit(X, y)

@@ -10,8 +10,8 @@ import pytest
 
 from stylepredict.cli import main
 from stylepredict.errors import ConfigError
+from stylepredict.evaluation.annotations import expected_annotation_time
 from stylepredict.features import run_engine
-from stylepredict.metrics import expected_annotation_time
 from stylepredict.report.tables import Preset, paper_tables
 from stylepredict.tracks import write_tracks
 

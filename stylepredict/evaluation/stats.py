@@ -1,0 +1,235 @@
+"""Uncertainty of a score: episode bootstrap, paired bootstrap, label permutation, effect sizes.
+
+- ``bootstrap_ci``: the percentile interval of weighted (balanced) accuracy when whole
+  episodes are resampled with replacement (agents of one episode are not independent).
+- ``paired_bootstrap``: the difference of two predictions' weighted accuracies on the same
+  resampled episodes, with its interval and a two-sided bootstrap p-value
+  2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)).
+- ``permutation_test``: refits the whole procedure on permuted labels; p = (1 + #null scores
+  ≥ observed) / (1 + R), so R permutations resolve p down to 1 / (1 + R). Labels are permuted
+  across all agents by default (the honest noise floor), or within each episode.
+- ``cohens_d`` and ``auc``: the separation of two groups of values (Table I).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any, Literal
+
+import numpy as np
+
+from stylepredict.evaluation.scores import MetricsError
+
+DEFAULT_BOOTSTRAP = 1000  # resamples of the episode bootstrap
+DEFAULT_PERMUTATIONS = 200  # label permutations (p resolution 1/201 ≈ 0.005)
+DEFAULT_LEVEL = 0.95  # coverage of the intervals
+PermutationScheme = Literal["all", "within-episode"]
+
+
+def _counts(
+    y_true: np.ndarray, y_pred: np.ndarray, groups: np.ndarray, labels: Sequence[Any]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per episode and class: (agents of that true class, of them predicted right)."""
+    t = np.asarray(y_true)
+    p = np.asarray(y_pred)
+    g = np.asarray(groups)
+    if not (t.shape == p.shape == g.shape) or t.ndim != 1:
+        raise MetricsError(
+            f"y_true, y_pred, groups must be 1-D of one length: {t.shape}, {p.shape}, {g.shape}"
+        )
+    if t.size == 0:
+        raise MetricsError("no samples to score")
+    _, gi = np.unique(g, return_inverse=True)
+    n_groups = int(gi.max()) + 1
+    support = np.zeros((n_groups, len(labels)))
+    correct = np.zeros((n_groups, len(labels)))
+    for c, label in enumerate(labels):
+        is_c = t == label
+        support[:, c] = np.bincount(gi[is_c], minlength=n_groups)
+        correct[:, c] = np.bincount(gi[is_c & (p == label)], minlength=n_groups)
+    return support, correct
+
+
+def _balanced(support: np.ndarray, correct: np.ndarray) -> np.ndarray:
+    """Balanced accuracy per row of summed (support, correct) counts (classes present only)."""
+    present = support > 0
+    recall = np.divide(correct, support, out=np.zeros_like(correct), where=present)
+    return (recall * present).sum(axis=-1) / np.maximum(present.sum(axis=-1), 1)
+
+
+def _resample_weights(n_groups: int, n_resamples: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n_groups, size=(n_resamples, n_groups))
+    weights = np.zeros((n_resamples, n_groups))
+    np.add.at(weights, (np.repeat(np.arange(n_resamples), n_groups), idx.ravel()), 1.0)
+    return weights
+
+
+def bootstrap_ci(
+    y_true: Sequence[Any] | np.ndarray,
+    y_pred: Sequence[Any] | np.ndarray,
+    groups: Sequence[Any] | np.ndarray,
+    labels: Sequence[Any] | None = None,
+    n_resamples: int = DEFAULT_BOOTSTRAP,
+    level: float = DEFAULT_LEVEL,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile interval of weighted accuracy over episode resamples.
+
+    Args:
+        y_true: true classes.
+        y_pred: predicted classes (e.g. pooled out-of-fold predictions).
+        groups: episode per agent (the resampling unit).
+        labels: class order (default: the classes of ``y_true``).
+        n_resamples: bootstrap resamples.
+        level: coverage (0.95: the 2.5 and 97.5 percentiles).
+        seed: resampling seed.
+
+    Returns:
+        (low, high).
+
+    Raises:
+        MetricsError: empty or mismatched inputs, or fewer than 1 resample.
+    """
+    if n_resamples < 1 or not 0 < level < 1:
+        raise MetricsError(f"need n_resamples >= 1 and 0 < level < 1, got {n_resamples}, {level}")
+    order = list(labels) if labels is not None else list(np.unique(np.asarray(y_true)))
+    support, correct = _counts(np.asarray(y_true), np.asarray(y_pred), np.asarray(groups), order)
+    w = _resample_weights(support.shape[0], n_resamples, seed)
+    scores = _balanced(w @ support, w @ correct)
+    alpha = (1.0 - level) / 2.0
+    low, high = np.quantile(scores, [alpha, 1.0 - alpha])
+    return float(low), float(high)
+
+
+def paired_bootstrap(
+    y_true: Sequence[Any] | np.ndarray,
+    pred_a: Sequence[Any] | np.ndarray,
+    pred_b: Sequence[Any] | np.ndarray,
+    groups: Sequence[Any] | np.ndarray,
+    labels: Sequence[Any] | None = None,
+    n_resamples: int = DEFAULT_BOOTSTRAP,
+    level: float = DEFAULT_LEVEL,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Weighted accuracy of ``pred_a`` minus that of ``pred_b`` on the same episode resamples.
+
+    Returns:
+        ``diff`` (on the full data), ``ci_low``, ``ci_high`` and ``p_value`` (two-sided,
+        2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)), at most 1).
+
+    Raises:
+        MetricsError: empty or mismatched inputs.
+    """
+    order = list(labels) if labels is not None else list(np.unique(np.asarray(y_true)))
+    t, g = np.asarray(y_true), np.asarray(groups)
+    sa, ca = _counts(t, np.asarray(pred_a), g, order)
+    _, cb = _counts(t, np.asarray(pred_b), g, order)
+    diff = float(_balanced(sa.sum(0), ca.sum(0)) - _balanced(sa.sum(0), cb.sum(0)))
+    w = _resample_weights(sa.shape[0], n_resamples, seed)
+    s = w @ sa
+    d = _balanced(s, w @ ca) - _balanced(s, w @ cb)
+    alpha = (1.0 - level) / 2.0
+    low, high = np.quantile(d, [alpha, 1.0 - alpha])
+    p = min(1.0, 2.0 * min(float((d <= 0).mean()), float((d >= 0).mean())))
+    return {"diff": diff, "ci_low": float(low), "ci_high": float(high), "p_value": p}
+
+
+def permute_labels(
+    y: np.ndarray,
+    rng: np.random.Generator,
+    groups: np.ndarray | None = None,
+    scheme: PermutationScheme = "all",
+) -> np.ndarray:
+    """One permutation of ``y``: across all agents, or within each episode.
+
+    Raises:
+        MetricsError: an unknown scheme, or ``within-episode`` without groups.
+    """
+    if scheme == "all":
+        return rng.permutation(y)
+    if scheme != "within-episode" or groups is None:
+        raise MetricsError(
+            f"permutation scheme must be 'all' or 'within-episode' (with groups), got {scheme!r}"
+        )
+    out = np.array(y, copy=True)
+    for g in np.unique(groups):
+        rows = np.flatnonzero(groups == g)
+        out[rows] = y[rng.permutation(rows)]
+    return out
+
+
+def permutation_test(
+    score: Callable[[np.ndarray], float],
+    y: np.ndarray,
+    n_permutations: int = DEFAULT_PERMUTATIONS,
+    seed: int = 0,
+    groups: np.ndarray | None = None,
+    scheme: PermutationScheme = "all",
+    observed: float | None = None,
+) -> dict[str, Any]:
+    """Label-permutation p-value of a whole procedure.
+
+    Args:
+        score: labels → score of the procedure refitted on them (higher is better).
+        y: the true labels.
+        n_permutations: permutations R.
+        seed: permutation seed.
+        groups: episode per agent (for ``within-episode``).
+        scheme: ``"all"`` (default) or ``"within-episode"``.
+        observed: the score on the true labels, when already known (else ``score(y)``).
+
+    Returns:
+        ``score, p_value, n_permutations, scheme, null_mean``.
+
+    Raises:
+        MetricsError: R < 1 or a bad scheme.
+    """
+    if n_permutations < 1:
+        raise MetricsError(f"n_permutations must be >= 1, got {n_permutations}")
+    y = np.asarray(y)
+    rng = np.random.default_rng(seed)
+    true_score = float(score(y)) if observed is None else float(observed)
+    null = np.array([score(permute_labels(y, rng, groups, scheme)) for _ in range(n_permutations)])
+    p = (1.0 + float((null >= true_score - 1e-12).sum())) / (1.0 + n_permutations)
+    return {
+        "score": true_score,
+        "p_value": p,
+        "n_permutations": int(n_permutations),
+        "scheme": scheme,
+        "null_mean": float(null.mean()),
+    }
+
+
+def cohens_d(a: np.ndarray, b: np.ndarray) -> float:
+    """Cohen's d of ``a`` against ``b``: (mean a − mean b) / pooled standard deviation.
+
+    Returns:
+        d, or NaN when either group has fewer than 2 values or the pooled deviation is 0.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.size < 2 or b.size < 2:
+        return math.nan
+    pooled = ((a.size - 1) * a.var(ddof=1) + (b.size - 1) * b.var(ddof=1)) / (a.size + b.size - 2)
+    if not pooled > 0:
+        return math.nan
+    return float((a.mean() - b.mean()) / math.sqrt(pooled))
+
+
+def auc(positive: np.ndarray, negative: np.ndarray) -> float:
+    """P(X_pos > X_neg) + ½ P(X_pos = X_neg), from ranks (the Mann–Whitney U / (n_p n_n)).
+
+    Returns:
+        The AUC, or NaN when a group is empty.
+    """
+    from scipy.stats import rankdata
+
+    p = np.asarray(positive, dtype=np.float64)
+    n = np.asarray(negative, dtype=np.float64)
+    if p.size == 0 or n.size == 0:
+        return math.nan
+    ranks = rankdata(np.concatenate([p, n]))
+    u = ranks[: p.size].sum() - p.size * (p.size + 1) / 2.0
+    return float(u / (p.size * n.size))

@@ -1,0 +1,319 @@
+"""Time Deviation Error (SPEC §8), measured beside three chance references on the same windows.
+
+For every maneuver (``annotations.group_maneuvers``) the reference time t_ref is the mean of
+its event frames where the annotation has them (e.g. a lane-boundary crossing), otherwise
+E[T] of its intervals. The analysis window is the maneuver's span [first start, last end]
+padded by ±``pad_s`` seconds (default 2 s) and clipped to the agent's frames. The detector's
+moment t_detect is the argmax of the style's series (SLE) over the window, and
+
+- signed error = (t_detect − t_ref) / f, TDE = its absolute value [s];
+- beside it, on the same window: (1) **random** — a frame drawn uniformly from the window's
+  frames, scored by its exact expectation E|U − t_ref| / f (and the exact fraction within 1 s),
+  not by one draw; (2) **centre** — the window's centre frame; (3) **peer** — the same
+  detector's argmax, in the same window, for the agents of the same episode that have no
+  annotation of this style (mean over those peers; null when there is none).
+
+A maneuver is *unscored*, with its reason, when the agent is not in the tracks, no frame of
+the agent lies in the window, the series is undefined there, or the series is **flat** in the
+window (no peak to take: its argmax would be the window's first frame). A maneuver is
+**censored** when its span starts within ``censor_s`` (2 s) of the agent's first frame or ends
+within it of the last; summaries are given with and without the censored ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stylepredict.evaluation.annotations import (
+    DEFAULT_RATE_HZ,
+    STYLE_ABBREVIATIONS,
+    expected_annotation_time,
+    group_maneuvers,
+)
+from stylepredict.evaluation.scores import MetricsError
+
+DEFAULT_PAD_S = 2.0  # [s] padding of a maneuver's reference span on each side (SPEC §8)
+DEFAULT_CENSOR_S = 2.0  # [s] a span this close to a track's start or end is censored
+WITHIN_S = (0.5, 1.0)  # [s] tolerances of the "within" fractions
+
+REASON_NO_AGENT = "agent not in the tracks"
+REASON_NO_FRAME = "no frame of the agent in the window"
+REASON_UNDEFINED = "series undefined in the window"
+REASON_FLAT = "series flat in the window (no peak)"
+
+TDE_COLUMNS: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "agent_id": pl.String(),
+    "style": pl.String(),
+    "n_annotators": pl.Int32(),
+    "start_frame": pl.Int32(),
+    "end_frame": pl.Int32(),
+    "expected_frame": pl.Float64(),
+    "reference": pl.String(),
+    "reference_frame": pl.Float64(),
+    "window_start": pl.Int32(),
+    "window_end": pl.Int32(),
+    "t_sle_frame": pl.Int32(),
+    "signed_s": pl.Float64(),
+    "tde_s": pl.Float64(),
+    "random_s": pl.Float64(),
+    "random_within_1s": pl.Float64(),
+    "centre_s": pl.Float64(),
+    "peer_s": pl.Float64(),
+    "peer_within_1s": pl.Float64(),
+    "n_peers": pl.Int32(),
+    "censored": pl.Boolean(),
+    "scored": pl.Boolean(),
+    "reason": pl.String(),
+}
+
+
+def time_deviation_error(t_sle_frame: float, expected_frame: float, rate: float) -> float:
+    """TDE = |t_SLE − E[T]| / f in seconds (both times in frames, f in Hz).
+
+    Raises:
+        MetricsError: a non-positive rate.
+    """
+    if not rate > 0:
+        raise MetricsError(f"frame rate must be positive, got {rate}")
+    return abs(float(t_sle_frame) - float(expected_frame)) / float(rate)
+
+
+def random_frame_expectation(frames: np.ndarray, ref: float, rate: float) -> tuple[float, float]:
+    """Exact E|U − ref| / f and P(|U − ref| ≤ 1 s) for U uniform over ``frames``.
+
+    Args:
+        frames: the window's frames.
+        ref: the reference frame.
+        rate: frame rate [Hz].
+
+    Returns:
+        (expected absolute error [s], probability within 1 s).
+    """
+    d = np.abs(np.asarray(frames, dtype=np.float64) - ref) / rate
+    return float(d.mean()), float((d <= 1.0 + 1e-9).mean())
+
+
+def _peak(values: np.ndarray) -> int | str:
+    """Index of the maximum of a window's series, or the reason it has none."""
+    finite = np.isfinite(values)
+    if not finite.any():
+        return REASON_UNDEFINED
+    v = values[finite]
+    if float(v.max()) == float(v.min()):
+        return REASON_FLAT
+    return int(np.argmax(np.where(finite, values, -np.inf)))
+
+
+def tde_per_maneuver(
+    style_series: pl.DataFrame,
+    annotations: pl.DataFrame,
+    rate: float | Mapping[str, float] = DEFAULT_RATE_HZ,
+    pad_s: float = DEFAULT_PAD_S,
+    censor_s: float = DEFAULT_CENSOR_S,
+) -> pl.DataFrame:
+    """TDE and its chance references for every annotated maneuver (module docstring).
+
+    Args:
+        style_series: per (episode_id, agent_id, frame) the columns ``sle_<style>`` (the
+            engine's ``styles.style_series``, or any detector's per-frame score).
+        annotations: validated annotations (``validate_annotations``).
+        rate: frame rate [Hz], one for all or one per episode.
+        pad_s: padding [s] of each maneuver's span on both sides.
+        censor_s: a span within this many seconds of the track's start or end is censored.
+
+    Returns:
+        One row per maneuver (``TDE_COLUMNS``); unscored maneuvers have null errors,
+        ``scored = False`` and the reason.
+
+    Raises:
+        MetricsError: ``style_series`` lacks a needed column, or a rate or padding is invalid.
+    """
+    need = {"episode_id", "agent_id", "frame"}
+    missing = need - set(style_series.columns)
+    if missing:
+        raise MetricsError(f"style series lacks column(s) {sorted(missing)}")
+    if pad_s < 0 or censor_s < 0:
+        raise MetricsError(f"pad_s and censor_s must be non-negative, got {pad_s}, {censor_s}")
+    sle_columns = [c for c in style_series.columns if c.startswith("sle_")]
+    series_by_agent: dict[tuple[str, str], tuple[np.ndarray, dict[str, np.ndarray]]] = {}
+    for k, g in style_series.group_by(["episode_id", "agent_id"], maintain_order=True):
+        g = g.sort("frame")
+        values = {c: g[c].cast(pl.Float64).fill_null(float("nan")).to_numpy() for c in sle_columns}
+        series_by_agent[(str(k[0]), str(k[1]))] = (g["frame"].to_numpy(), values)
+    agents_by_episode: dict[str, list[str]] = {}
+    for ep, agent in series_by_agent:
+        agents_by_episode.setdefault(ep, []).append(agent)
+    maneuvers = group_maneuvers(annotations)
+    performers = {(m["episode_id"], m["agent_id"], m["style"]) for m in maneuvers}
+    rows: list[dict[str, Any]] = []
+    for m in maneuvers:
+        ep, agent, style = m["episode_id"], m["agent_id"], m["style"]
+        f = float(rate.get(ep, DEFAULT_RATE_HZ)) if isinstance(rate, Mapping) else float(rate)
+        if not f > 0:
+            raise MetricsError(f"episode {ep!r}: frame rate must be positive, got {f}")
+        column = f"sle_{style}"
+        if column not in style_series.columns:
+            raise MetricsError(f"style series lacks column {column!r}")
+        expected = expected_annotation_time(m["intervals"])
+        events = m["event_frames"]
+        ref = float(np.mean(events)) if events else expected
+        start = min(s for s, _ in m["intervals"])
+        end = max(e for _, e in m["intervals"])
+        row: dict[str, Any] = {name: None for name in TDE_COLUMNS}
+        row.update(
+            episode_id=ep,
+            agent_id=agent,
+            style=style,
+            n_annotators=len(set(m["annotators"])),
+            start_frame=start,
+            end_frame=end,
+            expected_frame=expected,
+            reference="event" if events else "expected_time",
+            reference_frame=ref,
+            scored=False,
+        )
+        g = series_by_agent.get((ep, agent))
+        if g is None:
+            row["reason"] = REASON_NO_AGENT
+            rows.append(row)
+            continue
+        all_frames, values = g
+        censor = censor_s * f
+        row["censored"] = bool(start - all_frames.min() < censor or all_frames.max() - end < censor)
+        pad = round(pad_s * f)
+        lo, hi = start - pad, end + pad
+        a, b = np.searchsorted(all_frames, [lo, hi + 1])
+        if b <= a:
+            row["reason"] = REASON_NO_FRAME
+            rows.append(row)
+            continue
+        frames = all_frames[a:b]
+        row["window_start"], row["window_end"] = int(frames.min()), int(frames.max())
+        peak = _peak(values[column][a:b])
+        if isinstance(peak, str):
+            row["reason"] = peak
+            rows.append(row)
+            continue
+        t_detect = int(frames[peak])
+        row["t_sle_frame"] = t_detect
+        row["signed_s"] = (t_detect - ref) / f
+        row["tde_s"] = abs(t_detect - ref) / f
+        row["random_s"], row["random_within_1s"] = random_frame_expectation(frames, ref, f)
+        row["centre_s"] = abs(0.5 * (frames.min() + frames.max()) - ref) / f
+        peer_errors = []
+        for other in agents_by_episode.get(ep, []):
+            if other == agent or (ep, other, style) in performers:
+                continue
+            p_frames, p_values = series_by_agent[(ep, other)]
+            pa, pb = np.searchsorted(p_frames, [lo, hi + 1])
+            if pb <= pa:
+                continue
+            p_peak = _peak(p_values[column][pa:pb])
+            if isinstance(p_peak, str):
+                continue
+            peer_errors.append(abs(float(p_frames[pa + p_peak]) - ref) / f)
+        row["n_peers"] = len(peer_errors)
+        if peer_errors:
+            row["peer_s"] = float(np.mean(peer_errors))
+            row["peer_within_1s"] = float(np.mean(np.asarray(peer_errors) <= 1.0 + 1e-9))
+        row["scored"] = True
+        rows.append(row)
+    return pl.DataFrame(rows, schema=TDE_COLUMNS)
+
+
+SUMMARY_SCHEMA: dict[str, pl.DataType] = {
+    "style": pl.String(),
+    "abbreviation": pl.String(),
+    "n_scored": pl.Int64(),
+    "n_unscored": pl.Int64(),
+    "unscored_reasons": pl.String(),
+    "n_censored": pl.Int64(),
+    "mean_tde_s": pl.Float64(),
+    "median_tde_s": pl.Float64(),
+    "mean_signed_s": pl.Float64(),
+    "within_0_5s": pl.Float64(),
+    "within_1s": pl.Float64(),
+    "chance_random_s": pl.Float64(),
+    "within_1s_random": pl.Float64(),
+    "chance_centre_s": pl.Float64(),
+    "chance_peer_s": pl.Float64(),
+    "within_1s_peer": pl.Float64(),
+    "n_peer_scored": pl.Int64(),
+    "mean_tde_uncensored_s": pl.Float64(),
+    "n_uncensored": pl.Int64(),
+}
+
+
+def _mean(values: np.ndarray) -> float | None:
+    return float(values.mean()) if values.size else None
+
+
+def _summary_row(style: str, sub: pl.DataFrame) -> dict[str, Any]:
+    scored = sub.filter(pl.col("scored"))
+    unscored = sub.filter(~pl.col("scored"))
+    err = scored["tde_s"].to_numpy()
+    reasons = unscored.group_by("reason").len().sort("reason")
+    peers = scored.filter(pl.col("peer_s").is_not_null())
+    clean = scored.filter(~pl.col("censored"))
+    return {
+        "style": style,
+        "abbreviation": STYLE_ABBREVIATIONS.get(style, "all"),
+        "n_scored": scored.height,
+        "n_unscored": unscored.height,
+        "unscored_reasons": "; ".join(f"{r}: {n}" for r, n in reasons.iter_rows()),
+        "n_censored": int(sub["censored"].fill_null(False).sum()),
+        "mean_tde_s": _mean(err),
+        "median_tde_s": float(np.median(err)) if err.size else None,
+        "mean_signed_s": _mean(scored["signed_s"].to_numpy()),
+        "within_0_5s": _mean((err <= WITHIN_S[0] + 1e-9).astype(float)),
+        "within_1s": _mean((err <= WITHIN_S[1] + 1e-9).astype(float)),
+        "chance_random_s": _mean(scored["random_s"].to_numpy()),
+        "within_1s_random": _mean(scored["random_within_1s"].to_numpy()),
+        "chance_centre_s": _mean(scored["centre_s"].to_numpy()),
+        "chance_peer_s": _mean(peers["peer_s"].to_numpy()),
+        "within_1s_peer": _mean(peers["peer_within_1s"].to_numpy()),
+        "n_peer_scored": peers.height,
+        "mean_tde_uncensored_s": _mean(clean["tde_s"].to_numpy()),
+        "n_uncensored": clean.height,
+    }
+
+
+def tde_summary(per_maneuver: pl.DataFrame) -> pl.DataFrame:
+    """TDE and its chance references per style (OS, OT, SLC, W, in that order) and pooled.
+
+    Args:
+        per_maneuver: the output of ``tde_per_maneuver``.
+
+    Returns:
+        ``SUMMARY_SCHEMA`` rows; a style with no scored maneuver has null errors. The last row
+        is ``overall`` (all scored maneuvers pooled). ``mean_tde_s``/``median_tde_s`` are the
+        mean/median absolute error; every ``chance_*`` column is averaged over the same scored
+        maneuvers (``chance_peer_s`` over those that have peers).
+    """
+    rows = [_summary_row(s, per_maneuver.filter(pl.col("style") == s)) for s in STYLE_ABBREVIATIONS]
+    rows.append(_summary_row("overall", per_maneuver))
+    return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
+
+
+def tde_json(summary: pl.DataFrame) -> list[dict[str, Any]]:
+    """The ``evaluate --json`` form of a summary: one entry per style with at least one maneuver.
+
+    Returns:
+        Dicts with ``style, n_scored, n_unscored, mean_abs_s, median_abs_s, mean_signed_s,
+        within_1s, chance_random_s, chance_centre_s, chance_peer_s, within_1s_random`` and the
+        other summary columns.
+    """
+    out = []
+    for r in summary.iter_rows(named=True):
+        if r["style"] != "overall" and r["n_scored"] + r["n_unscored"] == 0:
+            continue
+        entry = dict(r)
+        entry["mean_abs_s"] = entry.pop("mean_tde_s")
+        entry["median_abs_s"] = entry.pop("median_tde_s")
+        out.append(entry)
+    return out

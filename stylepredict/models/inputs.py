@@ -1,0 +1,206 @@
+"""Every classifier input, built once per agent set and row-aligned with its keys.
+
+``build_inputs`` turns the engine's per-agent features, the per-frame sequences, the traffic
+graph's edges and the tracks into the matrices the rows of Table IV read (``ModelInputs.get``):
+
+- ``features``: the engine's feature columns, **without** the observation-length columns
+  (``features.OBSERVATION_LENGTH_COLUMNS``; they are dropped and listed in ``dropped``);
+- ``sequences``: per-frame arrays for the RNN;
+- ``cheung``: the Cheung trajectory features, observation-length columns dropped likewise;
+- ``dane``: the spectral embedding of the traffic graph with the Cheung features as node
+  attributes; ``dane_graph``: the same embedding of the graph alone (attribute weight 0);
+- ``kinematics``: per-agent speed and acceleration summaries (``features.kinematic_summary``);
+  ``centrality_kinematics``: ``features`` and ``kinematics`` side by side;
+- ``observation``: track length in frames and seconds (the "observation length only" row);
+- ``speed``: mean and maximum speed (the "speed only" row).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stylepredict.models.base import ModelError
+
+INPUT_KINDS = (
+    "features",
+    "sequences",
+    "cheung",
+    "dane",
+    "dane_graph",
+    "kinematics",
+    "centrality_kinematics",
+    "observation",
+    "speed",
+)
+
+
+@dataclass
+class ModelInputs:
+    """Every input a row may read, row-aligned with ``keys`` (see the module docstring).
+
+    Attributes:
+        keys: (episode_id, agent_id) per agent.
+        features: engine feature matrix (n × F).
+        feature_names: the F column names of ``features``.
+        dropped: observation-length columns left out of ``features`` and ``cheung``.
+        matrices: the other inputs by kind (absent kinds are missing).
+        sequences: per-agent (T_i, C) arrays, or None.
+        missing_reason: why an input kind could not be built (e.g. too few agents for DANE).
+    """
+
+    keys: pl.DataFrame
+    features: np.ndarray
+    feature_names: list[str] = field(default_factory=list)
+    dropped: list[str] = field(default_factory=list)
+    matrices: dict[str, np.ndarray] = field(default_factory=dict)
+    sequences: list[np.ndarray] | None = None
+    missing_reason: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def cheung(self) -> np.ndarray | None:
+        """The Cheung trajectory features, or None."""
+        return self.matrices.get("cheung")
+
+    @property
+    def dane(self) -> np.ndarray | None:
+        """The attributed spectral embedding, or None."""
+        return self.matrices.get("dane")
+
+    def get(self, kind: str) -> Any:
+        """The input of one kind (``INPUT_KINDS``), or None when it was not built."""
+        if kind == "features":
+            return self.features
+        if kind == "sequences":
+            return self.sequences
+        return self.matrices.get(kind)
+
+    def take(self, rows: np.ndarray) -> ModelInputs:
+        """The inputs of the given rows."""
+        return ModelInputs(
+            keys=self.keys[rows],
+            features=self.features[rows],
+            feature_names=list(self.feature_names),
+            dropped=list(self.dropped),
+            matrices={k: v[rows] for k, v in self.matrices.items()},
+            sequences=[self.sequences[i] for i in rows] if self.sequences is not None else None,
+            missing_reason=dict(self.missing_reason),
+        )
+
+
+def aligned(keys: pl.DataFrame, other_keys: pl.DataFrame, what: str) -> np.ndarray:
+    """Row index into ``other_keys`` for every row of ``keys``.
+
+    Raises:
+        ModelError: an agent of ``keys`` is not in ``other_keys``.
+    """
+    k = keys.select(pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String))
+    o = other_keys.select(
+        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
+    ).with_row_index("_other")
+    j = k.join(o, on=["episode_id", "agent_id"], how="left", maintain_order="left")
+    if j["_other"].null_count():
+        first = j.filter(pl.col("_other").is_null()).row(0)
+        raise ModelError(f"{what} lack agent {first[1]!r} of episode {first[0]!r}")
+    return j["_other"].to_numpy()
+
+
+def _observation(tracks: pl.DataFrame) -> pl.DataFrame:
+    return tracks.group_by(["episode_id", "agent_id"]).agg(
+        pl.len().cast(pl.Float64).alias("n_frames"),
+        (pl.col("t").max() - pl.col("t").min()).cast(pl.Float64).alias("duration_s"),
+    )
+
+
+def build_inputs(
+    features_df: pl.DataFrame,
+    sequences: tuple[pl.DataFrame, list[np.ndarray]] | None = None,
+    edges_df: pl.DataFrame | None = None,
+    tracks: pl.DataFrame | None = None,
+    feature_columns: Sequence[str] | None = None,
+    dane_components: int = 16,
+    random_state: int = 0,
+) -> ModelInputs:
+    """Assemble every row's input for the agents of ``features_df``.
+
+    Args:
+        features_df: one row per (episode_id, agent_id) with float feature columns.
+        sequences: ``(keys, arrays)`` from ``features.agent_sequences`` (for the RNN).
+        edges_df: ``graph.accumulated_edges`` (for the spectral embeddings; needs ``tracks``).
+        tracks: the tracks table (Cheung, kinematic, observation and speed inputs).
+        feature_columns: which columns of ``features_df`` to use (default: every numeric one);
+            observation-length columns are dropped either way.
+        dane_components: embedding dimension.
+        random_state: seed of the eigensolver.
+
+    Returns:
+        The inputs, aligned with ``features_df``'s rows.
+
+    Raises:
+        ModelError: misaligned inputs, or no feature column left.
+    """
+    from stylepredict.features import (
+        OBSERVATION_COLUMNS,
+        SPEED_COLUMNS,
+        kinematic_summary,
+        model_feature_columns,
+    )
+    from stylepredict.models.cheung import CHEUNG_FEATURES, trajectory_features
+    from stylepredict.models.dane import dane_embedding
+
+    keys = features_df.select(
+        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
+    )
+    candidates = (
+        list(feature_columns)
+        if feature_columns is not None
+        else [
+            c
+            for c, dt in features_df.schema.items()
+            if c not in ("episode_id", "agent_id") and dt.is_numeric()
+        ]
+    )
+    cols, dropped = model_feature_columns(candidates)
+    if not cols:
+        raise ModelError("the feature table has no numeric feature column")
+    X = features_df.select(pl.col(cols).cast(pl.Float64).fill_null(0.0).fill_nan(0.0)).to_numpy()
+    inputs = ModelInputs(keys=keys, features=X, feature_names=cols)
+    if sequences is not None:
+        seq_keys, arrays = sequences
+        idx = aligned(keys, seq_keys, "sequences")
+        inputs.sequences = [np.asarray(arrays[i], dtype=np.float64) for i in idx]
+    if tracks is None:
+        inputs.dropped = dropped
+        return inputs
+    traj = trajectory_features(tracks)
+    cheung_cols, cheung_dropped = model_feature_columns(list(CHEUNG_FEATURES))
+    idx = aligned(keys, traj.select("episode_id", "agent_id"), "trajectory features")
+    inputs.matrices["cheung"] = traj.select(cheung_cols).to_numpy().astype(np.float64)[idx]
+    inputs.dropped = dropped + [f"cheung:{c}" for c in cheung_dropped]
+    kin = kinematic_summary(tracks.with_columns(pl.col("episode_id", "agent_id").cast(pl.String)))
+    kin_idx = aligned(keys, kin.select("episode_id", "agent_id"), "kinematic summaries")
+    kin = kin[kin_idx]
+    inputs.matrices["kinematics"] = kin.drop("episode_id", "agent_id").to_numpy()
+    inputs.matrices["centrality_kinematics"] = np.hstack([X, inputs.matrices["kinematics"]])
+    inputs.matrices["speed"] = kin.select(SPEED_COLUMNS).to_numpy()
+    obs = _observation(tracks.with_columns(pl.col("episode_id", "agent_id").cast(pl.String)))
+    obs_idx = aligned(keys, obs.select("episode_id", "agent_id"), "observation lengths")
+    inputs.matrices["observation"] = obs.select(OBSERVATION_COLUMNS).to_numpy()[obs_idx]
+    if edges_df is not None:
+        for kind, weight in (("dane", 1.0), ("dane_graph", 0.0)):
+            try:
+                inputs.matrices[kind] = dane_embedding(
+                    keys,
+                    edges_df,
+                    inputs.matrices["cheung"],
+                    n_components=dane_components,
+                    attribute_weight=weight,
+                    random_state=random_state,
+                )
+            except ModelError as exc:  # e.g. fewer agents than embedding dimensions
+                inputs.missing_reason[kind] = str(exc)
+    return inputs
