@@ -1,9 +1,12 @@
 """CLI command ``evaluate``: the paper's Table IV (and Table III TDE when annotations are given).
 
 ``stylepredict evaluate --tracks T --labels L [--test-tracks T2 --test-labels L2]
-[--annotations A] [--json OUT]`` runs the engine on the tracks, scores every classifier and
-baseline with one protocol (``stylepredict.models.evaluation``), prints the table and writes it
-as JSON.
+[--annotations A] [--json OUT]`` runs the engine on the tracks, scores every classifier,
+baseline and reference row with one protocol (``stylepredict.models.evaluation``: intervals,
+paired comparison with the best baseline, permutation p-values), prints the table and writes it
+as JSON: ``{"models": [{"model", "weighted_accuracy", "ci_low", "ci_high", "p_value",
+"n_permutations", ...}], ...}`` and, with ``--annotations``, ``"tde"``: one entry per style
+(``evaluation.tde.tde_json``) with the chance references beside the detector's error.
 """
 
 from __future__ import annotations
@@ -18,17 +21,6 @@ if TYPE_CHECKING:
     import polars as pl
 
     from stylepredict.models.evaluation import ComparisonResult
-
-DISPLAY_NAMES = {
-    "dane": "DANE",
-    "cheung": "Cheung et al.",
-    "lr": "StylePredict + LR",
-    "rnn": "StylePredict + RNN",
-    "svm": "StylePredict + SVM",
-    "mlp": "StylePredict + MLP",
-    "majority": "majority class",
-}
-TABLE_ORDER = ("dane", "cheung", "lr", "rnn", "svm", "mlp", "majority")
 
 
 def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict[str, Any]:
@@ -45,57 +37,84 @@ def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict
     }
 
 
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:.1f}"
+
+
 def print_comparison(result: ComparisonResult) -> None:
-    """Print the Table IV layout (percentages) with the protocol and permutation test."""
+    """Print the Table IV layout (percentages, 95 % intervals, p-values) with the protocol."""
     from rich.console import Console
     from rich.table import Table
 
     console = Console()
     table = Table(title="Behaviour prediction (weighted accuracy = balanced accuracy)")
-    for col in ("method", "weighted acc %", "± std", "acc %", "F1 %", "n"):
+    for col in ("method", "weighted acc %", "95 % CI", "p", "vs best baseline", "acc %", "n"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    rows = {r["model"]: r for r in result.table.iter_rows(named=True)}
-    for name in TABLE_ORDER:
-        if name not in rows:
-            continue
-        r = rows[name]
-        std = r["weighted_accuracy_std"]
+    for r in result.table.iter_rows(named=True):
+        ci = "" if r["ci_low"] is None else f"[{_pct(r['ci_low'])}, {_pct(r['ci_high'])}]"
+        p = "–" if r["p_value"] is None else f"{r['p_value']:.3f}"
+        vs = (
+            ""
+            if r["diff_vs_baseline"] is None
+            else f"{100 * r['diff_vs_baseline']:+.1f} [{100 * r['diff_ci_low']:+.1f}, "
+            f"{100 * r['diff_ci_high']:+.1f}] p={r['p_vs_baseline']:.3f}"
+        )
         table.add_row(
-            DISPLAY_NAMES[name],
-            f"{100 * r['weighted_accuracy']:.2f}",
-            "" if std is None else f"{100 * std:.2f}",
-            f"{100 * r['accuracy']:.2f}",
-            f"{100 * r['macro_f1']:.2f}",
-            str(r["n"]),
+            r["label"], _pct(r["weighted_accuracy"]), ci, p, vs, _pct(r["accuracy"]), str(r["n"])
         )
     for name, why in result.skipped.items():
-        table.add_row(DISPLAY_NAMES[name], "skipped", "", "", "", why)
+        table.add_row(name, "skipped", "", "", "", "", why)
     console.print(table)
     counts = ", ".join(f"{k}: {v}" for k, v in result.class_counts.items())
-    console.print(f"labelled agents: {counts}; protocol: {result.protocol}")
-    missing = result.protocol.get("labels_not_in_tracks", 0)
+    proto = result.protocol
+    console.print(f"labelled agents: {counts}; splitter: {proto.get('splitter')}")
+    console.print(f"tuning: {proto.get('tuning')}; permutation: {proto.get('permutation')}")
+    if proto.get("dropped_columns"):
+        console.print(f"observation-length columns dropped: {', '.join(proto['dropped_columns'])}")
+    missing = proto.get("labels_not_in_tracks", 0)
     if missing:
         console.print(f"[yellow]{missing} label(s) name no agent of the tracks (left out)[/]")
-    if result.permutation_test:
-        p = result.permutation_test
-        console.print(
-            f"label-permutation test ({p['model']}, {p['n_permutations']} permutations): "
-            f"score {100 * p['score']:.2f} %, p = {p['p_value']:.3g}"
-            + ("  [yellow](labels carry little signal)[/]" if p["p_value"] > 0.05 else "")
-        )
+
+
+def _s(value: float | None, digits: int = 2) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
 
 
 def _print_tde(summary: pl.DataFrame) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title="Time deviation error (s)")
-    for col in ("style", "mean TDE", "median TDE", "scored", "unscored"):
+    table = Table(title="Time deviation error [s] beside chance on the same windows")
+    for col in (
+        "style",
+        "scored",
+        "unscored",
+        "|TDE| mean",
+        "median",
+        "signed",
+        "≤1 s",
+        "random",
+        "≤1 s random",
+        "centre",
+        "peer",
+    ):
         table.add_column(col)
     for r in summary.iter_rows(named=True):
-        mean = "–" if r["mean_tde_s"] is None else f"{r['mean_tde_s']:.3f}"
-        med = "–" if r["median_tde_s"] is None else f"{r['median_tde_s']:.3f}"
-        table.add_row(r["abbreviation"], mean, med, str(r["n_scored"]), str(r["n_unscored"]))
+        if r["n_scored"] + r["n_unscored"] == 0:
+            continue
+        table.add_row(
+            r["abbreviation"],
+            str(r["n_scored"]),
+            str(r["n_unscored"]),
+            _s(r["mean_tde_s"]),
+            _s(r["median_tde_s"]),
+            _s(r["mean_signed_s"]),
+            _s(r["within_1s"]),
+            _s(r["chance_random_s"]),
+            _s(r["within_1s_random"]),
+            _s(r["chance_centre_s"]),
+            _s(r["chance_peer_s"]),
+        )
     Console().print(table)
 
 
@@ -123,14 +142,31 @@ def register(app: typer.Typer) -> None:
         folds: int = typer.Option(5, "--folds", help="Outer cross-validation folds."),
         tune: bool = typer.Option(True, "--tune/--no-tune", help="Nested hyper-parameter search."),
         permutations: int = typer.Option(
-            100, "--permutations", help="Label permutations of the permutation test (0: skip)."
+            200,
+            "--permutations",
+            help="Label permutations per row (0: no p-values; 200 resolve p to 0.005).",
         ),
         radius: float = typer.Option(20.0, "--radius", help="Graph radius [m]."),
         kinematic: bool = typer.Option(
-            True,
+            False,
             "--kinematic/--centrality-only",
-            help="Centrality features plus 4 speed/acceleration statistics (default), or the "
-            "paper's centrality-only features.",
+            help="The StylePredict rows read the paper's centrality features (default) or "
+            "centrality plus 4 speed/acceleration statistics (the rows then say so). The "
+            "reference rows show kinematics separately either way.",
+        ),
+        references: bool = typer.Option(
+            True,
+            "--references/--no-references",
+            help="Add the reference rows: centrality + kinematics, kinematics only, graph-only "
+            "embedding, observation length only, speed only.",
+        ),
+        within_episode: bool = typer.Option(
+            False,
+            "--within-episode-permutation",
+            help="Permute labels within each episode (default: across all agents).",
+        ),
+        bootstrap: int = typer.Option(
+            1000, "--bootstrap", help="Episode-bootstrap resamples of the 95 % intervals."
         ),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV tracks [Hz]."),
         pad_s: float = typer.Option(2.0, "--pad", help="TDE window padding per maneuver [s]."),
@@ -140,10 +176,12 @@ def register(app: typer.Typer) -> None:
             False, "--drop-invalid", help="Drop and count bad rows instead of failing."
         ),
     ) -> None:
-        """Compare LR, SVM, RNN, MLP, DANE and Cheung et al. against the majority class."""
+        """Compare the StylePredict rows, baselines and reference rows, with uncertainty."""
         from stylepredict.errors import ConfigError
-        from stylepredict.metrics import read_annotations, tde_per_maneuver, tde_summary
-        from stylepredict.models.evaluation import compare_models, read_labels
+        from stylepredict.evaluation.annotations import read_annotations
+        from stylepredict.evaluation.tde import tde_json, tde_per_maneuver, tde_summary
+        from stylepredict.models.evaluation import compare_models
+        from stylepredict.models.labels import read_labels
         from stylepredict.tracks import read_tracks
 
         if (test_tracks is None) != (test_labels is None):
@@ -171,21 +209,22 @@ def register(app: typer.Typer) -> None:
             random_state=seed,
             device=device,
             test=test,
+            references=references,
+            n_bootstrap=bootstrap,
+            permutation_scheme="within-episode" if within_episode else "all",
         )
         print_comparison(result)
         payload = result.as_json()
         if annotations is not None:
             engine = (test or train)["_result"]
             per = tde_per_maneuver(
-                engine.styles, read_annotations(annotations), engine.rates, pad_s=pad_s
+                engine.styles, read_annotations(annotations, rate=rate), engine.rates, pad_s=pad_s
             )
             summary = tde_summary(per)
             _print_tde(summary)
-            payload["tde"] = {
-                "summary": summary.to_dicts(),
-                "maneuvers": per.to_dicts(),
-                "pad_s": pad_s,
-            }
+            payload["tde"] = tde_json(summary)
+            payload["tde_maneuvers"] = per.to_dicts()
+            payload["tde_pad_s"] = pad_s
         if json_out is not None:
             try:
                 json_out.write_text(json.dumps(payload, indent=2, default=str))

@@ -216,7 +216,10 @@ def _take(X: Any, rows: np.ndarray) -> Any:
 
 
 def _balanced(y_true: np.ndarray, pred: np.ndarray) -> float:
-    return classification_scores(y_true, pred, labels=list(BEHAVIOURS)).weighted_accuracy
+    """Weighted (balanced) accuracy without input checks (the permutation loop calls it often;
+    ``evaluation.scores.classification_scores`` gives the same number, the tests check it)."""
+    recalls = [float(np.mean(pred[y_true == c] == c)) for c in BEHAVIOURS if (y_true == c).any()]
+    return float(np.mean(recalls))
 
 
 def compare_models(

@@ -81,8 +81,9 @@ def test_compare_models_cross_validation(traffic: tuple) -> None:
         edges_df=edges,
         tracks=tracks,
         models=["lr", "mlp", "rnn", "dane", "cheung"],
-        permutation_rounds=19,
+        permutation_rounds=9,
         model_params={"mlp": {"epochs": 10, "min_updates": 50}},
+        references=False,
     )
     table = {r["model"]: r for r in result.table.iter_rows(named=True)}
     assert set(table) == {"lr", "mlp", "dane", "cheung", "majority"}
@@ -91,14 +92,22 @@ def test_compare_models_cross_validation(traffic: tuple) -> None:
     assert table["majority"]["accuracy"] == pytest.approx(40 / 55)
     for name in ("lr", "cheung"):
         assert table[name]["weighted_accuracy"] > 0.9  # speed separates the classes
-    assert "grouped by episode" in result.protocol["splits"]
+    assert "grouped by episode" in result.protocol["splitter"]
     assert result.protocol["labels_not_in_tracks"] == 0
     # the pooled scores are consistent with the confusion matrix the result reports
     conf = np.array(result.details["lr"]["confusion"])
     recall = np.diag(conf) / conf.sum(axis=1)
     assert table["lr"]["weighted_accuracy"] == pytest.approx(recall.mean())
     perm = result.permutation_test
-    assert perm is not None and perm["p_value"] == pytest.approx(1 / 20)
+    assert perm is not None and perm["p_value"] == pytest.approx(1 / 10)
+    # every row carries its interval; the torch row its reason for no p-value
+    for name in ("lr", "cheung", "dane"):
+        assert table[name]["ci_low"] <= table[name]["weighted_accuracy"] <= table[name]["ci_high"]
+        assert table[name]["n_permutations"] == 9
+    assert (
+        table["mlp"]["p_value"] is None
+        and "torch" in result.details["mlp"]["permutation"]["not_run"]
+    )
     payload = result.as_json()
     assert {m["model"] for m in payload["models"]} == set(table)
     json.dumps(payload)
@@ -139,11 +148,15 @@ def test_compare_models_holdout(traffic: tuple) -> None:
         tracks=tracks,
         models=["lr", "dane", "cheung"],
         test=test,
+        permutation_rounds=5,
+        references=False,
     )
     table = {r["model"]: r for r in result.table.iter_rows(named=True)}
     assert result.protocol["mode"] == "holdout"
     assert set(table) == {"lr", "dane", "cheung", "majority"}
     assert all(r["n"] == test_labels.height for r in table.values())
+    assert result.protocol["splitter"] == "held-out test set"
+    assert all(r["n_permutations"] == 5 for r in table.values())
     base = classification_scores(test_labels["behavior"], ["conservative"] * test_labels.height)
     assert table["majority"]["weighted_accuracy"] == pytest.approx(base.weighted_accuracy)
 
@@ -166,17 +179,34 @@ def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.Capture
             "--json", str(out),
             "--models", "lr,cheung",
             "--permutations", "5",
+            "--no-tune",
         ]
     )  # fmt: skip
     assert code == 0
     payload = json.loads(out.read_text())
     names = [m["model"] for m in payload["models"]]
-    assert names == ["lr", "cheung", "majority"]
+    assert names[0] == "lr" and names[-1] == "majority"
+    assert {"cheung", "ref_length", "ref_speed", "lr_kinematics"} <= set(names)
     for m in payload["models"]:
         assert {"weighted_accuracy", "accuracy", "macro_f1"} <= set(m)
-    tde = {r["abbreviation"]: r for r in payload["tde"]["summary"]}
-    assert tde["SLC"]["n_scored"] == 1
-    assert tde["W"]["n_unscored"] == 1 and tde["W"]["mean_tde_s"] is None
+    for m in payload["models"]:
+        assert {"ci_low", "ci_high", "p_value", "n_permutations"} <= set(m)
+    tde = {r["style"]: r for r in payload["tde"]}
+    assert set(tde) == {"sudden_lane_change", "weaving", "overall"}  # styles with maneuvers
+    slc = tde["sudden_lane_change"]
+    assert slc["n_scored"] == 1
+    for key in (
+        "mean_abs_s",
+        "median_abs_s",
+        "mean_signed_s",
+        "within_1s",
+        "chance_random_s",
+        "chance_centre_s",
+        "chance_peer_s",
+        "within_1s_random",
+    ):
+        assert key in slc
+    assert tde["weaving"]["n_unscored"] == 1 and tde["weaving"]["mean_abs_s"] is None
     assert "majority class" in capsys.readouterr().out
 
 
@@ -229,6 +259,7 @@ def test_dane_is_skipped_with_its_reason_when_agents_are_too_few() -> None:
         n_splits=2,
         tune=False,
         permutation_rounds=0,
+        references=False,
     )
     assert set(result.table["model"]) == {"lr", "majority"}
     assert "too few" in result.skipped["dane"]
