@@ -1,0 +1,171 @@
+"""Bootstrap intervals, paired comparison and permutation p-values against direct computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import pytest
+from sklearn.metrics import balanced_accuracy_score
+
+from stylepredict.evaluation.cv import SplitError, outer_splits
+from stylepredict.evaluation.stats import (
+    bootstrap_ci,
+    paired_bootstrap,
+    permutation_test,
+)
+from stylepredict.models import ModelError
+from stylepredict.models.evaluation import compare_models
+
+LABELS = ["aggressive", "conservative"]
+
+
+def _toy(seed: int, n_groups: int = 12, per: int = 10) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    groups = np.repeat([f"g{i}" for i in range(n_groups)], per)
+    y = rng.choice(LABELS, size=groups.size)
+    pred = np.where(rng.random(groups.size) < 0.8, y, rng.choice(LABELS, size=groups.size))
+    return y, pred, groups
+
+
+def test_bootstrap_matches_a_direct_episode_resampling() -> None:
+    y, pred, groups = _toy(0)
+    low, high = bootstrap_ci(y, pred, groups, LABELS, n_resamples=300, seed=5)
+    # the same resamples, drawn the same way, scored by scikit-learn on concatenated rows
+    names = np.unique(groups)
+    idx = np.random.default_rng(5).integers(0, names.size, size=(300, names.size))
+    scores = []
+    for draw in idx:
+        rows = np.concatenate([np.flatnonzero(groups == names[i]) for i in draw])
+        scores.append(balanced_accuracy_score(y[rows], pred[rows]))
+    ref_low, ref_high = np.quantile(scores, [0.025, 0.975])
+    assert (low, high) == pytest.approx((ref_low, ref_high))
+    assert low <= balanced_accuracy_score(y, pred) <= high
+
+
+def test_paired_bootstrap_difference_and_direction() -> None:
+    y, good, groups = _toy(1)
+    rng = np.random.default_rng(2)
+    bad = rng.choice(LABELS, size=y.size)
+    out = paired_bootstrap(y, good, bad, groups, LABELS, n_resamples=500, seed=0)
+    expected = balanced_accuracy_score(y, good) - balanced_accuracy_score(y, bad)
+    assert out["diff"] == pytest.approx(expected)
+    assert out["ci_low"] > 0 and out["p_value"] < 0.01
+    same = paired_bootstrap(y, good, good, groups, LABELS, n_resamples=200, seed=0)
+    assert same["diff"] == 0.0 and same["p_value"] == 1.0
+
+
+def _centroid_cv(X: np.ndarray, groups: np.ndarray) -> object:
+    """A cheap refit-per-permutation score: 3-fold grouped nearest-centroid balanced accuracy."""
+    names = np.unique(groups)
+    folds = [np.isin(groups, names[k::3]) for k in range(3)]
+
+    def score(labels: np.ndarray) -> float:
+        pred = np.empty(labels.size, dtype=object)
+        for held in folds:
+            c = {v: X[~held & (labels == v)].mean(axis=0) for v in LABELS}
+            d = np.stack([np.linalg.norm(X[held] - c[v], axis=1) for v in LABELS])
+            pred[held] = np.array(LABELS)[d.argmin(axis=0)]
+        return float(balanced_accuracy_score(labels, pred.astype(str)))
+
+    return score
+
+
+def test_permutation_p_shuffled_labels_high_planted_signal_low() -> None:
+    rng = np.random.default_rng(0)
+    groups = np.repeat([f"g{i}" for i in range(10)], 8)
+    y = np.array(LABELS * 40)
+    planted = rng.normal(size=(80, 3)) + np.where(y == "aggressive", 1.5, 0.0)[:, None]
+    result = permutation_test(_centroid_cv(planted, groups), y, 200, seed=1)
+    assert result["p_value"] < 0.01 and result["n_permutations"] == 200
+    assert result["p_value"] == pytest.approx(1 / 201)  # no permuted score reaches it
+    large = []
+    for seed in range(10):
+        noise = np.random.default_rng(100 + seed).normal(size=(80, 3))
+        large.append(permutation_test(_centroid_cv(noise, groups), y, 200, seed=seed)["p_value"])
+    assert sum(p > 0.05 for p in large) >= 7  # ~95 % expected under the null
+    within = permutation_test(
+        _centroid_cv(planted, groups), y, 50, seed=1, groups=groups, scheme="within-episode"
+    )
+    assert within["scheme"] == "within-episode" and within["p_value"] < 0.05
+
+
+def test_compare_models_p_values_planted_and_shuffled() -> None:
+    rng = np.random.default_rng(4)
+    n = 60
+    episodes = np.repeat([f"e{i}" for i in range(6)], n // 6)
+    y = np.array(LABELS * (n // 2))
+    signal = rng.normal(size=n) + np.where(y == "aggressive", 2.0, 0.0)
+    features = pl.DataFrame(
+        {
+            "episode_id": episodes,
+            "agent_id": [f"a{i}" for i in range(n)],
+            "closeness_mean": signal,
+            "closeness_std": rng.normal(size=n),
+        }
+    )
+    labels = pl.DataFrame({"episode_id": episodes, "agent_id": features["agent_id"], "behavior": y})
+    kw = {"models": ["lr"], "n_splits": 2, "tune": False}
+    planted = compare_models(features, labels, permutation_rounds=120, **kw)
+    lr = planted.table.filter(pl.col("model") == "lr").row(0, named=True)
+    assert lr["p_value"] < 0.01 and lr["n_permutations"] == 120
+    assert lr["ci_low"] <= lr["weighted_accuracy"] <= lr["ci_high"]
+    assert lr["baseline"] == "majority" and lr["diff_ci_low"] > 0
+    shuffled = labels.with_columns(pl.Series("behavior", rng.permutation(y)))
+    null = compare_models(
+        features.with_columns(pl.Series("closeness_mean", rng.normal(size=n))), shuffled, **kw
+    )
+    assert null.table.filter(pl.col("model") == "lr")["p_value"][0] > 0.05
+
+
+def test_fewer_episodes_than_folds_runs_leave_one_episode_out() -> None:
+    y = np.array(LABELS * 12)
+    groups = np.repeat(["e0", "e1", "e2"], 8)
+    splits, description = outer_splits(y, groups, n_splits=5, seed=0)
+    assert description.startswith("leave-one-episode-out") and len(splits) == 3
+    for train, held in splits:
+        assert np.unique(groups[held]).size == 1
+        assert not set(groups[held]) & set(groups[train])
+    with pytest.raises(SplitError, match="24 labelled agents lie in 1 episode"):
+        outer_splits(y, np.full(y.size, "only"), n_splits=5, seed=0)
+    ungrouped, why = outer_splits(y, np.full(y.size, "only"), 5, 0, grouped=False)
+    assert "ungrouped" in why and len(ungrouped) == 5
+
+
+def test_compare_models_one_episode_is_an_error_not_ungrouped_cv() -> None:
+    n = 20
+    features = pl.DataFrame(
+        {
+            "episode_id": ["e"] * n,
+            "agent_id": [f"a{i}" for i in range(n)],
+            "closeness_mean": np.arange(n, dtype=float),
+        }
+    )
+    labels = features.select("episode_id", "agent_id").with_columns(
+        pl.Series("behavior", LABELS * (n // 2))
+    )
+    with pytest.raises(ModelError, match="1 episode"):
+        compare_models(features, labels, models=["lr"], tune=False, permutation_rounds=0)
+
+
+def test_observation_length_columns_are_dropped_and_listed() -> None:
+    rng = np.random.default_rng(0)
+    n = 40
+    y = np.array(LABELS * (n // 2))
+    features = pl.DataFrame(
+        {
+            "episode_id": np.repeat([f"e{i}" for i in range(4)], n // 4),
+            "agent_id": [f"a{i}" for i in range(n)],
+            # a perfect leak: aggressive agents observed twice as long
+            "n_frames": np.where(y == "aggressive", 200.0, 100.0),
+            "duration_s": np.where(y == "aggressive", 20.0, 10.0),
+            "closeness_mean": rng.normal(size=n),
+        }
+    )
+    labels = features.select("episode_id", "agent_id").with_columns(pl.Series("behavior", y))
+    result = compare_models(
+        features, labels, models=["lr"], n_splits=2, tune=False, permutation_rounds=0
+    )
+    assert result.protocol["dropped_columns"] == ["n_frames", "duration_s"]
+    assert result.protocol["feature_columns"] == ["closeness_mean"]
+    lr = result.table.filter(pl.col("model") == "lr")["weighted_accuracy"][0]
+    assert lr < 0.8  # the leak did not reach the model
