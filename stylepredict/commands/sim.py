@@ -46,9 +46,16 @@ def simulate(
     sim_frequency: int = typer.Option(20, help="Integration rate [Hz], a multiple of 10."),
     workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    speed_matched: bool = typer.Option(
+        False,
+        "--speed-matched",
+        help="Control: both classes draw the desired speed from one range (26-39 m/s) and "
+        "differ only in gaps, accelerations and lane-change parameters.",
+    ),
 ) -> None:
     """Simulate K pure-traffic episodes; write <id>.mcap plus labels/maneuvers sidecars."""
     from stylepredict.sim.batch import scenario_jobs, simulate_batch
+    from stylepredict.sim.drivers import speed_matched_params
     from stylepredict.sim.recorder import ScenarioConfig
 
     config = ScenarioConfig(
@@ -57,6 +64,8 @@ def simulate(
         aggressive_share=aggressive_share,
         duration=duration,
         simulation_frequency=sim_frequency,
+        driver_params=speed_matched_params() if speed_matched else None,
+        name="sim-speed-matched" if speed_matched else "sim",
     )
     index = simulate_batch(
         scenario_jobs(config, episodes, seed), out, workers=workers, progress=progress

@@ -452,6 +452,31 @@ def make_traffic_env(
     return env
 
 
+#: The speed-matched control: both classes draw the desired speed v0 uniformly from one range,
+#: SPEED_MATCHED_V0 ± SPEED_MATCHED_SPREAD (26–39 m/s, between the paper's 25 ± 10 % and 40),
+#: and differ only in the appendix's other parameters: IDM time gap T, minimum distance s0,
+#: maximum acceleration a, comfortable deceleration b, MOBIL politeness p, minimum gain Δa_th
+#: and safe deceleration b_safe. Without it, the classes differ in v0 (40 vs 25 m/s), and
+#: a speed threshold alone separates them.
+SPEED_MATCHED_V0 = 32.5  # [m/s] centre of both classes' desired speed
+SPEED_MATCHED_SPREAD = 0.2  # [-] relative half-width of the uniform v0 range
+
+
+def speed_matched_params() -> dict[str, DriverParams]:
+    """Per-class parameters of the speed-matched control (see ``SPEED_MATCHED_V0``).
+
+    Returns:
+        ``{"conservative": ..., "aggressive": ...}``: each class's paper parameters with the
+        same desired-speed distribution.
+    """
+    return {
+        name: with_params(
+            name, desired_speed=SPEED_MATCHED_V0, desired_speed_spread=SPEED_MATCHED_SPREAD
+        )
+        for name in DRIVER_CLASSES
+    }
+
+
 def with_params(behavior: str, **changes: float) -> DriverParams:
     """The default parameters of a class with some fields changed (a convenience for sweeps).
 
