@@ -26,8 +26,8 @@ def paper_tables_task(
 ) -> dict[str, Any]:
     """Build the whole report (``build_report``); return paths, timings and the MLflow run."""
     from stylepredict.features import EngineParams
+    from stylepredict.report.presets import Preset
     from stylepredict.report.run import build_report
-    from stylepredict.report.tables import Preset
 
     fields: dict[str, Any] = {} if isinstance(preset, str) else dict(preset)
     fields = {k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}

@@ -37,8 +37,8 @@ def tables(
     from dataclasses import replace
 
     from stylepredict.features import EngineParams
+    from stylepredict.report.render import TITLES, table_markdown
     from stylepredict.report.run import build_report
-    from stylepredict.report.tables import TITLES, table_markdown
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
     run = build_report(

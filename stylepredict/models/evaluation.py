@@ -55,6 +55,10 @@ from stylepredict.models.inputs import ModelInputs, aligned, build_inputs
 from stylepredict.models.labels import join_labels
 from stylepredict.models.registry import MODEL_INPUTS, MODEL_NAMES, PARAM_GRIDS, make_model
 
+class ProtocolError(ModelError):
+    """The labelled agents cannot be split as the protocol requires (e.g. one episode)."""
+
+
 #: Table IV rows: row name → (estimator of ``registry.make_model``, input kind of
 #: ``ModelInputs.get``). The registry's names are rows of their own.
 ROW_SPECS: dict[str, tuple[str, str]] = {
@@ -273,7 +277,8 @@ def compare_models(
         The comparison.
 
     Raises:
-        ModelError: unknown row, misaligned inputs, too few labels or episodes.
+        ModelError: unknown row, misaligned inputs.
+        ProtocolError: too few labels or episodes to split.
         LabelsError: labels that match no agent.
     """
     unknown = [m for m in models if m not in ROW_SPECS]

@@ -120,5 +120,3 @@ def join_labels(keys: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:
     if joined.height == 0:
         raise LabelsError("no labelled agent is in the tracks (check agent and episode ids)")
     return joined.sort("_pos").select("episode_id", "agent_id", "behavior", "_pos")
-
-

@@ -98,7 +98,7 @@ def render_page(
     Raises:
         ReportError: the file cannot be written.
     """
-    from stylepredict.report.tables import TITLES
+    from stylepredict.report.render import TITLES
 
     out = Path(out)
     parts = [

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from stylepredict.features import EngineParams
-from stylepredict.report.tables import Preset, TableSet
+from stylepredict.report.presets import Preset
+from stylepredict.report.tables import TableSet
 
 
 @dataclass
@@ -62,7 +63,8 @@ def build_report(
     """
     from stylepredict.report.figures import make_figures
     from stylepredict.report.page import render_page
-    from stylepredict.report.tables import log_tables, paper_tables, write_tables
+    from stylepredict.report.render import log_tables, write_tables
+    from stylepredict.report.tables import paper_tables
 
     out = Path(out_dir)
     result = paper_tables(out / "work", preset, seed, params, progress=progress, **real)

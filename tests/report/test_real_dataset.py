@@ -12,12 +12,13 @@ from stylepredict.cli import main
 from stylepredict.errors import ConfigError
 from stylepredict.evaluation.annotations import expected_annotation_time
 from stylepredict.features import run_engine
-from stylepredict.report.tables import Preset, paper_tables
+from stylepredict.report.presets import Preset
+from stylepredict.report.tables import paper_tables
 from stylepredict.tracks import write_tracks
 
 TINY = Preset(
     "tiny",
-    episodes=1,
+    episodes=2,
     duration=8.0,
     densities=(8,),
     lanes=(3,),
@@ -28,6 +29,7 @@ TINY = Preset(
     tune=False,
     workers=1,
     models=("lr", "majority"),
+    permutation_rounds=0,
 )
 
 
@@ -73,7 +75,8 @@ def test_real_dataset_rows(dataset: dict[str, Path], tmp_path: Path) -> None:
         real_name="city",
     )
     t3 = result.tables["table_iii"].filter(pl.col("dataset") == "city")
-    assert t3.height == 4
+    assert t3.height == 5 and t3["style"][-1] == "overall"
+    t3 = t3.head(4)
     assert t3["share"].sum() == pytest.approx(1.0)
     # an independent TDE for one style: per agent and style, overlapping intervals form one
     # maneuver; t_SLE = argmax of |ζ_c′| within the padded span; E[T] from the intervals
@@ -103,11 +106,11 @@ def test_real_dataset_rows(dataset: dict[str, Path], tmp_path: Path) -> None:
     assert errors, "the scene holds no overtaking to check"
     assert row["n_scored"] == len(errors)
     assert row["tde_s"] == pytest.approx(float(np.mean(errors)))
+    # one episode: grouped cross-validation is impossible, and the table says so
     t4 = result.tables["table_iv"].filter(pl.col("dataset") == "city")
-    assert set(t4["model"]) == {"lr", "majority"}
-    assert t4.filter(pl.col("model") == "majority")["weighted_accuracy_pct"][0] == pytest.approx(
-        50.0
-    )
+    assert t4.height == 1 and t4["weighted_accuracy_pct"][0] is None
+    assert "lie in 1 episode" in t4["row"][0]
+    assert "city: not scored" in result.notes["table_iv"]
 
 
 def test_bad_options(

@@ -11,13 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import roc_auc_score
 
-from stylepredict.report.tables import (
-    PAPER_TABLE_III,
-    auc,
-    cohens_d,
-    table_i,
-    table_iii_rows,
-)
+from stylepredict.evaluation.stats import auc, cohens_d
+from stylepredict.report.builders import TABLE_III_COLUMNS, table_i, table_iii_rows
+from stylepredict.report.paper import PAPER_TABLE_III
 from stylepredict.styles import STYLES
 
 values = st.lists(st.integers(-5, 5).map(float), min_size=1, max_size=30)
@@ -82,9 +78,12 @@ def test_table_iii_shares_and_paper_columns() -> None:
             "median_tde_s": [0.1, 0.2, None, 0.4, 0.2],
             "n_scored": [1, 3, 0, 4, 8],
             "n_unscored": [0, 0, 2, 0, 2],
+            **{c: [None] * 5 for c in TABLE_III_COLUMNS},
         }
     )
     rows = table_iii_rows("x", summary)
+    assert rows["style"].to_list()[-1] == "overall"
+    rows = rows.head(4)
     assert rows["share"].to_list()[:2] == pytest.approx([1 / 8, 3 / 8])
     assert rows.filter(pl.col("style") == "sudden_lane_change")["tde_s"][0] is None
     assert rows["paper_argoverse_tde_s"].to_list() == [

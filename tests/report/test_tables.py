@@ -9,7 +9,9 @@ import polars as pl
 import pytest
 
 from stylepredict.cli import main
-from stylepredict.report.tables import Preset, frames_equal, paper_tables
+from stylepredict.report.presets import Preset
+from stylepredict.report.render import frames_equal
+from stylepredict.report.tables import paper_tables
 
 from .chromium import screenshot
 
@@ -41,17 +43,30 @@ def test_tables_written_with_paper_values(run_dir: Path) -> None:
     assert "not run" in (tables / "table_v.md").read_text()  # never invented numbers
     t2 = pl.read_csv(tables / "table_ii.csv")
     for axis, paper in SPEC_TABLE_II.items():
-        rows = t2.filter(pl.col("axis") == axis)
+        rows = t2.filter((pl.col("axis") == axis) & (pl.col("style") == "overall"))
         assert rows["paper_tde_s"].to_list() == pytest.approx(paper)
+        assert rows["chance_random_s"].min() > 0
         assert rows["n_scored"].min() > 0
         assert all(v >= 0 and math.isfinite(v) for v in rows["tde_s"].to_list())
     t3 = pl.read_csv(tables / "table_iii.csv")
-    assert t3["share"].sum() == pytest.approx(1.0)
+    assert t3.filter(pl.col("style") != "overall")["share"].sum() == pytest.approx(1.0)
+    assert {"chance_random_s", "chance_centre_s", "chance_peer_s", "mean_signed_s"} <= set(
+        t3.columns
+    )
     t4 = pl.read_csv(tables / "table_iv.csv")
     majority = t4.filter(pl.col("model") == "majority")
     assert majority["weighted_accuracy_pct"][0] == pytest.approx(50.0)
     assert set(t4["model"]) >= {"lr", "svm", "dane", "cheung", "majority"}
-    assert "not run in preset 'test': rnn, mlp" in (tables / "table_iv.md").read_text()
+    note = (tables / "table_iv.md").read_text()
+    assert "not run in preset 'test': rnn, mlp" in note
+    assert "grouped by episode" in note or "leave-one-episode-out" in note  # the splitter
+    lr = t4.filter((pl.col("model") == "lr") & (pl.col("dataset") == "simulation")).row(
+        0, named=True
+    )
+    assert lr["ci_low_pct"] <= lr["weighted_accuracy_pct"] <= lr["ci_high_pct"]
+    assert lr["row"] == "StylePredict (centrality) + LR"
+    assert {"ref_length", "ref_speed", "lr_kinematics"} <= set(t4["model"])
+    assert "simulation speed-matched" in set(t4["dataset"])
     t1 = pl.read_csv(tables / "table_i.csv")
     assert t1.height == 6 and t1["auc"].drop_nulls().len() == 6
     combined = (tables / "tables.md").read_text()
@@ -95,7 +110,7 @@ def test_figures_and_page(run_dir: Path) -> None:
 def _tiny(models: tuple[str, ...]) -> Preset:
     return Preset(
         "tiny",
-        episodes=1,
+        episodes=2,  # grouped cross-validation needs two episodes
         duration=8.0,
         densities=(8,),
         lanes=(3,),
@@ -106,6 +121,8 @@ def _tiny(models: tuple[str, ...]) -> Preset:
         tune=False,
         workers=1,
         models=models,
+        permutation_rounds=0,
+        n_bootstrap=200,
     )
 
 
@@ -114,7 +131,8 @@ def test_same_seed_same_tables(tmp_path: Path) -> None:
     first = paper_tables(tmp_path / "a", tiny, seed=11)
     second = paper_tables(tmp_path / "b", tiny, seed=11)
     assert frames_equal(first.tables, second.tables) == []
-    assert set(first.tables["table_iv"]["model"]) == {"lr", "mlp", "majority"}
+    reference_rows = {"lr_centrality_kinematics", "lr_kinematics", "ref_length", "ref_speed"}
+    assert set(first.tables["table_iv"]["model"]) == {"lr", "mlp", "majority"} | reference_rows
 
 
 @pytest.mark.slow

@@ -1,0 +1,403 @@
+"""Pure table builders: engine results, TDE and comparisons in, one polars table out.
+
+- **Table I**: the style ↔ centrality ↔ SLE/SIE mapping with the measured separation of
+  aggressive from conservative agents (mean SLE_max per class, Cohen's d, AUC).
+- **Table II**: TDE against the simulator's ground truth by density, noise and lanes, pooled
+  and per style, beside the random-frame reference of the same windows.
+- **Table III**: TDE per style with the three chance references (random frame, window centre,
+  peers) per dataset.
+- **Table IV**: every row of ``models.evaluation.compare_models`` with its 95 % interval,
+  permutation p-value and paired comparison with the best baseline.
+- **Table V**: navigation, read from a finished grid, run, or reported as not run.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from stylepredict.evaluation.stats import auc, cohens_d
+from stylepredict.features import EngineResult
+from stylepredict.report import ReportError
+from stylepredict.report.paper import (
+    CONSERVATIVE_MIRROR,
+    PAPER_TABLE_I,
+    PAPER_TABLE_II,
+    PAPER_TABLE_III,
+    PAPER_TABLE_IV,
+)
+from stylepredict.report.presets import Preset
+from stylepredict.report.study import SimData
+from stylepredict.styles import STYLE_ABBREVIATIONS
+
+
+def table_i(features: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:
+    """Table I with the measured separation of aggressive from conservative agents.
+
+    Args:
+        features: per-agent features (``episode_id, agent_id, sle_max_<style>``).
+        labels: ``episode_id, agent_id, behavior``.
+
+    Returns:
+        One row per row of the paper's Table I: ``class, style, abbreviation, centrality, sle,
+        sie, paper_sle, sle_mean_aggressive, sle_mean_conservative, cohens_d, auc,
+        n_aggressive, n_conservative, series``. ``series`` names the feature measured; the
+        conservative rows read the low end of an aggressive style's series, so their numbers
+        repeat it.
+
+    Raises:
+        ReportError: no agent has both features and a label.
+    """
+    joined = features.join(
+        labels.select("episode_id", "agent_id", "behavior"), on=["episode_id", "agent_id"]
+    )
+    if joined.height == 0:
+        raise ReportError("Table I: no agent has both features and a label")
+    aggressive = joined.filter(pl.col("behavior") == "aggressive")
+    conservative = joined.filter(pl.col("behavior") == "conservative")
+    rows = []
+    for cls, style, centrality, sle, sie, claim in PAPER_TABLE_I:
+        measured = CONSERVATIVE_MIRROR.get(style, style)
+        col = f"sle_max_{measured}"
+        a = aggressive[col].cast(pl.Float64).to_numpy()
+        c = conservative[col].cast(pl.Float64).to_numpy()
+        rows.append(
+            {
+                "class": cls,
+                "style": style,
+                "abbreviation": STYLE_ABBREVIATIONS.get(style, ""),
+                "centrality": centrality,
+                "sle": sle,
+                "sie": sie,
+                "paper_sle": claim,
+                "sle_mean_aggressive": float(a.mean()) if a.size else None,
+                "sle_mean_conservative": float(c.mean()) if c.size else None,
+                "cohens_d": _none_if_nan(cohens_d(a, c)),
+                "auc": _none_if_nan(auc(a, c)),
+                "n_aggressive": int(a.size),
+                "n_conservative": int(c.size),
+                "series": col,  # last: long, and the measured numbers matter more on screen
+            }
+        )
+    return pl.DataFrame(rows)
+
+
+def _none_if_nan(value: float) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def tde_step_frames(result: EngineResult, annotations: pl.DataFrame) -> dict[str, pl.DataFrame]:
+    """TDE per maneuver and per style of an in-memory engine result (``pipeline.tde_step``'s twin).
+
+    Args:
+        result: the engine result (its ``styles`` and ``rates`` are used).
+        annotations: reference intervals in the annotation schema.
+
+    Returns:
+        ``per_maneuver`` and ``summary`` (``evaluation.tde.tde_summary``).
+    """
+    from stylepredict.evaluation.annotations import validate_annotations
+    from stylepredict.evaluation.tde import tde_per_maneuver, tde_summary
+
+    per = tde_per_maneuver(result.styles, validate_annotations(annotations), dict(result.rates))
+    return {"per_maneuver": per, "summary": tde_summary(per)}
+
+
+TABLE_II_NOTE = (
+    "the paper's noise column (0.001–0.05 s) reads as the change in TDE that noise causes, "
+    "not as an absolute TDE; here each noise row is an absolute TDE, beside the noise-free one"
+)
+
+
+def table_ii(data: SimData, preset: Preset) -> pl.DataFrame:
+    """Table II: TDE [s] by density, noise and lanes, pooled and per style, paper beside.
+
+    Returns:
+        ``axis, value, setting, style, abbreviation, episodes, n_scored, n_unscored, tde_s,
+        median_tde_s, within_1s, chance_random_s, within_1s_random, paper_tde_s`` — per
+        (axis, value) one pooled row (``style = "overall"``, where the paper's number sits)
+        and one row per style; the chance reference is the random frame of the same windows.
+    """
+    from stylepredict.pipeline import maneuvers_as_annotations
+
+    rows = []
+    default = (preset.default_vehicles, preset.default_lanes)
+
+    def add(axis: str, value: float, cell: tuple[int, int], result: EngineResult) -> None:
+        ann = maneuvers_as_annotations(data.maneuvers[cell])
+        summary = tde_step_frames(result, ann)["summary"]
+        for r in summary.iter_rows(named=True):
+            if r["style"] != "overall" and r["n_scored"] + r["n_unscored"] == 0:
+                continue
+            rows.append(
+                {
+                    "axis": axis,
+                    "value": float(value),
+                    "setting": f"N={cell[0]}, L={cell[1]}"
+                    + (f", ε={value:g}" if axis == "noise" else ""),
+                    "style": r["style"],
+                    "abbreviation": r["abbreviation"],
+                    "episodes": int(data.tracks[cell]["episode_id"].n_unique()),
+                    "n_scored": int(r["n_scored"]),
+                    "n_unscored": int(r["n_unscored"]),
+                    "tde_s": r["mean_tde_s"],
+                    "median_tde_s": r["median_tde_s"],
+                    "within_1s": r["within_1s"],
+                    "chance_random_s": r["chance_random_s"],
+                    "within_1s_random": r["within_1s_random"],
+                    "paper_tde_s": (
+                        PAPER_TABLE_II[axis].get(value) if r["style"] == "overall" else None
+                    ),
+                }
+            )
+
+    for n in preset.densities:
+        add("density", n, (n, preset.default_lanes), data.results[(n, preset.default_lanes)])
+    for eps in preset.epsilons:
+        add("noise", eps, default, data.noisy[float(eps)])
+    for n_lanes in preset.lanes:
+        cell = (preset.default_vehicles, n_lanes)
+        add("lanes", n_lanes, cell, data.results[cell])
+    return pl.DataFrame(
+        rows,
+        schema={
+            "axis": pl.String(),
+            "value": pl.Float64(),
+            "setting": pl.String(),
+            "style": pl.String(),
+            "abbreviation": pl.String(),
+            "episodes": pl.Int64(),
+            "n_scored": pl.Int64(),
+            "n_unscored": pl.Int64(),
+            "tde_s": pl.Float64(),
+            "median_tde_s": pl.Float64(),
+            "within_1s": pl.Float64(),
+            "chance_random_s": pl.Float64(),
+            "within_1s_random": pl.Float64(),
+            "paper_tde_s": pl.Float64(),
+        },
+    )
+
+
+TABLE_III_COLUMNS = (
+    "n_censored",
+    "mean_signed_s",
+    "within_1s",
+    "chance_random_s",
+    "within_1s_random",
+    "chance_centre_s",
+    "chance_peer_s",
+    "within_1s_peer",
+    "mean_tde_uncensored_s",
+)
+
+
+def table_iii_rows(dataset: str, summary: pl.DataFrame) -> pl.DataFrame:
+    """Table III rows of one dataset from a ``tde_summary``: TDE beside chance, per style.
+
+    Args:
+        dataset: the dataset's name.
+        summary: ``evaluation.tde.tde_summary`` output.
+
+    Returns:
+        ``dataset, style, abbreviation, share, n_scored, n_unscored, tde_s, median_tde_s``,
+        the chance references and censoring columns (``TABLE_III_COLUMNS``) and
+        ``paper_<dataset>_tde_s`` for the paper's four real-world datasets; ``share`` is the
+        style's fraction of the scored maneuvers. The last row is the pooled ``overall``.
+    """
+    per_style = summary.filter(pl.col("style") != "overall")
+    total = int(per_style["n_scored"].sum())
+    rows = []
+    for row in summary.iter_rows(named=True):
+        rows.append(
+            {
+                "dataset": dataset,
+                "style": row["style"],
+                "abbreviation": row["abbreviation"],
+                "share": (row["n_scored"] / total) if total else None,
+                "n_scored": int(row["n_scored"]),
+                "n_unscored": int(row["n_unscored"]),
+                "tde_s": row["mean_tde_s"],
+                "median_tde_s": row["median_tde_s"],
+                **{c: row[c] for c in TABLE_III_COLUMNS},
+                **{f"paper_{k}_tde_s": v.get(row["style"]) for k, v in PAPER_TABLE_III.items()},
+            }
+        )
+    schema: dict[str, Any] = {
+        "dataset": pl.String(),
+        "style": pl.String(),
+        "abbreviation": pl.String(),
+        "share": pl.Float64(),
+        "n_scored": pl.Int64(),
+        "n_unscored": pl.Int64(),
+        "tde_s": pl.Float64(),
+        "median_tde_s": pl.Float64(),
+        **{c: (pl.Int64() if c == "n_censored" else pl.Float64()) for c in TABLE_III_COLUMNS},
+        **{f"paper_{k}_tde_s": pl.Float64() for k in PAPER_TABLE_III},
+    }
+    return pl.DataFrame(rows, schema=schema)
+
+
+TABLE_IV_SCHEMA: dict[str, pl.DataType] = {
+    "dataset": pl.String(),
+    "model": pl.String(),
+    "row": pl.String(),
+    "weighted_accuracy_pct": pl.Float64(),
+    "ci_low_pct": pl.Float64(),
+    "ci_high_pct": pl.Float64(),
+    "p_value": pl.Float64(),
+    "n_permutations": pl.Int64(),
+    "vs_baseline": pl.String(),
+    "diff_vs_baseline_pct": pl.Float64(),
+    "diff_ci_low_pct": pl.Float64(),
+    "diff_ci_high_pct": pl.Float64(),
+    "p_vs_baseline": pl.Float64(),
+    "accuracy_pct": pl.Float64(),
+    "macro_f1": pl.Float64(),
+    "weighted_accuracy_std_pct": pl.Float64(),
+    "n": pl.Int64(),
+    "paper_argoverse_pct": pl.Float64(),
+}
+
+
+def _pct(value: float | None) -> float | None:
+    return None if value is None else 100.0 * value
+
+
+def _compare(
+    result: EngineResult, tracks: pl.DataFrame, labels: pl.DataFrame, preset: Preset, seed: int
+) -> Any:
+    """``compare_models`` on an engine result with the preset's sizes."""
+    from stylepredict.features import sequences_from_result
+    from stylepredict.graph import accumulated_edges
+    from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.labels import validate_labels
+
+    return compare_models(
+        result.features,
+        validate_labels(labels.select("episode_id", "agent_id", "behavior")),
+        sequences=sequences_from_result(result),
+        edges_df=(
+            accumulated_edges(tracks, radius=result.params.radius)
+            if "dane" in preset.models
+            else None
+        ),
+        tracks=tracks,
+        models=preset.models,
+        n_splits=preset.folds,
+        tune=preset.tune,
+        permutation_rounds=preset.permutation_rounds,
+        random_state=seed,
+        n_bootstrap=preset.n_bootstrap,
+    )
+
+
+def table_iv_rows(
+    dataset: str,
+    result: EngineResult,
+    tracks: pl.DataFrame,
+    labels: pl.DataFrame,
+    preset: Preset,
+    seed: int,
+) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Table IV rows of one dataset: ``compare_models`` on the engine's features.
+
+    Returns:
+        The rows (``TABLE_IV_SCHEMA``: the row's words in ``row``, weighted accuracy with its
+        95 % episode-bootstrap interval and permutation p-value, the paired difference with
+        the best baseline, the paper's Argoverse number where the paper has the row) and the
+        comparison's JSON (protocol with the splitter, skipped rows, class counts).
+
+    A dataset whose agents cannot be split by the protocol (one episode) gets one row that
+    says so instead of scores.
+
+    Raises:
+        ModelError: misaligned inputs, labels that match no agent.
+    """
+    from stylepredict.models.evaluation import ProtocolError
+
+    try:
+        cmp = _compare(result, tracks, labels, preset, seed)
+    except ProtocolError as exc:  # e.g. one episode: grouped CV impossible; said, not hidden
+        row = {"dataset": dataset, "model": "all", "row": f"not scored: {exc}", "n": 0}
+        frame = pl.DataFrame([row], schema=TABLE_IV_SCHEMA)
+        return frame, {"protocol": {"splitter": f"not scored ({exc})"}, "skipped": {}}
+    rows = []
+    for row in cmp.table.iter_rows(named=True):
+        rows.append(
+            {
+                "dataset": dataset,
+                "model": row["model"],
+                "row": row["label"],
+                "weighted_accuracy_pct": _pct(row["weighted_accuracy"]),
+                "ci_low_pct": _pct(row["ci_low"]),
+                "ci_high_pct": _pct(row["ci_high"]),
+                "p_value": row["p_value"],
+                "n_permutations": row["n_permutations"],
+                "vs_baseline": row["baseline"],
+                "diff_vs_baseline_pct": _pct(row["diff_vs_baseline"]),
+                "diff_ci_low_pct": _pct(row["diff_ci_low"]),
+                "diff_ci_high_pct": _pct(row["diff_ci_high"]),
+                "p_vs_baseline": row["p_vs_baseline"],
+                "accuracy_pct": _pct(row["accuracy"]),
+                "macro_f1": row["macro_f1"],
+                "weighted_accuracy_std_pct": _pct(row["weighted_accuracy_std"]),
+                "n": int(row["n"]),
+                "paper_argoverse_pct": PAPER_TABLE_IV.get(row["model"]),
+            }
+        )
+    for name, why in cmp.skipped.items():
+        rows.append(
+            {
+                "dataset": dataset,
+                "model": name,
+                "row": f"skipped: {why}",
+                "n": 0,
+                "n_permutations": 0,
+                "paper_argoverse_pct": PAPER_TABLE_IV.get(name),
+            }
+        )
+    frame = pl.DataFrame(rows, schema=TABLE_IV_SCHEMA)
+    info = {"protocol": cmp.protocol, "skipped": cmp.skipped, "class_counts": cmp.class_counts}
+    return frame, info
+
+
+NAV_NOT_RUN = (
+    "not run: the navigation grid trains 12 DQN policies (quick nav preset: tens of minutes on "
+    "2 cores); run `stylepredict nav grid --preset quick --out NAV` and pass `--nav NAV`, or "
+    "use `--preset full`"
+)
+
+
+def table_v_from(
+    nav_dir: str | Path | None, run_preset: str | None, seed: int
+) -> tuple[pl.DataFrame | None, str]:
+    """Table V: read a finished grid, run one (resumable), or report that it was not run.
+
+    Args:
+        nav_dir: a folder holding ``table_v.parquet`` (``stylepredict nav grid``) or where to
+            run the grid.
+        run_preset: the navigation preset to run when no finished table is there, or None.
+        seed: training seed.
+
+    Returns:
+        The table (``stylepredict.nav.evaluate.table_v``) or None, and a note saying where it
+        came from.
+    """
+    from stylepredict.nav.evaluate import table_v
+
+    if nav_dir is not None:
+        done = Path(nav_dir) / "table_v.parquet"
+        if done.is_file():
+            return table_v(pl.read_parquet(done)), f"read from {done}"
+    if run_preset is None or nav_dir is None:
+        return None, NAV_NOT_RUN
+    from stylepredict.nav.grid import run_table_v
+
+    start = time.perf_counter()
+    table = run_table_v(nav_dir, preset=run_preset, seed=seed, track=False)
+    return table, f"nav preset {run_preset!r}, trained in {time.perf_counter() - start:.0f} s"
