@@ -141,10 +141,12 @@ def tde_per_maneuver(
         raise MetricsError(f"pad_s and censor_s must be non-negative, got {pad_s}, {censor_s}")
     sle_columns = [c for c in style_series.columns if c.startswith("sle_")]
     series_by_agent: dict[tuple[str, str], tuple[np.ndarray, dict[str, np.ndarray]]] = {}
-    for k, g in style_series.group_by(["episode_id", "agent_id"], maintain_order=True):
-        g = g.sort("frame")
-        values = {c: g[c].cast(pl.Float64).fill_null(float("nan")).to_numpy() for c in sle_columns}
-        series_by_agent[(str(k[0]), str(k[1]))] = (g["frame"].to_numpy(), values)
+    for k, part in style_series.group_by(["episode_id", "agent_id"], maintain_order=True):
+        part = part.sort("frame")
+        by_column = {
+            c: part[c].cast(pl.Float64).fill_null(float("nan")).to_numpy() for c in sle_columns
+        }
+        series_by_agent[(str(k[0]), str(k[1]))] = (part["frame"].to_numpy(), by_column)
     agents_by_episode: dict[str, list[str]] = {}
     for ep, agent in series_by_agent:
         agents_by_episode.setdefault(ep, []).append(agent)
@@ -177,12 +179,12 @@ def tde_per_maneuver(
             reference_frame=ref,
             scored=False,
         )
-        g = series_by_agent.get((ep, agent))
-        if g is None:
+        agent_series = series_by_agent.get((ep, agent))
+        if agent_series is None:
             row["reason"] = REASON_NO_AGENT
             rows.append(row)
             continue
-        all_frames, values = g
+        all_frames, values = agent_series
         censor = censor_s * f
         row["censored"] = bool(start - all_frames.min() < censor or all_frames.max() - end < censor)
         pad = round(pad_s * f)
@@ -192,7 +194,7 @@ def tde_per_maneuver(
             row["reason"] = REASON_NO_FRAME
             rows.append(row)
             continue
-        frames = all_frames[a:b]
+        frames: np.ndarray = all_frames[a:b]
         row["window_start"], row["window_end"] = int(frames.min()), int(frames.max())
         peak = _peak(values[column][a:b])
         if isinstance(peak, str):
@@ -205,7 +207,7 @@ def tde_per_maneuver(
         row["tde_s"] = abs(t_detect - ref) / f
         row["random_s"], row["random_within_1s"] = random_frame_expectation(frames, ref, f)
         row["centre_s"] = abs(0.5 * (frames.min() + frames.max()) - ref) / f
-        peer_errors = []
+        peer_errors: list[float] = []
         for other in agents_by_episode.get(ep, []):
             if other == agent or (ep, other, style) in performers:
                 continue

@@ -31,6 +31,7 @@ skipped and listed as such, never scored as zero.
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from collections.abc import Sequence
@@ -54,6 +55,7 @@ from stylepredict.models.base import BEHAVIOURS, ModelError
 from stylepredict.models.inputs import ModelInputs, aligned, build_inputs
 from stylepredict.models.labels import join_labels
 from stylepredict.models.registry import MODEL_INPUTS, MODEL_NAMES, PARAM_GRIDS, make_model
+
 
 class ProtocolError(ModelError):
     """The labelled agents cannot be split as the protocol requires (e.g. one episode)."""
@@ -350,7 +352,8 @@ def compare_models(
         X = data.get(kind)
         X_eval = test_data.get(kind) if test_data is not None else X
         pred = np.empty(truth.size, dtype=object)
-        fold_wa, best_params = [], []
+        fold_wa: list[float] = []
+        best_params: list[dict[str, Any]] = []
         for i, (train, held) in enumerate(splits):
             params = {**extra.get(estimator, {}), **(fixed[i] if fixed else {})}
             if np.unique(labels[train]).size < 2:  # a permuted fold may lose a class
@@ -390,8 +393,13 @@ def compare_models(
         why_not = None
         if permutation_rounds > 0 and (permute_torch or ROW_SPECS[name][0] not in TORCH_ESTIMATORS):
             perm = permutation_test(
-                lambda labels, n=name, f=best_params: _permuted_score(
-                    run, n, labels, f, truth, test_data is not None
+                functools.partial(
+                    _permuted_score,
+                    run,
+                    name,
+                    fixed=best_params,
+                    truth=truth,
+                    holdout=test_data is not None,
                 ),
                 y,
                 permutation_rounds,
@@ -436,6 +444,7 @@ def _permuted_score(
     run: Any,
     name: str,
     labels: np.ndarray,
+    *,
     fixed: list[dict[str, Any]],
     truth: np.ndarray,
     holdout: bool,
