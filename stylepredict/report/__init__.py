@@ -1,7 +1,8 @@
 """The paper's tables and figures, the report page, and behaviour-annotated MCAP (issue 7).
 
-- ``stylepredict.report.tables``: presets, the simulated data behind the tables, Tables I–V
-  with the paper's numbers beside ours (``paper_tables``).
+- ``stylepredict.report.tables``: one run of Tables I–V (``paper_tables``), built from
+  ``paper`` (the paper's numbers), ``presets`` (run sizes), ``study`` (the simulated data),
+  ``builders`` (pure table builders) and ``render`` (Markdown, CSV, MLflow).
 - ``stylepredict.report.figures``: Figs. 3, 4 and 5 as PNG (matplotlib, Agg backend).
 - ``stylepredict.report.page``: one static HTML page gathering a run's tables and figures.
 - ``stylepredict.report.annotate``: a log plus behaviour topics for Foxglove Studio.

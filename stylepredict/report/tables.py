@@ -2,36 +2,25 @@
 
 One entry point, ``paper_tables(out_dir, preset, seed, ...)``:
 
-1. simulates the Table II settings with the project's simulator (``stylepredict.sim``), writes
-   each episode as MCAP with its ground-truth sidecars and reads it back through the project's
-   ingestion (``stylepredict.ingest.ingest_file``) — simulated traffic enters through the same
-   door as real logs (SPEC §9);
+1. simulates the Table II settings (``report.study``: MCAP written and read back through
+   ingestion), and the default cell again under the speed-matched control;
 2. runs the engine on every episode (noise-free, and once per noise level ε on the default
-   setting);
-3. builds the tables:
+   setting), and on a user's real dataset when given;
+3. builds the tables (``report.builders``): Table I (separation of the classes per style),
+   Table II (TDE by density, noise and lanes, pooled and per style, beside a random frame),
+   Table III (TDE per style with the random, centre and peer references, simulated and real),
+   Table IV (every row of ``models.evaluation.compare_models`` with its 95 % interval, p-value
+   and paired comparison with the best baseline: simulation, speed-matched simulation, real),
+   Table V (navigation, or a note that it was not run).
 
-   - **Table I** — the style ↔ centrality ↔ SLE/SIE mapping, and per style the measured
-     separation of aggressive from conservative agents: mean SLE_max per class, Cohen's d
-     (pooled standard deviation) and the AUC = P(SLE_max of an aggressive agent > that of a
-     conservative one), ties counted one half (the Mann–Whitney statistic / (n_a n_c)).
-   - **Table II** — mean TDE (all styles pooled) against the simulator's ground-truth intervals
-     by density N (L = 4), by noise ε (N = 20, L = 4) and by lanes L (N = 20).
-     **Decision:** the paper does not say which (N, L) its density and noise columns hold fixed;
-     here the other axis stays at the default (N = 20, L = 4) and that cell is simulated once
-     and shared by the three columns.
-   - **Table III** — TDE per style (OS/OT/SLC/W) with each style's share of the scored
-     maneuvers: on all noise-free simulated episodes, and on a user's real dataset
-     (tracks + annotation file) when given. The paper's four real-world rows are columns beside.
-   - **Table IV** — weighted (balanced) accuracy of every model and baseline
-     (``stylepredict.models.evaluation.compare_models``: grouped, stratified cross-validation,
-     nested search), on the simulated agents and on a user's labelled dataset when given.
-   - **Table V** — navigation (``stylepredict.nav``): read from a finished ``nav grid`` folder,
-     run (resumable) when the preset asks for it, otherwise **not run**, with a note that says
-     why and how — never invented numbers.
+**Decision (Table II):** the paper does not say which (N, L) its density and noise columns hold
+fixed; here the other axis stays at the default (N = 20, L = 4) and that cell is simulated once
+and shared by the three columns.
 
-Every table is a polars DataFrame with ``paper_*`` columns; ``TableSet`` keeps the notes (what
-was not run and why) and the engine results the figures draw on. Same seed → same tables:
-the simulator, the engine's noise and every model are seeded from ``seed``.
+Every table is a polars DataFrame with ``paper_*`` columns; ``TableSet`` keeps the notes (which
+splitter ran, what was not run and why) and the engine results the figures draw on. Same seed →
+same tables: the simulator, the engine's noise, every model, bootstrap and permutation are
+seeded from ``seed``.
 """
 
 from __future__ import annotations
