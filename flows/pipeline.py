@@ -27,10 +27,10 @@ from stylepredict.features import EngineParams
 from stylepredict.regression import condition_table
 
 #: Engine parameters the pipeline uses unless told otherwise. Decision: the classifiers read the
-#: centrality features *and* four speed/acceleration statistics (as ``stylepredict evaluate``
-#: does by default): on simulated traffic centrality-only features leave the MLP at 83–90 %
-#: weighted accuracy, with them it reaches 94–97 % (docs/MODELS.md). ``features`` and the
-#: paper tables keep the paper's centrality-only set.
+#: centrality features *and* four speed/acceleration statistics; their Table IV rows say so
+#: ("centrality + kinematics"), and the kinematics-only and speed-only reference rows beside
+#: them show how much of the score the kinematics carry. ``stylepredict evaluate``, ``features``
+#: and the paper tables keep the paper's centrality-only set.
 CLASSIFIER_DEFAULTS: dict[str, Any] = {"kinematic_features": True}
 DEFAULT_WORKERS = 2  # the machine's cores; decoding and the engine are mostly GIL-bound numpy
 

@@ -145,12 +145,12 @@ def test_annotated_log_keeps_originals_and_adds_topics(log: Path, tmp_path: Path
 
 
 def test_annotate_with_a_saved_model(log: Path, tmp_path: Path) -> None:
-    from stylepredict.features import feature_columns
+    from stylepredict.features import feature_columns, model_feature_columns
     from stylepredict.models import make_model, save_model
 
     tracks = ingest_file(log).tracks
     feats = run_engine(tracks).features
-    X = feats.select(feature_columns()).to_numpy()
+    X = feats.select(model_feature_columns(feature_columns())[0]).to_numpy()
     y = np.where(
         feats["sle_max_overspeeding"].to_numpy() > feats["sle_max_overspeeding"].median(),
         "aggressive",
