@@ -117,7 +117,8 @@ def paired_bootstrap(
 
     Returns:
         ``diff`` (on the full data), ``ci_low``, ``ci_high`` and ``p_value`` (two-sided,
-        2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)), at most 1).
+        2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)), between 1 / ``n_resamples`` and 1). With few episodes
+        the resamples are few distinct ones and the interval is not to be trusted.
 
     Raises:
         MetricsError: empty or mismatched inputs.
@@ -132,7 +133,8 @@ def paired_bootstrap(
     d = _balanced(s, w @ ca) - _balanced(s, w @ cb)
     alpha = (1.0 - level) / 2.0
     low, high = np.quantile(d, [alpha, 1.0 - alpha])
-    p = min(1.0, 2.0 * min(float((d <= 0).mean()), float((d >= 0).mean())))
+    # a resampled share of 0 means "below 1 / R", not 0: the resolution bounds the p-value
+    p = min(1.0, max(2.0 * min(float((d <= 0).mean()), float((d >= 0).mean())), 1.0 / n_resamples))
     return {"diff": diff, "ci_low": float(low), "ci_high": float(high), "p_value": p}
 
 
