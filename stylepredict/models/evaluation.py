@@ -323,7 +323,7 @@ def compare_models(
         try:
             splits, description = outer_splits(y, groups, n_splits, random_state, grouped)
         except SplitError as exc:
-            raise ModelError(str(exc)) from None
+            raise ProtocolError(str(exc)) from None
         truth, truth_groups = y, groups
     result.protocol = {
         "mode": "holdout" if test_data is not None else "cross-validation",
