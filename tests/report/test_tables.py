@@ -132,6 +132,7 @@ def test_same_seed_same_tables(tmp_path: Path) -> None:
     second = paper_tables(tmp_path / "b", tiny, seed=11)
     assert frames_equal(first.tables, second.tables) == []
     reference_rows = {"lr_centrality_kinematics", "lr_kinematics", "ref_length", "ref_speed"}
+    reference_rows.add("dane_graph")  # listed as skipped: no edges without the dane model
     assert set(first.tables["table_iv"]["model"]) == {"lr", "mlp", "majority"} | reference_rows
 
 
