@@ -26,10 +26,10 @@ from .runners import results
 from .tasks import features_task, ingest_task, simulate_task, train_compare_task
 
 #: Engine parameters the pipeline uses unless told otherwise. Decision: the classifiers read the
-#: centrality features *and* four speed/acceleration statistics (as ``stylepredict evaluate``
-#: does by default): on simulated traffic centrality-only features leave the MLP at 83–90 %
-#: weighted accuracy, with them it reaches 94–97 % (docs/MODELS.md). ``features`` and the
-#: paper tables keep the paper's centrality-only set.
+#: centrality features *and* four speed/acceleration statistics; their Table IV rows say so
+#: ("centrality + kinematics"), and the kinematics-only and speed-only reference rows beside
+#: them show how much of the score the kinematics carry. ``stylepredict evaluate``, ``features``
+#: and the paper tables keep the paper's centrality-only set.
 CLASSIFIER_DEFAULTS: dict[str, Any] = {"kinematic_features": True}
 
 
@@ -120,7 +120,7 @@ def pipeline_flow(
     folds: int = 3,
     kappa_windows: list[int] | None = None,
     models: list[str] | None = None,
-    permutation_rounds: int = 20,
+    permutation_rounds: int = 200,
     register_model: bool = True,
 ) -> dict[str, Any]:
     """Simulate (unless logs are given) → ingest → features → train/compare → TDE → κ, tracked.

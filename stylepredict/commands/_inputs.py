@@ -68,7 +68,7 @@ def read_labels_sources(specs: Sequence[str | Path], option: str = "--labels") -
         option: the option's name, for messages.
 
     Returns:
-        The labels (``stylepredict.models.evaluation.read_labels`` columns), all files together.
+        The labels (``stylepredict.models.labels.read_labels`` columns), all files together.
 
     Raises:
         ConfigError: nothing to read.
@@ -76,7 +76,7 @@ def read_labels_sources(specs: Sequence[str | Path], option: str = "--labels") -
     """
     import polars as pl
 
-    from stylepredict.models.evaluation import LabelsError, read_labels
+    from stylepredict.models.labels import LabelsError, read_labels
 
     files = expand_paths(specs, LABEL_PATTERNS, option)
     frames = [read_labels(f).with_columns(pl.lit(str(f)).alias("_source")) for f in files]
@@ -94,16 +94,18 @@ def read_labels_sources(specs: Sequence[str | Path], option: str = "--labels") -
 
 
 def read_annotation_sources(
-    specs: Sequence[str | Path], option: str = "--annotations"
+    specs: Sequence[str | Path], option: str = "--annotations", rate: float = 10.0
 ) -> pl.DataFrame:
     """Read and concatenate every maneuver-annotation file that ``specs`` names.
 
     Args:
         specs: files, folders (their ``ANNOTATION_PATTERNS`` files) or globs.
         option: the option's name, for messages.
+        rate: frame rate [Hz] of event tables given in seconds (``read_annotations``).
 
     Returns:
-        The annotations (``stylepredict.metrics.read_annotations`` columns), all files together.
+        The annotations (``stylepredict.evaluation.annotations.read_annotations`` columns), all
+        files together.
 
     Raises:
         ConfigError: nothing to read.
@@ -111,7 +113,7 @@ def read_annotation_sources(
     """
     import polars as pl
 
-    from stylepredict.metrics import read_annotations
+    from stylepredict.evaluation.annotations import read_annotations
 
     files = expand_paths(specs, ANNOTATION_PATTERNS, option)
-    return pl.concat([read_annotations(f) for f in files], how="diagonal_relaxed")
+    return pl.concat([read_annotations(f, rate=rate) for f in files], how="diagonal_relaxed")

@@ -61,8 +61,8 @@ def tables(
 
     from stylepredict.commands._output import print_markdown, progress_bar
     from stylepredict.engine.features import EngineParams
+    from stylepredict.report.render import TITLES, table_markdown
     from stylepredict.report.run import build_report
-    from stylepredict.report.tables import TITLES, table_markdown
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
     with tempfile.TemporaryDirectory(prefix="stylepredict-labels-") as scratch:

@@ -50,7 +50,8 @@ def fit_final_models(
     """
     from stylepredict.models import make_model
     from stylepredict.models.bundle import save_scoring_model
-    from stylepredict.models.evaluation import build_inputs, join_labels
+    from stylepredict.models.inputs import build_inputs
+    from stylepredict.models.labels import join_labels
 
     columns = model_columns(features)
     inputs = build_inputs(features, feature_columns=columns)

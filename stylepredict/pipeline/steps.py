@@ -172,7 +172,8 @@ def tde_step(
     styles_paths: Iterable[str | Path], annotations: pl.DataFrame, rates: Mapping[str, float]
 ) -> dict[str, pl.DataFrame]:
     """TDE per maneuver and per style against reference intervals."""
-    from stylepredict.metrics import tde_per_maneuver, tde_summary, validate_annotations
+    from stylepredict.evaluation.annotations import validate_annotations
+    from stylepredict.evaluation.tde import tde_per_maneuver, tde_summary
 
     series = concat_parquet(styles_paths)
     per = tde_per_maneuver(series, validate_annotations(annotations), dict(rates))
@@ -188,7 +189,7 @@ def train_compare_step(
     folds: int = 5,
     seed: int = 0,
     models: tuple[str, ...] | None = None,
-    permutation_rounds: int = 20,
+    permutation_rounds: int = 200,
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (nested CV grouped by episode).
 
@@ -198,7 +199,8 @@ def train_compare_step(
         ``macro_f1_<model>``, ``permutation_p_value``).
     """
     from stylepredict.models import MODEL_NAMES
-    from stylepredict.models.evaluation import compare_models, validate_labels
+    from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.labels import validate_labels
     from stylepredict.pipeline.models import fit_final_models
 
     key = cache_key(
@@ -235,7 +237,7 @@ def train_compare_step(
     details_path.write_text(json.dumps(jsonable(result.as_json()), indent=1, default=str))
     metrics: dict[str, float] = {}
     for row in result.table.iter_rows(named=True):
-        for name in ("weighted_accuracy", "accuracy", "macro_f1"):
+        for name in ("weighted_accuracy", "accuracy", "macro_f1", "ci_low", "ci_high", "p_value"):
             if row.get(name) is not None:
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:

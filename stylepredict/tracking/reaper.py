@@ -83,7 +83,7 @@ def reap(data_dir: str | Path, tracking_uri: str | None = None) -> list[str]:
 
     Args:
         data_dir: the data folder holding the leases.
-        tracking_uri: the MLflow store (default: ``flows.tracking.tracking_uri()``).
+        tracking_uri: the MLflow store (default: ``stylepredict.tracking.tracking_uri()``).
 
     Returns:
         The run ids marked ``KILLED`` (MLflow is not contacted when no lease is dead).
