@@ -1,0 +1,95 @@
+"""The events table: one row per detected driving event.
+
+| column | type | meaning |
+|---|---|---|
+| ``episode_id`` | str | the episode |
+| ``agent_id`` | str | the agent that performed the event |
+| ``style`` | str | one of ``EVENT_STYLES`` |
+| ``t`` | f64 | the event's moment [s] on the input's own time axis (the tracks' ``t``) |
+| ``t_start``, ``t_end`` | f64 | the span the detector attributes to the event [s] |
+| ``score`` | f64 | the detector's strength of the event (its unit depends on the detector) |
+| ``direction`` | str or null | ``left`` / ``right`` where it applies (lane changes, overtakes) |
+| ``detector`` | str | the detector that produced the row |
+| ``other_agent_id`` | str or null | the other agent of a pairwise event (the overtaken vehicle) |
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import polars as pl
+
+from stylepredict.errors import ConfigError
+
+LANE_CHANGE = "lane_change"
+SUDDEN_LANE_CHANGE = "sudden_lane_change"
+OVERTAKING = "overtaking"
+WEAVING = "weaving"
+OVERSPEEDING = "overspeeding"
+#: Every style an events table may hold.
+EVENT_STYLES: tuple[str, ...] = (
+    LANE_CHANGE,
+    SUDDEN_LANE_CHANGE,
+    OVERTAKING,
+    WEAVING,
+    OVERSPEEDING,
+)
+DIRECTIONS: tuple[str, ...] = ("left", "right")
+
+EVENTS_SCHEMA: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "agent_id": pl.String(),
+    "style": pl.String(),
+    "t": pl.Float64(),
+    "t_start": pl.Float64(),
+    "t_end": pl.Float64(),
+    "score": pl.Float64(),
+    "direction": pl.String(),
+    "detector": pl.String(),
+    "other_agent_id": pl.String(),
+}
+EVENT_COLUMNS: tuple[str, ...] = tuple(EVENTS_SCHEMA)
+
+
+def empty_events() -> pl.DataFrame:
+    """An events table with no rows."""
+    return pl.DataFrame(schema=EVENTS_SCHEMA)
+
+
+def events_frame(rows: Sequence[dict[str, Any]]) -> pl.DataFrame:
+    """Build an events table from row dicts (missing optional columns become null).
+
+    Args:
+        rows: one dict per event with at least the non-null columns of ``EVENTS_SCHEMA``.
+
+    Returns:
+        The table, in ``EVENTS_SCHEMA`` column order and types, sorted by episode, agent, t.
+    """
+    if not rows:
+        return empty_events()
+    filled = [{c: row.get(c) for c in EVENT_COLUMNS} for row in rows]
+    return pl.DataFrame(filled, schema=EVENTS_SCHEMA).sort("episode_id", "agent_id", "t")
+
+
+def check_events(events: pl.DataFrame, source: str = "events") -> pl.DataFrame:
+    """Check that a table has the events columns and valid styles.
+
+    Args:
+        events: a candidate events table.
+        source: what to name in the error (a file name).
+
+    Returns:
+        The table with its columns cast to ``EVENTS_SCHEMA``.
+
+    Raises:
+        ConfigError: a missing column or an unknown style.
+    """
+    missing = [c for c in EVENT_COLUMNS if c not in events.columns]
+    if missing:
+        raise ConfigError(f"{source}: not an events table, missing column(s) {', '.join(missing)}")
+    out = events.select([pl.col(c).cast(t) for c, t in EVENTS_SCHEMA.items()])
+    bad = set(out["style"].unique().to_list()) - set(EVENT_STYLES)
+    if bad:
+        raise ConfigError(f"{source}: unknown style(s) {', '.join(sorted(map(str, bad)))}")
+    return out

@@ -1,0 +1,214 @@
+"""Event-level scoring of detected events against reference events, beside chance references.
+
+A reference event has a moment ``t_ref`` (a lane-boundary crossing, a lane-index flip, a passing
+moment) and a span ``[t_start, t_end]``; its scoring window is the span widened by ``pad_s`` on
+both sides and clipped to the agent's track. For every reference event, the detection of the
+same agent and style nearest to ``t_ref`` inside the window gives ``dt = t_detect − t_ref``.
+
+- **recall**: the share of reference events with ``|dt| ≤ recall_tol_s`` (default 1 s);
+- **median |dt|**: over all reference events, a reference without a detection in its window
+  counting as infinitely far (so it is infinite when more than half are missed), and over the
+  matched ones only (``median_abs_dt_matched``);
+- **precision**: the share of detections with a reference event of the same agent and style
+  within ``precision_tol_s`` (default 1.5 s); detections within that distance of an *ambiguous*
+  reference (a candidate the annotation could neither confirm nor reject) are left out of it and
+  counted.
+
+Chance references, exact expectations rather than draws, on the same windows:
+
+- ``random``: a frame drawn uniformly from the window (recall = mean probability of landing within
+  the tolerance; median |dt| = median over references of the expected |dt|);
+- ``centre``: the window's centre;
+- ``random_precision``: each detection moved to a uniformly drawn frame of its agent's track.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stylepredict.errors import ConfigError
+
+REFERENCE_SCHEMA: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "agent_id": pl.String(),
+    "style": pl.String(),
+    "t_ref": pl.Float64(),
+    "t_start": pl.Float64(),
+    "t_end": pl.Float64(),
+}
+DEFAULT_RECALL_TOL_S = 1.0  # [s]
+DEFAULT_PRECISION_TOL_S = 1.5  # [s]
+DEFAULT_PAD_S = 2.0  # [s] scoring window = reference span ± this
+
+
+@dataclass(frozen=True)
+class EventScore:
+    """Scores of one detector on one style (see the module docstring)."""
+
+    style: str
+    n_reference: int
+    n_detected: int
+    recall: float
+    precision: float
+    n_precision_excluded: int
+    median_abs_dt: float
+    median_abs_dt_matched: float
+    mean_signed_dt: float
+    n_matched: int
+    recall_random: float
+    median_abs_dt_random: float
+    recall_centre: float
+    median_abs_dt_centre: float
+    precision_random: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """The scores as JSON-ready data (infinities and NaN become null)."""
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in asdict(self).items()
+        }
+
+
+def empty_references() -> pl.DataFrame:
+    """A reference table with no rows."""
+    return pl.DataFrame(schema=REFERENCE_SCHEMA)
+
+
+def _track_times(tracks: pl.DataFrame) -> dict[tuple[str, str], np.ndarray]:
+    df = tracks.select("episode_id", "agent_id", "t").sort("episode_id", "agent_id", "t")
+    out: dict[tuple[str, str], np.ndarray] = {}
+    for (ep, ag), part in df.group_by(["episode_id", "agent_id"], maintain_order=True):
+        out[(str(ep), str(ag))] = part["t"].to_numpy()
+    return out
+
+
+def _by_agent(df: pl.DataFrame, column: str) -> dict[tuple[str, str], np.ndarray]:
+    out: dict[tuple[str, str], list[float]] = {}
+    for ep, ag, v in df.select("episode_id", "agent_id", column).iter_rows():
+        out.setdefault((ep, ag), []).append(v)
+    return {k: np.sort(np.asarray(v, dtype=np.float64)) for k, v in out.items()}
+
+
+def score_events(
+    events: pl.DataFrame,
+    references: pl.DataFrame,
+    tracks: pl.DataFrame,
+    style: str,
+    *,
+    reference_style: str | None = None,
+    ambiguous: pl.DataFrame | None = None,
+    recall_tol_s: float = DEFAULT_RECALL_TOL_S,
+    precision_tol_s: float = DEFAULT_PRECISION_TOL_S,
+    pad_s: float = DEFAULT_PAD_S,
+) -> EventScore:
+    """Score the detections of one style against reference events.
+
+    Args:
+        events: an events table (``stylepredict.detect.schema``).
+        references: ``REFERENCE_SCHEMA`` rows.
+        tracks: the tracks the events were detected on (gives every agent's frames).
+        style: the detected style to score.
+        reference_style: the reference style to score against (default: ``style``).
+        ambiguous: reference rows that are neither true nor false (see the module docstring).
+        recall_tol_s, precision_tol_s, pad_s: tolerances and window padding [s].
+
+    Returns:
+        The ``EventScore``.
+
+    Raises:
+        ConfigError: a negative tolerance or a reference table without its columns.
+    """
+    if min(recall_tol_s, precision_tol_s, pad_s) < 0:
+        raise ConfigError("tolerances and padding must be ≥ 0 s")
+    missing = [c for c in REFERENCE_SCHEMA if c not in references.columns]
+    if missing:
+        raise ConfigError(f"reference events lack column(s) {', '.join(missing)}")
+    ref = references.filter(pl.col("style") == (reference_style or style))
+    det = events.filter(pl.col("style") == style)
+    times = _track_times(tracks)
+    det_t = _by_agent(det, "t")
+    ref_t = _by_agent(ref, "t_ref")
+    amb_t = (
+        _by_agent(ambiguous.filter(pl.col("style") == (reference_style or style)), "t_ref")
+        if ambiguous is not None and ambiguous.height
+        else {}
+    )
+    abs_dt: list[float] = []
+    signed: list[float] = []
+    p_random: list[float] = []
+    e_random: list[float] = []
+    centre: list[float] = []
+    for ep, ag, t_ref, t0, t1 in ref.select(
+        "episode_id", "agent_id", "t_ref", "t_start", "t_end"
+    ).iter_rows():
+        frames = times.get((ep, ag))
+        if frames is None or frames.size == 0:
+            raise ConfigError(f"reference event of {ep}/{ag} has no track")
+        lo, hi = t0 - pad_s, t1 + pad_s
+        window = frames[(frames >= lo - 1e-9) & (frames <= hi + 1e-9)]
+        if window.size == 0:
+            window = frames[[np.argmin(np.abs(frames - t_ref))]]
+        d = np.abs(window - t_ref)
+        p_random.append(float(np.mean(d <= recall_tol_s + 1e-9)))
+        e_random.append(float(np.mean(d)))
+        centre.append(abs(0.5 * (window[0] + window[-1]) - t_ref))
+        cand = det_t.get((ep, ag), np.zeros(0))
+        cand = cand[(cand >= window[0] - 1e-9) & (cand <= window[-1] + 1e-9)]
+        if cand.size:
+            k = int(np.argmin(np.abs(cand - t_ref)))
+            abs_dt.append(abs(cand[k] - t_ref))
+            signed.append(cand[k] - t_ref)
+        else:
+            abs_dt.append(math.inf)
+    n_ref = ref.height
+    a = np.asarray(abs_dt)
+    matched = a[np.isfinite(a)]
+    hits = 0
+    counted = 0
+    excluded = 0
+    p_rand_det: list[float] = []
+    for ep, ag, t in det.select("episode_id", "agent_id", "t").iter_rows():
+        refs = ref_t.get((ep, ag), np.zeros(0))
+        if refs.size and np.min(np.abs(refs - t)) <= precision_tol_s + 1e-9:
+            hits += 1
+            counted += 1
+        else:
+            amb = amb_t.get((ep, ag), np.zeros(0))
+            if amb.size and np.min(np.abs(amb - t)) <= precision_tol_s + 1e-9:
+                excluded += 1
+                continue
+            counted += 1
+        frames = times.get((ep, ag), np.zeros(0))
+        if frames.size and refs.size:
+            near = np.min(np.abs(frames[:, None] - refs[None, :]), axis=1) <= precision_tol_s
+            p_rand_det.append(float(near.mean()))
+        else:
+            p_rand_det.append(0.0)
+
+    def _median(v: np.ndarray) -> float:
+        return float(np.median(v)) if v.size else math.nan
+
+    return EventScore(
+        style=style,
+        n_reference=n_ref,
+        n_detected=det.height,
+        recall=float(np.mean(a <= recall_tol_s + 1e-9)) if n_ref else math.nan,
+        precision=hits / counted if counted else math.nan,
+        n_precision_excluded=excluded,
+        median_abs_dt=_median(a),
+        median_abs_dt_matched=_median(matched),
+        mean_signed_dt=float(np.mean(signed)) if signed else math.nan,
+        n_matched=int(matched.size),
+        recall_random=float(np.mean(p_random)) if p_random else math.nan,
+        median_abs_dt_random=_median(np.asarray(e_random)),
+        recall_centre=float(np.mean(np.asarray(centre) <= recall_tol_s + 1e-9))
+        if centre
+        else math.nan,
+        median_abs_dt_centre=_median(np.asarray(centre)),
+        precision_random=float(np.mean(p_rand_det)) if p_rand_det else math.nan,
+    )
