@@ -18,7 +18,7 @@ import typer
 from stylepredict import __version__
 from stylepredict.errors import StylePredictError
 
-AREAS = ("engine", "ingest", "sim", "evaluate", "flows", "report", "nav")
+AREAS = ("engine", "ingest", "sim", "evaluate", "flows", "report", "nav", "detect")
 
 app = typer.Typer(
     name="stylepredict",

@@ -8,3 +8,16 @@ frame comes from the traffic itself (``stylepredict.detect.flow``); the per-fram
 """
 
 from __future__ import annotations
+
+from stylepredict.detect.api import DEFAULT_DETECTOR, DETECTORS, DetectParams, detect
+from stylepredict.detect.schema import EVENT_STYLES, EVENTS_SCHEMA, empty_events
+
+__all__ = [
+    "DEFAULT_DETECTOR",
+    "DETECTORS",
+    "EVENTS_SCHEMA",
+    "EVENT_STYLES",
+    "DetectParams",
+    "detect",
+    "empty_events",
+]

@@ -1,0 +1,57 @@
+"""CLI command of detection: ``detect TRACKS -o EVENTS.parquet``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``detect`` command to the app."""
+
+    @app.command("detect")
+    def detect_cmd(
+        tracks: Path = typer.Argument(
+            ...,
+            help="Tracks Parquet, the generic CSV, or any log/dataset file `ingest` reads.",
+        ),
+        output: Path = typer.Option(..., "-o", "--output", help="Output events Parquet."),
+        detector: str = typer.Option(
+            "kinematic", "--detector", help="'kinematic' (map-free, default) or 'paper'."
+        ),
+        radius: float | None = typer.Option(
+            None, "--radius", "-r", help="Graph radius r [m] (default 40 kinematic, 20 paper)."
+        ),
+        style: list[str] | None = typer.Option(
+            None, "--style", help="Keep only this style (repeatable)."
+        ),
+        topic: str | None = typer.Option(None, "--topic", help="Topic of a log file."),
+        rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV/log input [Hz]."),
+        features_out: Path | None = typer.Option(
+            None, "--features", help="Also write per-agent event features (Parquet)."
+        ),
+    ) -> None:
+        """Detect lane changes, overtakes, weaving and overspeeding → events Parquet."""
+        from stylepredict.detect import detect
+        from stylepredict.detect.features import event_features
+        from stylepredict.errors import ConfigError
+
+        if not tracks.exists():
+            raise ConfigError(f"{tracks}: no such file")
+        if tracks.suffix.lower() in (".parquet", ".pq", ".csv"):
+            from stylepredict.tracks import read_tracks
+
+            df, _ = read_tracks(tracks, rate=rate)
+        else:
+            from stylepredict.ingest.core import ingest_file
+
+            df = ingest_file(tracks, topic=topic, rate=rate).tracks
+        events = detect(df, detector=detector, radius=radius, styles=tuple(style or ()))
+        output.parent.mkdir(parents=True, exist_ok=True)
+        events.write_parquet(output)
+        if features_out is not None:
+            features_out.parent.mkdir(parents=True, exist_ok=True)
+            event_features(events, df).write_parquet(features_out)
+        counts = ", ".join(f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows())
+        typer.echo(f"wrote {events.height} events ({counts or 'none'}) to {output}")

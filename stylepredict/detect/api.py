@@ -1,0 +1,82 @@
+"""``detect(tracks, ...)``: every detector behind one call, returning the events table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import polars as pl
+
+from stylepredict.detect.flow import DEFAULT_FLOW_RADIUS_M, FlowParams
+from stylepredict.detect.lane_change import LaneChangeParams, lane_change_events
+from stylepredict.detect.overspeeding import OverspeedingParams, overspeeding_events
+from stylepredict.detect.overtaking import OvertakingParams, overtaking_events
+from stylepredict.detect.paper import paper_events
+from stylepredict.detect.schema import EVENT_STYLES, events_frame
+from stylepredict.detect.signals import compute_signals
+from stylepredict.detect.weaving import WeavingParams, weaving_events
+from stylepredict.errors import ConfigError
+from stylepredict.graph import check_radius
+
+KINEMATIC = "kinematic"
+PAPER = "paper"
+#: The selectable detectors.
+DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER)
+DEFAULT_DETECTOR = KINEMATIC
+DEFAULT_PAPER_RADIUS_M = 20.0  # [m] the engine's default graph radius (SPEC §2)
+
+
+@dataclass(frozen=True)
+class DetectParams:
+    """Parameters of the kinematic detector's parts."""
+
+    flow: FlowParams = field(default_factory=FlowParams)
+    lane_change: LaneChangeParams = field(default_factory=LaneChangeParams)
+    overtaking: OvertakingParams = field(default_factory=OvertakingParams)
+    weaving: WeavingParams = field(default_factory=WeavingParams)
+    overspeeding: OverspeedingParams = field(default_factory=OverspeedingParams)
+
+
+def detect(
+    tracks: pl.DataFrame,
+    detector: str = DEFAULT_DETECTOR,
+    radius: float | None = None,
+    styles: tuple[str, ...] | None = None,
+    params: DetectParams | None = None,
+) -> pl.DataFrame:
+    """Detect driving events in a tracks table.
+
+    Args:
+        tracks: a tracks table (``stylepredict.tracks`` schema), any orientation, no map.
+        detector: ``"kinematic"`` (graph-relative kinematics, the default) or ``"paper"``
+            (SLE argmax).
+        radius: the graph radius r [m] (default: 40 m for the flow frame, 20 m for the paper's
+            engine).
+        styles: keep only these styles (default: all of ``EVENT_STYLES``).
+        params: the kinematic detector's parameters (``radius`` overrides ``params.flow``).
+
+    Returns:
+        The events table (``stylepredict.detect.schema.EVENTS_SCHEMA``).
+
+    Raises:
+        ConfigError: an unknown detector or style, or bad parameters.
+        TracksError: a table that breaks the tracks schema.
+    """
+    if detector not in DETECTORS:
+        raise ConfigError(f"unknown detector {detector!r}; choose from {', '.join(DETECTORS)}")
+    wanted = tuple(styles) if styles else EVENT_STYLES
+    unknown = [s for s in wanted if s not in EVENT_STYLES]
+    if unknown:
+        raise ConfigError(f"unknown style(s) {', '.join(unknown)}; choose from {EVENT_STYLES}")
+    if radius is not None:
+        check_radius(radius)
+    if detector == PAPER:
+        rows = paper_events(tracks, radius or DEFAULT_PAPER_RADIUS_M)
+    else:
+        p = params or DetectParams()
+        flow = p.flow if radius is None else FlowParams(**{**vars(p.flow), "radius": radius})
+        signals = compute_signals(tracks, flow)
+        rows = lane_change_events(signals, p.lane_change)
+        rows += weaving_events(rows, p.weaving)
+        rows += overtaking_events(signals, p.overtaking)
+        rows += overspeeding_events(signals, p.overspeeding)
+    return events_frame([r for r in rows if r["style"] in wanted])

@@ -1,0 +1,136 @@
+"""Overtaking: the moment a vehicle passes a graph neighbour driving in an adjacent lane.
+
+For every pair of graph neighbours (i, j) that both move and head the same way, the
+longitudinal separation ``s = (p_i − p_j) · u`` and the lateral one ``l = (p_i − p_j) · n``
+are taken in the flow frame (``u`` the mean of both agents' flow directions, ``n`` its left
+normal). Agent i overtakes j when ``s`` goes from ≤ 0 to > 0 between two consecutive frames at
+both of which ``min_lateral_m ≤ |l| ≤ max_lateral_m`` (an adjacent lane, not the same one and not
+two over), provided the pair was at least ``margin_m`` behind before and is ``margin_m`` ahead
+after within their shared track (a clean pass, not a queue shuffling at walking pace). The event
+time is the zero crossing of ``s``, interpolated; ``direction`` is the side i passes on (left
+when j is on its right); ``score`` is the closing speed at the pass [m/s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from stylepredict.detect.schema import OVERTAKING
+from stylepredict.detect.signals import Signals
+from stylepredict.errors import ConfigError
+
+DEFAULT_MIN_LATERAL_M = 2.0  # [m] closer sideways is the same lane (about half a lane width)
+DEFAULT_MAX_LATERAL_M = 6.0  # [m] further sideways is two lanes over (about 1.7 lane widths)
+DEFAULT_MARGIN_M = 5.0  # [m] behind before and ahead after (one car length)
+DEFAULT_MIN_SPEED = 2.0  # [m/s] both vehicles move at least this fast at the pass
+DEFAULT_SAME_DIRECTION_COS = 0.9  # [-] cosine of the largest heading difference (~26°)
+
+
+@dataclass(frozen=True)
+class OvertakingParams:
+    """Parameters of the overtaking decision (see the module docstring)."""
+
+    min_lateral_m: float = DEFAULT_MIN_LATERAL_M
+    max_lateral_m: float = DEFAULT_MAX_LATERAL_M
+    margin_m: float = DEFAULT_MARGIN_M
+    min_speed: float = DEFAULT_MIN_SPEED
+
+    def validate(self) -> OvertakingParams:
+        """Check the parameters.
+
+        Returns:
+            self.
+
+        Raises:
+            ConfigError: a parameter out of range.
+        """
+        if not 0 <= self.min_lateral_m < self.max_lateral_m:
+            raise ConfigError("overtaking needs 0 ≤ min_lateral_m < max_lateral_m")
+        if self.margin_m < 0 or self.min_speed < 0:
+            raise ConfigError("overtaking margin_m and min_speed must be ≥ 0")
+        return self
+
+
+def overtaking_events(
+    signals: Signals, params: OvertakingParams | None = None, detector: str = "kinematic"
+) -> list[dict[str, Any]]:
+    """Overtakes as event rows (one per pass, for the overtaker).
+
+    Args:
+        signals: the per-frame signals (their flow frame holds the graph's edges).
+        params: the decision parameters.
+        detector: the name written in the ``detector`` column.
+
+    Returns:
+        Row dicts of the events schema, ``other_agent_id`` = the overtaken agent.
+    """
+    p = (params or OvertakingParams()).validate()
+    f = signals.flow
+    if f.edge_dst.size == 0:
+        return []
+    table = signals.table
+    t = table["t"].to_numpy()
+    frame = table["frame"].to_numpy().astype(np.int64)
+    episodes = table["episode_id"].to_numpy()
+    agents = table["agent_id"].to_numpy()
+    i, j = f.edge_dst, f.edge_src
+    with np.errstate(invalid="ignore"):
+        same = (f.hx[i] * f.hx[j] + f.hy[i] * f.hy[j]) > DEFAULT_SAME_DIRECTION_COS
+    keep = same & (f.speed[i] >= p.min_speed) & (f.speed[j] >= p.min_speed)
+    i, j = i[keep], j[keep]
+    ux, uy = f.ux[i] + f.ux[j], f.uy[i] + f.uy[j]
+    norm = np.hypot(ux, uy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux, uy = ux / norm, uy / norm
+    dx, dy = f.x[i] - f.x[j], f.y[i] - f.y[j]
+    s = dx * ux + dy * uy
+    lat = -dx * uy + dy * ux
+    adjacent = (np.abs(lat) >= p.min_lateral_m) & (np.abs(lat) <= p.max_lateral_m)
+    ok = np.isfinite(s) & np.isfinite(lat)
+    i, j, s, lat, adjacent = i[ok], j[ok], s[ok], lat[ok], adjacent[ok]
+    # one series per ordered pair: the row of j's agent start identifies the agent
+    pair_i = f.run_start[i]
+    pair_j = f.run_start[j]
+    order = np.lexsort((frame[i], pair_j, pair_i))
+    i, j, s, lat, adjacent = i[order], j[order], s[order], lat[order], adjacent[order]
+    pi, pj = pair_i[order], pair_j[order]
+    fr = frame[i]
+    same_pair = (pi[1:] == pi[:-1]) & (pj[1:] == pj[:-1])
+    step = same_pair & (fr[1:] == fr[:-1] + 1)
+    cross = np.flatnonzero(step & (s[:-1] <= 0) & (s[1:] > 0) & adjacent[:-1] & adjacent[1:])
+    if cross.size == 0:
+        return []
+    new_pair = np.concatenate([[True], ~same_pair])
+    group = np.cumsum(new_pair) - 1
+    starts = np.flatnonzero(new_pair)
+    ends = np.append(starts[1:], len(s))
+    out: list[dict[str, Any]] = []
+    for k in cross:
+        g = group[k]
+        a, b = starts[g], ends[g]
+        before, after = s[a : k + 1], s[k + 1 : b]
+        if before.min() > -p.margin_m or after.max() < p.margin_m:
+            continue
+        w = s[k] / (s[k] - s[k + 1])
+        t_pass = float(t[i[k]] + w * (t[i[k + 1]] - t[i[k]]))
+        dt = t[i[k + 1]] - t[i[k]]
+        behind = np.flatnonzero(before <= -p.margin_m)
+        ahead = np.flatnonzero(after >= p.margin_m)
+        out.append(
+            {
+                "episode_id": episodes[i[k]],
+                "agent_id": agents[i[k]],
+                "style": OVERTAKING,
+                "t": t_pass,
+                "t_start": float(t[i[a + behind[-1]]]),
+                "t_end": float(t[i[k + 1 + ahead[0]]]),
+                "score": float((s[k + 1] - s[k]) / dt) if dt > 0 else 0.0,
+                "direction": "left" if lat[k] > 0 else "right",
+                "detector": detector,
+                "other_agent_id": agents[j[k]],
+            }
+        )
+    return out
