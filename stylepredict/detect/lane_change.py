@@ -13,8 +13,9 @@ heading. The decision, per agent run:
    values at the window's two ends — the boundary crossing of a move from one lane centre to the
    next — interpolated between frames, nearest to the centre.
 3. It is a turn, not a lane change, when the agent's heading changes between the window's ends by
-   more than ``max_turn_deg`` beyond the flow's own rotation (a lane change returns to the flow's
-   heading; a turn leaves it), or when the heading relative to the flow at ``t`` exceeds
+   more than ``max_turn_deg``, in itself or beyond the flow's own rotation (a lane change returns
+   to the flow's heading; a turn leaves it; a highway curve of radius ≥ 350 m turns a car at
+   30 m/s by less than 20° in 4 s), or when the heading relative to the flow at ``t`` exceeds
    ``max_rel_heading_deg``. A candidate driven at a mean speed below ``min_speed`` (queue
    creeping, position glitches) is dropped.
 4. ``t_start`` / ``t_end`` are the last frames before and after ``t`` where the lateral speed
@@ -181,8 +182,9 @@ def lane_change_events(
         h1 = _mean_vector(f.hx[w_hi - edge + 1 : w_hi + 1], f.hy[w_hi - edge + 1 : w_hi + 1])
         u0 = (f.ux[w_lo], f.uy[w_lo])
         u1 = (f.ux[w_hi], f.uy[w_hi])
-        turn = _angle(*h0, *h1) - _angle(*u0, *u1)
-        if not np.isfinite(turn) or abs(turn) > max_turn:
+        own_turn = _angle(*h0, *h1)
+        turn = own_turn - _angle(*u0, *u1)
+        if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > max_turn:
             continue
         level = 0.5 * (smooth[w_lo] + smooth[w_hi])
         t_event = _crossing_time(t, smooth, w_lo, w_hi, level, centre)

@@ -1,0 +1,78 @@
+"""Hand-built traffic scenes with known lane-change crossings and passing moments."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+
+RATE = 10.0  # [Hz]
+LANE = 3.5  # [m] lane width
+
+
+def smooth_step(t: np.ndarray, t0: float, duration: float) -> np.ndarray:
+    """0 before t0, 1 after t0 + duration, a half-cosine in between (crosses 0.5 at the middle)."""
+    u = np.clip((t - t0) / duration, 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * u))
+
+
+def road_xy(s: np.ndarray, d: np.ndarray, curve_radius: float | None) -> tuple[np.ndarray, ...]:
+    """Map road coordinates (along s, left offset d) to x, y on a straight road or a left arc."""
+    if curve_radius is None:
+        return s, d
+    phi = s / curve_radius
+    r = curve_radius - d
+    return r * np.sin(phi), curve_radius - r * np.cos(phi)
+
+
+def scene(
+    vehicles: dict[str, tuple[float, float, float, np.ndarray | None]],
+    duration: float = 12.0,
+    angle: float = 0.0,
+    shift: tuple[float, float] = (0.0, 0.0),
+    curve_radius: float | None = None,
+) -> pl.DataFrame:
+    """A tracks table: per agent (start s [m], speed [m/s], lane offset d [m], extra d(t) or None).
+
+    The whole scene is rotated by ``angle`` [rad] and translated by ``shift`` [m]. Velocity
+    columns are left null (derived from positions).
+    """
+    t = np.arange(int(round(duration * RATE)) + 1) / RATE
+    rows = []
+    c, sn = np.cos(angle), np.sin(angle)
+    for agent, (s0, v, d0, extra) in vehicles.items():
+        s = s0 + v * t
+        d = d0 + (extra if extra is not None else 0.0)
+        x, y = road_xy(s, d, curve_radius)
+        xr, yr = c * x - sn * y + shift[0], sn * x + c * y + shift[1]
+        for k in range(len(t)):
+            rows.append(("ep", k, float(t[k]), agent, float(xr[k]), float(yr[k])))
+    df = pl.DataFrame(
+        rows, schema=["episode_id", "frame", "t", "agent_id", "x", "y"], orient="row"
+    )
+    return df.with_columns(
+        pl.col("frame").cast(pl.Int32),
+        pl.lit(None, dtype=pl.Float64).alias("vx"),
+        pl.lit(None, dtype=pl.Float64).alias("vy"),
+        pl.lit("car").alias("agent_type"),
+        pl.lit(None, dtype=pl.Int16).alias("lane"),
+    )
+
+
+def lane_change_scene(
+    t0: float = 4.5, duration: float = 3.0, lateral: float = LANE, **kw: object
+) -> tuple[pl.DataFrame, float]:
+    """Agent ``lc`` moves one lane to the left between t0 and t0 + duration among 4 keepers.
+
+    Returns:
+        The tracks and the crossing time (the lane boundary, half way: t0 + duration / 2).
+    """
+    t = np.arange(int(round(12.0 * RATE)) + 1) / RATE
+    move = lateral * smooth_step(t, t0, duration)
+    vehicles = {
+        "lc": (0.0, 15.0, 0.0, move),
+        "a": (18.0, 15.0, 0.0, None),
+        "b": (-16.0, 15.0, 0.0, None),
+        "c": (-14.0, 15.0, LANE, None),
+        "d": (25.0, 15.0, LANE, None),
+    }
+    return scene(vehicles, **kw), t0 + duration / 2  # type: ignore[arg-type]

@@ -1,0 +1,106 @@
+"""Lane changes on hand-built scenes: orientations, a curve, a drift, rotation invariance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import polars as pl
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stylepredict.detect import detect
+from tests.detect.scenes import LANE, lane_change_scene, scene, smooth_step
+
+
+def _lane_changes(events: pl.DataFrame) -> pl.DataFrame:
+    return events.filter(pl.col("style") == "lane_change")
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 37.0, 90.0, 180.0, 251.0])
+def test_one_lane_change_at_the_crossing_at_any_orientation(angle_deg: float) -> None:
+    tracks, t_cross = lane_change_scene(angle=math.radians(angle_deg), shift=(500.0, -300.0))
+    lc = _lane_changes(detect(tracks))
+    assert lc.height == 1
+    row = lc.row(0, named=True)
+    assert row["agent_id"] == "lc"
+    assert abs(row["t"] - t_cross) <= 0.1
+    assert row["direction"] == "left"
+    assert row["t_start"] < t_cross < row["t_end"]
+
+
+def test_right_lane_change_is_right() -> None:
+    tracks, t_cross = lane_change_scene(lateral=-LANE)
+    lc = _lane_changes(detect(tracks))
+    assert lc.height == 1
+    assert lc["direction"][0] == "right"
+    assert abs(lc["t"][0] - t_cross) <= 0.1
+
+
+# Curves of radius ≥ 1.5 km (highway geometry); tighter ones are a documented limitation.
+@pytest.mark.parametrize("radius", [1500.0, 3000.0])
+def test_lane_change_on_a_curve(radius: float) -> None:
+    tracks, t_cross = lane_change_scene(curve_radius=radius)
+    lc = _lane_changes(detect(tracks))
+    assert lc.height == 1
+    assert lc["agent_id"][0] == "lc"
+    assert abs(lc["t"][0] - t_cross) <= 0.1
+
+
+def test_lane_keepers_on_a_curve_give_nothing() -> None:
+    vehicles = {k: (s0, 15.0, d0, None) for k, s0, d0 in [("a", 0, 0), ("b", 20, 0), ("c", 5, LANE)]}
+    events = detect(scene(vehicles, curve_radius=1500.0))
+    assert _lane_changes(events).height == 0
+
+
+def test_drift_of_half_a_metre_is_no_lane_change() -> None:
+    tracks, _ = lane_change_scene(lateral=0.5)
+    assert _lane_changes(detect(tracks)).height == 0
+
+
+def test_a_turn_is_no_lane_change() -> None:
+    # "turn" leaves the road (heading through 90°) while the others drive straight on
+    t = np.arange(121) / 10.0
+    keep = {
+        "a": (18.0, 12.0, 0.0, None),
+        "b": (-16.0, 12.0, 0.0, None),
+        "c": (-5.0, 12.0, 3.5, None),
+        "d": (8.0, 12.0, 3.5, None),
+    }
+    base = scene(keep)
+    phi = np.clip((t - 4.0) / 4.0, 0.0, 1.0) * (np.pi / 2)
+    # arc of radius 15 m starting at s = 48 m
+    s = 12.0 * t
+    x = np.where(t < 4.0, s, 48.0 + 15.0 * np.sin(phi))
+    y = np.where(t < 4.0, 0.0, -15.0 * (1 - np.cos(phi)))
+    after = t >= 8.0
+    y = np.where(after, -15.0 - 12.0 * (t - 8.0), y)
+    x = np.where(after, 63.0, x)
+    turner = base.filter(pl.col("agent_id") == "a").with_columns(
+        pl.lit("turn").alias("agent_id"), pl.Series("x", x), pl.Series("y", y - LANE)
+    )
+    events = detect(pl.concat([base, turner]))
+    assert _lane_changes(events).height == 0
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    angle=st.floats(0.0, 2 * math.pi),
+    dx=st.floats(-1e4, 1e4),
+    dy=st.floats(-1e4, 1e4),
+)
+def test_rotation_and_translation_give_the_same_events(angle: float, dx: float, dy: float) -> None:
+    tracks, _ = lane_change_scene(t0=3.0, duration=2.5)
+    ref = detect(tracks)
+    moved = detect(lane_change_scene(t0=3.0, duration=2.5, angle=angle, shift=(dx, dy))[0])
+    assert ref.height == moved.height
+    cols = ["agent_id", "style", "direction"]
+    assert ref.select(cols).rows() == moved.select(cols).rows()
+    assert np.allclose(ref["t"].to_numpy(), moved["t"].to_numpy(), atol=1e-6)
+
+
+def test_smooth_step_crosses_half_at_the_middle() -> None:
+    # the scenes' crossing time is the step's middle: check the helper independently
+    t = np.array([4.5, 6.0, 7.5])
+    assert np.allclose(smooth_step(t, 4.5, 3.0), [0.0, 0.5, 1.0])

@@ -1,0 +1,111 @@
+"""Overtaking on a hand-built pass, event scoring against hand-computed values, features, CLI."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.cli import main
+from stylepredict.detect import detect
+from stylepredict.detect.features import event_features
+from stylepredict.detect.schema import events_frame
+from stylepredict.detect.scoring import REFERENCE_SCHEMA, score_events
+from tests.detect.scenes import LANE, lane_change_scene, scene
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 120.0])
+def test_one_overtake_at_the_passing_moment(angle_deg: float) -> None:
+    # A (20 m/s, lane 0) starts 30 m behind B (15 m/s, one lane to the left): passes at t = 6 s
+    tracks = scene(
+        {"A": (0.0, 20.0, 0.0, None), "B": (30.0, 15.0, LANE, None)},
+        angle=math.radians(angle_deg),
+    )
+    ot = detect(tracks).filter(pl.col("style") == "overtaking")
+    assert ot.height == 1
+    row = ot.row(0, named=True)
+    assert row["agent_id"] == "A" and row["other_agent_id"] == "B"
+    assert abs(row["t"] - 6.0) <= 0.1
+    assert row["direction"] == "right"  # B is on A's left: A passes on the right
+
+
+def test_same_lane_follower_is_no_overtake() -> None:
+    tracks = scene({"A": (0.0, 15.0, 0.0, None), "B": (20.0, 15.0, 0.0, None)})
+    assert detect(tracks).filter(pl.col("style") == "overtaking").height == 0
+
+
+def _refs(rows: list[tuple[str, str, str, float, float, float]]) -> pl.DataFrame:
+    return pl.DataFrame(rows, schema=REFERENCE_SCHEMA, orient="row")
+
+
+def _track(duration: float = 10.0) -> pl.DataFrame:
+    t = np.arange(int(duration * 10) + 1) / 10.0
+    return pl.DataFrame({"episode_id": "e", "agent_id": "a", "t": t})
+
+
+def test_scoring_against_hand_computed_chance() -> None:
+    tracks = _track()
+    refs = _refs([("e", "a", "lane_change", 5.0, 4.0, 6.0)])
+    exact = events_frame(
+        [{"episode_id": "e", "agent_id": "a", "style": "lane_change", "t": 5.0, "detector": "x"}]
+    )
+    s = score_events(exact, refs, tracks, "lane_change")
+    assert s.recall == 1.0 and s.median_abs_dt == 0.0 and s.precision == 1.0
+    # window [2, 8]: 61 frames; 21 within 1 s; E|U − 5| = 2·(0.1+…+3.0)/61
+    assert s.recall_random == pytest.approx(21 / 61)
+    assert s.median_abs_dt_random == pytest.approx(2 * sum(k / 10 for k in range(1, 31)) / 61)
+    assert s.median_abs_dt_centre == pytest.approx(0.0)
+    # precision chance: frames within 1.5 s of 5.0 on a 101-frame track: 31
+    assert s.precision_random == pytest.approx(31 / 101)
+
+
+def test_scoring_counts_misses_as_infinitely_far() -> None:
+    tracks = _track()
+    refs = _refs([("e", "a", "lane_change", 5.0, 4.0, 6.0), ("e", "a", "lane_change", 9.0, 8.5, 9.5)])
+    late = events_frame(
+        [{"episode_id": "e", "agent_id": "a", "style": "lane_change", "t": 5.8, "detector": "x"}]
+    )
+    s = score_events(late, refs, tracks, "lane_change")
+    assert s.recall == 0.5
+    assert s.median_abs_dt == math.inf  # one of two missed: the median is the missing one
+    assert s.median_abs_dt_matched == pytest.approx(0.8)
+
+
+def test_event_features_count_and_rate() -> None:
+    tracks, _ = lane_change_scene()
+    events = detect(tracks)
+    feats = event_features(events, tracks)
+    lc = feats.filter(pl.col("agent_id") == "lc").row(0, named=True)
+    n = events.filter((pl.col("agent_id") == "lc") & (pl.col("style") == "lane_change")).height
+    assert lc["lane_change_count"] == n == 1
+    assert lc["observed_s"] == pytest.approx(12.1)
+    assert lc["lane_change_per_min"] == pytest.approx(60.0 / 12.1)
+    assert feats.filter(pl.col("agent_id") == "a")["lane_change_count"][0] == 0
+
+
+def test_cli_writes_events_and_fails_in_one_line(tmp_path: Path, capsys) -> None:
+    tracks, t_cross = lane_change_scene()
+    src = tmp_path / "tracks.parquet"
+    tracks.write_parquet(src)
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out)]) == 0
+    ev = pl.read_parquet(out)
+    assert abs(ev.filter(pl.col("style") == "lane_change")["t"][0] - t_cross) <= 0.1
+    assert main(["detect", str(src), "-o", str(out), "--detector", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0]
+    assert main(["detect", str(src), "-o", str(out), "--radius", "-1"]) == 2
+
+
+def test_paper_detector_is_the_sle_argmax() -> None:
+    from stylepredict.styles import style_series
+
+    tracks, _ = lane_change_scene()
+    ev = detect(tracks, detector="paper").filter(pl.col("style") == "overtaking")
+    series = style_series(tracks, radius=20.0)
+    for agent, t in ev.select("agent_id", "t").rows():
+        part = series.filter(pl.col("agent_id") == agent)
+        assert t == part["t"][int(np.argmax(part["sle_overtaking"].to_numpy()))]
