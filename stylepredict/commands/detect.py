@@ -53,5 +53,7 @@ def register(app: typer.Typer) -> None:
         if features_out is not None:
             features_out.parent.mkdir(parents=True, exist_ok=True)
             event_features(events, df).write_parquet(features_out)
-        counts = ", ".join(f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows())
+        counts = ", ".join(
+            f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows()
+        )
         typer.echo(f"wrote {events.height} events ({counts or 'none'}) to {output}")

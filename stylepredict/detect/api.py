@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import polars as pl
 
-from stylepredict.detect.flow import DEFAULT_FLOW_RADIUS_M, FlowParams
+from stylepredict.detect.flow import FlowParams
 from stylepredict.detect.lane_change import LaneChangeParams, lane_change_events
 from stylepredict.detect.overspeeding import OverspeedingParams, overspeeding_events
 from stylepredict.detect.overtaking import OvertakingParams, overtaking_events

@@ -40,8 +40,9 @@ def event_features(
     """
     events = check_events(events)
     agents = tracks.group_by("episode_id", "agent_id", maintain_order=True).agg(
-        (pl.col("t").max() - pl.col("t").min() + (pl.col("t").diff().median().fill_null(0.0)))
-        .alias("observed_s")
+        (
+            pl.col("t").max() - pl.col("t").min() + (pl.col("t").diff().median().fill_null(0.0))
+        ).alias("observed_s")
     )
     out = agents
     for style in styles:

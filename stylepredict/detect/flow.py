@@ -208,7 +208,11 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
     df = conform_tracks(tracks).sort("episode_id", "agent_id", "frame")
     n = df.height
     rates = episode_rates(df) if n else {}
-    rate = df["episode_id"].replace_strict(rates, return_dtype=pl.Float64).to_numpy() if n else []
+    rate: np.ndarray = (
+        df["episode_id"].replace_strict(rates, return_dtype=pl.Float64).to_numpy()
+        if n
+        else np.zeros(0)
+    )
     dt = 1.0 / np.asarray(rate, dtype=np.float64)
     run_start, run_end = _runs(df)
     x = df["x"].to_numpy().astype(np.float64)
@@ -229,8 +233,8 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
     # neighbours' headings: the median of their angles about the agent's own heading (robust to
     # the few neighbours that turn off or change lanes); a still agent takes the neighbours' mean
     # heading as the origin of the angles instead
-    count = np.zeros(n, dtype=np.int64)
-    sv = np.zeros(n)
+    count: np.ndarray = np.zeros(n, dtype=np.int64)
+    sv: np.ndarray = np.zeros(n)
     mean_x = np.full(n, np.nan)
     mean_y = np.full(n, np.nan)
     all_dst = all_src = np.zeros(0, dtype=np.int64)
@@ -255,7 +259,9 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
             ux0, uy0 = _unit(mx, my, 1e-9)
             ox = np.where(still, ux0, ox)
             oy = np.where(still, uy0, oy)
-        ang = np.arctan2(ox[dst] * gy[src] - oy[dst] * gx[src], ox[dst] * gx[src] + oy[dst] * gy[src])
+        ang = np.arctan2(
+            ox[dst] * gy[src] - oy[dst] * gx[src], ox[dst] * gx[src] + oy[dst] * gy[src]
+        )
         keep = np.abs(ang) <= np.radians(params.same_direction_deg)
         dst, src, ang = dst[keep], src[keep], ang[keep]
         count = np.bincount(dst, minlength=n).astype(np.int64)

@@ -115,7 +115,9 @@ def _stretches(mask: np.ndarray, sign: np.ndarray, run_start: np.ndarray) -> lis
     idx = np.flatnonzero(mask)
     brk = np.ones(len(idx), dtype=bool)
     brk[1:] = (
-        (np.diff(idx) != 1) | (sign[idx[1:]] != sign[idx[:-1]]) | (run_start[idx[1:]] != run_start[idx[:-1]])
+        (np.diff(idx) != 1)
+        | (sign[idx[1:]] != sign[idx[:-1]])
+        | (run_start[idx[1:]] != run_start[idx[:-1]])
     )
     starts = np.flatnonzero(brk)
     ends = np.append(starts[1:], len(idx)) - 1
@@ -152,7 +154,7 @@ def lane_change_events(
     merged: list[list[int]] = []
     for s, e in stretches:
         if merged:
-            ps, pe = merged[-1]
+            _ps, pe = merged[-1]
             gap = (s - pe) * f.dt[s]
             if f.run_start[s] == f.run_start[pe] and sign[s] == sign[pe] and gap < p.merge_gap_s:
                 merged[-1][1] = e
@@ -169,7 +171,7 @@ def lane_change_events(
     for s, e in merged:
         mag = np.abs(disp[s : e + 1])
         top = np.flatnonzero(mag >= p.plateau_fraction * mag.max())
-        centre = s + int(round((top[0] + top[-1]) / 2))
+        centre = s + round((top[0] + top[-1]) / 2)
         w_lo, w_hi = int(lo[centre]), int(hi[centre])
         if w_hi <= w_lo:
             continue

@@ -9,6 +9,7 @@ than ``min_duration_s`` are dropped. ``t`` is the onset, ``score`` the largest e
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,7 +86,7 @@ def overspeeding_events(
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         # split a stretch where it crosses a run boundary
         cuts = [a, *[int(c) for c in np.unique(f.run_start[a:b]) if c > a], b]
-        for s, e in zip(cuts[:-1], cuts[1:], strict=True):
+        for s, e in itertools.pairwise(cuts):
             if t[e - 1] - t[s] + f.dt[s] < p.min_duration_s:
                 continue
             out.append(

@@ -37,9 +37,7 @@ def crossing_references(path: str | Path) -> tuple[pl.DataFrame, pl.DataFrame]:
     """
     path = Path(path)
     try:
-        df = pl.read_csv(
-            path, schema_overrides={"episode_id": pl.String, "agent_id": pl.String}
-        )
+        df = pl.read_csv(path, schema_overrides={"episode_id": pl.String, "agent_id": pl.String})
     except (OSError, pl.exceptions.PolarsError) as exc:
         raise ConfigError(f"{path}: cannot read lane changes: {exc}") from exc
     missing = [c for c in CROSSING_COLUMNS if c not in df.columns]

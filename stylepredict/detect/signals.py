@@ -118,4 +118,3 @@ def compute_signals(
         rel_heading=rel,
         causal=params.causal,
     )
-

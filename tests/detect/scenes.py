@@ -36,7 +36,7 @@ def scene(
     The whole scene is rotated by ``angle`` [rad] and translated by ``shift`` [m]. Velocity
     columns are left null (derived from positions).
     """
-    t = np.arange(int(round(duration * RATE)) + 1) / RATE
+    t = np.arange(round(duration * RATE) + 1) / RATE
     rows = []
     c, sn = np.cos(angle), np.sin(angle)
     for agent, (s0, v, d0, extra) in vehicles.items():
@@ -46,9 +46,7 @@ def scene(
         xr, yr = c * x - sn * y + shift[0], sn * x + c * y + shift[1]
         for k in range(len(t)):
             rows.append(("ep", k, float(t[k]), agent, float(xr[k]), float(yr[k])))
-    df = pl.DataFrame(
-        rows, schema=["episode_id", "frame", "t", "agent_id", "x", "y"], orient="row"
-    )
+    df = pl.DataFrame(rows, schema=["episode_id", "frame", "t", "agent_id", "x", "y"], orient="row")
     return df.with_columns(
         pl.col("frame").cast(pl.Int32),
         pl.lit(None, dtype=pl.Float64).alias("vx"),
@@ -66,7 +64,7 @@ def lane_change_scene(
     Returns:
         The tracks and the crossing time (the lane boundary, half way: t0 + duration / 2).
     """
-    t = np.arange(int(round(12.0 * RATE)) + 1) / RATE
+    t = np.arange(round(12.0 * RATE) + 1) / RATE
     move = lateral * smooth_step(t, t0, duration)
     vehicles = {
         "lc": (0.0, 15.0, 0.0, move),

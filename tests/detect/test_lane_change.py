@@ -49,7 +49,9 @@ def test_lane_change_on_a_curve(radius: float) -> None:
 
 
 def test_lane_keepers_on_a_curve_give_nothing() -> None:
-    vehicles = {k: (s0, 15.0, d0, None) for k, s0, d0 in [("a", 0, 0), ("b", 20, 0), ("c", 5, LANE)]}
+    vehicles = {
+        k: (s0, 15.0, d0, None) for k, s0, d0 in [("a", 0, 0), ("b", 20, 0), ("c", 5, LANE)]
+    }
     events = detect(scene(vehicles, curve_radius=1500.0))
     assert _lane_changes(events).height == 0
 

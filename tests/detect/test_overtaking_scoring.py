@@ -64,7 +64,9 @@ def test_scoring_against_hand_computed_chance() -> None:
 
 def test_scoring_counts_misses_as_infinitely_far() -> None:
     tracks = _track()
-    refs = _refs([("e", "a", "lane_change", 5.0, 4.0, 6.0), ("e", "a", "lane_change", 9.0, 8.5, 9.5)])
+    refs = _refs(
+        [("e", "a", "lane_change", 5.0, 4.0, 6.0), ("e", "a", "lane_change", 9.0, 8.5, 9.5)]
+    )
     late = events_frame(
         [{"episode_id": "e", "agent_id": "a", "style": "lane_change", "t": 5.8, "detector": "x"}]
     )

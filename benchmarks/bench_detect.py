@@ -1,0 +1,43 @@
+"""Detection speed: events for 100 agents against real time, beside the paper detector.
+
+Run: ``python benchmarks/bench_detect.py``. Prints the real-time factor (seconds of traffic
+per second of computation) of the kinematic detector and of the paper's SLE-argmax detector on
+the same simulated episode, and their ratio. Not a timed test.
+"""
+
+from __future__ import annotations
+
+import time
+
+from stylepredict.detect import detect
+from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+AGENTS = 100  # vehicles in view, the ego included
+DURATION_S = 60.0  # [s] of simulated traffic
+REPEATS = 3  # best of
+
+
+def _best(fn: object, repeats: int = REPEATS) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()  # type: ignore[operator]
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    ep = simulate_episode(ScenarioConfig(vehicles=AGENTS - 1, duration=DURATION_S), seed=0)
+    tracks = ep.tracks
+    detect(tracks)  # compile the graph kernels once
+    kin = _best(lambda: detect(tracks))
+    paper = _best(lambda: detect(tracks, detector="paper"), repeats=1)
+    agents = tracks["agent_id"].n_unique()
+    print(f"{agents} agents, {DURATION_S:.0f} s of traffic, {tracks.height} rows")
+    print(f"kinematic: {kin:.3f} s  = {DURATION_S / kin:.0f}x real time")
+    print(f"paper:     {paper:.3f} s  = {DURATION_S / paper:.0f}x real time")
+    print(f"ratio kinematic / paper speed: {paper / kin:.1f}")
+
+
+if __name__ == "__main__":
+    main()
