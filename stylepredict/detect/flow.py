@@ -1,10 +1,13 @@
 """The local flow frame of every agent at every frame, from its neighbours in the traffic graph.
 
-No map is used. An agent's road direction at a frame is the mean heading of its graph
+No map is used. An agent's road direction at a frame is the median heading of its graph
 neighbours (agents within the radius r) that move (speed above ``moving_speed``) in roughly its
-own direction (headings within ``same_direction_deg``; this leaves out oncoming and crossing
-traffic); the mean of their unit heading vectors is smoothed over ``flow_smooth_s`` along the
-agent's track. Where an agent has no such neighbour, its own direction of travel over
+own direction (within ``same_direction_deg``; this leaves out oncoming, crossing and most turning
+traffic). A neighbour's heading is the chord of its track over ± ``flow_heading_span_s``, which its
+own lane change tilts little; the median (about the agent's own heading) resists the few
+neighbours that turn off; the result is smoothed over ``flow_smooth_s`` along the agent's track.
+With ``self_vote`` the agent's own long chord is one more vote (off by default: it absorbs part of
+the agent's own lane change). Where an agent has no such neighbour, its own direction of travel over
 ``fallback_span_s`` stands in (a chord of its track, which a lane change tilts only a little).
 
 Headings come from positions (a chord of ± ``heading_span_s``), not from the tracks' velocity
