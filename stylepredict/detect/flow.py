@@ -6,8 +6,11 @@ own direction (within ``same_direction_deg``; this leaves out oncoming, crossing
 traffic). A neighbour's heading is the chord of its track over ± ``flow_heading_span_s``, which its
 own lane change tilts little; the median (about the agent's own heading) resists the few
 neighbours that turn off; the result is smoothed over ``flow_smooth_s`` along the agent's track.
-With ``self_vote`` the agent's own long chord is one more vote (off by default: it absorbs part of
-the agent's own lane change). Where an agent has no such neighbour, its own direction of travel over
+With ``align`` (default) each neighbour's heading is taken where it passes the agent's current
+position rather than where it is now (see ``_aligned``): on a curve and before an intersection
+this is the road's direction at the agent. With ``self_vote`` (default) the agent's own long
+chord is one more vote: with one or two neighbours, one of which changes lanes, the median then
+still follows the road. Where an agent has no such neighbour, its own direction of travel over
 ``fallback_span_s`` stands in (a chord of its track, which a lane change tilts only a little).
 
 Headings come from positions (a chord of ± ``heading_span_s``), not from the tracks' velocity
@@ -32,7 +35,7 @@ from stylepredict.errors import ConfigError
 from stylepredict.graph import check_radius, frame_edges, frame_layout
 from stylepredict.tracks import conform_tracks, episode_rates
 
-DEFAULT_FLOW_RADIUS_M = 40.0  # [m] graph radius for the flow direction (about 8 car lengths)
+DEFAULT_FLOW_RADIUS_M = 60.0  # [m] graph radius for the flow direction (about 12 car lengths)
 DEFAULT_MOVING_SPEED = 1.0  # [m/s] below this an agent has no heading (queued at a signal)
 DEFAULT_SAME_DIRECTION_DEG = 20.0  # [deg] neighbours heading further away are other traffic
 DEFAULT_HEADING_SPAN_S = 0.5  # [s] half-span of the position chord giving an agent's heading
@@ -52,7 +55,8 @@ class FlowParams:
     flow_heading_span_s: float = DEFAULT_FLOW_HEADING_SPAN_S
     flow_smooth_s: float = DEFAULT_FLOW_SMOOTH_S
     fallback_span_s: float = DEFAULT_FALLBACK_SPAN_S
-    self_vote: bool = False
+    self_vote: bool = True
+    align: bool = True
     causal: bool = False
 
     def validate(self) -> FlowParams:
@@ -193,6 +197,39 @@ def _unit(vx: np.ndarray, vy: np.ndarray, min_norm: float) -> tuple[np.ndarray, 
         return np.where(ok, vx / norm, np.nan), np.where(ok, vy / norm, np.nan)
 
 
+def _aligned(
+    src: np.ndarray,
+    dst: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    gx: np.ndarray,
+    gy: np.ndarray,
+    speed: np.ndarray,
+    dt: np.ndarray,
+    run_start: np.ndarray,
+    run_end: np.ndarray,
+    params: FlowParams,
+) -> np.ndarray:
+    """Each neighbour's row at the time it passes (or passed) the agent's current position.
+
+    A neighbour ``s`` metres ahead along its own heading was where the agent is ``s / v`` seconds
+    earlier; one behind gets there later (causal: only the past is used, so those keep their
+    current row). Its heading then is the road's direction here, on a curve too, and from before
+    it turned off at an intersection ahead. A neighbour not tracked at that time gives no vote
+    (``-1``).
+    """
+    with np.errstate(invalid="ignore"):
+        ahead = (x[dst] - x[src]) * gx[src] + (y[dst] - y[src]) * gy[src]
+        v = np.maximum(speed[src], params.moving_speed)
+        shift = np.rint(ahead / (v * dt[src]))
+    shift = np.where(np.isfinite(shift), shift, 0).astype(np.int64)
+    if params.causal:
+        shift = np.minimum(shift, 0)
+    row = src + shift
+    inside = (row >= run_start[src]) & (row < run_end[src])
+    return np.where(inside, row, -1)
+
+
 def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFrame:
     """The flow frame of every row of ``tracks``.
 
@@ -252,6 +289,9 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
         if params.self_vote:  # the agent's own long chord is one more vote (a curve's tangent)
             dst = np.concatenate([dst, np.arange(n)])
             src = np.concatenate([src, np.arange(n)])
+        if params.align:
+            src = _aligned(src, dst, x, y, gx, gy, speed, dt, run_start, run_end, params)
+            dst, src = dst[src >= 0], src[src >= 0]
         moving = np.isfinite(gx[src])
         dst, src = dst[moving], src[moving]
         ox, oy = hx.copy(), hy.copy()

@@ -4,7 +4,9 @@ A lane change is a displacement across the local flow (``Signals.lateral``) at a
 heading. The decision, per agent run:
 
 1. ``ΔD(t)`` = lateral(t + W/2) − lateral(t − W/2), the lateral displacement over a centred
-   window of ``window_s`` (clipped to the track). Frames where ``|ΔD| ≥ min_displacement_m``
+   window of W (clipped to the track), for every W of ``windows_s`` (short windows for quick
+   lane changes, long ones for slow moves; the proposals are merged, see
+   ``lane_change_events``). Frames where ``|ΔD| ≥ min_displacement_m``
    form candidate stretches, one per sign; same-sign stretches closer than ``merge_gap_s`` are
    one candidate. A lane keeper drifting by less than the threshold never starts one.
 2. The candidate's centre is the middle of the frames where ``|ΔD|`` is within
@@ -12,12 +14,12 @@ heading. The decision, per agent run:
    ``t`` is where the lateral position, smoothed over ± ``smooth_s``, crosses half-way between its
    values at the window's two ends — the boundary crossing of a move from one lane centre to the
    next — interpolated between frames, nearest to the centre.
-3. It is a turn, not a lane change, when the agent's heading changes between the window's ends by
-   more than ``max_turn_deg``, in itself or beyond the flow's own rotation (a lane change returns
-   to the flow's heading; a turn leaves it; a highway curve of radius ≥ 350 m turns a car at
-   30 m/s by less than 20° in 4 s), or when the heading relative to the flow at ``t`` exceeds
-   ``max_rel_heading_deg``. A candidate driven at a mean speed below ``min_speed`` (queue
-   creeping, position glitches) is dropped.
+3. It is a turn, not a lane change, when the agent's heading changes between ± ``turn_span_s``
+   about the candidate by more than ``max_turn_deg``, in itself or beyond the flow's own rotation
+   (a lane change returns to the flow's heading; a turn leaves it; a highway curve of radius
+   ≥ 500 m turns a car at 30 m/s by less than 20° in 6 s), or when the heading relative to the
+   flow at ``t`` exceeds ``max_rel_heading_deg``. A candidate driven at a mean speed below
+   ``min_speed`` (queue creeping, position glitches) is dropped.
 4. ``t_start`` / ``t_end`` are the last frames before and after ``t`` where the lateral speed
    toward the target side is still above ``v_on``; ``score`` is ``|ΔD|`` [m] and the peak
    lateral speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in
@@ -36,11 +38,13 @@ from stylepredict.detect.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE
 from stylepredict.detect.signals import Signals
 from stylepredict.errors import ConfigError
 
-DEFAULT_WINDOW_S = 4.0  # [s] width of the displacement window (longer than most lane changes)
+#: [s] widths of the displacement windows: lane changes last from about 1 s to 6 s
+DEFAULT_WINDOWS_S: tuple[float, ...] = (2.5, 4.0, 5.5)
 DEFAULT_MIN_DISPLACEMENT_M = 2.0  # [m] lateral displacement that makes a lane change (~0.6 lane)
 DEFAULT_PLATEAU_FRACTION = 0.9  # [-] share of the peak |ΔD| that counts as the plateau
 DEFAULT_SMOOTH_S = 0.3  # [s] half-span of the lateral-position smoothing for the crossing time
 DEFAULT_MAX_TURN_DEG = 20.0  # [deg] heading change beyond the flow's that makes a turn
+DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this about the candidate
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
 DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the window below which nothing is a lane change
 DEFAULT_V_ON = 0.2  # [m/s] lateral speed that bounds the move (t_start, t_end)
@@ -52,11 +56,12 @@ DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
 class LaneChangeParams:
     """Parameters of the lane-change decision (see the module docstring)."""
 
-    window_s: float = DEFAULT_WINDOW_S
+    windows_s: tuple[float, ...] = DEFAULT_WINDOWS_S
     min_displacement_m: float = DEFAULT_MIN_DISPLACEMENT_M
     plateau_fraction: float = DEFAULT_PLATEAU_FRACTION
     smooth_s: float = DEFAULT_SMOOTH_S
     max_turn_deg: float = DEFAULT_MAX_TURN_DEG
+    turn_span_s: float = DEFAULT_TURN_SPAN_S
     max_rel_heading_deg: float = DEFAULT_MAX_REL_HEADING_DEG
     min_speed: float = DEFAULT_MIN_SPEED
     v_on: float = DEFAULT_V_ON
@@ -73,10 +78,14 @@ class LaneChangeParams:
             ConfigError: a parameter out of range.
         """
         for name, value in vars(self).items():
-            if not (np.isfinite(value) and value >= 0):
+            if name != "windows_s" and not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"lane-change {name} must be a finite number ≥ 0, got {value}")
-        if not self.window_s > 0 or not self.min_displacement_m > 0:
-            raise ConfigError("lane-change window_s and min_displacement_m must be > 0")
+        if not self.windows_s or not all(np.isfinite(w) and w > 0 for w in self.windows_s):
+            raise ConfigError(
+                f"lane-change windows_s must be positive seconds, got {self.windows_s}"
+            )
+        if not self.min_displacement_m > 0:
+            raise ConfigError("lane-change min_displacement_m must be > 0")
         if not 0 < self.plateau_fraction <= 1:
             raise ConfigError(f"plateau_fraction must be in (0, 1], got {self.plateau_fraction}")
         return self
@@ -129,6 +138,10 @@ def lane_change_events(
 ) -> list[dict[str, Any]]:
     """Lane changes (and the sudden ones among them) as event rows.
 
+    Every window of ``windows_s`` proposes lane changes; proposals of one agent in the same
+    direction whose times lie within ``merge_gap_s`` of each other are one lane change, the one
+    with the largest displacement kept (the window that holds the whole move).
+
     Args:
         signals: the per-frame signals.
         params: the decision parameters.
@@ -139,11 +152,38 @@ def lane_change_events(
         ``sudden_lane_change`` at the same time for those at or above ``sudden_v_lat``.
     """
     p = (params or LaneChangeParams()).validate()
-    f = signals.flow
-    n = len(f.x)
-    if n == 0:
+    if len(signals.flow.x) == 0:
         return []
-    half = signals.frames_of(p.window_s / 2)
+    proposals: list[tuple[dict[str, Any], float]] = []
+    for window in p.windows_s:
+        proposals += _window_events(signals, p, window, detector)
+    proposals.sort(
+        key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["direction"], r[0]["t"])
+    )
+    kept: list[tuple[dict[str, Any], float]] = []
+    for row, peak in proposals:
+        if kept:
+            last, _ = kept[-1]
+            same = all(last[c] == row[c] for c in ("episode_id", "agent_id", "direction"))
+            if same and row["t"] - last["t"] < p.merge_gap_s:
+                if row["score"] > last["score"]:
+                    kept[-1] = (row, peak)
+                continue
+        kept.append((row, peak))
+    out: list[dict[str, Any]] = []
+    for row, peak in sorted(kept, key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["t"])):
+        out.append({**row, "style": LANE_CHANGE})
+        if peak >= p.sudden_v_lat:
+            out.append({**row, "style": SUDDEN_LANE_CHANGE, "score": peak})
+    return out
+
+
+def _window_events(
+    signals: Signals, p: LaneChangeParams, window_s: float, detector: str
+) -> list[tuple[dict[str, Any], float]]:
+    """Lane-change proposals of one displacement window: (row without style, peak v_lat)."""
+    f = signals.flow
+    half = signals.frames_of(window_s / 2)
     lo, hi = span_bounds(f.run_start, f.run_end, half, signals.causal)
     lat = signals.lateral
     disp = lat[hi] - lat[lo]
@@ -165,9 +205,12 @@ def lane_change_events(
     t = table["t"].to_numpy()
     episodes = table["episode_id"].to_numpy()
     agents = table["agent_id"].to_numpy()
+    turn_lo, turn_hi = span_bounds(
+        f.run_start, f.run_end, signals.frames_of(p.turn_span_s), signals.causal
+    )
     max_turn = np.radians(p.max_turn_deg)
     max_rel = np.radians(p.max_rel_heading_deg)
-    out: list[dict[str, Any]] = []
+    out: list[tuple[dict[str, Any], float]] = []
     for s, e in merged:
         mag = np.abs(disp[s : e + 1])
         top = np.flatnonzero(mag >= p.plateau_fraction * mag.max())
@@ -180,10 +223,11 @@ def lane_change_events(
         if span_t <= 0 or along / span_t < p.min_speed:
             continue
         edge = max(1, int(signals.frames_of(0.5)[centre]))
-        h0 = _mean_vector(f.hx[w_lo : w_lo + edge], f.hy[w_lo : w_lo + edge])
-        h1 = _mean_vector(f.hx[w_hi - edge + 1 : w_hi + 1], f.hy[w_hi - edge + 1 : w_hi + 1])
-        u0 = (f.ux[w_lo], f.uy[w_lo])
-        u1 = (f.ux[w_hi], f.uy[w_hi])
+        t_lo, t_hi = int(turn_lo[centre]), int(turn_hi[centre])
+        h0 = _mean_vector(f.hx[t_lo : t_lo + edge], f.hy[t_lo : t_lo + edge])
+        h1 = _mean_vector(f.hx[t_hi - edge + 1 : t_hi + 1], f.hy[t_hi - edge + 1 : t_hi + 1])
+        u0 = (f.ux[t_lo], f.uy[t_lo])
+        u1 = (f.ux[t_hi], f.uy[t_hi])
         own_turn = _angle(*h0, *h1)
         turn = own_turn - _angle(*u0, *u1)
         if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > max_turn:
@@ -213,7 +257,5 @@ def lane_change_events(
             "direction": "left" if direction > 0 else "right",
             "detector": detector,
         }
-        out.append({**row, "style": LANE_CHANGE})
-        if peak >= p.sudden_v_lat:
-            out.append({**row, "style": SUDDEN_LANE_CHANGE, "score": peak})
+        out.append((row, peak))
     return out
