@@ -1,0 +1,49 @@
+"""Causal signals depend on the past only; detection reads MCAP logs through ingest."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from stylepredict.cli import main
+from stylepredict.detect.flow import FlowParams
+from stylepredict.detect.signals import compute_signals
+from tests.detect.scenes import lane_change_scene
+
+SIGNAL_COLUMNS = ["flow_x", "flow_y", "lateral", "v_lat", "rel_heading", "speed"]
+
+
+def _at(tracks: pl.DataFrame, frame: int, causal: bool) -> pl.DataFrame:
+    sig = compute_signals(tracks, FlowParams(causal=causal)).to_frame()
+    return sig.filter(pl.col("frame") == frame).sort("agent_id").select(SIGNAL_COLUMNS)
+
+
+def test_causal_signals_ignore_the_future() -> None:
+    tracks, _ = lane_change_scene()
+    for frame in (40, 60, 75):
+        whole = _at(tracks, frame, causal=True)
+        cut = _at(tracks.filter(pl.col("frame") <= frame), frame, causal=True)
+        assert np.allclose(whole.to_numpy(), cut.to_numpy(), equal_nan=True)
+
+
+def test_centred_signals_do_read_the_future() -> None:
+    # the check above can fail: without causal=True the cut changes the signals mid-move
+    tracks, _ = lane_change_scene()
+    whole = _at(tracks, 52, causal=False)
+    cut = _at(tracks.filter(pl.col("frame") <= 52), 52, causal=False)
+    assert not np.allclose(whole.to_numpy(), cut.to_numpy(), equal_nan=True)
+
+
+def test_detect_reads_an_mcap_log(tmp_path: Path) -> None:
+    from stylepredict.ingest.writer import write_tracks_mcap
+
+    tracks, t_cross = lane_change_scene()
+    log = write_tracks_mcap(tracks, tmp_path / "scene.mcap")
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(log), "-o", str(out), "--style", "lane_change"]) == 0
+    ev = pl.read_parquet(out)
+    assert ev["style"].to_list() == ["lane_change"]
+    assert ev["agent_id"][0] == "lc"
+    assert abs(ev["t"][0] - t_cross) <= 0.1
