@@ -11,13 +11,18 @@ from pathlib import Path
 
 import polars as pl
 
-from stylepredict.detect import detect
+from stylepredict.detect import DetectParams, detect
+from stylepredict.detect.lane_change import LaneChangeParams
+from stylepredict.detect.overspeeding import OverspeedingParams
+from stylepredict.detect.paper import paper_window_events
 from stylepredict.detect.reference import crossing_references, simulator_references
+from stylepredict.detect.schema import events_frame
 from stylepredict.detect.scoring import EventScore, score_events
 from stylepredict.noise import add_position_noise
 from stylepredict.tracks import read_tracks
 
 NOISE_SIGMA_M = 0.3  # [m] position noise of the robustness row
+SIM_SPEED_LIMIT = 30.0  # [m/s] the simulator's posted limit (its overspeeding ground truth)
 
 
 def _row(name: str, s: EventScore) -> str:
@@ -40,6 +45,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", default="/work/shared/data/ngsim_arterial")
     ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--seed0", type=int, default=100, help="first simulator seed (held out)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     out: dict[str, list[dict[str, object]]] = {"real": [], "sim": []}
@@ -48,28 +54,57 @@ def main() -> None:
     confirmed, ambiguous = crossing_references(data / "lane_changes.csv")
     print("## Real: NGSIM arterial, lane changes against the boundary crossing\n")
     print(HEADER)
-    for det in ("kinematic", "paper"):
-        ev = detect(real, detector=det)
+    labels = pl.read_csv(
+        data / "labels_lanechange.csv", schema_overrides={"agent_id": pl.String}
+    ).filter(pl.col("behavior") == "conservative")
+    keepers = real.join(labels.select("episode_id", "agent_id"), on=["episode_id", "agent_id"])
+    keeper_minutes = keepers.height / 10.0 / 60.0
+    runs = [
+        ("kinematic", detect(real)),
+        ("paper", detect(real, detector="paper")),
+        (
+            "paper, argmax in each window",
+            events_frame(paper_window_events(real, confirmed, radius=20.0)),
+        ),
+        (
+            "kinematic, 1.5 m threshold (sensitivity, not the default)",
+            detect(real, params=DetectParams(lane_change=LaneChangeParams(min_displacement_m=1.5))),
+        ),
+    ]
+    keeper_rows = []
+    for name, ev in runs:
         s = score_events(ev, confirmed, real, "lane_change", ambiguous=ambiguous)
-        print(_row(det, s))
-        out["real"].append({"detector": det, **s.as_dict()})
+        print(_row(name, s))
+        on_keepers = ev.filter(pl.col("style") == "lane_change").join(
+            labels.select("episode_id", "agent_id"), on=["episode_id", "agent_id"]
+        )
+        keeper_rows.append((name, on_keepers.height))
+        out["real"].append({"detector": name, **s.as_dict(), "on_keepers": on_keepers.height})
+    print(
+        f"\nLane-change detections on the {labels.height} labelled lane keepers "
+        f"({keeper_minutes:.1f} min observed):"
+    )
+    for name, k in keeper_rows:
+        print(f"- {name}: {k} ({k / keeper_minutes:.2f} per minute)")
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
-    eps = [simulate_episode(ScenarioConfig(), seed=k) for k in range(args.episodes)]
+    seeds = range(args.seed0, args.seed0 + args.episodes)
+    eps = [simulate_episode(ScenarioConfig(), seed=k) for k in seeds]
     sim = pl.concat([e.tracks for e in eps])
     refs = simulator_references(sim, pl.concat([e.maneuvers for e in eps]))
     noisy = add_position_noise(sim, NOISE_SIGMA_M, seed=1).with_columns(
         pl.lit(None, dtype=pl.Float64).alias("vx"), pl.lit(None, dtype=pl.Float64).alias("vy")
     )
-    print(f"\n## Simulator ({args.episodes} episodes, default scenario)\n")
+    print(f"\n## Simulator ({args.episodes} episodes, seeds {seeds[0]}–{seeds[-1]})\n")
+    limit = DetectParams(overspeeding=OverspeedingParams(speed_limit=SIM_SPEED_LIMIT))
     print(HEADER)
     for name, tracks, det in (
         ("kinematic", sim, "kinematic"),
         (f"kinematic, σ = {NOISE_SIGMA_M} m", noisy, "kinematic"),
         ("paper", sim, "paper"),
     ):
-        ev = detect(tracks, detector=det)
-        for style in ("lane_change", "overtaking"):
+        ev = detect(tracks, detector=det, params=limit if det == "kinematic" else None)
+        for style in ("lane_change", "overtaking", "weaving", "overspeeding"):
             s = score_events(ev, refs, tracks, style)
             print(_row(name, s))
             out["sim"].append({"detector": name, **s.as_dict()})

@@ -39,7 +39,7 @@ from stylepredict.detect.signals import Signals
 from stylepredict.errors import ConfigError
 
 #: [s] widths of the displacement windows: lane changes last from about 1 s to 6 s
-DEFAULT_WINDOWS_S: tuple[float, ...] = (2.5, 4.0, 5.5)
+DEFAULT_WINDOWS_S: tuple[float, ...] = (2.0, 3.0, 4.5)
 DEFAULT_MIN_DISPLACEMENT_M = 2.0  # [m] lateral displacement that makes a lane change (~0.6 lane)
 DEFAULT_PLATEAU_FRACTION = 0.9  # [-] share of the peak |ΔD| that counts as the plateau
 DEFAULT_SMOOTH_S = 0.3  # [s] half-span of the lateral-position smoothing for the crossing time
@@ -48,7 +48,7 @@ DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this abo
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
 DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the window below which nothing is a lane change
 DEFAULT_V_ON = 0.2  # [m/s] lateral speed that bounds the move (t_start, t_end)
-DEFAULT_MERGE_GAP_S = 1.0  # [s] same-sign candidate stretches closer than this are one
+DEFAULT_MERGE_GAP_S = 0.6  # [s] same-sign candidate stretches closer than this are one
 DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
 
 
@@ -138,9 +138,10 @@ def lane_change_events(
 ) -> list[dict[str, Any]]:
     """Lane changes (and the sudden ones among them) as event rows.
 
-    Every window of ``windows_s`` proposes lane changes; proposals of one agent in the same
-    direction whose times lie within ``merge_gap_s`` of each other are one lane change, the one
-    with the largest displacement kept (the window that holds the whole move).
+    The windows of ``windows_s`` propose lane changes, shortest first: a proposal of a longer
+    window W counts only where no lane change of the same agent and direction was already kept
+    within ± W/2 of it (a long window adds the slow moves the short ones miss, and does not
+    fuse two quick lane changes in a row into one).
 
     Args:
         signals: the per-frame signals.
@@ -154,22 +155,19 @@ def lane_change_events(
     p = (params or LaneChangeParams()).validate()
     if len(signals.flow.x) == 0:
         return []
-    proposals: list[tuple[dict[str, Any], float]] = []
-    for window in p.windows_s:
-        proposals += _window_events(signals, p, window, detector)
-    proposals.sort(
-        key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["direction"], r[0]["t"])
-    )
     kept: list[tuple[dict[str, Any], float]] = []
-    for row, peak in proposals:
-        if kept:
-            last, _ = kept[-1]
-            same = all(last[c] == row[c] for c in ("episode_id", "agent_id", "direction"))
-            if same and row["t"] - last["t"] < p.merge_gap_s:
-                if row["score"] > last["score"]:
-                    kept[-1] = (row, peak)
+    accepted: dict[tuple[str, str, str], list[float]] = {}
+    for window in sorted(p.windows_s):
+        fresh = []
+        for row, peak in _window_events(signals, p, window, detector):
+            key = (row["episode_id"], row["agent_id"], row["direction"])
+            reach = max(window / 2, p.merge_gap_s)
+            if any(abs(row["t"] - t) < reach for t in accepted.get(key, [])):
                 continue
-        kept.append((row, peak))
+            fresh.append((key, row, peak))
+        for key, row, peak in fresh:
+            accepted.setdefault(key, []).append(row["t"])
+            kept.append((row, peak))
     out: list[dict[str, Any]] = []
     for row, peak in sorted(kept, key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["t"])):
         out.append({**row, "style": LANE_CHANGE})

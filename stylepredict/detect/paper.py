@@ -77,3 +77,71 @@ def paper_events(
                     }
                 )
     return out
+
+
+def paper_window_events(
+    tracks: pl.DataFrame,
+    references: pl.DataFrame,
+    radius: float,
+    pad_s: float = 2.0,
+    style: str = LANE_CHANGE,
+    detector: str = "paper-window",
+    **engine: Any,
+) -> list[dict[str, Any]]:
+    """The paper's detector as the TDE protocol scores it: the SLE argmax inside each window.
+
+    Unlike ``paper_events`` (one argmax over the whole track), this looks only inside every
+    reference event's window ``[t_start − pad_s, t_end + pad_s]``, so it always fires there; it
+    is the figure the chance references (a random frame in the same window) compare to.
+
+    Args:
+        tracks: a tracks table.
+        references: reference events (``stylepredict.detect.scoring.REFERENCE_SCHEMA``).
+        radius: the graph radius r [m].
+        pad_s: window padding [s].
+        style: the style whose SLE is read and written.
+        detector: the name written in the ``detector`` column.
+        **engine: further ``EngineParams`` fields.
+
+    Returns:
+        Row dicts of the events schema, one per reference event with SLE in its window.
+    """
+    from stylepredict.features import EngineParams, run_engine
+
+    refs = references.filter(pl.col("style") == style)
+    keys = refs.select("episode_id", "agent_id").unique()
+    if refs.height == 0:
+        return []
+    wanted = tracks.join(keys, on="episode_id", how="semi")
+    params = EngineParams(radius=radius, **engine)
+    series = [
+        run_engine(ep, params).styles
+        for ep in wanted.partition_by("episode_id", maintain_order=True)
+    ]
+    styles = pl.concat(series) if series else pl.DataFrame()
+    column = PAPER_SLE[style]
+    out: list[dict[str, Any]] = []
+    for ep, ag, t0, t1 in refs.select("episode_id", "agent_id", "t_start", "t_end").iter_rows():
+        part = styles.filter(
+            (pl.col("episode_id") == ep)
+            & (pl.col("agent_id") == ag)
+            & pl.col("t").is_between(t0 - pad_s, t1 + pad_s)
+        )
+        sle = part[column].to_numpy() if part.height else np.zeros(0)
+        if sle.size == 0 or not np.nanmax(sle) > 0:
+            continue
+        k = int(np.nanargmax(sle))
+        out.append(
+            {
+                "episode_id": ep,
+                "agent_id": ag,
+                "style": style,
+                "t": float(part["t"][k]),
+                "t_start": t0 - pad_s,
+                "t_end": t1 + pad_s,
+                "score": float(sle[k]),
+                "direction": None,
+                "detector": detector,
+            }
+        )
+    return out

@@ -6,7 +6,8 @@
 - ``simulator_references``: from a simulated episode's tracks (with their ``lane`` column) and its
   ground-truth maneuvers table (``stylepredict.sim.maneuvers``): every lane change at its
   lane-index flip (the middle of the two frames the index changes between), and every overtake at
-  its passing moment (where x_i − x_j changes sign, interpolated).
+  its passing moment (where x_i − x_j changes sign, interpolated); every weaving run at the middle
+  of its interval and every overspeeding stretch at its onset (both as the detectors time them).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from stylepredict.detect.schema import LANE_CHANGE, OVERTAKING
+from stylepredict.detect.schema import LANE_CHANGE, OVERSPEEDING, OVERTAKING, WEAVING
 from stylepredict.detect.scoring import REFERENCE_SCHEMA, empty_references
 from stylepredict.errors import ConfigError
 
@@ -63,7 +64,8 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
         maneuvers: the ground-truth table (``stylepredict.sim.maneuvers.MANEUVERS_SCHEMA``).
 
     Returns:
-        A ``REFERENCE_SCHEMA`` table (styles ``lane_change`` and ``overtaking``).
+        A ``REFERENCE_SCHEMA`` table (styles ``lane_change``, ``overtaking``, ``weaving``,
+        ``overspeeding``).
 
     Raises:
         ConfigError: the tracks have no lane column.
@@ -97,6 +99,18 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
                     "t_ref": 0.5 * (t[k - 1] + t[k]),
                     "t_start": m["start_t"],
                     "t_end": m["end_t"],
+                }
+            )
+        elif m["style"] in (WEAVING, OVERSPEEDING):
+            t_ref = 0.5 * (m["start_t"] + m["end_t"]) if m["style"] == WEAVING else m["start_t"]
+            rows.append(
+                {
+                    "episode_id": key[0],
+                    "agent_id": key[1],
+                    "style": m["style"],
+                    "t_ref": t_ref,
+                    "t_start": m["start_t"],
+                    "t_end": m["start_t"] if m["style"] == OVERSPEEDING else m["end_t"],
                 }
             )
         elif m["style"] == "overtaking" and m["other_agent_id"] is not None:
