@@ -45,7 +45,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", default="/work/shared/data/ngsim_arterial")
     ap.add_argument("--episodes", type=int, default=6)
-    ap.add_argument("--seed0", type=int, default=100, help="first simulator seed (held out)")
+    ap.add_argument("--seed0", type=int, default=200, help="first simulator seed (held out)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     out: dict[str, list[dict[str, object]]] = {"real": [], "sim": []}

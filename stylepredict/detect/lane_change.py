@@ -44,6 +44,7 @@ DEFAULT_MIN_DISPLACEMENT_M = 2.0  # [m] lateral displacement that makes a lane c
 DEFAULT_PLATEAU_FRACTION = 0.9  # [-] share of the peak |ΔD| that counts as the plateau
 DEFAULT_SMOOTH_S = 0.3  # [s] half-span of the lateral-position smoothing for the crossing time
 DEFAULT_MAX_TURN_DEG = 20.0  # [deg] heading change beyond the flow's that makes a turn
+HEADING_EDGE_S = 0.5  # [s] headings at the turn span's ends are averaged over this
 DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this about the candidate
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
 DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the window below which nothing is a lane change
@@ -206,6 +207,7 @@ def _window_events(
     turn_lo, turn_hi = span_bounds(
         f.run_start, f.run_end, signals.frames_of(p.turn_span_s), signals.causal
     )
+    edge_frames = signals.frames_of(HEADING_EDGE_S)
     max_turn = np.radians(p.max_turn_deg)
     max_rel = np.radians(p.max_rel_heading_deg)
     out: list[tuple[dict[str, Any], float]] = []
@@ -220,7 +222,7 @@ def _window_events(
         along = np.hypot(f.x[w_hi] - f.x[w_lo], f.y[w_hi] - f.y[w_lo])
         if span_t <= 0 or along / span_t < p.min_speed:
             continue
-        edge = max(1, int(signals.frames_of(0.5)[centre]))
+        edge = max(1, int(edge_frames[centre]))
         t_lo, t_hi = int(turn_lo[centre]), int(turn_hi[centre])
         h0 = _mean_vector(f.hx[t_lo : t_lo + edge], f.hy[t_lo : t_lo + edge])
         h1 = _mean_vector(f.hx[t_hi - edge + 1 : t_hi + 1], f.hy[t_hi - edge + 1 : t_hi + 1])
