@@ -7,6 +7,18 @@ from pathlib import Path
 import typer
 
 
+def _first_log_time(path: Path, topics: list[str]) -> int:
+    """The earliest log time [ns] of the given topics of an MCAP file (the tracks' t = 0)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        for _schema, _channel, message in make_reader(fh).iter_messages(
+            topics=topics or None, log_time_order=True
+        ):
+            return int(message.log_time)
+    return 0
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``detect`` command to the app."""
 
@@ -31,6 +43,12 @@ def register(app: typer.Typer) -> None:
         features_out: Path | None = typer.Option(
             None, "--features", help="Also write per-agent event features (Parquet)."
         ),
+        markers_out: Path | None = typer.Option(
+            None,
+            "--markers",
+            help="Also write the events as Foxglove SceneUpdate markers (MCAP; open it in "
+            "Foxglove Studio beside the log).",
+        ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet."""
         from stylepredict.detect import detect
@@ -39,6 +57,7 @@ def register(app: typer.Typer) -> None:
 
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
+        t0_ns = 0
         if tracks.suffix.lower() in (".parquet", ".pq", ".csv"):
             from stylepredict.tracks import read_tracks
 
@@ -46,13 +65,21 @@ def register(app: typer.Typer) -> None:
         else:
             from stylepredict.ingest.core import ingest_file
 
-            df = ingest_file(tracks, topic=topic, rate=rate).tracks
+            ingested = ingest_file(tracks, topic=topic, rate=rate)
+            df = ingested.tracks
+            if markers_out is not None and tracks.suffix.lower() == ".mcap":
+                topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]
+                t0_ns = _first_log_time(tracks, topics)
         events = detect(df, detector=detector, radius=radius, styles=tuple(style or ()))
         output.parent.mkdir(parents=True, exist_ok=True)
         events.write_parquet(output)
         if features_out is not None:
             features_out.parent.mkdir(parents=True, exist_ok=True)
             event_features(events, df).write_parquet(features_out)
+        if markers_out is not None:
+            from stylepredict.detect.markers import write_event_markers
+
+            write_event_markers(events, df, markers_out, t0_ns=t0_ns)
         counts = ", ".join(
             f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows()
         )

@@ -47,3 +47,29 @@ def test_detect_reads_an_mcap_log(tmp_path: Path) -> None:
     assert ev["style"].to_list() == ["lane_change"]
     assert ev["agent_id"][0] == "lc"
     assert abs(ev["t"][0] - t_cross) <= 0.1
+
+
+def test_markers_mcap_holds_one_scene_update_per_event(tmp_path: Path) -> None:
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcap.reader import make_reader
+
+    from stylepredict.ingest.writer import write_tracks_mcap
+
+    tracks, t_cross = lane_change_scene()
+    t0 = 1_700_000_000_000_000_000
+    log = write_tracks_mcap(tracks, tmp_path / "scene.mcap", start_time_ns=t0)
+    markers = tmp_path / "events.mcap"
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(log), "-o", str(out), "--markers", str(markers)]) == 0
+    events = pl.read_parquet(out)
+    with open(markers, "rb") as fh:
+        messages = list(make_reader(fh).iter_messages())
+    assert len(messages) == events.height
+    texts = []
+    for schema, channel, message in messages:
+        assert channel.topic == "/stylepredict/events" and schema.encoding == "protobuf"
+        update = SceneUpdate.FromString(message.data)
+        texts.append(update.entities[0].texts[0].text)
+        if "lane_change" in texts[-1]:
+            assert abs(message.log_time - (t0 + t_cross * 1e9)) <= 0.1e9
+    assert "lc lane_change left" in texts
