@@ -41,6 +41,38 @@ HEADER = (
 )
 
 
+PERMUTATIONS = 2000  # label permutations of the rule's p-value (resolution 0.0005)
+
+
+def _label_rule(events: pl.DataFrame, tracks: pl.DataFrame, data: Path) -> dict[str, object]:
+    """Event features as a classifier: lane-changer iff the agent has a lane-change event."""
+    import numpy as np
+
+    from stylepredict.detect.features import event_features
+
+    labels = pl.read_csv(data / "labels_lanechange.csv", schema_overrides={"agent_id": pl.String})
+    feats = event_features(events, tracks).join(labels, on=["episode_id", "agent_id"])
+    y = (feats["behavior"] == "aggressive").to_numpy()
+    pred = feats["lane_change_count"].to_numpy() > 0
+
+    def balanced(truth: np.ndarray) -> float:
+        return 0.5 * (pred[truth].mean() + (~pred[~truth]).mean())
+
+    score = balanced(y)
+    rng = np.random.default_rng(0)
+    null = np.array([balanced(rng.permutation(y)) for _ in range(PERMUTATIONS)])
+    p = (1 + int(np.sum(null >= score))) / (1 + PERMUTATIONS)
+    tp, fn = int((pred & y).sum()), int((~pred & y).sum())
+    fp, tn = int((pred & ~y).sum()), int((~pred & ~y).sum())
+    print(
+        f"\nLane-changer vs keeper from events ({y.sum()} / {(~y).sum()} labelled agents; "
+        f"rule: any lane_change event): balanced accuracy {score:.3f} "
+        f"(TP {tp}, FN {fn}, FP {fp}, TN {tn}), label-permutation p = {p:.4f} "
+        f"({PERMUTATIONS} permutations)"
+    )
+    return {"balanced_accuracy": score, "tp": tp, "fn": fn, "fp": fp, "tn": tn, "p_value": p}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", default="/work/shared/data/ngsim_arterial")
@@ -48,7 +80,7 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=200, help="first simulator seed (held out)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    out: dict[str, list[dict[str, object]]] = {"real": [], "sim": []}
+    out: dict[str, list[dict[str, object]]] = {"real": [], "sim": [], "labels": []}
     data = Path(args.data)
     real, _ = read_tracks(data / "tracks.csv")
     confirmed, ambiguous = crossing_references(data / "lane_changes.csv")
@@ -86,6 +118,7 @@ def main() -> None:
     )
     for name, k in keeper_rows:
         print(f"- {name}: {k} ({k / keeper_minutes:.2f} per minute)")
+    out["labels"] = [_label_rule(runs[0][1], real, data)]
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
     seeds = range(args.seed0, args.seed0 + args.episodes)
