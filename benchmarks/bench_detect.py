@@ -1,6 +1,7 @@
 """Detection speed: events for 100 agents against real time, beside the paper detector.
 
-Run: ``python benchmarks/bench_detect.py``. Prints the real-time factor (seconds of traffic
+Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_detect.py`` or
+``python benchmarks/bench_detect.py``. Prints the real-time factor (seconds of traffic
 per second of computation) of the kinematic detector and of the paper's SLE-argmax detector on
 the same simulated episode, and their ratio. Not a timed test.
 """
@@ -8,6 +9,8 @@ the same simulated episode, and their ratio. Not a timed test.
 from __future__ import annotations
 
 import time
+
+import pytest
 
 from stylepredict.detect import detect
 from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
@@ -26,7 +29,7 @@ def _best(fn: object, repeats: int = REPEATS) -> float:
     return best
 
 
-def main() -> None:
+def main() -> dict[str, float]:
     ep = simulate_episode(ScenarioConfig(vehicles=AGENTS - 1, duration=DURATION_S), seed=0)
     tracks = ep.tracks
     detect(tracks)  # compile the graph kernels once
@@ -37,6 +40,13 @@ def main() -> None:
     print(f"kinematic: {kin:.3f} s  = {DURATION_S / kin:.0f}x real time")
     print(f"paper:     {paper:.3f} s  = {DURATION_S / paper:.0f}x real time")
     print(f"ratio kinematic / paper speed: {paper / kin:.1f}")
+    return {"kinematic_x_realtime": DURATION_S / kin, "paper_x_realtime": DURATION_S / paper}
+
+
+@pytest.mark.benchmark
+def test_detect_speed() -> None:
+    figures = main()
+    assert figures["kinematic_x_realtime"] > 1.0  # faster than real time, at the very least
 
 
 if __name__ == "__main__":
