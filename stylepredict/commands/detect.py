@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
             "kinematic", "--detector", help="'kinematic' (map-free, default) or 'paper'."
         ),
         radius: float | None = typer.Option(
-            None, "--radius", "-r", help="Graph radius r [m] (default 40 kinematic, 20 paper)."
+            None, "--radius", "-r", help="Graph radius r [m] (default 60 kinematic, 20 paper)."
         ),
         style: list[str] | None = typer.Option(
             None, "--style", help="Keep only this style (repeatable)."

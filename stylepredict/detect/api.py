@@ -49,7 +49,7 @@ def detect(
         tracks: a tracks table (``stylepredict.tracks`` schema), any orientation, no map.
         detector: ``"kinematic"`` (graph-relative kinematics, the default) or ``"paper"``
             (SLE argmax).
-        radius: the graph radius r [m] (default: 40 m for the flow frame, 20 m for the paper's
+        radius: the graph radius r [m] (default: 60 m for the flow frame, 20 m for the paper's
             engine).
         styles: keep only these styles (default: all of ``EVENT_STYLES``).
         params: the kinematic detector's parameters (``radius`` overrides ``params.flow``).
