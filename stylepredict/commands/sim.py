@@ -6,8 +6,12 @@ highway-env is imported inside the command bodies so that ``stylepredict --help`
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import typer
+
+if TYPE_CHECKING:
+    from stylepredict.sim.recorder import Engine
 
 
 def _int_list(text: str, option: str) -> list[int]:
@@ -20,6 +24,14 @@ def _int_list(text: str, option: str) -> list[int]:
     if not values:
         raise SimulationError(f"{option} needs at least one value")
     return values
+
+
+def _engine(name: str) -> Engine:
+    from stylepredict.sim.recorder import ENGINES, SimulationError
+
+    if name not in ENGINES:
+        raise SimulationError(f"--engine must be one of {', '.join(ENGINES)}, got {name!r}")
+    return cast("Engine", name)
 
 
 def _summary(index: object, out: Path) -> str:
@@ -35,6 +47,11 @@ def _summary(index: object, out: Path) -> str:
     )
 
 
+ENGINE_HELP = (
+    "Simulator: 'vector' (default; numba arrays with highway-env's semantics) or 'highway-env'."
+)
+
+
 def simulate(
     vehicles: int = typer.Option(20, "--vehicles", "-n", help="Vehicles besides the ego (N)."),
     lanes: int = typer.Option(4, "--lanes", "-l", help="Lanes (L)."),
@@ -46,6 +63,7 @@ def simulate(
     sim_frequency: int = typer.Option(20, help="Integration rate [Hz], a multiple of 10."),
     workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    engine: str = typer.Option("vector", "--engine", help=ENGINE_HELP),
 ) -> None:
     """Simulate K pure-traffic episodes; write <id>.mcap plus labels/maneuvers sidecars."""
     from stylepredict.sim.batch import scenario_jobs, simulate_batch
@@ -59,7 +77,11 @@ def simulate(
         simulation_frequency=sim_frequency,
     )
     index = simulate_batch(
-        scenario_jobs(config, episodes, seed), out, workers=workers, progress=progress
+        scenario_jobs(config, episodes, seed),
+        out,
+        workers=workers,
+        progress=progress,
+        engine=_engine(engine),
     )
     typer.echo(_summary(index, out))
 
@@ -74,6 +96,7 @@ def simulate_sweep(
     duration: float = typer.Option(40.0, help="Episode length [s]."),
     workers: int | None = typer.Option(None, help="Processes (default: both cores)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    engine: str = typer.Option("vector", "--engine", help=ENGINE_HELP),
 ) -> None:
     """Simulate the paper's Table II grid (N x L cells, K episodes each) into one folder."""
     from stylepredict.sim.batch import grid_jobs, simulate_batch
@@ -87,7 +110,7 @@ def simulate_sweep(
         vehicles=_int_list(vehicles, "--vehicles"),
         lanes=_int_list(lanes, "--lanes"),
     )
-    index = simulate_batch(jobs, out, workers=workers, progress=progress)
+    index = simulate_batch(jobs, out, workers=workers, progress=progress, engine=_engine(engine))
     typer.echo(_summary(index, out))
 
 

@@ -8,6 +8,9 @@ uses seed ``seed + k``; the result does not depend on the number of workers.
 
 The parent writes ``<out>/episodes.parquet`` (one row per episode: id, seed, scenario, paths,
 counts, wall time), the index a sweep's evaluation starts from.
+
+Episodes are simulated by ``DEFAULT_ENGINE`` (the vector simulator, checked against highway-env
+in tests/sim/test_vector*.py) unless ``engine="highway-env"`` is asked for.
 """
 
 from __future__ import annotations
@@ -23,11 +26,18 @@ from typing import Any
 
 import polars as pl
 
-from stylepredict.sim.recorder import ScenarioConfig, SimulationError, simulate_episode
+from stylepredict.sim.recorder import (
+    ENGINES,
+    Engine,
+    ScenarioConfig,
+    SimulationError,
+    simulate_episode,
+)
 
 TABLE2_VEHICLES: tuple[int, ...] = (5, 13, 20, 25)  # the paper's Table II density axis N
 TABLE2_LANES: tuple[int, ...] = (2, 4, 6, 8)  # the paper's Table II lanes axis L
 INDEX_FILE = "episodes.parquet"
+DEFAULT_ENGINE: Engine = "vector"  # the faster simulator; same start states and dynamics
 
 INDEX_SCHEMA: dict[str, pl.DataType] = {
     "episode_id": pl.String(),
@@ -92,15 +102,20 @@ def grid_jobs(
     return jobs
 
 
-def run_job(job: Job, out_dir: str) -> dict[str, Any]:
+def run_job(job: Job, out_dir: str, engine: Engine = DEFAULT_ENGINE) -> dict[str, Any]:
     """Simulate and write one episode (the worker function; top level so ``spawn`` finds it).
+
+    Args:
+        job: the (scenario, seed) pair.
+        out_dir: the output folder.
+        engine: ``"vector"`` or ``"highway-env"``.
 
     Returns:
         One row of the index table.
     """
     config, seed = job
     start = time.perf_counter()
-    episode = simulate_episode(config, seed)
+    episode = simulate_episode(config, seed, engine=engine)
     paths = episode.write(out_dir)
     labels = episode.labels
     return {
@@ -128,6 +143,7 @@ def simulate_batch(
     *,
     workers: int | None = None,
     progress: bool | Callable[[dict[str, Any]], None] = True,
+    engine: Engine = DEFAULT_ENGINE,
 ) -> pl.DataFrame:
     """Simulate and write every job; return (and write) the episode index.
 
@@ -137,12 +153,14 @@ def simulate_batch(
         workers: processes (default ``default_workers()``); 1 runs in this process.
         progress: True for a rich progress bar on stderr, False for none, or a callback called
             with each finished episode's index row.
+        engine: the simulator, ``"vector"`` (default) or ``"highway-env"``.
 
     Returns:
         The index table (``INDEX_SCHEMA``), sorted by episode id.
 
     Raises:
-        SimulationError: no jobs, duplicate episode ids, or an episode failed.
+        SimulationError: no jobs, duplicate episode ids, an unknown engine, or an episode
+            failed.
     """
     job_list = list(jobs)
     if not job_list:
@@ -155,6 +173,8 @@ def simulate_batch(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SimulationError(f"cannot create output folder {out}: {exc}") from exc
+    if engine not in ENGINES:
+        raise SimulationError(f"engine must be one of {ENGINES}, got {engine!r}")
     n_workers = default_workers() if workers is None else int(workers)
     if n_workers < 1:
         raise SimulationError(f"workers must be >= 1, got {workers}")
@@ -194,12 +214,12 @@ def simulate_batch(
     try:
         if n_workers == 1 or len(job_list) == 1:
             for job in job_list:
-                done(run_job(job, str(out)))
+                done(run_job(job, str(out), engine))
         else:
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=n_workers, mp_context=context) as pool:
                 pending: set[Future[dict[str, Any]]] = {
-                    pool.submit(run_job, job, str(out)) for job in job_list
+                    pool.submit(run_job, job, str(out), engine) for job in job_list
                 }
                 try:
                     while pending:

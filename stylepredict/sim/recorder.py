@@ -49,6 +49,8 @@ from stylepredict.sim.maneuvers import (
 from stylepredict.tracks import DEFAULT_RATE_HZ, TRACKS_SCHEMA
 
 Stepping = Literal["road", "env"]
+Engine = Literal["highway-env", "vector"]
+ENGINES: tuple[str, ...] = ("highway-env", "vector")
 
 LABELS_SCHEMA: dict[str, pl.DataType] = {
     "episode_id": pl.String(),
@@ -174,6 +176,7 @@ class SimEpisode:
         labels: one row per agent (``LABELS_SCHEMA``).
         maneuvers: ground-truth intervals (``maneuvers.MANEUVERS_SCHEMA``).
         sim_steps: simulation steps taken.
+        engine: the simulator that produced it (``highway-env`` or ``vector``).
     """
 
     episode_id: str
@@ -183,6 +186,7 @@ class SimEpisode:
     labels: pl.DataFrame
     maneuvers: pl.DataFrame
     sim_steps: int
+    engine: Engine = "highway-env"
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
         """Write ``<id>.mcap``, ``<id>.labels.parquet`` and ``<id>.maneuvers.parquet``.
@@ -210,21 +214,24 @@ class SimEpisode:
                     strict=True,
                 )
             )
-            write_tracks_mcap(
-                self.tracks,
-                paths["mcap"],
-                labels=behaviors,
-                metadata={
-                    "source": "stylepredict.sim (highway-env)",
-                    "seed": str(self.seed),
-                    "rate_hz": str(self.config.record_rate),
-                    "vehicles": str(self.config.vehicles),
-                    "lanes": str(self.config.lanes),
-                    "aggressive_share": str(self.config.aggressive_share),
-                    "duration_s": str(self.config.duration),
-                    "simulation_frequency_hz": str(self.config.simulation_frequency),
-                },
-            )
+            metadata = {
+                "source": "stylepredict.sim (highway-env)",
+                "seed": str(self.seed),
+                "rate_hz": str(self.config.record_rate),
+                "vehicles": str(self.config.vehicles),
+                "lanes": str(self.config.lanes),
+                "aggressive_share": str(self.config.aggressive_share),
+                "duration_s": str(self.config.duration),
+                "simulation_frequency_hz": str(self.config.simulation_frequency),
+            }
+            if self.engine == "vector":
+                from stylepredict.sim.vector_mcap import write_sim_mcap
+
+                metadata["source"] = "stylepredict.sim (vector, highway-env semantics)"
+                metadata["engine"] = "vector"
+                write_sim_mcap(self.tracks, paths["mcap"], labels=behaviors, metadata=metadata)
+            else:
+                write_tracks_mcap(self.tracks, paths["mcap"], labels=behaviors, metadata=metadata)
             self.labels.write_parquet(paths["labels"])
             self.maneuvers.write_parquet(paths["maneuvers"])
         except OSError as exc:
@@ -352,7 +359,12 @@ def _tracks(episode_id: str, agent_ids: list[str], rec: _Recording, rate: float)
 
 
 def simulate_episode(
-    config: ScenarioConfig, seed: int, *, stepping: Stepping = "road", fast_road: bool = True
+    config: ScenarioConfig,
+    seed: int,
+    *,
+    stepping: Stepping = "road",
+    fast_road: bool = True,
+    engine: Engine = "highway-env",
 ) -> SimEpisode:
     """Simulate one pure-traffic episode and derive its ground truth.
 
@@ -362,6 +374,9 @@ def simulate_episode(
         stepping: ``"road"`` (fast, default) or ``"env"`` (highway-env's ``env.step`` loop).
         fast_road: use ``FastRoad`` (default) or highway-env's stock ``Road``; the recordings
             are bit-identical either way.
+        engine: ``"highway-env"`` (default) or ``"vector"``
+            (:func:`stylepredict.sim.vector.simulate_vector_episode`; ``stepping`` and
+            ``fast_road`` do not apply to it).
 
     Returns:
         The episode (tracks with heading, labels, maneuvers).
@@ -370,6 +385,12 @@ def simulate_episode(
         SimulationError: the scenario is invalid.
     """
     config.validate()
+    if engine not in ENGINES:
+        raise SimulationError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine == "vector":
+        from stylepredict.sim.vector import simulate_vector_episode
+
+        return simulate_vector_episode(config, seed)
     if stepping not in ("road", "env"):
         raise SimulationError(f"stepping must be 'road' or 'env', got {stepping!r}")
     with warnings.catch_warnings():

@@ -355,4 +355,5 @@ def simulate_vector_episode(config: ScenarioConfig, seed: int) -> SimEpisode:
         labels=_labels(episode_id, agent_ids, traffic, rec),
         maneuvers=maneuvers_table(intervals, episode_id, agent_ids, rate),
         sim_steps=(config.n_frames - 1) * config.steps_per_frame,
+        engine="vector",
     )
