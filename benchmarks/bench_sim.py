@@ -1,16 +1,20 @@
 """Simulation speed: vehicle-steps per second, ours vs highway-env's stock ``env.step`` loop.
 
 Scenario: N = 20 other vehicles (+ the ego), L = 4 lanes, 40 s episodes, 20 Hz integration,
-recording at 10 Hz. Measured in the same run:
+recording at 10 Hz; every variant also writes each episode (MCAP + labels and maneuvers
+sidecars) to a temporary folder, inside the timing. Measured in the same run:
 
 - reference: highway-env's stock loop — ``env.step(IDLE)`` at 10 Hz (two 20 Hz simulation steps
   each, observation and reward built every call) on highway-env's stock ``Road``, one process;
-- ours, one process: ``road.act(); road.step(dt)`` on ``FastRoad``, no observation;
-- ours, both cores: the same in a 2-process ``spawn`` pool (pool start-up included).
+- highway-env, one process: ``road.act(); road.step(dt)`` on ``FastRoad``, no observation;
+- highway-env, both cores: the same in a 2-process ``spawn`` pool (pool start-up included);
+- vector, one process: ``engine="vector"`` (numba kernels, numpy MCAP writer), after one
+  warm-up episode that loads the compiled kernels (the load time is printed separately).
 
-The recorded tracks, labels and maneuvers of every episode must be identical across the three.
-Wall-clock ratios suffer on a shared machine; the CPU-time ratio of the single-process variants
-is printed as well.
+The recorded tracks, labels and maneuvers of the highway-env variants must be identical; the
+vector variant's labels and maneuvers must be identical and its tracks within 1e-6 (m, m/s,
+rad) of the reference. Wall-clock ratios suffer on a shared machine; the CPU-time ratios of the
+single-process variants are printed as well.
 
 Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_sim.py``
 or ``.venv/bin/python benchmarks/bench_sim.py [episodes]``.
@@ -20,66 +24,112 @@ from __future__ import annotations
 
 import multiprocessing
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from functools import partial
+from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 from stylepredict.sim.recorder import ScenarioConfig, SimEpisode, simulate_episode
 
 CONFIG = ScenarioConfig(vehicles=20, lanes=4, aggressive_share=0.3, duration=40.0)
 EPISODES = 6
+VECTOR_EPISODES = 60  # the vector engine is fast: more episodes for a stable figure
+TRACK_TOLERANCE = 1e-6  # [m, m/s, rad] vector vs reference tracks
+
+
+def _simulate_and_write(seed: int, out_dir: str, **options: Any) -> SimEpisode:
+    """One episode, simulated and written (the unit every variant times)."""
+    episode = simulate_episode(CONFIG, seed, **options)
+    episode.write(Path(out_dir) / options.get("engine", "highway-env"))
+    return episode
+
+
+def _same_up_to_rounding(ours: SimEpisode, ref: SimEpisode) -> None:
+    assert ours.labels.equals(ref.labels), ref.episode_id
+    assert ours.maneuvers.equals(ref.maneuvers), ref.episode_id
+    for column in ("x", "y", "vx", "vy", "heading"):
+        diff = np.abs(ours.tracks[column].to_numpy() - ref.tracks[column].to_numpy())
+        assert diff.max() <= TRACK_TOLERANCE, (ref.episode_id, column)
 
 
 def _vehicle_steps(episodes: list[SimEpisode]) -> int:
     return sum(ep.labels.height * ep.sim_steps for ep in episodes)
 
 
-def run(episodes: int = EPISODES) -> dict[str, float]:
-    """Run the three variants on ``episodes`` seeds; print and return the figures."""
+def run(episodes: int = EPISODES, vector_episodes: int = VECTOR_EPISODES) -> dict[str, float]:
+    """Run the four variants; print and return the figures."""
     seeds = list(range(episodes))
+    tmp = tempfile.TemporaryDirectory()
+    out = tmp.name
     t0, c0 = time.perf_counter(), time.process_time()
-    reference = [simulate_episode(CONFIG, s, stepping="env", fast_road=False) for s in seeds]
+    reference = [
+        _simulate_and_write(s, out, stepping="env", fast_road=False, engine="highway-env")
+        for s in seeds
+    ]
     t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
 
     t0, c0 = time.perf_counter(), time.process_time()
-    fast = partial(simulate_episode, CONFIG)  # picklable for spawn workers
-    one_core = [fast(s) for s in seeds]
+    one_core = [_simulate_and_write(s, out, engine="highway-env") for s in seeds]
     t_one, c_one = time.perf_counter() - t0, time.process_time() - c0
 
     t0 = time.perf_counter()
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
-        two_core = list(pool.map(fast, seeds))
+        futures = [pool.submit(_simulate_and_write, s, out, engine="highway-env") for s in seeds]
+        two_core = [f.result() for f in futures]
     t_two = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    simulate_episode(ScenarioConfig(vehicles=2, lanes=2, duration=1.0), 0, engine="vector")
+    t_load = time.perf_counter() - t0
+    vector_seeds = list(range(max(vector_episodes, episodes)))
+    t0, c0 = time.perf_counter(), time.process_time()
+    vector = [_simulate_and_write(s, out, engine="vector") for s in vector_seeds]
+    t_vec, c_vec = time.perf_counter() - t0, time.process_time() - c0
+    tmp.cleanup()
 
     for ref, a, b in zip(reference, one_core, two_core, strict=True):
         for other in (a, b):
             assert other.tracks.equals(ref.tracks), ref.episode_id
             assert other.labels.equals(ref.labels), ref.episode_id
             assert other.maneuvers.equals(ref.maneuvers), ref.episode_id
+    for ref, ours in zip(reference, vector, strict=False):
+        _same_up_to_rounding(ours, ref)
 
     vs = _vehicle_steps(reference)
+    ref_rate, ref_cpu_rate = vs / t_ref, vs / c_ref
+    vs_vec = _vehicle_steps(vector)
     figures = {
         "episodes": float(episodes),
         "vehicle_steps": float(vs),
-        "reference_vs_per_s": vs / t_ref,
+        "reference_vs_per_s": ref_rate,
         "ours_1core_vs_per_s": vs / t_one,
         "ours_2core_vs_per_s": vs / t_two,
+        "vector_vs_per_s": vs_vec / t_vec,
         "ratio_1core": t_ref / t_one,
         "ratio_2core": t_ref / t_two,
+        "ratio_vector": vs_vec / t_vec / ref_rate,
         "ratio_1core_cpu": c_ref / c_one,
+        "ratio_vector_cpu": vs_vec / c_vec / ref_cpu_rate,
+        "vector_load_s": t_load,
     }
     print(
-        f"\nsim N=20 L=4 40 s, {episodes} episodes, {vs} vehicle-steps (20 Hz), output identical\n"
-        f"  stock env.step loop (1 process):     {figures['reference_vs_per_s']:9.0f} veh-steps/s\n"
+        f"\nsim N=20 L=4 40 s with writing, {episodes} episodes ({len(vector)} vector), "
+        f"{vs} vehicle-steps per {episodes} episodes (20 Hz)\n"
+        f"  stock env.step loop (1 process):     {ref_rate:9.0f} veh-steps/s\n"
         f"  road.step + FastRoad (1 process):    {figures['ours_1core_vs_per_s']:9.0f} veh-steps/s"
         f"  ({figures['ratio_1core']:.2f}x)\n"
         f"  road.step + FastRoad (2 processes):  {figures['ours_2core_vs_per_s']:9.0f} veh-steps/s"
         f"  ({figures['ratio_2core']:.2f}x, pool start-up included)\n"
-        f"  CPU time per process (load-independent): reference {c_ref:.1f} s, ours {c_one:.1f} s"
-        f"  ({figures['ratio_1core_cpu']:.2f}x)"
+        f"  vector engine (1 process):           {figures['vector_vs_per_s']:9.0f} veh-steps/s"
+        f"  ({figures['ratio_vector']:.1f}x; kernels loaded once in {t_load:.2f} s, not timed)\n"
+        f"  CPU time per vehicle-step (load-independent): "
+        f"FastRoad {figures['ratio_1core_cpu']:.2f}x, vector {figures['ratio_vector_cpu']:.1f}x"
+        f" the reference"
     )
     return figures
 
