@@ -129,20 +129,33 @@ class StockTrafficEnv(HighwayEnv):
         )
 
 
-def make_env(settings: EnvSettings, *, seed: int | None = None) -> HighwayEnv:
+def make_env(settings: EnvSettings, *, seed: int | None = None, engine: str = "highway-env") -> Any:
     """Build (and optionally seed) one navigation environment.
 
     Args:
         settings: the environment settings.
         seed: if given, the env is reset once with it so that later resets are reproducible.
+        engine: ``"highway-env"`` (default) or ``"vector"``
+            (:class:`stylepredict.nav.vector_env.VectorNavEnv`: the same MDP on the vector
+            simulator).
 
     Returns:
         The environment (headless).
 
     Raises:
-        NavConfigError: the settings are invalid.
+        NavConfigError: the settings or the engine are invalid.
     """
     settings.validate()
+    if engine not in ("highway-env", "vector"):
+        raise NavConfigError(f"engine must be 'highway-env' or 'vector', got {engine!r}")
+    if engine == "vector":
+        from stylepredict.nav.vector_env import VectorNavEnv
+
+        vector_env = VectorNavEnv(settings)
+        if seed is not None:
+            vector_env.reset(seed=seed)
+            vector_env.action_space.seed(seed)
+        return vector_env
     env: HighwayEnv
     if settings.traffic == "default":
         env = StockTrafficEnv(config=settings.highway_config())

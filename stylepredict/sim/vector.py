@@ -123,7 +123,7 @@ def straight_lanes(lanes: int, length: float, speed_limit: float | None) -> list
     return list(network.graph["0"]["1"])
 
 
-class _Spawner:
+class Spawner:
     """``Vehicle.create_random`` on highway-env's lanes with the env's generator."""
 
     def __init__(self, rng: np.random.Generator, lanes: list[Any]) -> None:
@@ -172,7 +172,7 @@ def spawn_traffic(config: ScenarioConfig, seed: int) -> VectorTraffic:
     if n_aggressive:
         classes[rng.permutation(n)[:n_aggressive]] = "aggressive"
     overrides = dict(config.driver_params or {})
-    spawner = _Spawner(rng, lanes)
+    spawner = Spawner(rng, lanes)
     positions, headings, speeds = [], [], []
     rows, v0s, used = [], [], []
     for k in range(n):

@@ -693,3 +693,45 @@ def run_episode(
             out_i,
         )
     return OK
+
+
+@njit(cache=True)
+def advance(
+    x: np.ndarray,
+    y: np.ndarray,
+    speed: np.ndarray,
+    heading: np.ndarray,
+    lane_index: np.ndarray,
+    target_lane: np.ndarray,
+    target_speed: np.ndarray,
+    timer: np.ndarray,
+    crashed: np.ndarray,
+    has_impact: np.ndarray,
+    impact: np.ndarray,
+    steering: np.ndarray,
+    acceleration: np.ndarray,
+    kind: np.ndarray,
+    params: np.ndarray,
+    lane_y: np.ndarray,
+    lane_length: float,
+    speed_limit: float,
+    dt: float,
+    n_steps: int,
+) -> int:
+    """``n_steps`` times ``Road.act(); Road.step(dt)`` (one policy period of an env), unrecorded.
+
+    Returns:
+        ``OK`` or the first non-OK status of ``act_all``.
+    """
+    for _ in range(n_steps):
+        status = act_all(
+            x, y, speed, heading, lane_index, target_lane, target_speed, timer, crashed,
+            steering, acceleration, kind, params, lane_y, lane_length, speed_limit,
+        )  # fmt: skip
+        if status != OK:
+            return status
+        step_all(
+            x, y, speed, heading, lane_index, timer, crashed, has_impact, impact, steering,
+            acceleration, kind, lane_y, lane_length, dt,
+        )  # fmt: skip
+    return OK

@@ -99,7 +99,7 @@ def test_trajectories_identical_with_the_same_arithmetic() -> None:
         timeout=600,
         check=True,
     )
-    rows = json.loads(result.stdout)
+    rows = json.loads(result.stdout)["traffic"]
     assert len(rows) == len(CASES)
     for (config, seed), row in zip(CASES, rows, strict=True):
         assert row["steps"] * (1.0 / config.simulation_frequency) >= 10.0

@@ -97,9 +97,70 @@ def compare(config: ScenarioConfig, seed: int) -> dict[str, float]:
     }
 
 
+NAV_CASES: list[tuple[str, int, int]] = [  # (traffic, vehicles, seed)
+    ("default", 20, 0),
+    ("default", 10, 1),
+    ("conservative", 20, 2),
+    ("aggressive", 20, 3),
+    ("aggressive", 30, 4),
+]
+
+
+def compare_nav(traffic: str, vehicles: int, seed: int, decisions: int = 40) -> dict[str, float]:
+    """Play the same seeded random actions in highway-env's and the vector navigation env.
+
+    Returns:
+        ``max_obs_diff``, ``max_reward_diff``, ``max_ego_diff_m``, ``decisions`` played,
+        ``same_ends`` (terminated/truncated equal at every decision, 0/1), ``crashed``.
+    """
+    from stylepredict.nav.env import EnvSettings, make_env
+
+    settings = EnvSettings(traffic=traffic, vehicles=vehicles)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = make_env(settings)
+        ours = make_env(settings, engine="vector")
+        obs_ref, _ = ref.reset(seed=seed)
+        obs_ours, _ = ours.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        max_obs = float(np.abs(obs_ref - obs_ours).max())
+        max_reward = max_ego = 0.0
+        same_ends = True
+        played = 0
+        crashed = False
+        for _ in range(decisions):
+            action = int(rng.integers(5))
+            obs_ref, r_ref, term_ref, trunc_ref, _ = ref.step(action)
+            obs_ours, r_ours, term_ours, trunc_ours, _ = ours.step(action)
+            played += 1
+            max_obs = max(max_obs, float(np.abs(obs_ref - obs_ours).max()))
+            max_reward = max(max_reward, abs(float(r_ref) - float(r_ours)))
+            ego = ref.unwrapped.vehicle
+            max_ego = max(max_ego, float(np.abs(ego.position - ours.vehicle.position).max()))
+            same_ends &= (bool(term_ref), bool(trunc_ref)) == (term_ours, trunc_ours)
+            crashed = bool(ego.crashed)
+            if term_ref or trunc_ref:
+                break
+        ref.close()
+    return {
+        "max_obs_diff": max_obs,
+        "max_reward_diff": max_reward,
+        "max_ego_diff_m": max_ego,
+        "decisions": float(played),
+        "same_ends": float(same_ends),
+        "crashed": float(crashed),
+    }
+
+
 def main() -> None:
-    """Print the comparison of every case as one JSON list."""
-    json.dump([compare(config, seed) for config, seed in CASES], sys.stdout)
+    """Print the comparisons (traffic, then navigation) as one JSON object."""
+    json.dump(
+        {
+            "traffic": [compare(config, seed) for config, seed in CASES],
+            "nav": [compare_nav(*case) for case in NAV_CASES],
+        },
+        sys.stdout,
+    )
 
 
 if __name__ == "__main__":
