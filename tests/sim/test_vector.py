@@ -22,7 +22,7 @@ from stylepredict.sim.vector import (
     simulate_vector_episode,
     spawn_traffic,
 )
-from tests.sim.vector_reference import CASES, SAME_ARITHMETIC, compare
+from tests.sim.vector_reference import CASES, NAV_CASES, SAME_ARITHMETIC, compare
 
 REPO = Path(__file__).resolve().parents[2]
 POSITION_TOLERANCE_M = 1e-6  # [m] the bar for "identical trajectories"
@@ -86,9 +86,11 @@ def test_spawn_is_highway_envs_start_state(config: ScenarioConfig, seed: int) ->
     env.close()
 
 
-def test_trajectories_identical_with_the_same_arithmetic() -> None:
-    # In a subprocess whose numpy uses libm's scalar functions and plain (non-FMA) BLAS dot
-    # products, highway-env's stock Road and the kernels do the same floating-point operations.
+@pytest.fixture(scope="module")
+def same_arithmetic() -> dict[str, list[dict[str, float]]]:
+    """``tests.sim.vector_reference`` run in a subprocess whose numpy uses libm's scalar
+    functions and plain (non-FMA) BLAS dot products: there highway-env and the kernels do the
+    same floating-point operations."""
     env = {**os.environ, **SAME_ARITHMETIC, "PYTHONPATH": str(REPO)}
     result = subprocess.run(
         [sys.executable, "-m", "tests.sim.vector_reference"],
@@ -99,7 +101,13 @@ def test_trajectories_identical_with_the_same_arithmetic() -> None:
         timeout=600,
         check=True,
     )
-    rows = json.loads(result.stdout)["traffic"]
+    return json.loads(result.stdout)  # type: ignore[no-any-return]
+
+
+def test_trajectories_identical_with_the_same_arithmetic(
+    same_arithmetic: dict[str, list[dict[str, float]]],
+) -> None:
+    rows = same_arithmetic["traffic"]
     assert len(rows) == len(CASES)
     for (config, seed), row in zip(CASES, rows, strict=True):
         assert row["steps"] * (1.0 / config.simulation_frequency) >= 10.0
@@ -108,6 +116,19 @@ def test_trajectories_identical_with_the_same_arithmetic() -> None:
         assert row["same_lanes"] == 1.0, row
         assert row["crashed"] == row["crashed_vector"], row
     assert any(row["crashed"] > 0 for row in rows)  # the collision code was exercised
+
+
+def test_navigation_identical_with_the_same_arithmetic(
+    same_arithmetic: dict[str, list[dict[str, float]]],
+) -> None:
+    rows = same_arithmetic["nav"]
+    assert len(rows) == len(NAV_CASES)
+    for case, row in zip(NAV_CASES, rows, strict=True):
+        assert row["max_ego_diff_m"] <= POSITION_TOLERANCE_M, (case, row)
+        assert row["max_obs_diff"] <= 1e-6 and row["max_reward_diff"] <= 1e-9, (case, row)
+        assert row["same_ends"] == 1.0, (case, row)
+    assert max(row["decisions"] for row in rows) >= 10  # >= 10 s at 1 Hz
+    assert any(row["crashed"] for row in rows)  # an episode ends in a collision
 
 
 def test_trajectories_within_tolerance_with_numpys_own_kernels() -> None:
