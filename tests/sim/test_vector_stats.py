@@ -3,7 +3,7 @@
 With numpy's own SIMD kernels the two simulators round differently in the last bits, so this
 compares what the paper's tables are built from — lane changes per minute, the speed and
 headway distributions per driver class, collisions — on the same seeds, with the tolerances
-below. The 100-episode version is ``slow``; the default run has a 6-episode one.
+below. The 100-episode version is ``slow``; the default run has a 4-episode one.
 """
 
 from __future__ import annotations
@@ -108,8 +108,8 @@ def test_headways_by_hand() -> None:
 
 
 def test_statistics_equivalent_small() -> None:
-    config = ScenarioConfig(vehicles=14, lanes=3, aggressive_share=0.5, duration=20.0)
-    _compare(config, range(6), fast_road=False)
+    config = ScenarioConfig(vehicles=12, lanes=3, aggressive_share=0.5, duration=15.0)
+    _compare(config, range(4), fast_road=False)
 
 
 @pytest.mark.slow

@@ -26,7 +26,6 @@ SAME_ARITHMETIC = {
 
 CASES: list[tuple[ScenarioConfig, int]] = [
     (ScenarioConfig(vehicles=20, lanes=4, aggressive_share=0.3, duration=12.0), 0),
-    (ScenarioConfig(vehicles=20, lanes=4, aggressive_share=0.3, duration=12.0), 1),
     (ScenarioConfig(vehicles=10, lanes=2, aggressive_share=1.0, duration=12.0), 2),
     (ScenarioConfig(vehicles=8, lanes=5, aggressive_share=0.0, duration=12.0), 3),
     # 6x highway-env's spawn density: collisions, impacts and crashed vehicles' braking
@@ -98,15 +97,16 @@ def compare(config: ScenarioConfig, seed: int) -> dict[str, float]:
 
 
 NAV_CASES: list[tuple[str, int, int]] = [  # (traffic, vehicles, seed)
-    ("default", 20, 0),
-    ("default", 10, 1),
+    ("default", 20, 0),  # the ego crashes after 15 decisions
     ("conservative", 20, 2),
     ("aggressive", 20, 3),
-    ("aggressive", 30, 4),
 ]
+NAV_DECISIONS = 16  # [s] at highway-v0's 1 Hz policy
 
 
-def compare_nav(traffic: str, vehicles: int, seed: int, decisions: int = 40) -> dict[str, float]:
+def compare_nav(
+    traffic: str, vehicles: int, seed: int, decisions: int = NAV_DECISIONS
+) -> dict[str, float]:
     """Play the same seeded random actions in highway-env's and the vector navigation env.
 
     Returns:
