@@ -16,6 +16,11 @@ vector variant's labels and maneuvers must be identical and its tracks within 1e
 rad) of the reference. Wall-clock ratios suffer on a shared machine; the CPU-time ratios of the
 single-process variants are printed as well.
 
+Navigation (``run_nav``): decisions per second of highway-env's stock ``highway-v0`` (stock
+``Road``, 15 Hz simulation, 1 Hz policy, n = 20, 4 lanes, seeded random actions) against
+``make_env(..., engine="vector")`` with the same settings, default (stock) traffic and mixed
+aggressive traffic, measured in the same run.
+
 Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_sim.py``
 or ``.venv/bin/python benchmarks/bench_sim.py [episodes]``.
 """
@@ -134,6 +139,66 @@ def run(episodes: int = EPISODES, vector_episodes: int = VECTOR_EPISODES) -> dic
     return figures
 
 
+NAV_SECONDS = 10.0  # [s] of wall time per navigation variant
+
+
+def _decisions_per_second(env: Any, seconds: float) -> tuple[float, int]:
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    steps, episode = 0, 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        _, _, terminated, truncated, _ = env.step(int(rng.integers(5)))
+        steps += 1
+        if terminated or truncated:
+            episode += 1
+            env.reset(seed=episode)
+    return steps / (time.perf_counter() - start), steps
+
+
+def run_nav(seconds: float = NAV_SECONDS) -> dict[str, float]:
+    """Decisions/s of stock highway-v0 and of the vector navigation env; print and return."""
+    import warnings
+
+    from highway_env.envs.highway_env import HighwayEnv
+
+    from stylepredict.nav.env import EnvSettings, make_env
+
+    settings = EnvSettings(traffic="default", vehicles=20, simulation_frequency=15)
+    mixed = EnvSettings(traffic="aggressive", vehicles=20, simulation_frequency=15)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        stock, n_stock = _decisions_per_second(
+            HighwayEnv(config=settings.highway_config()), seconds
+        )
+    make_env(settings, seed=0, engine="vector").step(1)  # load the compiled kernels
+    ours, n_ours = _decisions_per_second(make_env(settings, engine="vector"), seconds)
+    ours_mixed, _ = _decisions_per_second(make_env(mixed, engine="vector"), seconds)
+    figures = {
+        "stock_dps": stock,
+        "vector_dps": ours,
+        "vector_mixed_dps": ours_mixed,
+        "ratio": ours / stock,
+        "ratio_mixed": ours_mixed / stock,
+    }
+    print(
+        f"\nnav env n=20 L=4, 15 Hz simulation, 1 Hz decisions, random actions, "
+        f"{seconds:g} s per variant\n"
+        f"  stock highway-v0 (Road):          {stock:9.1f} decisions/s ({n_stock} decisions)\n"
+        f"  vector env, default traffic:      {ours:9.1f} decisions/s  ({ours / stock:.1f}x,"
+        f" {n_ours} decisions)\n"
+        f"  vector env, mixed aggressive:     {ours_mixed:9.1f} decisions/s"
+        f"  ({ours_mixed / stock:.1f}x)"
+    )
+    return figures
+
+
+@pytest.mark.benchmark
+def test_bench_nav_vector() -> None:
+    figures = run_nav()
+    assert figures["ratio"] > 0  # the figures are the result; identity: tests/sim/test_vector*
+
+
 @pytest.mark.benchmark
 def test_bench_sim() -> None:
     figures = run()
@@ -142,3 +207,4 @@ def test_bench_sim() -> None:
 
 if __name__ == "__main__":
     run(int(sys.argv[1]) if len(sys.argv) > 1 else EPISODES)
+    run_nav()
