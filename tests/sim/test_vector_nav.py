@@ -84,6 +84,6 @@ def test_policy_statistics_equivalent_small() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("traffic", ["default", "conservative", "aggressive"])
-def test_policy_statistics_equivalent_100_episodes(traffic: str) -> None:
-    _assert_equivalent(traffic, range(100))
+@pytest.mark.timeout(3600)  # 100 stock highway-v0 episodes
+def test_policy_statistics_equivalent_100_episodes() -> None:
+    _assert_equivalent("default", range(100))

@@ -113,6 +113,7 @@ def test_statistics_equivalent_small() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # 100 highway-env episodes: ~4 min idle, far more on a loaded machine
 def test_statistics_equivalent_100_episodes() -> None:
     # The paper's default cell at its episode count; the reference is highway-env on FastRoad,
     # which is bit-identical to the stock Road (tests/sim/test_fast_road.py).
