@@ -208,3 +208,28 @@ def test_free_road_idm_reaches_desired_speed() -> None:
         expected.append(v)
     assert np.allclose(out_f[:, 0, 4], expected[::2], atol=1e-9)
     assert abs(out_f[-1, 0, 4] - v0) < 0.5
+
+
+def test_cli_engine_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.reader import make_reader
+
+    from stylepredict.cli import main
+
+    base = ["simulate", "-n", "4", "-l", "2", "-k", "1", "--seed", "3", "--duration", "3"]
+    base += ["--workers", "1", "--no-progress"]
+    assert main([*base, "-o", str(tmp_path / "v")]) == 0  # the default engine
+    assert main([*base, "-o", str(tmp_path / "h"), "--engine", "highway-env"]) == 0
+    stem = "sim-n4-l2-a0p30-s3"
+    for sidecar in ("labels", "maneuvers"):
+        ours = pl.read_parquet(tmp_path / "v" / f"{stem}.{sidecar}.parquet")
+        assert ours.equals(pl.read_parquet(tmp_path / "h" / f"{stem}.{sidecar}.parquet"))
+    engines = []
+    for folder in ("v", "h"):
+        with open(tmp_path / folder / f"{stem}.mcap", "rb") as fh:
+            meta = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}["stylepredict"]
+        engines.append(meta.get("engine", "highway-env"))
+    assert engines == ["vector", "highway-env"]
+    code = main([*base, "-o", str(tmp_path / "x"), "--engine", "sumo"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: ") and "--engine" in err[-1]
