@@ -66,9 +66,12 @@ class _Layout:
 
 
 def _same_agents_every_frame(df: pl.DataFrame) -> bool:
-    counts = df.group_by("frame").agg(pl.len().alias("n"))["n"]
-    n_agents = df["agent_id"].n_unique()
-    return bool((counts == n_agents).all())
+    """Every frame holds the same agents, once each (``df`` sorted by frame and agent id)."""
+    n_frames = df["frame"].n_unique()
+    if n_frames == 0 or df.height % n_frames:
+        return False
+    ids = df["agent_id"].to_numpy().reshape(n_frames, -1)
+    return bool((ids == ids[0]).all()) and len(set(ids[0])) == ids.shape[1]
 
 
 def write_sim_mcap(
@@ -102,10 +105,11 @@ def write_sim_mcap(
     from mcap_ros2.writer import Writer as Ros2Writer
 
     nullable = ("x", "y", "vx", "vy", "heading", "lane", "agent_type")
+    df = tracks.sort("frame", "agent_id")
     if (
-        "heading" not in tracks.columns
-        or any(tracks[c].null_count() for c in nullable if c in tracks.columns)
-        or not _same_agents_every_frame(tracks)
+        "heading" not in df.columns
+        or any(c not in df.columns or df[c].null_count() for c in nullable)
+        or not _same_agents_every_frame(df)
     ):
         return write_tracks_mcap(
             tracks,
@@ -120,7 +124,6 @@ def write_sim_mcap(
     if len(episodes) != 1:
         raise ValueError(f"write_sim_mcap writes one episode per file, got {len(episodes)}")
     episode_id = str(episodes[0])
-    df = tracks.sort("frame", "agent_id")
     frames = df["frame"].unique(maintain_order=True)
     n_frames = frames.len()
     n_agents = df.height // n_frames

@@ -50,6 +50,19 @@ def test_ragged_frames_fall_back_to_write_tracks_mcap(tmp_path: Path, episode) -
     assert (tmp_path / "fast.mcap").read_bytes() == (tmp_path / "ref.mcap").read_bytes()
 
 
+def test_duplicated_agent_falls_back(tmp_path: Path, episode) -> None:
+    # Frame 0 lists agent "1" twice and agent "2" not at all: same row count, other agents.
+    tracks = episode.tracks.with_columns(
+        pl.when((pl.col("frame") == 0) & (pl.col("agent_id") == "2"))
+        .then(pl.lit("1"))
+        .otherwise(pl.col("agent_id"))
+        .alias("agent_id")
+    )
+    write_tracks_mcap(tracks, tmp_path / "ref.mcap")
+    write_sim_mcap(tracks, tmp_path / "fast.mcap")
+    assert (tmp_path / "fast.mcap").read_bytes() == (tmp_path / "ref.mcap").read_bytes()
+
+
 def test_ingest_reads_the_episode_back(tmp_path: Path, episode) -> None:
     from stylepredict.ingest import ingest_file
 
