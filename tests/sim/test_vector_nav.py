@@ -87,3 +87,18 @@ def test_policy_statistics_equivalent_small() -> None:
 @pytest.mark.timeout(3600)  # 100 stock highway-v0 episodes
 def test_policy_statistics_equivalent_100_episodes() -> None:
     _assert_equivalent("default", range(100))
+
+
+def test_stable_baselines3_accepts_the_env() -> None:
+    import warnings
+
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.env_checker import check_env
+
+    env = make_env(EnvSettings(traffic="aggressive", vehicles=10), engine="vector")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the (V, F) observation shape, as highway-env's
+        check_env(env, warn=True)
+    model = DQN("MlpPolicy", env, learning_starts=20, buffer_size=500, seed=0, verbose=0)
+    model.learn(60)
+    assert model.num_timesteps == 60
