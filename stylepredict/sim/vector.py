@@ -132,6 +132,15 @@ class Spawner:
         self.positions: list[np.ndarray] = []  # the vehicles spawned so far
 
     def create(self, speed: float | None, spacing: float) -> tuple[np.ndarray, float, float]:
+        """Draw one vehicle as ``Vehicle.create_random(road, speed=speed, spacing=spacing)``.
+
+        Args:
+            speed: the initial speed [m/s], or None to draw it (lane limit or 23–25 m/s).
+            spacing: highway-env's spacing ratio to the vehicle ahead.
+
+        Returns:
+            ``(position, heading, speed)`` of the new vehicle, behind all spawned so far.
+        """
         rng = self.rng
         rng.choice(["0"])  # _from: the network's single start node
         rng.choice(["1"])  # _to
@@ -156,6 +165,13 @@ class Spawner:
 
 def spawn_traffic(config: ScenarioConfig, seed: int) -> VectorTraffic:
     """The start state of ``make_traffic_env(...).reset(seed=seed)`` with a pure-traffic ego.
+
+    Args:
+        config: the scenario (vehicles, lanes, share, density, parameter overrides).
+        seed: the env's reset seed.
+
+    Returns:
+        Every vehicle's state, parameters and class, in ``road.vehicles`` order.
 
     Raises:
         SimulationError: the scenario is invalid.
@@ -234,6 +250,12 @@ def run_traffic(
     traffic: VectorTraffic, n_frames: int, steps_per_frame: int, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Step the traffic in place and record ``n_frames`` frames (frame 0 = the current state).
+
+    Args:
+        traffic: the state, changed in place.
+        n_frames: frames to record, frame 0 included.
+        steps_per_frame: integration steps between two frames.
+        dt: integration step [s].
 
     Returns:
         ``(out_f, out_i)`` as filled by ``vector_kernels.record_frame``.
