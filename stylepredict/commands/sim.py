@@ -6,6 +6,7 @@ highway-env is imported inside the command bodies so that ``stylepredict --help`
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import typer
 
@@ -17,6 +18,8 @@ SWEEP_EXAMPLE = "Example: stylepredict simulate-sweep -o grid/ --vehicles 5,20 -
 CALIBRATE_EXAMPLE = (
     "Example: stylepredict simulate-calibrate --target aggressive --iterations 10 --no-track"
 )
+if TYPE_CHECKING:
+    from stylepredict.sim.recorder import Engine
 
 
 def _int_list(text: str, option: str) -> list[int]:
@@ -31,6 +34,14 @@ def _int_list(text: str, option: str) -> list[int]:
     return values
 
 
+def _engine(name: str) -> Engine:
+    from stylepredict.sim.recorder import ENGINES, SimulationError
+
+    if name not in ENGINES:
+        raise SimulationError(f"--engine must be one of {', '.join(ENGINES)}, got {name!r}")
+    return cast("Engine", name)
+
+
 def _summary(index: object, out: Path) -> str:
     import polars as pl
 
@@ -42,6 +53,11 @@ def _summary(index: object, out: Path) -> str:
         f"{int(index['n_maneuvers'].sum())} maneuvers, {int(index['n_crashed'].sum())} crashed, "
         f"{steps} simulation steps); index: {out / 'episodes.parquet'}"
     )
+
+
+ENGINE_HELP = (
+    "Simulator: 'vector' (default; numba arrays with highway-env's semantics) or 'highway-env'."
+)
 
 
 def simulate(
@@ -63,6 +79,7 @@ def simulate(
         help="Control: both classes draw the desired speed from one range (26-39 m/s) and "
         "differ only in gaps, accelerations and lane-change parameters.",
     ),
+    engine: str = typer.Option("vector", "--engine", help=ENGINE_HELP),
 ) -> None:
     """Simulate K pure-traffic episodes; write <id>.mcap plus labels/maneuvers sidecars."""
     from stylepredict.sim.batch import scenario_jobs, simulate_batch
@@ -79,7 +96,11 @@ def simulate(
         name="sim-speed-matched" if speed_matched else "sim",
     )
     index = simulate_batch(
-        scenario_jobs(config, episodes, seed), out, workers=workers, progress=progress
+        scenario_jobs(config, episodes, seed),
+        out,
+        workers=workers,
+        progress=progress,
+        engine=_engine(engine),
     )
     typer.echo(_summary(index, out))
 
@@ -96,6 +117,7 @@ def simulate_sweep(
     duration: float = typer.Option(40.0, help="Episode length [s]."),
     workers: int | None = typer.Option(None, help="Worker processes (default: one per core)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    engine: str = typer.Option("vector", "--engine", help=ENGINE_HELP),
 ) -> None:
     """Simulate the paper's Table II grid (N x L cells, K episodes each) into one folder."""
     from stylepredict.sim.batch import grid_jobs, simulate_batch
@@ -109,7 +131,7 @@ def simulate_sweep(
         vehicles=_int_list(vehicles, "--vehicles"),
         lanes=_int_list(lanes, "--lanes"),
     )
-    index = simulate_batch(jobs, out, workers=workers, progress=progress)
+    index = simulate_batch(jobs, out, workers=workers, progress=progress, engine=_engine(engine))
     typer.echo(_summary(index, out))
 
 
