@@ -26,16 +26,11 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.nav.env import (
-    DEFAULT_AGGRESSIVE_SHARE,
-    TRAFFIC_SETTINGS,
-    ego_lane,
-    ego_state,
-    make_env,
-)
+from stylepredict.nav.env import ego_lane, ego_state, make_env
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.policy import N_ACTIONS, NavPolicy, load_policy
 from stylepredict.nav.presets import NavPreset, get_preset
+from stylepredict.nav.settings import DEFAULT_AGGRESSIVE_SHARE, TRAFFIC_SETTINGS
 from stylepredict.tracking import start_run
 
 NAV_EXPERIMENT = "stylepredict-nav"  # MLflow experiment of navigation runs

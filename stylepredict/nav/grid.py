@@ -14,9 +14,9 @@ from pathlib import Path
 
 import polars as pl
 
-from stylepredict.nav.env import TRAFFIC_SETTINGS
 from stylepredict.nav.evaluate import EPISODE_SCHEMA, EvaluationResult, evaluate_policy, table_v
 from stylepredict.nav.policy import POLICY_KINDS, SPEC_FILE, WEIGHTS_FILE, load_policy
+from stylepredict.nav.settings import TRAFFIC_SETTINGS
 from stylepredict.nav.train import train_policy
 
 

@@ -17,10 +17,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from stylepredict.nav.env import DEFAULT_AGGRESSIVE_SHARE, DEFAULT_OBSERVED_VEHICLES, EnvSettings
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.policy import NavPolicy, PolicySpec
 from stylepredict.nav.presets import NavPreset, get_preset
+from stylepredict.nav.settings import (
+    DEFAULT_AGGRESSIVE_SHARE,
+    DEFAULT_OBSERVED_VEHICLES,
+    EnvSettings,
+)
 from stylepredict.tracking import RunLogger, start_run
 
 NAV_EXPERIMENT = "stylepredict-nav"  # MLflow experiment of navigation runs

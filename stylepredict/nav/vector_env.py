@@ -34,9 +34,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from stylepredict.nav.env import EnvSettings
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.networks import FEATURES_RANGE, OBS_FEATURES
+from stylepredict.nav.settings import EnvSettings
 from stylepredict.sim import vector_kernels as K
 
 ACTIONS: dict[int, str] = {0: "LANE_LEFT", 1: "IDLE", 2: "LANE_RIGHT", 3: "FASTER", 4: "SLOWER"}

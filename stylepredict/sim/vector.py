@@ -37,20 +37,20 @@ from stylepredict.sim.drivers import (
     VEHICLE_LENGTH,
     DriverParams,
 )
-from stylepredict.sim.maneuvers import (
-    lane_changes,
-    maneuvers_table,
-    overspeeding,
-    overtakings,
-    weaving,
-)
-from stylepredict.sim.recorder import (
+from stylepredict.sim.episode import (
     LABELS_SCHEMA,
     ScenarioConfig,
     SimEpisode,
     SimulationError,
     _Recording,
     _tracks,
+)
+from stylepredict.sim.maneuvers import (
+    lane_changes,
+    maneuvers_table,
+    overspeeding,
+    overtakings,
+    weaving,
 )
 
 EGO_SPAWN_SPEED = 25.0  # [m/s] HighwayEnv._create_vehicles' ego speed

@@ -452,7 +452,7 @@ def record_frame(
     out_f: np.ndarray,
     out_i: np.ndarray,
 ) -> None:
-    """Record one frame as the recorder does (``stylepredict.sim.recorder._Recording``).
+    """Record one frame as the recorder does (``stylepredict.sim.episode._Recording``).
 
     ``out_f[frame, :, c]``: x, y, vx, vy, speed, heading, lateral offset, heading error;
     ``out_i[frame, :, c]``: lane, target lane, crashed. The velocity is the last integration
