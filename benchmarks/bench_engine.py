@@ -1,6 +1,6 @@
 """Benchmark: the engine's closeness + degree against networkx per frame, in the same run.
 
-Two scenes (issue 2, "Proof"):
+Two scenes:
 
 - (a) a dense urban scene: ~150 frames × 85 vehicles on a street grid, r = 20 m;
 - (b) a 4-lane highway: 3,000 frames × 100 vehicles, r = 20 m.

@@ -1,6 +1,6 @@
 """Benchmark: all six models (and the majority baseline) on 10,000 agents, 5-fold CV.
 
-Targets (issue 5): total wall time under 2 minutes on the 2-core project machine; inference for
+Targets: total wall time under 2 minutes on the 2-core project machine; inference for
 one agent's features under 1 ms. References measured in the same run: scikit-learn's own
 ``MLPClassifier`` (same hidden sizes, same epochs) trained on the same fold for the torch MLP,
 and scikit-learn ``LogisticRegression.predict_proba`` on one row for single-agent inference.

@@ -22,7 +22,11 @@ def _first_log_time(path: Path, topics: list[str]) -> int:
 def register(app: typer.Typer) -> None:
     """Add the ``detect`` command to the app."""
 
-    @app.command("detect")
+    @app.command(
+        "detect",
+        epilog="Example: stylepredict detect tracks.parquet -o events.parquet "
+        "--detector kinematic --radius 60",
+    )
     def detect_cmd(
         tracks: Path = typer.Argument(
             ...,

@@ -124,8 +124,7 @@ def _prepare(data_dir: Path, serve: bool = False) -> None:
     from stylepredict.process_guard import guard, route_prefect_logs
 
     guard(stop_on_first_signal=serve)
-    log = route_prefect_logs(data_dir)
-    typer.echo(f"prefect log: {log}", err=True)
+    route_prefect_logs(data_dir)  # named under "where to look" when the flow ends
     load_flows("settings").apply_defaults(data_dir)
     from stylepredict.tracking.reaper import reap, take_lease
 
@@ -173,7 +172,9 @@ def _print_outcome(out: dict[str, Any]) -> None:
             markup=False,
         )
     console.print(f"  browse: {browse_hint(uri)}", markup=False)
-    console.print(f"  data (tracks, features, tables): {Path(os.environ['STYLEPREDICT_DATA_DIR'])}")
+    data = Path(os.environ["STYLEPREDICT_DATA_DIR"])
+    console.print(f"  data (tracks, features, tables): {data}")
+    console.print(f"  Prefect's log: {data / 'logs' / 'prefect.log'}")
 
 
 def _outcome_json(out: dict[str, Any]) -> dict[str, Any]:

@@ -13,7 +13,10 @@ import polars as pl
 
 LANE_WIDTH_M = 3.5  # [m] a common highway lane width
 LANE_CHANGE_S = 3.0  # [s] duration of one lane change
-SPACING_M = 20.0  # [m] mean gap between vehicles of one lane
+SPACING_M = 20.0  # [m] mean gap between vehicles of one lane (at least; see MIN_RADIUS_M)
+#: Smallest ring radius [m]: at 32 m/s it keeps the centripetal acceleration near 4 m/s², so
+#: the scene passes ingest's plausibility checks whatever the number of vehicles.
+MIN_RADIUS_M = 250.0
 
 
 def ring_traffic(
@@ -49,7 +52,7 @@ def ring_traffic(
     frames = np.arange(round(duration_s * rate) + 1)
     t = frames / rate
     per_lane = max(1, int(np.ceil(n_agents / n_lanes)))
-    radius = per_lane * SPACING_M / (2 * np.pi)
+    radius = max(per_lane * SPACING_M / (2 * np.pi), MIN_RADIUS_M)
     parts = []
     for a in range(n_agents):
         lane0 = a % n_lanes

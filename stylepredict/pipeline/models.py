@@ -61,7 +61,9 @@ def fit_final_models(
     out: dict[str, str] = {}
     for name in names:
         model = make_model(name, random_state=seed).fit(X, y)
-        folder = save_scoring_model(model, Path(out_dir) / name, name, columns, params)
+        folder = save_scoring_model(
+            model, Path(out_dir) / name, name, list(inputs.feature_names), params
+        )
         out[name] = str(folder)
     return out
 

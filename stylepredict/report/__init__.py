@@ -1,4 +1,4 @@
-"""The paper's tables and figures, the report page, and behaviour-annotated MCAP (issue 7).
+"""The paper's tables and figures, the report page, and behaviour-annotated MCAP.
 
 - ``stylepredict.report.tables``: one run of Tables I–V (``paper_tables``), built from
   ``paper`` (the paper's numbers), ``presets`` (run sizes), ``study`` (the simulated data),

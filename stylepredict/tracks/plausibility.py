@@ -82,6 +82,8 @@ class Limits:
         position_slack_m: position noise allowed in the deviation from the neighbours' path [m].
         velocity_slack_mps: velocity noise allowed on top of ``accel_max_mps2 * dt`` [m/s].
         max_bad_fraction: fraction of a file's rows that may be dropped before it fails.
+        min_bad_rows: a file never fails for this many flagged rows or fewer (a short file's
+            few flagged samples would otherwise be a large fraction).
         strict: fail on the first flagged sample instead of dropping.
         max_time_step_s: a median step between consecutive samples above this [s] means the
             time column is not in seconds.
@@ -94,6 +96,7 @@ class Limits:
     position_slack_m: float = 1.0
     velocity_slack_mps: float = 2.0
     max_bad_fraction: float = 0.01
+    min_bad_rows: int = 10
     strict: bool = False
     max_time_step_s: float = 10.0
 
@@ -201,12 +204,20 @@ def _spikes(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
 
 
 def _deviation(
-    t: np.ndarray, v: list[np.ndarray], same: np.ndarray, accel: float, slack: float
+    t: np.ndarray,
+    v: list[np.ndarray],
+    same: np.ndarray,
+    accel: float,
+    slack: float,
+    velocity: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per sorted sample: distance from the neighbours' path, and whether to blame it.
 
     ``v`` holds the coordinates (x, y or vx, vy) in sorted order; ``same[k]`` says samples
-    k and k+1 belong to one agent.
+    k and k+1 belong to one agent. The bound is what an acceleration of at most ``accel``
+    allows: for positions ``accel (t1 − t0)(t2 − t1) / 2`` off the chord, for velocities
+    (``velocity``) ``2 accel (t1 − t0)(t2 − t1) / (t2 − t0)`` (a velocity is Lipschitz, not
+    smooth: a vehicle may start braking or steering between two samples), plus ``slack``.
     """
     n = t.size
     dev = np.zeros(n)
@@ -220,7 +231,11 @@ def _deviation(
         w = np.where(span > 0, (t1 - t0) / span, 0.5)
         sq = sum((c[1:-1] - (c[:-2] + (c[2:] - c[:-2]) * w)) ** 2 for c in v)
         e_mid = np.sqrt(sq)
-        b_mid = accel * (t1 - t0) * (t2 - t1) / 2 + slack
+        b_mid = (
+            2 * accel * (t1 - t0) * (t2 - t1) / np.where(span > 0, span, 1.0) + slack
+            if velocity
+            else accel * (t1 - t0) * (t2 - t1) / 2 + slack
+        )
         # ends: extrapolate from the two samples inside the track
         ext = np.where(t2 - t1 > 0, (t1 - t0) / np.where(t2 > t1, t2 - t1, 1.0), 1.0)
         e_first = np.sqrt(sum((c[:-2] - (c[1:-1] - (c[2:] - c[1:-1]) * ext)) ** 2 for c in v))
@@ -336,6 +351,7 @@ def check_observations(
             vel_same,
             lim.accel_max_mps2,
             lim.velocity_slack_mps,
+            velocity=True,
         )
         off_p &= ~blamed_jump & ~blamed_dv
         off_v &= has_v & ~blamed_jump & ~blamed_dv & ~off_p
@@ -387,7 +403,7 @@ def check_observations(
     fraction = n_bad / n
     if lim.strict:
         raise ImplausibleDataError(f"{where}: implausible sample (--strict): {examples[0]}")
-    if fraction > lim.max_bad_fraction:
+    if fraction > lim.max_bad_fraction and n_bad > lim.min_bad_rows:
         raise ImplausibleDataError(
             f"{where}: {n_bad} of {n} samples ({fraction:.2%}) are implausible, more than "
             f"{lim.max_bad_fraction:.2%}: {named}"

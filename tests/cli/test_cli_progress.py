@@ -14,7 +14,7 @@ from stylepredict.commands import _output
 from .helpers import highway_tracks
 
 
-def test_compare_models_reports_every_fit() -> None:
+def test_compare_models_reports_every_row() -> None:
     from stylepredict.engine.features import run_engine
     from stylepredict.models.evaluation import compare_models
 
@@ -35,9 +35,12 @@ def test_compare_models_reports_every_fit() -> None:
         tune=False,
         permutation_rounds=5,
         progress=lambda done, total: calls.append((done, total)),
+        references=False,
     )
-    steps = 2 * 3 + 1  # (lr, majority) x 3 outer folds, then the permutation test
-    assert calls == [(k, steps) for k in range(1, steps + 1)]
+    # one step per row scored (its folds, interval and permutation test): lr, then majority
+    rows = len(calls)
+    assert rows == 2  # lr and majority
+    assert calls == [(k, rows) for k in range(1, rows + 1)]
 
 
 def test_nav_train_reports_timesteps(tmp_path: Path) -> None:

@@ -103,7 +103,7 @@ def test_cli_writes_events_and_fails_in_one_line(tmp_path: Path, capsys) -> None
 
 
 def test_paper_detector_is_the_sle_argmax() -> None:
-    from stylepredict.engine.styles import style_series
+    from stylepredict.engine.features import style_series
 
     tracks, _ = lane_change_scene()
     ev = detect(tracks, detector="paper").filter(pl.col("style") == "overtaking")

@@ -1,4 +1,4 @@
-"""The engine's CLI: ``stylepredict centrality`` and ``stylepredict features`` (issue 2).
+"""The engine's CLI: ``stylepredict centrality`` and ``stylepredict features``.
 
 Run through the installed console script in a subprocess, as a user would: good input writes
 Parquet; bad input exits with status 2 and exactly one ``error: ...`` line on stderr, no

@@ -129,7 +129,19 @@ def test_pipeline_on_real_servers(
         [run.info.experiment_id], f"tags.mlflow.parentRunId = '{run.info.run_id}'"
     )
     by_model = {c.data.tags["stylepredict.model"]: c for c in children}
-    assert set(by_model) == {*TINY["models"], "majority"}
+    from stylepredict.models.evaluation import REFERENCE_ROWS
+
+    # every compared row: the models asked for, the majority class and the reference rows
+    # (observation length only, speed only, ...) whose inputs the run has
+    assert (
+        {*TINY["models"], "majority"}
+        <= set(by_model)
+        <= {
+            *TINY["models"],
+            "majority",
+            *REFERENCE_ROWS,
+        }
+    )
     for child in children:
         assert child.info.status == "FINISHED"
         assert 0.0 <= child.data.metrics["weighted_accuracy"] <= 1.0

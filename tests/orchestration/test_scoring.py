@@ -101,7 +101,17 @@ def test_score_with_registered_model_equals_predict_proba(
     # the reference: the same fitted LR, features computed here with the training parameters
     model = load_model(registered["bundles"]["lr"])
     feats = compute_features(tracks, ENGINE)
-    cols = [c for c in feats.columns if c not in ("episode_id", "agent_id")]
+    from stylepredict.engine.features import OBSERVATION_LENGTH_COLUMNS
+    from stylepredict.models.bundle import read_scoring_spec
+
+    # the features the engine computes, less the observation-length columns (a confound the
+    # classifiers never read); the bundle names the same columns in the same order
+    cols = [
+        c
+        for c in feats.columns
+        if c not in ("episode_id", "agent_id") and c not in OBSERVATION_LENGTH_COLUMNS
+    ]
+    assert read_scoring_spec(registered["bundles"]["lr"])["columns"] == cols
     expected = model.predict_proba(feats.select(cols).to_numpy().astype(np.float64))
     p_ref = expected[:, list(model.classes_).index("aggressive")]
     joined = feats.select(
