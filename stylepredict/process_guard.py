@@ -11,7 +11,8 @@ a local Dask cluster, MLflow's ``git`` probe). :func:`guard` makes their end cer
 - a watchdog process, started first, records the command's descendants twice a second and,
   when the command dies by any means (``kill -9`` included: its pipe closes), stops the ones
   still alive the same way. A descendant is recognised by pid *and* start time, so a reused
-  pid is never signalled.
+  pid is never signalled; one started after the last poll is found by the marker
+  (:data:`GUARD_ENV`) it inherited in its environment.
 
 :func:`route_prefect_logs` writes a Prefect logging configuration that sends Prefect's
 console handler to ``<data_dir>/logs/prefect.log``; the command's own one-line error stays
@@ -41,6 +42,8 @@ __all__ = [
 
 #: Time a process gets between SIGTERM and SIGKILL [s] (Prefect's server stops in < 2 s).
 GRACE_S = 5.0
+#: Environment variable marking the processes a guarded command started (``pid:start time``).
+GUARD_ENV = "STYLEPREDICT_GUARDED_BY"
 #: How often the watchdog lists the command's descendants [s].
 POLL_S = 0.5
 PREFECT_LOG_NAME = "prefect.log"
@@ -121,6 +124,16 @@ def _watch(parent_pid: int, grace_s: float) -> int:
         with contextlib.suppress(psutil.Error):
             if proc.is_running() and proc.create_time() == started and pid != me:
                 left.append(proc)
+    # a descendant started since the last poll was never seen; it still carries the command's
+    # marker in its environment (inherited from the command)
+    token = f"{parent_pid}:{parent.create_time()}"
+    known = {p.pid for p in left}
+    for proc in psutil.process_iter():
+        if proc.pid in known or proc.pid == me:
+            continue
+        with contextlib.suppress(psutil.Error):
+            if proc.environ().get(GUARD_ENV) == token:
+                left.append(proc)
     if left:
         stop_processes(left, grace_s)
     return len(left)
@@ -158,6 +171,10 @@ def guard(
     if _installed or threading.current_thread() is not threading.main_thread():
         return
     _installed = True
+    import psutil
+
+    # children inherit the marker: the watchdog finds the ones it had no time to see
+    os.environ[GUARD_ENV] = f"{os.getpid()}:{psutil.Process().create_time()}"
     say = message or (lambda text: print(text, file=sys.stderr, flush=True))
     watchdog = _start_watchdog(grace_s)
     exclude = {watchdog.pid}

@@ -113,7 +113,9 @@ def test_strict_fails_on_the_first_and_the_threshold_fails_the_file() -> None:
         .alias("x")
     )
     with pytest.raises(ImplausibleDataError, match=r"3 of 200 samples \(1\.50%\)"):
-        check_observations(many, file="f")
+        check_observations(many, file="f", limits=Limits(min_bad_rows=2))
+    # the default floor: a file never fails for 10 flagged rows or fewer (dropped, warned)
+    assert check_observations(many, file="f").dropped == 3
     assert check_observations(many, file="f", limits=Limits(max_bad_fraction=0.02)).dropped == 3
 
 

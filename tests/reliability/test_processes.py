@@ -43,6 +43,14 @@ def _server_started(proc: psutil.Process) -> list[psutil.Process]:
     pytest.fail("no Prefect server child appeared")
 
 
+def _cmdlines(pids: list[int]) -> list[str]:
+    out = []
+    for pid in pids:
+        with contextlib.suppress(psutil.Error):
+            out.append(f"{pid}: {' '.join(psutil.Process(pid).cmdline())[:160]}")
+    return out
+
+
 def _all_gone(procs: list[psutil.Process]) -> list[int]:
     deadline = time.monotonic() + SETTLE_S
     alive = procs
@@ -88,7 +96,8 @@ def test_killed_demo_leaves_no_process(
     os.kill(cli.pid, sig)
     code = cli.wait(timeout=SETTLE_S + 20)
     assert code != 0
-    assert _all_gone(tree) == [], "orphaned processes"
+    left = _all_gone(tree)
+    assert left == [], f"orphaned processes: {_cmdlines(left)}"
 
 
 def test_serve_stops_on_the_first_ctrl_c(
