@@ -14,9 +14,10 @@ import polars as pl
 LANE_WIDTH_M = 3.5  # [m] a common highway lane width
 LANE_CHANGE_S = 3.0  # [s] duration of one lane change
 SPACING_M = 20.0  # [m] mean gap between vehicles of one lane (at least; see MIN_RADIUS_M)
-#: Smallest ring radius [m]: at 32 m/s it keeps the centripetal acceleration near 4 m/s², so
-#: the scene passes ingest's plausibility checks whatever the number of vehicles.
-MIN_RADIUS_M = 250.0
+#: Smallest ring radius [m]: a scene of few vehicles would otherwise circle a few metres
+#: (hundreds of m/s² at 32 m/s) and fail ingest's plausibility checks; at 75 m the centripetal
+#: acceleration stays under 14 m/s², and a scene of 100 vehicles (79.6 m) is unchanged.
+MIN_RADIUS_M = 75.0
 
 
 def ring_traffic(
