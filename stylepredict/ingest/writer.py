@@ -43,6 +43,19 @@ def read_msg_definition(name: str) -> str:
     return _strip_comments((SCHEMA_DIR / "msg" / f"{name}.msg").read_text())
 
 
+def behavior_array_schema() -> str:
+    """The ROS 2 schema text of ``BehaviorArray`` (the behaviour topic of ``annotate`` and
+    ``live``) with its dependencies embedded."""
+    sections = [
+        read_msg_definition("BehaviorArray"),
+        f"{SEPARATOR}\nMSG: std_msgs/Header\n{_HEADER_MSG}",
+        f"{SEPARATOR}\nMSG: builtin_interfaces/Time\n{_TIME_MSG}",
+        f"{SEPARATOR}\nMSG: stylepredict_msgs/AgentBehavior\n"
+        + read_msg_definition("AgentBehavior"),
+    ]
+    return "\n".join(sections) + "\n"
+
+
 def tracked_agent_array_schema() -> str:
     """The full ROS 2 schema text of ``TrackedAgentArray`` with its dependencies embedded."""
     sections = [

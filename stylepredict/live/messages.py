@@ -26,7 +26,6 @@ AGENTS_TOPIC = "/stylepredict/agents"
 EVENTS_TOPIC = "/stylepredict/events"
 SCENE_TOPIC = "/stylepredict/scene"
 PREDICTOR = "rule:live-running-sle-v1"
-SEPARATOR = "=" * 80
 EVENTS_SCHEMA = {
     "type": "object",
     "properties": {
@@ -47,17 +46,10 @@ EVENTS_SCHEMA = {
 
 
 def behavior_array_schema() -> str:
-    """The ROS 2 schema text of ``BehaviorArray`` with its dependencies embedded."""
-    from stylepredict.ingest.writer import _HEADER_MSG, _TIME_MSG, read_msg_definition
+    """The ROS 2 schema text of ``BehaviorArray`` (``ingest.writer.behavior_array_schema``)."""
+    from stylepredict.ingest.writer import behavior_array_schema as schema
 
-    sections = [
-        read_msg_definition("BehaviorArray"),
-        f"{SEPARATOR}\nMSG: std_msgs/Header\n{_HEADER_MSG}",
-        f"{SEPARATOR}\nMSG: builtin_interfaces/Time\n{_TIME_MSG}",
-        f"{SEPARATOR}\nMSG: stylepredict_msgs/AgentBehavior\n"
-        + read_msg_definition("AgentBehavior"),
-    ]
-    return "\n".join(sections) + "\n"
+    return schema()
 
 
 def tracked_agent_array_schema() -> str:

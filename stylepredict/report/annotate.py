@@ -78,7 +78,6 @@ RULE_CAP = 3.0  # cap of a style's normalised score
 RULE_GAIN = 4.0  # slope of the logistic at score 1
 VEHICLE_SIZE = (4.5, 1.8, 1.5)  # [m] cube length, width, height drawn per agent
 COLOURS = {"aggressive": (0.84, 0.15, 0.16), "conservative": (0.12, 0.47, 0.71)}
-SEPARATOR = "=" * 80
 
 
 class AnnotateError(ReportError):
@@ -86,17 +85,10 @@ class AnnotateError(ReportError):
 
 
 def behavior_array_schema() -> str:
-    """The ROS 2 schema text of ``BehaviorArray`` with its dependencies embedded."""
-    from stylepredict.ingest.writer import _HEADER_MSG, _TIME_MSG, read_msg_definition
+    """The ROS 2 schema text of ``BehaviorArray`` (``ingest.writer.behavior_array_schema``)."""
+    from stylepredict.ingest.writer import behavior_array_schema as schema
 
-    sections = [
-        read_msg_definition("BehaviorArray"),
-        f"{SEPARATOR}\nMSG: std_msgs/Header\n{_HEADER_MSG}",
-        f"{SEPARATOR}\nMSG: builtin_interfaces/Time\n{_TIME_MSG}",
-        f"{SEPARATOR}\nMSG: stylepredict_msgs/AgentBehavior\n"
-        + read_msg_definition("AgentBehavior"),
-    ]
-    return "\n".join(sections) + "\n"
+    return schema()
 
 
 # --------------------------------------------------------------------------------------------
