@@ -21,7 +21,7 @@ def task_runner(
 ) -> Any:
     """The task runner: thread pool, or Dask (an existing scheduler, or a local cluster)."""
     if dask_address or dask_local:
-        from prefect_dask import DaskTaskRunner
+        from prefect_dask.task_runners import DaskTaskRunner
 
         if dask_address:
             return DaskTaskRunner(address=dask_address)

@@ -220,7 +220,7 @@ def write_with(
         fh = _RecordingFile(tmp, "wb")
         try:
             with fh:
-                write(fh)  # type: ignore[arg-type]
+                write(fh)
         except OSError:
             raise
         except Exception:

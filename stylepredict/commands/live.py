@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -97,7 +98,7 @@ def live(
         overrides["window"] = window
     engine = replace(EngineParams(), **overrides)
     params = LiveParams(engine=engine, rate=frame_rate, forget_after_s=forget_after)
-    warn = lambda text: typer.echo(text, err=True)  # noqa: E731
+    warn: Callable[[str], None] = lambda text: typer.echo(text, err=True)  # noqa: E731
     session = Session(params, default_detectors(), on_warning=lambda t: warn(f"warning: {t}"))
     frames = None
     if log is not None:
@@ -136,7 +137,10 @@ def live(
         warm_up(params)
         start = time.perf_counter()
         runner.started = start
-        over = lambda: duration is not None and time.perf_counter() - start > duration  # noqa: E731
+
+        def over() -> bool:
+            return duration is not None and time.perf_counter() - start > duration
+
         try:
             if frames is not None:
                 _replay(runner, frames, None if rate == "max" else float(rate), loop, over)

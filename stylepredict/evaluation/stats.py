@@ -55,7 +55,8 @@ def _balanced(support: np.ndarray, correct: np.ndarray) -> np.ndarray:
     """Balanced accuracy per row of summed (support, correct) counts (classes present only)."""
     present = support > 0
     recall = np.divide(correct, support, out=np.zeros_like(correct), where=present)
-    return (recall * present).sum(axis=-1) / np.maximum(present.sum(axis=-1), 1)
+    balanced: np.ndarray = (recall * present).sum(axis=-1) / np.maximum(present.sum(axis=-1), 1)
+    return balanced
 
 
 def _resample_weights(n_groups: int, n_resamples: int, seed: int) -> np.ndarray:

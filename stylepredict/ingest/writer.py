@@ -151,7 +151,7 @@ def write_tracks_mcap(
                 "agents": agents,
             }
             writer.write_message(topic, schema, msg, log_time=stamp_ns, publish_time=stamp_ns)
-        writer.finish()  # type: ignore[no-untyped-call]
+        writer.finish()
     return path
 
 
@@ -225,5 +225,5 @@ def write_tracks_mcap_json(
             w.add_message(
                 cid, log_time=stamp_ns, publish_time=stamp_ns, data=json.dumps(msg).encode()
             )
-        w.finish()  # type: ignore[no-untyped-call]
+        w.finish()
     return path

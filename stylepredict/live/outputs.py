@@ -44,7 +44,7 @@ SCENE_LIFETIME_S = 0.5  # [s] an entity not refreshed disappears (an agent gone 
 def _listener_class() -> Any:
     import foxglove
 
-    class Listener(foxglove.websocket.ServerListener):  # type: ignore[misc]
+    class Listener(foxglove.websocket.ServerListener):
         """Counts subscriptions (clients come and go; nothing here can stop the server)."""
 
         def __init__(self) -> None:

@@ -180,7 +180,8 @@ class NavPolicy:
             obs = obs[None]
         with torch.no_grad():
             tensor = torch.as_tensor(obs, device=self.device)
-            return self.q_policy.q_net(tensor).cpu().numpy()
+            q: np.ndarray = self.q_policy.q_net(tensor).cpu().numpy()
+            return q
 
     def act(self, observation: np.ndarray) -> int:
         """Return the greedy action (argmax Q) for one ``(V, F)`` observation."""

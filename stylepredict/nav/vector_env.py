@@ -95,7 +95,7 @@ class EgoView:
         return ("0", "1", int(self._env.traffic.target_lane[0]))
 
 
-class VectorNavEnv(gym.Env):  # type: ignore[type-arg]
+class VectorNavEnv(gym.Env):
     """highway-v0's navigation MDP with the traffic on the vector simulator."""
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012  (gymnasium.Env attribute)

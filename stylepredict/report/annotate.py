@@ -416,7 +416,7 @@ def annotate_log(
         order = index << EPISODE_ORDER_BITS
         for (ep, frame), g in part.group_by(["episode_id", "frame"], maintain_order=True):
             rate = rates[str(ep)]
-            stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
+            stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)
             if str(ep) not in lanes_written:  # lanes once per episode, at its first frame
                 lanes_written.add(str(ep))
                 if str(ep) in lanes:
@@ -475,11 +475,11 @@ def annotate_log(
             scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
             yield (stamp_ns, order + 1, "scene", scene.SerializeToString())
             traffic = fx.traffic_frame_name(str(ep), episode_ids)
-            centre = centres[(str(ep), int(frame))]  # type: ignore[call-overload]
+            centre = centres[(str(ep), int(frame))]
             transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
             yield (stamp_ns, order + 2, "tf", transforms.SerializeToString())
             order += 3
-            marked = events_at.get((str(ep), int(frame)))  # type: ignore[call-overload]
+            marked = events_at.get((str(ep), int(frame)))
             if marked:
                 life = round(fx.EVENT_LIFETIME_S * 1e9)
                 update = fx.events_update(marked, stamp_ns, frame_id, life)

@@ -100,7 +100,11 @@ def traffic_centroids(table: pl.DataFrame, rates: dict[str, float]) -> pl.DataFr
 
 
 def frame_transforms(
-    stamp_ns: int, parent: str, traffic: str, centre: tuple[float, float], agents: list[dict]
+    stamp_ns: int,
+    parent: str,
+    traffic: str,
+    centre: tuple[float, float],
+    agents: list[dict[str, Any]],
 ) -> Any:
     """One ``foxglove.FrameTransforms``: the traffic frame and a frame per agent.
 
@@ -248,7 +252,7 @@ def style_events(result: EngineResult) -> pl.DataFrame:
     return pl.concat(frames).drop_nulls("frame").sort("episode_id", "frame", "agent_id")
 
 
-def events_update(rows: list[dict], stamp_ns: int, frame_id: str, life_ns: int) -> Any:
+def events_update(rows: list[dict[str, Any]], stamp_ns: int, frame_id: str, life_ns: int) -> Any:
     """A ``foxglove.SceneUpdate`` with one marker (sphere + label) per style event.
 
     Args:

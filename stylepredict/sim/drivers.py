@@ -57,7 +57,7 @@ with warnings.catch_warnings():
     from highway_env.envs.highway_env import HighwayEnv
     from highway_env.road.road import Road, RoadNetwork
     from highway_env.vehicle.behavior import IDMVehicle
-    from highway_env.vehicle.kinematics import Vehicle
+    from highway_env.vehicle.kinematics import Vehicle as Vehicle
 
 from stylepredict.errors import ConfigError
 

@@ -50,6 +50,19 @@ from stylepredict.sim.maneuvers import (
     weaving,
 )
 
+# The episode's types are defined in sim/episode.py; callers import them from here with the
+# function that builds an episode.
+__all__ = [
+    "ENGINES",
+    "LABELS_SCHEMA",
+    "Engine",
+    "ScenarioConfig",
+    "SimEpisode",
+    "SimulationError",
+    "Stepping",
+    "simulate_episode",
+]
+
 
 def _run(env: TrafficEnv, config: ScenarioConfig, stepping: Stepping) -> tuple[_Recording, int]:
     vehicles = list(env.road.vehicles)

@@ -143,7 +143,8 @@ def desired_gap(
     dvx = speed[ego] * ce - speed[front] * math.cos(heading[front])
     dvy = speed[ego] * se - speed[front] * math.sin(heading[front])
     dv = dvx * ce + dvy * se
-    return d0 + speed[ego] * tau + speed[ego] * dv / (2 * math.sqrt(ab))
+    gap: float = d0 + speed[ego] * tau + speed[ego] * dv / (2 * math.sqrt(ab))
+    return gap
 
 
 @njit(cache=True)
@@ -169,7 +170,7 @@ def idm_acceleration(
     if not math.isnan(speed_limit):
         ego_target_speed = clip(ego_target_speed, 0.0, speed_limit)
     a_max = params[dec, P_COMFORT_ACC_MAX]
-    acceleration = a_max * (
+    acceleration: float = a_max * (
         1 - math.pow(max(speed[ego], 0.0) / abs(not_zero(ego_target_speed)), params[dec, P_DELTA])
     )
     if front >= 0:

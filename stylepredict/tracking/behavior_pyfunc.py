@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import mlflow
-from mlflow.pyfunc import PythonModel
+from mlflow.pyfunc.model import PythonModel
 
 BUNDLE_ARTIFACT = "bundle"
 

@@ -185,7 +185,7 @@ def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) 
         raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
     try:
         flavor = Model.load(str(local / "MLmodel")).flavors["python_function"]
-        bundle = flavor["artifacts"]["bundle"]["path"]
+        bundle: str = flavor["artifacts"]["bundle"]["path"]
     except (OSError, KeyError, TypeError, json.JSONDecodeError) as exc:
         raise TrackingError(f"{uri}: not a stylepredict behaviour model ({exc})") from None
     return local / bundle

@@ -41,7 +41,8 @@ class Lease:
         import psutil
 
         try:
-            return abs(psutil.Process(self.pid).create_time() - self.pid_started) < 1e-3
+            started: float = psutil.Process(self.pid).create_time()
+            return abs(started - self.pid_started) < 1e-3
         except psutil.Error:
             return False
 
