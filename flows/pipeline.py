@@ -4,7 +4,8 @@
 Each fan-out helper (``simulate_all``, ``ingest_all``, ``features_all``) submits one task per
 item inside the calling flow, so the task runner the user chose (``runners.task_runner``: a
 thread pool, or Dask) runs all of them. ``pipeline`` opens its MLflow run when it starts and
-ends it FAILED on error (``stylepredict.pipeline.record`` says what is logged).
+ends it FAILED on error (``stylepredict.pipeline.record`` says what is logged); its parameters,
+TDE and κ tables come from ``stylepredict.pipeline.run``.
 """
 
 from __future__ import annotations
@@ -15,22 +16,14 @@ from typing import Any
 
 from prefect import flow
 
-from stylepredict import pipeline, tracking
+from stylepredict import tracking
 from stylepredict.engine.features import EngineParams
-from stylepredict.errors import ConfigError
-from stylepredict.pipeline import record, study
+from stylepredict.pipeline import record, run
 from stylepredict.report.figures import study_files
 
 from . import settings as _settings  # noqa: F401  (Prefect defaults before any run)
 from .runners import results
 from .tasks import features_task, ingest_task, simulate_task, train_compare_task
-
-#: Engine parameters the pipeline uses unless told otherwise. Decision: the classifiers read the
-#: centrality features *and* four speed/acceleration statistics; their Table IV rows say so
-#: ("centrality + kinematics"), and the kinematics-only and speed-only reference rows beside
-#: them show how much of the score the kinematics carry. ``stylepredict evaluate``, ``features``
-#: and the paper tables keep the paper's centrality-only set.
-CLASSIFIER_DEFAULTS: dict[str, Any] = {"kinematic_features": True}
 
 
 def simulate_all(
@@ -97,15 +90,6 @@ def features_flow(
     return features_all(tracks_paths, root, asdict(EngineParams(**(params or {}))))
 
 
-def pipeline_run_name(logs: list[str] | None, episodes: int, vehicles: int, seed: int) -> str:
-    """A descriptive run name: what went in, and the seed."""
-    if logs:
-        first = Path(logs[0]).name
-        more = f" +{len(logs) - 1}" if len(logs) > 1 else ""
-        return f"pipeline {first}{more} seed{seed}"
-    return f"pipeline sim {episodes}×{vehicles} vehicles seed{seed}"
-
-
 @flow(name="pipeline")
 def pipeline_flow(
     root: str,
@@ -133,55 +117,24 @@ def pipeline_flow(
         ConfigError: every input failed to ingest.
         TrackingError: MLflow unreachable (before anything is computed).
     """
-    engine = EngineParams(**{**CLASSIFIER_DEFAULTS, **(params or {})})
-    run_name = pipeline_run_name(logs, simulate_episodes, vehicles, seed)
-    with tracking.start_run("pipeline", run_name) as run:
-        assert run is not None
-        run.params(
-            {
-                "engine": asdict(engine),
-                "simulation": {
-                    "episodes": 0 if logs else simulate_episodes,
-                    "vehicles": vehicles,
-                    "lanes": lanes,
-                    "aggressive_share": aggressive_share,
-                    "duration_s": duration,
-                    "seed": seed,
-                },
-                "folds": folds,
-                "models": ",".join(models) if models else "all",
-                "permutation_rounds": permutation_rounds,
-                "inputs": len(logs) if logs else simulate_episodes,
-            }
-        )
-        out: dict[str, Any] = {"tables": {}, "mlflow": run.info}
-        labels: list[str] = []
-        maneuvers: list[str] = []
-        if logs is None:
-            sims = simulate_all(
-                str(Path(root) / "sim"),
-                simulate_episodes,
-                vehicles,
-                lanes,
-                aggressive_share,
-                duration,
-                seed,
-            )
-            logs = [s["mcap"] for s in sims]
-            labels = [s["labels"] for s in sims]
-            maneuvers = [s["maneuvers"] for s in sims]
+    engine = run.engine_params(params)
+    name = run.run_name(logs, simulate_episodes, vehicles, seed)
+    sim = (simulate_episodes, vehicles, lanes, aggressive_share, duration, seed)
+    with tracking.start_run("pipeline", name) as logger:
+        assert logger is not None
+        logger.params(run.run_params(engine, logs, *sim, folds, models, permutation_rounds))
+        out: dict[str, Any] = {"tables": {}, "mlflow": logger.info}
+        sims = [] if logs is not None else simulate_all(str(Path(root) / "sim"), *sim)
+        logs = logs if logs is not None else [s["mcap"] for s in sims]
         ingested = ingest_all(logs, root)
         out["failed"] = ingested["failed"]
-        if not ingested["ingested"]:
-            raise ConfigError(
-                f"every input failed to ingest ({len(logs)}): {ingested['failed'][0][1]}"
-            )
-        record.log_inputs(run, ingested["ingested"])
-        tracks_paths = [r["tracks"] for r in ingested["ingested"]]
+        tracks_paths = run.ingested_tracks(ingested, len(logs))
+        record.log_inputs(logger, ingested["ingested"])
         feats = features_all(tracks_paths, root, asdict(engine))
         out["tracks"] = tracks_paths
         out["features"] = [f["features"] for f in feats]
-        if labels:
+        if sims:
+            labels = [s["labels"] for s in sims]
             cmp = train_compare_task(
                 out["features"],
                 labels,
@@ -195,23 +148,11 @@ def pipeline_flow(
             )
             out["comparison"] = cmp
             out["tables"]["table_iv"] = cmp["table"]
-            out.update(
-                record.log_comparison(run, run_name, cmp, out["features"][0], register_model)
-            )
-        if maneuvers:
-            rates = {k: v for f in feats for k, v in f["rates"].items()}
-            annotations = pipeline.maneuvers_as_annotations(pipeline.concat_parquet(maneuvers))
-            tde = pipeline.tde_step([f["styles"] for f in feats], annotations, rates)
-            for name, df in tde.items():
-                out["tables"][f"tde_{name}"] = study.write_table(df, root, f"tde_{name}")
-            record.log_tde(run, tde["summary"])
-            out["tde"] = tde["summary"]
-        kappa = study.kappa_table(kappa_windows, engine)
-        out["tables"]["condition_numbers"] = study.write_table(kappa, root, "condition_numbers")
-        record.log_kappa(run, kappa)
-        record.log_tables(run, {k: v for k, v in out["tables"].items() if k != "table_iv"})
-        for folder, path in study_files(root, kappa, engine, out["features"]).items():
-            run.file(path, folder)
-        if out["failed"]:
-            run.tags({"stylepredict.failed_inputs": len(out["failed"])})
+            out.update(record.log_comparison(logger, name, cmp, out["features"][0], register_model))
+            out["tde"], tde_paths = run.tde_tables(feats, [s["maneuvers"] for s in sims], root)
+            out["tables"].update(tde_paths)
+            record.log_tde(logger, out["tde"])
+        kappa, out["tables"]["condition_numbers"] = run.kappa_tables(kappa_windows, engine, root)
+        files = study_files(root, kappa, engine, out["features"])
+        run.log_run_end(logger, kappa, out["tables"], files, out["failed"])
         return out

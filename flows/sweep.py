@@ -15,15 +15,12 @@ import polars as pl
 from prefect import flow
 
 from stylepredict import pipeline, tracking
-from stylepredict.engine.features import EngineParams
-from stylepredict.pipeline import record, study
+from stylepredict.pipeline import record, study, sweep
 
 from . import settings as _settings  # noqa: F401  (Prefect defaults before any run)
 from .pipeline import ingest_all, simulate_all
 from .runners import results
 from .tasks import features_task
-
-SWEEP_SHARE = 0.3  # aggressive share of the simulated drivers
 
 
 @flow(name="robustness_sweep")
@@ -39,12 +36,7 @@ def robustness_sweep_flow(
     seed: int = 0,
 ) -> dict[str, Any]:
     """The sweep table (one row per grid point and style) as Parquet, tracked in MLflow."""
-    from stylepredict.engine.noise import PAPER_EPSILONS
-
-    eps_grid = epsilons if epsilons is not None else [0.0, *PAPER_EPSILONS]
-    radius_grid = radii or [20.0]
-    window_grid = windows or [15]
-    grid = [(e, r, w) for e in eps_grid for r in radius_grid for w in window_grid]
+    eps_grid, radius_grid, window_grid, grid = sweep.sweep_grid(epsilons, radii, windows)
     run_name = f"sweep {len(grid)} points, {simulate_episodes}×{vehicles} vehicles seed{seed}"
     with tracking.start_run("robustness_sweep", run_name) as run:
         assert run is not None
@@ -65,7 +57,7 @@ def robustness_sweep_flow(
             simulate_episodes,
             vehicles,
             lanes,
-            SWEEP_SHARE,
+            sweep.SWEEP_SHARE,
             duration,
             seed,
         )
@@ -77,31 +69,23 @@ def robustness_sweep_flow(
         )
         futures = {
             point: [
-                features_task.submit(
-                    path,
-                    root,
-                    asdict(
-                        EngineParams(
-                            radius=point[1], window=point[2], centrality_noise=point[0], seed=seed
-                        )
-                    ),
-                )
+                features_task.submit(path, root, asdict(sweep.point_params(point, seed)))
                 for path in tracks_paths
             ]
             for point in grid
         }
         rows = []
-        for (eps, radius, window), futs in futures.items():
+        for point, futs in futures.items():
             feats, failed = results(futs, tracks_paths)
             if failed:
+                eps, radius, window = point
                 raise RuntimeError(
                     f"features failed at eps={eps}, r={radius}, T={window}: {failed[0][1]}"
                 )
-            rates = {k: v for f in feats for k, v in f["rates"].items()}
-            summary = pipeline.tde_step([f["styles"] for f in feats], annotations, rates)["summary"]
-            point = {"epsilon": eps, "radius": radius, "window": window}
-            record.log_sweep_point(run, run_name, point, summary)
-            rows += [{**point, **row} for row in summary.iter_rows(named=True)]
+            summary = sweep.point_summary(feats, annotations)
+            named, point_rows = sweep.point_rows(point, summary)
+            record.log_sweep_point(run, run_name, named, summary)
+            rows += point_rows
         path = study.write_table(pl.DataFrame(rows), root, "robustness")
         run.table("robustness", pl.read_parquet(path))
         return {"table": path, "mlflow": run.info, "tables": {"robustness": path}}

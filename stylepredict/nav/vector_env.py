@@ -121,9 +121,9 @@ class VectorNavEnv(gym.Env):
         from stylepredict.sim.vector import (
             DELTA_RANGE,
             Spawner,
-            VectorTraffic,
             idm_params_row,
             straight_lanes,
+            traffic_from_spawn,
         )
 
         s = self.settings
@@ -174,43 +174,20 @@ class VectorNavEnv(gym.Env):
             speeds.append(speed)
             rows.append(row)
             targets.append(target)
-        pos = np.array(positions, dtype=np.float64)
-        lane_y = np.array([float(lane.start[1]) for lane in lanes])
-        heading_arr = np.array(headings, dtype=np.float64)
-        lane_index = np.array(
-            [
-                K.closest_lane(p[0], p[1], h, lane_y, STOCK_ROAD_LENGTH)
-                for p, h in zip(pos, heading_arr, strict=True)
-            ],
-            dtype=np.int64,
-        )
-        n = pos.shape[0]
-        kind = np.full(n, K.KIND_IDM, dtype=np.int64)
-        kind[0] = K.KIND_CONTROLLED
         self.speed_index = self._speed_to_index(float(speeds[0]))
         targets[0] = float(TARGET_SPEEDS[self.speed_index])
-        return VectorTraffic(
-            x=pos[:, 0].copy(),
-            y=pos[:, 1].copy(),
-            speed=np.array(speeds, dtype=np.float64),
-            heading=heading_arr,
-            lane_index=lane_index,
-            target_lane=lane_index.copy(),
-            target_speed=np.array(targets, dtype=np.float64),
-            timer=np.array([(np.sum(p) * np.pi) % K.LANE_CHANGE_DELAY for p in pos]),
-            crashed=np.zeros(n, dtype=np.bool_),
-            has_impact=np.zeros(n, dtype=np.bool_),
-            impact=np.zeros((n, 2)),
-            steering=np.zeros(n),
-            acceleration=np.zeros(n),
-            kind=kind,
-            params=np.array(rows),
-            lane_y=lane_y,
-            lane_length=STOCK_ROAD_LENGTH,
+        return traffic_from_spawn(
+            positions,
+            headings,
+            speeds,
+            rows,
+            targets,
+            lanes,
+            STOCK_ROAD_LENGTH,
+            behaviors,
+            [None] * len(positions),
             speed_limit=math.nan if speed_limit is None else float(speed_limit),
-            behaviors=behaviors,
-            desired_speed=np.array(targets, dtype=np.float64),
-            driver_params=[None] * n,
+            controlled_ego=True,
         )
 
     def reset(

@@ -4,6 +4,10 @@ Prefect flows call (no Prefect and no MLflow imported here).
 - ``cache``: data folder, cache keys (source fingerprint + inputs hashed once), step markers;
 - ``steps``: simulate → ingest → engine (features) → classifier inputs → train/compare → TDE;
 - ``study``: the condition-number table (κ), the feature schema and the figures of a run;
+- ``run``: one pipeline run around its tasks (parameters, TDE and κ tables, what it logs last);
+- ``sweep``: the robustness sweep's grid, per-point engine parameters and table rows;
+- ``sim_study``: the simulated study behind the paper tables (simulate every cell → ingest →
+  engine);
 - ``models``: the final models a run ships and the champion rule;
 - ``score``: a trained model's per-agent predictions for new logs or tracks;
 - ``nightly``: new logs of a folder, the manifest, the per-log score step.

@@ -1,8 +1,9 @@
 """The paper's tables and figures, the report page, and behaviour-annotated MCAP.
 
 - ``stylepredict.report.tables``: one run of Tables I–V (``paper_tables``), built from
-  ``paper`` (the paper's numbers), ``presets`` (run sizes), ``study`` (the simulated data),
-  ``builders`` (pure table builders) and ``render`` (Markdown, CSV, MLflow).
+  ``paper`` (the paper's numbers), ``presets`` (run sizes), the simulated study
+  (``stylepredict.pipeline.sim_study``), ``builders`` (pure table builders) and ``render``
+  (Markdown, CSV, MLflow).
 - ``stylepredict.report.figures``: Figs. 3, 4 and 5 as PNG (matplotlib, Agg backend).
 - ``stylepredict.report.page``: one static HTML page gathering a run's tables and figures.
 - ``stylepredict.report.annotate``: a log plus behaviour topics for Foxglove Studio.

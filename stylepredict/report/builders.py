@@ -23,6 +23,7 @@ import polars as pl
 from stylepredict.engine.features import EngineResult
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS
 from stylepredict.evaluation.stats import auc, cohens_d
+from stylepredict.pipeline.sim_study import SimData
 from stylepredict.report import ReportError
 from stylepredict.report.paper import (
     CONSERVATIVE_MIRROR,
@@ -32,7 +33,6 @@ from stylepredict.report.paper import (
     PAPER_TABLE_IV,
 )
 from stylepredict.report.presets import Preset
-from stylepredict.report.study import SimData
 
 
 def table_i(features: pl.DataFrame, labels: pl.DataFrame) -> pl.DataFrame:

@@ -2,7 +2,7 @@
 
 One entry point, ``paper_tables(out_dir, preset, seed, ...)``:
 
-1. simulates the Table II settings (``report.study``: MCAP written and read back through
+1. simulates the Table II settings (``pipeline.sim_study``: MCAP written and read back through
    ingestion), and the default cell again under the speed-matched control;
 2. runs the engine on every episode (noise-free, and once per noise level ε on the default
    setting), and on a user's real dataset when given;
@@ -36,6 +36,7 @@ import polars as pl
 
 from stylepredict.engine.features import EngineParams, EngineResult, run_engine
 from stylepredict.errors import ConfigError
+from stylepredict.pipeline.sim_study import SimData, simulate_data
 from stylepredict.report.builders import (
     TABLE_II_NOTE,
     table_i,
@@ -47,7 +48,6 @@ from stylepredict.report.builders import (
 )
 from stylepredict.report.paper import PAPER_TABLE_IV
 from stylepredict.report.presets import Preset, get_preset
-from stylepredict.report.study import SimData, simulate_data
 
 SPEED_MATCHED_DATASET = "simulation speed-matched"  # Table IV's speed-matched column
 

@@ -22,6 +22,7 @@ sizes the road so that this cannot happen within the episode).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -163,6 +164,80 @@ class Spawner:
         return position, float(lane.heading_at(x0)), speed
 
 
+def traffic_from_spawn(
+    positions: list[np.ndarray],
+    headings: list[float],
+    speeds: list[float],
+    params: list[np.ndarray],
+    target_speeds: list[float],
+    lanes: list[Any],
+    road_length: float,
+    behaviors: list[str],
+    driver_params: Sequence[DriverParams | None],
+    speed_limit: float = math.nan,
+    controlled_ego: bool = False,
+) -> VectorTraffic:
+    """The start state from the spawned vehicles (``Spawner.create`` draws, in road order).
+
+    Each vehicle starts on its closest lane, aiming at it, with highway-env's lane-change timer
+    ``(x + y)·π mod LANE_CHANGE_DELAY``, at rest otherwise (no steering, acceleration or crash).
+
+    Args:
+        positions: (x, y) [m] per vehicle.
+        headings: yaw [rad] per vehicle.
+        speeds: initial speed [m/s] per vehicle.
+        params: parameter-matrix row per vehicle (``idm_params_row``).
+        target_speeds: desired speed [m/s] per vehicle (also ``desired_speed``).
+        lanes: highway-env's lane objects (``straight_lanes``).
+        road_length: lane length [m].
+        behaviors: class name per vehicle.
+        driver_params: the driver parameters per vehicle (None where not a style driver).
+        speed_limit: the lanes' speed limit [m/s] (NaN: none).
+        controlled_ego: vehicle 0 follows the agent's actions (``K.KIND_CONTROLLED``).
+
+    Returns:
+        The traffic.
+    """
+    pos = np.array(positions, dtype=np.float64)
+    lane_y = np.array([float(lane.start[1]) for lane in lanes])
+    heading_arr = np.array(headings, dtype=np.float64)
+    lane_index = np.array(
+        [
+            K.closest_lane(p[0], p[1], h, lane_y, road_length)
+            for p, h in zip(pos, heading_arr, strict=True)
+        ],
+        dtype=np.int64,
+    )
+    n = pos.shape[0]
+    kind = np.full(n, K.KIND_IDM, dtype=np.int64)
+    if controlled_ego:
+        kind[0] = K.KIND_CONTROLLED
+    timers = np.array([(np.sum(p) * np.pi) % K.LANE_CHANGE_DELAY for p in pos], dtype=np.float64)
+    return VectorTraffic(
+        x=pos[:, 0].copy(),
+        y=pos[:, 1].copy(),
+        speed=np.array(speeds, dtype=np.float64),
+        heading=heading_arr,
+        lane_index=lane_index,
+        target_lane=lane_index.copy(),
+        target_speed=np.array(target_speeds, dtype=np.float64),
+        timer=timers,
+        crashed=np.zeros(n, dtype=np.bool_),
+        has_impact=np.zeros(n, dtype=np.bool_),
+        impact=np.zeros((n, 2)),
+        steering=np.zeros(n),
+        acceleration=np.zeros(n),
+        kind=kind,
+        params=np.array(params),
+        lane_y=lane_y,
+        lane_length=road_length,
+        speed_limit=speed_limit,
+        behaviors=behaviors,
+        desired_speed=np.array(target_speeds, dtype=np.float64),
+        driver_params=list(driver_params),
+    )
+
+
 def spawn_traffic(config: ScenarioConfig, seed: int) -> VectorTraffic:
     """The start state of ``make_traffic_env(...).reset(seed=seed)`` with a pure-traffic ego.
 
@@ -210,39 +285,16 @@ def spawn_traffic(config: ScenarioConfig, seed: int) -> VectorTraffic:
         rows.append(idm_params_row(params, delta))
         v0s.append(v0)
         used.append(params)
-    pos = np.array(positions, dtype=np.float64)
-    lane_y = np.array([float(lane.start[1]) for lane in lanes])
-    heading_arr = np.array(headings, dtype=np.float64)
-    lane_index = np.array(
-        [
-            K.closest_lane(p[0], p[1], h, lane_y, float(road_length))
-            for p, h in zip(pos, heading_arr, strict=True)
-        ],
-        dtype=np.int64,
-    )
-    timers = np.array([(np.sum(p) * np.pi) % K.LANE_CHANGE_DELAY for p in pos], dtype=np.float64)
-    return VectorTraffic(
-        x=pos[:, 0].copy(),
-        y=pos[:, 1].copy(),
-        speed=np.array(speeds, dtype=np.float64),
-        heading=heading_arr,
-        lane_index=lane_index,
-        target_lane=lane_index.copy(),
-        target_speed=np.array(v0s, dtype=np.float64),
-        timer=timers,
-        crashed=np.zeros(n, dtype=np.bool_),
-        has_impact=np.zeros(n, dtype=np.bool_),
-        impact=np.zeros((n, 2)),
-        steering=np.zeros(n),
-        acceleration=np.zeros(n),
-        kind=np.full(n, K.KIND_IDM, dtype=np.int64),
-        params=np.array(rows),
-        lane_y=lane_y,
-        lane_length=float(road_length),
-        speed_limit=math.nan,
-        behaviors=[str(c) for c in classes],
-        desired_speed=np.array(v0s, dtype=np.float64),
-        driver_params=list(used),
+    return traffic_from_spawn(
+        positions,
+        headings,
+        speeds,
+        rows,
+        v0s,
+        lanes,
+        float(road_length),
+        [str(c) for c in classes],
+        used,
     )
 
 

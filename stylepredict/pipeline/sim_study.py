@@ -3,7 +3,9 @@
 Simulated traffic enters through the same door as real logs (SPEC §9): each episode is written
 as MCAP with its ground-truth sidecars and read back with ``stylepredict.ingest.ingest_file``.
 With ``speed_matched_episodes`` the default cell is also simulated under the speed-matched
-control (``sim.drivers.speed_matched_params``), for Table IV's speed-matched rows.
+control (``sim.drivers.speed_matched_params``), for Table IV's speed-matched rows. The sizes
+come from the report's presets (``stylepredict.report.presets.Preset``), read through
+``StudySizes`` so that this layer does not import the report.
 """
 
 from __future__ import annotations
@@ -12,11 +14,50 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import polars as pl
 
 from stylepredict.engine.features import EngineParams, EngineResult, run_engine
-from stylepredict.report.presets import Preset
+
+
+class StudySizes(Protocol):
+    """The sizes of one simulated study (``stylepredict.report.presets.Preset`` has them)."""
+
+    @property
+    def episodes(self) -> int:
+        """Simulated episodes per (N, L) cell."""
+
+    @property
+    def duration(self) -> float:
+        """Episode length [s]."""
+
+    @property
+    def epsilons(self) -> tuple[float, ...]:
+        """Centrality noise values run on the default cell."""
+
+    @property
+    def default_vehicles(self) -> int:
+        """N of the default cell."""
+
+    @property
+    def default_lanes(self) -> int:
+        """L of the default cell."""
+
+    @property
+    def aggressive_share(self) -> float:
+        """Share of aggressive drivers."""
+
+    @property
+    def speed_matched_episodes(self) -> int:
+        """Episodes of the default cell under the speed-matched control (0: none)."""
+
+    @property
+    def workers(self) -> int:
+        """Simulation processes (1: in this process)."""
+
+    def settings(self) -> list[tuple[int, int]]:
+        """The distinct (N, L) cells to simulate, the default one first."""
 
 
 @dataclass
@@ -74,7 +115,7 @@ class SimData:
 
 def simulate_data(
     out_dir: str | Path,
-    preset: Preset,
+    preset: StudySizes,
     seed: int = 0,
     params: EngineParams | None = None,
     progress: Callable[[str], None] | None = None,
@@ -158,7 +199,7 @@ def simulate_data(
     )
 
 
-def _speed_matched(out: Path, preset: Preset, seed: int, params: EngineParams) -> SpeedMatched:
+def _speed_matched(out: Path, preset: StudySizes, seed: int, params: EngineParams) -> SpeedMatched:
     """Simulate, ingest and run the engine on the speed-matched default cell."""
     from stylepredict.ingest import ingest_file
     from stylepredict.sim.batch import scenario_jobs, simulate_batch
