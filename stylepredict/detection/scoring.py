@@ -14,7 +14,8 @@ same agent and style nearest to ``t_ref`` inside the window gives ``dt = t_detec
   reference (a candidate the annotation could neither confirm nor reject) are left out of it and
   counted.
 
-Chance references, exact expectations rather than draws, on the same windows:
+Chance references, exact expectations rather than draws, on the same windows (the first two
+from ``stylepredict.detection.chance``, shared with the time deviation error):
 
 - ``random``: a frame drawn uniformly from the window (recall = mean probability of landing within
   the tolerance; median |dt| = median over references of the expected |dt|);
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.detection.chance import random_frame_expectation, window_centre_error
 from stylepredict.errors import ConfigError
 
 REFERENCE_SCHEMA: dict[str, pl.DataType] = {
@@ -153,10 +155,10 @@ def score_events(
         window = frames[(frames >= lo - 1e-9) & (frames <= hi + 1e-9)]
         if window.size == 0:
             window = frames[[np.argmin(np.abs(frames - t_ref))]]
-        d = np.abs(window - t_ref)
-        p_random.append(float(np.mean(d <= recall_tol_s + 1e-9)))
-        e_random.append(float(np.mean(d)))
-        centre.append(abs(0.5 * (window[0] + window[-1]) - t_ref))
+        expected, within = random_frame_expectation(window, t_ref, tol_s=recall_tol_s)
+        p_random.append(within)
+        e_random.append(expected)
+        centre.append(window_centre_error(window, t_ref))
         cand = det_t.get((ep, ag), np.zeros(0))
         cand = cand[(cand >= window[0] - 1e-9) & (cand <= window[-1] + 1e-9)]
         if cand.size:

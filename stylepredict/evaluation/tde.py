@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.detection.chance import random_frame_expectation, window_centre_error
 from stylepredict.evaluation.annotations import (
     DEFAULT_RATE_HZ,
     STYLE_ABBREVIATIONS,
@@ -81,21 +82,6 @@ def time_deviation_error(t_sle_frame: float, expected_frame: float, rate: float)
     if not rate > 0:
         raise MetricsError(f"frame rate must be positive, got {rate}")
     return abs(float(t_sle_frame) - float(expected_frame)) / float(rate)
-
-
-def random_frame_expectation(frames: np.ndarray, ref: float, rate: float) -> tuple[float, float]:
-    """Exact E|U − ref| / f and P(|U − ref| ≤ 1 s) for U uniform over ``frames``.
-
-    Args:
-        frames: the window's frames.
-        ref: the reference frame.
-        rate: frame rate [Hz].
-
-    Returns:
-        (expected absolute error [s], probability within 1 s).
-    """
-    d = np.abs(np.asarray(frames, dtype=np.float64) - ref) / rate
-    return float(d.mean()), float((d <= 1.0 + 1e-9).mean())
 
 
 def _peak(values: np.ndarray) -> int | str:
@@ -206,7 +192,7 @@ def tde_per_maneuver(
         row["signed_s"] = (t_detect - ref) / f
         row["tde_s"] = abs(t_detect - ref) / f
         row["random_s"], row["random_within_1s"] = random_frame_expectation(frames, ref, f)
-        row["centre_s"] = abs(0.5 * (frames.min() + frames.max()) - ref) / f
+        row["centre_s"] = window_centre_error(frames, ref, f)
         peer_errors: list[float] = []
         for other in agents_by_episode.get(ep, []):
             if other == agent or (ep, other, style) in performers:

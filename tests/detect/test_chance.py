@@ -1,0 +1,43 @@
+"""The shared chance references against hand-computed values, and their use by both scorers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stylepredict.detection import scoring
+from stylepredict.detection.chance import random_frame_expectation, window_centre_error
+from stylepredict.evaluation import tde
+
+
+def test_random_frame_hand_computed() -> None:
+    # frames 0..4 at 1 Hz, reference at frame 1: |d| = 1, 0, 1, 2, 3 → mean 7/5, 3 of 5 within 1 s
+    mean, within = random_frame_expectation(np.arange(5), 1.0, rate=1.0)
+    assert mean == pytest.approx(1.4)
+    assert within == pytest.approx(0.6)
+    # the same window in frames at 10 Hz is 0.4 s long: every frame is within 1 s
+    mean, within = random_frame_expectation(np.arange(5), 1.0, rate=10.0)
+    assert mean == pytest.approx(0.14)
+    assert within == 1.0
+    # seconds with a tighter tolerance: |d| = 0.5, 0, 0.5 → 3 of 3 within 0.5 s, 1 of 3 within 0.2
+    assert random_frame_expectation(np.array([0.0, 0.5, 1.0]), 0.5, tol_s=0.2)[1] == pytest.approx(
+        1 / 3
+    )
+
+
+def test_window_centre_hand_computed() -> None:
+    assert window_centre_error(np.array([2.0, 3.0, 10.0]), 4.0) == pytest.approx(2.0)
+    assert window_centre_error(np.arange(20, 41), 25.0, rate=10.0) == pytest.approx(0.5)
+
+
+def test_bad_window_refused() -> None:
+    with pytest.raises(ValueError, match="empty"):
+        random_frame_expectation(np.zeros(0), 0.0)
+    with pytest.raises(ValueError, match="rate"):
+        window_centre_error(np.arange(3), 0.0, rate=0.0)
+
+
+def test_one_helper_for_both_scorers() -> None:
+    assert tde.random_frame_expectation is random_frame_expectation
+    assert scoring.random_frame_expectation is random_frame_expectation
+    assert scoring.window_centre_error is window_centre_error
