@@ -8,6 +8,7 @@ import polars as pl
 
 from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.lane_change import LaneChangeParams, lane_change_events
+from stylepredict.detection.learned import LearnedModel, learned_events
 from stylepredict.detection.overspeeding import OverspeedingParams, overspeeding_events
 from stylepredict.detection.overtaking import OvertakingParams, overtaking_events
 from stylepredict.detection.paper import paper_events
@@ -19,21 +20,23 @@ from stylepredict.errors import ConfigError
 
 KINEMATIC = "kinematic"
 PAPER = "paper"
+LEARNED = "learned"
 #: The selectable detectors.
-DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER)
+DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER, LEARNED)
 DEFAULT_DETECTOR = KINEMATIC
 DEFAULT_PAPER_RADIUS_M = 20.0  # [m] the engine's default graph radius (SPEC §2)
 
 
 @dataclass(frozen=True)
 class DetectParams:
-    """Parameters of the kinematic detector's parts."""
+    """Parameters of the kinematic detector's parts (and the learned detector's model)."""
 
     flow: FlowParams = field(default_factory=FlowParams)
     lane_change: LaneChangeParams = field(default_factory=LaneChangeParams)
     overtaking: OvertakingParams = field(default_factory=OvertakingParams)
     weaving: WeavingParams = field(default_factory=WeavingParams)
     overspeeding: OverspeedingParams = field(default_factory=OverspeedingParams)
+    learned: LearnedModel | None = None  # the learned detector's model (None: the shipped one)
 
 
 def detect(
@@ -47,8 +50,10 @@ def detect(
 
     Args:
         tracks: a tracks table (``stylepredict.tracks`` schema), any orientation, no map.
-        detector: ``"kinematic"`` (graph-relative kinematics, the default) or ``"paper"``
-            (SLE argmax).
+        detector: ``"kinematic"`` (graph-relative kinematics), ``"paper"`` (SLE argmax) or
+            ``"learned"`` (a small model over relative kinematics for the lane changes, trained
+            on simulated scenes; its other styles are the kinematic detector's, built on its
+            lane changes). The default is ``DEFAULT_DETECTOR``.
         radius: the graph radius r [m] (default: 60 m for the flow frame, 20 m for the paper's
             engine).
         styles: keep only these styles (default: all of ``EVENT_STYLES``).
@@ -75,8 +80,13 @@ def detect(
         p = params or DetectParams()
         flow = p.flow if radius is None else FlowParams(**{**vars(p.flow), "radius": radius})
         signals = compute_signals(tracks, flow)
-        rows = lane_change_events(signals, p.lane_change)
+        if detector == LEARNED:
+            rows = learned_events(
+                signals, p.learned, detector=LEARNED, sudden_v_lat=p.lane_change.sudden_v_lat
+            )
+        else:
+            rows = lane_change_events(signals, p.lane_change)
         rows += weaving_events(rows, p.weaving)
-        rows += overtaking_events(signals, p.overtaking)
-        rows += overspeeding_events(signals, p.overspeeding)
+        rows += overtaking_events(signals, p.overtaking, detector=detector)
+        rows += overspeeding_events(signals, p.overspeeding, detector=detector)
     return events_frame([r for r in rows if r["style"] in wanted])

@@ -1,29 +1,34 @@
 """The graph-relative kinematic lane-change detector (offline decision on ``Signals``).
 
-A lane change is a displacement across the local flow (``Signals.lateral``) at a steady
+A lane change is a sustained lateral move across the local flow (``Signals.v_lat``) at a steady
 heading. The decision, per agent run:
 
-1. ``ΔD(t)`` = lateral(t + W/2) − lateral(t − W/2), the lateral displacement over a centred
-   window of W (clipped to the track), for every W of ``windows_s`` (short windows for quick
-   lane changes, long ones for slow moves; the proposals are merged, see
-   ``lane_change_events``). Frames where ``|ΔD| ≥ min_displacement_m``
-   form candidate stretches, one per sign; same-sign stretches closer than ``merge_gap_s`` are
-   one candidate. A lane keeper drifting by less than the threshold never starts one.
-2. The candidate's centre is the middle of the frames where ``|ΔD|`` is within
-   ``plateau_fraction`` of its maximum (the window then holds the whole move), and the event time
-   ``t`` is where the lateral position, smoothed over ± ``smooth_s``, crosses half-way between its
-   values at the window's two ends — the boundary crossing of a move from one lane centre to the
-   next — interpolated between frames, nearest to the centre.
-3. It is a turn, not a lane change, when the agent's heading changes between ± ``turn_span_s``
-   about the candidate by more than ``max_turn_deg``, in itself or beyond the flow's own rotation
-   (a lane change returns to the flow's heading; a turn leaves it; a highway curve of radius
-   ≥ 500 m turns a car at 30 m/s by less than 20° in 6 s), or when the heading relative to the
-   flow at ``t`` exceeds ``max_rel_heading_deg``. A candidate driven at a mean speed below
+1. The lateral speed, smoothed over ± ``smooth_s``, is *on* where it is at least ``v_on`` toward
+   one side; same-sign on-stretches closer than ``merge_gap_s`` are one candidate move.
+2. The move's lateral displacement ``D`` (the lateral speed integrated over the stretch: lateral
+   speed × duration) must reach ``min_displacement_m``. A move cut by the start or end of its
+   track (its stretch touches the run's first or last ``edge_s``) shows only its visible part:
+   it counts when that part reaches ``min_censored_displacement_m`` and its peak lateral speed
+   ``min_censored_peak``. A lane keeper drifting in a wide lane stays below both.
+3. A stretch that holds two moves (two lane changes the same way, back to back) is split at its
+   deepest interior dip of lateral speed when that dip is below ``split_fraction`` of the
+   smaller of the two peaks about it and both parts are moves by step 2.
+4. The event time ``t`` blends the half-displacement point of the move (where the smoothed
+   lateral position crosses half-way between its ends: the boundary crossing of a
+   centre-to-centre move) and the moment of peak lateral speed:
+   ``t = t_half + peak_weight · (t_peak − t_half)``; for a censored move, whose visible half-way
+   point is biased toward the track's edge, the weight is ``censored_peak_weight``.
+5. It is a turn, not a lane change, when the agent's heading changes between ± ``turn_span_s``
+   about ``t`` by more than ``max_turn_deg``, in itself or beyond the flow's own rotation (a lane
+   change returns to the flow's heading; a turn leaves it), or when the heading relative to the
+   flow at ``t`` exceeds ``max_rel_heading_deg``. A move driven at a mean speed below
    ``min_speed`` (queue creeping, position glitches) is dropped.
-4. ``t_start`` / ``t_end`` are the last frames before and after ``t`` where the lateral speed
-   toward the target side is still above ``v_on``; ``score`` is ``|ΔD|`` [m] and the peak
-   lateral speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in
-   docs/DETECTION.md).
+6. ``t_start`` / ``t_end`` are the stretch's ends; ``score`` is ``|D|`` [m] and the peak lateral
+   speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in docs/DETECTION.md).
+
+The default thresholds were chosen on augmented simulator episodes (``stylepredict.detection.
+devset``: truncated tracks, off-centre drivers, lanes 3.5–4.5 m wide, slowed moves, curves,
+position noise), never on real data.
 """
 
 from __future__ import annotations
@@ -38,18 +43,22 @@ from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE
 from stylepredict.detection.signals import Signals
 from stylepredict.errors import ConfigError
 
-#: [s] widths of the displacement windows: lane changes last from about 1 s to 6 s
-DEFAULT_WINDOWS_S: tuple[float, ...] = (2.0, 3.0, 4.5)
-DEFAULT_MIN_DISPLACEMENT_M = 2.0  # [m] lateral displacement that makes a lane change (~0.6 lane)
-DEFAULT_PLATEAU_FRACTION = 0.9  # [-] share of the peak |ΔD| that counts as the plateau
-DEFAULT_SMOOTH_S = 0.3  # [s] half-span of the lateral-position smoothing for the crossing time
+DEFAULT_V_ON = 0.25  # [m/s] lateral speed toward one side that makes a frame part of a move
+DEFAULT_SMOOTH_S = 0.3  # [s] half-span of the lateral-speed and lateral-position smoothing
+DEFAULT_MERGE_GAP_S = 0.6  # [s] same-sign on-stretches closer than this are one move
+DEFAULT_MIN_DISPLACEMENT_M = 1.5  # [m] lateral displacement of a whole move (~0.4 lane)
+DEFAULT_MIN_CENSORED_DISPLACEMENT_M = 1.5  # [m] visible displacement of a move cut by the track
+DEFAULT_MIN_CENSORED_PEAK = 0.4  # [m/s] peak lateral speed of a move cut by the track
+DEFAULT_EDGE_S = 0.3  # [s] a stretch this close to a run's first or last frame is censored
+DEFAULT_SPLIT_FRACTION = 0.5  # [-] a dip below this share of the smaller peak splits a stretch
+DEFAULT_PEAK_WEIGHT = 0.75  # [-] weight of the peak-speed moment in the event time
+DEFAULT_CENSORED_PEAK_WEIGHT = 0.5  # [-] the same for a move cut by the track
+PEAK_PLATEAU = 0.95  # [-] share of the peak lateral speed that still counts as the peak
 DEFAULT_MAX_TURN_DEG = 20.0  # [deg] heading change beyond the flow's that makes a turn
 HEADING_EDGE_S = 0.5  # [s] headings at the turn span's ends are averaged over this
-DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this about the candidate
+DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this about the event
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
-DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the window below which nothing is a lane change
-DEFAULT_V_ON = 0.2  # [m/s] lateral speed that bounds the move (t_start, t_end)
-DEFAULT_MERGE_GAP_S = 0.6  # [s] same-sign candidate stretches closer than this are one
+DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the move below which nothing is a lane change
 DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
 
 
@@ -57,16 +66,20 @@ DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
 class LaneChangeParams:
     """Parameters of the lane-change decision (see the module docstring)."""
 
-    windows_s: tuple[float, ...] = DEFAULT_WINDOWS_S
-    min_displacement_m: float = DEFAULT_MIN_DISPLACEMENT_M
-    plateau_fraction: float = DEFAULT_PLATEAU_FRACTION
+    v_on: float = DEFAULT_V_ON
     smooth_s: float = DEFAULT_SMOOTH_S
+    merge_gap_s: float = DEFAULT_MERGE_GAP_S
+    min_displacement_m: float = DEFAULT_MIN_DISPLACEMENT_M
+    min_censored_displacement_m: float = DEFAULT_MIN_CENSORED_DISPLACEMENT_M
+    min_censored_peak: float = DEFAULT_MIN_CENSORED_PEAK
+    edge_s: float = DEFAULT_EDGE_S
+    split_fraction: float = DEFAULT_SPLIT_FRACTION
+    peak_weight: float = DEFAULT_PEAK_WEIGHT
+    censored_peak_weight: float = DEFAULT_CENSORED_PEAK_WEIGHT
     max_turn_deg: float = DEFAULT_MAX_TURN_DEG
     turn_span_s: float = DEFAULT_TURN_SPAN_S
     max_rel_heading_deg: float = DEFAULT_MAX_REL_HEADING_DEG
     min_speed: float = DEFAULT_MIN_SPEED
-    v_on: float = DEFAULT_V_ON
-    merge_gap_s: float = DEFAULT_MERGE_GAP_S
     sudden_v_lat: float = DEFAULT_SUDDEN_V_LAT
 
     def validate(self) -> LaneChangeParams:
@@ -79,16 +92,17 @@ class LaneChangeParams:
             ConfigError: a parameter out of range.
         """
         for name, value in vars(self).items():
-            if name != "windows_s" and not (np.isfinite(value) and value >= 0):
+            if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"lane-change {name} must be a finite number ≥ 0, got {value}")
-        if not self.windows_s or not all(np.isfinite(w) and w > 0 for w in self.windows_s):
-            raise ConfigError(
-                f"lane-change windows_s must be positive seconds, got {self.windows_s}"
-            )
-        if not self.min_displacement_m > 0:
-            raise ConfigError("lane-change min_displacement_m must be > 0")
-        if not 0 < self.plateau_fraction <= 1:
-            raise ConfigError(f"plateau_fraction must be in (0, 1], got {self.plateau_fraction}")
+        if not (self.min_displacement_m > 0 and self.min_censored_displacement_m > 0):
+            raise ConfigError("lane-change displacement thresholds must be > 0")
+        if not self.v_on > 0:
+            raise ConfigError("lane-change v_on must be > 0")
+        for name in ("peak_weight", "censored_peak_weight", "split_fraction"):
+            if getattr(self, name) > 1:
+                raise ConfigError(
+                    f"lane-change {name} must be in [0, 1], got {getattr(self, name)}"
+                )
         return self
 
 
@@ -104,11 +118,55 @@ def _mean_vector(vx: np.ndarray, vy: np.ndarray) -> tuple[float, float]:
     return float(vx[ok].mean()), float(vy[ok].mean())
 
 
+class TurnVeto:
+    """Step 5 of the module docstring: whether a lateral move at a row is a turn.
+
+    Args:
+        signals: the per-frame signals.
+        turn_span_s: the heading change is measured over ± this about the row [s].
+        max_turn_deg: heading change (own, or beyond the flow's) that makes a turn [deg].
+        max_rel_heading_deg: heading off the flow at the row that makes a turn [deg].
+    """
+
+    def __init__(
+        self,
+        signals: Signals,
+        turn_span_s: float = DEFAULT_TURN_SPAN_S,
+        max_turn_deg: float = DEFAULT_MAX_TURN_DEG,
+        max_rel_heading_deg: float = DEFAULT_MAX_REL_HEADING_DEG,
+    ) -> None:
+        f = signals.flow
+        self.flow = f
+        self.rel_heading = signals.rel_heading
+        self.lo, self.hi = span_bounds(
+            f.run_start, f.run_end, signals.frames_of(turn_span_s), signals.causal
+        )
+        self.edge = signals.frames_of(HEADING_EDGE_S)
+        self.max_turn = np.radians(max_turn_deg)
+        self.max_rel = np.radians(max_rel_heading_deg)
+
+    def rejects(self, k: int) -> bool:
+        """True when the agent at row ``k`` is turning (or its heading is undefined)."""
+        f = self.flow
+        edge = max(1, int(self.edge[k]))
+        t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
+        h0 = _mean_vector(f.hx[t_lo : t_lo + edge], f.hy[t_lo : t_lo + edge])
+        h1 = _mean_vector(f.hx[t_hi - edge + 1 : t_hi + 1], f.hy[t_hi - edge + 1 : t_hi + 1])
+        own_turn = _angle(*h0, *h1)
+        turn = own_turn - _angle(f.ux[t_lo], f.uy[t_lo], f.ux[t_hi], f.uy[t_hi])
+        if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > self.max_turn:
+            return True
+        heading = self.rel_heading[k]
+        return bool(np.isfinite(heading) and abs(heading) > self.max_rel)
+
+
 def _crossing_time(
     t: np.ndarray, d: np.ndarray, lo: int, hi: int, level: float, centre: int
 ) -> float:
     """Time where ``d`` crosses ``level`` in rows ``lo..hi``, interpolated, nearest ``centre``."""
     seg = d[lo : hi + 1] - level
+    if seg.size < 2:
+        return float(t[centre])
     sign_change = np.flatnonzero(np.signbit(seg[:-1]) != np.signbit(seg[1:]))
     if sign_change.size == 0:
         return float(t[centre])
@@ -134,15 +192,98 @@ def _stretches(mask: np.ndarray, sign: np.ndarray, run_start: np.ndarray) -> lis
     return [[int(idx[s]), int(idx[e])] for s, e in zip(starts, ends, strict=True)]
 
 
+@dataclass(frozen=True)
+class _Move:
+    """One candidate lateral move: inclusive rows, sign, censoring."""
+
+    a: int
+    b: int
+    sign: float
+    censored: bool
+
+
+class _MoveFinder:
+    """Candidate moves of every run (steps 1–3 of the module docstring)."""
+
+    def __init__(self, signals: Signals, p: LaneChangeParams) -> None:
+        f = signals.flow
+        self.p = p
+        self.run_start = f.run_start
+        self.run_end = f.run_end
+        self.dt = f.dt
+        self.t = signals.table["t"].to_numpy()
+        smooth = signals.frames_of(p.smooth_s)
+        self.v = window_mean(signals.v_lat, f.run_start, f.run_end, smooth, signals.causal)
+        self.lat = signals.lateral
+        self.edge = signals.frames_of(p.edge_s)
+
+    def displacement(self, a: int, b: int) -> float:
+        """Lateral displacement over rows a..b: the lateral speed integrated over the stretch."""
+        v = np.nan_to_num(self.v[a : b + 1])
+        return float(np.sum(v * self.dt[a : b + 1]))
+
+    def is_move(self, a: int, b: int, censored: bool) -> bool:
+        """Whether rows a..b hold enough lateral displacement to be a lane change."""
+        d = abs(self.displacement(a, b))
+        if d >= self.p.min_displacement_m:
+            return True
+        peak = float(np.nanmax(np.abs(self.v[a : b + 1])))
+        return (
+            censored
+            and d >= self.p.min_censored_displacement_m
+            and peak >= self.p.min_censored_peak
+        )
+
+    def censored(self, a: int, b: int) -> bool:
+        """Whether the stretch touches the first or last frames of its run."""
+        return bool(a - self.run_start[a] < self.edge[a] or self.run_end[b] - 1 - b < self.edge[b])
+
+    def split(self, a: int, b: int, sign: float) -> list[_Move]:
+        """The moves of stretch a..b, split at deep dips of lateral speed (step 3)."""
+        mag = np.abs(np.nan_to_num(self.v[a : b + 1]))
+        n = len(mag)
+        if n >= 5:
+            interior = np.arange(1, n - 1)
+            dips = interior[
+                (mag[interior] <= mag[interior - 1]) & (mag[interior] <= mag[interior + 1])
+            ]
+            for k in dips[np.argsort(mag[dips])]:
+                left, right = mag[:k].max(), mag[k + 1 :].max()
+                if mag[k] >= self.p.split_fraction * min(left, right):
+                    break
+                m = a + int(k)
+                ca, cb = self.censored(a, m), self.censored(m, b)
+                if self.is_move(a, m, ca) and self.is_move(m, b, cb):
+                    return self.split(a, m, sign) + self.split(m, b, sign)
+        return [_Move(a, b, sign, self.censored(a, b))]
+
+    def moves(self) -> list[_Move]:
+        """Every candidate move that passes steps 1–3."""
+        v = np.nan_to_num(self.v)
+        sign = np.sign(v)
+        stretches = _stretches(np.abs(v) >= self.p.v_on, sign, self.run_start)
+        merged: list[list[int]] = []
+        for s, e in stretches:
+            if merged:
+                pe = merged[-1][1]
+                gap = (s - pe) * self.dt[s]
+                same = self.run_start[s] == self.run_start[pe] and sign[s] == sign[pe]
+                if same and gap < self.p.merge_gap_s:
+                    merged[-1][1] = e
+                    continue
+            merged.append([s, e])
+        out: list[_Move] = []
+        for s, e in merged:
+            for mv in self.split(s, e, float(sign[s])):
+                if self.is_move(mv.a, mv.b, mv.censored):
+                    out.append(mv)
+        return out
+
+
 def lane_change_events(
     signals: Signals, params: LaneChangeParams | None = None, detector: str = "kinematic"
 ) -> list[dict[str, Any]]:
     """Lane changes (and the sudden ones among them) as event rows.
-
-    The windows of ``windows_s`` propose lane changes, shortest first: a proposal of a longer
-    window W counts only where no lane change of the same agent and direction was already kept
-    within ± W/2 of it (a long window adds the slow moves the short ones miss, and does not
-    fuse two quick lane changes in a row into one).
 
     Args:
         signals: the per-frame signals.
@@ -150,112 +291,56 @@ def lane_change_events(
         detector: the name written in the ``detector`` column.
 
     Returns:
-        Row dicts of the events schema: one ``lane_change`` per detected lane change, and a
-        ``sudden_lane_change`` at the same time for those at or above ``sudden_v_lat``.
+        Row dicts of the events schema, sorted by episode, agent and time: one ``lane_change``
+        per detected lane change, and a ``sudden_lane_change`` at the same time for those at or
+        above ``sudden_v_lat``.
     """
     p = (params or LaneChangeParams()).validate()
     if len(signals.flow.x) == 0:
         return []
-    kept: list[tuple[dict[str, Any], float]] = []
-    accepted: dict[tuple[str, str, str], list[float]] = {}
-    for window in sorted(p.windows_s):
-        fresh = []
-        for row, peak in _window_events(signals, p, window, detector):
-            key = (row["episode_id"], row["agent_id"], row["direction"])
-            reach = max(window / 2, p.merge_gap_s)
-            if any(abs(row["t"] - t) < reach for t in accepted.get(key, [])):
-                continue
-            fresh.append((key, row, peak))
-        for key, row, peak in fresh:
-            accepted.setdefault(key, []).append(row["t"])
-            kept.append((row, peak))
-    out: list[dict[str, Any]] = []
-    for row, peak in sorted(kept, key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["t"])):
-        out.append({**row, "style": LANE_CHANGE})
-        if peak >= p.sudden_v_lat:
-            out.append({**row, "style": SUDDEN_LANE_CHANGE, "score": peak})
-    return out
-
-
-def _window_events(
-    signals: Signals, p: LaneChangeParams, window_s: float, detector: str
-) -> list[tuple[dict[str, Any], float]]:
-    """Lane-change proposals of one displacement window: (row without style, peak v_lat)."""
+    finder = _MoveFinder(signals, p)
     f = signals.flow
-    half = signals.frames_of(window_s / 2)
-    lo, hi = span_bounds(f.run_start, f.run_end, half, signals.causal)
-    lat = signals.lateral
-    disp = lat[hi] - lat[lo]
-    sign = np.sign(disp)
-    cand = np.abs(disp) >= p.min_displacement_m
-    stretches = _stretches(cand, sign, f.run_start)
-    # merge same-sign stretches of one run separated by less than the merge gap
-    merged: list[list[int]] = []
-    for s, e in stretches:
-        if merged:
-            _ps, pe = merged[-1]
-            gap = (s - pe) * f.dt[s]
-            if f.run_start[s] == f.run_start[pe] and sign[s] == sign[pe] and gap < p.merge_gap_s:
-                merged[-1][1] = e
-                continue
-        merged.append([s, e])
-    smooth = window_mean(lat, f.run_start, f.run_end, signals.frames_of(p.smooth_s), signals.causal)
+    t = finder.t
     table = signals.table
-    t = table["t"].to_numpy()
     episodes = table["episode_id"].to_numpy()
     agents = table["agent_id"].to_numpy()
-    turn_lo, turn_hi = span_bounds(
-        f.run_start, f.run_end, signals.frames_of(p.turn_span_s), signals.causal
+    smooth_lat = window_mean(
+        signals.lateral, f.run_start, f.run_end, signals.frames_of(p.smooth_s), signals.causal
     )
-    edge_frames = signals.frames_of(HEADING_EDGE_S)
-    max_turn = np.radians(p.max_turn_deg)
-    max_rel = np.radians(p.max_rel_heading_deg)
-    out: list[tuple[dict[str, Any], float]] = []
-    for s, e in merged:
-        mag = np.abs(disp[s : e + 1])
-        top = np.flatnonzero(mag >= p.plateau_fraction * mag.max())
-        centre = s + round((top[0] + top[-1]) / 2)
-        w_lo, w_hi = int(lo[centre]), int(hi[centre])
-        if w_hi <= w_lo:
-            continue
-        span_t = t[w_hi] - t[w_lo]
-        along = np.hypot(f.x[w_hi] - f.x[w_lo], f.y[w_hi] - f.y[w_lo])
+    veto = TurnVeto(signals, p.turn_span_s, p.max_turn_deg, p.max_rel_heading_deg)
+    kept: list[tuple[dict[str, Any], float]] = []
+    for mv in finder.moves():
+        a, b = mv.a, mv.b
+        span_t = t[b] - t[a]
+        along = np.hypot(f.x[b] - f.x[a], f.y[b] - f.y[a])
         if span_t <= 0 or along / span_t < p.min_speed:
             continue
-        edge = max(1, int(edge_frames[centre]))
-        t_lo, t_hi = int(turn_lo[centre]), int(turn_hi[centre])
-        h0 = _mean_vector(f.hx[t_lo : t_lo + edge], f.hy[t_lo : t_lo + edge])
-        h1 = _mean_vector(f.hx[t_hi - edge + 1 : t_hi + 1], f.hy[t_hi - edge + 1 : t_hi + 1])
-        u0 = (f.ux[t_lo], f.uy[t_lo])
-        u1 = (f.ux[t_hi], f.uy[t_hi])
-        own_turn = _angle(*h0, *h1)
-        turn = own_turn - _angle(*u0, *u1)
-        if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > max_turn:
+        toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
+        # the peak moment: the middle of the frames within PEAK_PLATEAU of the peak speed (a
+        # flat-topped speed profile has no single argmax that survives rounding)
+        top = np.flatnonzero(toward >= PEAK_PLATEAU * toward.max())
+        t_peak = 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
+        level = 0.5 * (smooth_lat[a] + smooth_lat[b])
+        t_half = _crossing_time(t, smooth_lat, a, b, level, (a + b) // 2)
+        weight = p.censored_peak_weight if mv.censored else p.peak_weight
+        t_event = t_half + weight * (t_peak - t_half)
+        k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
+        if veto.rejects(k):
             continue
-        level = 0.5 * (smooth[w_lo] + smooth[w_hi])
-        t_event = _crossing_time(t, smooth, w_lo, w_hi, level, centre)
-        k = min(w_hi, max(w_lo, int(np.searchsorted(t[w_lo : w_hi + 1], t_event)) + w_lo))
-        heading = signals.rel_heading[k]
-        if np.isfinite(heading) and abs(heading) > max_rel:
-            continue
-        direction = 1.0 if disp[centre] > 0 else -1.0
-        toward = signals.v_lat * direction
-        a = k
-        while a > w_lo and toward[a - 1] > p.v_on:
-            a -= 1
-        b = k
-        while b < w_hi and toward[b + 1] > p.v_on:
-            b += 1
-        peak = float(np.nanmax(toward[a : b + 1]))
         row = {
             "episode_id": episodes[k],
             "agent_id": agents[k],
             "t": t_event,
             "t_start": float(t[a]),
             "t_end": float(t[b]),
-            "score": float(abs(disp[centre])),
-            "direction": "left" if direction > 0 else "right",
+            "score": abs(finder.displacement(a, b)),
+            "direction": "left" if mv.sign > 0 else "right",
             "detector": detector,
         }
-        out.append((row, peak))
+        kept.append((row, float(toward.max())))
+    out: list[dict[str, Any]] = []
+    for row, peak in sorted(kept, key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["t"])):
+        out.append({**row, "style": LANE_CHANGE})
+        if peak >= p.sudden_v_lat:
+            out.append({**row, "style": SUDDEN_LANE_CHANGE, "score": peak})
     return out
