@@ -1,6 +1,14 @@
 """Reproduce the detection figures of docs/DETECTION.md (real NGSIM arterial set and simulator).
 
-Usage: python scripts/detect_report.py [--data DIR] [--episodes N] [--json OUT]
+Usage: python scripts/detect_report.py [--data DIR] [--episodes N] [--seed0 S] [--json OUT]
+
+Real set: every detector (kinematic, learned, paper over the track, paper argmax inside each
+reference window) against the lane-boundary crossings, with Wilson 95 % intervals and the chance
+references of the same windows; the default-detector rule applied to those figures; the
+detections on labelled lane keepers and the "any lane change" rule against the labels.
+Simulator (reporting seeds, never used to choose anything): the plain episodes (all styles,
+and with σ = 0.3 m position noise) and the same episodes augmented to look like real traffic
+(``stylepredict.detection.devset``, augmentation seed ``AUG_SEED``).
 """
 
 from __future__ import annotations
@@ -9,54 +17,84 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 
-from stylepredict.detection import DetectParams, detect
-from stylepredict.detection.lane_change import LaneChangeParams
+from stylepredict.detection import DEFAULT_DETECTOR, DetectParams, detect
+from stylepredict.detection.devset import augment_episode
+from stylepredict.detection.features import event_features
 from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.paper import paper_window_events
 from stylepredict.detection.reference import crossing_references, simulator_references
 from stylepredict.detection.schema import events_frame
-from stylepredict.detection.scoring import EventScore, score_events
+from stylepredict.detection.scoring import EventScore, score_counts, score_events, wilson_interval
 from stylepredict.engine.noise import add_position_noise
 from stylepredict.tracks import read_tracks
 
-NOISE_SIGMA_M = 0.3  # [m] position noise of the robustness row
+NOISE_SIGMA_M = 0.3  # [m] position noise of the robustness rows
 SIM_SPEED_LIMIT = 30.0  # [m/s] the simulator's posted limit (its overspeeding ground truth)
+AUG_SEED = 99  # augmentation seed of the reporting scenes (tuning used 7, training 11-15)
+PERMUTATIONS = 2000  # label permutations of the rule's p-value (resolution 0.0005)
+STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")
 
-
-def _row(name: str, s: EventScore) -> str:
-    return (
-        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {s.recall:.2f} | "
-        f"{s.precision:.2f} | {s.median_abs_dt:.2f} | {s.median_abs_dt_matched:.2f} | "
-        f"{s.recall_random:.2f} / {s.median_abs_dt_random:.2f} | "
-        f"{s.recall_centre:.2f} / {s.median_abs_dt_centre:.2f} | {s.precision_random:.2f} |"
-    )
-
-
-HEADER = (
+SIM_HEADER = (
     "| detector | style | refs | detections | recall ±1 s | precision ±1.5 s | median abs dt "
-    "| median abs dt (matched) | random frame: recall / median | window centre: recall / "
-    "median | random precision |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    "[s] | median abs dt, matched [s] | random frame: recall / median [s] | window centre: "
+    "recall / median [s] |\n|---|---|---|---|---|---|---|---|---|---|"
+)
+REAL_HEADER = (
+    "| detector | detections | recall ±1 s [95 % CI] | precision ±1.5 s [95 % CI] | median abs "
+    "dt [s] | median abs dt, matched [s] | random frame: recall / median [s] | window centre: "
+    "recall / median [s] | random precision |\n|---|---|---|---|---|---|---|---|---|"
 )
 
 
-PERMUTATIONS = 2000  # label permutations of the rule's p-value (resolution 0.0005)
+def _f(v: float) -> str:
+    return "inf" if not np.isfinite(v) else f"{v:.2f}"
+
+
+def _sim_row(name: str, s: EventScore) -> str:
+    return (
+        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {_f(s.recall)} | "
+        f"{_f(s.precision)} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
+        f"{_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
+        f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} |"
+    )
+
+
+def _real_row(name: str, s: EventScore) -> tuple[str, dict[str, object]]:
+    c = score_counts(s)
+    r_lo, r_hi = wilson_interval(c["recall_hits"], c["n_reference"])
+    p_lo, p_hi = wilson_interval(c["precision_hits"], c["precision_counted"])
+    row = (
+        f"| {name} | {s.n_detected} | {_f(s.recall)} ({c['recall_hits']}/{c['n_reference']}) "
+        f"[{_f(r_lo)}, {_f(r_hi)}] | {_f(s.precision)} ({c['precision_hits']}/"
+        f"{c['precision_counted']}) [{_f(p_lo)}, {_f(p_hi)}] | {_f(s.median_abs_dt)} | "
+        f"{_f(s.median_abs_dt_matched)} | {_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
+        f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} | {_f(s.precision_random)} |"
+    )
+    extra = {"recall_ci": [r_lo, r_hi], "precision_ci": [p_lo, p_hi], **c}
+    return row, extra
+
+
+def choose_default(scores: dict[str, EventScore]) -> str:
+    """The rule for the default detector: on the real dev set, the highest recall ±1 s, then
+    the highest precision, then the smallest median |dt| (candidates: kinematic, learned)."""
+    return min(
+        scores,
+        key=lambda k: (-scores[k].recall, -scores[k].precision, scores[k].median_abs_dt),
+    )
 
 
 def _label_rule(events: pl.DataFrame, tracks: pl.DataFrame, data: Path) -> dict[str, object]:
     """Event features as a classifier: lane-changer iff the agent has a lane-change event."""
-    import numpy as np
-
-    from stylepredict.detection.features import event_features
-
     labels = pl.read_csv(data / "labels_lanechange.csv", schema_overrides={"agent_id": pl.String})
     feats = event_features(events, tracks).join(labels, on=["episode_id", "agent_id"])
     y = (feats["behavior"] == "aggressive").to_numpy()
     pred = feats["lane_change_count"].to_numpy() > 0
 
     def balanced(truth: np.ndarray) -> float:
-        return 0.5 * (pred[truth].mean() + (~pred[~truth]).mean())
+        return float(0.5 * (pred[truth].mean() + (~pred[~truth]).mean()))
 
     score = balanced(y)
     rng = np.random.default_rng(0)
@@ -73,74 +111,116 @@ def _label_rule(events: pl.DataFrame, tracks: pl.DataFrame, data: Path) -> dict[
     return {"balanced_accuracy": score, "tp": tp, "fn": fn, "fp": fp, "tn": tn, "p_value": p}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--data", default="/work/shared/data/ngsim_arterial")
-    ap.add_argument("--episodes", type=int, default=6)
-    ap.add_argument("--seed0", type=int, default=200, help="first simulator seed (held out)")
-    ap.add_argument("--json", default=None)
-    args = ap.parse_args()
-    out: dict[str, list[dict[str, object]]] = {"real": [], "sim": [], "labels": []}
-    data = Path(args.data)
+def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
+    """The real dev set's table, the default rule, keepers and the label rule."""
     real, _ = read_tracks(data / "tracks.csv")
     confirmed, ambiguous = crossing_references(data / "lane_changes.csv")
     print("## Real: NGSIM arterial, lane changes against the boundary crossing\n")
-    print(HEADER)
+    print(REAL_HEADER)
     labels = pl.read_csv(
         data / "labels_lanechange.csv", schema_overrides={"agent_id": pl.String}
     ).filter(pl.col("behavior") == "conservative")
-    keepers = real.join(labels.select("episode_id", "agent_id"), on=["episode_id", "agent_id"])
-    keeper_minutes = keepers.height / 10.0 / 60.0
-    runs = [
-        ("kinematic", detect(real)),
-        ("paper", detect(real, detector="paper")),
-        (
-            "paper, argmax in each window",
-            events_frame(paper_window_events(real, confirmed, radius=20.0)),
+    keeper_minutes = (
+        real.join(labels.select("episode_id", "agent_id"), on=["episode_id", "agent_id"]).height
+        / 10.0
+        / 60.0
+    )
+    runs = {
+        "kinematic": detect(real, detector="kinematic"),
+        "learned": detect(real, detector="learned"),
+        "paper (argmax over the track)": detect(real, detector="paper"),
+        "paper, argmax in each window": events_frame(
+            paper_window_events(real, confirmed, radius=20.0)
         ),
-        (
-            "kinematic, 1.5 m threshold (sensitivity, not the default)",
-            detect(real, params=DetectParams(lane_change=LaneChangeParams(min_displacement_m=1.5))),
-        ),
-    ]
-    keeper_rows = []
-    for name, ev in runs:
+    }
+    scores: dict[str, EventScore] = {}
+    keepers = []
+    for name, ev in runs.items():
         s = score_events(ev, confirmed, real, "lane_change", ambiguous=ambiguous)
-        print(_row(name, s))
+        scores[name] = s
+        row, extra = _real_row(name, s)
+        print(row)
         on_keepers = ev.filter(pl.col("style") == "lane_change").join(
             labels.select("episode_id", "agent_id"), on=["episode_id", "agent_id"]
         )
-        keeper_rows.append((name, on_keepers.height))
-        out["real"].append({"detector": name, **s.as_dict(), "on_keepers": on_keepers.height})
+        keepers.append((name, on_keepers.height))
+        out["real"].append(
+            {"detector": name, **s.as_dict(), **extra, "on_keepers": on_keepers.height}
+        )
+    best = choose_default({k: scores[k] for k in ("kinematic", "learned")})
+    print(
+        f"\nDefault-detector rule (highest recall, then precision, then median |dt|): {best}; "
+        f"stylepredict.detection.DEFAULT_DETECTOR = {DEFAULT_DETECTOR}"
+    )
+    out["default"] = [{"rule_choice": best, "default_detector": DEFAULT_DETECTOR}]
     print(
         f"\nLane-change detections on the {labels.height} labelled lane keepers "
         f"({keeper_minutes:.1f} min observed):"
     )
-    for name, k in keeper_rows:
+    for name, k in keepers:
         print(f"- {name}: {k} ({k / keeper_minutes:.2f} per minute)")
-    out["labels"] = [_label_rule(runs[0][1], real, data)]
+    out["labels"] = [_label_rule(runs[DEFAULT_DETECTOR], real, data)]
+
+
+def sim_section(seed0: int, episodes: int, out: dict[str, list[dict[str, object]]]) -> None:
+    """Plain and augmented simulated episodes of the reporting seeds."""
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
-    seeds = range(args.seed0, args.seed0 + args.episodes)
+    seeds = range(seed0, seed0 + episodes)
     eps = [simulate_episode(ScenarioConfig(), seed=k) for k in seeds]
     sim = pl.concat([e.tracks for e in eps])
     refs = simulator_references(sim, pl.concat([e.maneuvers for e in eps]))
     noisy = add_position_noise(sim, NOISE_SIGMA_M, seed=1).with_columns(
         pl.lit(None, dtype=pl.Float64).alias("vx"), pl.lit(None, dtype=pl.Float64).alias("vy")
     )
-    print(f"\n## Simulator ({args.episodes} episodes, seeds {seeds[0]}–{seeds[-1]})\n")
+    print(f"\n## Simulator ({episodes} episodes, seeds {seeds[0]}–{seeds[-1]})\n")
     limit = DetectParams(overspeeding=OverspeedingParams(speed_limit=SIM_SPEED_LIMIT))
-    print(HEADER)
+    print(SIM_HEADER)
     for name, tracks, det in (
         ("kinematic", sim, "kinematic"),
         (f"kinematic, σ = {NOISE_SIGMA_M} m", noisy, "kinematic"),
+        ("learned", sim, "learned"),
+        (f"learned, σ = {NOISE_SIGMA_M} m", noisy, "learned"),
         ("paper", sim, "paper"),
     ):
-        ev = detect(tracks, detector=det, params=limit if det == "kinematic" else None)
-        for style in ("lane_change", "overtaking", "weaving", "overspeeding"):
+        ev = detect(tracks, detector=det, params=None if det == "paper" else limit)
+        for style in STYLES:
+            if det == "learned" and style != "lane_change":
+                continue  # the learned detector's other styles are the kinematic ones
             s = score_events(ev, refs, tracks, style)
-            print(_row(name, s))
+            print(_sim_row(name, s))
             out["sim"].append({"detector": name, **s.as_dict()})
+    rng = np.random.default_rng(AUG_SEED)
+    parts: list[list[pl.DataFrame]] = [[], [], []]
+    for e in eps:
+        ep_refs = refs.filter(pl.col("episode_id") == e.tracks["episode_id"][0])
+        for store, table in zip(parts, augment_episode(e.tracks, ep_refs, rng), strict=True):
+            store.append(table)
+    aug, aug_refs, aug_amb = (pl.concat(p) for p in parts)
+    print(
+        f"\n## Augmented simulator (the same seeds, augmentation seed {AUG_SEED}: "
+        f"{aug['episode_id'].n_unique()} scenes)\n"
+    )
+    print(SIM_HEADER)
+    for det in ("kinematic", "learned", "paper"):
+        ev = detect(aug, detector=det, styles=("lane_change",))
+        s = score_events(ev, aug_refs, aug, "lane_change", ambiguous=aug_amb)
+        print(_sim_row(det, s))
+        out["augmented"].append({"detector": det, **s.as_dict()})
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", default="/work/shared/data/ngsim_arterial")
+    ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--seed0", type=int, default=200, help="first simulator seed (held out)")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--skip-sim", action="store_true", help="only the real set")
+    args = ap.parse_args()
+    out: dict[str, list[dict[str, object]]] = {"real": [], "sim": [], "augmented": []}
+    real_section(Path(args.data), out)
+    if not args.skip_sim:
+        sim_section(args.seed0, args.episodes, out)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -3,14 +3,14 @@
 Usage: python scripts/train_learned_detector.py [--out FILE] [--cache DIR]
 (default FILE: stylepredict/detection/learned_lane_change.json)
 
-Training scenes: simulated episodes of the default scenario, seeds 0–5, each augmented twice
-(``stylepredict.detection.devset``, augmentation seeds 11 and 12). The decision threshold is then
-chosen on seeds 100–105 (augmentation seed 13) by ``recall + precision − 0.5 · median |dt|
-(matched)``. The reporting seeds 200–205 and the real data are not used. Per frame the target
-is 1 within ± 0.4 s of a lane-boundary crossing, 0 beyond 1 s of every crossing; frames in
-between, and frames within 3 s of a crossing cut off by the track's trimming, are left out.
-Negatives are subsampled to eight per positive (seeded). Deterministic: the same inputs give the
-same weights.
+Training scenes: simulated episodes of the default scenario, seeds 0–5, each augmented four
+times (``stylepredict.detection.devset``, augmentation seeds 11, 12, 14, 15). The decision
+threshold is then chosen on seeds 100–105 (augmentation seed 13) by ``recall + precision −
+0.5 · median |dt| (matched)``. The reporting seeds 200–205 and the real data are not used.
+Per frame the target is 1 within ± 0.4 s of a lane-boundary crossing, 0 beyond 1 s of every
+crossing; frames in between, and frames within 3 s of a crossing cut off by the track's
+trimming, are left out. Negatives are subsampled to 30 per positive (seeded). Deterministic:
+the same inputs give the same weights.
 """
 
 from __future__ import annotations
@@ -38,14 +38,14 @@ from stylepredict.detection.scoring import score_events
 from stylepredict.detection.signals import compute_signals
 
 TRAIN_SEEDS = list(range(0, 6))
-TRAIN_AUG = (11, 12)
+TRAIN_AUG = (11, 12, 14, 15)
 VALID_SEEDS = list(range(100, 106))
 VALID_AUG = 13
 IGNORE_S = 1.0  # [s] frames between POSITIVE_S and this from a crossing are left out
 AMBIGUOUS_S = 3.0  # [s] frames this close to a cut-off crossing are left out
-NEGATIVES_PER_POSITIVE = 8
+NEGATIVES_PER_POSITIVE = 30
 HIDDEN = (24, 12)
-THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 
 
 def _nearest(table: pl.DataFrame, refs: pl.DataFrame) -> np.ndarray:

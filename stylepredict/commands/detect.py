@@ -33,8 +33,11 @@ def register(app: typer.Typer) -> None:
             help="Tracks Parquet, the generic CSV, or any log/dataset file `ingest` reads.",
         ),
         output: Path = typer.Option(..., "-o", "--output", help="Output events Parquet."),
-        detector: str = typer.Option(
-            "kinematic", "--detector", help="'kinematic' (map-free, default) or 'paper'."
+        detector: str | None = typer.Option(
+            None,
+            "--detector",
+            help="'kinematic' (map-free), 'learned' (trained on simulated scenes) or 'paper' "
+            "(default: stylepredict.detection.DEFAULT_DETECTOR, see docs/DETECTION.md).",
         ),
         radius: float | None = typer.Option(
             None, "--radius", "-r", help="Graph radius r [m] (default 60 kinematic, 20 paper)."
@@ -55,7 +58,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet."""
-        from stylepredict.detection import detect
+        from stylepredict.detection import DEFAULT_DETECTOR, detect
         from stylepredict.detection.features import event_features
         from stylepredict.errors import ConfigError
 
@@ -74,7 +77,9 @@ def register(app: typer.Typer) -> None:
             if markers_out is not None and tracks.suffix.lower() == ".mcap":
                 topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]
                 t0_ns = _first_log_time(tracks, topics)
-        events = detect(df, detector=detector, radius=radius, styles=tuple(style or ()))
+        events = detect(
+            df, detector=detector or DEFAULT_DETECTOR, radius=radius, styles=tuple(style or ())
+        )
         output.parent.mkdir(parents=True, exist_ok=True)
         events.write_parquet(output)
         if features_out is not None:

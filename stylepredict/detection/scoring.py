@@ -214,3 +214,48 @@ def score_events(
         median_abs_dt_centre=_median(np.asarray(centre)),
         precision_random=float(np.mean(p_rand_det)) if p_rand_det else math.nan,
     )
+
+
+WILSON_Z = 1.959963984540054  # [-] the standard normal quantile of a two-sided 95 % interval
+
+
+def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default).
+
+    Args:
+        successes: the number of successes k.
+        trials: the number of trials n (``(nan, nan)`` when 0).
+        z: the normal quantile.
+
+    Returns:
+        ``(low, high)``.
+
+    Raises:
+        ConfigError: k outside [0, n].
+    """
+    if not 0 <= successes <= trials:
+        raise ConfigError(f"Wilson interval needs 0 ≤ k ≤ n, got k={successes}, n={trials}")
+    if trials == 0:
+        return math.nan, math.nan
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def score_counts(score: EventScore) -> dict[str, int]:
+    """The counts behind a score's recall and precision.
+
+    Returns:
+        ``recall_hits, n_reference, precision_hits, precision_counted``.
+    """
+    counted = score.n_detected - score.n_precision_excluded
+    recall_hits = round(score.recall * score.n_reference) if score.n_reference else 0
+    precision_hits = round(score.precision * counted) if counted else 0
+    return {
+        "recall_hits": recall_hits,
+        "n_reference": score.n_reference,
+        "precision_hits": precision_hits,
+        "precision_counted": counted,
+    }

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -41,3 +43,19 @@ def test_one_helper_for_both_scorers() -> None:
     assert tde.random_frame_expectation is random_frame_expectation
     assert scoring.random_frame_expectation is random_frame_expectation
     assert scoring.window_centre_error is window_centre_error
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 14), (7, 14), (9, 14), (14, 14), (3, 50)])
+def test_wilson_interval_matches_scipy(k: int, n: int) -> None:
+    from scipy.stats import binomtest
+
+    ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    lo, hi = scoring.wilson_interval(k, n)
+    assert lo == pytest.approx(ref.low, abs=1e-9)
+    assert hi == pytest.approx(ref.high, abs=1e-9)
+
+
+def test_wilson_interval_refuses_bad_counts() -> None:
+    with pytest.raises(scoring.ConfigError, match="0 ≤ k ≤ n"):
+        scoring.wilson_interval(5, 4)
+    assert all(math.isnan(v) for v in scoring.wilson_interval(0, 0))

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -23,12 +25,13 @@ def _lane_changes(events: pl.DataFrame) -> pl.DataFrame:
     return events.filter(pl.col("style") == "lane_change")
 
 
+@functools.cache
 def _fitted() -> tuple[MLPClassifier, np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(3)
     x = rng.normal(size=(300, WIDTH))
     y = (x[:, 0] + 0.5 * x[:, 3] > 0).astype(int)
     mean, scale = x.mean(axis=0), x.std(axis=0)
-    clf = MLPClassifier(hidden_layer_sizes=(6, 4), max_iter=300, random_state=0)
+    clf = MLPClassifier(hidden_layer_sizes=(6, 4), max_iter=2000, random_state=0)
     clf.fit((x - mean) / scale, y)
     return clf, x, mean, scale
 
@@ -62,7 +65,9 @@ def test_weights_round_trip_through_json(tmp_path: Path) -> None:
 )
 def test_bad_weights_file_is_refused(tmp_path: Path, edit: object, message: str) -> None:
     clf, _, mean, scale = _fitted()
-    data = LearnedModel(mean, scale, tuple(clf.coefs_), tuple(clf.intercepts_)).to_json()
+    data: dict[str, Any] = LearnedModel(
+        mean, scale, tuple(clf.coefs_), tuple(clf.intercepts_)
+    ).to_json()
     edit(data)  # type: ignore[operator]
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(data))
@@ -109,3 +114,16 @@ def test_lane_keepers_and_a_small_drift_give_nothing() -> None:
     assert _lane_changes(detect(drift, detector="learned")).height == 0
     keepers = {k: (s0, 15.0, d0, None) for k, s0, d0 in [("a", 0, 0), ("b", 20, 0), ("c", 5, LANE)]}
     assert _lane_changes(detect(scene(keepers), detector="learned")).height == 0
+
+
+def test_cli_selects_the_learned_detector(tmp_path: Path) -> None:
+    from stylepredict.cli import main
+
+    tracks, t_cross = lane_change_scene()
+    src = tmp_path / "tracks.parquet"
+    tracks.write_parquet(src)
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out), "--detector", "learned"]) == 0
+    lc = _lane_changes(pl.read_parquet(out))
+    assert lc["detector"].to_list() == ["learned"]
+    assert abs(lc["t"][0] - t_cross) <= 0.3
