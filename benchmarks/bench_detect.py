@@ -2,8 +2,8 @@
 
 Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_detect.py`` or
 ``python benchmarks/bench_detect.py``. Prints the real-time factor (seconds of traffic
-per second of computation) of the kinematic detector and of the paper's SLE-argmax detector on
-the same simulated episode, and their ratio. Not a timed test.
+per second of computation) of the kinematic, the learned and the paper's SLE-argmax detector on
+the same simulated episode, and the ratios to the paper detector. Not a timed test.
 """
 
 from __future__ import annotations
@@ -33,20 +33,28 @@ def main() -> dict[str, float]:
     ep = simulate_episode(ScenarioConfig(vehicles=AGENTS - 1, duration=DURATION_S), seed=0)
     tracks = ep.tracks
     detect(tracks)  # compile the graph kernels once
-    kin = _best(lambda: detect(tracks))
+    kin = _best(lambda: detect(tracks, detector="kinematic"))
+    learned = _best(lambda: detect(tracks, detector="learned"))
     paper = _best(lambda: detect(tracks, detector="paper"), repeats=1)
     agents = tracks["agent_id"].n_unique()
     print(f"{agents} agents, {DURATION_S:.0f} s of traffic, {tracks.height} rows")
     print(f"kinematic: {kin:.3f} s  = {DURATION_S / kin:.0f}x real time")
+    print(f"learned:   {learned:.3f} s  = {DURATION_S / learned:.0f}x real time")
     print(f"paper:     {paper:.3f} s  = {DURATION_S / paper:.0f}x real time")
     print(f"ratio kinematic / paper speed: {paper / kin:.1f}")
-    return {"kinematic_x_realtime": DURATION_S / kin, "paper_x_realtime": DURATION_S / paper}
+    print(f"ratio learned / paper speed: {paper / learned:.1f}")
+    return {
+        "kinematic_x_realtime": DURATION_S / kin,
+        "learned_x_realtime": DURATION_S / learned,
+        "paper_x_realtime": DURATION_S / paper,
+    }
 
 
 @pytest.mark.benchmark
 def test_detect_speed() -> None:
     figures = main()
     assert figures["kinematic_x_realtime"] > 1.0  # faster than real time, at the very least
+    assert figures["learned_x_realtime"] > 1.0
 
 
 if __name__ == "__main__":
