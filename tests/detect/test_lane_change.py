@@ -106,3 +106,32 @@ def test_smooth_step_crosses_half_at_the_middle() -> None:
     # the scenes' crossing time is the step's middle: check the helper independently
     t = np.array([4.5, 6.0, 7.5])
     assert np.allclose(smooth_step(t, 4.5, 3.0), [0.0, 0.5, 1.0])
+
+
+# the learned detector times less sharply on such hand-built moves (see test_learned.py)
+@pytest.mark.parametrize(("detector", "tol"), [("kinematic", 0.1), ("learned", 0.5)])
+def test_two_lane_changes_back_to_back_are_two(detector: str, tol: float) -> None:
+    # left at 3.0–5.5 s, again left at 6.0–8.5 s: crossings half-way, at 4.25 s and 7.25 s
+    t = np.arange(121) / 10.0
+    move = LANE * (smooth_step(t, 3.0, 2.5) + smooth_step(t, 6.0, 2.5))
+    tracks = scene(
+        {
+            "lc": (0.0, 15.0, 0.0, move),
+            "a": (18.0, 15.0, 0.0, None),
+            "b": (-16.0, 15.0, LANE, None),
+            "c": (25.0, 15.0, 2 * LANE, None),
+        }
+    )
+    lc = _lane_changes(detect(tracks, detector=detector)).filter(pl.col("agent_id") == "lc")
+    assert lc["direction"].to_list() == ["left", "left"]
+    assert np.allclose(lc["t"].to_numpy(), [4.25, 7.25], atol=tol)
+
+
+def test_move_cut_by_the_track_end_is_found() -> None:
+    # the track ends 0.4 s after the crossing (t = 6.0 s): 2.2 m of the 3.5 m move are visible
+    tracks, t_cross = lane_change_scene(t0=4.5, duration=3.0)
+    cut = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") <= t_cross + 0.4))
+    lc = _lane_changes(detect(cut)).filter(pl.col("agent_id") == "lc")
+    assert lc.height == 1
+    assert abs(lc["t"][0] - t_cross) <= 1.0
+    assert lc["t_end"][0] == pytest.approx(t_cross + 0.4)
