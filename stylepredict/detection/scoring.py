@@ -14,7 +14,8 @@ same agent and style nearest to ``t_ref`` inside the window gives ``dt = t_detec
   reference (a candidate the annotation could neither confirm nor reject) are left out of it and
   counted.
 
-Chance references, exact expectations rather than draws, on the same windows:
+Chance references, exact expectations rather than draws, on the same windows (the first two
+from ``stylepredict.detection.chance``, shared with the time deviation error):
 
 - ``random``: a frame drawn uniformly from the window (recall = mean probability of landing within
   the tolerance; median |dt| = median over references of the expected |dt|);
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.detection.chance import random_frame_expectation, window_centre_error
 from stylepredict.errors import ConfigError
 
 REFERENCE_SCHEMA: dict[str, pl.DataType] = {
@@ -153,10 +155,10 @@ def score_events(
         window = frames[(frames >= lo - 1e-9) & (frames <= hi + 1e-9)]
         if window.size == 0:
             window = frames[[np.argmin(np.abs(frames - t_ref))]]
-        d = np.abs(window - t_ref)
-        p_random.append(float(np.mean(d <= recall_tol_s + 1e-9)))
-        e_random.append(float(np.mean(d)))
-        centre.append(abs(0.5 * (window[0] + window[-1]) - t_ref))
+        expected, within = random_frame_expectation(window, t_ref, tol_s=recall_tol_s)
+        p_random.append(within)
+        e_random.append(expected)
+        centre.append(window_centre_error(window, t_ref))
         cand = det_t.get((ep, ag), np.zeros(0))
         cand = cand[(cand >= window[0] - 1e-9) & (cand <= window[-1] + 1e-9)]
         if cand.size:
@@ -212,3 +214,48 @@ def score_events(
         median_abs_dt_centre=_median(np.asarray(centre)),
         precision_random=float(np.mean(p_rand_det)) if p_rand_det else math.nan,
     )
+
+
+WILSON_Z = 1.959963984540054  # [-] the standard normal quantile of a two-sided 95 % interval
+
+
+def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default).
+
+    Args:
+        successes: the number of successes k.
+        trials: the number of trials n (``(nan, nan)`` when 0).
+        z: the normal quantile.
+
+    Returns:
+        ``(low, high)``.
+
+    Raises:
+        ConfigError: k outside [0, n].
+    """
+    if not 0 <= successes <= trials:
+        raise ConfigError(f"Wilson interval needs 0 ≤ k ≤ n, got k={successes}, n={trials}")
+    if trials == 0:
+        return math.nan, math.nan
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def score_counts(score: EventScore) -> dict[str, int]:
+    """The counts behind a score's recall and precision.
+
+    Returns:
+        ``recall_hits, n_reference, precision_hits, precision_counted``.
+    """
+    counted = score.n_detected - score.n_precision_excluded
+    recall_hits = round(score.recall * score.n_reference) if score.n_reference else 0
+    precision_hits = round(score.precision * counted) if counted else 0
+    return {
+        "recall_hits": recall_hits,
+        "n_reference": score.n_reference,
+        "precision_hits": precision_hits,
+        "precision_counted": counted,
+    }
