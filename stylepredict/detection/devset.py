@@ -85,7 +85,7 @@ def _centred_mean(y: np.ndarray, half: int) -> np.ndarray:
     i = np.arange(y.size)
     lo = np.maximum(0, i - half)
     hi = np.minimum(y.size - 1, i + half)
-    return (c[hi + 1] - c[lo]) / (hi - lo + 1)
+    return np.asarray((c[hi + 1] - c[lo]) / (hi - lo + 1), dtype=np.float64)
 
 
 def _crossing(t: np.ndarray, d: np.ndarray, near: float) -> float | None:

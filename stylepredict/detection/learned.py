@@ -137,7 +137,7 @@ class LearnedModel:
         for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
             h = np.maximum(h @ w + b, 0.0)
         z = (h @ self.weights[-1] + self.biases[-1])[:, 0]
-        return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+        return np.asarray(1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0))), dtype=np.float64)
 
     def to_json(self) -> dict[str, Any]:
         """The model as plain JSON data."""
