@@ -1,8 +1,10 @@
 """What the live engine returns per agent and frame, and the detector interface.
 
 A detector sees each frame once (``FrameView``: the agents, their graph, centrality and
-fitted polynomials) and returns the events it fires at that frame; it keeps whatever state it
-needs per agent and drops it in ``forget``. Detectors run in the order given to the session.
+fitted polynomials) and returns the events it decides at that frame, which may belong to an
+earlier moment (``Event.t``) or, when agents are forgotten, to agents no longer in the frame;
+it keeps whatever state it needs per agent and drops it in ``forget``; ``finish`` decides what
+is still open when the stream ends. Detectors run in the order given to the session.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ class Event:
         score: the detector's strength (its units are the detector's).
         direction: ``left``/``right`` where it applies, else "".
         detector: the detector's name.
+        t_start, t_end: the span the detector attributes to the event [s] (NaN if none).
+        other_agent_id: the other agent of a pairwise event (the overtaken one), else "".
+        episode_id: the episode the event belongs to (set by the session).
     """
 
     agent_id: str
@@ -36,6 +41,10 @@ class Event:
     score: float
     direction: str
     detector: str
+    t_start: float = float("nan")
+    t_end: float = float("nan")
+    other_agent_id: str = ""
+    episode_id: str = ""
 
 
 @dataclass
@@ -89,6 +98,7 @@ class FrameView:
         fits: (n, 6) ``closeness_fit, _d1, _d2, degree_fit, _d1, _d2``.
         run: frames of each agent's current contiguous run (1 at its first frame).
         edges_i, edges_j: the frame's graph as index pairs (i < j).
+        episode_id: the episode.
     """
 
     t: float
@@ -105,6 +115,7 @@ class FrameView:
     run: np.ndarray
     edges_i: np.ndarray
     edges_j: np.ndarray
+    episode_id: str = ""
 
 
 class Detector(Protocol):
@@ -116,8 +127,12 @@ class Detector(Protocol):
         """The events that fire at this frame."""
         ...
 
-    def forget(self, agent_ids: list[str]) -> None:
-        """Drop the state of agents gone from view."""
+    def forget(self, agent_ids: list[str]) -> list[Event]:
+        """Drop the state of agents gone from view; return the events this decides."""
+        ...
+
+    def finish(self) -> list[Event]:
+        """The stream ends (or is reset): return the events still undecided."""
         ...
 
     def reset(self) -> None:

@@ -209,6 +209,9 @@ class Session:
         self._span = 2 * half + 1
         self._tol = e.weaving().tol
         self.counters = Counters()
+        #: every event decided by the last ``push`` (or ``finish``), of agents in its frame
+        #: and of agents it forgot or flushed
+        self.last_events: list[Event] = []
         self._clear()
 
     def _clear(self) -> None:
@@ -230,13 +233,36 @@ class Session:
         return len(self._partners[self._slot_of[agent]])
 
     def reset(self, reason: str = "") -> None:
-        """Forget everything (counters are kept); warn with ``reason`` if given."""
+        """Forget everything (counters are kept); warn with ``reason`` if given.
+
+        The detectors' undecided events are decided first (``finish``) and kept in
+        ``last_events``."""
         if reason:
             self._warn(reason)
+        self.last_events = self._flush()
         self._clear()
         for d in self.detectors:
             d.reset()
         self.counters.resets += 1
+
+    def finish(self) -> list[Event]:
+        """The stream ended: the events the detectors still had open, decided now.
+
+        Returns:
+            The events (also in ``last_events``); the detectors start afresh afterwards.
+        """
+        self.last_events = self._flush()
+        return self.last_events
+
+    def _flush(self) -> list[Event]:
+        return self._stamp([e for d in self.detectors for e in d.finish()])
+
+    def _stamp(self, events: list[Event]) -> list[Event]:
+        episode = self._episode or ""
+        for e in events:
+            if not e.episode_id:
+                e.episode_id = episode
+        return events
 
     def push(self, frame: Frame | pl.DataFrame) -> list[AgentBehavior]:
         """Add one time stamp's agents; return their behaviour (in the frame's order).
@@ -259,10 +285,13 @@ class Session:
             self.counters.malformed += 1
             self.counters.last_error = str(exc)
             raise
+        self.last_events = []
         if self._episode is not None and frame.episode_id != self._episode:
+            flushed = self._flush()
             self._clear()
             for d in self.detectors:
                 d.reset()
+            self.last_events = flushed
         if self._last_frame is not None and frame.frame <= self._last_frame:
             if frame.t >= self._last_t - self.params.late_tolerance_s:
                 self.counters.late += 1
@@ -296,7 +325,7 @@ class Session:
         for met in self._partners.values():
             met -= indices
         for d in self.detectors:
-            d.forget(gone)
+            self.last_events += self._stamp(d.forget(gone))
         self.counters.forgotten += len(gone)
 
     def _slot(self, agent: str) -> int:
@@ -396,12 +425,16 @@ class Session:
         if self.detectors:
             view = FrameView(
                 t, frame.frame, rate, ids, x, y, vx, vy, closeness, degree, fits,
-                sl.run[slots].copy(), ei, ej,
+                sl.run[slots].copy(), ei, ej, frame.episode_id,
             )  # fmt: skip
             at = {b.agent_id: b for b in out}
             for d in self.detectors:
-                for ev in d.update(view):
-                    at[ev.agent_id].events.append(ev)
+                fired = self._stamp(d.update(view))
+                self.last_events += fired
+                for ev in fired:
+                    b = at.get(ev.agent_id)
+                    if b is not None:
+                        b.events.append(ev)
         back = np.empty(n, dtype=np.int64)
         back[order] = np.arange(n)
         return [out[k] for k in back.tolist()]
