@@ -15,7 +15,8 @@
   propose one that close: every proposal's time is at or after the first row of its window, so
   the open stretches and the current row bound the times still to come (``floor``).
 - Weaving runs are read off the agent's lane changes in time order, as far as that order is
-  final (no lane change still to come can fall before the rows read).
+  final (no lane change still to come can fall before the rows read); a run is closed by the
+  next lane change in that order, or when none still to come can start within ``window_s``.
 
 So the events equal the batch causal detector's, only later: a lane change is known when its
 candidate stretch closes (after the move), a weaving run when it cannot grow any more.
@@ -288,8 +289,8 @@ class LaneChanges:
                         m += 1
                         continue
                     closed = True
-                elif floor - run[0]["t_start"] > p.window_s:
-                    closed = True
+                elif m == len(rows) and floor - run[0]["t_start"] > p.window_s:
+                    closed = True  # no lane change still to come can extend the run
                 break
             if not closed:
                 break
