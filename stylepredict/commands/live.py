@@ -140,6 +140,7 @@ def live(
         try:
             if frames is not None:
                 _replay(runner, frames, None if rate == "max" else float(rate), loop, over)
+                runner.finish()
                 end = time.perf_counter() + linger
                 while time.perf_counter() < end and not over():
                     time.sleep(0.05)
@@ -155,6 +156,7 @@ def live(
                     return over() or idle
 
                 run_zenoh(runner, source, decoder, stop)
+                runner.finish()
         except KeyboardInterrupt:
             warn("stopped")
         c = session.counters

@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import polars as pl
@@ -258,11 +258,9 @@ class Session:
         return self._stamp([e for d in self.detectors for e in d.finish()])
 
     def _stamp(self, events: list[Event]) -> list[Event]:
+        """The events with the session's episode where the detector left it out."""
         episode = self._episode or ""
-        for e in events:
-            if not e.episode_id:
-                e.episode_id = episode
-        return events
+        return [e if e.episode_id else replace(e, episode_id=episode) for e in events]
 
     def push(self, frame: Frame | pl.DataFrame) -> list[AgentBehavior]:
         """Add one time stamp's agents; return their behaviour (in the frame's order).

@@ -97,6 +97,7 @@ class LiveFlow:
         align = math.ceil(params.radius / (params.moving_speed * dt)) + 2
         spans = 2 * max(self.h_head, self.h_flow, self.h_smooth, self.h_fallback, self.h_lat)
         self.depth = max(align, spans) + 1
+        self.depth_default = self.depth  # what the spans need; ``ensure_depth`` may grow it
         self.capacity = 0
         self.free: list[int] = []
         self.run = np.zeros(0, dtype=np.int64)

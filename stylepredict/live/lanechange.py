@@ -164,8 +164,10 @@ class LaneChanges:
                 cur = st.stretches[w]
                 j = int(rows[k])
                 if cand[k]:
-                    if cur is not None and cur.sign == sign[k] and (
-                        cur.open or (j - cur.e) * f.dt < self.p.merge_gap_s
+                    if (
+                        cur is not None
+                        and cur.sign == sign[k]
+                        and (cur.open or (j - cur.e) * f.dt < self.p.merge_gap_s)
                     ):
                         cur.e, cur.open = j, True
                     else:
@@ -239,15 +241,11 @@ class LaneChanges:
                     continue
                 t_p, reach = prop.row["t"], self.reach[w]
                 shorter_open = any(q.window < w for q in st.pending)
-                if not final and (
-                    shorter_open or any(floors[v] < t_p + reach for v in range(w))
-                ):
+                if not final and (shorter_open or any(floors[v] < t_p + reach for v in range(w))):
                     waiting.append(prop)
                     continue
                 d = prop.row["direction"]
-                if any(
-                    v < w and dd == d and abs(t_p - t) < reach for t, v, dd in st.accepted
-                ):
+                if any(v < w and dd == d and abs(t_p - t) < reach for t, v, dd in st.accepted):
                     continue
                 st.accepted.append((t_p, w, d))
                 lane = {**prop.row, "style": LANE_CHANGE}

@@ -26,6 +26,7 @@ AGENTS_TOPIC = "/stylepredict/agents"
 EVENTS_TOPIC = "/stylepredict/events"
 SCENE_TOPIC = "/stylepredict/scene"
 PREDICTOR = "rule:live-running-sle-v1"
+EVENT_NUMBERS = ("t", "t_fired", "score", "t_start", "t_end")  # the events' numeric fields
 EVENTS_SCHEMA = {
     "type": "object",
     "properties": {
@@ -35,9 +36,9 @@ EVENTS_SCHEMA = {
             "items": {
                 "type": "object",
                 "properties": {
-                    k: {"type": "number" if k in ("t", "t_fired", "score") else "string"}
+                    k: {"type": "number" if k in EVENT_NUMBERS else "string"}
                     for k in ("agent_id", "style", "t", "t_fired", "score", "direction",
-                              "detector")
+                              "detector", "t_start", "t_end", "other_agent_id", "episode_id")
                 },
             },
         },
@@ -191,4 +192,11 @@ class Encoders:
 
 def events_json(events: Sequence[Event], t: float) -> bytes:
     """The events of one frame as JSON."""
-    return json.dumps({"t": t, "events": [e.__dict__ for e in events]}).encode()
+    rows = [
+        {
+            k: None if isinstance(v, float) and not math.isfinite(v) else v
+            for k, v in vars(e).items()
+        }
+        for e in events
+    ]  # JSON has no NaN: an unknown span is null
+    return json.dumps({"t": t, "events": rows}).encode()

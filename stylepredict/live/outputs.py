@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from stylepredict.live.behavior import AgentBehavior
+from stylepredict.live.behavior import AgentBehavior, Event
 from stylepredict.live.frames import Frame, LiveError
 from stylepredict.live.messages import (
     AGENTS_TOPIC,
@@ -141,16 +141,36 @@ class FoxgloveOutput:
         """The bound port (None without a server)."""
         return int(self.server.port) if self.server is not None else None
 
-    def publish(self, frame: Frame, behaviors: Sequence[AgentBehavior], stamp_ns: int) -> None:
-        """Log one frame on every channel."""
+    def publish(
+        self,
+        frame: Frame,
+        behaviors: Sequence[AgentBehavior],
+        stamp_ns: int,
+        events: Sequence[Event] | None = None,
+    ) -> None:
+        """Log one frame on every channel.
+
+        Args:
+            frame: the input frame.
+            behaviors: the session's result for it.
+            stamp_ns: the messages' time stamp [ns].
+            events: every event decided at this frame (``Session.last_events``, which holds
+                those of agents no longer in view too); default: the behaviours' events.
+        """
         self.agents.log(self.encoders.agents(frame, stamp_ns), log_time=stamp_ns)
         self.behavior.log(
             self.encoders.behavior(behaviors, frame.episode_id, stamp_ns), log_time=stamp_ns
         )
-        events = [e for b in behaviors for e in b.events]
+        if events is None:
+            events = [e for b in behaviors for e in b.events]
         self.events.log(events_json(events, frame.t), log_time=stamp_ns)
         self.scene.log(self.scene_update(behaviors, stamp_ns), log_time=stamp_ns)
         self.messages += 4
+
+    def publish_events(self, events: Sequence[Event], t: float, stamp_ns: int) -> None:
+        """Log events decided without a frame (the end of the stream) on the events topic."""
+        self.events.log(events_json(events, t), log_time=stamp_ns)
+        self.messages += 1
 
     def scene_update(self, behaviors: Sequence[AgentBehavior], stamp_ns: int) -> Any:
         """A cube and a label per agent, coloured by the predicted class (opacity: its

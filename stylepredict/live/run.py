@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from stylepredict.live.behavior import AgentBehavior
+from stylepredict.live.behavior import AgentBehavior, Event
 from stylepredict.live.engine import Session
 from stylepredict.live.frames import Frame, LiveError
 from stylepredict.live.stats import LatencyStats, rss_mb, stats_dict
@@ -43,6 +43,7 @@ class Runner:
     warnings: int = 0
     rss_after_first_minute_mb: float | None = None
     started: float = field(default_factory=time.perf_counter)
+    last_stamp_ns: int = 0  # the stamp of the last frame published
 
     def warn_once(self, text: str) -> None:
         """A one-line warning (the first ``MAX_WARNINGS``; later ones are only counted)."""
@@ -67,8 +68,9 @@ class Runner:
             return []
         if out:
             stamp = self.stamp_offset_ns + round(frame.t * 1e9) if stamp_ns is None else stamp_ns
+            self.last_stamp_ns = stamp
             if self.foxglove is not None:
-                self.foxglove.publish(frame, out, stamp)
+                self.foxglove.publish(frame, out, stamp, self.session.last_events)
             if self.zenoh_out is not None:
                 self.zenoh_out.put(
                     self.foxglove.encoders.behavior(out, frame.episode_id, stamp)
@@ -79,6 +81,19 @@ class Runner:
         if self.rss_after_first_minute_mb is None and time.perf_counter() - self.started > 60:
             self.rss_after_first_minute_mb = rss_mb()
         return out
+
+    def finish(self) -> list[Event]:
+        """The stream ended: publish the events the detectors still had open (on the events
+        topic, stamped 1 ns after the last frame's messages).
+
+        Returns:
+            Those events.
+        """
+        events = self.session.finish()
+        if events and self.foxglove is not None:
+            t = max(e.t_fired for e in events)
+            self.foxglove.publish_events(events, t, self.last_stamp_ns + 1)
+        return events
 
     def stats(self, **extra: Any) -> dict[str, Any]:
         """The ``--stats-json`` content."""

@@ -150,8 +150,10 @@ def highway_traffic(
         lane0 = a % n_lanes
         fast = rng.uniform() < 0.15
         speed = rng.uniform(34.0, 38.0) if fast else rng.uniform(18.0, 28.0)
-        start = HIGHWAY_SPACING_M * (a // n_lanes) + rng.uniform(-3.0, 3.0) - (
-            per_lane * HIGHWAY_SPACING_M if fast else 0.0
+        start = (
+            HIGHWAY_SPACING_M * (a // n_lanes)
+            + rng.uniform(-3.0, 3.0)
+            - (per_lane * HIGHWAY_SPACING_M if fast else 0.0)
         )  # the fast ones start behind, so they pass the others
         offset = np.full(len(t), float(lane0))
         lane = lane0

@@ -1,4 +1,4 @@
-"""The causal detectors on hand-built scenes: one lane change, a drifting lane keeper, rotation."""
+"""The live detectors on hand-built scenes: one lane change, a drifting lane keeper, rotation."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import polars as pl
 import pytest
 
 from stylepredict.live import Session
-from stylepredict.live.detectors import LateralShift, PaperPeaks
+from stylepredict.live.detectors import PaperPeaks
+from stylepredict.live.kinematic import Kinematic
 from stylepredict.live.replay import tracks_frames
 
 RATE = 10.0  # [Hz]
@@ -45,8 +46,9 @@ def scene(angle: float = 0.0, change_at: float | None = 10.0, drift_m: float = 0
 
 
 def lane_changes(tracks: pl.DataFrame) -> list:
-    s = Session(detectors=[LateralShift()])
-    return [e for f in tracks_frames(tracks) for b in s.push(f) for e in b.events]
+    s = Session(detectors=[Kinematic()])
+    events = [e for f in tracks_frames(tracks) for b in s.push(f) for e in b.events]
+    return [e for e in events + s.finish() if e.style == "lane_change"]
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.7, math.pi / 2, 2.5, -2.0])
@@ -55,8 +57,8 @@ def test_one_lane_change_at_the_crossing_any_orientation(angle: float) -> None:
     assert len(events) == 1
     e = events[0]
     assert e.agent_id == "ego" and e.style == "lane_change" and e.direction == "left"
-    assert abs(e.t - 11.5) <= 0.1  # the boundary crossing
-    assert e.t <= e.t_fired <= e.t + 1.0  # causal, and not much later
+    assert abs(e.t - 11.5) <= 0.5  # the boundary crossing (the causal smoothing lags)
+    assert e.t_start < e.t < e.t_end <= e.t_fired <= e.t + 4.0  # decided after the move
 
 
 def test_right_lane_change_is_right() -> None:

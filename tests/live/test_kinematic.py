@@ -1,0 +1,122 @@
+"""The live kinematic detector == the batch detector on a causal flow frame, on the same tracks."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.detection import DetectParams, detect
+from stylepredict.detection.lane_change import LaneChangeParams
+from stylepredict.detection.schema import EVENT_STYLES, events_frame
+from stylepredict.live import Event, LiveParams, Session
+from stylepredict.live.kinematic import Kinematic, causal_params
+from stylepredict.live.replay import tracks_frames
+from stylepredict.live.synthetic import highway_traffic
+
+TOL = 1e-9  # [s], [score units]: the batch sums run over the whole table (cumulative sums)
+KEY = ["episode_id", "agent_id", "style", "t"]
+
+
+def live_events(
+    tracks: pl.DataFrame, params: DetectParams | None = None, until: int | None = None
+) -> list[Event]:
+    """Every event of a live run over ``tracks`` (frames up to ``until``; then no finish)."""
+    session = Session(LiveParams(forget_after_s=1e9), [Kinematic(params or DetectParams())])
+    out: list[Event] = []
+    for f in tracks_frames(tracks):
+        if until is not None and f.frame > until:
+            return out
+        session.push(f)
+        out += session.last_events
+    return out + session.finish()
+
+
+def as_table(events: list[Event]) -> pl.DataFrame:
+    return events_frame(
+        [
+            {
+                "episode_id": e.episode_id, "agent_id": e.agent_id, "style": e.style, "t": e.t,
+                "t_start": e.t_start, "t_end": e.t_end, "score": e.score,
+                "direction": e.direction or None, "detector": e.detector,
+                "other_agent_id": e.other_agent_id or None,
+            }
+            for e in events
+        ]
+    )  # fmt: skip
+
+
+def assert_same(live: pl.DataFrame, batch: pl.DataFrame) -> None:
+    live, batch = live.sort(KEY), batch.sort(KEY)
+    assert live.height == batch.height
+    for col in ("episode_id", "agent_id", "style", "direction", "detector", "other_agent_id"):
+        assert live[col].to_list() == batch[col].to_list(), col
+    for col in ("t", "t_start", "t_end", "score"):
+        a, b = live[col].to_numpy(), batch[col].to_numpy()
+        assert np.allclose(a, b, rtol=TOL, atol=TOL), (col, np.max(np.abs(a - b)))
+
+
+@pytest.mark.parametrize(
+    ("seed", "heading", "params"),
+    [
+        (3, 30.0, DetectParams()),
+        (7, -110.0, DetectParams(lane_change=LaneChangeParams(windows_s=(1.5, 4.0)))),
+    ],
+)
+def test_live_equals_batch_causal_detector(seed: int, heading: float, params: DetectParams) -> None:
+    tracks = highway_traffic(
+        n_agents=24, duration_s=50.0, seed=seed, lane_changes_per_min=4.0, heading_deg=heading
+    )
+    live = as_table(live_events(tracks, params))
+    batch = detect(tracks, params=causal_params(params))
+    assert_same(live, batch)
+    # the scene exercises every decision, and causal is not the offline detector
+    counts = dict(batch["style"].value_counts().iter_rows())
+    assert all(counts.get(s, 0) > 0 for s in EVENT_STYLES), counts
+    offline = detect(tracks, params=params)
+    assert not np.array_equal(
+        offline.filter(pl.col("style") == "lane_change")["t"].to_numpy(),
+        batch.filter(pl.col("style") == "lane_change")["t"].to_numpy(),
+    )
+
+
+def test_events_are_decided_after_their_evidence_and_ignore_the_future() -> None:
+    tracks = highway_traffic(n_agents=18, duration_s=40.0, seed=11, lane_changes_per_min=4.0)
+    full = live_events(tracks)
+    assert len(full) > 50
+    for e in full:
+        assert e.t_start <= e.t <= e.t_fired + 1e-9, e
+        assert e.t_end <= e.t_fired + 1e-9, e
+    # a run cut at frame 250 fires, up to then, exactly what the full run fired by then
+    cut = live_events(tracks, until=250)
+    before = [e for e in full if e.t_fired <= 25.0 + 1e-9]
+    assert_same(as_table(cut), as_table(before))
+
+
+def test_rotation_and_translation_change_no_event() -> None:
+    a = highway_traffic(n_agents=15, duration_s=30.0, seed=2, heading_deg=0.0)
+    b = highway_traffic(n_agents=15, duration_s=30.0, seed=2, heading_deg=143.0).with_columns(
+        pl.col("x") + 1234.5, pl.col("y") - 987.0
+    )
+    ea, eb = as_table(live_events(a)), as_table(live_events(b))
+    assert ea.height > 10
+    assert ea.select("agent_id", "style").rows() == eb.select("agent_id", "style").rows()
+    assert np.allclose(ea["t"].to_numpy(), eb["t"].to_numpy(), atol=1e-6)
+
+
+def test_state_follows_the_agents_in_view() -> None:
+    """Agents leaving the scene are forgotten by the detector too: its state, the pairs and
+    the rings stay bounded by the agents in view, not by the drive's length."""
+    tracks = highway_traffic(n_agents=30, duration_s=60.0, seed=4, churn=0.8)
+    det = Kinematic()
+    session = Session(LiveParams(forget_after_s=1.0), [det])
+    peak_slots = 0
+    for f in tracks_frames(tracks):
+        session.push(f)
+        assert set(det.slot_of) == set(session._slot_of)
+        assert set(det.lanes.agents) <= set(det.slot_of)
+        assert all(a in det.id_of and b in det.id_of for a, b in det.crossings)
+        peak_slots = max(peak_slots, len(det.slot_of))
+    assert session.counters.forgotten > 10
+    assert det.flow.capacity <= 2 * max(peak_slots, 64)
+    assert det.flow.depth == det.flow.depth_default
