@@ -6,7 +6,8 @@ Scenes: ``stylepredict.live.synthetic.ring_traffic`` — 4 lanes of a ring road,
 without velocities. Measured per frame, in the same run:
 
 - ``engine``: ``Session.push`` with the default detectors (graph, closeness, degree, causal
-  polynomials, SLE/SIE, lateral-shift and paper-peak detectors, the running-SLE rule);
+  polynomials, SLE/SIE, the kinematic detector in causal form — its own 60 m flow graph,
+  signals and decisions — and the paper-peak detector, the running-SLE rule);
 - ``all stages``: ``Runner.handle`` — push, then CDR encoding and logging of the four topics
   on a running Foxglove server (no client connected); wall time, and the CPU time of the
   calling thread (``time.thread_time``), which a busy machine's scheduling does not inflate;
@@ -35,15 +36,17 @@ import numpy as np
 import polars as pl
 import pytest
 
+from stylepredict.detection import detect
 from stylepredict.engine.features import EngineParams, run_engine
 from stylepredict.live import Frame, Session
-from stylepredict.live.detectors import default_detectors
+from stylepredict.live.detectors import Kinematic, default_detectors
 from stylepredict.live.engine import warm_up
+from stylepredict.live.evaluate import lag_summary, lag_table, replay_events
 from stylepredict.live.outputs import FoxgloveOutput
 from stylepredict.live.replay import tracks_frames
 from stylepredict.live.run import Runner
 from stylepredict.live.stats import rss_mb
-from stylepredict.live.synthetic import LANE_WIDTH_M, SPACING_M, ring_traffic
+from stylepredict.live.synthetic import LANE_WIDTH_M, SPACING_M, highway_traffic, ring_traffic
 
 RATE_HZ = 10.0
 DURATION_S = 60.0  # [s] of each latency scene
@@ -51,7 +54,6 @@ TARGET_P99_MS = {100: 10.0, 20: 2.0}  # issue targets, all stages
 LONG_S = float(os.environ.get("STYLEPREDICT_BENCH_LIVE_LONG_S", "600"))  # [s] of stream
 RENEW_S = 30.0  # [s] a vehicle's id lasts this long in the long stream
 TARGET_RSS_GROWTH = 0.05  # < 5 % after the first minute
-MATCH_S = 1.0  # [s] an event within this of a lane-index flip of the same agent is a hit
 
 
 def percentiles(ms: list[float]) -> tuple[float, float, float]:
@@ -146,23 +148,13 @@ def memory_run(n_agents: int = 100) -> dict[str, float]:
     }  # fmt: skip
 
 
-def lag_report(seeds: int = 5) -> list[str]:
+def lag_report(seeds: int = 3) -> list[str]:
     """How much later the causal paper detector's t_SLE is than the offline (centred) one, per
-    agent and style, and the lateral-shift cue's firing delay (t_fired − t)."""
+    agent and style (ring scenes), and the causal kinematic detector's events than the offline
+    detector's (straight-road scenes, ``highway_traffic``: the ring's curvature reads as turns)."""
     lags: dict[str, list[float]] = {}
-    delays = []
-    hits = found = n_true = n_events = 0
     for seed in range(seeds):
         tracks = ring_traffic(n_agents=100, duration_s=60.0, seed=100 + seed, churn=0.0)
-        flips = (
-            tracks.sort("agent_id", "frame")
-            .with_columns(pl.col("lane").diff().over("agent_id").alias("_d"))
-            .filter(pl.col("_d").fill_null(0) != 0)
-            .select("agent_id", "t")
-        )
-        truth: dict[str, list[float]] = {}
-        for a, t in flips.iter_rows():
-            truth.setdefault(a, []).append(t)
         off = run_engine(tracks, EngineParams()).summary
         on = run_engine(tracks, EngineParams(), causal=True).summary
         both = off.join(on, on=["episode_id", "agent_id", "style"], suffix="_causal")
@@ -172,32 +164,26 @@ def lag_report(seeds: int = 5) -> list[str]:
             strict=True,
         ):
             lags.setdefault(style, []).append(lag)
-        session = Session(detectors=default_detectors())
-        events: dict[str, list[float]] = {}
-        for f in tracks_frames(tracks):
-            for b in session.push(f):
-                for e in b.events:
-                    if e.detector == "lateral_shift":
-                        delays.append(e.t_fired - e.t)
-                        events.setdefault(e.agent_id, []).append(e.t)
-        n_true += sum(len(v) for v in truth.values())
-        n_events += sum(len(v) for v in events.values())
-        for a, ts in truth.items():
-            found += sum(any(abs(e - t) <= MATCH_S for e in events.get(a, [])) for t in ts)
-        for a, es in events.items():
-            hits += sum(any(abs(e - t) <= MATCH_S for t in truth.get(a, [])) for e in es)
     lines = [
         f"t_SLE causal − offline, {style}: median {np.median(v):+.2f} s, "
         f"|lag| ≤ 0.5 s for {100 * np.mean(np.abs(v) <= 0.5):.0f} % of {len(v)} agents"
         for style, v in lags.items()
     ]
-    lines.append(
-        f"lateral-shift cue on {seeds} ring scenes (100 vehicles, ring radius 80 m): "
-        f"{n_true} lane changes (lane-index flips), {n_events} events; recall "
-        f"{100 * found / max(n_true, 1):.0f} %, precision {100 * hits / max(n_events, 1):.0f} % "
-        f"(±{MATCH_S:g} s); fired a median {np.median(delays):.2f} s after the crossing it "
-        f"reports (max {np.max(delays):.2f} s)"
+    highway = pl.concat(
+        [
+            highway_traffic(n_agents=60, duration_s=60.0, seed=100 + k, episode_id=f"h{k}")
+            for k in range(seeds)
+        ]
     )
+    live = replay_events(highway, lambda: [Kinematic()])
+    offline = detect(highway)
+    for r in lag_summary(lag_table(live, offline), live, offline):
+        lines.append(
+            f"kinematic {r['style']} on {seeds} straight-road scenes (60 vehicles, 60 s): "
+            f"{r['causal']} causal / {r['offline']} offline events, {r['pairs']} paired; "
+            f"placed a median {r['median_lag_s']:+.2f} s after the offline one, decided a "
+            f"median {r['median_delay_s']:.2f} s after the moment it is placed at"
+        )
     return lines
 
 

@@ -35,6 +35,10 @@ FIELDS: tuple[str, ...] = (
 )  # fmt: skip
 
 
+FIELD = {name: k for k, name in enumerate(FIELDS)}
+X, Y, MEAN_X, MEAN_Y = FIELD["x"], FIELD["y"], FIELD["mean_x"], FIELD["mean_y"]
+
+
 def frames_of(seconds: float, dt: float) -> int:
     """``seconds`` in frames (at least 1), rounded as the batch code rounds it."""
     return int(max(1, np.rint(seconds / dt)))
@@ -101,7 +105,8 @@ class LiveFlow:
         self.capacity = 0
         self.free: list[int] = []
         self.run = np.zeros(0, dtype=np.int64)
-        self.hist: dict[str, np.ndarray] = {}
+        #: (slots, depth, fields): run row r of a slot at ``r % depth``, fields of ``FIELDS``
+        self.hist = np.zeros((0, self.depth, len(FIELDS)))
         self._grow(INITIAL_SLOTS)
 
     def _grow(self, capacity: int) -> None:
@@ -109,11 +114,9 @@ class LiveFlow:
         run = np.zeros(capacity, dtype=np.int64)
         run[:old] = self.run
         self.run = run
-        for name in FIELDS:
-            a = np.full((capacity, self.depth), np.nan)
-            if old:
-                a[:old] = self.hist[name]
-            self.hist[name] = a
+        hist = np.full((capacity, self.depth, len(FIELDS)), np.nan)
+        hist[:old] = self.hist
+        self.hist = hist
         self.free.extend(range(capacity - 1, old - 1, -1))
         self.capacity = capacity
 
@@ -128,13 +131,10 @@ class LiveFlow:
         r = last - back  # run rows held now, newest first
         ok = r >= 0
         rs = np.where(ok, r, 0)
-        for name in FIELDS:
-            old = self.hist[name]
-            a = np.full((self.capacity, new), np.nan)
-            a[np.broadcast_to(slots, r.shape)[ok], (rs % new)[ok]] = old[
-                np.broadcast_to(slots, r.shape)[ok], (rs % self.depth)[ok]
-            ]
-            self.hist[name] = a
+        which = np.broadcast_to(slots, r.shape)[ok]
+        hist = np.full((self.capacity, new, len(FIELDS)), np.nan)
+        hist[which, (rs % new)[ok]] = self.hist[which, (rs % self.depth)[ok]]
+        self.hist = hist
         self.depth = new
 
     def take(self) -> int:
@@ -151,30 +151,36 @@ class LiveFlow:
 
     def at(self, name: str, slots: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """``name`` at run rows ``rows`` of ``slots`` (rows must be held)."""
-        return self.hist[name][slots, rows % self.depth]
+        return self.hist[slots, rows % self.depth, FIELD[name]]
+
+    def rows_at(self, slots: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Every field at run rows ``rows`` of ``slots``: (n, fields) (rows must be held)."""
+        return self.hist[slots, rows % self.depth]
 
     def series(self, name: str, slot: int, lo: int, hi: int) -> np.ndarray:
         """``name`` over run rows ``lo..hi`` (inclusive) of one slot (rows must be held)."""
-        return self.hist[name][slot, np.arange(lo, hi + 1) % self.depth]
+        return self.hist[slot, np.arange(lo, hi + 1) % self.depth, FIELD[name]]
 
     def _chord(
-        self, x: np.ndarray, y: np.ndarray, slots: np.ndarray, row: np.ndarray, half: int
+        self, xy: np.ndarray, slots: np.ndarray, row: np.ndarray, half: int
     ) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity from the position chord over the causal span (0 for a one-row run)."""
         lo = np.maximum(row - 2 * half, 0)
         span = (row - lo) * self.dt
-        x0, y0 = self.at("x", slots, lo), self.at("y", slots, lo)
+        d = xy - self.hist[slots, lo % self.depth, X : Y + 1]
         with np.errstate(invalid="ignore", divide="ignore"):
-            vx = np.where(span > 0, (x - x0) / span, 0.0)
-            vy = np.where(span > 0, (y - y0) / span, 0.0)
-        return vx, vy
+            v = np.where(span[:, None] > 0, d / span[:, None], 0.0)
+        return v[:, 0], v[:, 1]
 
-    def _window_mean(self, name: str, slots: np.ndarray, row: np.ndarray, half: int) -> np.ndarray:
+    def _window_mean(self, slots: np.ndarray, row: np.ndarray, half: int) -> np.ndarray:
+        """Mean of ``mean_x, mean_y`` over the causal span (NaN ignored): (n, 2)."""
         lo = np.maximum(row - 2 * half, 0)
-        k = np.arange(2 * half + 1)[None, :]
-        rows = lo[:, None] + k
+        rows = lo[:, None] + np.arange(2 * half + 1)[None, :]
         inside = rows <= row[:, None]
-        values = self.hist[name][slots[:, None], np.where(inside, rows, row[:, None]) % self.depth]
-        ok = inside & np.isfinite(values)
+        values = self.hist[
+            slots[:, None], np.where(inside, rows, row[:, None]) % self.depth, MEAN_X : MEAN_Y + 1
+        ]
+        ok = inside[:, :, None] & np.isfinite(values)
         count = ok.sum(axis=1)
         total = np.where(ok, values, 0.0).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -196,25 +202,26 @@ class LiveFlow:
         """
         from stylepredict.engine import _kernels
 
-        p, dt, hist, depth = self.params, self.dt, self.hist, self.depth
+        p, dt, depth = self.params, self.dt, self.depth
         n = len(slots)
         self.run[slots[new_run]] = 0
         row = self.run[slots].copy()
         self.run[slots] += 1
         pos = row % depth
-        hist["t"][slots, pos] = t
-        hist["x"][slots, pos] = x
-        hist["y"][slots, pos] = y
-        vx, vy = self._chord(x, y, slots, row, self.h_head)
+        xy = np.column_stack([x, y])
+        new = np.full((n, len(FIELDS)), np.nan)  # this row's fields, written once at the end
+        new[:, FIELD["t"]] = t
+        new[:, X] = x
+        new[:, Y] = y
+        self.hist[slots, pos] = new
+        vx, vy = self._chord(xy, slots, row, self.h_head)
         speed = np.hypot(vx, vy)
         hx, hy = _unit(vx, vy, p.moving_speed)
-        lx, ly = self._chord(x, y, slots, row, self.h_flow)
+        lx, ly = self._chord(xy, slots, row, self.h_flow)
         gx, gy = _unit(lx, ly, p.moving_speed)
-        hist["speed"][slots, pos] = speed
-        hist["gx"][slots, pos] = gx
-        hist["gy"][slots, pos] = gy
-        hist["hx"][slots, pos] = hx
-        hist["hy"][slots, pos] = hy
+        for name, value in (("speed", speed), ("gx", gx), ("gy", gy), ("hx", hx), ("hy", hy)):
+            new[:, FIELD[name]] = value
+        self.hist[slots, pos] = new  # the votes below may read this row (an aligned shift 0)
 
         ei, ej, _ = _kernels._frame_edges(x, y, self.r2)
         ei = ei.astype(np.int64)
@@ -231,13 +238,11 @@ class LiveFlow:
                 v = np.maximum(speed[src], p.moving_speed)
                 shift = np.rint(ahead / (v * dt))
             shift = np.where(np.isfinite(shift), shift, 0).astype(np.int64)
-            shift = np.minimum(shift, 0)
-            src_row = src_row + shift
+            src_row = src_row + np.minimum(shift, 0)
             inside = src_row >= 0
             dst, src, src_row = dst[inside], src[inside], src_row[inside]
-        vgx = self.at("gx", slots[src], src_row)
-        vgy = self.at("gy", slots[src], src_row)
-        vsp = self.at("speed", slots[src], src_row)
+        votes = self.hist[slots[src], src_row % depth]
+        vgx, vgy, vsp = votes[:, FIELD["gx"]], votes[:, FIELD["gy"]], votes[:, FIELD["speed"]]
         moving = np.isfinite(vgx)
         dst, vgx, vgy, vsp = dst[moving], vgx[moving], vgy[moving], vsp[moving]
         ox, oy = hx.copy(), hy.copy()
@@ -249,9 +254,9 @@ class LiveFlow:
             ox = np.where(still, ux0, ox)
             oy = np.where(still, uy0, oy)
         ang = np.arctan2(ox[dst] * vgy - oy[dst] * vgx, ox[dst] * vgx + oy[dst] * vgy)
-        keep = np.abs(ang) <= np.radians(p.same_direction_deg)
+        keep = np.abs(ang) <= self.max_same
         dst, ang, vsp = dst[keep], ang[keep], vsp[keep]
-        count = np.bincount(dst, minlength=n).astype(np.int64)
+        count = np.bincount(dst, minlength=n)
         sv = np.bincount(dst, weights=vsp, minlength=n)
         mean_x = np.full(n, np.nan)
         mean_y = np.full(n, np.nan)
@@ -269,41 +274,39 @@ class LiveFlow:
             mean_y = np.where(has, ox * s_ + oy * c, np.nan)
         with np.errstate(invalid="ignore", divide="ignore"):
             flow_speed = np.where(count > 0, sv / np.maximum(count, 1), np.nan)
-        hist["mean_x"][slots, pos] = mean_x
-        hist["mean_y"][slots, pos] = mean_y
-        sx = self._window_mean("mean_x", slots, row, self.h_smooth)
-        sy = self._window_mean("mean_y", slots, row, self.h_smooth)
-        ux, uy = _unit(sx, sy, 1e-6)
-        fx, fy = self._chord(x, y, slots, row, self.h_fallback)
+        self.hist[slots, pos, MEAN_X] = mean_x
+        self.hist[slots, pos, MEAN_Y] = mean_y
+        smooth = self._window_mean(slots, row, self.h_smooth)
+        ux, uy = _unit(smooth[:, 0], smooth[:, 1], 1e-6)
+        fx, fy = self._chord(xy, slots, row, self.h_fallback)
         fux, fuy = _unit(fx, fy, p.moving_speed)
         missing = ~np.isfinite(ux)
         ux = np.where(missing, fux, ux)
         uy = np.where(missing, fuy, uy)
-        hist["ux"][slots, pos] = ux
-        hist["uy"][slots, pos] = uy
-        hist["flow_speed"][slots, pos] = flow_speed
 
         # the step into this row, projected on the flow frame of the row it leaves
         first_row = row == 0
-        prev = np.maximum(row - 1, 0)
-        px, py = self.at("x", slots, prev), self.at("y", slots, prev)
-        pux, puy = self.at("ux", slots, prev), self.at("uy", slots, prev)
-        sx_ = np.where(first_row, 0.0, x - px)
-        sy_ = np.where(first_row, 0.0, y - py)
+        prev = self.rows_at(slots, np.maximum(row - 1, 0))
+        pux, puy = prev[:, FIELD["ux"]], prev[:, FIELD["uy"]]
+        sx_ = np.where(first_row, 0.0, x - prev[:, X])
+        sy_ = np.where(first_row, 0.0, y - prev[:, Y])
         ok = np.isfinite(pux) & ~first_row
         lat_step = np.where(ok, -puy * sx_ + pux * sy_, 0.0)
         lon_step = np.where(ok, pux * sx_ + puy * sy_, 0.0)
-        lateral = np.where(first_row, 0.0, self.at("lateral", slots, prev) + lat_step)
-        longitudinal = np.where(first_row, 0.0, self.at("longitudinal", slots, prev) + lon_step)
-        hist["lateral"][slots, pos] = lateral
-        hist["longitudinal"][slots, pos] = longitudinal
+        lateral = np.where(first_row, 0.0, prev[:, FIELD["lateral"]] + lat_step)
+        longitudinal = np.where(first_row, 0.0, prev[:, FIELD["longitudinal"]] + lon_step)
         lo = np.maximum(row - 2 * self.h_lat, 0)
         span = (row - lo) * dt
         with np.errstate(invalid="ignore", divide="ignore"):
             v_lat = np.where(span > 0, (lateral - self.at("lateral", slots, lo)) / span, 0.0)
             rel = np.arctan2(ux * hy - uy * hx, ux * hx + uy * hy)
-        hist["v_lat"][slots, pos] = v_lat
-        hist["rel_heading"][slots, pos] = rel
+        for name, value in (
+            ("mean_x", mean_x), ("mean_y", mean_y), ("ux", ux), ("uy", uy),
+            ("flow_speed", flow_speed), ("lateral", lateral), ("longitudinal", longitudinal),
+            ("v_lat", v_lat), ("rel_heading", rel),
+        ):  # fmt: skip
+            new[:, FIELD[name]] = value
+        self.hist[slots, pos] = new
         return FrameSignals(
             slots, row, x, y, hx, hy, speed, ux, uy, flow_speed, lateral, v_lat, ei, ej
         )

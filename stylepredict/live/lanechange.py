@@ -39,7 +39,7 @@ from stylepredict.detection.lane_change import (
 )
 from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE, WEAVING
 from stylepredict.detection.weaving import WeavingParams
-from stylepredict.live.flow import LiveFlow, frames_of
+from stylepredict.live.flow import FIELD, LiveFlow, frames_of
 
 
 @dataclass
@@ -104,6 +104,8 @@ class LaneChanges:
         # rows before a stretch's start that its decision reads
         self.lookback = 2 * max(self.halves) + 2 * self.h_smooth + 2 * self.h_turn + 2
         self.agents: dict[str, AgentLanes] = {}
+        self.open: list[set[str]] = [set() for _ in self.windows]  # agents with a stretch
+        self.waiting: set[str] = set()  # agents with proposals or lane changes undecided
 
     def agent(self, agent_id: str, slot: int) -> AgentLanes:
         """The state of ``agent_id`` (created on first sight)."""
@@ -125,6 +127,7 @@ class LaneChanges:
             if cur is not None:
                 self._close(st, w, cur, agent_id, episode_id, last)
                 st.stretches[w] = None
+                self.open[w].discard(agent_id)
         return []
 
     def update(
@@ -146,17 +149,15 @@ class LaneChanges:
         """
         f = self.flow
         lateral = f.at("lateral", slots, rows)
-        touched: set[str] = set()
+        where = {a: k for k, a in enumerate(ids)}
         for w, half in enumerate(self.halves):
             disp = lateral - f.at("lateral", slots, np.maximum(rows - 2 * half, 0))
             cand = np.abs(disp) >= self.p.min_displacement_m
             sign = np.sign(disp)
-            active = [
-                k
-                for k in np.flatnonzero(cand).tolist()
-                + [k for k, a in enumerate(ids) if a in self.agents]
-            ]
-            for k in dict.fromkeys(active):
+            opened = self.open[w]
+            active = set(np.flatnonzero(cand).tolist())
+            active.update(where[a] for a in opened if a in where)
+            for k in sorted(active):
                 a = ids[k]
                 st = self.agents.get(a)
                 if st is None:
@@ -174,27 +175,25 @@ class LaneChanges:
                         if cur is not None:
                             self._close(st, w, cur, a, episode_id, j)
                         st.stretches[w] = _Stretch(j, j, float(sign[k]))
-                    touched.add(a)
+                        opened.add(a)
                 elif cur is not None:
                     cur.open = False
                     if (j + 1 - cur.e) * f.dt >= self.p.merge_gap_s:
                         self._close(st, w, cur, a, episode_id, j)
                         st.stretches[w] = None
-                    touched.add(a)
-                elif st.pending or len(st.lane_rows) > st.weave_from:
-                    touched.add(a)
+                        opened.discard(a)
         deepest = max(
             (
                 int(f.run[st.slot]) - c.s + self.lookback
-                for st in self.agents.values()
-                for c in st.stretches
-                if c is not None
+                for w, opened in enumerate(self.open)
+                for st in (self.agents[a] for a in opened)
+                if (c := st.stretches[w]) is not None
             ),
             default=0,
         )
         f.ensure_depth(deepest + 1)
         out: list[dict[str, Any]] = []
-        for a in touched:
+        for a in [a for a in self.waiting if a in where]:
             out += self.decide(a, final=False)
         return out
 
@@ -203,6 +202,7 @@ class LaneChanges:
         self.end_run(agent_id, episode_id)
         out = self.decide(agent_id, final=True)
         self.agents.pop(agent_id, None)
+        self.waiting.discard(agent_id)
         return out
 
     # -- decisions ------------------------------------------------------------------------
@@ -214,6 +214,7 @@ class LaneChanges:
         got = self._stretch_event(st.slot, w, cur.s, cur.e, agent, episode, now)
         if got is not None:
             st.pending.append(_Proposal(w, got[0], got[1]))
+            self.waiting.add(agent)
 
     def _floor(self, st: AgentLanes, w: int) -> float:
         """A lower bound of the time of any proposal of window ``w`` still to come."""
@@ -223,7 +224,7 @@ class LaneChanges:
         nxt = int(f.run[st.slot])  # the next row's index in the current run
         start = cur.s if cur is not None else nxt
         row = max(start - 2 * half, 0)
-        return float(f.hist["t"][st.slot, row % f.depth])
+        return float(f.hist[st.slot, row % f.depth, FIELD["t"]])
 
     def decide(self, agent_id: str, final: bool) -> list[dict[str, Any]]:
         """Decide the proposals that can be decided; return the new event rows."""
@@ -259,6 +260,8 @@ class LaneChanges:
         horizon = floor - 2 * max(self.reach)
         st.accepted = [a for a in st.accepted if a[0] >= horizon]
         out += self._weaving(st, floor)
+        if not st.pending and not st.lane_rows:
+            self.waiting.discard(agent_id)
         return out
 
     def _insert(self, st: AgentLanes, row: dict[str, Any]) -> None:
