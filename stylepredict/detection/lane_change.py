@@ -28,6 +28,7 @@ heading. The decision, per agent run:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,6 +69,9 @@ class LaneChangeParams:
     v_on: float = DEFAULT_V_ON
     merge_gap_s: float = DEFAULT_MERGE_GAP_S
     sudden_v_lat: float = DEFAULT_SUDDEN_V_LAT
+    #: [s] a candidate stretch longer than this is drift, not a lane change (none by default;
+    #: the live detector sets one so that it need not keep an endless stretch's rows)
+    max_stretch_s: float = math.inf
 
     def validate(self) -> LaneChangeParams:
         """Check the parameters.
@@ -78,8 +82,12 @@ class LaneChangeParams:
         Raises:
             ConfigError: a parameter out of range.
         """
+        if not self.max_stretch_s > 0:
+            raise ConfigError(f"lane-change max_stretch_s must be > 0, got {self.max_stretch_s}")
         for name, value in vars(self).items():
-            if name != "windows_s" and not (np.isfinite(value) and value >= 0):
+            if name not in ("windows_s", "max_stretch_s") and not (
+                np.isfinite(value) and value >= 0
+            ):
                 raise ConfigError(f"lane-change {name} must be a finite number ≥ 0, got {value}")
         if not self.windows_s or not all(np.isfinite(w) and w > 0 for w in self.windows_s):
             raise ConfigError(
@@ -102,6 +110,12 @@ def _mean_vector(vx: np.ndarray, vy: np.ndarray) -> tuple[float, float]:
     if not ok.any():
         return float("nan"), float("nan")
     return float(vx[ok].mean()), float(vy[ok].mean())
+
+
+def first_finite(values: np.ndarray, lo: int, hi: int) -> int:
+    """The first row in ``lo..hi`` where ``values`` is finite (``lo`` if none is)."""
+    ok = np.flatnonzero(np.isfinite(values[lo : hi + 1]))
+    return lo + int(ok[0]) if ok.size else lo
 
 
 def _crossing_time(
@@ -212,6 +226,8 @@ def _window_events(
     max_rel = np.radians(p.max_rel_heading_deg)
     out: list[tuple[dict[str, Any], float]] = []
     for s, e in merged:
+        if (e - s + 1) * f.dt[s] > p.max_stretch_s:
+            continue
         mag = np.abs(disp[s : e + 1])
         top = np.flatnonzero(mag >= p.plateau_fraction * mag.max())
         centre = s + round((top[0] + top[-1]) / 2)
@@ -224,6 +240,7 @@ def _window_events(
             continue
         edge = max(1, int(edge_frames[centre]))
         t_lo, t_hi = int(turn_lo[centre]), int(turn_hi[centre])
+        t_lo = first_finite(f.ux, t_lo, t_hi)  # a causal run's first row has no direction yet
         h0 = _mean_vector(f.hx[t_lo : t_lo + edge], f.hy[t_lo : t_lo + edge])
         h1 = _mean_vector(f.hx[t_hi - edge + 1 : t_hi + 1], f.hy[t_hi - edge + 1 : t_hi + 1])
         u0 = (f.ux[t_lo], f.uy[t_lo])

@@ -21,7 +21,8 @@ view.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -35,14 +36,21 @@ from stylepredict.live.flow import FrameSignals, LiveFlow
 from stylepredict.live.lanechange import LaneChanges
 
 NO_FRAME = -(1 << 62)  # a pair never seen
+#: [s] longest candidate stretch live keeps the rows of: a lane change's lasts a few seconds,
+#: a longer one is drift (a curve the flow frame lags, a turn) and is dropped
+LIVE_MAX_STRETCH_S = 30.0
 
 
 def causal_params(params: DetectParams | None = None) -> DetectParams:
-    """``params`` (default ``DetectParams()``) with a causal flow frame."""
+    """``params`` (default ``DetectParams()``) with a causal flow frame and, where none is
+    set, the live bound on a lane-change candidate stretch (``LIVE_MAX_STRETCH_S``)."""
     p = params or DetectParams()
+    lane = p.lane_change
+    if not math.isfinite(lane.max_stretch_s):
+        lane = replace(lane, max_stretch_s=LIVE_MAX_STRETCH_S)
     return DetectParams(
         flow=FlowParams(**{**vars(p.flow), "causal": True}),
-        lane_change=p.lane_change,
+        lane_change=lane,
         overtaking=p.overtaking,
         weaving=p.weaving,
         overspeeding=p.overspeeding,

@@ -9,7 +9,9 @@
   sign) grow while they last; a stretch is closed when a stretch of the other sign starts, when
   no later stretch can still merge with it (``merge_gap_s`` has passed) or when the agent's run
   ends. A closed stretch is decided from the rows it and its window cover (the rings of
-  ``stylepredict.live.flow``) with the batch code's formulas.
+  ``stylepredict.live.flow``) with the batch code's formulas. A stretch longer than
+  ``max_stretch_s`` is no lane change (the batch decision drops it too): its rows are not kept,
+  so memory stays bounded on an endless drift.
 - A proposal of a longer window counts only where no kept lane change of a shorter window lies
   within ± W/2 (``lane_change_events``). It is decided as soon as no shorter window can still
   propose one that close: every proposal's time is at or after the first row of its window, so
@@ -36,6 +38,7 @@ from stylepredict.detection.lane_change import (
     _angle,
     _crossing_time,
     _mean_vector,
+    first_finite,
 )
 from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE, WEAVING
 from stylepredict.detection.weaving import WeavingParams
@@ -50,6 +53,7 @@ class _Stretch:
     e: int
     sign: float
     open: bool = True
+    doomed: bool = False  # longer than ``max_stretch_s``: no lane change, its rows not kept
 
 
 @dataclass
@@ -171,6 +175,7 @@ class LaneChanges:
                         and (cur.open or (j - cur.e) * f.dt < self.p.merge_gap_s)
                     ):
                         cur.e, cur.open = j, True
+                        cur.doomed = (cur.e - cur.s + 1) * f.dt > self.p.max_stretch_s
                     else:
                         if cur is not None:
                             self._close(st, w, cur, a, episode_id, j)
@@ -187,7 +192,7 @@ class LaneChanges:
                 int(f.run[st.slot]) - c.s + self.lookback
                 for w, opened in enumerate(self.open)
                 for st in (self.agents[a] for a in opened)
-                if (c := st.stretches[w]) is not None
+                if (c := st.stretches[w]) is not None and not c.doomed
             ),
             default=0,
         )
@@ -211,6 +216,8 @@ class LaneChanges:
         self, st: AgentLanes, w: int, cur: _Stretch, agent: str, episode: str, now: int
     ) -> None:
         """Decide one closed stretch of window ``w`` (rows up to ``now`` are held)."""
+        if cur.doomed:
+            return
         got = self._stretch_event(st.slot, w, cur.s, cur.e, agent, episode, now)
         if got is not None:
             st.pending.append(_Proposal(w, got[0], got[1]))
@@ -222,7 +229,7 @@ class LaneChanges:
         half = self.halves[w]
         cur = st.stretches[w]
         nxt = int(f.run[st.slot])  # the next row's index in the current run
-        start = cur.s if cur is not None else nxt
+        start = cur.s if cur is not None and not cur.doomed else nxt
         row = max(start - 2 * half, 0)
         return float(f.hist[st.slot, row % f.depth, FIELD["t"]])
 
@@ -354,6 +361,7 @@ class LaneChanges:
         edge = self.edge
         t_lo = max(centre - 2 * self.h_turn, 0)  # b0 > 0 only when this is > 0 anyway
         t_hi = centre
+        t_lo = first_finite(ux, t_lo, t_hi)
         h0 = _mean_vector(hx[t_lo : t_lo + edge], hy[t_lo : t_lo + edge])
         e0 = max(t_hi - edge + 1, 0)
         h1 = _mean_vector(hx[e0 : t_hi + 1], hy[e0 : t_hi + 1])

@@ -10,9 +10,9 @@ from stylepredict.detection import DetectParams, detect
 from stylepredict.detection.lane_change import LaneChangeParams
 from stylepredict.detection.schema import EVENT_STYLES, events_frame
 from stylepredict.live import Event, LiveParams, Session
-from stylepredict.live.kinematic import Kinematic, causal_params
+from stylepredict.live.kinematic import LIVE_MAX_STRETCH_S, Kinematic, causal_params
 from stylepredict.live.replay import tracks_frames
-from stylepredict.live.synthetic import highway_traffic
+from stylepredict.live.synthetic import highway_traffic, ring_traffic
 
 TOL = 1e-9  # [s], [score units]: the batch sums run over the whole table (cumulative sums)
 KEY = ["episode_id", "agent_id", "style", "t"]
@@ -120,3 +120,27 @@ def test_state_follows_the_agents_in_view() -> None:
     assert session.counters.forgotten > 10
     assert det.flow.capacity <= 2 * max(peak_slots, 64)
     assert det.flow.depth == det.flow.depth_default
+
+
+def test_endless_drift_keeps_no_rows_and_still_equals_batch() -> None:
+    """On a tight ring road the causal flow frame lags the curve, so every agent drifts across
+    it for the whole drive: stretches longer than ``max_stretch_s`` are dropped (the batch
+    decision drops them too) and the rings keep their default depth."""
+    tracks = ring_traffic(n_agents=12, duration_s=60.0, seed=1, churn=0.0, dropout=False)
+    det = Kinematic()
+    session = Session(LiveParams(forget_after_s=1e9), [det])
+    events: list[Event] = []
+    longest = 0
+    for f in tracks_frames(tracks):
+        session.push(f)
+        events += session.last_events
+        longest = max(
+            [
+                longest,
+                *(c.e - c.s + 1 for st in det.lanes.agents.values() for c in st.stretches if c),
+            ]
+        )
+        assert det.flow.depth == det.flow.depth_default
+    events += session.finish()
+    assert longest * 0.1 > LIVE_MAX_STRETCH_S  # the scene does drift that long
+    assert_same(as_table(events), detect(tracks, params=causal_params()))
