@@ -127,7 +127,11 @@ def lag_summary(
     for style in styles:
         sub = lags.filter(pl.col("style") == style)
         fired = causal.filter(pl.col("style") == style)
-        delay_all = (fired["t_fired"] - fired["t"]).to_numpy() if "t_fired" in fired.columns else []
+        delay_all: np.ndarray = (
+            (fired["t_fired"] - fired["t"]).to_numpy()
+            if "t_fired" in fired.columns
+            else np.zeros(0)
+        )
         out.append(
             {
                 "style": style,
