@@ -8,7 +8,8 @@ heading. The decision, per agent run:
    lane changes, long ones for slow moves; the proposals are merged, see
    ``lane_change_events``). Frames where ``|ΔD| ≥ min_displacement_m``
    form candidate stretches, one per sign; same-sign stretches closer than ``merge_gap_s`` are
-   one candidate. A lane keeper drifting by less than the threshold never starts one.
+   one candidate (one longer than ``max_stretch_s``, unbounded by default, is dropped). A lane
+   keeper drifting by less than the threshold never starts one.
 2. The candidate's centre is the middle of the frames where ``|ΔD|`` is within
    ``plateau_fraction`` of its maximum (the window then holds the whole move), and the event time
    ``t`` is where the lateral position, smoothed over ± ``smooth_s``, crosses half-way between its
@@ -17,8 +18,9 @@ heading. The decision, per agent run:
 3. It is a turn, not a lane change, when the agent's heading changes between ± ``turn_span_s``
    about the candidate by more than ``max_turn_deg``, in itself or beyond the flow's own rotation
    (a lane change returns to the flow's heading; a turn leaves it; a highway curve of radius
-   ≥ 500 m turns a car at 30 m/s by less than 20° in 6 s), or when the heading relative to the
-   flow at ``t`` exceeds ``max_rel_heading_deg``. A candidate driven at a mean speed below
+   ≥ 500 m turns a car at 30 m/s by less than 20° in 6 s; the span starts at its first row
+   with a flow direction, which a causal run's first row lacks), or when the heading relative
+   to the flow at ``t`` exceeds ``max_rel_heading_deg``. A candidate driven at a mean speed below
    ``min_speed`` (queue creeping, position glitches) is dropped.
 4. ``t_start`` / ``t_end`` are the last frames before and after ``t`` where the lateral speed
    toward the target side is still above ``v_on``; ``score`` is ``|ΔD|`` [m] and the peak
