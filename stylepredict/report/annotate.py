@@ -46,9 +46,10 @@ from __future__ import annotations
 
 import heapq
 import math
+import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -60,9 +61,9 @@ from stylepredict.engine.features import (
     EngineResult,
     feature_columns,
     model_feature_columns,
-    run_engine,
 )
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
+from stylepredict.engine.windowed import DEFAULT_BLOCK_FRAMES, WindowedEngine
 from stylepredict.report import ReportError
 from stylepredict.report import foxglove as fx
 
@@ -96,43 +97,78 @@ def behavior_array_schema() -> str:
 # --------------------------------------------------------------------------------------------
 
 
+def rule_scales(features: pl.DataFrame) -> dict[str, float]:
+    """The running-SLE rule's q_s per style: the ``RULE_QUANTILE`` quantile of SLE_max_s.
+
+    Returns:
+        q_s per style (``inf`` where the quantile is not a positive number: that style then
+        scores 0).
+    """
+    scales = {}
+    for style in STYLES:
+        q = features[f"sle_max_{style}"].quantile(RULE_QUANTILE)
+        scales[style] = float(q) if q is not None and math.isfinite(q) and q > 0 else math.inf
+    return scales
+
+
+def rule_block(
+    styles: pl.DataFrame, scales: dict[str, float], carry: pl.DataFrame | None = None
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The running-SLE rule (module docstring) on consecutive frames of the agents' tracks.
+
+    Args:
+        styles: per-frame ``sle_<style>`` with ``episode_id, agent_id, frame``: a whole log,
+            or one block of frames after the blocks before it.
+        scales: ``rule_scales`` of the whole log's features.
+        carry: the running maxima after the previous blocks (the second value this returned
+            for them); ``None`` for the first block.
+
+    Returns:
+        ``episode_id, agent_id, frame, p_aggressive, dominant_style`` sorted by agent and
+        frame, and the running maxima to carry into the next block.
+    """
+    keys = ["episode_id", "agent_id"]
+    maxima = [f"_m_{style}" for style in STYLES]
+    out = styles.sort(*keys, "frame").select(
+        *keys,
+        "frame",
+        *(
+            pl.col(f"sle_{style}").fill_nan(0.0).fill_null(0.0).cum_max().over(keys).alias(m)
+            for style, m in zip(STYLES, maxima, strict=True)
+        ),
+    )
+    if carry is not None and carry.height:
+        out = out.join(carry, on=keys, how="left", suffix="_c", maintain_order="left")
+        out = out.with_columns(pl.max_horizontal(m, f"{m}_c").alias(m) for m in maxima).drop(
+            f"{m}_c" for m in maxima
+        )
+    last = out.group_by(keys, maintain_order=True).agg(pl.col(m).last() for m in maxima)
+    if carry is not None and carry.height:
+        last = pl.concat([carry.join(last, on=keys, how="anti"), last])
+    ratios = [
+        (pl.col(m) / scales[style]).clip(upper_bound=RULE_CAP)
+        for style, m in zip(STYLES, maxima, strict=True)
+    ]
+    r = out.select(ratios).to_numpy()
+    score = r.max(axis=1) if r.size else np.zeros(0)
+    best = np.argmax(r, axis=1) if r.size else np.zeros(0, dtype=np.int64)
+    abbrev = np.array([STYLE_ABBREVIATIONS[s] for s in STYLES])
+    dominant = np.where(score > 0, abbrev[best], "")
+    p = 1.0 / (1.0 + np.exp(-RULE_GAIN * (score - 1.0)))
+    preds = out.select(*keys, "frame").with_columns(
+        pl.Series("p_aggressive", p, dtype=pl.Float64),
+        pl.Series("dominant_style", dominant, dtype=pl.String),
+    )
+    return preds, last
+
+
 def rule_predictions(result: EngineResult) -> pl.DataFrame:
-    """The running-SLE rule (module docstring) per frame.
+    """The running-SLE rule (module docstring) per frame of a whole engine result.
 
     Returns:
         ``episode_id, agent_id, frame, p_aggressive, dominant_style``.
     """
-    styles = result.styles.sort("episode_id", "agent_id", "frame")
-    feats = result.features
-    exprs = []
-    ratios = []
-    for style in STYLES:
-        q = feats[f"sle_max_{style}"].quantile(RULE_QUANTILE)
-        scale = float(q) if q is not None and math.isfinite(q) and q > 0 else math.inf
-        name = f"_r_{style}"
-        ratios.append(name)
-        exprs.append(
-            (
-                pl.col(f"sle_{style}")
-                .fill_nan(0.0)
-                .fill_null(0.0)
-                .cum_max()
-                .over("episode_id", "agent_id")
-                / scale
-            )
-            .clip(upper_bound=RULE_CAP)
-            .alias(name)
-        )
-    out = styles.with_columns(*exprs).select("episode_id", "agent_id", "frame", *ratios)
-    score = out.select(pl.max_horizontal(ratios)).to_series().to_numpy()
-    r = out.select(ratios).to_numpy()
-    best = np.argmax(r, axis=1)
-    abbrev = np.array([STYLE_ABBREVIATIONS[s] for s in STYLES])
-    dominant = np.where(r.max(axis=1) > 0, abbrev[best], "")
-    p = 1.0 / (1.0 + np.exp(-RULE_GAIN * (score - 1.0)))
-    return out.select("episode_id", "agent_id", "frame").with_columns(
-        pl.Series("p_aggressive", p), pl.Series("dominant_style", dominant)
-    )
+    return rule_block(result.styles, rule_scales(result.features))[0]
 
 
 def _scoring_bundle(model: str | Path | None) -> Any:
@@ -260,6 +296,8 @@ class AnnotateResult:
         lane_lines: lane centre lines drawn (0 when the input has no lanes).
         layout: the Foxglove layout written, if one.
         agent: the agent the layout's plots show first (the most aggressive one).
+        blocks: engine blocks the log was processed in.
+        largest_block_rows: per-frame rows of the largest block (what is held at a time).
     """
 
     path: Path
@@ -274,33 +312,251 @@ class AnnotateResult:
     lane_lines: int = 0
     layout: Path | None = None
     agent: str = ""
+    blocks: int = 0
+    largest_block_rows: int = 0
 
 
-def _frames(
-    tracks: pl.DataFrame,
-    result: EngineResult,
-    preds: pl.DataFrame,
-    per_frame: bool,
-) -> pl.DataFrame:
+#: Per-frame columns a scratch block keeps for the added messages.
+BLOCK_COLUMNS: tuple[str, ...] = (
+    "episode_id",
+    "agent_id",
+    "frame",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "closeness",
+    "degree",
+    "closeness_fit",
+    "degree_fit",
+    *(f"{kind}_{s}" for s in STYLES for kind in ("sle", "sie")),
+)
+
+
+def _time_base(log: Path, topics: dict[str, set[str]]) -> dict[str, int]:
+    """The earliest log time [ns] of each episode's ingested topic(s) (module docstring).
+
+    Raises:
+        AnnotateError: an episode without a message on its topic(s).
+    """
+    from mcap.reader import make_reader
+
+    wanted = set().union(*topics.values()) if all(topics.values()) else None
+    t0: dict[str, int] = {}
+    with open(log, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        for _schema, channel, message in reader.iter_messages(
+            topics=sorted(wanted) if wanted else None, log_time_order=False
+        ):
+            for ep, ts in topics.items():
+                if channel.topic in ts or not ts:
+                    t0[ep] = min(t0.get(ep, message.log_time), message.log_time)
+    missing = [ep for ep in topics if ep not in t0]
+    if missing:
+        raise AnnotateError(f"{log}: no message on the ingested topic(s) of episode {missing[0]!r}")
+    return t0
+
+
+def _engine_blocks(
+    engine: WindowedEngine, tracks: pl.DataFrame, scratch: Path, out: Path
+) -> dict[str, list[Path]]:
+    """Run ``engine`` block by block; write each block's ``BLOCK_COLUMNS`` to ``scratch``.
+
+    Returns:
+        The scratch files per episode, in frame order.
+
+    Raises:
+        AnnotateError: a scratch file that cannot be written.
+    """
     keys = ["episode_id", "agent_id", "frame"]
-    table = (
-        tracks.select(*keys, "x", "y", "vx", "vy")
-        .join(
-            result.polynomials.select(*keys, "closeness", "degree", "closeness_fit", "degree_fit"),
-            on=keys,
-            how="left",
+    motion = tracks.select(*keys, "x", "y", "vx", "vy")
+    files: dict[str, list[Path]] = {}
+    n = 0
+    for ep in engine.episodes():
+        mine = motion.filter(pl.col("episode_id") == ep)
+        for block in engine.blocks(ep):
+            lo, hi = block["frame"].min(), block["frame"].max()
+            part = block.join(
+                mine.filter(pl.col("frame").is_between(lo, hi)),
+                on=keys,
+                how="left",
+                maintain_order="left",
+            ).select(BLOCK_COLUMNS)
+            path = scratch / f"block-{n:06d}.parquet"
+            n += 1
+            try:
+                part.write_parquet(path, compression="lz4")
+            except OSError as exc:
+                raise AnnotateError(f"cannot write {out}: scratch file {path}: {exc}") from exc
+            files.setdefault(ep, []).append(path)
+    return files
+
+
+@dataclass
+class _AddedMessages:
+    """The added messages of a log, built a block of frames at a time while the log is copied.
+
+    Attributes:
+        block_files: the engine's per-frame rows per episode (``_engine_blocks``).
+        preds: per-agent ``p_aggressive`` of a model, or ``None`` for the running-SLE rule.
+        scales: the rule's q_s (``rule_scales``).
+        predictor: the rule or model name written into every message.
+        rates: frame rate per episode [Hz].
+        t0: the time base per episode [ns] (``_time_base``).
+        frame_id: the frame of the positions.
+        tracks: the log's tracks (lanes, traffic centroid and event positions).
+        result: the engine's per-agent tables (events read its summary).
+    """
+
+    block_files: dict[str, list[Path]]
+    preds: pl.DataFrame | None
+    scales: dict[str, float]
+    predictor: str
+    rates: dict[str, float]
+    t0: dict[str, int]
+    frame_id: str
+    tracks: pl.DataFrame
+    result: EngineResult
+    counts: dict[str, int] = field(default_factory=lambda: {"events": 0})
+    top_p: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from mcap_ros2._dynamic import serialize_dynamic
+
+        self.encoder = serialize_dynamic(BEHAVIOR_ARRAY, behavior_array_schema())[BEHAVIOR_ARRAY]
+        self.episode_ids = sorted(self.t0)
+        self.centres = {
+            (r["episode_id"], r["frame"]): (float(r["cx"]), float(r["cy"]))
+            for r in fx.traffic_centroids(
+                self.tracks.select("episode_id", "frame", "x", "y"), self.rates
+            ).iter_rows(named=True)
+        }
+        self.lanes = fx.lane_lines(self.tracks)
+        events = fx.style_events(self.result).join(
+            self.tracks.select("episode_id", "agent_id", "frame", "x", "y"),
+            on=["episode_id", "agent_id", "frame"],
+            how="inner",
         )
-        .join(result.styles.drop("t"), on=keys, how="left")
-    )
-    if per_frame:
-        table = table.join(preds, on=keys, how="left")
-    else:
-        table = table.join(preds, on=["episode_id", "agent_id"], how="left").with_columns(
-            pl.lit("").alias("dominant_style")
+        self.events_at: dict[tuple[str, int], list[dict[str, Any]]] = {}
+        for row in events.iter_rows(named=True):
+            self.events_at.setdefault((row["episode_id"], row["frame"]), []).append(row)
+
+    def messages(self) -> Iterator[tuple[int, int, str, bytes]]:
+        """Every added message (log_time, order, kind, data) in time order.
+
+        Episodes' frames interleave by time: the per-episode streams are merged, so what is
+        held is one block of frames per episode.
+        """
+        return heapq.merge(
+            *(self._episode(i, ep) for i, ep in enumerate(self.episode_ids)),
+            key=lambda m: (m[0], m[1]),
         )
-    return table.with_columns(
-        pl.col("p_aggressive").fill_null(0.0), pl.col("dominant_style").fill_null("")
-    ).sort("episode_id", "frame", "agent_id")
+
+    def layout_agent(self) -> str:
+        """The agent the layout's plots show first: the highest p_aggressive, then the id."""
+        if not self.top_p:
+            return ""
+        return min(self.top_p.items(), key=lambda kv: (-kv[1], kv[0]))[0]
+
+    def _blocks(self, ep: str) -> Iterator[pl.DataFrame]:
+        """The episode's per-frame rows with predictions, a block at a time, by frame."""
+        carry: pl.DataFrame | None = None
+        for path in self.block_files.get(ep, []):
+            block = pl.read_parquet(path)
+            if self.preds is None:
+                preds, carry = rule_block(block, self.scales, carry)
+                table = block.join(preds, on=["episode_id", "agent_id", "frame"], how="left")
+            else:
+                table = block.join(
+                    self.preds, on=["episode_id", "agent_id"], how="left"
+                ).with_columns(pl.lit("").alias("dominant_style"))
+            table = table.with_columns(
+                pl.col("p_aggressive").fill_null(0.0), pl.col("dominant_style").fill_null("")
+            ).sort("frame", "agent_id")
+            for agent, p in (
+                table.group_by("agent_id").agg(pl.col("p_aggressive").max()).iter_rows()
+            ):
+                self.top_p[agent] = max(self.top_p.get(agent, p), p)
+            yield table
+
+    def _episode(self, index: int, ep: str) -> Iterator[tuple[int, int, str, bytes]]:
+        """One episode's added messages (log_time, order, kind, data), a frame at a time."""
+        order = index << EPISODE_ORDER_BITS
+        rate = self.rates[ep]
+        frame_id = self.frame_id
+        traffic = fx.traffic_frame_name(ep, self.episode_ids)
+        life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
+        first = True
+        for table in self._blocks(ep):
+            for (frame,), g in table.group_by(["frame"], maintain_order=True):
+                stamp_ns = self.t0[ep] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
+                if first:  # lanes once per episode, at its first frame
+                    first = False
+                    if ep in self.lanes:
+                        update = fx.lanes_update(self.lanes[ep], stamp_ns, frame_id)
+                        yield (stamp_ns, order, "lanes", update.SerializeToString())
+                        order += 1
+                agents, scene_rows = _frame_rows(g)
+                msg = {
+                    "header": {"stamp": _stamp(stamp_ns), "frame_id": frame_id},
+                    "episode_id": ep,
+                    "predictor": self.predictor,
+                    "agents": agents,
+                }
+                yield (stamp_ns, order, "behavior", self.encoder(msg))
+                scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
+                yield (stamp_ns, order + 1, "scene", scene.SerializeToString())
+                centre = self.centres[(ep, int(frame))]  # type: ignore[call-overload]
+                transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
+                yield (stamp_ns, order + 2, "tf", transforms.SerializeToString())
+                order += 3
+                marked = self.events_at.get((ep, int(frame)))  # type: ignore[call-overload]
+                if marked:
+                    life = round(fx.EVENT_LIFETIME_S * 1e9)
+                    update = fx.events_update(marked, stamp_ns, frame_id, life)
+                    yield (stamp_ns, order, "events", update.SerializeToString())
+                    self.counts["events"] += len(marked)
+                    order += 1
+
+
+def _frame_rows(g: pl.DataFrame) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """One frame's ``BehaviorArray`` agents and scene rows."""
+    agents, scene_rows = [], []
+    for row in g.iter_rows(named=True):
+        p = float(row["p_aggressive"])
+        behavior = "aggressive" if p >= 0.5 else "conservative"
+        agents.append(
+            {
+                "id": str(row["agent_id"]),
+                "x": float(row["x"]),
+                "y": float(row["y"]),
+                "closeness": _f(row["closeness"]),
+                "degree": _f(row["degree"]),
+                "closeness_fit": _f(row["closeness_fit"]),
+                "degree_fit": _f(row["degree_fit"]),
+                **{
+                    f"{kind}_{s}": _f(row[f"{kind}_{s}"]) for s in STYLES for kind in ("sle", "sie")
+                },
+                "behavior": behavior,
+                "p_aggressive": p,
+                "p_conservative": 1.0 - p,
+                "dominant_style": str(row["dominant_style"]),
+            }
+        )
+        vx, vy = _f(row["vx"]), _f(row["vy"])
+        yaw = math.atan2(vy, vx) if math.isfinite(vx) and math.isfinite(vy) and (vx or vy) else 0.0
+        scene_rows.append(
+            {
+                "id": str(row["agent_id"]),
+                "x": float(row["x"]),
+                "y": float(row["y"]),
+                "yaw": yaw,
+                "behavior": behavior,
+                "p_aggressive": p,
+                "dominant_style": str(row["dominant_style"]),
+            }
+        )
+    return agents, scene_rows
 
 
 def _f(v: Any) -> float:
@@ -316,6 +572,7 @@ def annotate_log(
     topic: str | None = None,
     frame_id: str = "map",
     layout: str | Path | None = None,
+    block_frames: int = DEFAULT_BLOCK_FRAMES,
 ) -> AnnotateResult:
     """Copy ``log`` into ``out`` and add the behaviour topics (module docstring).
 
@@ -327,6 +584,8 @@ def annotate_log(
         topic: the topic(s) to ingest (default: the one an adapter fits).
         frame_id: the frame the positions are in (written into headers and scene entities).
         layout: where to write the Foxglove layout (JSON); ``None``: no layout.
+        block_frames: frames per engine block (``stylepredict.engine.windowed``): memory
+            follows the block, not the log; the output does not depend on it.
 
     Returns:
         What was written.
@@ -336,10 +595,6 @@ def annotate_log(
             output or layout.
         IngestError: the log cannot be read into tracks.
     """
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-    from mcap_protobuf.schema import build_file_descriptor_set
-    from mcap_ros2._dynamic import serialize_dynamic
 
     from stylepredict.ingest import ingest_file
 
@@ -360,155 +615,119 @@ def annotate_log(
     bundle = _scoring_bundle(model)
     if bundle is not None:
         params = bundle.engine  # the features the model was trained on
-    result = run_engine(tracks, params)
-    if bundle is not None:
-        preds = bundle.predict_table(result.features, str(log)).select(
-            "episode_id", "agent_id", "p_aggressive"
-        )
-        predictor = f"model:{bundle.name}"
-        per_frame = False
-    elif model is not None:
-        preds, predictor = model_predictions(result, model)
-        per_frame = False
-    else:
-        preds, predictor = rule_predictions(result), RULE_NAME
-        per_frame = True
-    table = _frames(tracks, result, preds, per_frame)
+    engine = WindowedEngine(tracks, params, block_frames=block_frames)
     topics = {
         ep.episode_id: {t.strip() for t in ep.topic.split(",") if t.strip()}
         for ep in ingested.episodes
     }
     rates = {ep.episode_id: float(ep.rate_hz) for ep in ingested.episodes}
-
-    # the time base: earliest log time of the ingested topic(s)
-    t0: dict[str, int] = {}
-    with open(log, "rb") as fh:
-        reader = make_reader(fh, validate_crcs=True)
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            del schema
-            for ep, ts in topics.items():
-                if channel.topic in ts or not ts:
-                    t0[ep] = min(t0.get(ep, message.log_time), message.log_time)
-    missing = [ep for ep in topics if ep not in t0]
-    if missing:
-        raise AnnotateError(f"{log}: no message on the ingested topic(s) of episode {missing[0]!r}")
-
-    encoder = serialize_dynamic(BEHAVIOR_ARRAY, behavior_array_schema())[BEHAVIOR_ARRAY]
-    episode_ids = sorted(topics)
-    centres = {
-        (r["episode_id"], r["frame"]): (float(r["cx"]), float(r["cy"]))
-        for r in fx.traffic_centroids(table, rates).iter_rows(named=True)
-    }
-    lanes = fx.lane_lines(tracks)
-    events = fx.style_events(result).join(
-        table.select("episode_id", "agent_id", "frame", "x", "y"),
-        on=["episode_id", "agent_id", "frame"],
-        how="inner",
+    t0 = _time_base(log, topics)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        scratch = tempfile.TemporaryDirectory(prefix=f".{out.name}.blocks-", dir=out.parent)
+    except OSError as exc:
+        raise AnnotateError(f"cannot write {out}: {exc}") from exc
+    with scratch as scratch_dir:
+        # pass 1: the engine a block at a time; each block's per-frame rows go to a scratch
+        # Parquet file, the per-agent aggregates accumulate (they need the whole log)
+        block_files = _engine_blocks(engine, tracks, Path(scratch_dir), out)
+        result = engine.result()
+        if bundle is not None:
+            preds = bundle.predict_table(result.features, str(log)).select(
+                "episode_id", "agent_id", "p_aggressive"
+            )
+            predictor = f"model:{bundle.name}"
+        elif model is not None:
+            preds, predictor = model_predictions(result, model)
+        else:
+            preds, predictor = None, RULE_NAME
+        scales = rule_scales(result.features)
+        written = _write_annotated(
+            log,
+            out,
+            _AddedMessages(
+                block_files=block_files,
+                preds=preds,
+                scales=scales,
+                predictor=predictor,
+                rates=rates,
+                t0=t0,
+                frame_id=frame_id,
+                tracks=tracks,
+                result=result,
+            ),
+            predictor=predictor,
+            params=params,
+            frame_id=frame_id,
+        )
+    added = written.added
+    layout_path = None
+    agent = added.layout_agent()
+    episode_ids = added.episode_ids
+    if layout is not None:
+        layout_path = Path(layout)
+        spec = fx.layout(
+            agent=agent,
+            frame_id=frame_id,
+            traffic_frame=fx.traffic_frame_name(episode_ids[0], episode_ids),
+            behavior_topic=BEHAVIOR_TOPIC,
+            scene_topic=SCENE_TOPIC,
+        )
+        try:
+            layout_path.parent.mkdir(parents=True, exist_ok=True)
+            layout_path.write_text(spec.to_json() + "\n")
+        except OSError as exc:
+            raise AnnotateError(f"cannot write the layout {layout_path}: {exc}") from exc
+    return AnnotateResult(
+        path=out,
+        copied=written.copied,
+        behavior_messages=written.seq["behavior"],
+        scene_messages=written.seq["scene"],
+        predictor=predictor,
+        agents=int(tracks.select("episode_id", "agent_id").n_unique()),
+        seconds=time.perf_counter() - start,
+        transform_messages=written.seq["tf"],
+        event_markers=added.counts["events"],
+        lane_lines=sum(len(v) for v in added.lanes.values()),
+        layout=layout_path,
+        agent=agent,
+        blocks=sum(len(v) for v in block_files.values()),
+        largest_block_rows=engine.largest_block_rows,
     )
-    events_at: dict[tuple[str, int], list[dict[str, Any]]] = {}
-    for row in events.iter_rows(named=True):
-        events_at.setdefault((row["episode_id"], row["frame"]), []).append(row)
-    counts = {"events": 0}
-    lanes_written: set[str] = set()
 
-    def episode_messages(index: int, part: pl.DataFrame) -> Iterator[tuple[int, int, str, bytes]]:
-        """One episode's added messages (log_time, order, kind, data), a frame at a time."""
-        order = index << EPISODE_ORDER_BITS
-        for (ep, frame), g in part.group_by(["episode_id", "frame"], maintain_order=True):
-            rate = rates[str(ep)]
-            stamp_ns = t0[str(ep)] + round(int(frame) / rate * 1e9)  # type: ignore[call-overload]
-            if str(ep) not in lanes_written:  # lanes once per episode, at its first frame
-                lanes_written.add(str(ep))
-                if str(ep) in lanes:
-                    update = fx.lanes_update(lanes[str(ep)], stamp_ns, frame_id)
-                    yield (stamp_ns, order, "lanes", update.SerializeToString())
-                    order += 1
-            agents, scene_rows = [], []
-            for row in g.iter_rows(named=True):
-                p = float(row["p_aggressive"])
-                behavior = "aggressive" if p >= 0.5 else "conservative"
-                agents.append(
-                    {
-                        "id": str(row["agent_id"]),
-                        "x": float(row["x"]),
-                        "y": float(row["y"]),
-                        "closeness": _f(row["closeness"]),
-                        "degree": _f(row["degree"]),
-                        "closeness_fit": _f(row["closeness_fit"]),
-                        "degree_fit": _f(row["degree_fit"]),
-                        **{
-                            f"{kind}_{s}": _f(row[f"{kind}_{s}"])
-                            for s in STYLES
-                            for kind in ("sle", "sie")
-                        },
-                        "behavior": behavior,
-                        "p_aggressive": p,
-                        "p_conservative": 1.0 - p,
-                        "dominant_style": str(row["dominant_style"]),
-                    }
-                )
-                vx, vy = _f(row["vx"]), _f(row["vy"])
-                yaw = (
-                    math.atan2(vy, vx)
-                    if math.isfinite(vx) and math.isfinite(vy) and (vx or vy)
-                    else 0.0
-                )
-                scene_rows.append(
-                    {
-                        "id": str(row["agent_id"]),
-                        "x": float(row["x"]),
-                        "y": float(row["y"]),
-                        "yaw": yaw,
-                        "behavior": behavior,
-                        "p_aggressive": p,
-                        "dominant_style": str(row["dominant_style"]),
-                    }
-                )
-            msg = {
-                "header": {"stamp": _stamp(stamp_ns), "frame_id": frame_id},
-                "episode_id": str(ep),
-                "predictor": predictor,
-                "agents": agents,
-            }
-            yield (stamp_ns, order, "behavior", encoder(msg))
-            life_ns = round(2e9 / rate)  # an agent that leaves vanishes after two frames
-            scene = _scene_update(scene_rows, stamp_ns, frame_id, life_ns)
-            yield (stamp_ns, order + 1, "scene", scene.SerializeToString())
-            traffic = fx.traffic_frame_name(str(ep), episode_ids)
-            centre = centres[(str(ep), int(frame))]  # type: ignore[call-overload]
-            transforms = fx.frame_transforms(stamp_ns, frame_id, traffic, centre, scene_rows)
-            yield (stamp_ns, order + 2, "tf", transforms.SerializeToString())
-            order += 3
-            marked = events_at.get((str(ep), int(frame)))  # type: ignore[call-overload]
-            if marked:
-                life = round(fx.EVENT_LIFETIME_S * 1e9)
-                update = fx.events_update(marked, stamp_ns, frame_id, life)
-                yield (stamp_ns, order, "events", update.SerializeToString())
-                counts["events"] += len(marked)
-                order += 1
 
-    # episodes' frames interleave by time: merge the per-episode streams instead of building
-    # and sorting every added message (memory bounded by a frame per episode, not the log)
-    parts = table.partition_by("episode_id", maintain_order=True)
-    new_messages = heapq.merge(
-        *(
-            episode_messages(i, part.sort("frame", maintain_order=True))
-            for i, part in enumerate(parts)
-        ),
-        key=lambda m: (m[0], m[1]),
-    )
+@dataclass
+class _Written:
+    """What ``_write_annotated`` wrote."""
+
+    copied: int
+    seq: dict[str, int]
+    added: _AddedMessages
+
+
+def _write_annotated(
+    log: Path,
+    out: Path,
+    added: _AddedMessages,
+    *,
+    predictor: str,
+    params: EngineParams,
+    frame_id: str,
+) -> _Written:
+    """Copy ``log`` into ``out`` (through a temporary file) with ``added``'s messages merged in.
+
+    Raises:
+        AnnotateError: an unwritable output.
+    """
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    from mcap_protobuf.schema import build_file_descriptor_set
 
-    top = (
-        table.group_by("agent_id")
-        .agg(pl.col("p_aggressive").max())
-        .sort("p_aggressive", "agent_id", descending=[True, False])
-    )
-    agent = str(top["agent_id"][0]) if top.height else ""
-
+    episode_ids = added.episode_ids
+    new_messages = added.messages()
     copied = 0
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(out.suffix + ".tmp")
     try:
         with open(log, "rb") as src, open(tmp, "wb") as dst:
@@ -572,10 +791,9 @@ def annotate_log(
                         )
                     yield (message.log_time, -1, k, message)
 
-            added = new_messages
             # originals first at equal log times (-1 sorts before every added message's order)
             merged = heapq.merge(
-                originals(), added, key=lambda m: (m[0], m[1], m[2] if m[1] < 0 else 0)
+                originals(), new_messages, key=lambda m: (m[0], m[1], m[2] if m[1] < 0 else 0)
             )
             for log_time, o, a, b in merged:
                 if o < 0:
@@ -612,7 +830,7 @@ def annotate_log(
                     "window_frames": str(params.window),
                     "frame_id": frame_id,
                     "traffic_frame": fx.traffic_frame_name(episode_ids[0], episode_ids),
-                    "agent": agent,
+                    "agent": added.layout_agent(),
                 },
             )
             writer.finish()
@@ -623,32 +841,4 @@ def annotate_log(
     except BaseException:  # the added messages are built while writing: leave no partial file
         tmp.unlink(missing_ok=True)
         raise
-    layout_path = None
-    if layout is not None:
-        layout_path = Path(layout)
-        spec = fx.layout(
-            agent=agent,
-            frame_id=frame_id,
-            traffic_frame=fx.traffic_frame_name(episode_ids[0], episode_ids),
-            behavior_topic=BEHAVIOR_TOPIC,
-            scene_topic=SCENE_TOPIC,
-        )
-        try:
-            layout_path.parent.mkdir(parents=True, exist_ok=True)
-            layout_path.write_text(spec.to_json() + "\n")
-        except OSError as exc:
-            raise AnnotateError(f"cannot write the layout {layout_path}: {exc}") from exc
-    return AnnotateResult(
-        path=out,
-        copied=copied,
-        behavior_messages=seq["behavior"],
-        scene_messages=seq["scene"],
-        predictor=predictor,
-        agents=int(tracks.select("episode_id", "agent_id").n_unique()),
-        seconds=time.perf_counter() - start,
-        transform_messages=seq["tf"],
-        event_markers=counts["events"],
-        lane_lines=sum(len(v) for v in lanes.values()),
-        layout=layout_path,
-        agent=agent,
-    )
+    return _Written(copied, seq, added)
