@@ -16,8 +16,9 @@ Why a window with overlap gives the whole-log values:
   once one of its agents has left the episode for good: it can never meet again);
 - **polynomials and styles** at a frame read the centrality series up to
   ``(window - 1) / 2`` frames either side (``window - 1`` behind in causal mode), the weaving
-  detector ε·rate frames beyond the critical points and ``weave_window / 2`` beyond the marks;
-  ``margin_frames`` covers all of them, so each block is fitted on its centrality extended by
+  detector ε·rate frames beyond the critical points and ``weave_window / 2`` beyond the marks
+  (causal: ``weave_window`` behind the marks, and a history of ε + ``weave_window`` behind
+  each mark); ``margin_frames`` covers all of them, so each block is fitted on its centrality extended by
   the margin on both sides and only its own frames are kept. A cut inside the margin changes
   only frames closer to the cut than the reach. (One exception: a critical point in the middle
   of a run of exactly zero ζ_c′ longer than the margin; there ζ_c is flat, its sharpness is 0
@@ -84,7 +85,9 @@ def margin_frames(params: EngineParams, rate: float) -> int:
     fit_reach = params.window - 1  # (window - 1) / 2 centred, window - 1 causal
     eps = max(1, round(weave.epsilon_s * rate))
     half = max(1, round(weave.window_s * rate / 2))
-    return int(fit_reach + eps + half + MARGIN_SLACK_FRAMES)
+    # centred: marks within ± half, sharpness ± ε; causal: marks within 2·half behind, each
+    # sharpness over a history of ε + 2·half + 1 frames behind its emission
+    return int(fit_reach + eps + 4 * half + 1 + MARGIN_SLACK_FRAMES)
 
 
 def windowable(params: EngineParams) -> bool:
@@ -273,7 +276,6 @@ class WindowedEngine:
     block_frames: int = DEFAULT_BLOCK_FRAMES
     largest_block_rows: int = 0
     _partials: list[pl.DataFrame] = field(default_factory=list)
-    _done: bool = False
 
     def __post_init__(self) -> None:
         self.params = replace(self.params).validate()
