@@ -296,8 +296,11 @@ class BagLog(LogReader):
             for conn, timestamp, raw in self.reader.messages(connections=conns):
                 yield conn.topic, int(timestamp), bytes(raw)
         except Exception as exc:
+            # the reader's own checks (e.g. a record's time differing from its index entry)
+            # are bare assertions: say what they mean
+            reason = str(exc) or "a record does not match the bag's index (corrupt bag)"
             raise CorruptLogError(
-                f"cannot read the bag's messages: {type(exc).__name__}: {exc}",
+                f"cannot read the bag's messages: {type(exc).__name__}: {reason}",
                 file=str(self.path),
             ) from exc
 

@@ -270,3 +270,220 @@ def _suffix(writer: Callable[..., Path]) -> str:
     return {"write_ros1_bag": ".bag", "write_sqlite3_bag": "", "write_mcap_without_crc": ".mcap"}[
         writer.__name__
     ]
+
+
+# --------------------------------------------------------------------------------------------
+# Timestamp faults
+# --------------------------------------------------------------------------------------------
+
+#: Where a timestamp fault lands: the header stamp inside a message's payload, or the log
+#: time the container stores beside it (every copy of it: record, index, chunk bounds).
+STAMP_PLACES = ("header", "log")
+#: What is done to it: one bit flipped, or the values of two messages swapped.
+STAMP_FAULTS = ("flip", "swap")
+
+
+def _stamp_pair(t: int) -> bytes:
+    """A stamp as its two 32-bit fields (sec, nanosec), as ROS 1 and CDR headers hold it."""
+    return struct.pack("<II", t // 10**9, t % 10**9)
+
+
+def _header_at(blob: bytes, t: int, ros1: bool, frame: int) -> int:
+    """Byte offset of message ``frame``'s header stamp (its payload copy) in ``blob``."""
+    pattern = (struct.pack("<I", frame) if ros1 else b"\x00\x01\x00\x00") + _stamp_pair(t)
+    at = blob.find(pattern)
+    assert at >= 0 and blob.find(pattern, at + 1) < 0, "header stamp not unique in the file"
+    return at + 4
+
+
+def _log_copies(blob: bytes, t: int, ros1: bool, header_at: int) -> list[int]:
+    """Offsets of every copy of the log time ``t`` outside the payload's header stamp."""
+    pattern = _stamp_pair(t) if ros1 else struct.pack("<Q", t)
+    out, at = [], blob.find(pattern)
+    while at >= 0:
+        if at != header_at:
+            out.append(at)
+        at = blob.find(pattern, at + 1)
+    return out
+
+
+def _sqlite_stamps(db: Path, fn: Callable[[list[tuple[int, int]]], list[tuple[int, int]]]) -> None:
+    """Rewrite the ``messages.timestamp`` column of a ROS 2 sqlite3 bag through ``fn``."""
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        rows = con.execute("SELECT id, timestamp FROM messages ORDER BY id").fetchall()
+        for row_id, stamp in fn(rows):
+            con.execute("UPDATE messages SET timestamp = ? WHERE id = ?", (stamp, row_id))
+        con.commit()
+    finally:
+        con.close()
+
+
+def damage_stamp(
+    path: Path, fmt: str, place: str, fault: str, rng: np.random.Generator, n_frames: int
+) -> str:
+    """Apply one timestamp fault to a log of ``n_frames`` messages (``T0_NS`` + 0.1 s each).
+
+    Args:
+        path: the log (a copy: it is changed in place).
+        fmt: ``ros1``, ``sqlite3`` or ``mcap`` (the writers above).
+        place: one of ``STAMP_PLACES``.
+        fault: one of ``STAMP_FAULTS``.
+        rng: picks the message(s), the copy and the bit.
+        n_frames: messages in the log.
+
+    Returns:
+        What was done, for the record.
+    """
+    ros1 = fmt == "ros1"
+    frames = [int(f) for f in rng.choice(n_frames, 2, replace=False)]
+    stamps = [T0_NS + f * 100_000_000 for f in frames]
+    if place == "log" and fmt == "sqlite3":
+        db = _data_file(path)
+        bit = int(rng.integers(64))
+
+        def change(rows: list[tuple[int, int]]) -> list[tuple[int, int]]:
+            a, b = rows[frames[0]], rows[frames[1]]
+            if fault == "swap":
+                return [(a[0], b[1]), (b[0], a[1])]
+            flipped = a[1] ^ (1 << bit)
+            return [(a[0], flipped - (1 << 64) if flipped >= 1 << 63 else flipped)]
+
+        _sqlite_stamps(db, change)
+        if fault == "swap":
+            return f"{fmt} {place} swap frames {frames[0]}<->{frames[1]}"
+        return f"{fmt} {place} flip frame {frames[0]} bit {bit}"
+    data_file = _data_file(path)
+    blob = bytearray(data_file.read_bytes())
+    width = 8
+    spots: list[list[int]] = []
+    for f, t in zip(frames, stamps, strict=True):
+        header = _header_at(bytes(blob), t, ros1, f)
+        spots.append([header] if place == "header" else _log_copies(bytes(blob), t, ros1, header))
+    if fault == "swap":
+        first, second = spots[0], spots[1]
+        # copies in file order; a message at a chunk's edge has one more (the chunk's bounds)
+        for a, b in zip(first, second, strict=False):
+            blob[a : a + width], blob[b : b + width] = blob[b : b + width], blob[a : a + width]
+        detail = f"frames {frames[0]}<->{frames[1]}, {min(len(first), len(second))} copies"
+    else:
+        copies = spots[0]
+        at = copies[int(rng.integers(len(copies)))]
+        bit = int(rng.integers(64))
+        word = struct.unpack("<Q", bytes(blob[at : at + width]))[0] ^ (1 << bit)
+        blob[at : at + width] = struct.pack("<Q", word)
+        detail = f"frame {frames[0]} copy {copies.index(at) + 1}/{len(copies)} bit {bit}"
+    data_file.write_bytes(bytes(blob))
+    return f"{fmt} {place} {fault} {detail}"
+
+
+def _on_absolute_grid(result: object) -> pl.DataFrame:
+    """The tracks with ``frame`` counted from ``T0_NS`` (the log's first stamp) instead of
+    from the episode's first kept stamp (``extra["t0_ns"]``): a dropped first sample moves
+    the origin of ``t``, not the time of the others."""
+    tracks: pl.DataFrame = result.tracks  # type: ignore[attr-defined]
+    t0_ns = int(result.episodes[0].extra["t0_ns"])  # type: ignore[attr-defined]
+    rate = float(result.episodes[0].rate_hz)  # type: ignore[attr-defined]
+    offset = (t0_ns - T0_NS) / 1e9
+    return tracks.with_columns(
+        ((pl.col("t") + offset) * rate).round().cast(pl.Int64).alias("frame")
+    )
+
+
+def judge_tracks(reference: object, ingest: Callable[[], object]) -> Outcome:
+    """Classify a timestamp fault: every row of the reference must come back unchanged (same
+    time, same values within the allowance) unless a warning names what was dropped.
+
+    Args:
+        reference: the ``IngestResult`` of the undamaged log.
+        ingest: ingests the damaged log.
+    """
+    try:
+        result = ingest()
+    except StylePredictError as exc:
+        return Outcome("clean-error", str(exc).splitlines()[0][:160])
+    except Exception as exc:  # a traceback breaks the one-line rule
+        return Outcome("silently-wrong", f"traceback: {type(exc).__name__}: {exc}"[:160])
+    warned = bool(result.warnings)  # type: ignore[attr-defined]
+    tracks = _on_absolute_grid(result)
+    reference = _on_absolute_grid(reference)
+    keys = ["frame", "agent_id"]
+    joined = tracks.join(reference, on=keys, suffix="_ref", how="inner")
+    worst = 0.0
+    for col in FIELDS:
+        tol = POSITION_TOLERANCE_M if col in ("x", "y") else VELOCITY_TOLERANCE_MPS
+        diff = (joined[col] - joined[f"{col}_ref"]).abs().fill_nan(math.inf).fill_null(0.0)
+        worst = max(worst, float(diff.max() or 0.0) / tol)  # type: ignore[operator]
+    extra = tracks.join(reference, on=keys, how="anti").height
+    missing = reference.join(tracks, on=keys, how="anti").height
+    if worst > 1.0 or extra:
+        return Outcome(
+            "silently-wrong", f"worst error {worst:.3g} x tolerance, {extra} rows off the grid"
+        )
+    if missing and not warned:
+        return Outcome("silently-wrong", f"{missing} rows lost without a warning")
+    if warned:
+        return Outcome("caught", f"{missing} rows dropped and warned")
+    return Outcome("harmless", "tracks unchanged")
+
+
+STAMP_WRITERS: dict[str, Callable[[Path, pl.DataFrame], Path]] = {
+    "ros1": write_ros1_bag,
+    "sqlite3": write_sqlite3_bag,
+    "mcap": write_mcap_without_crc,
+}
+
+
+def stamp_campaign(
+    fmt: str,
+    folder: Path,
+    runs: int,
+    seed: int = 0,
+    details: list[tuple[str, Outcome]] | None = None,
+) -> Counter[str]:
+    """``runs`` timestamp faults (place and fault taken in turn) on one format's log.
+
+    Args:
+        fmt: ``ros1``, ``sqlite3`` or ``mcap``.
+        folder: where the logs are written.
+        runs: faults to try.
+        seed: picks messages, copies and bits.
+        details: if given, receives (what was done, outcome) per run.
+
+    Returns:
+        Outcome counts (also per place and fault, and one entry per silently wrong run).
+    """
+    import shutil
+
+    from stylepredict.ingest import ingest_file
+
+    writer = STAMP_WRITERS[fmt]
+    scene = road_scene()
+    n_frames = int(scene["frame"].n_unique())
+    clean = writer(folder / f"clean{_suffix(writer)}", scene)
+    reference = ingest_file(clean)
+    rng = np.random.default_rng([seed, list(STAMP_WRITERS).index(fmt)])
+    counts: Counter[str] = Counter()
+    for k in range(runs):
+        place = STAMP_PLACES[k % 2]
+        fault = STAMP_FAULTS[(k // 2) % 2]
+        damaged = folder / f"stamp{k}{_suffix(writer)}"
+        if clean.is_dir():
+            shutil.copytree(clean, damaged)
+        else:
+            shutil.copy(clean, damaged)
+        what = damage_stamp(damaged, fmt, place, fault, rng, n_frames)
+        outcome = judge_tracks(reference, lambda d=damaged: ingest_file(d))
+        counts[outcome.kind] += 1
+        counts[f"{place}-{fault}:{outcome.kind}"] += 1
+        if outcome.kind == "silently-wrong":
+            counts[f"wrong: {what}: {outcome.detail}"] += 1
+        if details is not None:
+            details.append((what, outcome))
+        if clean.is_dir():
+            shutil.rmtree(damaged)
+        else:
+            damaged.unlink()
+    return counts
