@@ -2,7 +2,7 @@
 
 Run from the repository root (every input is generated in a temporary folder):
 
-    PYTHONPATH=.:tests python scripts/fault_figures.py [--flips 100]
+    PYTHONPATH=.:tests python scripts/fault_figures.py [--flips 100] [--stamps 100] [--only stamps]
 
 Each case ends in exactly one outcome: ``clean`` (refused with one line / exit 2, or the bad
 part dropped with a warning, the rest correct), ``harmless`` (the fault changed nothing beyond
@@ -177,6 +177,23 @@ def flips_without_checks(tmp: Path, runs: int) -> Row:
     return "control: same flips, ROS 1, checks off", runs, counts
 
 
+def timestamp_faults(tmp: Path, runs: int) -> list[Row]:
+    """Header stamps and log times flipped or swapped (``faults.stamp_campaign``)."""
+    rows = []
+    for fmt, name in (
+        ("ros1", "ROS 1 bag"),
+        ("sqlite3", "ROS 2 sqlite3 bag"),
+        ("mcap", "MCAP without CRCs"),
+    ):
+        folder = tmp / f"stamps-{fmt}"
+        folder.mkdir()
+        raw = faults.stamp_campaign(fmt, folder, runs, seed=7)
+        counts = Counter({k: v for k, v in raw.items() if ":" not in k})
+        counts["clean"] = counts.pop("caught", 0) + counts.pop("clean-error", 0)
+        rows.append((f"timestamp flipped or swapped (header, log time), {name}", runs, counts))
+    return rows
+
+
 def absurd_csv(tmp: Path) -> Row:
     rng = np.random.default_rng(5)
     base = road_tracks(n_frames=100).select("episode_id", "agent_id", "t", "x", "y", "vx", "vy")
@@ -294,22 +311,32 @@ def racing_claims(tmp: Path) -> Row:
 def main_() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--flips", type=int, default=100, help="flips per format and bit range")
+    parser.add_argument("--stamps", type=int, default=100, help="timestamp faults per format")
+    parser.add_argument(
+        "--only", default="", help="comma-separated step names to run (default: every step)"
+    )
     args = parser.parse_args()
     rows: list[Row] = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        steps: list[Callable[[Path], list[Row] | Row]] = [
-            outputs_over_inputs,
-            os_errors,
-            model_payloads,
-            lambda t: bit_flips(t, args.flips, range(52, 64), "exponent/sign bits"),
-            lambda t: bit_flips(t, args.flips, range(64), "any bit"),
-            lambda t: flips_without_checks(t, args.flips),
-            absurd_csv,
-            truncated_mcap,
-            fifo_and_traversal,
-            racing_claims,
-        ]
+        named: dict[str, Callable[[Path], list[Row] | Row]] = {
+            "outputs": outputs_over_inputs,
+            "os-errors": os_errors,
+            "models": model_payloads,
+            "flips": lambda t: bit_flips(t, args.flips, range(52, 64), "exponent/sign bits"),
+            "flips-any": lambda t: bit_flips(t, args.flips, range(64), "any bit"),
+            "flips-control": lambda t: flips_without_checks(t, args.flips),
+            "stamps": lambda t: timestamp_faults(t, args.stamps),
+            "csv": absurd_csv,
+            "truncated": truncated_mcap,
+            "fifo": fifo_and_traversal,
+            "claims": racing_claims,
+        }
+        only = [n for n in args.only.split(",") if n]
+        unknown = sorted(set(only) - set(named))
+        if unknown:
+            parser.error(f"unknown step(s) {unknown}; known: {', '.join(named)}")
+        steps = [step for n, step in named.items() if not only or n in only]
         for k, step in enumerate(steps):
             sub = tmp / f"s{k}"
             sub.mkdir()

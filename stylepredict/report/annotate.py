@@ -624,7 +624,8 @@ def annotate_log(
     t0 = _time_base(log, topics)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        scratch = tempfile.TemporaryDirectory(prefix=f".{out.name}.blocks-", dir=out.parent)
+        # in the system's temporary folder (TMPDIR): a killed run leaves nothing beside OUT
+        scratch = tempfile.TemporaryDirectory(prefix="stylepredict-annotate-")
     except OSError as exc:
         raise AnnotateError(f"cannot write {out}: {exc}") from exc
     with scratch as scratch_dir:

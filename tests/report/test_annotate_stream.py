@@ -43,7 +43,7 @@ def test_blocks_give_the_whole_log_output(sim_log: Path, tmp_path: Path) -> None
     assert _records(tmp_path / "blocks.mcap") == _records(tmp_path / "whole.mcap")
     assert (blocks.event_markers, blocks.agent) == (whole.event_markers, whole.agent)
     assert whole.event_markers > 0  # the comparison covers event markers too
-    assert not list(tmp_path.glob(".*blocks-*"))  # the scratch folder is removed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocks.mcap", "whole.mcap"]
 
 
 def _straight_log(path: Path, frames: int) -> Path:
