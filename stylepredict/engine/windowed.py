@@ -18,15 +18,16 @@ Why a window with overlap gives the whole-log values:
   ``(window - 1) / 2`` frames either side (``window - 1`` behind in causal mode), the weaving
   detector ε·rate frames beyond the critical points and ``weave_window / 2`` beyond the marks
   (causal: ``weave_window`` behind the marks, and a history of ε + ``weave_window`` behind
-  each mark); ``margin_frames`` covers all of them, so each block is fitted on its centrality extended by
-  the margin on both sides and only its own frames are kept. A cut inside the margin changes
-  only frames closer to the cut than the reach. (One exception: a critical point in the middle
-  of a run of exactly zero ζ_c′ longer than the margin; there ζ_c is flat, its sharpness is 0
-  and the point is dropped either way.)
+  each mark); ``margin_frames`` covers all of them, so each block is fitted on its centrality
+  extended by the margin on both sides and only its own frames are kept. A cut inside the
+  margin changes only frames closer to the cut than the reach. (One exception: a critical
+  point in the middle of a run of exactly zero ζ_c′ longer than the margin; there ζ_c is
+  flat, its sharpness is 0 and the point is dropped either way.)
 
-Noise (``position_noise``, ``centrality_noise``) is drawn per row of the whole table and the GCV
-rule for α reads every series: with those the blocks are not independent, and the engine runs
-on each episode whole (one block).
+``tests/engine/test_windowed.py`` checks the equality against ``run_engine``. Noise
+(``position_noise``, ``centrality_noise``) is drawn per row of the whole table and the GCV rule
+for α reads every series: with those the blocks are not independent, and ``run_engine`` runs on
+the whole table (one block per episode, memory as ``run_engine``'s).
 """
 
 from __future__ import annotations
