@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import polars as pl
 
 from stylepredict.errors import IngestError, TracksError
@@ -83,6 +84,75 @@ def _finish(
     return tracks
 
 
+#: A topic's first or last message stamped further than this many median message intervals
+#: (and further than the interpolation gap) from its neighbour is an absurd stamp, dropped.
+EDGE_STAMP_GAP_INTERVALS = 20
+
+
+def _check_stamps(
+    raw: pl.DataFrame,
+    *,
+    file: str,
+    topic: str,
+    max_gap: float,
+    on_invalid: OnInvalid,
+    report: DropReport,
+) -> tuple[pl.DataFrame, str | None]:
+    """Stamps that a damaged or swapped header leaves behind, before the plausibility check
+    (whose drops could hide a swap).
+
+    - An agent's stamp earlier than its previous one in the order the log delivered them:
+      raised (``on_invalid="raise"``) or counted.
+    - The first or last message stamped far from its neighbour (``EDGE_STAMP_GAP_INTERVALS``
+      median intervals and more than ``max_gap``): a flipped bit in its seconds; dropped and
+      named in a warning (in the middle of a log such a stamp goes backwards somewhere).
+
+    Returns:
+        The observations left, and the warning (or None).
+
+    Raises:
+        InvalidTracksError: a stamp going backwards, with ``on_invalid="raise"``.
+    """
+    back = (
+        raw.select("agent_id", "stamp_ns")
+        .with_row_index("_row")
+        .with_columns(pl.col("stamp_ns").diff().over("agent_id").alias("_dt"))
+        .filter(pl.col("_dt") < 0)
+    )
+    if back.height:
+        first = back.row(0, named=True)
+        if on_invalid == "raise":
+            raise InvalidTracksError(
+                f"time goes backwards in the log's order: agent {first['agent_id']!r} at "
+                f"observation {first['_row']} is stamped {-first['_dt'] / 1e9:.6g} s before "
+                "its previous observation (a damaged or swapped header stamp?)",
+                file=file,
+                topic=topic,
+            )
+        report.add("stamps out of order (re-sorted)", back.height)
+    stamps = raw["stamp_ns"].unique().sort().to_numpy()
+    if len(stamps) < 3:
+        return raw, None
+    gaps = np.diff(stamps)
+    limit = max(max_gap * 1e9, EDGE_STAMP_GAP_INTERVALS * float(np.median(gaps)))
+    absurd = [int(stamps[0])] if gaps[0] > limit else []
+    absurd += [int(stamps[-1])] if gaps[-1] > limit else []
+    if not absurd:
+        return raw, None
+    drop = raw["stamp_ns"].is_in(absurd)
+    n = int(drop.sum())
+    named = ", ".join(
+        f"{(a - int(stamps[1 if a == stamps[0] else -2])) / 1e9:+.6g} s" for a in absurd
+    )
+    text = (
+        f"WARNING file {file}, topic {topic}: dropped {n} observation(s) of the "
+        f"{'first' if absurd[0] == stamps[0] else 'last'} message(s) whose stamp lies "
+        f"{named} from its neighbour's (more than {limit / 1e9:.3g} s: a damaged stamp)"
+    )
+    report.add("absurd stamps", n, text)
+    return raw.filter(~drop), text
+
+
 def ingest_log(
     path: Path,
     *,
@@ -149,6 +219,15 @@ def ingest_log(
                 topic=",".join(obs),
             )
         raw = pl.concat(pieces)
+        raw, stamp_warning = _check_stamps(
+            raw,
+            file=file,
+            topic=",".join(t for t, _f, _n in sel.objects),
+            max_gap=max_gap,
+            on_invalid=on_invalid,
+            report=report,
+        )
+        warnings += [stamp_warning] if stamp_warning else []
         from stylepredict.tracks.plausibility import check_observations
 
         checked = check_observations(

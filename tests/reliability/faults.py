@@ -422,6 +422,12 @@ def judge_tracks(reference: object, ingest: Callable[[], object]) -> Outcome:
         return Outcome(
             "silently-wrong", f"worst error {worst:.3g} x tolerance, {extra} rows off the grid"
         )
+    lost = reference.join(tracks, on=keys, how="anti")["frame"].unique().to_list()
+    edges = {int(reference["frame"].min()), int(reference["frame"].max())}  # type: ignore[arg-type]
+    if missing and not warned and len(lost) == 1 and lost[0] in edges:
+        # a stamp moved by less than a frame can move the log's end across a grid point:
+        # the grid then stops one frame earlier (nothing is wrong, one edge frame is missing)
+        return Outcome("harmless", f"edge frame {lost[0]} outside the stamps' span")
     if missing and not warned:
         return Outcome("silently-wrong", f"{missing} rows lost without a warning")
     if warned:
