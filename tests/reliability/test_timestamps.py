@@ -52,7 +52,10 @@ def test_control_a_shifted_track_is_judged_wrong(tmp_path: Path) -> None:
             ),
         ),
         # one sample fewer and no warning
-        replace(reference, tracks=reference.tracks.slice(1)),
+        replace(
+            reference,
+            tracks=reference.tracks.filter(~((f == 30) & (pl.col("agent_id") == "1"))),
+        ),
     ]
     for result in damaged:
         assert faults.judge_tracks(reference, lambda r=result: r).kind == "silently-wrong"
