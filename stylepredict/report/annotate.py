@@ -28,6 +28,13 @@ of a frame lines up with the source message it came from in logs whose header st
 their log times (the simulator's, most recorders'); with a constant stamp/log-time offset the
 overlay is shifted by that offset.
 
+**Memory.** The engine runs a block of frames at a time (``stylepredict.engine.windowed``,
+``block_frames``, with a margin so the values equal the whole-log ones); each block's per-frame
+rows go to a temporary Parquet file while the per-agent aggregates accumulate (the rule's
+quantiles and a model's features need the whole log). The added messages are then built a
+block at a time, merged by time with the original messages as they are copied. What is held
+is the tracks table, the per-agent tables and one block per episode.
+
 **Prediction.**
 
 - ``--model DIR`` (``stylepredict.models.save_model`` folder of a model reading the engine's
