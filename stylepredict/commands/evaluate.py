@@ -31,17 +31,12 @@ EVALUATE_EXAMPLE = (
 
 
 def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict[str, Any]:
-    from stylepredict.engine.features import run_engine, sequences_from_result
-    from stylepredict.engine.graph import accumulated_edges
+    from stylepredict.engine.features import run_engine
+    from stylepredict.models.inputs import classifier_sources
 
     result = run_engine(tracks, radius=radius, kinematic_features=kinematic)
-    return {
-        "features_df": result.features,
-        "sequences": sequences_from_result(result),
-        "edges_df": accumulated_edges(tracks, radius),
-        "tracks": tracks,
-        "_result": result,
-    }
+    sources = classifier_sources(result.features, result.polynomials, tracks, radius)
+    return {**sources, "_result": result}
 
 
 def _pct(value: float | None) -> str:

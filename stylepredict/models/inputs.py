@@ -1,7 +1,10 @@
 """Every classifier input, built once per agent set and row-aligned with its keys.
 
-``build_inputs`` turns the engine's per-agent features, the per-frame sequences, the traffic
-graph's edges and the tracks into the matrices the rows of Table IV read (``ModelInputs.get``):
+Engine output becomes classifier inputs in two steps, each written once here (the CLI, the
+report, the pipeline and the comparison all call them): ``classifier_sources`` gathers what the
+rows read from one engine run (per-agent features, per-frame sequences, graph edges, tracks),
+and ``build_inputs`` turns those into the matrices the rows of Table IV read
+(``ModelInputs.get``):
 
 - ``features``: the engine's feature columns, **without** the observation-length columns
   (``features.OBSERVATION_LENGTH_COLUMNS``; they are dropped and listed in ``dropped``);
@@ -114,6 +117,43 @@ def _observation(tracks: pl.DataFrame) -> pl.DataFrame:
         pl.len().cast(pl.Float64).alias("n_frames"),
         (pl.col("t").max() - pl.col("t").min()).cast(pl.Float64).alias("duration_s"),
     )
+
+
+def classifier_sources(
+    features_df: pl.DataFrame,
+    polynomials: pl.DataFrame | None,
+    tracks: pl.DataFrame | None,
+    radius: float,
+    edges: bool = True,
+) -> dict[str, Any]:
+    """The engine output every classifier row reads, as ``compare_models`` takes it.
+
+    Args:
+        features_df: the engine's per-agent features (``EngineResult.features``).
+        polynomials: the engine's per-frame polynomial table (for the RNN's sequences), or None.
+        tracks: the tracks the engine ran on (Cheung, kinematic and reference rows), or None.
+        radius: the engine's graph radius [m] (the graph the spectral embeddings read).
+        edges: build the accumulated graph edges (needs ``tracks``; only the spectral
+            embeddings read them).
+
+    Returns:
+        ``features_df``, ``sequences`` (``(keys, arrays)`` in ``features_df`` order, or None),
+        ``edges_df`` (or None) and ``tracks``: the keyword arguments of ``compare_models`` and
+        the keys of its ``test`` set.
+    """
+    from stylepredict.engine.features import sequences_from_polynomials
+    from stylepredict.engine.graph import accumulated_edges
+
+    return {
+        "features_df": features_df,
+        "sequences": (
+            sequences_from_polynomials(polynomials, features_df.select("episode_id", "agent_id"))
+            if polynomials is not None
+            else None
+        ),
+        "edges_df": accumulated_edges(tracks, radius) if edges and tracks is not None else None,
+        "tracks": tracks,
+    }
 
 
 def build_inputs(

@@ -127,27 +127,21 @@ def features_step(
 def classifier_inputs(
     feature_paths: list[str], tracks_paths: list[str], params: EngineParams
 ) -> dict[str, Any]:
-    """Engine output on disk → every classifier's inputs (the one place this is assembled).
+    """Engine output on disk → every classifier's inputs (``models.inputs.classifier_sources``).
 
     Returns:
         ``features_df`` (per-agent summary features), ``sequences`` (per-frame RNN channels,
         ``(keys, arrays)``), ``edges_df`` (accumulated graph edges, for DANE) and ``tracks``
         (for the Cheung features), row-aligned by (episode_id, agent_id).
     """
-    from stylepredict.engine.features import sequences_from_polynomials
-    from stylepredict.engine.graph import accumulated_edges
+    from stylepredict.models.inputs import classifier_sources
 
-    features = concat_parquet(feature_paths)
-    tracks = concat_parquet(tracks_paths)
     polys = concat_parquet(
         [str(p).replace(".features.parquet", ".polynomials.parquet") for p in feature_paths]
     )
-    return {
-        "features_df": features,
-        "sequences": sequences_from_polynomials(polys, features.select("episode_id", "agent_id")),
-        "edges_df": accumulated_edges(tracks, params.radius),
-        "tracks": tracks,
-    }
+    return classifier_sources(
+        concat_parquet(feature_paths), polys, concat_parquet(tracks_paths), params.radius
+    )
 
 
 def concat_parquet(paths: Iterable[str | Path]) -> pl.DataFrame:
@@ -216,15 +210,12 @@ def train_compare_step(
     marker = out_dir / f"table_iv-{key}.done.json"
     if (done := _done(marker)) is not None:
         return done
-    features = concat_parquet(feature_paths)
     labels = validate_labels(concat_parquet(label_paths))
     inputs = classifier_inputs(feature_paths, tracks_paths, params)
+    features = inputs["features_df"]
     result = compare_models(
-        features,
-        labels,
-        sequences=inputs["sequences"],
-        edges_df=inputs["edges_df"],
-        tracks=inputs["tracks"],
+        labels_df=labels,
+        **inputs,
         models=models or MODEL_NAMES,
         n_splits=folds,
         permutation_rounds=permutation_rounds,

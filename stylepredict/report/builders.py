@@ -272,21 +272,20 @@ def _compare(
     result: EngineResult, tracks: pl.DataFrame, labels: pl.DataFrame, preset: Preset, seed: int
 ) -> Any:
     """``compare_models`` on an engine result with the preset's sizes."""
-    from stylepredict.engine.features import sequences_from_result
-    from stylepredict.engine.graph import accumulated_edges
     from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.inputs import classifier_sources
     from stylepredict.models.labels import validate_labels
 
-    return compare_models(
+    sources = classifier_sources(
         result.features,
-        validate_labels(labels.select("episode_id", "agent_id", "behavior")),
-        sequences=sequences_from_result(result),
-        edges_df=(
-            accumulated_edges(tracks, radius=result.params.radius)
-            if "dane" in preset.models
-            else None
-        ),
-        tracks=tracks,
+        result.polynomials,
+        tracks,
+        result.params.radius,
+        edges="dane" in preset.models,
+    )
+    return compare_models(
+        labels_df=validate_labels(labels.select("episode_id", "agent_id", "behavior")),
+        **sources,
         models=preset.models,
         n_splits=preset.folds,
         tune=preset.tune,
