@@ -122,6 +122,7 @@ def pipeline_flow(
     models: list[str] | None = None,
     permutation_rounds: int = 200,
     register_model: bool = True,
+    feature_set: str = "paper",
 ) -> dict[str, Any]:
     """Simulate (unless logs are given) → ingest → features → train/compare → TDE → κ, tracked.
 
@@ -151,6 +152,7 @@ def pipeline_flow(
                 "folds": folds,
                 "models": ",".join(models) if models else "all",
                 "permutation_rounds": permutation_rounds,
+                "feature_set": feature_set,
                 "inputs": len(logs) if logs else simulate_episodes,
             }
         )
@@ -192,11 +194,14 @@ def pipeline_flow(
                 seed=seed,
                 models=models,
                 permutation_rounds=permutation_rounds,
+                feature_set=feature_set,
             )
             out["comparison"] = cmp
             out["tables"]["table_iv"] = cmp["table"]
             out.update(
-                record.log_comparison(run, run_name, cmp, out["features"][0], register_model)
+                record.log_comparison(
+                    run, run_name, cmp, cmp.get("example", out["features"][0]), register_model
+                )
             )
         if maneuvers:
             rates = {k: v for f in feats for k, v in f["rates"].items()}

@@ -114,6 +114,7 @@ def train_compare_task(
     seed: int = 0,
     models: list[str] | None = None,
     permutation_rounds: int = 200,
+    feature_set: str = "paper",
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (cross-validated) → comparison Parquet."""
     maybe_fail_once("train_compare")
@@ -127,13 +128,20 @@ def train_compare_task(
         seed=seed,
         models=tuple(models) if models else None,
         permutation_rounds=permutation_rounds,
+        feature_set=feature_set,
     )
 
 
-@task(name="score", cache_key_fn=_key("score", ("features_path", "bundle_dir")), **COMMON)
-def score_task(features_path: str, bundle_dir: str, root: str) -> dict[str, Any]:
-    """One feature table → per-agent predictions of the model (scores Parquet)."""
+@task(
+    name="score",
+    cache_key_fn=_key("score", ("features_path", "bundle_dir", "tracks_path")),
+    **COMMON,
+)
+def score_task(
+    features_path: str, bundle_dir: str, root: str, tracks_path: str | None = None
+) -> dict[str, Any]:
+    """One feature table (and its tracks) → per-agent predictions and events (scores Parquet)."""
     from stylepredict.pipeline.nightly import score_step
 
     maybe_fail_once("score")
-    return score_step(features_path, bundle_dir, root)
+    return score_step(features_path, bundle_dir, root, tracks_path)

@@ -7,8 +7,10 @@ paired comparison with the best baseline, permutation p-values), prints the tabl
 as JSON: ``{"models": [{"model", "weighted_accuracy", "ci_low", "ci_high", "p_value",
 "n_permutations", ...}], ...}`` and, with ``--annotations``, ``"tde"``: one entry per style
 (``evaluation.tde.tde_json``) with the chance references beside the detector's error.
-Labels and annotations may be several files, folders or globs
-(``stylepredict.commands._inputs``), so a ``stylepredict simulate`` folder is read as it is.
+``--feature-set paper|events|paper+events`` chooses what the StylePredict rows read
+(``stylepredict.models.feature_sets``). Labels and annotations may be several files, folders
+or globs (``stylepredict.commands._inputs``), so a ``stylepredict simulate`` folder is read as
+it is.
 """
 
 from __future__ import annotations
@@ -174,6 +176,16 @@ def register(app: typer.Typer) -> None:
             "centrality plus 4 speed/acceleration statistics (the rows then say so). The "
             "reference rows show kinematics separately either way.",
         ),
+        feature_set: str = typer.Option(
+            "paper",
+            "--feature-set",
+            help="What the StylePredict rows (lr, svm, mlp) read: paper (SLE/SIE and "
+            "centrality), events (detected events per minute and their scores, no counts) or "
+            "paper+events. The reference rows on events are added either way.",
+        ),
+        detector: str = typer.Option(
+            "kinematic", "--detector", help="The event detector of the event features."
+        ),
         references: bool = typer.Option(
             True,
             "--references/--no-references",
@@ -202,8 +214,12 @@ def register(app: typer.Typer) -> None:
         from stylepredict.errors import ConfigError
         from stylepredict.evaluation.tde import tde_json, tde_per_maneuver, tde_summary
         from stylepredict.models.evaluation import compare_models
+        from stylepredict.models.feature_sets import check_detector, check_feature_set
         from stylepredict.safeio import check_output, write_text
         from stylepredict.tracks import read_tracks
+
+        check_feature_set(feature_set)
+        check_detector(detector)
 
         test_labels = test_labels or None
         if (test_tracks is None) != (test_labels is None):
@@ -248,6 +264,8 @@ def register(app: typer.Typer) -> None:
                 n_bootstrap=bootstrap,
                 permutation_scheme="within-episode" if within_episode else "all",
                 progress=lambda done, total: update(done, total=total),
+                feature_set=feature_set,
+                detector=detector,
             )
         print_comparison(result)
         payload = result.as_json()

@@ -212,6 +212,12 @@ def register(app: typer.Typer) -> None:
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of the simulation and the models."),
         folds: int = typer.Option(3, "--folds", help="Cross-validation folds."),
+        feature_set: str = typer.Option(
+            "paper",
+            "--feature-set",
+            help="What the classifiers read: paper (SLE/SIE and centrality), events (detected "
+            "events per minute and their scores) or paper+events; the trained models keep it.",
+        ),
         as_json: bool = JSON_OPTION,
     ) -> None:
         """Main job, embedded defaults: simulate → MCAP → flows → classifiers → tables + MLflow.
@@ -220,6 +226,9 @@ def register(app: typer.Typer) -> None:
         Prefect flows (temporary local server), trains and compares the classifiers, prints the
         tables and where MLflow (SQLite in the working folder) put them.
         """
+        from stylepredict.models.feature_sets import check_feature_set
+
+        check_feature_set(feature_set)
         _check_simulation(episodes, vehicles, lanes, duration, aggressive_share, folds)
         _prepare(data_dir)
         pipeline_flow = load_flows("pipeline").pipeline_flow
@@ -234,6 +243,7 @@ def register(app: typer.Typer) -> None:
                 aggressive_share=aggressive_share,
                 seed=seed,
                 folds=folds,
+                feature_set=feature_set,
             )
         if as_json:
             from stylepredict.commands._output import print_json

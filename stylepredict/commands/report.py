@@ -49,6 +49,13 @@ def tables(
         file_okay=False,
     ),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
+    feature_set: str = typer.Option(
+        "paper",
+        "--feature-set",
+        help="What Table IV's StylePredict rows read: paper (SLE/SIE and centrality), events "
+        "(detected events per minute and their scores) or paper+events. The rows 'detected "
+        "events (LR)' and 'centrality + detected events (LR)' are there either way.",
+    ),
     mlflow: bool = typer.Option(True, "--mlflow/--no-mlflow", help="Log the run to MLflow."),
 ) -> None:
     """Regenerate the paper's Tables I–V and Figs. 3–5, the paper's numbers beside ours.
@@ -61,8 +68,11 @@ def tables(
 
     from stylepredict.commands._output import print_markdown, progress_bar
     from stylepredict.engine.features import EngineParams
+    from stylepredict.models.feature_sets import check_feature_set
     from stylepredict.report.render import TITLES, table_markdown
     from stylepredict.report.run import build_report
+
+    check_feature_set(feature_set)
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
     with tempfile.TemporaryDirectory(prefix="stylepredict-labels-") as scratch:
@@ -92,6 +102,7 @@ def tables(
                 real_labels=real_labels,
                 real_name=name,
                 nav_dir=nav,
+                feature_set=feature_set,
             )
             update(TABLE_STAGES)
     for table_name in TITLES:

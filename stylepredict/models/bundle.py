@@ -2,11 +2,14 @@
 
 A bundle is a ``save_model`` folder plus ``scoring.json``::
 
-    {"name": "lr", "columns": [...], "engine": {...EngineParams fields...}, "classes": [...]}
+    {"name": "lr", "columns": [...], "engine": {...EngineParams fields...}, "classes": [...],
+     "feature_set": "paper", "detector": "kinematic"}
 
 so whoever scores new traffic with it (``stylepredict score``, the nightly flow, ``annotate
 --model``, the MLflow pyfunc wrapper) recomputes exactly the features the model was trained on:
-the same engine parameters, the same columns, in the same order.
+the same engine parameters, the same feature set (``models.feature_sets``; with events, the
+same detector), the same columns, in the same order. A bundle without ``feature_set`` reads the
+paper's features.
 """
 
 from __future__ import annotations
@@ -38,12 +41,16 @@ class ScoringModel:
         name: its name in ``MODEL_NAMES``.
         columns: the feature columns it reads, in order.
         engine: the engine parameters that produce those columns.
+        feature_set: the feature set of ``columns`` (``models.feature_sets.FEATURE_SETS``).
+        detector: the event detector of the event columns.
     """
 
     estimator: Any
     name: str
     columns: list[str]
     engine: EngineParams
+    feature_set: str = "paper"
+    detector: str = "kinematic"
 
     @property
     def classes(self) -> list[str]:
@@ -98,9 +105,18 @@ class ScoringModel:
 
 
 def save_scoring_model(
-    estimator: Any, folder: str | Path, name: str, columns: list[str], engine: EngineParams
+    estimator: Any,
+    folder: str | Path,
+    name: str,
+    columns: list[str],
+    engine: EngineParams,
+    feature_set: str = "paper",
+    detector: str = "kinematic",
 ) -> Path:
     """Save ``estimator`` (no pickle) with ``scoring.json`` into ``folder``.
+
+    ``feature_set`` and ``detector`` say how ``columns`` are recomputed
+    (``models.feature_sets.model_table``).
 
     Returns:
         The folder.
@@ -116,6 +132,8 @@ def save_scoring_model(
         "columns": list(columns),
         "engine": asdict(engine),
         "classes": [str(c) for c in getattr(estimator, "classes_", [])],
+        "feature_set": feature_set,
+        "detector": detector,
     }
     try:
         (out / SCORING_FILE).write_text(json.dumps(spec, indent=1))
@@ -142,6 +160,19 @@ def read_scoring_spec(folder: str | Path) -> dict[str, Any]:
         raise ModelError(f"{path}: field 'columns' must be a list of feature names")
     if not isinstance(spec.get("engine"), dict):
         raise ModelError(f"{path}: field 'engine' must be the engine parameters")
+    from stylepredict.models.feature_sets import FEATURE_SETS, check_detector
+
+    spec.setdefault("feature_set", "paper")
+    spec.setdefault("detector", "kinematic")
+    if spec["feature_set"] not in FEATURE_SETS:
+        raise ModelError(
+            f"{path}: field 'feature_set' must be one of {', '.join(FEATURE_SETS)}, "
+            f"got {spec['feature_set']!r}"
+        )
+    try:
+        check_detector(str(spec["detector"]))
+    except ValueError as exc:
+        raise ModelError(f"{path}: field 'detector': {exc}") from None
     return spec
 
 
@@ -181,4 +212,11 @@ def load_scoring_model(folder: str | Path) -> ScoringModel:
         raise ModelError(
             f"{source}: the model reads {n_in} features but 'columns' names {len(columns)}"
         )
-    return ScoringModel(estimator, str(spec.get("name", Path(folder).name)), columns, engine)
+    return ScoringModel(
+        estimator,
+        str(spec.get("name", Path(folder).name)),
+        columns,
+        engine,
+        feature_set=str(spec["feature_set"]),
+        detector=str(spec["detector"]),
+    )

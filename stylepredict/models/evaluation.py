@@ -25,8 +25,11 @@ Rows (``ROW_SPECS``: estimator and input): the engine's per-agent features (lr, 
 majority), per-frame sequences (rnn), the spectral embedding of the attributed traffic graph
 (dane) and of the graph alone (dane_graph), the Cheung trajectory features (cheung), and the
 reference rows on kinematic summaries (``lr_kinematics``, ``lr_centrality_kinematics``),
-observation length (``ref_length``) and speed (``ref_speed``). A row whose input is missing is
-skipped and listed as such, never scored as zero.
+observation length (``ref_length``) and speed (``ref_speed``), and on the detected events'
+rates and intensities alone (``lr_events``) and beside the centrality features
+(``lr_paper_events``; ``models.feature_sets``). ``feature_set`` chooses what the per-agent
+feature rows read (the paper's features by default); the event row that would repeat it is left
+out. A row whose input is missing is skipped and listed as such, never scored as zero.
 """
 
 from __future__ import annotations
@@ -70,6 +73,8 @@ ROW_SPECS: dict[str, tuple[str, str]] = {
     "lr_kinematics": ("lr", "kinematics"),
     "ref_length": ("lr", "observation"),
     "ref_speed": ("lr", "speed"),
+    "lr_events": ("lr", "events"),
+    "lr_paper_events": ("lr", "paper_events"),
 }
 #: Reference rows added when ``references`` is on (they need the tracks).
 REFERENCE_ROWS: tuple[str, ...] = (
@@ -78,7 +83,12 @@ REFERENCE_ROWS: tuple[str, ...] = (
     "lr_kinematics",
     "ref_length",
     "ref_speed",
+    "lr_events",
+    "lr_paper_events",
 )
+#: The event reference row that reads the same input as the StylePredict rows of a feature set
+#: (left out then: it would repeat the ``lr`` row).
+SAME_AS_FEATURES: dict[str, str] = {"events": "lr_events", "paper+events": "lr_paper_events"}
 #: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
 BASELINES: tuple[str, ...] = ("cheung", "dane", "dane_graph", "ref_length", "ref_speed", "majority")
 #: Estimators whose permuted refits are skipped unless asked for (minutes per 200 refits).
@@ -90,6 +100,8 @@ ROW_ORDER: tuple[str, ...] = (
     "mlp",
     "lr_centrality_kinematics",
     "lr_kinematics",
+    "lr_events",
+    "lr_paper_events",
     "cheung",
     "dane",
     "dane_graph",
@@ -105,6 +117,8 @@ ROW_LABELS: dict[str, str] = {
     "mlp": "StylePredict (centrality) + MLP",
     "lr_centrality_kinematics": "centrality + kinematics (LR)",
     "lr_kinematics": "kinematics only (LR)",
+    "lr_events": "detected events (LR)",
+    "lr_paper_events": "centrality + detected events (LR)",
     "cheung": "Cheung et al. (kinematic lasso)",
     "dane": "spectral embedding + attributes (DANE stand-in)",
     "dane_graph": "spectral embedding, graph only",
@@ -133,16 +147,23 @@ TABLE_SCHEMA: dict[str, pl.DataType] = {
 }
 
 
-def row_label(name: str, feature_names: Sequence[str] = ()) -> str:
-    """The words for a row; StylePredict rows say when their features include kinematics."""
+def row_label(name: str, feature_names: Sequence[str] = (), feature_set: str = "paper") -> str:
+    """The words for a row; StylePredict rows say their feature set and when it includes
+    kinematics."""
     from stylepredict.engine.features import KINEMATIC_COLUMNS
 
     label = ROW_LABELS.get(name, name)
-    if label.startswith("StylePredict (centrality)") and set(KINEMATIC_COLUMNS) & set(
-        feature_names
-    ):
-        label = label.replace("(centrality)", "(centrality + kinematics)")
-    return label
+    if not label.startswith("StylePredict (centrality)"):
+        return label
+    reads_set = ROW_SPECS.get(name, ("", ""))[1] == "features"
+    words = (
+        {"events": "events", "paper+events": "centrality + events"}.get(feature_set, "centrality")
+        if reads_set
+        else "centrality"
+    )
+    if set(KINEMATIC_COLUMNS) & set(feature_names):
+        words += " + kinematics"
+    return label.replace("(centrality)", f"({words})")
 
 
 @dataclass
@@ -249,6 +270,9 @@ def compare_models(
     permute_torch: bool = False,
     grouped: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    feature_set: str = "paper",
+    events: pl.DataFrame | None = None,
+    detector: str | None = None,
 ) -> ComparisonResult:
     """Score every row with one protocol (see the module docstring).
 
@@ -277,6 +301,12 @@ def compare_models(
         grouped: keep episodes on one side of every split (False: ungrouped, said so).
         progress: called as ``progress(done, total)`` after each row is scored (its folds,
             interval and permutation test).
+        feature_set: what the summary-feature rows (lr, svm, mlp, majority) read
+            (``models.feature_sets.FEATURE_SETS``); the reference rows ``lr_events`` and
+            ``lr_paper_events`` read the event sets whatever this is (when tracks are given).
+        events: the detected events of ``tracks`` (default: detected with ``detector``); the
+            ``test`` dict may hold its own under ``events``.
+        detector: the detector of the event features (default: the default detector).
 
     Returns:
         The comparison.
@@ -290,10 +320,20 @@ def compare_models(
     if unknown:
         raise ModelError(f"unknown model(s) {unknown} (expected some of {tuple(ROW_SPECS)})")
     wanted = set(models) | {"majority"} | (set(REFERENCE_ROWS) if references else set())
+    wanted.discard(SAME_AS_FEATURES.get(feature_set, ""))
     names = [m for m in ROW_ORDER if m in wanted]
     extra = model_params or {}
     if inputs is None:
-        inputs = build_inputs(features_df, sequences, edges_df, tracks, random_state=random_state)
+        inputs = build_inputs(
+            features_df,
+            sequences,
+            edges_df,
+            tracks,
+            random_state=random_state,
+            feature_set=feature_set,
+            events=events,
+            detector=detector,
+        )
     joined = join_labels(inputs.keys, labels_df)
     data = inputs.take(joined["_pos"].to_numpy())
     y = joined["behavior"].to_numpy().astype(str)
@@ -313,7 +353,9 @@ def compare_models(
     y_test: np.ndarray | None = None
     g_test: np.ndarray | None = None
     if test is not None:
-        test_data, y_test, g_test = _test_inputs(test, data, inputs, random_state, edges_df)
+        test_data, y_test, g_test = _test_inputs(
+            test, data, inputs, random_state, edges_df, detector
+        )
     for name in names:
         kind = ROW_SPECS[name][1]
         source = test_data if test_data is not None else data
@@ -322,6 +364,8 @@ def compare_models(
                 "sequences": "no per-frame sequences given",
                 "dane": "no tracks or edges given",
                 "dane_graph": "no tracks or edges given",
+                "events": "no tracks or events given",
+                "paper_events": "no tracks or events given",
             }.get(kind, "no tracks given")
     scored = [n for n in names if n not in result.skipped]
     if test_data is not None and y_test is not None and g_test is not None:
@@ -342,6 +386,7 @@ def compare_models(
         ),
         "scores": "pooled out-of-fold predictions; std over folds",
         "dropped_columns": list(data.dropped),
+        "feature_set": data.feature_set,
         "feature_columns": list(data.feature_names),
         "bootstrap": f"{n_bootstrap} episode resamples, 95 % percentile interval",
         "permutation": (
@@ -423,7 +468,7 @@ def compare_models(
         rows.append(
             {
                 "model": name,
-                "label": row_label(name, data.feature_names),
+                "label": row_label(name, data.feature_names, data.feature_set),
                 "weighted_accuracy": s.weighted_accuracy,
                 "ci_low": low,
                 "ci_high": high,
@@ -509,13 +554,21 @@ def _test_inputs(
     train_all: ModelInputs,
     seed: int,
     train_edges: pl.DataFrame | None,
+    detector: str | None = None,
 ) -> tuple[ModelInputs, np.ndarray, np.ndarray]:
     """Inputs, labels and episodes of the held-out set; the spectral embeddings are recomputed
     over train + test agents (one transductive embedding, as DANE does)."""
     from stylepredict.models.dane import dane_embedding
 
     t_inputs = build_inputs(
-        test["features_df"], test.get("sequences"), None, test.get("tracks"), random_state=seed
+        test["features_df"],
+        test.get("sequences"),
+        None,
+        test.get("tracks"),
+        random_state=seed,
+        feature_set=train_data.feature_set,
+        events=test.get("events"),
+        detector=detector,
     )
     joined = join_labels(t_inputs.keys, test["labels_df"])
     for kind, weight in (("dane", 1.0), ("dane_graph", 0.0)):

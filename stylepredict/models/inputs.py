@@ -6,8 +6,12 @@ rows read from one engine run (per-agent features, per-frame sequences, graph ed
 and ``build_inputs`` turns those into the matrices the rows of Table IV read
 (``ModelInputs.get``):
 
-- ``features``: the engine's feature columns, **without** the observation-length columns
-  (``features.OBSERVATION_LENGTH_COLUMNS``; they are dropped and listed in ``dropped``);
+- ``features``: the columns of the chosen feature set (``models.feature_sets``: the engine's
+  SLE/SIE and centrality features, the detected events' rates and intensities, or both),
+  **without** the observation-length columns (``features.OBSERVATION_LENGTH_COLUMNS``; they
+  are dropped and listed in ``dropped``);
+- ``events``, ``paper_events``: the event feature set and the paper + events set (for the
+  reference rows, whatever set ``features`` holds);
 - ``sequences``: per-frame arrays for the RNN;
 - ``cheung``: the Cheung trajectory features, observation-length columns dropped likewise;
 - ``dane``: the spectral embedding of the traffic graph with the Cheung features as node
@@ -27,10 +31,13 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.errors import ConfigError
 from stylepredict.models.base import ModelError
 
 INPUT_KINDS = (
     "features",
+    "events",
+    "paper_events",
     "sequences",
     "cheung",
     "dane",
@@ -48,8 +55,9 @@ class ModelInputs:
 
     Attributes:
         keys: (episode_id, agent_id) per agent.
-        features: engine feature matrix (n × F).
+        features: the feature set's matrix (n × F).
         feature_names: the F column names of ``features``.
+        feature_set: the feature set ``features`` holds (``models.feature_sets``).
         dropped: observation-length columns left out of ``features`` and ``cheung``.
         matrices: the other inputs by kind (absent kinds are missing).
         sequences: per-agent (T_i, C) arrays, or None.
@@ -59,6 +67,7 @@ class ModelInputs:
     keys: pl.DataFrame
     features: np.ndarray
     feature_names: list[str] = field(default_factory=list)
+    feature_set: str = "paper"
     dropped: list[str] = field(default_factory=list)
     matrices: dict[str, np.ndarray] = field(default_factory=dict)
     sequences: list[np.ndarray] | None = None
@@ -88,6 +97,7 @@ class ModelInputs:
             keys=self.keys[rows],
             features=self.features[rows],
             feature_names=list(self.feature_names),
+            feature_set=self.feature_set,
             dropped=list(self.dropped),
             matrices={k: v[rows] for k, v in self.matrices.items()},
             sequences=[self.sequences[i] for i in rows] if self.sequences is not None else None,
@@ -164,6 +174,9 @@ def build_inputs(
     feature_columns: Sequence[str] | None = None,
     dane_components: int = 16,
     random_state: int = 0,
+    feature_set: str = "paper",
+    events: pl.DataFrame | None = None,
+    detector: str | None = None,
 ) -> ModelInputs:
     """Assemble every row's input for the agents of ``features_df``.
 
@@ -172,17 +185,25 @@ def build_inputs(
         sequences: ``(keys, arrays)`` from ``features.agent_sequences`` (for the RNN).
         edges_df: ``graph.accumulated_edges`` (for the spectral embeddings; needs ``tracks``).
         tracks: the tracks table (Cheung, kinematic, observation and speed inputs).
-        feature_columns: which columns of ``features_df`` to use (default: every numeric one);
-            observation-length columns are dropped either way.
+        feature_columns: which engine columns of ``features_df`` the paper set uses (default:
+            every numeric one); observation-length columns are dropped either way.
         dane_components: embedding dimension.
         random_state: seed of the eigensolver.
+        feature_set: what ``features`` holds (``models.feature_sets.FEATURE_SETS``).
+        events: the detected events of ``tracks`` (default: detected with ``detector`` when
+            the event inputs are built).
+        detector: the detector of the event features (default:
+            ``stylepredict.detection.DEFAULT_DETECTOR``). The ``events`` and ``paper_events``
+            inputs are built when ``tracks`` is given or the feature set reads events.
 
     Returns:
         The inputs, aligned with ``features_df``'s rows.
 
     Raises:
         ModelError: misaligned inputs, or no feature column left.
+        ConfigError: an unknown feature set or detector, or event features without tracks.
     """
+    from stylepredict.detection import DEFAULT_DETECTOR
     from stylepredict.engine.features import (
         OBSERVATION_COLUMNS,
         SPEED_COLUMNS,
@@ -191,24 +212,37 @@ def build_inputs(
     )
     from stylepredict.models.cheung import CHEUNG_FEATURES, trajectory_features
     from stylepredict.models.dane import dane_embedding
+    from stylepredict.models.feature_sets import (
+        EVENTS,
+        PAPER,
+        PAPER_EVENTS,
+        detected_events,
+        feature_matrix,
+        uses_events,
+    )
 
+    detector = detector or DEFAULT_DETECTOR
     keys = features_df.select(
         pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
     )
-    candidates = (
-        list(feature_columns)
-        if feature_columns is not None
-        else [
-            c
-            for c, dt in features_df.schema.items()
-            if c not in ("episode_id", "agent_id") and dt.is_numeric()
-        ]
+    if events is None and (tracks is not None or uses_events(feature_set)):
+        if tracks is None:
+            raise ConfigError(f"feature set {feature_set!r} needs the tracks (event detection)")
+        events = detected_events(tracks, detector)
+    X, cols, dropped = feature_matrix(
+        features_df, feature_set, tracks, events, detector, feature_columns
     )
-    cols, dropped = model_feature_columns(candidates)
-    if not cols:
-        raise ModelError("the feature table has no numeric feature column")
-    X = features_df.select(pl.col(cols).cast(pl.Float64).fill_null(0.0).fill_nan(0.0)).to_numpy()
-    inputs = ModelInputs(keys=keys, features=X, feature_names=cols)
+    inputs = ModelInputs(keys=keys, features=X, feature_names=cols, feature_set=feature_set)
+    if events is not None:
+        for kind, name in ((EVENTS, EVENTS), ("paper_events", PAPER_EVENTS)):
+            inputs.matrices[kind] = feature_matrix(
+                features_df, name, tracks, events, detector, feature_columns
+            )[0]
+    X_paper = (
+        X
+        if feature_set == PAPER
+        else feature_matrix(features_df, PAPER, None, None, detector, feature_columns)[0]
+    )
     if sequences is not None:
         seq_keys, arrays = sequences
         idx = aligned(keys, seq_keys, "sequences")
@@ -225,7 +259,8 @@ def build_inputs(
     kin_idx = aligned(keys, kin.select("episode_id", "agent_id"), "kinematic summaries")
     kin = kin[kin_idx]
     inputs.matrices["kinematics"] = kin.drop("episode_id", "agent_id").to_numpy()
-    inputs.matrices["centrality_kinematics"] = np.hstack([X, inputs.matrices["kinematics"]])
+    # the paper's features beside kinematics, whatever set ``features`` holds
+    inputs.matrices["centrality_kinematics"] = np.hstack([X_paper, inputs.matrices["kinematics"]])
     inputs.matrices["speed"] = kin.select(SPEED_COLUMNS).to_numpy()
     obs = _observation(tracks.with_columns(pl.col("episode_id", "agent_id").cast(pl.String)))
     obs_idx = aligned(keys, obs.select("episode_id", "agent_id"), "observation lengths")

@@ -34,6 +34,10 @@ def fit_final_models(
     params: EngineParams,
     seed: int = 0,
     names: tuple[str, ...] = SCOREABLE_MODELS,
+    feature_set: str = "paper",
+    tracks: pl.DataFrame | None = None,
+    events: pl.DataFrame | None = None,
+    detector: str = "kinematic",
 ) -> dict[str, str]:
     """Fit ``names`` on every labelled agent and save each as a scoring bundle (no pickle).
 
@@ -44,25 +48,32 @@ def fit_final_models(
         params: the engine parameters that produced ``features`` (stored in the bundle).
         seed: the models' seed.
         names: which models.
+        feature_set: the feature set the models read (``models.feature_sets``; stored in the
+            bundle so scoring recomputes it).
+        tracks: the tracks of ``features`` (event feature sets).
+        events: their detected events (default: detected with ``detector``).
+        detector: the event detector (stored in the bundle).
 
     Returns:
         model name → bundle folder.
     """
     from stylepredict.models import make_model
     from stylepredict.models.bundle import save_scoring_model
-    from stylepredict.models.inputs import build_inputs
+    from stylepredict.models.feature_sets import feature_matrix
     from stylepredict.models.labels import join_labels
 
-    columns = model_columns(features)
-    inputs = build_inputs(features, feature_columns=columns)
-    joined = join_labels(inputs.keys, labels)
-    X = inputs.features[joined["_pos"].to_numpy()]
+    X_all, columns, _ = feature_matrix(
+        features, feature_set, tracks, events, detector, model_columns(features)
+    )
+    keys = features.select(pl.col(*KEY_COLUMNS).cast(pl.String))
+    joined = join_labels(keys, labels)
+    X = X_all[joined["_pos"].to_numpy()]
     y = joined["behavior"].to_numpy().astype(str)
     out: dict[str, str] = {}
     for name in names:
         model = make_model(name, random_state=seed).fit(X, y)
         folder = save_scoring_model(
-            model, Path(out_dir) / name, name, list(inputs.feature_names), params
+            model, Path(out_dir) / name, name, columns, params, feature_set, detector
         )
         out[name] = str(folder)
     return out

@@ -89,12 +89,17 @@ def new_logs(
 
 
 def score_step(
-    features_path: str | Path, bundle_dir: str | Path, root: str | Path
+    features_path: str | Path,
+    bundle_dir: str | Path,
+    root: str | Path,
+    tracks_path: str | Path | None = None,
 ) -> dict[str, Any]:
     """Score the agents of one feature table with a scoring bundle → ``root/scores/*.parquet``.
 
     The features must have been computed with the bundle's engine parameters (the nightly flow
-    runs the features step with them).
+    runs the features step with them). With ``tracks_path`` (the tracks the features came
+    from) the scores hold each agent's detected events (``pipeline.score``), and models that
+    read events can be scored.
 
     Raises:
         ModelError: the table lacks a column the model reads, or the bundle is unusable.
@@ -102,13 +107,18 @@ def score_step(
     from stylepredict.models.bundle import load_scoring_model
     from stylepredict.pipeline.score import score_features
 
-    key = cache_key("score", [features_path, bundle_dir])
+    key = cache_key("score", [features_path, bundle_dir, *([tracks_path] if tracks_path else [])])
     out = Path(root) / "scores" / f"{Path(features_path).name.split('-')[0]}-{key}.parquet"
     marker = out.with_suffix(".done.json")
     if (done := _done(marker)) is not None:
         return done
     model = load_scoring_model(bundle_dir)
-    scores = score_features(pl.read_parquet(features_path), model, str(features_path))
+    tracks = None
+    if tracks_path is not None:
+        from stylepredict.tracks import read_tracks
+
+        tracks = read_tracks(tracks_path)[0]
+    scores = score_features(pl.read_parquet(features_path), model, str(features_path), tracks)
     out.parent.mkdir(parents=True, exist_ok=True)
     scores.write_parquet(out)
     return _finish(

@@ -1,13 +1,23 @@
 """Scoring: a trained model's predictions for every agent of new logs or tracks.
 
 ``score_inputs(paths, bundle)`` reads each input (a log through ``stylepredict.ingest``, or a
-tracks Parquet/CSV), runs the engine **with the model's own engine parameters**, takes the
-model's feature columns in its order, and returns one row per agent::
+tracks Parquet/CSV), runs the engine **with the model's own engine parameters**, detects the
+events with the model's detector, builds the model's own feature set
+(``models.feature_sets.model_table``), takes the model's feature columns in its order, and
+returns one row per agent::
 
-    episode_id, agent_id, behavior, p_aggressive, dominant_style, source
+    episode_id, agent_id, behavior, p_aggressive, dominant_style,
+    n_lane_change, n_sudden_lane_change, n_overtaking, n_weaving, n_overspeeding,
+    events, event_detector, source
 
 ``behavior`` is the most probable class and ``p_aggressive`` its probability of
-``aggressive``. ``dominant_style`` is the style whose per-agent SLE_max is largest relative to
+``aggressive``. ``n_<style>`` counts the agent's detected events of each style (a sudden lane
+change is also counted as a lane change), ``events`` lists them in time order as structs
+``{style, t, t_start, t_end, direction, score}`` (times in seconds on the input's own ``t``
+axis), ``event_detector`` names the detector. Scored from a feature table without its tracks
+(``score_features(..., tracks=None)``), the event columns are null.
+
+``dominant_style`` is the style whose per-agent SLE_max is largest relative to
 the log's own traffic (SLE_max divided by its 75th percentile over the log's agents; empty when
 the agent shows none), which is the running-SLE rule of ``stylepredict.report.annotate`` at the
 end of the track.
@@ -22,11 +32,43 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from stylepredict.detection import EVENT_STYLES
 from stylepredict.engine.features import run_engine
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
 from stylepredict.models.bundle import ScoringModel
+from stylepredict.models.feature_sets import detected_events, model_table
 
-SCORE_COLUMNS = ("episode_id", "agent_id", "behavior", "p_aggressive", "dominant_style", "source")
+EVENT_COUNT_COLUMNS = tuple(f"n_{s}" for s in EVENT_STYLES)
+SCORE_COLUMNS = (
+    "episode_id",
+    "agent_id",
+    "behavior",
+    "p_aggressive",
+    "dominant_style",
+    *EVENT_COUNT_COLUMNS,
+    "events",
+    "event_detector",
+    "source",
+)
+EVENT_FIELDS: dict[str, pl.DataType] = {
+    "style": pl.String(),
+    "t": pl.Float64(),
+    "t_start": pl.Float64(),
+    "t_end": pl.Float64(),
+    "direction": pl.String(),
+    "score": pl.Float64(),
+}
+SCORE_SCHEMA: dict[str, pl.DataType] = {
+    "episode_id": pl.String(),
+    "agent_id": pl.String(),
+    "behavior": pl.String(),
+    "p_aggressive": pl.Float64(),
+    "dominant_style": pl.String(),
+    **{c: pl.Int64() for c in EVENT_COUNT_COLUMNS},
+    "events": pl.List(pl.Struct(EVENT_FIELDS)),
+    "event_detector": pl.String(),
+    "source": pl.String(),
+}
 DOMINANT_QUANTILE = 0.75  # per-agent SLE_max quantile that normalises each style
 TRACKS_SUFFIXES = (".parquet", ".csv")
 DEFAULT_RATE_HZ = 10.0
@@ -50,16 +92,72 @@ def dominant_styles(features: pl.DataFrame) -> pl.DataFrame:
     return keys.with_columns(pl.Series("dominant_style", [str(d) for d in dominant]))
 
 
-def score_features(features: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:
-    """Predictions and dominant styles for a per-agent feature table (``SCORE_COLUMNS``).
+def agent_events(keys: pl.DataFrame, events: pl.DataFrame | None, detector: str) -> pl.DataFrame:
+    """Per agent of ``keys`` (in its order): event counts per style, the events, the detector.
+
+    Args:
+        keys: ``episode_id, agent_id``.
+        events: the events table, or None (then every event column is null).
+        detector: the detector that produced ``events``.
+
+    Returns:
+        ``episode_id, agent_id``, ``EVENT_COUNT_COLUMNS``, ``events`` and ``event_detector``.
+    """
+    k = keys.select(pl.col("episode_id", "agent_id").cast(pl.String))
+    if events is None:
+        return k.with_columns(
+            *(pl.lit(None, SCORE_SCHEMA[c]).alias(c) for c in (*EVENT_COUNT_COLUMNS, "events")),
+            pl.lit(None, pl.String).alias("event_detector"),
+        )
+    per = (
+        events.sort("episode_id", "agent_id", "t", "style")
+        .group_by("episode_id", "agent_id", maintain_order=True)
+        .agg(
+            *((pl.col("style") == s).sum().cast(pl.Int64).alias(f"n_{s}") for s in EVENT_STYLES),
+            pl.struct(*EVENT_FIELDS).alias("events"),
+        )
+    )
+    return (
+        k.join(per, on=["episode_id", "agent_id"], how="left", maintain_order="left")
+        .with_columns(
+            *(pl.col(c).fill_null(0) for c in EVENT_COUNT_COLUMNS),
+            pl.col("events").fill_null(pl.lit([], SCORE_SCHEMA["events"])),
+            pl.lit(detector, pl.String).alias("event_detector"),
+        )
+        .cast({c: SCORE_SCHEMA[c] for c in (*EVENT_COUNT_COLUMNS, "events")})
+    )
+
+
+def score_features(
+    features: pl.DataFrame,
+    model: ScoringModel,
+    source: str,
+    tracks: pl.DataFrame | None = None,
+    events: pl.DataFrame | None = None,
+) -> pl.DataFrame:
+    """Predictions, dominant styles and events for a per-agent feature table (``SCORE_SCHEMA``).
+
+    Args:
+        features: the engine's per-agent features, computed with the model's engine parameters.
+        model: the scoring model.
+        source: the input's name (the ``source`` column, error messages).
+        tracks: the tracks of ``features`` (events; needed when the model reads events).
+        events: their events (default: detected on ``tracks`` with the model's detector).
 
     Raises:
         ModelError: the table lacks a column the model reads.
+        ConfigError: a model that reads events, scored without tracks.
     """
-    preds = model.predict_table(features, source)
-    styles = dominant_styles(features)
-    return preds.join(styles, on=["episode_id", "agent_id"], how="left").select(
-        *SCORE_COLUMNS[:-1], pl.lit(source).alias("source")
+    if events is None and tracks is not None:
+        events = detected_events(tracks, model.detector)
+    table, _ = model_table(features, model.feature_set, tracks, events, model.detector)
+    preds = model.predict_table(table, source)
+    keys = preds.select("episode_id", "agent_id")
+    return (
+        preds.join(dominant_styles(features), on=["episode_id", "agent_id"], how="left")
+        .join(agent_events(keys, events, model.detector), on=["episode_id", "agent_id"])
+        .with_columns(pl.lit(source, pl.String).alias("source"))
+        .select(pl.col(c).cast(dt) for c, dt in SCORE_SCHEMA.items())
     )
 
 
@@ -97,7 +195,7 @@ def _is_tracks_table(path: Path) -> bool:
 def score_tracks(tracks: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:
     """Run the engine with the model's parameters on ``tracks`` and score every agent."""
     result = run_engine(tracks, model.engine)
-    return score_features(result.features, model, source)
+    return score_features(result.features, model, source, tracks=tracks)
 
 
 def score_inputs(
@@ -115,7 +213,5 @@ def score_inputs(
         score_tracks(read_input_tracks(p, rate=rate, topic=topic), model, str(p)) for p in paths
     ]
     if not frames:
-        return pl.DataFrame(schema=dict.fromkeys(SCORE_COLUMNS, pl.String)).with_columns(
-            pl.col("p_aggressive").cast(pl.Float64)
-        )
+        return pl.DataFrame(schema=SCORE_SCHEMA)
     return pl.concat(frames, how="vertical_relaxed")

@@ -184,18 +184,34 @@ def train_compare_step(
     seed: int = 0,
     models: tuple[str, ...] | None = None,
     permutation_rounds: int = 200,
+    feature_set: str = "paper",
+    detector: str = "kinematic",
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (nested CV grouped by episode).
 
+    The events are detected once (``detector``) and read by the event rows, by the feature set
+    when it holds events, and by the final models.
+
     Returns:
         ``table`` (the Table IV Parquet), ``details`` (JSON with confusion matrices and the
-        permutation test) and ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
-        ``macro_f1_<model>``, ``permutation_p_value``).
+        permutation test), ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
+        ``macro_f1_<model>``, ``permutation_p_value``), ``models`` (name → scoring bundle),
+        ``feature_set`` and ``example`` (a Parquet of the final models' input table, for
+        input examples).
     """
     from stylepredict.models import MODEL_NAMES
     from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.feature_sets import (
+        check_detector,
+        check_feature_set,
+        detected_events,
+        model_table,
+    )
     from stylepredict.models.labels import validate_labels
     from stylepredict.pipeline.models import fit_final_models
+
+    check_feature_set(feature_set)
+    check_detector(detector)
 
     key = cache_key(
         "train_compare",
@@ -205,6 +221,8 @@ def train_compare_step(
         seed=seed,
         models=models,
         permutation_rounds=permutation_rounds,
+        feature_set=feature_set,
+        detector=detector,
     )
     out_dir = Path(root) / "tables"
     marker = out_dir / f"table_iv-{key}.done.json"
@@ -213,9 +231,13 @@ def train_compare_step(
     labels = validate_labels(concat_parquet(label_paths))
     inputs = classifier_inputs(feature_paths, tracks_paths, params)
     features = inputs["features_df"]
+    events = detected_events(inputs["tracks"], detector)
     result = compare_models(
         labels_df=labels,
         **inputs,
+        events=events,
+        feature_set=feature_set,
+        detector=detector,
         models=models or MODEL_NAMES,
         n_splits=folds,
         permutation_rounds=permutation_rounds,
@@ -233,7 +255,21 @@ def train_compare_step(
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:
         metrics["permutation_p_value"] = float(result.permutation_test["p_value"])
-    final = fit_final_models(features, labels, Path(root) / "models" / key, params, seed=seed)
+    final = fit_final_models(
+        features,
+        labels,
+        Path(root) / "models" / key,
+        params,
+        seed=seed,
+        feature_set=feature_set,
+        tracks=inputs["tracks"],
+        events=events,
+        detector=detector,
+    )
+    example_path = out_dir / f"model_inputs-{key}.parquet"
+    model_table(features, feature_set, inputs["tracks"], events, detector)[0].write_parquet(
+        example_path
+    )
     return _finish(
         marker,
         {
@@ -243,5 +279,7 @@ def train_compare_step(
             "skipped": result.skipped,
             "class_counts": result.class_counts,
             "models": final,
+            "feature_set": feature_set,
+            "example": str(example_path),
         },
     )

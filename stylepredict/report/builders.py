@@ -269,7 +269,12 @@ def _pct(value: float | None) -> float | None:
 
 
 def _compare(
-    result: EngineResult, tracks: pl.DataFrame, labels: pl.DataFrame, preset: Preset, seed: int
+    result: EngineResult,
+    tracks: pl.DataFrame,
+    labels: pl.DataFrame,
+    preset: Preset,
+    seed: int,
+    feature_set: str,
 ) -> Any:
     """``compare_models`` on an engine result with the preset's sizes."""
     from stylepredict.models.evaluation import compare_models
@@ -292,6 +297,7 @@ def _compare(
         permutation_rounds=preset.permutation_rounds,
         random_state=seed,
         n_bootstrap=preset.n_bootstrap,
+        feature_set=feature_set,
     )
 
 
@@ -302,8 +308,13 @@ def table_iv_rows(
     labels: pl.DataFrame,
     preset: Preset,
     seed: int,
+    feature_set: str = "paper",
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Table IV rows of one dataset: ``compare_models`` on the engine's features.
+
+    ``feature_set`` (``models.feature_sets``) is what the StylePredict rows read; the rows
+    ``lr_events`` (detected events' rates and intensities) and ``lr_paper_events`` (centrality
+    + events) are scored by the same protocol beside them.
 
     Returns:
         The rows (``TABLE_IV_SCHEMA``: the row's words in ``row``, weighted accuracy with its
@@ -320,7 +331,7 @@ def table_iv_rows(
     from stylepredict.models.evaluation import ProtocolError
 
     try:
-        cmp = _compare(result, tracks, labels, preset, seed)
+        cmp = _compare(result, tracks, labels, preset, seed, feature_set)
     except ProtocolError as exc:  # e.g. one episode: grouped CV impossible; said, not hidden
         row = {"dataset": dataset, "model": "all", "row": f"not scored: {exc}", "n": 0}
         frame = pl.DataFrame([row], schema=TABLE_IV_SCHEMA)

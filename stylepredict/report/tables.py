@@ -115,6 +115,7 @@ def paper_tables(
     real_name: str | None = None,
     nav_dir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    feature_set: str = "paper",
 ) -> TableSet:
     """Regenerate Tables I–V (see the module docstring).
 
@@ -130,6 +131,8 @@ def paper_tables(
         real_name: the dataset's name in the tables (default: the tracks file's stem).
         nav_dir: a finished ``nav grid`` folder for Table V.
         progress: called with one-line messages.
+        feature_set: what Table IV's StylePredict rows read (``models.feature_sets``:
+            ``paper``, ``events`` or ``paper+events``).
 
     Returns:
         The ``TableSet``.
@@ -138,9 +141,11 @@ def paper_tables(
         ConfigError: unknown preset, annotations or labels without tracks.
         ReportError, IngestError, TracksError, MetricsError, ModelError: bad inputs.
     """
+    from stylepredict.models.feature_sets import check_feature_set
     from stylepredict.pipeline import maneuvers_as_annotations
 
     p = get_preset(preset) if isinstance(preset, str) else preset
+    check_feature_set(feature_set)
     if (real_annotations or real_labels) and not real_tracks:
         raise ConfigError("--annotations and --labels need --tracks (the dataset they annotate)")
     if real_tracks and not (real_annotations or real_labels):
@@ -207,14 +212,16 @@ def paper_tables(
 
     say("table IV (classifiers)")
     start = time.perf_counter()
-    t4_sim, info = table_iv_rows("simulation", sim_result, all_tracks, all_labels, p, seed)
+    t4_sim, info = table_iv_rows(
+        "simulation", sim_result, all_tracks, all_labels, p, seed, feature_set
+    )
     t4 = [t4_sim]
     extra["table_iv.simulation"] = info
     matched_note = ""
     if data.speed_matched is not None:
         m = data.speed_matched
         t4_matched, info_matched = table_iv_rows(
-            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed
+            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed, feature_set
         )
         t4.append(t4_matched)
         extra[f"table_iv.{SPEED_MATCHED_DATASET}"] = info_matched
@@ -228,7 +235,7 @@ def paper_tables(
         from stylepredict.models.labels import read_labels
 
         t4_real, info_real = table_iv_rows(
-            name, real_result, real_tracks_df, read_labels(real_labels), p, seed
+            name, real_result, real_tracks_df, read_labels(real_labels), p, seed, feature_set
         )
         t4.append(t4_real)
         extra[f"table_iv.{name}"] = info_real
@@ -249,7 +256,14 @@ def paper_tables(
             else f"not run in preset {p.name!r}"
         )
         + "; vs_baseline: paired episode bootstrap against the best baseline row; "
-        "observation-length columns dropped from every input; paper: Argoverse"
+        "observation-length columns dropped from every input; "
+        + (
+            f"StylePredict rows read feature set {feature_set!r}; "
+            if feature_set != "paper"
+            else ""
+        )
+        + "detected events (LR): the kinematic detector's events per minute and scores per "
+        "style (no counts); paper: Argoverse"
         + (f"; not run in preset {p.name!r}: {', '.join(left_out)}" if left_out else "")
     )
     seconds["table_iv"] = time.perf_counter() - start
@@ -270,6 +284,7 @@ def paper_tables(
     run_params = {
         "preset": asdict(p),
         "seed": seed,
+        "feature_set": feature_set,
         "engine": asdict(params),
         "real": {
             "tracks": str(real_tracks or ""),
