@@ -147,7 +147,8 @@ def annotate(
 
     Adds a ROS 2 BehaviorArray (ζ_c, ζ_d, SLE/SIE, class per agent and frame), a SceneUpdate
     coloured by class, a frame following the traffic (/tf), lane lines where the tracks have
-    lanes and style-event markers, and writes a Foxglove layout that shows them.
+    lanes, style-event markers and the detected events (stylepredict detect) as markers at
+    their times, and writes a Foxglove layout that shows them.
     """
     from dataclasses import replace
 
@@ -179,7 +180,8 @@ def annotate(
         f"wrote {result.path}: {result.copied} original messages copied, "
         f"{result.behavior_messages} BehaviorArray + {result.scene_messages} SceneUpdate "
         f"messages for {result.agents} agents ({result.predictor}, {result.seconds:.1f} s); "
-        f"{result.event_markers} style events, {result.lane_lines} lane lines"
+        f"{result.event_markers} style events, {result.detected_events} detected events, "
+        f"{result.lane_lines} lane lines"
     )
     if result.layout is not None:
         typer.echo(

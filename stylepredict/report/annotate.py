@@ -17,6 +17,10 @@
 - ``/tf``, ``/stylepredict/lanes`` and ``/stylepredict/events`` (``stylepredict.report.foxglove``):
   a frame that moves with the traffic (and one per agent), lane centre lines where the tracks
   carry lanes, and markers of the style events;
+- ``/stylepredict/detected_events``: the events ``stylepredict.detect`` finds (lane changes,
+  sudden lane changes, overtakes, weaving, overspeeding; the model's detector, else the
+  default one), each a labelled marker at its moment ``t`` for 2 s, as ``detect --markers``
+  writes them (``detection.markers``);
 - beside the file, a Foxglove layout (``<out>.layout.json``, ``foxglove.layout``): a 3D panel
   following the traffic frame, plots of ζ_c, ζ_d and the SLEs of a selected agent, the events.
   Open the MCAP in Foxglove, import the layout (*Layouts → Import from file*) and play.
@@ -32,7 +36,8 @@ overlay is shifted by that offset.
 
 - ``--model DIR`` (``stylepredict.models.save_model`` folder of a model reading the engine's
   summary features: lr, svm, mlp, majority): ``predict_proba`` on each agent's features over its
-  whole track; the class is constant along the track (the model sees the whole track).
+  whole track (a scoring bundle's own feature set, with the detected events when it reads
+  them); the class is constant along the track (the model sees the whole track).
 - Otherwise the **running-SLE rule** (``rule:running-sle-v1``), causal so the styles *appear*
   as the log plays: for style s, r_s(t) = max_{u ≤ t} SLE_s(u) / q_s, with q_s the 75th
   percentile of the per-agent SLE_max_s over this log's agents (a car as extreme as the top
@@ -69,7 +74,14 @@ from stylepredict.report import foxglove as fx
 BEHAVIOR_ARRAY = "stylepredict_msgs/msg/BehaviorArray"
 BEHAVIOR_TOPIC = "/stylepredict/behavior"
 SCENE_TOPIC = "/stylepredict/scene"
-ADDED_TOPICS = (BEHAVIOR_TOPIC, SCENE_TOPIC, fx.TF_TOPIC, fx.LANES_TOPIC, fx.EVENTS_TOPIC)
+ADDED_TOPICS = (
+    BEHAVIOR_TOPIC,
+    SCENE_TOPIC,
+    fx.TF_TOPIC,
+    fx.LANES_TOPIC,
+    fx.EVENTS_TOPIC,
+    fx.DETECTED_EVENTS_TOPIC,
+)
 RULE_NAME = "rule:running-sle-v1"
 RULE_QUANTILE = 0.75  # per-agent SLE_max quantile that scores 1
 #: Bits of the per-episode sequence number in an added message's order (a few per frame < 2**40).
@@ -257,6 +269,7 @@ class AnnotateResult:
         seconds: wall time.
         transform_messages: ``FrameTransforms`` messages added (one per frame).
         event_markers: style events marked.
+        detected_events: detected events marked (``/stylepredict/detected_events``).
         lane_lines: lane centre lines drawn (0 when the input has no lanes).
         layout: the Foxglove layout written, if one.
         agent: the agent the layout's plots show first (the most aggressive one).
@@ -274,6 +287,7 @@ class AnnotateResult:
     lane_lines: int = 0
     layout: Path | None = None
     agent: str = ""
+    detected_events: int = 0
 
 
 def _frames(
@@ -361,8 +375,16 @@ def annotate_log(
     if bundle is not None:
         params = bundle.engine  # the features the model was trained on
     result = run_engine(tracks, params)
+    from stylepredict.detection import DEFAULT_DETECTOR
+    from stylepredict.models.feature_sets import detected_events, model_table
+
+    detector = bundle.detector if bundle is not None else DEFAULT_DETECTOR
+    detected = detected_events(tracks, detector)
     if bundle is not None:
-        preds = bundle.predict_table(result.features, str(log)).select(
+        model_in, _ = model_table(
+            result.features, bundle.feature_set, tracks, detected, bundle.detector
+        )
+        preds = bundle.predict_table(model_in, str(log)).select(
             "episode_id", "agent_id", "p_aggressive"
         )
         predictor = f"model:{bundle.name}"
@@ -490,11 +512,17 @@ def annotate_log(
     # episodes' frames interleave by time: merge the per-episode streams instead of building
     # and sorting every added message (memory bounded by a frame per episode, not the log)
     parts = table.partition_by("episode_id", maintain_order=True)
+    marker_order = len(parts) << EPISODE_ORDER_BITS  # after every episode's own messages
+    markers = [
+        (stamp, marker_order + k, "detected", data)
+        for k, (stamp, data) in enumerate(fx.detected_markers(detected, tracks, t0, frame_id))
+    ]
     new_messages = heapq.merge(
         *(
             episode_messages(i, part.sort("frame", maintain_order=True))
             for i, part in enumerate(parts)
         ),
+        markers,
         key=lambda m: (m[0], m[1]),
     )
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
@@ -552,6 +580,9 @@ def annotate_log(
                 "tf": writer.register_channel(fx.TF_TOPIC, "protobuf", tf_schema),
                 "lanes": writer.register_channel(fx.LANES_TOPIC, "protobuf", scene_schema),
                 "events": writer.register_channel(fx.EVENTS_TOPIC, "protobuf", scene_schema),
+                "detected": writer.register_channel(
+                    fx.DETECTED_EVENTS_TOPIC, "protobuf", scene_schema
+                ),
             }
             seq = dict.fromkeys(new_channel, 0)
 
@@ -651,4 +682,5 @@ def annotate_log(
         lane_lines=sum(len(v) for v in lanes.values()),
         layout=layout_path,
         agent=agent,
+        detected_events=seq["detected"],
     )

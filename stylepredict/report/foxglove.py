@@ -17,6 +17,10 @@
   threshold: "as extreme as the top quarter of this log"), shown at the agent's position from
   t_SLE (the frame of its maximum SLE) for ``EVENT_LIFETIME_S``. t_SLE comes from a centred
   polynomial window, so the marker is an after-the-fact annotation, not a causal detection.
+- ``/stylepredict/detected_events`` (``foxglove.SceneUpdate``): the events of
+  ``stylepredict.detect`` as ``detect --markers`` draws them (``detection.markers``: a
+  labelled sphere at the agent's position from the event's moment ``t``), built by
+  ``detected_markers``.
 
 ``layout(...)`` builds the Foxglove layout that shows them (``foxglove.layouts``, the format
 Foxglove imports through *Layouts → Import from file*): a 3D panel following ``traffic``, a plot
@@ -28,12 +32,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
 
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
+from stylepredict.report import ReportError
 
 if TYPE_CHECKING:
     import foxglove.layouts as fl
@@ -43,6 +49,9 @@ if TYPE_CHECKING:
 TF_TOPIC = "/tf"
 LANES_TOPIC = "/stylepredict/lanes"
 EVENTS_TOPIC = "/stylepredict/events"
+#: Detected events (``stylepredict.detect``) as markers (``detection.markers``), written by
+#: ``annotate`` beside the SLE-based style events.
+DETECTED_EVENTS_TOPIC = "/stylepredict/detected_events"
 TRAFFIC_FRAME = "traffic"
 AGENT_FRAME_PREFIX = "agent_"
 AGENT_VARIABLE = "agent"  # layout variable holding the agent the plots show
@@ -334,6 +343,7 @@ def layout(
                     visible=True, selected_id_variable=AGENT_VARIABLE
                 ),
                 EVENTS_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+                DETECTED_EVENTS_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
                 LANES_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
             },
         ),
@@ -403,3 +413,49 @@ def layout(
         ],
     )
     return fl.Layout(content=content, variables={AGENT_VARIABLE: agent})
+
+
+def detected_markers(
+    events: pl.DataFrame, tracks: pl.DataFrame, t0: dict[str, int], frame_id: str
+) -> list[tuple[int, bytes]]:
+    """The detected events as serialised ``foxglove.SceneUpdate`` markers, in time order.
+
+    The markers are the ones ``detect --markers`` writes (``detection.markers``), each
+    episode stamped on its own time base ``t0[episode] + t``.
+
+    Args:
+        events: an events table of ``tracks``.
+        tracks: the tracks (positions at the event times).
+        t0: log time of each episode's ``t = 0`` [ns].
+        frame_id: the frame of the positions.
+
+    Returns:
+        ``(log_time_ns, SceneUpdate bytes)`` per event.
+
+    Raises:
+        ReportError: an event of an episode without a time base.
+    """
+    import tempfile
+
+    from mcap.reader import make_reader
+
+    from stylepredict.detection.markers import write_event_markers
+
+    out: list[tuple[int, bytes]] = []
+    with tempfile.TemporaryDirectory(prefix="stylepredict-markers-") as scratch:
+        for k, ((ep,), part) in enumerate(events.group_by(["episode_id"], maintain_order=True)):
+            if str(ep) not in t0:
+                raise ReportError(f"detected events of episode {ep!r}, which has no time base")
+            path = Path(scratch) / f"{k}.mcap"
+            write_event_markers(
+                part,
+                tracks.filter(pl.col("episode_id").cast(pl.String) == str(ep)),
+                path,
+                t0_ns=t0[str(ep)],
+                frame_id=frame_id,
+            )
+            with open(path, "rb") as fh:
+                for _, _, message in make_reader(fh).iter_messages(log_time_order=True):
+                    out.append((message.log_time, message.data))
+    out.sort(key=lambda m: m[0])
+    return out

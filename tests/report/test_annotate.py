@@ -210,3 +210,42 @@ def test_annotate_refuses_a_model_of_the_wrong_width(log: Path, tmp_path: Path) 
         annotate_log(log, tmp_path / "o.mcap", model=folder)
     with pytest.raises(AnnotateError, match="--model"):
         annotate_log(log, tmp_path / "o.mcap", model=tmp_path / "no-model")
+
+
+def test_annotate_marks_the_detected_events_at_their_times(log: Path, tmp_path: Path) -> None:
+    """One marker per event of ``stylepredict.detect`` on the ingested tracks, stamped at the
+    log's first time + t, at the agent's position there, labelled with the style."""
+    import polars as pl
+
+    from stylepredict.detection import detect
+    from stylepredict.report.foxglove import DETECTED_EVENTS_TOPIC
+
+    out = tmp_path / "events.mcap"
+    result = annotate_log(log, out)
+    tracks = ingest_file(log).tracks
+    events = detect(tracks)
+    assert events.height > 0
+    assert result.detected_events == events.height
+    first_time = min(m[1] for m in _records(log)["messages"])  # type: ignore[attr-defined]
+    want = sorted(
+        (first_time + round(r["t"] * 1e9), r["agent_id"], r["style"])
+        for r in events.iter_rows(named=True)
+    )
+    got = []
+    with open(out, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[ProtobufDecoderFactory()])
+        for _, _, message, decoded in reader.iter_decoded_messages(topics=[DETECTED_EVENTS_TOPIC]):
+            (entity,) = decoded.entities
+            meta = {m.key: m.value for m in entity.metadata}
+            assert entity.timestamp.ToNanoseconds() == message.log_time
+            assert meta["style"] in entity.texts[0].text
+            got.append((message.log_time, meta["agent_id"], meta["style"]))
+            row = events.filter(
+                (pl.col("agent_id") == meta["agent_id"]) & (pl.col("style") == meta["style"])
+            )
+            t = min(row["t"].to_list(), key=lambda v: abs(first_time + v * 1e9 - message.log_time))
+            own = tracks.filter(pl.col("agent_id") == meta["agent_id"])
+            near = own.row(int(np.argmin(np.abs(own["t"].to_numpy() - t))), named=True)
+            assert entity.spheres[0].pose.position.x == pytest.approx(near["x"])
+            assert entity.spheres[0].pose.position.y == pytest.approx(near["y"])
+    assert sorted(got) == want
