@@ -5,7 +5,9 @@
 - **Table II**: TDE against the simulator's ground truth by density, noise and lanes, pooled
   and per style, beside the random-frame reference of the same windows.
 - **Table III**: TDE per style with the three chance references (random frame, window centre,
-  peers) per dataset.
+  peers) per dataset; and the detectors' rows (``table_iii_detector_rows``: every detector of
+  ``stylepredict.detect`` against reference events, recall, precision and median |dt| beside
+  the random-frame and window-centre references).
 - **Table IV**: every row of ``models.evaluation.compare_models`` with its 95 % interval,
   permutation p-value and paired comparison with the best baseline.
 - **Table V**: navigation, read from a finished grid, run, or reported as not run.
@@ -240,6 +242,93 @@ def table_iii_rows(dataset: str, summary: pl.DataFrame) -> pl.DataFrame:
         **{f"paper_{k}_tde_s": pl.Float64() for k in PAPER_TABLE_III},
     }
     return pl.DataFrame(rows, schema=schema)
+
+
+#: Detector rows of Table III: the columns of ``detection.scoring.EventScore`` shown.
+TABLE_III_DETECTOR_SCHEMA: dict[str, pl.DataType] = {
+    "dataset": pl.String(),
+    "detector": pl.String(),
+    "style": pl.String(),
+    "reference": pl.String(),
+    "n_reference": pl.Int64(),
+    "n_detected": pl.Int64(),
+    "recall": pl.Float64(),
+    "precision": pl.Float64(),
+    "median_abs_dt_s": pl.Float64(),
+    "median_abs_dt_matched_s": pl.Float64(),
+    "recall_random": pl.Float64(),
+    "median_abs_dt_random_s": pl.Float64(),
+    "recall_centre": pl.Float64(),
+    "median_abs_dt_centre_s": pl.Float64(),
+    "precision_random": pl.Float64(),
+}
+#: Styles scored against the simulator's ground truth (``detection.reference``).
+SIMULATOR_SCORED_STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")
+
+
+def _finite(value: float) -> float | None:
+    """NaN (nothing to score) as null; an infinite median (more than half missed) stays."""
+    return None if math.isnan(value) else float(value)
+
+
+def table_iii_detector_rows(
+    dataset: str,
+    tracks: pl.DataFrame,
+    references: pl.DataFrame,
+    reference: str,
+    ambiguous: pl.DataFrame | None = None,
+    detectors: tuple[str, ...] | None = None,
+    styles: tuple[str, ...] = SIMULATOR_SCORED_STYLES,
+) -> pl.DataFrame:
+    """Table III's detector rows of one dataset: every detector of ``stylepredict.detect``
+    against reference events, beside the random-frame and window-centre references.
+
+    Args:
+        dataset: the dataset's name.
+        tracks: its tracks (each detector runs on them with its default parameters).
+        references: reference events (``detection.scoring.REFERENCE_SCHEMA``).
+        reference: what the references are, in words (e.g. "lane-boundary crossing").
+        ambiguous: references neither true nor false (left out of the precision).
+        detectors: the detectors (default: every one of ``detection.DETECTORS``).
+        styles: the styles to score (those with references are kept).
+
+    Returns:
+        One row per (detector, style) with references (``TABLE_III_DETECTOR_SCHEMA``): recall
+        (share of references with a detection within 1 s), precision (detections within
+        1.5 s of a reference), median |dt| over every reference (a miss counts as infinite,
+        so it is ``inf`` when more than half are missed) and over the matched ones, and the
+        chance references on the same windows.
+    """
+    from stylepredict.detection import DETECTORS, detect
+    from stylepredict.detection.scoring import score_events
+
+    present = set(references["style"].to_list())
+    scored = [s for s in styles if s in present]
+    rows = []
+    for detector in detectors or DETECTORS:
+        events = detect(tracks, detector=detector)
+        for style in scored:
+            score = score_events(events, references, tracks, style, ambiguous=ambiguous)
+            rows.append(
+                {
+                    "dataset": dataset,
+                    "detector": detector,
+                    "style": style,
+                    "reference": reference,
+                    "n_reference": score.n_reference,
+                    "n_detected": score.n_detected,
+                    "recall": _finite(score.recall),
+                    "precision": _finite(score.precision),
+                    "median_abs_dt_s": _finite(score.median_abs_dt),
+                    "median_abs_dt_matched_s": _finite(score.median_abs_dt_matched),
+                    "recall_random": _finite(score.recall_random),
+                    "median_abs_dt_random_s": _finite(score.median_abs_dt_random),
+                    "recall_centre": _finite(score.recall_centre),
+                    "median_abs_dt_centre_s": _finite(score.median_abs_dt_centre),
+                    "precision_random": _finite(score.precision_random),
+                }
+            )
+    return pl.DataFrame(rows, schema=TABLE_III_DETECTOR_SCHEMA)
 
 
 TABLE_IV_SCHEMA: dict[str, pl.DataType] = {

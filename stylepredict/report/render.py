@@ -14,6 +14,7 @@ TITLES: dict[str, str] = {
     "table_i": "Table I — styles, centrality, SLE/SIE, and measured separation",
     "table_ii": "Table II — simulation TDE [s] by density, noise and lanes",
     "table_iii": "Table III — TDE [s] per style, with each style's share",
+    "table_iii_detectors": "Table III (detectors) — detected events against reference events",
     "table_iv": "Table IV — weighted accuracy [%] of the classifiers and baselines",
     "table_v": "Table V — behaviour-guided navigation (avg speed m/s, lane changes)",
 }

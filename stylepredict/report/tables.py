@@ -8,7 +8,9 @@ One entry point, ``paper_tables(out_dir, preset, seed, ...)``:
    setting), and on a user's real dataset when given;
 3. builds the tables (``report.builders``): Table I (separation of the classes per style),
    Table II (TDE by density, noise and lanes, pooled and per style, beside a random frame),
-   Table III (TDE per style with the random, centre and peer references, simulated and real),
+   Table III (TDE per style with the random, centre and peer references, simulated and real;
+   and every detector of ``stylepredict.detect`` against reference events, with the
+   random-frame and window-centre references),
    Table IV (every row of ``models.evaluation.compare_models`` with its 95 % interval, p-value
    and paired comparison with the best baseline: simulation, speed-matched simulation, real),
    Table V (navigation, or a note that it was not run).
@@ -25,6 +27,7 @@ seeded from ``seed``.
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from collections.abc import Callable
@@ -40,6 +43,7 @@ from stylepredict.report.builders import (
     TABLE_II_NOTE,
     table_i,
     table_ii,
+    table_iii_detector_rows,
     table_iii_rows,
     table_iv_rows,
     table_v_from,
@@ -88,6 +92,13 @@ class TableSet:
         for row in self.tables["table_iii"].iter_rows(named=True):
             if row["tde_s"] is not None:
                 out[f"table_iii.{row['dataset']}.{row['abbreviation']}.tde_s"] = row["tde_s"]
+        if "table_iii_detectors" in self.tables:
+            for row in self.tables["table_iii_detectors"].iter_rows(named=True):
+                key = f"table_iii_detectors.{row['dataset']}.{row['detector']}.{row['style']}"
+                for col in ("recall", "precision", "median_abs_dt_s"):
+                    value = row[col]
+                    if value is not None and math.isfinite(value):
+                        out[f"{key}.{col}"] = value
         for row in self.tables["table_iv"].iter_rows(named=True):
             if row["weighted_accuracy_pct"] is not None:
                 key = f"table_iv.{row['dataset']}.{row['model']}"
@@ -176,6 +187,20 @@ def paper_tables(
     sim_annotations = maneuvers_as_annotations(data.all_maneuvers())
     sim_tde = tde_step_frames(sim_result, sim_annotations)
     t3 = [table_iii_rows("simulation", sim_tde["summary"])]
+    from stylepredict.detection.reference import crossing_references, simulator_references
+
+    t3_detect = [
+        table_iii_detector_rows(
+            "simulation",
+            all_tracks,
+            simulator_references(all_tracks, data.all_maneuvers()),
+            "simulator ground truth",
+        )
+    ]
+    detect_note = (
+        "simulation: against the lane-index flip, the passing moment, weaving's middle and "
+        "overspeeding's onset (no posted limit given: overspeeding is relative to neighbours)"
+    )
     notes["table_i"] = (
         f"{all_labels.height} simulated agents over {data.index.height} episodes; AUC = "
         "P(SLE_max aggressive > conservative)"
@@ -193,7 +218,7 @@ def paper_tables(
 
         real_tracks_df, _ = read_tracks(real_tracks)
         real_result = run_engine(real_tracks_df, params)
-    if real_result is not None and real_annotations:
+    if real_result is not None and real_tracks_df is not None and real_annotations:
         from stylepredict.evaluation.annotations import read_annotations
 
         rates = dict(real_result.rates)
@@ -201,6 +226,25 @@ def paper_tables(
         real_tde = tde_step_frames(real_result, read_annotations(real_annotations, rate=rate))
         t3.append(table_iii_rows(name, real_tde["summary"]))
         extra[f"table_iii.{name}.per_maneuver"] = real_tde["per_maneuver"].to_dicts()
+        try:
+            confirmed, ambiguous = crossing_references(real_annotations)
+        except ConfigError as exc:
+            detect_note += f"; {name}: no detector rows ({exc})"
+        else:
+            t3_detect.append(
+                table_iii_detector_rows(
+                    name,
+                    real_tracks_df,
+                    confirmed,
+                    "lane-boundary crossing",
+                    ambiguous=ambiguous,
+                    styles=("lane_change",),
+                )
+            )
+            detect_note += (
+                f"; {name}: confirmed lane changes against the boundary crossing, detections "
+                "near an unconfirmed switch left out of the precision"
+            )
     notes["table_iii"] = (
         "TDE = |t_detect − t_ref| (event time where the annotation has one, else E[T]); chance "
         "on the same windows: random = exact expectation of a uniform frame, centre = window "
@@ -268,10 +312,18 @@ def paper_tables(
     )
     seconds["table_iv"] = time.perf_counter() - start
 
+    notes["table_iii_detectors"] = (
+        "every detector of `stylepredict detect` with its default parameters; recall: share "
+        "of reference events with a detection of the same agent and style within 1 s; "
+        "precision: detections within 1.5 s of one; median |dt| counts a miss as infinite; "
+        "random = a uniform frame of the reference window (exact expectation), centre = the "
+        "window's centre (needs the reference span: not a detector); " + detect_note
+    )
     tables = {
         "table_i": t1,
         "table_ii": t2,
         "table_iii": pl.concat(t3),
+        "table_iii_detectors": pl.concat(t3_detect),
         "table_iv": pl.concat(t4),
     }
     start = time.perf_counter()

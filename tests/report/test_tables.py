@@ -66,11 +66,17 @@ def test_tables_written_with_paper_values(run_dir: Path) -> None:
     assert lr["ci_low_pct"] <= lr["weighted_accuracy_pct"] <= lr["ci_high_pct"]
     assert lr["row"] == "StylePredict (centrality) + LR"
     assert {"ref_length", "ref_speed", "lr_kinematics"} <= set(t4["model"])
+    assert {"lr_events", "lr_paper_events"} <= set(t4["model"])
+    t3d = pl.read_csv(tables / "table_iii_detectors.csv")
+    assert {"kinematic", "paper"} <= set(t3d["detector"])
+    for row in t3d.iter_rows(named=True):
+        assert 0 <= row["recall"] <= 1 and 0 <= row["recall_random"] <= 1
+        assert row["n_reference"] > 0
     assert "simulation speed-matched" in set(t4["dataset"])
     t1 = pl.read_csv(tables / "table_i.csv")
     assert t1.height == 6 and t1["auc"].drop_nulls().len() == 6
     combined = (tables / "tables.md").read_text()
-    assert combined.count("## Table") == 5
+    assert combined.count("## Table") == 6
 
 
 def test_tables_logged_to_mlflow(run_dir: Path) -> None:
