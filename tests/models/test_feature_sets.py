@@ -255,3 +255,38 @@ def test_evaluate_feature_set_option(
     assert main([*base, "--feature-set", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown feature set 'nope'" in err[0], err
+
+
+def test_annotate_with_an_events_model_predicts_as_score_does(
+    traffic: tuple, tmp_path: Path
+) -> None:
+    """``annotate --model`` with a model of the events set: the BehaviorArray's p_aggressive of
+    each agent equals ``score`` on the same log."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from stylepredict.models.bundle import load_scoring_model
+    from stylepredict.pipeline import fit_final_models
+    from stylepredict.pipeline.score import score_inputs
+    from stylepredict.report.annotate import BEHAVIOR_TOPIC, annotate_log
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    tracks, labels, feats, events = traffic
+    folders = fit_final_models(
+        feats, labels, tmp_path / "models", ENGINE, names=("lr",), feature_set="events",
+        tracks=tracks, events=events,
+    )  # fmt: skip
+    log = simulate_episode(ScenarioConfig(vehicles=6, lanes=3, duration=8.0), 5).write(tmp_path)
+    out = tmp_path / "annotated.mcap"
+    annotate_log(log["mcap"], out, model=folders["lr"])
+    scores = score_inputs([log["mcap"]], load_scoring_model(folders["lr"]))
+    want = dict(zip(scores["agent_id"], scores["p_aggressive"], strict=True))
+    seen: dict[str, float] = {}
+    with open(out, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, _, _, decoded in reader.iter_decoded_messages(topics=[BEHAVIOR_TOPIC]):
+            for agent in decoded.agents:
+                seen[agent.id] = agent.p_aggressive
+    assert set(seen) == set(want)
+    for agent, p in seen.items():
+        assert p == pytest.approx(want[agent])
