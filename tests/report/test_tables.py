@@ -105,7 +105,7 @@ def test_figures_and_page(run_dir: Path) -> None:
         assert img.shape[0] > 300 and img.shape[1] > 500 and float(img.std()) > 0.05
     page = run_dir / "run" / "report.html"
     text = page.read_text()
-    assert text.count("<table>") == 4 and text.count("<img ") == 3
+    assert text.count("<table>") == 5 and text.count("<img ") == 3  # I, II, III, III detectors, IV
     shot = screenshot(page, run_dir / "page.png", run_dir / "profile", size="1280,3000")
     img = mpimg.imread(shot)[..., :3]
     assert float(img.std()) > 0.05
@@ -138,6 +138,7 @@ def test_same_seed_same_tables(tmp_path: Path) -> None:
     second = paper_tables(tmp_path / "b", tiny, seed=11)
     assert frames_equal(first.tables, second.tables) == []
     reference_rows = {"lr_centrality_kinematics", "lr_kinematics", "ref_length", "ref_speed"}
+    reference_rows |= {"lr_events", "lr_paper_events"}
     reference_rows.add("dane_graph")  # listed as skipped: no edges without the dane model
     assert set(first.tables["table_iv"]["model"]) == {"lr", "mlp", "majority"} | reference_rows
 
