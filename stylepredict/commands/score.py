@@ -1,8 +1,10 @@
 """CLI command ``score``: a trained model's predictions for every agent of logs or tracks.
 
 ``stylepredict score LOG_OR_TRACKS… -o SCORES.parquet [--model URI|DIR]`` writes one row per
-agent (``episode_id, agent_id, behavior, p_aggressive, dominant_style, source``); the default
-model is the registered champion, ``models:/stylepredict-behavior@champion``.
+agent (``episode_id, agent_id, behavior, p_aggressive, dominant_style``, the detected events:
+``n_<style>`` counts, ``events`` with their times, ``event_detector``, and ``source``;
+``stylepredict.pipeline.score``); the default model is the registered champion,
+``models:/stylepredict-behavior@champion``.
 """
 
 from __future__ import annotations
@@ -58,7 +60,9 @@ def register(app: typer.Typer) -> None:
         topic: str | None = typer.Option(None, "--topic", help="Topic to read the tracks from."),
         as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
     ) -> None:
-        """Score every agent: behavior, p_aggressive and dominant style, with the model's features.
+        """Score every agent: behavior, p_aggressive, dominant style and detected events.
+
+        The model's own features are recomputed (its engine parameters and feature set).
 
         Example: stylepredict score drive.mcap -o scores.parquet
         """
