@@ -106,6 +106,7 @@ def pipeline_flow(
     models: list[str] | None = None,
     permutation_rounds: int = 200,
     register_model: bool = True,
+    feature_set: str = "paper",
 ) -> dict[str, Any]:
     """Simulate (unless logs are given) → ingest → features → train/compare → TDE → κ, tracked.
 
@@ -122,7 +123,9 @@ def pipeline_flow(
     sim = (simulate_episodes, vehicles, lanes, aggressive_share, duration, seed)
     with tracking.start_run("pipeline", name) as logger:
         assert logger is not None
-        logger.params(run.run_params(engine, logs, *sim, folds, models, permutation_rounds))
+        logger.params(
+            run.run_params(engine, logs, *sim, folds, models, permutation_rounds, feature_set)
+        )
         out: dict[str, Any] = {"tables": {}, "mlflow": logger.info}
         sims = [] if logs is not None else simulate_all(str(Path(root) / "sim"), *sim)
         logs = logs if logs is not None else [s["mcap"] for s in sims]
@@ -145,10 +148,12 @@ def pipeline_flow(
                 seed=seed,
                 models=models,
                 permutation_rounds=permutation_rounds,
+                feature_set=feature_set,
             )
             out["comparison"] = cmp
             out["tables"]["table_iv"] = cmp["table"]
-            out.update(record.log_comparison(logger, name, cmp, out["features"][0], register_model))
+            example = cmp.get("example", out["features"][0])
+            out.update(record.log_comparison(logger, name, cmp, example, register_model))
             out["tde"], tde_paths = run.tde_tables(feats, [s["maneuvers"] for s in sims], root)
             out["tables"].update(tde_paths)
             record.log_tde(logger, out["tde"])

@@ -49,6 +49,13 @@ def tables(
         file_okay=False,
     ),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
+    feature_set: str = typer.Option(
+        "paper",
+        "--feature-set",
+        help="What Table IV's StylePredict rows read: paper (SLE/SIE and centrality), events "
+        "(detected events per minute and their scores) or paper+events. The rows 'detected "
+        "events (LR)' and 'centrality + detected events (LR)' are there either way.",
+    ),
     mlflow: bool = typer.Option(True, "--mlflow/--no-mlflow", help="Log the run to MLflow."),
 ) -> None:
     """Regenerate the paper's Tables I–V and Figs. 3–5, the paper's numbers beside ours.
@@ -61,8 +68,11 @@ def tables(
 
     from stylepredict.commands._output import print_markdown, progress_bar
     from stylepredict.engine.features import EngineParams
+    from stylepredict.models.feature_sets import check_feature_set
     from stylepredict.report.render import TITLES, table_markdown
     from stylepredict.report.run import build_report
+
+    check_feature_set(feature_set)
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
     with tempfile.TemporaryDirectory(prefix="stylepredict-labels-") as scratch:
@@ -92,6 +102,7 @@ def tables(
                 real_labels=real_labels,
                 real_name=name,
                 nav_dir=nav,
+                feature_set=feature_set,
             )
             update(TABLE_STAGES)
     for table_name in TITLES:
@@ -136,7 +147,8 @@ def annotate(
 
     Adds a ROS 2 BehaviorArray (ζ_c, ζ_d, SLE/SIE, class per agent and frame), a SceneUpdate
     coloured by class, a frame following the traffic (/tf), lane lines where the tracks have
-    lanes and style-event markers, and writes a Foxglove layout that shows them.
+    lanes, style-event markers and the detected events (stylepredict detect) as markers at
+    their times, and writes a Foxglove layout that shows them.
     """
     from dataclasses import replace
 
@@ -168,7 +180,8 @@ def annotate(
         f"wrote {result.path}: {result.copied} original messages copied, "
         f"{result.behavior_messages} BehaviorArray + {result.scene_messages} SceneUpdate "
         f"messages for {result.agents} agents ({result.predictor}, {result.seconds:.1f} s); "
-        f"{result.event_markers} style events, {result.lane_lines} lane lines"
+        f"{result.event_markers} style events, {result.detected_events} detected events, "
+        f"{result.lane_lines} lane lines"
     )
     if result.layout is not None:
         typer.echo(

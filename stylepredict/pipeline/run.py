@@ -55,6 +55,7 @@ def run_params(
     folds: int,
     models: list[str] | None,
     permutation_rounds: int,
+    feature_set: str = "paper",
 ) -> dict[str, Any]:
     """The run's MLflow parameters (the simulation's episodes are 0 when logs are given).
 
@@ -70,6 +71,7 @@ def run_params(
         folds: grouped cross-validation folds.
         models: the compared models (None: all).
         permutation_rounds: label permutations of the comparison.
+        feature_set: what the StylePredict rows read (``models.feature_sets``).
 
     Returns:
         The nested parameter dict.
@@ -87,6 +89,7 @@ def run_params(
         "folds": folds,
         "models": ",".join(models) if models else "all",
         "permutation_rounds": permutation_rounds,
+        "feature_set": feature_set,
         "inputs": len(logs) if logs else episodes,
     }
 

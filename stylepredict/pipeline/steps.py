@@ -127,27 +127,21 @@ def features_step(
 def classifier_inputs(
     feature_paths: list[str], tracks_paths: list[str], params: EngineParams
 ) -> dict[str, Any]:
-    """Engine output on disk → every classifier's inputs (the one place this is assembled).
+    """Engine output on disk → every classifier's inputs (``models.inputs.classifier_sources``).
 
     Returns:
         ``features_df`` (per-agent summary features), ``sequences`` (per-frame RNN channels,
         ``(keys, arrays)``), ``edges_df`` (accumulated graph edges, for DANE) and ``tracks``
         (for the Cheung features), row-aligned by (episode_id, agent_id).
     """
-    from stylepredict.engine.features import sequences_from_polynomials
-    from stylepredict.engine.graph import accumulated_edges
+    from stylepredict.models.inputs import classifier_sources
 
-    features = concat_parquet(feature_paths)
-    tracks = concat_parquet(tracks_paths)
     polys = concat_parquet(
         [str(p).replace(".features.parquet", ".polynomials.parquet") for p in feature_paths]
     )
-    return {
-        "features_df": features,
-        "sequences": sequences_from_polynomials(polys, features.select("episode_id", "agent_id")),
-        "edges_df": accumulated_edges(tracks, params.radius),
-        "tracks": tracks,
-    }
+    return classifier_sources(
+        concat_parquet(feature_paths), polys, concat_parquet(tracks_paths), params.radius
+    )
 
 
 def concat_parquet(paths: Iterable[str | Path]) -> pl.DataFrame:
@@ -190,18 +184,34 @@ def train_compare_step(
     seed: int = 0,
     models: tuple[str, ...] | None = None,
     permutation_rounds: int = 200,
+    feature_set: str = "paper",
+    detector: str = "kinematic",
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (nested CV grouped by episode).
 
+    The events are detected once (``detector``) and read by the event rows, by the feature set
+    when it holds events, and by the final models.
+
     Returns:
         ``table`` (the Table IV Parquet), ``details`` (JSON with confusion matrices and the
-        permutation test) and ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
-        ``macro_f1_<model>``, ``permutation_p_value``).
+        permutation test), ``metrics`` (``weighted_accuracy_<model>``, ``accuracy_<model>``,
+        ``macro_f1_<model>``, ``permutation_p_value``), ``models`` (name → scoring bundle),
+        ``feature_set`` and ``example`` (a Parquet of the final models' input table, for
+        input examples).
     """
     from stylepredict.models import MODEL_NAMES
     from stylepredict.models.evaluation import compare_models
+    from stylepredict.models.feature_sets import (
+        check_detector,
+        check_feature_set,
+        detected_events,
+        model_table,
+    )
     from stylepredict.models.labels import validate_labels
     from stylepredict.pipeline.models import fit_final_models
+
+    check_feature_set(feature_set)
+    check_detector(detector)
 
     key = cache_key(
         "train_compare",
@@ -211,20 +221,23 @@ def train_compare_step(
         seed=seed,
         models=models,
         permutation_rounds=permutation_rounds,
+        feature_set=feature_set,
+        detector=detector,
     )
     out_dir = Path(root) / "tables"
     marker = out_dir / f"table_iv-{key}.done.json"
     if (done := _done(marker)) is not None:
         return done
-    features = concat_parquet(feature_paths)
     labels = validate_labels(concat_parquet(label_paths))
     inputs = classifier_inputs(feature_paths, tracks_paths, params)
+    features = inputs["features_df"]
+    events = detected_events(inputs["tracks"], detector)
     result = compare_models(
-        features,
-        labels,
-        sequences=inputs["sequences"],
-        edges_df=inputs["edges_df"],
-        tracks=inputs["tracks"],
+        labels_df=labels,
+        **inputs,
+        events=events,
+        feature_set=feature_set,
+        detector=detector,
         models=models or MODEL_NAMES,
         n_splits=folds,
         permutation_rounds=permutation_rounds,
@@ -242,7 +255,21 @@ def train_compare_step(
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:
         metrics["permutation_p_value"] = float(result.permutation_test["p_value"])
-    final = fit_final_models(features, labels, Path(root) / "models" / key, params, seed=seed)
+    final = fit_final_models(
+        features,
+        labels,
+        Path(root) / "models" / key,
+        params,
+        seed=seed,
+        feature_set=feature_set,
+        tracks=inputs["tracks"],
+        events=events,
+        detector=detector,
+    )
+    example_path = out_dir / f"model_inputs-{key}.parquet"
+    model_table(features, feature_set, inputs["tracks"], events, detector)[0].write_parquet(
+        example_path
+    )
     return _finish(
         marker,
         {
@@ -252,5 +279,7 @@ def train_compare_step(
             "skipped": result.skipped,
             "class_counts": result.class_counts,
             "models": final,
+            "feature_set": feature_set,
+            "example": str(example_path),
         },
     )

@@ -17,6 +17,10 @@
 - ``/tf``, ``/stylepredict/lanes`` and ``/stylepredict/events`` (``stylepredict.report.foxglove``):
   a frame that moves with the traffic (and one per agent), lane centre lines where the tracks
   carry lanes, and markers of the style events;
+- ``/stylepredict/detected_events``: the events ``stylepredict.detect`` finds (lane changes,
+  sudden lane changes, overtakes, weaving, overspeeding; the model's detector, else the
+  default one), each a labelled marker at its moment ``t`` for 2 s, as ``detect --markers``
+  writes them (``detection.markers``);
 - beside the file, a Foxglove layout (``<out>.layout.json``, ``foxglove.layout``): a 3D panel
   following the traffic frame, plots of ζ_c, ζ_d and the SLEs of a selected agent, the events.
   Open the MCAP in Foxglove, import the layout (*Layouts → Import from file*) and play.
@@ -39,7 +43,8 @@ is the tracks table, the per-agent tables and one block per episode.
 
 - ``--model DIR`` (``stylepredict.models.save_model`` folder of a model reading the engine's
   summary features: lr, svm, mlp, majority): ``predict_proba`` on each agent's features over its
-  whole track; the class is constant along the track (the model sees the whole track).
+  whole track (a scoring bundle's own feature set, with the detected events when it reads
+  them); the class is constant along the track (the model sees the whole track).
 - Otherwise the **running-SLE rule** (``rule:running-sle-v1``), causal so the styles *appear*
   as the log plays: for style s, r_s(t) = max_{u ≤ t} SLE_s(u) / q_s, with q_s the 75th
   percentile of the per-agent SLE_max_s over this log's agents (a car as extreme as the top
@@ -77,7 +82,14 @@ from stylepredict.report import foxglove as fx
 BEHAVIOR_ARRAY = "stylepredict_msgs/msg/BehaviorArray"
 BEHAVIOR_TOPIC = "/stylepredict/behavior"
 SCENE_TOPIC = "/stylepredict/scene"
-ADDED_TOPICS = (BEHAVIOR_TOPIC, SCENE_TOPIC, fx.TF_TOPIC, fx.LANES_TOPIC, fx.EVENTS_TOPIC)
+ADDED_TOPICS = (
+    BEHAVIOR_TOPIC,
+    SCENE_TOPIC,
+    fx.TF_TOPIC,
+    fx.LANES_TOPIC,
+    fx.EVENTS_TOPIC,
+    fx.DETECTED_EVENTS_TOPIC,
+)
 RULE_NAME = "rule:running-sle-v1"
 RULE_QUANTILE = 0.75  # per-agent SLE_max quantile that scores 1
 #: Bits of the per-episode sequence number in an added message's order (a few per frame < 2**40).
@@ -300,6 +312,7 @@ class AnnotateResult:
         seconds: wall time.
         transform_messages: ``FrameTransforms`` messages added (one per frame).
         event_markers: style events marked.
+        detected_events: detected events marked (``/stylepredict/detected_events``).
         lane_lines: lane centre lines drawn (0 when the input has no lanes).
         layout: the Foxglove layout written, if one.
         agent: the agent the layout's plots show first (the most aggressive one).
@@ -319,6 +332,7 @@ class AnnotateResult:
     lane_lines: int = 0
     layout: Path | None = None
     agent: str = ""
+    detected_events: int = 0
     blocks: int = 0
     largest_block_rows: int = 0
 
@@ -413,6 +427,8 @@ class _AddedMessages:
         frame_id: the frame of the positions.
         tracks: the log's tracks (lanes, traffic centroid and event positions).
         result: the engine's per-agent tables (events read its summary).
+        detected: the detected events' markers, ``(log_time_ns, SceneUpdate bytes)`` in time
+            order (``foxglove.detected_markers``).
     """
 
     block_files: dict[str, list[Path]]
@@ -424,6 +440,7 @@ class _AddedMessages:
     frame_id: str
     tracks: pl.DataFrame
     result: EngineResult
+    detected: list[tuple[int, bytes]] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=lambda: {"events": 0})
     top_p: dict[str, float] = field(default_factory=dict)
 
@@ -454,8 +471,14 @@ class _AddedMessages:
         Episodes' frames interleave by time: the per-episode streams are merged, so what is
         held is one block of frames per episode.
         """
+        marker_order = len(self.episode_ids) << EPISODE_ORDER_BITS  # after the episodes' own
+        markers = (
+            (stamp, marker_order + k, "detected", data)
+            for k, (stamp, data) in enumerate(self.detected)
+        )
         return heapq.merge(
             *(self._episode(i, ep) for i, ep in enumerate(self.episode_ids)),
+            markers,
             key=lambda m: (m[0], m[1]),
         )
 
@@ -640,8 +663,16 @@ def annotate_log(
         # Parquet file, the per-agent aggregates accumulate (they need the whole log)
         block_files = _engine_blocks(engine, tracks, Path(scratch_dir), out)
         result = engine.result()
+        from stylepredict.detection import DEFAULT_DETECTOR
+        from stylepredict.models.feature_sets import detected_events, model_table
+
+        detector = bundle.detector if bundle is not None else DEFAULT_DETECTOR
+        detected = detected_events(tracks, detector)
         if bundle is not None:
-            preds = bundle.predict_table(result.features, str(log)).select(
+            model_in, _ = model_table(
+                result.features, bundle.feature_set, tracks, detected, bundle.detector
+            )
+            preds = bundle.predict_table(model_in, str(log)).select(
                 "episode_id", "agent_id", "p_aggressive"
             )
             predictor = f"model:{bundle.name}"
@@ -663,6 +694,7 @@ def annotate_log(
                 frame_id=frame_id,
                 tracks=tracks,
                 result=result,
+                detected=fx.detected_markers(detected, tracks, t0, frame_id),
             ),
             predictor=predictor,
             params=params,
@@ -701,6 +733,7 @@ def annotate_log(
         agent=agent,
         blocks=sum(len(v) for v in block_files.values()),
         largest_block_rows=engine.largest_block_rows,
+        detected_events=written.seq["detected"],
     )
 
 
@@ -779,6 +812,9 @@ def _write_annotated(
                 "tf": writer.register_channel(fx.TF_TOPIC, "protobuf", tf_schema),
                 "lanes": writer.register_channel(fx.LANES_TOPIC, "protobuf", scene_schema),
                 "events": writer.register_channel(fx.EVENTS_TOPIC, "protobuf", scene_schema),
+                "detected": writer.register_channel(
+                    fx.DETECTED_EVENTS_TOPIC, "protobuf", scene_schema
+                ),
             }
             seq = dict.fromkeys(new_channel, 0)
 

@@ -8,7 +8,9 @@ One entry point, ``paper_tables(out_dir, preset, seed, ...)``:
    setting), and on a user's real dataset when given;
 3. builds the tables (``report.builders``): Table I (separation of the classes per style),
    Table II (TDE by density, noise and lanes, pooled and per style, beside a random frame),
-   Table III (TDE per style with the random, centre and peer references, simulated and real),
+   Table III (TDE per style with the random, centre and peer references, simulated and real;
+   and every detector of ``stylepredict.detect`` against reference events, with the
+   random-frame and window-centre references),
    Table IV (every row of ``models.evaluation.compare_models`` with its 95 % interval, p-value
    and paired comparison with the best baseline: simulation, speed-matched simulation, real),
    Table V (navigation, or a note that it was not run).
@@ -25,6 +27,7 @@ seeded from ``seed``.
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from collections.abc import Callable
@@ -41,6 +44,7 @@ from stylepredict.report.builders import (
     TABLE_II_NOTE,
     table_i,
     table_ii,
+    table_iii_detector_rows,
     table_iii_rows,
     table_iv_rows,
     table_v_from,
@@ -88,6 +92,13 @@ class TableSet:
         for row in self.tables["table_iii"].iter_rows(named=True):
             if row["tde_s"] is not None:
                 out[f"table_iii.{row['dataset']}.{row['abbreviation']}.tde_s"] = row["tde_s"]
+        if "table_iii_detectors" in self.tables:
+            for row in self.tables["table_iii_detectors"].iter_rows(named=True):
+                key = f"table_iii_detectors.{row['dataset']}.{row['detector']}.{row['style']}"
+                for col in ("recall", "precision", "median_abs_dt_s"):
+                    value = row[col]
+                    if value is not None and math.isfinite(value):
+                        out[f"{key}.{col}"] = value
         for row in self.tables["table_iv"].iter_rows(named=True):
             if row["weighted_accuracy_pct"] is not None:
                 key = f"table_iv.{row['dataset']}.{row['model']}"
@@ -115,6 +126,7 @@ def paper_tables(
     real_name: str | None = None,
     nav_dir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    feature_set: str = "paper",
 ) -> TableSet:
     """Regenerate Tables I–V (see the module docstring).
 
@@ -130,6 +142,8 @@ def paper_tables(
         real_name: the dataset's name in the tables (default: the tracks file's stem).
         nav_dir: a finished ``nav grid`` folder for Table V.
         progress: called with one-line messages.
+        feature_set: what Table IV's StylePredict rows read (``models.feature_sets``:
+            ``paper``, ``events`` or ``paper+events``).
 
     Returns:
         The ``TableSet``.
@@ -138,9 +152,11 @@ def paper_tables(
         ConfigError: unknown preset, annotations or labels without tracks.
         ReportError, IngestError, TracksError, MetricsError, ModelError: bad inputs.
     """
+    from stylepredict.models.feature_sets import check_feature_set
     from stylepredict.pipeline import maneuvers_as_annotations
 
     p = get_preset(preset) if isinstance(preset, str) else preset
+    check_feature_set(feature_set)
     if (real_annotations or real_labels) and not real_tracks:
         raise ConfigError("--annotations and --labels need --tracks (the dataset they annotate)")
     if real_tracks and not (real_annotations or real_labels):
@@ -171,6 +187,20 @@ def paper_tables(
     sim_annotations = maneuvers_as_annotations(data.all_maneuvers())
     sim_tde = tde_step_frames(sim_result, sim_annotations)
     t3 = [table_iii_rows("simulation", sim_tde["summary"])]
+    from stylepredict.detection.reference import crossing_references, simulator_references
+
+    t3_detect = [
+        table_iii_detector_rows(
+            "simulation",
+            all_tracks,
+            simulator_references(all_tracks, data.all_maneuvers()),
+            "simulator ground truth",
+        )
+    ]
+    detect_note = (
+        "simulation: against the lane-index flip, the passing moment, weaving's middle and "
+        "overspeeding's onset (no posted limit given: overspeeding is relative to neighbours)"
+    )
     notes["table_i"] = (
         f"{all_labels.height} simulated agents over {data.index.height} episodes; AUC = "
         "P(SLE_max aggressive > conservative)"
@@ -188,7 +218,7 @@ def paper_tables(
 
         real_tracks_df, _ = read_tracks(real_tracks)
         real_result = run_engine(real_tracks_df, params)
-    if real_result is not None and real_annotations:
+    if real_result is not None and real_tracks_df is not None and real_annotations:
         from stylepredict.evaluation.annotations import read_annotations
 
         rates = dict(real_result.rates)
@@ -196,6 +226,25 @@ def paper_tables(
         real_tde = tde_step_frames(real_result, read_annotations(real_annotations, rate=rate))
         t3.append(table_iii_rows(name, real_tde["summary"]))
         extra[f"table_iii.{name}.per_maneuver"] = real_tde["per_maneuver"].to_dicts()
+        try:
+            confirmed, ambiguous = crossing_references(real_annotations)
+        except ConfigError as exc:
+            detect_note += f"; {name}: no detector rows ({exc})"
+        else:
+            t3_detect.append(
+                table_iii_detector_rows(
+                    name,
+                    real_tracks_df,
+                    confirmed,
+                    "lane-boundary crossing",
+                    ambiguous=ambiguous,
+                    styles=("lane_change",),
+                )
+            )
+            detect_note += (
+                f"; {name}: confirmed lane changes against the boundary crossing, detections "
+                "near an unconfirmed switch left out of the precision"
+            )
     notes["table_iii"] = (
         "TDE = |t_detect − t_ref| (event time where the annotation has one, else E[T]); chance "
         "on the same windows: random = exact expectation of a uniform frame, centre = window "
@@ -207,14 +256,16 @@ def paper_tables(
 
     say("table IV (classifiers)")
     start = time.perf_counter()
-    t4_sim, info = table_iv_rows("simulation", sim_result, all_tracks, all_labels, p, seed)
+    t4_sim, info = table_iv_rows(
+        "simulation", sim_result, all_tracks, all_labels, p, seed, feature_set
+    )
     t4 = [t4_sim]
     extra["table_iv.simulation"] = info
     matched_note = ""
     if data.speed_matched is not None:
         m = data.speed_matched
         t4_matched, info_matched = table_iv_rows(
-            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed
+            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed, feature_set
         )
         t4.append(t4_matched)
         extra[f"table_iv.{SPEED_MATCHED_DATASET}"] = info_matched
@@ -228,7 +279,7 @@ def paper_tables(
         from stylepredict.models.labels import read_labels
 
         t4_real, info_real = table_iv_rows(
-            name, real_result, real_tracks_df, read_labels(real_labels), p, seed
+            name, real_result, real_tracks_df, read_labels(real_labels), p, seed, feature_set
         )
         t4.append(t4_real)
         extra[f"table_iv.{name}"] = info_real
@@ -249,15 +300,30 @@ def paper_tables(
             else f"not run in preset {p.name!r}"
         )
         + "; vs_baseline: paired episode bootstrap against the best baseline row; "
-        "observation-length columns dropped from every input; paper: Argoverse"
+        "observation-length columns dropped from every input; "
+        + (
+            f"StylePredict rows read feature set {feature_set!r}; "
+            if feature_set != "paper"
+            else ""
+        )
+        + "detected events (LR): the kinematic detector's events per minute and scores per "
+        "style (no counts); paper: Argoverse"
         + (f"; not run in preset {p.name!r}: {', '.join(left_out)}" if left_out else "")
     )
     seconds["table_iv"] = time.perf_counter() - start
 
+    notes["table_iii_detectors"] = (
+        "every detector of `stylepredict detect` with its default parameters; recall: share "
+        "of reference events with a detection of the same agent and style within 1 s; "
+        "precision: detections within 1.5 s of one; median |dt| counts a miss as infinite; "
+        "random = a uniform frame of the reference window (exact expectation), centre = the "
+        "window's centre (needs the reference span: not a detector); " + detect_note
+    )
     tables = {
         "table_i": t1,
         "table_ii": t2,
         "table_iii": pl.concat(t3),
+        "table_iii_detectors": pl.concat(t3_detect),
         "table_iv": pl.concat(t4),
     }
     start = time.perf_counter()
@@ -270,6 +336,7 @@ def paper_tables(
     run_params = {
         "preset": asdict(p),
         "seed": seed,
+        "feature_set": feature_set,
         "engine": asdict(params),
         "real": {
             "tracks": str(real_tracks or ""),

@@ -66,11 +66,17 @@ def test_tables_written_with_paper_values(run_dir: Path) -> None:
     assert lr["ci_low_pct"] <= lr["weighted_accuracy_pct"] <= lr["ci_high_pct"]
     assert lr["row"] == "StylePredict (centrality) + LR"
     assert {"ref_length", "ref_speed", "lr_kinematics"} <= set(t4["model"])
+    assert {"lr_events", "lr_paper_events"} <= set(t4["model"])
+    t3d = pl.read_csv(tables / "table_iii_detectors.csv")
+    assert {"kinematic", "paper"} <= set(t3d["detector"])
+    for row in t3d.iter_rows(named=True):
+        assert 0 <= row["recall"] <= 1 and 0 <= row["recall_random"] <= 1
+        assert row["n_reference"] > 0
     assert "simulation speed-matched" in set(t4["dataset"])
     t1 = pl.read_csv(tables / "table_i.csv")
     assert t1.height == 6 and t1["auc"].drop_nulls().len() == 6
     combined = (tables / "tables.md").read_text()
-    assert combined.count("## Table") == 5
+    assert combined.count("## Table") == 6
 
 
 def test_tables_logged_to_mlflow(run_dir: Path) -> None:
@@ -99,7 +105,7 @@ def test_figures_and_page(run_dir: Path) -> None:
         assert img.shape[0] > 300 and img.shape[1] > 500 and float(img.std()) > 0.05
     page = run_dir / "run" / "report.html"
     text = page.read_text()
-    assert text.count("<table>") == 4 and text.count("<img ") == 3
+    assert text.count("<table>") == 5 and text.count("<img ") == 3  # I, II, III, III detectors, IV
     shot = screenshot(page, run_dir / "page.png", run_dir / "profile", size="1280,3000")
     img = mpimg.imread(shot)[..., :3]
     assert float(img.std()) > 0.05
@@ -132,6 +138,7 @@ def test_same_seed_same_tables(tmp_path: Path) -> None:
     second = paper_tables(tmp_path / "b", tiny, seed=11)
     assert frames_equal(first.tables, second.tables) == []
     reference_rows = {"lr_centrality_kinematics", "lr_kinematics", "ref_length", "ref_speed"}
+    reference_rows |= {"lr_events", "lr_paper_events"}
     reference_rows.add("dane_graph")  # listed as skipped: no edges without the dane model
     assert set(first.tables["table_iv"]["model"]) == {"lr", "mlp", "majority"} | reference_rows
 
