@@ -42,6 +42,9 @@ def train(
     track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
     experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
     threads: int = typer.Option(1, help="torch threads (small nets: 1 is fastest)."),
+    engine: str = typer.Option(
+        "vector", help="Simulator: 'vector' (default; numba arrays) or 'highway-env'."
+    ),
 ) -> None:
     """Train a DQN ego policy in one traffic setting and save it (no pickle)."""
     from stylepredict.commands._output import progress_bar
@@ -62,6 +65,7 @@ def train(
             experiment=experiment,
             torch_threads=threads,
             progress=lambda done, total: update(done, total=total),
+            engine=engine,
         )
     returns = result.episode_returns
     last = returns[-20:]
@@ -91,6 +95,9 @@ def evaluate(
     device: str = typer.Option("cpu", help="torch device."),
     track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
     experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
+    engine: str | None = typer.Option(
+        None, help="Simulator: 'vector' or 'highway-env' (default: the policy's, else vector)."
+    ),
 ) -> None:
     """Evaluate a policy over seeded episodes and print its Table V row."""
     from stylepredict.errors import ConfigError
@@ -111,6 +118,7 @@ def evaluate(
         track=track,
         experiment=experiment,
         out_dir=out,
+        engine=engine,
     )
     frame = table_v([result])
     if out is not None:
@@ -152,6 +160,9 @@ def grid(
     ),
     device: str = typer.Option("cpu", help="torch device."),
     track: bool = typer.Option(True, "--track/--no-track", help="Log the runs to MLflow."),
+    engine: str = typer.Option(
+        "vector", help="Simulator: 'vector' (default; numba arrays) or 'highway-env'."
+    ),
 ) -> None:
     """Train and evaluate the whole Table V grid (resumes: finished settings are kept)."""
     from stylepredict.nav.errors import NavConfigError
@@ -175,6 +186,7 @@ def grid(
         device=device,
         track=track,
         progress=lambda message: typer.echo(f"... {message}", err=True),
+        engine=engine,
     )
     typer.echo(format_table_v(frame))
 

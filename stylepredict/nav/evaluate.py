@@ -156,6 +156,7 @@ def evaluate_policy(
     track: bool = True,
     experiment: str = NAV_EXPERIMENT,
     out_dir: str | Path | None = None,
+    engine: str | None = None,
 ) -> EvaluationResult:
     """Evaluate a policy (or the uniformly random policy) over seeded episodes of one setting.
 
@@ -171,6 +172,9 @@ def evaluate_policy(
         track: log params, the summary metrics and the episode table to MLflow.
         experiment: MLflow experiment name.
         out_dir: if given, ``episodes.parquet`` is written there.
+        engine: ``"vector"`` or ``"highway-env"`` (:func:`stylepredict.nav.env.make_env`);
+            default: the engine the policy was trained on, ``"vector"`` for the random policy
+            and for policies saved without one.
 
     Returns:
         The :class:`EvaluationResult`.
@@ -214,7 +218,8 @@ def evaluate_policy(
         **({"observed_vehicles": observed} if observed is not None else {}),
     )
 
-    env = make_env(settings)
+    chosen_engine = engine if engine is not None else str(trained.get("engine", "vector"))
+    env = make_env(settings, engine=chosen_engine)
     rng = np.random.default_rng(seed)
     act = nav_policy.act if nav_policy is not None else (lambda _obs: int(rng.integers(N_ACTIONS)))
     rows = []
@@ -241,6 +246,7 @@ def evaluate_policy(
                     "seed": seed,
                     "aggressive_share": aggressive_share,
                     "trained_on": str(trained) if trained else "none",
+                    "engine": chosen_engine,
                     **chosen_preset.as_params(),
                 }
             )

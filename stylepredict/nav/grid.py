@@ -35,6 +35,7 @@ def run_table_v(
     track: bool = True,
     torch_threads: int | None = 1,
     progress: Callable[[str], None] | None = None,
+    engine: str = "vector",
 ) -> pl.DataFrame:
     """Train and evaluate every setting of the grid; return :func:`table_v` of the results.
 
@@ -52,6 +53,8 @@ def run_table_v(
         track: log every training and evaluation run to MLflow.
         torch_threads: ``torch.set_num_threads`` for training.
         progress: called with a one-line message before each setting.
+        engine: simulator of training and evaluation, ``"vector"`` (default) or
+            ``"highway-env"`` (:func:`stylepredict.nav.env.make_env`).
 
     Returns:
         The Table V frame (also written to ``out_dir/table_v.parquet``).
@@ -87,6 +90,7 @@ def run_table_v(
                         total_timesteps=total_timesteps,
                         track=track,
                         torch_threads=torch_threads,
+                        engine=engine,
                     ).policy
                 results.append(
                     evaluate_policy(
@@ -95,6 +99,7 @@ def run_table_v(
                         seed=eval_seed,
                         track=track,
                         out_dir=folder,
+                        engine=engine,
                     )
                 )
     table = table_v(results)

@@ -164,6 +164,7 @@ def train_policy(
     torch_threads: int | None = None,
     log_every: int = 10,
     progress: Callable[[int, int], None] | None = None,
+    engine: str = "vector",
 ) -> TrainResult:
     """Train a DQN ego policy in one traffic setting and save it.
 
@@ -188,6 +189,9 @@ def train_policy(
         log_every: episodes buffered between MLflow metric writes.
         progress: called as ``progress(timesteps_done, total_timesteps)`` after every
             environment step (for a progress bar).
+        engine: ``"vector"`` (default, :class:`stylepredict.nav.vector_env.VectorNavEnv`) or
+            ``"highway-env"``: the simulator the policy is trained on
+            (:func:`stylepredict.nav.env.make_env`).
 
     Returns:
         The :class:`TrainResult`.
@@ -230,6 +234,7 @@ def train_policy(
             "simulation_frequency": chosen.simulation_frequency,
             "policy_frequency": chosen.policy_frequency,
             "duration": chosen.duration,
+            "engine": engine,
         },
     ).validate()
     torch_device = resolve_device(device)
@@ -256,10 +261,11 @@ def train_policy(
                     "net_arch": list(spec.net_arch),
                     "radius": radius,
                     "gcn_layers": gcn_layers,
+                    "engine": engine,
                     **chosen.as_params(),
                 }
             )
-        env = make_env(settings)
+        env = make_env(settings, engine=engine)
         model = DQN(
             "MlpPolicy",
             env,
