@@ -50,6 +50,12 @@ def tables(
     ),
     radius: float | None = typer.Option(None, "--radius", help="Graph radius r [m]."),
     mlflow: bool = typer.Option(True, "--mlflow/--no-mlflow", help="Log the run to MLflow."),
+    dask_address: str | None = typer.Option(
+        None,
+        "--dask-address",
+        help="tcp://scheduler:8786: episodes and engine runs on that Dask cluster's workers "
+        "(they must see --out).",
+    ),
 ) -> None:
     """Regenerate the paper's Tables I–V and Figs. 3–5, the paper's numbers beside ours.
 
@@ -92,6 +98,7 @@ def tables(
                 real_labels=real_labels,
                 real_name=name,
                 nav_dir=nav,
+                dask_address=dask_address,
             )
             update(TABLE_STAGES)
     for table_name in TITLES:

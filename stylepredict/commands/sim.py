@@ -118,6 +118,11 @@ def simulate_sweep(
     workers: int | None = typer.Option(None, help="Worker processes (default: one per core)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     engine: str = typer.Option("vector", "--engine", help=ENGINE_HELP),
+    dask_address: str | None = typer.Option(
+        None,
+        "--dask-address",
+        help="tcp://scheduler:8786: simulate on that Dask cluster's workers (they must see --out).",
+    ),
 ) -> None:
     """Simulate the paper's Table II grid (N x L cells, K episodes each) into one folder."""
     from stylepredict.sim.batch import grid_jobs, simulate_batch
@@ -131,7 +136,14 @@ def simulate_sweep(
         vehicles=_int_list(vehicles, "--vehicles"),
         lanes=_int_list(lanes, "--lanes"),
     )
-    index = simulate_batch(jobs, out, workers=workers, progress=progress, engine=_engine(engine))
+    index = simulate_batch(
+        jobs,
+        out,
+        workers=workers,
+        progress=progress,
+        engine=_engine(engine),
+        dask_address=dask_address,
+    )
     typer.echo(_summary(index, out))
 
 

@@ -53,7 +53,7 @@ def build_report(
         track: log to MLflow (experiment ``stylepredict-paper_tables``).
         progress: called with one-line messages.
         **real: ``real_tracks``, ``real_annotations``, ``real_labels``, ``real_name``,
-            ``nav_dir`` for ``paper_tables``.
+            ``nav_dir``, ``dask_address`` for ``paper_tables``.
 
     Returns:
         The run.

@@ -4,14 +4,24 @@ Simulated traffic enters through the same door as real logs (SPEC §9): each epi
 as MCAP with its ground-truth sidecars and read back with ``stylepredict.ingest.ingest_file``.
 With ``speed_matched_episodes`` the default cell is also simulated under the speed-matched
 control (``sim.drivers.speed_matched_params``), for Table IV's speed-matched rows.
+
+The work fans out: episodes (``sim.batch.simulate_batch``) and then one task per cell (ingest
+its logs, run the engine; one more per noise level ε on the default cell) run on the executor
+of ``sim.cluster.open_executor`` — local worker processes, or a Dask cluster's workers. Each task
+is the same call a single process makes, collected in the same order, so the data do not depend
+on where they ran. ``combined_result`` joins the per-cell engine results into the result of the
+engine on all cells at once (the engine treats each episode on its own), without computing it
+again.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 
@@ -78,6 +88,7 @@ def simulate_data(
     seed: int = 0,
     params: EngineParams | None = None,
     progress: Callable[[str], None] | None = None,
+    executor: Executor | None = None,
 ) -> SimData:
     """Simulate every Table II cell, ingest the MCAP logs, run the engine.
 
@@ -88,21 +99,40 @@ def simulate_data(
             noise uses ``seed`` too.
         params: engine parameters (default ``EngineParams()``).
         progress: called with one-line messages.
+        executor: where the episodes and the per-cell tasks run (default: ``preset.workers``
+            local processes; see ``stylepredict.sim.cluster.open_executor``).
 
     Returns:
         The data.
 
     Raises:
-        SimulationError: the simulator failed.
+        SimulationError: the simulator failed, or the Dask scheduler cannot be reached.
         IngestError: a written log could not be read back.
     """
-    from stylepredict.ingest import ingest_file
+    from stylepredict.sim.cluster import open_executor
+
+    if executor is not None:
+        return _simulate_data(out_dir, preset, seed, params, progress, executor)
+    with open_executor(None, preset.workers) as local:
+        return _simulate_data(out_dir, preset, seed, params, progress, local)
+
+
+def _simulate_data(
+    out_dir: str | Path,
+    preset: Preset,
+    seed: int,
+    params: EngineParams | None,
+    progress: Callable[[str], None] | None,
+    executor: Executor | None,
+) -> SimData:
+    """``simulate_data`` on an open executor (None: in this process)."""
     from stylepredict.sim.batch import scenario_jobs, simulate_batch
+    from stylepredict.sim.cluster import map_ordered
     from stylepredict.sim.recorder import ScenarioConfig
 
     say = progress or (lambda _msg: None)
     params = params or EngineParams()
-    sim_dir = Path(out_dir) / "sim"
+    sim_dir = Path(out_dir).absolute() / "sim"
     seconds: dict[str, float] = {}
     jobs = []
     for n, n_lanes in preset.settings():
@@ -116,41 +146,39 @@ def simulate_data(
         jobs += scenario_jobs(config, preset.episodes, seed)
     say(f"simulating {len(jobs)} episodes ({len(preset.settings())} settings)")
     start = time.perf_counter()
-    index = simulate_batch(jobs, sim_dir, workers=preset.workers, progress=False).sort("episode_id")
+    index = _simulate(simulate_batch, jobs, sim_dir, executor)
     seconds["simulate"] = time.perf_counter() - start
 
+    say("ingesting the logs and running the engine")
     start = time.perf_counter()
-    tracks: dict[tuple[int, int], list[pl.DataFrame]] = {}
-    labels: dict[tuple[int, int], list[pl.DataFrame]] = {}
-    maneuvers: dict[tuple[int, int], list[pl.DataFrame]] = {}
+    cells: dict[tuple[int, int], list[dict[str, Any]]] = {}
     for row in index.iter_rows(named=True):
-        cell = (int(row["vehicles"]), int(row["lanes"]))
-        tracks.setdefault(cell, []).append(ingest_file(row["mcap"]).tracks)
-        labels.setdefault(cell, []).append(pl.read_parquet(row["labels"]))
-        maneuvers.setdefault(cell, []).append(pl.read_parquet(row["maneuvers"]))
-    seconds["ingest"] = time.perf_counter() - start
-
-    say("running the engine")
-    start = time.perf_counter()
-    stacked = {c: pl.concat(v, how="vertical_relaxed") for c, v in tracks.items()}
-    results = {c: run_engine(t, params) for c, t in stacked.items()}
+        cells.setdefault((int(row["vehicles"]), int(row["lanes"])), []).append(row)
     default = (preset.default_vehicles, preset.default_lanes)
-    noisy = {
-        float(eps): run_engine(stacked[default], replace(params, centrality_noise=eps, seed=seed))
+    tasks: list[tuple[Any, ...]] = [(rows, params, True) for rows in cells.values()]
+    tasks += [
+        (cells[default], replace(params, centrality_noise=eps, seed=seed), False)
         for eps in preset.epsilons
+    ]
+    outputs = map_ordered(executor, cell_study, tasks)
+    done = dict(zip(cells, outputs[: len(cells)], strict=True))
+    noisy = {
+        float(eps): out[3] for eps, out in zip(preset.epsilons, outputs[len(cells) :], strict=True)
     }
     seconds["engine"] = time.perf_counter() - start
     matched = None
     if preset.speed_matched_episodes > 0:
         say(f"simulating {preset.speed_matched_episodes} speed-matched episode(s)")
         start = time.perf_counter()
-        matched = _speed_matched(sim_dir.parent / "sim-speed-matched", preset, seed, params)
+        matched = _speed_matched(
+            sim_dir.parent / "sim-speed-matched", preset, seed, params, executor
+        )
         seconds["speed_matched"] = time.perf_counter() - start
     return SimData(
-        tracks=stacked,
-        labels={c: pl.concat(v, how="vertical_relaxed") for c, v in labels.items()},
-        maneuvers={c: pl.concat(v, how="vertical_relaxed") for c, v in maneuvers.items()},
-        results=results,
+        tracks={c: out[0] for c, out in done.items()},
+        labels={c: out[1] for c, out in done.items()},
+        maneuvers={c: out[2] for c, out in done.items()},
+        results={c: out[3] for c, out in done.items()},
         noisy=noisy,
         index=index,
         seconds=seconds,
@@ -158,9 +186,109 @@ def simulate_data(
     )
 
 
-def _speed_matched(out: Path, preset: Preset, seed: int, params: EngineParams) -> SpeedMatched:
-    """Simulate, ingest and run the engine on the speed-matched default cell."""
+def _simulate(
+    simulate_batch: Callable[..., pl.DataFrame],
+    jobs: list[Any],
+    out: Path,
+    executor: Executor | None,
+) -> pl.DataFrame:
+    """The episode index of ``jobs`` simulated on ``executor`` (None: in this process)."""
+    workers = 1 if executor is None else None
+    return simulate_batch(jobs, out, workers=workers, progress=False, executor=executor).sort(
+        "episode_id"
+    )
+
+
+def cell_study(
+    rows: Sequence[dict[str, Any]], params: EngineParams, with_data: bool
+) -> tuple[pl.DataFrame | None, pl.DataFrame | None, pl.DataFrame | None, EngineResult]:
+    """Ingest one cell's episodes and run the engine on them (a worker task).
+
+    Args:
+        rows: the cell's rows of the episode index (``mcap``, ``labels``, ``maneuvers``), in
+            episode order.
+        params: engine parameters.
+        with_data: also return the tracks, labels and maneuvers (False: only the result).
+
+    Returns:
+        ``(tracks, labels, maneuvers, result)``; the first three None without ``with_data``.
+
+    Raises:
+        IngestError: a log could not be read back.
+    """
     from stylepredict.ingest import ingest_file
+
+    tracks = pl.concat([ingest_file(r["mcap"]).tracks for r in rows], how="vertical_relaxed")
+    result = run_engine(tracks, params)
+    if not with_data:
+        return None, None, None, result
+    labels = pl.concat([pl.read_parquet(r["labels"]) for r in rows], how="vertical_relaxed")
+    maneuvers = pl.concat([pl.read_parquet(r["maneuvers"]) for r in rows], how="vertical_relaxed")
+    return tracks, labels, maneuvers, result
+
+
+def combined_result(
+    parts: Sequence[EngineResult], tracks: Sequence[pl.DataFrame], params: EngineParams
+) -> EngineResult:
+    """The engine's result on all ``tracks`` stacked, from its results on each part.
+
+    The engine treats each episode on its own unless α is chosen by GCV (over all series) or
+    position noise is drawn (over the whole table); then, or when the parts' episodes are not
+    in sorted order one part after the other, the engine is run again on the stacked tracks.
+    Otherwise the parts are stacked as the engine would have produced them: every table in
+    the order of its sort, the segment ids numbered on, the style summary style by style.
+
+    Args:
+        parts: noise-free engine results, one per part, in the order of ``tracks``.
+        tracks: the parts' tracks.
+        params: the parameters the parts were run with.
+
+    Returns:
+        The result (equal to ``run_engine(pl.concat(tracks), params)``; tested).
+    """
+    from stylepredict.engine.styles import STYLES
+
+    bounds = [
+        (p.features["episode_id"].min(), p.features["episode_id"].max())
+        for p in parts
+        if p.features.height
+    ]
+    ordered = all(bounds[k][1] < bounds[k + 1][0] for k in range(len(bounds) - 1))  # type: ignore[operator]
+    independent = (
+        params.alpha_rule() != "gcv" and not params.position_noise and not params.centrality_noise
+    )
+    if not (ordered and independent and parts and all(p.params == params for p in parts)):
+        return run_engine(pl.concat(list(tracks), how="vertical_relaxed"), params)
+    polys, offset = [], 0
+    for p in parts:
+        polys.append(p.polynomials.with_columns(pl.col("segment") + offset))
+        if p.polynomials.height:
+            offset += int(p.polynomials["segment"].max()) + 1  # type: ignore[arg-type]
+    summary = pl.concat([p.summary for p in parts], how="vertical_relaxed")
+    order = {style: k for k, style in enumerate(STYLES)}
+    summary = summary.with_columns(
+        pl.col("style").replace_strict(order, return_dtype=pl.Int64).alias("_style")
+    )
+    summary = summary.sort("_style", maintain_order=True).drop("_style")
+    rates: dict[str, float] = {}
+    for p in parts:
+        rates.update(p.rates)
+    return EngineResult(
+        params,
+        pl.concat([p.centrality for p in parts], how="vertical_relaxed"),
+        pl.concat(polys, how="vertical_relaxed"),
+        pl.concat([p.styles for p in parts], how="vertical_relaxed"),
+        summary,
+        pl.concat([p.features for p in parts], how="vertical_relaxed"),
+        parts[0].alpha,
+        rates,
+    )
+
+
+def _speed_matched(
+    out: Path, preset: Preset, seed: int, params: EngineParams, executor: Executor | None
+) -> SpeedMatched:
+    """Simulate, ingest and run the engine on the speed-matched default cell."""
     from stylepredict.sim.batch import scenario_jobs, simulate_batch
     from stylepredict.sim.drivers import speed_matched_params
     from stylepredict.sim.recorder import ScenarioConfig
@@ -174,13 +302,11 @@ def _speed_matched(out: Path, preset: Preset, seed: int, params: EngineParams) -
         name="tables-speed-matched",
     )
     jobs = scenario_jobs(config, preset.speed_matched_episodes, seed)
-    index = simulate_batch(jobs, out, workers=preset.workers, progress=False).sort("episode_id")
-    tracks = pl.concat(
-        [ingest_file(r["mcap"]).tracks for r in index.iter_rows(named=True)],
-        how="vertical_relaxed",
-    )
-    labels = pl.concat(
-        [pl.read_parquet(r["labels"]) for r in index.iter_rows(named=True)],
-        how="vertical_relaxed",
-    )
-    return SpeedMatched(tracks=tracks, labels=labels, result=run_engine(tracks, params))
+    index = _simulate(simulate_batch, jobs, out, executor)
+    rows = list(index.iter_rows(named=True))
+    if executor is None:
+        tracks, labels, _, result = cell_study(rows, params, True)
+    else:
+        tracks, labels, _, result = executor.submit(cell_study, rows, params, True).result()
+    assert tracks is not None and labels is not None
+    return SpeedMatched(tracks=tracks, labels=labels, result=result)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ from stylepredict.report.builders import (
 )
 from stylepredict.report.paper import PAPER_TABLE_IV
 from stylepredict.report.presets import Preset, get_preset
-from stylepredict.report.study import SimData, simulate_data
+from stylepredict.report.study import SimData, combined_result, simulate_data
 
 SPEED_MATCHED_DATASET = "simulation speed-matched"  # Table IV's speed-matched column
 
@@ -115,6 +116,7 @@ def paper_tables(
     real_name: str | None = None,
     nav_dir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    dask_address: str | None = None,
 ) -> TableSet:
     """Regenerate Tables I–V (see the module docstring).
 
@@ -130,6 +132,9 @@ def paper_tables(
         real_name: the dataset's name in the tables (default: the tracks file's stem).
         nav_dir: a finished ``nav grid`` folder for Table V.
         progress: called with one-line messages.
+        dask_address: ``tcp://host:port`` of a ``dask scheduler``: the episodes and the
+            per-cell engine runs go to its workers (they must see ``out_dir``); default: the
+            preset's local worker processes. The tables do not depend on where they ran.
 
     Returns:
         The ``TableSet``.
@@ -137,10 +142,43 @@ def paper_tables(
     Raises:
         ConfigError: unknown preset, annotations or labels without tracks.
         ReportError, IngestError, TracksError, MetricsError, ModelError: bad inputs.
+        SimulationError: the Dask scheduler cannot be reached.
     """
-    from stylepredict.pipeline import maneuvers_as_annotations
+    from stylepredict.sim.cluster import open_executor
 
     p = get_preset(preset) if isinstance(preset, str) else preset
+    with open_executor(dask_address, p.workers) as executor:
+        return _paper_tables(
+            out_dir,
+            p,
+            seed,
+            params,
+            real_tracks,
+            real_annotations,
+            real_labels,
+            real_name,
+            nav_dir,
+            progress,
+            executor,
+        )
+
+
+def _paper_tables(
+    out_dir: str | Path,
+    p: Preset,
+    seed: int,
+    params: EngineParams | None,
+    real_tracks: str | Path | None,
+    real_annotations: str | Path | None,
+    real_labels: str | Path | None,
+    real_name: str | None,
+    nav_dir: str | Path | None,
+    progress: Callable[[str], None] | None,
+    executor: Executor | None,
+) -> TableSet:
+    """``paper_tables`` with an open executor (None: in this process)."""
+    from stylepredict.pipeline import maneuvers_as_annotations
+
     if (real_annotations or real_labels) and not real_tracks:
         raise ConfigError("--annotations and --labels need --tracks (the dataset they annotate)")
     if real_tracks and not (real_annotations or real_labels):
@@ -156,7 +194,7 @@ def paper_tables(
     params = params or EngineParams()
     started = time.perf_counter()
     out = Path(out_dir)
-    data = simulate_data(out, p, seed, params, progress=say)
+    data = simulate_data(out, p, seed, params, progress=say, executor=executor)
     seconds = dict(data.seconds)
     notes: dict[str, str] = {}
     extra: dict[str, Any] = {}
@@ -165,7 +203,7 @@ def paper_tables(
     start = time.perf_counter()
     all_tracks = data.all_tracks()
     all_labels = data.all_labels()
-    sim_result = run_engine(all_tracks, params)
+    sim_result = combined_result(list(data.results.values()), list(data.tracks.values()), params)
     t1 = table_i(sim_result.features, all_labels)
     t2 = table_ii(data, p)
     sim_annotations = maneuvers_as_annotations(data.all_maneuvers())

@@ -2,12 +2,14 @@
 
 Episodes run in worker processes (``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
 start method, so nothing depends on fork-inherited state; the worker function is a top-level
-function that re-imports highway-env). Each worker simulates one episode and writes its MCAP and
-sidecars itself, so only a small summary crosses the process boundary. Episode k of a scenario
-uses seed ``seed + k``; the result does not depend on the number of workers.
+function that re-imports highway-env), or on the workers of a Dask cluster (``dask_address``, or
+an executor from ``stylepredict.sim.cluster.open_executor``). Each worker simulates one episode
+and writes its MCAP and sidecars itself, so only a small summary crosses the process boundary.
+Episode k of a scenario uses seed ``seed + k``; the result does not depend on the number of
+workers or on where they run.
 
 The parent writes ``<out>/episodes.parquet`` (one row per episode: id, seed, scenario, paths,
-counts, wall time), the index a sweep's evaluation starts from.
+counts, wall time, the worker that ran it), the index a sweep's evaluation starts from.
 
 Episodes are simulated by ``DEFAULT_ENGINE`` (the vector simulator, checked against highway-env
 in tests/sim/test_vector*.py) unless ``engine="highway-env"`` is asked for.
@@ -15,17 +17,17 @@ in tests/sim/test_vector*.py) unless ``engine="highway-env"`` is asked for.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
+from stylepredict.sim.cluster import open_executor, worker_name
 from stylepredict.sim.recorder import (
     ENGINES,
     Engine,
@@ -55,6 +57,7 @@ INDEX_SCHEMA: dict[str, pl.DataType] = {
     "mcap": pl.String(),
     "labels": pl.String(),
     "maneuvers": pl.String(),
+    "worker": pl.String(),
 }
 
 Job = tuple[ScenarioConfig, int]
@@ -111,7 +114,7 @@ def run_job(job: Job, out_dir: str, engine: Engine = DEFAULT_ENGINE) -> dict[str
         engine: ``"vector"`` or ``"highway-env"``.
 
     Returns:
-        One row of the index table.
+        One row of the index table (``worker``: the Dask worker's address, or ``pid:<id>``).
     """
     config, seed = job
     start = time.perf_counter()
@@ -134,6 +137,7 @@ def run_job(job: Job, out_dir: str, engine: Engine = DEFAULT_ENGINE) -> dict[str
         "mcap": str(paths["mcap"]),
         "labels": str(paths["labels"]),
         "maneuvers": str(paths["maneuvers"]),
+        "worker": worker_name(),
     }
 
 
@@ -144,6 +148,8 @@ def simulate_batch(
     workers: int | None = None,
     progress: bool | Callable[[dict[str, Any]], None] = True,
     engine: Engine = DEFAULT_ENGINE,
+    dask_address: str | None = None,
+    executor: Executor | None = None,
 ) -> pl.DataFrame:
     """Simulate and write every job; return (and write) the episode index.
 
@@ -154,13 +160,17 @@ def simulate_batch(
         progress: True for a rich progress bar on stderr, False for none, or a callback called
             with each finished episode's index row.
         engine: the simulator, ``"vector"`` (default) or ``"highway-env"``.
+        dask_address: ``tcp://host:port`` of a ``dask scheduler`` whose workers simulate the
+            episodes (they must see ``out_dir``; ``workers`` is then ignored).
+        executor: an open executor to submit the episodes to (overrides ``workers`` and
+            ``dask_address``), e.g. one shared by several batches.
 
     Returns:
         The index table (``INDEX_SCHEMA``), sorted by episode id.
 
     Raises:
-        SimulationError: no jobs, duplicate episode ids, an unknown engine, or an episode
-            failed.
+        SimulationError: no jobs, duplicate episode ids, an unknown engine, an episode
+            failed, or the Dask scheduler cannot be reached.
     """
     job_list = list(jobs)
     if not job_list:
@@ -211,28 +221,46 @@ def simulate_batch(
         if callback is not None:
             callback(row)
 
+    remote = str(out.absolute())  # a Dask worker may run in another folder
     try:
-        if n_workers == 1 or len(job_list) == 1:
+        if executor is not None:
+            _run_on(executor, job_list, remote, engine, done)
+        elif dask_address:
+            with open_executor(dask_address) as cluster:
+                assert cluster is not None
+                _run_on(cluster, job_list, remote, engine, done)
+        elif n_workers == 1 or len(job_list) == 1:
             for job in job_list:
                 done(run_job(job, str(out), engine))
         else:
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=n_workers, mp_context=context) as pool:
-                pending: set[Future[dict[str, Any]]] = {
-                    pool.submit(run_job, job, str(out), engine) for job in job_list
-                }
-                try:
-                    while pending:
-                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                        for fut in finished:
-                            done(fut.result())
-                except BaseException:
-                    for fut in pending:  # one failed episode stops the batch without waiting
-                        fut.cancel()
-                    raise
+            with open_executor(None, n_workers) as pool:
+                assert pool is not None
+                _run_on(pool, job_list, str(out), engine, done)
     finally:
         if bar is not None:
             bar.stop()
     index = pl.DataFrame(rows, schema=INDEX_SCHEMA).sort("episode_id")
     index.write_parquet(out / INDEX_FILE)
     return index
+
+
+def _run_on(
+    executor: Executor,
+    job_list: list[Job],
+    out: str,
+    engine: Engine,
+    done: Callable[[dict[str, Any]], None],
+) -> None:
+    """Submit every job to ``executor``; call ``done`` with each row as it finishes."""
+    pending: set[Future[dict[str, Any]]] = {
+        executor.submit(run_job, job, out, engine) for job in job_list
+    }
+    try:
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(fut.result())
+    except BaseException:
+        for fut in pending:  # one failed episode stops the batch without waiting
+            fut.cancel()
+        raise
