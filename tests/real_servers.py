@@ -1,6 +1,7 @@
 """Real servers for the integration tests: ``mlflow server`` and ``prefect server`` on free
 loopback ports, started once per session (``servers`` fixture, shared by every test folder
-through ``tests/conftest.py``) and stopped by PID whatever happens."""
+through ``tests/conftest.py``) and stopped by PID whatever happens; and a real Dask cluster
+(``dask_cluster``: a scheduler and worker processes) for the fan-out tests."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ import sys
 import time
 import urllib.request
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -116,3 +119,65 @@ def servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Serv
     finally:
         for server in started:
             server.stop()
+
+
+DASK_START_TIMEOUT_S = 120  # [s] for the scheduler to answer and every worker to register
+
+
+@contextmanager
+def dask_cluster(folder: Path, n_workers: int = 2) -> Iterator[dict[str, Any]]:
+    """A real ``dask scheduler`` and ``n_workers`` single-threaded ``dask worker`` processes on
+    127.0.0.1, each its own process group, importing this checkout (``PYTHONPATH``); logs in
+    ``folder``. Yields ``address`` and ``workers`` (the workers' addresses)."""
+    from distributed import Client
+
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = []
+    try:
+        log = open(folder / "scheduler.log", "wb")  # noqa: SIM115 - closed below
+        logs.append(log)
+        procs.append(
+            subprocess.Popen(
+                [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                 "--dashboard-address", ":0", "--no-show"],
+                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+            )
+        )  # fmt: skip
+        for k in range(n_workers):
+            log = open(folder / f"worker{k}.log", "wb")  # noqa: SIM115 - closed below
+            logs.append(log)
+            procs.append(
+                subprocess.Popen(
+                    [str(BIN / "dask"), "worker", address, "--nthreads", "1",
+                     "--host", "127.0.0.1", "--no-dashboard", "--name", f"w{k}"],
+                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                    cwd=folder,
+                )
+            )  # fmt: skip
+        deadline = time.monotonic() + DASK_START_TIMEOUT_S
+        while True:
+            try:
+                with Client(address, timeout=5) as client:
+                    client.wait_for_workers(n_workers, timeout=DASK_START_TIMEOUT_S)
+                    workers = set(client.scheduler_info()["workers"])
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(1)
+        yield {"address": address, "workers": workers}
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=5)
+        for log in logs:
+            log.close()

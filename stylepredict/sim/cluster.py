@@ -22,7 +22,7 @@ from typing import Any
 
 from stylepredict.sim.recorder import SimulationError
 
-CONNECT_TIMEOUT_S = 30  # [s] to reach the Dask scheduler before giving up
+CONNECT_TIMEOUT_S = 10  # [s] to reach the Dask scheduler before giving up
 
 
 def worker_name() -> str:
