@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import polars as pl
@@ -144,3 +148,50 @@ def test_same_seed_same_tables_every_model_and_seed_matters(tmp_path: Path) -> N
     assert frames_equal(first.tables, second.tables) == []
     third = paper_tables(tmp_path / "c", tiny, seed=12)
     assert "table_ii" in frames_equal(first.tables, third.tables)
+
+
+@pytest.mark.integration
+def test_tables_on_a_real_dask_cluster_are_byte_identical(run_dir: Path, tmp_path: Path) -> None:
+    """``tables --dask-address``: a real scheduler and two worker processes on 127.0.0.1 run the
+    episodes and the per-cell engine tasks; the tables equal the single-process run's bytes."""
+    from distributed import Client
+    from real_servers import dask_cluster
+
+    from stylepredict.report.presets import get_preset
+
+    test = get_preset("test")
+    out = tmp_path / "dask-run"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    args = [str(Path(sys.executable).parent / "stylepredict"), "tables", "--preset", "test"]
+    args += ["-o", str(out), "--seed", "3", "--no-mlflow"]
+    with dask_cluster(tmp_path, 2) as cluster, Client(cluster["address"]) as client:
+        client.get_task_stream()  # installs the scheduler's task-stream plugin
+        start = time.time()
+        done = subprocess.run(
+            [*args, "--dask-address", cluster["address"]],
+            env=env,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        stream = client.get_task_stream(start=start)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+    ran = [(str(t["key"]), str(t["worker"])) for t in stream]
+    assert {w for _, w in ran} <= cluster["workers"]
+    episodes = [k for k, _ in ran if k.startswith("run_job")]
+    cells = [k for k, _ in ran if k.startswith("cell_study")]
+    assert len(episodes) == len(test.settings()) * test.episodes + test.speed_matched_episodes
+    # one task per cell, one per noise level, one for the speed-matched cell
+    assert len(cells) == len(test.settings()) + len(test.epsilons) + 1
+    index = pl.read_parquet(out / "work" / "sim" / "episodes.parquet")
+    assert set(index["worker"]) <= cluster["workers"]
+
+    ours = sorted(p.name for p in (out / "tables").iterdir())
+    reference = sorted(p.name for p in (run_dir / "run" / "tables").iterdir())
+    assert ours == reference and "table_iv.csv" in ours
+    for name in ours:
+        assert (out / "tables" / name).read_bytes() == (
+            run_dir / "run" / "tables" / name
+        ).read_bytes(), name
