@@ -170,6 +170,7 @@ def permutation_test(
     groups: np.ndarray | None = None,
     scheme: PermutationScheme = "all",
     observed: float | None = None,
+    score_all: Callable[[list[np.ndarray]], Sequence[float]] | None = None,
 ) -> dict[str, Any]:
     """Label-permutation p-value of a whole procedure.
 
@@ -181,6 +182,9 @@ def permutation_test(
         groups: episode per agent (for ``within-episode``).
         scheme: ``"all"`` (default) or ``"within-episode"``.
         observed: the score on the true labels, when already known (else ``score(y)``).
+        score_all: scores of a list of permuted label vectors, in their order (e.g. spread
+            over worker processes); default ``[score(p) for p in perms]``. The permutations
+            are drawn first, in the same order either way, so the p-value is the same.
 
     Returns:
         ``score, p_value, n_permutations, scheme, null_mean``.
@@ -193,7 +197,8 @@ def permutation_test(
     y = np.asarray(y)
     rng = np.random.default_rng(seed)
     true_score = float(score(y)) if observed is None else float(observed)
-    null = np.array([score(permute_labels(y, rng, groups, scheme)) for _ in range(n_permutations)])
+    perms = [permute_labels(y, rng, groups, scheme) for _ in range(n_permutations)]
+    null = np.array(score_all(perms) if score_all is not None else [score(p) for p in perms])
     p = (1.0 + float((null >= true_score - 1e-12).sum())) / (1.0 + n_permutations)
     return {
         "score": true_score,

@@ -33,8 +33,8 @@ from __future__ import annotations
 
 import functools
 import time
-import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,10 +51,12 @@ from stylepredict.evaluation.stats import (
     paired_bootstrap,
     permutation_test,
 )
+from stylepredict.models._refit import balanced as _balanced
+from stylepredict.models._refit import fit_predict, permuted_scores
 from stylepredict.models.base import BEHAVIOURS, ModelError
 from stylepredict.models.inputs import ModelInputs, aligned, build_inputs
 from stylepredict.models.labels import LabelsError, join_labels
-from stylepredict.models.registry import MODEL_INPUTS, MODEL_NAMES, PARAM_GRIDS, make_model
+from stylepredict.models.registry import MODEL_INPUTS, MODEL_NAMES
 
 
 class ProtocolError(ModelError):
@@ -80,6 +82,8 @@ REFERENCE_ROWS: tuple[str, ...] = (
     "ref_speed",
 )
 #: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
+#: Tasks the permuted refits of one row are split into when an executor is given.
+PERMUTATION_CHUNKS = 8
 BASELINES: tuple[str, ...] = ("cheung", "dane", "dane_graph", "ref_length", "ref_speed", "majority")
 #: Estimators whose permuted refits are skipped unless asked for (minutes per 200 refits).
 TORCH_ESTIMATORS = ("mlp", "rnn")
@@ -183,51 +187,6 @@ class ComparisonResult:
         }
 
 
-def _inner_splits(y: np.ndarray, groups: np.ndarray, seed: int) -> list[Any] | None:
-    try:
-        return outer_splits(y, groups, 3, seed)[0]
-    except SplitError:
-        return None
-
-
-def _fit_one(
-    estimator: str,
-    X_tr: Any,
-    y_tr: np.ndarray,
-    g_tr: np.ndarray,
-    tune: bool,
-    seed: int,
-    device: str,
-    params: dict[str, Any] | None = None,
-) -> tuple[Any, dict[str, Any]]:
-    from sklearn.model_selection import GridSearchCV
-
-    model = make_model(estimator, random_state=seed, device=device, **(params or {}))
-    grid = PARAM_GRIDS.get(estimator) if tune else None
-    splits = _inner_splits(y_tr, g_tr, seed + 1) if grid else None
-    if not grid or splits is None:
-        return model.fit(X_tr, y_tr), {}
-    search = GridSearchCV(model, grid, cv=splits, scoring="balanced_accuracy", refit=True)
-    with warnings.catch_warnings():
-        # small inner folds: a fold's predictions may hold a class its truth lacks
-        warnings.filterwarnings("ignore", category=UserWarning, module="sklearn.metrics")
-        search.fit(X_tr, y_tr)
-    return search.best_estimator_, dict(search.best_params_)
-
-
-def _take(X: Any, rows: np.ndarray) -> Any:
-    if isinstance(X, list):
-        return [X[i] for i in rows]
-    return X[rows]
-
-
-def _balanced(y_true: np.ndarray, pred: np.ndarray) -> float:
-    """Weighted (balanced) accuracy without input checks (the permutation loop calls it often;
-    ``evaluation.scores.classification_scores`` gives the same number, the tests check it)."""
-    recalls = [float(np.mean(pred[y_true == c] == c)) for c in BEHAVIOURS if (y_true == c).any()]
-    return float(np.mean(recalls))
-
-
 def compare_models(
     features_df: pl.DataFrame,
     labels_df: pl.DataFrame,
@@ -249,6 +208,7 @@ def compare_models(
     permute_torch: bool = False,
     grouped: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> ComparisonResult:
     """Score every row with one protocol (see the module docstring).
 
@@ -277,6 +237,9 @@ def compare_models(
         grouped: keep episodes on one side of every split (False: ungrouped, said so).
         progress: called as ``progress(done, total)`` after each row is scored (its folds,
             interval and permutation test).
+        executor: where the permuted refits run (``PERMUTATION_CHUNKS`` tasks per row, e.g.
+            local processes or a Dask cluster's workers); None: in this process. The
+            permutations and every refit are the same either way, so is the p-value.
 
     Returns:
         The comparison.
@@ -360,30 +323,41 @@ def compare_models(
         estimator, kind = ROW_SPECS[name]
         X = data.get(kind)
         X_eval = test_data.get(kind) if test_data is not None else X
-        pred = np.empty(truth.size, dtype=object)
-        fold_wa: list[float] = []
-        best_params: list[dict[str, Any]] = []
-        for i, (train, held) in enumerate(splits):
-            params = {**extra.get(estimator, {}), **(fixed[i] if fixed else {})}
-            if np.unique(labels[train]).size < 2:  # a permuted fold may lose a class
-                pred[held] = labels[train][0]
-                fold_wa.append(_balanced(truth[held], pred[held].astype(str)))
-                best_params.append({})
-                continue
-            model, best = _fit_one(
-                estimator,
-                _take(X, train),
-                labels[train],
-                groups[train],
-                tune and fixed is None,
-                random_state,
-                device,
-                params,
-            )
-            pred[held] = model.predict(_take(X_eval, held))
-            fold_wa.append(_balanced(truth[held], pred[held].astype(str)))
-            best_params.append(best)
-        return pred.astype(str), fold_wa, best_params
+        return fit_predict(
+            estimator,
+            X,
+            X_eval,
+            splits,
+            groups,
+            truth,
+            labels,
+            fixed,
+            extra.get(estimator, {}),
+            tune and fixed is None,
+            random_state,
+            device,
+        )
+
+    def score_all(
+        name: str, fixed: list[dict[str, Any]]
+    ) -> Callable[[list[np.ndarray]], list[float]] | None:
+        if executor is None:
+            return None
+        estimator, kind = ROW_SPECS[name]
+        X = data.get(kind)
+        X_eval = test_data.get(kind) if test_data is not None else X
+        common = (estimator, X, X_eval, splits, groups, truth)
+        tail = (fixed, extra.get(estimator, {}), random_state, device, test_data is not None)
+
+        def scores(perms: list[np.ndarray]) -> list[float]:
+            size = -(-len(perms) // PERMUTATION_CHUNKS)
+            futures = [
+                executor.submit(permuted_scores, *common, perms[k : k + size], *tail)
+                for k in range(0, len(perms), size)
+            ]
+            return [v for f in futures for v in f.result()]
+
+        return scores
 
     rows = []
     for done, name in enumerate(scored, start=1):
@@ -416,6 +390,7 @@ def compare_models(
                 groups=groups,
                 scheme=permutation_scheme,
                 observed=s.weighted_accuracy,
+                score_all=score_all(name, best_params),
             )
         elif permutation_rounds > 0:
             why_not = "torch row: permuted refits not run (permute_torch off)"

@@ -269,9 +269,15 @@ def _pct(value: float | None) -> float | None:
 
 
 def _compare(
-    result: EngineResult, tracks: pl.DataFrame, labels: pl.DataFrame, preset: Preset, seed: int
+    result: EngineResult,
+    tracks: pl.DataFrame,
+    labels: pl.DataFrame,
+    preset: Preset,
+    seed: int,
+    executor: Any = None,
 ) -> Any:
-    """``compare_models`` on an engine result with the preset's sizes."""
+    """``compare_models`` on an engine result with the preset's sizes (permuted refits on
+    ``executor`` when given)."""
     from stylepredict.engine.features import sequences_from_result
     from stylepredict.engine.graph import accumulated_edges
     from stylepredict.models.evaluation import compare_models
@@ -293,6 +299,7 @@ def _compare(
         permutation_rounds=preset.permutation_rounds,
         random_state=seed,
         n_bootstrap=preset.n_bootstrap,
+        executor=executor,
     )
 
 
@@ -303,8 +310,10 @@ def table_iv_rows(
     labels: pl.DataFrame,
     preset: Preset,
     seed: int,
+    executor: Any = None,
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
-    """Table IV rows of one dataset: ``compare_models`` on the engine's features.
+    """Table IV rows of one dataset: ``compare_models`` on the engine's features (its permuted
+    refits on ``executor``, a ``concurrent.futures.Executor``, when given).
 
     Returns:
         The rows (``TABLE_IV_SCHEMA``: the row's words in ``row``, weighted accuracy with its
@@ -321,7 +330,7 @@ def table_iv_rows(
     from stylepredict.models.evaluation import ProtocolError
 
     try:
-        cmp = _compare(result, tracks, labels, preset, seed)
+        cmp = _compare(result, tracks, labels, preset, seed, executor)
     except ProtocolError as exc:  # e.g. one episode: grouped CV impossible; said, not hidden
         row = {"dataset": dataset, "model": "all", "row": f"not scored: {exc}", "n": 0}
         frame = pl.DataFrame([row], schema=TABLE_IV_SCHEMA)

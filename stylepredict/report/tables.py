@@ -245,14 +245,16 @@ def _paper_tables(
 
     say("table IV (classifiers)")
     start = time.perf_counter()
-    t4_sim, info = table_iv_rows("simulation", sim_result, all_tracks, all_labels, p, seed)
+    t4_sim, info = table_iv_rows(
+        "simulation", sim_result, all_tracks, all_labels, p, seed, executor
+    )
     t4 = [t4_sim]
     extra["table_iv.simulation"] = info
     matched_note = ""
     if data.speed_matched is not None:
         m = data.speed_matched
         t4_matched, info_matched = table_iv_rows(
-            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed
+            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed, executor
         )
         t4.append(t4_matched)
         extra[f"table_iv.{SPEED_MATCHED_DATASET}"] = info_matched
@@ -266,7 +268,7 @@ def _paper_tables(
         from stylepredict.models.labels import read_labels
 
         t4_real, info_real = table_iv_rows(
-            name, real_result, real_tracks_df, read_labels(real_labels), p, seed
+            name, real_result, real_tracks_df, read_labels(real_labels), p, seed, executor
         )
         t4.append(t4_real)
         extra[f"table_iv.{name}"] = info_real
