@@ -81,9 +81,9 @@ REFERENCE_ROWS: tuple[str, ...] = (
     "ref_length",
     "ref_speed",
 )
-#: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
 #: Tasks the permuted refits of one row are split into when an executor is given.
 PERMUTATION_CHUNKS = 8
+#: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
 BASELINES: tuple[str, ...] = ("cheung", "dane", "dane_graph", "ref_length", "ref_speed", "majority")
 #: Estimators whose permuted refits are skipped unless asked for (minutes per 200 refits).
 TORCH_ESTIMATORS = ("mlp", "rnn")
