@@ -57,6 +57,12 @@ def tables(
         "events (LR)' and 'centrality + detected events (LR)' are there either way.",
     ),
     mlflow: bool = typer.Option(True, "--mlflow/--no-mlflow", help="Log the run to MLflow."),
+    dask_address: str | None = typer.Option(
+        None,
+        "--dask-address",
+        help="tcp://scheduler:8786: episodes and engine runs on that Dask cluster's workers "
+        "(they must see --out).",
+    ),
 ) -> None:
     """Regenerate the paper's Tables I–V and Figs. 3–5, the paper's numbers beside ours.
 
@@ -103,6 +109,7 @@ def tables(
                 real_name=name,
                 nav_dir=nav,
                 feature_set=feature_set,
+                dask_address=dask_address,
             )
             update(TABLE_STAGES)
     for table_name in TITLES:

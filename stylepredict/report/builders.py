@@ -363,9 +363,11 @@ def _compare(
     labels: pl.DataFrame,
     preset: Preset,
     seed: int,
-    feature_set: str,
+    feature_set: str = "paper",
+    executor: Any = None,
 ) -> Any:
-    """``compare_models`` on an engine result with the preset's sizes."""
+    """``compare_models`` on an engine result with the preset's sizes (permuted refits on
+    ``executor`` when given)."""
     from stylepredict.models.evaluation import compare_models
     from stylepredict.models.inputs import classifier_sources
     from stylepredict.models.labels import validate_labels
@@ -387,6 +389,7 @@ def _compare(
         random_state=seed,
         n_bootstrap=preset.n_bootstrap,
         feature_set=feature_set,
+        executor=executor,
     )
 
 
@@ -398,8 +401,10 @@ def table_iv_rows(
     preset: Preset,
     seed: int,
     feature_set: str = "paper",
+    executor: Any = None,
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
-    """Table IV rows of one dataset: ``compare_models`` on the engine's features.
+    """Table IV rows of one dataset: ``compare_models`` on the engine's features (its permuted
+    refits on ``executor``, a ``concurrent.futures.Executor``, when given).
 
     ``feature_set`` (``models.feature_sets``) is what the StylePredict rows read; the rows
     ``lr_events`` (detected events' rates and intensities) and ``lr_paper_events`` (centrality
@@ -420,7 +425,7 @@ def table_iv_rows(
     from stylepredict.models.evaluation import ProtocolError
 
     try:
-        cmp = _compare(result, tracks, labels, preset, seed, feature_set)
+        cmp = _compare(result, tracks, labels, preset, seed, feature_set, executor)
     except ProtocolError as exc:  # e.g. one episode: grouped CV impossible; said, not hidden
         row = {"dataset": dataset, "model": "all", "row": f"not scored: {exc}", "n": 0}
         frame = pl.DataFrame([row], schema=TABLE_IV_SCHEMA)

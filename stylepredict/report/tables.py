@@ -31,6 +31,7 @@ import math
 import re
 import time
 from collections.abc import Callable
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,7 @@ import polars as pl
 
 from stylepredict.engine.features import EngineParams, EngineResult, run_engine
 from stylepredict.errors import ConfigError
-from stylepredict.pipeline.sim_study import SimData, simulate_data
+from stylepredict.pipeline.sim_study import SimData, combined_result, simulate_data
 from stylepredict.report.builders import (
     TABLE_II_NOTE,
     table_i,
@@ -127,6 +128,7 @@ def paper_tables(
     nav_dir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     feature_set: str = "paper",
+    dask_address: str | None = None,
 ) -> TableSet:
     """Regenerate Tables I–V (see the module docstring).
 
@@ -144,6 +146,9 @@ def paper_tables(
         progress: called with one-line messages.
         feature_set: what Table IV's StylePredict rows read (``models.feature_sets``:
             ``paper``, ``events`` or ``paper+events``).
+        dask_address: ``tcp://host:port`` of a ``dask scheduler``: the episodes and the
+            per-cell engine runs go to its workers (they must see ``out_dir``); default: the
+            preset's local worker processes. The tables do not depend on where they ran.
 
     Returns:
         The ``TableSet``.
@@ -151,12 +156,47 @@ def paper_tables(
     Raises:
         ConfigError: unknown preset, annotations or labels without tracks.
         ReportError, IngestError, TracksError, MetricsError, ModelError: bad inputs.
+        SimulationError: the Dask scheduler cannot be reached.
     """
     from stylepredict.models.feature_sets import check_feature_set
-    from stylepredict.pipeline import maneuvers_as_annotations
+    from stylepredict.sim.cluster import open_executor
 
     p = get_preset(preset) if isinstance(preset, str) else preset
     check_feature_set(feature_set)
+    with open_executor(dask_address, p.workers) as executor:
+        return _paper_tables(
+            out_dir,
+            p,
+            seed,
+            params,
+            real_tracks,
+            real_annotations,
+            real_labels,
+            real_name,
+            nav_dir,
+            progress,
+            executor,
+            feature_set,
+        )
+
+
+def _paper_tables(
+    out_dir: str | Path,
+    p: Preset,
+    seed: int,
+    params: EngineParams | None,
+    real_tracks: str | Path | None,
+    real_annotations: str | Path | None,
+    real_labels: str | Path | None,
+    real_name: str | None,
+    nav_dir: str | Path | None,
+    progress: Callable[[str], None] | None,
+    executor: Executor | None,
+    feature_set: str,
+) -> TableSet:
+    """``paper_tables`` with an open executor (None: in this process)."""
+    from stylepredict.pipeline import maneuvers_as_annotations
+
     if (real_annotations or real_labels) and not real_tracks:
         raise ConfigError("--annotations and --labels need --tracks (the dataset they annotate)")
     if real_tracks and not (real_annotations or real_labels):
@@ -172,7 +212,7 @@ def paper_tables(
     params = params or EngineParams()
     started = time.perf_counter()
     out = Path(out_dir)
-    data = simulate_data(out, p, seed, params, progress=say)
+    data = simulate_data(out, p, seed, params, progress=say, executor=executor)
     seconds = dict(data.seconds)
     notes: dict[str, str] = {}
     extra: dict[str, Any] = {}
@@ -181,7 +221,7 @@ def paper_tables(
     start = time.perf_counter()
     all_tracks = data.all_tracks()
     all_labels = data.all_labels()
-    sim_result = run_engine(all_tracks, params)
+    sim_result = combined_result(list(data.results.values()), list(data.tracks.values()), params)
     t1 = table_i(sim_result.features, all_labels)
     t2 = table_ii(data, p)
     sim_annotations = maneuvers_as_annotations(data.all_maneuvers())
@@ -257,7 +297,7 @@ def paper_tables(
     say("table IV (classifiers)")
     start = time.perf_counter()
     t4_sim, info = table_iv_rows(
-        "simulation", sim_result, all_tracks, all_labels, p, seed, feature_set
+        "simulation", sim_result, all_tracks, all_labels, p, seed, feature_set, executor
     )
     t4 = [t4_sim]
     extra["table_iv.simulation"] = info
@@ -265,7 +305,7 @@ def paper_tables(
     if data.speed_matched is not None:
         m = data.speed_matched
         t4_matched, info_matched = table_iv_rows(
-            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed, feature_set
+            SPEED_MATCHED_DATASET, m.result, m.tracks, m.labels, p, seed, feature_set, executor
         )
         t4.append(t4_matched)
         extra[f"table_iv.{SPEED_MATCHED_DATASET}"] = info_matched
@@ -279,7 +319,14 @@ def paper_tables(
         from stylepredict.models.labels import read_labels
 
         t4_real, info_real = table_iv_rows(
-            name, real_result, real_tracks_df, read_labels(real_labels), p, seed, feature_set
+            name,
+            real_result,
+            real_tracks_df,
+            read_labels(real_labels),
+            p,
+            seed,
+            feature_set,
+            executor,
         )
         t4.append(t4_real)
         extra[f"table_iv.{name}"] = info_real
