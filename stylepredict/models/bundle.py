@@ -2,11 +2,16 @@
 
 A bundle is a ``save_model`` folder plus ``scoring.json``::
 
-    {"name": "lr", "columns": [...], "engine": {...EngineParams fields...}, "classes": [...]}
+    {"name": "lr", "input": "features", "columns": [...], "engine": {...EngineParams fields...},
+     "classes": [...]}
 
-so whoever scores new traffic with it (``stylepredict score``, the nightly flow, ``annotate
---model``, the MLflow pyfunc wrapper) recomputes exactly the features the model was trained on:
-the same engine parameters, the same columns, in the same order.
+``input`` says what the columns are (``stylepredict.models.serving``): the engine's per-agent
+features (``features``), the per-frame channels of each agent's sequence (``sequences``, the
+RNN), the Cheung trajectory features (``cheung``) or the spectral embedding (``dane``); a
+bundle without it reads ``features``. So whoever scores new traffic with it (``stylepredict
+score``, the nightly flow, ``annotate --model``, the MLflow pyfunc wrapper) recomputes exactly
+the inputs the model was trained on: the same engine parameters, the same columns, in the same
+order.
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ from stylepredict.engine.features import EngineParams
 from stylepredict.models.base import ModelError
 
 SCORING_FILE = "scoring.json"
+#: What a bundle's ``columns`` can be (``stylepredict.models.registry.MODEL_INPUTS`` values).
+BUNDLE_INPUTS: tuple[str, ...] = ("features", "sequences", "cheung", "dane")
 #: Models that read the engine's per-agent summary features and can be scored from them,
 #: simplest first (the order breaks ties when the champion is chosen).
 SCOREABLE_MODELS: tuple[str, ...] = ("lr", "svm", "mlp")
@@ -38,12 +45,14 @@ class ScoringModel:
         name: its name in ``MODEL_NAMES``.
         columns: the feature columns it reads, in order.
         engine: the engine parameters that produce those columns.
+        input: what the columns are (``BUNDLE_INPUTS``).
     """
 
     estimator: Any
     name: str
     columns: list[str]
     engine: EngineParams
+    input: str = "features"
 
     @property
     def classes(self) -> list[str]:
@@ -82,7 +91,14 @@ class ScoringModel:
                 pl.lit(None, pl.String).alias("behavior"),
                 pl.lit(None, pl.Float64).alias("p_aggressive"),
             )
-        proba = self.predict_proba(self.matrix(features, source))
+        return self.table_from_proba(keys, self.predict_proba(self.matrix(features, source)))
+
+    def table_from_proba(self, keys: pl.DataFrame, proba: np.ndarray) -> pl.DataFrame:
+        """``keys`` with ``behavior`` (the most probable class) and ``p_aggressive``.
+
+        Raises:
+            ModelError: a model without an ``aggressive`` class.
+        """
         classes = self.classes
         if AGGRESSIVE not in classes:
             raise ModelError(f"model {self.name!r}: classes {classes} lack {AGGRESSIVE!r}")
@@ -92,15 +108,33 @@ class ScoringModel:
             pl.Series("p_aggressive", proba[:, classes.index(AGGRESSIVE)], dtype=pl.Float64),
         )
 
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        """``predict_proba`` of the estimator as a float64 (n × K) array."""
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """``predict_proba`` of the estimator as a float64 (n × K) array.
+
+        Args:
+            X: an (n × F) matrix of ``columns``, or for a ``sequences`` bundle a list of n
+                (T_i × F) per-frame arrays.
+        """
         return np.asarray(self.estimator.predict_proba(X), dtype=np.float64)
 
 
 def save_scoring_model(
-    estimator: Any, folder: str | Path, name: str, columns: list[str], engine: EngineParams
+    estimator: Any,
+    folder: str | Path,
+    name: str,
+    columns: list[str],
+    engine: EngineParams,
+    input_kind: str = "features",
 ) -> Path:
     """Save ``estimator`` (no pickle) with ``scoring.json`` into ``folder``.
+
+    Args:
+        estimator: the fitted model.
+        folder: where to write it.
+        name: its name in ``MODEL_NAMES``.
+        columns: the columns it reads, in order (per-frame channels for ``sequences``).
+        engine: the engine parameters that produce them.
+        input_kind: what the columns are (``BUNDLE_INPUTS``).
 
     Returns:
         The folder.
@@ -110,9 +144,12 @@ def save_scoring_model(
     """
     from stylepredict.models.registry import save_model
 
+    if input_kind not in BUNDLE_INPUTS:
+        raise ModelError(f"unknown bundle input {input_kind!r} (expected one of {BUNDLE_INPUTS})")
     out = save_model(estimator, folder)
     spec = {
         "name": name,
+        "input": input_kind,
         "columns": list(columns),
         "engine": asdict(engine),
         "classes": [str(c) for c in getattr(estimator, "classes_", [])],
@@ -142,6 +179,8 @@ def read_scoring_spec(folder: str | Path) -> dict[str, Any]:
         raise ModelError(f"{path}: field 'columns' must be a list of feature names")
     if not isinstance(spec.get("engine"), dict):
         raise ModelError(f"{path}: field 'engine' must be the engine parameters")
+    if spec.setdefault("input", "features") not in BUNDLE_INPUTS:
+        raise ModelError(f"{path}: field 'input' must be one of {BUNDLE_INPUTS}")
     return spec
 
 
@@ -181,4 +220,6 @@ def load_scoring_model(folder: str | Path) -> ScoringModel:
         raise ModelError(
             f"{source}: the model reads {n_in} features but 'columns' names {len(columns)}"
         )
-    return ScoringModel(estimator, str(spec.get("name", Path(folder).name)), columns, engine)
+    return ScoringModel(
+        estimator, str(spec.get("name", Path(folder).name)), columns, engine, str(spec["input"])
+    )

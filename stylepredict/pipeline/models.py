@@ -1,11 +1,19 @@
 """The models a run ships: final fits on every labelled agent, and the rule that picks the champion.
 
-**Champion rule.** Among the models that read the engine's per-agent features (``lr``, ``svm``,
-``mlp``: what ``stylepredict score`` can feed), the one with the best weighted (balanced)
-accuracy in the grouped cross-validation of the comparison; a tie (within ``TIE_TOLERANCE``)
-goes to the simpler model, in the order lr < svm < mlp. A champion that does not beat the
-majority-class reference is still registered (scores need a model) but is tagged
-``beats_majority=false`` so nobody mistakes it for a useful one.
+The pipeline and ``evaluate`` fit every compared model of ``LOGGED_MODELS`` once more on every
+labelled agent (default hyper-parameters) and save each as a scoring bundle with its input
+kind, its columns, the engine parameters and an input example (``example.parquet``: the first
+training agents' inputs); ``stylepredict.pipeline.record.log_comparison`` logs them all as
+MLflow models.
+
+**Champion rule.** Among the StylePredict models (``CHAMPION_CANDIDATES``: lr, svm, mlp on
+the engine's per-agent features, rnn on its per-frame sequences), the one with the best
+weighted (balanced) accuracy in the grouped cross-validation of the comparison (in
+``evaluate`` with ``--test-tracks``, on the held-out set); a tie (within ``TIE_TOLERANCE``)
+goes to the simpler model, in the order lr < svm < mlp < rnn. The baselines (cheung, dane) are
+logged but never champion. A champion that does not beat the majority-class reference is still
+registered (scores need a model) but is tagged ``beats_majority=false`` so nobody mistakes it
+for a useful one.
 """
 
 from __future__ import annotations
@@ -13,13 +21,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import polars as pl
 
 from stylepredict.engine.features import EngineParams
-from stylepredict.models.bundle import SCOREABLE_MODELS
 
 TIE_TOLERANCE = 1e-9  # weighted accuracies closer than this are a tie
 KEY_COLUMNS = ("episode_id", "agent_id")
+#: The models the pipeline and ``evaluate`` log as MLflow models (when compared).
+LOGGED_MODELS: tuple[str, ...] = ("lr", "svm", "mlp", "rnn", "cheung", "dane")
+#: Champion candidates, simplest first (the order breaks ties).
+CHAMPION_CANDIDATES: tuple[str, ...] = ("lr", "svm", "mlp", "rnn")
 
 
 def model_columns(features: pl.DataFrame) -> list[str]:
@@ -33,7 +45,12 @@ def fit_final_models(
     out_dir: str | Path,
     params: EngineParams,
     seed: int = 0,
-    names: tuple[str, ...] = SCOREABLE_MODELS,
+    names: tuple[str, ...] = LOGGED_MODELS,
+    sequences: tuple[pl.DataFrame, list[np.ndarray]] | None = None,
+    edges_df: pl.DataFrame | None = None,
+    tracks: pl.DataFrame | None = None,
+    model_params: dict[str, dict[str, Any]] | None = None,
+    device: str = "cpu",
 ) -> dict[str, str]:
     """Fit ``names`` on every labelled agent and save each as a scoring bundle (no pickle).
 
@@ -43,32 +60,54 @@ def fit_final_models(
         out_dir: parent folder; each model goes to ``out_dir/<name>``.
         params: the engine parameters that produced ``features`` (stored in the bundle).
         seed: the models' seed.
-        names: which models.
+        names: which models (``rnn`` needs ``sequences``; ``cheung`` needs ``tracks``;
+            ``dane`` needs ``tracks`` and ``edges_df``).
+        sequences: ``engine.features.sequences_from_result`` output.
+        edges_df: ``engine.graph.accumulated_edges`` output.
+        tracks: the tracks table.
+        model_params: per model, fixed hyper-parameters passed to ``make_model``.
+        device: torch device of mlp and rnn.
 
     Returns:
-        model name → bundle folder.
+        model name → bundle folder, for every model of ``names`` whose input could be built.
     """
     from stylepredict.models import make_model
     from stylepredict.models.bundle import save_scoring_model
     from stylepredict.models.inputs import build_inputs
     from stylepredict.models.labels import join_labels
+    from stylepredict.models.registry import MODEL_INPUTS
+    from stylepredict.models.serving import EXAMPLE_FILE, example_table, input_columns
 
-    columns = model_columns(features)
-    inputs = build_inputs(features, feature_columns=columns)
+    inputs = build_inputs(
+        features,
+        sequences=sequences,
+        edges_df=edges_df,
+        tracks=tracks,
+        feature_columns=model_columns(features),
+        random_state=seed,
+    )
     joined = join_labels(inputs.keys, labels)
-    X = inputs.features[joined["_pos"].to_numpy()]
+    rows = joined["_pos"].to_numpy()
     y = joined["behavior"].to_numpy().astype(str)
     out: dict[str, str] = {}
     for name in names:
-        model = make_model(name, random_state=seed).fit(X, y)
-        folder = save_scoring_model(
-            model, Path(out_dir) / name, name, list(inputs.feature_names), params
+        kind = MODEL_INPUTS[name]
+        X_all = inputs.get(kind)
+        if X_all is None:
+            continue
+        columns = input_columns(kind, inputs)
+        X = [X_all[i] for i in rows] if kind == "sequences" else X_all[rows]
+        model = make_model(
+            name, random_state=seed, device=device, **(model_params or {}).get(name, {})
         )
+        model.fit(X, y)
+        folder = save_scoring_model(model, Path(out_dir) / name, name, columns, params, kind)
+        example_table(kind, inputs, columns, rows).write_parquet(folder / EXAMPLE_FILE)
         out[name] = str(folder)
     return out
 
 
-def choose_champion(table: pl.DataFrame, candidates: tuple[str, ...] = SCOREABLE_MODELS) -> Any:
+def choose_champion(table: pl.DataFrame, candidates: tuple[str, ...] = CHAMPION_CANDIDATES) -> Any:
     """The champion by the rule in the module docstring.
 
     Args:
@@ -99,5 +138,7 @@ def choose_champion(table: pl.DataFrame, candidates: tuple[str, ...] = SCOREABLE
         "weighted_accuracy": best[1],
         "majority": majority,
         "beats_majority": majority is None or best[1] > float(majority) + TIE_TOLERANCE,
-        "rule": "best grouped-CV weighted accuracy among lr, svm, mlp; ties to the simpler",
+        "rule": "best grouped-CV weighted accuracy among "
+        + ", ".join(candidates)
+        + "; ties to the simpler",
     }

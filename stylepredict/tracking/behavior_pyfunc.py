@@ -2,8 +2,11 @@
 
 MLflow copies this file into the logged model and runs it when the model is loaded; the
 classifier itself travels as a scoring bundle (``stylepredict.models.bundle``: skops or
-weights-only torch files, no pickle). ``predict`` takes the bundle's feature columns and returns
-one row per input row: ``behavior`` (the most probable class) and ``p_aggressive``.
+weights-only torch files, no pickle). ``predict`` takes the bundle's columns and returns
+``behavior`` (the most probable class) and ``p_aggressive``: one row per input row for the
+models that read one row per agent (features, Cheung features, DANE embedding); for a
+``sequences`` model (the RNN), one row per agent of a long per-frame table
+(``episode_id, agent_id, step`` and the channels), with ``episode_id`` and ``agent_id``.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ BUNDLE_ARTIFACT = "bundle"
 
 
 class BehaviorModel(PythonModel):
-    """Predicts ``behavior`` and ``p_aggressive`` from the engine's per-agent features."""
+    """Predicts ``behavior`` and ``p_aggressive`` from what the bundle's classifier reads."""
 
     def load_context(self, context: Any) -> None:
         """Load the bundle from the model's artifacts."""
@@ -27,20 +30,22 @@ class BehaviorModel(PythonModel):
 
     # no type hints: MLflow would read them as a second, conflicting signature
     def predict(self, context, model_input, params=None):  # type: ignore[no-untyped-def]
-        """``behavior`` and ``p_aggressive`` per row of a DataFrame holding the feature columns."""
+        """Predictions per row (or per agent, for sequences) of a DataFrame of the columns."""
         import numpy as np
         import pandas as pd
+        import polars as pl
 
         frame = model_input if isinstance(model_input, pd.DataFrame) else pd.DataFrame(model_input)
-        X = frame[self._model.columns].to_numpy(dtype=np.float64)
-        proba = self._model.predict_proba(X)
-        classes = self._model.classes
-        return pd.DataFrame(
-            {
-                "behavior": [classes[i] for i in np.argmax(proba, axis=1)],
-                "p_aggressive": proba[:, classes.index("aggressive")],
-            }
-        )
+        model = self._model
+        if model.input == "sequences":
+            from stylepredict.models.serving import sequences_from_table
+
+            keys, arrays = sequences_from_table(pl.from_pandas(frame), model.columns)
+            return model.table_from_proba(keys, model.predict_proba(arrays)).to_pandas()
+        X = frame[model.columns].to_numpy(dtype=np.float64)
+        rows = pl.DataFrame({"_row": np.arange(X.shape[0])})
+        out = model.table_from_proba(rows, model.predict_proba(X))
+        return out.drop("_row").to_pandas()
 
 
 mlflow.models.set_model(BehaviorModel())

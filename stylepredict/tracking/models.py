@@ -1,9 +1,13 @@
 """Behaviour classifiers as MLflow models: log a scoring bundle, register the champion, fetch it.
 
-Every model is logged as a pyfunc from code (``behavior_pyfunc.py``) whose artifact is the
-pickle-free scoring bundle; its signature is the bundle's feature columns (doubles) in, and
-``behavior`` (string) and ``p_aggressive`` (double) out — what ``predict`` returns. The chosen
-model is registered as ``stylepredict-behavior`` with alias ``champion``.
+Every model (lr, svm, mlp, rnn, cheung, dane) is logged as a pyfunc from code
+(``behavior_pyfunc.py``) whose artifact is the pickle-free scoring bundle; its signature is
+what ``predict`` reads and returns: the bundle's columns (doubles) in, ``behavior`` (string) and
+``p_aggressive`` (double) out, one row per input row; for a ``sequences`` bundle (the RNN),
+``episode_id``, ``agent_id`` (strings), ``step`` (long) and the per-frame channels in, and one
+row per agent out, keyed by ``episode_id`` and ``agent_id``. The input example is the bundle's
+``example.parquet`` (a few training agents' inputs) when it has one. The chosen model is
+registered as ``stylepredict-behavior`` with alias ``champion``.
 """
 
 from __future__ import annotations
@@ -30,23 +34,48 @@ TRAIN_HINT = (
 SQLITE_PREFIX = "sqlite:///"
 
 
-def _signature(columns: list[str]) -> Any:
+def _signature(columns: list[str], input_kind: str) -> Any:
     from mlflow.models import ModelSignature
     from mlflow.types import ColSpec, Schema
 
-    return ModelSignature(
-        inputs=Schema([ColSpec("double", c) for c in columns]),
-        outputs=Schema([ColSpec("string", "behavior"), ColSpec("double", "p_aggressive")]),
-    )
+    outputs = [ColSpec("string", "behavior"), ColSpec("double", "p_aggressive")]
+    inputs = [ColSpec("double", c) for c in columns]
+    if input_kind == "sequences":
+        keys = [ColSpec("string", "episode_id"), ColSpec("string", "agent_id")]
+        inputs = [*keys, ColSpec("long", "step"), *inputs]
+        outputs = [*keys, *outputs]
+    return ModelSignature(inputs=Schema(inputs), outputs=Schema(outputs))
 
 
-def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any) -> str:
+def _example(spec: dict[str, Any], bundle_dir: Path, example: Any) -> Any:
+    import polars as pl
+
+    from stylepredict.models.serving import EXAMPLE_FILE
+
+    own = bundle_dir / EXAMPLE_FILE
+    frame = pl.read_parquet(own) if own.is_file() else example
+    if frame is None:
+        raise TrackingError(f"{bundle_dir}: no input example (no {EXAMPLE_FILE}, none given)")
+    columns = [str(c) for c in spec["columns"]]
+    values = frame.select(pl.col(columns).cast(pl.Float64).fill_null(0.0).fill_nan(0.0))
+    if spec.get("input") == "sequences":
+        keys = frame.select(
+            pl.col("episode_id").cast(pl.String),
+            pl.col("agent_id").cast(pl.String),
+            pl.col("step").cast(pl.Int64),
+        )
+        return keys.hstack(values).to_pandas()  # whole agents: the example's own size
+    return values.head(EXAMPLE_ROWS).to_pandas()
+
+
+def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any = None) -> str:
     """Log a scoring bundle as an MLflow model of ``run``.
 
     Args:
         run: the run the model belongs to (a child run per model).
         bundle_dir: a folder written by ``stylepredict.models.bundle.save_scoring_model``.
-        example: a polars DataFrame holding (at least) the bundle's feature columns.
+        example: a polars DataFrame holding (at least) the bundle's columns, used when the
+            bundle has no ``example.parquet`` of its own.
 
     Returns:
         The logged model's URI (``models:/m-…``).
@@ -55,18 +84,13 @@ def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any) -> 
         TrackingError: MLflow refused the model.
     """
     import mlflow.pyfunc
-    import polars as pl
     from mlflow.models import Model
 
     from stylepredict.models.bundle import read_scoring_spec
 
     spec = read_scoring_spec(bundle_dir)
     columns = [str(c) for c in spec["columns"]]
-    sample = (
-        example.select(pl.col(columns).cast(pl.Float64).fill_null(0.0).fill_nan(0.0))
-        .head(EXAMPLE_ROWS)
-        .to_pandas()
-    )
+    sample = _example(spec, Path(bundle_dir), example)
     with warnings.catch_warnings():
         # MLflow asks for type hints on predict; the signature is given explicitly instead
         warnings.simplefilter("ignore", UserWarning)
@@ -91,7 +115,7 @@ def _log(
         run.experiment_id,
         name=name,
         source_run_id=run.run_id,
-        tags={"stylepredict.model": name},
+        tags={"stylepredict.model": name, "stylepredict.input": str(spec["input"])},
     )
     return run._call(
         "log_model",
@@ -103,7 +127,7 @@ def _log(
         run_id=run.run_id,
         python_model=str(PYFUNC_FILE),
         artifacts={"bundle": str(Path(bundle_dir).resolve())},
-        signature=_signature(columns),
+        signature=_signature(columns, str(spec["input"])),
         input_example=sample,
         pip_requirements=PIP_REQUIREMENTS,
     )
