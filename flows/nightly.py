@@ -82,7 +82,7 @@ def nightly_flow(
         failed.update(dict(feat_failed))
         sources = [s for s in sources if s not in failed]
         futures = [
-            score_task.submit(f["features"], str(bundle), root)
+            score_task.submit(f["features"], str(bundle), root, f["tracks"])
             for s, f in zip(sources, feats, strict=True)
         ]
         ok, score_failed = results(futures, sources)

@@ -131,9 +131,12 @@ def train_compare_task(
 
 
 @task(name="score", cache_key_fn=_key("score", ("features_path", "bundle_dir")), **COMMON)
-def score_task(features_path: str, bundle_dir: str, root: str) -> dict[str, Any]:
-    """One feature table → per-agent predictions of the model (scores Parquet)."""
+def score_task(
+    features_path: str, bundle_dir: str, root: str, tracks_path: str | None = None
+) -> dict[str, Any]:
+    """One feature table → per-agent predictions of the model (scores Parquet); a cheung
+    model also reads the tracks."""
     from stylepredict.pipeline.nightly import score_step
 
     maybe_fail_once("score")
-    return score_step(features_path, bundle_dir, root)
+    return score_step(features_path, bundle_dir, root, tracks_path)

@@ -9,6 +9,13 @@ as JSON: ``{"models": [{"model", "weighted_accuracy", "ci_low", "ci_high", "p_va
 (``evaluation.tde.tde_json``) with the chance references beside the detector's error.
 Labels and annotations may be several files, folders or globs
 (``stylepredict.commands._inputs``), so a ``stylepredict simulate`` folder is read as it is.
+
+With MLflow on (the default; ``--no-mlflow`` turns it off) the comparison is a run of
+``stylepredict-evaluate`` with one child run per row; every compared model of
+``pipeline.models.LOGGED_MODELS`` is refitted on every labelled training agent and logged as an
+MLflow model, and the champion (``pipeline.models.choose_champion``: best weighted accuracy,
+ties to the simpler model) is registered as ``stylepredict-behavior@champion`` unless
+``--no-register`` — the same code path as the pipeline flow (``pipeline.record``).
 """
 
 from __future__ import annotations
@@ -42,6 +49,106 @@ def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict
         "tracks": tracks,
         "_result": result,
     }
+
+
+def record_evaluation(
+    result: ComparisonResult,
+    train: dict[str, Any],
+    labels: pl.DataFrame,
+    names: list[str],
+    tracks_path: Path,
+    seed: int,
+    device: str,
+    register: bool,
+) -> dict[str, Any]:
+    """Log the comparison and every refitted model to MLflow; register the champion.
+
+    Args:
+        result: the comparison.
+        train: the training inputs (``_engine_inputs``).
+        labels: the training labels.
+        names: the compared models.
+        tracks_path: the training tracks file (logged as the run's dataset when Parquet).
+        seed: the models' seed.
+        device: torch device of mlp and rnn.
+        register: register the champion.
+
+    Returns:
+        ``run`` (ids), ``models`` (name → logged model URI), ``champion`` and, when registered,
+        ``registered`` (``stylepredict.tracking.register_champion``).
+
+    Raises:
+        TrackingError: MLflow unreachable or refusing.
+    """
+    import tempfile
+    from dataclasses import asdict
+
+    from stylepredict import tracking
+    from stylepredict.pipeline.models import LOGGED_MODELS, fit_final_models
+    from stylepredict.pipeline.record import log_comparison
+
+    engine = train["_result"].params
+    run_name = f"evaluate {tracks_path.name}: {','.join(names)} (seed {seed})"
+    with (
+        tempfile.TemporaryDirectory(prefix="stylepredict-evaluate-") as tmp,
+        tracking.start_run("evaluate", run_name) as run,
+    ):
+        assert run is not None
+        run.params(
+            {
+                "engine": asdict(engine),
+                "models": ",".join(names),
+                "seed": seed,
+                "tracks": tracks_path,
+            }
+        )
+        if tracks_path.suffix.lower() == ".parquet":
+            run.dataset(tracks_path, name=tracks_path.name, context="training")
+        folder = Path(tmp)
+        result.table.write_parquet(folder / "table_iv.parquet")
+        (folder / "table_iv.json").write_text(json.dumps(result.as_json(), default=str))
+        train["features_df"].write_parquet(folder / "features.parquet")
+        bundles = fit_final_models(
+            train["features_df"],
+            labels,
+            folder / "models",
+            engine,
+            seed=seed,
+            names=tuple(m for m in LOGGED_MODELS if m in names),
+            sequences=train["sequences"],
+            edges_df=train["edges_df"],
+            tracks=train["tracks"],
+            device=device,
+        )
+        p_value = (result.permutation_test or {}).get("p_value")
+        comparison = {
+            "table": str(folder / "table_iv.parquet"),
+            "details": str(folder / "table_iv.json"),
+            "models": bundles,
+            "metrics": {"permutation_p_value": p_value},
+        }
+        logged = log_comparison(
+            run, run_name, comparison, str(folder / "features.parquet"), register
+        )
+        return {"run": run.info, **logged}
+
+
+def _print_record(logged: dict[str, Any]) -> None:
+    from stylepredict.commands._output import info
+    from stylepredict.tracking import browse_hint
+
+    champion = logged.get("champion")
+    reg = logged.get("registered")
+    models = ", ".join(sorted(logged.get("models", {})))
+    info(f"MLflow: run {logged['run']['run_id']} with model(s) {models}; {browse_hint()}")
+    if champion is None:
+        info("no champion: no candidate model (lr, svm, mlp, rnn) has a score")
+    elif reg is not None:
+        useful = "" if champion["beats_majority"] else " (does not beat the majority class)"
+        info(
+            f"registered {champion['model']} as {reg['name']}@{reg['alias']} "
+            f"(version {reg['version']}){useful}"
+        )
 
 
 def _pct(value: float | None) -> str:
@@ -200,6 +307,18 @@ def register(app: typer.Typer) -> None:
         drop_invalid: bool = typer.Option(
             False, "--drop-invalid", help="Drop and count bad rows instead of failing."
         ),
+        use_mlflow: bool = typer.Option(
+            True,
+            "--mlflow/--no-mlflow",
+            help="Log the comparison and every refitted model to MLflow "
+            "(MLFLOW_TRACKING_URI, default ./mlflow.db).",
+        ),
+        register: bool = typer.Option(
+            True,
+            "--register/--no-register",
+            help="Register the champion (best weighted accuracy, ties to the simpler model) as "
+            "stylepredict-behavior@champion (needs --mlflow).",
+        ),
     ) -> None:
         """Compare the StylePredict rows, baselines and reference rows, with uncertainty."""
         from stylepredict.commands._inputs import read_annotation_sources, read_labels_sources
@@ -264,5 +383,16 @@ def register(app: typer.Typer) -> None:
             payload["tde"] = tde_json(summary)
             payload["tde_maneuvers"] = per.to_dicts()
             payload["tde_pad_s"] = pad_s
+        if use_mlflow:
+            logged = record_evaluation(
+                result, train, label_df, names, tracks, seed, device, register
+            )
+            _print_record(logged)
+            payload["mlflow"] = {
+                "run": logged["run"],
+                "models": logged["models"],
+                "champion": logged["champion"],
+                "registered": logged.get("registered"),
+            }
         if json_out is not None:
             write_text(json.dumps(payload, indent=2, default=str), json_out, read_paths)

@@ -89,12 +89,16 @@ def new_logs(
 
 
 def score_step(
-    features_path: str | Path, bundle_dir: str | Path, root: str | Path
+    features_path: str | Path,
+    bundle_dir: str | Path,
+    root: str | Path,
+    tracks_path: str | Path | None = None,
 ) -> dict[str, Any]:
     """Score the agents of one feature table with a scoring bundle → ``root/scores/*.parquet``.
 
     The features must have been computed with the bundle's engine parameters (the nightly flow
-    runs the features step with them).
+    runs the features step with them). An rnn bundle reads the polynomials the features step
+    wrote beside them (``*.polynomials.parquet``); a cheung bundle reads ``tracks_path``.
 
     Raises:
         ModelError: the table lacks a column the model reads, or the bundle is unusable.
@@ -108,7 +112,14 @@ def score_step(
     if (done := _done(marker)) is not None:
         return done
     model = load_scoring_model(bundle_dir)
-    scores = score_features(pl.read_parquet(features_path), model, str(features_path))
+    polys = Path(str(features_path).replace(".features.parquet", ".polynomials.parquet"))
+    scores = score_features(
+        pl.read_parquet(features_path),
+        model,
+        str(features_path),
+        polynomials=pl.read_parquet(polys) if model.input == "sequences" else None,
+        tracks=_tracks(tracks_path) if model.input == "cheung" else None,
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     scores.write_parquet(out)
     return _finish(
@@ -121,6 +132,14 @@ def score_step(
             "aggressive": int((scores["behavior"] == "aggressive").sum()),
         },
     )
+
+
+def _tracks(path: str | Path | None) -> pl.DataFrame | None:
+    if path is None:
+        return None
+    from stylepredict.tracks import read_tracks
+
+    return read_tracks(path)[0]
 
 
 def record(

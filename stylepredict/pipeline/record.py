@@ -3,9 +3,9 @@
 The parent run holds the parameters, the input tracks (as MLflow datasets), κ per window
 (stepped metrics), TDE per style, the tables and figures; one child run per model holds that
 model's grouped-CV scores (``weighted_accuracy``, ``accuracy``, ``macro_f1`` as fractions,
-``weighted_accuracy_std``, ``fit_seconds``) and, for the models ``score`` can feed, the model
-itself. The champion (``stylepredict.pipeline.models``) is registered as
-``stylepredict-behavior@champion``.
+``weighted_accuracy_std``, ``fit_seconds``) and, for every model refitted on all labelled
+agents (``stylepredict.pipeline.models.fit_final_models``), the model itself. The champion
+(``stylepredict.pipeline.models``) is registered as ``stylepredict-behavior@champion``.
 """
 
 from __future__ import annotations

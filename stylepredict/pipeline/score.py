@@ -50,13 +50,29 @@ def dominant_styles(features: pl.DataFrame) -> pl.DataFrame:
     return keys.with_columns(pl.Series("dominant_style", [str(d) for d in dominant]))
 
 
-def score_features(features: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:
+def score_features(
+    features: pl.DataFrame,
+    model: ScoringModel,
+    source: str,
+    polynomials: pl.DataFrame | None = None,
+    tracks: pl.DataFrame | None = None,
+) -> pl.DataFrame:
     """Predictions and dominant styles for a per-agent feature table (``SCORE_COLUMNS``).
 
+    Args:
+        features: the engine's per-agent features (computed with ``model.engine``).
+        model: the bundle.
+        source: the input's name.
+        polynomials: the engine's per-frame polynomials (needed by an rnn bundle).
+        tracks: the tracks (needed by a cheung bundle).
+
     Raises:
-        ModelError: the table lacks a column the model reads.
+        ModelError: the table lacks a column the model reads, an input the model needs is not
+            given, or the model cannot score new traffic (``models.serving``).
     """
-    preds = model.predict_table(features, source)
+    from stylepredict.models.serving import predict_agents
+
+    preds = predict_agents(model, features, polynomials, tracks, source)
     styles = dominant_styles(features)
     return preds.join(styles, on=["episode_id", "agent_id"], how="left").select(
         *SCORE_COLUMNS[:-1], pl.lit(source).alias("source")
@@ -97,7 +113,7 @@ def _is_tracks_table(path: Path) -> bool:
 def score_tracks(tracks: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:
     """Run the engine with the model's parameters on ``tracks`` and score every agent."""
     result = run_engine(tracks, model.engine)
-    return score_features(result.features, model, source)
+    return score_features(result.features, model, source, result.polynomials, tracks)
 
 
 def score_inputs(

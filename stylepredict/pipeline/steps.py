@@ -201,7 +201,7 @@ def train_compare_step(
     from stylepredict.models import MODEL_NAMES
     from stylepredict.models.evaluation import compare_models
     from stylepredict.models.labels import validate_labels
-    from stylepredict.pipeline.models import fit_final_models
+    from stylepredict.pipeline.models import LOGGED_MODELS, fit_final_models
 
     key = cache_key(
         "train_compare",
@@ -242,7 +242,17 @@ def train_compare_step(
                 metrics[f"{name}_{row['model']}"] = float(row[name])
     if result.permutation_test and result.permutation_test.get("p_value") is not None:
         metrics["permutation_p_value"] = float(result.permutation_test["p_value"])
-    final = fit_final_models(features, labels, Path(root) / "models" / key, params, seed=seed)
+    final = fit_final_models(
+        features,
+        labels,
+        Path(root) / "models" / key,
+        params,
+        seed=seed,
+        names=tuple(m for m in LOGGED_MODELS if m in (models or MODEL_NAMES)),
+        sequences=inputs["sequences"],
+        edges_df=inputs["edges_df"],
+        tracks=inputs["tracks"],
+    )
     return _finish(
         marker,
         {

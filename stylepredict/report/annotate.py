@@ -362,9 +362,11 @@ def annotate_log(
         params = bundle.engine  # the features the model was trained on
     result = run_engine(tracks, params)
     if bundle is not None:
-        preds = bundle.predict_table(result.features, str(log)).select(
-            "episode_id", "agent_id", "p_aggressive"
-        )
+        from stylepredict.models.serving import predict_agents
+
+        preds = predict_agents(
+            bundle, result.features, result.polynomials, tracks, str(log)
+        ).select("episode_id", "agent_id", "p_aggressive")
         predictor = f"model:{bundle.name}"
         per_frame = False
     elif model is not None:

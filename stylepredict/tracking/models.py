@@ -38,8 +38,8 @@ def _signature(columns: list[str], input_kind: str) -> Any:
     from mlflow.models import ModelSignature
     from mlflow.types import ColSpec, Schema
 
-    outputs = [ColSpec("string", "behavior"), ColSpec("double", "p_aggressive")]
-    inputs = [ColSpec("double", c) for c in columns]
+    outputs: list[Any] = [ColSpec("string", "behavior"), ColSpec("double", "p_aggressive")]
+    inputs: list[Any] = [ColSpec("double", c) for c in columns]
     if input_kind == "sequences":
         keys = [ColSpec("string", "episode_id"), ColSpec("string", "agent_id")]
         inputs = [*keys, ColSpec("long", "step"), *inputs]
