@@ -64,12 +64,14 @@ def register(app: typer.Typer) -> None:
         """
         from stylepredict.errors import ConfigError
         from stylepredict.models.bundle import load_scoring_model
+        from stylepredict.models.serving import check_servable
         from stylepredict.pipeline.score import score_inputs
 
         for path in inputs:
             if not path.exists():
                 raise ConfigError(f"{path}: no such file or folder")
         bundle = load_scoring_model(resolve_model(model))
+        check_servable(bundle, f"--model {model}")
         scores = score_inputs(inputs, bundle, rate=rate, topic=topic)
         try:
             out.parent.mkdir(parents=True, exist_ok=True)

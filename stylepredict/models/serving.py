@@ -150,11 +150,22 @@ def model_input(
         traj = trajectory_features(tracks)
         idx = aligned(_keys(features), traj.select(KEYS), f"{source}: trajectory features")
         return model.matrix(traj[idx], source)
-    raise ModelError(
-        f"{source}: model {model.name!r} reads a spectral embedding of the graph it was trained "
-        "on (transductive: new agents have no coordinates in it) and cannot score new traffic; "
-        "use an lr, svm, mlp, rnn or cheung model"
-    )
+    check_servable(model, source)
+    raise ModelError(f"{source}: model {model.name!r}: unknown input {kind!r}")
+
+
+def check_servable(model: ScoringModel, source: str = "model") -> None:
+    """Refuse, in one line, a bundle that cannot score new traffic (a ``dane`` bundle).
+
+    Raises:
+        ModelError: the bundle's input is not in ``SERVED_INPUTS``.
+    """
+    if model.input not in SERVED_INPUTS:
+        raise ModelError(
+            f"{source}: model {model.name!r} reads a spectral embedding of the graph it was "
+            "trained on (transductive: new agents have no coordinates in it) and cannot score "
+            "new traffic; use an lr, svm, mlp, rnn or cheung model"
+        )
 
 
 def predict_agents(
@@ -170,9 +181,8 @@ def predict_agents(
     Raises:
         ModelError: as ``model_input``.
     """
+    check_servable(model, source)
     if model.input == "features" or features.height == 0:
-        if model.input not in SERVED_INPUTS:
-            model_input(model, features, polynomials, tracks, source)  # the one-line refusal
         return model.predict_table(features, source)
     X = model_input(model, features, polynomials, tracks, source)
     return model.table_from_proba(_keys(features), model.predict_proba(X))
