@@ -248,9 +248,9 @@ def test_cheung_model_scores_from_the_tracks(logged: dict[str, Any], tmp_path: P
 def test_dane_cannot_score_new_traffic_one_line(logged: dict[str, Any], tmp_path: Path) -> None:
     tracks, _ = example_traffic(1, 30)
     path = write_tracks(tracks, tmp_path / "t.parquet")
+    argv = [CLI, "score", str(path), "-o", str(tmp_path / "s.parquet")]
     proc = subprocess.run(
-        [CLI, "score", str(path), "-o", str(tmp_path / "s.parquet"), "--model"]
-        + [logged["models"]["dane"]],
+        [*argv, "--model", logged["models"]["dane"]],
         capture_output=True,
         text=True,
         timeout=300,
