@@ -87,7 +87,7 @@ def test_evaluate_reads_a_simulate_folder(
     write_tracks(tracks, path)
     out = tmp_path / "table.json"
     argv = ["evaluate", "--tracks", str(path), "--labels", str(sim_folder), "--models", "lr"]
-    argv += ["--folds", "3", "--no-tune", "--permutations", "0", "--json", str(out)]
+    argv += ["--folds", "3", "--no-tune", "--permutations", "0", "--json", str(out), "--no-mlflow"]
     assert main(argv) == 0
     payload = json.loads(out.read_text())
     assert payload["class_counts"] == {"aggressive": 6, "conservative": 6}

@@ -180,6 +180,7 @@ def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.Capture
             "--models", "lr,cheung",
             "--permutations", "5",
             "--no-tune",
+            "--no-mlflow",
         ]
     )  # fmt: skip
     assert code == 0

@@ -1,0 +1,107 @@
+"""``evaluate`` logs every compared model as an MLflow model and registers the champion by the
+written rule (best weighted accuracy, ties to the simpler model), through the pipeline's code."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+from orchestration_helpers import example_traffic
+
+from stylepredict.cli import main
+from stylepredict.engine.features import EngineParams, compute_features
+from stylepredict.tracks import write_tracks
+
+SIMPLEST_FIRST = ("lr", "svm", "mlp", "rnn")  # the champion candidates, as documented
+RADIUS_M = 15.0  # [m] not the default radius: the registered model must carry it
+
+
+def _rule(models: list[dict[str, object]]) -> str:
+    """The champion rule, applied here to the JSON table."""
+    scores = {str(m["model"]): m["weighted_accuracy"] for m in models}
+    best: tuple[str, float] | None = None
+    for name in SIMPLEST_FIRST:
+        value = scores.get(name)
+        if value is not None and (best is None or float(value) > best[1] + 1e-9):  # type: ignore[arg-type]
+            best = (name, float(value))  # type: ignore[arg-type]
+    assert best is not None
+    return best[0]
+
+
+def test_evaluate_logs_every_model_and_registers_the_champion(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    from stylepredict.models import make_model
+    from stylepredict.models.labels import join_labels
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    tracks, labels = example_traffic(4, 0)
+    path = write_tracks(tracks, tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    out = tmp_path / "table.json"
+    argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
+    argv += ["--models", "lr,svm,cheung", "--folds", "2", "--no-tune", "--permutations", "0"]
+    argv += ["--bootstrap", "0", "--no-references", "--radius", str(RADIUS_M), "--json", str(out)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    payload = json.loads(out.read_text())
+    logged = payload["mlflow"]
+    assert sorted(logged["models"]) == ["cheung", "lr", "svm"]  # every trained model
+    chosen = _rule(payload["models"])
+    assert logged["champion"]["model"] == chosen
+    assert f"registered {chosen} as stylepredict-behavior@champion" in err
+
+    client = MlflowClient(uri)
+    version = client.get_model_version_by_alias("stylepredict-behavior", "champion")
+    assert version.tags["model"] == chosen
+    run = client.get_run(logged["run"]["run_id"])
+    assert run.info.status == "FINISHED"
+    assert client.get_experiment(run.info.experiment_id).name == "stylepredict-evaluate"
+    assert json.loads(run.data.params["engine.radius"]) == RADIUS_M
+    children = client.search_runs(
+        [run.info.experiment_id], f"tags.mlflow.parentRunId = '{run.info.run_id}'"
+    )
+    by_model = {r.data.tags["stylepredict.model"]: r for r in children}
+    assert set(by_model) == {m["model"] for m in payload["models"]}
+    for m in payload["models"]:
+        got = by_model[m["model"]].data.metrics.get("weighted_accuracy")
+        assert got == pytest.approx(m["weighted_accuracy"])
+    assert version.source == logged["models"][chosen]  # the chosen model's logged model
+    assert version.run_id == by_model[chosen].info.run_id
+
+    # the registered model is the chosen model refitted on every labelled agent
+    mlflow.set_tracking_uri(uri)
+    pyfunc = mlflow.pyfunc.load_model("models:/stylepredict-behavior@champion")
+    feats = compute_features(tracks, EngineParams(radius=RADIUS_M))
+    columns = pyfunc.metadata.get_input_schema().input_names()
+    joined = join_labels(feats.select("episode_id", "agent_id"), labels)
+    X = feats.select(columns).to_numpy().astype(np.float64)
+    memory = make_model(chosen, random_state=0).fit(
+        X[joined["_pos"].to_numpy()], joined["behavior"].to_numpy().astype(str)
+    )
+    want = memory.predict_proba(X)[:, list(memory.classes_).index("aggressive")]
+    got = pyfunc.predict(feats.select(columns).to_pandas())
+    np.testing.assert_allclose(got["p_aggressive"].to_numpy(), want, rtol=0, atol=1e-12)
+
+
+def test_evaluate_no_mlflow_writes_no_store(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.chdir(tmp_path)
+    tracks, labels = example_traffic(4, 0)
+    path = write_tracks(tracks, tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
+    argv += ["--models", "lr", "--folds", "2", "--no-tune", "--permutations", "0"]
+    argv += ["--bootstrap", "0", "--no-references", "--no-mlflow"]
+    assert main(argv) == 0
+    assert not (tmp_path / "mlflow.db").exists()
+    assert pl.read_csv(tmp_path / "labels.csv").height == labels.height
