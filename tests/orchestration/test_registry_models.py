@@ -262,3 +262,42 @@ def test_dane_cannot_score_new_traffic_one_line(logged: dict[str, Any], tmp_path
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "transductive" in lines[0] and "dane" in lines[0], lines
     assert not (tmp_path / "s.parquet").exists()
+
+
+@pytest.mark.parametrize("name", ["rnn", "cheung"])
+def test_annotate_with_an_rnn_or_cheung_model(
+    logged: dict[str, Any], tmp_path: Path, name: str
+) -> None:
+    """``annotate --model`` recomputes the sequences / trajectory features from the log."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from stylepredict.ingest import ingest_file
+    from stylepredict.models import load_model
+    from stylepredict.models.cheung import trajectory_features
+    from stylepredict.report.annotate import annotate_log
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    episode = simulate_episode(ScenarioConfig(vehicles=6, lanes=2, duration=8.0), 4)
+    log = episode.write(tmp_path)["mcap"]
+    result = annotate_log(log, tmp_path / "out.mcap", model=logged["bundles"][name])
+    assert result.predictor == f"model:{name}"
+    tracks = ingest_file(log).tracks
+    model = load_model(logged["bundles"][name])
+    if name == "rnn":
+        keys, X = agent_sequences(tracks, ENGINE)
+    else:
+        traj = trajectory_features(tracks)
+        keys = traj.select("episode_id", "agent_id")
+        spec = json.loads((Path(logged["bundles"][name]) / "scoring.json").read_text())
+        X = traj.select(spec["columns"]).to_numpy()
+    p = model.predict_proba(X)[:, list(model.classes_).index("aggressive")]
+    expected = dict(zip(keys["agent_id"].cast(pl.String), p, strict=True))
+    seen = set()
+    with open(tmp_path / "out.mcap", "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        for _, _, _, decoded in reader.iter_decoded_messages(topics=["/stylepredict/behavior"]):
+            for agent in decoded.agents:
+                assert agent.p_aggressive == pytest.approx(expected[agent.id], abs=1e-6)
+                seen.add(agent.id)
+    assert seen == set(expected)
