@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -19,14 +20,14 @@ SIMPLEST_FIRST = ("lr", "svm", "mlp", "rnn")  # the champion candidates, as docu
 RADIUS_M = 15.0  # [m] not the default radius: the registered model must carry it
 
 
-def _rule(models: list[dict[str, object]]) -> str:
+def _rule(models: list[dict[str, Any]]) -> str:
     """The champion rule, applied here to the JSON table."""
     scores = {str(m["model"]): m["weighted_accuracy"] for m in models}
     best: tuple[str, float] | None = None
     for name in SIMPLEST_FIRST:
         value = scores.get(name)
-        if value is not None and (best is None or float(value) > best[1] + 1e-9):  # type: ignore[arg-type]
-            best = (name, float(value))  # type: ignore[arg-type]
+        if value is not None and (best is None or float(value) > best[1] + 1e-9):
+            best = (name, float(value))
     assert best is not None
     return best[0]
 

@@ -66,7 +66,10 @@ def test_each_input_is_hashed_once_while_unchanged(
     [
         ({"lr": 0.8, "svm": 0.9, "mlp": 0.85, "majority": 0.5}, "svm", True),
         ({"lr": 0.9, "svm": 0.9, "mlp": 0.9, "majority": 0.5}, "lr", True),  # ties: simplest
-        ({"mlp": 0.7, "svm": 0.7, "rnn": 0.99, "majority": 0.5}, "svm", True),  # rnn not eligible
+        ({"mlp": 0.7, "svm": 0.7, "rnn": 0.99, "majority": 0.5}, "rnn", True),
+        ({"mlp": 0.7, "rnn": 0.7, "majority": 0.5}, "mlp", True),  # a tie: mlp < rnn
+        # the baselines are logged but never champion
+        ({"lr": 0.6, "cheung": 0.99, "dane": 0.99, "majority": 0.5}, "lr", True),
         ({"lr": 0.5, "mlp": 0.45, "majority": 0.5}, "lr", False),
     ],
 )
