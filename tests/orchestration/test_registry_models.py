@@ -301,3 +301,27 @@ def test_annotate_with_an_rnn_or_cheung_model(
                 assert agent.p_aggressive == pytest.approx(expected[agent.id], abs=1e-6)
                 seen.add(agent.id)
     assert seen == set(expected)
+
+
+@pytest.mark.parametrize("name", ["rnn", "cheung"])
+def test_nightly_score_step_serves_rnn_and_cheung(
+    logged: dict[str, Any], tmp_path: Path, name: str
+) -> None:
+    """The nightly step reads the polynomials / tracks the features step left beside them and
+    scores as ``score`` does (itself checked against the in-memory model above)."""
+    from stylepredict.models.bundle import load_scoring_model
+    from stylepredict.pipeline.nightly import score_step
+    from stylepredict.pipeline.score import score_inputs
+    from stylepredict.pipeline.steps import features_step
+
+    tracks, _ = example_traffic(1, 40)
+    path = write_tracks(tracks, tmp_path / "ep40.parquet")
+    feats = features_step(path, tmp_path / "data", ENGINE)
+    done = score_step(
+        feats["features"], logged["bundles"][name], tmp_path / "data", feats["tracks"]
+    )
+    got = pl.read_parquet(done["scores"])
+    want = score_inputs([path], load_scoring_model(logged["bundles"][name]))
+    both = want.join(got, on=["episode_id", "agent_id"], how="inner", suffix="_nightly")
+    assert both.height == want.height == got.height > 0
+    np.testing.assert_allclose(both["p_aggressive_nightly"], both["p_aggressive"], atol=1e-12)
