@@ -30,8 +30,7 @@ from stylepredict.models.base import ModelError
 SCORING_FILE = "scoring.json"
 #: What a bundle's ``columns`` can be (``stylepredict.models.registry.MODEL_INPUTS`` values).
 BUNDLE_INPUTS: tuple[str, ...] = ("features", "sequences", "cheung", "dane")
-#: Models that read the engine's per-agent summary features and can be scored from them,
-#: simplest first (the order breaks ties when the champion is chosen).
+#: Models that read the engine's per-agent summary features (``input`` ``features``).
 SCOREABLE_MODELS: tuple[str, ...] = ("lr", "svm", "mlp")
 AGGRESSIVE = "aggressive"
 
@@ -124,6 +123,7 @@ def save_scoring_model(
     name: str,
     columns: list[str],
     engine: EngineParams,
+    *,
     input_kind: str = "features",
 ) -> Path:
     """Save ``estimator`` (no pickle) with ``scoring.json`` into ``folder``.
@@ -221,5 +221,9 @@ def load_scoring_model(folder: str | Path) -> ScoringModel:
             f"{source}: the model reads {n_in} features but 'columns' names {len(columns)}"
         )
     return ScoringModel(
-        estimator, str(spec.get("name", Path(folder).name)), columns, engine, str(spec["input"])
+        estimator,
+        str(spec.get("name", Path(folder).name)),
+        columns,
+        engine,
+        input=str(spec["input"]),
     )

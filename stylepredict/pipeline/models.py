@@ -101,7 +101,9 @@ def fit_final_models(
             name, random_state=seed, device=device, **(model_params or {}).get(name, {})
         )
         model.fit(X, y)
-        folder = save_scoring_model(model, Path(out_dir) / name, name, columns, params, kind)
+        folder = save_scoring_model(
+            model, Path(out_dir) / name, name, columns, params, input_kind=kind
+        )
         example_table(kind, inputs, columns, rows).write_parquet(folder / EXAMPLE_FILE)
         out[name] = str(folder)
     return out
