@@ -314,8 +314,8 @@ def test_nightly_score_step_serves_rnn_and_cheung(
     from stylepredict.pipeline.score import score_inputs
     from stylepredict.pipeline.steps import features_step
 
-    tracks, _ = example_traffic(1, 40)
-    path = write_tracks(tracks, tmp_path / "ep40.parquet")
+    tracks, _ = example_traffic(1, 5)  # an episode the models have not seen
+    path = write_tracks(tracks, tmp_path / "ep5.parquet")
     feats = features_step(path, tmp_path / "data", ENGINE)
     done = score_step(
         feats["features"], logged["bundles"][name], tmp_path / "data", feats["tracks"]
