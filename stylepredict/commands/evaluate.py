@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     import polars as pl
 
     from stylepredict.models.evaluation import ComparisonResult
+    from stylepredict.tracking import RunLogger
 
 EVALUATE_EXAMPLE = (
     "Example: stylepredict evaluate --tracks tracks.parquet --labels sim/ "
@@ -52,6 +53,8 @@ def _engine_inputs(tracks: pl.DataFrame, radius: float, kinematic: bool) -> dict
 
 
 def record_evaluation(
+    run: RunLogger,
+    run_name: str,
     result: ComparisonResult,
     train: dict[str, Any],
     labels: pl.DataFrame,
@@ -64,6 +67,8 @@ def record_evaluation(
     """Log the comparison and every refitted model to MLflow; register the champion.
 
     Args:
+        run: the evaluation's open run (``stylepredict-evaluate``).
+        run_name: its name (the child runs are ``<run_name> / <model>``).
         result: the comparison.
         train: the training inputs (``_engine_inputs``).
         labels: the training labels.
@@ -83,17 +88,11 @@ def record_evaluation(
     import tempfile
     from dataclasses import asdict
 
-    from stylepredict import tracking
     from stylepredict.pipeline.models import LOGGED_MODELS, fit_final_models
     from stylepredict.pipeline.record import log_comparison
 
     engine = train["_result"].params
-    run_name = f"evaluate {tracks_path.name}: {','.join(names)} (seed {seed})"
-    with (
-        tempfile.TemporaryDirectory(prefix="stylepredict-evaluate-") as tmp,
-        tracking.start_run("evaluate", run_name) as run,
-    ):
-        assert run is not None
+    with tempfile.TemporaryDirectory(prefix="stylepredict-evaluate-") as tmp:
         run.params(
             {
                 "engine": asdict(engine),
@@ -321,6 +320,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Compare the StylePredict rows, baselines and reference rows, with uncertainty."""
+        from stylepredict import tracking
         from stylepredict.commands._inputs import read_annotation_sources, read_labels_sources
         from stylepredict.commands._output import info, progress_bar
         from stylepredict.errors import ConfigError
@@ -346,53 +346,57 @@ def register(app: typer.Typer) -> None:
         annotation_df = read_annotation_sources(annotations, rate=rate) if annotations else None
         if json_out is not None and json_out.is_dir():
             raise ConfigError(f"--json {json_out}: is a folder, give a file name")
-        info("engine: centrality → polynomials → SLE/SIE features")
-        train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
-        train = _engine_inputs(train_tracks, radius, kinematic)
-        test = None
-        if test_tracks is not None and test_label_df is not None:
-            t_tracks, _ = read_tracks(test_tracks, rate=rate, on_invalid=on_invalid)
-            test = _engine_inputs(t_tracks, radius, kinematic)
-            test["labels_df"] = test_label_df
-        with progress_bar("evaluate", None) as update:
-            result = compare_models(
-                train["features_df"],
-                label_df,
-                sequences=train["sequences"],
-                edges_df=train["edges_df"],
-                tracks=train["tracks"],
-                models=names,
-                n_splits=folds,
-                tune=tune,
-                permutation_rounds=permutations,
-                random_state=seed,
-                device=device,
-                test=test,
-                references=references,
-                n_bootstrap=bootstrap,
-                permutation_scheme="within-episode" if within_episode else "all",
-                progress=lambda done, total: update(done, total=total),
-            )
-        print_comparison(result)
-        payload = result.as_json()
-        if annotation_df is not None:
-            engine = (test or train)["_result"]
-            per = tde_per_maneuver(engine.styles, annotation_df, engine.rates, pad_s=pad_s)
-            summary = tde_summary(per)
-            _print_tde(summary)
-            payload["tde"] = tde_json(summary)
-            payload["tde_maneuvers"] = per.to_dicts()
-            payload["tde_pad_s"] = pad_s
-        if use_mlflow:
-            logged = record_evaluation(
-                result, train, label_df, names, tracks, seed, device, register
-            )
-            _print_record(logged)
-            payload["mlflow"] = {
-                "run": logged["run"],
-                "models": logged["models"],
-                "champion": logged["champion"],
-                "registered": logged.get("registered"),
-            }
-        if json_out is not None:
-            write_text(json.dumps(payload, indent=2, default=str), json_out, read_paths)
+        # the run opens before any work (an unreachable store fails first) and ends FAILED
+        # on any error
+        run_name = f"evaluate {tracks.name}: {','.join(names)} (seed {seed})"
+        with tracking.start_run("evaluate", run_name, enabled=use_mlflow) as run:
+            info("engine: centrality → polynomials → SLE/SIE features")
+            train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
+            train = _engine_inputs(train_tracks, radius, kinematic)
+            test = None
+            if test_tracks is not None and test_label_df is not None:
+                t_tracks, _ = read_tracks(test_tracks, rate=rate, on_invalid=on_invalid)
+                test = _engine_inputs(t_tracks, radius, kinematic)
+                test["labels_df"] = test_label_df
+            with progress_bar("evaluate", None) as update:
+                result = compare_models(
+                    train["features_df"],
+                    label_df,
+                    sequences=train["sequences"],
+                    edges_df=train["edges_df"],
+                    tracks=train["tracks"],
+                    models=names,
+                    n_splits=folds,
+                    tune=tune,
+                    permutation_rounds=permutations,
+                    random_state=seed,
+                    device=device,
+                    test=test,
+                    references=references,
+                    n_bootstrap=bootstrap,
+                    permutation_scheme="within-episode" if within_episode else "all",
+                    progress=lambda done, total: update(done, total=total),
+                )
+            print_comparison(result)
+            payload = result.as_json()
+            if annotation_df is not None:
+                engine = (test or train)["_result"]
+                per = tde_per_maneuver(engine.styles, annotation_df, engine.rates, pad_s=pad_s)
+                summary = tde_summary(per)
+                _print_tde(summary)
+                payload["tde"] = tde_json(summary)
+                payload["tde_maneuvers"] = per.to_dicts()
+                payload["tde_pad_s"] = pad_s
+            if run is not None:
+                logged = record_evaluation(
+                    run, run_name, result, train, label_df, names, tracks, seed, device, register
+                )
+                _print_record(logged)
+                payload["mlflow"] = {
+                    "run": logged["run"],
+                    "models": logged["models"],
+                    "champion": logged["champion"],
+                    "registered": logged.get("registered"),
+                }
+            if json_out is not None:
+                write_text(json.dumps(payload, indent=2, default=str), json_out, read_paths)

@@ -106,3 +106,21 @@ def test_evaluate_no_mlflow_writes_no_store(
     assert main(argv) == 0
     assert not (tmp_path / "mlflow.db").exists()
     assert pl.read_csv(tmp_path / "labels.csv").height == labels.height
+
+
+def test_evaluate_with_mlflow_unreachable_fails_before_any_work(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    with socket.socket() as s:  # a loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"http://127.0.0.1:{port}")
+    tracks, labels = example_traffic(2, 0)
+    path = write_tracks(tracks, tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
+    assert main([*argv, "--models", "lr"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(port) in err[0], err
