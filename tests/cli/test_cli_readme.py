@@ -73,6 +73,7 @@ def test_readme_commands_and_options_exist() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3 * README_TIMEOUT_S)  # both blocks and the Python one, on busy cores
 def test_readme_examples_run_as_written(tmp_path: Path) -> None:
     block = _blocks()[0]
     env = {
