@@ -140,7 +140,8 @@ def train_compare_task(
 def score_task(
     features_path: str, bundle_dir: str, root: str, tracks_path: str | None = None
 ) -> dict[str, Any]:
-    """One feature table (and its tracks) → per-agent predictions and events (scores Parquet)."""
+    """One feature table (and its tracks) → per-agent predictions and events (scores Parquet);
+    a cheung model also reads the tracks."""
     from stylepredict.pipeline.nightly import score_step
 
     maybe_fail_once("score")

@@ -2,14 +2,18 @@
 
 A bundle is a ``save_model`` folder plus ``scoring.json``::
 
-    {"name": "lr", "columns": [...], "engine": {...EngineParams fields...}, "classes": [...],
-     "feature_set": "paper", "detector": "kinematic"}
+    {"name": "lr", "input": "features", "columns": [...], "engine": {...EngineParams fields...},
+     "classes": [...], "feature_set": "paper", "detector": "kinematic"}
 
-so whoever scores new traffic with it (``stylepredict score``, the nightly flow, ``annotate
---model``, the MLflow pyfunc wrapper) recomputes exactly the features the model was trained on:
-the same engine parameters, the same feature set (``models.feature_sets``; with events, the
-same detector), the same columns, in the same order. A bundle without ``feature_set`` reads the
-paper's features.
+``input`` says what the columns are (``stylepredict.models.serving``): the engine's per-agent
+features (``features``), the per-frame channels of each agent's sequence (``sequences``, the
+RNN), the Cheung trajectory features (``cheung``) or the spectral embedding (``dane``); a
+bundle without it reads ``features``. ``feature_set`` (``models.feature_sets``) says which
+per-agent features a ``features`` bundle reads (with events, ``detector`` is their detector); a
+bundle without it reads the paper's features. So whoever scores new traffic with it
+(``stylepredict score``, the nightly flow, ``annotate --model``, the MLflow pyfunc wrapper)
+recomputes exactly the inputs the model was trained on: the same engine parameters, the same
+feature set and detector, the same columns, in the same order.
 """
 
 from __future__ import annotations
@@ -26,8 +30,9 @@ from stylepredict.engine.features import EngineParams
 from stylepredict.models.base import ModelError
 
 SCORING_FILE = "scoring.json"
-#: Models that read the engine's per-agent summary features and can be scored from them,
-#: simplest first (the order breaks ties when the champion is chosen).
+#: What a bundle's ``columns`` can be (``stylepredict.models.registry.MODEL_INPUTS`` values).
+BUNDLE_INPUTS: tuple[str, ...] = ("features", "sequences", "cheung", "dane")
+#: Models that read the engine's per-agent summary features (``input`` ``features``).
 SCOREABLE_MODELS: tuple[str, ...] = ("lr", "svm", "mlp")
 AGGRESSIVE = "aggressive"
 
@@ -43,6 +48,7 @@ class ScoringModel:
         engine: the engine parameters that produce those columns.
         feature_set: the feature set of ``columns`` (``models.feature_sets.FEATURE_SETS``).
         detector: the event detector of the event columns.
+        input: what the columns are (``BUNDLE_INPUTS``).
     """
 
     estimator: Any
@@ -51,6 +57,7 @@ class ScoringModel:
     engine: EngineParams
     feature_set: str = "paper"
     detector: str = "kinematic"
+    input: str = "features"
 
     @property
     def classes(self) -> list[str]:
@@ -89,7 +96,14 @@ class ScoringModel:
                 pl.lit(None, pl.String).alias("behavior"),
                 pl.lit(None, pl.Float64).alias("p_aggressive"),
             )
-        proba = self.predict_proba(self.matrix(features, source))
+        return self.table_from_proba(keys, self.predict_proba(self.matrix(features, source)))
+
+    def table_from_proba(self, keys: pl.DataFrame, proba: np.ndarray) -> pl.DataFrame:
+        """``keys`` with ``behavior`` (the most probable class) and ``p_aggressive``.
+
+        Raises:
+            ModelError: a model without an ``aggressive`` class.
+        """
         classes = self.classes
         if AGGRESSIVE not in classes:
             raise ModelError(f"model {self.name!r}: classes {classes} lack {AGGRESSIVE!r}")
@@ -99,8 +113,13 @@ class ScoringModel:
             pl.Series("p_aggressive", proba[:, classes.index(AGGRESSIVE)], dtype=pl.Float64),
         )
 
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        """``predict_proba`` of the estimator as a float64 (n × K) array."""
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """``predict_proba`` of the estimator as a float64 (n × K) array.
+
+        Args:
+            X: an (n × F) matrix of ``columns``, or for a ``sequences`` bundle a list of n
+                (T_i × F) per-frame arrays.
+        """
         return np.asarray(self.estimator.predict_proba(X), dtype=np.float64)
 
 
@@ -112,11 +131,20 @@ def save_scoring_model(
     engine: EngineParams,
     feature_set: str = "paper",
     detector: str = "kinematic",
+    *,
+    input_kind: str = "features",
 ) -> Path:
     """Save ``estimator`` (no pickle) with ``scoring.json`` into ``folder``.
 
-    ``feature_set`` and ``detector`` say how ``columns`` are recomputed
-    (``models.feature_sets.model_table``).
+    Args:
+        estimator: the fitted model.
+        folder: where to write it.
+        name: its name in ``MODEL_NAMES``.
+        columns: the columns it reads, in order (per-frame channels for ``sequences``).
+        engine: the engine parameters that produce them.
+        feature_set: the feature set of ``columns`` (``models.feature_sets.model_table``).
+        detector: the event detector of the event columns.
+        input_kind: what the columns are (``BUNDLE_INPUTS``).
 
     Returns:
         The folder.
@@ -126,9 +154,12 @@ def save_scoring_model(
     """
     from stylepredict.models.registry import save_model
 
+    if input_kind not in BUNDLE_INPUTS:
+        raise ModelError(f"unknown bundle input {input_kind!r} (expected one of {BUNDLE_INPUTS})")
     out = save_model(estimator, folder)
     spec = {
         "name": name,
+        "input": input_kind,
         "columns": list(columns),
         "engine": asdict(engine),
         "classes": [str(c) for c in getattr(estimator, "classes_", [])],
@@ -173,6 +204,8 @@ def read_scoring_spec(folder: str | Path) -> dict[str, Any]:
         check_detector(str(spec["detector"]))
     except ValueError as exc:
         raise ModelError(f"{path}: field 'detector': {exc}") from None
+    if spec.setdefault("input", "features") not in BUNDLE_INPUTS:
+        raise ModelError(f"{path}: field 'input' must be one of {BUNDLE_INPUTS}")
     return spec
 
 
@@ -219,4 +252,5 @@ def load_scoring_model(folder: str | Path) -> ScoringModel:
         engine,
         feature_set=str(spec["feature_set"]),
         detector=str(spec["detector"]),
+        input=str(spec["input"]),
     )

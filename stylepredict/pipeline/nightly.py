@@ -98,8 +98,9 @@ def score_step(
 
     The features must have been computed with the bundle's engine parameters (the nightly flow
     runs the features step with them). With ``tracks_path`` (the tracks the features came
-    from) the scores hold each agent's detected events (``pipeline.score``), and models that
-    read events can be scored.
+    from) the scores hold each agent's detected events (``pipeline.score``), models that read
+    events can be scored, and a cheung bundle reads them; an rnn bundle reads the polynomials
+    the features step wrote beside the features (``*.polynomials.parquet``).
 
     Raises:
         ModelError: the table lacks a column the model reads, or the bundle is unusable.
@@ -113,12 +114,14 @@ def score_step(
     if (done := _done(marker)) is not None:
         return done
     model = load_scoring_model(bundle_dir)
-    tracks = None
-    if tracks_path is not None:
-        from stylepredict.tracks import read_tracks
-
-        tracks = read_tracks(tracks_path)[0]
-    scores = score_features(pl.read_parquet(features_path), model, str(features_path), tracks)
+    polys = Path(str(features_path).replace(".features.parquet", ".polynomials.parquet"))
+    scores = score_features(
+        pl.read_parquet(features_path),
+        model,
+        str(features_path),
+        polynomials=pl.read_parquet(polys) if model.input == "sequences" else None,
+        tracks=_tracks(tracks_path) if tracks_path is not None else None,
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     scores.write_parquet(out)
     return _finish(
@@ -131,6 +134,14 @@ def score_step(
             "aggressive": int((scores["behavior"] == "aggressive").sum()),
         },
     )
+
+
+def _tracks(path: str | Path | None) -> pl.DataFrame | None:
+    if path is None:
+        return None
+    from stylepredict.tracks import read_tracks
+
+    return read_tracks(path)[0]
 
 
 def record(

@@ -132,6 +132,7 @@ def score_features(
     features: pl.DataFrame,
     model: ScoringModel,
     source: str,
+    polynomials: pl.DataFrame | None = None,
     tracks: pl.DataFrame | None = None,
     events: pl.DataFrame | None = None,
 ) -> pl.DataFrame:
@@ -141,17 +142,29 @@ def score_features(
         features: the engine's per-agent features, computed with the model's engine parameters.
         model: the scoring model.
         source: the input's name (the ``source`` column, error messages).
-        tracks: the tracks of ``features`` (events; needed when the model reads events).
+        polynomials: the engine's per-frame polynomials (needed by an rnn bundle).
+        tracks: the tracks of ``features`` (events; needed when the model reads events, and by
+            a cheung bundle).
         events: their events (default: detected on ``tracks`` with the model's detector).
 
+    Args:
+        features: the engine's per-agent features (computed with ``model.engine``).
+        model: the bundle.
+        source: the input's name.
+        polynomials: the engine's per-frame polynomials (needed by an rnn bundle).
+        tracks: the tracks (needed by a cheung bundle).
+
     Raises:
-        ModelError: the table lacks a column the model reads.
+        ModelError: the table lacks a column the model reads, an input the model needs is not
+            given, or the model cannot score new traffic (``models.serving``).
         ConfigError: a model that reads events, scored without tracks.
     """
+    from stylepredict.models.serving import predict_agents
+
     if events is None and tracks is not None:
         events = detected_events(tracks, model.detector)
     table, _ = model_table(features, model.feature_set, tracks, events, model.detector)
-    preds = model.predict_table(table, source)
+    preds = predict_agents(model, table, polynomials, tracks, source)
     keys = preds.select("episode_id", "agent_id")
     return (
         preds.join(dominant_styles(features), on=["episode_id", "agent_id"], how="left")
@@ -195,7 +208,7 @@ def _is_tracks_table(path: Path) -> bool:
 def score_tracks(tracks: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:
     """Run the engine with the model's parameters on ``tracks`` and score every agent."""
     result = run_engine(tracks, model.engine)
-    return score_features(result.features, model, source, tracks=tracks)
+    return score_features(result.features, model, source, result.polynomials, tracks)
 
 
 def score_inputs(

@@ -208,7 +208,7 @@ def train_compare_step(
         model_table,
     )
     from stylepredict.models.labels import validate_labels
-    from stylepredict.pipeline.models import fit_final_models
+    from stylepredict.pipeline.models import LOGGED_MODELS, fit_final_models
 
     check_feature_set(feature_set)
     check_detector(detector)
@@ -261,8 +261,11 @@ def train_compare_step(
         Path(root) / "models" / key,
         params,
         seed=seed,
-        feature_set=feature_set,
+        names=tuple(m for m in LOGGED_MODELS if m in (models or MODEL_NAMES)),
+        sequences=inputs["sequences"],
+        edges_df=inputs["edges_df"],
         tracks=inputs["tracks"],
+        feature_set=feature_set,
         events=events,
         detector=detector,
     )

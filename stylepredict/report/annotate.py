@@ -338,6 +338,8 @@ class AnnotateResult:
 
 
 #: Per-frame columns a scratch block keeps for the added messages.
+#: The fits' derivatives, kept in the scratch blocks for a model that reads per-frame sequences.
+POLYNOMIAL_DERIVATIVES = ("closeness_d1", "closeness_d2", "degree_d1", "degree_d2")
 BLOCK_COLUMNS: tuple[str, ...] = (
     "episode_id",
     "agent_id",
@@ -350,6 +352,7 @@ BLOCK_COLUMNS: tuple[str, ...] = (
     "degree",
     "closeness_fit",
     "degree_fit",
+    *POLYNOMIAL_DERIVATIVES,
     *(f"{kind}_{s}" for s in STYLES for kind in ("sle", "sie")),
 )
 
@@ -411,6 +414,17 @@ def _engine_blocks(
                 raise AnnotateError(f"cannot write {out}: scratch file {path}: {exc}") from exc
             files.setdefault(ep, []).append(path)
     return files
+
+
+def _block_polynomials(block_files: dict[str, list[Path]]) -> pl.DataFrame:
+    """The per-frame fits and derivatives of every block (what an rnn bundle's sequences read:
+    a few floats per track row, not the log)."""
+    columns = ["episode_id", "agent_id", "frame", "closeness_fit", "degree_fit"]
+    files = [f for paths in block_files.values() for f in paths]
+    return pl.concat(
+        [pl.read_parquet(f, columns=[*columns, *POLYNOMIAL_DERIVATIVES]) for f in files],
+        how="vertical_relaxed",
+    )
 
 
 @dataclass
@@ -672,7 +686,10 @@ def annotate_log(
             model_in, _ = model_table(
                 result.features, bundle.feature_set, tracks, detected, bundle.detector
             )
-            preds = bundle.predict_table(model_in, str(log)).select(
+            from stylepredict.models.serving import predict_agents
+
+            polys = _block_polynomials(block_files) if bundle.input == "sequences" else None
+            preds = predict_agents(bundle, model_in, polys, tracks, str(log)).select(
                 "episode_id", "agent_id", "p_aggressive"
             )
             predictor = f"model:{bundle.name}"
