@@ -12,7 +12,9 @@ heading. The decision, per agent run:
    ``min_censored_peak``. A lane keeper drifting in a wide lane stays below both.
 3. A stretch that holds two moves (two lane changes the same way, back to back) is split at its
    deepest interior dip of lateral speed when that dip is below ``split_fraction`` of the
-   smaller of the two peaks about it and both parts are moves by step 2.
+   smaller of the two peaks about it and both parts are moves by step 2. A merged stretch
+   longer than ``max_stretch_s`` (unbounded by default) is drift, not a lane change: it is
+   dropped (the live detector sets a bound so that it need not keep an endless stretch's rows).
 4. The event time ``t`` blends the half-displacement point of the move (where the smoothed
    lateral position crosses half-way between its ends: the boundary crossing of a
    centre-to-centre move) and the moment of peak lateral speed:
@@ -20,11 +22,16 @@ heading. The decision, per agent run:
    point is biased toward the track's edge, the weight is ``censored_peak_weight``.
 5. It is a turn, not a lane change, when the agent's heading changes between ± ``turn_span_s``
    about ``t`` by more than ``max_turn_deg``, in itself or beyond the flow's own rotation (a lane
-   change returns to the flow's heading; a turn leaves it), or when the heading relative to the
+   change returns to the flow's heading; a turn leaves it; the span starts at its first row with
+   a flow direction, which a causal run's first row lacks), or when the heading relative to the
    flow at ``t`` exceeds ``max_rel_heading_deg``. A move driven at a mean speed below
    ``min_speed`` (queue creeping, position glitches) is dropped.
 6. ``t_start`` / ``t_end`` are the stretch's ends; ``score`` is ``|D|`` [m] and the peak lateral
    speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in docs/DETECTION.md).
+
+Steps 2–6 read only the rows of one merged stretch and the turn span before it
+(``stretch_decisions`` on a ``StretchRows``), so the live detector makes the same decision on
+a closed stretch's rows.
 
 The default thresholds were chosen on augmented simulator episodes (``stylepredict.detection.
 devset``: truncated tracks, off-centre drivers, lanes 3.5–4.5 m wide, slowed moves, curves,
@@ -33,6 +40,7 @@ position noise), never on real data.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -81,6 +89,9 @@ class LaneChangeParams:
     max_rel_heading_deg: float = DEFAULT_MAX_REL_HEADING_DEG
     min_speed: float = DEFAULT_MIN_SPEED
     sudden_v_lat: float = DEFAULT_SUDDEN_V_LAT
+    #: [s] a merged candidate stretch longer than this is drift, not a lane change (none by
+    #: default; the live detector sets one so that it need not keep an endless stretch's rows)
+    max_stretch_s: float = math.inf
 
     def validate(self) -> LaneChangeParams:
         """Check the parameters.
@@ -91,8 +102,10 @@ class LaneChangeParams:
         Raises:
             ConfigError: a parameter out of range.
         """
+        if not self.max_stretch_s > 0:
+            raise ConfigError(f"lane-change max_stretch_s must be > 0, got {self.max_stretch_s}")
         for name, value in vars(self).items():
-            if not (np.isfinite(value) and value >= 0):
+            if name != "max_stretch_s" and not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"lane-change {name} must be a finite number ≥ 0, got {value}")
         if not (self.min_displacement_m > 0 and self.min_censored_displacement_m > 0):
             raise ConfigError("lane-change displacement thresholds must be > 0")
@@ -118,6 +131,90 @@ def _mean_vector(vx: np.ndarray, vy: np.ndarray) -> tuple[float, float]:
     return float(vx[ok].mean()), float(vy[ok].mean())
 
 
+def first_finite(values: np.ndarray, lo: int, hi: int) -> int:
+    """The first row in ``lo..hi`` where ``values`` is finite (``lo`` if none is)."""
+    ok = np.flatnonzero(np.isfinite(values[lo : hi + 1]))
+    return lo + int(ok[0]) if ok.size else lo
+
+
+@dataclass(frozen=True)
+class StretchRows:
+    """Consecutive rows of agent runs with what the per-stretch decision reads.
+
+    Every array has one entry per row; row indices (``run_start``, ``turn_lo``, …) index these
+    arrays and may lie outside them where the arrays hold only a slice of a longer run (the live
+    detector passes the rows it keeps).
+
+    Attributes:
+        t: time [s].
+        v: lateral speed smoothed over ``smooth_s`` [m/s].
+        lateral: lateral position smoothed over ``smooth_s`` [m].
+        x, y: position [m].
+        hx, hy: own heading (unit vector; NaN where undefined).
+        ux, uy: flow direction (unit vector; NaN where undefined).
+        rel_heading: heading relative to the flow [rad].
+        dt: frame step [s].
+        run_start, run_end: the row's run, first row and one past its last.
+        turn_lo, turn_hi: the turn span about the row (inclusive).
+        heading_edge: frames over which the headings at the turn span's ends are averaged.
+        censor_edge: frames of ``edge_s`` (a stretch this close to a run's end is censored).
+    """
+
+    t: np.ndarray
+    v: np.ndarray
+    lateral: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    hx: np.ndarray
+    hy: np.ndarray
+    ux: np.ndarray
+    uy: np.ndarray
+    rel_heading: np.ndarray
+    dt: np.ndarray
+    run_start: np.ndarray
+    run_end: np.ndarray
+    turn_lo: np.ndarray
+    turn_hi: np.ndarray
+    heading_edge: np.ndarray
+    censor_edge: np.ndarray
+
+    @classmethod
+    def from_signals(cls, signals: Signals, p: LaneChangeParams) -> StretchRows:
+        """The rows of a whole signals table.
+
+        Args:
+            signals: the per-frame signals.
+            p: the decision parameters (``smooth_s``, ``turn_span_s``, ``edge_s``).
+
+        Returns:
+            The ``StretchRows`` of every row.
+        """
+        f = signals.flow
+        smooth = signals.frames_of(p.smooth_s)
+        lo, hi = span_bounds(
+            f.run_start, f.run_end, signals.frames_of(p.turn_span_s), signals.causal
+        )
+        return cls(
+            t=signals.table["t"].to_numpy(),
+            v=window_mean(signals.v_lat, f.run_start, f.run_end, smooth, signals.causal),
+            lateral=window_mean(signals.lateral, f.run_start, f.run_end, smooth, signals.causal),
+            x=f.x,
+            y=f.y,
+            hx=f.hx,
+            hy=f.hy,
+            ux=f.ux,
+            uy=f.uy,
+            rel_heading=signals.rel_heading,
+            dt=f.dt,
+            run_start=f.run_start,
+            run_end=f.run_end,
+            turn_lo=lo,
+            turn_hi=hi,
+            heading_edge=signals.frames_of(HEADING_EDGE_S),
+            censor_edge=signals.frames_of(p.edge_s),
+        )
+
+
 class TurnVeto:
     """Step 5 of the module docstring: whether a lateral move at a row is a turn.
 
@@ -136,7 +233,7 @@ class TurnVeto:
         max_rel_heading_deg: float = DEFAULT_MAX_REL_HEADING_DEG,
     ) -> None:
         f = signals.flow
-        self.flow = f
+        self.hx, self.hy, self.ux, self.uy = f.hx, f.hy, f.ux, f.uy
         self.rel_heading = signals.rel_heading
         self.lo, self.hi = span_bounds(
             f.run_start, f.run_end, signals.frames_of(turn_span_s), signals.causal
@@ -145,15 +242,28 @@ class TurnVeto:
         self.max_turn = np.radians(max_turn_deg)
         self.max_rel = np.radians(max_rel_heading_deg)
 
+    @classmethod
+    def of_rows(cls, rows: StretchRows, p: LaneChangeParams) -> TurnVeto:
+        """The veto over ``rows`` with the thresholds of ``p``."""
+        veto = cls.__new__(cls)
+        veto.hx, veto.hy, veto.ux, veto.uy = rows.hx, rows.hy, rows.ux, rows.uy
+        veto.rel_heading = rows.rel_heading
+        veto.lo, veto.hi = rows.turn_lo, rows.turn_hi
+        veto.edge = rows.heading_edge
+        veto.max_turn = np.radians(p.max_turn_deg)
+        veto.max_rel = np.radians(p.max_rel_heading_deg)
+        return veto
+
     def rejects(self, k: int) -> bool:
         """True when the agent at row ``k`` is turning (or its heading is undefined)."""
-        f = self.flow
+        hx, hy, ux, uy = self.hx, self.hy, self.ux, self.uy
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
-        h0 = _mean_vector(f.hx[t_lo : t_lo + edge], f.hy[t_lo : t_lo + edge])
-        h1 = _mean_vector(f.hx[t_hi - edge + 1 : t_hi + 1], f.hy[t_hi - edge + 1 : t_hi + 1])
+        t_lo = first_finite(ux, t_lo, t_hi)  # a causal run's first row has no direction yet
+        h0 = _mean_vector(hx[t_lo : t_lo + edge], hy[t_lo : t_lo + edge])
+        h1 = _mean_vector(hx[t_hi - edge + 1 : t_hi + 1], hy[t_hi - edge + 1 : t_hi + 1])
         own_turn = _angle(*h0, *h1)
-        turn = own_turn - _angle(f.ux[t_lo], f.uy[t_lo], f.ux[t_hi], f.uy[t_hi])
+        turn = own_turn - _angle(ux[t_lo], uy[t_lo], ux[t_hi], uy[t_hi])
         if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > self.max_turn:
             return True
         heading = self.rel_heading[k]
@@ -203,19 +313,16 @@ class _Move:
 
 
 class _MoveFinder:
-    """Candidate moves of every run (steps 1–3 of the module docstring)."""
+    """Candidate moves (steps 1–3 of the module docstring) over a ``StretchRows``."""
 
-    def __init__(self, signals: Signals, p: LaneChangeParams) -> None:
-        f = signals.flow
+    def __init__(self, rows: StretchRows, p: LaneChangeParams) -> None:
         self.p = p
-        self.run_start = f.run_start
-        self.run_end = f.run_end
-        self.dt = f.dt
-        self.t = signals.table["t"].to_numpy()
-        smooth = signals.frames_of(p.smooth_s)
-        self.v = window_mean(signals.v_lat, f.run_start, f.run_end, smooth, signals.causal)
-        self.lat = signals.lateral
-        self.edge = signals.frames_of(p.edge_s)
+        self.run_start = rows.run_start
+        self.run_end = rows.run_end
+        self.dt = rows.dt
+        self.t = rows.t
+        self.v = rows.v
+        self.edge = rows.censor_edge
 
     def displacement(self, a: int, b: int) -> float:
         """Lateral displacement over rows a..b: the lateral speed integrated over the stretch."""
@@ -257,8 +364,8 @@ class _MoveFinder:
                     return self.split(a, m, sign) + self.split(m, b, sign)
         return [_Move(a, b, sign, self.censored(a, b))]
 
-    def moves(self) -> list[_Move]:
-        """Every candidate move that passes steps 1–3."""
+    def merged(self) -> list[tuple[int, int]]:
+        """The merged candidate stretches (step 1), those over ``max_stretch_s`` dropped."""
         v = np.nan_to_num(self.v)
         sign = np.sign(v)
         stretches = _stretches(np.abs(v) >= self.p.v_on, sign, self.run_start)
@@ -272,12 +379,92 @@ class _MoveFinder:
                     merged[-1][1] = e
                     continue
             merged.append([s, e])
-        out: list[_Move] = []
-        for s, e in merged:
-            for mv in self.split(s, e, float(sign[s])):
-                if self.is_move(mv.a, mv.b, mv.censored):
-                    out.append(mv)
-        return out
+        return [(s, e) for s, e in merged if not (e - s + 1) * self.dt[s] > self.p.max_stretch_s]
+
+
+@dataclass(frozen=True)
+class StretchEvent:
+    """A lane change decided on one merged stretch (steps 2–6 of the module docstring).
+
+    Attributes:
+        k: the row of the event time (index into the ``StretchRows``).
+        t, t_start, t_end: event time and the move's first and last row's times [s].
+        score: the move's lateral displacement ``|D|`` [m].
+        direction: ``left`` or ``right``.
+        peak: the peak lateral speed toward the move's side [m/s].
+    """
+
+    k: int
+    t: float
+    t_start: float
+    t_end: float
+    score: float
+    direction: str
+    peak: float
+
+
+def _move_event(
+    rows: StretchRows, finder: _MoveFinder, veto: TurnVeto, mv: _Move, p: LaneChangeParams
+) -> StretchEvent | None:
+    """Steps 4–6 on one move: its event, or None when it is too slow or a turn."""
+    a, b, t = mv.a, mv.b, rows.t
+    span_t = t[b] - t[a]
+    along = np.hypot(rows.x[b] - rows.x[a], rows.y[b] - rows.y[a])
+    if span_t <= 0 or along / span_t < p.min_speed:
+        return None
+    toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
+    # the peak moment: the middle of the frames within PEAK_PLATEAU of the peak speed (a
+    # flat-topped speed profile has no single argmax that survives rounding)
+    top = np.flatnonzero(toward >= PEAK_PLATEAU * toward.max())
+    t_peak = 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
+    level = 0.5 * (rows.lateral[a] + rows.lateral[b])
+    t_half = _crossing_time(t, rows.lateral, a, b, level, (a + b) // 2)
+    weight = p.censored_peak_weight if mv.censored else p.peak_weight
+    t_event = t_half + weight * (t_peak - t_half)
+    k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
+    if veto.rejects(k):
+        return None
+    return StretchEvent(
+        k=k,
+        t=t_event,
+        t_start=float(t[a]),
+        t_end=float(t[b]),
+        score=abs(finder.displacement(a, b)),
+        direction="left" if mv.sign > 0 else "right",
+        peak=float(toward.max()),
+    )
+
+
+def stretch_decisions(
+    rows: StretchRows,
+    s: int,
+    e: int,
+    params: LaneChangeParams,
+    finder: _MoveFinder | None = None,
+    veto: TurnVeto | None = None,
+) -> list[StretchEvent]:
+    """Steps 2–6 on one merged candidate stretch: its lane changes, in time order.
+
+    Args:
+        rows: the rows the decision reads: the stretch's, the turn span before it, and
+            ``censor_edge`` rows after it where the run goes on (``run_end`` says where it ends).
+        s, e: the stretch's first and last row (inclusive).
+        params: the decision parameters.
+        finder, veto: the batch caller's, built once for all its stretches.
+
+    Returns:
+        One ``StretchEvent`` per lane change.
+    """
+    finder = finder or _MoveFinder(rows, params)
+    veto = veto or TurnVeto.of_rows(rows, params)
+    sign = float(np.sign(np.nan_to_num(rows.v[s])))
+    out: list[StretchEvent] = []
+    for mv in finder.split(s, e, sign):
+        if finder.is_move(mv.a, mv.b, mv.censored):
+            event = _move_event(rows, finder, veto, mv, params)
+            if event is not None:
+                out.append(event)
+    return out
 
 
 def lane_change_events(
@@ -298,46 +485,26 @@ def lane_change_events(
     p = (params or LaneChangeParams()).validate()
     if len(signals.flow.x) == 0:
         return []
-    finder = _MoveFinder(signals, p)
-    f = signals.flow
-    t = finder.t
+    rows = StretchRows.from_signals(signals, p)
+    finder = _MoveFinder(rows, p)
+    veto = TurnVeto.of_rows(rows, p)
     table = signals.table
     episodes = table["episode_id"].to_numpy()
     agents = table["agent_id"].to_numpy()
-    smooth_lat = window_mean(
-        signals.lateral, f.run_start, f.run_end, signals.frames_of(p.smooth_s), signals.causal
-    )
-    veto = TurnVeto(signals, p.turn_span_s, p.max_turn_deg, p.max_rel_heading_deg)
     kept: list[tuple[dict[str, Any], float]] = []
-    for mv in finder.moves():
-        a, b = mv.a, mv.b
-        span_t = t[b] - t[a]
-        along = np.hypot(f.x[b] - f.x[a], f.y[b] - f.y[a])
-        if span_t <= 0 or along / span_t < p.min_speed:
-            continue
-        toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
-        # the peak moment: the middle of the frames within PEAK_PLATEAU of the peak speed (a
-        # flat-topped speed profile has no single argmax that survives rounding)
-        top = np.flatnonzero(toward >= PEAK_PLATEAU * toward.max())
-        t_peak = 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
-        level = 0.5 * (smooth_lat[a] + smooth_lat[b])
-        t_half = _crossing_time(t, smooth_lat, a, b, level, (a + b) // 2)
-        weight = p.censored_peak_weight if mv.censored else p.peak_weight
-        t_event = t_half + weight * (t_peak - t_half)
-        k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
-        if veto.rejects(k):
-            continue
-        row = {
-            "episode_id": episodes[k],
-            "agent_id": agents[k],
-            "t": t_event,
-            "t_start": float(t[a]),
-            "t_end": float(t[b]),
-            "score": abs(finder.displacement(a, b)),
-            "direction": "left" if mv.sign > 0 else "right",
-            "detector": detector,
-        }
-        kept.append((row, float(toward.max())))
+    for s, e in finder.merged():
+        for ev in stretch_decisions(rows, s, e, p, finder, veto):
+            row = {
+                "episode_id": episodes[ev.k],
+                "agent_id": agents[ev.k],
+                "t": ev.t,
+                "t_start": ev.t_start,
+                "t_end": ev.t_end,
+                "score": ev.score,
+                "direction": ev.direction,
+                "detector": detector,
+            }
+            kept.append((row, ev.peak))
     out: list[dict[str, Any]] = []
     for row, peak in sorted(kept, key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["t"])):
         out.append({**row, "style": LANE_CHANGE})
