@@ -32,6 +32,7 @@ INITIAL_SLOTS = 64  # agent slots allocated at start; doubled when full
 FIELDS: tuple[str, ...] = (
     "t", "x", "y", "hx", "hy", "speed", "gx", "gy", "mean_x", "mean_y", "ux", "uy",
     "flow_speed", "lateral", "longitudinal", "v_lat", "rel_heading",
+    "v_smooth", "lat_smooth",  # written by ``stylepredict.live.lanechange``
 )  # fmt: skip
 
 

@@ -14,9 +14,9 @@ test_kinematic.py), as long as no agent is forgotten and comes back within the s
 batch detector sees one track per agent id; live, a forgotten agent starts afresh).
 
 **Memory.** The rings of the flow frame (per agent, see ``stylepredict.live.flow``), per agent
-the open stretches and undecided proposals, and per pair of agents that have met within the
-flow radius (both still in view, both runs unbroken) a few numbers: bounded by the agents in
-view.
+the candidate stretches still open or undecided and the lane changes not yet read for weaving,
+and per pair of agents that have met within the flow radius (both still in view, both runs
+unbroken) a few numbers: bounded by the agents in view.
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ from typing import Any
 import numpy as np
 
 from stylepredict.detection.api import DetectParams
-from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.overtaking import DEFAULT_SAME_DIRECTION_COS
 from stylepredict.detection.schema import OVERSPEEDING, OVERTAKING
 from stylepredict.live.behavior import Event, FrameView
@@ -48,13 +47,7 @@ def causal_params(params: DetectParams | None = None) -> DetectParams:
     lane = p.lane_change
     if not math.isfinite(lane.max_stretch_s):
         lane = replace(lane, max_stretch_s=LIVE_MAX_STRETCH_S)
-    return DetectParams(
-        flow=FlowParams(**{**vars(p.flow), "causal": True}),
-        lane_change=lane,
-        overtaking=p.overtaking,
-        weaving=p.weaving,
-        overspeeding=p.overspeeding,
-    )
+    return replace(p, flow=replace(p.flow, causal=True), lane_change=lane)
 
 
 @dataclass
@@ -213,8 +206,8 @@ class Kinematic:
 
     def _end_run(self, agent: str, slot: int) -> list[dict[str, Any]]:
         """The agent's run ended: close its stretches, overspeeding and pairs."""
-        self.lanes.end_run(agent, self.episode_id)
-        out = self._close_over(agent)
+        out = self.lanes.end_run(agent, self.episode_id)
+        out += self._close_over(agent)
         self.pairs.clear(slot)
         for key in [k for k in self.crossings if slot in k]:
             del self.crossings[key]

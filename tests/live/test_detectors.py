@@ -8,6 +8,8 @@ import numpy as np
 import polars as pl
 import pytest
 
+from stylepredict.detection.lane_change import DEFAULT_PEAK_WEIGHT, DEFAULT_SMOOTH_S
+from stylepredict.detection.signals import DEFAULT_LATERAL_SPAN_S
 from stylepredict.live import Session
 from stylepredict.live.detectors import PaperPeaks
 from stylepredict.live.kinematic import Kinematic
@@ -57,7 +59,11 @@ def test_one_lane_change_at_the_crossing_any_orientation(angle: float) -> None:
     assert len(events) == 1
     e = events[0]
     assert e.agent_id == "ego" and e.style == "lane_change" and e.direction == "left"
-    assert abs(e.t - 11.5) <= 0.5  # the boundary crossing (the causal smoothing lags)
+    # the boundary crossing (11.5 s), late by the one-sided spans' centre offsets: the smoothed
+    # lateral position's half-way point by smooth_s, the peak of the smoothed lateral speed by
+    # smooth_s + lateral_span_s, blended with the peak weight
+    lag = DEFAULT_SMOOTH_S + DEFAULT_PEAK_WEIGHT * DEFAULT_LATERAL_SPAN_S
+    assert abs(e.t - (11.5 + lag)) <= 0.1
     assert e.t_start < e.t < e.t_end <= e.t_fired <= e.t + 4.0  # decided after the move
 
 

@@ -60,7 +60,7 @@ def assert_same(live: pl.DataFrame, batch: pl.DataFrame) -> None:
     ("seed", "heading", "params"),
     [
         (3, 30.0, DetectParams()),
-        (7, -110.0, DetectParams(lane_change=LaneChangeParams(windows_s=(1.5, 4.0)))),
+        (7, -110.0, DetectParams(lane_change=LaneChangeParams(v_on=0.3, min_displacement_m=1.2))),
     ],
 )
 def test_live_equals_batch_causal_detector(seed: int, heading: float, params: DetectParams) -> None:
@@ -135,10 +135,7 @@ def test_endless_drift_keeps_no_rows_and_still_equals_batch() -> None:
         session.push(f)
         events += session.last_events
         longest = max(
-            [
-                longest,
-                *(c.e - c.s + 1 for st in det.lanes.agents.values() for c in st.stretches if c),
-            ]
+            [longest, *(c.e - c.s + 1 for st in det.lanes.agents.values() if (c := st.open))]
         )
         assert det.flow.depth == det.flow.depth_default
     events += session.finish()
