@@ -152,15 +152,18 @@ class LiveFlow:
 
     def at(self, name: str, slots: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """``name`` at run rows ``rows`` of ``slots`` (rows must be held)."""
-        return self.hist[slots, rows % self.depth, FIELD[name]]
+        out: np.ndarray = self.hist[slots, rows % self.depth, FIELD[name]]
+        return out
 
     def rows_at(self, slots: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Every field at run rows ``rows`` of ``slots``: (n, fields) (rows must be held)."""
-        return self.hist[slots, rows % self.depth]
+        out: np.ndarray = self.hist[slots, rows % self.depth]
+        return out
 
     def series(self, name: str, slot: int, lo: int, hi: int) -> np.ndarray:
         """``name`` over run rows ``lo..hi`` (inclusive) of one slot (rows must be held)."""
-        return self.hist[slot, np.arange(lo, hi + 1) % self.depth, FIELD[name]]
+        out: np.ndarray = self.hist[slot, np.arange(lo, hi + 1) % self.depth, FIELD[name]]
+        return out
 
     def _chord(
         self, xy: np.ndarray, slots: np.ndarray, row: np.ndarray, half: int
