@@ -61,7 +61,7 @@ class _Stretch:
 
 @dataclass
 class AgentLanes:
-    """One agent's lane-change state (kept across its runs until it is forgotten)."""
+    """One agent's lane-change state while it has a stretch or a lane change pending."""
 
     slot: int
     open: _Stretch | None = None  # the stretch later on-frames may still extend
@@ -118,10 +118,10 @@ class LaneChanges:
         span = 2 * self.h_smooth
         back = rows[:, None] - np.arange(span + 1)[None, :]
         inside = back >= 0
-        held = f.hist[slots[:, None], np.where(inside, back, rows[:, None]) % f.depth]
+        at = np.where(inside, back, rows[:, None]) % f.depth
         pos = rows % f.depth
         for src, dst in (("v_lat", "v_smooth"), ("lateral", "lat_smooth")):
-            values = held[:, :, FIELD[src]]
+            values = f.hist[slots[:, None], at, FIELD[src]]
             ok = inside & np.isfinite(values)
             count = ok.sum(axis=1)
             total = np.where(ok, values, 0.0).sum(axis=1)
@@ -152,13 +152,10 @@ class LaneChanges:
         on = np.abs(v) >= p.v_on
         sign = np.sign(v)
         out: list[dict[str, Any]] = []
-        for k in range(len(ids)):
+        held = np.fromiter((a in self.agents for a in ids), dtype=bool, count=len(ids))
+        for k in np.flatnonzero(on | held).tolist():
             a = ids[k]
-            st = self.agents.get(a)
-            if st is None:
-                if not on[k]:
-                    continue
-                st = self.agent(a, int(slots[k]))
+            st = self.agent(a, int(slots[k]))
             cur = st.open
             j = int(rows[k])
             if on[k]:
@@ -176,6 +173,8 @@ class LaneChanges:
                 out += self._decide_closed(st, a, episode_id, j, run_end=None)
             if st.lane_rows:
                 out += self._weaving(st, self._floor(st, j))
+            if st.open is None and not st.closed and not st.lane_rows:
+                del self.agents[a]  # nothing pending: the state is rebuilt at the next move
         deepest = max(
             (
                 int(f.run[st.slot]) - c.s + self.lookback
