@@ -32,6 +32,7 @@ INITIAL_SLOTS = 64  # agent slots allocated at start; doubled when full
 FIELDS: tuple[str, ...] = (
     "t", "x", "y", "hx", "hy", "speed", "gx", "gy", "mean_x", "mean_y", "ux", "uy",
     "flow_speed", "lateral", "longitudinal", "v_lat", "rel_heading",
+    "v_smooth", "lat_smooth",  # written by ``stylepredict.live.lanechange``
 )  # fmt: skip
 
 
@@ -151,15 +152,18 @@ class LiveFlow:
 
     def at(self, name: str, slots: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """``name`` at run rows ``rows`` of ``slots`` (rows must be held)."""
-        return self.hist[slots, rows % self.depth, FIELD[name]]
+        out: np.ndarray = self.hist[slots, rows % self.depth, FIELD[name]]
+        return out
 
     def rows_at(self, slots: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Every field at run rows ``rows`` of ``slots``: (n, fields) (rows must be held)."""
-        return self.hist[slots, rows % self.depth]
+        out: np.ndarray = self.hist[slots, rows % self.depth]
+        return out
 
     def series(self, name: str, slot: int, lo: int, hi: int) -> np.ndarray:
         """``name`` over run rows ``lo..hi`` (inclusive) of one slot (rows must be held)."""
-        return self.hist[slot, np.arange(lo, hi + 1) % self.depth, FIELD[name]]
+        out: np.ndarray = self.hist[slot, np.arange(lo, hi + 1) % self.depth, FIELD[name]]
+        return out
 
     def _chord(
         self, xy: np.ndarray, slots: np.ndarray, row: np.ndarray, half: int
