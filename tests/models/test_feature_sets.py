@@ -243,7 +243,7 @@ def test_evaluate_feature_set_option(
         "--tracks", str(tmp_path / "tracks.parquet"),
         "--labels", str(tmp_path / "labels.csv"),
         "--models", "lr", "--permutations", "0", "--no-tune", "--folds", "2",
-        "--bootstrap", "0",
+        "--bootstrap", "0", "--no-mlflow",
     ]  # fmt: skip
     out = tmp_path / "out.json"
     assert main([*base, "--feature-set", "paper+events", "--json", str(out)]) == 0

@@ -117,6 +117,7 @@ def test_labels_with_one_class_is_one_line(
         "--folds",
         "2",
         "--no-tune",
+        "--no-mlflow",
     )
     assert code == 2
     assert_one_line_error(err, "one class", "'aggressive'")
