@@ -14,7 +14,7 @@ when j is on its right); ``score`` is the closing speed at the pass [m/s].
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -27,6 +27,39 @@ DEFAULT_MAX_LATERAL_M = 6.0  # [m] further sideways is two lanes over (about 1.7
 DEFAULT_MARGIN_M = 5.0  # [m] behind before and ahead after (one car length)
 DEFAULT_MIN_SPEED = 2.0  # [m/s] both vehicles move at least this fast at the pass
 DEFAULT_SAME_DIRECTION_COS = 0.9  # [-] cosine of the largest heading difference (~26°)
+
+
+class PairArrays(Protocol):
+    """Per-row arrays ``pair_geometry`` reads (``detection.flow.FlowFrame`` and the live
+    ``FrameSignals`` have them)."""
+
+    @property
+    def x(self) -> np.ndarray:
+        """Position x [m]."""
+
+    @property
+    def y(self) -> np.ndarray:
+        """Position y [m]."""
+
+    @property
+    def hx(self) -> np.ndarray:
+        """Heading unit vector, x."""
+
+    @property
+    def hy(self) -> np.ndarray:
+        """Heading unit vector, y."""
+
+    @property
+    def speed(self) -> np.ndarray:
+        """Speed [m/s]."""
+
+    @property
+    def ux(self) -> np.ndarray:
+        """Flow direction unit vector, x."""
+
+    @property
+    def uy(self) -> np.ndarray:
+        """Flow direction unit vector, y."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +87,34 @@ class OvertakingParams:
         return self
 
 
+def pair_geometry(
+    a: PairArrays, i: np.ndarray, j: np.ndarray, p: OvertakingParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``i`` against neighbour rows ``j`` that may pass each other, on their road axis.
+
+    Keeps the pairs heading the same way (within ``DEFAULT_SAME_DIRECTION_COS``), both at least
+    ``min_speed``, and with a finite position on the axis of their summed flow directions.
+
+    Returns:
+        ``(i, j, s, lat, adjacent)``: the kept pairs, i's offset ahead of j along the axis and
+        sideways [m], and whether that sideways offset is an adjacent lane's.
+    """
+    with np.errstate(invalid="ignore"):
+        same = (a.hx[i] * a.hx[j] + a.hy[i] * a.hy[j]) > DEFAULT_SAME_DIRECTION_COS
+    keep = same & (a.speed[i] >= p.min_speed) & (a.speed[j] >= p.min_speed)
+    i, j = i[keep], j[keep]
+    ux, uy = a.ux[i] + a.ux[j], a.uy[i] + a.uy[j]
+    norm = np.hypot(ux, uy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux, uy = ux / norm, uy / norm
+    dx, dy = a.x[i] - a.x[j], a.y[i] - a.y[j]
+    s = dx * ux + dy * uy
+    lat = -dx * uy + dy * ux
+    adjacent = (np.abs(lat) >= p.min_lateral_m) & (np.abs(lat) <= p.max_lateral_m)
+    ok = np.isfinite(s) & np.isfinite(lat)
+    return i[ok], j[ok], s[ok], lat[ok], adjacent[ok]
+
+
 def overtaking_events(
     signals: Signals, params: OvertakingParams | None = None, detector: str = "kinematic"
 ) -> list[dict[str, Any]]:
@@ -76,21 +137,7 @@ def overtaking_events(
     frame = table["frame"].to_numpy().astype(np.int64)
     episodes = table["episode_id"].to_numpy()
     agents = table["agent_id"].to_numpy()
-    i, j = f.edge_dst, f.edge_src
-    with np.errstate(invalid="ignore"):
-        same = (f.hx[i] * f.hx[j] + f.hy[i] * f.hy[j]) > DEFAULT_SAME_DIRECTION_COS
-    keep = same & (f.speed[i] >= p.min_speed) & (f.speed[j] >= p.min_speed)
-    i, j = i[keep], j[keep]
-    ux, uy = f.ux[i] + f.ux[j], f.uy[i] + f.uy[j]
-    norm = np.hypot(ux, uy)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ux, uy = ux / norm, uy / norm
-    dx, dy = f.x[i] - f.x[j], f.y[i] - f.y[j]
-    s = dx * ux + dy * uy
-    lat = -dx * uy + dy * ux
-    adjacent = (np.abs(lat) >= p.min_lateral_m) & (np.abs(lat) <= p.max_lateral_m)
-    ok = np.isfinite(s) & np.isfinite(lat)
-    i, j, s, lat, adjacent = i[ok], j[ok], s[ok], lat[ok], adjacent[ok]
+    i, j, s, lat, adjacent = pair_geometry(f, f.edge_dst, f.edge_src, p)
     # one series per ordered pair: the row of j's agent start identifies the agent
     pair_i = f.run_start[i]
     pair_j = f.run_start[j]

@@ -40,6 +40,30 @@ class WeavingParams:
         return self
 
 
+def extends_run(run: list[dict[str, Any]], nxt: dict[str, Any], p: WeavingParams) -> bool:
+    """Whether lane change ``nxt`` continues the weaving ``run``: the other direction than the
+    run's last change, starting within ``window_s`` of the run's first start."""
+    return bool(
+        nxt["direction"] != run[-1]["direction"]
+        and nxt["t_start"] - run[0]["t_start"] <= p.window_s
+    )
+
+
+def weaving_event(run: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``weaving`` event row of a run of lane-change rows (see the module docstring)."""
+    return {
+        "episode_id": run[0]["episode_id"],
+        "agent_id": run[0]["agent_id"],
+        "style": WEAVING,
+        "t": 0.5 * (run[0]["t"] + run[-1]["t"]),
+        "t_start": run[0]["t_start"],
+        "t_end": run[-1]["t_end"],
+        "score": float(len(run)),
+        "direction": None,
+        "detector": run[0]["detector"],
+    }
+
+
 def weaving_events(
     lane_changes: list[dict[str, Any]], params: WeavingParams | None = None
 ) -> list[dict[str, Any]]:
@@ -64,27 +88,12 @@ def weaving_events(
         while k < len(rows):
             run = [rows[k]]
             for nxt in rows[k + 1 :]:
-                if (
-                    nxt["direction"] != run[-1]["direction"]
-                    and nxt["t_start"] - run[0]["t_start"] <= p.window_s
-                ):
+                if extends_run(run, nxt, p):
                     run.append(nxt)
                 else:
                     break
             if len(run) >= p.min_changes:
-                out.append(
-                    {
-                        "episode_id": run[0]["episode_id"],
-                        "agent_id": run[0]["agent_id"],
-                        "style": WEAVING,
-                        "t": 0.5 * (run[0]["t"] + run[-1]["t"]),
-                        "t_start": run[0]["t_start"],
-                        "t_end": run[-1]["t_end"],
-                        "score": float(len(run)),
-                        "direction": None,
-                        "detector": run[0]["detector"],
-                    }
-                )
+                out.append(weaving_event(run))
                 k += len(run)
             else:
                 k += 1

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from stylepredict.detection.api import DetectParams
-from stylepredict.detection.overtaking import DEFAULT_SAME_DIRECTION_COS
+from stylepredict.detection.overtaking import pair_geometry
 from stylepredict.detection.schema import OVERSPEEDING, OVERTAKING
 from stylepredict.live.behavior import Event, FrameView
 from stylepredict.live.flow import FrameSignals, LiveFlow
@@ -268,21 +268,7 @@ class Kinematic:
             return []
         i = np.concatenate([sig.edges_j, sig.edges_i])  # the same pairs as edge_dst/edge_src
         j = np.concatenate([sig.edges_i, sig.edges_j])
-        hx, hy, speed = sig.hx, sig.hy, sig.speed
-        with np.errstate(invalid="ignore"):
-            same = (hx[i] * hx[j] + hy[i] * hy[j]) > DEFAULT_SAME_DIRECTION_COS
-        keep = same & (speed[i] >= p.min_speed) & (speed[j] >= p.min_speed)
-        i, j = i[keep], j[keep]
-        ux, uy = sig.ux[i] + sig.ux[j], sig.uy[i] + sig.uy[j]
-        norm = np.hypot(ux, uy)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ux, uy = ux / norm, uy / norm
-        dx, dy = sig.x[i] - sig.x[j], sig.y[i] - sig.y[j]
-        s = dx * ux + dy * uy
-        lat = -dx * uy + dy * ux
-        adjacent = (np.abs(lat) >= p.min_lateral_m) & (np.abs(lat) <= p.max_lateral_m)
-        ok = np.isfinite(s) & np.isfinite(lat)
-        i, j, s, lat, adjacent = i[ok], j[ok], s[ok], lat[ok], adjacent[ok]
+        i, j, s, lat, adjacent = pair_geometry(sig, i, j, p)
         si, sj = sig.slots[i], sig.slots[j]
         P = self.pairs
         cross = (

@@ -41,8 +41,8 @@ from stylepredict.detection.lane_change import (
     StretchRows,
     stretch_decisions,
 )
-from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE, WEAVING
-from stylepredict.detection.weaving import WeavingParams
+from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE
+from stylepredict.detection.weaving import WeavingParams, extends_run, weaving_event
 from stylepredict.live.flow import FIELD, LiveFlow, frames_of
 
 #: The ring fields a stretch decision reads (``StretchRows``' per-row arrays).
@@ -312,10 +312,7 @@ class LaneChanges:
             while True:
                 if m < len(rows) and rows[m]["t"] < floor:
                     nxt = rows[m]
-                    if (
-                        nxt["direction"] != run[-1]["direction"]
-                        and nxt["t_start"] - run[0]["t_start"] <= p.window_s
-                    ):
+                    if extends_run(run, nxt, p):
                         run.append(nxt)
                         m += 1
                         continue
@@ -326,19 +323,7 @@ class LaneChanges:
             if not closed:
                 break
             if len(run) >= p.min_changes:
-                out.append(
-                    {
-                        "episode_id": run[0]["episode_id"],
-                        "agent_id": run[0]["agent_id"],
-                        "style": WEAVING,
-                        "t": 0.5 * (run[0]["t"] + run[-1]["t"]),
-                        "t_start": run[0]["t_start"],
-                        "t_end": run[-1]["t_end"],
-                        "score": float(len(run)),
-                        "direction": None,
-                        "detector": run[0]["detector"],
-                    }
-                )
+                out.append(weaving_event(run))
                 k += len(run)
             else:
                 k += 1
