@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from bench_ingest import POINTCLOUD2_DEF  # the same sensor_msgs/PointCloud2 definition
 
 SCRIPT = Path(sys.executable).parent / "stylepredict"
 AGENTS = int(os.environ.get("BENCH_ANNOTATE_AGENTS", "40"))
@@ -39,38 +40,6 @@ RATE_HZ = 10.0
 LANE_M = 3.5  # [m] lane width
 TARGET_MB = 600.0  # annotate's peak RSS target for the 1.86 GB log
 TRACKED = "stylepredict_msgs/msg/TrackedAgentArray"
-POINTCLOUD2_DEF = """std_msgs/Header header
-uint32 height
-uint32 width
-PointField[] fields
-bool is_bigendian
-uint32 point_step
-uint32 row_step
-uint8[] data
-bool is_dense
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: sensor_msgs/PointField
-uint8 INT8=1
-uint8 UINT8=2
-uint8 INT16=3
-uint8 UINT16=4
-uint8 INT32=5
-uint8 UINT32=6
-uint8 FLOAT32=7
-uint8 FLOAT64=8
-string name
-uint32 offset
-uint8 datatype
-uint32 count
-"""
 
 
 def _agents(f: int, speeds: np.ndarray, phases: np.ndarray) -> list[dict[str, Any]]:
