@@ -193,20 +193,45 @@ def permutation_test(
     Raises:
         MetricsError: R < 1 or a bad scheme.
     """
+    y = np.asarray(y)
+    perms = draw_permutations(y, n_permutations, seed, groups, scheme)
+    true_score = float(score(y)) if observed is None else float(observed)
+    null = score_all(perms) if score_all is not None else [score(p) for p in perms]
+    return permutation_result(true_score, null, scheme)
+
+
+def draw_permutations(
+    y: np.ndarray,
+    n_permutations: int,
+    seed: int = 0,
+    groups: np.ndarray | None = None,
+    scheme: PermutationScheme = "all",
+) -> list[np.ndarray]:
+    """The label vectors ``permutation_test`` scores, in its order (for callers that score
+    them elsewhere and finish with ``permutation_result``).
+
+    Raises:
+        MetricsError: R < 1 or a bad scheme.
+    """
     if n_permutations < 1:
         raise MetricsError(f"n_permutations must be >= 1, got {n_permutations}")
-    y = np.asarray(y)
     rng = np.random.default_rng(seed)
-    true_score = float(score(y)) if observed is None else float(observed)
-    perms = [permute_labels(y, rng, groups, scheme) for _ in range(n_permutations)]
-    null = np.array(score_all(perms) if score_all is not None else [score(p) for p in perms])
-    p = (1.0 + float((null >= true_score - 1e-12).sum())) / (1.0 + n_permutations)
+    return [permute_labels(np.asarray(y), rng, groups, scheme) for _ in range(n_permutations)]
+
+
+def permutation_result(
+    observed: float, null: Sequence[float], scheme: PermutationScheme = "all"
+) -> dict[str, Any]:
+    """``permutation_test``'s result from the observed score and the permuted ones:
+    p = (1 + #(null ≥ observed)) / (1 + R)."""
+    values = np.asarray(null, dtype=float)
+    p = (1.0 + float((values >= observed - 1e-12).sum())) / (1.0 + values.size)
     return {
-        "score": true_score,
+        "score": float(observed),
         "p_value": p,
-        "n_permutations": int(n_permutations),
+        "n_permutations": int(values.size),
         "scheme": scheme,
-        "null_mean": float(null.mean()),
+        "null_mean": float(values.mean()),
     }
 
 

@@ -8,6 +8,7 @@ top-level function, so that a process pool or a Dask worker can run it).
 
 from __future__ import annotations
 
+import time
 import warnings
 from typing import Any
 
@@ -109,6 +110,15 @@ def fit_predict(
     return pred.astype(str), fold_wa, best_params
 
 
+def timed_fit_predict(
+    *args: Any,
+) -> tuple[np.ndarray, list[float], list[dict[str, Any]], float]:
+    """``fit_predict(*args)`` and its wall time [s] (a task of the Table IV comparison)."""
+    t0 = time.perf_counter()
+    pred, fold_wa, best = fit_predict(*args)
+    return pred, fold_wa, best, time.perf_counter() - t0
+
+
 def permuted_scores(
     estimator: str,
     X: Any,
@@ -124,7 +134,18 @@ def permuted_scores(
     holdout: bool,
 ) -> list[float]:
     """Weighted accuracy of the row refitted on each of ``perms`` (scored against the permuted
-    labels in cross-validation, against ``truth`` on a held-out set), in their order."""
+    labels in cross-validation, against ``truth`` on a held-out set), in their order.
+
+    The RBF-SVM row (``estimator == "svm"``) is refitted through ``svm_permuted_predictions``:
+    the same support-vector problem on each permutation, with each fold's kernel matrix
+    computed once instead of once per permutation.
+    """
+    if estimator == "svm":
+        preds = svm_permuted_predictions(X, X_eval, splits, perms, fixed, extra_params)
+        return [
+            balanced(truth if holdout else labels, pred)
+            for labels, pred in zip(perms, preds, strict=True)
+        ]
     out = []
     for labels in perms:
         pred, _, _ = fit_predict(
@@ -133,3 +154,56 @@ def permuted_scores(
         )  # fmt: skip
         out.append(balanced(truth if holdout else labels, pred))
     return out
+
+
+def svm_permuted_predictions(
+    X: Any,
+    X_eval: Any,
+    splits: list[Any],
+    perms: list[np.ndarray],
+    fixed: list[dict[str, Any]] | None,
+    extra_params: dict[str, Any],
+) -> list[np.ndarray]:
+    """Pooled held-out predictions of the RBF-SVM row refitted on each label vector of ``perms``.
+
+    What ``fit_predict`` does with ``SVMClassifier`` (standardise on the training part, a
+    class-weighted RBF ``SVC`` with the fold's chosen ``C`` and ``gamma``, the sign of its
+    decision function), except that the kernel matrices are computed once per fold and handed to
+    ``SVC(kernel="precomputed")``: permuting the labels changes neither the training rows nor
+    their scaling, so the kernel is the same for every permutation. The SVM problem is the same;
+    only the kernel's rounding differs (numpy's instead of libsvm's), and the tests check that the
+    predictions equal ``fit_predict``'s. About 3x faster per refit at 10,000 training agents,
+    the cost of the full preset's Table IV permutation test (docs/BENCHMARKS.md).
+    """
+    from sklearn.metrics.pairwise import rbf_kernel
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    from stylepredict.models.base import as_feature_matrix
+
+    X_arr = as_feature_matrix(X, estimator="SVMClassifier")
+    X_ev = as_feature_matrix(X_eval, estimator="SVMClassifier")
+    n_eval = X_ev.shape[0]
+    preds = [np.empty(n_eval, dtype=object) for _ in perms]
+    for i, (train, held) in enumerate(splits):
+        params = {**extra_params, **(fixed[i] if fixed else {})}
+        model = make_model("svm", **params)
+        scaler = StandardScaler().fit(X_arr[train])
+        A = scaler.transform(X_arr[train])
+        B = scaler.transform(X_ev[held])
+        gamma = 1.0 / (A.shape[1] * A.var()) if model.gamma == "scale" else float(model.gamma)
+        K_train = rbf_kernel(A, A, gamma=gamma)
+        K_held = rbf_kernel(B, A, gamma=gamma)
+        for pred, labels in zip(preds, perms, strict=True):
+            y_tr = labels[train]
+            if np.unique(y_tr).size < 2:  # a permuted fold may lose a class
+                pred[held] = y_tr[0]
+                continue
+            svc = SVC(
+                C=model.C,
+                kernel="precomputed",
+                class_weight="balanced",
+                cache_size=model.cache_size,
+            ).fit(K_train, y_tr)
+            pred[held] = svc.predict(K_held)
+    return [p.astype(str) for p in preds]

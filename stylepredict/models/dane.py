@@ -13,7 +13,9 @@ first ``n_components`` non-trivial eigenvectors of the normalised Laplacian of W
 (Lanczos on D^-1/2 W D^-1/2, see ``_normalised_spectral_embedding``), and the classifier
 is a class-weighted logistic regression on it. S links agents across episodes, so the
 Laplacian has one component instead of one per episode (whose indicator vectors would
-otherwise fill the embedding).
+otherwise fill the embedding); components S leaves apart are chained by weak links. The graph
+alone (λ = 0, Table IV's ``dane_graph`` row) has one component per episode at least, and each
+is embedded on its own (its own spectrum; see ``_per_component_embedding``).
 
 The embedding is **transductive and unsupervised**: it is computed once over every agent to be
 classified (training and test), using no label, as DANE does; only the classifier sees labels,
@@ -126,6 +128,50 @@ def _normalised_spectral_embedding(
     return np.asarray(emb * flip, dtype=np.float64)
 
 
+DENSE_COMPONENT_MAX = 2000  # [agents] larger components are embedded with Lanczos
+
+
+def _per_component_embedding(W: sp.csr_matrix, n_components: int, random_state: int) -> np.ndarray:
+    """The normalised spectral embedding of each connected component of ``W`` on its own.
+
+    For the graph alone (no attribute links), the components are the episodes' traffic graphs
+    (or parts of them). Chained into one graph, their near-one eigenvalues crowd together: the
+    low eigenvectors then say where an agent's episode sits in the chain, Lanczos needs
+    minutes at the paper's sizes (700 episodes) and the vectors it returns in that crowded
+    spectrum depend on rounding. Each component's own spectrum is what its structure says:
+    per component, the dense eigenvectors of D^-1/2 W D^-1/2 for its largest eigenvalues, the
+    trivial one dropped, scaled by D^-1/2 and sign-flipped as in
+    ``_normalised_spectral_embedding``; a component with fewer than ``n_components + 1``
+    agents fills only its first columns (the rest stay 0), a lone agent is all zeros; one over
+    ``DENSE_COMPONENT_MAX`` agents goes to ``_normalised_spectral_embedding``.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    n = W.shape[0]
+    _, label = connected_components(W, directed=False)
+    emb = np.zeros((n, n_components))
+    order = np.argsort(label, kind="stable")
+    bounds = np.flatnonzero(np.diff(label[order])) + 1
+    for nodes in np.split(order, bounds):
+        if nodes.size < 2:
+            continue
+        if nodes.size > DENSE_COMPONENT_MAX:  # one big graph: Lanczos, as for the attributed one
+            emb[nodes] = _normalised_spectral_embedding(
+                W[nodes][:, nodes].tocsr(), n_components, random_state
+            )
+            continue
+        sub = W[nodes][:, nodes].toarray()
+        degree = sub.sum(axis=1)
+        inv_sqrt = 1.0 / np.sqrt(np.maximum(degree, 1e-12))
+        _, vectors = np.linalg.eigh(inv_sqrt[:, None] * sub * inv_sqrt[None, :])
+        k = min(n_components, nodes.size - 1)
+        vecs = vectors[:, ::-1][:, 1 : k + 1] * inv_sqrt[:, None]
+        flip = np.sign(vecs[np.argmax(np.abs(vecs), axis=0), np.arange(k)])
+        flip[flip == 0] = 1.0
+        emb[nodes, :k] = vecs * flip
+    return emb
+
+
 def dane_embedding(
     keys: pl.DataFrame,
     edges: pl.DataFrame,
@@ -143,7 +189,9 @@ def dane_embedding(
         attributes: n × F node attributes aligned with ``keys``.
         n_components: embedding dimension.
         n_neighbors: k of the attribute kNN graph.
-        attribute_weight: λ, the weight of attribute affinity against graph edges.
+        attribute_weight: λ, the weight of attribute affinity against graph edges; 0 (the
+            graph alone) embeds each connected component on its own
+            (``_per_component_embedding``).
         random_state: seed of the eigensolver's start vector.
 
     Returns:
@@ -165,6 +213,8 @@ def dane_embedding(
     Xs = (X - X.mean(axis=0)) / std
     knn = kneighbors_graph(Xs, n_neighbors=min(n_neighbors, n - 1), include_self=False)
     S = knn.maximum(knn.T)
+    if attribute_weight == 0:  # the graph alone: one spectrum per episode's component
+        return _per_component_embedding(traffic_adjacency(keys, edges), n_components, random_state)
     W = (traffic_adjacency(keys, edges) + attribute_weight * S).tocsr()
     W = _join_components(W)
     emb = _normalised_spectral_embedding(W, n_components, random_state)

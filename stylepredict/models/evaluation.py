@@ -34,10 +34,8 @@ out. A row whose input is missing is skipped and listed as such, never scored as
 
 from __future__ import annotations
 
-import functools
-import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import Executor
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,11 +49,11 @@ from stylepredict.evaluation.stats import (
     DEFAULT_PERMUTATIONS,
     PermutationScheme,
     bootstrap_ci,
+    draw_permutations,
     paired_bootstrap,
-    permutation_test,
+    permutation_result,
 )
-from stylepredict.models._refit import balanced as _balanced
-from stylepredict.models._refit import fit_predict, permuted_scores
+from stylepredict.models._refit import permuted_scores, timed_fit_predict
 from stylepredict.models.base import BEHAVIOURS, ModelError
 from stylepredict.models.inputs import ModelInputs, aligned, build_inputs
 from stylepredict.models.labels import LabelsError, join_labels
@@ -93,6 +91,9 @@ REFERENCE_ROWS: tuple[str, ...] = (
 SAME_AS_FEATURES: dict[str, str] = {"events": "lr_events", "paper+events": "lr_paper_events"}
 #: Tasks the permuted refits of one row are split into when an executor is given.
 PERMUTATION_CHUNKS = 8
+#: Fewest permutations per task, by estimator: each svm task computes its folds' kernel
+#: matrices once (``_refit.svm_permuted_predictions``), seconds at the paper's sizes.
+MIN_CHUNK: dict[str, int] = {"svm": 10}
 #: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
 BASELINES: tuple[str, ...] = ("cheung", "dane", "dane_graph", "ref_length", "ref_speed", "majority")
 #: Estimators whose permuted refits are skipped unless asked for (minutes per 200 refits).
@@ -227,6 +228,7 @@ def compare_models(
     n_bootstrap: int = DEFAULT_BOOTSTRAP,
     permutation_scheme: PermutationScheme = "all",
     permute_torch: bool = False,
+    permutation_rounds_by_estimator: Mapping[str, int] | None = None,
     grouped: bool = True,
     progress: Callable[[int, int], None] | None = None,
     feature_set: str = "paper",
@@ -258,6 +260,10 @@ def compare_models(
         permutation_scheme: ``"all"`` (labels permuted across all agents) or
             ``"within-episode"``.
         permute_torch: also refit the torch rows on permuted labels.
+        permutation_rounds_by_estimator: permutations of the rows of an estimator, instead of
+            ``permutation_rounds`` (e.g. ``{"svm": 39}``: the RBF-SVM refits cost most at the
+            paper's sizes); each row's ``n_permutations`` says how many it got, and its p-value
+            resolves down to 1 / (1 + that).
         grouped: keep episodes on one side of every split (False: ungrouped, said so).
         progress: called as ``progress(done, total)`` after each row is scored (its folds,
             interval and permutation test).
@@ -279,6 +285,13 @@ def compare_models(
         ProtocolError: too few labels or episodes to split.
         LabelsError: labels that match no agent.
     """
+    rounds_by = dict(permutation_rounds_by_estimator or {})
+    bad = {k: v for k, v in rounds_by.items() if k not in MODEL_NAMES or v < 0}
+    if bad:
+        raise ModelError(
+            f"permutation rounds by estimator must map estimators {MODEL_NAMES} to counts "
+            f">= 0, got {bad}"
+        )
     unknown = [m for m in models if m not in ROW_SPECS]
     if unknown:
         raise ModelError(f"unknown model(s) {unknown} (expected some of {tuple(ROW_SPECS)})")
@@ -355,90 +368,70 @@ def compare_models(
         "permutation": (
             f"{permutation_rounds} label permutations ({permutation_scheme}), each row refitted; "
             "permuted refits reuse each fold's chosen hyper-parameters"
+            + "".join(f"; {k} rows: {v}" for k, v in sorted(rounds_by.items()))
             + ("" if permute_torch else "; torch rows not permuted")
-            if permutation_rounds > 0
+            if permutation_rounds > 0 or any(rounds_by.values())
             else "off"
         ),
         "labels_not_in_tracks": labels_df.height - joined.height,
     }
 
-    def run(
-        name: str, labels: np.ndarray, fixed: list[dict[str, Any]] | None
-    ) -> tuple[np.ndarray, list[float], list[dict[str, Any]]]:
+    pool: Executor = executor if executor is not None else _InProcess()
+    holdout = test_data is not None
+
+    def row_inputs(name: str) -> tuple[str, Any, Any]:
         estimator, kind = ROW_SPECS[name]
         X = data.get(kind)
-        X_eval = test_data.get(kind) if test_data is not None else X
-        return fit_predict(
-            estimator,
-            X,
-            X_eval,
-            splits,
-            groups,
-            truth,
-            labels,
-            fixed,
-            extra.get(estimator, {}),
-            tune and fixed is None,
-            random_state,
-            device,
-        )
+        return estimator, X, (test_data.get(kind) if test_data is not None else X)
 
-    def score_all(
-        name: str, fixed: list[dict[str, Any]]
-    ) -> Callable[[list[np.ndarray]], list[float]] | None:
-        if executor is None:
-            return None
-        estimator, kind = ROW_SPECS[name]
-        X = data.get(kind)
-        X_eval = test_data.get(kind) if test_data is not None else X
-        common = (estimator, X, X_eval, splits, groups, truth)
-        tail = (fixed, extra.get(estimator, {}), random_state, device, test_data is not None)
-
-        def scores(perms: list[np.ndarray]) -> list[float]:
-            size = -(-len(perms) // PERMUTATION_CHUNKS)
-            futures = [
-                executor.submit(permuted_scores, *common, perms[k : k + size], *tail)
+    # Every row's own fit is submitted first, all at once: on an executor the rows' fits run
+    # side by side on its workers. Each row's permuted refits follow as soon as its chosen
+    # hyper-parameters are known. Every task is deterministic and independent of where and
+    # in which order it runs, so the table is the same with or without an executor.
+    fits = {}
+    for name in scored:
+        estimator, X, X_eval = row_inputs(name)
+        fits[name] = pool.submit(
+            timed_fit_predict, estimator, X, X_eval, splits, groups, truth, y, None,
+            extra.get(estimator, {}), tune, random_state, device,
+        )  # fmt: skip
+    observed: dict[str, tuple[Any, ...]] = {}
+    pending: dict[str, list[Future[list[float]]]] = {}
+    for name in scored:
+        estimator, X, X_eval = row_inputs(name)
+        pred, fold_wa, best_params, elapsed = fits[name].result()
+        s = classification_scores(truth, pred, labels=list(BEHAVIOURS), y_train=y)
+        why_not = None
+        rounds = rounds_by.get(estimator, permutation_rounds)
+        if rounds > 0 and (permute_torch or estimator not in TORCH_ESTIMATORS):
+            perms = draw_permutations(y, rounds, random_state, groups, permutation_scheme)
+            size = max(-(-len(perms) // PERMUTATION_CHUNKS), MIN_CHUNK.get(estimator, 1))
+            tail = (best_params, extra.get(estimator, {}), random_state, device, holdout)
+            pending[name] = [
+                pool.submit(
+                    permuted_scores,
+                    *(estimator, X, X_eval, splits, groups, truth, perms[k : k + size], *tail),
+                )
                 for k in range(0, len(perms), size)
             ]
-            return [v for f in futures for v in f.result()]
-
-        return scores
-
-    rows = []
-    for done, name in enumerate(scored, start=1):
-        t0 = time.perf_counter()
-        pred, fold_wa, best_params = run(name, y, None)
-        elapsed = time.perf_counter() - t0
-        s = classification_scores(truth, pred, labels=list(BEHAVIOURS), y_train=y)
-        low, high = (
+        elif rounds > 0:
+            why_not = "torch row: permuted refits not run (permute_torch off)"
+        low, high = (  # in this process, while the workers refit
             bootstrap_ci(
                 truth, pred, truth_groups, list(BEHAVIOURS), n_bootstrap, seed=random_state
             )
             if n_bootstrap > 0
             else (None, None)
         )
+        observed[name] = (pred, fold_wa, best_params, elapsed, s, low, high, why_not)
+
+    rows = []
+    for done, name in enumerate(scored, start=1):
+        pred, fold_wa, best_params, elapsed, s, low, high, why_not = observed[name]
         perm: dict[str, Any] | None = None
-        why_not = None
-        if permutation_rounds > 0 and (permute_torch or ROW_SPECS[name][0] not in TORCH_ESTIMATORS):
-            perm = permutation_test(
-                functools.partial(
-                    _permuted_score,
-                    run,
-                    name,
-                    fixed=best_params,
-                    truth=truth,
-                    holdout=test_data is not None,
-                ),
-                y,
-                permutation_rounds,
-                seed=random_state,
-                groups=groups,
-                scheme=permutation_scheme,
-                observed=s.weighted_accuracy,
-                score_all=score_all(name, best_params),
-            )
-        elif permutation_rounds > 0:
-            why_not = "torch row: permuted refits not run (permute_torch off)"
+        if name in pending:
+            null = [v for f in pending[name] for v in f.result()]
+            perm = permutation_result(s.weighted_accuracy, null, permutation_scheme)
         result.predictions[name] = pred
         rows.append(
             {
@@ -471,22 +464,16 @@ def compare_models(
     return result
 
 
-def _permuted_score(
-    run: Any,
-    name: str,
-    labels: np.ndarray,
-    *,
-    fixed: list[dict[str, Any]],
-    truth: np.ndarray,
-    holdout: bool,
-) -> float:
-    """Weighted accuracy of a row refitted on permuted training labels.
+class _InProcess(Executor):
+    """Runs each task as it is submitted (``compare_models`` without an executor)."""
 
-    In cross-validation the permuted labels are also the truth the predictions are scored
-    against (the classic permutation test); on a held-out set the test labels stay true.
-    """
-    pred, _, _ = run(name, labels, fixed)
-    return _balanced(truth if holdout else labels, pred)
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # re-raised by .result(), as a pool's future does
+            future.set_exception(exc)
+        return future
 
 
 def _add_paired(

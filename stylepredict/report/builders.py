@@ -386,6 +386,11 @@ def _compare(
         n_splits=preset.folds,
         tune=preset.tune,
         permutation_rounds=preset.permutation_rounds,
+        permutation_rounds_by_estimator=(
+            {"svm": preset.svm_permutation_rounds}
+            if preset.svm_permutation_rounds is not None
+            else None
+        ),
         random_state=seed,
         n_bootstrap=preset.n_bootstrap,
         feature_set=feature_set,

@@ -26,6 +26,9 @@ class Preset:
         tune: nested hyper-parameter search in Table IV.
         permutation_rounds: label permutations per Table IV row (0: no p-values; at least 200
             in every preset above ``test``, so p resolves to 0.005).
+        svm_permutation_rounds: label permutations of the RBF-SVM rows instead (None: the
+            same as the others). At the paper's sizes one permuted SVM refit of a fold costs
+            seconds, the rest of a row's refits milliseconds (docs/BENCHMARKS.md, "Full presets").
         n_bootstrap: episode-bootstrap resamples of Table IV's 95 % intervals.
         speed_matched_episodes: episodes of the default cell simulated under the
             speed-matched control (Table IV's speed-matched rows; 0: none).
@@ -47,6 +50,7 @@ class Preset:
     folds: int = 5
     tune: bool = True
     permutation_rounds: int = 200
+    svm_permutation_rounds: int | None = None
     n_bootstrap: int = 1000
     speed_matched_episodes: int = 0
     models: tuple[str, ...] = ("lr", "rnn", "svm", "mlp", "dane", "cheung", "majority")
@@ -93,6 +97,9 @@ PRESETS: dict[str, Preset] = {
         tune=True,
         nav="full",
         speed_matched_episodes=100,
+        # one permuted RBF-SVM refit of 10,400 agents costs seconds (the other rows' refits
+        # milliseconds): 19 permutations, the fewest that can reject at 5 % (p = 1/20)
+        svm_permutation_rounds=19,
     ),
 }
 

@@ -343,6 +343,14 @@ def _paper_tables(
         "resamples; p: "
         + (
             f"{p.permutation_rounds} label permutations across all agents, each row refitted"
+            + (
+                ""
+                if p.svm_permutation_rounds is None
+                else " (the SVM row not permuted)"
+                if p.svm_permutation_rounds == 0
+                else f" ({p.svm_permutation_rounds} for the SVM row: p resolves to "
+                f"{1 / (1 + p.svm_permutation_rounds):.3g})"
+            )
             if p.permutation_rounds
             else f"not run in preset {p.name!r}"
         )

@@ -264,3 +264,45 @@ def test_spectral_embedding_matches_sklearn() -> None:
     ref = spectral_embedding(W, n_components=3, drop_first=True, random_state=0)
     for k in range(3):
         assert abs(np.corrcoef(ours[:, k], ref[:, k])[0, 1]) > 0.999
+
+
+def test_graph_alone_embeds_each_component_on_its_own() -> None:
+    import scipy.sparse as sp
+    from sklearn.manifold import spectral_embedding
+
+    from stylepredict.models.dane import _per_component_embedding
+
+    rng = np.random.default_rng(11)
+    blocks = []
+    for size in (30, 25, 3, 1):  # the last two: fewer agents than columns, a lone agent
+        dense = (rng.random((size, size)) < 0.3).astype(float)
+        dense = np.maximum(dense, dense.T)
+        np.fill_diagonal(dense, 0)
+        if size > 1:  # connected: a path through all of them
+            dense[np.arange(size - 1), np.arange(1, size)] = 1.0
+            dense[np.arange(1, size), np.arange(size - 1)] = 1.0
+        blocks.append(dense)
+    W = sp.block_diag(blocks).tocsr()
+    perm = rng.permutation(W.shape[0])  # components interleaved in node order
+    Wp = W[perm][:, perm]
+    emb = _per_component_embedding(Wp, 4, 0)
+    again = _per_component_embedding(Wp, 4, 0)
+    np.testing.assert_array_equal(emb, again)
+    start = 0
+    for dense in blocks:
+        size = dense.shape[0]
+        rows = np.flatnonzero((perm >= start) & (perm < start + size))
+        rows = rows[np.argsort(perm[rows])]  # back in the block's own order
+        got = emb[rows]
+        if size == 1:
+            np.testing.assert_array_equal(got, 0.0)
+        elif size <= 4:
+            assert np.all(got[:, size - 1 :] == 0.0)
+            assert np.any(got[:, : size - 1] != 0.0)
+        else:  # each component's spectrum, as scikit-learn embeds it alone
+            ref = spectral_embedding(
+                sp.csr_matrix(dense), n_components=4, drop_first=True, random_state=0
+            )
+            for k in range(4):
+                assert abs(np.corrcoef(got[:, k], ref[:, k])[0, 1]) > 0.999
+        start += size
