@@ -8,6 +8,7 @@ import polars as pl
 
 from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.lane_change import LaneChangeParams, lane_change_events
+from stylepredict.detection.lanes import LaneModelParams, lane_model
 from stylepredict.detection.learned import LearnedModel, learned_events
 from stylepredict.detection.overspeeding import OverspeedingParams, overspeeding_events
 from stylepredict.detection.overtaking import OvertakingParams, overtaking_events
@@ -21,8 +22,9 @@ from stylepredict.errors import ConfigError
 KINEMATIC = "kinematic"
 PAPER = "paper"
 LEARNED = "learned"
+LANES = "lanes"
 #: The selectable detectors.
-DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER, LEARNED)
+DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER, LEARNED, LANES)
 DEFAULT_DETECTOR = KINEMATIC
 DEFAULT_PAPER_RADIUS_M = 20.0  # [m] the engine's default graph radius (SPEC §2)
 
@@ -36,6 +38,7 @@ class DetectParams:
     overtaking: OvertakingParams = field(default_factory=OvertakingParams)
     weaving: WeavingParams = field(default_factory=WeavingParams)
     overspeeding: OverspeedingParams = field(default_factory=OverspeedingParams)
+    lanes: LaneModelParams = field(default_factory=LaneModelParams)  # the ``lanes`` detector's
     learned: LearnedModel | None = None  # the learned detector's model (None: the shipped one)
 
 
@@ -53,7 +56,9 @@ def detect(
         detector: ``"kinematic"`` (graph-relative kinematics), ``"paper"`` (SLE argmax) or
             ``"learned"`` (a small model over relative kinematics for the lane changes, trained
             on simulated scenes; its other styles are the kinematic detector's, built on its
-            lane changes). The default is ``DEFAULT_DETECTOR``.
+            lane changes) or ``"lanes"`` (the kinematic detector deciding lane changes on lane
+            boundaries learned from the episode's traffic, ``stylepredict.detection.lanes``;
+            offline only). The default is ``DEFAULT_DETECTOR``.
         radius: the graph radius r [m] (default: 60 m for the flow frame, 20 m for the paper's
             engine).
         styles: keep only these styles (default: all of ``EVENT_STYLES``).
@@ -84,6 +89,9 @@ def detect(
             rows = learned_events(
                 signals, p.learned, detector=LEARNED, sudden_v_lat=p.lane_change.sudden_v_lat
             )
+        elif detector == LANES:
+            model = lane_model(signals, p.lanes)
+            rows = lane_change_events(signals, p.lane_change, detector=LANES, lanes=model)
         else:
             rows = lane_change_events(signals, p.lane_change)
         rows += weaving_events(rows, p.weaving)

@@ -29,6 +29,16 @@ heading. The decision, per agent run:
 6. ``t_start`` / ``t_end`` are the stretch's ends; ``score`` is ``|D|`` [m] and the peak lateral
    speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in docs/DETECTION.md).
 
+7. With a learned lane model (``stylepredict.detection.lanes``, the ``lanes`` detector; offline
+   only) and where the agent's group has confident lanes, a move is decided on them: its
+   smoothed offset ``d`` is read ``settle_s`` before and after it; a move that stays inside one
+   learned lane is drift, not a lane change; a move into another lane is one lane change per
+   learned boundary crossed, timed where ``d`` crosses that boundary (nearest the peak lateral
+   speed), and counts with a displacement of only ``min_crossing_displacement_m`` when it
+   *settles*: ``d`` at least ``settle_m`` on the origin side before and on the target side
+   after. Where ``d`` lies outside the learned lanes, or the lanes are not confident, steps 2–4
+   decide as without the model. The turn veto and minimum speed (steps 5–6) apply either way.
+
 Steps 2–6 read only the rows of one merged stretch and the turn span before it
 (``stretch_decisions`` on a ``StretchRows``), so the live detector makes the same decision on
 a closed stretch's rows.
@@ -47,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from stylepredict.detection.flow import span_bounds, window_mean
+from stylepredict.detection.lanes import LaneModel, Lanes
 from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE
 from stylepredict.detection.signals import Signals
 from stylepredict.errors import ConfigError
@@ -158,6 +169,8 @@ class StretchRows:
         turn_lo, turn_hi: the turn span about the row (inclusive).
         heading_edge: frames over which the headings at the turn span's ends are averaged.
         censor_edge: frames of ``edge_s`` (a stretch this close to a run's end is censored).
+        lanes: the learned lane model (``stylepredict.detection.lanes``) of these rows, offline
+            only (its row indices are the rows'); None decides without it.
     """
 
     t: np.ndarray
@@ -177,14 +190,18 @@ class StretchRows:
     turn_hi: np.ndarray
     heading_edge: np.ndarray
     censor_edge: np.ndarray
+    lanes: LaneModel | None = None
 
     @classmethod
-    def from_signals(cls, signals: Signals, p: LaneChangeParams) -> StretchRows:
+    def from_signals(
+        cls, signals: Signals, p: LaneChangeParams, lanes: LaneModel | None = None
+    ) -> StretchRows:
         """The rows of a whole signals table.
 
         Args:
             signals: the per-frame signals.
             p: the decision parameters (``smooth_s``, ``turn_span_s``, ``edge_s``).
+            lanes: the learned lane model of the same rows (None: decide without lanes).
 
         Returns:
             The ``StretchRows`` of every row.
@@ -212,6 +229,7 @@ class StretchRows:
             turn_hi=hi,
             heading_edge=signals.frames_of(HEADING_EDGE_S),
             censor_edge=signals.frames_of(p.edge_s),
+            lanes=lanes,
         )
 
 
@@ -403,10 +421,24 @@ class StretchEvent:
     peak: float
 
 
+def _peak_time(toward: np.ndarray, t: np.ndarray, a: int) -> float:
+    """The middle of the frames within ``PEAK_PLATEAU`` of the peak speed toward the side."""
+    top = np.flatnonzero(toward >= PEAK_PLATEAU * toward.max())
+    return 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
+
+
 def _move_event(
-    rows: StretchRows, finder: _MoveFinder, veto: TurnVeto, mv: _Move, p: LaneChangeParams
+    rows: StretchRows,
+    finder: _MoveFinder,
+    veto: TurnVeto,
+    mv: _Move,
+    p: LaneChangeParams,
+    t_crossing: float | None = None,
 ) -> StretchEvent | None:
-    """Steps 4–6 on one move: its event, or None when it is too slow or a turn."""
+    """Steps 4–6 on one move: its event, or None when it is too slow or a turn.
+
+    ``t_crossing`` (the learned boundary's crossing) replaces the blended event time.
+    """
     a, b, t = mv.a, mv.b, rows.t
     span_t = t[b] - t[a]
     along = np.hypot(rows.x[b] - rows.x[a], rows.y[b] - rows.y[a])
@@ -415,12 +447,14 @@ def _move_event(
     toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
     # the peak moment: the middle of the frames within PEAK_PLATEAU of the peak speed (a
     # flat-topped speed profile has no single argmax that survives rounding)
-    top = np.flatnonzero(toward >= PEAK_PLATEAU * toward.max())
-    t_peak = 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
-    level = 0.5 * (rows.lateral[a] + rows.lateral[b])
-    t_half = _crossing_time(t, rows.lateral, a, b, level, (a + b) // 2)
-    weight = p.censored_peak_weight if mv.censored else p.peak_weight
-    t_event = t_half + weight * (t_peak - t_half)
+    t_peak = _peak_time(toward, t, a)
+    if t_crossing is None:
+        level = 0.5 * (rows.lateral[a] + rows.lateral[b])
+        t_half = _crossing_time(t, rows.lateral, a, b, level, (a + b) // 2)
+        weight = p.censored_peak_weight if mv.censored else p.peak_weight
+        t_event = t_half + weight * (t_peak - t_half)
+    else:
+        t_event = t_crossing
     k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
     if veto.rejects(k):
         return None
@@ -433,6 +467,59 @@ def _move_event(
         direction="left" if mv.sign > 0 else "right",
         peak=float(toward.max()),
     )
+
+
+def _lane_events(
+    rows: StretchRows,
+    finder: _MoveFinder,
+    veto: TurnVeto,
+    mv: _Move,
+    p: LaneChangeParams,
+    model: LaneModel,
+    lanes: Lanes,
+) -> list[StretchEvent] | None:
+    """Step 7 of the module docstring: the move decided on the learned lanes.
+
+    Returns:
+        The move's lane changes (one per learned boundary crossed), ``[]`` for a move that
+        stays inside one learned lane, or None where the lanes cannot decide (the offset is
+        outside the learned lanes, or it disagrees with the move's side).
+    """
+    lp = model.params
+    d = model.d
+    a, b = mv.a, mv.b
+    settle = max(1, round(lp.settle_s / float(rows.dt[a])))
+    a0 = max(int(rows.run_start[a]), a - settle)
+    b1 = min(int(rows.run_end[b]) - 1, b + settle)
+    da, db = float(d[a0]), float(d[b1])
+    la, lb = lanes.lane_of(da), lanes.lane_of(db)
+    if la is None or lb is None:
+        return None
+    if la == lb:
+        return []  # drift inside one learned lane
+    if (lb - la) * mv.sign < 0:
+        return None
+    lo, hi = min(la, lb), max(la, lb)
+    crossed = lanes.boundaries[lo + 1 : hi + 1]
+    displacement = abs(finder.displacement(a, b))
+    settled = bool(
+        np.all((db - crossed) * mv.sign >= lp.settle_m)
+        and np.all((crossed - da) * mv.sign >= lp.settle_m)
+    )
+    if not (
+        displacement >= p.min_displacement_m
+        or (settled and displacement >= lp.min_crossing_displacement_m)
+    ):
+        return None
+    toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
+    centre = a + int(np.argmax(toward))
+    out: list[StretchEvent] = []
+    for level in crossed:
+        t_cross = _crossing_time(rows.t, d, a0, b1, float(level), centre)
+        event = _move_event(rows, finder, veto, mv, p, t_crossing=t_cross)
+        if event is not None:
+            out.append(event)
+    return out
 
 
 def stretch_decisions(
@@ -460,6 +547,12 @@ def stretch_decisions(
     sign = float(np.sign(np.nan_to_num(rows.v[s])))
     out: list[StretchEvent] = []
     for mv in finder.split(s, e, sign):
+        lanes = rows.lanes.at(mv.a) if rows.lanes is not None else None
+        if rows.lanes is not None and lanes is not None:
+            decided = _lane_events(rows, finder, veto, mv, params, rows.lanes, lanes)
+            if decided is not None:
+                out.extend(decided)
+                continue
         if finder.is_move(mv.a, mv.b, mv.censored):
             event = _move_event(rows, finder, veto, mv, params)
             if event is not None:
@@ -468,7 +561,10 @@ def stretch_decisions(
 
 
 def lane_change_events(
-    signals: Signals, params: LaneChangeParams | None = None, detector: str = "kinematic"
+    signals: Signals,
+    params: LaneChangeParams | None = None,
+    detector: str = "kinematic",
+    lanes: LaneModel | None = None,
 ) -> list[dict[str, Any]]:
     """Lane changes (and the sudden ones among them) as event rows.
 
@@ -476,6 +572,7 @@ def lane_change_events(
         signals: the per-frame signals.
         params: the decision parameters.
         detector: the name written in the ``detector`` column.
+        lanes: a learned lane model of the same signals (step 7; None: without lanes).
 
     Returns:
         Row dicts of the events schema, sorted by episode, agent and time: one ``lane_change``
@@ -485,7 +582,7 @@ def lane_change_events(
     p = (params or LaneChangeParams()).validate()
     if len(signals.flow.x) == 0:
         return []
-    rows = StretchRows.from_signals(signals, p)
+    rows = StretchRows.from_signals(signals, p, lanes)
     finder = _MoveFinder(rows, p)
     veto = TurnVeto.of_rows(rows, p)
     table = signals.table

@@ -1,0 +1,312 @@
+"""Lane boundaries learned from the traffic of one episode (map-free, offline).
+
+Within one episode (scene) the lateral positions of the vehicles across the flow cluster about
+lane centres. ``lane_model`` builds, per episode and per direction of travel, a road frame and a
+lane lattice from the traffic alone:
+
+1. *Direction groups.* The rows' flow directions (``stylepredict.detection.flow``) are grouped
+   by angle: the direction with the most rows within ± ``group_deg`` seeds a group (its mean
+   direction ``u0`` is the circular mean of those rows, refined twice), those rows are removed,
+   and the next group is seeded from the rest (at most ``MAX_GROUPS``; a group needs rows of at
+   least ``min_agents`` runs). Opposite and crossing traffic fall into other groups.
+2. *Road frame.* In a group, ``s = p · u0`` and ``d_raw = p · n0`` (``n0`` the left normal of
+   ``u0``; positions taken about the group's mean). A gentle curve bends the road away from the
+   axis: the local slope ``dd/ds = tan(θ_flow − θ0)`` of the flow is fitted by a polynomial in
+   ``s`` (degree 0–2 by the group's length, one pass of outlier rejection), and its integral is
+   the reference line ``d_ref(s)``; ``d = d_raw − d_ref(s)``, smoothed over ± ``smooth_s``.
+3. *Lanes.* On *steady* rows (lateral speed below ``steady_v_lat`` and heading within
+   ``steady_heading_deg`` of the flow, or a queued vehicle without heading), each run weighing 1
+   in all, a lattice of lane centres ``φ + k · w`` is fitted: for each width ``w`` in
+   [``min_width_m``, ``max_width_m``] (step ``WIDTH_STEP_M``) the weighted mean resultant length
+   ``R(w) = |Σ ω_i exp(2πi d_i / w)| / Σ ω_i``; the best ``w`` and its phase ``φ``. The range
+   holds no multiple of a width inside it (its upper end is below twice its lower), so a width
+   and its half cannot both fit. Each occupied lattice lane (run weight ≥ ``min_lane_weight``
+   within half a lane of its centre) moves its centre to the weighted mean ``d`` there; the
+   boundaries lie half-way between adjacent centres, and half a width outside the outermost
+   occupied lanes.
+4. *Confidence.* A group's model is confident when ``R ≥ min_resultant``, at least
+   ``min_agents`` runs gave steady rows and at least two lanes are occupied. A row of a group
+   without a confident model (or of no group) has no lanes: the detectors keep their behaviour
+   without the lane model there.
+
+Everything is a vector operation on positions and flow directions (rotation and translation
+move the frame with the scene; a direction histogram of ``ANGLE_BINS`` bins seeds the groups,
+whose directions are then circular means of the rows). The model reads the whole episode, so it
+is offline only; the live detector does not use it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stylepredict.detection.flow import window_mean
+from stylepredict.detection.signals import Signals
+from stylepredict.errors import ConfigError
+
+MAX_GROUPS = 4  # direction groups per episode (a crossroads has four approaches)
+ANGLE_BINS = 360  # bins of the direction histogram that seeds the groups
+WIDTH_STEP_M = 0.02  # [m] step of the lattice-width search
+MAX_SLOPE = 0.6  # [-] flow slopes beyond this (turning traffic) are left out of the curve fit
+
+
+@dataclass(frozen=True)
+class LaneModelParams:
+    """Parameters of the learned lane model and of its use in the lane-change decision."""
+
+    group_deg: float = 30.0  # [deg] rows within this of a group's direction belong to it
+    smooth_s: float = 0.5  # [s] half-span of the mean smoothing the lateral offset d
+    steady_v_lat: float = 0.3  # [m/s] lateral speed below which a row is lane-keeping
+    steady_heading_deg: float = 10.0  # [deg] heading off the flow within which a row is steady
+    min_width_m: float = 2.7  # [m] narrowest lane width of the lattice
+    max_width_m: float = 5.0  # [m] widest lane width
+    min_resultant: float = 0.6  # [-] lattice fit R that makes a model confident
+    min_agents: float = 5.0  # runs with steady rows a confident model needs
+    min_lane_weight: float = 0.5  # [runs] weight within half a lane that makes it occupied
+    settle_m: float = 0.3  # [m] a crossing move ends at least this far past the boundary
+    min_crossing_displacement_m: float = 0.6  # [m] displacement of a settled crossing move
+    settle_s: float = 0.5  # [s] d before / after a move is read this far outside it
+
+    def validate(self) -> LaneModelParams:
+        """Check the parameters.
+
+        Returns:
+            self.
+
+        Raises:
+            ConfigError: a parameter out of range.
+        """
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"lane-model {name} must be a finite number ≥ 0, got {value}")
+        if not 0 < self.group_deg < 90:
+            raise ConfigError(f"lane-model group_deg must be in (0, 90), got {self.group_deg}")
+        if not 0 < self.min_width_m < self.max_width_m < 2 * self.min_width_m:
+            raise ConfigError(
+                "lane-model widths need 0 < min_width_m < max_width_m < 2 · min_width_m, got "
+                f"{self.min_width_m}, {self.max_width_m}"
+            )
+        if self.min_resultant > 1:
+            raise ConfigError(f"lane-model min_resultant must be ≤ 1, got {self.min_resultant}")
+        return self
+
+
+@dataclass(frozen=True)
+class Lanes:
+    """The lanes of one direction group of one episode.
+
+    Attributes:
+        centres: lane centres in ``d`` [m], ascending (the occupied lanes).
+        boundaries: lane boundaries in ``d`` [m], ascending (``len(centres) + 1`` of them).
+        width: the lattice's lane width [m].
+        resultant: the lattice fit's mean resultant length ``R`` [-].
+        agents: the runs (weight) that gave steady rows.
+        confident: whether the model is used (see the module docstring).
+    """
+
+    centres: np.ndarray
+    boundaries: np.ndarray
+    width: float
+    resultant: float
+    agents: float
+    confident: bool
+
+    def lane_of(self, d: float) -> int | None:
+        """The lane index of offset ``d`` (0 = the rightmost occupied lane), None outside."""
+        if not np.isfinite(d) or d < self.boundaries[0] or d > self.boundaries[-1]:
+            return None
+        return int(np.clip(np.searchsorted(self.boundaries, d) - 1, 0, len(self.centres) - 1))
+
+
+@dataclass(frozen=True)
+class LaneModel:
+    """Per-row lateral offsets in the learned road frames and the lanes of every group.
+
+    Attributes:
+        d: per row, the smoothed lateral offset in its group's road frame [m] (NaN: no group).
+        key: per row, the index of its group's ``Lanes`` in ``lanes`` (−1: none or not
+            confident).
+        lanes: the groups' lanes (confident or not).
+        params: the parameters it was built with.
+    """
+
+    d: np.ndarray
+    key: np.ndarray
+    lanes: tuple[Lanes, ...]
+    params: LaneModelParams
+
+    def at(self, row: int) -> Lanes | None:
+        """The confident lanes of ``row``'s group, or None."""
+        k = int(self.key[row])
+        return self.lanes[k] if k >= 0 else None
+
+
+def _seed_groups(theta: np.ndarray, p: LaneModelParams) -> list[np.ndarray]:
+    """Indices (into ``theta``) of each direction group, largest first."""
+    half = np.radians(p.group_deg)
+    left = np.arange(theta.size)
+    groups: list[np.ndarray] = []
+    width = 2 * np.pi / ANGLE_BINS
+    reach = int(np.ceil(half / width))
+    for _ in range(MAX_GROUPS):
+        if left.size == 0:
+            break
+        th = theta[left]
+        hist = np.bincount(
+            (np.floor(np.mod(th, 2 * np.pi) / width).astype(np.int64)) % ANGLE_BINS,
+            minlength=ANGLE_BINS,
+        ).astype(np.float64)
+        window = np.zeros(ANGLE_BINS)
+        for k in range(-reach, reach + 1):
+            window += np.roll(hist, k)
+        centre = (float(np.argmax(window)) + 0.5) * width
+        for _refine in range(3):
+            near = np.abs(np.angle(np.exp(1j * (th - centre)))) <= half
+            if not near.any():
+                break
+            centre = float(np.angle(np.exp(1j * th[near]).mean()))
+        near = np.abs(np.angle(np.exp(1j * (th - centre)))) <= half
+        if not near.any():
+            break
+        groups.append(left[near])
+        left = left[~near]
+    return groups
+
+
+def _reference_line(s: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """``d_ref(s)``: the integral of a polynomial fit of the flow's slope along ``s``."""
+    ok = np.isfinite(slope) & (np.abs(slope) <= MAX_SLOPE)
+    if ok.sum() < 3:
+        return np.zeros_like(s)
+    lo, hi = float(s[ok].min()), float(s[ok].max())
+    span = hi - lo
+    degree = 0 if span < 30.0 else (1 if span < 100.0 else 2)
+    mid, half = 0.5 * (lo + hi), max(0.5 * span, 1.0)
+    z = (s - mid) / half
+    coef = np.zeros(degree + 1)
+    use = ok.copy()
+    for _pass in range(2):
+        a = np.vander(z[use], degree + 1, increasing=True)
+        coef = np.linalg.lstsq(a, slope[use], rcond=None)[0]
+        res = slope - np.vander(z, degree + 1, increasing=True) @ coef
+        mad = float(np.median(np.abs(res[use])))
+        use = ok & (np.abs(res) <= 3.0 * mad + 0.02)
+        if use.sum() < degree + 2:
+            break
+    # ∫ (c0 + c1 z + c2 z²) ds = half · (c0 z + c1 z² / 2 + c2 z³ / 3)
+    powers = np.vander(z, degree + 2, increasing=True)[:, 1:]
+    return half * powers @ (coef / np.arange(1, degree + 2))
+
+
+def _lattice(d: np.ndarray, w: np.ndarray, p: LaneModelParams) -> tuple[float, float, float]:
+    """Best lattice width, phase and mean resultant length of offsets ``d`` with weights ``w``."""
+    widths = np.arange(p.min_width_m, p.max_width_m + 1e-9, WIDTH_STEP_M)
+    ref = float(np.average(d, weights=w))
+    z = np.exp(2j * np.pi * (d - ref)[None, :] / widths[:, None]) @ w / w.sum()
+    k = int(np.argmax(np.abs(z)))
+    phase = ref + float(np.angle(z[k])) * widths[k] / (2 * np.pi)
+    return float(widths[k]), phase, float(np.abs(z[k]))
+
+
+def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lanes:
+    """The lanes of one group from its steady offsets ``d`` and run weights ``w``."""
+    empty = Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, runs, False)
+    if d.size < 2 or w.sum() <= 0:
+        return empty
+    width, phase, resultant = _lattice(d, w, p)
+    index = np.rint((d - phase) / width).astype(np.int64)
+    ks = np.arange(int(index.min()), int(index.max()) + 1)
+    centres = []
+    for k in ks:
+        inside = index == k
+        if w[inside].sum() >= p.min_lane_weight:
+            centres.append((int(k), float(np.average(d[inside], weights=w[inside]))))
+    if not centres:
+        return empty
+    # keep the occupied lanes as one consecutive block (the largest), so that boundaries lie
+    # between adjacent lanes only
+    blocks: list[list[tuple[int, float]]] = [[centres[0]]]
+    for c in centres[1:]:
+        if c[0] == blocks[-1][-1][0] + 1:
+            blocks[-1].append(c)
+        else:
+            blocks.append([c])
+    block = max(blocks, key=len)
+    c = np.array([v for _, v in block])
+    inner = 0.5 * (c[1:] + c[:-1])
+    bounds = np.concatenate([[c[0] - 0.5 * width], inner, [c[-1] + 0.5 * width]])
+    confident = bool(
+        resultant >= p.min_resultant and runs >= p.min_agents and len(c) >= 2
+    )
+    return Lanes(c, bounds, width, resultant, runs, confident)
+
+
+def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneModel:
+    """The learned lanes of every episode and direction group of ``signals``.
+
+    Args:
+        signals: the per-frame signals (offline: ``causal=False``).
+        params: the lane-model parameters.
+
+    Returns:
+        The ``LaneModel`` (per-row offsets and group keys, the groups' lanes).
+
+    Raises:
+        ConfigError: bad parameters, or causal signals (the model reads the whole episode).
+    """
+    p = (params or LaneModelParams()).validate()
+    if signals.causal:
+        raise ConfigError("the lane model reads whole episodes: it needs offline signals")
+    f = signals.flow
+    n = len(f.x)
+    d_all = np.full(n, np.nan)
+    key = np.full(n, -1, dtype=np.int64)
+    lanes: list[Lanes] = []
+    if n == 0:
+        return LaneModel(d_all, key, (), p)
+    episodes = signals.table["episode_id"].to_numpy()
+    _, ep_code = np.unique(episodes, return_inverse=True)
+    smooth = signals.frames_of(p.smooth_s)
+    v_smooth = window_mean(signals.v_lat, f.run_start, f.run_end, smooth, False)
+    rel = signals.rel_heading
+    max_rel = np.radians(p.steady_heading_deg)
+    group_of = np.full(n, -1, dtype=np.int64)
+    raw = np.full(n, np.nan)
+    for code in np.unique(ep_code):
+        rows = np.flatnonzero((ep_code == code) & np.isfinite(f.ux) & np.isfinite(f.uy))
+        if rows.size == 0:
+            continue
+        theta = np.arctan2(f.uy[rows], f.ux[rows])
+        for members in _seed_groups(theta, p):
+            g = rows[members]
+            if np.unique(f.run_start[g]).size < p.min_agents:
+                continue
+            th0 = float(np.angle(np.exp(1j * theta[members]).mean()))
+            ux0, uy0 = np.cos(th0), np.sin(th0)
+            px, py = f.x[g] - f.x[g].mean(), f.y[g] - f.y[g].mean()
+            s = ux0 * px + uy0 * py
+            slope = np.tan(np.angle(np.exp(1j * (theta[members] - th0))))
+            raw[g] = (-uy0 * px + ux0 * py) - _reference_line(s, slope)
+            group_of[g] = len(lanes)
+            lanes.append(Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, 0.0, False))
+    d_all = window_mean(raw, f.run_start, f.run_end, smooth, False)
+    d_all = np.where(group_of >= 0, d_all, np.nan)
+    steady = (
+        (group_of >= 0)
+        & np.isfinite(d_all)
+        & (np.abs(np.nan_to_num(v_smooth)) < p.steady_v_lat)
+        & (~np.isfinite(rel) | (np.abs(rel) <= max_rel))
+    )
+    for k in range(len(lanes)):
+        rows = np.flatnonzero(steady & (group_of == k))
+        if rows.size == 0:
+            continue
+        runs, inverse, counts = np.unique(
+            f.run_start[rows], return_inverse=True, return_counts=True
+        )
+        weight = 1.0 / counts[inverse]
+        lanes[k] = _lanes(d_all[rows], weight, float(runs.size), p)
+    confident = np.array([ln.confident for ln in lanes] + [False])
+    key = np.where(confident[group_of], group_of, -1)
+    return LaneModel(d_all, key, tuple(lanes), p)
