@@ -5,15 +5,18 @@ lane centres. ``lane_model`` builds, per episode and per direction of travel, a 
 lane lattice from the traffic alone:
 
 1. *Direction groups.* The rows' flow directions (``stylepredict.detection.flow``) are grouped
-   by angle: the direction with the most rows within ± ``group_deg`` seeds a group (its mean
+   by angle: the direction with the most rows within ± ``group_deg`` / 3 seeds a group (its mean
    direction ``u0`` is the circular mean of those rows, refined twice), those rows are removed,
    and the next group is seeded from the rest (at most ``MAX_GROUPS``; a group needs rows of at
    least ``min_agents`` runs). Opposite and crossing traffic fall into other groups.
 2. *Road frame.* In a group, ``s = p · u0`` and ``d_raw = p · n0`` (``n0`` the left normal of
    ``u0``; positions taken about the group's mean). A gentle curve bends the road away from the
-   axis: the local slope ``dd/ds = tan(θ_flow − θ0)`` of the flow is fitted by a polynomial in
-   ``s`` (degree 0–2 by the group's length, one pass of outlier rejection), and its integral is
-   the reference line ``d_ref(s)``; ``d = d_raw − d_ref(s)``, smoothed over ± ``smooth_s``.
+   axis: the local slope ``dd/ds = tan(θ − θ0)`` of the vehicles' own headings θ (rows heading
+   within ``steady_heading_deg`` of the flow: a lane keeper's heading is the road's tangent, also
+   at a track's ends, where the flow direction lags) is fitted by a polynomial in ``s`` (degree
+   0–2 by the group's length, one pass of outlier rejection, which leaves out lane changers),
+   and its integral is the reference line ``d_ref(s)``; ``d = d_raw − d_ref(s)``, smoothed over
+   ± ``smooth_s``.
 3. *Lanes.* On *steady* rows (lateral speed below ``steady_v_lat`` and heading within
    ``steady_heading_deg`` of the flow, or a queued vehicle without heading), each run weighing 1
    in all, a lattice of lane centres ``φ + k · w`` is fitted: for each width ``w`` in
@@ -148,7 +151,7 @@ def _seed_groups(theta: np.ndarray, p: LaneModelParams) -> list[np.ndarray]:
     left = np.arange(theta.size)
     groups: list[np.ndarray] = []
     width = 2 * np.pi / ANGLE_BINS
-    reach = int(np.ceil(half / width))
+    reach = int(np.ceil(half / 3 / width))  # the seed: the densest third of a group's span
     for _ in range(MAX_GROUPS):
         if left.size == 0:
             break
@@ -286,7 +289,12 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
             ux0, uy0 = np.cos(th0), np.sin(th0)
             px, py = f.x[g] - f.x[g].mean(), f.y[g] - f.y[g].mean()
             s = ux0 * px + uy0 * py
-            slope = np.tan(np.angle(np.exp(1j * (theta[members] - th0))))
+            # the road's slope from the vehicles' own headings (a lane keeper's is the road's
+            # tangent, also at a track's ends, where the flow direction lags); the robust fit
+            # leaves out the lane changers
+            own = np.arctan2(f.hy[g], f.hx[g])
+            near = np.abs(np.angle(np.exp(1j * (own - theta[members])))) <= max_rel
+            slope = np.where(near, np.tan(np.angle(np.exp(1j * (own - th0)))), np.nan)
             raw[g] = (-uy0 * px + ux0 * py) - _reference_line(s, slope)
             group_of[g] = len(lanes)
             lanes.append(Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, 0.0, False))

@@ -1,0 +1,149 @@
+"""The lane model learned from the traffic and the ``lanes`` detector, on hand-built scenes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import polars as pl
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from detect.scenes import RATE, scene, smooth_step
+from stylepredict.detection import detect
+from stylepredict.detection.flow import FlowParams
+from stylepredict.detection.lanes import LaneModelParams, lane_model
+from stylepredict.detection.signals import compute_signals
+from stylepredict.errors import ConfigError
+
+T = np.arange(round(12.0 * RATE) + 1) / RATE
+
+
+def _keepers(width: float, lanes: int = 3, offsets: tuple[float, ...] = (-0.2, 0.0, 0.2)) -> dict:
+    """Lane keepers: per lane three vehicles slightly off its centre, spread along the road."""
+    out = {}
+    for k in range(lanes):
+        for j, off in enumerate(offsets):
+            out[f"k{k}{j}"] = (-30.0 + 22.0 * j + 7.0 * k, 14.0, k * width + off, None)
+    return out
+
+
+def _lane_changes(events: pl.DataFrame, agent: str) -> pl.DataFrame:
+    return events.filter((pl.col("style") == "lane_change") & (pl.col("agent_id") == agent))
+
+
+def _crossing(d0: float, move: float, t0: float, duration: float, boundary: float) -> float:
+    """Where d0 + move · smooth_step(t) reaches ``boundary``: the half-cosine solved exactly."""
+    share = (boundary - d0) / move
+    return t0 + duration * math.acos(1.0 - 2.0 * share) / math.pi
+
+
+def test_lane_model_finds_the_lanes_of_the_traffic() -> None:
+    # three lanes of 3.6 m centred at 0, 3.6, 7.2 (left offsets): boundaries at 1.8 and 5.4
+    tracks = scene(_keepers(3.6), angle=0.7, shift=(300.0, -120.0))
+    model = lane_model(compute_signals(tracks))
+    lanes = [ln for ln in model.lanes if ln.confident]
+    assert len(lanes) == 1
+    ln = lanes[0]
+    assert ln.width == pytest.approx(3.6, abs=0.05)
+    # offsets are about the group's mean, so compare the differences with the geometry
+    assert np.allclose(np.diff(ln.centres), [3.6, 3.6], atol=0.05)
+    assert np.allclose(np.diff(ln.boundaries), 3.6, atol=0.05)
+    assert ln.resultant > 0.95
+
+
+def test_lane_model_follows_a_curve() -> None:
+    # the same lanes on an arc of 600 m: the reference line must take out the bend
+    tracks = scene(_keepers(3.6), curve_radius=600.0)
+    model = lane_model(compute_signals(tracks))
+    (ln,) = [ln for ln in model.lanes if ln.confident]
+    assert np.allclose(np.diff(ln.centres), [3.6, 3.6], atol=0.15)
+    # every keeper (0.2 m or less off its lane's centre) stays within 0.35 m of the learned
+    # centre over its whole track, which crosses 40° of the arc
+    lane_of = [ln.lane_of(v) for v in model.d]
+    assert None not in lane_of
+    assert np.all(np.abs(model.d - ln.centres[np.array(lane_of)]) < 0.35)
+
+
+def test_a_crossing_move_of_one_metre_from_next_to_the_boundary_is_found() -> None:
+    # lanes of 3.5 m (centres 0, 3.5, 7): boundary at 1.75. The vehicle rides 0.7 m right of
+    # it (d = 1.05) and moves 1.2 m left over 2 s, ending 0.5 m past it: the crossing is where
+    # the half-cosine reaches 0.7 m of its 1.2 m
+    width, d0, move, t0, dur = 3.5, 1.05, 1.2, 4.0, 2.0
+    vehicles = _keepers(width)
+    vehicles["lc"] = (5.0, 14.0, d0, move * smooth_step(T, t0, dur))
+    tracks = scene(vehicles, angle=2.1)
+    t_cross = _crossing(d0, move, t0, dur, 1.75)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
+    assert lc.height == 1
+    assert lc["direction"][0] == "left"
+    assert lc["t"][0] == pytest.approx(t_cross, abs=0.1)
+    # the check can fail: without the lanes, 1.2 m is below the displacement threshold
+    assert _lane_changes(detect(tracks, detector="kinematic"), "lc").height == 0
+
+
+def test_a_lane_change_is_timed_at_the_learned_boundary() -> None:
+    # a full lane change from 0.8 m right of lane 0's centre (d = -0.8) to lane 1's centre: the
+    # crossing of the boundary at 1.75 m comes late in the move, not half-way
+    width, d0, move, t0, dur = 3.5, -0.8, 4.3, 3.0, 3.0
+    vehicles = _keepers(width)
+    vehicles["lc"] = (5.0, 14.0, d0, move * smooth_step(T, t0, dur))
+    tracks = scene(vehicles)
+    t_cross = _crossing(d0, move, t0, dur, 1.75)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
+    assert lc.height == 1
+    assert lc["t"][0] == pytest.approx(t_cross, abs=0.1)
+
+
+@pytest.mark.parametrize("drift", [1.5, 1.8])
+def test_drift_inside_a_wide_lane_is_no_lane_change(drift: float) -> None:
+    # lanes of 4.5 m; the vehicle drifts from drift/2 right of lane 0's centre to drift/2 left
+    # of it, inside the lane [−2.25, 2.25]
+    width = 4.5
+    vehicles = _keepers(width)
+    vehicles["dr"] = (5.0, 14.0, -drift / 2, drift * smooth_step(T, 4.0, 1.5))
+    tracks = scene(vehicles, angle=4.0)
+    assert _lane_changes(detect(tracks, detector="lanes"), "dr").height == 0
+    if drift >= 1.8:
+        # the check can fail: the kinematic detector alone takes this move for a lane change
+        assert _lane_changes(detect(tracks, detector="kinematic"), "dr").height == 1
+
+
+def test_without_lane_structure_the_events_are_the_kinematic_ones() -> None:
+    # vehicles at scattered offsets (no lattice of lane widths fits them) and one lane change
+    offsets = [0.0, 1.3, 2.1, 4.6, 5.3, 6.9, 8.2, 9.9, 11.6]
+    vehicles = {f"v{j}": (-40.0 + 9.0 * j, 14.0, off, None) for j, off in enumerate(offsets)}
+    vehicles["lc"] = (0.0, 14.0, 3.0, 3.5 * smooth_step(T, 4.0, 2.5))
+    tracks = scene(vehicles, angle=1.0)
+    model = lane_model(compute_signals(tracks))
+    assert not any(ln.confident for ln in model.lanes)
+    lanes = detect(tracks, detector="lanes").drop("detector")
+    kinematic = detect(tracks, detector="kinematic").drop("detector")
+    assert lanes.height >= 1
+    assert lanes.equals(kinematic)
+
+
+@settings(max_examples=10, deadline=None)
+@given(angle=st.floats(0.0, 2 * math.pi), dx=st.floats(-1e4, 1e4), dy=st.floats(-1e4, 1e4))
+def test_lanes_detector_is_rotation_and_translation_invariant(
+    angle: float, dx: float, dy: float
+) -> None:
+    vehicles = _keepers(3.5)
+    vehicles["lc"] = (5.0, 14.0, 1.05, 1.2 * smooth_step(T, 4.0, 2.0))
+    vehicles["lc2"] = (-20.0, 14.0, 7.0, -3.5 * smooth_step(T, 5.0, 3.0))
+    ref = detect(scene(vehicles), detector="lanes")
+    moved = detect(scene(vehicles, angle=angle, shift=(dx, dy)), detector="lanes")
+    cols = ["agent_id", "style", "direction"]
+    assert ref.select(cols).rows() == moved.select(cols).rows()
+    assert np.allclose(ref["t"].to_numpy(), moved["t"].to_numpy(), atol=1e-6)
+
+
+def test_lane_model_needs_offline_signals_and_good_parameters() -> None:
+    tracks = scene(_keepers(3.5))
+    with pytest.raises(ConfigError, match="offline"):
+        lane_model(compute_signals(tracks, FlowParams(causal=True)))
+    with pytest.raises(ConfigError, match="widths"):
+        LaneModelParams(min_width_m=2.0, max_width_m=5.0).validate()
+    with pytest.raises(ConfigError, match="min_resultant"):
+        LaneModelParams(min_resultant=1.5).validate()
