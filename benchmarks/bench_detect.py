@@ -2,8 +2,8 @@
 
 Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_detect.py`` or
 ``python benchmarks/bench_detect.py``. Prints the real-time factor (seconds of traffic
-per second of computation) of the kinematic, the learned and the paper's SLE-argmax detector on
-the same simulated episode, and the ratios to the paper detector. Not a timed test.
+per second of computation) of the kinematic, the lanes, the learned and the paper's SLE-argmax
+detector on the same simulated episode, and the ratios to the paper detector. Not a timed test.
 """
 
 from __future__ import annotations
@@ -34,17 +34,21 @@ def main() -> dict[str, float]:
     tracks = ep.tracks
     detect(tracks)  # compile the graph kernels once
     kin = _best(lambda: detect(tracks, detector="kinematic"))
+    lanes = _best(lambda: detect(tracks, detector="lanes"))
     learned = _best(lambda: detect(tracks, detector="learned"))
     paper = _best(lambda: detect(tracks, detector="paper"), repeats=1)
     agents = tracks["agent_id"].n_unique()
     print(f"{agents} agents, {DURATION_S:.0f} s of traffic, {tracks.height} rows")
     print(f"kinematic: {kin:.3f} s  = {DURATION_S / kin:.0f}x real time")
+    print(f"lanes:     {lanes:.3f} s  = {DURATION_S / lanes:.0f}x real time")
     print(f"learned:   {learned:.3f} s  = {DURATION_S / learned:.0f}x real time")
     print(f"paper:     {paper:.3f} s  = {DURATION_S / paper:.0f}x real time")
     print(f"ratio kinematic / paper speed: {paper / kin:.1f}")
+    print(f"ratio lanes / paper speed: {paper / lanes:.1f}")
     print(f"ratio learned / paper speed: {paper / learned:.1f}")
     return {
         "kinematic_x_realtime": DURATION_S / kin,
+        "lanes_x_realtime": DURATION_S / lanes,
         "learned_x_realtime": DURATION_S / learned,
         "paper_x_realtime": DURATION_S / paper,
     }
@@ -54,6 +58,7 @@ def main() -> dict[str, float]:
 def test_detect_speed() -> None:
     figures = main()
     assert figures["kinematic_x_realtime"] > 1.0  # faster than real time, at the very least
+    assert figures["lanes_x_realtime"] > 1.0
     assert figures["learned_x_realtime"] > 1.0
 
 

@@ -2,7 +2,7 @@
 
 Usage: python scripts/detect_report.py [--data DIR] [--episodes N] [--seed0 S] [--json OUT]
 
-Real set: every detector (kinematic, learned, paper over the track, paper argmax inside each
+Real set: every detector (kinematic, lanes, learned, paper over the track, paper argmax inside each
 reference window) against the lane-boundary crossings, with Wilson 95 % intervals and the chance
 references of the same windows; the default-detector rule applied to those figures; the
 detections on labelled lane keepers and the "any lane change" rule against the labels.
@@ -79,7 +79,8 @@ def _real_row(name: str, s: EventScore) -> tuple[str, dict[str, object]]:
 
 def choose_default(scores: dict[str, EventScore]) -> str:
     """The rule for the default detector: on the real dev set, the highest recall ±1 s, then
-    the highest precision, then the smallest median |dt| (candidates: kinematic, learned)."""
+    the highest precision, then the smallest median |dt| (candidates: kinematic, lanes,
+    learned; a tie on all three keeps the first, kinematic)."""
     return min(
         scores,
         key=lambda k: (-scores[k].recall, -scores[k].precision, scores[k].median_abs_dt),
@@ -127,6 +128,7 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     )
     runs = {
         "kinematic": detect(real, detector="kinematic"),
+        "lanes": detect(real, detector="lanes"),
         "learned": detect(real, detector="learned"),
         "paper (argmax over the track)": detect(real, detector="paper"),
         "paper, argmax in each window": events_frame(
@@ -147,7 +149,7 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
         out["real"].append(
             {"detector": name, **s.as_dict(), **extra, "on_keepers": on_keepers.height}
         )
-    best = choose_default({k: scores[k] for k in ("kinematic", "learned")})
+    best = choose_default({k: scores[k] for k in ("kinematic", "lanes", "learned")})
     print(
         f"\nDefault-detector rule (highest recall, then precision, then median |dt|): {best}; "
         f"stylepredict.detection.DEFAULT_DETECTOR = {DEFAULT_DETECTOR}"
@@ -179,14 +181,17 @@ def sim_section(seed0: int, episodes: int, out: dict[str, list[dict[str, object]
     for name, tracks, det in (
         ("kinematic", sim, "kinematic"),
         (f"kinematic, σ = {NOISE_SIGMA_M} m", noisy, "kinematic"),
+        ("lanes", sim, "lanes"),
+        (f"lanes, σ = {NOISE_SIGMA_M} m", noisy, "lanes"),
         ("learned", sim, "learned"),
         (f"learned, σ = {NOISE_SIGMA_M} m", noisy, "learned"),
         ("paper", sim, "paper"),
     ):
         ev = detect(tracks, detector=det, params=None if det == "paper" else limit)
         for style in STYLES:
-            if det == "learned" and style != "lane_change":
-                continue  # the learned detector's other styles are the kinematic ones
+            own = ("lane_change",) if det == "learned" else ("lane_change", "weaving")
+            if det in ("learned", "lanes") and style not in own:
+                continue  # their other styles are the kinematic detector's
             s = score_events(ev, refs, tracks, style)
             print(_sim_row(name, s))
             out["sim"].append({"detector": name, **s.as_dict()})
@@ -202,7 +207,7 @@ def sim_section(seed0: int, episodes: int, out: dict[str, list[dict[str, object]
         f"{aug['episode_id'].n_unique()} scenes)\n"
     )
     print(SIM_HEADER)
-    for det in ("kinematic", "learned", "paper"):
+    for det in ("kinematic", "lanes", "learned", "paper"):
         ev = detect(aug, detector=det, styles=("lane_change",))
         s = score_events(ev, aug_refs, aug, "lane_change", ambiguous=aug_amb)
         print(_sim_row(det, s))

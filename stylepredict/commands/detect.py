@@ -36,7 +36,8 @@ def register(app: typer.Typer) -> None:
         detector: str | None = typer.Option(
             None,
             "--detector",
-            help="'kinematic' (map-free), 'learned' (trained on simulated scenes) or 'paper' "
+            help="'kinematic' (map-free), 'lanes' (kinematic on lane boundaries learned from "
+            "the traffic), 'learned' (trained on simulated scenes) or 'paper' "
             "(default: stylepredict.detection.DEFAULT_DETECTOR, see docs/DETECTION.md).",
         ),
         radius: float | None = typer.Option(

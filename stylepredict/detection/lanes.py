@@ -59,15 +59,15 @@ class LaneModelParams:
     """Parameters of the learned lane model and of its use in the lane-change decision."""
 
     group_deg: float = 30.0  # [deg] rows within this of a group's direction belong to it
-    smooth_s: float = 0.5  # [s] half-span of the mean smoothing the lateral offset d
+    smooth_s: float = 0.3  # [s] half-span of the mean smoothing the lateral offset d
     steady_v_lat: float = 0.3  # [m/s] lateral speed below which a row is lane-keeping
     steady_heading_deg: float = 10.0  # [deg] heading off the flow within which a row is steady
     min_width_m: float = 2.7  # [m] narrowest lane width of the lattice
     max_width_m: float = 5.0  # [m] widest lane width
-    min_resultant: float = 0.6  # [-] lattice fit R that makes a model confident
+    min_resultant: float = 0.5  # [-] lattice fit R that makes a model confident
     min_agents: float = 5.0  # runs with steady rows a confident model needs
     min_lane_weight: float = 0.5  # [runs] weight within half a lane that makes it occupied
-    settle_m: float = 0.3  # [m] a crossing move ends at least this far past the boundary
+    settle_m: float = 0.2  # [m] a crossing move ends at least this far past the boundary
     min_crossing_displacement_m: float = 0.6  # [m] displacement of a settled crossing move
     settle_s: float = 0.5  # [s] d before / after a move is read this far outside it
 
@@ -220,28 +220,26 @@ def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lan
     width, phase, resultant = _lattice(d, w, p)
     index = np.rint((d - phase) / width).astype(np.int64)
     ks = np.arange(int(index.min()), int(index.max()) + 1)
-    centres = []
+    occupied: list[tuple[int, float]] = []
     for k in ks:
         inside = index == k
         if w[inside].sum() >= p.min_lane_weight:
-            centres.append((int(k), float(np.average(d[inside], weights=w[inside]))))
-    if not centres:
+            occupied.append((int(k), float(np.average(d[inside], weights=w[inside]))))
+    if not occupied:
         return empty
     # keep the occupied lanes as one consecutive block (the largest), so that boundaries lie
     # between adjacent lanes only
-    blocks: list[list[tuple[int, float]]] = [[centres[0]]]
-    for c in centres[1:]:
-        if c[0] == blocks[-1][-1][0] + 1:
-            blocks[-1].append(c)
+    blocks: list[list[tuple[int, float]]] = [[occupied[0]]]
+    for lane in occupied[1:]:
+        if lane[0] == blocks[-1][-1][0] + 1:
+            blocks[-1].append(lane)
         else:
-            blocks.append([c])
+            blocks.append([lane])
     block = max(blocks, key=len)
     c = np.array([v for _, v in block])
     inner = 0.5 * (c[1:] + c[:-1])
     bounds = np.concatenate([[c[0] - 0.5 * width], inner, [c[-1] + 0.5 * width]])
-    confident = bool(
-        resultant >= p.min_resultant and runs >= p.min_agents and len(c) >= 2
-    )
+    confident = bool(resultant >= p.min_resultant and runs >= p.min_agents and len(c) >= 2)
     return Lanes(c, bounds, width, resultant, runs, confident)
 
 
