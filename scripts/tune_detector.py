@@ -1,19 +1,22 @@
 """Choose the kinematic lane-change thresholds on augmented simulator episodes (never real data).
 
-Usage: python scripts/tune_detector.py [--seeds 0-5,100-105] [--aug-seed 7] [--cache DIR]
+Usage: python scripts/tune_detector.py [--seeds 0-5,100-105] [--aug-seed 7] [--cache DIR] [--lanes]
 
 The development scenes are ``stylepredict.detection.devset.augment_episode`` applied to simulated
 episodes of the default scenario (tuning seeds 0–5 and 100–105; the reporting seeds 200–205 are
 never used here). The parameters are searched stage by stage (``STAGES``, each grid
 with the best values of the stages before), every combination scored by the event protocol
 (``stylepredict.detection.scoring``) and ranked by ``objective``; the best five of each stage
-and the chosen values are printed.
+and the chosen values are printed. ``--lanes`` instead searches ``LANE_GRID``, the learned lane
+model's parameters of the ``lanes`` detector (``stylepredict.detection.lanes``), with the
+kinematic thresholds at their defaults, over the full grid at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +24,11 @@ import polars as pl
 
 from stylepredict.detection.devset import augment_episode
 from stylepredict.detection.lane_change import LaneChangeParams, lane_change_events
+from stylepredict.detection.lanes import LaneModel, LaneModelParams, lane_model
 from stylepredict.detection.reference import simulator_references
 from stylepredict.detection.schema import events_frame
 from stylepredict.detection.scoring import EventScore, score_events
-from stylepredict.detection.signals import compute_signals
+from stylepredict.detection.signals import Signals, compute_signals
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -83,10 +87,48 @@ STAGES: tuple[dict[str, tuple[float, ...]], ...] = (
 )
 
 
+#: The lane model's grid (``--lanes``): confidence, smoothing of d, and the crossing rule.
+LANE_GRID: dict[str, tuple[float, ...]] = {
+    "min_resultant": (0.4, 0.5, 0.6, 0.7),
+    "min_agents": (3.0, 5.0),
+    "smooth_s": (0.3, 0.5),
+    "settle_m": (0.2, 0.3, 0.5),
+    "min_crossing_displacement_m": (0.4, 0.6, 0.9),
+}
+#: The parameters the lane model itself reads (the others only its use in the decision).
+MODEL_KEYS = ("min_resultant", "min_agents", "smooth_s")
+
+
 def objective(s: EventScore) -> float:
     """recall + precision − 0.5 · median |dt| of the matched references [s]."""
     med = s.median_abs_dt_matched if np.isfinite(s.median_abs_dt_matched) else 9.0
     return s.recall + s.precision - 0.5 * med
+
+
+def search_lanes(
+    signals: Signals, tracks: pl.DataFrame, refs: pl.DataFrame, ambiguous: pl.DataFrame
+) -> None:
+    """Score every combination of ``LANE_GRID`` with the ``lanes`` decision; print the best."""
+    models: dict[tuple[float, ...], LaneModel] = {}
+    results = []
+    for values in itertools.product(*LANE_GRID.values()):
+        kw = dict(zip(LANE_GRID, values, strict=True))
+        params = LaneModelParams(**kw)
+        key = tuple(kw[k] for k in MODEL_KEYS)
+        if key not in models:
+            models[key] = lane_model(signals, params)
+        model = replace(models[key], params=params)
+        ev = events_frame(lane_change_events(signals, None, "lanes", model))
+        s = score_events(ev, refs, tracks, "lane_change", ambiguous=ambiguous)
+        results.append((objective(s), kw, s))
+    results.sort(key=lambda r: -r[0])
+    for j, kw, s in results[:10]:
+        print(
+            f"{j:.3f} {kw} recall {s.recall:.3f} precision {s.precision:.3f} "
+            f"median {s.median_abs_dt:.3f} matched {s.median_abs_dt_matched:.3f}",
+            flush=True,
+        )
+    print(f"best: {results[0][1]}")
 
 
 def main() -> None:
@@ -94,12 +136,16 @@ def main() -> None:
     ap.add_argument("--seeds", default="0-5,100-105")
     ap.add_argument("--aug-seed", type=int, default=7)
     ap.add_argument("--cache", default=None)
+    ap.add_argument("--lanes", action="store_true", help="search the lane model's LANE_GRID")
     args = ap.parse_args()
     tracks, refs, ambiguous = devset(
         parse_seeds(args.seeds), args.aug_seed, Path(args.cache) if args.cache else None
     )
     print(f"{tracks['episode_id'].n_unique()} scenes, {refs.height} lane changes")
     signals = compute_signals(tracks)
+    if args.lanes:
+        search_lanes(signals, tracks, refs, ambiguous)
+        return
     best: dict[str, float] = {}
     for stage in STAGES:
         results = []
