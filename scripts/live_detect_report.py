@@ -52,7 +52,7 @@ def _row(name: str, s: EventScore) -> str:
 
 
 def _check_equal(live: pl.DataFrame, tracks: pl.DataFrame, params: DetectParams) -> bool:
-    batch = detect(tracks, params=causal_params(params))
+    batch = detect(tracks, detector="kinematic", params=causal_params(params))
     key = ["episode_id", "agent_id", "style", "t"]
     a, b = live.sort(key), batch.sort(key)
     return (
@@ -72,7 +72,7 @@ def _section(
     ambiguous: pl.DataFrame | None = None,
 ) -> dict[str, Any]:
     live = replay_events(tracks, lambda: [Kinematic(params)])
-    offline = detect(tracks, params=params)
+    offline = detect(tracks, detector="kinematic", params=params)
     equal = _check_equal(live, tracks, params)
     print(f"\n## {title}\n\nlive == batch causal detector on the same tracks: {equal}\n")
     print(HEADER)

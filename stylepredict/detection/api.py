@@ -25,7 +25,7 @@ LEARNED = "learned"
 LANES = "lanes"
 #: The selectable detectors.
 DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER, LEARNED, LANES)
-DEFAULT_DETECTOR = KINEMATIC
+DEFAULT_DETECTOR = LANES  # the rule of docs/DETECTION.md ("Choosing the default")
 DEFAULT_PAPER_RADIUS_M = 20.0  # [m] the engine's default graph radius (SPEC §2)
 
 

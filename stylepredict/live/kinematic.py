@@ -1,7 +1,8 @@
 """The detection package's kinematic detector in causal form, as a live ``Detector``.
 
-``Kinematic`` runs, frame by frame, what ``stylepredict.detect(tracks, params=DetectParams(
-flow=FlowParams(causal=True)))`` computes for a whole table: the flow frame and signals
+``Kinematic`` runs, frame by frame, what ``stylepredict.detect(tracks, detector="kinematic",
+params=DetectParams(flow=FlowParams(causal=True)))`` computes for a whole table (the offline
+``lanes`` detector, the default, has no causal form: its lane model reads whole episodes): the flow frame and signals
 (``stylepredict.live.flow``), lane changes, sudden lane changes and weaving
 (``stylepredict.live.lanechange``), overtaking and overspeeding (here). Each event is returned
 at the frame its decision becomes final, which is later than the moment it is placed at

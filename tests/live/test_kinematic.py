@@ -68,12 +68,12 @@ def test_live_equals_batch_causal_detector(seed: int, heading: float, params: De
         n_agents=24, duration_s=50.0, seed=seed, lane_changes_per_min=4.0, heading_deg=heading
     )
     live = as_table(live_events(tracks, params))
-    batch = detect(tracks, params=causal_params(params))
+    batch = detect(tracks, detector="kinematic", params=causal_params(params))
     assert_same(live, batch)
     # the scene exercises every decision, and causal is not the offline detector
     counts = dict(batch["style"].value_counts().iter_rows())
     assert all(counts.get(s, 0) > 0 for s in EVENT_STYLES), counts
-    offline = detect(tracks, params=params)
+    offline = detect(tracks, detector="kinematic", params=params)
     assert not np.array_equal(
         offline.filter(pl.col("style") == "lane_change")["t"].to_numpy(),
         batch.filter(pl.col("style") == "lane_change")["t"].to_numpy(),
@@ -140,4 +140,4 @@ def test_endless_drift_keeps_no_rows_and_still_equals_batch() -> None:
         assert det.flow.depth == det.flow.depth_default
     events += session.finish()
     assert longest * 0.1 > LIVE_MAX_STRETCH_S  # the scene does drift that long
-    assert_same(as_table(events), detect(tracks, params=causal_params()))
+    assert_same(as_table(events), detect(tracks, detector="kinematic", params=causal_params()))
