@@ -488,6 +488,9 @@ def _lane_events(
     lp = model.params
     d = model.d
     a, b = mv.a, mv.b
+    displacement = abs(finder.displacement(a, b))
+    if displacement < min(lp.min_crossing_displacement_m, p.min_displacement_m):
+        return None  # too small a move either way (the decision without lanes drops it too)
     settle = max(1, round(lp.settle_s / float(rows.dt[a])))
     a0 = max(int(rows.run_start[a]), a - settle)
     b1 = min(int(rows.run_end[b]) - 1, b + settle)
@@ -501,7 +504,6 @@ def _lane_events(
         return None
     lo, hi = min(la, lb), max(la, lb)
     crossed = lanes.boundaries[lo + 1 : hi + 1]
-    displacement = abs(finder.displacement(a, b))
     settled = bool(
         np.all((db - crossed) * mv.sign >= lp.settle_m)
         and np.all((crossed - da) * mv.sign >= lp.settle_m)

@@ -21,7 +21,8 @@ lane lattice from the traffic alone:
    ``steady_heading_deg`` of the flow, or a queued vehicle without heading), each run weighing 1
    in all, a lattice of lane centres ``φ + k · w`` is fitted: for each width ``w`` in
    [``min_width_m``, ``max_width_m``] (step ``WIDTH_STEP_M``) the weighted mean resultant length
-   ``R(w) = |Σ ω_i exp(2πi d_i / w)| / Σ ω_i``; the best ``w`` and its phase ``φ``. The range
+   ``R(w) = |Σ ω_i exp(2πi d_i / w)| / Σ ω_i`` (searched on offsets pooled into ``POOL_M``
+   bins); the best ``w`` and its phase ``φ`` (from every offset). The range
    holds no multiple of a width inside it (its upper end is below twice its lower), so a width
    and its half cannot both fit. Each occupied lattice lane (run weight ≥ ``min_lane_weight``
    within half a lane of its centre) moves its centre to the weighted mean ``d`` there; the
@@ -51,6 +52,7 @@ from stylepredict.errors import ConfigError
 MAX_GROUPS = 4  # direction groups per episode (a crossroads has four approaches)
 ANGLE_BINS = 360  # bins of the direction histogram that seeds the groups
 WIDTH_STEP_M = 0.02  # [m] step of the lattice-width search
+POOL_M = 0.02  # [m] offsets are pooled into bins this wide for the width search
 MAX_SLOPE = 0.6  # [-] flow slopes beyond this (turning traffic) are left out of the curve fit
 
 
@@ -203,13 +205,23 @@ def _reference_line(s: np.ndarray, slope: np.ndarray) -> np.ndarray:
 
 
 def _lattice(d: np.ndarray, w: np.ndarray, p: LaneModelParams) -> tuple[float, float, float]:
-    """Best lattice width, phase and mean resultant length of offsets ``d`` with weights ``w``."""
+    """Best lattice width, phase and mean resultant length of offsets ``d`` with weights ``w``.
+
+    The width is searched on the offsets pooled into ``POOL_M`` bins (each at its weighted mean
+    offset); the phase and ``R`` of the chosen width come from every offset.
+    """
     widths = np.arange(p.min_width_m, p.max_width_m + 1e-9, WIDTH_STEP_M)
     ref = float(np.average(d, weights=w))
-    z = np.exp(2j * np.pi * (d - ref)[None, :] / widths[:, None]) @ w / w.sum()
-    k = int(np.argmax(np.abs(z)))
-    phase = ref + float(np.angle(z[k])) * widths[k] / (2 * np.pi)
-    return float(widths[k]), phase, float(np.abs(z[k]))
+    x = d - ref
+    cell = np.floor(x / POOL_M).astype(np.int64)
+    _, inverse = np.unique(cell, return_inverse=True)
+    pooled_w = np.bincount(inverse, weights=w)
+    pooled_x = np.bincount(inverse, weights=w * x) / pooled_w
+    z = np.exp(2j * np.pi * pooled_x[None, :] / widths[:, None]) @ pooled_w
+    width = float(widths[int(np.argmax(np.abs(z)))])
+    exact = complex(np.exp(2j * np.pi * x / width) @ w) / float(w.sum())
+    phase = ref + float(np.angle(exact)) * width / (2 * np.pi)
+    return width, phase, float(abs(exact))
 
 
 def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lanes:
