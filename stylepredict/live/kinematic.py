@@ -2,13 +2,13 @@
 
 ``Kinematic`` runs, frame by frame, what ``stylepredict.detect(tracks, detector="kinematic",
 params=DetectParams(flow=FlowParams(causal=True)))`` computes for a whole table (the offline
-``lanes`` detector, the default, has no causal form: its lane model reads whole episodes): the flow frame and signals
-(``stylepredict.live.flow``), lane changes, sudden lane changes and weaving
-(``stylepredict.live.lanechange``), overtaking and overspeeding (here). Each event is returned
-at the frame its decision becomes final, which is later than the moment it is placed at
-(``Event.t``): a lane change when its candidate stretch closes, an overtake when the overtaker is
-``margin_m`` ahead, an overspeeding stretch when it ends. Events still open when an agent is
-forgotten, or when the stream ends (``finish``), are decided then.
+``lanes`` detector, the default, has no causal form: its lane model reads whole episodes):
+the flow frame and signals (``stylepredict.live.flow``), lane changes, sudden lane changes and
+weaving (``stylepredict.live.lanechange``), overtaking and overspeeding (here). Each event is
+returned at the frame its decision becomes final, which is later than the moment it is placed
+at (``Event.t``): a lane change when its candidate stretch closes, an overtake when the
+overtaker is ``margin_m`` ahead, an overspeeding stretch when it ends. Events still open when
+an agent is forgotten, or when the stream ends (``finish``), are decided then.
 
 Over a whole stream the events equal the batch causal detector's (tests/live/
 test_kinematic.py), as long as no agent is forgotten and comes back within the same episode (the
