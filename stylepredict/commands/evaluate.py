@@ -297,8 +297,11 @@ def register(app: typer.Typer) -> None:
             "centrality), events (detected events per minute and their scores, no counts) or "
             "paper+events. The reference rows on events are added either way.",
         ),
-        detector: str = typer.Option(
-            "kinematic", "--detector", help="The event detector of the event features."
+        detector: str | None = typer.Option(
+            None,
+            "--detector",
+            help="The event detector of the event features (default: the default detector of "
+            "`stylepredict detect`).",
         ),
         references: bool = typer.Option(
             True,
@@ -338,6 +341,7 @@ def register(app: typer.Typer) -> None:
         from stylepredict import tracking
         from stylepredict.commands._inputs import read_annotation_sources, read_labels_sources
         from stylepredict.commands._output import info, progress_bar
+        from stylepredict.detection import DEFAULT_DETECTOR
         from stylepredict.errors import ConfigError
         from stylepredict.evaluation.tde import tde_json, tde_per_maneuver, tde_summary
         from stylepredict.models.evaluation import compare_models
@@ -346,6 +350,7 @@ def register(app: typer.Typer) -> None:
         from stylepredict.tracks import read_tracks
 
         check_feature_set(feature_set)
+        detector = detector or DEFAULT_DETECTOR
         check_detector(detector)
 
         test_labels = test_labels or None

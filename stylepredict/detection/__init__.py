@@ -9,7 +9,13 @@ frame comes from the traffic itself (``stylepredict.detection.flow``); the per-f
 
 from __future__ import annotations
 
-from stylepredict.detection.api import DEFAULT_DETECTOR, DETECTORS, DetectParams, detect
+from stylepredict.detection.api import (
+    DEFAULT_DETECTOR,
+    DETECTORS,
+    DetectParams,
+    detect,
+    detect_on,
+)
 from stylepredict.detection.schema import EVENT_STYLES, EVENTS_SCHEMA, empty_events
 
 __all__ = [
@@ -19,5 +25,6 @@ __all__ = [
     "EVENT_STYLES",
     "DetectParams",
     "detect",
+    "detect_on",
     "empty_events",
 ]

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
+from typing import Any
 
 import polars as pl
 
@@ -13,7 +15,7 @@ from stylepredict.detection.learned import LearnedModel, learned_events
 from stylepredict.detection.overspeeding import OverspeedingParams, overspeeding_events
 from stylepredict.detection.overtaking import OvertakingParams, overtaking_events
 from stylepredict.detection.paper import paper_events
-from stylepredict.detection.schema import EVENT_STYLES, events_frame
+from stylepredict.detection.schema import EVENT_ORDER, EVENT_STYLES, events_frame
 from stylepredict.detection.signals import compute_signals
 from stylepredict.detection.weaving import WeavingParams, weaving_events
 from stylepredict.engine.graph import check_radius
@@ -98,3 +100,40 @@ def detect(
         rows += overtaking_events(signals, p.overtaking, detector=detector)
         rows += overspeeding_events(signals, p.overspeeding, detector=detector)
     return events_frame([r for r in rows if r["style"] in wanted])
+
+
+#: Tasks ``detect_on`` splits a table into (whole episodes each).
+DETECT_CHUNKS = 8
+
+
+def detect_on(
+    executor: Executor | None,
+    tracks: pl.DataFrame,
+    detector: str = DEFAULT_DETECTOR,
+    chunks: int = DETECT_CHUNKS,
+    **kw: Any,
+) -> pl.DataFrame:
+    """``detect(tracks, detector, **kw)`` with the episodes spread over ``executor``'s workers.
+
+    Every detector decides each episode from that episode's rows alone (its flow frame, lane
+    model and graph neighbours are the episode's), so detecting groups of whole episodes and
+    stacking the events gives the events of the whole table (tested). None: in this process.
+
+    Raises:
+        The errors of ``detect``.
+    """
+    episodes = tracks["episode_id"].unique(maintain_order=True).to_list()
+    if executor is None or len(episodes) < 2 or chunks < 2:
+        return detect(tracks, detector=detector, **kw)
+    size = -(-len(episodes) // chunks)
+    futures = [
+        executor.submit(
+            detect,
+            tracks.filter(pl.col("episode_id").is_in(episodes[k : k + size])),
+            detector,
+            **kw,
+        )
+        for k in range(0, len(episodes), size)
+    ]
+    parts = [f.result() for f in futures]
+    return pl.concat(parts).sort(*EVENT_ORDER, maintain_order=True)

@@ -57,6 +57,10 @@ def empty_events() -> pl.DataFrame:
     return pl.DataFrame(schema=EVENTS_SCHEMA)
 
 
+#: The row order of an events table: ties (one agent, one moment) by style, then as detected.
+EVENT_ORDER = ("episode_id", "agent_id", "t", "style")
+
+
 def events_frame(rows: Sequence[dict[str, Any]]) -> pl.DataFrame:
     """Build an events table from row dicts (missing optional columns become null).
 
@@ -64,12 +68,12 @@ def events_frame(rows: Sequence[dict[str, Any]]) -> pl.DataFrame:
         rows: one dict per event with at least the non-null columns of ``EVENTS_SCHEMA``.
 
     Returns:
-        The table, in ``EVENTS_SCHEMA`` column order and types, sorted by episode, agent, t.
+        The table, in ``EVENTS_SCHEMA`` column order and types, sorted by ``EVENT_ORDER``.
     """
     if not rows:
         return empty_events()
     filled = [{c: row.get(c) for c in EVENT_COLUMNS} for row in rows]
-    return pl.DataFrame(filled, schema=EVENTS_SCHEMA).sort("episode_id", "agent_id", "t")
+    return pl.DataFrame(filled, schema=EVENTS_SCHEMA).sort(*EVENT_ORDER, maintain_order=True)
 
 
 def check_events(events: pl.DataFrame, source: str = "events") -> pl.DataFrame:

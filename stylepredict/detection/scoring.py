@@ -82,11 +82,18 @@ def empty_references() -> pl.DataFrame:
 
 
 def _track_times(tracks: pl.DataFrame) -> dict[tuple[str, str], np.ndarray]:
-    df = tracks.select("episode_id", "agent_id", "t").sort("episode_id", "agent_id", "t")
-    out: dict[tuple[str, str], np.ndarray] = {}
-    for (ep, ag), part in df.group_by(["episode_id", "agent_id"], maintain_order=True):
-        out[(str(ep), str(ag))] = part["t"].to_numpy()
-    return out
+    df = tracks.select(
+        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String), "t"
+    ).sort("episode_id", "agent_id", "t")
+    t = df["t"].to_numpy()
+    spans = (
+        df.with_row_index("_row")
+        .group_by(["episode_id", "agent_id"], maintain_order=True)
+        .agg(pl.col("_row").first().alias("start"), pl.len().alias("n"))
+    )
+    return {
+        (ep, ag): t[start : start + n] for ep, ag, start, n in spans.iter_rows()
+    }  # one sort and slices of it, not one frame per agent
 
 
 def _by_agent(df: pl.DataFrame, column: str) -> dict[tuple[str, str], np.ndarray]:

@@ -3,7 +3,7 @@
 A bundle is a ``save_model`` folder plus ``scoring.json``::
 
     {"name": "lr", "input": "features", "columns": [...], "engine": {...EngineParams fields...},
-     "classes": [...], "feature_set": "paper", "detector": "kinematic"}
+     "classes": [...], "feature_set": "paper", "detector": "lanes"}
 
 ``input`` says what the columns are (``stylepredict.models.serving``): the engine's per-agent
 features (``features``), the per-frame channels of each agent's sequence (``sequences``, the
@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.detection.api import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams
 from stylepredict.models.base import ModelError
 
@@ -56,7 +57,7 @@ class ScoringModel:
     columns: list[str]
     engine: EngineParams
     feature_set: str = "paper"
-    detector: str = "kinematic"
+    detector: str = DEFAULT_DETECTOR
     input: str = "features"
 
     @property
@@ -130,7 +131,7 @@ def save_scoring_model(
     columns: list[str],
     engine: EngineParams,
     feature_set: str = "paper",
-    detector: str = "kinematic",
+    detector: str = DEFAULT_DETECTOR,
     *,
     input_kind: str = "features",
 ) -> Path:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.detection.api import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams
 
 TIE_TOLERANCE = 1e-9  # weighted accuracies closer than this are a tie
@@ -53,7 +54,7 @@ def fit_final_models(
     device: str = "cpu",
     feature_set: str = "paper",
     events: pl.DataFrame | None = None,
-    detector: str = "kinematic",
+    detector: str = DEFAULT_DETECTOR,
 ) -> dict[str, str]:
     """Fit ``names`` on every labelled agent and save each as a scoring bundle (no pickle).
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import polars as pl
 
+from stylepredict.detection.api import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams, run_engine, write_features
 from stylepredict.pipeline.cache import cache_key, jsonable
 from stylepredict.pipeline.cache import done as _done
@@ -185,7 +186,7 @@ def train_compare_step(
     models: tuple[str, ...] | None = None,
     permutation_rounds: int = 200,
     feature_set: str = "paper",
-    detector: str = "kinematic",
+    detector: str = DEFAULT_DETECTOR,
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (nested CV grouped by episode).
 

@@ -279,6 +279,8 @@ def table_iii_detector_rows(
     ambiguous: pl.DataFrame | None = None,
     detectors: tuple[str, ...] | None = None,
     styles: tuple[str, ...] = SIMULATOR_SCORED_STYLES,
+    detected: dict[str, pl.DataFrame] | None = None,
+    executor: Any = None,
 ) -> pl.DataFrame:
     """Table III's detector rows of one dataset: every detector of ``stylepredict.detect``
     against reference events, beside the random-frame and window-centre references.
@@ -291,6 +293,10 @@ def table_iii_detector_rows(
         ambiguous: references neither true nor false (left out of the precision).
         detectors: the detectors (default: every one of ``detection.DETECTORS``).
         styles: the styles to score (those with references are kept).
+        detected: events already detected on ``tracks``, by detector name (the others are
+            detected here).
+        executor: where the detection runs, episodes spread over its workers
+            (``detection.detect_on``); None: in this process.
 
     Returns:
         One row per (detector, style) with references (``TABLE_III_DETECTOR_SCHEMA``): recall
@@ -299,14 +305,16 @@ def table_iii_detector_rows(
         so it is ``inf`` when more than half are missed) and over the matched ones, and the
         chance references on the same windows.
     """
-    from stylepredict.detection import DETECTORS, detect
+    from stylepredict.detection import DETECTORS, detect_on
     from stylepredict.detection.scoring import score_events
 
     present = set(references["style"].to_list())
     scored = [s for s in styles if s in present]
     rows = []
     for detector in detectors or DETECTORS:
-        events = detect(tracks, detector=detector)
+        events = (detected or {}).get(detector)
+        if events is None:
+            events = detect_on(executor, tracks, detector)
         for style in scored:
             score = score_events(events, references, tracks, style, ambiguous=ambiguous)
             rows.append(
@@ -365,9 +373,11 @@ def _compare(
     seed: int,
     feature_set: str = "paper",
     executor: Any = None,
+    events: pl.DataFrame | None = None,
 ) -> Any:
-    """``compare_models`` on an engine result with the preset's sizes (permuted refits on
-    ``executor`` when given)."""
+    """``compare_models`` on an engine result with the preset's sizes (rows, permuted refits
+    and the default detector's events, unless given, on ``executor`` when given)."""
+    from stylepredict.detection import DEFAULT_DETECTOR, detect_on
     from stylepredict.models.evaluation import compare_models
     from stylepredict.models.inputs import classifier_sources
     from stylepredict.models.labels import validate_labels
@@ -395,6 +405,8 @@ def _compare(
         n_bootstrap=preset.n_bootstrap,
         feature_set=feature_set,
         executor=executor,
+        events=events if events is not None else detect_on(executor, tracks, DEFAULT_DETECTOR),
+        detector=DEFAULT_DETECTOR,
     )
 
 
@@ -407,9 +419,11 @@ def table_iv_rows(
     seed: int,
     feature_set: str = "paper",
     executor: Any = None,
+    events: pl.DataFrame | None = None,
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Table IV rows of one dataset: ``compare_models`` on the engine's features (its permuted
-    refits on ``executor``, a ``concurrent.futures.Executor``, when given).
+    refits on ``executor``, a ``concurrent.futures.Executor``, when given; ``events``: the
+    default detector's events of ``tracks`` when already detected).
 
     ``feature_set`` (``models.feature_sets``) is what the StylePredict rows read; the rows
     ``lr_events`` (detected events' rates and intensities) and ``lr_paper_events`` (centrality
@@ -430,7 +444,7 @@ def table_iv_rows(
     from stylepredict.models.evaluation import ProtocolError
 
     try:
-        cmp = _compare(result, tracks, labels, preset, seed, feature_set, executor)
+        cmp = _compare(result, tracks, labels, preset, seed, feature_set, executor, events)
     except ProtocolError as exc:  # e.g. one episode: grouped CV impossible; said, not hidden
         row = {"dataset": dataset, "model": "all", "row": f"not scored: {exc}", "n": 0}
         frame = pl.DataFrame([row], schema=TABLE_IV_SCHEMA)

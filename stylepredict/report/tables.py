@@ -229,12 +229,16 @@ def _paper_tables(
     t3 = [table_iii_rows("simulation", sim_tde["summary"])]
     from stylepredict.detection.reference import crossing_references, simulator_references
 
+    from stylepredict.detection import DEFAULT_DETECTOR, DETECTORS, detect_on
+
+    sim_events = {d: detect_on(executor, all_tracks, d) for d in DETECTORS}
     t3_detect = [
         table_iii_detector_rows(
             "simulation",
             all_tracks,
             simulator_references(all_tracks, data.all_maneuvers()),
             "simulator ground truth",
+            detected=sim_events,
         )
     ]
     detect_note = (
@@ -297,7 +301,15 @@ def _paper_tables(
     say("table IV (classifiers)")
     start = time.perf_counter()
     t4_sim, info = table_iv_rows(
-        "simulation", sim_result, all_tracks, all_labels, p, seed, feature_set, executor
+        "simulation",
+        sim_result,
+        all_tracks,
+        all_labels,
+        p,
+        seed,
+        feature_set,
+        executor,
+        events=sim_events[DEFAULT_DETECTOR],
     )
     t4 = [t4_sim]
     extra["table_iv.simulation"] = info
