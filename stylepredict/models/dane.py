@@ -106,7 +106,13 @@ def _normalised_spectral_embedding(
     ``sklearn.manifold.spectral_embedding`` uses (that took ~490 s for 10,000 agents on the
     shared machine; this takes seconds). As in scikit-learn, the vectors are scaled by
     D^-1/2, the trivial one is dropped, and each is sign-flipped so its largest entry is
-    positive (deterministic output).
+    positive.
+
+    Every random number ARPACK uses comes from ``random_state``: the start vector, and the
+    fresh vectors it asks for when the Lanczos basis reaches an invariant subspace (repeated
+    eigenvalues, e.g. identical components). scipy draws the latter from its ``rng``
+    argument, which defaults to OS entropy, so without it two calls on the same graph could
+    return different eigenvectors of a repeated eigenvalue.
     """
     from scipy.sparse.linalg import ArpackError, eigsh
 
@@ -114,9 +120,10 @@ def _normalised_spectral_embedding(
     inv_sqrt = 1.0 / np.sqrt(np.maximum(degree, 1e-12))
     D = sp.diags(inv_sqrt)
     M = (D @ W @ D).tocsr()
-    v0 = np.random.default_rng(random_state).uniform(-1, 1, W.shape[0])
+    rng = np.random.default_rng(random_state)
+    v0 = rng.uniform(-1, 1, W.shape[0])
     try:
-        values, vectors = eigsh(M, k=n_components + 1, which="LA", v0=v0, tol=1e-8)
+        values, vectors = eigsh(M, k=n_components + 1, which="LA", v0=v0, tol=1e-8, rng=rng)
     except (ArpackError, ValueError) as exc:
         raise ModelError(f"spectral embedding failed: {exc}") from None
     order = np.argsort(values)[::-1]

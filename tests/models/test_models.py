@@ -264,3 +264,22 @@ def test_spectral_embedding_matches_sklearn() -> None:
     ref = spectral_embedding(W, n_components=3, drop_first=True, random_state=0)
     for k in range(3):
         assert abs(np.corrcoef(ours[:, k], ref[:, k])[0, 1]) > 0.999
+
+
+def test_spectral_embedding_repeated_in_one_process_is_identical() -> None:
+    """Five identical all-ones blocks: eigenvalue 1 is five-fold, so Lanczos reaches an
+    invariant subspace and ARPACK asks for fresh random vectors. Those must come from the seed
+    (scipy's default is OS entropy), or two calls return different vectors of that eigenspace."""
+    import scipy.sparse as sp
+
+    from stylepredict.models.dane import _normalised_spectral_embedding
+
+    W = sp.csr_matrix(sp.block_diag([np.ones((4, 4))] * 5))
+    first = _normalised_spectral_embedding(W, 3, random_state=0)
+    second = _normalised_spectral_embedding(W, 3, random_state=0)
+    np.testing.assert_array_equal(first, second)
+    # still eigenvectors: D^1/2 u is one of the normalised adjacency's for eigenvalue 1
+    D = np.sqrt(np.asarray(W.sum(axis=1)).ravel())
+    u = first * D[:, None]
+    M = W.toarray() / np.outer(D, D)
+    np.testing.assert_allclose(M @ u, u, atol=1e-8)
