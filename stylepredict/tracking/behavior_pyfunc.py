@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Any
 
 import mlflow
+import pandas as pd
 from mlflow.pyfunc.model import PythonModel
 
 BUNDLE_ARTIFACT = "bundle"
@@ -28,11 +29,14 @@ class BehaviorModel(PythonModel):
 
         self._model = load_scoring_model(context.artifacts[BUNDLE_ARTIFACT])
 
-    # no type hints: MLflow would read them as a second, conflicting signature
-    def predict(self, context, model_input, params=None):  # type: ignore[no-untyped-def]
+    # ``pd.DataFrame`` is a hint MLflow accepts without inferring a schema from it (its
+    # ``type_hints_no_signature_inference``): no second signature beside the one logged, no
+    # data validation wrapper, and no "Add type hints to the `predict` method" warning.
+    def predict(
+        self, context: Any, model_input: pd.DataFrame, params: dict[str, Any] | None = None
+    ) -> pd.DataFrame:
         """Predictions per row (or per agent, for sequences) of a DataFrame of the columns."""
         import numpy as np
-        import pandas as pd
         import polars as pl
 
         frame = model_input if isinstance(model_input, pd.DataFrame) else pd.DataFrame(model_input)

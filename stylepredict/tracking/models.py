@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import tempfile
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -91,10 +90,7 @@ def log_behavior_model(run: RunLogger, bundle_dir: str | Path, example: Any = No
     spec = read_scoring_spec(bundle_dir)
     columns = [str(c) for c in spec["columns"]]
     sample = _example(spec, Path(bundle_dir), example)
-    with warnings.catch_warnings():
-        # MLflow asks for type hints on predict; the signature is given explicitly instead
-        warnings.simplefilter("ignore", UserWarning)
-        info = _log(run, Model, mlflow.pyfunc, spec, bundle_dir, columns, sample)
+    info = _log(run, Model, mlflow.pyfunc, spec, bundle_dir, columns, sample)
     return str(info.model_uri)
 
 

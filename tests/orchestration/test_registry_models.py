@@ -325,3 +325,39 @@ def test_nightly_score_step_serves_rnn_and_cheung(
     both = want.join(got, on=["episode_id", "agent_id"], how="inner", suffix="_nightly")
     assert both.height == want.height == got.height > 0
     np.testing.assert_allclose(both["p_aggressive_nightly"], both["p_aggressive"], atol=1e-12)
+
+
+def test_logging_a_model_emits_no_warning(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, recwarn: pytest.WarningsRecorder
+) -> None:
+    """MLflow's "Add type hints to the `predict` method" UserWarning (raised under its own
+    ``simplefilter("once")``, so a caller's filter cannot hide it) is not raised: ``predict``
+    carries hints MLflow accepts; the logged signature is still the explicit one."""
+    import warnings
+
+    import mlflow
+
+    from stylepredict import tracking
+    from stylepredict.models import make_model
+    from stylepredict.models.bundle import save_scoring_model
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    rng = np.random.default_rng(0)
+    columns = ["closeness_mean", "degree_mean"]
+    X = rng.normal(size=(40, 2))
+    y = np.where(X[:, 0] > 0, "aggressive", "conservative")
+    model = make_model("lr", random_state=0).fit(X, y)
+    bundle = save_scoring_model(model, tmp_path / "lr", "lr", columns, ENGINE)
+    example = pl.DataFrame(X, schema=columns, orient="row")
+    warnings.simplefilter("always")
+    with tracking.start_run("test-models", "no warnings") as run:
+        assert run is not None
+        uri = tracking.log_behavior_model(run, bundle, example)
+    hints = [w for w in recwarn.list if "type hint" in str(w.message).lower()]
+    assert hints == [], [str(w.message) for w in hints]
+    # what a user sees: every warning but the deprecations Python hides by default
+    shown = [w for w in recwarn.list if not issubclass(w.category, DeprecationWarning)]
+    assert shown == [], [f"{w.filename}: {w.message}" for w in shown]
+    signature = mlflow.models.get_model_info(uri).signature
+    assert signature is not None
+    assert [c.name for c in signature.inputs.inputs] == columns
