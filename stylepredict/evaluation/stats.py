@@ -5,6 +5,8 @@
 - ``paired_bootstrap``: the difference of two predictions' weighted accuracies on the same
   resampled episodes, with its interval and a two-sided bootstrap p-value
   2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)).
+- ``mean_ci``: the percentile interval of a mean when its values (e.g. one per evaluation
+  episode) are resampled with replacement.
 - ``permutation_test``: refits the whole procedure on permuted labels; p = (1 + #null scores
   ≥ observed) / (1 + R), so R permutations resolve p down to 1 / (1 + R). Labels are permuted
   across all agents by default (the honest noise floor), or within each episode.
@@ -101,6 +103,40 @@ def bootstrap_ci(
     scores = _balanced(w @ support, w @ correct)
     alpha = (1.0 - level) / 2.0
     low, high = np.quantile(scores, [alpha, 1.0 - alpha])
+    return float(low), float(high)
+
+
+def mean_ci(
+    values: Sequence[float] | np.ndarray,
+    n_resamples: int = DEFAULT_BOOTSTRAP,
+    level: float = DEFAULT_LEVEL,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (each value one resampling unit).
+
+    Args:
+        values: one value per unit (e.g. an episode's return), finite.
+        n_resamples: bootstrap resamples.
+        level: coverage (0.95: the 2.5 and 97.5 percentiles).
+        seed: resampling seed.
+
+    Returns:
+        (low, high); both equal the value when there is one.
+
+    Raises:
+        MetricsError: no values, a non-finite value, or bad ``n_resamples`` / ``level``.
+    """
+    if n_resamples < 1 or not 0 < level < 1:
+        raise MetricsError(f"need n_resamples >= 1 and 0 < level < 1, got {n_resamples}, {level}")
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if x.size == 0:
+        raise MetricsError("no values to bootstrap")
+    if not np.isfinite(x).all():
+        raise MetricsError("values to bootstrap must be finite")
+    w = _resample_weights(x.size, n_resamples, seed)
+    means = (w @ x) / x.size
+    alpha = (1.0 - level) / 2.0
+    low, high = np.quantile(means, [alpha, 1.0 - alpha])
     return float(low), float(high)
 
 

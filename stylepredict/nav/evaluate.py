@@ -12,7 +12,10 @@ metrics are measured after every policy step (``env.step``):
 - ``return``: sum of highway-v0's stock reward.
 
 A setting's row in Table V is the mean over its episodes (lane changes per episode, collision
-rate). The paper's own numbers (SPEC §11) sit beside ours in :func:`table_v`.
+rate); its mean return carries a 95 % percentile bootstrap interval over the episodes
+(``return_ci_low``, ``return_ci_high``; ``evaluation.stats.mean_ci``, 1000 resamples, seed 0),
+for the trained policies and for the random policy, their chance reference. The paper's own
+numbers (SPEC §11) sit beside ours in :func:`table_v`.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stylepredict.evaluation.stats import mean_ci
 from stylepredict.nav.env import ego_lane, ego_state, make_env
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.policy import N_ACTIONS, NavPolicy, load_policy
@@ -74,6 +78,8 @@ TABLE_V_SCHEMA: dict[str, Any] = {
     "collision_rate": pl.Float64,
     "distance": pl.Float64,
     "mean_return": pl.Float64,
+    "return_ci_low": pl.Float64,
+    "return_ci_high": pl.Float64,
 }
 
 
@@ -99,8 +105,10 @@ class EvaluationResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, float]:
-        """Return the setting's means: speed, lane changes, collision rate, distance, return."""
+        """Return the setting's means: speed, lane changes, collision rate, distance, return,
+        and the 95 % bootstrap interval of the mean return over the episodes."""
         frame = self.episodes
+        low, high = mean_ci(frame["return"].to_numpy())
         return {
             "episodes": float(frame.height),
             "avg_speed": float(frame["avg_speed"].mean()),  # type: ignore[arg-type]
@@ -108,6 +116,8 @@ class EvaluationResult:
             "collision_rate": float(frame["collided"].cast(pl.Float64).mean()),  # type: ignore[arg-type]
             "distance": float(frame["distance"].mean()),  # type: ignore[arg-type]
             "mean_return": float(frame["return"].mean()),  # type: ignore[arg-type]
+            "return_ci_low": low,
+            "return_ci_high": high,
         }
 
 
@@ -264,7 +274,8 @@ def table_v(results: Iterable[EvaluationResult] | pl.DataFrame) -> pl.DataFrame:
         results: :class:`EvaluationResult` objects, or a frame that already has
             :data:`TABLE_V_SCHEMA`'s measured columns (``policy``, ``vehicles``, ``traffic``,
             ``episodes``, ``avg_speed``, ``lane_changes``, ``collision_rate``, ``distance``,
-            ``mean_return``), e.g. read back from a Parquet file.
+            ``mean_return``, and ``return_ci_low`` / ``return_ci_high`` — null when absent, as
+            in tables written before they existed), e.g. read back from a Parquet file.
 
     Returns:
         One row per (policy, vehicles, traffic), sorted as the paper (n = 20 first, MLP before
@@ -315,11 +326,23 @@ def _cell(ours: float | None, paper: float | None, digits: int) -> str:
     return f"{mine} ({theirs})"
 
 
+def _return_cell(row: dict[str, Any]) -> str:
+    """Mean return with its 95 % interval, ``12.09 [10.51, 13.70]`` (no interval: the mean)."""
+    mean, low, high = row.get("mean_return"), row.get("return_ci_low"), row.get("return_ci_high")
+    if mean is None:
+        return "—"
+    if low is None or high is None:
+        return f"{mean:.2f}"
+    return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
+
+
 def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTINGS) -> str:
     """Render :func:`table_v` output as text in the paper's layout.
 
     Rows are (n, policy); for each traffic setting two columns, average speed [m/s] and lane
-    changes per episode, each "ours (paper)". Collision rate follows as one more column group.
+    changes per episode, each "ours (paper)". Collision rate follows as one more column group,
+    then the mean return per episode of each setting with its 95 % bootstrap interval over the
+    episodes (the paper reports none).
 
     Args:
         frame: output of :func:`table_v`.
@@ -332,11 +355,12 @@ def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTING
     for name in traffic:
         header += [f"{name} speed", f"{name} LC"]
     header += ["collision rate (" + "/".join(t[:4] for t in traffic) + ")"]
+    header += [f"{name} return [95 % CI]" for name in traffic]
     lines = [header]
     keys = frame.select("vehicles", "policy").unique(maintain_order=True).iter_rows()
     for vehicles, policy in keys:
         cells = [str(vehicles), str(policy).upper()]
-        rates = []
+        rates, returns = [], []
         for name in traffic:
             hit = frame.filter(
                 (pl.col("vehicles") == vehicles)
@@ -348,15 +372,21 @@ def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTING
                 cells.append(_cell(row["avg_speed"], row["avg_speed_paper"], 2))
                 cells.append(_cell(row["lane_changes"], row["lane_changes_paper"], 2))
                 rates.append(f"{row['collision_rate']:.2f}")
+                returns.append(_return_cell(row))
             else:
                 cells += ["—", "—"]
                 rates.append("—")
+                returns.append("—")
         cells.append("/".join(rates))
+        cells += returns
         lines.append(cells)
     widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
     text = [
         "  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)).rstrip() for line in lines
     ]
     text.insert(1, "  ".join("-" * w for w in widths))
-    title = "Table V — ego average speed [m/s] and lane changes per episode, ours (paper)"
+    title = (
+        "Table V — ego average speed [m/s] and lane changes per episode, ours (paper); "
+        "mean return [95 % bootstrap interval over episodes]"
+    )
     return "\n".join([title, *text])

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from sklearn.metrics import roc_auc_score
 
 from stylepredict.engine.styles import STYLES
-from stylepredict.evaluation.stats import auc, cohens_d
+from stylepredict.evaluation.scores import MetricsError
+from stylepredict.evaluation.stats import auc, cohens_d, mean_ci
 from stylepredict.report.builders import TABLE_III_COLUMNS, table_i, table_iii_rows
 from stylepredict.report.paper import PAPER_TABLE_III
 
@@ -91,3 +92,23 @@ def test_table_iii_shares_and_paper_columns() -> None:
     ]
     # SPEC §11's Table III row for India (TRAF), typed in independently
     assert rows["paper_traf_tde_s"].to_list() == [0.81, 0.38, 0.19, 0.06]
+
+
+def test_mean_ci_matches_scipy_percentile_bootstrap() -> None:
+    from scipy.stats import bootstrap
+
+    rng = np.random.default_rng(5)
+    x = rng.gamma(2.0, 5.0, size=40)  # skewed, like episode returns
+    low, high = mean_ci(x, n_resamples=20_000, seed=1)
+    ref = bootstrap((x,), np.mean, n_resamples=20_000, method="percentile", rng=2)
+    sem = x.std(ddof=1) / math.sqrt(x.size)
+    assert low == pytest.approx(ref.confidence_interval.low, abs=0.05 * sem)
+    assert high == pytest.approx(ref.confidence_interval.high, abs=0.05 * sem)
+    assert low < x.mean() < high
+    assert mean_ci(x, seed=3) == mean_ci(x, seed=3)
+    assert mean_ci([4.0]) == (4.0, 4.0)
+    for bad in ([], [1.0, float("nan")]):
+        with pytest.raises(MetricsError):
+            mean_ci(bad)
+    with pytest.raises(MetricsError):
+        mean_ci(x, n_resamples=0)
