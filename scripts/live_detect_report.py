@@ -2,8 +2,10 @@
 
 On the real NGSIM arterial development set (lane changes against the boundary crossing) and on
 held-out simulator episodes (ground-truth maneuvers), for the causal detector replayed frame by
-frame through ``stylepredict.live`` and for the offline (centred) detector: recall ±1 s,
-precision ±1.5 s, median |dt| and the random-frame and window-centre references
+frame through ``stylepredict.live`` and for the offline (centred) detector: recall ±1 s
+and precision ±1.5 s, each with its counts and Wilson 95 % interval
+(``stylepredict.detection.scoring.wilson_interval``), median |dt| and the random-frame and
+window-centre references
 (``stylepredict.detection.scoring.score_events``); then the median signed lag of the causal
 events behind the offline ones and the median delay from an event's moment to the frame that
 decides it (``stylepredict.live.evaluate``). The live table is checked against the batch causal
@@ -25,7 +27,12 @@ import polars as pl
 from stylepredict.detection import DetectParams, detect
 from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.reference import crossing_references, simulator_references
-from stylepredict.detection.scoring import EventScore, score_events
+from stylepredict.detection.scoring import (
+    EventScore,
+    score_counts,
+    score_events,
+    wilson_interval,
+)
 from stylepredict.live.detectors import Kinematic
 from stylepredict.live.evaluate import lag_summary, lag_table, replay_events
 from stylepredict.live.kinematic import causal_params
@@ -36,16 +43,30 @@ SIM_STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")
 EQUAL_TOL = 1e-9  # [s] live vs batch causal event times
 
 HEADER = (
-    "| detector | style | refs | detections | recall ±1 s | precision ±1.5 s | median abs dt "
+    "| detector | style | refs | detections | recall ±1 s (k/n) [Wilson 95 %] | precision ±1.5 s "
+    "(k/n) [Wilson 95 %] | median abs dt "
     "| median abs dt (matched) | random frame: recall / median | window centre: recall / "
     "median |\n|---|---|---|---|---|---|---|---|---|---|"
 )
 
 
-def _row(name: str, s: EventScore) -> str:
+def _intervals(s: EventScore) -> dict[str, Any]:
+    """The hit counts of recall and precision and their Wilson 95 % intervals."""
+    c = score_counts(s)
+    return {
+        **c,
+        "recall_ci": list(wilson_interval(c["recall_hits"], c["n_reference"])),
+        "precision_ci": list(wilson_interval(c["precision_hits"], c["precision_counted"])),
+    }
+
+
+def _row(name: str, s: EventScore, ci: dict[str, Any]) -> str:
+    (r_lo, r_hi), (p_lo, p_hi) = ci["recall_ci"], ci["precision_ci"]
     return (
-        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {s.recall:.2f} | "
-        f"{s.precision:.2f} | {s.median_abs_dt:.2f} | {s.median_abs_dt_matched:.2f} | "
+        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {s.recall:.2f} "
+        f"({ci['recall_hits']}/{ci['n_reference']}) [{r_lo:.2f}, {r_hi:.2f}] | "
+        f"{s.precision:.2f} ({ci['precision_hits']}/{ci['precision_counted']}) "
+        f"[{p_lo:.2f}, {p_hi:.2f}] | {s.median_abs_dt:.2f} | {s.median_abs_dt_matched:.2f} | "
         f"{s.recall_random:.2f} / {s.median_abs_dt_random:.2f} | "
         f"{s.recall_centre:.2f} / {s.median_abs_dt_centre:.2f} |"
     )
@@ -80,8 +101,9 @@ def _section(
     for name, ev in (("causal (live)", live), ("offline", offline)):
         for style in styles:
             s = score_events(ev, refs, tracks, style, ambiguous=ambiguous)
-            print(_row(name, s))
-            scores.append({"detector": name, **s.as_dict()})
+            ci = _intervals(s)
+            print(_row(name, s, ci))
+            scores.append({"detector": name, **s.as_dict(), **ci})
     lags = lag_table(live, offline)
     summary = lag_summary(lags, live, offline, styles)
     print(
