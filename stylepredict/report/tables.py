@@ -227,9 +227,8 @@ def _paper_tables(
     sim_annotations = maneuvers_as_annotations(data.all_maneuvers())
     sim_tde = tde_step_frames(sim_result, sim_annotations)
     t3 = [table_iii_rows("simulation", sim_tde["summary"])]
-    from stylepredict.detection.reference import crossing_references, simulator_references
-
     from stylepredict.detection import DEFAULT_DETECTOR, DETECTORS, detect_on
+    from stylepredict.detection.reference import crossing_references, simulator_references
 
     sim_events = {d: detect_on(executor, all_tracks, d) for d in DETECTORS}
     t3_detect = [
