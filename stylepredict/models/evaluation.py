@@ -464,16 +464,36 @@ def compare_models(
     return result
 
 
+class _Deferred(Future[Any]):
+    """A task of ``_InProcess``: run in this process when its result is first asked for."""
+
+    def __init__(self, fn: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]):
+        super().__init__()
+        self._task: tuple[Callable[..., Any], tuple[Any, ...], dict[str, Any]] | None = (
+            fn,
+            args,
+            kwargs,
+        )
+
+    def result(self, timeout: float | None = None) -> Any:
+        if self._task is not None:
+            fn, args, kwargs = self._task
+            self._task = None
+            try:
+                self.set_result(fn(*args, **kwargs))
+            except Exception as exc:  # re-raised below, as a pool's future does
+                self.set_exception(exc)
+        return super().result(timeout)
+
+
 class _InProcess(Executor):
-    """Runs each task as it is submitted (``compare_models`` without an executor)."""
+    """``compare_models`` without an executor: each task runs in this process when its result
+    is first asked for (every row's own fit in table order, then each row's permuted refits
+    just before ``progress`` reports the row), so the first error stops the comparison and an
+    interrupt is not held back until every row's fit has run."""
 
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
-        future: Future[Any] = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # re-raised by .result(), as a pool's future does
-            future.set_exception(exc)
-        return future
+        return _Deferred(fn, args, kwargs)
 
 
 def _add_paired(

@@ -72,3 +72,25 @@ def test_permutations_on_worker_processes_match_one_process() -> None:
         a = here.details[name]["permutation"]
         b = spread.details[name]["permutation"]
         assert a == b and a["n_permutations"] == ROUNDS
+
+
+def test_without_an_executor_each_row_is_refitted_before_the_next_is_reported(
+    monkeypatch: Any,
+) -> None:
+    import stylepredict.models.evaluation as evaluation
+
+    features, labels = _data()
+    log: list[str] = []
+    real = evaluation.permuted_scores
+
+    def logged(estimator: str, *args: Any) -> list[float]:
+        log.append(f"refit {estimator}")
+        return real(estimator, *args)
+
+    monkeypatch.setattr(evaluation, "permuted_scores", logged)
+    compare_models(
+        features, labels, models=["lr"], n_splits=3, tune=False, permutation_rounds=1,
+        references=False, n_bootstrap=0, progress=lambda done, total: log.append(f"row {done}"),
+    )  # fmt: skip
+    # lr's permuted refits, its row reported, then majority's (not every refit first)
+    assert log == ["refit lr", "row 1", "refit majority", "row 2"]
