@@ -89,7 +89,7 @@ REFERENCE_ROWS: tuple[str, ...] = (
 #: The event reference row that reads the same input as the StylePredict rows of a feature set
 #: (left out then: it would repeat the ``lr`` row).
 SAME_AS_FEATURES: dict[str, str] = {"events": "lr_events", "paper+events": "lr_paper_events"}
-#: Tasks the permuted refits of one row are split into when an executor is given.
+#: Tasks the permuted refits of one row are split into (fewer where ``MIN_CHUNK`` asks).
 PERMUTATION_CHUNKS = 8
 #: Fewest permutations per task, by estimator: each svm task computes its folds' kernel
 #: matrices once (``_refit.svm_permuted_predictions``), seconds at the paper's sizes.
@@ -273,9 +273,11 @@ def compare_models(
         events: the detected events of ``tracks`` (default: detected with ``detector``); the
             ``test`` dict may hold its own under ``events``.
         detector: the detector of the event features (default: the default detector).
-        executor: where the permuted refits run (``PERMUTATION_CHUNKS`` tasks per row, e.g.
-            local processes or a Dask cluster's workers); None: in this process. The
-            permutations and every refit are the same either way, so is the p-value.
+        executor: where the rows' own fits (one task per row, all submitted first) and their
+            permuted refits (up to ``PERMUTATION_CHUNKS`` tasks per row, at least
+            ``MIN_CHUNK`` permutations each) run, e.g. local processes or a Dask cluster's
+            workers; None: in this process. The permutations and every fit are the same
+            either way, so is the table (``fit_seconds`` aside).
 
     Returns:
         The comparison.
