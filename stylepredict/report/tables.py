@@ -282,6 +282,7 @@ def _paper_tables(
                     "lane-boundary crossing",
                     ambiguous=ambiguous,
                     styles=("lane_change",),
+                    executor=executor,
                 )
             )
             detect_note += (
