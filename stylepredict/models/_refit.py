@@ -191,7 +191,7 @@ def svm_permuted_predictions(
         scaler = StandardScaler().fit(X_arr[train])
         A = scaler.transform(X_arr[train])
         B = scaler.transform(X_ev[held])
-        gamma = 1.0 / (A.shape[1] * A.var()) if model.gamma == "scale" else float(model.gamma)
+        gamma = _svc_gamma(model.gamma, A)
         K_train = rbf_kernel(A, A, gamma=gamma)
         K_held = rbf_kernel(B, A, gamma=gamma)
         for pred, labels in zip(preds, perms, strict=True):
@@ -207,3 +207,14 @@ def svm_permuted_predictions(
             ).fit(K_train, y_tr)
             pred[held] = svc.predict(K_held)
     return [p.astype(str) for p in preds]
+
+
+def _svc_gamma(gamma: float | str, A: np.ndarray) -> float:
+    """The RBF width ``SVC(gamma=gamma).fit(A, ...)`` uses (scikit-learn's rule for ``"scale"``,
+    ``1 / (F · Var A)`` or 1 where ``Var A`` is 0, and ``"auto"``, ``1 / F``)."""
+    if gamma == "scale":
+        var = float(A.var())
+        return 1.0 / (A.shape[1] * var) if var != 0 else 1.0
+    if gamma == "auto":
+        return 1.0 / float(A.shape[1])
+    return float(gamma)

@@ -78,3 +78,16 @@ def test_rounds_by_estimator_reach_only_that_estimators_rows() -> None:
     assert rounds["svm"] == 3 and rounds["lr"] == 6
     with pytest.raises(ModelError, match="permutation rounds by estimator"):
         compare_models(features, labels, permutation_rounds_by_estimator={"svn": 3}, **kw)
+
+
+def test_precomputed_kernel_gamma_follows_scikit_learn() -> None:
+    # "auto", and "scale" on features with no variance at all (scikit-learn then uses 1)
+    X, y, groups = _data(n=80)
+    splits, _ = outer_splits(y, groups, 3, 0, True)
+    perms = [np.random.default_rng(4).permutation(y)]
+    for X_case, extra in ((X, {"gamma": "auto"}), (np.ones_like(X), {})):
+        got = svm_permuted_predictions(X_case, X_case, splits, perms, None, extra)
+        want, _, _ = fit_predict(
+            "svm", X_case, X_case, splits, groups, y, perms[0], None, extra, False, 0, "cpu"
+        )
+        np.testing.assert_array_equal(got[0], want)
