@@ -5,10 +5,12 @@ lane centres. ``lane_model`` builds, per episode and per direction of travel, a 
 lane lattice from the traffic alone:
 
 1. *Direction groups.* The rows' flow directions (``stylepredict.detection.flow``) are grouped
-   by angle: the direction with the most rows within ± ``group_deg`` / 3 seeds a group (its mean
-   direction ``u0`` is the circular mean of those rows, refined twice), those rows are removed,
-   and the next group is seeded from the rest (at most ``MAX_GROUPS``; a group needs rows of at
-   least ``min_agents`` runs). Opposite and crossing traffic fall into other groups.
+   by angle: the direction with the most rows within ± ``group_deg`` / 3 seeds a group; its
+   direction is the circular mean of the rows within ± ``group_deg`` of the seed, recomputed
+   three times on the rows within ± ``group_deg`` of the last mean; those rows are the group
+   (its direction ``u0`` their circular mean), they are removed, and the next group is seeded
+   from the rest (at most ``MAX_GROUPS``; a group needs rows of at least ``min_agents`` runs).
+   Opposite and crossing traffic fall into other groups.
 2. *Road frame.* In a group, ``s = p · u0`` and ``d_raw = p · n0`` (``n0`` the left normal of
    ``u0``; positions taken about the group's mean). A gentle curve bends the road away from the
    axis: the local slope ``dd/ds = tan(θ − θ0)`` of the vehicles' own headings θ (rows heading
