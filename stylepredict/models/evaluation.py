@@ -418,6 +418,8 @@ def compare_models(
             ]
         elif rounds > 0:
             why_not = "torch row: permuted refits not run (permute_torch off)"
+        elif estimator in rounds_by:
+            why_not = f"permutation_rounds_by_estimator: 0 for {estimator!r}"
         low, high = (  # in this process, while the workers refit
             bootstrap_ci(
                 truth, pred, truth_groups, list(BEHAVIOURS), n_bootstrap, seed=random_state

@@ -76,6 +76,14 @@ def test_rounds_by_estimator_reach_only_that_estimators_rows() -> None:
     ).table  # fmt: skip
     rounds = dict(zip(table["model"], table["n_permutations"], strict=True))
     assert rounds["svm"] == 3 and rounds["lr"] == 6
+    off = compare_models(
+        features, labels, permutation_rounds=6, permutation_rounds_by_estimator={"svm": 0},
+        n_bootstrap=0, **kw,
+    )  # fmt: skip
+    assert off.details["svm"]["permutation"] == {
+        "not_run": "permutation_rounds_by_estimator: 0 for 'svm'"
+    }
+    assert off.details["lr"]["permutation"]["n_permutations"] == 6
     with pytest.raises(ModelError, match="permutation rounds by estimator"):
         compare_models(features, labels, permutation_rounds_by_estimator={"svn": 3}, **kw)
 
