@@ -485,7 +485,7 @@ class _Deferred(Future[Any]):
             self._task = None
             try:
                 self.set_result(fn(*args, **kwargs))
-            except Exception as exc:  # re-raised below, as a pool's future does
+            except BaseException as exc:  # re-raised below at once, as a pool's future does
                 self.set_exception(exc)
         return super().result(timeout)
 
