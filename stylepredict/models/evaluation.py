@@ -89,7 +89,7 @@ REFERENCE_ROWS: tuple[str, ...] = (
 #: The event reference row that reads the same input as the StylePredict rows of a feature set
 #: (left out then: it would repeat the ``lr`` row).
 SAME_AS_FEATURES: dict[str, str] = {"events": "lr_events", "paper+events": "lr_paper_events"}
-#: Tasks the permuted refits of one row are split into when an executor is given.
+#: Tasks the permuted refits of one row are split into (fewer where ``MIN_CHUNK`` asks).
 PERMUTATION_CHUNKS = 8
 #: Fewest permutations per task, by estimator: each svm task computes its folds' kernel
 #: matrices once (``_refit.svm_permuted_predictions``), seconds at the paper's sizes.
@@ -273,9 +273,11 @@ def compare_models(
         events: the detected events of ``tracks`` (default: detected with ``detector``); the
             ``test`` dict may hold its own under ``events``.
         detector: the detector of the event features (default: the default detector).
-        executor: where the permuted refits run (``PERMUTATION_CHUNKS`` tasks per row, e.g.
-            local processes or a Dask cluster's workers); None: in this process. The
-            permutations and every refit are the same either way, so is the p-value.
+        executor: where the rows' own fits (one task per row, all submitted first) and their
+            permuted refits (up to ``PERMUTATION_CHUNKS`` tasks per row, at least
+            ``MIN_CHUNK`` permutations each) run, e.g. local processes or a Dask cluster's
+            workers; None: in this process. The permutations and every fit are the same
+            either way, so is the table (``fit_seconds`` aside).
 
     Returns:
         The comparison.
@@ -416,6 +418,8 @@ def compare_models(
             ]
         elif rounds > 0:
             why_not = "torch row: permuted refits not run (permute_torch off)"
+        elif estimator in rounds_by:
+            why_not = f"permutation_rounds_by_estimator: 0 for {estimator!r}"
         low, high = (  # in this process, while the workers refit
             bootstrap_ci(
                 truth, pred, truth_groups, list(BEHAVIOURS), n_bootstrap, seed=random_state
@@ -464,16 +468,36 @@ def compare_models(
     return result
 
 
+class _Deferred(Future[Any]):
+    """A task of ``_InProcess``: run in this process when its result is first asked for."""
+
+    def __init__(self, fn: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]):
+        super().__init__()
+        self._task: tuple[Callable[..., Any], tuple[Any, ...], dict[str, Any]] | None = (
+            fn,
+            args,
+            kwargs,
+        )
+
+    def result(self, timeout: float | None = None) -> Any:
+        if self._task is not None:
+            fn, args, kwargs = self._task
+            self._task = None
+            try:
+                self.set_result(fn(*args, **kwargs))
+            except BaseException as exc:  # re-raised below at once, as a pool's future does
+                self.set_exception(exc)
+        return super().result(timeout)
+
+
 class _InProcess(Executor):
-    """Runs each task as it is submitted (``compare_models`` without an executor)."""
+    """``compare_models`` without an executor: each task runs in this process when its result
+    is first asked for (every row's own fit in table order, then each row's permuted refits
+    just before ``progress`` reports the row), so the first error stops the comparison and an
+    interrupt is not held back until every row's fit has run."""
 
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
-        future: Future[Any] = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # re-raised by .result(), as a pool's future does
-            future.set_exception(exc)
-        return future
+        return _Deferred(fn, args, kwargs)
 
 
 def _add_paired(
