@@ -24,8 +24,8 @@ class Preset:
         aggressive_share: share of aggressive drivers.
         folds: outer cross-validation folds of Table IV.
         tune: nested hyper-parameter search in Table IV.
-        permutation_rounds: label permutations per Table IV row (0: no p-values; at least 200
-            in every preset above ``test``, so p resolves to 0.005).
+        permutation_rounds: label permutations per Table IV row (0: no p-values; 200 in
+            ``quick``, so p resolves to 0.005; 99 in ``full``, p to 0.01).
         svm_permutation_rounds: label permutations of the RBF-SVM rows instead (None: the
             same as the others). At the paper's sizes one permuted SVM refit of a fold costs
             seconds, the rest of a row's refits milliseconds (docs/BENCHMARKS.md, "Full presets").
@@ -97,8 +97,10 @@ PRESETS: dict[str, Preset] = {
         tune=True,
         nav="full",
         speed_matched_episodes=100,
-        # one permuted RBF-SVM refit of 10,400 agents costs seconds (the other rows' refits
-        # milliseconds): 19 permutations, the fewest that can reject at 5 % (p = 1/20)
+        # 13,000 agents: a permuted refit of a row's five folds costs 0.1-1 CPU-s (LR rows) and
+        # ~11 CPU-s (RBF-SVM), docs/BENCHMARKS.md "Full presets". 99 permutations per row (p
+        # resolves to 0.01); the SVM row 19, the fewest that can reject at 5 % (p = 1/20).
+        permutation_rounds=99,
         svm_permutation_rounds=19,
     ),
 }
