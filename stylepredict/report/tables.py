@@ -373,8 +373,8 @@ def _paper_tables(
             if feature_set != "paper"
             else ""
         )
-        + "detected events (LR): the kinematic detector's events per minute and scores per "
-        "style (no counts); paper: Argoverse"
+        + f"detected events (LR): the {DEFAULT_DETECTOR} detector's events per minute and "
+        "scores per style (no counts); paper: Argoverse"
         + (f"; not run in preset {p.name!r}: {', '.join(left_out)}" if left_out else "")
     )
     seconds["table_iv"] = time.perf_counter() - start
