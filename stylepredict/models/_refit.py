@@ -172,8 +172,9 @@ def svm_permuted_predictions(
     ``SVC(kernel="precomputed")``: permuting the labels changes neither the training rows nor
     their scaling, so the kernel is the same for every permutation. The SVM problem is the same;
     only the kernel's rounding differs (numpy's instead of libsvm's), and the tests check that the
-    predictions equal ``fit_predict``'s. About 3x faster per refit at 10,000 training agents,
-    the cost of the full preset's Table IV permutation test (docs/BENCHMARKS.md).
+    predictions equal ``fit_predict``'s. At 10,400 training agents a fold's refit takes ~2.2
+    CPU-s instead of 11.7 (docs/BENCHMARKS.md, "Full presets"); the kernel matrices (~1.1 GB
+    there) are held while the task runs.
     """
     from sklearn.metrics.pairwise import rbf_kernel
     from sklearn.preprocessing import StandardScaler
