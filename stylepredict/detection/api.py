@@ -113,27 +113,27 @@ def detect_on(
     chunks: int = DETECT_CHUNKS,
     **kw: Any,
 ) -> pl.DataFrame:
-    """``detect(tracks, detector, **kw)`` with the episodes spread over ``executor``'s workers.
+    """``detect(tracks, detector, **kw)`` on groups of whole episodes, spread over
+    ``executor``'s workers (None: the same groups one after the other in this process).
 
     Every detector decides each episode from that episode's rows alone (its flow frame, lane
-    model and graph neighbours are the episode's), so detecting groups of whole episodes and
-    stacking the events gives the events of the whole table (tested). None: in this process.
+    model and graph neighbours are the episode's), so the stacked events of the groups are the
+    events of the whole table up to rounding (running sums over the table end in other last
+    digits; tested). The groups are the same with or without an executor, so the result is
+    the same to the bit either way.
 
     Raises:
         The errors of ``detect``.
     """
     episodes = tracks["episode_id"].unique(maintain_order=True).to_list()
-    if executor is None or len(episodes) < 2 or chunks < 2:
+    size = -(-len(episodes) // max(1, chunks))
+    groups = [episodes[k : k + size] for k in range(0, len(episodes), size)]
+    if len(groups) < 2:
         return detect(tracks, detector=detector, **kw)
-    size = -(-len(episodes) // chunks)
-    futures = [
-        executor.submit(
-            detect,
-            tracks.filter(pl.col("episode_id").is_in(episodes[k : k + size])),
-            detector,
-            **kw,
-        )
-        for k in range(0, len(episodes), size)
-    ]
-    parts = [f.result() for f in futures]
+    parts_of = [tracks.filter(pl.col("episode_id").is_in(g)) for g in groups]
+    if executor is None:
+        parts = [detect(part, detector, **kw) for part in parts_of]
+    else:
+        futures = [executor.submit(detect, part, detector, **kw) for part in parts_of]
+        parts = [f.result() for f in futures]
     return pl.concat(parts).sort(*EVENT_ORDER, maintain_order=True)

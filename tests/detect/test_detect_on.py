@@ -29,5 +29,7 @@ def test_detect_on_an_executor_equals_detect(detector: str) -> None:
     )  # something to compare: one lane change per episode
     with ThreadPoolExecutor(2) as pool:
         spread = detect_on(pool, tracks, detector, chunks=3)
-    assert_frame_equal(spread, whole)
-    assert_frame_equal(detect_on(None, tracks, detector), whole)
+    # the same groups in this process: the same events to the bit (the tables rely on it)
+    assert_frame_equal(detect_on(None, tracks, detector, chunks=3), spread, check_exact=True)
+    # and the events of the whole table, up to rounding
+    assert_frame_equal(spread, whole, check_exact=False, rel_tol=1e-9, abs_tol=1e-9)

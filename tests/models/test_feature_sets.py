@@ -10,7 +10,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from stylepredict.detection import EVENT_STYLES, detect, empty_events
+from stylepredict.detection import DEFAULT_DETECTOR, EVENT_STYLES, detect, empty_events
 from stylepredict.engine.features import EngineParams, compute_features
 from stylepredict.errors import ConfigError
 from stylepredict.examples import example_episode
@@ -184,7 +184,7 @@ def test_score_recomputes_the_models_feature_set(
         events=events,
     )
     spec = json.loads((Path(folders["lr"]) / "scoring.json").read_text())
-    assert spec["feature_set"] == feature_set and spec["detector"] == "kinematic"
+    assert spec["feature_set"] == feature_set and spec["detector"] == DEFAULT_DETECTOR
     model = load_scoring_model(folders["lr"])
     new, _ = example_episode(duration_s=20.0, vehicles_per_lane=3, seed=9, episode_id="new")
     path = write_tracks(new, tmp_path / "new.parquet")
@@ -221,7 +221,7 @@ def test_scores_list_each_agents_events(traffic: tuple) -> None:
         for style in EVENT_STYLES:
             assert row[f"n_{style}"] == sum(e["style"] == style for e in mine)
         assert [e["t"] for e in row["events"]] == sorted(e["t"] for e in mine)
-        assert row["event_detector"] == "kinematic"
+        assert row["event_detector"] == DEFAULT_DETECTOR
     assert scores["n_lane_change"].sum() > 0
     no_tracks = score_features(feats, model, "x")
     assert no_tracks["n_lane_change"].null_count() == no_tracks.height
