@@ -1,0 +1,213 @@
+"""Highway-scale check of the detectors (issue #14's held-out highway set), from the simulator.
+
+Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--duration S] [--episodes K]
+       [--seed0 S] [--angle DEG] [--scale-copies 1,2,5,10] [--json OUT]
+
+Simulated highway traffic (vector engine, N vehicles, L lanes, S seconds, seeds S0…S0+K-1),
+rotated by an arbitrary angle and translated, scored against the simulator's ground truth
+(``detection.reference.simulator_references``) for ``lanes`` and ``kinematic``, lane changes and
+overtakes, with the random-frame and window-centre references:
+
+- ``separate``: each episode its own recording id;
+- ``σ = 0.3 m``: the same with Gaussian position noise and no velocity columns;
+- ``one recording``: all episodes in one recording id, one after another on the time axis (agent
+  ids made unique), as a long real highway file.
+
+Then the detection time and peak memory (tracemalloc, numpy allocations) of ``lanes`` and
+``kinematic`` on one recording holding 1, 2, 5, … copies of the first episode side by side
+(each copy 20 km further down the rotated road, at the same times): 101, 202, 505, … agents at
+once, against the episode's real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from stylepredict.detection import detect
+from stylepredict.detection.reference import simulator_references
+from stylepredict.detection.scoring import EventScore, score_events
+from stylepredict.engine.noise import add_position_noise
+
+NOISE_SIGMA_M = 0.3  # [m]
+COPY_SHIFT_M = 20_000.0  # [m] between side-by-side copies (far beyond any neighbour radius)
+GAP_S = 10.0  # [s] between episodes laid end to end in one recording
+DETECTORS = ("lanes", "kinematic")
+STYLES = ("lane_change", "overtaking")
+HEADER = (
+    "| scene | detector | style | refs | detections | recall ±1 s | precision ±1.5 s | "
+    "median abs dt [s] | median abs dt, matched [s] | random frame: recall / median [s] | "
+    "window centre: recall / median [s] |\n|---|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def _f(v: float) -> str:
+    return "inf" if not np.isfinite(v) else f"{v:.2f}"
+
+
+def rotate(tracks: pl.DataFrame, angle_deg: float, dx: float, dy: float) -> pl.DataFrame:
+    """The scene rotated by ``angle_deg`` about the origin, then moved by (dx, dy)."""
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    cols = [
+        (c * pl.col("x") - s * pl.col("y") + dx).alias("x"),
+        (s * pl.col("x") + c * pl.col("y") + dy).alias("y"),
+        (c * pl.col("vx") - s * pl.col("vy")).alias("vx"),
+        (s * pl.col("vx") + c * pl.col("vy")).alias("vy"),
+    ]
+    if "heading" in tracks.columns:
+        cols.append((pl.col("heading") + a).alias("heading"))
+    return tracks.with_columns(cols)
+
+
+def one_recording(
+    parts: list[tuple[pl.DataFrame, pl.DataFrame]], duration: float
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Episodes laid end to end in one recording id ``highway`` (agent ids ``k-id``)."""
+    tracks, refs = [], []
+    for k, (tr, rf) in enumerate(parts):
+        dt = k * (duration + GAP_S)
+        tracks.append(
+            tr.with_columns(
+                pl.lit("highway").alias("episode_id"),
+                (pl.lit(f"{k}-") + pl.col("agent_id")).alias("agent_id"),
+                (pl.col("t") + dt).alias("t"),
+                (pl.col("frame") + round(dt * 10)).cast(pl.Int32).alias("frame"),
+            )
+        )
+        refs.append(
+            rf.with_columns(
+                pl.lit("highway").alias("episode_id"),
+                (pl.lit(f"{k}-") + pl.col("agent_id")).alias("agent_id"),
+                pl.col("t_ref") + dt,
+                pl.col("t_start") + dt,
+                pl.col("t_end") + dt,
+            )
+        )
+    return pl.concat(tracks), pl.concat(refs)
+
+
+def side_by_side(tracks: pl.DataFrame, copies: int, angle_deg: float) -> pl.DataFrame:
+    """``copies`` copies of one episode at the same times, each further down the road."""
+    a = math.radians(angle_deg)
+    out = []
+    for k in range(copies):
+        out.append(
+            tracks.with_columns(
+                pl.lit("highway").alias("episode_id"),
+                (pl.lit(f"{k}-") + pl.col("agent_id")).alias("agent_id"),
+                pl.col("x") + k * COPY_SHIFT_M * math.cos(a),
+                pl.col("y") + k * COPY_SHIFT_M * math.sin(a),
+            )
+        )
+    return pl.concat(out)
+
+
+def _row(scene: str, det: str, s: EventScore) -> str:
+    return (
+        f"| {scene} | {det} | {s.style} | {s.n_reference} | {s.n_detected} | {_f(s.recall)} | "
+        f"{_f(s.precision)} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
+        f"{_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
+        f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} |"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--vehicles", type=int, default=100)
+    ap.add_argument("--lanes", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=180.0)
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--seed0", type=int, default=300)
+    ap.add_argument("--angle", type=float, default=-117.0, help="rotation [deg]")
+    ap.add_argument("--scale-copies", default="1,2,5,10")
+    ap.add_argument("--skip-scores", action="store_true")
+    ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    config = ScenarioConfig(
+        vehicles=args.vehicles, lanes=args.lanes, duration=args.duration, name="highway"
+    )
+    parts: list[tuple[pl.DataFrame, pl.DataFrame]] = []
+    t0 = time.perf_counter()
+    for seed in range(args.seed0, args.seed0 + args.episodes):
+        e = simulate_episode(config, seed=seed, engine="vector")
+        refs = simulator_references(e.tracks, e.maneuvers)
+        parts.append((rotate(e.tracks, args.angle, 3_000.0, -1_500.0), refs))
+    print(
+        f"Simulated {args.episodes} episodes ({args.vehicles + 1} vehicles, {args.lanes} lanes, "
+        f"{args.duration:.0f} s, seeds {args.seed0}–{args.seed0 + args.episodes - 1}) in "
+        f"{time.perf_counter() - t0:.1f} s; rotated by {args.angle}°\n"
+    )
+    out: dict[str, list[dict[str, object]]] = {"scores": [], "timing": []}
+    if not args.skip_scores:
+        sep = pl.concat([p[0] for p in parts])
+        sep_refs = pl.concat([p[1] for p in parts])
+        noisy = add_position_noise(sep, NOISE_SIGMA_M, seed=1).with_columns(
+            pl.lit(None, dtype=pl.Float64).alias("vx"),
+            pl.lit(None, dtype=pl.Float64).alias("vy"),
+        )
+        one, one_refs = one_recording(parts, args.duration)
+        print(HEADER)
+        for scene, tracks, refs in (
+            ("separate", sep, sep_refs),
+            (f"σ = {NOISE_SIGMA_M} m", noisy, sep_refs),
+            ("one recording", one, one_refs),
+        ):
+            for det in DETECTORS:
+                ev = detect(tracks, detector=det, styles=STYLES)
+                for style in STYLES:
+                    s = score_events(ev, refs, tracks, style)
+                    print(_row(scene, det, s))
+                    out["scores"].append({"scene": scene, "detector": det, **s.as_dict()})
+    print(
+        "\n| agents at once | rows | detector | detect [s] | × real time | "
+        "peak numpy memory [MB] |\n|---|---|---|---|---|---|"
+    )
+    base = parts[0][0]
+    for det in DETECTORS:  # warm-up (numba compilation, caches) outside the timings
+        detect(base.filter(pl.col("t") < 20.0), detector=det)
+    for copies in (int(c) for c in args.scale_copies.split(",")):
+        tracks = side_by_side(base, copies, args.angle)
+        n_agents = tracks["agent_id"].n_unique()
+        for det in DETECTORS:
+            t0 = time.perf_counter()
+            detect(tracks, detector=det)
+            wall = time.perf_counter() - t0
+            peak = math.nan
+            if args.memory:  # a second, traced run (tracing slows it down)
+                tracemalloc.start()
+                detect(tracks, detector=det)
+                _, peak = tracemalloc.get_traced_memory()
+                tracemalloc.stop()
+            ratio = args.duration / wall
+            print(
+                f"| {n_agents} | {tracks.height} | {det} | {wall:.2f} | {ratio:.0f} | "
+                f"{peak / 1e6:.0f} |"
+            )
+            out["timing"].append(
+                {
+                    "agents": n_agents,
+                    "rows": tracks.height,
+                    "detector": det,
+                    "wall_s": wall,
+                    "real_time_ratio": ratio,
+                    "peak_numpy_mb": peak / 1e6,
+                }
+            )
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
