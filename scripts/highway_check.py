@@ -94,6 +94,42 @@ def one_recording(
     return pl.concat(tracks), pl.concat(refs)
 
 
+def road_window(
+    tracks: pl.DataFrame,
+    refs: pl.DataFrame,
+    x0: float,
+    length: float,
+    radius: float | None,
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """A fixed stretch of road ``[x0, x0 + length]`` (simulator frame), as a fixed camera sees it.
+
+    The stretch is bent into an arc of ``radius`` (None: straight; the lateral offset kept
+    across the arc), the velocity and heading columns dropped (positions only). References
+    count where their span lies inside the agent's visible part."""
+    win = tracks.filter((pl.col("x") >= x0) & (pl.col("x") <= x0 + length))
+    x = win["x"].to_numpy() - x0
+    y = win["y"].to_numpy()
+    if radius is not None:
+        r = radius - y
+        x, y = r * np.sin(x / radius), radius - r * np.cos(x / radius)
+    win = win.with_columns(
+        pl.Series("x", x),
+        pl.Series("y", y),
+        pl.lit(None, dtype=pl.Float64).alias("vx"),
+        pl.lit(None, dtype=pl.Float64).alias("vy"),
+        pl.lit(None, dtype=pl.Float64).alias("heading"),
+    )
+    seen = win.group_by("episode_id", "agent_id").agg(
+        pl.col("t").min().alias("t0"), pl.col("t").max().alias("t1")
+    )
+    kept = (
+        refs.join(seen, on=["episode_id", "agent_id"])
+        .filter((pl.col("t_start") >= pl.col("t0")) & (pl.col("t_end") <= pl.col("t1")))
+        .select(refs.columns)
+    )
+    return win, kept
+
+
 def side_by_side(tracks: pl.DataFrame, copies: int, angle_deg: float) -> pl.DataFrame:
     """``copies`` copies of one episode at the same times, each further down the road."""
     a = math.radians(angle_deg)
@@ -128,7 +164,13 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=300)
     ap.add_argument("--angle", type=float, default=-117.0, help="rotation [deg]")
     ap.add_argument("--scale-copies", default="1,2,5,10")
+    ap.add_argument("--window-x0", type=float, default=2_000.0, help="road window start [m]")
+    ap.add_argument("--window-m", type=float, default=1_000.0, help="road window length [m]")
+    ap.add_argument(
+        "--radii", type=float, nargs="*", default=[1_000.0, 2_000.0], help="window arcs [m]"
+    )
     ap.add_argument("--skip-scores", action="store_true")
+    ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -139,11 +181,13 @@ def main() -> None:
         vehicles=args.vehicles, lanes=args.lanes, duration=args.duration, name="highway"
     )
     parts: list[tuple[pl.DataFrame, pl.DataFrame]] = []
+    raw: list[tuple[pl.DataFrame, pl.DataFrame]] = []
     t0 = time.perf_counter()
     for seed in range(args.seed0, args.seed0 + args.episodes):
         e = simulate_episode(config, seed=seed, engine="vector")
         refs = simulator_references(e.tracks, e.maneuvers)
         parts.append((rotate(e.tracks, args.angle, 3_000.0, -1_500.0), refs))
+        raw.append((e.tracks, refs))
     print(
         f"Simulated {args.episodes} episodes ({args.vehicles + 1} vehicles, {args.lanes} lanes, "
         f"{args.duration:.0f} s, seeds {args.seed0}–{args.seed0 + args.episodes - 1}) in "
@@ -158,12 +202,22 @@ def main() -> None:
             pl.lit(None, dtype=pl.Float64).alias("vy"),
         )
         one, one_refs = one_recording(parts, args.duration)
-        print(HEADER)
-        for scene, tracks, refs in (
+        scenes = [
             ("separate", sep, sep_refs),
             (f"σ = {NOISE_SIGMA_M} m", noisy, sep_refs),
             ("one recording", one, one_refs),
-        ):
+        ]
+        if args.windows_only:
+            scenes = []
+        for radius in (None, *args.radii):
+            cut = [road_window(tr, rf, args.window_x0, args.window_m, radius) for tr, rf in raw]
+            name = f"{args.window_m / 1000:g} km window, " + (
+                "straight" if radius is None else f"R = {radius / 1000:g} km"
+            )
+            tracks = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
+            scenes.append((name, tracks, pl.concat([c[1] for c in cut])))
+        print(HEADER)
+        for scene, tracks, refs in scenes:
             for det in DETECTORS:
                 ev = detect(tracks, detector=det, styles=STYLES)
                 for style in STYLES:

@@ -56,6 +56,8 @@ ANGLE_BINS = 360  # bins of the direction histogram that seeds the groups
 WIDTH_STEP_M = 0.02  # [m] step of the lattice-width search
 POOL_M = 0.02  # [m] offsets are pooled into bins this wide for the width search
 MAX_SLOPE = 0.6  # [-] flow slopes beyond this (turning traffic) are left out of the curve fit
+LONG_ROAD_M = 300.0  # [m] a group this long or longer gets one more fit degree per this length
+MAX_DEGREE = 6  # highest degree of the road-slope fit (a few kilometres of curving road)
 
 
 @dataclass(frozen=True)
@@ -181,14 +183,17 @@ def _seed_groups(theta: np.ndarray, p: LaneModelParams) -> list[np.ndarray]:
     return groups
 
 
-def _reference_line(s: np.ndarray, slope: np.ndarray) -> np.ndarray:
-    """``d_ref(s)``: the integral of a polynomial fit of the flow's slope along ``s``."""
+def _reference_line(s: np.ndarray, slope: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``d_ref(s)``, the integral of a polynomial fit of the flow's slope along ``s``, and the
+    fitted slope at ``s``."""
     ok = np.isfinite(slope) & (np.abs(slope) <= MAX_SLOPE)
     if ok.sum() < 3:
-        return np.zeros_like(s)
+        return np.zeros_like(s), np.zeros_like(s)
     lo, hi = float(s[ok].min()), float(s[ok].max())
     span = hi - lo
     degree = 0 if span < 30.0 else (1 if span < 100.0 else 2)
+    if span >= LONG_ROAD_M:  # a long (highway) stretch: one more degree per LONG_ROAD_M
+        degree = min(MAX_DEGREE, 2 + int(span // LONG_ROAD_M))
     mid, half = 0.5 * (lo + hi), max(0.5 * span, 1.0)
     z = (s - mid) / half
     coef = np.zeros(degree + 1)
@@ -202,8 +207,9 @@ def _reference_line(s: np.ndarray, slope: np.ndarray) -> np.ndarray:
         if use.sum() < degree + 2:
             break
     # ∫ (c0 + c1 z + c2 z²) ds = half · (c0 z + c1 z² / 2 + c2 z³ / 3)
-    powers = np.vander(z, degree + 2, increasing=True)[:, 1:]
-    return half * powers @ (coef / np.arange(1, degree + 2))
+    powers = np.vander(z, degree + 2, increasing=True)
+    fitted = powers[:, :-1] @ coef
+    return half * powers[:, 1:] @ (coef / np.arange(1, degree + 2)), fitted
 
 
 def _lattice(d: np.ndarray, w: np.ndarray, p: LaneModelParams) -> tuple[float, float, float]:
@@ -307,7 +313,13 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
             own = np.arctan2(f.hy[g], f.hx[g])
             near = np.abs(np.angle(np.exp(1j * (own - theta[members])))) <= max_rel
             slope = np.where(near, np.tan(np.angle(np.exp(1j * (own - th0)))), np.nan)
-            raw[g] = (-uy0 * px + ux0 * py) - _reference_line(s, slope)
+            d_ref, fitted = _reference_line(s, slope)
+            # the offset across the road, not across the axis: on a curve the axis meets the
+            # lanes at an angle atan(slope), which stretches their spacing by 1 / cos (the
+            # offset taken about the group's median first)
+            across = (-uy0 * px + ux0 * py) - d_ref
+            across -= float(np.median(across))
+            raw[g] = across / np.sqrt(1.0 + fitted**2)
             group_of[g] = len(lanes)
             lanes.append(Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, 0.0, False))
     d_all = window_mean(raw, f.run_start, f.run_end, smooth, False)

@@ -147,3 +147,31 @@ def test_lane_model_needs_offline_signals_and_good_parameters() -> None:
         LaneModelParams(min_width_m=2.0, max_width_m=5.0).validate()
     with pytest.raises(ConfigError, match="min_resultant"):
         LaneModelParams(min_resultant=1.5).validate()
+
+
+def test_lane_model_follows_a_kilometre_of_curving_highway() -> None:
+    # a highway-like stretch: five lanes of 3.7 m on 0.9 km of an arc of radius 1 km (the road
+    # turns through 52°), 50 keepers spread along it. A slope fit of degree 2 leaves metres of
+    # error across the stretch, and offsets across the group's axis instead of the road stretch
+    # the lane spacing by 1 / cos toward the ends; both would blur the lattice
+    width = 3.7
+    vehicles = {
+        f"k{k}{j}": (20.0 * j + 4.0 * k, 25.0, k * width + 0.15 * ((j % 3) - 1), None)
+        for k in range(5)
+        for j in range(0, 35, 5)
+    }
+    vehicles.update(
+        {
+            f"m{k}{j}": (20.0 * j + 4.0 * k, 25.0, k * width, None)
+            for k in range(5)
+            for j in (3, 17, 31)
+        }
+    )
+    tracks = scene(vehicles, angle=2.1, shift=(-4_000.0, 900.0), curve_radius=1_000.0)
+    model = lane_model(compute_signals(tracks))
+    (ln,) = [ln for ln in model.lanes if ln.confident]
+    assert ln.width == pytest.approx(width, abs=0.05)
+    assert np.allclose(np.diff(ln.centres), width, atol=0.1)
+    lane_of = np.array([ln.lane_of(v) for v in model.d])
+    assert None not in lane_of
+    assert np.all(np.abs(model.d - ln.centres[lane_of.astype(int)]) < 0.35)
