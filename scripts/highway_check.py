@@ -225,8 +225,8 @@ def main() -> None:
                     print(_row(scene, det, s))
                     out["scores"].append({"scene": scene, "detector": det, **s.as_dict()})
     print(
-        "\n| agents at once | rows | detector | detect [s] | × real time | "
-        "peak numpy memory [MB] |\n|---|---|---|---|---|---|"
+        "\n| agents at once | rows | detector | detect [s] | × real time | × real time per 100 "
+        "agents | µs per row | peak numpy memory [MB] |\n|---|---|---|---|---|---|---|---|"
     )
     base = parts[0][0]
     for det in DETECTORS:  # warm-up (numba compilation, caches) outside the timings
@@ -247,6 +247,7 @@ def main() -> None:
             ratio = args.duration / wall
             print(
                 f"| {n_agents} | {tracks.height} | {det} | {wall:.2f} | {ratio:.0f} | "
+                f"{ratio * n_agents / 100:.0f} | {wall / tracks.height * 1e6:.1f} | "
                 f"{peak / 1e6:.0f} |"
             )
             out["timing"].append(

@@ -16,9 +16,11 @@ lane lattice from the traffic alone:
    axis: the local slope ``dd/ds = tan(θ − θ0)`` of the vehicles' own headings θ (rows heading
    within ``steady_heading_deg`` of the flow: a lane keeper's heading is the road's tangent, also
    at a track's ends, where the flow direction lags) is fitted by a polynomial in ``s`` (degree
-   0–2 by the group's length, one pass of outlier rejection, which leaves out lane changers),
-   and its integral is the reference line ``d_ref(s)``; ``d = d_raw − d_ref(s)``, smoothed over
-   ± ``smooth_s``.
+   0–2 by the group's length, 3 from ``LONG_ROAD_M`` on; one pass of outlier rejection, which
+   leaves out lane changers), and its integral is the reference line ``d_ref(s)``; ``d`` is the
+   offset from it across the road, ``(d_raw − d_ref(s) − median) / √(1 + slope(s)²)`` (taken
+   across the axis instead, lanes where the road meets the axis at an angle would look wider
+   by 1 / cos), smoothed over ± ``smooth_s``.
 3. *Lanes.* On *steady* rows (lateral speed below ``steady_v_lat`` and heading within
    ``steady_heading_deg`` of the flow, or a queued vehicle without heading), each run weighing 1
    in all, a lattice of lane centres ``φ + k · w`` is fitted: for each width ``w`` in
@@ -56,8 +58,7 @@ ANGLE_BINS = 360  # bins of the direction histogram that seeds the groups
 WIDTH_STEP_M = 0.02  # [m] step of the lattice-width search
 POOL_M = 0.02  # [m] offsets are pooled into bins this wide for the width search
 MAX_SLOPE = 0.6  # [-] flow slopes beyond this (turning traffic) are left out of the curve fit
-LONG_ROAD_M = 300.0  # [m] a group this long or longer gets one more fit degree per this length
-MAX_DEGREE = 6  # highest degree of the road-slope fit (a few kilometres of curving road)
+LONG_ROAD_M = 300.0  # [m] a group this long or longer gets a road-slope fit of degree 3
 
 
 @dataclass(frozen=True)
@@ -191,9 +192,9 @@ def _reference_line(s: np.ndarray, slope: np.ndarray) -> tuple[np.ndarray, np.nd
         return np.zeros_like(s), np.zeros_like(s)
     lo, hi = float(s[ok].min()), float(s[ok].max())
     span = hi - lo
-    degree = 0 if span < 30.0 else (1 if span < 100.0 else 2)
-    if span >= LONG_ROAD_M:  # a long (highway) stretch: one more degree per LONG_ROAD_M
-        degree = min(MAX_DEGREE, 2 + int(span // LONG_ROAD_M))
+    # degree 3 on a long (highway) stretch: the odd term of a curve's slope; higher degrees
+    # wiggled at the sparse ends of a 7 km straight with noisy headings (scripts/highway_check.py)
+    degree = 0 if span < 30.0 else (1 if span < 100.0 else (2 if span < LONG_ROAD_M else 3))
     mid, half = 0.5 * (lo + hi), max(0.5 * span, 1.0)
     z = (s - mid) / half
     coef = np.zeros(degree + 1)
