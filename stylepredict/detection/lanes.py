@@ -193,7 +193,7 @@ def _reference_line(s: np.ndarray, slope: np.ndarray) -> tuple[np.ndarray, np.nd
     lo, hi = float(s[ok].min()), float(s[ok].max())
     span = hi - lo
     # degree 3 on a long (highway) stretch: the odd term of a curve's slope; higher degrees
-    # wiggled at the sparse ends of a 7 km straight with noisy headings (scripts/highway_check.py)
+    # wiggled at the sparse ends of a 9 km straight with noisy headings (scripts/highway_check.py)
     degree = 0 if span < 30.0 else (1 if span < 100.0 else (2 if span < LONG_ROAD_M else 3))
     mid, half = 0.5 * (lo + hi), max(0.5 * span, 1.0)
     z = (s - mid) / half

@@ -155,7 +155,7 @@ def test_lane_model_follows_a_kilometre_of_curving_highway() -> None:
     # error across the stretch, and offsets across the group's axis instead of the road stretch
     # the lane spacing by 1 / cos toward the ends; both would blur the lattice
     width = 3.7
-    vehicles = {
+    vehicles: dict[str, tuple[float, float, float, np.ndarray | None]] = {
         f"k{k}{j}": (20.0 * j + 4.0 * k, 25.0, k * width + 0.15 * ((j % 3) - 1), None)
         for k in range(5)
         for j in range(0, 35, 5)
