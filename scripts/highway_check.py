@@ -1,7 +1,8 @@
 """Highway-scale check of the detectors (issue #14's held-out highway set), from the simulator.
 
 Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--duration S] [--episodes K]
-       [--seed0 S] [--angle DEG] [--scale-copies 1,2,5,10] [--json OUT]
+       [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
+       [--scale-copies 1,2,5,10] [--memory] [--skip-scores] [--windows-only] [--json OUT]
 
 Simulated highway traffic (vector engine, N vehicles, L lanes, S seconds, seeds S0…S0+K-1),
 rotated by an arbitrary angle and translated, scored against the simulator's ground truth
@@ -12,6 +13,8 @@ overtakes, with the random-frame and window-centre references:
 - ``σ = 0.3 m``: the same with Gaussian position noise and no velocity columns;
 - ``one recording``: all episodes in one recording id, one after another on the time axis (agent
   ids made unique), as a long real highway file.
+- ``1 km window``: the rows on a fixed stretch of road (``--window-x0``, ``--window-m``), as a
+  fixed camera records them, straight and bent to each of ``--radii``, positions only.
 
 Then the detection time and peak memory (tracemalloc, numpy allocations) of ``lanes`` and
 ``kinematic`` on one recording holding 1, 2, 5, … copies of the first episode side by side
