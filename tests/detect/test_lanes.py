@@ -175,3 +175,34 @@ def test_lane_model_follows_a_kilometre_of_curving_highway() -> None:
     lane_of = np.array([ln.lane_of(v) for v in model.d])
     assert None not in lane_of
     assert np.all(np.abs(model.d - ln.centres[lane_of.astype(int)]) < 0.35)
+
+
+def test_merges_from_an_auxiliary_lane_are_timed_at_the_crossing() -> None:
+    # a highway on-ramp: three lanes of 3.7 m with 24 keepers; six vehicles come in from the
+    # ramp 8 m to the right (tangent to the auxiliary lane after 100 m) and merge from the
+    # auxiliary lane into the rightmost lane at different moments. Each merge is one left lane
+    # change at the boundary crossing; no keeper has an event. (The ramp approach itself, 8 m
+    # across at up to 9° off the flow, also gives an event near the track's start; not asserted.)
+    width = 3.7
+    t = np.arange(round(30.0 * RATE) + 1) / RATE
+    vehicles: dict[str, tuple[float, float, float, np.ndarray | None]] = {
+        f"k{k}{j}": (-200.0 + 60.0 * j + 13.0 * k, 22.0, k * width + 0.2 * ((j % 3) - 1), None)
+        for k in range(3)
+        for j in range(8)
+    }
+    crossings = {}
+    for j in range(6):
+        s0, v, t_merge = -150.0 + 50.0 * j, 20.0, 8.0 + 2.0 * j
+        s = s0 + v * t
+        approach = np.where(s < s0 + 100.0, -8.0 * (1.0 - (s - s0) / 100.0) ** 2, 0.0)
+        vehicles[f"r{j}"] = (s0, v, -width, approach + width * smooth_step(t, t_merge, 3.0))
+        crossings[f"r{j}"] = t_merge + 1.5
+    tracks = scene(vehicles, duration=30.0, angle=1.1, shift=(500.0, -300.0))
+    events = detect(tracks, detector="lanes", styles=("lane_change",))
+    lc = events.filter(pl.col("style") == "lane_change")
+    assert lc.filter(pl.col("agent_id").str.starts_with("k")).height == 0
+    for agent, t_cross in crossings.items():
+        own = _lane_changes(lc, agent).filter((pl.col("t") - t_cross).abs() <= 1.0)
+        assert own.height == 1, agent
+        assert own["t"][0] == pytest.approx(t_cross, abs=0.1)
+        assert own["direction"][0] == "left"
