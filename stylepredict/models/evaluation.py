@@ -558,8 +558,7 @@ def _test_inputs(
     )
     joined = join_labels(t_inputs.keys, test["labels_df"])
     for kind, weight in (("dane", 1.0), ("dane_graph", 0.0)):
-        train_emb = train_data.matrices.pop(kind, None)
-        train_all.matrices.pop(kind, None)
+        train_emb = train_data.matrices.pop(kind, None)  # train_data is our own copy
         if (
             train_all.cheung is None
             or t_inputs.cheung is None
@@ -587,8 +586,7 @@ def _test_inputs(
             attribute_weight=weight,
             random_state=seed,
         )
-        n_train = train_all.keys.height
-        train_all.matrices[kind] = emb[:n_train]
+        n_train = train_all.keys.height  # train_all (the caller's inputs) is left as it was
         train_data.matrices[kind] = emb[:n_train][
             aligned(train_data.keys, train_all.keys, "spectral embedding")
         ]

@@ -161,6 +161,40 @@ def test_compare_models_holdout(traffic: tuple) -> None:
     assert table["majority"]["weighted_accuracy"] == pytest.approx(base.weighted_accuracy)
 
 
+def test_holdout_leaves_the_callers_inputs_alone(traffic: tuple) -> None:
+    """The hold-out path embeds train + test agents together into its own copy of the inputs."""
+    from stylepredict.models.inputs import build_inputs
+
+    tracks, labels, edges = traffic
+    test_tracks, test_labels = synthetic_traffic(
+        n_episodes=2, n_conservative=8, n_aggressive=3, seed=9
+    )
+    test = {
+        "features_df": trajectory_features(test_tracks),
+        "labels_df": test_labels,
+        "tracks": test_tracks,
+        "edges_df": _edges_brute_force(test_tracks, 20.0),
+    }
+    inputs = build_inputs(trajectory_features(tracks), None, edges, tracks, random_state=0)
+    before = {k: v.copy() for k, v in inputs.matrices.items()}
+    assert "dane" in before
+    compare_models(
+        trajectory_features(tracks),
+        labels,
+        edges_df=edges,
+        tracks=tracks,
+        models=["dane"],
+        test=test,
+        inputs=inputs,
+        permutation_rounds=0,
+        references=False,
+        n_bootstrap=0,
+    )
+    assert set(inputs.matrices) == set(before)
+    for kind, matrix in before.items():
+        np.testing.assert_array_equal(inputs.matrices[kind], matrix)
+
+
 def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.CaptureFixture) -> None:
     tracks, labels, _ = traffic
     tracks.write_parquet(tmp_path / "tracks.parquet")
