@@ -98,6 +98,21 @@ def _join_components(W: sp.csr_matrix) -> sp.csr_matrix:
     return (W + links).tocsr()
 
 
+def _inverse_sqrt_degree(W: sp.csr_matrix | np.ndarray) -> np.ndarray:
+    """D^-1/2 of an affinity matrix (sparse or dense), as a vector."""
+    degree = np.asarray(W.sum(axis=1)).ravel()
+    return np.asarray(1.0 / np.sqrt(np.maximum(degree, 1e-12)), dtype=np.float64)
+
+
+def _scaled_and_signed(vectors: np.ndarray, inv_sqrt: np.ndarray) -> np.ndarray:
+    """The embedding from eigenvectors of D^-1/2 W D^-1/2 in descending eigenvalue order: the
+    trivial first one dropped, the rest scaled by D^-1/2 and each sign-flipped so that its
+    largest entry is positive (as scikit-learn does)."""
+    emb = vectors[:, 1:] * inv_sqrt[:, None]
+    flip = np.sign(emb[np.argmax(np.abs(emb), axis=0), np.arange(emb.shape[1])])
+    return np.asarray(emb * flip, dtype=np.float64)
+
+
 def _normalised_spectral_embedding(
     W: sp.csr_matrix, n_components: int, random_state: int
 ) -> np.ndarray:
@@ -118,8 +133,7 @@ def _normalised_spectral_embedding(
     """
     from scipy.sparse.linalg import ArpackError, eigsh
 
-    degree = np.asarray(W.sum(axis=1)).ravel()
-    inv_sqrt = 1.0 / np.sqrt(np.maximum(degree, 1e-12))
+    inv_sqrt = _inverse_sqrt_degree(W)
     D = sp.diags(inv_sqrt)
     M = (D @ W @ D).tocsr()
     rng = np.random.default_rng(random_state)
@@ -128,11 +142,7 @@ def _normalised_spectral_embedding(
         values, vectors = eigsh(M, k=n_components + 1, which="LA", v0=v0, tol=1e-8, rng=rng)
     except (ArpackError, ValueError) as exc:
         raise ModelError(f"spectral embedding failed: {exc}") from None
-    order = np.argsort(values)[::-1]
-    vectors = vectors[:, order] * inv_sqrt[:, None]
-    emb = vectors[:, 1:]
-    flip = np.sign(emb[np.argmax(np.abs(emb), axis=0), np.arange(emb.shape[1])])
-    return np.asarray(emb * flip, dtype=np.float64)
+    return _scaled_and_signed(vectors[:, np.argsort(values)[::-1]], inv_sqrt)
 
 
 DENSE_COMPONENT_MAX = 2000  # [agents] larger components are embedded with Lanczos
@@ -147,8 +157,8 @@ def _per_component_embedding(W: sp.csr_matrix, n_components: int, random_state: 
     minutes at the paper's sizes (700 episodes) and the vectors it returns in that crowded
     spectrum depend on rounding. Each component's own spectrum is what its structure says:
     per component, the dense eigenvectors of D^-1/2 W D^-1/2 for its largest eigenvalues, the
-    trivial one dropped, scaled by D^-1/2 and sign-flipped as in
-    ``_normalised_spectral_embedding``; a component with fewer than ``n_components + 1``
+    trivial one dropped, scaled by D^-1/2 and sign-flipped (``_scaled_and_signed``, as in
+    ``_normalised_spectral_embedding``); a component with fewer than ``n_components + 1``
     agents fills only its first columns (the rest stay 0), a lone agent is all zeros; one over
     ``DENSE_COMPONENT_MAX`` agents goes to ``_normalised_spectral_embedding``.
     """
@@ -168,14 +178,10 @@ def _per_component_embedding(W: sp.csr_matrix, n_components: int, random_state: 
             )
             continue
         sub = W[nodes][:, nodes].toarray()
-        degree = sub.sum(axis=1)
-        inv_sqrt = 1.0 / np.sqrt(np.maximum(degree, 1e-12))
+        inv_sqrt = _inverse_sqrt_degree(sub)
         _, vectors = np.linalg.eigh(inv_sqrt[:, None] * sub * inv_sqrt[None, :])
         k = min(n_components, nodes.size - 1)
-        vecs = vectors[:, ::-1][:, 1 : k + 1] * inv_sqrt[:, None]
-        flip = np.sign(vecs[np.argmax(np.abs(vecs), axis=0), np.arange(k)])
-        flip[flip == 0] = 1.0
-        emb[nodes, :k] = vecs * flip
+        emb[nodes, :k] = _scaled_and_signed(vectors[:, ::-1][:, : k + 1], inv_sqrt)
     return emb
 
 
@@ -215,13 +221,13 @@ def dane_embedding(
         raise ModelError("n_components and n_neighbors must be >= 1, attribute_weight >= 0")
     if n <= n_components + 1:
         raise ModelError(f"{n} agents are too few for a {n_components}-dimensional embedding")
+    if attribute_weight == 0:  # the graph alone: one spectrum per episode's component
+        return _per_component_embedding(traffic_adjacency(keys, edges), n_components, random_state)
     std = X.std(axis=0)
     std[std < 1e-12] = 1.0
     Xs = (X - X.mean(axis=0)) / std
     knn = kneighbors_graph(Xs, n_neighbors=min(n_neighbors, n - 1), include_self=False)
     S = knn.maximum(knn.T)
-    if attribute_weight == 0:  # the graph alone: one spectrum per episode's component
-        return _per_component_embedding(traffic_adjacency(keys, edges), n_components, random_state)
     W = (traffic_adjacency(keys, edges) + attribute_weight * S).tocsr()
     W = _join_components(W)
     emb = _normalised_spectral_embedding(W, n_components, random_state)
