@@ -27,8 +27,8 @@ class Preset:
         permutation_rounds: label permutations per Table IV row (0: no p-values; 200 in
             ``quick``, so p resolves to 0.005; 99 in ``full``, p to 0.01).
         svm_permutation_rounds: label permutations of the RBF-SVM rows instead (None: the
-            same as the others). At the paper's sizes one permuted SVM refit of a fold costs
-            seconds, the rest of a row's refits milliseconds (docs/BENCHMARKS.md, "Full presets").
+            same as the others). At the paper's sizes one permutation of the SVM row costs
+            ~26 CPU-s, of the other rows 0.1-1 CPU-s (docs/BENCHMARKS.md, "Full presets").
         n_bootstrap: episode-bootstrap resamples of Table IV's 95 % intervals.
         speed_matched_episodes: episodes of the default cell simulated under the
             speed-matched control (Table IV's speed-matched rows; 0: none).
