@@ -130,8 +130,8 @@ def test_compare_models_permuted_labels_carry_no_signal(traffic: tuple) -> None:
     assert result.permutation_test["p_value"] > 0.05
 
 
-def test_compare_models_holdout(traffic: tuple) -> None:
-    tracks, labels, edges = traffic
+def _holdout_set() -> tuple[dict, pl.DataFrame]:
+    """A held-out set for ``compare_models(test=...)`` and its labels."""
     test_tracks, test_labels = synthetic_traffic(
         n_episodes=2, n_conservative=8, n_aggressive=3, seed=9
     )
@@ -141,6 +141,12 @@ def test_compare_models_holdout(traffic: tuple) -> None:
         "tracks": test_tracks,
         "edges_df": _edges_brute_force(test_tracks, 20.0),
     }
+    return test, test_labels
+
+
+def test_compare_models_holdout(traffic: tuple) -> None:
+    tracks, labels, edges = traffic
+    test, test_labels = _holdout_set()
     result = compare_models(
         trajectory_features(tracks),
         labels,
@@ -166,15 +172,7 @@ def test_holdout_leaves_the_callers_inputs_alone(traffic: tuple) -> None:
     from stylepredict.models.inputs import build_inputs
 
     tracks, labels, edges = traffic
-    test_tracks, test_labels = synthetic_traffic(
-        n_episodes=2, n_conservative=8, n_aggressive=3, seed=9
-    )
-    test = {
-        "features_df": trajectory_features(test_tracks),
-        "labels_df": test_labels,
-        "tracks": test_tracks,
-        "edges_df": _edges_brute_force(test_tracks, 20.0),
-    }
+    test, _ = _holdout_set()
     inputs = build_inputs(trajectory_features(tracks), None, edges, tracks, random_state=0)
     before = {k: v.copy() for k, v in inputs.matrices.items()}
     assert "dane" in before
