@@ -38,6 +38,18 @@ heading. The decision, per agent run:
    *settles*: ``d`` at least ``settle_m`` on the origin side before and on the target side
    after. Where ``d`` lies outside the learned lanes, or the lanes are not confident, steps 2–4
    decide as without the model. The turn veto and minimum speed (steps 5–6) apply either way.
+8. With confident lanes, a change of *held* lane is a lane change even where step 1 found no
+   move (a slow move below ``v_on``, or one whose lateral speed noise breaks into pieces): a
+   row holds its lane where ``d`` is at least ``hold_m`` from every inner boundary, for at
+   least ``hold_s``; between two consecutive held stretches in different lanes there is one
+   lane change per boundary crossed, timed where ``d`` crosses it (nearest the middle of the
+   gap). The gap, read ``settle_s`` beyond each end, must hold a displacement across the flow
+   of ``min_crossing_displacement_m`` toward the new lane (the flow frame agrees with the road
+   frame). Steps 5–6 apply, with the own heading change taken beyond the learned road's
+   rotation where both ends of the turn span lie on the same group's road (a lane change on a
+   tight curve is not a turn; a turn off the road leaves the road's heading or its group). A
+   change of held lane within ``FLIP_MERGE_S`` of a step 2–7 event of the same run and side is
+   that event.
 
 Steps 2–6 read only the rows of one merged stretch and the turn span before it
 (``stretch_decisions`` on a ``StretchRows``), so the live detector makes the same decision on
@@ -50,6 +62,7 @@ position noise), never on real data.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -79,6 +92,7 @@ DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this abo
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
 DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the move below which nothing is a lane change
 DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
+FLIP_MERGE_S = 1.5  # [s] a lane flip this close to a move event of its run and side is that event
 
 
 @dataclass(frozen=True)
@@ -272,8 +286,14 @@ class TurnVeto:
         veto.max_rel = np.radians(p.max_rel_heading_deg)
         return veto
 
-    def rejects(self, k: int) -> bool:
-        """True when the agent at row ``k`` is turning (or its heading is undefined)."""
+    def rejects(self, k: int, road: LaneModel | None = None) -> bool:
+        """True when the agent at row ``k`` is turning (or its heading is undefined).
+
+        With ``road`` (a learned lane model of the same rows) and both ends of the span on one
+        confident group's road, the own heading change is taken beyond the road's rotation
+        between them, so that a lane change on a curve is not a turn; a turn off the road
+        still is (its end leaves the group, or its heading leaves the road's).
+        """
         hx, hy, ux, uy = self.hx, self.hy, self.ux, self.uy
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
@@ -282,6 +302,9 @@ class TurnVeto:
         h1 = _mean_vector(hx[t_hi - edge + 1 : t_hi + 1], hy[t_hi - edge + 1 : t_hi + 1])
         own_turn = _angle(*h0, *h1)
         turn = own_turn - _angle(ux[t_lo], uy[t_lo], ux[t_hi], uy[t_hi])
+        if road is not None and road.key[t_lo] == road.key[t_hi] >= 0:
+            heading = road.road_heading
+            own_turn -= float(np.angle(np.exp(1j * (heading[t_hi] - heading[t_lo]))))
         if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > self.max_turn:
             return True
         heading = self.rel_heading[k]
@@ -423,7 +446,8 @@ class StretchEvent:
 
 def _peak_time(toward: np.ndarray, t: np.ndarray, a: int) -> float:
     """The middle of the frames within ``PEAK_PLATEAU`` of the peak speed toward the side."""
-    top = np.flatnonzero(toward >= PEAK_PLATEAU * toward.max())
+    peak = float(toward.max())
+    top = np.flatnonzero(toward >= peak - (1.0 - PEAK_PLATEAU) * abs(peak))
     return 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
 
 
@@ -434,10 +458,12 @@ def _move_event(
     mv: _Move,
     p: LaneChangeParams,
     t_crossing: float | None = None,
+    road: LaneModel | None = None,
 ) -> StretchEvent | None:
     """Steps 4–6 on one move: its event, or None when it is too slow or a turn.
 
-    ``t_crossing`` (the learned boundary's crossing) replaces the blended event time.
+    ``t_crossing`` (the learned boundary's crossing) replaces the blended event time;
+    ``road`` (the learned lane model) goes to the turn veto.
     """
     a, b, t = mv.a, mv.b, rows.t
     span_t = t[b] - t[a]
@@ -456,7 +482,7 @@ def _move_event(
     else:
         t_event = t_crossing
     k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
-    if veto.rejects(k):
+    if veto.rejects(k, road):
         return None
     return StretchEvent(
         k=k,
@@ -521,6 +547,117 @@ def _lane_events(
         event = _move_event(rows, finder, veto, mv, p, t_crossing=t_cross)
         if event is not None:
             out.append(event)
+    return out
+
+
+def _held_stretches(
+    d: np.ndarray, lanes: Lanes, hold_m: float, min_rows: int
+) -> list[tuple[int, int, int]]:
+    """``(first, last, lane)`` of the stretches of ``d`` that hold one learned lane.
+
+    A row holds lane ``i`` where ``d`` lies in it at least ``hold_m`` from every inner boundary
+    and no more than a lane width outside the outermost lanes; a stretch needs ``min_rows``."""
+    inner = lanes.boundaries[1:-1]
+    lane = np.searchsorted(inner, d)
+    dist = np.min(np.abs(d[:, None] - inner[None, :]), axis=1)
+    on_road = (d >= lanes.boundaries[0] - lanes.width) & (d <= lanes.boundaries[-1] + lanes.width)
+    held = np.isfinite(d) & on_road & (dist >= hold_m)
+    out: list[tuple[int, int, int]] = []
+    if not held.any():
+        return out
+    idx = np.flatnonzero(held)
+    brk = np.ones(idx.size, dtype=bool)
+    brk[1:] = (np.diff(idx) != 1) | (lane[idx[1:]] != lane[idx[:-1]])
+    starts = np.flatnonzero(brk)
+    ends = np.append(starts[1:], idx.size) - 1
+    for a, b in zip(idx[starts], idx[ends], strict=True):
+        if b - a + 1 >= min_rows:
+            out.append((int(a), int(b), int(lane[a])))
+    return out
+
+
+def lane_flip_events(
+    rows: StretchRows,
+    finder: _MoveFinder,
+    veto: TurnVeto,
+    p: LaneChangeParams,
+    model: LaneModel,
+) -> list[StretchEvent]:
+    """Step 8 of the module docstring: the changes of held learned lane, as lane changes.
+
+    Per agent run and stretch of one confident direction group, the stretches that hold one
+    lane (``_held_stretches``); between two consecutive ones in different lanes, one lane
+    change per boundary crossed, timed where ``d`` crosses it (nearest the middle of the gap),
+    with the turn veto and the minimum speed of steps 5–6.
+    """
+    lp = model.params
+    out: list[StretchEvent] = []
+    if lp.hold_m <= 0:
+        return out
+    step = float(np.median(rows.dt)) if rows.dt.size else 0.1
+    min_rows = max(1, round(lp.hold_s / step))
+    settle = max(1, round(lp.settle_s / step))
+    key = model.key
+    usable = key >= 0
+    if not usable.any():
+        return out
+    # stretches of one run and one group
+    idx = np.flatnonzero(usable)
+    brk = np.ones(idx.size, dtype=bool)
+    brk[1:] = (
+        (np.diff(idx) != 1)
+        | (key[idx[1:]] != key[idx[:-1]])
+        | (rows.run_start[idx[1:]] != rows.run_start[idx[:-1]])
+    )
+    starts = np.flatnonzero(brk)
+    ends = np.append(starts[1:], idx.size) - 1
+    for s0, s1 in zip(idx[starts], idx[ends], strict=True):
+        lanes = model.lanes[int(key[s0])]
+        if lanes.boundaries.size < 3:
+            continue
+        held = _held_stretches(model.d[s0 : s1 + 1], lanes, lp.hold_m, min_rows)
+        for (_, ea, la), (sb, _, lb) in itertools.pairwise(held):
+            if la == lb:
+                continue
+            a, b = s0 + ea, s0 + sb
+            sign = 1.0 if lb > la else -1.0
+            # the move: the gap between the held stretches, read settle_s beyond it; its
+            # displacement across the flow must agree (as for a settled crossing move, step 7)
+            a0 = max(int(rows.run_start[a]), a - settle)
+            b1 = min(int(rows.run_end[b]) - 1, b + settle)
+            if finder.displacement(a0, b1) * sign < lp.min_crossing_displacement_m:
+                continue
+            mv = _Move(a0, b1, sign, False)
+            centre = (a + b) // 2
+            for level in lanes.boundaries[min(la, lb) + 1 : max(la, lb) + 1]:
+                t_cross = _crossing_time(rows.t, model.d, a, b, float(level), centre)
+                event = _move_event(rows, finder, veto, mv, p, t_cross, model)
+                if event is not None:
+                    out.append(event)
+    return out
+
+
+def _merge_flips(
+    rows: StretchRows, moves: list[StretchEvent], flips: list[StretchEvent], tol_s: float
+) -> list[StretchEvent]:
+    """The move events and the lane flips that none of them already found: a flip within
+    ``tol_s`` of a move event of its run and side is that event (each event found once)."""
+    used = [False] * len(moves)
+    out = list(moves)
+    for fl in flips:
+        best, best_dt = -1, tol_s
+        for j, mv in enumerate(moves):
+            if used[j] or mv.direction != fl.direction:
+                continue
+            if rows.run_start[mv.k] != rows.run_start[fl.k]:
+                continue
+            gap = abs(mv.t - fl.t)
+            if gap <= best_dt:
+                best, best_dt = j, gap
+        if best >= 0:
+            used[best] = True
+        else:
+            out.append(fl)
     return out
 
 
@@ -590,20 +727,25 @@ def lane_change_events(
     table = signals.table
     episodes = table["episode_id"].to_numpy()
     agents = table["agent_id"].to_numpy()
+    decided = [
+        ev for s, e in finder.merged() for ev in stretch_decisions(rows, s, e, p, finder, veto)
+    ]
+    if lanes is not None:
+        flips = lane_flip_events(rows, finder, veto, p, lanes)
+        decided = _merge_flips(rows, decided, flips, FLIP_MERGE_S)
     kept: list[tuple[dict[str, Any], float]] = []
-    for s, e in finder.merged():
-        for ev in stretch_decisions(rows, s, e, p, finder, veto):
-            row = {
-                "episode_id": episodes[ev.k],
-                "agent_id": agents[ev.k],
-                "t": ev.t,
-                "t_start": ev.t_start,
-                "t_end": ev.t_end,
-                "score": ev.score,
-                "direction": ev.direction,
-                "detector": detector,
-            }
-            kept.append((row, ev.peak))
+    for ev in decided:
+        row = {
+            "episode_id": episodes[ev.k],
+            "agent_id": agents[ev.k],
+            "t": ev.t,
+            "t_start": ev.t_start,
+            "t_end": ev.t_end,
+            "score": ev.score,
+            "direction": ev.direction,
+            "detector": detector,
+        }
+        kept.append((row, ev.peak))
     out: list[dict[str, Any]] = []
     for row, peak in sorted(kept, key=lambda r: (r[0]["episode_id"], r[0]["agent_id"], r[0]["t"])):
         out.append({**row, "style": LANE_CHANGE})

@@ -36,6 +36,8 @@ lane lattice from the traffic alone:
    ``min_agents`` runs gave steady rows and at least two lanes are occupied. A row of a group
    without a confident model (or of no group) has no lanes: the detectors keep their behaviour
    without the lane model there.
+5. *Road heading.* Per row, the group's direction turned by the fitted road slope
+   (``road_heading``): the lane-change decision takes a vehicle's heading change beyond it.
 
 Everything is a vector operation on positions and flow directions (rotation and translation
 move the frame with the scene; a direction histogram of ``ANGLE_BINS`` bins seeds the groups,
@@ -77,6 +79,12 @@ class LaneModelParams:
     settle_m: float = 0.2  # [m] a crossing move ends at least this far past the boundary
     min_crossing_displacement_m: float = 0.6  # [m] displacement of a settled crossing move
     settle_s: float = 0.5  # [s] d before / after a move is read this far outside it
+    #: [m] a lane is *held* where the smoothed offset is at least this far from every inner
+    #: boundary; a change of held lane is a lane change even where no lateral-speed move was
+    #: found (0: off). 0.5 m is the lane-change definition of the references (``devset``,
+    #: the real set's lane-geometry rule): the vehicle that far on each side.
+    hold_m: float = 0.5
+    hold_s: float = 0.3  # [s] the shortest stretch of rows that holds a lane
 
     def validate(self) -> LaneModelParams:
         """Check the parameters.
@@ -139,12 +147,15 @@ class LaneModel:
             confident).
         lanes: the groups' lanes (confident or not).
         params: the parameters it was built with.
+        road_heading: per row, the direction of its group's road at the row [rad] (the
+            group's direction turned by the fitted road slope; NaN: no group).
     """
 
     d: np.ndarray
     key: np.ndarray
     lanes: tuple[Lanes, ...]
     params: LaneModelParams
+    road_heading: np.ndarray
 
     def at(self, row: int) -> Lanes | None:
         """The confident lanes of ``row``'s group, or None."""
@@ -286,7 +297,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
     key = np.full(n, -1, dtype=np.int64)
     lanes: list[Lanes] = []
     if n == 0:
-        return LaneModel(d_all, key, (), p)
+        return LaneModel(d_all, key, (), p, np.full(0, np.nan))
     episodes = signals.table["episode_id"].to_numpy()
     _, ep_code = np.unique(episodes, return_inverse=True)
     smooth = signals.frames_of(p.smooth_s)
@@ -295,6 +306,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
     max_rel = np.radians(p.steady_heading_deg)
     group_of = np.full(n, -1, dtype=np.int64)
     raw = np.full(n, np.nan)
+    road = np.full(n, np.nan)
     for code in np.unique(ep_code):
         rows = np.flatnonzero((ep_code == code) & np.isfinite(f.ux) & np.isfinite(f.uy))
         if rows.size == 0:
@@ -321,6 +333,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
             across = (-uy0 * px + ux0 * py) - d_ref
             across -= float(np.median(across))
             raw[g] = across / np.sqrt(1.0 + fitted**2)
+            road[g] = th0 + np.arctan(fitted)
             group_of[g] = len(lanes)
             lanes.append(Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, 0.0, False))
     d_all = window_mean(raw, f.run_start, f.run_end, smooth, False)
@@ -342,4 +355,4 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
         lanes[k] = _lanes(d_all[rows], weight, float(runs.size), p)
     confident = np.array([ln.confident for ln in lanes] + [False])
     key = np.where(confident[group_of], group_of, -1)
-    return LaneModel(d_all, key, tuple(lanes), p)
+    return LaneModel(d_all, key, tuple(lanes), p, road)

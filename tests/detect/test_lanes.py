@@ -12,9 +12,11 @@ from hypothesis import strategies as st
 
 from detect.scenes import RATE, scene, smooth_step
 from stylepredict.detection import detect
+from stylepredict.detection.api import DetectParams
 from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.lanes import LaneModelParams, lane_model
 from stylepredict.detection.signals import compute_signals
+from stylepredict.engine.noise import add_position_noise
 from stylepredict.errors import ConfigError
 
 T = np.arange(round(12.0 * RATE) + 1) / RATE
@@ -206,3 +208,70 @@ def test_merges_from_an_auxiliary_lane_are_timed_at_the_crossing() -> None:
         assert own.height == 1, agent
         assert own["t"][0] == pytest.approx(t_cross, abs=0.1)
         assert own["direction"][0] == "left"
+
+
+def _lanes_without_flips() -> DetectParams:
+    return DetectParams(lanes=LaneModelParams(hold_m=0.0))
+
+
+def test_a_slow_lane_change_is_found_where_the_held_lane_changes() -> None:
+    # lanes of 3.5 m; a vehicle moves from lane 0's centre to lane 1's over 28 s, at a peak
+    # lateral speed of π · 3.5 / 56 ≈ 0.2 m/s, below the lateral-speed on-level: no move is
+    # found, but its held lane changes, and the half-cosine crosses the boundary (1.75 m) at
+    # its middle, t = 6 + 14 s
+    t = np.arange(round(40.0 * RATE) + 1) / RATE
+    vehicles = _keepers(3.5)
+    vehicles["slow"] = (5.0, 14.0, 0.0, 3.5 * smooth_step(t, 6.0, 28.0))
+    tracks = scene(vehicles, duration=40.0, angle=1.1, shift=(-80.0, 40.0))
+    lc = _lane_changes(detect(tracks, detector="lanes"), "slow")
+    assert lc.height == 1
+    assert lc["direction"][0] == "left"
+    assert lc["t"][0] == pytest.approx(20.0, abs=0.1)
+    assert detect(tracks, detector="lanes").filter(pl.col("agent_id") != "slow").height == 0
+    # the checks can fail: without the held lanes, or without lanes at all, nothing is found
+    assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "slow").is_empty()
+    assert _lane_changes(detect(tracks, detector="kinematic"), "slow").is_empty()
+
+
+def test_a_lane_change_on_a_tight_curve_is_not_a_turn() -> None:
+    # on an arc of 200 m at 14 m/s the road itself turns 24° over the ± 3 s turn span, more
+    # than the 20° that makes a turn; beyond the learned road's rotation the lane change
+    # (lane 0's centre to lane 1's in 3 s, crossing at the middle, t = 5.5 s) turns little
+    vehicles = _keepers(3.5)
+    vehicles["lc"] = (5.0, 14.0, 0.0, 3.5 * smooth_step(T, 4.0, 3.0))
+    tracks = scene(vehicles, curve_radius=200.0, angle=0.4)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
+    assert lc.height == 1
+    assert lc["t"][0] == pytest.approx(5.5, abs=0.1)
+    # the check can fail: the moves' own decision vetoes it as a turn
+    assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "lc").is_empty()
+
+
+def test_a_turn_off_the_road_gives_no_lane_change() -> None:
+    # a vehicle in lane 0 turns left through 90° on an arc of 25 m at 8 m/s (a turn at an
+    # intersection) and drives on across the lanes: its offset crosses the learned
+    # boundaries, but its heading leaves the road's
+    keepers = scene(_keepers(3.5))
+    v, t_turn, radius = 8.0, 3.0, 25.0
+    phi = np.clip(v * (T - t_turn) / radius, 0.0, None)
+    on_arc = np.minimum(phi, np.pi / 2)
+    beyond = np.maximum(phi - np.pi / 2, 0.0) * radius  # straight on after the quarter circle
+    x = -20.0 + v * np.minimum(T, t_turn) + radius * np.sin(on_arc)
+    y = radius * (1.0 - np.cos(on_arc)) + beyond
+    turner = keepers.filter(pl.col("agent_id") == "k00").with_columns(
+        pl.lit("turn").alias("agent_id"), pl.Series("x", x), pl.Series("y", y)
+    )
+    tracks = pl.concat([keepers, turner])
+    assert _lane_changes(detect(tracks, detector="lanes"), "turn").is_empty()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_under_position_noise_the_lane_change_is_found_once(seed: int) -> None:
+    # σ = 0.3 m on every position (velocities from the noisy positions): one lane change at
+    # the crossing (lane 0's centre to lane 1's in 2 s, crossing at t = 5 s), no keeper event
+    vehicles = _keepers(3.5)
+    vehicles["lc"] = (5.0, 14.0, 0.0, 3.5 * smooth_step(T, 4.0, 2.0))
+    tracks = add_position_noise(scene(vehicles, angle=0.9), 0.3, seed=seed)
+    lc = detect(tracks, detector="lanes").filter(pl.col("style") == "lane_change")
+    assert lc["agent_id"].to_list() == ["lc"]
+    assert lc["t"][0] == pytest.approx(5.0, abs=0.2)
