@@ -40,16 +40,17 @@ heading. The decision, per agent run:
    decide as without the model. The turn veto and minimum speed (steps 5–6) apply either way.
 8. With confident lanes, a change of *held* lane is a lane change even where step 1 found no
    move (a slow move below ``v_on``, or one whose lateral speed noise breaks into pieces): a
-   row holds its lane where ``d`` is at least ``hold_m`` from every inner boundary, for at
-   least ``hold_s``; between two consecutive held stretches in different lanes there is one
-   lane change per boundary crossed, timed where ``d`` crosses it (nearest the middle of the
-   gap). The gap, read ``settle_s`` beyond each end, must hold a displacement across the flow
-   of ``min_crossing_displacement_m`` toward the new lane (the flow frame agrees with the road
-   frame). Steps 5–6 apply, with the own heading change taken beyond the learned road's
-   rotation where both ends of the turn span lie on the same group's road (a lane change on a
-   tight curve is not a turn; a turn off the road leaves the road's heading or its group). A
-   change of held lane within ``FLIP_MERGE_S`` of a step 2–7 event of the same run and side is
-   that event.
+   row holds its lane where the vehicle drives along the learned road (own heading within
+   ``steady_heading_deg`` of ``road_heading``, or no heading: queued) and ``d`` is at least
+   ``hold_m`` from every inner boundary, for at least ``hold_s``; between two consecutive held
+   stretches in different lanes of one group there is one lane change per boundary crossed,
+   timed where ``d`` crosses it (nearest the middle of the gap). The gap, read ``settle_s``
+   beyond each end, must hold a displacement across the flow of ``min_crossing_displacement_m``
+   toward the new lane (the flow frame agrees with the road frame), and the mean speed of step
+   5; the turn veto does not apply: lane keeping along the road on both sides is what a turn
+   lacks (a turn ends off the road's heading or out of the group), and the veto took the sharp
+   lane changes of slow traffic, up to 30–50° off the flow, for turns. A change of held lane
+   within ``FLIP_MERGE_S`` of a step 2–7 event of the same run and side is that event.
 
 Steps 2–6 read only the rows of one merged stretch and the turn span before it
 (``stretch_decisions`` on a ``StretchRows``), so the live detector makes the same decision on
@@ -286,14 +287,8 @@ class TurnVeto:
         veto.max_rel = np.radians(p.max_rel_heading_deg)
         return veto
 
-    def rejects(self, k: int, road: LaneModel | None = None) -> bool:
-        """True when the agent at row ``k`` is turning (or its heading is undefined).
-
-        With ``road`` (a learned lane model of the same rows) and both ends of the span on one
-        confident group's road, the own heading change is taken beyond the road's rotation
-        between them, so that a lane change on a curve is not a turn; a turn off the road
-        still is (its end leaves the group, or its heading leaves the road's).
-        """
+    def rejects(self, k: int) -> bool:
+        """True when the agent at row ``k`` is turning (or its heading is undefined)."""
         hx, hy, ux, uy = self.hx, self.hy, self.ux, self.uy
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
@@ -302,9 +297,6 @@ class TurnVeto:
         h1 = _mean_vector(hx[t_hi - edge + 1 : t_hi + 1], hy[t_hi - edge + 1 : t_hi + 1])
         own_turn = _angle(*h0, *h1)
         turn = own_turn - _angle(ux[t_lo], uy[t_lo], ux[t_hi], uy[t_hi])
-        if road is not None and road.key[t_lo] == road.key[t_hi] >= 0:
-            heading = road.road_heading
-            own_turn -= float(np.angle(np.exp(1j * (heading[t_hi] - heading[t_lo]))))
         if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > self.max_turn:
             return True
         heading = self.rel_heading[k]
@@ -454,16 +446,15 @@ def _peak_time(toward: np.ndarray, t: np.ndarray, a: int) -> float:
 def _move_event(
     rows: StretchRows,
     finder: _MoveFinder,
-    veto: TurnVeto,
+    veto: TurnVeto | None,
     mv: _Move,
     p: LaneChangeParams,
     t_crossing: float | None = None,
-    road: LaneModel | None = None,
 ) -> StretchEvent | None:
     """Steps 4–6 on one move: its event, or None when it is too slow or a turn.
 
-    ``t_crossing`` (the learned boundary's crossing) replaces the blended event time;
-    ``road`` (the learned lane model) goes to the turn veto.
+    ``t_crossing`` (the learned boundary's crossing) replaces the blended event time; without a
+    ``veto`` (a change of held lane, step 8) no move is a turn.
     """
     a, b, t = mv.a, mv.b, rows.t
     span_t = t[b] - t[a]
@@ -482,7 +473,7 @@ def _move_event(
     else:
         t_event = t_crossing
     k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
-    if veto.rejects(k, road):
+    if veto is not None and veto.rejects(k):
         return None
     return StretchEvent(
         k=k,
@@ -551,12 +542,14 @@ def _lane_events(
 
 
 def _held_stretches(
-    d: np.ndarray, lanes: Lanes, hold_m: float, min_rows: int
+    d: np.ndarray, off: np.ndarray, lanes: Lanes, hold_m: float, max_off: float, min_rows: int
 ) -> list[tuple[int, int, int]]:
     """``(first, last, lane)`` of the stretches of ``d`` that hold one learned lane.
 
-    A row holds lane ``i`` where ``d`` lies in it at least ``hold_m`` from every inner boundary
-    and no more than a lane width outside the outermost lanes; a stretch needs ``min_rows``."""
+    A row is in lane ``i`` where ``d`` lies in it at least ``hold_m`` from every inner boundary
+    and no more than a lane width outside the outermost lanes; a stretch of such rows holds the
+    lane when it has ``min_rows`` and is driven along the road: the circular mean of ``off``
+    (the heading off the road's; NaN: no heading) over the stretch within ``max_off``."""
     inner = lanes.boundaries[1:-1]
     lane = np.searchsorted(inner, d)
     dist = np.min(np.abs(d[:, None] - inner[None, :]), axis=1)
@@ -571,24 +564,26 @@ def _held_stretches(
     starts = np.flatnonzero(brk)
     ends = np.append(starts[1:], idx.size) - 1
     for a, b in zip(idx[starts], idx[ends], strict=True):
-        if b - a + 1 >= min_rows:
-            out.append((int(a), int(b), int(lane[a])))
+        if b - a + 1 < min_rows:
+            continue
+        o = off[a : b + 1]
+        o = o[np.isfinite(o)]
+        if o.size and abs(float(np.angle(np.exp(1j * o).mean()))) > max_off:
+            continue
+        out.append((int(a), int(b), int(lane[a])))
     return out
 
 
 def lane_flip_events(
-    rows: StretchRows,
-    finder: _MoveFinder,
-    veto: TurnVeto,
-    p: LaneChangeParams,
-    model: LaneModel,
+    rows: StretchRows, finder: _MoveFinder, p: LaneChangeParams, model: LaneModel
 ) -> list[StretchEvent]:
     """Step 8 of the module docstring: the changes of held learned lane, as lane changes.
 
     Per agent run and stretch of one confident direction group, the stretches that hold one
-    lane (``_held_stretches``); between two consecutive ones in different lanes, one lane
-    change per boundary crossed, timed where ``d`` crosses it (nearest the middle of the gap),
-    with the turn veto and the minimum speed of steps 5–6.
+    lane driving along the road (``_held_stretches``); between two consecutive ones in
+    different lanes, one lane change per boundary crossed, timed where ``d`` crosses it
+    (nearest the middle of the gap), with the displacement check and the minimum speed (no turn
+    veto: see step 8).
     """
     lp = model.params
     out: list[StretchEvent] = []
@@ -597,6 +592,7 @@ def lane_flip_events(
     step = float(np.median(rows.dt)) if rows.dt.size else 0.1
     min_rows = max(1, round(lp.hold_s / step))
     settle = max(1, round(lp.settle_s / step))
+    max_off = np.radians(lp.steady_heading_deg)  # a held lane is driven along the road
     key = model.key
     usable = key >= 0
     if not usable.any():
@@ -615,7 +611,9 @@ def lane_flip_events(
         lanes = model.lanes[int(key[s0])]
         if lanes.boundaries.size < 3:
             continue
-        held = _held_stretches(model.d[s0 : s1 + 1], lanes, lp.hold_m, min_rows)
+        own = np.arctan2(rows.hy[s0 : s1 + 1], rows.hx[s0 : s1 + 1])
+        off = own - model.road_heading[s0 : s1 + 1]
+        held = _held_stretches(model.d[s0 : s1 + 1], off, lanes, lp.hold_m, max_off, min_rows)
         for (_, ea, la), (sb, _, lb) in itertools.pairwise(held):
             if la == lb:
                 continue
@@ -631,7 +629,7 @@ def lane_flip_events(
             centre = (a + b) // 2
             for level in lanes.boundaries[min(la, lb) + 1 : max(la, lb) + 1]:
                 t_cross = _crossing_time(rows.t, model.d, a, b, float(level), centre)
-                event = _move_event(rows, finder, veto, mv, p, t_cross, model)
+                event = _move_event(rows, finder, None, mv, p, t_cross)
                 if event is not None:
                     out.append(event)
     return out
@@ -731,7 +729,7 @@ def lane_change_events(
         ev for s, e in finder.merged() for ev in stretch_decisions(rows, s, e, p, finder, veto)
     ]
     if lanes is not None:
-        flips = lane_flip_events(rows, finder, veto, p, lanes)
+        flips = lane_flip_events(rows, finder, p, lanes)
         decided = _merge_flips(rows, decided, flips, FLIP_MERGE_S)
     kept: list[tuple[dict[str, Any], float]] = []
     for ev in decided:

@@ -235,8 +235,8 @@ def test_a_slow_lane_change_is_found_where_the_held_lane_changes() -> None:
 
 def test_a_lane_change_on_a_tight_curve_is_not_a_turn() -> None:
     # on an arc of 200 m at 14 m/s the road itself turns 24° over the ± 3 s turn span, more
-    # than the 20° that makes a turn; beyond the learned road's rotation the lane change
-    # (lane 0's centre to lane 1's in 3 s, crossing at the middle, t = 5.5 s) turns little
+    # than the 20° that makes a turn; the vehicle holds lane 0, then lane 1, driving along the
+    # learned road (lane 0's centre to lane 1's in 3 s, crossing at the middle, t = 5.5 s)
     vehicles = _keepers(3.5)
     vehicles["lc"] = (5.0, 14.0, 0.0, 3.5 * smooth_step(T, 4.0, 3.0))
     tracks = scene(vehicles, curve_radius=200.0, angle=0.4)
