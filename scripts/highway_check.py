@@ -2,7 +2,8 @@
 
 Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--duration S] [--episodes K]
        [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
-       [--scale-copies 1,2,5,10] [--memory] [--skip-scores] [--windows-only] [--json OUT]
+       [--scale-copies 1,2,5,10] [--slow K ...] [--memory] [--skip-scores] [--windows-only]
+       [--json OUT]
 
 Simulated highway traffic (vector engine, N vehicles, L lanes, S seconds, seeds S0…S0+K-1),
 rotated by an arbitrary angle and translated, scored against the simulator's ground truth
@@ -15,6 +16,10 @@ overtakes, with the random-frame and window-centre references:
   ids made unique), as a long real highway file.
 - ``1 km window``: the rows on a fixed stretch of road (``--window-x0``, ``--window-m``), as a
   fixed camera records them, straight and bent to each of ``--radii``, positions only.
+- ``slow, v0 × k``: the same seeds simulated with every driver's desired speed scaled by each
+  of ``--slow`` (twice the spawn density): congested traffic at a few m/s, clean and with
+  σ = 0.3 m noise (velocity columns dropped). The simulator's lane changes keep their lateral
+  dynamics at low speed, so they run far off the flow there (30–50° at 4–6 m/s).
 
 Then the detection time and peak memory (tracemalloc, numpy allocations) of ``lanes`` and
 ``kinematic`` on one recording holding 1, 2, 5, … copies of the first episode side by side
@@ -29,6 +34,7 @@ import json
 import math
 import time
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -149,6 +155,47 @@ def side_by_side(tracks: pl.DataFrame, copies: int, angle_deg: float) -> pl.Data
     return pl.concat(out)
 
 
+def positions_only(tracks: pl.DataFrame) -> pl.DataFrame:
+    """The tracks with Gaussian position noise of ``NOISE_SIGMA_M`` and no velocity columns."""
+    return add_position_noise(tracks, NOISE_SIGMA_M, seed=1).with_columns(
+        pl.lit(None, dtype=pl.Float64).alias("vx"),
+        pl.lit(None, dtype=pl.Float64).alias("vy"),
+    )
+
+
+def slow_scenes(args: argparse.Namespace) -> list[tuple[str, pl.DataFrame, pl.DataFrame]]:
+    """The episodes again with every driver's desired speed scaled by each of ``args.slow``."""
+    from stylepredict.sim.drivers import AggressiveDriver, ConservativeDriver
+    from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
+
+    out = []
+    for scale in args.slow:
+        params = {
+            cls.BEHAVIOR: replace(
+                cls.default_params(), desired_speed=cls.default_params().desired_speed * scale
+            )
+            for cls in (AggressiveDriver, ConservativeDriver)
+        }
+        config = ScenarioConfig(
+            vehicles=args.vehicles,
+            lanes=args.lanes,
+            duration=args.duration,
+            name=f"slow{scale:g}",
+            driver_params=params,
+            vehicles_density=2.0,
+        )
+        tracks, refs = [], []
+        for seed in range(args.seed0, args.seed0 + args.episodes):
+            e = simulate_episode(config, seed=seed, engine="vector")
+            refs.append(simulator_references(e.tracks, e.maneuvers))
+            tracks.append(rotate(e.tracks, args.angle, 3_000.0, -1_500.0))
+        clean, rf = pl.concat(tracks), pl.concat(refs)
+        speed = np.hypot(clean["vx"].to_numpy(), clean["vy"].to_numpy())
+        name = f"slow, v0 × {scale:g} (median {np.median(speed):.1f} m/s)"
+        out += [(name, clean, rf), (f"{name}, σ = {NOISE_SIGMA_M} m", positions_only(clean), rf)]
+    return out
+
+
 def _row(scene: str, det: str, s: EventScore) -> str:
     return (
         f"| {scene} | {det} | {s.style} | {s.n_reference} | {s.n_detected} | {_f(s.recall)} | "
@@ -171,6 +218,9 @@ def main() -> None:
     ap.add_argument("--window-m", type=float, default=1_000.0, help="road window length [m]")
     ap.add_argument(
         "--radii", type=float, nargs="*", default=[1_000.0, 2_000.0], help="window arcs [m]"
+    )
+    ap.add_argument(
+        "--slow", type=float, nargs="*", default=[0.4, 0.25], help="desired-speed scales"
     )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
@@ -200,10 +250,7 @@ def main() -> None:
     if not args.skip_scores:
         sep = pl.concat([p[0] for p in parts])
         sep_refs = pl.concat([p[1] for p in parts])
-        noisy = add_position_noise(sep, NOISE_SIGMA_M, seed=1).with_columns(
-            pl.lit(None, dtype=pl.Float64).alias("vx"),
-            pl.lit(None, dtype=pl.Float64).alias("vy"),
-        )
+        noisy = positions_only(sep)
         one, one_refs = one_recording(parts, args.duration)
         scenes = [
             ("separate", sep, sep_refs),
@@ -219,6 +266,8 @@ def main() -> None:
             )
             tracks = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
             scenes.append((name, tracks, pl.concat([c[1] for c in cut])))
+        if not args.windows_only:
+            scenes += slow_scenes(args)
         print(HEADER)
         for scene, tracks, refs in scenes:
             for det in DETECTORS:

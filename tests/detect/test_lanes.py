@@ -275,3 +275,22 @@ def test_under_position_noise_the_lane_change_is_found_once(seed: int) -> None:
     lc = detect(tracks, detector="lanes").filter(pl.col("style") == "lane_change")
     assert lc["agent_id"].to_list() == ["lc"]
     assert lc["t"][0] == pytest.approx(5.0, abs=0.2)
+
+
+def test_a_sharp_lane_change_in_slow_traffic_is_not_a_turn() -> None:
+    # queue-speed traffic at 4 m/s; one vehicle changes lane in 1.5 s, at a peak lateral speed
+    # of π · 3.5 / 3 ≈ 3.7 m/s, 42° off the flow (more than the 30° that makes a turn), as the
+    # simulator's slow lane changes do; it holds lane 0, then lane 1, driving along the road:
+    # one lane change at the crossing, the half-cosine's middle, t = 4 + 0.75 s
+    vehicles = {
+        f"k{k}{j}": (-12.0 + 9.0 * j + 3.0 * k, 4.0, k * 3.5 + off, None)
+        for k in range(3)
+        for j, off in enumerate((-0.2, 0.0, 0.2))
+    }
+    vehicles["lc"] = (0.0, 4.0, 0.0, 3.5 * smooth_step(T, 4.0, 1.5))
+    tracks = scene(vehicles, angle=5.0)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
+    assert lc.height == 1
+    assert lc["t"][0] == pytest.approx(4.75, abs=0.1)
+    # the check can fail: the moves' own decision vetoes it as a turn
+    assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "lc").is_empty()
