@@ -40,17 +40,19 @@ heading. The decision, per agent run:
    decide as without the model. The turn veto and minimum speed (steps 5–6) apply either way.
 8. With confident lanes, a change of *held* lane is a lane change even where step 1 found no
    move (a slow move below ``v_on``, or one whose lateral speed noise breaks into pieces): a
-   row holds its lane where the vehicle drives along the learned road (own heading within
-   ``steady_heading_deg`` of ``road_heading``, or no heading: queued) and ``d`` is at least
-   ``hold_m`` from every inner boundary, for at least ``hold_s``; between two consecutive held
-   stretches in different lanes of one group there is one lane change per boundary crossed,
-   timed where ``d`` crosses it (nearest the middle of the gap). The gap, read ``settle_s``
-   beyond each end, must hold a displacement across the flow of ``min_crossing_displacement_m``
+   stretch of at least ``hold_s`` holds a lane where ``d`` stays at least ``hold_m`` from every
+   inner boundary and the vehicle drives along the learned road: the circular mean of its
+   heading off ``road_heading`` over the stretch (rows without a heading, queued, left out)
+   within ``steady_heading_deg``. Between two consecutive held stretches in different lanes of
+   one group there is one lane change per boundary crossed, timed where ``d`` crosses it in
+   the move's direction (nearest the middle of the gap). The gap, read ``settle_s`` beyond
+   each end, must hold a displacement across the flow of ``min_crossing_displacement_m``
    toward the new lane (the flow frame agrees with the road frame), and the mean speed of step
    5; the turn veto does not apply: lane keeping along the road on both sides is what a turn
    lacks (a turn ends off the road's heading or out of the group), and the veto took the sharp
-   lane changes of slow traffic, up to 30–50° off the flow, for turns. A change of held lane
-   within ``FLIP_MERGE_S`` of a step 2–7 event of the same run and side is that event.
+   lane changes of slow traffic, up to 30–50° off the flow, for turns. A step 2–7 event of the
+   same run and side whose time lies inside that gap crossed the same boundary: it stands,
+   and the held-lane change is not added again.
 
 Steps 2–6 read only the rows of one merged stretch and the turn span before it
 (``stretch_decisions`` on a ``StretchRows``), so the live detector makes the same decision on
@@ -93,7 +95,6 @@ DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this abo
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
 DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the move below which nothing is a lane change
 DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
-FLIP_MERGE_S = 1.5  # [s] a lane flip this close to a move event of its run and side is that event
 
 
 @dataclass(frozen=True)
@@ -304,13 +305,25 @@ class TurnVeto:
 
 
 def _crossing_time(
-    t: np.ndarray, d: np.ndarray, lo: int, hi: int, level: float, centre: int
+    t: np.ndarray,
+    d: np.ndarray,
+    lo: int,
+    hi: int,
+    level: float,
+    centre: int,
+    toward: float = 0.0,
 ) -> float:
-    """Time where ``d`` crosses ``level`` in rows ``lo..hi``, interpolated, nearest ``centre``."""
+    """Time where ``d`` crosses ``level`` in rows ``lo..hi``, interpolated, nearest ``centre``.
+
+    ``toward`` > 0 (< 0) takes only upward (downward) crossings, where any exist; 0 takes both.
+    """
     seg = d[lo : hi + 1] - level
     if seg.size < 2:
         return float(t[centre])
     sign_change = np.flatnonzero(np.signbit(seg[:-1]) != np.signbit(seg[1:]))
+    if toward != 0.0:
+        way = sign_change[(seg[sign_change + 1] - seg[sign_change]) * toward > 0]
+        sign_change = way if way.size else sign_change
     if sign_change.size == 0:
         return float(t[centre])
     k = sign_change[np.argmin(np.abs(lo + sign_change + 0.5 - centre))]
@@ -417,7 +430,8 @@ class _MoveFinder:
 
 @dataclass(frozen=True)
 class StretchEvent:
-    """A lane change decided on one merged stretch (steps 2–6 of the module docstring).
+    """A lane change decided on one merged stretch (steps 2–7 of the module docstring) or on a
+    change of held lane (step 8).
 
     Attributes:
         k: the row of the event time (index into the ``StretchRows``).
@@ -589,9 +603,6 @@ def lane_flip_events(
     out: list[StretchEvent] = []
     if lp.hold_m <= 0:
         return out
-    step = float(np.median(rows.dt)) if rows.dt.size else 0.1
-    min_rows = max(1, round(lp.hold_s / step))
-    settle = max(1, round(lp.settle_s / step))
     max_off = np.radians(lp.steady_heading_deg)  # a held lane is driven along the road
     key = model.key
     usable = key >= 0
@@ -611,6 +622,9 @@ def lane_flip_events(
         lanes = model.lanes[int(key[s0])]
         if lanes.boundaries.size < 3:
             continue
+        step = float(rows.dt[s0])  # one run, one episode: one frame step
+        min_rows = max(1, round(lp.hold_s / step))
+        settle = max(1, round(lp.settle_s / step))
         own = np.arctan2(rows.hy[s0 : s1 + 1], rows.hx[s0 : s1 + 1])
         off = own - model.road_heading[s0 : s1 + 1]
         held = _held_stretches(model.d[s0 : s1 + 1], off, lanes, lp.hold_m, max_off, min_rows)
@@ -628,7 +642,7 @@ def lane_flip_events(
             mv = _Move(a0, b1, sign, False)
             centre = (a + b) // 2
             for level in lanes.boundaries[min(la, lb) + 1 : max(la, lb) + 1]:
-                t_cross = _crossing_time(rows.t, model.d, a, b, float(level), centre)
+                t_cross = _crossing_time(rows.t, model.d, a, b, float(level), centre, sign)
                 event = _move_event(rows, finder, None, mv, p, t_cross)
                 if event is not None:
                     out.append(event)
@@ -636,22 +650,24 @@ def lane_flip_events(
 
 
 def _merge_flips(
-    rows: StretchRows, moves: list[StretchEvent], flips: list[StretchEvent], tol_s: float
+    rows: StretchRows, moves: list[StretchEvent], flips: list[StretchEvent]
 ) -> list[StretchEvent]:
-    """The move events and the lane flips that none of them already found: a flip within
-    ``tol_s`` of a move event of its run and side is that event (each event found once)."""
+    """The move events and the lane flips that none of them already found.
+
+    A move event of the same run and side whose time lies inside a flip's move (its gap
+    between held stretches, read ``settle_s`` beyond) crossed the same boundary: the flip is
+    that event. Each move event stands for one flip at most (the nearest in time)."""
+    groups: dict[tuple[int, str], list[int]] = {}
+    for j, mv in enumerate(moves):
+        groups.setdefault((int(rows.run_start[mv.k]), mv.direction), []).append(j)
     used = [False] * len(moves)
     out = list(moves)
     for fl in flips:
-        best, best_dt = -1, tol_s
-        for j, mv in enumerate(moves):
-            if used[j] or mv.direction != fl.direction:
-                continue
-            if rows.run_start[mv.k] != rows.run_start[fl.k]:
-                continue
-            gap = abs(mv.t - fl.t)
-            if gap <= best_dt:
-                best, best_dt = j, gap
+        best, best_dt = -1, math.inf
+        for j in groups.get((int(rows.run_start[fl.k]), fl.direction), ()):
+            mv = moves[j]
+            if not used[j] and fl.t_start <= mv.t <= fl.t_end and abs(mv.t - fl.t) < best_dt:
+                best, best_dt = j, abs(mv.t - fl.t)
         if best >= 0:
             used[best] = True
         else:
@@ -709,7 +725,7 @@ def lane_change_events(
         signals: the per-frame signals.
         params: the decision parameters.
         detector: the name written in the ``detector`` column.
-        lanes: a learned lane model of the same signals (step 7; None: without lanes).
+        lanes: a learned lane model of the same signals (steps 7–8; None: without lanes).
 
     Returns:
         Row dicts of the events schema, sorted by episode, agent and time: one ``lane_change``
@@ -730,7 +746,7 @@ def lane_change_events(
     ]
     if lanes is not None:
         flips = lane_flip_events(rows, finder, p, lanes)
-        decided = _merge_flips(rows, decided, flips, FLIP_MERGE_S)
+        decided = _merge_flips(rows, decided, flips)
     kept: list[tuple[dict[str, Any], float]] = []
     for ev in decided:
         row = {

@@ -37,7 +37,8 @@ lane lattice from the traffic alone:
    without a confident model (or of no group) has no lanes: the detectors keep their behaviour
    without the lane model there.
 5. *Road heading.* Per row, the group's direction turned by the fitted road slope
-   (``road_heading``): the lane-change decision takes a vehicle's heading change beyond it.
+   (``road_heading``): a held lane (step 8 of ``lane_change``) is driven along it, the
+   stretch's mean heading within ``steady_heading_deg`` of it.
 
 Everything is a vector operation on positions and flow directions (rotation and translation
 move the frame with the scene; a direction histogram of ``ANGLE_BINS`` bins seeds the groups,

@@ -14,7 +14,8 @@ from detect.scenes import RATE, scene, smooth_step
 from stylepredict.detection import detect
 from stylepredict.detection.api import DetectParams
 from stylepredict.detection.flow import FlowParams
-from stylepredict.detection.lanes import LaneModelParams, lane_model
+from stylepredict.detection.lane_change import _held_stretches
+from stylepredict.detection.lanes import LaneModelParams, Lanes, lane_model
 from stylepredict.detection.signals import compute_signals
 from stylepredict.engine.noise import add_position_noise
 from stylepredict.errors import ConfigError
@@ -287,10 +288,57 @@ def test_a_sharp_lane_change_in_slow_traffic_is_not_a_turn() -> None:
         for k in range(3)
         for j, off in enumerate((-0.2, 0.0, 0.2))
     }
-    vehicles["lc"] = (0.0, 4.0, 0.0, 3.5 * smooth_step(T, 4.0, 1.5))
+    vehicles["lc"] = (4.5, 4.0, 0.0, 3.5 * smooth_step(T, 4.0, 1.5))
     tracks = scene(vehicles, angle=5.0)
     lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
     assert lc.height == 1
     assert lc["t"][0] == pytest.approx(4.75, abs=0.1)
     # the check can fail: the moves' own decision vetoes it as a turn
     assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "lc").is_empty()
+
+
+def test_a_slow_two_lane_change_to_the_right_is_two_lane_changes() -> None:
+    # from lane 2's centre (d = 7) to lane 0's (d = 0) over 40 s, peak lateral speed
+    # π · 7 / 80 ≈ 0.27 m/s, broken by no dip: the half-cosine reaches the boundaries at 5.25
+    # and 1.75 m where its share is 1/4 and 3/4 of the move. At its lateral speed there
+    # (0.24 m/s) a boundary learned 0.1 m off moves the time by 0.42 s: the tolerance is 0.1 m
+    t = np.arange(round(60.0 * RATE) + 1) / RATE
+    vehicles = _keepers(3.5, offsets=tuple(np.linspace(-0.2, 0.2, 8)))
+    vehicles["slow"] = (5.0, 14.0, 7.0, -7.0 * smooth_step(t, 8.0, 40.0))
+    tracks = scene(vehicles, duration=60.0, angle=-2.3)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "slow")
+    expected = np.array([_crossing(7.0, -7.0, 8.0, 40.0, b) for b in (5.25, 1.75)])
+    v_lat = 7.0 * np.pi / (2 * 40.0) * np.sin(np.pi * (expected - 8.0) / 40.0)
+    assert lc["direction"].to_list() == ["right", "right"]
+    assert np.all(np.abs(lc["t"].to_numpy() - expected) <= 0.1 / v_lat)
+    assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "slow").is_empty()
+
+
+def test_a_lane_change_that_rides_the_boundary_is_counted_once() -> None:
+    # 0 → 2.0 m over 3–5 s (0.25 m past the boundary at 1.75: not held), a dip of 0.5 m and
+    # back over 8.5–9.5 s, then on to lane 1's centre over 13–15 s: one lane change, at the
+    # first crossing (the half-cosine reaches 1.75 of its 2.0 m), not a second one at the dip
+    t = np.arange(round(18.0 * RATE) + 1) / RATE
+    vehicles = _keepers(3.5)
+    dip = 0.5 * (smooth_step(t, 8.5, 0.5) - smooth_step(t, 9.0, 0.5))
+    path = 2.0 * smooth_step(t, 3.0, 2.0) - dip + 1.5 * smooth_step(t, 13.0, 2.0)
+    vehicles["lc"] = (5.0, 14.0, 0.0, path)
+    tracks = scene(vehicles, duration=18.0, angle=0.3)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
+    assert lc.height == 1
+    assert lc["t"][0] == pytest.approx(_crossing(0.0, 2.0, 3.0, 2.0, 1.75), abs=0.1)
+
+
+def test_a_held_lane_is_driven_along_the_road() -> None:
+    # lanes centred at 0 and 3.5 (boundaries -1.75, 1.75, 5.25); ten rows in lane 0, ten in
+    # lane 1: held when the stretch's mean heading is within 10° of the road's, not at 30°
+    ln = Lanes(np.array([0.0, 3.5]), np.array([-1.75, 1.75, 5.25]), 3.5, 0.9, 9.0, True)
+    d = np.r_[np.zeros(10), np.full(10, 3.5)]
+    along = np.r_[np.full(10, np.radians(4.0)), np.full(9, np.radians(-6.0)), np.nan]
+    held = _held_stretches(d, along, ln, 0.5, np.radians(10.0), 3)
+    assert held == [(0, 9, 0), (10, 19, 1)]
+    turning = np.r_[np.zeros(10), np.full(10, np.radians(30.0))]
+    assert _held_stretches(d, turning, ln, 0.5, np.radians(10.0), 3) == [(0, 9, 0)]
+    # too short, or too near the boundary (1.75 ± 0.5), holds nothing
+    assert _held_stretches(d[8:12], np.zeros(4), ln, 0.5, np.radians(10.0), 3) == []
+    assert _held_stretches(np.full(5, 1.4), np.zeros(5), ln, 0.5, np.radians(10.0), 3) == []
