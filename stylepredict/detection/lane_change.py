@@ -570,14 +570,7 @@ def _held_stretches(
     on_road = (d >= lanes.boundaries[0] - lanes.width) & (d <= lanes.boundaries[-1] + lanes.width)
     held = np.isfinite(d) & on_road & (dist >= hold_m)
     out: list[tuple[int, int, int]] = []
-    if not held.any():
-        return out
-    idx = np.flatnonzero(held)
-    brk = np.ones(idx.size, dtype=bool)
-    brk[1:] = (np.diff(idx) != 1) | (lane[idx[1:]] != lane[idx[:-1]])
-    starts = np.flatnonzero(brk)
-    ends = np.append(starts[1:], idx.size) - 1
-    for a, b in zip(idx[starts], idx[ends], strict=True):
+    for a, b in _stretches(held, lane, np.zeros(d.size, dtype=np.int64)):
         if b - a + 1 < min_rows:
             continue
         o = off[a : b + 1]
@@ -605,20 +598,7 @@ def lane_flip_events(
         return out
     max_off = np.radians(lp.steady_heading_deg)  # a held lane is driven along the road
     key = model.key
-    usable = key >= 0
-    if not usable.any():
-        return out
-    # stretches of one run and one group
-    idx = np.flatnonzero(usable)
-    brk = np.ones(idx.size, dtype=bool)
-    brk[1:] = (
-        (np.diff(idx) != 1)
-        | (key[idx[1:]] != key[idx[:-1]])
-        | (rows.run_start[idx[1:]] != rows.run_start[idx[:-1]])
-    )
-    starts = np.flatnonzero(brk)
-    ends = np.append(starts[1:], idx.size) - 1
-    for s0, s1 in zip(idx[starts], idx[ends], strict=True):
+    for s0, s1 in _stretches(key >= 0, key, rows.run_start):  # one run and one group each
         lanes = model.lanes[int(key[s0])]
         if lanes.boundaries.size < 3:
             continue
