@@ -150,6 +150,12 @@ def test_lane_model_needs_offline_signals_and_good_parameters() -> None:
         LaneModelParams(min_width_m=2.0, max_width_m=5.0).validate()
     with pytest.raises(ConfigError, match="min_resultant"):
         LaneModelParams(min_resultant=1.5).validate()
+    with pytest.raises(ConfigError, match="hold_m"):
+        LaneModelParams(hold_m=-0.5).validate()
+    with pytest.raises(ConfigError, match="hold_s"):
+        detect(
+            tracks, detector="lanes", params=DetectParams(lanes=LaneModelParams(hold_s=math.nan))
+        )
 
 
 def test_lane_model_follows_a_kilometre_of_curving_highway() -> None:
