@@ -27,7 +27,13 @@ from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.paper import paper_window_events
 from stylepredict.detection.reference import crossing_references, simulator_references
 from stylepredict.detection.schema import events_frame
-from stylepredict.detection.scoring import EventScore, score_counts, score_events, wilson_interval
+from stylepredict.detection.scoring import (
+    EventScore,
+    score_cells,
+    score_counts,
+    score_events,
+    score_intervals,
+)
 from stylepredict.engine.noise import add_position_noise
 from stylepredict.tracks import read_tracks
 
@@ -38,7 +44,8 @@ PERMUTATIONS = 2000  # label permutations of the rule's p-value (resolution 0.00
 STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")
 
 SIM_HEADER = (
-    "| detector | style | refs | detections | recall ±1 s | precision ±1.5 s | median abs dt "
+    "| detector | style | refs | detections | recall ±1 s [95 % CI] | precision ±1.5 s [95 % CI] "
+    "| median abs dt "
     "[s] | median abs dt, matched [s] | random frame: recall / median [s] | window centre: "
     "recall / median [s] |\n|---|---|---|---|---|---|---|---|---|---|"
 )
@@ -54,26 +61,23 @@ def _f(v: float) -> str:
 
 
 def _sim_row(name: str, s: EventScore) -> str:
+    recall, precision = score_cells(s)
     return (
-        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {_f(s.recall)} | "
-        f"{_f(s.precision)} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
+        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {recall} | "
+        f"{precision} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
         f"{_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
         f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} |"
     )
 
 
 def _real_row(name: str, s: EventScore) -> tuple[str, dict[str, object]]:
-    c = score_counts(s)
-    r_lo, r_hi = wilson_interval(c["recall_hits"], c["n_reference"])
-    p_lo, p_hi = wilson_interval(c["precision_hits"], c["precision_counted"])
+    recall, precision = score_cells(s)
     row = (
-        f"| {name} | {s.n_detected} | {_f(s.recall)} ({c['recall_hits']}/{c['n_reference']}) "
-        f"[{_f(r_lo)}, {_f(r_hi)}] | {_f(s.precision)} ({c['precision_hits']}/"
-        f"{c['precision_counted']}) [{_f(p_lo)}, {_f(p_hi)}] | {_f(s.median_abs_dt)} | "
+        f"| {name} | {s.n_detected} | {recall} | {precision} | {_f(s.median_abs_dt)} | "
         f"{_f(s.median_abs_dt_matched)} | {_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
         f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} | {_f(s.precision_random)} |"
     )
-    extra = {"recall_ci": [r_lo, r_hi], "precision_ci": [p_lo, p_hi], **c}
+    extra = {**{k: list(v) for k, v in score_intervals(s).items()}, **score_counts(s)}
     return row, extra
 
 

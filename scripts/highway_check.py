@@ -1,6 +1,7 @@
 """Highway-scale check of the detectors (issue #14's held-out highway set), from the simulator.
 
-Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--duration S] [--episodes K]
+Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--lane-width W] [--duration S]
+       [--episodes K] [--noise-corr TAU ...]
        [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
        [--scale-copies 1,2,5,10] [--slow K ...] [--memory] [--skip-scores] [--windows-only]
        [--json OUT]
@@ -12,6 +13,8 @@ overtakes, with the random-frame and window-centre references:
 
 - ``separate``: each episode its own recording id;
 - ``σ = 0.3 m``: the same with Gaussian position noise and no velocity columns;
+- ``σ = 0.3 m, correlated over τ s``: the same with noise that wanders (an AR(1) process per
+  track, ``--noise-corr``), as video-tracking and GNSS errors do;
 - ``one recording``: all episodes in one recording id, one after another on the time axis (agent
   ids made unique), as a long real highway file.
 - ``1 km window``: the rows on a fixed stretch of road (``--window-x0``, ``--window-m``), as a
@@ -25,6 +28,10 @@ Then the detection time and peak memory (tracemalloc, numpy allocations) of ``la
 ``kinematic`` on one recording holding 1, 2, 5, … copies of the first episode side by side
 (each copy 20 km further down the rotated road, at the same times): 101, 202, 505, … agents at
 once, against the episode's real time.
+
+``--lane-width W`` scales the simulator's 4 m lanes to W m (I-80 and US-101 have 3.7 m lanes)
+in every scene. Recall and precision carry Wilson 95 % intervals that treat events as
+independent (the lane changes of one vehicle are not, so they are too narrow).
 """
 
 from __future__ import annotations
@@ -42,16 +49,18 @@ import polars as pl
 
 from stylepredict.detection import detect
 from stylepredict.detection.reference import simulator_references
-from stylepredict.detection.scoring import EventScore, score_events
+from stylepredict.detection.scoring import EventScore, score_cells, score_events
 from stylepredict.engine.noise import add_position_noise
 
 NOISE_SIGMA_M = 0.3  # [m]
+SIM_LANE_WIDTH_M = 4.0  # [m] highway-env's (and the vector engine's) lane width
 COPY_SHIFT_M = 20_000.0  # [m] between side-by-side copies (far beyond any neighbour radius)
 GAP_S = 10.0  # [s] between episodes laid end to end in one recording
 DETECTORS = ("lanes", "kinematic")
 STYLES = ("lane_change", "overtaking")
 HEADER = (
-    "| scene | detector | style | refs | detections | recall ±1 s | precision ±1.5 s | "
+    "| scene | detector | style | refs | detections | recall ±1 s [95 % CI] | "
+    "precision ±1.5 s [95 % CI] | "
     "median abs dt [s] | median abs dt, matched [s] | random frame: recall / median [s] | "
     "window centre: recall / median [s] |\n|---|---|---|---|---|---|---|---|---|---|---|"
 )
@@ -155,12 +164,28 @@ def side_by_side(tracks: pl.DataFrame, copies: int, angle_deg: float) -> pl.Data
     return pl.concat(out)
 
 
-def positions_only(tracks: pl.DataFrame) -> pl.DataFrame:
-    """The tracks with Gaussian position noise of ``NOISE_SIGMA_M`` and no velocity columns."""
-    return add_position_noise(tracks, NOISE_SIGMA_M, seed=1).with_columns(
+def positions_only(tracks: pl.DataFrame, correlation_s: float = 0.0) -> pl.DataFrame:
+    """The tracks with Gaussian position noise of ``NOISE_SIGMA_M`` and no velocity columns
+    (white, or correlated over ``correlation_s`` seconds)."""
+    noisy = add_position_noise(tracks, NOISE_SIGMA_M, seed=1, correlation_s=correlation_s)
+    return noisy.with_columns(
         pl.lit(None, dtype=pl.Float64).alias("vx"),
         pl.lit(None, dtype=pl.Float64).alias("vy"),
     )
+
+
+def lane_width(tracks: pl.DataFrame, width: float) -> pl.DataFrame:
+    """The simulator's straight-road tracks with lanes of ``width`` m instead of its 4 m (y and
+    vy scaled about the first lane's centre, before any rotation; times are unchanged, so the
+    references still hold)."""
+    k = width / SIM_LANE_WIDTH_M
+    if k == 1.0:
+        return tracks
+    cols = [pl.col("y") * k, pl.col("vy") * k]
+    if "heading" in tracks.columns:  # tan(heading) scales with y
+        h = pl.col("heading")
+        cols.append(pl.arctan2(h.sin() * k, h.cos()).alias("heading"))
+    return tracks.with_columns(cols)
 
 
 def slow_scenes(args: argparse.Namespace) -> list[tuple[str, pl.DataFrame, pl.DataFrame]]:
@@ -188,7 +213,7 @@ def slow_scenes(args: argparse.Namespace) -> list[tuple[str, pl.DataFrame, pl.Da
         for seed in range(args.seed0, args.seed0 + args.episodes):
             e = simulate_episode(config, seed=seed, engine="vector")
             refs.append(simulator_references(e.tracks, e.maneuvers))
-            tracks.append(rotate(e.tracks, args.angle, 3_000.0, -1_500.0))
+            tracks.append(rotate(lane_width(e.tracks, args.lane_width), args.angle, 3e3, -1.5e3))
         clean, rf = pl.concat(tracks), pl.concat(refs)
         speed = np.hypot(clean["vx"].to_numpy(), clean["vy"].to_numpy())
         name = f"slow, v0 × {scale:g} (median {np.median(speed):.1f} m/s)"
@@ -197,9 +222,10 @@ def slow_scenes(args: argparse.Namespace) -> list[tuple[str, pl.DataFrame, pl.Da
 
 
 def _row(scene: str, det: str, s: EventScore) -> str:
+    recall, precision = score_cells(s)
     return (
-        f"| {scene} | {det} | {s.style} | {s.n_reference} | {s.n_detected} | {_f(s.recall)} | "
-        f"{_f(s.precision)} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
+        f"| {scene} | {det} | {s.style} | {s.n_reference} | {s.n_detected} | {recall} | "
+        f"{precision} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
         f"{_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
         f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} |"
     )
@@ -222,6 +248,16 @@ def main() -> None:
     ap.add_argument(
         "--slow", type=float, nargs="*", default=[0.4, 0.25], help="desired-speed scales"
     )
+    ap.add_argument(
+        "--lane-width", type=float, default=SIM_LANE_WIDTH_M, help="lane width [m] (y scaled)"
+    )
+    ap.add_argument(
+        "--noise-corr",
+        type=float,
+        nargs="*",
+        default=[1.0, 3.0],
+        help="correlation times of the correlated-noise scenes [s]",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -239,11 +275,13 @@ def main() -> None:
     for seed in range(args.seed0, args.seed0 + args.episodes):
         e = simulate_episode(config, seed=seed, engine="vector")
         refs = simulator_references(e.tracks, e.maneuvers)
-        parts.append((rotate(e.tracks, args.angle, 3_000.0, -1_500.0), refs))
-        raw.append((e.tracks, refs))
+        road = lane_width(e.tracks, args.lane_width)
+        parts.append((rotate(road, args.angle, 3_000.0, -1_500.0), refs))
+        raw.append((road, refs))
     print(
         f"Simulated {args.episodes} episodes ({args.vehicles + 1} vehicles, {args.lanes} lanes, "
-        f"{args.duration:.0f} s, seeds {args.seed0}–{args.seed0 + args.episodes - 1}) in "
+        f"{args.duration:.0f} s, seeds {args.seed0}–{args.seed0 + args.episodes - 1}, lanes of "
+        f"{args.lane_width:g} m) in "
         f"{time.perf_counter() - t0:.1f} s; rotated by {args.angle}°\n"
     )
     out: dict[str, list[dict[str, object]]] = {"scores": [], "timing": []}
@@ -255,6 +293,14 @@ def main() -> None:
         scenes = [
             ("separate", sep, sep_refs),
             (f"σ = {NOISE_SIGMA_M} m", noisy, sep_refs),
+            *(
+                (
+                    f"σ = {NOISE_SIGMA_M} m, correlated over {tau:g} s",
+                    positions_only(sep, tau),
+                    sep_refs,
+                )
+                for tau in args.noise_corr
+            ),
             ("one recording", one, one_refs),
         ]
         if args.windows_only:

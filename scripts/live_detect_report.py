@@ -31,7 +31,7 @@ from stylepredict.detection.scoring import (
     EventScore,
     score_counts,
     score_events,
-    wilson_interval,
+    score_intervals,
 )
 from stylepredict.live.detectors import Kinematic
 from stylepredict.live.evaluate import lag_summary, lag_table, replay_events
@@ -52,12 +52,7 @@ HEADER = (
 
 def _intervals(s: EventScore) -> dict[str, Any]:
     """The hit counts of recall and precision and their Wilson 95 % intervals."""
-    c = score_counts(s)
-    return {
-        **c,
-        "recall_ci": list(wilson_interval(c["recall_hits"], c["n_reference"])),
-        "precision_ci": list(wilson_interval(c["precision_hits"], c["precision_counted"])),
-    }
+    return {**score_counts(s), **{k: list(v) for k, v in score_intervals(s).items()}}
 
 
 def _row(name: str, s: EventScore, ci: dict[str, Any]) -> str:

@@ -266,3 +266,32 @@ def score_counts(score: EventScore) -> dict[str, int]:
         "precision_hits": precision_hits,
         "precision_counted": counted,
     }
+
+
+def score_intervals(score: EventScore) -> dict[str, tuple[float, float]]:
+    """Wilson 95 % intervals of a score's recall and precision (``recall_ci``, ``precision_ci``).
+
+    They treat every reference (detection) as an independent trial. The lane changes of one
+    vehicle, or of one busy episode, are not independent, so on simulated scenes with many events
+    per vehicle they are narrower than a resampling of vehicles would give."""
+    c = score_counts(score)
+    return {
+        "recall_ci": wilson_interval(c["recall_hits"], c["n_reference"]),
+        "precision_ci": wilson_interval(c["precision_hits"], c["precision_counted"]),
+    }
+
+
+def score_cells(score: EventScore) -> tuple[str, str]:
+    """Recall and precision as report cells: ``0.71 (10/14) [0.45, 0.88]`` (Wilson 95 %)."""
+    c = score_counts(score)
+    ci = score_intervals(score)
+
+    def cell(value: float, k: int, n: int, lo_hi: tuple[float, float]) -> str:
+        if n == 0:
+            return "– (0/0)"
+        return f"{value:.2f} ({k}/{n}) [{lo_hi[0]:.2f}, {lo_hi[1]:.2f}]"
+
+    return (
+        cell(score.recall, c["recall_hits"], c["n_reference"], ci["recall_ci"]),
+        cell(score.precision, c["precision_hits"], c["precision_counted"], ci["precision_ci"]),
+    )

@@ -59,3 +59,36 @@ def test_wilson_interval_refuses_bad_counts() -> None:
     with pytest.raises(scoring.ConfigError, match="0 ≤ k ≤ n"):
         scoring.wilson_interval(5, 4)
     assert all(math.isnan(v) for v in scoring.wilson_interval(0, 0))
+
+
+def test_score_cells_show_counts_and_wilson_intervals() -> None:
+    from scipy.stats import binomtest
+
+    # 14 references, 10 found; 29 detections of which 9 left out, 10 of the other 20 true
+    s = scoring.EventScore(
+        style="lane_change",
+        n_reference=14,
+        n_detected=29,
+        recall=10 / 14,
+        precision=10 / 20,
+        n_precision_excluded=9,
+        median_abs_dt=0.4,
+        median_abs_dt_matched=0.3,
+        mean_signed_dt=0.0,
+        n_matched=10,
+        recall_random=0.4,
+        median_abs_dt_random=1.5,
+        recall_centre=0.7,
+        median_abs_dt_centre=0.75,
+        precision_random=0.2,
+    )
+    r = binomtest(10, 14).proportion_ci(method="wilson")
+    p = binomtest(10, 20).proportion_ci(method="wilson")
+    assert scoring.score_cells(s) == (
+        f"0.71 (10/14) [{r.low:.2f}, {r.high:.2f}]",
+        f"0.50 (10/20) [{p.low:.2f}, {p.high:.2f}]",
+    )
+    ci = scoring.score_intervals(s)
+    assert ci["precision_ci"] == pytest.approx((p.low, p.high))
+    empty = scoring.EventScore(**{**s.__dict__, "n_reference": 0, "recall": math.nan})
+    assert scoring.score_cells(empty)[0] == "– (0/0)"

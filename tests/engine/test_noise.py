@@ -58,3 +58,59 @@ def test_zero_noise_is_identity_and_bad_scales_raise() -> None:
             add_centrality_noise(cent, bad)
         with pytest.raises(ConfigError):
             add_position_noise(pl.DataFrame({"x": [0.0], "y": [0.0]}), bad)
+
+
+def _tracks_at(times: np.ndarray, n_tracks: int) -> pl.DataFrame:
+    """``n_tracks`` tracks of one episode, each sampled at ``times``, at rest at the origin."""
+    k = len(times)
+    return pl.DataFrame(
+        {
+            "episode_id": ["e"] * (k * n_tracks),
+            "agent_id": np.repeat([f"a{i}" for i in range(n_tracks)], k),
+            "t": np.tile(times, n_tracks),
+            "x": np.zeros(k * n_tracks),
+            "y": np.zeros(k * n_tracks),
+        }
+    )
+
+
+@pytest.mark.parametrize("tau", [0.5, 2.0])
+def test_correlated_position_noise_has_sigma_and_an_exponential_autocorrelation(
+    tau: float,
+) -> None:
+    # irregular steps (0.1, 0.5, 2 s): the lag-Δ correlation must be exp(−Δ / τ), whatever Δ
+    times = np.array([0.0, 0.1, 0.6, 2.6])
+    tracks = _tracks_at(times, 20_000)
+    a = add_position_noise(tracks, 0.3, seed=3, correlation_s=tau)
+    for col in ("x", "y"):
+        e = a[col].to_numpy().reshape(-1, len(times))
+        assert e.std(axis=0) == pytest.approx(np.full(len(times), 0.3), rel=0.03)
+        for i, j in ((0, 1), (1, 2), (2, 3), (0, 2)):
+            expected = np.exp(-(times[j] - times[i]) / tau)
+            assert np.corrcoef(e[:, i], e[:, j])[0, 1] == pytest.approx(expected, abs=0.02)
+        # each track its own process: the last row of one track says nothing of the next's first
+        assert abs(np.corrcoef(e[:-1, -1], e[1:, 0])[0, 1]) < 0.03
+    ex = a["x"].to_numpy().reshape(-1, len(times))
+    ey = a["y"].to_numpy().reshape(-1, len(times))
+    assert abs(np.corrcoef(ex[:, 1], ey[:, 1])[0, 1]) < 0.03  # x and y independent
+
+
+def test_correlated_noise_follows_time_not_row_order_at_a_regular_step() -> None:
+    times = np.arange(50) * 0.1
+    tracks = _tracks_at(times, 2_000)
+    a = add_position_noise(tracks, 0.5, seed=4, correlation_s=1.0)
+    e = a["x"].to_numpy().reshape(-1, len(times))
+    # a regular 0.1 s step: lag-k correlation exp(−0.1 k / τ) (the filter path)
+    for lag in (1, 5, 20):
+        r = np.corrcoef(e[:, 10], e[:, 10 + lag])[0, 1]
+        assert r == pytest.approx(np.exp(-0.1 * lag), abs=0.03)
+    # the rows shuffled: each row keeps its place, and time order (not row order) is correlated
+    perm = np.random.default_rng(0).permutation(tracks.height)
+    b = add_position_noise(tracks[perm], 0.5, seed=4, correlation_s=1.0)
+    back = b.with_columns(pl.Series("_i", perm)).sort("_i")["x"].to_numpy()
+    back = back.reshape(-1, len(times))
+    assert np.corrcoef(back[:, 10], back[:, 11])[0, 1] == pytest.approx(np.exp(-0.1), abs=0.03)
+    assert_frame_equal(add_position_noise(tracks, 0.5, seed=4, correlation_s=1.0), a)  # seeded
+    with pytest.raises(ConfigError):
+        add_position_noise(tracks, 0.5, correlation_s=-1.0)
+    assert_frame_equal(add_position_noise(tracks, 0.0, correlation_s=1.0), tracks)
