@@ -231,6 +231,25 @@ def _row(scene: str, det: str, s: EventScore) -> str:
     )
 
 
+def summary_table(scores: list[tuple[str, str, EventScore, EventScore]]) -> str:
+    """One row per scene and detector: lane changes with intervals, then overtakes (the table
+    of docs/DETECTION.md, *Highway-scale check*)."""
+    lines = [
+        "| scene | detector | lane changes: refs / detections | recall ±1 s [95 % CI] | "
+        "precision ±1.5 s [95 % CI] | median abs dt [s] | overtakes: refs / recall / "
+        "precision / median [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for scene, det, lc, ov in scores:
+        recall, precision = score_cells(lc)
+        lines.append(
+            f"| {scene} | {det} | {lc.n_reference} / {lc.n_detected} | {recall} | {precision} | "
+            f"{_f(lc.median_abs_dt)} | {ov.n_reference} / {_f(ov.recall)} / {_f(ov.precision)} "
+            f"/ {_f(ov.median_abs_dt)} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--vehicles", type=int, default=100)
@@ -315,13 +334,18 @@ def main() -> None:
         if not args.windows_only:
             scenes += slow_scenes(args)
         print(HEADER)
+        summary = []
         for scene, tracks, refs in scenes:
             for det in DETECTORS:
                 ev = detect(tracks, detector=det, styles=STYLES)
+                by_style = {}
                 for style in STYLES:
                     s = score_events(ev, refs, tracks, style)
+                    by_style[style] = s
                     print(_row(scene, det, s))
                     out["scores"].append({"scene": scene, "detector": det, **s.as_dict()})
+                summary.append((scene, det, by_style["lane_change"], by_style["overtaking"]))
+        print("\n" + summary_table(summary))
     print(
         "\n| agents at once | rows | detector | detect [s] | × real time | × real time per 100 "
         "agents | µs per row | peak numpy memory [MB] |\n|---|---|---|---|---|---|---|---|"
