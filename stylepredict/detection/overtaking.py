@@ -9,6 +9,10 @@ two over), provided the pair was at least ``margin_m`` behind before and is ``ma
 after within their shared track (a clean pass, not a queue shuffling at walking pace). The event
 time is the zero crossing of ``s``, interpolated; ``direction`` is the side i passes on (left
 when j is on its right); ``score`` is the closing speed at the pass [m/s].
+
+Position noise makes ``s`` cross zero several times in one slow pass. The crossings of one
+*transit*, with no ``|s| ≥ hysteresis_m`` between them, are one pass, timed at the midpoint of
+its first and last crossing (``score``, ``direction`` and the span are the first crossing's).
 """
 
 from __future__ import annotations
@@ -26,6 +30,10 @@ DEFAULT_MIN_LATERAL_M = 2.0  # [m] closer sideways is the same lane (about half 
 DEFAULT_MAX_LATERAL_M = 6.0  # [m] further sideways is two lanes over (about 1.7 lane widths)
 DEFAULT_MARGIN_M = 5.0  # [m] behind before and ahead after (one car length)
 DEFAULT_MIN_SPEED = 2.0  # [m/s] both vehicles move at least this fast at the pass
+#: [m] zero crossings of s with no |s| ≥ this between them are one pass: about 5 σ of the pair's
+#: separation under σ = 0.3 m of position noise per vehicle (chosen on simulator seed 400, from
+#: 0, 0.5, 1 and 2 m; docs/DETECTION.md)
+DEFAULT_HYSTERESIS_M = 2.0
 DEFAULT_SAME_DIRECTION_COS = 0.9  # [-] cosine of the largest heading difference (~26°)
 
 
@@ -70,6 +78,7 @@ class OvertakingParams:
     max_lateral_m: float = DEFAULT_MAX_LATERAL_M
     margin_m: float = DEFAULT_MARGIN_M
     min_speed: float = DEFAULT_MIN_SPEED
+    hysteresis_m: float = DEFAULT_HYSTERESIS_M
 
     def validate(self) -> OvertakingParams:
         """Check the parameters.
@@ -84,6 +93,8 @@ class OvertakingParams:
             raise ConfigError("overtaking needs 0 ≤ min_lateral_m < max_lateral_m")
         if self.margin_m < 0 or self.min_speed < 0:
             raise ConfigError("overtaking margin_m and min_speed must be ≥ 0")
+        if not 0 <= self.hysteresis_m <= self.margin_m:
+            raise ConfigError("overtaking needs 0 ≤ hysteresis_m ≤ margin_m")
         return self
 
 
@@ -154,7 +165,10 @@ def overtaking_events(
     group = np.cumsum(new_pair) - 1
     starts = np.flatnonzero(new_pair)
     ends = np.append(starts[1:], len(s))
+    far = np.abs(s) >= p.hysteresis_m
+    n_far = np.cumsum(far)  # rows with |s| ≥ hysteresis_m up to each row
     out: list[dict[str, Any]] = []
+    last_k = -1
     for k in cross:
         g = group[k]
         a, b = starts[g], ends[g]
@@ -163,6 +177,11 @@ def overtaking_events(
             continue
         w = s[k] / (s[k] - s[k + 1])
         t_pass = float(t[i[k]] + w * (t[i[k + 1]] - t[i[k]]))
+        if out and group[last_k] == g and n_far[k] == n_far[last_k]:
+            # the same transit as the pair's previous crossing: one pass
+            out[-1]["_t_last"] = t_pass
+            last_k = int(k)
+            continue
         dt = t[i[k + 1]] - t[i[k]]
         behind = np.flatnonzero(before <= -p.margin_m)
         ahead = np.flatnonzero(after >= p.margin_m)
@@ -178,6 +197,11 @@ def overtaking_events(
                 "direction": "left" if lat[k] > 0 else "right",
                 "detector": detector,
                 "other_agent_id": agents[j[k]],
+                "_t_first": t_pass,
+                "_t_last": t_pass,
             }
         )
+        last_k = int(k)
+    for row in out:
+        row["t"] = 0.5 * (row.pop("_t_first") + row.pop("_t_last"))
     return out

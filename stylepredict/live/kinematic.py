@@ -73,6 +73,7 @@ class _Pairs:
         self.adj = np.zeros((0, 0), dtype=bool)
         self.behind_t = np.zeros((0, 0))
         self.pending = np.zeros((0, 0), dtype=bool)
+        self.open = np.zeros((0, 0), dtype=bool)  # no |s| ≥ hysteresis_m since the last crossing
         self.grow(capacity)
 
     def grow(self, capacity: int) -> None:
@@ -92,6 +93,7 @@ class _Pairs:
         self.adj = grown(self.adj, False)
         self.behind_t = grown(self.behind_t, np.nan)
         self.pending = grown(self.pending, False)
+        self.open = grown(self.open, False)
         self.capacity = capacity
 
     def clear(self, slot: int) -> None:
@@ -100,6 +102,7 @@ class _Pairs:
             (self.frame, NO_FRAME),
             (self.behind_t, np.nan),
             (self.pending, False),
+            (self.open, False),
         ):
             a[slot, :] = fill
             a[:, slot] = fill
@@ -284,27 +287,38 @@ class Kinematic:
             a, b = int(si[k]), int(sj[k])
             s0, t0 = P.s[a, b], P.t[a, b]
             w = s0 / (s0 - s[k])
+            t_cross = float(t0 + w * (t - t0))
+            pending = self.crossings.setdefault((a, b), [])
+            if P.open[a, b] and pending:  # the same transit as the previous crossing: one pass
+                pending[-1]["_t_last"] = t_cross
+                continue
             dt = t - t0
-            self.crossings.setdefault((a, b), []).append(
+            pending.append(
                 {
                     "episode_id": self.episode_id,
                     "agent_id": ids[i[k]],
                     "style": OVERTAKING,
-                    "t": float(t0 + w * (t - t0)),
+                    "t": t_cross,
                     "t_start": float(P.behind_t[a, b]),
                     "score": float((s[k] - s0) / dt) if dt > 0 else 0.0,
                     "direction": "left" if P.lat[a, b] > 0 else "right",
                     "detector": self.name,
                     "other_agent_id": ids[j[k]],
+                    "_t_first": t_cross,
+                    "_t_last": t_cross,
                 }
             )
             P.pending[a, b] = True
+            P.open[a, b] = True
+        far = np.abs(s) >= p.hysteresis_m
+        P.open[si[far], sj[far]] = False
         out: list[dict[str, Any]] = []
         fire = (s >= p.margin_m) & P.pending[si, sj]
         for k in np.flatnonzero(fire).tolist():
             a, b = int(si[k]), int(sj[k])
             for row in self.crossings.pop((a, b), []):
-                out.append({**row, "t_end": float(t)})
+                t_mid = 0.5 * (row.pop("_t_first") + row.pop("_t_last"))
+                out.append({**row, "t": t_mid, "t_end": float(t)})
             P.pending[a, b] = False
         behind = s <= -p.margin_m
         P.behind_t[si[behind], sj[behind]] = t

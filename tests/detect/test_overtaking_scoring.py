@@ -32,6 +32,55 @@ def test_one_overtake_at_the_passing_moment(angle_deg: float) -> None:
     assert row["direction"] == "right"  # B is on A's left: A passes on the right
 
 
+def _slow_pass(extra_s: np.ndarray) -> pl.DataFrame:
+    """A (10.5 m/s, lane 0) starts 8 m behind B (10 m/s, one lane to the left), plus
+    ``extra_s`` along the road: without it A passes at t = 16 s."""
+    t = np.arange(401) / 10.0
+    rows = []
+    for agent, s0, v, d, extra in (("A", 0.0, 10.5, 0.0, extra_s), ("B", 8.0, 10.0, LANE, 0.0)):
+        s = s0 + v * t + extra
+        rows += [("ep", k, float(t[k]), agent, float(s[k]), d) for k in range(len(t))]
+    df = pl.DataFrame(rows, schema=["episode_id", "frame", "t", "agent_id", "x", "y"], orient="row")
+    return df.with_columns(
+        pl.col("frame").cast(pl.Int32),
+        pl.lit(None, dtype=pl.Float64).alias("vx"),
+        pl.lit(None, dtype=pl.Float64).alias("vy"),
+    )
+
+
+def test_a_jittering_slow_pass_is_one_overtake_at_the_middle_of_its_crossings() -> None:
+    from stylepredict.detection import DetectParams
+    from stylepredict.detection.overtaking import OvertakingParams
+
+    t = np.arange(401) / 10.0
+    tracks = _slow_pass(0.4 * np.sin(2 * np.pi * t))  # s crosses 0 three times near t = 16 s
+    rel = (
+        tracks.filter(pl.col("agent_id") == "A")["x"]
+        - tracks.filter(pl.col("agent_id") == "B")["x"]
+    ).to_numpy()
+    up = np.flatnonzero((rel[:-1] <= 0) & (rel[1:] > 0))
+    assert len(up) >= 2  # the scene does what it says
+    crossings = t[up] + rel[up] / (rel[up] - rel[up + 1]) * 0.1
+    ot = detect(tracks).filter(pl.col("style") == "overtaking")
+    assert ot.height == 1
+    assert ot["t"][0] == pytest.approx(0.5 * (crossings[0] + crossings[-1]), abs=1e-6)
+    assert abs(ot["t"][0] - 16.0) <= 0.5
+    # without the hysteresis every crossing is an overtake
+    none = DetectParams(overtaking=OvertakingParams(hysteresis_m=0.0))
+    assert detect(tracks, params=none).filter(pl.col("style") == "overtaking").height == len(up)
+
+
+def test_falling_back_beyond_the_hysteresis_and_passing_again_is_two_overtakes() -> None:
+    t = np.arange(401) / 10.0
+    # A's lead over B: −8 m, up to +1 m at 18 s, back to −3 m at 26 s, then on to +8.5 m
+    lead = np.interp(t, [0, 18, 26, 40], [-8.0, 1.0, -3.0, 8.5])
+    tracks = _slow_pass(lead - (-8.0 + 0.5 * t))
+    ot = detect(tracks).filter(pl.col("style") == "overtaking").sort("t")
+    assert ot.height == 2
+    # zero crossings of the piecewise-linear lead: 8 / 0.5 s after 0, 3 / (11.5 / 14) s after 26
+    assert ot["t"].to_numpy() == pytest.approx([16.0, 26.0 + 3.0 * 14 / 11.5], abs=0.05)
+
+
 def test_same_lane_follower_is_no_overtake() -> None:
     tracks = scene({"A": (0.0, 15.0, 0.0, None), "B": (20.0, 15.0, 0.0, None)})
     assert detect(tracks).filter(pl.col("style") == "overtaking").height == 0

@@ -141,3 +141,24 @@ def test_endless_drift_keeps_no_rows_and_still_equals_batch() -> None:
     events += session.finish()
     assert longest * 0.1 > LIVE_MAX_STRETCH_S  # the scene does drift that long
     assert_same(as_table(events), detect(tracks, detector="kinematic", params=causal_params()))
+
+
+def test_live_merges_the_crossings_of_one_noisy_pass_as_the_batch_does() -> None:
+    from stylepredict.engine.noise import add_position_noise
+
+    # position noise without velocities: slow passes cross zero several times, and both
+    # detectors must make one overtake of each transit (overtaking.DEFAULT_HYSTERESIS_M)
+    clean = highway_traffic(n_agents=24, duration_s=50.0, seed=5, lane_changes_per_min=2.0)
+    tracks = add_position_noise(clean, 0.3, seed=2).with_columns(
+        pl.lit(None, dtype=pl.Float64).alias("vx"), pl.lit(None, dtype=pl.Float64).alias("vy")
+    )
+    live = as_table(live_events(tracks))
+    batch = detect(tracks, detector="kinematic", params=causal_params())
+    assert_same(live, batch)
+    from stylepredict.detection.overtaking import OvertakingParams
+
+    every = DetectParams(overtaking=OvertakingParams(hysteresis_m=0.0))
+    split = detect(tracks, detector="kinematic", params=causal_params(every))
+    n = batch.filter(pl.col("style") == "overtaking").height
+    assert split.filter(pl.col("style") == "overtaking").height > n > 0  # merges happened
+    assert_same(as_table(live_events(tracks, every)), split)
