@@ -1,7 +1,7 @@
 """Highway-scale check of the detectors (issue #14's held-out highway set), from the simulator.
 
 Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--lane-width W] [--duration S]
-       [--episodes K] [--noise-corr TAU ...]
+       [--episodes K] [--noise-corr TAU ...] [--scene-s L]
        [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
        [--scale-copies 1,2,5,10] [--slow K ...] [--memory] [--skip-scores] [--windows-only]
        [--json OUT]
@@ -19,6 +19,9 @@ overtakes, with the random-frame and window-centre references:
   ids made unique), as a long real highway file.
 - ``1 km window``: the rows on a fixed stretch of road (``--window-x0``, ``--window-m``), as a
   fixed camera records them, straight and bent to each of ``--radii``, positions only.
+- ``1 km window, L s scenes``: the straight window cut into consecutive scenes of ``--scene-s``
+  seconds, each its own episode (tracks trimmed to the scene; references whose span the scene
+  shows), clean and noisy: the short scenes real highway benchmarks are cut into.
 - ``slow, v0 × k``: the same seeds simulated with every driver's desired speed scaled by each
   of ``--slow`` (twice the spawn density): congested traffic at a few m/s, clean and with
   σ = 0.3 m noise (velocity columns dropped). The simulator's lane changes keep their lateral
@@ -137,15 +140,60 @@ def road_window(
         pl.lit(None, dtype=pl.Float64).alias("vy"),
         pl.lit(None, dtype=pl.Float64).alias("heading"),
     )
-    seen = win.group_by("episode_id", "agent_id").agg(
-        pl.col("t").min().alias("t0"), pl.col("t").max().alias("t1")
-    )
-    kept = (
-        refs.join(seen, on=["episode_id", "agent_id"])
+    return win, visible_refs(win, refs)
+
+
+def visible_refs(tracks: pl.DataFrame, refs: pl.DataFrame) -> pl.DataFrame:
+    """The references whose span lies inside their agent's visible part of ``tracks`` (per
+    episode)."""
+    return (
+        _seen(tracks, refs)
         .filter((pl.col("t_start") >= pl.col("t0")) & (pl.col("t_end") <= pl.col("t1")))
         .select(refs.columns)
     )
-    return win, kept
+
+
+def cut_refs(tracks: pl.DataFrame, refs: pl.DataFrame) -> pl.DataFrame:
+    """The references whose moment is visible but whose span the visible part cuts: a lane
+    change the trimmed track shows only in part. They are *ambiguous* for the scoring (a
+    detection near one is neither true nor false), as the real set's unconfirmed switches."""
+    return (
+        _seen(tracks, refs)
+        .filter(
+            (pl.col("t_ref") >= pl.col("t0"))
+            & (pl.col("t_ref") <= pl.col("t1"))
+            & ((pl.col("t_start") < pl.col("t0")) | (pl.col("t_end") > pl.col("t1")))
+        )
+        .select(refs.columns)
+    )
+
+
+def _seen(tracks: pl.DataFrame, refs: pl.DataFrame) -> pl.DataFrame:
+    seen = tracks.group_by("episode_id", "agent_id").agg(
+        pl.col("t").min().alias("t0"), pl.col("t").max().alias("t1")
+    )
+    return refs.join(seen, on=["episode_id", "agent_id"])
+
+
+def short_scenes(
+    tracks: pl.DataFrame, refs: pl.DataFrame, length_s: float
+) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+    """The recording cut into consecutive scenes of ``length_s`` seconds, each its own episode
+    (``<episode>#k``), as benchmark scenes of real highway data are cut: every track is trimmed
+    to the scene, and a reference counts in the scene that shows its whole span (and is
+    ambiguous in a scene that shows only part of it)."""
+    k = (pl.col("t") // length_s).cast(pl.Int64)
+    cut = tracks.with_columns(
+        (pl.col("episode_id") + pl.lit("#") + k.cast(pl.String)).alias("episode_id")
+    )
+    n_scenes = int(np.nanmax(tracks["t"].to_numpy()) // length_s) + 1
+    scene_refs = pl.concat(
+        [
+            refs.with_columns((pl.col("episode_id") + pl.lit(f"#{j}")).alias("episode_id"))
+            for j in range(n_scenes)
+        ]
+    )
+    return cut, visible_refs(cut, scene_refs), cut_refs(cut, scene_refs)
 
 
 def side_by_side(tracks: pl.DataFrame, copies: int, angle_deg: float) -> pl.DataFrame:
@@ -277,6 +325,12 @@ def main() -> None:
         default=[1.0, 3.0],
         help="correlation times of the correlated-noise scenes [s]",
     )
+    ap.add_argument(
+        "--scene-s",
+        type=float,
+        default=8.0,
+        help="cut the straight road window into scenes of this many seconds (0: none)",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -309,18 +363,19 @@ def main() -> None:
         sep_refs = pl.concat([p[1] for p in parts])
         noisy = positions_only(sep)
         one, one_refs = one_recording(parts, args.duration)
-        scenes = [
-            ("separate", sep, sep_refs),
-            (f"σ = {NOISE_SIGMA_M} m", noisy, sep_refs),
+        scenes: list[tuple[str, pl.DataFrame, pl.DataFrame, pl.DataFrame | None]] = [
+            ("separate", sep, sep_refs, None),
+            (f"σ = {NOISE_SIGMA_M} m", noisy, sep_refs, None),
             *(
                 (
                     f"σ = {NOISE_SIGMA_M} m, correlated over {tau:g} s",
                     positions_only(sep, tau),
                     sep_refs,
+                    None,
                 )
                 for tau in args.noise_corr
             ),
-            ("one recording", one, one_refs),
+            ("one recording", one, one_refs, None),
         ]
         if args.windows_only:
             scenes = []
@@ -330,17 +385,27 @@ def main() -> None:
                 "straight" if radius is None else f"R = {radius / 1000:g} km"
             )
             tracks = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
-            scenes.append((name, tracks, pl.concat([c[1] for c in cut])))
+            scenes.append((name, tracks, pl.concat([c[1] for c in cut]), None))
+        if args.scene_s:
+            cut = [road_window(tr, rf, args.window_x0, args.window_m, None) for tr, rf in raw]
+            win = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
+            all_refs = pl.concat([rf for _, rf in raw])
+            short, short_refs, short_cut = short_scenes(win, all_refs, args.scene_s)
+            name = f"{args.window_m / 1000:g} km window, {args.scene_s:g} s scenes"
+            scenes += [
+                (name, short, short_refs, short_cut),
+                (f"{name}, σ = {NOISE_SIGMA_M} m", positions_only(short), short_refs, short_cut),
+            ]
         if not args.windows_only:
-            scenes += slow_scenes(args)
+            scenes += [(*scene, None) for scene in slow_scenes(args)]
         print(HEADER)
         summary = []
-        for scene, tracks, refs in scenes:
+        for scene, tracks, refs, ambiguous in scenes:
             for det in DETECTORS:
                 ev = detect(tracks, detector=det, styles=STYLES)
                 by_style = {}
                 for style in STYLES:
-                    s = score_events(ev, refs, tracks, style)
+                    s = score_events(ev, refs, tracks, style, ambiguous=ambiguous)
                     by_style[style] = s
                     print(_row(scene, det, s))
                     out["scores"].append({"scene": scene, "detector": det, **s.as_dict()})
