@@ -54,9 +54,10 @@ from stylepredict.detection import detect
 from stylepredict.detection.reference import simulator_references
 from stylepredict.detection.scoring import EventScore, score_cells, score_events
 from stylepredict.engine.noise import add_position_noise
+from stylepredict.sim.vector_kernels import LANE_WIDTH
 
 NOISE_SIGMA_M = 0.3  # [m]
-SIM_LANE_WIDTH_M = 4.0  # [m] highway-env's (and the vector engine's) lane width
+SIM_LANE_WIDTH_M = LANE_WIDTH  # [m] highway-env's (and the vector engine's) lane width
 COPY_SHIFT_M = 20_000.0  # [m] between side-by-side copies (far beyond any neighbour radius)
 GAP_S = 10.0  # [s] between episodes laid end to end in one recording
 DETECTORS = ("lanes", "kinematic")

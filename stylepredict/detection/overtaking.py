@@ -12,7 +12,10 @@ when j is on its right); ``score`` is the closing speed at the pass [m/s].
 
 Position noise makes ``s`` cross zero several times in one slow pass. The crossings of one
 *transit*, with no ``|s| ≥ hysteresis_m`` between them, are one pass, timed at the midpoint of
-its first and last crossing (``score``, ``direction`` and the span are the first crossing's).
+its first and last crossing instead (``score``, ``direction`` and the span are the first
+crossing's). The transit has no time limit: on the rows where the pair is seen, |s| must only
+stay below ``hysteresis_m``, so two crossings far apart in a jam (with the pair unseen below
+``min_speed`` in between) are one pass, timed between them.
 """
 
 from __future__ import annotations

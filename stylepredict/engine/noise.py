@@ -73,6 +73,10 @@ def add_position_noise(
 
     Returns:
         A copy with noisy x, y, in the input's row order.
+
+    Raises:
+        ConfigError: a negative sigma or correlation_s; for correlated noise, a row without a
+            finite t or without its track's keys.
     """
     s = _check_scale("sigma", sigma)
     tau = _check_scale("correlation_s", correlation_s)
@@ -86,6 +90,11 @@ def add_position_noise(
             (pl.col("y") + pl.Series(rng.normal(0.0, s, n))).alias("y"),
         )
     keys = [c for c in ("episode_id", "agent_id") if c in tracks.columns]
+    for c in (*keys, "t"):
+        if c not in tracks.columns or tracks[c].null_count():
+            raise ConfigError(f"correlated position noise needs a {c} on every row")
+    if not np.all(np.isfinite(tracks["t"].cast(pl.Float64).to_numpy())):
+        raise ConfigError("correlated position noise needs a finite t on every row")
     order = (
         tracks.select(*keys, "t").with_row_index("_row").sort(*keys, "t")
         if keys
@@ -101,7 +110,7 @@ def add_position_noise(
     start[0] = True
     bounds = np.append(np.flatnonzero(start), n)
     rho = np.zeros(n)
-    rho[1:] = np.exp(-np.maximum(np.diff(t), 0.0) / tau)
+    rho[1:] = np.exp(-np.diff(t) / tau)  # sorted by time within a track: Δt ≥ 0
     rho[start] = 0.0  # a track's first row: a stationary draw, no memory of the previous track
     noise = {}
     for col in ("x", "y"):

@@ -114,3 +114,28 @@ def test_correlated_noise_follows_time_not_row_order_at_a_regular_step() -> None
     with pytest.raises(ConfigError):
         add_position_noise(tracks, 0.5, correlation_s=-1.0)
     assert_frame_equal(add_position_noise(tracks, 0.0, correlation_s=1.0), tracks)
+
+
+def test_correlated_noise_refuses_rows_without_a_time_or_a_track() -> None:
+    tracks = _tracks_at(np.arange(5) * 0.1, 2)
+    for bad in (
+        tracks.with_columns(
+            pl.when(pl.int_range(pl.len()) == 2).then(None).otherwise(pl.col("t")).alias("t")
+        ),
+        tracks.with_columns(
+            pl.when(pl.int_range(pl.len()) == 2)
+            .then(float("nan"))
+            .otherwise(pl.col("t"))
+            .alias("t")
+        ),
+        tracks.with_columns(
+            pl.when(pl.int_range(pl.len()) == 7)
+            .then(None)
+            .otherwise(pl.col("agent_id"))
+            .alias("agent_id")
+        ),
+        tracks.drop("t"),
+    ):
+        with pytest.raises(ConfigError, match="correlated position noise needs"):
+            add_position_noise(bad, 0.3, correlation_s=1.0)
+    add_position_noise(tracks.drop("t"), 0.3)  # white noise needs no time
