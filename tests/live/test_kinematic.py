@@ -162,3 +162,20 @@ def test_live_merges_the_crossings_of_one_noisy_pass_as_the_batch_does() -> None
     n = batch.filter(pl.col("style") == "overtaking").height
     assert split.filter(pl.col("style") == "overtaking").height > n > 0  # merges happened
     assert_same(as_table(live_events(tracks, every)), split)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known divergence (found 2026-12-23, not fixed): with position noise and single "
+    "frames dropped, the batch detector finds lane changes in the first second of a run that "
+    "starts after a gap, and the live detector does not (docs/LIVE.md)",
+)
+def test_live_equals_batch_with_noise_and_dropped_frames() -> None:
+    from stylepredict.engine.noise import add_position_noise
+
+    clean = highway_traffic(n_agents=24, duration_s=40.0, seed=0, lane_changes_per_min=2.0)
+    keep = pl.Series(np.random.default_rng(0).random(clean.height) > 0.01)
+    tracks = add_position_noise(clean, 0.4, seed=0).filter(keep)
+    assert_same(
+        as_table(live_events(tracks)), detect(tracks, detector="kinematic", params=causal_params())
+    )
