@@ -294,6 +294,10 @@ class TurnVeto:
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
         t_lo = first_finite(ux, t_lo, t_hi)  # a causal run's first row has no direction yet
+        if t_hi - t_lo + 1 < edge:
+            # too short a span for a heading at each end (a causal span at its run's start):
+            # the heading change is undefined, and the windows would read rows of other runs
+            return True
         h0 = _mean_vector(hx[t_lo : t_lo + edge], hy[t_lo : t_lo + edge])
         h1 = _mean_vector(hx[t_hi - edge + 1 : t_hi + 1], hy[t_hi - edge + 1 : t_hi + 1])
         own_turn = _angle(*h0, *h1)

@@ -164,13 +164,10 @@ def test_live_merges_the_crossings_of_one_noisy_pass_as_the_batch_does() -> None
     assert_same(as_table(live_events(tracks, every)), split)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known divergence (found 2026-12-23, not fixed): with position noise and single "
-    "frames dropped, the batch detector finds lane changes in the first second of a run that "
-    "starts after a gap, and the live detector does not (docs/LIVE.md)",
-)
 def test_live_equals_batch_with_noise_and_dropped_frames() -> None:
+    # a dropped frame starts a new run; with noise, a move in its first rows has a causal turn
+    # span too short for a heading at each end, which the batch veto read from the rows before
+    # the run (another run, or another agent) and the live one from an empty window
     from stylepredict.engine.noise import add_position_noise
 
     clean = highway_traffic(n_agents=24, duration_s=40.0, seed=0, lane_changes_per_min=2.0)
