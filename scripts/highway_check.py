@@ -1,7 +1,7 @@
 """Highway-scale check of the detectors (issue #14's held-out highway set), from the simulator.
 
 Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--lane-width W] [--duration S]
-       [--episodes K] [--noise-corr TAU ...] [--scene-s L]
+       [--episodes K] [--noise-corr TAU ...] [--scene-s L] [--stop-go T]
        [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
        [--scale-copies 1,2,5,10] [--slow K ...] [--memory] [--skip-scores] [--windows-only]
        [--json OUT]
@@ -22,6 +22,9 @@ overtakes, with the random-frame and window-centre references:
 - ``1 km window, L s scenes``: the straight window cut into consecutive scenes of ``--scene-s``
   seconds, each its own episode (tracks trimmed to the scene; references whose span the scene
   shows), clean and noisy: the short scenes real highway benchmarks are cut into.
+- ``stop-and-go``: the separate episodes replayed on a warped clock whose pace falls to 2 % and
+  back once per ``--stop-go`` seconds (all vehicles at once, positions only): the road stops
+  and goes, paths in space unchanged, references moved to the new times; clean and noisy.
 - ``slow, v0 × k``: the same seeds simulated with every driver's desired speed scaled by each
   of ``--slow`` (twice the spawn density): congested traffic at a few m/s, clean and with
   σ = 0.3 m noise (velocity columns dropped). The simulator's lane changes keep their lateral
@@ -57,6 +60,7 @@ from stylepredict.engine.noise import add_position_noise
 from stylepredict.sim.vector_kernels import LANE_WIDTH
 
 NOISE_SIGMA_M = 0.3  # [m]
+STOP_GO_LOW = 0.02  # [-] the slowest pace of the stop-and-go replay (about 0.5 m/s)
 SIM_LANE_WIDTH_M = LANE_WIDTH  # [m] highway-env's (and the vector engine's) lane width
 COPY_SHIFT_M = 20_000.0  # [m] between side-by-side copies (far beyond any neighbour radius)
 GAP_S = 10.0  # [s] between episodes laid end to end in one recording
@@ -237,6 +241,52 @@ def lane_width(tracks: pl.DataFrame, width: float) -> pl.DataFrame:
     return tracks.with_columns(cols)
 
 
+def stop_and_go(
+    tracks: pl.DataFrame, refs: pl.DataFrame, period_s: float, low: float
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The traffic replayed with a time warp: every vehicle's progress slows to ``low`` of its
+    pace and back once per ``period_s`` (all at once), so the whole road stops and goes.
+
+    Paths in space are unchanged (a lane change keeps its shape and its angle to the road,
+    and takes longer); positions are read at 10 Hz of the new clock, velocities dropped, and the
+    references moved to the new times. Pace f(t) = low + (1 − low)(1 + cos 2πt / T) / 2, the
+    replayed time τ(t) = ∫ f."""
+    t_end = float(np.nanmax(tracks["t"].to_numpy()))
+    mean_pace = 0.5 * (1.0 + low)
+    grid = np.arange(0.0, t_end / mean_pace + period_s, 0.1)
+    pace = low + (1.0 - low) * 0.5 * (1.0 + np.cos(2 * np.pi * grid / period_s))
+    tau = np.concatenate([[0.0], np.cumsum(0.5 * (pace[1:] + pace[:-1]) * 0.1)])
+    out = []
+    for (ep, ag), g in tracks.sort("t").group_by("episode_id", "agent_id", maintain_order=True):
+        tt = g["t"].to_numpy()
+        keep = (tau >= tt[0]) & (tau <= tt[-1])
+        if keep.sum() < 2:
+            continue
+        frames = np.flatnonzero(keep)
+        out.append(
+            pl.DataFrame(
+                {
+                    "episode_id": ep,
+                    "frame": frames.astype(np.int32),
+                    "t": grid[frames],
+                    "agent_id": ag,
+                    "x": np.interp(tau[frames], tt, g["x"].to_numpy()),
+                    "y": np.interp(tau[frames], tt, g["y"].to_numpy()),
+                }
+            )
+        )
+    warped = pl.concat(out).with_columns(
+        pl.lit(None, dtype=pl.Float64).alias("vx"), pl.lit(None, dtype=pl.Float64).alias("vy")
+    )
+
+    def new_time(col: str) -> pl.Expr:
+        return pl.col(col).map_batches(
+            lambda c: pl.Series(np.interp(c.to_numpy(), tau, grid)), return_dtype=pl.Float64
+        )
+
+    return warped, refs.with_columns(new_time("t_ref"), new_time("t_start"), new_time("t_end"))
+
+
 def slow_scenes(args: argparse.Namespace) -> list[tuple[str, pl.DataFrame, pl.DataFrame]]:
     """The episodes again with every driver's desired speed scaled by each of ``args.slow``."""
     from stylepredict.sim.drivers import AggressiveDriver, ConservativeDriver
@@ -332,6 +382,12 @@ def main() -> None:
         default=8.0,
         help="cut the straight road window into scenes of this many seconds (0: none)",
     )
+    ap.add_argument(
+        "--stop-go",
+        type=float,
+        default=60.0,
+        help="period of the stop-and-go time warp [s] (0: none)",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -399,6 +455,13 @@ def main() -> None:
             ]
         if not args.windows_only:
             scenes += [(*scene, None) for scene in slow_scenes(args)]
+        if args.stop_go and not args.windows_only:
+            sg, sg_refs = stop_and_go(sep, sep_refs, args.stop_go, STOP_GO_LOW)
+            name = f"stop-and-go ({args.stop_go:g} s waves, pace down to {STOP_GO_LOW:g})"
+            scenes += [
+                (name, sg, sg_refs, None),
+                (f"{name}, σ = {NOISE_SIGMA_M} m", positions_only(sg), sg_refs, None),
+            ]
         print(HEADER)
         summary = []
         for scene, tracks, refs, ambiguous in scenes:
