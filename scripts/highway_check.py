@@ -436,16 +436,17 @@ def main() -> None:
         ]
         if args.windows_only:
             scenes = []
+        windows = {}
         for radius in (None, *args.radii):
             cut = [road_window(tr, rf, args.window_x0, args.window_m, radius) for tr, rf in raw]
             name = f"{args.window_m / 1000:g} km window, " + (
                 "straight" if radius is None else f"R = {radius / 1000:g} km"
             )
             tracks = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
+            windows[radius] = tracks
             scenes.append((name, tracks, pl.concat([c[1] for c in cut]), None))
         if args.scene_s:
-            cut = [road_window(tr, rf, args.window_x0, args.window_m, None) for tr, rf in raw]
-            win = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
+            win = windows[None]
             all_refs = pl.concat([rf for _, rf in raw])
             short, short_refs, short_cut = short_scenes(win, all_refs, args.scene_s)
             name = f"{args.window_m / 1000:g} km window, {args.scene_s:g} s scenes"

@@ -29,6 +29,7 @@ from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.reference import crossing_references, simulator_references
 from stylepredict.detection.scoring import (
     EventScore,
+    score_cells,
     score_counts,
     score_events,
     score_intervals,
@@ -55,13 +56,11 @@ def _intervals(s: EventScore) -> dict[str, Any]:
     return {**score_counts(s), **{k: list(v) for k, v in score_intervals(s).items()}}
 
 
-def _row(name: str, s: EventScore, ci: dict[str, Any]) -> str:
-    (r_lo, r_hi), (p_lo, p_hi) = ci["recall_ci"], ci["precision_ci"]
+def _row(name: str, s: EventScore) -> str:
+    recall, precision = score_cells(s)
     return (
-        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {s.recall:.2f} "
-        f"({ci['recall_hits']}/{ci['n_reference']}) [{r_lo:.2f}, {r_hi:.2f}] | "
-        f"{s.precision:.2f} ({ci['precision_hits']}/{ci['precision_counted']}) "
-        f"[{p_lo:.2f}, {p_hi:.2f}] | {s.median_abs_dt:.2f} | {s.median_abs_dt_matched:.2f} | "
+        f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {recall} | {precision} | "
+        f"{s.median_abs_dt:.2f} | {s.median_abs_dt_matched:.2f} | "
         f"{s.recall_random:.2f} / {s.median_abs_dt_random:.2f} | "
         f"{s.recall_centre:.2f} / {s.median_abs_dt_centre:.2f} |"
     )
@@ -97,7 +96,7 @@ def _section(
         for style in styles:
             s = score_events(ev, refs, tracks, style, ambiguous=ambiguous)
             ci = _intervals(s)
-            print(_row(name, s, ci))
+            print(_row(name, s))
             scores.append({"detector": name, **s.as_dict(), **ci})
     lags = lag_table(live, offline)
     summary = lag_summary(lags, live, offline, styles)

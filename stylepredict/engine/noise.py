@@ -90,16 +90,14 @@ def add_position_noise(
             (pl.col("y") + pl.Series(rng.normal(0.0, s, n))).alias("y"),
         )
     keys = [c for c in ("episode_id", "agent_id") if c in tracks.columns]
+    if "t" not in tracks.columns:
+        raise ConfigError("correlated position noise needs a t on every row")
     for c in (*keys, "t"):
-        if c not in tracks.columns or tracks[c].null_count():
+        if tracks[c].null_count():
             raise ConfigError(f"correlated position noise needs a {c} on every row")
     if not np.all(np.isfinite(tracks["t"].cast(pl.Float64).to_numpy())):
         raise ConfigError("correlated position noise needs a finite t on every row")
-    order = (
-        tracks.select(*keys, "t").with_row_index("_row").sort(*keys, "t")
-        if keys
-        else tracks.select("t").with_row_index("_row").sort("t")
-    )
+    order = tracks.select(*keys, "t").with_row_index("_row").sort(*keys, "t")
     rows = order["_row"].to_numpy()
     t = order["t"].cast(pl.Float64).to_numpy()
     start = np.ones(n, dtype=bool)
