@@ -393,6 +393,13 @@ def main() -> None:
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    if not args.lane_width > 0:
+        ap.error(f"--lane-width must be > 0, got {args.lane_width}")
+    for flag, value in (("--scene-s", args.scene_s), ("--stop-go", args.stop_go)):
+        if not value >= 0:
+            ap.error(f"{flag} must be ≥ 0 (0: none), got {value}")
+    if not all(tau > 0 for tau in args.noise_corr):
+        ap.error(f"--noise-corr times must be > 0, got {args.noise_corr}")
 
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 

@@ -160,3 +160,22 @@ def test_paper_detector_is_the_sle_argmax() -> None:
     for agent, t in ev.select("agent_id", "t").rows():
         part = series.filter(pl.col("agent_id") == agent)
         assert t == part["t"][int(np.argmax(part["sle_overtaking"].to_numpy()))]
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"hysteresis_m": -0.1},
+        {"hysteresis_m": 6.0},  # above the 5 m margin: a transit could outlast the pass
+        {"margin_m": 1.0},  # the default 2 m hysteresis above a smaller margin
+        {"hysteresis_m": float("nan")},
+    ],
+)
+def test_bad_hysteresis_is_refused_through_detect(kw: dict[str, float]) -> None:
+    from stylepredict.detection import DetectParams
+    from stylepredict.detection.overtaking import OvertakingParams
+    from stylepredict.errors import ConfigError
+
+    tracks = scene({"A": (0.0, 20.0, 0.0, None), "B": (30.0, 15.0, LANE, None)})
+    with pytest.raises(ConfigError, match="hysteresis_m"):
+        detect(tracks, params=DetectParams(overtaking=OvertakingParams(**kw)))
