@@ -66,18 +66,18 @@ def register(app: typer.Typer) -> None:
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
         t0_ns = 0
-        if tracks.suffix.lower() in (".parquet", ".pq", ".csv"):
-            from stylepredict.tracks import read_tracks
-
-            df, _ = read_tracks(tracks, rate=rate)
-        else:
+        if markers_out is not None and tracks.suffix.lower() == ".mcap":
             from stylepredict.ingest.core import ingest_file
 
             ingested = ingest_file(tracks, topic=topic, rate=rate)
             df = ingested.tracks
-            if markers_out is not None and tracks.suffix.lower() == ".mcap":
-                topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]
-                t0_ns = _first_log_time(tracks, topics)
+            topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]
+            t0_ns = _first_log_time(tracks, topics)
+        else:
+            from stylepredict.ingest import read_input
+
+            # a tracks table, or a log or dataset (NGSIM feet, highD 25 Hz) converted by ingest
+            df, _ = read_input(tracks, topic=topic, rate=rate)
         events = detect(
             df, detector=detector or DEFAULT_DETECTOR, radius=radius, styles=tuple(style or ())
         )

@@ -16,7 +16,8 @@ from stylepredict.commands._output import JSON_OPTION
 
 TracksArg = typer.Argument(
     ...,
-    help="Tracks as Parquet (tracks schema) or the generic CSV (agent_id|track_id, x, y, t|frame).",
+    help="Tracks as Parquet (tracks schema) or the generic CSV (agent_id|track_id, x, y, t|frame), "
+    "or any log/dataset file `ingest` reads.",
     exists=True,
     dir_okay=False,
 )
@@ -29,9 +30,9 @@ FEATURES_EXAMPLE = (
 def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
     from rich.console import Console
 
-    from stylepredict.tracks import read_tracks
+    from stylepredict.ingest import read_input
 
-    tracks, report = read_tracks(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
+    tracks, report = read_input(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
     if report.total:
         console = Console(stderr=True)
         for detail in report.details:

@@ -246,7 +246,8 @@ def register(app: typer.Typer) -> None:
         tracks: Path = typer.Option(
             ...,
             "--tracks",
-            help="Training tracks (Parquet or CSV).",
+            help="Training tracks (Parquet, the generic CSV, or a log/dataset file `ingest` "
+            "reads).",
             exists=True,
             dir_okay=False,
         ),
@@ -344,10 +345,10 @@ def register(app: typer.Typer) -> None:
         from stylepredict.detection import DEFAULT_DETECTOR
         from stylepredict.errors import ConfigError
         from stylepredict.evaluation.tde import tde_json, tde_per_maneuver, tde_summary
+        from stylepredict.ingest import read_input
         from stylepredict.models.evaluation import compare_models
         from stylepredict.models.feature_sets import check_detector, check_feature_set
         from stylepredict.safeio import check_output, write_text
-        from stylepredict.tracks import read_tracks
 
         check_feature_set(feature_set)
         detector = detector or DEFAULT_DETECTOR
@@ -375,11 +376,11 @@ def register(app: typer.Typer) -> None:
         run_name = f"evaluate {tracks.name}: {','.join(names)} (seed {seed})"
         with tracking.start_run("evaluate", run_name, enabled=use_mlflow) as run:
             info("engine: centrality → polynomials → SLE/SIE features")
-            train_tracks, _ = read_tracks(tracks, rate=rate, on_invalid=on_invalid)
+            train_tracks, _ = read_input(tracks, rate=rate, on_invalid=on_invalid)
             train = _engine_inputs(train_tracks, radius, kinematic)
             test = None
             if test_tracks is not None and test_label_df is not None:
-                t_tracks, _ = read_tracks(test_tracks, rate=rate, on_invalid=on_invalid)
+                t_tracks, _ = read_input(test_tracks, rate=rate, on_invalid=on_invalid)
                 test = _engine_inputs(t_tracks, radius, kinematic)
                 test["labels_df"] = test_label_df
             with progress_bar("evaluate", None) as update:

@@ -190,16 +190,10 @@ def _wait_for_subscriber(output: Any, seconds: float) -> None:
 
 
 def _load_frames(log: Path, topic: str | None, frame_rate: float) -> list[Any]:
+    from stylepredict.ingest import read_input
     from stylepredict.live.replay import tracks_frames
 
-    if log.suffix.lower() == ".parquet":
-        from stylepredict.tracks import read_tracks
-
-        tracks, _ = read_tracks(log, rate=frame_rate)
-    else:
-        from stylepredict.ingest import ingest_file
-
-        tracks = ingest_file(log, topic=topic, rate=frame_rate).tracks
+    tracks, _ = read_input(log, topic=topic, rate=frame_rate)
     return tracks_frames(tracks, source=str(log))
 
 

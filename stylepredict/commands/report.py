@@ -28,7 +28,8 @@ def tables(
     tracks: Path | None = typer.Option(
         None,
         "--tracks",
-        help="A real dataset's tracks (Parquet or CSV).",
+        help="A real dataset's tracks (Parquet, the generic CSV, or a dataset file `ingest` "
+        "reads).",
     ),
     annotations: Path | None = typer.Option(
         None,

@@ -7,6 +7,8 @@ Public API:
   accept_partial=False, on_invalid="raise") -> IngestResult``
 * ``ingest_files(paths, **same) -> BatchResult`` (failures collected, never raised)
 * ``inspect_log(path) -> list[TopicInfo]``
+* ``read_input(path, *, topic=None, rate=10.0, max_gap=0.5, on_invalid="raise") ->
+  (tracks, DropReport)``: any input of a command (tracks Parquet, generic CSV, log, dataset)
 * ``write_tracks_mcap`` (the project's own ``TrackedAgentArray`` MCAP writer)
 * the ``IngestError`` subclasses below.
 """
@@ -14,7 +16,7 @@ Public API:
 from __future__ import annotations
 
 from stylepredict.errors import IngestError
-from stylepredict.ingest.core import ingest_file, ingest_files, inspect_log
+from stylepredict.ingest.core import ingest_file, ingest_files, inspect_log, read_input
 from stylepredict.ingest.errors import (
     AmbiguousTopicError,
     CorruptLogError,
@@ -58,5 +60,6 @@ __all__ = [
     "ingest_file",
     "ingest_files",
     "inspect_log",
+    "read_input",
     "write_tracks_mcap",
 ]

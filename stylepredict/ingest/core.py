@@ -351,6 +351,49 @@ def ingest_file(
     )
 
 
+TRACKS_TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
+
+
+def read_input(
+    path: str | Path,
+    *,
+    topic: str | Sequence[str] | None = None,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    on_invalid: OnInvalid = "raise",
+) -> tuple[pl.DataFrame, DropReport]:
+    """The tracks of any input a command takes, read the way its kind needs.
+
+    A tracks Parquet or the generic tracks CSV goes to ``read_tracks``; a log (MCAP, bag) or a
+    public dataset's own CSV (NGSIM, highD, ... by its header: ``datasets.detect``) to
+    ``ingest_file``, which converts its units, clock and reference points.
+
+    Args:
+        path: the input file (or ROS 2 bag folder).
+        topic: the log topic(s) to read (logs only).
+        rate: grid rate [Hz].
+        max_gap: longest gap [s] to interpolate across.
+        on_invalid: ``"raise"`` on bad rows, or ``"drop"`` them and count them in the report.
+
+    Returns:
+        The tracks table and what was dropped.
+
+    Raises:
+        IngestError, TracksError: the input cannot be read (naming the file).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if path.is_file() and suffix in TRACKS_TABLE_SUFFIXES:
+        from stylepredict.ingest.datasets import detect
+
+        if suffix != ".csv" or detect(path) == "generic":
+            from stylepredict.tracks import read_tracks
+
+            return read_tracks(path, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+    result = ingest_file(path, topic=topic, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+    return result.tracks, result.report
+
+
 def ingest_files(
     paths: Iterable[str | Path],
     *,

@@ -46,6 +46,7 @@ from stylepredict.tracks import (
     EpisodeMeta,
     OnInvalid,
     content_hash,
+    dataset_layout,
     read_csv_raw,
     resample,
     validate_tracks,
@@ -330,19 +331,8 @@ def read_ngsim(path: Path) -> DatasetTable:
 def detect(path: Path) -> str:
     """Which reader fits the file's header: a kind name, ``generic`` for anything else."""
     head = _header(path)
-    cols = set(head)
-    if {"TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y"} <= cols:
-        return "argoverse1_forecasting"
-    if {"TIMESTAMP", "X", "Y"} <= cols and ({"TRACK_UUID"} & cols or {"LABEL_CLASS"} & cols):
-        return "argoverse1_tracking"
-    if {"track_id", "frame_id", "timestamp_ms", "x", "y"} <= cols:
-        return "interaction"
-    if {"frame", "id", "x", "y", "width", "height", "laneId"} <= cols:
-        return "highd"
-    if {"frameRate", "numVehicles"} & cols or ({"initialFrame", "finalFrame"} <= cols):
-        return "highd_meta"
-    if {"Vehicle_ID", "Frame_ID", "Global_Time"} <= cols:
-        return "ngsim"
+    if (kind := dataset_layout(head)) is not None:
+        return kind
     if (
         path.suffix.lower() == ".txt"
         and len(head) >= len(NGSIM_COLUMNS)

@@ -70,7 +70,6 @@ SCORE_SCHEMA: dict[str, pl.DataType] = {
     "source": pl.String(),
 }
 DOMINANT_QUANTILE = 0.75  # per-agent SLE_max quantile that normalises each style
-TRACKS_SUFFIXES = (".parquet", ".csv")
 DEFAULT_RATE_HZ = 10.0
 
 
@@ -177,32 +176,19 @@ def score_features(
 def read_input_tracks(
     path: str | Path, rate: float = DEFAULT_RATE_HZ, topic: str | None = None
 ) -> pl.DataFrame:
-    """The tracks of one input: a tracks Parquet/CSV, else a log ingested by ``ingest_file``.
+    """The tracks of one input: a tracks table, a log or a dataset (``ingest.read_input``).
 
     Raises:
+        ConfigError: no such file or folder.
         IngestError, TracksError: the input cannot be read (naming the file).
     """
     from stylepredict.errors import ConfigError
+    from stylepredict.ingest import read_input
 
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"{p}: no such file or folder")
-    if p.is_file() and p.suffix.lower() in TRACKS_SUFFIXES and _is_tracks_table(p):
-        from stylepredict.tracks import read_tracks
-
-        return read_tracks(p, rate=rate)[0]
-    from stylepredict.ingest import ingest_file
-
-    return ingest_file(p, topic=topic, rate=rate).tracks
-
-
-def _is_tracks_table(path: Path) -> bool:
-    """A Parquet is a tracks table; a CSV is one unless it is a dataset the ingesters know."""
-    if path.suffix.lower() == ".parquet":
-        return True
-    from stylepredict.ingest.datasets import detect
-
-    return detect(path) == "generic"
+    return read_input(p, topic=topic, rate=rate)[0]
 
 
 def score_tracks(tracks: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:

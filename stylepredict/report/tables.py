@@ -138,7 +138,8 @@ def paper_tables(
         preset: ``test``, ``quick`` or ``full`` (or a ``Preset``).
         seed: seed of the simulation, the engine's noise and the models.
         params: engine parameters.
-        real_tracks: a tracks file (Parquet or generic CSV) of a real dataset.
+        real_tracks: a real dataset's tracks: Parquet, the generic CSV, or a dataset/log file
+            that ``ingest.read_input`` reads.
         real_annotations: its annotation file (Table III).
         real_labels: its labels file (Table IV).
         real_name: the dataset's name in the tables (default: the tracks file's stem).
@@ -257,9 +258,9 @@ def _paper_tables(
     real_result: EngineResult | None = None
     name = real_name or (Path(real_tracks).stem if real_tracks else "")
     if real_tracks:
-        from stylepredict.tracks import read_tracks
+        from stylepredict.ingest import read_input
 
-        real_tracks_df, _ = read_tracks(real_tracks)
+        real_tracks_df, _ = read_input(real_tracks)
         real_result = run_engine(real_tracks_df, params)
     if real_result is not None and real_tracks_df is not None and real_annotations:
         from stylepredict.evaluation.annotations import read_annotations

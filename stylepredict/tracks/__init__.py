@@ -15,7 +15,9 @@
 from __future__ import annotations
 
 from stylepredict.tracks.io import (
+    DATASET_LAYOUTS,
     content_hash,
+    dataset_layout,
     frame_hash,
     read_csv_raw,
     read_episode_metadata,
@@ -43,6 +45,7 @@ from stylepredict.tracks.validate import check_agent_counts, validate_raw, valid
 
 __all__ = [
     "AGENT_TYPES",
+    "DATASET_LAYOUTS",
     "DEFAULT_MAX_GAP_S",
     "DEFAULT_RATE_HZ",
     "METADATA_KEY",
@@ -57,6 +60,7 @@ __all__ = [
     "check_agent_counts",
     "conform_tracks",
     "content_hash",
+    "dataset_layout",
     "derive_velocities",
     "empty_tracks",
     "episode_rates",

@@ -112,20 +112,68 @@ CSV_ALIASES: dict[str, tuple[str, ...]] = {
 }
 
 
+# The public datasets whose own column layouts are not the generic CSV: their readers
+# (``stylepredict.ingest.datasets``) convert units, time stamps and reference points.
+DATASET_LAYOUTS: dict[str, str] = {
+    "argoverse1_forecasting": "Argoverse 1 forecasting",
+    "argoverse1_tracking": "Argoverse 1 tracking",
+    "interaction": "INTERACTION",
+    "highd": "highD tracks",
+    "highd_meta": "highD meta",
+    "ngsim": "NGSIM",
+}
+
+
+def dataset_layout(columns: Iterable[str]) -> str | None:
+    """Which public dataset's column layout a CSV header is (a ``DATASET_LAYOUTS`` key), if any.
+
+    Args:
+        columns: the header's column names.
+
+    Returns:
+        The dataset's key, or ``None`` for any other header (the generic CSV).
+    """
+    cols = {c.strip() for c in columns}
+    if {"TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y"} <= cols:
+        return "argoverse1_forecasting"
+    if {"TIMESTAMP", "X", "Y"} <= cols and ({"TRACK_UUID"} & cols or {"LABEL_CLASS"} & cols):
+        return "argoverse1_tracking"
+    if {"track_id", "frame_id", "timestamp_ms", "x", "y"} <= cols:
+        return "interaction"
+    if {"frame", "id", "x", "y", "width", "height", "laneId"} <= cols:
+        return "highd"
+    if {"frameRate", "numVehicles"} & cols or ({"initialFrame", "finalFrame"} <= cols):
+        return "highd_meta"
+    if {"Vehicle_ID", "Frame_ID", "Global_Time"} <= cols:
+        return "ngsim"
+    return None
+
+
 def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
     """Read the generic CSV into raw observations (columns renamed by ``CSV_ALIASES``).
 
     The CSV needs an agent id column, ``x``, ``y`` and ``t`` (seconds) and/or ``frame``; when
     only ``frame`` is given, ``t = frame / rate``. ``episode_id`` defaults to the file's stem.
+    A public dataset's own layout (``dataset_layout``: NGSIM in feet, highD at 25 Hz, ...) is
+    refused: its columns would pass under their aliases with the wrong units or clock.
 
     Raises:
-        TracksError: unreadable file or missing columns.
+        TracksError: unreadable file, missing columns, or a dataset's own layout.
     """
     path = Path(path)
     try:
         df = pl.read_csv(path, infer_schema_length=10000)
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
+    if (kind := dataset_layout(df.columns)) is not None:
+        # read as the generic CSV it would pass with the wrong units (NGSIM feet) or clock
+        # (highD's 25 Hz frames taken at the grid rate): refuse, and name the reader
+        raise TracksError(
+            f"the header is the {DATASET_LAYOUTS[kind]} layout, not the generic tracks CSV: "
+            "read it with `stylepredict ingest` (stylepredict.ingest.ingest_file), which "
+            "converts it",
+            source=str(path),
+        )
     lower = {c.lower().strip(): c for c in df.columns}
     renames: dict[str, str] = {}
     for canon, aliases in CSV_ALIASES.items():

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import polars as pl
+
+from stylepredict.ingest.datasets import FEET, NGSIM_COLUMNS
 
 RATE = 10.0  # [Hz]
 LANE = 3.5  # [m] lane width
@@ -74,3 +78,33 @@ def lane_change_scene(
         "d": (25.0, 15.0, LANE, None),
     }
     return scene(vehicles, **kw), t0 + duration / 2  # type: ignore[arg-type]
+
+
+def as_ngsim_csv(tracks: pl.DataFrame, path: Path) -> Path:
+    """The scene in NGSIM's own layout: integer vehicle ids, feet, Global_Time in ms."""
+    ids = {a: k + 1 for k, a in enumerate(sorted(set(tracks["agent_id"])))}
+    lines = [",".join(NGSIM_COLUMNS)]
+    for r in tracks.sort("frame", "agent_id").iter_rows(named=True):
+        gt = 1_113_433_135_300 + round(r["t"] * 1000)
+        x, y = r["x"] / FEET, r["y"] / FEET
+        lines.append(
+            f"{ids[r['agent_id']]},{r['frame'] + 1},121,{gt},{x},{y},0,0,15,6,2,0,0,1,0,0,0,0"
+        )
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def as_highd_csv(tracks: pl.DataFrame, path: Path) -> Path:
+    """The scene in highD's own layout: 25 Hz frames, the box's top-left corner, no meta."""
+    # 25 Hz source samples of the 10 Hz scene (linear between its frames)
+    lines = ["frame,id,x,y,width,height,xVelocity,yVelocity,laneId"]
+    for k, (_agent, track) in enumerate(
+        sorted(tracks.partition_by("agent_id", as_dict=True).items())
+    ):
+        t = track["t"].to_numpy()
+        ts = np.arange(0.0, t[-1] + 1e-9, 1 / 25)
+        xs, ys = np.interp(ts, t, track["x"].to_numpy()), np.interp(ts, t, track["y"].to_numpy())
+        for f, (x, y) in enumerate(zip(xs, ys, strict=True)):
+            lines.append(f"{f + 1},{k + 1},{x - 2.25},{y - 0.9},4.5,1.8,15,0,2")
+    path.write_text("\n".join(lines) + "\n")
+    return path

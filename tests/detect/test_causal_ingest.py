@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from detect.scenes import lane_change_scene
+from detect.scenes import as_highd_csv, as_ngsim_csv, lane_change_scene
 from stylepredict.cli import main
 from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.signals import compute_signals
@@ -73,3 +73,38 @@ def test_markers_mcap_holds_one_scene_update_per_event(tmp_path: Path) -> None:
         if "lane_change" in texts[-1]:
             assert abs(message.log_time - (t0 + t_cross * 1e9)) <= 0.1e9
     assert "lc lane_change left" in texts
+
+
+def test_detect_reads_ngsim_and_highd_tables_in_their_own_units(tmp_path: Path) -> None:
+    # `detect` on a dataset's own CSV converts it as `ingest` does: read as the generic CSV,
+    # NGSIM would be taken in feet (a 3.5 m move scored 11.5 m) and highD's 25 Hz frames at
+    # the 10 Hz grid (the crossing 2.5 × too late)
+    tracks, t_cross = lane_change_scene()
+    for name, write in (("us101.csv", as_ngsim_csv), ("01_tracks.csv", as_highd_csv)):
+        src = write(tracks, tmp_path / name)
+        out = tmp_path / f"{name}.events.parquet"
+        assert main(["detect", str(src), "-o", str(out), "--style", "lane_change"]) == 0
+        ev = pl.read_parquet(out)
+        assert ev["style"].to_list() == ["lane_change"], name
+        assert abs(ev["t"][0] - t_cross) <= 0.15, name
+        assert abs(ev["score"][0] - 3.5) <= 0.5, name  # the move's lateral displacement [m]
+
+
+def test_read_tracks_refuses_a_dataset_layout(tmp_path: Path) -> None:
+    import pytest
+
+    from stylepredict.errors import TracksError
+    from stylepredict.tracks import read_tracks
+
+    tracks, _ = lane_change_scene()
+    src = as_ngsim_csv(tracks, tmp_path / "us101.csv")
+    with pytest.raises(TracksError, match=r"us101\.csv.*NGSIM layout.*stylepredict ingest"):
+        read_tracks(src)
+    # the generic CSV may still use the NGSIM names it shares (Local_X, Vehicle_ID) in metres
+    generic = tmp_path / "generic.csv"
+    generic.write_text(
+        "Vehicle_ID,t,Local_X,Local_Y\n"
+        + "\n".join(f"{a},{f / 10},{f},{a}" for f in range(5) for a in (1, 2))
+    )
+    df, _ = read_tracks(generic)
+    assert df.filter(pl.col("agent_id") == "2")["y"].to_list() == [2.0] * 5

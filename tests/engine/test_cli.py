@@ -16,6 +16,7 @@ import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
+from detect.scenes import as_ngsim_csv
 from engine.strategies import moving_scene
 from stylepredict.engine.centrality import centrality
 from stylepredict.tracks import write_tracks
@@ -74,6 +75,36 @@ def test_features_from_csv_writes_parquet(tmp_path: Path) -> None:
     feats = pl.read_parquet(out)
     assert feats.height == 3
     assert feats["episode_id"].unique().to_list() == ["drive"]
+
+
+def test_centrality_of_an_ngsim_table_is_in_metres(tmp_path: Path) -> None:
+    # the NGSIM layout (feet) is converted as `ingest` converts it; read as the generic CSV
+    # its 3.28 × longer distances would change who is within the radius
+    t = np.arange(40) / 10.0
+    # distinct speeds: degree counts slower neighbours, and equal speeds would tie on rounding
+    tracks = moving_scene(
+        {
+            "a": (20.0 * t, np.zeros(40)),
+            "b": (10.0 + 21.0 * t, np.full(40, 3.5)),
+            "c": (-20.0 + 26.0 * t, np.zeros(40) + 7.0),
+        },
+        episode_id="ep",
+    )
+    src = as_ngsim_csv(tracks, tmp_path / "us101.csv")
+    out = tmp_path / "c.parquet"
+    proc = run("centrality", src, "-o", out, "--radius", "15")
+    assert proc.returncode == 0, proc.stderr
+    ids = {"1": "a", "2": "b", "3": "c"}  # as_ngsim_csv numbers the agents in sorted order
+    got = pl.read_parquet(out).with_columns(pl.col("agent_id").replace_strict(ids))
+    want = centrality(tracks, radius=15.0)
+    assert want["degree"].max() > 0  # something the radius decides
+    cols = ["frame", "agent_id", "degree", "closeness"]
+    assert_frame_equal(
+        got.select(cols).sort("frame", "agent_id"),
+        want.select(cols).sort("frame", "agent_id"),
+        check_dtypes=False,
+        abs_tol=1e-6,
+    )
 
 
 def test_missing_file(tmp_path: Path) -> None:
