@@ -8,7 +8,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from stylepredict.ingest import DatasetFormatError, ingest_file
+from stylepredict.ingest import DatasetFormatError, InvalidTracksError, ingest_file
 
 
 def _track(df: pl.DataFrame, aid: str) -> pl.DataFrame:
@@ -163,6 +163,32 @@ def test_ngsim_original_txt(tmp_path: Path) -> None:
     path = tmp_path / "trajectories-0750am-0805am.txt"
     path.write_text("\n".join("   ".join(str(v) for v in r) for r in _ngsim_rows()) + "\n")
     _check_ngsim(ingest_file(path).tracks)
+
+
+def _write_ngsim_csv(path: Path, rows: list[list[float]]) -> Path:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    lines = [",".join(NGSIM_COLUMNS), *(",".join(str(v) for v in r) for r in rows)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_dataset_rows_in_any_order_and_rows_repeated_whole(tmp_path: Path) -> None:
+    # a table's rows carry their own time stamps: shuffled, they are the same table (as for
+    # the generic CSV); a row repeated whole is dropped and counted, not an error
+    rows = _ngsim_rows()
+    want = ingest_file(_write_ngsim_csv(tmp_path / "a.csv", rows)).tracks
+    shuffled = [*rows, rows[10], rows[3]]
+    np.random.default_rng(0).shuffle(shuffled)
+    got = ingest_file(_write_ngsim_csv(tmp_path / "b.csv", shuffled))
+    assert got.tracks.drop("episode_id").equals(want.drop("episode_id"))
+    assert got.report.counts == {"rows repeated whole": 2}
+    assert any("2 row(s) repeated whole" in w for w in got.warnings)
+    # two rows of one vehicle and time that disagree are still an error, naming it
+    other = list(rows[10])
+    other[5] += 1.0  # Local_Y
+    with pytest.raises(InvalidTracksError, match=r"c\.csv.*agent '5'.*field 't'"):
+        ingest_file(_write_ngsim_csv(tmp_path / "c.csv", [*rows, other]))
 
 
 def test_generic_csv(tmp_path: Path) -> None:
