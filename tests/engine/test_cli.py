@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from detect.scenes import as_ngsim_csv
 from polars.testing import assert_frame_equal
 
-from detect.scenes import as_ngsim_csv
 from engine.strategies import moving_scene
 from stylepredict.engine.centrality import centrality
 from stylepredict.tracks import write_tracks
