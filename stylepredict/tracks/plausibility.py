@@ -84,6 +84,11 @@ class Limits:
         max_bad_fraction: fraction of a file's rows that may be dropped before it fails.
         min_bad_rows: a file never fails for this many flagged rows or fewer (a short file's
             few flagged samples would otherwise be a large fraction).
+        noise_factor: the deviation tests allow a noisy track more: their slack is at least
+            this many times the track's own noise scale (the median deviation of its samples
+            from their neighbours' path, as a Gaussian standard deviation), so that position
+            noise a tracker or a GNSS receiver gives is not taken for spikes; ``inf`` or a
+            value below 1 is not meaningful, a large one passes any noise.
         strict: fail on the first flagged sample instead of dropping.
         max_time_step_s: a median step between consecutive samples above this [s] means the
             time column is not in seconds.
@@ -97,6 +102,7 @@ class Limits:
     velocity_slack_mps: float = 2.0
     max_bad_fraction: float = 0.01
     min_bad_rows: int = 10
+    noise_factor: float = 6.0
     strict: bool = False
     max_time_step_s: float = 10.0
 
@@ -109,6 +115,12 @@ _CURRENT: contextvars.ContextVar[Limits] = contextvars.ContextVar(
 _PASSES = 3
 #: Flagged samples named in the warning (the rest are counted).
 _NAMED = 3
+#: The median of a 2-D isotropic Gaussian deviation's length, in standard deviations of the
+#: deviation per coordinate: sqrt(2 ln 2) (the Rayleigh median).
+_RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
+#: Interior samples a track needs before its own noise scale widens the slack (fewer: a
+#: spike would dominate the median).
+_MIN_NOISE_SAMPLES = 10
 
 
 def current_limits() -> Limits:
@@ -203,6 +215,20 @@ def _spikes(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
     return spike | start | step
 
 
+def _noise_scale(dev: np.ndarray, interior: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Per sorted sample, its track's noise scale: the median interior deviation from the
+    neighbours' path as a Gaussian standard deviation (``/ _RAYLEIGH_MEDIAN``; robust to a
+    few spikes), 0 for a track with fewer than ``_MIN_NOISE_SAMPLES`` interior samples."""
+    track = np.concatenate([[0], np.cumsum(~same)])  # track index of every sorted sample
+    frame = pl.DataFrame({"track": track[interior], "dev": dev[interior]})
+    per = frame.group_by("track").agg(pl.col("dev").median(), pl.len().alias("n"))
+    scale = np.zeros(int(track[-1]) + 1 if track.size else 0)
+    ok = per["n"].to_numpy() >= _MIN_NOISE_SAMPLES
+    scale[per["track"].to_numpy()[ok]] = per["dev"].to_numpy()[ok] / _RAYLEIGH_MEDIAN
+    out: np.ndarray = scale[track]
+    return out
+
+
 def _deviation(
     t: np.ndarray,
     v: list[np.ndarray],
@@ -210,6 +236,7 @@ def _deviation(
     accel: float,
     slack: float,
     velocity: bool = False,
+    noise_factor: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per sorted sample: distance from the neighbours' path, and whether to blame it.
 
@@ -217,7 +244,9 @@ def _deviation(
     k and k+1 belong to one agent. The bound is what an acceleration of at most ``accel``
     allows: for positions ``accel (t1 − t0)(t2 − t1) / 2`` off the chord, for velocities
     (``velocity``) ``2 accel (t1 − t0)(t2 − t1) / (t2 − t0)`` (a velocity is Lipschitz, not
-    smooth: a vehicle may start braking or steering between two samples), plus ``slack``.
+    smooth: a vehicle may start braking or steering between two samples), plus ``slack``,
+    or, where larger, ``noise_factor`` times the track's noise scale (``_noise_scale``; twice
+    that at a track's ends, whose extrapolated deviation has twice the spread).
     """
     n = t.size
     dev = np.zeros(n)
@@ -258,6 +287,15 @@ def _deviation(
     dev[2:] = np.where(last_ok, e_last, dev[2:])
     bound[2:] = np.where(last_ok, b_last, bound[2:])
     dev = np.nan_to_num(dev, nan=0.0, posinf=np.finfo(float).max)
+    if noise_factor > 0:
+        interior = np.zeros(n, bool)
+        interior[1:-1] = mid
+        scale = _noise_scale(dev, interior, same)
+        widen = np.maximum(noise_factor * scale - slack, 0.0)
+        edge = np.zeros(n, bool)
+        edge[:-2] |= first_ok
+        edge[2:] |= last_ok
+        bound = bound + np.where(edge & ~interior, 2.0 * widen, widen)
     over = dev > bound
     left = np.zeros(n)
     right = np.zeros(n)
@@ -341,7 +379,12 @@ def check_observations(
         blamed_dv = _spikes(bad_dv, same) & ~blamed_jump
         ts = t[order]
         dev_p, off_p = _deviation(
-            ts, [x[order], y[order]], same, lim.accel_max_mps2, lim.position_slack_m
+            ts,
+            [x[order], y[order]],
+            same,
+            lim.accel_max_mps2,
+            lim.position_slack_m,
+            noise_factor=lim.noise_factor,
         )
         has_v = np.isfinite(vx[order]) & np.isfinite(vy[order])
         vel_same = same & has_v[1:] & has_v[:-1]
@@ -352,6 +395,7 @@ def check_observations(
             lim.accel_max_mps2,
             lim.velocity_slack_mps,
             velocity=True,
+            noise_factor=lim.noise_factor,
         )
         off_p &= ~blamed_jump & ~blamed_dv
         off_v &= has_v & ~blamed_jump & ~blamed_dv & ~off_p

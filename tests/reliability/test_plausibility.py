@@ -74,6 +74,30 @@ def test_noisy_plausible_traffic_loses_nothing() -> None:
     assert res.frame.equals(raw)
 
 
+@pytest.mark.parametrize("noise_m", [0.3, 0.5, 1.0])
+def test_position_noise_of_a_poor_tracker_is_not_taken_for_spikes(noise_m: float) -> None:
+    """Video tracking and GNSS give 0.3–1 m of position noise: kept whole, while a spike
+    among it (here 12 noise scales) is still the one sample dropped."""
+    raw = _raw(n_frames=300, n_agents=20, noise_m=noise_m)
+    res = check_observations(raw, file="f.csv")
+    assert res.dropped == 0, res.warning
+    # the fixed 1 m slack alone drops the noise's tail, and from 0.4 m fails the whole file
+    fixed = Limits(noise_factor=1e-9)
+    if noise_m >= 0.4:
+        with pytest.raises(ImplausibleDataError, match="more than 1.00%"):
+            check_observations(raw, file="f.csv", limits=fixed)
+    else:
+        assert check_observations(raw, file="f.csv", limits=fixed).dropped > 0
+    scale = noise_m * np.sqrt(1.5)  # spread of a sample's deviation from its neighbours' path
+    mask = (pl.col("agent_id") == "car3") & (pl.col("t") == 10.0)
+    spike = raw.with_columns(
+        pl.when(mask).then(pl.col("y") + 12 * scale).otherwise(pl.col("y")).alias("y")
+    )
+    res = check_observations(spike, file="f.csv")
+    assert res.dropped == 1 and "'car3' t=10 s" in res.warning, res.warning
+    assert res.frame.equals(raw.filter(~mask))
+
+
 @pytest.mark.parametrize(
     ("frame_index", "col", "new", "reason"),
     [
