@@ -59,13 +59,14 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet."""
-        from stylepredict.detection import DEFAULT_DETECTOR, detect
+        from stylepredict.detection import DEFAULT_DETECTOR, detect, on_input_axis
         from stylepredict.detection.features import event_features
         from stylepredict.errors import ConfigError
 
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
         t0_ns = 0
+        origins: dict[str, float] = {}
         if markers_out is not None and tracks.suffix.lower() == ".mcap":
             from stylepredict.ingest.core import ingest_file
 
@@ -77,12 +78,12 @@ def register(app: typer.Typer) -> None:
             from stylepredict.ingest import read_input
 
             # a tracks table, or a log or dataset (NGSIM feet, highD 25 Hz) converted by ingest
-            df, _ = read_input(tracks, topic=topic, rate=rate)
+            df, _, origins = read_input(tracks, topic=topic, rate=rate)
         events = detect(
             df, detector=detector or DEFAULT_DETECTOR, radius=radius, styles=tuple(style or ())
         )
         output.parent.mkdir(parents=True, exist_ok=True)
-        events.write_parquet(output)
+        on_input_axis(events, origins).write_parquet(output)
         if features_out is not None:
             features_out.parent.mkdir(parents=True, exist_ok=True)
             event_features(events, df).write_parquet(features_out)

@@ -32,7 +32,7 @@ def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
 
     from stylepredict.ingest import read_input
 
-    tracks, report = read_input(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
+    tracks, report, _ = read_input(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
     if report.total:
         console = Console(stderr=True)
         for detail in report.details:

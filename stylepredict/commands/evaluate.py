@@ -376,11 +376,11 @@ def register(app: typer.Typer) -> None:
         run_name = f"evaluate {tracks.name}: {','.join(names)} (seed {seed})"
         with tracking.start_run("evaluate", run_name, enabled=use_mlflow) as run:
             info("engine: centrality → polynomials → SLE/SIE features")
-            train_tracks, _ = read_input(tracks, rate=rate, on_invalid=on_invalid)
+            train_tracks = read_input(tracks, rate=rate, on_invalid=on_invalid).tracks
             train = _engine_inputs(train_tracks, radius, kinematic)
             test = None
             if test_tracks is not None and test_label_df is not None:
-                t_tracks, _ = read_input(test_tracks, rate=rate, on_invalid=on_invalid)
+                t_tracks = read_input(test_tracks, rate=rate, on_invalid=on_invalid).tracks
                 test = _engine_inputs(t_tracks, radius, kinematic)
                 test["labels_df"] = test_label_df
             with progress_bar("evaluate", None) as update:

@@ -193,7 +193,7 @@ def _load_frames(log: Path, topic: str | None, frame_rate: float) -> list[Any]:
     from stylepredict.ingest import read_input
     from stylepredict.live.replay import tracks_frames
 
-    tracks, _ = read_input(log, topic=topic, rate=frame_rate)
+    tracks = read_input(log, topic=topic, rate=frame_rate).tracks
     return tracks_frames(tracks, source=str(log))
 
 

@@ -16,7 +16,7 @@ from stylepredict.detection.api import (
     detect,
     detect_on,
 )
-from stylepredict.detection.schema import EVENT_STYLES, EVENTS_SCHEMA, empty_events
+from stylepredict.detection.schema import EVENT_STYLES, EVENTS_SCHEMA, empty_events, on_input_axis
 
 __all__ = [
     "DEFAULT_DETECTOR",
@@ -27,4 +27,5 @@ __all__ = [
     "detect",
     "detect_on",
     "empty_events",
+    "on_input_axis",
 ]

@@ -5,7 +5,7 @@
 | ``episode_id`` | str | the episode |
 | ``agent_id`` | str | the agent that performed the event |
 | ``style`` | str | one of ``EVENT_STYLES`` |
-| ``t`` | f64 | the event's moment [s] on the input's own time axis (the tracks' ``t``) |
+| ``t`` | f64 | the event's moment [s] on the tracks' ``t`` axis (``on_input_axis``: the input's) |
 | ``t_start``, ``t_end`` | f64 | the span the detector attributes to the event [s] |
 | ``score`` | f64 | the detector's strength of the event (its unit depends on the detector) |
 | ``direction`` | str or null | ``left`` / ``right`` where it applies (lane changes, overtakes) |
@@ -50,6 +50,20 @@ EVENTS_SCHEMA: dict[str, pl.DataType] = {
     "other_agent_id": pl.String(),
 }
 EVENT_COLUMNS: tuple[str, ...] = tuple(EVENTS_SCHEMA)
+
+
+def on_input_axis(events: pl.DataFrame, origins: dict[str, float]) -> pl.DataFrame:
+    """The events with ``t, t_start, t_end`` on the input's own time axis.
+
+    The tracks table counts each episode from its first frame (SPEC §1); ``origins`` (from
+    ``stylepredict.ingest.read_input``) says where that frame lies on the input's clock (a
+    CSV's ``t``, a dataset reader's time), and is added back. Episodes without an origin
+    start at 0.
+    """
+    if not origins or events.height == 0:
+        return events
+    shift = pl.col("episode_id").replace_strict(origins, default=0.0, return_dtype=pl.Float64)
+    return events.with_columns((pl.col(c) + shift).alias(c) for c in ("t", "t_start", "t_end"))
 
 
 def empty_events() -> pl.DataFrame:

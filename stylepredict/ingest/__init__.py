@@ -8,7 +8,8 @@ Public API:
 * ``ingest_files(paths, **same) -> BatchResult`` (failures collected, never raised)
 * ``inspect_log(path) -> list[TopicInfo]``
 * ``read_input(path, *, topic=None, rate=10.0, max_gap=0.5, on_invalid="raise") ->
-  (tracks, DropReport)``: any input of a command (tracks Parquet, generic CSV, log, dataset)
+  InputTracks(tracks, report, origins)``: any input of a command (tracks Parquet, generic
+  CSV, log, dataset), with where each episode's ``t = 0`` lies on the input's own time axis
 * ``write_tracks_mcap`` (the project's own ``TrackedAgentArray`` MCAP writer)
 * the ``IngestError`` subclasses below.
 """
@@ -16,7 +17,13 @@ Public API:
 from __future__ import annotations
 
 from stylepredict.errors import IngestError
-from stylepredict.ingest.core import ingest_file, ingest_files, inspect_log, read_input
+from stylepredict.ingest.core import (
+    InputTracks,
+    ingest_file,
+    ingest_files,
+    inspect_log,
+    read_input,
+)
 from stylepredict.ingest.errors import (
     AmbiguousTopicError,
     CorruptLogError,
@@ -48,6 +55,7 @@ __all__ = [
     "IdTypeChangedError",
     "IngestError",
     "IngestResult",
+    "InputTracks",
     "InvalidTracksError",
     "MappingError",
     "MissingEgoPoseError",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import polars as pl
@@ -354,6 +354,23 @@ def ingest_file(
 TRACKS_TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
 
 
+class InputTracks(NamedTuple):
+    """What ``read_input`` read: the tracks, what was dropped, and the episodes' origins.
+
+    Attributes:
+        tracks: the tracks table (each episode's ``t`` from its first frame, SPEC §1).
+        report: what was dropped, by reason.
+        origins: per episode, where its ``t = 0`` lies on the input's own time axis [s]
+            (``t_input = t + origin``; episodes missing from it start at 0): a CSV's ``t``
+            column, a dataset reader's time (highD ``frame / rate``, NGSIM seconds from the
+            file's first ``Global_Time``). A log's is its first message's time (not given).
+    """
+
+    tracks: pl.DataFrame
+    report: DropReport
+    origins: dict[str, float]
+
+
 def read_input(
     path: str | Path,
     *,
@@ -361,7 +378,7 @@ def read_input(
     rate: float = DEFAULT_RATE_HZ,
     max_gap: float = DEFAULT_MAX_GAP_S,
     on_invalid: OnInvalid = "raise",
-) -> tuple[pl.DataFrame, DropReport]:
+) -> InputTracks:
     """The tracks of any input a command takes, read the way its kind needs.
 
     A tracks Parquet or the generic tracks CSV goes to ``read_tracks``; a log (MCAP, bag) or a
@@ -376,7 +393,7 @@ def read_input(
         on_invalid: ``"raise"`` on bad rows, or ``"drop"`` them and count them in the report.
 
     Returns:
-        The tracks table and what was dropped.
+        The tracks table, what was dropped, and the episodes' origins (``InputTracks``).
 
     Raises:
         IngestError, TracksError: the input cannot be read (naming the file).
@@ -387,11 +404,16 @@ def read_input(
         from stylepredict.ingest.datasets import detect
 
         if suffix != ".csv" or detect(path) == "generic":
-            from stylepredict.tracks import read_tracks
+            from stylepredict.tracks import read_tracks_with_origins
 
-            return read_tracks(path, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+            return InputTracks(
+                *read_tracks_with_origins(path, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+            )
     result = ingest_file(path, topic=topic, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
-    return result.tracks, result.report
+    origins = {
+        ep.episode_id: float(ep.extra["t0_s"]) for ep in result.episodes if ep.extra.get("t0_s")
+    }
+    return InputTracks(result.tracks, result.report, origins)
 
 
 def ingest_files(

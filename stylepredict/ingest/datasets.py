@@ -47,6 +47,7 @@ from stylepredict.tracks import (
     OnInvalid,
     content_hash,
     dataset_layout,
+    first_stamps,
     read_csv_raw,
     resample,
     validate_tracks,
@@ -403,7 +404,10 @@ def ingest_dataset(
         raw = checked.frame
         report.add("implausible samples", checked.dropped, checked.warning or None)
         warnings = [*warnings, checked.warning] if checked.warning else warnings
-        tracks, rep = resample(raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid)
+        first = first_stamps(raw)  # where each episode's t = 0 lies on the reader's t axis
+        tracks, rep = resample(
+            raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid, t0=first
+        )
         report.merge(rep)
         tracks, rep = validate_tracks(tracks, source=file, on_invalid=on_invalid)
         report.merge(rep)
@@ -417,7 +421,7 @@ def ingest_dataset(
             source_file=file,
             topic=kind,
             content_hash=digest,
-            extra={"dataset": kind},
+            extra={"dataset": kind, "t0_s": (first or {}).get(ep, 0.0)},
         )
         for ep in tracks["episode_id"].unique(maintain_order=True).to_list()
     ]

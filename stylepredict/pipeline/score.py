@@ -28,15 +28,19 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
 
-from stylepredict.detection import EVENT_STYLES
+from stylepredict.detection import EVENT_STYLES, on_input_axis
 from stylepredict.engine.features import run_engine
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
 from stylepredict.models.bundle import ScoringModel
 from stylepredict.models.feature_sets import detected_events, model_table
+
+if TYPE_CHECKING:
+    from stylepredict.ingest import InputTracks
 
 EVENT_COUNT_COLUMNS = tuple(f"n_{s}" for s in EVENT_STYLES)
 SCORE_COLUMNS = (
@@ -134,6 +138,7 @@ def score_features(
     polynomials: pl.DataFrame | None = None,
     tracks: pl.DataFrame | None = None,
     events: pl.DataFrame | None = None,
+    origins: dict[str, float] | None = None,
 ) -> pl.DataFrame:
     """Predictions, dominant styles and events for a per-agent feature table (``SCORE_SCHEMA``).
 
@@ -145,6 +150,8 @@ def score_features(
         tracks: the tracks of ``features`` (events; needed when the model reads events, and by
             a cheung bundle).
         events: their events (default: detected on ``tracks`` with the model's detector).
+        origins: per episode, where the tracks' ``t = 0`` lies on the input's clock
+            (``ingest.read_input``): the listed events' times are given on that clock.
 
     Args:
         features: the engine's per-agent features (computed with ``model.engine``).
@@ -167,7 +174,14 @@ def score_features(
     keys = preds.select("episode_id", "agent_id")
     return (
         preds.join(dominant_styles(features), on=["episode_id", "agent_id"], how="left")
-        .join(agent_events(keys, events, model.detector), on=["episode_id", "agent_id"])
+        .join(
+            agent_events(
+                keys,
+                on_input_axis(events, origins) if events is not None and origins else events,
+                model.detector,
+            ),
+            on=["episode_id", "agent_id"],
+        )
         .with_columns(pl.lit(source, pl.String).alias("source"))
         .select(pl.col(c).cast(dt) for c, dt in SCORE_SCHEMA.items())
     )
@@ -182,19 +196,31 @@ def read_input_tracks(
         ConfigError: no such file or folder.
         IngestError, TracksError: the input cannot be read (naming the file).
     """
+    return _read(path, rate=rate, topic=topic).tracks
+
+
+def _read(path: str | Path, rate: float, topic: str | None) -> InputTracks:
     from stylepredict.errors import ConfigError
     from stylepredict.ingest import read_input
 
     p = Path(path)
     if not p.exists():
         raise ConfigError(f"{p}: no such file or folder")
-    return read_input(p, topic=topic, rate=rate)[0]
+    return read_input(p, topic=topic, rate=rate)
 
 
-def score_tracks(tracks: pl.DataFrame, model: ScoringModel, source: str) -> pl.DataFrame:
-    """Run the engine with the model's parameters on ``tracks`` and score every agent."""
+def score_tracks(
+    tracks: pl.DataFrame,
+    model: ScoringModel,
+    source: str,
+    origins: dict[str, float] | None = None,
+) -> pl.DataFrame:
+    """Run the engine with the model's parameters on ``tracks`` and score every agent (event
+    times on the input's clock where ``origins`` are given: ``score_features``)."""
     result = run_engine(tracks, model.engine)
-    return score_features(result.features, model, source, result.polynomials, tracks)
+    return score_features(
+        result.features, model, source, result.polynomials, tracks, origins=origins
+    )
 
 
 def score_inputs(
@@ -208,9 +234,10 @@ def score_inputs(
     Raises:
         ConfigError, IngestError, TracksError, ModelError: an input that cannot be scored.
     """
-    frames = [
-        score_tracks(read_input_tracks(p, rate=rate, topic=topic), model, str(p)) for p in paths
-    ]
+    frames = []
+    for p in paths:
+        read = _read(p, rate=rate, topic=topic)
+        frames.append(score_tracks(read.tracks, model, str(p), origins=read.origins))
     if not frames:
         return pl.DataFrame(schema=SCORE_SCHEMA)
     return pl.concat(frames, how="vertical_relaxed")

@@ -260,7 +260,7 @@ def _paper_tables(
     if real_tracks:
         from stylepredict.ingest import read_input
 
-        real_tracks_df, _ = read_input(real_tracks)
+        real_tracks_df = read_input(real_tracks).tracks
         real_result = run_engine(real_tracks_df, params)
     if real_result is not None and real_tracks_df is not None and real_annotations:
         from stylepredict.evaluation.annotations import read_annotations

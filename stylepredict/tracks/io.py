@@ -244,6 +244,29 @@ def read_tracks(
     Raises:
         TracksError: unreadable, malformed or unusable input.
     """
+    df, report, _ = read_tracks_with_origins(path, rate, max_gap, on_invalid, min_agents)
+    return df, report
+
+
+def read_tracks_with_origins(
+    path: str | Path,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    on_invalid: OnInvalid = "raise",
+    min_agents: int = 2,
+) -> tuple[pl.DataFrame, DropReport, dict[str, float]]:
+    """``read_tracks``, and where each episode's ``t = 0`` lies on the input's own time axis.
+
+    The tracks table counts an episode's time from its first frame (SPEC §1), so a CSV whose
+    episode starts at t = 350 s gives rows from t = 0; ``origins[episode] = 350.0`` maps the
+    table's times back (``t_input = t + origin``). A tracks Parquet is already on its own axis
+    (no entry).
+
+    Returns:
+        The validated tracks table, what was dropped, and the origins [s] of the episodes
+        that were re-based (those that start at 0 have none).
+    """
+    origins: dict[str, float] = {}
     path = Path(path)
     if not path.exists():
         raise TracksError("no such file", source=str(path))
@@ -265,8 +288,10 @@ def read_tracks(
             from stylepredict.tracks.plausibility import check_time_unit
 
             check_time_unit(df, file=str(path))  # raw stamps: seconds, not ms/µs/ns
+            first = first_stamps(df)
+            origins = {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
             df, report = resample(
-                df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
+                df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid, t0=first
             )
     elif suffix == ".csv":
         raw = _plausible(read_csv_raw(path, rate=rate), str(path), implausible)
@@ -277,12 +302,19 @@ def read_tracks(
             and _t_is_frame_over_rate(raw, rate)
         ):
             # only a frame column was given: keep the source grid, re-based to start at 0
+            origins = {
+                str(ep): f0 / rate
+                for ep, f0 in raw.group_by("episode_id").agg(pl.col("frame").min()).iter_rows()
+                if f0
+            }
             df = raw.with_columns(
                 (pl.col("frame") - pl.col("frame").min().over("episode_id")).alias("frame")
             ).with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
         else:
+            first = first_stamps(raw)
+            origins = {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
             df, report = resample(
-                raw, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid
+                raw, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid, t0=first
             )
     else:
         raise TracksError(
@@ -291,4 +323,19 @@ def read_tracks(
     report.merge(implausible)
     df, more = validate_tracks(df, source=str(path), min_agents=min_agents, on_invalid=on_invalid)
     report.merge(more)
-    return df, report
+    return df, report, origins
+
+
+def first_stamps(raw: pl.DataFrame) -> dict[str, float] | None:
+    """Each episode's first finite stamp [s]: the origin ``resample`` puts at frame 0 (None
+    for a time column that is not numeric, which the validation then names)."""
+    if "t" not in raw.columns or "episode_id" not in raw.columns:
+        return None
+    if not raw.schema["t"].is_numeric():
+        return None
+    first = (
+        raw.filter(pl.col("t").is_finite() & pl.col("episode_id").is_not_null())
+        .group_by(pl.col("episode_id").cast(pl.String))
+        .agg(pl.col("t").min())
+    )
+    return {str(ep): float(t0) for ep, t0 in first.iter_rows()}

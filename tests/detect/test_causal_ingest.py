@@ -108,3 +108,38 @@ def test_read_tracks_refuses_a_dataset_layout(tmp_path: Path) -> None:
     )
     df, _ = read_tracks(generic)
     assert df.filter(pl.col("agent_id") == "2")["y"].to_list() == [2.0] * 5
+
+
+def test_detect_times_events_on_the_input_clock(tmp_path: Path) -> None:
+    # the tracks table counts each episode from its first frame; the events file is on the
+    # CSV's own t (an episode cut from a recording at 350 s, another at 0, a third at epoch s)
+    tracks, t_cross = lane_change_scene()
+    parts = [
+        tracks.with_columns(pl.lit(name).alias("episode_id"), pl.col("t") + offset)
+        for name, offset in (("late", 350.0), ("zero", 0.0), ("epoch", 1.7e9))
+    ]
+    src = tmp_path / "clock.csv"
+    pl.concat(parts).select("episode_id", "agent_id", "t", "x", "y").write_csv(src)
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out), "--style", "lane_change"]) == 0
+    ev = pl.read_parquet(out).sort("episode_id")
+    assert ev["episode_id"].to_list() == ["epoch", "late", "zero"]
+    for (ep, t, t0, t1), offset in zip(
+        ev.select("episode_id", "t", "t_start", "t_end").iter_rows(),
+        (1.7e9, 350.0, 0.0),
+        strict=True,
+    ):
+        assert abs(t - (t_cross + offset)) <= 0.1, ep
+        assert t0 - offset >= 0 and t1 - offset <= 12.0 and t0 <= t <= t1, ep
+    # a dataset's reader clock too: highD frames from 1000 at 25 Hz (t = frame / 25)
+    highd = as_highd_csv(tracks, tmp_path / "02_tracks.csv")
+    shifted = tmp_path / "03_tracks.csv"
+    rows = highd.read_text().splitlines()
+    shifted.write_text(
+        "\n".join(
+            [rows[0]] + [f"{int(r.split(',', 1)[0]) + 999},{r.split(',', 1)[1]}" for r in rows[1:]]
+        )
+        + "\n"
+    )
+    assert main(["detect", str(shifted), "-o", str(out), "--style", "lane_change"]) == 0
+    assert abs(pl.read_parquet(out)["t"][0] - (t_cross + 1000 / 25)) <= 0.15

@@ -251,3 +251,37 @@ def test_layout_speeds_use_derived_velocities_only_where_null() -> None:
     by_agent = dict(zip(layout.agent_index.tolist(), layout.speed.tolist(), strict=True))
     speeds = sorted(set(np.round(list(by_agent.values()), 9)))
     assert speeds == [5.0, 10.0]  # a: |(3, 4)|; b: 1 m per frame at 10 Hz
+
+
+def test_origins_map_the_table_back_to_the_input_time_axis(tmp_path: Path) -> None:
+    from stylepredict.tracks import read_tracks_with_origins
+
+    # two episodes of the generic CSV, one starting at 350.2 s, one at 0; stamps off the grid
+    rows = [
+        ("late", a, 350.2 + k * 0.1 + 0.03 * (a == "b"), float(k), float(a == "b") * 4)
+        for k in range(30)
+        for a in ("a", "b")
+    ] + [("zero", a, k * 0.1, float(k), float(a == "b") * 4) for k in range(30) for a in ("a", "b")]
+    csv = tmp_path / "two.csv"
+    pl.DataFrame(rows, schema=["episode_id", "agent_id", "t", "x", "y"], orient="row").write_csv(
+        csv
+    )
+    df, _, origins = read_tracks_with_origins(csv)
+    assert origins == {"late": pytest.approx(350.2)}
+    late = df.filter(pl.col("episode_id") == "late")
+    assert late["t"].min() == 0.0  # the table counts from the episode's first stamp (SPEC §1)
+    # agent a's stamps 350.2 + 0.1 k (x = k) are the grid points: frame k, t = 0.1 k
+    a = late.filter(pl.col("agent_id") == "a")
+    np.testing.assert_allclose(a["x"].to_numpy(), 10 * a["t"].to_numpy(), atol=1e-9)
+    # a frame-only CSV keeps its grid, re-based: origin = first frame / rate
+    frames = tmp_path / "frames.csv"
+    pl.DataFrame(
+        {"agent_id": ["a", "b"] * 5, "frame": [f for f in range(120, 125) for _ in "ab"]}
+    ).with_columns(pl.col("frame").cast(pl.Float64).alias("x"), pl.lit(0.0).alias("y")).write_csv(
+        frames
+    )
+    df, _, origins = read_tracks_with_origins(frames)
+    assert origins == {"frames": pytest.approx(12.0)} and df["frame"].min() == 0
+    # a tracks Parquet is on its own axis already
+    _, _, origins = read_tracks_with_origins(write_tracks(tracks(), tmp_path / "t.parquet"))
+    assert origins == {}

@@ -223,6 +223,17 @@ def test_scores_list_each_agents_events(traffic: tuple) -> None:
         assert [e["t"] for e in row["events"]] == sorted(e["t"] for e in mine)
         assert row["event_detector"] == DEFAULT_DETECTOR
     assert scores["n_lane_change"].sum() > 0
+    # on the input's clock: each episode's origin added to its events' times, and only there
+    first = scores["episode_id"][0]
+    shifted = score_features(
+        feats, model, "x", tracks=tracks, events=events, origins={first: 350.0}
+    )
+    for a, b in zip(scores.iter_rows(named=True), shifted.iter_rows(named=True), strict=True):
+        offset = 350.0 if a["episode_id"] == first else 0.0
+        for ea, eb in zip(a["events"], b["events"], strict=True):
+            for c in ("t", "t_start", "t_end"):
+                assert eb[c] == pytest.approx(ea[c] + offset)
+        assert (a["behavior"], a["p_aggressive"]) == (b["behavior"], b["p_aggressive"])
     no_tracks = score_features(feats, model, "x")
     assert no_tracks["n_lane_change"].null_count() == no_tracks.height
     events_model = ScoringModel(est, "lr", cols, ENGINE, feature_set="events")

@@ -84,7 +84,7 @@ def test_position_noise_of_a_poor_tracker_is_not_taken_for_spikes(noise_m: float
     # the fixed 1 m slack alone drops the noise's tail, and from 0.4 m fails the whole file
     fixed = Limits(noise_factor=1e-9)
     if noise_m >= 0.4:
-        with pytest.raises(ImplausibleDataError, match="more than 1.00%"):
+        with pytest.raises(ImplausibleDataError, match=r"more than 1\.00%"):
             check_observations(raw, file="f.csv", limits=fixed)
     else:
         assert check_observations(raw, file="f.csv", limits=fixed).dropped > 0
