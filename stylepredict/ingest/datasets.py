@@ -15,8 +15,11 @@ Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it e
 * **highD** (``NN_tracks.csv`` with ``NN_tracksMeta.csv`` and ``NN_recordingMeta.csv`` beside
   it): ``frame``, ``id``, ``x``, ``y`` (the bounding box's upper-left corner [m]), ``width``,
   ``height`` [m], ``xVelocity``, ``yVelocity`` [m/s], ``laneId``. Positions become the box
-  centre (x + width/2, y + height/2); t = frame / ``frameRate`` of the recording meta
-  (25 Hz when the meta file is absent, with a warning); class from ``tracksMeta.class``.
+  centre (x + width/2, y + height/2), mirrored into a right-handed frame: highD's image axes
+  put y downward, so y and yVelocity are negated (else every left would read right: a
+  vehicle driving toward +x turns left toward smaller image y); t = frame / ``frameRate`` of
+  the recording meta (25 Hz when the meta file is absent, with a warning); class from
+  ``tracksMeta.class``.
   Episode: ``highD_NN``.
 * **NGSIM** (US-101, I-80, Lankershim, Peachtree trajectory tables; CSV with a header, or the
   original whitespace-separated ``.txt`` without one): ``Vehicle_ID``, ``Frame_ID``,
@@ -245,10 +248,11 @@ def read_highd(path: Path) -> DatasetTable:
         pl.col("id"),
         (pl.col("frame").cast(pl.Float64) / rate).alias("t"),
         (pl.col("x") + pl.col("width") / 2).alias("x"),
-        (pl.col("y") + pl.col("height") / 2).alias("y"),
+        # the image frame's y points down: mirrored, so that left is left (module docstring)
+        (-(pl.col("y") + pl.col("height") / 2)).alias("y"),
         *(
-            pl.col(src).alias(dst)
-            for src, dst in (("xVelocity", "vx"), ("yVelocity", "vy"))
+            (sign * pl.col(src)).alias(dst)
+            for src, dst, sign in (("xVelocity", "vx", 1.0), ("yVelocity", "vy", -1.0))
             if src in df.columns
         ),
         pl.col("laneId").cast(pl.Int16).alias("lane"),

@@ -95,7 +95,8 @@ def as_ngsim_csv(tracks: pl.DataFrame, path: Path) -> Path:
 
 
 def as_highd_csv(tracks: pl.DataFrame, path: Path) -> Path:
-    """The scene in highD's own layout: 25 Hz frames, the box's top-left corner, no meta."""
+    """The scene as highD records it: 25 Hz frames, image axes (y downward, so the scene's y
+    negated), the box's top-left corner, no meta files."""
     # 25 Hz source samples of the 10 Hz scene (linear between its frames)
     lines = ["frame,id,x,y,width,height,xVelocity,yVelocity,laneId"]
     for k, (_agent, track) in enumerate(
@@ -105,6 +106,6 @@ def as_highd_csv(tracks: pl.DataFrame, path: Path) -> Path:
         ts = np.arange(0.0, t[-1] + 1e-9, 1 / 25)
         xs, ys = np.interp(ts, t, track["x"].to_numpy()), np.interp(ts, t, track["y"].to_numpy())
         for f, (x, y) in enumerate(zip(xs, ys, strict=True)):
-            lines.append(f"{f + 1},{k + 1},{x - 2.25},{y - 0.9},4.5,1.8,15,0,2")
+            lines.append(f"{f + 1},{k + 1},{x - 2.25},{-y - 0.9},4.5,1.8,15,0,2")
     path.write_text("\n".join(lines) + "\n")
     return path

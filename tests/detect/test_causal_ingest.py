@@ -88,6 +88,8 @@ def test_detect_reads_ngsim_and_highd_tables_in_their_own_units(tmp_path: Path) 
         assert ev["style"].to_list() == ["lane_change"], name
         assert abs(ev["t"][0] - t_cross) <= 0.15, name
         assert abs(ev["score"][0] - 3.5) <= 0.5, name  # the move's lateral displacement [m]
+        # the scene's move is to the left: highD's image frame (y down) is mirrored back
+        assert ev["direction"][0] == "left", name
 
 
 def test_read_tracks_refuses_a_dataset_layout(tmp_path: Path) -> None:

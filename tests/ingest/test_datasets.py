@@ -104,7 +104,8 @@ def test_highd_box_centre_lane_and_rate(tmp_path: Path) -> None:
     # source frame fr at t = fr / 25; grid frame k at t = 1/25 + k / 10 → fr = 1 + 2.5 k
     fr = 1 + 2.5 * one["frame"].to_numpy()
     np.testing.assert_allclose(one["x"].to_numpy(), 10 + 1.2 * fr + 4.0 / 2, atol=1e-9)
-    np.testing.assert_allclose(one["y"].to_numpy(), 20.0 + 2.0 / 2, atol=1e-9)
+    # the box centre, mirrored out of the image frame (y downward) into a right-handed one
+    np.testing.assert_allclose(one["y"].to_numpy(), -(20.0 + 2.0 / 2), atol=1e-9)
     assert set(one["lane"]) == {2}
     assert dict(tr.select("agent_id", "agent_type").unique().iter_rows()) == {
         "1": "car",
