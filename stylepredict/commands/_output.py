@@ -194,6 +194,16 @@ def info(message: str) -> None:
     stderr_console().print(message, markup=False)
 
 
+def print_drop_report(report: Any) -> None:
+    """What reading an input dropped (a ``tracks.DropReport``), in yellow on stderr."""
+    if not report.total:
+        return
+    console = stderr_console()
+    for detail in report.details:
+        console.print(detail, style="yellow", markup=False)
+    console.print(f"[yellow]dropped:[/] {report.summary()}")
+
+
 @contextmanager
 def progress_bar(label: str, total: float | None) -> Iterator[Callable[..., None]]:
     """A rich progress bar with count, elapsed time and ETA on stderr.

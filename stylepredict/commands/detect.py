@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import typer
 
@@ -48,6 +49,11 @@ def register(app: typer.Typer) -> None:
         ),
         topic: str | None = typer.Option(None, "--topic", help="Topic of a log file."),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV/log input [Hz]."),
+        drop_invalid: bool = typer.Option(
+            False,
+            "--drop-invalid",
+            help="Drop (and count) bad rows (NaN positions, repeated stamps) instead of failing.",
+        ),
         features_out: Path | None = typer.Option(
             None, "--features", help="Also write per-agent event features (Parquet)."
         ),
@@ -59,6 +65,7 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet."""
+        from stylepredict.commands._output import print_drop_report
         from stylepredict.detection import DEFAULT_DETECTOR, detect, on_input_axis
         from stylepredict.detection.features import event_features
         from stylepredict.errors import ConfigError
@@ -67,18 +74,24 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"{tracks}: no such file")
         t0_ns = 0
         origins: dict[str, float] = {}
+        on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
         if markers_out is not None and tracks.suffix.lower() == ".mcap":
             from stylepredict.ingest.core import ingest_file
 
-            ingested = ingest_file(tracks, topic=topic, rate=rate)
+            ingested = ingest_file(tracks, topic=topic, rate=rate, on_invalid=on_invalid)
             df = ingested.tracks
+            print_drop_report(ingested.report)
             topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]
             t0_ns = _first_log_time(tracks, topics)
         else:
             from stylepredict.ingest import read_input
 
             # a tracks table, or a log or dataset (NGSIM feet, highD 25 Hz) converted by ingest
-            df, _, origins = read_input(tracks, topic=topic, rate=rate)
+            # an episode of one vehicle is no error here: its own kinematics still show events
+            df, report, origins = read_input(
+                tracks, topic=topic, rate=rate, on_invalid=on_invalid, min_agents=1
+            )
+            print_drop_report(report)
         events = detect(
             df, detector=detector or DEFAULT_DETECTOR, radius=radius, styles=tuple(style or ())
         )

@@ -28,16 +28,11 @@ FEATURES_EXAMPLE = (
 
 
 def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
-    from rich.console import Console
-
+    from stylepredict.commands._output import print_drop_report
     from stylepredict.ingest import read_input
 
     tracks, report, _ = read_input(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
-    if report.total:
-        console = Console(stderr=True)
-        for detail in report.details:
-            console.print(detail, style="yellow", highlight=False, markup=False, soft_wrap=True)
-        console.print(f"[yellow]dropped:[/] {report.summary()}")
+    print_drop_report(report)
     return tracks
 
 

@@ -378,6 +378,7 @@ def read_input(
     rate: float = DEFAULT_RATE_HZ,
     max_gap: float = DEFAULT_MAX_GAP_S,
     on_invalid: OnInvalid = "raise",
+    min_agents: int = 2,
 ) -> InputTracks:
     """The tracks of any input a command takes, read the way its kind needs.
 
@@ -391,6 +392,8 @@ def read_input(
         rate: grid rate [Hz].
         max_gap: longest gap [s] to interpolate across.
         on_invalid: ``"raise"`` on bad rows, or ``"drop"`` them and count them in the report.
+        min_agents: a tracks table's episodes with fewer agents are an error (or dropped);
+            ``detect`` takes 1 (a lone vehicle still has its own kinematics).
 
     Returns:
         The tracks table, what was dropped, and the episodes' origins (``InputTracks``).
@@ -407,7 +410,9 @@ def read_input(
             from stylepredict.tracks import read_tracks_with_origins
 
             return InputTracks(
-                *read_tracks_with_origins(path, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+                *read_tracks_with_origins(
+                    path, rate=rate, max_gap=max_gap, on_invalid=on_invalid, min_agents=min_agents
+                )
             )
     result = ingest_file(path, topic=topic, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
     origins = {

@@ -50,6 +50,7 @@ from stylepredict.tracks import (
     OnInvalid,
     content_hash,
     dataset_layout,
+    drop_repeated_rows,
     first_stamps,
     read_csv_raw,
     resample,
@@ -396,12 +397,9 @@ def ingest_dataset(
         # a table's row order carries no meaning (as for the generic CSV): sort it, stably;
         # a row repeated whole says nothing new and is dropped, counted (rows of one agent
         # and time that differ are still an error)
-        unique = raw.unique(maintain_order=True)
-        if (repeats := raw.height - unique.height) > 0:
-            detail = f"{file}: {repeats} row(s) repeated whole, dropped"
-            report.add("rows repeated whole", repeats, detail)
-            warnings = [*warnings, detail]
-        raw = unique.sort("episode_id", "agent_id", "t", maintain_order=True, nulls_last=True)
+        raw = drop_repeated_rows(raw, file, report)
+        warnings = [*warnings, *report.details]
+        raw = raw.sort("episode_id", "agent_id", "t", maintain_order=True, nulls_last=True)
         from stylepredict.tracks.plausibility import check_observations
 
         checked = check_observations(raw, file=file, topic=kind)

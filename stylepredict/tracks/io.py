@@ -207,6 +207,19 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     return df.sort("episode_id", "agent_id", "t", maintain_order=True, nulls_last=True)
 
 
+def drop_repeated_rows(raw: pl.DataFrame, source: str, report: DropReport) -> pl.DataFrame:
+    """``raw`` without the rows that repeat an earlier row whole, counted in ``report``.
+
+    A table (unlike a log) may list a row twice by an export's mistake; the copy says nothing
+    new. Rows of one agent and time that differ in any column are kept: the validation names
+    them as an error.
+    """
+    unique = raw.unique(maintain_order=True)
+    if (repeats := raw.height - unique.height) > 0:
+        report.add("rows repeated whole", repeats, f"{source}: {repeats} row(s) repeated whole")
+    return unique
+
+
 def _t_is_frame_over_rate(raw: pl.DataFrame, rate: float) -> bool:
     t = raw.get_column("t").to_numpy()
     f = raw.get_column("frame").to_numpy().astype(float)
@@ -294,7 +307,8 @@ def read_tracks_with_origins(
                 df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid, t0=first
             )
     elif suffix == ".csv":
-        raw = _plausible(read_csv_raw(path, rate=rate), str(path), implausible)
+        raw = drop_repeated_rows(read_csv_raw(path, rate=rate), str(path), report)
+        raw = _plausible(raw, str(path), implausible)
         if (
             raw.get_column("t").dtype == pl.Float64
             and "frame" in raw.columns
@@ -313,9 +327,10 @@ def read_tracks_with_origins(
         else:
             first = first_stamps(raw)
             origins = {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
-            df, report = resample(
+            df, resampled = resample(
                 raw, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid, t0=first
             )
+            report.merge(resampled)
     else:
         raise TracksError(
             f"unknown tracks format {suffix!r} (expected .parquet or .csv)", source=str(path)

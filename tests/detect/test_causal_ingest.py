@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
+import pytest
 
 from detect.scenes import as_highd_csv, as_ngsim_csv, lane_change_scene
 from stylepredict.cli import main
@@ -93,7 +94,6 @@ def test_detect_reads_ngsim_and_highd_tables_in_their_own_units(tmp_path: Path) 
 
 
 def test_read_tracks_refuses_a_dataset_layout(tmp_path: Path) -> None:
-    import pytest
 
     from stylepredict.errors import TracksError
     from stylepredict.tracks import read_tracks
@@ -145,3 +145,35 @@ def test_detect_times_events_on_the_input_clock(tmp_path: Path) -> None:
     )
     assert main(["detect", str(shifted), "-o", str(out), "--style", "lane_change"]) == 0
     assert abs(pl.read_parquet(out)["t"][0] - (t_cross + 1000 / 25)) <= 0.15
+
+
+def test_detect_takes_a_lone_vehicle_a_repeated_row_and_drops_bad_rows_on_request(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    tracks, t_cross = lane_change_scene()
+    lone = tracks.filter(pl.col("agent_id") == "lc").with_columns(
+        pl.lit("solo").alias("episode_id")
+    )
+    table = pl.concat([tracks, lone]).select("episode_id", "agent_id", "t", "x", "y")
+    src = tmp_path / "scenes.csv"
+    pl.concat([table, table.slice(7, 1)]).write_csv(src)  # one row twice, as exports do
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out), "--style", "lane_change"]) == 0
+    ev = pl.read_parquet(out).sort("episode_id")
+    # the lone vehicle's lane change is found from its own kinematics, as in company
+    assert ev["episode_id"].to_list() == ["ep", "solo"]
+    assert all(abs(t - t_cross) <= 0.1 for t in ev["t"])
+    assert "1 row(s) repeated whole" in capsys.readouterr().err
+    # a NaN position fails the file with the row named, or is dropped and counted on request
+    bad = table.with_columns(
+        pl.when((pl.col("agent_id") == "a") & (pl.col("t") == 2.0))
+        .then(None)
+        .otherwise(pl.col("x"))
+        .alias("x")
+    )
+    bad.write_csv(src)
+    assert main(["detect", str(src), "-o", str(out)]) == 2
+    assert "agent 'a'" in capsys.readouterr().err
+    assert main(["detect", str(src), "-o", str(out), "--drop-invalid"]) == 0
+    assert "dropped" in capsys.readouterr().err
+    assert pl.read_parquet(out).filter(pl.col("style") == "lane_change").height == 2
