@@ -301,10 +301,8 @@ def read_tracks_with_origins(
             from stylepredict.tracks.plausibility import check_time_unit
 
             check_time_unit(df, file=str(path))  # raw stamps: seconds, not ms/µs/ns
-            first = first_stamps(df)
-            origins = {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
-            df, report = resample(
-                df, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid, t0=first
+            df, origins = _resample_from_first_stamps(
+                df, rate, max_gap, str(path), on_invalid, report
             )
     elif suffix == ".csv":
         raw = drop_repeated_rows(read_csv_raw(path, rate=rate), str(path), report)
@@ -325,12 +323,9 @@ def read_tracks_with_origins(
                 (pl.col("frame") - pl.col("frame").min().over("episode_id")).alias("frame")
             ).with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
         else:
-            first = first_stamps(raw)
-            origins = {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
-            df, resampled = resample(
-                raw, rate=rate, max_gap=max_gap, source=str(path), on_invalid=on_invalid, t0=first
+            df, origins = _resample_from_first_stamps(
+                raw, rate, max_gap, str(path), on_invalid, report
             )
-            report.merge(resampled)
     else:
         raise TracksError(
             f"unknown tracks format {suffix!r} (expected .parquet or .csv)", source=str(path)
@@ -339,6 +334,24 @@ def read_tracks_with_origins(
     df, more = validate_tracks(df, source=str(path), min_agents=min_agents, on_invalid=on_invalid)
     report.merge(more)
     return df, report, origins
+
+
+def _resample_from_first_stamps(
+    raw: pl.DataFrame,
+    rate: float,
+    max_gap: float,
+    source: str,
+    on_invalid: OnInvalid,
+    report: DropReport,
+) -> tuple[pl.DataFrame, dict[str, float]]:
+    """``resample`` with each episode's frame 0 at its first stamp, and those stamps (the
+    non-zero ones: the origins of ``read_tracks_with_origins``); drops go to ``report``."""
+    first = first_stamps(raw)
+    df, resampled = resample(
+        raw, rate=rate, max_gap=max_gap, source=source, on_invalid=on_invalid, t0=first
+    )
+    report.merge(resampled)
+    return df, {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
 
 
 def first_stamps(raw: pl.DataFrame) -> dict[str, float] | None:
