@@ -162,9 +162,19 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     """
     path = Path(path)
     try:
-        df = pl.read_csv(path, infer_schema_length=10000)
+        header = pl.read_csv(path, n_rows=0).columns
+        # ids as written: "007" stays "007" (inferred as an integer it would come back as "7")
+        ids = {*CSV_ALIASES["agent_id"], *CSV_ALIASES["episode_id"]}
+        as_text = {c: pl.String for c in header if c.lower().strip() in ids}
+        df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
+    if df.width == 1 and (seps := [c for c in ";\t|" if c in df.columns[0]]):
+        raise TracksError(
+            f"one column only: the header looks separated by {seps[0]!r}, and the generic "
+            "tracks CSV is comma-separated",
+            source=str(path),
+        )
     if (kind := dataset_layout(df.columns)) is not None:
         # read as the generic CSV it would pass with the wrong units (NGSIM feet) or clock
         # (highD's 25 Hz frames taken at the grid rate): refuse, and name the reader

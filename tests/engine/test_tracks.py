@@ -285,3 +285,22 @@ def test_origins_map_the_table_back_to_the_input_time_axis(tmp_path: Path) -> No
     # a tracks Parquet is on its own axis already
     _, _, origins = read_tracks_with_origins(write_tracks(tracks(), tmp_path / "t.parquet"))
     assert origins == {}
+
+
+def test_csv_ids_stay_as_written_and_a_wrong_separator_is_named(tmp_path: Path) -> None:
+    csv = tmp_path / "ids.csv"
+    rows = [
+        f"{a},s{e},{k / 10},{k},{4 * (a == '007')}"
+        for e in (1, 2)
+        for a in ("007", "12")
+        for k in range(3)
+    ]
+    csv.write_text("track_id,scene,t,x,y\n" + "\n".join(rows) + "\n")
+    df, _ = read_tracks(csv)
+    # "007" read as an integer would come back as "7" and miss a reference that writes "007"
+    assert sorted(set(df["agent_id"])) == ["007", "12"]
+    assert sorted(set(df["episode_id"])) == ["s1", "s2"]
+    semi = tmp_path / "semi.csv"
+    semi.write_text(csv.read_text().replace(",", ";"))
+    with pytest.raises(TracksError, match=r"semi\.csv.*separated by ';'"):
+        read_tracks(semi)
