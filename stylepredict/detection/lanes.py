@@ -253,23 +253,24 @@ def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lan
     width, phase, resultant = _lattice(d, w, p)
     index = np.rint((d - phase) / width).astype(np.int64)
     ks = np.arange(int(index.min()), int(index.max()) + 1)
-    occupied: list[tuple[int, float]] = []
+    occupied: list[tuple[int, float, float]] = []  # (lattice index, centre, weight)
     for k in ks:
         inside = index == k
-        if w[inside].sum() >= p.min_lane_weight:
-            occupied.append((int(k), float(np.average(d[inside], weights=w[inside]))))
+        if (weight := float(w[inside].sum())) >= p.min_lane_weight:
+            occupied.append((int(k), float(np.average(d[inside], weights=w[inside])), weight))
     if not occupied:
         return empty
-    # keep the occupied lanes as one consecutive block (the largest), so that boundaries lie
-    # between adjacent lanes only
-    blocks: list[list[tuple[int, float]]] = [[occupied[0]]]
+    # keep the occupied lanes as one consecutive block (the largest, and of equally large ones
+    # the one most vehicles hold: a tie broken by position would depend on the road's
+    # handedness), so that boundaries lie between adjacent lanes only
+    blocks: list[list[tuple[int, float, float]]] = [[occupied[0]]]
     for lane in occupied[1:]:
         if lane[0] == blocks[-1][-1][0] + 1:
             blocks[-1].append(lane)
         else:
             blocks.append([lane])
-    block = max(blocks, key=len)
-    c = np.array([v for _, v in block])
+    block = max(blocks, key=lambda b: (len(b), sum(lane[2] for lane in b)))
+    c = np.array([v for _, v, _ in block])
     inner = 0.5 * (c[1:] + c[:-1])
     bounds = np.concatenate([[c[0] - 0.5 * width], inner, [c[-1] + 0.5 * width]])
     confident = bool(resultant >= p.min_resultant and runs >= p.min_agents and len(c) >= 2)

@@ -348,3 +348,24 @@ def test_a_held_lane_is_driven_along_the_road() -> None:
     # too short, or too near the boundary (1.75 ± 0.5), holds nothing
     assert _held_stretches(d[8:12], np.zeros(4), ln, 0.5, np.radians(10.0), 3) == []
     assert _held_stretches(np.full(5, 1.4), np.zeros(5), ln, 0.5, np.radians(10.0), 3) == []
+
+
+def test_of_two_equal_blocks_of_lanes_the_busier_is_kept_in_either_handedness() -> None:
+    # lanes at 0 and 3.6 m (two vehicles each), an empty lane at 7.2, lanes at 10.8 and 14.4
+    # (five each): two blocks of two occupied lanes. The model keeps one block; the busier one,
+    # and the same one on the mirrored road (a tie broken by position depended on handedness)
+    vehicles = {}
+    for k, (d, n) in enumerate(((0.0, 2), (3.6, 2), (10.8, 5), (14.4, 5))):
+        for j in range(n):
+            vehicles[f"k{k}{j}"] = (-40.0 + 17.0 * j + 5.0 * k, 14.0, d + 0.1 * (j % 2), None)
+    tracks = scene(vehicles, angle=0.4)
+    mirrored = tracks.with_columns(-pl.col("y"))
+    busy = {a for a in vehicles if a[1] in "23"}
+    for t in (tracks, mirrored):
+        sig = compute_signals(t)
+        model = lane_model(sig)
+        (ln,) = [x for x in model.lanes if x.confident]
+        assert len(ln.centres) == 2
+        agents = sig.to_frame()["agent_id"].to_numpy()
+        inside = (model.d >= ln.boundaries[0]) & (model.d <= ln.boundaries[-1])
+        assert set(agents[inside]) == busy
