@@ -140,7 +140,10 @@ def read_annotations(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.Data
         if path.suffix.lower() in (".parquet", ".pq"):
             raw = pl.read_parquet(path)
         elif path.suffix.lower() == ".csv":
-            raw = pl.read_csv(path, infer_schema_length=10000)
+            # ids as written ("007" stays "007", as the tracks' ids do)
+            header = pl.read_csv(path, n_rows=0).columns
+            ids = {c: pl.String for c in header if c in ("episode_id", "agent_id")}
+            raw = pl.read_csv(path, infer_schema_length=10000, schema_overrides=ids)
         else:
             raise AnnotationError(f"{path}: unknown annotation format {path.suffix!r}")
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:

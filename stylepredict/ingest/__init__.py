@@ -7,7 +7,7 @@ Public API:
   accept_partial=False, on_invalid="raise") -> IngestResult``
 * ``ingest_files(paths, **same) -> BatchResult`` (failures collected, never raised)
 * ``inspect_log(path) -> list[TopicInfo]``
-* ``read_input(path, *, topic=None, rate=10.0, max_gap=0.5, on_invalid="raise") ->
+* ``read_input(path, *, topic=None, rate=10.0, max_gap=0.5, on_invalid="raise", min_agents=2) ->
   InputTracks(tracks, report, origins)``: any input of a command (tracks Parquet, generic
   CSV, log, dataset), with where each episode's ``t = 0`` lies on the input's own time axis
 * ``write_tracks_mcap`` (the project's own ``TrackedAgentArray`` MCAP writer)

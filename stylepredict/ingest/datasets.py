@@ -51,9 +51,8 @@ from stylepredict.tracks import (
     content_hash,
     dataset_layout,
     drop_repeated_rows,
-    first_stamps,
     read_csv_raw,
-    resample,
+    resample_with_origins,
     validate_tracks,
 )
 
@@ -406,9 +405,9 @@ def ingest_dataset(
         raw = checked.frame
         report.add("implausible samples", checked.dropped, checked.warning or None)
         warnings = [*warnings, checked.warning] if checked.warning else warnings
-        first = first_stamps(raw)  # where each episode's t = 0 lies on the reader's t axis
-        tracks, rep = resample(
-            raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid, t0=first
+        # and where each episode's t = 0 lies on the reader's clock
+        tracks, rep, first = resample_with_origins(
+            raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid
         )
         report.merge(rep)
         tracks, rep = validate_tracks(tracks, source=file, on_invalid=on_invalid)
@@ -423,7 +422,7 @@ def ingest_dataset(
             source_file=file,
             topic=kind,
             content_hash=digest,
-            extra={"dataset": kind, "t0_s": (first or {}).get(ep, 0.0)},
+            extra={"dataset": kind, "t0_s": first.get(ep, 0.0)},
         )
         for ep in tracks["episode_id"].unique(maintain_order=True).to_list()
     ]

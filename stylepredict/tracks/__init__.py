@@ -19,7 +19,6 @@ from stylepredict.tracks.io import (
     content_hash,
     dataset_layout,
     drop_repeated_rows,
-    first_stamps,
     frame_hash,
     read_csv_raw,
     read_episode_metadata,
@@ -27,7 +26,12 @@ from stylepredict.tracks.io import (
     read_tracks_with_origins,
     write_tracks,
 )
-from stylepredict.tracks.resample import derive_velocities, episode_rates, resample
+from stylepredict.tracks.resample import (
+    derive_velocities,
+    episode_rates,
+    resample,
+    resample_with_origins,
+)
 from stylepredict.tracks.schema import (
     AGENT_TYPES,
     DEFAULT_MAX_GAP_S,
@@ -68,13 +72,13 @@ __all__ = [
     "drop_repeated_rows",
     "empty_tracks",
     "episode_rates",
-    "first_stamps",
     "frame_hash",
     "read_csv_raw",
     "read_episode_metadata",
     "read_tracks",
     "read_tracks_with_origins",
     "resample",
+    "resample_with_origins",
     "validate_raw",
     "validate_tracks",
     "write_tracks",

@@ -12,7 +12,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.errors import TracksError
-from stylepredict.tracks.resample import episode_rates, resample
+from stylepredict.tracks.resample import episode_rates, resample_with_origins
 from stylepredict.tracks.schema import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_RATE_HZ,
@@ -163,18 +163,18 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     path = Path(path)
     try:
         header = pl.read_csv(path, n_rows=0).columns
+        if len(header) == 1 and (seps := [c for c in ";\t|" if c in header[0]]):
+            raise TracksError(
+                f"one column only: the header looks separated by {seps[0]!r}, and the generic "
+                "tracks CSV is comma-separated",
+                source=str(path),
+            )
         # ids as written: "007" stays "007" (inferred as an integer it would come back as "7")
         ids = {*CSV_ALIASES["agent_id"], *CSV_ALIASES["episode_id"]}
         as_text = {c: pl.String for c in header if c.lower().strip() in ids}
         df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
-    if df.width == 1 and (seps := [c for c in ";\t|" if c in df.columns[0]]):
-        raise TracksError(
-            f"one column only: the header looks separated by {seps[0]!r}, and the generic "
-            "tracks CSV is comma-separated",
-            source=str(path),
-        )
     if (kind := dataset_layout(df.columns)) is not None:
         # read as the generic CSV it would pass with the wrong units (NGSIM feet) or clock
         # (highD's 25 Hz frames taken at the grid rate): refuse, and name the reader
@@ -201,6 +201,19 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
     for col in ("x", "y"):
         if col not in df.columns:
             raise TracksError(f"no {col!r} column", source=str(path), field=col)
+    for col in ("t", "frame", "x", "y", "vx", "vy"):
+        if col not in df.columns or df.schema[col].is_numeric() or df.schema[col] == pl.Null:
+            continue
+        number = pl.col(col).cast(pl.Float64, strict=False)
+        bad = df.with_row_index("_row").filter(pl.col(col).is_not_null() & number.is_null())
+        if bad.height:
+            row = bad.row(0, named=True)
+            raise TracksError(
+                f"column {col!r} is not numeric: data row {row['_row'] + 1} holds {row[col]!r}",
+                source=str(path),
+                field=col,
+            )
+        df = df.with_columns(number)
     if "t" not in df.columns:
         if "frame" not in df.columns:
             raise TracksError(
@@ -282,8 +295,8 @@ def read_tracks_with_origins(
 
     The tracks table counts an episode's time from its first frame (SPEC §1), so a CSV whose
     episode starts at t = 350 s gives rows from t = 0; ``origins[episode] = 350.0`` maps the
-    table's times back (``t_input = t + origin``). A tracks Parquet is already on its own axis
-    (no entry).
+    table's times back (``t_input = t + origin``). A tracks Parquet gives the origins its
+    episode metadata holds (``extra["t0_s"]``, written by ``ingest`` of a dataset).
 
     Returns:
         The validated tracks table, what was dropped, and the origins [s] of the episodes
@@ -307,7 +320,13 @@ def read_tracks_with_origins(
         if "t" not in df.columns and "frame" in df.columns:
             df = df.with_columns((pl.col("frame").cast(pl.Float64) / rate).alias("t"))
         df = _plausible(df, str(path), implausible)
-        if "frame" not in df.columns:
+        if "frame" in df.columns:  # a tracks table: its origins travel in its metadata
+            origins = {
+                m.episode_id: float(m.extra["t0_s"])
+                for m in read_episode_metadata(path)
+                if m.extra.get("t0_s")
+            }
+        else:
             from stylepredict.tracks.plausibility import check_time_unit
 
             check_time_unit(df, file=str(path))  # raw stamps: seconds, not ms/µs/ns
@@ -354,26 +373,10 @@ def _resample_from_first_stamps(
     on_invalid: OnInvalid,
     report: DropReport,
 ) -> tuple[pl.DataFrame, dict[str, float]]:
-    """``resample`` with each episode's frame 0 at its first stamp, and those stamps (the
-    non-zero ones: the origins of ``read_tracks_with_origins``); drops go to ``report``."""
-    first = first_stamps(raw)
-    df, resampled = resample(
-        raw, rate=rate, max_gap=max_gap, source=source, on_invalid=on_invalid, t0=first
+    """``resample``, with the non-zero origins it used (each episode's first valid stamp: the
+    origins of ``read_tracks_with_origins``); drops go to ``report``."""
+    df, resampled, first = resample_with_origins(
+        raw, rate=rate, max_gap=max_gap, source=source, on_invalid=on_invalid
     )
     report.merge(resampled)
-    return df, {ep: t0 for ep, t0 in (first or {}).items() if t0 != 0}
-
-
-def first_stamps(raw: pl.DataFrame) -> dict[str, float] | None:
-    """Each episode's first finite stamp [s]: the origin ``resample`` puts at frame 0 (None
-    for a time column that is not numeric, which the validation then names)."""
-    if "t" not in raw.columns or "episode_id" not in raw.columns:
-        return None
-    if not raw.schema["t"].is_numeric():
-        return None
-    first = (
-        raw.filter(pl.col("t").is_finite() & pl.col("episode_id").is_not_null())
-        .group_by(pl.col("episode_id").cast(pl.String))
-        .agg(pl.col("t").min())
-    )
-    return {str(ep): float(t0) for ep, t0 in first.iter_rows()}
+    return df, {ep: t0 for ep, t0 in first.items() if t0 != 0}

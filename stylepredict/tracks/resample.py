@@ -29,7 +29,21 @@ def resample(
     on_invalid: OnInvalid = "raise",
     t0: Mapping[str, float] | None = None,
 ) -> tuple[pl.DataFrame, DropReport]:
-    """Put asynchronous observations on each episode's fixed grid.
+    """Put asynchronous observations on each episode's fixed grid (``resample_with_origins``
+    without the origins)."""
+    out, report, _ = resample_with_origins(raw, rate, max_gap, source, on_invalid, t0)
+    return out, report
+
+
+def resample_with_origins(
+    raw: pl.DataFrame,
+    rate: float = DEFAULT_RATE_HZ,
+    max_gap: float = DEFAULT_MAX_GAP_S,
+    source: str | None = None,
+    on_invalid: OnInvalid = "raise",
+    t0: Mapping[str, float] | None = None,
+) -> tuple[pl.DataFrame, DropReport, dict[str, float]]:
+    """Put asynchronous observations on each episode's fixed grid, and say where frame 0 is.
 
     Frame k of an episode is at ``t0 + k / rate`` where t0 is the episode's first stamp (or the
     value in ``t0``). Positions and velocities are interpolated linearly between the two
@@ -46,7 +60,8 @@ def resample(
         t0: optional per-episode origin [s]; default the episode's first stamp.
 
     Returns:
-        The tracks table (sorted by episode, frame, agent) and what was dropped.
+        The tracks table (sorted by episode, frame, agent), what was dropped, and each
+        episode's origin [s] on the input's clock (its first valid stamp, or ``t0``'s).
 
     Raises:
         TracksError: bad input (see ``validate_raw``) or a non-positive rate or gap.
@@ -56,7 +71,9 @@ def resample(
     if not (max_gap > 0):
         raise TracksError(f"max_gap must be positive, got {max_gap}", source=source)
     df, order, ep_codes, ag_codes, report = _validate_raw_coded(raw, source, on_invalid)
-    out, n_outside_grid = _resample_sorted(df, order, ep_codes, ag_codes, rate, max_gap, t0, source)
+    out, n_outside_grid, origins = _resample_sorted(
+        df, order, ep_codes, ag_codes, rate, max_gap, t0, source
+    )
     report.add("observations between grid points with no grid point in reach", n_outside_grid)
     if out.height == 0:
         raise TracksError(
@@ -68,7 +85,7 @@ def resample(
         raise TracksError(
             "an episode origin t0 lies after an observation", source=source, field="t"
         )
-    return out, report
+    return out, report, origins
 
 
 def _resample_sorted(
@@ -80,7 +97,7 @@ def _resample_sorted(
     max_gap: float,
     t0: Mapping[str, float] | None,
     source: str | None,
-) -> tuple[pl.DataFrame, int]:
+) -> tuple[pl.DataFrame, int, dict[str, float]]:
     """The grid rows of raw observations sorted by (episode, agent, t), all agents at once.
 
     For each grid point k of a track (from the first to the last stamp, no extrapolation)
@@ -95,15 +112,15 @@ def _resample_sorted(
         rate, max_gap, t0, source: as for ``resample``.
 
     Returns:
-        The grid rows sorted by (episode, frame, agent), not yet conformed, and the number of
-        observations of tracks that span no grid point.
+        The grid rows sorted by (episode, frame, agent), not yet conformed, the number of
+        observations of tracks that span no grid point, and each episode's origin [s].
     """
     from stylepredict.tracks._kernels import grid_points
 
     eps = 1e-6  # [frames] stamps within this of a grid point count as on it
     n = df.height
     if n == 0:
-        return empty_tracks(), 0
+        return empty_tracks(), 0, {}
 
     rows = np.arange(n) if order is None else order  # sorted row i is row rows[i] of df
     ts = df["t"].to_numpy()[rows]
@@ -175,7 +192,7 @@ def _resample_sorted(
         cols[c] = np.ascontiguousarray(out[:, i])
     cols["agent_type"] = df["agent_type"].gather(near)
     cols["lane"] = df["lane"].gather(near)
-    return pl.DataFrame(cols), n_outside_grid
+    return pl.DataFrame(cols), n_outside_grid, {str(e): float(origins[e]) for e in ep_names}
 
 
 def episode_rates(tracks: pl.DataFrame) -> dict[str, float]:

@@ -304,3 +304,44 @@ def test_csv_ids_stay_as_written_and_a_wrong_separator_is_named(tmp_path: Path) 
     semi.write_text(csv.read_text().replace(",", ";"))
     with pytest.raises(TracksError, match=r"semi\.csv.*separated by ';'"):
         read_tracks(semi)
+
+
+def test_origins_are_the_first_valid_stamps_and_travel_in_a_tracks_parquet(tmp_path: Path) -> None:
+    from stylepredict.ingest import ingest_file
+    from stylepredict.tracks import read_tracks_with_origins
+
+    # the first stamp's rows are bad (x empty): dropped, the episode starts at the next stamp,
+    # which is frame 0 (SPEC §1) and the origin
+    rows = ["agent_id,t,x,y"] + [
+        f"{a},{5.0 + k / 10},{'' if k == 0 else k},{4 * (a == 'b')}"
+        for k in range(10)
+        for a in "ab"
+    ]
+    csv = tmp_path / "late.csv"
+    csv.write_text("\n".join(rows) + "\n")
+    df, report, origins = read_tracks_with_origins(csv, on_invalid="drop")
+    assert report.total == 2 and df["frame"].min() == 0
+    assert origins == {"late": pytest.approx(5.1)}
+    # a dataset's origin (highD frames from 1000 at 25 Hz: t = frame / 25) is written with the
+    # ingested tracks and read back with them
+    hd = tmp_path / "07_tracks.csv"
+    hd.write_text(
+        "frame,id,x,y,width,height,laneId\n"
+        + "\n".join(
+            f"{f},{i},{f * 0.8},{4.0 * i},4,2,{i}" for f in range(1000, 1050) for i in (1, 2)
+        )
+        + "\n"
+    )
+    ingested = ingest_file(hd)
+    path = write_tracks(ingested.tracks, tmp_path / "hd.parquet", episodes=ingested.episodes)
+    _, _, origins = read_tracks_with_origins(path)
+    assert origins == {"highD_07": pytest.approx(40.0)}
+
+
+def test_a_csv_column_that_is_not_numeric_is_named_with_its_row(tmp_path: Path) -> None:
+    csv = tmp_path / "bad.csv"
+    csv.write_text("agent_id,t,x,y\na,0,0,0\na,0.1,1,0\nb,zero,0,3\nb,0.1,1,3\n")
+    with pytest.raises(
+        TracksError, match=r"bad\.csv.*column 't' is not numeric: data row 3 holds 'zero'"
+    ):
+        read_tracks(csv)

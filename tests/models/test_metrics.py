@@ -186,6 +186,12 @@ def test_read_annotations_csv_and_errors(tmp_path: Path) -> None:
         "end_frame": 9,
         "event_frame": None,
     }
+    # ids as written, as the tracks' are: a padded id stays padded
+    padded = tmp_path / "p.csv"
+    padded.write_text(
+        "annotator,episode_id,agent_id,style,start_frame,end_frame\na,01,007,OT,3,9\n"
+    )
+    assert read_annotations(padded).select("episode_id", "agent_id").row(0) == ("01", "007")
     bad = tmp_path / "b.csv"
     bad.write_text(
         "annotator,episode_id,agent_id,style,start_frame,end_frame\nx,e,7,OT,3,9\n"
