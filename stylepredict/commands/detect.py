@@ -78,7 +78,9 @@ def register(app: typer.Typer) -> None:
         if markers_out is not None and tracks.suffix.lower() == ".mcap":
             from stylepredict.ingest.core import ingest_file
 
-            ingested = ingest_file(tracks, topic=topic, rate=rate, on_invalid=on_invalid)
+            ingested = ingest_file(
+                tracks, topic=topic, rate=rate, on_invalid=on_invalid, min_agents=1
+            )
             df = ingested.tracks
             print_drop_report(ingested.report)
             topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]

@@ -4,7 +4,7 @@ trajectory datasets → the tracks table of ``stylepredict.tracks`` (see docs/IN
 Public API:
 
 * ``ingest_file(path, *, topic=None, mapping=None, rate=10.0, max_gap=0.5,
-  accept_partial=False, on_invalid="raise") -> IngestResult``
+  accept_partial=False, on_invalid="raise", min_agents=2) -> IngestResult``
 * ``ingest_files(paths, **same) -> BatchResult`` (failures collected, never raised)
 * ``inspect_log(path) -> list[TopicInfo]``
 * ``read_input(path, *, topic=None, rate=10.0, max_gap=0.5, on_invalid="raise", min_agents=2) ->

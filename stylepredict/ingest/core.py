@@ -56,6 +56,7 @@ def _finish(
     max_gap: float,
     on_invalid: OnInvalid,
     report: DropReport,
+    min_agents: int = 2,
 ) -> pl.DataFrame:
     """``stamp_ns`` → ``t`` from the episode's first stamp; resample; validate."""
     if raw.height == 0:
@@ -78,7 +79,9 @@ def _finish(
         # resample's output is on its grid, sorted and without duplicates by construction
         # (tests/ingest/test_fast_paths.py: it passes validate_tracks unchanged); what is left
         # to check is the number of agents
-        tracks = check_agent_counts(tracks, 2, source=file, on_invalid=on_invalid, report=report)
+        tracks = check_agent_counts(
+            tracks, min_agents, source=file, on_invalid=on_invalid, report=report
+        )
     except TracksError as exc:
         raise InvalidTracksError(str(exc), file=None) from exc
     return tracks
@@ -163,6 +166,7 @@ def ingest_log(
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
     verify_crc: bool = True,
+    min_agents: int = 2,
 ) -> IngestResult:
     """Ingest one log (MCAP, ROS 1 bag, ROS 2 bag); see ``ingest_file``."""
     file = str(path)
@@ -245,6 +249,7 @@ def ingest_log(
             max_gap=max_gap,
             on_invalid=on_invalid,
             report=report,
+            min_agents=min_agents,
         )
         fingerprint = log.fingerprint()
         read_stats = log.read_stats()
@@ -280,6 +285,7 @@ def ingest_file(
     accept_partial: bool = False,
     on_invalid: OnInvalid = "raise",
     verify_crc: bool = True,
+    min_agents: int = 2,
 ) -> IngestResult:
     """Read one log or dataset file into the tracks table.
 
@@ -300,6 +306,8 @@ def ingest_file(
             sharing a chunk with e.g. a point cloud) is read only up to them, and its CRC,
             which covers every byte, is not checked; the episode's
             ``extra["chunks_read_in_part"]`` counts such chunks.
+        min_agents: episodes with fewer agents are an error (or dropped); the traffic graph
+            needs 2, ``detect`` takes 1.
 
     Returns:
         An ``IngestResult`` (tracks, episodes, report, warnings).
@@ -323,7 +331,9 @@ def ingest_file(
         if not is_log and path.suffix.lower() in DATASET_SUFFIXES:
             from stylepredict.ingest.datasets import ingest_dataset
 
-            return ingest_dataset(path, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+            return ingest_dataset(
+                path, rate=rate, max_gap=max_gap, on_invalid=on_invalid, min_agents=min_agents
+            )
         if not is_log:
             with open(path, "rb") as fh:
                 is_log = fh.read(16).startswith((b"\x89MCAP", b"#ROSBAG"))
@@ -337,6 +347,7 @@ def ingest_file(
                 accept_partial=accept_partial,
                 on_invalid=on_invalid,
                 verify_crc=verify_crc,
+                min_agents=min_agents,
             )
     except IngestError:
         raise
@@ -392,8 +403,8 @@ def read_input(
         rate: grid rate [Hz].
         max_gap: longest gap [s] to interpolate across.
         on_invalid: ``"raise"`` on bad rows, or ``"drop"`` them and count them in the report.
-        min_agents: a tracks table's episodes with fewer agents are an error (or dropped);
-            ``detect`` takes 1 (a lone vehicle still has its own kinematics).
+        min_agents: episodes with fewer agents are an error (or dropped); ``detect`` takes 1
+            (a lone vehicle still has its own kinematics).
 
     Returns:
         The tracks table, what was dropped, and the episodes' origins (``InputTracks``).
@@ -414,7 +425,14 @@ def read_input(
                     path, rate=rate, max_gap=max_gap, on_invalid=on_invalid, min_agents=min_agents
                 )
             )
-    result = ingest_file(path, topic=topic, rate=rate, max_gap=max_gap, on_invalid=on_invalid)
+    result = ingest_file(
+        path,
+        topic=topic,
+        rate=rate,
+        max_gap=max_gap,
+        on_invalid=on_invalid,
+        min_agents=min_agents,
+    )
     origins = {
         ep.episode_id: float(ep.extra["t0_s"]) for ep in result.episodes if ep.extra.get("t0_s")
     }

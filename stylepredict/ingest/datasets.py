@@ -370,6 +370,7 @@ def ingest_dataset(
     rate: float = DEFAULT_RATE_HZ,
     max_gap: float = DEFAULT_MAX_GAP_S,
     on_invalid: OnInvalid = "raise",
+    min_agents: int = 2,
 ) -> IngestResult:
     """Read a dataset file into an ``IngestResult`` (see ``ingest_file``).
 
@@ -410,7 +411,9 @@ def ingest_dataset(
             raw, rate=rate, max_gap=max_gap, source=file, on_invalid=on_invalid
         )
         report.merge(rep)
-        tracks, rep = validate_tracks(tracks, source=file, on_invalid=on_invalid)
+        tracks, rep = validate_tracks(
+            tracks, source=file, on_invalid=on_invalid, min_agents=min_agents
+        )
         report.merge(rep)
     except TracksError as exc:
         raise InvalidTracksError(str(exc)) from exc

@@ -177,3 +177,18 @@ def test_detect_takes_a_lone_vehicle_a_repeated_row_and_drops_bad_rows_on_reques
     assert main(["detect", str(src), "-o", str(out), "--drop-invalid"]) == 0
     assert "dropped" in capsys.readouterr().err
     assert pl.read_parquet(out).filter(pl.col("style") == "lane_change").height == 2
+
+
+def test_detect_takes_a_lone_vehicle_in_a_log_or_dataset(tmp_path: Path) -> None:
+    from stylepredict.ingest.writer import write_tracks_mcap
+
+    tracks, t_cross = lane_change_scene()
+    lone = tracks.filter(pl.col("agent_id") == "lc")
+    for src in (
+        write_tracks_mcap(lone, tmp_path / "lone.mcap"),
+        as_highd_csv(lone, tmp_path / "09_tracks.csv"),
+    ):
+        out = tmp_path / f"{src.name}.events.parquet"
+        assert main(["detect", str(src), "-o", str(out), "--style", "lane_change"]) == 0, src
+        ev = pl.read_parquet(out)
+        assert ev.height == 1 and abs(ev["t"][0] - t_cross) <= 0.15, src
