@@ -5,7 +5,7 @@ CRCs) turns one flipped bit into a position off by 1e21 m or a speed of 1e39 m/s
 decodes; a CSV can hold 1e308 or an empty id. :func:`check_observations` looks at every raw
 sample before resampling and flags:
 
-- a null or empty agent id;
+- a null or empty agent id, or episode id;
 - ``|x|`` or ``|y|`` above :attr:`Limits.position_max_m`;
 - a reported speed ``hypot(vx, vy)`` above :attr:`Limits.speed_max_mps`;
 - a jump between consecutive samples of one agent longer than
@@ -338,6 +338,11 @@ def check_observations(
         return PlausibilityResult(df, 0, "")
     ids = df["agent_id"].cast(pl.String)
     null_id = (ids.is_null() | (ids.str.strip_chars() == "")).to_numpy()
+    if "episode_id" in df.columns:  # an empty episode id would make a stray episode of its own
+        eps = df["episode_id"].cast(pl.String)
+        null_ep = (eps.is_null() | (eps.str.strip_chars() == "")).to_numpy() & ~null_id
+    else:
+        null_ep = np.zeros(n, bool)
     x, y = _opt(df, "x"), _opt(df, "y")
     vx, vy = _opt(df, "vx"), _opt(df, "vy")
     t = _seconds(df, time_col) if time_col in df.columns else np.zeros(n)
@@ -348,15 +353,17 @@ def check_observations(
     reason = np.full(n, "", dtype=object)
     field_name = np.full(n, "", dtype=object)
     value = np.full(n, np.nan)
-    flagged = null_id | far | fast
+    flagged = null_id | null_ep | far | fast
     reason[null_id] = "null agent id"
     field_name[null_id] = "agent_id"
+    reason[null_ep] = "null episode id"
+    field_name[null_ep] = "episode_id"
     far_x = far & (np.abs(x) > lim.position_max_m)
     far_y = far & ~far_x
     reason[far] = f"|position| > {lim.position_max_m:g} m"
     field_name[far_x], value[far_x] = "x", x[far_x]
     field_name[far_y], value[far_y] = "y", y[far_y]
-    only_fast = fast & ~far & ~null_id
+    only_fast = fast & ~far & ~null_id & ~null_ep
     reason[only_fast], field_name[only_fast] = f"speed > {lim.speed_max_mps:g} m/s", "vx,vy"
     value[only_fast] = speed[only_fast]
     # jumps and velocity steps between consecutive samples of one agent

@@ -193,6 +193,23 @@ def test_null_agent_ids_never_reach_features(
     assert sorted(feats["agent_id"].to_list()) == ["car0", "car1", "car2", "car3"]
 
 
+def test_an_empty_episode_id_is_dropped_and_named_not_a_stray_episode(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    raw = _raw(n_frames=200).select("episode_id", "agent_id", "t", "x", "y")
+    mask = (pl.col("t") == 3.0) & (pl.col("agent_id") == "car2")
+    bad = raw.with_columns(
+        pl.when(mask).then(None).otherwise(pl.col("episode_id")).alias("episode_id")
+    )
+    src = _csv(tmp_path / "eps.csv", bad)
+    # before, the row became an episode of one agent, and the file failed for it
+    code, _out, err = in_process(capsys, "centrality", src, "-o", tmp_path / "c.parquet")
+    assert code == 0, err
+    assert "'car2' t=3 s field episode_id (null episode id)" in err
+    out = pl.read_parquet(tmp_path / "c.parquet")
+    assert out["episode_id"].null_count() == 0 and out["episode_id"].n_unique() == 1
+
+
 @pytest.mark.parametrize(("unit", "scale"), [("ms", 1e3), ("µs", 1e6), ("ns", 1e9)])
 def test_time_in_the_wrong_unit_is_refused_with_a_hint(
     tmp_path: Path, unit: str, scale: float
