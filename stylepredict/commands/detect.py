@@ -64,7 +64,8 @@ def register(app: typer.Typer) -> None:
             "Foxglove Studio beside the log).",
         ),
     ) -> None:
-        """Detect lane changes, overtakes, weaving and overspeeding → events Parquet."""
+        """Detect lane changes, overtakes, weaving and overspeeding → events Parquet (times on
+        the input's own clock)."""
         from stylepredict.commands._output import print_drop_report
         from stylepredict.detection import DEFAULT_DETECTOR, detect, on_input_axis
         from stylepredict.detection.features import event_features
