@@ -187,19 +187,13 @@ def score_features(
     )
 
 
-def read_input_tracks(
-    path: str | Path, rate: float = DEFAULT_RATE_HZ, topic: str | None = None
-) -> pl.DataFrame:
-    """The tracks of one input: a tracks table, a log or a dataset (``ingest.read_input``).
+def _read(path: str | Path, rate: float, topic: str | None) -> InputTracks:
+    """One input read by ``ingest.read_input`` (a tracks table, a log or a dataset).
 
     Raises:
         ConfigError: no such file or folder.
         IngestError, TracksError: the input cannot be read (naming the file).
     """
-    return _read(path, rate=rate, topic=topic).tracks
-
-
-def _read(path: str | Path, rate: float, topic: str | None) -> InputTracks:
     from stylepredict.errors import ConfigError
     from stylepredict.ingest import read_input
 
