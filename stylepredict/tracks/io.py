@@ -169,21 +169,22 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
                 "tracks CSV is comma-separated",
                 source=str(path),
             )
+        if (kind := dataset_layout(header)) is not None:
+            # read as the generic CSV it would pass with the wrong units (NGSIM feet) or
+            # clock (highD's 25 Hz frames taken at the grid rate): refuse, and name the reader
+            # (on the header: a large recording is not read only to be refused)
+            raise TracksError(
+                f"the header is the {DATASET_LAYOUTS[kind]} layout, not the generic tracks "
+                "CSV: read it with `stylepredict ingest` (stylepredict.ingest.ingest_file), "
+                "which converts it",
+                source=str(path),
+            )
         # ids as written: "007" stays "007" (inferred as an integer it would come back as "7")
         ids = {*CSV_ALIASES["agent_id"], *CSV_ALIASES["episode_id"]}
         as_text = {c: pl.String for c in header if c.lower().strip() in ids}
         df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
-    if (kind := dataset_layout(df.columns)) is not None:
-        # read as the generic CSV it would pass with the wrong units (NGSIM feet) or clock
-        # (highD's 25 Hz frames taken at the grid rate): refuse, and name the reader
-        raise TracksError(
-            f"the header is the {DATASET_LAYOUTS[kind]} layout, not the generic tracks CSV: "
-            "read it with `stylepredict ingest` (stylepredict.ingest.ingest_file), which "
-            "converts it",
-            source=str(path),
-        )
     lower = {c.lower().strip(): c for c in df.columns}
     renames: dict[str, str] = {}
     for canon, aliases in CSV_ALIASES.items():
