@@ -106,7 +106,7 @@ def register(app: typer.Typer) -> None:
         if markers_out is not None:
             from stylepredict.detection.markers import write_event_markers
 
-            write_event_markers(events, df, markers_out, t0_ns=t0_ns)
+            write_event_markers(events, df, markers_out, t0_ns=t0_ns, origins=origins)
         counts = ", ".join(
             f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows()
         )

@@ -344,6 +344,7 @@ def register(app: typer.Typer) -> None:
         from stylepredict.commands._output import info, progress_bar
         from stylepredict.detection import DEFAULT_DETECTOR
         from stylepredict.errors import ConfigError
+        from stylepredict.evaluation.annotations import annotations_on_tracks_axis
         from stylepredict.evaluation.tde import tde_json, tde_per_maneuver, tde_summary
         from stylepredict.ingest import read_input
         from stylepredict.models.evaluation import compare_models
@@ -376,13 +377,15 @@ def register(app: typer.Typer) -> None:
         run_name = f"evaluate {tracks.name}: {','.join(names)} (seed {seed})"
         with tracking.start_run("evaluate", run_name, enabled=use_mlflow) as run:
             info("engine: centrality → polynomials → SLE/SIE features")
-            train_tracks = read_input(tracks, rate=rate, on_invalid=on_invalid).tracks
-            train = _engine_inputs(train_tracks, radius, kinematic)
+            train_read = read_input(tracks, rate=rate, on_invalid=on_invalid)
+            train = _engine_inputs(train_read.tracks, radius, kinematic)
+            origins = train_read.origins
             test = None
             if test_tracks is not None and test_label_df is not None:
-                t_tracks = read_input(test_tracks, rate=rate, on_invalid=on_invalid).tracks
-                test = _engine_inputs(t_tracks, radius, kinematic)
+                test_read = read_input(test_tracks, rate=rate, on_invalid=on_invalid)
+                test = _engine_inputs(test_read.tracks, radius, kinematic)
                 test["labels_df"] = test_label_df
+                origins = test_read.origins
             with progress_bar("evaluate", None) as update:
                 result = compare_models(
                     train["features_df"],
@@ -408,7 +411,9 @@ def register(app: typer.Typer) -> None:
             payload = result.as_json()
             if annotation_df is not None:
                 engine = (test or train)["_result"]
-                per = tde_per_maneuver(engine.styles, annotation_df, engine.rates, pad_s=pad_s)
+                # annotated on the input's axis (the tracks' episodes start at 0, SPEC §1)
+                on_grid = annotations_on_tracks_axis(annotation_df, origins, engine.rates)
+                per = tde_per_maneuver(engine.styles, on_grid, engine.rates, pad_s=pad_s)
                 summary = tde_summary(per)
                 _print_tde(summary)
                 payload["tde"] = tde_json(summary)

@@ -3,12 +3,14 @@
 Each event becomes, at its moment ``t``, a text label ``<style> <direction>`` above the agent's
 position and a small sphere there, kept for ``lifetime_s``. Messages are stamped
 ``t0_ns + t · 1e9``: give the log's own first log time as ``t0_ns`` and Foxglove Studio lines the
-markers up with the log when both files are opened together.
+markers up with the log when both files are opened together; for a tracks table or dataset,
+``origins`` put them on the input's own clock (the times of the events file).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import polars as pl
@@ -35,6 +37,7 @@ def write_event_markers(
     path: str | Path,
     *,
     t0_ns: int = 0,
+    origins: Mapping[str, float] | None = None,
     frame_id: str = "map",
     lifetime_s: float = DEFAULT_LIFETIME_S,
 ) -> int:
@@ -45,6 +48,9 @@ def write_event_markers(
         tracks: the tracks the events came from (positions at the event times).
         path: the ``.mcap`` file to write.
         t0_ns: log time of ``t = 0`` [ns].
+        origins: per episode, the input time [s] of the tracks' ``t = 0``
+            (``stylepredict.ingest.read_input``): markers are then stamped on the input's own
+            clock, as ``on_input_axis`` puts the events.
         frame_id: the fixed frame of the positions.
         lifetime_s: how long each marker stays [s].
 
@@ -72,7 +78,8 @@ def write_event_markers(
         with open(path, "wb") as fh:
             writer = Writer(fh)
             for k, row in enumerate(placed.iter_rows(named=True)):
-                stamp = t0_ns + round(row["t"] * 1e9)
+                origin = origins.get(row["episode_id"], 0.0) if origins else 0.0
+                stamp = t0_ns + round((row["t"] + origin) * 1e9)
                 update = SceneUpdate()
                 entity = update.entities.add()
                 entity.timestamp.FromNanoseconds(stamp)

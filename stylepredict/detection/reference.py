@@ -2,7 +2,9 @@
 
 - ``crossing_references``: the ``lane_changes.csv`` of a data set derived from lane geometry
   (columns ``episode_id, agent_id, t_cross, t_start, t_end, confirmed``): confirmed lane changes are
-  the references (``t_ref`` = the crossing), unconfirmed lateral switches the ambiguous ones.
+  the references (``t_ref`` = the crossing), unconfirmed lateral switches the ambiguous ones;
+  its times are on the input's own axis (``references_on_tracks_axis`` moves them onto the
+  tracks', whose episodes start at 0).
 - ``simulator_references``: from a simulated episode's tracks (with their ``lane`` column) and its
   ground-truth maneuvers table (``stylepredict.sim.maneuvers``): every lane change at its
   lane-index flip (the middle of the two frames the index changes between), and every overtake at
@@ -12,6 +14,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +57,25 @@ def crossing_references(path: str | Path) -> tuple[pl.DataFrame, pl.DataFrame]:
         pl.col("t_end").cast(pl.Float64),
     )
     return refs.filter(confirmed), refs.filter(~confirmed)
+
+
+def references_on_tracks_axis(
+    references: pl.DataFrame, origins: Mapping[str, float]
+) -> pl.DataFrame:
+    """References moved from the input's own time axis onto the tracks' (the reverse of
+    ``on_input_axis``): ``t_ref``, ``t_start`` and ``t_end`` minus each episode's origin.
+
+    A ``lane_changes.csv`` gives its times on the axis of the tracks file it describes; the
+    tracks table counts each episode from its first frame (SPEC §1), and ``origins`` (from
+    ``stylepredict.ingest.read_input``) says where that frame lies. Episodes without an origin
+    are unchanged.
+    """
+    if not origins or references.height == 0:
+        return references
+    shift = pl.col("episode_id").replace_strict(dict(origins), default=0.0, return_dtype=pl.Float64)
+    return references.with_columns(
+        (pl.col(c) - shift).alias(c) for c in ("t_ref", "t_start", "t_end")
+    )
 
 
 def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.DataFrame:

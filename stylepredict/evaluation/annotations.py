@@ -21,7 +21,7 @@ division) and E[T] = Σ t·P(T = t).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -160,8 +160,8 @@ def lane_change_events_as_annotations(
     """Confirmed lane-change events (seconds) as annotation rows with an event frame.
 
     Args:
-        events: ``episode_id, agent_id, t_cross, t_start, t_end, confirmed`` (times in s on
-            the tracks' time axis, ``frame = t · rate``).
+        events: ``episode_id, agent_id, t_cross, t_start, t_end, confirmed`` (times in s,
+            ``frame = t · rate``; on the input's own axis, ``annotations_on_tracks_axis``).
         rate: frame rate [Hz].
         source: name used in error messages.
 
@@ -193,6 +193,43 @@ def lane_change_events_as_annotations(
     except pl.exceptions.PolarsError as exc:
         first = str(exc).strip().splitlines()
         raise AnnotationError(f"{source}: cannot read the lane-change times: {first[0]}") from None
+
+
+def annotations_on_tracks_axis(
+    annotations: pl.DataFrame, origins: Mapping[str, float], rates: Mapping[str, float] | float
+) -> pl.DataFrame:
+    """Annotation frames moved from the input's own time axis onto the tracks grid.
+
+    Annotation frames (and a lane-change table's seconds) are on the time axis of the file the
+    tracks were read from, the axis of ``stylepredict detect``'s events (``frame = t · rate``).
+    The tracks table counts each episode from its first frame (SPEC §1); ``origins`` (from
+    ``stylepredict.ingest.read_input``) says where that frame lies on the input's axis, so an
+    annotated frame f is tracks frame ``f − origin · rate``. Episodes without an origin are
+    unchanged (a log, a simulated episode, a tracks table starting at 0).
+
+    Args:
+        annotations: an ``ANNOTATIONS_SCHEMA`` table.
+        origins: per episode, the input time [s] of the tracks' ``t = 0``.
+        rates: the tracks' frame rate [Hz], per episode (the engine's ``rates``) or one for all.
+
+    Returns:
+        The table with ``start_frame`` and ``end_frame`` shifted and rounded to the grid and
+        ``event_frame`` shifted exactly; frames before the track's start become negative (the
+        TDE window is clipped to the agent's frames).
+    """
+    if not origins or annotations.height == 0:
+        return annotations
+    rate_of = rates if isinstance(rates, Mapping) else {}
+    default_rate = float(rates) if not isinstance(rates, Mapping) else DEFAULT_RATE_HZ
+    shifts = {
+        ep: float(origin) * float(rate_of.get(ep, default_rate)) for ep, origin in origins.items()
+    }
+    shift = pl.col("episode_id").replace_strict(shifts, default=0.0, return_dtype=pl.Float64)
+    return annotations.with_columns(
+        (pl.col("start_frame") - shift).round().cast(pl.Int32),
+        (pl.col("end_frame") - shift).round().cast(pl.Int32),
+        (pl.col("event_frame") - shift).cast(pl.Float64),
+    )
 
 
 def validate_annotations(raw: pl.DataFrame, source: str = "annotations") -> pl.DataFrame:

@@ -256,18 +256,28 @@ def _paper_tables(
     )
     real_tracks_df: pl.DataFrame | None = None
     real_result: EngineResult | None = None
+    origins: dict[str, float] = {}
     name = real_name or (Path(real_tracks).stem if real_tracks else "")
     if real_tracks:
         from stylepredict.ingest import read_input
 
-        real_tracks_df = read_input(real_tracks).tracks
+        real_read = read_input(real_tracks)
+        real_tracks_df, origins = real_read.tracks, real_read.origins
         real_result = run_engine(real_tracks_df, params)
     if real_result is not None and real_tracks_df is not None and real_annotations:
-        from stylepredict.evaluation.annotations import read_annotations
+        from stylepredict.detection.reference import references_on_tracks_axis
+        from stylepredict.evaluation.annotations import (
+            annotations_on_tracks_axis,
+            read_annotations,
+        )
 
         rates = dict(real_result.rates)
         rate = next(iter(rates.values())) if rates else 10.0
-        real_tde = tde_step_frames(real_result, read_annotations(real_annotations, rate=rate))
+        # annotated on the input's own axis; the tracks' episodes start at 0 (SPEC §1)
+        real_ann = annotations_on_tracks_axis(
+            read_annotations(real_annotations, rate=rate), origins, rates
+        )
+        real_tde = tde_step_frames(real_result, real_ann)
         t3.append(table_iii_rows(name, real_tde["summary"]))
         extra[f"table_iii.{name}.per_maneuver"] = real_tde["per_maneuver"].to_dicts()
         try:
@@ -275,6 +285,8 @@ def _paper_tables(
         except ConfigError as exc:
             detect_note += f"; {name}: no detector rows ({exc})"
         else:
+            confirmed = references_on_tracks_axis(confirmed, origins)
+            ambiguous = references_on_tracks_axis(ambiguous, origins)
             t3_detect.append(
                 table_iii_detector_rows(
                     name,

@@ -76,6 +76,28 @@ def test_markers_mcap_holds_one_scene_update_per_event(tmp_path: Path) -> None:
     assert "lc lane_change left" in texts
 
 
+def test_markers_of_a_csv_are_stamped_on_its_own_clock(tmp_path: Path) -> None:
+    # the events file gives times on the input's clock (a CSV starting at 350 s); its markers
+    # must carry the same times (before: on the tracks table's clock, 350 s early)
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcap.reader import make_reader
+
+    tracks, t_cross = lane_change_scene()
+    src = tmp_path / "scene.csv"
+    tracks.select("episode_id", "agent_id", pl.col("t") + 350.0, "x", "y").write_csv(src)
+    markers, out = tmp_path / "events.mcap", tmp_path / "events.parquet"
+    args = ["detect", str(src), "-o", str(out), "--style", "lane_change", "--markers"]
+    assert main([*args, str(markers)]) == 0
+    events = pl.read_parquet(out)
+    assert events.height == 1 and abs(events["t"][0] - (350.0 + t_cross)) <= 0.1
+    with open(markers, "rb") as fh:
+        (_, _, message), *rest = list(make_reader(fh).iter_messages())
+    assert not rest
+    assert message.log_time == round(events["t"][0] * 1e9)
+    update = SceneUpdate.FromString(message.data)
+    assert update.entities[0].timestamp.ToNanoseconds() == message.log_time
+
+
 def test_detect_reads_ngsim_and_highd_tables_in_their_own_units(tmp_path: Path) -> None:
     # `detect` on a dataset's own CSV converts it as `ingest` does: read as the generic CSV,
     # NGSIM would be taken in feet (a 3.5 m move scored 11.5 m) and highD's 25 Hz frames at

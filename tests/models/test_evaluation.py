@@ -243,6 +243,39 @@ def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.Capture
     assert "majority class" in capsys.readouterr().out
 
 
+def test_evaluate_annotations_on_a_late_clock(tmp_path: Path, traffic: tuple) -> None:
+    """Annotated on the input's clock, a CSV whose episodes start at 350 s scores the same TDE
+    as the data starting at 0 (before, the frames lay 3,500 past the tracks: unscored)."""
+    tracks, labels, _ = traffic
+    labels.write_csv(tmp_path / "labels.csv")
+    ann = "annotator,episode_id,agent_id,style,start_frame,end_frame\n{}"
+    rows = [("a", "ep0", "a8", "SLC", 20, 60), ("b", "ep0", "a8", "SLC", 25, 65)]
+    cols = ["episode_id", "agent_id", "t", "x", "y", "vx", "vy"]
+    tde = []
+    for name, origin in (("zero", 0.0), ("late", 350.0)):
+        tracks.select(cols).with_columns(pl.col("t") + origin).write_csv(tmp_path / f"{name}.csv")
+        shift = round(origin * 10)
+        (tmp_path / f"{name}_ann.csv").write_text(
+            ann.format(
+                "".join(f"{a},{e},{g},{s},{b + shift},{c + shift}\n" for a, e, g, s, b, c in rows)
+            )
+        )
+        out = tmp_path / f"{name}.json"
+        code = main(
+            ["evaluate", "--tracks", str(tmp_path / f"{name}.csv"),
+             "--labels", str(tmp_path / "labels.csv"),
+             "--annotations", str(tmp_path / f"{name}_ann.csv"),
+             "--json", str(out), "--models", "lr", "--permutations", "0", "--bootstrap", "0",
+             "--no-tune", "--no-mlflow"]
+        )  # fmt: skip
+        assert code == 0
+        tde.append(json.loads(out.read_text())["tde_maneuvers"])
+    zero, late = tde
+    assert [m["scored"] for m in zero] == [True]
+    keys = ("t_sle_frame", "reference_frame", "tde_s", "start_frame", "end_frame", "scored")
+    assert [{k: m[k] for k in keys} for m in late] == [{k: m[k] for k in keys} for m in zero]
+
+
 def test_evaluate_command_bad_labels_one_line_error(
     tmp_path: Path, traffic: tuple, capsys: pytest.CaptureFixture
 ) -> None:

@@ -61,6 +61,19 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     episode.labels.select("episode_id", "agent_id", "behavior").write_csv(out / "labels.csv")
     paths["annotations"] = out / "annotations.csv"
     paths["labels"] = out / "labels.csv"
+    # a lane-change event table (as ngsim_arterial's): the simulator's lane-index flips
+    from stylepredict.detection.reference import simulator_references
+
+    refs = simulator_references(episode.tracks, episode.maneuvers)
+    refs.filter(pl.col("style") == "lane_change").select(
+        "episode_id",
+        "agent_id",
+        pl.col("t_ref").alias("t_cross"),
+        "t_start",
+        "t_end",
+        pl.lit(True).alias("confirmed"),
+    ).write_csv(out / "lane_changes.csv")
+    paths["lane_changes"] = out / "lane_changes.csv"
     return paths
 
 
@@ -111,6 +124,64 @@ def test_real_dataset_rows(dataset: dict[str, Path], tmp_path: Path) -> None:
     assert t4.height == 1 and t4["weighted_accuracy_pct"][0] is None
     assert "lie in 1 episode" in t4["row"][0]
     assert "city: not scored" in result.notes["table_iv"]
+
+
+def test_a_dataset_whose_clock_starts_late_gives_the_same_tables(
+    dataset: dict[str, Path], tmp_path: Path
+) -> None:
+    """A CSV whose episode starts at t = 350 s, annotated on that clock, gives the Table III
+    rows of the same data starting at 0: the annotations are moved onto the tracks' grid by
+    the episode's origin (before, every maneuver lay 3,500 frames past the track, unscored,
+    and no crossing was found)."""
+    origin = 350.0
+    tracks = pl.read_parquet(dataset["tracks"])
+    late = tmp_path / "late"
+    late.mkdir()
+    tracks.select("episode_id", "agent_id", pl.col("t") + origin, "x", "y", "vx", "vy").write_csv(
+        late / "city.csv"
+    )
+    lane_changes = pl.read_csv(dataset["lane_changes"], schema_overrides={"agent_id": pl.String})
+    lane_changes.with_columns(pl.col("t_cross", "t_start", "t_end") + origin).write_csv(
+        late / "lane_changes.csv"
+    )
+    runs = [
+        paper_tables(
+            tmp_path / name,
+            TINY,
+            seed=1,
+            real_tracks=tracks_path,
+            real_annotations=lc_path,
+            real_name="city",
+        )
+        for name, tracks_path, lc_path in (
+            ("zero", dataset["tracks"], dataset["lane_changes"]),
+            ("late", late / "city.csv", late / "lane_changes.csv"),
+        )
+    ]
+    zero, shifted = (
+        {
+            name: r.tables[name].filter(pl.col("dataset") == "city")
+            for name in ("table_iii", "table_iii_detectors")
+        }
+        for r in runs
+    )
+    slc = zero["table_iii"].filter(pl.col("style") == "sudden_lane_change").row(0, named=True)
+    assert slc["n_scored"] > 0  # lane changes scored on the zero-based data
+    detected = zero["table_iii_detectors"].filter(pl.col("detector") == "lanes")
+    assert detected["recall"][0] > 0.5  # the crossings are found on the zero-based data
+    for name, table in zero.items():
+        other = shifted[name]
+        assert other.columns == table.columns and other.height == table.height
+        for col in table.columns:
+            if table[col].dtype.is_numeric():
+                np.testing.assert_allclose(
+                    other[col].to_numpy().astype(float),
+                    table[col].to_numpy().astype(float),
+                    atol=1e-6,
+                    err_msg=f"{name}.{col}",
+                )
+            else:
+                assert other[col].to_list() == table[col].to_list(), f"{name}.{col}"
 
 
 def test_bad_options(
