@@ -388,6 +388,11 @@ def main() -> None:
         default=60.0,
         help="period of the stop-and-go time warp [s] (0: none)",
     )
+    ap.add_argument(
+        "--no-road-paths",
+        action="store_true",
+        help="turn the road-path check off (RoadPathParams(share=0)): the control",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -401,8 +406,11 @@ def main() -> None:
     if not all(tau > 0 for tau in args.noise_corr):
         ap.error(f"--noise-corr times must be > 0, got {args.noise_corr}")
 
+    from stylepredict.detection.api import DetectParams
+    from stylepredict.detection.road_paths import RoadPathParams
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
+    params = DetectParams(road_paths=RoadPathParams(share=0.0)) if args.no_road_paths else None
     config = ScenarioConfig(
         vehicles=args.vehicles, lanes=args.lanes, duration=args.duration, name="highway"
     )
@@ -474,7 +482,7 @@ def main() -> None:
         summary = []
         for scene, tracks, refs, ambiguous in scenes:
             for det in DETECTORS:
-                ev = detect(tracks, detector=det, styles=STYLES)
+                ev = detect(tracks, detector=det, styles=STYLES, params=params)
                 by_style = {}
                 for style in STYLES:
                     s = score_events(ev, refs, tracks, style, ambiguous=ambiguous)

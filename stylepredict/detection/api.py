@@ -15,6 +15,7 @@ from stylepredict.detection.learned import LearnedModel, learned_events
 from stylepredict.detection.overspeeding import OverspeedingParams, overspeeding_events
 from stylepredict.detection.overtaking import OvertakingParams, overtaking_events
 from stylepredict.detection.paper import paper_events
+from stylepredict.detection.road_paths import RoadPathParams
 from stylepredict.detection.schema import EVENT_ORDER, EVENT_STYLES, events_frame
 from stylepredict.detection.signals import compute_signals
 from stylepredict.detection.weaving import WeavingParams, weaving_events
@@ -41,6 +42,7 @@ class DetectParams:
     weaving: WeavingParams = field(default_factory=WeavingParams)
     overspeeding: OverspeedingParams = field(default_factory=OverspeedingParams)
     lanes: LaneModelParams = field(default_factory=LaneModelParams)  # the ``lanes`` detector's
+    road_paths: RoadPathParams = field(default_factory=RoadPathParams)  # lane changes' step 9
     learned: LearnedModel | None = None  # the learned detector's model (None: the shipped one)
 
 
@@ -93,9 +95,11 @@ def detect(
             )
         elif detector == LANES:
             model = lane_model(signals, p.lanes)
-            rows = lane_change_events(signals, p.lane_change, detector=LANES, lanes=model)
+            rows = lane_change_events(
+                signals, p.lane_change, detector=LANES, lanes=model, road_paths=p.road_paths
+            )
         else:
-            rows = lane_change_events(signals, p.lane_change)
+            rows = lane_change_events(signals, p.lane_change, road_paths=p.road_paths)
         rows += weaving_events(rows, p.weaving)
         rows += overtaking_events(signals, p.overtaking, detector=detector)
         rows += overspeeding_events(signals, p.overspeeding, detector=detector)

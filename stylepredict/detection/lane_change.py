@@ -53,6 +53,9 @@ heading. The decision, per agent run:
    lane changes of slow traffic, up to 30–50° off the flow, for turns. A step 2–7 event of the
    same run and side whose time lies inside that gap crossed the same boundary: it stands,
    and the held-lane change is not added again.
+9. Offline, a lane change whose path most vehicles passing the same place also drive is the
+   road's (an on-ramp converging on the carriageway, a lane shift, a curve at a track's end),
+   not a lane change: ``stylepredict.detection.road_paths``. Causal signals skip it.
 
 Steps 2–6 read only the rows of one merged stretch and the turn span before it
 (``stretch_decisions`` on a ``StretchRows``), so the live detector makes the same decision on
@@ -74,6 +77,7 @@ import numpy as np
 
 from stylepredict.detection.flow import span_bounds, window_mean
 from stylepredict.detection.lanes import LaneModel, Lanes
+from stylepredict.detection.road_paths import RoadPathParams, RoadPaths, path_rows
 from stylepredict.detection.schema import LANE_CHANGE, SUDDEN_LANE_CHANGE
 from stylepredict.detection.signals import Signals
 from stylepredict.errors import ConfigError
@@ -697,11 +701,23 @@ def stretch_decisions(
     return out
 
 
+def _path_rows(rows: StretchRows, ev: StretchEvent, span_s: float) -> tuple[int, int]:
+    """The first and last rows of the path the road-path check reads (``road_paths``): from
+    ``min(t_start, t − span_s)`` to ``max(t_end, t + span_s)``, within the event's run."""
+    lo, hi = int(rows.run_start[ev.k]), int(rows.run_end[ev.k])
+    t = rows.t[lo:hi]
+    t0, t1 = min(ev.t_start, ev.t - span_s), max(ev.t_end, ev.t + span_s)
+    first = lo + int(np.clip(np.searchsorted(t, t0 - 1e-9), 0, hi - lo - 1))
+    last = lo + int(np.clip(np.searchsorted(t, t1 + 1e-9) - 1, 0, hi - lo - 1))
+    return first, max(first, last)
+
+
 def lane_change_events(
     signals: Signals,
     params: LaneChangeParams | None = None,
     detector: str = "kinematic",
     lanes: LaneModel | None = None,
+    road_paths: RoadPathParams | None = None,
 ) -> list[dict[str, Any]]:
     """Lane changes (and the sudden ones among them) as event rows.
 
@@ -710,6 +726,8 @@ def lane_change_events(
         params: the decision parameters.
         detector: the name written in the ``detector`` column.
         lanes: a learned lane model of the same signals (steps 7–8; None: without lanes).
+        road_paths: the road-path check of step 9 (None: its defaults; ``share = 0``: off).
+            It reads the whole episode, so causal signals skip it.
 
     Returns:
         Row dicts of the events schema, sorted by episode, agent and time: one ``lane_change``
@@ -731,6 +749,10 @@ def lane_change_events(
     if lanes is not None:
         flips = lane_flip_events(rows, finder, p, lanes)
         decided = _merge_flips(rows, decided, flips)
+    road = road_paths or RoadPathParams()
+    if decided and not signals.causal and road.share > 0:
+        paths = RoadPaths(path_rows(signals), road)
+        decided = [ev for ev in decided if not paths.is_road(*_path_rows(rows, ev, road.span_s))]
     kept: list[tuple[dict[str, Any], float]] = []
     for ev in decided:
         row = {

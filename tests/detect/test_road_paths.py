@@ -1,0 +1,230 @@
+"""The road-path check: a lateral move every passer makes is the road's, not a lane change."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import pytest
+
+from detect.scenes import RATE, smooth_step
+from stylepredict.detection import detect
+from stylepredict.detection.api import DetectParams
+from stylepredict.detection.road_paths import RoadPathParams
+from stylepredict.errors import ConfigError
+
+WIDTH = 3.7  # [m] lanes 0, 1, 2 at d = 0, 3.7, 7.4; the auxiliary lane at d = −3.7
+VIEW_M = 600.0  # [m] the road seen: 0 ≤ s ≤ 600
+DURATION = 60.0  # [s]
+RAMP_M = 150.0  # [m] the on-ramp converges on the auxiliary lane over its first 150 m
+RAMP_OFFSET_M = 9.0  # [m] how far right of the auxiliary lane the ramp enters the view
+EXIT_AT_M = 450.0  # [m] the off-ramp leaves lane 0 here, 9 m to the right by the view's end
+
+
+def _ramp(s: np.ndarray) -> np.ndarray:
+    return -WIDTH - RAMP_OFFSET_M * np.clip(1.0 - s / RAMP_M, 0.0, 1.0) ** 2
+
+
+def _exit(s: np.ndarray) -> np.ndarray:
+    return -RAMP_OFFSET_M * np.clip((s - EXIT_AT_M) / (VIEW_M - EXIT_AT_M), 0.0, 1.0) ** 2
+
+
+def _highway(angle: float = 0.7) -> tuple[pl.DataFrame, dict[str, float]]:
+    """A 600 m view of three lanes with an on-ramp (an auxiliary lane) and an off-ramp.
+
+    Keepers in every lane; eight ramp vehicles each converge on the auxiliary lane along the
+    same path and merge into lane 0 at their own place (crossing d = −1.85 m); six vehicles of
+    lane 0 leave by the off-ramp along one path; four vehicles change from lane 1 to lane 2 at
+    different places. Returns the tracks and the crossing time of every lane change.
+    """
+    t = np.arange(round(DURATION * RATE) + 1) / RATE
+    paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    crossings: dict[str, float] = {}
+    for lane in range(3):
+        for j in range(9):
+            t0, v = 2.0 * lane + 6.0 * j - 20.0, 20.0 + lane
+            s = v * (t - t0)
+            paths[f"k{lane}{j}"] = (s, lane * WIDTH + 0.2 * ((j % 3) - 1) + 0 * s)
+    for j in range(8):
+        t0, v = 5.0 * j - 4.0, 18.0
+        s = v * (t - t0)
+        t_merge = t0 + (220.0 + 30.0 * j) / v  # the merge starts 220–430 m down the road
+        d = _ramp(s) + WIDTH * smooth_step(t, t_merge, 3.0)
+        paths[f"r{j}"] = (s, d)
+        crossings[f"r{j}"] = t_merge + 1.5
+    for j in range(6):
+        t0, v = 7.0 * j - 10.0, 19.0
+        s = v * (t - t0)
+        paths[f"x{j}"] = (s, _exit(s))
+    for j in range(4):
+        t0, v = 9.0 * j - 6.0, 21.0
+        s = v * (t - t0)
+        t_change = t0 + (150.0 + 80.0 * j) / v
+        paths[f"c{j}"] = (s, WIDTH + WIDTH * smooth_step(t, t_change, 3.0))
+        crossings[f"c{j}"] = t_change + 1.5
+    c, sn = np.cos(angle), np.sin(angle)
+    frames = []
+    for agent, (s, d) in paths.items():
+        seen = (s >= 0.0) & (s <= VIEW_M)
+        x, y = s[seen], d[seen]
+        frames.append(
+            pl.DataFrame(
+                {
+                    "episode_id": "ramp",
+                    "frame": np.flatnonzero(seen).astype(np.int32),
+                    "t": t[seen],
+                    "agent_id": agent,
+                    "x": c * x - sn * y + 1000.0,
+                    "y": sn * x + c * y - 400.0,
+                }
+            )
+        )
+    tracks = pl.concat(frames).with_columns(
+        pl.lit(None, dtype=pl.Float64).alias("vx"), pl.lit(None, dtype=pl.Float64).alias("vy")
+    )
+    return tracks, crossings
+
+
+def _lane_changes(events: pl.DataFrame) -> pl.DataFrame:
+    return events.filter(pl.col("style") == "lane_change")
+
+
+@pytest.mark.parametrize("detector", ["lanes", "kinematic"])
+def test_the_ramp_approach_is_the_road_and_merges_are_lane_changes(detector: str) -> None:
+    tracks, crossings = _highway()
+    lc = _lane_changes(detect(tracks, detector=detector))
+    by_agent = {a: g for (a,), g in lc.group_by("agent_id")}
+    # every merge and every lane change is one event at its crossing; the ramp approach,
+    # which every ramp vehicle makes along one path, is none
+    for agent, t_cross in crossings.items():
+        own = by_agent.get(agent, lc.clear())
+        assert own.height == 1, (agent, own)
+        assert own["t"][0] == pytest.approx(t_cross, abs=0.3), agent
+        assert own["direction"][0] == "left"
+    # no keeper has one (the exits, which leave lane 0 with its through traffic, are not
+    # checked here: see docs/DETECTION.md, Limitations)
+    assert not [a for a in by_agent if a.startswith("k")]
+
+
+def test_without_the_check_the_ramp_approach_gives_lane_changes() -> None:
+    # the test above can fail: with the check off, the ramp approach (9 m across the flow at
+    # up to 7° off it) is a lateral move the detector takes for a lane change, one per vehicle
+    tracks, crossings = _highway()
+    off = DetectParams(road_paths=RoadPathParams(share=0.0))
+    for detector in ("lanes", "kinematic"):
+        lc = _lane_changes(detect(tracks, detector=detector, params=off))
+        ramp = lc.filter(pl.col("agent_id").str.starts_with("r"))
+        assert ramp.height == 2 * 8, detector  # the approach and the merge
+        first = ramp.group_by("agent_id").agg(pl.col("t").min())
+        assert (first["t"] < first["agent_id"].replace_strict(crossings) - 2.0).all()
+
+
+def test_passers_that_follow_the_path() -> None:
+    # counted directly: of the vehicles that pass where a lane change from lane 1 starts, none
+    # makes it (the lane-1 keepers keep their lane); every ramp vehicle follows the approach
+    from stylepredict.detection.flow import FlowParams
+    from stylepredict.detection.road_paths import RoadPaths, path_rows
+    from stylepredict.detection.signals import compute_signals
+
+    tracks, crossings = _highway()
+    signals = compute_signals(tracks, FlowParams())
+    paths = RoadPaths(path_rows(signals))
+    table = signals.table.with_row_index("row")
+
+    def row_at(agent: str, t: float) -> int:
+        rows = table.filter(pl.col("agent_id") == agent)
+        return int(rows["row"][int(np.argmin(np.abs(rows["t"].to_numpy() - t)))])
+
+    for agent in ("c0", "c1", "c2", "c3"):
+        t_cross = crossings[agent]
+        passers, same = paths.counts(row_at(agent, t_cross - 1.5), row_at(agent, t_cross + 1.5))
+        assert passers >= 3 and same == 0, (agent, passers, same)
+    for agent in ("r3", "r4"):
+        first = table.filter(pl.col("agent_id") == agent)["t"].min()
+        assert isinstance(first, float)
+        passers, same = paths.counts(row_at(agent, first), row_at(agent, first + 6.0))
+        assert passers >= 3 and same == passers, (agent, passers, same)
+
+
+def test_bad_road_path_parameters() -> None:
+    for bad in (
+        RoadPathParams(share=1.5),
+        RoadPathParams(min_passers=0),
+        RoadPathParams(same_m=0.0),
+        RoadPathParams(lateral_m=float("nan")),
+    ):
+        with pytest.raises(ConfigError, match="road-path"):
+            bad.validate()
+
+
+def test_passers_counted_by_hand() -> None:
+    # rows built by hand, the flow along +x: a mover from (0, 0) to (50, 3.7); A keeps y = 0.5
+    # (a passer, no follower), B drives the mover's path (a follower), C keeps y = 3 (more than
+    # 1 m across: no passer), D keeps y = 0 but ends at x = 30 (not seen 50 m on: no passer), E
+    # drives the other way along y = 0 (no passer)
+    from stylepredict.detection.road_paths import PathRows, RoadPaths
+
+    x = np.arange(-20.0, 71.0, 2.0)
+    ramp = 3.7 * np.clip(x / 50.0, 0.0, 1.0)
+    tracks = {
+        "mover": (x, ramp),
+        "A": (x, np.full_like(x, 0.5)),
+        "B": (x - 1.0, 3.7 * np.clip((x - 1.0) / 50.0, 0.0, 1.0)),
+        "C": (x, np.full_like(x, 3.0)),
+        "D": (x[x <= 30.0], np.zeros(int((x <= 30.0).sum()))),
+        "E": (x[::-1], np.zeros_like(x)),
+    }
+    xs, ys, hx, run_start, run_end, agent = [], [], [], [], [], []
+    for code, (px, py) in enumerate(tracks.values()):
+        start = len(xs)
+        xs += list(px)
+        ys += list(py)
+        hx += [float(np.sign(px[-1] - px[0]))] * len(px)
+        run_start += [start] * len(px)
+        run_end += [start + len(px)] * len(px)
+        agent += [code] * len(px)
+    n = len(xs)
+    rows = PathRows(
+        x=np.array(xs),
+        y=np.array(ys),
+        hx=np.array(hx),
+        hy=np.zeros(n),
+        ux=np.ones(n),
+        uy=np.zeros(n),
+        run_start=np.array(run_start),
+        run_end=np.array(run_end),
+        episode=np.zeros(n, dtype=np.int64),
+        agent=np.array(agent),
+    )
+    first, last = int(np.flatnonzero(x == 0.0)[0]), int(np.flatnonzero(x == 50.0)[0])
+    paths = RoadPaths(rows, RoadPathParams(min_passers=2))
+    assert paths.counts(first, last) == (2, 1)
+    assert paths.is_road(first, last)  # one follower of two passers: half
+    assert not RoadPaths(rows).is_road(first, last)  # fewer than 3 passers: not decided
+    assert not RoadPaths(rows, RoadPathParams(min_passers=2, share=0.6)).is_road(first, last)
+
+
+def test_counts_at_once_equal_counts_one_passer_at_a_time() -> None:
+    # the vectorised count against the plain loop, on every lane change of the ramp scene and
+    # on random stretches of its tracks (ramps, keepers, exits; passers on either side)
+    from stylepredict.detection.flow import FlowParams
+    from stylepredict.detection.road_paths import RoadPaths, path_rows
+    from stylepredict.detection.signals import compute_signals
+
+    tracks, _ = _highway(angle=-2.0)
+    signals = compute_signals(tracks, FlowParams())
+    paths = RoadPaths(path_rows(signals))
+    f = signals.flow
+    rng = np.random.default_rng(5)
+    checked = roads = 0
+    for start in rng.choice(len(f.x), size=300, replace=False):
+        last = min(int(start) + int(rng.integers(5, 90)), int(f.run_end[start]) - 1)
+        fast = paths.counts(int(start), last)
+        assert fast == paths.counts_reference(int(start), last), (start, last)
+        checked += fast[0] > 0
+        # the shortcut of ``is_road`` (followers looked for near the path first) decides as
+        # the counts do
+        passers, same = fast
+        roads += passers >= 3 and same >= 0.5 * passers
+        assert paths.is_road(int(start), last) == (passers >= 3 and same >= 0.5 * passers)
+    assert checked > 100  # most stretches have passers
+    assert roads > 10  # and some are the road's (ramps, exits, keepers)
