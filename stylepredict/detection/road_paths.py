@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -123,6 +124,21 @@ def path_rows(signals: Signals) -> PathRows:
     )
 
 
+class _Path(NamedTuple):
+    """A path to check (``RoadPaths._path``): the flow frame at P0, its length along it, the
+    sample points and the path's offsets there, and the other vehicles' rows near P0."""
+
+    ux: float
+    uy: float
+    x0: float
+    y0: float
+    along: float
+    samples: np.ndarray
+    own: np.ndarray
+    near: np.ndarray
+    reach: float
+
+
 class RoadPaths:
     """The road-path check over one table's rows; KD-trees are built per episode on demand."""
 
@@ -142,19 +158,18 @@ class RoadPaths:
             self._trees[episode] = (cKDTree(np.column_stack([r.x[idx], r.y[idx]])), idx, reach)
         return self._trees[episode]
 
-    def counts_reference(
-        self, first: int, last: int, only: set[int] | None = None
-    ) -> tuple[int, int]:
-        """``counts`` one passer at a time (the plain form ``counts`` is tested against)."""
+    def _path(self, first: int, last: int, only: set[int] | None) -> _Path | None:
+        """The path from row ``first`` to ``last`` and the rows near P0 of the other vehicles
+        (of ``only``, if given); None where the path is not checked."""
         r, p = self.rows, self.p
-        ux, uy = r.ux[first], r.uy[first]
+        ux, uy = float(r.ux[first]), float(r.uy[first])
         if not (np.isfinite(ux) and np.isfinite(uy)):
-            return 0, 0
-        x0, y0 = r.x[first], r.y[first]
+            return None
+        x0, y0 = float(r.x[first]), float(r.y[first])
         own_a, own_b = _frame(r.x[first : last + 1], r.y[first : last + 1], x0, y0, ux, uy)
         along = float(own_a[-1])
         if not along >= p.min_along_m:
-            return 0, 0
+            return None
         samples = np.linspace(0.0, along, PATH_SAMPLES)
         own = np.interp(samples, np.maximum.accumulate(own_a), own_b)
         tree, idx, reach = self._tree(int(r.episode[first]))
@@ -162,6 +177,17 @@ class RoadPaths:
         near = np.sort(near[r.agent[near] != r.agent[first]])
         if only is not None:
             near = near[np.isin(r.agent[near], list(only))]
+        return _Path(ux, uy, x0, y0, along, samples, own, near, reach)
+
+    def counts_reference(
+        self, first: int, last: int, only: set[int] | None = None
+    ) -> tuple[int, int]:
+        """``counts`` one passer at a time (the plain form ``counts`` is tested against)."""
+        r, p = self.rows, self.p
+        path = self._path(first, last, only)
+        if path is None:
+            return 0, 0
+        ux, uy, x0, y0, along, samples, own, near, reach = path
         cos_max = math.cos(math.radians(p.max_heading_deg))
         passers = same = 0
         runs, first_near = np.unique(r.run_start[near], return_index=True)
@@ -200,21 +226,10 @@ class RoadPaths:
         (``PathRows.agent`` codes). Every passer's first ``PASS_WINDOW`` rows from P0 are read
         at once; a passer not seen ``L`` further on within them is read by the plain form."""
         r, p = self.rows, self.p
-        ux, uy = r.ux[first], r.uy[first]
-        if not (np.isfinite(ux) and np.isfinite(uy)):
+        path = self._path(first, last, only)
+        if path is None:
             return 0, 0
-        x0, y0 = r.x[first], r.y[first]
-        own_a, own_b = _frame(r.x[first : last + 1], r.y[first : last + 1], x0, y0, ux, uy)
-        along = float(own_a[-1])
-        if not along >= p.min_along_m:
-            return 0, 0
-        samples = np.linspace(0.0, along, PATH_SAMPLES)
-        own = np.interp(samples, np.maximum.accumulate(own_a), own_b)
-        tree, idx, reach = self._tree(int(r.episode[first]))
-        near = idx[tree.query_ball_point((x0, y0), p.lateral_m + 0.5 * reach + 1e-9)]
-        near = np.sort(near[r.agent[near] != r.agent[first]])
-        if only is not None:
-            near = near[np.isin(r.agent[near], list(only))]
+        ux, uy, x0, y0, along, samples, own, near, reach = path
         if near.size == 0:
             return 0, 0
         runs, first_near = np.unique(r.run_start[near], return_index=True)
@@ -275,11 +290,13 @@ class RoadPaths:
         radius = math.hypot(p.lateral_m + p.same_m, 0.5 * reach) + 1e-9
         own = int(r.agent[first])
         found: set[int] | None = None
-        for hits in tree.query_ball_point(points, radius):
-            agents = set(np.unique(r.agent[idx[hits]]).tolist()) - {own}
-            found = agents if found is None else found & agents
-            if not found:
-                return set()
+        # the path's ends first: most lane changes have no vehicle near both
+        for group in ((0, PATH_SAMPLES - 1), tuple(range(1, PATH_SAMPLES - 1))):
+            for hits in tree.query_ball_point(points[list(group)], radius):
+                agents = set(np.unique(r.agent[idx[hits]]).tolist()) - {own}
+                found = agents if found is None else found & agents
+                if not found:
+                    return set()
         return found or set()
 
     def is_road(self, first: int, last: int) -> bool:
