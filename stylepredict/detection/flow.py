@@ -32,7 +32,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.engine.graph import check_radius, frame_edges, frame_layout
-from stylepredict.errors import ConfigError
+from stylepredict.errors import ConfigError, TracksError
 from stylepredict.tracks import conform_tracks, episode_rates
 
 DEFAULT_FLOW_RADIUS_M = 60.0  # [m] graph radius for the flow direction (about 12 car lengths)
@@ -230,6 +230,22 @@ def _aligned(
     return np.where(inside, row, -1)
 
 
+def _check_positions(df: pl.DataFrame) -> None:
+    """Refuse a position that is not a finite number: it would spread through every running
+    sum of its track (the commands drop or refuse such rows when they read a file)."""
+    for column in ("x", "y"):
+        bad = df.filter(~pl.col(column).is_finite().fill_null(False))
+        if bad.height:
+            row = bad.row(0, named=True)
+            raise TracksError(
+                f"t = {row['t']}: {row[column]} is not a finite position ({bad.height} such "
+                "row(s)); drop or repair them first (the commands' --drop-invalid)",
+                episode_id=str(row["episode_id"]),
+                agent_id=str(row["agent_id"]),
+                field=column,
+            )
+
+
 def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFrame:
     """The flow frame of every row of ``tracks``.
 
@@ -246,6 +262,7 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
     """
     params = (params or FlowParams()).validate()
     df = conform_tracks(tracks).sort("episode_id", "agent_id", "frame")
+    _check_positions(df)
     n = df.height
     rates = episode_rates(df) if n else {}
     rate: np.ndarray = (

@@ -155,6 +155,7 @@ class RoadPaths:
             same_run = r.run_start[idx[1:]] == r.run_start[idx[:-1]]
             step = step[same_run & np.isfinite(step)]
             reach = min(MAX_STEP_M, float(step.max())) if step.size else 0.0
+            idx = idx[np.isfinite(r.x[idx]) & np.isfinite(r.y[idx])]  # a tree needs finite points
             self._trees[episode] = (cKDTree(np.column_stack([r.x[idx], r.y[idx]])), idx, reach)
         return self._trees[episode]
 
@@ -163,10 +164,11 @@ class RoadPaths:
         (of ``only``, if given); None where the path is not checked."""
         r, p = self.rows, self.p
         ux, uy = float(r.ux[first]), float(r.uy[first])
-        if not (np.isfinite(ux) and np.isfinite(uy)):
-            return None
-        x0, y0 = float(r.x[first]), float(r.y[first])
-        own_a, own_b = _frame(r.x[first : last + 1], r.y[first : last + 1], x0, y0, ux, uy)
+        x, y = r.x[first : last + 1], r.y[first : last + 1]
+        if not (np.isfinite([ux, uy]).all() and np.isfinite(x).all() and np.isfinite(y).all()):
+            return None  # no flow at P0, or a position missing along the path
+        x0, y0 = float(x[0]), float(y[0])
+        own_a, own_b = _frame(x, y, x0, y0, ux, uy)
         along = float(own_a[-1])
         if not along >= p.min_along_m:
             return None
@@ -180,14 +182,21 @@ class RoadPaths:
         return _Path(ux, uy, x0, y0, along, samples, own, near, reach)
 
     def counts_reference(
-        self, first: int, last: int, only: set[int] | None = None
+        self,
+        first: int,
+        last: int,
+        only: set[int] | None = None,
+        runs: np.ndarray | None = None,
     ) -> tuple[int, int]:
-        """``counts`` one passer at a time (the plain form ``counts`` is tested against)."""
+        """``counts`` one passer at a time (the plain form ``counts`` is tested against);
+        ``runs``: count only the runs starting at these rows."""
         r, p = self.rows, self.p
         path = self._path(first, last, only)
         if path is None:
             return 0, 0
         ux, uy, x0, y0, along, samples, own, near, reach = path
+        if runs is not None:
+            near = near[np.isin(r.run_start[near], runs)]
         cos_max = math.cos(math.radians(p.max_heading_deg))
         passers = same = 0
         runs, first_near = np.unique(r.run_start[near], return_index=True)
@@ -267,23 +276,26 @@ class RoadPaths:
         passers = int(seen.sum())
         same = int((seen & (follows <= p.same_m)).sum())
         if beyond.any():
-            rest = {int(c) for c in r.agent[runs[beyond]]}
-            more = self.counts_reference(first, last, only=rest)
+            more = self.counts_reference(first, last, runs=runs[beyond])
             passers, same = passers + more[0], same + more[1]
         return passers, same
 
     def _could_follow(self, first: int, last: int) -> set[int]:
         """The vehicles that could follow the path from ``first`` to ``last``: those with a
         sample within ``hypot(lateral_m + same_m, step / 2)`` of each of the ``PATH_SAMPLES``
-        points where ``counts`` compares offsets (a follower is within ``lateral_m + same_m``
-        across the flow there, and has a sample within half a step along its track). The
-        bound takes the follower's steps along the flow; a follower whose steps run across it
-        may be missed, and the move then stands (tested equal on the test scenes)."""
+        points where ``counts`` compares offsets: a follower's track passes within
+        ``lateral_m + same_m`` of each, on a step of at most ``step`` (the episode's longest),
+        and by Stewart's theorem one end of that step lies within the hypotenuse. Only a
+        passer that moves backwards along the path there (its monotone ``a`` then holds still)
+        could be missed; ``is_road`` then keeps the move (tested equal to the counts)."""
         r, p = self.rows, self.p
         ux, uy = r.ux[first], r.uy[first]
+        x, y = r.x[first : last + 1], r.y[first : last + 1]
+        if not (np.isfinite([ux, uy]).all() and np.isfinite(x).all() and np.isfinite(y).all()):
+            return set()
         tree, idx, reach = self._tree(int(r.episode[first]))
-        x0, y0 = r.x[first], r.y[first]
-        own_a, own_b = _frame(r.x[first : last + 1], r.y[first : last + 1], x0, y0, ux, uy)
+        x0, y0 = x[0], y[0]
+        own_a, own_b = _frame(x, y, x0, y0, ux, uy)
         at = np.linspace(0.0, float(own_a[-1]), PATH_SAMPLES)
         across = np.interp(at, np.maximum.accumulate(own_a), own_b)
         points = np.column_stack([x0 + at * ux - across * uy, y0 + at * uy + across * ux])

@@ -21,6 +21,7 @@ division) and E[T] = Σ t·P(T = t).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -213,9 +214,10 @@ def annotations_on_tracks_axis(
         rates: the tracks' frame rate [Hz], per episode (the engine's ``rates``) or one for all.
 
     Returns:
-        The table with ``start_frame`` and ``end_frame`` shifted and rounded to the grid and
-        ``event_frame`` shifted exactly; frames before the track's start become negative (the
-        TDE window is clipped to the agent's frames).
+        The table with ``start_frame`` and ``end_frame`` shifted by the same whole number of
+        frames (``origin · rate`` rounded, halves up) and ``event_frame`` shifted exactly;
+        frames before the track's start become negative (the TDE window is clipped to the
+        agent's frames).
     """
     if not origins or annotations.height == 0:
         return annotations
@@ -224,10 +226,14 @@ def annotations_on_tracks_axis(
     shifts = {
         ep: float(origin) * float(rate_of.get(ep, default_rate)) for ep, origin in origins.items()
     }
+    # one whole number of frames per episode for both ends (an interval keeps its length;
+    # half a frame rounds up), the event frame moved exactly
+    whole = {ep: float(math.floor(v + 0.5)) for ep, v in shifts.items()}
     shift = pl.col("episode_id").replace_strict(shifts, default=0.0, return_dtype=pl.Float64)
+    frames = pl.col("episode_id").replace_strict(whole, default=0.0, return_dtype=pl.Float64)
     return annotations.with_columns(
-        (pl.col("start_frame") - shift).round().cast(pl.Int32),
-        (pl.col("end_frame") - shift).round().cast(pl.Int32),
+        (pl.col("start_frame") - frames).cast(pl.Int32),
+        (pl.col("end_frame") - frames).cast(pl.Int32),
         (pl.col("event_frame") - shift).cast(pl.Float64),
     )
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import polars as pl
 import pytest
@@ -228,3 +230,73 @@ def test_counts_at_once_equal_counts_one_passer_at_a_time() -> None:
         assert paths.is_road(int(start), last) == (passers >= 3 and same >= 0.5 * passers)
     assert checked > 100  # most stretches have passers
     assert roads > 10  # and some are the road's (ramps, exits, keepers)
+
+
+def test_a_missing_position_is_a_clear_error() -> None:
+    # ``detect`` takes tables the commands have not validated: a NaN position made the lane
+    # model's fit fail (LinAlgError), the road-path check's KD-tree raise (ValueError) and the
+    # kinematic detector return nothing (the NaN spread through its running sums)
+    from stylepredict.errors import TracksError
+
+    tracks, _ = _highway()
+    row = tracks.with_row_index("i").filter(pl.col("agent_id") == "k10")["i"][40]
+    bad = tracks.with_columns(
+        pl.when(pl.int_range(pl.len()) == row).then(float("nan")).otherwise(pl.col("x")).alias("x")
+    )
+    for detector in ("kinematic", "lanes", "learned"):
+        expected = r"agent 'k10', field 'x': t = 4.0: nan is not a finite position"
+        with pytest.raises(TracksError, match=expected) as err:
+            detect(bad, detector=detector)
+        assert len(str(err.value).splitlines()) == 1
+
+
+def test_the_check_reads_rows_with_a_missing_position() -> None:
+    # the check on its own (``RoadPaths`` over rows a caller built) leaves such rows out of its
+    # search instead of failing
+    from stylepredict.detection.flow import FlowParams
+    from stylepredict.detection.road_paths import RoadPaths, path_rows
+    from stylepredict.detection.signals import compute_signals
+
+    tracks, _ = _highway()
+    rows = path_rows(compute_signals(tracks, FlowParams()))
+    x = rows.x.copy()
+    x[100] = np.nan
+    paths = RoadPaths(dataclasses.replace(rows, x=x))
+    assert paths.counts(100, 140) == (0, 0)  # a path through the missing row is not checked
+    assert paths.counts(2000, 2040) == paths.counts_reference(2000, 2040)
+
+
+def test_a_vehicle_passing_in_two_runs_is_counted_once_per_run() -> None:
+    # one vehicle, two runs through P0 (a gap in its track), the second too slow to cover the
+    # path within the first window of rows: the plain form reads that run alone (it read every
+    # run of the vehicle again, counting the first twice)
+    from stylepredict.detection.road_paths import PASS_WINDOW, PathRows, RoadPaths
+
+    mover = np.arange(0.0, 52.0, 2.0)
+    fast = np.arange(-10.0, 72.0, 2.0)
+    slow = np.arange(-10.0, 72.0, 0.5)
+    assert slow.size > PASS_WINDOW
+    parts = [(mover, 0.0, 0), (fast, 0.2, 1), (slow, 0.3, 1)]
+    xs, ys, run_start, run_end, agent = [], [], [], [], []
+    for px, y, code in parts:
+        start = len(xs)
+        xs += list(px)
+        ys += [y] * len(px)
+        run_start += [start] * len(px)
+        run_end += [start + len(px)] * len(px)
+        agent += [code] * len(px)
+    n = len(xs)
+    rows = PathRows(
+        x=np.array(xs),
+        y=np.array(ys),
+        hx=np.ones(n),
+        hy=np.zeros(n),
+        ux=np.ones(n),
+        uy=np.zeros(n),
+        run_start=np.array(run_start),
+        run_end=np.array(run_end),
+        episode=np.zeros(n, dtype=np.int64),
+        agent=np.array(agent),
+    )
+    paths = RoadPaths(rows)
+    assert paths.counts(0, mover.size - 1) == paths.counts_reference(0, mover.size - 1) == (2, 2)

@@ -276,6 +276,34 @@ def test_evaluate_annotations_on_a_late_clock(tmp_path: Path, traffic: tuple) ->
     assert [{k: m[k] for k in keys} for m in late] == [{k: m[k] for k in keys} for m in zero]
 
 
+def test_annotations_move_by_one_whole_number_of_frames() -> None:
+    # by hand: origin 350.05 s at 10 Hz is 3,500.5 frames; both ends move by 3,501 (half a
+    # frame rounds up), so [3600, 3601] keeps its length, and the event moves exactly
+    from stylepredict.evaluation.annotations import (
+        annotations_on_tracks_axis,
+        validate_annotations,
+    )
+
+    ann = validate_annotations(
+        pl.DataFrame(
+            {
+                "annotator": ["a", "a"],
+                "episode_id": ["late", "other"],
+                "agent_id": ["1", "1"],
+                "style": ["SLC", "SLC"],
+                "start_frame": [3600, 40],
+                "end_frame": [3601, 50],
+                "event_frame": [3600.0, 45.0],
+            }
+        )
+    )
+    moved = annotations_on_tracks_axis(ann, {"late": 350.05}, {"late": 10.0, "other": 10.0})
+    late, other = moved.row(0, named=True), moved.row(1, named=True)
+    assert (late["start_frame"], late["end_frame"]) == (99, 100)
+    assert late["event_frame"] == pytest.approx(99.5)
+    assert (other["start_frame"], other["end_frame"], other["event_frame"]) == (40, 50, 45.0)
+
+
 def test_evaluate_command_bad_labels_one_line_error(
     tmp_path: Path, traffic: tuple, capsys: pytest.CaptureFixture
 ) -> None:
