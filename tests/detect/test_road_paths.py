@@ -11,7 +11,7 @@ import pytest
 from detect.scenes import RATE, smooth_step
 from stylepredict.detection import detect
 from stylepredict.detection.api import DetectParams
-from stylepredict.detection.road_paths import RoadPathParams
+from stylepredict.detection.road_paths import PathRows, RoadPathParams
 from stylepredict.errors import ConfigError
 
 WIDTH = 3.7  # [m] lanes 0, 1, 2 at d = 0, 3.7, 7.4; the auxiliary lane at d = −3.7
@@ -158,25 +158,11 @@ def test_bad_road_path_parameters() -> None:
             bad.validate()
 
 
-def test_passers_counted_by_hand() -> None:
-    # rows built by hand, the flow along +x: a mover from (0, 0) to (50, 3.7); A keeps y = 0.5
-    # (a passer, no follower), B drives the mover's path (a follower), C keeps y = 3 (more than
-    # 1 m across: no passer), D keeps y = 0 but ends at x = 30 (not seen 50 m on: no passer), E
-    # drives the other way along y = 0 (no passer)
-    from stylepredict.detection.road_paths import PathRows, RoadPaths
-
-    x = np.arange(-20.0, 71.0, 2.0)
-    ramp = 3.7 * np.clip(x / 50.0, 0.0, 1.0)
-    tracks = {
-        "mover": (x, ramp),
-        "A": (x, np.full_like(x, 0.5)),
-        "B": (x - 1.0, 3.7 * np.clip((x - 1.0) / 50.0, 0.0, 1.0)),
-        "C": (x, np.full_like(x, 3.0)),
-        "D": (x[x <= 30.0], np.zeros(int((x <= 30.0).sum()))),
-        "E": (x[::-1], np.zeros_like(x)),
-    }
+def _rows_by_hand(runs: list[tuple[np.ndarray, np.ndarray, int]]) -> PathRows:
+    """``PathRows`` of straight runs (x, y, vehicle code), the flow along +x, one episode;
+    each run heads the way its x goes."""
     xs, ys, hx, run_start, run_end, agent = [], [], [], [], [], []
-    for code, (px, py) in enumerate(tracks.values()):
+    for px, py, code in runs:
         start = len(xs)
         xs += list(px)
         ys += list(py)
@@ -185,7 +171,7 @@ def test_passers_counted_by_hand() -> None:
         run_end += [start + len(px)] * len(px)
         agent += [code] * len(px)
     n = len(xs)
-    rows = PathRows(
+    return PathRows(
         x=np.array(xs),
         y=np.array(ys),
         hx=np.array(hx),
@@ -197,6 +183,26 @@ def test_passers_counted_by_hand() -> None:
         episode=np.zeros(n, dtype=np.int64),
         agent=np.array(agent),
     )
+
+
+def test_passers_counted_by_hand() -> None:
+    # rows built by hand, the flow along +x: a mover from (0, 0) to (50, 3.7); A keeps y = 0.5
+    # (a passer, no follower), B drives the mover's path (a follower), C keeps y = 3 (more than
+    # 1 m across: no passer), D keeps y = 0 but ends at x = 30 (not seen 50 m on: no passer), E
+    # drives the other way along y = 0 (no passer)
+    from stylepredict.detection.road_paths import RoadPaths
+
+    x = np.arange(-20.0, 71.0, 2.0)
+    ramp = 3.7 * np.clip(x / 50.0, 0.0, 1.0)
+    tracks = {
+        "mover": (x, ramp),
+        "A": (x, np.full_like(x, 0.5)),
+        "B": (x - 1.0, 3.7 * np.clip((x - 1.0) / 50.0, 0.0, 1.0)),
+        "C": (x, np.full_like(x, 3.0)),
+        "D": (x[x <= 30.0], np.zeros(int((x <= 30.0).sum()))),
+        "E": (x[::-1], np.zeros_like(x)),
+    }
+    rows = _rows_by_hand([(px, py, code) for code, (px, py) in enumerate(tracks.values())])
     first, last = int(np.flatnonzero(x == 0.0)[0]), int(np.flatnonzero(x == 50.0)[0])
     paths = RoadPaths(rows, RoadPathParams(min_passers=2))
     assert paths.counts(first, last) == (2, 1)
@@ -270,33 +276,14 @@ def test_a_vehicle_passing_in_two_runs_is_counted_once_per_run() -> None:
     # one vehicle, two runs through P0 (a gap in its track), the second too slow to cover the
     # path within the first window of rows: the plain form reads that run alone (it read every
     # run of the vehicle again, counting the first twice)
-    from stylepredict.detection.road_paths import PASS_WINDOW, PathRows, RoadPaths
+    from stylepredict.detection.road_paths import PASS_WINDOW, RoadPaths
 
     mover = np.arange(0.0, 52.0, 2.0)
     fast = np.arange(-10.0, 72.0, 2.0)
     slow = np.arange(-10.0, 72.0, 0.5)
     assert slow.size > PASS_WINDOW
-    parts = [(mover, 0.0, 0), (fast, 0.2, 1), (slow, 0.3, 1)]
-    xs, ys, run_start, run_end, agent = [], [], [], [], []
-    for px, y, code in parts:
-        start = len(xs)
-        xs += list(px)
-        ys += [y] * len(px)
-        run_start += [start] * len(px)
-        run_end += [start + len(px)] * len(px)
-        agent += [code] * len(px)
-    n = len(xs)
-    rows = PathRows(
-        x=np.array(xs),
-        y=np.array(ys),
-        hx=np.ones(n),
-        hy=np.zeros(n),
-        ux=np.ones(n),
-        uy=np.zeros(n),
-        run_start=np.array(run_start),
-        run_end=np.array(run_end),
-        episode=np.zeros(n, dtype=np.int64),
-        agent=np.array(agent),
+    rows = _rows_by_hand(
+        [(mover, 0 * mover, 0), (fast, 0 * fast + 0.2, 1), (slow, 0 * slow + 0.3, 1)]
     )
     paths = RoadPaths(rows)
     assert paths.counts(0, mover.size - 1) == paths.counts_reference(0, mover.size - 1) == (2, 2)
