@@ -25,7 +25,11 @@ from stylepredict.detection.devset import augment_episode
 from stylepredict.detection.features import event_features
 from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.paper import paper_window_events
-from stylepredict.detection.reference import crossing_references, simulator_references
+from stylepredict.detection.reference import (
+    crossing_references,
+    references_on_tracks_axis,
+    simulator_references,
+)
 from stylepredict.detection.schema import events_frame
 from stylepredict.detection.scoring import (
     EventScore,
@@ -35,7 +39,7 @@ from stylepredict.detection.scoring import (
     score_intervals,
 )
 from stylepredict.engine.noise import add_position_noise
-from stylepredict.tracks import read_tracks
+from stylepredict.ingest import read_input
 
 NOISE_SIGMA_M = 0.3  # [m] position noise of the robustness rows
 SIM_SPEED_LIMIT = 30.0  # [m/s] the simulator's posted limit (its overspeeding ground truth)
@@ -118,8 +122,13 @@ def _label_rule(events: pl.DataFrame, tracks: pl.DataFrame, data: Path) -> dict[
 
 def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     """The real dev set's table, the default rule, keepers and the label rule."""
-    real, _ = read_tracks(data / "tracks.csv")
-    confirmed, ambiguous = crossing_references(data / "lane_changes.csv")
+    # the tracks as every command reads them; the lane changes are on the file's own clock
+    read = read_input(data / "tracks.csv")
+    real = read.tracks
+    confirmed, ambiguous = (
+        references_on_tracks_axis(refs, read.origins)
+        for refs in crossing_references(data / "lane_changes.csv")
+    )
     print("## Real: NGSIM arterial, lane changes against the boundary crossing\n")
     print(REAL_HEADER)
     labels = pl.read_csv(

@@ -26,7 +26,11 @@ import polars as pl
 
 from stylepredict.detection import DetectParams, detect
 from stylepredict.detection.overspeeding import OverspeedingParams
-from stylepredict.detection.reference import crossing_references, simulator_references
+from stylepredict.detection.reference import (
+    crossing_references,
+    references_on_tracks_axis,
+    simulator_references,
+)
 from stylepredict.detection.scoring import (
     EventScore,
     score_cells,
@@ -34,10 +38,10 @@ from stylepredict.detection.scoring import (
     score_events,
     score_intervals,
 )
+from stylepredict.ingest import read_input
 from stylepredict.live.detectors import Kinematic
 from stylepredict.live.evaluate import lag_summary, lag_table, replay_events
 from stylepredict.live.kinematic import causal_params
-from stylepredict.tracks import read_tracks
 
 SIM_SPEED_LIMIT = 30.0  # [m/s] the simulator's posted limit (its overspeeding ground truth)
 SIM_STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")
@@ -120,8 +124,13 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     data = Path(args.data)
-    real, _ = read_tracks(data / "tracks.csv")
-    confirmed, ambiguous = crossing_references(data / "lane_changes.csv")
+    # the tracks as every command reads them; the lane changes are on the file's own clock
+    read = read_input(data / "tracks.csv")
+    real = read.tracks
+    confirmed, ambiguous = (
+        references_on_tracks_axis(refs, read.origins)
+        for refs in crossing_references(data / "lane_changes.csv")
+    )
     out = {
         "real": _section(
             "Real: NGSIM arterial, lane changes against the boundary crossing",
