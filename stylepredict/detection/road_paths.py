@@ -125,9 +125,11 @@ def path_rows(signals: Signals) -> PathRows:
 
 
 class _Path(NamedTuple):
-    """A path to check (``RoadPaths._path``): the flow frame at P0, its length along it, the
-    sample points and the path's offsets there, and the other vehicles' rows near P0."""
+    """A path to check (``RoadPaths._path``): its episode, the flow frame at P0, its length
+    along it, the sample points and the path's offsets there, and the other vehicles' rows
+    near P0."""
 
+    episode: int
     ux: float
     uy: float
     x0: float
@@ -159,9 +161,9 @@ class RoadPaths:
             self._trees[episode] = (cKDTree(np.column_stack([r.x[idx], r.y[idx]])), idx, reach)
         return self._trees[episode]
 
-    def _path(self, first: int, last: int, only: set[int] | None) -> _Path | None:
-        """The path from row ``first`` to ``last`` and the rows near P0 of the other vehicles
-        (of ``only``, if given); None where the path is not checked."""
+    def _path(self, first: int, last: int) -> _Path | None:
+        """The path from row ``first`` to ``last`` and the other vehicles' rows near P0; None
+        where the path is not checked."""
         r, p = self.rows, self.p
         ux, uy = float(r.ux[first]), float(r.uy[first])
         x, y = r.x[first : last + 1], r.y[first : last + 1]
@@ -177,26 +179,37 @@ class RoadPaths:
         tree, idx, reach = self._tree(int(r.episode[first]))
         near = idx[tree.query_ball_point((x0, y0), p.lateral_m + 0.5 * reach + 1e-9)]
         near = np.sort(near[r.agent[near] != r.agent[first]])
-        if only is not None:
-            near = near[np.isin(r.agent[near], list(only))]
-        return _Path(ux, uy, x0, y0, along, samples, own, near, reach)
+        return _Path(int(r.episode[first]), ux, uy, x0, y0, along, samples, own, near, reach)
+
+    def _only(
+        self, path: _Path, agents: set[int] | None = None, runs: np.ndarray | None = None
+    ) -> _Path:
+        """The path with only these vehicles' (``PathRows.agent`` codes) or runs' rows near P0."""
+        near = path.near
+        if agents is not None:
+            near = near[np.isin(self.rows.agent[near], list(agents))]
+        if runs is not None:
+            near = near[np.isin(self.rows.run_start[near], runs)]
+        return path._replace(near=near)
 
     def counts_reference(
-        self,
-        first: int,
-        last: int,
-        only: set[int] | None = None,
-        runs: np.ndarray | None = None,
+        self, first: int, last: int, only: set[int] | None = None
     ) -> tuple[int, int]:
-        """``counts`` one passer at a time (the plain form ``counts`` is tested against);
-        ``runs``: count only the runs starting at these rows."""
+        """``counts`` one passer at a time (the plain form ``counts`` is tested against)."""
+        path = self._path(first, last)
+        return (0, 0) if path is None else self._counts_plain(self._only(path, only))
+
+    def counts(self, first: int, last: int, only: set[int] | None = None) -> tuple[int, int]:
+        """(passers, passers following the path) of the path from row ``first`` to row ``last``
+        of one run; (0, 0) where it is not checked. ``only``: count only these vehicles
+        (``PathRows.agent`` codes). Every passer's first ``PASS_WINDOW`` rows from P0 are read
+        at once; a passer not seen ``L`` further on within them is read by the plain form."""
+        path = self._path(first, last)
+        return (0, 0) if path is None else self._counts_at_once(self._only(path, only))
+
+    def _counts_plain(self, path: _Path) -> tuple[int, int]:
         r, p = self.rows, self.p
-        path = self._path(first, last, only)
-        if path is None:
-            return 0, 0
-        ux, uy, x0, y0, along, samples, own, near, reach = path
-        if runs is not None:
-            near = near[np.isin(r.run_start[near], runs)]
+        _, ux, uy, x0, y0, along, samples, own, near, reach = path
         cos_max = math.cos(math.radians(p.max_heading_deg))
         passers = same = 0
         runs, first_near = np.unique(r.run_start[near], return_index=True)
@@ -229,16 +242,9 @@ class RoadPaths:
             same += bool(np.max(np.abs((theirs - b0) - (own - own[0]))) <= p.same_m)
         return passers, same
 
-    def counts(self, first: int, last: int, only: set[int] | None = None) -> tuple[int, int]:
-        """(passers, passers following the path) of the path from row ``first`` to row ``last``
-        of one run; (0, 0) where it is not checked. ``only``: count only these vehicles
-        (``PathRows.agent`` codes). Every passer's first ``PASS_WINDOW`` rows from P0 are read
-        at once; a passer not seen ``L`` further on within them is read by the plain form."""
+    def _counts_at_once(self, path: _Path) -> tuple[int, int]:
         r, p = self.rows, self.p
-        path = self._path(first, last, only)
-        if path is None:
-            return 0, 0
-        ux, uy, x0, y0, along, samples, own, near, reach = path
+        _, ux, uy, x0, y0, along, samples, own, near, reach = path
         if near.size == 0:
             return 0, 0
         runs, first_near = np.unique(r.run_start[near], return_index=True)
@@ -276,31 +282,28 @@ class RoadPaths:
         passers = int(seen.sum())
         same = int((seen & (follows <= p.same_m)).sum())
         if beyond.any():
-            more = self.counts_reference(first, last, runs=runs[beyond])
+            more = self._counts_plain(self._only(path, runs=runs[beyond]))
             passers, same = passers + more[0], same + more[1]
         return passers, same
 
-    def _could_follow(self, first: int, last: int) -> set[int]:
-        """The vehicles that could follow the path from ``first`` to ``last``: those with a
-        sample within ``hypot(lateral_m + same_m, step / 2)`` of each of the ``PATH_SAMPLES``
-        points where ``counts`` compares offsets: a follower's track passes within
-        ``lateral_m + same_m`` of each, on a step of at most ``step`` (the episode's longest),
-        and by Stewart's theorem one end of that step lies within the hypotenuse. Only a
-        passer that moves backwards along the path there (its monotone ``a`` then holds still)
-        could be missed; ``is_road`` then keeps the move (tested equal to the counts)."""
+    def _could_follow(self, path: _Path, own: int) -> set[int]:
+        """The vehicles that could follow ``path``: those with a sample within
+        ``hypot(lateral_m + same_m, step / 2)`` of each of the ``PATH_SAMPLES`` points where
+        ``counts`` compares offsets: a follower's track passes within ``lateral_m + same_m`` of
+        each, on a step of at most ``step`` (the episode's longest), and by Stewart's theorem
+        one end of that step lies within the hypotenuse. Only a passer that moves backwards
+        along the path there (its monotone ``a`` then holds still) could be missed;
+        ``is_road`` then keeps the move (tested equal to the counts). ``own``: the mover."""
         r, p = self.rows, self.p
-        ux, uy = r.ux[first], r.uy[first]
-        x, y = r.x[first : last + 1], r.y[first : last + 1]
-        if not (np.isfinite([ux, uy]).all() and np.isfinite(x).all() and np.isfinite(y).all()):
-            return set()
-        tree, idx, reach = self._tree(int(r.episode[first]))
-        x0, y0 = x[0], y[0]
-        own_a, own_b = _frame(x, y, x0, y0, ux, uy)
-        at = np.linspace(0.0, float(own_a[-1]), PATH_SAMPLES)
-        across = np.interp(at, np.maximum.accumulate(own_a), own_b)
-        points = np.column_stack([x0 + at * ux - across * uy, y0 + at * uy + across * ux])
+        tree, idx, reach = self._tree(path.episode)
+        at, across = path.samples, path.own
+        points = np.column_stack(
+            [
+                path.x0 + at * path.ux - across * path.uy,
+                path.y0 + at * path.uy + across * path.ux,
+            ]
+        )
         radius = math.hypot(p.lateral_m + p.same_m, 0.5 * reach) + 1e-9
-        own = int(r.agent[first])
         found: set[int] | None = None
         # the path's ends first: most lane changes have no vehicle near both
         for group in ((0, PATH_SAMPLES - 1), tuple(range(1, PATH_SAMPLES - 1))):
@@ -314,16 +317,19 @@ class RoadPaths:
     def is_road(self, first: int, last: int) -> bool:
         """Whether the move from row ``first`` to row ``last`` is the road's (module docstring)."""
         p = self.p
-        if p.share == 0.0 or not (np.isfinite(self.rows.ux[first])):
+        path = None if p.share == 0.0 else self._path(first, last)
+        if path is None:
             return False
         # the followers are counted first among the few vehicles that could follow, and the
         # passers (every vehicle through P0) only where those are enough to make it the road's
         needed = p.share * p.min_passers
-        candidates = self._could_follow(first, last)
-        if len(candidates) < needed or self.counts_reference(first, last, candidates)[1] < needed:
+        candidates = self._could_follow(path, int(self.rows.agent[first]))
+        if len(candidates) < needed:
             return False
-        passers, same = self.counts(first, last)
-        return passers >= self.p.min_passers and same >= self.p.share * passers
+        if self._counts_plain(self._only(path, candidates))[1] < needed:
+            return False
+        passers, same = self._counts_at_once(path)
+        return passers >= p.min_passers and same >= p.share * passers
 
 
 def _frame(
