@@ -20,7 +20,13 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from stylepredict.detection.schema import LANE_CHANGE, OVERSPEEDING, OVERTAKING, WEAVING
+from stylepredict.detection.schema import (
+    LANE_CHANGE,
+    OVERSPEEDING,
+    OVERTAKING,
+    WEAVING,
+    shift_by_origin,
+)
 from stylepredict.detection.scoring import REFERENCE_SCHEMA, empty_references
 from stylepredict.errors import ConfigError
 
@@ -70,12 +76,7 @@ def references_on_tracks_axis(
     ``stylepredict.ingest.read_input``) says where that frame lies. Episodes without an origin
     are unchanged.
     """
-    if not origins or references.height == 0:
-        return references
-    shift = pl.col("episode_id").replace_strict(dict(origins), default=0.0, return_dtype=pl.Float64)
-    return references.with_columns(
-        (pl.col(c) - shift).alias(c) for c in ("t_ref", "t_start", "t_end")
-    )
+    return shift_by_origin(references, origins, ("t_ref", "t_start", "t_end"), -1.0)
 
 
 def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.DataFrame:

@@ -15,7 +15,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import polars as pl
@@ -60,10 +60,18 @@ def on_input_axis(events: pl.DataFrame, origins: dict[str, float]) -> pl.DataFra
     CSV's ``t``, a dataset reader's time), and is added back. Episodes without an origin
     start at 0.
     """
-    if not origins or events.height == 0:
-        return events
-    shift = pl.col("episode_id").replace_strict(origins, default=0.0, return_dtype=pl.Float64)
-    return events.with_columns((pl.col(c) + shift).alias(c) for c in ("t", "t_start", "t_end"))
+    return shift_by_origin(events, origins, ("t", "t_start", "t_end"), +1.0)
+
+
+def shift_by_origin(
+    table: pl.DataFrame, origins: Mapping[str, float], columns: Sequence[str], sign: float
+) -> pl.DataFrame:
+    """``columns`` plus ``sign`` times each row's episode origin (episodes without one: 0);
+    ``+1`` moves times onto the input's axis, ``−1`` onto the tracks'."""
+    if not origins or table.height == 0:
+        return table
+    shift = pl.col("episode_id").replace_strict(dict(origins), default=0.0, return_dtype=pl.Float64)
+    return table.with_columns((pl.col(c) + sign * shift).alias(c) for c in columns)
 
 
 def empty_events() -> pl.DataFrame:
