@@ -256,6 +256,7 @@ def _paper_tables(
     )
     real_tracks_df: pl.DataFrame | None = None
     real_result: EngineResult | None = None
+    real_events: dict[str, pl.DataFrame] = {}  # detected once, for Tables III and IV
     origins: dict[str, float] = {}
     name = real_name or (Path(real_tracks).stem if real_tracks else "")
     if real_tracks:
@@ -287,6 +288,7 @@ def _paper_tables(
         else:
             confirmed = references_on_tracks_axis(confirmed, origins)
             ambiguous = references_on_tracks_axis(ambiguous, origins)
+            real_events = {d: detect_on(executor, real_tracks_df, d) for d in DETECTORS}
             t3_detect.append(
                 table_iii_detector_rows(
                     name,
@@ -295,7 +297,7 @@ def _paper_tables(
                     "lane-boundary crossing",
                     ambiguous=ambiguous,
                     styles=("lane_change",),
-                    executor=executor,
+                    detected=real_events,
                 )
             )
             detect_note += (
@@ -352,6 +354,7 @@ def _paper_tables(
             seed,
             feature_set,
             executor,
+            events=real_events.get(DEFAULT_DETECTOR),
         )
         t4.append(t4_real)
         extra[f"table_iv.{name}"] = info_real

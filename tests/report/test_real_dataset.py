@@ -210,3 +210,32 @@ def test_bad_options(
     assert code == 2
     err = capsys.readouterr().err
     assert "missing.parquet" in err and "no such file" in err
+
+
+def test_the_real_tracks_are_detected_once_per_detector(
+    dataset: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Table III's detector rows and Table IV's event features read one detection of the
+    user's tracks (before, Table IV detected the default detector's events a second time)."""
+    import stylepredict.detection as detection
+
+    calls: list[str] = []
+    real_detect_on = detection.detect_on
+
+    def counting(executor: object, tracks: pl.DataFrame, detector: str) -> pl.DataFrame:
+        if tracks["episode_id"].str.starts_with("city").any():
+            calls.append(detector)
+        return real_detect_on(executor, tracks, detector)
+
+    monkeypatch.setattr(detection, "detect_on", counting)
+    result = paper_tables(
+        tmp_path,
+        TINY,
+        seed=1,
+        real_tracks=dataset["tracks"],
+        real_annotations=dataset["lane_changes"],
+        real_labels=dataset["labels"],
+        real_name="city",
+    )
+    assert result.tables["table_iii_detectors"].filter(pl.col("dataset") == "city").height > 0
+    assert sorted(calls) == sorted(detection.DETECTORS)
