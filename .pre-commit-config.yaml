@@ -15,7 +15,7 @@ repos:
         language: system
         types: [python]
       - id: mypy
-        name: mypy (the package and the flows)
+        name: mypy (the package, the flows, the scripts and the benchmarks)
         entry: .venv/bin/mypy
         language: system
         pass_filenames: false

@@ -18,8 +18,8 @@ demo: setup
 	$(BIN)/stylepredict demo
 
 lint: setup
-	$(BIN)/ruff check stylepredict flows tests benchmarks
-	$(BIN)/ruff format --check stylepredict flows tests benchmarks
+	$(BIN)/ruff check stylepredict flows tests benchmarks scripts
+	$(BIN)/ruff format --check stylepredict flows tests benchmarks scripts
 
 typecheck: setup
 	$(BIN)/mypy

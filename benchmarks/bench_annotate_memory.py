@@ -111,7 +111,7 @@ def write_log(
                 "is_dense": True,
             }
             w.write_message("/lidar/points", s_pc, cloud, log_time=t + 1, publish_time=t + 1)
-        w.finish()  # type: ignore[no-untyped-call]
+        w.finish()
     return path
 
 

@@ -36,7 +36,9 @@ TARGETS = {"urban": 100.0, "highway": 50.0}  # ≥ this many times networkx
 HIGHWAY_MAX_S = 1.0  # (b) under 1 s
 
 
-def _table(episode: str, x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray):
+def _table(
+    episode: str, x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray
+) -> pl.DataFrame:
     """Tracks rows from (frames × vehicles) arrays."""
     n_frames, n_veh = x.shape
     frames = np.repeat(np.arange(n_frames, dtype=np.int32), n_veh)

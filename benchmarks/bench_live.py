@@ -39,9 +39,10 @@ import pytest
 from stylepredict.detection import detect
 from stylepredict.engine.features import EngineParams, run_engine
 from stylepredict.live import Frame, Session
-from stylepredict.live.detectors import Kinematic, default_detectors
+from stylepredict.live.detectors import default_detectors
 from stylepredict.live.engine import warm_up
 from stylepredict.live.evaluate import lag_summary, lag_table, replay_events
+from stylepredict.live.kinematic import Kinematic
 from stylepredict.live.outputs import FoxgloveOutput
 from stylepredict.live.replay import tracks_frames
 from stylepredict.live.run import Runner
@@ -64,7 +65,7 @@ def percentiles(ms: list[float]) -> tuple[float, float, float]:
 def latency_scene(n_agents: int) -> dict[str, float]:
     tracks = ring_traffic(n_agents=n_agents, duration_s=DURATION_S, seed=11, churn=0.0)
     frames = tracks_frames(tracks)
-    in_view = tracks.group_by("frame").len()["len"].mean()
+    in_view = float(np.mean(tracks.group_by("frame").len()["len"].to_numpy()))
     warm_up()
     session = Session(detectors=default_detectors())
     engine_ms = []
@@ -98,7 +99,7 @@ def latency_scene(n_agents: int) -> dict[str, float]:
     c50, c99, _ = percentiles(cpu_ms)
     return {
         "cpu_p50": c50, "cpu_p99": c99,
-        "agents": n_agents, "in_view": float(in_view), "frames": len(frames),
+        "agents": n_agents, "in_view": in_view, "frames": len(frames),
         "engine_p50": e50, "engine_p99": e99, "engine_max": emax,
         "all_p50": all_ms[0], "all_p99": all_ms[1], "all_max": all_ms[2],
         "batch_per_frame": batch_ms, "batch_trailing": trailing_ms,

@@ -11,8 +11,10 @@ Env:  BENCH_MODELS_N (agents, default 10000), BENCH_MODELS_TUNE=1 (nested search
 
 from __future__ import annotations
 
+import functools
 import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 import polars as pl
@@ -64,8 +66,8 @@ def _synthetic(n: int, seed: int = 0) -> tuple[ModelInputs, pl.DataFrame]:
     return inputs, labels
 
 
-def _median_call_ms(fn, repeats: int = 200) -> float:
-    times = []
+def _median_call_ms(fn: Callable[[], object], repeats: int = 200) -> float:
+    times: list[float] = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
@@ -109,11 +111,13 @@ def test_all_models_5fold_cv() -> None:
           f"{ref_ms:.3f} ms")  # fmt: skip
     for name in ("lr", "svm", "mlp", "cheung", "dane"):
         source = {"cheung": inputs.cheung, "dane": inputs.dane}.get(name, inputs.features)
+        assert source is not None, f"no {name} inputs"
         model = ours if name == "mlp" else make_model(name).fit(source[:n_train], y)
-        row = source[:1]
-        ms = _median_call_ms(lambda m=model, r=row: m.predict_proba(r))
+        ms = _median_call_ms(functools.partial(model.predict_proba, source[:1]))
         print(f"  {name:7s} {ms:.3f} ms (ratio to LR reference {ms / ref_ms:.2f})")
-    rnn = make_model("rnn", epochs=1).fit(inputs.sequences[:2000], labels["behavior"][:2000])
-    seq = inputs.sequences[:1]
+    sequences = inputs.sequences
+    assert sequences is not None, "no sequences for the RNN"
+    rnn = make_model("rnn", epochs=1).fit(sequences[:2000], labels["behavior"][:2000])
+    seq = sequences[:1]
     ms = _median_call_ms(lambda: rnn.predict_proba(seq))
-    print(f"  rnn     {ms:.3f} ms (one {inputs.sequences[0].shape} sequence)")
+    print(f"  rnn     {ms:.3f} ms (one {sequences[0].shape} sequence)")

@@ -60,7 +60,7 @@ def _update_seconds(policy: str, repeats: int = 200) -> float:
         current = q.q_net(obs).gather(1, actions).squeeze(1)
         loss = torch.nn.functional.smooth_l1_loss(current, target)
         optimizer.zero_grad()
-        loss.backward()
+        loss.backward()  # type: ignore[no-untyped-call]
         optimizer.step()
     return (time.perf_counter() - start) / repeats
 
@@ -70,8 +70,9 @@ def run(seconds: float = SECONDS) -> dict[str, float]:
     import torch
     from highway_env.envs.highway_env import HighwayEnv
 
-    from stylepredict.nav.env import EnvSettings, make_env
+    from stylepredict.nav.env import make_env
     from stylepredict.nav.presets import PRESETS
+    from stylepredict.nav.settings import EnvSettings
 
     torch.set_num_threads(1)
     full = EnvSettings(traffic="default", vehicles=20, simulation_frequency=15, duration=40)

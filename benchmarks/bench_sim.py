@@ -162,7 +162,8 @@ def run_nav(seconds: float = NAV_SECONDS) -> dict[str, float]:
 
     from highway_env.envs.highway_env import HighwayEnv
 
-    from stylepredict.nav.env import EnvSettings, make_env
+    from stylepredict.nav.env import make_env
+    from stylepredict.nav.settings import EnvSettings
 
     settings = EnvSettings(traffic="default", vehicles=20, simulation_frequency=15)
     mixed = EnvSettings(traffic="aggressive", vehicles=20, simulation_frequency=15)

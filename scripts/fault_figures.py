@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import os
 import tempfile
@@ -52,14 +53,13 @@ def outputs_over_inputs(tmp: Path) -> Row:
     from stylepredict.tracks import write_tracks
 
     counts: Counter[str] = Counter()
-    for k, make in enumerate(
-        [
-            lambda d: (write_tracks_mcap(road_tracks(), d / "a.mcap"), "ingest"),
-            lambda d: (tracks_csv(d / "a.csv"), "ingest"),
-            lambda d: (write_tracks(road_tracks(), d / "a.parquet"), "features"),
-            lambda d: (write_tracks(road_tracks(), d / "a.parquet"), "centrality"),
-        ]
-    ):
+    makers: list[Callable[[Path], tuple[Path, str]]] = [
+        lambda d: (write_tracks_mcap(road_tracks(), d / "a.mcap"), "ingest"),
+        lambda d: (tracks_csv(d / "a.csv"), "ingest"),
+        lambda d: (write_tracks(road_tracks(), d / "a.parquet"), "features"),
+        lambda d: (write_tracks(road_tracks(), d / "a.parquet"), "centrality"),
+    ]
+    for k, make in enumerate(makers):
         for alias in ("same", "symlink", "hardlink", "dotdot"):
             d = tmp / f"o{k}{alias}"
             (d / "sub").mkdir(parents=True)
@@ -124,7 +124,7 @@ def model_payloads(tmp: Path) -> Row:
     for name, node in SKOPS_PAYLOADS.items():
         marker = tmp / f"ran-{name}"
         folder = _skops_with_node(tmp / f"skops-{name}", node(marker))
-        cases.append((marker, lambda f=folder: load_model(f)))
+        cases.append((marker, functools.partial(load_model, folder)))
     X, y = _blobs()
     for i, payload in enumerate(("dict", "bare")):
         marker = tmp / f"ran-torch-{i}"
@@ -132,11 +132,11 @@ def model_payloads(tmp: Path) -> Row:
         model = MLPClassifier(epochs=1, min_updates=0).fit(X.astype(np.float32), y)
         folder = save_model(model, tmp / f"mlp{i}")
         torch.save(evil, folder / "weights.pt")
-        cases.append((marker, lambda f=folder: load_model(f)))
+        cases.append((marker, functools.partial(load_model, folder)))
         spec = PolicySpec(policy="mlp", observed_vehicles=5, hidden=8)
         pol = NavPolicy(spec, build_q_policy(spec)).save(tmp / f"policy{i}")
         torch.save(evil, pol / WEIGHTS_FILE)
-        cases.append((marker, lambda p=pol: load_policy(p)))
+        cases.append((marker, functools.partial(load_policy, pol)))
     for marker, load in cases:
         try:
             load()

@@ -22,7 +22,9 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -41,6 +43,10 @@ OUT.mkdir(parents=True, exist_ok=True)
 DETECTORS = ["default", "kinematic"]
 TOL = 1.0  # [s] matching window for "same event"
 
+Builder = Callable[[], Path]  # writes a variant's input file, returns its path
+Mapper = Callable[[pl.DataFrame], pl.DataFrame]  # variant events -> base frame
+Key = tuple[Any, ...]  # (episode_id, agent_id, style)
+
 base = pl.read_csv(SRC)
 EPS = base.get_column("episode_id").unique(maintain_order=True).to_list()
 
@@ -57,8 +63,8 @@ def ident(e: pl.DataFrame) -> pl.DataFrame:
     return e
 
 
-def rotated(deg: float, dx: float = 0.0, dy: float = 0.0):
-    def build():
+def rotated(deg: float, dx: float = 0.0, dy: float = 0.0) -> Builder:
+    def build() -> Path:
         a = math.radians(deg)
         c, s = math.cos(a), math.sin(a)
         df = base.with_columns(
@@ -72,14 +78,14 @@ def rotated(deg: float, dx: float = 0.0, dy: float = 0.0):
     return build
 
 
-def b_reorder():
+def b_reorder() -> Path:
     return wcsv(
         base.select("x", "agent_id", "vy", "t", "y", "episode_id", "vx", "frame"), "reorder.csv"
     )
 
 
-def b_extra(lane: bool):
-    def build():
+def b_extra(lane: bool) -> Builder:
+    def build() -> Path:
         df = base.with_columns(
             pl.arctan2("vy", "vx").alias("heading"),
             pl.lit(4.5).alias("length"),
@@ -94,7 +100,7 @@ def b_extra(lane: bool):
     return build
 
 
-def b_case():
+def b_case() -> Path:
     m = {
         "episode_id": "Episode_ID",
         "frame": "Frame",
@@ -108,12 +114,12 @@ def b_case():
     return wcsv(base.rename(m), "case.csv")
 
 
-def b_alias():
+def b_alias() -> Path:
     m = {"episode_id": "scene", "frame": "frame_id", "t": "timestamp", "agent_id": "track_id"}
     return wcsv(base.rename(m), "alias.csv")
 
 
-def b_alias2():
+def b_alias2() -> Path:
     m = {
         "episode_id": "recording_id",
         "t": "time",
@@ -126,11 +132,11 @@ def b_alias2():
     return wcsv(base.rename(m), "alias2.csv")
 
 
-def b_novel():
+def b_novel() -> Path:
     return wcsv(base.drop("vx", "vy"), "novel.csv")
 
 
-def b_emptyvel():
+def b_emptyvel() -> Path:
     return wcsv(
         base.with_columns(
             pl.lit(None, pl.Float64).alias("vx"), pl.lit(None, pl.Float64).alias("vy")
@@ -139,16 +145,16 @@ def b_emptyvel():
     )
 
 
-def b_frameonly():
+def b_frameonly() -> Path:
     return wcsv(base.drop("t"), "frameonly.csv")
 
 
-def b_tonly():
+def b_tonly() -> Path:
     return wcsv(base.drop("frame"), "tonly.csv")
 
 
-def b_ids(kind: str):
-    def build():
+def b_ids(kind: str) -> Builder:
+    def build() -> Path:
         a = pl.col("agent_id")
         expr = {
             "big": (a + 10**15).cast(pl.String),
@@ -161,10 +167,10 @@ def b_ids(kind: str):
     return build
 
 
-def map_ids(kind):
-    def m(e):
+def map_ids(kind: str) -> Mapper:
+    def m(e: pl.DataFrame) -> pl.DataFrame:
         a = pl.col("agent_id")
-        f = {
+        f: Callable[[pl.Expr], pl.Expr] = {
             "big": lambda c: (c.cast(pl.Int64) - 10**15).cast(pl.String),
             "zeros": lambda c: c.str.strip_chars_start("0"),
             "huge": lambda c: c.str.slice(1).str.strip_chars_start("0"),
@@ -181,7 +187,7 @@ def map_ids(kind):
     return m
 
 
-def offsets(kind):
+def offsets(kind: str) -> dict[str, float]:
     return {
         ep: {
             "1000": 1000.0,
@@ -193,8 +199,8 @@ def offsets(kind):
     }
 
 
-def b_toff(kind: str, shift_frame: bool):
-    def build():
+def b_toff(kind: str, shift_frame: bool) -> Builder:
+    def build() -> Path:
         off = offsets(kind)
         df = base.with_columns((pl.col("t") + pl.col("episode_id").replace_strict(off)).alias("t"))
         if shift_frame:
@@ -209,17 +215,17 @@ def b_toff(kind: str, shift_frame: bool):
     return build
 
 
-def map_toff(kind):
+def map_toff(kind: str) -> Mapper:
     off = offsets(kind)
     return lambda e: e.with_columns(pl.col("t") - pl.col("episode_id").replace_strict(off))
 
 
-def b_shuffle():
+def b_shuffle() -> Path:
     return wcsv(base.sample(fraction=1.0, shuffle=True, seed=1), "shuffle.csv")
 
 
-def b_text(kind):
-    def build():
+def b_text(kind: str) -> Builder:
+    def build() -> Path:
         txt = SRC.read_text()
         p = IN / f"{kind}.csv"
         if kind == "crlf":
@@ -241,9 +247,10 @@ def b_text(kind):
 
 
 # concatenation into one long recording
-def _concat_plan():
-    dur = base.group_by("episode_id").agg(pl.col("t").max()).to_dict(as_series=False)
-    dur = dict(zip(dur["episode_id"], dur["t"], strict=False))
+def _concat_plan() -> tuple[dict[str, float], dict[str, int]]:
+    cols = base.group_by("episode_id").agg(pl.col("t").max()).to_dict(as_series=False)
+    dur: dict[str, float] = dict(zip(cols["episode_id"], cols["t"], strict=False))
+    off: dict[str, float]
     off, cur = {}, 0.0
     for ep in EPS:
         off[ep] = cur
@@ -252,7 +259,7 @@ def _concat_plan():
     return off, idx
 
 
-def b_concat():
+def b_concat() -> Path:
     off, idx = _concat_plan()
     df = base.with_columns(
         (pl.col("t") + pl.col("episode_id").replace_strict(off)).alias("t"),
@@ -264,7 +271,7 @@ def b_concat():
     return wcsv(df, "concat.csv")
 
 
-def map_concat(e):
+def map_concat(e: pl.DataFrame) -> pl.DataFrame:
     off, idx = _concat_plan()
     inv = {v: k for k, v in idx.items()}
     ep = (pl.col("agent_id").cast(pl.Int64) // 100000).replace_strict(inv, return_dtype=pl.String)
@@ -279,7 +286,7 @@ def map_concat(e):
     )
 
 
-def b_concat_sep(dx=10000.0):
+def b_concat_sep(dx: float = 10000.0) -> Path:
     off, idx = _concat_plan()
     df = base.with_columns(
         (pl.col("t") + pl.col("episode_id").replace_strict(off)).alias("t"),
@@ -292,9 +299,9 @@ def b_concat_sep(dx=10000.0):
     return wcsv(df, "concat_sep.csv")
 
 
-def b_repeat3():
+def b_repeat3() -> Path:
     dur = dict(base.group_by("episode_id").agg(pl.col("t").max()).iter_rows())
-    parts = []
+    parts: list[pl.DataFrame] = []
     for k in range(3):
         parts.append(
             base.with_columns(
@@ -308,7 +315,7 @@ def b_repeat3():
     return wcsv(df, "repeat3.csv")
 
 
-def map_repeat3(e):
+def map_repeat3(e: pl.DataFrame) -> pl.DataFrame:
     dur = dict(base.group_by("episode_id").agg(pl.col("t").max()).iter_rows())
     k = pl.col("agent_id").cast(pl.Int64) // 100000
     return e.with_columns(
@@ -318,29 +325,29 @@ def map_repeat3(e):
     )
 
 
-def b_sub():
+def b_sub() -> Path:
     return wcsv(
         base.filter(pl.col("episode_id").str.starts_with("USA_Lanker-2")), "sub_lanker2.csv"
     )
 
 
-def b_mirror():
+def b_mirror() -> Path:
     return wcsv(base.with_columns(-pl.col("y"), -pl.col("vy")), "mirror_y.csv")
 
 
-def map_mirror(e):
+def map_mirror(e: pl.DataFrame) -> pl.DataFrame:
     return e.with_columns(pl.col("direction").replace({"left": "right", "right": "left"}))
 
 
-def b_tms():
+def b_tms() -> Path:
     return wcsv(base.with_columns(pl.col("t") * 1000), "t_ms.csv")
 
 
-def map_tms(e):
+def map_tms(e: pl.DataFrame) -> pl.DataFrame:
     return e.with_columns(pl.col("t") / 1000)
 
 
-def b_nanrow():
+def b_nanrow() -> Path:
     df = (
         base.with_row_index()
         .with_columns(pl.when(pl.col("index") == 5000).then(None).otherwise(pl.col("x")).alias("x"))
@@ -349,11 +356,11 @@ def b_nanrow():
     return wcsv(df, "nan_row.csv")
 
 
-def b_dups():
+def b_dups() -> Path:
     return wcsv(pl.concat([base, base.head(2000)]), "dup_rows.csv")
 
 
-def b_jitter():
+def b_jitter() -> Path:
     rng = np.random.default_rng(0)
     return wcsv(
         base.with_columns(pl.col("t") + rng.normal(0, 0.003, base.height)).drop("frame"),
@@ -361,7 +368,7 @@ def b_jitter():
     )
 
 
-def b_lonely():
+def b_lonely() -> Path:
     one = base.filter(
         (pl.col("episode_id") == EPS[0]) & (pl.col("agent_id") == base["agent_id"][0])
     )
@@ -371,19 +378,24 @@ def b_lonely():
     )
 
 
-def b_onerow():
+def b_onerow() -> Path:
     one = base.head(1).with_columns(pl.lit(999999, pl.Int64).alias("agent_id"))
     return wcsv(pl.concat([base, one]), "one_row_agent.csv")
 
 
-def b_25hz(with_frame: bool):
-    def build():
-        parts = []
+def b_25hz(with_frame: bool) -> Builder:
+    def build() -> Path:
+        parts: list[pl.DataFrame] = []
         for (ep, ag), g in base.sort("t").group_by(["episode_id", "agent_id"], maintain_order=True):
             t = g["t"].to_numpy()
             k = np.arange(math.ceil(t[0] * 25 - 1e-6), math.floor(t[-1] * 25 + 1e-6) + 1)
             tn = k / 25.0
-            d = {"episode_id": [ep] * len(k), "frame": k, "t": tn, "agent_id": [ag] * len(k)}
+            d: dict[str, Any] = {
+                "episode_id": [ep] * len(k),
+                "frame": k,
+                "t": tn,
+                "agent_id": [ag] * len(k),
+            }
             for c in ("x", "y", "vx", "vy"):
                 d[c] = np.interp(tn, t, g[c].to_numpy())
             parts.append(pl.DataFrame(d))
@@ -395,19 +407,19 @@ def b_25hz(with_frame: bool):
     return build
 
 
-def b_parquet():
+def b_parquet() -> Path:
     p = IN / "copy.parquet"
     pl.read_csv(SRC).write_parquet(p)
     return p
 
 
-def b_parquet_noframe():
+def b_parquet_noframe() -> Path:
     p = IN / "copy_noframe.parquet"
     pl.read_csv(SRC).drop("frame").write_parquet(p)
     return p
 
 
-def b_subset_agents_str():
+def b_subset_agents_str() -> Path:
     # agent ids as strings like "veh_12"
     return wcsv(
         base.with_columns(("veh_" + pl.col("agent_id").cast(pl.String)).alias("agent_id")),
@@ -415,11 +427,11 @@ def b_subset_agents_str():
     )
 
 
-def b_base():
+def b_base() -> Path:
     return SRC
 
 
-VARIANTS = {
+VARIANTS: dict[str, tuple[Builder, list[str], Mapper]] = {
     "baseline_rerun": (b_base, [], ident),
     "rot37": (rotated(37), [], ident),
     "rot90": (rotated(90), [], ident),
@@ -489,20 +501,29 @@ VARIANTS = {
 
 
 # ---------------------------------------------------------------- compare
-def match(b: pl.DataFrame, v: pl.DataFrame):
+def match(
+    b: pl.DataFrame, v: pl.DataFrame
+) -> tuple[list[float], list[tuple[Key, float]], list[tuple[Key, float]], int, int, int]:
     """Greedy nearest-time matching per (episode, agent, style)."""
     key = ["episode_id", "agent_id", "style"]
+    bd: dict[Key, list[dict[str, Any]]]
+    vd: dict[Key, list[dict[str, Any]]]
     bd, vd = {}, {}
     for r in b.iter_rows(named=True):
         bd.setdefault(tuple(r[k] for k in key), []).append(r)
     for r in v.iter_rows(named=True):
         vd.setdefault(tuple(r[k] for k in key), []).append(r)
+    dts: list[float]
+    only_b: list[tuple[Key, float]]
+    only_v: list[tuple[Key, float]]
     dts, only_b, only_v, dir_mis, other_mis = [], [], [], 0, 0
     for k in set(bd) | set(vd):
         bl, vl = list(bd.get(k, [])), list(vd.get(k, []))
         pairs = sorted(
             ((abs(x["t"] - y["t"]), i, j) for i, x in enumerate(bl) for j, y in enumerate(vl))
         )
+        ub: set[int]
+        uv: set[int]
         ub, uv = set(), set()
         for dt, i, j in pairs:
             if dt > TOL or i in ub or j in uv:
@@ -515,14 +536,16 @@ def match(b: pl.DataFrame, v: pl.DataFrame):
         only_b += [(k, round(bl[i]["t"], 2)) for i in range(len(bl)) if i not in ub]
         only_v += [(k, round(vl[j]["t"], 2)) for j in range(len(vl)) if j not in uv]
 
-    def exact(e):
+    def exact(e: pl.DataFrame) -> set[tuple[Any, ...]]:
         return set(e.select("episode_id", "agent_id", "style", pl.col("t").round(2)).iter_rows())
 
     n_exact_diff = len(exact(b) ^ exact(v))
     return dts, only_b, only_v, dir_mis, other_mis, n_exact_diff
 
 
-def run(path, args, det, out):
+def run(
+    path: Path, args: list[str], det: str, out: Path
+) -> tuple[subprocess.CompletedProcess[str], float]:
     cmd = [CLI, "detect", str(path), "-o", str(out), *args]
     if det != "default":
         cmd += ["--detector", det]
@@ -531,13 +554,13 @@ def run(path, args, det, out):
     return p, time.time() - t0
 
 
-def main():
+def main() -> None:
     sel = sys.argv[1:]
     head = subprocess.run(
         ["git", "-C", str(ROOT), "log", "-1", "--format=%h %ad"], capture_output=True, text=True
     ).stdout.strip()
     lines = [f"{ROOT.name} at {head}"]
-    baselines = {}
+    baselines: dict[str, pl.DataFrame] = {}
     for det in DETECTORS:
         out = OUT / f"BASE_{det}.parquet"
         p, wt = run(SRC, [], det, out)

@@ -39,9 +39,8 @@ from stylepredict.detection.scoring import (
     score_intervals,
 )
 from stylepredict.ingest import read_input
-from stylepredict.live.detectors import Kinematic
 from stylepredict.live.evaluate import lag_summary, lag_table, replay_events
-from stylepredict.live.kinematic import causal_params
+from stylepredict.live.kinematic import Kinematic, causal_params
 
 SIM_SPEED_LIMIT = 30.0  # [m/s] the simulator's posted limit (its overspeeding ground truth)
 SIM_STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")

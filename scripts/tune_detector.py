@@ -42,8 +42,9 @@ def parse_seeds(text: str) -> list[int]:
 
 def devset(
     seeds: list[int], aug_seed: int, cache: Path | None
-) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """Augmented simulated scenes and their lane-change references (cached as Parquet)."""
+) -> tuple[pl.DataFrame, pl.DataFrame, pl.DataFrame]:
+    """Augmented simulated scenes, their lane-change references and the ambiguous ones
+    (cached as Parquet)."""
     name = f"devset-{'_'.join(map(str, seeds))}-aug{aug_seed}"
     parts = ("tracks", "refs", "ambiguous")
     if cache is not None and (cache / f"{name}.tracks.parquet").exists():
