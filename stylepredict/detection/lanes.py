@@ -39,6 +39,10 @@ lane lattice from the traffic alone:
 5. *Road heading.* Per row, the group's direction turned by the fitted road slope
    (``road_heading``): a held lane (step 8 of ``lane_change``) is driven along it, the
    stretch's mean heading within ``steady_heading_deg`` of it.
+6. *Crossing traffic.* Per row, whether its episode holds another direction group more than
+   ``group_deg`` off both its group's direction and the opposite (``crossing``): traffic that
+   crosses the road, an intersection in the scene. The turn veto (``lane_change``, step 5)
+   reads a span cut by its track against the learned road only where there is none.
 
 Everything is a vector operation on positions and flow directions (rotation and translation
 move the frame with the scene; a direction histogram of ``ANGLE_BINS`` bins seeds the groups,
@@ -150,6 +154,9 @@ class LaneModel:
         params: the parameters it was built with.
         road_heading: per row, the direction of its group's road at the row [rad] (the
             group's direction turned by the fitted road slope; NaN: no group).
+        crossing: per row, whether another direction group of its episode crosses its
+            group's direction (more than ``group_deg`` off it and off the opposite; False:
+            no group).
     """
 
     d: np.ndarray
@@ -157,6 +164,7 @@ class LaneModel:
     lanes: tuple[Lanes, ...]
     params: LaneModelParams
     road_heading: np.ndarray
+    crossing: np.ndarray
 
     def at(self, row: int) -> Lanes | None:
         """The confident lanes of ``row``'s group, or None."""
@@ -299,7 +307,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
     key = np.full(n, -1, dtype=np.int64)
     lanes: list[Lanes] = []
     if n == 0:
-        return LaneModel(d_all, key, (), p, np.full(0, np.nan))
+        return LaneModel(d_all, key, (), p, np.full(0, np.nan), np.zeros(0, dtype=bool))
     episodes = signals.table["episode_id"].to_numpy()
     _, ep_code = np.unique(episodes, return_inverse=True)
     smooth = signals.frames_of(p.smooth_s)
@@ -309,6 +317,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
     group_of = np.full(n, -1, dtype=np.int64)
     raw = np.full(n, np.nan)
     road = np.full(n, np.nan)
+    directions: list[tuple[int, float]] = []  # (episode code, direction) of every group
     for code in np.unique(ep_code):
         rows = np.flatnonzero((ep_code == code) & np.isfinite(f.ux) & np.isfinite(f.uy))
         if rows.size == 0:
@@ -337,6 +346,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
             raw[g] = across / np.sqrt(1.0 + fitted**2)
             road[g] = th0 + np.arctan(fitted)
             group_of[g] = len(lanes)
+            directions.append((int(code), th0))
             lanes.append(Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, 0.0, False))
     d_all = window_mean(raw, f.run_start, f.run_end, smooth, False)
     d_all = np.where(group_of >= 0, d_all, np.nan)
@@ -357,4 +367,19 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
         lanes[k] = _lanes(d_all[rows], weight, float(runs.size), p)
     confident = np.array([ln.confident for ln in lanes] + [False])
     key = np.where(confident[group_of], group_of, -1)
-    return LaneModel(d_all, key, tuple(lanes), p, road)
+    crossed = np.array([*_crossed_groups(directions, np.radians(p.group_deg)), False])
+    return LaneModel(d_all, key, tuple(lanes), p, road, crossed[group_of])
+
+
+def _crossed_groups(directions: list[tuple[int, float]], half: float) -> list[bool]:
+    """Per group, whether another group of its episode runs more than ``half`` off both its
+    direction and the opposite one (crossing traffic)."""
+    out = []
+    for i, (code, th) in enumerate(directions):
+        off = [
+            abs(float(np.angle(np.exp(1j * (other - th)))))
+            for j, (c, other) in enumerate(directions)
+            if c == code and j != i
+        ]
+        out.append(any(half < a < np.pi - half for a in off))
+    return out

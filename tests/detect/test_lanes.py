@@ -369,3 +369,106 @@ def test_of_two_equal_blocks_of_lanes_the_busier_is_kept_in_either_handedness() 
         agents = sig.to_frame()["agent_id"].to_numpy()
         inside = (model.d >= ln.boundaries[0]) & (model.d <= ln.boundaries[-1])
         assert set(agents[inside]) == busy
+
+
+def _slow_keepers(speed: float = 5.0) -> dict:
+    """Three lanes of 3.5 m, three keepers each, at queue speed."""
+    return {
+        f"k{k}{j}": (-15.0 + 11.0 * j + 4.0 * k, speed, k * 3.5 + off, None)
+        for k in range(3)
+        for j, off in enumerate((-0.2, 0.0, 0.2))
+    }
+
+
+def _cross_street(x0: float, vehicles: int = 6, speed: float = 5.0) -> pl.DataFrame:
+    """Vehicles driving across the road's direction (+y) at x = x0, one behind the other."""
+    return pl.concat(
+        [
+            scene({f"x{j}": (-60.0 + 9.0 * j, speed, 0.0, None)}, angle=math.pi / 2).with_columns(
+                pl.col("x") + x0
+            )
+            for j in range(vehicles)
+        ]
+    )
+
+
+def _lane_change_seen_from_mid_move() -> tuple[pl.DataFrame, float]:
+    """Keepers at 4 m/s and a vehicle whose track starts inside its lane change: lane 0's
+    centre to lane 1's in 2.5 s from t = 2 s, at a peak lateral speed of π · 3.5 / 5 ≈
+    2.2 m/s, 29° off the road; its track starts 1 m on the origin side of the boundary
+    (d = 0.75 m, t ≈ 2.77 s, 24° off the road) and crosses it at the half-cosine's middle,
+    t = 3.25 s."""
+    vehicles = _slow_keepers(4.0)
+    vehicles["lc"] = (4.0, 4.0, 0.0, 3.5 * smooth_step(T, 2.0, 2.5))
+    tracks = scene(vehicles)
+    t_start = _crossing(0.0, 3.5, 2.0, 2.5, 0.75)
+    tracks = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") >= t_start - 1e-9))
+    return tracks, 3.25
+
+
+def _rotated(tracks: pl.DataFrame, angle: float) -> pl.DataFrame:
+    c, s = math.cos(angle), math.sin(angle)
+    return tracks.with_columns(
+        (c * pl.col("x") - s * pl.col("y")).alias("x"),
+        (s * pl.col("x") + c * pl.col("y")).alias("y"),
+    )
+
+
+def test_a_lane_change_seen_from_mid_move_is_no_turn_on_a_road_without_crossing_traffic() -> None:
+    # the track starts inside the move, so the ± 3 s turn span is cut there and its first
+    # heading is the move's, about 25° off its last: a turn by the heading change alone. Without
+    # crossing traffic in the scene the span is read against the learned road: both ends
+    # stay in the group, within 30° of the road, so it is the lane change
+    tracks, t_cross = _lane_change_seen_from_mid_move()
+    for angle in (0.0, 2.3):
+        lc = _lane_changes(detect(_rotated(tracks, angle), detector="lanes"), "lc")
+        assert lc.height == 1
+        assert lc["direction"][0] == "left"
+        assert lc["t"][0] == pytest.approx(t_cross, abs=0.1)
+    # the check can fail: the kinematic detector (no learned road) vetoes it as a turn
+    assert _lane_changes(detect(tracks, detector="kinematic"), "lc").is_empty()
+
+
+def test_with_crossing_traffic_a_move_cut_by_its_track_keeps_the_turn_veto() -> None:
+    # the same scene with a cross street 200 m down the road: at an intersection a move cut
+    # by the track is as often a turn as a lane change (the real dev set), so the heading
+    # change decides as without lanes
+    tracks, _ = _lane_change_seen_from_mid_move()
+    crossed = pl.concat([tracks, _cross_street(200.0)])
+    model = lane_model(compute_signals(crossed))
+    assert model.crossing[model.key >= 0].all()
+    assert _lane_changes(detect(crossed, detector="lanes"), "lc").is_empty()
+
+
+def test_crossing_traffic_is_traffic_across_the_road_not_oncoming() -> None:
+    keepers = scene(_keepers(3.5))
+    oncoming = _rotated(scene(_keepers(3.5)), math.pi).with_columns(
+        pl.col("y") - 20.0, ("o" + pl.col("agent_id")).alias("agent_id")
+    )
+    both = pl.concat([keepers, oncoming])
+    model = lane_model(compute_signals(both))
+    grouped = np.isfinite(model.road_heading)
+    assert len(model.lanes) == 2 and grouped.all()
+    assert not model.crossing.any()
+    crossed = lane_model(compute_signals(pl.concat([both, _cross_street(250.0)])))
+    assert len(crossed.lanes) == 3
+    assert crossed.crossing[np.isfinite(crossed.road_heading)].all()
+
+
+def test_a_turn_cut_by_its_track_is_still_a_turn() -> None:
+    # a vehicle of lane 0 turns left on an arc of 25 m at 5 m/s and its track ends 45° into
+    # the turn, 7 m across the road: the cut span's last heading is 45° off the learned road
+    keepers = scene(_slow_keepers())
+    v, t_turn, radius = 5.0, 3.0, 25.0
+    t_end = t_turn + (math.pi / 4) * radius / v + 1e-9
+    t = T[t_end >= T]
+    phi = np.clip(v * (t - t_turn) / radius, 0.0, None)
+    x = -10.0 + v * np.minimum(t, t_turn) + radius * np.sin(phi)
+    y = radius * (1.0 - np.cos(phi))
+    turner = (
+        keepers.filter(pl.col("agent_id") == "k00")
+        .head(t.size)
+        .with_columns(pl.lit("turn").alias("agent_id"), pl.Series("x", x), pl.Series("y", y))
+    )
+    events = detect(pl.concat([keepers, turner]), detector="lanes")
+    assert _lane_changes(events, "turn").is_empty()
