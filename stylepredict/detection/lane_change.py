@@ -25,12 +25,14 @@ heading. The decision, per agent run:
    change returns to the flow's heading; a turn leaves it; the span starts at its first row with
    a flow direction, which a causal run's first row lacks), or when the heading relative to the
    flow at ``t`` exceeds ``max_rel_heading_deg``. A move driven at a mean speed below
-   ``min_speed`` (queue creeping, position glitches) is dropped. Where the track's start or
-   end cuts the span, one end lies inside the move and the heading change cannot tell a lane
-   change from a turn; with a learned lane model (step 7), in a confident group and an
-   episode without crossing traffic (``LaneModel.crossing``), such a span is read against the
-   learned road instead: a turn when either end leaves the group or drives more than
-   ``max_rel_heading_deg`` off ``road_heading`` (or the heading off the flow at ``t`` does).
+   ``min_speed`` (queue creeping, position glitches) is dropped. Where the run's start or end
+   cuts the span and that end's heading window reaches into the move, the heading change
+   cannot tell a lane change from a turn; with a learned lane model (step 7), in a confident
+   group and an episode without crossing traffic (``LaneModel.crossing``), such a span is
+   read against the learned road instead: a turn when either end leaves the group, or drives
+   off ``road_heading`` by more than ``max_rel_heading_deg`` at an end inside the move or
+   more than ``max_turn_deg`` at the other end, or the heading off the flow at ``t`` exceeds
+   ``max_rel_heading_deg``.
 6. ``t_start`` / ``t_end`` are the stretch's ends; ``score`` is ``|D|`` [m] and the peak lateral
    speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in docs/DETECTION.md).
 
@@ -301,20 +303,29 @@ class TurnVeto:
         veto.full = 2 * np.maximum(1, np.rint(p.turn_span_s / rows.dt)).astype(np.int64)
         return veto
 
-    def rejects(self, k: int) -> bool:
-        """True when the agent at row ``k`` is turning (or its heading is undefined)."""
+    def rejects(self, k: int, move: tuple[int, int] | None = None) -> bool:
+        """True when the agent at row ``k`` is turning (or its heading is undefined).
+
+        ``move`` (its first and last rows) lets a span whose cut end lies inside the move be
+        read against the learned road (``_off_the_road``)."""
         hx, hy, ux, uy = self.hx, self.hy, self.ux, self.uy
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
-        cut = t_hi - t_lo < int(self.full[k])  # the track's start or end cuts the span
+        half = int(self.full[k]) // 2
+        # the run's start or end (the track's, or a gap in it) cuts the span
+        cut_start, cut_end = k - t_lo < half, t_hi - k < half
         t_lo = first_finite(ux, t_lo, t_hi)  # a causal run's first row has no direction yet
         if t_hi - t_lo + 1 < edge:
             # too short a span for a heading at each end (a causal span at its run's start):
             # the heading change is undefined, and the windows would read rows of other runs
             return True
         road = self.road
-        if cut and road is not None and road.key[k] >= 0 and not road.crossing[k]:
-            return self._off_the_road(road, k, t_lo, t_hi, edge)
+        if move is not None and road is not None and road.key[k] >= 0 and not road.crossing[k]:
+            # a cut end whose heading window reaches into the move
+            in_start = cut_start and t_lo + edge - 1 >= move[0]
+            in_end = cut_end and t_hi - edge + 1 <= move[1]
+            if in_start or in_end:
+                return self._off_the_road(road, k, (t_lo, t_hi), edge, (in_start, in_end))
         h0 = _mean_vector(hx[t_lo : t_lo + edge], hy[t_lo : t_lo + edge])
         h1 = _mean_vector(hx[t_hi - edge + 1 : t_hi + 1], hy[t_hi - edge + 1 : t_hi + 1])
         own_turn = _angle(*h0, *h1)
@@ -324,28 +335,36 @@ class TurnVeto:
         heading = self.rel_heading[k]
         return bool(np.isfinite(heading) and abs(heading) > self.max_rel)
 
-    def _off_the_road(self, road: LaneModel, k: int, t_lo: int, t_hi: int, edge: int) -> bool:
-        """The veto of a span cut by its track, in a group with confident learned lanes and
-        no crossing traffic in the episode (``LaneModel.crossing``).
+    def _off_the_road(
+        self,
+        road: LaneModel,
+        k: int,
+        span: tuple[int, int],
+        edge: int,
+        inside: tuple[bool, bool],
+    ) -> bool:
+        """The veto of a span whose cut end lies inside the move, in a group with confident
+        learned lanes and no crossing traffic in the episode (``LaneModel.crossing``).
 
-        One end of a cut span lies inside the move, where a lane change's own heading is off
-        the flow as much as a turn's: the heading change between the ends cannot tell them
-        apart. The learned road can: a turn at either end of the span leaves the event row's
-        group or drives more than ``max_rel`` off the road's direction (``road_heading``); a
-        lane change stays in the group, within ``max_rel`` of the road. The heading off the
-        flow at ``k`` is checked as for a whole span.
+        There a lane change's own heading is off the flow as much as a turn's: the heading
+        change between the span's ends cannot tell them apart. The learned road can: a turn
+        leaves the event row's group at an end of the span, or drives off the road's direction
+        (``road_heading``) by more than ``max_rel`` at an end inside the move, or by more than
+        ``max_turn`` at an end outside it (``inside`` says which are inside); a lane change
+        stays in the group, along the road outside its move. The heading off the flow at
+        ``k`` is checked as for a whole span.
         """
         heading = self.rel_heading[k]
         if np.isfinite(heading) and abs(heading) > self.max_rel:
             return True
-        for a in (t_lo, t_hi - edge + 1):
+        for a, in_move in zip((span[0], span[1] - edge + 1), inside, strict=True):
             b = a + edge
             if (road.key[a:b] != road.key[k]).any():
                 return True
             hx, hy = _mean_vector(self.hx[a:b], self.hy[a:b])
             rx, ry = _mean_vector(np.cos(road.road_heading[a:b]), np.sin(road.road_heading[a:b]))
             off = _angle(rx, ry, hx, hy)
-            if not np.isfinite(off) or abs(off) > self.max_rel:
+            if not np.isfinite(off) or abs(off) > (self.max_rel if in_move else self.max_turn):
                 return True
         return False
 
@@ -533,7 +552,7 @@ def _move_event(
     else:
         t_event = t_crossing
     k = min(b, max(a, a + int(np.searchsorted(t[a : b + 1], t_event))))
-    if veto is not None and veto.rejects(k):
+    if veto is not None and veto.rejects(k, (a, b)):
         return None
     return StretchEvent(
         k=k,

@@ -39,10 +39,11 @@ lane lattice from the traffic alone:
 5. *Road heading.* Per row, the group's direction turned by the fitted road slope
    (``road_heading``): a held lane (step 8 of ``lane_change``) is driven along it, the
    stretch's mean heading within ``steady_heading_deg`` of it.
-6. *Crossing traffic.* Per row, whether its episode holds another direction group more than
-   ``group_deg`` off both its group's direction and the opposite (``crossing``): traffic that
-   crosses the road, an intersection in the scene. The turn veto (``lane_change``, step 5)
-   reads a span cut by its track against the learned road only where there is none.
+6. *Crossing traffic.* Per row, whether its episode holds traffic more than ``group_deg`` off
+   both its group's direction and the opposite (``crossing``): any seeded direction of at
+   least ``CROSSING_MIN_RUNS`` runs, with lanes or not (a quiet side street counts), an
+   intersection in the scene. The turn veto (``lane_change``, step 5) reads a span cut by its
+   track against the learned road only where there is none.
 
 Everything is a vector operation on positions and flow directions (rotation and translation
 move the frame with the scene; a direction histogram of ``ANGLE_BINS`` bins seeds the groups,
@@ -60,6 +61,7 @@ from stylepredict.detection.flow import window_mean
 from stylepredict.detection.signals import Signals
 from stylepredict.errors import ConfigError
 
+CROSSING_MIN_RUNS = 2  # vehicles that make a direction of traffic crossing evidence
 MAX_GROUPS = 4  # direction groups per episode (a crossroads has four approaches)
 ANGLE_BINS = 360  # bins of the direction histogram that seeds the groups
 WIDTH_STEP_M = 0.02  # [m] step of the lattice-width search
@@ -154,9 +156,9 @@ class LaneModel:
         params: the parameters it was built with.
         road_heading: per row, the direction of its group's road at the row [rad] (the
             group's direction turned by the fitted road slope; NaN: no group).
-        crossing: per row, whether another direction group of its episode crosses its
-            group's direction (more than ``group_deg`` off it and off the opposite; False:
-            no group).
+        crossing: per row, whether traffic of its episode (a seeded direction of at least
+            ``CROSSING_MIN_RUNS`` runs) crosses its group's direction, more than ``group_deg``
+            off it and off the opposite (False: no group).
     """
 
     d: np.ndarray
@@ -318,6 +320,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
     raw = np.full(n, np.nan)
     road = np.full(n, np.nan)
     directions: list[tuple[int, float]] = []  # (episode code, direction) of every group
+    seen: list[tuple[int, float]] = []  # the same of every seeded direction of traffic
     for code in np.unique(ep_code):
         rows = np.flatnonzero((ep_code == code) & np.isfinite(f.ux) & np.isfinite(f.uy))
         if rows.size == 0:
@@ -325,9 +328,12 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
         theta = np.arctan2(f.uy[rows], f.ux[rows])
         for members in _seed_groups(theta, p):
             g = rows[members]
-            if np.unique(f.run_start[g]).size < p.min_agents:
-                continue
+            n_runs = np.unique(f.run_start[g]).size
             th0 = float(np.angle(np.exp(1j * theta[members]).mean()))
+            if n_runs >= CROSSING_MIN_RUNS:  # traffic in this direction, lanes or not
+                seen.append((int(code), th0))
+            if n_runs < p.min_agents:
+                continue
             ux0, uy0 = np.cos(th0), np.sin(th0)
             px, py = f.x[g] - f.x[g].mean(), f.y[g] - f.y[g].mean()
             s = ux0 * px + uy0 * py
@@ -367,19 +373,17 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
         lanes[k] = _lanes(d_all[rows], weight, float(runs.size), p)
     confident = np.array([ln.confident for ln in lanes] + [False])
     key = np.where(confident[group_of], group_of, -1)
-    crossed = np.array([*_crossed_groups(directions, np.radians(p.group_deg)), False])
+    crossed = np.array([*_crossed_groups(directions, seen, np.radians(p.group_deg)), False])
     return LaneModel(d_all, key, tuple(lanes), p, road, crossed[group_of])
 
 
-def _crossed_groups(directions: list[tuple[int, float]], half: float) -> list[bool]:
-    """Per group, whether another group of its episode runs more than ``half`` off both its
-    direction and the opposite one (crossing traffic)."""
+def _crossed_groups(
+    directions: list[tuple[int, float]], seen: list[tuple[int, float]], half: float
+) -> list[bool]:
+    """Per group (``directions``: episode code, direction), whether traffic of its episode
+    (``seen``) runs more than ``half`` off both its direction and the opposite one."""
     out = []
-    for i, (code, th) in enumerate(directions):
-        off = [
-            abs(float(np.angle(np.exp(1j * (other - th)))))
-            for j, (c, other) in enumerate(directions)
-            if c == code and j != i
-        ]
+    for code, th in directions:
+        off = [abs(float(np.angle(np.exp(1j * (o - th))))) for c, o in seen if c == code]
         out.append(any(half < a < np.pi - half for a in off))
     return out

@@ -393,17 +393,17 @@ def _cross_street(x0: float, vehicles: int = 6, speed: float = 5.0) -> pl.DataFr
 
 
 def _lane_change_seen_from_mid_move() -> tuple[pl.DataFrame, float]:
-    """Keepers at 4 m/s and a vehicle whose track starts inside its lane change: lane 0's
-    centre to lane 1's in 2.5 s from t = 2 s, at a peak lateral speed of π · 3.5 / 5 ≈
-    2.2 m/s, 29° off the road; its track starts 1 m on the origin side of the boundary
-    (d = 0.75 m, t ≈ 2.77 s, 24° off the road) and crosses it at the half-cosine's middle,
-    t = 3.25 s."""
-    vehicles = _slow_keepers(4.0)
-    vehicles["lc"] = (4.0, 4.0, 0.0, 3.5 * smooth_step(T, 2.0, 2.5))
+    """Keepers at 3.5 m/s and a vehicle whose track starts inside its lane change: lane 0's
+    centre to lane 1's in 3 s from t = 2 s, at a peak lateral speed of π · 3.5 / 6 ≈
+    1.8 m/s, 28° off the road; its track starts 1 m on the origin side of the boundary
+    (d = 0.75 m, t ≈ 2.92 s, 23° off the road; the first 0.5 s average about 25°) and
+    crosses it at the half-cosine's middle, t = 3.5 s."""
+    vehicles = _slow_keepers(3.5)
+    vehicles["lc"] = (4.0, 3.5, 0.0, 3.5 * smooth_step(T, 2.0, 3.0))
     tracks = scene(vehicles)
-    t_start = _crossing(0.0, 3.5, 2.0, 2.5, 0.75)
+    t_start = _crossing(0.0, 3.5, 2.0, 3.0, 0.75)
     tracks = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") >= t_start - 1e-9))
-    return tracks, 3.25
+    return tracks, 3.5
 
 
 def _rotated(tracks: pl.DataFrame, angle: float) -> pl.DataFrame:
@@ -472,3 +472,16 @@ def test_a_turn_cut_by_its_track_is_still_a_turn() -> None:
     )
     events = detect(pl.concat([keepers, turner]), detector="lanes")
     assert _lane_changes(events, "turn").is_empty()
+
+
+def test_two_vehicles_across_the_road_are_crossing_traffic_one_is_not() -> None:
+    # crossing traffic needs no lanes of its own: two vehicles driving across are enough (a
+    # quiet side street); one is not (a vehicle that has turned off, a heading glitch)
+    tracks, _ = _lane_change_seen_from_mid_move()
+    for vehicles, crossing in ((2, True), (1, False)):
+        crossed = pl.concat([tracks, _cross_street(200.0, vehicles=vehicles)])
+        model = lane_model(compute_signals(crossed))
+        assert len([ln for ln in model.lanes if ln.confident]) == 1
+        assert bool(model.crossing[model.key >= 0].all()) is crossing
+        found = _lane_changes(detect(crossed, detector="lanes"), "lc")
+        assert found.height == (0 if crossing else 1)
