@@ -500,7 +500,8 @@ class StretchEvent:
 
     Attributes:
         k: the row of the event time (index into the ``StretchRows``).
-        t, t_start, t_end: event time and the move's first and last row's times [s].
+        t, t_start, t_end: event time and the move's first and last row's times, widened to hold
+            ``t`` [s].
         score: the move's lateral displacement ``|D|`` [m].
         direction: ``left`` or ``right``.
         peak: the peak lateral speed toward the move's side [m/s].
@@ -557,8 +558,10 @@ def _move_event(
     return StretchEvent(
         k=k,
         t=t_event,
-        t_start=float(t[a]),
-        t_end=float(t[b]),
+        # the interval holds its moment: a learned boundary's crossing may lie in the
+        # settle_s read beyond the move
+        t_start=min(float(t[a]), t_event),
+        t_end=max(float(t[b]), t_event),
         score=abs(finder.displacement(a, b)),
         direction="left" if mv.sign > 0 else "right",
         peak=float(toward.max()),

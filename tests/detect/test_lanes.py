@@ -485,3 +485,28 @@ def test_two_vehicles_across_the_road_are_crossing_traffic_one_is_not() -> None:
         assert bool(model.crossing[model.key >= 0].all()) is crossing
         found = _lane_changes(detect(crossed, detector="lanes"), "lc")
         assert found.height == (0 if crossing else 1)
+
+
+def test_an_events_interval_holds_its_moment() -> None:
+    # a learned boundary's crossing is searched 0.5 s (settle_s) beyond the move, so it can lie
+    # before the move's first row (on the real dev set: USA_Lanker-2_11, vehicle 2823, t = 4.62
+    # s against a move from 4.9 s): the event's interval is widened to hold its time
+    from stylepredict.detection.lane_change import (
+        LaneChangeParams,
+        StretchRows,
+        _Move,
+        _move_event,
+        _MoveFinder,
+    )
+
+    vehicles = _keepers(3.5)
+    vehicles["lc"] = (5.0, 14.0, 0.0, 3.5 * smooth_step(T, 4.0, 2.0))
+    signals = compute_signals(scene(vehicles))
+    p = LaneChangeParams()
+    rows = StretchRows.from_signals(signals, p)
+    lc = np.flatnonzero(signals.table["agent_id"].to_numpy() == "lc")
+    a, b = int(lc[45]), int(lc[55])  # the move's middle second, 4.5–5.5 s
+    for t_cross, start, end in ((4.2, 4.2, 5.5), (5.0, 4.5, 5.5), (5.8, 4.5, 5.8)):
+        event = _move_event(rows, _MoveFinder(rows, p), None, _Move(a, b, 1.0, False), p, t_cross)
+        assert event is not None
+        assert (event.t, event.t_start, event.t_end) == pytest.approx((t_cross, start, end))
