@@ -287,7 +287,7 @@ class TurnVeto:
         self.max_turn = np.radians(max_turn_deg)
         self.max_rel = np.radians(max_rel_heading_deg)
         self.road: LaneModel | None = None
-        self.full = 2 * signals.frames_of(turn_span_s)
+        self.half = signals.frames_of(turn_span_s)  # a whole span's half [frames]
 
     @classmethod
     def of_rows(cls, rows: StretchRows, p: LaneChangeParams) -> TurnVeto:
@@ -300,7 +300,7 @@ class TurnVeto:
         veto.max_turn = np.radians(p.max_turn_deg)
         veto.max_rel = np.radians(p.max_rel_heading_deg)
         veto.road = rows.lanes
-        veto.full = 2 * np.maximum(1, np.rint(p.turn_span_s / rows.dt)).astype(np.int64)
+        veto.half = np.maximum(1, np.rint(p.turn_span_s / rows.dt)).astype(np.int64)
         return veto
 
     def rejects(self, k: int, move: tuple[int, int] | None = None) -> bool:
@@ -311,7 +311,7 @@ class TurnVeto:
         hx, hy, ux, uy = self.hx, self.hy, self.ux, self.uy
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
-        half = int(self.full[k]) // 2
+        half = int(self.half[k])
         # the run's start or end (the track's, or a gap in it) cuts the span
         cut_start, cut_end = k - t_lo < half, t_hi - k < half
         t_lo = first_finite(ux, t_lo, t_hi)  # a causal run's first row has no direction yet
