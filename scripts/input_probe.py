@@ -1,6 +1,6 @@
 """Robustness probe of `stylepredict detect`: the real dev set, written as a user might.
 
-Usage: python scripts/input_probe.py [VARIANT_SUBSTRING ...]
+Usage: python scripts/input_probe.py [--list] [VARIANT_SUBSTRING ...]
 
 Each variant (rotated, translated to UTM-like offsets, columns reordered or renamed, ids as big
 integers or zero-padded, clocks offset, 25 Hz, rows shuffled, CRLF, BOM, a NaN row, repeated
@@ -16,6 +16,7 @@ writes them*.
 
 from __future__ import annotations
 
+import argparse
 import gzip
 import math
 import os
@@ -555,7 +556,19 @@ def run(
 
 
 def main() -> None:
-    sel = sys.argv[1:]
+    ap = argparse.ArgumentParser(
+        description="Run `stylepredict detect` on the dev set written in many forms a user "
+        "might give, and compare each with the plain file (see the module docstring)."
+    )
+    ap.add_argument(
+        "variants", nargs="*", metavar="VARIANT_SUBSTRING", help="only the variants so named"
+    )
+    ap.add_argument("--list", action="store_true", help="print the variants' names and stop")
+    opts = ap.parse_args()
+    if opts.list:
+        print("\n".join(VARIANTS))
+        return
+    sel = opts.variants
     head = subprocess.run(
         ["git", "-C", str(ROOT), "log", "-1", "--format=%h %ad"], capture_output=True, text=True
     ).stdout.strip()
