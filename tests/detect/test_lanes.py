@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -14,7 +16,7 @@ from detect.scenes import RATE, scene, smooth_step
 from stylepredict.detection import detect
 from stylepredict.detection.api import DetectParams
 from stylepredict.detection.flow import FlowParams
-from stylepredict.detection.lane_change import _held_stretches
+from stylepredict.detection.lane_change import TurnVeto, _held_stretches
 from stylepredict.detection.lanes import LaneModelParams, Lanes, lane_model
 from stylepredict.detection.signals import compute_signals
 from stylepredict.engine.noise import add_position_noise
@@ -510,3 +512,45 @@ def test_an_events_interval_holds_its_moment() -> None:
         event = _move_event(rows, _MoveFinder(rows, p), None, _Move(a, b, 1.0, False), p, t_cross)
         assert event is not None
         assert (event.t, event.t_start, event.t_end) == pytest.approx((t_cross, start, end))
+
+
+def _veto_on_a_road(heading_deg: np.ndarray, key: np.ndarray) -> tuple[TurnVeto, Any]:
+    """A ``TurnVeto`` over one row per heading (road along +x, every row on the road's group
+    ``key``), and the road it reads: the parts of a ``LaneModel`` that ``_off_the_road`` uses."""
+    veto = TurnVeto.__new__(TurnVeto)
+    rad = np.radians(heading_deg)
+    veto.hx, veto.hy = np.cos(rad), np.sin(rad)
+    veto.rel_heading = np.zeros(rad.size)
+    veto.max_turn, veto.max_rel = np.radians(20.0), np.radians(30.0)
+    road = SimpleNamespace(key=key, road_heading=np.zeros(rad.size))
+    return veto, road
+
+
+@pytest.mark.parametrize(
+    ("first_deg", "first_inside", "turn"),
+    [
+        (25.0, True, False),  # inside the move a lane change's heading is off the road
+        (25.0, False, True),  # outside it, more than max_turn (20°) off the road is a turn
+        (15.0, False, False),
+        (35.0, True, True),  # inside it, more than max_rel (30°) off the road is a turn
+    ],
+)
+def test_a_cut_spans_ends_are_held_to_the_road_by_where_they_lie(
+    first_deg: float, first_inside: bool, turn: bool
+) -> None:
+    # ten rows, windows of five at each end: the first end at first_deg, the last along the road
+    heading = np.r_[np.full(5, first_deg), np.zeros(5)]
+    veto, road = _veto_on_a_road(heading, np.zeros(10, dtype=np.int64))
+    got = veto._off_the_road(road, 7, (0, 9), 5, (first_inside, False))
+    assert got is turn
+
+
+def test_a_cut_span_whose_end_leaves_the_group_is_a_turn() -> None:
+    # along the road at both ends, but the last window's rows lie in another group (or none)
+    heading = np.zeros(10)
+    for other in (1, -1):
+        key = np.r_[np.zeros(8, dtype=np.int64), np.full(2, other)]
+        veto, road = _veto_on_a_road(heading, key)
+        assert veto._off_the_road(road, 2, (0, 9), 5, (True, False)) is True
+    veto, road = _veto_on_a_road(heading, np.zeros(10, dtype=np.int64))
+    assert veto._off_the_road(road, 2, (0, 9), 5, (True, False)) is False
