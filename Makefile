@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# pytest worker processes (pytest-xdist); each starts its own MLflow and Prefect servers on
+# 127.0.0.1. 2 fits the 2-core CI machine; TEST_WORKERS=0 runs every test in one process.
+TEST_WORKERS ?= 2
 
 .PHONY: setup demo test lint typecheck unit bench clean
 
@@ -25,7 +28,7 @@ typecheck: setup
 	$(BIN)/mypy
 
 unit: setup
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(TEST_WORKERS)
 
 test: lint typecheck unit
 

@@ -83,7 +83,8 @@ def test_a_forbidden_import_breaks_the_rules(
 
 def test_the_readme_python_snippet_typechecks(tmp_path: Path) -> None:
     """The README's Python example passes mypy against the package (root functions are
-    functions, not callable modules)."""
+    functions, not callable modules). Incremental, in the checkout's ``.mypy_cache``: after
+    ``make typecheck`` only the snippet is checked afresh (31 s cold, 2 s warm)."""
     readme = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
     assert blocks, "the README has no Python example"
@@ -94,7 +95,6 @@ def test_the_readme_python_snippet_typechecks(tmp_path: Path) -> None:
             str(BIN / "mypy"),
             "--config-file",
             str(ROOT / "pyproject.toml"),
-            "--no-incremental",
             str(snippet),
         ],
         cwd=ROOT,
