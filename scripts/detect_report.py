@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ import polars as pl
 from stylepredict.detection import DEFAULT_DETECTOR, DetectParams, detect
 from stylepredict.detection.devset import augment_episode
 from stylepredict.detection.features import event_features
+from stylepredict.detection.lane_change import DEFAULT_MIN_DISPLACEMENT_M
 from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.paper import paper_window_events
 from stylepredict.detection.reference import (
@@ -38,6 +40,7 @@ from stylepredict.detection.scoring import (
     score_events,
     score_intervals,
 )
+from stylepredict.detection.signals import compute_signals
 from stylepredict.engine.noise import add_position_noise
 from stylepredict.ingest import read_input
 
@@ -120,6 +123,80 @@ def _label_rule(events: pl.DataFrame, tracks: pl.DataFrame, data: Path) -> dict[
     return {"balanced_accuracy": score, "tp": tp, "fn": fn, "fp": fp, "tn": tn, "p_value": p}
 
 
+@dataclass(frozen=True)
+class Crossing:
+    """One confirmed crossing, how far its vehicle moves across the traffic's flow over the
+    reference's own lateral-move interval [t_start, t_end] (the ``lateral`` signal every
+    detector reads, ``stylepredict.detection.signals``), and the nearest lane-change detection
+    of each detector (its t minus the crossing's; None: no lane change of that vehicle)."""
+
+    episode_id: str
+    agent_id: str
+    t_cross: float
+    t_start: float
+    t_end: float
+    across_flow_m: float
+    nearest: dict[str, float | None]
+
+    def found(self, detector: str) -> bool:
+        dt = self.nearest[detector]
+        return dt is not None and abs(dt) <= 1.0
+
+
+def crossings(
+    real: pl.DataFrame, confirmed: pl.DataFrame, runs: dict[str, pl.DataFrame]
+) -> list[Crossing]:
+    """The confirmed crossings with their move across the flow and the detections of ``runs``."""
+    signals = compute_signals(real).to_frame().select("episode_id", "agent_id", "t", "lateral")
+    out = []
+    for ref in confirmed.sort("episode_id", "agent_id", "t_ref").iter_rows(named=True):
+        key = (pl.col("episode_id") == ref["episode_id"]) & (pl.col("agent_id") == ref["agent_id"])
+        own = signals.filter(key)
+        t, lateral = own["t"].to_numpy(), own["lateral"].to_numpy()
+        a, b = (int(np.argmin(np.abs(t - ref[end]))) for end in ("t_start", "t_end"))
+        nearest: dict[str, float | None] = {}
+        for name, ev in runs.items():
+            dts = ev.filter(key & (pl.col("style") == "lane_change"))["t"].to_numpy() - ref["t_ref"]
+            nearest[name] = float(dts[np.argmin(np.abs(dts))]) if dts.size else None
+        out.append(
+            Crossing(
+                ref["episode_id"],
+                ref["agent_id"],
+                ref["t_ref"],
+                ref["t_start"],
+                ref["t_end"],
+                float(abs(lateral[b] - lateral[a])),
+                nearest,
+            )
+        )
+    return out
+
+
+def _print_crossings(rows: list[Crossing], names: tuple[str, ...]) -> None:
+    print(
+        "\nPer confirmed crossing: the move across the flow over the reference's interval, and "
+        "each detector's nearest lane change (t - t_cross [s]; - none):\n"
+    )
+    print(
+        "| episode | agent | t_cross [s] | interval [s] | across the flow [m] | "
+        + " | ".join(names)
+        + " |\n|---|---|---|---|---|"
+        + "---|" * len(names)
+    )
+    for r in rows:
+        cells = ["-" if (v := r.nearest[n]) is None else f"{v:+.2f}" for n in names]
+        print(
+            f"| {r.episode_id} | {r.agent_id} | {r.t_cross:.2f} | {r.t_start:.1f}–{r.t_end:.1f} "
+            f"| {r.across_flow_m:.2f} | " + " | ".join(cells) + " |"
+        )
+    floor = DEFAULT_MIN_DISPLACEMENT_M  # the detectors' own displacement floor, not chosen here
+    for n in names:
+        for label, small in ((f"< {floor} m", True), (f">= {floor} m", False)):
+            part = [r for r in rows if (r.across_flow_m < floor) is small]
+            hit = sum(r.found(n) for r in part)
+            print(f"- {n}: crossings moving {label} across the flow: {hit}/{len(part)} within 1 s")
+
+
 def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     """The real dev set's table, the default rule, keepers and the label rule."""
     # the tracks as every command reads them; the lane changes are on the file's own clock
@@ -175,6 +252,10 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     for name, k in keepers:
         print(f"- {name}: {k} ({k / keeper_minutes:.2f} per minute)")
     out["labels"] = [_label_rule(runs[DEFAULT_DETECTOR], real, data)]
+    shown = ("lanes", "kinematic", "learned")
+    found = crossings(real, confirmed, {n: runs[n] for n in shown})
+    out["crossings"] = [asdict(c) for c in found]
+    _print_crossings(found, shown)
 
 
 def sim_section(seed0: int, episodes: int, out: dict[str, list[dict[str, object]]]) -> None:

@@ -1,0 +1,59 @@
+"""``scripts/detect_report.py``'s per-crossing table, whose figures docs/DETECTION.md reports:
+the move across the flow against the hand-built scene's own geometry, the nearest detection
+against hand-placed events."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import polars as pl
+import pytest
+
+from detect.scenes import LANE, lane_change_scene, smooth_step
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "detect_report.py"
+
+
+@pytest.fixture(scope="module")
+def report() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("detect_report", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["detect_report"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _events(times: list[float], style: str = "lane_change", agent: str = "lc") -> pl.DataFrame:
+    return pl.DataFrame(
+        {"episode_id": "ep", "agent_id": agent, "style": style, "t": times},
+        schema_overrides={"t": pl.Float64},
+    )
+
+
+@pytest.mark.parametrize("angle", [0.0, 2.0])
+def test_the_move_across_the_flow_is_the_scenes_own(report: ModuleType, angle: float) -> None:
+    # lc moves one lane (3.5 m) to the left from 4.5 s to 7.5 s; the reference interval is a
+    # part of it, 5.25-6.75 s: the half-cosine covers 3.5 * (s(6.75) - s(5.25)) of it
+    tracks, t_cross = lane_change_scene(angle=angle)
+    lo, hi = 5.25, 6.75
+    confirmed = pl.DataFrame(
+        {"episode_id": ["ep"], "agent_id": ["lc"], "t_ref": [t_cross], "t_start": [lo]}
+    ).with_columns(pl.lit(hi).alias("t_end"))
+    runs = {
+        "near": _events([1.0, t_cross + 0.4, t_cross + 2.0]),
+        "late": _events([t_cross - 1.3]),
+        "none": _events([t_cross], agent="a"),
+        "other_style": _events([t_cross], style="overtaking"),
+    }
+    (row,) = report.crossings(tracks, confirmed, runs)
+    span = smooth_step(np.array([lo, hi]), 4.5, 3.0)
+    assert row.across_flow_m == pytest.approx(LANE * (span[1] - span[0]), abs=0.05)
+    assert row.nearest["near"] == pytest.approx(0.4)
+    assert row.nearest["late"] == pytest.approx(-1.3)
+    assert row.nearest["none"] is None and row.nearest["other_style"] is None
+    assert row.found("near") and not row.found("late") and not row.found("none")
