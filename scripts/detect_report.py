@@ -24,7 +24,7 @@ import polars as pl
 from stylepredict.detection import DEFAULT_DETECTOR, DetectParams, detect
 from stylepredict.detection.devset import augment_episode
 from stylepredict.detection.features import event_features
-from stylepredict.detection.lane_change import DEFAULT_MIN_DISPLACEMENT_M
+from stylepredict.detection.lane_change import DEFAULT_EDGE_S, DEFAULT_MIN_DISPLACEMENT_M
 from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.paper import paper_window_events
 from stylepredict.detection.reference import (
@@ -197,6 +197,55 @@ def _print_crossings(rows: list[Crossing], names: tuple[str, ...]) -> None:
             print(f"- {n}: crossings moving {label} across the flow: {hit}/{len(part)} within 1 s")
 
 
+def counted_detections(
+    real: pl.DataFrame,
+    events: pl.DataFrame,
+    confirmed: pl.DataFrame,
+    ambiguous: pl.DataFrame,
+    tol_s: float = 1.5,
+) -> list[dict[str, object]]:
+    """The lane changes that precision counts, as ``score_events`` does: ``true`` within
+    ``tol_s`` of a confirmed crossing of the vehicle, left out within ``tol_s`` of an
+    unconfirmed switch only, false otherwise. With each its move across the flow over
+    [t_start, t_end], whether the track's start or end cuts it (within ``edge_s`` of the
+    detector's own censoring), and how far the whole track turns (its first five moving
+    steps' heading to its last five's)."""
+    signals = compute_signals(real).to_frame().select("episode_id", "agent_id", "t", "lateral")
+    rows: list[dict[str, object]] = []
+    lane_changes = events.filter(pl.col("style") == "lane_change").sort(
+        "episode_id", "agent_id", "t"
+    )
+    for ev in lane_changes.iter_rows(named=True):
+        key = (pl.col("episode_id") == ev["episode_id"]) & (pl.col("agent_id") == ev["agent_id"])
+        near = key & ((pl.col("t_ref") - ev["t"]).abs() <= tol_s + 1e-9)
+        true = confirmed.filter(near).height > 0
+        if not true and ambiguous.filter(near).height:
+            continue
+        own = signals.filter(key)
+        t, lateral = own["t"].to_numpy(), own["lateral"].to_numpy()
+        a, b = (int(np.argmin(np.abs(t - ev[end]))) for end in ("t_start", "t_end"))
+        track = real.filter(key).sort("t")
+        steps = np.diff(np.c_[track["x"].to_numpy(), track["y"].to_numpy()], axis=0)
+        speed = np.hypot(steps[:, 0], steps[:, 1]) / np.diff(track["t"].to_numpy())
+        moving = steps[speed > 1.0]  # [m/s]: a queued vehicle's jitter has no heading
+        heading = np.unwrap(np.arctan2(moving[:, 1], moving[:, 0]))  # per moving step [rad]
+        turn = np.degrees(heading[-5:].mean() - heading[:5].mean()) if heading.size else np.nan
+        edge = DEFAULT_EDGE_S + 1e-9
+        cut = bool(ev["t_start"] - t[0] <= edge or t[-1] - ev["t_end"] <= edge)
+        rows.append(
+            {
+                "episode_id": ev["episode_id"],
+                "agent_id": ev["agent_id"],
+                "t": ev["t"],
+                "true": true,
+                "cut": cut,
+                "across_flow_m": float(abs(lateral[b] - lateral[a])),
+                "track_turn_deg": float(turn),
+            }
+        )
+    return rows
+
+
 def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     """The real dev set's table, the default rule, keepers and the label rule."""
     # the tracks as every command reads them; the lane changes are on the file's own clock
@@ -256,6 +305,20 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     found = crossings(real, confirmed, {n: runs[n] for n in shown})
     out["crossings"] = [asdict(c) for c in found]
     _print_crossings(found, shown)
+    counted = counted_detections(real, runs[DEFAULT_DETECTOR], confirmed, ambiguous)
+    out["counted_detections"] = counted
+    false = [c for c in counted if not c["true"]]
+    for label, cut in (("cut by the track's start or end", True), ("whole", False)):
+        part = [c for c in counted if c["cut"] is cut]
+        n_true = sum(bool(c["true"]) for c in part)
+        print(f"\n{DEFAULT_DETECTOR}, {label}: {n_true} true of {len(part)} counted", end="")
+    print(f"\n\n{DEFAULT_DETECTOR}: the {len(false)} detections counted false:\n")
+    for f in false:
+        print(
+            f"- {f['episode_id']} {f['agent_id']} t = {f['t']:.2f} s: "
+            f"{'cut' if f['cut'] else 'whole'}, {f['across_flow_m']:.2f} m across the flow, "
+            f"the track turns {f['track_turn_deg']:+.0f}°"
+        )
 
 
 def sim_section(seed0: int, episodes: int, out: dict[str, list[dict[str, object]]]) -> None:

@@ -57,3 +57,31 @@ def test_the_move_across_the_flow_is_the_scenes_own(report: ModuleType, angle: f
     assert row.nearest["late"] == pytest.approx(-1.3)
     assert row.nearest["none"] is None and row.nearest["other_style"] is None
     assert row.found("near") and not row.found("late") and not row.found("none")
+
+
+def test_detections_are_true_false_or_left_out_as_precision_counts(
+    report: ModuleType,
+) -> None:
+    # lc changes lanes from 4.5 s to 7.5 s; a detection is true within 1.5 s of a confirmed
+    # crossing of the vehicle, left out within 1.5 s of an unconfirmed switch only, else false
+    tracks, t_cross = lane_change_scene()
+    ev = _events([t_cross]).with_columns(pl.lit(4.5).alias("t_start"), pl.lit(7.5).alias("t_end"))
+
+    def refs(times: list[float]) -> pl.DataFrame:
+        return pl.DataFrame(
+            {"episode_id": ["ep"] * len(times), "agent_id": ["lc"] * len(times), "t_ref": times},
+            schema={"episode_id": pl.String, "agent_id": pl.String, "t_ref": pl.Float64},
+        )
+
+    none, near, far = refs([]), refs([t_cross + 1.4]), refs([t_cross + 1.6])
+    cases = ((none, none, [False]), (near, none, [True]), (none, near, []), (far, near, []))
+    for confirmed, ambiguous, truth in cases:
+        rows = report.counted_detections(tracks, ev, confirmed, ambiguous)
+        assert [r["true"] for r in rows] == truth
+    (row,) = report.counted_detections(tracks, ev, far, none)
+    assert row["across_flow_m"] == pytest.approx(LANE, abs=0.05)
+    assert row["cut"] is False and row["track_turn_deg"] == pytest.approx(0.0, abs=1.0)
+    # the track ends at 7.6 s, inside the detector's 0.3 s edge of the move's end: cut
+    trimmed = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") <= 7.6 + 1e-9))
+    (row,) = report.counted_detections(trimmed, ev, none, none)
+    assert row["cut"] is True
