@@ -8,6 +8,8 @@ STAMP := $(VENV)/.installed
 TEST_WORKERS ?= 2
 
 .PHONY: setup demo test lint typecheck unit bench clean
+# one target at a time, even under make -j: mypy's cache is shared by `typecheck` and a test
+.NOTPARALLEL:
 
 setup: $(STAMP)
 

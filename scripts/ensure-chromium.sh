@@ -13,11 +13,15 @@ fi
 SUDO=""
 [ "$(id -u)" -ne 0 ] && SUDO="sudo -n"
 export DEBIAN_FRONTEND=noninteractive
-if ! $SUDO apt-get install -y --no-install-recommends chromium >/tmp/ensure-chromium.log 2>&1; then
-    $SUDO apt-get update >>/tmp/ensure-chromium.log 2>&1 || true
-    if ! $SUDO apt-get install -y --no-install-recommends chromium >>/tmp/ensure-chromium.log 2>&1; then
-        echo "ensure-chromium: apt-get install chromium failed (log: /tmp/ensure-chromium.log)" >&2
-        tail -n 5 /tmp/ensure-chromium.log >&2 || true
+# two test processes (pytest-xdist) may get here at once: apt waits for the other's lock,
+# and each keeps its own log
+LOG="/tmp/ensure-chromium.$$.log"
+APT="apt-get -o DPkg::Lock::Timeout=600"
+if ! $SUDO $APT install -y --no-install-recommends chromium >"$LOG" 2>&1; then
+    $SUDO $APT update >>"$LOG" 2>&1 || true
+    if ! $SUDO $APT install -y --no-install-recommends chromium >>"$LOG" 2>&1; then
+        echo "ensure-chromium: apt-get install chromium failed (log: $LOG)" >&2
+        tail -n 5 "$LOG" >&2 || true
         exit 1
     fi
 fi

@@ -11,13 +11,15 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.parse
 import urllib.request
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import psutil
 import pytest
 
 BIN = Path(sys.executable).parent
@@ -46,14 +48,32 @@ class Server:
                 self.process.wait(timeout=5)
 
 
+def listens(pid: int, port: int) -> bool:
+    """Whether the process ``pid`` or one of its children listens on ``port``: the server
+    answering there is ours, not another test process's that took the same free port."""
+    try:
+        root = psutil.Process(pid)
+        tree = [root, *root.children(recursive=True)]
+    except psutil.Error:
+        return False
+    for proc in tree:
+        with suppress(psutil.Error):
+            for conn in proc.net_connections(kind="inet"):
+                if conn.status == psutil.CONN_LISTEN and conn.laddr.port == port:
+                    return True
+    return False
+
+
 def _wait_healthy(server: Server, health: str, timeout: float = 120.0) -> None:
     deadline = time.monotonic() + timeout
+    port = urllib.parse.urlsplit(server.url).port
+    assert port is not None, server.url
     while time.monotonic() < deadline:
         if server.process.poll() is not None:
             raise RuntimeError(f"{server.name} exited: {server.log.read_text()[-2000:]}")
         try:
             with urllib.request.urlopen(server.url + health, timeout=2) as resp:
-                if resp.status == 200:
+                if resp.status == 200 and listens(server.process.pid, port):
                     return
         except OSError:
             pass
@@ -163,6 +183,8 @@ def dask_cluster(folder: Path, n_workers: int = 2) -> Iterator[dict[str, Any]]:
                 with Client(address, timeout=5) as client:
                     client.wait_for_workers(n_workers, timeout=DASK_START_TIMEOUT_S)
                     workers = set(client.scheduler_info()["workers"])
+                if not listens(procs[0].pid, port):  # another test process's scheduler
+                    raise RuntimeError(f"port {port} was taken by another process: {folder}")
                 break
             except OSError:
                 if time.monotonic() > deadline:

@@ -174,3 +174,22 @@ def test_prefect_auth_string_refuses_anonymous_requests(tmp_path: Path) -> None:
         assert _status(base + "/flows/filter", ("ops", "a-long-test-password-2"), data=body) == 200
     finally:
         _stop(proc)
+
+
+def test_a_server_is_ours_only_where_our_process_tree_listens() -> None:
+    # the fixtures take a free port and start a server on it; under pytest-xdist another
+    # worker can take the same port, and a health check alone would then pass on its server
+    from real_servers import free_port, listens
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen()
+        port = sock.getsockname()[1]
+        assert listens(os.getpid(), port)
+        assert not listens(os.getpid(), free_port())
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+        try:
+            assert not listens(child.pid, port)  # a process that does not hold the socket
+        finally:
+            child.kill()
+            child.wait()

@@ -73,13 +73,16 @@ def launched(tmp_path: Path) -> Iterator[dict[str, object]]:
 
 def _start(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     base = {k: v for k, v in os.environ.items() if k not in ("PREFECT_API_URL",)}
+    # a Prefect home of the test's own: the temporary server's database is not shared with
+    # the user's ~/.prefect or with a test running beside it (pytest-xdist)
+    own = {"PYTHONPATH": os.pathsep.join(sys.path), "PREFECT_HOME": str(cwd / "prefect-home")}
     return subprocess.Popen(
         [str(SCRIPT), *args],
         cwd=cwd,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**base, "PYTHONPATH": os.pathsep.join(sys.path), **(env or {})},
+        env={**base, **own, **(env or {})},
     )
 
 
