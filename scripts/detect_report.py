@@ -140,7 +140,7 @@ class Crossing:
 
     def found(self, detector: str) -> bool:
         dt = self.nearest[detector]
-        return dt is not None and abs(dt) <= 1.0
+        return dt is not None and abs(dt) <= 1.0 + 1e-9  # score_events' recall tolerance
 
 
 def crossings(
@@ -197,21 +197,43 @@ def _print_crossings(rows: list[Crossing], names: tuple[str, ...]) -> None:
             print(f"- {n}: crossings moving {label} across the flow: {hit}/{len(part)} within 1 s")
 
 
+@dataclass(frozen=True)
+class Counted:
+    """A lane-change detection that precision counts (``counted_detections``)."""
+
+    episode_id: str
+    agent_id: str
+    t: float
+    true: bool
+    cut: bool
+    across_flow_m: float
+    track_turn_deg: float | None
+
+    def line(self) -> str:
+        turn = self.track_turn_deg
+        return (
+            f"{self.episode_id} {self.agent_id} t = {self.t:.2f} s: "
+            f"{'cut' if self.cut else 'whole'}, {self.across_flow_m:.2f} m across the flow, "
+            + ("track too short for its turn" if turn is None else f"the track turns {turn:+.0f}°")
+        )
+
+
 def counted_detections(
     real: pl.DataFrame,
     events: pl.DataFrame,
     confirmed: pl.DataFrame,
     ambiguous: pl.DataFrame,
     tol_s: float = 1.5,
-) -> list[dict[str, object]]:
+) -> list[Counted]:
     """The lane changes that precision counts, as ``score_events`` does: ``true`` within
     ``tol_s`` of a confirmed crossing of the vehicle, left out within ``tol_s`` of an
     unconfirmed switch only, false otherwise. With each its move across the flow over
-    [t_start, t_end], whether the track's start or end cuts it (within ``edge_s`` of the
-    detector's own censoring), and how far the whole track turns (its first five moving
-    steps' heading to its last five's)."""
+    [t_start, t_end], whether the track's start or end cuts it (the interval reaches within
+    ``DEFAULT_EDGE_S`` of the track's first or last frame), and how far the whole track turns
+    (its first five moving steps' mean heading to its last five's; None with fewer than ten
+    moving steps)."""
     signals = compute_signals(real).to_frame().select("episode_id", "agent_id", "t", "lateral")
-    rows: list[dict[str, object]] = []
+    rows: list[Counted] = []
     lane_changes = events.filter(pl.col("style") == "lane_change").sort(
         "episode_id", "agent_id", "t"
     )
@@ -229,19 +251,19 @@ def counted_detections(
         speed = np.hypot(steps[:, 0], steps[:, 1]) / np.diff(track["t"].to_numpy())
         moving = steps[speed > 1.0]  # [m/s]: a queued vehicle's jitter has no heading
         heading = np.unwrap(np.arctan2(moving[:, 1], moving[:, 0]))  # per moving step [rad]
-        turn = np.degrees(heading[-5:].mean() - heading[:5].mean()) if heading.size else np.nan
+        turn = np.degrees(heading[-5:].mean() - heading[:5].mean()) if heading.size >= 10 else None
         edge = DEFAULT_EDGE_S + 1e-9
         cut = bool(ev["t_start"] - t[0] <= edge or t[-1] - ev["t_end"] <= edge)
         rows.append(
-            {
-                "episode_id": ev["episode_id"],
-                "agent_id": ev["agent_id"],
-                "t": ev["t"],
-                "true": true,
-                "cut": cut,
-                "across_flow_m": float(abs(lateral[b] - lateral[a])),
-                "track_turn_deg": float(turn),
-            }
+            Counted(
+                ev["episode_id"],
+                ev["agent_id"],
+                ev["t"],
+                true,
+                cut,
+                float(abs(lateral[b] - lateral[a])),
+                None if turn is None else float(turn),
+            )
         )
     return rows
 
@@ -306,19 +328,15 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     out["crossings"] = [asdict(c) for c in found]
     _print_crossings(found, shown)
     counted = counted_detections(real, runs[DEFAULT_DETECTOR], confirmed, ambiguous)
-    out["counted_detections"] = counted
-    false = [c for c in counted if not c["true"]]
+    out["counted_detections"] = [asdict(c) for c in counted]
+    false = [c for c in counted if not c.true]
     for label, cut in (("cut by the track's start or end", True), ("whole", False)):
-        part = [c for c in counted if c["cut"] is cut]
-        n_true = sum(bool(c["true"]) for c in part)
+        part = [c for c in counted if c.cut is cut]
+        n_true = sum(c.true for c in part)
         print(f"\n{DEFAULT_DETECTOR}, {label}: {n_true} true of {len(part)} counted", end="")
     print(f"\n\n{DEFAULT_DETECTOR}: the {len(false)} detections counted false:\n")
     for f in false:
-        print(
-            f"- {f['episode_id']} {f['agent_id']} t = {f['t']:.2f} s: "
-            f"{'cut' if f['cut'] else 'whole'}, {f['across_flow_m']:.2f} m across the flow, "
-            f"the track turns {f['track_turn_deg']:+.0f}°"
-        )
+        print(f"- {f.line()}")
 
 
 def sim_section(seed0: int, episodes: int, out: dict[str, list[dict[str, object]]]) -> None:

@@ -5,6 +5,7 @@ against hand-placed events."""
 from __future__ import annotations
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -77,11 +78,38 @@ def test_detections_are_true_false_or_left_out_as_precision_counts(
     cases = ((none, none, [False]), (near, none, [True]), (none, near, []), (far, near, []))
     for confirmed, ambiguous, truth in cases:
         rows = report.counted_detections(tracks, ev, confirmed, ambiguous)
-        assert [r["true"] for r in rows] == truth
+        assert [r.true for r in rows] == truth
     (row,) = report.counted_detections(tracks, ev, far, none)
-    assert row["across_flow_m"] == pytest.approx(LANE, abs=0.05)
-    assert row["cut"] is False and row["track_turn_deg"] == pytest.approx(0.0, abs=1.0)
+    assert row.across_flow_m == pytest.approx(LANE, abs=0.05)
+    assert row.cut is False and row.track_turn_deg == pytest.approx(0.0, abs=1.0)
     # the track ends at 7.6 s, inside the detector's 0.3 s edge of the move's end: cut
     trimmed = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") <= 7.6 + 1e-9))
     (row,) = report.counted_detections(trimmed, ev, none, none)
-    assert row["cut"] is True
+    assert row.cut is True
+
+
+NO_REFS = pl.DataFrame(schema={"episode_id": pl.String, "agent_id": pl.String, "t_ref": pl.Float64})
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0], ids=["left", "right"])
+def test_the_track_turn_is_its_headings_change(report: ModuleType, sign: float) -> None:
+    # lc drives 5 s along +x at 10 m/s, a quarter circle of R = 20 m to the left (right),
+    # then straight on along +y (-y): its track turns +90° (-90°)
+    t = np.arange(0.0, 12.0 + 1e-9, 0.1)
+    v, r, t0 = 10.0, 20.0, 5.0
+    t1 = t0 + (math.pi / 2) * r / v
+    phi = np.clip(v * (t - t0) / r, 0.0, math.pi / 2)
+    x = np.where(t < t0, v * t, v * t0 + r * np.sin(phi))
+    y = r * (1.0 - np.cos(phi)) + v * np.clip(t - t1, 0.0, None)
+    tracks = pl.DataFrame(
+        {"episode_id": "ep", "frame": np.arange(t.size), "t": t, "agent_id": "lc",
+         "x": x, "y": sign * y}
+    )  # fmt: skip
+    ev = _events([2.0]).with_columns(pl.lit(1.0).alias("t_start"), pl.lit(3.0).alias("t_end"))
+    (row,) = report.counted_detections(tracks, ev, NO_REFS, NO_REFS)
+    assert row.track_turn_deg == pytest.approx(sign * 90.0, abs=2.0)
+    # a track of ten frames has nine moving steps: too few for a turn
+    short = tracks.filter(pl.col("t") <= 0.9 + 1e-9)
+    ev = _events([0.5]).with_columns(pl.lit(0.2).alias("t_start"), pl.lit(0.8).alias("t_end"))
+    (row,) = report.counted_detections(short, ev, NO_REFS, NO_REFS)
+    assert row.track_turn_deg is None

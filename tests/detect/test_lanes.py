@@ -526,8 +526,9 @@ def _veto_on_a_road(heading_deg: np.ndarray, key: np.ndarray) -> tuple[TurnVeto,
     return veto, road
 
 
+@pytest.mark.parametrize("last", [False, True], ids=["first end", "last end"])
 @pytest.mark.parametrize(
-    ("first_deg", "first_inside", "turn"),
+    ("off_deg", "inside", "turn"),
     [
         (25.0, True, False),  # inside the move a lane change's heading is off the road
         (25.0, False, True),  # outside it, more than max_turn (20°) off the road is a turn
@@ -536,13 +537,24 @@ def _veto_on_a_road(heading_deg: np.ndarray, key: np.ndarray) -> tuple[TurnVeto,
     ],
 )
 def test_a_cut_spans_ends_are_held_to_the_road_by_where_they_lie(
-    first_deg: float, first_inside: bool, turn: bool
+    off_deg: float, inside: bool, turn: bool, last: bool
 ) -> None:
-    # ten rows, windows of five at each end: the first end at first_deg, the last along the road
-    heading = np.r_[np.full(5, first_deg), np.zeros(5)]
+    # ten rows, windows of five at each end: one end off_deg off the road, the other along it
+    # and outside the move; each end is read with its own limit
+    heading = np.r_[np.full(5, off_deg), np.zeros(5)]
+    where = (inside, False)
+    if last:
+        heading, where = heading[::-1].copy(), (False, inside)
     veto, road = _veto_on_a_road(heading, np.zeros(10, dtype=np.int64))
-    got = veto._off_the_road(road, 7, (0, 9), 5, (first_inside, False))
-    assert got is turn
+    assert veto._off_the_road(road, 7 if not last else 2, (0, 9), 5, where) is turn
+
+
+def test_a_cut_span_off_the_flow_at_its_row_is_a_turn() -> None:
+    # both ends along the road, but the row itself drives 35° off the flow (max_rel: 30°)
+    veto, road = _veto_on_a_road(np.zeros(10), np.zeros(10, dtype=np.int64))
+    assert veto._off_the_road(road, 5, (0, 9), 5, (True, False)) is False
+    veto.rel_heading[5] = np.radians(35.0)
+    assert veto._off_the_road(road, 5, (0, 9), 5, (True, False)) is True
 
 
 def test_a_cut_span_whose_end_leaves_the_group_is_a_turn() -> None:
