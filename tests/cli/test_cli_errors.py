@@ -104,8 +104,9 @@ def _missing_cases(tmp: Path) -> list[tuple[list[str], str]]:
 def test_missing_input_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    cases = _missing_cases(tmp_path)  # writes the inputs that exist into tmp_path, the cwd
     before = set(Path.cwd().iterdir())
-    for argv, name in _missing_cases(tmp_path):
+    for argv, name in cases:
         capsys.readouterr()
         assert main(argv) == 2, argv
         line = _one_error_line(capsys.readouterr().err)
