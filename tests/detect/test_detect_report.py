@@ -4,10 +4,7 @@ against hand-placed events."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -15,18 +12,12 @@ import polars as pl
 import pytest
 
 from detect.scenes import LANE, lane_change_scene, smooth_step
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "detect_report.py"
+from detect.scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def report() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("detect_report", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["detect_report"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("detect_report")
 
 
 def _events(times: list[float], style: str = "lane_change", agent: str = "lc") -> pl.DataFrame:

@@ -7,10 +7,7 @@ geometry of a straight road.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -18,17 +15,12 @@ import polars as pl
 import pytest
 from scipy.optimize import brentq
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "highway_check.py"
+from detect.scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def hc() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("highway_check", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["highway_check"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("highway_check")
 
 
 def _straight(agent: str, v: float, y: float, t_end: float, episode: str = "ep") -> pl.DataFrame:
