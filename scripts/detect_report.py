@@ -143,17 +143,29 @@ class Crossing:
         return dt is not None and abs(dt) <= 1.0 + 1e-9  # score_events' recall tolerance
 
 
+def lateral_signal(tracks: pl.DataFrame) -> pl.DataFrame:
+    """Each row's displacement across the flow (``lateral``, ``stylepredict.detection.signals``)."""
+    return compute_signals(tracks).to_frame().select("episode_id", "agent_id", "t", "lateral")
+
+
+def _across_flow(lateral: pl.DataFrame, key: pl.Expr, t0: float, t1: float) -> tuple[float, ...]:
+    """How far the vehicle of ``key`` moves across the flow between its frames nearest ``t0``
+    and ``t1`` [m], and its track's first and last t [s]."""
+    own = lateral.filter(key)
+    t, across = own["t"].to_numpy(), own["lateral"].to_numpy()
+    a, b = (int(np.argmin(np.abs(t - end))) for end in (t0, t1))
+    return float(abs(across[b] - across[a])), float(t[0]), float(t[-1])
+
+
 def crossings(
-    real: pl.DataFrame, confirmed: pl.DataFrame, runs: dict[str, pl.DataFrame]
+    lateral: pl.DataFrame, confirmed: pl.DataFrame, runs: dict[str, pl.DataFrame]
 ) -> list[Crossing]:
-    """The confirmed crossings with their move across the flow and the detections of ``runs``."""
-    signals = compute_signals(real).to_frame().select("episode_id", "agent_id", "t", "lateral")
+    """The confirmed crossings with their move across the flow (``lateral``: the tracks'
+    ``lateral_signal``) and the nearest detections of ``runs``."""
     out = []
     for ref in confirmed.sort("episode_id", "agent_id", "t_ref").iter_rows(named=True):
         key = (pl.col("episode_id") == ref["episode_id"]) & (pl.col("agent_id") == ref["agent_id"])
-        own = signals.filter(key)
-        t, lateral = own["t"].to_numpy(), own["lateral"].to_numpy()
-        a, b = (int(np.argmin(np.abs(t - ref[end]))) for end in ("t_start", "t_end"))
+        moved, _, _ = _across_flow(lateral, key, ref["t_start"], ref["t_end"])
         nearest: dict[str, float | None] = {}
         for name, ev in runs.items():
             dts = ev.filter(key & (pl.col("style") == "lane_change"))["t"].to_numpy() - ref["t_ref"]
@@ -165,7 +177,7 @@ def crossings(
                 ref["t_ref"],
                 ref["t_start"],
                 ref["t_end"],
-                float(abs(lateral[b] - lateral[a])),
+                moved,
                 nearest,
             )
         )
@@ -220,6 +232,7 @@ class Counted:
 
 def counted_detections(
     real: pl.DataFrame,
+    lateral: pl.DataFrame,
     events: pl.DataFrame,
     confirmed: pl.DataFrame,
     ambiguous: pl.DataFrame,
@@ -231,8 +244,7 @@ def counted_detections(
     [t_start, t_end], whether the track's start or end cuts it (the interval reaches within
     ``DEFAULT_EDGE_S`` of the track's first or last frame), and how far the whole track turns
     (its first five moving steps' mean heading to its last five's; None with fewer than ten
-    moving steps)."""
-    signals = compute_signals(real).to_frame().select("episode_id", "agent_id", "t", "lateral")
+    moving steps). ``lateral``: the tracks' ``lateral_signal``."""
     rows: list[Counted] = []
     lane_changes = events.filter(pl.col("style") == "lane_change").sort(
         "episode_id", "agent_id", "t"
@@ -243,9 +255,7 @@ def counted_detections(
         true = confirmed.filter(near).height > 0
         if not true and ambiguous.filter(near).height:
             continue
-        own = signals.filter(key)
-        t, lateral = own["t"].to_numpy(), own["lateral"].to_numpy()
-        a, b = (int(np.argmin(np.abs(t - ev[end]))) for end in ("t_start", "t_end"))
+        moved, first, last = _across_flow(lateral, key, ev["t_start"], ev["t_end"])
         track = real.filter(key).sort("t")
         steps = np.diff(np.c_[track["x"].to_numpy(), track["y"].to_numpy()], axis=0)
         speed = np.hypot(steps[:, 0], steps[:, 1]) / np.diff(track["t"].to_numpy())
@@ -253,7 +263,7 @@ def counted_detections(
         heading = np.unwrap(np.arctan2(moving[:, 1], moving[:, 0]))  # per moving step [rad]
         turn = np.degrees(heading[-5:].mean() - heading[:5].mean()) if heading.size >= 10 else None
         edge = DEFAULT_EDGE_S + 1e-9
-        cut = bool(ev["t_start"] - t[0] <= edge or t[-1] - ev["t_end"] <= edge)
+        cut = bool(ev["t_start"] - first <= edge or last - ev["t_end"] <= edge)
         rows.append(
             Counted(
                 ev["episode_id"],
@@ -261,7 +271,7 @@ def counted_detections(
                 ev["t"],
                 true,
                 cut,
-                float(abs(lateral[b] - lateral[a])),
+                moved,
                 None if turn is None else float(turn),
             )
         )
@@ -324,10 +334,11 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
         print(f"- {name}: {k} ({k / keeper_minutes:.2f} per minute)")
     out["labels"] = [_label_rule(runs[DEFAULT_DETECTOR], real, data)]
     shown = ("lanes", "kinematic", "learned")
-    found = crossings(real, confirmed, {n: runs[n] for n in shown})
+    lateral = lateral_signal(real)
+    found = crossings(lateral, confirmed, {n: runs[n] for n in shown})
     out["crossings"] = [asdict(c) for c in found]
     _print_crossings(found, shown)
-    counted = counted_detections(real, runs[DEFAULT_DETECTOR], confirmed, ambiguous)
+    counted = counted_detections(real, lateral, runs[DEFAULT_DETECTOR], confirmed, ambiguous)
     out["counted_detections"] = [asdict(c) for c in counted]
     false = [c for c in counted if not c.true]
     for label, cut in (("cut by the track's start or end", True), ("whole", False)):

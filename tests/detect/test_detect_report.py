@@ -42,7 +42,7 @@ def test_the_move_across_the_flow_is_the_scenes_own(report: ModuleType, angle: f
         "none": _events([t_cross], agent="a"),
         "other_style": _events([t_cross], style="overtaking"),
     }
-    (row,) = report.crossings(tracks, confirmed, runs)
+    (row,) = report.crossings(report.lateral_signal(tracks), confirmed, runs)
     span = smooth_step(np.array([lo, hi]), 4.5, 3.0)
     assert row.across_flow_m == pytest.approx(LANE * (span[1] - span[0]), abs=0.05)
     assert row.nearest["near"] == pytest.approx(0.4)
@@ -68,14 +68,16 @@ def test_detections_are_true_false_or_left_out_as_precision_counts(
     none, near, far = refs([]), refs([t_cross + 1.4]), refs([t_cross + 1.6])
     cases = ((none, none, [False]), (near, none, [True]), (none, near, []), (far, near, []))
     for confirmed, ambiguous, truth in cases:
-        rows = report.counted_detections(tracks, ev, confirmed, ambiguous)
+        rows = report.counted_detections(
+            tracks, report.lateral_signal(tracks), ev, confirmed, ambiguous
+        )
         assert [r.true for r in rows] == truth
-    (row,) = report.counted_detections(tracks, ev, far, none)
+    (row,) = report.counted_detections(tracks, report.lateral_signal(tracks), ev, far, none)
     assert row.across_flow_m == pytest.approx(LANE, abs=0.05)
     assert row.cut is False and row.track_turn_deg == pytest.approx(0.0, abs=1.0)
     # the track ends at 7.6 s, inside the detector's 0.3 s edge of the move's end: cut
     trimmed = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") <= 7.6 + 1e-9))
-    (row,) = report.counted_detections(trimmed, ev, none, none)
+    (row,) = report.counted_detections(trimmed, report.lateral_signal(trimmed), ev, none, none)
     assert row.cut is True
 
 
@@ -97,10 +99,10 @@ def test_the_track_turn_is_its_headings_change(report: ModuleType, sign: float) 
          "x": x, "y": sign * y}
     )  # fmt: skip
     ev = _events([2.0]).with_columns(pl.lit(1.0).alias("t_start"), pl.lit(3.0).alias("t_end"))
-    (row,) = report.counted_detections(tracks, ev, NO_REFS, NO_REFS)
+    (row,) = report.counted_detections(tracks, report.lateral_signal(tracks), ev, NO_REFS, NO_REFS)
     assert row.track_turn_deg == pytest.approx(sign * 90.0, abs=2.0)
     # a track of ten frames has nine moving steps: too few for a turn
     short = tracks.filter(pl.col("t") <= 0.9 + 1e-9)
     ev = _events([0.5]).with_columns(pl.lit(0.2).alias("t_start"), pl.lit(0.8).alias("t_end"))
-    (row,) = report.counted_detections(short, ev, NO_REFS, NO_REFS)
+    (row,) = report.counted_detections(short, report.lateral_signal(short), ev, NO_REFS, NO_REFS)
     assert row.track_turn_deg is None
