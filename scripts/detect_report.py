@@ -39,6 +39,7 @@ from stylepredict.detection.scoring import (
     score_counts,
     score_events,
     score_intervals,
+    wilson_interval,
 )
 from stylepredict.detection.signals import compute_signals
 from stylepredict.engine.noise import add_position_noise
@@ -184,7 +185,14 @@ def crossings(
     return out
 
 
-def _print_crossings(rows: list[Crossing], names: tuple[str, ...]) -> None:
+def _print_crossings(
+    rows: list[Crossing],
+    runs: dict[str, pl.DataFrame],
+    real: pl.DataFrame,
+    confirmed: pl.DataFrame,
+    ambiguous: pl.DataFrame,
+) -> None:
+    names = tuple(runs)
     print(
         "\nPer confirmed crossing: the move across the flow over the reference's interval, and "
         "each detector's nearest lane change (t - t_cross [s]; - none):\n"
@@ -206,7 +214,25 @@ def _print_crossings(rows: list[Crossing], names: tuple[str, ...]) -> None:
         for label, small in ((f"< {floor} m", True), (f">= {floor} m", False)):
             part = [r for r in rows if (r.across_flow_m < floor) is small]
             hit = sum(r.found(n) for r in part)
-            print(f"- {n}: crossings moving {label} across the flow: {hit}/{len(part)} within 1 s")
+            # the same crossings scored as the table scores them, with its chance reference
+            refs = confirmed.join(
+                pl.DataFrame(
+                    {
+                        "episode_id": [r.episode_id for r in part],
+                        "agent_id": [r.agent_id for r in part],
+                        "t_ref": [r.t_cross for r in part],
+                    },
+                    schema={"episode_id": pl.String, "agent_id": pl.String, "t_ref": pl.Float64},
+                ),
+                on=["episode_id", "agent_id", "t_ref"],
+            )
+            score = score_events(runs[n], refs, real, "lane_change", ambiguous=ambiguous)
+            assert round(score.recall * len(part)) == hit, (n, label)
+            lo, hi = wilson_interval(hit, len(part))
+            print(
+                f"- {n}: crossings moving {label} across the flow: {hit}/{len(part)} within 1 s "
+                f"[95 % CI {lo:.2f}, {hi:.2f}] (random frame {score.recall_random:.2f})"
+            )
 
 
 @dataclass(frozen=True)
@@ -337,7 +363,7 @@ def real_section(data: Path, out: dict[str, list[dict[str, object]]]) -> None:
     lateral = lateral_signal(real)
     found = crossings(lateral, confirmed, {n: runs[n] for n in shown})
     out["crossings"] = [asdict(c) for c in found]
-    _print_crossings(found, shown)
+    _print_crossings(found, {n: runs[n] for n in shown}, real, confirmed, ambiguous)
     counted = counted_detections(real, lateral, runs[DEFAULT_DETECTOR], confirmed, ambiguous)
     out["counted_detections"] = [asdict(c) for c in counted]
     false = [c for c in counted if not c.true]
