@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import typer
+
+if TYPE_CHECKING:
+    import polars as pl
 
 
 def _first_log_time(path: Path, topics: list[str]) -> int:
@@ -18,6 +21,112 @@ def _first_log_time(path: Path, topics: list[str]) -> int:
         ):
             return int(message.log_time)
     return 0
+
+
+def score_rows(
+    tracks: pl.DataFrame,
+    events: dict[str, pl.DataFrame],
+    confirmed: pl.DataFrame,
+    ambiguous: pl.DataFrame,
+) -> list[dict[str, Any]]:
+    """Every detector's score on every style of the references (``score_events``), with the
+    counts, Wilson 95 % intervals and the chance references of the same windows.
+
+    Args:
+        tracks: the tracks the events were detected on.
+        events: the events of each detector (on the tracks' clock).
+        confirmed: the reference events (on the tracks' clock).
+        ambiguous: references that are neither true nor false.
+
+    Returns:
+        One JSON-ready dict per (detector, style): ``detector``, the ``EventScore`` fields,
+        ``score_counts`` and the intervals as ``recall_ci`` / ``precision_ci``.
+    """
+    from stylepredict.detection.schema import EVENT_STYLES
+    from stylepredict.detection.scoring import score_counts, score_events, score_intervals
+
+    present = set(confirmed["style"].to_list())
+    rows = []
+    for name, ev in events.items():
+        for style in (s for s in EVENT_STYLES if s in present):
+            score = score_events(ev, confirmed, tracks, style, ambiguous=ambiguous)
+            ci = score_intervals(score)
+            rows.append(
+                {
+                    "detector": name,
+                    **score.as_dict(),
+                    **score_counts(score),
+                    "recall_ci": list(ci["recall_ci"]),
+                    "precision_ci": list(ci["precision_ci"]),
+                }
+            )
+    return rows
+
+
+def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int) -> Any:
+    """The scores as a rich table (``print_table`` prints it as Markdown into a pipe)."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    def f(v: float | None, digits: int = 2) -> str:
+        return "inf" if v is None else f"{v:.{digits}f}"
+
+    def cell(v: float | None, k: int, n: int, ci: list[float | None]) -> str:
+        if n == 0 or v is None:
+            return "– (0/0)"
+        return f"{v:.2f} ({k}/{n}) [{f(ci[0])}, {f(ci[1])}]"
+
+    table = Table(
+        title=escape(
+            f"Detections against {references.name} (recall within ±1 s, precision within "
+            "±1.5 s, Wilson 95 % intervals; chance on the same windows"
+            + (
+                f"; {n_ambiguous} unconfirmed references neither true nor false"
+                if n_ambiguous
+                else ""
+            )
+            + ")"
+        )
+    )
+    for header in (
+        "detector",
+        "style",
+        "refs",
+        "detections",
+        "recall ±1 s [95 % CI]",
+        "precision ±1.5 s [95 % CI]",
+        "median |dt| [s]",
+        "matched [s]",
+        "random frame: recall / median [s]",
+        "window centre: recall / median [s]",
+        "random precision",
+    ):
+        table.add_column(escape(header))
+    for r in rows:
+        table.add_row(
+            *(
+                escape(c)
+                for c in (
+                    r["detector"],
+                    r["style"],
+                    str(r["n_reference"]),
+                    str(r["n_detected"]),
+                    cell(r["recall"], r["recall_hits"], r["n_reference"], r["recall_ci"]),
+                    cell(
+                        r["precision"],
+                        r["precision_hits"],
+                        r["precision_counted"],
+                        r["precision_ci"],
+                    ),
+                    f(r["median_abs_dt"]),
+                    f(r["median_abs_dt_matched"]),
+                    f"{f(r['recall_random'])} / {f(r['median_abs_dt_random'])}",
+                    f"{f(r['recall_centre'])} / {f(r['median_abs_dt_centre'])}",
+                    f(r["precision_random"]),
+                )
+            )
+        )
+    return table
 
 
 def register(app: typer.Typer) -> None:
@@ -63,6 +172,23 @@ def register(app: typer.Typer) -> None:
             help="Also write the events as Foxglove SceneUpdate markers (MCAP; open it in "
             "Foxglove Studio beside the log).",
         ),
+        references: Path | None = typer.Option(
+            None,
+            "--references",
+            help="Score the events against these reference events and print recall, "
+            "precision and timing beside chance (CSV or Parquet: episode_id, agent_id, t_cross "
+            "[s, the input's clock]; optional t_start, t_end, style, confirmed; see "
+            "docs/DETECTION.md, Scoring).",
+        ),
+        compare: bool = typer.Option(
+            False,
+            "--compare",
+            help="With --references: also run and score every other detector (the events "
+            "file holds the chosen detector's).",
+        ),
+        scores_out: Path | None = typer.Option(
+            None, "--scores", help="With --references: also write the scores as JSON."
+        ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet (times on
         the input's own clock)."""
@@ -73,6 +199,10 @@ def register(app: typer.Typer) -> None:
 
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
+        if references is None and (compare or scores_out is not None):
+            raise ConfigError("--compare and --scores need --references")
+        if references is not None and not references.exists():
+            raise ConfigError(f"{references}: no such file")
         t0_ns = 0
         origins: dict[str, float] = {}
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
@@ -95,9 +225,11 @@ def register(app: typer.Typer) -> None:
                 tracks, topic=topic, rate=rate, on_invalid=on_invalid, min_agents=1
             )
             print_drop_report(report)
-        events = detect(
-            df, detector=detector or DEFAULT_DETECTOR, radius=radius, styles=tuple(style or ())
-        )
+        chosen = detector or DEFAULT_DETECTOR
+        refs = None
+        if references is not None:  # read before detecting: a bad file fails fast
+            refs = _read_references(references, df, origins)
+        events = detect(df, detector=chosen, radius=radius, styles=tuple(style or ()))
         output.parent.mkdir(parents=True, exist_ok=True)
         on_input_axis(events, origins).write_parquet(output)
         if features_out is not None:
@@ -111,3 +243,49 @@ def register(app: typer.Typer) -> None:
             f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows()
         )
         typer.echo(f"wrote {events.height} events ({counts or 'none'}) to {output}")
+        if refs is not None and references is not None:
+            from stylepredict.commands._output import dumps, print_table
+            from stylepredict.detection import DETECTORS
+            from stylepredict.safeio import write_text
+
+            runs = {chosen: events}
+            for other in DETECTORS if compare else ():
+                if other != chosen:
+                    runs[other] = detect(
+                        df, detector=other, radius=radius, styles=tuple(style or ())
+                    )
+            rows = score_rows(df, runs, *refs)
+            print_table(_score_table(rows, references, refs[1].height))
+            if scores_out is not None:
+                payload = {"tracks": str(tracks), "references": str(references), "scores": rows}
+                write_text(dumps(payload) + "\n", scores_out, inputs=(tracks, references))
+
+
+def _read_references(
+    path: Path, tracks: pl.DataFrame, origins: dict[str, float]
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The confirmed and ambiguous references of ``path`` on the tracks' clock, every one of
+    them of an agent of ``tracks``."""
+    from stylepredict.detection.reference import (
+        read_references,
+        references_on_tracks_axis,
+        unmatched_references,
+    )
+    from stylepredict.errors import ConfigError
+
+    episodes = tracks["episode_id"].unique().to_list()
+    confirmed, ambiguous = (
+        references_on_tracks_axis(r, origins)
+        for r in read_references(path, default_episode=episodes[0] if len(episodes) == 1 else None)
+    )
+    for refs in (confirmed, ambiguous):
+        missing = unmatched_references(refs, tracks)
+        if missing.height:
+            ep, ag = missing.row(0)[:2]
+            raise ConfigError(
+                f"{path}: {missing.height} reference event(s) name an agent the tracks do not "
+                f"hold (first: episode {ep!r}, agent {ag!r})"
+            )
+    if confirmed.height == 0:
+        raise ConfigError(f"{path}: no confirmed reference events to score against")
+    return confirmed, ambiguous

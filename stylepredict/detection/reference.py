@@ -1,5 +1,8 @@
 """Reference events to score detections against: real lane-boundary crossings and simulator truth.
 
+- ``read_references``: a user's reference events (CSV or Parquet: ``episode_id, agent_id,
+  t_cross`` and optionally ``t_start, t_end, style, confirmed``), as ``stylepredict detect
+  --references`` reads them;
 - ``crossing_references``: the ``lane_changes.csv`` of a data set derived from lane geometry
   (columns ``episode_id, agent_id, t_cross, t_start, t_end, confirmed``): confirmed lane changes are
   the references (``t_ref`` = the crossing), unconfirmed lateral switches the ambiguous ones;
@@ -14,6 +17,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -21,6 +25,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.detection.schema import (
+    EVENT_STYLES,
     LANE_CHANGE,
     OVERSPEEDING,
     OVERTAKING,
@@ -29,12 +34,15 @@ from stylepredict.detection.schema import (
 )
 from stylepredict.detection.scoring import REFERENCE_SCHEMA, empty_references
 from stylepredict.errors import ConfigError
+from stylepredict.tracks.io import CSV_ALIASES
 
 CROSSING_COLUMNS = ("episode_id", "agent_id", "t_cross", "t_start", "t_end", "confirmed")
 
 
 def crossing_references(path: str | Path) -> tuple[pl.DataFrame, pl.DataFrame]:
     """Confirmed and ambiguous lane-change references from a ``lane_changes.csv``.
+
+    The strict form of ``read_references``: every column of ``CROSSING_COLUMNS`` is required.
 
     Args:
         path: the CSV.
@@ -43,26 +51,166 @@ def crossing_references(path: str | Path) -> tuple[pl.DataFrame, pl.DataFrame]:
         ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables of style ``lane_change``.
 
     Raises:
-        ConfigError: the file cannot be read or lacks a column.
+        ConfigError: the file cannot be read, lacks a column or holds a bad value.
     """
     path = Path(path)
-    try:
-        df = pl.read_csv(path, schema_overrides={"episode_id": pl.String, "agent_id": pl.String})
-    except (OSError, pl.exceptions.PolarsError) as exc:
-        raise ConfigError(f"{path}: cannot read lane changes: {exc}") from exc
-    missing = [c for c in CROSSING_COLUMNS if c not in df.columns]
+    columns = [c.lower().strip() for c in _read_table(path, n_rows=0).columns]
+    missing = [c for c in CROSSING_COLUMNS if c not in columns]
     if missing:
         raise ConfigError(f"{path}: lane changes lack column(s) {', '.join(missing)}")
-    confirmed = df["confirmed"].cast(pl.String).str.to_lowercase().is_in(["true", "1"])
-    refs = df.select(
-        pl.col("episode_id").cast(pl.String),
-        pl.col("agent_id").cast(pl.String),
-        pl.lit(LANE_CHANGE).alias("style"),
-        pl.col("t_cross").cast(pl.Float64).alias("t_ref"),
-        pl.col("t_start").cast(pl.Float64),
-        pl.col("t_end").cast(pl.Float64),
+    return read_references(path)
+
+
+#: Column aliases of ``read_references`` (lower-cased, first match wins); ids as the tracks'.
+REFERENCE_ALIASES: dict[str, tuple[str, ...]] = {
+    "episode_id": CSV_ALIASES["episode_id"],
+    "agent_id": CSV_ALIASES["agent_id"],
+    "t_ref": ("t_cross", "t_ref", "t", "time", "timestamp"),
+    "t_start": ("t_start", "start_t", "start"),
+    "t_end": ("t_end", "end_t", "end"),
+    "style": ("style", "maneuver", "event"),
+    "confirmed": ("confirmed",),
+}
+TRUE_WORDS = ("true", "1", "yes", "y", "t")
+FALSE_WORDS = ("false", "0", "no", "n", "f")
+
+
+def _read_table(path: Path, n_rows: int | None = None) -> pl.DataFrame:
+    """A CSV (every column as text) or Parquet file, with a one-line error naming it."""
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            df = pl.read_parquet(path, n_rows=n_rows)
+            return df.with_columns(pl.all().cast(pl.String))
+        return pl.read_csv(path, n_rows=n_rows, infer_schema=False)
+    except (OSError, pl.exceptions.PolarsError, UnicodeDecodeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{path}: cannot read reference events: {first}") from exc
+
+
+def read_references(
+    path: str | Path, *, default_episode: str | None = None
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Reference events to score detections against, from a user's CSV or Parquet file.
+
+    One row per reference event. Columns (names in any case; ``REFERENCE_ALIASES``):
+
+    - ``episode_id`` and ``agent_id``, as in the tracks (ids as written: ``007`` stays
+      ``007``); without an episode column every row is of ``default_episode``;
+    - the event's moment: ``t_cross`` (a lane-boundary crossing), ``t_ref`` or ``t`` [s], on
+      the clock of the tracks file the events are detected on;
+    - optional ``t_start`` and ``t_end`` [s]: the event's span (default: the moment itself);
+      the scoring window is the span ± 2 s (``scoring.DEFAULT_PAD_S``);
+    - optional ``style``: one of ``EVENT_STYLES`` (default ``lane_change``);
+    - optional ``confirmed``: true/false (default true); unconfirmed rows are *ambiguous*,
+      neither a miss nor a false alarm (``score_events(ambiguous=...)``).
+
+    Args:
+        path: the file (``.parquet``/``.pq`` read as Parquet, anything else as CSV).
+        default_episode: the episode of every row of a file without an episode column.
+
+    Returns:
+        ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables.
+
+    Raises:
+        ConfigError: an unreadable file, a missing column, or a bad value (the message names
+            the file, the row and the field).
+    """
+    path = Path(path)
+    raw = _read_table(path)
+    lower = {c.lower().strip(): c for c in raw.columns}
+    found: dict[str, str] = {}
+    for canon, aliases in REFERENCE_ALIASES.items():
+        for alias in aliases:
+            if alias in lower and lower[alias] not in found.values():
+                found[canon] = lower[alias]
+                break
+    for need in ("agent_id", "t_ref"):
+        if need not in found:
+            names = ", ".join(REFERENCE_ALIASES[need])
+            raise ConfigError(f"{path}: reference events lack a column {need} (one of {names})")
+    if "episode_id" not in found and default_episode is None:
+        raise ConfigError(
+            f"{path}: reference events lack an episode_id column, and the tracks hold more "
+            "than one episode"
+        )
+    n = raw.height
+
+    def text(canon: str, default: str) -> list[str]:
+        col = found.get(canon)
+        if col is None:
+            return [default] * n
+        return [("" if v is None else v.strip()) for v in raw[col].to_list()]
+
+    def number(canon: str, fallback: np.ndarray | None) -> np.ndarray:
+        col = found.get(canon)
+        if col is None:
+            assert fallback is not None
+            return fallback.copy()
+        out = np.empty(n)
+        for i, value in enumerate(raw[col].to_list()):
+            v = "" if value is None else value.strip()
+            try:
+                out[i] = float(v) if v else math.nan
+            except ValueError:
+                out[i] = math.nan
+            if not math.isfinite(out[i]):
+                raise ConfigError(
+                    f"{path}: row {i + 1}: field {col!r} must be a finite time in seconds, "
+                    f"got {v!r}"
+                )
+        return out
+
+    episodes = text("episode_id", default_episode or "")
+    agents = text("agent_id", "")
+    for i, (ep, ag) in enumerate(zip(episodes, agents, strict=True)):
+        if not ep or not ag:
+            field = found["episode_id" if not ep else "agent_id"]
+            raise ConfigError(f"{path}: row {i + 1}: field {field!r} is empty")
+    t_ref = number("t_ref", None)
+    t_start = number("t_start", t_ref)
+    t_end = number("t_end", t_ref)
+    for i in np.flatnonzero(t_start > t_end)[:1]:
+        raise ConfigError(
+            f"{path}: row {i + 1}: t_start {t_start[i]:g} s lies after t_end {t_end[i]:g} s"
+        )
+    styles = [s.lower() or LANE_CHANGE for s in text("style", LANE_CHANGE)]
+    for i, s in enumerate(styles):
+        if s not in EVENT_STYLES:
+            raise ConfigError(
+                f"{path}: row {i + 1}: field {found['style']!r}: unknown style {s!r} "
+                f"(one of {', '.join(EVENT_STYLES)})"
+            )
+    confirmed = np.ones(n, dtype=bool)
+    for i, v in enumerate(text("confirmed", "true")):
+        if v.lower() in TRUE_WORDS:
+            continue
+        if v.lower() in FALSE_WORDS:
+            confirmed[i] = False
+            continue
+        raise ConfigError(
+            f"{path}: row {i + 1}: field {found['confirmed']!r} must be true or false, got {v!r}"
+        )
+    refs = pl.DataFrame(
+        {
+            "episode_id": episodes,
+            "agent_id": agents,
+            "style": styles,
+            "t_ref": t_ref,
+            "t_start": t_start,
+            "t_end": t_end,
+        },
+        schema=REFERENCE_SCHEMA,
     )
-    return refs.filter(confirmed), refs.filter(~confirmed)
+    keep = pl.Series(confirmed)
+    return refs.filter(keep), refs.filter(~keep)
+
+
+def unmatched_references(references: pl.DataFrame, tracks: pl.DataFrame) -> pl.DataFrame:
+    """The reference rows whose (episode, agent) has no track in ``tracks``."""
+    present = tracks.select(
+        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
+    ).unique()
+    return references.join(present, on=["episode_id", "agent_id"], how="anti")
 
 
 def references_on_tracks_axis(

@@ -8,7 +8,11 @@ import numpy as np
 import polars as pl
 import pytest
 
-from stylepredict.detection.reference import crossing_references, simulator_references
+from stylepredict.detection.reference import (
+    crossing_references,
+    read_references,
+    simulator_references,
+)
 from stylepredict.errors import ConfigError
 
 
@@ -58,3 +62,75 @@ def test_simulator_references_time_the_flip_and_the_pass() -> None:
     refs = simulator_references(tracks, maneuvers).sort("style")
     assert refs["style"].to_list() == ["lane_change", "overtaking"]
     assert refs["t_ref"].to_list() == pytest.approx([1.15, 1.0])
+
+
+def test_read_references_take_aliases_and_default_to_confirmed_lane_changes(
+    tmp_path: Path,
+) -> None:
+    csv = tmp_path / "refs.csv"
+    csv.write_text("Scene,Track_ID,T\ns1,007,3.5\ns1,12,8.0\n")
+    confirmed, ambiguous = read_references(csv)
+    assert ambiguous.height == 0
+    assert confirmed.rows() == [
+        ("s1", "007", "lane_change", 3.5, 3.5, 3.5),  # the id as written, the span the moment
+        ("s1", "12", "lane_change", 8.0, 8.0, 8.0),
+    ]
+
+
+def test_read_references_split_by_confirmed_and_keep_styles_from_parquet(tmp_path: Path) -> None:
+    path = tmp_path / "refs.parquet"
+    pl.DataFrame(
+        {
+            "episode_id": ["e", "e", "e"],
+            "agent_id": [1, 2, 3],  # integers in the file: ids as text
+            "t_ref": [1.0, 2.0, 3.0],
+            "t_start": [0.5, 1.5, 2.5],
+            "t_end": [1.5, 2.5, 3.5],
+            "style": ["Overtaking", "lane_change", ""],
+            "confirmed": ["yes", "0", "True"],
+        }
+    ).write_parquet(path)
+    confirmed, ambiguous = read_references(path)
+    assert confirmed.select("agent_id", "style", "t_start").rows() == [
+        ("1", "overtaking", 0.5),
+        ("3", "lane_change", 2.5),  # an empty style is a lane change
+    ]
+    assert ambiguous.select("agent_id", "style", "t_end").rows() == [("2", "lane_change", 2.5)]
+
+
+def test_read_references_without_an_episode_column_take_the_default(tmp_path: Path) -> None:
+    csv = tmp_path / "refs.csv"
+    csv.write_text("agent_id,t_cross\na,1.25\n")
+    with pytest.raises(ConfigError, match="lack an episode_id column"):
+        read_references(csv)
+    confirmed, _ = read_references(csv, default_episode="only")
+    assert confirmed.select("episode_id", "t_ref").rows() == [("only", 1.25)]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("episode_id,agent_id,t_start\ne,1,0.0\n", r"lack a column t_ref \(one of t_cross"),
+        ("episode_id,t_cross\ne,1.0\n", "lack a column agent_id"),
+        ("episode_id,agent_id,t_cross\ne,1,1.0\ne,2,nan\n", r"row 2: field 't_cross'"),
+        ("episode_id,agent_id,t_cross\ne,1,\n", r"row 1: field 't_cross'.*got ''"),
+        ("episode_id,agent_id,t_cross\ne,,1.0\n", r"row 1: field 'agent_id' is empty"),
+        ("episode_id,agent_id,t,t_start,t_end\ne,1,2,3,1\n", "row 1: t_start 3 s lies after"),
+        ("episode_id,agent_id,t,style\ne,1,2,swerve\n", r"row 1: field 'style'.*'swerve'"),
+        ("episode_id,agent_id,t,confirmed\ne,1,2,maybe\n", r"row 1: field 'confirmed'.*maybe"),
+    ],
+)
+def test_read_references_name_the_row_and_the_field(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    csv = tmp_path / "refs.csv"
+    csv.write_text(text)
+    with pytest.raises(ConfigError, match=rf"refs\.csv: .*{message}"):
+        read_references(csv)
+
+
+def test_read_references_refuse_an_unreadable_file(tmp_path: Path) -> None:
+    bad = tmp_path / "refs.parquet"
+    bad.write_bytes(b"not parquet")
+    with pytest.raises(ConfigError, match=r"refs\.parquet: cannot read reference events"):
+        read_references(bad)
