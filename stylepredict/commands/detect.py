@@ -68,8 +68,10 @@ def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int)
     from rich.markup import escape
     from rich.table import Table
 
-    def f(v: float | None, digits: int = 2) -> str:
-        return "inf" if v is None else f"{v:.{digits}f}"
+    def f(v: float | None, missing: str = "–") -> str:
+        """A figure; None is NaN (nothing to score) but for the median over every reference,
+        where it is infinite (more than half missed)."""
+        return missing if v is None else f"{v:.2f}"
 
     def cell(v: float | None, k: int, n: int, ci: list[float | None]) -> str:
         if n == 0 or v is None:
@@ -118,7 +120,7 @@ def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int)
                         r["precision_counted"],
                         r["precision_ci"],
                     ),
-                    f(r["median_abs_dt"]),
+                    f(r["median_abs_dt"], missing="inf"),
                     f(r["median_abs_dt_matched"]),
                     f"{f(r['recall_random'])} / {f(r['median_abs_dt_random'])}",
                     f"{f(r['recall_centre'])} / {f(r['median_abs_dt_centre'])}",
@@ -177,8 +179,8 @@ def register(app: typer.Typer) -> None:
             "--references",
             help="Score the events against these reference events and print recall, "
             "precision and timing beside chance (CSV or Parquet: episode_id, agent_id, t_cross "
-            "[s, the input's clock]; optional t_start, t_end, style, confirmed; see "
-            "docs/DETECTION.md, Scoring).",
+            "[s, on the clock of the events file's t]; optional t_start, t_end, style, "
+            "confirmed; see docs/DETECTION.md, Scoring).",
         ),
         compare: bool = typer.Option(
             False,
@@ -228,7 +230,7 @@ def register(app: typer.Typer) -> None:
         chosen = detector or DEFAULT_DETECTOR
         refs = None
         if references is not None:  # read before detecting: a bad file fails fast
-            refs = _read_references(references, df, origins)
+            refs = _read_references(references, df, origins, tuple(style or ()))
         events = detect(df, detector=chosen, radius=radius, styles=tuple(style or ()))
         output.parent.mkdir(parents=True, exist_ok=True)
         on_input_axis(events, origins).write_parquet(output)
@@ -262,30 +264,47 @@ def register(app: typer.Typer) -> None:
 
 
 def _read_references(
-    path: Path, tracks: pl.DataFrame, origins: dict[str, float]
+    path: Path, tracks: pl.DataFrame, origins: dict[str, float], styles: tuple[str, ...]
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """The confirmed and ambiguous references of ``path`` on the tracks' clock, every one of
-    them of an agent of ``tracks``."""
+    """The confirmed and ambiguous references of ``path`` on the tracks' clock, of the styles
+    detected (``styles``; empty: all), every one of them on a track of ``tracks``."""
+    import polars as pl
+
     from stylepredict.detection.reference import (
         read_references,
+        references_off_their_tracks,
         references_on_tracks_axis,
         unmatched_references,
     )
     from stylepredict.errors import ConfigError
 
     episodes = tracks["episode_id"].unique().to_list()
+    default = episodes[0] if len(episodes) == 1 else None
     confirmed, ambiguous = (
         references_on_tracks_axis(r, origins)
-        for r in read_references(path, default_episode=episodes[0] if len(episodes) == 1 else None)
+        for r in read_references(path, default_episode=default, with_rows=True)
     )
     for refs in (confirmed, ambiguous):
-        missing = unmatched_references(refs, tracks)
-        if missing.height:
-            ep, ag = missing.row(0)[:2]
-            raise ConfigError(
-                f"{path}: {missing.height} reference event(s) name an agent the tracks do not "
-                f"hold (first: episode {ep!r}, agent {ag!r})"
-            )
+        for off, what in (
+            (unmatched_references(refs, tracks), "names an agent the tracks do not hold"),
+            (
+                references_off_their_tracks(refs, tracks),
+                "lies more than 2 s outside its agent's track: are its times on the clock of "
+                "the events file's t (docs/DETECTION.md, Scoring)?",
+            ),
+        ):
+            if off.height:
+                first = off.sort("row").row(0, named=True)
+                more = f" ({off.height - 1} more)" if off.height > 1 else ""
+                raise ConfigError(
+                    f"{path}: row {first['row']}: the reference of episode "
+                    f"{first['episode_id']!r}, agent {first['agent_id']!r} {what}{more}"
+                )
+    if styles:
+        confirmed, ambiguous = (
+            r.filter(pl.col("style").is_in(styles)) for r in (confirmed, ambiguous)
+        )
     if confirmed.height == 0:
-        raise ConfigError(f"{path}: no confirmed reference events to score against")
-    return confirmed, ambiguous
+        kept = f" of the styles detected ({', '.join(styles)})" if styles else ""
+        raise ConfigError(f"{path}: no confirmed reference events{kept} to score against")
+    return confirmed.drop("row"), ambiguous.drop("row")

@@ -32,7 +32,7 @@ from stylepredict.detection.schema import (
     WEAVING,
     shift_by_origin,
 )
-from stylepredict.detection.scoring import REFERENCE_SCHEMA, empty_references
+from stylepredict.detection.scoring import DEFAULT_PAD_S, REFERENCE_SCHEMA, empty_references
 from stylepredict.errors import ConfigError
 from stylepredict.tracks.io import CSV_ALIASES
 
@@ -61,7 +61,9 @@ def crossing_references(path: str | Path) -> tuple[pl.DataFrame, pl.DataFrame]:
     return read_references(path)
 
 
-#: Column aliases of ``read_references`` (lower-cased, first match wins); ids as the tracks'.
+#: Column aliases of ``read_references`` (names compared in lower case). Where several
+#: aliases of one field are present, the field's own names (``REFERENCE_NAMES``) win; any
+#: other choice is refused as ambiguous.
 REFERENCE_ALIASES: dict[str, tuple[str, ...]] = {
     "episode_id": CSV_ALIASES["episode_id"],
     "agent_id": CSV_ALIASES["agent_id"],
@@ -69,6 +71,15 @@ REFERENCE_ALIASES: dict[str, tuple[str, ...]] = {
     "t_start": ("t_start", "start_t", "start"),
     "t_end": ("t_end", "end_t", "end"),
     "style": ("style", "maneuver", "event"),
+    "confirmed": ("confirmed",),
+}
+REFERENCE_NAMES: dict[str, tuple[str, ...]] = {
+    "episode_id": ("episode_id",),
+    "agent_id": ("agent_id",),
+    "t_ref": ("t_cross", "t_ref"),
+    "t_start": ("t_start",),
+    "t_end": ("t_end",),
+    "style": ("style",),
     "confirmed": ("confirmed",),
 }
 TRUE_WORDS = ("true", "1", "yes", "y", "t")
@@ -79,116 +90,158 @@ def _read_table(path: Path, n_rows: int | None = None) -> pl.DataFrame:
     """A CSV (every column as text) or Parquet file, with a one-line error naming it."""
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
-            df = pl.read_parquet(path, n_rows=n_rows)
-            return df.with_columns(pl.all().cast(pl.String))
+            return pl.read_parquet(path, n_rows=n_rows)
         return pl.read_csv(path, n_rows=n_rows, infer_schema=False)
     except (OSError, pl.exceptions.PolarsError, UnicodeDecodeError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"{path}: cannot read reference events: {first}") from exc
+        raise ConfigError(f"{path}: cannot read reference events: {_first_line(exc)}") from exc
 
 
-def read_references(
-    path: str | Path, *, default_episode: str | None = None
-) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """Reference events to score detections against, from a user's CSV or Parquet file.
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
-    One row per reference event. Columns (names in any case; ``REFERENCE_ALIASES``):
 
-    - ``episode_id`` and ``agent_id``, as in the tracks (ids as written: ``007`` stays
-      ``007``); without an episode column every row is of ``default_episode``;
-    - the event's moment: ``t_cross`` (a lane-boundary crossing), ``t_ref`` or ``t`` [s], on
-      the clock of the tracks file the events are detected on;
-    - optional ``t_start`` and ``t_end`` [s]: the event's span (default: the moment itself);
-      the scoring window is the span ± 2 s (``scoring.DEFAULT_PAD_S``);
-    - optional ``style``: one of ``EVENT_STYLES`` (default ``lane_change``);
-    - optional ``confirmed``: true/false (default true); unconfirmed rows are *ambiguous*,
-      neither a miss nor a false alarm (``score_events(ambiguous=...)``).
-
-    Args:
-        path: the file (``.parquet``/``.pq`` read as Parquet, anything else as CSV).
-        default_episode: the episode of every row of a file without an episode column.
-
-    Returns:
-        ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables.
-
-    Raises:
-        ConfigError: an unreadable file, a missing column, or a bad value (the message names
-            the file, the row and the field).
-    """
-    path = Path(path)
-    raw = _read_table(path)
-    lower = {c.lower().strip(): c for c in raw.columns}
+def _reference_columns(path: Path, columns: list[str]) -> dict[str, str]:
+    """Which column of the file gives each field (see ``REFERENCE_ALIASES``)."""
+    lower: dict[str, str] = {}
+    for c in columns:
+        key = c.lower().strip()
+        if key in lower:
+            raise ConfigError(
+                f"{path}: columns {lower[key]!r} and {c!r} differ only in case: rename one"
+            )
+        lower[key] = c
     found: dict[str, str] = {}
-    for canon, aliases in REFERENCE_ALIASES.items():
-        for alias in aliases:
-            if alias in lower and lower[alias] not in found.values():
-                found[canon] = lower[alias]
-                break
+    for field, aliases in REFERENCE_ALIASES.items():
+        present = [a for a in aliases if a in lower]
+        own = [a for a in present if a in REFERENCE_NAMES[field]]
+        if len(present) == 1 or len(own) == 1:
+            found[field] = lower[(own or present)[0]]
+        elif present:
+            names = " and ".join(repr(lower[a]) for a in present)
+            raise ConfigError(
+                f"{path}: columns {names} could each be the {field}: keep one, or name it "
+                f"{REFERENCE_NAMES[field][0]}"
+            )
     for need in ("agent_id", "t_ref"):
         if need not in found:
             names = ", ".join(REFERENCE_ALIASES[need])
             raise ConfigError(f"{path}: reference events lack a column {need} (one of {names})")
+    return found
+
+
+def read_references(
+    path: str | Path, *, default_episode: str | None = None, with_rows: bool = False
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Reference events to score detections against, from a user's CSV or Parquet file.
+
+    One row per reference event. Columns (names in any case; ``REFERENCE_ALIASES``; other
+    columns are ignored):
+
+    - ``episode_id`` and ``agent_id``, as in the tracks (ids as written: ``007`` stays
+      ``007``); without an episode column every row is of ``default_episode``;
+    - the event's moment: ``t_cross`` (a lane-boundary crossing), ``t_ref`` or ``t`` [s], on
+      the clock of the events that ``stylepredict detect`` writes for the same input (the
+      input's own ``t`` for a tracks CSV or Parquet);
+    - optional ``t_start`` and ``t_end`` [s]: the event's span (default, and where a cell is
+      empty: the moment itself); the scoring window is the span ± 2 s
+      (``scoring.DEFAULT_PAD_S``);
+    - optional ``style``: one of ``EVENT_STYLES`` (default, and where a cell is empty:
+      ``lane_change``);
+    - optional ``confirmed``: true/false (default true); unconfirmed rows are *ambiguous*,
+      neither a miss nor a false alarm (``score_events(ambiguous=...)``).
+
+    Rows whose every field above is empty (a trailing blank line) are skipped.
+
+    Args:
+        path: the file (``.parquet``/``.pq`` read as Parquet, anything else as CSV).
+        default_episode: the episode of every row of a file without an episode column.
+        with_rows: add a column ``row``, each event's 1-based data row in the file (for
+            messages).
+
+    Returns:
+        ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables (and ``row``).
+
+    Raises:
+        ConfigError: an unreadable file, a missing or ambiguous column, or a bad value (the
+            message names the file, the row and the field).
+    """
+    path = Path(path)
+    raw = _read_table(path)
+    found = _reference_columns(path, raw.columns)
     if "episode_id" not in found and default_episode is None:
         raise ConfigError(
             f"{path}: reference events lack an episode_id column, and the tracks hold more "
             "than one episode"
         )
-    n = raw.height
+    try:
+        raw = raw.select(pl.col(c).cast(pl.String) for c in found.values())
+    except pl.exceptions.PolarsError as exc:
+        raise ConfigError(
+            f"{path}: reference columns must be text or numbers: {_first_line(exc)}"
+        ) from exc
+    cells = {
+        f: [("" if v is None else v.strip()) for v in raw[c].to_list()] for f, c in found.items()
+    }
+    filled = [i for i in range(raw.height) if any(col[i] for col in cells.values())]
+    rows = np.asarray(filled, dtype=np.int64)
 
-    def text(canon: str, default: str) -> list[str]:
-        col = found.get(canon)
-        if col is None:
-            return [default] * n
-        return [("" if v is None else v.strip()) for v in raw[col].to_list()]
+    def text(field: str, default: str) -> list[str]:
+        col = cells.get(field)
+        return [default] * rows.size if col is None else [col[i] or default for i in filled]
 
-    def number(canon: str, fallback: np.ndarray | None) -> np.ndarray:
-        col = found.get(canon)
+    def number(field: str, fallback: np.ndarray | None) -> np.ndarray:
+        col = cells.get(field)
         if col is None:
             assert fallback is not None
             return fallback.copy()
-        out = np.empty(n)
-        for i, value in enumerate(raw[col].to_list()):
-            v = "" if value is None else value.strip()
+        out = np.empty(rows.size)
+        for k, i in enumerate(filled):
+            v = col[i]
+            if not v and fallback is not None:
+                out[k] = fallback[k]
+                continue
             try:
-                out[i] = float(v) if v else math.nan
+                out[k] = float(v) if v else math.nan
             except ValueError:
-                out[i] = math.nan
-            if not math.isfinite(out[i]):
+                out[k] = math.nan
+            if not math.isfinite(out[k]):
                 raise ConfigError(
-                    f"{path}: row {i + 1}: field {col!r} must be a finite time in seconds, "
-                    f"got {v!r}"
+                    f"{path}: row {i + 1}: field {found[field]!r} must be a finite time in "
+                    f"seconds, got {v!r}"
                 )
         return out
 
     episodes = text("episode_id", default_episode or "")
     agents = text("agent_id", "")
-    for i, (ep, ag) in enumerate(zip(episodes, agents, strict=True)):
+    for k, (ep, ag) in enumerate(zip(episodes, agents, strict=True)):
         if not ep or not ag:
             field = found["episode_id" if not ep else "agent_id"]
-            raise ConfigError(f"{path}: row {i + 1}: field {field!r} is empty")
+            raise ConfigError(f"{path}: row {rows[k] + 1}: field {field!r} is empty")
     t_ref = number("t_ref", None)
     t_start = number("t_start", t_ref)
     t_end = number("t_end", t_ref)
-    for i in np.flatnonzero(t_start > t_end)[:1]:
+    for k in np.flatnonzero(t_start > t_end)[:1]:
         raise ConfigError(
-            f"{path}: row {i + 1}: t_start {t_start[i]:g} s lies after t_end {t_end[i]:g} s"
+            f"{path}: row {rows[k] + 1}: t_start {t_start[k]:g} s lies after t_end {t_end[k]:g} s"
         )
-    styles = [s.lower() or LANE_CHANGE for s in text("style", LANE_CHANGE)]
-    for i, s in enumerate(styles):
-        if s not in EVENT_STYLES:
+    styles = [s.lower() for s in text("style", LANE_CHANGE)]
+    for k, style in enumerate(styles):
+        if style not in EVENT_STYLES:
             raise ConfigError(
-                f"{path}: row {i + 1}: field {found['style']!r}: unknown style {s!r} "
-                f"(one of {', '.join(EVENT_STYLES)})"
+                f"{path}: row {rows[k] + 1}: field {found['style']!r}: unknown style "
+                f"{style!r} (one of {', '.join(EVENT_STYLES)})"
             )
-    confirmed = np.ones(n, dtype=bool)
-    for i, v in enumerate(text("confirmed", "true")):
+    confirmed = np.ones(rows.size, dtype=bool)
+    for k, v in enumerate(text("confirmed", "true")):
         if v.lower() in TRUE_WORDS:
             continue
         if v.lower() in FALSE_WORDS:
-            confirmed[i] = False
+            confirmed[k] = False
             continue
         raise ConfigError(
-            f"{path}: row {i + 1}: field {found['confirmed']!r} must be true or false, got {v!r}"
+            f"{path}: row {rows[k] + 1}: field {found['confirmed']!r} must be true or "
+            f"false, got {v!r}"
         )
     refs = pl.DataFrame(
         {
@@ -201,6 +254,8 @@ def read_references(
         },
         schema=REFERENCE_SCHEMA,
     )
+    if with_rows:
+        refs = refs.with_columns(pl.Series("row", rows + 1, dtype=pl.Int64))
     keep = pl.Series(confirmed)
     return refs.filter(keep), refs.filter(~keep)
 
@@ -211,6 +266,21 @@ def unmatched_references(references: pl.DataFrame, tracks: pl.DataFrame) -> pl.D
         pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
     ).unique()
     return references.join(present, on=["episode_id", "agent_id"], how="anti")
+
+
+def references_off_their_tracks(
+    references: pl.DataFrame, tracks: pl.DataFrame, pad_s: float = DEFAULT_PAD_S
+) -> pl.DataFrame:
+    """The reference rows whose scoring window (``[t_start − pad_s, t_end + pad_s]``) holds no
+    frame of their agent's track: times on another clock, or in another unit."""
+    spans = tracks.group_by(
+        pl.col("episode_id").cast(pl.String), pl.col("agent_id").cast(pl.String)
+    ).agg(pl.col("t").min().alias("_first"), pl.col("t").max().alias("_last"))
+    joined = references.join(spans, on=["episode_id", "agent_id"], how="left")
+    off = (pl.col("t_end") + pad_s < pl.col("_first")) | (
+        pl.col("t_start") - pad_s > pl.col("_last")
+    )
+    return joined.filter(off.fill_null(False)).drop("_first", "_last")
 
 
 def references_on_tracks_axis(

@@ -1,93 +1,164 @@
 """``stylepredict detect --references``: the user's route to scoring detections on a labelled set.
 
-A hand-built lane change on a clock that starts at 1000 s (the input's own), scored against a
-references CSV on that clock: one true crossing and one reference no detector can find. The
-expected figures are computed here from the written events and from the frames by hand.
+Two episodes of a hand-built scene (two lane changers among four keepers) on clocks that start
+at 1000 s and 50 s (the input's own), scored against a references CSV on those clocks. The
+expected figures are computed here from the written events, from the frames and from the
+Wilson formula by hand.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pytest
 
-from detect.scenes import lane_change_scene
+from detect.scenes import LANE, RATE, scene, smooth_step
 from stylepredict.cli import main
 from stylepredict.detection import DETECTORS
 
-ORIGIN_S = 1000.0  # [s] the input's clock at the scene's first frame
+ORIGINS_S = {"ep": 1000.0, "ep2": 50.0}  # [s] each episode's clock at its first frame
+CROSS_LC, CROSS_LC2 = 6.0, 3.5  # [s] the scene's crossings, on its own clock from 0
 
 
-def _inputs(tmp_path: Path) -> tuple[Path, Path, float]:
-    tracks, t_cross = lane_change_scene()
+def _scene() -> pl.DataFrame:
+    t = np.arange(round(12.0 * RATE) + 1) / RATE
+    vehicles = {
+        "lc": (0.0, 15.0, 0.0, LANE * smooth_step(t, CROSS_LC - 1.5, 3.0)),
+        "lc2": (40.0, 15.0, 0.0, LANE * smooth_step(t, CROSS_LC2 - 1.5, 3.0)),
+        "a": (18.0, 15.0, 0.0, None),
+        "b": (-16.0, 15.0, 0.0, None),
+        "c": (-14.0, 15.0, LANE, None),
+        "d": (25.0, 15.0, LANE, None),
+    }
+    return scene(vehicles).drop("frame", "vx", "vy", "lane")
+
+
+def _tracks_csv(tmp_path: Path, episodes: tuple[str, ...] = ("ep", "ep2")) -> Path:
+    base = _scene()
+    parts = [
+        base.with_columns(pl.lit(ep).alias("episode_id"), pl.col("t") + ORIGINS_S[ep])
+        for ep in episodes
+    ]
     src = tmp_path / "tracks.csv"
-    tracks.drop("frame", "vx", "vy", "lane").with_columns(pl.col("t") + ORIGIN_S).write_csv(src)
-    refs = tmp_path / "refs.csv"
-    refs.write_text(
-        "episode_id,agent_id,t_cross,confirmed\n"
-        f"ep,lc,{t_cross + ORIGIN_S},true\n"
-        f"ep,a,{6.0 + ORIGIN_S},true\n"  # a lane keeper: no detection can match it
-        f"ep,d,{3.0 + ORIGIN_S},false\n"  # unconfirmed: neither true nor false
-    )
-    return src, refs, t_cross + ORIGIN_S
+    pl.concat(parts).write_csv(src)
+    return src
+
+
+def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
 
 
 def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, capsys) -> None:
-    src, refs, t_cross = _inputs(tmp_path)
+    src = _tracks_csv(tmp_path)
+    refs = tmp_path / "refs.csv"
+    o1, o2 = ORIGINS_S["ep"], ORIGINS_S["ep2"]
+    refs.write_text(
+        "episode_id,agent_id,t_cross,confirmed\n"
+        f"ep,lc,{CROSS_LC + o1},true\n"
+        f"ep,a,{6.0 + o1},true\n"  # a lane keeper: no detection can match it
+        f"ep,lc2,{CROSS_LC2 + o1},false\n"  # unconfirmed: its detection is neither
+        f"ep2,lc,{CROSS_LC + o2},true\n"  # ep2's lc2 has no reference: a false detection
+    )
     out, scores = tmp_path / "events.parquet", tmp_path / "scores.json"
     args = ["detect", str(src), "-o", str(out), "--references", str(refs), "--scores", str(scores)]
     assert main(args) == 0
     printed = capsys.readouterr().out
-    events = pl.read_parquet(out).filter(pl.col("style") == "lane_change")
-    assert events["agent_id"].to_list() == ["lc"]  # on the input's clock, near the crossing
-    dt = abs(events["t"][0] - t_cross)
-    assert dt <= 0.1
+    events = pl.read_parquet(out).filter(pl.col("style") == "lane_change").sort("episode_id")
+    assert events.select("episode_id", "agent_id").sort("episode_id", "agent_id").rows() == [
+        ("ep", "lc"),
+        ("ep", "lc2"),
+        ("ep2", "lc"),
+        ("ep2", "lc2"),
+    ]
+    t = {(ep, ag): t for ep, ag, t in events.select("episode_id", "agent_id", "t").rows()}
+    dts = [abs(t["ep", "lc"] - CROSS_LC - o1), abs(t["ep2", "lc"] - CROSS_LC - o2)]
+    assert max(dts) <= 0.1  # the events are on the input's clock, near the crossings
     (row,) = json.loads(scores.read_text())["scores"]
-    assert (row["style"], row["n_reference"], row["n_detected"]) == ("lane_change", 2, 1)
-    assert (row["recall_hits"], row["precision_hits"], row["precision_counted"]) == (1, 1, 1)
-    assert row["median_abs_dt"] is None  # one of two references missed: infinite
-    assert row["median_abs_dt_matched"] == pytest.approx(dt, abs=1e-9)
-    # the window of a reference without a span: its moment ± 2 s, 41 frames at 10 Hz inside
+    assert (row["style"], row["n_reference"], row["n_detected"]) == ("lane_change", 3, 4)
+    assert row["n_precision_excluded"] == 1
+    assert (row["recall_hits"], row["precision_hits"], row["precision_counted"]) == (2, 2, 3)
+    assert row["median_abs_dt"] == pytest.approx(max(dts), abs=1e-9)  # of 0, dt, dt and inf
+    assert row["median_abs_dt_matched"] == pytest.approx(np.median(dts), abs=1e-9)
+    assert row["recall_ci"] == pytest.approx(_wilson(2, 3))
+    assert row["precision_ci"] == pytest.approx(_wilson(2, 3))
+    # each window of a reference without a span: its moment ± 2 s, 41 frames at 10 Hz inside
     # the 12 s track, 21 of them within 1 s
     assert row["recall_random"] == pytest.approx(21 / 41)
-    assert row["recall_ci"][0] < 0.5 < row["recall_ci"][1]
-    assert "| lane_change | 2 | 1 | 0.50 (1/2) [" in printed
+    assert "| lane_change | 3 | 4 | 0.67 (2/3) [" in printed
     assert "1 unconfirmed references neither true nor false" in printed
 
 
+def test_references_without_an_episode_column_take_the_only_episode(tmp_path: Path, capsys) -> None:
+    src = _tracks_csv(tmp_path, episodes=("ep",))
+    refs = tmp_path / "refs.csv"
+    refs.write_text(f"agent_id,t_cross\nlc,{CROSS_LC + ORIGINS_S['ep']}\n\n")  # a blank line
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out), "--references", str(refs)]) == 0
+    assert "| lane_change | 1 | 2 | 1.00 (1/1) [" in capsys.readouterr().out
+
+
 def test_compare_scores_every_detector(tmp_path: Path, capsys) -> None:
-    src, refs, _ = _inputs(tmp_path)
+    src = _tracks_csv(tmp_path)
+    refs = tmp_path / "refs.csv"
+    refs.write_text(f"episode_id,agent_id,t_cross\nep,lc,{CROSS_LC + ORIGINS_S['ep']}\n")
     out = tmp_path / "events.parquet"
     assert main(["detect", str(src), "-o", str(out), "--references", str(refs), "--compare"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if "| lane_change |" in line]
     assert sorted(line.split("|")[1].strip() for line in rows) == sorted(DETECTORS)
 
 
+def test_a_style_without_detections_shows_no_ratio(tmp_path: Path, capsys) -> None:
+    src = _tracks_csv(tmp_path)
+    refs = tmp_path / "refs.csv"
+    refs.write_text(f"episode_id,agent_id,t,style\nep,a,{1004.0},overtaking\n")
+    out = tmp_path / "events.parquet"
+    args = ["detect", str(src), "-o", str(out), "--references", str(refs), "--style", "overtaking"]
+    assert main(args) == 0
+    (line,) = [x for x in capsys.readouterr().out.splitlines() if "| overtaking |" in x]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2:8] == ["1", "0", "0.00 (0/1) [0.00, 0.79]", "– (0/0)", "inf", "–"]
+    assert cells[-1] == "–"  # no detection: no random precision either
+
+
 @pytest.mark.parametrize(
-    ("refs_text", "message"),
+    ("refs_text", "extra", "message"),
     [
-        ("episode_id,agent_id,t_cross\nep,ghost,1001.0\n", "name an agent the tracks do not hold"),
-        ("episode_id,agent_id,t_cross,confirmed\nep,lc,1004,no\n", "no confirmed reference"),
-        ("episode_id,agent_id,t_cross\nep,lc,soon\n", r"row 1: field 't_cross'"),
+        ("episode_id,agent_id,t_cross\nep,lc,1006\nep,ghost,1001\n", [], r"row 2: .*'ghost' names"),
+        # times on the tracks' clock from 0 instead of the input's
+        ("episode_id,agent_id,t_cross\nep,lc,6.0\n", [], r"row 1: .*outside its agent's track"),
+        ("episode_id,agent_id,t_cross,confirmed\nep,lc,1006,no\n", [], "no confirmed reference"),
+        ("episode_id,agent_id,t_cross\nep,lc,soon\n", [], r"row 1: field 't_cross'"),
+        ("episode_id,id,vehicle_id,t\nep,lc,lc,1006\n", [], r"'id' and 'vehicle_id' could each"),
+        (
+            "episode_id,agent_id,t_cross\nep,lc,1006\n",
+            ["--style", "overtaking"],
+            r"no confirmed reference events of the styles detected \(overtaking\)",
+        ),
     ],
 )
 def test_bad_references_fail_in_one_line_before_anything_is_written(
-    tmp_path: Path, capsys, refs_text: str, message: str
+    tmp_path: Path, capsys, refs_text: str, extra: list[str], message: str
 ) -> None:
-    src, refs, _ = _inputs(tmp_path)
+    src = _tracks_csv(tmp_path)
+    refs = tmp_path / "refs.csv"
     refs.write_text(refs_text)
     out = tmp_path / "events.parquet"
-    assert main(["detect", str(src), "-o", str(out), "--references", str(refs)]) == 2
+    assert main(["detect", str(src), "-o", str(out), "--references", str(refs), *extra]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "refs.csv" in err[0] and re.search(message, err[0])
+    assert len(err) == 1 and "refs.csv" in err[0] and re.search(message, err[0]), err
     assert not out.exists()
 
 
 def test_scores_and_compare_need_references(tmp_path: Path, capsys) -> None:
-    src, _, _ = _inputs(tmp_path)
+    src = _tracks_csv(tmp_path)
     out = tmp_path / "events.parquet"
     assert main(["detect", str(src), "-o", str(out), "--compare"]) == 2
     assert "need --references" in capsys.readouterr().err

@@ -134,3 +134,39 @@ def test_read_references_refuse_an_unreadable_file(tmp_path: Path) -> None:
     bad.write_bytes(b"not parquet")
     with pytest.raises(ConfigError, match=r"refs\.parquet: cannot read reference events"):
         read_references(bad)
+
+
+def test_read_references_prefer_the_fields_own_name_and_refuse_a_guess(tmp_path: Path) -> None:
+    csv = tmp_path / "refs.csv"
+    csv.write_text("episode_id,id,agent_id,t,t_cross\ne,99,5,1.0,2.0\n")
+    confirmed, _ = read_references(csv)  # agent_id over id, t_cross over t
+    assert confirmed.select("agent_id", "t_ref").rows() == [("5", 2.0)]
+    csv.write_text("episode_id,id,vehicle_id,t\ne,99,5,1.0\n")
+    with pytest.raises(ConfigError, match=r"columns 'id' and 'vehicle_id' could each be"):
+        read_references(csv)
+    csv.write_text("episode_id,agent_id,T,t\ne,5,1.0,2.0\n")
+    with pytest.raises(ConfigError, match=r"columns 'T' and 't' differ only in case"):
+        read_references(csv)
+
+
+def test_read_references_skip_blank_rows_and_default_empty_cells(tmp_path: Path) -> None:
+    csv = tmp_path / "refs.csv"
+    csv.write_text(
+        "episode_id,agent_id,t_cross,t_start,t_end,style,confirmed\n"
+        "e,1,2.0,,2.5,,\n"
+        ",,,,,,\n"
+        "e,2,4.0,3.0,,overtaking,false\n"
+        "\n"
+    )
+    confirmed, ambiguous = read_references(csv, with_rows=True)
+    assert confirmed.rows() == [("e", "1", "lane_change", 2.0, 2.0, 2.5, 1)]
+    assert ambiguous.rows() == [("e", "2", "overtaking", 4.0, 3.0, 4.0, 3)]
+
+
+def test_read_references_ignore_columns_they_do_not_read(tmp_path: Path) -> None:
+    path = tmp_path / "refs.parquet"
+    pl.DataFrame(
+        {"episode_id": ["e"], "agent_id": ["1"], "t_cross": [2.0], "flags": [["marginal"]]}
+    ).write_parquet(path)
+    confirmed, _ = read_references(path)
+    assert confirmed.select("agent_id", "t_ref").rows() == [("1", 2.0)]
