@@ -217,10 +217,12 @@ def side_by_side(tracks: pl.DataFrame, copies: int, angle_deg: float) -> pl.Data
     return pl.concat(out)
 
 
-def positions_only(tracks: pl.DataFrame, correlation_s: float = 0.0) -> pl.DataFrame:
-    """The tracks with Gaussian position noise of ``NOISE_SIGMA_M`` and no velocity columns
-    (white, or correlated over ``correlation_s`` seconds)."""
-    noisy = add_position_noise(tracks, NOISE_SIGMA_M, seed=1, correlation_s=correlation_s)
+def positions_only(
+    tracks: pl.DataFrame, correlation_s: float = 0.0, sigma: float = NOISE_SIGMA_M
+) -> pl.DataFrame:
+    """The tracks with Gaussian position noise of ``sigma`` m and no velocity columns (white,
+    or correlated over ``correlation_s`` seconds)."""
+    noisy = add_position_noise(tracks, sigma, seed=1, correlation_s=correlation_s)
     return noisy.with_columns(
         pl.lit(None, dtype=pl.Float64).alias("vx"),
         pl.lit(None, dtype=pl.Float64).alias("vy"),
@@ -316,7 +318,8 @@ def slow_scenes(args: argparse.Namespace) -> list[tuple[str, pl.DataFrame, pl.Da
         clean, rf = pl.concat(tracks), pl.concat(refs)
         speed = np.hypot(clean["vx"].to_numpy(), clean["vy"].to_numpy())
         name = f"slow, v0 × {scale:g} (median {np.median(speed):.1f} m/s)"
-        out += [(name, clean, rf), (f"{name}, σ = {NOISE_SIGMA_M} m", positions_only(clean), rf)]
+        noisy = positions_only(clean, sigma=args.sigma)
+        out += [(name, clean, rf), (f"{name}, σ = {args.sigma:g} m", noisy, rf)]
     return out
 
 
@@ -370,6 +373,12 @@ def main() -> None:
         "--lane-width", type=float, default=SIM_LANE_WIDTH_M, help="lane width [m] (y scaled)"
     )
     ap.add_argument(
+        "--sigma",
+        type=float,
+        default=NOISE_SIGMA_M,
+        help="position noise of the noisy scenes [m] (per coordinate)",
+    )
+    ap.add_argument(
         "--noise-corr",
         type=float,
         nargs="*",
@@ -403,6 +412,8 @@ def main() -> None:
     for flag, value in (("--scene-s", args.scene_s), ("--stop-go", args.stop_go)):
         if not value >= 0:
             ap.error(f"{flag} must be ≥ 0 (0: none), got {value}")
+    if not args.sigma > 0:
+        ap.error(f"--sigma must be > 0, got {args.sigma}")
     if not all(tau > 0 for tau in args.noise_corr):
         ap.error(f"--noise-corr times must be > 0, got {args.noise_corr}")
 
@@ -433,15 +444,15 @@ def main() -> None:
     if not args.skip_scores:
         sep = pl.concat([p[0] for p in parts])
         sep_refs = pl.concat([p[1] for p in parts])
-        noisy = positions_only(sep)
+        noisy = positions_only(sep, sigma=args.sigma)
         one, one_refs = one_recording(parts, args.duration)
         scenes: list[tuple[str, pl.DataFrame, pl.DataFrame, pl.DataFrame | None]] = [
             ("separate", sep, sep_refs, None),
-            (f"σ = {NOISE_SIGMA_M} m", noisy, sep_refs, None),
+            (f"σ = {args.sigma:g} m", noisy, sep_refs, None),
             *(
                 (
-                    f"σ = {NOISE_SIGMA_M} m, correlated over {tau:g} s",
-                    positions_only(sep, tau),
+                    f"σ = {args.sigma:g} m, correlated over {tau:g} s",
+                    positions_only(sep, tau, args.sigma),
                     sep_refs,
                     None,
                 )
@@ -467,7 +478,12 @@ def main() -> None:
             name = f"{args.window_m / 1000:g} km window, {args.scene_s:g} s scenes"
             scenes += [
                 (name, short, short_refs, short_cut),
-                (f"{name}, σ = {NOISE_SIGMA_M} m", positions_only(short), short_refs, short_cut),
+                (
+                    f"{name}, σ = {args.sigma:g} m",
+                    positions_only(short, sigma=args.sigma),
+                    short_refs,
+                    short_cut,
+                ),
             ]
         if not args.windows_only:
             scenes += [(*scene, None) for scene in slow_scenes(args)]
@@ -476,7 +492,12 @@ def main() -> None:
             name = f"stop-and-go ({args.stop_go:g} s waves, pace down to {STOP_GO_LOW:g})"
             scenes += [
                 (name, sg, sg_refs, None),
-                (f"{name}, σ = {NOISE_SIGMA_M} m", positions_only(sg), sg_refs, None),
+                (
+                    f"{name}, σ = {args.sigma:g} m",
+                    positions_only(sg, sigma=args.sigma),
+                    sg_refs,
+                    None,
+                ),
             ]
         print(HEADER)
         summary = []
