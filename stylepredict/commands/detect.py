@@ -191,6 +191,12 @@ def register(app: typer.Typer) -> None:
         scores_out: Path | None = typer.Option(
             None, "--scores", help="With --references: also write the scores as JSON."
         ),
+        plot_out: Path | None = typer.Option(
+            None,
+            "--plot",
+            help="With --references: also draw each detector's timing against the references "
+            "(PNG: t_detect − t_ref per reference, the ±1 s band, the random frame's median).",
+        ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet (times on
         the input's own clock)."""
@@ -201,8 +207,8 @@ def register(app: typer.Typer) -> None:
 
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
-        if references is None and (compare or scores_out is not None):
-            raise ConfigError("--compare and --scores need --references")
+        if references is None and (compare or scores_out is not None or plot_out is not None):
+            raise ConfigError("--compare, --scores and --plot need --references")
         if references is not None and not references.exists():
             raise ConfigError(f"{references}: no such file")
         t0_ns = 0
@@ -261,6 +267,33 @@ def register(app: typer.Typer) -> None:
             if scores_out is not None:
                 payload = {"tracks": str(tracks), "references": str(references), "scores": rows}
                 write_text(dumps(payload) + "\n", scores_out, inputs=(tracks, references))
+            if plot_out is not None:
+                _plot_timing(plot_out, df, runs, refs[0], rows, references)
+                typer.echo(f"wrote the timing plot to {plot_out}")
+
+
+def _plot_timing(
+    path: Path,
+    tracks: pl.DataFrame,
+    runs: dict[str, pl.DataFrame],
+    confirmed: pl.DataFrame,
+    rows: list[dict[str, Any]],
+    references: Path,
+) -> None:
+    """The timing figure of every scored (detector, style) (``figure_detection_timing``)."""
+    from stylepredict.detection.scoring import nearest_offsets
+    from stylepredict.report.figures import figure_detection_timing
+
+    offsets: dict[str, dict[str, Any]] = {}
+    random_median: dict[str, float] = {}
+    for r in rows:
+        style, name = r["style"], r["detector"]
+        offsets.setdefault(style, {})[name] = nearest_offsets(runs[name], confirmed, tracks, style)
+        if r["median_abs_dt_random"] is not None:
+            random_median[style] = r["median_abs_dt_random"]
+    figure_detection_timing(
+        offsets, random_median, path, title=f"Detections against {references.name}"
+    )
 
 
 def _read_references(

@@ -26,6 +26,7 @@ from ``stylepredict.detection.chance``, shared with the time deviation error):
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -103,6 +104,65 @@ def _by_agent(df: pl.DataFrame, column: str) -> dict[tuple[str, str], np.ndarray
     return {k: np.sort(np.asarray(v, dtype=np.float64)) for k, v in out.items()}
 
 
+def _reference_windows(
+    ref: pl.DataFrame, times: dict[tuple[str, str], np.ndarray], pad_s: float
+) -> Iterator[tuple[str, str, float, np.ndarray]]:
+    """Per reference row: episode, agent, ``t_ref`` and the frame times of its scoring window
+    (the span ± ``pad_s`` clipped to the track; the frame nearest ``t_ref`` where none is in
+    it)."""
+    for ep, ag, t_ref, t0, t1 in ref.select(
+        "episode_id", "agent_id", "t_ref", "t_start", "t_end"
+    ).iter_rows():
+        frames = times.get((ep, ag))
+        if frames is None or frames.size == 0:
+            raise ConfigError(f"reference event of {ep}/{ag} has no track")
+        lo, hi = t0 - pad_s, t1 + pad_s
+        window = frames[(frames >= lo - 1e-9) & (frames <= hi + 1e-9)]
+        if window.size == 0:
+            window = frames[[np.argmin(np.abs(frames - t_ref))]]
+        yield ep, ag, t_ref, window
+
+
+def _nearest(detections: np.ndarray, window: np.ndarray, t_ref: float) -> float:
+    """``t_detect − t_ref`` of the detection nearest ``t_ref`` inside ``window`` (NaN: none)."""
+    cand = detections[(detections >= window[0] - 1e-9) & (detections <= window[-1] + 1e-9)]
+    if cand.size == 0:
+        return math.nan
+    return float(cand[int(np.argmin(np.abs(cand - t_ref)))] - t_ref)
+
+
+def nearest_offsets(
+    events: pl.DataFrame,
+    references: pl.DataFrame,
+    tracks: pl.DataFrame,
+    style: str,
+    *,
+    reference_style: str | None = None,
+    pad_s: float = DEFAULT_PAD_S,
+) -> np.ndarray:
+    """Per reference event of the style, ``t_detect − t_ref`` [s] of the nearest detection in
+    its scoring window, as ``score_events`` matches them (NaN: no detection in the window).
+
+    Args:
+        events, references, tracks, style, reference_style, pad_s: as for ``score_events``.
+
+    Returns:
+        One signed offset per reference row of the style, in the references' order.
+
+    Raises:
+        ConfigError: a reference whose agent has no track.
+    """
+    ref = references.filter(pl.col("style") == (reference_style or style))
+    det_t = _by_agent(events.filter(pl.col("style") == style), "t")
+    return np.array(
+        [
+            _nearest(det_t.get((ep, ag), np.zeros(0)), window, t_ref)
+            for ep, ag, t_ref, window in _reference_windows(ref, _track_times(tracks), pad_s)
+        ],
+        dtype=np.float64,
+    )
+
+
 def score_events(
     events: pl.DataFrame,
     references: pl.DataFrame,
@@ -152,28 +212,15 @@ def score_events(
     p_random: list[float] = []
     e_random: list[float] = []
     centre: list[float] = []
-    for ep, ag, t_ref, t0, t1 in ref.select(
-        "episode_id", "agent_id", "t_ref", "t_start", "t_end"
-    ).iter_rows():
-        frames = times.get((ep, ag))
-        if frames is None or frames.size == 0:
-            raise ConfigError(f"reference event of {ep}/{ag} has no track")
-        lo, hi = t0 - pad_s, t1 + pad_s
-        window = frames[(frames >= lo - 1e-9) & (frames <= hi + 1e-9)]
-        if window.size == 0:
-            window = frames[[np.argmin(np.abs(frames - t_ref))]]
+    for ep, ag, t_ref, window in _reference_windows(ref, times, pad_s):
         expected, within = random_frame_expectation(window, t_ref, tol_s=recall_tol_s)
         p_random.append(within)
         e_random.append(expected)
         centre.append(window_centre_error(window, t_ref))
-        cand = det_t.get((ep, ag), np.zeros(0))
-        cand = cand[(cand >= window[0] - 1e-9) & (cand <= window[-1] + 1e-9)]
-        if cand.size:
-            k = int(np.argmin(np.abs(cand - t_ref)))
-            abs_dt.append(abs(cand[k] - t_ref))
-            signed.append(cand[k] - t_ref)
-        else:
-            abs_dt.append(math.inf)
+        dt = _nearest(det_t.get((ep, ag), np.zeros(0)), window, t_ref)
+        abs_dt.append(abs(dt) if math.isfinite(dt) else math.inf)
+        if math.isfinite(dt):
+            signed.append(dt)
     n_ref = ref.height
     a = np.asarray(abs_dt)
     matched = a[np.isfinite(a)]

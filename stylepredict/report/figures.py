@@ -1,4 +1,5 @@
-"""The paper's Figs. 3, 4 and 5 as PNG files (matplotlib, Agg backend: no display needed).
+"""The paper's Figs. 3, 4 and 5, and the detection timing, as PNG files (matplotlib, Agg backend:
+no display needed).
 
 - **Fig. 3** (``figure_centrality_curves``): three vehicles side by side — a conservative one,
   the strongest overspeeder and the strongest weaver of the run (chosen by their SLE_max) —
@@ -6,6 +7,8 @@
 - **Fig. 4** (``figure_tde``): one annotated maneuver: ζ_c with its fit, the style's SLE
   (|ζ′|, right axis), the annotation distribution P(T) as a shaded band, and E[T] and t_SLE
   as vertical lines with the TDE written between them.
+- **Detection timing** (``figure_detection_timing``, ``stylepredict detect --references ...
+  --plot``): each detector's offsets from reference events, beside the random frame's.
 - **Fig. 5** (``figure_condition``): condition number against window length T, log scale:
   κ(M) on raw time stamps, κ(MᵀM + α²I) regularised on raw time, κ(M) with time centred and
   scaled to [−1, 1], and the regularised scaled basis the engine uses.
@@ -15,6 +18,7 @@ Each function takes in-memory engine output and writes one PNG; nothing here run
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -325,6 +329,88 @@ def figure_condition(table: pl.DataFrame, path: str | Path, target: float | None
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title("Fig. 5 — condition number vs window length (degree 2)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def figure_detection_timing(
+    offsets: dict[str, dict[str, np.ndarray]],
+    random_median: dict[str, float],
+    path: str | Path,
+    title: str = "",
+    recall_tol_s: float = 1.0,
+    reach_s: float = 4.0,
+) -> Path:
+    """Detection timing against reference events: one panel per style, one row per detector.
+
+    Each matched reference is a dot at its ``t_detect − t_ref`` (``scoring.nearest_offsets``;
+    beyond ± ``reach_s`` drawn at the edge), the recall tolerance ± ``recall_tol_s`` is shaded,
+    the random frame's median |dt| of the same windows is drawn as dashed lines, and each row
+    says how many references fall within the tolerance and how many have no detection.
+
+    Args:
+        offsets: per style, per detector, the signed offsets (NaN: no detection).
+        random_median: per style, the random frame's median expected |dt| [s].
+        path: the PNG to write.
+        title: the figure's title.
+        recall_tol_s: the recall tolerance [s].
+        reach_s: the x-axis half-width [s].
+
+    Raises:
+        ReportError: nothing to draw, or the file cannot be written.
+    """
+    styles = [s for s, by in offsets.items() if by]
+    if not styles:
+        raise ReportError("detection timing: no reference events to draw")
+    plt = _pyplot()
+    rng = np.random.default_rng(0)  # the vertical jitter only
+    heights = [max(1.2, 0.55 * len(offsets[s]) + 0.9) for s in styles]
+    fig, axes = plt.subplots(
+        len(styles),
+        1,
+        figsize=(8.5, sum(heights)),
+        squeeze=False,
+        gridspec_kw={"height_ratios": heights},
+    )
+    for ax, style in zip(axes[:, 0], styles, strict=True):
+        by = offsets[style]
+        names = list(by)
+        ax.axvspan(-recall_tol_s, recall_tol_s, color="#2ca02c", alpha=0.12, lw=0)
+        ax.axvline(0.0, color="0.3", lw=1)
+        rand = random_median.get(style, math.nan)
+        if math.isfinite(rand):
+            for sign in (-1, 1):
+                ax.axvline(
+                    sign * rand,
+                    color="#d62728",
+                    lw=1,
+                    ls="--",
+                    label="random frame: median |dt|" if sign > 0 else None,
+                )
+        for row, name in enumerate(names):
+            dt = np.asarray(by[name], dtype=np.float64)
+            found = dt[np.isfinite(dt)]
+            jitter = row + rng.uniform(-0.18, 0.18, found.size)
+            ax.plot(np.clip(found, -reach_s, reach_s), jitter, "o", ms=4, alpha=0.6)
+            within = int(np.sum(np.abs(found) <= recall_tol_s + 1e-9))
+            ax.text(
+                1.01,
+                row,
+                f"{within}/{dt.size} within ±{recall_tol_s:g} s, {dt.size - found.size} none",
+                transform=ax.get_yaxis_transform(),
+                va="center",
+                fontsize=8,
+            )
+        ax.set_yticks(range(len(names)), names)
+        ax.set_ylim(len(names) - 0.5, -0.5)
+        ax.set_xlim(-reach_s, reach_s)
+        ax.set_xlabel("t_detect − t_ref [s]")
+        ax.set_title(style.replace("_", " "), fontsize=9, loc="left")
+        ax.grid(alpha=0.3, axis="x")
+        if math.isfinite(rand):
+            ax.legend(fontsize=7, loc="lower left")
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 

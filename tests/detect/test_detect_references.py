@@ -67,9 +67,10 @@ def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, ca
         f"ep,lc2,{CROSS_LC2 + o1},false\n"  # unconfirmed: its detection is neither
         f"ep2,lc,{CROSS_LC + o2},true\n"  # ep2's lc2 has no reference: a false detection
     )
-    out, scores = tmp_path / "events.parquet", tmp_path / "scores.json"
+    out, scores, plot = (tmp_path / n for n in ("events.parquet", "scores.json", "t.png"))
     args = ["detect", str(src), "-o", str(out), "--references", str(refs), "--scores", str(scores)]
-    assert main(args) == 0
+    assert main([*args, "--plot", str(plot)]) == 0
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     printed = capsys.readouterr().out
     events = pl.read_parquet(out).filter(pl.col("style") == "lane_change").sort("episode_id")
     assert events.select("episode_id", "agent_id").sort("episode_id", "agent_id").rows() == [
@@ -160,6 +161,21 @@ def test_bad_references_fail_in_one_line_before_anything_is_written(
 def test_scores_and_compare_need_references(tmp_path: Path, capsys) -> None:
     src = _tracks_csv(tmp_path)
     out = tmp_path / "events.parquet"
-    assert main(["detect", str(src), "-o", str(out), "--compare"]) == 2
-    assert "need --references" in capsys.readouterr().err
-    assert not out.exists()
+    for flag in (["--compare"], ["--scores", "s.json"], ["--plot", "t.png"]):
+        assert main(["detect", str(src), "-o", str(out), *flag]) == 2
+        assert "need --references" in capsys.readouterr().err
+        assert not out.exists()
+
+
+def test_timing_figure_refuses_nothing_to_draw_and_an_unwritable_path(tmp_path: Path) -> None:
+    from stylepredict.report import ReportError
+    from stylepredict.report.figures import figure_detection_timing
+
+    with pytest.raises(ReportError, match="no reference events"):
+        figure_detection_timing({"lane_change": {}}, {}, tmp_path / "t.png")
+    offsets = {"lane_change": {"lanes": np.array([0.1, np.nan, -5.0])}}
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ReportError, match="cannot write figure"):
+        figure_detection_timing(offsets, {"lane_change": 1.5}, tmp_path / "file" / "t.png")
+    out = figure_detection_timing(offsets, {"lane_change": 1.5}, tmp_path / "t.png")
+    assert out.read_bytes()[:4] == b"\x89PNG"

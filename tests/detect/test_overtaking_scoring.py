@@ -14,7 +14,7 @@ from stylepredict.cli import main
 from stylepredict.detection import detect
 from stylepredict.detection.features import event_features
 from stylepredict.detection.schema import events_frame
-from stylepredict.detection.scoring import REFERENCE_SCHEMA, score_events
+from stylepredict.detection.scoring import REFERENCE_SCHEMA, nearest_offsets, score_events
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 120.0])
@@ -123,6 +123,30 @@ def test_scoring_counts_misses_as_infinitely_far() -> None:
     assert s.recall == 0.5
     assert s.median_abs_dt == math.inf  # one of two missed: the median is the missing one
     assert s.median_abs_dt_matched == pytest.approx(0.8)
+
+
+def test_nearest_offsets_are_the_matches_of_the_scoring() -> None:
+    tracks = _track()
+    refs = _refs(
+        [("e", "a", "lane_change", 5.0, 4.0, 6.0), ("e", "a", "lane_change", 9.0, 8.5, 9.5)]
+    )
+
+    def at(*times: float) -> pl.DataFrame:
+        rows = [
+            {"episode_id": "e", "agent_id": "a", "style": "lane_change", "t": t, "detector": "x"}
+            for t in times
+        ]
+        return events_frame(rows)
+
+    # 3.1 and 5.4 lie in the first window [2, 8], 5.4 nearer; 9.0 is the second's own moment
+    offsets = nearest_offsets(at(3.1, 5.4, 9.0), refs, tracks, "lane_change")
+    assert offsets == pytest.approx([0.4, 0.0])
+    # 1.5 lies outside the first window and 5.8 outside the second ([6.5, 10] on the track)
+    offsets = nearest_offsets(at(1.5, 5.8), refs, tracks, "lane_change")
+    assert offsets[0] == pytest.approx(0.8) and math.isnan(offsets[1])
+    s = score_events(at(1.5, 5.8), refs, tracks, "lane_change")
+    assert s.median_abs_dt_matched == pytest.approx(abs(offsets[0]))
+    assert nearest_offsets(at(5.0), refs, tracks, "overtaking").size == 0
 
 
 def test_event_features_count_and_rate() -> None:
