@@ -102,6 +102,7 @@ def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int)
         "random frame: recall / median [s]",
         "window centre: recall / median [s]",
         "random precision",
+        "direction agrees",
     ):
         table.add_column(escape(header))
     for r in rows:
@@ -125,6 +126,9 @@ def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int)
                     f"{f(r['recall_random'])} / {f(r['median_abs_dt_random'])}",
                     f"{f(r['recall_centre'])} / {f(r['median_abs_dt_centre'])}",
                     f(r["precision_random"]),
+                    f"{round(r['direction_agreement'] * r['n_direction'])}/{r['n_direction']}"
+                    if r["n_direction"]
+                    else "–",
                 )
             )
         )

@@ -25,6 +25,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.detection.schema import (
+    DIRECTIONS,
     EVENT_STYLES,
     LANE_CHANGE,
     OVERSPEEDING,
@@ -72,6 +73,7 @@ REFERENCE_ALIASES: dict[str, tuple[str, ...]] = {
     "t_end": ("t_end", "end_t", "end"),
     "style": ("style", "maneuver", "event"),
     "confirmed": ("confirmed",),
+    "direction": ("direction", "side"),
 }
 REFERENCE_NAMES: dict[str, tuple[str, ...]] = {
     "episode_id": ("episode_id",),
@@ -81,6 +83,7 @@ REFERENCE_NAMES: dict[str, tuple[str, ...]] = {
     "t_end": ("t_end",),
     "style": ("style",),
     "confirmed": ("confirmed",),
+    "direction": ("direction",),
 }
 TRUE_WORDS = ("true", "1", "yes", "y", "t")
 FALSE_WORDS = ("false", "0", "no", "n", "f")
@@ -149,7 +152,9 @@ def read_references(
     - optional ``style``: one of ``EVENT_STYLES`` (default, and where a cell is empty:
       ``lane_change``);
     - optional ``confirmed``: true/false (default true); unconfirmed rows are *ambiguous*,
-      neither a miss nor a false alarm (``score_events(ambiguous=...)``).
+      neither a miss nor a false alarm (``score_events(ambiguous=...)``);
+    - optional ``direction``: ``left`` or ``right`` (or empty), scored as the direction
+      agreement of the matched detections.
 
     Rows whose every field above is empty (a trailing blank line) are skipped.
 
@@ -160,7 +165,8 @@ def read_references(
             messages).
 
     Returns:
-        ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables (and ``row``).
+        ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables with ``direction``
+        (null where not given) and, with ``with_rows``, ``row``.
 
     Raises:
         ConfigError: an unreadable file, a missing or ambiguous column, or a bad value (the
@@ -243,6 +249,13 @@ def read_references(
             f"{path}: row {rows[k] + 1}: field {found['confirmed']!r} must be true or "
             f"false, got {v!r}"
         )
+    directions = [d.lower() or None for d in text("direction", "")]
+    for k, d in enumerate(directions):
+        if d is not None and d not in DIRECTIONS:
+            raise ConfigError(
+                f"{path}: row {rows[k] + 1}: field {found['direction']!r} must be left or "
+                f"right, got {d!r}"
+            )
     refs = pl.DataFrame(
         {
             "episode_id": episodes,
@@ -251,8 +264,9 @@ def read_references(
             "t_ref": t_ref,
             "t_start": t_start,
             "t_end": t_end,
+            "direction": directions,
         },
-        schema=REFERENCE_SCHEMA,
+        schema={**REFERENCE_SCHEMA, "direction": pl.String()},
     )
     if with_rows:
         refs = refs.with_columns(pl.Series("row", rows + 1, dtype=pl.Int64))

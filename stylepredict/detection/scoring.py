@@ -13,6 +13,9 @@ same agent and style nearest to ``t_ref`` inside the window gives ``dt = t_detec
   within ``precision_tol_s`` (default 1.5 s); detections within that distance of an *ambiguous*
   reference (a candidate the annotation could neither confirm nor reject) are left out of it and
   counted.
+- **direction agreement** (where the references have a ``direction`` column): of the
+  references found within the recall tolerance where the reference and its matched detection
+  both state ``left`` or ``right``, the share that agree.
 
 Chance references, exact expectations rather than draws, on the same windows (the first two
 from ``stylepredict.detection.chance``, shared with the time deviation error):
@@ -34,6 +37,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.detection.chance import random_frame_expectation, window_centre_error
+from stylepredict.detection.schema import DIRECTIONS
 from stylepredict.errors import ConfigError
 
 REFERENCE_SCHEMA: dict[str, pl.DataType] = {
@@ -68,6 +72,11 @@ class EventScore:
     recall_centre: float
     median_abs_dt_centre: float
     precision_random: float
+    #: references found within the recall tolerance where both the reference and its matched
+    #: detection state a direction (left/right)
+    n_direction: int = 0
+    #: the share of those whose nearest detection has the same direction (NaN: none)
+    direction_agreement: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         """The scores as JSON-ready data (infinities and NaN become null)."""
@@ -123,12 +132,31 @@ def _reference_windows(
         yield ep, ag, t_ref, window
 
 
+def _nearest_index(detections: np.ndarray, window: np.ndarray, t_ref: float) -> int:
+    """The index (into the sorted ``detections``) of the one nearest ``t_ref`` inside
+    ``window``; −1 where none is inside."""
+    inside = np.flatnonzero((detections >= window[0] - 1e-9) & (detections <= window[-1] + 1e-9))
+    if inside.size == 0:
+        return -1
+    return int(inside[np.argmin(np.abs(detections[inside] - t_ref))])
+
+
 def _nearest(detections: np.ndarray, window: np.ndarray, t_ref: float) -> float:
     """``t_detect − t_ref`` of the detection nearest ``t_ref`` inside ``window`` (NaN: none)."""
-    cand = detections[(detections >= window[0] - 1e-9) & (detections <= window[-1] + 1e-9)]
-    if cand.size == 0:
-        return math.nan
-    return float(cand[int(np.argmin(np.abs(cand - t_ref)))] - t_ref)
+    k = _nearest_index(detections, window, t_ref)
+    return math.nan if k < 0 else float(detections[k] - t_ref)
+
+
+def _directions_by_agent(det: pl.DataFrame) -> dict[tuple[str, str], np.ndarray]:
+    """Per agent, the detections' directions in the order of their sorted times (``_by_agent``
+    of ``t``)."""
+    out: dict[tuple[str, str], list[tuple[float, str | None]]] = {}
+    for ep, ag, t, d in det.select("episode_id", "agent_id", "t", "direction").iter_rows():
+        out.setdefault((ep, ag), []).append((t, d))
+    return {
+        k: np.array([d for _, d in sorted(v, key=lambda x: x[0])], dtype=object)
+        for k, v in out.items()
+    }
 
 
 def nearest_offsets(
@@ -212,15 +240,29 @@ def score_events(
     p_random: list[float] = []
     e_random: list[float] = []
     centre: list[float] = []
-    for ep, ag, t_ref, window in _reference_windows(ref, times, pad_s):
+    # a reference's direction (left/right, where its table has one) against its match's
+    ref_dirs = ref["direction"].to_list() if "direction" in ref.columns else [None] * ref.height
+    det_dirs = _directions_by_agent(det) if "direction" in det.columns else {}
+    n_direction = agree = 0
+    for (ep, ag, t_ref, window), ref_dir in zip(
+        _reference_windows(ref, times, pad_s), ref_dirs, strict=True
+    ):
         expected, within = random_frame_expectation(window, t_ref, tol_s=recall_tol_s)
         p_random.append(within)
         e_random.append(expected)
         centre.append(window_centre_error(window, t_ref))
-        dt = _nearest(det_t.get((ep, ag), np.zeros(0)), window, t_ref)
-        abs_dt.append(abs(dt) if math.isfinite(dt) else math.inf)
-        if math.isfinite(dt):
-            signed.append(dt)
+        cand = det_t.get((ep, ag), np.zeros(0))
+        k = _nearest_index(cand, window, t_ref)
+        if k < 0:
+            abs_dt.append(math.inf)
+            continue
+        dt = float(cand[k] - t_ref)
+        abs_dt.append(abs(dt))
+        signed.append(dt)
+        det_dir = det_dirs[ep, ag][k] if (ep, ag) in det_dirs else None
+        if ref_dir in DIRECTIONS and det_dir in DIRECTIONS and abs(dt) <= recall_tol_s + 1e-9:
+            n_direction += 1
+            agree += det_dir == ref_dir
     n_ref = ref.height
     a = np.asarray(abs_dt)
     matched = a[np.isfinite(a)]
@@ -267,6 +309,8 @@ def score_events(
         else math.nan,
         median_abs_dt_centre=_median(np.asarray(centre)),
         precision_random=float(np.mean(p_rand_det)) if p_rand_det else math.nan,
+        n_direction=n_direction,
+        direction_agreement=agree / n_direction if n_direction else math.nan,
     )
 
 

@@ -61,12 +61,12 @@ def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, ca
     refs = tmp_path / "refs.csv"
     o1, o2 = ORIGINS_S["ep"], ORIGINS_S["ep2"]
     refs.write_text(
-        "episode_id,agent_id,t_cross,confirmed\n"
-        f"ep,lc,{CROSS_LC + o1},true\n"
-        f"ep,a,{6.0 + o1},true\n"  # a lane keeper: no detection can match it
-        f"ep,lc2,{CROSS_LC2 + o1},false\n"  # unconfirmed: its detection is neither
-        f"ep2,lc,{CROSS_LC + o2},true\n"  # ep2's lc2 has no reference: a false detection
-    )
+        "episode_id,agent_id,t_cross,confirmed,direction\n"
+        f"ep,lc,{CROSS_LC + o1},true,left\n"  # the scene's lane changes are to the left
+        f"ep,a,{6.0 + o1},true,left\n"  # a lane keeper: no detection can match it
+        f"ep,lc2,{CROSS_LC2 + o1},false,left\n"  # unconfirmed: its detection is neither
+        f"ep2,lc,{CROSS_LC + o2},true,right\n"  # the wrong side: matched, but disagrees
+    )  # ep2's lc2 has no reference: a false detection
     out, scores, plot = (tmp_path / n for n in ("events.parquet", "scores.json", "t.png"))
     args = ["detect", str(src), "-o", str(out), "--references", str(refs), "--scores", str(scores)]
     assert main([*args, "--plot", str(plot)]) == 0
@@ -93,7 +93,11 @@ def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, ca
     # each window of a reference without a span: its moment ± 2 s, 41 frames at 10 Hz inside
     # the 12 s track, 21 of them within 1 s
     assert row["recall_random"] == pytest.approx(21 / 41)
+    assert set(events["direction"]) == {"left"}
+    assert (row["n_direction"], row["direction_agreement"]) == (2, 0.5)
     assert "| lane_change | 3 | 4 | 0.67 (2/3) [" in printed
+    (line,) = [x for x in printed.splitlines() if "| lane_change |" in x]
+    assert line.endswith("| 1/2 |")  # the direction agreement
     assert "1 unconfirmed references neither true nor false" in printed
 
 

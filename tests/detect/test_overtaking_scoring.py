@@ -149,6 +149,34 @@ def test_nearest_offsets_are_the_matches_of_the_scoring() -> None:
     assert nearest_offsets(at(5.0), refs, tracks, "overtaking").size == 0
 
 
+def test_direction_agreement_counts_the_matches_that_state_a_direction() -> None:
+    tracks = _track()
+    refs = _refs(
+        [("e", "a", "lane_change", 5.0, 4.0, 6.0), ("e", "a", "lane_change", 9.0, 8.5, 9.5)]
+    )
+    rows = [
+        ("e", "a", "lane_change", 5.2, "left"),
+        ("e", "a", "lane_change", 9.1, "left"),
+        ("e", "a", "lane_change", 2.0, "right"),  # nearer no reference than the others
+    ]
+    events = events_frame(
+        [
+            {"episode_id": e, "agent_id": a, "style": st, "t": t, "direction": d, "detector": "x"}
+            for e, a, st, t, d in rows
+        ]
+    )
+    plain = score_events(events, refs, tracks, "lane_change")
+    assert plain.n_direction == 0 and math.isnan(plain.direction_agreement)  # none stated
+    with_dirs = refs.with_columns(pl.Series("direction", ["left", "right"]))
+    s = score_events(events, with_dirs, tracks, "lane_change")
+    assert (s.n_direction, s.direction_agreement) == (2, 0.5)
+    unstated = with_dirs.with_columns(pl.Series("direction", ["left", None], dtype=pl.String))
+    s = score_events(events, unstated, tracks, "lane_change")
+    assert (s.n_direction, s.direction_agreement) == (1, 1.0)
+    silent = events.with_columns(pl.lit(None, dtype=pl.String).alias("direction"))
+    assert score_events(silent, with_dirs, tracks, "lane_change").n_direction == 0
+
+
 def test_event_features_count_and_rate() -> None:
     tracks, _ = lane_change_scene()
     events = detect(tracks)

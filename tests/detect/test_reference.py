@@ -72,8 +72,8 @@ def test_read_references_take_aliases_and_default_to_confirmed_lane_changes(
     confirmed, ambiguous = read_references(csv)
     assert ambiguous.height == 0
     assert confirmed.rows() == [
-        ("s1", "007", "lane_change", 3.5, 3.5, 3.5),  # the id as written, the span the moment
-        ("s1", "12", "lane_change", 8.0, 8.0, 8.0),
+        ("s1", "007", "lane_change", 3.5, 3.5, 3.5, None),  # the id as written, the span its t
+        ("s1", "12", "lane_change", 8.0, 8.0, 8.0, None),
     ]
 
 
@@ -159,8 +159,8 @@ def test_read_references_skip_blank_rows_and_default_empty_cells(tmp_path: Path)
         "\n"
     )
     confirmed, ambiguous = read_references(csv, with_rows=True)
-    assert confirmed.rows() == [("e", "1", "lane_change", 2.0, 2.0, 2.5, 1)]
-    assert ambiguous.rows() == [("e", "2", "overtaking", 4.0, 3.0, 4.0, 3)]
+    assert confirmed.rows() == [("e", "1", "lane_change", 2.0, 2.0, 2.5, None, 1)]
+    assert ambiguous.rows() == [("e", "2", "overtaking", 4.0, 3.0, 4.0, None, 3)]
 
 
 def test_read_references_ignore_columns_they_do_not_read(tmp_path: Path) -> None:
@@ -170,3 +170,13 @@ def test_read_references_ignore_columns_they_do_not_read(tmp_path: Path) -> None
     ).write_parquet(path)
     confirmed, _ = read_references(path)
     assert confirmed.select("agent_id", "t_ref").rows() == [("1", 2.0)]
+
+
+def test_read_references_take_a_direction(tmp_path: Path) -> None:
+    csv = tmp_path / "refs.csv"
+    csv.write_text("episode_id,agent_id,t_cross,Side\ne,1,2.0,Left\ne,2,3.0,\n")
+    confirmed, _ = read_references(csv)
+    assert confirmed["direction"].to_list() == ["left", None]
+    csv.write_text("episode_id,agent_id,t_cross,direction\ne,1,2.0,up\n")
+    with pytest.raises(ConfigError, match=r"row 1: field 'direction' must be left or right"):
+        read_references(csv)
