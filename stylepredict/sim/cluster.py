@@ -9,6 +9,10 @@ not depend on where it ran.
 
 A Dask worker writes files where the caller asked: the paths sent to it are absolute, and the
 workers must see the same file system (one machine, or a shared mount).
+
+The scheduler must answer within ``CONNECT_TIMEOUT_S`` (10 s), or within Dask's own connect
+timeout where the environment sets it (``DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT``, e.g.
+``60s`` for a scheduler across a slow link).
 """
 
 from __future__ import annotations
@@ -23,6 +27,29 @@ from typing import Any
 from stylepredict.sim.recorder import SimulationError
 
 CONNECT_TIMEOUT_S = 10  # [s] to reach the Dask scheduler before giving up
+CONNECT_TIMEOUT_ENV = "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT"  # Dask's own setting
+
+
+def connect_timeout_s() -> float:
+    """How long to wait for the Dask scheduler [s]: Dask's connect timeout where the
+    environment sets it (``CONNECT_TIMEOUT_ENV``, read as Dask reads it), else
+    ``CONNECT_TIMEOUT_S``.
+
+    Raises:
+        SimulationError: the variable holds no duration.
+    """
+    raw = os.environ.get(CONNECT_TIMEOUT_ENV, "").strip()
+    if not raw:
+        return float(CONNECT_TIMEOUT_S)
+    from dask.utils import parse_timedelta
+
+    try:
+        value = parse_timedelta(raw, "s")
+    except (TypeError, ValueError, KeyError) as exc:
+        raise SimulationError(f"{CONNECT_TIMEOUT_ENV}={raw!r} is no duration: {exc}") from None
+    if value is None or not value > 0:
+        raise SimulationError(f"{CONNECT_TIMEOUT_ENV}={raw!r} must be a positive duration")
+    return float(value)
 
 
 def worker_name() -> str:
@@ -54,8 +81,9 @@ def open_executor(dask_address: str | None = None, workers: int = 1) -> Iterator
     if dask_address:
         from distributed import Client
 
+        timeout = connect_timeout_s()
         try:
-            client = Client(dask_address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            client = Client(dask_address, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
             message = " ".join(str(exc).split())
             raise SimulationError(

@@ -14,6 +14,13 @@ import polars as pl
 import pytest
 from real_servers import dask_cluster
 
+from stylepredict.sim.cluster import (
+    CONNECT_TIMEOUT_ENV,
+    CONNECT_TIMEOUT_S,
+    connect_timeout_s,
+)
+from stylepredict.sim.recorder import SimulationError
+
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[2]
@@ -62,7 +69,8 @@ def test_sweep_names_an_unreachable_scheduler(tmp_path: Path) -> None:
     from real_servers import free_port
 
     address = f"tcp://127.0.0.1:{free_port()}"
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # Dask's own connect timeout, as a user sets it: 2 s instead of the default 10 s
+    env = {**os.environ, "PYTHONPATH": str(REPO), CONNECT_TIMEOUT_ENV: "2s"}
     args = [str(CLI), "simulate-sweep", "-o", str(tmp_path), "--no-progress", *SWEEP]
     done = subprocess.run(
         [*args, "--dask-address", address],
@@ -74,3 +82,15 @@ def test_sweep_names_an_unreachable_scheduler(tmp_path: Path) -> None:
     assert done.returncode == 2
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and address in lines[0] and "Dask scheduler" in lines[0], done.stderr
+    assert "after 2 s" in lines[0], lines[0]  # Dask's message, with the timeout it used
+
+
+def test_connect_timeout_follows_dasks_own_setting(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(CONNECT_TIMEOUT_ENV, raising=False)
+    assert connect_timeout_s() == CONNECT_TIMEOUT_S
+    monkeypatch.setenv(CONNECT_TIMEOUT_ENV, "1.5 minutes")
+    assert connect_timeout_s() == 90.0
+    for bad in ("soon", "0s"):
+        monkeypatch.setenv(CONNECT_TIMEOUT_ENV, bad)
+        with pytest.raises(SimulationError, match=CONNECT_TIMEOUT_ENV):
+            connect_timeout_s()
