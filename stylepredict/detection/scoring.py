@@ -150,13 +150,25 @@ def _nearest(detections: np.ndarray, window: np.ndarray, t_ref: float) -> float:
 def _directions_by_agent(det: pl.DataFrame) -> dict[tuple[str, str], np.ndarray]:
     """Per agent, the detections' directions in the order of their sorted times (``_by_agent``
     of ``t``)."""
-    out: dict[tuple[str, str], list[tuple[float, str | None]]] = {}
+    times: dict[tuple[str, str], list[float]] = {}
+    sides: dict[tuple[str, str], list[str | None]] = {}
     for ep, ag, t, d in det.select("episode_id", "agent_id", "t", "direction").iter_rows():
-        out.setdefault((ep, ag), []).append((t, d))
+        times.setdefault((ep, ag), []).append(t)
+        sides.setdefault((ep, ag), []).append(d)
+    # the order np.sort gives the times (NaN last), equal times in their input order
     return {
-        k: np.array([d for _, d in sorted(v, key=lambda x: x[0])], dtype=object)
-        for k, v in out.items()
+        k: np.asarray(sides[k], dtype=object)[
+            np.argsort(np.asarray(t, dtype=np.float64), kind="stable")
+        ]
+        for k, t in times.items()
     }
+
+
+def _check_references(references: pl.DataFrame) -> None:
+    """Refuse a reference table without the columns of ``REFERENCE_SCHEMA``."""
+    missing = [c for c in REFERENCE_SCHEMA if c not in references.columns]
+    if missing:
+        raise ConfigError(f"reference events lack column(s) {', '.join(missing)}")
 
 
 def nearest_offsets(
@@ -178,8 +190,10 @@ def nearest_offsets(
         One signed offset per reference row of the style, in the references' order.
 
     Raises:
-        ConfigError: a reference whose agent has no track.
+        ConfigError: a reference table without its columns, or a reference whose agent has no
+            track.
     """
+    _check_references(references)
     ref = references.filter(pl.col("style") == (reference_style or style))
     det_t = _by_agent(events.filter(pl.col("style") == style), "t")
     return np.array(
@@ -222,9 +236,7 @@ def score_events(
     """
     if min(recall_tol_s, precision_tol_s, pad_s) < 0:
         raise ConfigError("tolerances and padding must be ≥ 0 s")
-    missing = [c for c in REFERENCE_SCHEMA if c not in references.columns]
-    if missing:
-        raise ConfigError(f"reference events lack column(s) {', '.join(missing)}")
+    _check_references(references)
     ref = references.filter(pl.col("style") == (reference_style or style))
     det = events.filter(pl.col("style") == style)
     times = _track_times(tracks)

@@ -382,7 +382,7 @@ def figure_detection_timing(
             for sign in (-1, 1):
                 ax.axvline(
                     sign * rand,
-                    color="#d62728",
+                    color="black",
                     lw=1,
                     ls="--",
                     label="random frame: median |dt|" if sign > 0 else None,

@@ -175,6 +175,22 @@ def test_direction_agreement_counts_the_matches_that_state_a_direction() -> None
     assert (s.n_direction, s.direction_agreement) == (1, 1.0)
     silent = events.with_columns(pl.lit(None, dtype=pl.String).alias("direction"))
     assert score_events(silent, with_dirs, tracks, "lane_change").n_direction == 0
+    # the events in another order: each direction stays with its own detection
+    s = score_events(events.reverse(), with_dirs, tracks, "lane_change")
+    assert (s.n_direction, s.direction_agreement) == (2, 0.5)
+    # a match in the window but more than the recall tolerance away states no agreement
+    late = events.with_columns(pl.Series("t", [5.2, 10.0, 2.0]))  # 9 → 10: 1.0 s, still in
+    assert score_events(late, with_dirs, tracks, "lane_change").n_direction == 2
+    later = refs.with_columns(
+        pl.Series("direction", ["left", "left"]), pl.Series("t_ref", [5.0, 8.6])
+    )
+    s = score_events(events, later, tracks, "lane_change")  # 9.1 is 0.5 s from 8.6: counted
+    assert (s.n_direction, s.direction_agreement) == (2, 1.0)
+    far = refs.with_columns(
+        pl.Series("direction", ["left", "left"]), pl.Series("t_ref", [5.0, 7.9])
+    )
+    s = score_events(events, far, tracks, "lane_change")  # 9.1 is 1.2 s from 7.9: not
+    assert (s.n_direction, s.recall) == (1, 0.5)
 
 
 def test_event_features_count_and_rate() -> None:
