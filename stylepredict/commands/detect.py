@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -9,6 +10,8 @@ import typer
 
 if TYPE_CHECKING:
     import polars as pl
+
+    from stylepredict.detection.scoring import EventScore
 
 
 def _first_log_time(path: Path, topics: list[str]) -> int:
@@ -28,9 +31,8 @@ def score_rows(
     events: dict[str, pl.DataFrame],
     confirmed: pl.DataFrame,
     ambiguous: pl.DataFrame,
-) -> list[dict[str, Any]]:
-    """Every detector's score on every style of the references (``score_events``), with the
-    counts, Wilson 95 % intervals and the chance references of the same windows.
+) -> list[tuple[str, EventScore]]:
+    """Every detector's score on every style of the references (``score_events``).
 
     Args:
         tracks: the tracks the events were detected on.
@@ -39,44 +41,45 @@ def score_rows(
         ambiguous: references that are neither true nor false.
 
     Returns:
-        One JSON-ready dict per (detector, style): ``detector``, the ``EventScore`` fields,
-        ``score_counts`` and the intervals as ``recall_ci`` / ``precision_ci``.
+        ``(detector, score)`` per detector and style of the references.
     """
     from stylepredict.detection.schema import EVENT_STYLES
-    from stylepredict.detection.scoring import score_counts, score_events, score_intervals
+    from stylepredict.detection.scoring import score_events
 
     present = set(confirmed["style"].to_list())
-    rows = []
-    for name, ev in events.items():
-        for style in (s for s in EVENT_STYLES if s in present):
-            score = score_events(ev, confirmed, tracks, style, ambiguous=ambiguous)
-            ci = score_intervals(score)
-            rows.append(
-                {
-                    "detector": name,
-                    **score.as_dict(),
-                    **score_counts(score),
-                    "recall_ci": list(ci["recall_ci"]),
-                    "precision_ci": list(ci["precision_ci"]),
-                }
-            )
-    return rows
+    return [
+        (name, score_events(ev, confirmed, tracks, style, ambiguous=ambiguous))
+        for name, ev in events.items()
+        for style in EVENT_STYLES
+        if style in present
+    ]
 
 
-def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int) -> Any:
+def _json_row(name: str, score: EventScore) -> dict[str, Any]:
+    """One score as JSON-ready data: ``detector``, the ``EventScore`` fields, ``score_counts``
+    and the Wilson intervals as ``recall_ci`` / ``precision_ci``."""
+    from stylepredict.detection.scoring import score_counts, score_intervals
+
+    ci = score_intervals(score)
+    return {
+        "detector": name,
+        **score.as_dict(),
+        **score_counts(score),
+        "recall_ci": list(ci["recall_ci"]),
+        "precision_ci": list(ci["precision_ci"]),
+    }
+
+
+def _score_table(scores: list[tuple[str, EventScore]], references: Path, n_ambiguous: int) -> Any:
     """The scores as a rich table (``print_table`` prints it as Markdown into a pipe)."""
     from rich.markup import escape
     from rich.table import Table
 
-    def f(v: float | None, missing: str = "–") -> str:
-        """A figure; None is NaN (nothing to score) but for the median over every reference,
-        where it is infinite (more than half missed)."""
-        return missing if v is None else f"{v:.2f}"
+    from stylepredict.detection.scoring import score_cells
 
-    def cell(v: float | None, k: int, n: int, ci: list[float | None]) -> str:
-        if n == 0 or v is None:
-            return "– (0/0)"
-        return f"{v:.2f} ({k}/{n}) [{f(ci[0])}, {f(ci[1])}]"
+    def f(v: float) -> str:
+        """A figure; NaN (nothing to score) as a dash."""
+        return f"{v:.2f}" if math.isfinite(v) else ("inf" if v == math.inf else "–")
 
     table = Table(
         title=escape(
@@ -105,33 +108,24 @@ def _score_table(rows: list[dict[str, Any]], references: Path, n_ambiguous: int)
         "direction agrees",
     ):
         table.add_column(escape(header))
-    for r in rows:
-        table.add_row(
-            *(
-                escape(c)
-                for c in (
-                    r["detector"],
-                    r["style"],
-                    str(r["n_reference"]),
-                    str(r["n_detected"]),
-                    cell(r["recall"], r["recall_hits"], r["n_reference"], r["recall_ci"]),
-                    cell(
-                        r["precision"],
-                        r["precision_hits"],
-                        r["precision_counted"],
-                        r["precision_ci"],
-                    ),
-                    f(r["median_abs_dt"], missing="inf"),
-                    f(r["median_abs_dt_matched"]),
-                    f"{f(r['recall_random'])} / {f(r['median_abs_dt_random'])}",
-                    f"{f(r['recall_centre'])} / {f(r['median_abs_dt_centre'])}",
-                    f(r["precision_random"]),
-                    f"{round(r['direction_agreement'] * r['n_direction'])}/{r['n_direction']}"
-                    if r["n_direction"]
-                    else "–",
-                )
-            )
+    for name, s in scores:
+        recall, precision = score_cells(s)
+        agrees = round(s.direction_agreement * s.n_direction) if s.n_direction else 0
+        cells = (
+            name,
+            s.style,
+            str(s.n_reference),
+            str(s.n_detected),
+            recall,
+            precision,
+            f(s.median_abs_dt),
+            f(s.median_abs_dt_matched),
+            f"{f(s.recall_random)} / {f(s.median_abs_dt_random)}",
+            f"{f(s.recall_centre)} / {f(s.median_abs_dt_centre)}",
+            f(s.precision_random),
+            f"{agrees}/{s.n_direction}" if s.n_direction else "–",
         )
+        table.add_row(*(escape(c) for c in cells))
     return table
 
 
@@ -266,13 +260,14 @@ def register(app: typer.Typer) -> None:
                     runs[other] = detect(
                         df, detector=other, radius=radius, styles=tuple(style or ())
                     )
-            rows = score_rows(df, runs, *refs)
-            print_table(_score_table(rows, references, refs[1].height))
+            scores = score_rows(df, runs, *refs)
+            print_table(_score_table(scores, references, refs[1].height))
             if scores_out is not None:
+                rows = [_json_row(name, score) for name, score in scores]
                 payload = {"tracks": str(tracks), "references": str(references), "scores": rows}
                 write_text(dumps(payload) + "\n", scores_out, inputs=(tracks, references))
             if plot_out is not None:
-                _plot_timing(plot_out, df, runs, refs[0], rows, references)
+                _plot_timing(plot_out, df, runs, refs[0], scores, references)
                 typer.echo(f"wrote the timing plot to {plot_out}")
 
 
@@ -281,7 +276,7 @@ def _plot_timing(
     tracks: pl.DataFrame,
     runs: dict[str, pl.DataFrame],
     confirmed: pl.DataFrame,
-    rows: list[dict[str, Any]],
+    scores: list[tuple[str, EventScore]],
     references: Path,
 ) -> None:
     """The timing figure of every scored (detector, style) (``figure_detection_timing``)."""
@@ -290,11 +285,10 @@ def _plot_timing(
 
     offsets: dict[str, dict[str, Any]] = {}
     random_median: dict[str, float] = {}
-    for r in rows:
-        style, name = r["style"], r["detector"]
+    for name, score in scores:
+        style = score.style
         offsets.setdefault(style, {})[name] = nearest_offsets(runs[name], confirmed, tracks, style)
-        if r["median_abs_dt_random"] is not None:
-            random_median[style] = r["median_abs_dt_random"]
+        random_median[style] = score.median_abs_dt_random
     figure_detection_timing(
         offsets, random_median, path, title=f"Detections against {references.name}"
     )
