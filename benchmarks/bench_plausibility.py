@@ -14,7 +14,7 @@ the CSV read. Not a timed test.
 from __future__ import annotations
 
 import tempfile
-import time
+import timeit
 from collections.abc import Callable
 from pathlib import Path
 
@@ -31,12 +31,8 @@ REPEATS = 3  # best of
 
 
 def _best(fn: Callable[[], object], repeats: int = REPEATS) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    """The best wall time of ``repeats`` calls [s] (``timeit``: garbage collection off)."""
+    return min(timeit.repeat(fn, repeat=repeats, number=1))
 
 
 def raw_rows(copies: int = COPIES) -> pl.DataFrame:
