@@ -8,9 +8,11 @@ half-cosine of 3, 6 or 9 s: peak lateral speeds 1.94, 0.97 and 0.65 m/s, crossin
 boundary at the move's middle. The scene is rotated by −2 rad. Position noise of σ = 0.3 m per
 coordinate, white or correlated over 1 s (``add_position_noise``), one draw per seed; velocity
 columns are left empty. For each case, ``lanes``: how often the lane change is found, the
-median and 90th percentile of |t_detect − t_cross|, the share within 1 s, and any other
-lane-change event. The crossing moves by about e / v_lat where the noise shifts the vehicle by
-e near it. Results in docs/DETECTION.md, *Highway-scale check*.
+median and 90th percentile of |t_detect − t_cross|, the share within 1 s (Wilson 95 %
+interval over the draws), and any other lane-change event; beside them the random frame of
+the scoring window (the move ± 2 s, ``scoring.DEFAULT_PAD_S``): its expected |dt| and its
+chance of landing within 1 s. The crossing moves by about e / v_lat where the noise shifts
+the vehicle by e near it. Results in docs/DETECTION.md, *Highway-scale check*.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import numpy as np
 import polars as pl
 
 from stylepredict.detection import detect
+from stylepredict.detection.chance import random_frame_expectation
+from stylepredict.detection.scoring import DEFAULT_PAD_S, wilson_interval
 from stylepredict.engine.noise import add_position_noise
 
 RATE_HZ = 10.0
@@ -70,7 +74,8 @@ def main() -> None:
     args = ap.parse_args()
     print(
         "| noise | move [s] | peak lateral speed [m/s] | found | median abs dt [s] | "
-        "90 % abs dt [s] | within 1 s | other events |\n|---|---|---|---|---|---|---|---|"
+        "90 % abs dt [s] | within 1 s [95 % CI] | other events | random frame: E abs dt [s] / "
+        "within 1 s |\n|---|---|---|---|---|---|---|---|---|"
     )
     for tau in (0.0, 1.0):
         for move_s in (3.0, 6.0, 9.0):
@@ -85,11 +90,20 @@ def main() -> None:
                 if own.size:
                     dts.append(float(np.min(np.abs(own))))
             a = np.asarray(dts)
+            within = int(np.sum(a <= 1.0))
+            lo, hi = wilson_interval(within, args.seeds)
+            frames = np.unique(tracks["t"].to_numpy())
+            window = frames[
+                (frames >= MOVE_START_S - DEFAULT_PAD_S)
+                & (frames <= MOVE_START_S + move_s + DEFAULT_PAD_S)
+            ]
+            expected, chance = random_frame_expectation(window, t_cross, tol_s=1.0)
             noise = "σ = 0.3 m, white" if tau == 0 else f"σ = 0.3 m, over {tau:g} s"
             print(
                 f"| {noise} | {move_s:g} | {LANE_M * math.pi / 2 / move_s:.2f} | "
                 f"{a.size}/{args.seeds} | {np.median(a):.2f} | {np.quantile(a, 0.9):.2f} | "
-                f"{np.mean(a <= 1.0):.2f} | {other} |",
+                f"{within / args.seeds:.2f} [{lo:.2f}, {hi:.2f}] | {other} | "
+                f"{expected:.2f} / {chance:.2f} |",
                 flush=True,
             )
 
