@@ -189,6 +189,12 @@ def register(app: typer.Typer) -> None:
         scores_out: Path | None = typer.Option(
             None, "--scores", help="With --references: also write the scores as JSON."
         ),
+        track: bool = typer.Option(
+            False,
+            "--track/--no-track",
+            help="With --references: also log the scores to MLflow (experiment "
+            "stylepredict-detect; $MLFLOW_TRACKING_URI, default SQLite in this folder).",
+        ),
         plot_out: Path | None = typer.Option(
             None,
             "--plot",
@@ -205,8 +211,10 @@ def register(app: typer.Typer) -> None:
 
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
-        if references is None and (compare or scores_out is not None or plot_out is not None):
-            raise ConfigError("--compare, --scores and --plot need --references")
+        if references is None and (
+            compare or track or scores_out is not None or plot_out is not None
+        ):
+            raise ConfigError("--compare, --scores, --plot and --track need --references")
         if references is not None and not references.exists():
             raise ConfigError(f"{references}: no such file")
         t0_ns = 0
@@ -269,6 +277,62 @@ def register(app: typer.Typer) -> None:
             if plot_out is not None:
                 _plot_timing(plot_out, df, runs, refs[0], scores, references)
                 typer.echo(f"wrote the timing plot to {plot_out}")
+            if track:
+                info = _track_scores(
+                    tracks, references, scores, radius, tuple(style or ()), scores_out, plot_out
+                )
+                typer.echo(f"tracked as MLflow run {info['run_id']} ({info['tracking_uri']})")
+
+
+def _track_scores(
+    tracks: Path,
+    references: Path,
+    scores: list[tuple[str, EventScore]],
+    radius: float | None,
+    styles: tuple[str, ...],
+    scores_out: Path | None,
+    plot_out: Path | None,
+) -> dict[str, str]:
+    """Log the scores as one MLflow run of ``stylepredict-detect``: every figure of every
+    (detector, style) as a metric ``<detector>.<style>.<figure>``, the rows as a table, and
+    the JSON and the plot where they were written."""
+    import polars as pl
+
+    from stylepredict.tracking import log_run
+
+    rows = [_json_row(name, score) for name, score in scores]
+    metrics: dict[str, Any] = {}
+    for row in rows:
+        prefix = f"{row['detector']}.{row['style']}"
+        for key, value in row.items():
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                metrics[f"{prefix}.{key}"] = value
+        for key in ("recall_ci", "precision_ci"):
+            low, high = row[key]
+            metrics[f"{prefix}.{key}_low"], metrics[f"{prefix}.{key}_high"] = low, high
+    flat = [
+        {k: (v if not isinstance(v, list) else f"[{v[0]}, {v[1]}]") for k, v in row.items()}
+        for row in rows
+    ]
+    files = {
+        folder: path
+        for folder, path in (("scores", scores_out), ("plots", plot_out))
+        if path is not None
+    }
+    return log_run(
+        "detect",
+        f"detect-{references.stem}",
+        {
+            "tracks": str(tracks),
+            "references": str(references),
+            "detectors": ",".join(dict.fromkeys(name for name, _ in scores)),
+            "styles": ",".join(styles) or "all",
+            "radius": radius if radius is not None else "default",
+        },
+        metrics,
+        tables={"scores": pl.DataFrame(flat, infer_schema_length=None)},
+        files=files,
+    )
 
 
 def _plot_timing(

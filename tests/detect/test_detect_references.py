@@ -120,6 +120,38 @@ def test_compare_scores_every_detector(tmp_path: Path, capsys) -> None:
     assert sorted(line.split("|")[1].strip() for line in rows) == sorted(DETECTORS)
 
 
+def test_track_logs_the_scores_to_mlflow(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    src = _tracks_csv(tmp_path)
+    refs = tmp_path / "refs.csv"
+    refs.write_text(f"episode_id,agent_id,t_cross\nep,lc,{CROSS_LC + ORIGINS_S['ep']}\n")
+    out, scores = tmp_path / "events.parquet", tmp_path / "scores.json"
+    args = ["detect", str(src), "-o", str(out), "--references", str(refs), "--scores", str(scores)]
+    assert main([*args, "--track", "--detector", "kinematic"]) == 0
+    assert "tracked as MLflow run" in capsys.readouterr().out
+    (row,) = json.loads(scores.read_text())["scores"]
+    client = MlflowClient(uri)
+    experiment = client.get_experiment_by_name("stylepredict-detect")
+    assert experiment is not None
+    (run,) = client.search_runs([experiment.experiment_id])
+    metrics = run.data.metrics
+    assert metrics["kinematic.lane_change.recall"] == pytest.approx(row["recall"])
+    assert metrics["kinematic.lane_change.n_detected"] == row["n_detected"]
+    assert metrics["kinematic.lane_change.recall_ci_low"] == pytest.approx(row["recall_ci"][0])
+    assert run.data.params["detectors"] == "kinematic"
+    assert run.data.params["references"] == str(refs)
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id, "tables")}
+    assert artifacts == {"tables/scores.csv", "tables/scores.md"}
+    assert [a.path for a in client.list_artifacts(run.info.run_id, "scores")] == [
+        "scores/scores.json"
+    ]
+
+
 def test_a_style_without_detections_shows_no_ratio(tmp_path: Path, capsys) -> None:
     src = _tracks_csv(tmp_path)
     refs = tmp_path / "refs.csv"
@@ -165,7 +197,7 @@ def test_bad_references_fail_in_one_line_before_anything_is_written(
 def test_scores_and_compare_need_references(tmp_path: Path, capsys) -> None:
     src = _tracks_csv(tmp_path)
     out = tmp_path / "events.parquet"
-    for flag in (["--compare"], ["--scores", "s.json"], ["--plot", "t.png"]):
+    for flag in (["--compare"], ["--scores", "s.json"], ["--plot", "t.png"], ["--track"]):
         assert main(["detect", str(src), "-o", str(out), *flag]) == 2
         assert "need --references" in capsys.readouterr().err
         assert not out.exists()
