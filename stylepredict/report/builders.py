@@ -253,7 +253,11 @@ TABLE_III_DETECTOR_SCHEMA: dict[str, pl.DataType] = {
     "n_reference": pl.Int64(),
     "n_detected": pl.Int64(),
     "recall": pl.Float64(),
+    "recall_ci_low": pl.Float64(),
+    "recall_ci_high": pl.Float64(),
     "precision": pl.Float64(),
+    "precision_ci_low": pl.Float64(),
+    "precision_ci_high": pl.Float64(),
     "median_abs_dt_s": pl.Float64(),
     "median_abs_dt_matched_s": pl.Float64(),
     "recall_random": pl.Float64(),
@@ -261,6 +265,7 @@ TABLE_III_DETECTOR_SCHEMA: dict[str, pl.DataType] = {
     "recall_centre": pl.Float64(),
     "median_abs_dt_centre_s": pl.Float64(),
     "precision_random": pl.Float64(),
+    "direction_agreement": pl.Float64(),
 }
 #: Styles scored against the simulator's ground truth (``detection.reference``).
 SIMULATOR_SCORED_STYLES = ("lane_change", "overtaking", "weaving", "overspeeding")
@@ -301,12 +306,14 @@ def table_iii_detector_rows(
     Returns:
         One row per (detector, style) with references (``TABLE_III_DETECTOR_SCHEMA``): recall
         (share of references with a detection within 1 s), precision (detections within
-        1.5 s of a reference), median |dt| over every reference (a miss counts as infinite,
-        so it is ``inf`` when more than half are missed) and over the matched ones, and the
-        chance references on the same windows.
+        1.5 s of a reference), each with its Wilson 95 % interval
+        (``scoring.score_intervals``), median |dt| over every reference (a miss counts as
+        infinite, so it is ``inf`` when more than half are missed) and over the matched ones,
+        the chance references on the same windows, and the direction agreement where the
+        references state a side.
     """
     from stylepredict.detection import DETECTORS, detect_on
-    from stylepredict.detection.scoring import score_events
+    from stylepredict.detection.scoring import score_events, score_intervals
 
     present = set(references["style"].to_list())
     scored = [s for s in styles if s in present]
@@ -317,6 +324,7 @@ def table_iii_detector_rows(
             events = detect_on(executor, tracks, detector)
         for style in scored:
             score = score_events(events, references, tracks, style, ambiguous=ambiguous)
+            ci = score_intervals(score)
             rows.append(
                 {
                     "dataset": dataset,
@@ -326,7 +334,11 @@ def table_iii_detector_rows(
                     "n_reference": score.n_reference,
                     "n_detected": score.n_detected,
                     "recall": _finite(score.recall),
+                    "recall_ci_low": _finite(ci["recall_ci"][0]),
+                    "recall_ci_high": _finite(ci["recall_ci"][1]),
                     "precision": _finite(score.precision),
+                    "precision_ci_low": _finite(ci["precision_ci"][0]),
+                    "precision_ci_high": _finite(ci["precision_ci"][1]),
                     "median_abs_dt_s": _finite(score.median_abs_dt),
                     "median_abs_dt_matched_s": _finite(score.median_abs_dt_matched),
                     "recall_random": _finite(score.recall_random),
@@ -334,6 +346,7 @@ def table_iii_detector_rows(
                     "recall_centre": _finite(score.recall_centre),
                     "median_abs_dt_centre_s": _finite(score.median_abs_dt_centre),
                     "precision_random": _finite(score.precision_random),
+                    "direction_agreement": _finite(score.direction_agreement),
                 }
             )
     return pl.DataFrame(rows, schema=TABLE_III_DETECTOR_SCHEMA)

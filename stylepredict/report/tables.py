@@ -96,7 +96,15 @@ class TableSet:
         if "table_iii_detectors" in self.tables:
             for row in self.tables["table_iii_detectors"].iter_rows(named=True):
                 key = f"table_iii_detectors.{row['dataset']}.{row['detector']}.{row['style']}"
-                for col in ("recall", "precision", "median_abs_dt_s"):
+                for col in (
+                    "recall",
+                    "recall_ci_low",
+                    "recall_ci_high",
+                    "precision",
+                    "precision_ci_low",
+                    "precision_ci_high",
+                    "median_abs_dt_s",
+                ):
                     value = row[col]
                     if value is not None and math.isfinite(value):
                         out[f"{key}.{col}"] = value
@@ -398,7 +406,8 @@ def _paper_tables(
     notes["table_iii_detectors"] = (
         "every detector of `stylepredict detect` with its default parameters; recall: share "
         "of reference events with a detection of the same agent and style within 1 s; "
-        "precision: detections within 1.5 s of one; median |dt| counts a miss as infinite; "
+        "precision: detections within 1.5 s of one; both with Wilson 95 % intervals (each "
+        "reference or detection a trial); median |dt| counts a miss as infinite; "
         "random = a uniform frame of the reference window (exact expectation), centre = the "
         "window's centre (needs the reference span: not a detector); " + detect_note
     )

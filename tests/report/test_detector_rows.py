@@ -33,6 +33,12 @@ def test_detector_rows_against_hand_computed_references() -> None:
     kin = rows.filter(pl.col("detector") == "kinematic").row(0, named=True)
     assert kin["n_reference"] == 2
     assert kin["recall"] == 1.0 and kin["precision"] == 1.0
+    # Wilson 95 % interval of 2 of 2, by hand: centre (1 + z²/4) / (1 + z²/2), half-width
+    # z √(z²/16) / (1 + z²/2), so the upper end is 1 and the lower 1 / (1 + z²/2)
+    z2 = 1.959963984540054**2
+    assert kin["recall_ci_low"] == pytest.approx(1 / (1 + z2 / 2))
+    assert kin["recall_ci_high"] == pytest.approx(1.0)
+    assert kin["precision_ci_low"] == pytest.approx(1 / (1 + z2 / 2))
     assert kin["median_abs_dt_s"] <= 0.1
     # window [t_start − 2, t_end + 2] = t_ref ± 3 s: 61 frames at 10 Hz, 21 within 1 s
     assert kin["recall_random"] == pytest.approx(21 / 61)
