@@ -35,6 +35,7 @@ from stylepredict.detection.reference import (
 from stylepredict.detection.schema import events_frame
 from stylepredict.detection.scoring import (
     EventScore,
+    direction_cell,
     score_cells,
     score_counts,
     score_events,
@@ -55,7 +56,7 @@ SIM_HEADER = (
     "| detector | style | refs | detections | recall ±1 s [95 % CI] | precision ±1.5 s [95 % CI] "
     "| median abs dt "
     "[s] | median abs dt, matched [s] | random frame: recall / median [s] | window centre: "
-    "recall / median [s] |\n|---|---|---|---|---|---|---|---|---|---|"
+    "recall / median [s] | direction agrees |\n|---|---|---|---|---|---|---|---|---|---|---|"
 )
 REAL_HEADER = (
     "| detector | detections | recall ±1 s [95 % CI] | precision ±1.5 s [95 % CI] | median abs "
@@ -74,7 +75,7 @@ def _sim_row(name: str, s: EventScore) -> str:
         f"| {name} | {s.style} | {s.n_reference} | {s.n_detected} | {recall} | "
         f"{precision} | {_f(s.median_abs_dt)} | {_f(s.median_abs_dt_matched)} | "
         f"{_f(s.recall_random)} / {_f(s.median_abs_dt_random)} | "
-        f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} |"
+        f"{_f(s.recall_centre)} / {_f(s.median_abs_dt_centre)} | {direction_cell(s)} |"
     )
 
 

@@ -75,7 +75,7 @@ def _score_table(scores: list[tuple[str, EventScore]], references: Path, n_ambig
     from rich.markup import escape
     from rich.table import Table
 
-    from stylepredict.detection.scoring import score_cells
+    from stylepredict.detection.scoring import direction_cell, score_cells
 
     def f(v: float) -> str:
         """A figure; NaN (nothing to score) as a dash."""
@@ -110,7 +110,6 @@ def _score_table(scores: list[tuple[str, EventScore]], references: Path, n_ambig
         table.add_column(escape(header))
     for name, s in scores:
         recall, precision = score_cells(s)
-        agrees = round(s.direction_agreement * s.n_direction) if s.n_direction else 0
         cells = (
             name,
             s.style,
@@ -123,7 +122,7 @@ def _score_table(scores: list[tuple[str, EventScore]], references: Path, n_ambig
             f"{f(s.recall_random)} / {f(s.median_abs_dt_random)}",
             f"{f(s.recall_centre)} / {f(s.median_abs_dt_centre)}",
             f(s.precision_random),
-            f"{agrees}/{s.n_direction}" if s.n_direction else "–",
+            direction_cell(s),
         )
         table.add_row(*(escape(c) for c in cells))
     return table

@@ -33,7 +33,7 @@ from stylepredict.detection.schema import (
     WEAVING,
     shift_by_origin,
 )
-from stylepredict.detection.scoring import DEFAULT_PAD_S, REFERENCE_SCHEMA, empty_references
+from stylepredict.detection.scoring import DEFAULT_PAD_S, REFERENCE_SCHEMA
 from stylepredict.errors import ConfigError
 from stylepredict.tracks.io import CSV_ALIASES
 
@@ -320,7 +320,8 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
 
     Returns:
         A ``REFERENCE_SCHEMA`` table (styles ``lane_change``, ``overtaking``, ``weaving``,
-        ``overspeeding``).
+        ``overspeeding``) with ``direction``: a lane change's side (``_side``), null for the
+        other styles.
 
     Raises:
         ConfigError: the tracks have no lane column.
@@ -354,6 +355,7 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
                     "t_ref": 0.5 * (t[k - 1] + t[k]),
                     "t_start": m["start_t"],
                     "t_end": m["end_t"],
+                    "direction": _side(tr["x"].to_numpy(), tr["y"].to_numpy(), k),
                 }
             )
         elif m["style"] in (WEAVING, OVERSPEEDING):
@@ -395,6 +397,15 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
                     "t_end": m["end_t"],
                 }
             )
-    if not rows:
-        return empty_references()
-    return pl.DataFrame(rows, schema=REFERENCE_SCHEMA)
+    schema = {**REFERENCE_SCHEMA, "direction": pl.String()}
+    return pl.DataFrame(rows, schema=schema)
+
+
+def _side(x: np.ndarray, y: np.ndarray, k: int) -> str | None:
+    """The side of the lane change whose lane index flips between frames ``k − 1`` and ``k``,
+    read across those two frames (a wider span would take in the swing back of the
+    simulator's chatter, which can follow within a second): the simulator's roads run along
+    x, so a move to +y while driving to +x (or to −y driving to −x) is to the left, the left
+    normal of the direction of travel, as the detectors' ``direction``."""
+    lateral = float(np.sign(x[k] - x[k - 1]) * (y[k] - y[k - 1]))
+    return None if lateral == 0 else ("left" if lateral > 0 else "right")

@@ -398,3 +398,11 @@ def score_cells(score: EventScore) -> tuple[str, str]:
         cell(score.recall, c["recall_hits"], c["n_reference"], ci["recall_ci"]),
         cell(score.precision, c["precision_hits"], c["precision_counted"], ci["precision_ci"]),
     )
+
+
+def direction_cell(score: EventScore) -> str:
+    """The direction agreement as a report cell, ``k/n`` (``–`` where no match states a side
+    on both ends)."""
+    if not score.n_direction:
+        return "–"
+    return f"{round(score.direction_agreement * score.n_direction)}/{score.n_direction}"

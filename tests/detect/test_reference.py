@@ -180,3 +180,38 @@ def test_read_references_take_a_direction(tmp_path: Path) -> None:
     csv.write_text("episode_id,agent_id,t_cross,direction\ne,1,2.0,up\n")
     with pytest.raises(ConfigError, match=r"row 1: field 'direction' must be left or right"):
         read_references(csv)
+
+
+@pytest.mark.parametrize(("vx", "dy", "side"), [(20.0, 4.0, "left"), (-20.0, 4.0, "right")])
+def test_simulator_references_take_the_side_of_a_lane_change(
+    vx: float, dy: float, side: str
+) -> None:
+    t = np.arange(40) / 10.0
+    lane = np.where(np.arange(40) >= 20, 1, 0)
+    y = dy * np.clip((t - 1.5) / 1.0, 0.0, 1.0)  # across between 1.5 and 2.5 s
+    tracks = pl.DataFrame(
+        {
+            "episode_id": "e",
+            "frame": np.arange(40),
+            "t": t,
+            "agent_id": "a",
+            "x": vx * t,
+            "y": y,
+            "lane": lane,
+        }
+    ).with_columns(pl.col("lane").cast(pl.Int16))
+    maneuvers = pl.DataFrame(
+        {
+            "episode_id": ["e"],
+            "agent_id": ["a"],
+            "style": ["sudden_lane_change"],
+            "start_frame": [12],
+            "end_frame": [28],
+            "start_t": [1.2],
+            "end_t": [2.8],
+            "other_agent_id": [None],
+        },
+        schema_overrides={"other_agent_id": pl.String},
+    )
+    refs = simulator_references(tracks, maneuvers)
+    assert refs.select("style", "direction").rows() == [("lane_change", side)]
