@@ -378,22 +378,22 @@ def _read_references(
         references_on_tracks_axis(r, origins)
         for r in read_references(path, default_episode=default, with_rows=True)
     )
-    for refs in (confirmed, ambiguous):
-        for off, what in (
-            (unmatched_references(refs, tracks), "names an agent the tracks do not hold"),
-            (
-                references_off_their_tracks(refs, tracks),
-                "lies more than 2 s outside its agent's track: are its times on the clock of "
-                "the events file's t (docs/DETECTION.md, Scoring)?",
-            ),
-        ):
-            if off.height:
-                first = off.sort("row").row(0, named=True)
-                more = f" ({off.height - 1} more)" if off.height > 1 else ""
-                raise ConfigError(
-                    f"{path}: row {first['row']}: the reference of episode "
-                    f"{first['episode_id']!r}, agent {first['agent_id']!r} {what}{more}"
-                )
+    every = pl.concat([confirmed, ambiguous])  # each check reads the tracks once
+    for off, what in (
+        (unmatched_references(every, tracks), "names an agent the tracks do not hold"),
+        (
+            references_off_their_tracks(every, tracks),
+            "lies more than 2 s outside its agent's track: are its times on the clock of "
+            "the events file's t (docs/DETECTION.md, Scoring)?",
+        ),
+    ):
+        if off.height:
+            first = off.sort("row").row(0, named=True)
+            more = f" ({off.height - 1} more)" if off.height > 1 else ""
+            raise ConfigError(
+                f"{path}: row {first['row']}: the reference of episode "
+                f"{first['episode_id']!r}, agent {first['agent_id']!r} {what}{more}"
+            )
     if styles:
         confirmed, ambiguous = (
             r.filter(pl.col("style").is_in(styles)) for r in (confirmed, ambiguous)
