@@ -216,6 +216,12 @@ def register(app: typer.Typer) -> None:
             raise ConfigError("--compare, --scores, --plot and --track need --references")
         if references is not None and not references.exists():
             raise ConfigError(f"{references}: no such file")
+        from stylepredict.safeio import check_output
+
+        read = [tracks, *([references] if references is not None else [])]
+        for written in (output, features_out, markers_out, scores_out, plot_out):
+            if written is not None:  # before any work: no output may replace an input
+                check_output(written, read)
         t0_ns = 0
         origins: dict[str, float] = {}
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"

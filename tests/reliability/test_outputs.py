@@ -57,6 +57,17 @@ OVER_INPUT = [
         "parquet",
         ["features", "{in}", "-o", "{tmp}/f.parquet", "--styles", "{in}", "-q"],
     ),
+    ("detect", "csv", ["detect", "{in}", "-o", "{in}"]),
+    (
+        "detect --plot",
+        "csv",
+        ["detect", "{in}", "-o", "{tmp}/f.parquet", "--references", "{in}", "--plot", "{in}"],
+    ),
+    (
+        "detect --scores",
+        "parquet",
+        ["detect", "{in}", "-o", "{tmp}/f.parquet", "--references", "{in}", "--scores", "{in}"],
+    ),
 ]
 
 
