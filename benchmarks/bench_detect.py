@@ -4,8 +4,9 @@ Run: ``.venv/bin/pytest -m benchmark -s -p no:cacheprovider benchmarks/bench_det
 ``python benchmarks/bench_detect.py``. Prints the real-time factor (seconds of traffic
 per second of computation) of the kinematic, the lanes, the learned and the paper's SLE-argmax
 detector on the same simulated episode, and the ratios to the paper detector; and the lanes
-detector without its road-path check (``RoadPathParams(share=0)``), for the check's cost.
-Not a timed test.
+detector without its road-path check (``RoadPathParams(share=0)``) and with one lattice phase
+for the whole road (``LaneModelParams(phase_window_m=0)``), for the costs of the check and of
+the phase along the road. Not a timed test.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import pytest
 
 from stylepredict.detection import detect
 from stylepredict.detection.api import DetectParams
+from stylepredict.detection.lanes import LaneModelParams
 from stylepredict.detection.road_paths import RoadPathParams
 from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
@@ -41,6 +43,8 @@ def main() -> dict[str, float]:
     lanes = _best(lambda: detect(tracks, detector="lanes"))
     no_paths = DetectParams(road_paths=RoadPathParams(share=0.0))
     lanes_plain = _best(lambda: detect(tracks, detector="lanes", params=no_paths))
+    one_phase = DetectParams(lanes=LaneModelParams(phase_window_m=0.0))
+    lanes_flat = _best(lambda: detect(tracks, detector="lanes", params=one_phase))
     learned = _best(lambda: detect(tracks, detector="learned"))
     paper = _best(lambda: detect(tracks, detector="paper"), repeats=1)
     agents = tracks["agent_id"].n_unique()
@@ -48,12 +52,14 @@ def main() -> dict[str, float]:
     print(f"kinematic: {kin:.3f} s  = {DURATION_S / kin:.0f}x real time")
     print(f"lanes:     {lanes:.3f} s  = {DURATION_S / lanes:.0f}x real time")
     print(f"lanes, no road paths: {lanes_plain:.3f} s  = {DURATION_S / lanes_plain:.0f}x")
+    print(f"lanes, one phase: {lanes_flat:.3f} s  = {DURATION_S / lanes_flat:.0f}x")
     print(f"learned:   {learned:.3f} s  = {DURATION_S / learned:.0f}x real time")
     print(f"paper:     {paper:.3f} s  = {DURATION_S / paper:.0f}x real time")
     print(f"ratio kinematic / paper speed: {paper / kin:.1f}")
     print(f"ratio lanes / paper speed: {paper / lanes:.1f}")
     print(f"ratio learned / paper speed: {paper / learned:.1f}")
     print(f"ratio lanes / lanes without the road-path check, speed: {lanes_plain / lanes:.2f}")
+    print(f"ratio lanes / lanes with one phase for the road, speed: {lanes_flat / lanes:.2f}")
     return {
         "kinematic_x_realtime": DURATION_S / kin,
         "lanes_x_realtime": DURATION_S / lanes,

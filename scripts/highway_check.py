@@ -3,7 +3,8 @@
 Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--lane-width W] [--duration S]
        [--episodes K] [--noise-corr TAU ...] [--scene-s L] [--stop-go T]
        [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
-       [--scale-copies 1,2,5,10] [--slow K ...] [--memory] [--skip-scores] [--windows-only]
+       [--scale-copies 1,2,5,10] [--slow K ...] [--no-road-paths] [--one-phase] [--memory]
+       [--repeats N] [--skip-scores] [--windows-only]
        [--json OUT]
 
 Simulated highway traffic (vector engine, N vehicles, L lanes, S seconds, seeds S0…S0+K-1),
@@ -34,6 +35,10 @@ Then the detection time and peak memory (tracemalloc, numpy allocations) of ``la
 ``kinematic`` on one recording holding 1, 2, 5, … copies of the first episode side by side
 (each copy 20 km further down the rotated road, at the same times): 101, 202, 505, … agents at
 once, against the episode's real time.
+
+``--no-road-paths`` and ``--one-phase`` turn off the road-path check and the lattice phase
+along the road (``LaneModelParams(phase_window_m=0)``), in the scores and the timings alike:
+the controls that measure what each costs and gives.
 
 ``--lane-width W`` scales the simulator's 4 m lanes to W m (I-80 and US-101 have 3.7 m lanes)
 in every scene. Recall and precision carry Wilson 95 % intervals that treat events as
@@ -361,6 +366,7 @@ def main() -> None:
     ap.add_argument("--seed0", type=int, default=300)
     ap.add_argument("--angle", type=float, default=-117.0, help="rotation [deg]")
     ap.add_argument("--scale-copies", default="1,2,5,10")
+    ap.add_argument("--repeats", type=int, default=1, help="timings: best of this many runs")
     ap.add_argument("--window-x0", type=float, default=2_000.0, help="road window start [m]")
     ap.add_argument("--window-m", type=float, default=1_000.0, help="road window length [m]")
     ap.add_argument(
@@ -402,6 +408,11 @@ def main() -> None:
         action="store_true",
         help="turn the road-path check off (RoadPathParams(share=0)): the control",
     )
+    ap.add_argument(
+        "--one-phase",
+        action="store_true",
+        help="one lattice phase per road (LaneModelParams(phase_window_m=0)): the control",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -412,16 +423,22 @@ def main() -> None:
     for flag, value in (("--scene-s", args.scene_s), ("--stop-go", args.stop_go)):
         if not value >= 0:
             ap.error(f"{flag} must be ≥ 0 (0: none), got {value}")
+    if args.repeats < 1:
+        ap.error(f"--repeats must be ≥ 1, got {args.repeats}")
     if not args.sigma > 0:
         ap.error(f"--sigma must be > 0, got {args.sigma}")
     if not all(tau > 0 for tau in args.noise_corr):
         ap.error(f"--noise-corr times must be > 0, got {args.noise_corr}")
 
     from stylepredict.detection.api import DetectParams
+    from stylepredict.detection.lanes import LaneModelParams
     from stylepredict.detection.road_paths import RoadPathParams
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
-    params = DetectParams(road_paths=RoadPathParams(share=0.0)) if args.no_road_paths else None
+    params = DetectParams(
+        road_paths=RoadPathParams(share=0.0) if args.no_road_paths else RoadPathParams(),
+        lanes=LaneModelParams(phase_window_m=0.0) if args.one_phase else LaneModelParams(),
+    )
     config = ScenarioConfig(
         vehicles=args.vehicles, lanes=args.lanes, duration=args.duration, name="highway"
     )
@@ -518,18 +535,20 @@ def main() -> None:
     )
     base = parts[0][0]
     for det in DETECTORS:  # warm-up (numba compilation, caches) outside the timings
-        detect(base.filter(pl.col("t") < 20.0), detector=det)
+        detect(base.filter(pl.col("t") < 20.0), detector=det, params=params)
     for copies in (int(c) for c in args.scale_copies.split(",")):
         tracks = side_by_side(base, copies, args.angle)
         n_agents = tracks["agent_id"].n_unique()
         for det in DETECTORS:
-            t0 = time.perf_counter()
-            detect(tracks, detector=det)
-            wall = time.perf_counter() - t0
+            wall = math.inf
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                detect(tracks, detector=det, params=params)  # the scenes' parameters (controls)
+                wall = min(wall, time.perf_counter() - t0)
             peak = math.nan
             if args.memory:  # a second, traced run (tracing slows it down)
                 tracemalloc.start()
-                detect(tracks, detector=det)
+                detect(tracks, detector=det, params=params)
                 _, peak = tracemalloc.get_traced_memory()
                 tracemalloc.stop()
             ratio = args.duration / wall

@@ -32,6 +32,15 @@ lane lattice from the traffic alone:
    within half a lane of its centre) moves its centre to the weighted mean ``d`` there; the
    boundaries lie half-way between adjacent centres, and half a width outside the outermost
    occupied lanes.
+3b. *Phase along the road.* The reference line of step 2 is a low-degree polynomial: a road
+   that wanders from it, or a fit pulled by lane changers over tens of kilometres, leaves the
+   lanes' offsets drifting along ``s``, and one lattice for the whole group blurs (the
+   highway check's 10 copies along 190 km: R = 0.08). So the lattice's phase is measured on
+   stretches of ± ``phase_window_m`` (200 m) along the road (``_phase_shift``), and ``d`` is
+   corrected by it before the lanes are fitted. 200 m is long beside a lane change's length
+   along the road (a 6 s change at 30 m/s covers 180 m) and holds many vehicles on a highway;
+   on a short urban scene it is nearly the whole group, which changes little. A sharper shift
+   of the lanes (lanes that do not line up across an intersection) is not followed.
 4. *Confidence.* A group's model is confident when ``R ≥ min_resultant``, at least
    ``min_agents`` runs gave steady rows and at least two lanes are occupied. A row of a group
    without a confident model (or of no group) has no lanes: the detectors keep their behaviour
@@ -92,6 +101,9 @@ class LaneModelParams:
     #: the real set's lane-geometry rule): the vehicle that far on each side.
     hold_m: float = 0.5
     hold_s: float = 0.3  # [s] the shortest stretch of rows that holds a lane
+    #: [m] half-length of the stretches of road on which the lattice's phase is measured along
+    #: the road (step 3b of the module docstring; 0: one phase for the whole group)
+    phase_window_m: float = 200.0
 
     def validate(self) -> LaneModelParams:
         """Check the parameters.
@@ -255,6 +267,61 @@ def _lattice(d: np.ndarray, w: np.ndarray, p: LaneModelParams) -> tuple[float, f
     return width, phase, float(abs(exact))
 
 
+def _phase_shift(
+    s: np.ndarray,
+    d: np.ndarray,
+    w: np.ndarray,
+    run: np.ndarray,
+    s_all: np.ndarray,
+    p: LaneModelParams,
+) -> np.ndarray | None:
+    """Step 3b: the lattice's phase along the road, at ``s_all`` [m], or None (too few
+    stretches measured it).
+
+    ``s``, ``d``, ``w``, ``run``: the steady rows' position along the road, offset, weight and
+    run. The lattice width is the group's (``_lattice`` on every steady row); on stretches of
+    ± ``phase_window_m`` centred on a grid of ``phase_window_m / 2`` along the road, the phase
+    is the circular mean of the offsets on that width (each run in the stretch weighing 1),
+    kept where the stretch holds ``min_agents`` runs and its ``R`` reaches ``min_resultant``;
+    consecutive kept phases are unwrapped (a step of more than half a width is a step the
+    other way), centred on their median and interpolated linearly along the road (constant
+    beyond the first and last stretch kept).
+    """
+    half = p.phase_window_m
+    width, _, _ = _lattice(d, w, p)
+    order = np.argsort(s, kind="stable")
+    s_o, d_o = s[order], d[order]
+    _, run_o = np.unique(run[order], return_inverse=True)  # dense run codes
+    n_runs = int(run_o.max()) + 1
+    # centres on a grid of s (about the group's mean position), not on the first row: a row
+    # at a window's edge would be in or out by rounding (chunked runs would differ)
+    step = 0.5 * half
+    centres = step * np.arange(np.floor(s_o[0] / step), np.ceil(s_o[-1] / step) + 1)
+    lo = np.searchsorted(s_o, centres - half, side="left")
+    hi = np.searchsorted(s_o, centres + half, side="right")
+    where: list[float] = []
+    phase: list[float] = []
+    for c, a, b in zip(centres, lo, hi, strict=True):
+        if b - a < 2:
+            continue
+        counts = np.bincount(run_o[a:b], minlength=n_runs)
+        if (runs := int(np.count_nonzero(counts))) < p.min_agents:
+            continue
+        z = complex(np.exp(2j * np.pi * d_o[a:b] / width) @ (1.0 / counts[run_o[a:b]])) / runs
+        if abs(z) < p.min_resultant:
+            continue
+        where.append(float(c))
+        phase.append(float(np.angle(z)) * width / (2 * np.pi))
+    if len(phase) < 2:
+        return None
+    ph = np.array(phase)
+    steps = np.diff(ph)
+    ph = ph[0] + np.concatenate([[0.0], np.cumsum(steps - width * np.rint(steps / width))])
+    ph -= float(np.median(ph))
+    out: np.ndarray = np.interp(s_all, np.array(where), ph)
+    return out
+
+
 def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lanes:
     """The lanes of one group from its steady offsets ``d`` and run weights ``w``."""
     empty = Lanes(np.zeros(0), np.zeros(1), float("nan"), 0.0, runs, False)
@@ -310,14 +377,15 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
     lanes: list[Lanes] = []
     if n == 0:
         return LaneModel(d_all, key, (), p, np.full(0, np.nan), np.zeros(0, dtype=bool))
-    episodes = signals.table["episode_id"].to_numpy()
-    _, ep_code = np.unique(episodes, return_inverse=True)
+    # the episodes' codes in sorted order (np.unique's), without numpy's slow string sort
+    ep_code = signals.table["episode_id"].rank("dense").to_numpy().astype(np.int64) - 1
     smooth = signals.frames_of(p.smooth_s)
     v_smooth = window_mean(signals.v_lat, f.run_start, f.run_end, smooth, False)
     rel = signals.rel_heading
     max_rel = np.radians(p.steady_heading_deg)
     group_of = np.full(n, -1, dtype=np.int64)
     raw = np.full(n, np.nan)
+    s_all = np.full(n, np.nan)
     road = np.full(n, np.nan)
     directions: list[tuple[int, float]] = []  # (episode code, direction) of every group
     seen: list[tuple[int, float]] = []  # the same of every seeded direction of traffic
@@ -337,6 +405,7 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
             ux0, uy0 = np.cos(th0), np.sin(th0)
             px, py = f.x[g] - f.x[g].mean(), f.y[g] - f.y[g].mean()
             s = ux0 * px + uy0 * py
+            s_all[g] = s
             # the road's slope from the vehicles' own headings (a lane keeper's is the road's
             # tangent, also at a track's ends, where the flow direction lags); the robust fit
             # leaves out the lane changers
@@ -370,6 +439,13 @@ def lane_model(signals: Signals, params: LaneModelParams | None = None) -> LaneM
             f.run_start[rows], return_inverse=True, return_counts=True
         )
         weight = 1.0 / counts[inverse]
+        if p.phase_window_m > 0:
+            members = np.flatnonzero(group_of == k)
+            shift = _phase_shift(
+                s_all[rows], d_all[rows], weight, f.run_start[rows], s_all[members], p
+            )
+            if shift is not None:
+                d_all[members] -= shift
         lanes[k] = _lanes(d_all[rows], weight, float(runs.size), p)
     confident = np.array([ln.confident for ln in lanes] + [False])
     key = np.where(confident[group_of], group_of, -1)

@@ -17,7 +17,7 @@ from stylepredict.detection import detect
 from stylepredict.detection.api import DetectParams
 from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.lane_change import TurnVeto, _held_stretches
-from stylepredict.detection.lanes import LaneModelParams, Lanes, lane_model
+from stylepredict.detection.lanes import LaneModelParams, Lanes, _phase_shift, lane_model
 from stylepredict.detection.signals import compute_signals
 from stylepredict.engine.noise import add_position_noise
 from stylepredict.errors import ConfigError
@@ -186,6 +186,79 @@ def test_lane_model_follows_a_kilometre_of_curving_highway() -> None:
     lane_of = np.array([ln.lane_of(v) for v in model.d])
     assert None not in lane_of
     assert np.all(np.abs(model.d - ln.centres[lane_of.astype(int)]) < 0.35)
+
+
+def test_the_lattice_phase_follows_a_slow_drift_along_the_road() -> None:
+    # steady rows of four lanes of 3.6 m on 3 km of road whose lanes drift sideways by
+    # 2.5 (s / 3 km)² m: more than half a lane, so the phases of the stretches must be unwrapped.
+    # The phase found along the road is that drift up to a constant (the median is taken out)
+    rng = np.random.default_rng(3)
+    width, n = 3.6, 6000
+    s = rng.uniform(0.0, 3000.0, n)
+    run = (s // 250.0).astype(np.int64) * 4 + rng.integers(0, 4, n)  # runs of 250 m per lane
+    lane = run % 4
+    drift = 2.5 * (s / 3000.0) ** 2
+    d = lane * width + drift + rng.normal(0.0, 0.15, n)
+    _, counts = np.unique(run, return_counts=True)
+    weight = 1.0 / counts[np.searchsorted(np.unique(run), run)]
+    p = LaneModelParams(phase_window_m=200.0)
+    shift = _phase_shift(s, d, weight, run, s, p)
+    assert shift is not None
+    inner = (s > 200.0) & (s < 2800.0)  # the ends are held constant beyond the last stretch
+    err = (shift - drift)[inner]
+    # a window's mean of the quadratic is off its centre by (2.5 / 3000²) · 200² / 3 = 0.004 m
+    assert np.ptp(err) < 0.08
+    # too short a road for two stretches of five runs: no correction
+    short = s < 150.0
+    few = run[short] % 8 < 2  # a handful of runs
+    assert (
+        _phase_shift(s[short][few], d[short][few], weight[short][few], run[short][few], s, p)
+        is None
+    )
+
+
+def _wandering_road(width: float) -> tuple[pl.DataFrame, float]:
+    """Three lanes of ``width`` on 4 km of a road that wanders ±1.3 m sideways (a sine of
+    2 km: no cubic slope follows it) with 30 keepers at 30 m/s, and agent ``lc``, 0.7 m right
+    of the boundary, moving 1.2 m left over 2 s from t = 30 s (ending 0.5 m past it)."""
+    t = np.arange(round(60.0 * RATE) + 1) / RATE
+    vehicles: dict[str, tuple[float, float, np.ndarray]] = {
+        f"k{k}{j}": (400.0 * j + 130.0 * k, k * width + 0.2 * ((j % 3) - 1), np.zeros_like(t))
+        for k in range(3)
+        for j in range(10)
+    }
+    d0, move = 0.5 * width - 0.7, 1.2
+    vehicles["lc"] = (1500.0, d0, move * smooth_step(t, 30.0, 2.0))
+    rows = []
+    for agent, (s0, d, extra) in vehicles.items():
+        x = s0 + 30.0 * t
+        y = d + extra + 1.3 * np.sin(2.0 * np.pi * x / 2000.0)
+        rows += [("ep", k, float(t[k]), agent, float(x[k]), float(y[k])) for k in range(len(t))]
+    tracks = pl.DataFrame(
+        rows, schema=["episode_id", "frame", "t", "agent_id", "x", "y"], orient="row"
+    ).with_columns(pl.col("frame").cast(pl.Int32))
+    return tracks, _crossing(d0, move, 30.0, 2.0, 0.5 * width)
+
+
+def test_lanes_that_wander_along_a_long_road_are_followed() -> None:
+    tracks, t_cross = _wandering_road(3.6)
+    # one phase for the whole road: the wander blurs the lattice (not confident), and the
+    # 1.2 m crossing move is below the kinematic detector's 1.5 m: no event at all
+    flat = DetectParams(lanes=LaneModelParams(phase_window_m=0.0))
+    (ln,) = lane_model(compute_signals(tracks), flat.lanes).lanes
+    assert not ln.confident
+    assert _lane_changes(detect(tracks, detector="lanes", params=flat), "lc").height == 0
+    # the phase measured along the road (the default): the lanes are found, and the move is
+    # one lane change at the crossing. The ±200 m windows average the sine's bend, which
+    # leaves the learned boundary up to about 0.1 m off (0.12 s at this lateral speed)
+    (ln,) = lane_model(compute_signals(tracks)).lanes
+    assert ln.confident and ln.resultant > 0.8  # one phase for the road: about 0.2
+    assert ln.width == pytest.approx(3.6, abs=0.05)
+    events = detect(tracks, detector="lanes")
+    lc = events.filter(pl.col("style") == "lane_change")
+    assert lc.filter(pl.col("agent_id") != "lc").height == 0
+    (t,) = _lane_changes(lc, "lc")["t"].to_list()
+    assert t == pytest.approx(t_cross, abs=0.2)
 
 
 def test_merges_from_an_auxiliary_lane_are_timed_at_the_crossing() -> None:
