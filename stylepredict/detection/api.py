@@ -8,7 +8,7 @@ from typing import Any
 
 import polars as pl
 
-from stylepredict.detection.flow import FlowParams
+from stylepredict.detection.flow import FlowParams, check_track_keys
 from stylepredict.detection.lane_change import LaneChangeParams, lane_change_events
 from stylepredict.detection.lanes import LaneModelParams, lane_model
 from stylepredict.detection.learned import LearnedModel, learned_events
@@ -83,6 +83,7 @@ def detect(
         raise ConfigError(f"unknown style(s) {', '.join(unknown)}; choose from {EVENT_STYLES}")
     if radius is not None:
         check_radius(radius)
+    check_track_keys(tracks)
     if detector == PAPER:
         rows = paper_events(tracks, radius or DEFAULT_PAPER_RADIUS_M)
     else:

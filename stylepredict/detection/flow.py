@@ -230,9 +230,32 @@ def _aligned(
     return np.where(inside, row, -1)
 
 
+def check_track_keys(df: pl.DataFrame) -> None:
+    """Refuse a row without an episode or agent id: the detectors group by them, and a null
+    key would become a track or an episode of its own (columns that are absent are left to the
+    schema check).
+
+    Raises:
+        TracksError: a null ``episode_id`` or ``agent_id``, naming the first such row.
+    """
+    for column in ("episode_id", "agent_id"):
+        if column not in df.columns or (nulls := df[column].null_count()) == 0:
+            continue
+        row = df.filter(pl.col(column).is_null()).row(0, named=True)
+        ep, ag = row.get("episode_id"), row.get("agent_id")
+        raise TracksError(
+            f"t = {row.get('t')}: no {column} ({nulls} such row(s)); every row needs one",
+            episode_id=None if ep is None else str(ep),
+            agent_id=None if ag is None else str(ag),
+            field=column,
+        )
+
+
 def _check_positions(df: pl.DataFrame) -> None:
-    """Refuse a position that is not a finite number: it would spread through every running
-    sum of its track (the commands drop or refuse such rows when they read a file)."""
+    """Refuse a missing episode or agent id (``check_track_keys``), and a position that is not
+    a finite number: it would spread through every running sum of its track (the commands drop
+    or refuse such rows when they read a file)."""
+    check_track_keys(df)
     for column in ("x", "y"):
         bad = df.filter(~pl.col(column).is_finite().fill_null(False))
         if bad.height:

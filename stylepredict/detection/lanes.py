@@ -36,11 +36,13 @@ lane lattice from the traffic alone:
    that wanders from it, or a fit pulled by lane changers over tens of kilometres, leaves the
    lanes' offsets drifting along ``s``, and one lattice for the whole group blurs (the
    highway check's 10 copies along 190 km: R = 0.08). So the lattice's phase is measured on
-   stretches of ± ``phase_window_m`` (200 m) along the road (``_phase_shift``), and ``d`` is
-   corrected by it before the lanes are fitted. 200 m is long beside a lane change's length
-   along the road (a 6 s change at 30 m/s covers 180 m) and holds many vehicles on a highway;
-   on a short urban scene it is nearly the whole group, which changes little. A sharper shift
-   of the lanes (lanes that do not line up across an intersection) is not followed.
+   stretches of ± ``phase_window_m`` (200 m) along the road (``_phase_shift``; the lattice
+   width is taken again from the corrected offsets and the phases measured again, since the
+   blurred offsets' width is off), and ``d`` is corrected by it before the lanes are fitted.
+   200 m is long beside a lane change's length along the road (a 6 s change at 30 m/s covers
+   180 m) and holds many vehicles on a highway; on a short urban scene it is nearly the whole
+   group, which changes little. A sharper shift of the lanes (lanes that do not line up
+   across an intersection) is not followed.
 4. *Confidence.* A group's model is confident when ``R ≥ min_resultant``, at least
    ``min_agents`` runs gave steady rows and at least two lanes are occupied. A row of a group
    without a confident model (or of no group) has no lanes: the detectors keep their behaviour
@@ -77,6 +79,8 @@ WIDTH_STEP_M = 0.02  # [m] step of the lattice-width search
 POOL_M = 0.02  # [m] offsets are pooled into bins this wide for the width search
 MAX_SLOPE = 0.6  # [-] flow slopes beyond this (turning traffic) are left out of the curve fit
 LONG_ROAD_M = 300.0  # [m] a group this long or longer gets a road-slope fit of degree 3
+MIN_PHASE_WINDOW_M = 10.0  # [m] shortest phase stretch half-length (shorter: a loop per metre)
+PHASE_PASSES = 5  # [-] passes of width and phase (the width of the blurred offsets is off)
 
 
 @dataclass(frozen=True)
@@ -126,6 +130,11 @@ class LaneModelParams:
             )
         if self.min_resultant > 1:
             raise ConfigError(f"lane-model min_resultant must be ≤ 1, got {self.min_resultant}")
+        if 0 < self.phase_window_m < MIN_PHASE_WINDOW_M:
+            raise ConfigError(
+                f"lane-model phase_window_m must be 0 (off) or ≥ {MIN_PHASE_WINDOW_M:g} m, got "
+                f"{self.phase_window_m}"
+            )
         return self
 
 
@@ -279,16 +288,18 @@ def _phase_shift(
     stretches measured it).
 
     ``s``, ``d``, ``w``, ``run``: the steady rows' position along the road, offset, weight and
-    run. The lattice width is the group's (``_lattice`` on every steady row); on stretches of
-    ± ``phase_window_m`` centred on a grid of ``phase_window_m / 2`` along the road, the phase
-    is the circular mean of the offsets on that width (each run in the stretch weighing 1),
-    kept where the stretch holds ``min_agents`` runs and its ``R`` reaches ``min_resultant``;
-    consecutive kept phases are unwrapped (a step of more than half a width is a step the
-    other way), centred on their median and interpolated linearly along the road (constant
-    beyond the first and last stretch kept).
+    run. On stretches of ± ``phase_window_m`` centred on a grid of ``phase_window_m / 2``
+    along the road, the phase is the circular mean of the offsets on the lattice width (each
+    run in the stretch weighing 1, whatever its rows there), kept where the stretch holds
+    ``min_agents`` runs and its ``R`` reaches ``min_resultant``; consecutive kept phases are
+    unwrapped (a step of more than half a width is a step the other way; across a gap of
+    skipped stretches too), centred on their median and interpolated linearly along the road
+    (constant beyond the first and last stretch kept). The width is first the group's
+    (``_lattice`` on every steady row), which the drift blurs; then the width of the offsets
+    corrected by the phases, and the phases measured again on it, up to ``PHASE_PASSES``
+    passes (until the width stays within half a search step).
     """
     half = p.phase_window_m
-    width, _, _ = _lattice(d, w, p)
     order = np.argsort(s, kind="stable")
     s_o, d_o = s[order], d[order]
     _, run_o = np.unique(run[order], return_inverse=True)  # dense run codes
@@ -299,27 +310,40 @@ def _phase_shift(
     centres = step * np.arange(np.floor(s_o[0] / step), np.ceil(s_o[-1] / step) + 1)
     lo = np.searchsorted(s_o, centres - half, side="left")
     hi = np.searchsorted(s_o, centres + half, side="right")
-    where: list[float] = []
-    phase: list[float] = []
+    kept: list[tuple[float, int, int, np.ndarray]] = []  # (centre, a, b, weights)
     for c, a, b in zip(centres, lo, hi, strict=True):
         if b - a < 2:
             continue
         counts = np.bincount(run_o[a:b], minlength=n_runs)
-        if (runs := int(np.count_nonzero(counts))) < p.min_agents:
-            continue
-        z = complex(np.exp(2j * np.pi * d_o[a:b] / width) @ (1.0 / counts[run_o[a:b]])) / runs
-        if abs(z) < p.min_resultant:
-            continue
-        where.append(float(c))
-        phase.append(float(np.angle(z)) * width / (2 * np.pi))
-    if len(phase) < 2:
+        if (runs := int(np.count_nonzero(counts))) >= p.min_agents:
+            kept.append((float(c), int(a), int(b), 1.0 / (runs * counts[run_o[a:b]])))
+    if len(kept) < 2:
         return None
-    ph = np.array(phase)
-    steps = np.diff(ph)
-    ph = ph[0] + np.concatenate([[0.0], np.cumsum(steps - width * np.rint(steps / width))])
-    ph -= float(np.median(ph))
-    out: np.ndarray = np.interp(s_all, np.array(where), ph)
-    return out
+    # the width of the drifting offsets is off (it is what the drift blurs): measure the phases
+    # on it, correct, take the width of the corrected offsets, and measure again
+    width = _lattice(d, w, p)[0]
+    shift: np.ndarray | None = None
+    for _pass in range(PHASE_PASSES):
+        where: list[float] = []
+        phase: list[float] = []
+        for c, a, b, weight in kept:
+            z = complex(np.exp(2j * np.pi * d_o[a:b] / width) @ weight)
+            if abs(z) >= p.min_resultant:
+                where.append(c)
+                phase.append(float(np.angle(z)) * width / (2 * np.pi))
+        if len(phase) < 2:
+            return shift
+        ph = np.array(phase)
+        steps = np.diff(ph)
+        ph = ph[0] + np.concatenate([[0.0], np.cumsum(steps - width * np.rint(steps / width))])
+        ph -= float(np.median(ph))
+        shift = np.interp(s, np.array(where), ph)
+        new_width = _lattice(d - shift, w, p)[0]
+        shift = np.interp(s_all, np.array(where), ph)
+        if abs(new_width - width) < 0.5 * WIDTH_STEP_M:
+            break
+        width = new_width
+    return shift
 
 
 def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lanes:

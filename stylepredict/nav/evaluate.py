@@ -12,9 +12,11 @@ metrics are measured after every policy step (``env.step``):
 - ``return``: sum of highway-v0's stock reward.
 
 A setting's row in Table V is the mean over its episodes (lane changes per episode, collision
-rate); its mean return carries a 95 % percentile bootstrap interval over the episodes
-(``return_ci_low``, ``return_ci_high``; ``evaluation.stats.mean_ci``, 1000 resamples, seed 0),
-for the trained policies and for the random policy, their chance reference. The paper's own
+rate); its mean speed, lane changes and return each carry a 95 % percentile bootstrap interval
+over the episodes (``avg_speed_ci_low`` / ``_high``, ``lane_changes_ci_low`` / ``_high``,
+``return_ci_low`` / ``_high``; ``evaluation.stats.mean_ci``, 1000 resamples, seed 0), for the
+trained policies and for the random policy, their chance reference: whether the paper's
+number lies inside ours, and whether MLP and GCN differ, can be read off the table. The paper's own
 numbers (SPEC §11) sit beside ours in :func:`table_v`.
 """
 
@@ -72,8 +74,12 @@ TABLE_V_SCHEMA: dict[str, Any] = {
     "traffic": pl.Utf8,
     "episodes": pl.Int32,
     "avg_speed": pl.Float64,
+    "avg_speed_ci_low": pl.Float64,
+    "avg_speed_ci_high": pl.Float64,
     "avg_speed_paper": pl.Float64,
     "lane_changes": pl.Float64,
+    "lane_changes_ci_low": pl.Float64,
+    "lane_changes_ci_high": pl.Float64,
     "lane_changes_paper": pl.Float64,
     "collision_rate": pl.Float64,
     "distance": pl.Float64,
@@ -106,13 +112,20 @@ class EvaluationResult:
 
     def summary(self) -> dict[str, float]:
         """Return the setting's means: speed, lane changes, collision rate, distance, return,
-        and the 95 % bootstrap interval of the mean return over the episodes."""
+        and the 95 % bootstrap intervals of the mean speed, lane changes and return over the
+        episodes."""
         frame = self.episodes
         low, high = mean_ci(frame["return"].to_numpy())
+        speed_low, speed_high = mean_ci(frame["avg_speed"].to_numpy())
+        lc_low, lc_high = mean_ci(frame["lane_changes"].cast(pl.Float64).to_numpy())
         return {
             "episodes": float(frame.height),
             "avg_speed": float(frame["avg_speed"].mean()),  # type: ignore[arg-type]
+            "avg_speed_ci_low": speed_low,
+            "avg_speed_ci_high": speed_high,
             "lane_changes": float(frame["lane_changes"].mean()),  # type: ignore[arg-type]
+            "lane_changes_ci_low": lc_low,
+            "lane_changes_ci_high": lc_high,
             "collision_rate": float(frame["collided"].cast(pl.Float64).mean()),  # type: ignore[arg-type]
             "distance": float(frame["distance"].mean()),  # type: ignore[arg-type]
             "mean_return": float(frame["return"].mean()),  # type: ignore[arg-type]
@@ -320,8 +333,14 @@ def table_v(results: Iterable[EvaluationResult] | pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def _cell(ours: float | None, paper: float | None, digits: int) -> str:
+def _cell(row: dict[str, Any], key: str, digits: int) -> str:
+    """``ours [95 % CI] (paper)``, e.g. ``23.00 [22.10, 23.90] (22.65)``; without an interval
+    (tables written before it existed) ``ours (paper)``."""
+    ours, paper = row.get(key), row.get(f"{key}_paper")
+    low, high = row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
     mine = "—" if ours is None else f"{ours:.{digits}f}"
+    if ours is not None and low is not None and high is not None:
+        mine += f" [{low:.{digits}f}, {high:.{digits}f}]"
     theirs = "—" if paper is None else f"{paper:g}"
     return f"{mine} ({theirs})"
 
@@ -369,8 +388,8 @@ def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTING
             )
             if hit.height:
                 row = hit.row(0, named=True)
-                cells.append(_cell(row["avg_speed"], row["avg_speed_paper"], 2))
-                cells.append(_cell(row["lane_changes"], row["lane_changes_paper"], 2))
+                cells.append(_cell(row, "avg_speed", 2))
+                cells.append(_cell(row, "lane_changes", 2))
                 rates.append(f"{row['collision_rate']:.2f}")
                 returns.append(_return_cell(row))
             else:
@@ -386,7 +405,7 @@ def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTING
     ]
     text.insert(1, "  ".join("-" * w for w in widths))
     title = (
-        "Table V — ego average speed [m/s] and lane changes per episode, ours (paper); "
-        "mean return [95 % bootstrap interval over episodes]"
+        "Table V — ego average speed [m/s] and lane changes per episode, ours [95 % bootstrap "
+        "interval over episodes] (paper); mean return [95 % interval]"
     )
     return "\n".join([title, *text])

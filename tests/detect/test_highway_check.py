@@ -121,3 +121,38 @@ def test_lane_width_scales_the_road_across(hc: ModuleType) -> None:
         np.tan(scaled["heading"].to_numpy()), scaled["vy"].to_numpy() / scaled["vx"].to_numpy()
     )
     assert hc.lane_width(tracks, hc.SIM_LANE_WIDTH_M) is tracks
+
+
+@pytest.mark.parametrize("sigma", [0.3, 0.5])
+def test_positions_only_adds_noise_of_the_given_sigma(hc: ModuleType, sigma: float) -> None:
+    # --sigma reaches the noisy scenes through positions_only: the error of every coordinate
+    # has the s.d. asked for (20 tracks of 200 rows: 8,000 draws, s.e. of the s.d. 0.8 %)
+    tracks = pl.concat([_straight(f"a{k}", 20.0, 4.0 * k, 19.9) for k in range(20)])
+    noisy = hc.positions_only(tracks, sigma=sigma)
+    err = np.concatenate(
+        [
+            noisy["x"].to_numpy() - tracks["x"].to_numpy(),
+            noisy["y"].to_numpy() - tracks["y"].to_numpy(),
+        ]
+    )
+    assert np.std(err) == pytest.approx(sigma, rel=0.05)
+    assert abs(np.mean(err)) < 0.05 * sigma
+    assert noisy["vx"].null_count() == noisy.height  # velocities are derived from positions
+    assert noisy["vy"].null_count() == noisy.height
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--sigma", "0"], ["--sigma", "-0.3"], ["--repeats", "0"], ["--scene-s", "-1"]],
+)
+def test_bad_arguments_stop_before_any_simulation(
+    hc: ModuleType,
+    argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setattr("sys.argv", ["highway_check.py", *argv])
+    with pytest.raises(SystemExit) as exit_info:
+        hc.main()
+    assert exit_info.value.code == 2  # argparse's usage error
+    assert argv[0] in capsys.readouterr().err

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from detect.scenes import RATE, scene, smooth_step
 from stylepredict.detection import detect
+from stylepredict.detection import lanes as lanes_module
 from stylepredict.detection.api import DetectParams
 from stylepredict.detection.flow import FlowParams
 from stylepredict.detection.lane_change import TurnVeto, _held_stretches
@@ -154,6 +155,9 @@ def test_lane_model_needs_offline_signals_and_good_parameters() -> None:
         LaneModelParams(min_resultant=1.5).validate()
     with pytest.raises(ConfigError, match="hold_m"):
         LaneModelParams(hold_m=-0.5).validate()
+    with pytest.raises(ConfigError, match=r"phase_window_m must be 0 \(off\) or ≥ 10 m"):
+        LaneModelParams(phase_window_m=1e-3).validate()
+    LaneModelParams(phase_window_m=0.0).validate()  # off
     with pytest.raises(ConfigError, match="hold_s"):
         detect(
             tracks, detector="lanes", params=DetectParams(lanes=LaneModelParams(hold_s=math.nan))
@@ -208,13 +212,50 @@ def test_the_lattice_phase_follows_a_slow_drift_along_the_road() -> None:
     err = (shift - drift)[inner]
     # a window's mean of the quadratic is off its centre by (2.5 / 3000²) · 200² / 3 = 0.004 m
     assert np.ptp(err) < 0.08
-    # too short a road for two stretches of five runs: no correction
+    # a road shorter than one stretch (runs of 30 m, 20 of them): every stretch holds the same
+    # rows, so no correction
     short = s < 150.0
-    few = run[short] % 8 < 2  # a handful of runs
-    assert (
-        _phase_shift(s[short][few], d[short][few], weight[short][few], run[short][few], s, p)
-        is None
-    )
+    s_short, lane_short = s[short], lane[short]
+    run_short = (s_short // 30.0).astype(np.int64) * 4 + lane_short
+    _, inverse, counts = np.unique(run_short, return_inverse=True, return_counts=True)
+    w_short = 1.0 / counts[inverse]
+    flat = _phase_shift(s_short, d[short], w_short, run_short, s_short, p)
+    assert flat is not None and np.abs(flat).max() < 1e-9
+    # too few runs for any stretch (five are needed): none
+    few = run_short < 4  # the four runs of the first 30 m
+    assert np.unique(run_short[few]).size < 5
+    assert _phase_shift(s_short[few], d[short][few], w_short[few], run_short[few], s, p) is None
+
+
+@pytest.mark.parametrize("passes", [1, lanes_module.PHASE_PASSES])
+def test_the_lattice_width_is_taken_again_from_the_corrected_offsets(
+    passes: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # 20 km of 4 m lanes drifting 20 m sideways, lanes 0-2 occupied on the first half and 1-3
+    # on the second. The width of the drifting offsets is 4.38 m; phases measured on it are
+    # off by the width's error times the lane index, which jumps where the lanes change. The
+    # width is then taken again from the corrected offsets: one pass leaves 4.12 m
+    rng = np.random.default_rng(5)
+    n = 40_000
+    s = rng.uniform(0.0, 20_000.0, n)
+    run = (s // 250.0).astype(np.int64) * 3 + rng.integers(0, 3, n)
+    lane = run % 3 + (s > 10_000.0)
+    drift = 20.0 * s / 20_000.0
+    d = lane * 4.0 + drift + rng.normal(0.0, 0.15, n)
+    _, inverse, counts = np.unique(run, return_inverse=True, return_counts=True)
+    weight = 1.0 / counts[inverse]
+    monkeypatch.setattr(lanes_module, "PHASE_PASSES", passes)
+    p = LaneModelParams()
+    shift = _phase_shift(s, d, weight, run, s, p)
+    assert shift is not None
+    ln = lanes_module._lanes(d - shift, weight, float(np.unique(run).size), p)
+    if passes == 1:
+        assert abs(ln.width - 4.0) > 0.08  # the control: the blurred width stays off
+    else:
+        assert ln.width == pytest.approx(4.0, abs=0.03)
+        assert ln.resultant > 0.95
+        inner = (s > 300.0) & (s < 19_700.0)
+        assert np.ptp((shift - drift)[inner]) < 0.15
 
 
 def _wandering_road(width: float) -> tuple[pl.DataFrame, float]:

@@ -256,6 +256,21 @@ def test_a_missing_position_is_a_clear_error() -> None:
         assert len(str(err.value).splitlines()) == 1
 
 
+@pytest.mark.parametrize("column", ["episode_id", "agent_id"])
+def test_a_missing_id_is_a_clear_error(column: str) -> None:
+    # a null key made the lane model code it as an episode of its own (polars' rank of a null
+    # cast to an integer), or numpy's sort of strings and None fail with a TypeError
+    from stylepredict.errors import TracksError
+
+    tracks, _ = _highway()
+    bad = tracks.with_columns(
+        pl.when(pl.int_range(pl.len()) == 40).then(None).otherwise(pl.col(column)).alias(column)
+    )
+    for detector in ("kinematic", "lanes", "learned", "paper"):
+        with pytest.raises(TracksError, match=rf"field '{column}': t = .*: no {column} \(1 such"):
+            detect(bad, detector=detector)
+
+
 def test_the_check_reads_rows_with_a_missing_position() -> None:
     # the check on its own (``RoadPaths`` over rows a caller built) leaves such rows out of its
     # search instead of failing

@@ -119,17 +119,26 @@ def test_table_v_puts_the_papers_numbers_beside_ours() -> None:
     assert frame.row(2, named=True)["avg_speed_paper"] is None
     # returns 1 and 3: resampled means are 1, 2, 3 with probabilities 1/4, 1/2, 1/4, so the
     # 2.5 and 97.5 percentiles are exactly 1 and 3 (the random policy's row too)
+    # likewise speeds v - 1 and v + 1 give exactly (v - 1, v + 1), lane changes 1 and 2 (1, 2)
     for r in frame.iter_rows(named=True):
         assert (r["return_ci_low"], r["return_ci_high"]) == (1.0, 3.0)
+        assert (r["avg_speed_ci_low"], r["avg_speed_ci_high"]) == (
+            r["avg_speed"] - 1,
+            r["avg_speed"] + 1,
+        )
+        assert (r["lane_changes_ci_low"], r["lane_changes_ci_high"]) == (1.0, 2.0)
     # a round trip through Parquet keeps the table
     assert_frame_equal(table_v(frame), frame)
     text = format_table_v(frame)
-    assert "23.00 (22.65)" in text and "27.00 (28.9)" in text
+    assert "23.00 [22.00, 24.00] (22.65)" in text and "27.00 [26.00, 28.00] (28.9)" in text
+    assert "1.50 [1.00, 2.00] (" in text
     assert "return [95 % CI]" in text and "2.00 [1.00, 3.00]" in text
-    # a table written before the interval existed: nulls, and the mean alone in the text
-    old = table_v(frame.drop("return_ci_low", "return_ci_high"))
-    assert old["return_ci_low"].is_null().all() and old.columns == frame.columns
+    # a table written before the intervals existed: nulls, and the means alone in the text
+    ci = [c for c in frame.columns if "_ci_" in c]
+    old = table_v(frame.drop(ci))
+    assert all(old[c].is_null().all() for c in ci) and old.columns == frame.columns
     assert "2.00 [" not in format_table_v(old) and "  2.00" in format_table_v(old)
+    assert "23.00 (22.65)" in format_table_v(old)
 
 
 def test_cli_evaluate_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
