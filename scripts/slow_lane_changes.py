@@ -1,6 +1,6 @@
 """How well is a slow lane change timed under position noise that wanders?
 
-Usage: python scripts/slow_lane_changes.py [--seeds 30]
+Usage: python scripts/slow_lane_changes.py [--seeds 30] [--cut]
 
 A hand-built straight road of three 3.7 m lanes (nine keepers at 25 m/s, each up to 0.2 m off
 its lane's centre) and one vehicle that moves from lane 0's centre to lane 1's as a
@@ -13,6 +13,12 @@ interval over the draws), and any other lane-change event; beside them the rando
 the scoring window (the move ± 2 s, ``scoring.DEFAULT_PAD_S``): its expected |dt| and its
 chance of landing within 1 s. The crossing moves by about e / v_lat where the noise shifts
 the vehicle by e near it. Results in docs/DETECTION.md, *Highway-scale check*.
+
+``--cut``: the lane changer's track is also trimmed, per draw, to a window about the crossing
+of ``CUT_S`` (0.8–4 s, uniform) on each side, as the short scenes of a highway benchmark cut a
+slow lane change (the real references keep a cut move when the vehicle is seen 0.5 m on each
+side of the boundary, which a half-cosine of 9 s reaches 0.8 s from its crossing); the random
+frame is then drawn from the visible part of the window (its figures the draws' mean).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ SPEED = 25.0  # [m/s] everyone's speed along the road
 DURATION_S = 20.0  # [s] the scene
 MOVE_START_S = 6.0  # [s] when the lane change begins
 ANGLE = -2.0  # [rad] the road's heading
+CUT_S = (0.8, 4.0)  # [s] --cut: how much of the track is seen before and after the crossing
 
 
 def road_scene(move_s: float) -> tuple[pl.DataFrame, float]:
@@ -71,6 +78,11 @@ def road_scene(move_s: float) -> tuple[pl.DataFrame, float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=30)
+    ap.add_argument(
+        "--cut",
+        action="store_true",
+        help="trim the lane changer's track to a random window about its crossing, per draw",
+    )
     args = ap.parse_args()
     print(
         "| noise | move [s] | peak lateral speed [m/s] | found | median abs dt [s] | "
@@ -82,26 +94,37 @@ def main() -> None:
             tracks, t_cross = road_scene(move_s)
             dts: list[float] = []
             other = 0
-            for seed in range(args.seeds):
-                noisy = add_position_noise(tracks, 0.3, seed=seed, correlation_s=tau)
-                ev = detect(noisy, detector="lanes", styles=("lane_change",))
-                own = ev.filter(pl.col("agent_id") == "lc")["t"].to_numpy() - t_cross
-                other += ev.height - int(own.size > 0)
-                if own.size:
-                    dts.append(float(np.min(np.abs(own))))
-            a = np.asarray(dts)
-            within = int(np.sum(a <= 1.0))
-            lo, hi = wilson_interval(within, args.seeds)
             frames = np.unique(tracks["t"].to_numpy())
             window = frames[
                 (frames >= MOVE_START_S - DEFAULT_PAD_S)
                 & (frames <= MOVE_START_S + move_s + DEFAULT_PAD_S)
             ]
-            expected, chance = random_frame_expectation(window, t_cross, tol_s=1.0)
+            chances: list[tuple[float, float]] = []
+            for seed in range(args.seeds):
+                noisy = add_position_noise(tracks, 0.3, seed=seed, correlation_s=tau)
+                seen = window
+                if args.cut:
+                    before, after = np.random.default_rng(1_000 + seed).uniform(*CUT_S, 2)
+                    lo_t, hi_t = t_cross - before, t_cross + after
+                    noisy = noisy.filter(
+                        (pl.col("agent_id") != "lc") | pl.col("t").is_between(lo_t, hi_t)
+                    )
+                    seen = window[(window >= lo_t) & (window <= hi_t)]
+                chances.append(random_frame_expectation(seen, t_cross, tol_s=1.0))
+                ev = detect(noisy, detector="lanes", styles=("lane_change",))
+                own = ev.filter(pl.col("agent_id") == "lc")["t"].to_numpy() - t_cross
+                other += ev.height - int(own.size > 0)
+                if own.size:
+                    dts.append(float(np.min(np.abs(own))))
+            a = np.asarray(dts) if dts else np.full(1, np.nan)
+            within = int(np.sum(a <= 1.0))
+            lo, hi = wilson_interval(within, args.seeds)
+            expected, chance = (float(v) for v in np.mean(np.asarray(chances), axis=0))
             noise = "σ = 0.3 m, white" if tau == 0 else f"σ = 0.3 m, over {tau:g} s"
+            noise += ", cut" if args.cut else ""
             print(
                 f"| {noise} | {move_s:g} | {LANE_M * math.pi / 2 / move_s:.2f} | "
-                f"{a.size}/{args.seeds} | {np.median(a):.2f} | {np.quantile(a, 0.9):.2f} | "
+                f"{len(dts)}/{args.seeds} | {np.median(a):.2f} | {np.quantile(a, 0.9):.2f} | "
                 f"{within / args.seeds:.2f} [{lo:.2f}, {hi:.2f}] | {other} | "
                 f"{expected:.2f} / {chance:.2f} |",
                 flush=True,
