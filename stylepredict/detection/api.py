@@ -130,6 +130,7 @@ def detect_on(
     Raises:
         The errors of ``detect``.
     """
+    check_track_keys(tracks)  # a null episode would fall out of every group
     episodes = tracks["episode_id"].unique(maintain_order=True).to_list()
     size = -(-len(episodes) // max(1, chunks))
     groups = [episodes[k : k + size] for k in range(0, len(episodes), size)]

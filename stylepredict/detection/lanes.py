@@ -297,7 +297,9 @@ def _phase_shift(
     (constant beyond the first and last stretch kept). The width is first the group's
     (``_lattice`` on every steady row), which the drift blurs; then the width of the offsets
     corrected by the phases, and the phases measured again on it, up to ``PHASE_PASSES``
-    passes (until the width stays within half a search step).
+    passes (until the width comes back within half a search step of one already tried). Of
+    the passes, the one whose corrected offsets fit their lattice best (the highest ``R``) is
+    returned.
     """
     half = p.phase_window_m
     order = np.argsort(s, kind="stable")
@@ -320,9 +322,11 @@ def _phase_shift(
     if len(kept) < 2:
         return None
     # the width of the drifting offsets is off (it is what the drift blurs): measure the phases
-    # on it, correct, take the width of the corrected offsets, and measure again
+    # on it, correct, take the width of the corrected offsets, and measure again; keep the pass
+    # whose corrected offsets fit their lattice best (passes can cycle between two widths)
     width = _lattice(d, w, p)[0]
-    shift: np.ndarray | None = None
+    tried: list[float] = []
+    best: tuple[float, np.ndarray, np.ndarray] | None = None  # (R, where, phases)
     for _pass in range(PHASE_PASSES):
         where: list[float] = []
         phase: list[float] = []
@@ -332,18 +336,23 @@ def _phase_shift(
                 where.append(c)
                 phase.append(float(np.angle(z)) * width / (2 * np.pi))
         if len(phase) < 2:
-            return shift
+            break
         ph = np.array(phase)
         steps = np.diff(ph)
         ph = ph[0] + np.concatenate([[0.0], np.cumsum(steps - width * np.rint(steps / width))])
         ph -= float(np.median(ph))
-        shift = np.interp(s, np.array(where), ph)
-        new_width = _lattice(d - shift, w, p)[0]
-        shift = np.interp(s_all, np.array(where), ph)
-        if abs(new_width - width) < 0.5 * WIDTH_STEP_M:
-            break
+        at = np.array(where)
+        new_width, _, resultant = _lattice(d - np.interp(s, at, ph), w, p)
+        if best is None or resultant > best[0]:
+            best = (resultant, at, ph)
+        tried.append(width)
+        if any(abs(new_width - old) < 0.5 * WIDTH_STEP_M for old in tried):
+            break  # the width holds, or comes back to one already tried
         width = new_width
-    return shift
+    if best is None:
+        return None
+    out: np.ndarray = np.interp(s_all, best[1], best[2])
+    return out
 
 
 def _lanes(d: np.ndarray, w: np.ndarray, runs: float, p: LaneModelParams) -> Lanes:

@@ -287,8 +287,10 @@ def table_v(results: Iterable[EvaluationResult] | pl.DataFrame) -> pl.DataFrame:
         results: :class:`EvaluationResult` objects, or a frame that already has
             :data:`TABLE_V_SCHEMA`'s measured columns (``policy``, ``vehicles``, ``traffic``,
             ``episodes``, ``avg_speed``, ``lane_changes``, ``collision_rate``, ``distance``,
-            ``mean_return``, and ``return_ci_low`` / ``return_ci_high`` — null when absent, as
-            in tables written before they existed), e.g. read back from a Parquet file.
+            ``mean_return``, and the intervals ``avg_speed_ci_low`` / ``_high``,
+            ``lane_changes_ci_low`` / ``_high``, ``return_ci_low`` / ``_high`` — null when
+            absent, as in tables written before they existed), e.g. read back from a Parquet
+            file.
 
     Returns:
         One row per (policy, vehicles, traffic), sorted as the paper (n = 20 first, MLP before
@@ -359,7 +361,8 @@ def format_table_v(frame: pl.DataFrame, traffic: Sequence[str] = TRAFFIC_SETTING
     """Render :func:`table_v` output as text in the paper's layout.
 
     Rows are (n, policy); for each traffic setting two columns, average speed [m/s] and lane
-    changes per episode, each "ours (paper)". Collision rate follows as one more column group,
+    changes per episode, each "ours [95 % interval] (paper)" ("ours (paper)" for a table
+    written before the intervals existed). Collision rate follows as one more column group,
     then the mean return per episode of each setting with its 95 % bootstrap interval over the
     episodes (the paper reports none).
 

@@ -33,3 +33,16 @@ def test_detect_on_an_executor_equals_detect(detector: str) -> None:
     assert_frame_equal(detect_on(None, tracks, detector, chunks=3), spread, check_exact=True)
     # and the events of the whole table, up to rounding
     assert_frame_equal(spread, whole, check_exact=False, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def test_detect_on_refuses_a_row_without_an_episode() -> None:
+    # the groups are built from the episode ids, so a null one would fall out of every group
+    # and its rows be lost without a word
+    from stylepredict.errors import TracksError
+
+    tracks = _episodes()
+    bad = tracks.with_columns(
+        pl.when(pl.int_range(pl.len()) == 7).then(None).otherwise("episode_id").alias("episode_id")
+    )
+    with pytest.raises(TracksError, match=r"field 'episode_id': .*no episode_id \(1 such"):
+        detect_on(None, bad, "kinematic", chunks=2)
