@@ -433,12 +433,12 @@ class _MoveFinder:
         self.dt = rows.dt
         self.t = rows.t
         self.v = rows.v
+        self.v0 = np.nan_to_num(rows.v)  # NaN (no speed) as 0, converted once for every slice
         self.edge = rows.censor_edge
 
     def displacement(self, a: int, b: int) -> float:
         """Lateral displacement over rows a..b: the lateral speed integrated over the stretch."""
-        v = np.nan_to_num(self.v[a : b + 1])
-        return float(np.sum(v * self.dt[a : b + 1]))
+        return float(np.sum(self.v0[a : b + 1] * self.dt[a : b + 1]))
 
     def is_move(self, a: int, b: int, censored: bool) -> bool:
         """Whether rows a..b hold enough lateral displacement to be a lane change."""
@@ -458,7 +458,7 @@ class _MoveFinder:
 
     def split(self, a: int, b: int, sign: float) -> list[_Move]:
         """The moves of stretch a..b, split at deep dips of lateral speed (step 3)."""
-        mag = np.abs(np.nan_to_num(self.v[a : b + 1]))
+        mag = np.abs(self.v0[a : b + 1])
         n = len(mag)
         if n >= 5:
             interior = np.arange(1, n - 1)
@@ -477,7 +477,7 @@ class _MoveFinder:
 
     def merged(self) -> list[tuple[int, int]]:
         """The merged candidate stretches (step 1), those over ``max_stretch_s`` dropped."""
-        v = np.nan_to_num(self.v)
+        v = self.v0
         sign = np.sign(v)
         stretches = _stretches(np.abs(v) >= self.p.v_on, sign, self.run_start)
         merged: list[list[int]] = []
@@ -541,7 +541,7 @@ def _move_event(
     along = np.hypot(rows.x[b] - rows.x[a], rows.y[b] - rows.y[a])
     if span_t <= 0 or along / span_t < p.min_speed:
         return None
-    toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
+    toward = finder.v0[a : b + 1] * mv.sign
     # the peak moment: the middle of the frames within PEAK_PLATEAU of the peak speed (a
     # flat-topped speed profile has no single argmax that survives rounding)
     t_peak = _peak_time(toward, t, a)
@@ -612,7 +612,7 @@ def _lane_events(
         or (settled and displacement >= lp.min_crossing_displacement_m)
     ):
         return None
-    toward = np.nan_to_num(finder.v[a : b + 1]) * mv.sign
+    toward = finder.v0[a : b + 1] * mv.sign
     centre = a + int(np.argmax(toward))
     out: list[StretchEvent] = []
     for level in crossed:
