@@ -21,13 +21,24 @@ map-free and offline (it reads the whole episode):
   which ends a lane width away; a lane change swung across a boundary and back ends where the
   keepers do but leaves them by a metre or more in between;
 - with at least ``min_passers`` passers of whom at least ``share`` follow the same path, the
-  move is the road's, not a lane change.
+  move is the road's, not a lane change, unless the place where it ends says otherwise:
+- *arrivals* are the same read backwards in time: the other vehicles whose track goes through
+  P1 (flow frame at P1), seen ``L`` earlier, and they *came along the path* when their offsets
+  back along the road follow the path's. With at least ``min_passers`` arrivals of whom fewer
+  than ``share`` came along the path, the move ends among traffic that got there otherwise:
+  through traffic of the lane it moves into. That is a lane change even where every passer
+  of P0 makes it: a merge at a taper (an acceleration lane that ends, a lane drop), where
+  everyone in the ending lane must move over, into a lane with traffic of its own. A curve,
+  a lane shift or an on-ramp converging on a lane of its own ends among vehicles that came
+  the same way, and stays the road's. Fewer arrivals than ``min_passers`` decide nothing
+  (the passers' verdict stands).
 
 A vehicle in the next lane ends a lane width (2.7 m or more, the lane model's narrowest
 lattice) from a lane changer's path, a vehicle following it within a metre; a lane change that
 other drivers also make at the same place (before an exit) is made by few of those who pass
-there. Where nearly everyone must move over (a lane drop's taper), the check takes the move
-for the road's: a limitation, documented in docs/DETECTION.md. Designed on hand-built ramps
+there. Where the ending lane's traffic outnumbers the through traffic it merges into, the
+arrivals at P1 came mostly along the path and the merge is taken for the road's: a limitation,
+documented in docs/DETECTION.md. Designed on hand-built ramps and tapers
 (``tests/detect/test_road_paths.py``); the thresholds are geometric, not fitted on any data.
 """
 
@@ -148,6 +159,34 @@ class RoadPaths:
         self.rows = rows
         self.p = (params or RoadPathParams()).validate()
         self._trees: dict[int, tuple[cKDTree, np.ndarray, float]] = {}
+        self._backwards: RoadPaths | None = None
+
+    def backwards(self) -> RoadPaths:
+        """The same check on the rows read backwards in time (built on first use): row ``i``
+        is row ``n − 1 − i`` there, headings and flow directions turned round, so its passers
+        of a path are the arrivals of the path reversed."""
+        if self._backwards is None:
+            r, n = self.rows, len(self.rows.x)
+            rev = PathRows(
+                x=r.x[::-1],
+                y=r.y[::-1],
+                hx=-r.hx[::-1],
+                hy=-r.hy[::-1],
+                ux=-r.ux[::-1],
+                uy=-r.uy[::-1],
+                run_start=n - r.run_end[::-1],
+                run_end=n - r.run_start[::-1],
+                episode=r.episode[::-1],
+                agent=r.agent[::-1],
+            )
+            self._backwards = RoadPaths(rev, self.p)
+        return self._backwards
+
+    def arrivals(self, first: int, last: int, only: set[int] | None = None) -> tuple[int, int]:
+        """(arrivals at P1, arrivals that came along the path) of the path from row ``first``
+        to row ``last``: ``counts`` of the path reversed, on the rows read backwards."""
+        n = len(self.rows.x)
+        return self.backwards().counts(n - 1 - last, n - 1 - first, only)
 
     def _tree(self, episode: int) -> tuple[cKDTree, np.ndarray, float]:
         if episode not in self._trees:
@@ -329,7 +368,11 @@ class RoadPaths:
         if self._counts_plain(self._only(path, candidates))[1] < needed:
             return False
         passers, same = self._counts_at_once(path)
-        return passers >= p.min_passers and same >= p.share * passers
+        if not (passers >= p.min_passers and same >= p.share * passers):
+            return False
+        # where it ends: among through traffic that got there otherwise (a merge at a taper)
+        arrivals, came = self.arrivals(first, last)
+        return not (arrivals >= p.min_passers and came < p.share * arrivals)
 
 
 def _frame(

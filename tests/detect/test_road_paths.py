@@ -63,6 +63,41 @@ def _highway(angle: float = 0.7) -> tuple[pl.DataFrame, dict[str, float]]:
         t_change = t0 + (150.0 + 80.0 * j) / v
         paths[f"c{j}"] = (s, WIDTH + WIDTH * smooth_step(t, t_change, 3.0))
         crossings[f"c{j}"] = t_change + 1.5
+    return _view(paths, angle, "ramp"), crossings
+
+
+TAPER_M = (300.0, 360.0)  # [m] the acceleration lane ends: it narrows into lane 0 over these
+
+
+def _taper(angle: float = 0.7, through: bool = True) -> tuple[pl.DataFrame, dict[str, float]]:
+    """A 600 m view of three lanes and an acceleration lane (d = −3.7 m) that ends in a taper.
+
+    Keepers in every lane (none in lane 0 when ``through`` is False); eight vehicles of the
+    acceleration lane all move into lane 0 along the taper, the same path, crossing the lane
+    boundary (d = −1.85 m) half-way along it. Returns the tracks and every crossing time.
+    """
+    t = np.arange(round(DURATION * RATE) + 1) / RATE
+    paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    crossings: dict[str, float] = {}
+    for lane in range(3) if through else range(1, 3):
+        for j in range(9):
+            t0, v = 2.0 * lane + 6.0 * j - 20.0, 20.0 + lane
+            s = v * (t - t0)
+            paths[f"k{lane}{j}"] = (s, lane * WIDTH + 0.2 * ((j % 3) - 1) + 0 * s)
+    a, b = TAPER_M
+    for j in range(8):
+        t0, v = 5.0 * j - 4.0, 18.0
+        s = v * (t - t0)
+        paths[f"m{j}"] = (s, -WIDTH + WIDTH * smooth_step(s, a, b - a))
+        crossings[f"m{j}"] = t0 + 0.5 * (a + b) / v
+    return _view(paths, angle, "taper"), crossings
+
+
+def _view(
+    paths: dict[str, tuple[np.ndarray, np.ndarray]], angle: float, episode: str
+) -> pl.DataFrame:
+    """The tracks of road paths (s, d per frame) seen on 0 ≤ s ≤ 600 m, rotated and moved."""
+    t = np.arange(round(DURATION * RATE) + 1) / RATE
     c, sn = np.cos(angle), np.sin(angle)
     frames = []
     for agent, (s, d) in paths.items():
@@ -71,7 +106,7 @@ def _highway(angle: float = 0.7) -> tuple[pl.DataFrame, dict[str, float]]:
         frames.append(
             pl.DataFrame(
                 {
-                    "episode_id": "ramp",
+                    "episode_id": episode,
                     "frame": np.flatnonzero(seen).astype(np.int32),
                     "t": t[seen],
                     "agent_id": agent,
@@ -80,10 +115,9 @@ def _highway(angle: float = 0.7) -> tuple[pl.DataFrame, dict[str, float]]:
                 }
             )
         )
-    tracks = pl.concat(frames).with_columns(
+    return pl.concat(frames).with_columns(
         pl.lit(None, dtype=pl.Float64).alias("vx"), pl.lit(None, dtype=pl.Float64).alias("vy")
     )
-    return tracks, crossings
 
 
 def _lane_changes(events: pl.DataFrame) -> pl.DataFrame:
@@ -118,6 +152,46 @@ def test_without_the_check_the_ramp_approach_gives_lane_changes() -> None:
         assert ramp.height == 2 * 8, detector  # the approach and the merge
         first = ramp.group_by("agent_id").agg(pl.col("t").min())
         assert (first["t"] < first["agent_id"].replace_strict(crossings) - 2.0).all()
+
+
+@pytest.mark.parametrize("detector", ["lanes", "kinematic"])
+def test_a_merge_at_a_taper_is_a_lane_change(detector: str) -> None:
+    # every vehicle of the ending lane makes the same move, so the passers alone take it for
+    # the road's; it ends among lane 0's through traffic, which came straight: a lane change
+    tracks, crossings = _taper()
+    lc = _lane_changes(detect(tracks, detector=detector))
+    by_agent = {a: g for (a,), g in lc.group_by("agent_id")}
+    for agent, t_cross in crossings.items():
+        own = by_agent.get(agent, lc.clear())
+        assert own.height == 1, (agent, own)
+        assert own["t"][0] == pytest.approx(t_cross, abs=0.3), agent
+        assert own["direction"][0] == "left"
+    assert not [a for a in by_agent if a.startswith("k")]
+
+
+def test_without_the_arrivals_a_merge_at_a_taper_is_the_roads(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the test above can fail: read from P0 alone (no arrival counted at P1), every merge is
+    # dropped, in both detectors
+    from stylepredict.detection.road_paths import RoadPaths
+
+    tracks, _ = _taper()
+    monkeypatch.setattr(RoadPaths, "arrivals", lambda self, first, last, only=None: (0, 0))
+    for detector in ("lanes", "kinematic"):
+        assert _lane_changes(detect(tracks, detector=detector)).is_empty(), detector
+
+
+def test_a_merge_into_an_empty_lane_is_taken_for_the_roads() -> None:
+    # the limitation (docs/DETECTION.md): with no through traffic in lane 0, everyone who
+    # arrives where the merges end came along the taper, and the merges are dropped; with the
+    # check off they are lane changes
+    tracks, crossings = _taper(through=False)
+    off = DetectParams(road_paths=RoadPathParams(share=0.0))
+    for detector in ("lanes", "kinematic"):
+        assert _lane_changes(detect(tracks, detector=detector)).is_empty(), detector
+        merges = _lane_changes(detect(tracks, detector=detector, params=off))
+        assert merges["agent_id"].sort().to_list() == sorted(crossings), detector
 
 
 def test_passers_that_follow_the_path() -> None:
@@ -211,6 +285,41 @@ def test_passers_counted_by_hand() -> None:
     assert not RoadPaths(rows, RoadPathParams(min_passers=2, share=0.6)).is_road(first, last)
 
 
+def test_arrivals_counted_by_hand() -> None:
+    # rows built by hand, the flow along +x: a mover merges from (0, −3.7) to (50, 0). At P1:
+    # A keeps y = 0.5 (an arrival that came otherwise), B drives the mover's path a metre
+    # behind (came along it), C keeps y = 0 but starts at x = 20 (not seen 50 m earlier: no
+    # arrival), D keeps y = 3 (more than 1 m across: no arrival), E drives the other way
+    from stylepredict.detection.road_paths import RoadPaths
+
+    x = np.arange(-20.0, 71.0, 2.0)
+    merge = -3.7 + 3.7 * np.clip(x / 50.0, 0.0, 1.0)
+    tracks = {
+        "mover": (x, merge),
+        "A": (x, np.full_like(x, 0.5)),
+        "B": (x - 1.0, -3.7 + 3.7 * np.clip((x - 1.0) / 50.0, 0.0, 1.0)),
+        "C": (x[x >= 20.0], np.zeros(int((x >= 20.0).sum()))),
+        "D": (x, np.full_like(x, 3.0)),
+        "E": (x[::-1], np.zeros_like(x)),
+    }
+    rows = _rows_by_hand([(px, py, code) for code, (px, py) in enumerate(tracks.values())])
+    first, last = int(np.flatnonzero(x == 0.0)[0]), int(np.flatnonzero(x == 50.0)[0])
+    paths = RoadPaths(rows, RoadPathParams(min_passers=2))
+    assert paths.arrivals(first, last) == (2, 1)
+    # from P0 only B passes (A, C, D are more than 1 m across at x = 0)
+    assert paths.counts(first, last) == (1, 1)
+    # B alone passes and follows; of the two arrivals one came along: half is enough to leave
+    # it the road's at share 0.5, and not at 0.6
+    assert RoadPaths(rows, RoadPathParams(min_passers=1)).is_road(first, last)
+    assert not RoadPaths(rows, RoadPathParams(min_passers=1, share=0.6)).is_road(first, last)
+    # without A, every arrival came along the path: the road's at 0.6 as well
+    rows_b = _rows_by_hand(
+        [(px, py, code) for code, (name, (px, py)) in enumerate(tracks.items()) if name != "A"]
+    )
+    assert RoadPaths(rows_b, RoadPathParams(min_passers=1)).arrivals(first, last) == (1, 1)
+    assert RoadPaths(rows_b, RoadPathParams(min_passers=1, share=0.6)).is_road(first, last)
+
+
 def test_counts_at_once_equal_counts_one_passer_at_a_time() -> None:
     # the vectorised count against the plain loop, on every lane change of the ramp scene and
     # on random stretches of its tracks (ramps, keepers, exits; passers on either side)
@@ -232,8 +341,14 @@ def test_counts_at_once_equal_counts_one_passer_at_a_time() -> None:
         # the shortcut of ``is_road`` (followers looked for near the path first) decides as
         # the counts do
         passers, same = fast
-        roads += passers >= 3 and same >= 0.5 * passers
-        assert paths.is_road(int(start), last) == (passers >= 3 and same >= 0.5 * passers)
+        arrivals = paths.arrivals(int(start), last)
+        back = paths.backwards()
+        n = len(f.x)
+        assert arrivals == back.counts_reference(n - 1 - last, n - 1 - int(start))
+        forward = passers >= 3 and same >= 0.5 * passers
+        against = arrivals[0] >= 3 and arrivals[1] < 0.5 * arrivals[0]
+        roads += forward
+        assert paths.is_road(int(start), last) == (forward and not against)
     assert checked > 100  # most stretches have passers
     assert roads > 10  # and some are the road's (ramps, exits, keepers)
 
