@@ -30,16 +30,18 @@ map-free and offline (it reads the whole episode):
   of P0 makes it: a merge at a taper (an acceleration lane that ends, a lane drop), where
   everyone in the ending lane must move over, into a lane with traffic of its own. A curve,
   a lane shift or an on-ramp converging on a lane of its own ends among vehicles that came
-  the same way, and stays the road's. Fewer arrivals than ``min_passers`` decide nothing
+  the same way, and stays the road's. Fewer arrivals than ``min_passers``, or a path not
+  checked from P1 (no flow there, or under ``min_along_m`` in its frame), decide nothing
   (the passers' verdict stands).
 
 A vehicle in the next lane ends a lane width (2.7 m or more, the lane model's narrowest
 lattice) from a lane changer's path, a vehicle following it within a metre; a lane change that
 other drivers also make at the same place (before an exit) is made by few of those who pass
-there. Where the ending lane's traffic outnumbers the through traffic it merges into, the
-arrivals at P1 came mostly along the path and the merge is taken for the road's: a limitation,
-documented in docs/DETECTION.md. Designed on hand-built ramps and tapers
-(``tests/detect/test_road_paths.py``); the thresholds are geometric, not fitted on any data.
+there. Where the ending lane's traffic is at least as dense as the through traffic it merges
+into, half or more of the arrivals at P1 came along the path (a tie stays the road's) and the
+merge is taken for the road's: a limitation, documented in docs/DETECTION.md. Designed on
+hand-built ramps and tapers (``tests/detect/test_road_paths.py``); the thresholds are
+geometric, not fitted on any data.
 """
 
 from __future__ import annotations

@@ -72,9 +72,10 @@ TAPER_M = (300.0, 360.0)  # [m] the acceleration lane ends: it narrows into lane
 def _taper(angle: float = 0.7, through: bool = True) -> tuple[pl.DataFrame, dict[str, float]]:
     """A 600 m view of three lanes and an acceleration lane (d = −3.7 m) that ends in a taper.
 
-    Keepers in every lane (none in lane 0 when ``through`` is False); eight vehicles of the
-    acceleration lane all move into lane 0 along the taper, the same path, crossing the lane
-    boundary (d = −1.85 m) half-way along it. Returns the tracks and every crossing time.
+    Keepers in every lane (none in lane 0 when ``through`` is False); six vehicles of the
+    acceleration lane, 7 s apart, all move into lane 0 along the taper, the same path,
+    crossing the lane boundary (d = −1.85 m) half-way along it; lane 0's keepers are 6 s
+    apart. Returns the tracks and every crossing time.
     """
     t = np.arange(round(DURATION * RATE) + 1) / RATE
     paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -85,8 +86,8 @@ def _taper(angle: float = 0.7, through: bool = True) -> tuple[pl.DataFrame, dict
             s = v * (t - t0)
             paths[f"k{lane}{j}"] = (s, lane * WIDTH + 0.2 * ((j % 3) - 1) + 0 * s)
     a, b = TAPER_M
-    for j in range(8):
-        t0, v = 5.0 * j - 4.0, 18.0
+    for j in range(6):
+        t0, v = 7.0 * j - 4.0, 18.0
         s = v * (t - t0)
         paths[f"m{j}"] = (s, -WIDTH + WIDTH * smooth_step(s, a, b - a))
         crossings[f"m{j}"] = t0 + 0.5 * (a + b) / v
@@ -164,7 +165,7 @@ def test_a_merge_at_a_taper_is_a_lane_change(detector: str) -> None:
     for agent, t_cross in crossings.items():
         own = by_agent.get(agent, lc.clear())
         assert own.height == 1, (agent, own)
-        assert own["t"][0] == pytest.approx(t_cross, abs=0.3), agent
+        assert own["t"][0] == pytest.approx(t_cross, abs=0.05), agent
         assert own["direction"][0] == "left"
     assert not [a for a in by_agent if a.startswith("k")]
 
@@ -289,7 +290,9 @@ def test_arrivals_counted_by_hand() -> None:
     # rows built by hand, the flow along +x: a mover merges from (0, −3.7) to (50, 0). At P1:
     # A keeps y = 0.5 (an arrival that came otherwise), B drives the mover's path a metre
     # behind (came along it), C keeps y = 0 but starts at x = 20 (not seen 50 m earlier: no
-    # arrival), D keeps y = 3 (more than 1 m across: no arrival), E drives the other way
+    # arrival), D keeps y = 3 (more than 1 m across: no arrival), E drives the other way, and
+    # G passes P0 0.9 m right of the mover and drifts 0.9 m further right: it follows the path
+    # from P0 (within 1 m) but ends 1.8 m from P1 (no arrival)
     from stylepredict.detection.road_paths import RoadPaths
 
     x = np.arange(-20.0, 71.0, 2.0)
@@ -301,23 +304,69 @@ def test_arrivals_counted_by_hand() -> None:
         "C": (x[x >= 20.0], np.zeros(int((x >= 20.0).sum()))),
         "D": (x, np.full_like(x, 3.0)),
         "E": (x[::-1], np.zeros_like(x)),
+        "G": (x, merge - 0.9 - 0.9 * np.clip(x / 50.0, 0.0, 1.0)),
     }
-    rows = _rows_by_hand([(px, py, code) for code, (px, py) in enumerate(tracks.values())])
+
+    def rows_of(names: list[str]) -> PathRows:
+        return _rows_by_hand([(*tracks[name], code) for code, name in enumerate(names)])
+
+    rows = rows_of(list(tracks))
     first, last = int(np.flatnonzero(x == 0.0)[0]), int(np.flatnonzero(x == 50.0)[0])
-    paths = RoadPaths(rows, RoadPathParams(min_passers=2))
-    assert paths.arrivals(first, last) == (2, 1)
-    # from P0 only B passes (A, C, D are more than 1 m across at x = 0)
-    assert paths.counts(first, last) == (1, 1)
-    # B alone passes and follows; of the two arrivals one came along: half is enough to leave
-    # it the road's at share 0.5, and not at 0.6
-    assert RoadPaths(rows, RoadPathParams(min_passers=1)).is_road(first, last)
-    assert not RoadPaths(rows, RoadPathParams(min_passers=1, share=0.6)).is_road(first, last)
-    # without A, every arrival came along the path: the road's at 0.6 as well
-    rows_b = _rows_by_hand(
-        [(px, py, code) for code, (name, (px, py)) in enumerate(tracks.items()) if name != "A"]
-    )
-    assert RoadPaths(rows_b, RoadPathParams(min_passers=1)).arrivals(first, last) == (1, 1)
-    assert RoadPaths(rows_b, RoadPathParams(min_passers=1, share=0.6)).is_road(first, last)
+    paths = RoadPaths(rows)
+    assert paths.arrivals(first, last) == (2, 1)  # A and B
+    assert paths.counts(first, last) == (2, 2)  # B and G
+    # two passers, both following; of the two arrivals one came along: a half leaves it the
+    # road's at share 0.5, and not at 0.6; with min_passers 3 nothing is decided
+    assert RoadPaths(rows, RoadPathParams(min_passers=2)).is_road(first, last)
+    assert not RoadPaths(rows, RoadPathParams(min_passers=2, share=0.6)).is_road(first, last)
+    assert not RoadPaths(rows, RoadPathParams(min_passers=3, share=0.6)).is_road(first, last)
+    # without A, one arrival, which came along: too few to decide at min_passers 2, so the
+    # passers' verdict stands; at min_passers 1 it decides, and agrees
+    rows_b = rows_of([name for name in tracks if name != "A"])
+    assert RoadPaths(rows_b).arrivals(first, last) == (1, 1)
+    assert RoadPaths(rows_b, RoadPathParams(min_passers=2, share=0.6)).is_road(first, last)
+    # without B, A alone arrives and came otherwise: at min_passers 2 it is too few and the
+    # passers (G alone, too few as well) decide nothing; at min_passers 1 A says lane change
+    rows_a = rows_of([name for name in tracks if name != "B"])
+    assert RoadPaths(rows_a).arrivals(first, last) == (1, 0)
+    assert RoadPaths(rows_a).counts(first, last) == (1, 1)
+    assert not RoadPaths(rows_a, RoadPathParams(min_passers=1)).is_road(first, last)
+    rows_ab = rows_of([name for name in tracks if name not in ("A", "B")])
+    assert RoadPaths(rows_ab, RoadPathParams(min_passers=1)).is_road(first, last)
+
+
+def test_arrivals_are_the_passers_of_the_scene_played_backwards() -> None:
+    # the reversal checked from outside: the tracks with time run backwards go through the
+    # signals again, and the passers of each path there are the arrivals of the path here
+    from stylepredict.detection.flow import FlowParams
+    from stylepredict.detection.road_paths import RoadPaths, path_rows
+    from stylepredict.detection.signals import compute_signals
+
+    rng = np.random.default_rng(7)
+    for tracks in (_highway(angle=-2.0)[0], _taper()[0]):
+        last_frame, last_t = int(tracks["frame"].max()), float(tracks["t"].max())
+        backwards = tracks.with_columns(
+            (last_frame - pl.col("frame")).alias("frame"), (last_t - pl.col("t")).alias("t")
+        ).sort("episode_id", "agent_id", "frame")
+        ahead = compute_signals(tracks.sort("episode_id", "agent_id", "frame"), FlowParams())
+        behind = compute_signals(backwards, FlowParams())
+        paths, mirrored = RoadPaths(path_rows(ahead)), RoadPaths(path_rows(behind))
+        keys = zip(behind.table["agent_id"].to_list(), behind.table["frame"].to_list(), strict=True)
+        row_of = {key: i for i, key in enumerate(keys)}
+        agents, frames = ahead.table["agent_id"].to_list(), ahead.table["frame"].to_list()
+        f = ahead.flow
+        counted = 0
+        for start in rng.choice(len(f.x), size=150, replace=False):
+            first = int(start)
+            last = min(first + int(rng.integers(20, 60)), int(f.run_end[first]) - 1)
+            there = (
+                row_of[(agents[last], last_frame - frames[last])],
+                row_of[(agents[first], last_frame - frames[first])],
+            )
+            arrivals = paths.arrivals(first, last)
+            assert arrivals == mirrored.counts(*there), (first, last)
+            counted += arrivals[0] > 0
+        assert counted > 50
 
 
 def test_counts_at_once_equal_counts_one_passer_at_a_time() -> None:
