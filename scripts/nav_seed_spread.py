@@ -1,0 +1,96 @@
+"""How far Table V's cells move between training seeds, beside their intervals over episodes.
+
+Usage: python scripts/nav_seed_spread.py DIR [DIR ...]
+
+Each DIR is a finished ``stylepredict nav grid --out DIR`` (its ``table_v.parquet``), one per
+training seed (``--seed``), the rest of the command the same. For every cell (n, traffic,
+policy): each run's mean speed, lane changes, collision rate and return, their range over the
+runs, and the mean width of the runs' 95 % bootstrap intervals over episodes (which say how
+well 100 episodes pin down *one trained policy*, not how much training moves it). Then, per
+(n, traffic, run), whether the GCN policy beats the MLP one on return and on collisions.
+Results in docs/REPORT.md (*Table V over training seeds*).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import polars as pl
+
+TRAFFIC_ORDER = {"default": 0, "conservative": 1, "aggressive": 2}
+
+
+def read_runs(folders: list[Path]) -> pl.DataFrame:
+    """The folders' ``table_v.parquet`` rows, with a ``run`` column (the folder's position)."""
+    frames = []
+    for k, folder in enumerate(folders):
+        path = folder / "table_v.parquet"
+        if not path.is_file():
+            raise SystemExit(f"{path}: no table_v.parquet (is the grid finished?)")
+        frames.append(pl.read_parquet(path).with_columns(pl.lit(k).alias("run")))
+    return pl.concat(frames)
+
+
+def spread_table(runs: pl.DataFrame) -> str:
+    """The per-cell Markdown table: runs' values (in run order), their range, interval widths."""
+
+    def values(g: pl.DataFrame, column: str, digits: int = 2) -> str:
+        return "/".join(f"{v:.{digits}f}" for v in g[column].to_list())
+
+    def span(g: pl.DataFrame, column: str) -> float:
+        return float(g[column].max()) - float(g[column].min())  # type: ignore[arg-type]
+
+    def width(g: pl.DataFrame, stem: str) -> float:
+        return float((g[f"{stem}_ci_high"] - g[f"{stem}_ci_low"]).mean())  # type: ignore[arg-type]
+
+    lines = [
+        "| n | traffic | policy | speed [m/s] per run (range) | speed interval width | paper "
+        "| lane changes per run (range) | LC interval width | paper | collision rate per run "
+        "| return per run (range) | return interval width |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    cells = runs.sort("run").group_by("vehicles", "traffic", "policy", maintain_order=True)
+    ordered = [((int(n), str(tr), str(pol)), g) for (n, tr, pol), g in cells]
+    ordered.sort(key=lambda item: (-item[0][0], TRAFFIC_ORDER.get(item[0][1], 9), item[0][2]))
+    for (n, traffic, policy), g in ordered:
+        lines.append(
+            f"| {n} | {traffic} | {policy.upper()} | {values(g, 'avg_speed')} "
+            f"({span(g, 'avg_speed'):.2f}) | {width(g, 'avg_speed'):.2f} | "
+            f"{g['avg_speed_paper'][0]} | {values(g, 'lane_changes')} "
+            f"({span(g, 'lane_changes'):.2f}) | {width(g, 'lane_changes'):.2f} | "
+            f"{g['lane_changes_paper'][0]} | {values(g, 'collision_rate')} | "
+            f"{values(g, 'mean_return', 1)} ({span(g, 'mean_return'):.1f}) | "
+            f"{width(g, 'return'):.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def gcn_against_mlp(runs: pl.DataFrame) -> tuple[int, int, int]:
+    """(pairs, pairs where the GCN's return is higher, pairs where it collides less): one pair
+    per (n, traffic, run) that has both policies."""
+    if not {"gcn", "mlp"} <= set(runs["policy"].to_list()):
+        return 0, 0, 0
+    wide = runs.pivot(
+        on="policy", index=["vehicles", "traffic", "run"], values=["mean_return", "collision_rate"]
+    ).drop_nulls(["mean_return_gcn", "mean_return_mlp"])
+    better = int((wide["mean_return_gcn"] > wide["mean_return_mlp"]).sum())
+    safer = int((wide["collision_rate_gcn"] < wide["collision_rate_mlp"]).sum())
+    return wide.height, better, safer
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+", type=Path, help="finished `nav grid --out` folders")
+    args = ap.parse_args()
+    runs = read_runs(args.folders)
+    print(spread_table(runs))
+    pairs, better, safer = gcn_against_mlp(runs)
+    print(
+        f"\nGCN against MLP over {pairs} (n, traffic, run) pairs: higher return in {better}, "
+        f"fewer collisions in {safer}."
+    )
+
+
+if __name__ == "__main__":
+    main()
