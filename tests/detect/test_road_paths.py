@@ -125,21 +125,27 @@ def _lane_changes(events: pl.DataFrame) -> pl.DataFrame:
     return events.filter(pl.col("style") == "lane_change")
 
 
-@pytest.mark.parametrize("detector", ["lanes", "kinematic"])
-def test_the_ramp_approach_is_the_road_and_merges_are_lane_changes(detector: str) -> None:
-    tracks, crossings = _highway()
+def _one_left_lane_change_at_each_crossing(
+    tracks: pl.DataFrame, crossings: dict[str, float], detector: str, tolerance_s: float
+) -> None:
+    """One left lane change per crossing, at it within ``tolerance_s``; none for a keeper."""
     lc = _lane_changes(detect(tracks, detector=detector))
     by_agent = {a: g for (a,), g in lc.group_by("agent_id")}
-    # every merge and every lane change is one event at its crossing; the ramp approach,
-    # which every ramp vehicle makes along one path, is none
     for agent, t_cross in crossings.items():
         own = by_agent.get(agent, lc.clear())
         assert own.height == 1, (agent, own)
-        assert own["t"][0] == pytest.approx(t_cross, abs=0.3), agent
+        assert own["t"][0] == pytest.approx(t_cross, abs=tolerance_s), agent
         assert own["direction"][0] == "left"
-    # no keeper has one (the exits, which leave lane 0 with its through traffic, are not
-    # checked here: see docs/DETECTION.md, Limitations)
     assert not [a for a in by_agent if a.startswith("k")]
+
+
+@pytest.mark.parametrize("detector", ["lanes", "kinematic"])
+def test_the_ramp_approach_is_the_road_and_merges_are_lane_changes(detector: str) -> None:
+    # every merge and every lane change is one event at its crossing; the ramp approach,
+    # which every ramp vehicle makes along one path, is none; no keeper has one (the exits,
+    # which leave lane 0 with its through traffic, are not checked here: see
+    # docs/DETECTION.md, Limitations)
+    _one_left_lane_change_at_each_crossing(*_highway(), detector, tolerance_s=0.3)
 
 
 def test_without_the_check_the_ramp_approach_gives_lane_changes() -> None:
@@ -159,15 +165,7 @@ def test_without_the_check_the_ramp_approach_gives_lane_changes() -> None:
 def test_a_merge_at_a_taper_is_a_lane_change(detector: str) -> None:
     # every vehicle of the ending lane makes the same move, so the passers alone take it for
     # the road's; it ends among lane 0's through traffic, which came straight: a lane change
-    tracks, crossings = _taper()
-    lc = _lane_changes(detect(tracks, detector=detector))
-    by_agent = {a: g for (a,), g in lc.group_by("agent_id")}
-    for agent, t_cross in crossings.items():
-        own = by_agent.get(agent, lc.clear())
-        assert own.height == 1, (agent, own)
-        assert own["t"][0] == pytest.approx(t_cross, abs=0.05), agent
-        assert own["direction"][0] == "left"
-    assert not [a for a in by_agent if a.startswith("k")]
+    _one_left_lane_change_at_each_crossing(*_taper(), detector, tolerance_s=0.05)
 
 
 def test_without_the_arrivals_a_merge_at_a_taper_is_the_roads(
