@@ -302,6 +302,79 @@ def test_lanes_that_wander_along_a_long_road_are_followed() -> None:
     assert t == pytest.approx(t_cross, abs=0.2)
 
 
+SHIFT_AT_M, SHIFT_M = 400.0, 40.0  # [m] the lanes shift sideways over 400–440 m
+
+
+def _shifted_road(shift: float) -> tuple[pl.DataFrame, dict[str, float]]:
+    """800 m of three 3.7 m lanes that all shift ``shift`` to the left over 40 m at 400 m (a
+    lane shift at roadworks, lanes that do not line up across an intersection), 42 keepers
+    and 16 lane changers (lane 0 → 1 and 1 → 2, 4 s moves starting at 150–650 m). Returns the
+    tracks and each lane change's crossing time."""
+    width = 3.7
+    rng = np.random.default_rng(0)
+    t = np.arange(round(90.0 * RATE) + 1) / RATE
+    paths: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    crossings: dict[str, float] = {}
+    for lane in range(3):
+        for j in range(14):
+            s = (20.0 + lane) * (t - (2.0 * lane + 6.0 * j - 25.0))
+            paths[f"k{lane}{j}"] = (s, lane * width + 0.15 * rng.standard_normal() + 0 * s)
+    for k, (at, lane) in enumerate(
+        (at, lane)
+        for at in (150.0, 250.0, 330.0, 380.0, 420.0, 470.0, 550.0, 650.0)
+        for lane in (0, 1)
+    ):
+        s = 21.0 * (t - 3.0 * k)
+        t_start = 3.0 * k + at / 21.0
+        paths[f"c{k}"] = (s, lane * width + width * smooth_step(t, t_start, 4.0))
+        crossings[f"c{k}"] = t_start + 2.0
+    frames = []
+    for agent, (s, d) in paths.items():
+        seen = (s >= 0.0) & (s <= 800.0)
+        d = d + shift * smooth_step(s, SHIFT_AT_M, SHIFT_M)
+        x, y = s[seen], d[seen]
+        frames.append(
+            pl.DataFrame(
+                {
+                    "episode_id": "shift",
+                    "frame": np.flatnonzero(seen).astype(np.int32),
+                    "t": t[seen],
+                    "agent_id": agent,
+                    "x": np.cos(0.5) * x - np.sin(0.5) * y,
+                    "y": np.sin(0.5) * x + np.cos(0.5) * y,
+                }
+            )
+        )
+    return pl.concat(frames), crossings
+
+
+def test_a_sharp_lane_shift_costs_timing_near_it_not_lane_changes() -> None:
+    # the phase along the road is measured on ± 200 m stretches, so a shift of half a lane
+    # over 40 m is smoothed: the lanes stay confident and every lane change is found within
+    # 1 s, but those that cross within about 50 m of the shift are timed off by up to half a
+    # second (docs/DETECTION.md, Limitations); without the shift every one is within 0.05 s
+    for shift, near, far in ((0.0, 0.05, 0.05), (1.85, 0.7, 0.3)):
+        tracks, crossings = _shifted_road(shift)
+        (ln,) = lane_model(compute_signals(tracks)).lanes
+        assert ln.confident, shift
+        lc = detect(tracks, detector="lanes").filter(pl.col("style") == "lane_change")
+        assert not lc.filter(pl.col("agent_id").str.starts_with("k")).height, shift
+        for agent, t_cross in crossings.items():
+            own = _lane_changes(lc, agent)
+            assert own.height == 1, (shift, agent)
+            assert own["direction"][0] == "left"
+            crossing_at = 21.0 * (t_cross - 3.0 * int(agent[1:]))  # [m] along the road
+            close = abs(crossing_at - (SHIFT_AT_M + 0.5 * SHIFT_M)) < 60.0
+            assert own["t"][0] == pytest.approx(t_cross, abs=near if close else far), agent
+    # the control: one phase for the road puts the lattice between the two sides, and lane
+    # changes far from the shift are off by more than 0.3 s (up to 0.7 s)
+    tracks, crossings = _shifted_road(1.85)
+    flat = DetectParams(lanes=LaneModelParams(phase_window_m=0.0))
+    lc = detect(tracks, detector="lanes", params=flat).filter(pl.col("style") == "lane_change")
+    worst = max(abs(float(_lane_changes(lc, a)["t"][0]) - t) for a, t in crossings.items())
+    assert worst > 0.5
+
+
 def test_merges_from_an_auxiliary_lane_are_timed_at_the_crossing() -> None:
     # a highway on-ramp: three lanes of 3.7 m with 24 keepers; six vehicles come in from the
     # ramp 8 m to the right (tangent to the auxiliary lane after 100 m) and merge from the
