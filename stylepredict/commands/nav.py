@@ -1,4 +1,4 @@
-"""CLI commands of the nav area: ``stylepredict nav train|evaluate|table|grid``.
+"""CLI commands of the nav area: ``stylepredict nav train|evaluate|table|grid|spread``.
 
 Heavy imports (torch, stable-baselines3, highway-env, mlflow) happen inside the command bodies.
 """
@@ -22,6 +22,10 @@ TRAIN_EXAMPLE = (
 EVALUATE_EXAMPLE = "Example: stylepredict nav evaluate nav-policy --episodes 10 --out nav-eval"
 TABLE_EXAMPLE = "Example: stylepredict nav table nav-eval/table_v.parquet random/table_v.parquet"
 GRID_EXAMPLE = "Example: stylepredict nav grid --preset quick --out nav-table-v"
+SPREAD_EXAMPLE = (
+    "Example: for s in 0 1 2; do stylepredict nav grid --seed $s --out seed$s; done; "
+    "stylepredict nav spread seed0 seed1 seed2"
+)
 
 
 @nav_app.command("train", epilog=TRAIN_EXAMPLE)
@@ -145,6 +149,27 @@ def table(
         except (OSError, pl.exceptions.PolarsError) as exc:
             raise NavConfigError(f"{path}: cannot read table_v parquet: {exc}") from None
     typer.echo(format_table_v(table_v(pl.concat(frames, how="diagonal_relaxed"))))
+
+
+@nav_app.command("spread", epilog=SPREAD_EXAMPLE)
+def spread(
+    folders: list[Path] = typer.Argument(
+        ...,
+        help="Finished `nav grid --out` folders, one per training seed.",
+        exists=True,
+        file_okay=False,
+    ),
+) -> None:
+    """Table V across training seeds: each run's cells, their range, the episode intervals."""
+    from stylepredict.nav.seeds import gcn_against_mlp, read_runs, spread_table
+
+    runs = read_runs(folders)
+    typer.echo(spread_table(runs))
+    pairs, better, safer = gcn_against_mlp(runs)
+    typer.echo(
+        f"\nGCN against MLP over {pairs} (n, traffic, run) pairs: higher return in {better}, "
+        f"fewer collisions in {safer}."
+    )
 
 
 @nav_app.command("grid", epilog=GRID_EXAMPLE)

@@ -1,4 +1,4 @@
-"""``scripts/nav_seed_spread.py``: Table V's cells across training seeds, counted by hand."""
+"""``stylepredict nav spread``: Table V's cells across training seeds, counted by hand."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ from pathlib import Path
 
 import polars as pl
 import pytest
-from detect.scripts import load_script
 
-spread = load_script("nav_seed_spread")
+from stylepredict.cli import main
+from stylepredict.nav import seeds as spread
+from stylepredict.nav.errors import NavConfigError
 
 
 def _run(folder: Path, rows: list[tuple[str, int, str, float, float, float]]) -> Path:
@@ -63,13 +64,25 @@ def test_a_cell_without_its_other_policy_is_no_pair(tmp_path: Path) -> None:
     assert "| 20 | aggressive | MLP | 29.00 (0.00) |" in spread.spread_table(runs)
 
 
-def test_an_unfinished_grid_is_a_clear_error(tmp_path: Path) -> None:
+def test_an_unfinished_grid_or_an_old_table_is_a_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     (tmp_path / "empty").mkdir()
-    with pytest.raises(SystemExit, match=r"no table_v\.parquet"):
+    with pytest.raises(NavConfigError, match=r"no table_v\.parquet"):
         spread.read_runs([tmp_path / "empty"])
+    old = _run(tmp_path / "old", [("mlp", 10, "default", 25.0, 0.5, 20.0)])
+    pl.read_parquet(old / "table_v.parquet").drop("avg_speed_ci_low").write_parquet(
+        old / "table_v.parquet"
+    )
+    with pytest.raises(NavConfigError, match=r"field 'avg_speed_ci_low' missing"):
+        spread.read_runs([old])
+    # the command: one line, exit status 2
+    assert main(["nav", "spread", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert "no table_v.parquet" in err and len(err.strip().splitlines()) == 1
 
 
-def test_on_a_tiny_grid(tmp_path: Path) -> None:
+def test_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # the route a user takes: two real `nav grid` folders (tiny), then the script's functions
     from stylepredict.nav.grid import run_table_v
 
@@ -90,3 +103,8 @@ def test_on_a_tiny_grid(tmp_path: Path) -> None:
     pairs, better, safer = spread.gcn_against_mlp(runs)
     assert pairs == 2 and 0 <= better <= 2 and 0 <= safer <= 2
     assert len(spread.spread_table(runs).splitlines()) == 4
+    # the command a user types prints the same table and the counts
+    assert main(["nav", "spread", *map(str, folders)]) == 0
+    out = capsys.readouterr().out
+    assert spread.spread_table(runs) in out
+    assert f"over 2 (n, traffic, run) pairs: higher return in {better}," in out

@@ -1,34 +1,67 @@
 """How far Table V's cells move between training seeds, beside their intervals over episodes.
 
-Usage: python scripts/nav_seed_spread.py DIR [DIR ...]
-
-Each DIR is a finished ``stylepredict nav grid --out DIR`` (its ``table_v.parquet``), one per
-training seed (``--seed``), the rest of the command the same. For every cell (n, traffic,
-policy): each run's mean speed, lane changes, collision rate and return, their range over the
-runs, and the mean width of the runs' 95 % bootstrap intervals over episodes (which say how
-well 100 episodes pin down *one trained policy*, not how much training moves it). Then, per
-(n, traffic, run), whether the GCN policy beats the MLP one on return and on collisions.
-Results in docs/REPORT.md (*Table V over training seeds*).
+``stylepredict nav spread DIR [DIR ...]``: each DIR is a finished ``stylepredict nav grid --out
+DIR`` (its ``table_v.parquet``), one per training seed (``--seed``), the rest of the command the
+same. For every cell (n, traffic, policy): each run's mean speed, lane changes, collision rate
+and return, their range over the runs, and the mean width of the runs' 95 % bootstrap
+intervals over episodes (which say how well the evaluation episodes pin down *one trained
+policy*, not how much training moves it). Then, per (n, traffic, run), whether the GCN policy
+beats the MLP one on return and on collisions. Results in docs/REPORT.md (*Table V over three
+training seeds*).
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import polars as pl
 
+from stylepredict.nav.errors import NavConfigError
+
 TRAFFIC_ORDER = {"default": 0, "conservative": 1, "aggressive": 2}
+COLUMNS = (
+    "policy",
+    "vehicles",
+    "traffic",
+    "avg_speed",
+    "avg_speed_ci_low",
+    "avg_speed_ci_high",
+    "avg_speed_paper",
+    "lane_changes",
+    "lane_changes_ci_low",
+    "lane_changes_ci_high",
+    "lane_changes_paper",
+    "collision_rate",
+    "mean_return",
+    "return_ci_low",
+    "return_ci_high",
+)  # what the spread reads of a table_v.parquet
 
 
 def read_runs(folders: list[Path]) -> pl.DataFrame:
-    """The folders' ``table_v.parquet`` rows, with a ``run`` column (the folder's position)."""
+    """The folders' ``table_v.parquet`` rows, with a ``run`` column (the folder's position).
+
+    Raises:
+        NavConfigError: a folder without a readable ``table_v.parquet``, or one that lacks a
+            column the spread reads.
+    """
     frames = []
     for k, folder in enumerate(folders):
         path = folder / "table_v.parquet"
         if not path.is_file():
-            raise SystemExit(f"{path}: no table_v.parquet (is the grid finished?)")
-        frames.append(pl.read_parquet(path).with_columns(pl.lit(k).alias("run")))
+            raise NavConfigError(f"{path}: no table_v.parquet (is the grid finished?)")
+        try:
+            frame = pl.read_parquet(path)
+        except (OSError, pl.exceptions.PolarsError) as exc:
+            raise NavConfigError(f"{path}: cannot read table_v parquet: {exc}") from None
+        missing = [c for c in COLUMNS if c not in frame.columns]
+        if missing:
+            raise NavConfigError(
+                f"{path}: field {missing[0]!r} missing (a table_v.parquet of an older version?)"
+            )
+        frames.append(frame.select(COLUMNS).with_columns(pl.lit(k).alias("run")))
+    if not frames:
+        raise NavConfigError("no grid folders given")
     return pl.concat(frames)
 
 
@@ -77,20 +110,3 @@ def gcn_against_mlp(runs: pl.DataFrame) -> tuple[int, int, int]:
     better = int((wide["mean_return_gcn"] > wide["mean_return_mlp"]).sum())
     safer = int((wide["collision_rate_gcn"] < wide["collision_rate_mlp"]).sum())
     return wide.height, better, safer
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folders", nargs="+", type=Path, help="finished `nav grid --out` folders")
-    args = ap.parse_args()
-    runs = read_runs(args.folders)
-    print(spread_table(runs))
-    pairs, better, safer = gcn_against_mlp(runs)
-    print(
-        f"\nGCN against MLP over {pairs} (n, traffic, run) pairs: higher return in {better}, "
-        f"fewer collisions in {safer}."
-    )
-
-
-if __name__ == "__main__":
-    main()
