@@ -23,8 +23,8 @@ EVALUATE_EXAMPLE = "Example: stylepredict nav evaluate nav-policy --episodes 10 
 TABLE_EXAMPLE = "Example: stylepredict nav table nav-eval/table_v.parquet random/table_v.parquet"
 GRID_EXAMPLE = "Example: stylepredict nav grid --preset quick --out nav-table-v"
 SPREAD_EXAMPLE = (
-    "Example: for s in 0 1 2; do stylepredict nav grid --seed $s --out seed$s; done; "
-    "stylepredict nav spread seed0 seed1 seed2"
+    "Example: stylepredict nav spread seed0 seed1 seed2 (each folder from `stylepredict nav "
+    "grid --seed S --out seedS`)"
 )
 
 
