@@ -184,11 +184,11 @@ class RoadPaths:
             self._backwards = RoadPaths(rev, self.p)
         return self._backwards
 
-    def arrivals(self, first: int, last: int, only: set[int] | None = None) -> tuple[int, int]:
+    def arrivals(self, first: int, last: int) -> tuple[int, int]:
         """(arrivals at P1, arrivals that came along the path) of the path from row ``first``
         to row ``last``: ``counts`` of the path reversed, on the rows read backwards."""
         n = len(self.rows.x)
-        return self.backwards().counts(n - 1 - last, n - 1 - first, only)
+        return self.backwards().counts(n - 1 - last, n - 1 - first)
 
     def _tree(self, episode: int) -> tuple[cKDTree, np.ndarray, float]:
         if episode not in self._trees:

@@ -17,8 +17,7 @@ from pathlib import Path
 import polars as pl
 
 from stylepredict.nav.errors import NavConfigError
-
-TRAFFIC_ORDER = {"default": 0, "conservative": 1, "aggressive": 2}
+from stylepredict.nav.settings import TRAFFIC_SETTINGS
 COLUMNS = (
     "policy",
     "vehicles",
@@ -85,7 +84,8 @@ def spread_table(runs: pl.DataFrame) -> str:
     ]
     cells = runs.sort("run").group_by("vehicles", "traffic", "policy", maintain_order=True)
     ordered = [((int(n), str(tr), str(pol)), g) for (n, tr, pol), g in cells]
-    ordered.sort(key=lambda item: (-item[0][0], TRAFFIC_ORDER.get(item[0][1], 9), item[0][2]))
+    order = {name: k for k, name in enumerate(TRAFFIC_SETTINGS)}
+    ordered.sort(key=lambda item: (-item[0][0], order.get(item[0][1], len(order)), item[0][2]))
     for (n, traffic, policy), g in ordered:
         lines.append(
             f"| {n} | {traffic} | {policy.upper()} | {values(g, 'avg_speed')} "

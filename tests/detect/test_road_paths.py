@@ -176,7 +176,7 @@ def test_without_the_arrivals_a_merge_at_a_taper_is_the_roads(
     from stylepredict.detection.road_paths import RoadPaths
 
     tracks, _ = _taper()
-    monkeypatch.setattr(RoadPaths, "arrivals", lambda self, first, last, only=None: (0, 0))
+    monkeypatch.setattr(RoadPaths, "arrivals", lambda self, first, last: (0, 0))
     for detector in ("lanes", "kinematic"):
         assert _lane_changes(detect(tracks, detector=detector)).is_empty(), detector
 
