@@ -18,6 +18,7 @@ import polars as pl
 
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.settings import TRAFFIC_SETTINGS
+
 COLUMNS = (
     "policy",
     "vehicles",
