@@ -76,6 +76,10 @@ def test_an_unfinished_grid_or_an_old_table_is_a_clear_error(
     )
     with pytest.raises(NavConfigError, match=r"field 'avg_speed_ci_low' missing"):
         spread.read_runs([old])
+    (tmp_path / "torn").mkdir()
+    (tmp_path / "torn" / "table_v.parquet").write_bytes(b"PAR1 not a parquet file")
+    with pytest.raises(NavConfigError, match=r"torn/table_v\.parquet: cannot read"):
+        spread.read_runs([tmp_path / "torn"])
     # the command: one line, exit status 2
     assert main(["nav", "spread", str(tmp_path / "empty")]) == 2
     err = capsys.readouterr().err
