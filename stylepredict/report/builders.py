@@ -502,6 +502,12 @@ def table_iv_rows(
     return frame, info
 
 
+ONE_SEED = (
+    "one training seed: the intervals are over the evaluation episodes and do not cover "
+    "training, which can move a cell by several of them (docs/REPORT.md, Table V over three "
+    "training seeds); to compare policies, run `stylepredict nav grid --seed S` for several S "
+    "and `stylepredict nav spread`"
+)
 NAV_NOT_RUN = (
     "not run: the navigation grid trains 12 DQN policies (quick nav preset: tens of minutes on "
     "2 cores); run `stylepredict nav grid --preset quick --out NAV` and pass `--nav NAV`, or "
@@ -529,11 +535,12 @@ def table_v_from(
     if nav_dir is not None:
         done = Path(nav_dir) / "table_v.parquet"
         if done.is_file():
-            return table_v(pl.read_parquet(done)), f"read from {done}"
+            return table_v(pl.read_parquet(done)), f"read from {done}; {ONE_SEED}"
     if run_preset is None or nav_dir is None:
         return None, NAV_NOT_RUN
     from stylepredict.nav.grid import run_table_v
 
     start = time.perf_counter()
     table = run_table_v(nav_dir, preset=run_preset, seed=seed, track=False)
-    return table, f"nav preset {run_preset!r}, trained in {time.perf_counter() - start:.0f} s"
+    seconds = time.perf_counter() - start
+    return table, f"nav preset {run_preset!r}, trained in {seconds:.0f} s; {ONE_SEED}"
