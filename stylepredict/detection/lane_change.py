@@ -25,7 +25,9 @@ heading. The decision, per agent run:
    change returns to the flow's heading; a turn leaves it; the span starts at its first row with
    a flow direction, which a causal run's first row lacks), or when the heading relative to the
    flow at ``t`` exceeds ``max_rel_heading_deg``. A move driven at a mean speed below
-   ``min_speed`` (queue creeping, position glitches) is dropped. Where the run's start or end
+   ``min_speed`` is dropped (queue shuffling, position glitches) unless it is a *crawl*: its
+   chord from first to last row runs within ``crawl_course_deg`` of the flow (a lane change in
+   stop-and-go traffic still drives forward to move across). Where the run's start or end
    cuts the span and that end's heading window reaches into the move, the heading change
    cannot tell a lane change from a turn; with a learned lane model (step 7), in a confident
    group and an episode without crossing traffic (``LaneModel.crossing``), such a span is
@@ -104,7 +106,8 @@ DEFAULT_MAX_TURN_DEG = 20.0  # [deg] heading change beyond the flow's that makes
 HEADING_EDGE_S = 0.5  # [s] headings at the turn span's ends are averaged over this
 DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this about the event
 DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
-DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the move below which nothing is a lane change
+DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the move below which it must be a crawl's
+DEFAULT_CRAWL_COURSE_DEG = DEFAULT_MAX_REL_HEADING_DEG  # [deg] a crawl's course off the flow
 DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
 
 
@@ -126,6 +129,9 @@ class LaneChangeParams:
     turn_span_s: float = DEFAULT_TURN_SPAN_S
     max_rel_heading_deg: float = DEFAULT_MAX_REL_HEADING_DEG
     min_speed: float = DEFAULT_MIN_SPEED
+    #: [deg] a move slower than ``min_speed`` still counts when its course (the chord from its
+    #: first to its last row) stays within this angle of the flow; 0: never
+    crawl_course_deg: float = DEFAULT_CRAWL_COURSE_DEG
     sudden_v_lat: float = DEFAULT_SUDDEN_V_LAT
     #: [s] a merged candidate stretch longer than this is drift, not a lane change (none by
     #: default; the live detector sets one so that it need not keep an endless stretch's rows)
@@ -381,8 +387,11 @@ def _crossing_time(
     """Time where ``d`` crosses ``level`` in rows ``lo..hi``, interpolated, nearest ``centre``.
 
     ``toward`` > 0 (< 0) takes only upward (downward) crossings, where any exist; 0 takes both.
+    Rows where ``d`` is NaN (undefined: a queued row's, say) are skipped: a crossing between
+    the finite rows about them is interpolated across them.
     """
-    seg = d[lo : hi + 1] - level
+    rows = lo + np.flatnonzero(np.isfinite(d[lo : hi + 1]))
+    seg = d[rows] - level
     if seg.size < 2:
         return float(t[centre])
     sign_change = np.flatnonzero(np.signbit(seg[:-1]) != np.signbit(seg[1:]))
@@ -391,10 +400,10 @@ def _crossing_time(
         sign_change = way if way.size else sign_change
     if sign_change.size == 0:
         return float(t[centre])
-    k = sign_change[np.argmin(np.abs(lo + sign_change + 0.5 - centre))]
+    k = sign_change[np.argmin(np.abs(0.5 * (rows[sign_change] + rows[sign_change + 1]) - centre))]
     a, b = seg[k], seg[k + 1]
     w = a / (a - b) if a != b else 0.0
-    return float(t[lo + k] + w * (t[lo + k + 1] - t[lo + k]))
+    return float(t[rows[k]] + w * (t[rows[k + 1]] - t[rows[k]]))
 
 
 def _stretches(mask: np.ndarray, sign: np.ndarray, run_start: np.ndarray) -> list[list[int]]:
@@ -523,6 +532,19 @@ def _peak_time(toward: np.ndarray, t: np.ndarray, a: int) -> float:
     return 0.5 * (float(t[a + top[0]]) + float(t[a + top[-1]]))
 
 
+def _crawl(along: float, displacement: float, p: LaneChangeParams) -> bool:
+    """A slow move that is a lane change's shape: its chord of length ``along`` [m] runs within
+    ``crawl_course_deg`` of the flow while it moves ``displacement`` [m] across it.
+
+    A lane change at a crawl (stop-and-go traffic) keeps the shape of a lane change: the
+    vehicle must drive forward to move across, so its course stays near the flow. Queue
+    shuffling and position glitches of a standing vehicle move it across with little or no
+    progress along the road."""
+    if p.crawl_course_deg <= 0:
+        return False
+    return displacement <= along * math.sin(math.radians(min(p.crawl_course_deg, 90.0)))
+
+
 def _move_event(
     rows: StretchRows,
     finder: _MoveFinder,
@@ -539,7 +561,8 @@ def _move_event(
     a, b, t = mv.a, mv.b, rows.t
     span_t = t[b] - t[a]
     along = np.hypot(rows.x[b] - rows.x[a], rows.y[b] - rows.y[a])
-    if span_t <= 0 or along / span_t < p.min_speed:
+    displacement = abs(finder.displacement(a, b))
+    if span_t <= 0 or (along / span_t < p.min_speed and not _crawl(along, displacement, p)):
         return None
     toward = finder.v0[a : b + 1] * mv.sign
     # the peak moment: the middle of the frames within PEAK_PLATEAU of the peak speed (a
@@ -562,7 +585,7 @@ def _move_event(
         # settle_s read beyond the move
         t_start=min(float(t[a]), t_event),
         t_end=max(float(t[b]), t_event),
-        score=abs(finder.displacement(a, b)),
+        score=displacement,
         direction="left" if mv.sign > 0 else "right",
         peak=float(toward.max()),
     )

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from detect.scenes import LANE, lane_change_scene, scene, smooth_step
 from stylepredict.detection import detect
+from stylepredict.detection.lane_change import _crossing_time
 
 
 def _lane_changes(events: pl.DataFrame) -> pl.DataFrame:
@@ -135,3 +136,15 @@ def test_move_cut_by_the_track_end_is_found() -> None:
     assert lc.height == 1
     assert abs(lc["t"][0] - t_cross) <= 1.0
     assert lc["t_end"][0] == pytest.approx(t_cross + 0.4)
+
+
+def test_a_crossing_is_interpolated_across_undefined_rows() -> None:
+    # d from -1 to 1 with two undefined rows between -0.5 (t = 0.1 s) and 0.5 (t = 0.4 s): the
+    # crossing of 0 lies half way between them, at 0.25 s (a NaN's sign bit once made it NaN)
+    t = np.arange(6) / 10.0
+    d = np.array([-1.0, -0.5, np.nan, np.nan, 0.5, 1.0])
+    assert _crossing_time(t, d, 0, 5, 0.0, 2) == pytest.approx(0.25)
+    assert _crossing_time(t, d, 0, 5, 0.0, 2, toward=1.0) == pytest.approx(0.25)
+    # without a finite crossing the centre's time stands, as without NaNs
+    assert _crossing_time(t, d, 0, 5, 2.0, 3) == pytest.approx(0.3)
+    assert _crossing_time(t, np.full(6, np.nan), 0, 5, 0.0, 1) == pytest.approx(0.1)

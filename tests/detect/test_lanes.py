@@ -17,7 +17,7 @@ from stylepredict.detection import detect
 from stylepredict.detection import lanes as lanes_module
 from stylepredict.detection.api import DetectParams
 from stylepredict.detection.flow import FlowParams
-from stylepredict.detection.lane_change import TurnVeto, _held_stretches
+from stylepredict.detection.lane_change import LaneChangeParams, TurnVeto, _held_stretches
 from stylepredict.detection.lanes import LaneModelParams, Lanes, _phase_shift, lane_model
 from stylepredict.detection.signals import compute_signals
 from stylepredict.engine.noise import add_position_noise
@@ -490,6 +490,60 @@ def test_a_sharp_lane_change_in_slow_traffic_is_not_a_turn() -> None:
     assert lc["t"][0] == pytest.approx(4.75, abs=0.1)
     # the check can fail: the moves' own decision vetoes it as a turn
     assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "lc").is_empty()
+
+
+def _crawling_queue(mover: np.ndarray, t: np.ndarray, speed: float = 1.5) -> pl.DataFrame:
+    """Three lanes of 3.5 m crawling at 1.5 m/s, 7 m apart, and ``crawl`` at ``speed`` [m/s]
+    with the lane offset ``mover`` [m]."""
+    vehicles: dict[str, tuple[float, float, float, np.ndarray | None]] = {
+        f"k{k}{j}": (-20.0 + 7.0 * j + 2.0 * k, 1.5, k * 3.5 + off, None)
+        for k in range(3)
+        for j, off in enumerate((-0.2, 0.0, 0.2, -0.1, 0.1))
+    }
+    vehicles["crawl"] = (-2.0, speed, 0.0, mover)
+    return scene(vehicles, duration=float(t[-1]), angle=2.2, shift=(40.0, -70.0))
+
+
+def test_a_lane_change_at_a_crawl_is_found_and_a_queue_shuffle_is_not() -> None:
+    # stop-and-go: everyone crawls at 1.5 m/s, below the 2 m/s minimum speed of a move; one
+    # vehicle moves from lane 0's centre to lane 1's over 14 s (21 m along the road for 3.5 m
+    # across: its chord runs 10° off the flow, 15° at the steepest), crossing at the
+    # half-cosine's middle, t = 12 s
+    t = np.arange(round(26.0 * RATE) + 1) / RATE
+    tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, 14.0), t)
+    lc = _lane_changes(detect(tracks, detector="lanes"), "crawl")
+    assert lc.height == 1
+    assert lc["direction"][0] == "left"
+    assert lc["t"][0] == pytest.approx(12.0, abs=0.1)
+    assert detect(tracks, detector="lanes").filter(pl.col("agent_id") != "crawl").is_empty()
+    # the check can fail: with no crawls, the minimum speed drops it
+    no_crawl = DetectParams(lane_change=LaneChangeParams(crawl_course_deg=0.0))
+    assert _lane_changes(detect(tracks, "lanes", params=no_crawl), "crawl").is_empty()
+    # a vehicle of the queue that stands (0.2 m/s) while its position slides 3.5 m across over
+    # 8 s (a tracker's drift, or a shuffle in the queue) is no lane change: it makes no
+    # progress along the road
+    tracks = _crawling_queue(3.5 * smooth_step(t, 9.0, 8.0), t, speed=0.2)
+    assert _lane_changes(detect(tracks, detector="lanes"), "crawl").is_empty()
+    # ... which it is without the minimum speed: the check can fail
+    no_floor = DetectParams(lane_change=LaneChangeParams(min_speed=0.0))
+    assert _lane_changes(detect(tracks, "lanes", params=no_floor), "crawl").height == 1
+
+
+def test_a_steep_lane_change_at_a_crawl_is_lost_to_the_flow_frame() -> None:
+    # A documented limitation (docs/DETECTION.md, Limitations): the same crawl, now over 8 s
+    # (12 m along, 25° off the flow at the steepest). Beyond the flow frame's 20° a vehicle's
+    # neighbours no longer count as its traffic: its flow direction follows its own chord, and
+    # across that flow it moves about half a metre. The lane model does see the lane change
+    # (its offset crosses the learned boundary): what is missing is the flow's agreement.
+    t = np.arange(round(20.0 * RATE) + 1) / RATE
+    tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, 8.0), t)
+    signals = compute_signals(tracks)
+    model = lane_model(signals)
+    own = np.flatnonzero(signals.table["agent_id"].to_numpy() == "crawl")
+    assert model.d[own[0]] == pytest.approx(-3.5, abs=0.1)  # lane 0's centre ...
+    assert model.d[own[-1]] == pytest.approx(0.0, abs=0.1)  # ... to lane 1's
+    assert abs(float(signals.lateral[own[-1]] - signals.lateral[own[0]])) < 2.0
+    assert _lane_changes(detect(tracks, detector="lanes"), "crawl").is_empty()
 
 
 def test_a_slow_two_lane_change_to_the_right_is_two_lane_changes() -> None:
