@@ -418,6 +418,11 @@ def main() -> None:
         action="store_true",
         help="no crawls below the minimum speed (crawl_course_deg=0): the control",
     )
+    ap.add_argument(
+        "--heading-origin",
+        action="store_true",
+        help="neighbours' headings measured from the own heading (chord_origin=False): the control",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -436,12 +441,14 @@ def main() -> None:
         ap.error(f"--noise-corr times must be > 0, got {args.noise_corr}")
 
     from stylepredict.detection.api import DetectParams
+    from stylepredict.detection.flow import FlowParams
     from stylepredict.detection.lane_change import LaneChangeParams
     from stylepredict.detection.lanes import LaneModelParams
     from stylepredict.detection.road_paths import RoadPathParams
     from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
     params = DetectParams(
+        flow=FlowParams(chord_origin=not args.heading_origin),
         lane_change=LaneChangeParams(crawl_course_deg=0.0) if args.no_crawl else LaneChangeParams(),
         road_paths=RoadPathParams(share=0.0) if args.no_road_paths else RoadPathParams(),
         lanes=LaneModelParams(phase_window_m=0.0) if args.one_phase else LaneModelParams(),

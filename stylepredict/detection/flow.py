@@ -3,15 +3,18 @@
 No map is used. An agent's road direction at a frame is the median heading of its graph
 neighbours (agents within the radius r) that move (speed above ``moving_speed``) in roughly its
 own direction (within ``same_direction_deg``; this leaves out oncoming, crossing and most turning
-traffic). A neighbour's heading is the chord of its track over ± ``flow_heading_span_s``, which its
-own lane change tilts little; the median (about the agent's own heading) resists the few
-neighbours that turn off; the result is smoothed over ``flow_smooth_s`` along the agent's track.
-With ``align`` (default) each neighbour's heading is taken where it passes the agent's current
-position rather than where it is now (see ``_aligned``): on a curve and before an intersection
-this is the road's direction at the agent. With ``self_vote`` (default) the agent's own long
-chord is one more vote: with one or two neighbours, one of which changes lanes, the median then
-still follows the road. Where an agent has no such neighbour, its own direction of travel over
-``fallback_span_s`` stands in (a chord of its track, which a lane change tilts only a little).
+traffic). A neighbour's heading is the chord of its track over ± ``flow_heading_span_s``, which
+its own lane change tilts little. The agent's own direction here is the same long chord of its
+own track (``chord_origin``): a steep move of its own (a lane change at walking pace runs 25°
+off the road) tilts that chord less than its heading, so its traffic stays its traffic. The
+median (of the angles about that chord) resists the few neighbours that turn off; the result is
+smoothed over ``flow_smooth_s`` along the agent's track. With ``align`` (default) each
+neighbour's heading is taken where it passes the agent's current position rather than where it
+is now (see ``_aligned``): on a curve and before an intersection this is the road's direction
+at the agent. With ``self_vote`` (default) the agent's own long chord is one more vote: with one
+or two neighbours, one of which changes lanes, the median then still follows the road. Where an
+agent has no such neighbour, its own direction of travel over ``fallback_span_s`` stands in (a
+chord of its track, which a lane change tilts only a little).
 
 Headings come from positions (a chord of ± ``heading_span_s``), not from the tracks' velocity
 columns: the source's orientation can be off on real data (NGSIM recomputed orientations differ
@@ -56,6 +59,10 @@ class FlowParams:
     flow_smooth_s: float = DEFAULT_FLOW_SMOOTH_S
     fallback_span_s: float = DEFAULT_FALLBACK_SPAN_S
     self_vote: bool = True
+    #: measure the neighbours' headings from the agent's own long chord (± flow_heading_span_s)
+    #: rather than its heading (± heading_span_s), so that its own steep move does not turn
+    #: its traffic away (False: the heading, the control)
+    chord_origin: bool = True
     align: bool = True
     causal: bool = False
 
@@ -230,6 +237,17 @@ def _aligned(
     return np.where(inside, row, -1)
 
 
+def neighbour_origin(
+    hx: np.ndarray, hy: np.ndarray, gx: np.ndarray, gy: np.ndarray, params: FlowParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """The direction each agent's neighbours' headings are measured from: its own long chord
+    ``(gx, gy)`` where it has one (``chord_origin``), else its heading ``(hx, hy)`` (copies)."""
+    if not params.chord_origin:
+        return hx.copy(), hy.copy()
+    chord = np.isfinite(gx) & np.isfinite(gy)
+    return np.where(chord, gx, hx), np.where(chord, gy, hy)
+
+
 def check_track_keys(df: pl.DataFrame) -> None:
     """Refuse a row without an episode or agent id: the detectors group by them, and a null
     key would become a track or an episode of its own (columns that are absent are left to the
@@ -334,7 +352,7 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
             dst, src = dst[src >= 0], src[src >= 0]
         moving = np.isfinite(gx[src])
         dst, src = dst[moving], src[moving]
-        ox, oy = hx.copy(), hy.copy()
+        ox, oy = neighbour_origin(hx, hy, gx, gy, params)
         still = ~np.isfinite(ox)
         if still.any() and dst.size:
             mx = np.bincount(dst, weights=gx[src], minlength=n)

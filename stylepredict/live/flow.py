@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stylepredict.detection.flow import FlowParams
+from stylepredict.detection.flow import FlowParams, neighbour_origin
 from stylepredict.detection.signals import DEFAULT_LATERAL_SPAN_S
 from stylepredict.errors import ConfigError
 
@@ -249,7 +249,7 @@ class LiveFlow:
         vgx, vgy, vsp = votes[:, FIELD["gx"]], votes[:, FIELD["gy"]], votes[:, FIELD["speed"]]
         moving = np.isfinite(vgx)
         dst, vgx, vgy, vsp = dst[moving], vgx[moving], vgy[moving], vsp[moving]
-        ox, oy = hx.copy(), hy.copy()
+        ox, oy = neighbour_origin(hx, hy, gx, gy, p)
         still = ~np.isfinite(ox)
         if still.any() and dst.size:
             mx = np.bincount(dst, weights=vgx, minlength=n)

@@ -529,21 +529,43 @@ def test_a_lane_change_at_a_crawl_is_found_and_a_queue_shuffle_is_not() -> None:
     assert _lane_changes(detect(tracks, "lanes", params=no_floor), "crawl").height == 1
 
 
-def test_a_steep_lane_change_at_a_crawl_is_lost_to_the_flow_frame() -> None:
-    # A documented limitation (docs/DETECTION.md, Limitations): the same crawl, now over 8 s
-    # (12 m along, 25° off the flow at the steepest). Beyond the flow frame's 20° a vehicle's
-    # neighbours no longer count as its traffic: its flow direction follows its own chord, and
-    # across that flow it moves about half a metre. The lane model does see the lane change
-    # (its offset crosses the learned boundary): what is missing is the flow's agreement.
+@pytest.mark.parametrize("duration", [3.0, 5.0, 8.0])
+def test_a_steep_lane_change_at_a_crawl_keeps_its_traffic(duration: float) -> None:
+    # the same crawl at 1.5 m/s, now steep: lane 0's centre to lane 1's over 3, 5 or 8 s (51°,
+    # 36° and 25° off the flow at the steepest), crossing at the half-cosine's middle. Beyond
+    # 20° off its heading a neighbour is other traffic; measured from the vehicle's own long
+    # chord (± 3 s) its neighbours stay its traffic, and the flow stays on the road
+    t = np.arange(round(26.0 * RATE) + 1) / RATE
+    tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, duration), t)
+    events = detect(tracks, detector="lanes")
+    lc = _lane_changes(events, "crawl")
+    assert lc.height == 1
+    assert lc["t"][0] == pytest.approx(5.0 + duration / 2, abs=0.1)
+    assert (
+        _lane_changes(events, "crawl").height
+        == events.filter(pl.col("style") == "lane_change").height
+    )
+
+
+def test_measured_from_its_heading_a_steep_crawl_loses_its_traffic() -> None:
+    # the control of the test above: the 8 s crawl with the neighbours' headings measured from
+    # the vehicle's own heading (± 0.5 s). Its neighbours drop out of its traffic, its flow
+    # follows its own chord, and across that flow it moves about half a metre: no lane
+    # change, although the lane model sees its offset cross the boundary
     t = np.arange(round(20.0 * RATE) + 1) / RATE
     tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, 8.0), t)
-    signals = compute_signals(tracks)
+    heading = FlowParams(chord_origin=False)
+    signals = compute_signals(tracks, heading)
     model = lane_model(signals)
     own = np.flatnonzero(signals.table["agent_id"].to_numpy() == "crawl")
     assert model.d[own[0]] == pytest.approx(-3.5, abs=0.1)  # lane 0's centre ...
     assert model.d[own[-1]] == pytest.approx(0.0, abs=0.1)  # ... to lane 1's
     assert abs(float(signals.lateral[own[-1]] - signals.lateral[own[0]])) < 2.0
-    assert _lane_changes(detect(tracks, detector="lanes"), "crawl").is_empty()
+    lost = detect(tracks, detector="lanes", params=DetectParams(flow=heading))
+    assert _lane_changes(lost, "crawl").is_empty()
+    # with the chord as origin it moves the whole lane across its flow
+    signals = compute_signals(tracks)
+    assert float(signals.lateral[own[-1]] - signals.lateral[own[0]]) == pytest.approx(3.5, abs=0.3)
 
 
 def test_a_slow_two_lane_change_to_the_right_is_two_lane_changes() -> None:
