@@ -5,16 +5,17 @@ neighbours (agents within the radius r) that move (speed above ``moving_speed``)
 own direction (within ``same_direction_deg``; this leaves out oncoming, crossing and most turning
 traffic). A neighbour's heading is the chord of its track over ± ``flow_heading_span_s``, which
 its own lane change tilts little. The agent's own direction here is the same long chord of its
-own track (``chord_origin``): a steep move of its own (a lane change at walking pace runs 25°
-off the road) tilts that chord less than its heading, so its traffic stays its traffic. The
-median (of the angles about that chord) resists the few neighbours that turn off; the result is
-smoothed over ``flow_smooth_s`` along the agent's track. With ``align`` (default) each
-neighbour's heading is taken where it passes the agent's current position rather than where it
-is now (see ``_aligned``): on a curve and before an intersection this is the road's direction
-at the agent. With ``self_vote`` (default) the agent's own long chord is one more vote: with one
-or two neighbours, one of which changes lanes, the median then still follows the road. Where an
-agent has no such neighbour, its own direction of travel over ``fallback_span_s`` stands in (a
-chord of its track, which a lane change tilts only a little).
+own track (``chord_origin``): a steep move of its own (a lane change at walking pace, 3.5 m
+across over 12 m, runs 25° off the road at its steepest) tilts that chord less than its
+heading, so its traffic stays its traffic. The median (of the angles about that chord) resists
+the few neighbours that turn off; the result is smoothed over ``flow_smooth_s`` along the
+agent's track. With ``align`` (default) each neighbour's heading is taken where it passes the
+agent's current position rather than where it is now (see ``_aligned``): on a curve and before
+an intersection this is the road's direction at the agent. With ``self_vote`` (default) the
+agent's own long chord is one more vote: with one or two neighbours, one of which changes
+lanes, the median then still follows the road. Where an agent has no such neighbour, its own
+direction of travel over ``fallback_span_s`` stands in (a chord of its track, which a lane
+change tilts only a little).
 
 Headings come from positions (a chord of ± ``heading_span_s``), not from the tracks' velocity
 columns: the source's orientation can be off on real data (NGSIM recomputed orientations differ
@@ -328,8 +329,9 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
     )
     gx, gy = _unit(lx, ly, params.moving_speed)
 
-    # neighbours' headings: the median of their angles about the agent's own heading (robust to
-    # the few neighbours that turn off or change lanes); a still agent takes the neighbours' mean
+    # neighbours' headings: the median of their angles about the agent's own long chord, or
+    # its heading where it has no chord (``neighbour_origin``; robust to the few neighbours
+    # that turn off or change lanes); an agent with neither takes the neighbours' mean
     # heading as the origin of the angles instead
     count: np.ndarray = np.zeros(n, dtype=np.int64)
     sv: np.ndarray = np.zeros(n)

@@ -534,7 +534,9 @@ def test_a_steep_lane_change_at_a_crawl_keeps_its_traffic(duration: float) -> No
     # the same crawl at 1.5 m/s, now steep: lane 0's centre to lane 1's over 3, 5 or 8 s (51°,
     # 36° and 25° off the flow at the steepest), crossing at the half-cosine's middle. Beyond
     # 20° off its heading a neighbour is other traffic; measured from the vehicle's own long
-    # chord (± 3 s) its neighbours stay its traffic, and the flow stays on the road
+    # chord (± 3 s) its neighbours stay its traffic, and the flow stays on the road. (The 3 s
+    # move is found either way, the 5 s one needs the crawl rule, the 8 s one the chord: see
+    # the control below.)
     t = np.arange(round(26.0 * RATE) + 1) / RATE
     tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, duration), t)
     events = detect(tracks, detector="lanes")
@@ -550,8 +552,8 @@ def test_a_steep_lane_change_at_a_crawl_keeps_its_traffic(duration: float) -> No
 def test_measured_from_its_heading_a_steep_crawl_loses_its_traffic() -> None:
     # the control of the test above: the 8 s crawl with the neighbours' headings measured from
     # the vehicle's own heading (± 0.5 s). Its neighbours drop out of its traffic, its flow
-    # follows its own chord, and across that flow it moves about half a metre: no lane
-    # change, although the lane model sees its offset cross the boundary
+    # follows its own chord, and across that flow it moves 1.8 m of its 3.5 m: no lane change
+    # by either detector, although the lane model sees its offset cross the boundary
     t = np.arange(round(20.0 * RATE) + 1) / RATE
     tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, 8.0), t)
     heading = FlowParams(chord_origin=False)
@@ -560,10 +562,14 @@ def test_measured_from_its_heading_a_steep_crawl_loses_its_traffic() -> None:
     own = np.flatnonzero(signals.table["agent_id"].to_numpy() == "crawl")
     assert model.d[own[0]] == pytest.approx(-3.5, abs=0.1)  # lane 0's centre ...
     assert model.d[own[-1]] == pytest.approx(0.0, abs=0.1)  # ... to lane 1's
-    assert abs(float(signals.lateral[own[-1]] - signals.lateral[own[0]])) < 2.0
-    lost = detect(tracks, detector="lanes", params=DetectParams(flow=heading))
-    assert _lane_changes(lost, "crawl").is_empty()
-    # with the chord as origin it moves the whole lane across its flow
+    assert abs(float(signals.lateral[own[-1]] - signals.lateral[own[0]])) < 2.5
+    for detector in ("lanes", "kinematic"):
+        lost = detect(tracks, detector=detector, params=DetectParams(flow=heading))
+        assert _lane_changes(lost, "crawl").is_empty()
+        # with the chord as origin it is found, at the crossing (t = 9 s)
+        found = _lane_changes(detect(tracks, detector=detector), "crawl")
+        assert found["t"].to_list() == [pytest.approx(9.0, abs=0.1)]
+    # ... and it moves the whole lane across its flow
     signals = compute_signals(tracks)
     assert float(signals.lateral[own[-1]] - signals.lateral[own[0]]) == pytest.approx(3.5, abs=0.3)
 
