@@ -529,6 +529,21 @@ def test_a_lane_change_at_a_crawl_is_found_and_a_queue_shuffle_is_not() -> None:
     assert _lane_changes(detect(tracks, "lanes", params=no_floor), "crawl").height == 1
 
 
+@pytest.mark.parametrize("speed", [-1.5, -0.6])
+def test_a_vehicle_backing_across_the_lanes_is_no_lane_change(speed: float) -> None:
+    # the crawl rule reads the chord's length, not its direction: a vehicle that backs up the
+    # queue at 1.5 or 0.6 m/s while it moves a lane across (a driveway, a parking manoeuvre)
+    # has its chord against the flow; no detector takes it for a lane change
+    t = np.arange(round(26.0 * RATE) + 1) / RATE
+    tracks = _crawling_queue(3.5 * smooth_step(t, 5.0, 14.0), t, speed=speed)
+    for detector in ("lanes", "kinematic", "learned"):
+        assert _lane_changes(detect(tracks, detector=detector), "crawl").is_empty(), detector
+    # the check can fail: driven forward at 1.5 m/s the same move is one
+    forward = _crawling_queue(3.5 * smooth_step(t, 5.0, 14.0), t, speed=1.5)
+    for detector in ("lanes", "kinematic"):
+        assert _lane_changes(detect(forward, detector=detector), "crawl").height == 1, detector
+
+
 @pytest.mark.parametrize("duration", [3.0, 5.0, 8.0])
 def test_a_steep_lane_change_at_a_crawl_keeps_its_traffic(duration: float) -> None:
     # the same crawl at 1.5 m/s, now steep: lane 0's centre to lane 1's over 3, 5 or 8 s (51°,
