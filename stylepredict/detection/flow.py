@@ -111,6 +111,8 @@ class FlowFrame:
         flow_speed: the neighbours' mean speed [m/s] (NaN without neighbours).
         edge_dst, edge_src: every graph edge in both directions, as agent-major rows of the
             same frame (``edge_dst`` ascending).
+        episodes, agents: the table's ``episode_id`` and ``agent_id`` as arrays (read them
+            here: converting a string column costs milliseconds each time).
     """
 
     table: pl.DataFrame
@@ -128,13 +130,14 @@ class FlowFrame:
     flow_speed: np.ndarray
     edge_dst: np.ndarray
     edge_src: np.ndarray
+    episodes: np.ndarray
+    agents: np.ndarray
 
 
-def _runs(df: pl.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Per row (agent-major order), the bounds of its run of consecutive frames."""
+def _runs(df: pl.DataFrame, ep: np.ndarray, ag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row (agent-major order), the bounds of its run of consecutive frames (``ep``,
+    ``ag``: the table's episode and agent ids)."""
     n = df.height
-    ep = df["episode_id"].to_numpy()
-    ag = df["agent_id"].to_numpy()
     fr = df["frame"].to_numpy().astype(np.int64)
     new = np.ones(n, dtype=bool)
     if n:
@@ -313,7 +316,8 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
         else np.zeros(0)
     )
     dt = 1.0 / np.asarray(rate, dtype=np.float64)
-    run_start, run_end = _runs(df)
+    episodes, agents = df["episode_id"].to_numpy(), df["agent_id"].to_numpy()
+    run_start, run_end = _runs(df, episodes, agents)
     x = df["x"].to_numpy().astype(np.float64)
     y = df["y"].to_numpy().astype(np.float64)
 
@@ -408,4 +412,6 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
         flow_speed=flow_speed,
         edge_dst=all_dst,
         edge_src=all_src,
+        episodes=episodes,
+        agents=agents,
     )

@@ -768,7 +768,8 @@ def stretch_decisions(
     """
     finder = finder or _MoveFinder(rows, params)
     veto = veto or TurnVeto.of_rows(rows, params)
-    sign = float(np.sign(np.nan_to_num(rows.v[s])))
+    v = float(rows.v[s])
+    sign = 1.0 if v > 0.0 else -1.0 if v < 0.0 else 0.0  # np.sign(np.nan_to_num(v)), a scalar
     out: list[StretchEvent] = []
     for mv in finder.split(s, e, sign):
         lanes = rows.lanes.at(mv.a) if rows.lanes is not None else None
@@ -823,9 +824,7 @@ def lane_change_events(
     rows = StretchRows.from_signals(signals, p, lanes)
     finder = _MoveFinder(rows, p)
     veto = TurnVeto.of_rows(rows, p)
-    table = signals.table
-    episodes = table["episode_id"].to_numpy()
-    agents = table["agent_id"].to_numpy()
+    episodes, agents = signals.flow.episodes, signals.flow.agents
     decided = [
         ev for s, e in finder.merged() for ev in stretch_decisions(rows, s, e, p, finder, veto)
     ]

@@ -64,7 +64,10 @@ is offline only; the live detector does not use it.
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -158,11 +161,17 @@ class Lanes:
     agents: float
     confident: bool
 
+    @cached_property
+    def _bounds(self) -> list[float]:
+        return [float(b) for b in self.boundaries]
+
     def lane_of(self, d: float) -> int | None:
         """The lane index of offset ``d`` (0 = the rightmost occupied lane), None outside."""
-        if not np.isfinite(d) or d < self.boundaries[0] or d > self.boundaries[-1]:
+        bounds = self._bounds
+        if not math.isfinite(d) or d < bounds[0] or d > bounds[-1]:
             return None
-        return int(np.clip(np.searchsorted(self.boundaries, d) - 1, 0, len(self.centres) - 1))
+        # np.searchsorted(boundaries, d) - 1, clipped to the lanes (a scalar's bisection)
+        return min(max(bisect.bisect_left(bounds, d) - 1, 0), len(self.centres) - 1)
 
 
 @dataclass(frozen=True)

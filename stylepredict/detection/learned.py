@@ -229,8 +229,7 @@ def learned_events(
     prob = m.predict(x)
     f = signals.flow
     t = signals.table["t"].to_numpy()
-    episodes = signals.table["episode_id"].to_numpy()
-    agents = signals.table["agent_id"].to_numpy()
+    episodes, agents = f.episodes, f.agents
     v = np.nan_to_num(
         window_mean(
             signals.v_lat, f.run_start, f.run_end, signals.frames_of(DEFAULT_SMOOTH_S), False

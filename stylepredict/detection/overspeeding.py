@@ -78,8 +78,7 @@ def overspeeding_events(
         excess = np.where(np.isfinite(ref), v - ref, 0.0)
     table = signals.table
     t = table["t"].to_numpy()
-    episodes = table["episode_id"].to_numpy()
-    agents = table["agent_id"].to_numpy()
+    episodes, agents = signals.flow.episodes, signals.flow.agents
     padded = np.concatenate([[False], over, [False]]).astype(np.int8)
     edges = np.flatnonzero(np.diff(padded))
     out: list[dict[str, Any]] = []

@@ -149,8 +149,7 @@ def overtaking_events(
     table = signals.table
     t = table["t"].to_numpy()
     frame = table["frame"].to_numpy().astype(np.int64)
-    episodes = table["episode_id"].to_numpy()
-    agents = table["agent_id"].to_numpy()
+    episodes, agents = f.episodes, f.agents
     i, j, s, lat, adjacent = pair_geometry(f, f.edge_dst, f.edge_src, p)
     # one series per ordered pair: the row of j's agent start identifies the agent
     pair_i = f.run_start[i]

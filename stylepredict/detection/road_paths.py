@@ -64,6 +64,8 @@ DEFAULT_MIN_ALONG_M = 5.0  # [m] moves shorter than this along the road are not 
 DEFAULT_MAX_HEADING_DEG = 30.0  # [deg] a passer heads within this of the flow at P0
 DEFAULT_SPAN_S = 2.0  # [s] the path read is at least the event time ± this (a whole lane change)
 PATH_SAMPLES = 9  # points along the path (every eighth of L) where a passer must follow it
+_SAMPLE_STEPS = np.arange(PATH_SAMPLES, dtype=np.float64)  # read only
+_NONE = np.zeros(0, dtype=np.int64)  # no rows
 PASS_WINDOW = 64  # rows of a passer read at first (grown × 4 until it is seen L further on)
 MAX_STEP_M = 10.0  # [m] longest position step looked for around P0 (36 m/s at 10 Hz: 3.6 m)
 
@@ -119,8 +121,7 @@ class PathRows:
 def path_rows(signals: Signals) -> PathRows:
     """The rows of a signals table as the check reads them."""
     f = signals.flow
-    ep = signals.table["episode_id"].to_numpy()
-    ag = signals.table["agent_id"].to_numpy()
+    ep, ag = f.episodes, f.agents
     new_ep = np.concatenate([[False], ep[1:] != ep[:-1]]) if len(ep) else np.zeros(0, bool)
     new_ag = new_ep | (np.concatenate([[False], ag[1:] != ag[:-1]]) if len(ag) else new_ep)
     return PathRows(
@@ -202,25 +203,36 @@ class RoadPaths:
             self._trees[episode] = (cKDTree(np.column_stack([r.x[idx], r.y[idx]])), idx, reach)
         return self._trees[episode]
 
-    def _path(self, first: int, last: int) -> _Path | None:
-        """The path from row ``first`` to ``last`` and the other vehicles' rows near P0; None
-        where the path is not checked."""
+    def _path(self, first: int, last: int, near: bool = True) -> _Path | None:
+        """The path from row ``first`` to ``last`` and the other vehicles' rows near P0 (left
+        empty with ``near=False``, for ``_could_follow``; ``_near`` fills them); None where the
+        path is not checked."""
         r, p = self.rows, self.p
         ux, uy = float(r.ux[first]), float(r.uy[first])
         x, y = r.x[first : last + 1], r.y[first : last + 1]
-        if not (np.isfinite([ux, uy]).all() and np.isfinite(x).all() and np.isfinite(y).all()):
+        if not (math.isfinite(ux) and math.isfinite(uy) and np.isfinite(x).all()):
             return None  # no flow at P0, or a position missing along the path
+        if not np.isfinite(y).all():
+            return None
         x0, y0 = float(x[0]), float(y[0])
         own_a, own_b = _frame(x, y, x0, y0, ux, uy)
         along = float(own_a[-1])
         if not along >= p.min_along_m:
             return None
-        samples = np.linspace(0.0, along, PATH_SAMPLES)
+        # np.linspace(0, along, PATH_SAMPLES), its own arithmetic without its overhead
+        samples = _SAMPLE_STEPS * (along / (PATH_SAMPLES - 1))
+        samples[-1] = along
         own = np.interp(samples, np.maximum.accumulate(own_a), own_b)
-        tree, idx, reach = self._tree(int(r.episode[first]))
-        near = idx[tree.query_ball_point((x0, y0), p.lateral_m + 0.5 * reach + 1e-9)]
-        near = np.sort(near[r.agent[near] != r.agent[first]])
-        return _Path(int(r.episode[first]), ux, uy, x0, y0, along, samples, own, near, reach)
+        _, _, reach = self._tree(int(r.episode[first]))
+        path = _Path(int(r.episode[first]), ux, uy, x0, y0, along, samples, own, _NONE, reach)
+        return self._near(path, first) if near else path
+
+    def _near(self, path: _Path, first: int) -> _Path:
+        """``path`` with the other vehicles' rows near P0 (the mover's row ``first``)."""
+        r = self.rows
+        tree, idx, reach = self._tree(path.episode)
+        near = idx[tree.query_ball_point((path.x0, path.y0), self.p.lateral_m + 0.5 * reach + 1e-9)]
+        return path._replace(near=np.sort(near[r.agent[near] != r.agent[first]]))
 
     def _only(
         self, path: _Path, agents: set[int] | None = None, runs: np.ndarray | None = None
@@ -349,7 +361,7 @@ class RoadPaths:
         # the path's ends first: most lane changes have no vehicle near both
         for group in ((0, PATH_SAMPLES - 1), tuple(range(1, PATH_SAMPLES - 1))):
             for hits in tree.query_ball_point(points[list(group)], radius):
-                agents = set(np.unique(r.agent[idx[hits]]).tolist()) - {own}
+                agents = set(r.agent[idx[hits]].tolist()) - {own}
                 found = agents if found is None else found & agents
                 if not found:
                     return set()
@@ -358,7 +370,7 @@ class RoadPaths:
     def is_road(self, first: int, last: int) -> bool:
         """Whether the move from row ``first`` to row ``last`` is the road's (module docstring)."""
         p = self.p
-        path = None if p.share == 0.0 else self._path(first, last)
+        path = None if p.share == 0.0 else self._path(first, last, near=False)
         if path is None:
             return False
         # the followers are counted first among the few vehicles that could follow, and the
@@ -367,6 +379,7 @@ class RoadPaths:
         candidates = self._could_follow(path, int(self.rows.agent[first]))
         if len(candidates) < needed:
             return False
+        path = self._near(path, first)
         if self._counts_plain(self._only(path, candidates))[1] < needed:
             return False
         passers, same = self._counts_at_once(path)
