@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
+from stylepredict.detection._flow_kernels import group_medians
 from stylepredict.engine.graph import check_radius, frame_edges, frame_layout
 from stylepredict.errors import ConfigError, TracksError
 from stylepredict.tracks import conform_tracks, episode_rates
@@ -374,14 +375,8 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
         count = np.bincount(dst, minlength=n).astype(np.int64)
         sv = np.bincount(dst, weights=speed[src], minlength=n)
         if dst.size:
-            order = np.lexsort((ang, dst))
-            d_sorted, a_sorted = dst[order], ang[order]
-            first = np.searchsorted(d_sorted, np.arange(n))
             has = count > 0
-            lo_mid = first + (count - 1) // 2
-            hi_mid = first + count // 2
-            med = np.zeros(n)
-            med[has] = 0.5 * (a_sorted[lo_mid[has]] + a_sorted[hi_mid[has]])
+            med = group_medians(dst.astype(np.int64), ang.astype(np.float64), n)
             c, s_ = np.cos(med), np.sin(med)
             mean_x = np.where(has, ox * c - oy * s_, np.nan)
             mean_y = np.where(has, ox * s_ + oy * c, np.nan)

@@ -129,6 +129,22 @@ def pair_geometry(
     return i[ok], j[ok], s[ok], lat[ok], adjacent[ok]
 
 
+def _pair_order(
+    pair_i: np.ndarray, pair_j: np.ndarray, frame: np.ndarray, n_rows: int
+) -> np.ndarray:
+    """``np.lexsort((frame, pair_j, pair_i))``: one stable argsort of a combined integer key
+    where it fits in 62 bits (a third of the time of the three-key sort at highway scale),
+    else the lexsort itself. ``pair_i``, ``pair_j``: rows in ``0 … n_rows − 1``."""
+    if frame.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    f = frame - frame.min()
+    n_frames = int(f.max()) + 1
+    if n_rows * n_rows * n_frames < (1 << 62):
+        key = (pair_i.astype(np.int64) * n_rows + pair_j) * n_frames + f
+        return np.argsort(key, kind="stable")
+    return np.lexsort((frame, pair_j, pair_i))
+
+
 def overtaking_events(
     signals: Signals, params: OvertakingParams | None = None, detector: str = "kinematic"
 ) -> list[dict[str, Any]]:
@@ -154,7 +170,7 @@ def overtaking_events(
     # one series per ordered pair: the row of j's agent start identifies the agent
     pair_i = f.run_start[i]
     pair_j = f.run_start[j]
-    order = np.lexsort((frame[i], pair_j, pair_i))
+    order = _pair_order(pair_i, pair_j, frame[i], len(frame))
     i, j, s, lat, adjacent = i[order], j[order], s[order], lat[order], adjacent[order]
     pi, pj = pair_i[order], pair_j[order]
     fr = frame[i]

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stylepredict.detection._flow_kernels import group_medians
 from stylepredict.detection.flow import FlowParams, neighbour_origin
 from stylepredict.detection.signals import DEFAULT_LATERAL_SPAN_S
 from stylepredict.errors import ConfigError
@@ -265,14 +266,8 @@ class LiveFlow:
         mean_x = np.full(n, np.nan)
         mean_y = np.full(n, np.nan)
         if dst.size:
-            order = np.lexsort((ang, dst))
-            d_sorted, a_sorted = dst[order], ang[order]
-            first = np.searchsorted(d_sorted, np.arange(n))
             has = count > 0
-            med = np.zeros(n)
-            med[has] = 0.5 * (
-                a_sorted[(first + (count - 1) // 2)[has]] + a_sorted[(first + count // 2)[has]]
-            )
+            med = group_medians(dst.astype(np.int64), ang.astype(np.float64), n)
             c, s_ = np.cos(med), np.sin(med)
             mean_x = np.where(has, ox * c - oy * s_, np.nan)
             mean_y = np.where(has, ox * s_ + oy * c, np.nan)
