@@ -64,8 +64,9 @@ DEFAULT_MIN_ALONG_M = 5.0  # [m] moves shorter than this along the road are not 
 DEFAULT_MAX_HEADING_DEG = 30.0  # [deg] a passer heads within this of the flow at P0
 DEFAULT_SPAN_S = 2.0  # [s] the path read is at least the event time ± this (a whole lane change)
 PATH_SAMPLES = 9  # points along the path (every eighth of L) where a passer must follow it
-_SAMPLE_STEPS = np.arange(PATH_SAMPLES, dtype=np.float64)  # read only
+_SAMPLE_STEPS = np.arange(PATH_SAMPLES, dtype=np.float64)
 _NONE = np.zeros(0, dtype=np.int64)  # no rows
+_SAMPLE_STEPS.flags.writeable = _NONE.flags.writeable = False  # shared by every path
 PASS_WINDOW = 64  # rows of a passer read at first (grown × 4 until it is seen L further on)
 MAX_STEP_M = 10.0  # [m] longest position step looked for around P0 (36 m/s at 10 Hz: 3.6 m)
 
