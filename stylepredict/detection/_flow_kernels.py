@@ -4,7 +4,11 @@
 group: it buckets the values by group in one pass and sorts each group's few values on their
 own, so its cost grows with the edges, not with ``E log E`` of a sort of every edge (at highway
 scale the lexsort was a third of the flow frame's time). Each group's median is taken from the
-same sorted values at the same positions, so the result is the same to the bit.
+same sorted values at the same positions, so the result is the same for finite values (a
+median of zeros of both signs may come out as ``-0.0`` where the stable lexsort gave ``0.0``:
+numba's sort is not stable). Values must be finite: a NaN sorts last, as in the lexsort, so the
+result is not numpy's NaN median (the flow frame's angles come from ``arctan2`` of finite
+vectors).
 """
 
 from __future__ import annotations
@@ -22,10 +26,16 @@ def group_medians(group: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
         group: each value's group, in ``0 … n − 1`` (int64).
         values: the values (float64), as many as ``group``.
         n: the number of groups.
+
+    Raises:
+        ValueError: a group outside ``0 … n − 1`` (unchecked, it would index out of bounds).
     """
     count = np.zeros(n, dtype=np.int64)
     for k in range(group.size):
-        count[group[k]] += 1
+        g = group[k]
+        if g < 0 or g >= n:
+            raise ValueError("group_medians: a group id outside 0 ... n - 1")
+        count[g] += 1
     start = np.zeros(n + 1, dtype=np.int64)
     for i in range(n):
         start[i + 1] = start[i] + count[i]

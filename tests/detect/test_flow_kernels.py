@@ -35,6 +35,18 @@ def test_group_medians_of_one_value_and_of_none() -> None:
     ]
 
 
+def test_group_medians_of_no_values_are_zero() -> None:
+    assert group_medians(np.zeros(0, dtype=np.int64), np.zeros(0), 3).tolist() == [0.0, 0.0, 0.0]
+    assert group_medians(np.zeros(0, dtype=np.int64), np.zeros(0), 0).size == 0
+
+
+@pytest.mark.parametrize("bad", [-1, 3])
+def test_group_medians_rejects_a_group_outside_the_range(bad: int) -> None:
+    # unchecked, -1 wraps to the last group and 3 writes past the end of the counts
+    with pytest.raises(ValueError, match="outside"):
+        group_medians(np.array([0, bad]), np.array([1.0, 2.0]), 3)
+
+
 @pytest.mark.parametrize("n_rows", [500, 1 << 30])  # a packed key, and the lexsort fallback
 def test_pair_order_is_the_three_key_lexsort(n_rows: int) -> None:
     rng = np.random.default_rng(3)
