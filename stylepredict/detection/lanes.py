@@ -168,6 +168,7 @@ class Lanes:
     def lane_of(self, d: float) -> int | None:
         """The lane index of offset ``d`` (0 = the rightmost occupied lane), None outside."""
         bounds = self._bounds
+        d = float(d)  # a float32 would be compared in float32 (NEP 50), not as the boundaries are
         if not math.isfinite(d) or d < bounds[0] or d > bounds[-1]:
             return None
         # np.searchsorted(boundaries, d) - 1, clipped to the lanes (a scalar's bisection)

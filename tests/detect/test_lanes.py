@@ -850,3 +850,16 @@ def test_a_cut_span_whose_end_leaves_the_group_is_a_turn() -> None:
         assert veto._off_the_road(road, 2, (0, 9), 5, (True, False)) is True
     veto, road = _veto_on_a_road(heading, np.zeros(10, dtype=np.int64))
     assert veto._off_the_road(road, 2, (0, 9), 5, (True, False)) is False
+
+
+def test_lane_of_is_the_clipped_searchsorted_of_the_boundaries_on_and_beside_each_one() -> None:
+    bounds = np.array([-1.75, 1.1, 5.25, 8.9])
+    ln = Lanes(np.array([-0.3, 3.2, 7.1]), bounds, 3.6, 0.9, 10.0, True)
+    probes = [x for b in bounds for x in (np.nextafter(b, -np.inf), b, np.nextafter(b, np.inf))]
+    probes += [0.0, 3.0, 7.0, -9.0, 20.0, math.nan, math.inf, -math.inf]
+    for x in probes:
+        inside = math.isfinite(x) and bounds[0] <= x <= bounds[-1]
+        expected = int(np.clip(np.searchsorted(bounds, x) - 1, 0, 2)) if inside else None
+        assert ln.lane_of(x) == expected, x
+    # a float32 offset is read as the float64 it is, not compared in float32 (1.1f > 1.1)
+    assert ln.lane_of(np.float32(1.1)) == 1  # type: ignore[arg-type]
