@@ -376,7 +376,9 @@ def flow_frame(tracks: pl.DataFrame, params: FlowParams | None = None) -> FlowFr
         sv = np.bincount(dst, weights=speed[src], minlength=n)
         if dst.size:
             has = count > 0
-            med = group_medians(dst.astype(np.int64), ang.astype(np.float64), n)
+            med = group_medians(
+                np.ascontiguousarray(dst, np.int64), np.ascontiguousarray(ang, np.float64), n
+            )
             c, s_ = np.cos(med), np.sin(med)
             mean_x = np.where(has, ox * c - oy * s_, np.nan)
             mean_y = np.where(has, ox * s_ + oy * c, np.nan)
