@@ -103,6 +103,8 @@ def live(
     frames = None
     if log is not None:
         frames = _load_frames(log, topic, frame_rate)
+    # before any input or output opens: a message arriving during the warm-up would count it
+    warm_up(params)
     closers: list[Any] = []
     runner = Runner(session, warn=warn)
     _stop_on_sigterm()
@@ -134,7 +136,6 @@ def live(
             closers.insert(0, runner.zenoh_out)
         if wait_subscriber > 0 and runner.foxglove is not None and serve:
             _wait_for_subscriber(runner.foxglove, wait_subscriber)
-        warm_up(params)
         start = time.perf_counter()
         runner.started = start
 

@@ -43,7 +43,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_FORGET_S = 2.0  # [s] an agent unseen this long is gone from view
 DEFAULT_LATE_TOLERANCE_S = 1.0  # [s] an older frame within this is late; further: time jumped
-WARM_UP_S = 8.0  # [s] of synthetic traffic `warm_up` runs: longer than the detectors' ± 3 s chords
+WARM_UP_FRAMES = 80  # frames of synthetic traffic `warm_up` runs (8 s at 10 Hz)
 RULE_QUANTILE = 0.75  # the running-SLE rule: quantile of SLE_max over agents in view scoring 1
 RULE_CAP = 3.0  # the rule's score is capped at this many quantiles
 RULE_SLOPE = 4.0  # steepness of the rule's logistic
@@ -456,9 +456,12 @@ class Session:
 
 
 def warm_up(params: LiveParams | None = None, detectors: Sequence[Detector] | None = None) -> None:
-    """Run a throwaway session, with its own detectors, over a few seconds of synthetic ring
-    traffic, so that loading the compiled kernels (tenths of a second each on the first call,
-    seconds where numba's cache is empty) does not land on the first real frames.
+    """Run a throwaway session, with its own detectors, over ``WARM_UP_FRAMES`` frames of
+    synthetic ring traffic, so that loading the compiled kernels (tenths of a second each on
+    the first call, seconds where numba's cache is empty) does not land on the first real
+    frames. The live kernels run on every frame with neighbours, so a fixed number of frames
+    loads them at any rate (``tests/live/test_warm_up.py``, at 10 and 50 Hz) and keeps the
+    warm-up's time from growing with the rate (about 0.4 s with the kernels cached).
 
     Args:
         params: the real session's parameters.
@@ -466,8 +469,8 @@ def warm_up(params: LiveParams | None = None, detectors: Sequence[Detector] | No
             ``default_detectors()`` when None, the ones ``stylepredict live`` runs.
 
     The traffic has neighbours in the same direction and lane changes, so that the flow frame's
-    and the detectors' kernels run too (``tests/live/test_warm_up.py`` checks that no kernel
-    is first loaded on a real frame after this).
+    and the detectors' kernels run too (the test checks that no kernel is first loaded on a
+    real frame after this).
     """
     from stylepredict.live.detectors import default_detectors
     from stylepredict.live.synthetic import ring_traffic
@@ -475,8 +478,8 @@ def warm_up(params: LiveParams | None = None, detectors: Sequence[Detector] | No
     p = params or LiveParams()
     s = Session(p, list(detectors) if detectors is not None else default_detectors())
     tracks = ring_traffic(
-        n_agents=8, duration_s=WARM_UP_S, rate=p.rate, lane_changes_per_min=20.0, seed=0,
-        episode_id="warm-up",
+        n_agents=8, duration_s=WARM_UP_FRAMES / p.rate, rate=p.rate, lane_changes_per_min=20.0,
+        seed=0, episode_id="warm-up",
     )  # fmt: skip
     for _, rows in tracks.sort("frame").group_by("frame", maintain_order=True):
         s.push(rows)

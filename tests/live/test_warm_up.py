@@ -13,6 +13,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 PROBE = textwrap.dedent(
     """
     import json, sys
@@ -34,11 +36,11 @@ PROBE = textwrap.dedent(
                     )
         return out
 
-    params = LiveParams()
+    params = LiveParams(rate=float(sys.argv[2]))
     if sys.argv[1] == "warm":
         warm_up(params)
     before = loaded()
-    tracks = ring_traffic(n_agents=12, duration_s=8.0, seed=5, churn=0.3)
+    tracks = ring_traffic(n_agents=12, duration_s=8.0, rate=params.rate, seed=5, churn=0.3)
     s = Session(params, default_detectors())
     for _, rows in tracks.sort("frame").group_by("frame", maintain_order=True):
         s.push(rows)
@@ -48,16 +50,17 @@ PROBE = textwrap.dedent(
 )
 
 
-def _loads(mode: str) -> dict[str, list[int]]:
+def _loads(mode: str, rate: float = 10.0) -> dict[str, list[int]]:
     out = subprocess.run(
-        [sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True
+        [sys.executable, "-c", PROBE, mode, str(rate)], capture_output=True, text=True, check=True
     )
     result: dict[str, list[int]] = json.loads(out.stdout.strip().splitlines()[-1])
     return result
 
 
-def test_no_kernel_is_first_loaded_on_a_real_frame_after_warm_up() -> None:
-    late = {k: v for k, v in _loads("warm").items() if v[1] > v[0]}
+@pytest.mark.parametrize("rate", [10.0, 50.0])  # [Hz] the warm-up runs a fixed number of frames
+def test_no_kernel_is_first_loaded_on_a_real_frame_after_warm_up(rate: float) -> None:
+    late = {k: v for k, v in _loads("warm", rate).items() if v[1] > v[0]}
     assert late == {}
 
 
