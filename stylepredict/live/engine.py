@@ -474,6 +474,7 @@ def warm_up(params: LiveParams | None = None, detectors: Sequence[Detector] | No
     real frame after this).
     """
     from stylepredict.live.detectors import default_detectors
+    from stylepredict.live.replay import tracks_frames
     from stylepredict.live.synthetic import ring_traffic
 
     p = params or LiveParams()
@@ -482,8 +483,8 @@ def warm_up(params: LiveParams | None = None, detectors: Sequence[Detector] | No
         n_agents=8, duration_s=WARM_UP_FRAMES / p.rate, rate=p.rate, lane_changes_per_min=20.0,
         seed=0, episode_id="warm-up",
     )  # fmt: skip
-    for _, rows in tracks.sort("frame").group_by("frame", maintain_order=True):
-        s.push(rows)
+    for frame in tracks_frames(tracks, "warm-up"):  # as `stylepredict live` pushes a log's
+        s.push(frame)
 
 
 def events_of(behaviors: Sequence[AgentBehavior]) -> list[Event]:

@@ -22,6 +22,7 @@ PROBE = textwrap.dedent(
     from stylepredict.live import LiveParams, Session
     from stylepredict.live.detectors import default_detectors
     from stylepredict.live.engine import warm_up
+    from stylepredict.live.replay import tracks_frames
     from stylepredict.live.synthetic import ring_traffic
 
     def loaded():
@@ -42,8 +43,8 @@ PROBE = textwrap.dedent(
     before = loaded()
     tracks = ring_traffic(n_agents=12, duration_s=8.0, rate=params.rate, seed=5, churn=0.3)
     s = Session(params, default_detectors())
-    for _, rows in tracks.sort("frame").group_by("frame", maintain_order=True):
-        s.push(rows)
+    for frame in tracks_frames(tracks):  # the frames `stylepredict live` pushes
+        s.push(frame)
     after = loaded()
     print(json.dumps({k: [before.get(k, 0), v] for k, v in after.items()}))
     """
