@@ -461,7 +461,7 @@ def warm_up(params: LiveParams | None = None, detectors: Sequence[Detector] | No
     the first call, seconds where numba's cache is empty) does not land on the first real
     frames. The live kernels run on every frame with neighbours, so a fixed number of frames
     loads them at any rate (``tests/live/test_warm_up.py``, at 10 and 50 Hz) and keeps the
-    warm-up's time from growing in step with the rate (0.45 s at 10 Hz, 1.1 s at 100 Hz, with
+    warm-up's time from growing in step with the rate (0.33 s at 10 Hz, 0.42 s at 100 Hz, with
     the kernels cached).
 
     Args:
