@@ -211,10 +211,9 @@ class RoadPaths:
         r, p = self.rows, self.p
         ux, uy = float(r.ux[first]), float(r.uy[first])
         x, y = r.x[first : last + 1], r.y[first : last + 1]
-        if not (math.isfinite(ux) and math.isfinite(uy) and np.isfinite(x).all()):
+        finite = math.isfinite(ux) and math.isfinite(uy)
+        if not (finite and np.isfinite(x).all() and np.isfinite(y).all()):
             return None  # no flow at P0, or a position missing along the path
-        if not np.isfinite(y).all():
-            return None
         x0, y0 = float(x[0]), float(y[0])
         own_a, own_b = _frame(x, y, x0, y0, ux, uy)
         along = float(own_a[-1])
