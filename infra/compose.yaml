@@ -81,6 +81,9 @@ services:
       MLFLOW_AUTH_CONFIG_PATH: /tmp/mlflow-auth.ini
       MLFLOW_AUTH_ADMIN_PASSWORD: ${MLFLOW_ADMIN_PASSWORD:?set MLFLOW_ADMIN_PASSWORD}
       MLFLOW_FLASK_SERVER_SECRET_KEY: ${MLFLOW_SECRET_KEY:?set MLFLOW_SECRET_KEY}
+      # no job runner: StylePredict submits no MLflow jobs, and the runner's subprocesses run
+      # user-supplied scorer code
+      MLFLOW_SERVER_ENABLE_JOB_EXECUTION: "false"
       POSTGRES_PASSWORD: ${POSTGRES_PASSWORD}
       MLFLOW_S3_ENDPOINT_URL: http://minio:9000
       AWS_ACCESS_KEY_ID: ${MINIO_APP_USER}

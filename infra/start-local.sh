@@ -5,8 +5,8 @@
 # Stop everything with infra/stop-local.sh. Then export the two URLs printed at the end.
 #
 # Settings (environment): BIN (the venv's bin, default ./.venv/bin), STATE, MLFLOW_PORT (5000),
-# PREFECT_PORT (4200), WITH_WORKER (1), POOL (stylepredict). The worker runs flow runs with
-# MLFLOW_TRACKING_URI pointing at this MLflow server.
+# PREFECT_PORT (4200), WITH_WORKER (1), POOL (stylepredict), MLFLOW_SERVER_ENABLE_JOB_EXECUTION
+# (false). The worker runs flow runs with MLFLOW_TRACKING_URI pointing at this MLflow server.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 BIN="${BIN:-$ROOT/.venv/bin}"
@@ -37,7 +37,10 @@ wait_for() {  # url, name
   echo "$2 did not come up in 180 s; see $STATE/$2.log" >&2; return 1
 }
 
-start mlflow "$BIN/mlflow" server --host "$HOST" --port "$MLFLOW_PORT" --workers 1 \
+# MLflow's job runner (eight huey consumers for its GenAI jobs, which StylePredict never submits)
+# is off unless asked for: about 65 CPU-s saved per start on a 2-core machine (docs/RELIABILITY.md)
+start mlflow env MLFLOW_SERVER_ENABLE_JOB_EXECUTION="${MLFLOW_SERVER_ENABLE_JOB_EXECUTION:-false}" \
+  "$BIN/mlflow" server --host "$HOST" --port "$MLFLOW_PORT" --workers 1 \
   --backend-store-uri "sqlite:///$STATE/mlflow.db" --artifacts-destination "$STATE/mlartifacts"
 start prefect env PREFECT_HOME="$STATE/prefect" PREFECT_SERVER_ANALYTICS_ENABLED=false \
   "$BIN/prefect" server start --host "$HOST" --port "$PREFECT_PORT"

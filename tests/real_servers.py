@@ -91,6 +91,13 @@ def _start(name: str, cmd: list[str], url: str, log: Path, env: dict[str, str]) 
     return Server(name, url, proc, log)
 
 
+# MLflow 3's server starts a job runner by default (eight huey consumers, for its GenAI jobs),
+# which StylePredict never submits to: about 65 CPU-s per server start on this machine (83 CPU-s
+# in the first 45 s after healthy against 16 without), a core and a half for half a minute on a
+# 2-core CI box. The tracking API, the part under test, is the same either way.
+MLFLOW_SERVER_ENV = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+
+
 @pytest.fixture(scope="session")
 def servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Server]]:
     """Both servers, healthy; stopped at the end of the session."""
@@ -99,6 +106,7 @@ def servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Serv
         **os.environ,
         "PREFECT_HOME": str(root / "prefect-home"),
         "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+        **MLFLOW_SERVER_ENV,
     }
     env.pop("PREFECT_API_URL", None)
     mport, pport = free_port(), free_port()

@@ -19,8 +19,10 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import psutil
 import pytest
 import yaml
+from real_servers import MLFLOW_SERVER_ENV, Server
 
 INFRA = Path(__file__).resolve().parents[2] / "infra"
 BIN = Path(sys.executable).parent
@@ -113,6 +115,22 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
             proc.wait(timeout=10)
 
 
+def test_compose_mlflow_runs_no_job_runner() -> None:
+    env = compose()["services"]["mlflow"]["environment"]
+    assert env["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] == "false"
+    assert "MLFLOW_SERVER_ENABLE_JOB_EXECUTION" in (INFRA / "start-local.sh").read_text()
+
+
+@pytest.mark.integration
+def test_the_test_tracking_server_runs_no_job_runner(servers: dict[str, Server]) -> None:
+    """``MLFLOW_SERVER_ENV`` takes effect: the session's ``mlflow server`` has no job-runner or
+    huey process in its tree (with MLflow's default it has nine, and they cost a CPU-minute)."""
+    tree = psutil.Process(servers["mlflow"].process.pid)
+    cmdlines = [" ".join(p.cmdline()) for p in [tree, *tree.children(recursive=True)]]
+    assert any("uvicorn" in c for c in cmdlines), cmdlines  # the tree is the server's
+    assert not [c for c in cmdlines if "mlflow.server.jobs" in c or "huey" in c], cmdlines
+
+
 @pytest.mark.integration
 def test_mlflow_basic_auth_refuses_anonymous_requests(tmp_path: Path) -> None:
     port = _free_port()
@@ -127,6 +145,7 @@ def test_mlflow_basic_auth_refuses_anonymous_requests(tmp_path: Path) -> None:
         "MLFLOW_AUTH_CONFIG_PATH": str(ini),
         "MLFLOW_AUTH_ADMIN_PASSWORD": "a-long-test-password-1",
         "MLFLOW_FLASK_SERVER_SECRET_KEY": "test-secret",
+        **MLFLOW_SERVER_ENV,
     }
     log = tmp_path / "mlflow.log"
     with open(log, "wb") as out:
