@@ -1,8 +1,9 @@
 """The ``stylepredict`` command line: one Typer app, commands registered per area.
 
 Each area keeps its commands in ``stylepredict/commands/<area>.py`` with a ``register(app)``
-function, and imports heavy libraries (torch, mlflow, prefect, highway-env) inside the command
-bodies so that ``stylepredict --help`` stays fast.
+function, and imports heavy libraries (torch, mlflow, prefect, highway-env, numba, polars)
+inside the command bodies so that ``stylepredict --help`` stays fast; the package's own
+``__init__`` loads its re-exports lazily for the same reason (``tests/cli/test_startup.py``).
 
 How it fails: errors the package raises on purpose (``StylePredictError``) and usage errors
 (an unknown command, a bad option value, a missing input file) become one line on stderr,

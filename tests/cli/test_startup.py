@@ -1,0 +1,64 @@
+"""The command line starts without the heavy libraries: ``import stylepredict`` (which every
+command does for ``__version__``) and ``stylepredict --help`` load none of numba, scipy,
+polars, scikit-learn, torch, mlflow or prefect; the package's names still resolve to the
+submodules' own objects."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HEAVY = ("numba", "scipy", "polars", "sklearn", "torch", "mlflow", "prefect", "highway_env")
+CLI = str(Path(sys.executable).parent / "stylepredict")
+
+
+def _loaded_after(code: str) -> list[str]:
+    probe = f"{code}\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120
+    )
+    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
+    return [m for m in HEAVY if m in loaded]
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import stylepredict",
+        "import stylepredict.models",
+        "import stylepredict.cli",
+        "from stylepredict.cli import main\nassert main(['--help']) == 0",
+    ],
+    ids=["package", "models", "cli", "help"],
+)
+def test_startup_loads_no_heavy_library(code: str) -> None:
+    assert _loaded_after(code) == []
+
+
+def test_control_a_name_of_the_package_loads_its_submodule() -> None:
+    """The probe sees imports: looking up ``stylepredict.detect`` loads numba and polars."""
+    assert {"numba", "polars"} <= set(_loaded_after("import stylepredict\nstylepredict.detect"))
+
+
+@pytest.mark.parametrize("package", ["stylepredict", "stylepredict.models"])
+def test_every_exported_name_resolves_to_its_submodules_object(package: str) -> None:
+    module = importlib.import_module(package)
+    for name in module.__all__:
+        value = getattr(module, name)
+        assert value is not None and name in dir(module), name
+        if callable(value):  # a function or class: the very object its own module defines
+            assert getattr(sys.modules[value.__module__], value.__qualname__) is value, name
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        module.nope  # noqa: B018
+
+
+def test_help_lists_the_commands() -> None:
+    out = subprocess.run([CLI, "--help"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    for command in ("demo", "detect", "features", "tables", "live"):
+        assert command in out.stdout
