@@ -101,7 +101,6 @@ def _check_simulation(
 ) -> None:
     """Fail fast, before any server starts, on options that cannot make a labelled batch."""
     from stylepredict.errors import ConfigError
-    from stylepredict.sim.recorder import ScenarioConfig
 
     if episodes < 2:
         raise ConfigError(
@@ -111,6 +110,9 @@ def _check_simulation(
         raise ConfigError(f"--folds must be at least 2, got {folds}")
     if not 0.0 < share < 1.0:
         raise ConfigError(f"--aggressive-share must be between 0 and 1 (both classes), got {share}")
+    # after the checks above: the scenario's module loads highway-env (about 1.5 s)
+    from stylepredict.sim.recorder import ScenarioConfig
+
     ScenarioConfig(
         vehicles=vehicles, lanes=lanes, aggressive_share=share, duration=duration
     ).validate()
