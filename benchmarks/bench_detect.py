@@ -38,7 +38,10 @@ def _best(fn: object, repeats: int = REPEATS) -> float:
 def main() -> dict[str, float]:
     ep = simulate_episode(ScenarioConfig(vehicles=AGENTS - 1, duration=DURATION_S), seed=0)
     tracks = ep.tracks
-    detect(tracks)  # compile the graph kernels once
+    # one untimed call of each detector: numba's kernels are compiled or loaded from its cache,
+    # and the modules imported (lazily since the package's lazy re-exports), outside the timing
+    for name in ("kinematic", "lanes", "learned", "paper"):
+        detect(tracks, detector=name)
     kin = _best(lambda: detect(tracks, detector="kinematic"))
     lanes = _best(lambda: detect(tracks, detector="lanes"))
     no_paths = DetectParams(road_paths=RoadPathParams(share=0.0))
@@ -46,7 +49,7 @@ def main() -> dict[str, float]:
     one_phase = DetectParams(lanes=LaneModelParams(phase_window_m=0.0))
     lanes_flat = _best(lambda: detect(tracks, detector="lanes", params=one_phase))
     learned = _best(lambda: detect(tracks, detector="learned"))
-    paper = _best(lambda: detect(tracks, detector="paper"), repeats=1)
+    paper = _best(lambda: detect(tracks, detector="paper"))
     agents = tracks["agent_id"].n_unique()
     print(f"{agents} agents, {DURATION_S:.0f} s of traffic, {tracks.height} rows")
     print(f"kinematic: {kin:.3f} s  = {DURATION_S / kin:.0f}x real time")
