@@ -5,8 +5,8 @@ Log: one simulated episode, N = 20 other vehicles, L = 4 lanes, 40 s at 10 Hz (4
 
 - reference: read every record with ``mcap``'s reader (CRCs validated) and write it back with
   ``mcap``'s writer — the least any byte-identical copy costs;
-- ours: ``annotate_log`` — the copy plus ingestion, the engine, the running-SLE rule and the
-  BehaviorArray (CDR) and SceneUpdate (protobuf) messages.
+- ours: ``annotate_log`` — the copy plus ingestion, the engine, the running-SLE rule, the
+  detected events and the BehaviorArray (CDR) and SceneUpdate (protobuf) messages.
 
 Both outputs are checked: the copied messages equal the original ones. The ratio says what the
 annotation costs on top of the copy; frames/s says how far ahead of real time (10 frames/s) it
@@ -26,7 +26,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from stylepredict.report.annotate import BEHAVIOR_TOPIC, SCENE_TOPIC, annotate_log
+from stylepredict.report.annotate import ADDED_TOPICS, annotate_log
 from stylepredict.sim.recorder import ScenarioConfig, simulate_episode
 
 REPEATS = 3
@@ -84,7 +84,8 @@ def run() -> dict[str, float]:
             ours_s.append(time.perf_counter() - t)
         original = _messages(log, set())
         assert _messages(root / "copy0.mcap", set()) == original
-        assert _messages(root / "ours0.mcap", {BEHAVIOR_TOPIC, SCENE_TOPIC}) == original
+        # every topic annotate adds (behaviour, scene, detected events) is left out
+        assert _messages(root / "ours0.mcap", set(ADDED_TOPICS)) == original
         frames = result.behavior_messages
         figures = {
             "messages": float(copied),
