@@ -13,7 +13,8 @@ The functions here are the engine's entry points (``stylepredict.engine``), even
 
 They are imported on first use (PEP 562): ``import stylepredict`` alone, which every command
 line does for ``__version__``, loads none of numba, scipy or polars, so ``stylepredict
---help`` and a usage error answer without them.
+--help`` and the argument parser's own usage errors answer without them (a command's own
+option checks may still load them).
 """
 
 from __future__ import annotations

@@ -92,9 +92,9 @@ def _start(name: str, cmd: list[str], url: str, log: Path, env: dict[str, str]) 
 
 
 # MLflow 3's server starts a job runner by default (eight huey consumers, for its GenAI jobs),
-# which StylePredict never submits to: about 65 CPU-s per server start on this machine (83 CPU-s
-# in the first 45 s after healthy against 16 without), a core and a half for half a minute on a
-# 2-core CI box. The tracking API, the part under test, is the same either way.
+# which StylePredict never submits to: about 65 CPU-s per server start on this machine (38 CPU-s
+# to healthy and 45 more in the next 45 s, against 16 and 0.1 without), a core and a half for
+# half a minute on a 2-core CI box. The tracking API, the part under test, is the same either way.
 MLFLOW_SERVER_ENV = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
 
 

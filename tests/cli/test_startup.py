@@ -45,14 +45,41 @@ def test_control_a_name_of_the_package_loads_its_submodule() -> None:
     assert {"numba", "polars"} <= set(_loaded_after("import stylepredict\nstylepredict.detect"))
 
 
-@pytest.mark.parametrize("package", ["stylepredict", "stylepredict.models"])
-def test_every_exported_name_resolves_to_its_submodules_object(package: str) -> None:
+# where each exported name comes from, written out here apart from the packages' own tables
+EXPECTED = {
+    "stylepredict": {
+        "detect": ("stylepredict.detection.api", "detect"),
+        "centrality": ("stylepredict.engine.centrality", "centrality"),
+        "EngineParams": ("stylepredict.engine.features", "EngineParams"),
+        "run_engine": ("stylepredict.engine.features", "run_engine"),
+        "features": ("stylepredict.engine.features", "compute_features"),
+        "read_tracks": ("stylepredict.tracks.io", "read_tracks"),
+        "resample": ("stylepredict.tracks.resample", "resample"),
+        "write_tracks": ("stylepredict.tracks.io", "write_tracks"),
+    },
+    "stylepredict.models": {
+        "BEHAVIOURS": ("stylepredict.models.base", "BEHAVIOURS"),
+        "ModelError": ("stylepredict.models.base", "ModelError"),
+        "NotFittedModelError": ("stylepredict.models.base", "NotFittedModelError"),
+        "MODEL_INPUTS": ("stylepredict.models.registry", "MODEL_INPUTS"),
+        "MODEL_NAMES": ("stylepredict.models.registry", "MODEL_NAMES"),
+        "PARAM_GRIDS": ("stylepredict.models.registry", "PARAM_GRIDS"),
+        "load_model": ("stylepredict.models.registry", "load_model"),
+        "make_model": ("stylepredict.models.registry", "make_model"),
+        "save_model": ("stylepredict.models.registry", "save_model"),
+    },
+}
+
+
+@pytest.mark.parametrize("package", sorted(EXPECTED))
+def test_every_exported_name_is_the_object_of_its_module(package: str) -> None:
     module = importlib.import_module(package)
-    for name in module.__all__:
+    expected = EXPECTED[package]
+    assert set(module.__all__) - {"__version__"} == set(expected)
+    for name, (source, attribute) in expected.items():
         value = getattr(module, name)
-        assert value is not None and name in dir(module), name
-        if callable(value):  # a function or class: the very object its own module defines
-            assert getattr(sys.modules[value.__module__], value.__qualname__) is value, name
+        assert name in dir(module), name
+        assert value is getattr(importlib.import_module(source), attribute), name
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         module.nope  # noqa: B018
 

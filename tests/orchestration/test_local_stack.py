@@ -83,6 +83,11 @@ def test_start_deploy_run_score_stop(tmp_path: Path, monkeypatch: pytest.MonkeyP
         pids = {p.stem: int(p.read_text()) for p in state.glob("*.pid")}
         assert start.returncode == 0, start.stderr[-3000:]
         assert set(pids) == {"mlflow", "prefect", "worker"}
+        # the recorded PID is the server itself (env execs it): its job runner is off
+        import psutil
+
+        server_env = psutil.Process(pids["mlflow"]).environ()
+        assert server_env.get("MLFLOW_SERVER_ENABLE_JOB_EXECUTION") == "false"
         assert f"export PREFECT_API_URL={prefect_url}" in start.stdout
 
         monkeypatch.setenv("MLFLOW_TRACKING_URI", mlflow_url)

@@ -118,7 +118,18 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 def test_compose_mlflow_runs_no_job_runner() -> None:
     env = compose()["services"]["mlflow"]["environment"]
     assert env["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] == "false"
-    assert "MLFLOW_SERVER_ENABLE_JOB_EXECUTION" in (INFRA / "start-local.sh").read_text()
+    # the command that starts the server, not the header comment that names the variable
+    # (tests/orchestration/test_local_stack.py reads the running server's environment)
+    starts = [
+        line
+        for line in (INFRA / "start-local.sh").read_text().splitlines()
+        if line.startswith("start mlflow ")
+    ]
+    assert len(starts) == 1, starts
+    assert (
+        'env MLFLOW_SERVER_ENABLE_JOB_EXECUTION="${MLFLOW_SERVER_ENABLE_JOB_EXECUTION:-false}"'
+        in starts[0]
+    )
 
 
 @pytest.mark.integration
