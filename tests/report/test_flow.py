@@ -42,7 +42,14 @@ def test_paper_tables_flow(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
         out = state.result()
     assert Path(out["paths"]["page"]).is_file()
     t2 = pl.read_csv(out["paths"]["table_ii.csv"])
-    assert t2["axis"].to_list() == ["density", "noise", "lanes"]
+    # one pooled row per (axis, value), where the paper's number sits; the per-style rows
+    # beside it (builders.table_ii) carry no paper number
+    pooled = t2.filter(pl.col("style") == "overall")
+    assert pooled["axis"].to_list() == ["density", "noise", "lanes"]
+    # the paper's Table II gives ε = 0.01 (0.013 s) and neither 8 vehicles nor 3 lanes
+    assert pooled["paper_tde_s"].to_list() == [None, 0.013, None]
+    assert set(t2["axis"]) == {"density", "noise", "lanes"}
+    assert t2.filter(pl.col("style") != "overall")["paper_tde_s"].is_null().all()
     import mlflow
 
     run = mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}").get_run(
