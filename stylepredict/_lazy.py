@@ -2,9 +2,9 @@
 
 A package that re-exports names from heavy submodules (numba kernels, scipy, scikit-learn)
 would load them on ``import package``; with ``lazy_exports`` it loads each submodule on the
-first lookup of one of its names, so a command line that only needs ``__version__`` or a usage
-error answers at once. Type checkers read the names from an ``if TYPE_CHECKING:`` import
-block beside the table.
+first lookup of one of its names, so a command line that only needs ``__version__``, or the
+argument parser's own usage errors, answers at once. Type checkers read the names from an
+``if TYPE_CHECKING:`` import block beside the table.
 """
 
 from __future__ import annotations
