@@ -115,9 +115,6 @@ _CURRENT: contextvars.ContextVar[Limits] = contextvars.ContextVar(
 _PASSES = 3
 #: Flagged samples named in the warning (the rest are counted).
 _NAMED = 3
-#: The median of a 2-D isotropic Gaussian deviation's length, in standard deviations of the
-#: deviation per coordinate: sqrt(2 ln 2) (the Rayleigh median).
-_RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
 #: Interior samples a track needs before its own noise scale widens the slack (fewer: a
 #: spike would dominate the median).
 _MIN_NOISE_SAMPLES = 10
@@ -177,6 +174,23 @@ class PlausibilityResult:
     warning: str
 
 
+class _Labels:
+    """One string per row, held as codes into a short list (an object array of strings costs
+    about 1 ms per 75 000 rows to fill, on every clean file)."""
+
+    def __init__(self, n: int) -> None:
+        self.codes = np.zeros(n, np.int16)
+        self.texts = [""]
+
+    def set(self, where: np.ndarray, text: str) -> None:
+        if text not in self.texts:
+            self.texts.append(text)
+        self.codes[where] = self.texts.index(text)
+
+    def __getitem__(self, row: int) -> str:
+        return self.texts[int(self.codes[row])]
+
+
 def _where(file: str | None, topic: str | None) -> str:
     parts = [f"file {file}" if file else "", f"topic {topic}" if topic else ""]
     return ", ".join(p for p in parts if p) or "input"
@@ -215,20 +229,6 @@ def _spikes(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
     return spike | start | step
 
 
-def _noise_scale(dev: np.ndarray, interior: np.ndarray, same: np.ndarray) -> np.ndarray:
-    """Per sorted sample, its track's noise scale: the median interior deviation from the
-    neighbours' path as a Gaussian standard deviation (``/ _RAYLEIGH_MEDIAN``; robust to a
-    few spikes), 0 for a track with fewer than ``_MIN_NOISE_SAMPLES`` interior samples."""
-    track = np.concatenate([[0], np.cumsum(~same)])  # track index of every sorted sample
-    frame = pl.DataFrame({"track": track[interior], "dev": dev[interior]})
-    per = frame.group_by("track").agg(pl.col("dev").median(), pl.len().alias("n"))
-    scale = np.zeros(int(track[-1]) + 1 if track.size else 0)
-    ok = per["n"].to_numpy() >= _MIN_NOISE_SAMPLES
-    scale[per["track"].to_numpy()[ok]] = per["dev"].to_numpy()[ok] / _RAYLEIGH_MEDIAN
-    out: np.ndarray = scale[track]
-    return out
-
-
 def _deviation(
     t: np.ndarray,
     v: list[np.ndarray],
@@ -245,63 +245,29 @@ def _deviation(
     allows: for positions ``accel (t1 − t0)(t2 − t1) / 2`` off the chord, for velocities
     (``velocity``) ``2 accel (t1 − t0)(t2 − t1) / (t2 − t0)`` (a velocity is Lipschitz, not
     smooth: a vehicle may start braking or steering between two samples), plus ``slack``,
-    or, where larger, ``noise_factor`` times the track's noise scale (``_noise_scale``; twice
-    that at a track's ends, whose extrapolated deviation has twice the spread).
+    or, where larger, ``noise_factor`` times the track's noise scale (the median interior
+    deviation from the neighbours' path as a Gaussian standard deviation, ``/ sqrt(2 ln 2)``;
+    robust to a few spikes; none for a track with fewer than ``_MIN_NOISE_SAMPLES`` interior
+    samples; twice that at a track's ends, whose extrapolated deviation has twice the
+    spread). A sample over its bound is blamed where its deviation is the largest among
+    its neighbours'. One pass of a numba kernel (``tracks._plausibility_kernels``; the
+    numpy version it replaced is the reference in its test).
     """
-    n = t.size
-    dev = np.zeros(n)
-    bound = np.full(n, np.inf)
-    if n < 3:
-        return dev, np.zeros(n, bool)
-    mid = same[:-1] & same[1:]  # sample k+1 has both neighbours
-    t0, t1, t2 = t[:-2], t[1:-1], t[2:]
-    span = t2 - t0
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        w = np.where(span > 0, (t1 - t0) / span, 0.5)
-        sq = sum((c[1:-1] - (c[:-2] + (c[2:] - c[:-2]) * w)) ** 2 for c in v)
-        e_mid = np.sqrt(sq)
-        b_mid = (
-            2 * accel * (t1 - t0) * (t2 - t1) / np.where(span > 0, span, 1.0) + slack
-            if velocity
-            else accel * (t1 - t0) * (t2 - t1) / 2 + slack
-        )
-        # ends: extrapolate from the two samples inside the track
-        ext = np.where(t2 - t1 > 0, (t1 - t0) / np.where(t2 > t1, t2 - t1, 1.0), 1.0)
-        e_first = np.sqrt(sum((c[:-2] - (c[1:-1] - (c[2:] - c[1:-1]) * ext)) ** 2 for c in v))
-        b_first = accel * (t1 - t0) * (t2 - t0) / 2 + slack
-        ext_l = np.where(t1 - t0 > 0, (t2 - t1) / np.where(t1 > t0, t1 - t0, 1.0), 1.0)
-        e_last = np.sqrt(sum((c[2:] - (c[1:-1] + (c[1:-1] - c[:-2]) * ext_l)) ** 2 for c in v))
-        b_last = accel * (t2 - t1) * (t2 - t0) / 2 + slack
-    dev[1:-1] = np.where(mid, e_mid, 0.0)
-    bound[1:-1] = np.where(mid, b_mid, np.inf)
-    starts = np.zeros(n, bool)
-    starts[0] = True
-    starts[1:] = ~same
-    ends = np.zeros(n, bool)
-    ends[-1] = True
-    ends[:-1] = ~same
-    first_ok = starts[:-2] & mid  # a track start followed by two samples of its agent
-    last_ok = ends[2:] & mid
-    dev[:-2] = np.where(first_ok, e_first, dev[:-2])
-    bound[:-2] = np.where(first_ok, b_first, bound[:-2])
-    dev[2:] = np.where(last_ok, e_last, dev[2:])
-    bound[2:] = np.where(last_ok, b_last, bound[2:])
-    dev = np.nan_to_num(dev, nan=0.0, posinf=np.finfo(float).max)
-    if noise_factor > 0:
-        interior = np.zeros(n, bool)
-        interior[1:-1] = mid
-        scale = _noise_scale(dev, interior, same)
-        widen = np.maximum(noise_factor * scale - slack, 0.0)
-        edge = np.zeros(n, bool)
-        edge[:-2] |= first_ok
-        edge[2:] |= last_ok
-        bound = bound + np.where(edge & ~interior, 2.0 * widen, widen)
-    over = dev > bound
-    left = np.zeros(n)
-    right = np.zeros(n)
-    left[1:] = np.where(same, dev[:-1], 0.0)
-    right[:-1] = np.where(same, dev[1:], 0.0)
-    return dev, over & (dev >= left) & (dev >= right)
+    from stylepredict.tracks._plausibility_kernels import deviation
+
+    f64 = np.float64
+    dev, blame = deviation(
+        np.ascontiguousarray(t, f64),
+        np.ascontiguousarray(v[0], f64),
+        np.ascontiguousarray(v[1], f64),
+        np.ascontiguousarray(same, np.bool_),
+        float(accel),
+        float(slack),
+        bool(velocity),
+        float(noise_factor),
+        _MIN_NOISE_SAMPLES,
+    )
+    return dev, blame
 
 
 def check_observations(
@@ -350,21 +316,22 @@ def check_observations(
         far = (np.abs(x) > lim.position_max_m) | (np.abs(y) > lim.position_max_m)
         speed = np.hypot(vx, vy)
         fast = speed > lim.speed_max_mps
-    reason = np.full(n, "", dtype=object)
-    field_name = np.full(n, "", dtype=object)
+    reason, field_name = _Labels(n), _Labels(n)
     value = np.full(n, np.nan)
     flagged = null_id | null_ep | far | fast
-    reason[null_id] = "null agent id"
-    field_name[null_id] = "agent_id"
-    reason[null_ep] = "null episode id"
-    field_name[null_ep] = "episode_id"
+    reason.set(null_id, "null agent id")
+    field_name.set(null_id, "agent_id")
+    reason.set(null_ep, "null episode id")
+    field_name.set(null_ep, "episode_id")
     far_x = far & (np.abs(x) > lim.position_max_m)
     far_y = far & ~far_x
-    reason[far] = f"|position| > {lim.position_max_m:g} m"
-    field_name[far_x], value[far_x] = "x", x[far_x]
-    field_name[far_y], value[far_y] = "y", y[far_y]
+    reason.set(far, f"|position| > {lim.position_max_m:g} m")
+    field_name.set(far_x, "x")
+    field_name.set(far_y, "y")
+    value[far_x], value[far_y] = x[far_x], y[far_y]
     only_fast = fast & ~far & ~null_id & ~null_ep
-    reason[only_fast], field_name[only_fast] = f"speed > {lim.speed_max_mps:g} m/s", "vx,vy"
+    reason.set(only_fast, f"speed > {lim.speed_max_mps:g} m/s")
+    field_name.set(only_fast, "vx,vy")
     value[only_fast] = speed[only_fast]
     # jumps and velocity steps between consecutive samples of one agent
     episode = df["episode_id"].cast(pl.String).fill_null("") if "episode_id" in df.columns else None
@@ -422,7 +389,8 @@ def check_observations(
         ):
             rows = order[blamed]
             flagged[rows] = True
-            reason[rows], field_name[rows] = why, col
+            reason.set(rows, why)
+            field_name.set(rows, col)
             value[rows] = dev[blamed]
         # the value named is the larger of the two jumps around the sample
         pair_jump = np.concatenate([[0.0], np.where(same, jump, 0.0), [0.0]])
@@ -434,7 +402,8 @@ def check_observations(
             pos = np.flatnonzero(blamed)
             rows = order[pos]
             flagged[rows] = True
-            reason[rows], field_name[rows] = why, col
+            reason.set(rows, why)
+            field_name.set(rows, col)
             value[rows] = np.maximum(pair[pos], pair[pos + 1])
     n_bad = int(flagged.sum())
     if n_bad == 0:

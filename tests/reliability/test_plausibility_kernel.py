@@ -1,0 +1,166 @@
+"""The deviation test's numba kernel against the numpy version it replaced.
+
+``_deviation_reference`` and ``_noise_scale_reference`` below are
+``stylepredict.tracks.plausibility``'s code before the kernel (commit 8ece1a8), unchanged but
+for their names; the kernel must give the same deviations and blame the same samples on
+tracks built to reach every branch: track starts and ends, tracks of one and two samples,
+repeated stamps, spikes, overflowing values, missing velocities and the noise widening.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stylepredict.tracks import plausibility
+from stylepredict.tracks.plausibility import _deviation
+
+MIN_NOISE_SAMPLES = plausibility._MIN_NOISE_SAMPLES
+RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
+
+
+def _noise_scale_reference(dev: np.ndarray, interior: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Per sorted sample, its track's noise scale: the median interior deviation from the
+    neighbours' path as a Gaussian standard deviation (``/ RAYLEIGH_MEDIAN``; robust to a
+    few spikes), 0 for a track with fewer than ``MIN_NOISE_SAMPLES`` interior samples."""
+    track = np.concatenate([[0], np.cumsum(~same)])  # track index of every sorted sample
+    frame = pl.DataFrame({"track": track[interior], "dev": dev[interior]})
+    per = frame.group_by("track").agg(pl.col("dev").median(), pl.len().alias("n"))
+    scale = np.zeros(int(track[-1]) + 1 if track.size else 0)
+    ok = per["n"].to_numpy() >= MIN_NOISE_SAMPLES
+    scale[per["track"].to_numpy()[ok]] = per["dev"].to_numpy()[ok] / RAYLEIGH_MEDIAN
+    out: np.ndarray = scale[track]
+    return out
+
+
+def _deviation_reference(
+    t: np.ndarray,
+    v: list[np.ndarray],
+    same: np.ndarray,
+    accel: float,
+    slack: float,
+    velocity: bool = False,
+    noise_factor: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per sorted sample: distance from the neighbours' path, and whether to blame it.
+
+    ``v`` holds the coordinates (x, y or vx, vy) in sorted order; ``same[k]`` says samples
+    k and k+1 belong to one agent. The bound is what an acceleration of at most ``accel``
+    allows: for positions ``accel (t1 − t0)(t2 − t1) / 2`` off the chord, for velocities
+    (``velocity``) ``2 accel (t1 − t0)(t2 − t1) / (t2 − t0)`` (a velocity is Lipschitz, not
+    smooth: a vehicle may start braking or steering between two samples), plus ``slack``,
+    or, where larger, ``noise_factor`` times the track's noise scale (``_noise_scale``; twice
+    that at a track's ends, whose extrapolated deviation has twice the spread).
+    """
+    n = t.size
+    dev = np.zeros(n)
+    bound = np.full(n, np.inf)
+    if n < 3:
+        return dev, np.zeros(n, bool)
+    mid = same[:-1] & same[1:]  # sample k+1 has both neighbours
+    t0, t1, t2 = t[:-2], t[1:-1], t[2:]
+    span = t2 - t0
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        w = np.where(span > 0, (t1 - t0) / span, 0.5)
+        sq = sum((c[1:-1] - (c[:-2] + (c[2:] - c[:-2]) * w)) ** 2 for c in v)
+        e_mid = np.sqrt(sq)
+        b_mid = (
+            2 * accel * (t1 - t0) * (t2 - t1) / np.where(span > 0, span, 1.0) + slack
+            if velocity
+            else accel * (t1 - t0) * (t2 - t1) / 2 + slack
+        )
+        # ends: extrapolate from the two samples inside the track
+        ext = np.where(t2 - t1 > 0, (t1 - t0) / np.where(t2 > t1, t2 - t1, 1.0), 1.0)
+        e_first = np.sqrt(sum((c[:-2] - (c[1:-1] - (c[2:] - c[1:-1]) * ext)) ** 2 for c in v))
+        b_first = accel * (t1 - t0) * (t2 - t0) / 2 + slack
+        ext_l = np.where(t1 - t0 > 0, (t2 - t1) / np.where(t1 > t0, t1 - t0, 1.0), 1.0)
+        e_last = np.sqrt(sum((c[2:] - (c[1:-1] + (c[1:-1] - c[:-2]) * ext_l)) ** 2 for c in v))
+        b_last = accel * (t2 - t1) * (t2 - t0) / 2 + slack
+    dev[1:-1] = np.where(mid, e_mid, 0.0)
+    bound[1:-1] = np.where(mid, b_mid, np.inf)
+    starts = np.zeros(n, bool)
+    starts[0] = True
+    starts[1:] = ~same
+    ends = np.zeros(n, bool)
+    ends[-1] = True
+    ends[:-1] = ~same
+    first_ok = starts[:-2] & mid  # a track start followed by two samples of its agent
+    last_ok = ends[2:] & mid
+    dev[:-2] = np.where(first_ok, e_first, dev[:-2])
+    bound[:-2] = np.where(first_ok, b_first, bound[:-2])
+    dev[2:] = np.where(last_ok, e_last, dev[2:])
+    bound[2:] = np.where(last_ok, b_last, bound[2:])
+    dev = np.nan_to_num(dev, nan=0.0, posinf=np.finfo(float).max)
+    if noise_factor > 0:
+        interior = np.zeros(n, bool)
+        interior[1:-1] = mid
+        scale = _noise_scale_reference(dev, interior, same)
+        widen = np.maximum(noise_factor * scale - slack, 0.0)
+        edge = np.zeros(n, bool)
+        edge[:-2] |= first_ok
+        edge[2:] |= last_ok
+        bound = bound + np.where(edge & ~interior, 2.0 * widen, widen)
+    over = dev > bound
+    left = np.zeros(n)
+    right = np.zeros(n)
+    left[1:] = np.where(same, dev[:-1], 0.0)
+    right[:-1] = np.where(same, dev[1:], 0.0)
+    return dev, over & (dev >= left) & (dev >= right)
+
+
+def _sorted_samples(seed: int) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """Sorted samples of ~120 tracks of 1 to 80 samples: smooth paths with noise of a
+    per-track scale, repeated and uneven stamps, spikes and a few overflowing values."""
+    rng = np.random.default_rng(seed)
+    lengths = rng.choice([1, 2, 3, 4, 8, 11, 12, 25, 80], size=120)
+    t_parts, x_parts, y_parts, same_parts = [], [], [], []
+    for m in lengths:
+        steps = rng.choice([0.1, 0.1, 0.1, 0.05, 0.2, 0.0], size=m)
+        steps[0] = rng.uniform(0, 5)
+        t = np.cumsum(steps)
+        speed, heading = rng.uniform(0, 30), rng.uniform(-np.pi, np.pi)
+        noise = rng.choice([0.0, 0.05, 0.5])
+        x = speed * np.cos(heading) * t + 0.5 * rng.uniform(-3, 3) * t**2 + rng.normal(0, noise, m)
+        y = speed * np.sin(heading) * t + rng.normal(0, noise, m)
+        spikes = rng.random(m) < 0.04
+        x[spikes] += rng.choice([-1, 1], spikes.sum()) * rng.uniform(1, 50, spikes.sum())
+        if rng.random() < 0.03:
+            x[rng.integers(m)] = 1e300  # squares overflow to inf: nan_to_num's posinf branch
+        t_parts.append(t)
+        x_parts.append(x)
+        y_parts.append(y)
+        same_parts.append(np.r_[np.ones(m - 1, bool), False])
+    same = np.concatenate(same_parts)[:-1]
+    return np.concatenate(t_parts), [np.concatenate(x_parts), np.concatenate(y_parts)], same
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("velocity", [False, True])
+@pytest.mark.parametrize("noise_factor", [0.0, 6.0])
+def test_the_kernel_matches_the_numpy_reference(
+    seed: int, velocity: bool, noise_factor: float
+) -> None:
+    t, v, same = _sorted_samples(seed)
+    if velocity:  # missing velocities split tracks, as check_observations' vel_same does
+        same = same & (np.random.default_rng(seed + 100).random(same.size) > 0.02)
+    accel, slack = (30.0, 2.0) if velocity else (30.0, 1.0)
+    dev_ref, blame_ref = _deviation_reference(t, v, same, accel, slack, velocity, noise_factor)
+    dev, blame = _deviation(t, v, same, accel, slack, velocity, noise_factor)
+    np.testing.assert_array_equal(dev, dev_ref)
+    np.testing.assert_array_equal(blame, blame_ref)
+    # the cases reach both outcomes and the overflow branch
+    assert 0 < blame.sum() < blame.size // 4
+    assert (dev == np.finfo(float).max).any()
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3])
+def test_tiny_inputs_match_the_reference(n: int) -> None:
+    t = np.arange(n) * 0.1
+    v = [np.array([0.0, 5.0, 0.0])[:n], np.zeros(n)]
+    same = np.ones(max(n - 1, 0), bool)
+    for velocity in (False, True):
+        dev_ref, blame_ref = _deviation_reference(t, v, same, 30.0, 1.0, velocity, 6.0)
+        dev, blame = _deviation(t, v, same, 30.0, 1.0, velocity, 6.0)
+        np.testing.assert_array_equal(dev, dev_ref)
+        np.testing.assert_array_equal(blame, blame_ref)
