@@ -347,8 +347,8 @@ def register(app: typer.Typer) -> None:
         from stylepredict.evaluation.annotations import annotations_on_tracks_axis
         from stylepredict.evaluation.tde import tde_json, tde_per_maneuver, tde_summary
         from stylepredict.ingest import read_input
+        from stylepredict.models.choices import check_detector, check_feature_set
         from stylepredict.models.evaluation import compare_models
-        from stylepredict.models.feature_sets import check_detector, check_feature_set
         from stylepredict.safeio import check_output, write_text
 
         check_feature_set(feature_set)

@@ -228,7 +228,7 @@ def register(app: typer.Typer) -> None:
         Prefect flows (temporary local server), trains and compares the classifiers, prints the
         tables and where MLflow (SQLite in the working folder) put them.
         """
-        from stylepredict.models.feature_sets import check_feature_set
+        from stylepredict.models.choices import check_feature_set
 
         check_feature_set(feature_set)
         _check_simulation(episodes, vehicles, lanes, duration, aggressive_share, folds)

@@ -70,16 +70,17 @@ def tables(
     Writes DIR/tables/*.csv|md, DIR/figures/*.png and DIR/report.html, prints every table as
     Markdown and logs the run to MLflow (experiment stylepredict-paper_tables).
     """
+    from stylepredict.models.choices import check_feature_set
+
+    check_feature_set(feature_set)  # before the engine's and the report's imports (numba, scipy)
+
     import tempfile
     from dataclasses import replace
 
     from stylepredict.commands._output import print_markdown, progress_bar
     from stylepredict.engine.features import EngineParams
-    from stylepredict.models.feature_sets import check_feature_set
     from stylepredict.report.render import TITLES, table_markdown
     from stylepredict.report.run import build_report
-
-    check_feature_set(feature_set)
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
     with tempfile.TemporaryDirectory(prefix="stylepredict-labels-") as scratch:

@@ -12,6 +12,13 @@ from stylepredict.detection.flow import FlowParams, check_track_keys
 from stylepredict.detection.lane_change import LaneChangeParams, lane_change_events
 from stylepredict.detection.lanes import LaneModelParams, lane_model
 from stylepredict.detection.learned import LearnedModel, learned_events
+from stylepredict.detection.names import (
+    DEFAULT_DETECTOR,
+    DETECTORS,
+    LANES,
+    LEARNED,
+    PAPER,
+)
 from stylepredict.detection.overspeeding import OverspeedingParams, overspeeding_events
 from stylepredict.detection.overtaking import OvertakingParams, overtaking_events
 from stylepredict.detection.paper import paper_events
@@ -22,13 +29,6 @@ from stylepredict.detection.weaving import WeavingParams, weaving_events
 from stylepredict.engine.graph import check_radius
 from stylepredict.errors import ConfigError
 
-KINEMATIC = "kinematic"
-PAPER = "paper"
-LEARNED = "learned"
-LANES = "lanes"
-#: The selectable detectors.
-DETECTORS: tuple[str, ...] = (KINEMATIC, PAPER, LEARNED, LANES)
-DEFAULT_DETECTOR = LANES  # the rule of docs/DETECTION.md ("Choosing the default")
 DEFAULT_PAPER_RADIUS_M = 20.0  # [m] the engine's default graph radius (SPEC §2)
 
 

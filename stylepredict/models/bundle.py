@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.detection.api import DEFAULT_DETECTOR
+from stylepredict.detection.names import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams
 from stylepredict.models.base import ModelError
 
@@ -47,7 +47,7 @@ class ScoringModel:
         name: its name in ``MODEL_NAMES``.
         columns: the feature columns it reads, in order.
         engine: the engine parameters that produce those columns.
-        feature_set: the feature set of ``columns`` (``models.feature_sets.FEATURE_SETS``).
+        feature_set: the feature set of ``columns`` (``models.choices.FEATURE_SETS``).
         detector: the event detector of the event columns.
         input: what the columns are (``BUNDLE_INPUTS``).
     """
@@ -192,7 +192,7 @@ def read_scoring_spec(folder: str | Path) -> dict[str, Any]:
         raise ModelError(f"{path}: field 'columns' must be a list of feature names")
     if not isinstance(spec.get("engine"), dict):
         raise ModelError(f"{path}: field 'engine' must be the engine parameters")
-    from stylepredict.models.feature_sets import FEATURE_SETS, check_detector
+    from stylepredict.models.choices import FEATURE_SETS, check_detector
 
     spec.setdefault("feature_set", "paper")
     spec.setdefault("detector", "kinematic")

@@ -268,7 +268,7 @@ def compare_models(
         progress: called as ``progress(done, total)`` after each row is scored (its folds,
             interval and permutation test).
         feature_set: what the summary-feature rows (lr, svm, mlp, majority) read
-            (``models.feature_sets.FEATURE_SETS``); the reference rows ``lr_events`` and
+            (``models.choices.FEATURE_SETS``); the reference rows ``lr_events`` and
             ``lr_paper_events`` read the event sets whatever this is (when tracks are given).
         events: the detected events of ``tracks`` (default: detected with ``detector``); the
             ``test`` dict may hold its own under ``events``.

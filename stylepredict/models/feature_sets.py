@@ -22,47 +22,21 @@ from collections.abc import Sequence
 import numpy as np
 import polars as pl
 
-from stylepredict.detection import DEFAULT_DETECTOR, DETECTORS, EVENT_STYLES, detect
+from stylepredict.detection import DEFAULT_DETECTOR, EVENT_STYLES, detect
 from stylepredict.detection.features import event_features
 from stylepredict.errors import ConfigError
+from stylepredict.models.choices import (
+    DEFAULT_FEATURE_SET,
+    EVENTS,
+    PAPER,
+    check_detector,
+    check_feature_set,
+)
 
-PAPER = "paper"
-EVENTS = "events"
-PAPER_EVENTS = "paper+events"
-#: The selectable feature sets.
-FEATURE_SETS: tuple[str, ...] = (PAPER, EVENTS, PAPER_EVENTS)
-DEFAULT_FEATURE_SET = PAPER
 #: Event feature kinds the classifiers read: a rate and two intensities (no counts).
 EVENT_FEATURE_KINDS: tuple[str, ...] = ("per_min", "score_mean", "score_max")
 EVENT_PREFIX = "event_"
 KEYS = ("episode_id", "agent_id")
-
-
-def check_feature_set(name: str) -> str:
-    """``name`` when it is a feature set.
-
-    Raises:
-        ConfigError: an unknown feature set.
-    """
-    if name not in FEATURE_SETS:
-        raise ConfigError(f"unknown feature set {name!r}; choose from {', '.join(FEATURE_SETS)}")
-    return name
-
-
-def check_detector(name: str) -> str:
-    """``name`` when it is a detector of ``stylepredict.detect``.
-
-    Raises:
-        ConfigError: an unknown detector.
-    """
-    if name not in DETECTORS:
-        raise ConfigError(f"unknown detector {name!r}; choose from {', '.join(DETECTORS)}")
-    return name
-
-
-def uses_events(feature_set: str) -> bool:
-    """Whether the feature set reads detected events."""
-    return check_feature_set(feature_set) != PAPER
 
 
 def event_model_columns(styles: Sequence[str] = EVENT_STYLES) -> list[str]:
@@ -141,7 +115,7 @@ def model_table(
 
     Args:
         features: the engine's per-agent features (``EngineResult.features``).
-        feature_set: one of ``FEATURE_SETS``.
+        feature_set: one of ``models.choices.FEATURE_SETS``.
         tracks: the tracks (needed by the event feature sets).
         events: the events table (default: detected on ``tracks`` with ``detector``).
         detector: the detector of the event features.
@@ -178,7 +152,7 @@ def feature_matrix(
 
     Args:
         features: the engine's per-agent features.
-        feature_set: one of ``FEATURE_SETS``.
+        feature_set: one of ``models.choices.FEATURE_SETS``.
         tracks: the tracks (event feature sets).
         events: the events table (default: detected on ``tracks``).
         detector: the detector of the event features.

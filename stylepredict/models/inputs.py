@@ -189,7 +189,7 @@ def build_inputs(
             every numeric one); observation-length columns are dropped either way.
         dane_components: embedding dimension.
         random_state: seed of the eigensolver.
-        feature_set: what ``features`` holds (``models.feature_sets.FEATURE_SETS``).
+        feature_set: what ``features`` holds (``models.choices.FEATURE_SETS``).
         events: the detected events of ``tracks`` (default: detected with ``detector`` when
             the event inputs are built).
         detector: the detector of the event features (default:
@@ -211,15 +211,9 @@ def build_inputs(
         model_feature_columns,
     )
     from stylepredict.models.cheung import CHEUNG_FEATURES, trajectory_features
+    from stylepredict.models.choices import EVENTS, PAPER, PAPER_EVENTS, uses_events
     from stylepredict.models.dane import dane_embedding
-    from stylepredict.models.feature_sets import (
-        EVENTS,
-        PAPER,
-        PAPER_EVENTS,
-        detected_events,
-        feature_matrix,
-        uses_events,
-    )
+    from stylepredict.models.feature_sets import detected_events, feature_matrix
 
     detector = detector or DEFAULT_DETECTOR
     keys = features_df.select(

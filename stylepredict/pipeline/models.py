@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stylepredict.detection.api import DEFAULT_DETECTOR
+from stylepredict.detection.names import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams
 
 TIE_TOLERANCE = 1e-9  # weighted accuracies closer than this are a tie

@@ -19,7 +19,7 @@ from typing import Any
 
 import polars as pl
 
-from stylepredict.detection.api import DEFAULT_DETECTOR
+from stylepredict.detection.names import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams, run_engine, write_features
 from stylepredict.pipeline.cache import cache_key, jsonable
 from stylepredict.pipeline.cache import done as _done
@@ -201,13 +201,9 @@ def train_compare_step(
         input examples).
     """
     from stylepredict.models import MODEL_NAMES
+    from stylepredict.models.choices import check_detector, check_feature_set
     from stylepredict.models.evaluation import compare_models
-    from stylepredict.models.feature_sets import (
-        check_detector,
-        check_feature_set,
-        detected_events,
-        model_table,
-    )
+    from stylepredict.models.feature_sets import detected_events, model_table
     from stylepredict.models.labels import validate_labels
     from stylepredict.pipeline.models import LOGGED_MODELS, fit_final_models
 

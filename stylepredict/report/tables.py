@@ -167,7 +167,7 @@ def paper_tables(
         ReportError, IngestError, TracksError, MetricsError, ModelError: bad inputs.
         SimulationError: the Dask scheduler cannot be reached.
     """
-    from stylepredict.models.feature_sets import check_feature_set
+    from stylepredict.models.choices import check_feature_set
     from stylepredict.sim.cluster import open_executor
 
     p = get_preset(preset) if isinstance(preset, str) else preset

@@ -1,7 +1,7 @@
 """The command line starts without the heavy libraries: ``import stylepredict`` (which every
-command does for ``__version__``) and ``stylepredict --help`` load none of numba, scipy,
-polars, scikit-learn, torch, mlflow or prefect; the package's names still resolve to the
-submodules' own objects."""
+command does for ``__version__``), ``stylepredict --help`` and the option checks of the
+orchestration commands load none of numba, scipy, polars, scikit-learn, torch, mlflow or
+prefect; the packages' names still resolve to the submodules' own objects."""
 
 from __future__ import annotations
 
@@ -31,12 +31,29 @@ def _loaded_after(code: str) -> list[str]:
     [
         "import stylepredict",
         "import stylepredict.models",
+        "import stylepredict.detection\nstylepredict.detection.DETECTORS",
         "import stylepredict.cli",
         "from stylepredict.cli import main\nassert main(['--help']) == 0",
     ],
-    ids=["package", "models", "cli", "help"],
+    ids=["package", "models", "detection", "cli", "help"],
 )
 def test_startup_loads_no_heavy_library(code: str) -> None:
+    assert _loaded_after(code) == []
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["demo", "--episodes", "0"],
+        ["demo", "--feature-set", "nope"],
+        ["tables", "--feature-set", "nope"],
+    ],
+    ids=["demo-episodes", "demo-feature-set", "tables-feature-set"],
+)
+def test_a_usage_error_loads_no_heavy_library(argv: list[str]) -> None:
+    """The option checks answer before the commands import their work (the simulator, the
+    engine, the detectors): exit status 2, and nothing heavy loaded."""
+    code = f"from stylepredict.cli import main\nassert main({argv!r}) == 2"
     assert _loaded_after(code) == []
 
 
@@ -56,6 +73,17 @@ EXPECTED = {
         "read_tracks": ("stylepredict.tracks.io", "read_tracks"),
         "resample": ("stylepredict.tracks.resample", "resample"),
         "write_tracks": ("stylepredict.tracks.io", "write_tracks"),
+    },
+    "stylepredict.detection": {
+        "DEFAULT_DETECTOR": ("stylepredict.detection.names", "DEFAULT_DETECTOR"),
+        "DETECTORS": ("stylepredict.detection.names", "DETECTORS"),
+        "DetectParams": ("stylepredict.detection.api", "DetectParams"),
+        "detect": ("stylepredict.detection.api", "detect"),
+        "detect_on": ("stylepredict.detection.api", "detect_on"),
+        "EVENT_STYLES": ("stylepredict.detection.schema", "EVENT_STYLES"),
+        "EVENTS_SCHEMA": ("stylepredict.detection.schema", "EVENTS_SCHEMA"),
+        "empty_events": ("stylepredict.detection.schema", "empty_events"),
+        "on_input_axis": ("stylepredict.detection.schema", "on_input_axis"),
     },
     "stylepredict.models": {
         "BEHAVIOURS": ("stylepredict.models.base", "BEHAVIOURS"),
