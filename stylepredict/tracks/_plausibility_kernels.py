@@ -6,8 +6,11 @@ neighbours imply and the bound it is held to, a second pass each track's noise s
 median of its interior deviations) and a third the blame. The arithmetic is that of the
 numpy version this replaced (kept as the reference in
 ``tests/reliability/test_plausibility_kernel.py``),
-operation for operation; the noise scale's median is numpy's where the reference took
-polars' (both the mean of the two middle values of an even count).
+operation for operation, the noise scale's median included (polars' interpolation between
+the two middle values of an even count). One input gives other results on purpose:
+``noise_factor = inf``, where the reference's bound of a track too short for a noise scale
+became ``inf · 0 = NaN`` and none of its samples could be blamed; here such a track keeps its
+plain bound.
 """
 
 from __future__ import annotations
@@ -29,6 +32,20 @@ def _finite(d: float) -> float:
     if d > _BIG:
         return _BIG
     return d
+
+
+@njit(cache=True, nogil=True)
+def _median(values: np.ndarray) -> float:
+    """The median as polars takes it: of an even count ``lo + (hi − lo) · 0.5`` of the two
+    middle values (``(lo + hi) / 2`` differs in the last bit now and then, and overflows)."""
+    m = values.size
+    s = np.partition(values, m // 2)  # linear time: a sort of every track cost more than the rest
+    if m % 2:
+        return float(s[m // 2])
+    lo, hi = s[: m // 2].max(), s[m // 2]
+    if lo == hi:  # inf, inf included
+        return float(lo)
+    return float(lo + (hi - lo) * 0.5)
 
 
 @njit(cache=True, nogil=True)
@@ -97,7 +114,7 @@ def deviation(
                     buf[m] = dev[i]
                     m += 1
             if m >= min_noise_samples:
-                scale = np.median(buf[:m]) / _RAYLEIGH_MEDIAN
+                scale = _median(buf[:m]) / _RAYLEIGH_MEDIAN
                 widen = max(noise_factor * scale - slack, 0.0)
                 for i in range(start, end):
                     if edge[i] and not interior[i]:

@@ -337,11 +337,12 @@ def check_observations(
     episode = df["episode_id"].cast(pl.String).fill_null("") if "episode_id" in df.columns else None
     key = ids.fill_null("") if episode is None else episode + "\x00" + ids.fill_null("")
     codes = key.cast(pl.Categorical).to_physical().to_numpy()
+    idx = np.flatnonzero(~flagged & np.isfinite(x) & np.isfinite(y) & np.isfinite(t))
+    order = idx[np.lexsort((t[idx], codes[idx]))]  # sorted once: a pass drops, never reorders
     for _ in range(_PASSES):
-        idx = np.flatnonzero(~flagged & np.isfinite(x) & np.isfinite(y) & np.isfinite(t))
-        if idx.size < 2:
+        order = order[~flagged[order]]
+        if order.size < 2:
             break
-        order = idx[np.lexsort((t[idx], codes[idx]))]
         same = codes[order[1:]] == codes[order[:-1]]
         dt = np.abs(np.diff(t[order]))
         with np.errstate(invalid="ignore", over="ignore"):

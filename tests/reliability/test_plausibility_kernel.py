@@ -164,3 +164,49 @@ def test_tiny_inputs_match_the_reference(n: int) -> None:
         dev, blame = _deviation(t, v, same, 30.0, 1.0, velocity, 6.0)
         np.testing.assert_array_equal(dev, dev_ref)
         np.testing.assert_array_equal(blame, blame_ref)
+
+
+def test_the_noise_median_is_polars_median_to_the_last_bit() -> None:
+    """Of an even count, numpy's ``(lo + hi) / 2`` differs from polars' median in the last
+    bit now and then; that bit can move a deviation across its bound. A track found by search
+    (in review) where it did: sample 0, extrapolated, lies between the two bounds."""
+    x = np.array(
+        [
+            *(5.49207928585528, 0.6657820292821932, 2.346698370861299, -2.630367381307939),
+            *(0.7239161378227218, -0.2110471830216745, 0.7793647137401867, 0.8677213780652736),
+            *(0.05283808503854799, -1.0159735470221951, -1.3970518935029943, -1.8741786885931646),
+        ]
+    )
+    t, same, v = np.arange(12) * 0.1, np.ones(11, bool), [x, np.zeros(12)]
+    interior = _deviation_reference(t, v, same, 30.0, 1.0, False, 0.0)[0][1:11]
+    assert pl.Series(interior).median() != np.median(interior)  # the case is the ulp case
+    _dev_ref, blame_ref = _deviation_reference(t, v, same, 30.0, 1.0, False, 6.0)
+    _dev, blame = _deviation(t, v, same, 30.0, 1.0, False, 6.0)
+    np.testing.assert_array_equal(blame, blame_ref)
+
+
+def test_the_median_kernel_against_polars() -> None:
+    from stylepredict.tracks._plausibility_kernels import _median
+
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        values = rng.random(int(rng.integers(1, 30))) * rng.choice([1e-3, 1.0, 37.1, 1e300])
+        assert _median(values) == pl.Series(values).median()
+    huge = np.full(12, 1.7e308)  # lo + hi overflows; lo + (hi − lo) / 2 does not
+    assert _median(huge) == pl.Series(huge).median() == 1.7e308
+    for values in ([np.inf] * 4, [1.0, 2.0, np.inf, np.inf], [1.0, 2.0, 3.0, np.inf]):
+        assert _median(np.array(values)) == pl.Series(values).median()
+
+
+def test_an_infinite_noise_factor_leaves_short_tracks_their_plain_bound() -> None:
+    """The one deliberate difference: with ``noise_factor = inf`` the reference's bound of a
+    track too short for a noise scale was ``inf · 0 = NaN``, so its 5 m spike passed; the
+    kernel holds it to the bound without widening, as any finite factor does."""
+    x = np.zeros(6)
+    x[3] = 5.0
+    t, same, v = np.arange(6) * 0.1, np.ones(5, bool), [x, np.zeros(6)]
+    with np.errstate(invalid="ignore"):
+        assert not _deviation_reference(t, v, same, 30.0, 1.0, False, np.inf)[1].any()
+    blamed = _deviation(t, v, same, 30.0, 1.0, False, np.inf)[1]
+    np.testing.assert_array_equal(blamed, _deviation(t, v, same, 30.0, 1.0, False, 6.0)[1])
+    assert blamed[3]
