@@ -14,7 +14,8 @@ vectors).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from stylepredict._numba import njit
 
 
 @njit(cache=True, nogil=True)

@@ -9,7 +9,8 @@ every agent of a frame (per-agent state in flat arrays indexed by slot).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from stylepredict._numba import njit
 
 
 def kernel_table(kernels: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:

@@ -26,7 +26,9 @@ frame's graph joins i and j iff ``||p_i - p_j||² < r²`` with edge cost ``||p_i
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from stylepredict._numba import njit
 
 INF = np.inf
 

@@ -15,7 +15,8 @@ the buffer that way).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from stylepredict._numba import njit
 
 # error codes returned in ``status[1]`` (the field that did not fit); 0 means success
 ERR_FIELDS = (

@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from stylepredict._numba import njit
 
 VEHICLE_LENGTH = 5.0  # [m] highway-env Vehicle.LENGTH
 VEHICLE_WIDTH = 2.0  # [m] highway-env Vehicle.WIDTH

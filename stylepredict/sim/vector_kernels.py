@@ -34,8 +34,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from stylepredict._numba import njit
 from stylepredict.sim.vector_collisions import collide_all
 
 VEHICLE_LENGTH = 5.0  # [m] highway-env Vehicle.LENGTH

@@ -15,7 +15,8 @@ order and visited in that order, so each bucket fills in agent order.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from stylepredict._numba import njit
 
 
 @njit(cache=True, nogil=True)

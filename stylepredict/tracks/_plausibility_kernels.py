@@ -16,7 +16,8 @@ plain bound.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from stylepredict._numba import njit
 
 #: The median of a 2-D isotropic Gaussian deviation's length, in standard deviations of the
 #: deviation per coordinate: sqrt(2 ln 2) (the Rayleigh median).
