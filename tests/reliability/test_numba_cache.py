@@ -48,6 +48,9 @@ if what == "control":
     else:
         print(json.dumps({{"error": None}}))
 else:
+    import os
+    import numba
+    numba.config.THREADING_LAYER = "workqueue"  # a setting made in code must survive
     from stylepredict.tracks._plausibility_kernels import deviation
     dev, blame = deviation(
         np.arange(5) * 0.1, np.array([0.0, 0, 5, 0, 0]), np.zeros(5), np.ones(4, bool),
@@ -59,6 +62,8 @@ else:
         "cache_path": deviation.stats.cache_path,
         "hits": sum(deviation.stats.cache_hits.values()),
         "misses": sum(deviation.stats.cache_misses.values()),
+        "threading_layer": numba.config.THREADING_LAYER,
+        "env": os.environ.get("NUMBA_CACHE_DIR"),
     }}))
 """
 
@@ -138,18 +143,32 @@ def test_kernels_cache_in_a_read_only_install(read_only: dict[str, Path]) -> Non
     mode = folder.stat().st_mode
     assert not mode & (stat.S_IWGRP | stat.S_IWOTH)
 
+    # numba's settings made in code stay, and the environment is not touched
+    assert first["threading_layer"] == "workqueue" and first["env"] is None
+
     second = _probe(read_only, "kernel")
     assert second["hits"] == 1 and second["misses"] == 0  # loaded from the private cache
 
 
+@pytest.mark.parametrize("kind", ["world-writable", "another owner", "a link"])
 def test_a_folder_another_user_could_write_to_is_not_used(
-    read_only: dict[str, Path],
+    read_only: dict[str, Path], kind: str
 ) -> None:
-    """numba's cache files are pickles: a world-writable folder of that name is refused,
-    and numba's own error stands."""
+    """numba's cache files are pickles: a folder of that name that another user could write
+    to is refused, with one line that says what to set, and nothing is written into it."""
     folder = read_only["tmp"] / f"stylepredict-numba-{os.getuid()}"
-    folder.mkdir()
-    folder.chmod(0o777)
+    target = read_only["tmp"] / "elsewhere"
+    target.mkdir(mode=0o700)
+    if kind == "world-writable":
+        folder.mkdir()
+        folder.chmod(0o777)
+        target = folder
+    elif kind == "another owner":
+        folder.mkdir(mode=0o700)
+        os.chown(folder, 65534, 65534)
+        target = folder
+    else:
+        folder.symlink_to(target)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "XDG_"))}
     env.update(HOME=str(read_only["home"]), TMPDIR=str(read_only["tmp"]))
     out = subprocess.run(
@@ -161,5 +180,7 @@ def test_a_folder_another_user_could_write_to_is_not_used(
         timeout=300,
     )
     assert out.returncode != 0
-    assert "no locator available" in out.stderr
-    assert not any(folder.iterdir())
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("RuntimeError: numba cannot cache the kernels of "), last
+    assert "is refused" in last and "set NUMBA_CACHE_DIR" in last, last
+    assert not any(target.iterdir())
