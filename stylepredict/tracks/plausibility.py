@@ -250,7 +250,7 @@ def _deviation(
     robust to a few spikes; none for a track with fewer than ``_MIN_NOISE_SAMPLES`` interior
     samples; twice that at a track's ends, whose extrapolated deviation has twice the
     spread). A sample over its bound is blamed where its deviation is the largest among
-    its neighbours'. One pass of a numba kernel (``tracks._plausibility_kernels``; the
+    its neighbours'. Computed by a numba kernel (``tracks._plausibility_kernels``; the
     numpy version it replaced is the reference in its test).
     """
     from stylepredict.tracks._plausibility_kernels import deviation
