@@ -93,7 +93,7 @@ def cache_folder(source: str) -> str | None:
             settings["CACHE_DIR"] = folder
             return folder
     raise RuntimeError(
-        f"numba cannot cache the kernels of {source}: that folder and the user-wide cache "
+        f"numba cannot cache the kernels of {source}: its folder and the user-wide cache "
         f"are read-only, and the fallback {folder} is refused: {why}; set NUMBA_CACHE_DIR "
         "to a folder only you can write to"
     )
