@@ -116,23 +116,27 @@ def _check_stamps(
     Raises:
         InvalidTracksError: a stamp going backwards, with ``on_invalid="raise"``.
     """
-    back = (
-        raw.select("agent_id", "stamp_ns")
-        .with_row_index("_row")
-        .with_columns(pl.col("stamp_ns").diff().over("agent_id").alias("_dt"))
-        .filter(pl.col("_dt") < 0)
-    )
-    if back.height:
-        first = back.row(0, named=True)
+    from stylepredict.tracks._codes import first_appearance_codes  # (numba: loaded lazily)
+
+    # each agent's rows in the log's order (a stable sort of its codes), and their steps
+    agents = first_appearance_codes(raw["agent_id"])
+    by_agent = np.argsort(agents.codes, kind="stable")
+    stamp = raw["stamp_ns"].to_numpy()
+    step = np.diff(stamp[by_agent])
+    back = np.flatnonzero((step < 0) & (np.diff(agents.codes[by_agent]) == 0))
+    if back.size:
+        rows = by_agent[back + 1]  # the rows stamped before their agent's previous row
+        first = int(rows.min())
+        dt = int(step[back[np.argmin(rows)]])
         if on_invalid == "raise":
             raise InvalidTracksError(
-                f"time goes backwards in the log's order: agent {first['agent_id']!r} at "
-                f"observation {first['_row']} is stamped {-first['_dt'] / 1e9:.6g} s before "
+                f"time goes backwards in the log's order: agent {raw['agent_id'][first]!r} at "
+                f"observation {first} is stamped {-dt / 1e9:.6g} s before "
                 "its previous observation (a damaged or swapped header stamp?)",
                 file=file,
                 topic=topic,
             )
-        report.add("stamps out of order (re-sorted)", back.height)
+        report.add("stamps out of order (re-sorted)", int(back.size))
     stamps = raw["stamp_ns"].unique().sort().to_numpy()
     if len(stamps) < 3:
         return raw, None

@@ -41,12 +41,15 @@ import contextlib
 import contextvars
 from collections.abc import Iterator
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
 
 from stylepredict.errors import ConfigError, TracksError
+
+if TYPE_CHECKING:
+    from stylepredict.tracks._codes import Codes
 
 __all__ = [
     "DEFAULT_LIMITS",
@@ -209,24 +212,25 @@ def _opt(df: pl.DataFrame, col: str) -> np.ndarray:
     return df[col].cast(pl.Float64).fill_null(np.nan).to_numpy()
 
 
-def _spikes(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
-    """Samples to blame for the bad pairs (pair k joins samples k and k+1 of one agent)."""
-    n = bad_pair.size + 1
-    d_in = np.zeros(n, bool)
-    d_out = np.zeros(n, bool)
-    d_in[1:] = bad_pair & same
-    d_out[:-1] = bad_pair & same
-    first = np.ones(n, bool)
-    first[1:] = ~same
-    spike = d_in & d_out
-    # a track's first sample is the odd one out if its neighbour agrees with the next sample
-    next_ok = np.ones(n, bool)
-    next_ok[:-1] = ~d_out[1:]
-    start = first & d_out & next_ok
-    blamed_before = np.zeros(n, bool)
-    blamed_before[1:] = (spike | start)[:-1]
-    step = d_in & ~d_out & ~blamed_before
-    return spike | start | step
+def _blank(s: pl.Series, codes: Codes) -> np.ndarray:
+    """Per row, whether ``s`` is null or blank (judged once per distinct value)."""
+    words = s.gather(pl.Series(codes.first))
+    blank = (words.is_null() | (words.str.strip_chars() == "")).to_numpy()
+    out: np.ndarray = blank[codes.codes]
+    return out
+
+
+def _track_order(idx: np.ndarray, codes: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The rows ``idx`` sorted by track code, then time, ties in row order:
+    ``idx[np.lexsort((t[idx], codes[idx]))]``, by one sort of the integer codes where each
+    track's times already ascend (a log's usual order; 3× faster)."""
+    c = codes[idx]
+    by_track = idx[np.argsort(c, kind="stable")]
+    ts = t[by_track]
+    same = codes[by_track[1:]] == codes[by_track[:-1]]
+    if not bool((same & (ts[1:] < ts[:-1])).any()):
+        return by_track
+    return idx[np.lexsort((t[idx], c))]
 
 
 def _deviation(
@@ -251,7 +255,8 @@ def _deviation(
     samples; twice that at a track's ends, whose extrapolated deviation has twice the
     spread). A sample over its bound is blamed where its deviation is the largest among
     its neighbours'. Computed by a numba kernel (``tracks._plausibility_kernels``; the
-    numpy version it replaced is the reference in its test).
+    numpy version it replaced is the reference in its test). ``check_observations`` calls
+    the kernel from its pass kernel (``check_pass``); this is the test on its own.
     """
     from stylepredict.tracks._plausibility_kernels import deviation
 
@@ -295,6 +300,7 @@ def check_observations(
         ImplausibleDataError: ``strict`` and a sample is flagged, or more than
             ``max_bad_fraction`` of the rows are.
     """
+    from stylepredict.tracks._codes import first_appearance_codes  # (numba: loaded lazily)
     from stylepredict.tracks.agent_types import normalise_agent_types
 
     lim = limits or current_limits()
@@ -303,10 +309,15 @@ def check_observations(
     if n == 0:
         return PlausibilityResult(df, 0, "")
     ids = df["agent_id"].cast(pl.String)
-    null_id = (ids.is_null() | (ids.str.strip_chars() == "")).to_numpy()
+    agents = first_appearance_codes(ids)
+    null_id = _blank(ids, agents)
+    codes = agents.codes  # of the tracks: (episode, agent)
     if "episode_id" in df.columns:  # an empty episode id would make a stray episode of its own
         eps = df["episode_id"].cast(pl.String)
-        null_ep = (eps.is_null() | (eps.str.strip_chars() == "")).to_numpy() & ~null_id
+        episodes = first_appearance_codes(eps)
+        null_ep = _blank(eps, episodes) & ~null_id
+        if episodes.first.size > 1:
+            codes = episodes.codes * agents.first.size + agents.codes
     else:
         null_ep = np.zeros(n, bool)
     x, y = _opt(df, "x"), _opt(df, "y")
@@ -333,79 +344,53 @@ def check_observations(
     reason.set(only_fast, f"speed > {lim.speed_max_mps:g} m/s")
     field_name.set(only_fast, "vx,vy")
     value[only_fast] = speed[only_fast]
-    # jumps and velocity steps between consecutive samples of one agent
-    episode = df["episode_id"].cast(pl.String).fill_null("") if "episode_id" in df.columns else None
-    key = ids.fill_null("") if episode is None else episode + "\x00" + ids.fill_null("")
-    codes = key.cast(pl.Categorical).to_physical().to_numpy()
     idx = np.flatnonzero(~flagged & np.isfinite(x) & np.isfinite(y) & np.isfinite(t))
-    order = idx[np.lexsort((t[idx], codes[idx]))]  # sorted once: a pass drops, never reorders
+    order = _track_order(idx, codes, t)  # sorted once: a pass drops, never reorders
+    from stylepredict.tracks import _plausibility_kernels as kernels
+
+    why_of = {
+        kernels.OFF_PATH: ("off its neighbours' path", "x,y"),
+        kernels.VELOCITY_OFF: ("velocity off its neighbours'", "vx,vy"),
+        kernels.JUMP: (f"jump > {lim.speed_max_mps:g} m/s × dt", "x,y"),
+        kernels.VELOCITY_STEP: (f"velocity step > {lim.accel_max_mps2:g} m/s² × dt", "vx,vy"),
+    }
     for _ in range(_PASSES):
         order = order[~flagged[order]]
         if order.size < 2:
             break
-        same = codes[order[1:]] == codes[order[:-1]]
-        dt = np.abs(np.diff(t[order]))
-        with np.errstate(invalid="ignore", over="ignore"):
-            jump = np.hypot(np.diff(x[order]), np.diff(y[order]))
-            bad_jump = jump > lim.speed_max_mps * dt + lim.jump_slack_m
-            dv = np.hypot(np.diff(vx[order]), np.diff(vy[order]))
-            bad_dv = dv > lim.accel_max_mps2 * dt + lim.velocity_slack_mps
-        blamed_jump = _spikes(bad_jump, same)
-        blamed_dv = _spikes(bad_dv, same) & ~blamed_jump
-        ts = t[order]
-        dev_p, off_p = _deviation(
-            ts,
-            [x[order], y[order]],
-            same,
-            lim.accel_max_mps2,
-            lim.position_slack_m,
-            noise_factor=lim.noise_factor,
+        # jumps and velocity steps between consecutive samples of one track, blamed on a
+        # spike, a track's odd end or the sample after a lone step (``_spikes``), then the
+        # deviations from the neighbours' path (``_deviation``); a track's first and last
+        # velocity are judged by extrapolation alone, where a track that starts (a
+        # tracker's or simulator's initialisation) breaks the smooth-path model without any
+        # fault: only the steps judge them. One kernel does the pass (``check_pass``).
+        what, val = kernels.check_pass(
+            order,
+            codes,
+            t,
+            x,
+            y,
+            vx,
+            vy,
+            float(lim.speed_max_mps),
+            float(lim.jump_slack_m),
+            float(lim.accel_max_mps2),
+            float(lim.velocity_slack_mps),
+            float(lim.position_slack_m),
+            float(lim.noise_factor),
+            _MIN_NOISE_SAMPLES,
         )
-        has_v = np.isfinite(vx[order]) & np.isfinite(vy[order])
-        vel_same = same & has_v[1:] & has_v[:-1]
-        dev_v, off_v = _deviation(
-            ts,
-            [np.nan_to_num(vx[order]), np.nan_to_num(vy[order])],
-            vel_same,
-            lim.accel_max_mps2,
-            lim.velocity_slack_mps,
-            velocity=True,
-            noise_factor=lim.noise_factor,
-        )
-        off_p &= ~blamed_jump & ~blamed_dv
-        off_v &= has_v & ~blamed_jump & ~blamed_dv & ~off_p
-        # a track's first and last velocity are judged by extrapolation alone, where a track
-        # that starts (a tracker's or simulator's initialisation) breaks the smooth-path
-        # model without any fault: only the steps (``bad_dv``) judge them
-        edge = np.zeros(order.size, bool)
-        edge[0] = edge[-1] = True
-        edge[1:] |= ~same
-        edge[:-1] |= ~same
-        off_v &= ~edge
-        if not (blamed_jump.any() or blamed_dv.any() or off_p.any() or off_v.any()):
+        pos = np.flatnonzero(what)
+        if pos.size == 0:
             break
-        for blamed, dev, why, col in (
-            (off_p, dev_p, "off its neighbours' path", "x,y"),
-            (off_v, dev_v, "velocity off its neighbours'", "vx,vy"),
-        ):
-            rows = order[blamed]
-            flagged[rows] = True
-            reason.set(rows, why)
-            field_name.set(rows, col)
-            value[rows] = dev[blamed]
-        # the value named is the larger of the two jumps around the sample
-        pair_jump = np.concatenate([[0.0], np.where(same, jump, 0.0), [0.0]])
-        pair_dv = np.concatenate([[0.0], np.where(same, np.nan_to_num(dv), 0.0), [0.0]])
-        for blamed, pair, why, col in (
-            (blamed_jump, pair_jump, f"jump > {lim.speed_max_mps:g} m/s × dt", "x,y"),
-            (blamed_dv, pair_dv, f"velocity step > {lim.accel_max_mps2:g} m/s² × dt", "vx,vy"),
-        ):
-            pos = np.flatnonzero(blamed)
-            rows = order[pos]
-            flagged[rows] = True
-            reason.set(rows, why)
-            field_name.set(rows, col)
-            value[rows] = np.maximum(pair[pos], pair[pos + 1])
+        rows = order[pos]
+        flagged[rows] = True
+        value[rows] = val[pos]
+        for kind, (why, col) in why_of.items():
+            mine = rows[what[pos] == kind]
+            if mine.size:
+                reason.set(mine, why)
+                field_name.set(mine, col)
     n_bad = int(flagged.sum())
     if n_bad == 0:
         return PlausibilityResult(df, 0, "")

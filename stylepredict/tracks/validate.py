@@ -63,25 +63,18 @@ def _check_finite(
 def _lex_codes(s: pl.Series) -> np.ndarray:
     """Integer codes of a column that sort as polars sorts the column (nulls first, -1).
 
-    Ids repeat: Arrow dictionary-encodes the column, the few distinct values are sorted
+    Ids repeat: the distinct values are numbered (``tracks._codes``, by hashing) and sorted
     (byte order, as polars sorts strings), and each row gets its value's rank; numpy then
     sorts integers instead of strings. A column of one value (an episode id) takes a shortcut.
     """
-    import pyarrow.compute as pc
+    from stylepredict.tracks._codes import lex_codes  # (numba: loaded lazily)
 
     n = s.len()
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     if s.null_count() == 0 and bool((s == s[0]).all()):
         return np.zeros(n, dtype=np.int64)
-    enc = pc.dictionary_encode(s.to_arrow())
-    words = enc.dictionary
-    rank = np.empty(len(words), dtype=np.int64)
-    rank[pc.array_sort_indices(words).to_numpy()] = np.arange(len(words))
-    index = enc.indices
-    if index.null_count:  # nulls point at an extra slot
-        return np.asarray(np.append(rank, -1)[index.fill_null(len(words)).to_numpy()])
-    return np.asarray(rank[index.to_numpy()])
+    return lex_codes(s)
 
 
 def _sorted_keys(

@@ -210,3 +210,167 @@ def test_an_infinite_noise_factor_leaves_short_tracks_their_plain_bound() -> Non
     blamed = _deviation(t, v, same, 30.0, 1.0, False, np.inf)[1]
     np.testing.assert_array_equal(blamed, _deviation(t, v, same, 30.0, 1.0, False, 6.0)[1])
     assert blamed[3]
+
+
+# -- the whole pass: ``check_pass`` against the numpy pass it replaced ---------------------
+
+
+def _spikes_reference(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Samples to blame for the bad pairs (pair k joins samples k and k+1 of one agent)."""
+    n = bad_pair.size + 1
+    d_in = np.zeros(n, bool)
+    d_out = np.zeros(n, bool)
+    d_in[1:] = bad_pair & same
+    d_out[:-1] = bad_pair & same
+    first = np.ones(n, bool)
+    first[1:] = ~same
+    spike = d_in & d_out
+    # a track's first sample is the odd one out if its neighbour agrees with the next sample
+    next_ok = np.ones(n, bool)
+    next_ok[:-1] = ~d_out[1:]
+    start = first & d_out & next_ok
+    blamed_before = np.zeros(n, bool)
+    blamed_before[1:] = (spike | start)[:-1]
+    step = d_in & ~d_out & ~blamed_before
+    return spike | start | step
+
+
+def _pass_reference(
+    order: np.ndarray,
+    codes: np.ndarray,
+    t: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    vx: np.ndarray,
+    vy: np.ndarray,
+    lim: plausibility.Limits,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One pass of ``check_observations`` as it was at ca3715f (its loop body, with
+    ``_spikes`` and ``_deviation`` the numpy references above), as ``check_pass``'s
+    ``(what, value)``: 1 off the path, 2 velocity off, 3 jump, 4 velocity step."""
+    same = codes[order[1:]] == codes[order[:-1]]
+    dt = np.abs(np.diff(t[order]))
+    with np.errstate(invalid="ignore", over="ignore"):
+        jump = np.hypot(np.diff(x[order]), np.diff(y[order]))
+        bad_jump = jump > lim.speed_max_mps * dt + lim.jump_slack_m
+        dv = np.hypot(np.diff(vx[order]), np.diff(vy[order]))
+        bad_dv = dv > lim.accel_max_mps2 * dt + lim.velocity_slack_mps
+    blamed_jump = _spikes_reference(bad_jump, same)
+    blamed_dv = _spikes_reference(bad_dv, same) & ~blamed_jump
+    ts = t[order]
+    dev_p, off_p = _deviation_reference(
+        ts,
+        [x[order], y[order]],
+        same,
+        lim.accel_max_mps2,
+        lim.position_slack_m,
+        noise_factor=lim.noise_factor,
+    )
+    has_v = np.isfinite(vx[order]) & np.isfinite(vy[order])
+    vel_same = same & has_v[1:] & has_v[:-1]
+    dev_v, off_v = _deviation_reference(
+        ts,
+        [np.nan_to_num(vx[order]), np.nan_to_num(vy[order])],
+        vel_same,
+        lim.accel_max_mps2,
+        lim.velocity_slack_mps,
+        velocity=True,
+        noise_factor=lim.noise_factor,
+    )
+    off_p &= ~blamed_jump & ~blamed_dv
+    off_v &= has_v & ~blamed_jump & ~blamed_dv & ~off_p
+    edge = np.zeros(order.size, bool)
+    edge[0] = edge[-1] = True
+    edge[1:] |= ~same
+    edge[:-1] |= ~same
+    off_v &= ~edge
+    what = np.zeros(order.size, np.int8)
+    value = np.zeros(order.size)
+    what[off_p], value[off_p] = 1, dev_p[off_p]
+    what[off_v], value[off_v] = 2, dev_v[off_v]
+    pair_jump = np.concatenate([[0.0], np.where(same, jump, 0.0), [0.0]])
+    pair_dv = np.concatenate([[0.0], np.where(same, np.nan_to_num(dv), 0.0), [0.0]])
+    for kind, blamed, pair in ((3, blamed_jump, pair_jump), (4, blamed_dv, pair_dv)):
+        pos = np.flatnonzero(blamed)
+        what[pos], value[pos] = kind, np.maximum(pair[pos], pair[pos + 1])
+    return what, value
+
+
+def _central_velocity(t: np.ndarray, c: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Per sorted sample, the chord of its neighbours within its track (0 where none)."""
+    lo = np.arange(t.size)
+    hi = lo.copy()
+    lo[1:] -= same
+    hi[:-1] += same
+    span = t[hi] - t[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(span > 0, (c[hi] - c[lo]) / span, 0.0)
+
+
+def _raw_samples(seed: int) -> tuple[np.ndarray, ...]:
+    """Unsorted rows of ~120 tracks (``_sorted_samples``' paths) with reported velocities:
+    velocity spikes and steps, missing velocities (one or both components), shuffled rows."""
+    rng = np.random.default_rng(seed)
+    t, (x, y), same = _sorted_samples(seed)
+    codes = np.concatenate([[0], np.cumsum(~same)]).astype(np.int64)
+    x = np.where(np.abs(x) > 1e7, 3e6, x)  # the pass sees no sample beyond position_max_m
+    vx, vy = _central_velocity(t, x, same), _central_velocity(t, y, same)
+    vx += rng.normal(0, rng.choice([0.0, 0.3]), x.size)
+    bad = rng.random(x.size) < 0.03
+    vx[bad] += rng.choice([-1, 1], bad.sum()) * rng.uniform(3, 60, bad.sum())
+    vx[rng.random(x.size) < 0.02] = np.nan
+    vy[rng.random(x.size) < 0.01] = np.nan
+    vx, vy = np.clip(vx, -70, 70), np.clip(vy, -70, 70)  # within speed_max_mps, or NaN
+    perm = rng.permutation(x.size)
+    return codes[perm], t[perm], x[perm], y[perm], vx[perm], vy[perm]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("noise_factor", [0.0, 6.0])
+def test_the_pass_kernel_matches_the_numpy_pass(seed: int, noise_factor: float) -> None:
+    """Same blame and the same value named, sample for sample. (The one difference by
+    design, ``sqrt(dx² + dy²)`` for ``hypot``, is at most a last bit of a jump's length: no
+    comparison lands on it in these random cases.)"""
+    from stylepredict.tracks._plausibility_kernels import check_pass
+
+    codes, t, x, y, vx, vy = _raw_samples(seed)
+    lim = plausibility.Limits(noise_factor=noise_factor)
+    order = np.lexsort((t, codes))
+    what_ref, value_ref = _pass_reference(order, codes, t, x, y, vx, vy, lim)
+    what, value = check_pass(
+        order,
+        codes,
+        t,
+        x,
+        y,
+        vx,
+        vy,
+        lim.speed_max_mps,
+        lim.jump_slack_m,
+        lim.accel_max_mps2,
+        lim.velocity_slack_mps,
+        lim.position_slack_m,
+        lim.noise_factor,
+        MIN_NOISE_SAMPLES,
+    )
+    np.testing.assert_array_equal(what, what_ref)
+    np.testing.assert_allclose(value, value_ref, rtol=1e-15, atol=0)
+    # every kind of blame is reached, and most samples are left alone
+    assert set(np.unique(what_ref)) == {0, 1, 2, 3, 4}
+    assert (what_ref == 0).mean() > 0.6
+
+
+def test_a_pass_blames_a_lone_position_spike_and_its_value() -> None:
+    """A hand-built case: one track at 10 m/s along x, 10 Hz, sample 5 moved 40 m aside.
+    The jumps around it are hypot(1, 40) and hypot(1, 40) m: it is blamed for a jump (a
+    spike: both of its pairs are over 100 m/s × 0.1 s + 2 m = 12 m), and nothing else is."""
+    from stylepredict.tracks._plausibility_kernels import JUMP, check_pass
+
+    t = np.arange(12) * 0.1
+    x, y = 10.0 * t, np.zeros(12)
+    y[5] = 40.0
+    vx, vy = np.full(12, 10.0), np.zeros(12)
+    codes, order = np.zeros(12, np.int64), np.arange(12)
+    what, value = check_pass(order, codes, t, x, y, vx, vy, 100.0, 2.0, 30.0, 2.0, 1.0, 6.0, 10)
+    assert what.tolist() == [0] * 5 + [JUMP] + [0] * 6
+    assert value[5] == pytest.approx(np.hypot(1.0, 40.0), rel=1e-12)
