@@ -13,7 +13,9 @@ benchmarks/bench_ingest.py``).
    the writer produced is read back with the ``mcap`` library's summary and printed.
 
 Both compare warm paths: the numba kernels are loaded once per process (from numba's cache,
-compiled on the very first run); that one-time cost is measured and printed separately.
+compiled on the very first run); that one-time cost is measured and printed separately. Both
+run with the malloc settings the CLI's process has (``stylepredict._allocator``, printed; the
+reference under the same ones); ``STYLEPREDICT_MALLOC=default`` runs them with glibc's.
 ``STYLEPREDICT_BENCH_SCALE`` (default 1) scales the message counts.
 """
 
@@ -157,8 +159,13 @@ def _ours_per_message(path: Path) -> int:
 
 
 def _warm_up(tmp: Path) -> float:
-    """Load the numba kernels (one-time per process); returns the seconds it took."""
+    """Set malloc up as the CLI does (``stylepredict._allocator``; the reference runs under
+    the same settings) and load the numba kernels (one-time per process); returns the
+    seconds the kernels took."""
+    from stylepredict._allocator import tune_allocator
     from stylepredict.ingest import ingest_file
+
+    print(f"\n[allocator] {tune_allocator()} (as the CLI's process)")
 
     small = write_objects_log(tmp / "warm.mcap", 5, 3)
     t0 = time.perf_counter()

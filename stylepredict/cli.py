@@ -126,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     import click
     from typer._click import exceptions as typer_click
 
+    from stylepredict._allocator import tune_allocator
+
+    tune_allocator()  # freed memory kept for reuse: an ingest's arrays cost no page faults
     try:
         code = build_command().main(args=argv, prog_name="stylepredict", standalone_mode=False)
     except StylePredictError as exc:
