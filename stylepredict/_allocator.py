@@ -12,14 +12,15 @@ selected ingest of the lidar benchmark (about 10 of 40 ms; docs/BENCHMARKS.md,
 ``tune_allocator`` sets, with ``mallopt``: blocks below 32 MiB from the heap
 (``M_MMAP_THRESHOLD``), up to 256 MiB of free heap kept (``M_TRIM_THRESHOLD``) and 64 MiB of
 headroom on each heap extension (``M_TOP_PAD``). The cost is memory that stays resident after
-a peak, up to about 256 MiB more than glibc would keep. The CLI calls it first thing (so every
+a peak, up to about 256 MiB more than glibc would keep (per malloc arena: a process with many
+threads can keep more). The CLI calls it first thing (so every
 command, and the flows it runs in its process, get it); a program that uses the library calls
 it itself if it wants it. It does nothing, and says why, where:
 
 - the C library is not glibc (macOS, musl);
 - ``STYLEPREDICT_MALLOC=default`` asks for glibc's defaults;
-- the user already chose malloc settings (a ``MALLOC_*_`` variable, or ``glibc.malloc``
-  tunables in ``GLIBC_TUNABLES``).
+- the user already chose malloc settings (one of the variables in ``_USER_SETTINGS``, or
+  ``glibc.malloc`` tunables in ``GLIBC_TUNABLES``).
 """
 
 from __future__ import annotations

@@ -121,13 +121,13 @@ def _check_stamps(
     # each agent's rows in the log's order (a stable sort of its codes), and their steps
     agents = first_appearance_codes(raw["agent_id"])
     by_agent = np.argsort(agents.codes, kind="stable")
-    stamp = raw["stamp_ns"].to_numpy()
-    step = np.diff(stamp[by_agent])
-    back = np.flatnonzero((step < 0) & (np.diff(agents.codes[by_agent]) == 0))
+    stamp = raw["stamp_ns"].to_physical().to_numpy()[by_agent]  # (compared: unsigned works)
+    back = np.flatnonzero((stamp[1:] < stamp[:-1]) & (np.diff(agents.codes[by_agent]) == 0))
     if back.size:
         rows = by_agent[back + 1]  # the rows stamped before their agent's previous row
         first = int(rows.min())
-        dt = int(step[back[np.argmin(rows)]])
+        k = int(back[np.argmin(rows)])
+        dt = int(stamp[k + 1]) - int(stamp[k])
         if on_invalid == "raise":
             raise InvalidTracksError(
                 f"time goes backwards in the log's order: agent {raw['agent_id'][first]!r} at "

@@ -80,24 +80,29 @@ def first_appearance_codes(s: pl.Series) -> Codes:
     # dictionary, which numbers values in order of first appearance too
     import pyarrow.compute as pc
 
-    index = pc.dictionary_encode(s.to_arrow(), null_encoding="encode").indices.to_numpy()
+    values = s.cast(pl.String).to_arrow()  # (a categorical's own dictionary would stay)
+    index = pc.dictionary_encode(values, null_encoding="encode").indices.to_numpy()
     _values, first = np.unique(index, return_index=True)
     return Codes(index.astype(np.int64), first.astype(np.int64))
 
 
 def lex_codes(s: pl.Series) -> np.ndarray:
     """Integer codes of a column that sort as polars sorts the column (nulls first, -1):
-    the distinct values are sorted in byte order (as polars sorts strings) and every row gets
-    its value's rank."""
+    the distinct values are sorted (strings in byte order, as polars sorts them; other types
+    by polars' own sort) and every row gets its value's rank."""
     import pyarrow.compute as pc
 
     if s.len() == 0:
         return np.zeros(0, dtype=np.int64)
     codes, first = first_appearance_codes(s)
-    words = s.gather(pl.Series(first)).cast(pl.String)
-    null = words.is_null().to_numpy()
+    values = s.gather(pl.Series(first))
+    null = values.is_null().to_numpy()
     rank = np.full(first.size, -1, np.int64)
     valid = np.flatnonzero(~null)
-    order = pc.array_sort_indices(words.filter(~pl.Series(null)).to_arrow()).to_numpy()
+    kept = values.filter(~pl.Series(null))
+    if kept.dtype == pl.String:
+        order = pc.array_sort_indices(kept.to_arrow()).to_numpy()
+    else:
+        order = kept.arg_sort().to_numpy()
     rank[valid[order]] = np.arange(valid.size)
     return np.asarray(rank[codes])

@@ -208,6 +208,18 @@ def _nan_to_num(v: float) -> float:
 
 
 @njit(cache=True, nogil=True)
+def _length(dx: float, dy: float) -> float:
+    """``hypot(dx, dy)``: ``sqrt(dx² + dy²)`` where the squares neither overflow nor
+    underflow (libm's ``hypot`` costs 8–20 ns a call, most of a pass; the two can differ in
+    the last bit), else ``hypot`` itself (raised limits let values of 1e200 through; a
+    missing component with an infinite one is ``inf`` in ``hypot``, NaN in the sum)."""
+    s = dx * dx + dy * dy
+    if s == 0.0 or 1e-290 < s <= _BIG:
+        return float(np.sqrt(s))
+    return float(np.hypot(dx, dy))
+
+
+@njit(cache=True, nogil=True)
 def check_pass(
     order: np.ndarray,
     codes: np.ndarray,
@@ -229,10 +241,8 @@ def check_pass(
     ``order``, what it is blamed for (``OFF_PATH`` … ``VELOCITY_STEP``, 0: nothing) and the
     value the warning names. The numpy pass this replaced is the reference in
     ``tests/reliability/test_plausibility_kernel.py``; its arithmetic is the same but for
-    one thing: a jump's length and a velocity step's are ``sqrt(dx² + dy²)``, not
-    ``hypot`` (8–20 ns a call in libm, most of the pass), which can differ in the last bit;
-    it cannot overflow here, the samples checked are within ``position_max_m`` and their
-    velocities within ``speed_max_mps`` or NaN (in both forms then NaN)."""
+    one thing: a jump's length and a velocity step's are ``_length``'s, which can differ
+    from ``hypot`` in the last bit."""
     m = order.size
     ts = np.empty(m)
     xo = np.empty(m)
@@ -256,12 +266,10 @@ def check_pass(
         same[k] = codes[r1] == codes[r0]
         vel_same[k] = same[k] and has_v[k] and has_v[k + 1]
         dt = abs(ts[k + 1] - ts[k])
-        dx, dy = xo[k + 1] - xo[k], yo[k + 1] - yo[k]
-        jump[k] = np.sqrt(dx * dx + dy * dy)
+        jump[k] = _length(xo[k + 1] - xo[k], yo[k + 1] - yo[k])
         bad_jump[k] = jump[k] > speed_max * dt + jump_slack
         # the velocities as given (NaN where missing: no step), not the NaN-free copies
-        dx, dy = vx[r1] - vx[r0], vy[r1] - vy[r0]
-        dv[k] = np.sqrt(dx * dx + dy * dy)
+        dv[k] = _length(vx[r1] - vx[r0], vy[r1] - vy[r0])
         bad_dv[k] = dv[k] > accel_max * dt + velocity_slack
     blamed_jump = _spikes(bad_jump, same)
     blamed_dv = _spikes(bad_dv, same)

@@ -63,3 +63,18 @@ def test_an_empty_column() -> None:
     codes, first = first_appearance_codes(pl.Series([], dtype=pl.String))
     assert codes.size == first.size == 0
     assert lex_codes(pl.Series([], dtype=pl.String)).size == 0
+
+
+def test_the_fallback_takes_categorical_ids_with_nulls(monkeypatch: pytest.MonkeyPatch) -> None:
+    s = _column(5, 500, 10).cast(pl.Categorical)
+    monkeypatch.setattr(
+        pl.Series, "hash", lambda self, *a, **k: pl.Series(np.zeros(self.len(), np.uint64))
+    )
+    codes, first = first_appearance_codes(s)
+    ref_codes, ref_first = _reference(s.cast(pl.String))
+    assert codes.tolist() == ref_codes and first.tolist() == ref_first
+
+
+def test_lex_codes_of_numbers_sort_numerically() -> None:
+    s = pl.Series([10, 9, 1, None, 10, 2])
+    assert lex_codes(s).tolist() == [3, 2, 0, -1, 3, 1]

@@ -57,3 +57,11 @@ def test_stamps_that_ascend_per_agent_pass() -> None:
         raw, file="f", topic="t", max_gap=1.0, on_invalid="raise", report=report
     )
     assert warning is None and out.height == raw.height
+
+
+def test_unsigned_stamps_going_backwards_are_found() -> None:
+    raw = pl.DataFrame({"agent_id": ["a"] * 3, "stamp_ns": [5, 3, 9], "x": [0.0] * 3})
+    raw = raw.with_columns(pl.col("stamp_ns").cast(pl.UInt64))
+    report = DropReport()
+    with pytest.raises(InvalidTracksError, match="observation 1 is stamped 2e-09 s before"):
+        _check_stamps(raw, file="f", topic="t", max_gap=1.0, on_invalid="raise", report=report)

@@ -374,3 +374,51 @@ def test_a_pass_blames_a_lone_position_spike_and_its_value() -> None:
     what, value = check_pass(order, codes, t, x, y, vx, vy, 100.0, 2.0, 30.0, 2.0, 1.0, 6.0, 10)
     assert what.tolist() == [0] * 5 + [JUMP] + [0] * 6
     assert value[5] == pytest.approx(np.hypot(1.0, 40.0), rel=1e-12)
+
+
+# -- cases a review found (2026-12-25) ----------------------------------------------------
+
+
+def _frame(**cols: object) -> pl.DataFrame:
+    return pl.DataFrame(cols, strict=False)
+
+
+def test_raised_limits_let_huge_jumps_through_without_overflow() -> None:
+    """With limits of 1e300 a jump of 2e200 m is within them: ``sqrt(dx² + dy²)`` would
+    overflow to inf and blame it; the length is ``hypot``'s there."""
+    lim = plausibility.Limits(position_max_m=1e300, speed_max_mps=1e300)
+    df = _frame(agent_id=["a", "a"], t=[0.0, 1.0], x=[0.0, 2e200], y=[0.0, 0.0])
+    assert plausibility.check_observations(df, limits=lim).dropped == 0
+    # and the value named is the jump, not inf
+    lim = plausibility.Limits(position_max_m=np.inf)
+    df = _frame(agent_id=["a"] * 4, t=[0.0, 0.1, 0.2, 0.3], x=[0.0, 1.0, 1e200, 3.0], y=[0.0] * 4)
+    assert "x,y = 1e+200 (jump" in plausibility.check_observations(df, limits=lim).warning
+
+
+def test_an_absurd_velocity_beside_a_missing_component_is_still_a_step() -> None:
+    """``hypot(inf, NaN)`` is inf: a velocity of ±1e308 next to a missing ``vy`` makes an
+    infinite step, which is blamed (the numpy pass did the same)."""
+    df = _frame(
+        agent_id=["a"] * 4,
+        t=[0.0, 0.1, 0.2, 0.3],
+        x=[0.0, 1.0, 2.0, 3.0],
+        y=[0.0] * 4,
+        vx=[10.0, 1e308, -1e308, 10.0],
+        vy=[0.0, None, None, 0.0],
+    )
+    out = plausibility.check_observations(df)
+    assert out.dropped == 1 and "velocity step" in out.warning
+
+
+def test_ids_with_a_nul_byte_stay_two_tracks() -> None:
+    """Episode ``e\\x00a`` with agent ``b`` and episode ``e`` with agent ``a\\x00b`` are two
+    tracks. (The check before 2026-12-25 keyed tracks by ``episode + "\\x00" + agent``, made
+    them one zig-zag track and dropped all six samples.)"""
+    df = _frame(
+        episode_id=["e\x00a"] * 3 + ["e"] * 3,
+        agent_id=["b"] * 3 + ["a\x00b"] * 3,
+        t=[0.0, 0.1, 0.2, 0.05, 0.15, 0.25],
+        x=[0.0, 1.0, 2.0, 500.0, 501.0, 502.0],
+        y=[0.0] * 6,
+    )
+    assert plausibility.check_observations(df).dropped == 0
