@@ -26,13 +26,15 @@ _BIG = float(np.finfo(np.float64).max)
 
 
 @njit(cache=True, nogil=True)
-def _finite(d: float) -> float:
-    """``np.nan_to_num(d, nan=0, posinf=max)`` for one (non-negative) deviation."""
-    if d != d:
+def _nan_to_num(v: float) -> float:
+    """``np.nan_to_num`` for one value."""
+    if v != v:
         return 0.0
-    if d > _BIG:
+    if v > _BIG:
         return _BIG
-    return d
+    if v < -_BIG:
+        return -_BIG
+    return v
 
 
 @njit(cache=True, nogil=True)
@@ -117,7 +119,7 @@ def deviation(
         w = (t1 - t0) / span if span > 0 else 0.5
         d0 = c0[k + 1] - (c0[k] + (c0[k + 2] - c0[k]) * w)
         d1 = c1[k + 1] - (c1[k] + (c1[k + 2] - c1[k]) * w)
-        dev[k + 1] = _finite(np.sqrt(d0 * d0 + d1 * d1))
+        dev[k + 1] = _nan_to_num(np.sqrt(d0 * d0 + d1 * d1))
         if velocity:
             bound[k + 1] = 2 * accel * (t1 - t0) * (t2 - t1) / (span if span > 0 else 1.0) + slack
         else:
@@ -127,14 +129,14 @@ def deviation(
             ext = (t1 - t0) / (t2 - t1 if t2 > t1 else 1.0) if t2 - t1 > 0 else 1.0
             d0 = c0[k] - (c0[k + 1] - (c0[k + 2] - c0[k + 1]) * ext)
             d1 = c1[k] - (c1[k + 1] - (c1[k + 2] - c1[k + 1]) * ext)
-            dev[k] = _finite(np.sqrt(d0 * d0 + d1 * d1))
+            dev[k] = _nan_to_num(np.sqrt(d0 * d0 + d1 * d1))
             bound[k] = accel * (t1 - t0) * (t2 - t0) / 2 + slack
             edge[k] = True
         if k + 2 == n - 1 or not same[k + 2]:  # sample k + 2 ends it: extrapolate forward
             ext = (t2 - t1) / (t1 - t0 if t1 > t0 else 1.0) if t1 - t0 > 0 else 1.0
             d0 = c0[k + 2] - (c0[k + 1] + (c0[k + 1] - c0[k]) * ext)
             d1 = c1[k + 2] - (c1[k + 1] + (c1[k + 1] - c1[k]) * ext)
-            dev[k + 2] = _finite(np.sqrt(d0 * d0 + d1 * d1))
+            dev[k + 2] = _nan_to_num(np.sqrt(d0 * d0 + d1 * d1))
             bound[k + 2] = accel * (t2 - t1) * (t2 - t0) / 2 + slack
             edge[k + 2] = True
     if noise_factor > 0:
@@ -193,18 +195,6 @@ def _spikes(bad_pair: np.ndarray, same: np.ndarray) -> np.ndarray:
         out[k] = spike or start or step
         before = spike or start
     return out
-
-
-@njit(cache=True, nogil=True)
-def _nan_to_num(v: float) -> float:
-    """``np.nan_to_num`` for one value."""
-    if v != v:
-        return 0.0
-    if v > _BIG:
-        return _BIG
-    if v < -_BIG:
-        return -_BIG
-    return v
 
 
 @njit(cache=True, nogil=True)
