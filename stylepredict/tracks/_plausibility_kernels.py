@@ -100,8 +100,17 @@ def deviation(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per sorted sample: distance from the neighbours' path, and whether to blame it.
 
-    ``c0``, ``c1`` are the two coordinates (x, y or vx, vy), ``same[k]`` says samples k and
-    k + 1 belong to one track; the rest is ``plausibility._deviation``'s.
+    ``c0``, ``c1`` are the two coordinates (x, y or vx, vy) in sorted order; ``same[k]`` says
+    samples k and k + 1 belong to one track. The bound is what an acceleration of at most
+    ``accel`` allows: for positions ``accel (t1 − t0)(t2 − t1) / 2`` off the chord, for
+    velocities (``velocity``) ``2 accel (t1 − t0)(t2 − t1) / (t2 − t0)`` (a velocity is
+    Lipschitz, not smooth: a vehicle may start braking or steering between two samples), plus
+    ``slack``, or, where larger, ``noise_factor`` times the track's noise scale (the median
+    interior deviation from the neighbours' path as a Gaussian standard deviation,
+    ``/ sqrt(2 ln 2)``; robust to a few spikes; none for a track with fewer than
+    ``min_noise_samples`` interior samples; twice that at a track's ends, whose extrapolated
+    deviation has twice the spread). A sample over its bound is blamed where its deviation is
+    the largest among its neighbours'.
     """
     n = t.size
     dev = np.zeros(n)

@@ -233,48 +233,6 @@ def _track_order(idx: np.ndarray, codes: np.ndarray, t: np.ndarray) -> np.ndarra
     return idx[np.lexsort((t[idx], c))]
 
 
-def _deviation(
-    t: np.ndarray,
-    v: list[np.ndarray],
-    same: np.ndarray,
-    accel: float,
-    slack: float,
-    velocity: bool = False,
-    noise_factor: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per sorted sample: distance from the neighbours' path, and whether to blame it.
-
-    ``v`` holds the coordinates (x, y or vx, vy) in sorted order; ``same[k]`` says samples
-    k and k+1 belong to one agent. The bound is what an acceleration of at most ``accel``
-    allows: for positions ``accel (t1 − t0)(t2 − t1) / 2`` off the chord, for velocities
-    (``velocity``) ``2 accel (t1 − t0)(t2 − t1) / (t2 − t0)`` (a velocity is Lipschitz, not
-    smooth: a vehicle may start braking or steering between two samples), plus ``slack``,
-    or, where larger, ``noise_factor`` times the track's noise scale (the median interior
-    deviation from the neighbours' path as a Gaussian standard deviation, ``/ sqrt(2 ln 2)``;
-    robust to a few spikes; none for a track with fewer than ``_MIN_NOISE_SAMPLES`` interior
-    samples; twice that at a track's ends, whose extrapolated deviation has twice the
-    spread). A sample over its bound is blamed where its deviation is the largest among
-    its neighbours'. Computed by a numba kernel (``tracks._plausibility_kernels``; the
-    numpy version it replaced is the reference in its test). ``check_observations`` calls
-    the kernel from its pass kernel (``check_pass``); this is the test on its own.
-    """
-    from stylepredict.tracks._plausibility_kernels import deviation
-
-    f64 = np.float64
-    dev, blame = deviation(
-        np.ascontiguousarray(t, f64),
-        np.ascontiguousarray(v[0], f64),
-        np.ascontiguousarray(v[1], f64),
-        np.ascontiguousarray(same, np.bool_),
-        float(accel),
-        float(slack),
-        bool(velocity),
-        float(noise_factor),
-        _MIN_NOISE_SAMPLES,
-    )
-    return dev, blame
-
-
 def check_observations(
     df: pl.DataFrame,
     *,
@@ -359,8 +317,8 @@ def check_observations(
         if order.size < 2:
             break
         # jumps and velocity steps between consecutive samples of one track, blamed on a
-        # spike, a track's odd end or the sample after a lone step (``_spikes``), then the
-        # deviations from the neighbours' path (``_deviation``); a track's first and last
+        # spike, a track's odd end or the sample after a lone step (the kernels' ``_spikes``),
+        # then the deviations from the neighbours' path (``deviation``); a track's first and last
         # velocity are judged by extrapolation alone, where a track that starts (a
         # tracker's or simulator's initialisation) breaks the smooth-path model without any
         # fault: only the steps judge them. One kernel does the pass (``check_pass``).

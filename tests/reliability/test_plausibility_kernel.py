@@ -1,4 +1,5 @@
-"""The deviation test's numba kernel against the numpy version it replaced.
+"""The plausibility check's numba kernels against the numpy versions they replaced: the
+deviation test (``deviation``) and, further down, a whole pass (``check_pass``).
 
 ``_deviation_reference`` and ``_noise_scale_reference`` below are
 ``stylepredict.tracks.plausibility``'s code before the kernel (commit 8ece1a8), unchanged but
@@ -14,10 +15,28 @@ import polars as pl
 import pytest
 
 from stylepredict.tracks import plausibility
-from stylepredict.tracks.plausibility import _deviation
+from stylepredict.tracks._plausibility_kernels import deviation
 
 MIN_NOISE_SAMPLES = plausibility._MIN_NOISE_SAMPLES
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))
+
+
+def _deviation(
+    t: np.ndarray,
+    v: list[np.ndarray],
+    same: np.ndarray,
+    accel: float,
+    slack: float,
+    velocity: bool = False,
+    noise_factor: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel under test, called as the reference is."""
+    f64 = np.float64
+    c0, c1 = (np.ascontiguousarray(c, f64) for c in v)
+    same = np.ascontiguousarray(same, np.bool_)
+    args = (float(accel), float(slack), bool(velocity), float(noise_factor))
+    dev, blame = deviation(np.ascontiguousarray(t, f64), c0, c1, same, *args, MIN_NOISE_SAMPLES)
+    return dev, blame
 
 
 def _noise_scale_reference(dev: np.ndarray, interior: np.ndarray, same: np.ndarray) -> np.ndarray:
