@@ -51,6 +51,17 @@ def maybe_fail_once(name: str) -> None:
         raise RuntimeError(f"injected failure in task {name} ({FAIL_ONCE_ENV})")
 
 
+def start_task(name: str) -> None:
+    """What every task does first, in the process that runs it (the CLI's, or a Dask worker:
+    this package travels to workers by value, so only function bodies run there): glibc's
+    malloc keeps freed memory for reuse, as in the CLI's process (``stylepredict._allocator``;
+    once per process is enough, later calls only repeat it), then the fault injection."""
+    from stylepredict._allocator import tune_allocator
+
+    tune_allocator()
+    maybe_fail_once(name)
+
+
 def _key(step: str, input_params: tuple[str, ...]) -> Any:
     def key_fn(context: TaskRunContext, parameters: dict[str, Any]) -> str:
         inputs: list[str | Path] = []
@@ -79,7 +90,7 @@ def simulate_task(
     out_dir: str, seed: int, vehicles: int, lanes: int, aggressive_share: float, duration: float
 ) -> dict[str, Any]:
     """One simulated, labelled episode (MCAP + sidecars)."""
-    maybe_fail_once("simulate")
+    start_task("simulate")
     return pipeline.simulate_step(out_dir, seed, vehicles, lanes, aggressive_share, duration)
 
 
@@ -88,14 +99,14 @@ def ingest_task(
     log: str, root: str, rate: float = 10.0, topic: str | None = None
 ) -> dict[str, Any]:
     """One log or dataset file → tracks Parquet."""
-    maybe_fail_once("ingest")
+    start_task("ingest")
     return pipeline.ingest_step(log, root, rate=rate, topic=topic)
 
 
 @task(name="features", cache_key_fn=_key("features", ("tracks_path",)), **COMMON)
 def features_task(tracks_path: str, root: str, params: dict[str, Any]) -> dict[str, Any]:
     """One tracks file → features, per-frame styles and polynomials (Parquet)."""
-    maybe_fail_once("features")
+    start_task("features")
     return pipeline.features_step(tracks_path, root, EngineParams(**params))
 
 
@@ -117,7 +128,7 @@ def train_compare_task(
     feature_set: str = "paper",
 ) -> dict[str, Any]:
     """Train and compare the classifiers and baselines (cross-validated) → comparison Parquet."""
-    maybe_fail_once("train_compare")
+    start_task("train_compare")
     return pipeline.train_compare_step(
         feature_paths,
         label_paths,
@@ -144,5 +155,5 @@ def score_task(
     a cheung model also reads the tracks."""
     from stylepredict.pipeline.nightly import score_step
 
-    maybe_fail_once("score")
+    start_task("score")
     return score_step(features_path, bundle_dir, root, tracks_path)

@@ -14,8 +14,9 @@ selected ingest of the lidar benchmark (about 10 of 40 ms; docs/BENCHMARKS.md,
 headroom on each heap extension (``M_TOP_PAD``). The cost is memory that stays resident after
 a peak, up to about 256 MiB more than glibc would keep (per malloc arena: a process with many
 threads can keep more). The CLI calls it first thing (so every
-command, and the flows it runs in its process, get it); a program that uses the library calls
-it itself if it wants it. It does nothing, and says why, where:
+command, and the flows it runs in its process, get it), and so does every flow task in the
+process that runs it (``flows.tasks.start_task``: Dask workers); a program that uses the
+library calls it itself if it wants it. It does nothing, and says why, where:
 
 - the C library is not glibc (macOS, musl);
 - ``STYLEPREDICT_MALLOC=default`` asks for glibc's defaults;
