@@ -26,7 +26,8 @@ Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it e
   ``Global_Time`` [ms], ``Local_X``, ``Local_Y`` [ft], ``v_Class`` (1 motorcycle, 2 auto,
   3 truck), ``Lane_ID``. Feet become metres (× 0.3048); ``v_Vel`` is a speed without
   direction, so velocities are left to be derived from positions. Episode: the stem, one per
-  ``Location`` when the table has that column.
+  ``Location`` when the table has that column. Column names in any case: data.transportation.gov's
+  API exports the table as ``vehicle_id, frame_id, ..., location``.
 * anything else: the generic tracks CSV of ``stylepredict.tracks.read_csv_raw``.
 """
 
@@ -271,8 +272,16 @@ def read_highd(path: Path) -> DatasetTable:
 def read_ngsim(path: Path) -> DatasetTable:
     """NGSIM trajectory table, CSV with header or the original headerless ``.txt``."""
     head = _header(path)
-    if "Vehicle_ID" in head:
+    if "vehicle_id" in {c.lower() for c in head}:
         df = _read(path)
+        names = {c.lower(): c for c in (*NGSIM_COLUMNS, "Location")}
+        df = df.rename(
+            {
+                c: names[c.lower()]
+                for c in df.columns
+                if c.lower() in names and names[c.lower()] not in df.columns
+            }
+        )
     else:
         try:
             df = pl.read_csv(

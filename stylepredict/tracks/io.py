@@ -144,7 +144,9 @@ def dataset_layout(columns: Iterable[str]) -> str | None:
         return "highd"
     if {"frameRate", "numVehicles"} & cols or ({"initialFrame", "finalFrame"} <= cols):
         return "highd_meta"
-    if {"Vehicle_ID", "Frame_ID", "Global_Time"} <= cols:
+    # NGSIM as distributed (``Vehicle_ID``) or as data.transportation.gov's API exports it
+    # (``vehicle_id``): the same table in feet either way
+    if {"vehicle_id", "frame_id", "global_time"} <= {c.lower() for c in cols}:
         return "ngsim"
     return None
 

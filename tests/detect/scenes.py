@@ -80,15 +80,20 @@ def lane_change_scene(
     return scene(vehicles, **kw), t0 + duration / 2  # type: ignore[arg-type]
 
 
-def as_ngsim_csv(tracks: pl.DataFrame, path: Path) -> Path:
-    """The scene in NGSIM's own layout: integer vehicle ids, feet, Global_Time in ms."""
+def as_ngsim_csv(tracks: pl.DataFrame, path: Path, api_export: bool = False) -> Path:
+    """The scene in NGSIM's own layout: integer vehicle ids, feet, Global_Time in ms.
+
+    ``api_export``: as data.transportation.gov's API writes the table, column names in lower
+    case and a ``location`` column last."""
     ids = {a: k + 1 for k, a in enumerate(sorted(set(tracks["agent_id"])))}
-    lines = [",".join(NGSIM_COLUMNS)]
+    header = [c.lower() for c in (*NGSIM_COLUMNS, "location")] if api_export else NGSIM_COLUMNS
+    lines = [",".join(header)]
     for r in tracks.sort("frame", "agent_id").iter_rows(named=True):
         gt = 1_113_433_135_300 + round(r["t"] * 1000)
         x, y = r["x"] / FEET, r["y"] / FEET
         lines.append(
             f"{ids[r['agent_id']]},{r['frame'] + 1},121,{gt},{x},{y},0,0,15,6,2,0,0,1,0,0,0,0"
+            + (",i-80" if api_export else "")
         )
     path.write_text("\n".join(lines) + "\n")
     return path

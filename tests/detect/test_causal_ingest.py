@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -102,8 +103,13 @@ def test_detect_reads_ngsim_and_highd_tables_in_their_own_units(tmp_path: Path) 
     # `detect` on a dataset's own CSV converts it as `ingest` does: read as the generic CSV,
     # NGSIM would be taken in feet (a 3.5 m move scored 11.5 m) and highD's 25 Hz frames at
     # the 10 Hz grid (the crossing 2.5 × too late)
+    # (data.transportation.gov's lower-case export of NGSIM too: it passed as the generic CSV)
     tracks, t_cross = lane_change_scene()
-    for name, write in (("us101.csv", as_ngsim_csv), ("01_tracks.csv", as_highd_csv)):
+    for name, write in (
+        ("us101.csv", as_ngsim_csv),
+        ("i80_api.csv", functools.partial(as_ngsim_csv, api_export=True)),
+        ("01_tracks.csv", as_highd_csv),
+    ):
         src = write(tracks, tmp_path / name)
         out = tmp_path / f"{name}.events.parquet"
         assert main(["detect", str(src), "-o", str(out), "--style", "lane_change"]) == 0

@@ -160,6 +160,25 @@ def test_ngsim_csv_with_header(tmp_path: Path) -> None:
     _check_ngsim(ingest_file(path).tracks)
 
 
+def test_ngsim_api_export_in_lower_case(tmp_path: Path) -> None:
+    # data.transportation.gov's API writes the table with its field names in lower case, all
+    # locations in one file; read as the generic CSV it would pass in feet
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    header = ",".join(c.lower() for c in (*NGSIM_COLUMNS, "location"))
+    lines = [header] + [
+        ",".join(str(v) for v in [*r, loc]) for loc in ("i-80", "us-101") for r in _ngsim_rows()
+    ]
+    path = tmp_path / "ngsim_api.csv"
+    path.write_text("\n".join(lines) + "\n")
+    res = ingest_file(path)
+    assert res.episodes[0].extra["dataset"] == "ngsim"
+    tr = res.tracks
+    assert set(tr["episode_id"]) == {"ngsim_api_i-80", "ngsim_api_us-101"}
+    for _episode, part in tr.partition_by("episode_id", as_dict=True).items():
+        _check_ngsim(part)
+
+
 def test_ngsim_original_txt(tmp_path: Path) -> None:
     path = tmp_path / "trajectories-0750am-0805am.txt"
     path.write_text("\n".join("   ".join(str(v) for v in r) for r in _ngsim_rows()) + "\n")
