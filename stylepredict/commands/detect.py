@@ -70,7 +70,7 @@ def _json_row(name: str, score: EventScore) -> dict[str, Any]:
     }
 
 
-def _score_table(scores: list[tuple[str, EventScore]], references: Path, n_ambiguous: int) -> Any:
+def _score_table(scores: list[tuple[str, EventScore]], references: str, n_ambiguous: int) -> Any:
     """The scores as a rich table (``print_table`` prints it as Markdown into a pipe)."""
     from rich.markup import escape
     from rich.table import Table
@@ -83,7 +83,7 @@ def _score_table(scores: list[tuple[str, EventScore]], references: Path, n_ambig
 
     table = Table(
         title=escape(
-            f"Detections against {references.name} (recall within ±1 s, precision within "
+            f"Detections against {references} (recall within ±1 s, precision within "
             "±1.5 s, Wilson 95 % intervals; chance on the same windows"
             + (
                 f"; {n_ambiguous} unconfirmed references neither true nor false"
@@ -179,6 +179,13 @@ def register(app: typer.Typer) -> None:
             "[s, on the clock of the events file's t]; optional t_start, t_end, style, "
             "confirmed; see docs/DETECTION.md, Scoring).",
         ),
+        lane_references: bool = typer.Option(
+            False,
+            "--lane-references",
+            help="Score the events against the lane changes of the input's own lane ids "
+            "instead of a --references file (NGSIM Lane_ID, highD laneId, a lane column: "
+            "each change of lane id, one undone within 1 s ambiguous).",
+        ),
         compare: bool = typer.Option(
             False,
             "--compare",
@@ -210,10 +217,13 @@ def register(app: typer.Typer) -> None:
 
         if not tracks.exists():
             raise ConfigError(f"{tracks}: no such file")
-        if references is None and (
-            compare or track or scores_out is not None or plot_out is not None
-        ):
-            raise ConfigError("--compare, --scores, --plot and --track need --references")
+        if references is not None and lane_references:
+            raise ConfigError("--references and --lane-references: give one of them")
+        scored = references is not None or lane_references
+        if not scored and (compare or track or scores_out is not None or plot_out is not None):
+            raise ConfigError(
+                "--compare, --scores, --plot and --track need --references or --lane-references"
+            )
         if references is not None and not references.exists():
             raise ConfigError(f"{references}: no such file")
         from stylepredict.safeio import check_output
@@ -245,9 +255,17 @@ def register(app: typer.Typer) -> None:
             )
             print_drop_report(report)
         chosen = detector or DEFAULT_DETECTOR
-        refs = None
+        refs, label = None, ""
         if references is not None:  # read before detecting: a bad file fails fast
             refs = _read_references(references, df, origins, tuple(style or ()))
+            label = references.name
+        elif lane_references:
+            refs = _lane_references(df, tuple(style or ()), tracks)
+            label = f"the lane ids of {tracks.name}"
+            typer.echo(
+                f"{refs[0].height} lane changes in the lane ids ({refs[1].height} ambiguous: "
+                "undone within 1 s, or across missing frames)"
+            )
         events = detect(df, detector=chosen, radius=radius, styles=tuple(style or ()))
         output.parent.mkdir(parents=True, exist_ok=True)
         on_input_axis(events, origins).write_parquet(output)
@@ -262,7 +280,7 @@ def register(app: typer.Typer) -> None:
             f"{n} {s}" for s, n in events.group_by("style").len().sort("style").rows()
         )
         typer.echo(f"wrote {events.height} events ({counts or 'none'}) to {output}")
-        if refs is not None and references is not None:
+        if refs is not None:
             from stylepredict.commands._output import dumps, print_table
             from stylepredict.detection import DETECTORS
             from stylepredict.safeio import write_text
@@ -274,24 +292,35 @@ def register(app: typer.Typer) -> None:
                         df, detector=other, radius=radius, styles=tuple(style or ())
                     )
             scores = score_rows(df, runs, *refs)
-            print_table(_score_table(scores, references, refs[1].height))
+            print_table(_score_table(scores, label, refs[1].height))
+            source = str(references) if references is not None else "lane ids"
             if scores_out is not None:
                 rows = [_json_row(name, score) for name, score in scores]
-                payload = {"tracks": str(tracks), "references": str(references), "scores": rows}
-                write_text(dumps(payload) + "\n", scores_out, inputs=(tracks, references))
+                payload = {"tracks": str(tracks), "references": source, "scores": rows}
+                read_from = (tracks,) if references is None else (tracks, references)
+                write_text(dumps(payload) + "\n", scores_out, inputs=read_from)
             if plot_out is not None:
-                _plot_timing(plot_out, df, runs, refs[0], scores, references)
+                _plot_timing(plot_out, df, runs, refs[0], scores, label)
                 typer.echo(f"wrote the timing plot to {plot_out}")
             if track:
+                run_name = references.stem if references is not None else f"{tracks.stem}-lanes"
                 info = _track_scores(
-                    tracks, references, scores, radius, tuple(style or ()), scores_out, plot_out
+                    tracks,
+                    source,
+                    run_name,
+                    scores,
+                    radius,
+                    tuple(style or ()),
+                    scores_out,
+                    plot_out,
                 )
                 typer.echo(f"tracked as MLflow run {info['run_id']} ({info['tracking_uri']})")
 
 
 def _track_scores(
     tracks: Path,
-    references: Path,
+    references: str,
+    run_name: str,
     scores: list[tuple[str, EventScore]],
     radius: float | None,
     styles: tuple[str, ...],
@@ -326,10 +355,10 @@ def _track_scores(
     }
     return log_run(
         "detect",
-        f"detect-{references.stem}",
+        f"detect-{run_name}",
         {
             "tracks": str(tracks),
-            "references": str(references),
+            "references": references,
             "detectors": ",".join(dict.fromkeys(name for name, _ in scores)),
             "styles": ",".join(styles) or "all",
             "radius": radius if radius is not None else "default",
@@ -346,7 +375,7 @@ def _plot_timing(
     runs: dict[str, pl.DataFrame],
     confirmed: pl.DataFrame,
     scores: list[tuple[str, EventScore]],
-    references: Path,
+    references: str,
 ) -> None:
     """The timing figure of every scored (detector, style) (``figure_detection_timing``)."""
     from stylepredict.detection.scoring import nearest_offsets
@@ -358,9 +387,27 @@ def _plot_timing(
         style = score.style
         offsets.setdefault(style, {})[name] = nearest_offsets(runs[name], confirmed, tracks, style)
         random_median[style] = score.median_abs_dt_random
-    figure_detection_timing(
-        offsets, random_median, path, title=f"Detections against {references.name}"
-    )
+    figure_detection_timing(offsets, random_median, path, title=f"Detections against {references}")
+
+
+def _lane_references(
+    tracks: pl.DataFrame, styles: tuple[str, ...], path: Path
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The lane changes of the tracks' own lane ids (``lane_column_references``), if the
+    styles detected include lane changes."""
+    from stylepredict.detection.reference import lane_column_references
+    from stylepredict.detection.schema import LANE_CHANGE
+    from stylepredict.errors import ConfigError
+
+    if styles and LANE_CHANGE not in styles:
+        raise ConfigError("--lane-references scores lane changes: add --style lane_change")
+    try:
+        confirmed, ambiguous = lane_column_references(tracks)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+    if confirmed.height == 0:
+        raise ConfigError(f"{path}: no lane changes in the lane ids to score against")
+    return confirmed, ambiguous
 
 
 def _read_references(

@@ -13,6 +13,8 @@
   lane-index flip (the middle of the two frames the index changes between), and every overtake at
   its passing moment (where x_i − x_j changes sign, interpolated); every weaving run at the middle
   of its interval and every overspeeding stretch at its onset (both as the detectors time them).
+- ``lane_column_references``: from any tracks with lane ids (NGSIM ``Lane_ID``, highD
+  ``laneId``): every change of lane id, undone changes (jitter) ambiguous.
 """
 
 from __future__ import annotations
@@ -399,6 +401,124 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
             )
     schema = {**REFERENCE_SCHEMA, "direction": pl.String()}
     return pl.DataFrame(rows, schema=schema)
+
+
+LANE_HOLD_S = 1.0  # [s] a lane-id change undone sooner is jitter, as in the dev set's rules
+SIDE_WINDOW_S = 1.0  # [s] a lane-id change's side is read from the motion over ± this
+SIDE_MIN_M = 0.5  # [m] a lane-id change that moves less across the road states no side
+
+
+def lane_column_references(
+    tracks: pl.DataFrame, hold_s: float = LANE_HOLD_S
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """Lane changes read off the tracks' own lane ids (NGSIM's ``Lane_ID``, highD's
+    ``laneId``, a simulator's lane index): the freeway definition of a lane change.
+
+    Each change of lane id between two consecutive frames of a track is a reference at the
+    middle of the two frames (``t_start = t_end = t_ref``: a window of ± 2 s). Ambiguous,
+    neither a miss nor a false alarm:
+
+    - a change undone within ``hold_s`` (back to the lane it left, with nothing in between:
+      tracker or annotation jitter across a line, the dev set's 1 s rule), both changes;
+    - a change across missing frames or missing lane ids (its moment is not known).
+
+    The side (``direction``) is the sign of the displacement from ``SIDE_WINDOW_S`` before to
+    as long after the change across the mean of the headings before and after (left: to the
+    left of the direction of travel, as the detectors state it); null where the track is too
+    short or the displacement lies along the road. No lane numbering is assumed.
+
+    Args:
+        tracks: tracks with a ``lane`` column (nulls allowed: frames without a lane id).
+        hold_s: shortest stay in the new lane [s] for a change to count.
+
+    Returns:
+        ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables with ``direction``, on
+        the tracks' clock.
+
+    Raises:
+        ConfigError: the tracks have no lane ids.
+    """
+    if "lane" not in tracks.columns or tracks["lane"].null_count() == tracks.height:
+        raise ConfigError(
+            "the tracks have no lane column to take lane changes from (NGSIM's Lane_ID, "
+            "highD's laneId, or a lane column of the generic CSV)"
+        )
+    df = (
+        tracks.select(
+            pl.col("episode_id").cast(pl.String),
+            pl.col("agent_id").cast(pl.String),
+            "frame",
+            "t",
+            "x",
+            "y",
+            "lane",
+        )
+        .sort("episode_id", "agent_id", "frame")
+        .with_columns(pl.struct("episode_id", "agent_id").rle_id().alias("track"))
+    )
+    track = df["track"].to_numpy()
+    frame = df["frame"].to_numpy()
+    t = df["t"].to_numpy()
+    xy = np.column_stack([df["x"].to_numpy(), df["y"].to_numpy()])
+    lane_null = df["lane"].is_null().to_numpy()
+    lane = df["lane"].fill_null(0).to_numpy().astype(np.int64)
+    # the rows with a lane id: a change lies between two of them on one track
+    have = np.flatnonzero(~lane_null)
+    a, b = have[:-1], have[1:]
+    change = np.flatnonzero((track[a] == track[b]) & (lane[a] != lane[b]))
+    i0, i1 = a[change], b[change]  # the rows before and after each change
+    ambiguous = (frame[i1] - frame[i0]) != 1
+    t_ref = 0.5 * (t[i0] + t[i1])
+    # jitter: the track's next change goes back, less than hold_s later
+    back = np.zeros(len(change), dtype=bool)
+    back[:-1] = (
+        (track[i0[1:]] == track[i0[:-1]])
+        & (lane[i1[1:]] == lane[i0[:-1]])
+        & (t_ref[1:] - t_ref[:-1] < hold_s - 1e-9)
+    )
+    undone = back.copy()
+    undone[1:] |= back[:-1]  # the change that undoes one is jitter too
+    ambiguous |= undone
+    sides = [
+        _lane_change_side(track, t, xy, int(r0), int(r1)) for r0, r1 in zip(i0, i1, strict=True)
+    ]
+    refs = pl.DataFrame(
+        {
+            "episode_id": df["episode_id"].gather(i0),
+            "agent_id": df["agent_id"].gather(i0),
+            "style": [LANE_CHANGE] * len(i0),
+            "t_ref": t_ref,
+            "t_start": t_ref,
+            "t_end": t_ref,
+            "direction": sides,
+        },
+        schema={**REFERENCE_SCHEMA, "direction": pl.String()},
+    )
+    keep = pl.Series(~ambiguous)
+    return refs.filter(keep), refs.filter(~keep)
+
+
+def _lane_change_side(
+    track: np.ndarray, t: np.ndarray, xy: np.ndarray, i0: int, i1: int
+) -> str | None:
+    """The side of a lane-id change between rows ``i0`` and ``i1`` of tracks sorted by
+    (track, frame): the displacement over ± ``SIDE_WINDOW_S`` across the mean of the headings
+    before and after (each over the ``SIDE_WINDOW_S`` beyond, or what the track has of it);
+    None where it is under ``SIDE_MIN_M`` across."""
+    start = int(np.searchsorted(track, track[i0], "left"))
+    end = int(np.searchsorted(track, track[i0], "right"))
+    w = SIDE_WINDOW_S
+    marks = np.searchsorted(t[start:end], [t[i0] - 2 * w, t[i0] - w, t[i1] + w, t[i1] + 2 * w])
+    p = xy[start + np.clip(marks, 0, end - start - 1)]
+    heading = (p[1] - p[0]) + (p[3] - p[2])
+    move = p[2] - p[1]
+    norm = float(np.hypot(*heading))
+    if not (np.isfinite(p).all() and norm > 0.0):
+        return None
+    lateral = float(heading[0] * move[1] - heading[1] * move[0]) / norm
+    if abs(lateral) < SIDE_MIN_M:
+        return None
+    return "left" if lateral > 0 else "right"
 
 
 def _side(x: np.ndarray, y: np.ndarray, k: int) -> str | None:

@@ -91,8 +91,9 @@ def as_ngsim_csv(tracks: pl.DataFrame, path: Path, api_export: bool = False) -> 
     for r in tracks.sort("frame", "agent_id").iter_rows(named=True):
         gt = 1_113_433_135_300 + round(r["t"] * 1000)
         x, y = r["x"] / FEET, r["y"] / FEET
+        lane = r.get("lane") or 1  # the tracks' lane id where they have one
         lines.append(
-            f"{ids[r['agent_id']]},{r['frame'] + 1},121,{gt},{x},{y},0,0,15,6,2,0,0,1,0,0,0,0"
+            f"{ids[r['agent_id']]},{r['frame'] + 1},121,{gt},{x},{y},0,0,15,6,2,0,0,{lane},0,0,0,0"
             + (",i-80" if api_export else "")
         )
     path.write_text("\n".join(lines) + "\n")

@@ -1,0 +1,174 @@
+"""Lane changes read off a table's own lane ids (``lane_column_references``, ``detect
+--lane-references``): the freeway reference of NGSIM's ``Lane_ID`` and highD's ``laneId``.
+
+Every expected reference below is written by hand from the lane ids the test gives each
+frame: the moment is the middle of the two frames the id changes between.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from detect.scenes import LANE, RATE, as_ngsim_csv, scene, smooth_step
+from stylepredict.cli import main
+from stylepredict.detection.reference import lane_column_references
+from stylepredict.errors import ConfigError
+
+N = 61  # frames of every track: 6 s at 10 Hz
+
+
+def _track(agent: str, lanes: list[int | None], y: np.ndarray, episode: str = "ep") -> dict:
+    t = np.arange(N) / RATE
+    return {
+        "episode_id": [episode] * N,
+        "agent_id": [agent] * N,
+        "frame": np.arange(N),
+        "t": t,
+        "x": 20.0 * t,
+        "y": y,
+        "lane": lanes,
+    }
+
+
+def _table(angle: float = 0.0, shift: tuple[float, float] = (0.0, 0.0)) -> pl.DataFrame:
+    t = np.arange(N) / RATE
+    up = LANE * smooth_step(t, 1.95, 2.0)  # crosses half a lane at 2.95 s
+    there_and_back = LANE * (smooth_step(t, 0.2, 1.5) - smooth_step(t, 2.3, 1.5))
+    parts = [
+        # one lane change at frames 29 -> 30, to the left (+y while driving +x)
+        _track("lc", [1] * 30 + [2] * 31, up),
+        # to lane 2 for five frames (0.5 s) and back: jitter, both changes ambiguous
+        _track("jit", [1] * 20 + [2] * 5 + [1] * 36, np.zeros(N)),
+        # lane ids missing over frames 10-14: the change's moment is not known
+        _track("gap", [2] * 10 + [None] * 5 + [3] * 46, np.zeros(N)),
+        # over and back after 2.1 s: two lane changes, left then right
+        _track("two", [1] * 10 + [2] * 21 + [1] * 30, there_and_back),
+        _track("keep", [3] * N, np.full(N, 2 * LANE)),
+        # the same agent id in another episode keeps its lane: no reference
+        _track("lc", [1] * N, np.zeros(N), episode="ep2"),
+    ]
+    df = pl.concat(
+        [pl.DataFrame(p, schema_overrides={"lane": pl.Int16, "frame": pl.Int32}) for p in parts]
+    )
+    c, s = np.cos(angle), np.sin(angle)
+    x, y = df["x"].to_numpy(), df["y"].to_numpy()
+    return df.with_columns(
+        pl.Series("x", c * x - s * y + shift[0]), pl.Series("y", s * x + c * y + shift[1])
+    ).sample(fraction=1.0, shuffle=True, seed=3)  # the order of the rows is no cue
+
+
+def _rows(refs: pl.DataFrame) -> list[tuple]:
+    return sorted(
+        (e, a, round(t, 9), d)
+        for e, a, t, d in refs.select("episode_id", "agent_id", "t_ref", "direction").rows()
+    )
+
+
+@pytest.mark.parametrize(("angle", "shift"), [(0.0, (0.0, 0.0)), (3.5, (-812.0, 4410.0))])
+def test_lane_changes_at_the_middle_of_the_frames_the_id_changes_between(
+    angle: float, shift: tuple[float, float]
+) -> None:
+    confirmed, ambiguous = lane_column_references(_table(angle, shift))
+    assert _rows(confirmed) == [
+        ("ep", "lc", 2.95, "left"),
+        ("ep", "two", 0.95, "left"),
+        ("ep", "two", 3.05, "right"),
+    ]
+    assert set(confirmed["style"]) == {"lane_change"}
+    assert confirmed["t_start"].to_list() == confirmed["t_ref"].to_list()
+    assert confirmed["t_end"].to_list() == confirmed["t_ref"].to_list()
+    # jitter across the line: no side to state (the track never moved across)
+    assert _rows(ambiguous) == [
+        ("ep", "gap", 1.2, None),
+        ("ep", "jit", 1.95, None),
+        ("ep", "jit", 2.45, None),
+    ]
+
+
+def test_a_shorter_hold_keeps_the_quick_return() -> None:
+    confirmed, ambiguous = lane_column_references(_table(), hold_s=0.5)
+    assert ("ep", "jit", 1.95, None) in _rows(confirmed)
+    assert _rows(ambiguous) == [("ep", "gap", 1.2, None)]
+
+
+def test_no_lane_ids_is_an_error() -> None:
+    df = _table().with_columns(pl.lit(None, dtype=pl.Int16).alias("lane"))
+    with pytest.raises(ConfigError, match="no lane column"):
+        lane_column_references(df)
+    with pytest.raises(ConfigError, match="no lane column"):
+        lane_column_references(df.drop("lane"))
+
+
+def _scene_with_lanes() -> pl.DataFrame:
+    """Two lane changers (crossing at 6.0 s and 3.5 s) among four keepers, with the lane id
+    each frame's lateral position gives (lane k centred at y = (k − 1) · LANE)."""
+    t = np.arange(round(12.0 * RATE) + 1) / RATE
+    vehicles = {
+        "lc": (0.0, 15.0, 0.0, LANE * smooth_step(t, 4.5, 3.0)),
+        "lc2": (40.0, 15.0, 0.0, LANE * smooth_step(t, 2.0, 3.0)),
+        "a": (18.0, 15.0, 0.0, None),
+        "b": (-16.0, 15.0, 0.0, None),
+        "c": (-14.0, 15.0, LANE, None),
+        "d": (25.0, 15.0, LANE, None),
+    }
+    df = scene(vehicles)
+    return df.with_columns(((pl.col("y") / LANE + 0.5).floor().cast(pl.Int16) + 1).alias("lane"))
+
+
+@pytest.mark.parametrize("layout", ["generic", "ngsim_api"])
+def test_detect_scores_against_the_inputs_own_lane_ids(tmp_path: Path, capsys, layout: str) -> None:
+    df = _scene_with_lanes()
+    if layout == "generic":
+        src = tmp_path / "tracks.csv"
+        df.drop("vx", "vy").write_csv(src)
+    else:  # NGSIM as data.transportation.gov exports it: Lane_ID in lower case, feet
+        src = functools.partial(as_ngsim_csv, api_export=True)(df, tmp_path / "i80.csv")
+    out, scores = tmp_path / "events.parquet", tmp_path / "scores.json"
+    args = ["detect", str(src), "-o", str(out), "--lane-references", "--scores", str(scores)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "2 lane changes in the lane ids (0 ambiguous" in printed
+    assert f"Detections against the lane ids of {src.name}" in printed
+    events = pl.read_parquet(out).filter(pl.col("style") == "lane_change")
+    # as_ngsim_csv numbers the vehicles in the order of their names: lc is 5, lc2 is 6
+    assert sorted(events["agent_id"]) == (["lc", "lc2"] if layout == "generic" else ["5", "6"])
+    payload = json.loads(scores.read_text())
+    assert payload["references"] == "lane ids"
+    (row,) = payload["scores"]
+    # the id flips at the first frame past half a lane: 5.95 and 3.45 s, 0.05 s before the
+    # crossings the detector times
+    assert (row["n_reference"], row["n_detected"], row["recall_hits"]) == (2, 2, 2)
+    assert row["precision_hits"] == 2
+    assert row["median_abs_dt"] <= 0.15
+    assert (row["n_direction"], row["direction_agreement"]) == (2, 1.0)
+    # a moment without a span: the window is centred on the answer, so no centre reference
+    assert row["recall_centre"] is None and row["median_abs_dt_centre"] is None
+    (line,) = [x for x in printed.splitlines() if "| lane_change |" in x]
+    assert "| – / – |" in line
+
+
+def test_lane_references_refuse_a_table_without_lane_ids_and_a_references_file(
+    tmp_path: Path, capsys
+) -> None:
+    df = _scene_with_lanes()
+    src = tmp_path / "tracks.csv"
+    df.drop("vx", "vy", "lane").write_csv(src)
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out), "--lane-references"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tracks.csv" in err[0] and "no lane column" in err[0], err
+    assert not out.exists()
+    refs = tmp_path / "refs.csv"
+    refs.write_text("agent_id,t_cross\nlc,6.0\n")
+    args = ["detect", str(src), "-o", str(out), "--lane-references", "--references", str(refs)]
+    assert main(args) == 2
+    assert "give one of them" in capsys.readouterr().err
+    args = ["detect", str(src), "-o", str(out), "--lane-references", "--style", "overtaking"]
+    assert main(args) == 2
+    assert "--style lane_change" in capsys.readouterr().err
