@@ -189,23 +189,27 @@ def register(app: typer.Typer) -> None:
         compare: bool = typer.Option(
             False,
             "--compare",
-            help="With --references: also run and score every other detector (the events "
-            "file holds the chosen detector's).",
+            help="With --references or --lane-references: also run and score every other "
+            "detector (the events file holds the chosen detector's).",
         ),
         scores_out: Path | None = typer.Option(
-            None, "--scores", help="With --references: also write the scores as JSON."
+            None,
+            "--scores",
+            help="With --references or --lane-references: also write the scores as JSON.",
         ),
         track: bool = typer.Option(
             False,
             "--track/--no-track",
-            help="With --references: also log the scores to MLflow (experiment "
-            "stylepredict-detect; $MLFLOW_TRACKING_URI, default SQLite in this folder).",
+            help="With --references or --lane-references: also log the scores to MLflow "
+            "(experiment stylepredict-detect; $MLFLOW_TRACKING_URI, default SQLite in this "
+            "folder).",
         ),
         plot_out: Path | None = typer.Option(
             None,
             "--plot",
-            help="With --references: also draw each detector's timing against the references "
-            "(PNG: t_detect − t_ref per reference, the ±1 s band, the random frame's median).",
+            help="With --references or --lane-references: also draw each detector's timing "
+            "against the references (PNG: t_detect − t_ref per reference, the ±1 s band, the "
+            "random frame's median).",
         ),
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet (times on
@@ -263,8 +267,8 @@ def register(app: typer.Typer) -> None:
             refs = _lane_references(df, tuple(style or ()), tracks)
             label = f"the lane ids of {tracks.name}"
             typer.echo(
-                f"{refs[0].height} lane changes in the lane ids ({refs[1].height} ambiguous: "
-                "undone within 1 s, or across missing frames)"
+                f"{refs[0].height} lane changes in the lane ids, and {refs[1].height} ambiguous "
+                "changes (undone within 1 s, or across missing frames)"
             )
         events = detect(df, detector=chosen, radius=radius, styles=tuple(style or ()))
         output.parent.mkdir(parents=True, exist_ok=True)
@@ -406,7 +410,10 @@ def _lane_references(
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
     if confirmed.height == 0:
-        raise ConfigError(f"{path}: no lane changes in the lane ids to score against")
+        raise ConfigError(
+            f"{path}: no lane changes in the lane ids to score against ({ambiguous.height} "
+            "ambiguous changes: undone within 1 s, or across missing frames)"
+        )
     return confirmed, ambiguous
 
 

@@ -404,8 +404,8 @@ def simulator_references(tracks: pl.DataFrame, maneuvers: pl.DataFrame) -> pl.Da
 
 
 LANE_HOLD_S = 1.0  # [s] a lane-id change undone sooner is jitter, as in the dev set's rules
-SIDE_WINDOW_S = 1.0  # [s] a lane-id change's side is read from the motion over ± this
-SIDE_MIN_M = 0.5  # [m] a lane-id change that moves less across the road states no side
+SIDE_SPAN_S = 3.0  # [s] a lane-id change's side is read from the path's turn over ± this
+SIDE_MIN_RAD = 0.01  # [rad] a path that turns less at the change states no side
 
 
 def lane_column_references(
@@ -414,22 +414,24 @@ def lane_column_references(
     """Lane changes read off the tracks' own lane ids (NGSIM's ``Lane_ID``, highD's
     ``laneId``, a simulator's lane index): the freeway definition of a lane change.
 
-    Each change of lane id between two consecutive frames of a track is a reference at the
-    middle of the two frames (``t_start = t_end = t_ref``: a window of ± 2 s). Ambiguous,
-    neither a miss nor a false alarm:
+    A change of lane id between two consecutive frames of a track happens at the middle of
+    the two frames. Changes of one track less than ``hold_s`` apart form a run (an id that
+    flickers while the vehicle is on the line, the dev set's 1 s rule); runs of one change
+    are the usual case. A run that ends in another lane than it began in is one reference,
+    timed at the middle of its first and last change (``t_start = t_end = t_ref``: a window
+    of ± 2 s). Ambiguous, neither a miss nor a false alarm:
 
-    - a change undone within ``hold_s`` (back to the lane it left, with nothing in between:
-      tracker or annotation jitter across a line, the dev set's 1 s rule), both changes;
-    - a change across missing frames or missing lane ids (its moment is not known).
+    - every change of a run that ends in the lane it began in (jitter across a line);
+    - a run with a change across missing frames or missing lane ids (its moment is not
+      known), as one ambiguous reference.
 
-    The side (``direction``) is the sign of the displacement from ``SIDE_WINDOW_S`` before to
-    as long after the change across the mean of the headings before and after (left: to the
-    left of the direction of travel, as the detectors state it); null where the track is too
-    short or the displacement lies along the road. No lane numbering is assumed.
+    The side (``direction``) is the way the path turns at the change against its heading
+    before and after (``_lane_change_side``: left for a move to the left of the direction of
+    travel, as the detectors state it). No lane numbering is assumed.
 
     Args:
         tracks: tracks with a ``lane`` column (nulls allowed: frames without a lane id).
-        hold_s: shortest stay in the new lane [s] for a change to count.
+        hold_s: shortest stay in a lane [s] for the change into it to count.
 
     Returns:
         ``(confirmed, ambiguous)``, both ``REFERENCE_SCHEMA`` tables with ``direction``, on
@@ -460,65 +462,79 @@ def lane_column_references(
     frame = df["frame"].to_numpy()
     t = df["t"].to_numpy()
     xy = np.column_stack([df["x"].to_numpy(), df["y"].to_numpy()])
-    lane_null = df["lane"].is_null().to_numpy()
     lane = df["lane"].fill_null(0).to_numpy().astype(np.int64)
     # the rows with a lane id: a change lies between two of them on one track
-    have = np.flatnonzero(~lane_null)
+    have = np.flatnonzero(~df["lane"].is_null().to_numpy())
     a, b = have[:-1], have[1:]
     change = np.flatnonzero((track[a] == track[b]) & (lane[a] != lane[b]))
     i0, i1 = a[change], b[change]  # the rows before and after each change
-    ambiguous = (frame[i1] - frame[i0]) != 1
-    t_ref = 0.5 * (t[i0] + t[i1])
-    # jitter: the track's next change goes back, less than hold_s later
-    back = np.zeros(len(change), dtype=bool)
-    back[:-1] = (
-        (track[i0[1:]] == track[i0[:-1]])
-        & (lane[i1[1:]] == lane[i0[:-1]])
-        & (t_ref[1:] - t_ref[:-1] < hold_s - 1e-9)
-    )
-    undone = back.copy()
-    undone[1:] |= back[:-1]  # the change that undoes one is jitter too
-    ambiguous |= undone
-    sides = [
-        _lane_change_side(track, t, xy, int(r0), int(r1)) for r0, r1 in zip(i0, i1, strict=True)
+    t_change = 0.5 * (t[i0] + t[i1])
+    unknown = (frame[i1] - frame[i0]) != 1
+    # runs: a track's changes less than hold_s apart
+    starts = np.ones(len(change), dtype=bool)
+    starts[1:] = (track[i0[1:]] != track[i0[:-1]]) | (t_change[1:] - t_change[:-1] >= hold_s - 1e-9)
+    run = np.cumsum(starts) - 1
+    first = np.flatnonzero(starts)
+    last = np.r_[first[1:], len(change)] - 1
+    returns = lane[i0[first]] == lane[i1[last]]
+    run_unknown = np.zeros(len(first), dtype=bool)
+    np.logical_or.at(run_unknown, run, unknown)
+    t_run = 0.5 * (t_change[first] + t_change[last])
+    jitter = np.flatnonzero(returns[run])  # every change of a run that returns
+    kept = np.flatnonzero(~returns)  # runs that end in another lane
+    rows = [(int(i0[first[r]]), float(t_run[r]), not bool(run_unknown[r])) for r in kept] + [
+        (int(i0[j]), float(t_change[j]), False) for j in jitter
     ]
+    sides = [_lane_change_side(track, t, xy, row, when) if ok else None for row, when, ok in rows]
     refs = pl.DataFrame(
         {
-            "episode_id": df["episode_id"].gather(i0),
-            "agent_id": df["agent_id"].gather(i0),
-            "style": [LANE_CHANGE] * len(i0),
-            "t_ref": t_ref,
-            "t_start": t_ref,
-            "t_end": t_ref,
+            "episode_id": df["episode_id"].gather([r[0] for r in rows]),
+            "agent_id": df["agent_id"].gather([r[0] for r in rows]),
+            "style": [LANE_CHANGE] * len(rows),
+            "t_ref": [r[1] for r in rows],
+            "t_start": [r[1] for r in rows],
+            "t_end": [r[1] for r in rows],
             "direction": sides,
         },
         schema={**REFERENCE_SCHEMA, "direction": pl.String()},
     )
-    keep = pl.Series(~ambiguous)
-    return refs.filter(keep), refs.filter(~keep)
+    confirmed = pl.Series([r[2] for r in rows], dtype=pl.Boolean)
+    order = ["episode_id", "agent_id", "t_ref"]
+    return refs.filter(confirmed).sort(order), refs.filter(~confirmed).sort(order)
 
 
 def _lane_change_side(
-    track: np.ndarray, t: np.ndarray, xy: np.ndarray, i0: int, i1: int
+    track: np.ndarray, t: np.ndarray, xy: np.ndarray, row: int, when: float
 ) -> str | None:
-    """The side of a lane-id change between rows ``i0`` and ``i1`` of tracks sorted by
-    (track, frame): the displacement over ± ``SIDE_WINDOW_S`` across the mean of the headings
-    before and after (each over the ``SIDE_WINDOW_S`` beyond, or what the track has of it);
-    None where it is under ``SIDE_MIN_M`` across."""
-    start = int(np.searchsorted(track, track[i0], "left"))
-    end = int(np.searchsorted(track, track[i0], "right"))
-    w = SIDE_WINDOW_S
-    marks = np.searchsorted(t[start:end], [t[i0] - 2 * w, t[i0] - w, t[i1] + w, t[i1] + 2 * w])
-    p = xy[start + np.clip(marks, 0, end - start - 1)]
-    heading = (p[1] - p[0]) + (p[3] - p[2])
-    move = p[2] - p[1]
-    norm = float(np.hypot(*heading))
-    if not (np.isfinite(p).all() and norm > 0.0):
+    """The side of a lane change at time ``when`` of the track holding ``row`` (rows sorted
+    by track and time): how far the path's heading at the change (its chord over ± m / 6)
+    has turned from the heading before (over [−m, −2m/3]) minus how far the heading after
+    (over [2m/3, m]) turns back from it, with m = ``SIDE_SPAN_S`` or the track's margin on
+    its shorter side. A move to the left turns left, then back right; a bend of the road
+    adds the same turn to both terms, which the difference cancels. None where the margin
+    is under a second, a position is missing, or the turn is under ``SIDE_MIN_RAD``."""
+    start = int(np.searchsorted(track, track[row], "left"))
+    end = int(np.searchsorted(track, track[row], "right"))
+    tt = t[start:end]
+    m = min(SIDE_SPAN_S, when - tt[0], tt[-1] - when)
+    if m < 1.0:
         return None
-    lateral = float(heading[0] * move[1] - heading[1] * move[0]) / norm
-    if abs(lateral) < SIDE_MIN_M:
+    at = when + m * np.array([-1.0, -2 / 3, -1 / 6, 1 / 6, 2 / 3, 1.0])
+    x = np.interp(at, tt, xy[start:end, 0])
+    y = np.interp(at, tt, xy[start:end, 1])
+    chords = np.column_stack([x[1::2] - x[::2], y[1::2] - y[::2]])  # before, at, after
+    norm = np.hypot(chords[:, 0], chords[:, 1])
+    if not (np.isfinite(norm).all() and (norm > 0).all()):
         return None
-    return "left" if lateral > 0 else "right"
+    u = chords / norm[:, None]
+
+    def turn(p: np.ndarray, q: np.ndarray) -> float:
+        return float(p[0] * q[1] - p[1] * q[0])  # sin of the angle from p to q (left +)
+
+    swing = turn(u[0], u[1]) - turn(u[1], u[2])
+    if abs(swing) < SIDE_MIN_RAD:
+        return None
+    return "left" if swing > 0 else "right"
 
 
 def _side(x: np.ndarray, y: np.ndarray, k: int) -> str | None:

@@ -22,9 +22,8 @@ from ``stylepredict.detection.chance``, shared with the time deviation error):
 
 - ``random``: a frame drawn uniformly from the window (recall = mean probability of landing within
   the tolerance; median |dt| = median over references of the expected |dt|);
-- ``centre``: the window's centre, over the references with a span (``t_end > t_start``): a
-  reference given as a moment alone has its window centred on the answer (NaN where none has
-  a span);
+- ``centre``: the window's centre, where every reference has a span (``t_end > t_start``;
+  else NaN): a reference given as a moment alone has its window centred on the answer;
 - ``random_precision``: each detection moved to a uniformly drawn frame of its agent's track.
 """
 
@@ -258,14 +257,14 @@ def score_events(
     ref_dirs = ref["direction"].to_list() if "direction" in ref.columns else [None] * ref.height
     det_dirs = _directions_by_agent(det) if "direction" in det.columns else {}
     n_direction = agree = 0
-    spans = (ref["t_end"] > ref["t_start"]).to_list()
-    for (ep, ag, t_ref, window), ref_dir, span in zip(
-        _reference_windows(ref, times, pad_s), ref_dirs, spans, strict=True
+    spans = bool((ref["t_end"] > ref["t_start"]).all())
+    for (ep, ag, t_ref, window), ref_dir in zip(
+        _reference_windows(ref, times, pad_s), ref_dirs, strict=True
     ):
         expected, within = random_frame_expectation(window, t_ref, tol_s=recall_tol_s)
         p_random.append(within)
         e_random.append(expected)
-        if span:
+        if spans:
             centre.append(window_centre_error(window, t_ref))
         cand = det_t.get((ep, ag), np.zeros(0))
         k = _nearest_index(cand, window, t_ref)

@@ -98,8 +98,8 @@ def _header(path: Path) -> list[str]:
         line = first.decode("utf-8-sig").strip()
     except UnicodeDecodeError as exc:
         raise DatasetFormatError("not a text table (bad UTF-8 in line 1)", file=str(path)) from exc
-    if "," in line:
-        return [c.strip() for c in line.split(",")]
+    if "," in line:  # (a header quoted by R's write.csv and the like: polars unquotes it too)
+        return [c.strip().strip('"').strip() for c in line.split(",")]
     return line.split()
 
 
@@ -275,13 +275,19 @@ def read_ngsim(path: Path) -> DatasetTable:
     if "vehicle_id" in {c.lower() for c in head}:
         df = _read(path)
         names = {c.lower(): c for c in (*NGSIM_COLUMNS, "Location")}
-        df = df.rename(
-            {
-                c: names[c.lower()]
-                for c in df.columns
-                if c.lower() in names and names[c.lower()] not in df.columns
-            }
-        )
+        spelled: dict[str, list[str]] = {}
+        for c in df.columns:
+            if c.lower() in names:
+                spelled.setdefault(names[c.lower()], []).append(c)
+        for field, found in spelled.items():
+            if len(found) > 1:
+                raise DatasetFormatError(
+                    f"columns {', '.join(map(repr, found))} are one NGSIM field in different "
+                    "case: keep one",
+                    file=str(path),
+                    field=field,
+                )
+        df = df.rename({found[0]: field for field, found in spelled.items()})
     else:
         try:
             df = pl.read_csv(

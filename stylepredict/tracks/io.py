@@ -144,9 +144,11 @@ def dataset_layout(columns: Iterable[str]) -> str | None:
         return "highd"
     if {"frameRate", "numVehicles"} & cols or ({"initialFrame", "finalFrame"} <= cols):
         return "highd_meta"
-    # NGSIM as distributed (``Vehicle_ID``) or as data.transportation.gov's API exports it
-    # (``vehicle_id``): the same table in feet either way
-    if {"vehicle_id", "frame_id", "global_time"} <= {c.lower() for c in cols}:
+    if {"Vehicle_ID", "Frame_ID", "Global_Time"} <= cols:
+        return "ngsim"
+    # as data.transportation.gov's API exports it (``vehicle_id``, …): the same table in feet;
+    # in another case the positions must be there too (a generic CSV may use a few such names)
+    if {"vehicle_id", "frame_id", "global_time", "local_x", "local_y"} <= {c.lower() for c in cols}:
         return "ngsim"
     return None
 

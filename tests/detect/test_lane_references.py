@@ -20,7 +20,7 @@ from stylepredict.cli import main
 from stylepredict.detection.reference import lane_column_references
 from stylepredict.errors import ConfigError
 
-N = 61  # frames of every track: 6 s at 10 Hz
+N = 81  # frames of every track: 8 s at 10 Hz
 
 
 def _track(agent: str, lanes: list[int | None], y: np.ndarray, episode: str = "ep") -> dict:
@@ -39,16 +39,21 @@ def _track(agent: str, lanes: list[int | None], y: np.ndarray, episode: str = "e
 def _table(angle: float = 0.0, shift: tuple[float, float] = (0.0, 0.0)) -> pl.DataFrame:
     t = np.arange(N) / RATE
     up = LANE * smooth_step(t, 1.95, 2.0)  # crosses half a lane at 2.95 s
-    there_and_back = LANE * (smooth_step(t, 0.2, 1.5) - smooth_step(t, 2.3, 1.5))
+    there_and_back = LANE * (smooth_step(t, 1.2, 1.5) - smooth_step(t, 3.3, 1.5))
     parts = [
         # one lane change at frames 29 -> 30, to the left (+y while driving +x)
-        _track("lc", [1] * 30 + [2] * 31, up),
+        _track("lc", [1] * 30 + [2] * 51, up),
         # to lane 2 for five frames (0.5 s) and back: jitter, both changes ambiguous
-        _track("jit", [1] * 20 + [2] * 5 + [1] * 36, np.zeros(N)),
+        _track("jit", [1] * 20 + [2] * 5 + [1] * 56, np.zeros(N)),
         # lane ids missing over frames 10-14: the change's moment is not known
-        _track("gap", [2] * 10 + [None] * 5 + [3] * 46, np.zeros(N)),
+        _track("gap", [2] * 10 + [None] * 5 + [3] * 66, np.zeros(N)),
         # over and back after 2.1 s: two lane changes, left then right
-        _track("two", [1] * 10 + [2] * 21 + [1] * 30, there_and_back),
+        _track("two", [1] * 20 + [2] * 21 + [1] * 40, there_and_back),
+        # an id that flickers on the line (changes 0.1 s apart) and stays: one lane change,
+        # at the middle of the run's first and last change (2.95 and 3.15 s)
+        _track("flick", [1] * 30 + [2, 1] + [2] * 49, up),
+        # a flicker that ends where it began: every change ambiguous
+        _track("flickback", [1] * 30 + [2, 1, 2] + [1] * 48, np.zeros(N)),
         _track("keep", [3] * N, np.full(N, 2 * LANE)),
         # the same agent id in another episode keeps its lane: no reference
         _track("lc", [1] * N, np.zeros(N), episode="ep2"),
@@ -76,15 +81,20 @@ def test_lane_changes_at_the_middle_of_the_frames_the_id_changes_between(
 ) -> None:
     confirmed, ambiguous = lane_column_references(_table(angle, shift))
     assert _rows(confirmed) == [
+        ("ep", "flick", 3.05, "left"),
         ("ep", "lc", 2.95, "left"),
-        ("ep", "two", 0.95, "left"),
-        ("ep", "two", 3.05, "right"),
+        ("ep", "two", 1.95, "left"),
+        ("ep", "two", 4.05, "right"),
     ]
     assert set(confirmed["style"]) == {"lane_change"}
     assert confirmed["t_start"].to_list() == confirmed["t_ref"].to_list()
     assert confirmed["t_end"].to_list() == confirmed["t_ref"].to_list()
     # jitter across the line: no side to state (the track never moved across)
     assert _rows(ambiguous) == [
+        ("ep", "flickback", 2.95, None),
+        ("ep", "flickback", 3.05, None),
+        ("ep", "flickback", 3.15, None),
+        ("ep", "flickback", 3.25, None),
         ("ep", "gap", 1.2, None),
         ("ep", "jit", 1.95, None),
         ("ep", "jit", 2.45, None),
@@ -94,7 +104,53 @@ def test_lane_changes_at_the_middle_of_the_frames_the_id_changes_between(
 def test_a_shorter_hold_keeps_the_quick_return() -> None:
     confirmed, ambiguous = lane_column_references(_table(), hold_s=0.5)
     assert ("ep", "jit", 1.95, None) in _rows(confirmed)
-    assert _rows(ambiguous) == [("ep", "gap", 1.2, None)]
+    assert ("ep", "jit", 2.45, None) in _rows(confirmed)
+    assert ("ep", "gap", 1.2, None) in _rows(ambiguous)
+
+
+def _mover(
+    duration: float, speed: float, side: int, heading: float, radius: float | None = None
+) -> pl.DataFrame:
+    """One vehicle changing lanes (``side`` +1 left, −1 right) over ``duration`` s at
+    ``speed``, crossing at 10 s of a 20 s track, on a straight road heading ``heading``
+    [rad] or one that bends left with ``radius`` [m] (negative: right)."""
+    t = np.arange(201) / RATE
+    s_along = speed * t
+    d = side * LANE * smooth_step(t, 10.0 - duration / 2, duration)
+    if radius is None:
+        x0, y0 = s_along, d
+    else:  # the road's centre line an arc; d to its left
+        phi = s_along / radius
+        x0 = (radius - d) * np.sin(phi)
+        y0 = radius - (radius - d) * np.cos(phi)
+    c, sn = np.cos(heading), np.sin(heading)
+    lanes = np.where(side * d >= LANE / 2, 2, 1)
+    return pl.DataFrame(
+        {
+            "episode_id": "ep",
+            "agent_id": "v",
+            "frame": np.arange(201),
+            "t": t,
+            "x": c * x0 - sn * y0,
+            "y": sn * x0 + c * y0,
+            "lane": lanes,
+        },
+        schema_overrides={"lane": pl.Int16},
+    )
+
+
+@pytest.mark.parametrize("duration", [3.0, 5.0, 8.0, 10.0])
+@pytest.mark.parametrize("speed", [3.0, 15.0, 30.0])
+@pytest.mark.parametrize("radius", [None, 400.0, -400.0])
+def test_the_side_of_slow_and_fast_lane_changes_on_straight_and_bent_roads(
+    duration: float, speed: float, radius: float | None
+) -> None:
+    for side, word in ((1, "left"), (-1, "right")):
+        for heading in (0.0, 2.2, -1.9):
+            confirmed, _ambiguous = lane_column_references(
+                _mover(duration, speed, side, heading, radius)
+            )
+            assert confirmed["direction"].to_list() == [word], (side, heading)
 
 
 def test_no_lane_ids_is_an_error() -> None:
@@ -133,7 +189,7 @@ def test_detect_scores_against_the_inputs_own_lane_ids(tmp_path: Path, capsys, l
     args = ["detect", str(src), "-o", str(out), "--lane-references", "--scores", str(scores)]
     assert main(args) == 0
     printed = capsys.readouterr().out
-    assert "2 lane changes in the lane ids (0 ambiguous" in printed
+    assert "2 lane changes in the lane ids, and 0 ambiguous" in printed
     assert f"Detections against the lane ids of {src.name}" in printed
     events = pl.read_parquet(out).filter(pl.col("style") == "lane_change")
     # as_ngsim_csv numbers the vehicles in the order of their names: lc is 5, lc2 is 6

@@ -179,6 +179,50 @@ def test_ngsim_api_export_in_lower_case(tmp_path: Path) -> None:
         _check_ngsim(part)
 
 
+def test_ngsim_header_quoted_or_in_mixed_case(tmp_path: Path) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    body = "\n".join(",".join(str(v) for v in r) for r in _ngsim_rows()) + "\n"
+    quoted = tmp_path / "quoted.csv"  # as R's write.csv writes it
+    quoted.write_text(",".join(f'"{c}"' for c in NGSIM_COLUMNS) + "\n" + body)
+    _check_ngsim(ingest_file(quoted).tracks)
+    mixed = tmp_path / "mixed.csv"
+    mixed.write_text(",".join(c.upper() for c in NGSIM_COLUMNS) + "\n" + body)
+    _check_ngsim(ingest_file(mixed).tracks)
+
+
+def test_ngsim_field_twice_in_different_case_is_refused(tmp_path: Path) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    path = tmp_path / "twice.csv"
+    path.write_text(
+        ",".join([c.lower() for c in NGSIM_COLUMNS] + ["VEHICLE_ID"])
+        + "\n"
+        + "\n".join(",".join(str(v) for v in [*r, r[0]]) for r in _ngsim_rows())
+        + "\n"
+    )
+    with pytest.raises(DatasetFormatError, match=r"twice\.csv.*'vehicle_id', 'VEHICLE_ID'"):
+        ingest_file(path)
+
+
+def test_a_generic_csv_with_a_global_time_column_stays_generic(tmp_path: Path) -> None:
+    # NGSIM's names in lower case count as NGSIM only with its positions (local_x, local_y)
+    path = tmp_path / "mine.csv"
+    path.write_text(
+        "vehicle_id,frame_id,global_time,x,y,t\n"
+        + "\n".join(
+            f"{a},{f},{1000 + 100 * f},{2.0 * f},{3.5 * a},{f / 10}"
+            for f in range(20)
+            for a in (1, 2)
+        )
+        + "\n"
+    )
+    res = ingest_file(path)
+    assert res.episodes[0].extra["dataset"] == "generic"
+    a = _track(res.tracks, "2")
+    np.testing.assert_allclose(a["y"].to_numpy(), 7.0)  # metres as written, not feet
+
+
 def test_ngsim_original_txt(tmp_path: Path) -> None:
     path = tmp_path / "trajectories-0750am-0805am.txt"
     path.write_text("\n".join("   ".join(str(v) for v in r) for r in _ngsim_rows()) + "\n")
