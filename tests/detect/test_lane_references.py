@@ -228,3 +228,31 @@ def test_lane_references_refuse_a_table_without_lane_ids_and_a_references_file(
     args = ["detect", str(src), "-o", str(out), "--lane-references", "--style", "overtaking"]
     assert main(args) == 2
     assert "--style lane_change" in capsys.readouterr().err
+
+
+def test_lane_id_references_are_the_simulators_lane_changes() -> None:
+    # two independent readings of one simulated episode: the simulator's ground truth (its
+    # lane-change maneuvers, each at its lane-index flip) and the lane ids alone
+    from stylepredict.detection.reference import simulator_references
+    from stylepredict.sim.episode import ScenarioConfig
+    from stylepredict.sim.recorder import simulate_episode
+
+    ep = simulate_episode(ScenarioConfig(vehicles=20, lanes=4, duration=30.0), 7)
+    truth = simulator_references(ep.tracks, ep.maneuvers).filter(pl.col("style") == "lane_change")
+    confirmed, ambiguous = lane_column_references(ep.tracks)
+    assert truth.height >= 20 and confirmed.height >= 20
+
+    def keyed(refs: pl.DataFrame) -> dict[tuple[str, float], str | None]:
+        return {
+            (a, round(t, 6)): d for a, t, d in refs.select("agent_id", "t_ref", "direction").rows()
+        }
+
+    want, got, unsure = keyed(truth), keyed(confirmed), keyed(ambiguous)
+    # every confirmed lane-id change is one of the simulator's lane changes, and every one of
+    # those is a lane-id change, confirmed or (the simulator's chatter) ambiguous
+    assert set(got) <= set(want)
+    assert set(want) <= set(got) | set(unsure)
+    # the side, read from the path's turn, is the simulator's wherever it states one
+    stated = {k: d for k, d in got.items() if d is not None}
+    assert len(stated) >= 0.6 * len(got)
+    assert all(want[k] == d for k, d in stated.items())
