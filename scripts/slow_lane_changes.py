@@ -1,6 +1,6 @@
 """How well is a slow lane change timed under position noise that wanders?
 
-Usage: python scripts/slow_lane_changes.py [--seeds 30] [--cut]
+Usage: python scripts/slow_lane_changes.py [--seeds 30] [--cut] [--speed 25]
 
 A hand-built straight road of three 3.7 m lanes (nine keepers at 25 m/s, each up to 0.2 m off
 its lane's centre) and one vehicle that moves from lane 0's centre to lane 1's as a
@@ -19,6 +19,9 @@ of ``CUT_S`` (0.8–4 s, uniform) on each side, as the short scenes of a highway
 slow lane change (the real references keep a cut move when the vehicle is seen 0.5 m on each
 side of the boundary, which a half-cosine of 9 s reaches 0.8 s from its crossing); the random
 frame is then drawn from the visible part of the window (its figures the draws' mean).
+
+``--speed``: everyone's speed along the road [m/s] (default 25); at 2–5 m/s, congested
+traffic, the same lateral moves cross the flow at 15–40°.
 """
 
 from __future__ import annotations
@@ -43,8 +46,8 @@ ANGLE = -2.0  # [rad] the road's heading
 CUT_S = (0.8, 4.0)  # [s] --cut: how much of the track is seen before and after the crossing
 
 
-def road_scene(move_s: float) -> tuple[pl.DataFrame, float]:
-    """The scene's tracks and the boundary crossing's time."""
+def road_scene(move_s: float, speed: float = SPEED) -> tuple[pl.DataFrame, float]:
+    """The scene's tracks and the boundary crossing's time, everyone at ``speed``."""
     t = np.arange(round(DURATION_S * RATE_HZ) + 1) / RATE_HZ
     u = np.clip((t - MOVE_START_S) / move_s, 0.0, 1.0)
     agents: dict[str, tuple[float, np.ndarray]] = {
@@ -56,7 +59,7 @@ def road_scene(move_s: float) -> tuple[pl.DataFrame, float]:
     c, s = math.cos(ANGLE), math.sin(ANGLE)
     parts = []
     for name, (s0, d) in agents.items():
-        along = s0 + SPEED * t
+        along = s0 + speed * t
         parts.append(
             pl.DataFrame(
                 {
@@ -83,6 +86,7 @@ def main() -> None:
         action="store_true",
         help="trim the lane changer's track to a random window about its crossing, per draw",
     )
+    ap.add_argument("--speed", type=float, default=SPEED, help="speed along the road [m/s]")
     args = ap.parse_args()
     print(
         "| noise | move [s] | peak lateral speed [m/s] | found | median abs dt [s] | "
@@ -91,7 +95,7 @@ def main() -> None:
     )
     for tau in (0.0, 1.0):
         for move_s in (3.0, 6.0, 9.0):
-            tracks, t_cross = road_scene(move_s)
+            tracks, t_cross = road_scene(move_s, args.speed)
             dts: list[float] = []
             other = 0
             frames = np.unique(tracks["t"].to_numpy())
@@ -122,6 +126,7 @@ def main() -> None:
             expected, chance = (float(v) for v in np.mean(np.asarray(chances), axis=0))
             noise = "σ = 0.3 m, white" if tau == 0 else f"σ = 0.3 m, over {tau:g} s"
             noise += ", cut" if args.cut else ""
+            noise += f", {args.speed:g} m/s" if args.speed != SPEED else ""
             print(
                 f"| {noise} | {move_s:g} | {LANE_M * math.pi / 2 / move_s:.2f} | "
                 f"{len(dts)}/{args.seeds} | {np.median(a):.2f} | {np.quantile(a, 0.9):.2f} | "
