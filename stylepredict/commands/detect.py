@@ -183,8 +183,9 @@ def register(app: typer.Typer) -> None:
             False,
             "--lane-references",
             help="Score the events against the lane changes of the input's own lane ids "
-            "instead of a --references file (NGSIM Lane_ID, highD laneId, a lane column: "
-            "each change of lane id, one undone within 1 s ambiguous).",
+            "instead of a --references file (NGSIM Lane_ID, highD laneId, a lane column; "
+            "changes less than 1 s apart are one, and ambiguous if they end in the lane they "
+            "left).",
         ),
         compare: bool = typer.Option(
             False,

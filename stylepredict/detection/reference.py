@@ -14,7 +14,8 @@
   its passing moment (where x_i − x_j changes sign, interpolated); every weaving run at the middle
   of its interval and every overspeeding stretch at its onset (both as the detectors time them).
 - ``lane_column_references``: from any tracks with lane ids (NGSIM ``Lane_ID``, highD
-  ``laneId``): every change of lane id, undone changes (jitter) ambiguous.
+  ``laneId``): every change of lane id, a flicker on the line one change, and one that ends
+  where it began (jitter) ambiguous.
 """
 
 from __future__ import annotations
