@@ -4,7 +4,7 @@ Usage: python scripts/highway_check.py [--vehicles N] [--lanes L] [--lane-width 
        [--episodes K] [--noise-corr TAU ...] [--scene-s L] [--stop-go T]
        [--seed0 S] [--angle DEG] [--window-x0 M] [--window-m M] [--radii R ...]
        [--scale-copies 1,2,5,10] [--slow K ...] [--no-road-paths] [--one-phase] [--memory]
-       [--repeats N] [--skip-scores] [--windows-only]
+       [--repeats N] [--skip-scores] [--windows-only] [--median M] [--two-way-only]
        [--json OUT]
 
 Simulated highway traffic (vector engine, N vehicles, L lanes, S seconds, seeds S0…S0+K-1),
@@ -23,6 +23,12 @@ overtakes, with the random-frame and window-centre references:
 - ``1 km window, L s scenes``: the straight window cut into consecutive scenes of ``--scene-s``
   seconds, each its own episode (tracks trimmed to the scene; references whose span the scene
   shows), clean and noisy: the short scenes real highway benchmarks are cut into.
+- ``two carriageways``: each episode with an oncoming one beside it (the episode of seed
+  S + 1000, turned through 180° and moved across, so that its lanes lie ``--median`` m beyond
+  the first's on their left, right-hand traffic as on a divided highway: highD records both
+  carriageways in one file), in one recording id per pair, clean and noisy. The control is the
+  same two episodes each in its own recording id (``apart``): the same agents and references,
+  only the oncoming traffic within the neighbour radius differs.
 - ``stop-and-go``: the separate episodes replayed on a warped clock whose pace falls to 2 % and
   back once per ``--stop-go`` seconds (all vehicles at once, positions only): the road stops
   and goes, paths in space unchanged, references moved to the new times; clean and noisy.
@@ -69,6 +75,7 @@ STOP_GO_LOW = 0.02  # [-] the slowest pace of the stop-and-go replay (about 0.5 
 SIM_LANE_WIDTH_M = LANE_WIDTH  # [m] highway-env's (and the vector engine's) lane width
 COPY_SHIFT_M = 20_000.0  # [m] between side-by-side copies (far beyond any neighbour radius)
 GAP_S = 10.0  # [s] between episodes laid end to end in one recording
+ONCOMING_SEED = 1000  # the two-way scenes' oncoming episode of seed S is the one of S + this
 DETECTORS = ("lanes", "kinematic")
 STYLES = ("lane_change", "overtaking")
 HEADER = (
@@ -248,6 +255,68 @@ def lane_width(tracks: pl.DataFrame, width: float) -> pl.DataFrame:
     return tracks.with_columns(cols)
 
 
+def two_carriageways(
+    forward: pl.DataFrame, oncoming: pl.DataFrame, lanes: int, width: float, median_m: float
+) -> pl.DataFrame:
+    """``oncoming`` (another straight-road episode, lanes along +x at y = k · ``width``) turned
+    through 180° and moved across, so that it drives toward −x with its lanes ``median_m``
+    beyond ``forward``'s outermost left lane edge and over the same stretch of road; agent ids
+    ``o…``, in ``forward``'s episode id."""
+    top = width * (lanes - 1)  # the left lane's centre
+    across = 2 * top + width + median_m  # y' = across − y: lane k at top + width + median + …
+    along = float(forward["x"].min() + forward["x"].max())  # x' = along − x: the same stretch
+    cols = [
+        pl.lit(forward["episode_id"][0]).alias("episode_id"),
+        (pl.lit("o") + pl.col("agent_id")).alias("agent_id"),
+        (along - pl.col("x")).alias("x"),
+        (across - pl.col("y")).alias("y"),
+        (-pl.col("vx")).alias("vx"),
+        (-pl.col("vy")).alias("vy"),
+    ]
+    if "heading" in oncoming.columns:  # the direction of (−vx, −vy): the heading turned by π
+        cols.append((pl.col("heading") + math.pi).alias("heading"))
+    return pl.concat([forward, oncoming.with_columns(cols).select(forward.columns)])
+
+
+def two_way_scenes(
+    raw: list[tuple[pl.DataFrame, pl.DataFrame]],
+    oncoming: list[tuple[pl.DataFrame, pl.DataFrame]],
+    args: argparse.Namespace,
+) -> list[tuple[str, pl.DataFrame, pl.DataFrame, pl.DataFrame | None]]:
+    """The two-carriageway scenes (module docstring): each episode with its oncoming one, in
+    one recording id (``two carriageways``) and, the control, each in its own (``apart``);
+    rotated as the other scenes, clean and with position noise."""
+    together, apart, refs_together, refs_apart = [], [], [], []
+    for (tr, rf), (on_tr, on_rf) in zip(raw, oncoming, strict=True):
+        both = two_carriageways(tr, on_tr, args.lanes, args.lane_width, args.median)
+        ep = tr["episode_id"][0]
+        together.append(both)
+        apart.append(
+            both.with_columns(
+                pl.when(pl.col("agent_id").str.starts_with("o"))
+                .then(pl.lit(f"{ep}/oncoming"))
+                .otherwise(pl.col("episode_id"))
+                .alias("episode_id")
+            )
+        )
+        on_rf = on_rf.with_columns((pl.lit("o") + pl.col("agent_id")).alias("agent_id"))
+        refs_together += [rf, on_rf.with_columns(pl.lit(ep).alias("episode_id"))]
+        refs_apart += [rf, on_rf.with_columns(pl.lit(f"{ep}/oncoming").alias("episode_id"))]
+    scenes = []
+    for name, parts, refs in (
+        ("apart", apart, refs_apart),
+        (f"{args.median:g} m median", together, refs_together),
+    ):
+        tracks = rotate(pl.concat(parts), args.angle, 3_000.0, -1_500.0)
+        ref = pl.concat(refs)
+        label = f"two carriageways, {name}"
+        scenes += [
+            (label, tracks, ref, None),
+            (f"{label}, σ = {args.sigma:g} m", positions_only(tracks, sigma=args.sigma), ref, None),
+        ]
+    return scenes
+
+
 def stop_and_go(
     tracks: pl.DataFrame, refs: pl.DataFrame, period_s: float, low: float
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
@@ -423,6 +492,17 @@ def main() -> None:
         action="store_true",
         help="neighbours' headings measured from the own heading (chord_origin=False): the control",
     )
+    ap.add_argument(
+        "--median",
+        type=float,
+        default=3.0,
+        help="gap between the two carriageways' lane edges in the two-way scenes [m] (<0: none)",
+    )
+    ap.add_argument(
+        "--two-way-only",
+        action="store_true",
+        help="score the separate episodes and the two-way scenes only",
+    )
     ap.add_argument("--skip-scores", action="store_true")
     ap.add_argument("--windows-only", action="store_true", help="score the road windows only")
     ap.add_argument("--memory", action="store_true", help="also trace peak numpy memory")
@@ -458,6 +538,8 @@ def main() -> None:
     )
     parts: list[tuple[pl.DataFrame, pl.DataFrame]] = []
     raw: list[tuple[pl.DataFrame, pl.DataFrame]] = []
+    oncoming: list[tuple[pl.DataFrame, pl.DataFrame]] = []
+    two_way = args.median >= 0 and not args.skip_scores and not args.windows_only
     t0 = time.perf_counter()
     for seed in range(args.seed0, args.seed0 + args.episodes):
         e = simulate_episode(config, seed=seed, engine="vector")
@@ -465,10 +547,15 @@ def main() -> None:
         road = lane_width(e.tracks, args.lane_width)
         parts.append((rotate(road, args.angle, 3_000.0, -1_500.0), refs))
         raw.append((road, refs))
+        if two_way:
+            e = simulate_episode(config, seed=seed + ONCOMING_SEED, engine="vector")
+            oncoming.append(
+                (lane_width(e.tracks, args.lane_width), simulator_references(e.tracks, e.maneuvers))
+            )
     print(
         f"Simulated {args.episodes} episodes ({args.vehicles + 1} vehicles, {args.lanes} lanes, "
         f"{args.duration:.0f} s, seeds {args.seed0}–{args.seed0 + args.episodes - 1}, lanes of "
-        f"{args.lane_width:g} m) in "
+        f"{args.lane_width:g} m{', each with an oncoming episode' if two_way else ''}) in "
         f"{time.perf_counter() - t0:.1f} s; rotated by {args.angle}°\n"
     )
     out: dict[str, list[dict[str, object]]] = {"scores": [], "timing": []}
@@ -493,8 +580,10 @@ def main() -> None:
         ]
         if args.windows_only:
             scenes = []
+        elif args.two_way_only:
+            scenes = scenes[:2]
         windows = {}
-        for radius in (None, *args.radii):
+        for radius in (None, *args.radii) if not args.two_way_only else ():
             cut = [road_window(tr, rf, args.window_x0, args.window_m, radius) for tr, rf in raw]
             name = f"{args.window_m / 1000:g} km window, " + (
                 "straight" if radius is None else f"R = {radius / 1000:g} km"
@@ -502,7 +591,7 @@ def main() -> None:
             tracks = rotate(pl.concat([c[0] for c in cut]), args.angle, 3_000.0, -1_500.0)
             windows[radius] = tracks
             scenes.append((name, tracks, pl.concat([c[1] for c in cut]), None))
-        if args.scene_s:
+        if args.scene_s and not args.two_way_only:
             win = windows[None]
             all_refs = pl.concat([rf for _, rf in raw])
             short, short_refs, short_cut = short_scenes(win, all_refs, args.scene_s)
@@ -516,9 +605,11 @@ def main() -> None:
                     short_cut,
                 ),
             ]
-        if not args.windows_only:
+        if two_way:
+            scenes += two_way_scenes(raw, oncoming, args)
+        if not (args.windows_only or args.two_way_only):
             scenes += [(*scene, None) for scene in slow_scenes(args)]
-        if args.stop_go and not args.windows_only:
+        if args.stop_go and not (args.windows_only or args.two_way_only):
             sg, sg_refs = stop_and_go(sep, sep_refs, args.stop_go, STOP_GO_LOW)
             name = f"stop-and-go ({args.stop_go:g} s waves, pace down to {STOP_GO_LOW:g})"
             scenes += [

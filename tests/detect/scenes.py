@@ -100,18 +100,33 @@ def as_ngsim_csv(tracks: pl.DataFrame, path: Path, api_export: bool = False) -> 
     return path
 
 
-def as_highd_csv(tracks: pl.DataFrame, path: Path) -> Path:
+def as_highd_csv(tracks: pl.DataFrame, path: Path, meta: bool = False) -> Path:
     """The scene as highD records it: 25 Hz frames, image axes (y downward, so the scene's y
-    negated), the box's top-left corner, no meta files."""
+    negated), the box's top-left corner, velocities from the positions; ``laneId`` from the
+    tracks' ``lane`` where they have one (else 2). Vehicle ids number the agents in the order
+    of their names. ``meta``: also ``NN_recordingMeta.csv`` (25 Hz) and ``NN_tracksMeta.csv``
+    beside it (else the reader warns and assumes 25 Hz)."""
     # 25 Hz source samples of the 10 Hz scene (linear between its frames)
     lines = ["frame,id,x,y,width,height,xVelocity,yVelocity,laneId"]
-    for k, (_agent, track) in enumerate(
-        sorted(tracks.partition_by("agent_id", as_dict=True).items())
-    ):
+    agents = sorted(tracks.partition_by("agent_id", as_dict=True).items())
+    for k, (_agent, track) in enumerate(agents):
+        track = track.sort("t")
         t = track["t"].to_numpy()
         ts = np.arange(0.0, t[-1] + 1e-9, 1 / 25)
         xs, ys = np.interp(ts, t, track["x"].to_numpy()), np.interp(ts, t, track["y"].to_numpy())
-        for f, (x, y) in enumerate(zip(xs, ys, strict=True)):
-            lines.append(f"{f + 1},{k + 1},{x - 2.25},{-y - 0.9},4.5,1.8,15,0,2")
+        vx, vy = np.gradient(xs, ts), np.gradient(ys, ts)
+        lane = (
+            track["lane"].fill_null(2).to_numpy() if "lane" in track.columns else np.full(t.size, 2)
+        )
+        lanes = lane[np.clip(np.searchsorted(t, ts + 1e-9) - 1, 0, t.size - 1)]  # the last frame's
+        for f in range(ts.size):
+            lines.append(
+                f"{f + 1},{k + 1},{xs[f] - 2.25},{-ys[f] - 0.9},4.5,1.8,{vx[f]},{-vy[f]},{lanes[f]}"
+            )
     path.write_text("\n".join(lines) + "\n")
+    if meta:
+        prefix = path.stem.split("_")[0]
+        path.with_name(f"{prefix}_recordingMeta.csv").write_text("id,frameRate\n1,25\n")
+        rows = "".join(f"{k + 1},Car\n" for k in range(len(agents)))
+        path.with_name(f"{prefix}_tracksMeta.csv").write_text("id,class\n" + rows)
     return path

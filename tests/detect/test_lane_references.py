@@ -15,7 +15,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from detect.scenes import LANE, RATE, as_ngsim_csv, scene, smooth_step
+from detect.scenes import LANE, RATE, as_highd_csv, as_ngsim_csv, scene, smooth_step
 from stylepredict.cli import main
 from stylepredict.detection.reference import lane_column_references
 from stylepredict.errors import ConfigError
@@ -207,6 +207,63 @@ def test_detect_scores_against_the_inputs_own_lane_ids(tmp_path: Path, capsys, l
     assert row["recall_centre"] is None and row["median_abs_dt_centre"] is None
     (line,) = [x for x in printed.splitlines() if "| lane_change |" in x]
     assert "| – / – |" in line
+
+
+def _oncoming_carriageway(median: float) -> pl.DataFrame:
+    """Keepers and one lane changer driving toward −x over the same stretch as
+    ``_scene_with_lanes``, their lanes ``median`` m beyond its left lane's edge (right-hand
+    traffic: each carriageway has the other on its left). ``olc`` moves to its left (toward
+    −y) from the outer lane to the inner one, crossing at 5.0 s."""
+    t = np.arange(round(12.0 * RATE) + 1) / RATE
+    inner = 1.5 * LANE + median + LANE / 2  # the inner oncoming lane's centre
+    vehicles = {
+        "olc": (-10.0, 14.0, -(inner + LANE), LANE * smooth_step(t, 3.5, 3.0)),
+        "oa": (10.0, 14.0, -(inner + LANE), None),
+        "ob": (-30.0, 14.0, -inner, None),
+        "oc": (20.0, 14.0, -inner, None),
+    }
+    # laid out driving +x at d = −y', then turned through 180° about the stretch's middle
+    df = scene(vehicles).with_columns((100.0 - pl.col("x")).alias("x"), -pl.col("y"))
+    outer = pl.col("y") > inner + LANE / 2
+    return df.with_columns(pl.when(outer).then(2).otherwise(3).cast(pl.Int16).alias("lane"))
+
+
+def test_a_highd_recording_of_two_carriageways(tmp_path: Path, capsys) -> None:
+    # highD films both carriageways of a divided highway in one file: the upper one (in the
+    # image) drives left, its lanes numbered 2, 3 from the top, the lower one's 5, 6. The
+    # oncoming traffic beside a carriageway changes none of its events, and the lane ids of
+    # both give the three lane changes, each to its driver's left
+    forward = _scene_with_lanes().with_columns(
+        pl.when(pl.col("lane") == 1).then(6).otherwise(5).cast(pl.Int16).alias("lane")
+    )
+    both = pl.concat([forward, _oncoming_carriageway(median=3.0)])
+    runs = {}
+    for name, tracks in (("01_tracks.csv", both), ("02_tracks.csv", forward)):
+        src = as_highd_csv(tracks, tmp_path / name, meta=True)
+        out, scores = tmp_path / f"{name}.parquet", tmp_path / f"{name}.json"
+        args = ["detect", str(src), "-o", str(out), "--lane-references", "--scores", str(scores)]
+        assert main([*args, "--style", "lane_change"]) == 0
+        ids = {str(k + 1): a for k, a in enumerate(sorted(set(tracks["agent_id"])))}
+        events = pl.read_parquet(out).with_columns(pl.col("agent_id").replace_strict(ids))
+        runs[name] = (events, json.loads(scores.read_text()), capsys.readouterr().out)
+    events, payload, printed = runs["01_tracks.csv"]
+    assert "3 lane changes in the lane ids, and 0 ambiguous" in printed
+    assert sorted(events["agent_id"]) == ["lc", "lc2", "olc"]
+    assert set(events["direction"]) == {"left"}
+    (row,) = payload["scores"]
+    assert (row["n_reference"], row["n_detected"], row["recall_hits"]) == (3, 3, 3)
+    assert row["precision_hits"] == 3 and row["median_abs_dt"] <= 0.15
+    assert (row["n_direction"], row["direction_agreement"]) == (3, 1.0)
+    # t = frame / 25 from frame 1: the crossings at 6.0, 3.5 and 5.0 s come 0.04 s later
+    crossing = {"lc": 6.0, "lc2": 3.5, "olc": 5.0}
+    for agent, t in events.select("agent_id", "t").rows():
+        assert abs(t - 0.04 - crossing[agent]) <= 0.1, agent
+    alone, _, _ = runs["02_tracks.csv"]
+    assert alone.height == 2
+    key = ["agent_id", "t", "direction", "score"]
+    with_oncoming = events.filter(pl.col("agent_id") != "olc").sort("agent_id").select(key)
+    assert np.allclose(with_oncoming["t"], alone.sort("agent_id")["t"], atol=0.02)
+    assert with_oncoming["direction"].to_list() == alone.sort("agent_id")["direction"].to_list()
 
 
 def test_lane_references_refuse_a_table_without_lane_ids_and_a_references_file(
