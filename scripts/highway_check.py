@@ -264,7 +264,8 @@ def two_carriageways(
     ``o…``, in ``forward``'s episode id."""
     top = width * (lanes - 1)  # the left lane's centre
     across = 2 * top + width + median_m  # y' = across − y: lane k at top + width + median + …
-    along = float(forward["x"].min() + forward["x"].max())  # x' = along − x: the same stretch
+    x = forward["x"].to_numpy()
+    along = float(np.nanmin(x) + np.nanmax(x))  # x' = along − x: the same stretch
     cols = [
         pl.lit(forward["episode_id"][0]).alias("episode_id"),
         (pl.lit("o") + pl.col("agent_id")).alias("agent_id"),
@@ -302,7 +303,7 @@ def two_way_scenes(
         on_rf = on_rf.with_columns((pl.lit("o") + pl.col("agent_id")).alias("agent_id"))
         refs_together += [rf, on_rf.with_columns(pl.lit(ep).alias("episode_id"))]
         refs_apart += [rf, on_rf.with_columns(pl.lit(f"{ep}/oncoming").alias("episode_id"))]
-    scenes = []
+    scenes: list[tuple[str, pl.DataFrame, pl.DataFrame, pl.DataFrame | None]] = []
     for name, parts, refs in (
         ("apart", apart, refs_apart),
         (f"{args.median:g} m median", together, refs_together),
