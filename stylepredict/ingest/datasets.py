@@ -24,8 +24,9 @@ Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it e
 * **NGSIM** (US-101, I-80, Lankershim, Peachtree trajectory tables; CSV with a header, or the
   original whitespace-separated ``.txt`` without one): ``Vehicle_ID``, ``Frame_ID``,
   ``Global_Time`` [ms], ``Local_X``, ``Local_Y`` [ft], ``v_Class`` (1 motorcycle, 2 auto,
-  3 truck), ``Lane_ID``. Feet become metres (× 0.3048); ``v_Vel`` is a speed without
-  direction, so velocities are left to be derived from positions. Episode: the stem, one per
+  3 truck), ``Lane_ID`` (the ``.txt``'s fields separated by any run of blanks). Feet become
+  metres (× 0.3048); ``v_Vel`` is a speed without direction, so velocities are left to be
+  derived from positions. Episode: the stem, one per
   ``Location`` when the table has that column. Column names in any case: data.transportation.gov's
   API exports the table as ``vehicle_id, frame_id, ..., location``.
 * anything else: the generic tracks CSV of ``stylepredict.tracks.read_csv_raw``.
@@ -269,6 +270,45 @@ def read_highd(path: Path) -> DatasetTable:
     return DatasetTable(out, "highd", warnings)
 
 
+def _read_whitespace_table(path: Path, columns: tuple[str, ...]) -> pl.DataFrame:
+    """A headerless table whose fields are separated by runs of blanks (spaces or tabs, as many
+    as the writer's fixed-width columns left: NGSIM's original ``.txt``), as strings: the first
+    ``len(columns)`` fields of every non-blank line; a line with fewer is an error naming it."""
+    try:
+        lines = pl.read_csv(
+            path,
+            has_header=False,
+            separator="\x1f",  # a byte no text table holds: one field per line
+            quote_char=None,
+            new_columns=["line"],
+            schema_overrides={"line": pl.String},
+        )
+    except (pl.exceptions.PolarsError, OSError) as exc:
+        raise DatasetFormatError(f"cannot read the NGSIM table: {exc}", file=str(path)) from exc
+    fields = (
+        lines.with_row_index("line_no", offset=1)
+        .with_columns(
+            pl.col("line")
+            .str.replace_all(r"[\t\r\f\v]", " ")  # every blank a space (a CRLF line's \r too)
+            .str.split(" ")
+            .list.eval(pl.element().filter(pl.element() != ""))
+        )
+        .filter(pl.col("line").list.len() > 0)
+    )
+    if fields.height == 0:
+        raise DatasetFormatError("the NGSIM table has no rows", file=str(path))
+    n = fields["line"].list.len()
+    short = n < len(columns)
+    if short.any():
+        k = int(short.arg_max() or 0)
+        raise DatasetFormatError(
+            f"line {fields['line_no'][k]} has {n[k]} fields; the NGSIM table has {len(columns)}",
+            file=str(path),
+            message_index=k,
+        )
+    return fields.select(pl.col("line").list.get(i).alias(c) for i, c in enumerate(columns))
+
+
 def read_ngsim(path: Path) -> DatasetTable:
     """NGSIM trajectory table, CSV with header or the original headerless ``.txt``."""
     head = _header(path)
@@ -289,25 +329,7 @@ def read_ngsim(path: Path) -> DatasetTable:
                 )
         df = df.rename({found[0]: field for field, found in spelled.items()})
     else:
-        try:
-            df = pl.read_csv(
-                path,
-                has_header=False,
-                separator=" ",
-                infer_schema_length=10000,
-                truncate_ragged_lines=True,
-            )
-        except (pl.exceptions.PolarsError, OSError) as exc:
-            raise DatasetFormatError(f"cannot read the NGSIM table: {exc}", file=str(path)) from exc
-        # the original files pad with runs of spaces: drop the empty columns they create
-        df = df.select([c for c in df.columns if df[c].null_count() < df.height])
-        if df.width < len(NGSIM_COLUMNS):
-            raise DatasetFormatError(
-                f"{df.width} columns; the NGSIM table has {len(NGSIM_COLUMNS)}", file=str(path)
-            )
-        df = df.select(df.columns[: len(NGSIM_COLUMNS)]).rename(
-            dict(zip(df.columns[: len(NGSIM_COLUMNS)], NGSIM_COLUMNS, strict=True))
-        )
+        df = _read_whitespace_table(path, NGSIM_COLUMNS)
     _require(df, ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y"), path)
     num: dict[str, pl.DataType] = {
         "Vehicle_ID": pl.Int64(),

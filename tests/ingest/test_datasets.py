@@ -229,6 +229,40 @@ def test_ngsim_original_txt(tmp_path: Path) -> None:
     _check_ngsim(ingest_file(path).tracks)
 
 
+# field widths of right-aligned columns: the blanks between two fields vary with the digits
+_WIDTHS = (5, 6, 6, 14, 9, 9, 12, 12, 6, 6, 3, 6, 6, 3, 6, 6, 8, 8)
+
+
+@pytest.mark.parametrize("layout", ["fixed_width", "tabs", "crlf_and_blank_lines"])
+def test_ngsim_txt_fields_separated_by_any_run_of_blanks(tmp_path: Path, layout: str) -> None:
+    # before, the .txt was split at every single space: where the padding between two fields
+    # differs from row to row (6.0 and 18.0 right-aligned in one column), the columns shifted
+    # and Global_Time was read as Local_X; a tab-separated file was one column
+    rows = _ngsim_rows()
+    if layout == "tabs":
+        text = "\n".join("\t".join(str(v) for v in r) for r in rows) + "\n"
+    else:
+        lines = ["".join(f" {v}".rjust(w) for v, w in zip(r, _WIDTHS, strict=True)) for r in rows]
+        assert len({ln.index("1113") for ln in lines}) == 1  # aligned columns ...
+        assert len({ln.split(" ").index("1") for ln in lines if " 1 " in ln}) > 1  # ... ragged
+        text = "\n".join(lines) + "\n"
+        if layout == "crlf_and_blank_lines":
+            text = text.replace("\n", "\r\n") + "\r\n   \n"
+    path = tmp_path / "trajectories-0400-0415.txt"
+    path.write_text(text, newline="")
+    _check_ngsim(ingest_file(path).tracks)
+
+
+def test_ngsim_txt_line_with_too_few_fields_is_named(tmp_path: Path) -> None:
+    rows = _ngsim_rows()
+    lines = ["  ".join(str(v) for v in r) for r in rows]
+    lines[6] = "  ".join(str(v) for v in rows[6][:12])  # cut after v_Vel (a truncated copy)
+    path = tmp_path / "trajectories-0500-0515.txt"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetFormatError, match=r"0500-0515\.txt.*line 7 has 12 fields; .* 18"):
+        ingest_file(path)
+
+
 def _write_ngsim_csv(path: Path, rows: list[list[float]]) -> Path:
     from stylepredict.ingest.datasets import NGSIM_COLUMNS
 
