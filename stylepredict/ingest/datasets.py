@@ -270,10 +270,10 @@ def read_highd(path: Path) -> DatasetTable:
     return DatasetTable(out, "highd", warnings)
 
 
-def _read_whitespace_table(path: Path, columns: tuple[str, ...]) -> pl.DataFrame:
-    """A headerless table whose fields are separated by runs of blanks (spaces or tabs, as many
-    as the writer's fixed-width columns left: NGSIM's original ``.txt``), as strings: the first
-    ``len(columns)`` fields of every non-blank line; a line with fewer is an error naming it."""
+def _read_ngsim_txt(path: Path) -> pl.DataFrame:
+    """NGSIM's original headerless ``.txt``: fields separated by runs of blanks (spaces or tabs,
+    as many as its right-aligned columns leave), the first 18 of every non-blank line as
+    numbers; a line with fewer fields, or a field that is not a number, is an error naming it."""
     try:
         lines = pl.read_csv(
             path,
@@ -297,16 +297,27 @@ def _read_whitespace_table(path: Path, columns: tuple[str, ...]) -> pl.DataFrame
     )
     if fields.height == 0:
         raise DatasetFormatError("the NGSIM table has no rows", file=str(path))
+    line_no = fields["line_no"]
     n = fields["line"].list.len()
-    short = n < len(columns)
-    if short.any():
+    if (short := n < len(NGSIM_COLUMNS)).any():
         k = int(short.arg_max() or 0)
         raise DatasetFormatError(
-            f"line {fields['line_no'][k]} has {n[k]} fields; the NGSIM table has {len(columns)}",
+            f"line {line_no[k]} has {n[k]} fields; the NGSIM table has {len(NGSIM_COLUMNS)}",
             file=str(path),
-            message_index=k,
+            message_index=line_no[k] - 1,
         )
-    return fields.select(pl.col("line").list.get(i).alias(c) for i, c in enumerate(columns))
+    text = fields.select(pl.col("line").list.get(i).alias(c) for i, c in enumerate(NGSIM_COLUMNS))
+    df = text.select(pl.all().cast(pl.Float64, strict=False))  # as a CSV's inferred numbers
+    for c in NGSIM_COLUMNS:
+        if (bad := df[c].is_null()).any():
+            k = int(bad.arg_max() or 0)
+            raise DatasetFormatError(
+                f"line {line_no[k]}: value {text[c][k]!r} is not a number",
+                file=str(path),
+                message_index=line_no[k] - 1,
+                field=c,
+            )
+    return df
 
 
 def read_ngsim(path: Path) -> DatasetTable:
@@ -329,7 +340,7 @@ def read_ngsim(path: Path) -> DatasetTable:
                 )
         df = df.rename({found[0]: field for field, found in spelled.items()})
     else:
-        df = _read_whitespace_table(path, NGSIM_COLUMNS)
+        df = _read_ngsim_txt(path)
     _require(df, ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y"), path)
     num: dict[str, pl.DataType] = {
         "Vehicle_ID": pl.Int64(),

@@ -261,6 +261,12 @@ def test_ngsim_txt_line_with_too_few_fields_is_named(tmp_path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetFormatError, match=r"0500-0515\.txt.*line 7 has 12 fields; .* 18"):
         ingest_file(path)
+    lines[6] = "  ".join(str(v) if i != 5 else "1l6.0" for i, v in enumerate(rows[6]))  # Local_Y
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(
+        DatasetFormatError, match=r"field Local_Y: line 7: value '1l6\.0' is not a number"
+    ):
+        ingest_file(path)
 
 
 def _write_ngsim_csv(path: Path, rows: list[list[float]]) -> Path:
