@@ -55,6 +55,71 @@ def score_rows(
     ]
 
 
+def match_rows(
+    tracks: pl.DataFrame,
+    events: dict[str, pl.DataFrame],
+    confirmed: pl.DataFrame,
+    ambiguous: pl.DataFrame,
+    origins: dict[str, float],
+) -> pl.DataFrame:
+    """``match_events`` of every detector and style that ``score_rows`` scores, with a
+    ``detector`` column first and the times on the input's clock (``origins``)."""
+    import polars as pl
+
+    from stylepredict.detection.schema import EVENT_STYLES, shift_by_origin
+    from stylepredict.detection.scoring import MATCH_SCHEMA, match_events
+
+    present = set(confirmed["style"].to_list())
+    parts = [
+        match_events(ev, confirmed, tracks, style, ambiguous=ambiguous).select(
+            pl.lit(name).alias("detector"), pl.all()
+        )
+        for name, ev in events.items()
+        for style in EVENT_STYLES
+        if style in present
+    ]
+    table = (
+        pl.concat(parts)
+        if parts
+        else pl.DataFrame(schema={"detector": pl.String(), **MATCH_SCHEMA})
+    )
+    return shift_by_origin(table, origins, ("t_ref", "t_detect"), +1.0)
+
+
+def _outcome_counts(table: pl.DataFrame) -> str:
+    """``references: 2 found, 1 none; detections: 2 true, 1 false`` of a matches table."""
+    from stylepredict.detection.scoring import (
+        AMBIGUOUS,
+        FALSE,
+        FOUND,
+        NONE,
+        OUTSIDE,
+        TRUE,
+    )
+
+    counts = dict(((k, o), n) for k, o, n in table.group_by("kind", "outcome").len().rows())
+    parts = []
+    for kind, outcomes in (
+        ("reference", (FOUND, OUTSIDE, NONE)),
+        ("detection", (TRUE, AMBIGUOUS, FALSE)),
+    ):
+        got = [f"{counts[kind, o]} {o}" for o in outcomes if (kind, o) in counts]
+        if got:
+            parts.append(f"{kind}s: {', '.join(got)}")
+    return "; ".join(parts) or "none"
+
+
+def _write_table(table: pl.DataFrame, path: Path, inputs: tuple[Path, ...]) -> None:
+    """``table`` as Parquet where the path ends in ``.parquet``, else as CSV (atomically)."""
+    from stylepredict.safeio import write_parquet, write_with
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".parquet":
+        write_parquet(table, path, inputs)
+    else:
+        write_with(path, table.write_csv, inputs)
+
+
 def _json_row(name: str, score: EventScore) -> dict[str, Any]:
     """One score as JSON-ready data: ``detector``, the ``EventScore`` fields, ``score_counts``
     and the Wilson intervals as ``recall_ci`` / ``precision_ci``."""
@@ -205,6 +270,14 @@ def register(app: typer.Typer) -> None:
             "(experiment stylepredict-detect; $MLFLOW_TRACKING_URI, default SQLite in this "
             "folder).",
         ),
+        matches_out: Path | None = typer.Option(
+            None,
+            "--matches",
+            help="With --references or --lane-references: also write what the scores count, "
+            "one row per detector and reference (the detection it is matched with: found, "
+            "outside or none) and per detection (its nearest reference: true, ambiguous or "
+            "false); times on the events file's clock (CSV, or Parquet by its suffix).",
+        ),
         plot_out: Path | None = typer.Option(
             None,
             "--plot",
@@ -225,16 +298,18 @@ def register(app: typer.Typer) -> None:
         if references is not None and lane_references:
             raise ConfigError("--references and --lane-references: give one of them")
         scored = references is not None or lane_references
-        if not scored and (compare or track or scores_out is not None or plot_out is not None):
+        extras = (scores_out, plot_out, matches_out)
+        if not scored and (compare or track or any(x is not None for x in extras)):
             raise ConfigError(
-                "--compare, --scores, --plot and --track need --references or --lane-references"
+                "--compare, --scores, --matches, --plot and --track need --references or "
+                "--lane-references"
             )
         if references is not None and not references.exists():
             raise ConfigError(f"{references}: no such file")
         from stylepredict.safeio import check_output
 
         read = [tracks, *([references] if references is not None else [])]
-        for written in (output, features_out, markers_out, scores_out, plot_out):
+        for written in (output, features_out, markers_out, scores_out, plot_out, matches_out):
             if written is not None:  # before any work: no output may replace an input
                 check_output(written, read)
         t0_ns = 0
@@ -304,6 +379,11 @@ def register(app: typer.Typer) -> None:
                 payload = {"tracks": str(tracks), "references": source, "scores": rows}
                 read_from = (tracks,) if references is None else (tracks, references)
                 write_text(dumps(payload) + "\n", scores_out, inputs=read_from)
+            if matches_out is not None:
+                table = match_rows(df, runs, *refs, origins)
+                read_from = (tracks,) if references is None else (tracks, references)
+                _write_table(table, matches_out, read_from)
+                typer.echo(f"wrote the matches ({_outcome_counts(table)}) to {matches_out}")
             if plot_out is not None:
                 _plot_timing(plot_out, df, runs, refs[0], scores, label)
                 typer.echo(f"wrote the timing plot to {plot_out}")

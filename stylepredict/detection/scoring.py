@@ -165,6 +165,21 @@ def _directions_by_agent(det: pl.DataFrame) -> dict[tuple[str, str], np.ndarray]
     }
 
 
+TRUE, AMBIGUOUS, FALSE = "true", "ambiguous", "false"  # a detection's verdict
+FOUND, OUTSIDE, NONE = "found", "outside", "none"  # a reference's: within the tolerance or not
+
+
+def _verdict(t: float, refs: np.ndarray, ambiguous: np.ndarray, tol_s: float) -> str:
+    """A detection at ``t`` against its agent's reference and ambiguous times: ``true`` within
+    ``tol_s`` of a reference, else ``ambiguous`` within it of an ambiguous one, else ``false``
+    (precision counts the true among the true and false)."""
+    if refs.size and np.min(np.abs(refs - t)) <= tol_s + 1e-9:
+        return TRUE
+    if ambiguous.size and np.min(np.abs(ambiguous - t)) <= tol_s + 1e-9:
+        return AMBIGUOUS
+    return FALSE
+
+
 def _check_references(references: pl.DataFrame) -> None:
     """Refuse a reference table without the columns of ``REFERENCE_SCHEMA``."""
     missing = [c for c in REFERENCE_SCHEMA if c not in references.columns]
@@ -206,6 +221,103 @@ def nearest_offsets(
     )
 
 
+def _ambiguous_by_agent(
+    ambiguous: pl.DataFrame | None, style: str
+) -> dict[tuple[str, str], np.ndarray]:
+    """The ambiguous references' times of one style per agent (none: an empty mapping)."""
+    if ambiguous is None or ambiguous.height == 0:
+        return {}
+    return _by_agent(ambiguous.filter(pl.col("style") == style), "t_ref")
+
+
+MATCH_SCHEMA: dict[str, pl.DataType] = {
+    "kind": pl.String(),  # reference | detection
+    "episode_id": pl.String(),
+    "agent_id": pl.String(),
+    "style": pl.String(),
+    "t_ref": pl.Float64(),  # the reference's moment; a detection's nearest reference (null: none)
+    "t_detect": pl.Float64(),  # a reference's matched detection (null: none in its window)
+    "dt": pl.Float64(),  # t_detect − t_ref
+    "outcome": pl.String(),  # found | outside | none; true | ambiguous | false
+    "direction_ref": pl.String(),
+    "direction_detected": pl.String(),
+}
+
+
+def match_events(
+    events: pl.DataFrame,
+    references: pl.DataFrame,
+    tracks: pl.DataFrame,
+    style: str,
+    *,
+    reference_style: str | None = None,
+    ambiguous: pl.DataFrame | None = None,
+    recall_tol_s: float = DEFAULT_RECALL_TOL_S,
+    precision_tol_s: float = DEFAULT_PRECISION_TOL_S,
+    pad_s: float = DEFAULT_PAD_S,
+) -> pl.DataFrame:
+    """What ``score_events`` counts, one row per reference and per detection (``MATCH_SCHEMA``).
+
+    A ``reference`` row gives the detection it is matched with (the nearest inside its window,
+    as ``score_events`` matches them) and its outcome: ``found`` within ``recall_tol_s``,
+    ``outside`` beyond it, ``none`` without a detection in the window. A ``detection`` row
+    gives its agent's nearest reference of the style and its verdict: ``true`` within
+    ``precision_tol_s`` of one, ``ambiguous`` within it of an ambiguous reference only (left
+    out of precision), ``false`` otherwise. The found references are recall's hits, the true
+    detections precision's, the ambiguous ones ``n_precision_excluded``.
+
+    Args:
+        events, references, tracks, style, reference_style, ambiguous, recall_tol_s,
+            precision_tol_s, pad_s: as for ``score_events``.
+
+    Returns:
+        The references' rows in their order, then the detections' in theirs.
+
+    Raises:
+        ConfigError: as ``score_events``.
+    """
+    _check_references(references)
+    ref_style = reference_style or style
+    ref = references.filter(pl.col("style") == ref_style)
+    det = events.filter(pl.col("style") == style)
+    det_t = _by_agent(det, "t")
+    det_dirs = _directions_by_agent(det) if "direction" in det.columns else {}
+    ref_dirs = ref["direction"].to_list() if "direction" in ref.columns else [None] * ref.height
+    rows: list[tuple[Any, ...]] = []
+    for (ep, ag, t_ref, window), ref_dir in zip(
+        _reference_windows(ref, _track_times(tracks), pad_s), ref_dirs, strict=True
+    ):
+        cand = det_t.get((ep, ag), np.zeros(0))
+        k = _nearest_index(cand, window, t_ref)
+        if k < 0:
+            rows.append(("reference", ep, ag, ref_style, t_ref, None, None, NONE, ref_dir, None))
+            continue
+        dt = float(cand[k] - t_ref)
+        outcome = FOUND if abs(dt) <= recall_tol_s + 1e-9 else OUTSIDE
+        side = det_dirs[ep, ag][k] if (ep, ag) in det_dirs else None
+        rows.append(("reference", ep, ag, ref_style, t_ref, t_ref + dt, dt, outcome, ref_dir, side))
+    ref_t = _by_agent(ref, "t_ref")
+    ref_sides = (
+        _directions_by_agent(ref.rename({"t_ref": "t"})) if "direction" in ref.columns else {}
+    )
+    amb_t = _ambiguous_by_agent(ambiguous, ref_style)
+    has_dir = "direction" in det.columns
+    for ep, ag, t, side in det.select(
+        "episode_id", "agent_id", "t", pl.col("direction") if has_dir else pl.lit(None)
+    ).iter_rows():
+        refs = ref_t.get((ep, ag), np.zeros(0))
+        verdict = _verdict(t, refs, amb_t.get((ep, ag), np.zeros(0)), precision_tol_s)
+        if refs.size == 0:
+            rows.append(("detection", ep, ag, style, None, t, None, verdict, None, side))
+            continue
+        j = int(np.argmin(np.abs(refs - t)))
+        ref_side = ref_sides[ep, ag][j] if (ep, ag) in ref_sides else None
+        rows.append(
+            ("detection", ep, ag, style, float(refs[j]), t, t - refs[j], verdict, ref_side, side)
+        )
+    return pl.DataFrame(rows, schema=MATCH_SCHEMA, orient="row")
+
+
 def score_events(
     events: pl.DataFrame,
     references: pl.DataFrame,
@@ -243,11 +355,7 @@ def score_events(
     times = _track_times(tracks)
     det_t = _by_agent(det, "t")
     ref_t = _by_agent(ref, "t_ref")
-    amb_t = (
-        _by_agent(ambiguous.filter(pl.col("style") == (reference_style or style)), "t_ref")
-        if ambiguous is not None and ambiguous.height
-        else {}
-    )
+    amb_t = _ambiguous_by_agent(ambiguous, reference_style or style)
     abs_dt: list[float] = []
     signed: list[float] = []
     p_random: list[float] = []
@@ -287,15 +395,12 @@ def score_events(
     p_rand_det: list[float] = []
     for ep, ag, t in det.select("episode_id", "agent_id", "t").iter_rows():
         refs = ref_t.get((ep, ag), np.zeros(0))
-        if refs.size and np.min(np.abs(refs - t)) <= precision_tol_s + 1e-9:
-            hits += 1
-            counted += 1
-        else:
-            amb = amb_t.get((ep, ag), np.zeros(0))
-            if amb.size and np.min(np.abs(amb - t)) <= precision_tol_s + 1e-9:
-                excluded += 1
-                continue
-            counted += 1
+        verdict = _verdict(t, refs, amb_t.get((ep, ag), np.zeros(0)), precision_tol_s)
+        if verdict == AMBIGUOUS:
+            excluded += 1
+            continue
+        counted += 1
+        hits += verdict == TRUE
         frames = times.get((ep, ag), np.zeros(0))
         if frames.size and refs.size:
             near = np.min(np.abs(frames[:, None] - refs[None, :]), axis=1) <= precision_tol_s

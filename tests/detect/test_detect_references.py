@@ -68,8 +68,9 @@ def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, ca
         f"ep2,lc,{CROSS_LC + o2},true,right\n"  # the wrong side: matched, but disagrees
     )  # ep2's lc2 has no reference: a false detection
     out, scores, plot = (tmp_path / n for n in ("events.parquet", "scores.json", "t.png"))
+    matches = tmp_path / "matches.csv"
     args = ["detect", str(src), "-o", str(out), "--references", str(refs), "--scores", str(scores)]
-    assert main([*args, "--plot", str(plot)]) == 0
+    assert main([*args, "--plot", str(plot), "--matches", str(matches)]) == 0
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     printed = capsys.readouterr().out
     events = pl.read_parquet(out).filter(pl.col("style") == "lane_change").sort("episode_id")
@@ -99,6 +100,29 @@ def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, ca
     (line,) = [x for x in printed.splitlines() if "| lane_change |" in x]
     assert line.endswith("| 1/2 |")  # the direction agreement
     assert "1 unconfirmed references neither true nor false" in printed
+    # what those figures count, row by row, on the input's clock
+    m = pl.read_csv(matches, schema_overrides={"agent_id": pl.String}).filter(
+        pl.col("style") == "lane_change"
+    )
+    assert set(m["detector"]) == {"lanes"}
+    got = m.filter(pl.col("kind") == "reference").sort("episode_id", "agent_id")
+    assert got.select("episode_id", "agent_id", "t_ref", "outcome").rows() == [
+        ("ep", "a", CROSS_LC + o1, "none"),
+        ("ep", "lc", CROSS_LC + o1, "found"),
+        ("ep2", "lc", CROSS_LC + o2, "found"),
+    ]
+    assert got["t_detect"].to_list()[1:] == [t["ep", "lc"], t["ep2", "lc"]]
+    assert got["direction_ref"].to_list()[1:] == ["left", "right"]
+    assert got["direction_detected"].to_list()[1:] == ["left", "left"]
+    det = m.filter(pl.col("kind") == "detection").sort("episode_id", "agent_id")
+    assert det.select("episode_id", "agent_id", "outcome").rows() == [
+        ("ep", "lc", "true"),
+        ("ep", "lc2", "ambiguous"),  # near its unconfirmed reference only
+        ("ep2", "lc", "true"),
+        ("ep2", "lc2", "false"),
+    ]
+    assert det["t_detect"].to_list() == [t[k] for k in det.select("episode_id", "agent_id").rows()]
+    assert "(references: 2 found, 1 none; detections: 2 true, 1 ambiguous, 1 false)" in printed
 
 
 def test_references_without_an_episode_column_take_the_only_episode(tmp_path: Path, capsys) -> None:
@@ -197,7 +221,8 @@ def test_bad_references_fail_in_one_line_before_anything_is_written(
 def test_scores_and_compare_need_references(tmp_path: Path, capsys) -> None:
     src = _tracks_csv(tmp_path)
     out = tmp_path / "events.parquet"
-    for flag in (["--compare"], ["--scores", "s.json"], ["--plot", "t.png"], ["--track"]):
+    flags = (["--compare"], ["--scores", "s.json"], ["--plot", "t.png"], ["--track"])
+    for flag in (*flags, ["--matches", "m.csv"]):
         assert main(["detect", str(src), "-o", str(out), *flag]) == 2
         assert "need --references" in capsys.readouterr().err
         assert not out.exists()

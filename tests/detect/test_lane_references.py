@@ -242,11 +242,16 @@ def test_a_highd_recording_of_two_carriageways(tmp_path: Path, capsys) -> None:
         src = as_highd_csv(tracks, tmp_path / name, meta=True)
         out, scores = tmp_path / f"{name}.parquet", tmp_path / f"{name}.json"
         args = ["detect", str(src), "-o", str(out), "--lane-references", "--scores", str(scores)]
-        assert main([*args, "--style", "lane_change"]) == 0
+        matches = tmp_path / f"{name}.matches.parquet"
+        assert main([*args, "--style", "lane_change", "--matches", str(matches)]) == 0
         ids = {str(k + 1): a for k, a in enumerate(sorted(set(tracks["agent_id"])))}
         events = pl.read_parquet(out).with_columns(pl.col("agent_id").replace_strict(ids))
         runs[name] = (events, json.loads(scores.read_text()), capsys.readouterr().out)
     events, payload, printed = runs["01_tracks.csv"]
+    m = pl.read_parquet(tmp_path / "01_tracks.csv.matches.parquet")
+    det = m.filter(pl.col("kind") == "detection").sort("t_detect")
+    assert det["t_detect"].to_list() == sorted(events["t"])  # on the events file's clock
+    assert m["outcome"].to_list().count("found") == 3 and set(det["outcome"]) == {"true"}
     assert "3 lane changes in the lane ids, and 0 ambiguous" in printed
     assert sorted(events["agent_id"]) == ["lc", "lc2", "olc"]
     assert set(events["direction"]) == {"left"}

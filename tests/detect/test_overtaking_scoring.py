@@ -14,7 +14,12 @@ from stylepredict.cli import main
 from stylepredict.detection import detect
 from stylepredict.detection.features import event_features
 from stylepredict.detection.schema import events_frame
-from stylepredict.detection.scoring import REFERENCE_SCHEMA, nearest_offsets, score_events
+from stylepredict.detection.scoring import (
+    REFERENCE_SCHEMA,
+    match_events,
+    nearest_offsets,
+    score_events,
+)
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 120.0])
@@ -147,6 +152,59 @@ def test_nearest_offsets_are_the_matches_of_the_scoring() -> None:
     s = score_events(at(1.5, 5.8), refs, tracks, "lane_change")
     assert s.median_abs_dt_matched == pytest.approx(abs(offsets[0]))
     assert nearest_offsets(at(5.0), refs, tracks, "overtaking").size == 0
+
+
+def test_match_rows_are_what_the_scoring_counts() -> None:
+    # every outcome written by hand: a's windows are [2, 8] and [7, 10]; b's [1, 5]
+    tracks = pl.concat([_track(), _track().with_columns(pl.lit("b").alias("agent_id"))])
+    refs = _refs(
+        [
+            ("e", "a", "lane_change", 5.0, 4.0, 6.0),
+            ("e", "a", "lane_change", 9.0, 9.0, 8.0),  # a moment (span reversed: none)
+            ("e", "b", "lane_change", 3.0, 3.0, 3.0),
+        ]
+    ).with_columns(pl.Series("direction", ["left", "right", None], dtype=pl.String))
+    ambiguous = _refs([("e", "b", "lane_change", 7.0, 7.0, 7.0)])
+    rows = [
+        ("a", 5.4, "left"),  # 0.4 s after a's first: found, and true
+        ("a", 2.5, "right"),  # in the first window but 2.5 s early, 4 s from any: false
+        ("b", 4.5, None),  # 1.5 s after b's: outside recall (1 s), true for precision (1.5 s)
+        ("b", 7.6, "left"),  # 0.6 s from the ambiguous 7.0: left out of precision
+        ("c", 1.0, None),  # no reference of c at all: false
+    ]
+    events = events_frame(
+        [
+            {"episode_id": "e", "agent_id": a, "style": "lane_change", "t": t, "direction": d}
+            | {"detector": "x"}
+            for a, t, d in rows
+        ]
+    )
+    tracks = pl.concat([tracks, _track().with_columns(pl.lit("c").alias("agent_id"))])
+    m = match_events(events, refs, tracks, "lane_change", ambiguous=ambiguous)
+    got_refs = m.filter(pl.col("kind") == "reference")
+    assert got_refs.select("agent_id", "t_ref", "t_detect", "outcome").rows() == [
+        ("a", 5.0, 5.4, "found"),
+        ("a", 9.0, None, "none"),  # the window [7, 10] holds no detection of a
+        ("b", 3.0, 4.5, "outside"),
+    ]
+    assert got_refs["dt"].to_list()[0] == pytest.approx(0.4)
+    assert got_refs["direction_ref"].to_list() == ["left", "right", None]
+    assert got_refs["direction_detected"].to_list() == ["left", None, None]
+    det = m.filter(pl.col("kind") == "detection")  # in the events table's order (by time)
+    assert det.select("agent_id", "t_detect", "t_ref", "outcome").rows() == [
+        ("a", 2.5, 5.0, "false"),
+        ("a", 5.4, 5.0, "true"),
+        ("b", 4.5, 3.0, "true"),
+        ("b", 7.6, 3.0, "ambiguous"),
+        ("c", 1.0, None, "false"),
+    ]
+    assert det["direction_ref"].to_list() == ["left", "left", None, None, None]
+    s = score_events(events, refs, tracks, "lane_change", ambiguous=ambiguous)
+    outcomes = m["outcome"].to_list()
+    assert s.recall == pytest.approx(outcomes.count("found") / 3)
+    assert s.n_precision_excluded == outcomes.count("ambiguous") == 1
+    assert s.precision == pytest.approx(2 / 4)  # true of true and false: 2 of 4
+    assert s.n_matched == 2  # found or outside: a detection in the window
 
 
 def test_direction_agreement_counts_the_matches_that_state_a_direction() -> None:
