@@ -383,7 +383,9 @@ def register(app: typer.Typer) -> None:
                 table = match_rows(df, runs, *refs, origins)
                 read_from = (tracks,) if references is None else (tracks, references)
                 _write_table(table, matches_out, read_from)
-                typer.echo(f"wrote the matches ({_outcome_counts(table)}) to {matches_out}")
+                over = f"{len(runs)} detectors, " if len(runs) > 1 else ""
+                counts = _outcome_counts(table)
+                typer.echo(f"wrote the matches ({over}{counts}) to {matches_out}")
             if plot_out is not None:
                 _plot_timing(plot_out, df, runs, refs[0], scores, label)
                 typer.echo(f"wrote the timing plot to {plot_out}")
