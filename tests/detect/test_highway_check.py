@@ -123,6 +123,27 @@ def test_lane_width_scales_the_road_across(hc: ModuleType) -> None:
     assert hc.lane_width(tracks, hc.SIM_LANE_WIDTH_M) is tracks
 
 
+def test_two_carriageways_mirror_the_oncoming_beyond_the_median(hc: ModuleType) -> None:
+    # 2 lanes of 4 m: the forward carriageway's left lane edge at y = 6; with a 3 m median the
+    # oncoming lanes' edge nearest it lies at y = 9, their centres at 11 and 15
+    forward = pl.concat([_straight("a", 10.0, 0.0, 10.0), _straight("b", 12.0, 4.0, 10.0)])
+    forward = forward.with_columns(pl.lit(0.0).alias("heading"))
+    oncoming = _straight("a", 20.0, 0.0, 5.0).with_columns(pl.lit(0.3).alias("heading"))
+    both = hc.two_carriageways(forward, oncoming, lanes=2, width=4.0, median_m=3.0)
+    assert both.columns == forward.columns and both.height == forward.height + oncoming.height
+    on = both.filter(pl.col("agent_id") == "oa")
+    assert set(on["episode_id"]) == {"ep"}
+    along = 0.0 + 120.0  # the forward x from 0 to 120 m: x' = 120 − x over the same stretch
+    np.testing.assert_allclose(on["x"], along - oncoming["x"].to_numpy())
+    np.testing.assert_allclose(on["y"], 15.0)  # lane 0 of the oncoming, outermost
+    np.testing.assert_allclose(on["vx"], -20.0)
+    np.testing.assert_allclose(on["heading"], 0.3 + math.pi)
+    assert both.filter(pl.col("agent_id").is_in(["a", "b"])).equals(forward)
+    inner_lane = _straight("a", 20.0, 4.0, 5.0).with_columns(pl.lit(0.0).alias("heading"))
+    inner = hc.two_carriageways(forward, inner_lane, 2, 4.0, 3.0)
+    assert inner.filter(pl.col("agent_id") == "oa")["y"].unique().to_list() == [11.0]
+
+
 @pytest.mark.parametrize("sigma", [0.3, 0.5])
 def test_positions_only_adds_noise_of_the_given_sigma(hc: ModuleType, sigma: float) -> None:
     # --sigma reaches the noisy scenes through positions_only: the error of every coordinate
