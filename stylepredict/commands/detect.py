@@ -110,11 +110,12 @@ def _outcome_counts(table: pl.DataFrame) -> str:
 
 
 def _write_table(table: pl.DataFrame, path: Path, inputs: tuple[Path, ...]) -> None:
-    """``table`` as Parquet where the path ends in ``.parquet``, else as CSV (atomically)."""
+    """``table`` as Parquet where the path ends in ``.parquet`` or ``.pq``, else as CSV
+    (atomically)."""
     from stylepredict.safeio import write_parquet, write_with
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".parquet":
+    if path.suffix.lower() in (".parquet", ".pq"):
         write_parquet(table, path, inputs)
     else:
         write_with(path, table.write_csv, inputs)

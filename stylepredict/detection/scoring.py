@@ -142,18 +142,12 @@ def _nearest_index(detections: np.ndarray, window: np.ndarray, t_ref: float) -> 
     return int(inside[np.argmin(np.abs(detections[inside] - t_ref))])
 
 
-def _nearest(detections: np.ndarray, window: np.ndarray, t_ref: float) -> float:
-    """``t_detect − t_ref`` of the detection nearest ``t_ref`` inside ``window`` (NaN: none)."""
-    k = _nearest_index(detections, window, t_ref)
-    return math.nan if k < 0 else float(detections[k] - t_ref)
-
-
-def _directions_by_agent(det: pl.DataFrame) -> dict[tuple[str, str], np.ndarray]:
-    """Per agent, the detections' directions in the order of their sorted times (``_by_agent``
-    of ``t``)."""
+def _directions_by_agent(det: pl.DataFrame, column: str = "t") -> dict[tuple[str, str], np.ndarray]:
+    """Per agent, the rows' directions in the order of their sorted times (``_by_agent`` of
+    ``column``)."""
     times: dict[tuple[str, str], list[float]] = {}
     sides: dict[tuple[str, str], list[str | None]] = {}
-    for ep, ag, t, d in det.select("episode_id", "agent_id", "t", "direction").iter_rows():
+    for ep, ag, t, d in det.select("episode_id", "agent_id", column, "direction").iter_rows():
         times.setdefault((ep, ag), []).append(t)
         sides.setdefault((ep, ag), []).append(d)
     # the order np.sort gives the times (NaN last), equal times in their input order
@@ -178,6 +172,45 @@ def _verdict(t: float, refs: np.ndarray, ambiguous: np.ndarray, tol_s: float) ->
     if ambiguous.size and np.min(np.abs(ambiguous - t)) <= tol_s + 1e-9:
         return AMBIGUOUS
     return FALSE
+
+
+def _check_tolerances(*values: float) -> None:
+    """Refuse a negative tolerance or padding."""
+    if min(values) < 0:
+        raise ConfigError("tolerances and padding must be ≥ 0 s")
+
+
+@dataclass(frozen=True)
+class _Match:
+    """A reference and the detection matched with it (``t_detect`` None: none in its window)."""
+
+    episode_id: str
+    agent_id: str
+    t_ref: float
+    window: np.ndarray
+    direction_ref: str | None
+    t_detect: float | None
+    direction_detected: str | None
+
+
+def _matches(
+    ref: pl.DataFrame, det: pl.DataFrame, tracks: pl.DataFrame, pad_s: float
+) -> Iterator[_Match]:
+    """Per reference row of ``ref`` (one style), in order: the detection of ``det`` (the same
+    style) nearest ``t_ref`` inside its scoring window, as the scores count it."""
+    det_t = _by_agent(det, "t")
+    det_dirs = _directions_by_agent(det) if "direction" in det.columns else {}
+    ref_dirs = ref["direction"].to_list() if "direction" in ref.columns else [None] * ref.height
+    for (ep, ag, t_ref, window), ref_dir in zip(
+        _reference_windows(ref, _track_times(tracks), pad_s), ref_dirs, strict=True
+    ):
+        cand = det_t.get((ep, ag), np.zeros(0))
+        k = _nearest_index(cand, window, t_ref)
+        if k < 0 or not math.isfinite(float(cand[k]) - t_ref):
+            yield _Match(ep, ag, t_ref, window, ref_dir, None, None)
+            continue
+        side = det_dirs[ep, ag][k] if (ep, ag) in det_dirs else None
+        yield _Match(ep, ag, t_ref, window, ref_dir, float(cand[k]), side)
 
 
 def _check_references(references: pl.DataFrame) -> None:
@@ -211,11 +244,11 @@ def nearest_offsets(
     """
     _check_references(references)
     ref = references.filter(pl.col("style") == (reference_style or style))
-    det_t = _by_agent(events.filter(pl.col("style") == style), "t")
+    det = events.filter(pl.col("style") == style)
     return np.array(
         [
-            _nearest(det_t.get((ep, ag), np.zeros(0)), window, t_ref)
-            for ep, ag, t_ref, window in _reference_windows(ref, _track_times(tracks), pad_s)
+            math.nan if m.t_detect is None else m.t_detect - m.t_ref
+            for m in _matches(ref, det, tracks, pad_s)
         ],
         dtype=np.float64,
     )
@@ -276,30 +309,22 @@ def match_events(
     Raises:
         ConfigError: as ``score_events``.
     """
+    _check_tolerances(recall_tol_s, precision_tol_s, pad_s)
     _check_references(references)
     ref_style = reference_style or style
     ref = references.filter(pl.col("style") == ref_style)
     det = events.filter(pl.col("style") == style)
-    det_t = _by_agent(det, "t")
-    det_dirs = _directions_by_agent(det) if "direction" in det.columns else {}
-    ref_dirs = ref["direction"].to_list() if "direction" in ref.columns else [None] * ref.height
     rows: list[tuple[Any, ...]] = []
-    for (ep, ag, t_ref, window), ref_dir in zip(
-        _reference_windows(ref, _track_times(tracks), pad_s), ref_dirs, strict=True
-    ):
-        cand = det_t.get((ep, ag), np.zeros(0))
-        k = _nearest_index(cand, window, t_ref)
-        if k < 0:
-            rows.append(("reference", ep, ag, ref_style, t_ref, None, None, NONE, ref_dir, None))
+    for m in _matches(ref, det, tracks, pad_s):
+        head = ("reference", m.episode_id, m.agent_id, ref_style, m.t_ref)
+        if m.t_detect is None:
+            rows.append((*head, None, None, NONE, m.direction_ref, None))
             continue
-        dt = float(cand[k] - t_ref)
+        dt = m.t_detect - m.t_ref
         outcome = FOUND if abs(dt) <= recall_tol_s + 1e-9 else OUTSIDE
-        side = det_dirs[ep, ag][k] if (ep, ag) in det_dirs else None
-        rows.append(("reference", ep, ag, ref_style, t_ref, t_ref + dt, dt, outcome, ref_dir, side))
+        rows.append((*head, m.t_detect, dt, outcome, m.direction_ref, m.direction_detected))
     ref_t = _by_agent(ref, "t_ref")
-    ref_sides = (
-        _directions_by_agent(ref.rename({"t_ref": "t"})) if "direction" in ref.columns else {}
-    )
+    ref_sides = _directions_by_agent(ref, "t_ref") if "direction" in ref.columns else {}
     amb_t = _ambiguous_by_agent(ambiguous, ref_style)
     has_dir = "direction" in det.columns
     for ep, ag, t, side in det.select(
@@ -347,13 +372,11 @@ def score_events(
     Raises:
         ConfigError: a negative tolerance or a reference table without its columns.
     """
-    if min(recall_tol_s, precision_tol_s, pad_s) < 0:
-        raise ConfigError("tolerances and padding must be ≥ 0 s")
+    _check_tolerances(recall_tol_s, precision_tol_s, pad_s)
     _check_references(references)
     ref = references.filter(pl.col("style") == (reference_style or style))
     det = events.filter(pl.col("style") == style)
     times = _track_times(tracks)
-    det_t = _by_agent(det, "t")
     ref_t = _by_agent(ref, "t_ref")
     amb_t = _ambiguous_by_agent(ambiguous, reference_style or style)
     abs_dt: list[float] = []
@@ -361,31 +384,24 @@ def score_events(
     p_random: list[float] = []
     e_random: list[float] = []
     centre: list[float] = []
-    # a reference's direction (left/right, where its table has one) against its match's
-    ref_dirs = ref["direction"].to_list() if "direction" in ref.columns else [None] * ref.height
-    det_dirs = _directions_by_agent(det) if "direction" in det.columns else {}
-    n_direction = agree = 0
+    n_direction = agree = 0  # references' directions (where stated) against their matches'
     spans = bool((ref["t_end"] > ref["t_start"]).all())
-    for (ep, ag, t_ref, window), ref_dir in zip(
-        _reference_windows(ref, times, pad_s), ref_dirs, strict=True
-    ):
-        expected, within = random_frame_expectation(window, t_ref, tol_s=recall_tol_s)
+    for m in _matches(ref, det, tracks, pad_s):
+        expected, within = random_frame_expectation(m.window, m.t_ref, tol_s=recall_tol_s)
         p_random.append(within)
         e_random.append(expected)
         if spans:
-            centre.append(window_centre_error(window, t_ref))
-        cand = det_t.get((ep, ag), np.zeros(0))
-        k = _nearest_index(cand, window, t_ref)
-        if k < 0:
+            centre.append(window_centre_error(m.window, m.t_ref))
+        if m.t_detect is None:
             abs_dt.append(math.inf)
             continue
-        dt = float(cand[k] - t_ref)
+        dt = m.t_detect - m.t_ref
         abs_dt.append(abs(dt))
         signed.append(dt)
-        det_dir = det_dirs[ep, ag][k] if (ep, ag) in det_dirs else None
-        if ref_dir in DIRECTIONS and det_dir in DIRECTIONS and abs(dt) <= recall_tol_s + 1e-9:
+        sides = (m.direction_ref, m.direction_detected)
+        if all(d in DIRECTIONS for d in sides) and abs(dt) <= recall_tol_s + 1e-9:
             n_direction += 1
-            agree += det_dir == ref_dir
+            agree += sides[0] == sides[1]
     n_ref = ref.height
     a = np.asarray(abs_dt)
     matched = a[np.isfinite(a)]

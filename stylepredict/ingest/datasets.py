@@ -92,9 +92,14 @@ class DatasetTable:
     warnings: list[str]
 
 
-def _header(path: Path) -> list[str]:
+def _header(path: Path, skip_blank: bool = False) -> list[str]:
+    """The first line's fields (``skip_blank``: the first line that is not blank)."""
     with open(path, "rb") as fh:
         first = fh.readline(1 << 16)
+        for _ in range(100) if skip_blank else ():
+            if first.strip() or not first:
+                break
+            first = fh.readline(1 << 16)
     try:
         line = first.decode("utf-8-sig").strip()
     except UnicodeDecodeError as exc:
@@ -304,7 +309,6 @@ def _read_ngsim_txt(path: Path) -> pl.DataFrame:
         raise DatasetFormatError(
             f"line {line_no[k]} has {n[k]} fields; the NGSIM table has {len(NGSIM_COLUMNS)}",
             file=str(path),
-            message_index=line_no[k] - 1,
         )
     text = fields.select(pl.col("line").list.get(i).alias(c) for i, c in enumerate(NGSIM_COLUMNS))
     df = text.select(pl.all().cast(pl.Float64, strict=False))  # as a CSV's inferred numbers
@@ -314,7 +318,6 @@ def _read_ngsim_txt(path: Path) -> pl.DataFrame:
             raise DatasetFormatError(
                 f"line {line_no[k]}: value {text[c][k]!r} is not a number",
                 file=str(path),
-                message_index=line_no[k] - 1,
                 field=c,
             )
     return df
@@ -386,12 +389,10 @@ def detect(path: Path) -> str:
     head = _header(path)
     if (kind := dataset_layout(head)) is not None:
         return kind
-    if (
-        path.suffix.lower() == ".txt"
-        and len(head) >= len(NGSIM_COLUMNS)
-        and all(_is_number(p) for p in head)
-    ):
-        return "ngsim"
+    if path.suffix.lower() == ".txt":  # NGSIM's own .txt: no header, blank lines allowed
+        row = head or _header(path, skip_blank=True)
+        if len(row) >= len(NGSIM_COLUMNS) and all(_is_number(p) for p in row):
+            return "ngsim"
     return "generic"
 
 

@@ -128,7 +128,9 @@ def test_two_carriageways_mirror_the_oncoming_beyond_the_median(hc: ModuleType) 
     # oncoming lanes' edge nearest it lies at y = 9, their centres at 11 and 15
     forward = pl.concat([_straight("a", 10.0, 0.0, 10.0), _straight("b", 12.0, 4.0, 10.0)])
     forward = forward.with_columns(pl.lit(0.0).alias("heading"))
-    oncoming = _straight("a", 20.0, 0.0, 5.0).with_columns(pl.lit(0.3).alias("heading"))
+    oncoming = _straight("a", 20.0, 0.0, 5.0, episode="other").with_columns(
+        pl.lit(0.3).alias("heading")
+    )
     both = hc.two_carriageways(forward, oncoming, lanes=2, width=4.0, median_m=3.0)
     assert both.columns == forward.columns and both.height == forward.height + oncoming.height
     on = both.filter(pl.col("agent_id") == "oa")

@@ -265,7 +265,7 @@ def test_a_highd_recording_of_two_carriageways(tmp_path: Path, capsys) -> None:
         assert abs(t - 0.04 - crossing[agent]) <= 0.1, agent
     alone, _, _ = runs["02_tracks.csv"]
     assert alone.height == 2
-    key = ["agent_id", "t", "direction", "score"]
+    key = ["agent_id", "t", "direction"]
     with_oncoming = events.filter(pl.col("agent_id") != "olc").sort("agent_id").select(key)
     assert np.allclose(with_oncoming["t"], alone.sort("agent_id")["t"], atol=0.02)
     assert with_oncoming["direction"].to_list() == alone.sort("agent_id")["direction"].to_list()

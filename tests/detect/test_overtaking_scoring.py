@@ -205,6 +205,10 @@ def test_match_rows_are_what_the_scoring_counts() -> None:
     assert s.n_precision_excluded == outcomes.count("ambiguous") == 1
     assert s.precision == pytest.approx(2 / 4)  # true of true and false: 2 of 4
     assert s.n_matched == 2  # found or outside: a detection in the window
+    from stylepredict.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="≥ 0"):
+        match_events(events, refs, tracks, "lane_change", recall_tol_s=-1.0)
 
 
 def test_direction_agreement_counts_the_matches_that_state_a_direction() -> None:

@@ -247,7 +247,7 @@ def test_ngsim_txt_fields_separated_by_any_run_of_blanks(tmp_path: Path, layout:
         assert len({ln.split(" ").index("1") for ln in lines if " 1 " in ln}) > 1  # ... ragged
         text = "\n".join(lines) + "\n"
         if layout == "crlf_and_blank_lines":
-            text = text.replace("\n", "\r\n") + "\r\n   \n"
+            text = "\r\n \t\r\n" + text.replace("\n", "\r\n") + "\r\n   \n"
     path = tmp_path / "trajectories-0400-0415.txt"
     path.write_text(text, newline="")
     _check_ngsim(ingest_file(path).tracks)
