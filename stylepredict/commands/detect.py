@@ -121,6 +121,25 @@ def _write_table(table: pl.DataFrame, path: Path, inputs: tuple[Path, ...]) -> N
         write_with(path, table.write_csv, inputs)
 
 
+MIRROR_MIN_PAIRS = 5  # found references stating a side before disagreement suggests mirroring
+MIRROR_MAX_AGREEMENT = 0.2  # [-] at most this share agreeing: the sides look swapped
+
+
+def _mirrored_hint(scores: list[tuple[str, EventScore]]) -> str | None:
+    """A note when a detector's sides disagree with the references' almost always: the timing
+    is right but left and right are swapped, as in a left-handed frame (image axes, y down)."""
+    for name, s in scores:
+        if s.n_direction >= MIRROR_MIN_PAIRS and s.direction_agreement <= MIRROR_MAX_AGREEMENT:
+            agree = round(s.direction_agreement * s.n_direction)
+            return (
+                f"note: the {s.style} sides of {name} agree with the references' for only "
+                f"{agree} of {s.n_direction}: are the tracks' axes mirrored (y down, as in image "
+                "coordinates)? The detectors read x, y as a right-handed frame: left is "
+                "counter-clockwise."
+            )
+    return None
+
+
 def _json_row(name: str, score: EventScore) -> dict[str, Any]:
     """One score as JSON-ready data: ``detector``, the ``EventScore`` fields, ``score_counts``
     and the Wilson intervals as ``recall_ci`` / ``precision_ci``."""
@@ -374,6 +393,8 @@ def register(app: typer.Typer) -> None:
                     )
             scores = score_rows(df, runs, *refs)
             print_table(_score_table(scores, label, refs[1].height))
+            if (hint := _mirrored_hint(scores)) is not None:
+                typer.echo(hint)
             source = str(references) if references is not None else "lane ids"
             if scores_out is not None:
                 rows = [_json_row(name, score) for name, score in scores]

@@ -125,6 +125,34 @@ def test_detect_scores_against_references_on_the_inputs_clock(tmp_path: Path, ca
     assert "(references: 2 found, 1 none; detections: 2 true, 1 ambiguous, 1 false)" in printed
 
 
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_sides_that_all_disagree_ask_whether_the_axes_are_mirrored(
+    tmp_path: Path, capsys, mirrored: bool
+) -> None:
+    # the scene's lane changes go left; in image axes (y down) the same file reads right
+    base = _scene()
+    if mirrored:
+        base = base.with_columns(-pl.col("y"))
+    episodes = [f"e{k}" for k in range(3)]
+    src = tmp_path / "tracks.csv"
+    pl.concat([base.with_columns(pl.lit(ep).alias("episode_id")) for ep in episodes]).write_csv(src)
+    refs = tmp_path / "refs.csv"
+    rows = [
+        f"{ep},{ag},{t},left" for ep in episodes for ag, t in (("lc", CROSS_LC), ("lc2", CROSS_LC2))
+    ]
+    refs.write_text("episode_id,agent_id,t_cross,direction\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "events.parquet"
+    assert main(["detect", str(src), "-o", str(out), "--references", str(refs)]) == 0
+    printed = capsys.readouterr().out
+    (line,) = [x for x in printed.splitlines() if "| lane_change |" in x]
+    assert line.endswith("| 0/6 |" if mirrored else "| 6/6 |")
+    assert ("are the tracks' axes mirrored" in printed) is mirrored
+    if mirrored:
+        assert (
+            "the lane_change sides of lanes agree with the references' for only 0 of 6" in printed
+        )
+
+
 def test_references_without_an_episode_column_take_the_only_episode(tmp_path: Path, capsys) -> None:
     src = _tracks_csv(tmp_path, episodes=("ep",))
     refs = tmp_path / "refs.csv"
