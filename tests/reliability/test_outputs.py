@@ -68,6 +68,11 @@ OVER_INPUT = [
         "parquet",
         ["detect", "{in}", "-o", "{tmp}/f.parquet", "--references", "{in}", "--scores", "{in}"],
     ),
+    (
+        "detect --matches",
+        "csv",
+        ["detect", "{in}", "-o", "{tmp}/f.parquet", "--references", "{in}", "--matches", "{in}"],
+    ),
 ]
 
 
