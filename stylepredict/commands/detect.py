@@ -237,6 +237,12 @@ def register(app: typer.Typer) -> None:
         radius: float | None = typer.Option(
             None, "--radius", "-r", help="Graph radius r [m] (default 60 kinematic, 20 paper)."
         ),
+        speed_limit: float | None = typer.Option(
+            None,
+            "--speed-limit",
+            help="Posted speed limit [m/s] for overspeeding (kinematic, lanes, learned; "
+            "without it, overspeeding is relative to the neighbours' speed).",
+        ),
         style: list[str] | None = typer.Option(
             None, "--style", help="Keep only this style (repeatable)."
         ),
@@ -366,7 +372,14 @@ def register(app: typer.Typer) -> None:
                 f"{refs[0].height} lane changes in the lane ids, and {refs[1].height} ambiguous "
                 "changes (undone within 1 s, or across missing frames)"
             )
-        events = detect(df, detector=chosen, radius=radius, styles=tuple(style or ()))
+        params = None
+        if speed_limit is not None:
+            from stylepredict.detection.api import DetectParams
+            from stylepredict.detection.overspeeding import OverspeedingParams
+
+            params = DetectParams(overspeeding=OverspeedingParams(speed_limit=speed_limit))
+        kept = tuple(style or ())
+        events = detect(df, detector=chosen, radius=radius, styles=kept, params=params)
         output.parent.mkdir(parents=True, exist_ok=True)
         on_input_axis(events, origins).write_parquet(output)
         if features_out is not None:
@@ -389,7 +402,7 @@ def register(app: typer.Typer) -> None:
             for other in DETECTORS if compare else ():
                 if other != chosen:
                     runs[other] = detect(
-                        df, detector=other, radius=radius, styles=tuple(style or ())
+                        df, detector=other, radius=radius, styles=kept, params=params
                     )
             scores = score_rows(df, runs, *refs)
             print_table(_score_table(scores, label, refs[1].height))

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import polars as pl
 
 from detect.scenes import LANE, scene, smooth_step
+from stylepredict.cli import main
 from stylepredict.detection import DetectParams, detect
 from stylepredict.detection.overspeeding import OverspeedingParams
 from stylepredict.detection.weaving import weaving_events
@@ -80,3 +83,22 @@ def test_overspeeding_against_a_posted_limit() -> None:
     events = detect(_speeder_scene(), params=params).filter(pl.col("style") == "overspeeding")
     # everyone drives above 14 m/s all along: one stretch per agent over the whole track
     assert sorted(events["agent_id"].to_list()) == ["a", "b", "c", "fast"]
+
+
+def test_detect_takes_a_posted_speed_limit(tmp_path: Path, capsys) -> None:
+    # the flow drives 15 m/s and "fast" 28 m/s from 3 s to 8 s: over the flow (by × 1.3 and
+    # + 4 m/s) without a limit; given a posted limit of 14 m/s, everyone is over it all along
+    src = tmp_path / "tracks.csv"
+    _speeder_scene().select("episode_id", "agent_id", "t", "x", "y").write_csv(src)
+    runs = {}
+    for name, extra in (("flow", []), ("limit", ["--speed-limit", "14"])):
+        out = tmp_path / f"{name}.parquet"
+        args = ["detect", str(src), "-o", str(out), "--style", "overspeeding", *extra]
+        assert main(args) == 0
+        runs[name] = sorted(pl.read_parquet(out)["agent_id"].to_list())
+    assert runs == {"flow": ["fast"], "limit": ["a", "b", "c", "fast"]}
+    capsys.readouterr()
+    bad = ["detect", str(src), "-o", str(tmp_path / "x.parquet"), "--speed-limit", "-3"]
+    assert main(bad) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "speed_limit must be > 0" in err[0], err
