@@ -66,6 +66,9 @@ REAL_HEADER = (
 
 
 def _f(v: float) -> str:
+    """A figure; NaN (nothing to give: no reference with a span for the centre) as a dash."""
+    if np.isnan(v):
+        return "–"
     return "inf" if not np.isfinite(v) else f"{v:.2f}"
 
 

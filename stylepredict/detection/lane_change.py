@@ -22,19 +22,20 @@ heading. The decision, per agent run:
    point is biased toward the track's edge, the weight is ``censored_peak_weight``.
 5. It is a turn, not a lane change, when the agent's heading changes between ± ``turn_span_s``
    about ``t`` by more than ``max_turn_deg``, in itself or beyond the flow's own rotation (a lane
-   change returns to the flow's heading; a turn leaves it; the span starts at its first row with
-   a flow direction, which a causal run's first row lacks), or when the heading relative to the
-   flow at ``t`` exceeds ``max_rel_heading_deg``. A move driven at a mean speed below
-   ``min_speed`` is dropped (queue shuffling, position glitches) unless it is a *crawl*: its
-   chord from first to last row runs within ``crawl_course_deg`` of the flow (a lane change in
-   stop-and-go traffic still drives forward to move across). Where the run's start or end
-   cuts the span and that end's heading window reaches into the move, the heading change
-   cannot tell a lane change from a turn; with a learned lane model (step 7), in a confident
-   group and an episode without crossing traffic (``LaneModel.crossing``), such a span is
-   read against the learned road instead: a turn when either end leaves the group, or drives
-   off ``road_heading`` by more than ``max_rel_heading_deg`` at an end inside the move or
-   more than ``max_turn_deg`` at the other end, or the heading off the flow at ``t`` exceeds
-   ``max_rel_heading_deg``.
+   change returns to the flow's heading; a turn leaves it; the span starts at its first row with a
+   flow direction, which a causal run's first row lacks), or, where the run's start or end cuts the
+   span (a causal span always ends at ``t``), when the heading relative to the flow at ``t``
+   exceeds ``max_rel_heading_deg``: a whole span shows whether the heading returns, and a lane
+   change of slow traffic crosses the flow 30–50° off it. A move driven at a mean speed below
+   ``min_speed`` is dropped (queue shuffling, position glitches) unless it is a *crawl*: its chord
+   from first to last row runs within ``crawl_course_deg`` of the flow (a lane change in
+   stop-and-go traffic still drives forward to move across). Where the run's start or end cuts the
+   span and that end's heading window reaches into the move, the heading change cannot tell a lane
+   change from a turn; with a learned lane model (step 7), in a confident group and an episode
+   without crossing traffic (``LaneModel.crossing``), such a span is read against the learned road
+   instead: a turn when either end leaves the group, or drives off ``road_heading`` by more than
+   ``max_rel_heading_deg`` at an end inside the move or more than ``max_turn_deg`` at the other
+   end, or the heading off the flow at ``t`` exceeds ``max_rel_heading_deg``.
 6. ``t_start`` / ``t_end`` are the stretch's ends; ``score`` is ``|D|`` [m] and the peak lateral
    speed decides ``sudden_lane_change`` (``≥ sudden_v_lat``, documented in docs/DETECTION.md).
 
@@ -338,6 +339,10 @@ class TurnVeto:
         turn = own_turn - _angle(ux[t_lo], uy[t_lo], ux[t_hi], uy[t_hi])
         if not np.isfinite(turn) or max(abs(turn), abs(own_turn)) > self.max_turn:
             return True
+        if not (cut_start or cut_end):
+            # the whole span shows whether the heading comes back: a lane change of slow
+            # traffic crosses the flow 30-50 deg off it and returns, a turn does not return
+            return False
         heading = self.rel_heading[k]
         return bool(np.isfinite(heading) and abs(heading) > self.max_rel)
 

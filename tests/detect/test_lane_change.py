@@ -87,6 +87,45 @@ def test_a_turn_is_no_lane_change() -> None:
     assert _lane_changes(events).height == 0
 
 
+def _slow_queue() -> dict[str, tuple[float, float, float, np.ndarray | None]]:
+    """Three lanes of 3.5 m at 4 m/s, three vehicles each."""
+    return {
+        f"k{k}{j}": (-12.0 + 9.0 * j + 3.0 * k, 4.0, k * 3.5 + off, None)
+        for k in range(3)
+        for j, off in enumerate((-0.2, 0.0, 0.2))
+    }
+
+
+def test_a_steep_lane_change_of_slow_traffic_is_one_where_the_span_shows_the_return() -> None:
+    # at 4 m/s, a lane change in 1.5 s runs 42° off the flow at its steepest; the ± 3 s span
+    # shows the heading come back to the flow's, so it is no turn (before, a heading more than
+    # 30° off the flow at t was a turn whatever the span showed: 0.58 of the highway check's
+    # slow lane changes found, 0.89 after). A crossing at the half-cosine's middle, 4.75 s
+    t = np.arange(121) / 10.0
+    vehicles = _slow_queue()
+    vehicles["lc"] = (4.5, 4.0, 0.0, 3.5 * smooth_step(t, 4.0, 1.5))
+    tracks = scene(vehicles, angle=0.7)
+    lc = _lane_changes(detect(tracks, detector="kinematic")).filter(pl.col("agent_id") == "lc")
+    assert lc["t"].to_list() == pytest.approx([4.75], abs=0.1)
+    # the track cut 1.75 s after the crossing: the span cannot show the return, and a heading
+    # 42° off the flow stays a turn
+    cut = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") <= 6.5))
+    events = _lane_changes(detect(cut, detector="kinematic"))
+    assert events.filter(pl.col("agent_id") == "lc").is_empty()
+    # a vehicle that leaves the road at 40° and keeps that heading (a driveway, a ramp): the
+    # span shows no return, and its heading change over it makes it a turn
+    x = np.where(t < 4.0, 4.0 * t, 16.0 + 4.0 * np.cos(np.radians(40)) * (t - 4.0))
+    y = np.where(t < 4.0, 0.0, 4.0 * np.sin(np.radians(40)) * (t - 4.0))
+    base = scene(_slow_queue(), angle=0.7)
+    leaver = base.filter(pl.col("agent_id") == "k00").with_columns(
+        pl.lit("leave").alias("agent_id"),
+        pl.Series("x", np.cos(0.7) * x - np.sin(0.7) * y),
+        pl.Series("y", np.sin(0.7) * x + np.cos(0.7) * y),
+    )
+    events = _lane_changes(detect(pl.concat([base, leaver]), detector="kinematic"))
+    assert events.filter(pl.col("agent_id") == "leave").is_empty()
+
+
 @settings(max_examples=15, deadline=None)
 @given(
     angle=st.floats(0.0, 2 * math.pi),

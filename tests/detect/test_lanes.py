@@ -488,8 +488,13 @@ def test_a_sharp_lane_change_in_slow_traffic_is_not_a_turn() -> None:
     lc = _lane_changes(detect(tracks, detector="lanes"), "lc")
     assert lc.height == 1
     assert lc["t"][0] == pytest.approx(4.75, abs=0.1)
-    # the check can fail: the moves' own decision vetoes it as a turn
-    assert _lane_changes(detect(tracks, "lanes", params=_lanes_without_flips()), "lc").is_empty()
+    # with the track ending 1.75 s after the crossing, the cut span cannot show the heading
+    # return, and the moves' own decision vetoes it as a turn (its heading 42° off the flow);
+    # the held lanes still find it
+    cut = tracks.filter((pl.col("agent_id") != "lc") | (pl.col("t") <= 6.5))
+    lc = _lane_changes(detect(cut, detector="lanes"), "lc")
+    assert lc["t"].to_list() == pytest.approx([4.75], abs=0.1)
+    assert _lane_changes(detect(cut, "lanes", params=_lanes_without_flips()), "lc").is_empty()
 
 
 def _crawling_queue(mover: np.ndarray, t: np.ndarray, speed: float = 1.5) -> pl.DataFrame:
