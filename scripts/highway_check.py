@@ -514,6 +514,11 @@ def main() -> None:
     args = ap.parse_args()
     if not args.lane_width > 0:
         ap.error(f"--lane-width must be > 0, got {args.lane_width}")
+    if args.two_way_only and (args.median < 0 or args.skip_scores or args.windows_only):
+        ap.error(
+            "--two-way-only scores the two-way scenes: not with --median < 0, --skip-scores "
+            "or --windows-only"
+        )
     for flag, value in (("--scene-s", args.scene_s), ("--stop-go", args.stop_go)):
         if not value >= 0:
             ap.error(f"{flag} must be ≥ 0 (0: none), got {value}")

@@ -335,9 +335,34 @@ def register(app: typer.Typer) -> None:
         from stylepredict.safeio import check_output
 
         read = [tracks, *([references] if references is not None else [])]
-        for written in (output, features_out, markers_out, scores_out, plot_out, matches_out):
-            if written is not None:  # before any work: no output may replace an input
-                check_output(written, read)
+        written_to: dict[Path, str] = {}
+        for flag, written in (
+            ("-o", output),
+            ("--features", features_out),
+            ("--markers", markers_out),
+            ("--scores", scores_out),
+            ("--plot", plot_out),
+            ("--matches", matches_out),
+        ):
+            if written is None:
+                continue
+            resolved = check_output(written, read)  # before any work: no input replaced
+            if (first := written_to.setdefault(resolved, flag)) != flag:  # nor another output
+                raise ConfigError(f"{flag} {written}: the same file as {first}; give another")
+        chosen = detector or DEFAULT_DETECTOR
+        params = None
+        if speed_limit is not None:  # checked before the tracks are read
+            from stylepredict.detection.api import DetectParams
+            from stylepredict.detection.overspeeding import OverspeedingParams
+
+            if not 0 < speed_limit < float("inf"):
+                raise ConfigError(f"--speed-limit must be a speed > 0 m/s, got {speed_limit}")
+            if chosen == "paper":
+                raise ConfigError(
+                    "--speed-limit: the paper detector reads overspeeding off its SLE, with no "
+                    "limit; choose --detector kinematic, lanes or learned"
+                )
+            params = DetectParams(overspeeding=OverspeedingParams(speed_limit=speed_limit))
         t0_ns = 0
         origins: dict[str, float] = {}
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
@@ -360,7 +385,6 @@ def register(app: typer.Typer) -> None:
                 tracks, topic=topic, rate=rate, on_invalid=on_invalid, min_agents=1
             )
             print_drop_report(report)
-        chosen = detector or DEFAULT_DETECTOR
         refs, label = None, ""
         if references is not None:  # read before detecting: a bad file fails fast
             refs = _read_references(references, df, origins, tuple(style or ()))
@@ -372,12 +396,6 @@ def register(app: typer.Typer) -> None:
                 f"{refs[0].height} lane changes in the lane ids, and {refs[1].height} ambiguous "
                 "changes (undone within 1 s, or across missing frames)"
             )
-        params = None
-        if speed_limit is not None:
-            from stylepredict.detection.api import DetectParams
-            from stylepredict.detection.overspeeding import OverspeedingParams
-
-            params = DetectParams(overspeeding=OverspeedingParams(speed_limit=speed_limit))
         kept = tuple(style or ())
         events = detect(df, detector=chosen, radius=radius, styles=kept, params=params)
         output.parent.mkdir(parents=True, exist_ok=True)

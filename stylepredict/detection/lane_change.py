@@ -106,7 +106,7 @@ PEAK_PLATEAU = 0.95  # [-] share of the peak lateral speed that still counts as 
 DEFAULT_MAX_TURN_DEG = 20.0  # [deg] heading change beyond the flow's that makes a turn
 HEADING_EDGE_S = 0.5  # [s] headings at the turn span's ends are averaged over this
 DEFAULT_TURN_SPAN_S = 3.0  # [s] the heading change is measured over ± this about the event
-DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t that makes a turn
+DEFAULT_MAX_REL_HEADING_DEG = 30.0  # [deg] heading off the flow at t: a turn, on a cut span
 DEFAULT_MIN_SPEED = 2.0  # [m/s] mean speed over the move below which it must be a crawl's
 DEFAULT_CRAWL_COURSE_DEG = DEFAULT_MAX_REL_HEADING_DEG  # [deg] a crawl's course off the flow
 DEFAULT_SUDDEN_V_LAT = 1.5  # [m/s] peak lateral speed of a sudden lane change
@@ -274,7 +274,9 @@ class TurnVeto:
         signals: the per-frame signals.
         turn_span_s: the heading change is measured over ± this about the row [s].
         max_turn_deg: heading change (own, or beyond the flow's) that makes a turn [deg].
-        max_rel_heading_deg: heading off the flow at the row that makes a turn [deg].
+        max_rel_heading_deg: heading off the flow at the row that makes a turn where the turn
+            span is cut (by the run's start or end, or causal): a whole span shows whether the
+            heading comes back, a cut one does not [deg].
     """
 
     def __init__(
@@ -319,9 +321,10 @@ class TurnVeto:
         edge = max(1, int(self.edge[k]))
         t_lo, t_hi = int(self.lo[k]), int(self.hi[k])
         half = int(self.half[k])
-        # the run's start or end (the track's, or a gap in it) cuts the span
-        cut_start, cut_end = k - t_lo < half, t_hi - k < half
         t_lo = first_finite(ux, t_lo, t_hi)  # a causal run's first row has no direction yet
+        # the run's start or end (the track's, or a gap in it) cuts the span, and so do rows
+        # without a flow direction at its start: the heading before the move is not seen
+        cut_start, cut_end = k - t_lo < half, t_hi - k < half
         if t_hi - t_lo + 1 < edge:
             # too short a span for a heading at each end (a causal span at its run's start):
             # the heading change is undefined, and the windows would read rows of other runs

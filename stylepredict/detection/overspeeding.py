@@ -42,8 +42,8 @@ class OverspeedingParams:
         Raises:
             ConfigError: a parameter out of range.
         """
-        if self.speed_limit is not None and not self.speed_limit > 0:
-            raise ConfigError(f"speed_limit must be > 0 m/s, got {self.speed_limit}")
+        if self.speed_limit is not None and not 0 < self.speed_limit < float("inf"):
+            raise ConfigError(f"speed_limit must be > 0 m/s and finite, got {self.speed_limit}")
         if self.flow_factor < 1 or self.flow_margin < 0 or self.min_duration_s < 0:
             raise ConfigError("overspeeding needs flow_factor ≥ 1, flow_margin, min_duration_s ≥ 0")
         return self

@@ -296,8 +296,9 @@ def match_events(
     ``outside`` beyond it, ``none`` without a detection in the window. A ``detection`` row
     gives its agent's nearest reference of the style and its verdict: ``true`` within
     ``precision_tol_s`` of one, ``ambiguous`` within it of an ambiguous reference only (left
-    out of precision), ``false`` otherwise. The found references are recall's hits, the true
-    detections precision's, the ambiguous ones ``n_precision_excluded``.
+    out of precision; its ``t_ref`` is then that ambiguous reference's), ``false`` otherwise.
+    The found references are recall's hits, the true detections precision's, the ambiguous
+    ones ``n_precision_excluded``.
 
     Args:
         events, references, tracks, style, reference_style, ambiguous, recall_tol_s,
@@ -331,7 +332,12 @@ def match_events(
         "episode_id", "agent_id", "t", pl.col("direction") if has_dir else pl.lit(None)
     ).iter_rows():
         refs = ref_t.get((ep, ag), np.zeros(0))
-        verdict = _verdict(t, refs, amb_t.get((ep, ag), np.zeros(0)), precision_tol_s)
+        amb = amb_t.get((ep, ag), np.zeros(0))
+        verdict = _verdict(t, refs, amb, precision_tol_s)
+        if verdict == AMBIGUOUS:  # the ambiguous reference that leaves it out of precision
+            t_amb = float(amb[int(np.argmin(np.abs(amb - t)))])
+            rows.append(("detection", ep, ag, style, t_amb, t, t - t_amb, verdict, None, side))
+            continue
         if refs.size == 0:
             rows.append(("detection", ep, ag, style, None, t, None, verdict, None, side))
             continue

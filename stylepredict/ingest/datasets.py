@@ -81,6 +81,8 @@ NGSIM_COLUMNS = (
     "Time_Headway",
 )
 NGSIM_CLASSES = {1: "motorcycle", 2: "car", 3: "truck"}
+# the fields read as integers (ids, the clock in ms, codes): a fraction or an infinity is an error
+_NGSIM_INTEGERS = frozenset({"Vehicle_ID", "Global_Time", "v_Class", "Lane_ID"})
 
 
 @dataclass
@@ -92,18 +94,21 @@ class DatasetTable:
     warnings: list[str]
 
 
+_BOM = b"\xef\xbb\xbf"  # UTF-8's byte-order mark, as some editors start a file with
+
+
 def _header(path: Path, skip_blank: bool = False) -> list[str]:
     """The first line's fields (``skip_blank``: the first line that is not blank)."""
     with open(path, "rb") as fh:
-        first = fh.readline(1 << 16)
-        for _ in range(100) if skip_blank else ():
-            if first.strip() or not first:
-                break
-            first = fh.readline(1 << 16)
+        first, line_no = fh.readline(1 << 16), 1
+        while skip_blank and first and not first.removeprefix(_BOM).strip():
+            first, line_no = fh.readline(1 << 16), line_no + 1
     try:
-        line = first.decode("utf-8-sig").strip()
+        line = first.removeprefix(_BOM).decode("utf-8").strip()
     except UnicodeDecodeError as exc:
-        raise DatasetFormatError("not a text table (bad UTF-8 in line 1)", file=str(path)) from exc
+        raise DatasetFormatError(
+            f"not a text table (bad UTF-8 in line {line_no})", file=str(path)
+        ) from exc
     if "," in line:  # (a header quoted by R's write.csv and the like: polars unquotes it too)
         return [c.strip().strip('"').strip() for c in line.split(",")]
     return line.split()
@@ -124,10 +129,13 @@ def _numeric(df: pl.DataFrame, cols: Mapping[str, pl.DataType], path: Path) -> p
             raise DatasetFormatError(f"missing column {col!r}", file=str(path), field=col)
         cast = df[col].cast(dtype, strict=False)
         bad = cast.is_null() & df[col].is_not_null()
+        if dtype.is_integer() and df[col].dtype.is_float():  # 5.7 is no id (the cast truncates)
+            bad = bad | (df[col] != df[col].round()).fill_null(False)
         if bad.any():
             row = int(bad.arg_max() or 0)
             raise DatasetFormatError(
-                f"value {df[col][row]!r} is not a number",
+                f"value {df[col][row]!r} is not "
+                + ("an integer" if dtype.is_integer() else "a number"),
                 file=str(path),
                 message_index=row,
                 field=col,
@@ -313,10 +321,14 @@ def _read_ngsim_txt(path: Path) -> pl.DataFrame:
     text = fields.select(pl.col("line").list.get(i).alias(c) for i, c in enumerate(NGSIM_COLUMNS))
     df = text.select(pl.all().cast(pl.Float64, strict=False))  # as a CSV's inferred numbers
     for c in NGSIM_COLUMNS:
-        if (bad := df[c].is_null()).any():
+        bad, kind = df[c].is_null(), "a number"
+        if c in _NGSIM_INTEGERS and not bad.any():
+            v = df[c]
+            bad, kind = ~v.is_finite() | (v != v.round()) | (v.abs() >= 2.0**63), "an integer"
+        if bad.any():
             k = int(bad.arg_max() or 0)
             raise DatasetFormatError(
-                f"line {line_no[k]}: value {text[c][k]!r} is not a number",
+                f"line {line_no[k]}: value {text[c][k]!r} is not {kind}",
                 file=str(path),
                 field=c,
             )

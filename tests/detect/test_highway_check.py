@@ -166,7 +166,16 @@ def test_positions_only_adds_noise_of_the_given_sigma(hc: ModuleType, sigma: flo
 
 @pytest.mark.parametrize(
     "argv",
-    [["--sigma", "0"], ["--sigma", "-0.3"], ["--repeats", "0"], ["--scene-s", "-1"]],
+    [
+        ["--sigma", "0"],
+        ["--sigma", "-0.3"],
+        ["--repeats", "0"],
+        ["--scene-s", "-1"],
+        # --two-way-only with no two-way scenes to score (before: ran, scoring none or two)
+        ["--two-way-only", "--median", "-1"],
+        ["--two-way-only", "--skip-scores"],
+        ["--two-way-only", "--windows-only"],
+    ],
 )
 def test_bad_arguments_stop_before_any_simulation(
     hc: ModuleType,

@@ -846,6 +846,30 @@ def test_a_cut_span_off_the_flow_at_its_row_is_a_turn() -> None:
     assert veto._off_the_road(road, 5, (0, 9), 5, (True, False)) is True
 
 
+def test_a_span_that_starts_without_a_flow_direction_is_read_as_cut() -> None:
+    # 31 rows at 10 Hz, the row k = 15 with a whole ± 1.5 s span (0..30), its heading 35° off
+    # the flow (max_rel 30°) and back along it at both ends: a whole span shows the return, so
+    # no turn. Where the first 4 rows have no flow direction (NaN, as a standstill gives), the
+    # heading before the move is not seen: the span is cut, and 35° off the flow is a turn
+    # (before, the span counted as whole from the rows it was given)
+    n, k = 31, 15
+    veto = TurnVeto.__new__(TurnVeto)
+    veto.hx, veto.hy = np.ones(n), np.zeros(n)
+    veto.ux, veto.uy = np.ones(n), np.zeros(n)
+    veto.rel_heading = np.zeros(n)
+    veto.rel_heading[k] = np.radians(35.0)
+    veto.lo, veto.hi = np.zeros(n, dtype=np.int64), np.full(n, n - 1, dtype=np.int64)
+    veto.edge = np.full(n, 5, dtype=np.int64)
+    veto.half = np.full(n, 15, dtype=np.int64)
+    veto.max_turn, veto.max_rel = np.radians(20.0), np.radians(30.0)
+    veto.road = None
+    assert veto.rejects(k) is False
+    veto.ux[:4] = veto.uy[:4] = np.nan
+    assert veto.rejects(k) is True
+    veto.rel_heading[k] = np.radians(25.0)  # the control: within 30° it is no turn, cut or not
+    assert veto.rejects(k) is False
+
+
 def test_a_cut_span_whose_end_leaves_the_group_is_a_turn() -> None:
     # along the road at both ends, but the last window's rows lie in another group (or none)
     heading = np.zeros(10)

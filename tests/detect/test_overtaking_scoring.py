@@ -195,7 +195,7 @@ def test_match_rows_are_what_the_scoring_counts() -> None:
         ("a", 2.5, 5.0, "false"),
         ("a", 5.4, 5.0, "true"),
         ("b", 4.5, 3.0, "true"),
-        ("b", 7.6, 3.0, "ambiguous"),
+        ("b", 7.6, 7.0, "ambiguous"),  # the ambiguous reference it is near
         ("c", 1.0, None, "false"),
     ]
     assert det["direction_ref"].to_list() == ["left", "left", None, None, None]

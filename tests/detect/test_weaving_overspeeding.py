@@ -98,7 +98,19 @@ def test_detect_takes_a_posted_speed_limit(tmp_path: Path, capsys) -> None:
         runs[name] = sorted(pl.read_parquet(out)["agent_id"].to_list())
     assert runs == {"flow": ["fast"], "limit": ["a", "b", "c", "fast"]}
     capsys.readouterr()
-    bad = ["detect", str(src), "-o", str(tmp_path / "x.parquet"), "--speed-limit", "-3"]
-    assert main(bad) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "speed_limit must be > 0" in err[0], err
+    # a bad limit, or a limit for the paper's detector (which has none), is refused before the
+    # tracks are read: a table that cannot be read shows it
+    junk = tmp_path / "junk.csv"
+    junk.write_text("not,a,table\n")
+    for limit, extra, want in (
+        ("-3", [], "--speed-limit must be a speed > 0 m/s, got -3.0"),
+        ("inf", [], "got inf"),
+        ("nan", [], "got nan"),
+        ("14", ["--detector", "paper"], "the paper detector reads overspeeding off its SLE"),
+    ):
+        out = tmp_path / "x.parquet"
+        bad = ["detect", str(junk), "-o", str(out), "--speed-limit", limit, *extra]
+        assert main(bad) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and want in err[0], err
+        assert not out.exists()

@@ -269,6 +269,58 @@ def test_ngsim_txt_line_with_too_few_fields_is_named(tmp_path: Path) -> None:
         ingest_file(path)
 
 
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("Vehicle_ID", "5.7"),
+        ("Global_Time", "1113433135300.5"),
+        ("Vehicle_ID", "1e20"),
+        ("Global_Time", "inf"),
+        ("Lane_ID", "nan"),
+    ],
+)
+def test_ngsim_txt_integer_field_that_is_not_one_is_named(
+    tmp_path: Path, field: str, value: str
+) -> None:
+    # before, the fields were read as numbers and cast to integers afterwards: 5.7 was truncated
+    # to vehicle 5 (two vehicles merged), and 1e20 or inf failed the cast with the row's index
+    # among the non-blank lines ("message 1") instead of the file's line
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    rows = _ngsim_rows()
+    i = NGSIM_COLUMNS.index(field)
+    lines = ["  ".join(str(v) for v in r) for r in rows]
+    lines[3] = "  ".join(value if j == i else str(v) for j, v in enumerate(rows[3]))
+    path = tmp_path / "trajectories-0515-0530.txt"
+    path.write_text("\n\n" + "\n".join(lines) + "\n")  # two blank lines first: line 6
+    with pytest.raises(
+        DatasetFormatError, match=rf"field {field}: line 6: value '{value}' is not an integer"
+    ):
+        ingest_file(path)
+
+
+def test_ngsim_csv_fractional_id_is_refused_not_truncated(tmp_path: Path) -> None:
+    rows = _ngsim_rows()
+    rows[3][0] = 5.7  # vehicle 5.7 beside vehicle 5 at the same time
+    with pytest.raises(DatasetFormatError) as info:
+        ingest_file(_write_ngsim_csv(tmp_path / "frac.csv", rows))
+    assert info.value.field == "Vehicle_ID" and info.value.message_index == 3
+    assert "5.7" in str(info.value) and "not an integer" in str(info.value)
+    rows[3][0] = 5.0  # an id written as 5.0 is still vehicle 5
+    _check_ngsim(ingest_file(_write_ngsim_csv(tmp_path / "whole.csv", rows)).tracks)
+
+
+def test_ngsim_txt_header_line_after_blank_lines_and_a_bom(tmp_path: Path) -> None:
+    rows = _ngsim_rows()
+    body = "\n".join("  ".join(str(v) for v in r) for r in rows) + "\n"
+    path = tmp_path / "trajectories-0530-0545.txt"
+    path.write_bytes(b"\xef\xbb\xbf\n" + b"\n" * 150 + body.encode())  # a BOM on its own line
+    _check_ngsim(ingest_file(path).tracks)
+    path.write_bytes(b"\n\n" + b"5 1 20 \xff" + body.encode())
+    with pytest.raises(DatasetFormatError, match=r"bad UTF-8 in line 3"):
+        ingest_file(path)
+
+
 def _write_ngsim_csv(path: Path, rows: list[list[float]]) -> Path:
     from stylepredict.ingest.datasets import NGSIM_COLUMNS
 

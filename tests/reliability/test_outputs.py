@@ -95,6 +95,28 @@ def test_output_over_input_is_refused(
     assert not (tmp_path / "f.parquet").exists()  # refused before any work
 
 
+@pytest.mark.parametrize("flag", ["--matches", "--scores", "--features"])
+def test_detect_outputs_on_one_file_are_refused(
+    capsys: pytest.CaptureFixture[str], inputs: dict[str, Path], tmp_path: Path, flag: str
+) -> None:
+    # before, -o e.parquet --matches e.parquet wrote the events, then the matches over them
+    src = inputs["csv"]
+    events = tmp_path / "sub" / ".." / "e.parquet"  # the same file under another spelling
+    refs = tmp_path / "refs.csv"
+    refs.write_text("episode_id,agent_id,t_cross\nep,car1,1.0\n")
+    argv = ["detect", src, "-o", tmp_path / "e.parquet", "--references", refs, flag, events]
+    (tmp_path / "sub").mkdir()
+    code, _out, err = in_process(capsys, *argv)
+    assert code == 2
+    assert_one_line_error(err, f"{flag} {events}: the same file as -o")
+    assert not (tmp_path / "e.parquet").exists()  # refused before any work
+    # the control: another file for it is written
+    argv[-1] = tmp_path / "other.out"
+    code, _out, err = in_process(capsys, *argv)
+    assert code == 0, err
+    assert (tmp_path / "e.parquet").exists() and (tmp_path / "other.out").exists()
+
+
 @pytest.mark.parametrize("link", ["symlink", "hardlink", "dotdot"])
 def test_output_aliasing_the_input_is_refused(
     capsys: pytest.CaptureFixture[str], inputs: dict[str, Path], tmp_path: Path, link: str
