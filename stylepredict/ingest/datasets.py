@@ -297,7 +297,8 @@ def _read_ngsim_txt(path: Path) -> pl.DataFrame:
             schema_overrides={"line": pl.String},
         )
     except (pl.exceptions.PolarsError, OSError) as exc:
-        raise DatasetFormatError(f"cannot read the NGSIM table: {exc}", file=str(path)) from exc
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise DatasetFormatError(f"cannot read the NGSIM table: {msg}", file=str(path)) from exc
     fields = (
         lines.with_row_index("line_no", offset=1)
         .with_columns(

@@ -319,6 +319,12 @@ def test_ngsim_txt_header_line_after_blank_lines_and_a_bom(tmp_path: Path) -> No
     path.write_bytes(b"\n\n" + b"5 1 20 \xff" + body.encode())
     with pytest.raises(DatasetFormatError, match=r"bad UTF-8 in line 3"):
         ingest_file(path)
+    path.write_bytes(body.encode() + b"5 21 20 \xff\n")  # further on: polars' error, one line
+    with pytest.raises(DatasetFormatError) as info:
+        ingest_file(path)
+    assert str(info.value).splitlines() == [
+        f"{path}: cannot read the NGSIM table: invalid utf-8 sequence"
+    ]
 
 
 def _write_ngsim_csv(path: Path, rows: list[list[float]]) -> Path:
