@@ -1,0 +1,75 @@
+"""``scripts/across_settings.py``'s tables, from evaluation files whose accuracies are known:
+the means and paired differences printed against a hand computation, and the kinematic
+variants it asks ``evaluate`` for (the events set has no centrality to add kinematics to)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+from detect.scripts import load_script
+
+
+@pytest.fixture(scope="module")
+def across() -> ModuleType:
+    return load_script("across_settings")
+
+
+def _eval(path: Path, lr: float, svm: float) -> None:
+    rows = [
+        {"model": "lr", "weighted_accuracy": lr},
+        {"model": "svm", "weighted_accuracy": svm},
+        {"model": "majority", "weighted_accuracy": 0.5},  # not a column of the table
+    ]
+    path.write_text(json.dumps({"models": rows}))
+
+
+def test_the_tables_means_and_paired_differences(
+    across: ModuleType,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # two pairs, every evaluation already there (so no command runs): paper lr 0.50 / 0.60,
+    # events lr 0.62 / 0.58 → events − paper, lr: +12 and −2, mean +5.0, higher in 1 of 2
+    acc = {
+        (1, "paper"): (0.50, 0.55),
+        (1, "events"): (0.62, 0.60),
+        (1, "paper+events"): (0.52, 0.50),
+        (2, "paper"): (0.60, 0.45),
+        (2, "events"): (0.58, 0.65),
+        (2, "paper+events"): (0.61, 0.47),
+    }
+    for (pair, fs), (lr, svm) in acc.items():
+        d = tmp_path / f"matched-{pair}-{pair + 10}"
+        d.mkdir(exist_ok=True)
+        (d / "test.parquet").touch()
+        _eval(d / f"eval_{fs}.json", lr, svm)
+    argv = ["x", "--out", str(tmp_path), "--pairs", "1:11", "2:12", "--conditions", "matched"]
+    monkeypatch.setattr("sys.argv", argv)
+    monkeypatch.setattr(across, "_run", lambda *a: pytest.fail(f"ran {a}"))
+    across.main()
+    out = capsys.readouterr().out
+    assert "| 1→11 | 50.0 | 55.0 | 62.0 | 60.0 | 52.0 | 50.0 |" in out
+    assert "| mean | 55.0 | 50.0 | 60.0 | 62.5 | 56.5 | 48.5 |" in out
+    assert (
+        "events − paper, lr: mean +5.0 points, higher in 1 of 2 pairs (range -2.0 … +12.0)" in out
+    )
+    assert "events − paper, svm: mean +12.5 points, higher in 2 of 2 pairs" in out
+
+
+def test_kinematics_are_asked_for_beside_centrality_only(across: ModuleType) -> None:
+    assert across._variants("events", True) == [("", [])]
+    assert across._variants("paper", True) == [("", []), ("_kin", ["--kinematic"])]
+    assert across._variants("paper+events", False) == [("", [])]
+
+
+def test_a_pair_that_is_not_two_seeds_is_a_usage_error(
+    across: ModuleType, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr("sys.argv", ["x", "--pairs", "120-520"])
+    with pytest.raises(SystemExit) as info:
+        across.main()
+    assert info.value.code == 2 and "'120-520' is not TRAIN:TEST" in capsys.readouterr().err
