@@ -112,6 +112,10 @@ def main() -> None:
         help="also each set with the kinematic summaries beside it (the pipeline's models)",
     )
     args = ap.parse_args()
+    if not args.pairs:
+        ap.error("--pairs: give at least one TRAIN:TEST pair")
+    if args.permutations < 0:
+        ap.error(f"--permutations must be ≥ 0, got {args.permutations}")
     pairs = []
     for p in args.pairs:
         train, _, test = p.partition(":")

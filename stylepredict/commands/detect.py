@@ -240,8 +240,9 @@ def register(app: typer.Typer) -> None:
         speed_limit: float | None = typer.Option(
             None,
             "--speed-limit",
-            help="Posted speed limit [m/s] for overspeeding (kinematic, lanes, learned; "
-            "without it, overspeeding is relative to the neighbours' speed).",
+            help="Posted speed limit [m/s] for overspeeding (kinematic, lanes, learned; the "
+            "paper detector has none, also in --compare's rows; without it, overspeeding is "
+            "relative to the neighbours' speed).",
         ),
         style: list[str] | None = typer.Option(
             None, "--style", help="Keep only this style (repeatable)."

@@ -327,6 +327,11 @@ def match_events(
     ref_t = _by_agent(ref, "t_ref")
     ref_sides = _directions_by_agent(ref, "t_ref") if "direction" in ref.columns else {}
     amb_t = _ambiguous_by_agent(ambiguous, ref_style)
+    amb_sides = (
+        _directions_by_agent(ambiguous.filter(pl.col("style") == ref_style), "t_ref")
+        if ambiguous is not None and "direction" in ambiguous.columns
+        else {}
+    )
     has_dir = "direction" in det.columns
     for ep, ag, t, side in det.select(
         "episode_id", "agent_id", "t", pl.col("direction") if has_dir else pl.lit(None)
@@ -335,8 +340,10 @@ def match_events(
         amb = amb_t.get((ep, ag), np.zeros(0))
         verdict = _verdict(t, refs, amb, precision_tol_s)
         if verdict == AMBIGUOUS:  # the ambiguous reference that leaves it out of precision
-            t_amb = float(amb[int(np.argmin(np.abs(amb - t)))])
-            rows.append(("detection", ep, ag, style, t_amb, t, t - t_amb, verdict, None, side))
+            j = int(np.argmin(np.abs(amb - t)))
+            amb_side = amb_sides[ep, ag][j] if (ep, ag) in amb_sides else None
+            row = ("detection", ep, ag, style, float(amb[j]), t, t - amb[j], verdict, amb_side)
+            rows.append((*row, side))
             continue
         if refs.size == 0:
             rows.append(("detection", ep, ag, style, None, t, None, verdict, None, side))

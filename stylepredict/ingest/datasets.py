@@ -82,7 +82,7 @@ NGSIM_COLUMNS = (
 )
 NGSIM_CLASSES = {1: "motorcycle", 2: "car", 3: "truck"}
 # the fields read as integers (ids, the clock in ms, codes): a fraction or an infinity is an error
-_NGSIM_INTEGERS = frozenset({"Vehicle_ID", "Global_Time", "v_Class", "Lane_ID"})
+_NGSIM_INTEGERS = frozenset({"Vehicle_ID", "Frame_ID", "Global_Time", "v_Class", "Lane_ID"})
 
 
 @dataclass
@@ -127,10 +127,13 @@ def _numeric(df: pl.DataFrame, cols: Mapping[str, pl.DataType], path: Path) -> p
     for col, dtype in cols.items():
         if col not in df.columns:
             raise DatasetFormatError(f"missing column {col!r}", file=str(path), field=col)
-        cast = df[col].cast(dtype, strict=False)
+        src = df[col]
+        if dtype.is_integer() and src.dtype == pl.String:  # a number column with a bad cell
+            src = src.cast(pl.Float64, strict=False)  # (so that "5.0" reads as a number does)
+        cast = src.cast(dtype, strict=False)
         bad = cast.is_null() & df[col].is_not_null()
-        if dtype.is_integer() and df[col].dtype.is_float():  # 5.7 is no id (the cast truncates)
-            bad = bad | (df[col] != df[col].round()).fill_null(False)
+        if dtype.is_integer() and src.dtype.is_float():  # 5.7 is no id (the cast truncates)
+            bad = bad | (src != src.round()).fill_null(False)
         if bad.any():
             row = int(bad.arg_max() or 0)
             raise DatasetFormatError(

@@ -47,8 +47,10 @@ def _save(fig: Any, path: str | Path) -> Path:
     out = Path(path)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, dpi=DPI, bbox_inches="tight")
-    except OSError as exc:
+        # the format named, so that the path given is the file written: from a name without a
+        # suffix matplotlib would write <name>.png, past the checks made on <name>
+        fig.savefig(out, format=out.suffix[1:].lower() or "png", dpi=DPI, bbox_inches="tight")
+    except (OSError, ValueError) as exc:  # ValueError: a suffix that is no image format
         raise ReportError(f"cannot write figure {out}: {exc}") from exc
     finally:
         plt.close(fig)

@@ -164,7 +164,9 @@ def test_match_rows_are_what_the_scoring_counts() -> None:
             ("e", "b", "lane_change", 3.0, 3.0, 3.0),
         ]
     ).with_columns(pl.Series("direction", ["left", "right", None], dtype=pl.String))
-    ambiguous = _refs([("e", "b", "lane_change", 7.0, 7.0, 7.0)])
+    ambiguous = _refs([("e", "b", "lane_change", 7.0, 7.0, 7.0)]).with_columns(
+        pl.lit("right").alias("direction")
+    )
     rows = [
         ("a", 5.4, "left"),  # 0.4 s after a's first: found, and true
         ("a", 2.5, "right"),  # in the first window but 2.5 s early, 4 s from any: false
@@ -198,7 +200,8 @@ def test_match_rows_are_what_the_scoring_counts() -> None:
         ("b", 7.6, 7.0, "ambiguous"),  # the ambiguous reference it is near
         ("c", 1.0, None, "false"),
     ]
-    assert det["direction_ref"].to_list() == ["left", "left", None, None, None]
+    # the ambiguous row's side is its unconfirmed reference's
+    assert det["direction_ref"].to_list() == ["left", "left", None, "right", None]
     s = score_events(events, refs, tracks, "lane_change", ambiguous=ambiguous)
     outcomes = m["outcome"].to_list()
     assert s.recall == pytest.approx(outcomes.count("found") / 3)

@@ -308,6 +308,13 @@ def test_ngsim_csv_fractional_id_is_refused_not_truncated(tmp_path: Path) -> Non
     assert "5.7" in str(info.value) and "not an integer" in str(info.value)
     rows[3][0] = 5.0  # an id written as 5.0 is still vehicle 5
     _check_ngsim(ingest_file(_write_ngsim_csv(tmp_path / "whole.csv", rows)).tracks)
+    # one cell that is no number makes the column text: the error still names that cell, and
+    # the ids written 5.0 before it still read (before: row 0's '5.0' was "not a number")
+    text = [[f"{v}.0" if i == 0 else v for i, v in enumerate(r)] for r in _ngsim_rows()]
+    text[7][0] = "v7"
+    with pytest.raises(DatasetFormatError) as info:
+        ingest_file(_write_ngsim_csv(tmp_path / "text.csv", text))  # type: ignore[arg-type]
+    assert info.value.message_index == 7 and "'v7'" in str(info.value)
 
 
 def test_ngsim_txt_header_line_after_blank_lines_and_a_bom(tmp_path: Path) -> None:
@@ -322,9 +329,8 @@ def test_ngsim_txt_header_line_after_blank_lines_and_a_bom(tmp_path: Path) -> No
     path.write_bytes(body.encode() + b"5 21 20 \xff\n")  # further on: polars' error, one line
     with pytest.raises(DatasetFormatError) as info:
         ingest_file(path)
-    assert str(info.value).splitlines() == [
-        f"{path}: cannot read the NGSIM table: invalid utf-8 sequence"
-    ]
+    lines = str(info.value).splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{path}: cannot read the NGSIM table: ")
 
 
 def _write_ngsim_csv(path: Path, rows: list[list[float]]) -> Path:

@@ -60,16 +60,60 @@ def test_the_tables_means_and_paired_differences(
     assert "events − paper, svm: mean +12.5 points, higher in 2 of 2 pairs" in out
 
 
+def test_the_kinematic_columns_are_compared_with_the_pipelines_own(
+    across: ModuleType,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # with --kinematic: paper+kin and paper+events+kin columns, the latter against paper+kin
+    d = tmp_path / "matched-1-11"
+    d.mkdir()
+    (d / "test.parquet").touch()
+    for name, lr in (
+        ("paper", 0.50),
+        ("events", 0.60),
+        ("paper+events", 0.55),
+        ("paper_kin", 0.70),
+        ("paper+events_kin", 0.74),
+    ):
+        _eval(d / f"eval_{name}.json", lr, 0.5)
+    argv = ["x", "--out", str(tmp_path), "--pairs", "1:11", "--conditions", "matched"]
+    monkeypatch.setattr("sys.argv", [*argv, "--kinematic"])
+    monkeypatch.setattr(across, "_run", lambda *a: pytest.fail(f"ran {a}"))
+    across.main()
+    out = capsys.readouterr().out
+    head = "| pair | paper lr | paper svm | paper+kin lr | paper+kin svm | events lr | events svm"
+    assert head + " | paper+events lr | paper+events svm | paper+events+kin lr |" in out
+    assert "| 1→11 | 50.0 | 50.0 | 70.0 | 50.0 | 60.0 | 50.0 | 55.0 | 50.0 | 74.0 | 50.0 |" in out
+    assert "paper+events+kin − paper+kin, lr: mean +4.0 points" in out
+    assert "events − paper, lr: mean +10.0 points" in out
+    assert "paper+kin − " not in out  # the pipeline's own set is the base, not compared
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--pairs", "120-520"], "'120-520' is not TRAIN:TEST"),
+        (["--pairs"], "give at least one TRAIN:TEST pair"),
+        (["--permutations", "-1"], "--permutations must be ≥ 0"),
+    ],
+)
+def test_bad_arguments_are_usage_errors(
+    across: ModuleType,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    argv: list[str],
+    message: str,
+) -> None:
+    monkeypatch.setattr("sys.argv", ["x", *argv])
+    monkeypatch.setattr(across, "_run", lambda *a: pytest.fail(f"ran {a}"))
+    with pytest.raises(SystemExit) as info:
+        across.main()
+    assert info.value.code == 2 and message in capsys.readouterr().err
+
+
 def test_kinematics_are_asked_for_beside_centrality_only(across: ModuleType) -> None:
     assert across._variants("events", True) == [("", [])]
     assert across._variants("paper", True) == [("", []), ("_kin", ["--kinematic"])]
     assert across._variants("paper+events", False) == [("", [])]
-
-
-def test_a_pair_that_is_not_two_seeds_is_a_usage_error(
-    across: ModuleType, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    monkeypatch.setattr("sys.argv", ["x", "--pairs", "120-520"])
-    with pytest.raises(SystemExit) as info:
-        across.main()
-    assert info.value.code == 2 and "'120-520' is not TRAIN:TEST" in capsys.readouterr().err

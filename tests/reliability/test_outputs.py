@@ -117,6 +117,24 @@ def test_detect_outputs_on_one_file_are_refused(
     assert (tmp_path / "e.parquet").exists() and (tmp_path / "other.out").exists()
 
 
+def test_detect_plot_is_written_to_the_path_given(
+    capsys: pytest.CaptureFixture[str], inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    # before, a plot named without a suffix went to <name>.png (matplotlib's default), past
+    # the check on <name>: `-o e.png --plot e` replaced the events with the plot
+    refs = tmp_path / "refs.csv"
+    refs.write_text("episode_id,agent_id,t_cross\nep,car1,1.0\n")
+    events, plot = tmp_path / "e.png", tmp_path / "e"
+    argv = ["detect", inputs["csv"], "-o", events, "--references", refs, "--plot", plot]
+    code, _out, err = in_process(capsys, *argv)
+    assert code == 0, err
+    assert pl.read_parquet(events).columns[:2] == ["episode_id", "agent_id"]  # still the events
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, _out, err = in_process(capsys, *argv[:-1], events)  # the plot over the events: refused
+    assert code == 2
+    assert_one_line_error(err, "--plot", "the same file as -o")
+
+
 @pytest.mark.parametrize("link", ["symlink", "hardlink", "dotdot"])
 def test_output_aliasing_the_input_is_refused(
     capsys: pytest.CaptureFixture[str], inputs: dict[str, Path], tmp_path: Path, link: str
