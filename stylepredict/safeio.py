@@ -34,6 +34,7 @@ __all__ = [
     "OutputError",
     "atomic_output",
     "check_output",
+    "check_outputs",
     "describe_os_error",
     "require_regular_file",
     "write_parquet",
@@ -132,6 +133,33 @@ def check_output(output: PathLike, inputs: Iterable[PathLike] = ()) -> Path:
     if is_dir:
         raise OutputError(f"{out}: cannot write: is a folder (give a file name)")
     return resolved
+
+
+def check_outputs(
+    outputs: Iterable[tuple[str, PathLike | None]], inputs: Iterable[PathLike] = ()
+) -> None:
+    """``check_output`` for each of a command's outputs, and no two of them one file.
+
+    Args:
+        outputs: (option, path) per output (``None``: not asked for), the option naming it in
+            the error.
+        inputs: the paths the command reads.
+
+    Raises:
+        OutputError: an output is an input or a folder, or two outputs are one file (the same
+            path under two spellings, a symlink, or a hard link).
+    """
+    read = list(inputs)
+    seen: list[tuple[str, Path]] = []
+    for option, output in outputs:
+        if output is None:
+            continue
+        check_output(output, read)
+        path = Path(output)
+        for first, earlier in seen:
+            if _same(path, earlier):
+                raise OutputError(f"{option} {output}: the same file as {first}; give another")
+        seen.append((option, path))
 
 
 @contextlib.contextmanager

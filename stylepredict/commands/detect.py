@@ -333,23 +333,19 @@ def register(app: typer.Typer) -> None:
             )
         if references is not None and not references.exists():
             raise ConfigError(f"{references}: no such file")
-        from stylepredict.safeio import check_output
+        from stylepredict.safeio import check_outputs
 
-        read = [tracks, *([references] if references is not None else [])]
-        written_to: dict[Path, str] = {}
-        for flag, written in (
-            ("-o", output),
-            ("--features", features_out),
-            ("--markers", markers_out),
-            ("--scores", scores_out),
-            ("--plot", plot_out),
-            ("--matches", matches_out),
-        ):
-            if written is None:
-                continue
-            resolved = check_output(written, read)  # before any work: no input replaced
-            if (first := written_to.setdefault(resolved, flag)) != flag:  # nor another output
-                raise ConfigError(f"{flag} {written}: the same file as {first}; give another")
+        check_outputs(  # before any work: no output replaces an input or another output
+            (
+                ("-o", output),
+                ("--features", features_out),
+                ("--markers", markers_out),
+                ("--scores", scores_out),
+                ("--plot", plot_out),
+                ("--matches", matches_out),
+            ),
+            [tracks, *([references] if references is not None else [])],
+        )
         chosen = detector or DEFAULT_DETECTOR
         params = None
         if speed_limit is not None:  # checked before the tracks are read

@@ -206,15 +206,11 @@ def register(app: typer.Typer) -> None:
             position_noise=position_noise,
             seed=seed,
         )
-        from stylepredict.safeio import OutputError, check_output, write_parquet
+        from stylepredict.safeio import check_outputs, write_parquet
 
         params.weaving()
         params.alpha_rule()
-        check_output(output, [tracks])
-        if styles_out is not None:
-            check_output(styles_out, [tracks])
-            if check_output(styles_out) == check_output(output):
-                raise OutputError(f"{styles_out}: --styles and -o name the same file")
+        check_outputs((("-o", output), ("--styles", styles_out)), [tracks])
         df = _read(tracks, rate, drop_invalid)
         result = run_by_episode(df, params, "features")
         write_features(result, output, [tracks])

@@ -117,6 +117,27 @@ def test_detect_outputs_on_one_file_are_refused(
     assert (tmp_path / "e.parquet").exists() and (tmp_path / "other.out").exists()
 
 
+def test_outputs_that_are_one_file_under_two_names_are_refused(
+    capsys: pytest.CaptureFixture[str], inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    # features: --styles over -o (spelled with ..); detect: --features a hard link to -o's file
+    src = inputs["parquet"]
+    (tmp_path / "sub").mkdir()
+    out = tmp_path / "f.parquet"
+    styles = tmp_path / "sub" / ".." / "f.parquet"
+    code, _o, err = in_process(capsys, "features", src, "-o", out, "--styles", styles, "-q")
+    assert code == 2
+    assert_one_line_error(err, f"--styles {styles}: the same file as -o")
+    assert not out.exists()
+    events, linked = tmp_path / "e.parquet", tmp_path / "sub" / "linked.parquet"
+    events.write_bytes(b"old")
+    os.link(events, linked)
+    code, _o, err = in_process(capsys, "detect", inputs["csv"], "-o", events, "--features", linked)
+    assert code == 2
+    assert_one_line_error(err, f"--features {linked}: the same file as -o")
+    assert events.read_bytes() == b"old"
+
+
 def test_detect_plot_is_written_to_the_path_given(
     capsys: pytest.CaptureFixture[str], inputs: dict[str, Path], tmp_path: Path
 ) -> None:
