@@ -296,9 +296,9 @@ def match_events(
     ``outside`` beyond it, ``none`` without a detection in the window. A ``detection`` row
     gives its agent's nearest reference of the style and its verdict: ``true`` within
     ``precision_tol_s`` of one, ``ambiguous`` within it of an ambiguous reference only (left
-    out of precision; its ``t_ref`` is then that ambiguous reference's), ``false`` otherwise.
-    The found references are recall's hits, the true detections precision's, the ambiguous
-    ones ``n_precision_excluded``.
+    out of precision; its ``t_ref`` and ``direction_ref`` are then that ambiguous
+    reference's), ``false`` otherwise. The found references are recall's hits, the true
+    detections precision's, the ambiguous ones ``n_precision_excluded``.
 
     Args:
         events, references, tracks, style, reference_style, ambiguous, recall_tol_s,
