@@ -43,12 +43,24 @@ def score_rows(
     Returns:
         ``(detector, score)`` per detector and style of the references.
     """
-    from stylepredict.detection.schema import EVENT_STYLES
     from stylepredict.detection.scoring import score_events
+
+    return [
+        (name, score_events(ev, confirmed, tracks, style, ambiguous=ambiguous))
+        for name, ev, style in _cells(events, confirmed)
+    ]
+
+
+def _cells(
+    events: dict[str, pl.DataFrame], confirmed: pl.DataFrame
+) -> list[tuple[str, pl.DataFrame, str]]:
+    """(detector, events, style) for every detector and every style of the references, in
+    ``EVENT_STYLES`` order: what the scores and the matches are computed over."""
+    from stylepredict.detection.schema import EVENT_STYLES
 
     present = set(confirmed["style"].to_list())
     return [
-        (name, score_events(ev, confirmed, tracks, style, ambiguous=ambiguous))
+        (name, ev, style)
         for name, ev in events.items()
         for style in EVENT_STYLES
         if style in present
@@ -66,17 +78,14 @@ def match_rows(
     ``detector`` column first and the times on the input's clock (``origins``)."""
     import polars as pl
 
-    from stylepredict.detection.schema import EVENT_STYLES, shift_by_origin
+    from stylepredict.detection.schema import shift_by_origin
     from stylepredict.detection.scoring import MATCH_SCHEMA, match_events
 
-    present = set(confirmed["style"].to_list())
     parts = [
         match_events(ev, confirmed, tracks, style, ambiguous=ambiguous).select(
             pl.lit(name).alias("detector"), pl.all()
         )
-        for name, ev in events.items()
-        for style in EVENT_STYLES
-        if style in present
+        for name, ev, style in _cells(events, confirmed)
     ]
     table = (
         pl.concat(parts)
@@ -335,6 +344,7 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"{references}: no such file")
         from stylepredict.safeio import check_outputs
 
+        read_from = (tracks,) if references is None else (tracks, references)
         check_outputs(  # before any work: no output replaces an input or another output
             (
                 ("-o", output),
@@ -344,7 +354,7 @@ def register(app: typer.Typer) -> None:
                 ("--plot", plot_out),
                 ("--matches", matches_out),
             ),
-            [tracks, *([references] if references is not None else [])],
+            read_from,
         )
         chosen = detector or DEFAULT_DETECTOR
         params = None
@@ -427,11 +437,9 @@ def register(app: typer.Typer) -> None:
             if scores_out is not None:
                 rows = [_json_row(name, score) for name, score in scores]
                 payload = {"tracks": str(tracks), "references": source, "scores": rows}
-                read_from = (tracks,) if references is None else (tracks, references)
                 write_text(dumps(payload) + "\n", scores_out, inputs=read_from)
             if matches_out is not None:
                 table = match_rows(df, runs, *refs, origins)
-                read_from = (tracks,) if references is None else (tracks, references)
                 _write_table(table, matches_out, read_from)
                 over = f"{len(runs)} detectors, " if len(runs) > 1 else ""
                 counts = _outcome_counts(table)

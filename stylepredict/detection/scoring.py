@@ -254,6 +254,21 @@ def nearest_offsets(
     )
 
 
+def _nearest_of(
+    times: dict[tuple[str, str], np.ndarray],
+    sides: dict[tuple[str, str], np.ndarray],
+    key: tuple[str, str],
+    t: float,
+) -> tuple[float, str | None] | None:
+    """The time nearest ``t`` among an agent's (``_by_agent``) and its side
+    (``_directions_by_agent``, None where not stated); None where the agent has none."""
+    got = times.get(key)
+    if got is None or got.size == 0:
+        return None
+    j = int(np.argmin(np.abs(got - t)))
+    return float(got[j]), (sides[key][j] if key in sides else None)
+
+
 def _ambiguous_by_agent(
     ambiguous: pl.DataFrame | None, style: str
 ) -> dict[tuple[str, str], np.ndarray]:
@@ -336,23 +351,20 @@ def match_events(
     for ep, ag, t, side in det.select(
         "episode_id", "agent_id", "t", pl.col("direction") if has_dir else pl.lit(None)
     ).iter_rows():
-        refs = ref_t.get((ep, ag), np.zeros(0))
-        amb = amb_t.get((ep, ag), np.zeros(0))
-        verdict = _verdict(t, refs, amb, precision_tol_s)
-        if verdict == AMBIGUOUS:  # the ambiguous reference that leaves it out of precision
-            j = int(np.argmin(np.abs(amb - t)))
-            amb_side = amb_sides[ep, ag][j] if (ep, ag) in amb_sides else None
-            row = ("detection", ep, ag, style, float(amb[j]), t, t - amb[j], verdict, amb_side)
-            rows.append((*row, side))
-            continue
-        if refs.size == 0:
+        key = (ep, ag)
+        empty = np.zeros(0)
+        verdict = _verdict(t, ref_t.get(key, empty), amb_t.get(key, empty), precision_tol_s)
+        # the reference it is judged by: the ambiguous one that leaves it out of precision
+        near = (
+            _nearest_of(amb_t, amb_sides, key, t)
+            if verdict == AMBIGUOUS
+            else _nearest_of(ref_t, ref_sides, key, t)
+        )
+        if near is None:
             rows.append(("detection", ep, ag, style, None, t, None, verdict, None, side))
             continue
-        j = int(np.argmin(np.abs(refs - t)))
-        ref_side = ref_sides[ep, ag][j] if (ep, ag) in ref_sides else None
-        rows.append(
-            ("detection", ep, ag, style, float(refs[j]), t, t - refs[j], verdict, ref_side, side)
-        )
+        t_near, near_side = near
+        rows.append(("detection", ep, ag, style, t_near, t, t - t_near, verdict, near_side, side))
     return pl.DataFrame(rows, schema=MATCH_SCHEMA, orient="row")
 
 
