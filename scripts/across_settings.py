@@ -95,6 +95,17 @@ def accuracies(d: Path, kinematic: bool = False) -> dict[tuple[str, str], float]
     return acc
 
 
+def _mean_interval(diff: np.ndarray) -> str:
+    """``; 95 % interval of the mean [lo, hi]`` over the pairs (Student's t; the pairs are
+    independent draws of both settings), or nothing for a single pair."""
+    if diff.size < 2:
+        return ""
+    from scipy import stats
+
+    half = stats.t.ppf(0.975, diff.size - 1) * diff.std(ddof=1) / np.sqrt(diff.size)
+    return f"; 95 % interval of the mean [{diff.mean() - half:+.1f}, {diff.mean() + half:+.1f}]"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=Path("across-settings"))
@@ -150,7 +161,7 @@ def main() -> None:
                 print(
                     f"- {fs} − {base}, {m}: mean {diff.mean():+.1f} points, "
                     f"higher in {(diff > 0).sum()} of {diff.size} pairs "
-                    f"(range {diff.min():+.1f} … {diff.max():+.1f})"
+                    f"(range {diff.min():+.1f} … {diff.max():+.1f}){_mean_interval(diff)}"
                 )
 
 

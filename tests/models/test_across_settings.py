@@ -58,6 +58,8 @@ def test_the_tables_means_and_paired_differences(
         "events − paper, lr: mean +5.0 points, higher in 1 of 2 pairs (range -2.0 … +12.0)" in out
     )
     assert "events − paper, svm: mean +12.5 points, higher in 2 of 2 pairs" in out
+    # +12 and −2: sd 9.90, se 7.0, t(0.975, 1 df) 12.706 → 5.0 ± 88.9
+    assert "(range -2.0 … +12.0); 95 % interval of the mean [-83.9, +93.9]" in out
 
 
 def test_the_kinematic_columns_are_compared_with_the_pipelines_own(
