@@ -149,11 +149,16 @@ def train_compare_task(
     **COMMON,
 )
 def score_task(
-    features_path: str, bundle_dir: str, root: str, tracks_path: str | None = None
+    features_path: str,
+    bundle_dir: str,
+    root: str,
+    tracks_path: str | None = None,
+    source: str | None = None,
+    model_uri: str = "",
 ) -> dict[str, Any]:
-    """One feature table (and its tracks) → per-agent predictions and events (scores Parquet);
-    a cheung model also reads the tracks."""
+    """One feature table (and its tracks) → per-agent predictions and events (scores Parquet,
+    named after the ``source`` log); a cheung model also reads the tracks."""
     from stylepredict.pipeline.nightly import score_step
 
     start_task("score")
-    return score_step(features_path, bundle_dir, root, tracks_path)
+    return score_step(features_path, bundle_dir, root, tracks_path, source, model_uri)

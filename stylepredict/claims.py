@@ -50,6 +50,7 @@ __all__ = [
     "finish",
     "is_complete",
     "ready_logs",
+    "release",
     "worker_id",
 ]
 
@@ -287,3 +288,24 @@ def finish(folder: str | Path, key: str, status: str, *, worker: str | None = No
         os.replace(tmp, target)
     except OSError as exc:
         raise ClaimError(f"{target}: cannot write: {exc.strerror}") from None
+
+
+def release(folder: str | Path, key: str, *, worker: str | None = None) -> bool:
+    """Give back this worker's unfinished claim (delete it), so the next run takes the log again.
+
+    For a run that stopped before it could judge the log (no model, MLflow unreachable): the
+    log is not at fault, so it is neither ``done`` nor ``failed``. A claim that is finished, or
+    held by another worker, is left as it is.
+
+    Returns:
+        True when a claim was given back.
+    """
+    me = worker or worker_id()
+    target = Path(folder) / CLAIMS_DIR / f"{_safe_key(key)}.json"
+    held = _read(target)
+    if held is None or held.get("worker") != me or held.get("status") != "claimed":
+        return False
+    with contextlib.suppress(FileNotFoundError):
+        target.unlink()
+        return True
+    return False

@@ -26,7 +26,7 @@ import math
 import os
 import sys
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from datetime import date, datetime
 from pathlib import Path
@@ -202,6 +202,13 @@ def print_drop_report(report: Any) -> None:
     for detail in report.details:
         console.print(detail, style="yellow", markup=False)
     console.print(f"[yellow]dropped:[/] {report.summary()}")
+
+
+def print_warnings(lines: Iterable[str]) -> None:
+    """What a reader assumed or accepted (``InputTracks.warnings``), in yellow on stderr."""
+    console = stderr_console()
+    for w in lines:
+        console.print(w, style="yellow", markup=False, highlight=False, soft_wrap=True)
 
 
 @contextmanager

@@ -324,7 +324,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Detect lane changes, overtakes, weaving and overspeeding → events Parquet (times on
         the input's own clock)."""
-        from stylepredict.commands._output import print_drop_report
+        from stylepredict.commands._output import print_drop_report, print_warnings
         from stylepredict.detection import DEFAULT_DETECTOR, detect, on_input_axis
         from stylepredict.detection.features import event_features
         from stylepredict.errors import ConfigError
@@ -380,6 +380,7 @@ def register(app: typer.Typer) -> None:
                 tracks, topic=topic, rate=rate, on_invalid=on_invalid, min_agents=1
             )
             df = ingested.tracks
+            print_warnings(ingested.warnings)
             print_drop_report(ingested.report)
             topics = [t for ep in ingested.episodes for t in ep.topic.split(",") if t]
             t0_ns = _first_log_time(tracks, topics)
@@ -388,9 +389,10 @@ def register(app: typer.Typer) -> None:
 
             # a tracks table, or a log or dataset (NGSIM feet, highD 25 Hz) converted by ingest
             # an episode of one vehicle is no error here: its own kinematics still show events
-            df, report, origins = read_input(
+            df, report, origins, read_warnings = read_input(
                 tracks, topic=topic, rate=rate, on_invalid=on_invalid, min_agents=1
             )
+            print_warnings(read_warnings)
             print_drop_report(report)
         refs, label = None, ""
         if references is not None:  # read before detecting: a bad file fails fast

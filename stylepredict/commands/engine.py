@@ -28,10 +28,13 @@ FEATURES_EXAMPLE = (
 
 
 def _read(path: Path, rate: float, drop_invalid: bool) -> pl.DataFrame:
-    from stylepredict.commands._output import print_drop_report
+    from stylepredict.commands._output import print_drop_report, print_warnings
     from stylepredict.ingest import read_input
 
-    tracks, report, _ = read_input(path, rate=rate, on_invalid="drop" if drop_invalid else "raise")
+    tracks, report, _, read_warnings = read_input(
+        path, rate=rate, on_invalid="drop" if drop_invalid else "raise"
+    )
+    print_warnings(read_warnings)
     print_drop_report(report)
     return tracks
 

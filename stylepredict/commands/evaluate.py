@@ -137,7 +137,7 @@ def record_evaluation(
         return {"run": run.info, **logged}
 
 
-def _print_record(logged: dict[str, Any]) -> None:
+def _print_record(logged: dict[str, Any], reads: str) -> None:
     from stylepredict.commands._output import info
     from stylepredict.tracking import browse_hint
 
@@ -151,7 +151,8 @@ def _print_record(logged: dict[str, Any]) -> None:
         useful = "" if champion["beats_majority"] else " (does not beat the majority class)"
         info(
             f"registered {champion['model']} as {reg['name']}@{reg['alias']} "
-            f"(version {reg['version']}){useful}"
+            f"(version {reg['version']}, reading {reads}){useful}: `stylepredict score` and "
+            "the nightly flow now use it"
         )
 
 
@@ -434,7 +435,10 @@ def register(app: typer.Typer) -> None:
                     feature_set,
                     detector,
                 )
-                _print_record(logged)
+                reads = f"the {feature_set} feature set " + (
+                    "with speed/acceleration summaries" if kinematic else "without kinematics"
+                )
+                _print_record(logged, reads)
                 payload["mlflow"] = {
                     "run": logged["run"],
                     "models": logged["models"],

@@ -6,6 +6,7 @@ Heavy imports (matplotlib, torch, highway-env, mlflow) happen inside the command
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import typer
@@ -171,20 +172,19 @@ def annotate(
         params = replace(params, window=window)
     if write_layout and layout is None:
         layout = out.with_name(f"{out.stem}.layout.json")
-    model_dir: Path | None = None
-    if model is not None:
-        from stylepredict.commands.score import resolve_model
+    from stylepredict.commands.score import model_bundle
 
-        model_dir = resolve_model(model)
-    result = annotate_log(
-        log,
-        out,
-        params=params,
-        model=model_dir,
-        topic=topic,
-        frame_id=frame_id,
-        layout=layout if write_layout else None,
-    )
+    with contextlib.ExitStack() as stack:
+        model_dir = stack.enter_context(model_bundle(model))[0] if model is not None else None
+        result = annotate_log(
+            log,
+            out,
+            params=params,
+            model=model_dir,
+            topic=topic,
+            frame_id=frame_id,
+            layout=layout if write_layout else None,
+        )
     typer.echo(
         f"wrote {result.path}: {result.copied} original messages copied, "
         f"{result.behavior_messages} BehaviorArray + {result.scene_messages} SceneUpdate "

@@ -9,7 +9,10 @@ agent (``episode_id, agent_id, behavior, p_aggressive, dominant_style``, the det
 
 from __future__ import annotations
 
+import contextlib
 import json
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -17,8 +20,14 @@ import typer
 URI_MARK = ":/"  # models:/…, runs:/…, file:/…
 
 
-def resolve_model(model: str) -> Path:
-    """A scoring bundle folder: ``model`` when it is a folder, else fetched from MLflow by URI.
+@contextlib.contextmanager
+def model_bundle(model: str) -> Iterator[tuple[Path, str]]:
+    """A scoring bundle folder and where it came from, for as long as the block runs.
+
+    ``model`` is a bundle folder (used as it is) or an MLflow URI: an alias
+    (``models:/NAME@ALIAS``) is resolved to the version it points to now, which is downloaded
+    into a temporary folder removed when the block ends. The second value is that version's
+    URI (``models:/NAME/VERSION``) or the folder's absolute path.
 
     Raises:
         ConfigError: neither a folder nor a URI.
@@ -28,14 +37,17 @@ def resolve_model(model: str) -> Path:
 
     path = Path(model)
     if path.is_dir():
-        return path
+        yield path, str(path.resolve())
+        return
     if URI_MARK not in model:
         raise ConfigError(
             f"--model {model}: no such folder, and not an MLflow model URI (models:/NAME@ALIAS)"
         )
-    from stylepredict.tracking import download_model
+    from stylepredict.tracking import download_model, resolve_model_uri
 
-    return download_model(model)
+    uri = resolve_model_uri(model)
+    with tempfile.TemporaryDirectory(prefix="stylepredict-model-") as tmp:
+        yield download_model(uri, tmp), uri
 
 
 def register(app: typer.Typer) -> None:
@@ -66,35 +78,70 @@ def register(app: typer.Typer) -> None:
 
         Example: stylepredict score drive.mcap -o scores.parquet
         """
+        from stylepredict.commands._output import print_warnings, stderr_console
         from stylepredict.errors import ConfigError
+        from stylepredict.models.base import ModelError
         from stylepredict.models.bundle import load_scoring_model
         from stylepredict.models.serving import check_servable
-        from stylepredict.pipeline.score import score_inputs
+        from stylepredict.pipeline.score import score_batch
+        from stylepredict.safeio import check_output
 
         for path in inputs:
             if not path.exists():
                 raise ConfigError(f"{path}: no such file or folder")
-        bundle = load_scoring_model(resolve_model(model))
-        check_servable(bundle, f"--model {model}")
-        scores = score_inputs(inputs, bundle, rate=rate, topic=topic)
-        try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            scores.write_parquet(out)
-        except OSError as exc:
-            raise ConfigError(f"cannot write {out}: {exc}") from None
+        check_output(out, inputs)
+        with model_bundle(model) as (folder, uri):
+            bundle = load_scoring_model(folder)
+            check_servable(bundle, f"--model {model}")
+            batch = score_batch(inputs, bundle, rate=rate, topic=topic, model_uri=uri)
+        scores = batch.scores
+        print_warnings(batch.warnings)
+        if scores.height:
+            try:
+                out.parent.mkdir(parents=True, exist_ok=True)
+                scores.write_parquet(out)
+            except OSError as exc:
+                raise ConfigError(f"cannot write {out}: {exc}") from None
         aggressive = int((scores["behavior"] == "aggressive").sum())
+        window = bundle.engine.window
+        short = int((scores["n_frames"] < window).sum())
         summary = {
-            "out": str(out),
+            "out": str(out) if scores.height else None,
             "model": model,
+            "model_uri": uri,
             "model_name": bundle.name,
+            "feature_set": bundle.feature_set,
             "inputs": len(inputs),
+            "inputs_failed": len(batch.failures),
             "agents": scores.height,
             "aggressive": aggressive,
+            "agents_shorter_than_window": short,
+            "failures": [
+                {"file": path, "error": " ".join(str(exc).split())} for path, exc in batch.failures
+            ],
         }
         if as_json:
             typer.echo(json.dumps(summary))
         else:
+            written = f"→ {out}" if scores.height else "(nothing written)"
             typer.echo(
-                f"scored {scores.height} agents of {len(inputs)} input(s) with {bundle.name} "
-                f"({model}): {aggressive} aggressive → {out}"
+                f"scored {scores.height} agents of {len(inputs) - len(batch.failures)} input(s) "
+                f"with {bundle.name} on {bundle.feature_set} features ({uri}): "
+                f"{aggressive} aggressive {written}"
+            )
+            if short:
+                typer.echo(
+                    f"{short} agent(s) observed for fewer frames than the model's window "
+                    f"({window}): judged on less than one window (n_frames in the scores)"
+                )
+        if batch.failures:
+            err = stderr_console()
+            for failed, why in batch.failures:
+                err.print(
+                    f"  {failed}: {' '.join(str(why).split())}", highlight=False, soft_wrap=True
+                )
+            # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
+            raise ModelError(
+                f"{len(batch.failures)} of {len(inputs)} input(s) could not be scored "
+                "(listed above; the others were scored)"
             )

@@ -370,7 +370,8 @@ TRACKS_TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
 
 
 class InputTracks(NamedTuple):
-    """What ``read_input`` read: the tracks, what was dropped, and the episodes' origins.
+    """What ``read_input`` read: the tracks, what was dropped, the episodes' origins, and the
+    reader's warnings.
 
     Attributes:
         tracks: the tracks table (each episode's ``t`` from its first frame, SPEC §1).
@@ -379,11 +380,15 @@ class InputTracks(NamedTuple):
             (``t_input = t + origin``; episodes missing from it start at 0): a CSV's ``t``
             column, a dataset reader's time (highD ``frame / rate``, NGSIM seconds from the
             file's first ``Global_Time``). A log's is its first message's time (not given).
+        warnings: what the reader assumed or accepted, one line each (a highD file without
+            its recording meta file read at 25 Hz, a log read up to its truncation): a command
+            prints them, as ``ingest`` does.
     """
 
     tracks: pl.DataFrame
     report: DropReport
     origins: dict[str, float]
+    warnings: tuple[str, ...] = ()
 
 
 def read_input(
@@ -411,7 +416,8 @@ def read_input(
             (a lone vehicle still has its own kinematics).
 
     Returns:
-        The tracks table, what was dropped, and the episodes' origins (``InputTracks``).
+        The tracks table, what was dropped, the episodes' origins and the reader's warnings
+        (``InputTracks``).
 
     Raises:
         IngestError, TracksError: the input cannot be read (naming the file).
@@ -440,7 +446,7 @@ def read_input(
     origins = {
         ep.episode_id: float(ep.extra["t0_s"]) for ep in result.episodes if ep.extra.get("t0_s")
     }
-    return InputTracks(result.tracks, result.report, origins)
+    return InputTracks(result.tracks, result.report, origins, tuple(result.warnings))
 
 
 def ingest_files(

@@ -115,11 +115,19 @@ def _header(path: Path, skip_blank: bool = False) -> list[str]:
 
 
 def _read(path: Path, **kw: object) -> pl.DataFrame:
+    """A dataset's CSV, each column's type inferred from all its rows (a column written ``0``
+    for its first 10,000 rows and ``45.27`` later is a number column, not a parse error), and
+    blanks around the header's names dropped (``Vehicle_ID, Frame_ID``, as the layout test
+    reads them)."""
     try:
-        return pl.read_csv(path, infer_schema_length=10000, **kw)  # type: ignore[arg-type]
+        df = pl.read_csv(path, infer_schema_length=None, **kw)  # type: ignore[arg-type]
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
+    names = {c: c.strip() for c in df.columns if c != c.strip()}
+    if clash := sorted({n for n in names.values() if n in df.columns}):
+        raise DatasetFormatError(f"column {clash[0]!r} is in the header twice", file=str(path))
+    return df.rename(names) if names else df
 
 
 def _numeric(df: pl.DataFrame, cols: Mapping[str, pl.DataType], path: Path) -> pl.DataFrame:
@@ -128,8 +136,10 @@ def _numeric(df: pl.DataFrame, cols: Mapping[str, pl.DataType], path: Path) -> p
         if col not in df.columns:
             raise DatasetFormatError(f"missing column {col!r}", file=str(path), field=col)
         src = df[col]
-        if dtype.is_integer() and src.dtype == pl.String:  # a number column with a bad cell
-            src = src.cast(pl.Float64, strict=False)  # (so that "5.0" reads as a number does)
+        if src.dtype == pl.String:  # a number column with a bad cell, or blanks around cells
+            src = src.str.strip_chars()
+            if dtype.is_integer():  # (so that "5.0" reads as a number does)
+                src = src.cast(pl.Float64, strict=False)
         cast = src.cast(dtype, strict=False)
         bad = cast.is_null() & df[col].is_not_null()
         if dtype.is_integer() and src.dtype.is_float():  # 5.7 is no id (the cast truncates)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict
 from functools import lru_cache
@@ -99,3 +100,15 @@ def finish(marker: Path, result: dict[str, Any]) -> dict[str, Any]:
     tmp.write_text(json.dumps(result, indent=1, default=str))
     tmp.replace(marker)
     return result
+
+
+def log_stem(path: str | Path) -> str:
+    """The log's name in a step's output file: the name without its suffix, and without the
+    cache key an earlier step's output added (``drive-2026-12-25.csv``,
+    ``drive-2026-12-25-<key>.parquet`` and ``drive-2026-12-25-<key>.features.parquet`` all
+    give ``drive-2026-12-25``)."""
+    name = Path(path).name
+    name = (
+        name[: -len(".features.parquet")] if name.endswith(".features.parquet") else Path(name).stem
+    )
+    return re.sub(rf"-[0-9a-f]{{{KEY_CHARS}}}$", "", name)

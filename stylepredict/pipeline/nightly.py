@@ -21,8 +21,8 @@ from typing import Any
 
 import polars as pl
 
-from stylepredict.claims import DEFAULT_SETTLE_S, claim, finish, ready_logs
-from stylepredict.pipeline.cache import cache_key, input_hash
+from stylepredict.claims import DEFAULT_SETTLE_S, claim, finish, ready_logs, release
+from stylepredict.pipeline.cache import cache_key, input_hash, log_stem
 from stylepredict.pipeline.cache import done as _done
 from stylepredict.pipeline.cache import finish as _finish
 
@@ -88,19 +88,39 @@ def new_logs(
     return out
 
 
+def release_unrecorded(folder: str | Path, new: list[tuple[str, str]]) -> list[str]:
+    """Give back the claims of ``new`` logs that no outcome was recorded for (a run that stopped
+    before ``record``: no model, MLflow unreachable), so the next run takes them again; return
+    those logs."""
+    return [path for path, digest in new if release(folder, digest)]
+
+
 def score_step(
     features_path: str | Path,
     bundle_dir: str | Path,
     root: str | Path,
     tracks_path: str | Path | None = None,
+    source: str | Path | None = None,
+    model_uri: str = "",
 ) -> dict[str, Any]:
-    """Score the agents of one feature table with a scoring bundle → ``root/scores/*.parquet``.
+    """Score the agents of one feature table with a scoring bundle →
+    ``root/scores/<log>-<key>.parquet``.
 
     The features must have been computed with the bundle's engine parameters (the nightly flow
     runs the features step with them). With ``tracks_path`` (the tracks the features came
     from) the scores hold each agent's detected events (``pipeline.score``), models that read
     events can be scored, and a cheung bundle reads them; an rnn bundle reads the polynomials
-    the features step wrote beside the features (``*.polynomials.parquet``).
+    the features step wrote beside the features (``*.polynomials.parquet``). The events'
+    times are on the log's own clock (the origins the ingest step kept in the tracks file).
+
+    Args:
+        features_path: the features step's per-agent table.
+        bundle_dir: the scoring bundle folder.
+        root: the data folder.
+        tracks_path: the tracks the features came from.
+        source: the log they came from (the ``source`` column and the file's name; default
+            the features file).
+        model_uri: where the bundle came from (the ``model_uri`` column; default the folder).
 
     Raises:
         ModelError: the table lacks a column the model reads, or the bundle is unusable.
@@ -108,19 +128,27 @@ def score_step(
     from stylepredict.models.bundle import load_scoring_model
     from stylepredict.pipeline.score import score_features
 
-    key = cache_key("score", [features_path, bundle_dir, *([tracks_path] if tracks_path else [])])
-    out = Path(root) / "scores" / f"{Path(features_path).name.split('-')[0]}-{key}.parquet"
+    key = cache_key(
+        "score",
+        [features_path, bundle_dir, *([tracks_path] if tracks_path else [])],
+        source=source,
+        model_uri=model_uri,
+    )
+    out = Path(root) / "scores" / f"{log_stem(source or features_path)}-{key}.parquet"
     marker = out.with_suffix(".done.json")
     if (done := _done(marker)) is not None:
         return done
     model = load_scoring_model(bundle_dir)
     polys = Path(str(features_path).replace(".features.parquet", ".polynomials.parquet"))
+    tracks, origins = _tracks(tracks_path) if tracks_path is not None else (None, None)
     scores = score_features(
         pl.read_parquet(features_path),
         model,
-        str(features_path),
+        str(source or features_path),
         polynomials=pl.read_parquet(polys) if model.input == "sequences" else None,
-        tracks=_tracks(tracks_path) if tracks_path is not None else None,
+        tracks=tracks,
+        origins=origins,
+        model_uri=model_uri or str(bundle_dir),
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     scores.write_parquet(out)
@@ -136,12 +164,11 @@ def score_step(
     )
 
 
-def _tracks(path: str | Path | None) -> pl.DataFrame | None:
-    if path is None:
-        return None
-    from stylepredict.tracks import read_tracks
+def _tracks(path: str | Path) -> tuple[pl.DataFrame, dict[str, float]]:
+    from stylepredict.tracks import read_tracks_with_origins
 
-    return read_tracks(path)[0]
+    tracks, _, origins = read_tracks_with_origins(path)
+    return tracks, origins
 
 
 def record(

@@ -1,18 +1,24 @@
 """Scoring: a trained model's predictions for every agent of new logs or tracks.
 
-``score_inputs(paths, bundle)`` reads each input (a log through ``stylepredict.ingest``, or a
+``score_inputs(paths, bundle)`` (or ``score_batch``, which goes on past an input that cannot
+be scored and lists it) reads each input (a log through ``stylepredict.ingest``, or a
 tracks Parquet/CSV), runs the engine **with the model's own engine parameters**, detects the
 events with the model's detector, builds the model's own feature set
 (``models.feature_sets.model_table``), takes the model's feature columns in its order, and
 returns one row per agent::
 
-    episode_id, agent_id, behavior, p_aggressive, dominant_style,
+    episode_id, agent_id, behavior, p_aggressive, dominant_style, n_frames, duration_s,
     n_lane_change, n_sudden_lane_change, n_overtaking, n_weaving, n_overspeeding,
-    events, event_detector, source
+    events, event_detector, model, model_uri, source
 
 ``behavior`` is the most probable class and ``p_aggressive`` its probability of
-``aggressive``. ``n_<style>`` counts the agent's detected events of each style (a sudden lane
-change is also counted as a lane change), ``events`` lists them in time order as structs
+``aggressive``. ``n_frames`` and ``duration_s`` say how long the agent was observed (an agent
+seen for fewer frames than the model's window is judged on less than one window: filter on
+them). ``model`` names the classifier and ``model_uri`` where it came from (the registered
+version an alias pointed to, ``models:/stylepredict-behavior/3``, or the bundle folder), so
+two score files made by different models can be told apart. ``n_<style>`` counts the agent's
+detected events of each style (a sudden lane change is also counted as a lane change),
+``events`` lists them in time order as structs
 ``{style, t, t_start, t_end, direction, score}`` (times in seconds on the input's own ``t``
 axis), ``event_detector`` names the detector. Scored from a feature table without its tracks
 (``score_features(..., tracks=None)``), the event columns are null.
@@ -26,7 +32,8 @@ end of the track.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,8 +41,9 @@ import numpy as np
 import polars as pl
 
 from stylepredict.detection import EVENT_STYLES, on_input_axis
-from stylepredict.engine.features import run_engine
+from stylepredict.engine.features import OBSERVATION_COLUMNS, run_engine
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS, STYLES
+from stylepredict.errors import StylePredictError
 from stylepredict.models.bundle import ScoringModel
 from stylepredict.models.feature_sets import detected_events, model_table
 
@@ -49,9 +57,13 @@ SCORE_COLUMNS = (
     "behavior",
     "p_aggressive",
     "dominant_style",
+    "n_frames",
+    "duration_s",
     *EVENT_COUNT_COLUMNS,
     "events",
     "event_detector",
+    "model",
+    "model_uri",
     "source",
 )
 EVENT_FIELDS: dict[str, pl.DataType] = {
@@ -68,9 +80,13 @@ SCORE_SCHEMA: dict[str, pl.DataType] = {
     "behavior": pl.String(),
     "p_aggressive": pl.Float64(),
     "dominant_style": pl.String(),
+    "n_frames": pl.Int64(),
+    "duration_s": pl.Float64(),
     **{c: pl.Int64() for c in EVENT_COUNT_COLUMNS},
     "events": pl.List(pl.Struct(EVENT_FIELDS)),
     "event_detector": pl.String(),
+    "model": pl.String(),
+    "model_uri": pl.String(),
     "source": pl.String(),
 }
 DOMINANT_QUANTILE = 0.75  # per-agent SLE_max quantile that normalises each style
@@ -139,6 +155,7 @@ def score_features(
     tracks: pl.DataFrame | None = None,
     events: pl.DataFrame | None = None,
     origins: dict[str, float] | None = None,
+    model_uri: str = "",
 ) -> pl.DataFrame:
     """Predictions, dominant styles and events for a per-agent feature table (``SCORE_SCHEMA``).
 
@@ -152,13 +169,7 @@ def score_features(
         events: their events (default: detected on ``tracks`` with the model's detector).
         origins: per episode, where the tracks' ``t = 0`` lies on the input's clock
             (``ingest.read_input``): the listed events' times are given on that clock.
-
-    Args:
-        features: the engine's per-agent features (computed with ``model.engine``).
-        model: the bundle.
-        source: the input's name.
-        polynomials: the engine's per-frame polynomials (needed by an rnn bundle).
-        tracks: the tracks (needed by a cheung bundle).
+        model_uri: where the model came from (the ``model_uri`` column; empty if not given).
 
     Raises:
         ModelError: the table lacks a column the model reads, an input the model needs is not
@@ -174,6 +185,7 @@ def score_features(
     keys = preds.select("episode_id", "agent_id")
     return (
         preds.join(dominant_styles(features), on=["episode_id", "agent_id"], how="left")
+        .join(observed(features), on=["episode_id", "agent_id"], how="left")
         .join(
             agent_events(
                 keys,
@@ -182,8 +194,25 @@ def score_features(
             ),
             on=["episode_id", "agent_id"],
         )
-        .with_columns(pl.lit(source, pl.String).alias("source"))
+        .with_columns(
+            pl.lit(model.name, pl.String).alias("model"),
+            pl.lit(model_uri, pl.String).alias("model_uri"),
+            pl.lit(source, pl.String).alias("source"),
+        )
         .select(pl.col(c).cast(dt) for c, dt in SCORE_SCHEMA.items())
+    )
+
+
+def observed(features: pl.DataFrame) -> pl.DataFrame:
+    """``episode_id, agent_id, n_frames, duration_s``: how long each agent was observed (null
+    where the feature table lacks the engine's observation columns)."""
+    return features.select(
+        pl.col("episode_id").cast(pl.String),
+        pl.col("agent_id").cast(pl.String),
+        *(
+            pl.col(c) if c in features.columns else pl.lit(None, SCORE_SCHEMA[c]).alias(c)
+            for c in OBSERVATION_COLUMNS
+        ),
     )
 
 
@@ -208,13 +237,70 @@ def score_tracks(
     model: ScoringModel,
     source: str,
     origins: dict[str, float] | None = None,
+    model_uri: str = "",
 ) -> pl.DataFrame:
     """Run the engine with the model's parameters on ``tracks`` and score every agent (event
     times on the input's clock where ``origins`` are given: ``score_features``)."""
     result = run_engine(tracks, model.engine)
     return score_features(
-        result.features, model, source, result.polynomials, tracks, origins=origins
+        result.features,
+        model,
+        source,
+        result.polynomials,
+        tracks,
+        origins=origins,
+        model_uri=model_uri,
     )
+
+
+@dataclass
+class ScoredBatch:
+    """The scores of the inputs that could be scored, why the others could not, and what the
+    readers assumed (``InputTracks.warnings``)."""
+
+    scores: pl.DataFrame
+    failures: list[tuple[str, StylePredictError]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def score_batch(
+    paths: Iterable[str | Path],
+    model: ScoringModel,
+    rate: float = DEFAULT_RATE_HZ,
+    topic: str | None = None,
+    model_uri: str = "",
+    progress: Callable[[str], None] | None = None,
+) -> ScoredBatch:
+    """Score every agent of every input that can be scored (``SCORE_COLUMNS``, inputs in the
+    given order); an input that cannot be read or scored is listed in ``failures`` with its
+    error and the others are still scored.
+
+    Args:
+        paths: logs, dataset files or tracks tables.
+        model: the scoring model.
+        rate: the grid rate for logs and CSV [Hz].
+        topic: the topic to read the tracks from.
+        model_uri: where the model came from (the ``model_uri`` column).
+        progress: called with each input's path once it is done (scored or failed).
+    """
+    frames = []
+    failures: list[tuple[str, StylePredictError]] = []
+    warnings: list[str] = []
+    for p in paths:
+        try:
+            read = _read(p, rate=rate, topic=topic)
+            warnings += read.warnings
+            frames.append(
+                score_tracks(read.tracks, model, str(p), origins=read.origins, model_uri=model_uri)
+            )
+        except StylePredictError as exc:
+            failures.append((str(p), exc))
+        if progress is not None:
+            progress(str(p))
+    scores = (
+        pl.concat(frames, how="vertical_relaxed") if frames else pl.DataFrame(schema=SCORE_SCHEMA)
+    )
+    return ScoredBatch(scores, failures, warnings)
 
 
 def score_inputs(
@@ -222,16 +308,20 @@ def score_inputs(
     model: ScoringModel,
     rate: float = DEFAULT_RATE_HZ,
     topic: str | None = None,
+    model_uri: str = "",
 ) -> pl.DataFrame:
     """Score every agent of every input (``SCORE_COLUMNS``, inputs in the given order).
 
     Raises:
-        ConfigError, IngestError, TracksError, ModelError: an input that cannot be scored.
+        ConfigError, IngestError, TracksError, ModelError: an input that cannot be scored (the
+            first one; ``score_batch`` scores the others and lists every failure).
     """
     frames = []
     for p in paths:
         read = _read(p, rate=rate, topic=topic)
-        frames.append(score_tracks(read.tracks, model, str(p), origins=read.origins))
+        frames.append(
+            score_tracks(read.tracks, model, str(p), origins=read.origins, model_uri=model_uri)
+        )
     if not frames:
         return pl.DataFrame(schema=SCORE_SCHEMA)
     return pl.concat(frames, how="vertical_relaxed")

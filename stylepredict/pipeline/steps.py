@@ -21,7 +21,7 @@ import polars as pl
 
 from stylepredict.detection.names import DEFAULT_DETECTOR
 from stylepredict.engine.features import EngineParams, run_engine, write_features
-from stylepredict.pipeline.cache import cache_key, jsonable
+from stylepredict.pipeline.cache import cache_key, jsonable, log_stem
 from stylepredict.pipeline.cache import done as _done
 from stylepredict.pipeline.cache import finish as _finish
 
@@ -99,7 +99,7 @@ def features_step(
     from stylepredict.tracks import read_tracks
 
     key = cache_key("features", [tracks_path], params=params)
-    base = Path(root) / "features" / f"{Path(tracks_path).stem.split('-')[0]}-{key}"
+    base = Path(root) / "features" / f"{log_stem(tracks_path)}-{key}"
     marker = base.with_suffix(".done.json")
     if (done := _done(marker)) is not None:
         return done

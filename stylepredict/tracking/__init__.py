@@ -25,6 +25,7 @@ from stylepredict.tracking.models import (
     download_model,
     log_behavior_model,
     register_champion,
+    resolve_model_uri,
 )
 from stylepredict.tracking.runs import (
     RunLogger,
@@ -51,6 +52,7 @@ __all__ = [
     "markdown_table",
     "open_run",
     "register_champion",
+    "resolve_model_uri",
     "start_run",
     "tracking_uri",
 ]

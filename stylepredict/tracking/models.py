@@ -173,6 +173,40 @@ def register_champion(
     }
 
 
+def resolve_model_uri(uri: str) -> str:
+    """The registered version an alias URI points to now: ``models:/NAME@ALIAS`` →
+    ``models:/NAME/VERSION``; any other URI is returned as it is.
+
+    Scores record this (``model_uri``), so two score files made while the alias pointed to
+    different versions can be told apart.
+
+    Raises:
+        TrackingError: no such alias (with how to train one), or MLflow unreachable.
+    """
+    prefix = "models:/"
+    if not uri.startswith(prefix) or "@" not in uri[len(prefix) :]:
+        return uri
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    name, alias = uri[len(prefix) :].split("@", 1)
+    store = tracking_uri()
+    if store.startswith(SQLITE_PREFIX) and not Path(store[len(SQLITE_PREFIX) :]).is_file():
+        raise TrackingError(f"no model {uri}: no MLflow store at {store}; {TRAIN_HINT}")
+    configure()
+    try:
+        version = MlflowClient().get_model_version_by_alias(name, alias)
+    except MlflowException as exc:
+        if exc.error_code in ("RESOURCE_DOES_NOT_EXIST", "NOT_FOUND", "INVALID_PARAMETER_VALUE"):
+            raise TrackingError(
+                f"no model {uri} in MLflow at {tracking_uri()}; {TRAIN_HINT}"
+            ) from None
+        raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
+    except OSError as exc:
+        raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
+    return f"{prefix}{name}/{version.version}"
+
+
 def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) -> Path:
     """Fetch a logged or registered behaviour model and return its local scoring bundle folder.
 

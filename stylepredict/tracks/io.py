@@ -153,6 +153,77 @@ def dataset_layout(columns: Iterable[str]) -> str | None:
     return None
 
 
+# fields only NGSIM's table has (lower case; the generic CSV's aliases are not among them)
+_NGSIM_MARKS = frozenset(
+    {
+        "global_time",
+        "global_x",
+        "global_y",
+        "v_vel",
+        "v_acc",
+        "v_length",
+        "v_width",
+        "v_class",
+        "total_frames",
+        "space_headway",
+        "time_headway",
+    }
+)
+# fields only highD's tracks have (as it spells them)
+_HIGHD_MARKS = frozenset(
+    {
+        "xAcceleration",
+        "yAcceleration",
+        "frontSightDistance",
+        "backSightDistance",
+        "dhw",
+        "thw",
+        "ttc",
+        "precedingXVelocity",
+        "precedingId",
+        "followingId",
+    }
+)
+
+
+def partial_dataset_layout(columns: Iterable[str]) -> str | None:
+    """A header that is part of a public dataset's layout (some of its own fields, not all
+    that its reader needs), said in one sentence; ``None`` otherwise. NGSIM's: one of its own
+    fields (``v_Vel``, ``Global_X``, ...) beside its ``Local_X``/``Local_Y``; highD's: one of
+    its own fields (``xAcceleration``, ``dhw``, ...) beside ``frame``, ``x`` and ``y``. A
+    generic CSV in metres and seconds that has such a column (``global_time`` beside ``x``,
+    ``y``, ``t``) stays generic.
+
+    Read as the generic CSV such a file would pass with the wrong units or clock: NGSIM's
+    ``Local_X``/``Local_Y`` are feet, and highD's ``frame`` counts 25 Hz frames in image axes.
+    """
+    cols = [c.strip() for c in columns]
+    lower = {c.lower() for c in cols}
+    if dataset_layout(cols) is not None:
+        return None
+    marks = sorted(c for c in cols if c.lower() in _NGSIM_MARKS)
+    if marks and {"local_x", "local_y"} & lower:  # positions in NGSIM's feet
+        needed = ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y")
+        missing = [c for c in needed if c.lower() not in lower]
+        return (
+            f"the header has NGSIM's {', '.join(marks[:3])} but lacks {', '.join(missing)}: read "
+            "as the generic tracks CSV its positions would be taken in feet as metres; give "
+            f"the NGSIM table its {', '.join(missing)} column(s) (the NGSIM reader converts it), "
+            "or write x, y in metres and t in seconds"
+        )
+    marks = sorted(c for c in cols if c in _HIGHD_MARKS)
+    if marks and {"frame", "x", "y"} <= set(cols):  # 25 Hz frames, image axes
+        need = ("frame", "id", "x", "y", "width", "height", "laneId")
+        missing = [c for c in need if c not in cols]
+        return (
+            f"the header has highD's {', '.join(marks[:3])} but lacks {', '.join(missing)}: read "
+            "as the generic tracks CSV its 25 Hz frames and image axes would be taken as the "
+            f"grid's; give the highD tracks file its {', '.join(missing)} column(s) (the highD "
+            "reader converts it), or write x, y in metres and t in seconds"
+        )
+    return None
+
+
 def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
     """Read the generic CSV into raw observations (columns renamed by ``CSV_ALIASES``).
 
@@ -183,6 +254,8 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
                 "which converts it",
                 source=str(path),
             )
+        if (partial := partial_dataset_layout(header)) is not None:
+            raise TracksError(partial, source=str(path))
         # ids as written: "007" stays "007" (inferred as an integer it would come back as "7")
         ids = {*CSV_ALIASES["agent_id"], *CSV_ALIASES["episode_id"]}
         as_text = {c: pl.String for c in header if c.lower().strip() in ids}

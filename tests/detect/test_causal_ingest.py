@@ -207,7 +207,9 @@ def test_detect_takes_a_lone_vehicle_a_repeated_row_and_drops_bad_rows_on_reques
     assert pl.read_parquet(out).filter(pl.col("style") == "lane_change").height == 2
 
 
-def test_detect_takes_a_lone_vehicle_in_a_log_or_dataset(tmp_path: Path) -> None:
+def test_detect_takes_a_lone_vehicle_in_a_log_or_dataset(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from stylepredict.ingest.writer import write_tracks_mcap
 
     tracks, t_cross = lane_change_scene()
@@ -220,3 +222,6 @@ def test_detect_takes_a_lone_vehicle_in_a_log_or_dataset(tmp_path: Path) -> None
         assert main(["detect", str(src), "-o", str(out), "--style", "lane_change"]) == 0, src
         ev = pl.read_parquet(out)
         assert ev.height == 1 and abs(ev["t"][0] - t_cross) <= 0.15, src
+    # what the highD reader assumed (no recording meta file: 25 Hz) is said, as ingest says it
+    err = " ".join(capsys.readouterr().err.split())
+    assert "no 09_recordingMeta.csv beside it; assuming 25.0 Hz" in err

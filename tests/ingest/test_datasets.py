@@ -191,6 +191,36 @@ def test_ngsim_header_quoted_or_in_mixed_case(tmp_path: Path) -> None:
     _check_ngsim(ingest_file(mixed).tracks)
 
 
+def test_ngsim_header_with_blanks_after_the_commas(tmp_path: Path) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    path = tmp_path / "spaced.csv"  # "Vehicle_ID, Frame_ID, ..."
+    body = "\n".join(", ".join(str(v) for v in r) for r in _ngsim_rows()) + "\n"
+    path.write_text(", ".join(NGSIM_COLUMNS) + "\n" + body)
+    _check_ngsim(ingest_file(path).tracks)
+
+
+def test_a_column_written_as_whole_numbers_at_first_still_reads(tmp_path: Path) -> None:
+    # Space_Headway (a column the reader does not use) written 0 for its first 10,000 rows and
+    # with decimals after them, as exports that drop ".00" write it: a type guessed from the
+    # first rows made the whole file unreadable
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    rows = []
+    for f in range(1, 5102):
+        gt = 1113433135300 + f * 100
+        for vid, x, y0, lane in ((5, 6.0, 100.0, 1), (7, 18.0, 80.0, 2)):
+            headway = "0" if f <= 5000 else "45.27"
+            rows.append(
+                f"{vid},{f},5101,{gt},{x},{y0 + 4.0 * f},0,0,14.5,6.0,2,40.0,0,{lane},0,0,"
+                f"{headway},0"
+            )
+    path = tmp_path / "late_decimals.csv"
+    path.write_text(",".join(NGSIM_COLUMNS) + "\n" + "\n".join(rows) + "\n")
+    tr = ingest_file(path).tracks
+    assert tr.select("agent_id").n_unique() == 2 and tr.height == 2 * 5101
+
+
 def test_ngsim_field_twice_in_different_case_is_refused(tmp_path: Path) -> None:
     from stylepredict.ingest.datasets import NGSIM_COLUMNS
 
@@ -221,6 +251,33 @@ def test_a_generic_csv_with_a_global_time_column_stays_generic(tmp_path: Path) -
     assert res.episodes[0].extra["dataset"] == "generic"
     a = _track(res.tracks, "2")
     np.testing.assert_allclose(a["y"].to_numpy(), 7.0)  # metres as written, not feet
+
+
+def test_part_of_a_datasets_layout_is_refused_not_read_in_the_wrong_units(
+    tmp_path: Path,
+) -> None:
+    # NGSIM without Global_Time: its feet would pass as metres; highD without width/height:
+    # its 25 Hz frames and image axes as the grid's. Each is refused, naming what it lacks
+    from stylepredict.errors import StylePredictError
+
+    ngsim = tmp_path / "cut_ngsim.csv"
+    ngsim.write_text(
+        "Vehicle_ID,Frame_ID,Local_X,Local_Y,v_Vel,Lane_ID\n"
+        + "\n".join(
+            f"{a},{f},{6.0 + 12 * a},{100 + 4.0 * f},40.0,{a}" for f in range(20) for a in (1, 2)
+        )
+        + "\n"
+    )
+    with pytest.raises(StylePredictError, match=r"NGSIM's v_Vel but lacks Global_Time"):
+        ingest_file(ngsim)
+    highd = tmp_path / "cut_highd.csv"
+    highd.write_text(
+        "frame,id,x,y,xVelocity,xAcceleration,laneId\n"
+        + "\n".join(f"{f},{a},{1.2 * f},{3.5 * a},30,0,{a}" for f in range(1, 30) for a in (1, 2))
+        + "\n"
+    )
+    with pytest.raises(StylePredictError, match=r"highD's xAcceleration but lacks width, height"):
+        ingest_file(highd)
 
 
 def test_ngsim_original_txt(tmp_path: Path) -> None:

@@ -279,9 +279,67 @@ def test_nightly_scores_each_log_once_and_lists_failures(
     assert first["new"] == 2
     assert len(first["done"]) == 1 and first["done"][0].endswith("s2.mcap")
     assert [Path(p).name for p, _ in first["failed"]] == ["broken.mcap"]
-    scores = pl.read_parquet(first["scores"][first["done"][0]])
+    log = first["done"][0]
+    scores = pl.read_parquet(first["scores"][log])
     assert scores["behavior"].null_count() == 0 and scores.height > 0
+    # the scores name their log (file and column) and the model folder that made them
+    assert Path(first["scores"][log]).name.startswith(f"{Path(log).stem}-")
+    assert set(scores["source"]) == {log}
+    assert set(scores["model_uri"]) == {str(Path(bundle).resolve())}
     manifest = read_manifest(tmp_path / "data")
     assert sorted(e["status"] for e in manifest.values()) == ["done", "failed"]
     again = nightly_flow(str(incoming), str(tmp_path / "data"), model=bundle)
     assert again["new"] == 0
+
+
+def test_nightly_scores_match_the_score_command_and_a_run_without_a_model_gives_logs_back(
+    on_servers: dict[str, Any], tmp_path: Path
+) -> None:
+    """A log whose clock starts at 1000 s: the nightly flow's scores equal ``score``'s (events
+    on the log's own clock). A run that cannot get its model fails and gives its claims back,
+    so the next run, with a model, scores the log."""
+    from orchestration_helpers import example_traffic
+
+    from stylepredict.claims import claim_status
+    from stylepredict.engine.features import EngineParams, compute_features
+    from stylepredict.models.bundle import load_scoring_model
+    from stylepredict.pipeline import fit_final_models
+    from stylepredict.pipeline.cache import input_hash
+    from stylepredict.pipeline.score import score_inputs
+    from stylepredict.tracking import TrackingError
+
+    engine = EngineParams(kinematic_features=True)
+    tracks, labels = example_traffic(3, 0)
+    bundle = fit_final_models(
+        compute_features(tracks, engine), labels, tmp_path / "models", engine, names=("lr",)
+    )["lr"]
+    incoming = tmp_path / "incoming"
+    incoming.mkdir()
+    log = incoming / "drive-2026-12-25.csv"
+    new, _ = example_traffic(1, 1)
+    new.select("agent_id", (pl.col("t") + 1000.0).alias("t"), "x", "y").write_csv(log)
+    (incoming / "drive-2026-12-25.csv.done").touch()
+    nightly_flow = load_flows("nightly").nightly_flow
+    data = tmp_path / "data"
+    state = nightly_flow(
+        str(incoming),
+        str(data),
+        model="models:/stylepredict-behavior@no-such-alias",
+        return_state=True,
+    )
+    assert state.is_failed()
+    with pytest.raises(TrackingError, match="no-such-alias"):
+        state.result()
+    assert claim_status(incoming, input_hash(log)) is None, "the log's claim was kept"
+    run = nightly_flow(str(incoming), str(data), model=bundle)
+    assert run["done"] == [str(log)]
+    nightly = pl.read_parquet(run["scores"][str(log)])
+    assert Path(run["scores"][str(log)]).name.startswith("drive-2026-12-25-")
+    cli = score_inputs([log], load_scoring_model(bundle))
+    assert cli.explode("events").drop_nulls("events").height > 0, "no events to compare"
+    times = cli.explode("events").unnest("events").drop_nulls("t")["t"]
+    assert times.min() >= 1000.0
+    assert_frame_equal(
+        nightly.drop("source", "model_uri").sort("agent_id"),
+        cli.drop("source", "model_uri").sort("agent_id"),
+    )

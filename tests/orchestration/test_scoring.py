@@ -204,3 +204,50 @@ def test_annotate_uses_the_registered_models_features(
     with open(out, "rb") as fh:
         topics = {c.topic for c in make_reader(fh).get_summary().channels.values()}
     assert "/stylepredict/behavior" in topics
+
+
+def test_a_batch_with_a_bad_input_scores_the_others_and_names_it(
+    registered: dict[str, Any], tmp_path: Path
+) -> None:
+    """One corrupt log among good ones: the good ones are scored and written, the bad one is
+    named, the exit status is not 0; the scores say which registered version made them and
+    how long each agent was seen, and the downloaded model does not outlive the command."""
+    from mlflow.tracking import MlflowClient
+
+    first, _ = _episodes(1, 0)
+    second, _ = _episodes(1, 1)
+    good = [
+        write_tracks(first, tmp_path / "a.parquet"),
+        write_tracks(second, tmp_path / "c.parquet"),
+    ]
+    bad = tmp_path / "b.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"not a log" * 30)
+    out = tmp_path / "scores.parquet"
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    proc = subprocess.run(
+        [CLI, "score", str(good[0]), str(bad), str(good[1]), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "MLFLOW_TRACKING_URI": registered["uri"], "TMPDIR": str(scratch)},
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert str(bad) in proc.stderr and "1 of 3 input(s) could not be scored" in proc.stderr
+    scores = pl.read_parquet(out)
+    assert sorted(set(scores["source"])) == sorted(str(p) for p in good)
+    expected = pl.concat([first, second]).group_by("episode_id", "agent_id").len()
+    assert scores.height == expected.height
+    counts = scores.join(
+        expected.with_columns(pl.col("agent_id").cast(pl.String)),
+        on=["episode_id", "agent_id"],
+    )
+    assert counts.height == scores.height and (counts["n_frames"] == counts["len"]).all()
+    version = MlflowClient(registered["uri"]).get_model_version_by_alias(
+        "stylepredict-behavior", "champion"
+    )
+    assert set(scores["model_uri"]) == {f"models:/stylepredict-behavior/{version.version}"}
+    assert set(scores["model"]) == {"lr"}
+    assert not list(scratch.glob("stylepredict-model-*")), "the downloaded model was left behind"
