@@ -34,6 +34,7 @@ Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it e
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -81,6 +82,8 @@ NGSIM_COLUMNS = (
     "Time_Headway",
 )
 NGSIM_CLASSES = {1: "motorcycle", 2: "car", 3: "truck"}
+NGSIM_FRAME_MS = 100.0  # [ms] NGSIM's frames: 10 Hz from each recording period's start
+NGSIM_PERIOD_GAP_S = 60.0  # [s] frame clocks this far apart are two recording periods
 # the fields read as integers (ids, the clock in ms, codes): a fraction or an infinity is an error
 _NGSIM_INTEGERS = frozenset({"Vehicle_ID", "Frame_ID", "Global_Time", "v_Class", "Lane_ID"})
 
@@ -349,6 +352,37 @@ def _read_ngsim_txt(path: Path) -> pl.DataFrame:
     return df
 
 
+def _ngsim_periods(df: pl.DataFrame) -> pl.DataFrame:
+    """Number the recording periods of each ``_location`` (``_period`` from 1, ``_periods``).
+
+    NGSIM's frames count at 10 Hz from the start of each recording period, so within one
+    period ``Global_Time − 100 ms · Frame_ID`` is one constant, and a file that holds several
+    periods of one location (data.transportation.gov's export holds US-101's three, each with
+    vehicle ids from 1 again) has one such constant per period. Constants less than
+    ``NGSIM_PERIOD_GAP_S`` apart are one period (a clock that wanders by a few seconds).
+    """
+    offset = (
+        ((pl.col("Global_Time").cast(pl.Float64) - NGSIM_FRAME_MS * pl.col("Frame_ID")) / 1000.0)
+        .round(0)
+        .alias("_offset")
+    )
+    df = df.with_columns(offset)
+    periods = (
+        df.select("_location", "_offset")
+        .unique()
+        .sort("_location", "_offset", nulls_last=True)
+        .with_columns(
+            (pl.col("_offset").diff().over("_location").fill_null(math.inf) > NGSIM_PERIOD_GAP_S)
+            .cum_sum()
+            .over("_location")
+            .cast(pl.Int64)
+            .alias("_period")
+        )
+        .with_columns(pl.col("_period").max().over("_location").alias("_periods"))
+    )
+    return df.join(periods, on=["_location", "_offset"], how="left", nulls_equal=True)
+
+
 def read_ngsim(path: Path) -> DatasetTable:
     """NGSIM trajectory table, CSV with header or the original headerless ``.txt``."""
     head = _header(path)
@@ -373,6 +407,7 @@ def read_ngsim(path: Path) -> DatasetTable:
     _require(df, ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y"), path)
     num: dict[str, pl.DataType] = {
         "Vehicle_ID": pl.Int64(),
+        "Frame_ID": pl.Float64(),
         "Global_Time": pl.Int64(),
         "Local_X": pl.Float64(),
         "Local_Y": pl.Float64(),
@@ -381,10 +416,16 @@ def read_ngsim(path: Path) -> DatasetTable:
         if c in df.columns:
             num[c] = pl.Int64()
     df = _numeric(df, num, path)
-    episode = (
+    location = (
         pl.concat_str([pl.lit(path.stem + "_"), pl.col("Location").cast(pl.String)])
         if "Location" in df.columns
         else pl.lit(path.stem)
+    )
+    df = _ngsim_periods(df.with_columns(location.alias("_location")))
+    episode = (
+        pl.when(pl.col("_periods") > 1)
+        .then(pl.concat_str([pl.col("_location"), pl.lit("_p"), pl.col("_period").cast(pl.String)]))
+        .otherwise(pl.col("_location"))
     )
     cls = (
         pl.col("v_Class").replace_strict(NGSIM_CLASSES, default="unknown", return_dtype=pl.String)

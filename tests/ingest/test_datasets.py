@@ -179,6 +179,36 @@ def test_ngsim_api_export_in_lower_case(tmp_path: Path) -> None:
         _check_ngsim(part)
 
 
+def test_ngsim_export_with_several_periods_of_one_location(tmp_path: Path) -> None:
+    # data.transportation.gov's export holds US-101's three 15-minute periods under one
+    # location, each numbering its frames and its vehicles from 1 again: vehicle 5 of the
+    # second period is another vehicle than vehicle 5 of the first. Each period is an episode
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    header = ",".join(c.lower() for c in (*NGSIM_COLUMNS, "location"))
+    lines = [header]
+    for period in range(2):
+        for r in _ngsim_rows():
+            row = list(r)
+            row[3] += period * 900_000  # Global_Time: the next period, 15 min later
+            if period:
+                row[4] += 3.0  # another vehicle 5, elsewhere on the road
+            lines.append(",".join(str(v) for v in [*row, "us-101"]))
+    path = tmp_path / "ngsim_api.csv"
+    path.write_text("\n".join(lines) + "\n")
+    res = ingest_file(path)
+    tr = res.tracks
+    assert set(tr["episode_id"]) == {"ngsim_api_us-101_p1", "ngsim_api_us-101_p2"}
+    first = tr.filter(pl.col("episode_id") == "ngsim_api_us-101_p1")
+    second = tr.filter(pl.col("episode_id") == "ngsim_api_us-101_p2")
+    _check_ngsim(first)
+    ft = 0.3048
+    np.testing.assert_allclose(_track(second, "5")["x"].to_numpy(), 9.0 * ft, atol=1e-9)
+    # each on the file's clock: the second period's origin 900 s after the first's
+    t0 = {ep.episode_id: ep.extra["t0_s"] for ep in res.episodes}
+    assert t0["ngsim_api_us-101_p2"] - t0["ngsim_api_us-101_p1"] == pytest.approx(900.0)
+
+
 def test_ngsim_header_quoted_or_in_mixed_case(tmp_path: Path) -> None:
     from stylepredict.ingest.datasets import NGSIM_COLUMNS
 
