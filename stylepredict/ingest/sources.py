@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from stylepredict.ingest.cdr import FastTrackedAgentArray, RosTypes, normalise_type_name
-from stylepredict.ingest.errors import CorruptLogError, UnknownSchemaError
+from stylepredict.ingest.errors import CorruptLogError, UnknownFormatError, UnknownSchemaError
 from stylepredict.ingest.mcap_container import McapFile
 
 TRACKED_AGENT_ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
@@ -245,6 +245,14 @@ class BagLog(LogReader):
         self.path = path
         self.warnings = []
         self.metadata = {}
+        if path.is_dir() and not (path / "metadata.yaml").is_file():
+            inside = sorted(p.name for p in path.iterdir() if p.is_file())[:3]
+            raise UnknownFormatError(
+                "a folder is read as a ROS 2 bag, and this one has no metadata.yaml: pass the "
+                "log or dataset file itself"
+                + (f" (it holds {', '.join(inside)}, …)" if inside else " (it is empty)"),
+                file=str(path),
+            )
         try:
             self.reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
             self.reader.open()

@@ -79,6 +79,16 @@ def test_bag_folder_inside_is_still_read(tmp_path: Path) -> None:
     assert ingest_file(folder).tracks.height == 10 * 5
 
 
+def test_a_folder_that_is_no_bag_says_so(tmp_path: Path) -> None:
+    # a highD folder passed whole: it is read as a ROS 2 bag, and the error says what to pass
+    folder = tmp_path / "highd"
+    folder.mkdir()
+    (folder / "01_tracks.csv").write_text("frame,id,x,y,width,height,laneId\n")
+    result = run_cli("detect", folder, "-o", tmp_path / "ev.parquet")
+    assert result.returncode == 2
+    assert_one_line_error(result.stderr, "no metadata.yaml", "01_tracks.csv")
+
+
 def test_every_truncation_of_an_mcap_is_reported_as_truncation(tmp_path: Path) -> None:
     from stylepredict.ingest.writer import write_tracks_mcap
 
