@@ -149,9 +149,11 @@ def _numeric(df: pl.DataFrame, cols: Mapping[str, pl.DataType], path: Path) -> p
             bad = bad | (src != src.round()).fill_null(False)
         if bad.any():
             row = int(bad.arg_max() or 0)
+            units = row == 0 and not any(ch.isdigit() for ch in str(df[col][row]))
             raise DatasetFormatError(
                 f"value {df[col][row]!r} is not "
-                + ("an integer" if dtype.is_integer() else "a number"),
+                + ("an integer" if dtype.is_integer() else "a number")
+                + (" (a row of units under the header? remove it)" if units else ""),
                 file=str(path),
                 message_index=row,
                 field=col,

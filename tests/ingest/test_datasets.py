@@ -230,6 +230,17 @@ def test_ngsim_header_with_blanks_after_the_commas(tmp_path: Path) -> None:
     _check_ngsim(ingest_file(path).tracks)
 
 
+def test_a_row_of_units_under_the_header_is_named_as_such(tmp_path: Path) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    units = ["", "", "", "ms", "ft", "ft", "ft", "ft", "ft", "ft", "", "ft/s", "ft/s2"]
+    path = tmp_path / "units.csv"
+    body = "\n".join(",".join(str(v) for v in r) for r in _ngsim_rows()) + "\n"
+    path.write_text(",".join(NGSIM_COLUMNS) + "\n" + ",".join(units + [""] * 5) + "\n" + body)
+    with pytest.raises(DatasetFormatError, match=r"'ms' is not an integer \(a row of units"):
+        ingest_file(path)
+
+
 def test_a_column_written_as_whole_numbers_at_first_still_reads(tmp_path: Path) -> None:
     # Space_Headway (a column the reader does not use) written 0 for its first 10,000 rows and
     # with decimals after them, as exports that drop ".00" write it: a type guessed from the
