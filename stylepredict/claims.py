@@ -295,17 +295,37 @@ def release(folder: str | Path, key: str, *, worker: str | None = None) -> bool:
 
     For a run that stopped before it could judge the log (no model, MLflow unreachable): the
     log is not at fault, so it is neither ``done`` nor ``failed``. A claim that is finished, or
-    held by another worker, is left as it is.
+    held by another worker, is left as it is: the record is first moved aside under a name of
+    this process's own (one atomic rename), read there, and deleted only if it is this
+    worker's unfinished claim; another's (taken over as stale between a read and a delete)
+    is put back where no newer claim has been made.
 
     Returns:
         True when a claim was given back.
+
+    Raises:
+        ClaimError: the claim cannot be moved or deleted.
     """
     me = worker or worker_id()
     target = Path(folder) / CLAIMS_DIR / f"{_safe_key(key)}.json"
     held = _read(target)
     if held is None or held.get("worker") != me or held.get("status") != "claimed":
         return False
-    with contextlib.suppress(FileNotFoundError):
-        target.unlink()
-        return True
+    aside = target.with_name(f".{target.name}.release-{os.getpid()}-{time.time_ns()}")
+    try:
+        os.rename(target, aside)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise ClaimError(f"{target}: cannot release: {exc.strerror}") from None
+    moved = _read(aside)
+    try:
+        if moved is not None and moved.get("worker") == me and moved.get("status") == "claimed":
+            aside.unlink()
+            return True
+        with contextlib.suppress(FileExistsError):
+            os.link(aside, target)  # not ours after all: back, unless a newer claim is there
+        aside.unlink()
+    except OSError as exc:
+        raise ClaimError(f"{target}: cannot release: {exc.strerror}") from None
     return False

@@ -123,7 +123,8 @@ def register(app: typer.Typer) -> None:
         if as_json:
             typer.echo(json.dumps(summary))
         else:
-            written = f"→ {out}" if scores.height else "(nothing written)"
+            left = f"; the {out} already there is an earlier run's" if out.exists() else ""
+            written = f"→ {out}" if scores.height else f"(nothing written{left})"
             typer.echo(
                 f"scored {scores.height} agents of {len(inputs) - len(batch.failures)} input(s) "
                 f"with {bundle.name} on {bundle.feature_set} features ({uri}): "
@@ -141,7 +142,8 @@ def register(app: typer.Typer) -> None:
                     f"  {failed}: {' '.join(str(why).split())}", highlight=False, soft_wrap=True
                 )
             # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
+            scored = len(inputs) - len(batch.failures)
             raise ModelError(
-                f"{len(batch.failures)} of {len(inputs)} input(s) could not be scored "
-                "(listed above; the others were scored)"
+                f"{len(batch.failures)} of {len(inputs)} input(s) could not be scored (listed "
+                + ("above; the others were scored)" if scored else "above; nothing was written)")
             )

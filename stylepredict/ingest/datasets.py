@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,18 +119,23 @@ def _header(path: Path, skip_blank: bool = False) -> list[str]:
 
 
 def _read(path: Path, **kw: object) -> pl.DataFrame:
-    """A dataset's CSV, each column's type inferred from all its rows (a column written ``0``
-    for its first 10,000 rows and ``45.27`` later is a number column, not a parse error), and
+    """A dataset's CSV, each column's type inferred from its first 10,000 rows, or from all of
+    them where those do not hold (a column written ``0`` for its first 10,000 rows and
+    ``45.27`` later is a number column, not a parse error), and
     blanks around the header's names dropped (``Vehicle_ID, Frame_ID``, as the layout test
     reads them)."""
     try:
-        df = pl.read_csv(path, infer_schema_length=None, **kw)  # type: ignore[arg-type]
+        try:  # the first 10,000 rows' types, and all rows' where those do not hold (5-8x slower)
+            df = pl.read_csv(path, infer_schema_length=10000, **kw)  # type: ignore[arg-type]
+        except pl.exceptions.ComputeError:
+            df = pl.read_csv(path, infer_schema_length=None, **kw)  # type: ignore[arg-type]
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
-    names = {c: c.strip() for c in df.columns if c != c.strip()}
-    if clash := sorted({n for n in names.values() if n in df.columns}):
-        raise DatasetFormatError(f"column {clash[0]!r} is in the header twice", file=str(path))
+    stripped = [c.strip() for c in df.columns]
+    if twice := sorted(n for n, k in Counter(stripped).items() if k > 1):
+        raise DatasetFormatError(f"column {twice[0]!r} is in the header twice", file=str(path))
+    names = {c: n for c, n in zip(df.columns, stripped, strict=True) if c != n}
     return df.rename(names) if names else df
 
 
@@ -354,14 +360,19 @@ def _read_ngsim_txt(path: Path) -> pl.DataFrame:
     return df
 
 
-def _ngsim_periods(df: pl.DataFrame) -> pl.DataFrame:
+def _ngsim_periods(df: pl.DataFrame, path: Path) -> pl.DataFrame:
     """Number the recording periods of each ``_location`` (``_period`` from 1, ``_periods``).
 
     NGSIM's frames count at 10 Hz from the start of each recording period, so within one
     period ``Global_Time − 100 ms · Frame_ID`` is one constant, and a file that holds several
     periods of one location (data.transportation.gov's export holds US-101's three, each with
     vehicle ids from 1 again) has one such constant per period. Constants less than
-    ``NGSIM_PERIOD_GAP_S`` apart are one period (a clock that wanders by a few seconds).
+    ``NGSIM_PERIOD_GAP_S`` apart are one period (a clock that wanders by a few seconds). A row
+    without a ``Frame_ID`` or ``Global_Time`` belongs to its location's period when it has
+    one; where it has several, its period cannot be told, and it is an error naming the row.
+
+    Raises:
+        DatasetFormatError: a row without a frame or time in a location of several periods.
     """
     offset = (
         ((pl.col("Global_Time").cast(pl.Float64) - NGSIM_FRAME_MS * pl.col("Frame_ID")) / 1000.0)
@@ -371,8 +382,9 @@ def _ngsim_periods(df: pl.DataFrame) -> pl.DataFrame:
     df = df.with_columns(offset)
     periods = (
         df.select("_location", "_offset")
+        .drop_nulls()
         .unique()
-        .sort("_location", "_offset", nulls_last=True)
+        .sort("_location", "_offset")
         .with_columns(
             (pl.col("_offset").diff().over("_location").fill_null(math.inf) > NGSIM_PERIOD_GAP_S)
             .cum_sum()
@@ -382,7 +394,24 @@ def _ngsim_periods(df: pl.DataFrame) -> pl.DataFrame:
         )
         .with_columns(pl.col("_period").max().over("_location").alias("_periods"))
     )
-    return df.join(periods, on=["_location", "_offset"], how="left", nulls_equal=True)
+    out = df.join(periods, on=["_location", "_offset"], how="left", maintain_order="left")
+    unknown = out["_period"].is_null()
+    if unknown.any():
+        counts = periods.group_by("_location").agg(pl.col("_periods").first())
+        out = out.drop("_periods").join(counts, on="_location", how="left", maintain_order="left")
+        several = (unknown & (out["_periods"] > 1).fill_null(False)).to_numpy()
+        if several.any():
+            row = int(several.argmax())
+            field = "Frame_ID" if out["Frame_ID"][row] is None else "Global_Time"
+            raise DatasetFormatError(
+                f"{field} is empty, and the file holds several recording periods of "
+                f"{out['_location'][row]}: the row's period cannot be told",
+                file=str(path),
+                message_index=row,
+                field=field,
+            )
+        out = out.with_columns(pl.col("_period").fill_null(1), pl.col("_periods").fill_null(1))
+    return out
 
 
 def read_ngsim(path: Path) -> DatasetTable:
@@ -423,7 +452,7 @@ def read_ngsim(path: Path) -> DatasetTable:
         if "Location" in df.columns
         else pl.lit(path.stem)
     )
-    df = _ngsim_periods(df.with_columns(location.alias("_location")))
+    df = _ngsim_periods(df.with_columns(location.alias("_location")), path)
     episode = (
         pl.when(pl.col("_periods") > 1)
         .then(pl.concat_str([pl.col("_location"), pl.lit("_p"), pl.col("_period").cast(pl.String)]))

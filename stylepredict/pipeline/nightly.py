@@ -21,7 +21,14 @@ from typing import Any
 
 import polars as pl
 
-from stylepredict.claims import DEFAULT_SETTLE_S, claim, finish, ready_logs, release
+from stylepredict.claims import (
+    DEFAULT_SETTLE_S,
+    ClaimError,
+    claim,
+    finish,
+    ready_logs,
+    release,
+)
 from stylepredict.pipeline.cache import cache_key, input_hash, log_stem
 from stylepredict.pipeline.cache import done as _done
 from stylepredict.pipeline.cache import finish as _finish
@@ -91,8 +98,18 @@ def new_logs(
 def release_unrecorded(folder: str | Path, new: list[tuple[str, str]]) -> list[str]:
     """Give back the claims of ``new`` logs that no outcome was recorded for (a run that stopped
     before ``record``: no model, MLflow unreachable), so the next run takes them again; return
-    those logs."""
-    return [path for path, digest in new if release(folder, digest)]
+    those logs. A claim that cannot be given back is logged and left (it goes stale), so the
+    error that stopped the run is the one the run reports."""
+    import logging
+
+    released = []
+    for path, digest in new:
+        try:
+            if release(folder, digest):
+                released.append(path)
+        except ClaimError as exc:
+            logging.getLogger(__name__).warning("%s: claim not given back: %s", path, exc)
+    return released
 
 
 def score_step(

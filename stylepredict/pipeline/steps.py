@@ -99,17 +99,19 @@ def features_step(
     from stylepredict.tracks import read_tracks
 
     key = cache_key("features", [tracks_path], params=params)
+    # names built as text: a log's name may hold dots (drive-2026.12.25), which with_suffix
+    # would cut, key and all, so two logs would share one cache entry
     base = Path(root) / "features" / f"{log_stem(tracks_path)}-{key}"
-    marker = base.with_suffix(".done.json")
+    marker = base.with_name(f"{base.name}.done.json")
     if (done := _done(marker)) is not None:
         return done
     tracks, _ = read_tracks(tracks_path)
     result = run_engine(tracks, params)
     base.parent.mkdir(parents=True, exist_ok=True)
     paths = {
-        "features": str(write_features(result, base.with_suffix(".features.parquet"))),
-        "styles": str(base.with_suffix(".styles.parquet")),
-        "polynomials": str(base.with_suffix(".polynomials.parquet")),
+        "features": str(write_features(result, base.with_name(f"{base.name}.features.parquet"))),
+        "styles": str(base.with_name(f"{base.name}.styles.parquet")),
+        "polynomials": str(base.with_name(f"{base.name}.polynomials.parquet")),
     }
     result.styles.write_parquet(paths["styles"])
     result.polynomials.write_parquet(paths["polynomials"])

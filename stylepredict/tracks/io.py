@@ -189,20 +189,22 @@ _HIGHD_MARKS = frozenset(
 def partial_dataset_layout(columns: Iterable[str]) -> str | None:
     """A header that is part of a public dataset's layout (some of its own fields, not all
     that its reader needs), said in one sentence; ``None`` otherwise. NGSIM's: one of its own
-    fields (``v_Vel``, ``Global_X``, ...) beside its ``Local_X``/``Local_Y``; highD's: one of
-    its own fields (``xAcceleration``, ``dhw``, ...) beside ``frame``, ``x`` and ``y``. A
-    generic CSV in metres and seconds that has such a column (``global_time`` beside ``x``,
-    ``y``, ``t``) stays generic.
+    fields (``v_Vel``, ``Global_X``, ...) beside its ``Vehicle_ID`` or ``Frame_ID`` and its
+    ``Local_X``/``Local_Y``; highD's: one of its own fields (``xAcceleration``, ``dhw``, ...)
+    beside ``frame``, ``x`` and ``y``. A header with a time column (``t``, ``time``, ...:
+    neither dataset has one) is the generic CSV's, whatever else it holds (``id, frame, t,
+    x, y, ttc`` from a simulator, ``agent_id, t, local_x, local_y, v_vel`` in metres).
 
     Read as the generic CSV such a file would pass with the wrong units or clock: NGSIM's
     ``Local_X``/``Local_Y`` are feet, and highD's ``frame`` counts 25 Hz frames in image axes.
     """
     cols = [c.strip() for c in columns]
     lower = {c.lower() for c in cols}
-    if dataset_layout(cols) is not None:
-        return None
+    if dataset_layout(cols) is not None or lower & set(CSV_ALIASES["t"]):
+        return None  # neither dataset has a time column in seconds: a CSV with one is generic
     marks = sorted(c for c in cols if c.lower() in _NGSIM_MARKS)
-    if marks and {"local_x", "local_y"} & lower:  # positions in NGSIM's feet
+    ngsim_ids = {"vehicle_id", "frame_id"} & lower
+    if marks and ngsim_ids and {"local_x", "local_y"} & lower:  # positions in NGSIM's feet
         needed = ("Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y")
         missing = [c for c in needed if c.lower() not in lower]
         return (

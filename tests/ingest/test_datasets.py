@@ -209,6 +209,34 @@ def test_ngsim_export_with_several_periods_of_one_location(tmp_path: Path) -> No
     assert t0["ngsim_api_us-101_p2"] - t0["ngsim_api_us-101_p1"] == pytest.approx(900.0)
 
 
+def test_an_ngsim_row_without_a_frame_belongs_to_the_only_period_or_is_named(
+    tmp_path: Path,
+) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    header = ",".join(NGSIM_COLUMNS)
+
+    def write(name: str, periods: int) -> Path:
+        lines = [header]
+        for period in range(periods):
+            for r in _ngsim_rows():
+                row = [str(v) for v in r]
+                row[3] = str(r[3] + period * 900_000)
+                lines.append(",".join(row))
+        extra = [str(v) for v in _ngsim_rows()[0]]
+        extra[1] = ""  # no Frame_ID
+        lines.insert(3, ",".join(extra))
+        path = tmp_path / name
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    one = ingest_file(write("one.csv", 1))  # one period: the row is in it, as before
+    assert {ep.episode_id for ep in one.episodes} == {"one"}
+    with pytest.raises(DatasetFormatError, match="several recording periods") as info:
+        ingest_file(write("two.csv", 2))
+    assert info.value.field == "Frame_ID" and info.value.message_index == 2
+
+
 def test_ngsim_header_quoted_or_in_mixed_case(tmp_path: Path) -> None:
     from stylepredict.ingest.datasets import NGSIM_COLUMNS
 
@@ -238,6 +266,17 @@ def test_a_row_of_units_under_the_header_is_named_as_such(tmp_path: Path) -> Non
     body = "\n".join(",".join(str(v) for v in r) for r in _ngsim_rows()) + "\n"
     path.write_text(",".join(NGSIM_COLUMNS) + "\n" + ",".join(units + [""] * 5) + "\n" + body)
     with pytest.raises(DatasetFormatError, match=r"'ms' is not an integer \(a row of units"):
+        ingest_file(path)
+
+
+def test_one_column_twice_with_blanks_around_its_name_is_named(tmp_path: Path) -> None:
+    from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+    names = [*NGSIM_COLUMNS[:-1], " Time_Headway", "Time_Headway "]
+    path = tmp_path / "twice.csv"
+    body = "\n".join(",".join(str(v) for v in [*r, 0]) for r in _ngsim_rows()) + "\n"
+    path.write_text(",".join(names) + "\n" + body)
+    with pytest.raises(DatasetFormatError, match="'Time_Headway' is in the header twice"):
         ingest_file(path)
 
 
@@ -319,6 +358,20 @@ def test_part_of_a_datasets_layout_is_refused_not_read_in_the_wrong_units(
     )
     with pytest.raises(StylePredictError, match=r"highD's xAcceleration but lacks width, height"):
         ingest_file(highd)
+    # with a time column in seconds (neither dataset has one), such names are the generic CSV's
+    for k, header in enumerate(("id,frame,t,x,y,ttc", "agent_id,frame,t,local_x,local_y,v_vel")):
+        mine = tmp_path / f"mine{k}.csv"
+        mine.write_text(
+            header
+            + "\n"
+            + "\n".join(
+                f"{a},{f},{f / 10},{2.0 * f},{3.5 * a},9" for f in range(20) for a in (1, 2)
+            )
+            + "\n"
+        )
+        res = ingest_file(mine)
+        assert res.episodes[0].extra["dataset"] == "generic", header
+        np.testing.assert_allclose(_track(res.tracks, "2")["y"].to_numpy(), 7.0)  # metres
 
 
 def test_ngsim_original_txt(tmp_path: Path) -> None:

@@ -165,3 +165,39 @@ def test_claim_rules(tmp_path: Path) -> None:
     assert claim(tmp_path, "cd" * 32, worker="c")  # new content: a new claim
     with pytest.raises(ClaimError, match="hex digest"):
         claim(tmp_path, "../../etc/passwd", worker="c")
+
+
+def test_release_gives_back_only_this_workers_unfinished_claim(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from stylepredict import claims
+
+    key = "ab" * 32
+    assert claims.claim(tmp_path, key, worker="A")
+    assert not claims.release(tmp_path, key, worker="B")  # not B's
+    assert claims.claim_status(tmp_path, key)["worker"] == "A"
+    assert claims.release(tmp_path, key, worker="A")
+    assert claims.claim_status(tmp_path, key) is None
+    assert claims.claim(tmp_path, key, worker="A")  # taken again
+    claims.finish(tmp_path, key, "done", worker="A")
+    assert not claims.release(tmp_path, key, worker="A")  # finished: it stays
+    assert claims.claim_status(tmp_path, key)["status"] == "done"
+
+    # B takes A's claim over as stale between A's first read and its delete: B's stays
+    other = "cd" * 32
+    assert claims.claim(tmp_path, other, worker="A")
+    real_read = claims._read
+    taken = []
+
+    def read_then_take_over(path: Path) -> dict[str, object] | None:
+        held = real_read(path)
+        if not taken:
+            taken.append(True)
+            monkeypatch.setattr(claims, "_read", real_read)
+            assert claims.claim(tmp_path, other, worker="B", stale_s=0.0)
+        return held
+
+    monkeypatch.setattr(claims, "_read", read_then_take_over)
+    assert not claims.release(tmp_path, other, worker="A")
+    assert claims.claim_status(tmp_path, other)["worker"] == "B"
+    assert not list((tmp_path / claims.CLAIMS_DIR).glob(".*release*"))
