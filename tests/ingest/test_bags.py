@@ -9,7 +9,7 @@ import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
-from stylepredict.ingest import CorruptLogError, ingest_file, inspect_log
+from stylepredict.ingest import CorruptLogError, UnknownFormatError, ingest_file, inspect_log
 from stylepredict.ingest.writer import read_msg_definition
 
 from .ingest_helpers import synthetic_tracks
@@ -110,7 +110,9 @@ def test_damaged_bag_is_an_ingest_error(tmp_path: Path) -> None:
         ingest_file(bad)
     empty_dir = tmp_path / "not_a_bag"
     empty_dir.mkdir()
-    with pytest.raises(CorruptLogError):
+    # no metadata.yaml: not a damaged bag but no bag at all (UnknownFormatError since
+    # 2026-12-25; rosbags' own error was a CorruptLogError)
+    with pytest.raises(UnknownFormatError, match="no metadata.yaml"):
         ingest_file(empty_dir)
 
 
