@@ -112,7 +112,7 @@ def test_damaged_bag_is_an_ingest_error(tmp_path: Path) -> None:
     empty_dir.mkdir()
     # no metadata.yaml: not a damaged bag but no bag at all (UnknownFormatError since
     # 2026-12-25; rosbags' own error was a CorruptLogError)
-    with pytest.raises(UnknownFormatError, match="no metadata.yaml"):
+    with pytest.raises(UnknownFormatError, match=r"no metadata\.yaml"):
         ingest_file(empty_dir)
 
 
