@@ -86,8 +86,9 @@ def stamp_ns(stamp: Any, path: str) -> int | None:
     Returns None for a zero stamp ("unset").
     """
     if isinstance(stamp, int | float) and not isinstance(stamp, bool):
-        ns = round(float(stamp) * 1e9)
-        return ns or None
+        if not math.isfinite(stamp):
+            raise FieldMissing(path, f"expected a finite time in seconds, got {stamp}")
+        return _in_range(round(float(stamp) * 1e9), path) or None
     for sec_name, frac_name in (("sec", "nanosec"), ("sec", "nsec"), ("seconds", "nanos")):
         try:
             sec = field(stamp, sec_name, f"{path}.{sec_name}")
@@ -98,10 +99,25 @@ def stamp_ns(stamp: Any, path: str) -> int | None:
             raise FieldMissing(path, "expected integer seconds and nanoseconds")
         try:
             ns = int(sec) * 1_000_000_000 + int(frac)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise FieldMissing(path, "expected integer seconds and nanoseconds") from None
-        return ns or None
+        return _in_range(ns, f"{path}.{sec_name}") or None
     raise FieldMissing(path, "expected a time with sec/nanosec")
+
+
+_INT64_MAX = 2**63 - 1  # the tracks' stamps are int64 nanoseconds
+
+
+def _in_range(ns: int, path: str) -> int:
+    """``ns`` if a 64-bit stamp holds it (about ± 292 years around 1970), else an error: a
+    seconds field holding milliseconds or nanoseconds overflows it."""
+    if not -_INT64_MAX <= ns <= _INT64_MAX:
+        raise FieldMissing(
+            path,
+            f"{ns / 1e9:.6g} s is beyond a 64-bit time stamp (± 292 years): milliseconds or "
+            "nanoseconds in a seconds field?",
+        )
+    return ns
 
 
 def yaw_of(q: Any, path: str) -> float:

@@ -85,6 +85,10 @@ def _select(
         return _Selection(objects, poses)
     fits = [(t, ad.find_adapter(n)) for t, (n, _e) in sorted(types.items())]
     arrays = [(t, a) for t, a in fits if a is not None]
+    if len(arrays) > 1:  # a topic declared but never written holds nothing to choose
+        counts = _message_counts(log)
+        if counts is not None and len(held := [(t, a) for t, a in arrays if counts.get(t)]) == 1:
+            arrays = held
     if len(arrays) > 1:
         raise AmbiguousTopicError(
             f"several topics fit an adapter: {[t for t, _ in arrays]}; choose one with --topic",
@@ -107,6 +111,14 @@ def _select(
         + "); choose a topic and describe it with --mapping",
         file=file,
     )
+
+
+def _message_counts(log: LogReader) -> dict[str, int] | None:
+    """topic → message count, or None where the log cannot say (then nothing is chosen)."""
+    try:
+        return log.message_counts()
+    except Exception:  # a log too damaged to count is reported when it is read
+        return None
 
 
 # -- decoding loop ----------------------------------------------------------------------------

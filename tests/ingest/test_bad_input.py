@@ -226,6 +226,18 @@ def test_missing_field_names_topic_message_and_field(tmp_path: Path) -> None:
     assert str(path) in str(e) and "message 4" in str(e)
 
 
+def test_a_stamp_beyond_64_bits_names_its_field(tmp_path: Path) -> None:
+    # milliseconds in header.stamp.sec: 1.65e12 s does not fit an int64 of nanoseconds, and
+    # building the stamps raised OverflowError (a traceback, the batch lost)
+    msgs = [_agent_msg(i, ["a", "b"]) for i in range(4)]
+    msgs[2]["header"]["stamp"] = {"sec": 1_650_000_000_000, "nanosec": 0}
+    path = _json_mcap(tmp_path / "ms.mcap", msgs)
+    with pytest.raises(MissingFieldError, match="milliseconds or nanoseconds") as info:
+        ingest_file(path)
+    e = info.value
+    assert (e.topic, e.message_index, e.field) == ("/agents", 2, "header.stamp.sec")
+
+
 def test_id_type_change(tmp_path: Path) -> None:
     msgs = [_agent_msg(i, ["a", "b"]) for i in range(3)] + [_agent_msg(3, [7, "b"])]
     path = _json_mcap(tmp_path / "ids.mcap", msgs)
@@ -297,6 +309,25 @@ def test_ambiguous_topics(tmp_path: Path) -> None:
     with pytest.raises(AmbiguousTopicError, match="--topic"):
         ingest_file(path)
     assert ingest_file(path, topic="/b").episodes[0].topic == "/b"
+
+
+def test_a_topic_declared_but_never_written_leaves_one_to_read(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "one_empty.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema(
+            name="stylepredict_msgs/msg/TrackedAgentArray", encoding="jsonschema", data=b"{}"
+        )
+        used = w.register_channel(topic="/agents", message_encoding="json", schema_id=sid)
+        w.register_channel(topic="/agents_unused", message_encoding="json", schema_id=sid)
+        for i in range(3):
+            msg = json.dumps(_agent_msg(i, ["p", "q"])).encode()
+            w.add_message(used, log_time=i, publish_time=i, data=msg)
+        w.finish()
+    assert ingest_file(path).episodes[0].topic == "/agents"
 
 
 def test_batch_keeps_going_and_lists_failures(tmp_path: Path) -> None:
