@@ -78,7 +78,11 @@ def register(app: typer.Typer) -> None:
 
         Example: stylepredict score drive.mcap -o scores.parquet
         """
-        from stylepredict.commands._output import print_warnings, stderr_console
+        from stylepredict.commands._output import (
+            print_warnings,
+            progress_bar,
+            stderr_console,
+        )
         from stylepredict.errors import ConfigError
         from stylepredict.models.base import ModelError
         from stylepredict.models.bundle import load_scoring_model
@@ -93,7 +97,16 @@ def register(app: typer.Typer) -> None:
         with model_bundle(model) as (folder, uri):
             bundle = load_scoring_model(folder)
             check_servable(bundle, f"--model {model}")
-            batch = score_batch(inputs, bundle, rate=rate, topic=topic, model_uri=uri)
+            with progress_bar("score", len(inputs)) as update:
+                done: list[str] = []
+
+                def step(path: str) -> None:
+                    done.append(path)
+                    update(len(done), description=Path(path).name)
+
+                batch = score_batch(
+                    inputs, bundle, rate=rate, topic=topic, model_uri=uri, progress=step
+                )
         scores = batch.scores
         print_warnings(batch.warnings)
         if scores.height:

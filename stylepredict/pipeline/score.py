@@ -270,6 +270,7 @@ def score_batch(
     topic: str | None = None,
     model_uri: str = "",
     progress: Callable[[str], None] | None = None,
+    stop_at_first: bool = False,
 ) -> ScoredBatch:
     """Score every agent of every input that can be scored (``SCORE_COLUMNS``, inputs in the
     given order); an input that cannot be read or scored is listed in ``failures`` with its
@@ -282,6 +283,11 @@ def score_batch(
         topic: the topic to read the tracks from.
         model_uri: where the model came from (the ``model_uri`` column).
         progress: called with each input's path once it is done (scored or failed).
+        stop_at_first: raise the first input's error instead of listing it.
+
+    Raises:
+        ConfigError, IngestError, TracksError, ModelError: with ``stop_at_first``, the first
+            input that cannot be scored.
     """
     frames = []
     failures: list[tuple[str, StylePredictError]] = []
@@ -294,6 +300,8 @@ def score_batch(
                 score_tracks(read.tracks, model, str(p), origins=read.origins, model_uri=model_uri)
             )
         except StylePredictError as exc:
+            if stop_at_first:
+                raise
             failures.append((str(p), exc))
         if progress is not None:
             progress(str(p))
@@ -316,12 +324,4 @@ def score_inputs(
         ConfigError, IngestError, TracksError, ModelError: an input that cannot be scored (the
             first one; ``score_batch`` scores the others and lists every failure).
     """
-    frames = []
-    for p in paths:
-        read = _read(p, rate=rate, topic=topic)
-        frames.append(
-            score_tracks(read.tracks, model, str(p), origins=read.origins, model_uri=model_uri)
-        )
-    if not frames:
-        return pl.DataFrame(schema=SCORE_SCHEMA)
-    return pl.concat(frames, how="vertical_relaxed")
+    return score_batch(paths, model, rate, topic, model_uri, stop_at_first=True).scores

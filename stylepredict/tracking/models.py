@@ -12,8 +12,10 @@ registered as ``stylepredict-behavior`` with alias ``champion``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -186,7 +188,6 @@ def resolve_model_uri(uri: str) -> str:
     prefix = "models:/"
     if not uri.startswith(prefix) or "@" not in uri[len(prefix) :]:
         return uri
-    from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
     name, alias = uri[len(prefix) :].split("@", 1)
@@ -194,8 +195,19 @@ def resolve_model_uri(uri: str) -> str:
     if store.startswith(SQLITE_PREFIX) and not Path(store[len(SQLITE_PREFIX) :]).is_file():
         raise TrackingError(f"no model {uri}: no MLflow store at {store}; {TRAIN_HINT}")
     configure()
-    try:
+    with _registry_errors(uri):
         version = MlflowClient().get_model_version_by_alias(name, alias)
+    return f"{prefix}{name}/{version.version}"
+
+
+@contextlib.contextmanager
+def _registry_errors(uri: str) -> Iterator[None]:
+    """MLflow's errors about ``uri`` as one-line ``TrackingError``: no such model (with how
+    to train one), or the store unreachable."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        yield
     except MlflowException as exc:
         if exc.error_code in ("RESOURCE_DOES_NOT_EXIST", "NOT_FOUND", "INVALID_PARAMETER_VALUE"):
             raise TrackingError(
@@ -204,7 +216,6 @@ def resolve_model_uri(uri: str) -> str:
         raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
     except OSError as exc:
         raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
-    return f"{prefix}{name}/{version.version}"
 
 
 def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) -> Path:
@@ -219,7 +230,6 @@ def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) 
         TrackingError: no such model (with how to train one), or MLflow unreachable.
     """
     import mlflow.artifacts
-    from mlflow.exceptions import MlflowException
     from mlflow.models import Model
 
     store = tracking_uri()
@@ -227,16 +237,8 @@ def download_model(uri: str = DEFAULT_MODEL_URI, dst: str | Path | None = None) 
         raise TrackingError(f"no model {uri}: no MLflow store at {store}; {TRAIN_HINT}")
     configure()
     out = Path(dst) if dst is not None else Path(tempfile.mkdtemp(prefix="stylepredict-model-"))
-    try:
+    with _registry_errors(uri):
         local = Path(mlflow.artifacts.download_artifacts(artifact_uri=uri, dst_path=str(out)))
-    except MlflowException as exc:
-        if exc.error_code in ("RESOURCE_DOES_NOT_EXIST", "NOT_FOUND", "INVALID_PARAMETER_VALUE"):
-            raise TrackingError(
-                f"no model {uri} in MLflow at {tracking_uri()}; {TRAIN_HINT}"
-            ) from None
-        raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
-    except OSError as exc:
-        raise TrackingError(f"MLflow at {tracking_uri()}: {uri}: {one_line(exc)}") from exc
     try:
         flavor = Model.load(str(local / "MLmodel")).flavors["python_function"]
         bundle: str = flavor["artifacts"]["bundle"]["path"]
