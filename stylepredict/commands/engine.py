@@ -157,7 +157,8 @@ def register(app: typer.Typer) -> None:
         df = _read(tracks, rate, drop_invalid)
         out = centrality(df, radius=radius)
         write_parquet(out, output, [tracks])
-        typer.echo(f"wrote {out.height} rows ({out['agent_id'].n_unique()} agents) to {output}")
+        agents = out.select("episode_id", "agent_id").n_unique()
+        typer.echo(f"wrote {out.height} rows ({agents} agents) to {output}")
 
     @app.command("features", epilog=FEATURES_EXAMPLE)
     def features_cmd(
@@ -183,7 +184,7 @@ def register(app: typer.Typer) -> None:
         position_noise: float = typer.Option(
             0.0, "--position-noise", help="σ [m] added to positions."
         ),
-        seed: int = typer.Option(0, "--seed", help="Seed of the noise."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the noise."),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV input [Hz]."),
         styles_out: Path | None = typer.Option(
             None, "--styles", help="Also write per-frame SLE/SIE Parquet."

@@ -282,6 +282,7 @@ def register(app: typer.Typer) -> None:
         permutations: int = typer.Option(
             200,
             "--permutations",
+            min=0,
             help="Label permutations per row (0: no p-values; 200 resolve p to 0.005).",
         ),
         radius: float = typer.Option(20.0, "--radius", help="Graph radius [m]."),
@@ -321,7 +322,9 @@ def register(app: typer.Typer) -> None:
         ),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV tracks [Hz]."),
         pad_s: float = typer.Option(2.0, "--pad", help="TDE window padding per maneuver [s]."),
-        seed: int = typer.Option(0, "--seed", help="Seed of splits, models and permutations."),
+        seed: int = typer.Option(
+            0, "--seed", min=0, help="Seed of splits, models and permutations."
+        ),
         device: str = typer.Option("cpu", "--device", help="torch device (cpu, cuda, auto)."),
         drop_invalid: bool = typer.Option(
             False, "--drop-invalid", help="Drop and count bad rows instead of failing."

@@ -212,7 +212,7 @@ def register(app: typer.Typer) -> None:
         aggressive_share: float = typer.Option(
             0.3, "--aggressive-share", help="Share of aggressive drivers."
         ),
-        seed: int = typer.Option(0, "--seed", help="Seed of the simulation and the models."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the simulation and the models."),
         folds: int = typer.Option(3, "--folds", help="Cross-validation folds."),
         feature_set: str = typer.Option(
             "paper",
@@ -310,7 +310,7 @@ def register(app: typer.Typer) -> None:
         episodes: int = typer.Option(4, "--episodes", help="Simulated episodes."),
         vehicles: int = typer.Option(12, "--vehicles", help="Vehicles per episode."),
         duration: float = typer.Option(30.0, "--duration", help="Episode length [s]."),
-        seed: int = typer.Option(0, "--seed", help="Seed."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed."),
     ) -> None:
         """Robustness sweep: TDE against simulator ground truth over noise ε × radius × window."""
         from stylepredict.engine.features import EngineParams

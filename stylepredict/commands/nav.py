@@ -34,7 +34,7 @@ def train(
     traffic: str = typer.Option("default", help="default, conservative or aggressive (mixed)."),
     vehicles: int = typer.Option(20, help="Number of other vehicles n [count] (paper: 10 or 20)."),
     preset: str = typer.Option("quick", help="quick (minutes) or full (paper-sized)."),
-    seed: int = typer.Option(0, help="Seed of env, exploration and weights."),
+    seed: int = typer.Option(0, min=0, help="Seed of env, exploration and weights."),
     out: Path = typer.Option(Path("nav-policy"), help="Folder for policy.json + policy.pt."),
     device: str = typer.Option("cpu", help="torch device: cpu, cuda, auto..."),
     timesteps: int | None = typer.Option(
@@ -45,7 +45,7 @@ def train(
     ),
     track: bool = typer.Option(True, "--track/--no-track", help="Log the run to MLflow."),
     experiment: str = typer.Option("stylepredict-nav", help="MLflow experiment."),
-    threads: int = typer.Option(1, help="torch threads (small nets: 1 is fastest)."),
+    threads: int = typer.Option(1, min=1, help="torch threads (small nets: 1 is fastest)."),
     engine: str = typer.Option(
         "vector", help="Simulator: 'vector' (default; numba arrays) or 'highway-env'."
     ),
@@ -53,6 +53,8 @@ def train(
     """Train a DQN ego policy in one traffic setting and save it (no pickle)."""
     from stylepredict.commands._output import progress_bar
     from stylepredict.nav.train import train_policy
+
+    _check_out_folder(out)  # before training, not after it
 
     with progress_bar("nav train", None) as update:
         result = train_policy(
@@ -91,7 +93,7 @@ def evaluate(
     ),
     episodes: int | None = typer.Option(None, help="Episodes [count] (default: the preset's)."),
     preset: str | None = typer.Option(None, help="quick or full (default: trained one)."),
-    seed: int = typer.Option(10_000, help="Episode k is reset with seed + k."),
+    seed: int = typer.Option(10_000, min=0, help="Episode k is reset with seed + k."),
     aggressive_share: float = typer.Option(
         0.5, help="Aggressive share in 'aggressive' traffic, a fraction in [0, 1]."
     ),
@@ -109,6 +111,8 @@ def evaluate(
 
     if policy != "random" and not Path(policy).exists():
         raise ConfigError(f"{policy}: no such policy folder (train one with `nav train`)")
+    if out is not None:
+        _check_out_folder(out)
 
     result = evaluate_policy(
         policy,
@@ -179,7 +183,7 @@ def grid(
     policies: str = typer.Option("mlp,gcn", help="Comma-separated Q-network kinds."),
     vehicles: str = typer.Option("20,10", help="Comma-separated values of n [count]."),
     traffic: str = typer.Option("default,conservative,aggressive", help="Traffic settings."),
-    seed: int = typer.Option(0, help="Training seed."),
+    seed: int = typer.Option(0, min=0, help="Training seed."),
     episodes: int | None = typer.Option(
         None, help="Evaluation episodes [count] (default: the preset's)."
     ),
@@ -214,6 +218,18 @@ def grid(
         engine=engine,
     )
     typer.echo(format_table_v(frame))
+
+
+def _check_out_folder(out: Path) -> None:
+    """Refuse an ``--out`` that is a file (the results are a folder of files).
+
+    Raises:
+        ConfigError: ``out`` exists and is not a folder.
+    """
+    from stylepredict.errors import ConfigError
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: a file is there; the results are written to a folder")
 
 
 def register(app: typer.Typer) -> None:

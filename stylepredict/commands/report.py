@@ -17,7 +17,9 @@ ANNOTATE_EXAMPLE = (
     "(then open run.styles.mcap in Foxglove and import run.styles.layout.json)"
 )
 LAYOUT_EXAMPLE = "Example: stylepredict foxglove-layout run.styles.mcap > layout.json"
-TABLE_STAGES = 5  # progress messages of build_report: simulate, engine, I–III, IV, figures
+# progress messages of build_report: simulate, engine, speed-matched (where the preset has
+# one), I–III, IV, figures
+TABLE_STAGES = 6
 
 
 def tables(
@@ -25,7 +27,7 @@ def tables(
         "quick", "--preset", help="test (seconds) | quick (minutes) | full (paper sizes, hours)."
     ),
     out: Path = typer.Option(Path("paper-tables"), "--out", "-o", help="Output folder."),
-    seed: int = typer.Option(0, "--seed", help="Seed of simulation, noise and models."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of simulation, noise and models."),
     tracks: Path | None = typer.Option(
         None,
         "--tracks",
@@ -96,7 +98,7 @@ def tables(
 
             def step(message: str) -> None:
                 nonlocal stage
-                update(min(stage, TABLE_STAGES), description=message)
+                update(stage, total=max(TABLE_STAGES, stage + 1), description=message)
                 stage += 1
 
             run = build_report(

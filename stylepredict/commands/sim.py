@@ -67,7 +67,7 @@ def simulate(
     aggressive_share: float = typer.Option(
         0.3, help="Share of aggressive drivers, a fraction in [0, 1]."
     ),
-    seed: int = typer.Option(0, help="Seed of the first episode."),
+    seed: int = typer.Option(0, min=0, help="Seed of the first episode."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder."),
     duration: float = typer.Option(40.0, help="Episode length [s]."),
     sim_frequency: int = typer.Option(20, help="Integration rate [Hz], a multiple of 10."),
@@ -113,7 +113,7 @@ def simulate_sweep(
     aggressive_share: float = typer.Option(
         0.3, help="Share of aggressive drivers, a fraction in [0, 1]."
     ),
-    seed: int = typer.Option(0, help="Seed of each cell's first episode."),
+    seed: int = typer.Option(0, min=0, help="Seed of each cell's first episode."),
     duration: float = typer.Option(40.0, help="Episode length [s]."),
     workers: int | None = typer.Option(None, help="Worker processes (default: one per core)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -154,7 +154,7 @@ def simulate_calibrate(
     tolerance: float = typer.Option(
         0.25, help="Loss (dimensionless) that counts as matching the class."
     ),
-    seed: int = typer.Option(0, help="Seed of the start, the proposals and the episodes."),
+    seed: int = typer.Option(0, min=0, help="Seed of the start, the proposals and the episodes."),
     vehicles: int = typer.Option(10, "--vehicles", "-n", help="Vehicles besides the ego [count]."),
     lanes: int = typer.Option(3, "--lanes", "-l", help="Lanes [count]."),
     duration: float = typer.Option(20.0, help="Episode length [s]."),

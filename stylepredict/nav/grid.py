@@ -4,20 +4,59 @@ Each setting trains its own policy in its own traffic (as the paper does) and is
 over the preset's episodes, the same seeded scenes for every policy. Results are written under
 ``out_dir/<policy>-n<vehicles>-<traffic>/`` (``policy.json``, ``policy.pt``, ``episodes.parquet``)
 and the combined table to ``out_dir/table_v.parquet``; a finished setting whose files exist is
-loaded instead of retrained, so an interrupted grid resumes where it stopped.
+loaded instead of retrained, so an interrupted grid resumes where it stopped. The settings that
+shape every cell (preset, seeds, episodes, training steps, simulator) are written to
+``out_dir/grid.json``; a grid started with other settings is refused, not resumed (before
+2026-12-25 it was resumed, and a ``--preset full --seed 7`` run printed the rows of an earlier
+``quick`` seed-0 run under the new preset's name).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 
+from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.evaluate import EPISODE_SCHEMA, EvaluationResult, evaluate_policy, table_v
 from stylepredict.nav.policy import POLICY_KINDS, SPEC_FILE, WEIGHTS_FILE, load_policy
 from stylepredict.nav.settings import TRAFFIC_SETTINGS
 from stylepredict.nav.train import train_policy
+
+GRID_FILE = "grid.json"
+
+
+def check_grid_settings(root: Path, settings: dict[str, Any]) -> None:
+    """Refuse to resume a grid folder made with other settings; record them in a new one.
+
+    Raises:
+        NavConfigError: ``root`` holds a grid made with other settings, or setting folders of a
+            grid whose settings were not recorded (made before they were).
+    """
+    path = root / GRID_FILE
+    if path.is_file():
+        try:
+            made = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise NavConfigError(f"{path}: cannot read the grid's settings: {exc}") from None
+        differ = {k: (made.get(k), v) for k, v in settings.items() if made.get(k) != v}
+        if differ:
+            said = ", ".join(f"{k} {old!r} there, {new!r} now" for k, (old, new) in differ.items())
+            raise NavConfigError(
+                f"{root} holds a grid made with other settings ({said}): give another --out, "
+                "or remove the folder to start again"
+            )
+        return
+    if root.is_dir() and any((d / WEIGHTS_FILE).is_file() for d in root.iterdir() if d.is_dir()):
+        raise NavConfigError(
+            f"{root} holds trained settings but no {GRID_FILE} (a grid made before its settings "
+            "were recorded): give another --out, or remove the folder to start again"
+        )
+    root.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(settings, indent=1, sort_keys=True) + "\n")
 
 
 def run_table_v(
@@ -64,6 +103,26 @@ def run_table_v(
         TrackingError: MLflow cannot be reached (with ``track``).
     """
     root = Path(out_dir)
+    unknown = [k for k in policies if k not in POLICY_KINDS]
+    unknown += [t for t in traffic if t not in TRAFFIC_SETTINGS]
+    if unknown:  # checked before any setting is trained
+        raise NavConfigError(
+            f"unknown Q-network kind or traffic setting {unknown[0]!r} (kinds: "
+            f"{', '.join(POLICY_KINDS)}; traffic: {', '.join(TRAFFIC_SETTINGS)})"
+        )
+    if episodes is not None and episodes < 1:
+        raise NavConfigError(f"episodes must be >= 1, got {episodes}")
+    check_grid_settings(
+        root,
+        {
+            "preset": preset,
+            "seed": seed,
+            "eval_seed": eval_seed,
+            "episodes": episodes,
+            "total_timesteps": total_timesteps,
+            "engine": engine,
+        },
+    )
     results: list[EvaluationResult] = []
     for n in vehicles:
         for kind in policies:

@@ -520,6 +520,10 @@ def table_v_from(
 ) -> tuple[pl.DataFrame | None, str]:
     """Table V: read a finished grid, run one (resumable), or report that it was not run.
 
+    A grid this run trains goes through ``nav.grid.run_table_v`` even where its table is
+    there already: it resumes from the finished settings and refuses a folder made with
+    another preset or seed (before 2026-12-25 an earlier run's table was read as it was).
+
     Args:
         nav_dir: a folder holding ``table_v.parquet`` (``stylepredict nav grid``) or where to
             run the grid.
@@ -532,7 +536,7 @@ def table_v_from(
     """
     from stylepredict.nav.evaluate import table_v
 
-    if nav_dir is not None:
+    if nav_dir is not None and run_preset is None:  # a finished grid, given to be read
         done = Path(nav_dir) / "table_v.parquet"
         if done.is_file():
             return table_v(pl.read_parquet(done)), f"read from {done}; {ONE_SEED}"

@@ -55,6 +55,8 @@ def write_tables(result: TableSet, out_dir: str | Path) -> dict[str, Path]:
             if table is not None:
                 table.write_csv(out / f"{name}.csv")
                 paths[f"{name}.csv"] = out / f"{name}.csv"
+            else:  # not run this time: an earlier run's CSV would pass for this run's
+                (out / f"{name}.csv").unlink(missing_ok=True)
         combined = out / "tables.md"
         preset, seed = result.params["preset"]["name"], result.params["seed"]
         header = f"# Paper tables (preset {preset}, seed {seed})\n\n"

@@ -20,6 +20,15 @@ USAGE_ERRORS = [
     (["simulate", "--vehicles", "many", "-o", "x"], "'--vehicles'"),
     (["evaluate"], "Missing option '--tracks'"),
     (["inspect"], "Missing argument"),
+    # out-of-range values refused before any work (they were tracebacks after it)
+    (["tables", "--seed", "-1", "--no-mlflow"], "'--seed'"),
+    (["sweep", "--seed", "-1"], "'--seed'"),
+    (["evaluate", "--tracks", __file__, "--seed", "-1"], "'--seed'"),
+    (["features", "t.parquet", "-o", "f.parquet", "--seed", "-2"], "'--seed'"),
+    (["nav", "train", "--seed", "-1"], "'--seed'"),
+    (["nav", "evaluate", "random", "--seed", "-5"], "'--seed'"),
+    (["nav", "train", "--threads", "0"], "'--threads'"),
+    (["evaluate", "--tracks", __file__, "--permutations", "-1"], "'--permutations'"),
 ]
 
 
@@ -39,6 +48,16 @@ def test_usage_error_is_one_line_and_exit_2(
     captured = capsys.readouterr()
     assert expected in _one_error_line(captured.err)
     assert captured.out == ""
+
+
+def test_nav_out_that_is_a_file_is_refused_before_training(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    argv = ["nav", "train", "--timesteps", "10", "--no-track", "--out", str(afile)]
+    assert main(argv) == 2
+    assert "a file is there" in _one_error_line(capsys.readouterr().err)
 
 
 def test_typo_suggests_the_command(capsys: pytest.CaptureFixture[str]) -> None:

@@ -66,6 +66,15 @@ def test_centrality_writes_parquet(tracks_file: Path, tmp_path: Path) -> None:
     assert_frame_equal(got.sort("frame", "agent_id"), want.sort("frame", "agent_id"))
 
 
+def test_centrality_counts_agents_per_episode(tmp_path: Path) -> None:
+    # two episodes with the same agent names: 6 agents, not 3
+    two = pl.concat([scene(), scene().with_columns(pl.lit("ep2").alias("episode_id"))])
+    path = write_tracks(two, tmp_path / "two.parquet")
+    proc = run("centrality", path, "-o", tmp_path / "c.parquet")
+    assert proc.returncode == 0, proc.stderr
+    assert "(6 agents)" in proc.stdout, proc.stdout
+
+
 def test_features_from_csv_writes_parquet(tmp_path: Path) -> None:
     csv = tmp_path / "drive.csv"
     scene().select(pl.col("agent_id").alias("track_id"), "t", "x", "y").write_csv(csv)

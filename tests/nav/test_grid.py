@@ -28,3 +28,36 @@ def test_tiny_grid_and_resume(tmp_path: Path) -> None:
     again = run_table_v(tmp_path, **kwargs)  # type: ignore[arg-type]
     assert_frame_equal(again, table)
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("policy.pt")} == before
+
+
+def test_a_grid_folder_made_with_other_settings_is_refused(tmp_path: Path) -> None:
+    import json
+
+    import pytest
+
+    from stylepredict.nav.errors import NavConfigError
+
+    kwargs = {
+        "policies": ["mlp"],
+        "vehicles": [3],
+        "traffic": ["default"],
+        "total_timesteps": 40,
+        "episodes": 1,
+        "track": False,
+    }
+    run_table_v(tmp_path, **kwargs)  # type: ignore[arg-type]
+    assert json.loads((tmp_path / "grid.json").read_text())["seed"] == 0
+    # another seed or preset: refused, not the earlier rows under the new settings' name
+    with pytest.raises(NavConfigError, match="seed 0 there, 7 now"):
+        run_table_v(tmp_path, seed=7, **kwargs)  # type: ignore[arg-type]
+    with pytest.raises(NavConfigError, match="preset 'quick' there, 'full' now"):
+        run_table_v(tmp_path, preset="full", **kwargs)  # type: ignore[arg-type]
+    # a folder of trained settings without the record (made before it existed): refused too
+    (tmp_path / "grid.json").unlink()
+    with pytest.raises(NavConfigError, match=r"no grid\.json"):
+        run_table_v(tmp_path, **kwargs)  # type: ignore[arg-type]
+    # options are checked before anything is trained
+    fresh = tmp_path / "fresh"
+    with pytest.raises(NavConfigError, match="'foo'"):
+        run_table_v(fresh, **{**kwargs, "traffic": ["default", "foo"]})  # type: ignore[arg-type]
+    assert not fresh.exists()

@@ -28,3 +28,41 @@ def test_table_v_says_it_is_one_training_seed(tmp_path: Path) -> None:
     assert table is not None and table.height == 1
     assert note.startswith(f"read from {tmp_path / 'nav' / 'table_v.parquet'}; one training seed")
     assert "stylepredict nav spread" in note
+
+
+def test_a_grid_this_run_trains_is_not_read_from_another_runs_folder(tmp_path: Path) -> None:
+    # tables --preset … trains its grid under work/nav: a finished table there from another
+    # seed was read as this run's; now the grid's settings are checked first
+    import pytest
+
+    from stylepredict.nav.errors import NavConfigError
+    from stylepredict.nav.grid import run_table_v
+
+    run_table_v(
+        tmp_path / "nav",
+        policies=["mlp"],
+        vehicles=[3],
+        traffic=["conservative"],
+        total_timesteps=40,
+        episodes=1,
+        track=False,
+    )
+    with pytest.raises(NavConfigError, match="seed 0 there, 7 now"):
+        table_v_from(tmp_path / "nav", "quick", seed=7)
+
+
+def test_a_table_not_run_this_time_leaves_no_earlier_csv(tmp_path: Path) -> None:
+    import polars as pl
+
+    from stylepredict.report.render import write_tables
+    from stylepredict.report.tables import TableSet
+
+    def tables(with_v: bool) -> TableSet:
+        t = {"table_v": pl.DataFrame({"policy": ["mlp"], "return": [1.0]})} if with_v else {}
+        params = {"preset": {"name": "test"}, "seed": 0}
+        return TableSet(tables=t, notes={}, data=None, params=params, seconds={})  # type: ignore[arg-type]
+
+    write_tables(tables(True), tmp_path)
+    assert (tmp_path / "table_v.csv").is_file()
+    write_tables(tables(False), tmp_path)
+    assert not (tmp_path / "table_v.csv").exists()
