@@ -212,8 +212,7 @@ def register(app: typer.Typer) -> None:
         )
         from stylepredict.safeio import check_outputs, write_parquet
 
-        params.weaving()
-        params.alpha_rule()
+        params.validate()  # every option before the tracks are read
         check_outputs((("-o", output), ("--styles", styles_out)), [tracks])
         df = _read(tracks, rate, drop_invalid)
         result = run_by_episode(df, params, "features")

@@ -98,6 +98,16 @@ class EngineParams:
 
         check_radius(self.radius)
         PolynomialFilter(self.window, self.degree, 0.0, self.basis)
+        if self.degree < 2:  # SLE reads the first derivative, SIE the second (SPEC §5)
+            raise ConfigError(
+                f"polynomial degree must be ≥ 2 for the styles (SIE reads the second "
+                f"derivative), got {self.degree}"
+            )
+        if self.window < self.degree + 1:
+            raise ConfigError(
+                f"window must hold at least degree + 1 = {self.degree + 1} frames to fit the "
+                f"polynomial, got {self.window}"
+            )
         self.alpha_rule()
         if isinstance(self.alpha, int | float) and not (
             self.alpha >= 0 and np.isfinite(self.alpha)

@@ -29,6 +29,9 @@ USAGE_ERRORS = [
     (["nav", "evaluate", "random", "--seed", "-5"], "'--seed'"),
     (["nav", "train", "--threads", "0"], "'--threads'"),
     (["evaluate", "--tracks", __file__, "--permutations", "-1"], "'--permutations'"),
+    # a fit with no second derivative (every SIE 0) or fewer frames than coefficients
+    (["features", __file__, "-o", "f.parquet", "--degree", "1"], "degree must be ≥ 2"),
+    (["features", __file__, "-o", "f.parquet", "--window", "1"], "degree + 1 = 3 frames"),
 ]
 
 
