@@ -86,6 +86,7 @@ def tables(
     from stylepredict.report.run import build_report
 
     params = EngineParams() if radius is None else replace(EngineParams(), radius=radius)
+    params.validate()  # --radius before any episode is simulated
     with tempfile.TemporaryDirectory(prefix="stylepredict-labels-") as scratch:
         real_labels = None
         if labels:  # several files, folders or globs: merged into one file for the report

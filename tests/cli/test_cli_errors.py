@@ -32,6 +32,7 @@ USAGE_ERRORS = [
     # a fit with no second derivative (every SIE 0) or fewer frames than coefficients
     (["features", __file__, "-o", "f.parquet", "--degree", "1"], "degree must be ≥ 2"),
     (["features", __file__, "-o", "f.parquet", "--window", "1"], "degree + 1 = 3 frames"),
+    (["tables", "--preset", "test", "--no-mlflow", "--radius", "-5", "-o", "x"], "radius"),
 ]
 
 
