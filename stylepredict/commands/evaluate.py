@@ -318,7 +318,10 @@ def register(app: typer.Typer) -> None:
             help="Permute labels within each episode (default: across all agents).",
         ),
         bootstrap: int = typer.Option(
-            1000, "--bootstrap", help="Episode-bootstrap resamples of the 95 % intervals."
+            1000,
+            "--bootstrap",
+            min=0,
+            help="Episode-bootstrap resamples of the 95 % intervals (0: no intervals).",
         ),
         rate: float = typer.Option(10.0, "--rate", help="Grid rate for CSV tracks [Hz]."),
         pad_s: float = typer.Option(2.0, "--pad", help="TDE window padding per maneuver [s]."),
@@ -368,6 +371,14 @@ def register(app: typer.Typer) -> None:
         if json_out is not None:
             check_output(json_out, read_paths)
         names = [m.strip() for m in models.split(",") if m.strip()]
+        from stylepredict.models.registry import MODEL_NAMES
+
+        if unknown := [m for m in names if m not in MODEL_NAMES]:  # before the engine runs
+            raise ConfigError(
+                f"--models: unknown model {unknown[0]!r} (models: {', '.join(MODEL_NAMES)})"
+            )
+        if not pad_s >= 0:
+            raise ConfigError(f"--pad must be ≥ 0 s, got {pad_s}")
         on_invalid: Literal["raise", "drop"] = "drop" if drop_invalid else "raise"
         label_df = read_labels_sources(labels)
         test_label_df = (

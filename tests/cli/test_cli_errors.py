@@ -33,6 +33,8 @@ USAGE_ERRORS = [
     (["features", __file__, "-o", "f.parquet", "--degree", "1"], "degree must be ≥ 2"),
     (["features", __file__, "-o", "f.parquet", "--window", "1"], "degree + 1 = 3 frames"),
     (["tables", "--preset", "test", "--no-mlflow", "--radius", "-5", "-o", "x"], "radius"),
+    (["evaluate", "--tracks", __file__, "--labels", __file__, "--models", "lr,foo"], "'foo'"),
+    (["evaluate", "--tracks", __file__, "--labels", __file__, "--pad", "-1"], "--pad"),
 ]
 
 
