@@ -424,17 +424,33 @@ def register(app: typer.Typer) -> None:
                 )
             print_comparison(result)
             payload = result.as_json()
+            tde = None
             if annotation_df is not None:
                 engine = (test or train)["_result"]
                 # annotated on the input's axis (the tracks' episodes start at 0, SPEC §1)
                 on_grid = annotations_on_tracks_axis(annotation_df, origins, engine.rates)
                 per = tde_per_maneuver(engine.styles, on_grid, engine.rates, pad_s=pad_s)
-                summary = tde_summary(per)
+                summary = tde = tde_summary(per)
                 _print_tde(summary)
                 payload["tde"] = tde_json(summary)
                 payload["tde_maneuvers"] = per.to_dicts()
                 payload["tde_pad_s"] = pad_s
             if run is not None:
+                # the protocol, and the TDE table beside its chance references
+                run.params(
+                    {
+                        "folds": folds,
+                        "permutations": permutations,
+                        "bootstrap": bootstrap,
+                        "tune": tune,
+                        "within_episode": within_episode,
+                        "kinematic": kinematic,
+                        "detector": detector,
+                        "tde_pad_s": pad_s,
+                    }
+                )
+                if tde is not None:
+                    run.table("tde_summary", tde)
                 logged = record_evaluation(
                     run,
                     run_name,

@@ -425,7 +425,8 @@ def make_figures(tables: Any, out_dir: str | Path) -> dict[str, Path]:
     """Figs. 3, 4 and 5 of one ``paper_tables`` run (a ``TableSet``) as PNG under ``out_dir``.
 
     Returns:
-        ``fig3``, ``fig4``, ``fig5`` → path.
+        ``fig3``, ``fig4``, ``fig5`` → path, and ``fig5_data``: the condition numbers behind
+        Fig. 5 as CSV.
 
     Raises:
         ReportError: the run holds nothing to draw, or a file cannot be written.
@@ -447,7 +448,11 @@ def make_figures(tables: Any, out_dir: str | Path) -> dict[str, Path]:
     kappa = condition_table(FIG5_WINDOWS, p.degree, "scaled", rule, p.target_kappa)
     target = p.target_kappa if rule == "condition" else None
     fig5 = figure_condition(kappa, out / "fig5_condition.png", target)
-    return {"fig3": fig3, "fig4": fig4, "fig5": fig5}
+    try:  # the numbers behind Fig. 5 beside it (logged with the figures)
+        kappa.write_csv(out / "fig5_condition.csv")
+    except OSError as exc:
+        raise ReportError(f"cannot write {out / 'fig5_condition.csv'}: {exc}") from exc
+    return {"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig5_data": out / "fig5_condition.csv"}
 
 
 def study_files(

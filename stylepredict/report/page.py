@@ -128,6 +128,8 @@ def render_page(
         parts.append("<h2>Figures</h2>")
     for key, path in figures.items():
         p = Path(path)
+        if p.suffix.lower() not in (".png", ".svg", ".jpg"):  # the data behind a figure
+            continue
         try:
             src = p.resolve().relative_to(out.resolve().parent).as_posix()
         except ValueError:

@@ -85,6 +85,11 @@ def build_report(
     run: dict[str, str] = {}
     if track:
         # a folder logged at the root keeps its name: figures/fig3_centrality.png, ...
-        files: dict[str, str | Path] = {"": out / "figures", "report": paths["page"]}
+        # and the tables as written, with their notes, in one file (tables/tables.md)
+        files: dict[str, str | Path] = {
+            "": out / "figures",
+            "report": paths["page"],
+            "tables": paths["tables"],
+        }
         run = log_tables(result, files=files)
     return ReportRun(result, paths, run)

@@ -86,13 +86,18 @@ class TableSet:
     def metrics(self) -> dict[str, float]:
         """Flat metrics for MLflow: TDE per Table II cell and style, accuracy per model."""
         out: dict[str, float] = {}
+        # each TDE beside its chance reference (a random frame of the same window), where the
+        # table has one
         for row in self.tables["table_ii"].iter_rows(named=True):
-            if row["tde_s"] is not None:
-                key = f"table_ii.{row['axis']}.{row['value']:g}.{row['abbreviation']}.tde_s"
-                out[key] = row["tde_s"]
+            key = f"table_ii.{row['axis']}.{row['value']:g}.{row['abbreviation']}"
+            for col in ("tde_s", "chance_random_s"):
+                if row.get(col) is not None:
+                    out[f"{key}.{col}"] = row[col]
         for row in self.tables["table_iii"].iter_rows(named=True):
-            if row["tde_s"] is not None:
-                out[f"table_iii.{row['dataset']}.{row['abbreviation']}.tde_s"] = row["tde_s"]
+            key = f"table_iii.{row['dataset']}.{row['abbreviation']}"
+            for col in ("tde_s", "chance_random_s"):
+                if row.get(col) is not None:
+                    out[f"{key}.{col}"] = row[col]
         if "table_iii_detectors" in self.tables:
             for row in self.tables["table_iii_detectors"].iter_rows(named=True):
                 key = f"table_iii_detectors.{row['dataset']}.{row['detector']}.{row['style']}"

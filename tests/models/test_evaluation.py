@@ -243,6 +243,37 @@ def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.Capture
     assert "majority class" in capsys.readouterr().out
 
 
+def test_evaluate_logs_its_protocol_and_tde_table(
+    tmp_path: Path, traffic: tuple, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mlflow.tracking import MlflowClient
+
+    tracks, labels, _ = traffic
+    tracks.write_parquet(tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    (tmp_path / "ann.csv").write_text(
+        "annotator,episode_id,agent_id,style,start_frame,end_frame\na,ep0,a8,SLC,20,60\n"
+    )
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    out = tmp_path / "out.json"
+    argv = ["evaluate", "--tracks", str(tmp_path / "tracks.parquet")]
+    argv += ["--labels", str(tmp_path / "labels.csv"), "--annotations", str(tmp_path / "ann.csv")]
+    argv += ["--models", "lr", "--permutations", "0", "--folds", "2", "--no-tune"]
+    argv += ["--bootstrap", "0", "--no-register", "--json", str(out)]
+    assert main(argv) == 0
+    run_id = json.loads(out.read_text())["mlflow"]["run"]["run_id"]
+    client = MlflowClient(uri)
+    params = client.get_run(run_id).data.params
+    assert (params["folds"], params["permutations"], params["tune"]) == ("2", "0", "False")
+    assert params["tde_pad_s"] == "2.0"
+    logged = {a.path for a in client.list_artifacts(run_id, "tables")}
+    assert "tables/tde_summary.csv" in logged
+    local = client.download_artifacts(run_id, "tables/tde_summary.csv", str(tmp_path))
+    tde = pl.read_csv(local)
+    assert {"mean_tde_s", "chance_random_s"} <= set(tde.columns)  # beside its chance
+
+
 def test_evaluate_annotations_on_a_late_clock(tmp_path: Path, traffic: tuple) -> None:
     """Annotated on the input's clock, a CSV whose episodes start at 350 s scores the same TDE
     as the data starting at 0 (before, the frames lay 3,500 past the tracks: unscored)."""

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pytest
 
@@ -98,6 +99,13 @@ def test_tables_logged_to_mlflow(run_dir: Path) -> None:
     assert {"tables", "figures", "report"} <= arts
     figs = {a.path for a in client.list_artifacts(run.info.run_id, "figures")}
     assert any(p.endswith("fig3_centrality.png") for p in figs)
+    # the condition numbers behind Fig. 5, the tables with their notes, and each TDE beside
+    # its chance reference
+    assert any(p.endswith("fig5_condition.csv") for p in figs)
+    tables = {a.path for a in client.list_artifacts(run.info.run_id, "tables")}
+    assert "tables/tables.md" in tables
+    for key in [k for k in run.data.metrics if k.startswith("table_ii.") and k.endswith(".tde_s")]:
+        assert key.removesuffix(".tde_s") + ".chance_random_s" in run.data.metrics, key
 
 
 def test_figures_and_page(run_dir: Path) -> None:
@@ -107,6 +115,13 @@ def test_figures_and_page(run_dir: Path) -> None:
     for name in ("fig3_centrality.png", "fig4_tde.png", "fig5_condition.png"):
         img = mpimg.imread(figures / name)
         assert img.shape[0] > 300 and img.shape[1] > 500 and float(img.std()) > 0.05
+    # Fig. 5's data: κ of the raw-time design matrix (frames 1..T) against numpy's own
+    kappa = pl.read_csv(figures / "fig5_condition.csv")
+    assert kappa.height >= 5
+    for row in kappa.iter_rows(named=True):
+        t = np.arange(1, row["window"] + 1, dtype=float)
+        m = np.vander(t, row["degree"] + 1, increasing=True)
+        assert row["kappa_raw"] == pytest.approx(np.linalg.cond(m), rel=1e-6)
     page = run_dir / "run" / "report.html"
     text = page.read_text()
     assert text.count("<table>") == 5 and text.count("<img ") == 3  # I, II, III, III detectors, IV
