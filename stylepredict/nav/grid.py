@@ -1,7 +1,9 @@
 """The whole Table V grid: train and evaluate every (policy, n, traffic) setting.
 
 Each setting trains its own policy in its own traffic (as the paper does) and is evaluated there
-over the preset's episodes, the same seeded scenes for every policy. Results are written under
+over the preset's episodes, the same seeded scenes for every policy; the uniformly random
+policy is evaluated on the same scenes of each (n, traffic) as the table's chance reference
+(``random-n<vehicles>-<traffic>/episodes.parquet``). Results are written under
 ``out_dir/<policy>-n<vehicles>-<traffic>/`` (``policy.json``, ``policy.pt``, ``episodes.parquet``)
 and the combined table to ``out_dir/table_v.parquet``; a finished setting whose files exist is
 loaded instead of retrained, so an interrupted grid resumes where it stopped. The settings that
@@ -161,6 +163,28 @@ def run_table_v(
                         engine=engine,
                     )
                 )
+        for setting in traffic:  # the chance reference: the uniformly random policy
+            folder = root / f"random-n{n}-{setting}"
+            episodes_file = folder / "episodes.parquet"
+            if progress is not None:
+                progress(f"random n={n} {setting}")
+            if episodes_file.is_file():
+                frame = pl.read_parquet(episodes_file, schema=EPISODE_SCHEMA)
+                results.append(EvaluationResult("random", setting, n, preset, frame))
+                continue
+            results.append(
+                evaluate_policy(
+                    "random",
+                    traffic=setting,
+                    vehicles=n,
+                    episodes=episodes,
+                    preset=preset,
+                    seed=eval_seed,
+                    track=track,
+                    out_dir=folder,
+                    engine=engine,
+                )
+            )
     table = table_v(results)
     root.mkdir(parents=True, exist_ok=True)
     table.write_parquet(root / "table_v.parquet")

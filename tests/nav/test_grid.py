@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import polars as pl
 from polars.testing import assert_frame_equal
 
 from stylepredict.nav.grid import run_table_v
@@ -21,7 +22,11 @@ def test_tiny_grid_and_resume(tmp_path: Path) -> None:
     table = run_table_v(tmp_path, **kwargs)  # type: ignore[arg-type]
     assert table.select("policy", "vehicles", "traffic").rows() == [
         ("gcn", 3, "conservative"),
+        ("random", 3, "conservative"),  # the chance reference, on the same scenes
     ]
+    random = pl.read_parquet(tmp_path / "random-n3-conservative" / "episodes.parquet")
+    trained = pl.read_parquet(tmp_path / "gcn-n3-conservative" / "episodes.parquet")
+    assert random["seed"].to_list() == trained["seed"].to_list()
     assert (tmp_path / "gcn-n3-conservative" / "policy.pt").is_file()
     assert (tmp_path / "table_v.parquet").is_file()
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("policy.pt")}

@@ -103,10 +103,10 @@ def test_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
         run_table_v(tmp_path / f"s{seed}", seed=seed, **kwargs)  # type: ignore[arg-type]
         folders.append(tmp_path / f"s{seed}")
     runs = spread.read_runs(folders)
-    assert runs.height == 4
+    assert runs.height == 6  # mlp, gcn and the random policy's reference, in each run
     pairs, better, safer = spread.gcn_against_mlp(runs)
     assert pairs == 2 and 0 <= better <= 2 and 0 <= safer <= 2
-    assert len(spread.spread_table(runs).splitlines()) == 4
+    assert len(spread.spread_table(runs).splitlines()) == 5
     # the command a user types prints the same table and the counts
     assert main(["nav", "spread", *map(str, folders)]) == 0
     out = capsys.readouterr().out

@@ -25,7 +25,8 @@ def test_table_v_says_it_is_one_training_seed(tmp_path: Path) -> None:
         track=False,
     )
     table, note = table_v_from(tmp_path / "nav", None, seed=0)
-    assert table is not None and table.height == 1
+    assert table is not None and table.height == 2  # the policy and the random reference
+    assert table["policy"].to_list() == ["mlp", "random"]
     assert note.startswith(f"read from {tmp_path / 'nav' / 'table_v.parquet'}; one training seed")
     assert "stylepredict nav spread" in note
 
