@@ -270,7 +270,7 @@ def evaluate_policy(
                     "aggressive_share": aggressive_share,
                     "trained_on": str(trained) if trained else "none",
                     "engine": chosen_engine,
-                    **chosen_preset.as_params(),
+                    **_evaluation_params(chosen_preset, trained),
                 }
             )
             logger.metrics({f"eval/{k}": v for k, v in result.summary().items()})
@@ -278,6 +278,14 @@ def evaluate_policy(
                 frame.write_parquet(Path(tmp) / "episodes.parquet")
                 logger.folder(tmp, "evaluation")
     return result
+
+
+def _evaluation_params(preset: Any, trained: dict[str, Any]) -> dict[str, Any]:
+    """The preset's params of an evaluation run, its training steps those the policy was
+    trained with (``--timesteps`` overrides the preset's; the random policy has none)."""
+    params = dict(preset.as_params())
+    params["preset.total_timesteps"] = trained.get("total_timesteps", "none")
+    return dict(params)
 
 
 def table_v(results: Iterable[EvaluationResult] | pl.DataFrame) -> pl.DataFrame:

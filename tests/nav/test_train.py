@@ -53,6 +53,12 @@ def test_tiny_training_run_is_tracked_and_reloadable(
     obs = np.random.default_rng(0).uniform(-1, 1, size=(16, 10, 5)).astype(np.float32)
     obs[..., 0] = 1.0
     np.testing.assert_array_equal(loaded.q_values(obs), result.policy.q_values(obs))
+    # its evaluation run states the steps it was trained with, not the preset's 8,000
+    from stylepredict.nav.evaluate import evaluate_policy
+
+    evaluated = evaluate_policy(local, episodes=1, experiment="nav-test")
+    params = client.get_run(evaluated.run_id).data.params
+    assert params["preset.total_timesteps"] == "300"
 
 
 @pytest.mark.parametrize(
