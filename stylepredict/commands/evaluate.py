@@ -371,11 +371,11 @@ def register(app: typer.Typer) -> None:
         if json_out is not None:
             check_output(json_out, read_paths)
         names = [m.strip() for m in models.split(",") if m.strip()]
-        from stylepredict.models.registry import MODEL_NAMES
+        from stylepredict.models.evaluation import ROW_SPECS
 
-        if unknown := [m for m in names if m not in MODEL_NAMES]:  # before the engine runs
+        if unknown := [m for m in names if m not in ROW_SPECS]:  # before the engine runs
             raise ConfigError(
-                f"--models: unknown model {unknown[0]!r} (models: {', '.join(MODEL_NAMES)})"
+                f"--models: unknown row {unknown[0]!r} (rows: {', '.join(ROW_SPECS)})"
             )
         if not pad_s >= 0:
             raise ConfigError(f"--pad must be ≥ 0 s, got {pad_s}")

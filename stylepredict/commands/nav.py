@@ -198,6 +198,7 @@ def grid(
     from stylepredict.nav.evaluate import format_table_v
     from stylepredict.nav.grid import run_table_v
 
+    _check_out_folder(out)
     try:
         ns = [int(v) for v in vehicles.split(",") if v.strip()]
     except ValueError:

@@ -70,7 +70,8 @@ def tables(
 ) -> None:
     """Regenerate the paper's Tables I–V and Figs. 3–5, the paper's numbers beside ours.
 
-    Writes DIR/tables/*.csv|md, DIR/figures/*.png and DIR/report.html, prints every table as
+    Writes DIR/tables/*.csv|md, DIR/figures/*.png (and Fig. 5's data as CSV) and
+    DIR/report.html, prints every table as
     Markdown and logs the run to MLflow (experiment stylepredict-paper_tables).
     """
     from stylepredict.models.choices import check_feature_set

@@ -85,10 +85,12 @@ def stamp_ns(stamp: Any, path: str) -> int | None:
 
     Returns None for a zero stamp ("unset").
     """
-    if isinstance(stamp, int | float) and not isinstance(stamp, bool):
+    if isinstance(stamp, int) and not isinstance(stamp, bool):
+        return _in_range(stamp * 1_000_000_000, path) or None  # exact, however large
+    if isinstance(stamp, float):
         if not math.isfinite(stamp):
             raise FieldMissing(path, f"expected a finite time in seconds, got {stamp}")
-        return _in_range(round(float(stamp) * 1e9), path) or None
+        return _in_range(round(stamp * 1e9), path) or None
     for sec_name, frac_name in (("sec", "nanosec"), ("sec", "nsec"), ("seconds", "nanos")):
         try:
             sec = field(stamp, sec_name, f"{path}.{sec_name}")
@@ -112,10 +114,12 @@ def _in_range(ns: int, path: str) -> int:
     """``ns`` if a 64-bit stamp holds it (about ± 292 years around 1970), else an error: a
     seconds field holding milliseconds or nanoseconds overflows it."""
     if not -_INT64_MAX <= ns <= _INT64_MAX:
+        seconds = abs(ns) // 1_000_000_000
+        said = f"{seconds:.3g}" if seconds < 10**300 else f"10^{len(str(seconds)) - 1}"
         raise FieldMissing(
             path,
-            f"{ns / 1e9:.6g} s is beyond a 64-bit time stamp (± 292 years): milliseconds or "
-            "nanoseconds in a seconds field?",
+            f"{'-' if ns < 0 else ''}{said} s is beyond a 64-bit time stamp (± 292 years): "
+            "milliseconds or nanoseconds in a seconds field?",
         )
     return ns
 

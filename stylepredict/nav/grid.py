@@ -16,6 +16,7 @@ shape every cell (preset, seeds, episodes, training steps, simulator) are writte
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,19 +26,61 @@ import polars as pl
 from stylepredict.nav.errors import NavConfigError
 from stylepredict.nav.evaluate import EPISODE_SCHEMA, EvaluationResult, evaluate_policy, table_v
 from stylepredict.nav.policy import POLICY_KINDS, SPEC_FILE, WEIGHTS_FILE, load_policy
+from stylepredict.nav.presets import get_preset
 from stylepredict.nav.settings import TRAFFIC_SETTINGS
 from stylepredict.nav.train import train_policy
 
 GRID_FILE = "grid.json"
+ENGINES = ("vector", "highway-env")  # nav.env.make_env's
 
 
-def check_grid_settings(root: Path, settings: dict[str, Any]) -> None:
-    """Refuse to resume a grid folder made with other settings; record them in a new one.
+def grid_settings(
+    preset: str,
+    seed: int,
+    eval_seed: int,
+    episodes: int | None,
+    total_timesteps: int | None,
+    engine: str,
+) -> dict[str, Any]:
+    """The settings that shape every cell of a grid, checked and resolved (a default and its
+    spelled-out value are one setting: ``episodes=None`` is the preset's ``eval_episodes``).
 
     Raises:
-        NavConfigError: ``root`` holds a grid made with other settings, or setting folders of a
-            grid whose settings were not recorded (made before they were).
+        NavConfigError: an unknown preset or engine, or a count below 1.
     """
+    chosen = get_preset(preset)
+    if engine not in ENGINES:
+        raise NavConfigError(f"engine must be one of {ENGINES}, got {engine!r}")
+    for name, value in (("episodes", episodes), ("total_timesteps", total_timesteps)):
+        if value is not None and value < 1:
+            raise NavConfigError(f"{name} must be >= 1, got {value}")
+    return {
+        "preset": preset,
+        "seed": seed,
+        "eval_seed": eval_seed,
+        "episodes": int(episodes if episodes is not None else chosen.eval_episodes),
+        "total_timesteps": int(
+            total_timesteps if total_timesteps is not None else chosen.total_timesteps
+        ),
+        "engine": engine,
+    }
+
+
+def check_grid_settings(root: Path, settings: dict[str, Any], *, record: bool = True) -> None:
+    """Refuse to resume a grid folder made with other settings; record them in a new one.
+
+    Args:
+        root: the grid's folder.
+        settings: ``grid_settings``.
+        record: write them to a folder that has none (False: only check, as ``tables`` does
+            before its hours of Tables I–IV).
+
+    Raises:
+        NavConfigError: ``root`` is a file, holds a grid made with other settings, or setting
+            folders of a grid whose settings were not recorded (made before they were).
+    """
+    if root.exists() and not root.is_dir():
+        raise NavConfigError(f"{root}: a file is there; the grid is written to a folder")
     path = root / GRID_FILE
     if path.is_file():
         try:
@@ -48,17 +91,21 @@ def check_grid_settings(root: Path, settings: dict[str, Any]) -> None:
         if differ:
             said = ", ".join(f"{k} {old!r} there, {new!r} now" for k, (old, new) in differ.items())
             raise NavConfigError(
-                f"{root} holds a grid made with other settings ({said}): give another --out, "
-                "or remove the folder to start again"
+                f"{root} holds a grid made with other settings ({said}): choose another "
+                "folder for the grid, or remove this one to start again"
             )
         return
     if root.is_dir() and any((d / WEIGHTS_FILE).is_file() for d in root.iterdir() if d.is_dir()):
         raise NavConfigError(
             f"{root} holds trained settings but no {GRID_FILE} (a grid made before its settings "
-            "were recorded): give another --out, or remove the folder to start again"
+            "were recorded): choose another folder for the grid, or remove this one to start "
+            "again"
         )
-    root.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(settings, indent=1, sort_keys=True) + "\n")
+    if record:
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{GRID_FILE}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(settings, indent=1, sort_keys=True) + "\n")
+        os.replace(tmp, path)  # a grid started beside this one never reads half a file
 
 
 def run_table_v(
@@ -112,18 +159,8 @@ def run_table_v(
             f"unknown Q-network kind or traffic setting {unknown[0]!r} (kinds: "
             f"{', '.join(POLICY_KINDS)}; traffic: {', '.join(TRAFFIC_SETTINGS)})"
         )
-    if episodes is not None and episodes < 1:
-        raise NavConfigError(f"episodes must be >= 1, got {episodes}")
     check_grid_settings(
-        root,
-        {
-            "preset": preset,
-            "seed": seed,
-            "eval_seed": eval_seed,
-            "episodes": episodes,
-            "total_timesteps": total_timesteps,
-            "engine": engine,
-        },
+        root, grid_settings(preset, seed, eval_seed, episodes, total_timesteps, engine)
     )
     results: list[EvaluationResult] = []
     for n in vehicles:

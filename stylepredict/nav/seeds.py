@@ -65,6 +65,11 @@ def read_runs(folders: list[Path]) -> pl.DataFrame:
     return pl.concat(frames)
 
 
+def _paper(value: object) -> str:
+    """The paper's number, or a dash where it has none (the random policy's rows)."""
+    return "—" if value is None else str(value)
+
+
 def spread_table(runs: pl.DataFrame) -> str:
     """The per-cell Markdown table: runs' values (in run order), their range, interval widths."""
 
@@ -91,9 +96,9 @@ def spread_table(runs: pl.DataFrame) -> str:
         lines.append(
             f"| {n} | {traffic} | {policy.upper()} | {values(g, 'avg_speed')} "
             f"({span(g, 'avg_speed'):.2f}) | {width(g, 'avg_speed'):.2f} | "
-            f"{g['avg_speed_paper'][0]} | {values(g, 'lane_changes')} "
+            f"{_paper(g['avg_speed_paper'][0])} | {values(g, 'lane_changes')} "
             f"({span(g, 'lane_changes'):.2f}) | {width(g, 'lane_changes'):.2f} | "
-            f"{g['lane_changes_paper'][0]} | {values(g, 'collision_rate')} | "
+            f"{_paper(g['lane_changes_paper'][0])} | {values(g, 'collision_rate')} | "
             f"{values(g, 'mean_return', 1)} ({span(g, 'mean_return'):.1f}) | "
             f"{width(g, 'return'):.1f} |"
         )

@@ -520,9 +520,11 @@ def table_v_from(
 ) -> tuple[pl.DataFrame | None, str]:
     """Table V: read a finished grid, run one (resumable), or report that it was not run.
 
-    A grid this run trains goes through ``nav.grid.run_table_v`` even where its table is
-    there already: it resumes from the finished settings and refuses a folder made with
-    another preset or seed (before 2026-12-25 an earlier run's table was read as it was).
+    With ``run_preset`` (the grid this run trains), the folder goes through
+    ``nav.grid.run_table_v`` even where its table is there already: it resumes from the
+    finished settings and refuses a folder made with another preset or seed (before
+    2026-12-25 an earlier run's table was read as it was). Without it, a finished grid's table
+    is read as it is.
 
     Args:
         nav_dir: a folder holding ``table_v.parquet`` (``stylepredict nav grid``) or where to

@@ -226,6 +226,12 @@ def _paper_tables(
     params = params or EngineParams()
     started = time.perf_counter()
     out = Path(out_dir)
+    if nav_dir is None and p.nav:  # the grid this run trains: refused now, not after Table IV
+        from stylepredict.nav.grid import check_grid_settings, grid_settings
+
+        check_grid_settings(
+            out / "nav", grid_settings(p.nav, seed, 10_000, None, None, "vector"), record=False
+        )
     data = simulate_data(out, p, seed, params, progress=say, executor=executor)
     seconds = dict(data.seconds)
     notes: dict[str, str] = {}
@@ -424,8 +430,12 @@ def _paper_tables(
         "table_iv": pl.concat(t4),
     }
     start = time.perf_counter()
-    nav_run_dir = nav_dir if nav_dir is not None else (out / "nav" if p.nav else None)
-    t5, notes["table_v"] = table_v_from(nav_run_dir, p.nav, seed)
+    if nav_dir is not None:  # a finished grid the user gives: read as it is
+        nav_run_dir: str | Path | None = nav_dir
+        t5, notes["table_v"] = table_v_from(nav_dir, None, seed)
+    else:  # the preset's grid, trained (or resumed) under the run's folder
+        nav_run_dir = out / "nav" if p.nav else None
+        t5, notes["table_v"] = table_v_from(nav_run_dir, p.nav, seed)
     if t5 is not None:
         tables["table_v"] = t5
     seconds["table_v"] = time.perf_counter() - start

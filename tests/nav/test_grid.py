@@ -61,8 +61,33 @@ def test_a_grid_folder_made_with_other_settings_is_refused(tmp_path: Path) -> No
     (tmp_path / "grid.json").unlink()
     with pytest.raises(NavConfigError, match=r"no grid\.json"):
         run_table_v(tmp_path, **kwargs)  # type: ignore[arg-type]
-    # options are checked before anything is trained
+    # options are checked before anything is trained, and a mistyped preset or engine leaves
+    # no record behind that would refuse the corrected command
     fresh = tmp_path / "fresh"
     with pytest.raises(NavConfigError, match="'foo'"):
         run_table_v(fresh, **{**kwargs, "traffic": ["default", "foo"]})  # type: ignore[arg-type]
+    with pytest.raises(NavConfigError, match="preset"):
+        run_table_v(fresh, preset="fulll", **kwargs)  # type: ignore[arg-type]
+    with pytest.raises(NavConfigError, match="engine"):
+        run_table_v(fresh, engine="vectr", **kwargs)  # type: ignore[arg-type]
     assert not fresh.exists()
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(NavConfigError, match="a file is there"):
+        run_table_v(afile, **kwargs)  # type: ignore[arg-type]
+
+
+def test_a_default_and_its_value_are_one_grid_setting(tmp_path: Path) -> None:
+    from stylepredict.nav.grid import GRID_FILE, check_grid_settings, grid_settings
+    from stylepredict.nav.presets import get_preset
+
+    quick = get_preset("quick")
+    implicit = grid_settings("quick", 0, 10_000, None, None, "vector")
+    spelled = grid_settings(
+        "quick", 0, 10_000, quick.eval_episodes, quick.total_timesteps, "vector"
+    )
+    assert implicit == spelled
+    check_grid_settings(tmp_path / "g", implicit, record=False)  # only a check: nothing written
+    assert not (tmp_path / "g" / GRID_FILE).exists()
+    check_grid_settings(tmp_path / "g", implicit)
+    check_grid_settings(tmp_path / "g", spelled)  # the same grid: resumed

@@ -107,6 +107,7 @@ def test_on_a_tiny_grid(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     pairs, better, safer = spread.gcn_against_mlp(runs)
     assert pairs == 2 and 0 <= better <= 2 and 0 <= safer <= 2
     assert len(spread.spread_table(runs).splitlines()) == 5
+    assert "None" not in spread.spread_table(runs)  # the random rows have no paper number
     # the command a user types prints the same table and the counts
     assert main(["nav", "spread", *map(str, folders)]) == 0
     out = capsys.readouterr().out
