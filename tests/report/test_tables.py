@@ -104,7 +104,9 @@ def test_tables_logged_to_mlflow(run_dir: Path) -> None:
     assert any(p.endswith("fig5_condition.csv") for p in figs)
     tables = {a.path for a in client.list_artifacts(run.info.run_id, "tables")}
     assert "tables/tables.md" in tables
-    for key in [k for k in run.data.metrics if k.startswith("table_ii.") and k.endswith(".tde_s")]:
+    tde = [k for k in run.data.metrics if k.startswith("table_ii.") and k.endswith(".tde_s")]
+    assert tde, "no TDE metric logged"
+    for key in tde:
         assert key.removesuffix(".tde_s") + ".chance_random_s" in run.data.metrics, key
 
 
