@@ -6,6 +6,16 @@ from pathlib import Path
 
 from stylepredict.report.builders import NAV_NOT_RUN, table_v_from
 
+#: a real grid of one tiny setting (seconds)
+TINY_GRID = {
+    "policies": ["mlp"],
+    "vehicles": [3],
+    "traffic": ["conservative"],
+    "total_timesteps": 40,
+    "episodes": 1,
+    "track": False,
+}
+
 
 def test_table_v_says_it_is_one_training_seed(tmp_path: Path) -> None:
     # no grid and nothing to run: the table is absent and the note says how to get it
@@ -15,15 +25,7 @@ def test_table_v_says_it_is_one_training_seed(tmp_path: Path) -> None:
     # evaluation episodes of one trained policy, pointing at the seed spread
     from stylepredict.nav.grid import run_table_v
 
-    run_table_v(
-        tmp_path / "nav",
-        policies=["mlp"],
-        vehicles=[3],
-        traffic=["conservative"],
-        total_timesteps=40,
-        episodes=1,
-        track=False,
-    )
+    run_table_v(tmp_path / "nav", **TINY_GRID)  # type: ignore[arg-type]
     table, note = table_v_from(tmp_path / "nav", None, seed=0)
     assert table is not None and table.height == 2  # the policy and the random reference
     assert table["policy"].to_list() == ["mlp", "random"]
@@ -39,15 +41,7 @@ def test_a_grid_this_run_trains_is_not_read_from_another_runs_folder(tmp_path: P
     from stylepredict.nav.errors import NavConfigError
     from stylepredict.nav.grid import run_table_v
 
-    run_table_v(
-        tmp_path / "nav",
-        policies=["mlp"],
-        vehicles=[3],
-        traffic=["conservative"],
-        total_timesteps=40,
-        episodes=1,
-        track=False,
-    )
+    run_table_v(tmp_path / "nav", **TINY_GRID)  # type: ignore[arg-type]
     with pytest.raises(NavConfigError, match="seed 0 there, 7 now"):
         table_v_from(tmp_path / "nav", "quick", seed=7)
 
