@@ -35,6 +35,11 @@ def resample(
     return out, report
 
 
+#: a grid this much denser than the observations is a wrong rate, not an upsampling anyone
+#: wants (10 Hz tracks read at 1 MHz filled 23 GB before the machine killed the process)
+MAX_GRID_POINTS_PER_OBSERVATION = 100
+
+
 def resample_with_origins(
     raw: pl.DataFrame,
     rate: float = DEFAULT_RATE_HZ,
@@ -147,6 +152,13 @@ def _resample_sorted(
     count = np.maximum(k_hi - k_lo + 1, 0)
     n_outside_grid = int((last - first + 1)[count == 0].sum())
     total = int(count.sum())
+    if total > MAX_GRID_POINTS_PER_OBSERVATION * n + 1_000_000:  # before any grid is built
+        raise TracksError(
+            f"the grid at {rate:g} Hz would hold {total:,} rows for {n:,} observations (more "
+            f"than {MAX_GRID_POINTS_PER_OBSERVATION} grid points per observation): the "
+            "observations are far sparser than the grid; is --rate right?",
+            source=source,
+        )
     values = np.empty((4, n), dtype=np.float64)
     for i, c in enumerate(("x", "y", "vx", "vy")):
         values[i] = df[c].to_numpy(allow_copy=True)  # null -> nan

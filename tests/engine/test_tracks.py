@@ -345,3 +345,25 @@ def test_a_csv_column_that_is_not_numeric_is_named_with_its_row(tmp_path: Path) 
         TracksError, match=r"bad\.csv.*column 't' is not numeric: data row 3 holds 'zero'"
     ):
         read_tracks(csv)
+
+
+def test_a_rate_far_above_the_observations_is_refused_before_the_grid_is_built() -> None:
+    # 10 Hz tracks read at 1 MHz: 20 million grid rows for 200 observations (the machine's
+    # memory went before); 100 Hz, ten points per observation, is an upsampling and is kept
+    from stylepredict.errors import TracksError
+    from stylepredict.tracks.resample import resample
+
+    t = np.arange(100) / 10.0
+    raw = pl.DataFrame(
+        {
+            "episode_id": ["e"] * 200,
+            "agent_id": ["a"] * 100 + ["b"] * 100,
+            "t": np.r_[t, t],
+            "x": np.r_[10 * t, 10 * t],
+            "y": np.r_[0 * t, 0 * t + 3.5],
+        }
+    )
+    with pytest.raises(TracksError, match="is --rate right"):
+        resample(raw, rate=1e6)
+    tracks, _ = resample(raw, rate=100.0)
+    assert tracks.height == 2 * 991
