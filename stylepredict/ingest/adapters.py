@@ -99,6 +99,9 @@ def stamp_ns(stamp: Any, path: str) -> int | None:
             continue
         if isinstance(sec, bool) or isinstance(frac, bool):
             raise FieldMissing(path, "expected integer seconds and nanoseconds")
+        for name, v in ((sec_name, sec), (frac_name, frac)):  # int() would drop a fraction
+            if isinstance(v, float) and not v.is_integer():
+                raise FieldMissing(f"{path}.{name}", f"expected an integer, got {v}")
         try:
             ns = int(sec) * 1_000_000_000 + int(frac)
         except (TypeError, ValueError, OverflowError):

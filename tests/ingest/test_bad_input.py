@@ -236,6 +236,12 @@ def test_a_stamp_beyond_64_bits_names_its_field(tmp_path: Path) -> None:
         ingest_file(path)
     e = info.value
     assert (e.topic, e.message_index, e.field) == ("/agents", 2, "header.stamp.sec")
+    # a fraction in the integer seconds field was dropped by int(): 1.5 s read as 1 s
+    msgs[2]["header"]["stamp"] = {"sec": 1.5, "nanosec": 0}
+    path = _json_mcap(tmp_path / "frac.mcap", msgs)
+    with pytest.raises(MissingFieldError, match=r"expected an integer, got 1\.5") as info:
+        ingest_file(path)
+    assert info.value.field == "header.stamp.sec"
 
 
 def test_id_type_change(tmp_path: Path) -> None:
