@@ -254,20 +254,25 @@ def test_dask_local_cluster_gives_the_same_features(
         assert_frame_equal(pl.read_parquet(a["styles"]), pl.read_parquet(b["styles"]))
 
 
-def test_nightly_scores_each_log_once_and_lists_failures(
-    on_servers: dict[str, Any], tmp_path: Path
-) -> None:
+def _lr_bundle(folder: Path) -> str:
+    """An LR scoring bundle fitted on three example episodes (centrality with kinematics)."""
     from orchestration_helpers import example_traffic
 
     from stylepredict.engine.features import EngineParams, compute_features
     from stylepredict.pipeline import fit_final_models
-    from stylepredict.pipeline.nightly import read_manifest
 
     engine = EngineParams(kinematic_features=True)
     tracks, labels = example_traffic(3, 0)
-    bundle = fit_final_models(
-        compute_features(tracks, engine), labels, tmp_path / "models", engine, names=("lr",)
-    )["lr"]
+    features = compute_features(tracks, engine)
+    return str(fit_final_models(features, labels, folder, engine, names=("lr",))["lr"])
+
+
+def test_nightly_scores_each_log_once_and_lists_failures(
+    on_servers: dict[str, Any], tmp_path: Path
+) -> None:
+    from stylepredict.pipeline.nightly import read_manifest
+
+    bundle = _lr_bundle(tmp_path / "models")
     incoming = tmp_path / "incoming"
     load_flows("pipeline").simulate_flow(
         str(incoming), episodes=1, vehicles=6, lanes=2, duration=8.0, seed=2
@@ -301,18 +306,12 @@ def test_nightly_scores_match_the_score_command_and_a_run_without_a_model_gives_
     from orchestration_helpers import example_traffic
 
     from stylepredict.claims import claim_status
-    from stylepredict.engine.features import EngineParams, compute_features
     from stylepredict.models.bundle import load_scoring_model
-    from stylepredict.pipeline import fit_final_models
     from stylepredict.pipeline.cache import input_hash
     from stylepredict.pipeline.score import score_inputs
     from stylepredict.tracking import TrackingError
 
-    engine = EngineParams(kinematic_features=True)
-    tracks, labels = example_traffic(3, 0)
-    bundle = fit_final_models(
-        compute_features(tracks, engine), labels, tmp_path / "models", engine, names=("lr",)
-    )["lr"]
+    bundle = _lr_bundle(tmp_path / "models")
     incoming = tmp_path / "incoming"
     incoming.mkdir()
     log = incoming / "drive-2026-12-25.csv"
