@@ -169,18 +169,27 @@ def test_garbage_and_unknown_format(tmp_path: Path) -> None:
 
 
 def _json_mcap(
-    path: Path, msgs: list[dict], schema_name: str = "stylepredict_msgs/msg/TrackedAgentArray"
+    path: Path,
+    msgs: list[dict],
+    schema_name: str = "stylepredict_msgs/msg/TrackedAgentArray",
+    topics: tuple[str, ...] = ("/agents",),
+    empty_topics: tuple[str, ...] = (),
 ) -> Path:
+    """A JSON MCAP: every message on each of ``topics``, and ``empty_topics`` declared only."""
     from mcap.writer import Writer
 
     with open(path, "wb") as fh:
         w = Writer(fh)
         w.start()
         sid = w.register_schema(name=schema_name, encoding="jsonschema", data=b"{}")
-        cid = w.register_channel(topic="/agents", message_encoding="json", schema_id=sid)
+        ids = [
+            w.register_channel(topic=t, message_encoding="json", schema_id=sid)
+            for t in (*topics, *empty_topics)
+        ][: len(topics)]
         for i, m in enumerate(msgs):
             t = 10**9 + i * 10**8
-            w.add_message(cid, log_time=t, publish_time=t, data=json.dumps(m).encode())
+            for cid in ids:
+                w.add_message(cid, log_time=t, publish_time=t, data=json.dumps(m).encode())
         w.finish()
     return path
 
@@ -290,49 +299,16 @@ def test_unknown_schema_and_topic_errors(tmp_path: Path) -> None:
 
 
 def test_ambiguous_topics(tmp_path: Path) -> None:
-    from mcap.writer import Writer
-
-    path = tmp_path / "two.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh)
-        w.start()
-        sid = w.register_schema(
-            name="stylepredict_msgs/msg/TrackedAgentArray", encoding="jsonschema", data=b"{}"
-        )
-        ids = [
-            w.register_channel(topic=t, message_encoding="json", schema_id=sid)
-            for t in ("/a", "/b")
-        ]
-        for i in range(3):
-            for cid in ids:
-                w.add_message(
-                    cid,
-                    log_time=i,
-                    publish_time=i,
-                    data=json.dumps(_agent_msg(i, ["p", "q"])).encode(),
-                )
-        w.finish()
+    msgs = [_agent_msg(i, ["p", "q"]) for i in range(3)]
+    path = _json_mcap(tmp_path / "two.mcap", msgs, topics=("/a", "/b"))
     with pytest.raises(AmbiguousTopicError, match="--topic"):
         ingest_file(path)
     assert ingest_file(path, topic="/b").episodes[0].topic == "/b"
 
 
 def test_a_topic_declared_but_never_written_leaves_one_to_read(tmp_path: Path) -> None:
-    from mcap.writer import Writer
-
-    path = tmp_path / "one_empty.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh)
-        w.start()
-        sid = w.register_schema(
-            name="stylepredict_msgs/msg/TrackedAgentArray", encoding="jsonschema", data=b"{}"
-        )
-        used = w.register_channel(topic="/agents", message_encoding="json", schema_id=sid)
-        w.register_channel(topic="/agents_unused", message_encoding="json", schema_id=sid)
-        for i in range(3):
-            msg = json.dumps(_agent_msg(i, ["p", "q"])).encode()
-            w.add_message(used, log_time=i, publish_time=i, data=msg)
-        w.finish()
+    msgs = [_agent_msg(i, ["p", "q"]) for i in range(3)]
+    path = _json_mcap(tmp_path / "one_empty.mcap", msgs, empty_topics=("/agents_unused",))
     assert ingest_file(path).episodes[0].topic == "/agents"
 
 
