@@ -6,6 +6,7 @@ Heavy imports (foxglove, zenoh, numba kernels) happen inside the command body.
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from collections.abc import Callable
@@ -44,12 +45,14 @@ def live(
     endpoint: str = typer.Option(
         "tcp/127.0.0.1:7447", "--zenoh-endpoint", help="Zenoh endpoint to connect to."
     ),
-    domain: int = typer.Option(0, "--zenoh-domain", help="ROS domain id of the keys."),
+    domain: int = typer.Option(0, "--zenoh-domain", help="ROS domain id of the keys.", min=0),
     zenoh_publish: str | None = typer.Option(
         None, "--zenoh-publish", help="Republish each frame's BehaviorArray on this key."
     ),
     host: str = typer.Option("127.0.0.1", "--host", help="Foxglove WebSocket address."),
-    port: int = typer.Option(8765, "--port", help="Foxglove WebSocket port (0: a free one)."),
+    port: int = typer.Option(
+        8765, "--port", help="Foxglove WebSocket port (0: a free one).", min=0, max=65535
+    ),
     serve: bool = typer.Option(True, "--serve/--no-serve", help="Run the WebSocket server."),
     record: Path | None = typer.Option(None, "--record", help="Also write the topics to MCAP."),
     stats_json: Path | None = typer.Option(None, "--stats-json", help="Write run statistics."),
@@ -57,18 +60,22 @@ def live(
     window: int | None = typer.Option(None, "--window", help="Polynomial window T [frames]."),
     frame_rate: float = typer.Option(10.0, "--frame-rate", help="Grid rate [Hz]."),
     forget_after: float = typer.Option(2.0, "--forget-after", help="Forget unseen agents [s]."),
-    duration: float | None = typer.Option(None, "--duration", help="Stop after S seconds."),
+    duration: float | None = typer.Option(None, "--duration", help="Stop after S seconds (> 0)."),
     idle_exit: float | None = typer.Option(
-        None, "--idle-exit", help="Zenoh: stop after S seconds without a message."
+        None, "--idle-exit", help="Zenoh: stop after S seconds without a message (> 0)."
     ),
     wait_subscriber: float = typer.Option(
         0.0,
         "--wait-subscriber",
         help="Wait up to S seconds for a client to subscribe to "
         "/stylepredict/behavior before the replay starts.",
+        min=0,
     ),
     linger: float = typer.Option(
-        0.0, "--linger", help="Keep serving S seconds after a replay ends (clients catch up)."
+        0.0,
+        "--linger",
+        help="Keep serving S seconds after a replay ends (clients catch up).",
+        min=0,
     ),
 ) -> None:
     """Run the causal engine frame by frame and publish every agent's behaviour live.
@@ -91,6 +98,9 @@ def live(
         raise ConfigError("give a LOG to replay or --zenoh TOPIC (one of them)")
     if rate not in RATES:
         raise ConfigError(f"--rate must be one of {', '.join(RATES)}, got {rate!r}")
+    for name, seconds in (("--duration", duration), ("--idle-exit", idle_exit)):
+        if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+            raise ConfigError(f"{name} must be a positive number of seconds, got {seconds:g}")
     overrides: dict[str, Any] = {}
     if radius is not None:
         overrides["radius"] = radius

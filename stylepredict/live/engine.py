@@ -43,6 +43,9 @@ log = logging.getLogger(__name__)
 
 DEFAULT_FORGET_S = 2.0  # [s] an agent unseen this long is gone from view
 DEFAULT_LATE_TOLERANCE_S = 1.0  # [s] an older frame within this is late; further: time jumped
+# [Hz] the highest frame rate a session takes: trackers publish at 10–100 Hz, and the
+# per-agent histories are seconds × rate long (1e9, a typo, asked for 2.3 TiB)
+MAX_RATE_HZ = 1000.0
 WARM_UP_FRAMES = 80  # frames of synthetic traffic `warm_up` runs (8 s at 10 Hz)
 RULE_QUANTILE = 0.75  # the running-SLE rule: quantile of SLE_max over agents in view scoring 1
 RULE_CAP = 3.0  # the rule's score is capped at this many quantiles
@@ -85,6 +88,11 @@ class LiveParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value}")
+        if self.rate > MAX_RATE_HZ:
+            raise ConfigError(
+                f"rate must be at most {MAX_RATE_HZ:g} Hz (the grid's frame rate), "
+                f"got {self.rate:g}"
+            )
         return self
 
 

@@ -127,6 +127,27 @@ def test_cli_errors_are_one_line_exit_2(tmp_path) -> None:
     assert neither.returncode == 2 and "LOG" in neither.stderr
 
 
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (("--port", "65536"), "--port"),  # was an OverflowError traceback from the server
+        (("--frame-rate", "1e9"), "rate must be at most 1000 Hz"),  # was a 2.3 TiB allocation
+        (("--duration", "-1"), "--duration"),  # ran one frame and exited 0
+        (("--duration", "0"), "--duration"),
+        (("--idle-exit", "0"), "--idle-exit"),
+        (("--linger", "-1"), "--linger"),
+        (("--wait-subscriber", "-1"), "--wait-subscriber"),
+        (("--zenoh-domain", "-1"), "--zenoh-domain"),
+    ],
+)
+def test_out_of_range_options_are_one_line_errors(small_log, args, named) -> None:
+    log, _ = small_log
+    r = run_cli(str(log), "--no-serve", "--rate", "max", *args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and named in r.stderr, r.stderr
+    assert "live:" not in r.stdout  # refused before any frame ran
+
+
 def test_busy_port_is_a_one_line_error(small_log) -> None:
     from stylepredict.live.outputs import FoxgloveOutput
 
