@@ -155,7 +155,8 @@ def _inspect(
     ),
     as_json: bool = JSON_OPTION,
 ) -> None:
-    """List a log's topics, types, message counts and the adapter that reads each."""
+    """List a log's topics, types, message counts, the adapter that reads each, and any
+    topic's problem (a bag connection that cannot be read)."""
     from rich.table import Table
 
     from stylepredict.commands._output import print_json, print_table
@@ -173,6 +174,7 @@ def _inspect(
                         "encoding": t.encoding,
                         "messages": t.message_count,
                         "adapter": t.adapter,
+                        "problem": t.problem,
                     }
                     for t in topics
                 ],
@@ -180,10 +182,13 @@ def _inspect(
         )
         return
     table = Table(title=str(log))
-    for col in ("topic", "type", "encoding", "messages", "adapter"):
+    with_problems = any(t.problem for t in topics)  # the column only where a topic has one
+    columns = ("topic", "type", "encoding", "messages", "adapter")
+    for col in (*columns, "problem") if with_problems else columns:
         table.add_column(col, justify="right" if col == "messages" else "left")
     for t in topics:
-        table.add_row(t.topic, t.type, t.encoding, str(t.message_count), t.adapter or "-")
+        row = [t.topic, t.type, t.encoding, str(t.message_count), t.adapter or "-"]
+        table.add_row(*row, *([t.problem or "-"] if with_problems else []))
     print_table(table)
 
 

@@ -519,7 +519,8 @@ def ingest_files(
 
 
 def inspect_log(path: str | Path) -> list[TopicInfo]:
-    """List a log's topics: type, encoding, message count and the adapter that fits.
+    """List a log's topics: type, encoding, message count, the adapter that fits, and what
+    keeps a topic from being read (``TopicInfo.problem``: a bag's bad connection).
 
     Raises:
         IngestError: unreadable log.
@@ -534,10 +535,11 @@ def inspect_log(path: str | Path) -> list[TopicInfo]:
     try:
         types = log.topic_types()
         counts = log.message_counts()
+        problems = log.topic_problems()
     finally:
         log.close()
     return [
-        TopicInfo(t, n, e, counts.get(t, 0), _adapter_name(n))
+        TopicInfo(t, n, e, counts.get(t, 0), _adapter_name(n), problems.get(t))
         for t, (n, e) in sorted(types.items())
     ]
 

@@ -1,6 +1,7 @@
 """Log readers behind one small interface: MCAP files (our own container reader) and ROS 1 /
-ROS 2 bags (rosbags' ``AnyReader``). Each lists its topics and yields raw payloads of the
-selected topics with a decoder per topic, so the ingest loop is the same for every container.
+ROS 2 bags (rosbags' readers, through ``stylepredict.ingest.bags``). Each lists its topics and
+yields raw payloads of the selected topics with a decoder per topic, so the ingest loop is the
+same for every container.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ class TopicInfo:
         encoding: ``<schema encoding>/<message encoding>``, e.g. ``ros2msg/cdr``.
         message_count: messages on the topic.
         adapter: the name of the adapter that reads it, or None.
+        problem: why the topic cannot be read (a bag connection whose definition disagrees
+            with its type hash), or None.
     """
 
     topic: str
@@ -37,6 +40,7 @@ class TopicInfo:
     encoding: str
     message_count: int
     adapter: str | None
+    problem: str | None = None
 
 
 @dataclass
@@ -66,6 +70,10 @@ class LogReader:
     def message_counts(self) -> dict[str, int]:
         """topic → message count (may scan the log)."""
         raise NotImplementedError
+
+    def topic_problems(self) -> dict[str, str]:
+        """topic → why it cannot be read (a bad connection of a bag); {} when none."""
+        return {}
 
     def decoder(self, topic: str) -> Decoder:
         """The decoder for a topic's payloads."""
@@ -232,15 +240,18 @@ class McapLog(LogReader):
 
 
 class BagLog(LogReader):
-    """A ROS 1 ``.bag`` file or a ROS 2 bag (folder, bare ``.db3``) through rosbags' AnyReader.
+    """A ROS 1 ``.bag`` file or a ROS 2 bag (folder, bare ``.db3``) through rosbags' readers.
 
     Bags that carry no message definitions (older sqlite3 bags) are decoded with rosbags'
-    latest ROS 2 type store.
+    latest ROS 2 type store. A connection whose definition disagrees with its declared type
+    hash (``stylepredict.ingest.bags``) is named in a warning and in ``topic_problems``;
+    reading its topic raises.
     """
 
     def __init__(self, path: Path) -> None:
-        from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
+
+        from stylepredict.ingest.bags import RosBag
 
         self.path = path
         self.warnings = []
@@ -253,19 +264,18 @@ class BagLog(LogReader):
                 + (f" (it holds {', '.join(inside)}, …)" if inside else " (it is empty)"),
                 file=str(path),
             )
-        try:
-            self.reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
-            self.reader.open()
-        except Exception as exc:  # rosbags raises AnyReaderError, ReaderError, KeyError...
-            raise CorruptLogError(
-                f"cannot open the bag: {type(exc).__name__}: {exc}", file=str(path)
-            ) from exc
-        self._conns = {c.id: c for c in self.reader.connections}
+        self.bag = RosBag(path, default_typestore=get_typestore(Stores.LATEST))
+        self._conns = {c.id: c for c in self.bag.connections}
+        self._problems = self.bag.topic_problems()
+        for topic, problem in sorted(self._problems.items()):
+            self.warnings.append(
+                f"WARNING {path}: topic {topic}: {problem.text}; the topic is not read"
+            )
 
     def topic_types(self) -> dict[str, tuple[str, str]]:
         out: dict[str, tuple[str, str]] = {}
+        fmt = "cdr" if self.bag.is2 else "ros1"
         for c in self._conns.values():
-            fmt = "ros1" if self.reader.is2 is False else "cdr"
             out.setdefault(c.topic, (normalise_type_name(c.msgtype), f"rosbag/{fmt}"))
         return out
 
@@ -275,34 +285,45 @@ class BagLog(LogReader):
             out[c.topic] = out.get(c.topic, 0) + c.msgcount
         return out
 
+    def topic_problems(self) -> dict[str, str]:
+        return {t: p.text for t, p in self._problems.items()}
+
+    def _check_topic(self, topic: str) -> None:
+        """Raise the problem of a topic that has a bad connection (its messages would be lost)."""
+        problem = self._problems.get(topic)
+        if problem is not None:
+            raise problem.error(problem.text, file=str(self.path), topic=topic)
+
     def decoder(self, topic: str) -> Decoder:
         conns = [c for c in self._conns.values() if c.topic == topic]
         if not conns:
             raise UnknownSchemaError("no such topic", file=str(self.path), topic=topic)
+        self._check_topic(topic)
         typ = conns[0].msgtype
-        reader = self.reader
+        store = self.bag.typestore(conns[0])
+        deserialize = store.deserialize_cdr if self.bag.is2 else store.deserialize_ros1
 
         def decode(payload: bytes) -> Any:
             try:
-                return reader.deserialize(payload, typ)
-            except Exception as exc:  # SerdeError, struct.error, AnyReaderError
+                return deserialize(payload, typ)
+            except Exception as exc:  # SerdeError, struct.error, KeyError
                 raise ValueError(f"bytes do not fit {typ}: {type(exc).__name__}: {exc}") from exc
 
         text = getattr(conns[0].msgdef, "data", "") or ""
         fast = (
-            bool(self.reader.is2)
+            self.bag.is2
             and normalise_type_name(typ) == TRACKED_AGENT_ARRAY
             and FastTrackedAgentArray.matches(text)
         )
         return Decoder(decode, fast=fast)
 
     def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
+        for topic in sorted(topics):
+            self._check_topic(topic)
         conns = [c for c in self._conns.values() if c.topic in topics]
-        if not conns:
-            return
         try:
-            for conn, timestamp, raw in self.reader.messages(connections=conns):
-                yield conn.topic, int(timestamp), bytes(raw)
+            for conn, timestamp, raw in self.bag.messages(conns):
+                yield conn.topic, timestamp, raw
         except Exception as exc:
             # the reader's own checks (e.g. a record's time differing from its index entry)
             # are bare assertions: say what they mean
@@ -314,7 +335,7 @@ class BagLog(LogReader):
 
     def close(self) -> None:
         with contextlib.suppress(Exception):  # closing a half-open reader
-            self.reader.close()
+            self.bag.close()
 
 
 def _single_mcap_of_bag(folder: Path) -> Path | None:

@@ -2,21 +2,33 @@
 
 from __future__ import annotations
 
+import json
 import math
+import re
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
-from stylepredict.ingest import CorruptLogError, UnknownFormatError, ingest_file, inspect_log
+from stylepredict.cli import main
+from stylepredict.ingest import (
+    CorruptLogError,
+    UnknownFormatError,
+    UnknownSchemaError,
+    ingest_file,
+    inspect_log,
+)
 from stylepredict.ingest.writer import read_msg_definition
+from stylepredict.tracks import read_tracks
 
 from .ingest_helpers import synthetic_tracks
 
 AGENT_DEF = read_msg_definition("TrackedAgent")
 ARRAY_DEF = read_msg_definition("TrackedAgentArray")
 T0 = 1_650_000_000_000_000_000
+ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
 
 
 def _store(ros1: bool):
@@ -158,3 +170,104 @@ def test_ros2_mcap_bag_is_read_with_crc_checks(tmp_path: Path) -> None:
     inner.write_bytes(bytes(data))
     with pytest.raises(CrcMismatchError):
         ingest_file(path)
+
+
+MARKERS = "visualization_msgs/msg/MarkerArray"
+
+
+def _bag_with_markers(
+    path: Path, storage: str, tracks: pl.DataFrame, *, markers_def_edited: bool = False
+) -> Path:
+    """/agents (TrackedAgentArray) and /markers (empty MarkerArrays) at the same stamps, written
+    with rosbags' writers: a ROS 1 bag (``storage="ros1"``) or a sqlite3 ROS 2 bag folder. With
+    ``markers_def_edited`` the /markers connection's message definition gains a field that its
+    declared hash (md5sum, RIHS01) does not cover: a message edited without rebuilding."""
+    ros1 = storage == "ros1"
+    store = _store(ros1=ros1)
+    if ros1:
+        msgdef, digest = store.generate_msgdef(MARKERS)
+    else:
+        msgdef, digest = (
+            store.generate_msgdef(MARKERS, ros_version=2)[0],
+            store.hash_rihs01(MARKERS),
+        )
+    if markers_def_edited:
+        msgdef = "uint8 extra\n" + msgdef
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    empty_markers = serialize(store.types[MARKERS](markers=[]), MARKERS)
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer: Any = Writer1(path)
+        hash_arg = {"md5sum": digest}
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+        hash_arg = {"rihs01": digest}
+    with writer:
+        agents = writer.add_connection("/agents", ARRAY, typestore=store)
+        markers = writer.add_connection("/markers", MARKERS, msgdef=msgdef, **hash_arg)
+        for t, msg in _messages(store, tracks, ros1=ros1):
+            writer.write(agents, t, serialize(msg, ARRAY))
+            writer.write(markers, t, empty_markers)
+    return path
+
+
+def _failure_line(err: str, kind: str) -> str:
+    """The one line the ingest command lists for a failed input of this error kind."""
+    (line,) = [x for x in err.splitlines() if x.strip().startswith(f"{kind}:")]
+    return line
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_bad_connection_on_an_unread_topic_leaves_the_bag_readable(
+    tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One connection whose definition disagrees with its declared hash made rosbags'
+    AnyReader refuse the whole bag (ingest and inspect alike), even with --topic on a good one.
+    Now the good topics are read, and the bad connection is named (warning; inspect's list)."""
+    tracks = synthetic_tracks(n_frames=25, seed=8)
+    name = "mixed.bag" if storage == "ros1" else "mixed"
+    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_edited=True)
+    kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
+
+    res = ingest_file(path, topic="/agents")
+    expect = tracks.with_columns(pl.lit(path.stem).alias("episode_id")).sort(
+        "episode_id", "frame", "agent_id"
+    )
+    assert_frame_equal(res.tracks, expect, check_exact=False, abs_tol=1e-9)
+    (warning,) = [w for w in res.warnings if "/markers" in w]
+    assert str(path) in warning and kind in warning and MARKERS in warning
+    by_topic = {t.topic: t for t in inspect_log(path)}
+    assert by_topic["/agents"].problem is None and by_topic["/agents"].message_count == 25
+    assert kind in (by_topic["/markers"].problem or "")
+
+    assert main(["inspect", str(path), "--json"]) == 0
+    topics = {t["topic"]: t for t in json.loads(capsys.readouterr().out)["topics"]}
+    assert topics["/agents"]["problem"] is None and kind in topics["/markers"]["problem"]
+    assert main(["inspect", str(path)]) == 0
+    assert kind in capsys.readouterr().out
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "--topic", "/agents", "-o", str(out)]) == 0
+    assert kind in capsys.readouterr().err
+    assert read_tracks(out)[0].height == tracks.height
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_bad_connection_on_the_selected_topic_is_one_line(
+    tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Reading the bad connection's topic fails the file with the mismatch, file and topic
+    named (before, AnyReader's text for the whole bag, with no topic)."""
+    tracks = synthetic_tracks(n_frames=25, seed=9)
+    name = "mixed.bag" if storage == "ros1" else "mixed"
+    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_edited=True)
+    kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
+    with pytest.raises(UnknownSchemaError, match=re.escape(f"{path}: topic /markers: {kind}")):
+        ingest_file(path, topic="/markers")
+
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "-o", str(out), "--topic", "/markers"]) == 2
+    line = _failure_line(capsys.readouterr().err, "UnknownSchemaError")
+    assert f"{path}: topic /markers: {kind}" in line and MARKERS in line

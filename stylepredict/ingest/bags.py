@@ -1,0 +1,169 @@
+"""ROS 1 and ROS 2 bags opened connection by connection, so that one bad connection is named
+and set aside instead of refusing the whole bag.
+
+rosbags' ``AnyReader.open`` merges the message definitions of every connection into one type
+store and checks every connection's declared type hash (ROS 1 md5sum, ROS 2 RIHS01) against
+it: one connection whose definition disagrees with its hash, on a topic nobody reads, made
+the bag unreadable (and ``AnyReader`` has no option to skip the check). ``RosBag`` uses the
+public lower-level readers (``rosbags.rosbag1.Reader``, ``rosbags.rosbag2.Reader``) and the
+public typesys functions instead: one type store per message definition, the hash checked per
+connection, and what is wrong with a connection kept as its ``problems`` entry.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from stylepredict.ingest.errors import CorruptLogError, UnknownSchemaError
+
+if TYPE_CHECKING:
+    from rosbags.interfaces import Connection
+    from rosbags.interfaces.typing import Typesdict
+    from rosbags.typesys.store import Typestore
+
+IDL_SEPARATOR = "=" * 80 + "\n"  # between the IDL files of one ROS 2 definition (rosbag2)
+
+
+@dataclass(frozen=True)
+class ConnectionProblem:
+    """Why a connection of a bag cannot be read.
+
+    Attributes:
+        error: the ``IngestError`` class to raise when the connection's topic is read.
+        text: what is wrong, one line (the file and topic are added by the error).
+    """
+
+    error: type[UnknownSchemaError] | type[CorruptLogError]
+    text: str
+
+
+def _types_of_definition(msgtype: str, fmt: object, data: str) -> Typesdict:
+    """The types a connection's message definition declares (rosbags' parsers)."""
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import get_types_from_idl, get_types_from_msg
+
+    if fmt == MessageDefinitionFormat.MSG:
+        return get_types_from_msg(data, msgtype)
+    typs: Typesdict = {}
+    if data.startswith(f"{IDL_SEPARATOR}IDL: "):  # several IDL files, each after a header
+        for part in data.split(IDL_SEPARATOR)[1:]:
+            header, idl = part.split("\n", 1)
+            if not header.startswith("IDL: "):
+                raise ValueError(f"IDL part header {header[:40]!r} does not start with 'IDL: '")
+            typs.update(get_types_from_idl(idl))
+    else:
+        typs.update(get_types_from_idl(data))
+    return typs
+
+
+class RosBag:
+    """A ROS 1 ``.bag`` file or a ROS 2 bag (folder, bare ``.db3``/``.mcap``), open.
+
+    Attributes:
+        is2: True for a ROS 2 bag (CDR payloads), False for ROS 1.
+        connections: every connection of the bag, good or bad.
+        problems: connection id → what is wrong with it, for the bad ones.
+
+    Args:
+        path: the bag.
+        default_typestore: the types of connections that carry no message definition (older
+            sqlite3 bags).
+
+    Raises:
+        CorruptLogError: the bag itself cannot be opened (damaged file, unreadable metadata).
+    """
+
+    def __init__(self, path: Path, default_typestore: Typestore) -> None:
+        from rosbags.rosbag1 import Reader as Reader1
+        from rosbags.rosbag2 import Reader as Reader2
+
+        self.path = path
+        self.is2 = path.suffix != ".bag"  # AnyReader's rule
+        self.default_typestore = default_typestore
+        self.reader: Reader1 | Reader2
+        try:
+            self.reader = Reader2(path) if self.is2 else Reader1(path)
+            self.reader.open()
+        except Exception as exc:  # rosbags raises ReaderError, KeyError, FileNotFoundError...
+            raise CorruptLogError(
+                f"cannot open the bag: {type(exc).__name__}: {exc}", file=str(path)
+            ) from exc
+        self.connections: list[Connection] = list(self.reader.connections)
+        self._stores: dict[tuple[str, object, str], Typestore] = {}
+        self._store_of: dict[int, Typestore] = {}
+        self.problems: dict[int, ConnectionProblem] = {}
+        for conn in self.connections:
+            problem = self._check_definition(conn)
+            if problem is not None:
+                self.problems[conn.id] = problem
+
+    def _check_definition(self, conn: Connection) -> ConnectionProblem | None:
+        """Build the connection's type store; check its declared hash against the definition."""
+        from rosbags.interfaces import MessageDefinitionFormat
+        from rosbags.typesys import Stores, get_typestore
+
+        msgdef = conn.msgdef
+        if msgdef.format == MessageDefinitionFormat.NONE:
+            self._store_of[conn.id] = self.default_typestore
+            return None  # nothing to check the hash against (AnyReader does not either)
+        key = (conn.msgtype, msgdef.format, msgdef.data)
+        store = self._stores.get(key)
+        if store is None:
+            try:
+                store = get_typestore(Stores.EMPTY)
+                store.register(_types_of_definition(*key))
+            except Exception as exc:  # TypesysError, ValueError, KeyError on a bad text
+                return ConnectionProblem(
+                    UnknownSchemaError,
+                    f"the message definition of {conn.msgtype} does not parse: "
+                    f"{type(exc).__name__}: {exc}",
+                )
+            self._stores[key] = store
+        if conn.digest:
+            kind = "type hash (RIHS01)" if self.is2 else "md5sum"
+            try:
+                have = (
+                    store.hash_rihs01(conn.msgtype)
+                    if self.is2
+                    else store.generate_msgdef(conn.msgtype)[1]
+                )
+            except Exception as exc:  # the definition lacks the type itself or a field's type
+                return ConnectionProblem(
+                    UnknownSchemaError,
+                    f"the {kind} of {conn.msgtype} cannot be computed from its message "
+                    f"definition: {type(exc).__name__}: {exc}",
+                )
+            if have != conn.digest:
+                return ConnectionProblem(
+                    UnknownSchemaError,
+                    f"{kind} mismatch: the connection declares {conn.digest} for "
+                    f"{conn.msgtype}, its message definition hashes to {have}",
+                )
+        self._store_of[conn.id] = store
+        return None
+
+    def topic_problems(self) -> dict[str, ConnectionProblem]:
+        """topic → the problem of its first bad connection, for topics with one."""
+        out: dict[str, ConnectionProblem] = {}
+        for conn in self.connections:
+            if conn.id in self.problems:
+                out.setdefault(conn.topic, self.problems[conn.id])
+        return out
+
+    def typestore(self, conn: Connection) -> Typestore:
+        """The type store that decodes a good connection's payloads."""
+        return self._store_of[conn.id]
+
+    def messages(self, conns: Sequence[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+        """(connection, timestamp [ns], raw payload) of the given connections, in time order."""
+        if not conns:  # rosbags reads every connection for an empty list
+            return
+        for conn, timestamp, raw in self.reader.messages(connections=conns):
+            yield conn, int(timestamp), bytes(raw)
+
+    def close(self) -> None:
+        """Close the bag."""
+        self.reader.close()
