@@ -7,7 +7,9 @@ it: one connection whose definition disagrees with its hash, on a topic nobody r
 the bag unreadable (and ``AnyReader`` has no option to skip the check). ``RosBag`` uses the
 public lower-level readers (``rosbags.rosbag1.Reader``, ``rosbags.rosbag2.Reader``) and the
 public typesys functions instead: one type store per message definition, the hash checked per
-connection, and what is wrong with a connection kept as its ``problems`` entry.
+connection, and what is wrong with a connection kept as its ``problems`` entry. A ROS 2 bag
+folder's topic that metadata.yaml and the storage file describe differently (another type,
+say), which rosbags reads as a topic without messages, is such a problem too.
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ class RosBag:
         self._store_of: dict[int, Typestore] = {}
         self.problems: dict[int, ConnectionProblem] = {}
         for conn in self.connections:
-            problem = self._check_definition(conn)
+            problem = self._check_definition(conn) or self._check_storage_match(conn)
             if problem is not None:
                 self.problems[conn.id] = problem
 
@@ -143,6 +145,61 @@ class RosBag:
                     f"{conn.msgtype}, its message definition hashes to {have}",
                 )
         self._store_of[conn.id] = store
+        return None
+
+    def _check_storage_match(self, conn: Connection) -> ConnectionProblem | None:
+        """A ROS 2 bag folder's topic (from metadata.yaml) that no storage connection matches.
+
+        rosbags' directory reader takes the topics from metadata.yaml and reads, per storage
+        file, the storage connections of the same topic, type, serialization format and QoS
+        (and type hash, where both have one): where none matches, the topic reads as empty.
+        This repeats that match to say which of them disagrees. (``Reader.storage`` and
+        ``DirectoryReader.storages`` are plain attributes of rosbags 0.11, not documented API:
+        where they are gone the check is skipped, and the bag is read as before.)
+        """
+        try:
+            from rosbags.rosbag2.reader import DirectoryReader
+        except ImportError:
+            return None
+        storage = getattr(self.reader, "storage", None)
+        if not isinstance(storage, DirectoryReader):
+            return None  # a ROS 1 bag or a bare storage file: its connections are its own
+        n_with_topic = 0
+        for file in getattr(storage, "storages", []):
+            same = [s for s in file.connections if s.topic == conn.topic]
+            n_with_topic += len(same)
+            if not same or any(
+                s.msgtype == conn.msgtype
+                and s.ext == conn.ext
+                and (not s.digest or not conn.digest or s.digest == conn.digest)
+                for s in same
+            ):
+                continue
+            name = Path(str(getattr(file, "path", "?"))).name
+            s = same[0]
+            if s.msgtype != conn.msgtype:
+                what = (
+                    f"type {conn.msgtype} in metadata.yaml, {s.msgtype} in the storage file {name}"
+                )
+            elif s.ext != conn.ext:
+                what = (
+                    "serialization format or offered QoS profiles differ between "
+                    f"metadata.yaml and the storage file {name}"
+                )
+            else:
+                what = (
+                    f"type hash {conn.digest} in metadata.yaml, {s.digest} in the storage "
+                    f"file {name}"
+                )
+            return ConnectionProblem(
+                CorruptLogError, f"metadata.yaml and the bag's storage disagree: {what}"
+            )
+        if n_with_topic == 0 and conn.msgcount:
+            return ConnectionProblem(
+                CorruptLogError,
+                f"metadata.yaml lists {conn.msgcount} message(s) on the topic, the bag's "
+                "storage has no such topic",
+            )
         return None
 
     def topic_problems(self) -> dict[str, ConnectionProblem]:

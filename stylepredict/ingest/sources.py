@@ -32,7 +32,7 @@ class TopicInfo:
         message_count: messages on the topic.
         adapter: the name of the adapter that reads it, or None.
         problem: why the topic cannot be read (a bag connection whose definition disagrees
-            with its type hash), or None.
+            with its type hash, a metadata.yaml that disagrees with the storage), or None.
     """
 
     topic: str
@@ -244,8 +244,8 @@ class BagLog(LogReader):
 
     Bags that carry no message definitions (older sqlite3 bags) are decoded with rosbags'
     latest ROS 2 type store. A connection whose definition disagrees with its declared type
-    hash (``stylepredict.ingest.bags``) is named in a warning and in ``topic_problems``;
-    reading its topic raises.
+    hash, or whose metadata.yaml entry disagrees with the storage (``stylepredict.ingest.bags``),
+    is named in a warning and in ``topic_problems``; reading its topic raises.
     """
 
     def __init__(self, path: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sqlite3
 from pathlib import Path
 from typing import Any
 
@@ -271,3 +272,87 @@ def test_bad_connection_on_the_selected_topic_is_one_line(
     assert main(["ingest", str(path), "-o", str(out), "--topic", "/markers"]) == 2
     line = _failure_line(capsys.readouterr().err, "UnknownSchemaError")
     assert f"{path}: topic /markers: {kind}" in line and MARKERS in line
+
+
+def _retype_in_storage(folder: Path, topic: str, msgtype: str, column: str = "type") -> Path:
+    """Change a topic's column (its type) in a sqlite3 bag's ``topics`` table, not in
+    metadata.yaml."""
+    (db3,) = folder.glob("*.db3")
+    con = sqlite3.connect(db3)
+    try:
+        con.execute(f"UPDATE topics SET {column} = ? WHERE name = ?", (msgtype, topic))
+        con.commit()
+    finally:
+        con.close()
+    return folder
+
+
+def test_sqlite3_topic_type_disagreeing_with_metadata_is_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A sqlite3 bag whose ``topics.type`` disagrees with metadata.yaml: rosbags matches the
+    two by type, so the topic read as empty and the file failed with "the selected topic(s)
+    hold no observations". Now the disagreement is named, with both types: an error where the
+    topic is read, a warning where it is not."""
+    tracks = synthetic_tracks(n_frames=25, seed=10)
+    other_array = "stylepredict_msgs/msg/TrackedAgentArrayV2"
+    bad = _retype_in_storage(
+        _bag_with_markers(tmp_path / "bad_agents", "sqlite3", tracks), "/agents", other_array
+    )
+    said = (
+        f"{bad}: topic /agents: metadata.yaml and the bag's storage disagree: type {ARRAY} in "
+        f"metadata.yaml, {other_array} in the storage file bad_agents.db3"
+    )
+    with pytest.raises(CorruptLogError, match=re.escape(said)):
+        ingest_file(bad, topic="/agents")
+    (agents,) = [t for t in inspect_log(bad) if t.topic == "/agents"]
+    assert agents.problem is not None and ARRAY in agents.problem and other_array in agents.problem
+
+    unread = _retype_in_storage(
+        _bag_with_markers(tmp_path / "bad_markers", "sqlite3", tracks), "/markers", "x_msgs/msg/Y"
+    )
+    res = ingest_file(unread, topic="/agents")
+    assert res.tracks.height == tracks.height
+    (warning,) = [w for w in res.warnings if "/markers" in w]
+    assert MARKERS in warning and "x_msgs/msg/Y" in warning and str(unread) in warning
+
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(bad), str(unread), "--topic", "/agents", "-o", str(out)]) == 2
+    assert said in _failure_line(capsys.readouterr().err, "CorruptLogError")
+    assert set(read_tracks(out)[0]["episode_id"]) == {"bad_markers"}  # the other file is read
+    assert main(["inspect", str(bad), "--json"]) == 0
+    (listed,) = [
+        t for t in json.loads(capsys.readouterr().out)["topics"] if t["topic"] == "/agents"
+    ]
+    assert other_array in listed["problem"]
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "said"),
+    [
+        (
+            "name",
+            "/agents_renamed",
+            "metadata.yaml lists 25 message(s) on the topic, the bag's storage has no such topic",
+        ),
+        (
+            "type_description_hash",
+            "RIHS01_" + "0" * 64,
+            f"in metadata.yaml, RIHS01_{'0' * 64} in the storage file bag.db3",
+        ),
+        ("serialization_format", "ros1", "serialization format or offered QoS profiles differ"),
+    ],
+    ids=["name", "type_hash", "serialization_format"],
+)
+def test_sqlite3_storage_disagreeing_with_metadata_otherwise_is_named(
+    tmp_path: Path, column: str, value: str, said: str
+) -> None:
+    """The other ways rosbags' reader finds no storage topic for a metadata.yaml topic (and
+    reads none of its messages): the topic's name, type hash or serialization format differs."""
+    tracks = synthetic_tracks(n_frames=25, seed=11)
+    bag = _retype_in_storage(
+        _bag_with_markers(tmp_path / "bag", "sqlite3", tracks), "/agents", value, column
+    )
+    with pytest.raises(CorruptLogError, match=re.escape(f"{bag}: topic /agents: ")) as err:
+        ingest_file(bag, topic="/agents")
+    assert said in str(err.value)
