@@ -42,6 +42,22 @@ class ConnectionProblem:
     text: str
 
 
+MAX_REASON_CHARS = 300  # an exception's text kept in a problem line
+
+
+def _one_line(exc: Exception) -> str:
+    """An exception's text on one line, at most ``MAX_REASON_CHARS`` long.
+
+    rosbags' parse error quotes the whole definition (``Could not parse:``, its repr, the
+    character position, the text from there on): that becomes the position and the line there.
+    """
+    lines = str(exc).splitlines()
+    if len(lines) >= 4 and lines[0].endswith(":") and lines[2].strip().isdigit():
+        return f"{lines[0][:-1]} at character {lines[2].strip()}: {lines[3].strip()!r}"
+    text = " ".join(str(exc).split())
+    return text if len(text) <= MAX_REASON_CHARS else text[: MAX_REASON_CHARS - 1] + "…"
+
+
 def _types_of_definition(msgtype: str, fmt: object, data: str) -> Typesdict:
     """The types a connection's message definition declares (rosbags' parsers)."""
     from rosbags.interfaces import MessageDefinitionFormat
@@ -121,7 +137,7 @@ class RosBag:
                 return ConnectionProblem(
                     UnknownSchemaError,
                     f"the message definition of {conn.msgtype} does not parse: "
-                    f"{type(exc).__name__}: {exc}",
+                    f"{type(exc).__name__}: {_one_line(exc)}",
                 )
             self._stores[key] = store
         if conn.digest:
@@ -136,7 +152,7 @@ class RosBag:
                 return ConnectionProblem(
                     UnknownSchemaError,
                     f"the {kind} of {conn.msgtype} cannot be computed from its message "
-                    f"definition: {type(exc).__name__}: {exc}",
+                    f"definition: {type(exc).__name__}: {_one_line(exc)}",
                 )
             if have != conn.digest:
                 return ConnectionProblem(

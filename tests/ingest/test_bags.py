@@ -174,15 +174,17 @@ def test_ros2_mcap_bag_is_read_with_crc_checks(tmp_path: Path) -> None:
 
 
 MARKERS = "visualization_msgs/msg/MarkerArray"
+EXTRA_FIELD = "uint8 extra\n"  # a field added to a definition after its hash was computed
 
 
 def _bag_with_markers(
-    path: Path, storage: str, tracks: pl.DataFrame, *, markers_def_edited: bool = False
+    path: Path, storage: str, tracks: pl.DataFrame, *, markers_def_prefix: str = ""
 ) -> Path:
     """/agents (TrackedAgentArray) and /markers (empty MarkerArrays) at the same stamps, written
     with rosbags' writers: a ROS 1 bag (``storage="ros1"``) or a sqlite3 ROS 2 bag folder. With
-    ``markers_def_edited`` the /markers connection's message definition gains a field that its
-    declared hash (md5sum, RIHS01) does not cover: a message edited without rebuilding."""
+    ``markers_def_prefix`` (e.g. ``EXTRA_FIELD``) the /markers connection's message definition
+    starts with these lines, which its declared hash (md5sum, RIHS01) does not cover: a message
+    edited without rebuilding."""
     ros1 = storage == "ros1"
     store = _store(ros1=ros1)
     if ros1:
@@ -192,8 +194,7 @@ def _bag_with_markers(
             store.generate_msgdef(MARKERS, ros_version=2)[0],
             store.hash_rihs01(MARKERS),
         )
-    if markers_def_edited:
-        msgdef = "uint8 extra\n" + msgdef
+    msgdef = markers_def_prefix + msgdef
     serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
     empty_markers = serialize(store.types[MARKERS](markers=[]), MARKERS)
     if ros1:
@@ -230,7 +231,7 @@ def test_bad_connection_on_an_unread_topic_leaves_the_bag_readable(
     Now the good topics are read, and the bad connection is named (warning; inspect's list)."""
     tracks = synthetic_tracks(n_frames=25, seed=8)
     name = "mixed.bag" if storage == "ros1" else "mixed"
-    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_edited=True)
+    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_prefix=EXTRA_FIELD)
     kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
 
     res = ingest_file(path, topic="/agents")
@@ -263,7 +264,7 @@ def test_bad_connection_on_the_selected_topic_is_one_line(
     named (before, AnyReader's text for the whole bag, with no topic)."""
     tracks = synthetic_tracks(n_frames=25, seed=9)
     name = "mixed.bag" if storage == "ros1" else "mixed"
-    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_edited=True)
+    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_prefix=EXTRA_FIELD)
     kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
     with pytest.raises(UnknownSchemaError, match=re.escape(f"{path}: topic /markers: {kind}")):
         ingest_file(path, topic="/markers")
@@ -272,6 +273,22 @@ def test_bad_connection_on_the_selected_topic_is_one_line(
     assert main(["ingest", str(path), "-o", str(out), "--topic", "/markers"]) == 2
     line = _failure_line(capsys.readouterr().err, "UnknownSchemaError")
     assert f"{path}: topic /markers: {kind}" in line and MARKERS in line
+
+
+def test_unparsable_definition_on_an_unread_topic_is_named_on_one_line(tmp_path: Path) -> None:
+    """A connection whose message definition does not parse: set aside like a hash mismatch,
+    and rosbags' parse error (the whole definition, over many lines) is one short line naming
+    the bad line, in the warning and in the error."""
+    tracks = synthetic_tracks(n_frames=25, seed=12)
+    path = _bag_with_markers(tmp_path / "x.bag", "ros1", tracks, markers_def_prefix="uint8[[ x\n")
+    res = ingest_file(path, topic="/agents")
+    assert res.tracks.height == tracks.height
+    (warning,) = [w for w in res.warnings if "/markers" in w]
+    assert "\n" not in warning and f"message definition of {MARKERS} does not parse" in warning
+    assert "'uint8[[ x'" in warning and len(warning) < 400  # the bad line, not the whole text
+    with pytest.raises(UnknownSchemaError, match="does not parse") as err:
+        ingest_file(path, topic="/markers")
+    assert "\n" not in str(err.value)
 
 
 def _retype_in_storage(folder: Path, topic: str, msgtype: str, column: str = "type") -> Path:
