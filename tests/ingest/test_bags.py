@@ -2,21 +2,34 @@
 
 from __future__ import annotations
 
+import json
 import math
+import re
+import sqlite3
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
 
-from stylepredict.ingest import CorruptLogError, UnknownFormatError, ingest_file, inspect_log
+from stylepredict.cli import main
+from stylepredict.ingest import (
+    CorruptLogError,
+    UnknownFormatError,
+    UnknownSchemaError,
+    ingest_file,
+    inspect_log,
+)
 from stylepredict.ingest.writer import read_msg_definition
+from stylepredict.tracks import read_tracks
 
 from .ingest_helpers import synthetic_tracks
 
 AGENT_DEF = read_msg_definition("TrackedAgent")
 ARRAY_DEF = read_msg_definition("TrackedAgentArray")
 T0 = 1_650_000_000_000_000_000
+ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
 
 
 def _store(ros1: bool):
@@ -158,3 +171,205 @@ def test_ros2_mcap_bag_is_read_with_crc_checks(tmp_path: Path) -> None:
     inner.write_bytes(bytes(data))
     with pytest.raises(CrcMismatchError):
         ingest_file(path)
+
+
+MARKERS = "visualization_msgs/msg/MarkerArray"
+EXTRA_FIELD = "uint8 extra\n"  # a field added to a definition after its hash was computed
+
+
+def _bag_with_markers(
+    path: Path, storage: str, tracks: pl.DataFrame, *, markers_def_prefix: str = ""
+) -> Path:
+    """/agents (TrackedAgentArray) and /markers (empty MarkerArrays) at the same stamps, written
+    with rosbags' writers: a ROS 1 bag (``storage="ros1"``) or a sqlite3 ROS 2 bag folder. With
+    ``markers_def_prefix`` (e.g. ``EXTRA_FIELD``) the /markers connection's message definition
+    starts with these lines, which its declared hash (md5sum, RIHS01) does not cover: a message
+    edited without rebuilding."""
+    ros1 = storage == "ros1"
+    store = _store(ros1=ros1)
+    if ros1:
+        msgdef, digest = store.generate_msgdef(MARKERS)
+    else:
+        msgdef, digest = (
+            store.generate_msgdef(MARKERS, ros_version=2)[0],
+            store.hash_rihs01(MARKERS),
+        )
+    msgdef = markers_def_prefix + msgdef
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    empty_markers = serialize(store.types[MARKERS](markers=[]), MARKERS)
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer: Any = Writer1(path)
+        hash_arg = {"md5sum": digest}
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+        hash_arg = {"rihs01": digest}
+    with writer:
+        agents = writer.add_connection("/agents", ARRAY, typestore=store)
+        markers = writer.add_connection("/markers", MARKERS, msgdef=msgdef, **hash_arg)
+        for t, msg in _messages(store, tracks, ros1=ros1):
+            writer.write(agents, t, serialize(msg, ARRAY))
+            writer.write(markers, t, empty_markers)
+    return path
+
+
+def _failure_line(err: str, kind: str) -> str:
+    """The one line the ingest command lists for a failed input of this error kind."""
+    (line,) = [x for x in err.splitlines() if x.strip().startswith(f"{kind}:")]
+    return line
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_bad_connection_on_an_unread_topic_leaves_the_bag_readable(
+    tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One connection whose definition disagrees with its declared hash made rosbags'
+    AnyReader refuse the whole bag (ingest and inspect alike), even with --topic on a good one.
+    Now the good topics are read, and the bad connection is named (warning; inspect's list)."""
+    tracks = synthetic_tracks(n_frames=25, seed=8)
+    name = "mixed.bag" if storage == "ros1" else "mixed"
+    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_prefix=EXTRA_FIELD)
+    kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
+
+    res = ingest_file(path, topic="/agents")
+    expect = tracks.with_columns(pl.lit(path.stem).alias("episode_id")).sort(
+        "episode_id", "frame", "agent_id"
+    )
+    assert_frame_equal(res.tracks, expect, check_exact=False, abs_tol=1e-9)
+    (warning,) = [w for w in res.warnings if "/markers" in w]
+    assert str(path) in warning and kind in warning and MARKERS in warning
+    by_topic = {t.topic: t for t in inspect_log(path)}
+    assert by_topic["/agents"].problem is None and by_topic["/agents"].message_count == 25
+    assert kind in (by_topic["/markers"].problem or "")
+
+    assert main(["inspect", str(path), "--json"]) == 0
+    topics = {t["topic"]: t for t in json.loads(capsys.readouterr().out)["topics"]}
+    assert topics["/agents"]["problem"] is None and kind in topics["/markers"]["problem"]
+    assert main(["inspect", str(path)]) == 0
+    assert kind in capsys.readouterr().out
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "--topic", "/agents", "-o", str(out)]) == 0
+    assert kind in capsys.readouterr().err
+    assert read_tracks(out)[0].height == tracks.height
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_bad_connection_on_the_selected_topic_is_one_line(
+    tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Reading the bad connection's topic fails the file with the mismatch, file and topic
+    named (before, AnyReader's text for the whole bag, with no topic)."""
+    tracks = synthetic_tracks(n_frames=25, seed=9)
+    name = "mixed.bag" if storage == "ros1" else "mixed"
+    path = _bag_with_markers(tmp_path / name, storage, tracks, markers_def_prefix=EXTRA_FIELD)
+    kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
+    with pytest.raises(UnknownSchemaError, match=re.escape(f"{path}: topic /markers: {kind}")):
+        ingest_file(path, topic="/markers")
+
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "-o", str(out), "--topic", "/markers"]) == 2
+    line = _failure_line(capsys.readouterr().err, "UnknownSchemaError")
+    assert f"{path}: topic /markers: {kind}" in line and MARKERS in line
+
+
+def test_unparsable_definition_on_an_unread_topic_is_named_on_one_line(tmp_path: Path) -> None:
+    """A connection whose message definition does not parse: set aside like a hash mismatch,
+    and rosbags' parse error (the whole definition, over many lines) is one short line naming
+    the bad line, in the warning and in the error."""
+    tracks = synthetic_tracks(n_frames=25, seed=12)
+    path = _bag_with_markers(tmp_path / "x.bag", "ros1", tracks, markers_def_prefix="uint8[[ x\n")
+    res = ingest_file(path, topic="/agents")
+    assert res.tracks.height == tracks.height
+    (warning,) = [w for w in res.warnings if "/markers" in w]
+    assert "\n" not in warning and f"message definition of {MARKERS} does not parse" in warning
+    assert "'uint8[[ x'" in warning and len(warning) < 400  # the bad line, not the whole text
+    with pytest.raises(UnknownSchemaError, match="does not parse") as err:
+        ingest_file(path, topic="/markers")
+    assert "\n" not in str(err.value)
+
+
+def _retype_in_storage(folder: Path, topic: str, msgtype: str, column: str = "type") -> Path:
+    """Change a topic's column (its type) in a sqlite3 bag's ``topics`` table, not in
+    metadata.yaml."""
+    (db3,) = folder.glob("*.db3")
+    con = sqlite3.connect(db3)
+    try:
+        con.execute(f"UPDATE topics SET {column} = ? WHERE name = ?", (msgtype, topic))
+        con.commit()
+    finally:
+        con.close()
+    return folder
+
+
+def test_sqlite3_topic_type_disagreeing_with_metadata_is_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A sqlite3 bag whose ``topics.type`` disagrees with metadata.yaml: rosbags matches the
+    two by type, so the topic read as empty and the file failed with "the selected topic(s)
+    hold no observations". Now the disagreement is named, with both types: an error where the
+    topic is read, a warning where it is not."""
+    tracks = synthetic_tracks(n_frames=25, seed=10)
+    other_array = "stylepredict_msgs/msg/TrackedAgentArrayV2"
+    bad = _retype_in_storage(
+        _bag_with_markers(tmp_path / "bad_agents", "sqlite3", tracks), "/agents", other_array
+    )
+    said = (
+        f"{bad}: topic /agents: metadata.yaml and the bag's storage disagree: type {ARRAY} in "
+        f"metadata.yaml, {other_array} in the storage file bad_agents.db3"
+    )
+    with pytest.raises(CorruptLogError, match=re.escape(said)):
+        ingest_file(bad, topic="/agents")
+    (agents,) = [t for t in inspect_log(bad) if t.topic == "/agents"]
+    assert agents.problem is not None and ARRAY in agents.problem and other_array in agents.problem
+
+    unread = _retype_in_storage(
+        _bag_with_markers(tmp_path / "bad_markers", "sqlite3", tracks), "/markers", "x_msgs/msg/Y"
+    )
+    res = ingest_file(unread, topic="/agents")
+    assert res.tracks.height == tracks.height
+    (warning,) = [w for w in res.warnings if "/markers" in w]
+    assert MARKERS in warning and "x_msgs/msg/Y" in warning and str(unread) in warning
+
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(bad), str(unread), "--topic", "/agents", "-o", str(out)]) == 2
+    assert said in _failure_line(capsys.readouterr().err, "CorruptLogError")
+    assert set(read_tracks(out)[0]["episode_id"]) == {"bad_markers"}  # the other file is read
+    assert main(["inspect", str(bad), "--json"]) == 0
+    (listed,) = [
+        t for t in json.loads(capsys.readouterr().out)["topics"] if t["topic"] == "/agents"
+    ]
+    assert other_array in listed["problem"]
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "said"),
+    [
+        (
+            "name",
+            "/agents_renamed",
+            "metadata.yaml lists 25 message(s) on the topic, the bag's storage has no such topic",
+        ),
+        (
+            "type_description_hash",
+            "RIHS01_" + "0" * 64,
+            f"in metadata.yaml, RIHS01_{'0' * 64} in the storage file bag.db3",
+        ),
+        ("serialization_format", "ros1", "serialization format or offered QoS profiles differ"),
+    ],
+    ids=["name", "type_hash", "serialization_format"],
+)
+def test_sqlite3_storage_disagreeing_with_metadata_otherwise_is_named(
+    tmp_path: Path, column: str, value: str, said: str
+) -> None:
+    """The other ways rosbags' reader finds no storage topic for a metadata.yaml topic (and
+    reads none of its messages): the topic's name, type hash or serialization format differs."""
+    tracks = synthetic_tracks(n_frames=25, seed=11)
+    bag = _retype_in_storage(
+        _bag_with_markers(tmp_path / "bag", "sqlite3", tracks), "/agents", value, column
+    )
+    with pytest.raises(CorruptLogError, match=re.escape(f"{bag}: topic /agents: ")) as err:
+        ingest_file(bag, topic="/agents")
+    assert said in str(err.value)
