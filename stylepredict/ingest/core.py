@@ -19,11 +19,19 @@ import numpy as np
 import polars as pl
 
 from stylepredict.errors import IngestError, TracksError
-from stylepredict.ingest.decode import _decode_all, _FastTopic, observations_frame
+from stylepredict.ingest.decode import (
+    ID_FIELDS,
+    _decode_all,
+    _FastTopic,
+    message_stamps,
+    observations_frame,
+    repeated_id_text,
+)
 from stylepredict.ingest.errors import (
     CorruptLogError,
     InvalidTracksError,
     NoTopicError,
+    RepeatedIdError,
     TruncatedLogError,
     UnknownFormatError,
 )
@@ -90,6 +98,8 @@ def _finish(
 #: A topic's first or last message stamped further than this many median message intervals
 #: (and further than the interpolation gap) from its neighbour is an absurd stamp, dropped.
 EDGE_STAMP_GAP_INTERVALS = 20
+#: The raw table's ``message`` column holds ``topic number << MESSAGE_TOPIC_SHIFT | index``.
+MESSAGE_TOPIC_SHIFT = 40
 
 
 def _check_stamps(
@@ -100,10 +110,13 @@ def _check_stamps(
     max_gap: float,
     on_invalid: OnInvalid,
     report: DropReport,
+    topics: Sequence[str] = (),
 ) -> tuple[pl.DataFrame, str | None]:
     """Stamps that a damaged or swapped header leaves behind, before the plausibility check
     (whose drops could hide a swap).
 
+    - An agent listed twice in one message (rows of one ``message``, when the table has that
+      column: the batch decoder's rows; the per-message path refuses them as it decodes).
     - An agent's stamp earlier than its previous one in the order the log delivered them:
       raised (``on_invalid="raise"``) or counted.
     - The first or last message stamped far from its neighbour (``EDGE_STAMP_GAP_INTERVALS``
@@ -114,6 +127,7 @@ def _check_stamps(
         The observations left, and the warning (or None).
 
     Raises:
+        RepeatedIdError: an agent id twice in one message.
         InvalidTracksError: a stamp going backwards, with ``on_invalid="raise"``.
     """
     from stylepredict.tracks._codes import first_appearance_codes  # (numba: loaded lazily)
@@ -121,8 +135,15 @@ def _check_stamps(
     # each agent's rows in the log's order (a stable sort of its codes), and their steps
     agents = first_appearance_codes(raw["agent_id"])
     by_agent = np.argsort(agents.codes, kind="stable")
+    same_agent = np.diff(agents.codes[by_agent]) == 0
+    if "message" in raw.columns:
+        # the rows of one message are adjacent in the log's order, so also in each agent's
+        message = raw["message"].to_numpy()
+        again = np.flatnonzero(same_agent & (np.diff(message[by_agent]) == 0))
+        if again.size:
+            _repeated_id(raw, message, by_agent, again, file, topic, topics)
     stamp = raw["stamp_ns"].to_physical().to_numpy()[by_agent]  # (compared: unsigned works)
-    back = np.flatnonzero((stamp[1:] < stamp[:-1]) & (np.diff(agents.codes[by_agent]) == 0))
+    back = np.flatnonzero((stamp[1:] < stamp[:-1]) & same_agent)
     if back.size:
         rows = by_agent[back + 1]  # the rows stamped before their agent's previous row
         first = int(rows.min())
@@ -158,6 +179,35 @@ def _check_stamps(
     )
     report.add("absurd stamps", n, text)
     return raw.filter(~drop), text
+
+
+def _repeated_id(
+    raw: pl.DataFrame,
+    message: np.ndarray,
+    by_agent: np.ndarray,
+    again: np.ndarray,
+    file: str,
+    topic: str,
+    topics: Sequence[str],
+) -> None:
+    """Raise RepeatedIdError for the earliest row that repeats an agent of its message."""
+    rows = by_agent[again + 1]
+    row = int(rows.min())
+    first_row = int(by_agent[again[np.argmin(rows)]])
+    key = int(message[row])
+    start = int(np.flatnonzero(message == key)[0])  # the message's first row (rows are whole)
+    index = key & ((1 << MESSAGE_TOPIC_SHIFT) - 1)
+    number = key >> MESSAGE_TOPIC_SHIFT
+    fld, text = repeated_id_text(
+        raw["agent_id"][row], first_row - start, row - start, ID_FIELDS["tracked_agent_array"]
+    )
+    raise RepeatedIdError(
+        text,
+        file=file,
+        topic=topics[number] if number < len(topics) else topic,
+        message_index=index,
+        field=fld,
+    )
 
 
 def ingest_log(
@@ -215,8 +265,23 @@ def ingest_log(
             next(iter(msg_episode_ids)) if len(msg_episode_ids) == 1 else ""
         )
         episode_id = episode_id or (path.name if path.is_dir() else path.stem)
+        topic_names = [t for t, _f, _n in sel.objects]
+        from stylepredict.ingest.stamp_clock import check_stamp_clock
+
+        for t, o in obs.items():
+            check_stamp_clock(
+                *(o.message_stamps() if isinstance(o, _FastTopic) else message_stamps(o)),
+                file=file,
+                topic=t,
+                field=_stamp_field(t, sel),
+            )
         pieces = [
-            o.frame() if isinstance(o, _FastTopic) else observations_frame(o, tree, file, t, report)
+            _numbered(
+                o.frame()
+                if isinstance(o, _FastTopic)
+                else observations_frame(o, tree, file, t, report),
+                topic_names.index(t),
+            )
             for t, o in obs.items()
             if len(o)
         ]
@@ -234,7 +299,9 @@ def ingest_log(
             max_gap=max_gap,
             on_invalid=on_invalid,
             report=report,
+            topics=topic_names,
         )
+        raw = raw.drop("message")
         warnings += [stamp_warning] if stamp_warning else []
         from stylepredict.tracks.plausibility import check_observations
 
@@ -277,6 +344,23 @@ def ingest_log(
         },
     )
     return IngestResult(tracks, [ep], report, warnings)
+
+
+def _numbered(piece: pl.DataFrame, topic_number: int) -> pl.DataFrame:
+    """A topic's raw rows with the topic's number in their ``message`` keys."""
+    if topic_number == 0:
+        return piece
+    return piece.with_columns(pl.col("message") + (topic_number << MESSAGE_TOPIC_SHIFT))
+
+
+def _stamp_field(topic: str, sel: Any) -> str:
+    """The field path of a topic's message stamps, for ``check_stamp_clock``'s errors."""
+    fn, name = next((f, n) for t, f, n in sel.objects if t == topic)
+    if name == "scene_update":
+        return "entities[].timestamp"
+    if name == "mapping":
+        return str(getattr(getattr(fn, "__self__", None), "text", {}).get("stamp", "stamp"))
+    return "header.stamp"
 
 
 def ingest_file(

@@ -18,6 +18,7 @@ from stylepredict.ingest.errors import (
     IdTypeChangedError,
     MissingEgoPoseError,
     MissingFieldError,
+    RepeatedIdError,
 )
 from stylepredict.ingest.frames import FrameTree, frames_needing_pose
 from stylepredict.ingest.observations import Observations
@@ -71,6 +72,8 @@ class _FastTopic:
         self.episode_ids: dict[str, None] = {}
         self.n_messages = 0
         self.n_agents = 0
+        # per message: index, header stamp (0: unset), log time; for check_stamp_clock
+        self.stamp_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(self, msg_index: int, log_time: int, data: bytes) -> None:
         self.payloads.append(data)
@@ -102,10 +105,14 @@ class _FastTopic:
             if ep:
                 self.episode_ids.setdefault(ep)
         # a zero header stamp means "unset": the log time stands in (as on the generic path)
-        stamps = np.where(cols.stamp_ns != 0, cols.stamp_ns, np.asarray(self.log_time))
+        log_time = np.asarray(self.log_time, dtype=np.int64)
+        msg_index = np.asarray(self.msg_index, dtype=np.int64)
+        stamps = np.where(cols.stamp_ns != 0, cols.stamp_ns, log_time)
+        self.stamp_parts.append((msg_index, cols.stamp_ns, log_time))
         self.parts.append(
             pl.DataFrame(
                 {
+                    "message": np.repeat(msg_index, cols.n_agents),
                     "agent_id": pl.from_arrow(cols.agent_id),
                     "stamp_ns": np.repeat(stamps, cols.n_agents),
                     "x": cols.x,
@@ -124,14 +131,25 @@ class _FastTopic:
     def __len__(self) -> int:
         return self.n_agents
 
+    def message_stamps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per message: (index in the topic, header stamp [ns], 0 when unset; log time [ns])."""
+        self.flush()
+        if not self.stamp_parts:
+            return _NO_STAMPS
+        idx, stamp, log_time = zip(*self.stamp_parts, strict=True)
+        return np.concatenate(idx), np.concatenate(stamp), np.concatenate(log_time)
+
     def frame(self) -> pl.DataFrame:
-        """The raw table (``agent_id, stamp_ns, x, y, vx, vy, agent_type, lane``)."""
+        """The raw table (``message, agent_id, stamp_ns, x, y, vx, vy, agent_type, lane``)."""
         self.flush()
         return _normalise_raw(pl.concat(self.parts) if self.parts else _EMPTY_RAW.clear())
 
 
+_NO_STAMPS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+
 _EMPTY_RAW = pl.DataFrame(
     schema={
+        "message": pl.Int64,
         "agent_id": pl.String,
         "stamp_ns": pl.Int64,
         "x": pl.Float64,
@@ -162,6 +180,7 @@ def _decode_all(
     """Decode the selected topics. Returns (observations per topic, frame tree, episode ids
     found in the messages, number of messages decoded)."""
     fns = {t: f for t, f, _n in sel.objects}
+    id_fields = {t: id_field(n, f) for t, f, n in sel.objects}
     pose_kind = dict(sel.poses)
     decoders = {t: log.decoder(t) for t in list(fns) + list(pose_kind)}
     obs: dict[str, Observations | _FastTopic] = {
@@ -187,6 +206,7 @@ def _decode_all(
                     before = len(out)
                     try:
                         fns[topic](msg, out, i)
+                        _check_unique_ids(out.agent_id[before:], id_fields[topic])
                     except BaseException:
                         _rollback(out, before)
                         raise
@@ -204,6 +224,10 @@ def _decode_all(
                 else:
                     stamp, frame, child, x, y, yaw, _vx, _vy = ad.odometry_pose(msg)
                     tree.add(child or topic, frame, stamp or log_time, x, y, yaw)
+        except _RepeatedId as exc:
+            raise RepeatedIdError(
+                exc.why, file=file, topic=topic, message_index=i, field=exc.path
+            ) from exc
         except ad.FieldMissing as exc:
             raise MissingFieldError(
                 exc.why, file=file, topic=topic, message_index=i, field=exc.path
@@ -226,6 +250,72 @@ def _decode_all(
             for ep in o.episode_ids:
                 episode_ids.setdefault(ep, t)
     return obs, tree, episode_ids, n_msgs
+
+
+#: The id's field path per adapter ({k}: the object's place in the message's array, where the
+#: adapter keeps one observation per element; the others skip some elements).
+ID_FIELDS = {
+    "tracked_agent_array": "agents[{k}].id",
+    "object_array": "objects[{k}].id",
+    "detection3d_array": "detections[{k}].id",
+    "autoware_tracked_objects": "objects[{k}].object_id.uuid",
+    "marker_array": "markers[].ns/id",
+    "scene_update": "entities[].id",
+}
+
+
+def id_field(adapter: str, fn: Any) -> str:
+    """The field path of an adapter's agent id (a mapping's own ``array``/``id`` paths)."""
+    if adapter == "mapping":
+        text = getattr(getattr(fn, "__self__", None), "text", {})
+        return (f"{text['array']}[{{k}}]." if text.get("array") else "") + str(text.get("id", "id"))
+    return ID_FIELDS.get(adapter, "id")
+
+
+class _RepeatedId(ad.FieldMissing):
+    """Internal: an agent id listed twice in one message (wrapped into RepeatedIdError)."""
+
+
+def repeated_id_text(agent_id: Any, first: int, again: int, template: str) -> tuple[str, str]:
+    """(field path, reason) for agent id ``agent_id`` at places ``first`` and ``again`` of one
+    message (the one text for the per-message and the batch path)."""
+    return template.format(k=again), (
+        f"agent id {agent_id!r} is repeated in this message ({template.format(k=first)} holds "
+        "it already; an id names one object within a message)"
+    )
+
+
+def _check_unique_ids(ids: list[Any], template: str) -> None:
+    """Refuse a message whose observations repeat an agent id."""
+    if len(ids) < 2:
+        return
+    try:
+        if len(set(ids)) == len(ids):
+            return
+    except TypeError:  # an unhashable id: _ids_to_str refuses its type later
+        return
+    seen: dict[Any, int] = {}
+    for k, v in enumerate(ids):
+        first = seen.setdefault(v, k)
+        if first != k:
+            raise _RepeatedId(*repeated_id_text(v, first, k, template))
+
+
+def message_stamps(obs: Observations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per message with observations: (index in the topic, header stamp [ns] (its objects'
+    earliest), log time [ns]); messages whose stamps are all unset are left out."""
+    stamps = pl.Series(obs.stamp_ns, dtype=pl.Int64)
+    is_set = stamps.is_not_null().to_numpy()
+    msg = np.asarray(obs.msg_index, dtype=np.int64)[is_set]
+    if not msg.size:
+        return _NO_STAMPS
+    values = stamps.drop_nulls().to_numpy()
+    starts = np.flatnonzero(np.r_[True, msg[1:] != msg[:-1]])
+    idx = msg[starts]
+    log_time = np.fromiter(
+        map(obs.log_time_ns.__getitem__, idx.tolist()), dtype=np.int64, count=idx.size
+    )
+    return idx, np.minimum.reduceat(values, starts), log_time
 
 
 def _rollback(out: Observations, n: int) -> None:
@@ -274,7 +364,8 @@ def _ids_to_str(ids: list[Any], msg_index: list[int], file: str, topic: str) -> 
 def observations_frame(
     obs: Observations, tree: FrameTree, file: str, topic: str, report: DropReport
 ) -> pl.DataFrame:
-    """Observations → a raw table (``agent_id, stamp_ns, x, y, vx, vy, agent_type, lane``),
+    """Observations → a raw table (``message, agent_id, stamp_ns, x, y, vx, vy, agent_type,
+    lane``; ``message`` is the index of the observation's message in the topic),
     moved into the fixed frame where they were reported in a moving one."""
     n = len(obs)
     ids = _ids_to_str(obs.agent_id, obs.msg_index, file, topic)
@@ -323,6 +414,7 @@ def observations_frame(
     lane = pl.Series("lane", obs.lane, dtype=pl.Int64, strict=False)
     df = pl.DataFrame(
         {
+            "message": np.asarray(obs.msg_index, dtype=np.int64),
             "agent_id": pl.Series(ids, dtype=pl.String),
             "stamp_ns": stamps,
             "x": x,

@@ -21,6 +21,8 @@ __all__ = [
     "MissingEgoPoseError",
     "MissingFieldError",
     "NoTopicError",
+    "RepeatedIdError",
+    "StampClockError",
     "TruncatedLogError",
     "UnknownFormatError",
     "UnknownSchemaError",
@@ -72,6 +74,15 @@ class MissingFieldError(IngestError):
 
 class IdTypeChangedError(IngestError):
     """An agent id field changes type within a topic (e.g. integer, then string)."""
+
+
+class RepeatedIdError(IngestError):
+    """One message lists the same agent id twice (an id names one object within a message)."""
+
+
+class StampClockError(IngestError):
+    """A topic's header stamps do not advance with its messages' record times (log times):
+    stuck, in a wrong unit, or jumping."""
 
 
 class NoTopicError(IngestError):

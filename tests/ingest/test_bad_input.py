@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import polars as pl
@@ -18,6 +19,8 @@ from stylepredict.ingest import (
     IdTypeChangedError,
     MissingFieldError,
     NoTopicError,
+    RepeatedIdError,
+    StampClockError,
     TruncatedLogError,
     UnknownFormatError,
     UnknownSchemaError,
@@ -350,3 +353,164 @@ def test_nan_position_is_an_error_or_dropped(tmp_path: Path) -> None:
         ingest_file(path)
     res = ingest_file(path, on_invalid="drop")
     assert res.report.counts == {"rows with non-finite x": 1}
+
+
+def _stamped(stamps: list[dict], ids: tuple[str, ...] = ("a", "b")) -> list[dict]:
+    """``_agent_msg`` messages (logged every 0.1 s by ``_json_mcap``) with these header stamps."""
+    msgs = [_agent_msg(i, list(ids)) for i in range(len(stamps))]
+    for m, s in zip(msgs, stamps, strict=True):
+        m["header"]["stamp"] = s
+    return msgs
+
+
+def _ok_stamp(i: int, jump_s: int = 0) -> dict:
+    return {"sec": 1 + i // 10 + jump_s, "nanosec": (i % 10) * 10**8}
+
+
+@pytest.mark.parametrize(
+    ("name", "stamps", "index", "says"),
+    [
+        # one stamp on every message: before, "rows share an (agent, time) pair"
+        ("stuck", [{"sec": 5, "nanosec": 0}] * 40, 1, "the stamps do not advance: all 40"),
+        # microseconds in nanosec: before, 40 messages resampled into one frame, no word
+        (
+            "micros",
+            [{"sec": 1 + i // 10, "nanosec": (i % 10) * 10**5} for i in range(40)],
+            1,
+            "advance too slowly for the log's record times: in 36 of 39 steps",
+        ),
+        # an hour forward from message 20 on: before, passed without a word
+        (
+            "jump",
+            [_ok_stamp(i, 3600 if i >= 20 else 0) for i in range(40)],
+            20,
+            "jump 3600.1 s forward from message 19 while the log time advances 0.1 s",
+        ),
+        # milliseconds written as seconds (0.1 s steps read as 100 s): before, no word
+        (
+            "coarse",
+            [{"sec": 1 + 100 * i, "nanosec": 0} for i in range(40)],
+            1,
+            "advance too fast for the log's record times: in 39 of 39 steps",
+        ),
+    ],
+)
+def test_header_stamps_that_do_not_follow_the_log_times_name_the_stamp(
+    tmp_path: Path, name: str, stamps: list[dict], index: int, says: str
+) -> None:
+    path = _json_mcap(tmp_path / f"{name}.mcap", _stamped(stamps))
+    with pytest.raises(StampClockError, match=re.escape(says)) as info:
+        ingest_file(path)
+    e = info.value
+    assert (e.file, e.topic, e.message_index, e.field) == (
+        str(path),
+        "/agents",
+        index,
+        "header.stamp",
+    )
+    assert "\n" not in str(e)
+    # the other files of a batch are still read
+    good = _json_mcap(tmp_path / "good.mcap", _stamped([_ok_stamp(i) for i in range(40)]))
+    res = ingest_files([path, good])
+    assert [p for p, _ in res.failures] == [path] and res.episodes[0].episode_id == "good"
+
+
+def _cdr_log(path: Path, times: list[tuple[int, int]], ids: list[tuple[str, ...]]) -> Path:
+    """A TrackedAgentArray log through mcap_ros2's writer: (log time, header stamp) [ns] and
+    the agent ids of each message."""
+    from .ingest_helpers import stamp, write_ros2_mcap
+
+    msgs = [
+        (t, {**_agent_msg(i, list(a)), "header": {"stamp": stamp(s), "frame_id": "map"}})
+        for i, ((t, s), a) in enumerate(zip(times, ids, strict=True))
+    ]
+    for _t, m in msgs:
+        for ag in m["agents"]:
+            ag.update(vx=math.nan, vy=math.nan, heading=0.0, label="")
+    typ = "stylepredict_msgs/msg/TrackedAgentArray"
+    return write_ros2_mcap(path, {"/agents": (typ, tracked_agent_array_schema(), msgs)})
+
+
+def test_log_times_that_cannot_be_compared_or_differ_within_the_tolerances_pass(
+    tmp_path: Path,
+) -> None:
+    stamps = [10**9 + i * 10**8 for i in range(60)]
+    ids = [("a", "b")] * 60
+    cases = {
+        "zero": [0] * 60,  # no log times
+        "origin": [stamps[0]] * 60,  # every log time the first stamp
+        # recorded in bursts: each second's 10 messages arrive together, up to 1 s late
+        "bursty": [2 * 10**9 + (i // 10) * 10**9 + i * 1000 for i in range(60)],
+        # a simulator at a quarter of real time: the stamps advance 4× slower
+        "slow_sim": [5 * 10**9 + 4 * (s - stamps[0]) for s in stamps],
+        # 300 ppm of clock drift and 0 to 90 ms of latency (the log order kept)
+        "drift": [s + s * 3 // 10_000 + (i % 4) * 3 * 10**7 for i, s in enumerate(stamps)],
+    }
+    for name, log_times in cases.items():
+        path = _cdr_log(tmp_path / f"{name}.mcap", list(zip(log_times, stamps, strict=True)), ids)
+        assert ingest_file(path).tracks["frame"].max() == 59, name
+
+
+def test_a_cdr_log_whose_stamps_jump_an_hour_names_the_message(tmp_path: Path) -> None:
+    log_times = [10**9 + i * 10**8 for i in range(60)]
+    stamps = [t + (3600 * 10**9 if i >= 45 else 0) for i, t in enumerate(log_times)]
+    path = _cdr_log(
+        tmp_path / "jump.mcap", list(zip(log_times, stamps, strict=True)), [("a", "b")] * 60
+    )
+    with pytest.raises(StampClockError, match=r"jump 3600\.1 s forward from message 44") as info:
+        ingest_file(path)
+    assert (info.value.message_index, info.value.field) == (45, "header.stamp")
+
+
+def test_an_agent_id_twice_in_one_message_is_named(tmp_path: Path) -> None:
+    """The same id twice in message 7, in JSON (per-message path) and CDR (batch decoder):
+    before, 'off its neighbours' path' drops or '(agent, time) pair' errors."""
+    ids = [("a", "b", "a") if i == 7 else ("a", "b", "c") for i in range(30)]
+    times = [(10**9 + i * 10**8,) * 2 for i in range(30)]
+    json_path = _json_mcap(
+        tmp_path / "dup.mcap", [_agent_msg(i, list(a)) for i, a in enumerate(ids)]
+    )
+    cdr_path = _cdr_log(tmp_path / "dup_cdr.mcap", times, ids)  # type: ignore[arg-type]
+    texts = []
+    for path in (json_path, cdr_path):
+        with pytest.raises(RepeatedIdError) as info:
+            ingest_file(path)
+        e = info.value
+        assert (e.file, e.topic, e.message_index, e.field) == (
+            str(path),
+            "/agents",
+            7,
+            "agents[2].id",
+        )
+        assert "agent id 'a' is repeated in this message (agents[0].id holds it" in str(e)
+        texts.append(e.reason)
+    assert texts[0] == texts[1]
+    # the same id in two messages is two samples of one agent, as before
+    assert ingest_file(_cdr_log(tmp_path / "ok.mcap", times, [("a", "b")] * 30)).tracks.height == 60  # type: ignore[arg-type]
+
+
+def test_a_repeated_object_id_names_the_adapters_id_field(tmp_path: Path) -> None:
+    """An ObjectArray (per-message path) names ``objects[k].id``, not the agents' field."""
+
+    def obj(k: int, oid: int, i: int) -> dict:
+        return {
+            "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
+            "id": oid,
+            "pose": {"position": {"x": 10.0 * k + i, "y": 0.0}},
+            "twist": {"linear": {"x": 10.0, "y": 0.0}},
+            "classification": 6,
+        }
+
+    msgs = [
+        {
+            "header": {"stamp": _ok_stamp(i), "frame_id": "map"},
+            "objects": [obj(k, o, i) for k, o in enumerate([4, 5, 4] if i == 3 else [4, 5, 6])],
+        }
+        for i in range(20)
+    ]
+    path = _json_mcap(
+        tmp_path / "obj.mcap", msgs, schema_name="derived_object_msgs/msg/ObjectArray"
+    )
+    with pytest.raises(RepeatedIdError, match=re.escape("agent id 4 is repeated")) as info:
+        ingest_file(path)
+    assert (info.value.message_index, info.value.field) == (3, "objects[2].id")
