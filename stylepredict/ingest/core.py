@@ -269,12 +269,14 @@ def ingest_log(
         from stylepredict.ingest.stamp_clock import check_stamp_clock
 
         for t, o in obs.items():
-            check_stamp_clock(
+            clock_warning = check_stamp_clock(
                 *(o.message_stamps() if isinstance(o, _FastTopic) else message_stamps(o)),
                 file=file,
                 topic=t,
                 field=_stamp_field(t, sel),
+                on_invalid=on_invalid,
             )
+            warnings += [clock_warning] if clock_warning else []
         pieces = [
             _numbered(
                 o.frame()

@@ -53,6 +53,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_LIMITS",
+    "TIME_UNITS",
     "ImplausibleDataError",
     "Limits",
     "PlausibilityResult",
@@ -379,7 +380,7 @@ def check_observations(
 
 
 #: Units a mistaken "seconds" column is checked against: name, seconds per unit.
-_UNITS: tuple[tuple[str, float], ...] = (("ms", 1e-3), ("µs", 1e-6), ("ns", 1e-9))
+TIME_UNITS: tuple[tuple[str, float], ...] = (("ms", 1e-3), ("µs", 1e-6), ("ns", 1e-9))
 
 
 def check_time_unit(
@@ -418,9 +419,10 @@ def check_time_unit(
     if median <= lim.max_time_step_s:
         return
     guess = next(
-        (name for name, scale in _UNITS if median * scale <= lim.max_time_step_s), _UNITS[-1][0]
+        (name for name, scale in TIME_UNITS if median * scale <= lim.max_time_step_s),
+        TIME_UNITS[-1][0],
     )
-    scale = dict(_UNITS)[guess]
+    scale = dict(TIME_UNITS)[guess]
     raise TimeUnitError(
         f"the time column {time_col!r} should hold seconds, but its median step between an "
         f"agent's samples is {median:.6g}; it looks like {guess} (step {median * scale:.3g} s): "

@@ -377,7 +377,7 @@ def _ok_stamp(i: int, jump_s: int = 0) -> dict:
             "micros",
             [{"sec": 1 + i // 10, "nanosec": (i % 10) * 10**5} for i in range(40)],
             1,
-            "advance too slowly for the log's record times: in 36 of 39 steps",
+            "advance too slowly within each second: in 36 of 39 steps",
         ),
         # an hour forward from message 20 on: before, passed without a word
         (
@@ -391,7 +391,7 @@ def _ok_stamp(i: int, jump_s: int = 0) -> dict:
             "coarse",
             [{"sec": 1 + 100 * i, "nanosec": 0} for i in range(40)],
             1,
-            "advance too fast for the log's record times: in 39 of 39 steps",
+            "median step between messages is 100 s; it looks like ms written as seconds",
         ),
     ],
 )
@@ -443,12 +443,24 @@ def test_log_times_that_cannot_be_compared_or_differ_within_the_tolerances_pass(
         "bursty": [2 * 10**9 + (i // 10) * 10**9 + i * 1000 for i in range(60)],
         # a simulator at a quarter of real time: the stamps advance 4× slower
         "slow_sim": [5 * 10**9 + 4 * (s - stamps[0]) for s in stamps],
+        # a simulator 30× slower and one 200× faster than real time, each stamp a step of its
+        # clock: beyond the 10× the warning names, read as they are
+        "slower_sim": [5 * 10**9 + 30 * (s - stamps[0]) for s in stamps],
+        "faster_sim": [5 * 10**9 + (s - stamps[0]) // 200 for s in stamps],
         # 300 ppm of clock drift and 0 to 90 ms of latency (the log order kept)
         "drift": [s + s * 3 // 10_000 + (i % 4) * 3 * 10**7 for i, s in enumerate(stamps)],
     }
     for name, log_times in cases.items():
         path = _cdr_log(tmp_path / f"{name}.mcap", list(zip(log_times, stamps, strict=True)), ids)
-        assert ingest_file(path).tracks["frame"].max() == 59, name
+        res = ingest_file(path)
+        assert res.tracks["frame"].max() == 59, name
+        said = [w for w in res.warnings if "than the log's record times" in w]
+        if name in ("slower_sim", "faster_sim"):
+            factor, word = ("30×", "slower") if name == "slower_sim" else ("200×", "faster")
+            assert len(said) == 1 and f"advance {factor} {word}" in said[0], res.warnings
+            assert "topic /agents, field header.stamp" in said[0]
+        else:
+            assert said == [], (name, res.warnings)
 
 
 def test_a_cdr_log_whose_stamps_jump_an_hour_names_the_message(tmp_path: Path) -> None:
@@ -460,6 +472,11 @@ def test_a_cdr_log_whose_stamps_jump_an_hour_names_the_message(tmp_path: Path) -
     with pytest.raises(StampClockError, match=r"jump 3600\.1 s forward from message 44") as info:
         ingest_file(path)
     assert (info.value.message_index, info.value.field) == (45, "header.stamp")
+    # --drop-invalid keeps every message and names the jump
+    kept = ingest_file(path, on_invalid="drop")
+    assert kept.tracks.height == 120
+    (said,) = [w for w in kept.warnings if "jump 3600.1 s forward" in w]
+    assert "message 45, field header.stamp" in said and said.endswith("kept")
 
 
 def test_an_agent_id_twice_in_one_message_is_named(tmp_path: Path) -> None:
