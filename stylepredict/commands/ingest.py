@@ -156,17 +156,32 @@ def _inspect(
     as_json: bool = JSON_OPTION,
 ) -> None:
     """List a log's topics, types, message counts, the adapter that reads each, and any
-    topic's problem (a bag connection that cannot be read)."""
+    topic's problem (a bag connection that cannot be read).
+
+    A truncated MCAP lists the complete records before the cut, then fails (exit status 2)
+    naming where it ends.
+    """
     from rich.table import Table
 
     from stylepredict.commands._output import print_json, print_table
-    from stylepredict.ingest import inspect_log
+    from stylepredict.ingest import TruncatedLogError, inspect_report
 
-    topics = inspect_log(log)
+    found = inspect_report(log)
+    topics = found.topics
+    truncated = None
+    if found.truncated_at is not None:
+        truncated = TruncatedLogError(
+            f"file is truncated at byte {found.truncated_at}: only the "
+            f"{sum(t.message_count for t in topics)} complete message(s) before it are counted",
+            recovered_messages=sum(t.message_count for t in topics),
+            offset=found.truncated_at,
+            file=str(log),
+        )
     if as_json:
         print_json(
             {
                 "log": log,
+                "truncated_at": found.truncated_at,
                 "topics": [
                     {
                         "topic": t.topic,
@@ -180,6 +195,8 @@ def _inspect(
                 ],
             }
         )
+        if truncated is not None:
+            raise truncated
         return
     table = Table(title=str(log))
     with_problems = any(t.problem for t in topics)  # the column only where a topic has one
@@ -190,6 +207,9 @@ def _inspect(
         row = [t.topic, t.type, t.encoding, str(t.message_count), t.adapter or "-"]
         table.add_row(*row, *([t.problem or "-"] if with_problems else []))
     print_table(table)
+    if truncated is not None:
+        # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
+        raise truncated
 
 
 def register(app: typer.Typer) -> None:

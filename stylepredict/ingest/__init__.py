@@ -6,7 +6,8 @@ Public API:
 * ``ingest_file(path, *, topic=None, mapping=None, rate=10.0, max_gap=0.5,
   accept_partial=False, on_invalid="raise", min_agents=2) -> IngestResult``
 * ``ingest_files(paths, **same) -> BatchResult`` (failures collected, never raised)
-* ``inspect_log(path) -> list[TopicInfo]``
+* ``inspect_log(path) -> list[TopicInfo]``; ``inspect_report(path) -> LogInspection`` (the
+  topics, and where a truncated MCAP ends)
 * ``read_input(path, *, topic=None, rate=10.0, max_gap=0.5, on_invalid="raise", min_agents=2) ->
   InputTracks(tracks, report, origins)``: any input of a command (tracks Parquet, generic
   CSV, log, dataset), with where each episode's ``t = 0`` lies on the input's own time axis
@@ -22,6 +23,7 @@ from stylepredict.ingest.core import (
     ingest_file,
     ingest_files,
     inspect_log,
+    inspect_report,
     read_input,
 )
 from stylepredict.ingest.errors import (
@@ -42,7 +44,7 @@ from stylepredict.ingest.errors import (
     UnknownSchemaError,
 )
 from stylepredict.ingest.results import BatchResult, IngestResult
-from stylepredict.ingest.sources import TopicInfo
+from stylepredict.ingest.sources import LogInspection, TopicInfo
 from stylepredict.ingest.writer import write_tracks_mcap
 
 CRCError = CrcMismatchError  # the short name: a chunk or file CRC did not match
@@ -59,6 +61,7 @@ __all__ = [
     "IngestResult",
     "InputTracks",
     "InvalidTracksError",
+    "LogInspection",
     "MappingError",
     "MissingEgoPoseError",
     "MissingFieldError",
@@ -72,6 +75,7 @@ __all__ = [
     "ingest_file",
     "ingest_files",
     "inspect_log",
+    "inspect_report",
     "read_input",
     "write_tracks_mcap",
 ]

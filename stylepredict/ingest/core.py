@@ -37,7 +37,7 @@ from stylepredict.ingest.errors import (
 )
 from stylepredict.ingest.results import BatchResult, IngestResult
 from stylepredict.ingest.selection import _adapter_name, _select
-from stylepredict.ingest.sources import TopicInfo, open_log
+from stylepredict.ingest.sources import LogInspection, TopicInfo, open_log
 from stylepredict.tracks import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_RATE_HZ,
@@ -608,6 +608,17 @@ def inspect_log(path: str | Path) -> list[TopicInfo]:
     """List a log's topics: type, encoding, message count, the adapter that fits, and what
     keeps a topic from being read (``TopicInfo.problem``: a bag's bad connection).
 
+    ``inspect_report`` also says whether the file is truncated.
+
+    Raises:
+        IngestError: unreadable log.
+    """
+    return inspect_report(path).topics
+
+
+def inspect_report(path: str | Path) -> LogInspection:
+    """``inspect_log``'s topics, with where a truncated MCAP ends and the reader's warnings.
+
     Raises:
         IngestError: unreadable log.
     """
@@ -622,12 +633,14 @@ def inspect_log(path: str | Path) -> list[TopicInfo]:
         types = log.topic_types()
         counts = log.message_counts()
         problems = log.topic_problems()
+        truncated_at, warnings = log.truncated_at, list(log.warnings)
     finally:
         log.close()
-    return [
+    topics = [
         TopicInfo(t, n, e, counts.get(t, 0), _adapter_name(n), problems.get(t))
         for t, (n, e) in sorted(types.items())
     ]
+    return LogInspection(topics, truncated_at, warnings)
 
 
 def _is_finite(v: float) -> bool:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,22 @@ class TopicInfo:
     message_count: int
     adapter: str | None
     problem: str | None = None
+
+
+@dataclass
+class LogInspection:
+    """What ``inspect_report`` finds in a log.
+
+    Attributes:
+        topics: one ``TopicInfo`` per topic.
+        truncated_at: the byte offset of the incomplete record of a truncated MCAP (the
+            counts are of the complete records before it), or None.
+        warnings: the reader's warnings (the truncation among them).
+    """
+
+    topics: list[TopicInfo]
+    truncated_at: int | None = None
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass

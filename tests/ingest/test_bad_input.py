@@ -26,6 +26,7 @@ from stylepredict.ingest import (
     UnknownSchemaError,
     ingest_file,
     ingest_files,
+    inspect_report,
     write_tracks_mcap,
 )
 from stylepredict.ingest.writer import tracked_agent_array_schema, write_tracks_mcap_json
@@ -91,6 +92,34 @@ def test_truncated_file_fails_loudly_and_recovers_with_accept_partial(tmp_path: 
     assert 0 < n < full["frame"].max()  # type: ignore[operator]
     head = full.filter(pl.col("frame") <= n)
     assert_frame_equal(res.tracks, head)
+
+
+def test_inspect_of_a_truncated_file_lists_what_is_complete_and_fails(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Before, ``inspect`` printed the complete records' counts (or an empty table) and exit
+    status 0, with no word of the cut."""
+    from stylepredict.cli import main
+
+    path = _small_chunks(tmp_path)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])
+    recovered = len(ingest_file(cut, accept_partial=True).tracks["frame"].unique())
+    report = inspect_report(cut)
+    assert report.truncated_at is not None and 0 < report.truncated_at < cut.stat().st_size
+    (agents,) = [t for t in report.topics if t.topic == "/agents"]
+    assert agents.message_count == recovered  # one message per frame
+    for args in ([], ["--json"]):
+        assert main(["inspect", str(cut), *args]) == 2
+        out, err = capsys.readouterr()
+        assert err.count("\n") == 1 and err.startswith(f"error: {cut}: file is truncated at")
+        assert f"only the {recovered} complete message(s) before it are counted" in err
+        if args:
+            assert json.loads(out)["truncated_at"] == report.truncated_at
+        else:
+            assert "/agents" in out and f"| {recovered} |" in out
+    whole = inspect_report(path)
+    assert whole.truncated_at is None and main(["inspect", str(path)]) == 0
 
 
 def test_crc_mismatch_in_compressed_chunk(tmp_path: Path) -> None:
