@@ -138,6 +138,7 @@ def _prepare(data_dir: Path, serve: bool = False) -> None:
 def _print_outcome(out: dict[str, Any]) -> None:
     import polars as pl
     from rich.console import Console
+    from rich.markup import escape
 
     from stylepredict.commands._output import print_markdown
     from stylepredict.tracking import browse_hint, markdown_table, tracking_uri
@@ -145,13 +146,13 @@ def _print_outcome(out: dict[str, Any]) -> None:
     console = Console()
     for name, path in out.get("tables", {}).items():
         if name in LONG_TABLES:
-            console.print(f"{name.replace('_', ' ')}: {path}")
+            console.print(f"{name.replace('_', ' ')}: {path}", markup=False)
             continue
         console.rule(name.replace("_", " "))
         print_markdown(markdown_table(pl.read_parquet(path)))
     for source, error in out.get("failed", []):
         message = error if error.startswith(source) else f"{source}: {error}"
-        console.print(f"[red]failed:[/] {message}", highlight=False)
+        console.print(f"[red]failed:[/] {escape(message)}", highlight=False)
     run = out.get("mlflow") or {}
     uri = run.get("tracking_uri") or tracking_uri()
     console.rule("where to look")
@@ -175,8 +176,8 @@ def _print_outcome(out: dict[str, Any]) -> None:
         )
     console.print(f"  browse: {browse_hint(uri)}", markup=False)
     data = Path(os.environ["STYLEPREDICT_DATA_DIR"])
-    console.print(f"  data (tracks, features, tables): {data}")
-    console.print(f"  Prefect's log: {data / 'logs' / 'prefect.log'}")
+    console.print(f"  data (tracks, features, tables): {data}", markup=False)
+    console.print(f"  Prefect's log: {data / 'logs' / 'prefect.log'}", markup=False)
 
 
 def _outcome_json(out: dict[str, Any]) -> dict[str, Any]:

@@ -56,6 +56,7 @@ def _ingest(
     ),
 ) -> None:
     """Ingest logs and dataset files into one tracks Parquet file (with episode metadata)."""
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
     from rich.table import Table
 
@@ -101,7 +102,7 @@ def _ingest(
             verify_crc=verify_crc,
         )
     for w in batch.warnings:
-        err.print(f"[bold yellow]{w}[/]", highlight=False, soft_wrap=True)
+        err.print(w, style="bold yellow", markup=False, highlight=False, soft_wrap=True)
     tracks = batch.tracks
     if tracks.height:
         write_tracks(tracks, output, batch.episodes, inputs=inputs)
@@ -116,7 +117,7 @@ def _ingest(
     summary.add_row("frames", str(n_frames))
     summary.add_row("rows", str(tracks.height))
     summary.add_row("dropped", batch.report.summary())
-    summary.add_row("output", str(output) if tracks.height else "(nothing written)")
+    summary.add_row("output", escape(str(output)) if tracks.height else "(nothing written)")
     if as_json:
         print_json(
             {
@@ -142,6 +143,7 @@ def _ingest(
         for _path, exc in batch.failures:
             err.print(
                 f"  {type(exc).__name__}: {' '.join(str(exc).split())}",
+                markup=False,
                 highlight=False,
                 soft_wrap=True,
             )
@@ -161,6 +163,7 @@ def _inspect(
     A truncated MCAP lists the complete records before the cut, then fails (exit status 2)
     naming where it ends.
     """
+    from rich.markup import escape
     from rich.table import Table
 
     from stylepredict.commands._output import print_json, print_table
@@ -198,14 +201,15 @@ def _inspect(
         if truncated is not None:
             raise truncated
         return
-    table = Table(title=str(log))
+    table = Table(title=escape(str(log)))
     with_problems = any(t.problem for t in topics)  # the column only where a topic has one
     columns = ("topic", "type", "encoding", "messages", "adapter")
     for col in (*columns, "problem") if with_problems else columns:
         table.add_column(col, justify="right" if col == "messages" else "left")
     for t in topics:
         row = [t.topic, t.type, t.encoding, str(t.message_count), t.adapter or "-"]
-        table.add_row(*row, *([t.problem or "-"] if with_problems else []))
+        row += [t.problem or "-"] if with_problems else []
+        table.add_row(*map(escape, row))
     print_table(table)
     if truncated is not None:
         # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main

@@ -152,7 +152,10 @@ def register(app: typer.Typer) -> None:
             err = stderr_console()
             for failed, why in batch.failures:
                 err.print(
-                    f"  {failed}: {' '.join(str(why).split())}", highlight=False, soft_wrap=True
+                    f"  {failed}: {' '.join(str(why).split())}",
+                    markup=False,
+                    highlight=False,
+                    soft_wrap=True,
                 )
             # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
             scored = len(inputs) - len(batch.failures)

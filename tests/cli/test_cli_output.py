@@ -147,3 +147,23 @@ def test_v_flag_reaches_the_command(tmp_path: Path, capsys: pytest.CaptureFixtur
     finally:
         logging.getLogger("mlflow").setLevel(logging.NOTSET)
         warnings.resetwarnings()
+
+
+def test_file_names_with_brackets_are_printed_as_they_are(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Rich read `[run]` in a path as markup and dropped it: a failed file `x[run]/[bad].mcap`
+    was named `x/.mcap`, the one thing the line is for."""
+    folder = tmp_path / "x[run]"
+    folder.mkdir()
+    good = write_log(folder / "good[1].mcap", n_frames=12)
+    bad = folder / "[bad].mcap"
+    bad.write_bytes(b"not a log")
+    out = tmp_path / "o[1].parquet"
+    assert main(["ingest", str(bad), str(good), "-o", str(out)]) == 2
+    stdout, stderr = capsys.readouterr()
+    (line,) = [x for x in stderr.splitlines() if x.startswith("  ") and "Error: " in x]
+    assert line.split(": ", 1)[1].startswith(f"{bad}: "), line
+    assert f"| output | {out} |" in stdout
+    assert main(["inspect", str(good)]) == 0
+    assert capsys.readouterr().out.startswith(f"### {good}\n")
