@@ -74,17 +74,19 @@ def register(
     with get_client(sync_client=True) as client, contextlib.suppress(ObjectAlreadyExists):
         client.create_work_pool(WorkPoolCreate(name=work_pool, type="process"))
     sourced: Any = nightly_flow.from_source(source=str(REPO_ROOT), entrypoint=ENTRYPOINT)
-    return sourced.deploy(
+    # ``to_deployment`` + ``apply`` is what ``flow.deploy(build=False, push=False)`` does for
+    # one deployment, less its console output: a "deploying to a process work pool" notice,
+    # "Successfully created/updated all deployments!" and a table, printed on stdout by a
+    # rich Console of its own (no log level or flag turns the last two off); the command
+    # prints one line of its own.
+    deployment: Any = sourced.to_deployment(
         name=POOL_NAME,
-        work_pool_name=work_pool,
         schedules=[Cron(cron, timezone="UTC")],
         parameters=_parameters(folder, root, model),
         description=DESCRIPTION,
         tags=TAGS,
-        build=False,
-        push=False,
-        print_next_steps=False,
     )
+    return deployment.apply(work_pool_name=work_pool)
 
 
 def serve(folder: str, root: str, cron: str = NIGHTLY_CRON, model: str | None = None) -> None:

@@ -136,6 +136,19 @@ def register_champion(
 ) -> dict[str, str]:
     """Register ``model_uri`` as a new version of ``stylepredict-behavior``, alias ``champion``.
 
+    Goes through ``MlflowClient`` rather than ``mlflow.register_model``: the fluent call prints
+    "Registered model … already exists. Creating a new version of this model..." and "Created
+    version …" with ``eprint``, on MLflow's own stream (``MLFLOW_LOGGING_STREAM``, not a logger,
+    so no log level hides them), on every registration. The caller reports the version itself.
+    As the fluent call does, the logged model is tagged with the versions registered from it
+    (``mlflow.modelVersions``, what the UI links).
+
+    Args:
+        model_uri: a logged model (``models:/m-…``, what ``log_behavior_model`` returns).
+        run: the run the model was logged in.
+        description: the new version's description.
+        tags: the new version's tags (values stringified).
+
     Returns:
         ``name``, ``version``, ``alias`` and ``uri`` (``models:/stylepredict-behavior/<v>``).
 
@@ -143,9 +156,11 @@ def register_champion(
         TrackingError: the registry refused.
     """
     from mlflow.exceptions import MlflowException
+    from mlflow.utils.mlflow_tags import MLFLOW_MODEL_VERSIONS
 
     mlflow = configure()
     client = mlflow.MlflowClient(tracking_uri())
+    model_id = _logged_model_id(model_uri)
     try:
         try:
             client.get_registered_model(REGISTERED_MODEL)
@@ -155,13 +170,19 @@ def register_champion(
                 description="Per-agent driver behaviour (aggressive / conservative) from the "
                 "engine's features; alias 'champion' is the model `stylepredict score` uses.",
             )
-        version = mlflow.register_model(
-            model_uri,
+        version = client.create_model_version(
             REGISTERED_MODEL,
-            await_registration_for=0,
+            model_uri,
             tags={k: str(v) for k, v in (tags or {}).items()},
+            description=description,
+            await_creation_for=0,
+            model_id=model_id,
         )
-        client.update_model_version(REGISTERED_MODEL, version.version, description=description)
+        if model_id is not None:
+            logged = client.get_logged_model(model_id)
+            links = json.loads(logged.tags.get(MLFLOW_MODEL_VERSIONS) or "[]")
+            links.append({"name": version.name, "version": version.version})
+            client.set_logged_model_tags(model_id, {MLFLOW_MODEL_VERSIONS: json.dumps(links)})
         client.set_registered_model_alias(REGISTERED_MODEL, CHAMPION_ALIAS, version.version)
     except (MlflowException, OSError) as exc:
         raise TrackingError(
@@ -173,6 +194,13 @@ def register_champion(
         "alias": CHAMPION_ALIAS,
         "uri": f"models:/{REGISTERED_MODEL}/{version.version}",
     }
+
+
+def _logged_model_id(model_uri: str) -> str | None:
+    """The id of a logged model's URI (``models:/m-…``), None for any other URI."""
+    prefix = "models:/"
+    rest = model_uri[len(prefix) :] if model_uri.startswith(prefix) else ""
+    return rest if rest and "/" not in rest and "@" not in rest else None
 
 
 def resolve_model_uri(uri: str) -> str:

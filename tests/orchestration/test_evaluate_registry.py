@@ -92,6 +92,37 @@ def test_evaluate_logs_every_model_and_registers_the_champion(
     np.testing.assert_allclose(got["p_aggressive"].to_numpy(), want, rtol=0, atol=1e-12)
 
 
+def test_registering_again_prints_our_lines_not_mlflows_notices(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """MLflow's fluent ``register_model`` prints "Registered model … already exists" and
+    "Created version …" on its own stream (no log level hides them); the second registration
+    says which version it made in our words only."""
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    tracks, labels = example_traffic(4, 0)
+    path = write_tracks(tracks, tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
+    argv += ["--models", "lr", "--folds", "2", "--no-tune", "--permutations", "0"]
+    argv += ["--bootstrap", "0", "--no-references"]
+    for version in (1, 2):
+        assert main(argv) == 0
+        captured = capsys.readouterr()
+        out = captured.out + captured.err
+        assert "already exists" not in out and "Created version" not in out, out
+        assert f"registered lr as stylepredict-behavior@champion (version {version}," in out
+        assert "MLflow: run " in out
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    champion = client.get_model_version_by_alias("stylepredict-behavior", "champion")
+    assert str(champion.version) == "2" and champion.description.startswith("lr: ")
+    logged = client.get_logged_model(champion.source.removeprefix("models:/"))
+    assert json.loads(logged.tags["mlflow.modelVersions"]) == [
+        {"name": "stylepredict-behavior", "version": 2}
+    ]  # the logged model links the version registered from it, as register_model does
+
+
 def test_evaluate_no_mlflow_writes_no_store(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

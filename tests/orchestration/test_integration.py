@@ -231,6 +231,38 @@ def test_nightly_deployment_binds_the_work_pool(on_servers: dict[str, Any], tmp_
     assert deployments.SERVE_NAME != deployments.POOL_NAME != "nightly-yaml"
 
 
+def test_deploy_command_prints_its_line_not_prefects_chatter(
+    on_servers: dict[str, Any], tmp_path: Path
+) -> None:
+    """``flow.deploy`` prints a process-pool notice, "Successfully created/updated all
+    deployments!" and a table on stdout; ``stylepredict deploy`` prints its one line."""
+    import os
+    import subprocess
+
+    from real_servers import BIN
+
+    (tmp_path / "incoming").mkdir()
+    env = {**os.environ, "STYLEPREDICT_DATA_DIR": str(tmp_path / "data")}
+    argv = [str(BIN / "stylepredict"), "deploy", str(tmp_path / "incoming")]
+    argv += ["--data-dir", str(tmp_path / "data"), "--cron", "45 4 * * *"]
+    proc = subprocess.run(
+        argv, capture_output=True, text=True, timeout=180, cwd=tmp_path, env=env, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout + proc.stderr
+    for chatter in ("Successfully created/updated", "process work pool", "Deployments"):
+        assert chatter not in out, out
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("registered nightly/nightly-pool ("), lines
+    assert "prefect worker start --pool stylepredict" in lines[0]
+    from prefect.client.orchestration import get_client
+
+    with get_client(sync_client=True) as client:
+        deployment = client.read_deployment_by_name("nightly/nightly-pool")
+    assert [s.schedule.cron for s in deployment.schedules] == ["45 4 * * *"]
+    assert deployment.work_pool_name == "stylepredict"
+
+
 def test_dask_local_cluster_gives_the_same_features(
     on_servers: dict[str, Any], tmp_path: Path
 ) -> None:
