@@ -2,7 +2,8 @@
 
 One features task per (tracks file, grid point), all submitted at once to the flow's task
 runner; one MLflow child run per grid point (grid values as params, ``tde_mean_s/<STYLE>``
-as metrics) under a parent run in ``stylepredict-robustness_sweep``.
+as metrics) under a parent run in ``stylepredict-robustness_sweep``, unless ``track`` is off
+(``stylepredict sweep --no-mlflow``: no store is touched, the table is still written).
 """
 
 from __future__ import annotations
@@ -34,24 +35,25 @@ def robustness_sweep_flow(
     lanes: int = 4,
     duration: float = 30.0,
     seed: int = 0,
+    track: bool = True,
 ) -> dict[str, Any]:
-    """The sweep table (one row per grid point and style) as Parquet, tracked in MLflow."""
+    """The sweep table (one row per grid point and style) as Parquet, tracked in MLflow
+    unless ``track`` is off (then ``mlflow`` is None)."""
     eps_grid, radius_grid, window_grid, grid = sweep.sweep_grid(epsilons, radii, windows)
     run_name = f"sweep {len(grid)} points, {simulate_episodes}×{vehicles} vehicles seed{seed}"
-    with tracking.start_run("robustness_sweep", run_name) as run:
-        assert run is not None
-        run.params(
-            {
-                "epsilons": eps_grid,
-                "radii": radius_grid,
-                "windows": window_grid,
-                "episodes": simulate_episodes,
-                "vehicles": vehicles,
-                "lanes": lanes,
-                "duration_s": duration,
-                "seed": seed,
-            }
-        )
+    with tracking.start_run("robustness_sweep", run_name, enabled=track) as run:
+        params = {
+            "epsilons": eps_grid,
+            "radii": radius_grid,
+            "windows": window_grid,
+            "episodes": simulate_episodes,
+            "vehicles": vehicles,
+            "lanes": lanes,
+            "duration_s": duration,
+            "seed": seed,
+        }
+        if run is not None:
+            run.params(params)
         sims = simulate_all(
             str(Path(root) / "sim"),
             simulate_episodes,
@@ -62,7 +64,8 @@ def robustness_sweep_flow(
             seed,
         )
         ingested = ingest_all([s["mcap"] for s in sims], root)
-        record.log_inputs(run, ingested["ingested"])
+        if run is not None:
+            record.log_inputs(run, ingested["ingested"])
         tracks_paths = [r["tracks"] for r in ingested["ingested"]]
         annotations = pipeline.maneuvers_as_annotations(
             pipeline.concat_parquet([s["maneuvers"] for s in sims])
@@ -84,8 +87,11 @@ def robustness_sweep_flow(
                 )
             summary = sweep.point_summary(feats, annotations)
             named, point_rows = sweep.point_rows(point, summary)
-            record.log_sweep_point(run, run_name, named, summary)
+            if run is not None:
+                record.log_sweep_point(run, run_name, named, summary)
             rows += point_rows
         path = study.write_table(pl.DataFrame(rows), root, "robustness")
+        if run is None:
+            return {"table": path, "mlflow": None, "tables": {"robustness": path}}
         run.table("robustness", pl.read_parquet(path))
         return {"table": path, "mlflow": run.info, "tables": {"robustness": path}}

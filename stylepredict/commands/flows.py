@@ -118,16 +118,19 @@ def _check_simulation(
     ).validate()
 
 
-def _prepare(data_dir: Path, serve: bool = False) -> None:
+def _prepare(data_dir: Path, serve: bool = False, track: bool = True) -> None:
     """Environment defaults before Prefect/MLflow are imported (see ``flows/settings.py``); child
     processes stopped with the command, Prefect's log lines to a file
-    (``stylepredict.process_guard``); runs of killed commands marked KILLED."""
+    (``stylepredict.process_guard``); runs of killed commands marked KILLED (not with ``track``
+    off: ``--no-mlflow`` touches no store)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     from stylepredict.process_guard import guard, route_prefect_logs
 
     guard(stop_on_first_signal=serve)
     route_prefect_logs(data_dir)  # named under "where to look" when the flow ends
     load_flows("settings").apply_defaults(data_dir)
+    if not track:
+        return
     from stylepredict.tracking.reaper import reap, take_lease
 
     for run_id in reap(data_dir):
@@ -152,13 +155,18 @@ def _print_outcome(out: dict[str, Any]) -> None:
     for source, error in out.get("failed", []):
         message = error if error.startswith(source) else f"{source}: {error}"
         console.print(f"[red]failed:[/] {message}", highlight=False)
-    run = out.get("mlflow") or {}
-    uri = run.get("tracking_uri") or tracking_uri()
     console.rule("where to look")
-    console.print(
-        f"MLflow run {run.get('run_id', '?')} in experiment {run.get('experiment', '?')} ({uri})",
-        markup=False,
-    )
+    run = out.get("mlflow")
+    uri = (run or {}).get("tracking_uri") or tracking_uri()
+    if "mlflow" in out and run is None:
+        console.print("MLflow: off (--no-mlflow), nothing logged", markup=False)
+    else:
+        run = run or {}
+        console.print(
+            f"MLflow run {run.get('run_id', '?')} in experiment {run.get('experiment', '?')} "
+            f"({uri})",
+            markup=False,
+        )
     registered = out.get("registered")
     if registered:
         champion = out.get("champion") or {}
@@ -173,7 +181,8 @@ def _print_outcome(out: dict[str, Any]) -> None:
             ),
             markup=False,
         )
-    console.print(f"  browse: {browse_hint(uri)}", markup=False)
+    if run is not None:
+        console.print(f"  browse: {browse_hint(uri)}", markup=False)
     data = Path(os.environ["STYLEPREDICT_DATA_DIR"])
     console.print(f"  data (tracks, features, tables): {data}")
     console.print(f"  Prefect's log: {data / 'logs' / 'prefect.log'}")
@@ -311,6 +320,12 @@ def register(app: typer.Typer) -> None:
         vehicles: int = typer.Option(12, "--vehicles", help="Vehicles per episode."),
         duration: float = typer.Option(30.0, "--duration", help="Episode length [s]."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed."),
+        use_mlflow: bool = typer.Option(
+            True,
+            "--mlflow/--no-mlflow",
+            help="Log the sweep (one child run per grid point) to MLflow "
+            "(MLFLOW_TRACKING_URI, default ./mlflow.db).",
+        ),
     ) -> None:
         """Robustness sweep: TDE against simulator ground truth over noise ε × radius × window."""
         from stylepredict.engine.features import EngineParams
@@ -320,10 +335,11 @@ def register(app: typer.Typer) -> None:
                 for w in window:
                     EngineParams(radius=r, window=w, centrality_noise=e).validate()
         _check_simulation(episodes, vehicles, 4, duration, 0.3, 2)
-        _prepare(data_dir)
+        _prepare(data_dir, track=use_mlflow)
         robustness_sweep_flow = load_flows("sweep").robustness_sweep_flow
+        what = "features × (ε, r, T) → TDE" + (" → MLflow" if use_mlflow else "")
 
-        with _working("robustness sweep: features × (ε, r, T) → TDE → MLflow"):
+        with _working(f"robustness sweep: {what}"):
             out = robustness_sweep_flow(
                 root=str(data_dir.resolve()),
                 epsilons=epsilon,
@@ -333,6 +349,7 @@ def register(app: typer.Typer) -> None:
                 vehicles=vehicles,
                 duration=duration,
                 seed=seed,
+                track=use_mlflow,
             )
         _print_outcome(out)
 

@@ -37,3 +37,24 @@ def test_bad_options_fail_fast(tmp_path: Path, args: list[str], message: str) ->
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_sweep_no_mlflow_writes_no_store_and_prints_the_table(tmp_path: Path) -> None:
+    import os
+
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("MLFLOW_TRACKING_URI", "PREFECT_API_URL")
+    }
+    env["PREFECT_HOME"] = str(tmp_path / "prefect-home")
+    args = ["sweep", "--epsilon", "0", "--radius", "20", "--episodes", "2", "--vehicles", "6"]
+    args += ["--duration", "8", "--no-mlflow", "--data-dir", str(tmp_path / "data")]
+    proc = subprocess.run(
+        [CLI, *args], capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "| epsilon | radius | window | style |" in proc.stdout  # the sweep table
+    assert "| overall | all |" in proc.stdout
+    assert "MLflow: off (--no-mlflow), nothing logged" in proc.stdout
+    assert (tmp_path / "data" / "tables" / "robustness.parquet").is_file()
+    stores = [p for p in tmp_path.rglob("*") if p.name in ("mlflow.db", "mlruns")]
+    assert not stores, stores
