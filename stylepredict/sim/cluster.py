@@ -12,7 +12,9 @@ workers must see the same file system (one machine, or a shared mount).
 
 The scheduler must answer within ``CONNECT_TIMEOUT_S`` (10 s), or within Dask's own connect
 timeout where the environment sets it (``DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT``, e.g.
-``60s`` for a scheduler across a slow link).
+``60s`` for a scheduler across a slow link). An address with no port or no ``host:port`` form
+(``foo``) is refused before any client is made: ``distributed.Client`` fails on it only half
+made, and its ``__del__`` then waits 20 s to close it.
 """
 
 from __future__ import annotations
@@ -62,6 +64,24 @@ def worker_name() -> str:
         return f"pid:{os.getpid()}"
 
 
+def check_scheduler_address(address: str) -> None:
+    """Refuse a scheduler address that names no host and port (``tcp://host:port``; a bare
+    ``host:port`` takes Dask's default scheme).
+
+    Raises:
+        SimulationError: no port, a port that is no number, or an unknown scheme.
+    """
+    from distributed.comm.addressing import get_address_host_port
+
+    try:
+        get_address_host_port(address)
+    except (ValueError, TypeError) as exc:
+        message = " ".join(str(exc).split())
+        raise SimulationError(
+            f"{address!r} is no Dask scheduler address: {message} (give tcp://host:port)"
+        ) from None
+
+
 @contextmanager
 def open_executor(dask_address: str | None = None, workers: int = 1) -> Iterator[Executor | None]:
     """The executor fanned-out jobs are submitted to.
@@ -76,11 +96,13 @@ def open_executor(dask_address: str | None = None, workers: int = 1) -> Iterator
         The executor, or None.
 
     Raises:
-        SimulationError: ``workers`` < 1, or the scheduler cannot be reached.
+        SimulationError: ``workers`` < 1, an address with no ``host:port``, or the scheduler
+            cannot be reached.
     """
     if dask_address:
         from distributed import Client
 
+        check_scheduler_address(dask_address)
         timeout = connect_timeout_s()
         try:
             client = Client(dask_address, timeout=timeout, set_as_default=False)

@@ -219,3 +219,20 @@ def test_tables_on_a_real_dask_cluster_are_byte_identical(run_dir: Path, tmp_pat
         assert (out / "tables" / name).read_bytes() == (
             run_dir / "run" / "tables" / name
         ).read_bytes(), name
+
+
+def test_tables_with_a_bad_dask_address_exits_at_once(tmp_path: Path) -> None:
+    """``--dask-address foo`` (no port): one error line, exit 2, and no 20 s wait in the
+    ``__del__`` of a half-made ``distributed.Client`` with its traceback after the error."""
+    args = [str(Path(sys.executable).parent / "stylepredict"), "tables", "--preset", "test"]
+    args += ["-o", str(tmp_path / "out"), "--no-mlflow", "--dask-address", "foo"]
+    start = time.monotonic()
+    done = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    elapsed = time.monotonic() - start
+    assert done.returncode == 2, done.stderr[-3000:]
+    lines = done.stderr.strip().splitlines()
+    assert lines == [
+        "error: 'foo' is no Dask scheduler address: missing port number in address 'foo' "
+        "(give tcp://host:port)"
+    ], done.stderr[-3000:]
+    assert elapsed < 15.0, f"took {elapsed:.1f} s to exit"  # the hang was 20 s after the error
