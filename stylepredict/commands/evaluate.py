@@ -173,12 +173,15 @@ def print_comparison(result: ComparisonResult) -> None:
     for r in result.table.iter_rows(named=True):
         ci = "" if r["ci_low"] is None else f"[{_pct(r['ci_low'])}, {_pct(r['ci_high'])}]"
         p = "–" if r["p_value"] is None else f"{r['p_value']:.3f}"
-        vs = (
-            ""
-            if r["diff_vs_baseline"] is None
-            else f"{100 * r['diff_vs_baseline']:+.1f} [{100 * r['diff_ci_low']:+.1f}, "
-            f"{100 * r['diff_ci_high']:+.1f}] p={r['p_vs_baseline']:.3f}"
-        )
+        if r["diff_vs_baseline"] is None:
+            vs = ""
+        elif r["p_vs_baseline"] is None:  # too few episodes to judge (stats.paired_judgeable)
+            vs = f"{100 * r['diff_vs_baseline']:+.1f} [—] p=—"
+        else:
+            vs = (
+                f"{100 * r['diff_vs_baseline']:+.1f} [{100 * r['diff_ci_low']:+.1f}, "
+                f"{100 * r['diff_ci_high']:+.1f}] p={r['p_vs_baseline']:.3f}"
+            )
         table.add_row(
             r["label"], _pct(r["weighted_accuracy"]), ci, p, vs, _pct(r["accuracy"]), str(r["n"])
         )
@@ -191,6 +194,13 @@ def print_comparison(result: ComparisonResult) -> None:
     console.print(f"tuning: {proto.get('tuning')}; permutation: {proto.get('permutation')}")
     if proto.get("dropped_columns"):
         console.print(f"observation-length columns dropped: {', '.join(proto['dropped_columns'])}")
+    if not_judged := proto.get("paired_not_judged"):
+        why = "; ".join(sorted(set(not_judged.values())))
+        console.print(
+            f"[yellow]warning: vs best baseline: too few to judge for {len(not_judged)} row(s) "
+            f"({why}): the paired interval and p are left out (—), only the difference is "
+            "shown[/]"
+        )
     missing = proto.get("labels_not_in_tracks", 0)
     if missing:
         console.print(f"[yellow]{missing} label(s) name no agent of the tracks (left out)[/]")

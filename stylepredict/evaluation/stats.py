@@ -4,7 +4,8 @@
   episodes are resampled with replacement (agents of one episode are not independent).
 - ``paired_bootstrap``: the difference of two predictions' weighted accuracies on the same
   resampled episodes, with its interval and a two-sided bootstrap p-value
-  2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)).
+  2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)); undefined (NaN) with fewer than ``MIN_PAIRED_EPISODES``
+  episodes or when every resample gives the same non-zero difference (``paired_judgeable``).
 - ``mean_ci``: the percentile interval of a mean when its values (e.g. one per evaluation
   episode) are resampled with replacement.
 - ``permutation_test``: refits the whole procedure on permuted labels; p = (1 + #null scores
@@ -26,6 +27,11 @@ from stylepredict.evaluation.scores import MetricsError
 DEFAULT_BOOTSTRAP = 1000  # resamples of the episode bootstrap
 DEFAULT_PERMUTATIONS = 200  # label permutations (p resolution 1/201 ≈ 0.005)
 DEFAULT_LEVEL = 0.95  # coverage of the intervals
+#: Fewest episodes for a paired bootstrap to judge anything. With 2 there are 3 distinct
+#: resamples (AA, AB, BB): the 95 % interval is the smallest and largest of three values, and
+#: p falls to its 1/R floor whenever both episodes lean one way, where the exact sign test of
+#: two agreeing episodes gives p = 0.5. (A Student t interval likewise needs n ≥ 2 with spread.)
+MIN_PAIRED_EPISODES = 3
 PermutationScheme = Literal["all", "within-episode"]
 
 
@@ -149,13 +155,17 @@ def paired_bootstrap(
     n_resamples: int = DEFAULT_BOOTSTRAP,
     level: float = DEFAULT_LEVEL,
     seed: int = 0,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Weighted accuracy of ``pred_a`` minus that of ``pred_b`` on the same episode resamples.
 
     Returns:
         ``diff`` (on the full data), ``ci_low``, ``ci_high`` and ``p_value`` (two-sided,
-        2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)), between 1 / ``n_resamples`` and 1). With few episodes
-        the resamples are few distinct ones and the interval is not to be trusted.
+        2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)), between 1 / ``n_resamples`` and 1), ``n_episodes`` and
+        ``not_judged`` (None, or why not). The interval and p are NaN (too few to judge,
+        ``paired_judgeable``) with fewer than
+        ``MIN_PAIRED_EPISODES`` episodes, or when every resample gives the same non-zero
+        difference: the bootstrap then saw no spread between episodes, its interval has zero
+        width and its p is only the 1 / R floor.
 
     Raises:
         MetricsError: empty or mismatched inputs.
@@ -169,10 +179,36 @@ def paired_bootstrap(
     s = w @ sa
     d = _balanced(s, w @ ca) - _balanced(s, w @ cb)
     alpha = (1.0 - level) / 2.0
+    n_episodes = int(sa.shape[0])
+    why_not = paired_judgeable(n_episodes, d)
+    out: dict[str, Any] = {"diff": diff, "n_episodes": n_episodes, "not_judged": why_not}
+    if why_not is not None:
+        return {**out, "ci_low": math.nan, "ci_high": math.nan, "p_value": math.nan}
     low, high = np.quantile(d, [alpha, 1.0 - alpha])
     # a resampled share of 0 means "below 1 / R", not 0: the resolution bounds the p-value
     p = min(1.0, max(2.0 * min(float((d <= 0).mean()), float((d >= 0).mean())), 1.0 / n_resamples))
-    return {"diff": diff, "ci_low": float(low), "ci_high": float(high), "p_value": p}
+    return {**out, "ci_low": float(low), "ci_high": float(high), "p_value": p}
+
+
+def paired_judgeable(n_episodes: int, resampled: np.ndarray) -> str | None:
+    """Why a paired bootstrap cannot judge a difference, or None when it can.
+
+    Args:
+        n_episodes: the resampling units (episodes).
+        resampled: the difference on every resample.
+
+    Returns:
+        ``"N episode(s), fewer than 3"``, ``"the same non-zero difference on every resample"``
+        (no spread between episodes to judge it by), or None. Two predictions that agree on
+        every episode (a difference of 0 on every resample) are judged: interval [0, 0], p 1.
+    """
+    if n_episodes < MIN_PAIRED_EPISODES:
+        return f"{n_episodes} episode(s), fewer than {MIN_PAIRED_EPISODES}"
+    if resampled.size == 0:
+        return "no resamples"
+    if float(np.ptp(resampled)) == 0.0 and float(resampled[0]) != 0.0:
+        return "the same non-zero difference on every resample"
+    return None
 
 
 def permute_labels(

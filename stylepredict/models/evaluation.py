@@ -463,7 +463,11 @@ def compare_models(
             result.permutation_test = {"model": name, **perm}
         if progress is not None:
             progress(done, len(scored))
-    _add_paired(rows, result.predictions, truth, truth_groups, n_bootstrap, random_state)
+    not_judged = _add_paired(
+        rows, result.predictions, truth, truth_groups, n_bootstrap, random_state
+    )
+    if not_judged:
+        result.protocol["paired_not_judged"] = not_judged
     result.table = pl.DataFrame(rows, schema=TABLE_SCHEMA)
     return result
 
@@ -507,11 +511,17 @@ def _add_paired(
     groups: np.ndarray,
     n_bootstrap: int,
     seed: int,
-) -> None:
-    """Fill each row's paired comparison with the best-scoring baseline row."""
+) -> dict[str, str]:
+    """Fill each row's paired comparison with the best-scoring baseline row.
+
+    Returns:
+        row → why its interval and p are left out (too few episodes, or no spread between
+        resamples: ``stats.paired_judgeable``); the difference itself is kept.
+    """
+    not_judged: dict[str, str] = {}
     baselines = [r for r in rows if r["model"] in BASELINES]
     if not baselines or n_bootstrap <= 0:
-        return
+        return not_judged
     best = max(baselines, key=lambda r: r["weighted_accuracy"])["model"]
     for r in rows:
         if r["model"] == best:
@@ -525,13 +535,17 @@ def _add_paired(
             n_bootstrap,
             seed=seed,
         )
+        judged = cmp["not_judged"] is None  # else NaN: null in the table, "—" when printed
         r.update(
             baseline=best,
             diff_vs_baseline=cmp["diff"],
-            diff_ci_low=cmp["ci_low"],
-            diff_ci_high=cmp["ci_high"],
-            p_vs_baseline=cmp["p_value"],
+            diff_ci_low=cmp["ci_low"] if judged else None,
+            diff_ci_high=cmp["ci_high"] if judged else None,
+            p_vs_baseline=cmp["p_value"] if judged else None,
         )
+        if not judged:
+            not_judged[r["model"]] = cmp["not_judged"]
+    return not_judged
 
 
 def _test_inputs(

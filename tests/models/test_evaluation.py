@@ -243,6 +243,36 @@ def test_evaluate_command(tmp_path: Path, traffic: tuple, capsys: pytest.Capture
     assert "majority class" in capsys.readouterr().out
 
 
+def test_evaluate_on_two_episodes_judges_no_paired_difference(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Two episodes give 3 distinct bootstrap resamples: the paired interval used to have zero
+    width with p at its 1/R floor (0.001). Now: a warning, "—" for interval and p, null in the
+    JSON, and the difference itself kept (checked by hand against the rows' own scores)."""
+    tracks, labels = synthetic_traffic(n_episodes=2, n_conservative=8, n_aggressive=3, seed=2)
+    tracks.write_parquet(tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    out = tmp_path / "out.json"
+    argv = ["evaluate", "--tracks", str(tmp_path / "tracks.parquet"), "--labels"]
+    argv += [str(tmp_path / "labels.csv"), "--models", "lr,cheung", "--folds", "2", "--no-tune"]
+    argv += ["--permutations", "0", "--no-references", "--no-mlflow", "--json", str(out)]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    rows = {m["model"]: m for m in json.loads(out.read_text())["models"]}
+    compared = [m for m in rows.values() if m["baseline"] is not None]
+    assert compared, rows
+    for m in compared:
+        base = rows[m["baseline"]]
+        assert m["diff_vs_baseline"] == pytest.approx(
+            m["weighted_accuracy"] - base["weighted_accuracy"]
+        )
+        assert m["diff_ci_low"] is None and m["diff_ci_high"] is None
+        assert m["p_vs_baseline"] is None
+    assert "[—] p=—" in captured.out and "p=0.00" not in captured.out
+    assert "warning: vs best baseline: too few to judge" in captured.err
+    assert "2 episode(s), fewer than 3" in captured.err
+
+
 def test_evaluate_logs_its_protocol_and_tde_table(
     tmp_path: Path, traffic: tuple, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -9,6 +9,7 @@ from sklearn.metrics import balanced_accuracy_score
 
 from stylepredict.evaluation.cv import SplitError, outer_splits
 from stylepredict.evaluation.stats import (
+    MIN_PAIRED_EPISODES,
     bootstrap_ci,
     paired_bootstrap,
     permutation_test,
@@ -52,6 +53,39 @@ def test_paired_bootstrap_difference_and_direction() -> None:
     assert out["ci_low"] > 0 and out["p_value"] < 0.01
     same = paired_bootstrap(y, good, good, groups, LABELS, n_resamples=200, seed=0)
     assert same["diff"] == 0.0 and same["p_value"] == 1.0
+
+
+def _episodes(misses: list[int]) -> tuple[np.ndarray, ...]:
+    """Episodes of 2 aggressive and 2 conservative agents; ``a`` is always right, ``b`` misses
+    ``misses[k]`` of episode k's aggressive agents."""
+    y, a, b, groups = [], [], [], []
+    for k, miss in enumerate(misses):
+        truth = ["aggressive", "aggressive", "conservative", "conservative"]
+        y += truth
+        a += truth
+        b += ["conservative"] * miss + truth[miss:]
+        groups += [f"e{k}"] * 4
+    return np.array(y), np.array(a), np.array(b), np.array(groups)
+
+
+def test_paired_bootstrap_with_too_few_episodes_judges_nothing() -> None:
+    # by hand: a's balanced accuracy is 1; b finds 2 of 4 aggressive agents, all conservative
+    # ones: (0.5 + 1) / 2 = 0.75; the difference 0.25 is the same on every resample
+    y, a, b, groups = _episodes([1, 1])
+    two = paired_bootstrap(y, a, b, groups, LABELS, n_resamples=1000, seed=0)
+    assert two["diff"] == pytest.approx(0.25)
+    assert np.isnan(two["ci_low"]) and np.isnan(two["ci_high"]) and np.isnan(two["p_value"])
+    assert two["n_episodes"] == 2 < MIN_PAIRED_EPISODES
+    assert two["not_judged"] == "2 episode(s), fewer than 3"
+    # three episodes, no spread between them: still nothing to judge by (p was the 1/R floor)
+    flat = paired_bootstrap(*_episodes([1, 1, 1]), LABELS, n_resamples=1000, seed=0)
+    assert flat["diff"] == pytest.approx(0.25) and np.isnan(flat["p_value"])
+    assert flat["not_judged"] == "the same non-zero difference on every resample"
+    # three episodes that differ (b misses 0, 1, 2 of 2): judged; diff (1 - 0.75) by hand
+    spread = paired_bootstrap(*_episodes([0, 1, 2]), LABELS, n_resamples=1000, seed=0)
+    assert spread["not_judged"] is None and spread["diff"] == pytest.approx(0.25)
+    assert 0.0 <= spread["ci_low"] < spread["ci_high"] <= 0.5
+    assert 0.0 < spread["p_value"] <= 1.0
 
 
 def _centroid_cv(X: np.ndarray, groups: np.ndarray) -> object:
