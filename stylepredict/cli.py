@@ -60,8 +60,8 @@ def _root(
         "--verbose",
         "-v",
         count=True,
-        help="Show the INFO lines and warnings of mlflow, Prefect, sklearn etc. "
-        "(silenced by default).",
+        help="Show the INFO lines and Python warnings of mlflow, Prefect, sklearn etc. "
+        "(silenced by default; their logged warnings and errors always print).",
     ),
 ) -> None:
     """StylePredict: traffic graphs → centrality → driving styles."""
