@@ -285,6 +285,13 @@ def register(app: typer.Typer) -> None:
         from stylepredict.engine.features import EngineParams
 
         EngineParams(radius=radius, window=window).validate()
+        if dask_address:
+            from stylepredict.sim.cluster import open_executor
+
+            # the address and the scheduler, before Prefect's Dask runner makes a Client of
+            # them: 'foo' was a 100-line traceback after 18 s, an unreachable one after 60 s
+            with open_executor(dask_address):
+                pass
         _prepare(data_dir)
         pipeline_flow = load_flows("pipeline").pipeline_flow
         task_runner = load_flows("runners").task_runner

@@ -21,6 +21,8 @@ CLI = str(Path(sys.executable).parent / "stylepredict")
         (["sweep", "--radius", "-1"], "radius must be a positive number"),
         (["sweep", "--epsilon", "-0.1"], "centrality_noise must be a finite number"),
         (["pipeline", "x.mcap", "--window", "4"], "window must be odd"),
+        # was a 100-line traceback from Prefect's Dask runner after 18 s
+        (["pipeline", "x.mcap", "--dask-address", "foo"], "'foo' is no Dask scheduler address"),
     ],
 )
 def test_bad_options_fail_fast(tmp_path: Path, args: list[str], message: str) -> None:
@@ -37,6 +39,27 @@ def test_bad_options_fail_fast(tmp_path: Path, args: list[str], message: str) ->
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_pipeline_names_an_unreachable_scheduler(tmp_path: Path) -> None:
+    """A well-formed address with no scheduler: one line after the connect timeout (it was
+    a 100-line traceback after Dask's own 30 s, twice)."""
+    import os
+
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    proc = subprocess.run(
+        [CLI, "pipeline", "x.mcap", "--dask-address", "tcp://127.0.0.1:1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env=env,
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr[-3000:]
+    assert lines[0].startswith("error: cannot reach the Dask scheduler at tcp://127.0.0.1:1")
 
 
 def test_sweep_no_mlflow_writes_no_store_and_prints_the_table(tmp_path: Path) -> None:
