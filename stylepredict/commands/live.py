@@ -90,7 +90,7 @@ def live(
     from stylepredict.errors import ConfigError
     from stylepredict.live import LiveParams, Session
     from stylepredict.live.detectors import default_detectors
-    from stylepredict.live.engine import warm_up
+    from stylepredict.live.engine import MAX_RATE_HZ, warm_up
     from stylepredict.live.run import Runner, run_zenoh
     from stylepredict.live.stats import write_stats
 
@@ -98,9 +98,14 @@ def live(
         raise ConfigError("give a LOG to replay or --zenoh TOPIC (one of them)")
     if rate not in RATES:
         raise ConfigError(f"--rate must be one of {', '.join(RATES)}, got {rate!r}")
-    for name, seconds in (("--duration", duration), ("--idle-exit", idle_exit)):
-        if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
-            raise ConfigError(f"{name} must be a positive number of seconds, got {seconds:g}")
+    positive = (("--duration", duration), ("--idle-exit", idle_exit))
+    for name, value in (*positive, ("--frame-rate", frame_rate), ("--forget-after", forget_after)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{name} must be a positive number, got {value:g}")
+    if frame_rate > MAX_RATE_HZ:
+        raise ConfigError(
+            f"--frame-rate must be at most {MAX_RATE_HZ:g} Hz (the grid's rate), got {frame_rate:g}"
+        )
     overrides: dict[str, Any] = {}
     if radius is not None:
         overrides["radius"] = radius

@@ -22,23 +22,23 @@ clock at another rate does not make:
    CSV's seconds column): a median step between consecutive messages above
    ``Limits.max_time_step_s`` (10 s): milliseconds written as seconds.
 2. *Stuck*: every message carries one stamp while the log times advance (a stamp set once).
-3. *Slow within each second*: in more than half of the steps (those whose log time advances,
-   if they are at least half of all steps) the stamp advances less than ``1 / RATE_FACTOR``
-   of the log time, **while over half the topic the stamps keep the log's rate** (within
-   ``RATE_FACTOR``): microseconds or milliseconds in ``nanosec`` (1000 or 10⁶ times too slow
-   within a second, then a whole second at each carry). A clock that is slow throughout
-   (a simulator) is slow over half the topic too, and passes.
+3. *A sub-second unit*, from the stamps alone: every ``nanosec`` below 10³ or 10⁶ while
+   messages within one second carry different values: milliseconds or microseconds written
+   in ``nanosec``. Stamps on whole seconds have one value per second, and valid stamps at
+   any rate spread over the second. (A first form compared each step with its log time and
+   mistook several publishers on one topic, and a simulator whose rate changes, for this.)
 4. *A clock jump*: a step whose stamp advances more than ``RATE_FACTOR`` times its log time
    plus ``LATENESS_S`` (an hour), the stamps ascending on both sides, in at most half of the
-   steps (most steps that fast is a fast clock, item 3's warning). Refused by default; with
+   steps (most steps that fast is a fast clock: the warning above). Refused by default; with
    ``on_invalid="drop"`` (``--drop-invalid``) the messages are kept and the jump named in a
    warning (the tracks then have a gap there). A lone stamp that jumps away and comes back
    is one damaged stamp, left to ``core._check_stamps`` (time goes backwards), as are the
    first and last steps (a damaged first or last stamp is dropped there with a warning).
 
 A topic with fewer than :data:`MIN_MESSAGES` stamped messages is not tested; one whose log
-times do not advance (all zero, or all one value such as the first stamp) gets the time-unit
-test only. Messages whose header stamp is unset (zero: the log time stands in) are left out.
+times do not advance (all zero, or all one value such as the first stamp) gets the tests of
+the stamps alone (1 and 3). Messages whose header stamp is unset (zero: the log time stands
+in) are left out.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ import numpy as np
 from stylepredict.ingest.errors import StampClockError
 
 #: How much faster or slower than the log times the stamps may advance before a warning
-#: says so; also how far a step must fall short of its log time to count as slow (item 3).
+#: says so; a clock jump is a step more than this many times its log time (+ LATENESS_S).
 RATE_FACTOR = 10.0
 #: How much later than its successor a message may be recorded [s]: queue backlogs of a
 #: loaded tracker or recorder reach seconds; a clock jump of a minute or an hour is beyond.
@@ -120,6 +120,18 @@ def check_stamp_clock(
             f"{median:.6g} s; it looks like {guess} written as seconds (step "
             f"{median * scale:.3g} s)",
         )
+    # 3. a sub-second field in a smaller unit: every nanosec part below 10³ (milliseconds)
+    # or 10⁶ (microseconds), with several values within one second. Stamps on whole seconds
+    # have one value per second, and valid stamps at any rate spread over the second.
+    sec, sub = np.divmod(s, 10**9)
+    within = np.flatnonzero((np.diff(sec) == 0) & (np.diff(sub) != 0))
+    for limit, unit in ((10**3, "milliseconds"), (10**6, "microseconds")):
+        if within.size and int(sub.max()) < limit:
+            fail(
+                int(within[0]),
+                f"every stamp's nanosec is below {limit:,} (largest {int(sub.max()):,}) "
+                f"while messages within one second differ: {unit} written in nanosec?",
+            )
     if lt.max() == lt.min():
         return None
     dl = np.diff(lt) / 1e9
@@ -130,30 +142,6 @@ def check_stamp_clock(
             f"the stamps do not advance: all {n} messages carry {s[0] / 1e9:.9f} s while "
             f"their log times span {(lt.max() - lt.min()) / 1e9:.6g} s (a stamp set once "
             "and never updated?)",
-        )
-    # the rate over pairs of messages half the topic apart (the median: one damaged stamp
-    # or log time moves two pairs only)
-    h = n // 2
-    span_s = (s[h:] - s[: n - h]) / 1e9
-    span_l = (lt[h:] - lt[: n - h]) / 1e9
-    rate = float(np.median(span_s[span_l > 0] / span_l[span_l > 0])) if (span_l > 0).any() else 1.0
-    steady = 1 / RATE_FACTOR <= rate <= RATE_FACTOR
-    # 3. slow steps at the log's rate: a sub-second field in a smaller unit
-    advancing = dl > 0
-    slow = advancing & (ds < dl / RATE_FACTOR)
-    # (where most log times repeat, the recorder wrote in bursts or coarse times: no steps)
-    if (
-        steady
-        and 2 * int(advancing.sum()) >= ds.size
-        and 2 * int(slow.sum()) > int(advancing.sum())
-    ):
-        fail(
-            int(np.argmax(slow)),
-            f"the stamps advance too slowly within each second: in {int(slow.sum())} of "
-            f"{int(advancing.sum())} steps less than 1/{RATE_FACTOR:g} of the log time "
-            f"(median step {np.median(ds[advancing]):.6g} s against "
-            f"{np.median(dl[advancing]):.6g} s), while over half the topic they keep the "
-            "log's rate (microseconds or milliseconds in nanosec?)",
         )
     # 4. a clock jump: a few steps far beyond their log time, the stamps ascending around it
     fast = ds > RATE_FACTOR * np.maximum(dl, 0.0) + LATENESS_S
@@ -173,7 +161,14 @@ def check_stamp_clock(
             f"WARNING file {file}, topic {topic}, message {int(idx[k + 1])}, field {field}: "
             f"{text}; kept"
         )
-    if not steady:
+    # the rate over pairs of messages half the topic apart (the median: one damaged stamp
+    # or log time moves two pairs only)
+    h = n // 2
+    span_s = (s[h:] - s[: n - h]) / 1e9
+    span_l = (lt[h:] - lt[: n - h]) / 1e9
+    ok = span_l > 0
+    rate = float(np.median(span_s[ok] / span_l[ok])) if ok.any() else 1.0
+    if not 1 / RATE_FACTOR <= rate <= RATE_FACTOR:
         word = "faster" if rate > 1 else "slower"
         factor = rate if rate > 1 else 1 / rate
         return (

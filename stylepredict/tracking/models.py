@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -178,16 +179,27 @@ def register_champion(
             await_creation_for=0,
             model_id=model_id,
         )
-        if model_id is not None:
-            logged = client.get_logged_model(model_id)
-            links = json.loads(logged.tags.get(MLFLOW_MODEL_VERSIONS) or "[]")
-            links.append({"name": version.name, "version": version.version})
-            client.set_logged_model_tags(model_id, {MLFLOW_MODEL_VERSIONS: json.dumps(links)})
         client.set_registered_model_alias(REGISTERED_MODEL, CHAMPION_ALIAS, version.version)
     except (MlflowException, OSError) as exc:
         raise TrackingError(
             f"MLflow at {tracking_uri()}: cannot register {REGISTERED_MODEL}: {one_line(exc)}"
         ) from exc
+    if model_id is not None:
+        # the logged model's link to its versions (what mlflow.register_model sets); as
+        # there, failing to set it is a warning, not a registration that did not happen
+        try:
+            logged = client.get_logged_model(model_id)
+            links = json.loads(logged.tags.get(MLFLOW_MODEL_VERSIONS) or "[]")
+            links.append({"name": version.name, "version": version.version})
+            client.set_logged_model_tags(model_id, {MLFLOW_MODEL_VERSIONS: json.dumps(links)})
+        except (MlflowException, OSError, ValueError) as exc:
+            logging.getLogger(__name__).warning(
+                "registered %s v%s, but could not link logged model %s to it: %s",
+                REGISTERED_MODEL,
+                version.version,
+                model_id,
+                one_line(exc),
+            )
     return {
         "name": REGISTERED_MODEL,
         "version": str(version.version),

@@ -406,7 +406,8 @@ def _ok_stamp(i: int, jump_s: int = 0) -> dict:
             "micros",
             [{"sec": 1 + i // 10, "nanosec": (i % 10) * 10**5} for i in range(40)],
             1,
-            "advance too slowly within each second: in 36 of 39 steps",
+            "every stamp's nanosec is below 1,000,000 (largest 900,000) while messages "
+            "within one second differ: microseconds written in nanosec?",
         ),
         # an hour forward from message 20 on: before, passed without a word
         (
@@ -490,6 +491,28 @@ def test_log_times_that_cannot_be_compared_or_differ_within_the_tolerances_pass(
             assert "topic /agents, field header.stamp" in said[0]
         else:
             assert said == [], (name, res.warnings)
+
+
+def test_several_publishers_and_a_changing_simulator_rate_pass(tmp_path: Path) -> None:
+    """Valid logs a first form of the check refused as 'microseconds in nanosec' (a review's
+    reproducers): three trackers on one topic, 30, 400 and 200 ms late, recorded in log-time
+    order (so the stamps step back and forth); a simulator at real time that then runs at
+    a real-time factor of 0.08 for 60 % of the log."""
+    t0, lat = 10**9, [3 * 10**7, 4 * 10**8, 2 * 10**8]
+    rows = sorted(
+        ((t0 + (i // 3) * 10**8 + lat[i % 3], t0 + (i // 3) * 10**8), (f"t{i % 3}a", f"t{i % 3}b"))
+        for i in range(90)
+    )
+    trackers = _cdr_log(tmp_path / "three.mcap", [t for t, _ in rows], [a for _, a in rows])
+    assert ingest_file(trackers).tracks.height == 180
+    n_slow = 36  # of 60 steps at a real-time factor of 0.08: each 0.1 s of stamps 1.25 s logged
+    log_steps = [10**8] * (59 - n_slow) + [int(10**8 / 0.08)] * n_slow
+    log_times = [t0 + sum(log_steps[:i]) for i in range(60)]
+    stamps = [t0 + i * 10**8 for i in range(60)]
+    rtf = _cdr_log(
+        tmp_path / "rtf.mcap", list(zip(log_times, stamps, strict=True)), [("a", "b")] * 60
+    )
+    assert ingest_file(rtf).tracks["frame"].max() == 59
 
 
 def test_a_cdr_log_whose_stamps_jump_an_hour_names_the_message(tmp_path: Path) -> None:

@@ -131,7 +131,9 @@ def test_cli_errors_are_one_line_exit_2(tmp_path) -> None:
     ("args", "named"),
     [
         (("--port", "65536"), "--port"),  # was an OverflowError traceback from the server
-        (("--frame-rate", "1e9"), "rate must be at most 1000 Hz"),  # was a 2.3 TiB allocation
+        (("--frame-rate", "1e9"), "--frame-rate must be at most 1000 Hz"),  # was 2.3 TiB
+        (("--frame-rate", "0"), "--frame-rate must be a positive number"),
+        (("--forget-after", "0"), "--forget-after must be a positive number"),
         (("--duration", "-1"), "--duration"),  # ran one frame and exited 0
         (("--duration", "0"), "--duration"),
         (("--idle-exit", "0"), "--idle-exit"),

@@ -123,6 +123,36 @@ def test_registering_again_prints_our_lines_not_mlflows_notices(
     ]  # the logged model links the version registered from it, as register_model does
 
 
+def test_a_version_link_that_cannot_be_set_still_moves_the_champion(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The logged model's link to its versions is decoration: mlflow.register_model warns
+    when it cannot set it, and so do we; the new version still becomes the champion (a
+    review found the first form raised, leaving the old champion under the alias)."""
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    tracks, labels = example_traffic(4, 0)
+    path = write_tracks(tracks, tmp_path / "tracks.parquet")
+    labels.write_csv(tmp_path / "labels.csv")
+    argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
+    argv += ["--models", "lr", "--folds", "2", "--no-tune", "--permutations", "0"]
+    argv += ["--bootstrap", "0", "--no-references"]
+    assert main(argv) == 0
+
+    def refuse(*_a: Any, **_k: Any) -> None:
+        raise MlflowException("tags are read-only today")
+
+    monkeypatch.setattr(MlflowClient, "set_logged_model_tags", refuse)
+    with caplog.at_level("WARNING", logger="stylepredict.tracking.models"):
+        assert main(argv) == 0
+    assert "could not link logged model" in caplog.text and "read-only" in caplog.text
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    champion = client.get_model_version_by_alias("stylepredict-behavior", "champion")
+    assert str(champion.version) == "2"
+
+
 def test_evaluate_no_mlflow_writes_no_store(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
