@@ -219,11 +219,26 @@ class RosBag:
         return None
 
     def topic_problems(self) -> dict[str, ConnectionProblem]:
-        """topic → the problem of its first bad connection, for topics with one."""
+        """topic → the problem of its first bad connection, for topics with one; or, for a
+        topic whose good connections carry different types or definitions, that (its
+        messages are decoded with one type store, which would misread the others' bytes)."""
         out: dict[str, ConnectionProblem] = {}
+        kinds: dict[str, dict[tuple[str, str], None]] = {}
         for conn in self.connections:
             if conn.id in self.problems:
                 out.setdefault(conn.topic, self.problems[conn.id])
+            else:
+                text = getattr(conn.msgdef, "data", "") or ""
+                kinds.setdefault(conn.topic, {})[(conn.msgtype, text.strip())] = None
+        for topic, seen in kinds.items():
+            if len(seen) > 1 and topic not in out:
+                types = sorted({t for t, _d in seen})
+                out[topic] = ConnectionProblem(
+                    UnknownSchemaError,
+                    f"its {len(seen)} connections carry different message definitions "
+                    f"({', '.join(types)}); one topic is decoded with one definition, so "
+                    "record them on separate topics",
+                )
         return out
 
     def typestore(self, conn: Connection) -> Typestore:

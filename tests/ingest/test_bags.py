@@ -373,3 +373,43 @@ def test_sqlite3_storage_disagreeing_with_metadata_otherwise_is_named(
     with pytest.raises(CorruptLogError, match=re.escape(f"{bag}: topic /agents: ")) as err:
         ingest_file(bag, topic="/agents")
     assert said in str(err.value)
+
+
+def test_a_topic_whose_connections_carry_different_definitions_is_named(tmp_path: Path) -> None:
+    """Two connections on /agents, each consistent with its own md5sum, one with x, y as
+    float32 (a message edited and rebuilt between recordings). One topic is decoded with
+    one type store, so before, the second connection's messages failed as "bytes do not
+    fit … Invalid string length" at message 20: the cause went unsaid."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    tracks = synthetic_tracks(n_frames=10)
+    narrow = get_typestore(Stores.ROS1_NOETIC)
+    types = get_types_from_msg(
+        AGENT_DEF.replace("float64 x", "float32 x").replace("float64 y", "float32 y"),
+        "stylepredict_msgs/msg/TrackedAgent",
+    )
+    types.update(get_types_from_msg(ARRAY_DEF, ARRAY))
+    narrow.register(types)
+    stores = {"/old": _store(ros1=True), "/new": narrow}
+    path = tmp_path / "twodefs.bag"
+    with Writer(path) as w:
+        conns = {}
+        for caller, store in stores.items():
+            msgdef, md5 = store.generate_msgdef(ARRAY)
+            conns[caller] = w.add_connection(
+                "/agents", ARRAY, msgdef=msgdef, md5sum=md5, callerid=caller
+            )
+        for caller, store in stores.items():
+            frames = tracks.filter(
+                pl.col("frame") < 5 if caller == "/old" else pl.col("frame") >= 5
+            )
+            for t, msg in _messages(store, frames, ros1=True):
+                w.write(conns[caller], t, store.serialize_ros1(msg, ARRAY))
+    with pytest.raises(UnknownSchemaError) as info:
+        ingest_file(path)
+    text = str(info.value)
+    assert "topic /agents: its 2 connections carry different message definitions" in text
+    assert "\n" not in text
+    (agents,) = inspect_log(path)
+    assert agents.problem is not None and "different message definitions" in agents.problem
