@@ -106,6 +106,18 @@ class RosBag:
             self.reader = Reader2(path) if self.is2 else Reader1(path)
             self.reader.open()
         except Exception as exc:  # rosbags raises ReaderError, KeyError, FileNotFoundError...
+            unknown = _undefined_types(path) if self.is2 and isinstance(exc, KeyError) else {}
+            if unknown:
+                encodings = ", ".join(repr(e) for e in sorted(set(unknown.values())))
+                raise CorruptLogError(
+                    "cannot open the bag: its storage lists no message definition for "
+                    f"{', '.join(sorted(unknown))} (message_definitions.encoding {encodings}: "
+                    "rosbag2 writes that when it could not find a type's definition while "
+                    "recording), which rosbags cannot open; on a copy, UPDATE "
+                    "message_definitions SET encoding = 'ros2msg' WHERE encoding = 'unknown' "
+                    "lets the other topics be read",
+                    file=str(path),
+                ) from exc
             raise CorruptLogError(
                 f"cannot open the bag: {type(exc).__name__}: {exc}", file=str(path)
             ) from exc
@@ -255,3 +267,26 @@ class RosBag:
     def close(self) -> None:
         """Close the bag."""
         self.reader.close()
+
+
+def _undefined_types(folder: Path) -> dict[str, str]:
+    """type → encoding of the rows of a sqlite3 bag's ``message_definitions`` whose encoding
+    rosbags cannot read (rosbag2 writes ``unknown`` with an empty definition where it found
+    none): rosbags' reader fails on them with a bare ``KeyError``."""
+    import sqlite3
+
+    out: dict[str, str] = {}
+    for db3 in sorted(folder.glob("*.db3")) if folder.is_dir() else []:
+        try:
+            con = sqlite3.connect(f"file:{db3}?mode=ro", uri=True)
+            try:
+                rows = con.execute(
+                    "SELECT topic_type, encoding FROM message_definitions "
+                    "WHERE encoding NOT IN ('ros2msg', 'ros2idl')"
+                ).fetchall()
+            finally:
+                con.close()
+        except sqlite3.Error:  # no such table (an older schema), or not a database
+            continue
+        out.update({str(t): str(e) for t, e in rows})
+    return out

@@ -413,3 +413,41 @@ def test_a_topic_whose_connections_carry_different_definitions_is_named(tmp_path
     assert "\n" not in text
     (agents,) = inspect_log(path)
     assert agents.problem is not None and "different message definitions" in agents.problem
+
+
+def test_a_sqlite3_bag_with_an_unknown_definition_says_so_and_how_to_read_it(
+    tmp_path: Path,
+) -> None:
+    """rosbag2 writes ``encoding = 'unknown'`` (and no definition) where it could not find a
+    type's definition while recording; rosbags' reader then fails on the whole bag with a
+    bare ``KeyError: 'unknown'``, which was all the error said. Now it names the type and the
+    workaround, and the workaround it gives reads the other topics."""
+    import shutil
+
+    tracks = synthetic_tracks(n_frames=25, seed=10)
+    bag = _bag_with_markers(tmp_path / "unknown", "sqlite3", tracks)
+    (db3,) = bag.glob("*.db3")
+    con = sqlite3.connect(db3)
+    try:
+        con.execute(
+            "UPDATE message_definitions SET encoding = 'unknown', encoded_message_definition = '' "
+            "WHERE topic_type = 'visualization_msgs/msg/MarkerArray'"
+        )
+        con.commit()
+    finally:
+        con.close()
+    with pytest.raises(CorruptLogError) as info:
+        ingest_file(bag, topic="/agents")
+    text = str(info.value)
+    assert "no message definition for visualization_msgs/msg/MarkerArray" in text
+    assert "message_definitions.encoding 'unknown'" in text and "\n" not in text
+    statement = text.split("on a copy, ", 1)[1].removesuffix(" lets the other topics be read")
+    copy = shutil.copytree(bag, tmp_path / "copy")
+    (db3,) = copy.glob("*.db3")
+    con = sqlite3.connect(db3)
+    try:
+        con.execute(statement)
+        con.commit()
+    finally:
+        con.close()
+    assert ingest_file(copy, topic="/agents").tracks.height == tracks.height
