@@ -27,6 +27,7 @@ EVENTS_TOPIC = "/stylepredict/events"
 SCENE_TOPIC = "/stylepredict/scene"
 PREDICTOR = "rule:live-running-sle-v1"
 EVENT_NUMBERS = ("t", "t_fired", "score", "t_start", "t_end")  # the events' numeric fields
+# a number that is NaN (an event without a span) is written as null, so the schema allows it
 EVENTS_SCHEMA = {
     "type": "object",
     "properties": {
@@ -36,7 +37,7 @@ EVENTS_SCHEMA = {
             "items": {
                 "type": "object",
                 "properties": {
-                    k: {"type": "number" if k in EVENT_NUMBERS else "string"}
+                    k: {"type": ["number", "null"] if k in EVENT_NUMBERS else "string"}
                     for k in ("agent_id", "style", "t", "t_fired", "score", "direction",
                               "detector", "t_start", "t_end", "other_agent_id", "episode_id")
                 },

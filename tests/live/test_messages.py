@@ -93,3 +93,22 @@ def test_tracked_agent_array_bytes_match_the_reference_encoder() -> None:
     ]  # fmt: skip
     ref = enc({"header": {"stamp": stamp, "frame_id": "map"}, "episode_id": "ep", "agents": agents})
     assert Encoders().agents(frame, STAMP) == ref
+
+
+def test_events_json_fits_its_own_schema_with_unknown_spans() -> None:
+    """An event without a span (NaN ``t_start``/``t_end``: an overtake, a paper peak) is
+    written as null; the channel's JSON schema must allow it (it said "number")."""
+    import json
+
+    import jsonschema
+
+    from stylepredict.live.behavior import Event
+    from stylepredict.live.messages import EVENTS_SCHEMA, events_json
+
+    events = [
+        Event("a", "overtaking", 4.0, 4.5, 1.0, "left", "kinematic", other_agent_id="b"),
+        Event("c", "lane_change", 3.0, 4.5, 0.8, "right", "kinematic", 2.5, 3.5),
+    ]
+    doc = json.loads(events_json(events, 4.5))
+    assert doc["events"][0]["t_start"] is None
+    jsonschema.validate(doc, EVENTS_SCHEMA)
