@@ -19,6 +19,19 @@ from stylepredict.ingest.errors import (
 from stylepredict.ingest.observations import Observations
 from stylepredict.ingest.sources import LogReader
 
+#: Topics the project writes as drawings for Foxglove (``foxglove.SceneUpdate`` of the agents,
+#: lanes and events: ``annotate``, ``live --record``, ``detect --markers``). They fit the
+#: ``scene_update`` adapter, so among several fitting topics they are not chosen; ``--topic``
+#: still reads them.
+DRAWN_TOPICS = frozenset(
+    {
+        "/stylepredict/scene",
+        "/stylepredict/lanes",
+        "/stylepredict/events",
+        "/stylepredict/detected_events",
+    }
+)
+
 
 @dataclass
 class _Selection:
@@ -89,6 +102,8 @@ def _select(
         counts = _message_counts(log)
         if counts is not None and len(held := [(t, a) for t, a in arrays if counts.get(t)]) == 1:
             arrays = held
+    if len(arrays) > 1 and len(own := [(t, a) for t, a in arrays if t not in DRAWN_TOPICS]) == 1:
+        arrays = own  # an annotated log or a live recording: the tracks, not their drawings
     if len(arrays) > 1:
         raise AmbiguousTopicError(
             f"several topics fit an adapter: {[t for t, _ in arrays]}; choose one with --topic",

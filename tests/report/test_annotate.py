@@ -249,3 +249,20 @@ def test_annotate_marks_the_detected_events_at_their_times(log: Path, tmp_path: 
             assert entity.spheres[0].pose.position.x == pytest.approx(near["x"])
             assert entity.spheres[0].pose.position.y == pytest.approx(near["y"])
     assert sorted(got) == want
+
+
+def test_the_annotated_log_reads_back_as_the_same_tracks(log: Path, tmp_path: Path) -> None:
+    """``ingest`` on an annotated log picks the original topic: the added SceneUpdate topics
+    (the project's own drawings) also fit an adapter, and every read of the annotated file
+    without ``--topic`` failed with "several topics fit an adapter"."""
+    from stylepredict.live.messages import SCENE_TOPIC as LIVE_SCENE_TOPIC
+
+    out = tmp_path / "round.mcap"
+    annotate_log(log, out)
+    before, after = ingest_file(log), ingest_file(out)
+    assert after.tracks.equals(before.tracks)
+    assert [e.topic for e in after.episodes] == [e.topic for e in before.episodes]
+    # a live recording's scene topic is one of the project's drawings too
+    from stylepredict.ingest.selection import DRAWN_TOPICS
+
+    assert {*ADDED_TOPICS, LIVE_SCENE_TOPIC} - {BEHAVIOR_TOPIC, "/tf"} <= DRAWN_TOPICS
