@@ -381,6 +381,18 @@ def _f(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
+def _has_topic(log: Path, topic: str) -> bool:
+    """Whether ``log`` has a channel on ``topic`` (its summary, else a scan of its messages)."""
+    from mcap.reader import make_reader
+
+    with open(log, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        if summary is not None:
+            return any(c.topic == topic for c in summary.channels.values())
+        return any(ch.topic == topic for _s, ch, _m in reader.iter_messages())
+
+
 @dataclass
 class Written:
     """What ``write_annotated`` wrote."""
@@ -450,10 +462,11 @@ def write_annotated(
                 "protobuf",
                 build_file_descriptor_set(FrameTransforms).SerializeToString(),
             )
+            tf_topic = fx.OWN_TF_TOPIC if _has_topic(log, fx.TF_TOPIC) else fx.TF_TOPIC
             new_channel = {
                 "behavior": behavior_channel,
                 "scene": scene_channel,
-                "tf": writer.register_channel(fx.TF_TOPIC, "protobuf", tf_schema),
+                "tf": writer.register_channel(tf_topic, "protobuf", tf_schema),
                 "lanes": writer.register_channel(fx.LANES_TOPIC, "protobuf", scene_schema),
                 "events": writer.register_channel(fx.EVENTS_TOPIC, "protobuf", scene_schema),
                 "detected": writer.register_channel(
@@ -518,6 +531,7 @@ def write_annotated(
                     "window_frames": str(params.window),
                     "frame_id": frame_id,
                     "traffic_frame": fx.traffic_frame_name(episode_ids[0], episode_ids),
+                    "tf_topic": tf_topic,
                     "agent": added.layout_agent(),
                 },
             )

@@ -2,7 +2,8 @@
 
 ``stylepredict annotate`` adds, beside its behaviour topics:
 
-- ``/tf`` (``foxglove.FrameTransforms``): per frame, ``<frame_id> → traffic``, a frame at the
+- ``/tf`` (``foxglove.FrameTransforms``; ``/stylepredict/tf`` when the log has its own ``/tf``,
+  ``OWN_TF_TOPIC``): per frame, ``<frame_id> → traffic``, a frame at the
   smoothed centroid of the agents present (an exponential moving average with time constant
   ``TRAFFIC_SMOOTHING_S``, so that agents entering or leaving do not make it jump), and
   ``<frame_id> → agent_<id>`` per agent (heading along its velocity). A 3D panel following
@@ -47,6 +48,10 @@ if TYPE_CHECKING:
     from stylepredict.engine.features import EngineResult
 
 TF_TOPIC = "/tf"
+#: Where the transforms go when the log already has a ``/tf`` topic (a ROS ``tf2_msgs``
+#: one): two schemas on one topic is not one topic to Foxglove or to ``ingest``. The 3D
+#: panel reads ``foxglove.FrameTransforms`` on any topic.
+OWN_TF_TOPIC = "/stylepredict/tf"
 LANES_TOPIC = "/stylepredict/lanes"
 EVENTS_TOPIC = "/stylepredict/events"
 #: Detected events (``stylepredict.detect``) as markers (``detection.markers``), written by

@@ -266,3 +266,70 @@ def test_the_annotated_log_reads_back_as_the_same_tracks(log: Path, tmp_path: Pa
     from stylepredict.ingest.selection import DRAWN_TOPICS
 
     assert {*ADDED_TOPICS, LIVE_SCENE_TOPIC} - {BEHAVIOR_TOPIC, "/tf"} <= DRAWN_TOPICS
+
+
+def test_a_log_with_its_own_tf_keeps_one_schema_per_topic(log: Path, tmp_path: Path) -> None:
+    """A ROS ``/tf`` (``tf2_msgs/msg/TFMessage``) in the log: the added transforms go to
+    ``/stylepredict/tf``. They were a second ``/tf`` channel of another schema (protobuf),
+    which ``ingest`` then decoded as TFMessage CDR and failed on."""
+    from mcap.writer import Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    tf_def = (
+        "geometry_msgs/TransformStamped[] transforms\n" + "=" * 80 + "\n"
+        "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n"
+        "Transform transform\n" + "=" * 80 + "\n"
+        "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n" + "=" * 80 + "\n"
+        "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n" + "=" * 80 + "\n"
+        "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n" + "=" * 80 + "\n"
+        "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+    )
+    encode = serialize_dynamic("tf2_msgs/msg/TFMessage", tf_def)["tf2_msgs/msg/TFMessage"]
+    with_tf = tmp_path / "with_tf.mcap"
+    with open(log, "rb") as src, open(with_tf, "wb") as dst:
+        reader = make_reader(src)
+        summary = reader.get_summary()
+        assert summary is not None
+        writer = Writer(dst)
+        writer.start(profile="ros2", library="test")
+        sids = {
+            k: writer.register_schema(s.name, s.encoding, s.data)
+            for k, s in summary.schemas.items()
+        }
+        cids = {
+            k: writer.register_channel(c.topic, c.message_encoding, sids[c.schema_id])
+            for k, c in summary.channels.items()
+        }
+        tf = writer.register_channel(
+            "/tf",
+            "cdr",
+            writer.register_schema("tf2_msgs/msg/TFMessage", "ros2msg", tf_def.encode()),
+        )
+        for _, ch, m in reader.iter_messages():
+            writer.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
+            stamp = {"sec": m.log_time // 10**9, "nanosec": m.log_time % 10**9}
+            transform = {
+                "header": {"stamp": stamp, "frame_id": "map"},
+                "child_frame_id": "base_link",
+                "transform": {
+                    "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+                    "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                },
+            }
+            writer.add_message(tf, m.log_time, encode({"transforms": [transform]}), m.log_time)
+        writer.finish()
+    out = tmp_path / "tf.mcap"
+    annotate_log(with_tf, out)
+    with open(out, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {}
+        for c in summary.channels.values():
+            schemas.setdefault(c.topic, set()).add(summary.schemas[c.schema_id].name)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    assert schemas["/tf"] == {"tf2_msgs/msg/TFMessage"}
+    assert schemas["/stylepredict/tf"] == {"foxglove.FrameTransforms"}
+    assert meta["stylepredict.annotate"]["tf_topic"] == "/stylepredict/tf"
+    topic = "/stylepredict/agents"
+    assert ingest_file(out, topic=topic).tracks.equals(ingest_file(with_tf, topic=topic).tracks)
