@@ -115,9 +115,9 @@ def live(
     params = LiveParams(engine=engine, rate=frame_rate, forget_after_s=forget_after)
     warn: Callable[[str], None] = lambda text: typer.echo(text, err=True)  # noqa: E731
     session = Session(params, default_detectors(), on_warning=lambda t: warn(f"warning: {t}"))
-    frames = None
+    frames, t0_ns = None, None
     if log is not None:
-        frames = _load_frames(log, topic, frame_rate)
+        frames, t0_ns = _load_frames(log, topic, frame_rate)
     # before any input or output opens: a message arriving during the warm-up would count it
     warm_up(params)
     closers: list[Any] = []
@@ -159,7 +159,12 @@ def live(
 
         try:
             if frames is not None:
-                _replay(runner, frames, None if rate == "max" else float(rate), loop, over)
+                # a log's outputs are stamped on its own clock (they line up with it in
+                # Foxglove, and a --record reads back as the log's tracks); a table's from now
+                first_t = frames[0].t if frames else 0.0
+                origin = time.time_ns() if t0_ns is None else t0_ns + round(first_t * 1e9)
+                clock = ReplayClock(origin, 1.0 / frame_rate)
+                _replay(runner, frames, None if rate == "max" else float(rate), loop, over, clock)
                 runner.finish()
                 end = time.perf_counter() + linger
                 while time.perf_counter() < end and not over():
@@ -205,21 +210,53 @@ def _wait_for_subscriber(output: Any, seconds: float) -> None:
     typer.echo(f"warning: no subscriber to {BEHAVIOR_TOPIC} after {seconds:g} s", err=True)
 
 
-def _load_frames(log: Path, topic: str | None, frame_rate: float) -> list[Any]:
-    from stylepredict.ingest import read_input
+def _load_frames(log: Path, topic: str | None, frame_rate: float) -> tuple[list[Any], int | None]:
+    """The replay's frames, and the header stamp [ns] its first episode's ``t = 0`` is (a
+    log's own clock; None for a tracks table or a dataset file)."""
+    from stylepredict.ingest import ingest_file, read_input
+    from stylepredict.ingest.core import TRACKS_TABLE_SUFFIXES
     from stylepredict.live.replay import tracks_frames
 
-    tracks = read_input(log, topic=topic, rate=frame_rate).tracks
-    return tracks_frames(tracks, source=str(log))
+    if log.is_file() and log.suffix.lower() in TRACKS_TABLE_SUFFIXES:
+        tracks, t0_ns = read_input(log, topic=topic, rate=frame_rate).tracks, None
+    else:
+        read = ingest_file(log, topic=topic, rate=frame_rate)
+        first = read.episodes[0].extra.get("t0_ns") if read.episodes else None
+        tracks, t0_ns = read.tracks, first if isinstance(first, int) else None
+    return tracks_frames(tracks, source=str(log)), t0_ns
 
 
-def _replay(runner: Any, frames: list[Any], speed: float | None, loop: bool, over: Any) -> None:
+class ReplayClock:
+    """The outputs' time stamps [ns] of a replay: ``origin_ns`` at the first frame, then
+    advancing by the frames' own time steps, whatever the pace (``--rate max`` replays 12 s
+    of traffic in a fraction of a second; its stamps still span 12 s). Where a frame's ``t``
+    goes back (a new episode, or the next loop) the clock advances by one grid step
+    ``step_s`` instead, so the stamps keep increasing."""
+
+    def __init__(self, origin_ns: int, step_s: float) -> None:
+        self.stamp, self.step_s = origin_ns, step_s
+        self.last_t: float | None = None
+
+    def __call__(self, t: float) -> int:
+        """The stamp of the next frame, whose time is ``t`` [s]."""
+        if self.last_t is not None:
+            self.stamp += round((t - self.last_t if t > self.last_t else self.step_s) * 1e9)
+        self.last_t = t
+        return self.stamp
+
+
+def _replay(
+    runner: Any,
+    frames: list[Any],
+    speed: float | None,
+    loop: bool,
+    over: Any,
+    clock: ReplayClock,
+) -> None:
     from stylepredict.live.replay import paced
 
-    # stamps follow the replay's clock, so they keep increasing when the log loops
-    wall, perf = time.time_ns(), time.perf_counter()
     for frame, due in paced(frames, speed, loop):
-        runner.handle(frame, due, wall + round((due - perf) * 1e9))
+        runner.handle(frame, due, clock(frame.t))
         if over():
             return
 

@@ -99,3 +99,45 @@ def test_client_disconnects_and_reconnects_mid_stream(
     code, _out, err = proc.finish()
     assert code == 0, err
     assert "time went back" in err  # the loop's restart: one warning per pass
+
+
+def test_a_recording_at_full_speed_keeps_the_logs_clock(small_log, tmp_path: Path) -> None:
+    """``--record`` at ``--rate max`` (a review found): the outputs were stamped with the wall
+    clock each frame was due, so 6 s of traffic took a fraction of a second of stamps, and
+    ``ingest`` of the recording's agents refused 87 % of the samples as implausible. Now a
+    log's outputs are stamped on the log's own clock: the recording reads back as the log's
+    tracks, at the log's times."""
+    from stylepredict.ingest import ingest_file
+
+    from .test_faults import run_cli
+
+    log, _ = small_log
+    source = ingest_file(log)
+    record = tmp_path / "out.mcap"
+    r = run_cli(str(log), "--rate", "max", "--no-serve", "--record", str(record))
+    assert r.returncode == 0, r.stderr
+    back = ingest_file(record, topic=AGENTS_TOPIC)
+    cols = ["frame", "agent_id", "t", "x", "y"]
+    assert (
+        back.tracks.select(cols)
+        .sort("frame", "agent_id")
+        .equals(source.tracks.select(cols).sort("frame", "agent_id"))
+    )
+    t0 = source.episodes[0].extra["t0_ns"]
+    assert back.episodes[0].extra["t0_ns"] == t0  # the log's own clock
+    with open(record, "rb") as fh:
+        times = [
+            m.log_time for _s, c, m in make_reader(fh).iter_messages() if c.topic == AGENTS_TOPIC
+        ]
+    span = round(float(source.tracks["t"].max()) * 1e9)  # type: ignore[arg-type]
+    assert times[0] == t0 and times[-1] == t0 + span
+
+
+def test_the_replay_clock_keeps_increasing_across_loops_and_episodes() -> None:
+    """Where ``t`` goes back (the next loop, a new episode) the stamps advance one grid step."""
+    from stylepredict.commands.live import ReplayClock
+
+    clock = ReplayClock(origin_ns=5 * 10**9, step_s=0.1)
+    got = [clock(t) for t in (0.0, 0.1, 0.25, 0.0, 0.1, 0.1)]
+    # 0.25 → 0.0 is a restart: one step of 0.1 s; an equal t (a repeated frame) is one too
+    assert got == [5 * 10**9 + round(dt * 1e9) for dt in (0.0, 0.1, 0.25, 0.35, 0.45, 0.55)]
