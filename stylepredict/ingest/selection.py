@@ -32,6 +32,13 @@ DRAWN_TOPICS = frozenset(
     }
 )
 
+#: What to do with a message type no adapter reads: only ``ingest`` takes a mapping, and every
+#: other command reads the tracks Parquet it writes.
+MAPPING_HINT = (
+    "describe it with a mapping file: stylepredict ingest LOG --mapping FILE -o tracks.parquet, "
+    "then give tracks.parquet to the other commands"
+)
+
 
 @dataclass
 class _Selection:
@@ -89,7 +96,7 @@ def _select(
                 objects.append((t, ad.make_odometry_adapter(t), "odometry"))
             else:
                 raise UnknownSchemaError(
-                    f"no adapter for message type {name!r}; describe it with --mapping",
+                    f"no adapter for message type {name!r}; {MAPPING_HINT}",
                     file=file,
                     topic=t,
                 )
@@ -123,7 +130,7 @@ def _select(
     raise NoTopicError(
         "no topic fits an adapter (types: "
         + ", ".join(sorted({n or "<no schema>" for n, _ in types.values()}))
-        + "); choose a topic and describe it with --mapping",
+        + f"); choose a topic and {MAPPING_HINT}",
         file=file,
     )
 
