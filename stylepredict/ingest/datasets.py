@@ -11,7 +11,9 @@ Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it e
   ``LABEL_CLASS``/``OBJECT_CLASS``. Episode: the file stem.
 * **INTERACTION** (``vehicle_tracks_NNN.csv``, ``pedestrian_tracks_NNN.csv``): ``track_id``,
   ``frame_id``, ``timestamp_ms``, ``agent_type``, ``x``, ``y`` [m], optional ``vx``, ``vy``
-  [m/s]. Episode: ``<scenario folder>_<stem>`` (every scenario has a ``vehicle_tracks_000``).
+  [m/s]. Episode: ``<scenario folder>_<stem>`` (every scenario has a ``vehicle_tracks_000``);
+  in the prediction files (``<scenario>_train.csv``, ``_val.csv``), whose cases each number
+  their tracks from 1 and their clock from 100 ms again, ``<folder>_<stem>_case<case_id>``.
 * **highD** (``NN_tracks.csv`` with ``NN_tracksMeta.csv`` and ``NN_recordingMeta.csv`` beside
   it): ``frame``, ``id``, ``x``, ``y`` (the bounding box's upper-left corner [m]), ``width``,
   ``height`` [m], ``xVelocity``, ``yVelocity`` [m/s], ``laneId``. Positions become the box
@@ -228,10 +230,23 @@ def read_interaction(path: Path) -> DatasetTable:
     for c in ("vx", "vy"):
         if c in df.columns:
             num[c] = pl.Float64()
+    if "case_id" in df.columns:  # the prediction files' cases, written 1.0, 2.0, ...
+        num["case_id"] = pl.Int64()
     df = _numeric(df, num, path)
-    episode = f"{path.parent.name}_{path.stem}" if path.parent.name else path.stem
+    name = f"{path.parent.name}_{path.stem}" if path.parent.name else path.stem
+    episode = pl.lit(name)
+    if "case_id" in df.columns:
+        # each case numbers its tracks from 1 and its clock from 100 ms again: one episode each
+        if (blank := df["case_id"].is_null()).any():
+            raise DatasetFormatError(
+                "case_id is empty: the row's case cannot be told",
+                file=str(path),
+                message_index=int(blank.arg_max() or 0),
+                field="case_id",
+            )
+        episode = pl.concat_str([pl.lit(f"{name}_case"), pl.col("case_id").cast(pl.String)])
     raw = df.select(
-        pl.lit(episode).alias("episode_id"),
+        episode.alias("episode_id"),
         pl.col("track_id").alias("agent_id"),
         (pl.col("timestamp_ms").cast(pl.Float64) / 1000.0).alias("t"),
         pl.col("x"),

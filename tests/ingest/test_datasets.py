@@ -528,3 +528,39 @@ def test_dataset_bad_value_names_row_and_column(tmp_path: Path) -> None:
     with pytest.raises(DatasetFormatError) as info:
         ingest_file(path)
     assert info.value.field == "x" and info.value.message_index == 1
+
+
+def test_interaction_cases_of_one_file_are_episodes(tmp_path: Path) -> None:
+    # INTERACTION's prediction files (``<scenario>_train.csv``) hold many cases, each with
+    # track ids from 1 and its clock from 100 ms again: one case is one episode
+    folder = tmp_path / "train"
+    folder.mkdir()
+    rows = ["case_id,track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"]
+    for case in (1, 2):
+        for f in range(1, 21):
+            x = 1000 + 0.8 * f + 40 * case
+            rows.append(f"{case}.0,1,{f},{f * 100},car,{x},980.0,8.0,0.0,0.0,4.5,1.8")
+            rows.append(f"{case}.0,2,{f},{f * 100},car,{x + 10},985.0,8.0,0.0,0.0,4.5,1.8")
+    path = folder / "DR_USA_Roundabout_FT_train.csv"
+    path.write_text("\n".join(rows) + "\n")
+    res = ingest_file(path)
+    tr = res.tracks
+    assert sorted(set(tr["episode_id"])) == [
+        "train_DR_USA_Roundabout_FT_train_case1",
+        "train_DR_USA_Roundabout_FT_train_case2",
+    ]
+    two = tr.filter(pl.col("episode_id").str.ends_with("case2"))
+    np.testing.assert_allclose(
+        _track(two, "1")["x"].to_numpy(), 1080 + 0.8 * (np.arange(20) + 1), atol=1e-9
+    )
+    assert {ep.extra["t0_s"] for ep in res.episodes} == {0.1}
+
+
+def test_interaction_case_id_that_is_not_an_integer_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "DR_X_val.csv"
+    path.write_text(
+        "case_id,track_id,frame_id,timestamp_ms,agent_type,x,y\n"
+        "1.0,1,1,100,car,1.0,2.0\n1.5,1,2,200,car,1.1,2.0\n"
+    )
+    with pytest.raises(DatasetFormatError, match=r"field case_id: value 1\.5 is not an integer"):
+        ingest_file(path)
