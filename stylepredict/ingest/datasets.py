@@ -55,6 +55,7 @@ from stylepredict.tracks import (
     EpisodeMeta,
     OnInvalid,
     content_hash,
+    cut_last_row,
     dataset_layout,
     drop_repeated_rows,
     read_csv_raw,
@@ -134,6 +135,8 @@ def _read(path: Path, **kw: object) -> pl.DataFrame:
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
+    if (cut := cut_last_row(path, df.width, df.height)) is not None:
+        raise DatasetFormatError(cut, file=str(path), message_index=df.height - 1)
     stripped = [c.strip() for c in df.columns]
     if twice := sorted(n for n, k in Counter(stripped).items() if k > 1):
         raise DatasetFormatError(f"column {twice[0]!r} is in the header twice", file=str(path))

@@ -17,6 +17,7 @@ from __future__ import annotations
 from stylepredict.tracks.io import (
     DATASET_LAYOUTS,
     content_hash,
+    cut_last_row,
     dataset_layout,
     drop_repeated_rows,
     frame_hash,
@@ -67,6 +68,7 @@ __all__ = [
     "check_agent_counts",
     "conform_tracks",
     "content_hash",
+    "cut_last_row",
     "dataset_layout",
     "derive_velocities",
     "drop_repeated_rows",

@@ -226,6 +226,46 @@ def partial_dataset_layout(columns: Iterable[str]) -> str | None:
     return None
 
 
+_TAIL_BYTES = 1 << 16  # the end of a table read to find its last row
+
+
+def cut_last_row(path: str | Path, n_fields: int, n_rows: int, separator: str = ",") -> str | None:
+    """Why a table's last row looks cut short, in one sentence; ``None`` if it does not.
+
+    A copy or download that ended early leaves a last row with fewer fields than the header,
+    which a CSV parser pads with empty fields (polars does). Only the last row is looked at
+    (one read of the file's end, whatever its size): a short row inside the table is a hand
+    edit, not a cut, and an empty field it leaves in a column that is read is an error there.
+    A cut inside the last field cannot be told from a complete row.
+
+    Args:
+        path: the table.
+        n_fields: the header's field count.
+        n_rows: the data rows read (the last is named by this number).
+        separator: the field separator.
+    """
+    if n_rows == 0 or n_fields < 2:
+        return None
+    with open(path, "rb") as fh:
+        size = fh.seek(0, 2)
+        fh.seek(max(0, size - _TAIL_BYTES))
+        tail = fh.read()
+    lines = [line for line in tail.splitlines() if line.strip()]
+    if not lines or (len(lines) == 1 and size > len(tail)) or lines[-1].count(b'"') % 2:
+        return None  # a last row longer than the window, or inside a quoted field
+    import csv
+
+    text = lines[-1].decode("utf-8", errors="replace")
+    fields = next(csv.reader([text], delimiter=separator), [])
+    if len(fields) >= n_fields:
+        return None
+    return (
+        f"the last row (data row {n_rows}) has {len(fields)} of the header's {n_fields} fields: "
+        "the file looks cut short (a copy or download that ended early?); remove that row to "
+        "read the rest"
+    )
+
+
 def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
     """Read the generic CSV into raw observations (columns renamed by ``CSV_ALIASES``).
 
@@ -262,6 +302,8 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
         ids = {*CSV_ALIASES["agent_id"], *CSV_ALIASES["episode_id"]}
         as_text = {c: pl.String for c in header if c.lower().strip() in ids}
         df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
+        if (cut := cut_last_row(path, len(header), df.height)) is not None:
+            raise TracksError(cut, source=str(path))
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
     lower = {c.lower().strip(): c for c in df.columns}

@@ -564,3 +564,35 @@ def test_interaction_case_id_that_is_not_an_integer_is_named(tmp_path: Path) -> 
     )
     with pytest.raises(DatasetFormatError, match=r"field case_id: value 1\.5 is not an integer"):
         ingest_file(path)
+
+
+@pytest.mark.parametrize("layout", ["argoverse", "interaction", "generic"])
+def test_a_file_cut_in_its_last_row_is_named_not_padded(tmp_path: Path, layout: str) -> None:
+    # a copy or download that ended early leaves a last row with fewer fields than the
+    # header; read padded with nulls it failed as a NaN of a made-up agent (Argoverse's id cut
+    # to '00000000-0000') or, in the generic CSV, passed with y = 3 for 3.5
+    if layout == "argoverse":
+        head = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME"
+        row = "{t},{a}-0000-0000,AV,{x},3.5,PIT"
+        cut = "315968389.1,b-0000"
+    elif layout == "interaction":
+        head = "track_id,frame_id,timestamp_ms,agent_type,x,y"
+        row = "{a},{f},{ms},car,{x},3.5"
+        cut = "b,30,3000,car,2"
+    else:
+        head = "episode_id,agent_id,t,x,y,agent_type"
+        row = "e1,{a},{t},{x},3.5,car"
+        cut = "e1,b,2.9,34.8,3"
+    rows = [head] + [
+        row.format(t=round(0.1 * f, 1), a=a, f=f, ms=100 * f, x=f + 10 * (a == "b"))
+        for f in range(1, 30)
+        for a in "ab"
+    ]
+    path = tmp_path / "vehicle_tracks_000.csv"
+    path.write_text("\n".join([*rows, cut]))
+    with pytest.raises((DatasetFormatError, InvalidTracksError)) as info:
+        ingest_file(path)
+    assert "the last row (data row 59) has" in str(info.value)
+    assert "the file looks cut short" in str(info.value)
+    path.write_text("\n".join(rows))  # without the cut row (and without a final line break)
+    assert ingest_file(path).tracks["agent_id"].n_unique() == 2
