@@ -136,7 +136,7 @@ def _read(path: Path, **kw: object) -> pl.DataFrame:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
     if (cut := cut_last_row(path, df.width, df.height)) is not None:
-        raise DatasetFormatError(cut, file=str(path), message_index=df.height - 1)
+        raise DatasetFormatError(cut[1], file=str(path), message_index=cut[0])
     stripped = [c.strip() for c in df.columns]
     if twice := sorted(n for n, k in Counter(stripped).items() if k > 1):
         raise DatasetFormatError(f"column {twice[0]!r} is in the header twice", file=str(path))
@@ -240,7 +240,8 @@ def read_interaction(path: Path) -> DatasetTable:
     episode = pl.lit(name)
     if "case_id" in df.columns:
         # each case numbers its tracks from 1 and its clock from 100 ms again: one episode each
-        if (blank := df["case_id"].is_null()).any():
+        blank_line = df.select(pl.all_horizontal(pl.all().is_null())).to_series()
+        if (blank := df["case_id"].is_null() & ~blank_line).any():  # (a blank line: all null)
             raise DatasetFormatError(
                 "case_id is empty: the row's case cannot be told",
                 file=str(path),

@@ -102,7 +102,30 @@ class MappingError(IngestError):
 
 
 class DatasetFormatError(IngestError):
-    """A dataset file (Argoverse, INTERACTION, highD, NGSIM) lacks columns or has bad values."""
+    """A dataset file (Argoverse, INTERACTION, highD, NGSIM) lacks columns or has bad values.
+
+    ``message_index`` is the 0-based data row, and the message names the file's line, as an
+    editor numbers it: ``line message_index + 2`` (the header is line 1, and polars keeps a
+    blank line as a row, so rows and lines stay in step; a quoted field that spans lines
+    would put the line later than named). Before, it read ``message 6`` for line 8.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        topic: str | None = None,
+        message_index: int | None = None,
+        field: str | None = None,
+    ) -> None:
+        where = f"line {message_index + 2}: " if message_index is not None else ""
+        super().__init__(message, file=file, topic=topic, field=field)
+        self.message_index = message_index
+        if where:
+            head = ": ".join(str(p) for p in (file, f"topic {topic}" if topic else None) if p)
+            tail = f"field {field}: " if field else ""
+            self.args = ((f"{head}: " if head else "") + where + tail + message,)
 
 
 class InvalidTracksError(IngestError):

@@ -229,8 +229,10 @@ def partial_dataset_layout(columns: Iterable[str]) -> str | None:
 _TAIL_BYTES = 1 << 16  # the end of a table read to find its last row
 
 
-def cut_last_row(path: str | Path, n_fields: int, n_rows: int, separator: str = ",") -> str | None:
-    """Why a table's last row looks cut short, in one sentence; ``None`` if it does not.
+def cut_last_row(
+    path: str | Path, n_fields: int, n_rows: int, separator: str = ","
+) -> tuple[int, str] | None:
+    """The last data row (0-based) and why it looks cut short; ``None`` if it does not.
 
     A copy or download that ended early leaves a last row with fewer fields than the header,
     which a CSV parser pads with empty fields (polars does). Only the last row is looked at
@@ -241,8 +243,11 @@ def cut_last_row(path: str | Path, n_fields: int, n_rows: int, separator: str = 
     Args:
         path: the table.
         n_fields: the header's field count.
-        n_rows: the data rows read (the last is named by this number).
+        n_rows: the rows polars read (a blank line is a row of nulls to polars).
         separator: the field separator.
+
+    Returns:
+        The row's index among the rows read (its line is that + 2) and a sentence.
     """
     if n_rows == 0 or n_fields < 2:
         return None
@@ -250,7 +255,11 @@ def cut_last_row(path: str | Path, n_fields: int, n_rows: int, separator: str = 
         size = fh.seek(0, 2)
         fh.seek(max(0, size - _TAIL_BYTES))
         tail = fh.read()
-    lines = [line for line in tail.splitlines() if line.strip()]
+    lines = tail.splitlines()
+    blank_after = 0  # blank lines after the last row: rows of nulls to polars
+    while lines and not lines[-1].strip():
+        lines.pop()
+        blank_after += 1
     if not lines or (len(lines) == 1 and size > len(tail)) or lines[-1].count(b'"') % 2:
         return None  # a last row longer than the window, or inside a quoted field
     import csv
@@ -259,10 +268,9 @@ def cut_last_row(path: str | Path, n_fields: int, n_rows: int, separator: str = 
     fields = next(csv.reader([text], delimiter=separator), [])
     if len(fields) >= n_fields:
         return None
-    return (
-        f"the last row (data row {n_rows}) has {len(fields)} of the header's {n_fields} fields: "
-        "the file looks cut short (a copy or download that ended early?); remove that row to "
-        "read the rest"
+    return n_rows - blank_after - 1, (
+        f"the last row has {len(fields)} of the header's {n_fields} fields: the file looks cut "
+        "short (a copy or download that ended early?); remove that row to read the rest"
     )
 
 
@@ -303,7 +311,7 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
         as_text = {c: pl.String for c in header if c.lower().strip() in ids}
         df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
         if (cut := cut_last_row(path, len(header), df.height)) is not None:
-            raise TracksError(cut, source=str(path))
+            raise TracksError(f"line {cut[0] + 2}: {cut[1]}", source=str(path))
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
     lower = {c.lower().strip(): c for c in df.columns}

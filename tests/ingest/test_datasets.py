@@ -528,6 +528,15 @@ def test_dataset_bad_value_names_row_and_column(tmp_path: Path) -> None:
     with pytest.raises(DatasetFormatError) as info:
         ingest_file(path)
     assert info.value.field == "x" and info.value.message_index == 1
+    # the message names the file's line (the header is line 1; before: "message 1"), also
+    # after a blank line, which polars reads as a row of nulls
+    assert str(info.value).endswith("001.csv: line 3: field x: value 'oops' is not a number")
+    path.write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y\n1,1,100,car,1.0,2.0\n\n"
+        "1,2,200,car,oops,2.0\n"
+    )
+    with pytest.raises(DatasetFormatError, match=r"csv: line 4: field x: value 'oops'"):
+        ingest_file(path)
 
 
 def test_interaction_cases_of_one_file_are_episodes(tmp_path: Path) -> None:
@@ -562,7 +571,15 @@ def test_interaction_case_id_that_is_not_an_integer_is_named(tmp_path: Path) -> 
         "case_id,track_id,frame_id,timestamp_ms,agent_type,x,y\n"
         "1.0,1,1,100,car,1.0,2.0\n1.5,1,2,200,car,1.1,2.0\n"
     )
-    with pytest.raises(DatasetFormatError, match=r"field case_id: value 1\.5 is not an integer"):
+    with pytest.raises(
+        DatasetFormatError, match=r"csv: line 3: field case_id: value 1\.5 is not an integer"
+    ):
+        ingest_file(path)
+    path.write_text(  # blank lines are no rows without a case; an empty case_id is named
+        "case_id,track_id,frame_id,timestamp_ms,agent_type,x,y\n"
+        "1.0,1,1,100,car,1.0,2.0\n\n1.0,2,1,100,car,5.0,2.0\n,1,2,200,car,1.1,2.0\n\n"
+    )
+    with pytest.raises(DatasetFormatError, match=r"csv: line 5: field case_id: case_id is empty"):
         ingest_file(path)
 
 
@@ -592,7 +609,7 @@ def test_a_file_cut_in_its_last_row_is_named_not_padded(tmp_path: Path, layout: 
     path.write_text("\n".join([*rows, cut]))
     with pytest.raises((DatasetFormatError, InvalidTracksError)) as info:
         ingest_file(path)
-    assert "the last row (data row 59) has" in str(info.value)
+    assert "line 60: the last row has " in str(info.value)
     assert "the file looks cut short" in str(info.value)
     path.write_text("\n".join(rows))  # without the cut row (and without a final line break)
     assert ingest_file(path).tracks["agent_id"].n_unique() == 2
