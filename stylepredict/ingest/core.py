@@ -425,8 +425,13 @@ def ingest_file(
                 path, rate=rate, max_gap=max_gap, on_invalid=on_invalid, min_agents=min_agents
             )
         if not is_log:
+            from stylepredict.ingest.datasets import GZIP_MAGIC, gzip_error
+
             with open(path, "rb") as fh:
-                is_log = fh.read(16).startswith((b"\x89MCAP", b"#ROSBAG"))
+                magic = fh.read(16)
+            is_log = magic.startswith((b"\x89MCAP", b"#ROSBAG"))
+            if magic.startswith(GZIP_MAGIC) and path.suffix.lower() == ".gz":
+                raise gzip_error(path)  # a .csv.gz (or a gzipped log): not read compressed
         if is_log:
             return ingest_log(
                 path,

@@ -102,6 +102,20 @@ class DatasetTable:
 
 
 _BOM = b"\xef\xbb\xbf"  # UTF-8's byte-order mark, as some editors start a file with
+GZIP_MAGIC = b"\x1f\x8b"  # the first bytes of a gzip file (RFC 1952)
+
+
+def gzip_error(path: Path) -> DatasetFormatError:
+    """The error for a gzip-compressed table: the readers take the text (``gunzip`` it)."""
+    how = (
+        f"gunzip -k {path.name}"
+        if path.suffix.lower() == ".gz"
+        else f"gzip -dc {path.name} > {path.stem}_text{path.suffix}"
+    )
+    return DatasetFormatError(
+        f"the file is gzip-compressed, and tables are read as text: decompress it first ({how})",
+        file=str(path),
+    )
 
 
 def _header(path: Path, skip_blank: bool = False) -> list[str]:
@@ -110,6 +124,8 @@ def _header(path: Path, skip_blank: bool = False) -> list[str]:
         first, line_no = fh.readline(1 << 16), 1
         while skip_blank and first and not first.removeprefix(_BOM).strip():
             first, line_no = fh.readline(1 << 16), line_no + 1
+    if line_no == 1 and first.startswith(GZIP_MAGIC):
+        raise gzip_error(path)
     try:
         line = first.removeprefix(_BOM).decode("utf-8").strip()
     except UnicodeDecodeError as exc:

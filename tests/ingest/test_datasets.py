@@ -613,3 +613,19 @@ def test_a_file_cut_in_its_last_row_is_named_not_padded(tmp_path: Path, layout: 
     assert "the file looks cut short" in str(info.value)
     path.write_text("\n".join(rows))  # without the cut row (and without a final line break)
     assert ingest_file(path).tracks["agent_id"].n_unique() == 2
+
+
+@pytest.mark.parametrize("name", ["12345.csv.gz", "12345.csv"])
+def test_a_gzip_compressed_table_is_named_as_such(tmp_path: Path, name: str) -> None:
+    # not read (decompress it first); before: "unknown input format '.gz'" and, for a
+    # compressed file named .csv, "not a text table (bad UTF-8 in line 1)"
+    import gzip
+
+    path = tmp_path / name
+    text = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n315968386.1,1,AV,1.0,2.0,PIT\n"
+    path.write_bytes(gzip.compress(text.encode()))
+    how = (
+        r"gunzip -k 12345\.csv\.gz" if name.endswith(".gz") else r"gzip -dc 12345\.csv > 12345_text"
+    )
+    with pytest.raises(DatasetFormatError, match=rf"gzip-compressed.*decompress it first \({how}"):
+        ingest_file(path)
