@@ -11,7 +11,9 @@ Each reader is chosen by the CSV's header (docs/INGEST.md lists the columns it e
   ``LABEL_CLASS``/``OBJECT_CLASS``. Episode: the file stem.
 * **INTERACTION** (``vehicle_tracks_NNN.csv``, ``pedestrian_tracks_NNN.csv``): ``track_id``,
   ``frame_id``, ``timestamp_ms``, ``agent_type``, ``x``, ``y`` [m], optional ``vx``, ``vy``
-  [m/s]. Episode: ``<scenario folder>_<stem>`` (every scenario has a ``vehicle_tracks_000``).
+  [m/s]. Episode: ``<scenario folder>_<stem>`` (every scenario has a ``vehicle_tracks_000``);
+  in the prediction files (``<scenario>_train.csv``, ``_val.csv``), whose cases each number
+  their tracks from 1 and their clock from 100 ms again, ``<folder>_<stem>_case<case_id>``.
 * **highD** (``NN_tracks.csv`` with ``NN_tracksMeta.csv`` and ``NN_recordingMeta.csv`` beside
   it): ``frame``, ``id``, ``x``, ``y`` (the bounding box's upper-left corner [m]), ``width``,
   ``height`` [m], ``xVelocity``, ``yVelocity`` [m/s], ``laneId``. Positions become the box
@@ -53,6 +55,7 @@ from stylepredict.tracks import (
     EpisodeMeta,
     OnInvalid,
     content_hash,
+    cut_last_row,
     dataset_layout,
     drop_repeated_rows,
     read_csv_raw,
@@ -99,6 +102,20 @@ class DatasetTable:
 
 
 _BOM = b"\xef\xbb\xbf"  # UTF-8's byte-order mark, as some editors start a file with
+GZIP_MAGIC = b"\x1f\x8b"  # the first bytes of a gzip file (RFC 1952)
+
+
+def gzip_error(path: Path) -> DatasetFormatError:
+    """The error for a gzip-compressed table: the readers take the text (``gunzip`` it)."""
+    how = (
+        f"gunzip -k {path.name}"
+        if path.suffix.lower() == ".gz"
+        else f"gzip -dc {path.name} > {path.stem}_text{path.suffix}"
+    )
+    return DatasetFormatError(
+        f"the file is gzip-compressed, and tables are read as text: decompress it first ({how})",
+        file=str(path),
+    )
 
 
 def _header(path: Path, skip_blank: bool = False) -> list[str]:
@@ -107,6 +124,8 @@ def _header(path: Path, skip_blank: bool = False) -> list[str]:
         first, line_no = fh.readline(1 << 16), 1
         while skip_blank and first and not first.removeprefix(_BOM).strip():
             first, line_no = fh.readline(1 << 16), line_no + 1
+    if line_no == 1 and first.startswith(GZIP_MAGIC):
+        raise gzip_error(path)
     try:
         line = first.removeprefix(_BOM).decode("utf-8").strip()
     except UnicodeDecodeError as exc:
@@ -132,6 +151,8 @@ def _read(path: Path, **kw: object) -> pl.DataFrame:
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
+    if (cut := cut_last_row(path, df.width, df.height)) is not None:
+        raise DatasetFormatError(cut[1], file=str(path), message_index=cut[0])
     stripped = [c.strip() for c in df.columns]
     if twice := sorted(n for n, k in Counter(stripped).items() if k > 1):
         raise DatasetFormatError(f"column {twice[0]!r} is in the header twice", file=str(path))
@@ -228,10 +249,24 @@ def read_interaction(path: Path) -> DatasetTable:
     for c in ("vx", "vy"):
         if c in df.columns:
             num[c] = pl.Float64()
+    if "case_id" in df.columns:  # the prediction files' cases, written 1.0, 2.0, ...
+        num["case_id"] = pl.Int64()
     df = _numeric(df, num, path)
-    episode = f"{path.parent.name}_{path.stem}" if path.parent.name else path.stem
+    name = f"{path.parent.name}_{path.stem}" if path.parent.name else path.stem
+    episode = pl.lit(name)
+    if "case_id" in df.columns:
+        # each case numbers its tracks from 1 and its clock from 100 ms again: one episode each
+        blank_line = df.select(pl.all_horizontal(pl.all().is_null())).to_series()
+        if (blank := df["case_id"].is_null() & ~blank_line).any():  # (a blank line: all null)
+            raise DatasetFormatError(
+                "case_id is empty: the row's case cannot be told",
+                file=str(path),
+                message_index=int(blank.arg_max() or 0),
+                field="case_id",
+            )
+        episode = pl.concat_str([pl.lit(f"{name}_case"), pl.col("case_id").cast(pl.String)])
     raw = df.select(
-        pl.lit(episode).alias("episode_id"),
+        episode.alias("episode_id"),
         pl.col("track_id").alias("agent_id"),
         (pl.col("timestamp_ms").cast(pl.Float64) / 1000.0).alias("t"),
         pl.col("x"),

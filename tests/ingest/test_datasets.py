@@ -528,3 +528,104 @@ def test_dataset_bad_value_names_row_and_column(tmp_path: Path) -> None:
     with pytest.raises(DatasetFormatError) as info:
         ingest_file(path)
     assert info.value.field == "x" and info.value.message_index == 1
+    # the message names the file's line (the header is line 1; before: "message 1"), also
+    # after a blank line, which polars reads as a row of nulls
+    assert str(info.value).endswith("001.csv: line 3: field x: value 'oops' is not a number")
+    path.write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y\n1,1,100,car,1.0,2.0\n\n"
+        "1,2,200,car,oops,2.0\n"
+    )
+    with pytest.raises(DatasetFormatError, match=r"csv: line 4: field x: value 'oops'"):
+        ingest_file(path)
+
+
+def test_interaction_cases_of_one_file_are_episodes(tmp_path: Path) -> None:
+    # INTERACTION's prediction files (``<scenario>_train.csv``) hold many cases, each with
+    # track ids from 1 and its clock from 100 ms again: one case is one episode
+    folder = tmp_path / "train"
+    folder.mkdir()
+    rows = ["case_id,track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"]
+    for case in (1, 2):
+        for f in range(1, 21):
+            x = 1000 + 0.8 * f + 40 * case
+            rows.append(f"{case}.0,1,{f},{f * 100},car,{x},980.0,8.0,0.0,0.0,4.5,1.8")
+            rows.append(f"{case}.0,2,{f},{f * 100},car,{x + 10},985.0,8.0,0.0,0.0,4.5,1.8")
+    path = folder / "DR_USA_Roundabout_FT_train.csv"
+    path.write_text("\n".join(rows) + "\n")
+    res = ingest_file(path)
+    tr = res.tracks
+    assert sorted(set(tr["episode_id"])) == [
+        "train_DR_USA_Roundabout_FT_train_case1",
+        "train_DR_USA_Roundabout_FT_train_case2",
+    ]
+    two = tr.filter(pl.col("episode_id").str.ends_with("case2"))
+    np.testing.assert_allclose(
+        _track(two, "1")["x"].to_numpy(), 1080 + 0.8 * (np.arange(20) + 1), atol=1e-9
+    )
+    assert {ep.extra["t0_s"] for ep in res.episodes} == {0.1}
+
+
+def test_interaction_case_id_that_is_not_an_integer_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "DR_X_val.csv"
+    path.write_text(
+        "case_id,track_id,frame_id,timestamp_ms,agent_type,x,y\n"
+        "1.0,1,1,100,car,1.0,2.0\n1.5,1,2,200,car,1.1,2.0\n"
+    )
+    with pytest.raises(
+        DatasetFormatError, match=r"csv: line 3: field case_id: value 1\.5 is not an integer"
+    ):
+        ingest_file(path)
+    path.write_text(  # blank lines are no rows without a case; an empty case_id is named
+        "case_id,track_id,frame_id,timestamp_ms,agent_type,x,y\n"
+        "1.0,1,1,100,car,1.0,2.0\n\n1.0,2,1,100,car,5.0,2.0\n,1,2,200,car,1.1,2.0\n\n"
+    )
+    with pytest.raises(DatasetFormatError, match=r"csv: line 5: field case_id: case_id is empty"):
+        ingest_file(path)
+
+
+@pytest.mark.parametrize("layout", ["argoverse", "interaction", "generic"])
+def test_a_file_cut_in_its_last_row_is_named_not_padded(tmp_path: Path, layout: str) -> None:
+    # a copy or download that ended early leaves a last row with fewer fields than the
+    # header; read padded with nulls it failed as a NaN of a made-up agent (Argoverse's id cut
+    # to '00000000-0000') or, in the generic CSV, passed with y = 3 for 3.5
+    if layout == "argoverse":
+        head = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME"
+        row = "{t},{a}-0000-0000,AV,{x},3.5,PIT"
+        cut = "315968389.1,b-0000"
+    elif layout == "interaction":
+        head = "track_id,frame_id,timestamp_ms,agent_type,x,y"
+        row = "{a},{f},{ms},car,{x},3.5"
+        cut = "b,30,3000,car,2"
+    else:
+        head = "episode_id,agent_id,t,x,y,agent_type"
+        row = "e1,{a},{t},{x},3.5,car"
+        cut = "e1,b,2.9,34.8,3"
+    rows = [head] + [
+        row.format(t=round(0.1 * f, 1), a=a, f=f, ms=100 * f, x=f + 10 * (a == "b"))
+        for f in range(1, 30)
+        for a in "ab"
+    ]
+    path = tmp_path / "vehicle_tracks_000.csv"
+    path.write_text("\n".join([*rows, cut]))
+    with pytest.raises((DatasetFormatError, InvalidTracksError)) as info:
+        ingest_file(path)
+    assert "line 60: the last row has " in str(info.value)
+    assert "the file looks cut short" in str(info.value)
+    path.write_text("\n".join(rows))  # without the cut row (and without a final line break)
+    assert ingest_file(path).tracks["agent_id"].n_unique() == 2
+
+
+@pytest.mark.parametrize("name", ["12345.csv.gz", "12345.csv"])
+def test_a_gzip_compressed_table_is_named_as_such(tmp_path: Path, name: str) -> None:
+    # not read (decompress it first); before: "unknown input format '.gz'" and, for a
+    # compressed file named .csv, "not a text table (bad UTF-8 in line 1)"
+    import gzip
+
+    path = tmp_path / name
+    text = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n315968386.1,1,AV,1.0,2.0,PIT\n"
+    path.write_bytes(gzip.compress(text.encode()))
+    how = (
+        r"gunzip -k 12345\.csv\.gz" if name.endswith(".gz") else r"gzip -dc 12345\.csv > 12345_text"
+    )
+    with pytest.raises(DatasetFormatError, match=rf"gzip-compressed.*decompress it first \({how}"):
+        ingest_file(path)
