@@ -630,6 +630,12 @@ def inspect_report(path: str | Path) -> LogInspection:
     path = Path(path)
     if not path.exists():
         raise UnknownFormatError("no such file or folder", file=str(path))
+    if path.is_file() and path.suffix.lower() in TRACKS_TABLE_SUFFIXES:
+        raise UnknownFormatError(
+            "a table, not a log: inspect lists a log's topics (MCAP, .bag, a ROS 2 bag folder); "
+            f"read a table with stylepredict ingest {path.name} -o tracks.parquet",
+            file=str(path),
+        )
     from stylepredict.ingest.preflight import preflight_input
 
     preflight_input(path)

@@ -583,3 +583,13 @@ def test_a_repeated_object_id_names_the_adapters_id_field(tmp_path: Path) -> Non
     with pytest.raises(RepeatedIdError, match=re.escape("agent id 4 is repeated")) as info:
         ingest_file(path)
     assert (info.value.message_index, info.value.field) == (3, "objects[2].id")
+
+
+@pytest.mark.parametrize("name", ["tracks.csv", "tracks.parquet"])
+def test_inspect_of_a_table_points_to_ingest(tmp_path: Path, name: str) -> None:
+    """It said "not an MCAP file (bad magic at byte 0)" of a CSV or a Parquet file."""
+    path = tmp_path / name
+    path.write_text("episode_id,agent_id,t,x,y\n")
+    with pytest.raises(UnknownFormatError, match=r"a table, not a log") as info:
+        inspect_report(path)
+    assert f"stylepredict ingest {name} -o tracks.parquet" in str(info.value)
