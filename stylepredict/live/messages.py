@@ -27,7 +27,9 @@ EVENTS_TOPIC = "/stylepredict/events"
 SCENE_TOPIC = "/stylepredict/scene"
 PREDICTOR = "rule:live-running-sle-v1"
 EVENT_NUMBERS = ("t", "t_fired", "score", "t_start", "t_end")  # the events' numeric fields
-# a number that is NaN (an event without a span) is written as null, so the schema allows it
+# one JSON type per field: Foxglove's JSON-schema reader takes `type` as one string (a list
+# such as ["number", "null"] fails the whole channel there); an event's NaN or None field
+# (an event without a span) is left out of its object instead
 EVENTS_SCHEMA = {
     "type": "object",
     "properties": {
@@ -37,7 +39,7 @@ EVENTS_SCHEMA = {
             "items": {
                 "type": "object",
                 "properties": {
-                    k: {"type": ["number", "null"] if k in EVENT_NUMBERS else "string"}
+                    k: {"type": "number" if k in EVENT_NUMBERS else "string"}
                     for k in ("agent_id", "style", "t", "t_fired", "score", "direction",
                               "detector", "t_start", "t_end", "other_agent_id", "episode_id")
                 },
@@ -195,9 +197,10 @@ def events_json(events: Sequence[Event], t: float) -> bytes:
     """The events of one frame as JSON."""
     rows = [
         {
-            k: None if isinstance(v, float) and not math.isfinite(v) else v
+            k: v
             for k, v in vars(e).items()
+            if v is not None and not (isinstance(v, float) and not math.isfinite(v))
         }
         for e in events
-    ]  # JSON has no NaN: an unknown span is null
+    ]  # JSON has no NaN: an unknown span is left out (see EVENTS_SCHEMA)
     return json.dumps({"t": t, "events": rows}).encode()

@@ -96,8 +96,10 @@ def test_tracked_agent_array_bytes_match_the_reference_encoder() -> None:
 
 
 def test_events_json_fits_its_own_schema_with_unknown_spans() -> None:
-    """An event without a span (NaN ``t_start``/``t_end``: an overtake, a paper peak) is
-    written as null; the channel's JSON schema must allow it (it said "number")."""
+    """An event without a span (NaN ``t_start``/``t_end``: an overtake, a paper peak) was
+    written as null, which its schema's "number" refused. A first fix let the schema say
+    ["number", "null"], which Foxglove's JSON-schema reader (one string per ``type``) cannot
+    parse, losing the whole channel there; such fields are now left out."""
     import json
 
     import jsonschema
@@ -110,5 +112,14 @@ def test_events_json_fits_its_own_schema_with_unknown_spans() -> None:
         Event("c", "lane_change", 3.0, 4.5, 0.8, "right", "kinematic", 2.5, 3.5),
     ]
     doc = json.loads(events_json(events, 4.5))
-    assert doc["events"][0]["t_start"] is None
+    assert "t_start" not in doc["events"][0] and "t_end" not in doc["events"][0]
+    assert doc["events"][1]["t_start"] == 2.5 and doc["events"][0]["other_agent_id"] == "b"
     jsonschema.validate(doc, EVENTS_SCHEMA)
+
+    def types(schema: dict) -> list:
+        found = [schema["type"]] if "type" in schema else []
+        for sub in [*schema.get("properties", {}).values(), schema.get("items", {})]:
+            found += types(sub) if sub else []
+        return found
+
+    assert all(isinstance(t, str) for t in types(EVENTS_SCHEMA)), types(EVENTS_SCHEMA)
