@@ -235,7 +235,8 @@ def cut_last_row(
     """The last data row (0-based) and why it looks cut short; ``None`` if it does not.
 
     A copy or download that ended early leaves a last row with fewer fields than the header,
-    which a CSV parser pads with empty fields (polars does). Only the last row is looked at
+    which a CSV parser pads with empty fields (polars does); the row before it has them all
+    (a file whose rows are all short is ragged, not cut). Only the last row is looked at
     (one read of the file's end, whatever its size): a short row inside the table is a hand
     edit, not a cut, and an empty field it leaves in a column that is read is an error there.
     A cut inside the last field cannot be told from a complete row.
@@ -264,12 +265,19 @@ def cut_last_row(
         return None  # a last row longer than the window, or inside a quoted field
     import csv
 
-    text = lines[-1].decode("utf-8", errors="replace")
-    fields = next(csv.reader([text], delimiter=separator), [])
-    if len(fields) >= n_fields:
+    def count(line: bytes) -> int:
+        text = line.decode("utf-8", errors="replace")
+        return len(next(csv.reader([text], delimiter=separator), []))
+
+    fields = count(lines[-1])
+    if fields >= n_fields:
+        return None
+    # only a short last row after a full one is a cut: in a ragged file (a header with a
+    # trailing comma, an optional last column every row leaves out) every row is short
+    if len(lines) < 2 or lines[-2].count(b'"') % 2 or count(lines[-2]) < n_fields:
         return None
     return n_rows - blank_after - 1, (
-        f"the last row has {len(fields)} of the header's {n_fields} fields: the file looks cut "
+        f"the last row has {fields} of the header's {n_fields} fields: the file looks cut "
         "short (a copy or download that ended early?); remove that row to read the rest"
     )
 

@@ -615,6 +615,19 @@ def test_a_file_cut_in_its_last_row_is_named_not_padded(tmp_path: Path, layout: 
     assert ingest_file(path).tracks["agent_id"].n_unique() == 2
 
 
+@pytest.mark.parametrize(
+    "head", ["episode_id,agent_id,t,x,y,", "episode_id,agent_id,t,x,y,lane"], ids=["comma", "lane"]
+)
+def test_a_ragged_table_is_not_taken_for_a_cut_one(tmp_path: Path, head: str) -> None:
+    """Every row one field short of the header (a trailing comma on the header, an optional
+    last column every row leaves out) is a ragged table that read before; the cut check
+    took its last row for a cut (a review's reproducer)."""
+    rows = [f"e1,{a},{f / 10:.1f},{f + 10 * (a == 'b')}.0,3.5" for f in range(30) for a in "ab"]
+    path = tmp_path / "ragged.csv"
+    path.write_text("\n".join([head, *rows]) + "\n")
+    assert ingest_file(path).tracks.height == 60
+
+
 @pytest.mark.parametrize("name", ["12345.csv.gz", "12345.csv"])
 def test_a_gzip_compressed_table_is_named_as_such(tmp_path: Path, name: str) -> None:
     # not read (decompress it first); before: "unknown input format '.gz'" and, for a
