@@ -112,8 +112,13 @@ def gzip_error(path: Path) -> DatasetFormatError:
         if path.suffix.lower() == ".gz"
         else f"gzip -dc {path.name} > {path.stem}_text{path.suffix}"
     )
+    what = (
+        "logs and tables are read uncompressed"
+        if ".csv" not in path.name.lower()
+        else ("tables are read as text")
+    )
     return DatasetFormatError(
-        f"the file is gzip-compressed, and tables are read as text: decompress it first ({how})",
+        f"the file is gzip-compressed, and {what}: decompress it first ({how})",
         file=str(path),
     )
 

@@ -105,12 +105,16 @@ def _select(
         return _Selection(objects, poses)
     fits = [(t, ad.find_adapter(n)) for t, (n, _e) in sorted(types.items())]
     arrays = [(t, a) for t, a in fits if a is not None]
-    if len(arrays) > 1:  # a topic declared but never written holds nothing to choose
+    if len(arrays) > 1:
+        # a topic declared but never written holds nothing to choose; an annotated log's or
+        # a live recording's drawings are not its tracks: both set aside, then counted once
         counts = _message_counts(log)
-        if counts is not None and len(held := [(t, a) for t, a in arrays if counts.get(t)]) == 1:
+        held = [(t, a) for t, a in arrays if counts is None or counts.get(t)]
+        own = [(t, a) for t, a in held if t not in DRAWN_TOPICS]
+        if len(own) == 1:
+            arrays = own
+        elif len(held) == 1:
             arrays = held
-    if len(arrays) > 1 and len(own := [(t, a) for t, a in arrays if t not in DRAWN_TOPICS]) == 1:
-        arrays = own  # an annotated log or a live recording: the tracks, not their drawings
     if len(arrays) > 1:
         raise AmbiguousTopicError(
             f"several topics fit an adapter: {[t for t, _ in arrays]}; choose one with --topic",

@@ -252,6 +252,19 @@ def annotate_log(
         check_output(out, [log])
     except OutputError as exc:
         raise AnnotateError(str(exc)) from None
+    from stylepredict.live.messages import EVENTS_TOPIC as LIVE_EVENTS_TOPIC
+    from stylepredict.report.annotate_write import log_topics
+
+    # the topics annotate adds (its /tf moves aside when the log has one), and a live
+    # recording's: a second channel on one of them, often of another schema, would make one
+    # topic hold two kinds of message
+    ours = (set(ADDED_TOPICS) - {fx.TF_TOPIC}) | {fx.OWN_TF_TOPIC, LIVE_EVENTS_TOPIC}
+    clash = sorted(ours & log_topics(log))
+    if clash:
+        raise AnnotateError(
+            f"{log} already has {', '.join(clash)} (an annotated log or a live recording): "
+            "annotate the log it was made from"
+        )
     ingested = ingest_file(log, topic=topic)
     tracks = ingested.tracks
     params = params or EngineParams()

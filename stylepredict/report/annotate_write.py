@@ -381,16 +381,16 @@ def _f(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
-def _has_topic(log: Path, topic: str) -> bool:
-    """Whether ``log`` has a channel on ``topic`` (its summary, else a scan of its messages)."""
+def log_topics(log: Path) -> set[str]:
+    """The topics of ``log``'s channels (its summary, else a scan of its messages)."""
     from mcap.reader import make_reader
 
     with open(log, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
-        if summary is not None:
-            return any(c.topic == topic for c in summary.channels.values())
-        return any(ch.topic == topic for _s, ch, _m in reader.iter_messages())
+        if summary is not None and summary.channels:
+            return {c.topic for c in summary.channels.values()}
+        return {ch.topic for _s, ch, _m in reader.iter_messages()}
 
 
 @dataclass
@@ -462,7 +462,7 @@ def write_annotated(
                 "protobuf",
                 build_file_descriptor_set(FrameTransforms).SerializeToString(),
             )
-            tf_topic = fx.OWN_TF_TOPIC if _has_topic(log, fx.TF_TOPIC) else fx.TF_TOPIC
+            tf_topic = fx.OWN_TF_TOPIC if fx.TF_TOPIC in log_topics(log) else fx.TF_TOPIC
             new_channel = {
                 "behavior": behavior_channel,
                 "scene": scene_channel,

@@ -268,6 +268,36 @@ def test_the_annotated_log_reads_back_as_the_same_tracks(log: Path, tmp_path: Pa
     assert {*ADDED_TOPICS, LIVE_SCENE_TOPIC} - {BEHAVIOR_TOPIC, "/tf"} <= DRAWN_TOPICS
 
 
+def test_an_annotated_log_with_a_declared_empty_topic_reads_back(log: Path, tmp_path: Path) -> None:
+    """The two ways of setting a fitting topic aside (declared but never written; one of the
+    project's drawings) each decided only where it alone left one topic: an annotated copy of
+    a log that also declares an unused array topic was ambiguous (a review's reproducer)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    src = tmp_path / "declared.mcap"
+    with open(log, "rb") as a, open(src, "wb") as b:
+        reader = make_reader(a)
+        summary = reader.get_summary()
+        assert summary is not None
+        w = Writer(b)
+        w.start(profile="ros2", library="test")
+        sid = {k: w.register_schema(x.name, x.encoding, x.data) for k, x in summary.schemas.items()}
+        cid = {
+            k: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id])
+            for k, c in summary.channels.items()
+        }
+        read = ingest_file(log).episodes[0].topic
+        (tracks_channel,) = [c for c in summary.channels.values() if c.topic == read]
+        w.register_channel("/tracks_unused", "cdr", sid[tracks_channel.schema_id])
+        for _s, c, m in reader.iter_messages():
+            w.add_message(cid[c.id], m.log_time, m.data, m.publish_time, m.sequence)
+        w.finish()
+    out = tmp_path / "declared.styles.mcap"
+    annotate_log(src, out)
+    assert ingest_file(out).tracks.equals(ingest_file(src).tracks)
+
+
 def test_a_log_with_its_own_tf_keeps_one_schema_per_topic(log: Path, tmp_path: Path) -> None:
     """A ROS ``/tf`` (``tf2_msgs/msg/TFMessage``) in the log: the added transforms go to
     ``/stylepredict/tf``. They were a second ``/tf`` channel of another schema (protobuf),
@@ -333,3 +363,26 @@ def test_a_log_with_its_own_tf_keeps_one_schema_per_topic(log: Path, tmp_path: P
     assert meta["stylepredict.annotate"]["tf_topic"] == "/stylepredict/tf"
     topic = "/stylepredict/agents"
     assert ingest_file(out, topic=topic).tracks.equals(ingest_file(with_tf, topic=topic).tracks)
+
+
+def test_annotating_an_annotated_log_or_a_live_recording_is_refused(
+    log: Path, tmp_path: Path
+) -> None:
+    """Both already hold the topics annotate adds: a second set of channels on them (for a
+    live recording, annotate's protobuf SceneUpdate beside its JSON events on
+    /stylepredict/events) made one topic hold two kinds of message (a review's reproducer)."""
+    import subprocess
+    import sys
+
+    once = tmp_path / "once.mcap"
+    annotate_log(log, once)
+    with pytest.raises(AnnotateError, match=r"already has /stylepredict/behavior, .*annotate"):
+        annotate_log(once, tmp_path / "twice.mcap")
+    assert not (tmp_path / "twice.mcap").exists()
+    recording = tmp_path / "live.mcap"
+    live = [sys.executable, "-m", "stylepredict.cli", "live", str(log), "--rate", "max"]
+    done = subprocess.run(
+        [*live, "--no-serve", "--record", str(recording)], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert main(["annotate", str(recording), "-o", str(tmp_path / "rec.styles.mcap")]) == 2
