@@ -324,7 +324,9 @@ class McapFile(Prefetching):
         return counts
 
     def scan_channels(self) -> None:
-        """Make sure every Schema/Channel record is known (a full scan when there is no summary)."""
-        if self._summary is None:
+        """Make sure every Schema/Channel record is known: a full scan when there is no
+        summary, or when the summary holds no Channel records (the spec makes repeating them
+        there optional: ``mcap.writer.Writer(repeat_channels=False)``)."""
+        if self._summary is None or not self.channels:
             for _ in self._linear(set()):
                 pass

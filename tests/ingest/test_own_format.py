@@ -195,3 +195,33 @@ def test_written_parquet_keeps_episode_metadata(tmp_path: Path) -> None:
     (meta,) = read_episode_metadata(out)
     assert meta.source_file == str(path)
     assert meta.content_hash == res.episodes[0].content_hash
+
+
+def test_a_summary_without_its_channels_is_read(tmp_path: Path) -> None:
+    """The spec makes repeating the Schema and Channel records in the summary optional
+    (``mcap.writer.Writer(repeat_channels=False, repeat_schemas=False)``). The reader took the
+    summary's (empty) channels for the file's: no topic, "no topic fits an adapter (types: )"."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    src = write_tracks_mcap(synthetic_tracks(n_frames=20), tmp_path / "src.mcap")
+    dst = tmp_path / "norepeat.mcap"
+    with open(src, "rb") as a, open(dst, "wb") as b:
+        reader = make_reader(a)
+        summary = reader.get_summary()
+        assert summary is not None
+        w = Writer(b, repeat_channels=False, repeat_schemas=False)
+        w.start(profile="ros2", library="test")
+        sid = {k: w.register_schema(x.name, x.encoding, x.data) for k, x in summary.schemas.items()}
+        cid = {
+            k: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id])
+            for k, c in summary.channels.items()
+        }
+        for _s, c, m in reader.iter_messages():
+            w.add_message(cid[c.id], m.log_time, m.data, m.publish_time, m.sequence)
+        w.finish()
+    with open(dst, "rb") as fh:  # the file is what the test says: a summary, no channels in it
+        written = make_reader(fh).get_summary()
+    assert written is not None and written.chunk_indexes and not written.channels
+    assert [t.topic for t in inspect_log(dst)] == [t.topic for t in inspect_log(src)]
+    assert ingest_file(dst).tracks.equals(ingest_file(src).tracks)
