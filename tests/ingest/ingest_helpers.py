@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -67,3 +68,42 @@ def write_ros2_mcap(
 
 def stamp(t_ns: int) -> dict:
     return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+def copy_mcap(
+    src: Path,
+    dst: Path,
+    add: Any = None,
+    **writer_options: Any,
+) -> Path:
+    """Copy ``src``'s schemas, channels and messages into a new MCAP ``dst`` with mcap's own
+    writer (``writer_options`` passed to it, e.g. ``repeat_channels=False``).
+
+    ``add(writer, schema_ids, summary)``, when given, runs once the copies are registered (to
+    register more: ``schema_ids`` maps ``src``'s schema ids to ``dst``'s) and may return a
+    callback that gets each copied message (to write more beside it).
+    """
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as a, open(dst, "wb") as b:
+        reader = make_reader(a)
+        summary = reader.get_summary()
+        assert summary is not None
+        writer = Writer(b, **writer_options)
+        writer.start(profile="ros2", library="test")
+        sids = {
+            k: writer.register_schema(s.name, s.encoding, s.data)
+            for k, s in summary.schemas.items()
+        }
+        cids = {
+            k: writer.register_channel(c.topic, c.message_encoding, sids[c.schema_id])
+            for k, c in summary.channels.items()
+        }
+        after = add(writer, sids, summary) if add is not None else None
+        for _s, ch, m in reader.iter_messages():
+            writer.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
+            if after is not None:
+                after(m)
+        writer.finish()
+    return dst

@@ -13,7 +13,7 @@ from stylepredict.ingest import ingest_file, inspect_log, write_tracks_mcap
 from stylepredict.ingest.cdr import FastTrackedAgentArray
 from stylepredict.tracks import read_episode_metadata, write_tracks
 
-from .ingest_helpers import synthetic_tracks
+from .ingest_helpers import copy_mcap, synthetic_tracks
 
 
 def _sorted(df: pl.DataFrame) -> pl.DataFrame:
@@ -202,24 +202,9 @@ def test_a_summary_without_its_channels_is_read(tmp_path: Path) -> None:
     (``mcap.writer.Writer(repeat_channels=False, repeat_schemas=False)``). The reader took the
     summary's (empty) channels for the file's: no topic, "no topic fits an adapter (types: )"."""
     from mcap.reader import make_reader
-    from mcap.writer import Writer
 
     src = write_tracks_mcap(synthetic_tracks(n_frames=20), tmp_path / "src.mcap")
-    dst = tmp_path / "norepeat.mcap"
-    with open(src, "rb") as a, open(dst, "wb") as b:
-        reader = make_reader(a)
-        summary = reader.get_summary()
-        assert summary is not None
-        w = Writer(b, repeat_channels=False, repeat_schemas=False)
-        w.start(profile="ros2", library="test")
-        sid = {k: w.register_schema(x.name, x.encoding, x.data) for k, x in summary.schemas.items()}
-        cid = {
-            k: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id])
-            for k, c in summary.channels.items()
-        }
-        for _s, c, m in reader.iter_messages():
-            w.add_message(cid[c.id], m.log_time, m.data, m.publish_time, m.sequence)
-        w.finish()
+    dst = copy_mcap(src, tmp_path / "norepeat.mcap", repeat_channels=False, repeat_schemas=False)
     with open(dst, "rb") as fh:  # the file is what the test says: a summary, no channels in it
         written = make_reader(fh).get_summary()
     assert written is not None and written.chunk_indexes and not written.channels

@@ -92,19 +92,24 @@ def test_evaluate_logs_every_model_and_registers_the_champion(
     np.testing.assert_allclose(got["p_aggressive"].to_numpy(), want, rtol=0, atol=1e-12)
 
 
-def test_registering_again_prints_our_lines_not_mlflows_notices(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    """MLflow's fluent ``register_model`` prints "Registered model … already exists" and
-    "Created version …" on its own stream (no log level hides them); the second registration
-    says which version it made in our words only."""
+def _quick_evaluate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """``evaluate`` argv of one quick LR comparison on a store in ``tmp_path``."""
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     tracks, labels = example_traffic(4, 0)
     path = write_tracks(tracks, tmp_path / "tracks.parquet")
     labels.write_csv(tmp_path / "labels.csv")
     argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
     argv += ["--models", "lr", "--folds", "2", "--no-tune", "--permutations", "0"]
-    argv += ["--bootstrap", "0", "--no-references"]
+    return [*argv, "--bootstrap", "0", "--no-references"]
+
+
+def test_registering_again_prints_our_lines_not_mlflows_notices(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """MLflow's fluent ``register_model`` prints "Registered model … already exists" and
+    "Created version …" on its own stream (no log level hides them); the second registration
+    says which version it made in our words only."""
+    argv = _quick_evaluate(tmp_path, monkeypatch)
     for version in (1, 2):
         assert main(argv) == 0
         captured = capsys.readouterr()
@@ -132,13 +137,7 @@ def test_a_version_link_that_cannot_be_set_still_moves_the_champion(
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
-    tracks, labels = example_traffic(4, 0)
-    path = write_tracks(tracks, tmp_path / "tracks.parquet")
-    labels.write_csv(tmp_path / "labels.csv")
-    argv = ["evaluate", "--tracks", str(path), "--labels", str(tmp_path / "labels.csv")]
-    argv += ["--models", "lr", "--folds", "2", "--no-tune", "--permutations", "0"]
-    argv += ["--bootstrap", "0", "--no-references"]
+    argv = _quick_evaluate(tmp_path, monkeypatch)
     assert main(argv) == 0
 
     def refuse(*_a: Any, **_k: Any) -> None:

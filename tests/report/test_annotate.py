@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from ingest.ingest_helpers import copy_mcap
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -272,27 +274,13 @@ def test_an_annotated_log_with_a_declared_empty_topic_reads_back(log: Path, tmp_
     """The two ways of setting a fitting topic aside (declared but never written; one of the
     project's drawings) each decided only where it alone left one topic: an annotated copy of
     a log that also declares an unused array topic was ambiguous (a review's reproducer)."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
+    read = ingest_file(log).episodes[0].topic
 
-    src = tmp_path / "declared.mcap"
-    with open(log, "rb") as a, open(src, "wb") as b:
-        reader = make_reader(a)
-        summary = reader.get_summary()
-        assert summary is not None
-        w = Writer(b)
-        w.start(profile="ros2", library="test")
-        sid = {k: w.register_schema(x.name, x.encoding, x.data) for k, x in summary.schemas.items()}
-        cid = {
-            k: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id])
-            for k, c in summary.channels.items()
-        }
-        read = ingest_file(log).episodes[0].topic
-        (tracks_channel,) = [c for c in summary.channels.values() if c.topic == read]
-        w.register_channel("/tracks_unused", "cdr", sid[tracks_channel.schema_id])
-        for _s, c, m in reader.iter_messages():
-            w.add_message(cid[c.id], m.log_time, m.data, m.publish_time, m.sequence)
-        w.finish()
+    def declare(writer: Any, sids: dict[int, int], summary: Any) -> None:
+        (tracks,) = [c for c in summary.channels.values() if c.topic == read]
+        writer.register_channel("/tracks_unused", "cdr", sids[tracks.schema_id])
+
+    src = copy_mcap(log, tmp_path / "declared.mcap", declare)
     out = tmp_path / "declared.styles.mcap"
     annotate_log(src, out)
     assert ingest_file(out).tracks.equals(ingest_file(src).tracks)
@@ -302,7 +290,6 @@ def test_a_log_with_its_own_tf_keeps_one_schema_per_topic(log: Path, tmp_path: P
     """A ROS ``/tf`` (``tf2_msgs/msg/TFMessage``) in the log: the added transforms go to
     ``/stylepredict/tf``. They were a second ``/tf`` channel of another schema (protobuf),
     which ``ingest`` then decoded as TFMessage CDR and failed on."""
-    from mcap.writer import Writer
     from mcap_ros2._dynamic import serialize_dynamic
 
     tf_def = (
@@ -315,28 +302,15 @@ def test_a_log_with_its_own_tf_keeps_one_schema_per_topic(log: Path, tmp_path: P
         "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
     )
     encode = serialize_dynamic("tf2_msgs/msg/TFMessage", tf_def)["tf2_msgs/msg/TFMessage"]
-    with_tf = tmp_path / "with_tf.mcap"
-    with open(log, "rb") as src, open(with_tf, "wb") as dst:
-        reader = make_reader(src)
-        summary = reader.get_summary()
-        assert summary is not None
-        writer = Writer(dst)
-        writer.start(profile="ros2", library="test")
-        sids = {
-            k: writer.register_schema(s.name, s.encoding, s.data)
-            for k, s in summary.schemas.items()
-        }
-        cids = {
-            k: writer.register_channel(c.topic, c.message_encoding, sids[c.schema_id])
-            for k, c in summary.channels.items()
-        }
+
+    def add_tf(writer: Any, _sids: dict[int, int], _summary: Any) -> Any:
         tf = writer.register_channel(
             "/tf",
             "cdr",
             writer.register_schema("tf2_msgs/msg/TFMessage", "ros2msg", tf_def.encode()),
         )
-        for _, ch, m in reader.iter_messages():
-            writer.add_message(cids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
+
+        def beside(m: Any) -> None:
             stamp = {"sec": m.log_time // 10**9, "nanosec": m.log_time % 10**9}
             transform = {
                 "header": {"stamp": stamp, "frame_id": "map"},
@@ -347,7 +321,10 @@ def test_a_log_with_its_own_tf_keeps_one_schema_per_topic(log: Path, tmp_path: P
                 },
             }
             writer.add_message(tf, m.log_time, encode({"transforms": [transform]}), m.log_time)
-        writer.finish()
+
+        return beside
+
+    with_tf = copy_mcap(log, tmp_path / "with_tf.mcap", add_tf)
     out = tmp_path / "tf.mcap"
     annotate_log(with_tf, out)
     with open(out, "rb") as fh:
