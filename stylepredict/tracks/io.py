@@ -347,11 +347,14 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
         if bad.height:
             row = bad.row(0, named=True)
             raise TracksError(
-                f"column {col!r} is not numeric: data row {row['_row'] + 1} holds {row[col]!r}",
+                f"column {col!r} is not numeric: line {row['_row'] + 2} holds {row[col]!r}",
                 source=str(path),
                 field=col,
             )
         df = df.with_columns(number)
+    # a blank line (one at the end, an empty line between blocks) is a row of nulls to polars:
+    # no sample, so no "null agent id" dropped as implausible
+    df = df.filter(~pl.all_horizontal(pl.all().is_null()))
     if "t" not in df.columns:
         if "frame" not in df.columns:
             raise TracksError(

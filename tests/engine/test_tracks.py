@@ -339,12 +339,27 @@ def test_origins_are_the_first_valid_stamps_and_travel_in_a_tracks_parquet(tmp_p
 
 
 def test_a_csv_column_that_is_not_numeric_is_named_with_its_row(tmp_path: Path) -> None:
-    csv = tmp_path / "bad.csv"
-    csv.write_text("agent_id,t,x,y\na,0,0,0\na,0.1,1,0\nb,zero,0,3\nb,0.1,1,3\n")
+    csv = tmp_path / "bad.csv"  # the line as an editor numbers it, as the dataset readers do
+    csv.write_text("agent_id,t,x,y\na,0,0,0\n\na,0.1,1,0\nb,zero,0,3\nb,0.1,1,3\n")
     with pytest.raises(
-        TracksError, match=r"bad\.csv.*column 't' is not numeric: data row 3 holds 'zero'"
+        TracksError, match=r"bad\.csv.*column 't' is not numeric: line 5 holds 'zero'"
     ):
         read_tracks(csv)
+
+
+def test_blank_lines_in_a_csv_are_no_samples(tmp_path: Path) -> None:
+    """A blank line (at the end, between blocks) was a row of nulls: "dropped 1 implausible
+    sample(s) of 5 (20 %) … null agent id", a warning for nothing."""
+    from stylepredict.tracks import read_tracks_with_origins
+
+    rows = "a,0,0,0\na,0.1,1,0\nb,0,5,3\nb,0.1,6,3\n"
+    (tmp_path / "blank").mkdir()
+    plain, blank = tmp_path / "t.csv", tmp_path / "blank" / "t.csv"  # one stem: one episode id
+    plain.write_text("agent_id,t,x,y\n" + rows)
+    blank.write_text("agent_id,t,x,y\n\n" + rows.replace("b,0,", "\nb,0,") + "\n\n")
+    want, report, _ = read_tracks_with_origins(plain)
+    got, blank_report, _ = read_tracks_with_origins(blank)
+    assert got.equals(want) and blank_report.counts == report.counts == {}
 
 
 def test_a_rate_far_above_the_observations_is_refused_before_the_grid_is_built() -> None:
