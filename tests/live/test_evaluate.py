@@ -54,4 +54,4 @@ def test_live_events_as_a_table_and_as_json() -> None:
     assert table["other_agent_id"].to_list() == [None, "b"]
     doc = json.loads(events_json([e, p], 4.5))
     assert doc["events"][0]["other_agent_id"] == "b" and doc["events"][0]["t_end"] == 4.5
-    assert doc["events"][1]["t_start"] is None  # JSON has no NaN
+    assert "t_start" not in doc["events"][1]  # JSON has no NaN: a field without a value is left out
