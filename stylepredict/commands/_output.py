@@ -204,11 +204,17 @@ def print_drop_report(report: Any) -> None:
     console.print(f"[yellow]dropped:[/] {report.summary()}")
 
 
+def print_lines(lines: Iterable[str], style: str | None = None) -> None:
+    """Lines on stderr as they are: no rich markup read in them (a file named ``x[run].mcap``
+    keeps its brackets), no wrapping, in ``style``."""
+    console = stderr_console()
+    for line in lines:
+        console.print(line, style=style, markup=False, highlight=False, soft_wrap=True)
+
+
 def print_warnings(lines: Iterable[str]) -> None:
     """What a reader assumed or accepted (``InputTracks.warnings``), in yellow on stderr."""
-    console = stderr_console()
-    for w in lines:
-        console.print(w, style="yellow", markup=False, highlight=False, soft_wrap=True)
+    print_lines(lines, "yellow")
 
 
 @contextmanager

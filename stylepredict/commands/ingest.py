@@ -60,7 +60,7 @@ def _ingest(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
     from rich.table import Table
 
-    from stylepredict.commands._output import print_json, print_table, stderr_console
+    from stylepredict.commands._output import print_json, print_lines, print_table, stderr_console
     from stylepredict.errors import ConfigError, IngestError
     from stylepredict.ingest import ingest_files
     from stylepredict.ingest.mapping import load_mapping
@@ -101,8 +101,7 @@ def _ingest(
             progress=step,
             verify_crc=verify_crc,
         )
-    for w in batch.warnings:
-        err.print(w, style="bold yellow", markup=False, highlight=False, soft_wrap=True)
+    print_lines(batch.warnings, "bold yellow")
     tracks = batch.tracks
     if tracks.height:
         write_tracks(tracks, output, batch.episodes, inputs=inputs)
@@ -140,13 +139,7 @@ def _ingest(
         print_table(summary)
     if batch.failures:
         err.print(f"[bold red]{len(batch.failures)} file(s) failed:[/]")
-        for _path, exc in batch.failures:
-            err.print(
-                f"  {type(exc).__name__}: {' '.join(str(exc).split())}",
-                markup=False,
-                highlight=False,
-                soft_wrap=True,
-            )
+        print_lines(f"  {type(e).__name__}: {' '.join(str(e).split())}" for _p, e in batch.failures)
         # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
         raise IngestError(f"{len(batch.failures)} of {len(inputs)} input(s) failed (listed above)")
 

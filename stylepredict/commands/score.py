@@ -79,9 +79,9 @@ def register(app: typer.Typer) -> None:
         Example: stylepredict score drive.mcap -o scores.parquet
         """
         from stylepredict.commands._output import (
+            print_lines,
             print_warnings,
             progress_bar,
-            stderr_console,
         )
         from stylepredict.errors import ConfigError
         from stylepredict.models.base import ModelError
@@ -149,14 +149,7 @@ def register(app: typer.Typer) -> None:
                     f"({window}): judged on less than one window (n_frames in the scores)"
                 )
         if batch.failures:
-            err = stderr_console()
-            for failed, why in batch.failures:
-                err.print(
-                    f"  {failed}: {' '.join(str(why).split())}",
-                    markup=False,
-                    highlight=False,
-                    soft_wrap=True,
-                )
+            print_lines(f"  {path}: {' '.join(str(why).split())}" for path, why in batch.failures)
             # a StylePredictError becomes `error: ...` and exit status 2 in stylepredict.cli.main
             scored = len(inputs) - len(batch.failures)
             raise ModelError(
