@@ -259,7 +259,8 @@ def annotate_log(
     # recording's: a second channel on one of them, often of another schema, would make one
     # topic hold two kinds of message
     ours = (set(ADDED_TOPICS) - {fx.TF_TOPIC}) | {fx.OWN_TF_TOPIC, LIVE_EVENTS_TOPIC}
-    clash = sorted(ours & log_topics(log))
+    log_has = log_topics(log)
+    clash = sorted(ours & log_has)
     if clash:
         raise AnnotateError(
             f"{log} already has {', '.join(clash)} (an annotated log or a live recording): "
@@ -328,6 +329,8 @@ def annotate_log(
             predictor=predictor,
             params=params,
             frame_id=frame_id,
+            # a log with its own /tf keeps it: one topic, one schema
+            tf_topic=fx.OWN_TF_TOPIC if fx.TF_TOPIC in log_has else fx.TF_TOPIC,
         )
     added = written.added
     layout_path = None

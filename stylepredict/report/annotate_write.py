@@ -410,8 +410,10 @@ def write_annotated(
     predictor: str,
     params: EngineParams,
     frame_id: str,
+    tf_topic: str = fx.TF_TOPIC,
 ) -> Written:
-    """Copy ``log`` into ``out`` (through a temporary file) with ``added``'s messages merged in.
+    """Copy ``log`` into ``out`` (through a temporary file) with ``added``'s messages merged in;
+    the transforms go to ``tf_topic`` (``/stylepredict/tf`` where the log has its own ``/tf``).
 
     Raises:
         AnnotateError: an unwritable output.
@@ -462,7 +464,6 @@ def write_annotated(
                 "protobuf",
                 build_file_descriptor_set(FrameTransforms).SerializeToString(),
             )
-            tf_topic = fx.OWN_TF_TOPIC if fx.TF_TOPIC in log_topics(log) else fx.TF_TOPIC
             new_channel = {
                 "behavior": behavior_channel,
                 "scene": scene_channel,
