@@ -27,6 +27,9 @@ clock at another rate does not make:
    in ``nanosec``. Stamps on whole seconds have one value per second, and valid stamps at
    any rate spread over the second. (A first form compared each step with its log time and
    mistook several publishers on one topic, and a simulator whose rate changes, for this.)
+   Where the log times advance they must also agree (:data:`SUB_SECOND_AGREEMENT`): sensors
+   triggered on whole seconds (PPS), their stamps all within a millisecond of the second,
+   step within a second as much as their log times do, and are read.
 4. *A clock jump*: a step whose stamp advances more than ``RATE_FACTOR`` times its log time
    plus ``LATENESS_S`` (an hour), the stamps ascending on both sides, in at most half of the
    steps (most steps that fast is a fast clock: the warning above). Refused by default; with
@@ -57,6 +60,11 @@ RATE_FACTOR = 10.0
 LATENESS_S = 10.0
 #: Fewer stamped messages than this in a topic are not tested (a median needs a few steps).
 MIN_MESSAGES = 5
+#: Test 3 (a sub-second unit) holds only where, within one second, the stamps' median step
+#: is below this fraction of the log times' (where those advance): the fault makes it 1/1000
+#: (1/100 for a clock 10× fast), two sensors triggered on whole seconds about 1 (a review's
+#: reproducer: 1 Hz stamps at +120 µs and +480 µs, refused before).
+SUB_SECOND_AGREEMENT = 1 / 30
 
 
 def check_stamp_clock(
@@ -125,6 +133,16 @@ def check_stamp_clock(
     # have one value per second, and valid stamps at any rate spread over the second.
     sec, sub = np.divmod(s, 10**9)
     within = np.flatnonzero((np.diff(sec) == 0) & (np.diff(sub) != 0))
+    if within.size and lt.max() != lt.min():
+        # where the log times advance, they must agree: in the fault the stamps step a
+        # thousandth of the log times within a second (at rates within RATE_FACTOR, below
+        # 1/100); sensors triggered on whole seconds step as much as their log times do
+        dl_within = np.diff(lt)[within] / 1e9
+        ahead_within = dl_within > 0
+        if ahead_within.any():
+            ratio = ds[within][ahead_within] / dl_within[ahead_within]
+            if float(np.median(ratio)) >= SUB_SECOND_AGREEMENT:
+                within = within[:0]
     for limit, unit in ((10**3, "milliseconds"), (10**6, "microseconds")):
         if within.size and int(sub.max()) < limit:
             fail(

@@ -382,15 +382,15 @@ def _f(v: Any) -> float:
 
 
 def log_topics(log: Path) -> set[str]:
-    """The topics of ``log``'s channels (its summary, else a scan of its messages)."""
-    from mcap.reader import make_reader
+    """The topics of ``log``'s channels, as ``ingest`` reads them (its summary, else a scan).
 
-    with open(log, "rb") as fh:
-        reader = make_reader(fh)
-        summary = reader.get_summary()
-        if summary is not None and summary.channels:
-            return {c.topic for c in summary.channels.values()}
-        return {ch.topic for _s, ch, _m in reader.iter_messages()}
+    The project's own reader, not ``mcap``'s: a damaged file gives the channels before the
+    damage (``ingest_file`` then names the damage in one line) instead of ``mcap``'s
+    exception.
+    """
+    from stylepredict.ingest.sources import McapLog
+
+    return set(McapLog(log).topic_types())
 
 
 @dataclass
@@ -410,7 +410,7 @@ def write_annotated(
     predictor: str,
     params: EngineParams,
     frame_id: str,
-    tf_topic: str = fx.TF_TOPIC,
+    tf_topic: str,
 ) -> Written:
     """Copy ``log`` into ``out`` (through a temporary file) with ``added``'s messages merged in;
     the transforms go to ``tf_topic`` (``/stylepredict/tf`` where the log has its own ``/tf``).

@@ -515,6 +515,27 @@ def test_several_publishers_and_a_changing_simulator_rate_pass(tmp_path: Path) -
     assert ingest_file(rtf).tracks["frame"].max() == 59
 
 
+def test_sensors_triggered_on_whole_seconds_pass(tmp_path: Path) -> None:
+    """Two PPS-triggered 1 Hz sensors on one topic, stamped 120 µs and 480 µs after each
+    whole second and logged 30 ms later: every nanosec is below 10⁶ and the two differ
+    within each second, but the stamps step as much as the log times do (a review's
+    reproducer: refused as 'microseconds written in nanosec')."""
+    t0 = 1_700_000_000 * 10**9
+    times, ids = [], []
+    for sec in range(30):
+        for lat_us, name in ((120, "a"), (480, "b")):
+            stamp = t0 + sec * 10**9 + lat_us * 1000
+            times.append((stamp + 30_000_000, stamp))
+            ids.append((f"{name}1", f"{name}2"))
+    path = _cdr_log(tmp_path / "pps.mcap", times, ids)
+    assert ingest_file(path, rate=1.0, max_gap=2.0).tracks["agent_id"].n_unique() == 4
+    # the same stamps, each second's two logged 100 ms apart as the fault would be (stamps
+    # 360 µs apart for 100 ms of log time): refused as before
+    fault = [(t0 + 10**8 * i, s) for i, (_l, s) in enumerate(times)]
+    with pytest.raises(StampClockError, match="microseconds written in nanosec"):
+        ingest_file(_cdr_log(tmp_path / "fault.mcap", fault, ids))
+
+
 def test_a_cdr_log_whose_stamps_jump_an_hour_names_the_message(tmp_path: Path) -> None:
     log_times = [10**9 + i * 10**8 for i in range(60)]
     stamps = [t + (3600 * 10**9 if i >= 45 else 0) for i, t in enumerate(log_times)]

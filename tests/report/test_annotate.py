@@ -190,6 +190,15 @@ def test_annotate_refuses_bad_input(
     assert main(["annotate", str(text), "-o", str(tmp_path / "o.mcap")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "not.mcap" in err[0]
+    # a log cut short: ingest's one line naming the byte, not mcap's exception from the
+    # topic check before it (a review's reproducer: a 40-line traceback, exit 1)
+    cut = tmp_path / "cut.mcap"
+    data = log.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    assert main(["annotate", str(cut), "-o", str(tmp_path / "cut.styles.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "cut.mcap" in err[0], err
+    assert "truncated" in err[0]
 
 
 def test_cli_annotate(log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
