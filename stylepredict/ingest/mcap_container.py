@@ -325,8 +325,12 @@ class McapFile(Prefetching):
 
     def scan_channels(self) -> None:
         """Make sure every Schema/Channel record is known: a full scan when there is no
-        summary, or when the summary holds no Channel records (the spec makes repeating them
-        there optional: ``mcap.writer.Writer(repeat_channels=False)``)."""
-        if self._summary is None or not self.channels:
+        summary with chunk indexes, or when the summary holds no Channel records or lacks a
+        channel's Schema record (the spec makes repeating each kind there optional, apart:
+        ``mcap.writer.Writer(repeat_channels=False)``, ``repeat_schemas=False``)."""
+        schemaless = any(
+            ch.schema_id != 0 and ch.schema_id not in self.schemas for ch in self.channels.values()
+        )
+        if not self.indexed or not self.channels or schemaless:
             for _ in self._linear(set()):
                 pass

@@ -159,9 +159,9 @@ class McapLog(LogReader):
         self.file = McapFile(path, verify_crcs=verify_crcs)
         self.warnings = self.file.warnings
         self._decoders: dict[str, Decoder] = {}
-        if not self.file.indexed or not self.file.channels:
-            # channels of a file without a summary, or whose summary does not repeat them
-            self.file.scan_channels()
+        # channels (and schemas) of a file without a summary, or whose summary does not
+        # repeat them (scan_channels tells)
+        self.file.scan_channels()
         self.metadata = self.file.metadata
 
     @property

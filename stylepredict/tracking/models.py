@@ -190,6 +190,8 @@ def register_champion(
         try:
             logged = client.get_logged_model(model_id)
             links = json.loads(logged.tags.get(MLFLOW_MODEL_VERSIONS) or "[]")
+            if not isinstance(links, list):
+                raise ValueError(f"its {MLFLOW_MODEL_VERSIONS} tag is no JSON list")
             links.append({"name": version.name, "version": version.version})
             client.set_logged_model_tags(model_id, {MLFLOW_MODEL_VERSIONS: json.dumps(links)})
         except (MlflowException, OSError, ValueError) as exc:

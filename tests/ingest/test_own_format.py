@@ -197,16 +197,24 @@ def test_written_parquet_keeps_episode_metadata(tmp_path: Path) -> None:
     assert meta.content_hash == res.episodes[0].content_hash
 
 
-def test_a_summary_without_its_channels_is_read(tmp_path: Path) -> None:
-    """The spec makes repeating the Schema and Channel records in the summary optional
-    (``mcap.writer.Writer(repeat_channels=False, repeat_schemas=False)``). The reader took the
-    summary's (empty) channels for the file's: no topic, "no topic fits an adapter (types: )"."""
+@pytest.mark.parametrize(("channels", "schemas"), [(False, False), (True, False), (False, True)])
+def test_a_summary_without_its_channels_or_schemas_is_read(
+    tmp_path: Path, channels: bool, schemas: bool
+) -> None:
+    """The spec makes repeating the Schema and the Channel records in the summary optional,
+    each on its own (``mcap.writer.Writer(repeat_channels=..., repeat_schemas=...)``). The
+    reader took the summary's (empty) channels for the file's: no topic, "no topic fits an
+    adapter (types: )"; with the channels but not their schemas, "(types: <no schema>)" (a
+    review's reproducer)."""
     from mcap.reader import make_reader
 
     src = write_tracks_mcap(synthetic_tracks(n_frames=20), tmp_path / "src.mcap")
-    dst = copy_mcap(src, tmp_path / "norepeat.mcap", repeat_channels=False, repeat_schemas=False)
-    with open(dst, "rb") as fh:  # the file is what the test says: a summary, no channels in it
+    dst = copy_mcap(
+        src, tmp_path / "norepeat.mcap", repeat_channels=channels, repeat_schemas=schemas
+    )
+    with open(dst, "rb") as fh:  # the file is what the test says: a summary without them
         written = make_reader(fh).get_summary()
-    assert written is not None and written.chunk_indexes and not written.channels
+    assert written is not None and written.chunk_indexes
+    assert bool(written.channels) == channels and bool(written.schemas) == schemas
     assert [t.topic for t in inspect_log(dst)] == [t.topic for t in inspect_log(src)]
     assert ingest_file(dst).tracks.equals(ingest_file(src).tracks)

@@ -128,25 +128,43 @@ def test_registering_again_prints_our_lines_not_mlflows_notices(
     ]  # the logged model links the version registered from it, as register_model does
 
 
+@pytest.mark.parametrize("fault", ["refused", "not_a_list"])
 def test_a_version_link_that_cannot_be_set_still_moves_the_champion(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
+    fault: str,
 ) -> None:
     """The logged model's link to its versions is decoration: mlflow.register_model warns
     when it cannot set it, and so do we; the new version still becomes the champion (a
-    review found the first form raised, leaving the old champion under the alias)."""
+    review found the first form raised, leaving the old champion under the alias; another,
+    that a tag holding a JSON object crashed with AttributeError after the alias moved)."""
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
     argv = _quick_evaluate(tmp_path, monkeypatch)
     assert main(argv) == 0
 
-    def refuse(*_a: Any, **_k: Any) -> None:
-        raise MlflowException("tags are read-only today")
+    if fault == "refused":
 
-    monkeypatch.setattr(MlflowClient, "set_logged_model_tags", refuse)
+        def refuse(*_a: Any, **_k: Any) -> None:
+            raise MlflowException("tags are read-only today")
+
+        monkeypatch.setattr(MlflowClient, "set_logged_model_tags", refuse)
+        says = "read-only"
+    else:
+        get = MlflowClient.get_logged_model
+
+        def odd_tag(self: MlflowClient, model_id: str) -> Any:
+            logged = get(self, model_id)
+            logged.tags["mlflow.modelVersions"] = '{"name": "x"}'
+            return logged
+
+        monkeypatch.setattr(MlflowClient, "get_logged_model", odd_tag)
+        says = "tag is no JSON list"
     with caplog.at_level("WARNING", logger="stylepredict.tracking.models"):
         assert main(argv) == 0
-    assert "could not link logged model" in caplog.text and "read-only" in caplog.text
+    assert "could not link logged model" in caplog.text and says in caplog.text
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
     champion = client.get_model_version_by_alias("stylepredict-behavior", "champion")
     assert str(champion.version) == "2"
