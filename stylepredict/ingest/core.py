@@ -238,8 +238,8 @@ def ingest_log(
                 offset=log.truncated_at,
                 file=file,
             ) from None
-        obs, tree, msg_episode_ids, n_msgs = _decode_all(log, sel, file)
-        warnings = list(log.warnings)
+        obs, tree, msg_episode_ids, n_msgs, pose_warnings = _decode_all(log, sel, file)
+        warnings = [*log.warnings, *pose_warnings]
         if log.truncated_at is not None:
             recovered = sum(len(o) for o in obs.values())
             n_obj = sum(

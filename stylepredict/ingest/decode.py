@@ -16,6 +16,7 @@ from stylepredict.ingest.cdr import (
 from stylepredict.ingest.errors import (
     CorruptLogError,
     IdTypeChangedError,
+    IngestError,
     MissingEgoPoseError,
     MissingFieldError,
     RepeatedIdError,
@@ -176,13 +177,24 @@ def _normalise_raw(df: pl.DataFrame) -> pl.DataFrame:
 
 def _decode_all(
     log: LogReader, sel: _Selection, file: str
-) -> tuple[dict[str, Observations | _FastTopic], FrameTree, dict[str, str], int]:
+) -> tuple[dict[str, Observations | _FastTopic], FrameTree, dict[str, str], int, list[str]]:
     """Decode the selected topics. Returns (observations per topic, frame tree, episode ids
-    found in the messages, number of messages decoded)."""
+    found in the messages, number of messages decoded, warnings).
+
+    A pose topic (``/tf``, odometry read as poses) that cannot be read (a bad connection, a
+    schema that does not build, a message that does not decode) is set aside and matters only
+    where the selected topics need a pose: see ``_settle_pose_failures``.
+    """
     fns = {t: f for t, f, _n in sel.objects}
     id_fields = {t: id_field(n, f) for t, f, n in sel.objects}
     pose_kind = dict(sel.poses)
-    decoders = {t: log.decoder(t) for t in list(fns) + list(pose_kind)}
+    decoders = {t: log.decoder(t) for t in fns}
+    pose_failures: dict[str, IngestError] = {}
+    for t in pose_kind:
+        try:
+            decoders[t] = log.decoder(t)
+        except IngestError as exc:
+            pose_failures[t] = exc
     obs: dict[str, Observations | _FastTopic] = {
         t: _FastTopic(file, t) if decoders[t].fast else Observations() for t, _f, _n in sel.objects
     }
@@ -191,6 +203,8 @@ def _decode_all(
     episode_ids: dict[str, str] = {}
     n_msgs = 0
     for topic, log_time, data in log.iter(set(decoders)):
+        if topic in pose_failures:
+            continue  # a pose topic whose earlier message failed: set aside
         i = counters[topic]
         counters[topic] = i + 1
         n_msgs += 1
@@ -229,27 +243,89 @@ def _decode_all(
                 exc.why, file=file, topic=topic, message_index=i, field=exc.path
             ) from exc
         except ad.FieldMissing as exc:
-            raise MissingFieldError(
+            error: IngestError = MissingFieldError(
                 exc.why, file=file, topic=topic, message_index=i, field=exc.path
-            ) from exc
+            )
+            if topic not in pose_kind:
+                raise error from exc
+            pose_failures[topic] = error
         except (ValueError, TypeError, OverflowError, AttributeError, KeyError, IndexError) as exc:
             text = str(exc)
             fld = None
             if text.startswith("field "):
                 fld, _, text = text[6:].partition(": ")
-            raise CorruptLogError(
+            error = CorruptLogError(
                 f"message does not decode: {text}",
                 file=file,
                 topic=topic,
                 message_index=i,
                 field=fld,
-            ) from exc
+            )
+            if topic not in pose_kind:
+                raise error from exc
+            pose_failures[topic] = error
     for t, o in obs.items():
         if isinstance(o, _FastTopic):
             o.flush()
             for ep in o.episode_ids:
                 episode_ids.setdefault(ep, t)
-    return obs, tree, episode_ids, n_msgs
+    warnings = _settle_pose_failures(pose_failures, obs, set(log.topic_problems()))
+    return obs, tree, episode_ids, n_msgs, warnings
+
+
+def _settle_pose_failures(
+    failures: dict[str, IngestError],
+    obs: dict[str, Observations | _FastTopic],
+    warned: set[str],
+) -> list[str]:
+    """Raise the failure of a pose topic that the selected topics need, or name the unneeded
+    ones in warnings.
+
+    The selected topics need the log's poses when an observation carries a frame id: the
+    frame tree then decides whether (and where) it moves, and a pose topic that could not be
+    read might have held that frame's pose, so leaving it out could leave positions in a
+    moving frame without a word. Observations without a frame id (``TrackedAgentArray``,
+    whose positions are fixed by definition; an empty ``header.frame_id``) are never moved, so
+    then a bad pose topic is only a warning (none is added for a topic the reader has warned
+    about already: a bag's bad connection, ``warned``).
+
+    Raises:
+        IngestError: the first (by topic) needed pose topic's own error (class, file, topic,
+            message, field), saying which topic's frame needs it.
+    """
+    if not failures:
+        return []
+    framed = next(
+        (
+            (t, frame)
+            for t, o in obs.items()
+            if isinstance(o, Observations)
+            for frame in o.frame_id
+            if frame
+        ),
+        None,
+    )
+    if framed is not None:
+        _topic, exc = min(failures.items())
+        raise _with_reason(
+            exc,
+            f"{exc.reason}; this pose topic is needed: topic {framed[0]}'s positions are in "
+            f"frame {framed[1]!r}, which the log's poses (/tf, odometry) may move",
+        ) from exc
+    return [
+        f"WARNING {' '.join(str(exc).split())}; the topic is not read (the selected topic(s) "
+        "need no pose: their positions carry no frame id)"
+        for t, exc in sorted(failures.items())
+        if t not in warned
+    ]
+
+
+def _with_reason(exc: IngestError, reason: str) -> IngestError:
+    """An error of ``exc``'s class, at its place (file, topic, message, field), saying
+    ``reason``."""
+    return type(exc)(
+        reason, file=exc.file, topic=exc.topic, message_index=exc.message_index, field=exc.field
+    )
 
 
 #: The id's field path per adapter ({k}: the object's place in the message's array, where the

@@ -6,6 +6,7 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 import pytest
@@ -30,6 +31,7 @@ from stylepredict.ingest import (
     write_tracks_mcap,
 )
 from stylepredict.ingest.writer import tracked_agent_array_schema, write_tracks_mcap_json
+from stylepredict.tracks import read_tracks
 
 from .ingest_helpers import synthetic_tracks
 
@@ -593,3 +595,34 @@ def test_inspect_of_a_table_points_to_ingest(tmp_path: Path, name: str) -> None:
     with pytest.raises(UnknownFormatError, match=r"a table, not a log") as info:
         inspect_report(path)
     assert f"stylepredict ingest {name} -o tracks.parquet" in str(info.value)
+
+
+def test_an_mcap_pose_topic_whose_schema_does_not_parse_is_a_warning_where_not_needed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A /tf channel whose schema does not parse beside a TrackedAgentArray topic (positions
+    fixed by definition, no pose needed): before, the file failed on /tf ("cannot build a
+    decoder"); now that is one warning line naming file and topic, and the agents are read."""
+    from stylepredict.cli import main
+
+    from .ingest_helpers import copy_mcap
+
+    src = _mcap(tmp_path, "src.mcap", n_frames=25)
+
+    def add_tf(writer: Any, _sids: Any, _summary: Any) -> Any:
+        sid = writer.register_schema(
+            "tf2_msgs/msg/TFMessage", "ros2msg", b"geometry_msgs/TransformStamped[[ transforms\n"
+        )
+        cid = writer.register_channel("/tf", "cdr", sid)
+        return lambda m: writer.add_message(cid, m.log_time, b"\x00\x01\x00\x00", m.publish_time)
+
+    path = copy_mcap(src, tmp_path / "tf.mcap", add_tf)
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "-o", str(out)]) == 0
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "/tf" in x]
+    assert line.startswith(f"WARNING {path}: topic /tf: cannot build a decoder for schema")
+    assert line.endswith(
+        "; the topic is not read (the selected topic(s) need no pose: their "
+        "positions carry no frame id)"
+    )
+    assert read_tracks(out)[0].height == 25 * 4

@@ -451,3 +451,181 @@ def test_a_sqlite3_bag_with_an_unknown_definition_says_so_and_how_to_read_it(
     finally:
         con.close()
     assert ingest_file(copy, topic="/agents").tracks.height == tracks.height
+
+
+TF = "tf2_msgs/msg/TFMessage"
+ODOM = "nav_msgs/msg/Odometry"
+ODOM_IN_MAP = 100.0  # [m] along x: where /tf places frame "odom" in frame "map"
+
+
+def _pose_store(ros1: bool) -> Any:
+    """``_store`` with ``tf2_msgs/msg/TFMessage`` (rosbags' Noetic store lacks it)."""
+    from rosbags.typesys import get_types_from_msg
+
+    store = _store(ros1=ros1)
+    if ros1:
+        store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
+    return store
+
+
+def _header(store: Any, ros1: bool, t: int, frame: str) -> Any:
+    stamp = store.types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+    Header = store.types["std_msgs/msg/Header"]
+    return (
+        Header(seq=0, stamp=stamp, frame_id=frame) if ros1 else Header(stamp=stamp, frame_id=frame)
+    )
+
+
+def _tf_message(store: Any, ros1: bool, t: int) -> Any:
+    """One transform: frame "odom" at (ODOM_IN_MAP, 0) in frame "map", not rotated."""
+    T = store.types
+    transform = T["geometry_msgs/msg/Transform"](
+        translation=T["geometry_msgs/msg/Vector3"](x=ODOM_IN_MAP, y=0.0, z=0.0),
+        rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+    )
+    stamped = T["geometry_msgs/msg/TransformStamped"](
+        header=_header(store, ros1, t, "map"), child_frame_id="odom", transform=transform
+    )
+    return T[TF](transforms=[stamped])
+
+
+def _odometry_messages(store: Any, tracks: pl.DataFrame, ros1: bool) -> Any:
+    """(topic, t, message): each agent's positions as ``nav_msgs/Odometry`` in frame "odom"
+    on ``/car<id>/odom``."""
+    import numpy as np
+
+    T = store.types
+    for r in tracks.sort("frame", "agent_id").iter_rows(named=True):
+        t = T0 + int(r["frame"]) * 100_000_000
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=r["x"], y=r["y"], z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        )
+        twist = T["geometry_msgs/msg/Twist"](
+            linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+            angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+        )
+        msg = T[ODOM](
+            header=_header(store, ros1, t, "odom"),
+            child_frame_id=f"car{r['agent_id']}",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+        )
+        yield f"/car{r['agent_id']}/odom", t, msg
+
+
+def _bag_with_tf(
+    path: Path,
+    storage: str,
+    tracks: pl.DataFrame,
+    *,
+    agents: str = "array",
+    tf_def_prefix: str = "",
+    tf_cut: bool = False,
+) -> Path:
+    """A bag (ROS 1, ``storage="ros1"``, or a sqlite3 ROS 2 folder, written with rosbags'
+    writers) with the agents and a ``/tf`` that places frame "odom" in "map" at every stamp.
+
+    ``agents="array"``: the agents on ``/agents`` (TrackedAgentArray: positions in a fixed
+    frame by definition, no pose needed); ``"odometry"``: one ``nav_msgs/Odometry`` topic per
+    agent, in frame "odom" (the /tf is needed to place them). ``tf_def_prefix``: lines the /tf
+    connection's message definition starts with, which its declared hash does not cover;
+    ``tf_cut``: every /tf message is cut to half its bytes (it does not decode)."""
+    ros1 = storage == "ros1"
+    store = _pose_store(ros1)
+    if ros1:
+        msgdef, digest = store.generate_msgdef(TF)
+    else:
+        msgdef, digest = store.generate_msgdef(TF, ros_version=2)[0], store.hash_rihs01(TF)
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer: Any = Writer1(path)
+        hash_arg = {"md5sum": digest}
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+        hash_arg = {"rihs01": digest}
+    with writer:
+        tf = writer.add_connection("/tf", TF, msgdef=tf_def_prefix + msgdef, **hash_arg)
+        stamps = sorted({T0 + int(f) * 100_000_000 for f in tracks["frame"]})
+        for t in stamps:
+            raw = serialize(_tf_message(store, ros1, t), TF)
+            writer.write(tf, t, raw[: len(raw) // 2] if tf_cut else raw)
+        if agents == "array":
+            conn = writer.add_connection("/agents", ARRAY, typestore=store)
+            for t, msg in _messages(store, tracks, ros1=ros1):
+                writer.write(conn, t, serialize(msg, ARRAY))
+        else:
+            conns: dict[str, Any] = {}
+            for topic, t, msg in _odometry_messages(store, tracks, ros1):
+                if topic not in conns:
+                    conns[topic] = writer.add_connection(topic, ODOM, typestore=store)
+                writer.write(conns[topic], t, serialize(msg, ODOM))
+    return path
+
+
+BAD_TF = [
+    pytest.param("ros1", {"tf_def_prefix": EXTRA_FIELD}, "md5sum mismatch", id="ros1-hash"),
+    pytest.param(
+        "sqlite3", {"tf_def_prefix": EXTRA_FIELD}, "type hash (RIHS01) mismatch", id="ros2-hash"
+    ),
+    pytest.param("ros1", {"tf_cut": True}, "message 0: message does not decode", id="ros1-cut"),
+    pytest.param("sqlite3", {"tf_cut": True}, "message 0: message does not decode", id="ros2-cut"),
+]
+
+
+@pytest.mark.parametrize(("storage", "bad", "kind"), BAD_TF)
+def test_a_bad_pose_topic_the_agents_do_not_need_is_a_warning(
+    tmp_path: Path,
+    storage: str,
+    bad: dict[str, Any],
+    kind: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """/tf is read as poses beside the agents, so a bad /tf (a connection whose definition
+    disagrees with its hash, or messages that do not decode) failed the whole file, even
+    with ``--topic /agents`` on a TrackedAgentArray, whose positions need no pose. Now it is
+    a warning naming file and topic, and the agents are read, with ``--topic`` and without."""
+    tracks = synthetic_tracks(n_frames=25, seed=13)
+    name = "drive.bag" if storage == "ros1" else "drive"
+    path = _bag_with_tf(tmp_path / name, storage, tracks, **bad)
+    for topic_args in (["--topic", "/agents"], []):
+        out = tmp_path / "tracks.parquet"
+        assert main(["ingest", str(path), *topic_args, "-o", str(out)]) == 0
+        err = capsys.readouterr().err
+        (line,) = [x for x in err.splitlines() if "/tf" in x]
+        assert line.startswith(f"WARNING {path}: topic /tf: {kind}")
+        assert read_tracks(out)[0].height == tracks.height
+
+
+@pytest.mark.parametrize(("storage", "bad", "kind"), BAD_TF)
+def test_a_bad_pose_topic_the_agents_need_fails_naming_it(
+    tmp_path: Path,
+    storage: str,
+    bad: dict[str, Any],
+    kind: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Odometry agents in frame "odom", which only /tf places in "map": a bad /tf is needed,
+    so the file fails, naming /tf, its problem and the agents' frame that needs it (before,
+    a failed decode named only /tf's message; a skipped /tf would have left the agents in
+    "odom", 100 m off, without a word). The good file of the batch is still read, with /tf
+    applied."""
+    tracks = synthetic_tracks(n_frames=25, seed=14)
+    suffix = ".bag" if storage == "ros1" else ""
+    good = _bag_with_tf(tmp_path / f"good{suffix}", storage, tracks, agents="odometry")
+    bad_bag = _bag_with_tf(tmp_path / f"bad{suffix}", storage, tracks, agents="odometry", **bad)
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(good), str(bad_bag), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    (line,) = [x for x in err.splitlines() if str(bad_bag) in x and "Error:" in x]
+    assert f"{bad_bag}: topic /tf: {kind}" in line
+    assert "needed" in line and "frame 'odom'" in line and "/car10/odom" in line
+    read, _ = read_tracks(out)
+    assert read["episode_id"].unique().to_list() == ["good"]
+    first = read.filter(pl.col("frame") == 0).sort("agent_id")
+    expect = tracks.filter(pl.col("frame") == 0).sort("agent_id")
+    assert (first["x"] - expect["x"]).to_list() == pytest.approx([ODOM_IN_MAP] * 4)
