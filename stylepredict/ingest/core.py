@@ -239,7 +239,7 @@ def ingest_log(
                 file=file,
             ) from None
         obs, tree, msg_episode_ids, n_msgs, pose_warnings = _decode_all(log, sel, file)
-        warnings = [*log.warnings, *pose_warnings]
+        warnings = [*log.warnings, *sel.warnings, *pose_warnings]
         if log.truncated_at is not None:
             recovered = sum(len(o) for o in obs.values())
             n_obj = sum(

@@ -4,7 +4,7 @@ and their adapters."""
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from stylepredict.ingest import adapters as ad
@@ -13,6 +13,7 @@ from stylepredict.ingest.cdr import (
 )
 from stylepredict.ingest.errors import (
     AmbiguousTopicError,
+    IngestError,
     NoTopicError,
     UnknownSchemaError,
 )
@@ -44,6 +45,7 @@ MAPPING_HINT = (
 class _Selection:
     objects: list[tuple[str, Callable[[Any, Observations, int], None], str]]  # topic, fn, name
     poses: list[tuple[str, str]]  # topic, "tf" | "odom"
+    warnings: list[str] = field(default_factory=list)  # topics the choice set aside, and why
 
 
 def _adapter_name(type_name: str) -> str | None:
@@ -105,6 +107,7 @@ def _select(
         return _Selection(objects, poses)
     fits = [(t, ad.find_adapter(n)) for t, (n, _e) in sorted(types.items())]
     arrays = [(t, a) for t, a in fits if a is not None]
+    warnings: list[str] = []
     if len(arrays) > 1:
         # a topic declared but never written holds nothing to choose; an annotated log's or
         # a live recording's drawings are not its tracks: both set aside, then counted once
@@ -115,6 +118,8 @@ def _select(
             arrays = own
         elif len(held) == 1:
             arrays = held
+        else:
+            arrays, warnings = _set_aside_unreadable(log, own or held or arrays, arrays, file)
     if len(arrays) > 1:
         raise AmbiguousTopicError(
             f"several topics fit an adapter: {[t for t, _ in arrays]}; choose one with --topic",
@@ -124,7 +129,7 @@ def _select(
         t, a = arrays[0]
         assert a is not None
         return _Selection(
-            [(t, a.fn, a.name)], [(x, "tf") for x in tf] + [(x, "odom") for x in odom]
+            [(t, a.fn, a.name)], [(x, "tf") for x in tf] + [(x, "odom") for x in odom], warnings
         )
     if odom:
         # no object-array topic: every odometry topic is one agent
@@ -137,6 +142,64 @@ def _select(
         + f"); choose a topic and {MAPPING_HINT}",
         file=file,
     )
+
+
+def _set_aside_unreadable(
+    log: LogReader,
+    level: list[tuple[str, ad.Adapter]],
+    arrays: list[tuple[str, ad.Adapter]],
+    file: str,
+) -> tuple[list[tuple[str, ad.Adapter]], list[str]]:
+    """Where several topics are left to choose from (``level``: those with messages that are
+    not drawings, else those with messages, else all), the ones whose decoder cannot be built
+    (a bag's bad connection, an MCAP schema that does not parse) are set aside.
+
+    Only the topics the rules would choose among are looked at, so a bad topic never lets a
+    topic the rules set aside (an empty one, a drawing) be chosen in its place: where the bad
+    topic is the one the rules choose, the log fails on it as before.
+
+    Returns:
+        ``arrays`` and no warning where no topic of ``level`` is unreadable; else the one
+        readable topic and a warning naming the ones set aside (the reason is given for those
+        the reader has not named in a warning of its own already).
+
+    Raises:
+        AmbiguousTopicError: several readable topics are left (the unreadable ones named).
+        IngestError: every topic of ``level`` is unreadable: the first one's error (class,
+            file, topic), with the others and their reasons.
+    """
+    bad: dict[str, IngestError] = {}
+    for t, _a in level:
+        try:
+            log.decoder(t)
+        except IngestError as exc:
+            bad[t] = exc
+    if not bad:
+        return arrays, []
+    readable = [t for t, _a in level if t not in bad]
+    if not readable:
+        (first, error), *others = sorted(bad.items())
+        raise type(error)(
+            f"{error.reason}; no other topic an adapter fits can be read either: "
+            + "; ".join(f"{t}: {' '.join(e.reason.split())}" for t, e in others),
+            file=error.file,
+            topic=first,
+        ) from error
+    if len(readable) > 1:
+        raise AmbiguousTopicError(
+            f"several topics fit an adapter: {[t for t, _a in arrays if t not in bad]} (set "
+            f"aside as unreadable: {', '.join(sorted(bad))}); choose one with --topic",
+            file=file,
+        )
+    warned = log.topic_problems()
+    why = ", ".join(
+        t if t in warned else f"{t} ({' '.join(e.reason.split())})" for t, e in sorted(bad.items())
+    )
+    chosen = readable[0]
+    return [(t, a) for t, a in level if t == chosen], [
+        f"WARNING {file}: topic {chosen} is read, the one readable topic of those an adapter "
+        f"fits; set aside as unreadable: {why}"
+    ]
 
 
 def _message_counts(log: LogReader) -> dict[str, int] | None:

@@ -626,3 +626,60 @@ def test_an_mcap_pose_topic_whose_schema_does_not_parse_is_a_warning_where_not_n
         "positions carry no frame id)"
     )
     assert read_tracks(out)[0].height == 25 * 4
+
+
+def _with_bad_objects(src: Path, dst: Path, copy_agents_to: str | None = None) -> Path:
+    """``src`` (TrackedAgentArray on /stylepredict/agents) plus /objects, an ObjectArray
+    channel whose schema does not parse, and optionally a copy of the agents on another
+    topic."""
+    from .ingest_helpers import copy_mcap
+
+    def add(writer: Any, sids: Any, _summary: Any) -> Any:
+        sid = writer.register_schema(
+            "derived_object_msgs/msg/ObjectArray", "ros2msg", b"derived_object_msgs/Object[[ o\n"
+        )
+        bad = writer.register_channel("/objects", "cdr", sid)
+        again = (
+            writer.register_channel(copy_agents_to, "cdr", next(iter(sids.values())))
+            if copy_agents_to
+            else None
+        )
+
+        def after(m: Any) -> None:
+            writer.add_message(bad, m.log_time, b"\x00\x01\x00\x00", m.publish_time)
+            if again is not None:
+                writer.add_message(again, m.log_time, m.data, m.publish_time)
+
+        return after
+
+    return copy_mcap(src, dst, add)
+
+
+def test_auto_selection_sets_aside_an_mcap_topic_whose_schema_does_not_parse(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Agents and an /objects whose schema does not parse: "several topics fit an adapter"
+    before; now /objects is set aside with its reason on one warning line and the agents
+    are read. With two readable candidates left the choice stays the user's, and the error says
+    which one was set aside."""
+    from stylepredict.cli import main
+
+    src = _mcap(tmp_path, "src.mcap", n_frames=25)
+    one = _with_bad_objects(src, tmp_path / "one.mcap")
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(one), "-o", str(out)]) == 0
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "/objects" in x]
+    assert line.startswith(
+        f"WARNING {one}: topic /stylepredict/agents is read, the one readable topic of those "
+        "an adapter fits; set aside as unreadable: /objects (cannot build a decoder for schema "
+        "'derived_object_msgs/msg/ObjectArray'"
+    )
+    assert read_tracks(out)[0]["episode_id"].unique().to_list() == ["ep_test"]
+
+    two = _with_bad_objects(src, tmp_path / "two.mcap", copy_agents_to="/agents2")
+    with pytest.raises(AmbiguousTopicError) as err:
+        ingest_file(two)
+    assert str(err.value) == (
+        f"{two}: several topics fit an adapter: ['/agents2', '/stylepredict/agents'] (set "
+        "aside as unreadable: /objects); choose one with --topic"
+    )

@@ -177,23 +177,31 @@ MARKERS = "visualization_msgs/msg/MarkerArray"
 EXTRA_FIELD = "uint8 extra\n"  # a field added to a definition after its hash was computed
 
 
+def _definition(store: Any, ros1: bool, msgtype: str) -> tuple[str, str]:
+    """(message definition, declared hash: md5sum or RIHS01) of a type, as a recorder writes."""
+    if ros1:
+        return store.generate_msgdef(msgtype)
+    return store.generate_msgdef(msgtype, ros_version=2)[0], store.hash_rihs01(msgtype)
+
+
 def _bag_with_markers(
-    path: Path, storage: str, tracks: pl.DataFrame, *, markers_def_prefix: str = ""
+    path: Path,
+    storage: str,
+    tracks: pl.DataFrame,
+    *,
+    markers_def_prefix: str = "",
+    agents_def_prefix: str = "",
+    markers_topic: str = "/markers",
 ) -> Path:
     """/agents (TrackedAgentArray) and /markers (empty MarkerArrays) at the same stamps, written
     with rosbags' writers: a ROS 1 bag (``storage="ros1"``) or a sqlite3 ROS 2 bag folder. With
     ``markers_def_prefix`` (e.g. ``EXTRA_FIELD``) the /markers connection's message definition
     starts with these lines, which its declared hash (md5sum, RIHS01) does not cover: a message
-    edited without rebuilding."""
+    edited without rebuilding; ``agents_def_prefix`` does that to /agents. ``markers_topic``:
+    the markers' topic name."""
     ros1 = storage == "ros1"
     store = _store(ros1=ros1)
-    if ros1:
-        msgdef, digest = store.generate_msgdef(MARKERS)
-    else:
-        msgdef, digest = (
-            store.generate_msgdef(MARKERS, ros_version=2)[0],
-            store.hash_rihs01(MARKERS),
-        )
+    msgdef, digest = _definition(store, ros1, MARKERS)
     msgdef = markers_def_prefix + msgdef
     serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
     empty_markers = serialize(store.types[MARKERS](markers=[]), MARKERS)
@@ -208,8 +216,17 @@ def _bag_with_markers(
         writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
         hash_arg = {"rihs01": digest}
     with writer:
-        agents = writer.add_connection("/agents", ARRAY, typestore=store)
-        markers = writer.add_connection("/markers", MARKERS, msgdef=msgdef, **hash_arg)
+        if agents_def_prefix:
+            adef, adigest = _definition(store, ros1, ARRAY)
+            agents = writer.add_connection(
+                "/agents",
+                ARRAY,
+                msgdef=agents_def_prefix + adef,
+                **{"md5sum" if ros1 else "rihs01": adigest},
+            )
+        else:
+            agents = writer.add_connection("/agents", ARRAY, typestore=store)
+        markers = writer.add_connection(markers_topic, MARKERS, msgdef=msgdef, **hash_arg)
         for t, msg in _messages(store, tracks, ros1=ros1):
             writer.write(agents, t, serialize(msg, ARRAY))
             writer.write(markers, t, empty_markers)
@@ -629,3 +646,53 @@ def test_a_bad_pose_topic_the_agents_need_fails_naming_it(
     first = read.filter(pl.col("frame") == 0).sort("agent_id")
     expect = tracks.filter(pl.col("frame") == 0).sort("agent_id")
     assert (first["x"] - expect["x"]).to_list() == pytest.approx([ODOM_IN_MAP] * 4)
+
+
+@pytest.mark.parametrize("storage", ["ros1", "sqlite3"])
+def test_auto_selection_sets_a_bad_topic_aside_and_reads_the_one_left(
+    tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """/agents and a /markers whose connection is bad both fit an adapter: without --topic
+    that was "several topics fit an adapter" (the bad one could not be read anyway). Now the
+    bad one is set aside, named in a warning, and /agents is read; a log with no readable
+    candidate fails naming every one; and a bad topic the rules choose (the drawing beside it
+    is no candidate) still fails on its own problem, instead of the drawing being read."""
+    tracks = synthetic_tracks(n_frames=25, seed=15)
+    suffix = ".bag" if storage == "ros1" else ""
+    kind = "md5sum mismatch" if storage == "ros1" else "type hash (RIHS01) mismatch"
+    one_bad = _bag_with_markers(
+        tmp_path / f"one_bad{suffix}", storage, tracks, markers_def_prefix=EXTRA_FIELD
+    )
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(one_bad), "-o", str(out)]) == 0
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("WARNING")]
+    assert f"WARNING {one_bad}: topic /markers: {kind}" in lines[0]
+    assert lines[1] == (
+        f"WARNING {one_bad}: topic /agents is read, the one readable topic of those an "
+        "adapter fits; set aside as unreadable: /markers"
+    )
+    assert read_tracks(out)[0].height == tracks.height
+
+    all_bad = _bag_with_markers(
+        tmp_path / f"all_bad{suffix}",
+        storage,
+        tracks,
+        markers_def_prefix=EXTRA_FIELD,
+        agents_def_prefix=EXTRA_FIELD,
+    )
+    drawn = _bag_with_markers(
+        tmp_path / f"drawn{suffix}",
+        storage,
+        tracks,
+        agents_def_prefix=EXTRA_FIELD,
+        markers_topic="/stylepredict/scene",
+    )
+    assert main(["ingest", str(all_bad), str(drawn), str(one_bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    (line,) = [x for x in err.splitlines() if str(all_bad) in x and "Error:" in x]
+    assert f"UnknownSchemaError: {all_bad}: topic /agents: {kind}" in line
+    assert f"no other topic an adapter fits can be read either: /markers: {kind}" in line
+    (line,) = [x for x in err.splitlines() if str(drawn) in x and "Error:" in x]
+    assert f"UnknownSchemaError: {drawn}: topic /agents: {kind}" in line
+    assert "/stylepredict/scene" not in line
+    assert read_tracks(out)[0]["episode_id"].unique().to_list() == ["one_bad"]
