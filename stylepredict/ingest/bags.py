@@ -27,6 +27,25 @@ if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
 IDL_SEPARATOR = "=" * 80 + "\n"  # between the IDL files of one ROS 2 definition (rosbag2)
+#: The first bytes of every ROS 1 bag (``#ROSBAG V2.0\n`` for the version rosbags reads; an
+#: older version is still a ROS 1 bag, whose reader then names the version it does not read).
+ROSBAG1_MAGIC_PREFIX = b"#ROSBAG V"
+
+
+def is_ros1_bag(path: Path) -> bool:
+    """A ROS 1 bag: a file named ``.bag``, or any file whose first bytes are a ROS 1 bag's.
+
+    rosbags' ``AnyReader`` takes anything not named ``.bag`` for a ROS 2 bag, so a ROS 1 bag
+    named ``run.log`` (or with no suffix) failed as "Unrecognized storage format '.log'". A
+    ROS 2 bag is a folder with metadata.yaml or a bare ``.db3``/``.mcap``, none of which
+    starts with these bytes.
+    """
+    if path.suffix.lower() == ".bag":
+        return True  # a damaged one is then refused by the ROS 1 reader, naming its magic
+    if not path.is_file():
+        return False
+    with open(path, "rb") as fh:
+        return fh.read(len(ROSBAG1_MAGIC_PREFIX)) == ROSBAG1_MAGIC_PREFIX
 
 
 @dataclass(frozen=True)
@@ -99,7 +118,7 @@ class RosBag:
         from rosbags.rosbag2 import Reader as Reader2
 
         self.path = path
-        self.is2 = path.suffix != ".bag"  # AnyReader's rule
+        self.is2 = not is_ros1_bag(path)  # by content: AnyReader's rule is the name alone
         self.default_typestore = default_typestore
         self.reader: Reader1 | Reader2
         try:

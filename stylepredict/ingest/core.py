@@ -37,7 +37,7 @@ from stylepredict.ingest.errors import (
 )
 from stylepredict.ingest.results import BatchResult, IngestResult
 from stylepredict.ingest.selection import _adapter_name, _select
-from stylepredict.ingest.sources import LogInspection, TopicInfo, open_log
+from stylepredict.ingest.sources import LogInspection, TopicInfo, has_log_magic, open_log
 from stylepredict.tracks import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_RATE_HZ,
@@ -417,7 +417,8 @@ def ingest_file(
 
         mapping = load_mapping(mapping)
     try:
-        is_log = path.is_dir() or path.suffix.lower() in LOG_SUFFIXES
+        # a log by its name or by its first bytes (an MCAP or ROS 1 bag named .csv, .log, …)
+        is_log = path.is_dir() or path.suffix.lower() in LOG_SUFFIXES or has_log_magic(path)
         if not is_log and path.suffix.lower() in DATASET_SUFFIXES:
             from stylepredict.ingest.datasets import ingest_dataset
 
@@ -429,7 +430,6 @@ def ingest_file(
 
             with open(path, "rb") as fh:
                 magic = fh.read(16)
-            is_log = magic.startswith((b"\x89MCAP", b"#ROSBAG"))
             if magic.startswith(GZIP_MAGIC) and path.suffix.lower() == ".gz":
                 raise gzip_error(path)  # a .csv.gz (or a gzipped log): not read compressed
         if is_log:
@@ -515,7 +515,7 @@ def read_input(
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if path.is_file() and suffix in TRACKS_TABLE_SUFFIXES:
+    if path.is_file() and suffix in TRACKS_TABLE_SUFFIXES and not has_log_magic(path):
         from stylepredict.ingest.datasets import detect
 
         if suffix != ".csv" or detect(path) == "generic":
@@ -630,7 +630,7 @@ def inspect_report(path: str | Path) -> LogInspection:
     path = Path(path)
     if not path.exists():
         raise UnknownFormatError("no such file or folder", file=str(path))
-    if path.is_file() and path.suffix.lower() in TRACKS_TABLE_SUFFIXES:
+    if path.is_file() and path.suffix.lower() in TRACKS_TABLE_SUFFIXES and not has_log_magic(path):
         raise UnknownFormatError(
             "a table, not a log: inspect lists a log's topics (MCAP, .bag, a ROS 2 bag folder); "
             f"read a table with stylepredict ingest {path.name} -o tracks.parquet",

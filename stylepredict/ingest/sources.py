@@ -257,7 +257,8 @@ class McapLog(LogReader):
 
 
 class BagLog(LogReader):
-    """A ROS 1 ``.bag`` file or a ROS 2 bag (folder, bare ``.db3``) through rosbags' readers.
+    """A ROS 1 bag (a ``.bag`` file, or any file that starts as one) or a ROS 2 bag (folder,
+    bare ``.db3``) through rosbags' readers.
 
     Bags that carry no message definitions (older sqlite3 bags) are decoded with rosbags'
     latest ROS 2 type store. A connection whose definition disagrees with its declared type
@@ -378,8 +379,23 @@ def _single_mcap_of_bag(folder: Path) -> Path | None:
     return inner if inner.is_file() else None
 
 
+MCAP_MAGIC_PREFIX = b"\x89MCAP"
+
+
+def has_log_magic(path: Path) -> bool:
+    """A regular file whose first bytes are an MCAP file's or a ROS 1 bag's, whatever its name
+    (a log named ``.csv``, ``.log`` or nothing is read as the log it is)."""
+    from stylepredict.ingest.bags import ROSBAG1_MAGIC_PREFIX
+
+    if not path.is_file():
+        return False
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    return head.startswith((MCAP_MAGIC_PREFIX, ROSBAG1_MAGIC_PREFIX))
+
+
 def open_log(path: Path, verify_crcs: bool = True) -> LogReader:
-    """Open an MCAP file, a ROS 1 bag or a ROS 2 bag by its suffix or magic bytes.
+    """Open an MCAP file, a ROS 1 bag or a ROS 2 bag by its magic bytes or suffix.
 
     ``verify_crcs`` makes an MCAP reader read every selected chunk whole, so that its CRC is
     checked, instead of only the part that holds the selected messages.
@@ -395,8 +411,8 @@ def open_log(path: Path, verify_crcs: bool = True) -> LogReader:
         return BagLog(path)
     with open(path, "rb") as fh:
         head = fh.read(16)
-    if head.startswith(b"\x89MCAP"):
+    if head.startswith(MCAP_MAGIC_PREFIX):
         return McapLog(path, verify_crcs)
     if head.startswith(ROSBAG1_MAGIC[:9]) or path.suffix.lower() == ".bag":
-        return BagLog(path)
+        return BagLog(path)  # a ROS 1 bag by its content whatever its name (bags.is_ros1_bag)
     return McapLog(path, verify_crcs)  # raises CorruptLogError naming the bad magic

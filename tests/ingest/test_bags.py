@@ -73,18 +73,23 @@ def _messages(store, tracks: pl.DataFrame, ros1: bool):
         yield t, Array(header=header, episode_id="", agents=agents)
 
 
-def test_ros1_bag(tmp_path: Path) -> None:
+def _ros1_bag(path: Path, tracks: pl.DataFrame) -> Path:
+    """A ROS 1 bag with the tracks on /agents (TrackedAgentArray), rosbags' writer."""
     from rosbags.rosbag1 import Writer
 
-    tracks = synthetic_tracks(n_frames=25)
     store = _store(ros1=True)
-    path = tmp_path / "drive.bag"
     with Writer(path) as w:
         conn = w.add_connection(
             "/agents", "stylepredict_msgs/msg/TrackedAgentArray", typestore=store
         )
         for t, msg in _messages(store, tracks, ros1=True):
             w.write(conn, t, store.serialize_ros1(msg, "stylepredict_msgs/msg/TrackedAgentArray"))
+    return path
+
+
+def test_ros1_bag(tmp_path: Path) -> None:
+    tracks = synthetic_tracks(n_frames=25)
+    path = _ros1_bag(tmp_path / "drive.bag", tracks)
     res = ingest_file(path)
     expect = tracks.with_columns(pl.lit("drive").alias("episode_id")).sort(
         "episode_id", "frame", "agent_id"
@@ -696,3 +701,41 @@ def test_auto_selection_sets_a_bad_topic_aside_and_reads_the_one_left(
     assert f"UnknownSchemaError: {drawn}: topic /agents: {kind}" in line
     assert "/stylepredict/scene" not in line
     assert read_tracks(out)[0]["episode_id"].unique().to_list() == ["one_bad"]
+
+
+@pytest.mark.parametrize(
+    ("kind", "name"),
+    [
+        ("ros1", "run.log"),
+        ("ros1", "recording"),
+        ("ros1", "drive.csv"),
+        ("mcap", "export.csv"),
+        ("mcap", "export.txt"),
+    ],
+)
+def test_a_log_is_known_by_its_first_bytes_whatever_its_name(
+    tmp_path: Path, kind: str, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A ROS 1 bag not named .bag was taken for a ROS 2 bag (rosbags' rule by name) and failed
+    with "cannot open the bag: … Unrecognized storage format '.log'"; one named .csv, like an
+    MCAP named .csv or .txt, was read as a table and failed as one. They are now read as the
+    logs their first bytes say they are: ingest, inspect, and the commands' read_input."""
+    from stylepredict.ingest import read_input, write_tracks_mcap
+
+    tracks = synthetic_tracks(n_frames=25, seed=16)
+    written = tmp_path / ("written.bag" if kind == "ros1" else "written.mcap")
+    if kind == "ros1":
+        _ros1_bag(written, tracks)
+    else:
+        write_tracks_mcap(tracks, written)
+    path = written.rename(tmp_path / name)
+    out = tmp_path / "tracks.parquet"
+    code = main(["ingest", str(path), "-o", str(out)])
+    assert code == 0, capsys.readouterr().err
+    capsys.readouterr()
+    read, _ = read_tracks(out)
+    assert read.height == tracks.height
+    assert main(["inspect", str(path), "--json"]) == 0
+    (topic,) = json.loads(capsys.readouterr().out)["topics"]
+    assert topic["adapter"] == "tracked_agent_array" and topic["messages"] == 25
+    assert read_input(path).tracks.height == tracks.height
