@@ -42,10 +42,13 @@ def is_ros1_bag(path: Path) -> bool:
     """
     if path.suffix.lower() == ".bag":
         return True  # a damaged one is then refused by the ROS 1 reader, naming its magic
-    if not path.is_file():
+    try:
+        if not path.is_file():
+            return False
+        with open(path, "rb") as fh:
+            return fh.read(len(ROSBAG1_MAGIC_PREFIX)) == ROSBAG1_MAGIC_PREFIX
+    except OSError:  # unreadable: the ROS 2 reader's error says so, as before
         return False
-    with open(path, "rb") as fh:
-        return fh.read(len(ROSBAG1_MAGIC_PREFIX)) == ROSBAG1_MAGIC_PREFIX
 
 
 @dataclass(frozen=True)

@@ -387,10 +387,13 @@ def has_log_magic(path: Path) -> bool:
     (a log named ``.csv``, ``.log`` or nothing is read as the log it is)."""
     from stylepredict.ingest.bags import ROSBAG1_MAGIC_PREFIX
 
-    if not path.is_file():
+    try:
+        if not path.is_file():
+            return False
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError:  # unreadable: the reader its name picks says so, as before
         return False
-    with open(path, "rb") as fh:
-        head = fh.read(16)
     return head.startswith((MCAP_MAGIC_PREFIX, ROSBAG1_MAGIC_PREFIX))
 
 
