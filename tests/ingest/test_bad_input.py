@@ -6,6 +6,7 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 import pytest
@@ -30,6 +31,7 @@ from stylepredict.ingest import (
     write_tracks_mcap,
 )
 from stylepredict.ingest.writer import tracked_agent_array_schema, write_tracks_mcap_json
+from stylepredict.tracks import read_tracks
 
 from .ingest_helpers import synthetic_tracks
 
@@ -614,3 +616,91 @@ def test_inspect_of_a_table_points_to_ingest(tmp_path: Path, name: str) -> None:
     with pytest.raises(UnknownFormatError, match=r"a table, not a log") as info:
         inspect_report(path)
     assert f"stylepredict ingest {name} -o tracks.parquet" in str(info.value)
+
+
+def test_an_mcap_pose_topic_whose_schema_does_not_parse_is_a_warning_where_not_needed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A /tf channel whose schema does not parse beside a TrackedAgentArray topic (positions
+    fixed by definition, no pose needed): before, the file failed on /tf ("cannot build a
+    decoder"); now that is one warning line naming file and topic, and the agents are read."""
+    from stylepredict.cli import main
+
+    from .ingest_helpers import copy_mcap
+
+    src = _mcap(tmp_path, "src.mcap", n_frames=25)
+
+    def add_tf(writer: Any, _sids: Any, _summary: Any) -> Any:
+        sid = writer.register_schema(
+            "tf2_msgs/msg/TFMessage", "ros2msg", b"geometry_msgs/TransformStamped[[ transforms\n"
+        )
+        cid = writer.register_channel("/tf", "cdr", sid)
+        return lambda m: writer.add_message(cid, m.log_time, b"\x00\x01\x00\x00", m.publish_time)
+
+    path = copy_mcap(src, tmp_path / "tf.mcap", add_tf)
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "-o", str(out)]) == 0
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "/tf" in x]
+    assert line.startswith(f"WARNING {path}: topic /tf: cannot build a decoder for schema")
+    assert line.endswith(
+        "; the topic is not read (the selected topic(s) need no pose: their "
+        "positions carry no frame id)"
+    )
+    assert read_tracks(out)[0].height == 25 * 4
+
+
+def _with_bad_objects(src: Path, dst: Path, copy_agents_to: str | None = None) -> Path:
+    """``src`` (TrackedAgentArray on /stylepredict/agents) plus /objects, an ObjectArray
+    channel whose schema does not parse, and optionally a copy of the agents on another
+    topic."""
+    from .ingest_helpers import copy_mcap
+
+    def add(writer: Any, sids: Any, _summary: Any) -> Any:
+        sid = writer.register_schema(
+            "derived_object_msgs/msg/ObjectArray", "ros2msg", b"derived_object_msgs/Object[[ o\n"
+        )
+        bad = writer.register_channel("/objects", "cdr", sid)
+        again = (
+            writer.register_channel(copy_agents_to, "cdr", next(iter(sids.values())))
+            if copy_agents_to
+            else None
+        )
+
+        def after(m: Any) -> None:
+            writer.add_message(bad, m.log_time, b"\x00\x01\x00\x00", m.publish_time)
+            if again is not None:
+                writer.add_message(again, m.log_time, m.data, m.publish_time)
+
+        return after
+
+    return copy_mcap(src, dst, add)
+
+
+def test_auto_selection_sets_aside_an_mcap_topic_whose_schema_does_not_parse(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Agents and an /objects whose schema does not parse: "several topics fit an adapter"
+    before; now /objects is set aside with its reason on one warning line and the agents
+    are read. With two readable candidates left the choice stays the user's, and the error says
+    which one was set aside."""
+    from stylepredict.cli import main
+
+    src = _mcap(tmp_path, "src.mcap", n_frames=25)
+    one = _with_bad_objects(src, tmp_path / "one.mcap")
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(one), "-o", str(out)]) == 0
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "/objects" in x]
+    assert line.startswith(
+        f"WARNING {one}: topic /stylepredict/agents is read, the one readable topic of those "
+        "an adapter fits; set aside as unreadable: /objects (cannot build a decoder for schema "
+        "'derived_object_msgs/msg/ObjectArray'"
+    )
+    assert read_tracks(out)[0]["episode_id"].unique().to_list() == ["ep_test"]
+
+    two = _with_bad_objects(src, tmp_path / "two.mcap", copy_agents_to="/agents2")
+    with pytest.raises(AmbiguousTopicError) as err:
+        ingest_file(two)
+    assert str(err.value) == (
+        f"{two}: several topics fit an adapter: ['/agents2', '/stylepredict/agents'] (set "
+        "aside as unreadable: /objects); choose one with --topic"
+    )
