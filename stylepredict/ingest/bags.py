@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from stylepredict.ingest.errors import CorruptLogError, UnknownSchemaError
 
@@ -254,25 +254,46 @@ class RosBag:
 
     def topic_problems(self) -> dict[str, ConnectionProblem]:
         """topic → the problem of its first bad connection, for topics with one; or, for a
-        topic whose good connections carry different types or definitions, that (its
-        messages are decoded with one type store, which would misread the others' bytes)."""
+        topic whose good connections carry different types or field layouts, that (its
+        messages are decoded with one type store, which would misread the others' bytes).
+
+        Definitions are compared by the fields their type stores hold (names, types, array
+        lengths, nested types resolved), not by their text: two publishers built from the
+        same message with a comment or blank line apart give the same md5sum and decode
+        alike, and were refused as "different message definitions" until 2026-12-25.
+        """
         out: dict[str, ConnectionProblem] = {}
-        kinds: dict[str, dict[tuple[str, str], None]] = {}
+        layouts: dict[str, dict[tuple[str, FieldLayout | None], None]] = {}
+        n_good: dict[str, int] = {}
+        cache: dict[tuple[int, str], FieldLayout | None] = {}
         for conn in self.connections:
             if conn.id in self.problems:
                 out.setdefault(conn.topic, self.problems[conn.id])
+                continue
+            n_good[conn.topic] = n_good.get(conn.topic, 0) + 1
+            store = self._store_of[conn.id]  # shared by the connections of one definition
+            key = (id(store), conn.msgtype)
+            if key not in cache:
+                cache[key] = field_layout(store, conn.msgtype)
+            layout = cache[key]
+            layouts.setdefault(conn.topic, {})[(conn.msgtype, layout)] = None
+        for topic, seen in layouts.items():
+            # a layout that cannot be computed is no evidence of a difference: its type store
+            # then cannot decode the type either, and its messages fail naming the message
+            kinds = [(t, layout) for t, layout in seen if layout is not None]
+            if len(kinds) < 2 or topic in out:
+                continue
+            types = sorted({t for t, _layout in kinds})
+            if len(types) == 1:
+                what = f"{types[0]}: {_first_difference(kinds[0][1], kinds[1][1])}"
             else:
-                text = getattr(conn.msgdef, "data", "") or ""
-                kinds.setdefault(conn.topic, {})[(conn.msgtype, text.strip())] = None
-        for topic, seen in kinds.items():
-            if len(seen) > 1 and topic not in out:
-                types = sorted({t for t, _d in seen})
-                out[topic] = ConnectionProblem(
-                    UnknownSchemaError,
-                    f"its {len(seen)} connections carry different message definitions "
-                    f"({', '.join(types)}); one topic is decoded with one definition, so "
-                    "record them on separate topics",
-                )
+                what = ", ".join(types)
+            out[topic] = ConnectionProblem(
+                UnknownSchemaError,
+                f"its {n_good[topic]} connections carry different message definitions "
+                f"({what}); one topic is decoded with one definition, so record them on "
+                "separate topics",
+            )
         return out
 
     def typestore(self, conn: Connection) -> Typestore:
@@ -289,6 +310,64 @@ class RosBag:
     def close(self) -> None:
         """Close the bag."""
         self.reader.close()
+
+
+#: A message type's fields as its type store holds them, flattened: (path, type) in order,
+#: e.g. ``("agents[].x", "float64")``; nested types are resolved, so their names do not count.
+FieldLayout = tuple[tuple[str, str], ...]
+MAX_NESTING = 64  # nested message levels that field_layout follows (ROS types do not recurse)
+
+
+def field_layout(store: Typestore, msgtype: str) -> FieldLayout | None:
+    """The flattened fields of ``msgtype`` in ``store`` (None where the store lacks a type).
+
+    What decides how a payload decodes and what the adapters find in it: field names and
+    base types, fixed array lengths, nested types' fields. Not in it, as they do not change
+    the bytes or the decoded fields: comments, blank lines, constants, default values, string
+    and sequence bounds, nested types' names.
+    """
+    from rosbags.interfaces import Nodetype
+
+    out: list[tuple[str, str]] = []
+
+    def walk(typename: str, prefix: str, depth: int) -> None:
+        if depth > MAX_NESTING:
+            raise ValueError(f"{typename} nests deeper than {MAX_NESTING} levels")
+        _consts, fields = store.fielddefs[typename]
+        if not fields:
+            out.append((prefix.removesuffix(".") or "<message>", "{}"))  # an empty message
+        for name, desc in fields:
+            node(desc, prefix + name, depth)
+
+    def node(desc: tuple[Any, Any], path: str, depth: int) -> None:
+        nodetype, detail = desc
+        if nodetype == Nodetype.BASE:
+            out.append((path, str(detail[0])))
+        elif nodetype == Nodetype.NAME:
+            walk(str(detail), path + ".", depth + 1)
+        elif nodetype == Nodetype.ARRAY:
+            node(detail[0], f"{path}[{int(detail[1])}]", depth)
+        elif nodetype == Nodetype.SEQUENCE:
+            node(detail[0], f"{path}[]", depth)
+        else:
+            raise ValueError(f"field {path}: node type {nodetype!r}")
+
+    try:
+        walk(msgtype, "", 0)
+    except Exception:  # KeyError: a type the store lacks; ValueError: see above
+        return None
+    return tuple(out)
+
+
+def _first_difference(a: FieldLayout, b: FieldLayout) -> str:
+    """Where two field layouts first differ, in words."""
+    for (path_a, type_a), (path_b, type_b) in zip(a, b, strict=False):
+        if path_a == path_b and type_a != type_b:
+            return f"field {path_a} is {type_a} in one, {type_b} in another"
+        if path_a != path_b:
+            return f"field {path_a} in one where another has {path_b}"
+    longer = a if len(a) > len(b) else b
+    return f"field {longer[min(len(a), len(b))][0]} in one only"
 
 
 def _undefined_types(folder: Path) -> dict[str, str]:

@@ -397,11 +397,15 @@ def test_sqlite3_storage_disagreeing_with_metadata_otherwise_is_named(
     assert said in str(err.value)
 
 
-def test_a_topic_whose_connections_carry_different_definitions_is_named(tmp_path: Path) -> None:
+def test_a_topic_whose_connections_carry_different_definitions_is_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Two connections on /agents, each consistent with its own md5sum, one with x, y as
     float32 (a message edited and rebuilt between recordings). One topic is decoded with
     one type store, so before, the second connection's messages failed as "bytes do not
-    fit … Invalid string length" at message 20: the cause went unsaid."""
+    fit … Invalid string length" at message 20: the cause went unsaid. The error names the
+    first field that differs (the definitions are compared by their fields, not their text:
+    test_connections_whose_definitions_differ_only_in_text_are_read)."""
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -432,9 +436,125 @@ def test_a_topic_whose_connections_carry_different_definitions_is_named(tmp_path
         ingest_file(path)
     text = str(info.value)
     assert "topic /agents: its 2 connections carry different message definitions" in text
+    assert f"({ARRAY}: field agents[].x is float64 in one, float32 in another)" in text
     assert "\n" not in text
     (agents,) = inspect_log(path)
     assert agents.problem is not None and "different message definitions" in agents.problem
+    assert main(["ingest", str(path), "-o", str(tmp_path / "tracks.parquet")]) == 2
+    line = _failure_line(capsys.readouterr().err, "UnknownSchemaError")
+    assert f"{path}: topic /agents: its 2 connections" in line and "agents[].x" in line
+
+
+def _reliable_qos() -> list[Any]:
+    """An offered QoS profile (keep last 10, reliable): a second ROS 2 connection of the same
+    topic and type needs other QoS than the first (rosbags' writer refuses a duplicate)."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    zero = QosTime(0, 0)
+    return [
+        Qos(
+            QosHistory.KEEP_LAST,
+            10,
+            QosReliability.RELIABLE,
+            QosDurability.VOLATILE,
+            zero,
+            zero,
+            QosLiveliness.AUTOMATIC,
+            zero,
+            False,
+        )
+    ]
+
+
+@pytest.mark.parametrize(
+    ("storage", "edit"),
+    [
+        ("ros1", "comment"),
+        ("ros1", "spacing"),
+        ("ros1", "constant"),
+        ("sqlite3", "comment"),
+        ("mcap", "comment"),
+    ],
+)
+def test_connections_whose_definitions_differ_only_in_text_are_read(
+    tmp_path: Path, storage: str, edit: str
+) -> None:
+    """Two publishers on /agents, one type; the second's definition has a comment line more,
+    other spacing and an inline comment, or a constant (a generator or a comment edited
+    between builds): their fields are the same, so every message decodes alike. Before, the
+    topic check compared the definitions' text, and the ROS 1 bag failed as "its 2
+    connections carry different message definitions" (the md5sums of the first two are
+    even equal). rosbags' ROS 2 readers give each connection the first stored definition of
+    its type, so the ROS 2 bags read before too; they are here to keep it so."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from stylepredict.ingest.bags import RosBag
+
+    tracks = synthetic_tracks(n_frames=10, seed=12)
+    ros1 = storage == "ros1"
+    store = _store(ros1=ros1)
+    msgdef, digest = _definition(store, ros1, ARRAY)
+    if edit == "comment":
+        edited = "# tracked agents, republished by node B\n" + msgdef
+    elif edit == "spacing":
+        assert msgdef.count("float64 x\n") == 1
+        edited = msgdef.replace("float64 x\n", "float64   x    # [m] east\n\n")
+    else:
+        edited = "uint8 VERSION=2\n" + msgdef
+    own = get_typestore(Stores.EMPTY)
+    own.register(get_types_from_msg(edited, ARRAY))
+    edited_digest = own.generate_msgdef(ARRAY)[1] if ros1 else digest
+    assert (edited_digest == digest) == (edit != "constant")  # a constant is in the md5sum
+
+    name = "twopub.bag" if ros1 else f"twopub_{storage}"
+    path = tmp_path / name
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    writer: Any
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        writer = Writer1(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+        writer = Writer(path, version=9, storage_plugin=plugin)
+    with writer:
+        if ros1:
+            a = writer.add_connection("/agents", ARRAY, msgdef=msgdef, md5sum=digest, callerid="/a")
+            b = writer.add_connection(
+                "/agents", ARRAY, msgdef=edited, md5sum=edited_digest, callerid="/b"
+            )
+        else:
+            a = writer.add_connection("/agents", ARRAY, msgdef=msgdef, rihs01=digest)
+            b = writer.add_connection(
+                "/agents", ARRAY, msgdef=edited, rihs01=digest, offered_qos_profiles=_reliable_qos()
+            )
+        for t, msg in _messages(store, tracks, ros1=ros1):
+            writer.write(a if (t - T0) // 100_000_000 < 5 else b, t, serialize(msg, ARRAY))
+
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(path), "-o", str(out)]) == 0
+    expect = tracks.with_columns(pl.lit(path.stem).alias("episode_id")).sort(
+        "episode_id", "frame", "agent_id"
+    )
+    got = read_tracks(out)[0].sort("episode_id", "frame", "agent_id")
+    assert_frame_equal(got.select(expect.columns), expect, check_exact=False, abs_tol=1e-9)
+    (agents,) = inspect_log(path)
+    assert agents.problem is None and agents.message_count == tracks["frame"].n_unique()
+    # the mcap bag's ingest goes through the project's MCAP reader: check rosbags' route too
+    bag = RosBag(path, default_typestore=get_typestore(Stores.LATEST))
+    try:
+        assert len(bag.connections) == 2 and bag.problems == {} and bag.topic_problems() == {}
+    finally:
+        bag.close()
 
 
 def test_a_sqlite3_bag_with_an_unknown_definition_says_so_and_how_to_read_it(
