@@ -370,16 +370,23 @@ def _first_difference(a: FieldLayout, b: FieldLayout) -> str:
     return f"field {longer[min(len(a), len(b))][0]} in one only"
 
 
-def _undefined_types(folder: Path) -> dict[str, str]:
+def _undefined_types(path: Path) -> dict[str, str]:
     """type → encoding of the rows of a sqlite3 bag's ``message_definitions`` whose encoding
     rosbags cannot read (rosbag2 writes ``unknown`` with an empty definition where it found
-    none): rosbags' reader fails on them with a bare ``KeyError``."""
+    none): rosbags' reader fails on them with a bare ``KeyError``.
+
+    ``path``: a bag folder (its ``.db3`` files) or a bare storage file, which ``BagLog`` reads
+    as well (the folder alone was looked into until 2026-12-25, so a bare ``.db3`` gave the
+    bare ``KeyError: 'unknown'``).
+    """
     import sqlite3
 
     out: dict[str, str] = {}
-    for db3 in sorted(folder.glob("*.db3")) if folder.is_dir() else []:
+    files = sorted(path.glob("*.db3")) if path.is_dir() else [path] if path.is_file() else []
+    for db3 in files:
         try:
-            con = sqlite3.connect(f"file:{db3}?mode=ro", uri=True)
+            # as a URI (read-only): percent-encoded, so a '?' or '#' in the name is no query
+            con = sqlite3.connect(f"{db3.resolve().as_uri()}?mode=ro", uri=True)
             try:
                 rows = con.execute(
                     "SELECT topic_type, encoding FROM message_definitions "

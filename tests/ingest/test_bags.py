@@ -557,13 +557,16 @@ def test_connections_whose_definitions_differ_only_in_text_are_read(
         bag.close()
 
 
+@pytest.mark.parametrize("given", ["folder", "bare_db3"])
 def test_a_sqlite3_bag_with_an_unknown_definition_says_so_and_how_to_read_it(
-    tmp_path: Path,
+    tmp_path: Path, given: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """rosbag2 writes ``encoding = 'unknown'`` (and no definition) where it could not find a
     type's definition while recording; rosbags' reader then fails on the whole bag with a
     bare ``KeyError: 'unknown'``, which was all the error said. Now it names the type and the
-    workaround, and the workaround it gives reads the other topics."""
+    workaround, and the workaround it gives reads the other topics. Given as the bag folder
+    or as its bare ``.db3`` (which ``ingest`` reads too): the bare file still said only
+    ``cannot open the bag: KeyError: 'unknown'`` until the file itself was looked into."""
     import shutil
 
     tracks = synthetic_tracks(n_frames=25, seed=10)
@@ -578,11 +581,15 @@ def test_a_sqlite3_bag_with_an_unknown_definition_says_so_and_how_to_read_it(
         con.commit()
     finally:
         con.close()
-    with pytest.raises(CorruptLogError) as info:
-        ingest_file(bag, topic="/agents")
-    text = str(info.value)
+    target = bag if given == "folder" else db3
+    out = tmp_path / "tracks.parquet"
+    assert main(["ingest", str(target), "--topic", "/agents", "-o", str(out)]) == 2
+    text = _failure_line(capsys.readouterr().err, "CorruptLogError")
+    assert f"{target}: cannot open the bag: " in text
     assert "no message definition for visualization_msgs/msg/MarkerArray" in text
-    assert "message_definitions.encoding 'unknown'" in text and "\n" not in text
+    assert "message_definitions.encoding 'unknown'" in text
+    with pytest.raises(CorruptLogError, match="no message definition for"):
+        ingest_file(target, topic="/agents")
     statement = text.split("on a copy, ", 1)[1].removesuffix(" lets the other topics be read")
     copy = shutil.copytree(bag, tmp_path / "copy")
     (db3,) = copy.glob("*.db3")
@@ -592,7 +599,9 @@ def test_a_sqlite3_bag_with_an_unknown_definition_says_so_and_how_to_read_it(
         con.commit()
     finally:
         con.close()
-    assert ingest_file(copy, topic="/agents").tracks.height == tracks.height
+    fixed = copy if given == "folder" else db3
+    assert main(["ingest", str(fixed), "--topic", "/agents", "-o", str(out)]) == 0
+    assert read_tracks(out)[0].height == tracks.height
 
 
 TF = "tf2_msgs/msg/TFMessage"
