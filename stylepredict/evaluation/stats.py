@@ -1,11 +1,13 @@
-"""Uncertainty of a score: episode bootstrap, paired bootstrap, label permutation, effect sizes.
+"""Uncertainty of a score: episode bootstrap, paired comparison, label permutation, effect sizes.
 
 - ``bootstrap_ci``: the percentile interval of weighted (balanced) accuracy when whole
   episodes are resampled with replacement (agents of one episode are not independent).
 - ``paired_bootstrap``: the difference of two predictions' weighted accuracies on the same
-  resampled episodes, with its interval and a two-sided bootstrap p-value
-  2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)); undefined (NaN) with fewer than ``MIN_PAIRED_EPISODES``
-  episodes or when every resample gives the same non-zero difference (``paired_judgeable``).
+  resampled episodes, with its interval, and the two-sided p-value of a paired
+  randomization test (``paired_swap_p``: which prediction is which swapped within each
+  episode, exact over all 2ⁿ swaps up to ``EXACT_SWAP_EPISODES`` episodes); both undefined
+  (NaN) with fewer than ``MIN_PAIRED_EPISODES`` episodes or when every resample gives the
+  same non-zero difference (``paired_judgeable``).
 - ``mean_ci``: the percentile interval of a mean when its values (e.g. one per evaluation
   episode) are resampled with replacement.
 - ``permutation_test``: refits the whole procedure on permuted labels; p = (1 + #null scores
@@ -32,6 +34,9 @@ DEFAULT_LEVEL = 0.95  # coverage of the intervals
 #: p falls to its 1/R floor whenever both episodes lean one way, where the exact sign test of
 #: two agreeing episodes gives p = 0.5. (A Student t interval likewise needs n ≥ 2 with spread.)
 MIN_PAIRED_EPISODES = 3
+#: Up to this many episodes the paired p enumerates every swap (2ⁿ ≤ 4096 patterns); beyond,
+#: it draws ``n_resamples`` random ones.
+EXACT_SWAP_EPISODES = 12
 PermutationScheme = Literal["all", "within-episode"]
 
 
@@ -159,8 +164,10 @@ def paired_bootstrap(
     """Weighted accuracy of ``pred_a`` minus that of ``pred_b`` on the same episode resamples.
 
     Returns:
-        ``diff`` (on the full data), ``ci_low``, ``ci_high`` and ``p_value`` (two-sided,
-        2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)), between 1 / ``n_resamples`` and 1), ``n_episodes`` and
+        ``diff`` (on the full data), ``ci_low``, ``ci_high`` (the episode bootstrap's
+        percentile interval), ``p_value`` (two-sided, ``paired_swap_p``: no smaller than
+        2 / 2ⁿ for n episodes, so 0.25 with 3 and 0.125 with 4; a bootstrap p fell to its
+        1 / R floor whenever the few episodes leaned one way), ``n_episodes`` and
         ``not_judged`` (None, or why not). The interval and p are NaN (too few to judge,
         ``paired_judgeable``) with fewer than
         ``MIN_PAIRED_EPISODES`` episodes, or when every resample gives the same non-zero
@@ -185,9 +192,52 @@ def paired_bootstrap(
     if why_not is not None:
         return {**out, "ci_low": math.nan, "ci_high": math.nan, "p_value": math.nan}
     low, high = np.quantile(d, [alpha, 1.0 - alpha])
-    # a resampled share of 0 means "below 1 / R", not 0: the resolution bounds the p-value
-    p = min(1.0, max(2.0 * min(float((d <= 0).mean()), float((d >= 0).mean())), 1.0 / n_resamples))
+    p = paired_swap_p(sa, ca, cb, n_resamples=n_resamples, seed=seed)
     return {**out, "ci_low": float(low), "ci_high": float(high), "p_value": p}
+
+
+def paired_swap_p(
+    support: np.ndarray,
+    correct_a: np.ndarray,
+    correct_b: np.ndarray,
+    n_resamples: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> float:
+    """Two-sided p of a paired randomization test of two predictions' weighted accuracies.
+
+    Under the null hypothesis the two predictions are exchangeable within each episode, so
+    each episode's correct counts may be swapped between them. p is the share of swap
+    patterns whose |difference| (pooled over episodes, as the observed one) reaches the
+    observed |difference|: over all 2ⁿ patterns for n ≤ ``EXACT_SWAP_EPISODES`` episodes
+    (exact; the pattern that swaps nothing and the one that swaps all count, so p ≥ 2 / 2ⁿ),
+    else (1 + hits) / (1 + ``n_resamples``) over random patterns.
+
+    Args:
+        support: per episode and class, the agents of that true class.
+        correct_a: per episode and class, those ``a`` predicted right.
+        correct_b: the same for ``b``.
+        n_resamples: random patterns beyond ``EXACT_SWAP_EPISODES`` episodes.
+        seed: their seed.
+    """
+    n = support.shape[0]
+    if n <= EXACT_SWAP_EPISODES:
+        swap = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1).astype(float)
+    else:
+        rng = np.random.default_rng([seed, 1])
+        swap = rng.integers(0, 2, size=(n_resamples, n)).astype(float)
+    keep = 1.0 - swap
+    total = np.broadcast_to(support.sum(0), (swap.shape[0], support.shape[1]))
+    d = _balanced(total, keep @ correct_a + swap @ correct_b) - _balanced(
+        total, keep @ correct_b + swap @ correct_a
+    )
+    observed = abs(
+        float(_balanced(support.sum(0), correct_a.sum(0)))
+        - float(_balanced(support.sum(0), correct_b.sum(0)))
+    )
+    hits = int((np.abs(d) >= observed - 1e-12).sum())
+    if n <= EXACT_SWAP_EPISODES:
+        return hits / int(swap.shape[0])
+    return (1 + hits) / (1 + int(swap.shape[0]))
 
 
 def paired_judgeable(n_episodes: int, resampled: np.ndarray) -> str | None:

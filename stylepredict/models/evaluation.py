@@ -11,9 +11,10 @@ Protocol (SPEC §7):
 - With a test set: every row is fitted (with the inner search) on the whole training set and
   scored once on the test set.
 - Uncertainty on every row: an episode-bootstrap 95 % interval of weighted accuracy
-  (``n_bootstrap`` resamples), a paired episode bootstrap against the best baseline
-  (``BASELINES``), and a label-permutation p-value from refitting the row on ``permutation_rounds``
-  permuted label vectors (across all agents by default). The permuted refits reuse the
+  (``n_bootstrap`` resamples), the difference to the best baseline (``BASELINES``) with a
+  paired episode-bootstrap interval and a paired randomization p (``stats.paired_swap_p``),
+  and a label-permutation p-value from refitting the row on ``permutation_rounds`` permuted
+  label vectors (across all agents by default). The permuted refits reuse the
   hyper-parameters each fold chose on the true labels. Torch rows (mlp, rnn) are refitted only
   when ``permute_torch`` is set (their p-value is otherwise null, with the reason).
 - No confound by default: the observation-length columns
@@ -94,7 +95,7 @@ PERMUTATION_CHUNKS = 8
 #: Fewest permutations per task, by estimator: each svm task computes its folds' kernel
 #: matrices once (``_refit.svm_permuted_predictions``), seconds at the paper's sizes.
 MIN_CHUNK: dict[str, int] = {"svm": 10}
-#: Rows that are baselines: each other row is compared (paired bootstrap) with the best of them.
+#: Rows that are baselines: each other row is compared (paired) with the best of them.
 BASELINES: tuple[str, ...] = ("cheung", "dane", "dane_graph", "ref_length", "ref_speed", "majority")
 #: Estimators whose permuted refits are skipped unless asked for (minutes per 200 refits).
 TORCH_ESTIMATORS = ("mlp", "rnn")

@@ -401,7 +401,9 @@ def _paper_tables(
             if p.permutation_rounds
             else f"not run in preset {p.name!r}"
         )
-        + "; vs_baseline: paired episode bootstrap against the best baseline row; "
+        + "; vs_baseline: the difference to the best baseline row, its paired episode-bootstrap "
+        "interval and the p of a paired randomization test (predictions swapped within "
+        "episodes); "
         "observation-length columns dropped from every input; "
         + (
             f"StylePredict rows read feature set {feature_set!r}; "

@@ -88,6 +88,65 @@ def test_paired_bootstrap_with_too_few_episodes_judges_nothing() -> None:
     assert 0.0 < spread["p_value"] <= 1.0
 
 
+def _swap_reference(y: np.ndarray, a: np.ndarray, b: np.ndarray, groups: np.ndarray) -> float:
+    """The exact paired randomization p by brute force: every way of swapping ``a`` and
+    ``b`` within episodes, each scored by scikit-learn on the swapped rows."""
+    import itertools
+
+    names = np.unique(groups)
+    observed = abs(balanced_accuracy_score(y, a) - balanced_accuracy_score(y, b))
+    hits = 0
+    for pattern in itertools.product([False, True], repeat=names.size):
+        pa, pb = a.copy(), b.copy()
+        for name, swapped in zip(names, pattern, strict=True):
+            if swapped:
+                rows = groups == name
+                pa[rows], pb[rows] = b[rows], a[rows]
+        d = balanced_accuracy_score(y, pa) - balanced_accuracy_score(y, pb)
+        hits += abs(d) >= observed - 1e-12
+    return hits / 2**names.size
+
+
+@pytest.mark.parametrize("misses", [[0, 1, 2], [1, 2, 1, 0], [0, 1, 2, 1, 2, 1]])
+def test_the_paired_p_is_the_exact_swap_test(misses: list[int]) -> None:
+    """Few episodes that all lean one way: the bootstrap's p fell to its 1/R floor (0.001 on
+    the README's 4 episodes); the swap test's cannot fall below 2 / 2ⁿ."""
+    y, a, b, groups = _episodes(misses)
+    out = paired_bootstrap(y, a, b, groups, LABELS, n_resamples=1000, seed=0)
+    assert out["p_value"] == pytest.approx(_swap_reference(y, a, b, groups))
+    assert out["p_value"] >= 2 / 2 ** len(misses)
+
+
+def test_the_paired_p_of_many_episodes_draws_random_swaps() -> None:
+    """14 episodes (beyond the exact enumeration): random swaps estimate the exact p."""
+    from stylepredict.evaluation.stats import EXACT_SWAP_EPISODES
+
+    rng = np.random.default_rng(4)
+    misses = list(rng.integers(0, 3, size=14))
+    misses[0] = 0  # some episodes where b is as good as a
+    y, a, b, groups = _episodes(misses)
+    assert len(misses) > EXACT_SWAP_EPISODES
+    # a wrong on every 5th agent, b on some conservative ones too: a p far from 0 and 1
+    other = np.where(y == "aggressive", "conservative", "aggressive")
+    a = np.where(np.arange(a.size) % 5 == 0, other, a)
+    b = np.where((np.arange(b.size) % 9 == 0) & (y == "conservative"), "aggressive", b)
+    # the exact p, row by row over all 2¹⁴ patterns (scikit-learn per pattern takes a minute)
+    names, episode = np.unique(groups, return_inverse=True)
+    patterns = ((np.arange(2**names.size)[:, None] >> np.arange(names.size)) & 1).astype(bool)
+    swapped = patterns[:, episode]  # (pattern, row)
+    right_a, right_b = np.where(swapped, b == y, a == y), np.where(swapped, a == y, b == y)
+
+    def balanced(right: np.ndarray) -> np.ndarray:
+        return np.mean([right[:, y == c].mean(axis=1) for c in LABELS], axis=0)
+
+    d = balanced(right_a) - balanced(right_b)
+    observed = abs(balanced_accuracy_score(y, a) - balanced_accuracy_score(y, b))
+    assert abs(d[0]) == pytest.approx(observed)  # pattern 0 swaps nothing
+    exact = float(np.mean(np.abs(d) >= observed - 1e-12))
+    out = paired_bootstrap(y, a, b, groups, LABELS, n_resamples=4000, seed=1)
+    assert 0.1 < exact < 0.3 and out["p_value"] == pytest.approx(exact, abs=0.02)
+
+
 def _centroid_cv(X: np.ndarray, groups: np.ndarray) -> object:
     """A cheap refit-per-permutation score: 3-fold grouped nearest-centroid balanced accuracy."""
     names = np.unique(groups)
