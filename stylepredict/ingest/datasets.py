@@ -58,8 +58,10 @@ from stylepredict.tracks import (
     cut_last_row,
     dataset_layout,
     drop_repeated_rows,
+    long_row,
     read_csv_raw,
     resample_with_origins,
+    short_row,
     validate_tracks,
 )
 
@@ -142,6 +144,9 @@ def _header(path: Path, skip_blank: bool = False) -> list[str]:
     return line.split()
 
 
+_MORE_FIELDS = "more fields"  # polars' error for a row longer than the header
+
+
 def _read(path: Path, **kw: object) -> pl.DataFrame:
     """A dataset's CSV, each column's type inferred from its first 10,000 rows, or from all of
     them where those do not hold (a column written ``0`` for its first 10,000 rows and
@@ -151,13 +156,25 @@ def _read(path: Path, **kw: object) -> pl.DataFrame:
     try:
         try:  # the first 10,000 rows' types, and all rows' where those do not hold (5-8x slower)
             df = pl.read_csv(path, infer_schema_length=10000, **kw)  # type: ignore[arg-type]
-        except pl.exceptions.ComputeError:
+        except pl.exceptions.ComputeError as exc:
+            if _MORE_FIELDS in str(exc):
+                raise  # a row longer than the header: no type inference reads it
             df = pl.read_csv(path, infer_schema_length=None, **kw)  # type: ignore[arg-type]
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
+        # polars' error for a row with more fields than the header names no row
+        if _MORE_FIELDS in str(exc) and (long := long_row(path)) is not None:
+            raise DatasetFormatError(long.reason, file=str(path), message_index=long.row) from exc
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
-    if (cut := cut_last_row(path, df.width, df.height)) is not None:
+    # a row with fewer fields, which polars pads with nulls: a cut last row, or one inside
+    short = short_row(path, df)
+    cut = cut_last_row(path, df.width, df.height)
+    if cut is not None and (short is None or short.row >= cut[0]):
         raise DatasetFormatError(cut[1], file=str(path), message_index=cut[0])
+    if short is not None:
+        raise DatasetFormatError(
+            short.reason, file=str(path), message_index=short.row, field=short.field
+        )
     stripped = [c.strip() for c in df.columns]
     if twice := sorted(n for n, k in Counter(stripped).items() if k > 1):
         raise DatasetFormatError(f"column {twice[0]!r} is in the header twice", file=str(path))

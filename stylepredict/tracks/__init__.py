@@ -10,14 +10,16 @@
   extrapolating; velocities by finite differences where the source has none.
 - ``io``: Parquet with the episode metadata (rate, source file, topic, content hash) in the
   file's key-value metadata under ``stylepredict.episodes``; the generic CSV; content hashes.
+- ``csv_rows``: a text table's rows with fewer or more fields than its header (a cut last
+  row, a short or long row inside), named by line for the CSV and dataset readers.
 """
 
 from __future__ import annotations
 
+from stylepredict.tracks.csv_rows import RowMisfit, cut_last_row, long_row, short_row
 from stylepredict.tracks.io import (
     DATASET_LAYOUTS,
     content_hash,
-    cut_last_row,
     dataset_layout,
     drop_repeated_rows,
     frame_hash,
@@ -65,6 +67,7 @@ __all__ = [
     "DropReport",
     "EpisodeMeta",
     "OnInvalid",
+    "RowMisfit",
     "check_agent_counts",
     "conform_tracks",
     "content_hash",
@@ -75,12 +78,14 @@ __all__ = [
     "empty_tracks",
     "episode_rates",
     "frame_hash",
+    "long_row",
     "read_csv_raw",
     "read_episode_metadata",
     "read_tracks",
     "read_tracks_with_origins",
     "resample",
     "resample_with_origins",
+    "short_row",
     "validate_raw",
     "validate_tracks",
     "write_tracks",

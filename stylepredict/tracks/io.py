@@ -12,6 +12,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.errors import TracksError
+from stylepredict.tracks.csv_rows import cut_last_row, long_row, short_row
 from stylepredict.tracks.resample import episode_rates, resample_with_origins
 from stylepredict.tracks.schema import (
     DEFAULT_MAX_GAP_S,
@@ -226,60 +227,7 @@ def partial_dataset_layout(columns: Iterable[str]) -> str | None:
     return None
 
 
-_TAIL_BYTES = 1 << 16  # the end of a table read to find its last row
-
-
-def cut_last_row(
-    path: str | Path, n_fields: int, n_rows: int, separator: str = ","
-) -> tuple[int, str] | None:
-    """The last data row (0-based) and why it looks cut short; ``None`` if it does not.
-
-    A copy or download that ended early leaves a last row with fewer fields than the header,
-    which a CSV parser pads with empty fields (polars does); the row before it has them all
-    (a file whose rows are all short is ragged, not cut). Only the last row is looked at
-    (one read of the file's end, whatever its size): a short row inside the table is a hand
-    edit, not a cut, and an empty field it leaves in a column that is read is an error there.
-    A cut inside the last field cannot be told from a complete row.
-
-    Args:
-        path: the table.
-        n_fields: the header's field count.
-        n_rows: the rows polars read (a blank line is a row of nulls to polars).
-        separator: the field separator.
-
-    Returns:
-        The row's index among the rows read (its line is that + 2) and a sentence.
-    """
-    if n_rows == 0 or n_fields < 2:
-        return None
-    with open(path, "rb") as fh:
-        size = fh.seek(0, 2)
-        fh.seek(max(0, size - _TAIL_BYTES))
-        tail = fh.read()
-    lines = tail.splitlines()
-    blank_after = 0  # blank lines after the last row: rows of nulls to polars
-    while lines and not lines[-1].strip():
-        lines.pop()
-        blank_after += 1
-    if not lines or (len(lines) == 1 and size > len(tail)) or lines[-1].count(b'"') % 2:
-        return None  # a last row longer than the window, or inside a quoted field
-    import csv
-
-    def count(line: bytes) -> int:
-        text = line.decode("utf-8", errors="replace")
-        return len(next(csv.reader([text], delimiter=separator), []))
-
-    fields = count(lines[-1])
-    if fields >= n_fields:
-        return None
-    # only a short last row after a full one is a cut: in a ragged file (a header with a
-    # trailing comma, an optional last column every row leaves out) every row is short
-    if len(lines) < 2 or lines[-2].count(b'"') % 2 or count(lines[-2]) < n_fields:
-        return None
-    return n_rows - blank_after - 1, (
-        f"the last row has {fields} of the header's {n_fields} fields: the file looks cut "
-        "short (a copy or download that ended early?); remove that row to read the rest"
-    )
+_MORE_FIELDS = "more fields"  # polars' error for a row longer than the header
 
 
 def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
@@ -318,10 +266,20 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
         ids = {*CSV_ALIASES["agent_id"], *CSV_ALIASES["episode_id"]}
         as_text = {c: pl.String for c in header if c.lower().strip() in ids}
         df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
-        if (cut := cut_last_row(path, len(header), df.height)) is not None:
-            raise TracksError(f"line {cut[0] + 2}: {cut[1]}", source=str(path))
-    except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
+    except pl.exceptions.PolarsError as exc:
+        # a row with more fields than the header: polars' error names no row
+        if _MORE_FIELDS in str(exc) and (long := long_row(path)) is not None:
+            raise TracksError(f"line {long.line}: {long.reason}", source=str(path)) from exc
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
+    # a row with fewer fields, which polars pads with nulls: a cut last row, or one inside
+    short = short_row(path, df)
+    cut = cut_last_row(path, len(header), df.height)
+    if cut is not None and (short is None or short.row >= cut[0]):
+        raise TracksError(f"line {cut[0] + 2}: {cut[1]}", source=str(path))
+    if short is not None:
+        raise TracksError(f"line {short.line}: {short.reason}", source=str(path), field=short.field)
     lower = {c.lower().strip(): c for c in df.columns}
     renames: dict[str, str] = {}
     for canon, aliases in CSV_ALIASES.items():

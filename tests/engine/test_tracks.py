@@ -347,6 +347,29 @@ def test_a_csv_column_that_is_not_numeric_is_named_with_its_row(tmp_path: Path) 
         read_tracks(csv)
 
 
+def test_a_csv_row_short_or_long_of_fields_is_named_with_its_line(tmp_path: Path) -> None:
+    """The commands that read a generic CSV themselves (``read_tracks``: detect, features,
+    ...): a row without its last field read as an agent of type unknown (polars pads it
+    with nulls), a row with one field too many failed as "found more fields than defined in
+    'Schema'"; each is named by file, line and field."""
+    rows = [f"{a},{f / 10:.1f},{f + 10 * (a == 'b')}.0,3.5,car" for f in range(20) for a in "ab"]
+    csv = tmp_path / "short.csv"
+    lines = ["agent_id,t,x,y,agent_type", *rows]
+    lines[6] = lines[6].removesuffix(",car")
+    csv.write_text("\n".join(lines) + "\n")
+    with pytest.raises(
+        TracksError,
+        match=r"short\.csv, field 'agent_type': line 7: the row has 4 of the header's 5 fields",
+    ):
+        read_tracks(csv)
+    lines[6] += ",car,car"
+    csv.write_text("\n".join(lines) + "\n")
+    with pytest.raises(
+        TracksError, match=r"short\.csv: line 7: the row has 6 fields and the header 5: field 6"
+    ):
+        read_tracks(csv)
+
+
 def test_blank_lines_in_a_csv_are_no_samples(tmp_path: Path) -> None:
     """A blank line (at the end, between blocks) was a row of nulls: "dropped 1 implausible
     sample(s) of 5 (20 %) … null agent id", a warning for nothing."""

@@ -628,6 +628,122 @@ def test_a_ragged_table_is_not_taken_for_a_cut_one(tmp_path: Path, head: str) ->
     assert ingest_file(path).tracks.height == 60
 
 
+def _table(layout: str) -> tuple[str, list[str]]:
+    """A small valid table in ``layout``'s own columns: its file name and lines (header
+    first, every row with every field)."""
+    if layout == "argoverse":
+        head, row = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME", "{t},{a}-0000,AV,{x},3.5,PIT"
+        name = "12345.csv"
+    elif layout == "interaction":
+        head, row = "track_id,frame_id,timestamp_ms,agent_type,x,y", "{a},{f},{ms},car,{x},3.5"
+        name = "vehicle_tracks_000.csv"
+    elif layout == "highd":
+        head = "frame,id,x,y,width,height,xVelocity,yVelocity,xAcceleration,yAcceleration,laneId"
+        row, name = "{f},{n},{x},20.0,4.0,2.0,30.0,0.0,0,0,{n}", "01_tracks.csv"
+    elif layout == "ngsim":
+        from stylepredict.ingest.datasets import NGSIM_COLUMNS
+
+        head = ",".join(NGSIM_COLUMNS)
+        row = "{n},{f},20,{gt},6.0,{x},0,0,14.5,6.0,2,40.0,0,{n},0,0,1.5,0.5"
+        name = "trajectories-0750am.csv"
+    else:
+        head, row, name = "episode_id,agent_id,t,x,y,agent_type", "e1,{a},{t},{x},3.5,car", "t.csv"
+    rows = [
+        row.format(
+            t=round(0.1 * f, 1),
+            a=a,
+            n=1 + (a == "b"),
+            f=f,
+            ms=100 * f,
+            gt=1113433135300 + 100 * f,
+            x=f + 10 * (a == "b"),
+        )
+        for f in range(1, 30)
+        for a in "ab"
+    ]
+    return name, [head, *rows]
+
+
+_LAYOUTS = ["argoverse", "interaction", "highd", "ngsim", "generic"]
+
+
+@pytest.mark.parametrize("dropped", [1, 3])
+@pytest.mark.parametrize("layout", _LAYOUTS)
+def test_a_short_row_inside_a_table_is_named_not_padded(
+    tmp_path: Path, layout: str, dropped: int
+) -> None:
+    """A row with fewer fields than the header in the middle of a table (a field left out, a
+    row broken over two lines) was padded with nulls by polars: without its last field it
+    passed silently (Argoverse's CITY_NAME, NGSIM's Time_Headway, the generic agent_type
+    read as unknown), without more it failed as a missing value of an agent, naming no line.
+    Now it is named: file, line, the fields it lacks."""
+    name, lines = _table(layout)
+    header = lines[0].split(",")
+    lines[7] = ",".join(lines[7].split(",")[:-dropped])  # line 8
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises((DatasetFormatError, InvalidTracksError)) as info:
+        ingest_file(path)
+    text = str(info.value)
+    first = header[-dropped]
+    assert str(path) in text and "line 8: " in text, text
+    assert f"field {first}: " in text or f"field {first!r}" in text, text
+    assert f"the row has {len(header) - dropped} of the header's {len(header)} fields" in text
+    assert f"without {', '.join(header[-dropped:])} " in text, text
+    assert "\n" not in text
+
+
+@pytest.mark.parametrize("layout", _LAYOUTS)
+def test_a_row_with_more_fields_than_the_header_is_named(tmp_path: Path, layout: str) -> None:
+    """polars refuses a row longer than the header with "found more fields than defined in
+    'Schema'", which names neither line nor counts; a separator too many is found and named."""
+    name, lines = _table(layout)
+    n = len(lines[0].split(","))
+    lines[11] += ",9"  # line 12
+    lines[20] += ",,"  # line 21: a later, longer one (only the first is named)
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises((DatasetFormatError, InvalidTracksError)) as info:
+        ingest_file(path)
+    text = str(info.value)
+    assert str(path) in text and "Schema" not in text, text
+    assert (
+        f"line 12: the row has {n + 1} fields and the header {n}: field {n + 1} has no column ("
+        in text
+    ), text
+
+
+@pytest.mark.parametrize(("layout", "optional"), [("argoverse", 1), ("generic", 1), ("ngsim", 2)])
+def test_empty_cells_at_a_rows_end_are_no_short_row(
+    tmp_path: Path, layout: str, optional: int
+) -> None:
+    """Rows whose last cells are empty but written (``,,``; a quoted ``""`` is an empty
+    string to polars) have every field: the check reads those lines (the last column has
+    empty cells) and lets them be, CRLF line ends included. The rows of a ragged table all
+    leave the same columns out (optional ones no row writes): read as before."""
+    name, lines = _table(layout)
+    for i in range(3, len(lines), 4):
+        cells = lines[i].split(",")
+        lines[i] = ",".join([*cells[:-optional], *([""] * (optional - 1)), '""' * (i % 8 == 3)])
+    path = tmp_path / name
+    path.write_text("\r\n".join(lines) + "\r\n")
+    assert ingest_file(path).tracks["agent_id"].n_unique() == 2
+    ragged = [lines[0], *(",".join(r.split(",")[:-optional]) for r in lines[1:])]
+    path.write_text("\n".join(ragged) + "\n")
+    assert ingest_file(path).tracks["agent_id"].n_unique() == 2
+
+
+def test_a_row_shorter_than_a_ragged_tables_other_rows_is_named(tmp_path: Path) -> None:
+    # the rows of a ragged table (header with a trailing comma) have 5 fields; one with 4
+    # lacks y, which the others fill
+    rows = [f"e1,{a},{f / 10:.1f},{f + 10 * (a == 'b')}.0,3.5" for f in range(30) for a in "ab"]
+    rows[9] = "e1,b,0.4,14.0"  # line 11
+    path = tmp_path / "ragged.csv"
+    path.write_text("\n".join(["episode_id,agent_id,t,x,y,", *rows]) + "\n")
+    with pytest.raises(InvalidTracksError, match=r"ragged\.csv, field 'y': line 11: the row has 4"):
+        ingest_file(path)
+
+
 @pytest.mark.parametrize("name", ["12345.csv.gz", "12345.csv"])
 def test_a_gzip_compressed_table_is_named_as_such(tmp_path: Path, name: str) -> None:
     # not read (decompress it first); before: "unknown input format '.gz'" and, for a
