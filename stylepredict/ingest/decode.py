@@ -20,11 +20,12 @@ from stylepredict.ingest.errors import (
     MissingEgoPoseError,
     MissingFieldError,
     RepeatedIdError,
+    UnknownSchemaError,
 )
 from stylepredict.ingest.frames import FrameTree, frames_needing_pose
 from stylepredict.ingest.observations import Observations
 from stylepredict.ingest.selection import _Selection
-from stylepredict.ingest.sources import LogReader
+from stylepredict.ingest.sources import ChannelRefused, LogReader
 from stylepredict.tracks import (
     DropReport,
 )
@@ -202,7 +203,7 @@ def _decode_all(
     counters = dict.fromkeys(decoders, 0)
     episode_ids: dict[str, str] = {}
     n_msgs = 0
-    for topic, log_time, data in log.iter(set(decoders)):
+    for topic, log_time, data, channel in log.iter(set(decoders)):
         if topic in pose_failures:
             continue  # a pose topic whose earlier message failed: set aside
         i = counters[topic]
@@ -210,13 +211,15 @@ def _decode_all(
         n_msgs += 1
         dec = decoders[topic]
         try:
+            # one decoder per channel where the topic's channels carry different schemas
+            decode = dec.decode if dec.channels is None else dec.for_channel(channel)
             if topic in fns:
                 out = obs[topic]
                 if isinstance(out, _FastTopic):
                     out.add(i, log_time, data)
                 else:
                     out.log_time_ns[i] = log_time
-                    msg = dec.decode(data)
+                    msg = decode(data)
                     before = len(out)
                     try:
                         fns[topic](msg, out, i)
@@ -232,7 +235,7 @@ def _decode_all(
                     if isinstance(mep, str) and mep:
                         episode_ids.setdefault(mep, topic)
             else:
-                msg = dec.decode(data)
+                msg = decode(data)
                 if pose_kind[topic] == "tf":
                     _add_tf(tree, msg, static="static" in topic)
                 else:
@@ -246,6 +249,11 @@ def _decode_all(
             error: IngestError = MissingFieldError(
                 exc.why, file=file, topic=topic, message_index=i, field=exc.path
             )
+            if topic not in pose_kind:
+                raise error from exc
+            pose_failures[topic] = error
+        except ChannelRefused as exc:
+            error = UnknownSchemaError(str(exc), file=file, topic=topic, message_index=i)
             if topic not in pose_kind:
                 raise error from exc
             pose_failures[topic] = error

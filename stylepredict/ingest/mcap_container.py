@@ -92,6 +92,7 @@ class McapFile(Prefetching):
         self.metadata: dict[str, dict[str, str]] = {}
         self.truncated_at: int | None = None
         self.warnings: list[str] = []
+        self._scanned_ids: set[int] | None = None  # channels with messages, after a full scan
         head = self._fh.read(len(MAGIC))
         if head != MAGIC:
             raise CorruptLogError("not an MCAP file (bad magic at byte 0)", file=str(self.path))
@@ -203,10 +204,15 @@ class McapFile(Prefetching):
             return
         yield from self._linear(topics)
 
-    def _linear(self, topics: set[str] | None) -> Iterator[tuple[int, int, bytes]]:
-        """Scan the file record by record, checking the data-section CRC when it is stored."""
+    def _linear(
+        self, topics: set[str] | None, seen: set[int] | None = None
+    ) -> Iterator[tuple[int, int, bytes]]:
+        """Scan the file record by record, checking the data-section CRC when it is stored
+        (``seen``: gets the channel id of every message record, wanted or not)."""
 
         def wanted(cid: int) -> bool:
+            if seen is not None:
+                seen.add(cid)
             if topics is None:
                 return True
             ch = self.channels.get(cid)
@@ -332,5 +338,24 @@ class McapFile(Prefetching):
             ch.schema_id != 0 and ch.schema_id not in self.schemas for ch in self.channels.values()
         )
         if not self.indexed or not self.channels or schemaless:
-            for _ in self._linear(set()):
+            seen: set[int] = set()
+            for _ in self._linear(set(), seen):
                 pass
+            self._scanned_ids = seen
+
+    def channels_with_messages(self) -> set[int] | None:
+        """Ids of the channels that hold messages, where the file tells without reading a
+        chunk: the summary's statistics, else the scan of ``scan_channels``, else the chunk
+        indexes where each lists its channels; None where it does not tell."""
+        summary = self._summary
+        if summary is not None and summary.channel_message_counts is not None:
+            return {cid for cid, n in summary.channel_message_counts.items() if n}
+        if self._scanned_ids is not None:
+            return set(self._scanned_ids)
+        if (
+            self.indexed
+            and summary is not None
+            and all(c.channel_ids for c in summary.chunk_indexes)
+        ):
+            return set().union(*(ci.channel_ids for ci in summary.chunk_indexes))
+        return None

@@ -14,8 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from stylepredict.ingest.cdr import FastTrackedAgentArray, RosTypes, normalise_type_name
-from stylepredict.ingest.errors import CorruptLogError, UnknownFormatError, UnknownSchemaError
+from stylepredict.ingest.errors import (
+    CorruptLogError,
+    IngestError,
+    UnknownFormatError,
+    UnknownSchemaError,
+)
 from stylepredict.ingest.mcap_container import McapFile
+from stylepredict.ingest.mcap_records import ChannelRecord
 
 TRACKED_AGENT_ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
@@ -32,7 +38,8 @@ class TopicInfo:
         message_count: messages on the topic.
         adapter: the name of the adapter that reads it, or None.
         problem: why the topic cannot be read (a bag connection whose definition disagrees
-            with its type hash, a metadata.yaml that disagrees with the storage), or None.
+            with its type hash, a metadata.yaml that disagrees with the storage, an MCAP
+            topic whose channels carry different message types), or None.
     """
 
     topic: str
@@ -59,16 +66,48 @@ class LogInspection:
     warnings: list[str] = field(default_factory=list)
 
 
+class ChannelRefused(Exception):
+    """A message on a channel its topic cannot read (an MCAP topic whose channels carry
+    different message types, or a channel whose schema gives no decoder): the ingest loop
+    raises it as ``UnknownSchemaError`` naming the message."""
+
+
 @dataclass
 class Decoder:
     """How to turn one payload of a topic into a message object.
 
     ``fast`` is True when the payload is a ``TrackedAgentArray`` in the exact layout the
     fixed-layout CDR decoder reads (then ``decode`` is not used by the ingest loop).
+
+    ``channels`` is None where one decoder reads every channel of the topic. An MCAP topic
+    whose channels (publishers) carry different schemas has one decoder per channel id
+    there (``for_channel``), or, for a channel the topic cannot read (another message type,
+    a schema that gives no decoder) that holds no message as far as the file tells, why not:
+    its first message is refused. ``fast`` is then True only where every channel the topic
+    reads has the batch decoder's layout.
     """
 
     decode: Callable[[bytes], Any]
     fast: bool = False
+    channels: dict[int, Callable[[bytes], Any] | str] | None = None
+
+    def for_channel(self, channel: int) -> Callable[[bytes], Any]:
+        """The decoder of one channel's payloads.
+
+        Raises:
+            ChannelRefused: the topic cannot read the channel (its reason).
+            ValueError: a channel not declared when the decoders were built.
+        """
+        if self.channels is None:
+            return self.decode
+        dec = self.channels.get(channel)
+        if isinstance(dec, str):
+            raise ChannelRefused(dec)
+        if dec is None:
+            raise ValueError(
+                f"message on channel {channel}, which the topic's decoders do not know"
+            )
+        return dec
 
 
 class LogReader:
@@ -88,15 +127,17 @@ class LogReader:
         raise NotImplementedError
 
     def topic_problems(self) -> dict[str, str]:
-        """topic → why it cannot be read (a bad connection of a bag); {} when none."""
+        """topic → why it cannot be read (a bad connection of a bag, an MCAP topic whose
+        channels carry different message types); {} when none. Each is in a warning too."""
         return {}
 
     def decoder(self, topic: str) -> Decoder:
         """The decoder for a topic's payloads."""
         raise NotImplementedError
 
-    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
-        """Yield (topic, log_time_ns, payload) of the selected topics in file order."""
+    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes, int]]:
+        """Yield (topic, log_time_ns, payload, channel) of the selected topics in file order
+        (``channel``: the MCAP channel or bag connection id, for ``Decoder.for_channel``)."""
         raise NotImplementedError
 
     def fingerprint(self) -> str | None:
@@ -151,8 +192,24 @@ def _json_decode(payload: bytes) -> Any:
         raise ValueError("JSON nested too deeply") from exc
 
 
+def _type_kind(name: str) -> str:
+    """What reads a message type: its adapter's name, else the normalised type name (two
+    types of one kind are read alike: ``pkg/Type`` and ``pkg/msg/Type``, the two autoware
+    ``TrackedObjects``)."""
+    from stylepredict.ingest.adapters import find_adapter
+
+    adapter = find_adapter(name)
+    return adapter.name if adapter is not None else normalise_type_name(name)
+
+
 class McapLog(LogReader):
-    """An MCAP file: ``ros2msg``/``cdr``, ``ros1msg``/``ros1``, ``protobuf`` and JSON channels."""
+    """An MCAP file: ``ros2msg``/``cdr``, ``ros1msg``/``ros1``, ``protobuf`` and JSON channels.
+
+    A topic may have several channels (publishers), each with its own schema: each channel's
+    messages are decoded with its own schema (``decoder``). A topic whose channels that hold
+    messages carry different message types (another adapter, or none) is named in a warning
+    and in ``topic_problems``; reading it raises.
+    """
 
     def __init__(self, path: Path, verify_crcs: bool = True) -> None:
         self.path = path
@@ -163,18 +220,71 @@ class McapLog(LogReader):
         # repeat them (scan_channels tells)
         self.file.scan_channels()
         self.metadata = self.file.metadata
+        self._held = self.file.channels_with_messages()
+        self._topic_channels: dict[str, list[ChannelRecord]] = {}
+        for ch in self.file.channels.values():
+            self._topic_channels.setdefault(ch.topic, []).append(ch)
+        if self._held is None and self._mixed_types(every=True):
+            # a topic's channels carry different types and the file does not say which of
+            # them hold messages (no statistics, no message indexes): count them (this reads
+            # every chunk), so that a channel declared and never written refuses nothing
+            with contextlib.suppress(IngestError):  # damage: reading a topic reports it
+                self._held = {cid for cid, n in self.file.message_counts().items() if n}
+        self._problems = self._mixed_types()
+        for topic, problem in sorted(self._problems.items()):
+            self.warnings.append(f"WARNING {path}: topic {topic}: {problem}; the topic is not read")
 
     @property
     def truncated_at(self) -> int | None:  # type: ignore[override]
         return self.file.truncated_at
 
+    def _type_of(self, ch: ChannelRecord) -> str:
+        schema = self.file.schemas.get(ch.schema_id)
+        return schema.name if schema else ""
+
+    def _holds_messages(self, ch: ChannelRecord) -> bool:
+        """The file tells that the channel holds messages (``McapFile.channels_with_messages``)."""
+        return self._held is not None and ch.id in self._held
+
+    def _primary(self, topic: str) -> ChannelRecord:
+        """The channel that gives a topic its type: the first that holds messages (the first
+        of all where none does, or the file does not tell)."""
+        chans = self._topic_channels[topic]
+        return next((c for c in chans if self._holds_messages(c)), chans[0])
+
+    def _mixed_types(self, every: bool = False) -> dict[str, str]:
+        """topic → why it cannot be read, for the topics whose channels that hold messages
+        (``every``: whose channels) carry message types of different kinds (a channel
+        without a schema is no evidence: its decoder says what it reads)."""
+        out: dict[str, str] = {}
+        for topic, chans in self._topic_channels.items():
+            by_kind: dict[str, dict[str, list[int]]] = {}
+            for ch in chans:
+                name = self._type_of(ch)
+                if name and (every or self._holds_messages(ch)):
+                    by_kind.setdefault(_type_kind(name), {}).setdefault(name, []).append(ch.id)
+            if len(by_kind) < 2:
+                continue
+            named = {n: ids for kind in by_kind.values() for n, ids in kind.items()}
+            what = "; ".join(
+                f"{n} on channel{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))}"
+                for n, ids in named.items()
+            )
+            n_chans = sum(len(ids) for ids in named.values())
+            out[topic] = (
+                f"its {n_chans} channels carry different message types ({what}); one topic is "
+                "read with one adapter, so record them on separate topics"
+            )
+        return out
+
     def topic_types(self) -> dict[str, tuple[str, str]]:
         out: dict[str, tuple[str, str]] = {}
-        for ch in self.file.channels.values():
+        for topic in self._topic_channels:
+            ch = self._primary(topic)
             schema = self.file.schemas.get(ch.schema_id)
             name = schema.name if schema else ""
             enc = f"{schema.encoding if schema else 'none'}/{ch.message_encoding}"
-            out.setdefault(ch.topic, (name, enc))
+            out[topic] = (name, enc)
         return out
 
     def message_counts(self) -> dict[str, int]:
@@ -186,60 +296,120 @@ class McapLog(LogReader):
                 out[ch.topic] = out.get(ch.topic, 0) + n
         return out
 
+    def topic_problems(self) -> dict[str, str]:
+        return dict(self._problems)
+
     def decoder(self, topic: str) -> Decoder:
         if topic in self._decoders:
             return self._decoders[topic]
-        chans = [c for c in self.file.channels.values() if c.topic == topic]
+        chans = self._topic_channels.get(topic)
         if not chans:
             raise UnknownSchemaError("no such topic", file=str(self.path), topic=topic)
-        ch = chans[0]
+        where: dict[str, Any] = {"file": str(self.path), "topic": topic}
+        if topic in self._problems:
+            raise UnknownSchemaError(self._problems[topic], **where)
+        dec = (
+            self._channel_decoder(chans[0], where, "")
+            if len(chans) == 1
+            else self._topic_decoder(topic, chans, where)
+        )
+        self._decoders[topic] = dec
+        return dec
+
+    def _topic_decoder(
+        self, topic: str, chans: list[ChannelRecord], where: dict[str, Any]
+    ) -> Decoder:
+        """The decoder of a topic with several channels: one per distinct schema.
+
+        Channels with the same schema (name, encoding and text) share one decoder, so two
+        publishers of one message are read as one channel is. A channel of another message
+        type than the topic's, or whose schema gives no decoder, refuses the topic here where
+        the file tells that it holds messages, else at its first message (so a channel
+        declared and never written refuses nothing).
+        """
+        primary = self._primary(topic)
+        kind = _type_kind(self._type_of(primary)) if self._type_of(primary) else None
+        built: dict[tuple[Any, ...], Decoder] = {}
+        per: dict[int, Decoder | str] = {}
+        for ch in chans:
+            schema = self.file.schemas.get(ch.schema_id)
+            name = schema.name if schema else ""
+            if kind is not None and name and _type_kind(name) != kind:
+                # holds no message as far as the file tells (else _mixed_types refused it)
+                per[ch.id] = (
+                    f"channel {ch.id} carries {name}, the topic's type is "
+                    f"{self._type_of(primary)} (channel {primary.id}); one topic is read with "
+                    "one adapter, so record them on separate topics"
+                )
+                continue
+            key: tuple[Any, ...] = (ch.message_encoding,) + (
+                (schema.name, schema.encoding, schema.data) if schema is not None else ()
+            )
+            if key not in built:
+                try:
+                    built[key] = self._channel_decoder(ch, where, f"channel {ch.id}: ")
+                except UnknownSchemaError as exc:
+                    if ch is primary or self._holds_messages(ch):
+                        raise
+                    per[ch.id] = exc.reason
+                    continue
+            per[ch.id] = built[key]
+        decoders = list(built.values())
+        refused = any(isinstance(d, str) for d in per.values())
+        if len(decoders) == 1 and not refused:
+            return decoders[0]
+        fast = all(d.fast for d in decoders)
+        if fast and not refused:
+            return decoders[0]  # one layout, which the batch decoder reads on every channel
+        return Decoder(
+            decoders[0].decode,
+            fast=fast,
+            channels={cid: d if isinstance(d, str) else d.decode for cid, d in per.items()},
+        )
+
+    def _channel_decoder(self, ch: ChannelRecord, where: dict[str, Any], which: str) -> Decoder:
+        """The decoder of one channel's payloads (``which`` begins its errors' reasons)."""
         schema = self.file.schemas.get(ch.schema_id)
         menc = ch.message_encoding
-        where: dict[str, Any] = {"file": str(self.path), "topic": topic}
         try:
             if schema is None:
                 if menc == "json":
-                    dec = Decoder(_json_decode)
-                else:
-                    raise UnknownSchemaError(
-                        f"channel has no schema and message encoding {menc!r}", **where
-                    )
-            elif schema.encoding == "ros2msg" and menc == "cdr":
+                    return Decoder(_json_decode)
+                raise UnknownSchemaError(
+                    f"{which}channel has no schema and message encoding {menc!r}", **where
+                )
+            if schema.encoding == "ros2msg" and menc == "cdr":
                 text = schema.data.decode("utf-8")
                 fast = normalise_type_name(
                     schema.name
                 ) == TRACKED_AGENT_ARRAY and FastTrackedAgentArray.matches(text)
                 if fast:  # the layout is checked; rosbags' typestore only if ever asked for
-                    dec = Decoder(_lazy_cdr_decoder(schema.name, text), fast=True)
-                else:
-                    dec = Decoder(RosTypes(schema.name, text).decode_cdr)
-            elif schema.encoding == "ros1msg" and menc == "ros1":
-                dec = Decoder(RosTypes(schema.name, schema.data.decode("utf-8")).decode_ros1)
-            elif schema.encoding == "protobuf" and menc == "protobuf":
-                dec = Decoder(_protobuf_decoder(schema.name, schema.data))
-            elif schema.encoding in ("jsonschema", "") and menc == "json":
-                dec = Decoder(_json_decode)
-            else:
-                raise UnknownSchemaError(
-                    f"cannot decode schema encoding {schema.encoding!r} with message "
-                    f"encoding {menc!r}",
-                    **where,
-                )
+                    return Decoder(_lazy_cdr_decoder(schema.name, text), fast=True)
+                return Decoder(RosTypes(schema.name, text).decode_cdr)
+            if schema.encoding == "ros1msg" and menc == "ros1":
+                return Decoder(RosTypes(schema.name, schema.data.decode("utf-8")).decode_ros1)
+            if schema.encoding == "protobuf" and menc == "protobuf":
+                return Decoder(_protobuf_decoder(schema.name, schema.data))
+            if schema.encoding in ("jsonschema", "") and menc == "json":
+                return Decoder(_json_decode)
+            raise UnknownSchemaError(
+                f"{which}cannot decode schema encoding {schema.encoding!r} with message "
+                f"encoding {menc!r}",
+                **where,
+            )
         except UnknownSchemaError:
             raise
         except Exception as exc:  # protobuf/rosbags raise many kinds on a bad schema
             name = schema.name if schema else "?"
             raise UnknownSchemaError(
-                f"cannot build a decoder for schema {name!r}: {type(exc).__name__}: {exc}",
+                f"{which}cannot build a decoder for schema {name!r}: {type(exc).__name__}: {exc}",
                 **where,
             ) from exc
-        self._decoders[topic] = dec
-        return dec
 
-    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
+    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes, int]]:
         channels = self.file.channels
         for cid, log_time, data in self.file.iter_messages(topics):
-            yield channels[cid].topic, log_time, data
+            yield channels[cid].topic, log_time, data, cid
 
     def fingerprint(self) -> str | None:
         return self.file.fingerprint()
@@ -335,13 +505,13 @@ class BagLog(LogReader):
         )
         return Decoder(decode, fast=fast)
 
-    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes]]:
+    def iter(self, topics: set[str]) -> Iterator[tuple[str, int, bytes, int]]:
         for topic in sorted(topics):
             self._check_topic(topic)
         conns = [c for c in self._conns.values() if c.topic in topics]
         try:
             for conn, timestamp, raw in self.bag.messages(conns):
-                yield conn.topic, timestamp, raw
+                yield conn.topic, timestamp, raw, conn.id
         except Exception as exc:
             # the reader's own checks (e.g. a record's time differing from its index entry)
             # are bare assertions: say what they mean
