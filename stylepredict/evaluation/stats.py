@@ -7,7 +7,9 @@
   2·min(P*(Δ ≤ 0), P*(Δ ≥ 0)); undefined (NaN) with fewer than ``MIN_PAIRED_EPISODES``
   episodes or when every resample gives the same non-zero difference (``paired_judgeable``).
 - ``mean_ci``: the percentile interval of a mean when its values (e.g. one per evaluation
-  episode) are resampled with replacement.
+  episode) are resampled with replacement; with ``weights`` (e.g. the maneuvers each episode's
+  value averages) the mean of each resample is weighted, so resampling episodes gives the
+  interval of a mean over the maneuvers they hold (a cluster bootstrap).
 - ``permutation_test``: refits the whole procedure on permuted labels; p = (1 + #null scores
   ≥ observed) / (1 + R), so R permutations resolve p down to 1 / (1 + R). Labels are permuted
   across all agents by default (the honest noise floor), or within each episode.
@@ -117,6 +119,7 @@ def mean_ci(
     n_resamples: int = DEFAULT_BOOTSTRAP,
     level: float = DEFAULT_LEVEL,
     seed: int = 0,
+    weights: Sequence[float] | np.ndarray | None = None,
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean of ``values`` (each value one resampling unit).
 
@@ -125,12 +128,17 @@ def mean_ci(
         n_resamples: bootstrap resamples.
         level: coverage (0.95: the 2.5 and 97.5 percentiles).
         seed: resampling seed.
+        weights: one positive weight per unit, or None (every unit alike). Each resample's
+            statistic is then Σ k_i w_i x_i / Σ k_i w_i (k_i: the times unit i was drawn): with
+            x_i an episode's mean over its w_i maneuvers, the pooled mean over the resampled
+            episodes' maneuvers.
 
     Returns:
         (low, high); both equal the value when there is one.
 
     Raises:
-        MetricsError: no values, a non-finite value, or bad ``n_resamples`` / ``level``.
+        MetricsError: no values, a non-finite value, bad ``n_resamples`` / ``level``, or
+            weights that are not one positive finite number per value.
     """
     if n_resamples < 1 or not 0 < level < 1:
         raise MetricsError(f"need n_resamples >= 1 and 0 < level < 1, got {n_resamples}, {level}")
@@ -140,7 +148,13 @@ def mean_ci(
     if not np.isfinite(x).all():
         raise MetricsError("values to bootstrap must be finite")
     w = _resample_weights(x.size, n_resamples, seed)
-    means = (w @ x) / x.size
+    if weights is None:
+        means = (w @ x) / x.size
+    else:
+        u = np.asarray(weights, dtype=np.float64).ravel()
+        if u.shape != x.shape or not (np.isfinite(u).all() and (u > 0).all()):
+            raise MetricsError("weights must be one positive finite number per value")
+        means = (w @ (u * x)) / (w @ u)
     alpha = (1.0 - level) / 2.0
     low, high = np.quantile(means, [alpha, 1.0 - alpha])
     return float(low), float(high)

@@ -18,6 +18,16 @@ the agent lies in the window, the series is undefined there, or the series is **
 window (no peak to take: its argmax would be the window's first frame). A maneuver is
 **censored** when its span starts within ``censor_s`` (2 s) of the agent's first frame or ends
 within it of the last; summaries are given with and without the censored ones.
+
+**Paired comparison** (``paired_tde_summary``): two runs of the detector on the same episodes
+and annotations (e.g. noise-free and with centrality noise ε) do not score the same maneuvers.
+A lone agent's centrality is exactly 0, so its noise-free SLE is flat and the maneuver is
+unscored; any noise gives that series a peak, which falls where the noise happens to be
+largest. The difference of the two runs' mean TDEs then mixes the effect of noise with a
+change of population. The paired summary compares the runs on the maneuvers scored in both
+(matched by episode, agent, style and span) and gives the mean difference with a 95 %
+interval from resampling episodes (``evaluation.stats.mean_ci`` weighted by each episode's
+paired maneuvers), beside the counts scored by one run only.
 """
 
 from __future__ import annotations
@@ -36,6 +46,12 @@ from stylepredict.evaluation.annotations import (
     group_maneuvers,
 )
 from stylepredict.evaluation.scores import MetricsError
+from stylepredict.evaluation.stats import (
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_LEVEL,
+    MIN_PAIRED_EPISODES,
+    mean_ci,
+)
 
 DEFAULT_PAD_S = 2.0  # [s] padding of a maneuver's reference span on each side (SPEC §8)
 DEFAULT_CENSOR_S = 2.0  # [s] a span this close to a track's start or end is censored
@@ -286,6 +302,150 @@ def tde_summary(per_maneuver: pl.DataFrame) -> pl.DataFrame:
     rows = [_summary_row(s, per_maneuver.filter(pl.col("style") == s)) for s in STYLE_ABBREVIATIONS]
     rows.append(_summary_row("overall", per_maneuver))
     return pl.DataFrame(rows, schema=SUMMARY_SCHEMA)
+
+
+#: What identifies a maneuver in ``tde_per_maneuver`` output (two runs on the same annotations
+#: give the same maneuvers; equal keys, if any, are told apart by their order).
+MANEUVER_KEY = ("episode_id", "agent_id", "style", "start_frame", "end_frame")
+
+PAIRED_SCHEMA: dict[str, pl.DataType] = {
+    "style": pl.String(),
+    "abbreviation": pl.String(),
+    "n_paired": pl.Int64(),
+    "n_noisy_only": pl.Int64(),
+    "n_clean_only": pl.Int64(),
+    "n_paired_episodes": pl.Int64(),
+    "tde_paired_s": pl.Float64(),
+    "tde_paired_clean_s": pl.Float64(),
+    "delta_tde_s": pl.Float64(),
+    "delta_tde_ci_low_s": pl.Float64(),
+    "delta_tde_ci_high_s": pl.Float64(),
+}
+#: The columns ``paired_tde_summary`` adds beside a summary's (all but the style's names).
+PAIRED_COLUMNS = tuple(c for c in PAIRED_SCHEMA if c not in ("style", "abbreviation"))
+
+
+def _keyed(per_maneuver: pl.DataFrame) -> pl.DataFrame:
+    """The key columns, the occurrence among equal keys, ``scored`` and ``tde_s``."""
+    missing = {*MANEUVER_KEY, "scored", "tde_s"} - set(per_maneuver.columns)
+    if missing:
+        raise MetricsError(f"per-maneuver TDE table lacks column(s) {sorted(missing)}")
+    return per_maneuver.select(*MANEUVER_KEY, "scored", "tde_s").with_columns(
+        pl.int_range(pl.len()).over(list(MANEUVER_KEY)).alias("_occurrence"),
+        pl.col("scored").fill_null(False),
+    )
+
+
+def paired_maneuvers(clean: pl.DataFrame, noisy: pl.DataFrame) -> pl.DataFrame:
+    """The maneuvers scored in both runs, with both errors.
+
+    Args:
+        clean: ``tde_per_maneuver`` of the reference run (e.g. noise-free).
+        noisy: ``tde_per_maneuver`` of the other run, on the same annotations.
+
+    Returns:
+        ``MANEUVER_KEY`` columns, ``tde_clean_s`` and ``tde_s`` (the other run's), one row per
+        maneuver scored in both, in the order of ``clean``.
+
+    Raises:
+        MetricsError: a table lacks a needed column.
+    """
+    key = [*MANEUVER_KEY, "_occurrence"]
+    a = _keyed(clean).filter(pl.col("scored")).drop("scored").rename({"tde_s": "tde_clean_s"})
+    b = _keyed(noisy).filter(pl.col("scored")).drop("scored")
+    return a.join(b, on=key, how="inner", maintain_order="left").drop("_occurrence")
+
+
+def _only_in(first: pl.DataFrame, second: pl.DataFrame) -> pl.DataFrame:
+    """Maneuvers scored in ``first`` and not in ``second`` (keys and style)."""
+    key = [*MANEUVER_KEY, "_occurrence"]
+    a = _keyed(first).filter(pl.col("scored"))
+    b = _keyed(second).filter(pl.col("scored"))
+    return a.join(b, on=key, how="anti")
+
+
+def _paired_row(
+    style: str,
+    pairs: pl.DataFrame,
+    noisy_only: int,
+    clean_only: int,
+    n_resamples: int,
+    level: float,
+    seed: int,
+) -> dict[str, Any]:
+    row: dict[str, Any] = {name: None for name in PAIRED_SCHEMA}
+    row.update(
+        style=style,
+        abbreviation=STYLE_ABBREVIATIONS.get(style, "all"),
+        n_paired=pairs.height,
+        n_noisy_only=noisy_only,
+        n_clean_only=clean_only,
+    )
+    per_episode = (
+        pairs.group_by("episode_id")
+        .agg(pl.len().alias("n"), (pl.col("tde_s") - pl.col("tde_clean_s")).mean().alias("d"))
+        .sort("episode_id")
+    )
+    row["n_paired_episodes"] = per_episode.height
+    if pairs.height == 0:
+        return row
+    noisy = pairs["tde_s"].to_numpy()
+    clean = pairs["tde_clean_s"].to_numpy()
+    row["tde_paired_s"] = float(noisy.mean())
+    row["tde_paired_clean_s"] = float(clean.mean())
+    row["delta_tde_s"] = float((noisy - clean).mean())
+    if n_resamples > 0 and per_episode.height >= MIN_PAIRED_EPISODES:
+        row["delta_tde_ci_low_s"], row["delta_tde_ci_high_s"] = mean_ci(
+            per_episode["d"].to_numpy(),
+            n_resamples=n_resamples,
+            level=level,
+            seed=seed,
+            weights=per_episode["n"].cast(pl.Float64).to_numpy(),
+        )
+    return row
+
+
+def paired_tde_summary(
+    clean: pl.DataFrame,
+    noisy: pl.DataFrame,
+    n_resamples: int = DEFAULT_BOOTSTRAP,
+    level: float = DEFAULT_LEVEL,
+    seed: int = 0,
+) -> pl.DataFrame:
+    """Two runs' TDE on the maneuvers both scored, per style and pooled (module docstring).
+
+    Args:
+        clean: ``tde_per_maneuver`` of the reference run (e.g. noise-free).
+        noisy: ``tde_per_maneuver`` of the other run (e.g. with noise ε), on the same
+            episodes and annotations.
+        n_resamples: episode-bootstrap resamples of the difference's interval (0: none).
+        level: the interval's coverage.
+        seed: resampling seed.
+
+    Returns:
+        ``PAIRED_SCHEMA`` rows, one per style (OS, OT, SLC, W) and ``overall``: ``n_paired``
+        maneuvers scored in both; ``n_noisy_only`` / ``n_clean_only`` scored by one run only;
+        ``n_paired_episodes`` the episodes holding the paired ones; ``tde_paired_s`` and
+        ``tde_paired_clean_s`` the two runs' mean TDE on the paired ones; ``delta_tde_s`` their
+        difference (other − reference) with its percentile interval over episode resamples
+        (null with fewer than ``MIN_PAIRED_EPISODES`` episodes or no resamples).
+
+    Raises:
+        MetricsError: a table lacks a needed column.
+    """
+    pairs = paired_maneuvers(clean, noisy)
+    noisy_only = _only_in(noisy, clean)
+    clean_only = _only_in(clean, noisy)
+    rows = []
+    for style in (*STYLE_ABBREVIATIONS, "overall"):
+        if style == "overall":
+            p, n_o, c_o = pairs, noisy_only.height, clean_only.height
+        else:
+            p = pairs.filter(pl.col("style") == style)
+            n_o = noisy_only.filter(pl.col("style") == style).height
+            c_o = clean_only.filter(pl.col("style") == style).height
+        rows.append(_paired_row(style, p, n_o, c_o, n_resamples, level, seed))
+    return pl.DataFrame(rows, schema=PAIRED_SCHEMA)
 
 
 def tde_json(summary: pl.DataFrame) -> list[dict[str, Any]]:

@@ -112,3 +112,38 @@ def test_mean_ci_matches_scipy_percentile_bootstrap() -> None:
             mean_ci(bad)
     with pytest.raises(MetricsError):
         mean_ci(x, n_resamples=0)
+
+
+def test_mean_ci_weighted_is_the_pooled_mean_of_the_resampled_units() -> None:
+    # two units, x = (0, 1), weights (1, 3): the resamples (both unit 0, one each, both unit 1)
+    # have probabilities 1/4, 1/2, 1/4 and pooled means 0, 3/4, 1; the 40 % and 60 % quantiles
+    # fall in the middle one (the unweighted mean there is 1/2)
+    assert mean_ci([0.0, 1.0], weights=[1.0, 3.0], level=0.2) == pytest.approx((0.75, 0.75))
+    assert mean_ci([0.0, 1.0], level=0.2) == pytest.approx((0.5, 0.5))
+    for bad in ([1.0], [1.0, 0.0], [1.0, float("inf")]):
+        with pytest.raises(MetricsError, match="weights"):
+            mean_ci([0.0, 1.0], weights=bad)
+
+
+def test_mean_ci_weighted_matches_scipy_cluster_bootstrap() -> None:
+    """Episodes as units, each with its maneuvers' mean and count: scipy's paired bootstrap of
+    (sum, count) per episode with the statistic Σ sum / Σ count is the same interval."""
+    from scipy.stats import bootstrap
+
+    rng = np.random.default_rng(7)
+    counts = rng.integers(1, 30, size=25).astype(float)
+    means = rng.normal(0.3, 1.0, size=25) + 2.0 / counts  # small episodes lean high
+    low, high = mean_ci(means, n_resamples=20_000, seed=4, weights=counts)
+    ref = bootstrap(
+        (means * counts, counts),
+        lambda s, n, axis=-1: s.sum(axis=axis) / n.sum(axis=axis),
+        paired=True,
+        n_resamples=20_000,
+        method="percentile",
+        rng=3,
+    )
+    pooled = (means * counts).sum() / counts.sum()
+    width = ref.confidence_interval.high - ref.confidence_interval.low
+    assert low == pytest.approx(ref.confidence_interval.low, abs=0.03 * width)
+    assert high == pytest.approx(ref.confidence_interval.high, abs=0.03 * width)
+    assert low < pooled < high
