@@ -2,8 +2,10 @@
 
 One features task per (tracks file, grid point), all submitted at once to the flow's task
 runner; one MLflow child run per grid point (grid values as params, ``tde_mean_s/<STYLE>``
-as metrics) under a parent run in ``stylepredict-robustness_sweep``, unless ``track`` is off
-(``stylepredict sweep --no-mlflow``: no store is touched, the table is still written).
+as metrics, and for ε > 0 the paired comparison with the ε = 0 point of the same (r, T):
+``delta_tde_s/<STYLE>`` and the rest of ``pipeline.study.paired_tde_metrics``) under a parent
+run in ``stylepredict-robustness_sweep``, unless ``track`` is off (``stylepredict sweep
+--no-mlflow``: no store is touched, the table is still written).
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ def robustness_sweep_flow(
             ]
             for point in grid
         }
-        rows = []
+        tde = {}
         for point, futs in futures.items():
             feats, failed = results(futs, tracks_paths)
             if failed:
@@ -85,10 +87,13 @@ def robustness_sweep_flow(
                 raise RuntimeError(
                     f"features failed at eps={eps}, r={radius}, T={window}: {failed[0][1]}"
                 )
-            summary = sweep.point_summary(feats, annotations)
-            named, point_rows = sweep.point_rows(point, summary)
+            tde[point] = sweep.point_tde(feats, annotations)
+        paired = sweep.paired_points({p: t["per_maneuver"] for p, t in tde.items()}, seed)
+        rows = []
+        for point, t in tde.items():
+            named, point_rows = sweep.point_rows(point, t["summary"], paired[point])
             if run is not None:
-                record.log_sweep_point(run, run_name, named, summary)
+                record.log_sweep_point(run, run_name, named, t["summary"], paired[point])
             rows += point_rows
         path = study.write_table(pl.DataFrame(rows), root, "robustness")
         if run is None:

@@ -17,7 +17,7 @@ from typing import Any
 import polars as pl
 
 from stylepredict.pipeline.models import choose_champion
-from stylepredict.pipeline.study import kappa_series, tde_metrics
+from stylepredict.pipeline.study import kappa_series, paired_tde_metrics, tde_metrics
 from stylepredict.tracking import RunLogger, log_behavior_model, register_champion
 
 MODEL_METRICS = (
@@ -123,14 +123,23 @@ def log_comparison(
 
 
 def log_sweep_point(
-    run: RunLogger, run_name: str, point: Mapping[str, Any], summary: pl.DataFrame
+    run: RunLogger,
+    run_name: str,
+    point: Mapping[str, Any],
+    summary: pl.DataFrame,
+    paired: pl.DataFrame | None = None,
 ) -> None:
-    """One child run per grid point: the grid values as params, TDE per style as metrics."""
+    """One child run per grid point: the grid values as params, TDE per style as metrics, and
+    with ``paired`` (``evaluation.tde.paired_tde_summary`` against the noise-free point) the
+    paired comparison (``study.paired_tde_metrics``)."""
     label = ", ".join(f"{k}={v:g}" for k, v in point.items())
     child = run.child(f"{run_name} / {label}", tags={"stylepredict.sweep_point": label})
     try:
         child.params(dict(point))
-        child.metrics(tde_metrics(summary))
+        metrics = tde_metrics(summary)
+        if paired is not None:
+            metrics.update(paired_tde_metrics(paired))
+        child.metrics(metrics)
     except BaseException:
         child.end("FAILED")
         raise

@@ -5,7 +5,11 @@ Metric names are the same in every run (fractions for accuracies, seconds for TD
 - ``kappa_raw``, ``kappa_scaled``, ``kappa_reg``, ``alpha`` — one value per window length T,
   logged as MLflow steps (step = T);
 - ``tde_mean_s/<STYLE>``, ``tde_n/<STYLE>`` — mean TDE [s] and number of scored maneuvers per
-  style abbreviation (``ALL`` for every style together).
+  style abbreviation (``ALL`` for every style together);
+- with a noise-free reference (the robustness sweep's ε > 0 points, ``paired_tde_metrics``):
+  ``tde_n_paired/<STYLE>``, ``tde_paired_s/<STYLE>``, ``tde_paired_clean_s/<STYLE>``,
+  ``delta_tde_s/<STYLE>``, ``delta_tde_ci_low_s/<STYLE>``, ``delta_tde_ci_high_s/<STYLE>`` —
+  the two runs on the maneuvers both scored (``evaluation.tde.paired_tde_summary``).
 """
 
 from __future__ import annotations
@@ -52,6 +56,29 @@ def tde_metrics(summary: pl.DataFrame) -> dict[str, float]:
         if row["mean_tde_s"] is not None:
             out[f"tde_mean_s/{abbr}"] = float(row["mean_tde_s"])
         out[f"tde_n/{abbr}"] = float(row["n_scored"])
+    return out
+
+
+#: ``paired_tde_summary`` column → metric name stem.
+PAIRED_METRICS = {
+    "n_paired": "tde_n_paired",
+    "tde_paired_s": "tde_paired_s",
+    "tde_paired_clean_s": "tde_paired_clean_s",
+    "delta_tde_s": "delta_tde_s",
+    "delta_tde_ci_low_s": "delta_tde_ci_low_s",
+    "delta_tde_ci_high_s": "delta_tde_ci_high_s",
+}
+
+
+def paired_tde_metrics(paired: pl.DataFrame) -> dict[str, float]:
+    """``tde_n_paired/<ABBR>``, ``delta_tde_s/<ABBR>``, … from a ``paired_tde_summary`` table
+    (the null values, e.g. an interval of too few episodes, left out)."""
+    out: dict[str, float] = {}
+    for row in paired.iter_rows(named=True):
+        abbr = str(row["abbreviation"]).upper()
+        for column, stem in PAIRED_METRICS.items():
+            if row[column] is not None:
+                out[f"{stem}/{abbr}"] = float(row[column])
     return out
 
 

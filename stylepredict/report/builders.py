@@ -3,7 +3,8 @@
 - **Table I**: the style ↔ centrality ↔ SLE/SIE mapping with the measured separation of
   aggressive from conservative agents (mean SLE_max per class, Cohen's d, AUC).
 - **Table II**: TDE against the simulator's ground truth by density, noise and lanes, pooled
-  and per style, beside the random-frame reference of the same windows.
+  and per style, beside the random-frame reference of the same windows; each noise row also
+  compared with the noise-free run of the same episodes on the maneuvers both scored.
 - **Table III**: TDE per style with the three chance references (random frame, window centre,
   peers) per dataset; and the detectors' rows (``table_iii_detector_rows``: every detector of
   ``stylepredict.detect`` against reference events, recall, precision and median |dt| beside
@@ -111,30 +112,111 @@ def tde_step_frames(result: EngineResult, annotations: pl.DataFrame) -> dict[str
 
 TABLE_II_NOTE = (
     "the paper's noise column (0.001–0.05 s) reads as the change in TDE that noise causes, "
-    "not as an absolute TDE; here each noise row is an absolute TDE, beside the noise-free one"
+    "not as an absolute TDE; here each noise row is an absolute TDE, beside the noise-free one. "
+    "Noise scores maneuvers the noise-free run leaves unscored (a flat series, e.g. of an agent "
+    "with no neighbour in range), so a noise row's tde_s and n_scored cover other maneuvers "
+    "than the noise-free row's; the paired columns compare the two runs on the maneuvers "
+    "both scored: delta_tde_s = tde_paired_s − tde_paired_clean_s with its 95 % "
+    "episode-bootstrap interval"
 )
 
 
-def table_ii(data: SimData, preset: Preset) -> pl.DataFrame:
+def table_ii_note(preset: Preset) -> str:
+    """Table II's note: the sizes, what is measured, and how to read the noise rows."""
+    return (
+        f"{preset.episodes} episode(s) of {preset.duration:g} s per setting; TDE against the "
+        "simulator's ground-truth intervals, pooled (the paper's number) and per style, beside "
+        f"a random frame of the same windows; {TABLE_II_NOTE}"
+    )
+
+
+#: Table II's columns, in order (the paired ones are null outside the noise rows).
+TABLE_II_SCHEMA: dict[str, pl.DataType] = {
+    "axis": pl.String(),
+    "value": pl.Float64(),
+    "setting": pl.String(),
+    "style": pl.String(),
+    "abbreviation": pl.String(),
+    "episodes": pl.Int64(),
+    "n_scored": pl.Int64(),
+    "n_unscored": pl.Int64(),
+    "tde_s": pl.Float64(),
+    "median_tde_s": pl.Float64(),
+    "within_1s": pl.Float64(),
+    "chance_random_s": pl.Float64(),
+    "within_1s_random": pl.Float64(),
+    "paper_tde_s": pl.Float64(),
+    "n_paired": pl.Int64(),
+    "n_noisy_only": pl.Int64(),
+    "n_clean_only": pl.Int64(),
+    "tde_paired_s": pl.Float64(),
+    "tde_paired_clean_s": pl.Float64(),
+    "delta_tde_s": pl.Float64(),
+    "delta_tde_ci_low_s": pl.Float64(),
+    "delta_tde_ci_high_s": pl.Float64(),
+}
+#: The paired columns of Table II (``evaluation.tde.paired_tde_summary``) it shows.
+TABLE_II_PAIRED = (
+    "n_paired",
+    "n_noisy_only",
+    "n_clean_only",
+    "tde_paired_s",
+    "tde_paired_clean_s",
+    "delta_tde_s",
+    "delta_tde_ci_low_s",
+    "delta_tde_ci_high_s",
+)
+
+
+def table_ii(data: SimData, preset: Preset, seed: int = 0) -> pl.DataFrame:
     """Table II: TDE [s] by density, noise and lanes, pooled and per style, paper beside.
 
+    Args:
+        data: the simulated study.
+        preset: its sizes (``n_bootstrap``: resamples of the paired intervals).
+        seed: seed of the episode bootstrap.
+
     Returns:
-        ``axis, value, setting, style, abbreviation, episodes, n_scored, n_unscored, tde_s,
-        median_tde_s, within_1s, chance_random_s, within_1s_random, paper_tde_s`` — per
-        (axis, value) one pooled row (``style = "overall"``, where the paper's number sits)
-        and one row per style; the chance reference is the random frame of the same windows.
+        ``TABLE_II_SCHEMA``: ``axis, value, setting, style, abbreviation, episodes, n_scored,
+        n_unscored, tde_s, median_tde_s, within_1s, chance_random_s, within_1s_random,
+        paper_tde_s`` — per (axis, value) one pooled row (``style = "overall"``, where the
+        paper's number sits) and one row per style; the chance reference is the random frame
+        of the same windows. A noise row also compares the noisy run with the noise-free one
+        of the same episodes on the maneuvers both scored (``TABLE_II_PAIRED``,
+        ``evaluation.tde.paired_tde_summary``); elsewhere those columns are null.
     """
+    from stylepredict.evaluation.tde import paired_tde_summary
     from stylepredict.pipeline import maneuvers_as_annotations
 
     rows = []
     default = (preset.default_vehicles, preset.default_lanes)
+    clean_tde: dict[tuple[int, int], dict[str, pl.DataFrame]] = {}
 
-    def add(axis: str, value: float, cell: tuple[int, int], result: EngineResult) -> None:
-        ann = maneuvers_as_annotations(data.maneuvers[cell])
-        summary = tde_step_frames(result, ann)["summary"]
+    def noise_free(cell: tuple[int, int]) -> dict[str, pl.DataFrame]:
+        if cell not in clean_tde:
+            ann = maneuvers_as_annotations(data.maneuvers[cell])
+            clean_tde[cell] = tde_step_frames(data.results[cell], ann)
+        return clean_tde[cell]
+
+    def add(axis: str, value: float, cell: tuple[int, int], result: EngineResult | None) -> None:
+        paired: dict[str, dict[str, Any]] = {}
+        if result is None:
+            summary = noise_free(cell)["summary"]
+        else:
+            ann = maneuvers_as_annotations(data.maneuvers[cell])
+            noisy = tde_step_frames(result, ann)
+            summary = noisy["summary"]
+            table = paired_tde_summary(
+                noise_free(cell)["per_maneuver"],
+                noisy["per_maneuver"],
+                n_resamples=preset.n_bootstrap,
+                seed=seed,
+            )
+            paired = {r["style"]: r for r in table.iter_rows(named=True)}
         for r in summary.iter_rows(named=True):
             if r["style"] != "overall" and r["n_scored"] + r["n_unscored"] == 0:
                 continue
+            pair = paired.get(r["style"], {})
             rows.append(
                 {
                     "axis": axis,
@@ -154,35 +236,17 @@ def table_ii(data: SimData, preset: Preset) -> pl.DataFrame:
                     "paper_tde_s": (
                         PAPER_TABLE_II[axis].get(value) if r["style"] == "overall" else None
                     ),
+                    **{c: pair.get(c) for c in TABLE_II_PAIRED},
                 }
             )
 
     for n in preset.densities:
-        add("density", n, (n, preset.default_lanes), data.results[(n, preset.default_lanes)])
+        add("density", n, (n, preset.default_lanes), None)
     for eps in preset.epsilons:
         add("noise", eps, default, data.noisy[float(eps)])
     for n_lanes in preset.lanes:
-        cell = (preset.default_vehicles, n_lanes)
-        add("lanes", n_lanes, cell, data.results[cell])
-    return pl.DataFrame(
-        rows,
-        schema={
-            "axis": pl.String(),
-            "value": pl.Float64(),
-            "setting": pl.String(),
-            "style": pl.String(),
-            "abbreviation": pl.String(),
-            "episodes": pl.Int64(),
-            "n_scored": pl.Int64(),
-            "n_unscored": pl.Int64(),
-            "tde_s": pl.Float64(),
-            "median_tde_s": pl.Float64(),
-            "within_1s": pl.Float64(),
-            "chance_random_s": pl.Float64(),
-            "within_1s_random": pl.Float64(),
-            "paper_tde_s": pl.Float64(),
-        },
-    )
+        add("lanes", n_lanes, (preset.default_vehicles, n_lanes), None)
+    return pl.DataFrame(rows, schema=TABLE_II_SCHEMA)
 
 
 TABLE_III_COLUMNS = (

@@ -7,7 +7,8 @@ One entry point, ``paper_tables(out_dir, preset, seed, ...)``:
 2. runs the engine on every episode (noise-free, and once per noise level ε on the default
    setting), and on a user's real dataset when given;
 3. builds the tables (``report.builders``): Table I (separation of the classes per style),
-   Table II (TDE by density, noise and lanes, pooled and per style, beside a random frame),
+   Table II (TDE by density, noise and lanes, pooled and per style, beside a random frame;
+   each noise row paired with the noise-free run on the maneuvers both scored),
    Table III (TDE per style with the random, centre and peer references, simulated and real;
    and every detector of ``stylepredict.detect`` against reference events, with the
    random-frame and window-centre references),
@@ -42,9 +43,10 @@ from stylepredict.engine.features import EngineParams, EngineResult, run_engine
 from stylepredict.errors import ConfigError
 from stylepredict.pipeline.sim_study import SimData, combined_result, simulate_data
 from stylepredict.report.builders import (
-    TABLE_II_NOTE,
+    TABLE_II_PAIRED,
     table_i,
     table_ii,
+    table_ii_note,
     table_iii_detector_rows,
     table_iii_rows,
     table_iv_rows,
@@ -90,7 +92,8 @@ class TableSet:
         # table has one
         for row in self.tables["table_ii"].iter_rows(named=True):
             key = f"table_ii.{row['axis']}.{row['value']:g}.{row['abbreviation']}"
-            for col in ("tde_s", "chance_random_s"):
+            # the noise rows' paired comparison with the noise-free run (TABLE_II_PAIRED)
+            for col in ("tde_s", "chance_random_s", *TABLE_II_PAIRED):
                 if row.get(col) is not None:
                     out[f"{key}.{col}"] = row[col]
         for row in self.tables["table_iii"].iter_rows(named=True):
@@ -243,7 +246,7 @@ def _paper_tables(
     all_labels = data.all_labels()
     sim_result = combined_result(list(data.results.values()), list(data.tracks.values()), params)
     t1 = table_i(sim_result.features, all_labels)
-    t2 = table_ii(data, p)
+    t2 = table_ii(data, p, seed)
     sim_annotations = maneuvers_as_annotations(data.all_maneuvers())
     sim_tde = tde_step_frames(sim_result, sim_annotations)
     t3 = [table_iii_rows("simulation", sim_tde["summary"])]
@@ -268,11 +271,7 @@ def _paper_tables(
         f"{all_labels.height} simulated agents over {data.index.height} episodes; AUC = "
         "P(SLE_max aggressive > conservative)"
     )
-    notes["table_ii"] = (
-        f"{p.episodes} episode(s) of {p.duration:g} s per setting; TDE against the simulator's "
-        "ground-truth intervals, pooled (the paper's number) and per style, beside a random "
-        f"frame of the same windows; {TABLE_II_NOTE}"
-    )
+    notes["table_ii"] = table_ii_note(p)
     real_tracks_df: pl.DataFrame | None = None
     real_result: EngineResult | None = None
     real_events: dict[str, pl.DataFrame] = {}  # detected once, for Tables III and IV

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import polars as pl
 import pytest
 
 CLI = str(Path(sys.executable).parent / "stylepredict")
@@ -69,7 +70,8 @@ def test_sweep_no_mlflow_writes_no_store_and_prints_the_table(tmp_path: Path) ->
         k: v for k, v in os.environ.items() if k not in ("MLFLOW_TRACKING_URI", "PREFECT_API_URL")
     }
     env["PREFECT_HOME"] = str(tmp_path / "prefect-home")
-    args = ["sweep", "--epsilon", "0", "--radius", "20", "--episodes", "2", "--vehicles", "6"]
+    args = ["sweep", "--epsilon", "0", "--epsilon", "0.1", "--radius", "20", "--episodes", "2"]
+    args += ["--vehicles", "6"]
     args += ["--duration", "8", "--no-mlflow", "--data-dir", str(tmp_path / "data")]
     proc = subprocess.run(
         [CLI, *args], capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env
@@ -78,6 +80,13 @@ def test_sweep_no_mlflow_writes_no_store_and_prints_the_table(tmp_path: Path) ->
     assert "| epsilon | radius | window | style |" in proc.stdout  # the sweep table
     assert "| overall | all |" in proc.stdout
     assert "MLflow: off (--no-mlflow), nothing logged" in proc.stdout
-    assert (tmp_path / "data" / "tables" / "robustness.parquet").is_file()
+    table = pl.read_parquet(tmp_path / "data" / "tables" / "robustness.parquet")
+    # ε = 0.1 compared with ε = 0 on the maneuvers both scored; ε = 0 has nothing to pair with
+    pooled = table.filter(pl.col("style") == "overall").sort("epsilon")
+    assert pooled["n_paired"].to_list()[0] is None
+    assert 0 < pooled["n_paired"].to_list()[1] <= pooled["n_scored"].min()
+    assert pooled["delta_tde_s"].to_list()[1] == pytest.approx(
+        pooled["tde_paired_s"][1] - pooled["tde_paired_clean_s"][1]
+    )
     stores = [p for p in tmp_path.rglob("*") if p.name in ("mlflow.db", "mlruns")]
     assert not stores, stores
