@@ -189,6 +189,18 @@ def _definition(store: Any, ros1: bool, msgtype: str) -> tuple[str, str]:
     return store.generate_msgdef(msgtype, ros_version=2)[0], store.hash_rihs01(msgtype)
 
 
+def _bag_writer(path: Path, ros1: bool, digest: str) -> tuple[Any, dict[str, str]]:
+    """A rosbags writer for a ROS 1 bag or a sqlite3 ROS 2 bag, and the hash keyword its
+    ``add_connection`` takes (``md5sum`` / ``rihs01``) with ``digest``."""
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        return Writer1(path), {"md5sum": digest}
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    return Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3), {"rihs01": digest}
+
+
 def _bag_with_markers(
     path: Path,
     storage: str,
@@ -210,16 +222,7 @@ def _bag_with_markers(
     msgdef = markers_def_prefix + msgdef
     serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
     empty_markers = serialize(store.types[MARKERS](markers=[]), MARKERS)
-    if ros1:
-        from rosbags.rosbag1 import Writer as Writer1
-
-        writer: Any = Writer1(path)
-        hash_arg = {"md5sum": digest}
-    else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
-        writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
-        hash_arg = {"rihs01": digest}
+    writer, hash_arg = _bag_writer(path, ros1, digest)
     with writer:
         if agents_def_prefix:
             adef, adigest = _definition(store, ros1, ARRAY)
@@ -689,16 +692,7 @@ def _bag_with_tf(
     else:
         msgdef, digest = store.generate_msgdef(TF, ros_version=2)[0], store.hash_rihs01(TF)
     serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
-    if ros1:
-        from rosbags.rosbag1 import Writer as Writer1
-
-        writer: Any = Writer1(path)
-        hash_arg = {"md5sum": digest}
-    else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
-        writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
-        hash_arg = {"rihs01": digest}
+    writer, hash_arg = _bag_writer(path, ros1, digest)
     with writer:
         tf = writer.add_connection("/tf", TF, msgdef=tf_def_prefix + msgdef, **hash_arg)
         stamps = sorted({T0 + int(f) * 100_000_000 for f in tracks["frame"]})
