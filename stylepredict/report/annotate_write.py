@@ -390,7 +390,11 @@ def log_topics(log: Path) -> set[str]:
     """
     from stylepredict.ingest.sources import McapLog
 
-    return set(McapLog(log).topic_types())
+    reader = McapLog(log)
+    try:
+        return set(reader.topic_types())
+    finally:
+        reader.close()
 
 
 @dataclass
