@@ -331,13 +331,13 @@ class McapFile(Prefetching):
 
     def scan_channels(self) -> None:
         """Make sure every Schema/Channel record is known: a full scan when there is no
-        summary with chunk indexes, or when the summary holds no Channel records or lacks a
-        channel's Schema record (the spec makes repeating each kind there optional, apart:
+        summary, or when the summary holds no Channel records or lacks a channel's Schema
+        record (the spec makes repeating each kind there optional, apart:
         ``mcap.writer.Writer(repeat_channels=False)``, ``repeat_schemas=False``)."""
         schemaless = any(
             ch.schema_id != 0 and ch.schema_id not in self.schemas for ch in self.channels.values()
         )
-        if not self.indexed or not self.channels or schemaless:
+        if self._summary is None or not self.channels or schemaless:
             seen: set[int] = set()
             for _ in self._linear(set(), seen):
                 pass

@@ -384,17 +384,18 @@ def _f(v: Any) -> float:
 def log_topics(log: Path) -> set[str]:
     """The topics of ``log``'s channels, as ``ingest`` reads them (its summary, else a scan).
 
-    The project's own reader, not ``mcap``'s: a damaged file gives the channels before the
+    The project's own container reader, not ``mcap``'s: a damaged file gives the channels before the
     damage (``ingest_file`` then names the damage in one line) instead of ``mcap``'s
     exception.
     """
-    from stylepredict.ingest.sources import McapLog
+    from stylepredict.ingest.mcap_container import McapFile
 
-    reader = McapLog(log)
+    file = McapFile(log)
     try:
-        return set(reader.topic_types())
+        file.scan_channels()
+        return {ch.topic for ch in file.channels.values()}
     finally:
-        reader.close()
+        file.close()
 
 
 @dataclass
