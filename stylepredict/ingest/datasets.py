@@ -55,15 +55,15 @@ from stylepredict.tracks import (
     EpisodeMeta,
     OnInvalid,
     content_hash,
-    cut_last_row,
     dataset_layout,
     drop_repeated_rows,
-    long_row,
     read_csv_raw,
     resample_with_origins,
-    short_row,
+    row_too_long,
+    row_too_short,
     validate_tracks,
 )
+from stylepredict.tracks.csv_rows import MORE_FIELDS
 
 FEET = 0.3048  # [m/ft]
 HIGHD_DEFAULT_RATE = 25.0  # [Hz] highD's recording rate (its paper, Krajewski et al. 2018)
@@ -144,9 +144,6 @@ def _header(path: Path, skip_blank: bool = False) -> list[str]:
     return line.split()
 
 
-_MORE_FIELDS = "more fields"  # polars' error for a row longer than the header
-
-
 def _read(path: Path, **kw: object) -> pl.DataFrame:
     """A dataset's CSV, each column's type inferred from its first 10,000 rows, or from all of
     them where those do not hold (a column written ``0`` for its first 10,000 rows and
@@ -157,21 +154,17 @@ def _read(path: Path, **kw: object) -> pl.DataFrame:
         try:  # the first 10,000 rows' types, and all rows' where those do not hold (5-8x slower)
             df = pl.read_csv(path, infer_schema_length=10000, **kw)  # type: ignore[arg-type]
         except pl.exceptions.ComputeError as exc:
-            if _MORE_FIELDS in str(exc):
+            if MORE_FIELDS in str(exc):
                 raise  # a row longer than the header: no type inference reads it
             df = pl.read_csv(path, infer_schema_length=None, **kw)  # type: ignore[arg-type]
     except (pl.exceptions.PolarsError, OSError, UnicodeDecodeError) as exc:
         # polars' error for a row with more fields than the header names no row
-        if _MORE_FIELDS in str(exc) and (long := long_row(path)) is not None:
+        if (long := row_too_long(exc, path)) is not None:
             raise DatasetFormatError(long.reason, file=str(path), message_index=long.row) from exc
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DatasetFormatError(f"cannot read the table: {msg}", file=str(path)) from exc
     # a row with fewer fields, which polars pads with nulls: a cut last row, or one inside
-    short = short_row(path, df)
-    cut = cut_last_row(path, df.width, df.height)
-    if cut is not None and (short is None or short.row >= cut[0]):
-        raise DatasetFormatError(cut[1], file=str(path), message_index=cut[0])
-    if short is not None:
+    if (short := row_too_short(path, df, df.width)) is not None:
         raise DatasetFormatError(
             short.reason, file=str(path), message_index=short.row, field=short.field
         )

@@ -24,7 +24,6 @@ from stylepredict.ingest.mcap_container import McapFile
 from stylepredict.ingest.mcap_records import ChannelRecord
 
 TRACKED_AGENT_ARRAY = "stylepredict_msgs/msg/TrackedAgentArray"
-ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 
 
 @dataclass
@@ -582,10 +581,12 @@ def open_log(path: Path, verify_crcs: bool = True) -> LogReader:
         return McapLog(inner, verify_crcs) if inner is not None else BagLog(path)
     if path.suffix.lower() == ".db3":
         return BagLog(path)
+    from stylepredict.ingest.bags import ROSBAG1_MAGIC_PREFIX
+
     with open(path, "rb") as fh:
         head = fh.read(16)
     if head.startswith(MCAP_MAGIC_PREFIX):
         return McapLog(path, verify_crcs)
-    if head.startswith(ROSBAG1_MAGIC[:9]) or path.suffix.lower() == ".bag":
+    if head.startswith(ROSBAG1_MAGIC_PREFIX) or path.suffix.lower() == ".bag":
         return BagLog(path)  # a ROS 1 bag by its content whatever its name (bags.is_ros1_bag)
     return McapLog(path, verify_crcs)  # raises CorruptLogError naming the bad magic

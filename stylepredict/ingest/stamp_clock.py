@@ -133,11 +133,12 @@ def check_stamp_clock(
     # have one value per second, and valid stamps at any rate spread over the second.
     sec, sub = np.divmod(s, 10**9)
     within = np.flatnonzero((np.diff(sec) == 0) & (np.diff(sub) != 0))
+    dl = np.diff(lt) / 1e9
     if within.size and lt.max() != lt.min():
         # where the log times advance, they must agree: in the fault the stamps step a
         # thousandth of the log times within a second (at rates within RATE_FACTOR, below
         # 1/100); sensors triggered on whole seconds step as much as their log times do
-        dl_within = np.diff(lt)[within] / 1e9
+        dl_within = dl[within]
         ahead_within = dl_within > 0
         if ahead_within.any():
             ratio = ds[within][ahead_within] / dl_within[ahead_within]
@@ -152,7 +153,6 @@ def check_stamp_clock(
             )
     if lt.max() == lt.min():
         return None
-    dl = np.diff(lt) / 1e9
     # 2. stuck
     if s.max() == s.min():
         fail(

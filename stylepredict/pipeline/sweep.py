@@ -61,11 +61,6 @@ def point_tde(
     return tde_step([f["styles"] for f in features], annotations, rates)
 
 
-def point_summary(features: Sequence[Mapping[str, Any]], annotations: pl.DataFrame) -> pl.DataFrame:
-    """The ``tde_summary`` of one grid point's features results against the annotations."""
-    return point_tde(features, annotations)["summary"]
-
-
 def noise_free_point(point: Point, grid: Sequence[Point]) -> Point | None:
     """The ε = 0 point of the same (r, T) that ``point`` is compared with, or None (``point``
     is noise-free, or the grid has no such point)."""

@@ -26,6 +26,7 @@ import polars as pl
 from stylepredict.engine.features import EngineResult
 from stylepredict.engine.styles import STYLE_ABBREVIATIONS
 from stylepredict.evaluation.stats import auc, cohens_d
+from stylepredict.evaluation.tde import PAIRED_COLUMNS, PAIRED_SCHEMA
 from stylepredict.pipeline.sim_study import SimData
 from stylepredict.report import ReportError
 from stylepredict.report.paper import (
@@ -146,26 +147,12 @@ TABLE_II_SCHEMA: dict[str, pl.DataType] = {
     "chance_random_s": pl.Float64(),
     "within_1s_random": pl.Float64(),
     "paper_tde_s": pl.Float64(),
-    "n_paired": pl.Int64(),
-    "n_noisy_only": pl.Int64(),
-    "n_clean_only": pl.Int64(),
-    "tde_paired_s": pl.Float64(),
-    "tde_paired_clean_s": pl.Float64(),
-    "delta_tde_s": pl.Float64(),
-    "delta_tde_ci_low_s": pl.Float64(),
-    "delta_tde_ci_high_s": pl.Float64(),
+    # the paired columns of ``evaluation.tde.paired_tde_summary`` (TABLE_II_PAIRED)
+    **{c: PAIRED_SCHEMA[c] for c in PAIRED_COLUMNS if c != "n_paired_episodes"},
 }
-#: The paired columns of Table II (``evaluation.tde.paired_tde_summary``) it shows.
-TABLE_II_PAIRED = (
-    "n_paired",
-    "n_noisy_only",
-    "n_clean_only",
-    "tde_paired_s",
-    "tde_paired_clean_s",
-    "delta_tde_s",
-    "delta_tde_ci_low_s",
-    "delta_tde_ci_high_s",
-)
+#: The paired columns of Table II (``evaluation.tde.paired_tde_summary``) it shows: all but
+#: the count of episodes.
+TABLE_II_PAIRED = tuple(c for c in PAIRED_COLUMNS if c != "n_paired_episodes")
 
 
 def table_ii(data: SimData, preset: Preset, seed: int = 0) -> pl.DataFrame:

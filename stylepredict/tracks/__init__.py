@@ -16,7 +16,14 @@
 
 from __future__ import annotations
 
-from stylepredict.tracks.csv_rows import RowMisfit, cut_last_row, long_row, short_row
+from stylepredict.tracks.csv_rows import (
+    RowMisfit,
+    cut_last_row,
+    long_row,
+    row_too_long,
+    row_too_short,
+    short_row,
+)
 from stylepredict.tracks.io import (
     DATASET_LAYOUTS,
     content_hash,
@@ -85,6 +92,8 @@ __all__ = [
     "read_tracks_with_origins",
     "resample",
     "resample_with_origins",
+    "row_too_long",
+    "row_too_short",
     "short_row",
     "validate_raw",
     "validate_tracks",

@@ -158,6 +158,27 @@ def short_row(path: str | Path, df: pl.DataFrame, separator: str = ",") -> RowMi
     )
 
 
+#: polars' error for a row longer than the header (it names no row).
+MORE_FIELDS = "more fields"
+
+
+def row_too_long(exc: BaseException, path: str | Path) -> RowMisfit | None:
+    """The row longer than the header that polars' read error ``exc`` is about, or None (not
+    that error, or no such row found)."""
+    return long_row(path) if MORE_FIELDS in str(exc) else None
+
+
+def row_too_short(path: str | Path, df: pl.DataFrame, n_fields: int) -> RowMisfit | None:
+    """The first row with fewer fields than the header's ``n_fields``, which polars padded
+    with nulls in ``df``: a cut last row (``cut_last_row``) or a short one inside
+    (``short_row``), whichever comes first; None if there is none."""
+    short = short_row(path, df)
+    cut = cut_last_row(path, n_fields, df.height)
+    if cut is not None and (short is None or short.row >= cut[0]):
+        return RowMisfit(cut[0], None, cut[1])
+    return short
+
+
 def long_row(path: str | Path, separator: str = ",") -> RowMisfit | None:
     """The first row with more fields than the header; ``None`` if there is none.
 

@@ -12,7 +12,7 @@ import numpy as np
 import polars as pl
 
 from stylepredict.errors import TracksError
-from stylepredict.tracks.csv_rows import cut_last_row, long_row, short_row
+from stylepredict.tracks.csv_rows import row_too_long, row_too_short
 from stylepredict.tracks.resample import episode_rates, resample_with_origins
 from stylepredict.tracks.schema import (
     DEFAULT_MAX_GAP_S,
@@ -227,9 +227,6 @@ def partial_dataset_layout(columns: Iterable[str]) -> str | None:
     return None
 
 
-_MORE_FIELDS = "more fields"  # polars' error for a row longer than the header
-
-
 def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFrame:
     """Read the generic CSV into raw observations (columns renamed by ``CSV_ALIASES``).
 
@@ -268,17 +265,13 @@ def read_csv_raw(path: str | Path, rate: float = DEFAULT_RATE_HZ) -> pl.DataFram
         df = pl.read_csv(path, infer_schema_length=10000, schema_overrides=as_text)
     except pl.exceptions.PolarsError as exc:
         # a row with more fields than the header: polars' error names no row
-        if _MORE_FIELDS in str(exc) and (long := long_row(path)) is not None:
+        if (long := row_too_long(exc, path)) is not None:
             raise TracksError(f"line {long.line}: {long.reason}", source=str(path)) from exc
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise TracksError(f"cannot read CSV: {_first_line(exc)}", source=str(path)) from exc
     # a row with fewer fields, which polars pads with nulls: a cut last row, or one inside
-    short = short_row(path, df)
-    cut = cut_last_row(path, len(header), df.height)
-    if cut is not None and (short is None or short.row >= cut[0]):
-        raise TracksError(f"line {cut[0] + 2}: {cut[1]}", source=str(path))
-    if short is not None:
+    if (short := row_too_short(path, df, len(header))) is not None:
         raise TracksError(f"line {short.line}: {short.reason}", source=str(path), field=short.field)
     lower = {c.lower().strip(): c for c in df.columns}
     renames: dict[str, str] = {}
