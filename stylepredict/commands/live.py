@@ -214,15 +214,10 @@ def _load_frames(log: Path, topic: str | None, frame_rate: float) -> tuple[list[
     """The replay's frames, and the header stamp [ns] its first episode's ``t = 0`` is (a
     log's own clock; None for a tracks table or a dataset file)."""
     from stylepredict.ingest import ingest_file, read_input
-    from stylepredict.ingest.core import TRACKS_TABLE_SUFFIXES
-    from stylepredict.ingest.sources import has_log_magic
+    from stylepredict.ingest.core import is_tracks_table
     from stylepredict.live.replay import tracks_frames
 
-    if (
-        log.is_file()
-        and log.suffix.lower() in TRACKS_TABLE_SUFFIXES
-        and not has_log_magic(log)  # an MCAP or ROS 1 bag named .csv is a log
-    ):
+    if is_tracks_table(log):  # (an MCAP or ROS 1 bag named .csv is a log)
         tracks, t0_ns = read_input(log, topic=topic, rate=frame_rate).tracks, None
     else:
         read = ingest_file(log, topic=topic, rate=frame_rate)

@@ -460,6 +460,14 @@ def ingest_file(
 TRACKS_TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
 
 
+def is_tracks_table(path: Path) -> bool:
+    """A file named as a tracks table (``TRACKS_TABLE_SUFFIXES``) that is no log by its first
+    bytes (an MCAP or ROS 1 bag named ``.csv`` is read as the log it is)."""
+    return (
+        path.is_file() and path.suffix.lower() in TRACKS_TABLE_SUFFIXES and not has_log_magic(path)
+    )
+
+
 class InputTracks(NamedTuple):
     """What ``read_input`` read: the tracks, what was dropped, the episodes' origins, and the
     reader's warnings.
@@ -514,11 +522,10 @@ def read_input(
         IngestError, TracksError: the input cannot be read (naming the file).
     """
     path = Path(path)
-    suffix = path.suffix.lower()
-    if path.is_file() and suffix in TRACKS_TABLE_SUFFIXES and not has_log_magic(path):
+    if is_tracks_table(path):
         from stylepredict.ingest.datasets import detect
 
-        if suffix != ".csv" or detect(path) == "generic":
+        if path.suffix.lower() != ".csv" or detect(path) == "generic":
             from stylepredict.tracks import read_tracks_with_origins
 
             return InputTracks(
@@ -630,7 +637,7 @@ def inspect_report(path: str | Path) -> LogInspection:
     path = Path(path)
     if not path.exists():
         raise UnknownFormatError("no such file or folder", file=str(path))
-    if path.is_file() and path.suffix.lower() in TRACKS_TABLE_SUFFIXES and not has_log_magic(path):
+    if is_tracks_table(path):
         raise UnknownFormatError(
             "a table, not a log: inspect lists a log's topics (MCAP, .bag, a ROS 2 bag folder); "
             f"read a table with stylepredict ingest {path.name} -o tracks.parquet",

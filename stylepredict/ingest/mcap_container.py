@@ -93,6 +93,7 @@ class McapFile(Prefetching):
         self.truncated_at: int | None = None
         self.warnings: list[str] = []
         self._scanned_ids: set[int] | None = None  # channels with messages, after a full scan
+        self._counted: dict[int, int] | None = None  # message_counts' full scan, once
         head = self._fh.read(len(MAGIC))
         if head != MAGIC:
             raise CorruptLogError("not an MCAP file (bad magic at byte 0)", file=str(self.path))
@@ -321,13 +322,16 @@ class McapFile(Prefetching):
         )
 
     def message_counts(self) -> dict[int, int]:
-        """Messages per channel id: from the summary's statistics, else by a full scan."""
+        """Messages per channel id: from the summary's statistics, else by a full scan (made
+        once per opened file)."""
         if self._summary is not None and self._summary.channel_message_counts is not None:
             return dict(self._summary.channel_message_counts)
-        counts: dict[int, int] = {}
-        for cid, _t, _d in self.iter_messages(None):
-            counts[cid] = counts.get(cid, 0) + 1
-        return counts
+        if self._counted is None:
+            counts: dict[int, int] = {}
+            for cid, _t, _d in self.iter_messages(None):
+                counts[cid] = counts.get(cid, 0) + 1
+            self._counted = counts
+        return dict(self._counted)
 
     def scan_channels(self) -> None:
         """Make sure every Schema/Channel record is known: a full scan when there is no

@@ -178,11 +178,16 @@ def table_ii(data: SimData, preset: Preset, seed: int = 0) -> pl.DataFrame:
     rows = []
     default = (preset.default_vehicles, preset.default_lanes)
     clean_tde: dict[tuple[int, int], dict[str, pl.DataFrame]] = {}
+    annotations: dict[tuple[int, int], pl.DataFrame] = {}
+
+    def cell_annotations(cell: tuple[int, int]) -> pl.DataFrame:
+        if cell not in annotations:
+            annotations[cell] = maneuvers_as_annotations(data.maneuvers[cell])
+        return annotations[cell]
 
     def noise_free(cell: tuple[int, int]) -> dict[str, pl.DataFrame]:
         if cell not in clean_tde:
-            ann = maneuvers_as_annotations(data.maneuvers[cell])
-            clean_tde[cell] = tde_step_frames(data.results[cell], ann)
+            clean_tde[cell] = tde_step_frames(data.results[cell], cell_annotations(cell))
         return clean_tde[cell]
 
     def add(axis: str, value: float, cell: tuple[int, int], result: EngineResult | None) -> None:
@@ -190,8 +195,7 @@ def table_ii(data: SimData, preset: Preset, seed: int = 0) -> pl.DataFrame:
         if result is None:
             summary = noise_free(cell)["summary"]
         else:
-            ann = maneuvers_as_annotations(data.maneuvers[cell])
-            noisy = tde_step_frames(result, ann)
+            noisy = tde_step_frames(result, cell_annotations(cell))
             summary = noisy["summary"]
             table = paired_tde_summary(
                 noise_free(cell)["per_maneuver"],
